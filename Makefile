@@ -1,0 +1,48 @@
+# `make demo` and `make test` each do all set-up on a fresh Debian/Ubuntu machine:
+# system GL libraries (apt-get when root, otherwise the exact sudo line), a .venv, the package.
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+# Mesa's EGL/GL for headless rendering (llvmpipe without a GPU); X11 client libs for imgui_bundle's import.
+SYS_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libx11-6 libxext6
+
+.PHONY: all setup sysdeps demo test bench clean
+
+all: test
+
+sysdeps:
+	@missing=""; \
+	for p in $(SYS_PKGS); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || missing="$$missing $$p"; \
+	done; \
+	$(PYTHON) -c "import venv, ensurepip" 2>/dev/null || missing="$$missing python3-venv"; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ]; then \
+	    echo "installing system packages:$$missing"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
+	  else \
+	    echo "missing system packages; run:  sudo apt-get install -y$$missing   then run make again"; exit 1; \
+	  fi; \
+	fi
+
+$(STAMP): pyproject.toml
+	@$(MAKE) --no-print-directory sysdeps
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	@touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: setup
+	$(VENV)/bin/cbm demo --out out
+
+test: setup
+	$(PY) -m pytest
+
+bench: setup
+	$(VENV)/bin/cbm bench --fit --render
+
+clean:
+	rm -rf $(VENV) out build *.egg-info

@@ -1,0 +1,73 @@
+"""Colour conventions: sRGB transfer functions, decode tables, the float type.
+
+All fitting happens on linear radiance in float32.  8/16-bit images are sRGB-encoded unless a capture
+says otherwise; they are decoded through a lookup table indexed by the stored integer so that a
+capture can stay in its native integer type until a tile is fitted.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+FLOAT = np.float32
+
+
+def srgb_to_linear(v: np.ndarray) -> np.ndarray:
+    """IEC 61966-2-1 sRGB decoding of values in [0, 1].
+
+    ::
+
+        L = v / 12.92                    if v <= 0.04045
+        L = ((v + 0.055) / 1.055)^2.4    otherwise
+    """
+    v = np.asarray(v, dtype=FLOAT)
+    # clip: negative inputs would give a NaN from the fractional power
+    vc = np.clip(v, 0.0, None)
+    return np.where(vc <= 0.04045, vc / 12.92, ((vc + 0.055) / 1.055) ** 2.4).astype(FLOAT)
+
+
+def linear_to_srgb(v: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`srgb_to_linear`; values clipped to [0, 1] first."""
+    v = np.clip(np.asarray(v, dtype=FLOAT), 0.0, 1.0)
+    return np.where(v <= 0.0031308, v * 12.92, 1.055 * v ** (1.0 / 2.4) - 0.055).astype(FLOAT)
+
+
+def encode(v: np.ndarray, color_space: str = "srgb") -> np.ndarray:
+    """Linear float -> display value in [0, 1] of the given colour space."""
+    return linear_to_srgb(v) if color_space == "srgb" else np.clip(np.asarray(v, FLOAT), 0.0, 1.0)
+
+
+def to_uint8(v: np.ndarray, color_space: str = "srgb") -> np.ndarray:
+    """Linear float -> 8-bit in the given colour space, rounded to nearest."""
+    return np.round(encode(v, color_space) * 255.0).astype(np.uint8)
+
+
+@lru_cache(maxsize=8)
+def decode_table(dtype_str: str, color_space: str) -> np.ndarray:
+    """Table mapping every stored integer of an 8/16-bit image to linear float32."""
+    top = np.iinfo(np.dtype(dtype_str)).max
+    v = np.arange(top + 1, dtype=np.float64) / top
+    table = srgb_to_linear(v) if color_space == "srgb" else v.astype(FLOAT)
+    table = table.astype(FLOAT)
+    table.setflags(write=False)
+    return table
+
+
+def decode(stored: np.ndarray, color_space: str = "srgb") -> np.ndarray:
+    """Stored image values (uint8, uint16 or float) -> linear float32 radiance."""
+    if stored.dtype.kind == "u":
+        return decode_table(stored.dtype.str, color_space)[stored]
+    return np.asarray(stored, dtype=FLOAT)  # EXR/float data are linear already
+
+
+def saturation_level(dtype: np.dtype) -> float:
+    """Stored value at or above which a sample is clipped (inf for float data)."""
+    dtype = np.dtype(dtype)
+    return float(np.iinfo(dtype).max) if dtype.kind == "u" else np.inf
+
+
+def grey(rgb: np.ndarray) -> np.ndarray:
+    """Luminance used by the LRGB models: the mean of R, G, B (last axis)."""
+    return rgb.mean(axis=-1, dtype=FLOAT)
