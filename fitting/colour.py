@@ -68,6 +68,15 @@ def saturation_level(dtype: np.dtype) -> float:
     return float(np.iinfo(dtype).max) if dtype.kind == "u" else np.inf
 
 
+def clipped(stored: np.ndarray) -> np.ndarray:
+    """(..., 3) stored samples -> (...) bool, True where any channel is saturated (or non-finite)."""
+    top = saturation_level(stored.dtype)
+    if not np.isfinite(top):
+        return ~(np.isfinite(stored[..., 0]) & np.isfinite(stored[..., 1]) & np.isfinite(stored[..., 2]))
+    return np.maximum(np.maximum(stored[..., 0], stored[..., 1]), stored[..., 2]) >= top
+
+
 def grey(rgb: np.ndarray) -> np.ndarray:
     """Luminance used by the LRGB models: the mean of R, G, B (last axis)."""
-    return rgb.mean(axis=-1, dtype=FLOAT)
+    # explicit sum of the three planes: numpy's reduction over a length-3 last axis is ~5x slower
+    return (rgb[..., 0] + rgb[..., 1] + rgb[..., 2]) * FLOAT(1.0 / 3.0)

@@ -1,0 +1,42 @@
+"""Light-direction design matrices shared by every model.
+
+(lu, lv) are the x, y components of the unit vector from the surface toward the light, in the
+capture's frame (x image right, y image top, z toward the camera).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: names of the six biquadratic terms, in coefficient order a0..a5
+BIQUADRATIC_TERMS = ("lu^2", "lv^2", "lu*lv", "lu", "lv", "1")
+
+
+def unit(directions: np.ndarray) -> np.ndarray:
+    """Normalise (N, 3) directions to unit length (N, 3) float64."""
+    d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def light_uv(directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) light directions -> (lu, lv), each (N,), of the unit vectors."""
+    d = unit(directions)
+    return d[:, 0], d[:, 1]
+
+
+def biquadratic(lu: np.ndarray, lv: np.ndarray) -> np.ndarray:
+    """The PTM / shadow-classifier basis (thesis eq. 3.5)::
+
+        y = [lu^2, lv^2, lu*lv, lu, lv, 1]
+
+    lu, lv : (...,) -> (..., 6)
+    """
+    lu = np.asarray(lu)
+    lv = np.asarray(lv)
+    return np.stack([lu * lu, lv * lv, lu * lv, lu, lv, np.ones_like(lu)], axis=-1)
+
+
+def biquadratic_value(coeffs: np.ndarray, lu, lv) -> np.ndarray:
+    """Evaluate a0 lu^2 + a1 lv^2 + a2 lu lv + a3 lu + a4 lv + a5 for (..., 6) coefficients."""
+    c = np.moveaxis(np.asarray(coeffs), -1, 0)
+    return c[0] * lu * lu + c[1] * lv * lv + c[2] * lu * lv + c[3] * lu + c[4] * lv + c[5]

@@ -1,0 +1,83 @@
+"""Benchmarks (``cbm bench``): fit time against one pass over the loaded stack, and peak memory.
+
+Benchmarks, not tests: they report numbers for the README, with the machine named.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+import tracemalloc
+
+import numpy as np
+
+from . import colour
+from .capture import Capture, CaptureSpec, LightSpec
+from .pipeline import FitOptions, fit_capture
+
+
+def machine() -> str:
+    """One line naming the CPU and core count."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(l.split(":", 1)[1].strip() for l in f if l.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, numpy {np.__version__}"
+
+
+def synthetic_capture(size: int, n_lights: int, seed: int = 0) -> Capture:
+    """An 8-bit sRGB capture of a bumpy Lambertian surface with shadows, built in memory."""
+    rng = np.random.default_rng(seed)
+    k = np.arange(n_lights) + 0.5
+    elev = np.deg2rad(20 + 60 * (k / n_lights))
+    azim = k * np.pi * (3 - np.sqrt(5))  # golden-angle spiral
+    dirs = np.stack([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)], axis=1)
+    yy, xx = np.mgrid[0:size, 0:size].astype(np.float32) / size
+    hx = np.cos(40 * xx) * np.sin(31 * yy)
+    n = np.stack([-0.4 * np.sin(40 * xx) * np.sin(31 * yy), 0.3 * np.cos(40 * xx) * np.cos(31 * yy), np.ones_like(xx)], -1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    albedo = 0.4 + 0.3 * rng.random((size, size, 3), dtype=np.float32)
+    images = np.empty((n_lights, size, size, 3), np.uint8)
+    for i, d in enumerate(dirs):
+        shade = np.clip(n @ d.astype(np.float32), 0, None) * (hx > -0.8 + 0.5 * (1 - d[2]))
+        images[i] = colour.to_uint8(albedo * shade[..., None] + 0.02)
+    spec = CaptureSpec(source=__import__("pathlib").Path("<synthetic>"),
+                       lights=tuple(LightSpec(tuple(map(float, d)), None) for d in dirs))
+    return Capture(spec, images)
+
+
+def _one_pass(capture: Capture) -> None:
+    """Decode every tile to linear float and take its luminance: the floor any fit pays."""
+    for t in capture.tiles():
+        colour.grey(t.full)
+
+
+def _timed(fn, repeat: int) -> float:
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=("ptm",)) -> str:
+    """Fit time per model beside one pass over the stack, and traced peak memory of each fit."""
+    cap = synthetic_capture(size, n_lights)
+    lines = [f"fit benchmark: {size}x{size} x {n_lights} lights, uint8 stack {cap.nbytes / 1e6:.0f} MB; {machine()}",
+             f"{'step':<22} {'best s':>8} {'x pass':>8} {'peak MB':>9}"]
+    one = _timed(lambda: _one_pass(cap), repeat)
+    lines.append(f"{'one pass (decode)':<22} {one:8.3f} {1.0:8.2f} {'':>9}")
+    for m in models:
+        opts = FitOptions(models=(m,), progress=False)
+        sec = _timed(lambda: fit_capture(cap, opts), repeat)
+        tracemalloc.start()
+        fit_capture(cap, opts)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        lines.append(f"{m + ' fit':<22} {sec:8.3f} {sec / one:8.2f} {peak / 1e6:9.0f}")
+    lines.append("peak MB: memory allocated by the fit beyond the loaded stack (tracemalloc)")
+    return "\n".join(lines)

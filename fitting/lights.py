@@ -1,0 +1,65 @@
+"""Light sources for relighting: direction, intensity, colour, and the command-line syntax."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import CbmError
+
+MAX_LIGHTS = 16
+
+
+@dataclass(frozen=True)
+class Light:
+    """A directional light: unit ``direction`` toward the light, ``intensity`` and linear ``colour``."""
+
+    direction: tuple[float, float, float]
+    intensity: float = 1.0
+    colour: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    @property
+    def uv(self) -> tuple[float, float]:
+        x, y, _ = self.direction
+        return x, y
+
+    @property
+    def above(self) -> bool:
+        """Lights at or below the surface plane (z <= 0) contribute nothing."""
+        return self.direction[2] > 0.0
+
+    @property
+    def rgb(self) -> np.ndarray:
+        """(3,) float32 radiance scale: intensity times colour."""
+        return (np.asarray(self.colour, dtype=np.float32) * np.float32(self.intensity))
+
+
+def make_light(direction, intensity: float = 1.0, colour=(1.0, 1.0, 1.0)) -> Light:
+    """Build a light, normalising ``direction``; raises CbmError for a zero or non-finite vector."""
+    d = np.asarray(direction, dtype=np.float64)
+    n = float(np.linalg.norm(d))
+    if d.shape != (3,) or not np.all(np.isfinite(d)) or n == 0.0:
+        raise CbmError(f"light direction {tuple(direction)} is not a non-zero 3-vector")
+    d = d / n
+    return Light(tuple(float(v) for v in d), float(intensity), tuple(float(v) for v in colour))
+
+
+def parse_light(text: str) -> Light:
+    """Parse ``x,y,z[,intensity[,r,g,b]]`` (the --light syntax)."""
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        vals = []
+    if len(vals) not in (3, 4, 7) or not all(math.isfinite(v) for v in vals):
+        raise CbmError(f"--light '{text}': expected x,y,z[,intensity[,r,g,b]] with numbers, e.g. 0.3,0.4,0.87,1.0")
+    intensity = vals[3] if len(vals) > 3 else 1.0
+    colour = tuple(vals[4:7]) if len(vals) == 7 else (1.0, 1.0, 1.0)
+    return make_light(vals[:3], intensity, colour)
+
+
+def lights_uv(lights: list[Light]) -> tuple[np.ndarray, np.ndarray]:
+    """(lu, lv) arrays of a light list."""
+    d = np.array([l.direction for l in lights], dtype=np.float64).reshape(-1, 3)
+    return d[:, 0], d[:, 1]

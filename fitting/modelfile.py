@@ -1,0 +1,144 @@
+"""The model file: one OpenEXR file of named float32 channels plus JSON metadata.
+
+Channels are named per DESIGN.md (``ptm.a0`` .. ``ptm.a5``, ``ptm.R/G/B``, ``cbm.shadow.a0`` ..,
+``cbm.direct.alpha`` ..), so any EXR viewer shows each coefficient as an image.  The header
+attribute ``cbm`` holds a JSON document: format, version, conventions, colour space, image size,
+fit options and per-model fit errors.
+
+:data:`TEXTURES` is the one table that maps channels to the packed RGBA32F textures the shaders
+sample; the GPU loader and the shaders both follow it (``None`` marks an unused slot).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ModelFileError, CbmError
+from .fileio import read_exr_channels, write_exr_channels
+
+FORMAT = "cbm-model"
+VERSION = 1
+META_ATTRIBUTE = "cbm"
+
+CONVENTIONS = {
+    "light": "unit vector toward the light; x image right, y image top, z toward the camera",
+    "lu_lv": "x, y of the light's unit vector",
+    "rows": "row 0 is the top of the image",
+    "values": "linear radiance; rendering at a captured light reproduces that photo",
+}
+
+PTM_CHANNELS = tuple(f"ptm.a{i}" for i in range(6)) + ("ptm.R", "ptm.G", "ptm.B")
+CBM_CHANNELS = (
+    tuple(f"cbm.shadow.a{i}" for i in range(6))
+    + ("cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma")
+    + ("cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta")
+    + tuple(f"cbm.global.{c}" for c in "abcdek")
+    + tuple(f"cbm.direct.{c}" for c in "RGB")
+    + tuple(f"cbm.global.{c}" for c in "RGB")
+    + tuple(f"cbm.spec.{c}" for c in "RGB")
+)
+MODEL_CHANNELS = {"ptm": PTM_CHANNELS, "cbm": CBM_CHANNELS}
+
+#: model -> ordered (texture name, 4 channel names or None); the shaders' sampler order
+TEXTURES: dict[str, tuple[tuple[str, tuple[str | None, ...]], ...]] = {
+    "ptm": (
+        ("ptm_coef0", ("ptm.a0", "ptm.a1", "ptm.a2", "ptm.a3")),
+        ("ptm_coef1", ("ptm.a4", "ptm.a5", None, None)),
+        ("ptm_rgb", ("ptm.R", "ptm.G", "ptm.B", None)),
+    ),
+    "cbm": (
+        ("cbm_shadow0", ("cbm.shadow.a0", "cbm.shadow.a1", "cbm.shadow.a2", "cbm.shadow.a3")),
+        ("cbm_shadow1", ("cbm.shadow.a4", "cbm.shadow.a5", None, None)),
+        ("cbm_direct", ("cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma", None)),
+        ("cbm_spec", ("cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta")),
+        ("cbm_global0", ("cbm.global.a", "cbm.global.b", "cbm.global.c", "cbm.global.d")),
+        ("cbm_global1", ("cbm.global.e", "cbm.global.k", None, None)),
+        ("cbm_direct_rgb", ("cbm.direct.R", "cbm.direct.G", "cbm.direct.B", None)),
+        ("cbm_global_rgb", ("cbm.global.R", "cbm.global.G", "cbm.global.B", None)),
+        ("cbm_spec_rgb", ("cbm.spec.R", "cbm.spec.G", "cbm.spec.B", None)),
+    ),
+}
+
+
+@dataclass
+class Model:
+    """A fitted model file in memory: (H, W) float32 channels by name, and the metadata."""
+
+    channels: dict[str, np.ndarray]
+    meta: dict = field(default_factory=dict)
+    path: Path | None = None
+
+    @property
+    def models(self) -> list[str]:
+        return [m for m, names in MODEL_CHANNELS.items() if all(n in self.channels for n in names)]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return next(iter(self.channels.values())).shape
+
+    @property
+    def color_space(self) -> str:
+        return self.meta.get("color_space", "srgb")
+
+    def require(self, model: str) -> None:
+        if model not in self.models:
+            where = self.path or "model"
+            raise CbmError(f"{where}: has no {model.upper()} coefficients (it holds: {', '.join(self.models) or 'none'}); refit with cbm fit --models {model}")
+
+    def stack(self, names) -> np.ndarray:
+        """Channels ``names`` stacked on the last axis: (H, W, len(names))."""
+        return np.stack([self.channels[n] for n in names], axis=-1)
+
+    def texture(self, name: str, model: str) -> np.ndarray:
+        """The packed (H, W, 4) float32 texture ``name`` of ``model`` per :data:`TEXTURES`."""
+        slots = dict(TEXTURES[model])[name]
+        h, w = self.shape
+        out = np.zeros((h, w, 4), np.float32)
+        for i, ch in enumerate(slots):
+            if ch is not None:
+                out[..., i] = self.channels[ch]
+        return out
+
+
+def write_model(path: str | Path, model: Model) -> None:
+    """Write ``model`` atomically; metadata gains format, version, conventions and size."""
+    if not model.channels:
+        raise ValueError("a model file needs at least one channel")
+    h, w = model.shape
+    meta = {"format": FORMAT, "version": VERSION, "conventions": CONVENTIONS,
+            "width": w, "height": h, "models": model.models, **model.meta}
+    meta["format"], meta["version"] = FORMAT, VERSION
+    chans = {}
+    for name, arr in model.channels.items():
+        if arr.shape != (h, w):
+            raise ValueError(f"channel {name} is {arr.shape}, expected {(h, w)}")
+        chans[name] = np.ascontiguousarray(arr, dtype=np.float32)
+    write_exr_channels(path, chans, {META_ATTRIBUTE: json.dumps(meta, sort_keys=True)})
+
+
+def read_model(path: str | Path) -> Model:
+    """Read a model file, checking that it is ours and of a version this code reads."""
+    path = Path(path)
+    try:
+        channels, header = read_exr_channels(path)
+    except CbmError as exc:
+        raise ModelFileError(str(exc)) from None
+    raw = header.get(META_ATTRIBUTE)
+    if raw is None:
+        raise ModelFileError(f"{path}: an OpenEXR file, but not a cbm model (no '{META_ATTRIBUTE}' metadata); make one with cbm fit")
+    try:
+        meta = json.loads(raw if isinstance(raw, str) else raw.decode())
+    except (ValueError, UnicodeDecodeError):
+        raise ModelFileError(f"{path}: the cbm metadata is not valid JSON; the file is damaged, refit it") from None
+    if meta.get("format") != FORMAT:
+        raise ModelFileError(f"{path}: metadata format is {meta.get('format')!r}, not {FORMAT!r}")
+    if meta.get("version") != VERSION:
+        raise ModelFileError(f"{path}: model file version {meta.get('version')!r}; this cbm reads version {VERSION} — refit or upgrade cbm")
+    model = Model({k: v.astype(np.float32, copy=False) for k, v in channels.items()}, meta, path)
+    if not model.models:
+        raise ModelFileError(f"{path}: holds neither a complete PTM nor a complete CBM channel set; the file is damaged, refit it")
+    return model

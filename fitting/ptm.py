@@ -1,0 +1,128 @@
+"""LRGB Polynomial Texture Map (Malzbender, Gelb & Wolters 2001).
+
+Per pixel, luminance is a biquadratic in the light's (lu, lv) and colour is a per-pixel chroma::
+
+    L(lu, lv) = a0 lu^2 + a1 lv^2 + a2 lu lv + a3 lu + a4 lv + a5
+    RGB       = chroma * max(L, 0)
+
+Luminance is the mean of R, G, B (:func:`fitting.colour.grey`).  The coefficients are one
+pseudo-inverse of the shared design matrix times the luminance of all pixels (batched normal
+equations only for pixels with clipped samples); the chroma is the least-squares fit of each
+channel against the fitted luminance, so it minimises the colour error of the model as rendered.
+
+References
+----------
+Malzbender, T., Gelb, D., Wolters, H. "Polynomial Texture Maps", SIGGRAPH 2001,
+https://doi.org/10.1145/383259.383320
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import basis, colour
+from .capture import Capture
+from .linsolve import masked_lstsq
+from .modelfile import PTM_CHANNELS
+from .progress import Progress
+
+N_UNKNOWNS = 6
+
+
+@dataclass(frozen=True)
+class PTMFit:
+    """coeffs : (H, W, 6) a0..a5;  chroma : (H, W, 3);  rmse : training RMSE, linear units."""
+
+    coeffs: np.ndarray
+    chroma: np.ndarray
+    rmse: float
+
+    def channels(self) -> dict[str, np.ndarray]:
+        planes = [self.coeffs[..., i] for i in range(6)] + [self.chroma[..., i] for i in range(3)]
+        return dict(zip(PTM_CHANNELS, planes))
+
+    @classmethod
+    def from_channels(cls, ch: dict[str, np.ndarray]) -> "PTMFit":
+        coeffs = np.stack([ch[f"ptm.a{i}"] for i in range(6)], axis=-1)
+        chroma = np.stack([ch[f"ptm.{c}"] for c in "RGB"], axis=-1)
+        return cls(coeffs, chroma, float("nan"))
+
+
+def fit_chroma(rgb: np.ndarray, lum: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares chroma c per pixel with rgb_n ~ c * lum_n over usable samples.
+
+    rgb : (N, P, 3);  lum : (N, P) fitted luminance;  mask : (N, P) bool.
+    Returns chroma (P, 3) and the per-pixel, per-channel sum of squared residuals (P, 3), from
+    sum w (c f - x)^2 = c^2 sum w f^2 - 2 c sum w f x + sum w x^2 (no residual array needed).
+    """
+    wf = mask * lum
+    num = np.einsum("np,npc->pc", wf, rgb, optimize=True)
+    den = np.einsum("np,np->p", wf, lum)[:, None]
+    # a pixel that is black under every light has no defined chroma: make it grey (1, 1, 1)
+    chroma = np.where(den > 1e-12, num / np.maximum(den, 1e-12), 1.0).astype(np.float32)
+    rgb_w = rgb if mask.all() else rgb * mask[..., None]
+    sxx = np.einsum("npc,npc->pc", rgb_w, rgb)
+    sse = np.maximum(chroma * chroma * den - 2.0 * chroma * num + sxx, 0.0)  # >= 0 up to rounding
+    return chroma, sse
+
+
+def fit_tile(rgb: np.ndarray, valid: np.ndarray, design: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Fit one tile.  rgb : (N, P, 3) linear;  valid : (N, P);  design : (N, 6).
+
+    Returns coeffs (P, 6), chroma (P, 3) and the sum of squared RGB residuals over valid samples.
+    """
+    lum = colour.grey(rgb)
+    coeffs = masked_lstsq(design, lum, valid)
+    fitted = np.maximum(design.astype(np.float32) @ coeffs.T, 0.0)  # (N, P): rendering clamps at 0
+    chroma, sse = fit_chroma(rgb, fitted, valid)
+    return coeffs, chroma, float(sse.sum(dtype=np.float64))
+
+
+def fit_ptm(capture: Capture, rows: int | None = None, progress: bool | None = None) -> PTMFit:
+    """Fit an LRGB PTM to a capture's full photos, tile by tile."""
+    capture.require_lights(N_UNKNOWNS, "PTM")
+    h, w = capture.shape
+    design = basis.biquadratic(*basis.light_uv(capture.directions))
+    coeffs = np.empty((h, w, 6), np.float32)
+    chroma = np.empty((h, w, 3), np.float32)
+    sse, count = 0.0, 0
+    with Progress(h, "fitting PTM", progress) as bar:
+        for t in capture.tiles(rows, bar):
+            r0, r1 = t.rows
+            n = t.full.shape[0]
+            c, k, e = fit_tile(t.full.reshape(n, -1, 3), t.valid.reshape(n, -1), design)
+            coeffs[r0:r1] = c.reshape(r1 - r0, w, 6)
+            chroma[r0:r1] = k.reshape(r1 - r0, w, 3)
+            sse += e
+            count += int(t.valid.sum()) * 3
+    return PTMFit(coeffs, chroma, float(np.sqrt(sse / max(count, 1))))
+
+
+def ptm_normals(coeffs: np.ndarray) -> np.ndarray:
+    """Surface normals from the light direction that maximises each pixel's PTM (Malzbender 2001)::
+
+        lu0 = (a2 a4 - 2 a1 a3) / (4 a0 a1 - a2^2)
+        lv0 = (a2 a3 - 2 a0 a4) / (4 a0 a1 - a2^2)
+        n   = (lu0, lv0, sqrt(1 - lu0^2 - lv0^2))
+
+    Where the biquadratic has no maximum (Hessian not negative definite) the Lambertian reading of
+    the linear terms is used instead: a3 ~ rho nx, a4 ~ rho ny, a5 ~ rho nz.
+    coeffs : (..., 6) -> (..., 3) unit normals (x right, y up, z toward the camera).
+    """
+    a0, a1, a2, a3, a4, a5 = np.moveaxis(np.asarray(coeffs, np.float64), -1, 0)
+    det = 4.0 * a0 * a1 - a2 * a2
+    has_max = (a0 < 0) & (det > 1e-12)
+    safe = np.where(has_max, det, 1.0)  # avoid dividing by ~0 where the branch is not taken
+    lu0 = (a2 * a4 - 2.0 * a1 * a3) / safe
+    lv0 = (a2 * a3 - 2.0 * a0 * a4) / safe
+    r2 = lu0 * lu0 + lv0 * lv0
+    # a maximum outside the unit disk is pulled onto its rim (a grazing normal)
+    shrink = np.where(r2 > 1.0, 1.0 / np.sqrt(np.maximum(r2, 1e-30)), 1.0)
+    lu0, lv0 = lu0 * shrink, lv0 * shrink
+    nz = np.sqrt(np.clip(1.0 - lu0 * lu0 - lv0 * lv0, 0.0, 1.0))
+    lam = np.stack([a3, a4, np.maximum(a5, 1e-6)], axis=-1)
+    n = np.where(has_max[..., None], np.stack([lu0, lv0, nz], axis=-1), lam)
+    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    return (n / np.maximum(norm, 1e-12)).astype(np.float32)

@@ -1,0 +1,124 @@
+"""Direct/global separation of each photo (thesis 3.1).
+
+With patterns: Nayar, Krishnan, Grossberg & Raskar, "Fast separation of direct and global
+components of a scene using high frequency illumination", SIGGRAPH 2006,
+https://doi.org/10.1145/1141911.1141977.  Per pixel over the K shifted patterns of one light,
+Lmax = max and Lmin = min.  With lit fraction alpha and projector black level b::
+
+    Lmax = Ld + alpha Lg + b (1 - alpha) Lg
+    Lmin = b Ld + (1 - alpha) Lg + alpha b Lg
+
+a 2x2 linear system per pixel, solved in closed form (b = 0, alpha = 0.5: Ld = Lmax - Lmin,
+Lg = 2 Lmin).
+
+Without patterns (plain RTI captures) the split cannot be measured and is approximated; see
+:func:`approximate_separation`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from .capture import Capture, Tile
+from .colour import FLOAT
+
+
+def nayar_separation(lmax: np.ndarray, lmin: np.ndarray, lit_fraction: float = 0.5,
+                     black_level: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Direct and global radiance from the max/min over shifted patterns (any equal shapes).
+
+    Solves [[1, alpha + b(1-alpha)], [b, (1-alpha) + alpha b]] [Ld, Lg]^T = [Lmax, Lmin]^T.
+    Both are clipped at 0: noise can make Lmax - Lmin slightly negative in dark pixels.
+    """
+    a, b = float(lit_fraction), float(black_level)
+    m01 = a + b * (1.0 - a)
+    m11 = (1.0 - a) + a * b
+    det = m11 - b * m01  # = (1 - b)(1 - a) + ... > 0 for b < 1, 0 < a < 1
+    ld = (m11 * lmax - m01 * lmin) / det
+    lg = (lmin - b * lmax) / det
+    return np.maximum(ld, 0.0).astype(FLOAT), np.maximum(lg, 0.0).astype(FLOAT)
+
+
+class ApproximateSeparation:
+    """Direct/global split of plain photos from the surface's own shadows ("shadow floor").
+
+    Nayar's method needs a pattern that leaves some points unlit while their neighbours are lit.
+    A rough surface does this to itself: under each light some points are in cast shadow and
+    receive only global light, and global light varies slowly across the surface (it comes from
+    inter-reflection and sub-surface scattering over a neighbourhood).  So for light n::
+
+        A(p)   = median_n I_n(p)                    # albedo-like per-pixel scale (per channel)
+        r_n    = I_n / A                            # brightness relative to the pixel's usual
+        S_n    = blur_sigma(minfilter_w(r_n))       # the local shadow floor, spatially smooth
+        G_n    = min(A * S_n, f_max * I_n)          # global estimate; D_n = I_n - G_n
+
+    Dividing by A first keeps dark albedo (paint, flecks) from reading as shadow.  Where a window
+    holds no shadowed point the floor overestimates global light, which ``f_max`` (the largest
+    fraction of a photo counted as global) bounds.  The smooth fields S_n are stored at 1/``step``
+    resolution, so the estimate costs far less memory than a float copy of the capture.
+    Measured against simulated truth by ``cbm eval-separation`` (see the README).
+    """
+
+    def __init__(self, capture: Capture, window: int = 9, sigma: float | None = None,
+                 max_fraction: float = 0.6, step: int = 4):
+        self.window = int(window)
+        self.sigma = float(sigma if sigma is not None else window)
+        self.max_fraction = float(max_fraction)
+        self.step = int(step)
+        n = capture.n_lights
+        h, w = capture.shape
+        self.shape = (h, w)
+        # per-pixel median over lights, channel by channel, tile by tile
+        self.albedo = np.empty((h, w, 3), FLOAT)
+        for t in capture.tiles():
+            r0, r1 = t.rows
+            masked = np.where(t.valid[..., None], t.full, np.nan)
+            med = np.nanmedian(masked, axis=0)
+            self.albedo[r0:r1] = np.where(np.isfinite(med), med, np.median(t.full, axis=0))
+        # guard: a pixel black under most lights has no scale; the floor there is taken as 0
+        self._safe = np.maximum(self.albedo, 1e-6)
+        hs, ws = -(-h // self.step), -(-w // self.step)
+        self.floor = np.empty((n, hs, ws, 3), FLOAT)
+        decode = capture.decode
+        for i in range(n):
+            img = decode(capture.stack[i]) if capture.images is not None else None
+            if img is None:  # patterns only: the full photo is their sum (see Capture.tile)
+                img = (decode(capture.pattern_max[i]) + decode(capture.pattern_min[i])) / (1 + capture.spec.black_level)
+            r = img / self._safe
+            r = ndimage.minimum_filter(r, size=(self.window, self.window, 1), mode="nearest")
+            r = ndimage.gaussian_filter(r, sigma=(self.sigma, self.sigma, 0), mode="nearest")
+            self.floor[i] = r[:: self.step, :: self.step]
+
+    def _floor_rows(self, r0: int, r1: int) -> np.ndarray:
+        """Bilinear upsampling of the stored floors to rows [r0, r1): (N, r1-r0, W, 3)."""
+        h, w = self.shape
+        ys = (np.arange(r0, r1) / self.step).clip(0, self.floor.shape[1] - 1)
+        xs = (np.arange(w) / self.step).clip(0, self.floor.shape[2] - 1)
+        y0 = np.floor(ys).astype(int)
+        x0 = np.floor(xs).astype(int)
+        y1 = np.minimum(y0 + 1, self.floor.shape[1] - 1)
+        x1 = np.minimum(x0 + 1, self.floor.shape[2] - 1)
+        fy = (ys - y0)[None, :, None, None].astype(FLOAT)
+        fx = (xs - x0)[None, None, :, None].astype(FLOAT)
+        f = self.floor
+        top = f[:, y0][:, :, x0] * (1 - fx) + f[:, y0][:, :, x1] * fx
+        bot = f[:, y1][:, :, x0] * (1 - fx) + f[:, y1][:, :, x1] * fx
+        return top * (1 - fy) + bot * fy
+
+    def split(self, tile: Tile) -> tuple[np.ndarray, np.ndarray]:
+        """Direct and global (N, h, W, 3) for one tile of the capture."""
+        r0, r1 = tile.rows
+        g = self.albedo[r0:r1][None] * self._floor_rows(r0, r1)
+        g = np.minimum(g, self.max_fraction * tile.full)
+        return tile.full - g, g
+
+
+def separate_tile(capture: Capture, tile: Tile, approx: ApproximateSeparation | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Direct and global (N, h, W, 3) of one tile: Nayar with patterns, else ``approx``."""
+    if tile.lmax is not None:
+        return nayar_separation(tile.lmax, tile.lmin, capture.spec.lit_fraction, capture.spec.black_level)
+    if approx is None:
+        raise ValueError("a plain capture needs an ApproximateSeparation")
+    return approx.split(tile)

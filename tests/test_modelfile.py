@@ -1,0 +1,75 @@
+"""Model file: bit-exact round trip, metadata, atomic writes, clear errors for foreign files."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from fitting.errors import ModelFileError
+from fitting.fileio import write_exr_channels, write_exr_rgb
+from fitting.modelfile import PTM_CHANNELS, TEXTURES, CBM_CHANNELS, Model, read_model, write_model
+
+
+def _model(h=5, w=4, names=PTM_CHANNELS):
+    rng = np.random.default_rng(0)
+    return Model({n: rng.normal(size=(h, w)).astype(np.float32) for n in names}, {"color_space": "srgb", "errors": {"ptm": 1.5}})
+
+
+def test_round_trip_is_bit_exact(tmp_path):
+    m = _model(names=PTM_CHANNELS + CBM_CHANNELS)
+    m.channels["ptm.a0"][0, 0] = np.float32(1e-38)  # denormal-adjacent values survive too
+    write_model(tmp_path / "m.exr", m)
+    back = read_model(tmp_path / "m.exr")
+    assert set(back.channels) == set(m.channels)
+    for n, arr in m.channels.items():
+        assert back.channels[n].dtype == np.float32
+        assert back.channels[n].tobytes() == arr.tobytes(), n
+    assert back.meta["errors"] == {"ptm": 1.5} and back.meta["width"] == 4 and back.meta["height"] == 5
+    assert back.models == ["ptm", "cbm"]
+
+
+def test_texture_table_covers_every_channel_once():
+    for model, names in (("ptm", PTM_CHANNELS), ("cbm", CBM_CHANNELS)):
+        packed = [c for _, slots in TEXTURES[model] for c in slots if c is not None]
+        assert sorted(packed) == sorted(names)
+
+
+def test_packed_texture_follows_table(tmp_path):
+    m = _model()
+    tex = m.texture("ptm_coef1", "ptm")
+    np.testing.assert_array_equal(tex[..., 0], m.channels["ptm.a4"])
+    np.testing.assert_array_equal(tex[..., 2], 0)
+
+
+def test_foreign_exr_is_refused(tmp_path):
+    write_exr_rgb(tmp_path / "photo.exr", np.zeros((2, 2, 3), np.float32))
+    with pytest.raises(ModelFileError, match="not a cbm model"):
+        read_model(tmp_path / "photo.exr")
+
+
+def test_wrong_version_is_refused(tmp_path):
+    meta = {"format": "cbm-model", "version": 99}
+    write_exr_channels(tmp_path / "v.exr", {n: np.zeros((2, 2), np.float32) for n in PTM_CHANNELS}, {"cbm": json.dumps(meta)})
+    with pytest.raises(ModelFileError, match="version 99"):
+        read_model(tmp_path / "v.exr")
+
+
+def test_corrupt_file_is_refused(tmp_path):
+    write_model(tmp_path / "m.exr", _model())
+    data = (tmp_path / "m.exr").read_bytes()
+    (tmp_path / "cut.exr").write_bytes(data[: len(data) // 2])
+    (tmp_path / "junk.exr").write_bytes(b"not an exr at all")
+    for name in ("cut.exr", "junk.exr"):
+        with pytest.raises(ModelFileError) as info:
+            read_model(tmp_path / name)
+        assert name in str(info.value) and "\n" not in str(info.value)
+
+
+def test_failed_write_leaves_nothing(tmp_path):
+    bad = _model()
+    bad.channels["ptm.a1"] = np.zeros((3, 3), np.float32)  # wrong size: the write must fail
+    with pytest.raises(ValueError):
+        write_model(tmp_path / "m.exr", bad)
+    assert list(tmp_path.iterdir()) == []

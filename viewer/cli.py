@@ -1,0 +1,288 @@
+"""The ``cbm`` command line: the only module that knows every subcommand.
+
+Every command exits 0 on success, 2 with a one-line ``cbm: ...`` message on bad input, and never
+leaves a partial output file (all writers are atomic).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def _positive_scale(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not (0.0 < v <= 1.0):
+        raise argparse.ArgumentTypeError("must be in (0, 1]; 0.5 halves width and height")
+    return v
+
+
+def _models(text: str) -> tuple[str, ...]:
+    return tuple(m.strip().lower() for m in text.split(",") if m.strip())
+
+
+def _parser() -> argparse.ArgumentParser:
+    ex = argparse.RawDescriptionHelpFormatter
+    p = argparse.ArgumentParser(
+        prog="cbm", formatter_class=ex,
+        description="Relightable textures: fit PTM and the component-based model (CBM) from multi-light "
+                    "photographs, relight them, evaluate them on held-out lights.",
+        epilog="example:\n  cbm simulate sponge -o caps/sponge\n  cbm fit caps/sponge/capture.json -o sponge.exr\n"
+               "  cbm eval sponge.exr caps/sponge/heldout/heldout.lp")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    s = sub.add_parser("simulate", formatter_class=ex, help="write a simulated capture with known truth",
+                       description="Simulate a multi-light capture of a procedural surface (with projector "
+                                   "patterns, held-out photos and the true direct/global components).",
+                       epilog="example:\n  cbm simulate sponge -o caps/sponge --size 256 --lights 30 --patterns 16")
+    s.add_argument("surface", choices=["sponge", "cloth", "granite", "sand"])
+    s.add_argument("-o", "--out", required=True, type=Path, help="output folder (new, or a previous simulation)")
+    s.add_argument("--size", type=int, default=256, help="width and height in pixels (default 256)")
+    s.add_argument("--lights", type=int, default=30, help="training lights (default 30)")
+    s.add_argument("--heldout", type=int, default=6, help="held-out lights (default 6)")
+    s.add_argument("--patterns", type=int, default=16, help="shifted checkerboards per light, 0 for a plain capture (default 16)")
+    s.add_argument("--black-level", type=float, default=0.0, help="projector black level b (default 0)")
+    s.add_argument("--seed", type=int, default=0)
+
+    f = sub.add_parser("fit", formatter_class=ex, help="fit models to a capture and write a model file",
+                       description="Fit PTM (and CBM) to a capture.json or RTI .lp capture; write one OpenEXR model file.",
+                       epilog="example:\n  cbm fit caps/sponge/capture.json -o sponge.exr\n"
+                              "  cbm fit photos/dirs.lp -o icon.exr --scale 0.5")
+    f.add_argument("capture", type=Path, help="capture.json, an .lp file, or a folder holding one")
+    f.add_argument("-o", "--out", required=True, type=Path, help="model file to write (.exr)")
+    f.add_argument("--models", type=_models, default=None, help="comma-separated models to fit (default: all)")
+    f.add_argument("--scale", type=_positive_scale, default=1.0, help="downsample photos on load, e.g. 0.25 for a quick look")
+    f.add_argument("--tile-rows", type=int, default=None, help="rows per fitting tile (default: ~32 MB per tile)")
+
+    r = sub.add_parser("relight", formatter_class=ex, help="render a model under new lights (numpy reference)",
+                       description="Render a model file under one or more lights with the numpy reference renderer.",
+                       epilog="example:\n  cbm relight sponge.exr --model ptm --light 0.5,0.2,0.84 --light -0.3,0,0.95,0.5 -o relit.png")
+    r.add_argument("model_file", type=Path)
+    r.add_argument("--model", default="ptm", help="which model to render (ptm or cbm)")
+    r.add_argument("--light", action="append", required=True, metavar="X,Y,Z[,I[,R,G,B]]",
+                   help="light toward direction x,y,z with intensity I and colour; repeat to add lights")
+    r.add_argument("--exposure", type=float, default=1.0)
+    r.add_argument("-o", "--out", required=True, type=Path, help="PNG to write")
+
+    e = sub.add_parser("eval", formatter_class=ex, help="error table against held-out photos",
+                       description="Render each model at the lights of a held-out capture and compare with its photos "
+                                   "(8-bit units: RMSE, PSNR, and the distribution of absolute differences).",
+                       epilog="example:\n  cbm eval sponge.exr caps/sponge/heldout/heldout.lp --images out/eval")
+    e.add_argument("model_file", type=Path)
+    e.add_argument("heldout", type=Path, help=".lp or capture.json of photos NOT used in the fit")
+    e.add_argument("--json", action="store_true", help="print machine-readable JSON instead of a table")
+    e.add_argument("--images", type=Path, default=None, help="folder for side-by-side photo | model images")
+
+    i = sub.add_parser("info", formatter_class=ex, help="describe a model file",
+                       description="Print a model file's size, models, channels and fit metadata.",
+                       epilog="example:\n  cbm info sponge.exr")
+    i.add_argument("model_file", type=Path)
+    i.add_argument("--json", action="store_true")
+
+    b = sub.add_parser("bench", formatter_class=ex, help="benchmarks (fit time and memory)",
+                       description="Time the fits on a synthetic capture; report peak memory.",
+                       epilog="example:\n  cbm bench --fit --size 1024 --lights 30")
+    b.add_argument("--fit", action="store_true", help="benchmark fitting")
+    b.add_argument("--size", type=int, default=1024)
+    b.add_argument("--lights", type=int, default=30)
+    b.add_argument("--repeat", type=int, default=3)
+
+    d = sub.add_parser("demo", formatter_class=ex, help="simulate, fit and evaluate the bundled default",
+                       description="The main job on the bundled default: simulate captures, fit them, relight at "
+                                   "held-out lights, write side-by-side images and the error table.",
+                       epilog="example:\n  cbm demo --out out")
+    d.add_argument("--out", type=Path, default=Path("out"))
+    d.add_argument("--surfaces", default="sponge,cloth", help="comma-separated simulated surfaces (default sponge,cloth)")
+    d.add_argument("--size", type=int, default=256)
+    return p
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+def cmd_simulate(a) -> int:
+    from fitting.simulate import SimOptions, simulate
+
+    opts = SimOptions(surface=a.surface, size=a.size, n_lights=a.lights, n_heldout=a.heldout,
+                      n_patterns=a.patterns, black_level=a.black_level, seed=a.seed)
+    t0 = time.perf_counter()
+    manifest = simulate(a.out, opts)
+    print(f"wrote {manifest} ({a.lights} lights, {a.heldout} held out, {a.patterns} patterns each) in {time.perf_counter() - t0:.1f} s")
+    print(f"held-out photos: {manifest.parent / 'heldout' / 'heldout.lp'}")
+    return 0
+
+
+def cmd_fit(a) -> int:
+    from fitting.capture import load_capture
+    from fitting.modelfile import write_model
+    from fitting.pipeline import FitOptions, fit_capture, AVAILABLE_MODELS
+
+    if a.out.suffix.lower() != ".exr":
+        raise _usage(f"-o {a.out}: the model file must end in .exr")
+    t0 = time.perf_counter()
+    cap = load_capture(a.capture, scale=a.scale)
+    h, w = cap.shape
+    print(f"{cap.spec.source}: {cap.n_lights} lights, {w}x{h}, {cap.stack.dtype}, "
+          f"{'patterns (Nayar separation)' if cap.has_patterns else 'no patterns (approximate separation)'}; "
+          f"stack {cap.nbytes / 1e6:.0f} MB in {time.perf_counter() - t0:.1f} s")
+    model, report = fit_capture(cap, FitOptions(models=a.models or AVAILABLE_MODELS, rows=a.tile_rows))
+    model.meta["fit"]["scale"] = a.scale
+    write_model(a.out, model)
+    for m, sec in report.seconds.items():
+        print(f"  {m}: {sec:.2f} s, training RMSE {report.rmse[m]:.4f} (linear)")
+    print(f"wrote {a.out} (peak memory {report.peak_mb:.0f} MB)")
+    return 0
+
+
+def cmd_relight(a) -> int:
+    from fitting.evaluate import exposure_to_uint8, render
+    from fitting.fileio import write_png
+    from fitting.lights import MAX_LIGHTS, parse_light
+    from fitting.modelfile import read_model
+
+    if a.out.suffix.lower() != ".png":
+        raise _usage(f"-o {a.out}: write a .png")
+    lights = [parse_light(t) for t in a.light]
+    if len(lights) > MAX_LIGHTS:
+        raise _usage(f"{len(lights)} lights given; at most {MAX_LIGHTS}")
+    model = read_model(a.model_file)
+    model.require(a.model)
+    img = render(model, a.model, lights)
+    write_png(a.out, exposure_to_uint8(img, a.exposure, model.color_space))
+    print(f"wrote {a.out}")
+    return 0
+
+
+def cmd_eval(a) -> int:
+    from fitting.capture import load_capture
+    from fitting.modelfile import read_model
+    from fitting.pipeline import evaluate_heldout, format_table
+
+    model = read_model(a.model_file)
+    held = load_capture(a.heldout, scale=float(model.meta.get("scale", 1.0)))
+    result = evaluate_heldout(model, held, keep_renders=a.images is not None)
+    if a.images is not None:
+        _write_comparisons(a.images, model, result)
+    if a.json:
+        print(json.dumps({"model_file": str(a.model_file), "heldout": str(a.heldout), "lights": held.n_lights,
+                          "results": result.as_dict()}, indent=2))
+    else:
+        print(format_table(result, f"{a.model_file} vs {held.n_lights} held-out photos ({a.heldout}); 8-bit units"))
+        if a.images is not None:
+            print(f"side-by-side images in {a.images}")
+    return 0
+
+
+def _write_comparisons(folder: Path, model, result) -> list[Path]:
+    from fitting.evaluate import exposure_to_uint8
+    from fitting.fileio import write_png
+    from fitting.pictures import labelled_row
+
+    paths = []
+    cs = model.color_space
+    for i, photo in enumerate(result.photos):
+        panels = [exposure_to_uint8(photo, 1.0, cs)]
+        labels = ["held-out photo"]
+        for m, imgs in result.renders.items():
+            panels.append(exposure_to_uint8(imgs[i], 1.0, cs))
+            labels.append(f"{m.upper()}  RMSE {result.per_light[m][i].rmse:.1f}")
+        path = folder / f"heldout_{i:02d}.png"
+        write_png(path, labelled_row(panels, labels))
+        paths.append(path)
+    return paths
+
+
+def cmd_info(a) -> int:
+    from fitting.modelfile import read_model
+
+    model = read_model(a.model_file)
+    if a.json:
+        print(json.dumps({"channels": sorted(model.channels), **model.meta}, indent=2))
+        return 0
+    h, w = model.shape
+    m = model.meta
+    print(f"{a.model_file}: {w}x{h}, models {', '.join(model.models)}, colour space {model.color_space}, "
+          f"format {m.get('format')} v{m.get('version')}")
+    print(f"  fitted from {m.get('source')} ({len(m.get('lights', []))} lights, scale {m.get('scale')}, separation {m.get('separation')})")
+    for name, err in m.get("errors", {}).items():
+        print(f"  {name}: " + ", ".join(f"{k} {v:.4f}" for k, v in err.items()))
+    print(f"  {len(model.channels)} channels: " + ", ".join(sorted(model.channels)))
+    return 0
+
+
+def cmd_bench(a) -> int:
+    from fitting import bench
+
+    if not a.fit:
+        raise _usage("say what to benchmark: --fit")
+    print(bench.fit_benchmark(a.size, a.lights, a.repeat))
+    return 0
+
+
+def cmd_demo(a) -> int:
+    from fitting.capture import load_capture
+    from fitting.modelfile import write_model
+    from fitting.pictures import stack_rows
+    from fitting.fileio import write_png
+    from fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table
+    from fitting.simulate import SimOptions, simulate
+
+    surfaces = [s.strip() for s in a.surfaces.split(",") if s.strip()]
+    tables = []
+    for surface in surfaces:
+        print(f"== {surface}: simulating {a.size}x{a.size}, 30 lights + 6 held out")
+        manifest = simulate(a.out / "captures" / surface, SimOptions(surface=surface, size=a.size))
+        cap = load_capture(manifest)
+        model, _ = fit_capture(cap, FitOptions())
+        model_path = a.out / f"{surface}.exr"
+        write_model(model_path, model)
+        held = load_capture(manifest.parent / "heldout" / "heldout.lp")
+        result = evaluate_heldout(model, held, keep_renders=True)
+        paths = _write_comparisons(a.out / surface, model, result)
+        sheet = a.out / f"{surface}_heldout.png"
+        from fitting.fileio import read_image
+        write_png(sheet, stack_rows([read_image(p) for p in paths[:3]]))
+        table = format_table(result, f"{surface}: held-out error, 8-bit units")
+        print(table)
+        tables.append(table)
+    (a.out / "errors.txt").write_text("\n\n".join(tables) + "\n")
+    print(f"\nimages: {a.out}/<surface>_heldout.png (photo | models), per light in {a.out}/<surface>/; "
+          f"table: {a.out}/errors.txt; models: {a.out}/<surface>.exr")
+    return 0
+
+
+COMMANDS = {"simulate": cmd_simulate, "fit": cmd_fit, "relight": cmd_relight, "eval": cmd_eval,
+            "info": cmd_info, "bench": cmd_bench, "demo": cmd_demo}
+
+
+class _UsageError(Exception):
+    pass
+
+
+def _usage(msg: str) -> _UsageError:
+    return _UsageError(msg)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from fitting.errors import CbmError
+
+    args = _parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except (CbmError, _UsageError) as exc:
+        print(f"cbm: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("cbm: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
