@@ -15,6 +15,7 @@ from dataclasses import dataclass, asdict
 import numpy as np
 
 from . import basis, colour
+from .errors import CbmError
 from .lights import Light
 from .modelfile import Model, PTM_CHANNELS
 
@@ -27,9 +28,17 @@ def ptm_value(coeffs: np.ndarray, lu: float, lv: float) -> np.ndarray:
     return np.maximum(basis.biquadratic_value(coeffs, lu, lv), 0.0)
 
 
-def render_ptm(model: Model, lights: list[Light]) -> np.ndarray:
-    """Sum over lights of intensity * colour * chroma * ptm_value.  Returns (H, W, 3) float32 linear."""
+def render_ptm(model: Model, lights: list[Light], component: str | None = None) -> np.ndarray:
+    """Sum over lights of intensity * colour * chroma * ptm_value.  Returns (H, W, 3) float32 linear.
+
+    ``component`` may be "normals" (the PTM-maximum normals as RGB = (n + 1) / 2); PTM has no other
+    components.
+    """
     model.require("ptm")
+    if component == "normals":
+        return render_ptm_normals(model)
+    if component is not None:
+        raise CbmError(f"PTM has no '{component}' component (only normals); use --model cbm for {component}")
     coeffs = model.stack(PTM_CHANNELS[:6])
     chroma = model.stack(PTM_CHANNELS[6:])
     out = np.zeros(chroma.shape, np.float32)
@@ -40,7 +49,158 @@ def render_ptm(model: Model, lights: list[Light]) -> np.ndarray:
     return out
 
 
-RENDERERS = {"ptm": render_ptm}
+# --------------------------------------------------------------------------------------------------
+# CBM (thesis chapter 3): shadow mask x direct + specular + global, per light
+
+GLOBAL_MODELS = ("gaussian", "biquadratic", "paraboloid")
+DIRECT_MODELS = ("bilinear", "lambert")
+COMPONENTS = ("direct", "global", "shadow", "specular", "normals")
+#: largest exponent of the Gaussian global term: e^10 is far above any radiance, and the clamp keeps
+#: a badly conditioned pixel from overflowing to inf (the shaders clamp the same way)
+MAX_EXPONENT = 10.0
+
+
+def shadow_mask_value(coeffs: np.ndarray, lu, lv, softness: float) -> np.ndarray:
+    """Soft shadow mask from the biquadratic classifier (eq. 3.4-3.5, Algorithm 1, Fig. 3.8)::
+
+        q = a0 lu^2 + a1 lv^2 + a2 lu lv + a3 lu + a4 lv + a5      (trained on lit +1 / shadow -1)
+        m = clamp(1 + q / softness, 0, 1)
+
+    1 on the lit side (q > 0), falling linearly to 0 at distance ``softness`` into the shadow side.
+    coeffs : (..., 6) -> (...)
+    """
+    q = basis.biquadratic_value(coeffs, lu, lv)
+    return np.clip(1.0 + q / np.float32(softness), 0.0, 1.0)
+
+
+def direct_value(coeffs: np.ndarray, lu, lv, lz, direct_model: str = "bilinear") -> np.ndarray:
+    """Unshadowed direct luminance, clamped at 0 (eq. 3.6)::
+
+        bilinear: max(0, alpha lu + beta lv + gamma)
+        lambert:  max(0, alpha lu + beta lv + gamma lz)     ((alpha, beta, gamma) = albedo * normal)
+
+    coeffs : (..., 3) -> (...)
+    """
+    c = np.moveaxis(np.asarray(coeffs), -1, 0)
+    last = lz if direct_model == "lambert" else 1.0
+    return np.maximum(c[0] * lu + c[1] * lv + c[2] * last, 0.0)
+
+
+def specular_value(coeffs: np.ndarray, lu, lv) -> np.ndarray:
+    """Specular lobe (eq. 3.7)::
+
+        S = eta exp(-((lu - mu_x)^2 + (lv - mu_y)^2) / delta)
+
+    coeffs : (..., 4) = (eta, mu_x, mu_y, delta), delta > 0 -> (...)
+    """
+    eta, mx, my, delta = np.moveaxis(np.asarray(coeffs), -1, 0)
+    r2 = (lu - mx) ** 2 + (lv - my) ** 2
+    return eta * np.exp(-r2 / np.maximum(delta, 1e-6))  # delta is stored > 0; the guard mirrors the shader
+
+
+def global_value(coeffs: np.ndarray, lu, lv, global_model: str = "gaussian") -> np.ndarray:
+    """Global luminance (eq. 3.8-3.11); coeffs (..., 6) = (a, b, c, d, e, k)::
+
+        gaussian:    exp(k - (a lu^2 + b lv^2 + c lu lv + d lu + e lv))      (K = e^k)
+        biquadratic: max(0, a lu^2 + b lv^2 + c lu lv + d lu + e lv + k)
+        paraboloid:  the biquadratic with c = 0 (stored so), 5 coefficients
+    """
+    a, b, c, d, e, k = np.moveaxis(np.asarray(coeffs), -1, 0)
+    quad = a * lu * lu + b * lv * lv + c * lu * lv + d * lu + e * lv
+    if global_model == "gaussian":
+        return np.exp(np.minimum(k - quad, MAX_EXPONENT))
+    return np.maximum(quad + k, 0.0)
+
+
+@dataclass(frozen=True)
+class CBMSettings:
+    """Per-file CBM settings held in the model's metadata (``meta["cbm"]``)."""
+
+    global_model: str = "gaussian"
+    direct_model: str = "bilinear"
+    shadow_softness: float = 0.5
+
+    @classmethod
+    def from_meta(cls, meta: dict) -> "CBMSettings":
+        c = meta.get("cbm", {})
+        return cls(c.get("global_model", "gaussian"), c.get("direct_model", "bilinear"),
+                   float(c.get("shadow_softness", 0.5)))
+
+
+def cbm_planes(model: Model) -> dict[str, np.ndarray]:
+    """The CBM coefficient groups as (H, W, k) arrays."""
+    model.require("cbm")
+    return {
+        "shadow": model.stack([f"cbm.shadow.a{i}" for i in range(6)]),
+        "direct": model.stack(["cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma"]),
+        "spec": model.stack(["cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta"]),
+        "global": model.stack([f"cbm.global.{c}" for c in "abcdek"]),
+        "direct_rgb": model.stack([f"cbm.direct.{c}" for c in "RGB"]),
+        "global_rgb": model.stack([f"cbm.global.{c}" for c in "RGB"]),
+        "spec_rgb": model.stack([f"cbm.spec.{c}" for c in "RGB"]),
+    }
+
+
+def cbm_normals(direct: np.ndarray) -> np.ndarray:
+    """Normals from the direct term: normalize(alpha, beta, max(gamma, 1e-6)); (..., 3) -> (..., 3).
+
+    Exact for ``--direct lambert`` (its coefficients are albedo * normal); a reading of the light
+    gradient for the bilinear form.
+    """
+    n = np.concatenate([direct[..., :2], np.maximum(direct[..., 2:3], 1e-6)], axis=-1)
+    return (n / np.linalg.norm(n, axis=-1, keepdims=True)).astype(np.float32)
+
+
+def normals_rgb(n: np.ndarray) -> np.ndarray:
+    """Normal map encoding, as a linear image: RGB = (n + 1) / 2."""
+    return ((n + 1.0) * 0.5).astype(np.float32)
+
+
+def render_cbm(model: Model, lights: list[Light], component: str | None = None) -> np.ndarray:
+    """Sum over lights of intensity * colour * (direct_rgb * m * D + spec_rgb * S + global_rgb * G).
+
+    m : :func:`shadow_mask_value`, D : :func:`direct_value`, S : :func:`specular_value`,
+    G : :func:`global_value` (the thesis adds the specular lobe after masking, Fig. 3.7).
+    ``component`` renders one term: "direct" (m * D), "global", "shadow" (m, grey),
+    "specular", or "normals" (light-independent, RGB = (n + 1) / 2).  Returns (H, W, 3) linear.
+    """
+    if component is not None and component not in COMPONENTS:
+        raise ValueError(f"unknown component {component!r}; choose from {', '.join(COMPONENTS)}")
+    p = cbm_planes(model)
+    st = CBMSettings.from_meta(model.meta)
+    if component == "normals":
+        return normals_rgb(cbm_normals(p["direct"]))
+    out = np.zeros(p["direct_rgb"].shape, np.float32)
+    for light in lights:
+        if not light.above:
+            continue
+        lu, lv = light.uv
+        lz = light.direction[2]
+        m = shadow_mask_value(p["shadow"], lu, lv, st.shadow_softness)[..., None]
+        terms = {
+            "direct": p["direct_rgb"] * (m * direct_value(p["direct"], lu, lv, lz, st.direct_model)[..., None]),
+            "specular": p["spec_rgb"] * specular_value(p["spec"], lu, lv)[..., None],
+            "global": p["global_rgb"] * global_value(p["global"], lu, lv, st.global_model)[..., None],
+        }
+        if component == "shadow":
+            contrib = np.broadcast_to(m, out.shape)
+        elif component is not None:
+            contrib = terms[component]
+        else:
+            contrib = terms["direct"] + terms["specular"] + terms["global"]
+        out += contrib * light.rgb
+    return out
+
+
+def render_ptm_normals(model: Model) -> np.ndarray:
+    """PTM normals view: RGB = (n + 1) / 2 of :func:`fitting.ptm.ptm_normals`."""
+    from .ptm import ptm_normals
+
+    model.require("ptm")
+    return normals_rgb(ptm_normals(model.stack(PTM_CHANNELS[:6])))
+
+
+RENDERERS = {"ptm": render_ptm, "cbm": render_cbm}
 
 
 def render(model: Model, which: str, lights: list[Light], **options) -> np.ndarray:
