@@ -4,8 +4,9 @@ A capture is N photos of one static surface, each lit from one known direction, 
 K >= 2 photos per light under shifted checkerboard patterns (for direct/global separation).
 
 Memory: images stay in their stored type (uint8, uint16, or float32 for EXR).  Pattern photos are
-reduced on load to their per-pixel max and min over the K shifts (all that Nayar's separation uses,
-and max/min commute with the monotonic sRGB decoding), so a pattern capture costs 2 stacks, not K.
+reduced on load to their per-pixel lit and unlit levels over the K shifts (all that Nayar's
+separation uses; :func:`pattern_extremes`), stored in the same type, so a pattern capture costs 2
+stacks, not K.
 Fits read the capture tile by tile (:meth:`Capture.tiles`), decoding one band of rows at a time.
 
 Saturated samples (any channel at the top of the stored range, or non-finite in EXR) are invalid
@@ -321,6 +322,30 @@ def _resample(img: np.ndarray, scale: float) -> np.ndarray:
     return out
 
 
+def pattern_extremes(shots: np.ndarray, color_space: str) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel lit and unlit levels (Lmax, Lmin) of K pattern shots (K, H, W, 3), stored type.
+
+    Nayar's Lmax/Lmin are the max and min over the shifts.  With sensor noise the max of K noisy
+    samples is biased up and the min down (about 2.8 sigma apart for K = 16), which moves light from
+    the global into the direct part.  So each is the mean of the top (bottom) quarter of the sorted
+    samples, at least one (K < 8: the plain max and min), averaged in linear radiance and stored
+    back in the shots' type.  A pixel clipped in any shot keeps its clipped maximum.
+    """
+    k = shots.shape[0]
+    q = max(1, k // 4) if k >= 8 else 1
+    if q == 1:
+        return shots.max(axis=0), shots.min(axis=0)
+    ordered = np.sort(shots, axis=0)
+    hi = colour.decode(ordered[-q:], color_space).mean(axis=0)
+    lo = colour.decode(ordered[:q], color_space).mean(axis=0)
+    if shots.dtype.kind != "u":
+        return hi, lo
+    hi, lo = colour.quantize(hi, shots.dtype, color_space), colour.quantize(lo, shots.dtype, color_space)
+    top = shots.dtype.type(np.iinfo(shots.dtype).max)
+    hi[colour.clipped(ordered[-1])] = top
+    return hi, lo
+
+
 class _Stack:
     """Fills an (N, H, W, 3) array light by light, checking every image against the first."""
 
@@ -365,14 +390,14 @@ def load_capture(path: str | Path, scale: float = 1.0, progress: bool | None = N
                 images.put(i, _read(light.image, light.where, scale), light.image)
                 bar.advance()
             if light.patterns:
-                hi = lo = None
+                shots = []
                 for p in light.patterns:
                     img = _read(p, light.where, scale)
-                    if hi is not None and img.shape != hi.shape:
+                    if shots and img.shape != shots[0].shape:
                         raise CaptureError(f"{p}: pattern image size {img.shape[1]}x{img.shape[0]} differs from {light.patterns[0]}; all photos of a capture must have one size")
-                    hi = img.copy() if hi is None else np.maximum(hi, img, out=hi)
-                    lo = img.copy() if lo is None else np.minimum(lo, img, out=lo)
+                    shots.append(img)
                     bar.advance()
+                hi, lo = pattern_extremes(np.stack(shots), spec.color_space)
                 pmax.put(i, hi, light.patterns[0])
                 pmin.put(i, lo, light.patterns[0])
     cap = Capture(spec, images.array if images else None,

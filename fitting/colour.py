@@ -41,7 +41,13 @@ def encode(v: np.ndarray, color_space: str = "srgb") -> np.ndarray:
 
 def to_uint8(v: np.ndarray, color_space: str = "srgb") -> np.ndarray:
     """Linear float -> 8-bit in the given colour space, rounded to nearest."""
-    return np.round(encode(v, color_space) * 255.0).astype(np.uint8)
+    return quantize(v, np.uint8, color_space)
+
+
+def quantize(linear: np.ndarray, dtype, color_space: str = "srgb") -> np.ndarray:
+    """Linear float -> stored integer type (uint8/uint16) in the colour space, rounded to nearest."""
+    top = np.iinfo(np.dtype(dtype)).max
+    return np.round(encode(linear, color_space) * top).astype(dtype)
 
 
 @lru_cache(maxsize=8)

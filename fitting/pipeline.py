@@ -15,12 +15,13 @@ import numpy as np
 
 from . import ptm
 from .capture import Capture
+from .cbm import CBMOptions, fit_cbm
 from .errors import CbmError
 from .evaluate import ErrorStats, error_stats, render
 from .lights import Light, make_light
 from .modelfile import Model
 
-AVAILABLE_MODELS = ("ptm",)
+AVAILABLE_MODELS = ("ptm", "cbm")
 
 
 @dataclass
@@ -28,6 +29,7 @@ class FitOptions:
     models: tuple[str, ...] = AVAILABLE_MODELS
     rows: int | None = None  # tile height; None: about 32 MB of float32 per tile
     progress: bool | None = None
+    cbm: CBMOptions = field(default_factory=CBMOptions)
 
 
 def peak_rss_mb() -> float:
@@ -50,6 +52,7 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
     channels: dict[str, np.ndarray] = {}
     report = FitReport()
     extra: dict = {}
+    meta_cbm: dict = {}
     for name in options.models:
         t0 = time.perf_counter()
         if name == "ptm":
@@ -59,9 +62,18 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
             for i, c in enumerate("xyz"):
                 channels[f"ptm.normal.{c}"] = normals[..., i]
             report.rmse[name] = fit.rmse
+        elif name == "cbm":
+            cbm_opts = CBMOptions(**{**options.cbm.__dict__, "rows": options.rows, "progress": options.progress})
+            fit = fit_cbm(capture, cbm_opts)
+            channels.update(fit.channels)
+            channels.update(fit.extra)
+            extra["cbm"] = {"shadow_rule": cbm_opts.shadow_rule, "thresholds": fit.thresholds}
+            meta_cbm = fit.meta()
+            report.rmse[name] = fit.rmse
         report.seconds[name] = time.perf_counter() - t0
     report.peak_mb = peak_rss_mb()
     meta = {
+        **({"cbm": meta_cbm} if "cbm" in options.models else {}),
         "color_space": capture.color_space,
         "source": str(capture.spec.source),
         "scale": capture.scale,

@@ -387,6 +387,15 @@ def visibility(height: np.ndarray, light: np.ndarray, penumbra_deg: float = 2.0)
     return _smoothstep((elev - horizon_elev + half) / (2.0 * half)).astype(FLOAT)
 
 
+#: direct irradiance (cosine x visibility) below which a point counts as in shadow in the truth masks
+SHADOW_IRRADIANCE = 0.05
+
+
+def true_lit_mask(irr: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 truth mask from direct irradiance: 255 lit, 0 in cast or attached shadow."""
+    return np.where(irr >= SHADOW_IRRADIANCE, 255, 0).astype(np.uint8)
+
+
 class _Scene:
     """A surface ready to render: normals, blur kernel and the exposure that makes photos mid-grey."""
 
@@ -526,7 +535,8 @@ def simulate(out_dir: str | Path, opts: SimOptions = SimOptions(), progress: boo
 
     Layout (paths relative to ``out_dir``): ``capture.json`` (native manifest), ``lights.lp`` (the full
     photos as an RTI light file), ``full/NNN.png``, ``patterns/NNN_KK.png``, ``truth/NNN_{direct,global}.exr``,
-    ``heldout/heldout.lp``, ``heldout/NNN.png``, ``heldout/truth/NNN_{direct,global}.exr``, ``sim.json``.
+    ``heldout/heldout.lp``, ``heldout/NNN.png``, ``heldout/truth/NNN_{direct,global}.exr``,
+    ``heldout/truth/NNN_shadow.png`` (255 lit, 0 shadow), ``sim.json``.
     ``sim.json`` is written first and ``capture.json`` last: a capture.json means the capture is complete.
     """
     out_dir = Path(out_dir)
@@ -564,10 +574,12 @@ def simulate(out_dir: str | Path, opts: SimOptions = SimOptions(), progress: boo
             entries.append(entry)
             bar.advance()
         for i, light in enumerate(held):
-            direct, glob = scene.render(light)
+            irr, spec = scene.irradiance(light)
+            direct, glob = scene.direct(irr, spec), scene.global_(irr)
             write_png(out_dir / f"heldout/{i:03d}.png", sensor(direct + glob, rng, opts.noise))
             write_exr_rgb(out_dir / f"heldout/truth/{i:03d}_direct.exr", direct, half=True)
             write_exr_rgb(out_dir / f"heldout/truth/{i:03d}_global.exr", glob, half=True)
+            write_png(out_dir / f"heldout/truth/{i:03d}_shadow.png", true_lit_mask(irr))
             bar.advance()
 
     _write_text(out_dir / "heldout/heldout.lp", _lp_text([f"{i:03d}.png" for i in range(len(held))], held))

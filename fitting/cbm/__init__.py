@@ -1,0 +1,200 @@
+"""The component-based model (thesis chapter 3): 19 coefficients per pixel, plus chroma.
+
+Per light, each photo is separated into direct and global light (:mod:`fitting.separation`).  The
+direct part is modelled as a soft shadow mask (6, :mod:`.shadows`) times a bilinear term (3) plus
+a specular lobe (4); the global part as a Gaussian of the light direction (6) (:mod:`.terms`).
+Rendering: :func:`fitting.evaluate.render_cbm`.
+
+The fit reads the capture three times, tile by tile (thresholds, masks, coefficients), so memory
+stays bounded by the stored stack plus one bit-mask and one fraction map per light.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import colour
+from ..capture import Capture
+from ..evaluate import CBMSettings, DIRECT_MODELS, GLOBAL_MODELS, direct_value, global_value, specular_value
+from ..errors import CbmError
+from ..modelfile import CBM_CHANNELS
+from ..progress import Progress
+from ..ptm import fit_chroma
+from ..separation import ApproximateSeparation, separate_tile
+from . import shadows, terms
+
+N_UNKNOWNS = 6  # the largest per-pixel system (classifier, global); fewer lights cannot fit CBM
+
+
+@dataclass(frozen=True)
+class CBMOptions:
+    global_model: str = "gaussian"
+    direct_model: str = "lambert"  # measured better than bilinear on all four simulated surfaces
+    shadow_rule: str = "relative"
+    global_alternatives: bool = False  # also fit the other two global models (Table 3.1)
+    rows: int | None = None
+    progress: bool | None = None
+
+    def __post_init__(self):
+        for value, allowed, flag in ((self.global_model, GLOBAL_MODELS, "--global"),
+                                     (self.direct_model, DIRECT_MODELS, "--direct"),
+                                     (self.shadow_rule, shadows.SHADOW_RULES, "--shadows")):
+            if value not in allowed:
+                raise CbmError(f"{flag} {value}: choose one of {', '.join(allowed)}")
+
+
+@dataclass
+class CBMFit:
+    channels: dict[str, np.ndarray]
+    settings: CBMSettings
+    rmse: float  # training RMSE (linear) on a pixel subsample
+    thresholds: list[float] = field(default_factory=list)
+    extra: dict[str, np.ndarray] = field(default_factory=dict)  # alternative global models
+
+    def meta(self) -> dict:
+        return {"global_model": self.settings.global_model, "direct_model": self.settings.direct_model,
+                "shadow_softness": self.settings.shadow_softness}
+
+
+def alternative_channels(global_model: str) -> tuple[str, ...]:
+    """Extra channel names holding an alternative global model: ``cbm.global_<model>.<a..k, R, G, B>``."""
+    return tuple(f"cbm.global_{global_model}.{c}" for c in "abcdekRGB")
+
+
+class _Subsample:
+    """A fixed subsample of pixels (about 40k) kept across tiles to calibrate the shadow softness
+    and report the training error."""
+
+    def __init__(self, h: int, w: int, target: int = 40_000):
+        self.stride = max(1, (h * w) // target)
+        self.parts: dict[str, list[np.ndarray]] = {}
+
+    def take(self, tile_first_pixel: int, n_pixels: int) -> np.ndarray:
+        start = (-tile_first_pixel) % self.stride
+        return np.arange(start, n_pixels, self.stride)
+
+    def add(self, **arrays) -> None:
+        for k, v in arrays.items():
+            self.parts.setdefault(k, []).append(v)
+
+    def get(self, key: str) -> np.ndarray:
+        return np.concatenate(self.parts[key], axis=1)
+
+
+def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
+    """Fit the CBM to a capture (with patterns: Nayar separation; without: the approximation)."""
+    capture.require_lights(N_UNKNOWNS, "CBM")
+    n = capture.n_lights
+    h, w = capture.shape
+    dirs = capture.directions
+    approx = None if capture.has_patterns else ApproximateSeparation(capture)
+
+    def split(tile):
+        d, g = separate_tile(capture, tile, approx)
+        return d.reshape(n, -1, 3), g.reshape(n, -1, 3)
+
+    with Progress(3 * h, "fitting CBM", options.progress) as bar:
+        # pass 1: per-light thresholds (Otsu on the chosen statistic)
+        hist = shadows.ThresholdHistogram(n, options.shadow_rule,
+                                          top=2.0 if options.shadow_rule == "relative" else 1.5, directions=dirs)
+        for tile in capture.tiles(options.rows, bar):
+            d, _ = split(tile)
+            hist.add(colour.grey(d))
+        thr = hist.thresholds()
+        # pass 2: binary masks of every light, then the neighbourhood fractions of eq. 3.3
+        lit = np.empty((n, h, w), bool)
+        for tile in capture.tiles(options.rows, bar):
+            r0, r1 = tile.rows
+            d, _ = split(tile)
+            lit[:, r0:r1] = shadows.binarize(colour.grey(d), options.shadow_rule, thr, dirs).reshape(n, r1 - r0, w)
+        same = np.stack([shadows.same_state_fraction(m) for m in lit]).astype(np.float16)
+        # pass 3: coefficients
+        training = shadows.ShadowTraining.build(dirs)
+        ddesign = terms.direct_design(dirs, options.direct_model)
+        prior = terms.width_prior(dirs)
+        models = (options.global_model,) + tuple(
+            m for m in GLOBAL_MODELS if options.global_alternatives and m != options.global_model)
+        out = {name: np.empty((h, w), np.float32) for name in CBM_CHANNELS}
+        extra = {name: np.empty((h, w), np.float32) for m in models[1:] for name in alternative_channels(m)}
+        sub = _Subsample(h, w)
+        for tile in capture.tiles(options.rows, bar):
+            r0, r1 = tile.rows
+            d, g = split(tile)
+            valid = tile.valid.reshape(n, -1)
+            dl, gl = colour.grey(d), colour.grey(g)
+            lit_t = lit[:, r0:r1].reshape(n, -1)
+            planes = _fit_tile(d, g, dl, gl, valid, lit_t, same[:, r0:r1].reshape(n, -1).astype(np.float32),
+                               dirs, training, ddesign, prior, models, options)
+            for name, arr in planes.items():
+                (out if name in out else extra)[name][r0:r1] = arr.reshape(r1 - r0, w)
+            idx = sub.take(r0 * w, (r1 - r0) * w)
+            sub.add(full=tile.full.reshape(n, -1, 3)[:, idx], dl=dl[:, idx], valid=valid[:, idx],
+                    **{k: v[idx][None] for k, v in planes.items() if k in out})
+    softness = _calibrate(sub, dirs, options)
+    settings = CBMSettings(options.global_model, options.direct_model, softness)
+    rmse = _training_rmse(sub, dirs, settings)
+    return CBMFit(out, settings, rmse, [float(t) for t in thr], extra)
+
+
+def _fit_tile(d, g, dl, gl, valid, lit, same, dirs, training, ddesign, prior, models, options
+              ) -> dict[str, np.ndarray]:
+    """All coefficient planes (P,) of one tile, by channel name."""
+    level = shadows.reference_level(dl)
+    shadow = training.fit(lit, same)
+    direct, spec = terms.fit_direct(dl, lit, valid, ddesign, level)
+    predicted = ddesign.astype(np.float32) @ direct.T  # unshadowed direct luminance, (N, P)
+    usable = lit & valid & ~spec
+    direct_rgb, _ = fit_chroma(d, np.maximum(predicted, 0.0), usable)
+    resid = dl - predicted
+    lobe = terms.fit_specular(resid, spec, dirs, prior)
+    tint = terms.fit_tint(d - np.maximum(predicted, 0.0)[..., None] * direct_rgb[None], resid, spec)
+    planes: dict[str, np.ndarray] = {}
+    planes.update({f"cbm.shadow.a{i}": shadow[:, i] for i in range(6)})
+    planes.update(zip(("cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma"), direct.T))
+    planes.update(zip(("cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta"), lobe.T))
+    planes.update({f"cbm.direct.{c}": direct_rgb[:, i] for i, c in enumerate("RGB")})
+    planes.update({f"cbm.spec.{c}": tint[:, i] for i, c in enumerate("RGB")})
+    lu, lv = dirs[:, 0][:, None], dirs[:, 1][:, None]
+    for k, model in enumerate(models):
+        coeffs = terms.fit_global(gl, valid, dirs, model)
+        fitted = global_value(coeffs[None], lu, lv, model)  # (N, P)
+        chroma, _ = fit_chroma(g, fitted, valid)
+        names = [f"cbm.global.{c}" for c in "abcdekRGB"] if k == 0 else list(alternative_channels(model))
+        planes.update(zip(names, np.concatenate([coeffs, chroma], axis=1).T))
+    return planes
+
+
+def _render_parts(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings):
+    """On the subsample at the training lights: classifier values q (N, P), the unshadowed direct
+    colour (N, P, 3) and the rest of the render, specular + global (N, P, 3)."""
+    from ..basis import biquadratic_value
+
+    lu, lv, lz = (dirs[:, i][:, None] for i in range(3))
+    p = {k: sub.get(k)[0] for k in sub.parts if k.startswith("cbm.")}
+    stack = lambda names: np.stack([p[n] for n in names], axis=-1)[None]
+    rgb = lambda group: stack([f"cbm.{group}.{c}" for c in "RGB"])
+    q = biquadratic_value(stack([f"cbm.shadow.a{i}" for i in range(6)]), lu, lv)
+    d_hat = direct_value(stack(["cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma"]), lu, lv, lz,
+                         settings.direct_model)
+    spec = specular_value(stack(["cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta"]), lu, lv)
+    glob = global_value(stack([f"cbm.global.{c}" for c in "abcdek"]), lu, lv, settings.global_model)
+    return q, rgb("direct") * d_hat[..., None], rgb("spec") * spec[..., None] + rgb("global") * glob[..., None]
+
+
+def _calibrate(sub: _Subsample, dirs: np.ndarray, options: CBMOptions) -> float:
+    """The shadow softness whose renders at the training lights best match the photos."""
+    q, direct, rest = _render_parts(sub, dirs, CBMSettings(options.global_model, options.direct_model))
+    cal = shadows.SoftnessCalibration()
+    cal.add(q, direct, rest, sub.get("full"), sub.get("valid"))
+    return cal.best()
+
+
+def _training_rmse(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings) -> float:
+    """RMSE (linear) of the full CBM render against the training photos on the subsample."""
+    q, direct, rest = _render_parts(sub, dirs, settings)
+    m = np.clip(1.0 + q / np.float32(settings.shadow_softness), 0.0, 1.0)
+    valid = sub.get("valid")[..., None]
+    r = (direct * m[..., None] + rest - sub.get("full")) * valid
+    return float(np.sqrt(np.sum(r * r) / max(3 * valid.sum(), 1)))

@@ -1,0 +1,226 @@
+"""Shadow modelling (thesis 3.2.1 interpolation, 3.2.2 classification, Algorithm 1).
+
+1. Binarize each direct image: lit / shadow.  ``otsu`` thresholds the direct luminance of each light
+   with Otsu's method, as the thesis does; ``relative`` thresholds (again by Otsu) the ratio of each
+   sample to the pixel's own unshadowed expectation, a Lambertian fit to its brighter half of
+   samples, so neither dark albedo (paint, flecks) nor the cosine fall-off reads as shadow.  Both are measured against the simulator's true shadows.
+2. Densify the masks between neighbouring lights (Delaunay edges of the lights' (lu, lv)) by the
+   interpolation of eq. 3.1-3.3: where both ends agree the state is kept; where the pixel changes
+   state the transition point along the edge is::
+
+       p_x = (chi_ns p1 + chi_s p2) / (chi_ns + chi_s)                              (eq. 3.3)
+
+   with chi_s the fraction of the pixel's neighbours in shadow in the shadowed image and chi_ns the
+   fraction lit in the lit image, from the smallest box window (3, 5, 9, 17, 33 px) in which the
+   fraction is strictly between 0 and 1 (box filters, no loops over pixels).  The label is the
+   sigmoid of eq. 3.2 across p_x, as a soft target in [-1, 1].
+3. Train the biquadratic classifier Ya = b (eq. 3.4-3.5) on training plus interpolated lights: one
+   pseudo-inverse shared by all pixels.
+4. Render it soft (Fig. 3.8): m = clamp(1 + q / softness, 0, 1), with ``softness`` calibrated on the
+   training lights (:class:`SoftnessCalibration`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import Delaunay
+
+from .. import basis
+from ..colour import linear_to_srgb
+from ..linsolve import masked_lstsq
+
+SHADOW_RULES = ("relative", "otsu")
+WINDOWS = (3, 5, 9, 17, 33)
+#: positions along each edge at which masks are interpolated (fractions from p1 to p2)
+EDGE_STEPS = (0.25, 0.5, 0.75)
+#: width of the sigmoid transition of eq. 3.2, in fractions of the edge length
+TRANSITION = 0.08
+#: the percentile of a pixel's direct luminance over lights that the relative rule divides by
+REFERENCE_PERCENTILE = 90
+#: an expected direct level below this fraction of the pixel's brightest counts as attached shadow
+ATTACHED_FRACTION = 0.05
+FIT_BAND = (50, 95)
+HIST_BINS = 512
+
+
+def otsu_from_histogram(hist: np.ndarray, edges: np.ndarray) -> float:
+    """Otsu's threshold (between-class variance maximum) of a histogram; returns a bin edge."""
+    hist = hist.astype(np.float64)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    w0 = np.cumsum(hist)
+    w1 = w0[-1] - w0
+    m0 = np.cumsum(hist * centres)
+    mean0 = m0 / np.maximum(w0, 1e-12)
+    mean1 = (m0[-1] - m0) / np.maximum(w1, 1e-12)
+    between = w0 * w1 * (mean0 - mean1) ** 2
+    return float(edges[1:][int(np.argmax(between))])
+
+
+def reference_level(dl: np.ndarray) -> np.ndarray:
+    """Per-pixel reference direct level (P,) from (N, P): the 90th percentile over lights."""
+    return np.percentile(dl, REFERENCE_PERCENTILE, axis=0).astype(np.float32)
+
+
+def lambertian_expectation(dl: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """The direct luminance each sample would have unshadowed (N, P): a per-pixel Lambertian fit
+    rho (n . l) to the pixel's brighter half of samples (those are lit), clamped at 0."""
+    design = np.asarray(basis.unit(directions), np.float64)
+    lo, hi = np.percentile(dl, FIT_BAND, axis=0, keepdims=True)
+    bright = (dl >= lo) & (dl <= hi)
+    return np.maximum(design.astype(np.float32) @ masked_lstsq(design, dl, bright).T, 0.0)
+
+
+def shadow_statistic(dl: np.ndarray, rule: str, directions: np.ndarray) -> np.ndarray:
+    """The value that is thresholded: the direct luminance (otsu), or its ratio to the pixel's own
+    unshadowed Lambertian expectation (relative), which is blind to albedo and to the cosine fall-off."""
+    if rule == "otsu":
+        return dl
+    expected = lambertian_expectation(dl, directions)
+    level = expected.max(axis=0, keepdims=True)
+    # guard: where the expectation is ~0 (the light grazes or is behind the facet: attached shadow)
+    # the ratio is noise; such samples count as shadow (ratio 0)
+    grazing = expected < ATTACHED_FRACTION * level
+    ratio = np.where(grazing, 0.0, dl / np.maximum(expected, 1e-6))
+    return ratio.astype(np.float32)
+
+
+class ThresholdHistogram:
+    """Accumulates one histogram per light over tiles; yields Otsu thresholds per light."""
+
+    def __init__(self, n_lights: int, rule: str, top: float, directions: np.ndarray):
+        self.rule = rule
+        self.directions = directions
+        self.edges = np.linspace(0.0, top, HIST_BINS + 1)
+        self.hist = np.zeros((n_lights, HIST_BINS), np.int64)
+
+    def add(self, dl: np.ndarray) -> None:
+        stat = np.clip(shadow_statistic(dl, self.rule, self.directions), 0, self.edges[-1])
+        idx = np.minimum((stat / self.edges[-1] * HIST_BINS).astype(np.int64), HIST_BINS - 1)
+        for i in range(idx.shape[0]):  # one bincount per light (N small), not per pixel
+            self.hist[i] += np.bincount(idx[i].ravel(), minlength=HIST_BINS)
+
+    def thresholds(self) -> np.ndarray:
+        return np.array([otsu_from_histogram(h, self.edges) for h in self.hist], np.float32)
+
+
+def binarize(dl: np.ndarray, rule: str, thresholds: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """(N, ...) direct luminance -> (N, ...) bool, True where lit."""
+    stat = shadow_statistic(dl.reshape(dl.shape[0], -1), rule, directions).reshape(dl.shape)
+    return stat > thresholds.reshape((-1,) + (1,) * (dl.ndim - 1))
+
+
+def same_state_fraction(lit: np.ndarray) -> np.ndarray:
+    """For each pixel of one (H, W) mask, the fraction of its neighbours sharing its state.
+
+    Taken in the smallest box window of :data:`WINDOWS` where the fraction is strictly between 0
+    and 1 (eq. 3.3's growing masks); the largest window's value where none is.  (H, W) float32.
+    """
+    f = lit.astype(np.float32)
+    out = np.full(lit.shape, np.nan, np.float32)
+    for w in WINDOWS:
+        mean = ndimage.uniform_filter(f, size=w, mode="nearest")
+        n = w * w
+        # neighbours only: remove the pixel itself from the window's count
+        lit_frac = (mean * n - f) / (n - 1)
+        same = np.where(lit, lit_frac, 1.0 - lit_frac)
+        take = np.isnan(out) & (same > 1e-6) & (same < 1 - 1e-6)
+        out[take] = same[take]
+    last = np.where(lit, lit_frac, 1.0 - lit_frac)
+    return np.where(np.isnan(out), last, out).astype(np.float32)
+
+
+def light_edges(directions: np.ndarray) -> np.ndarray:
+    """Neighbouring light pairs (E, 2): Delaunay edges in (lu, lv), without edges longer than twice
+    the median (hull edges between far-apart lights, where interpolation would be a guess)."""
+    d = basis.unit(directions)
+    if len(d) < 3:
+        return np.zeros((0, 2), int)
+    try:
+        tri = Delaunay(d[:, :2])
+    except Exception:  # collinear lights (QhullError): no triangulation, no densification
+        return np.zeros((0, 2), int)
+    edges = {tuple(sorted((int(s[i]), int(s[(i + 1) % 3])))) for s in tri.simplices for i in range(3)}
+    e = np.array(sorted(edges), int)
+    length = np.linalg.norm(d[e[:, 0], :2] - d[e[:, 1], :2], axis=1)
+    return e[length <= 2.0 * np.median(length)]
+
+
+def interpolated_directions(directions: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Unit directions (E * len(EDGE_STEPS), 3) along each edge (normalised linear blend)."""
+    d = basis.unit(directions)
+    t = np.asarray(EDGE_STEPS)[None, :, None]
+    p = (1 - t) * d[edges[:, 0]][:, None] + t * d[edges[:, 1]][:, None]
+    return basis.unit(p.reshape(-1, 3))
+
+
+def densified_labels(lit: np.ndarray, same: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Soft labels (E * len(EDGE_STEPS), P) in [-1, 1] at the interpolated lights (eq. 3.1-3.3).
+
+    lit : (N, P) bool;  same : (N, P) same-state fractions from :func:`same_state_fraction`.
+    """
+    i, j = edges[:, 0], edges[:, 1]
+    li, lj = lit[i], lit[j]  # (E, P)
+    # transition point, measured from the shadowed end: t_x = chi_s / (chi_s + chi_ns)
+    chi_s = np.where(li, same[j], same[i])
+    chi_ns = np.where(li, same[i], same[j])
+    t_x = chi_s / np.maximum(chi_s + chi_ns, 1e-6)
+    out = []
+    for t in EDGE_STEPS:
+        from_shadow = np.where(li, 1.0 - t, t)  # position along the edge from the shadowed end
+        soft = np.tanh((from_shadow - t_x) / TRANSITION)
+        hard = np.where(li, 1.0, -1.0)
+        out.append(np.where(li == lj, hard, soft).astype(np.float32))
+    return np.stack(out, axis=1).reshape(-1, lit.shape[1])
+
+
+@dataclass(frozen=True)
+class ShadowTraining:
+    """The shared design of the classifier: training lights followed by interpolated lights."""
+
+    edges: np.ndarray
+    pinv: np.ndarray  # (6, N + E * steps)
+
+    @classmethod
+    def build(cls, directions: np.ndarray) -> "ShadowTraining":
+        edges = light_edges(directions)
+        dirs = np.concatenate([basis.unit(directions), interpolated_directions(directions, edges)]) \
+            if len(edges) else basis.unit(directions)
+        design = basis.biquadratic(dirs[:, 0], dirs[:, 1])
+        return cls(edges, np.linalg.pinv(design).astype(np.float32))
+
+    def fit(self, lit: np.ndarray, same: np.ndarray) -> np.ndarray:
+        """Classifier coefficients (P, 6) from training masks (N, P) and their fractions."""
+        labels = np.where(lit, 1.0, -1.0).astype(np.float32)
+        if len(self.edges):
+            labels = np.concatenate([labels, densified_labels(lit, same, self.edges)])
+        return (self.pinv @ labels).T
+
+
+SOFTNESS_CANDIDATES = np.geomspace(0.02, 2.0, 25).astype(np.float32)
+
+
+class SoftnessCalibration:
+    """Chooses the soft mask's fall-off on the training lights (one value per model file).
+
+    For each candidate softness s it accumulates, over a subsample of pixels, the squared error of
+    the CBM render with m(q; s) against the photos, in display (sRGB) units: the error people see,
+    where a shadow rendered too light or too dark costs what it looks like it costs.
+    """
+
+    def __init__(self):
+        self.sse = np.zeros(len(SOFTNESS_CANDIDATES), np.float64)
+
+    def add(self, q: np.ndarray, direct: np.ndarray, rest: np.ndarray, photo: np.ndarray,
+            valid: np.ndarray) -> None:
+        """q : (N, P);  direct (unshadowed), rest (specular + global), photo : (N, P, 3);  valid : (N, P)."""
+        target = linear_to_srgb(photo)
+        for k, s in enumerate(SOFTNESS_CANDIDATES):
+            m = np.clip(1.0 + q / s, 0.0, 1.0)
+            r = (linear_to_srgb(direct * m[..., None] + rest) - target) * valid[..., None]
+            self.sse[k] += float(np.einsum("npc,npc->", r, r))
+
+    def best(self) -> float:
+        return float(SOFTNESS_CANDIDATES[int(np.argmin(self.sse))]) if self.sse.any() else 0.5

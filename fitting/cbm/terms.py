@@ -1,0 +1,167 @@
+"""The direct (eq. 3.6), specular (eq. 3.7) and global (eq. 3.8-3.11) terms of the CBM.
+
+Each ``fit_*`` works on one tile of pixels, vectorised: luminance arrays are (N lights, P pixels).
+Rendering formulas are in :mod:`fitting.evaluate` (the numpy twins of the shaders).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import basis
+from ..linsolve import masked_lstsq
+
+
+# ---- direct ----------------------------------------------------------------------------------
+
+def direct_design(directions: np.ndarray, direct_model: str) -> np.ndarray:
+    """(N, 3): [lu, lv, 1] (bilinear, eq. 3.6) or [lu, lv, lz] (lambert)."""
+    d = basis.unit(directions)
+    last = d[:, 2] if direct_model == "lambert" else np.ones(len(d))
+    return np.stack([d[:, 0], d[:, 1], last], axis=1)
+
+
+#: a sample more than this many residual deviations above the direct fit counts as specular
+SPECULAR_SIGMAS = 3.0
+#: ...and it must also exceed this fraction of the pixel's direct level (noise alone never does)
+SPECULAR_MIN_FRACTION = 0.08
+
+
+def fit_direct(dl: np.ndarray, lit: np.ndarray, valid: np.ndarray, design: np.ndarray, level: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Direct coefficients (P, 3) on lit, valid, non-specular samples; and the specular flags (N, P).
+
+    Two passes: fit on lit valid samples, flag samples far above the fit as specular, refit without
+    them.  ``level`` (P,) is the pixel's reference direct luminance.
+    """
+    usable = lit & valid
+    coeffs = masked_lstsq(design, dl, usable)
+    resid = dl - design.astype(np.float32) @ coeffs.T
+    n_use = np.maximum(usable.sum(axis=0), 1)
+    # robust-enough scale: mean absolute residual of the usable samples, x1.25 (Gaussian MAD ratio)
+    sigma = 1.25 * np.abs(resid * usable).sum(axis=0) / n_use
+    spec = usable & (resid > np.maximum(SPECULAR_SIGMAS * sigma, SPECULAR_MIN_FRACTION * level)[None])
+    if spec.any():
+        coeffs = masked_lstsq(design, dl, usable & ~spec)
+    return coeffs, spec
+
+
+# ---- specular --------------------------------------------------------------------------------
+
+#: lobe widths (delta) outside this range are not lobes: they fall back to the width prior
+DELTA_RANGE = (1e-4, 0.5)
+
+
+def width_prior(directions: np.ndarray) -> float:
+    """Width (delta) of a lobe seen in fewer than four photos.
+
+    A highlight seen under one light only was missed by that light's neighbours, so it is narrower
+    than the light spacing: the lobe falls to 1/e at half the median nearest-neighbour distance
+    between the training lights in (lu, lv), i.e. delta = (d_nn / 2)^2.
+    """
+    d = basis.unit(directions)[:, :2]
+    if len(d) < 2:
+        return 0.01
+    dist = np.linalg.norm(d[:, None] - d[None], axis=-1)
+    np.fill_diagonal(dist, np.inf)
+    return float(np.clip((0.5 * np.median(dist.min(axis=1))) ** 2, *DELTA_RANGE))
+
+
+def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, prior_delta: float
+                 ) -> np.ndarray:
+    """Lobe (P, 4) = (eta, mu_x, mu_y, delta) from positive direct residuals at specular samples.
+
+    resid : (N, P) observed minus unshadowed direct prediction;  spec : (N, P) specular flags.
+    Pixels with four or more specular samples get the log-linear fit of eq. 3.7,
+    ``ln S = ln eta - ((lu - mu_x)^2 + (lv - mu_y)^2) / delta``, linear in [lu^2 + lv^2, lu, lv, 1],
+    weighted by S^2 (so it is least squares in S, not in ln S).  Pixels with one to three, or whose
+    fit is not a peak of plausible width, get a lobe of the prior width centred on the
+    residual-weighted mean of their specular lights, as high as their largest residual.
+    Pixels with none get eta = 0 (and the prior width, so delta is never 0).
+    """
+    d = basis.unit(directions)
+    lu, lv = d[:, 0].astype(np.float32), d[:, 1].astype(np.float32)
+    p = resid.shape[1]
+    out = np.zeros((p, 4), np.float32)
+    out[:, 3] = prior_delta
+    r = np.where(spec, np.maximum(resid, 0.0), 0.0)
+    count = spec.sum(axis=0)
+    seen = count > 0
+    if not seen.any():
+        return out
+    rs = r[:, seen]
+    wsum = rs.sum(axis=0)
+    out[seen, 0] = rs.max(axis=0)
+    out[seen, 1] = (lu[:, None] * rs).sum(axis=0) / wsum
+    out[seen, 2] = (lv[:, None] * rs).sum(axis=0) / wsum
+    many = np.flatnonzero(count >= 4)
+    if len(many):
+        A = np.stack([lu * lu + lv * lv, lu, lv, np.ones_like(lu)], axis=1)
+        rm = r[:, many]
+        mask = spec[:, many]
+        # guard: ln of a flagged residual is defined (flags require resid > 0); 1e-6 keeps it finite
+        x = masked_lstsq(A, np.log(np.maximum(rm, 1e-6)), mask, weights=rm * rm)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            delta = -1.0 / x[:, 0]
+            mx, my = 0.5 * x[:, 1] * delta, 0.5 * x[:, 2] * delta
+            eta = np.exp(np.minimum(x[:, 3] + (mx * mx + my * my) / delta, 10.0))
+        good = (np.isfinite(delta) & (delta > DELTA_RANGE[0]) & (delta < DELTA_RANGE[1])
+                & (mx * mx + my * my < 1.0) & np.isfinite(eta)
+                & (eta < 4.0 * rm.max(axis=0)))  # a peak far above every observation is extrapolation
+        idx = many[good]
+        out[idx] = np.stack([eta[good], mx[good], my[good], delta[good]], axis=1)
+    return out
+
+
+def fit_tint(resid_rgb: np.ndarray, resid: np.ndarray, spec: np.ndarray) -> np.ndarray:
+    """Specular tint (P, 3): RGB residual over luminance residual at specular samples; 1 if none."""
+    w = spec.astype(np.float32)
+    den = (w * np.maximum(resid, 0.0)).sum(axis=0)
+    num = np.einsum("np,npc->pc", w, np.maximum(resid_rgb, 0.0))
+    # luminance is the mean of R, G, B, so the tint's mean is ~1 and it only colours the lobe
+    tint = np.where(den[:, None] > 1e-9, num / np.maximum(den, 1e-9)[:, None], 1.0)
+    return tint.astype(np.float32)
+
+
+# ---- global ----------------------------------------------------------------------------------
+
+def global_design(directions: np.ndarray, global_model: str) -> np.ndarray:
+    """Design matrix of the global fit (N, M).
+
+    gaussian (eq. 3.9): [lu^2, lv^2, lu lv, lu, lv, -1] against -ln G;  biquadratic (3.10):
+    [lu^2, lv^2, lu lv, lu, lv, 1];  paraboloid (3.11): [lu^2, lv^2, lu, lv, 1].
+    """
+    d = basis.unit(directions)
+    lu, lv = d[:, 0], d[:, 1]
+    one = np.ones_like(lu)
+    if global_model == "gaussian":
+        return np.stack([lu * lu, lv * lv, lu * lv, lu, lv, -one], axis=1)
+    if global_model == "biquadratic":
+        return basis.biquadratic(lu, lv)
+    return np.stack([lu * lu, lv * lv, lu, lv, one], axis=1)
+
+
+#: in the Gaussian fit, samples below this fraction of the pixel's brightest global sample are
+#: raised to it before the logarithm
+LOG_FLOOR_FRACTION = 0.05
+#: and never below this absolute radiance (about a tenth of the darkest 8-bit sRGB step)
+LOG_FLOOR = 3e-5
+
+
+def fit_global(gl: np.ndarray, valid: np.ndarray, directions: np.ndarray, global_model: str) -> np.ndarray:
+    """Global coefficients (P, 6) = (a, b, c, d, e, k) per :func:`fitting.evaluate.global_value`.
+
+    The plain forms share one design matrix: one pseudo-inverse for all fully valid pixels.
+    """
+    A = global_design(directions, global_model)
+    if global_model == "gaussian":
+        # Guard the logarithm: zero global (a fully shadowed neighbourhood) has no log, and dark
+        # samples are dominated by noise whose relative error explodes in log space, pulling the
+        # whole Gaussian down.  Raise each sample to 5% of the pixel's brightest global sample
+        # (and at least LOG_FLOOR): the fit then follows the bright, informative part of the lobe.
+        floor = np.maximum(LOG_FLOOR_FRACTION * np.where(valid, gl, 0).max(axis=0), LOG_FLOOR)
+        return masked_lstsq(A, -np.log(np.maximum(gl, floor[None])), valid)
+    x = masked_lstsq(A, gl, valid)
+    if global_model == "paraboloid":  # (a, b, c, d, e) -> (a, b, 0, c, d, e) in the stored order
+        x = np.concatenate([x[:, :2], np.zeros((len(x), 1), np.float32), x[:, 2:]], axis=1)
+    return x
