@@ -124,8 +124,20 @@ class Capture:
                 f"pixel; capture at least {unknowns} lights")
 
     def decode(self, stored: np.ndarray) -> np.ndarray:
-        """Stored values -> linear float32 in this capture's colour space."""
-        return colour.decode(stored, self.color_space)
+        """Stored values -> linear float32 in this capture's colour space; non-finite (unusable EXR)
+        samples become 0 so the maths stays finite (they are masked out as invalid)."""
+        out = colour.decode(stored, self.color_space)
+        return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0) if stored.dtype.kind == "f" else out
+
+    def photo(self, i: int) -> np.ndarray:
+        """Light ``i``'s full photo as linear (H, W, 3) float32 (from its patterns if it has no photo)."""
+        if self.images is not None:
+            return self.decode(self.images[i])
+        return self._from_patterns(self.decode(self.pattern_max[i]), self.decode(self.pattern_min[i]))
+
+    def _from_patterns(self, lmax: np.ndarray, lmin: np.ndarray) -> np.ndarray:
+        # lit + unlit patterns see Ld + Lg each scaled by (1 + b) (DESIGN.md, Separation)
+        return (lmax + lmin) / np.float32(1.0 + self.spec.black_level)
 
     def tile(self, r0: int, r1: int) -> Tile:
         """Decode rows [r0, r1) of every light."""
@@ -139,14 +151,11 @@ class Capture:
                 full = self.decode(simg)
                 sat |= colour.clipped(simg)
             else:
-                # lit + unlit patterns see Ld + Lg each scaled by (1 + b) (DESIGN.md, Separation)
-                full = (lmax + lmin) / np.float32(1.0 + self.spec.black_level)
+                full = self._from_patterns(lmax, lmin)
         else:
             simg = self.images[:, r0:r1]
             full = self.decode(simg)
             sat = colour.clipped(simg)
-        if self.stack.dtype.kind == "f":  # EXR: non-finite samples are invalid; zero them for the maths
-            full = np.nan_to_num(full, nan=0.0, posinf=0.0, neginf=0.0)
         valid = ~sat
         return Tile((r0, r1), full, valid, lmax, lmin)
 

@@ -73,19 +73,15 @@ class ApproximateSeparation:
         self.albedo = np.empty((h, w, 3), FLOAT)
         for t in capture.tiles():
             r0, r1 = t.rows
-            masked = np.where(t.valid[..., None], t.full, np.nan)
-            med = np.nanmedian(masked, axis=0)
-            self.albedo[r0:r1] = np.where(np.isfinite(med), med, np.median(t.full, axis=0))
+            usable = t.valid.any(axis=0)[..., None]
+            masked = np.where(t.valid[..., None] | ~usable[None], t.full, np.nan)  # no all-NaN pixels
+            self.albedo[r0:r1] = np.nanmedian(masked, axis=0)
         # guard: a pixel black under most lights has no scale; the floor there is taken as 0
         self._safe = np.maximum(self.albedo, 1e-6)
         hs, ws = -(-h // self.step), -(-w // self.step)
         self.floor = np.empty((n, hs, ws, 3), FLOAT)
-        decode = capture.decode
         for i in range(n):
-            img = decode(capture.stack[i]) if capture.images is not None else None
-            if img is None:  # patterns only: the full photo is their sum (see Capture.tile)
-                img = (decode(capture.pattern_max[i]) + decode(capture.pattern_min[i])) / (1 + capture.spec.black_level)
-            r = img / self._safe
+            r = capture.photo(i) / self._safe
             r = ndimage.minimum_filter(r, size=(self.window, self.window, 1), mode="nearest")
             r = ndimage.gaussian_filter(r, sigma=(self.sigma, self.sigma, 0), mode="nearest")
             self.floor[i] = r[:: self.step, :: self.step]

@@ -1,0 +1,194 @@
+"""CBM fit: each part recovers known parameters; batched fits equal slow per-pixel fits;
+pathological pixels never give NaN or inf."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import hemisphere_lights
+from fitting import basis
+from fitting.capture import Capture, CaptureSpec, LightSpec
+from fitting.cbm import CBMOptions, fit_cbm, shadows, terms
+from fitting.evaluate import global_value, specular_value
+from fitting.lights import make_light
+from fitting.modelfile import CBM_CHANNELS, Model
+
+
+def test_otsu_matches_brute_force():
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.normal(0.2, 0.05, 500), rng.normal(0.7, 0.1, 300)]).clip(0, 1)
+    hist, edges = np.histogram(x, bins=64, range=(0, 1))
+    fast = shadows.otsu_from_histogram(hist, edges)
+    best, best_t = -1.0, None
+    for t in edges[1:]:
+        a, b = x[x < t], x[x >= t]
+        if len(a) and len(b):
+            v = len(a) * len(b) * (a.mean() - b.mean()) ** 2
+            if v > best:
+                best, best_t = v, t
+    assert abs(fast - best_t) <= edges[1] - edges[0]
+
+
+def test_same_state_fraction_matches_loop():
+    rng = np.random.default_rng(2)
+    lit = rng.random((12, 13)) > 0.4
+    lit[:6, :6] = True  # a solid block: its inner pixels need a larger window
+    fast = shadows.same_state_fraction(lit)
+    padded_idx = lambda i, n: min(max(i, 0), n - 1)  # mode="nearest"
+    for y in range(12):
+        for x in range(13):
+            for w in shadows.WINDOWS:
+                r = w // 2
+                vals = [lit[padded_idx(y + dy, 12), padded_idx(x + dx, 13)]
+                        for dy in range(-r, r + 1) for dx in range(-r, r + 1) if (dy, dx) != (0, 0)]
+                frac = np.mean([v == lit[y, x] for v in vals])
+                if 0 < frac < 1:
+                    break
+            assert abs(fast[y, x] - frac) < 1e-5, (y, x)
+
+
+def test_classifier_learns_a_known_boundary():
+    rng = np.random.default_rng(1)
+    dirs = hemisphere_lights(40)
+    lu, lv = basis.light_uv(dirs)
+    # each pixel is shadowed when the light comes from one side of its own line in (lu, lv)
+    nrm = rng.normal(size=(50, 2))
+    off = rng.uniform(-0.3, 0.3, 50)
+    q_true = lu[:, None] * nrm[:, 0] + lv[:, None] * nrm[:, 1] + off
+    lit = q_true > 0
+    training = shadows.ShadowTraining.build(dirs)
+    a = training.fit(lit, np.full(lit.shape, 0.5, np.float32))
+    test = hemisphere_lights(200, seed=9)
+    tu, tv = basis.light_uv(test)
+    truth = (tu[:, None] * nrm[:, 0] + tv[:, None] * nrm[:, 1] + off) > 0
+    pred = basis.biquadratic_value(a[None], tu[:, None], tv[:, None]) > 0
+    assert (pred == truth).mean() > 0.93
+
+
+def test_densified_label_transition_point():
+    # a pixel shadowed at light 0, lit at light 1; its neighbours are mostly lit in image 1 (chi_ns
+    # large): it comes out of shadow early, near light 0
+    lit = np.array([[False], [True]])
+    same = np.array([[0.1], [0.9]], np.float32)  # chi_s = 0.1 (image 0), chi_ns = 0.9 (image 1)
+    labels = shadows.densified_labels(lit, same, np.array([[0, 1]]))
+    assert labels.shape == (len(shadows.EDGE_STEPS), 1)
+    assert np.all(labels > 0)  # t_x = 0.1: every interpolated position is past the transition
+    same2 = np.array([[0.9], [0.1]], np.float32)  # the reverse: transition late, near light 1
+    assert np.all(shadows.densified_labels(lit, same2, np.array([[0, 1]])) < 0)
+
+
+@pytest.mark.parametrize("model", ["lambert", "bilinear"])
+def test_direct_recovers_known_coefficients_and_equals_lstsq(model):
+    rng = np.random.default_rng(4)
+    dirs = hemisphere_lights(25)
+    A = terms.direct_design(dirs, model)
+    truth = np.stack([rng.normal(0, 0.2, 30), rng.normal(0, 0.2, 30), rng.uniform(0.5, 1, 30)], axis=1)
+    dl = (A @ truth.T).astype(np.float32)
+    lit = rng.random(dl.shape) > 0.3
+    dl = np.where(lit, dl, 0.02)  # shadowed samples: near zero, excluded by the lit flags
+    valid = np.ones_like(lit)
+    coeffs, spec = terms.fit_direct(dl, lit, valid, A, np.ones(30, np.float32))
+    np.testing.assert_allclose(coeffs, truth, atol=1e-4)
+    assert not spec.any()
+    for p in range(30):  # the batched solve equals the slow per-pixel one
+        ref = np.linalg.lstsq(A[lit[:, p]], dl[lit[:, p], p], rcond=None)[0]
+        np.testing.assert_allclose(coeffs[p], ref, atol=1e-4)
+
+
+def test_direct_flags_highlights_as_specular():
+    dirs = hemisphere_lights(25)
+    A = terms.direct_design(dirs, "lambert")
+    dl = np.repeat((A @ np.array([0.1, 0.0, 0.6]))[:, None], 3, axis=1).astype(np.float32)
+    dl[7, 1] += 0.8  # a highlight at one light in pixel 1
+    lit = np.ones_like(dl, bool)
+    coeffs, spec = terms.fit_direct(dl, lit, lit, A, np.full(3, 0.6, np.float32))
+    assert spec[7, 1] and spec.sum() == 1
+    np.testing.assert_allclose(coeffs[1], [0.1, 0.0, 0.6], atol=1e-4)
+
+
+def test_specular_lobe_recovered():
+    dirs = hemisphere_lights(60)
+    lu, lv = basis.light_uv(dirs)
+    truth = np.array([[0.5, 0.2, -0.1, 0.05], [0.3, -0.3, 0.25, 0.08]], np.float32)
+    resid = np.stack([specular_value(t, lu, lv) for t in truth], axis=1).astype(np.float32)
+    spec = resid > 0.05 * truth[:, 0]
+    assert spec.sum(axis=0).min() >= 4
+    lobe = terms.fit_specular(resid, spec, dirs, terms.width_prior(dirs))
+    np.testing.assert_allclose(lobe, truth, rtol=0.02, atol=2e-3)
+
+
+def test_single_highlight_gets_the_width_prior():
+    dirs = hemisphere_lights(30)
+    resid = np.zeros((30, 2), np.float32)
+    resid[12, 0] = 0.4  # seen under one light only
+    spec = resid > 0
+    prior = terms.width_prior(dirs)
+    lobe = terms.fit_specular(resid, spec, dirs, prior)
+    np.testing.assert_allclose(lobe[0], [0.4, dirs[12, 0], dirs[12, 1], prior], atol=1e-6)
+    assert lobe[1, 0] == 0 and lobe[1, 3] == prior  # no highlight: eta 0, delta still > 0
+
+
+@pytest.mark.parametrize("model", ["gaussian", "biquadratic", "paraboloid"])
+def test_global_recovers_known_coefficients(model):
+    rng = np.random.default_rng(6)
+    dirs = hemisphere_lights(30)
+    lu, lv = basis.light_uv(dirs)
+    truth = np.stack([rng.uniform(0.5, 1.5, 8), rng.uniform(0.5, 1.5, 8), rng.normal(0, 0.2, 8),
+                      rng.normal(0, 0.2, 8), rng.normal(0, 0.2, 8), rng.uniform(-1.5, -1, 8)], axis=1)
+    if model != "gaussian":
+        truth[:, :2] *= -0.2
+        truth[:, 5] = 1.0  # keep the polynomial positive: rendering clamps it at 0
+    if model == "paraboloid":
+        truth[:, 2] = 0
+    gl = global_value(truth[None], lu[:, None], lv[:, None], model).astype(np.float32)
+    fit = terms.fit_global(gl, np.ones_like(gl, bool), dirs, model)
+    np.testing.assert_allclose(fit, truth, atol=2e-4)
+
+
+def _memory_capture(full: np.ndarray, dirs: np.ndarray) -> Capture:
+    spec = CaptureSpec(source=Path("<test>"), lights=tuple(LightSpec(tuple(d), None) for d in dirs), color_space="linear")
+    return Capture(spec, full.astype(np.float32))
+
+
+@pytest.mark.parametrize("direct", ["lambert", "bilinear"])
+def test_pathological_pixels_are_finite(direct):
+    dirs = hemisphere_lights(20)
+    n, h, w = 20, 6, 8
+    rng = np.random.default_rng(0)
+    full = rng.uniform(0.1, 0.6, (n, h, w, 3)).astype(np.float32)
+    full[:, 0, 0] = 0.0             # black under every light
+    full[:, 0, 1] = 0.4             # constant: always lit, no variation
+    full[:, 0, 2] = np.nan          # unusable (non-finite) everywhere
+    full[:3, 0, 3] = np.inf         # a few unusable samples
+    full[:, 1, :] = 0.3             # a whole constant row
+    full[::2, 2, 0] = 0.0           # shadowed under every other light
+    cap = _memory_capture(full, dirs)
+    fit = fit_cbm(cap, CBMOptions(direct_model=direct, progress=False, global_alternatives=True))
+    for name, arr in {**fit.channels, **fit.extra}.items():
+        assert np.isfinite(arr).all(), name
+    assert (fit.channels["cbm.spec.delta"] > 0).all()
+    from fitting.evaluate import render_cbm
+
+    model = Model(fit.channels, {"cbm": fit.meta()})
+    img = render_cbm(model, [make_light((0.3, 0.2, 0.9)), make_light((-0.5, 0.1, 0.5))])
+    assert np.isfinite(img).all()
+    if direct == "bilinear":  # a constant is in the bilinear family (gamma), not in Lambert's
+        np.testing.assert_allclose(render_cbm(model, [make_light(dirs[5])])[0, 1], 0.4, atol=0.03)
+
+
+def test_cbm_channels_complete_and_meta():
+    dirs = hemisphere_lights(12)
+    full = np.random.default_rng(1).uniform(0.1, 0.5, (12, 4, 5, 3))
+    fit = fit_cbm(_memory_capture(full, dirs), CBMOptions(progress=False))
+    assert set(fit.channels) == set(CBM_CHANNELS)
+    assert fit.meta()["direct_model"] == "lambert" and fit.settings.shadow_softness > 0
+
+
+def test_too_few_lights_for_cbm():
+    from fitting.errors import CaptureError
+
+    with pytest.raises(CaptureError, match="CBM has 6 unknowns"):
+        fit_cbm(_memory_capture(np.ones((5, 2, 2, 3)), hemisphere_lights(5)))
