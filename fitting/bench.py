@@ -64,20 +64,36 @@ def _timed(fn, repeat: int) -> float:
     return best
 
 
-def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=("ptm",)) -> str:
+def _separation_pass(capture: Capture) -> None:
+    """The approximate separation alone, as the CBM fit runs it (built once, applied to every tile
+    in each of the fit's three passes)."""
+    from .separation import ApproximateSeparation
+
+    approx = ApproximateSeparation(capture)
+    for _ in range(3):
+        for t in capture.tiles():
+            approx.split(t)
+
+
+def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=("ptm", "cbm")) -> str:
     """Fit time per model beside one pass over the stack, and traced peak memory of each fit."""
     cap = synthetic_capture(size, n_lights)
     lines = [f"fit benchmark: {size}x{size} x {n_lights} lights, uint8 stack {cap.nbytes / 1e6:.0f} MB; {machine()}",
              f"{'step':<22} {'best s':>8} {'x pass':>8} {'peak MB':>9}"]
     one = _timed(lambda: _one_pass(cap), repeat)
     lines.append(f"{'one pass (decode)':<22} {one:8.3f} {1.0:8.2f} {'':>9}")
+    sep = _timed(lambda: _separation_pass(cap), 1) if "cbm" in models else 0.0
+    if "cbm" in models:
+        lines.append(f"{'separation (approx.)':<22} {sep:8.3f} {sep / one:8.2f} {'':>9}")
     for m in models:
         opts = FitOptions(models=(m,), progress=False)
-        sec = _timed(lambda: fit_capture(cap, opts), repeat)
+        sec = _timed(lambda: fit_capture(cap, opts), repeat if m == "ptm" else 1)
         tracemalloc.start()
         fit_capture(cap, opts)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         lines.append(f"{m + ' fit':<22} {sec:8.3f} {sec / one:8.2f} {peak / 1e6:9.0f}")
+        if m == "cbm":
+            lines.append(f"{'cbm fit - separation':<22} {sec - sep:8.3f} {(sec - sep) / one:8.2f} {'':>9}")
     lines.append("peak MB: memory allocated by the fit beyond the loaded stack (tracemalloc)")
     return "\n".join(lines)

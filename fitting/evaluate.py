@@ -255,3 +255,36 @@ def error_stats(rendered: np.ndarray, photo: np.ndarray, color_space: str = "srg
     q25, med, q75, p99 = np.percentile(d, [25, 50, 75, 99])
     out = float(np.mean(d > q75 + 1.5 * (q75 - q25)))
     return ErrorStats(rmse, psnr, float(d.mean()), float(q25), float(med), float(q75), out, float(p99))
+
+
+def _grey_display(img: np.ndarray, color_space: str) -> np.ndarray:
+    return colour.grey(display_units(img, color_space)).astype(np.float64)
+
+
+def sharpness(img: np.ndarray, color_space: str = "srgb") -> float:
+    """Mean gradient magnitude (central differences) of the grey display image, 8-bit units/px."""
+    g = _grey_display(img, color_space)
+    gy, gx = np.gradient(g)
+    return float(np.mean(np.hypot(gx, gy)))
+
+
+def ssim(a: np.ndarray, b: np.ndarray, color_space: str = "srgb") -> float:
+    """Mean structural similarity of the grey display images (Wang et al. 2004, Gaussian window
+    sigma 1.5, K1 0.01, K2 0.03, L 255), https://doi.org/10.1109/TIP.2003.819861."""
+    from scipy.ndimage import gaussian_filter
+
+    x, y = _grey_display(a, color_space), _grey_display(b, color_space)
+    f = lambda v: gaussian_filter(v, 1.5, truncate=3.5)
+    mx, my = f(x), f(y)
+    vx, vy, cxy = f(x * x) - mx * mx, f(y * y) - my * my, f(x * y) - mx * my
+    c1, c2 = (0.01 * 255) ** 2, (0.03 * 255) ** 2
+    s = ((2 * mx * my + c1) * (2 * cxy + c2)) / ((mx * mx + my * my + c1) * (vx + vy + c2))
+    return float(s.mean())
+
+
+def highlight_recall(render: np.ndarray, photo: np.ndarray, color_space: str = "srgb") -> float:
+    """Fraction of the photo's highlights (its brightest 0.5% of pixels) that the render also
+    shows among its brightest 2%: are the highlights where the photo has them?"""
+    gp, gr = _grey_display(photo, color_space), _grey_display(render, color_space)
+    hl = gp >= np.percentile(gp, 99.5)
+    return float(np.mean(gr[hl] >= np.percentile(gr, 98)))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import resource
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from . import ptm
 from .capture import Capture
 from .cbm import CBMOptions, fit_cbm
 from .errors import CbmError
-from .evaluate import ErrorStats, error_stats, render
+from .evaluate import ErrorStats, GLOBAL_MODELS, error_stats, highlight_recall, render, sharpness, ssim
 from .lights import Light, make_light
 from .modelfile import Model
 
@@ -92,21 +93,29 @@ def capture_lights(capture: Capture) -> list[Light]:
 
 @dataclass
 class HeldoutResult:
-    """Per model: error statistics over all held-out photos, and per light."""
+    """Per model: error statistics over all held-out photos, per light, and image measures."""
 
     overall: dict[str, ErrorStats]
     per_light: dict[str, list[ErrorStats]]
     renders: dict[str, list[np.ndarray]]  # linear (H, W, 3) per model per light
     photos: list[np.ndarray]
+    measures: dict[str, dict[str, float]] = field(default_factory=dict)  # sharpness ratio, SSIM, highlights
+    truth: dict[str, object] = field(default_factory=dict)  # shadow IoU, Table 3.1, two lights
 
     def as_dict(self) -> dict:
-        return {m: {"overall": s.as_dict(), "per_light": [p.as_dict() for p in self.per_light[m]]}
-                for m, s in self.overall.items()}
+        out = {m: {"overall": s.as_dict(), "per_light": [p.as_dict() for p in self.per_light[m]],
+                   **self.measures.get(m, {})} for m, s in self.overall.items()}
+        return {"models": out, "truth": self.truth}
 
 
 def evaluate_heldout(model: Model, heldout: Capture, models: tuple[str, ...] | None = None,
-                     keep_renders: bool = False) -> HeldoutResult:
-    """Render each model at the held-out lights and compare with the held-out photos."""
+                     keep_renders: bool = False, truth_dir: Path | None = None) -> HeldoutResult:
+    """Render each model at the held-out lights and compare with the held-out photos.
+
+    ``truth_dir`` (a simulation's ``heldout/truth``) adds the measures that need the true
+    components: shadow IoU, the global models against the true global (Table 3.1), and two lights
+    at once against the sum of two photos (Fig. 3.13).
+    """
     if heldout.shape != model.shape:
         raise CbmError(
             f"{heldout.spec.source}: held-out photos are {heldout.shape[1]}x{heldout.shape[0]} but the model is "
@@ -115,28 +124,101 @@ def evaluate_heldout(model: Model, heldout: Capture, models: tuple[str, ...] | N
     for m in models:
         model.require(m)
     tile = heldout.tile(0, heldout.shape[0])
-    photos = list(tile.full)
-    renders = {m: [] for m in models}
-    per_light = {m: [] for m in models}
-    for i, light in enumerate(capture_lights(heldout)):
-        for m in models:
-            img = render(model, m, [light])
-            per_light[m].append(error_stats(img, photos[i], model.color_space, tile.valid[i]))
-            if keep_renders:
-                renders[m].append(img)
-    overall = {}
+    lights = capture_lights(heldout)
+    cs = model.color_space
+    renders = {m: [render(model, m, [l]) for l in lights] for m in models}
+    per_light = {m: [error_stats(r, tile.full[i], cs, tile.valid[i]) for i, r in enumerate(renders[m])]
+                 for m in models}
+    overall = {m: error_stats(np.stack(renders[m]), tile.full, cs, tile.valid) for m in models}
+    measures = {}
     for m in models:
-        imgs = renders[m] if keep_renders else [render(model, m, [l]) for l in capture_lights(heldout)]
-        overall[m] = error_stats(np.stack(imgs), tile.full, model.color_space, tile.valid)
-    return HeldoutResult(overall, per_light, renders, photos if keep_renders else [])
+        pairs = list(zip(renders[m], tile.full))
+        measures[m] = {
+            "sharpness_ratio": float(np.mean([sharpness(r, cs) / max(sharpness(p, cs), 1e-9) for r, p in pairs])),
+            "ssim": float(np.mean([ssim(r, p, cs) for r, p in pairs])),
+            "highlight_recall": float(np.mean([highlight_recall(r, p, cs) for r, p in pairs])),
+        }
+    result = HeldoutResult(overall, per_light, renders if keep_renders else {}, list(tile.full) if keep_renders else [],
+                           measures)
+    if truth_dir is not None and Path(truth_dir).is_dir():
+        result.truth = _truth_measures(model, models, lights, tile.full, Path(truth_dir))
+    return result
+
+
+def _truth_measures(model: Model, models, lights: list[Light], photos: np.ndarray, truth_dir: Path) -> dict:
+    from .fileio import read_exr_rgb, read_image
+
+    cs = model.color_space
+    out: dict[str, object] = {}
+    if "cbm" in models:
+        ious = []
+        for i, light in enumerate(lights):
+            shadow_png = truth_dir / f"{i:03d}_shadow.png"
+            if shadow_png.is_file():
+                true_shadow = read_image(shadow_png)[..., 0] < 128
+                ours = render(model, "cbm", [light], component="shadow")[..., 0] < 0.5
+                union = (true_shadow | ours).sum()
+                ious.append(float((true_shadow & ours).sum() / union) if union else 1.0)
+        if ious:
+            out["shadow_iou"] = float(np.mean(ious))
+        table = {}
+        for gm in GLOBAL_MODELS:
+            view = global_view(model, gm)
+            if view is None:
+                continue
+            errs = []
+            for i, light in enumerate(lights):
+                truth = read_exr_rgb(truth_dir / f"{i:03d}_global.exr")
+                errs.append(error_stats(render(view, "cbm", [light], component="global"), truth, cs).rmse)
+            table[gm] = float(np.mean(errs))
+        if table:
+            out["global_rmse"] = table
+    if len(lights) >= 2:
+        # two lights at once (Fig. 3.13): the pair farthest apart, against the sum of their photos
+        d = np.array([l.direction for l in lights])
+        i, j = np.unravel_index(np.argmin(d @ d.T), (len(d), len(d)))
+        both = photos[i] + photos[j]
+        out["two_lights"] = {"lights": [int(i), int(j)],
+                             **{m: error_stats(render(model, m, [lights[i], lights[j]]), both, cs).rmse for m in models}}
+    return out
+
+
+def global_view(model: Model, global_model: str) -> Model | None:
+    """The model with its global term replaced by a stored alternative (or itself), or None."""
+    from .cbm import alternative_channels
+
+    main = model.meta.get("cbm", {}).get("global_model", "gaussian")
+    if global_model == main:
+        return model
+    names = alternative_channels(global_model)
+    if not all(n in model.channels for n in names):
+        return None
+    channels = dict(model.channels)
+    channels.update({f"cbm.global.{c}": model.channels[n] for c, n in zip("abcdekRGB", names)})
+    meta = {**model.meta, "cbm": {**model.meta.get("cbm", {}), "global_model": global_model}}
+    return Model(channels, meta, model.path)
 
 
 def format_table(result: HeldoutResult, title: str = "") -> str:
-    """The held-out error table (8-bit units), one row per model."""
-    head = f"{'model':<6} {'RMSE':>7} {'PSNR':>7} {'mean':>7} {'Q25':>7} {'median':>7} {'Q75':>7} {'P99':>7} {'outliers':>9}"
+    """The held-out error table (8-bit units), one row per model, and the truth measures."""
+    head = (f"{'model':<6} {'RMSE':>6} {'PSNR':>6} {'mean':>6} {'Q25':>6} {'median':>6} {'Q75':>6} {'P99':>6} "
+            f"{'outliers':>8} {'sharp':>6} {'SSIM':>6} {'hilite':>6}")
     lines = [title] if title else []
     lines += [head, "-" * len(head)]
     for m, s in result.overall.items():
-        lines.append(f"{m:<6} {s.rmse:7.2f} {s.psnr:7.2f} {s.mean:7.2f} {s.q25:7.2f} {s.median:7.2f} "
-                     f"{s.q75:7.2f} {s.p99:7.2f} {100 * s.outliers:8.2f}%")
+        x = result.measures.get(m, {})
+        lines.append(f"{m:<6} {s.rmse:6.2f} {s.psnr:6.2f} {s.mean:6.2f} {s.q25:6.2f} {s.median:6.2f} "
+                     f"{s.q75:6.2f} {s.p99:6.2f} {100 * s.outliers:7.2f}% {x.get('sharpness_ratio', np.nan):6.2f} "
+                     f"{x.get('ssim', np.nan):6.3f} {x.get('highlight_recall', np.nan):6.2f}")
+    lines.append("sharp: mean gradient of render / photo; hilite: share of the photo's highlights the render shows")
+    t = result.truth
+    if "shadow_iou" in t:
+        lines.append(f"shadow IoU of the CBM mask with the true shadows: {t['shadow_iou']:.3f}")
+    if "global_rmse" in t:
+        lines.append("global term vs true global (Table 3.1), RMSE 8-bit: " +
+                     ", ".join(f"{k} {v:.2f}" for k, v in t["global_rmse"].items()))
+    if "two_lights" in t:
+        tl = t["two_lights"]
+        lines.append(f"two lights at once (held-out {tl['lights'][0]} + {tl['lights'][1]}) vs sum of photos, RMSE: " +
+                     ", ".join(f"{m} {tl[m]:.2f}" for m in result.overall))
     return "\n".join(lines)
