@@ -98,9 +98,8 @@ class ApproximateSeparation:
         fy = (ys - y0)[None, :, None, None].astype(FLOAT)
         fx = (xs - x0)[None, None, :, None].astype(FLOAT)
         f = self.floor
-        top = f[:, y0][:, :, x0] * (1 - fx) + f[:, y0][:, :, x1] * fx
-        bot = f[:, y1][:, :, x0] * (1 - fx) + f[:, y1][:, :, x1] * fx
-        return top * (1 - fy) + bot * fy
+        rows = f[:, y0] * (1 - fy) + f[:, y1] * fy  # along y on the coarse grid first: cheap
+        return rows[:, :, x0] * (1 - fx) + rows[:, :, x1] * fx
 
     def split(self, tile: Tile) -> tuple[np.ndarray, np.ndarray]:
         """Direct and global (N, h, W, 3) for one tile of the capture."""

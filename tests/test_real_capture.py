@@ -1,0 +1,50 @@
+"""The real 72-photo capture (../shared/data/neuralrti-example): loads, fits, relights; PTM and
+CBM errors on 8 held-out lights."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import REAL_CAPTURE
+from fitting.capture import load_capture, read_spec
+from fitting.evaluate import error_stats
+from fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table
+
+HELD_OUT = 8
+
+
+def split_lp(tmp_path, every: int = 72 // HELD_OUT):
+    """Training and held-out .lp files over the real photos: every 9th light is held out."""
+    spec = read_spec(REAL_CAPTURE)
+    lines = [f"{l.image.resolve()} {l.direction[0]:.9f} {l.direction[1]:.9f} {l.direction[2]:.9f}" for l in spec.lights]
+    held = lines[4::every][:HELD_OUT]
+    train = [ln for ln in lines if ln not in held]
+    (tmp_path / "train.lp").write_text(f"{len(train)}\n" + "\n".join(train) + "\n")
+    (tmp_path / "held.lp").write_text(f"{len(held)}\n" + "\n".join(held) + "\n")
+    return tmp_path / "train.lp", tmp_path / "held.lp"
+
+
+@pytest.fixture(scope="module")
+def real_fit(tmp_path_factory):
+    train, held = split_lp(tmp_path_factory.mktemp("real"))
+    cap = load_capture(train, scale=0.5)  # 201x198: keeps the suite fast; the README has full size
+    model, _ = fit_capture(cap, FitOptions(progress=False))
+    return model, load_capture(held, scale=0.5)
+
+
+def test_real_capture_fits_and_relights(real_fit, tmp_path):
+    model, held = real_fit
+    assert model.models == ["ptm", "cbm"]
+    for name, arr in model.channels.items():
+        assert np.isfinite(arr).all(), name
+    result = evaluate_heldout(model, held)
+    print("\n" + format_table(result, "neuralrti-example, 8 held-out lights, scale 0.5"))
+    # both must beat the light-independent guess (the mean training photo at every held-out light):
+    # this icon's varnish makes brightness jump between neighbouring lights, so errors stay large
+    train, _ = split_lp(tmp_path)
+    mean_photo = load_capture(train, scale=0.5).tile(0, held.shape[0]).full.mean(axis=0)
+    baseline = error_stats(np.broadcast_to(mean_photo, held.tile(0, held.shape[0]).full.shape),
+                           held.tile(0, held.shape[0]).full).rmse
+    for m in ("ptm", "cbm"):
+        assert result.overall[m].rmse < baseline, (m, result.overall[m].rmse, baseline)
