@@ -132,7 +132,9 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
             idx = sub.take(r0 * w, (r1 - r0) * w)
             sub.add(full=tile.full.reshape(n, -1, 3)[:, idx], dl=dl[:, idx], valid=valid[:, idx],
                     **{k: v[idx][None] for k, v in planes.items() if k in out})
-    softness = _calibrate(sub, dirs, options)
+    offset, softness = _calibrate(sub, dirs, options)
+    out["cbm.shadow.a5"] -= np.float32(offset)  # m = clamp(1 + (q - offset) / s): fold into a5
+    sub.parts["cbm.shadow.a5"] = [a - np.float32(offset) for a in sub.parts["cbm.shadow.a5"]]
     settings = CBMSettings(options.global_model, options.direct_model, softness)
     rmse = _training_rmse(sub, dirs, settings)
     return CBMFit(out, settings, rmse, [float(t) for t in thr], extra)
@@ -183,8 +185,8 @@ def _render_parts(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings):
     return q, rgb("direct") * d_hat[..., None], rgb("spec") * spec[..., None] + rgb("global") * glob[..., None]
 
 
-def _calibrate(sub: _Subsample, dirs: np.ndarray, options: CBMOptions) -> float:
-    """The shadow softness whose renders at the training lights best match the photos."""
+def _calibrate(sub: _Subsample, dirs: np.ndarray, options: CBMOptions) -> tuple[float, float]:
+    """The shadow (offset, softness) whose renders at the training lights best match the photos."""
     q, direct, rest = _render_parts(sub, dirs, CBMSettings(options.global_model, options.direct_model))
     cal = shadows.SoftnessCalibration()
     cal.add(q, direct, rest, sub.get("full"), sub.get("valid"))

@@ -83,8 +83,7 @@ def shadow_statistic(dl: np.ndarray, rule: str, directions: np.ndarray) -> np.nd
     # guard: where the expectation is ~0 (the light grazes or is behind the facet: attached shadow)
     # the ratio is noise; such samples count as shadow (ratio 0)
     grazing = expected < ATTACHED_FRACTION * level
-    ratio = np.where(grazing, 0.0, dl / np.maximum(expected, 1e-6))
-    return ratio.astype(np.float32)
+    return np.where(grazing, 0.0, dl / np.maximum(expected, 1e-6)).astype(np.float32)
 
 
 class ThresholdHistogram:
@@ -199,28 +198,38 @@ class ShadowTraining:
         return (self.pinv @ labels).T
 
 
-SOFTNESS_CANDIDATES = np.geomspace(0.02, 2.0, 25).astype(np.float32)
+SOFTNESS_CANDIDATES = np.geomspace(0.02, 2.0, 13).astype(np.float32)
+#: candidate shifts of the decision boundary, in classifier units (labels are +-1)
+OFFSET_CANDIDATES = np.linspace(-0.6, 0.6, 9).astype(np.float32)
 
 
 class SoftnessCalibration:
-    """Chooses the soft mask's fall-off on the training lights (one value per model file).
+    """Chooses the soft mask's fall-off and the boundary's offset on the training lights.
 
-    For each candidate softness s it accumulates, over a subsample of pixels, the squared error of
-    the CBM render with m(q; s) against the photos, in display (sRGB) units: the error people see,
-    where a shadow rendered too light or too dark costs what it looks like it costs.
+    The least-squares classifier (Ya = b with b = +-1) gives q on an arbitrary scale, and its zero
+    is not exactly where the photos change from lit to shadow.  So the mask is
+    m = clamp(1 + (q - offset) / softness, 0, 1), with (offset, softness) the pair, on a grid, whose
+    CBM renders at the training lights best match the photos over a subsample of pixels, in display
+    (sRGB) units: the error people see.  The offset is folded into the classifier's constant term,
+    so the model file and the shaders only know the softness.
     """
 
     def __init__(self):
-        self.sse = np.zeros(len(SOFTNESS_CANDIDATES), np.float64)
+        self.sse = np.zeros((len(OFFSET_CANDIDATES), len(SOFTNESS_CANDIDATES)), np.float64)
 
     def add(self, q: np.ndarray, direct: np.ndarray, rest: np.ndarray, photo: np.ndarray,
             valid: np.ndarray) -> None:
         """q : (N, P);  direct (unshadowed), rest (specular + global), photo : (N, P, 3);  valid : (N, P)."""
         target = linear_to_srgb(photo)
-        for k, s in enumerate(SOFTNESS_CANDIDATES):
-            m = np.clip(1.0 + q / s, 0.0, 1.0)
-            r = (linear_to_srgb(direct * m[..., None] + rest) - target) * valid[..., None]
-            self.sse[k] += float(np.einsum("npc,npc->", r, r))
+        for i, q0 in enumerate(OFFSET_CANDIDATES):
+            for k, s in enumerate(SOFTNESS_CANDIDATES):
+                m = np.clip(1.0 + (q - q0) / s, 0.0, 1.0)
+                r = (linear_to_srgb(direct * m[..., None] + rest) - target) * valid[..., None]
+                self.sse[i, k] += float(np.einsum("npc,npc->", r, r))
 
-    def best(self) -> float:
-        return float(SOFTNESS_CANDIDATES[int(np.argmin(self.sse))]) if self.sse.any() else 0.5
+    def best(self) -> tuple[float, float]:
+        """(offset, softness) with the least error."""
+        if not self.sse.any():
+            return 0.0, 0.5
+        i, k = np.unravel_index(int(np.argmin(self.sse)), self.sse.shape)
+        return float(OFFSET_CANDIDATES[i]), float(SOFTNESS_CANDIDATES[k])

@@ -50,6 +50,8 @@ def fit_direct(dl: np.ndarray, lit: np.ndarray, valid: np.ndarray, design: np.nd
 
 #: lobe widths (delta) outside this range are not lobes: they fall back to the width prior
 DELTA_RANGE = (1e-4, 0.5)
+#: the 1/e radius of a lobe seen in fewer than four photos, in nearest-light spacings
+PRIOR_WIDTH = 0.5
 
 
 def width_prior(directions: np.ndarray) -> float:
@@ -64,7 +66,7 @@ def width_prior(directions: np.ndarray) -> float:
         return 0.01
     dist = np.linalg.norm(d[:, None] - d[None], axis=-1)
     np.fill_diagonal(dist, np.inf)
-    return float(np.clip((0.5 * np.median(dist.min(axis=1))) ** 2, *DELTA_RANGE))
+    return float(np.clip((PRIOR_WIDTH * np.median(dist.min(axis=1))) ** 2, *DELTA_RANGE))
 
 
 def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, prior_delta: float
