@@ -64,10 +64,10 @@ def alternative_channels(global_model: str) -> tuple[str, ...]:
 
 
 class _Subsample:
-    """A fixed subsample of pixels (about 10k) kept across tiles to calibrate the shadow softness
+    """A fixed subsample of pixels (about 6k) kept across tiles to calibrate the shadow softness
     and report the training error."""
 
-    def __init__(self, h: int, w: int, target: int = 10_000):
+    def __init__(self, h: int, w: int, target: int = 6_000):
         self.stride = max(1, (h * w) // target)
         self.parts: dict[str, list[np.ndarray]] = {}
 

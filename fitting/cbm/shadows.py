@@ -162,17 +162,20 @@ def densified_labels(lit: np.ndarray, same: np.ndarray, edges: np.ndarray) -> np
     """
     i, j = edges[:, 0], edges[:, 1]
     li, lj = lit[i], lit[j]  # (E, P)
+    hard = np.where(li, np.float32(1.0), np.float32(-1.0))
+    # only pixels that change state along an edge need the sigmoid (usually a small minority)
+    e, p = np.nonzero(li != lj)
+    si = li[e, p]  # True: lit at the edge's first light, so the shadowed end is the second
+    s_end, ns_end = np.where(si, j[e], i[e]), np.where(si, i[e], j[e])
     # transition point, measured from the shadowed end: t_x = chi_s / (chi_s + chi_ns)
-    chi_s = np.where(li, same[j], same[i])
-    chi_ns = np.where(li, same[i], same[j])
+    chi_s, chi_ns = same[s_end, p], same[ns_end, p]
     t_x = chi_s / np.maximum(chi_s + chi_ns, 1e-6)
-    out = []
-    for t in EDGE_STEPS:
-        from_shadow = np.where(li, 1.0 - t, t)  # position along the edge from the shadowed end
-        soft = np.tanh((from_shadow - t_x) / TRANSITION)
-        hard = np.where(li, 1.0, -1.0)
-        out.append(np.where(li == lj, hard, soft).astype(np.float32))
-    return np.stack(out, axis=1).reshape(-1, lit.shape[1])
+    out = np.empty((len(edges), len(EDGE_STEPS), lit.shape[1]), np.float32)
+    for k, t in enumerate(EDGE_STEPS):
+        out[:, k] = hard
+        from_shadow = np.where(si, 1.0 - t, t)  # position along the edge from the shadowed end
+        out[e, k, p] = np.tanh((from_shadow - t_x) / TRANSITION)
+    return out.reshape(-1, lit.shape[1])
 
 
 @dataclass(frozen=True)
