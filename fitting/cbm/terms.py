@@ -22,27 +22,31 @@ def direct_design(directions: np.ndarray, direct_model: str) -> np.ndarray:
 
 
 #: a sample more than this many residual deviations above the direct fit counts as specular
-SPECULAR_SIGMAS = 3.0
+SPECULAR_SIGMAS = 1.0
 #: ...and it must also exceed this fraction of the pixel's direct level (noise alone never does)
-SPECULAR_MIN_FRACTION = 0.08
+SPECULAR_MIN_FRACTION = 0.01
+FLAG_ROUNDS = 2
 
 
 def fit_direct(dl: np.ndarray, lit: np.ndarray, valid: np.ndarray, design: np.ndarray, level: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
     """Direct coefficients (P, 3) on lit, valid, non-specular samples; and the specular flags (N, P).
 
-    Two passes: fit on lit valid samples, flag samples far above the fit as specular, refit without
-    them.  ``level`` (P,) is the pixel's reference direct luminance.
+    Fit on lit valid samples, flag the samples above the fit as specular, refit without them; the
+    flags are taken again from that refit (a highlight pulls the first fit up, which would flag
+    ordinary samples), then the final fit.  ``level`` (P,) is the pixel's reference direct level.
     """
     usable = lit & valid
-    coeffs = masked_lstsq(design, dl, usable)
-    resid = dl - design.astype(np.float32) @ coeffs.T
-    n_use = np.maximum(usable.sum(axis=0), 1)
-    # robust-enough scale: mean absolute residual of the usable samples, x1.25 (Gaussian MAD ratio)
-    sigma = 1.25 * np.abs(resid * usable).sum(axis=0) / n_use
-    spec = usable & (resid > np.maximum(SPECULAR_SIGMAS * sigma, SPECULAR_MIN_FRACTION * level)[None])
-    if spec.any():
+    d32 = design.astype(np.float32)
+    spec = np.zeros_like(usable)
+    for _ in range(FLAG_ROUNDS):
         coeffs = masked_lstsq(design, dl, usable & ~spec)
+        resid = dl - d32 @ coeffs.T
+        keep = usable & ~spec
+        # robust-enough scale: mean absolute residual of the kept samples, x1.25 (Gaussian MAD ratio)
+        sigma = 1.25 * np.abs(resid * keep).sum(axis=0) / np.maximum(keep.sum(axis=0), 1)
+        spec = usable & (resid > np.maximum(SPECULAR_SIGMAS * sigma, SPECULAR_MIN_FRACTION * level)[None])
+    coeffs = masked_lstsq(design, dl, usable & ~spec)
     return coeffs, spec
 
 
