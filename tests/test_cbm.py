@@ -90,7 +90,7 @@ def test_direct_recovers_known_coefficients_and_equals_lstsq(model):
     lit = rng.random(dl.shape) > 0.3
     dl = np.where(lit, dl, 0.02)  # shadowed samples: near zero, excluded by the lit flags
     valid = np.ones_like(lit)
-    coeffs, spec = terms.fit_direct(dl, lit, valid, A, np.ones(30, np.float32))
+    coeffs, spec, _ = terms.fit_direct(dl, lit, valid, A, np.ones(30, np.float32))
     np.testing.assert_allclose(coeffs, truth, atol=1e-4)
     assert not spec.any()
     for p in range(30):  # the batched solve equals the slow per-pixel one
@@ -104,7 +104,7 @@ def test_direct_flags_highlights_as_specular():
     dl = np.repeat((A @ np.array([0.1, 0.0, 0.6]))[:, None], 3, axis=1).astype(np.float32)
     dl[7, 1] += 0.8  # a highlight at one light in pixel 1
     lit = np.ones_like(dl, bool)
-    coeffs, spec = terms.fit_direct(dl, lit, lit, A, np.full(3, 0.6, np.float32))
+    coeffs, spec, _ = terms.fit_direct(dl, lit, lit, A, np.full(3, 0.6, np.float32))
     assert spec[7, 1] and spec.sum() == 1
     np.testing.assert_allclose(coeffs[1], [0.1, 0.0, 0.6], atol=1e-4)
 

@@ -145,12 +145,12 @@ def _fit_tile(d, g, dl, gl, valid, lit, same, dirs, training, ddesign, prior, mo
     """All coefficient planes (P,) of one tile, by channel name."""
     level = shadows.reference_level(dl)
     shadow = training.fit(lit, same)
-    direct, spec = terms.fit_direct(dl, lit, valid, ddesign, level)
+    direct, spec, sigma = terms.fit_direct(dl, lit, valid, ddesign, level)
     predicted = ddesign.astype(np.float32) @ direct.T  # unshadowed direct luminance, (N, P)
     usable = lit & valid & ~spec
     direct_rgb, _ = fit_chroma(d, np.maximum(predicted, 0.0), usable)
     resid = dl - predicted
-    lobe = terms.fit_specular(resid, spec, dirs, prior)
+    lobe = terms.fit_specular(resid, spec, dirs, prior, sigma)
     tint = terms.fit_tint(d - np.maximum(predicted, 0.0)[..., None] * direct_rgb[None], resid, spec)
     planes: dict[str, np.ndarray] = {}
     planes.update({f"cbm.shadow.a{i}": shadow[:, i] for i in range(6)})

@@ -29,8 +29,9 @@ FLAG_ROUNDS = 2
 
 
 def fit_direct(dl: np.ndarray, lit: np.ndarray, valid: np.ndarray, design: np.ndarray, level: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """Direct coefficients (P, 3) on lit, valid, non-specular samples; and the specular flags (N, P).
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Direct coefficients (P, 3) on lit, valid, non-specular samples; the specular flags (N, P);
+    and the residual scale sigma (P,) of the non-specular samples.
 
     Fit on lit valid samples, flag the samples above the fit as specular, refit without them; the
     flags are taken again from that refit (a highlight pulls the first fit up, which would flag
@@ -47,11 +48,13 @@ def fit_direct(dl: np.ndarray, lit: np.ndarray, valid: np.ndarray, design: np.nd
         sigma = 1.25 * np.abs(resid * keep).sum(axis=0) / np.maximum(keep.sum(axis=0), 1)
         spec = usable & (resid > np.maximum(SPECULAR_SIGMAS * sigma, SPECULAR_MIN_FRACTION * level)[None])
     coeffs = masked_lstsq(design, dl, usable & ~spec)
-    return coeffs, spec
+    return coeffs, spec, sigma
 
 
 # ---- specular --------------------------------------------------------------------------------
 
+#: a lobe whose peak is below this many residual deviations is noise, and is dropped
+MIN_PEAK_SIGMAS = 3.0
 #: lobe widths (delta) outside this range are not lobes: they fall back to the width prior
 DELTA_RANGE = (1e-4, 0.5)
 #: the 1/e radius of a lobe seen in fewer than four photos, in nearest-light spacings
@@ -73,8 +76,8 @@ def width_prior(directions: np.ndarray) -> float:
     return float(np.clip((PRIOR_WIDTH * np.median(dist.min(axis=1))) ** 2, *DELTA_RANGE))
 
 
-def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, prior_delta: float
-                 ) -> np.ndarray:
+def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, prior_delta: float,
+                 sigma: np.ndarray | None = None) -> np.ndarray:
     """Lobe (P, 4) = (eta, mu_x, mu_y, delta) from positive direct residuals at specular samples.
 
     resid : (N, P) observed minus unshadowed direct prediction;  spec : (N, P) specular flags.
@@ -83,7 +86,9 @@ def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, pr
     weighted by S^2 (so it is least squares in S, not in ln S).  Pixels with one to three, or whose
     fit is not a peak of plausible width, get a lobe of the prior width centred on the
     residual-weighted mean of their specular lights, as high as their largest residual.
-    Pixels with none get eta = 0 (and the prior width, so delta is never 0).
+    Pixels with none get eta = 0 (and the prior width, so delta is never 0), and so do pixels whose
+    lobe peak is below ``MIN_PEAK_SIGMAS`` times their residual scale ``sigma`` (P,): that lobe
+    would be fitted noise, and it would add noise at new lights.
     """
     d = basis.unit(directions)
     lu, lv = d[:, 0].astype(np.float32), d[:, 1].astype(np.float32)
@@ -116,6 +121,8 @@ def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, pr
                 & (eta < 4.0 * rm.max(axis=0)))  # a peak far above every observation is extrapolation
         idx = many[good]
         out[idx] = np.stack([eta[good], mx[good], my[good], delta[good]], axis=1)
+    if sigma is not None:
+        out[out[:, 0] < MIN_PEAK_SIGMAS * sigma, 0] = 0.0
     return out
 
 
