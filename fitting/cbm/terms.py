@@ -97,7 +97,8 @@ def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, pr
     out[:, 3] = prior_delta
     r = np.where(spec, np.maximum(resid, 0.0), 0.0)
     count = spec.sum(axis=0)
-    seen = count > 0
+    # a flagged residual can underflow to 0 in a black pixel: only a positive total defines a centre
+    seen = (count > 0) & (r.sum(axis=0) > 1e-12)
     if not seen.any():
         return out
     rs = r[:, seen]
