@@ -217,6 +217,10 @@ def exposure_to_uint8(img: np.ndarray, exposure: float = 1.0, color_space: str =
 # metrics
 
 
+#: an error of more than this many 8-bit levels counts as gross (a visibly wrong pixel)
+GROSS_ERROR = 25.0
+
+
 @dataclass(frozen=True)
 class ErrorStats:
     """Errors of one rendering against one or more photos, in 8-bit display units."""
@@ -229,6 +233,7 @@ class ErrorStats:
     q75: float
     outliers: float  # fraction of samples beyond Q3 + 1.5 IQR (the box plot's outliers)
     p99: float
+    gross: float  # fraction of samples off by more than GROSS_ERROR levels: one yardstick for all models
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -254,7 +259,8 @@ def error_stats(rendered: np.ndarray, photo: np.ndarray, color_space: str = "srg
     psnr = float(20 * np.log10(255.0 / max(rmse, 1e-3)))
     q25, med, q75, p99 = np.percentile(d, [25, 50, 75, 99])
     out = float(np.mean(d > q75 + 1.5 * (q75 - q25)))
-    return ErrorStats(rmse, psnr, float(d.mean()), float(q25), float(med), float(q75), out, float(p99))
+    return ErrorStats(rmse, psnr, float(d.mean()), float(q25), float(med), float(q75), out, float(p99),
+                      float(np.mean(d > GROSS_ERROR)))
 
 
 def _grey_display(img: np.ndarray, color_space: str) -> np.ndarray:

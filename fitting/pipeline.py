@@ -202,15 +202,16 @@ def global_view(model: Model, global_model: str) -> Model | None:
 def format_table(result: HeldoutResult, title: str = "") -> str:
     """The held-out error table (8-bit units), one row per model, and the truth measures."""
     head = (f"{'model':<6} {'RMSE':>6} {'PSNR':>6} {'mean':>6} {'Q25':>6} {'median':>6} {'Q75':>6} {'P99':>6} "
-            f"{'outliers':>8} {'sharp':>6} {'SSIM':>6} {'hilite':>6}")
+            f"{'outliers':>8} {'>25':>6} {'sharp':>6} {'SSIM':>6} {'hilite':>6}")
     lines = [title] if title else []
     lines += [head, "-" * len(head)]
     for m, s in result.overall.items():
         x = result.measures.get(m, {})
         lines.append(f"{m:<6} {s.rmse:6.2f} {s.psnr:6.2f} {s.mean:6.2f} {s.q25:6.2f} {s.median:6.2f} "
-                     f"{s.q75:6.2f} {s.p99:6.2f} {100 * s.outliers:7.2f}% {x.get('sharpness_ratio', np.nan):6.2f} "
+                     f"{s.q75:6.2f} {s.p99:6.2f} {100 * s.outliers:7.2f}% {100 * s.gross:5.2f}% {x.get('sharpness_ratio', np.nan):6.2f} "
                      f"{x.get('ssim', np.nan):6.3f} {x.get('highlight_recall', np.nan):6.2f}")
-    lines.append("sharp: mean gradient of render / photo; hilite: share of the photo's highlights the render shows")
+    lines.append("outliers: beyond the box plot's whisker (Q3 + 1.5 IQR, Fig. 3.11); >25: off by more than 25 levels;\n"
+                 "sharp: mean gradient of render / photo; hilite: share of the photo's highlights the render shows")
     t = result.truth
     if "shadow_iou" in t:
         lines.append(f"shadow IoU of the CBM mask with the true shadows: {t['shadow_iou']:.3f}")
