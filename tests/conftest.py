@@ -45,3 +45,31 @@ def make_capture(tmp_path):
         return write_lp(root / "lights.lp", names, dirs)
 
     return make
+
+
+@pytest.fixture(scope="session")
+def gl_ctx():
+    """The test session's one headless GL context: the only place tests make a context.
+
+    A machine without the EGL/GL stack fails here with the CbmError that names the packages to
+    install (it is not skipped).
+    """
+    from viewer.gl.context import create_context
+
+    ctx = create_context()
+    yield ctx
+    ctx.release()
+
+
+@pytest.fixture(autouse=True)
+def _gl_error_check(request):
+    """ctx.error must be GL_NO_ERROR before and after every test that uses the GL context."""
+    if "gl_ctx" not in request.fixturenames:
+        yield
+        return
+    ctx = request.getfixturevalue("gl_ctx")
+    before = ctx.error  # reading the error clears it: read once
+    assert before == "GL_NO_ERROR", f"GL error left before {request.node.name}: {before}"
+    yield
+    after = ctx.error
+    assert after == "GL_NO_ERROR", f"{request.node.name} left GL error {after}"

@@ -60,6 +60,15 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--models", type=_models, default=None, help="comma-separated models to fit (default: all)")
     f.add_argument("--scale", type=_positive_scale, default=1.0, help="downsample photos on load, e.g. 0.25 for a quick look")
     f.add_argument("--tile-rows", type=int, default=None, help="rows per fitting tile (default: ~32 MB per tile)")
+    f.add_argument("--global", dest="global_model", default="gaussian", choices=["gaussian", "biquadratic", "paraboloid"],
+                   help="CBM global-light model (thesis eq. 3.8-3.11; default gaussian)")
+    f.add_argument("--global-alternatives", action="store_true",
+                   help="also store the other two global models (for cbm eval's Table 3.1)")
+    f.add_argument("--direct", dest="direct_model", default="lambert", choices=["lambert", "bilinear"],
+                   help="CBM direct term: alpha lu + beta lv + gamma lz (lambert, default: measured better) "
+                        "or alpha lu + beta lv + gamma (bilinear, eq. 3.6)")
+    f.add_argument("--shadows", dest="shadow_rule", default="relative", choices=["relative", "otsu"],
+                   help="shadow binarization: Otsu on each pixel's ratio to its own level (relative) or on the direct image (otsu)")
 
     r = sub.add_parser("relight", formatter_class=ex, help="render a model under new lights (numpy reference)",
                        description="Render a model file under one or more lights with the numpy reference renderer.",
@@ -79,6 +88,8 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("heldout", type=Path, help=".lp or capture.json of photos NOT used in the fit")
     e.add_argument("--json", action="store_true", help="print machine-readable JSON instead of a table")
     e.add_argument("--images", type=Path, default=None, help="folder for side-by-side photo | model images")
+    e.add_argument("--truth", type=Path, default=None,
+                   help="folder of true components (NNN_global.exr, NNN_shadow.png); default: truth/ beside HELDOUT")
 
     i = sub.add_parser("info", formatter_class=ex, help="describe a model file",
                        description="Print a model file's size, models, channels and fit metadata.",
@@ -86,10 +97,14 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("model_file", type=Path)
     i.add_argument("--json", action="store_true")
 
-    b = sub.add_parser("bench", formatter_class=ex, help="benchmarks (fit time and memory)",
-                       description="Time the fits on a synthetic capture; report peak memory.",
-                       epilog="example:\n  cbm bench --fit --size 1024 --lights 30")
+    _add_render_parser(sub, ex)
+
+    b = sub.add_parser("bench", formatter_class=ex, help="benchmarks (fit time and memory, GPU render time)",
+                       description="Time the fits on a synthetic capture and report peak memory (--fit); time GPU "
+                                   "frames of PTM and CBM against the numpy renderer (--render).",
+                       epilog="example:\n  cbm bench --fit --size 1024 --lights 30\n  cbm bench --render")
     b.add_argument("--fit", action="store_true", help="benchmark fitting")
+    b.add_argument("--render", action="store_true", help="benchmark GPU rendering (512-2048 px, 1-16 lights)")
     b.add_argument("--size", type=int, default=1024)
     b.add_argument("--lights", type=int, default=30)
     b.add_argument("--repeat", type=int, default=3)
@@ -99,7 +114,7 @@ def _parser() -> argparse.ArgumentParser:
                                    "held-out lights, write side-by-side images and the error table.",
                        epilog="example:\n  cbm demo --out out")
     d.add_argument("--out", type=Path, default=Path("out"))
-    d.add_argument("--surfaces", default="sponge,cloth", help="comma-separated simulated surfaces (default sponge,cloth)")
+    d.add_argument("--surfaces", default="sponge,cloth,granite,sand", help="comma-separated simulated surfaces (default: all four)")
     d.add_argument("--size", type=int, default=256)
     return p
 
@@ -132,7 +147,11 @@ def cmd_fit(a) -> int:
     print(f"{cap.spec.source}: {cap.n_lights} lights, {w}x{h}, {cap.stack.dtype}, "
           f"{'patterns (Nayar separation)' if cap.has_patterns else 'no patterns (approximate separation)'}; "
           f"stack {cap.nbytes / 1e6:.0f} MB in {time.perf_counter() - t0:.1f} s")
-    model, report = fit_capture(cap, FitOptions(models=a.models or AVAILABLE_MODELS, rows=a.tile_rows))
+    from fitting.cbm import CBMOptions
+
+    cbm_opts = CBMOptions(global_model=a.global_model, direct_model=a.direct_model, shadow_rule=a.shadow_rule,
+                          global_alternatives=a.global_alternatives)
+    model, report = fit_capture(cap, FitOptions(models=a.models or AVAILABLE_MODELS, rows=a.tile_rows, cbm=cbm_opts))
     model.meta["fit"]["scale"] = a.scale
     write_model(a.out, model)
     for m, sec in report.seconds.items():
@@ -167,7 +186,8 @@ def cmd_eval(a) -> int:
 
     model = read_model(a.model_file)
     held = load_capture(a.heldout, scale=float(model.meta.get("scale", 1.0)))
-    result = evaluate_heldout(model, held, keep_renders=a.images is not None)
+    truth = a.truth if a.truth is not None else held.spec.source.parent / "truth"
+    result = evaluate_heldout(model, held, keep_renders=a.images is not None, truth_dir=truth)
     if a.images is not None:
         _write_comparisons(a.images, model, result)
     if a.json:
@@ -220,9 +240,14 @@ def cmd_info(a) -> int:
 def cmd_bench(a) -> int:
     from fitting import bench
 
-    if not a.fit:
-        raise _usage("say what to benchmark: --fit")
-    print(bench.fit_benchmark(a.size, a.lights, a.repeat))
+    if not (a.fit or a.render):
+        raise _usage("say what to benchmark: --fit, --render or both")
+    if a.fit:
+        print(bench.fit_benchmark(a.size, a.lights, a.repeat))
+    if a.render:
+        from viewer.bench_render import render_benchmark
+
+        print(render_benchmark())
     return 0
 
 
@@ -233,6 +258,7 @@ def cmd_demo(a) -> int:
     from fitting.fileio import write_png
     from fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table
     from fitting.simulate import SimOptions, simulate
+    from fitting.cbm import CBMOptions
 
     surfaces = [s.strip() for s in a.surfaces.split(",") if s.strip()]
     tables = []
@@ -240,11 +266,11 @@ def cmd_demo(a) -> int:
         print(f"== {surface}: simulating {a.size}x{a.size}, 30 lights + 6 held out")
         manifest = simulate(a.out / "captures" / surface, SimOptions(surface=surface, size=a.size))
         cap = load_capture(manifest)
-        model, _ = fit_capture(cap, FitOptions())
+        model, _ = fit_capture(cap, FitOptions(cbm=CBMOptions(global_alternatives=True)))
         model_path = a.out / f"{surface}.exr"
         write_model(model_path, model)
         held = load_capture(manifest.parent / "heldout" / "heldout.lp")
-        result = evaluate_heldout(model, held, keep_renders=True)
+        result = evaluate_heldout(model, held, keep_renders=True, truth_dir=manifest.parent / "heldout" / "truth")
         paths = _write_comparisons(a.out / surface, model, result)
         sheet = a.out / f"{surface}_heldout.png"
         from fitting.fileio import read_image
@@ -258,8 +284,88 @@ def cmd_demo(a) -> int:
     return 0
 
 
-COMMANDS = {"simulate": cmd_simulate, "fit": cmd_fit, "relight": cmd_relight, "eval": cmd_eval,
-            "info": cmd_info, "bench": cmd_bench, "demo": cmd_demo}
+# --- render (GPU) ---
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not WxH, e.g. 800x600") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"'{text}': width and height must be positive")
+    return w, h
+
+
+def _add_render_parser(sub, ex) -> None:
+    from viewer.renderer import Component, Mode
+    from viewer.textures import Filter
+
+    r = sub.add_parser("render", formatter_class=ex, help="render a model on the GPU (headless)",
+                       description="Render a model file with the GPU renderer (EGL; llvmpipe without a GPU) on the "
+                                   "plane (texel = pixel), the Utah teapot, a sphere or a mesh file with UVs.",
+                       epilog="example:\n  cbm render sponge.exr -o relit.png --light 0.5,0.2,0.84 --light=-0.3,0,0.95,0.5\n"
+                              "  cbm render sponge.exr -o split.png --model split\n"
+                              "  cbm render sponge.exr -o pot.png --mesh teapot --camera=-35,15,3.2\n"
+                              "  cbm render sponge.exr -o orbit.png --orbit-lights 3 --frames 36")
+    r.add_argument("model_file", type=Path)
+    r.add_argument("-o", "--out", required=True, type=Path, help="PNG to write (with --orbit-lights: OUT_0000.png ...)")
+    r.add_argument("--model", default="cbm", choices=[m.value for m in Mode],
+                   help="cbm, ptm, split (PTM left, CBM right) or diff (heat map of |CBM - PTM|); default cbm")
+    r.add_argument("--component", default=None, choices=[c.value for c in Component],
+                   help="show one CBM term instead of the relit colour (PTM has only normals)")
+    r.add_argument("--mesh", default="plane", help="plane (default), teapot, sphere, or an OBJ/PLY/glTF file with UVs")
+    r.add_argument("--size", type=_size, default=None, metavar="WxH",
+                   help="frame size (default: the model's size on the plane, 800x600 on meshes)")
+    r.add_argument("--light", action="append", default=None, metavar="X,Y,Z[,I[,R,G,B]]",
+                   help="light toward direction x,y,z with intensity I and colour; repeat to add lights "
+                        "(default one at 0.5,0.5,0.707)")
+    r.add_argument("--camera", default=None, metavar="AZ,EL,DIST",
+                   help="orbit camera: azimuth and elevation in degrees, distance (default -35,15,3.2 on meshes; "
+                        "the plane is seen straight on, texel = pixel, unless this is given)")
+    r.add_argument("--exposure", type=float, default=1.0)
+    r.add_argument("--filter", default=None, choices=[f.value for f in Filter],
+                   help="texture filtering (default nearest on the plane, linear on meshes)")
+    r.add_argument("--orbit-lights", type=int, default=None, metavar="N",
+                   help="write a sequence: N lights (the first --light or the default, 1/N intensity each) "
+                        "circling once around the view direction")
+    r.add_argument("--frames", type=int, default=36, help="frames of the --orbit-lights sequence (default 36)")
+
+
+def cmd_render(a) -> int:
+    from fitting.fileio import write_png
+    from fitting.lights import parse_light
+    from fitting.modelfile import read_model
+    from viewer.camera import parse_camera
+    from viewer.gl import context
+    from viewer.headless import render_image, render_orbit
+    from viewer.textures import Filter
+
+    if a.out.suffix.lower() != ".png":
+        raise _usage(f"-o {a.out}: write a .png")
+    lights = [parse_light(t) for t in a.light] if a.light else None
+    camera = parse_camera(a.camera) if a.camera else None
+    filt = Filter(a.filter) if a.filter else None
+    model = read_model(a.model_file)
+    with context.standalone() as ctx:
+        options = dict(mode=a.model, size=a.size, mesh=a.mesh, camera=camera, exposure=a.exposure,
+                       component=a.component, filter=filt, ctx=ctx)
+        if a.orbit_lights is not None:
+            paths = render_orbit(model, a.out, a.orbit_lights, a.frames, lights[0] if lights else None, **options)
+            print(f"wrote {len(paths)} frames {paths[0]} .. {paths[-1]} on {context.renderer_name(ctx)}")
+        else:
+            img = render_image(model, lights=lights, **options)
+            write_png(a.out, img)
+            print(f"wrote {a.out} ({img.shape[1]}x{img.shape[0]}, {a.model}{'/' + a.component if a.component else ''}, "
+                  f"{a.mesh}) on {context.renderer_name(ctx)}")
+    return 0
+
+
+# --- end render ---
+
+
+COMMANDS = {"simulate": cmd_simulate, "fit": cmd_fit, "relight": cmd_relight, "render": cmd_render,
+            "eval": cmd_eval, "info": cmd_info, "bench": cmd_bench, "demo": cmd_demo}
 
 
 class _UsageError(Exception):
@@ -270,10 +376,30 @@ def _usage(msg: str) -> _UsageError:
     return _UsageError(msg)
 
 
+#: options whose values are comma-separated numbers that may start with a minus sign
+_NUMERIC_LISTS = ("--light", "--camera")
+
+
+def _attach_negative_values(argv: list[str]) -> list[str]:
+    """``--light -0.3,0,0.95`` -> ``--light=-0.3,0,0.95``: argparse would read the value as an option."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        tok = argv[i]
+        nxt = argv[i + 1] if i + 1 < len(argv) else ""
+        if tok in _NUMERIC_LISTS and nxt[:1] == "-" and nxt[1:2].replace(".", "0").isdigit():
+            out.append(f"{tok}={nxt}")
+            i += 2
+            continue
+        out.append(tok)
+        i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     from fitting.errors import CbmError
 
-    args = _parser().parse_args(argv)
+    args = _parser().parse_args(_attach_negative_values(list(sys.argv[1:] if argv is None else argv)))
     try:
         return COMMANDS[args.command](args)
     except (CbmError, _UsageError) as exc:

@@ -1,0 +1,8 @@
+#version 330 core
+// CBM relighting (fitting.evaluate.render_cbm), or one of its components.
+
+#include "cbm.glsl"
+
+void main() {
+    write_radiance(shade_cbm());
+}

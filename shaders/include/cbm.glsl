@@ -1,0 +1,69 @@
+// CBM shading of one fragment (render_cbm): sum over lights of colour *
+// (direct_rgb * m * D + spec_rgb * S + global_rgb * G).
+// Component variants: COMPONENT_DIRECT (m * D), COMPONENT_GLOBAL, COMPONENT_SHADOW (m, grey),
+// COMPONENT_SPECULAR, COMPONENT_NORMALS; none of them: the full model.
+
+#include "surface.glsl"
+#include "models.glsl"
+#include "cbm_textures.glsl"
+
+#if !defined(COMPONENT_DIRECT) && !defined(COMPONENT_GLOBAL) && !defined(COMPONENT_SHADOW) \
+    && !defined(COMPONENT_SPECULAR) && !defined(COMPONENT_NORMALS)
+#define CBM_ALL_TERMS
+#endif
+
+uniform float u_shadow_softness;  // CBMSettings.shadow_softness of the model file
+
+// The light-dependent coefficients of one texel.
+struct CbmTexel {
+    vec4 shadow0, spec, global0;
+    vec2 shadow1, global1;
+    vec3 direct;
+};
+
+// Per-term sums over lights of colour * term; the chromas multiply them once at the end.
+struct CbmSums {
+    vec3 direct, spec, global;
+};
+
+// Add one light, (lu, lv, lz) = l in the tangent frame, to the sums of the terms shown.
+void cbm_light(CbmTexel t, vec3 l, vec3 rgb, inout CbmSums s) {
+    if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
+#if defined(CBM_ALL_TERMS) || defined(COMPONENT_DIRECT) || defined(COMPONENT_SHADOW)
+    float m = shadow_mask_value(t.shadow0, t.shadow1, l.x, l.y, u_shadow_softness);
+#endif
+#if defined(COMPONENT_SHADOW)
+    s.direct += rgb * m;
+#endif
+#if defined(CBM_ALL_TERMS) || defined(COMPONENT_DIRECT)
+    if (m > 0.0) s.direct += rgb * (m * direct_value(t.direct, l.x, l.y, l.z));
+#endif
+#if defined(CBM_ALL_TERMS) || defined(COMPONENT_SPECULAR)
+    if (t.spec.x != 0.0) s.spec += rgb * specular_value(t.spec, l.x, l.y);  // eta = 0: no lobe
+#endif
+#if defined(CBM_ALL_TERMS) || defined(COMPONENT_GLOBAL)
+    s.global += rgb * global_value(t.global0, t.global1, l.x, l.y);
+#endif
+}
+
+vec3 shade_cbm() {
+    vec3 direct = texel(cbm_direct).xyz;
+#if defined(COMPONENT_NORMALS)
+    return normals_rgb(cbm_normals(direct));
+#else
+    CbmTexel t = CbmTexel(texel(cbm_shadow0), texel(cbm_spec), texel(cbm_global0),
+                          texel(cbm_shadow1).xy, texel(cbm_global1).xy, direct);
+    mat3 tbn = tangent_frame();
+    CbmSums s = CbmSums(vec3(0.0), vec3(0.0), vec3(0.0));
+    FOR_LIGHTS(i, 0, u_directional_count)
+        cbm_light(t, directional_in_frame(i, tbn), light_rgb(i), s);
+    FOR_LIGHTS(i, u_directional_count, u_light_count)
+        cbm_light(t, point_in_frame(i, v_world, tbn), light_rgb(i), s);
+#if defined(COMPONENT_SHADOW)
+    return s.direct;
+#else
+    return texel(cbm_direct_rgb).rgb * s.direct + texel(cbm_spec_rgb).rgb * s.spec
+        + texel(cbm_global_rgb).rgb * s.global;
+#endif
+#endif
+}

@@ -1,0 +1,36 @@
+// Up to MAX_LIGHTS lights in one std140 uniform block, packed on the CPU from the numpy
+// structured dtype viewer.lights.BLOCK_DTYPE (the renderer checks the sizes agree).  Directional
+// lights come first, point lights after them: the shading loops visit each kind in its own loop,
+// because a per-light branch on the kind costs both sides on SIMD rasterisers such as llvmpipe.
+// MAX_LIGHTS is injected as a #define by the renderer.
+
+struct Light {
+    vec4 vector;  // directional: (unit direction toward the light, 0); point: (position, 1); world space
+    vec4 rgb;     // rgb: colour * intensity (linear); a: unused
+};
+
+layout(std140) uniform Lights {
+    Light u_lights[MAX_LIGHTS];
+    int u_light_count;        // all lights
+    int u_directional_count;  // lights [0, u_directional_count) are directional, the rest point lights
+};
+
+// for (i in [first, last)) over lights.  It counts down a separate variable so that i is not a plain
+// induction variable: Mesa's NIR would otherwise bound the trip count by the array's MAX_LIGHTS and
+// unroll every iteration of a small loop, making one light cost as much as sixteen on llvmpipe.
+#define FOR_LIGHTS(i, first, last) \
+    for (int i = (first), lights_left_ = (last) - (first); lights_left_ > 0; --lights_left_, i = (last) - lights_left_)
+
+// Light i (directional) in the orthonormal frame tbn: (lu, lv, lz) of the unit vector toward it.
+vec3 directional_in_frame(int i, mat3 tbn) {
+    return u_lights[i].vector.xyz * tbn;
+}
+
+// Light i (point) seen from the surface point `world`, in the frame tbn.
+vec3 point_in_frame(int i, vec3 world, mat3 tbn) {
+    return normalize(u_lights[i].vector.xyz - world) * tbn;
+}
+
+vec3 light_rgb(int i) {
+    return u_lights[i].rgb.rgb;
+}

@@ -1,0 +1,76 @@
+// Per-pixel model functions: the GLSL twins of fitting/evaluate.py and fitting/ptm.py, with the
+// same names and formulas (tests/test_shaders.py compares each with its twin).  Six-coefficient
+// functions take them as (vec4 a0..a3, vec2 a4..a5), the packing of fitting.modelfile.TEXTURES.
+// Variants: DIRECT_BILINEAR | DIRECT_LAMBERT, GLOBAL_GAUSSIAN | GLOBAL_BIQUADRATIC |
+// GLOBAL_PARABOLOID select direct_value and global_value; MAX_EXPONENT is injected from
+// fitting.evaluate.MAX_EXPONENT.
+
+// a0 lu^2 + a1 lv^2 + a2 lu lv + a3 lu + a4 lv + a5 (fitting.basis.biquadratic_value)
+float biquadratic_value(vec4 a, vec2 b, float lu, float lv) {
+    return a.x * lu * lu + a.y * lv * lv + a.z * lu * lv + a.w * lu + b.x * lv + b.y;
+}
+
+// PTM luminance, clamped at zero
+float ptm_value(vec4 a, vec2 b, float lu, float lv) {
+    return max(biquadratic_value(a, b, lu, lv), 0.0);
+}
+
+// Soft shadow mask (eq. 3.4-3.5): m = clamp(1 + q / softness, 0, 1)
+float shadow_mask_value(vec4 a, vec2 b, float lu, float lv, float softness) {
+    return clamp(1.0 + biquadratic_value(a, b, lu, lv) / softness, 0.0, 1.0);
+}
+
+// Unshadowed direct luminance (eq. 3.6), c = (alpha, beta, gamma)
+#if defined(DIRECT_LAMBERT)
+float direct_value(vec3 c, float lu, float lv, float lz) {
+    return max(c.x * lu + c.y * lv + c.z * lz, 0.0);
+}
+#elif defined(DIRECT_BILINEAR)
+float direct_value(vec3 c, float lu, float lv, float lz) {
+    return max(c.x * lu + c.y * lv + c.z, 0.0);
+}
+#endif
+
+// Specular lobe (eq. 3.7), c = (eta, mu_x, mu_y, delta); delta is stored > 0, the guard as in numpy
+float specular_value(vec4 c, float lu, float lv) {
+    vec2 r = vec2(lu, lv) - c.yz;
+    return c.x * exp(-dot(r, r) / max(c.w, 1e-6));
+}
+
+// Global luminance (eq. 3.8-3.11), (a, b, c, d) = g.xyzw, (e, k) = h.xy
+#if defined(GLOBAL_GAUSSIAN)
+float global_value(vec4 g, vec2 h, float lu, float lv) {
+    float quad = g.x * lu * lu + g.y * lv * lv + g.z * lu * lv + g.w * lu + h.x * lv;
+    return exp(min(h.y - quad, MAX_EXPONENT));
+}
+#elif defined(GLOBAL_BIQUADRATIC) || defined(GLOBAL_PARABOLOID)
+float global_value(vec4 g, vec2 h, float lu, float lv) {
+    return max(biquadratic_value(g, h, lu, lv), 0.0);
+}
+#endif
+
+// Normals from the CBM direct term: normalize(alpha, beta, max(gamma, 1e-6))
+vec3 cbm_normals(vec3 direct) {
+    return normalize(vec3(direct.xy, max(direct.z, 1e-6)));
+}
+
+// Normals from the light direction maximising the PTM (fitting.ptm.ptm_normals); where the
+// biquadratic has no maximum, the Lambertian reading (a3, a4, a5) of the linear terms.
+vec3 ptm_normals(vec4 a, vec2 b) {
+    float det = 4.0 * a.x * a.y - a.z * a.z;
+    if (!(a.x < 0.0 && det > 1e-12)) {
+        vec3 lam = vec3(a.w, b.x, max(b.y, 1e-6));
+        return lam / max(length(lam), 1e-12);
+    }
+    vec2 l0 = vec2(a.z * b.x - 2.0 * a.y * a.w, a.z * a.w - 2.0 * a.x * b.x) / det;
+    float r2 = dot(l0, l0);
+    // a maximum outside the unit disk is pulled onto its rim (a grazing normal, z = 0 exactly:
+    // sqrt(1 - |l0|^2) of the rescaled l0 would amplify float32 rounding to ~1e-4)
+    vec3 n = r2 > 1.0 ? vec3(l0 * inversesqrt(r2), 0.0) : vec3(l0, sqrt(max(1.0 - r2, 0.0)));
+    return n / max(length(n), 1e-12);
+}
+
+// Normal map encoding, as a linear image: (n + 1) / 2
+vec3 normals_rgb(vec3 n) {
+    return (n + 1.0) * 0.5;
+}

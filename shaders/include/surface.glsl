@@ -1,0 +1,42 @@
+// What every fragment program shares: the interpolated surface from mesh.vert, its tangent frame,
+// the lights, texel fetches and the output encoding.
+
+#include "lights.glsl"
+#include "colour.glsl"
+
+in vec2 v_uv;
+in vec3 v_world;
+in vec3 v_normal;
+in vec3 v_tangent;
+in vec3 v_bitangent;
+
+out vec4 frag_colour;
+
+uniform float u_exposure;     // multiplies linear radiance before encoding
+uniform bool u_display_srgb;  // display values are sRGB (else linear), the capture's colour space
+uniform bool u_encode;        // write display values (8-bit output); false: raw linear radiance
+
+// The coefficient texel of this fragment.
+vec4 texel(sampler2D s) {
+    return texture(s, v_uv);
+}
+
+// Orthonormal (T, B, N) frame of the fragment: T along +u, B along +v (the image's x right and
+// y top), N the outward normal (flipped on back faces).  B keeps the mesh's handedness.
+mat3 tangent_frame() {
+    vec3 n = normalize(gl_FrontFacing ? v_normal : -v_normal);
+    vec3 t = normalize(v_tangent - n * dot(n, v_tangent));
+    vec3 b = cross(n, t);
+    return mat3(t, dot(b, v_bitangent) < 0.0 ? -b : b, n);
+}
+
+// Write linear radiance: exposure, then the display encoding unless raw output is wanted.
+void write_radiance(vec3 linear) {
+    vec3 v = linear * u_exposure;
+    frag_colour = vec4(u_encode ? encode(v, u_display_srgb) : v, 1.0);
+}
+
+// Write a value that is already a display colour (divider lines, heat maps).
+void write_display(vec3 display) {
+    frag_colour = vec4(display, 1.0);
+}

@@ -1,0 +1,380 @@
+"""The GPU render core against the numpy reference renderer, meshes, cameras, golden images, CLI."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fitting.errors import CbmError
+from fitting.evaluate import (COMPONENTS, DIRECT_MODELS, GLOBAL_MODELS, exposure_to_uint8, ptm_value,
+                              render_cbm, render_ptm)
+from fitting.fileio import read_image, write_png
+from fitting.lights import make_light
+from fitting.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model, write_model
+from viewer.bench_render import synthetic_model
+from viewer.camera import OrbitCamera, PlaneCamera, parse_camera
+from viewer.headless import frame_path, render_image
+from viewer.lights import BLOCK_DTYPE, PointLight, orbit_lights, pack_lights
+from viewer.meshes import get_mesh, load_mesh, plane, sphere, tangent_frames, teapot
+from viewer.renderer import Component, Mode, Output, Renderer, Variant, View, diff_value
+
+#: 8-bit outputs may differ by one level where a value rounds at .5 (pow/exp last-bit differences)
+UINT8_TOL = 1
+#: sums over lights and terms of float32 values: relative and absolute tolerances of float renders
+RENDER_RTOL = 1e-5
+RENDER_ATOL = 1e-5
+#: golden images: per-channel 8-bit difference counted as "off", the fraction of pixels allowed off,
+#: and the mean absolute difference allowed (rasterisation and filtering differ a little by driver)
+GOLDEN_PIXEL_TOL = 16
+GOLDEN_MAX_OFF = 0.005
+GOLDEN_MEAN_TOL = 0.5
+GOLDEN = Path(__file__).parent / "golden"
+#: a light of the bundled capture (image01 of neuralrti-example/dirs.lp)
+CAPTURED_LIGHT = make_light((0.205158607891401, -0.237020612397229, 0.949595268999854))
+TWO_LIGHTS = [make_light((0.5, 0.3, 0.8)), make_light((-0.6, 0.2, 0.7), 0.6, (1.0, 0.8, 0.5))]
+
+
+def random_model(h: int = 29, w: int = 41, seed: int = 0, global_model: str = "gaussian",
+                 direct_model: str = "bilinear", color_space: str = "srgb") -> Model:
+    """Random PTM + CBM coefficients in plausible ranges (every shadow-mask regime, half the pixels
+    without a specular lobe)."""
+    rng = np.random.default_rng(seed)
+    u = lambda lo, hi: rng.uniform(lo, hi, (h, w))  # noqa: E731
+    n = lambda s=1.0: rng.normal(0.0, s, (h, w))  # noqa: E731
+    ptm = [n(0.2), n(0.2), n(0.2), n(0.3), n(0.3), u(0.2, 0.6)] + [u(0.5, 1.5) for _ in range(3)]
+    glob = ([u(0, 2), u(0, 2), n(0.3), n(0.3), n(0.3), np.log(u(0.02, 0.2))] if global_model == "gaussian"
+            else [n(0.05), n(0.05), n(0.05) if global_model == "biquadratic" else np.zeros((h, w)),
+                  n(0.05), n(0.05), u(0.02, 0.1)])
+    cbm = ([n(), n(), n(), n(), n(), n(0.5) + 0.3]
+           + [n(0.3), n(0.3), u(0.3, 0.8)]
+           + [u(0, 0.5) * (rng.random((h, w)) < 0.5), n(0.3), n(0.3), u(0.01, 0.1)]
+           + glob + [u(0.3, 1.2) for _ in range(9)])
+    channels = {k: v.astype(np.float32) for k, v in zip(PTM_CHANNELS + CBM_CHANNELS, ptm + cbm)}
+    meta = {"color_space": color_space,
+            "cbm": {"global_model": global_model, "direct_model": direct_model, "shadow_softness": 0.4}}
+    return Model(channels, meta)
+
+
+@pytest.fixture(scope="module")
+def renderer(gl_ctx):
+    with Renderer(gl_ctx) as r:
+        yield r
+
+
+def gpu(renderer: Renderer, model: Model, lights, mode="cbm", component=None, output=Output.FLOAT,
+        exposure: float = 1.0, **view) -> np.ndarray:
+    """Plane render at texel = pixel."""
+    h, w = model.shape
+    mesh = plane(w, h)
+    renderer.set_model(model)
+    renderer.set_mesh(mesh)
+    v = View(mode=Mode(mode), component=None if component is None else Component(component), exposure=exposure, **view)
+    return renderer.render(lights, v, PlaneCamera(*mesh.extent()), (w, h), output)
+
+
+def _close(actual, expected):
+    np.testing.assert_allclose(actual, expected, rtol=RENDER_RTOL, atol=RENDER_ATOL)
+
+
+# --------------------------------------------------------------------------------------------------
+# plane renders against the numpy twins
+
+
+@pytest.mark.parametrize("which", ["ptm", "cbm"])
+def test_plane_at_captured_light_matches_relight_in_8_bit(renderer, which):
+    model = synthetic_model(57, 83) if which == "ptm" else random_model()
+    twin = render_ptm if which == "ptm" else render_cbm
+    expected = exposure_to_uint8(twin(model, [CAPTURED_LIGHT]), 1.0, model.color_space)
+    actual = gpu(renderer, model, [CAPTURED_LIGHT], which, output=Output.UINT8)
+    assert actual.dtype == np.uint8 and actual.shape == expected.shape
+    diff = np.abs(actual.astype(int) - expected.astype(int))
+    assert diff.max() <= UINT8_TOL, f"{(diff > UINT8_TOL).sum()} pixels differ by more than {UINT8_TOL}"
+
+
+@pytest.mark.parametrize("global_model", GLOBAL_MODELS)
+@pytest.mark.parametrize("direct_model", DIRECT_MODELS)
+def test_cbm_forms_match_twin(renderer, global_model, direct_model):
+    model = random_model(seed=3, global_model=global_model, direct_model=direct_model)
+    _close(gpu(renderer, model, TWO_LIGHTS), render_cbm(model, TWO_LIGHTS))
+
+
+@pytest.mark.parametrize("component", COMPONENTS)
+def test_cbm_components_match_twin(renderer, component):
+    model = random_model(seed=4, direct_model="lambert")
+    _close(gpu(renderer, model, TWO_LIGHTS, component=component), render_cbm(model, TWO_LIGHTS, component))
+
+
+def test_ptm_and_its_normals_match_twin(renderer):
+    model = random_model(seed=5)
+    _close(gpu(renderer, model, TWO_LIGHTS, "ptm"), render_ptm(model, TWO_LIGHTS))
+    np.testing.assert_allclose(gpu(renderer, model, TWO_LIGHTS, "ptm", "normals"),
+                               render_ptm(model, TWO_LIGHTS, "normals"), atol=1e-4)
+
+
+@pytest.mark.parametrize("which", ["ptm", "cbm"])
+def test_several_lights_add(renderer, which):
+    model = random_model(seed=6)
+    lights = orbit_lights(make_light((0.4, 0.1, 0.9), 2.0, (0.9, 1.0, 0.7)), 5, 0.2)
+    together = gpu(renderer, model, lights, which)
+    one_by_one = sum(gpu(renderer, model, [light], which) for light in lights)
+    _close(together, one_by_one)
+    _close(together, (render_ptm if which == "ptm" else render_cbm)(model, lights))
+
+
+def test_lights_at_or_below_the_surface_add_nothing(renderer):
+    model = random_model(seed=7)
+    assert not gpu(renderer, model, [make_light((1.0, 0.0, 0.0)), make_light((0.3, 0.2, -0.9))]).any()
+
+
+def test_exposure_and_linear_colour_space(renderer):
+    model = random_model(seed=8, color_space="linear")
+    expected = exposure_to_uint8(render_cbm(model, TWO_LIGHTS), 0.7, "linear")
+    actual = gpu(renderer, model, TWO_LIGHTS, output=Output.UINT8, exposure=0.7)
+    assert np.abs(actual.astype(int) - expected.astype(int)).max() <= UINT8_TOL
+
+
+def test_split_shows_ptm_left_cbm_right_and_a_divider(renderer):
+    model = random_model(seed=9)
+    w = model.shape[1]
+    split = gpu(renderer, model, TWO_LIGHTS, "split", output=Output.UINT8, split=0.5, divider_px=2.0)
+    ptm = exposure_to_uint8(render_ptm(model, TWO_LIGHTS), 1.0, "srgb")
+    cbm = exposure_to_uint8(render_cbm(model, TWO_LIGHTS), 1.0, "srgb")
+    x = round(w / 2)  # the divider sits on a pixel edge; 2 px wide, it covers the column either side
+    left, right = x - 1, x + 1
+    assert np.abs(split[:, :left].astype(int) - ptm[:, :left]).max() <= UINT8_TOL
+    assert np.abs(split[:, right:].astype(int) - cbm[:, right:]).max() <= UINT8_TOL
+    assert (split[:, left:right] == 255).all()
+
+
+def test_diff_matches_twin(renderer):
+    model = random_model(seed=10)
+    out = gpu(renderer, model, TWO_LIGHTS, "diff", exposure=1.3, diff_range=0.2)
+    want = diff_value(render_cbm(model, TWO_LIGHTS), render_ptm(model, TWO_LIGHTS), 1.3, "srgb", 0.2)
+    assert want.max() > 0.5  # the models do differ here
+    np.testing.assert_allclose(out, want, atol=1e-4)
+
+
+def test_point_light_matches_per_pixel_twin(renderer):
+    model = random_model(seed=11)
+    h, w = model.shape
+    light = PointLight((0.3, -0.2, 0.8), 1.5, (1.0, 0.9, 0.8))
+    out = gpu(renderer, model, [light], "ptm")
+    half_w, half_h = plane(w, h).extent()
+    x = ((np.arange(w) + 0.5) / w * 2 - 1) * half_w  # world position of each pixel centre
+    y = (1 - (np.arange(h) + 0.5) / h * 2) * half_h  # row 0 at the top
+    d = np.stack(np.broadcast_arrays(light.position[0] - x[None, :], light.position[1] - y[:, None],
+                                     np.full((h, w), light.position[2])), -1)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    lum = ptm_value(model.stack(PTM_CHANNELS[:6]), d[..., 0].astype(np.float32), d[..., 1].astype(np.float32))
+    np.testing.assert_allclose(out, lum[..., None] * model.stack(PTM_CHANNELS[6:]) * light.rgb, rtol=1e-4, atol=1e-5)
+    # point and directional lights (packed in separate runs of the block) add, for CBM too
+    mixed = [light, TWO_LIGHTS[0], PointLight((-0.5, 0.4, 1.2)), TWO_LIGHTS[1]]
+    for which in ("ptm", "cbm"):
+        _close(gpu(renderer, model, mixed, which), sum(gpu(renderer, model, [l], which) for l in mixed))
+
+
+def test_light_block_matches_the_program(renderer):
+    block = renderer.program(Variant(Mode.CBM)).block("Lights")
+    assert block.size == BLOCK_DTYPE.itemsize == len(pack_lights(TWO_LIGHTS))
+    with pytest.raises(CbmError, match="at most 16"):
+        pack_lights([TWO_LIGHTS[0]] * 17)
+
+
+def test_model_without_cbm_is_a_clear_error(renderer):
+    ptm_only = Model({k: v for k, v in random_model().channels.items() if k.startswith("ptm.")}, {})
+    with pytest.raises(CbmError, match="has no CBM coefficients"):
+        gpu(renderer, ptm_only, TWO_LIGHTS, "split")
+
+
+# --------------------------------------------------------------------------------------------------
+# meshes and cameras (numpy only)
+
+
+def test_teapot_geometry():
+    pot = teapot(steps=6)
+    assert len(pot.positions) == 32 * 49 and len(pot.faces) == 32 * 6 * 6 * 2
+    assert np.isfinite(pot.vertex_data()).all()
+    p, f = pot.positions.astype(np.float64), pot.faces.astype(np.int64)
+    assert np.linalg.norm(p, axis=1).max() == pytest.approx(1.0, abs=1e-6)
+    volume = np.einsum("ij,ij->i", p[f[:, 0]], np.cross(p[f[:, 1]], p[f[:, 2]])).sum() / 6
+    assert volume > 0.5  # faces wind counter-clockwise seen from outside: a positive volume
+    face_n = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+    big = np.linalg.norm(face_n, axis=1) > 1e-8  # pole triangles have no area
+    assert (np.einsum("ij,ij->i", face_n[big], pot.normals[f[big]].mean(axis=1)) > 0).all()
+    tbn = np.einsum("ij,ij->i", np.cross(pot.tangents, pot.bitangents), pot.normals)
+    assert (tbn > 0).all()  # (T, B, N) right-handed everywhere, poles included: the image is not mirrored
+    # Newell's teapot is mirror-symmetric about its xz plane (world z -> -z here): a mistyped
+    # control point would break that
+    mirrored = p * [1, 1, -1]
+    nearest = np.min(np.linalg.norm(mirrored[:, None] - p[None], axis=-1), axis=1)
+    assert nearest.max() < 1e-6
+
+
+def test_teapot_stands_upright_with_the_spout_to_the_right():
+    pot = teapot(steps=4)
+    top = pot.positions[np.argmax(pot.positions[:, 1])]
+    assert abs(top[0]) < 0.2 and abs(top[2]) < 0.05  # the lid knob is on the axis, on top
+    assert pot.positions[:, 0].argmax() in np.where(pot.positions[:, 1] > 0)[0]  # the spout tip is high, at +x
+
+
+def test_sphere_and_plane_frames():
+    ball = sphere(8, 16)
+    np.testing.assert_allclose(np.linalg.norm(ball.positions, axis=1), 1.0, atol=1e-6)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", ball.tangents, ball.normals), 0.0, atol=1e-6)
+    assert (np.einsum("ij,ij->i", np.cross(ball.tangents, ball.bitangents), ball.normals) > 0).all()
+    front = np.argmin(np.linalg.norm(ball.positions - [0, 0, 1], axis=1))
+    np.testing.assert_allclose(ball.uvs[front], [0.5, 0.5], atol=1e-6)
+    flat = plane(200, 100)
+    assert flat.extent() == (1.0, 0.5)
+
+
+def test_tangent_frames_follow_the_uv_gradient():
+    p = np.array([[0, 0, 0], [2, 0, 0], [2, 0, -1], [0, 0, -1]], float)  # a quad in the xz plane
+    uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    t, b = tangent_frames(p, np.tile([0.0, 1.0, 0.0], (4, 1)), uv, np.array([[0, 1, 2], [0, 2, 3]]))
+    np.testing.assert_allclose(t, np.tile([1.0, 0, 0], (4, 1)), atol=1e-12)
+    np.testing.assert_allclose(b, np.tile([0, 0, -1.0], (4, 1)), atol=1e-12)
+
+
+def test_mesh_file_with_and_without_uvs(tmp_path):
+    import trimesh
+
+    box = trimesh.creation.box()
+    box.export(tmp_path / "bare.obj")
+    with pytest.raises(CbmError, match="no texture coordinates"):
+        load_mesh(tmp_path / "bare.obj")
+    with pytest.raises(CbmError, match="no such file"):
+        get_mesh(str(tmp_path / "missing.obj"), (4, 4))
+    quad = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 1, 2], [0, 2, 3]], process=False)
+    quad.visual = trimesh.visual.TextureVisuals(uv=[[0, 0], [1, 0], [1, 1], [0, 1]])
+    quad.export(tmp_path / "quad.obj")
+    mesh = load_mesh(tmp_path / "quad.obj")
+    np.testing.assert_allclose(mesh.tangents, np.tile([1.0, 0, 0], (4, 1)), atol=1e-6)
+    np.testing.assert_allclose(mesh.bitangents, np.tile([0, 1.0, 0], (4, 1)), atol=1e-6)
+
+
+def test_cameras():
+    cam = OrbitCamera(azimuth=90.0, elevation=0.0, distance=4.0)
+    np.testing.assert_allclose(cam.eye(), [4, 0, 0], atol=1e-12)
+    clip = cam.view_projection(1.0) @ [0, 0, 0, 1]
+    np.testing.assert_allclose(clip[:2] / clip[3], 0.0, atol=1e-6)  # the target is in the centre
+    corner = PlaneCamera(1.0, 0.5).view_projection(2.0) @ [1.0, 0.5, 0, 1]
+    np.testing.assert_allclose(corner[:2], [1, 1], atol=1e-6)  # texel = pixel at the texture's aspect
+    assert parse_camera("-35,15,3.2") == OrbitCamera(-35.0, 15.0, 3.2)
+    with pytest.raises(CbmError, match="--camera"):
+        parse_camera("1,2")
+
+
+def test_orbit_lights_keep_elevation_and_total_intensity():
+    base = make_light((0.5, 0.5, 0.707), 3.0)
+    ring = orbit_lights(base, 4, 0.7)
+    assert sum(l.intensity for l in ring) == pytest.approx(3.0)
+    assert all(l.direction[2] == pytest.approx(base.direction[2]) for l in ring)
+    assert frame_path(Path("a/out.png"), 7) == Path("a/out_0007.png")
+
+
+# --------------------------------------------------------------------------------------------------
+# golden image
+
+
+def _compare_golden(actual: np.ndarray, name: str) -> None:
+    path = GOLDEN / name
+    if os.environ.get("CBM_UPDATE_GOLDEN") == "1":
+        write_png(path, actual)
+        return
+    assert path.is_file(), f"{path} is missing; create it with CBM_UPDATE_GOLDEN=1 pytest {__file__}"
+    expected = read_image(path)
+    assert expected.shape == actual.shape, f"{name}: golden {expected.shape}, rendered {actual.shape}"
+    diff = np.abs(actual.astype(int) - expected.astype(int))
+    off = float((diff.max(axis=-1) > GOLDEN_PIXEL_TOL).mean())
+    mean = float(diff.mean())
+    if off > GOLDEN_MAX_OFF or mean > GOLDEN_MEAN_TOL:
+        out = Path(tempfile.mkdtemp(prefix="cbm-golden-"))
+        write_png(out / f"actual_{name}", actual)
+        write_png(out / f"expected_{name}", expected)
+        write_png(out / f"diff_{name}", np.clip(diff * 8, 0, 255).astype(np.uint8))
+        pytest.fail(f"{name}: {off:.2%} of pixels off by > {GOLDEN_PIXEL_TOL}, mean difference {mean:.2f}; "
+                    f"actual, expected and diff images in {out} (refresh with CBM_UPDATE_GOLDEN=1 if intended)")
+
+
+def test_teapot_matches_golden_image(gl_ctx):
+    model = synthetic_model(96)
+    img = render_image(model, "cbm", TWO_LIGHTS, size=(240, 180), mesh="teapot", ctx=gl_ctx)
+    _compare_golden(img, "teapot_cbm.png")
+
+
+# --------------------------------------------------------------------------------------------------
+# GL stack, command line
+
+
+def test_missing_gl_stack_names_the_packages(monkeypatch):
+    import moderngl
+
+    from viewer.gl import context
+
+    def no_egl(**_):
+        raise Exception("libEGL.so.1: cannot open shared object file: No such file or directory")
+
+    monkeypatch.setattr(moderngl, "create_standalone_context", no_egl)
+    with pytest.raises(CbmError) as info:
+        context.create_context()
+    message = str(info.value)
+    assert "\n" not in message and "libEGL.so.1" in message
+    assert "apt-get install -y libegl1 libegl-mesa0 libgl1-mesa-dri libgl1" in message
+
+
+@pytest.fixture
+def cli_ctx(gl_ctx, monkeypatch):
+    """Front ends get the session's context instead of making (and releasing) their own."""
+    from viewer.gl import context
+
+    monkeypatch.setattr(context, "standalone", contextlib.contextmanager(lambda: (yield gl_ctx)))
+    return gl_ctx
+
+
+def test_cli_render(cli_ctx, tmp_path, capsys):
+    from viewer.cli import main
+
+    model = random_model(seed=12)
+    write_model(tmp_path / "m.exr", model)
+    out = tmp_path / "out.png"
+    assert main(["render", str(tmp_path / "m.exr"), "-o", str(out), "--light", "0.5,0.3,0.8",
+                 "--light=-0.6,0.2,0.7,0.6,1,0.8,0.5"]) == 0
+    assert cli_ctx.info["GL_RENDERER"] in capsys.readouterr().out  # the GL renderer is named
+    expected = exposure_to_uint8(render_cbm(model, TWO_LIGHTS), 1.0, "srgb")
+    assert np.abs(read_image(out).astype(int) - expected).max() <= UINT8_TOL
+    assert main(["render", str(tmp_path / "m.exr"), "-o", str(tmp_path / "orbit.png"), "--orbit-lights", "2",
+                 "--frames", "3", "--mesh", "sphere", "--size", "64x48", "--model", "split"]) == 0
+    frames = sorted(tmp_path.glob("orbit_*.png"))
+    assert [f.name for f in frames] == ["orbit_0000.png", "orbit_0001.png", "orbit_0002.png"]
+    assert read_image(frames[0]).shape == (48, 64, 3)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--size", "0x10"], "--size"),
+    (["--model", "ptm", "--component", "global"], "PTM has only normals"),
+    (["--camera", "1,2"], "--camera"),
+    (["--mesh", "nope.obj"], "no such file"),
+])
+def test_cli_render_bad_input(cli_ctx, tmp_path, capsys, args, message):
+    from viewer.cli import main
+
+    write_model(tmp_path / "m.exr", random_model(seed=13))
+    with contextlib.suppress(SystemExit):  # argparse exits 2 itself for malformed values
+        assert main(["render", str(tmp_path / "m.exr"), "-o", str(tmp_path / "o.png"), *args]) == 2
+    assert message in capsys.readouterr().err
+    assert not list(tmp_path.glob("*.png"))  # no partial output
+
+
+def test_render_benchmark_table(gl_ctx):
+    from viewer.bench_render import _benchmark
+
+    table = _benchmark(gl_ctx, sizes=(32,), light_counts=(1, 2), frames=1, with_numpy=True)
+    lines = table.splitlines()
+    assert gl_ctx.info["GL_RENDERER"] in lines[0] and len(lines) == 5
+    assert all(line.rstrip().endswith(gl_ctx.info["GL_RENDERER"].split()[0]) for line in lines[3:])

@@ -1,0 +1,289 @@
+"""Shaders: the #include loader, driver-log parsing, uniforms, every variant, and every GLSL model
+function against its numpy twin (float framebuffer readback)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fitting import colour
+from fitting.evaluate import (DIRECT_MODELS, GLOBAL_MODELS, cbm_normals, direct_value, global_value, normals_rgb,
+                              ptm_value, shadow_mask_value, specular_value)
+from fitting.modelfile import TEXTURES
+from fitting.ptm import ptm_normals
+from viewer.camera import PlaneCamera
+from viewer.gl.shaders import (LINE_BASE, Diagnostic, ShaderError, ShaderLoader, ShaderSource, UniformError,
+                               build_program, package_root, parse_log)
+from viewer.lights import BLOCK_DTYPE, BLOCK_NAME
+from viewer.meshes import plane
+from viewer.renderer import Mode, Output, Renderer, Variant, heat_value
+from viewer.textures import float_texture
+
+#: float32 evaluation order and fused multiply-adds differ between numpy and the driver (llvmpipe
+#: agrees to 1e-6; the margin is for GPUs, whose exp and pow are less exact)
+FLOAT32_RTOL = 1e-5
+FLOAT32_ATOL = 4e-6
+#: fitting.ptm.ptm_normals runs in float64; the shader in float32
+NORMALS_ATOL = 1e-4
+TWIN_SHAPE = (37, 53)  # (H, W), not square, so a transposed texture would show
+TESTS_SHADERS = Path(__file__).parent / "shaders"
+
+
+# --------------------------------------------------------------------------------------------------
+# include loader
+
+
+def _loader(tmp_path: Path, files: dict[str, str]) -> ShaderLoader:
+    for name, text in files.items():
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text(text)
+    return ShaderLoader({"t": tmp_path})
+
+
+def test_include_expands_each_file_once(tmp_path):
+    loader = _loader(tmp_path, {
+        "main.frag": '#version 330 core\n#include "a.glsl"\n#include "b.glsl"\nvoid main() {}\n',
+        "a.glsl": '#include "b.glsl"\nfloat a() { return b(); }\n',
+        "b.glsl": "float b() { return 1.0; }\n",
+    })
+    src = loader.load("main.frag")
+    assert src.text.count("float b()") == 1
+    assert src.text.index("float b()") < src.text.index("float a()")
+    assert src.files == ("t/main.frag", "t/a.glsl", "t/b.glsl")
+    assert src.lines[2] == ("float b() { return 1.0; }",)
+
+
+def test_include_cycle_is_an_error_naming_the_chain(tmp_path):
+    loader = _loader(tmp_path, {
+        "main.frag": '#version 330 core\n#include "a.glsl"\n',
+        "a.glsl": '#include "b.glsl"\n',
+        "b.glsl": '\n#include "a.glsl"\n',
+    })
+    with pytest.raises(ShaderError, match=r"t/b.glsl:2: include cycle: t/a.glsl -> t/b.glsl -> t/a.glsl"):
+        loader.load("main.frag")
+
+
+def test_line_directives_and_defines_after_version(tmp_path):
+    loader = _loader(tmp_path, {
+        "main.frag": '#version 330 core\nout vec4 o;\n#include "inc/a.glsl"\nvoid main() {}\n',
+        "inc/a.glsl": "float a;\n",
+    })
+    src = loader.load("main.frag", {"FOO": None, "BAR": 2, "BAZ": 1.0})
+    lines = src.text.splitlines()
+    assert lines[0] == "#version 330 core"
+    assert lines[1:5] == [f"#line {LINE_BASE + 1} 1", "#define FOO", "#define BAR 2", "#define BAZ 1.0"]
+    assert lines[5] == "#line 2 0"
+    a_index = src.files.index("t/inc/a.glsl")
+    assert lines[lines.index("float a;") - 1] == f"#line {a_index * LINE_BASE + 1} {a_index}"
+    assert lines[lines.index("float a;") + 1] == "#line 4 0"  # back in main.frag after its line 3
+    assert src.files[1] == "<defines>"
+
+
+def test_missing_include_and_version_errors(tmp_path):
+    loader = _loader(tmp_path, {"main.frag": '#version 330 core\n#include "nope.glsl"\n',
+                                "noversion.frag": "void main() {}\n"})
+    with pytest.raises(ShaderError, match=r"t/main.frag:2: cannot find include 'nope.glsl'"):
+        loader.load("main.frag")
+    with pytest.raises(ShaderError, match="must be #version"):
+        loader.load("noversion.frag")
+
+
+def test_shipped_shaders_found_through_the_package(monkeypatch, tmp_path):
+    monkeypatch.chdir(tmp_path)  # never relative to the working directory
+    src = ShaderLoader().load("mesh.vert")
+    assert src.files == ("shaders/mesh.vert",)
+    assert package_root().joinpath("include", "models.glsl").is_file()
+
+
+# --------------------------------------------------------------------------------------------------
+# driver logs (captured strings)
+
+MESA_LOG = ("0:3(20): error: `undefined_thing' undeclared\n"
+            "0:200002(15): error: cannot construct `vec4' from a non-numeric data type\n")
+NVIDIA_LOG = ('0(3) : error C1008: undefined variable "undefined_thing"\n'
+              "2(200002) : warning C7050: \"x\" might be used before being initialized\n")
+AMD_LOG = "ERROR: 0:3: 'undefined_thing' : undeclared identifier\nERROR: 1 compilation errors.  No code generated.\n"
+
+
+def _fake_source() -> ShaderSource:
+    return ShaderSource("", ("shaders/cbm.frag", "<defines>", "shaders/include/models.glsl"),
+                        (("#version 330 core", "", "o = vec4(undefined_thing);"), ("#define X",),
+                         ("float f() {", "    return x;", "}")))
+
+
+@pytest.mark.parametrize("log", [MESA_LOG, NVIDIA_LOG, AMD_LOG], ids=["mesa", "nvidia", "amd"])
+def test_parse_log_formats(log):
+    out = parse_log(log, _fake_source())
+    first = out[0]
+    assert isinstance(first, Diagnostic)
+    assert (first.file, first.line, first.kind) == ("shaders/cbm.frag", 3, "error")
+    assert "undefined_thing" in first.message and first.source_line == "o = vec4(undefined_thing);"
+    assert str(first).startswith("shaders/cbm.frag:3: error: ")
+    assert "3 | o = vec4(undefined_thing);" in str(first)
+    if log is not AMD_LOG:  # the file encoded in the line number, whatever source string is reported
+        second = out[1]
+        assert (second.file, second.line, second.source_line) == ("shaders/include/models.glsl", 2, "    return x;")
+    else:
+        assert out[1] == "ERROR: 1 compilation errors.  No code generated."
+
+
+def test_broken_shader_reports_file_and_line(gl_ctx, tmp_path):
+    loader = _loader(tmp_path, {
+        "broken.frag": '#version 330 core\n#include "helpers.glsl"\nout vec4 o;\nvoid main() { o = vec4(f()); }\n',
+        "helpers.glsl": "// helpers\nfloat f() {\n    return not_declared;\n}\n",
+    })
+    vert = ShaderLoader().load("mesh.vert")
+    with pytest.raises(ShaderError) as info:
+        build_program(gl_ctx, vert, loader.load("broken.frag", {"SOME_DEFINE": None}), "broken")
+    message = str(info.value)
+    assert "t/helpers.glsl:3: error:" in message and "not_declared" in message
+    assert "3 | return not_declared;" in message
+
+
+def test_unknown_uniform_raises_naming_program_and_variable(gl_ctx):
+    with Renderer(gl_ctx) as renderer:
+        program = renderer.program(Variant(Mode.PTM))
+        with pytest.raises(UniformError, match=r"program ptm.frag\[full\]: no uniform 'u_exposre'"):
+            program["u_exposre"] = 1.0
+        program["u_exposure"] = 2.0  # declared: fine
+
+
+# --------------------------------------------------------------------------------------------------
+# programs
+
+
+def test_every_variant_compiles(gl_ctx):
+    variants = list(Variant.every())
+    assert len(variants) == 2 + 6 * 6 + 2 * 2 * 6  # ptm, cbm x components x forms, split and diff
+    with Renderer(gl_ctx) as renderer:
+        for v in variants:
+            program = renderer.program(v)
+            assert program.block(BLOCK_NAME) is None or program.block(BLOCK_NAME).size == BLOCK_DTYPE.itemsize
+
+
+def test_samplers_follow_the_texture_table(gl_ctx):
+    with Renderer(gl_ctx) as renderer:
+        for mode in (Mode.PTM, Mode.CBM):
+            want = {name for name, _ in TEXTURES[mode.value]}
+            assert set(renderer.program(Variant(mode)).samplers) == want
+        split = set(renderer.program(Variant(Mode.SPLIT)).samplers)
+        assert split == {name for m in ("ptm", "cbm") for name, _ in TEXTURES[m]}
+
+
+def test_invalid_variant_is_a_clear_error():
+    from fitting.errors import CbmError
+    from viewer.renderer import Component
+
+    with pytest.raises(CbmError, match="PTM has only normals"):
+        Variant(Mode.PTM, Component.SHADOW)
+
+
+# --------------------------------------------------------------------------------------------------
+# every GLSL function against its numpy twin
+
+
+@pytest.fixture(scope="module")
+def twin(gl_ctx):
+    """Run tests/shaders/twin.frag with a TWIN_<NAME> define over random inputs; returns a function
+    (name, defines, coef0, coef1, light, softness) -> (H, W, 4) float32."""
+    h, w = TWIN_SHAPE
+    loader = ShaderLoader({"tests/shaders": TESTS_SHADERS, "shaders": package_root()})
+    renderer = Renderer(gl_ctx)
+    mesh = plane(w, h)
+    renderer.set_mesh(mesh)
+    camera = PlaneCamera(*mesh.extent())
+
+    def run(name: str, coef0, coef1=None, light=None, defines=None, softness=0.5) -> np.ndarray:
+        zeros = np.zeros((h, w, 4), np.float32)
+        arrays = {"coef0": coef0, "coef1": zeros if coef1 is None else coef1, "light": zeros if light is None else light}
+        textures = {k: float_texture(gl_ctx, np.pad(v, ((0, 0), (0, 0), (0, 4 - v.shape[-1]))))
+                    for k, v in arrays.items()}
+        program = renderer.build("twin.frag", {f"TWIN_{name.upper()}": None, **(defines or {})}, loader)
+        try:
+            uniforms = {"u_softness": softness} if name == "shadow_mask_value" else {}
+            renderer.run(program, camera, (w, h), Output.FLOAT, textures=textures, uniforms=uniforms)
+            return renderer.read()
+        finally:
+            program.release()
+            for t in textures.values():
+                t.release()
+
+    yield run
+    renderer.release()
+
+
+@pytest.fixture(scope="module")
+def inputs():
+    rng = np.random.default_rng(7)
+    h, w = TWIN_SHAPE
+    c0 = rng.normal(size=(h, w, 4)).astype(np.float32)
+    c1 = rng.normal(size=(h, w, 2)).astype(np.float32)
+    d = rng.normal(size=(h, w, 3))
+    d[..., 2] = np.abs(d[..., 2]) + 0.05
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    return c0, c1, d.astype(np.float32)
+
+
+def _close(actual, expected, rtol=FLOAT32_RTOL, atol=FLOAT32_ATOL):
+    np.testing.assert_allclose(actual, expected, rtol=rtol, atol=atol)
+
+
+def test_ptm_value_twin(twin, inputs):
+    c0, c1, d = inputs
+    out = twin("ptm_value", c0, c1, d)
+    _close(out[..., 0], ptm_value(np.concatenate([c0, c1], -1), d[..., 0], d[..., 1]))
+
+
+@pytest.mark.parametrize("softness", [0.5, 0.1])
+def test_shadow_mask_value_twin(twin, inputs, softness):
+    c0, c1, d = inputs
+    out = twin("shadow_mask_value", c0, c1, d, softness=softness)
+    want = shadow_mask_value(np.concatenate([c0, c1], -1), d[..., 0], d[..., 1], softness)
+    assert 0 < want.mean() < 1 and (want == 0).any() and (want == 1).any()  # all three regimes occur
+    _close(out[..., 0], want)
+
+
+@pytest.mark.parametrize("direct_model", DIRECT_MODELS)
+def test_direct_value_twin(twin, inputs, direct_model):
+    c0, _, d = inputs
+    out = twin("direct_value", c0, light=d, defines={f"DIRECT_{direct_model.upper()}": None})
+    _close(out[..., 0], direct_value(c0[..., :3], d[..., 0], d[..., 1], d[..., 2], direct_model))
+
+
+def test_specular_value_twin(twin, inputs):
+    c0, _, d = inputs
+    spec = c0.copy()
+    spec[..., 1:3] *= 0.5  # lobe centres inside the unit disk
+    spec[..., 3] = np.abs(spec[..., 3]) * 0.1 + 0.01  # delta > 0
+    out = twin("specular_value", spec, light=d)
+    _close(out[..., 0], specular_value(spec, d[..., 0], d[..., 1]))
+
+
+@pytest.mark.parametrize("global_model", GLOBAL_MODELS)
+def test_global_value_twin(twin, inputs, global_model):
+    c0, c1, d = inputs
+    c1 = c1.copy()
+    if global_model == "gaussian":
+        c1[..., 1] += 8.0  # some exponents reach the MAX_EXPONENT clamp
+    out = twin("global_value", c0, c1, d, defines={f"GLOBAL_{global_model.upper()}": None})
+    want = global_value(np.concatenate([c0, c1], -1), d[..., 0], d[..., 1], global_model)
+    _close(out[..., 0], want)
+
+
+def test_normals_twins(twin, inputs):
+    c0, c1, _ = inputs
+    _close(twin("cbm_normals", c0)[..., :3], cbm_normals(c0[..., :3]))
+    _close(twin("normals_rgb", c0)[..., :3], normals_rgb(c0[..., :3]))
+    coeffs = np.concatenate([c0, c1], -1)
+    coeffs[::2, :, 0] = -np.abs(coeffs[::2, :, 0])  # rows with a0 < 0: many pixels with a PTM maximum
+    np.testing.assert_allclose(twin("ptm_normals", coeffs[..., :4], coeffs[..., 4:])[..., :3], ptm_normals(coeffs),
+                               atol=NORMALS_ATOL)
+
+
+def test_colour_twins(twin):
+    h, w = TWIN_SHAPE
+    v = np.linspace(-0.2, 1.2, h * w * 4, dtype=np.float32).reshape(h, w, 4)
+    _close(twin("linear_to_srgb", v)[..., :3], colour.linear_to_srgb(v[..., :3]))
+    _close(twin("heat_value", v)[..., :3], heat_value(v[..., 0]))

@@ -1,0 +1,1 @@
+"""OpenGL plumbing: headless contexts, shader loading and programs (moderngl)."""

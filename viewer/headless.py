@@ -1,0 +1,119 @@
+"""Headless rendering: one call from a model to an 8-bit image, or to a numbered PNG sequence.
+
+Both build the same :class:`viewer.renderer.Renderer` the interactive app uses, on a standalone
+EGL context (made here unless the caller passes one).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import moderngl
+import numpy as np
+
+from fitting.errors import CbmError
+from fitting.fileio import write_png
+from fitting.lights import MAX_LIGHTS, Light, make_light
+from fitting.modelfile import Model
+
+from .camera import Camera, OrbitCamera, PlaneCamera
+from .gl import context as glcontext
+from .lights import SceneLight, orbit_lights
+from .meshes import Mesh, get_mesh
+from .renderer import Component, Mode, Output, Renderer, View
+from .textures import Filter
+
+DEFAULT_LIGHT = make_light((0.5, 0.5, 0.707))
+#: frame size on meshes other than the plane (the plane defaults to the texture's size)
+DEFAULT_MESH_SIZE = (800, 600)
+#: linear grey behind meshes, so that black shadows stay visible against it
+MESH_BACKGROUND = (0.02, 0.02, 0.025)
+
+
+@dataclass(frozen=True)
+class Shot:
+    """Everything about a frame except its lights, with defaults resolved for the mesh."""
+
+    mesh: Mesh
+    camera: Camera
+    size: tuple[int, int]
+    view: View
+
+
+def make_shot(model: Model, mode: str | Mode = Mode.CBM, size: tuple[int, int] | None = None,
+              mesh: str | Mesh = "plane", camera: Camera | None = None, exposure: float = 1.0,
+              component: str | Component | None = None, filter: Filter | None = None) -> Shot:
+    """Resolve defaults: the plane is seen orthographically at the texture's size, texel = pixel,
+    nearest-filtered; other meshes at 800x600 through an orbit camera, trilinear-filtered."""
+    h, w = model.shape
+    mesh = get_mesh(mesh, (w, h)) if isinstance(mesh, str) else mesh
+    is_plane = mesh.name == "plane"
+    if camera is None:
+        camera = PlaneCamera(*mesh.extent()) if is_plane else OrbitCamera()
+    if size is None:
+        size = (w, h) if is_plane else DEFAULT_MESH_SIZE
+    if size[0] <= 0 or size[1] <= 0:
+        raise CbmError(f"--size {size[0]}x{size[1]}: width and height must be positive")
+    view = View(mode=Mode(mode), component=None if component is None else Component(component),
+                exposure=float(exposure),
+                filter=filter or (Filter.NEAREST if is_plane and isinstance(camera, PlaneCamera) else Filter.LINEAR),
+                background=(0.0, 0.0, 0.0) if is_plane else MESH_BACKGROUND)
+    return Shot(mesh, camera, (int(size[0]), int(size[1])), view)
+
+
+@contextlib.contextmanager
+def renderer_for(model: Model, ctx: moderngl.Context | None = None) -> Iterator[Renderer]:
+    """A renderer holding ``model``, on ``ctx`` or on a standalone context made (and freed) here."""
+    with contextlib.ExitStack() as stack:
+        if ctx is None:
+            ctx = stack.enter_context(glcontext.standalone())
+        renderer = stack.enter_context(Renderer(ctx))
+        renderer.set_model(model)
+        yield renderer
+
+
+def render_image(model: Model, mode: str | Mode = Mode.CBM, lights: Sequence[SceneLight] | None = None,
+                 size: tuple[int, int] | None = None, mesh: str | Mesh = "plane", camera: Camera | None = None,
+                 exposure: float = 1.0, component: str | Component | None = None, *,
+                 filter: Filter | None = None, ctx: moderngl.Context | None = None) -> np.ndarray:
+    """Render ``model`` once: (H, W, 3) uint8 in the capture's colour space.
+
+    lights default to one at (0.5, 0.5, 0.707); see :func:`make_shot` for the other defaults.
+    """
+    shot = make_shot(model, mode, size, mesh, camera, exposure, component, filter)
+    with renderer_for(model, ctx) as renderer:
+        renderer.set_mesh(shot.mesh)
+        return renderer.render(list(lights or [DEFAULT_LIGHT]), shot.view, shot.camera, shot.size, Output.UINT8)
+
+
+def frame_path(out: Path, index: int) -> Path:
+    """OUT.png -> OUT_0000.png, OUT_0001.png, ..."""
+    return out.with_name(f"{out.stem}_{index:04d}{out.suffix}")
+
+
+def render_orbit(model: Model, out: str | Path, n_lights: int, frames: int, base: Light | None = None,
+                 mode: str | Mode = Mode.CBM, size: tuple[int, int] | None = None, mesh: str | Mesh = "plane",
+                 camera: Camera | None = None, exposure: float = 1.0, component: str | Component | None = None, *,
+                 filter: Filter | None = None, ctx: moderngl.Context | None = None) -> list[Path]:
+    """Write ``frames`` PNGs (``OUT_0000.png`` ...) of ``n_lights`` copies of ``base`` circling the
+    direction toward the viewer once, evenly spaced, each at 1 / n_lights of its intensity."""
+    if not 1 <= n_lights <= MAX_LIGHTS:
+        raise CbmError(f"--orbit-lights {n_lights}: choose 1 to {MAX_LIGHTS}")
+    if frames < 1:
+        raise CbmError(f"--frames {frames}: need at least one frame")
+    out = Path(out)
+    shot = make_shot(model, mode, size, mesh, camera, exposure, component, filter)
+    base = base or DEFAULT_LIGHT
+    paths = []
+    with renderer_for(model, ctx) as renderer:
+        renderer.set_mesh(shot.mesh)
+        for f in range(frames):
+            lights = orbit_lights(base, n_lights, 2.0 * math.pi * f / frames, shot.camera.toward_viewer())
+            path = frame_path(out, f)
+            write_png(path, renderer.render(lights, shot.view, shot.camera, shot.size, Output.UINT8))
+            paths.append(path)
+    return paths

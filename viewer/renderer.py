@@ -1,0 +1,366 @@
+"""The one render core: a model's textures, a mesh, lights, a camera -> an offscreen image.
+
+Imports neither glfw nor imgui: the interactive app and the headless renderer both drive a
+:class:`Renderer` on a moderngl context they made.  A frame is one draw of the mesh with the
+program of a :class:`Variant` (mode, component, and the model file's CBM settings, all as
+``#define``s), into an RGBA8 framebuffer (display values, ``Output.UINT8``) or an RGBA32F one
+(raw linear radiance times exposure, ``Output.FLOAT``, for comparisons with the numpy twins).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+from typing import Iterator, Mapping, Sequence
+
+import moderngl
+import numpy as np
+
+from fitting import colour
+from fitting.errors import CbmError
+from fitting.evaluate import DIRECT_MODELS, GLOBAL_MODELS, MAX_EXPONENT, CBMSettings
+from fitting.modelfile import Model
+
+from .camera import Camera
+from .gl.shaders import Program, ShaderLoader, build_program
+from .lights import BLOCK_DTYPE, BLOCK_NAME, SceneLight, check_block, pack_lights, shader_defines
+from .meshes import VERTEX_LAYOUT, Mesh
+from .textures import Filter, ModelTextures, generated_sources
+
+VERTEX_SHADER = "mesh.vert"
+LIGHTS_BINDING = 0
+
+
+class Mode(Enum):
+    """What a frame shows: one model, both side by side, or a heat map of their difference."""
+
+    CBM = "cbm"
+    PTM = "ptm"
+    SPLIT = "split"
+    DIFF = "diff"
+
+    @property
+    def models(self) -> tuple[str, ...]:
+        """The fitted models this mode reads."""
+        return {Mode.CBM: ("cbm",), Mode.PTM: ("ptm",)}.get(self, ("ptm", "cbm"))
+
+    @property
+    def shader(self) -> str:
+        return f"{self.value}.frag"
+
+    @property
+    def components(self) -> tuple["Component | None", ...]:
+        """Component views available: every CBM term; anything showing PTM has only normals."""
+        return (None, *Component) if self is Mode.CBM else (None, Component.NORMALS)
+
+
+class Component(Enum):
+    """One term of the model instead of the full relit colour (``COMPONENT_<NAME>`` define)."""
+
+    DIRECT = "direct"
+    GLOBAL = "global"
+    SHADOW = "shadow"
+    SPECULAR = "specular"
+    NORMALS = "normals"
+
+
+class Output(Enum):
+    """UINT8: display values (exposure, then the capture's colour space); FLOAT: linear radiance."""
+
+    UINT8 = "uint8"
+    FLOAT = "float32"
+
+    @property
+    def gl_dtype(self) -> str:
+        """moderngl's name of the framebuffer format: normalised RGBA8 or RGBA32F."""
+        return "f1" if self is Output.UINT8 else "f4"
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One compiled program: mode, component and (for modes showing CBM) the file's CBM forms."""
+
+    mode: Mode
+    component: Component | None = None
+    global_model: str = GLOBAL_MODELS[0]
+    direct_model: str = DIRECT_MODELS[0]
+
+    def __post_init__(self) -> None:
+        if self.component not in self.mode.components:
+            raise CbmError(f"--model {self.mode.value} has no '{self.component.value}' view (PTM has only normals); "
+                           f"use --model cbm --component {self.component.value}")
+        if self.global_model not in GLOBAL_MODELS or self.direct_model not in DIRECT_MODELS:
+            raise CbmError(f"unknown CBM form global={self.global_model!r} direct={self.direct_model!r}; "
+                           f"known: {', '.join(GLOBAL_MODELS)} / {', '.join(DIRECT_MODELS)}")
+
+    @classmethod
+    def for_model(cls, mode: Mode, component: Component | None, settings: CBMSettings) -> "Variant":
+        """The variant for a model file; CBM forms only matter (and only count) where CBM is shown."""
+        if "cbm" in mode.models:
+            return cls(mode, component, settings.global_model, settings.direct_model)
+        return cls(mode, component)
+
+    @classmethod
+    def every(cls) -> Iterator["Variant"]:
+        """All distinct variants (what the compile-every-variant test builds)."""
+        for mode in Mode:
+            for component in mode.components:
+                forms = ([(g, d) for g in GLOBAL_MODELS for d in DIRECT_MODELS] if "cbm" in mode.models
+                         else [(GLOBAL_MODELS[0], DIRECT_MODELS[0])])
+                for g, d in forms:
+                    yield cls(mode, component, g, d)
+
+    @property
+    def defines(self) -> dict[str, None]:
+        out: dict[str, None] = {}
+        if self.component is not None:
+            out[f"COMPONENT_{self.component.name}"] = None
+        if "cbm" in self.mode.models:
+            out[f"GLOBAL_{self.global_model.upper()}"] = None
+            out[f"DIRECT_{self.direct_model.upper()}"] = None
+        return out
+
+    @property
+    def label(self) -> str:
+        return program_label(self.mode.shader, self.defines)
+
+
+@dataclass(frozen=True)
+class View:
+    """Per-frame settings.
+
+    split      : divider position as a fraction of the width (split mode)
+    divider_px : divider line width in pixels, 0 for none
+    diff_range : display-unit difference |CBM - PTM| that the heat map shows as white (diff mode)
+    background : linear colour where no mesh is drawn
+    """
+
+    mode: Mode = Mode.CBM
+    component: Component | None = None
+    exposure: float = 1.0
+    filter: Filter = Filter.NEAREST
+    split: float = 0.5
+    divider_px: float = 2.0
+    diff_range: float = 0.1
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+def program_label(fragment: str, defines: Mapping[str, object]) -> str:
+    """How errors name a program: ``cbm.frag[COMPONENT_SHADOW, GLOBAL_GAUSSIAN, DIRECT_BILINEAR]``."""
+    return f"{fragment}[{', '.join(defines) or 'full'}]"
+
+
+def constant_defines() -> dict[str, object]:
+    """#defines every program gets: light block size and kinds, the global term's exponent clamp."""
+    return {**shader_defines(), "MAX_EXPONENT": float(MAX_EXPONENT)}
+
+
+# --------------------------------------------------------------------------------------------------
+# numpy twins of what only the viewer computes
+
+
+def heat_value(t: np.ndarray) -> np.ndarray:
+    """"Hot" colour map (twin of colour.glsl): (...,) in [0, 1] -> (..., 3) = clip(3t, 3t - 1, 3t - 2)."""
+    t = np.asarray(t, np.float32)[..., None] * np.float32(3.0)
+    return np.clip(t - np.array([0.0, 1.0, 2.0], np.float32), 0.0, 1.0)
+
+
+def diff_value(cbm: np.ndarray, ptm: np.ndarray, exposure: float, color_space: str, diff_range: float) -> np.ndarray:
+    """Twin of diff.frag: heat map of the largest channel of |encode(cbm) - encode(ptm)| / diff_range.
+
+    cbm, ptm : (H, W, 3) linear renders -> (H, W, 3) display colours.
+    """
+    e = np.float32(exposure)
+    d = np.abs(colour.encode(cbm * e, color_space) - colour.encode(ptm * e, color_space)).max(axis=-1)
+    return heat_value(d / np.float32(diff_range))
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+class Renderer:
+    """Renders models on meshes into offscreen framebuffers of a moderngl context.
+
+    Usage: ``set_model``, ``set_mesh``, then ``render`` (or ``draw`` + ``read`` to time frames).
+    """
+
+    def __init__(self, ctx: moderngl.Context) -> None:
+        self.ctx = ctx
+        self._outer_fbo = ctx.fbo  # the caller's framebuffer (None on a standalone context)
+        self.loader = ShaderLoader(generated=generated_sources())
+        self._vertex = self.loader.load(VERTEX_SHADER)
+        self._programs: dict[Variant, Program] = {}
+        self._lights = ctx.buffer(reserve=BLOCK_DTYPE.itemsize)
+        self._model: Model | None = None
+        self._textures: ModelTextures | None = None
+        self._settings = CBMSettings()
+        self._mesh: Mesh | None = None
+        self._buffers: tuple[moderngl.Buffer, moderngl.Buffer] | None = None
+        self._vaos: dict[Program, moderngl.VertexArray] = {}
+        self._targets: dict[tuple[tuple[int, int], Output], moderngl.Framebuffer] = {}
+        self._current: tuple[tuple[int, int], Output] | None = None
+
+    # -- resources ---------------------------------------------------------------------------------
+
+    def set_model(self, model: Model) -> None:
+        """Upload ``model``'s textures (every model it holds), replacing the previous model's."""
+        if self._textures is not None:
+            self._textures.release()
+        self._textures = ModelTextures(self.ctx, model)
+        self._model = model
+        self._settings = CBMSettings.from_meta(model.meta)
+
+    @property
+    def textures(self) -> Mapping[str, moderngl.Texture]:
+        return self._textures.textures if self._textures else {}
+
+    def set_mesh(self, mesh: Mesh) -> None:
+        """Upload ``mesh``'s vertices and faces."""
+        if mesh is self._mesh:
+            return
+        self._release_mesh()
+        self._buffers = (self.ctx.buffer(mesh.vertex_data().tobytes()), self.ctx.buffer(mesh.faces.tobytes()))
+        self._mesh = mesh
+
+    def program(self, variant: Variant) -> Program:
+        """The compiled program of ``variant`` (compiled once per renderer)."""
+        if variant not in self._programs:
+            fragment = self.loader.load(variant.mode.shader, {**constant_defines(), **variant.defines})
+            self._programs[variant] = build_program(self.ctx, self._vertex, fragment, variant.label)
+        return self._programs[variant]
+
+    def build(self, fragment: str, defines: Mapping[str, object], loader: ShaderLoader | None = None) -> Program:
+        """Compile ``fragment`` (from ``loader``, default the shipped shaders) against mesh.vert, uncached."""
+        source = (loader or self.loader).load(fragment, {**constant_defines(), **defines})
+        return build_program(self.ctx, self._vertex, source, program_label(fragment, defines))
+
+    # -- frames ------------------------------------------------------------------------------------
+
+    def render(self, lights: Sequence[SceneLight], view: View, camera: Camera, size: tuple[int, int],
+               output: Output = Output.UINT8) -> np.ndarray:
+        """One frame: (H, W, 3) uint8 display values, or float32 linear radiance for Output.FLOAT."""
+        self.draw(lights, view, camera, size, output)
+        return self.read()[..., :3]
+
+    def draw(self, lights: Sequence[SceneLight], view: View, camera: Camera, size: tuple[int, int],
+             output: Output = Output.UINT8) -> None:
+        """Draw one frame of the current model and mesh into the offscreen target (no readback)."""
+        if self._model is None or self._textures is None:
+            raise RuntimeError("Renderer.draw: call set_model first")
+        for m in view.mode.models:
+            self._model.require(m)
+        variant = Variant.for_model(view.mode, view.component, self._settings)
+        self._textures.set_filter(view.filter)
+        uniforms: dict[str, object] = {
+            "u_exposure": float(view.exposure),
+            "u_display_srgb": self._model.color_space == "srgb",
+            "u_encode": output is Output.UINT8,
+        }
+        if "cbm" in view.mode.models:
+            uniforms["u_shadow_softness"] = float(self._settings.shadow_softness)
+        if view.mode is Mode.SPLIT:
+            uniforms["u_split_x"] = float(round(view.split * size[0]))  # on a pixel edge: a line of whole pixels
+            uniforms["u_divider_width"] = float(view.divider_px)
+        if view.mode is Mode.DIFF:
+            uniforms["u_diff_range"] = float(view.diff_range)
+        background = np.asarray(view.background, np.float32)
+        if output is Output.UINT8:  # the clear colour bypasses the shader's encoding
+            background = colour.encode(background, self._model.color_space)
+        self.run(self.program(variant), camera, size, output, lights=lights, uniforms=uniforms,
+                 background=tuple(float(v) for v in background))
+
+    def run(self, program: Program, camera: Camera, size: tuple[int, int], output: Output, *,
+            lights: Sequence[SceneLight] = (), textures: Mapping[str, moderngl.Texture] | None = None,
+            uniforms: Mapping[str, object] | None = None, background: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+        """Draw the current mesh with any ``program`` (its samplers bound by name from ``textures``,
+        default the model's) into the ``size`` target of ``output``, cleared to ``background``."""
+        if self._buffers is None:
+            raise RuntimeError("Renderer.run: call set_mesh first")
+        textures = self.textures if textures is None else textures
+        fbo = self._target(size, output)
+        fbo.use()
+        fbo.clear(*background, 1.0, depth=1.0)
+        self.ctx.enable(moderngl.DEPTH_TEST)
+        block = program.block(BLOCK_NAME) if BLOCK_NAME in program.declared else None
+        if block is not None:
+            check_block(block.size, program.label)
+            block.binding = LIGHTS_BINDING
+            self._lights.write(pack_lights(lights))
+            self._lights.bind_to_uniform_block(LIGHTS_BINDING)
+        for unit, name in enumerate(program.samplers):
+            if name not in textures:
+                raise RuntimeError(f"program {program.label} samples {name!r}, which is not uploaded "
+                                   f"(have: {', '.join(sorted(textures)) or 'none'})")
+            textures[name].use(unit)
+            program[name] = unit
+        program["u_view_projection"] = camera.view_projection(size[0] / size[1])
+        for name, value in (uniforms or {}).items():
+            program[name] = value
+        self._vao(program).render(moderngl.TRIANGLES)
+
+    def read(self) -> np.ndarray:
+        """The last frame, row 0 at the top: (H, W, 4) uint8 or float32 per its Output."""
+        if self._current is None:
+            raise RuntimeError("Renderer.read: nothing drawn yet")
+        (w, h), output = self._current
+        data = self._targets[self._current].read(components=4, dtype=output.gl_dtype)
+        return np.frombuffer(data, output.value).reshape(h, w, 4)[::-1].copy()
+
+    def finish(self) -> None:
+        """Wait until the GPU has finished every command issued (for timing)."""
+        self.ctx.finish()
+
+    # -- internals ---------------------------------------------------------------------------------
+
+    def _target(self, size: tuple[int, int], output: Output) -> moderngl.Framebuffer:
+        key = ((int(size[0]), int(size[1])), output)
+        if key not in self._targets:
+            colour_rb = self.ctx.renderbuffer(key[0], 4, dtype=output.gl_dtype)
+            self._targets[key] = self.ctx.framebuffer([colour_rb], self.ctx.depth_renderbuffer(key[0]))
+        self._current = key
+        return self._targets[key]
+
+    def _vao(self, program: Program) -> moderngl.VertexArray:
+        if program not in self._vaos:
+            vbo, ibo = self._buffers
+            kept = program.attributes
+            # attributes the driver removed (unused in this variant) are skipped as padding
+            fmt = " ".join(f"{n}f" if name in kept else f"{4 * n}x" for name, n in VERTEX_LAYOUT)
+            names = [name for name, _ in VERTEX_LAYOUT if name in kept]
+            self._vaos[program] = self.ctx.vertex_array(program.gl, [(vbo, fmt, *names)], index_buffer=ibo, index_element_size=4)
+        return self._vaos[program]
+
+    def _release_mesh(self) -> None:
+        for vao in self._vaos.values():
+            vao.release()
+        self._vaos.clear()
+        if self._buffers is not None:
+            for buf in self._buffers:
+                buf.release()
+        self._buffers = None
+        self._mesh = None
+
+    def release(self) -> None:
+        """Free every GL object this renderer made (the context stays its owner's)."""
+        self._release_mesh()
+        if self._textures is not None:
+            self._textures.release()
+        if self.ctx.fbo in self._targets.values():
+            # rebind the outer framebuffer: moderngl re-binds ctx.fbo after making a framebuffer,
+            # and a deleted one there makes the next renderer's first target fail
+            (self._outer_fbo or self.ctx.detect_framebuffer(0)).use()
+        for fbo in self._targets.values():
+            for attachment in (*fbo.color_attachments, fbo.depth_attachment):
+                attachment.release()
+            fbo.release()
+        self._targets.clear()
+        for program in self._programs.values():
+            program.release()
+        self._programs.clear()
+        self._lights.release()
+
+    def __enter__(self) -> "Renderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()

@@ -1,0 +1,78 @@
+"""A model's coefficients as RGBA32F textures, packed per :data:`fitting.modelfile.TEXTURES`.
+
+The same table generates the shaders' sampler declarations (:func:`sampler_declarations`), so the
+loader, the GLSL and the model file cannot disagree about names.  Rows are flipped on upload:
+GL's texture row 0 is the bottom of the image (v = 0), the model's row 0 is its top.
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+import moderngl
+import numpy as np
+
+from fitting.modelfile import TEXTURES, Model
+
+
+class Filter(Enum):
+    """Texture filtering: NEAREST keeps one texel per pixel exact on the plane; LINEAR is
+    trilinear (mipmapped), for meshes where texels shrink and grow on screen."""
+
+    NEAREST = "nearest"
+    LINEAR = "linear"
+
+
+def sampler_declarations(model: str) -> str:
+    """GLSL ``uniform sampler2D`` lines for ``model``'s textures, in table order, with their channels."""
+    lines = [f"// generated from fitting.modelfile.TEXTURES[{model!r}]: texture <- channels (x, y, z, w)"]
+    for name, slots in TEXTURES[model]:
+        lines.append(f"uniform sampler2D {name};  // " + ", ".join(c or "-" for c in slots))
+    return "\n".join(lines) + "\n"
+
+
+def generated_sources() -> dict[str, str]:
+    """Generated include files: ``<model>_textures.glsl`` for every model in the table."""
+    return {f"{model}_textures.glsl": sampler_declarations(model) for model in TEXTURES}
+
+
+def float_texture(ctx: moderngl.Context, image: np.ndarray) -> moderngl.Texture:
+    """An (H, W, 4) float array (row 0 = top) as an RGBA32F texture, nearest-filtered, clamped."""
+    h, w, c = image.shape
+    if c != 4:
+        raise ValueError(f"float_texture wants (H, W, 4), got {image.shape}")
+    data = np.ascontiguousarray(image[::-1], dtype=np.float32)  # GL row 0 is the image's bottom
+    tex = ctx.texture((w, h), 4, data.tobytes(), dtype="f4")
+    tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    tex.repeat_x = tex.repeat_y = False
+    return tex
+
+
+class ModelTextures:
+    """The packed textures of every model ``model`` holds, uploaded once, by texture name."""
+
+    def __init__(self, ctx: moderngl.Context, model: Model) -> None:
+        self.models = tuple(model.models)
+        self.size = model.shape[::-1]  # (width, height)
+        self.textures: dict[str, moderngl.Texture] = {
+            name: float_texture(ctx, model.texture(name, m)) for m in self.models for name, _ in TEXTURES[m]}
+        self._filter = Filter.NEAREST
+        self._mipmapped = False
+
+    def set_filter(self, filt: Filter) -> None:
+        """Switch every texture to ``filt`` (mipmaps are built the first time LINEAR is asked for)."""
+        if filt is self._filter:
+            return
+        if filt is Filter.LINEAR and not self._mipmapped:
+            for tex in self.textures.values():
+                tex.build_mipmaps()
+            self._mipmapped = True
+        mode = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR) if filt is Filter.LINEAR else (moderngl.NEAREST, moderngl.NEAREST)
+        for tex in self.textures.values():
+            tex.filter = mode
+        self._filter = filt
+
+    def release(self) -> None:
+        for tex in self.textures.values():
+            tex.release()
+        self.textures.clear()
