@@ -57,7 +57,7 @@ class ApproximateSeparation:
     holds no shadowed point the floor overestimates global light, which ``f_max`` (the largest
     fraction of a photo counted as global) bounds.  The smooth fields S_n are stored at 1/``step``
     resolution, so the estimate costs far less memory than a float copy of the capture.
-    Measured against simulated truth by ``cbm eval-separation`` (see the README).
+    Measured against simulated truth, beside Nayar's separation, by ``cbm eval-separation``.
     """
 
     def __init__(self, capture: Capture, window: int = 9, sigma: float | None = None,
@@ -73,18 +73,22 @@ class ApproximateSeparation:
         self.albedo = np.empty((h, w, 3), FLOAT)
         for t in capture.tiles():
             r0, r1 = t.rows
-            usable = t.valid.any(axis=0)[..., None]
-            masked = np.where(t.valid[..., None] | ~usable[None], t.full, np.nan)  # no all-NaN pixels
-            self.albedo[r0:r1] = np.nanmedian(masked, axis=0)
+            med = np.median(t.full, axis=0)
+            partial = ~t.valid.all(axis=0) & t.valid.any(axis=0)  # clipped somewhere: median of the rest
+            if partial.any():
+                masked = np.where(t.valid[:, partial][..., None], t.full[:, partial], np.nan)
+                med[partial] = np.nanmedian(masked, axis=0)
+            self.albedo[r0:r1] = med
         # guard: a pixel black under most lights has no scale; the floor there is taken as 0
         self._safe = np.maximum(self.albedo, 1e-6)
-        hs, ws = -(-h // self.step), -(-w // self.step)
-        self.floor = np.empty((n, hs, ws, 3), FLOAT)
-        for i in range(n):
-            r = capture.photo(i) / self._safe
-            r = ndimage.minimum_filter(r, size=(self.window, self.window, 1), mode="nearest")
-            r = ndimage.gaussian_filter(r, sigma=(self.sigma, self.sigma, 0), mode="nearest")
-            self.floor[i] = r[:: self.step, :: self.step]
+        self.floor = np.stack([self._floor(capture.photo(i)) for i in range(n)])
+
+    def _floor(self, photo: np.ndarray) -> np.ndarray:
+        """One light's smooth shadow floor on the coarse grid: the minimum at full resolution, then
+        the blur on the grid (the field is smooth, so blurring 1/step^2 of the pixels is enough)."""
+        r = ndimage.minimum_filter(photo / self._safe, size=(self.window, self.window, 1), mode="nearest")
+        return ndimage.gaussian_filter(r[:: self.step, :: self.step], sigma=(self.sigma / self.step,) * 2 + (0,),
+                                       mode="nearest")
 
     def _floor_rows(self, r0: int, r1: int) -> np.ndarray:
         """Bilinear upsampling of the stored floors to rows [r0, r1): (N, r1-r0, W, 3)."""

@@ -5,8 +5,9 @@ direct part is modelled as a soft shadow mask (6, :mod:`.shadows`) times a bilin
 a specular lobe (4); the global part as a Gaussian of the light direction (6) (:mod:`.terms`).
 Rendering: :func:`fitting.evaluate.render_cbm`.
 
-The fit reads the capture three times, tile by tile (thresholds, masks, coefficients), so memory
-stays bounded by the stored stack plus one bit-mask and one fraction map per light.
+The fit reads the capture twice, tile by tile (shadow statistics, then coefficients), so memory
+stays bounded by the stored stack plus, per light, a float16 statistic (freed once binarized), a
+bool mask and a float16 fraction map.
 """
 
 from __future__ import annotations
@@ -95,20 +96,20 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
         d, g = separate_tile(capture, tile, approx)
         return d.reshape(n, -1, 3), g.reshape(n, -1, 3)
 
-    with Progress(3 * h, "fitting CBM", options.progress) as bar:
-        # pass 1: per-light thresholds (Otsu on the chosen statistic)
-        hist = shadows.ThresholdHistogram(n, options.shadow_rule,
-                                          top=2.0 if options.shadow_rule == "relative" else 1.5, directions=dirs)
-        for tile in capture.tiles(options.rows, bar):
-            d, _ = split(tile)
-            hist.add(colour.grey(d))
-        thr = hist.thresholds()
-        # pass 2: binary masks of every light, then the neighbourhood fractions of eq. 3.3
-        lit = np.empty((n, h, w), bool)
+    with Progress(2 * h, "fitting CBM", options.progress) as bar:
+        # pass 1: the shadow statistic of every sample (kept as float16), and per-light Otsu thresholds
+        hist = shadows.ThresholdHistogram(n, top=2.0 if options.shadow_rule == "relative" else 1.5)
+        stat = np.empty((n, h, w), np.float16)
         for tile in capture.tiles(options.rows, bar):
             r0, r1 = tile.rows
             d, _ = split(tile)
-            lit[:, r0:r1] = shadows.binarize(colour.grey(d), options.shadow_rule, thr, dirs).reshape(n, r1 - r0, w)
+            tile_stat = shadows.shadow_statistic(colour.grey(d), options.shadow_rule, dirs)
+            hist.add(tile_stat)
+            stat[:, r0:r1] = tile_stat.reshape(n, r1 - r0, w)
+        thr = hist.thresholds()
+        # binary masks of every light, then the neighbourhood fractions of eq. 3.3
+        lit = stat > thr[:, None, None].astype(np.float16)
+        del stat
         same = np.stack([shadows.same_state_fraction(m) for m in lit]).astype(np.float16)
         # pass 3: coefficients
         training = shadows.ShadowTraining.build(dirs)

@@ -87,28 +87,21 @@ def shadow_statistic(dl: np.ndarray, rule: str, directions: np.ndarray) -> np.nd
 
 
 class ThresholdHistogram:
-    """Accumulates one histogram per light over tiles; yields Otsu thresholds per light."""
+    """Accumulates one histogram of the shadow statistic per light over tiles; Otsu thresholds."""
 
-    def __init__(self, n_lights: int, rule: str, top: float, directions: np.ndarray):
-        self.rule = rule
-        self.directions = directions
+    def __init__(self, n_lights: int, top: float):
         self.edges = np.linspace(0.0, top, HIST_BINS + 1)
         self.hist = np.zeros((n_lights, HIST_BINS), np.int64)
 
-    def add(self, dl: np.ndarray) -> None:
-        stat = np.clip(shadow_statistic(dl, self.rule, self.directions), 0, self.edges[-1])
-        idx = np.minimum((stat / self.edges[-1] * HIST_BINS).astype(np.int64), HIST_BINS - 1)
+    def add(self, stat: np.ndarray) -> None:
+        """stat : (N, P) from :func:`shadow_statistic`."""
+        s = np.clip(stat, 0, self.edges[-1])
+        idx = np.minimum((s / self.edges[-1] * HIST_BINS).astype(np.int64), HIST_BINS - 1)
         for i in range(idx.shape[0]):  # one bincount per light (N small), not per pixel
             self.hist[i] += np.bincount(idx[i].ravel(), minlength=HIST_BINS)
 
     def thresholds(self) -> np.ndarray:
         return np.array([otsu_from_histogram(h, self.edges) for h in self.hist], np.float32)
-
-
-def binarize(dl: np.ndarray, rule: str, thresholds: np.ndarray, directions: np.ndarray) -> np.ndarray:
-    """(N, ...) direct luminance -> (N, ...) bool, True where lit."""
-    stat = shadow_statistic(dl.reshape(dl.shape[0], -1), rule, directions).reshape(dl.shape)
-    return stat > thresholds.reshape((-1,) + (1,) * (dl.ndim - 1))
 
 
 def same_state_fraction(lit: np.ndarray) -> np.ndarray:
