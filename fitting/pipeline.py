@@ -223,3 +223,44 @@ def format_table(result: HeldoutResult, title: str = "") -> str:
         lines.append(f"two lights at once (held-out {tl['lights'][0]} + {tl['lights'][1]}) vs sum of photos, RMSE: " +
                      ", ".join(f"{m} {tl[m]:.2f}" for m in result.overall))
     return "\n".join(lines)
+
+
+def separation_report(capture: Capture, truth_dir: Path) -> dict:
+    """Direct/global from the approximate separation (full photos only) and from Nayar's (the
+    patterns) against the simulator's truth, and against each other: RMSE in 8-bit units and
+    the mean absolute error relative to the mean true component, averaged over lights."""
+    from .fileio import read_exr_rgb
+    from .separation import ApproximateSeparation, nayar_separation
+
+    if not capture.has_patterns:
+        raise CbmError(f"{capture.spec.source}: no pattern photos; separation is measured on a capture that has them "
+                       f"(cbm simulate ... --patterns 16)")
+    missing = truth_dir / "000_direct.exr"
+    if not missing.is_file():
+        raise CbmError(f"{missing}: no true components here; give the truth/ folder of a simulated capture")
+    approx = ApproximateSeparation(capture)
+    tile = capture.tile(0, capture.shape[0])
+    a_d, a_g = approx.split(tile)
+    n_d, n_g = nayar_separation(tile.lmax, tile.lmin, capture.spec.lit_fraction, capture.spec.black_level)
+    cs = capture.color_space
+    rows: dict[str, dict[str, list[float]]] = {}
+    for i in range(capture.n_lights):
+        t_d = read_exr_rgb(truth_dir / f"{i:03d}_direct.exr")
+        t_g = read_exr_rgb(truth_dir / f"{i:03d}_global.exr")
+        for name, (x, y) in {"approximate vs truth": ((a_d[i], a_g[i]), (t_d, t_g)),
+                             "nayar vs truth": ((n_d[i], n_g[i]), (t_d, t_g)),
+                             "approximate vs nayar": ((a_d[i], a_g[i]), (n_d[i], n_g[i]))}.items():
+            r = rows.setdefault(name, {"direct_rmse": [], "global_rmse": [], "direct_rel": [], "global_rel": []})
+            for comp, a, b in (("direct", x[0], y[0]), ("global", x[1], y[1])):
+                r[f"{comp}_rmse"].append(error_stats(a, b, cs).rmse)
+                r[f"{comp}_rel"].append(float(np.abs(a - b).mean() / max(float(b.mean()), 1e-9)))
+    return {name: {k: float(np.mean(v)) for k, v in r.items()} for name, r in rows.items()}
+
+
+def format_separation(report: dict, title: str) -> str:
+    lines = [title, f"{'':<22} {'direct RMSE':>11} {'global RMSE':>11} {'direct rel':>10} {'global rel':>10}"]
+    for name, r in report.items():
+        lines.append(f"{name:<22} {r['direct_rmse']:11.2f} {r['global_rmse']:11.2f} "
+                     f"{100 * r['direct_rel']:9.1f}% {100 * r['global_rel']:9.1f}%")
+    lines.append("RMSE in 8-bit display units; rel: mean |error| / mean of the reference component")
+    return "\n".join(lines)

@@ -55,7 +55,9 @@ class ApproximateSeparation:
 
     Dividing by A first keeps dark albedo (paint, flecks) from reading as shadow.  Where a window
     holds no shadowed point the floor overestimates global light, which ``f_max`` (the largest
-    fraction of a photo counted as global) bounds.  The smooth fields S_n are stored at 1/``step``
+    fraction of a photo counted as global) bounds.  f_max = 0.6: on the simulator 0.3 tracks the
+    true global better (its surfaces hold 10-30% global light), but on the real icon capture 0.6
+    gives the lower held-out CBM error (17.9 vs 21.8 RMSE at half size), and real data decide.  The smooth fields S_n are stored at 1/``step``
     resolution, so the estimate costs far less memory than a float copy of the capture.
     Measured against simulated truth, beside Nayar's separation, by ``cbm eval-separation``.
     """

@@ -91,6 +91,15 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--truth", type=Path, default=None,
                    help="folder of true components (NNN_global.exr, NNN_shadow.png); default: truth/ beside HELDOUT")
 
+    es = sub.add_parser("eval-separation", formatter_class=ex, help="measure the approximate separation on a simulated capture",
+                        description="On a simulated capture with patterns and true components, compare the approximate "
+                                    "direct/global separation (from the full photos only) and Nayar's (from the patterns) "
+                                    "with the truth and with each other.",
+                        epilog="example:\n  cbm simulate sponge -o caps/sponge\n  cbm eval-separation caps/sponge/capture.json")
+    es.add_argument("capture", type=Path, help="capture.json of a simulated capture (with patterns)")
+    es.add_argument("--truth", type=Path, default=None, help="folder of true components (default: truth/ beside the capture)")
+    es.add_argument("--json", action="store_true")
+
     i = sub.add_parser("info", formatter_class=ex, help="describe a model file",
                        description="Print a model file's size, models, channels and fit metadata.",
                        epilog="example:\n  cbm info sponge.exr")
@@ -217,6 +226,18 @@ def _write_comparisons(folder: Path, model, result) -> list[Path]:
         write_png(path, labelled_row(panels, labels))
         paths.append(path)
     return paths
+
+
+def cmd_eval_separation(a) -> int:
+    from fitting.capture import load_capture
+    from fitting.pipeline import format_separation, separation_report
+
+    cap = load_capture(a.capture)
+    truth = a.truth if a.truth is not None else cap.spec.source.parent / "truth"
+    report = separation_report(cap, truth)
+    print(json.dumps(report, indent=2) if a.json else
+          format_separation(report, f"{a.capture}: direct/global separation over {cap.n_lights} lights"))
+    return 0
 
 
 def cmd_info(a) -> int:
@@ -365,7 +386,7 @@ def cmd_render(a) -> int:
 
 
 COMMANDS = {"simulate": cmd_simulate, "fit": cmd_fit, "relight": cmd_relight, "render": cmd_render,
-            "eval": cmd_eval, "info": cmd_info, "bench": cmd_bench, "demo": cmd_demo}
+            "eval": cmd_eval, "info": cmd_info, "eval-separation": cmd_eval_separation, "bench": cmd_bench, "demo": cmd_demo}
 
 
 class _UsageError(Exception):
