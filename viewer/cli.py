@@ -77,6 +77,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--model", default="ptm", help="which model to render (ptm or cbm)")
     r.add_argument("--light", action="append", required=True, metavar="X,Y,Z[,I[,R,G,B]]",
                    help="light toward direction x,y,z with intensity I and colour; repeat to add lights")
+    r.add_argument("--component", default=None, choices=["direct", "global", "shadow", "specular", "normals"],
+                   help="render one CBM term (normals also for PTM) instead of the whole model")
     r.add_argument("--exposure", type=float, default=1.0)
     r.add_argument("-o", "--out", required=True, type=Path, help="PNG to write")
 
@@ -182,8 +184,10 @@ def cmd_relight(a) -> int:
         raise _usage(f"{len(lights)} lights given; at most {MAX_LIGHTS}")
     model = read_model(a.model_file)
     model.require(a.model)
-    img = render(model, a.model, lights)
-    write_png(a.out, exposure_to_uint8(img, a.exposure, model.color_space))
+    img = render(model, a.model, lights, component=a.component)
+    # a normal map stores (n + 1) / 2 as is; everything else is radiance in the model's colour space
+    space = "linear" if a.component == "normals" else model.color_space
+    write_png(a.out, exposure_to_uint8(img, a.exposure if a.component != "normals" else 1.0, space))
     print(f"wrote {a.out}")
     return 0
 
