@@ -66,11 +66,12 @@ def _timed(fn, repeat: int) -> float:
 
 def _separation_pass(capture: Capture) -> None:
     """The approximate separation alone, as the CBM fit runs it (built once, applied to every tile
-    in each of the fit's three passes)."""
+    in each of the fit's passes)."""
+    from .cbm import PASSES
     from .separation import ApproximateSeparation
 
     approx = ApproximateSeparation(capture)
-    for _ in range(3):
+    for _ in range(PASSES):
         for t in capture.tiles():
             approx.split(t)
 

@@ -27,6 +27,7 @@ from ..separation import ApproximateSeparation, separate_tile
 from . import shadows, terms
 
 N_UNKNOWNS = 6  # the largest per-pixel system (classifier, global); fewer lights cannot fit CBM
+PASSES = 2  # reads of the capture per fit: shadow statistics, then coefficients
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
         d, g = separate_tile(capture, tile, approx)
         return d.reshape(n, -1, 3), g.reshape(n, -1, 3)
 
-    with Progress(2 * h, "fitting CBM", options.progress) as bar:
+    with Progress(PASSES * h, "fitting CBM", options.progress) as bar:
         # pass 1: the shadow statistic of every sample (kept as float16), and per-light Otsu thresholds
         hist = shadows.ThresholdHistogram(n, top=2.0 if options.shadow_rule == "relative" else 1.5)
         stat = np.empty((n, h, w), np.float16)
