@@ -47,8 +47,10 @@ def masked_lstsq(A: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None,
             wr = wr * mask[:, rest]
         if weights is not None:
             wr = wr * weights[:, rest]
-        G = np.einsum("nm,nk,np->pmk", A, A, wr, optimize=True)
-        rhs = np.einsum("nm,np->pm", A, wr * b[:, rest], optimize=True)
+        # normal matrices of all pixels as one matrix product (BLAS): (M*M, N) @ (N, P)
+        outer = (A[:, :, None] * A[:, None, :]).reshape(n, m * m)
+        G = (outer.T @ wr).T.reshape(-1, m, m)
+        rhs = (A.T @ (wr * b[:, rest])).T
         scale = np.trace(G, axis1=1, axis2=2) / m
         G += (_RIDGE * scale + 1e-30)[:, None, None] * np.eye(m)
         x[rest] = np.linalg.solve(G, rhs[..., None])[..., 0]
