@@ -336,22 +336,24 @@ def pattern_extremes(shots: np.ndarray, color_space: str) -> tuple[np.ndarray, n
 
     Nayar's Lmax/Lmin are the max and min over the shifts.  With sensor noise the max of K noisy
     samples is biased up and the min down (about 2.8 sigma apart for K = 16), which moves light from
-    the global into the direct part.  So each is the mean of the top (bottom) quarter of the sorted
-    samples, at least one (K < 8: the plain max and min), averaged in linear radiance and stored
-    back in the shots' type.  A pixel clipped in any shot keeps its clipped maximum.
+    the global into the direct part.  So for K >= 4 the samples are split at the midpoint of their
+    range and each level is the mean of its side, averaged in linear radiance and stored back in
+    the shots' type: the mean of every lit (unlit) shot instead of its most extreme one.  A pixel
+    clipped in any shot keeps its clipped maximum.
     """
-    k = shots.shape[0]
-    q = max(1, k // 4) if k >= 8 else 1
-    if q == 1:
+    if shots.shape[0] < 4:
         return shots.max(axis=0), shots.min(axis=0)
-    ordered = np.sort(shots, axis=0)
-    hi = colour.decode(ordered[-q:], color_space).mean(axis=0)
-    lo = colour.decode(ordered[:q], color_space).mean(axis=0)
+    lin = colour.decode(shots, color_space)
+    mid = 0.5 * (lin.max(axis=0) + lin.min(axis=0))
+    upper = lin >= mid
+    n_up = upper.sum(axis=0)
+    hi = np.where(upper, lin, 0).sum(axis=0) / np.maximum(n_up, 1)
+    lo = np.where(upper, 0, lin).sum(axis=0) / np.maximum(shots.shape[0] - n_up, 1)
+    lo = np.where(n_up == shots.shape[0], hi, lo)  # all shots equal: both levels are that value
     if shots.dtype.kind != "u":
-        return hi, lo
+        return hi.astype(shots.dtype), lo.astype(shots.dtype)
     hi, lo = colour.quantize(hi, shots.dtype, color_space), colour.quantize(lo, shots.dtype, color_space)
-    top = shots.dtype.type(np.iinfo(shots.dtype).max)
-    hi[colour.clipped(ordered[-1])] = top
+    hi[colour.clipped(shots.max(axis=0))] = np.iinfo(shots.dtype).max
     return hi, lo
 
 

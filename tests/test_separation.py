@@ -41,7 +41,7 @@ def test_pattern_extremes_reduce_the_noise_bias_of_max_min():
     hi, lo = pattern_extremes(shots, "srgb")
     bias_robust = abs(decode(hi).mean() - lit) + abs(decode(lo).mean() - unlit)
     bias_maxmin = abs(decode(shots.max(0)).mean() - lit) + abs(decode(shots.min(0)).mean() - unlit)
-    assert bias_robust < 0.6 * bias_maxmin  # about half: the top quarter of 8 lit samples is still biased
+    assert bias_robust < 0.05 * bias_maxmin
     assert hi.dtype == np.uint8  # stored back in the shots' type
 
 
