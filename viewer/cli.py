@@ -109,6 +109,8 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true")
 
     _add_render_parser(sub, ex)
+    _add_view_parser(sub, ex)
+    _add_rti_parsers(sub, ex)
 
     b = sub.add_parser("bench", formatter_class=ex, help="benchmarks (fit time and memory, GPU render time)",
                        description="Time the fits on a synthetic capture and report peak memory (--fit); time GPU "
@@ -175,14 +177,14 @@ def cmd_relight(a) -> int:
     from fitting.evaluate import exposure_to_uint8, render
     from fitting.fileio import write_png
     from fitting.lights import MAX_LIGHTS, parse_light
-    from fitting.modelfile import read_model
+    from fitting.ptmfile import load_any_model
 
     if a.out.suffix.lower() != ".png":
         raise _usage(f"-o {a.out}: write a .png")
     lights = [parse_light(t) for t in a.light]
     if len(lights) > MAX_LIGHTS:
         raise _usage(f"{len(lights)} lights given; at most {MAX_LIGHTS}")
-    model = read_model(a.model_file)
+    model = load_any_model(a.model_file)
     model.require(a.model)
     img = render(model, a.model, lights, component=a.component)
     # a normal map stores (n + 1) / 2 as is; everything else is radiance in the model's colour space
@@ -245,9 +247,9 @@ def cmd_eval_separation(a) -> int:
 
 
 def cmd_info(a) -> int:
-    from fitting.modelfile import read_model
+    from fitting.ptmfile import load_any_model
 
-    model = read_model(a.model_file)
+    model = load_any_model(a.model_file)
     if a.json:
         print(json.dumps({"channels": sorted(model.channels), **model.meta}, indent=2))
         return 0
@@ -255,7 +257,11 @@ def cmd_info(a) -> int:
     m = model.meta
     print(f"{a.model_file}: {w}x{h}, models {', '.join(model.models)}, colour space {model.color_space}, "
           f"format {m.get('format')} v{m.get('version')}")
-    print(f"  fitted from {m.get('source')} ({len(m.get('lights', []))} lights, scale {m.get('scale')}, separation {m.get('separation')})")
+    if "ptm_file" in m:
+        print(f"  imported from {m.get('source')} ({m['ptm_file']['format']} {m['ptm_file']['version']}; display space, "
+              f"renders as RTIViewer shows it)")
+    else:
+        print(f"  fitted from {m.get('source')} ({len(m.get('lights', []))} lights, scale {m.get('scale')}, separation {m.get('separation')})")
     for name, err in m.get("errors", {}).items():
         print(f"  {name}: " + ", ".join(f"{k} {v:.4f}" for k, v in err.items()))
     print(f"  {len(model.channels)} channels: " + ", ".join(sorted(model.channels)))
@@ -335,8 +341,9 @@ def _add_render_parser(sub, ex) -> None:
                               "  cbm render sponge.exr -o orbit.png --orbit-lights 3 --frames 36")
     r.add_argument("model_file", type=Path)
     r.add_argument("-o", "--out", required=True, type=Path, help="PNG to write (with --orbit-lights: OUT_0000.png ...)")
-    r.add_argument("--model", default="cbm", choices=[m.value for m in Mode],
-                   help="cbm, ptm, split (PTM left, CBM right) or diff (heat map of |CBM - PTM|); default cbm")
+    r.add_argument("--model", default=None, choices=[m.value for m in Mode],
+                   help="cbm, ptm, split (PTM left, CBM right) or diff (heat map of |CBM - PTM|); "
+                        "default cbm, or ptm for a file without CBM (a .ptm)")
     r.add_argument("--component", default=None, choices=[c.value for c in Component],
                    help="show one CBM term instead of the relit colour (PTM has only normals)")
     r.add_argument("--mesh", default="plane", help="plane (default), teapot, sphere, or an OBJ/PLY/glTF file with UVs")
@@ -360,7 +367,7 @@ def _add_render_parser(sub, ex) -> None:
 def cmd_render(a) -> int:
     from fitting.fileio import write_png
     from fitting.lights import parse_light
-    from fitting.modelfile import read_model
+    from fitting.ptmfile import load_any_model
     from viewer.camera import parse_camera
     from viewer.gl import context
     from viewer.headless import render_image, render_orbit
@@ -371,9 +378,10 @@ def cmd_render(a) -> int:
     lights = [parse_light(t) for t in a.light] if a.light else None
     camera = parse_camera(a.camera) if a.camera else None
     filt = Filter(a.filter) if a.filter else None
-    model = read_model(a.model_file)
+    model = load_any_model(a.model_file)
+    mode = a.model or ("cbm" if "cbm" in model.models else "ptm")  # a .ptm holds only a PTM
     with context.standalone() as ctx:
-        options = dict(mode=a.model, size=a.size, mesh=a.mesh, camera=camera, exposure=a.exposure,
+        options = dict(mode=mode, size=a.size, mesh=a.mesh, camera=camera, exposure=a.exposure,
                        component=a.component, filter=filt, ctx=ctx)
         if a.orbit_lights is not None:
             paths = render_orbit(model, a.out, a.orbit_lights, a.frames, lights[0] if lights else None, **options)
@@ -381,7 +389,7 @@ def cmd_render(a) -> int:
         else:
             img = render_image(model, lights=lights, **options)
             write_png(a.out, img)
-            print(f"wrote {a.out} ({img.shape[1]}x{img.shape[0]}, {a.model}{'/' + a.component if a.component else ''}, "
+            print(f"wrote {a.out} ({img.shape[1]}x{img.shape[0]}, {mode}{'/' + a.component if a.component else ''}, "
                   f"{a.mesh}) on {context.renderer_name(ctx)}")
     return 0
 
@@ -389,8 +397,179 @@ def cmd_render(a) -> int:
 # --- end render ---
 
 
+# --- view (interactive) ---
+
+
+def _add_view_parser(sub, ex) -> None:
+    from viewer.renderer import Component, Mode
+
+    v = sub.add_parser("view", formatter_class=ex, help="interactive viewer (window with panels)",
+                       description="Open a model file in a window: CBM, PTM, split or diff views and components,\n"
+                                   "up to 16 lights (drag them, animate them), plane / teapot / sphere / mesh files,\n"
+                                   "screenshots.  Press H in the window for the keys.  Without a display the window is\n"
+                                   "made on glfw's NULL platform with EGL, so scripted runs (--frames) work headless.",
+                       epilog="example:\n  cbm view                       # the bundled sample model\n"
+                              "  cbm view sponge.exr --mode split --lights 2 --animate\n"
+                              "  cbm view sponge.exr --frames 3 --screenshot shot.png --with-panels --mode split\n"
+                              "  cbm view --frames 200 --fps --mode split")
+    v.add_argument("model_file", type=Path, nargs="?", default=None, help="model file (.exr); default: the bundled sample")
+    v.add_argument("--mode", default="cbm", choices=[m.value for m in Mode],
+                   help="cbm (default), ptm, split (PTM left, CBM right) or diff")
+    v.add_argument("--component", default=None, choices=[c.value for c in Component],
+                   help="show one CBM term instead of the relit colour")
+    v.add_argument("--lights", type=int, default=1, metavar="N",
+                   help="start with N lights spread around the pole, 1/N intensity each (1-16, default 1)")
+    v.add_argument("--animate", action="store_true", help="the lights orbit from the start")
+    v.add_argument("--mesh", default="plane", help="plane (default), teapot, sphere, or an OBJ/PLY/glTF file with UVs")
+    v.add_argument("--exposure", type=float, default=1.0)
+    v.add_argument("--size", type=_size, default=None, metavar="WxH", help="window size (default 1280x800)")
+    v.add_argument("--platform", default="auto", choices=["auto", "x11", "wayland", "null"],
+                   help="glfw platform; auto: null (EGL, no window on screen) when DISPLAY and WAYLAND_DISPLAY "
+                        "are unset, else the desktop's")
+    v.add_argument("--frames", type=int, default=None, metavar="N",
+                   help="scripted run: draw N frames (animation advancing 1/30 s each) and exit")
+    v.add_argument("--screenshot", type=Path, default=None, metavar="OUT.png",
+                   help="after the scripted frames, write the view (or with --with-panels the whole window) as PNG")
+    v.add_argument("--with-panels", action="store_true", help="the screenshot includes the panels")
+    v.add_argument("--fps", action="store_true", help="print the frame rate of the scripted frames")
+
+
+def cmd_view(a) -> int:
+    from fitting.lights import MAX_LIGHTS
+
+    if not 1 <= a.lights <= MAX_LIGHTS:
+        raise _usage(f"--lights {a.lights}: choose 1 to {MAX_LIGHTS}")
+    if a.screenshot is not None and a.screenshot.suffix.lower() != ".png":
+        raise _usage(f"--screenshot {a.screenshot}: write a .png")
+    if a.with_panels and a.screenshot is None:
+        raise _usage("--with-panels goes with --screenshot OUT.png")
+    if a.exposure <= 0:
+        raise _usage(f"--exposure {a.exposure}: must be positive")
+    frames = a.frames
+    if frames is None and (a.screenshot is not None or a.fps):
+        frames = 100 if a.fps else 2
+    if frames is not None and frames < 1:
+        raise _usage(f"--frames {frames}: need at least one frame")
+
+    from viewer import app as viewer_app
+    from viewer.renderer import Component, Mode
+    from viewer.ui.state import DEFAULT_WINDOW
+
+    platform = viewer_app.Platform(a.platform)
+    if frames is None and viewer_app.resolve_platform(platform) is viewer_app.Platform.NULL:
+        raise _usage("no display to show a window on (DISPLAY and WAYLAND_DISPLAY are unset, or --platform null): "
+                     "run it on a desktop, under xvfb-run, or as a scripted run: --frames N --screenshot OUT.png")
+    options = viewer_app.AppOptions(
+        model_path=a.model_file, size=a.size or DEFAULT_WINDOW, mode=Mode(a.mode),
+        component=Component(a.component) if a.component else None, lights=a.lights, animate=a.animate,
+        mesh=a.mesh, exposure=a.exposure, platform=platform)
+    if frames is None:
+        viewer_app.run(options)
+        return 0
+    result = viewer_app.run_scripted(options, frames, a.screenshot, a.with_panels)
+    if a.screenshot is not None:
+        print(f"wrote {a.screenshot} ({'window with panels' if a.with_panels else 'view'}, {a.mode}, {a.lights} lights)")
+    if a.fps:
+        w, h = result.window_size
+        vw, vh = result.view_size
+        print(f"{result.fps:.1f} fps ({1000.0 / result.fps if result.fps else 0.0:.1f} ms/frame) over "
+              f"{max(result.frames - 1, 1)} frames after the first ({result.first_frame_ms:.0f} ms, shader compilation); "
+              f"{a.mode}, {a.lights} lights, window {w}x{h}, view {vw}x{vh}; {result.gl_renderer}")
+    return 0
+
+
+# --- end view ---
+
+
+# --- rti files ---
+
+
+def _add_rti_parsers(sub, ex) -> None:
+    x = sub.add_parser("export", formatter_class=ex, help="write an RTI .ptm file and/or a normal map",
+                       description="Write a model (or a capture, or a .ptm) as an HP PTM file for RTIViewer and "
+                                   "other RTI tools.  A .ptm lives in display space: from a model, a display-space "
+                                   "PTM is fitted per pixel to the model's own renders (sRGB 0-255) at 64 light "
+                                   "directions over the hemisphere; from a capture (.lp, capture.json), straight to "
+                                   "its photos.  Prints the refit and quantisation errors.  --normals writes a "
+                                   "normal map (R = x right, G = y up, B = z toward the camera; PNG (n+1)/2 8-bit, "
+                                   "EXR raw float).",
+                       epilog="example:\n  cbm export icon.exr -o icon.ptm\n"
+                              "  cbm export icon.exr -o icon_rgb.ptm --format rgb --model cbm\n"
+                              "  cbm export photos/dirs.lp -o icon.ptm\n"
+                              "  cbm export icon.exr --normals icon_normals.png --normals-from cbm")
+    x.add_argument("source", type=Path, help="model file (.exr), RTI file (.ptm), or a capture (.lp, capture.json, folder)")
+    x.add_argument("-o", "--out", type=Path, default=None, help=".ptm file to write")
+    x.add_argument("--format", dest="ptm_format", default="lrgb", choices=["lrgb", "rgb"],
+                   help="PTM_FORMAT_LRGB (6 coefficients + RGB, default) or PTM_FORMAT_RGB (6 per channel)")
+    x.add_argument("--model", default="ptm", choices=["ptm", "cbm"],
+                   help="which model's renders the .ptm is fitted to (default ptm)")
+    x.add_argument("--normals", type=Path, default=None, metavar="OUT.png|OUT.exr", help="normal map to write")
+    x.add_argument("--normals-from", default="ptm", choices=["ptm", "cbm"],
+                   help="normals from the PTM maximum (default) or the CBM direct term")
+
+    m = sub.add_parser("import", formatter_class=ex, help="convert an RTI .ptm file to a model file",
+                       description="Read an HP PTM file (PTM_FORMAT_LRGB or PTM_FORMAT_RGB, raw, version 1.1 or 1.2) "
+                                   "and write a PTM-only model file.  It stays in display space, so every renderer "
+                                   "here shows it as RTIViewer does.  cbm relight, render and info also read a .ptm "
+                                   "directly.",
+                       epilog="example:\n  cbm import coin.ptm -o coin.exr\n  cbm relight coin.ptm --light 0.5,0.3,0.8 -o lit.png")
+    m.add_argument("ptm_file", type=Path, help=".ptm file to read")
+    m.add_argument("-o", "--out", required=True, type=Path, help="model file to write (.exr)")
+
+
+def _is_capture(path: Path) -> bool:
+    return path.is_dir() or path.suffix.lower() in (".lp", ".json")
+
+
+def cmd_export(a) -> int:
+    from fitting.capture import load_capture
+    from fitting.ptmfile import (FORMATS, NORMAL_SUFFIXES, export_ptm, load_any_model, normal_map,
+                                 write_normal_map, write_ptm)
+
+    if a.out is None and a.normals is None:
+        raise _usage("say what to write: -o OUT.ptm, --normals OUT.png|OUT.exr, or both")
+    if a.out is not None and a.out.suffix.lower() != ".ptm":
+        raise _usage(f"-o {a.out}: the RTI file must end in .ptm")
+    if a.normals is not None and a.normals.suffix.lower() not in NORMAL_SUFFIXES:
+        raise _usage(f"--normals {a.normals}: write a .png (8-bit) or .exr (float) normal map")
+    capture = _is_capture(a.source)
+    if capture and a.normals is not None:
+        raise _usage(f"--normals needs a model file, not the capture {a.source}; fit it first with cbm fit")
+    source = load_capture(a.source) if capture else load_any_model(a.source)
+    if a.out is not None:
+        ptm, report = export_ptm(source, FORMATS[a.ptm_format], a.model)
+        write_ptm(a.out, ptm)
+        h, w = ptm.shape
+        print(f"wrote {a.out} ({ptm.format}, {w}x{h}, {a.out.stat().st_size / 1e6:.1f} MB)")
+        print("\n".join(report.lines()))
+    if a.normals is not None:
+        write_normal_map(a.normals, normal_map(source, a.normals_from))
+        print(f"wrote {a.normals} (normals from the {a.normals_from.upper()}: R = x right, G = y up, B = z toward the camera)")
+    return 0
+
+
+def cmd_import(a) -> int:
+    from fitting.modelfile import write_model
+    from fitting.ptmfile import read_ptm_model
+
+    if a.out.suffix.lower() != ".exr":
+        raise _usage(f"-o {a.out}: the model file must end in .exr")
+    model = read_ptm_model(a.ptm_file)
+    write_model(a.out, model)
+    h, w = model.shape
+    info = model.meta["ptm_file"]
+    print(f"wrote {a.out} ({w}x{h} PTM from {info['format']} {info['version']}, display space: renders as RTIViewer shows it)")
+    for name, value in model.meta.get("errors", {}).get("ptm", {}).items():
+        print(f"  {name}: {value:.2f}")
+    return 0
+
+
+# --- end rti files ---
+
+
 COMMANDS = {"simulate": cmd_simulate, "fit": cmd_fit, "relight": cmd_relight, "render": cmd_render,
-            "eval": cmd_eval, "info": cmd_info, "eval-separation": cmd_eval_separation, "bench": cmd_bench, "demo": cmd_demo}
+            "eval": cmd_eval, "info": cmd_info, "eval-separation": cmd_eval_separation, "bench": cmd_bench, "demo": cmd_demo,
+            "view": cmd_view, "export": cmd_export, "import": cmd_import}
 
 
 class _UsageError(Exception):

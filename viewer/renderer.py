@@ -243,8 +243,14 @@ class Renderer:
         return self.read()[..., :3]
 
     def draw(self, lights: Sequence[SceneLight], view: View, camera: Camera, size: tuple[int, int],
-             output: Output = Output.UINT8) -> None:
-        """Draw one frame of the current model and mesh into the offscreen target (no readback)."""
+             output: Output = Output.UINT8, *, target: moderngl.Framebuffer | None = None,
+             origin: tuple[int, int] = (0, 0)) -> None:
+        """Draw one frame of the current model and mesh into the offscreen target (no readback).
+
+        With ``target`` (e.g. a window's ``ctx.screen``), draw into its ``size`` rectangle whose
+        lower-left corner is ``origin`` (GL pixels, y up) instead; only that rectangle is cleared,
+        and the split divider is placed within it.
+        """
         if self._model is None or self._textures is None:
             raise RuntimeError("Renderer.draw: call set_model first")
         for m in view.mode.models:
@@ -259,7 +265,8 @@ class Renderer:
         if "cbm" in view.mode.models:
             uniforms["u_shadow_softness"] = float(self._settings.shadow_softness)
         if view.mode is Mode.SPLIT:
-            uniforms["u_split_x"] = float(round(view.split * size[0]))  # on a pixel edge: a line of whole pixels
+            # gl_FragCoord counts from the framebuffer's corner; on a pixel edge: a line of whole pixels
+            uniforms["u_split_x"] = float(origin[0] + round(view.split * size[0]))
             uniforms["u_divider_width"] = float(view.divider_px)
         if view.mode is Mode.DIFF:
             uniforms["u_diff_range"] = float(view.diff_range)
@@ -267,19 +274,25 @@ class Renderer:
         if output is Output.UINT8:  # the clear colour bypasses the shader's encoding
             background = colour.encode(background, self._model.color_space)
         self.run(self.program(variant), camera, size, output, lights=lights, uniforms=uniforms,
-                 background=tuple(float(v) for v in background))
+                 background=tuple(float(v) for v in background), target=target, origin=origin)
 
     def run(self, program: Program, camera: Camera, size: tuple[int, int], output: Output, *,
             lights: Sequence[SceneLight] = (), textures: Mapping[str, moderngl.Texture] | None = None,
-            uniforms: Mapping[str, object] | None = None, background: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+            uniforms: Mapping[str, object] | None = None, background: Sequence[float] = (0.0, 0.0, 0.0),
+            target: moderngl.Framebuffer | None = None, origin: tuple[int, int] = (0, 0)) -> None:
         """Draw the current mesh with any ``program`` (its samplers bound by name from ``textures``,
-        default the model's) into the ``size`` target of ``output``, cleared to ``background``."""
+        default the model's) into the ``size`` target of ``output``, cleared to ``background``;
+        or into the ``size`` rectangle at ``origin`` of ``target`` (see :meth:`draw`)."""
         if self._buffers is None:
             raise RuntimeError("Renderer.run: call set_mesh first")
         textures = self.textures if textures is None else textures
-        fbo = self._target(size, output)
+        if target is None:
+            fbo, viewport = self._target(size, output), (0, 0, int(size[0]), int(size[1]))
+        else:
+            fbo, viewport = target, (int(origin[0]), int(origin[1]), int(size[0]), int(size[1]))
+        fbo.viewport = viewport
         fbo.use()
-        fbo.clear(*background, 1.0, depth=1.0)
+        fbo.clear(*background, 1.0, depth=1.0, viewport=viewport)
         self.ctx.enable(moderngl.DEPTH_TEST)
         block = program.block(BLOCK_NAME) if BLOCK_NAME in program.declared else None
         if block is not None:
@@ -299,7 +312,7 @@ class Renderer:
         self._vao(program).render(moderngl.TRIANGLES)
 
     def read(self) -> np.ndarray:
-        """The last frame, row 0 at the top: (H, W, 4) uint8 or float32 per its Output."""
+        """The last offscreen frame, row 0 at the top: (H, W, 4) uint8 or float32 per its Output."""
         if self._current is None:
             raise RuntimeError("Renderer.read: nothing drawn yet")
         (w, h), output = self._current

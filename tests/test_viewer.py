@@ -1,0 +1,394 @@
+"""The interactive viewer, driven headlessly: one app window (glfw NULL platform + EGL without a
+display) shared by the module, input simulated through ``InputFrame``s and imgui's event queue.
+
+The app owns its window's GL context; these tests make no other context (comparisons with the
+headless renderer run on the app's).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from pathlib import Path
+
+import moderngl
+import numpy as np
+import pytest
+
+from fitting.errors import CbmError
+from fitting.fileio import read_image, write_exr_rgb
+from fitting.modelfile import read_model
+from viewer import app as viewer_app
+from viewer.app import App, AppOptions, Platform, resolve_platform, sample_model_file
+from viewer.headless import render_image
+from viewer.renderer import Mode
+from viewer.ui import state as st
+from viewer.ui.input import Action, InputFrame, drag_frames, handle_input
+from viewer.ui.state import Geometry, Level, ViewerState, ViewRect
+
+#: a small window, so that frames stay cheap on llvmpipe; the view is right of the 340 px sidebar
+WINDOW = (720, 420)
+#: 8-bit levels two renders of the same frame may differ by (the same program on the same context
+#: should agree exactly; one level leaves room for a driver that rounds differently per draw)
+SAME_FRAME_TOL = 1
+#: the view drawn into the window's framebuffer against the same view drawn offscreen: with nearest
+#: texels, a texel edge that falls on a pixel centre may round to either texel (the two targets take
+#: different rasterisation paths: another x offset, a y-inverted EGL surface), so a few rows and
+#: columns of pixels may differ entirely
+OFFSET_MAX_OFF = 0.02
+
+
+def same_picture(a: np.ndarray, b: np.ndarray) -> bool:
+    """All but OFFSET_MAX_OFF of the pixels within SAME_FRAME_TOL."""
+    off = np.abs(a.astype(int) - b).max(axis=-1) > SAME_FRAME_TOL
+    return off.mean() <= OFFSET_MAX_OFF
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("viewer")
+    # a context the session made before (conftest's gl_ctx) must be current again afterwards
+    previous = getattr(moderngl, "_store").default_context
+    cwd = os.getcwd()
+    os.chdir(folder)  # anything written into the working folder (imgui.ini) would land here
+    try:
+        with App(AppOptions(size=WINDOW, vsync=False, screenshot_dir=folder)) as a:
+            a.step(dt=0.0)
+            yield a
+    finally:
+        os.chdir(cwd)
+        if previous is not None and not isinstance(previous.mglo, moderngl.InvalidObject):
+            previous.__enter__()
+    assert not (folder / "imgui.ini").exists(), "imgui wrote imgui.ini into the working folder"
+
+
+@pytest.fixture(autouse=True)
+def fresh(request):
+    """Each test starts from the default view, one light, the sample model, no message; GL clean."""
+    if "app" not in request.fixturenames:
+        yield
+        return
+    a: App = request.getfixturevalue("app")
+    s = a.state
+    st.reset_view(s)
+    st.reset_lights(s)
+    st.set_geometry(s, Geometry.PLANE)
+    s.mode, s.component, s.message, s.show_panels, s.show_help = Mode.CBM, None, None, True, False
+    s.drag_target, s.drag, s.paused, s.requests = st.DragTarget.CAMERA, None, False, []
+    assert a.ctx.error == "GL_NO_ERROR"
+    yield
+    assert a.ctx.error == "GL_NO_ERROR", f"{request.node.name} left a GL error"
+
+
+def view_rect(a: App) -> ViewRect:
+    return a.state.view_rect
+
+
+def centre(a: App) -> tuple[float, float]:
+    return view_rect(a).centre
+
+
+def run_frames(a: App, frames) -> None:
+    for f in frames:
+        a.step(inputs=f, dt=0.0)
+
+
+# --------------------------------------------------------------------------------------------------
+# no window needed
+
+
+def test_sample_model_is_bundled_and_small():
+    with sample_model_file() as path:
+        assert path.stat().st_size < 3_200_000
+        model = read_model(path)
+    assert set(model.models) == {"ptm", "cbm"}
+    assert len(model.meta["lights"]) >= 20
+
+
+def test_platform_follows_the_display():
+    assert resolve_platform(Platform.AUTO, {}) is Platform.NULL
+    assert resolve_platform(Platform.AUTO, {"DISPLAY": ":99"}) is Platform.AUTO
+    assert resolve_platform(Platform.AUTO, {"WAYLAND_DISPLAY": "wayland-0"}) is Platform.AUTO
+    assert resolve_platform(Platform.X11, {}) is Platform.X11
+
+
+def test_light_state_round_trips_directions():
+    light = st.LightState()
+    for d in [(0.5, 0.5, 0.707), (-0.3, 0.1, 0.9), (0.0, -1.0, 0.2), (0.2, 0.3, -0.5)]:
+        light.set_direction(d)
+        np.testing.assert_allclose(light.direction, np.asarray(d) / np.linalg.norm(d), atol=1e-12)
+    np.testing.assert_allclose(st.LightState().direction, (0.5, 0.5, math.sqrt(0.5)), atol=1e-12)
+
+
+def test_lights_add_remove_and_limit():
+    s = ViewerState()
+    while st.add_light(s):
+        pass
+    assert len(s.lights) == 16 and s.selected == 15 and s.message.level is Level.ERROR
+    assert st.remove_light(s, 3) and len(s.lights) == 15 and s.selected == 14
+    while st.remove_light(s):
+        pass
+    assert len(s.lights) == 1  # the last light stays
+
+
+def test_drag_in_the_view_points_the_selected_light():
+    s = ViewerState(window_size=(800, 600))
+    rect = s.view_rect
+    cx, cy = rect.centre
+    for f in drag_frames((cx, cy), (cx + rect.radius * 0.6, cy), shift=True):
+        handle_input(s, f, rect, (1.0, 1.0))
+    np.testing.assert_allclose(s.lights[0].direction, (0.6, 0.0, 0.8), atol=1e-9)
+    assert s.drag is None
+
+
+# --------------------------------------------------------------------------------------------------
+# the app
+
+
+def test_opens_the_sample_and_draws_panels(app):
+    window = app.step(dt=0.0, read_window=True)
+    view = app.render_view()
+    h, w = WINDOW[1], WINDOW[0]
+    assert window.shape == (h, w, 3)
+    x0 = w - view.shape[1]
+    assert view.shape[0] == h and x0 == round(app.state.sidebar_width)
+    # the view part of the window is the view (no overlay in plain CBM mode)
+    assert same_picture(window[:, x0:], view)
+    assert view.std() > 5.0  # the model is there, not a cleared screen
+    panel = window[:, :x0]
+    assert len(np.unique(panel.reshape(-1, 3), axis=0)) > 20  # text and widgets, not a blank panel
+    # without panels the view fills the window, and the panel region shows the model instead
+    app.state.show_panels = False
+    bare = app.step(dt=0.0, read_window=True)
+    assert same_picture(bare, app.render_view())
+    assert np.abs(bare[:, :x0].astype(int) - panel).mean() > 10.0
+
+
+def test_split_shows_ptm_left_and_cbm_right(app):
+    run_frames(app, [InputFrame(actions=(Action.MODE_SPLIT, Action.ADD_LIGHT))])
+    s = app.state
+    assert s.mode is Mode.SPLIT and len(s.lights) == 2
+    s.split = 0.4
+    s.lights[1].colour = (1.0, 0.7, 0.4)
+    app.step(dt=0.0)
+    view = app.render_view().astype(int)
+    h, w = view.shape[:2]
+    camera = s.camera(app.extent)
+    expected = {m: render_image(s.model, m, s.scene_lights(), size=(w, h), camera=camera, filter=s.filter,
+                                ctx=app.ctx).astype(int) for m in ("ptm", "cbm")}
+    x = round(0.4 * w)
+    half = int(math.ceil(s.view().divider_px / 2.0)) + 1  # the divider line, whole pixels either side
+    left, right = view[:, :x - half], view[:, x + half:]
+    assert np.abs(left - expected["ptm"][:, :x - half]).max() <= SAME_FRAME_TOL
+    assert np.abs(right - expected["cbm"][:, x + half:]).max() <= SAME_FRAME_TOL
+    # and the two models really differ there, so the halves are not interchangeable
+    assert np.abs(left - expected["cbm"][:, :x - half]).mean() > 1.0
+    assert (view[h // 2, x - 1:x + 1] == 255).all()  # the white divider (drawn on the plane)
+
+
+def test_dragging_a_light_changes_the_picture(app):
+    before = app.render_view()
+    cx, cy = centre(app)
+    r = view_rect(app).radius
+    run_frames(app, drag_frames((cx, cy), (cx - 0.7 * r, cy + 0.3 * r), shift=True))
+    d = app.state.lights[0].direction
+    np.testing.assert_allclose(d[:2], (-0.7, -0.3), atol=0.02)
+    after = app.render_view()
+    assert np.abs(after.astype(int) - before).mean() > 3.0
+    # light-drag mode: a plain drag moves the light too
+    run_frames(app, [InputFrame(actions=(Action.LIGHT_DRAG,))])
+    run_frames(app, drag_frames((cx, cy), (cx + 0.5 * r, cy - 0.5 * r)))
+    np.testing.assert_allclose(app.state.lights[0].direction[:2], (0.5, 0.5), atol=0.02)
+    assert app.state.pan == (0.0, 0.0)  # the camera stayed
+
+
+def test_camera_drag_pans_and_wheel_zooms_the_plane(app):
+    cx, cy = centre(app)
+    run_frames(app, drag_frames((cx, cy), (cx + 40, cy)))
+    assert app.state.pan[0] < 0 and app.state.pan[1] == pytest.approx(0.0)
+    run_frames(app, [InputFrame(mouse=(cx, cy), wheel=2.0)])
+    assert app.state.zoom == pytest.approx(1.15 ** 2)
+    run_frames(app, [InputFrame(mouse=(cx, cy), pressed=True, down=True, double_clicked=True),
+                     InputFrame(mouse=(cx, cy), released=True)])
+    assert app.state.zoom == 1.0 and app.state.pan == (0.0, 0.0)
+
+
+def test_divider_follows_the_mouse(app):
+    run_frames(app, [InputFrame(actions=(Action.MODE_SPLIT,))])
+    rect = view_rect(app)
+    x = rect.divider_x(0.5)
+    run_frames(app, drag_frames((x, rect.y + 100), (x + 0.25 * rect.w, rect.y + 120)))
+    assert app.state.split == pytest.approx(0.75, abs=0.01)
+
+
+def test_animated_second_light_moves(app):
+    run_frames(app, [InputFrame(actions=(Action.ADD_LIGHT,))])
+    first, second = app.state.lights
+    second.animate, second.speed = True, 90.0
+    az0, az1 = first.azimuth, second.azimuth
+    before = app.render_view()
+    app.step(dt=0.5)
+    assert second.azimuth == pytest.approx((az1 + 45.0) % 360.0)
+    assert first.azimuth == az0
+    assert np.abs(app.render_view().astype(int) - before).mean() > 1.0
+    app.state.paused = True
+    app.step(dt=0.5)
+    assert second.azimuth == pytest.approx((az1 + 45.0) % 360.0)
+
+
+def test_keys_from_imgui_events(app):
+    from imgui_bundle import imgui
+
+    io = imgui.get_io()
+    for key, expect in ((imgui.Key._3, Mode.SPLIT), (imgui.Key._2, Mode.PTM), (imgui.Key._4, Mode.DIFF)):
+        io.add_key_event(key, True)
+        app.step(dt=0.0)
+        io.add_key_event(key, False)
+        app.step(dt=0.0)
+        assert app.state.mode is expect
+    without = app.step(dt=0.0, read_window=True)
+    io.add_key_event(imgui.Key.h, True)
+    app.step(dt=0.0)
+    io.add_key_event(imgui.Key.h, False)
+    app.step(dt=0.0)
+    assert app.state.show_help
+    with_help = app.step(dt=0.0, read_window=True)
+    h, w = with_help.shape[:2]
+    middle = (slice(h // 3, 2 * h // 3), slice(w // 3, 2 * w // 3))
+    assert np.abs(with_help[middle].astype(int) - without[middle]).mean() > 5.0  # the help window
+    run_frames(app, [InputFrame(actions=(Action.CLOSE,))])
+    assert not app.state.show_help
+
+
+def test_shift_drag_through_glfw_and_imgui(app):
+    """The whole input path: the window's cursor (glfw), a button and Shift (imgui's event queue),
+    read back by ``read_imgui_input`` into the same handlers."""
+    import glfw
+    from imgui_bundle import imgui
+
+    io = imgui.get_io()
+    cx, cy = centre(app)
+    r = view_rect(app).radius
+    io.add_key_event(imgui.Key.mod_shift, True)
+    glfw.set_cursor_pos(app.window, cx, cy)
+    app.step(dt=0.0)
+    io.add_mouse_button_event(0, True)
+    app.step(dt=0.0)
+    assert app.state.drag is not None and app.state.drag.kind is st.DragKind.LIGHT
+    for k in range(1, 4):
+        glfw.set_cursor_pos(app.window, cx, cy - 0.2 * k * r)
+        app.step(dt=0.0)
+    io.add_mouse_button_event(0, False)
+    io.add_key_event(imgui.Key.mod_shift, False)
+    app.step(dt=0.0)
+    assert app.state.drag is None
+    np.testing.assert_allclose(app.state.lights[0].direction, (0.0, 0.6, 0.8), atol=0.01)
+
+
+def test_components_and_meshes_render(app):
+    s = app.state
+    run_frames(app, [InputFrame(actions=(Action.NEXT_COMPONENT,))])
+    assert s.component is not None
+    st.set_mode(s, Mode.PTM)
+    assert s.component is None  # PTM has no direct/global... views
+    st.set_mode(s, Mode.CBM)
+    run_frames(app, [InputFrame(actions=(Action.NEXT_GEOMETRY,))])
+    assert s.geometry is Geometry.TEAPOT
+    app.step(dt=0.0)
+    pot = app.render_view()
+    assert pot.std() > 5.0
+    cx, cy = centre(app)
+    az = s.orbit.azimuth
+    run_frames(app, drag_frames((cx, cy), (cx + 50, cy)))
+    assert s.orbit.azimuth == pytest.approx(az - 20.0)
+    assert np.abs(app.render_view().astype(int) - pot).mean() > 1.0
+
+
+def test_bad_files_keep_the_current_model(app, tmp_path):
+    model = app.state.model
+    garbage = tmp_path / "garbage.exr"
+    garbage.write_bytes(b"this is not an OpenEXR file")
+    foreign = tmp_path / "photo.exr"
+    write_exr_rgb(foreign, np.full((4, 4, 3), 0.5, np.float32))
+    for path in (tmp_path / "missing.exr", garbage, foreign):
+        app.state.requests.append(st.OpenModel(path))
+        window = app.step(dt=0.0, read_window=True)
+        assert app.state.model is model
+        msg = app.state.message
+        assert msg is not None and msg.level is Level.ERROR and str(path) in msg.text
+        assert window.std() > 5.0  # still drawing
+    app.state.requests.append(st.OpenMesh(tmp_path / "nothing.obj"))
+    app.step(dt=0.0)
+    assert app.state.geometry is Geometry.PLANE and app.state.message.level is Level.ERROR
+
+
+def test_opening_another_model(app, tmp_path):
+    from fitting.modelfile import Model, PTM_CHANNELS, write_model
+
+    h, w = 24, 40
+    ptm_only = Model({c: np.full((h, w), 0.3 if c.startswith("ptm.a5") or c[-1] in "RGB" else 0.0, np.float32)
+                      for c in PTM_CHANNELS}, {"color_space": "srgb"})
+    path = tmp_path / "flat.exr"
+    write_model(path, ptm_only)
+    with sample_model_file() as sample:
+        sample_path = sample
+    app.state.mode = Mode.SPLIT
+    app.state.requests.append(st.OpenModel(path))
+    app.step(dt=0.0)
+    try:
+        assert app.state.model.shape == (h, w) and app.state.model_name == "flat.exr"
+        assert app.state.mode is Mode.PTM  # split needs CBM too
+        run_frames(app, [InputFrame(actions=(Action.MODE_CBM,))])
+        assert app.state.mode is Mode.PTM and app.state.message.level is Level.ERROR
+        assert app.render_view().std() > 1.0  # the flat plane, letterboxed in black
+    finally:
+        app.state.requests.append(st.OpenModel(sample_path))
+        app.step(dt=0.0)
+    assert app.state.model.shape == (128, 128)
+
+
+def test_screenshot_keys_write_pngs(app, tmp_path):
+    app.state.screenshot_dir = tmp_path
+    run_frames(app, [InputFrame(actions=(Action.SCREENSHOT,))])
+    run_frames(app, [InputFrame(actions=(Action.SCREENSHOT_PANELS,))])
+    shots = sorted(tmp_path.glob("*.png"))
+    assert len(shots) == 2, shots
+    sizes = {p.name.endswith("-panels.png"): read_image(p).shape for p in shots}
+    assert sizes[True] == (WINDOW[1], WINDOW[0], 3)
+    rect = view_rect(app)
+    assert sizes[False] == (WINDOW[1], int(rect.w), 3)
+
+
+# --------------------------------------------------------------------------------------------------
+# the command line
+
+
+def test_cbm_view_scripted_run(tmp_path, monkeypatch, capsys):
+    from viewer.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    shot = tmp_path / "split.png"
+    args = ["view", "--frames", "3", "--screenshot", str(shot), "--mode", "split", "--lights", "2",
+            "--animate", "--size", "640x360", "--fps"]
+    assert main(args + ["--with-panels"]) == 0
+    out = capsys.readouterr().out
+    assert "fps" in out and "wrote" in out
+    panels = read_image(shot)
+    assert panels.shape == (360, 640, 3)
+    assert main(args) == 0
+    view = read_image(shot)
+    assert view.shape[0] == 360 and view.shape[1] < 640
+    assert np.abs(panels[:, 640 - view.shape[1]:].astype(int) - view).mean() < 3.0  # overlays differ a little
+    assert not (tmp_path / "imgui.ini").exists()
+
+
+def test_cbm_view_errors(tmp_path, capsys):
+    from viewer.cli import main
+
+    assert main(["view", "--lights", "17", "--frames", "1"]) == 2
+    assert main(["view", str(tmp_path / "missing.exr"), "--frames", "1"]) == 2
+    assert main(["view", "--with-panels"]) == 2
+    assert main(["view", "--platform", "null"]) == 2  # interactive, but nowhere to show the window
+    err = capsys.readouterr().err
+    assert "--lights 17" in err and "missing.exr" in err and "--with-panels" in err and "no display" in err

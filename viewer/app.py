@@ -1,0 +1,562 @@
+"""The interactive viewer (``cbm view``): a glfw window, a moderngl context made from it, imgui's
+native backends, and the one render core (:class:`viewer.renderer.Renderer`).
+
+Per frame (:meth:`App.step`): events -> imgui frame -> input handlers and panels change the
+:class:`~viewer.ui.state.ViewerState` -> requests (open a file, screenshots) -> lights animate ->
+the renderer draws the model into the view rectangle of the window's framebuffer -> imgui draws
+the panels over it -> screenshots are read back -> buffers swap.
+
+Without a display (no ``DISPLAY`` / ``WAYLAND_DISPLAY``) the window is made on glfw's NULL
+platform with an EGL context (Mesa llvmpipe without a GPU), so scripted runs and tests work on
+headless machines; under X (or Xvfb) glfw's native platform is used.  glfw is the one imgui_bundle
+bundles: ``imgui_bundle`` is imported first, which points the ``glfw`` package at its library.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import dataclasses
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from enum import Enum
+from importlib import resources
+from pathlib import Path
+from typing import Callable, ClassVar, Iterator
+
+import numpy as np
+
+import imgui_bundle  # noqa: F401  (first: makes the glfw package load imgui_bundle's libglfw)
+from imgui_bundle import imgui
+
+import glfw  # noqa: E402  (after imgui_bundle, see above)
+import moderngl  # noqa: E402
+
+from fitting.errors import CbmError
+from fitting.fileio import write_png
+from fitting.modelfile import Model
+from fitting.ptmfile import load_any_model
+
+from .gl import context as glcontext
+from .meshes import Mesh, load_mesh, plane, sphere, teapot
+from .renderer import Component, Mode, Output, Renderer
+from .ui import panels
+from .ui import state as st
+from .ui.input import InputFrame, handle_input, read_imgui_input
+from .ui.state import Geometry, ViewerState
+
+SAMPLE_ASSET = "sample.exr"
+GLSL_VERSION = "#version 330"
+#: seconds the interactive loop sleeps waiting for events when nothing moves
+IDLE_WAIT = 0.25
+#: the step of animated time in scripted runs (deterministic frames): 30 frames per second
+SCRIPT_DT = 1.0 / 30.0
+
+
+class Platform(Enum):
+    """glfw platform: AUTO picks NULL (+ EGL) when no display is set, else glfw's own choice."""
+
+    AUTO = "auto"
+    X11 = "x11"
+    WAYLAND = "wayland"
+    NULL = "null"
+
+
+def resolve_platform(requested: Platform = Platform.AUTO, environ: dict | None = None) -> Platform:
+    """AUTO -> NULL without ``DISPLAY`` and ``WAYLAND_DISPLAY``, else AUTO (glfw chooses)."""
+    env = os.environ if environ is None else environ
+    if requested is Platform.AUTO and not (env.get("DISPLAY") or env.get("WAYLAND_DISPLAY")):
+        return Platform.NULL
+    return requested
+
+
+@contextlib.contextmanager
+def sample_model_file() -> Iterator[Path]:
+    """The bundled sample model (a 128x128 PTM + CBM fit of a simulated sponge), as a file."""
+    with resources.as_file(resources.files("assets").joinpath(SAMPLE_ASSET)) as path:
+        if not path.is_file():
+            raise CbmError(f"the bundled sample model {path} is missing; reinstall cbm or pass a model file")
+        yield path
+
+
+def default_ini_file() -> Path:
+    """Where imgui keeps window positions between sessions: the user's config folder."""
+    base = Path(os.environ.get("XDG_CONFIG_HOME") or Path.home() / ".config")
+    return base / "cbm" / "imgui.ini"
+
+
+@dataclass(frozen=True)
+class AppOptions:
+    """How the viewer starts.
+
+    model_path  : model file; None opens the bundled sample
+    size        : window size in window pixels
+    lights      : that many lights spread around the pole (1 / lights intensity each)
+    animate     : the lights orbit from the start
+    mesh        : plane, teapot, sphere or a mesh file
+    ini_file    : imgui's settings file; None keeps no settings file at all
+    sync_frames : wait for the GPU at the end of every frame (honest frame times in scripted runs)
+    """
+
+    model_path: Path | None = None
+    size: tuple[int, int] = st.DEFAULT_WINDOW
+    mode: Mode = Mode.CBM
+    component: Component | None = None
+    lights: int = 1
+    animate: bool = False
+    mesh: str = "plane"
+    exposure: float = 1.0
+    platform: Platform = Platform.AUTO
+    ini_file: Path | None = None
+    screenshot_dir: Path | None = None
+    vsync: bool = True
+    sync_frames: bool = False
+    visible: bool = True
+    title: str = "cbm view"
+
+
+@dataclass
+class FrameTimes:
+    """Seconds of work per frame (from events handled to buffers swapped)."""
+
+    seconds: list[float] = field(default_factory=list)
+
+    def fps(self, skip: int = 1) -> float:
+        """Mean frames per second, leaving out the first ``skip`` frames (shader compilation)."""
+        kept = self.seconds[skip:] or self.seconds
+        return len(kept) / sum(kept) if kept and sum(kept) > 0 else 0.0
+
+
+class App:
+    """One viewer window.  ``with App(options) as app: app.step() ...``; :func:`run` loops.
+
+    Several may be open in one process (tests do): each step makes its window's GL context and
+    its imgui context current, and glfw is shut down when the last window closes.
+    """
+
+    #: windows open in this process (glfw is one library per process: terminate after the last)
+    _windows_open: ClassVar[int] = 0
+
+    def __init__(self, options: AppOptions = AppOptions()) -> None:
+        self.options = options
+        self.platform = resolve_platform(options.platform)
+        self._glfw_errors: list[str] = []
+        self._imgui = None
+        self._window = None
+        self._readback: moderngl.Framebuffer | None = None
+        self.times = FrameTimes()
+        self.quit = False
+        try:
+            self._window = self._open_window()
+            self.ctx = self._detect_context()
+            self.renderer = Renderer(self.ctx)
+            self._start_imgui()
+            self.state = self._initial_state()
+        except BaseException:
+            self.close()
+            raise
+
+    # -- window, context, imgui --------------------------------------------------------------------
+
+    def _on_glfw_error(self, code: int, description: bytes) -> None:
+        text = description.decode(errors="replace") if isinstance(description, bytes) else str(description)
+        self._glfw_errors.append(f"{text} (glfw error {code:#x})")
+
+    def _open_window(self):
+        glfw.set_error_callback(self._on_glfw_error)
+        hint = {Platform.AUTO: glfw.ANY_PLATFORM, Platform.X11: glfw.PLATFORM_X11,
+                Platform.WAYLAND: glfw.PLATFORM_WAYLAND, Platform.NULL: glfw.PLATFORM_NULL}[self.platform]
+        glfw.init_hint(glfw.PLATFORM, hint)
+        if not glfw.init():
+            raise CbmError(f"cannot start glfw on the {self.platform.value} platform ({self._last_glfw_error()}); "
+                           f"without a display run with --platform null (EGL), or under Xvfb (xvfb-run cbm view)")
+        # the NULL platform has no native context API: EGL (surfaceless Mesa / the GPU's driver).
+        # On X11 or Wayland try the native API first, EGL second.
+        apis = [glfw.EGL_CONTEXT_API] if self.platform is Platform.NULL else [glfw.NATIVE_CONTEXT_API, glfw.EGL_CONTEXT_API]
+        w, h = self.options.size
+        for api in apis:
+            glfw.default_window_hints()
+            glfw.window_hint(glfw.CONTEXT_CREATION_API, api)
+            glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 3)
+            glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 3)
+            glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
+            glfw.window_hint(glfw.OPENGL_FORWARD_COMPAT, True)
+            glfw.window_hint(glfw.DEPTH_BITS, 24)
+            glfw.window_hint(glfw.SCALE_TO_MONITOR, True)
+            glfw.window_hint(glfw.VISIBLE, self.options.visible)
+            window = glfw.create_window(int(w), int(h), self.options.title, None, None)
+            if window:
+                App._windows_open += 1
+                glfw.make_context_current(window)
+                glfw.swap_interval(1 if self.options.vsync else 0)
+                return window
+        raise CbmError(f"cannot open a {w}x{h} OpenGL 3.3 window on the {self.platform.value} platform "
+                       f"({self._last_glfw_error()}); install the GL stack: sudo apt-get install -y "
+                       f"{' '.join(glcontext.GL_PACKAGES)}")
+
+    def _detect_context(self) -> moderngl.Context:
+        """The moderngl context of the window's (current) GL context.
+
+        ``moderngl.create_context()`` goes through glcontext's GLX detection as soon as any other
+        moderngl context exists (a headless one made earlier in the process), and that fails for
+        an EGL window; moderngl's default loader finds the current context through EGL, then GLX.
+        """
+        try:
+            moderngl.init_context()
+            ctx = moderngl.get_context()
+        except Exception as exc:  # the loader raises bare Exceptions / RuntimeErrors
+            raise CbmError(f"cannot use the window's OpenGL context ({' '.join(str(exc).split())}); install the "
+                           f"GL stack: sudo apt-get install -y {' '.join(glcontext.GL_PACKAGES)}") from None
+        if ctx.version_code < glcontext.REQUIRED_GL:
+            version = ctx.version_code
+            ctx.release()
+            raise CbmError(f"the window's OpenGL is {version // 100}.{version % 100 // 10}; the shaders need 3.3")
+        return ctx
+
+    def _last_glfw_error(self) -> str:
+        return self._glfw_errors[-1] if self._glfw_errors else "no reason given"
+
+    def _start_imgui(self) -> None:
+        self._imgui = imgui.create_context()
+        imgui.set_current_context(self._imgui)  # create_context makes only a process's first one current
+        io = imgui.get_io()
+        ini = self.options.ini_file
+        if ini is not None:
+            ini.parent.mkdir(parents=True, exist_ok=True)
+        io.set_ini_filename(str(ini) if ini is not None else "")  # never imgui.ini in the working folder
+        imgui.style_colors_dark()
+        scale = max(glfw.get_window_content_scale(self._window)[0], 1.0)
+        if scale > 1.0:
+            style = imgui.get_style()
+            style.scale_all_sizes(scale)
+            style.font_scale_dpi = scale
+        address = ctypes.cast(self._window, ctypes.c_void_p).value
+        imgui.backends.glfw_init_for_opengl(address, True)
+        imgui.backends.opengl3_init(GLSL_VERSION)
+
+    def _initial_state(self) -> ViewerState:
+        o = self.options
+        state = ViewerState(window_size=tuple(glfw.get_window_size(self._window)),
+                            screenshot_dir=o.screenshot_dir or Path.cwd(),
+                            can_browse=panels.native_dialogs_available(self.platform is Platform.NULL),
+                            gl_renderer=glcontext.describe(self.ctx))
+        self.state = state
+        state.sidebar_width *= max(glfw.get_window_content_scale(self._window)[0], 1.0)
+        self._meshes: dict[str, Mesh] = {}
+        if o.model_path is None:
+            with sample_model_file() as path:
+                model = load_any_model(path)
+            name = f"{SAMPLE_ASSET} (bundled sample)"
+        else:
+            model = load_any_model(o.model_path)
+            name = Path(o.model_path).name
+        self._take_model(model, name)
+        if o.mode not in state.available_modes():
+            raise CbmError(f"--mode {o.mode.value}: {name} holds only {', '.join(model.models)}")
+        st.set_mode(state, o.mode)
+        if o.component is not None:
+            if o.component not in o.mode.components:
+                raise CbmError(f"--component {o.component.value}: {o.mode.value} has no such view (PTM has only normals)")
+            state.component = o.component
+        state.exposure_stops = math.log2(o.exposure) if o.exposure > 0 else 0.0
+        state.lights = st.spread_lights(o.lights)
+        for light in state.lights:
+            light.animate = o.animate
+        if o.mesh in ("plane", "teapot", "sphere"):
+            st.set_geometry(state, Geometry(o.mesh))
+        else:
+            mesh = load_mesh(o.mesh)
+            self._meshes[mesh.name] = mesh
+            st.set_geometry(state, Geometry.FILE, mesh.name)
+        state.message = None
+        return state
+
+    # -- models and meshes -------------------------------------------------------------------------
+
+    def _take_model(self, model: Model, name: str) -> None:
+        self.renderer.set_model(model)
+        h, w = model.shape
+        self._plane = plane(w, h)
+        st.model_loaded(self.state, model, name)
+
+    def open_model(self, path: Path) -> bool:
+        """Open a model file; on any problem keep the current model and show why."""
+        state = self.state
+        try:
+            model = load_any_model(path)
+            limit = int(self.ctx.info["GL_MAX_TEXTURE_SIZE"])
+            if max(model.shape) > limit:
+                h, w = model.shape
+                raise CbmError(f"{path}: {w}x{h} is larger than this GL's textures ({limit} pixels a side); "
+                               f"refit it with cbm fit --scale")
+        except CbmError as exc:
+            state.error(f"kept {state.model_name}: {exc}")
+            return False
+        previous, previous_name = state.model, state.model_name
+        state.message = None
+        try:
+            self._take_model(model, Path(path).name)
+        except Exception as exc:  # the upload failed (GL out of memory...): back to the model we had
+            self._take_model(previous, previous_name)
+            state.error(f"kept {previous_name}: cannot upload {path} ({exc})")
+            return False
+        if state.message is None:  # (model_loaded may have said which mode it fell back to)
+            state.info(f"opened {path}")
+        return True
+
+    def open_mesh(self, path: Path) -> bool:
+        try:
+            mesh = load_mesh(path)
+        except CbmError as exc:
+            self.state.error(f"kept {self.state.mesh_name}: {exc}")
+            return False
+        self._meshes[mesh.name] = mesh
+        st.set_geometry(self.state, Geometry.FILE, mesh.name)
+        self.state.info(f"opened {path} ({len(mesh.faces)} triangles)")
+        return True
+
+    def mesh(self) -> Mesh:
+        g = self.state.geometry
+        if g is Geometry.PLANE:
+            return self._plane
+        if g is Geometry.FILE:
+            return self._meshes[self.state.mesh_name]
+        if g.value not in self._meshes:
+            self._meshes[g.value] = teapot() if g is Geometry.TEAPOT else sphere()
+        return self._meshes[g.value]
+
+    @property
+    def extent(self) -> tuple[float, float]:
+        """Half width and height of the plane (what the plane camera fits into the view)."""
+        return self._plane.extent()
+
+    # -- frames ------------------------------------------------------------------------------------
+
+    def _framebuffer_view(self) -> tuple[tuple[int, int], tuple[int, int], tuple[int, int]]:
+        """(framebuffer size, view origin (GL, y up), view size) in framebuffer pixels."""
+        fb_w, fb_h = glfw.get_framebuffer_size(self._window)
+        win_w, win_h = self.state.window_size
+        sx = fb_w / max(win_w, 1)
+        rect = self.state.view_rect
+        x0 = min(int(round(rect.x * sx)), max(fb_w - 1, 0))
+        return (fb_w, fb_h), (x0, 0), (max(fb_w - x0, 1), max(fb_h, 1))
+
+    def step(self, inputs: InputFrame | None = None, dt: float | None = None, read_window: bool = False,
+             wait: float = 0.0) -> np.ndarray | None:
+        """One frame.  ``inputs``: this frame's input (default: what imgui got from glfw);
+        ``dt``: seconds of animation (default: imgui's frame time); ``read_window``: return the
+        window as drawn, panels included, (H, W, 3) uint8; ``wait``: block up to that long for events."""
+        if wait > 0:
+            glfw.wait_events_timeout(wait)
+        else:
+            glfw.poll_events()
+        t0 = time.perf_counter()
+        state = self.state
+        state.window_size = tuple(glfw.get_window_size(self._window))
+        if glfw.window_should_close(self._window):
+            self.quit = True
+        self._make_current()
+        imgui.backends.opengl3_new_frame()
+        imgui.backends.glfw_new_frame()
+        imgui.new_frame()
+        handle_input(state, read_imgui_input() if inputs is None else inputs, state.view_rect, self.extent)
+        panels.draw_ui(state)
+        shots = self._carry_out_requests()
+        st.animate(state, min(imgui.get_io().delta_time, 0.25) if dt is None else dt)
+        fb_size, origin, size = self._framebuffer_view()
+        screen = self.ctx.screen
+        screen.viewport = (0, 0, *fb_size)
+        screen.use()
+        screen.clear(0.06, 0.06, 0.07, 1.0)
+        self._draw_view(target=screen, origin=origin, size=size)
+        screen.viewport = (0, 0, *fb_size)
+        screen.use()
+        imgui.render()
+        imgui.backends.opengl3_render_draw_data(imgui.get_draw_data())
+        window_image = self.read_window() if read_window or any(s.with_panels for s in shots) else None
+        for shot in shots:
+            self._write_screenshot(shot, window_image if shot.with_panels else None)
+        if self.options.sync_frames:
+            self.ctx.finish()
+        glfw.swap_buffers(self._window)
+        seconds = time.perf_counter() - t0
+        if self.options.sync_frames:  # scripted runs: every frame's time, for the fps report
+            self.times.seconds.append(seconds)
+        state.stats.add(seconds)
+        return window_image if read_window else None
+
+    def _draw_view(self, target: moderngl.Framebuffer | None, origin: tuple[int, int], size: tuple[int, int]) -> np.ndarray | None:
+        """The model in the view: into ``target`` at ``origin``, or offscreen (returned) for None."""
+        state = self.state
+        lights = state.scene_lights()
+        try:
+            self.renderer.set_mesh(self.mesh())
+            camera = state.camera(self.extent)
+            if target is None:
+                return self.renderer.render(lights, state.view(), camera, size, Output.UINT8)
+            self.renderer.draw(lights, state.view(), camera, size, Output.UINT8, target=target, origin=origin)
+        except CbmError as exc:  # e.g. a mode the model cannot show: say so, show what it can
+            state.error(str(exc))
+            state.mode, state.component = state.available_modes()[0], None
+        return None
+
+    def _make_current(self) -> None:
+        glfw.make_context_current(self._window)
+        imgui.set_current_context(self._imgui)
+
+    def render_view(self) -> np.ndarray:
+        """The view as it is now, without panels or overlays: (H, W, 3) uint8 at the view's size."""
+        self._make_current()
+        _, _, size = self._framebuffer_view()
+        image = self._draw_view(None, (0, 0), size)
+        if image is None:
+            raise CbmError(self.state.message.text if self.state.message else "nothing to render")
+        return image
+
+    def read_window(self) -> np.ndarray:
+        """The window's framebuffer as drawn so far this frame (panels included), (H, W, 3) uint8,
+        row 0 at the top.  Copied through an offscreen framebuffer: moderngl's read of the default
+        framebuffer selects a colour attachment, which GL refuses there."""
+        fb_size = tuple(glfw.get_framebuffer_size(self._window))
+        if self._readback is None or self._readback.size != fb_size:
+            if self._readback is not None:
+                self._readback.color_attachments[0].release()
+                self._readback.release()
+            self._readback = self.ctx.framebuffer([self.ctx.renderbuffer(fb_size, 4)])
+        self.ctx.copy_framebuffer(self._readback, self.ctx.screen)
+        data = self._readback.read(components=3)
+        self.ctx.screen.use()
+        return np.frombuffer(data, np.uint8).reshape(fb_size[1], fb_size[0], 3)[::-1].copy()
+
+    def _carry_out_requests(self) -> list[st.Screenshot]:
+        """Open what was asked for now; return the screenshots, taken once the frame is drawn."""
+        shots = []
+        requests, self.state.requests = self.state.requests, []
+        for request in requests:
+            if isinstance(request, st.OpenModel):
+                self.open_model(request.path)
+            elif isinstance(request, st.OpenMesh):
+                self.open_mesh(request.path)
+            elif isinstance(request, st.Screenshot):
+                shots.append(request)
+            elif isinstance(request, st.Quit):
+                self.quit = True
+        return shots
+
+    def _write_screenshot(self, shot: st.Screenshot, window_image: np.ndarray | None) -> None:
+        path = shot.path or st.screenshot_path(self.state, shot.with_panels)
+        try:
+            image = window_image if shot.with_panels else self.render_view()
+            write_png(path, image)
+        except (CbmError, OSError) as exc:
+            self.state.error(f"screenshot not written: {exc}")
+            return
+        self.state.last_screenshot = Path(path)
+        self.state.info(f"wrote {path} ({image.shape[1]}x{image.shape[0]})")
+
+    # -- life --------------------------------------------------------------------------------------
+
+    @property
+    def window(self):
+        """The glfw window (tests move its cursor: ``glfw.set_cursor_pos(app.window, x, y)``)."""
+        return self._window
+
+    def should_close(self) -> bool:
+        return self.quit or bool(self._window and glfw.window_should_close(self._window))
+
+    def idle(self) -> bool:
+        """Nothing moves: no animated light, no drag (the loop may then wait for events)."""
+        s = self.state
+        moving = not s.paused and any(l.animate and l.enabled for l in s.lights)
+        return not moving and s.drag is None and s.dialog is None
+
+    def close(self) -> None:
+        """Free everything (safe to call twice)."""
+        if self._window is not None:
+            glfw.make_context_current(self._window)
+        if self._imgui is not None:
+            imgui.set_current_context(self._imgui)
+            imgui.backends.opengl3_shutdown()
+            imgui.backends.glfw_shutdown()
+            imgui.destroy_context(self._imgui)
+            self._imgui = None
+        if getattr(self, "renderer", None) is not None:
+            if self._readback is not None:
+                self._readback.color_attachments[0].release()
+                self._readback.release()
+                self._readback = None
+            self.renderer.release()
+            self.renderer = None
+        if getattr(self, "ctx", None) is not None:
+            self.ctx.release()
+            self.ctx = None
+        if self._window is not None:
+            glfw.destroy_window(self._window)
+            self._window = None
+            App._windows_open -= 1
+        if App._windows_open == 0:
+            glfw.terminate()
+
+    def __enter__(self) -> "App":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ScriptResult:
+    frames: int
+    fps: float
+    first_frame_ms: float
+    view_size: tuple[int, int]
+    window_size: tuple[int, int]
+    gl_renderer: str
+    screenshot: Path | None
+
+
+def run_scripted(options: AppOptions, frames: int, screenshot: Path | None = None, with_panels: bool = False,
+                 on_frame: Callable[[App, int], None] | None = None) -> ScriptResult:
+    """Draw ``frames`` frames (animated time advancing 1/30 s each), write ``screenshot`` of the
+    last one (the view, or with its panels the whole window), and report the frame rate."""
+    if frames < 1:
+        raise CbmError(f"--frames {frames}: need at least one frame")
+    options = dataclasses.replace(options, vsync=False, sync_frames=True)
+    with App(options) as app:
+        image = None
+        for k in range(frames):
+            if on_frame is not None:
+                on_frame(app, k)
+            last = k == frames - 1
+            image = app.step(dt=SCRIPT_DT, read_window=last and screenshot is not None and with_panels)
+        if screenshot is not None:
+            write_png(screenshot, image if with_panels else app.render_view())
+        _, _, view = app._framebuffer_view()
+        return ScriptResult(frames, app.times.fps(), 1000.0 * app.times.seconds[0], view, app.state.window_size,
+                            app.state.gl_renderer, screenshot)
+
+
+def run(options: AppOptions) -> None:
+    """The interactive loop, until the window closes (or Ctrl+Q)."""
+    options = dataclasses.replace(options, ini_file=options.ini_file or default_ini_file())
+    with App(options) as app:
+        while not app.should_close():
+            app.step(wait=IDLE_WAIT if app.idle() else 0.0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m viewer.app [ARGS]`` is ``cbm view [ARGS]``."""
+    import sys
+
+    from .cli import main as cli_main
+
+    return cli_main(["view", *(sys.argv[1:] if argv is None else argv)])
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,248 @@
+"""Keyboard and mouse: one :class:`InputFrame` per frame in, changes to the state out.
+
+:func:`read_imgui_input` takes a frame's input from imgui (which the glfw backend feeds);
+:func:`handle_input` applies any :class:`InputFrame`, so tests simulate drags, wheels and keys by
+handing it frames of their own.  Keys go through :data:`KEYS`, the one table that the help overlay
+lists too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+from ..renderer import Mode
+from . import state as st
+from .state import DragKind, DragTarget, Geometry, ViewerState, ViewRect
+
+
+class Action(Enum):
+    MODE_CBM = "CBM"
+    MODE_PTM = "PTM"
+    MODE_SPLIT = "split: PTM left, CBM right"
+    MODE_DIFF = "diff: heat map of |CBM - PTM|"
+    NEXT_COMPONENT = "next component (direct, global, shadow, specular, normals)"
+    SCREENSHOT = "screenshot of the view"
+    SCREENSHOT_PANELS = "screenshot of the window, panels included"
+    RESET = "reset camera, exposure and divider"
+    HELP = "this help"
+    PANELS = "show / hide the panels"
+    LIGHT_DRAG = "drag mode: camera / light"
+    PAUSE = "pause / resume light animation"
+    ADD_LIGHT = "add a light"
+    REMOVE_LIGHT = "remove the selected light"
+    NEXT_LIGHT = "select the next light"
+    PREVIOUS_LIGHT = "select the previous light"
+    BRIGHTER = "exposure +1/4 stop"
+    DARKER = "exposure -1/4 stop"
+    NEXT_GEOMETRY = "next geometry (plane, teapot, sphere)"
+    CLOSE = "close help / dismiss message"
+    QUIT = "quit"
+
+
+@dataclass(frozen=True)
+class KeyBinding:
+    """``keys``: imgui key names (``imgui.Key`` attributes), any of which triggers ``action``;
+    ``shift`` / ``ctrl``: the modifier must be held (True), must not be (False)."""
+
+    keys: tuple[str, ...]
+    label: str
+    action: Action
+    shift: bool = False
+    ctrl: bool = False
+
+
+KEYS: tuple[KeyBinding, ...] = (
+    KeyBinding(("_1",), "1", Action.MODE_CBM),
+    KeyBinding(("_2",), "2", Action.MODE_PTM),
+    KeyBinding(("_3",), "3", Action.MODE_SPLIT),
+    KeyBinding(("_4",), "4", Action.MODE_DIFF),
+    KeyBinding(("c",), "C", Action.NEXT_COMPONENT),
+    KeyBinding(("s", "f12"), "S / F12", Action.SCREENSHOT),
+    KeyBinding(("s", "f12"), "Shift+S / Shift+F12", Action.SCREENSHOT_PANELS, shift=True),
+    KeyBinding(("r",), "R", Action.RESET),
+    KeyBinding(("h", "f1"), "H / F1", Action.HELP),
+    KeyBinding(("tab",), "Tab", Action.PANELS),
+    KeyBinding(("l",), "L", Action.LIGHT_DRAG),
+    KeyBinding(("space",), "Space", Action.PAUSE),
+    KeyBinding(("a", "insert"), "A / Insert", Action.ADD_LIGHT),
+    KeyBinding(("delete",), "Delete", Action.REMOVE_LIGHT),
+    KeyBinding(("right_bracket",), "]", Action.NEXT_LIGHT),
+    KeyBinding(("left_bracket",), "[", Action.PREVIOUS_LIGHT),
+    KeyBinding(("equal", "keypad_add"), "+ / =", Action.BRIGHTER),
+    KeyBinding(("minus", "keypad_subtract"), "-", Action.DARKER),
+    KeyBinding(("g",), "G", Action.NEXT_GEOMETRY),
+    KeyBinding(("escape",), "Esc", Action.CLOSE),
+    KeyBinding(("q",), "Ctrl+Q", Action.QUIT, ctrl=True),
+)
+
+#: mouse gestures, for the help overlay
+MOUSE_HELP: tuple[tuple[str, str], ...] = (
+    ("drag", "orbit the camera (meshes) / pan (plane); in light-drag mode (L): move the light"),
+    ("Shift+drag", "move the selected light: the view is its hemisphere, centre = toward you"),
+    ("right or middle drag", "move the selected light / pan the plane"),
+    ("drag the divider", "move the split between PTM and CBM"),
+    ("wheel", "zoom"),
+    ("double-click", "reset the camera"),
+)
+
+
+@dataclass(frozen=True)
+class InputFrame:
+    """One frame's input in window pixels (y down).
+
+    pressed / released: the button changed this frame; down: it is held.  ``light_button``:
+    the right or middle button (always moves the light on meshes, pans the plane).
+    ``captured_mouse`` / ``captured_keys``: the panels have them (hovered widget, text field).
+    """
+
+    mouse: tuple[float, float] = (0.0, 0.0)
+    pressed: bool = False
+    down: bool = False
+    released: bool = False
+    double_clicked: bool = False
+    other_pressed: bool = False
+    other_down: bool = False
+    wheel: float = 0.0
+    shift: bool = False
+    ctrl: bool = False
+    actions: tuple[Action, ...] = ()
+    captured_mouse: bool = False
+    captured_keys: bool = False
+
+
+def apply_action(state: ViewerState, action: Action) -> None:
+    """What a key does (the help overlay lists them from :data:`KEYS`)."""
+    modes = {Action.MODE_CBM: Mode.CBM, Action.MODE_PTM: Mode.PTM, Action.MODE_SPLIT: Mode.SPLIT,
+             Action.MODE_DIFF: Mode.DIFF}
+    if action in modes:
+        st.set_mode(state, modes[action])
+    elif action is Action.NEXT_COMPONENT:
+        st.cycle_component(state)
+    elif action is Action.SCREENSHOT:
+        state.requests.append(st.Screenshot(with_panels=False))
+    elif action is Action.SCREENSHOT_PANELS:
+        state.requests.append(st.Screenshot(with_panels=True))
+    elif action is Action.RESET:
+        st.reset_view(state)
+    elif action is Action.HELP:
+        state.show_help = not state.show_help
+    elif action is Action.PANELS:
+        state.show_panels = not state.show_panels
+    elif action is Action.LIGHT_DRAG:
+        state.drag_target = DragTarget.LIGHT if state.drag_target is DragTarget.CAMERA else DragTarget.CAMERA
+        state.info(f"drag moves the {state.drag_target.value}")
+    elif action is Action.PAUSE:
+        state.paused = not state.paused
+    elif action is Action.ADD_LIGHT:
+        st.add_light(state)
+    elif action is Action.REMOVE_LIGHT:
+        st.remove_light(state)
+    elif action in (Action.NEXT_LIGHT, Action.PREVIOUS_LIGHT):
+        step = 1 if action is Action.NEXT_LIGHT else -1
+        state.selected = (state.selected + step) % len(state.lights)
+    elif action in (Action.BRIGHTER, Action.DARKER):
+        st.set_exposure(state, state.exposure_stops + (0.25 if action is Action.BRIGHTER else -0.25))
+    elif action is Action.NEXT_GEOMETRY:
+        order = [Geometry.PLANE, Geometry.TEAPOT, Geometry.SPHERE]
+        current = order.index(state.geometry) if state.geometry in order else -1
+        st.set_geometry(state, order[(current + 1) % len(order)])
+    elif action is Action.CLOSE:
+        if state.show_help:
+            state.show_help = False
+        else:
+            state.message = None
+    elif action is Action.QUIT:
+        state.requests.append(st.Quit())
+
+
+def near_divider(state: ViewerState, rect: ViewRect, p: tuple[float, float]) -> bool:
+    """Is ``p`` on the split divider (split mode only)?"""
+    return (state.mode is Mode.SPLIT and rect.contains(p)
+            and abs(p[0] - rect.divider_x(state.split)) <= st.DIVIDER_GRAB)
+
+
+def handle_input(state: ViewerState, inp: InputFrame, rect: ViewRect, extent: tuple[float, float]) -> None:
+    """Apply one frame of input to ``state``; ``rect`` is the view, ``extent`` the plane's half size."""
+    if not inp.captured_keys:
+        for action in inp.actions:
+            apply_action(state, action)
+    p = inp.mouse
+    inside = rect.contains(p) and not inp.captured_mouse
+    plane = state.geometry is Geometry.PLANE
+    if inp.double_clicked and inside and not near_divider(state, rect, p):
+        st.reset_camera(state)
+        state.drag = None
+        return
+    if inp.pressed and inside:
+        if near_divider(state, rect, p):
+            kind = DragKind.DIVIDER
+        elif inp.shift or state.drag_target is DragTarget.LIGHT:
+            kind = DragKind.LIGHT
+            st.point_light_at(state, rect, p)
+        else:
+            kind = DragKind.CAMERA
+        state.drag = st.ActiveDrag(kind, p)
+    elif inp.other_pressed and inside:
+        kind = DragKind.CAMERA if plane else DragKind.LIGHT
+        if kind is DragKind.LIGHT:
+            st.point_light_at(state, rect, p)
+        state.drag = st.ActiveDrag(kind, p)
+    elif state.drag is not None and (inp.down or inp.other_down):
+        dx, dy = p[0] - state.drag.last[0], p[1] - state.drag.last[1]
+        if state.drag.kind is DragKind.DIVIDER:
+            state.split = min(max((p[0] - rect.x) / rect.w, 0.0), 1.0)
+        elif state.drag.kind is DragKind.LIGHT:
+            st.point_light_at(state, rect, p)
+        elif plane:
+            st.pan_by(state, rect, extent, dx, dy)
+        else:
+            st.orbit_by(state, dx, dy)
+        state.drag.last = p
+    if state.drag is not None and (inp.released or not (inp.down or inp.other_down or inp.pressed or inp.other_pressed)):
+        state.drag = None
+    if inp.wheel and inside:
+        st.zoom_by(state, rect, extent, inp.wheel, p)
+
+
+def drag_frames(start: tuple[float, float], end: tuple[float, float], steps: int = 4, shift: bool = False,
+                other: bool = False) -> list[InputFrame]:
+    """Input frames of a drag from ``start`` to ``end`` with the left button (``other``: the right),
+    pressed on the first frame, moved in ``steps``, released on the last (for tests and scripts)."""
+    frames = [InputFrame(mouse=start, pressed=not other, down=not other, other_pressed=other, other_down=other, shift=shift)]
+    for k in range(1, steps + 1):
+        t = k / steps
+        p = (start[0] + t * (end[0] - start[0]), start[1] + t * (end[1] - start[1]))
+        frames.append(InputFrame(mouse=p, down=not other, other_down=other, shift=shift))
+    frames.append(InputFrame(mouse=end, released=True, shift=shift))
+    return frames
+
+
+def read_imgui_input() -> InputFrame:
+    """This frame's input as imgui has it (call between ``imgui.new_frame()`` and the panels)."""
+    from imgui_bundle import imgui
+
+    io = imgui.get_io()
+    ctrl, shift = io.key_ctrl, io.key_shift
+    actions = []
+    for binding in KEYS:
+        if binding.shift != shift or binding.ctrl != ctrl:
+            continue
+        if any(imgui.is_key_pressed(getattr(imgui.Key, k), False) for k in binding.keys):
+            actions.append(binding.action)
+    pos = io.mouse_pos
+    right = imgui.MouseButton_.right.value
+    middle = imgui.MouseButton_.middle.value
+    return InputFrame(
+        mouse=(float(pos.x), float(pos.y)),
+        pressed=imgui.is_mouse_clicked(0),
+        down=imgui.is_mouse_down(0),
+        released=imgui.is_mouse_released(0),
+        double_clicked=imgui.is_mouse_double_clicked(0),
+        other_pressed=imgui.is_mouse_clicked(right) or imgui.is_mouse_clicked(middle),
+        other_down=imgui.is_mouse_down(right) or imgui.is_mouse_down(middle),
+        wheel=float(io.mouse_wheel),
+        shift=shift, ctrl=ctrl, actions=tuple(actions),
+        captured_mouse=io.want_capture_mouse,
+        captured_keys=io.want_capture_keyboard or io.want_text_input,
+    )

@@ -1,0 +1,437 @@
+"""The panels: small GUI functions, each drawing one part of :class:`ViewerState` with imgui.
+
+Each function takes the state, draws its widgets and changes the state in place; anything that
+needs GL (opening a file, writing a screenshot) it asks for with a request (see
+``viewer.ui.state``).  The only module of the viewer's UI that calls imgui widgets.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import shutil
+import time
+from pathlib import Path
+
+from imgui_bundle import ImVec2, ImVec4, imgui, imgui_ctx
+from imgui_bundle.im_col32 import IM_COL32
+
+from fitting.lights import MAX_LIGHTS
+
+from ..renderer import Component, Mode
+from ..textures import Filter
+from . import state as st
+from .input import KEYS, MOUSE_HELP, near_divider
+from .state import DragKind, DragTarget, Geometry, Level, ViewerState, ViewRect
+
+ERROR_COLOUR = ImVec4(1.0, 0.45, 0.4, 1.0)
+INFO_COLOUR = ImVec4(0.6, 0.85, 1.0, 1.0)
+MODE_LABELS = {Mode.CBM: "CBM", Mode.PTM: "PTM", Mode.SPLIT: "Split", Mode.DIFF: "Diff"}
+#: helpers portable_file_dialogs runs on Linux; without one (and a desktop) it cannot show a dialog
+DIALOG_HELPERS = ("zenity", "kdialog", "matedialog", "qarma")
+
+
+def _note(text: str) -> None:
+    """Greyed, wrapped text: hints under widgets."""
+    with imgui_ctx.push_text_wrap_pos(0.0):
+        imgui.text_disabled(text)
+
+
+def _u32(r: float, g: float, b: float, a: float = 1.0) -> int:
+    clamp = lambda v: int(round(255 * min(max(v, 0.0), 1.0)))  # noqa: E731
+    return IM_COL32(clamp(r), clamp(g), clamp(b), clamp(a))
+
+
+def native_dialogs_available(null_platform: bool) -> bool:
+    """Can portable_file_dialogs show a dialog here: a desktop session and a helper program?"""
+    if null_platform or not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return False
+    return any(shutil.which(h) for h in DIALOG_HELPERS)
+
+
+# --------------------------------------------------------------------------------------------------
+# the sidebar
+
+
+def sidebar(state: ViewerState) -> None:
+    """All panels, in a column at the window's left edge (its right edge drags its width)."""
+    _, h = state.window_size
+    lo, hi = st.SIDEBAR_LIMITS
+    imgui.set_next_window_pos(ImVec2(0.0, 0.0), imgui.Cond_.always)
+    imgui.set_next_window_size(ImVec2(state.sidebar_width, float(h)), imgui.Cond_.appearing)
+    imgui.set_next_window_size_constraints(ImVec2(lo, float(h)), ImVec2(hi, float(h)))
+    flags = (imgui.WindowFlags_.no_move | imgui.WindowFlags_.no_collapse | imgui.WindowFlags_.no_title_bar
+             | imgui.WindowFlags_.no_saved_settings)
+    with imgui_ctx.begin("cbm view##sidebar", None, flags) as window:
+        state.sidebar_width = float(imgui.get_window_width())
+        if window:
+            imgui.text("cbm view")
+            imgui.same_line()
+            imgui.text_disabled("H: help   Tab: hide panels")
+            message_banner(state)
+            model_panel(state)
+            view_panel(state)
+            lights_panel(state)
+            geometry_panel(state)
+            screenshot_panel(state)
+            stats_panel(state)
+
+
+def message_banner(state: ViewerState) -> None:
+    """The last message: errors stay until dismissed, information fades after a few seconds."""
+    msg = state.message
+    if msg is None:
+        return
+    if msg.expired(time.monotonic()):
+        state.message = None
+        return
+    with imgui_ctx.push_style_color(imgui.Col_.text, ERROR_COLOUR if msg.level is Level.ERROR else INFO_COLOUR):
+        imgui.text_wrapped(msg.text)
+    if msg.level is Level.ERROR and imgui.small_button("dismiss"):
+        state.message = None
+    imgui.separator()
+
+
+def model_panel(state: ViewerState) -> None:
+    """File name, size, metadata and fit errors; open another file."""
+    if not imgui.collapsing_header("Model", imgui.TreeNodeFlags_.default_open):
+        return
+    model = state.model
+    if model is not None:
+        h, w = model.shape
+        meta = model.meta
+        imgui.text(state.model_name)
+        _note(f"{w} x {h}, {', '.join(m.upper() for m in model.models)}, {model.color_space}")
+        source = meta.get("source")
+        if source:
+            imgui.text_wrapped(f"fitted from {source}")
+        imgui.text_wrapped(f"{len(state.capture_lights())} capture lights, separation "
+                           f"{meta.get('separation', '?')}, scale {meta.get('scale', '?')}")
+        cbm = meta.get("cbm") or {}
+        if cbm:
+            imgui.text_wrapped(f"CBM: {cbm.get('direct_model', '?')} direct, {cbm.get('global_model', '?')} global")
+        for name, errors in (meta.get("errors") or {}).items():
+            if isinstance(errors, dict):
+                text = ", ".join(f"{k} {v:.4f}" if isinstance(v, (int, float)) else f"{k} {v}" for k, v in errors.items())
+                imgui.text_wrapped(f"{name.upper()}: {text}")
+    imgui.set_next_item_width(-60.0)
+    entered, state.model_path_input = imgui.input_text("##model_path", state.model_path_input,
+                                                       imgui.InputTextFlags_.enter_returns_true)
+    imgui.set_item_tooltip("path of a model file (.exr) to open")
+    imgui.same_line()
+    if (imgui.button("Open") or entered) and state.model_path_input.strip():
+        state.requests.append(st.OpenModel(Path(state.model_path_input.strip()).expanduser()))
+    if state.can_browse:
+        if imgui.button("Browse...##model") and state.dialog is None:
+            _start_dialog(state, "model", "Open a cbm model", ["OpenEXR model", "*.exr", "All files", "*"])
+
+
+def view_panel(state: ViewerState) -> None:
+    """Mode (CBM, PTM, split, diff), component, exposure, filtering."""
+    if not imgui.collapsing_header("View", imgui.TreeNodeFlags_.default_open):
+        return
+    available = state.available_modes()
+    for i, mode in enumerate(Mode):
+        if i:
+            imgui.same_line()
+        imgui.begin_disabled(mode not in available)
+        if imgui.radio_button(MODE_LABELS[mode], state.mode is mode):
+            st.set_mode(state, mode)
+        imgui.end_disabled()
+        imgui.set_item_tooltip(f"key {i + 1}" if mode in available else f"needs {' and '.join(mode.models)}")
+    options = list(state.mode.components)
+    names = ["full" if c is None else c.value for c in options]
+    changed, index = imgui.combo("component (C)", options.index(state.component), names)
+    if changed:
+        st.set_component(state, options[index])
+    changed, stops = imgui.slider_float("exposure", state.exposure_stops, *st.EXPOSURE_LIMITS, "%+.2f stops")
+    if changed:
+        st.set_exposure(state, stops)
+    changed, linear = imgui.checkbox("linear filtering", state.filter is Filter.LINEAR)
+    if changed:
+        state.filter = Filter.LINEAR if linear else Filter.NEAREST
+    imgui.set_item_tooltip("off: nearest texels (one texel per pixel at zoom 1, the fastest); on: trilinear")
+    if state.mode is Mode.SPLIT:
+        _, state.split = imgui.slider_float("divider", state.split, 0.0, 1.0, "%.2f")
+        _note("PTM left, CBM right; drag the divider in the view")
+    if state.mode is Mode.DIFF:
+        _, state.diff_range = imgui.slider_float("diff range", state.diff_range, 0.01, 1.0, "%.2f",
+                                                 imgui.SliderFlags_.logarithmic)
+        _note("white = |CBM - PTM| of this much (display units)")
+
+
+def lights_panel(state: ViewerState) -> None:
+    """The lights: add, remove, select; the selected one's direction pad, colour, intensity, animation."""
+    if not imgui.collapsing_header("Lights", imgui.TreeNodeFlags_.default_open):
+        return
+    imgui.begin_disabled(len(state.lights) >= MAX_LIGHTS)
+    if imgui.button("Add (A)"):
+        st.add_light(state)
+    imgui.end_disabled()
+    imgui.same_line()
+    imgui.begin_disabled(len(state.lights) <= 1)
+    if imgui.button("Remove (Del)"):
+        st.remove_light(state)
+    imgui.end_disabled()
+    imgui.same_line()
+    if imgui.button("Reset##lights"):
+        st.reset_lights(state)
+    imgui.same_line()
+    _, state.paused = imgui.checkbox("pause", state.paused)
+    for i, light in enumerate(state.lights):
+        with imgui_ctx.push_id(i):
+            _, light.enabled = imgui.checkbox("##on", light.enabled)
+            imgui.same_line()
+            r, g, b = light.colour
+            imgui.color_button("##swatch", ImVec4(r, g, b, 1.0), imgui.ColorEditFlags_.no_tooltip)
+            imgui.same_line()
+            label = (f"{i + 1:2d}  az {light.azimuth:3.0f}  el {light.elevation:3.0f}  x{light.intensity:.2f}"
+                     f"{'  orbit' if light.animate else ''}{'  point' if light.point else ''}")
+            if imgui.selectable(label, i == state.selected)[0]:
+                state.selected = i
+    light = state.selected_light
+    if light is None:
+        return
+    imgui.separator_text(f"light {state.selected + 1}")
+    direction_pad(state, min(imgui.get_content_region_avail().x, 220.0))
+    _, light.azimuth = imgui.slider_float("azimuth", light.azimuth, 0.0, 360.0, "%.1f deg")
+    _, light.elevation = imgui.slider_float("elevation", light.elevation, -90.0, 90.0, "%.1f deg")
+    _, light.intensity = imgui.slider_float("intensity", light.intensity, 0.0, 4.0, "%.2f")
+    changed, colour = imgui.color_edit3("colour", list(light.colour), imgui.ColorEditFlags_.float)
+    if changed:
+        light.colour = tuple(float(c) for c in colour)
+    _, light.animate = imgui.checkbox("orbit", light.animate)
+    imgui.same_line()
+    imgui.set_next_item_width(-1.0)
+    _, light.speed = imgui.slider_float("##speed", light.speed, -180.0, 180.0, "%.0f deg/s")
+    _, light.point = imgui.checkbox("point light", light.point)
+    if light.point:
+        imgui.same_line()
+        imgui.set_next_item_width(-1.0)
+        _, light.distance = imgui.slider_float("##distance", light.distance, 0.5, 10.0, "at %.2f")
+
+
+def direction_pad(state: ViewerState, size: float) -> None:
+    """The hemisphere of directions seen from above (x right, y up, centre = +z): drag a point on
+    it to aim the selected light; a press near another light's dot selects that light first.
+    Grey dots: the lights of the photos the model was fitted from."""
+    size = max(size, 80.0)
+    origin = imgui.get_cursor_screen_pos()
+    imgui.invisible_button("##direction_pad", ImVec2(size, size))
+    cx, cy = origin.x + size / 2.0, origin.y + size / 2.0
+    radius = size / 2.0 - 6.0
+    to_screen = lambda d: (cx + radius * float(d[0]), cy - radius * float(d[1]))  # noqa: E731
+    if imgui.is_item_activated():
+        mouse = imgui.get_io().mouse_pos
+        best = min(range(len(state.lights)), default=None,
+                   key=lambda i: math.dist(to_screen(state.lights[i].direction), (mouse.x, mouse.y)))
+        if best is not None and math.dist(to_screen(state.lights[best].direction), (mouse.x, mouse.y)) < 9.0:
+            state.selected = best
+    light = state.selected_light
+    if imgui.is_item_active() and light is not None:
+        mouse = imgui.get_io().mouse_pos
+        u, v = (mouse.x - cx) / radius, (cy - mouse.y) / radius
+        r = math.hypot(u, v)
+        if r > st.RIM:
+            u, v = u * st.RIM / r, v * st.RIM / r
+        light.set_direction((u, v, math.sqrt(max(1.0 - u * u - v * v, 0.0))))
+    dl = imgui.get_window_draw_list()
+    dl.add_circle_filled(ImVec2(cx, cy), radius, _u32(0.12, 0.13, 0.16), 64)
+    for elevation in (30.0, 60.0):
+        dl.add_circle(ImVec2(cx, cy), radius * math.cos(math.radians(elevation)), _u32(0.3, 0.3, 0.35), 48)
+    dl.add_circle(ImVec2(cx, cy), radius, _u32(0.6, 0.6, 0.65), 64, 1.5)
+    dl.add_line(ImVec2(cx - radius, cy), ImVec2(cx + radius, cy), _u32(0.3, 0.3, 0.35))
+    dl.add_line(ImVec2(cx, cy - radius), ImVec2(cx, cy + radius), _u32(0.3, 0.3, 0.35))
+    for d in state.capture_lights():
+        if d[2] > 0:
+            dl.add_circle_filled(ImVec2(*to_screen(d)), 2.0, _u32(0.55, 0.55, 0.55, 0.8))
+    for i, lt in enumerate(state.lights):
+        d = lt.direction
+        p = ImVec2(*to_screen(d))
+        col = _u32(*lt.colour, 1.0 if lt.enabled else 0.35)
+        if d[2] > 0 and lt.enabled:
+            dl.add_circle_filled(p, 5.0, col)
+        else:  # off, or below the surface (lights nothing on the plane): a ring only
+            dl.add_circle(p, 5.0, col, 0, 1.5)
+        if i == state.selected:
+            dl.add_circle(p, 8.0, _u32(1.0, 1.0, 1.0), 0, 1.5)
+        dl.add_text(ImVec2(p.x + 7.0, p.y - 7.0), _u32(0.85, 0.85, 0.85), str(i + 1))
+    _note("x right, y up, centre toward the camera")
+
+
+def geometry_panel(state: ViewerState) -> None:
+    """Plane, teapot, sphere or a mesh file; the camera; what a drag moves."""
+    if not imgui.collapsing_header("Geometry and camera"):
+        return
+    for i, geometry in enumerate((Geometry.PLANE, Geometry.TEAPOT, Geometry.SPHERE)):
+        if i:
+            imgui.same_line()
+        if imgui.radio_button(geometry.value, state.geometry is geometry):
+            st.set_geometry(state, geometry)
+    if state.geometry is Geometry.FILE:
+        imgui.text(f"mesh: {state.mesh_name}")
+    imgui.set_next_item_width(-96.0)
+    entered, state.mesh_path_input = imgui.input_text("##mesh_path", state.mesh_path_input,
+                                                      imgui.InputTextFlags_.enter_returns_true)
+    imgui.set_item_tooltip("OBJ, PLY or glTF file with texture coordinates")
+    imgui.same_line()
+    if (imgui.button("Open mesh") or entered) and state.mesh_path_input.strip():
+        state.requests.append(st.OpenMesh(Path(state.mesh_path_input.strip()).expanduser()))
+    if state.can_browse and imgui.button("Browse...##mesh") and state.dialog is None:
+        _start_dialog(state, "mesh", "Open a mesh with UVs", ["Meshes", "*.obj *.ply *.glb *.gltf", "All files", "*"])
+    imgui.text("drag moves:")
+    for target in DragTarget:
+        imgui.same_line()
+        if imgui.radio_button(target.value, state.drag_target is target):
+            state.drag_target = target
+    imgui.same_line()
+    imgui.text_disabled("(L)")
+    if state.geometry is Geometry.PLANE:
+        changed, zoom = imgui.slider_float("zoom", state.zoom, *st.ZOOM_LIMITS, "%.2fx", imgui.SliderFlags_.logarithmic)
+        if changed:
+            state.zoom = zoom
+    else:
+        cam = state.orbit
+        ch1, az = imgui.slider_float("azimuth##cam", cam.azimuth, -180.0, 180.0, "%.1f deg")
+        ch2, el = imgui.slider_float("elevation##cam", cam.elevation, -85.0, 85.0, "%.1f deg")
+        ch3, dist = imgui.slider_float("distance", cam.distance, *st.DISTANCE_LIMITS, "%.2f")
+        if ch1 or ch2 or ch3:
+            state.orbit = dataclasses.replace(cam, azimuth=az, elevation=el, distance=dist)
+    if imgui.button("Reset camera (double-click)"):
+        st.reset_camera(state)
+
+
+def screenshot_panel(state: ViewerState) -> None:
+    if not imgui.collapsing_header("Screenshot"):
+        return
+    folder = str(state.screenshot_dir)
+    changed, folder = imgui.input_text("folder", folder)
+    if changed:
+        state.screenshot_dir = Path(folder).expanduser()
+    if imgui.button("View (S)"):
+        state.requests.append(st.Screenshot(with_panels=False))
+    imgui.same_line()
+    if imgui.button("With panels (Shift+S)"):
+        state.requests.append(st.Screenshot(with_panels=True))
+    if state.last_screenshot is not None:
+        imgui.text_wrapped(f"last: {state.last_screenshot}")
+
+
+def stats_panel(state: ViewerState) -> None:
+    if not imgui.collapsing_header("Performance", imgui.TreeNodeFlags_.default_open):
+        return
+    rect = state.view_rect
+    imgui.text(f"{state.stats.fps:6.1f} fps   {state.stats.frame_ms:6.2f} ms / frame")
+    _note(f"view {int(rect.w)} x {int(rect.h)}, {len(state.scene_lights())} lights on")
+    imgui.text_wrapped(state.gl_renderer)
+
+
+# --------------------------------------------------------------------------------------------------
+# over the view
+
+
+def view_overlay(state: ViewerState) -> None:
+    """Drawn over the model, under the panels: split labels and divider grip, the hemisphere while
+    a light is dragged, the drag mode, and the message when the panels are hidden."""
+    rect = state.view_rect
+    dl = imgui.get_background_draw_list()
+    io = imgui.get_io()
+    mouse = (io.mouse_pos.x, io.mouse_pos.y)
+    white, dim = _u32(1.0, 1.0, 1.0), _u32(0.0, 0.0, 0.0, 0.55)
+    if state.mode is Mode.SPLIT:
+        x = rect.divider_x(state.split)
+        cy = rect.y + rect.h / 2.0
+        dl.add_rect_filled(ImVec2(x - 5.0, cy - 18.0), ImVec2(x + 5.0, cy + 18.0), white, 3.0)
+        for label, lx in (("PTM", x - 44.0), ("CBM", x + 12.0)):
+            dl.add_rect_filled(ImVec2(lx - 4.0, rect.y + 6.0), ImVec2(lx + 32.0, rect.y + 24.0), dim, 3.0)
+            dl.add_text(ImVec2(lx, rect.y + 8.0), white, label)
+        if state.drag is None and near_divider(state, rect, mouse) and not io.want_capture_mouse:
+            imgui.set_mouse_cursor(imgui.MouseCursor_.resize_ew)
+    if state.drag is not None and state.drag.kind is DragKind.LIGHT:
+        cx, cy = rect.centre
+        dl.add_circle(ImVec2(cx, cy), rect.radius * st.RIM, _u32(1.0, 1.0, 1.0, 0.35), 96, 1.0)
+        light = state.selected_light
+        if light is not None:
+            local = st.camera_basis(state) @ light.direction  # into the view's (right, up, toward) frame
+            p = ImVec2(cx + rect.radius * float(local[0]), cy - rect.radius * float(local[1]))
+            dl.add_circle_filled(p, 6.0, _u32(*light.colour))
+            dl.add_circle(p, 9.0, white, 0, 1.5)
+    lines = []
+    if state.drag_target is DragTarget.LIGHT:
+        lines.append("light-drag mode (L)")
+    if state.component is not None:
+        lines.append(f"{MODE_LABELS[state.mode]}: {state.component.value}")
+    if not state.show_panels and state.message is not None:
+        lines.append(state.message.text)
+    for k, text in enumerate(lines):
+        y = rect.y + rect.h - 24.0 * (len(lines) - k)
+        size = imgui.calc_text_size(text)
+        dl.add_rect_filled(ImVec2(rect.x + 6.0, y), ImVec2(rect.x + 14.0 + size.x, y + 20.0), dim, 3.0)
+        dl.add_text(ImVec2(rect.x + 10.0, y + 3.0), white, text)
+
+
+def help_overlay(state: ViewerState) -> None:
+    """H / F1: every key of ``KEYS`` and the mouse gestures."""
+    if not state.show_help:
+        return
+    w, h = state.window_size
+    imgui.set_next_window_pos(ImVec2(w / 2.0, h / 2.0), imgui.Cond_.always, ImVec2(0.5, 0.5))
+    flags = imgui.WindowFlags_.always_auto_resize | imgui.WindowFlags_.no_saved_settings | imgui.WindowFlags_.no_collapse
+    with imgui_ctx.begin("Viewer controls (H)", True, flags) as window:
+        if window.opened is False:
+            state.show_help = False
+        if window:
+            with imgui_ctx.begin_table("keys", 2, imgui.TableFlags_.row_bg) as table:
+                if table:
+                    for binding in KEYS:
+                        imgui.table_next_column()
+                        imgui.text(binding.label)
+                        imgui.table_next_column()
+                        imgui.text(binding.action.value)
+                    for gesture, what in MOUSE_HELP:
+                        imgui.table_next_column()
+                        imgui.text(gesture)
+                        imgui.table_next_column()
+                        imgui.text(what)
+
+
+def draw_ui(state: ViewerState) -> None:
+    """The whole interface of one frame."""
+    poll_dialog(state)
+    if state.show_panels:
+        sidebar(state)
+    view_overlay(state)
+    help_overlay(state)
+
+
+# --------------------------------------------------------------------------------------------------
+# native file dialogs (portable_file_dialogs), only where a desktop can show them
+
+
+def _start_dialog(state: ViewerState, kind: str, title: str, filters: list[str]) -> None:
+    from imgui_bundle import portable_file_dialogs as pfd
+
+    start = str(state.model.path.parent) if state.model is not None and state.model.path else str(Path.cwd())
+    try:
+        state.dialog = pfd.open_file(title, start, filters)
+        state.dialog_kind = kind
+    except Exception as exc:  # the native helper failed to start: keep the path field
+        state.can_browse = False
+        state.error(f"cannot show a file dialog ({exc}); type the path and press Open")
+
+
+def poll_dialog(state: ViewerState) -> None:
+    """Turn a finished dialog's choice into an open request (never waits)."""
+    if state.dialog is None or not state.dialog.ready(0):
+        return
+    chosen = state.dialog.result()
+    kind, state.dialog, state.dialog_kind = state.dialog_kind, None, ""
+    if chosen:
+        path = Path(chosen[0])
+        if kind == "model":
+            state.model_path_input = str(path)
+            state.requests.append(st.OpenModel(path))
+        else:
+            state.mesh_path_input = str(path)
+            state.requests.append(st.OpenMesh(path))

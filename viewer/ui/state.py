@@ -1,0 +1,507 @@
+"""Everything the interactive viewer shows, in one :class:`ViewerState`, and the plain-Python
+operations on it (no GL, glfw or imgui here, so tests use them directly).
+
+GUI functions (``viewer.ui.panels``) and input handlers (``viewer.ui.input``) change the state;
+what needs GL (loading a model or mesh, writing a screenshot) they ask for by appending a
+:data:`Request` to ``state.requests``, which the app carries out after the frame's GUI pass.
+
+Light directions are world-frame unit vectors, as everywhere in the viewer: on the plane the
+capture's frame (x image right, y image top, z toward the camera).  A light is kept as azimuth
+(degrees counter-clockwise from +x in the xy plane) and elevation (degrees above that plane,
+toward +z), the two numbers its animation and its direction pad change.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import Union
+
+import numpy as np
+
+from fitting.lights import MAX_LIGHTS, make_light
+from fitting.modelfile import Model
+
+from ..camera import OrbitCamera, PlaneCamera
+from ..lights import PointLight, SceneLight
+from ..renderer import Component, Mode, View
+from ..textures import Filter
+
+#: default window size (width, height), in window pixels
+DEFAULT_WINDOW = (1280, 800)
+#: sidebar width at start, and its limits when the user drags its edge
+SIDEBAR_WIDTH = 340.0
+SIDEBAR_LIMITS = (240.0, 640.0)
+#: linear grey behind meshes (as the headless renderer) and around the letterboxed plane
+MESH_BACKGROUND = (0.02, 0.02, 0.025)
+#: seconds an information message stays up (errors stay until dismissed)
+INFO_SECONDS = 4.0
+#: distance in window pixels within which a press grabs the split divider
+DIVIDER_GRAB = 6.0
+#: camera limits: orbit distance, plane zoom
+DISTANCE_LIMITS = (1.2, 20.0)
+ZOOM_LIMITS = (0.25, 64.0)
+#: exposure limits in stops
+EXPOSURE_LIMITS = (-6.0, 6.0)
+#: a dragged light stays this far inside the hemisphere's rim (its z above ~0.1)
+RIM = 0.995
+
+
+class Geometry(Enum):
+    """What the model is drawn on."""
+
+    PLANE = "plane"
+    TEAPOT = "teapot"
+    SPHERE = "sphere"
+    FILE = "file"
+
+
+class DragTarget(Enum):
+    """What a plain left-drag in the view moves (shift-drag always moves the selected light)."""
+
+    CAMERA = "camera"
+    LIGHT = "light"
+
+
+class DragKind(Enum):
+    """The drag in progress."""
+
+    CAMERA = "camera"
+    LIGHT = "light"
+    DIVIDER = "divider"
+
+
+class Level(Enum):
+    INFO = "info"
+    ERROR = "error"
+
+
+@dataclass(frozen=True)
+class Message:
+    """A line shown above the panels and over the view: what happened, or what went wrong."""
+
+    text: str
+    level: Level = Level.INFO
+    at: float = field(default_factory=time.monotonic)
+
+    def expired(self, now: float) -> bool:
+        return self.level is Level.INFO and now - self.at > INFO_SECONDS
+
+
+@dataclass(frozen=True)
+class OpenModel:
+    path: Path
+
+
+@dataclass(frozen=True)
+class OpenMesh:
+    path: Path
+
+
+@dataclass(frozen=True)
+class Screenshot:
+    """Write the view (``with_panels`` False) or the whole window after the panels are drawn.
+    ``path`` None: a new time-stamped name in ``ViewerState.screenshot_dir``."""
+
+    with_panels: bool = False
+    path: Path | None = None
+
+
+@dataclass(frozen=True)
+class Quit:
+    pass
+
+
+Request = Union[OpenModel, OpenMesh, Screenshot, Quit]
+
+
+@dataclass(frozen=True)
+class ViewRect:
+    """The part of the window the model is drawn in: top-left (x, y), size (w, h), window pixels."""
+
+    x: float
+    y: float
+    w: float
+    h: float
+
+    def contains(self, p: tuple[float, float]) -> bool:
+        return self.x <= p[0] < self.x + self.w and self.y <= p[1] < self.y + self.h
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        return self.x + self.w / 2.0, self.y + self.h / 2.0
+
+    @property
+    def radius(self) -> float:
+        """Radius of the largest circle inside the rectangle: the hemisphere lights are dragged on."""
+        return max(min(self.w, self.h) / 2.0, 1.0)
+
+    def divider_x(self, split: float) -> float:
+        return self.x + round(split * self.w)
+
+
+@dataclass
+class LightState:
+    """One light as the panels edit it.
+
+    azimuth, elevation : degrees (see the module docstring)
+    speed              : degrees of azimuth per second while ``animate`` is on
+    point, distance    : a point light at ``distance`` along the direction instead of a directional one
+    """
+
+    azimuth: float = 45.0
+    elevation: float = 45.0
+    intensity: float = 1.0
+    colour: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    enabled: bool = True
+    animate: bool = False
+    speed: float = 45.0
+    point: bool = False
+    distance: float = 2.0
+
+    @property
+    def direction(self) -> np.ndarray:
+        """(3,) unit vector toward the light."""
+        az, el = math.radians(self.azimuth), math.radians(self.elevation)
+        return np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+
+    def set_direction(self, d) -> None:
+        """Point the light along ``d`` (any non-zero 3-vector)."""
+        d = np.asarray(d, np.float64)
+        d = d / np.linalg.norm(d)
+        self.elevation = math.degrees(math.asin(float(np.clip(d[2], -1.0, 1.0))))
+        if math.hypot(d[0], d[1]) > 1e-9:  # straight up keeps its azimuth
+            self.azimuth = math.degrees(math.atan2(d[1], d[0])) % 360.0
+
+    def scene_light(self) -> SceneLight:
+        """The light the renderer takes."""
+        if self.point:
+            return PointLight(tuple(float(v) for v in self.direction * self.distance), self.intensity, self.colour)
+        return make_light(self.direction, self.intensity, self.colour)
+
+
+@dataclass
+class FrameStats:
+    """Frame time, smoothed (exponential moving average over about 20 frames)."""
+
+    frame_ms: float = 0.0
+    frames: int = 0
+
+    def add(self, seconds: float) -> None:
+        ms = 1000.0 * seconds
+        self.frame_ms = ms if self.frames == 0 else 0.95 * self.frame_ms + 0.05 * ms
+        self.frames += 1
+
+    @property
+    def fps(self) -> float:
+        return 1000.0 / self.frame_ms if self.frame_ms > 0 else 0.0
+
+
+@dataclass
+class ActiveDrag:
+    kind: DragKind
+    last: tuple[float, float]
+
+
+@dataclass
+class ViewerState:
+    """What the viewer shows and how; one per window, passed to every GUI function and handler."""
+
+    model: Model | None = None
+    model_name: str = ""
+    mode: Mode = Mode.CBM
+    component: Component | None = None
+    exposure_stops: float = 0.0
+    filter: Filter = Filter.NEAREST
+    split: float = 0.5
+    diff_range: float = 0.1
+    lights: list[LightState] = field(default_factory=lambda: [LightState()])
+    selected: int = 0
+    paused: bool = False
+    geometry: Geometry = Geometry.PLANE
+    mesh_name: str = "plane"
+    orbit: OrbitCamera = field(default_factory=OrbitCamera)
+    zoom: float = 1.0
+    pan: tuple[float, float] = (0.0, 0.0)
+    drag_target: DragTarget = DragTarget.CAMERA
+    drag: ActiveDrag | None = None
+    show_panels: bool = True
+    show_help: bool = False
+    sidebar_width: float = SIDEBAR_WIDTH
+    window_size: tuple[int, int] = DEFAULT_WINDOW
+    message: Message | None = None
+    model_path_input: str = ""
+    mesh_path_input: str = ""
+    screenshot_dir: Path = field(default_factory=Path.cwd)
+    last_screenshot: Path | None = None
+    requests: list[Request] = field(default_factory=list)
+    stats: FrameStats = field(default_factory=FrameStats)
+    gl_renderer: str = ""
+    can_browse: bool = False
+    dialog: object | None = None  # a pending native file dialog (portable_file_dialogs), polled per frame
+    dialog_kind: str = ""
+    time: float = 0.0
+
+    # -- derived ------------------------------------------------------------------------------------
+
+    @property
+    def view_rect(self) -> ViewRect:
+        """Where the model is drawn: right of the sidebar, or the whole window without panels."""
+        w, h = self.window_size
+        left = min(self.sidebar_width, w - 1.0) if self.show_panels else 0.0
+        return ViewRect(left, 0.0, max(w - left, 1.0), float(max(h, 1)))
+
+    @property
+    def exposure(self) -> float:
+        return 2.0 ** self.exposure_stops
+
+    @property
+    def selected_light(self) -> LightState | None:
+        return self.lights[self.selected] if 0 <= self.selected < len(self.lights) else None
+
+    def view(self) -> View:
+        """The renderer's per-frame settings."""
+        background = (0.0, 0.0, 0.0) if self.geometry is Geometry.PLANE else MESH_BACKGROUND
+        return View(mode=self.mode, component=self.component, exposure=self.exposure, filter=self.filter,
+                    split=self.split, diff_range=self.diff_range, background=background)
+
+    def camera(self, extent: tuple[float, float]):
+        """The camera: the plane seen straight on (zoomed and panned), or the orbit camera."""
+        if self.geometry is Geometry.PLANE:
+            return PanZoomCamera(extent[0], extent[1], self.zoom, self.pan)
+        return self.orbit
+
+    def scene_lights(self) -> list[SceneLight]:
+        return [light.scene_light() for light in self.lights if light.enabled]
+
+    def available_modes(self) -> list[Mode]:
+        """Modes the loaded model can show (split and diff need both PTM and CBM)."""
+        have = set(self.model.models) if self.model is not None else set()
+        return [m for m in Mode if set(m.models) <= have]
+
+    def capture_lights(self) -> np.ndarray:
+        """(N, 3) light directions of the photos the model was fitted from (empty if unknown)."""
+        raw = (self.model.meta.get("lights") if self.model is not None else None) or []
+        try:
+            arr = np.asarray(raw, np.float64).reshape(-1, 3)
+        except ValueError:  # metadata from another tool: show no capture lights rather than fail
+            return np.zeros((0, 3))
+        return arr
+
+    # -- messages -----------------------------------------------------------------------------------
+
+    def info(self, text: str) -> None:
+        self.message = Message(text, Level.INFO)
+
+    def error(self, text: str) -> None:
+        self.message = Message(text, Level.ERROR)
+
+
+@dataclass(frozen=True)
+class PanZoomCamera:
+    """The plane's orthographic camera (:class:`viewer.camera.PlaneCamera`), magnified ``zoom``
+    times about the world point ``pan``; zoom 1 at (0, 0) is exactly the headless plane view."""
+
+    half_w: float
+    half_h: float
+    zoom: float = 1.0
+    pan: tuple[float, float] = (0.0, 0.0)
+
+    def toward_viewer(self) -> np.ndarray:
+        return np.array([0.0, 0.0, 1.0])
+
+    def view_projection(self, aspect: float) -> np.ndarray:
+        base = PlaneCamera(self.half_w / self.zoom, self.half_h / self.zoom).view_projection(aspect)
+        shift = np.eye(4, dtype=np.float32)
+        shift[0, 3], shift[1, 3] = -self.pan[0], -self.pan[1]
+        return (base @ shift).astype(np.float32)
+
+
+# --------------------------------------------------------------------------------------------------
+# operations
+
+
+def spread_lights(n: int, elevation: float = 45.0, intensity: float | None = None) -> list[LightState]:
+    """``n`` lights evenly around the pole from azimuth 45 degrees, each of 1 / n the intensity
+    (the total stays that of one light, as ``cbm render --orbit-lights``)."""
+    n = max(1, min(int(n), MAX_LIGHTS))
+    each = 1.0 / n if intensity is None else intensity
+    return [LightState(azimuth=(45.0 + 360.0 * k / n) % 360.0, elevation=elevation, intensity=each) for k in range(n)]
+
+
+def add_light(state: ViewerState) -> bool:
+    """Add a light (at most MAX_LIGHTS), turned 137.5 degrees from the selected one; select it."""
+    if len(state.lights) >= MAX_LIGHTS:
+        state.error(f"at most {MAX_LIGHTS} lights")
+        return False
+    base = state.selected_light or LightState()
+    state.lights.append(dataclasses.replace(base, azimuth=(base.azimuth + 137.5) % 360.0, enabled=True))
+    state.selected = len(state.lights) - 1
+    return True
+
+
+def remove_light(state: ViewerState, index: int | None = None) -> bool:
+    """Remove light ``index`` (default the selected one); the last light stays."""
+    index = state.selected if index is None else index
+    if len(state.lights) <= 1 or not 0 <= index < len(state.lights):
+        return False
+    del state.lights[index]
+    state.selected = min(state.selected if state.selected < index else max(state.selected - 1, 0), len(state.lights) - 1)
+    return True
+
+
+def animate(state: ViewerState, dt: float) -> None:
+    """Advance time by ``dt`` seconds: animated lights orbit the pole at their speed."""
+    state.time += dt
+    if state.paused:
+        return
+    for light in state.lights:
+        if light.animate and light.enabled:
+            light.azimuth = (light.azimuth + light.speed * dt) % 360.0
+
+
+def set_mode(state: ViewerState, mode: Mode) -> None:
+    """Switch mode, dropping a component view the new mode lacks; refuse modes the model cannot show."""
+    if mode not in state.available_modes():
+        have = ", ".join(state.model.models) if state.model is not None else "nothing"
+        state.error(f"{mode.value} needs {' and '.join(m.upper() for m in mode.models)}; this model holds {have}")
+        return
+    state.mode = mode
+    if state.component not in mode.components:
+        state.component = None
+
+
+def set_component(state: ViewerState, component: Component | None) -> None:
+    if component not in state.mode.components:
+        state.error(f"{state.mode.value} has no {component.value} view; the components are CBM's (PTM has only normals)")
+        return
+    state.component = component
+
+
+def cycle_component(state: ViewerState) -> None:
+    options = state.mode.components
+    state.component = options[(options.index(state.component) + 1) % len(options)]
+
+
+def set_exposure(state: ViewerState, stops: float) -> None:
+    state.exposure_stops = float(np.clip(stops, *EXPOSURE_LIMITS))
+
+
+def reset_camera(state: ViewerState) -> None:
+    state.orbit = OrbitCamera()
+    state.zoom, state.pan = 1.0, (0.0, 0.0)
+
+
+def reset_view(state: ViewerState) -> None:
+    """R: camera, exposure and divider back to their defaults (lights stay)."""
+    reset_camera(state)
+    state.exposure_stops = 0.0
+    state.split = 0.5
+
+
+def reset_lights(state: ViewerState) -> None:
+    state.lights = [LightState()]
+    state.selected = 0
+
+
+def set_geometry(state: ViewerState, geometry: Geometry, mesh_name: str | None = None) -> None:
+    """Draw on ``geometry``; the filter follows, as in ``cbm render``: nearest on the plane (one
+    texel per pixel at zoom 1, and the fastest), trilinear on meshes where texels shrink and grow."""
+    state.geometry = geometry
+    state.mesh_name = mesh_name or geometry.value
+    state.filter = Filter.NEAREST if geometry is Geometry.PLANE else Filter.LINEAR
+    state.drag = None
+
+
+def model_loaded(state: ViewerState, model: Model, name: str) -> None:
+    """Take ``model`` (already uploaded by the app); keep the mode if it can show it."""
+    state.model, state.model_name = model, name
+    if state.mode not in state.available_modes():
+        fallback = state.available_modes()[0]
+        state.info(f"{name} holds only {', '.join(model.models)}: showing {fallback.value}")
+        state.mode = fallback
+    if state.component not in state.mode.components:
+        state.component = None
+    state.zoom, state.pan = 1.0, (0.0, 0.0)
+
+
+def camera_basis(state: ViewerState) -> np.ndarray:
+    """(3, 3) rows: the view's right, up and toward-viewer directions in world coordinates."""
+    if state.geometry is Geometry.PLANE:
+        return np.eye(3)
+    return state.orbit.view()[:3, :3]
+
+
+def direction_at(state: ViewerState, rect: ViewRect, p: tuple[float, float]) -> np.ndarray:
+    """The light direction a pointer at window point ``p`` asks for, as RTI viewers do: the view's
+    inscribed circle is the hemisphere of directions seen from the camera, its centre straight
+    toward the viewer, its rim grazing (kept just inside, ``RIM``)."""
+    cx, cy = rect.centre
+    u, v = (p[0] - cx) / rect.radius, (cy - p[1]) / rect.radius
+    r = math.hypot(u, v)
+    if r > RIM:
+        u, v = u * RIM / r, v * RIM / r
+    local = np.array([u, v, math.sqrt(max(1.0 - u * u - v * v, 0.0))])
+    return local @ camera_basis(state)
+
+
+def point_light_at(state: ViewerState, rect: ViewRect, p: tuple[float, float]) -> None:
+    """Point the selected light toward window point ``p`` (see :func:`direction_at`)."""
+    light = state.selected_light
+    if light is not None:
+        light.set_direction(direction_at(state, rect, p))
+
+
+def orbit_by(state: ViewerState, dx: float, dy: float) -> None:
+    """Turn the orbit camera by a drag of (dx, dy) window pixels (0.4 degrees a pixel)."""
+    cam = state.orbit
+    state.orbit = dataclasses.replace(cam, azimuth=(cam.azimuth - 0.4 * dx + 180.0) % 360.0 - 180.0,
+                                      elevation=float(np.clip(cam.elevation + 0.4 * dy, -85.0, 85.0)))
+
+
+def _pixel_scale(state: ViewerState, rect: ViewRect, extent: tuple[float, float]) -> tuple[float, float]:
+    """World units per window pixel on the plane, along x and y."""
+    m = state.camera(extent).view_projection(rect.w / rect.h)
+    return 2.0 / (rect.w * float(m[0, 0])), 2.0 / (rect.h * float(m[1, 1]))
+
+
+def pan_by(state: ViewerState, rect: ViewRect, extent: tuple[float, float], dx: float, dy: float) -> None:
+    """Move the plane with a drag of (dx, dy) window pixels (y down)."""
+    sx, sy = _pixel_scale(state, rect, extent)
+    state.pan = (state.pan[0] - dx * sx, state.pan[1] + dy * sy)
+
+
+def zoom_by(state: ViewerState, rect: ViewRect, extent: tuple[float, float], wheel: float,
+            at: tuple[float, float] | None = None) -> None:
+    """Wheel ``wheel`` notches: the orbit camera moves closer, or the plane magnifies about the
+    point under the pointer ``at`` (default the view's centre), which stays put."""
+    factor = 1.15 ** wheel
+    if state.geometry is not Geometry.PLANE:
+        d = float(np.clip(state.orbit.distance / factor, *DISTANCE_LIMITS))
+        state.orbit = dataclasses.replace(state.orbit, distance=d)
+        return
+    at = at or rect.centre
+    sx, sy = _pixel_scale(state, rect, extent)
+    cx, cy = rect.centre
+    # world point under the pointer before and after: keep it fixed
+    px, py = state.pan[0] + (at[0] - cx) * sx, state.pan[1] - (at[1] - cy) * sy
+    zoom = float(np.clip(state.zoom * factor, *ZOOM_LIMITS))
+    ratio = state.zoom / zoom
+    state.zoom = zoom
+    state.pan = (px - (at[0] - cx) * sx * ratio, py + (at[1] - cy) * sy * ratio)
+
+
+def screenshot_path(state: ViewerState, with_panels: bool) -> Path:
+    """A new name in the screenshot folder: cbm-<model>-<mode>-YYYYmmdd-HHMMSS[-panels][-N].png."""
+    stem = Path(state.model_name).stem or "view"
+    base = f"cbm-{stem}-{state.mode.value}-{time.strftime('%Y%m%d-%H%M%S')}{'-panels' if with_panels else ''}"
+    path = state.screenshot_dir / f"{base}.png"
+    k = 1
+    while path.exists():
+        path = state.screenshot_dir / f"{base}-{k}.png"
+        k += 1
+    return path
