@@ -35,8 +35,17 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+# The main job: simulate, fit and evaluate (out/), then the viewer on the bundled sample when
+# there is a display; without one, the viewer's picture is rendered headless instead.
 demo: setup
 	$(VENV)/bin/cbm demo --out out
+	@if [ -n "$$DISPLAY$$WAYLAND_DISPLAY" ]; then \
+	  echo "opening the viewer (H for help, Ctrl+Q to quit)"; $(VENV)/bin/cbm view; \
+	else \
+	  $(VENV)/bin/cbm view --frames 3 --mode split --lights 2 --with-panels --screenshot out/viewer_split.png && \
+	  $(VENV)/bin/cbm render out/sponge.exr --mesh teapot --model split -o out/teapot_split.png && \
+	  echo "no display: viewer screenshot in out/viewer_split.png, teapot in out/teapot_split.png"; \
+	fi
 
 test: setup
 	$(PY) -m pytest
