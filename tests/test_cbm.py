@@ -192,3 +192,15 @@ def test_too_few_lights_for_cbm():
 
     with pytest.raises(CaptureError, match="CBM has 6 unknowns"):
         fit_cbm(_memory_capture(np.ones((5, 2, 2, 3)), hemisphere_lights(5)))
+
+
+def test_folded_classifier_equals_plain_pseudo_inverse():
+    # the fit folds the densified labels into the training lights' columns; it must equal the
+    # plain statement pinv(Y) @ [training labels; densified labels]
+    rng = np.random.default_rng(3)
+    dirs = hemisphere_lights(20)
+    lit = rng.random((20, 300)) > 0.4
+    same = rng.uniform(0.05, 0.95, (20, 300)).astype(np.float32)
+    training = shadows.ShadowTraining.build(dirs)
+    labels = np.concatenate([np.where(lit, 1.0, -1.0), shadows.densified_labels(lit, same, training.edges)])
+    np.testing.assert_allclose(training.fit(lit, same), (training.pinv @ labels).T, atol=2e-5)

@@ -25,7 +25,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 from scipy.spatial import Delaunay
 
 from .. import basis
@@ -108,20 +107,26 @@ def same_state_fraction(lit: np.ndarray) -> np.ndarray:
     """For each pixel of one (H, W) mask, the fraction of its neighbours sharing its state.
 
     Taken in the smallest box window of :data:`WINDOWS` where the fraction is strictly between 0
-    and 1 (eq. 3.3's growing masks); the largest window's value where none is.  (H, W) float32.
+    and 1 (eq. 3.3's growing masks); the largest window's value where none is.  Box sums come from
+    one integral image (edges replicated), so every window size costs four lookups.  (H, W) float32.
     """
+    h, w = lit.shape
+    r_max = WINDOWS[-1] // 2
+    counts = np.pad(lit.astype(np.int32), r_max, mode="edge")
+    sat = np.zeros((h + 2 * r_max + 1, w + 2 * r_max + 1), np.int64)
+    sat[1:, 1:] = counts.cumsum(axis=0).cumsum(axis=1)
     f = lit.astype(np.float32)
     out = np.full(lit.shape, np.nan, np.float32)
-    for w in WINDOWS:
-        mean = ndimage.uniform_filter(f, size=w, mode="nearest")
-        n = w * w
+    for size in WINDOWS:
+        r = size // 2
+        a, b = r_max - r, r_max + r + 1  # window rows/columns [a, b) around each pixel, padded frame
+        box = sat[b:b + h, b:b + w] - sat[a:a + h, b:b + w] - sat[b:b + h, a:a + w] + sat[a:a + h, a:a + w]
         # neighbours only: remove the pixel itself from the window's count
-        lit_frac = (mean * n - f) / (n - 1)
+        lit_frac = (box.astype(np.float32) - f) / (size * size - 1)
         same = np.where(lit, lit_frac, 1.0 - lit_frac)
         take = np.isnan(out) & (same > 1e-6) & (same < 1 - 1e-6)
         out[take] = same[take]
-    last = np.where(lit, lit_frac, 1.0 - lit_frac)
-    return np.where(np.isnan(out), last, out).astype(np.float32)
+    return np.where(np.isnan(out), same, out).astype(np.float32)
 
 
 def light_edges(directions: np.ndarray) -> np.ndarray:
@@ -148,50 +153,82 @@ def interpolated_directions(directions: np.ndarray, edges: np.ndarray) -> np.nda
     return basis.unit(p.reshape(-1, 3))
 
 
-def densified_labels(lit: np.ndarray, same: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """Soft labels (E * len(EDGE_STEPS), P) in [-1, 1] at the interpolated lights (eq. 3.1-3.3).
+def _transitions(lit: np.ndarray, same: np.ndarray, edges: np.ndarray):
+    """The (edge, pixel) pairs whose pixel changes state along the edge, and their soft labels.
 
-    lit : (N, P) bool;  same : (N, P) same-state fractions from :func:`same_state_fraction`.
+    Returns e, p (T,) indices, and soft (len(EDGE_STEPS), T): the sigmoid of eq. 3.2 across the
+    transition point of eq. 3.3, at each interpolated position.
     """
     i, j = edges[:, 0], edges[:, 1]
-    li, lj = lit[i], lit[j]  # (E, P)
-    hard = np.where(li, np.float32(1.0), np.float32(-1.0))
-    # only pixels that change state along an edge need the sigmoid (usually a small minority)
-    e, p = np.nonzero(li != lj)
-    si = li[e, p]  # True: lit at the edge's first light, so the shadowed end is the second
+    e, p = np.nonzero(lit[i] != lit[j])
+    si = lit[i[e], p]  # True: lit at the edge's first light, so the shadowed end is the second
     s_end, ns_end = np.where(si, j[e], i[e]), np.where(si, i[e], j[e])
     # transition point, measured from the shadowed end: t_x = chi_s / (chi_s + chi_ns)
     chi_s, chi_ns = same[s_end, p], same[ns_end, p]
     t_x = chi_s / np.maximum(chi_s + chi_ns, 1e-6)
-    out = np.empty((len(edges), len(EDGE_STEPS), lit.shape[1]), np.float32)
-    for k, t in enumerate(EDGE_STEPS):
-        out[:, k] = hard
-        from_shadow = np.where(si, 1.0 - t, t)  # position along the edge from the shadowed end
-        out[e, k, p] = np.tanh((from_shadow - t_x) / TRANSITION)
+    # position along the edge from the shadowed end, for each step t from the first light
+    soft = np.stack([np.tanh((np.where(si, 1.0 - t, t) - t_x) / TRANSITION) for t in EDGE_STEPS])
+    return e, p, soft.astype(np.float32)
+
+
+def densified_labels(lit: np.ndarray, same: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Soft labels (E * len(EDGE_STEPS), P) in [-1, 1] at the interpolated lights (eq. 3.1-3.3).
+
+    Where both ends of an edge agree the label is theirs (+1 lit, -1 shadow); where the pixel
+    changes state, the sigmoid of :func:`_transitions`.  lit : (N, P) bool;  same : (N, P)
+    same-state fractions from :func:`same_state_fraction`.  (The fit never builds this array; it is
+    the plain statement of what :meth:`ShadowTraining.fit` computes, and its test reference.)
+    """
+    hard = np.where(lit[edges[:, 0]], np.float32(1.0), np.float32(-1.0))
+    out = np.repeat(hard[:, None], len(EDGE_STEPS), axis=1)
+    e, p, soft = _transitions(lit, same, edges)
+    for k in range(len(EDGE_STEPS)):
+        out[e, k, p] = soft[k]
     return out.reshape(-1, lit.shape[1])
 
 
 @dataclass(frozen=True)
 class ShadowTraining:
-    """The shared design of the classifier: training lights followed by interpolated lights."""
+    """The shared design of the classifier: training lights followed by interpolated lights.
+
+    The classifier is pinv(Y) @ [labels at the training lights; densified labels], one
+    pseudo-inverse for all pixels.  The densified labels equal their edge's first light's label
+    except at transitions, so the product is folded: ``merged`` adds each interpolated light's
+    pinv column to its edge's first training light, and only the (sparse) transitions are added
+    on top; no (E * steps, P) label array is built.
+    """
 
     edges: np.ndarray
     pinv: np.ndarray  # (6, N + E * steps)
+    merged: np.ndarray  # (6, N)
 
     @classmethod
     def build(cls, directions: np.ndarray) -> "ShadowTraining":
+        n = len(directions)
         edges = light_edges(directions)
         dirs = np.concatenate([basis.unit(directions), interpolated_directions(directions, edges)]) \
             if len(edges) else basis.unit(directions)
-        design = basis.biquadratic(dirs[:, 0], dirs[:, 1])
-        return cls(edges, np.linalg.pinv(design).astype(np.float32))
+        pinv = np.linalg.pinv(basis.biquadratic(dirs[:, 0], dirs[:, 1]))
+        merged = pinv[:, :n].copy()
+        steps = len(EDGE_STEPS)
+        for e, first in enumerate(edges[:, 0]):
+            merged[:, first] += pinv[:, n + e * steps: n + (e + 1) * steps].sum(axis=1)
+        return cls(edges, pinv.astype(np.float32), merged.astype(np.float32))
 
     def fit(self, lit: np.ndarray, same: np.ndarray) -> np.ndarray:
         """Classifier coefficients (P, 6) from training masks (N, P) and their fractions."""
-        labels = np.where(lit, 1.0, -1.0).astype(np.float32)
+        n, npix = lit.shape
+        coeffs = self.merged @ np.where(lit, np.float32(1.0), np.float32(-1.0))  # (6, P)
         if len(self.edges):
-            labels = np.concatenate([labels, densified_labels(lit, same, self.edges)])
-        return (self.pinv @ labels).T
+            e, p, soft = _transitions(lit, same, self.edges)
+            base = np.where(lit[self.edges[e, 0], p], np.float32(1.0), np.float32(-1.0))
+            steps = len(EDGE_STEPS)
+            for k in range(steps):
+                cols = self.pinv[:, n + e * steps + k]  # (6, T)
+                corr = soft[k] - base
+                for c in range(6):
+                    coeffs[c] += np.bincount(p, weights=cols[c] * corr, minlength=npix).astype(np.float32)
+        return coeffs.T
 
 
 SOFTNESS_CANDIDATES = np.geomspace(0.02, 2.0, 13).astype(np.float32)
