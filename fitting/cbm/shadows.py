@@ -223,11 +223,10 @@ class ShadowTraining:
             e, p, soft = _transitions(lit, same, self.edges)
             base = np.where(lit[self.edges[e, 0], p], np.float32(1.0), np.float32(-1.0))
             steps = len(EDGE_STEPS)
-            for k in range(steps):
-                cols = self.pinv[:, n + e * steps + k]  # (6, T)
-                corr = soft[k] - base
-                for c in range(6):
-                    coeffs[c] += np.bincount(p, weights=cols[c] * corr, minlength=npix).astype(np.float32)
+            # each transition's correction to the six coefficients, summed over the steps: (6, T)
+            delta = sum(self.pinv[:, n + e * steps + k] * (soft[k] - base) for k in range(steps))
+            for c in range(6):
+                coeffs[c] += np.bincount(p, weights=delta[c], minlength=npix).astype(np.float32)
         return coeffs.T
 
 
