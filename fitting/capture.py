@@ -294,6 +294,23 @@ def parse_manifest(path: Path) -> CaptureSpec:
     return CaptureSpec(path, tuple(lights), cs, alpha, black)
 
 
+def manifest_from_lp(lp: str | Path, manifest: str | Path, color_space: str = "srgb") -> dict:
+    """A ``capture.json`` document for the photos of an RTI ``.lp`` file, paths relative to
+    ``manifest``'s folder, so that projector patterns can be added to an existing capture (give
+    each light a ``"patterns"`` list).  The .lp is validated as :func:`load_capture` would."""
+    import os
+
+    spec = parse_lp(Path(lp))
+    base = Path(manifest).resolve().parent
+    for light in spec.lights:
+        if not light.image.is_file():
+            raise CaptureError(f"{light.image}: image not found (listed at {light.where})")
+    return {"format": CAPTURE_FORMAT, "version": CAPTURE_VERSION, "color_space": color_space,
+            "pattern": {"lit_fraction": 0.5, "black_level": 0.0},
+            "lights": [{"direction": list(l.direction),
+                        "image": Path(os.path.relpath(l.image.resolve(), base)).as_posix()} for l in spec.lights]}
+
+
 def read_spec(path: str | Path) -> CaptureSpec:
     """Parse a capture file: ``capture.json``, a ``.lp`` file, or a folder holding one of them."""
     path = Path(path)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
@@ -73,3 +74,12 @@ def _gl_error_check(request):
     yield
     after = ctx.error
     assert after == "GL_NO_ERROR", f"{request.node.name} left GL error {after}"
+
+
+@pytest.fixture
+def cli_ctx(gl_ctx, monkeypatch):
+    """Front ends get the session's context instead of making (and releasing) their own."""
+    from viewer.gl import context
+
+    monkeypatch.setattr(context, "standalone", contextlib.contextmanager(lambda: (yield gl_ctx)))
+    return gl_ctx

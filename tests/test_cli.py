@@ -74,3 +74,16 @@ def test_bad_inputs_give_one_line_and_no_output(small_capture, small_model, tmp_
     _fails(["fit", str(small_capture / "capture.json"), "-o", str(out), "--scale", "0.5", "--models", "xyz"],
            capsys, "unknown model")
     assert sorted(p.name for p in tmp_path.iterdir() if p.suffix in (".exr", ".png")) == []
+
+
+def test_manifest_from_an_lp_loads_the_same_capture(tmp_path, capsys):
+    from conftest import REAL_CAPTURE
+    from fitting.capture import load_capture
+
+    out = tmp_path / "sub" / "capture.json"
+    assert main(["manifest", str(REAL_CAPTURE), "-o", str(out)]) == 0
+    a, b = load_capture(REAL_CAPTURE, scale=0.25), load_capture(out, scale=0.25)
+    np.testing.assert_allclose(a.directions, b.directions, atol=1e-12)
+    np.testing.assert_array_equal(a.stack, b.stack)
+    doc = json.loads(out.read_text())
+    assert doc["lights"][0]["image"].startswith("../")  # relative to the manifest, not absolute

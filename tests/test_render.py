@@ -328,15 +328,6 @@ def test_missing_gl_stack_names_the_packages(monkeypatch):
     assert "apt-get install -y libegl1 libegl-mesa0 libgl1-mesa-dri libgl1" in message
 
 
-@pytest.fixture
-def cli_ctx(gl_ctx, monkeypatch):
-    """Front ends get the session's context instead of making (and releasing) their own."""
-    from viewer.gl import context
-
-    monkeypatch.setattr(context, "standalone", contextlib.contextmanager(lambda: (yield gl_ctx)))
-    return gl_ctx
-
-
 def test_cli_render(cli_ctx, tmp_path, capsys):
     from viewer.cli import main
 

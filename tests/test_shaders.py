@@ -156,7 +156,8 @@ def test_unknown_uniform_raises_naming_program_and_variable(gl_ctx):
 
 def test_every_variant_compiles(gl_ctx):
     variants = list(Variant.every())
-    assert len(variants) == 2 + 6 * 6 + 2 * 2 * 6  # ptm, cbm x components x forms, split and diff
+    # ptm (+ its specular and diffuse-gain views), cbm x (components + specular view) x forms, split, diff
+    assert len(variants) == 2 + 2 + 6 * 6 + 6 + 2 * 2 * 6
     with Renderer(gl_ctx) as renderer:
         for v in variants:
             program = renderer.program(v)

@@ -392,3 +392,24 @@ def test_cbm_view_errors(tmp_path, capsys):
     assert main(["view", "--platform", "null"]) == 2  # interactive, but nowhere to show the window
     err = capsys.readouterr().err
     assert "--lights 17" in err and "missing.exr" in err and "--with-panels" in err and "no display" in err
+
+
+def test_enhancement_views_render(app):
+    from fitting.enhance import Enhance
+
+    s = app.state
+    st.set_mode(s, Mode.PTM)
+    app.step(dt=0.0)
+    plain = app.render_view().astype(int)
+    for enhance in (Enhance.SPECULAR, Enhance.DIFFUSE_GAIN, Enhance.UNSHARP):
+        s.enhance = enhance
+        app.step(dt=0.0)  # draws the panels' enhance section too
+        assert np.abs(app.render_view().astype(int) - plain).mean() > 0.1, enhance
+    st.set_mode(s, Mode.SPLIT)
+    assert s.view().enhance is None  # kept in the state, not shown where it does not apply
+    app.step(dt=0.0)
+    s.enhance = Enhance.DIFFUSE_GAIN
+    st.set_mode(s, Mode.CBM)
+    assert s.view().enhance is None  # PTM only
+    app.step(dt=0.0)
+    s.enhance = None

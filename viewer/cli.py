@@ -102,6 +102,15 @@ def _parser() -> argparse.ArgumentParser:
     es.add_argument("--truth", type=Path, default=None, help="folder of true components (default: truth/ beside the capture)")
     es.add_argument("--json", action="store_true")
 
+    mf = sub.add_parser("manifest", formatter_class=ex, help="write a capture.json for the photos of an .lp file",
+                        description="Write a capture.json manifest listing the photos and light directions of an RTI "
+                                    ".lp file (paths relative to the manifest), so projector patterns can be added "
+                                    "to an existing capture: give each light a \"patterns\" list of K >= 2 photos.",
+                        epilog="example:\n  cbm manifest photos/dirs.lp -o photos/capture.json")
+    mf.add_argument("lp", type=Path, help="the RTI light-position file")
+    mf.add_argument("-o", "--out", required=True, type=Path, help="capture.json to write")
+    mf.add_argument("--linear", action="store_true", help="the photos are linear (default: sRGB)")
+
     i = sub.add_parser("info", formatter_class=ex, help="describe a model file",
                        description="Print a model file's size, models, channels and fit metadata.",
                        epilog="example:\n  cbm info sponge.exr")
@@ -246,6 +255,17 @@ def cmd_eval_separation(a) -> int:
     return 0
 
 
+def cmd_manifest(a) -> int:
+    from fitting.capture import manifest_from_lp
+    from fitting.fileio import atomic_output
+
+    doc = manifest_from_lp(a.lp, a.out, "linear" if a.linear else "srgb")
+    with atomic_output(a.out) as tmp:
+        tmp.write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"wrote {a.out} ({len(doc['lights'])} lights); add \"patterns\": [...] to a light to give it projector patterns")
+    return 0
+
+
 def cmd_info(a) -> int:
     from fitting.ptmfile import load_any_model
 
@@ -329,6 +349,7 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def _add_render_parser(sub, ex) -> None:
+    from fitting.enhance import Enhance, EnhanceParams
     from viewer.renderer import Component, Mode
     from viewer.textures import Filter
 
@@ -338,7 +359,8 @@ def _add_render_parser(sub, ex) -> None:
                        epilog="example:\n  cbm render sponge.exr -o relit.png --light 0.5,0.2,0.84 --light=-0.3,0,0.95,0.5\n"
                               "  cbm render sponge.exr -o split.png --model split\n"
                               "  cbm render sponge.exr -o pot.png --mesh teapot --camera=-35,15,3.2\n"
-                              "  cbm render sponge.exr -o orbit.png --orbit-lights 3 --frames 36")
+                              "  cbm render sponge.exr -o orbit.png --orbit-lights 3 --frames 36\n"
+                              "  cbm render sponge.exr -o spec.png --model ptm --enhance specular --exponent 40")
     r.add_argument("model_file", type=Path)
     r.add_argument("-o", "--out", required=True, type=Path, help="PNG to write (with --orbit-lights: OUT_0000.png ...)")
     r.add_argument("--model", default=None, choices=[m.value for m in Mode],
@@ -362,9 +384,21 @@ def _add_render_parser(sub, ex) -> None:
                    help="write a sequence: N lights (the first --light or the default, 1/N intensity each) "
                         "circling once around the view direction")
     r.add_argument("--frames", type=int, default=36, help="frames of the --orbit-lights sequence (default 36)")
+    d = EnhanceParams()
+    e = r.add_argument_group("enhancement views (RTIViewer's)")
+    e.add_argument("--enhance", default=None, choices=[v.value for v in Enhance],
+                   help="specular: Blinn-Phong on the fitted normals (PTM or CBM); diffuse-gain: the PTM's "
+                        "curvature exaggerated (PTM only); unsharp: the rendered image sharpened (PTM or CBM)")
+    e.add_argument("--kd", type=float, default=d.kd, help=f"specular: diffuse weight (default {d.kd})")
+    e.add_argument("--ks", type=float, default=d.ks, help=f"specular: specular weight (default {d.ks})")
+    e.add_argument("--exponent", type=float, default=d.exponent, help=f"specular: exponent (default {d.exponent:g})")
+    e.add_argument("--gain", type=float, default=d.gain, help=f"diffuse-gain: gain g, 1 to 10 (default {d.gain:g})")
+    e.add_argument("--amount", type=float, default=d.amount, help=f"unsharp: strength (default {d.amount:g})")
+    e.add_argument("--sigma", type=float, default=d.sigma, help=f"unsharp: blur sigma in pixels (default {d.sigma:g})")
 
 
 def cmd_render(a) -> int:
+    from fitting.enhance import EnhanceParams
     from fitting.fileio import write_png
     from fitting.lights import parse_light
     from fitting.ptmfile import load_any_model
@@ -379,17 +413,21 @@ def cmd_render(a) -> int:
     camera = parse_camera(a.camera) if a.camera else None
     filt = Filter(a.filter) if a.filter else None
     model = load_any_model(a.model_file)
-    mode = a.model or ("cbm" if "cbm" in model.models else "ptm")  # a .ptm holds only a PTM
+    # default cbm, or ptm for a file without CBM (a .ptm) or for the PTM-only diffuse gain
+    mode = a.model or ("ptm" if "cbm" not in model.models or (a.enhance == "diffuse-gain" and "ptm" in model.models)
+                       else "cbm")
+    params = EnhanceParams(a.kd, a.ks, a.exponent, a.gain, a.amount, a.sigma)
     with context.standalone() as ctx:
         options = dict(mode=mode, size=a.size, mesh=a.mesh, camera=camera, exposure=a.exposure,
-                       component=a.component, filter=filt, ctx=ctx)
+                       component=a.component, filter=filt, ctx=ctx, enhance=a.enhance, enhance_params=params)
         if a.orbit_lights is not None:
             paths = render_orbit(model, a.out, a.orbit_lights, a.frames, lights[0] if lights else None, **options)
             print(f"wrote {len(paths)} frames {paths[0]} .. {paths[-1]} on {context.renderer_name(ctx)}")
         else:
             img = render_image(model, lights=lights, **options)
             write_png(a.out, img)
-            print(f"wrote {a.out} ({img.shape[1]}x{img.shape[0]}, {mode}{'/' + a.component if a.component else ''}, "
+            view = mode + ("/" + a.component if a.component else "") + ("/" + a.enhance if a.enhance else "")
+            print(f"wrote {a.out} ({img.shape[1]}x{img.shape[0]}, {view}, "
                   f"{a.mesh}) on {context.renderer_name(ctx)}")
     return 0
 
@@ -567,8 +605,11 @@ def cmd_import(a) -> int:
 # --- end rti files ---
 
 
+
+
+
 COMMANDS = {"simulate": cmd_simulate, "fit": cmd_fit, "relight": cmd_relight, "render": cmd_render,
-            "eval": cmd_eval, "info": cmd_info, "eval-separation": cmd_eval_separation, "bench": cmd_bench, "demo": cmd_demo,
+            "eval": cmd_eval, "info": cmd_info, "eval-separation": cmd_eval_separation, "manifest": cmd_manifest, "bench": cmd_bench, "demo": cmd_demo,
             "view": cmd_view, "export": cmd_export, "import": cmd_import}
 
 

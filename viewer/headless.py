@@ -15,6 +15,7 @@ from typing import Iterator, Sequence
 import moderngl
 import numpy as np
 
+from fitting.enhance import Enhance, EnhanceParams
 from fitting.errors import CbmError
 from fitting.fileio import write_png
 from fitting.lights import MAX_LIGHTS, Light, make_light
@@ -46,9 +47,11 @@ class Shot:
 
 def make_shot(model: Model, mode: str | Mode = Mode.CBM, size: tuple[int, int] | None = None,
               mesh: str | Mesh = "plane", camera: Camera | None = None, exposure: float = 1.0,
-              component: str | Component | None = None, filter: Filter | None = None) -> Shot:
+              component: str | Component | None = None, filter: Filter | None = None,
+              enhance: str | Enhance | None = None, enhance_params: EnhanceParams = EnhanceParams()) -> Shot:
     """Resolve defaults: the plane is seen orthographically at the texture's size, texel = pixel,
-    nearest-filtered; other meshes at 800x600 through an orbit camera, trilinear-filtered."""
+    nearest-filtered; other meshes at 800x600 through an orbit camera, trilinear-filtered.
+    ``enhance`` selects an enhancement view (fitting.enhance.Enhance) with ``enhance_params``."""
     h, w = model.shape
     mesh = get_mesh(mesh, (w, h)) if isinstance(mesh, str) else mesh
     is_plane = mesh.name == "plane"
@@ -61,7 +64,8 @@ def make_shot(model: Model, mode: str | Mode = Mode.CBM, size: tuple[int, int] |
     view = View(mode=Mode(mode), component=None if component is None else Component(component),
                 exposure=float(exposure),
                 filter=filter or (Filter.NEAREST if is_plane and isinstance(camera, PlaneCamera) else Filter.LINEAR),
-                background=(0.0, 0.0, 0.0) if is_plane else MESH_BACKGROUND)
+                background=(0.0, 0.0, 0.0) if is_plane else MESH_BACKGROUND,
+                enhance=None if enhance is None else Enhance(enhance), enhance_params=enhance_params)
     return Shot(mesh, camera, (int(size[0]), int(size[1])), view)
 
 
@@ -79,12 +83,13 @@ def renderer_for(model: Model, ctx: moderngl.Context | None = None) -> Iterator[
 def render_image(model: Model, mode: str | Mode = Mode.CBM, lights: Sequence[SceneLight] | None = None,
                  size: tuple[int, int] | None = None, mesh: str | Mesh = "plane", camera: Camera | None = None,
                  exposure: float = 1.0, component: str | Component | None = None, *,
-                 filter: Filter | None = None, ctx: moderngl.Context | None = None) -> np.ndarray:
+                 filter: Filter | None = None, ctx: moderngl.Context | None = None,
+                 enhance: str | Enhance | None = None, enhance_params: EnhanceParams = EnhanceParams()) -> np.ndarray:
     """Render ``model`` once: (H, W, 3) uint8 in the capture's colour space.
 
     lights default to one at (0.5, 0.5, 0.707); see :func:`make_shot` for the other defaults.
     """
-    shot = make_shot(model, mode, size, mesh, camera, exposure, component, filter)
+    shot = make_shot(model, mode, size, mesh, camera, exposure, component, filter, enhance, enhance_params)
     with renderer_for(model, ctx) as renderer:
         renderer.set_mesh(shot.mesh)
         return renderer.render(list(lights or [DEFAULT_LIGHT]), shot.view, shot.camera, shot.size, Output.UINT8)
@@ -98,7 +103,8 @@ def frame_path(out: Path, index: int) -> Path:
 def render_orbit(model: Model, out: str | Path, n_lights: int, frames: int, base: Light | None = None,
                  mode: str | Mode = Mode.CBM, size: tuple[int, int] | None = None, mesh: str | Mesh = "plane",
                  camera: Camera | None = None, exposure: float = 1.0, component: str | Component | None = None, *,
-                 filter: Filter | None = None, ctx: moderngl.Context | None = None) -> list[Path]:
+                 filter: Filter | None = None, ctx: moderngl.Context | None = None,
+                 enhance: str | Enhance | None = None, enhance_params: EnhanceParams = EnhanceParams()) -> list[Path]:
     """Write ``frames`` PNGs (``OUT_0000.png`` ...) of ``n_lights`` copies of ``base`` circling the
     direction toward the viewer once, evenly spaced, each at 1 / n_lights of its intensity."""
     if not 1 <= n_lights <= MAX_LIGHTS:
@@ -106,7 +112,7 @@ def render_orbit(model: Model, out: str | Path, n_lights: int, frames: int, base
     if frames < 1:
         raise CbmError(f"--frames {frames}: need at least one frame")
     out = Path(out)
-    shot = make_shot(model, mode, size, mesh, camera, exposure, component, filter)
+    shot = make_shot(model, mode, size, mesh, camera, exposure, component, filter, enhance, enhance_params)
     base = base or DEFAULT_LIGHT
     paths = []
     with renderer_for(model, ctx) as renderer:

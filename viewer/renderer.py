@@ -17,6 +17,7 @@ import moderngl
 import numpy as np
 
 from fitting import colour
+from fitting.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams, blur_weights
 from fitting.errors import CbmError
 from fitting.evaluate import DIRECT_MODELS, GLOBAL_MODELS, MAX_EXPONENT, CBMSettings
 from fitting.modelfile import Model
@@ -28,6 +29,10 @@ from .meshes import VERTEX_LAYOUT, Mesh
 from .textures import Filter, ModelTextures, generated_sources
 
 VERTEX_SHADER = "mesh.vert"
+SCREEN_VERTEX_SHADER = "screen.vert"
+UNSHARP_SHADER = "unsharp.frag"
+#: the enhancements computed per fragment (ENHANCE_<NAME> variants); unsharp masking is an image pass
+FRAGMENT_ENHANCEMENTS = (Enhance.SPECULAR, Enhance.DIFFUSE_GAIN)
 LIGHTS_BINDING = 0
 
 
@@ -78,14 +83,20 @@ class Output(Enum):
 
 @dataclass(frozen=True)
 class Variant:
-    """One compiled program: mode, component and (for modes showing CBM) the file's CBM forms."""
+    """One compiled program: mode, component, per-fragment enhancement and (for modes showing CBM)
+    the file's CBM forms."""
 
     mode: Mode
     component: Component | None = None
     global_model: str = GLOBAL_MODELS[0]
     direct_model: str = DIRECT_MODELS[0]
+    enhance: Enhance | None = None
 
     def __post_init__(self) -> None:
+        if self.enhance is not None:
+            check_enhance(self.mode, self.component, self.enhance)
+            if self.enhance not in FRAGMENT_ENHANCEMENTS:
+                raise ValueError(f"{self.enhance.value} is an image pass, not a program variant")
         if self.component not in self.mode.components:
             raise CbmError(f"--model {self.mode.value} has no '{self.component.value}' view (PTM has only normals); "
                            f"use --model cbm --component {self.component.value}")
@@ -94,11 +105,13 @@ class Variant:
                            f"known: {', '.join(GLOBAL_MODELS)} / {', '.join(DIRECT_MODELS)}")
 
     @classmethod
-    def for_model(cls, mode: Mode, component: Component | None, settings: CBMSettings) -> "Variant":
+    def for_model(cls, mode: Mode, component: Component | None, settings: CBMSettings,
+                  enhance: Enhance | None = None) -> "Variant":
         """The variant for a model file; CBM forms only matter (and only count) where CBM is shown."""
+        enhance = enhance if enhance in FRAGMENT_ENHANCEMENTS else None
         if "cbm" in mode.models:
-            return cls(mode, component, settings.global_model, settings.direct_model)
-        return cls(mode, component)
+            return cls(mode, component, settings.global_model, settings.direct_model, enhance)
+        return cls(mode, component, enhance=enhance)
 
     @classmethod
     def every(cls) -> Iterator["Variant"]:
@@ -109,12 +122,18 @@ class Variant:
                          else [(GLOBAL_MODELS[0], DIRECT_MODELS[0])])
                 for g, d in forms:
                     yield cls(mode, component, g, d)
+                    if component is None:
+                        for e in FRAGMENT_ENHANCEMENTS:
+                            if mode in (Mode.PTM, Mode.CBM) and mode.value in e.models:
+                                yield cls(mode, None, g, d, e)
 
     @property
     def defines(self) -> dict[str, None]:
         out: dict[str, None] = {}
         if self.component is not None:
             out[f"COMPONENT_{self.component.name}"] = None
+        if self.enhance is not None:
+            out[f"ENHANCE_{self.enhance.name}"] = None
         if "cbm" in self.mode.models:
             out[f"GLOBAL_{self.global_model.upper()}"] = None
             out[f"DIRECT_{self.direct_model.upper()}"] = None
@@ -133,6 +152,8 @@ class View:
     divider_px : divider line width in pixels, 0 for none
     diff_range : display-unit difference |CBM - PTM| that the heat map shows as white (diff mode)
     background : linear colour where no mesh is drawn
+    enhance    : an RTIViewer-style enhancement view (PTM or CBM mode, full colour), or None
+    enhance_params : its parameters
     """
 
     mode: Mode = Mode.CBM
@@ -143,6 +164,23 @@ class View:
     divider_px: float = 2.0
     diff_range: float = 0.1
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    enhance: Enhance | None = None
+    enhance_params: EnhanceParams = EnhanceParams()
+
+    def __post_init__(self) -> None:
+        if self.enhance is not None:
+            check_enhance(self.mode, self.component, self.enhance)
+
+
+def check_enhance(mode: Mode, component: Component | None, enhance: Enhance) -> None:
+    """Raise CbmError unless ``enhance`` applies to ``mode`` (PTM or CBM) shown in full colour."""
+    if mode not in (Mode.PTM, Mode.CBM):
+        raise CbmError(f"--enhance {enhance.value} shows one model: use --model ptm or --model cbm, not {mode.value}")
+    if mode.value not in enhance.models:
+        raise CbmError(f"--enhance {enhance.value} reshapes the PTM's biquadratic and has no CBM form; "
+                       f"use --model ptm (the file needs a PTM)")
+    if component is not None:
+        raise CbmError(f"--enhance {enhance.value} replaces the full colour; drop --component {component.value}")
 
 
 def program_label(fragment: str, defines: Mapping[str, object]) -> str:
@@ -152,7 +190,7 @@ def program_label(fragment: str, defines: Mapping[str, object]) -> str:
 
 def constant_defines() -> dict[str, object]:
     """#defines every program gets: light block size and kinds, the global term's exponent clamp."""
-    return {**shader_defines(), "MAX_EXPONENT": float(MAX_EXPONENT)}
+    return {**shader_defines(), "MAX_EXPONENT": float(MAX_EXPONENT), "MAX_BLUR_RADIUS": MAX_BLUR_RADIUS}
 
 
 # --------------------------------------------------------------------------------------------------
@@ -189,6 +227,9 @@ class Renderer:
         self._outer_fbo = ctx.fbo  # the caller's framebuffer (None on a standalone context)
         self.loader = ShaderLoader(generated=generated_sources())
         self._vertex = self.loader.load(VERTEX_SHADER)
+        self._screen_vertex = self.loader.load(SCREEN_VERTEX_SHADER)
+        self._passes: dict[str, tuple[Program, moderngl.VertexArray]] = {}
+        self._images: dict[tuple[tuple[int, int], str], tuple[moderngl.Texture, moderngl.Framebuffer]] = {}
         self._programs: dict[Variant, Program] = {}
         self._lights = ctx.buffer(reserve=BLOCK_DTYPE.itemsize)
         self._model: Model | None = None
@@ -255,7 +296,7 @@ class Renderer:
             raise RuntimeError("Renderer.draw: call set_model first")
         for m in view.mode.models:
             self._model.require(m)
-        variant = Variant.for_model(view.mode, view.component, self._settings)
+        variant = Variant.for_model(view.mode, view.component, self._settings, view.enhance)
         self._textures.set_filter(view.filter)
         uniforms: dict[str, object] = {
             "u_exposure": float(view.exposure),
@@ -270,11 +311,77 @@ class Renderer:
             uniforms["u_divider_width"] = float(view.divider_px)
         if view.mode is Mode.DIFF:
             uniforms["u_diff_range"] = float(view.diff_range)
+        if variant.enhance is not None:
+            p = view.enhance_params
+            uniforms.update(u_kd=float(p.kd), u_ks=float(p.ks), u_exponent=float(p.exponent), u_gain=float(p.gain))
         background = np.asarray(view.background, np.float32)
         if output is Output.UINT8:  # the clear colour bypasses the shader's encoding
             background = colour.encode(background, self._model.color_space)
+        background = tuple(float(v) for v in background)
+        if view.enhance is not Enhance.UNSHARP:
+            self.run(self.program(variant), camera, size, output, lights=lights, uniforms=uniforms,
+                     background=background, target=target, origin=origin)
+            return
+        # unsharp masking needs each pixel's neighbours: render to a float image, then two passes
+        image, fbo = self._image(size, "render")
         self.run(self.program(variant), camera, size, output, lights=lights, uniforms=uniforms,
-                 background=tuple(float(v) for v in background), target=target, origin=origin)
+                 background=background, target=fbo)
+        self.unsharp(image, view.enhance_params, size, output, target=target, origin=origin)
+
+    def unsharp(self, image: moderngl.Texture, params: EnhanceParams, size: tuple[int, int], output: Output,
+                *, target: moderngl.Framebuffer | None = None, origin: tuple[int, int] = (0, 0)) -> None:
+        """Image unsharp masking of ``image`` (twin: :func:`fitting.enhance.unsharp_value`) into the
+        ``size`` target of ``output`` (clipped to [0, 1] for UINT8), or into ``target`` at ``origin``."""
+        weights = blur_weights(params.sigma)
+        radius = len(weights) // 2
+        half = np.zeros(MAX_BLUR_RADIUS + 1, np.float32)
+        half[:radius + 1] = weights[radius:]
+        common = {"u_weights": tuple(float(v) for v in half), "u_radius": radius}
+        blurred, blur_fbo = self._image(size, "blur_x")
+        self._pass("UNSHARP_BLUR_X", blur_fbo, (0, 0, *size), {"u_image": image},
+                   {**common, "u_origin": (0, 0)})
+        if target is None:
+            fbo, viewport = self._target(size, output), (0, 0, int(size[0]), int(size[1]))
+        else:
+            fbo, viewport = target, (int(origin[0]), int(origin[1]), int(size[0]), int(size[1]))
+        self._pass("UNSHARP_COMBINE", fbo, viewport, {"u_image": image, "u_blurred_x": blurred},
+                   {**common, "u_amount": float(params.amount), "u_clamp": output is Output.UINT8,
+                    "u_origin": (int(viewport[0]), int(viewport[1]))})
+
+    def unsharp_program(self, stage: str) -> Program:
+        """The compiled unsharp.frag pass ``stage`` (UNSHARP_BLUR_X or UNSHARP_COMBINE)."""
+        return self._screen_pass(stage)[0]
+
+    def _screen_pass(self, stage: str) -> tuple[Program, moderngl.VertexArray]:
+        if stage not in self._passes:
+            defines = {stage: None}
+            source = self.loader.load(UNSHARP_SHADER, {**constant_defines(), **defines})
+            program = build_program(self.ctx, self._screen_vertex, source, program_label(UNSHARP_SHADER, defines))
+            self._passes[stage] = (program, self.ctx.vertex_array(program.gl, []))
+        return self._passes[stage]
+
+    def _pass(self, stage: str, fbo: moderngl.Framebuffer, viewport: tuple[int, int, int, int],
+              textures: Mapping[str, moderngl.Texture], uniforms: Mapping[str, object]) -> None:
+        program, vao = self._screen_pass(stage)
+        fbo.viewport = viewport
+        fbo.use()
+        self.ctx.disable(moderngl.DEPTH_TEST)
+        for unit, (name, tex) in enumerate(textures.items()):
+            tex.use(unit)
+            program[name] = unit
+        for name, value in uniforms.items():
+            program[name] = value
+        vao.render(moderngl.TRIANGLES, vertices=3)
+
+    def _image(self, size: tuple[int, int], role: str) -> tuple[moderngl.Texture, moderngl.Framebuffer]:
+        """An RGBA32F texture of ``size`` with a framebuffer (and depth) drawing into it, per role."""
+        key = ((int(size[0]), int(size[1])), role)
+        if key not in self._images:
+            tex = self.ctx.texture(key[0], 4, dtype="f4")
+            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            tex.repeat_x = tex.repeat_y = False
+            self._images[key] = (tex, self.ctx.framebuffer([tex], self.ctx.depth_renderbuffer(key[0])))
+        return self._images[key]
 
     def run(self, program: Program, camera: Camera, size: tuple[int, int], output: Output, *,
             lights: Sequence[SceneLight] = (), textures: Mapping[str, moderngl.Texture] | None = None,
@@ -358,7 +465,7 @@ class Renderer:
         self._release_mesh()
         if self._textures is not None:
             self._textures.release()
-        if self.ctx.fbo in self._targets.values():
+        if self.ctx.fbo in [*self._targets.values(), *(fbo for _, fbo in self._images.values())]:
             # rebind the outer framebuffer: moderngl re-binds ctx.fbo after making a framebuffer,
             # and a deleted one there makes the next renderer's first target fail
             (self._outer_fbo or self.ctx.detect_framebuffer(0)).use()
@@ -370,6 +477,15 @@ class Renderer:
         for program in self._programs.values():
             program.release()
         self._programs.clear()
+        for program, vao in self._passes.values():
+            vao.release()
+            program.release()
+        self._passes.clear()
+        for tex, fbo in self._images.values():
+            fbo.depth_attachment.release()
+            fbo.release()
+            tex.release()
+        self._images.clear()
         self._lights.release()
 
     def __enter__(self) -> "Renderer":

@@ -1,11 +1,13 @@
 // CBM shading of one fragment (render_cbm): sum over lights of colour *
 // (direct_rgb * m * D + spec_rgb * S + global_rgb * G).
 // Component variants: COMPONENT_DIRECT (m * D), COMPONENT_GLOBAL, COMPONENT_SHADOW (m, grey),
-// COMPONENT_SPECULAR, COMPONENT_NORMALS; none of them: the full model.
+// COMPONENT_SPECULAR, COMPONENT_NORMALS; none of them: the full model.  ENHANCE_SPECULAR: Blinn-Phong
+// on the normals with albedo = direct_rgb * D + global_rgb * G at the normal's light (cbm_albedo).
 
 #include "surface.glsl"
 #include "models.glsl"
 #include "cbm_textures.glsl"
+#include "enhance_shading.glsl"
 
 #if !defined(COMPONENT_DIRECT) && !defined(COMPONENT_GLOBAL) && !defined(COMPONENT_SHADOW) \
     && !defined(COMPONENT_SPECULAR) && !defined(COMPONENT_NORMALS)
@@ -50,6 +52,11 @@ vec3 shade_cbm() {
     vec3 direct = texel(cbm_direct).xyz;
 #if defined(COMPONENT_NORMALS)
     return normals_rgb(cbm_normals(direct));
+#elif defined(ENHANCE_SPECULAR)
+    vec3 n = cbm_normals(direct);
+    vec3 albedo = texel(cbm_direct_rgb).rgb * direct_value(direct, n.x, n.y, n.z)
+        + texel(cbm_global_rgb).rgb * global_value(texel(cbm_global0), texel(cbm_global1).xy, n.x, n.y);
+    return specular_enhance(n, albedo);
 #else
     CbmTexel t = CbmTexel(texel(cbm_shadow0), texel(cbm_spec), texel(cbm_global0),
                           texel(cbm_shadow1).xy, texel(cbm_global1).xy, direct);

@@ -1,9 +1,13 @@
 // PTM shading of one fragment: chroma * sum over lights of colour * ptm_value (render_ptm).
-// Component variant: COMPONENT_NORMALS (the PTM-maximum normals as RGB).
+// Component variant: COMPONENT_NORMALS (the PTM-maximum normals as RGB).  Enhancement variants
+// (fitting.enhance.render_enhanced): ENHANCE_SPECULAR (Blinn-Phong on the normals, albedo =
+// chroma * ptm_value at the normal's light), ENHANCE_DIFFUSE_GAIN (the PTM with its curvature
+// about the maximum times u_gain).
 
 #include "surface.glsl"
 #include "models.glsl"
 #include "ptm_textures.glsl"
+#include "enhance_shading.glsl"
 
 // Add one light, (lu, lv, lz) = l in the tangent frame, to sum.
 void ptm_light(vec4 a, vec2 b, vec3 l, vec3 rgb, inout vec3 sum) {
@@ -16,7 +20,14 @@ vec3 shade_ptm() {
     vec2 b = texel(ptm_coef1).xy;
 #if defined(COMPONENT_NORMALS)
     return normals_rgb(ptm_normals(a, b));
+#elif defined(ENHANCE_SPECULAR)
+    vec3 n = ptm_normals(a, b);
+    return specular_enhance(n, texel(ptm_rgb).rgb * ptm_value(a, b, n.x, n.y));
 #else
+#if defined(ENHANCE_DIFFUSE_GAIN)
+    vec3 n0 = ptm_normals(a, b);  // (lu0, lv0): the light of the PTM's maximum
+    diffuse_gain_coeffs(a, b, n0.x, n0.y, u_gain);
+#endif
     mat3 tbn = tangent_frame();
     vec3 sum = vec3(0.0);
     FOR_LIGHTS(i, 0, u_directional_count)

@@ -17,6 +17,7 @@ from pathlib import Path
 from imgui_bundle import ImVec2, ImVec4, imgui, imgui_ctx
 from imgui_bundle.im_col32 import IM_COL32
 
+from fitting.enhance import Enhance
 from fitting.lights import MAX_LIGHTS
 
 from ..renderer import Component, Mode
@@ -28,6 +29,8 @@ from .state import DragKind, DragTarget, Geometry, Level, ViewerState, ViewRect
 ERROR_COLOUR = ImVec4(1.0, 0.45, 0.4, 1.0)
 INFO_COLOUR = ImVec4(0.6, 0.85, 1.0, 1.0)
 MODE_LABELS = {Mode.CBM: "CBM", Mode.PTM: "PTM", Mode.SPLIT: "Split", Mode.DIFF: "Diff"}
+ENHANCE_LABELS = {None: "none", Enhance.SPECULAR: "specular enhancement", Enhance.DIFFUSE_GAIN: "diffuse gain",
+                  Enhance.UNSHARP: "unsharp mask"}
 #: helpers portable_file_dialogs runs on Linux; without one (and a desktop) it cannot show a dialog
 DIALOG_HELPERS = ("zenity", "kdialog", "matedialog", "qarma")
 
@@ -159,6 +162,33 @@ def view_panel(state: ViewerState) -> None:
         _, state.diff_range = imgui.slider_float("diff range", state.diff_range, 0.01, 1.0, "%.2f",
                                                  imgui.SliderFlags_.logarithmic)
         _note("white = |CBM - PTM| of this much (display units)")
+    enhance_section(state)
+
+
+def enhance_section(state: ViewerState) -> None:
+    """RTIViewer's enhancement views (none / specular / diffuse gain / unsharp) and their parameters."""
+    options = state.enhance_options
+    if len(options) == 1:
+        _note("enhancements: PTM or CBM mode, full colour")
+        return
+    current = state.enhance if state.enhance in options else None
+    changed, index = imgui.combo("enhance", options.index(current), [ENHANCE_LABELS[e] for e in options])
+    if changed:
+        state.enhance = current = options[index]
+    p = state.enhance_params
+    if current is Enhance.SPECULAR:
+        _, kd = imgui.slider_float("kd", p.kd, 0.0, 1.0, "%.2f")
+        _, ks = imgui.slider_float("ks", p.ks, 0.0, 1.0, "%.2f")
+        _, exponent = imgui.slider_float("exponent", p.exponent, 1.0, 150.0, "%.0f", imgui.SliderFlags_.logarithmic)
+        p = dataclasses.replace(p, kd=kd, ks=ks, exponent=exponent)
+    elif current is Enhance.DIFFUSE_GAIN:
+        _, gain = imgui.slider_float("gain", p.gain, 1.0, 10.0, "%.1f")
+        p = dataclasses.replace(p, gain=gain)
+    elif current is Enhance.UNSHARP:
+        _, amount = imgui.slider_float("amount", p.amount, 0.0, 4.0, "%.2f")
+        _, sigma = imgui.slider_float("sigma (px)", p.sigma, 0.5, 5.0, "%.1f")
+        p = dataclasses.replace(p, amount=amount, sigma=sigma)
+    state.enhance_params = p
 
 
 def lights_panel(state: ViewerState) -> None:

@@ -23,6 +23,7 @@ from typing import Union
 
 import numpy as np
 
+from fitting.enhance import Enhance, EnhanceParams
 from fitting.lights import MAX_LIGHTS, make_light
 from fitting.modelfile import Model
 
@@ -219,6 +220,8 @@ class ViewerState:
     filter: Filter = Filter.NEAREST
     split: float = 0.5
     diff_range: float = 0.1
+    enhance: Enhance | None = None  # kept across modes; shown only where it applies (enhance_options)
+    enhance_params: EnhanceParams = field(default_factory=EnhanceParams)
     lights: list[LightState] = field(default_factory=lambda: [LightState()])
     selected: int = 0
     paused: bool = False
@@ -263,11 +266,20 @@ class ViewerState:
     def selected_light(self) -> LightState | None:
         return self.lights[self.selected] if 0 <= self.selected < len(self.lights) else None
 
+    @property
+    def enhance_options(self) -> tuple[Enhance | None, ...]:
+        """Enhancement views of the current mode: none outside PTM / CBM or with a component shown."""
+        if self.mode not in (Mode.PTM, Mode.CBM) or self.component is not None:
+            return (None,)
+        return (None, *(e for e in Enhance if self.mode.value in e.models))
+
     def view(self) -> View:
         """The renderer's per-frame settings."""
         background = (0.0, 0.0, 0.0) if self.geometry is Geometry.PLANE else MESH_BACKGROUND
+        enhance = self.enhance if self.enhance in self.enhance_options else None
         return View(mode=self.mode, component=self.component, exposure=self.exposure, filter=self.filter,
-                    split=self.split, diff_range=self.diff_range, background=background)
+                    split=self.split, diff_range=self.diff_range, background=background,
+                    enhance=enhance, enhance_params=self.enhance_params)
 
     def camera(self, extent: tuple[float, float]):
         """The camera: the plane seen straight on (zoomed and panned), or the orbit camera."""
