@@ -120,6 +120,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_render_parser(sub, ex)
     _add_view_parser(sub, ex)
     _add_rti_parsers(sub, ex)
+    _add_text_parsers(sub, ex)
 
     b = sub.add_parser("bench", formatter_class=ex, help="benchmarks (fit time and memory, GPU render time)",
                        description="Time the fits on a synthetic capture and report peak memory (--fit); time GPU "
@@ -605,12 +606,128 @@ def cmd_import(a) -> int:
 # --- end rti files ---
 
 
+# --- text (ICA) ---
 
+
+def _add_text_parsers(sub, ex) -> None:
+    from fitting.text.binarize import METHODS
+
+    bz = sub.add_parser("binarize", formatter_class=ex, help="binarize scene text (ICA of the colour channels)",
+                        description="Binarize a word image: black text on white. 'ica' (default) separates the R, G, B "
+                                    "channels into independent components, thresholds each by Otsu and keeps the "
+                                    "component a connected-component classifier finds most text-like (thesis §4.2); "
+                                    "'bss' does the same with second-order (SVD) separation; the others are the "
+                                    "grey-level baselines of Table 4.1.",
+                        epilog="example:\n  cbm binarize word.jpg -o word_mask.png\n"
+                               "  cbm binarize word.jpg -o word_mask.png --components out/ics\n"
+                               "  cbm binarize word.jpg -o word_otsu.png --method otsu")
+    bz.add_argument("image", type=Path, help="colour image (PNG, JPEG, TIFF)")
+    bz.add_argument("-o", "--out", required=True, type=Path, help="mask PNG to write (text 0, background 255)")
+    bz.add_argument("--method", default="ica", choices=METHODS)
+    bz.add_argument("--components", type=Path, default=None, metavar="DIR",
+                    help="also write the independent components to DIR (ic_0..2.png from sRGB, ic_3..5.png from linear values)")
+
+    et = sub.add_parser("eval-text", formatter_class=ex, help="Table 4.1 on generated word images",
+                        description="Generate word images with known masks (shadow, reflection, specular, and the "
+                                    "thesis's failure cases) and print pixel precision, recall and F-score of every "
+                                    "method beside the thesis's numbers on ICDAR 2003.",
+                        epilog="example:\n  cbm eval-text\n  cbm eval-text --n 50 --seed 3 --json")
+    et.add_argument("--n", type=int, default=25, help="images per group (default 25)")
+    et.add_argument("--seed", type=int, default=0, help="benchmark seed (default 0; the classifier was trained on 1000)")
+    et.add_argument("--json", action="store_true", help="print machine-readable JSON instead of a table")
+
+    ins = sub.add_parser("inscription", formatter_class=ex, help="bring out inscribed text from a multi-light capture",
+                         description="ICA over the grey photos of a multi-light capture (PCA-reduced to --n "
+                                     "components while whitening); write the most text-like component, text dark "
+                                     "(thesis §4.3.1).",
+                         epilog="example:\n  cbm inscription photos/dirs.lp -o text.png\n"
+                                "  cbm inscription photos/dirs.lp -o text.png --mask text_mask.png --components out/ics --scale 0.5")
+    ins.add_argument("capture", type=Path, help="capture.json, an .lp file, or a folder holding one")
+    ins.add_argument("-o", "--out", required=True, type=Path, help="PNG of the chosen component")
+    ins.add_argument("--mask", type=Path, default=None, help="also write its binarization (text 0, background 255)")
+    ins.add_argument("--components", type=Path, default=None, metavar="DIR", help="also write every component to DIR")
+    ins.add_argument("--n", dest="n_components", type=int, default=3, help="components to separate (default 3)")
+    ins.add_argument("--scale", type=_positive_scale, default=1.0, help="downsample photos on load")
+
+
+def _grey_png(c) -> "np.ndarray":
+    import numpy as np
+
+    return np.repeat(np.round(c).astype(np.uint8)[:, :, None], 3, axis=2)
+
+
+def cmd_binarize(a) -> int:
+    from fitting.fileio import read_image, write_png
+    from fitting.text import binarize
+
+    img = read_image(a.image)
+    if a.method in ("ica", "bss"):
+        comps = binarize.components(img, "fastica" if a.method == "ica" else "svd")
+        choice = binarize.choose(comps)
+        mask = choice.mask
+        if a.components is not None:
+            a.components.mkdir(parents=True, exist_ok=True)
+            for k, c in enumerate(comps):
+                write_png(a.components / f"ic_{k}.png", _grey_png(c))
+        note = f"component {choice.component} of {len(comps)}, {choice.polarity.value} text"
+    else:
+        if a.components is not None:
+            raise _usage("--components is only for --method ica or bss (the baselines have no components)")
+        mask = binarize.binarize(img, a.method)
+        note = a.method
+    write_png(a.out, binarize.to_png(mask))
+    print(f"wrote {a.out} ({note}; {100 * mask.mean():.1f}% text pixels)")
+    return 0
+
+
+def cmd_eval_text(a) -> int:
+    import shutil
+
+    from fitting.text import benchmark, binarize
+
+    if a.n < 1:
+        raise _usage(f"--n {a.n}: need at least one image per group")
+    samples = benchmark.generate(a.n, a.seed)
+    methods = {m: (lambda im, m=m: binarize.binarize(im, m)) for m in binarize.METHODS}
+    result = benchmark.evaluate(samples, methods)
+    ocr = None if shutil.which("tesseract") else (
+        "OCR word accuracy (Table 4.2) is not reported: no OCR engine (tesseract) is installed.")
+    if a.json:
+        print(json.dumps({"n_per_group": a.n, "seed": a.seed, "methods": result,
+                          "thesis": benchmark.THESIS_TABLE, "ocr": ocr}, indent=1))
+    else:
+        print(benchmark.format_table(result, a.n, a.seed, ocr))
+    return 0
+
+
+def cmd_inscription(a) -> int:
+    from fitting.capture import load_capture
+    from fitting.fileio import write_png
+    from fitting.text import binarize, inscription
+
+    if a.n_components < 1:
+        raise _usage(f"--n {a.n_components}: need at least one component")
+    cap = load_capture(a.capture, a.scale)
+    res = inscription.separate(cap, a.n_components)
+    write_png(a.out, _grey_png(res.text_image))
+    if a.mask is not None:
+        write_png(a.mask, binarize.to_png(res.choice.mask))
+    if a.components is not None:
+        a.components.mkdir(parents=True, exist_ok=True)
+        for k, c in enumerate(res.components):
+            write_png(a.components / f"ic_{k}.png", _grey_png(c))
+    print(f"wrote {a.out} (component {res.choice.component} of {len(res.components)} from {cap.n_lights} photos, "
+          f"{res.choice.polarity.value} text)")
+    return 0
+
+
+# --- end text ---
 
 
 COMMANDS = {"simulate": cmd_simulate, "fit": cmd_fit, "relight": cmd_relight, "render": cmd_render,
             "eval": cmd_eval, "info": cmd_info, "eval-separation": cmd_eval_separation, "manifest": cmd_manifest, "bench": cmd_bench, "demo": cmd_demo,
-            "view": cmd_view, "export": cmd_export, "import": cmd_import}
+            "view": cmd_view, "export": cmd_export, "import": cmd_import,
+            "binarize": cmd_binarize, "eval-text": cmd_eval_text, "inscription": cmd_inscription}
 
 
 class _UsageError(Exception):

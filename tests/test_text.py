@@ -1,0 +1,243 @@
+"""Text segmentation (thesis chapter 4): ICA, thresholds against slow references, the binarizer, CLI."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from fitting.errors import CbmError
+from fitting.text import benchmark, binarize, ica, threshold
+from viewer.cli import main
+
+
+# ---------------------------------------------------------------------------------------------- ICA
+
+def _sources(n: int = 20000, seed: int = 1) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 200, n)
+    return np.stack([np.sin(t), np.sign(np.sin(0.37 * t)), rng.laplace(size=n)])
+
+
+@pytest.mark.parametrize("variant", ["symmetric", "deflation"])
+def test_fastica_recovers_known_sources(variant):
+    s = _sources()
+    a = np.random.default_rng(2).normal(size=(3, 3))
+    x = a @ s + np.array([[3.0], [-1.0], [0.5]])
+    r = ica.fastica(x, variant=variant, seed=0)
+    assert r.converged
+    assert ica.match_sources(r.sources, s).min() > 0.99
+    np.testing.assert_allclose(r.mixing @ r.sources + r.mean[:, None], x, atol=1e-9)
+    np.testing.assert_allclose(r.unmixing @ (x - r.mean[:, None]), r.sources, atol=1e-9)
+    np.testing.assert_allclose(np.cov(r.sources, bias=True), np.eye(3), atol=1e-9)  # unit variance, 1/N
+
+
+def test_fastica_reduces_many_mixtures_and_svd_bss_separates():
+    s = _sources()
+    a = np.random.default_rng(3).normal(size=(8, 3))                  # 8 mixtures of 3 sources
+    r = ica.fastica(a @ s, n_components=3)
+    assert r.sources.shape == (3, s.shape[1]) and ica.match_sources(r.sources, s).min() > 0.99
+    b = ica.svd_bss(a[:3] @ s)                                        # smooth sources: lag-1 statistics differ
+    assert ica.match_sources(b.sources, s).min() > 0.99
+
+
+def test_fastica_is_seeded_and_rejects_bad_input():
+    x = np.random.default_rng(4).normal(size=(3, 3)) @ _sources(4000)
+    np.testing.assert_array_equal(ica.fastica(x, seed=5).sources, ica.fastica(x, seed=5).sources)
+    with pytest.raises(CbmError, match="constant"):
+        ica.fastica(np.ones((3, 100)))
+    with pytest.raises(CbmError, match="NaN"):
+        ica.fastica(np.full((3, 10), np.nan))
+
+
+# ----------------------------------------------------------------------------------------- thresholds
+
+def _brute(hist: np.ndarray, kind: str) -> int:
+    i = np.arange(len(hist), dtype=float)
+    best, best_t = None, 0
+    for t in range(len(hist) - 1):
+        h1, h2 = hist[: t + 1], hist[t + 1:]
+        w1, w2 = h1.sum(), h2.sum()
+        if kind == "otsu":
+            if w1 == 0 or w2 == 0:
+                val = 0.0
+            else:
+                m1, m2 = (h1 * i[: t + 1]).sum() / w1, (h2 * i[t + 1:]).sum() / w2
+                val = w1 * w2 * (m1 - m2) ** 2
+            better = best is None or val > best
+        else:
+            if w1 == 0 or w2 == 0:
+                continue
+            m1, m2 = (h1 * i[: t + 1]).sum() / w1, (h2 * i[t + 1:]).sum() / w2
+            v1 = (h1 * (i[: t + 1] - m1) ** 2).sum() / w1
+            v2 = (h2 * (i[t + 1:] - m2) ** 2).sum() / w2
+            if v1 <= 1e-12 or v2 <= 1e-12:
+                continue
+            p1, p2 = w1 / hist.sum(), w2 / hist.sum()
+            val = 1 + 2 * (p1 * np.log(np.sqrt(v1)) + p2 * np.log(np.sqrt(v2))) - 2 * (p1 * np.log(p1) + p2 * np.log(p2))
+            better = best is None or val < best - 1e-12
+        if better:
+            best, best_t = val, t
+    return best_t
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_otsu_and_kittler_match_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(4, 24))
+    hist = np.round(rng.uniform(0, 30, n) * (rng.random(n) > 0.2))
+    hist[rng.integers(n)] += 5
+    hist[-1 - rng.integers(n // 2)] += 5
+    assert threshold.otsu_threshold(hist) == _brute(hist, "otsu")
+    assert threshold.kittler_threshold(hist) == _brute(hist, "kittler")
+
+
+def test_bimodal_threshold_separates_modes():
+    rng = np.random.default_rng(0)
+    img = np.concatenate([rng.normal(60, 8, 500), rng.normal(190, 12, 1500)])
+    truth = np.arange(img.size) < 500
+    for method in ("otsu", "kittler"):
+        t = threshold.global_threshold(img, method)       # any split in the empty gap is optimal
+        assert np.mean(threshold.apply(img, t, "dark") == truth) > 0.999
+
+
+def _slow_local(img: np.ndarray, window: int):
+    r = window // 2
+    pad = np.pad(img, r, mode="symmetric")                 # = scipy.ndimage 'reflect'
+    m = np.empty_like(img)
+    s = np.empty_like(img)
+    for y in range(img.shape[0]):
+        for x in range(img.shape[1]):
+            patch = pad[y: y + window, x: x + window]
+            m[y, x], s[y, x] = patch.mean(), patch.std()
+    return m, s
+
+
+@pytest.mark.parametrize("window", [3, 15])
+def test_niblack_sauvola_match_per_pixel_loop(window):
+    img = np.random.default_rng(1).uniform(0, 255, (9, 13))
+    m, s = _slow_local(img, window)
+    np.testing.assert_allclose(threshold.niblack_threshold(img, window), m - 0.2 * s, atol=1e-8)
+    np.testing.assert_allclose(threshold.sauvola_threshold(img, window), m * (1 + 0.5 * (s / 128 - 1)), atol=1e-8)
+    with pytest.raises(CbmError, match="odd"):
+        threshold.niblack_threshold(img, 4)
+
+
+# ---------------------------------------------------------------------------------------- binarizer
+
+def _shadowed_word() -> tuple[np.ndarray, np.ndarray]:
+    """Dark red word on a textured green board, a soft cast shadow over its right half."""
+    glyphs = benchmark._glyphs("Shadow", benchmark.font_files()[0] if benchmark.font_files() else None, 40, 12)
+    cover = np.clip(np.sum(glyphs, axis=0), 0, 1)
+    h, w = cover.shape
+    rng = np.random.default_rng(0)
+    tex = 1 + 0.1 * benchmark._smooth_noise(rng, (h, w), 3.0)
+    bg, fg = np.array([0.10, 0.45, 0.12]), np.array([0.50, 0.04, 0.03])
+    albedo = bg * tex[:, :, None] * (1 - cover[:, :, None]) + fg * cover[:, :, None]
+    xx = np.arange(w)[None, :]
+    shade = 1 - 0.7 / (1 + np.exp(-(xx - 0.55 * w) / 2.0))
+    rad = np.clip(albedo * shade[:, :, None] * 1.5 + rng.normal(0, 0.003, albedo.shape), 0, 1)
+    from fitting.colour import linear_to_srgb
+
+    img = np.round(linear_to_srgb(rad.astype(np.float32)) * 255).astype(np.uint8)
+    return img, cover >= 0.5
+
+
+def test_binarizer_extracts_shadowed_word():
+    img, truth = _shadowed_word()
+    p, r, f = benchmark.scores(binarize.binarize(img, "ica"), truth)
+    assert f > 90, (p, r, f)
+    # the shadow defeats a global threshold on grey (why the thesis separates components)
+    assert benchmark.scores(binarize.binarize(img, "otsu"), truth)[2] < f
+
+
+def test_features_tell_text_from_blob():
+    img, truth = _shadowed_word()
+    clf = binarize.default_classifier()
+    blob = np.zeros_like(truth)
+    blob[:, : truth.shape[1] // 2] = True
+    assert clf.score(binarize.cc_features(truth))[0] > clf.score(binarize.cc_features(blob))[0]
+    assert binarize.cc_features(np.zeros_like(truth)).shape == (len(binarize.FEATURES),)
+
+
+def test_classifier_found_relative_to_package(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert binarize.TextClassifier.load().weights.shape == (len(binarize.FEATURES),)
+
+
+def test_benchmark_deterministic_and_target_holds():
+    a, b = benchmark.make_sample(0, "specular", 3), benchmark.make_sample(0, "specular", 3)
+    np.testing.assert_array_equal(a.image, b.image)
+    samples = benchmark.generate(6, seed=0, groups=benchmark.MAIN_GROUPS)
+    res = benchmark.evaluate(samples, {m: (lambda im, m=m: binarize.binarize(im, m)) for m in binarize.METHODS})
+    for g in benchmark.MAIN_GROUPS:
+        for proposed in ("ica", "bss"):
+            assert all(res[proposed][g]["f"] > res[m][g]["f"] for m in binarize.BASELINES), (proposed, g)
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+
+def test_cli_binarize_writes_mask_and_components(tmp_path, capsys):
+    from fitting.fileio import read_image, write_png
+
+    img, truth = _shadowed_word()
+    write_png(tmp_path / "w.png", img)
+    assert main(["binarize", str(tmp_path / "w.png"), "-o", str(tmp_path / "m.png"), "--components", str(tmp_path / "ics")]) == 0
+    m = read_image(tmp_path / "m.png")
+    assert m.shape[:2] == truth.shape and set(np.unique(m)) <= {0, 255}
+    assert len(list((tmp_path / "ics").glob("ic_*.png"))) == 6
+    assert main(["binarize", str(tmp_path / "w.png"), "-o", str(tmp_path / "s.png"), "--method", "sauvola"]) == 0
+
+
+def test_cli_errors(tmp_path, capsys):
+    from fitting.fileio import write_png
+
+    assert main(["binarize", str(tmp_path / "nope.png"), "-o", str(tmp_path / "m.png")]) == 2
+    assert "not found" in capsys.readouterr().err
+    write_png(tmp_path / "tiny.png", np.zeros((4, 4, 3), np.uint8))
+    assert main(["binarize", str(tmp_path / "tiny.png"), "-o", str(tmp_path / "m.png")]) == 2
+    assert "too small" in capsys.readouterr().err
+    write_png(tmp_path / "flat.png", np.full((20, 20, 3), 90, np.uint8))
+    assert main(["binarize", str(tmp_path / "flat.png"), "-o", str(tmp_path / "m.png")]) == 2
+    assert "constant" in capsys.readouterr().err
+    img, _ = _shadowed_word()
+    write_png(tmp_path / "w.png", img)
+    assert main(["binarize", str(tmp_path / "w.png"), "-o", str(tmp_path / "m.png"), "--method", "otsu",
+                 "--components", str(tmp_path / "c")]) == 2
+    assert main(["eval-text", "--n", "0"]) == 2
+    assert main(["inscription", str(tmp_path / "none.lp"), "-o", str(tmp_path / "i.png")]) == 2
+    err = capsys.readouterr().err
+    assert all(line.startswith("cbm: ") for line in err.strip().splitlines())
+    with pytest.raises(SystemExit):
+        main(["binarize", str(tmp_path / "w.png"), "-o", str(tmp_path / "m.png"), "--method", "magic"])
+    assert not (tmp_path / "m.png").exists()
+
+
+def test_cli_eval_text_json(capsys):
+    assert main(["eval-text", "--n", "1", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert set(d["methods"]) == set(binarize.METHODS)
+    assert set(d["methods"]["ica"]) == {*benchmark.GROUPS, "overall"}
+
+
+def test_cli_inscription_on_real_capture(tmp_path, capsys):
+    from conftest import REAL_CAPTURE
+    from fitting.fileio import read_image
+
+    if not REAL_CAPTURE.is_file():
+        pytest.fail(f"{REAL_CAPTURE} missing: the shared example capture is needed")
+    out = tmp_path / "t.png"
+    assert main(["inscription", str(REAL_CAPTURE), "-o", str(out), "--scale", "0.25", "--mask", str(tmp_path / "m.png"),
+                 "--components", str(tmp_path / "c")]) == 0
+    assert read_image(out).shape[:2] == read_image(tmp_path / "m.png").shape[:2]
+    assert len(list((tmp_path / "c").glob("ic_*.png"))) == 3
+
+
+def test_grey_input_gives_one_component_per_representation():
+    img, truth = _shadowed_word()
+    g = np.repeat(benchmark.grey(img).round().astype(np.uint8)[:, :, None], 3, axis=2)   # R = G = B: rank 1
+    comps = binarize.components(g)
+    assert comps.shape == (2, *truth.shape)
+    assert binarize.binarize(g).shape == truth.shape
