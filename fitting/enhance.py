@@ -24,7 +24,7 @@ from enum import Enum
 import numpy as np
 
 from .errors import CbmError
-from .evaluate import CBMSettings, cbm_normals, cbm_planes, direct_value, global_value, ptm_value
+from .evaluate import CBMSettings, cbm_normals, cbm_planes, direct_value, global_value, ptm_value, shade_ptm
 from .lights import Light
 from .modelfile import Model, PTM_CHANNELS
 
@@ -186,10 +186,4 @@ def render_enhanced(model: Model, which: str, lights: list[Light], enhance: Enha
     n = ptm_normals(coeffs)
     if enhance is Enhance.SPECULAR:
         return _specular_sum(n, ptm_albedo(coeffs, chroma, n), lights, params)
-    gained = diffuse_gain_coeffs(coeffs, n[..., 0], n[..., 1], params.gain)
-    out = np.zeros(chroma.shape, np.float32)
-    for light in lights:
-        if light.above:
-            lu, lv = light.uv
-            out += ptm_value(gained, lu, lv)[..., None] * chroma * light.rgb
-    return out
+    return shade_ptm(diffuse_gain_coeffs(coeffs, n[..., 0], n[..., 1], params.gain), chroma, lights)

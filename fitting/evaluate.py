@@ -39,8 +39,14 @@ def render_ptm(model: Model, lights: list[Light], component: str | None = None) 
         return render_ptm_normals(model)
     if component is not None:
         raise CbmError(f"PTM has no '{component}' component (only normals); use --model cbm for {component}")
-    coeffs = model.stack(PTM_CHANNELS[:6])
-    chroma = model.stack(PTM_CHANNELS[6:])
+    return shade_ptm(model.stack(PTM_CHANNELS[:6]), model.stack(PTM_CHANNELS[6:]), lights)
+
+
+def shade_ptm(coeffs: np.ndarray, chroma: np.ndarray, lights: list[Light]) -> np.ndarray:
+    """Sum over lights above the surface of intensity * colour * chroma * ptm_value.
+
+    coeffs : (H, W, 6);  chroma : (H, W, 3) -> (H, W, 3) float32 linear.
+    """
     out = np.zeros(chroma.shape, np.float32)
     for light in lights:
         if light.above:
