@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import resource
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +25,7 @@ from .modelfile import Model
 AVAILABLE_MODELS = ("ptm", "cbm")
 
 
-@dataclass
+@dataclass(frozen=True)
 class FitOptions:
     models: tuple[str, ...] = AVAILABLE_MODELS
     rows: int | None = None  # tile height; None: about 32 MB of float32 per tile
@@ -64,7 +64,7 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
                 channels[f"ptm.normal.{c}"] = normals[..., i]
             report.rmse[name] = fit.rmse
         elif name == "cbm":
-            cbm_opts = CBMOptions(**{**options.cbm.__dict__, "rows": options.rows, "progress": options.progress})
+            cbm_opts = replace(options.cbm, rows=options.rows, progress=options.progress)
             fit = fit_cbm(capture, cbm_opts)
             channels.update(fit.channels)
             channels.update(fit.extra)
