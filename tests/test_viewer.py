@@ -413,3 +413,15 @@ def test_enhancement_views_render(app):
     assert s.view().enhance is None  # PTM only
     app.step(dt=0.0)
     s.enhance = None
+
+
+def test_cbm_view_opens_a_ptm_file_in_ptm_mode(tmp_path, capsys):
+    from viewer.cli import main
+
+    ptm = tmp_path / "sample.ptm"
+    with sample_model_file() as sample:
+        assert main(["export", str(sample), "-o", str(ptm)]) == 0
+    shot = tmp_path / "ptm.png"
+    assert main(["view", str(ptm), "--frames", "2", "--screenshot", str(shot)]) == 0
+    assert "view, ptm," in capsys.readouterr().out  # no --mode: a file without CBM shows its PTM
+    assert read_image(shot).std() > 1.0

@@ -102,7 +102,7 @@ class AppOptions:
 
     model_path: Path | None = None
     size: tuple[int, int] = st.DEFAULT_WINDOW
-    mode: Mode = Mode.CBM
+    mode: Mode | None = None  # None: CBM, or PTM for a file without CBM
     component: Component | None = None
     lights: int = 1
     animate: bool = False
@@ -253,12 +253,13 @@ class App:
             model = load_any_model(o.model_path)
             name = Path(o.model_path).name
         self._take_model(model, name)
-        if o.mode not in state.available_modes():
-            raise CbmError(f"--mode {o.mode.value}: {name} holds only {', '.join(model.models)}")
-        st.set_mode(state, o.mode)
+        mode = o.mode or (Mode.CBM if Mode.CBM in state.available_modes() else Mode.PTM)
+        if mode not in state.available_modes():
+            raise CbmError(f"--mode {mode.value}: {name} holds only {', '.join(model.models)}")
+        st.set_mode(state, mode)
         if o.component is not None:
-            if o.component not in o.mode.components:
-                raise CbmError(f"--component {o.component.value}: {o.mode.value} has no such view (PTM has only normals)")
+            if o.component not in mode.components:
+                raise CbmError(f"--component {o.component.value}: {mode.value} has no such view (PTM has only normals)")
             state.component = o.component
         state.exposure_stops = math.log2(o.exposure) if o.exposure > 0 else 0.0
         state.lights = st.spread_lights(o.lights)
@@ -518,6 +519,7 @@ class ScriptResult:
     window_size: tuple[int, int]
     gl_renderer: str
     screenshot: Path | None
+    mode: str  # the view mode shown (the default resolves per model)
 
 
 def run_scripted(options: AppOptions, frames: int, screenshot: Path | None = None, with_panels: bool = False,
@@ -538,7 +540,7 @@ def run_scripted(options: AppOptions, frames: int, screenshot: Path | None = Non
             write_png(screenshot, image if with_panels else app.render_view())
         _, _, view = app._framebuffer_view()
         return ScriptResult(frames, app.times.fps(), 1000.0 * app.times.seconds[0], view, app.state.window_size,
-                            app.state.gl_renderer, screenshot)
+                            app.state.gl_renderer, screenshot, app.state.mode.value)
 
 
 def run(options: AppOptions) -> None:

@@ -452,8 +452,8 @@ def _add_view_parser(sub, ex) -> None:
                               "  cbm view sponge.exr --frames 3 --screenshot shot.png --with-panels --mode split\n"
                               "  cbm view --frames 200 --fps --mode split")
     v.add_argument("model_file", type=Path, nargs="?", default=None, help="model file (.exr); default: the bundled sample")
-    v.add_argument("--mode", default="cbm", choices=[m.value for m in Mode],
-                   help="cbm (default), ptm, split (PTM left, CBM right) or diff")
+    v.add_argument("--mode", default=None, choices=[m.value for m in Mode],
+                   help="cbm (default; ptm for a file without CBM, such as a .ptm), ptm, split (PTM left, CBM right) or diff")
     v.add_argument("--component", default=None, choices=[c.value for c in Component],
                    help="show one CBM term instead of the relit colour")
     v.add_argument("--lights", type=int, default=1, metavar="N",
@@ -499,7 +499,7 @@ def cmd_view(a) -> int:
         raise _usage("no display to show a window on (DISPLAY and WAYLAND_DISPLAY are unset, or --platform null): "
                      "run it on a desktop, under xvfb-run, or as a scripted run: --frames N --screenshot OUT.png")
     options = viewer_app.AppOptions(
-        model_path=a.model_file, size=a.size or DEFAULT_WINDOW, mode=Mode(a.mode),
+        model_path=a.model_file, size=a.size or DEFAULT_WINDOW, mode=Mode(a.mode) if a.mode else None,
         component=Component(a.component) if a.component else None, lights=a.lights, animate=a.animate,
         mesh=a.mesh, exposure=a.exposure, platform=platform)
     if frames is None:
@@ -507,13 +507,13 @@ def cmd_view(a) -> int:
         return 0
     result = viewer_app.run_scripted(options, frames, a.screenshot, a.with_panels)
     if a.screenshot is not None:
-        print(f"wrote {a.screenshot} ({'window with panels' if a.with_panels else 'view'}, {a.mode}, {a.lights} lights)")
+        print(f"wrote {a.screenshot} ({'window with panels' if a.with_panels else 'view'}, {result.mode}, {a.lights} lights)")
     if a.fps:
         w, h = result.window_size
         vw, vh = result.view_size
         print(f"{result.fps:.1f} fps ({1000.0 / result.fps if result.fps else 0.0:.1f} ms/frame) over "
               f"{max(result.frames - 1, 1)} frames after the first ({result.first_frame_ms:.0f} ms, shader compilation); "
-              f"{a.mode}, {a.lights} lights, window {w}x{h}, view {vw}x{vh}; {result.gl_renderer}")
+              f"{result.mode}, {a.lights} lights, window {w}x{h}, view {vw}x{vh}; {result.gl_renderer}")
     return 0
 
 
@@ -649,6 +649,29 @@ def _add_text_parsers(sub, ex) -> None:
     ins.add_argument("--n", dest="n_components", type=int, default=3, help="components to separate (default 3)")
     ins.add_argument("--scale", type=_positive_scale, default=1.0, help="downsample photos on load")
 
+    ed = sub.add_parser("edges", formatter_class=ex, help="Canny edges on the text's independent component",
+                        description="Canny on the grey image and on the most text-like independent component of the "
+                                    "R, G, B channels (thesis §4.3.2, Fig. 4.19): the component has cast shadows "
+                                    "separated out, so its edges follow the text. Thresholds 0.66/1.33 x the median "
+                                    "after a 1-pixel Gaussian blur.",
+                        epilog="example:\n  cbm edges word.jpg -o edges.png\n"
+                               "  cbm edges word.jpg -o edges_mask.png --mask --components out/ics")
+    ed.add_argument("image", type=Path, help="colour image (PNG, JPEG, TIFF)")
+    ed.add_argument("-o", "--out", required=True, type=Path,
+                    help="PNG to write: image | Canny | ICA + Canny side by side (or, with --mask, the ICA edges alone)")
+    ed.add_argument("--mask", action="store_true", help="write only the ICA + Canny edge mask (white edges on black)")
+    ed.add_argument("--components", type=Path, default=None, metavar="DIR", help="also write the independent components to DIR")
+
+    sm = sub.add_parser("shadow-mask", formatter_class=ex, help="shadow mask of a single photo (ICA of log R, G, B)",
+                        description="Separate log R, log G, log B into independent components; the one following "
+                                    "log-luminance and not log-chromaticity is the shadow, split by Otsu "
+                                    "(thesis §4.3.3, Fig. 4.20). Writes black shadows on white.",
+                        epilog="example:\n  cbm shadow-mask photo.jpg -o shadow.png\n"
+                               "  cbm shadow-mask photo.jpg -o shadow.png --component shadow_ic.png")
+    sm.add_argument("image", type=Path, help="colour image (PNG, JPEG, TIFF)")
+    sm.add_argument("-o", "--out", required=True, type=Path, help="mask PNG to write (shadow 0, lit 255)")
+    sm.add_argument("--component", type=Path, default=None, help="also write the shadow component (grey, shadow dark)")
+
 
 def _grey_png(c) -> "np.ndarray":
     import numpy as np
@@ -721,13 +744,41 @@ def cmd_inscription(a) -> int:
     return 0
 
 
+def cmd_edges(a) -> int:
+    from fitting.fileio import read_image, write_png
+    from fitting.text import applications
+
+    img = read_image(a.image)
+    e = applications.ica_edges(img)
+    write_png(a.out, applications.edges_png(e.ica) if a.mask else applications.edges_picture(img, e))
+    if a.components is not None:
+        a.components.mkdir(parents=True, exist_ok=True)
+        for k, c in enumerate(e.components):
+            write_png(a.components / f"ic_{k}.png", _grey_png(c))
+    print(f"wrote {a.out} (Canny {int(e.plain.sum())} edge pixels, ICA component {e.index} + Canny {int(e.ica.sum())})")
+    return 0
+
+
+def cmd_shadow_mask(a) -> int:
+    from fitting.fileio import read_image, write_png
+    from fitting.text import applications, binarize
+
+    r = applications.shadow_mask(read_image(a.image))
+    write_png(a.out, binarize.to_png(r.mask))
+    if a.component is not None:
+        write_png(a.component, _grey_png(binarize.stretch(r.component)))
+    print(f"wrote {a.out} (component {r.index} of 3; {100 * r.mask.mean():.1f}% in shadow)")
+    return 0
+
+
 # --- end text ---
 
 
 COMMANDS = {"simulate": cmd_simulate, "fit": cmd_fit, "relight": cmd_relight, "render": cmd_render,
             "eval": cmd_eval, "info": cmd_info, "eval-separation": cmd_eval_separation, "manifest": cmd_manifest, "bench": cmd_bench, "demo": cmd_demo,
             "view": cmd_view, "export": cmd_export, "import": cmd_import,
-            "binarize": cmd_binarize, "eval-text": cmd_eval_text, "inscription": cmd_inscription}
+            "binarize": cmd_binarize, "eval-text": cmd_eval_text, "inscription": cmd_inscription,
+            "edges": cmd_edges, "shadow-mask": cmd_shadow_mask}
 
 
 class _UsageError(Exception):
