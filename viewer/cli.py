@@ -652,8 +652,8 @@ def _add_text_parsers(sub, ex) -> None:
     ed = sub.add_parser("edges", formatter_class=ex, help="Canny edges on the text's independent component",
                         description="Canny on the grey image and on the most text-like independent component of the "
                                     "R, G, B channels (thesis §4.3.2, Fig. 4.19): the component has cast shadows "
-                                    "separated out, so its edges follow the text. Thresholds 0.66/1.33 x the median "
-                                    "after a 1-pixel Gaussian blur.",
+                                    "separated out, so its edges follow the text. Hysteresis thresholds 0.5 and 1 x "
+                                    "the Otsu threshold of each input, after a 1-pixel Gaussian blur.",
                         epilog="example:\n  cbm edges word.jpg -o edges.png\n"
                                "  cbm edges word.jpg -o edges_mask.png --mask --components out/ics")
     ed.add_argument("image", type=Path, help="colour image (PNG, JPEG, TIFF)")
