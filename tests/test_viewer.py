@@ -75,6 +75,7 @@ def fresh(request):
     st.reset_lights(s)
     st.set_geometry(s, Geometry.PLANE)
     s.mode, s.component, s.message, s.show_panels, s.show_help = Mode.CBM, None, None, True, False
+    s.ic_view = 0
     s.drag_target, s.drag, s.paused, s.requests = st.DragTarget.CAMERA, None, False, []
     assert a.ctx.error == "GL_NO_ERROR"
     yield
@@ -425,3 +426,38 @@ def test_cbm_view_opens_a_ptm_file_in_ptm_mode(tmp_path, capsys):
     assert main(["view", str(ptm), "--frames", "2", "--screenshot", str(shot)]) == 0
     assert "view, ptm," in capsys.readouterr().out  # no --mode: a file without CBM shows its PTM
     assert read_image(shot).std() > 1.0
+
+
+def test_independent_component_view(app):
+    """I shows IC 1..3 of the view's R, G, B in place of the render: the grey drawn is the numpy
+    FastICA component of the rendered view (same seed), up to sign; a changed light recomputes it."""
+    from fitting.text.applications import component_view
+
+    s = app.state
+    h, w = WINDOW[1], WINDOW[0]
+    plain = app.step(dt=0.0, read_window=True)
+    x0 = w - app.render_view().shape[1]
+    body = slice(0, h - 40)  # above the overlay's caption line
+    run_frames(app, [InputFrame(actions=(Action.NEXT_IC,))])
+    assert s.ic_view == 1
+    for k in (1, 2, 3):
+        st.set_ic_view(s, k)
+        shown = app.step(dt=0.0, read_window=True)
+        view = app.render_view()
+        assert np.abs(shown[:, x0:].astype(int) - plain[:, x0:]).mean() > 5.0   # the screenshot changed
+        assert np.ptp(shown[body, x0:], axis=-1).max() == 0                     # grey
+        want = component_view(view.astype(np.float32) / 255.0, k - 1)
+        got = shown[body, x0:, 0].astype(np.float32) / 255.0
+        err = min(np.abs(got - want[body]).mean(), np.abs(got - (1.0 - want[body])).mean())
+        assert err < 0.01, (k, err)
+    # a moved light changes the view and so the component (the app's cache is keyed by the lights)
+    before = app.components.grey.copy()
+    s.lights[0].azimuth += 90.0
+    app.components.interval = 0.0
+    app.step(dt=0.0)
+    assert np.abs(app.components.grey - before).mean() > 0.005
+    app.components.interval = viewer_app.IC_INTERVAL
+    run_frames(app, [InputFrame(actions=(Action.NEXT_IC,))])
+    assert s.ic_view == 0
+    st.set_ic_view(s, 4)
+    assert s.ic_view == 0 and s.message.level is Level.ERROR

@@ -53,6 +53,9 @@ GLSL_VERSION = "#version 330"
 IDLE_WAIT = 0.25
 #: the step of animated time in scripted runs (deterministic frames): 30 frames per second
 SCRIPT_DT = 1.0 / 30.0
+#: seconds between two separations of the IC view while the view keeps changing (dragged or
+#: animated lights): the picture lags a little instead of the UI stalling on every frame
+IC_INTERVAL = 0.2
 
 
 class Platform(Enum):
@@ -129,6 +132,79 @@ class FrameTimes:
         return len(kept) / sum(kept) if kept and sum(kept) > 0 else 0.0
 
 
+class ComponentOverlay:
+    """The IC view: independent component ``state.ic_view`` of the rendered view (FastICA of its
+    display R, G, B, :func:`fitting.text.applications.component_view`), uploaded as a one-channel
+    float texture and drawn over the view rectangle in place of the render.
+
+    The separation is cached by a key of everything the view depends on (mode, component, exposure,
+    lights, camera, geometry, size, model) and redone when the key changes, at most once per
+    ``interval`` seconds while the view keeps changing (0: every changed frame, as scripted runs
+    use); choosing another component or resizing is shown at once.
+    """
+
+    VERTEX = """#version 330
+in vec2 in_pos;
+out vec2 uv;
+void main() { uv = in_pos * 0.5 + 0.5; gl_Position = vec4(in_pos, 0.0, 1.0); }
+"""
+    FRAGMENT = """#version 330
+uniform sampler2D grey;
+in vec2 uv;
+out vec4 colour;
+void main() { float g = texture(grey, uv).r; colour = vec4(g, g, g, 1.0); }
+"""
+
+    def __init__(self, ctx: moderngl.Context, interval: float = IC_INTERVAL) -> None:
+        self.ctx = ctx
+        self.interval = interval
+        self.program = ctx.program(vertex_shader=self.VERTEX, fragment_shader=self.FRAGMENT)
+        quad = ctx.buffer(np.array([-1, -1, 1, -1, -1, 1, 1, 1], np.float32).tobytes())
+        self.vao = ctx.vertex_array(self.program, [(quad, "2f", "in_pos")])
+        self._quad = quad
+        self.texture: moderngl.Texture | None = None
+        self.key: tuple | None = None
+        self.grey: np.ndarray | None = None  # (H, W) float32 0..1, row 0 at the top: what is shown
+        self.index = -1
+        self.computed_at = -math.inf
+
+    def update(self, key: tuple, size: tuple[int, int], render: Callable[[], np.ndarray], index: int) -> None:
+        """Separate again if ``key`` changed (and ``interval`` has passed, or the size changed)."""
+        now = time.perf_counter()
+        if key == self.key:
+            return
+        # throttle only a view that keeps changing; a new component or size is shown at once
+        if (self.grey is not None and self.grey.shape == size[::-1] and index == self.index
+                and now - self.computed_at < self.interval):
+            return
+        from fitting.text.applications import component_view
+
+        grey = component_view(render().astype(np.float32) / 255.0, index)
+        self.key, self.index, self.grey, self.computed_at = key, index, grey, time.perf_counter()
+        if self.texture is None or self.texture.size != size:
+            if self.texture is not None:
+                self.texture.release()
+            self.texture = self.ctx.texture(size, 1, dtype="f4")
+            self.texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self.texture.write(np.ascontiguousarray(grey[::-1]).tobytes())  # GL rows go bottom up
+
+    def draw(self, target: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int]) -> None:
+        if self.texture is None:
+            return
+        target.use()
+        target.viewport = (*origin, *size)
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
+        self.texture.use(0)
+        self.program["grey"].value = 0
+        self.vao.render(moderngl.TRIANGLE_STRIP)
+
+    def release(self) -> None:
+        for obj in (self.texture, self.vao, self._quad, self.program):
+            if obj is not None:
+                obj.release()
+        self.texture = None
+
+
 class App:
     """One viewer window.  ``with App(options) as app: app.step() ...``; :func:`run` loops.
 
@@ -152,6 +228,7 @@ class App:
             self._window = self._open_window()
             self.ctx = self._detect_context()
             self.renderer = Renderer(self.ctx)
+            self.components = ComponentOverlay(self.ctx, 0.0 if options.sync_frames else IC_INTERVAL)
             self._start_imgui()
             self.state = self._initial_state()
         except BaseException:
@@ -372,6 +449,8 @@ class App:
         screen.use()
         screen.clear(0.06, 0.06, 0.07, 1.0)
         self._draw_view(target=screen, origin=origin, size=size)
+        if state.ic_view:
+            self._draw_component_view(screen, origin, size)
         screen.viewport = (0, 0, *fb_size)
         screen.use()
         imgui.render()
@@ -402,6 +481,25 @@ class App:
             state.error(str(exc))
             state.mode, state.component = state.available_modes()[0], None
         return None
+
+    def _draw_component_view(self, screen: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int]) -> None:
+        """The IC view over the view rectangle (see :class:`ComponentOverlay`)."""
+        state = self.state
+        key = (state.ic_view, repr(state.view()), repr(state.scene_lights()), repr(state.camera(self.extent)),
+               state.geometry, state.mesh_name, id(state.model), size)
+        def render() -> np.ndarray:
+            image = self._draw_view(None, (0, 0), size)
+            if image is None:
+                raise CbmError(state.message.text if state.message else "nothing to render")
+            return image
+
+        try:
+            self.components.update(key, size, render, state.ic_view - 1)
+        except CbmError as exc:  # a grey or flat view has fewer components: say so, show the render
+            state.error(f"IC view off: {exc}")
+            state.ic_view = 0
+            return
+        self.components.draw(screen, origin, size)
 
     def _make_current(self) -> None:
         glfw.make_context_current(self._window)
@@ -490,6 +588,9 @@ class App:
                 self._readback = None
             self.renderer.release()
             self.renderer = None
+        if getattr(self, "components", None) is not None:
+            self.components.release()
+            self.components = None
         if getattr(self, "ctx", None) is not None:
             self.ctx.release()
             self.ctx = None

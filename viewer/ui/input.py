@@ -22,6 +22,7 @@ class Action(Enum):
     MODE_SPLIT = "split: PTM left, CBM right"
     MODE_DIFF = "diff: heat map of |CBM - PTM|"
     NEXT_COMPONENT = "next component (direct, global, shadow, specular, normals)"
+    NEXT_IC = "independent components of the view: off, IC 1, IC 2, IC 3"
     SCREENSHOT = "screenshot of the view"
     SCREENSHOT_PANELS = "screenshot of the window, panels included"
     RESET = "reset camera, exposure and divider"
@@ -58,6 +59,7 @@ KEYS: tuple[KeyBinding, ...] = (
     KeyBinding(("_3",), "3", Action.MODE_SPLIT),
     KeyBinding(("_4",), "4", Action.MODE_DIFF),
     KeyBinding(("c",), "C", Action.NEXT_COMPONENT),
+    KeyBinding(("i",), "I", Action.NEXT_IC),
     KeyBinding(("s", "f12"), "S / F12", Action.SCREENSHOT),
     KeyBinding(("s", "f12"), "Shift+S / Shift+F12", Action.SCREENSHOT_PANELS, shift=True),
     KeyBinding(("r",), "R", Action.RESET),
@@ -119,6 +121,8 @@ def apply_action(state: ViewerState, action: Action) -> None:
         st.set_mode(state, modes[action])
     elif action is Action.NEXT_COMPONENT:
         st.cycle_component(state)
+    elif action is Action.NEXT_IC:
+        st.cycle_ic_view(state)
     elif action is Action.SCREENSHOT:
         state.requests.append(st.Screenshot(with_panels=False))
     elif action is Action.SCREENSHOT_PANELS:

@@ -148,6 +148,11 @@ def view_panel(state: ViewerState) -> None:
     changed, index = imgui.combo("component (C)", options.index(state.component), names)
     if changed:
         st.set_component(state, options[index])
+    ic_names = ["off", *(f"ICA {k}" for k in range(1, st.IC_VIEWS + 1))]
+    changed, k = imgui.combo("independent components (I)", state.ic_view, ic_names)
+    if changed:
+        st.set_ic_view(state, k)
+    imgui.set_item_tooltip("FastICA of the view's R, G, B: one independent component in grey, instead of the render")
     changed, stops = imgui.slider_float("exposure", state.exposure_stops, *st.EXPOSURE_LIMITS, "%+.2f stops")
     if changed:
         st.set_exposure(state, stops)
@@ -392,6 +397,8 @@ def view_overlay(state: ViewerState) -> None:
         lines.append("light-drag mode (L)")
     if state.component is not None:
         lines.append(f"{MODE_LABELS[state.mode]}: {state.component.value}")
+    if state.ic_view:
+        lines.append(f"independent component {state.ic_view} of the view's R, G, B (I)")
     if not state.show_panels and state.message is not None:
         lines.append(state.message.text)
     for k, text in enumerate(lines):

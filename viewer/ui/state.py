@@ -50,6 +50,8 @@ ZOOM_LIMITS = (0.25, 64.0)
 EXPOSURE_LIMITS = (-6.0, 6.0)
 #: a dragged light stays this far inside the hemisphere's rim (its z above ~0.1)
 RIM = 0.995
+#: independent components the IC view offers (FastICA of the view's R, G, B gives three)
+IC_VIEWS = 3
 
 
 class Geometry(Enum):
@@ -216,6 +218,7 @@ class ViewerState:
     model_name: str = ""
     mode: Mode = Mode.CBM
     component: Component | None = None
+    ic_view: int = 0  # 0: the render; k = 1..IC_VIEWS: independent component k of it, in grey
     exposure_stops: float = 0.0
     filter: Filter = Filter.NEAREST
     split: float = 0.5
@@ -397,6 +400,19 @@ def set_component(state: ViewerState, component: Component | None) -> None:
 def cycle_component(state: ViewerState) -> None:
     options = state.mode.components
     state.component = options[(options.index(state.component) + 1) % len(options)]
+
+
+def set_ic_view(state: ViewerState, k: int) -> None:
+    """Show independent component ``k`` (1..IC_VIEWS) of the view instead of the render; 0: the render."""
+    if not 0 <= k <= IC_VIEWS:
+        state.error(f"independent component {k}: the view has {IC_VIEWS} (0 shows the render)")
+        return
+    state.ic_view = k
+
+
+def cycle_ic_view(state: ViewerState) -> None:
+    """I: off, IC 1, IC 2, IC 3, off."""
+    state.ic_view = (state.ic_view + 1) % (IC_VIEWS + 1)
 
 
 def set_exposure(state: ViewerState, stops: float) -> None:
