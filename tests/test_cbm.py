@@ -204,3 +204,13 @@ def test_folded_classifier_equals_plain_pseudo_inverse():
     training = shadows.ShadowTraining.build(dirs)
     labels = np.concatenate([np.where(lit, 1.0, -1.0), shadows.densified_labels(lit, same, training.edges)])
     np.testing.assert_allclose(training.fit(lit, same), (training.pinv @ labels).T, atol=2e-5)
+
+
+def test_collinear_lights_train_without_densification():
+    # lights in one vertical plane (a common arc rig): no triangulation, the classifier still fits
+    elev = np.deg2rad(np.linspace(20, 80, 9))
+    dirs = np.stack([np.cos(elev), np.zeros_like(elev), np.sin(elev)], axis=1)
+    assert len(shadows.light_edges(dirs)) == 0
+    lit = np.random.default_rng(0).random((9, 10)) > 0.5
+    a = shadows.ShadowTraining.build(dirs).fit(lit, np.full(lit.shape, 0.5, np.float32))
+    assert a.shape == (10, 6) and np.isfinite(a).all()

@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import Delaunay
+from scipy.spatial import Delaunay, QhullError
 
 from .. import basis
 from ..colour import linear_to_srgb
@@ -137,7 +137,7 @@ def light_edges(directions: np.ndarray) -> np.ndarray:
         return np.zeros((0, 2), int)
     try:
         tri = Delaunay(d[:, :2])
-    except Exception:  # collinear lights (QhullError): no triangulation, no densification
+    except QhullError:  # collinear or too few distinct lights: no triangulation, no densification
         return np.zeros((0, 2), int)
     edges = {tuple(sorted((int(s[i]), int(s[(i + 1) % 3])))) for s in tri.simplices for i in range(3)}
     e = np.array(sorted(edges), int)
