@@ -113,7 +113,7 @@ def same_state_fraction(lit: np.ndarray) -> np.ndarray:
     h, w = lit.shape
     r_max = WINDOWS[-1] // 2
     counts = np.pad(lit.astype(np.int32), r_max, mode="edge")
-    sat = np.zeros((h + 2 * r_max + 1, w + 2 * r_max + 1), np.int64)
+    sat = np.zeros((h + 2 * r_max + 1, w + 2 * r_max + 1), np.int32)  # counts < 2^31 below 46k x 46k
     sat[1:, 1:] = counts.cumsum(axis=0).cumsum(axis=1)
     f = lit.astype(np.float32)
     out = np.full(lit.shape, np.nan, np.float32)
@@ -220,13 +220,18 @@ class ShadowTraining:
         n, npix = lit.shape
         coeffs = self.merged @ np.where(lit, np.float32(1.0), np.float32(-1.0))  # (6, P)
         if len(self.edges):
+            from scipy import sparse
+
             e, p, soft = _transitions(lit, same, self.edges)
             base = np.where(lit[self.edges[e, 0], p], np.float32(1.0), np.float32(-1.0))
             steps = len(EDGE_STEPS)
-            # each transition's correction to the six coefficients, summed over the steps: (6, T)
-            delta = sum(self.pinv[:, n + e * steps + k] * (soft[k] - base) for k in range(steps))
-            for c in range(6):
-                coeffs[c] += np.bincount(p, weights=delta[c], minlength=npix).astype(np.float32)
+            # corrections (soft - base) at the transitions, as a sparse (E * steps, P) matrix, times
+            # the interpolated lights' pinv columns: one sparse-dense product for all of them
+            rows = (e[None, :] * steps + np.arange(steps)[:, None]).ravel()
+            cols = np.tile(p, steps)
+            corr = sparse.csr_matrix(((soft - base[None]).ravel(), (rows, cols)),
+                                     shape=(len(self.edges) * steps, npix))
+            coeffs += np.asarray((corr.T @ self.pinv[:, n:].T).T, dtype=np.float32)
         return coeffs.T
 
 
