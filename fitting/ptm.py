@@ -111,18 +111,24 @@ def ptm_normals(coeffs: np.ndarray) -> np.ndarray:
     the linear terms is used instead: a3 ~ rho nx, a4 ~ rho ny, a5 ~ rho nz.
     coeffs : (..., 6) -> (..., 3) unit normals (x right, y up, z toward the camera).
     """
-    a0, a1, a2, a3, a4, a5 = np.moveaxis(np.asarray(coeffs, np.float64), -1, 0)
+    c = np.asarray(coeffs, np.float32)
+    a0, a1, a2, a3, a4, a5 = (c[..., k] for k in range(6))
     det = 4.0 * a0 * a1 - a2 * a2
     has_max = (a0 < 0) & (det > 1e-12)
-    safe = np.where(has_max, det, 1.0)  # avoid dividing by ~0 where the branch is not taken
-    lu0 = (a2 * a4 - 2.0 * a1 * a3) / safe
-    lv0 = (a2 * a3 - 2.0 * a0 * a4) / safe
+    inv = 1.0 / np.where(has_max, det, 1.0)  # avoid dividing by ~0 where the branch is not taken
+    n = np.empty(c.shape[:-1] + (3,), np.float32)
+    lu0 = (a2 * a4 - 2.0 * a1 * a3) * inv
+    lv0 = (a2 * a3 - 2.0 * a0 * a4) * inv
     r2 = lu0 * lu0 + lv0 * lv0
-    # a maximum outside the unit disk is pulled onto its rim (a grazing normal)
-    shrink = np.where(r2 > 1.0, 1.0 / np.sqrt(np.maximum(r2, 1e-30)), 1.0)
-    lu0, lv0 = lu0 * shrink, lv0 * shrink
-    nz = np.sqrt(np.clip(1.0 - lu0 * lu0 - lv0 * lv0, 0.0, 1.0))
-    lam = np.stack([a3, a4, np.maximum(a5, 1e-6)], axis=-1)
-    n = np.where(has_max[..., None], np.stack([lu0, lv0, nz], axis=-1), lam)
-    norm = np.linalg.norm(n, axis=-1, keepdims=True)
-    return (n / np.maximum(norm, 1e-12)).astype(np.float32)
+    # a maximum outside the unit disk is pulled onto its rim: a grazing normal, z = 0 exactly
+    # (sqrt(1 - |l0|^2) of the rescaled l0 would turn float32 rounding into ~1e-4; the shader agrees)
+    outside = r2 > 1.0
+    shrink = np.where(outside, 1.0 / np.sqrt(np.maximum(r2, 1.0)), 1.0)
+    lu0 *= shrink
+    lv0 *= shrink
+    nz = np.where(outside, 0.0, np.sqrt(np.maximum(1.0 - r2, 0.0)))
+    n[..., 0] = np.where(has_max, lu0, a3)
+    n[..., 1] = np.where(has_max, lv0, a4)
+    n[..., 2] = np.where(has_max, nz, np.maximum(a5, 1e-6))
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+    return n
