@@ -93,19 +93,25 @@ class ApproximateSeparation:
                                        mode="nearest")
 
     def _floor_rows(self, r0: int, r1: int) -> np.ndarray:
-        """Bilinear upsampling of the stored floors to rows [r0, r1): (N, r1-r0, W, 3)."""
+        """Bilinear upsampling of the stored floors to rows [r0, r1): (N, r1-r0, W, 3).
+
+        The grid step is an integer, so each coarse cell spans ``step`` output samples with the
+        same ``step`` weights: the upsampling is a broadcast against those weights (no gathers),
+        the last coarse row and column repeated past the edge.
+        """
         h, w = self.shape
-        ys = (np.arange(r0, r1) / self.step).clip(0, self.floor.shape[1] - 1)
-        xs = (np.arange(w) / self.step).clip(0, self.floor.shape[2] - 1)
-        y0 = np.floor(ys).astype(int)
-        x0 = np.floor(xs).astype(int)
-        y1 = np.minimum(y0 + 1, self.floor.shape[1] - 1)
-        x1 = np.minimum(x0 + 1, self.floor.shape[2] - 1)
-        fy = (ys - y0)[None, :, None, None].astype(FLOAT)
-        fx = (xs - x0)[None, None, :, None].astype(FLOAT)
-        f = self.floor
-        rows = f[:, y0] * (1 - fy) + f[:, y1] * fy  # along y on the coarse grid first: cheap
-        return rows[:, :, x0] * (1 - fx) + rows[:, :, x1] * fx
+        s = self.step
+        t = (np.arange(s, dtype=FLOAT) / s)[:, None]  # (step, 1): weights within a cell
+        c0, c1 = r0 // s, (r1 - 1) // s + 1  # coarse rows covering [r0, r1)
+        f = self.floor[:, c0:c1 + 1]
+        f = np.concatenate([f, f[:, -1:]], axis=1) if c1 + 1 > self.floor.shape[1] else f
+        # along y: (N, cells, step, ws, 3) -> rows of the output
+        rows = f[:, :-1, None] * (1 - t)[None, None, :, :, None] + f[:, 1:, None] * t[None, None, :, :, None]
+        rows = rows.reshape(f.shape[0], -1, *f.shape[2:])[:, r0 - c0 * s: r1 - c0 * s]
+        rows = np.concatenate([rows, rows[:, :, -1:]], axis=2)  # repeat the last column
+        # along x: (N, h, cells, step, 3)
+        cols = rows[:, :, :-1, None] * (1 - t)[None, None, None] + rows[:, :, 1:, None] * t[None, None, None]
+        return cols.reshape(*rows.shape[:2], -1, 3)[:, :, :w]
 
     def split(self, tile: Tile) -> tuple[np.ndarray, np.ndarray]:
         """Direct and global (N, h, W, 3) for one tile of the capture."""
