@@ -128,6 +128,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
         out = {name: np.empty((h, w), np.float32) for name in CBM_CHANNELS}
         extra = {name: np.empty((h, w), np.float32) for m in models[1:] for name in alternative_channels(m)}
         sub = _Subsample(h, w)
+        flag_sigmas = terms.SPECULAR_SIGMAS["nayar" if capture.has_patterns else "approximate"]
         for tile in capture.tiles(options.rows, bar):
             r0, r1 = tile.rows
             d, g = split(tile)
@@ -135,7 +136,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
             dl, gl = colour.grey(d), colour.grey(g)
             lit_t = lit[:, r0:r1].reshape(n, -1)
             planes = _fit_tile(d, g, dl, gl, valid, lit_t, same[:, r0:r1].reshape(n, -1).astype(np.float32),
-                               dirs, training, ddesign, prior, models, options)
+                               dirs, training, ddesign, prior, models, flag_sigmas)
             for name, arr in planes.items():
                 (out if name in out else extra)[name][r0:r1] = arr.reshape(r1 - r0, w)
             idx = sub.take(r0 * w, (r1 - r0) * w)
@@ -170,12 +171,12 @@ def smooth_lobe(plane: np.ndarray) -> np.ndarray:
     return ndimage.median_filter(plane, size=LOBE_WINDOW, mode="nearest")
 
 
-def _fit_tile(d, g, dl, gl, valid, lit, same, dirs, training, ddesign, prior, models, options
+def _fit_tile(d, g, dl, gl, valid, lit, same, dirs, training, ddesign, prior, models, flag_sigmas
               ) -> dict[str, np.ndarray]:
     """All coefficient planes (P,) of one tile, by channel name."""
     level = shadows.reference_level(dl)
     shadow = training.fit(lit, same)
-    direct, spec, sigma = terms.fit_direct(dl, lit, valid, ddesign, level)
+    direct, spec, sigma = terms.fit_direct(dl, lit, valid, ddesign, level, flag_sigmas)
     predicted = ddesign.astype(np.float32) @ direct.T  # unshadowed direct luminance, (N, P)
     usable = lit & valid & ~spec
     direct_rgb, _ = fit_chroma(d, np.maximum(predicted, 0.0), usable)

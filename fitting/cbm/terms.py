@@ -21,15 +21,18 @@ def direct_design(directions: np.ndarray, direct_model: str) -> np.ndarray:
     return np.stack([d[:, 0], d[:, 1], last], axis=1)
 
 
-#: a sample more than this many residual deviations above the direct fit counts as specular
-SPECULAR_SIGMAS = 1.0
+#: a sample more than this many residual deviations above the direct fit counts as specular: with
+#: a measured (Nayar) separation, and with the approximate one, whose error the direct residuals
+#: carry, so a lobe there needs stronger evidence.  Measured held-out CBM RMSE: simulator (Nayar)
+#: cloth 13.6 at 1 sigma vs 14.9 at 2; real icon (approximate, half size) 16.3 at 1 vs 15.1 at 2.
+SPECULAR_SIGMAS = {"nayar": 1.0, "approximate": 2.0}
 #: ...and it must also exceed this fraction of the pixel's direct level (noise alone never does)
 SPECULAR_MIN_FRACTION = 0.01
 FLAG_ROUNDS = 2
 
 
-def fit_direct(dl: np.ndarray, lit: np.ndarray, valid: np.ndarray, design: np.ndarray, level: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def fit_direct(dl: np.ndarray, lit: np.ndarray, valid: np.ndarray, design: np.ndarray, level: np.ndarray,
+               flag_sigmas: float = SPECULAR_SIGMAS["nayar"]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Direct coefficients (P, 3) on lit, valid, non-specular samples; the specular flags (N, P);
     and the residual scale sigma (P,) of the non-specular samples.
 
@@ -46,7 +49,7 @@ def fit_direct(dl: np.ndarray, lit: np.ndarray, valid: np.ndarray, design: np.nd
         keep = usable & ~spec
         # robust-enough scale: mean absolute residual of the kept samples, x1.25 (Gaussian MAD ratio)
         sigma = 1.25 * np.abs(resid * keep).sum(axis=0) / np.maximum(keep.sum(axis=0), 1)
-        spec = usable & (resid > np.maximum(SPECULAR_SIGMAS * sigma, SPECULAR_MIN_FRACTION * level)[None])
+        spec = usable & (resid > np.maximum(flag_sigmas * sigma, SPECULAR_MIN_FRACTION * level)[None])
     coeffs = masked_lstsq(design, dl, usable & ~spec)
     return coeffs, spec, sigma
 
