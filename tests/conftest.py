@@ -83,3 +83,26 @@ def cli_ctx(gl_ctx, monkeypatch):
 
     monkeypatch.setattr(context, "standalone", contextlib.contextmanager(lambda: (yield gl_ctx)))
     return gl_ctx
+
+
+def shadowed_word(width: float = 2.0, snap_edge: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
+    """Dark red word on a textured green board, a cast shadow (x 0.3) over its right part.
+
+    Returns the 8-bit sRGB image, the true text mask and the shadow edge's column (0.55 of the
+    width, rounded down when ``snap_edge``); ``width`` is the sigmoid width of the shadow edge, px.
+    """
+    from fitting.colour import linear_to_srgb
+    from fitting.text import benchmark
+
+    fonts = benchmark.font_files()
+    glyphs = benchmark._glyphs("Shadow", fonts[0] if fonts else None, 40, 12)
+    cover = np.clip(np.sum(glyphs, axis=0), 0, 1)
+    h, w = cover.shape
+    rng = np.random.default_rng(0)
+    tex = 1 + 0.1 * benchmark._smooth_noise(rng, (h, w), 3.0)
+    bg, fg = np.array([0.10, 0.45, 0.12]), np.array([0.50, 0.04, 0.03])
+    albedo = bg * tex[:, :, None] * (1 - cover[:, :, None]) + fg * cover[:, :, None]
+    edge = int(0.55 * w) if snap_edge else 0.55 * w
+    shade = np.broadcast_to(1 - 0.7 / (1 + np.exp(-(np.arange(w) - edge) / width)), (h, w))
+    rad = np.clip(albedo * shade[:, :, None] * 1.5 + rng.normal(0, 0.003, albedo.shape), 0, 1)
+    return np.round(linear_to_srgb(rad.astype(np.float32)) * 255).astype(np.uint8), cover >= 0.5, edge

@@ -8,6 +8,7 @@ import os
 import numpy as np
 import pytest
 
+from conftest import shadowed_word
 from fitting.errors import CbmError
 from fitting.text import benchmark, binarize, ica, threshold
 from viewer.cli import main
@@ -129,20 +130,8 @@ def test_niblack_sauvola_match_per_pixel_loop(window):
 
 def _shadowed_word() -> tuple[np.ndarray, np.ndarray]:
     """Dark red word on a textured green board, a soft cast shadow over its right half."""
-    glyphs = benchmark._glyphs("Shadow", benchmark.font_files()[0] if benchmark.font_files() else None, 40, 12)
-    cover = np.clip(np.sum(glyphs, axis=0), 0, 1)
-    h, w = cover.shape
-    rng = np.random.default_rng(0)
-    tex = 1 + 0.1 * benchmark._smooth_noise(rng, (h, w), 3.0)
-    bg, fg = np.array([0.10, 0.45, 0.12]), np.array([0.50, 0.04, 0.03])
-    albedo = bg * tex[:, :, None] * (1 - cover[:, :, None]) + fg * cover[:, :, None]
-    xx = np.arange(w)[None, :]
-    shade = 1 - 0.7 / (1 + np.exp(-(xx - 0.55 * w) / 2.0))
-    rad = np.clip(albedo * shade[:, :, None] * 1.5 + rng.normal(0, 0.003, albedo.shape), 0, 1)
-    from fitting.colour import linear_to_srgb
-
-    img = np.round(linear_to_srgb(rad.astype(np.float32)) * 255).astype(np.uint8)
-    return img, cover >= 0.5
+    img, text, _ = shadowed_word(width=2.0)
+    return img, text
 
 
 def test_binarizer_extracts_shadowed_word():

@@ -8,6 +8,7 @@ import pytest
 from scipy import ndimage
 
 from fitting.colour import linear_to_srgb
+from conftest import shadowed_word
 from fitting.errors import CbmError
 from fitting.text import applications, benchmark
 from viewer.cli import main
@@ -30,17 +31,8 @@ def _cast_shadow_scene(h: int = 96, w: int = 128) -> tuple[np.ndarray, np.ndarra
 
 
 def _word_under_shadow() -> tuple[np.ndarray, np.ndarray, int]:
-    """Red word on a textured green board, a cast shadow (x 0.3) from column ``edge`` rightwards."""
-    glyphs = benchmark._glyphs("Shadow", benchmark.font_files()[0] if benchmark.font_files() else None, 40, 12)
-    cover = np.clip(np.sum(glyphs, axis=0), 0, 1)
-    h, w = cover.shape
-    rng = np.random.default_rng(0)
-    tex = 1 + 0.1 * benchmark._smooth_noise(rng, (h, w), 3.0)
-    bg, fg = np.array([0.10, 0.45, 0.12]), np.array([0.50, 0.04, 0.03])
-    albedo = bg * tex[:, :, None] * (1 - cover[:, :, None]) + fg * cover[:, :, None]
-    edge = int(0.55 * w)
-    shade = np.broadcast_to(1 - 0.7 / (1 + np.exp(-(np.arange(w) - edge) / 1.0)), (h, w))
-    return _to_u8(albedo * shade[:, :, None] * 1.5 + rng.normal(0, 0.003, albedo.shape)), cover >= 0.5, edge
+    """The shadowed word with a sharp shadow edge (1 px) at a whole column."""
+    return shadowed_word(width=1.0, snap_edge=True)
 
 
 def test_shadow_mask_finds_cast_shadow():
