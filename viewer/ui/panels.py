@@ -118,16 +118,24 @@ def model_panel(state: ViewerState) -> None:
             if isinstance(errors, dict):
                 text = ", ".join(f"{k} {v:.4f}" if isinstance(v, (int, float)) else f"{k} {v}" for k, v in errors.items())
                 imgui.text_wrapped(f"{name.upper()}: {text}")
-    imgui.set_next_item_width(-60.0)
-    entered, state.model_path_input = imgui.input_text("##model_path", state.model_path_input,
-                                                       imgui.InputTextFlags_.enter_returns_true)
-    imgui.set_item_tooltip("path of a model file (.exr) to open")
+    _path_opener(state, "model", "Open", -60.0, "path of a model file (.exr) to open", st.OpenModel,
+                 "Open a cbm model", ["OpenEXR model", "*.exr", "All files", "*"])
+
+
+def _path_opener(state: ViewerState, kind: str, button: str, width: float, tooltip: str, request,
+                 dialog_title: str, patterns: list[str]) -> None:
+    """A path field (``state.<kind>_path_input``) with an Open button, and Browse... where native
+    dialogs exist; opening queues ``request(path)``."""
+    attr = f"{kind}_path_input"
+    imgui.set_next_item_width(width)
+    entered, value = imgui.input_text(f"##{kind}_path", getattr(state, attr), imgui.InputTextFlags_.enter_returns_true)
+    setattr(state, attr, value)
+    imgui.set_item_tooltip(tooltip)
     imgui.same_line()
-    if (imgui.button("Open") or entered) and state.model_path_input.strip():
-        state.requests.append(st.OpenModel(Path(state.model_path_input.strip()).expanduser()))
-    if state.can_browse:
-        if imgui.button("Browse...##model") and state.dialog is None:
-            _start_dialog(state, "model", "Open a cbm model", ["OpenEXR model", "*.exr", "All files", "*"])
+    if (imgui.button(button) or entered) and value.strip():
+        state.requests.append(request(Path(value.strip()).expanduser()))
+    if state.can_browse and imgui.button(f"Browse...##{kind}") and state.dialog is None:
+        _start_dialog(state, kind, dialog_title, patterns)
 
 
 def view_panel(state: ViewerState) -> None:
@@ -306,15 +314,8 @@ def geometry_panel(state: ViewerState) -> None:
             st.set_geometry(state, geometry)
     if state.geometry is Geometry.FILE:
         imgui.text(f"mesh: {state.mesh_name}")
-    imgui.set_next_item_width(-96.0)
-    entered, state.mesh_path_input = imgui.input_text("##mesh_path", state.mesh_path_input,
-                                                      imgui.InputTextFlags_.enter_returns_true)
-    imgui.set_item_tooltip("OBJ, PLY or glTF file with texture coordinates")
-    imgui.same_line()
-    if (imgui.button("Open mesh") or entered) and state.mesh_path_input.strip():
-        state.requests.append(st.OpenMesh(Path(state.mesh_path_input.strip()).expanduser()))
-    if state.can_browse and imgui.button("Browse...##mesh") and state.dialog is None:
-        _start_dialog(state, "mesh", "Open a mesh with UVs", ["Meshes", "*.obj *.ply *.glb *.gltf", "All files", "*"])
+    _path_opener(state, "mesh", "Open mesh", -96.0, "OBJ, PLY or glTF file with texture coordinates", st.OpenMesh,
+                 "Open a mesh with UVs", ["Meshes", "*.obj *.ply *.glb *.gltf", "All files", "*"])
     imgui.text("drag moves:")
     for target in DragTarget:
         imgui.same_line()
