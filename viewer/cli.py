@@ -163,7 +163,7 @@ def cmd_fit(a) -> int:
     from fitting.pipeline import FitOptions, fit_capture, AVAILABLE_MODELS
 
     if a.out.suffix.lower() != ".exr":
-        raise _usage(f"-o {a.out}: the model file must end in .exr")
+        raise _UsageError(f"-o {a.out}: the model file must end in .exr")
     t0 = time.perf_counter()
     cap = load_capture(a.capture, scale=a.scale)
     h, w = cap.shape
@@ -190,10 +190,10 @@ def cmd_relight(a) -> int:
     from fitting.ptmfile import load_any_model
 
     if a.out.suffix.lower() != ".png":
-        raise _usage(f"-o {a.out}: write a .png")
+        raise _UsageError(f"-o {a.out}: write a .png")
     lights = [parse_light(t) for t in a.light]
     if len(lights) > MAX_LIGHTS:
-        raise _usage(f"{len(lights)} lights given; at most {MAX_LIGHTS}")
+        raise _UsageError(f"{len(lights)} lights given; at most {MAX_LIGHTS}")
     model = load_any_model(a.model_file)
     model.require(a.model)
     img = render(model, a.model, lights, component=a.component)
@@ -293,7 +293,7 @@ def cmd_bench(a) -> int:
     from fitting import bench
 
     if not (a.fit or a.render):
-        raise _usage("say what to benchmark: --fit, --render or both")
+        raise _UsageError("say what to benchmark: --fit, --render or both")
     if a.fit:
         print(bench.fit_benchmark(a.size, a.lights, a.repeat))
     if a.render:
@@ -409,7 +409,7 @@ def cmd_render(a) -> int:
     from viewer.textures import Filter
 
     if a.out.suffix.lower() != ".png":
-        raise _usage(f"-o {a.out}: write a .png")
+        raise _UsageError(f"-o {a.out}: write a .png")
     lights = [parse_light(t) for t in a.light] if a.light else None
     camera = parse_camera(a.camera) if a.camera else None
     filt = Filter(a.filter) if a.filter else None
@@ -477,18 +477,18 @@ def cmd_view(a) -> int:
     from fitting.lights import MAX_LIGHTS
 
     if not 1 <= a.lights <= MAX_LIGHTS:
-        raise _usage(f"--lights {a.lights}: choose 1 to {MAX_LIGHTS}")
+        raise _UsageError(f"--lights {a.lights}: choose 1 to {MAX_LIGHTS}")
     if a.screenshot is not None and a.screenshot.suffix.lower() != ".png":
-        raise _usage(f"--screenshot {a.screenshot}: write a .png")
+        raise _UsageError(f"--screenshot {a.screenshot}: write a .png")
     if a.with_panels and a.screenshot is None:
-        raise _usage("--with-panels goes with --screenshot OUT.png")
+        raise _UsageError("--with-panels goes with --screenshot OUT.png")
     if a.exposure <= 0:
-        raise _usage(f"--exposure {a.exposure}: must be positive")
+        raise _UsageError(f"--exposure {a.exposure}: must be positive")
     frames = a.frames
     if frames is None and (a.screenshot is not None or a.fps):
         frames = 100 if a.fps else 2
     if frames is not None and frames < 1:
-        raise _usage(f"--frames {frames}: need at least one frame")
+        raise _UsageError(f"--frames {frames}: need at least one frame")
 
     from viewer import app as viewer_app
     from viewer.renderer import Component, Mode
@@ -496,7 +496,7 @@ def cmd_view(a) -> int:
 
     platform = viewer_app.Platform(a.platform)
     if frames is None and viewer_app.resolve_platform(platform) is viewer_app.Platform.NULL:
-        raise _usage("no display to show a window on (DISPLAY and WAYLAND_DISPLAY are unset, or --platform null): "
+        raise _UsageError("no display to show a window on (DISPLAY and WAYLAND_DISPLAY are unset, or --platform null): "
                      "run it on a desktop, under xvfb-run, or as a scripted run: --frames N --screenshot OUT.png")
     options = viewer_app.AppOptions(
         model_path=a.model_file, size=a.size or DEFAULT_WINDOW, mode=Mode(a.mode) if a.mode else None,
@@ -566,14 +566,14 @@ def cmd_export(a) -> int:
                                  write_normal_map, write_ptm)
 
     if a.out is None and a.normals is None:
-        raise _usage("say what to write: -o OUT.ptm, --normals OUT.png|OUT.exr, or both")
+        raise _UsageError("say what to write: -o OUT.ptm, --normals OUT.png|OUT.exr, or both")
     if a.out is not None and a.out.suffix.lower() != ".ptm":
-        raise _usage(f"-o {a.out}: the RTI file must end in .ptm")
+        raise _UsageError(f"-o {a.out}: the RTI file must end in .ptm")
     if a.normals is not None and a.normals.suffix.lower() not in NORMAL_SUFFIXES:
-        raise _usage(f"--normals {a.normals}: write a .png (8-bit) or .exr (float) normal map")
+        raise _UsageError(f"--normals {a.normals}: write a .png (8-bit) or .exr (float) normal map")
     capture = _is_capture(a.source)
     if capture and a.normals is not None:
-        raise _usage(f"--normals needs a model file, not the capture {a.source}; fit it first with cbm fit")
+        raise _UsageError(f"--normals needs a model file, not the capture {a.source}; fit it first with cbm fit")
     source = load_capture(a.source) if capture else load_any_model(a.source)
     if a.out is not None:
         ptm, report = export_ptm(source, FORMATS[a.ptm_format], a.model)
@@ -592,7 +592,7 @@ def cmd_import(a) -> int:
     from fitting.ptmfile import read_ptm_model
 
     if a.out.suffix.lower() != ".exr":
-        raise _usage(f"-o {a.out}: the model file must end in .exr")
+        raise _UsageError(f"-o {a.out}: the model file must end in .exr")
     model = read_ptm_model(a.ptm_file)
     write_model(a.out, model)
     h, w = model.shape
@@ -695,7 +695,7 @@ def cmd_binarize(a) -> int:
         note = f"component {choice.component} of {len(comps)}, {choice.polarity.value} text"
     else:
         if a.components is not None:
-            raise _usage("--components is only for --method ica or bss (the baselines have no components)")
+            raise _UsageError("--components is only for --method ica or bss (the baselines have no components)")
         mask = binarize.binarize(img, a.method)
         note = a.method
     write_png(a.out, binarize.to_png(mask))
@@ -709,7 +709,7 @@ def cmd_eval_text(a) -> int:
     from fitting.text import benchmark, binarize
 
     if a.n < 1:
-        raise _usage(f"--n {a.n}: need at least one image per group")
+        raise _UsageError(f"--n {a.n}: need at least one image per group")
     samples = benchmark.generate(a.n, a.seed)
     methods = {m: (lambda im, m=m: binarize.binarize(im, m)) for m in binarize.METHODS}
     result = benchmark.evaluate(samples, methods)
@@ -729,7 +729,7 @@ def cmd_inscription(a) -> int:
     from fitting.text import binarize, inscription
 
     if a.n_components < 1:
-        raise _usage(f"--n {a.n_components}: need at least one component")
+        raise _UsageError(f"--n {a.n_components}: need at least one component")
     cap = load_capture(a.capture, a.scale)
     res = inscription.separate(cap, a.n_components)
     write_png(a.out, _grey_png(res.text_image))
@@ -782,11 +782,8 @@ COMMANDS = {"simulate": cmd_simulate, "fit": cmd_fit, "relight": cmd_relight, "r
 
 
 class _UsageError(Exception):
-    pass
+    """A bad combination of command-line arguments, reported like a CbmError."""
 
-
-def _usage(msg: str) -> _UsageError:
-    return _UsageError(msg)
 
 
 #: options whose values are comma-separated numbers that may start with a minus sign
