@@ -225,12 +225,13 @@ def cmd_eval(a) -> int:
     return 0
 
 
-def _write_comparisons(folder: Path, model, result) -> list[Path]:
+def _write_comparisons(folder: Path, model, result) -> list[np.ndarray]:
+    """Write photo | model renders for each held-out light into ``folder``; returns the pictures."""
     from fitting.evaluate import exposure_to_uint8
     from fitting.fileio import write_png
     from fitting.pictures import labelled_row
 
-    paths = []
+    rows = []
     cs = model.color_space
     for i, photo in enumerate(result.photos):
         panels = [exposure_to_uint8(photo, 1.0, cs)]
@@ -239,9 +240,9 @@ def _write_comparisons(folder: Path, model, result) -> list[Path]:
             panels.append(exposure_to_uint8(imgs[i], 1.0, cs))
             labels.append(f"{m.upper()}  RMSE {result.per_light[m][i].rmse:.1f}")
         path = folder / f"heldout_{i:02d}.png"
-        write_png(path, labelled_row(panels, labels))
-        paths.append(path)
-    return paths
+        rows.append(labelled_row(panels, labels))
+        write_png(path, rows[-1])
+    return rows
 
 
 def cmd_eval_separation(a) -> int:
@@ -323,10 +324,9 @@ def cmd_demo(a) -> int:
         write_model(model_path, model)
         held = load_capture(manifest.parent / "heldout" / "heldout.lp")
         result = evaluate_heldout(model, held, keep_renders=True, truth_dir=manifest.parent / "heldout" / "truth")
-        paths = _write_comparisons(a.out / surface, model, result)
+        rows = _write_comparisons(a.out / surface, model, result)
         sheet = a.out / f"{surface}_heldout.png"
-        from fitting.fileio import read_image
-        write_png(sheet, stack_rows([read_image(p) for p in paths[:3]]))
+        write_png(sheet, stack_rows(rows[:3]))
         table = format_table(result, f"{surface}: held-out error, 8-bit units")
         print(table)
         tables.append(table)
