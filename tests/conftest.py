@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -11,7 +13,10 @@ import numpy as np
 import pytest
 
 # Mesa writes its shader cache under ~/.cache unless told otherwise: keep test runs self-contained.
-os.environ.setdefault("MESA_SHADER_CACHE_DIR", tempfile.mkdtemp(prefix="cbm-mesa-cache-"))
+# The folder is made here and removed when the run ends, so runs leave nothing behind in /tmp.
+if "MESA_SHADER_CACHE_DIR" not in os.environ:
+    os.environ["MESA_SHADER_CACHE_DIR"] = tempfile.mkdtemp(prefix="cbm-mesa-cache-")
+    atexit.register(shutil.rmtree, os.environ["MESA_SHADER_CACHE_DIR"], ignore_errors=True)
 
 REAL_CAPTURE = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "neuralrti-example" / "dirs.lp"
 
