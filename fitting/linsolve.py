@@ -2,7 +2,9 @@
 
 Every pixel shares one design matrix A (N lights x M unknowns) but may have its own sample mask.
 Pixels whose samples are all valid take one pseudo-inverse and one matrix product for all of them;
-the rest use batched normal equations (einsum + batched solve), never a Python loop over pixels.
+the rest use batched normal equations (one matrix product for all normal matrices, then a
+Cholesky factorisation written out over the M x M entries, each an array over pixels), never a
+Python loop over pixels.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 # Relative Tikhonov term added to each pixel's normal matrix: far below the noise of any real
-# fit, it only keeps the batched solve defined when lights are (nearly) collinear.
+# fit, it only keeps the solve defined when a pixel's usable lights are (nearly) collinear.
 _RIDGE = 1e-9
 
 
@@ -28,30 +30,61 @@ def masked_lstsq(A: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None,
     b = np.asarray(b, dtype=np.float32)
     n, m = A.shape
     p = b.shape[1]
-    plain = np.ones(p, dtype=bool)
+    plain = np.ones(p, dtype=bool)  # all samples usable, unweighted: the shared pseudo-inverse
+    few = np.zeros(p, dtype=bool)
     if mask is not None:
         mask = np.asarray(mask, dtype=bool)
         counts = mask.sum(axis=0)
-        # too few usable samples: fall back to all of them (see docstring)
-        plain = (counts == n) | (counts < m)
+        few = counts < m  # too few usable samples: fitted on all of them (see docstring)
+        plain = (counts == n) | few
     if weights is not None:
         plain &= (weights == 1.0).all(axis=0)
-    x = np.empty((p, m), dtype=np.float32)
-    if plain.any():
-        pinv = np.linalg.pinv(A).astype(np.float32)
-        x[plain] = (pinv @ b[:, plain]).T
-    rest = ~plain
-    if rest.any():
-        wr = np.ones((n, int(rest.sum())))
-        if mask is not None:
-            wr = wr * mask[:, rest]
-        if weights is not None:
-            wr = wr * weights[:, rest]
-        # normal matrices of all pixels as one matrix product (BLAS): (M*M, N) @ (N, P)
-        outer = (A[:, :, None] * A[:, None, :]).reshape(n, m * m)
-        G = (outer.T @ wr).T.reshape(-1, m, m)
-        rhs = (A.T @ (wr * b[:, rest])).T
-        scale = np.trace(G, axis1=1, axis2=2) / m
-        G += (_RIDGE * scale + 1e-30)[:, None, None] * np.eye(m)
-        x[rest] = np.linalg.solve(G, rhs[..., None])[..., 0]
+    pinv = lambda cols: (np.linalg.pinv(A).astype(np.float32) @ b[:, cols]).T
+    if plain.all():
+        return pinv(slice(None)).copy()
+    # Normal equations for the other pixels; when they are most of the tile, for all pixels (the
+    # plain ones are overwritten below), which costs less than gathering the rest.
+    rest = np.flatnonzero(~plain)
+    cols = slice(None) if 2 * len(rest) > p else rest
+    # float64 sums: a pixel with few usable lights has an ill-conditioned normal matrix, and
+    # float32 rounding of its entries (1e-7) would move its solution by ~1e-3
+    w = np.ones((n, p))[:, cols] if mask is None else mask[:, cols].astype(np.float64)
+    if weights is not None:
+        w *= weights[:, cols]
+    w[:, few[cols]] = 1.0
+    # normal matrices of all pixels as one matrix product (BLAS): (M*M, N) @ (N, P)
+    outer = (A[:, :, None] * A[:, None, :]).reshape(n, m * m)
+    solved = cholesky_solve((outer.T @ w).reshape(m, m, -1), A.T @ (w * b[:, cols]))
+    if isinstance(cols, slice):
+        x = solved
+        if plain.any():
+            x[plain] = pinv(plain)
+    else:
+        x = np.empty((p, m), dtype=np.float32)
+        x[rest] = solved
+        x[plain] = pinv(plain)
     return x
+
+
+def cholesky_solve(G: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve G_p x_p = rhs_p for symmetric positive semi-definite G : (M, M, P), rhs : (M, P).
+
+    M is small (3 to 6), so the factorisation runs over the M x M entries, each step an array
+    operation over all pixels (LAPACK's batched solve pays a call per pixel).  In float64, with the relative ridge ``_RIDGE`` on the diagonal.  Returns (P, M) float32.
+    """
+    m = G.shape[0]
+    ridge = _RIDGE * np.einsum("iip->p", G) / m + 1e-30
+    L = [[None] * m for _ in range(m)]
+    for j in range(m):
+        s = G[j, j] + ridge - sum(L[j][k] * L[j][k] for k in range(j))
+        L[j][j] = np.sqrt(np.maximum(s, 1e-30))
+        inv = 1.0 / L[j][j]
+        for i in range(j + 1, m):
+            L[i][j] = (G[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) * inv
+    y = []
+    for i in range(m):  # L y = rhs
+        y.append((rhs[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i])
+    x = [None] * m
+    for i in reversed(range(m)):  # L^T x = y
+        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, m))) / L[i][i]
+    return np.stack(x, axis=1).astype(np.float32)

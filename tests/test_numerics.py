@@ -1,0 +1,50 @@
+"""The vectorised numerical helpers against numpy's plain routines."""
+
+import numpy as np
+
+from fitting import order
+from fitting.linsolve import cholesky_solve, masked_lstsq
+
+
+def test_percentiles_equal_numpy():
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 7, 30):
+        a = rng.random((n, 50, 3)).astype(np.float32)
+        for q, got in zip((0, 10, 50, 90, 95, 100), order.percentiles(a, (0, 10, 50, 90, 95, 100))):
+            np.testing.assert_allclose(got, np.percentile(a, q, axis=0), rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(order.median(a), np.median(a, axis=0), rtol=1e-6)
+
+
+def test_cholesky_solve_equals_lapack():
+    rng = np.random.default_rng(4)
+    for m in (1, 3, 4, 6):
+        B = rng.normal(size=(200, m, m + 3))
+        G = B @ B.transpose(0, 2, 1)  # (P, M, M) symmetric positive definite
+        rhs = rng.normal(size=(200, m))
+        ref = np.linalg.solve(G, rhs[..., None])[..., 0]
+        got = cholesky_solve(G.transpose(1, 2, 0), rhs.T)
+        np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-4)
+
+
+def test_weighted_masked_fit_equals_per_pixel_weighted_lstsq():
+    rng = np.random.default_rng(6)
+    A = rng.normal(size=(20, 4))
+    b = rng.normal(size=(20, 30)).astype(np.float32)
+    mask = rng.random((20, 30)) > 0.3
+    w = rng.random((20, 30)).astype(np.float32) + 0.1
+    x = masked_lstsq(A, b, mask, weights=w)
+    for p in range(30):
+        s = np.sqrt(w[:, p] * mask[:, p])
+        ref = np.linalg.lstsq(A * s[:, None], b[:, p] * s, rcond=None)[0]
+        np.testing.assert_allclose(x[p], ref, rtol=1e-4, atol=1e-4, err_msg=f"pixel {p}")
+
+
+def test_singular_pixels_stay_finite():
+    """Collinear usable lights (rank-deficient normal matrix) give finite coefficients."""
+    A = np.stack([np.linspace(-1, 1, 12), np.linspace(-1, 1, 12), np.ones(12)], axis=1)  # lu == lv
+    b = np.ones((12, 5), np.float32)
+    mask = np.ones((12, 5), bool)
+    mask[::2, :3] = False
+    x = masked_lstsq(A, b, mask)
+    assert np.isfinite(x).all()
+    np.testing.assert_allclose(A @ x.T, b, atol=1e-3)  # and they still fit the samples
