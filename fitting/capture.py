@@ -160,7 +160,7 @@ class Capture:
         return Tile((r0, r1), full, valid, lmax, lmin)
 
     def tiles(self, rows: int | None = None, progress: Progress | None = None) -> Iterator[Tile]:
-        """Yield bands of ``rows`` rows (default: about 32 MB of float32 per band)."""
+        """Yield bands of ``rows`` rows (default: about 4 MB of float32 per band, see :func:`tile_rows`)."""
         h, w = self.shape
         if rows is None:
             rows = tile_rows(self.n_lights * (3 if self.has_patterns else 1), w)
@@ -171,7 +171,14 @@ class Capture:
                 progress.advance(r1 - r0)
 
 
-def tile_rows(stacks: int, width: int, budget_bytes: int = 32 << 20) -> int:
+#: bytes of RGB float32 per tile.  Small tiles keep the fits' temporaries in cache and below
+#: glibc's mmap threshold (32 MB), so they reuse heap memory instead of page-faulting fresh pages
+#: on every operation.  Measured at 1024x1024 x 30 lights: CBM fit 19.7 s with 32 MB tiles, 14.5 s
+#: with 3 MB; PTM 0.77 -> 0.59 s.
+TILE_BYTES = 4 << 20
+
+
+def tile_rows(stacks: int, width: int, budget_bytes: int = TILE_BYTES) -> int:
     """Rows per tile so that ``stacks`` RGB float32 planes of ``width`` fit in ``budget_bytes``."""
     return max(1, budget_bytes // max(1, stacks * width * 3 * 4))
 
