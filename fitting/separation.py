@@ -17,9 +17,11 @@ Without patterns (plain RTI captures) the split cannot be measured and is approx
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from scipy import ndimage
 
+from . import order
 from .capture import Capture, Tile
 from .colour import FLOAT
 
@@ -75,7 +77,7 @@ class ApproximateSeparation:
         self.albedo = np.empty((h, w, 3), FLOAT)
         for t in capture.tiles():
             r0, r1 = t.rows
-            med = np.median(t.full, axis=0)
+            med = order.median(t.full)
             partial = ~t.valid.all(axis=0) & t.valid.any(axis=0)  # clipped somewhere: median of the rest
             if partial.any():
                 masked = np.where(t.valid[:, partial][..., None], t.full[:, partial], np.nan)
@@ -88,7 +90,10 @@ class ApproximateSeparation:
     def _floor(self, photo: np.ndarray) -> np.ndarray:
         """One light's smooth shadow floor on the coarse grid: the minimum at full resolution, then
         the blur on the grid (the field is smooth, so blurring 1/step^2 of the pixels is enough)."""
-        r = ndimage.minimum_filter(photo / self._safe, size=(self.window, self.window, 1), mode="nearest")
+        # OpenCV's erosion is the same minimum (edges replicated, as mode="nearest"), ~4x faster
+        # than ndimage.minimum_filter
+        r = cv2.erode(photo / self._safe, np.ones((self.window, self.window), np.uint8),
+                      borderType=cv2.BORDER_REPLICATE)
         return ndimage.gaussian_filter(r[:: self.step, :: self.step], sigma=(self.sigma / self.step,) * 2 + (0,),
                                        mode="nearest")
 

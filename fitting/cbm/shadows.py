@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
-from .. import basis
+from .. import basis, order
 from ..colour import linear_to_srgb
 from ..linsolve import masked_lstsq
 
@@ -60,14 +60,14 @@ def otsu_from_histogram(hist: np.ndarray, edges: np.ndarray) -> float:
 
 def reference_level(dl: np.ndarray) -> np.ndarray:
     """Per-pixel reference direct level (P,) from (N, P): the 90th percentile over lights."""
-    return np.percentile(dl, REFERENCE_PERCENTILE, axis=0).astype(np.float32)
+    return order.percentiles(dl, [REFERENCE_PERCENTILE])[0].astype(np.float32)
 
 
 def lambertian_expectation(dl: np.ndarray, directions: np.ndarray) -> np.ndarray:
     """The direct luminance each sample would have unshadowed (N, P): a per-pixel Lambertian fit
     rho (n . l) to the pixel's brighter half of samples (those are lit), clamped at 0."""
     design = np.asarray(basis.unit(directions), np.float64)
-    lo, hi = np.percentile(dl, FIT_BAND, axis=0, keepdims=True)
+    lo, hi = order.percentiles(dl, FIT_BAND)
     bright = (dl >= lo) & (dl <= hi)
     return np.maximum(design.astype(np.float32) @ masked_lstsq(design, dl, bright).T, 0.0)
 
