@@ -50,18 +50,24 @@ class PTMFit:
         return cls(coeffs, chroma, float("nan"))
 
 
-def fit_chroma(rgb: np.ndarray, lum: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def fit_chroma(rgb: np.ndarray, lum: np.ndarray, mask: np.ndarray, residual: bool = True
+               ) -> tuple[np.ndarray, np.ndarray | None]:
     """Least-squares chroma c per pixel with rgb_n ~ c * lum_n over usable samples.
 
     rgb : (N, P, 3);  lum : (N, P) fitted luminance;  mask : (N, P) bool.
-    Returns chroma (P, 3) and the per-pixel, per-channel sum of squared residuals (P, 3), from
-    sum w (c f - x)^2 = c^2 sum w f^2 - 2 c sum w f x + sum w x^2 (no residual array needed).
+    Returns chroma (P, 3) and, if ``residual``, the per-pixel, per-channel sum of squared residuals
+    (P, 3), from sum w (c f - x)^2 = c^2 sum w f^2 - 2 c sum w f x + sum w x^2 (no residual array
+    needed); else None.
     """
-    wf = mask * lum
-    num = np.einsum("np,npc->pc", wf, rgb, optimize=True)
+    wf = np.where(mask, lum, np.float32(0.0))
+    # one channel at a time: a dot product over lights of contiguous-enough planes, ~2x faster
+    # than one einsum over the interleaved (N, P, 3) array
+    num = np.stack([np.einsum("np,np->p", wf, rgb[..., c]) for c in range(3)], axis=1)
     den = np.einsum("np,np->p", wf, lum)[:, None]
     # a pixel that is black under every light has no defined chroma: make it grey (1, 1, 1)
     chroma = np.where(den > 1e-12, num / np.maximum(den, 1e-12), 1.0).astype(np.float32)
+    if not residual:
+        return chroma, None
     rgb_w = rgb if mask.all() else rgb * mask[..., None]
     sxx = np.einsum("npc,npc->pc", rgb_w, rgb)
     sse = np.maximum(chroma * chroma * den - 2.0 * chroma * num + sxx, 0.0)  # >= 0 up to rounding

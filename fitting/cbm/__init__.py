@@ -179,7 +179,7 @@ def _fit_tile(d, g, dl, gl, valid, lit, same, dirs, training, ddesign, prior, mo
     direct, spec, sigma = terms.fit_direct(dl, lit, valid, ddesign, level, flag_sigmas)
     predicted = ddesign.astype(np.float32) @ direct.T  # unshadowed direct luminance, (N, P)
     usable = lit & valid & ~spec
-    direct_rgb, _ = fit_chroma(d, np.maximum(predicted, 0.0), usable)
+    direct_rgb, _ = fit_chroma(d, np.maximum(predicted, 0.0), usable, residual=False)
     resid = dl - predicted
     lobe = terms.fit_specular(resid, spec, dirs, prior, sigma)
     tint = terms.fit_tint(d - np.maximum(predicted, 0.0)[..., None] * direct_rgb[None], resid, spec)
@@ -193,7 +193,7 @@ def _fit_tile(d, g, dl, gl, valid, lit, same, dirs, training, ddesign, prior, mo
     for k, model in enumerate(models):
         coeffs = terms.fit_global(gl, valid, dirs, model)
         fitted = global_value(coeffs[None], lu, lv, model)  # (N, P)
-        chroma, _ = fit_chroma(g, fitted, valid)
+        chroma, _ = fit_chroma(g, fitted, valid, residual=False)
         names = [f"cbm.global.{c}" for c in "abcdekRGB"] if k == 0 else list(alternative_channels(model))
         planes.update(zip(names, np.concatenate([coeffs, chroma], axis=1).T))
     return planes
