@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
@@ -107,26 +108,20 @@ def same_state_fraction(lit: np.ndarray) -> np.ndarray:
     """For each pixel of one (H, W) mask, the fraction of its neighbours sharing its state.
 
     Taken in the smallest box window of :data:`WINDOWS` where the fraction is strictly between 0
-    and 1 (eq. 3.3's growing masks); the largest window's value where none is.  Box sums come from
-    one integral image (edges replicated), so every window size costs four lookups.  (H, W) float32.
+    and 1 (eq. 3.3's growing masks); the largest window's value where none is.  Box sums by
+    OpenCV's box filter (edges replicated; sums of 0/1 are exact in float32), from the largest
+    window down, each smaller window overwriting where its fraction is inside (0, 1).
+    (H, W) float32.
     """
-    h, w = lit.shape
-    r_max = WINDOWS[-1] // 2
-    counts = np.pad(lit.astype(np.int32), r_max, mode="edge")
-    sat = np.zeros((h + 2 * r_max + 1, w + 2 * r_max + 1), np.int32)  # counts < 2^31 below 46k x 46k
-    sat[1:, 1:] = counts.cumsum(axis=0).cumsum(axis=1)
     f = lit.astype(np.float32)
-    out = np.full(lit.shape, np.nan, np.float32)
-    for size in WINDOWS:
-        r = size // 2
-        a, b = r_max - r, r_max + r + 1  # window rows/columns [a, b) around each pixel, padded frame
-        box = sat[b:b + h, b:b + w] - sat[a:a + h, b:b + w] - sat[b:b + h, a:a + w] + sat[a:a + h, a:a + w]
+    out = None
+    for size in reversed(WINDOWS):
+        box = cv2.boxFilter(f, cv2.CV_32F, (size, size), normalize=False, borderType=cv2.BORDER_REPLICATE)
         # neighbours only: remove the pixel itself from the window's count
-        lit_frac = (box.astype(np.float32) - f) / (size * size - 1)
-        same = np.where(lit, lit_frac, 1.0 - lit_frac)
-        take = np.isnan(out) & (same > 1e-6) & (same < 1 - 1e-6)
-        out[take] = same[take]
-    return np.where(np.isnan(out), same, out).astype(np.float32)
+        lit_frac = (box - f) * np.float32(1.0 / (size * size - 1))
+        same = np.where(lit, lit_frac, np.float32(1.0) - lit_frac)
+        out = same if out is None else np.where((same > 1e-6) & (same < 1 - 1e-6), same, out)
+    return out
 
 
 def light_edges(directions: np.ndarray) -> np.ndarray:
@@ -156,18 +151,25 @@ def interpolated_directions(directions: np.ndarray, edges: np.ndarray) -> np.nda
 def _transitions(lit: np.ndarray, same: np.ndarray, edges: np.ndarray):
     """The (edge, pixel) pairs whose pixel changes state along the edge, and their soft labels.
 
-    Returns e, p (T,) indices, and soft (len(EDGE_STEPS), T): the sigmoid of eq. 3.2 across the
-    transition point of eq. 3.3, at each interpolated position.
+    Returns e, p (T,) indices, sorted by pixel, and soft (len(EDGE_STEPS), T): the sigmoid of
+    eq. 3.2 across the transition point of eq. 3.3, at each interpolated position.
     """
+    n, npix = lit.shape
     i, j = edges[:, 0], edges[:, 1]
-    e, p = np.nonzero(lit[i] != lit[j])
-    si = lit[i[e], p]  # True: lit at the edge's first light, so the shadowed end is the second
-    s_end, ns_end = np.where(si, j[e], i[e]), np.where(si, i[e], j[e])
+    lit_t = np.ascontiguousarray(lit.T)  # (P, N): the nonzero pairs come out ordered by pixel
+    flat = np.flatnonzero(lit_t[:, i] != lit_t[:, j])
+    p = flat // len(edges)
+    e = flat - p * len(edges)
+    # gathers from the flat (N, P) arrays: sample (light k, pixel p) is at k * P + p
+    first, second = i[e] * npix + p, j[e] * npix + p
+    si = lit.ravel()[first]  # True: lit at the edge's first light, so the shadowed end is the second
+    chi_first, chi_second = same.ravel()[first], same.ravel()[second]
     # transition point, measured from the shadowed end: t_x = chi_s / (chi_s + chi_ns)
-    chi_s, chi_ns = same[s_end, p], same[ns_end, p]
-    t_x = chi_s / np.maximum(chi_s + chi_ns, 1e-6)
+    chi_s = np.where(si, chi_second, chi_first)
+    t_x = chi_s / np.maximum(chi_s + np.where(si, chi_first, chi_second), np.float32(1e-6))
     # position along the edge from the shadowed end, for each step t from the first light
-    soft = np.stack([np.tanh((np.where(si, 1.0 - t, t) - t_x) / TRANSITION) for t in EDGE_STEPS])
+    soft = np.stack([np.tanh((np.where(si, np.float32(1.0 - t), np.float32(t)) - t_x) / np.float32(TRANSITION))
+                     for t in EDGE_STEPS])
     return e, p, soft.astype(np.float32)
 
 
@@ -218,21 +220,23 @@ class ShadowTraining:
     def fit(self, lit: np.ndarray, same: np.ndarray) -> np.ndarray:
         """Classifier coefficients (P, 6) from training masks (N, P) and their fractions."""
         n, npix = lit.shape
-        coeffs = self.merged @ np.where(lit, np.float32(1.0), np.float32(-1.0))  # (6, P)
-        if len(self.edges):
-            from scipy import sparse
+        coeffs = (self.merged @ np.where(lit, np.float32(1.0), np.float32(-1.0))).T  # (P, 6)
+        if not len(self.edges):
+            return coeffs
+        from scipy import sparse
 
-            e, p, soft = _transitions(lit, same, self.edges)
-            base = np.where(lit[self.edges[e, 0], p], np.float32(1.0), np.float32(-1.0))
-            steps = len(EDGE_STEPS)
-            # corrections (soft - base) at the transitions, as a sparse (E * steps, P) matrix, times
-            # the interpolated lights' pinv columns: one sparse-dense product for all of them
-            rows = (e[None, :] * steps + np.arange(steps)[:, None]).ravel()
-            cols = np.tile(p, steps)
-            corr = sparse.csr_matrix(((soft - base[None]).ravel(), (rows, cols)),
-                                     shape=(len(self.edges) * steps, npix))
-            coeffs += np.asarray((corr.T @ self.pinv[:, n:].T).T, dtype=np.float32)
-        return coeffs.T
+        e, p, soft = _transitions(lit, same, self.edges)
+        base = np.where(lit.ravel()[self.edges[e, 0] * npix + p], np.float32(1.0), np.float32(-1.0))
+        steps = len(EDGE_STEPS)
+        # corrections (soft - base) at the transitions, as a sparse (P, E * steps) matrix (built
+        # straight in CSR form: the transitions come ordered by pixel), times the interpolated
+        # lights' pinv columns: one sparse-dense product for all of them
+        data = (soft - base[None]).T.ravel()  # (T, steps), row-major
+        cols = (e[:, None] * steps + np.arange(steps)[None]).ravel()
+        indptr = np.zeros(npix + 1, np.int64)
+        np.cumsum(np.bincount(p, minlength=npix) * steps, out=indptr[1:])
+        corr = sparse.csr_matrix((data, cols, indptr), shape=(npix, len(self.edges) * steps))
+        return coeffs + np.asarray(corr @ self.pinv[:, n:].T, dtype=np.float32)
 
 
 SOFTNESS_CANDIDATES = np.geomspace(0.02, 2.0, 13).astype(np.float32)
