@@ -65,15 +65,15 @@ def _timed(fn, repeat: int) -> float:
 
 
 def _separation_pass(capture: Capture) -> None:
-    """The approximate separation alone, as the CBM fit runs it (built once, applied to every tile
-    in each of the fit's passes)."""
-    from .cbm import PASSES
+    """The approximate separation alone, as the CBM fit runs it (built once, applied to the row
+    bands the fit reads: the threshold subsample, then every band)."""
+    from .cbm import read_plan
     from .separation import ApproximateSeparation
 
     approx = ApproximateSeparation(capture)
-    for _ in range(PASSES):
-        for t in capture.tiles():
-            approx.split(t)
+    bands, sampled = read_plan(capture)
+    for r0, r1 in sampled + bands:
+        approx.split(capture.tile(r0, r1))
 
 
 def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=("ptm", "cbm")) -> str:

@@ -32,6 +32,23 @@ def test_otsu_matches_brute_force():
     assert abs(fast - best_t) <= edges[1] - edges[0]
 
 
+def test_relative_threshold_never_splits_lit_samples():
+    """A high light with few shadows: the ratios to the unshadowed expectation gather around 1,
+    with a long tail of highlights above; the threshold must separate the few shadowed samples
+    (ratio ~0.1), not cut the lit mode (where unbounded Otsu puts it)."""
+    rng = np.random.default_rng(1)
+    ratio = np.concatenate([rng.normal(0.1, 0.03, 300), rng.normal(1.0, 0.12, 20000),
+                            rng.uniform(1.2, 2.0, 9000)]).clip(0, 2)[None]
+    unbounded = shadows.ThresholdHistogram(1, top=2.0)
+    unbounded.add(ratio)
+    assert unbounded.thresholds()[0] > 1.0  # the objective's other maximum
+    hist = shadows.threshold_histogram(1, "relative")
+    hist.add(ratio)
+    thr = hist.thresholds()[0]
+    assert 0.15 < thr < 1.0
+    assert ((ratio > thr) == (ratio > 0.5)).mean() > 0.998
+
+
 def test_same_state_fraction_matches_loop():
     rng = np.random.default_rng(2)
     lit = rng.random((12, 13)) > 0.4

@@ -5,9 +5,9 @@ direct part is modelled as a soft shadow mask (6, :mod:`.shadows`) times a bilin
 a specular lobe (4); the global part as a Gaussian of the light direction (6) (:mod:`.terms`).
 Rendering: :func:`fitting.evaluate.render_cbm`.
 
-The fit reads the capture twice, tile by tile (shadow statistics, then coefficients), so memory
-stays bounded by the stored stack plus, per light, a float16 statistic (freed once binarized), a
-bool mask and a float16 fraction map.
+The fit reads the capture once, tile by tile, after a look at a subsample of its rows (the shadow
+thresholds are per light, over the whole image).  Memory stays bounded by the stored stack plus,
+per light, a bool shadow mask and a float16 map of neighbour fractions.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import colour
-from ..capture import Capture
+from ..capture import Capture, tile_rows
 from ..evaluate import CBMSettings, DIRECT_MODELS, GLOBAL_MODELS, direct_value, global_value, specular_value
 from ..errors import CbmError
 from ..modelfile import CBM_CHANNELS
@@ -27,7 +27,11 @@ from ..separation import ApproximateSeparation, separate_tile
 from . import shadows, terms
 
 N_UNKNOWNS = 6  # the largest per-pixel system (classifier, global); fewer lights cannot fit CBM
-PASSES = 2  # reads of the capture per fit: shadow statistics, then coefficients
+#: the per-light shadow thresholds come from about this many pixels (whole row bands, spread
+#: evenly down the image; all rows of a smaller image).  Measured: thresholds from 1/8 of the bands
+#: classify all but 0.003% of the samples as the whole image's do on the 1024x1024 bench capture,
+#: all but 0.06% on a 512x512 simulated sponge.
+THRESHOLD_PIXELS = 131_072
 
 
 @dataclass(frozen=True)
@@ -92,6 +96,14 @@ class _Subsample:
         return np.concatenate(self.parts[key], axis=1)
 
 
+def read_plan(capture: Capture, rows: int | None = None) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+    """The row bands [r0, r1) a fit reads: all of them, and the subsample for the thresholds."""
+    h, w = capture.shape
+    step = rows or tile_rows(capture.n_lights * (3 if capture.has_patterns else 1), w)
+    bands = [(r0, min(h, r0 + step)) for r0 in range(0, h, step)]
+    return bands, bands[::max(1, round(h * w / THRESHOLD_PIXELS))]  # every k-th: ~1/k of the pixels
+
+
 def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
     """Fit the CBM to a capture (with patterns: Nayar separation; without: the approximation)."""
     capture.require_lights(N_UNKNOWNS, "CBM")
@@ -104,23 +116,17 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
         d, g = separate_tile(capture, tile, approx)
         return d.reshape(n, -1, 3), g.reshape(n, -1, 3)
 
-    with Progress(PASSES * h, "fitting CBM", options.progress) as bar:
-        # pass 1: the shadow statistic of every sample (kept as float16), and per-light Otsu thresholds
-        hist = shadows.ThresholdHistogram(n, top=2.0 if options.shadow_rule == "relative" else 1.5)
-        stat = np.empty((n, h, w), np.float16)
-        for tile in capture.tiles(options.rows, bar):
-            r0, r1 = tile.rows
-            d, _ = split(tile)
-            tile_stat = shadows.shadow_statistic(colour.grey(d), options.shadow_rule, dirs)
-            hist.add(tile_stat)
-            stat[:, r0:r1] = tile_stat.reshape(n, r1 - r0, w)
-        thr = hist.thresholds()
-        # binary masks of every light, then the neighbourhood fractions of eq. 3.3
-        lit = stat > thr[:, None, None].astype(np.float16)
-        del stat
-        same = np.stack([shadows.same_state_fraction(m) for m in lit]).astype(np.float16)
-        # pass 3: coefficients
-        training = shadows.ShadowTraining.build(dirs)
+    bands, sampled = read_plan(capture, options.rows)
+    with Progress(sum(r1 - r0 for r0, r1 in sampled) + 2 * h, "fitting CBM", options.progress) as bar:
+        # the shadow statistic on a subsample of row bands: per-light Otsu thresholds
+        hist = shadows.threshold_histogram(n, options.shadow_rule)
+        for r0, r1 in sampled:
+            d, _ = split(capture.tile(r0, r1))
+            hist.add(shadows.shadow_statistic(colour.grey(d), options.shadow_rule, dirs))
+            bar.advance(r1 - r0)
+        thr = hist.thresholds()[:, None]
+        # one read of the capture: binary masks and every coefficient but the classifier's
+        lit = np.empty((n, h, w), bool)
         ddesign = terms.direct_design(dirs, options.direct_model)
         prior = terms.width_prior(dirs)
         models = (options.global_model,) + tuple(
@@ -129,19 +135,32 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
         extra = {name: np.empty((h, w), np.float32) for m in models[1:] for name in alternative_channels(m)}
         sub = _Subsample(h, w)
         flag_sigmas = terms.SPECULAR_SIGMAS["nayar" if capture.has_patterns else "approximate"]
-        for tile in capture.tiles(options.rows, bar):
-            r0, r1 = tile.rows
+        for r0, r1 in bands:
+            tile = capture.tile(r0, r1)
             d, g = split(tile)
             valid = tile.valid.reshape(n, -1)
             dl, gl = colour.grey(d), colour.grey(g)
-            lit_t = lit[:, r0:r1].reshape(n, -1)
-            planes = _fit_tile(d, g, dl, gl, valid, lit_t, same[:, r0:r1].reshape(n, -1).astype(np.float32),
-                               dirs, training, ddesign, prior, models, flag_sigmas)
+            sorted_dl = np.sort(dl, axis=0)
+            lit_t = shadows.shadow_statistic(dl, options.shadow_rule, dirs, sorted_dl) > thr
+            lit[:, r0:r1] = lit_t.reshape(n, r1 - r0, w)
+            planes = _fit_tile(d, g, dl, gl, valid, lit_t, shadows.reference_level(dl, sorted_dl),
+                               dirs, ddesign, prior, models, flag_sigmas)
             for name, arr in planes.items():
                 (out if name in out else extra)[name][r0:r1] = arr.reshape(r1 - r0, w)
             idx = sub.take(r0 * w, (r1 - r0) * w)
             sub.add(full=tile.full.reshape(n, -1, 3)[:, idx], dl=dl[:, idx], valid=valid[:, idx],
                     **{k: v[idx][None] for k, v in planes.items() if k in out})
+            bar.advance(r1 - r0)
+        # the classifier, from the masks and their neighbour fractions (eq. 3.3; no photos needed)
+        same = np.stack([shadows.same_state_fraction(m) for m in lit]).astype(np.float16)
+        training = shadows.ShadowTraining.build(dirs)
+        for r0, r1 in bands:
+            coeffs = training.fit(lit[:, r0:r1].reshape(n, -1), same[:, r0:r1].reshape(n, -1).astype(np.float32))
+            for i in range(6):
+                out[f"cbm.shadow.a{i}"][r0:r1] = coeffs[:, i].reshape(r1 - r0, w)
+            bar.advance(r1 - r0)
+    for name in SHADOW_CHANNELS:
+        sub.refresh(name, out[name])
     for name in LOBE_CHANNELS:
         out[name] = smooth_lobe(out[name])
         sub.refresh(name, out[name])
@@ -150,9 +169,10 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
     sub.parts["cbm.shadow.a5"] = [a - np.float32(offset) for a in sub.parts["cbm.shadow.a5"]]
     settings = CBMSettings(options.global_model, options.direct_model, softness)
     rmse = _training_rmse(sub, dirs, settings)
-    return CBMFit(out, settings, rmse, [float(t) for t in thr], extra)
+    return CBMFit(out, settings, rmse, [float(t) for t in thr[:, 0]], extra)
 
 
+SHADOW_CHANNELS = tuple(f"cbm.shadow.a{i}" for i in range(6))
 LOBE_CHANNELS = ("cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta")
 #: window of the median filter over the lobe parameters (pixels)
 LOBE_WINDOW = 3
@@ -171,11 +191,9 @@ def smooth_lobe(plane: np.ndarray) -> np.ndarray:
     return ndimage.median_filter(plane, size=LOBE_WINDOW, mode="nearest")
 
 
-def _fit_tile(d, g, dl, gl, valid, lit, same, dirs, training, ddesign, prior, models, flag_sigmas
+def _fit_tile(d, g, dl, gl, valid, lit, level, dirs, ddesign, prior, models, flag_sigmas
               ) -> dict[str, np.ndarray]:
-    """All coefficient planes (P,) of one tile, by channel name."""
-    level = shadows.reference_level(dl)
-    shadow = training.fit(lit, same)
+    """All coefficient planes (P,) of one tile but the classifier's, by channel name."""
     direct, spec, sigma = terms.fit_direct(dl, lit, valid, ddesign, level, flag_sigmas)
     predicted = ddesign.astype(np.float32) @ direct.T  # unshadowed direct luminance, (N, P)
     usable = lit & valid & ~spec
@@ -184,7 +202,6 @@ def _fit_tile(d, g, dl, gl, valid, lit, same, dirs, training, ddesign, prior, mo
     lobe = terms.fit_specular(resid, spec, dirs, prior, sigma)
     tint = terms.fit_tint(d - np.maximum(predicted, 0.0)[..., None] * direct_rgb[None], resid, spec)
     planes: dict[str, np.ndarray] = {}
-    planes.update({f"cbm.shadow.a{i}": shadow[:, i] for i in range(6)})
     planes.update(zip(("cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma"), direct.T))
     planes.update(zip(("cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta"), lobe.T))
     planes.update({f"cbm.direct.{c}": direct_rgb[:, i] for i, c in enumerate("RGB")})

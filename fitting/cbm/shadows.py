@@ -46,8 +46,9 @@ FIT_BAND = (50, 95)
 HIST_BINS = 512
 
 
-def otsu_from_histogram(hist: np.ndarray, edges: np.ndarray) -> float:
-    """Otsu's threshold (between-class variance maximum) of a histogram; returns a bin edge."""
+def otsu_from_histogram(hist: np.ndarray, edges: np.ndarray, upper: float = np.inf) -> float:
+    """Otsu's threshold (between-class variance maximum) of a histogram; returns a bin edge.
+    ``upper``: the largest threshold allowed (the maximum is taken over edges up to it)."""
     hist = hist.astype(np.float64)
     centres = 0.5 * (edges[:-1] + edges[1:])
     w0 = np.cumsum(hist)
@@ -56,29 +57,35 @@ def otsu_from_histogram(hist: np.ndarray, edges: np.ndarray) -> float:
     mean0 = m0 / np.maximum(w0, 1e-12)
     mean1 = (m0[-1] - m0) / np.maximum(w1, 1e-12)
     between = w0 * w1 * (mean0 - mean1) ** 2
+    between[edges[1:] > upper] = -1.0
     return float(edges[1:][int(np.argmax(between))])
 
 
-def reference_level(dl: np.ndarray) -> np.ndarray:
-    """Per-pixel reference direct level (P,) from (N, P): the 90th percentile over lights."""
-    return order.percentiles(dl, [REFERENCE_PERCENTILE])[0].astype(np.float32)
+def reference_level(dl: np.ndarray, sorted_dl: np.ndarray | None = None) -> np.ndarray:
+    """Per-pixel reference direct level (P,) from (N, P): the 90th percentile over lights.
+    ``sorted_dl``: ``dl`` already sorted over lights, if the caller has it."""
+    s = np.sort(dl, axis=0) if sorted_dl is None else sorted_dl
+    return order.percentiles(s, [REFERENCE_PERCENTILE], presorted=True)[0].astype(np.float32)
 
 
-def lambertian_expectation(dl: np.ndarray, directions: np.ndarray) -> np.ndarray:
+def lambertian_expectation(dl: np.ndarray, directions: np.ndarray, sorted_dl: np.ndarray | None = None
+                           ) -> np.ndarray:
     """The direct luminance each sample would have unshadowed (N, P): a per-pixel Lambertian fit
     rho (n . l) to the pixel's brighter half of samples (those are lit), clamped at 0."""
     design = np.asarray(basis.unit(directions), np.float64)
-    lo, hi = order.percentiles(dl, FIT_BAND)
+    s = np.sort(dl, axis=0) if sorted_dl is None else sorted_dl
+    lo, hi = order.percentiles(s, FIT_BAND, presorted=True)
     bright = (dl >= lo) & (dl <= hi)
     return np.maximum(design.astype(np.float32) @ masked_lstsq(design, dl, bright).T, 0.0)
 
 
-def shadow_statistic(dl: np.ndarray, rule: str, directions: np.ndarray) -> np.ndarray:
+def shadow_statistic(dl: np.ndarray, rule: str, directions: np.ndarray, sorted_dl: np.ndarray | None = None
+                     ) -> np.ndarray:
     """The value that is thresholded: the direct luminance (otsu), or its ratio to the pixel's own
     unshadowed Lambertian expectation (relative), which is blind to albedo and to the cosine fall-off."""
     if rule == "otsu":
         return dl
-    expected = lambertian_expectation(dl, directions)
+    expected = lambertian_expectation(dl, directions, sorted_dl)
     level = expected.max(axis=0, keepdims=True)
     # guard: where the expectation is ~0 (the light grazes or is behind the facet: attached shadow)
     # the ratio is noise; such samples count as shadow (ratio 0)
@@ -87,9 +94,15 @@ def shadow_statistic(dl: np.ndarray, rule: str, directions: np.ndarray) -> np.nd
 
 
 class ThresholdHistogram:
-    """Accumulates one histogram of the shadow statistic per light over tiles; Otsu thresholds."""
+    """Accumulates one histogram of the shadow statistic per light over tiles; Otsu thresholds.
 
-    def __init__(self, n_lights: int, top: float):
+    With an ``upper`` bound, a light whose objective is still rising at the bound has no split
+    below it (its histogram has one mode: almost no shadows); it takes the median threshold of
+    the lights that have one (``fallback`` if none does).
+    """
+
+    def __init__(self, n_lights: int, top: float, upper: float = np.inf, fallback: float = 0.5):
+        self.upper, self.fallback = upper, fallback
         self.edges = np.linspace(0.0, top, HIST_BINS + 1)
         self.hist = np.zeros((n_lights, HIST_BINS), np.int64)
 
@@ -101,7 +114,31 @@ class ThresholdHistogram:
             self.hist[i] += np.bincount(idx[i].ravel(), minlength=HIST_BINS)
 
     def thresholds(self) -> np.ndarray:
-        return np.array([otsu_from_histogram(h, self.edges) for h in self.hist], np.float32)
+        t = np.array([otsu_from_histogram(h, self.edges, self.upper) for h in self.hist], np.float32)
+        pinned = t >= self.upper - 2 * (self.edges[1] - self.edges[0])
+        if pinned.any():
+            t[pinned] = np.median(t[~pinned]) if not pinned.all() else self.fallback
+        return t
+
+
+#: the relative rule's thresholds stay below this ratio to the unshadowed expectation
+RELATIVE_UPPER = 1.0
+
+
+def threshold_histogram(n_lights: int, rule: str) -> ThresholdHistogram:
+    """The histogram that gives ``rule``'s per-light thresholds.
+
+    Relative rule: a lit sample's ratio to its unshadowed expectation is ~1, so a threshold at
+    or above 1 splits the lit samples, not lit from shadow.  Under a high light with few shadows
+    the ratio's histogram has one mode, and Otsu's objective has its maximum above it or at the
+    mode's flank (seen at 1.33 on the simulated sponge, and on a third of the real icon's lights):
+    the search stops at RELATIVE_UPPER, and such lights take the other lights' median threshold.
+    Measured CBM held-out RMSE, sponge / cloth / granite / sand: 11.32 / 13.64 / 10.74 / 11.11
+    unbounded.
+    """
+    if rule == "relative":
+        return ThresholdHistogram(n_lights, top=2.0, upper=RELATIVE_UPPER)
+    return ThresholdHistogram(n_lights, top=1.5)
 
 
 def same_state_fraction(lit: np.ndarray) -> np.ndarray:
