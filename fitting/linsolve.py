@@ -85,6 +85,8 @@ def cholesky_solve(G: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     for i in range(m):  # L y = rhs
         y.append((rhs[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i])
     x = [None] * m
+    out = np.empty((rhs.shape[1], m), np.float32)
     for i in reversed(range(m)):  # L^T x = y
         x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, m))) / L[i][i]
-    return np.stack(x, axis=1).astype(np.float32)
+        out[:, i] = x[i]
+    return out

@@ -231,3 +231,16 @@ def test_collinear_lights_train_without_densification():
     lit = np.random.default_rng(0).random((9, 10)) > 0.5
     a = shadows.ShadowTraining.build(dirs).fit(lit, np.full(lit.shape, 0.5, np.float32))
     assert a.shape == (10, 6) and np.isfinite(a).all()
+
+
+@pytest.mark.parametrize("model", ["gaussian", "biquadratic", "paraboloid"])
+def test_global_at_lights_equals_the_twin(model):
+    """The fit's matrix-product evaluation of the global term is the renderer's formula."""
+    rng = np.random.default_rng(8)
+    dirs = hemisphere_lights(20)
+    coeffs = rng.normal(0, 0.5, (50, 6)).astype(np.float32)
+    if model == "paraboloid":
+        coeffs[:, 2] = 0.0
+    lu, lv = basis.light_uv(dirs)
+    ref = global_value(coeffs[None], lu[:, None], lv[:, None], model)
+    np.testing.assert_allclose(terms.global_at_lights(coeffs, dirs, model), ref, rtol=1e-5, atol=1e-6)

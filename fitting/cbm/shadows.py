@@ -146,19 +146,26 @@ def same_state_fraction(lit: np.ndarray) -> np.ndarray:
 
     Taken in the smallest box window of :data:`WINDOWS` where the fraction is strictly between 0
     and 1 (eq. 3.3's growing masks); the largest window's value where none is.  Box sums by
-    OpenCV's box filter (edges replicated; sums of 0/1 are exact in float32), from the largest
-    window down, each smaller window overwriting where its fraction is inside (0, 1).
+    OpenCV's box filter (edges replicated; integer counts), from the largest
+    window down, each smaller window overwriting where its count is inside (0, all neighbours).
     (H, W) float32.
     """
-    f = lit.astype(np.float32)
-    out = None
-    for size in reversed(WINDOWS):
-        box = cv2.boxFilter(f, cv2.CV_32F, (size, size), normalize=False, borderType=cv2.BORDER_REPLICATE)
-        # neighbours only: remove the pixel itself from the window's count
-        lit_frac = (box - f) * np.float32(1.0 / (size * size - 1))
-        same = np.where(lit, lit_frac, np.float32(1.0) - lit_frac)
-        out = same if out is None else np.where((same > 1e-6) & (same < 1 - 1e-6), same, out)
-    return out
+    u = np.ascontiguousarray(lit).view(np.uint8)
+    neighbours = which = None
+    for w, size in reversed(list(enumerate(WINDOWS))):
+        # lit neighbours (the pixel itself removed from the window's count); the fraction is
+        # strictly inside (0, 1) for lit and shadowed pixels alike when 0 < count < size^2 - 1
+        count = cv2.boxFilter(u, cv2.CV_16U, (size, size), normalize=False, borderType=cv2.BORDER_REPLICATE)
+        count -= u
+        if neighbours is None:
+            neighbours, which = count, np.full(u.shape, w, np.uint8)
+            continue
+        inside = (count > 0) & (count < size * size - 1)
+        np.copyto(neighbours, count, where=inside)
+        which[inside] = w
+    per = np.array([1.0 / (size * size - 1) for size in WINDOWS], np.float32)
+    lit_frac = neighbours * per[which]
+    return np.where(lit, lit_frac, np.float32(1.0) - lit_frac)
 
 
 def light_edges(directions: np.ndarray) -> np.ndarray:
@@ -297,13 +304,24 @@ class SoftnessCalibration:
 
     def add(self, q: np.ndarray, direct: np.ndarray, rest: np.ndarray, photo: np.ndarray,
             valid: np.ndarray) -> None:
-        """q : (N, P);  direct (unshadowed), rest (specular + global), photo : (N, P, 3);  valid : (N, P)."""
+        """q : (N, P);  direct (unshadowed), rest (specular + global), photo : (N, P, 3);  valid : (N, P).
+
+        A sample's render is ``direct * m + rest``: at m = 1 (lit) and m = 0 (shadowed) its
+        squared display error is the same for every candidate, so it is computed once, and only
+        the samples inside a candidate's fall-off (0 < m < 1) are rendered per candidate.
+        """
         target = linear_to_srgb(photo)
+        v = valid.astype(np.float64)
+        err = lambda render: np.einsum("npc,npc->np", *(2 * (linear_to_srgb(render) - target,)))
+        lit_err, dark_err = err(direct + rest) * v, err(rest) * v
         for i, q0 in enumerate(OFFSET_CANDIDATES):
             for k, s in enumerate(SOFTNESS_CANDIDATES):
-                m = np.clip(1.0 + (q - q0) / s, 0.0, 1.0)
-                r = (linear_to_srgb(direct * m[..., None] + rest) - target) * valid[..., None]
-                self.sse[i, k] += float(np.einsum("npc,npc->", r, r))
+                m = 1.0 + (q - q0) / s
+                lit, dark = m >= 1.0, m <= 0.0
+                mid = np.flatnonzero(~(lit | dark) & valid)
+                r = linear_to_srgb(direct.reshape(-1, 3)[mid] * m.ravel()[mid, None] + rest.reshape(-1, 3)[mid]) \
+                    - target.reshape(-1, 3)[mid]
+                self.sse[i, k] += float(lit_err[lit].sum() + dark_err[dark].sum() + np.einsum("pc,pc->", r, r))
 
     def best(self) -> tuple[float, float]:
         """(offset, softness) with the least error."""

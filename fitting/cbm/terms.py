@@ -158,6 +158,19 @@ def global_design(directions: np.ndarray, global_model: str) -> np.ndarray:
     return np.stack([lu * lu, lv * lv, lu, lv, one], axis=1)
 
 
+def global_at_lights(coeffs: np.ndarray, directions: np.ndarray, global_model: str) -> np.ndarray:
+    """:func:`fitting.evaluate.global_value` of (P, 6) coefficients at the N training lights,
+    (N, P), with the polynomial as one matrix product over the biquadratic basis."""
+    from ..evaluate import MAX_EXPONENT
+
+    d = basis.unit(directions)
+    B = basis.biquadratic(d[:, 0], d[:, 1]).astype(np.float32)  # [lu^2, lv^2, lu lv, lu, lv, 1]
+    if global_model == "gaussian":  # exp(k - quad)
+        B[:, 5] = -1.0
+        return np.exp(np.minimum(-(B @ coeffs.T), np.float32(MAX_EXPONENT)))
+    return np.maximum(B @ coeffs.T, 0.0)  # the paraboloid is stored with c = 0
+
+
 #: in the Gaussian fit, samples below this fraction of the pixel's brightest global sample are
 #: raised to it before the logarithm
 LOG_FLOOR_FRACTION = 0.05
