@@ -159,13 +159,17 @@ class Capture:
         valid = ~sat
         return Tile((r0, r1), full, valid, lmax, lmin)
 
-    def tiles(self, rows: int | None = None, progress: Progress | None = None) -> Iterator[Tile]:
-        """Yield bands of ``rows`` rows (default: about 4 MB of float32 per band, see :func:`tile_rows`)."""
+    def bands(self, rows: int | None = None) -> list[tuple[int, int]]:
+        """Row bands [r0, r1) of ``rows`` rows (default: about 4 MB of float32 each, see
+        :func:`tile_rows`), top to bottom."""
         h, w = self.shape
         if rows is None:
             rows = tile_rows(self.n_lights * (3 if self.has_patterns else 1), w)
-        for r0 in range(0, h, rows):
-            r1 = min(h, r0 + rows)
+        return [(r0, min(h, r0 + rows)) for r0 in range(0, h, rows)]
+
+    def tiles(self, rows: int | None = None, progress: Progress | None = None) -> Iterator[Tile]:
+        """Yield the tiles of :meth:`bands`."""
+        for r0, r1 in self.bands(rows):
             yield self.tile(r0, r1)
             if progress is not None:
                 progress.advance(r1 - r0)

@@ -25,6 +25,7 @@ import numpy as np
 from . import basis, colour
 from .capture import Capture
 from .linsolve import masked_lstsq
+from .parallel import ordered_map
 from .modelfile import PTM_CHANNELS
 from .progress import Progress
 
@@ -94,15 +95,22 @@ def fit_ptm(capture: Capture, rows: int | None = None, progress: bool | None = N
     coeffs = np.empty((h, w, 6), np.float32)
     chroma = np.empty((h, w, 3), np.float32)
     sse, count = 0.0, 0
+
+    def fit_band(band):
+        r0, r1 = band
+        t = capture.tile(r0, r1)
+        n = t.full.shape[0]
+        c, k, e = fit_tile(t.full.reshape(n, -1, 3), t.valid.reshape(n, -1), design)
+        coeffs[r0:r1] = c.reshape(r1 - r0, w, 6)
+        chroma[r0:r1] = k.reshape(r1 - r0, w, 3)
+        return e, int(t.valid.sum()) * 3
+
+    bands = capture.bands(rows)
     with Progress(h, "fitting PTM", progress) as bar:
-        for t in capture.tiles(rows, bar):
-            r0, r1 = t.rows
-            n = t.full.shape[0]
-            c, k, e = fit_tile(t.full.reshape(n, -1, 3), t.valid.reshape(n, -1), design)
-            coeffs[r0:r1] = c.reshape(r1 - r0, w, 6)
-            chroma[r0:r1] = k.reshape(r1 - r0, w, 3)
+        for (r0, r1), (e, c) in zip(bands, ordered_map(fit_band, bands)):
             sse += e
-            count += int(t.valid.sum()) * 3
+            count += c
+            bar.advance(r1 - r0)
     return PTMFit(coeffs, chroma, float(np.sqrt(sse / max(count, 1))))
 
 

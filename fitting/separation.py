@@ -24,6 +24,7 @@ from scipy import ndimage
 from . import order
 from .capture import Capture, Tile
 from .colour import FLOAT
+from .parallel import ordered_map
 
 
 def nayar_separation(lmax: np.ndarray, lmin: np.ndarray, lit_fraction: float = 0.5,
@@ -75,17 +76,22 @@ class ApproximateSeparation:
         self.shape = (h, w)
         # per-pixel median over lights, channel by channel, tile by tile
         self.albedo = np.empty((h, w, 3), FLOAT)
-        for t in capture.tiles():
-            r0, r1 = t.rows
+
+        def median(band):
+            r0, r1 = band
+            t = capture.tile(r0, r1)
             med = order.median(t.full)
             partial = ~t.valid.all(axis=0) & t.valid.any(axis=0)  # clipped somewhere: median of the rest
             if partial.any():
                 masked = np.where(t.valid[:, partial][..., None], t.full[:, partial], np.nan)
                 med[partial] = np.nanmedian(masked, axis=0)
             self.albedo[r0:r1] = med
+
+        for _ in ordered_map(median, capture.bands()):
+            pass
         # guard: a pixel black under most lights has no scale; the floor there is taken as 0
         self._safe = np.maximum(self.albedo, 1e-6)
-        self.floor = np.stack([self._floor(capture.photo(i)) for i in range(n)])
+        self.floor = np.stack(list(ordered_map(lambda i: self._floor(capture.photo(i)), range(n))))
 
     def _floor(self, photo: np.ndarray) -> np.ndarray:
         """One light's smooth shadow floor on the coarse grid: the minimum at full resolution, then

@@ -1,6 +1,7 @@
 """The vectorised numerical helpers against numpy's plain routines."""
 
 import numpy as np
+import pytest
 
 from fitting import order
 from fitting.linsolve import cholesky_solve, masked_lstsq
@@ -48,3 +49,31 @@ def test_singular_pixels_stay_finite():
     x = masked_lstsq(A, b, mask)
     assert np.isfinite(x).all()
     np.testing.assert_allclose(A @ x.T, b, atol=1e-3)  # and they still fit the samples
+
+
+def test_ordered_map_keeps_order_and_raises():
+    from fitting.parallel import ordered_map
+
+    assert list(ordered_map(lambda x: x * x, range(50), threads=3)) == [x * x for x in range(50)]
+
+    def boom(x):
+        if x == 7:
+            raise ValueError("band 7")
+        return x
+
+    with pytest.raises(ValueError, match="band 7"):
+        list(ordered_map(boom, range(20), threads=2))
+
+
+def test_threaded_fit_equals_one_thread(monkeypatch):
+    """Bands on a thread pool give exactly the single-threaded coefficients."""
+    from fitting.bench import synthetic_capture
+    from fitting.cbm import CBMOptions, fit_cbm
+
+    cap = synthetic_capture(64, 12)
+    fits = []
+    for threads in ("1", "3"):
+        monkeypatch.setenv("CBM_THREADS", threads)
+        fits.append(fit_cbm(cap, CBMOptions(rows=5, progress=False)))
+    for name, plane in fits[0].channels.items():
+        np.testing.assert_array_equal(plane, fits[1].channels[name], err_msg=name)

@@ -17,10 +17,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import colour
-from ..capture import Capture, tile_rows
+from ..capture import Capture
 from ..evaluate import CBMSettings, DIRECT_MODELS, GLOBAL_MODELS, direct_value, global_value, specular_value
 from ..errors import CbmError
 from ..modelfile import CBM_CHANNELS
+from ..parallel import ordered_map
 from ..progress import Progress
 from ..ptm import fit_chroma
 from ..separation import ApproximateSeparation, separate_tile
@@ -99,8 +100,7 @@ class _Subsample:
 def read_plan(capture: Capture, rows: int | None = None) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
     """The row bands [r0, r1) a fit reads: all of them, and the subsample for the thresholds."""
     h, w = capture.shape
-    step = rows or tile_rows(capture.n_lights * (3 if capture.has_patterns else 1), w)
-    bands = [(r0, min(h, r0 + step)) for r0 in range(0, h, step)]
+    bands = capture.bands(rows)
     return bands, bands[::max(1, round(h * w / THRESHOLD_PIXELS))]  # every k-th: ~1/k of the pixels
 
 
@@ -120,9 +120,10 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
     with Progress(sum(r1 - r0 for r0, r1 in sampled) + 2 * h, "fitting CBM", options.progress) as bar:
         # the shadow statistic on a subsample of row bands: per-light Otsu thresholds
         hist = shadows.threshold_histogram(n, options.shadow_rule)
-        for r0, r1 in sampled:
-            d, _ = split(capture.tile(r0, r1))
-            hist.add(shadows.shadow_statistic(colour.grey(d), options.shadow_rule, dirs))
+        statistic = lambda band: shadows.shadow_statistic(colour.grey(split(capture.tile(*band))[0]),
+                                                          options.shadow_rule, dirs)
+        for (r0, r1), stat in zip(sampled, ordered_map(statistic, sampled)):
+            hist.add(stat)
             bar.advance(r1 - r0)
         thr = hist.thresholds()[:, None]
         # one read of the capture: binary masks and every coefficient but the classifier's
@@ -135,7 +136,8 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
         extra = {name: np.empty((h, w), np.float32) for m in models[1:] for name in alternative_channels(m)}
         sub = _Subsample(h, w)
         flag_sigmas = terms.SPECULAR_SIGMAS["nayar" if capture.has_patterns else "approximate"]
-        for r0, r1 in bands:
+        def fit_band(band):
+            r0, r1 = band
             tile = capture.tile(r0, r1)
             d, g = split(tile)
             valid = tile.valid.reshape(n, -1)
@@ -147,17 +149,26 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
                                dirs, ddesign, prior, models, flag_sigmas)
             for name, arr in planes.items():
                 (out if name in out else extra)[name][r0:r1] = arr.reshape(r1 - r0, w)
+            return tile, dl, valid, planes
+
+        for (r0, r1), (tile, dl, valid, planes) in zip(bands, ordered_map(fit_band, bands)):
             idx = sub.take(r0 * w, (r1 - r0) * w)
             sub.add(full=tile.full.reshape(n, -1, 3)[:, idx], dl=dl[:, idx], valid=valid[:, idx],
                     **{k: v[idx][None] for k, v in planes.items() if k in out})
             bar.advance(r1 - r0)
         # the classifier, from the masks and their neighbour fractions (eq. 3.3; no photos needed)
-        same = np.stack([shadows.same_state_fraction(m) for m in lit]).astype(np.float16)
+        same = np.empty((n, h, w), np.float16)
+        for k, frac in enumerate(ordered_map(shadows.same_state_fraction, lit)):
+            same[k] = frac
         training = shadows.ShadowTraining.build(dirs)
-        for r0, r1 in bands:
+
+        def classify(band):
+            r0, r1 = band
             coeffs = training.fit(lit[:, r0:r1].reshape(n, -1), same[:, r0:r1].reshape(n, -1).astype(np.float32))
             for i in range(6):
                 out[f"cbm.shadow.a{i}"][r0:r1] = coeffs[:, i].reshape(r1 - r0, w)
+
+        for (r0, r1), _ in zip(bands, ordered_map(classify, bands)):
             bar.advance(r1 - r0)
     for name in SHADOW_CHANNELS:
         sub.refresh(name, out[name])

@@ -1,0 +1,48 @@
+"""Row bands fitted on a thread pool.
+
+numpy, OpenCV and BLAS release the GIL inside their loops, and every band of a fit is independent,
+so threads (not processes: no copies of the stack) share the cores.  Results come back in band
+order, so consumers stay sequential and deterministic.  While the pool runs, BLAS is held to one
+thread per band: its own threads on top would oversubscribe the cores (measured at 1024x1024 x 30
+on 2 cores: CBM fit 8.6 s with both, 5.4 s with BLAS held to one thread, 6.6 s without the pool).
+"""
+
+from __future__ import annotations
+
+import os
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from typing import Callable, Iterable, Iterator, TypeVar
+
+from threadpoolctl import threadpool_limits
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+def workers() -> int:
+    """Threads to use: the ``CBM_THREADS`` environment variable, else the usable cores."""
+    env = os.environ.get("CBM_THREADS")
+    if env:
+        return max(1, int(env))
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int | None = None) -> Iterator[R]:
+    """``map(fn, items)`` on ``threads`` threads (default :func:`workers`), in order, with at
+    most two items per thread in flight (bounded memory)."""
+    threads = threads or workers()
+    if threads <= 1:
+        yield from map(fn, items)
+        return
+    with threadpool_limits(limits=1, user_api="blas"), ThreadPoolExecutor(threads) as pool:
+        pending: deque = deque()
+        for item in items:
+            pending.append(pool.submit(fn, item))
+            if len(pending) >= 2 * threads:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
