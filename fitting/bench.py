@@ -66,14 +66,17 @@ def _timed(fn, repeat: int) -> float:
 
 def _separation_pass(capture: Capture) -> None:
     """The approximate separation alone, as the CBM fit runs it (built once, applied to the row
-    bands the fit reads: the threshold subsample, then every band)."""
+    bands the fit reads, the threshold subsample and then every band, on the same thread pool),
+    with the decoding of those bands."""
     from .cbm import read_plan
     from .separation import ApproximateSeparation
 
+    from .parallel import ordered_map
+
     approx = ApproximateSeparation(capture)
     bands, sampled = read_plan(capture)
-    for r0, r1 in sampled + bands:
-        approx.split(capture.tile(r0, r1))
+    for _ in ordered_map(lambda band: approx.split(capture.tile(*band)), sampled + bands):
+        pass
 
 
 def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=("ptm", "cbm")) -> str:
