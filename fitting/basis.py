@@ -36,6 +36,29 @@ def biquadratic(lu: np.ndarray, lv: np.ndarray) -> np.ndarray:
     return np.stack([lu * lu, lv * lv, lu * lv, lu, lv, np.ones_like(lu)], axis=-1)
 
 
+#: coordinates of the light in which the CBM shadow classifier is biquadratic: "lu_lv" as in the
+#: thesis (eq. 3.4-3.5, and every model file written before the choice existed), or the light's
+#: stereographic projection (see :func:`shadow_coords`)
+SHADOW_BASES = ("stereographic", "lu_lv")
+
+
+def shadow_coords(lu, lv, shadow_basis: str = "lu_lv"):
+    """The shadow classifier's coordinates of the unit light vector whose x, y are (lu, lv).
+
+    stereographic: (lu, lv) / (1 + lz).  The orthographic (lu, lv) squeeze the low lights, where
+    cast shadows happen, against the rim of the unit disc (radius cos(elevation)); the
+    stereographic projection keeps them spread out (radius tan of half the zenith angle) and maps
+    circles on the hemisphere of lights to circles, which a biquadratic holds exactly.  lz is taken
+    from lu, lv (unit vector above the surface), so both coordinate sets need only (lu, lv).
+    """
+    if shadow_basis == "lu_lv":
+        return lu, lv
+    if shadow_basis != "stereographic":
+        raise ValueError(f"unknown shadow basis {shadow_basis!r}; known: {', '.join(SHADOW_BASES)}")
+    lz = np.sqrt(np.maximum(1.0 - lu * lu - lv * lv, 0.0))
+    return lu / (1.0 + lz), lv / (1.0 + lz)
+
+
 def biquadratic_value(coeffs: np.ndarray, lu, lv) -> np.ndarray:
     """Evaluate a0 lu^2 + a1 lv^2 + a2 lu lv + a3 lu + a4 lv + a5 for (..., 6) coefficients."""
     c = np.moveaxis(np.asarray(coeffs), -1, 0)

@@ -66,16 +66,17 @@ COMPONENTS = ("direct", "global", "shadow", "specular", "normals")
 MAX_EXPONENT = 10.0
 
 
-def shadow_mask_value(coeffs: np.ndarray, lu, lv, softness: float) -> np.ndarray:
+def shadow_mask_value(coeffs: np.ndarray, lu, lv, softness: float, shadow_basis: str = "lu_lv") -> np.ndarray:
     """Soft shadow mask from the biquadratic classifier (eq. 3.4-3.5, Algorithm 1, Fig. 3.8)::
 
-        q = a0 lu^2 + a1 lv^2 + a2 lu lv + a3 lu + a4 lv + a5      (trained on lit +1 / shadow -1)
+        (u, v) = basis.shadow_coords(lu, lv, shadow_basis)
+        q = a0 u^2 + a1 v^2 + a2 u v + a3 u + a4 v + a5      (trained on lit +1 / shadow -1)
         m = clamp(1 + q / softness, 0, 1)
 
     1 on the lit side (q > 0), falling linearly to 0 at distance ``softness`` into the shadow side.
     coeffs : (..., 6) -> (...)
     """
-    q = basis.biquadratic_value(coeffs, lu, lv)
+    q = basis.biquadratic_value(coeffs, *basis.shadow_coords(lu, lv, shadow_basis))
     return np.clip(1.0 + q / np.float32(softness), 0.0, 1.0)
 
 
@@ -125,12 +126,16 @@ class CBMSettings:
     global_model: str = "gaussian"
     direct_model: str = "bilinear"
     shadow_softness: float = 0.5
+    shadow_basis: str = "lu_lv"  # files without the key were fitted in (lu, lv)
 
     @classmethod
     def from_meta(cls, meta: dict) -> "CBMSettings":
         c = meta.get("cbm", {})
+        if c.get("shadow_basis", "lu_lv") not in basis.SHADOW_BASES:
+            raise CbmError(f"model file's shadow basis {c['shadow_basis']!r} is not one this cbm knows "
+                           f"({', '.join(basis.SHADOW_BASES)}); upgrade cbm or refit")
         return cls(c.get("global_model", "gaussian"), c.get("direct_model", "bilinear"),
-                   float(c.get("shadow_softness", 0.5)))
+                   float(c.get("shadow_softness", 0.5)), c.get("shadow_basis", "lu_lv"))
 
 
 def cbm_planes(model: Model) -> dict[str, np.ndarray]:
@@ -182,7 +187,7 @@ def render_cbm(model: Model, lights: list[Light], component: str | None = None) 
             continue
         lu, lv = light.uv
         lz = light.direction[2]
-        m = shadow_mask_value(p["shadow"], lu, lv, st.shadow_softness)[..., None]
+        m = shadow_mask_value(p["shadow"], lu, lv, st.shadow_softness, st.shadow_basis)[..., None]
         terms = {
             "direct": p["direct_rgb"] * (m * direct_value(p["direct"], lu, lv, lz, st.direct_model)[..., None]),
             "specular": p["spec_rgb"] * specular_value(p["spec"], lu, lv)[..., None],

@@ -202,6 +202,27 @@ def test_cbm_channels_complete_and_meta():
     fit = fit_cbm(_memory_capture(full, dirs), CBMOptions(progress=False))
     assert set(fit.channels) == set(CBM_CHANNELS)
     assert fit.meta()["direct_model"] == "lambert" and fit.settings.shadow_softness > 0
+    assert fit.meta()["shadow_basis"] == "stereographic"
+
+
+def test_shadow_basis_in_file_drives_the_render():
+    """The classifier is evaluated in the coordinates it was fitted in, and files that predate the
+    choice (no shadow_basis) are read as (lu, lv)."""
+    from fitting.evaluate import CBMSettings
+    from fitting.errors import CbmError
+
+    assert CBMSettings.from_meta({"cbm": {}}).shadow_basis == "lu_lv"
+    with pytest.raises(CbmError, match="shadow basis 'polar'"):
+        CBMSettings.from_meta({"cbm": {"shadow_basis": "polar"}})
+    # a classifier lit where u > 0.3, at a light whose lu is 0.5: stereographic u = 0.5 / (1 + lz) < 0.3
+    coeffs = np.array([0, 0, 0, 1.0, 0, -0.3], np.float32)
+    lu, lv = 0.5, 0.0
+    from fitting.evaluate import shadow_mask_value
+
+    assert shadow_mask_value(coeffs, lu, lv, 0.01, "lu_lv") == 1.0
+    assert shadow_mask_value(coeffs, lu, lv, 0.01, "stereographic") == 0.0
+    u, v = basis.shadow_coords(np.float64(lu), np.float64(lv), "stereographic")
+    np.testing.assert_allclose(u, 0.5 / (1 + np.sqrt(0.75)))
 
 
 def test_too_few_lights_for_cbm():

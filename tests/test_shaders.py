@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from fitting import colour
+from fitting.basis import SHADOW_BASES
 from fitting.evaluate import (DIRECT_MODELS, GLOBAL_MODELS, cbm_normals, direct_value, global_value, normals_rgb,
                               ptm_value, shadow_mask_value, specular_value)
 from fitting.modelfile import TEXTURES
@@ -196,14 +197,14 @@ def twin(gl_ctx):
     renderer.set_mesh(mesh)
     camera = PlaneCamera(*mesh.extent())
 
-    def run(name: str, coef0, coef1=None, light=None, defines=None, softness=0.5) -> np.ndarray:
+    def run(name: str, coef0, coef1=None, light=None, defines=None, softness=0.5, stereographic=False) -> np.ndarray:
         zeros = np.zeros((h, w, 4), np.float32)
         arrays = {"coef0": coef0, "coef1": zeros if coef1 is None else coef1, "light": zeros if light is None else light}
         textures = {k: float_texture(gl_ctx, np.pad(v, ((0, 0), (0, 0), (0, 4 - v.shape[-1]))))
                     for k, v in arrays.items()}
         program = renderer.build("twin.frag", {f"TWIN_{name.upper()}": None, **(defines or {})}, loader)
         try:
-            uniforms = {"u_softness": softness} if name == "shadow_mask_value" else {}
+            uniforms = {"u_softness": softness, "u_stereographic": stereographic} if name == "shadow_mask_value" else {}
             renderer.run(program, camera, (w, h), Output.FLOAT, textures=textures, uniforms=uniforms)
             return renderer.read()
         finally:
@@ -237,11 +238,12 @@ def test_ptm_value_twin(twin, inputs):
     _close(out[..., 0], ptm_value(np.concatenate([c0, c1], -1), d[..., 0], d[..., 1]))
 
 
+@pytest.mark.parametrize("shadow_basis", SHADOW_BASES)
 @pytest.mark.parametrize("softness", [0.5, 0.1])
-def test_shadow_mask_value_twin(twin, inputs, softness):
+def test_shadow_mask_value_twin(twin, inputs, softness, shadow_basis):
     c0, c1, d = inputs
-    out = twin("shadow_mask_value", c0, c1, d, softness=softness)
-    want = shadow_mask_value(np.concatenate([c0, c1], -1), d[..., 0], d[..., 1], softness)
+    out = twin("shadow_mask_value", c0, c1, d, softness=softness, stereographic=shadow_basis == "stereographic")
+    want = shadow_mask_value(np.concatenate([c0, c1], -1), d[..., 0], d[..., 1], softness, shadow_basis)
     assert 0 < want.mean() < 1 and (want == 0).any() and (want == 1).any()  # all three regimes occur
     _close(out[..., 0], want)
 

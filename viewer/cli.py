@@ -59,7 +59,7 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("-o", "--out", required=True, type=Path, help="model file to write (.exr)")
     f.add_argument("--models", type=_models, default=None, help="comma-separated models to fit (default: all)")
     f.add_argument("--scale", type=_positive_scale, default=1.0, help="downsample photos on load, e.g. 0.25 for a quick look")
-    f.add_argument("--tile-rows", type=int, default=None, help="rows per fitting tile (default: ~32 MB per tile)")
+    f.add_argument("--tile-rows", type=int, default=None, help="rows per fitting tile (default: ~4 MB per tile)")
     f.add_argument("--global", dest="global_model", default="gaussian", choices=["gaussian", "biquadratic", "paraboloid"],
                    help="CBM global-light model (thesis eq. 3.8-3.11; default gaussian)")
     f.add_argument("--global-alternatives", action="store_true",
@@ -69,6 +69,9 @@ def _parser() -> argparse.ArgumentParser:
                         "or alpha lu + beta lv + gamma (bilinear, eq. 3.6)")
     f.add_argument("--shadows", dest="shadow_rule", default="relative", choices=["relative", "otsu"],
                    help="shadow binarization: Otsu on each pixel's ratio to its own level (relative) or on the direct image (otsu)")
+    f.add_argument("--shadow-basis", dest="shadow_basis", default="stereographic", choices=["stereographic", "lu_lv"],
+                   help="coordinates of the biquadratic shadow classifier: the light's stereographic projection "
+                        "(default: measured better) or (lu, lv) as in the thesis")
 
     r = sub.add_parser("relight", formatter_class=ex, help="render a model under new lights (numpy reference)",
                        description="Render a model file under one or more lights with the numpy reference renderer.",
@@ -173,6 +176,7 @@ def cmd_fit(a) -> int:
     from fitting.cbm import CBMOptions
 
     cbm_opts = CBMOptions(global_model=a.global_model, direct_model=a.direct_model, shadow_rule=a.shadow_rule,
+                          shadow_basis=a.shadow_basis,
                           global_alternatives=a.global_alternatives)
     model, report = fit_capture(cap, FitOptions(models=a.models or AVAILABLE_MODELS, rows=a.tile_rows, cbm=cbm_opts))
     model.meta["fit"]["scale"] = a.scale

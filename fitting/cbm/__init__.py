@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import colour
+from ..basis import SHADOW_BASES
 from ..capture import Capture
 from ..evaluate import CBMSettings, DIRECT_MODELS, GLOBAL_MODELS, direct_value, global_value, specular_value
 from ..errors import CbmError
@@ -40,6 +41,7 @@ class CBMOptions:
     global_model: str = "gaussian"
     direct_model: str = "lambert"  # measured better than bilinear on all four simulated surfaces
     shadow_rule: str = "relative"
+    shadow_basis: str = "stereographic"  # measured better than (lu, lv) on all four surfaces and the icon
     global_alternatives: bool = False  # also fit the other two global models (Table 3.1)
     rows: int | None = None
     progress: bool | None = None
@@ -47,7 +49,8 @@ class CBMOptions:
     def __post_init__(self):
         for value, allowed, flag in ((self.global_model, GLOBAL_MODELS, "--global"),
                                      (self.direct_model, DIRECT_MODELS, "--direct"),
-                                     (self.shadow_rule, shadows.SHADOW_RULES, "--shadows")):
+                                     (self.shadow_rule, shadows.SHADOW_RULES, "--shadows"),
+                                     (self.shadow_basis, SHADOW_BASES, "--shadow-basis")):
             if value not in allowed:
                 raise CbmError(f"{flag} {value}: choose one of {', '.join(allowed)}")
 
@@ -62,7 +65,7 @@ class CBMFit:
 
     def meta(self) -> dict:
         return {"global_model": self.settings.global_model, "direct_model": self.settings.direct_model,
-                "shadow_softness": self.settings.shadow_softness}
+                "shadow_softness": self.settings.shadow_softness, "shadow_basis": self.settings.shadow_basis}
 
 
 def alternative_channels(global_model: str) -> tuple[str, ...]:
@@ -160,7 +163,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
         same = np.empty((n, h, w), np.float16)
         for k, frac in enumerate(ordered_map(shadows.same_state_fraction, lit)):
             same[k] = frac
-        training = shadows.ShadowTraining.build(dirs)
+        training = shadows.ShadowTraining.build(dirs, options.shadow_basis)
 
         def classify(band):
             r0, r1 = band
@@ -178,7 +181,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
     offset, softness = _calibrate(sub, dirs, options)
     out["cbm.shadow.a5"] -= np.float32(offset)  # m = clamp(1 + (q - offset) / s): fold into a5
     sub.parts["cbm.shadow.a5"] = [a - np.float32(offset) for a in sub.parts["cbm.shadow.a5"]]
-    settings = CBMSettings(options.global_model, options.direct_model, softness)
+    settings = CBMSettings(options.global_model, options.direct_model, softness, options.shadow_basis)
     rmse = _training_rmse(sub, dirs, settings)
     return CBMFit(out, settings, rmse, [float(t) for t in thr[:, 0]], extra)
 
@@ -230,13 +233,13 @@ def _fit_tile(d, g, dl, gl, valid, lit, level, dirs, ddesign, prior, models, fla
 def _render_parts(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings):
     """On the subsample at the training lights: classifier values q (N, P), the unshadowed direct
     colour (N, P, 3) and the rest of the render, specular + global (N, P, 3)."""
-    from ..basis import biquadratic_value
+    from ..basis import biquadratic_value, shadow_coords
 
     lu, lv, lz = (dirs[:, i][:, None] for i in range(3))
     p = {k: sub.get(k)[0] for k in sub.parts if k.startswith("cbm.")}
     stack = lambda names: np.stack([p[n] for n in names], axis=-1)[None]
     rgb = lambda group: stack([f"cbm.{group}.{c}" for c in "RGB"])
-    q = biquadratic_value(stack([f"cbm.shadow.a{i}" for i in range(6)]), lu, lv)
+    q = biquadratic_value(stack([f"cbm.shadow.a{i}" for i in range(6)]), *shadow_coords(lu, lv, settings.shadow_basis))
     d_hat = direct_value(stack(["cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma"]), lu, lv, lz,
                          settings.direct_model)
     spec = specular_value(stack(["cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta"]), lu, lv)
@@ -246,7 +249,8 @@ def _render_parts(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings):
 
 def _calibrate(sub: _Subsample, dirs: np.ndarray, options: CBMOptions) -> tuple[float, float]:
     """The shadow (offset, softness) whose renders at the training lights best match the photos."""
-    q, direct, rest = _render_parts(sub, dirs, CBMSettings(options.global_model, options.direct_model))
+    q, direct, rest = _render_parts(sub, dirs, CBMSettings(options.global_model, options.direct_model,
+                                                           shadow_basis=options.shadow_basis))
     cal = shadows.SoftnessCalibration()
     cal.add(q, direct, rest, sub.get("full"), sub.get("valid"))
     return cal.best()

@@ -15,6 +15,7 @@
 #endif
 
 uniform float u_shadow_softness;  // CBMSettings.shadow_softness of the model file
+uniform bool u_shadow_stereographic;  // CBMSettings.shadow_basis == "stereographic"
 
 // The light-dependent coefficients of one texel.
 struct CbmTexel {
@@ -32,7 +33,7 @@ struct CbmSums {
 void cbm_light(CbmTexel t, vec3 l, vec3 rgb, inout CbmSums s) {
     if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
 #if defined(CBM_ALL_TERMS) || defined(COMPONENT_DIRECT) || defined(COMPONENT_SHADOW)
-    float m = shadow_mask_value(t.shadow0, t.shadow1, l.x, l.y, u_shadow_softness);
+    float m = shadow_mask_value(t.shadow0, t.shadow1, l.x, l.y, u_shadow_softness, u_shadow_stereographic);
 #endif
 #if defined(COMPONENT_SHADOW)
     s.direct += rgb * m;

@@ -15,9 +15,18 @@ float ptm_value(vec4 a, vec2 b, float lu, float lv) {
     return max(biquadratic_value(a, b, lu, lv), 0.0);
 }
 
-// Soft shadow mask (eq. 3.4-3.5): m = clamp(1 + q / softness, 0, 1)
-float shadow_mask_value(vec4 a, vec2 b, float lu, float lv, float softness) {
-    return clamp(1.0 + biquadratic_value(a, b, lu, lv) / softness, 0.0, 1.0);
+// The shadow classifier's coordinates of the light (fitting.basis.shadow_coords): (lu, lv), or
+// with stereographic true (lu, lv) / (1 + lz), lz taken from lu, lv
+vec2 shadow_coords(float lu, float lv, bool stereographic) {
+    if (!stereographic) return vec2(lu, lv);
+    float lz = sqrt(max(1.0 - lu * lu - lv * lv, 0.0));
+    return vec2(lu, lv) / (1.0 + lz);
+}
+
+// Soft shadow mask (eq. 3.4-3.5): m = clamp(1 + q / softness, 0, 1), q at shadow_coords
+float shadow_mask_value(vec4 a, vec2 b, float lu, float lv, float softness, bool stereographic) {
+    vec2 c = shadow_coords(lu, lv, stereographic);
+    return clamp(1.0 + biquadratic_value(a, b, c.x, c.y) / softness, 0.0, 1.0);
 }
 
 // Unshadowed direct luminance (eq. 3.6), c = (alpha, beta, gamma)

@@ -12,6 +12,7 @@ uniform sampler2D coef0;    // four coefficients per pixel
 uniform sampler2D coef1;    // two more (xy), for the six-coefficient functions
 uniform sampler2D light;    // (lu, lv, lz) per pixel
 uniform float u_softness;   // shadow_mask_value
+uniform bool u_stereographic;  // shadow_mask_value
 
 void main() {
     vec4 a = texture(coef0, v_uv);
@@ -21,7 +22,7 @@ void main() {
 #if defined(TWIN_PTM_VALUE)
     r.x = ptm_value(a, b, l.x, l.y);
 #elif defined(TWIN_SHADOW_MASK_VALUE)
-    r.x = shadow_mask_value(a, b, l.x, l.y, u_softness);
+    r.x = shadow_mask_value(a, b, l.x, l.y, u_softness, u_stereographic);
 #elif defined(TWIN_DIRECT_VALUE)
     r.x = direct_value(a.xyz, l.x, l.y, l.z);
 #elif defined(TWIN_SPECULAR_VALUE)
