@@ -168,9 +168,16 @@ def same_state_fraction(lit: np.ndarray) -> np.ndarray:
     return np.where(lit, lit_frac, np.float32(1.0) - lit_frac)
 
 
+#: Delaunay edges longer than this many times the median are not interpolated along (hull edges
+#: between far-apart lights, where interpolation would be a guess).  Measured held-out CBM RMSE,
+#: sponge / cloth / granite / sand / real icon: 10.89 / 13.80 / 8.69 / 9.92 / 15.38 at 2,
+#: 10.75 / 13.61 / 8.75 / 9.89 / 15.37 at 3, 10.75 / 13.61 / 8.75 / 9.89 / 15.93 with every edge.
+MAX_EDGE_RATIO = 3.0
+
+
 def light_edges(directions: np.ndarray) -> np.ndarray:
-    """Neighbouring light pairs (E, 2): Delaunay edges in (lu, lv), without edges longer than twice
-    the median (hull edges between far-apart lights, where interpolation would be a guess)."""
+    """Neighbouring light pairs (E, 2): Delaunay edges in (lu, lv), without edges longer than
+    MAX_EDGE_RATIO times the median."""
     d = basis.unit(directions)
     if len(d) < 3:
         return np.zeros((0, 2), int)
@@ -181,7 +188,7 @@ def light_edges(directions: np.ndarray) -> np.ndarray:
     edges = {tuple(sorted((int(s[i]), int(s[(i + 1) % 3])))) for s in tri.simplices for i in range(3)}
     e = np.array(sorted(edges), int)
     length = np.linalg.norm(d[e[:, 0], :2] - d[e[:, 1], :2], axis=1)
-    return e[length <= 2.0 * np.median(length)]
+    return e[length <= MAX_EDGE_RATIO * np.median(length)]
 
 
 def interpolated_directions(directions: np.ndarray, edges: np.ndarray) -> np.ndarray:
