@@ -36,25 +36,27 @@ def biquadratic(lu: np.ndarray, lv: np.ndarray) -> np.ndarray:
     return np.stack([lu * lu, lv * lv, lu * lv, lu, lv, np.ones_like(lu)], axis=-1)
 
 
-#: coordinates of the light in which the CBM shadow classifier is biquadratic: "lu_lv" as in the
-#: thesis (eq. 3.4-3.5, and every model file written before the choice existed), or the light's
-#: stereographic projection (see :func:`shadow_coords`)
-SHADOW_BASES = ("stereographic", "lu_lv")
+#: coordinates of the light in the CBM's two sharp terms, the shadow classifier and the specular
+#: lobe: "lu_lv" as in the thesis (eq. 3.4-3.5, 3.7, and every model file written before the choice
+#: existed), or the light's stereographic projection (see :func:`light_coords`)
+LIGHT_BASES = ("stereographic", "lu_lv")
 
 
-def shadow_coords(lu, lv, shadow_basis: str = "lu_lv"):
-    """The shadow classifier's coordinates of the unit light vector whose x, y are (lu, lv).
+def light_coords(lu, lv, light_basis: str = "lu_lv"):
+    """The shadow classifier's and specular lobe's coordinates of the unit light vector whose x, y
+    are (lu, lv).
 
     stereographic: (lu, lv) / (1 + lz).  The orthographic (lu, lv) squeeze the low lights, where
-    cast shadows happen, against the rim of the unit disc (radius cos(elevation)); the
-    stereographic projection keeps them spread out (radius tan of half the zenith angle) and maps
-    circles on the hemisphere of lights to circles, which a biquadratic holds exactly.  lz is taken
-    from lu, lv (unit vector above the surface), so both coordinate sets need only (lu, lv).
+    cast shadows happen and where tilted facets mirror the camera, against the rim of the unit disc
+    (radius cos(elevation)); the stereographic projection keeps them spread out (radius tan of half
+    the zenith angle) and maps circles on the hemisphere of lights to circles, which a biquadratic
+    boundary and a round Gaussian lobe hold.  lz is taken from lu, lv (unit vector above the
+    surface), so both coordinate sets need only (lu, lv).
     """
-    if shadow_basis == "lu_lv":
+    if light_basis == "lu_lv":
         return lu, lv
-    if shadow_basis != "stereographic":
-        raise ValueError(f"unknown shadow basis {shadow_basis!r}; known: {', '.join(SHADOW_BASES)}")
+    if light_basis != "stereographic":
+        raise ValueError(f"unknown light basis {light_basis!r}; known: {', '.join(LIGHT_BASES)}")
     lz = np.sqrt(np.maximum(1.0 - lu * lu - lv * lv, 0.0))
     return lu / (1.0 + lz), lv / (1.0 + lz)
 

@@ -66,17 +66,17 @@ COMPONENTS = ("direct", "global", "shadow", "specular", "normals")
 MAX_EXPONENT = 10.0
 
 
-def shadow_mask_value(coeffs: np.ndarray, lu, lv, softness: float, shadow_basis: str = "lu_lv") -> np.ndarray:
+def shadow_mask_value(coeffs: np.ndarray, lu, lv, softness: float, light_basis: str = "lu_lv") -> np.ndarray:
     """Soft shadow mask from the biquadratic classifier (eq. 3.4-3.5, Algorithm 1, Fig. 3.8)::
 
-        (u, v) = basis.shadow_coords(lu, lv, shadow_basis)
+        (u, v) = basis.light_coords(lu, lv, light_basis)
         q = a0 u^2 + a1 v^2 + a2 u v + a3 u + a4 v + a5      (trained on lit +1 / shadow -1)
         m = clamp(1 + q / softness, 0, 1)
 
     1 on the lit side (q > 0), falling linearly to 0 at distance ``softness`` into the shadow side.
     coeffs : (..., 6) -> (...)
     """
-    q = basis.biquadratic_value(coeffs, *basis.shadow_coords(lu, lv, shadow_basis))
+    q = basis.biquadratic_value(coeffs, *basis.light_coords(lu, lv, light_basis))
     return np.clip(1.0 + q / np.float32(softness), 0.0, 1.0)
 
 
@@ -93,15 +93,17 @@ def direct_value(coeffs: np.ndarray, lu, lv, lz, direct_model: str = "bilinear")
     return np.maximum(c[0] * lu + c[1] * lv + c[2] * last, 0.0)
 
 
-def specular_value(coeffs: np.ndarray, lu, lv) -> np.ndarray:
+def specular_value(coeffs: np.ndarray, lu, lv, light_basis: str = "lu_lv") -> np.ndarray:
     """Specular lobe (eq. 3.7)::
 
-        S = eta exp(-((lu - mu_x)^2 + (lv - mu_y)^2) / delta)
+        (u, v) = basis.light_coords(lu, lv, light_basis)
+        S = eta exp(-((u - mu_x)^2 + (v - mu_y)^2) / delta)
 
     coeffs : (..., 4) = (eta, mu_x, mu_y, delta), delta > 0 -> (...)
     """
     eta, mx, my, delta = np.moveaxis(np.asarray(coeffs), -1, 0)
-    r2 = (lu - mx) ** 2 + (lv - my) ** 2
+    u, v = basis.light_coords(lu, lv, light_basis)
+    r2 = (u - mx) ** 2 + (v - my) ** 2
     return eta * np.exp(-r2 / np.maximum(delta, 1e-6))  # delta is stored > 0; the guard mirrors the shader
 
 
@@ -126,16 +128,16 @@ class CBMSettings:
     global_model: str = "gaussian"
     direct_model: str = "bilinear"
     shadow_softness: float = 0.5
-    shadow_basis: str = "lu_lv"  # files without the key were fitted in (lu, lv)
+    light_basis: str = "lu_lv"  # files without the key were fitted in (lu, lv)
 
     @classmethod
     def from_meta(cls, meta: dict) -> "CBMSettings":
         c = meta.get("cbm", {})
-        if c.get("shadow_basis", "lu_lv") not in basis.SHADOW_BASES:
-            raise CbmError(f"model file's shadow basis {c['shadow_basis']!r} is not one this cbm knows "
-                           f"({', '.join(basis.SHADOW_BASES)}); upgrade cbm or refit")
+        if c.get("light_basis", "lu_lv") not in basis.LIGHT_BASES:
+            raise CbmError(f"model file's light basis {c['light_basis']!r} is not one this cbm knows "
+                           f"({', '.join(basis.LIGHT_BASES)}); upgrade cbm or refit")
         return cls(c.get("global_model", "gaussian"), c.get("direct_model", "bilinear"),
-                   float(c.get("shadow_softness", 0.5)), c.get("shadow_basis", "lu_lv"))
+                   float(c.get("shadow_softness", 0.5)), c.get("light_basis", "lu_lv"))
 
 
 def cbm_planes(model: Model) -> dict[str, np.ndarray]:
@@ -187,10 +189,10 @@ def render_cbm(model: Model, lights: list[Light], component: str | None = None) 
             continue
         lu, lv = light.uv
         lz = light.direction[2]
-        m = shadow_mask_value(p["shadow"], lu, lv, st.shadow_softness, st.shadow_basis)[..., None]
+        m = shadow_mask_value(p["shadow"], lu, lv, st.shadow_softness, st.light_basis)[..., None]
         terms = {
             "direct": p["direct_rgb"] * (m * direct_value(p["direct"], lu, lv, lz, st.direct_model)[..., None]),
-            "specular": p["spec_rgb"] * specular_value(p["spec"], lu, lv)[..., None],
+            "specular": p["spec_rgb"] * specular_value(p["spec"], lu, lv, st.light_basis)[..., None],
             "global": p["global_rgb"] * global_value(p["global"], lu, lv, st.global_model)[..., None],
         }
         if component == "shadow":

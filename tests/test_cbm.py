@@ -126,25 +126,28 @@ def test_direct_flags_highlights_as_specular():
     np.testing.assert_allclose(coeffs[1], [0.1, 0.0, 0.6], atol=1e-4)
 
 
-def test_specular_lobe_recovered():
+@pytest.mark.parametrize("light_basis", basis.LIGHT_BASES)
+def test_specular_lobe_recovered(light_basis):
     dirs = hemisphere_lights(60)
     lu, lv = basis.light_uv(dirs)
     truth = np.array([[0.5, 0.2, -0.1, 0.05], [0.3, -0.3, 0.25, 0.08]], np.float32)
-    resid = np.stack([specular_value(t, lu, lv) for t in truth], axis=1).astype(np.float32)
+    resid = np.stack([specular_value(t, lu, lv, light_basis) for t in truth], axis=1).astype(np.float32)
     spec = resid > 0.05 * truth[:, 0]
     assert spec.sum(axis=0).min() >= 4
-    lobe = terms.fit_specular(resid, spec, dirs, terms.width_prior(dirs))
+    lobe = terms.fit_specular(resid, spec, dirs, terms.width_prior(dirs, light_basis), light_basis=light_basis)
     np.testing.assert_allclose(lobe, truth, rtol=0.02, atol=2e-3)
 
 
-def test_single_highlight_gets_the_width_prior():
+@pytest.mark.parametrize("light_basis", basis.LIGHT_BASES)
+def test_single_highlight_gets_the_width_prior(light_basis):
     dirs = hemisphere_lights(30)
     resid = np.zeros((30, 2), np.float32)
     resid[12, 0] = 0.4  # seen under one light only
     spec = resid > 0
-    prior = terms.width_prior(dirs)
-    lobe = terms.fit_specular(resid, spec, dirs, prior)
-    np.testing.assert_allclose(lobe[0], [0.4, dirs[12, 0], dirs[12, 1], prior], atol=1e-6)
+    prior = terms.width_prior(dirs, light_basis)
+    lobe = terms.fit_specular(resid, spec, dirs, prior, light_basis=light_basis)
+    u, v = basis.light_coords(dirs[12, 0], dirs[12, 1], light_basis)
+    np.testing.assert_allclose(lobe[0], [0.4, u, v, prior], atol=1e-6)
     assert lobe[1, 0] == 0 and lobe[1, 3] == prior  # no highlight: eta 0, delta still > 0
 
 
@@ -202,18 +205,18 @@ def test_cbm_channels_complete_and_meta():
     fit = fit_cbm(_memory_capture(full, dirs), CBMOptions(progress=False))
     assert set(fit.channels) == set(CBM_CHANNELS)
     assert fit.meta()["direct_model"] == "lambert" and fit.settings.shadow_softness > 0
-    assert fit.meta()["shadow_basis"] == "stereographic"
+    assert fit.meta()["light_basis"] == "stereographic"
 
 
-def test_shadow_basis_in_file_drives_the_render():
-    """The classifier is evaluated in the coordinates it was fitted in, and files that predate the
-    choice (no shadow_basis) are read as (lu, lv)."""
+def test_light_basis_in_file_drives_the_render():
+    """The classifier and the lobe are evaluated in the coordinates they were fitted in, and files
+    that predate the choice (no light_basis) are read as (lu, lv)."""
     from fitting.evaluate import CBMSettings
     from fitting.errors import CbmError
 
-    assert CBMSettings.from_meta({"cbm": {}}).shadow_basis == "lu_lv"
-    with pytest.raises(CbmError, match="shadow basis 'polar'"):
-        CBMSettings.from_meta({"cbm": {"shadow_basis": "polar"}})
+    assert CBMSettings.from_meta({"cbm": {}}).light_basis == "lu_lv"
+    with pytest.raises(CbmError, match="light basis 'polar'"):
+        CBMSettings.from_meta({"cbm": {"light_basis": "polar"}})
     # a classifier lit where u > 0.3, at a light whose lu is 0.5: stereographic u = 0.5 / (1 + lz) < 0.3
     coeffs = np.array([0, 0, 0, 1.0, 0, -0.3], np.float32)
     lu, lv = 0.5, 0.0
@@ -221,8 +224,11 @@ def test_shadow_basis_in_file_drives_the_render():
 
     assert shadow_mask_value(coeffs, lu, lv, 0.01, "lu_lv") == 1.0
     assert shadow_mask_value(coeffs, lu, lv, 0.01, "stereographic") == 0.0
-    u, v = basis.shadow_coords(np.float64(lu), np.float64(lv), "stereographic")
+    u, v = basis.light_coords(np.float64(lu), np.float64(lv), "stereographic")
     np.testing.assert_allclose(u, 0.5 / (1 + np.sqrt(0.75)))
+    lobe = np.array([1.0, u, v, 0.01], np.float32)  # a lobe centred on that light, in stereographic coordinates
+    assert specular_value(lobe, lu, lv, "stereographic") == pytest.approx(1.0)
+    assert specular_value(lobe, lu, lv, "lu_lv") < 0.01
 
 
 def test_too_few_lights_for_cbm():

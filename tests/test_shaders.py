@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from fitting import colour
-from fitting.basis import SHADOW_BASES
+from fitting.basis import LIGHT_BASES
 from fitting.evaluate import (DIRECT_MODELS, GLOBAL_MODELS, cbm_normals, direct_value, global_value, normals_rgb,
                               ptm_value, shadow_mask_value, specular_value)
 from fitting.modelfile import TEXTURES
@@ -204,7 +204,9 @@ def twin(gl_ctx):
                     for k, v in arrays.items()}
         program = renderer.build("twin.frag", {f"TWIN_{name.upper()}": None, **(defines or {})}, loader)
         try:
-            uniforms = {"u_softness": softness, "u_stereographic": stereographic} if name == "shadow_mask_value" else {}
+            uniforms = {"u_softness": softness} if name == "shadow_mask_value" else {}
+            if name in ("shadow_mask_value", "specular_value"):
+                uniforms["u_stereographic"] = stereographic
             renderer.run(program, camera, (w, h), Output.FLOAT, textures=textures, uniforms=uniforms)
             return renderer.read()
         finally:
@@ -238,12 +240,12 @@ def test_ptm_value_twin(twin, inputs):
     _close(out[..., 0], ptm_value(np.concatenate([c0, c1], -1), d[..., 0], d[..., 1]))
 
 
-@pytest.mark.parametrize("shadow_basis", SHADOW_BASES)
+@pytest.mark.parametrize("light_basis", LIGHT_BASES)
 @pytest.mark.parametrize("softness", [0.5, 0.1])
-def test_shadow_mask_value_twin(twin, inputs, softness, shadow_basis):
+def test_shadow_mask_value_twin(twin, inputs, softness, light_basis):
     c0, c1, d = inputs
-    out = twin("shadow_mask_value", c0, c1, d, softness=softness, stereographic=shadow_basis == "stereographic")
-    want = shadow_mask_value(np.concatenate([c0, c1], -1), d[..., 0], d[..., 1], softness, shadow_basis)
+    out = twin("shadow_mask_value", c0, c1, d, softness=softness, stereographic=light_basis == "stereographic")
+    want = shadow_mask_value(np.concatenate([c0, c1], -1), d[..., 0], d[..., 1], softness, light_basis)
     assert 0 < want.mean() < 1 and (want == 0).any() and (want == 1).any()  # all three regimes occur
     _close(out[..., 0], want)
 
@@ -255,13 +257,14 @@ def test_direct_value_twin(twin, inputs, direct_model):
     _close(out[..., 0], direct_value(c0[..., :3], d[..., 0], d[..., 1], d[..., 2], direct_model))
 
 
-def test_specular_value_twin(twin, inputs):
+@pytest.mark.parametrize("light_basis", LIGHT_BASES)
+def test_specular_value_twin(twin, inputs, light_basis):
     c0, _, d = inputs
     spec = c0.copy()
     spec[..., 1:3] *= 0.5  # lobe centres inside the unit disk
     spec[..., 3] = np.abs(spec[..., 3]) * 0.1 + 0.01  # delta > 0
-    out = twin("specular_value", spec, light=d)
-    _close(out[..., 0], specular_value(spec, d[..., 0], d[..., 1]))
+    out = twin("specular_value", spec, light=d, stereographic=light_basis == "stereographic")
+    _close(out[..., 0], specular_value(spec, d[..., 0], d[..., 1], light_basis))
 
 
 @pytest.mark.parametrize("global_model", GLOBAL_MODELS)

@@ -69,7 +69,7 @@ def _parser() -> argparse.ArgumentParser:
                         "or alpha lu + beta lv + gamma (bilinear, eq. 3.6)")
     f.add_argument("--shadows", dest="shadow_rule", default="relative", choices=["relative", "otsu"],
                    help="shadow binarization: Otsu on each pixel's ratio to its own level (relative) or on the direct image (otsu)")
-    f.add_argument("--shadow-basis", dest="shadow_basis", default="stereographic", choices=["stereographic", "lu_lv"],
+    f.add_argument("--light-basis", dest="light_basis", default="stereographic", choices=["stereographic", "lu_lv"],
                    help="coordinates of the biquadratic shadow classifier: the light's stereographic projection "
                         "(default: measured better) or (lu, lv) as in the thesis")
 
@@ -176,7 +176,7 @@ def cmd_fit(a) -> int:
     from fitting.cbm import CBMOptions
 
     cbm_opts = CBMOptions(global_model=a.global_model, direct_model=a.direct_model, shadow_rule=a.shadow_rule,
-                          shadow_basis=a.shadow_basis,
+                          light_basis=a.light_basis,
                           global_alternatives=a.global_alternatives)
     model, report = fit_capture(cap, FitOptions(models=a.models or AVAILABLE_MODELS, rows=a.tile_rows, cbm=cbm_opts))
     model.meta["fit"]["scale"] = a.scale

@@ -305,7 +305,7 @@ class Renderer:
         }
         if "cbm" in view.mode.models:
             uniforms["u_shadow_softness"] = float(self._settings.shadow_softness)
-            uniforms["u_shadow_stereographic"] = self._settings.shadow_basis == "stereographic"
+            uniforms["u_light_stereographic"] = self._settings.light_basis == "stereographic"
         if view.mode is Mode.SPLIT:
             # gl_FragCoord counts from the framebuffer's corner; on a pixel edge: a line of whole pixels
             uniforms["u_split_x"] = float(origin[0] + round(view.split * size[0]))

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import colour
-from ..basis import SHADOW_BASES
+from ..basis import LIGHT_BASES
 from ..capture import Capture
 from ..evaluate import CBMSettings, DIRECT_MODELS, GLOBAL_MODELS, direct_value, global_value, specular_value
 from ..errors import CbmError
@@ -41,7 +41,7 @@ class CBMOptions:
     global_model: str = "gaussian"
     direct_model: str = "lambert"  # measured better than bilinear on all four simulated surfaces
     shadow_rule: str = "relative"
-    shadow_basis: str = "stereographic"  # measured better than (lu, lv) on all four surfaces and the icon
+    light_basis: str = "stereographic"  # shadows and lobes: measured better than (lu, lv) (README)
     global_alternatives: bool = False  # also fit the other two global models (Table 3.1)
     rows: int | None = None
     progress: bool | None = None
@@ -50,7 +50,7 @@ class CBMOptions:
         for value, allowed, flag in ((self.global_model, GLOBAL_MODELS, "--global"),
                                      (self.direct_model, DIRECT_MODELS, "--direct"),
                                      (self.shadow_rule, shadows.SHADOW_RULES, "--shadows"),
-                                     (self.shadow_basis, SHADOW_BASES, "--shadow-basis")):
+                                     (self.light_basis, LIGHT_BASES, "--light-basis")):
             if value not in allowed:
                 raise CbmError(f"{flag} {value}: choose one of {', '.join(allowed)}")
 
@@ -65,7 +65,7 @@ class CBMFit:
 
     def meta(self) -> dict:
         return {"global_model": self.settings.global_model, "direct_model": self.settings.direct_model,
-                "shadow_softness": self.settings.shadow_softness, "shadow_basis": self.settings.shadow_basis}
+                "shadow_softness": self.settings.shadow_softness, "light_basis": self.settings.light_basis}
 
 
 def alternative_channels(global_model: str) -> tuple[str, ...]:
@@ -132,7 +132,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
         # one read of the capture: binary masks and every coefficient but the classifier's
         lit = np.empty((n, h, w), bool)
         ddesign = terms.direct_design(dirs, options.direct_model)
-        prior = terms.width_prior(dirs)
+        prior = terms.width_prior(dirs, options.light_basis)
         models = (options.global_model,) + tuple(
             m for m in GLOBAL_MODELS if options.global_alternatives and m != options.global_model)
         out = {name: np.empty((h, w), np.float32) for name in CBM_CHANNELS}
@@ -149,7 +149,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
             lit_t = shadows.shadow_statistic(dl, options.shadow_rule, dirs, sorted_dl) > thr
             lit[:, r0:r1] = lit_t.reshape(n, r1 - r0, w)
             planes = _fit_tile(d, g, dl, gl, valid, lit_t, shadows.reference_level(dl, sorted_dl),
-                               dirs, ddesign, prior, models, flag_sigmas)
+                               dirs, ddesign, prior, models, flag_sigmas, options.light_basis)
             for name, arr in planes.items():
                 (out if name in out else extra)[name][r0:r1] = arr.reshape(r1 - r0, w)
             return tile, dl, valid, planes
@@ -163,7 +163,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
         same = np.empty((n, h, w), np.float16)
         for k, frac in enumerate(ordered_map(shadows.same_state_fraction, lit)):
             same[k] = frac
-        training = shadows.ShadowTraining.build(dirs, options.shadow_basis)
+        training = shadows.ShadowTraining.build(dirs, options.light_basis)
 
         def classify(band):
             r0, r1 = band
@@ -181,7 +181,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
     offset, softness = _calibrate(sub, dirs, options)
     out["cbm.shadow.a5"] -= np.float32(offset)  # m = clamp(1 + (q - offset) / s): fold into a5
     sub.parts["cbm.shadow.a5"] = [a - np.float32(offset) for a in sub.parts["cbm.shadow.a5"]]
-    settings = CBMSettings(options.global_model, options.direct_model, softness, options.shadow_basis)
+    settings = CBMSettings(options.global_model, options.direct_model, softness, options.light_basis)
     rmse = _training_rmse(sub, dirs, settings)
     return CBMFit(out, settings, rmse, [float(t) for t in thr[:, 0]], extra)
 
@@ -206,7 +206,7 @@ def smooth_lobe(plane: np.ndarray) -> np.ndarray:
     return cv2.medianBlur(np.ascontiguousarray(plane, np.float32), LOBE_WINDOW)
 
 
-def _fit_tile(d, g, dl, gl, valid, lit, level, dirs, ddesign, prior, models, flag_sigmas
+def _fit_tile(d, g, dl, gl, valid, lit, level, dirs, ddesign, prior, models, flag_sigmas, light_basis
               ) -> dict[str, np.ndarray]:
     """All coefficient planes (P,) of one tile but the classifier's, by channel name."""
     direct, spec, sigma = terms.fit_direct(dl, lit, valid, ddesign, level, flag_sigmas)
@@ -214,7 +214,7 @@ def _fit_tile(d, g, dl, gl, valid, lit, level, dirs, ddesign, prior, models, fla
     usable = lit & valid & ~spec
     direct_rgb, _ = fit_chroma(d, np.maximum(predicted, 0.0), usable, residual=False)
     resid = dl - predicted
-    lobe = terms.fit_specular(resid, spec, dirs, prior, sigma)
+    lobe = terms.fit_specular(resid, spec, dirs, prior, sigma, light_basis)
     tint = terms.fit_tint(d - np.maximum(predicted, 0.0)[..., None] * direct_rgb[None], resid, spec)
     planes: dict[str, np.ndarray] = {}
     planes.update(zip(("cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma"), direct.T))
@@ -233,16 +233,17 @@ def _fit_tile(d, g, dl, gl, valid, lit, level, dirs, ddesign, prior, models, fla
 def _render_parts(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings):
     """On the subsample at the training lights: classifier values q (N, P), the unshadowed direct
     colour (N, P, 3) and the rest of the render, specular + global (N, P, 3)."""
-    from ..basis import biquadratic_value, shadow_coords
+    from ..basis import biquadratic_value, light_coords
 
     lu, lv, lz = (dirs[:, i][:, None] for i in range(3))
     p = {k: sub.get(k)[0] for k in sub.parts if k.startswith("cbm.")}
     stack = lambda names: np.stack([p[n] for n in names], axis=-1)[None]
     rgb = lambda group: stack([f"cbm.{group}.{c}" for c in "RGB"])
-    q = biquadratic_value(stack([f"cbm.shadow.a{i}" for i in range(6)]), *shadow_coords(lu, lv, settings.shadow_basis))
+    q = biquadratic_value(stack([f"cbm.shadow.a{i}" for i in range(6)]), *light_coords(lu, lv, settings.light_basis))
     d_hat = direct_value(stack(["cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma"]), lu, lv, lz,
                          settings.direct_model)
-    spec = specular_value(stack(["cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta"]), lu, lv)
+    spec = specular_value(stack(["cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta"]), lu, lv,
+                          settings.light_basis)
     glob = global_value(stack([f"cbm.global.{c}" for c in "abcdek"]), lu, lv, settings.global_model)
     return q, rgb("direct") * d_hat[..., None], rgb("spec") * spec[..., None] + rgb("global") * glob[..., None]
 
@@ -250,7 +251,7 @@ def _render_parts(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings):
 def _calibrate(sub: _Subsample, dirs: np.ndarray, options: CBMOptions) -> tuple[float, float]:
     """The shadow (offset, softness) whose renders at the training lights best match the photos."""
     q, direct, rest = _render_parts(sub, dirs, CBMSettings(options.global_model, options.direct_model,
-                                                           shadow_basis=options.shadow_basis))
+                                                           light_basis=options.light_basis))
     cal = shadows.SoftnessCalibration()
     cal.add(q, direct, rest, sub.get("full"), sub.get("valid"))
     return cal.best()

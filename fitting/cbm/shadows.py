@@ -256,14 +256,14 @@ class ShadowTraining:
     merged: np.ndarray  # (6, N)
 
     @classmethod
-    def build(cls, directions: np.ndarray, shadow_basis: str = "lu_lv") -> "ShadowTraining":
+    def build(cls, directions: np.ndarray, light_basis: str = "lu_lv") -> "ShadowTraining":
         """For the training light ``directions`` (N, 3), in the classifier coordinates of
-        :func:`fitting.basis.shadow_coords`."""
+        :func:`fitting.basis.light_coords`."""
         n = len(directions)
         edges = light_edges(directions)
         dirs = np.concatenate([basis.unit(directions), interpolated_directions(directions, edges)]) \
             if len(edges) else basis.unit(directions)
-        pinv = np.linalg.pinv(basis.biquadratic(*basis.shadow_coords(dirs[:, 0], dirs[:, 1], shadow_basis)))
+        pinv = np.linalg.pinv(basis.biquadratic(*basis.light_coords(dirs[:, 0], dirs[:, 1], light_basis)))
         merged = pinv[:, :n].copy()
         steps = len(EDGE_STEPS)
         for e, first in enumerate(edges[:, 0]):

@@ -60,18 +60,21 @@ def fit_direct(dl: np.ndarray, lit: np.ndarray, valid: np.ndarray, design: np.nd
 MIN_PEAK_SIGMAS = 3.0
 #: lobe widths (delta) outside this range are not lobes: they fall back to the width prior
 DELTA_RANGE = (1e-4, 0.5)
-#: the 1/e radius of a lobe seen in fewer than four photos, in nearest-light spacings
-PRIOR_WIDTH = 0.5
+#: the 1/e radius of a lobe seen in fewer than four photos, in nearest-light spacings.  Measured
+#: held-out CBM RMSE (stereographic lobes), sponge / cloth / granite / sand / icon: 10.91 / 12.43 /
+#: 8.82 / 9.88 / 15.33 at 0.5, 10.89 / 12.32 / 8.30 / 9.88 / 15.35 at 0.8, 11.01 / 12.23 / 9.04 /
+#: 9.87 / 15.45 at 1.1.
+PRIOR_WIDTH = 0.8
 
 
-def width_prior(directions: np.ndarray) -> float:
+def width_prior(directions: np.ndarray, light_basis: str = "lu_lv") -> float:
     """Width (delta) of a lobe seen in fewer than four photos.
 
     A highlight seen under one light only was missed by that light's neighbours, so it is narrower
-    than the light spacing: the lobe falls to 1/e at half the median nearest-neighbour distance
-    between the training lights in (lu, lv), i.e. delta = (d_nn / 2)^2.
+    than the light spacing: the lobe falls to 1/e at PRIOR_WIDTH times the median nearest-neighbour
+    distance between the training lights in the lobe's coordinates, i.e. delta = (w d_nn)^2.
     """
-    d = basis.unit(directions)[:, :2]
+    d = np.stack(basis.light_coords(*basis.light_uv(directions), light_basis), axis=1)
     if len(d) < 2:
         return 0.01
     dist = np.linalg.norm(d[:, None] - d[None], axis=-1)
@@ -80,21 +83,20 @@ def width_prior(directions: np.ndarray) -> float:
 
 
 def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, prior_delta: float,
-                 sigma: np.ndarray | None = None) -> np.ndarray:
+                 sigma: np.ndarray | None = None, light_basis: str = "lu_lv") -> np.ndarray:
     """Lobe (P, 4) = (eta, mu_x, mu_y, delta) from positive direct residuals at specular samples.
 
     resid : (N, P) observed minus unshadowed direct prediction;  spec : (N, P) specular flags.
     Pixels with four or more specular samples get the log-linear fit of eq. 3.7,
-    ``ln S = ln eta - ((lu - mu_x)^2 + (lv - mu_y)^2) / delta``, linear in [lu^2 + lv^2, lu, lv, 1],
-    weighted by S^2 (so it is least squares in S, not in ln S).  Pixels with one to three, or whose
+    ``ln S = ln eta - ((u - mu_x)^2 + (v - mu_y)^2) / delta``, linear in [u^2 + v^2, u, v, 1] with
+    (u, v) the lobe's coordinates of the light (:func:`fitting.basis.light_coords`), weighted by S^2 (so it is least squares in S, not in ln S).  Pixels with one to three, or whose
     fit is not a peak of plausible width, get a lobe of the prior width centred on the
     residual-weighted mean of their specular lights, as high as their largest residual.
     Pixels with none get eta = 0 (and the prior width, so delta is never 0), and so do pixels whose
     lobe peak is below ``MIN_PEAK_SIGMAS`` times their residual scale ``sigma`` (P,): that lobe
     would be fitted noise, and it would add noise at new lights.
     """
-    d = basis.unit(directions)
-    lu, lv = d[:, 0].astype(np.float32), d[:, 1].astype(np.float32)
+    lu, lv = (c.astype(np.float32) for c in basis.light_coords(*basis.light_uv(directions), light_basis))
     p = resid.shape[1]
     out = np.zeros((p, 4), np.float32)
     out[:, 3] = prior_delta

@@ -12,7 +12,7 @@ uniform sampler2D coef0;    // four coefficients per pixel
 uniform sampler2D coef1;    // two more (xy), for the six-coefficient functions
 uniform sampler2D light;    // (lu, lv, lz) per pixel
 uniform float u_softness;   // shadow_mask_value
-uniform bool u_stereographic;  // shadow_mask_value
+uniform bool u_stereographic;  // shadow_mask_value, specular_value
 
 void main() {
     vec4 a = texture(coef0, v_uv);
@@ -26,7 +26,7 @@ void main() {
 #elif defined(TWIN_DIRECT_VALUE)
     r.x = direct_value(a.xyz, l.x, l.y, l.z);
 #elif defined(TWIN_SPECULAR_VALUE)
-    r.x = specular_value(a, l.x, l.y);
+    r.x = specular_value(a, l.x, l.y, u_stereographic);
 #elif defined(TWIN_GLOBAL_VALUE)
     r.x = global_value(a, b, l.x, l.y);
 #elif defined(TWIN_CBM_NORMALS)
