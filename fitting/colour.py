@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+import cv2
 import numpy as np
 
 FLOAT = np.float32
@@ -64,7 +65,12 @@ def decode_table(dtype_str: str, color_space: str) -> np.ndarray:
 def decode(stored: np.ndarray, color_space: str = "srgb") -> np.ndarray:
     """Stored image values (uint8, uint16 or float) -> linear float32 radiance."""
     if stored.dtype.kind == "u":
-        return decode_table(stored.dtype.str, color_space)[stored]
+        table = decode_table(stored.dtype.str, color_space)
+        if stored.dtype == np.uint8 and stored.size:
+            # OpenCV's table lookup: the same values as table[stored], ~10x faster
+            flat = np.ascontiguousarray(stored).reshape(-1, 1)
+            return cv2.LUT(flat, table).reshape(stored.shape)
+        return np.take(table, stored)  # 16-bit: take is ~2x faster than fancy indexing
     return np.asarray(stored, dtype=FLOAT)  # EXR/float data are linear already
 
 
