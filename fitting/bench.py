@@ -86,12 +86,12 @@ def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=
              f"{'step':<22} {'best s':>8} {'x pass':>8} {'peak MB':>9}"]
     one = _timed(lambda: _one_pass(cap), repeat)
     lines.append(f"{'one pass (decode)':<22} {one:8.3f} {1.0:8.2f} {'':>9}")
-    sep = _timed(lambda: _separation_pass(cap), 1) if "cbm" in models else 0.0
+    sep = _timed(lambda: _separation_pass(cap), max(1, repeat - 1)) if "cbm" in models else 0.0
     if "cbm" in models:
         lines.append(f"{'separation (approx.)':<22} {sep:8.3f} {sep / one:8.2f} {'':>9}")
     for m in models:
         opts = FitOptions(models=(m,), progress=False)
-        sec = _timed(lambda: fit_capture(cap, opts), repeat if m == "ptm" else 1)
+        sec = _timed(lambda: fit_capture(cap, opts), repeat if m == "ptm" else max(1, repeat - 1))
         tracemalloc.start()
         fit_capture(cap, opts)
         _, peak = tracemalloc.get_traced_memory()
