@@ -315,22 +315,27 @@ class SoftnessCalibration:
             valid: np.ndarray) -> None:
         """q : (N, P);  direct (unshadowed), rest (specular + global), photo : (N, P, 3);  valid : (N, P).
 
-        A sample's render is ``direct * m + rest``: at m = 1 (lit) and m = 0 (shadowed) its
-        squared display error is the same for every candidate, so it is computed once, and only
-        the samples inside a candidate's fall-off (0 < m < 1) are rendered per candidate.
+        A sample's render is ``direct * m + rest``: at m = 1 (lit, q >= offset) and m = 0
+        (shadowed, q <= offset - softness) its squared display error is the same for every
+        candidate, so it is computed once.  With the samples sorted by q, the lit and shadowed
+        ones of a candidate are a suffix and a prefix (cumulative sums), and only the samples
+        between, inside its fall-off, are rendered.
         """
-        target = linear_to_srgb(photo)
-        v = valid.astype(np.float64)
-        err = lambda render: np.einsum("npc,npc->np", *(2 * (linear_to_srgb(render) - target,)))
-        lit_err, dark_err = err(direct + rest) * v, err(rest) * v
+        keep = np.flatnonzero(valid.ravel())
+        order = keep[np.argsort(q.ravel()[keep], kind="stable")]
+        qs = q.ravel()[order]
+        direct, rest = direct.reshape(-1, 3)[order], rest.reshape(-1, 3)[order]
+        target = linear_to_srgb(photo.reshape(-1, 3)[order])
+        err = lambda render: np.einsum("pc,pc->p", *(2 * (linear_to_srgb(render) - target,))).astype(np.float64)
+        lit_after = np.concatenate([np.cumsum(err(direct + rest)[::-1])[::-1], [0.0]])  # sum over [j, end)
+        dark_before = np.concatenate([[0.0], np.cumsum(err(rest))])  # sum over [0, j)
         for i, q0 in enumerate(OFFSET_CANDIDATES):
+            hi = int(np.searchsorted(qs, q0, side="left"))  # [hi, end): m >= 1
             for k, s in enumerate(SOFTNESS_CANDIDATES):
-                m = 1.0 + (q - q0) / s
-                lit, dark = m >= 1.0, m <= 0.0
-                mid = np.flatnonzero(~(lit | dark) & valid)
-                r = linear_to_srgb(direct.reshape(-1, 3)[mid] * m.ravel()[mid, None] + rest.reshape(-1, 3)[mid]) \
-                    - target.reshape(-1, 3)[mid]
-                self.sse[i, k] += float(lit_err[lit].sum() + dark_err[dark].sum() + np.einsum("pc,pc->", r, r))
+                lo = int(np.searchsorted(qs, q0 - s, side="right"))  # [0, lo): m <= 0
+                m = 1.0 + (qs[lo:hi] - q0) / s
+                r = linear_to_srgb(direct[lo:hi] * m[:, None] + rest[lo:hi]) - target[lo:hi]
+                self.sse[i, k] += float(lit_after[hi] + dark_before[lo] + np.einsum("pc,pc->", r, r))
 
     def best(self) -> tuple[float, float]:
         """(offset, softness) with the least error."""
