@@ -32,8 +32,9 @@ struct CbmSums {
 // Add one light, (lu, lv, lz) = l in the tangent frame, to the sums of the terms shown.
 void cbm_light(CbmTexel t, vec3 l, vec3 rgb, inout CbmSums s) {
     if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
+    vec2 lc = light_coords(l, u_light_stereographic);
 #if defined(CBM_ALL_TERMS) || defined(COMPONENT_DIRECT) || defined(COMPONENT_SHADOW)
-    float m = shadow_mask_value(t.shadow0, t.shadow1, l.x, l.y, u_shadow_softness, u_light_stereographic);
+    float m = shadow_mask_value(t.shadow0, t.shadow1, lc, u_shadow_softness);
 #endif
 #if defined(COMPONENT_SHADOW)
     s.direct += rgb * m;
@@ -42,7 +43,7 @@ void cbm_light(CbmTexel t, vec3 l, vec3 rgb, inout CbmSums s) {
     if (m > 0.0) s.direct += rgb * (m * direct_value(t.direct, l.x, l.y, l.z));
 #endif
 #if defined(CBM_ALL_TERMS) || defined(COMPONENT_SPECULAR)
-    if (t.spec.x != 0.0) s.spec += rgb * specular_value(t.spec, l.x, l.y, u_light_stereographic);  // eta = 0: no lobe
+    if (t.spec.x != 0.0) s.spec += rgb * specular_value(t.spec, lc);  // eta = 0: no lobe
 #endif
 #if defined(CBM_ALL_TERMS) || defined(COMPONENT_GLOBAL)
     s.global += rgb * global_value(t.global0, t.global1, l.x, l.y);

@@ -15,17 +15,15 @@ float ptm_value(vec4 a, vec2 b, float lu, float lv) {
     return max(biquadratic_value(a, b, lu, lv), 0.0);
 }
 
-// The shadow classifier's and specular lobe's coordinates of the light (fitting.basis.light_coords): (lu, lv), or
-// with stereographic true (lu, lv) / (1 + lz), lz taken from lu, lv
-vec2 light_coords(float lu, float lv, bool stereographic) {
-    if (!stereographic) return vec2(lu, lv);
-    float lz = sqrt(max(1.0 - lu * lu - lv * lv, 0.0));
-    return vec2(lu, lv) / (1.0 + lz);
+// The shadow classifier's and specular lobe's coordinates of the unit light vector l
+// (fitting.basis.light_coords, which takes lz from lu, lv): l.xy, or with stereographic true
+// l.xy / (1 + l.z).  Computed once per light and shared by the two terms.
+vec2 light_coords(vec3 l, bool stereographic) {
+    return stereographic ? l.xy / (1.0 + l.z) : l.xy;
 }
 
-// Soft shadow mask (eq. 3.4-3.5): m = clamp(1 + q / softness, 0, 1), q at light_coords
-float shadow_mask_value(vec4 a, vec2 b, float lu, float lv, float softness, bool stereographic) {
-    vec2 c = light_coords(lu, lv, stereographic);
+// Soft shadow mask (eq. 3.4-3.5): m = clamp(1 + q / softness, 0, 1), q at c = light_coords
+float shadow_mask_value(vec4 a, vec2 b, vec2 c, float softness) {
     return clamp(1.0 + biquadratic_value(a, b, c.x, c.y) / softness, 0.0, 1.0);
 }
 
@@ -40,10 +38,10 @@ float direct_value(vec3 c, float lu, float lv, float lz) {
 }
 #endif
 
-// Specular lobe (eq. 3.7) at light_coords, c = (eta, mu_x, mu_y, delta); delta is stored > 0, the
-// guard as in numpy
-float specular_value(vec4 c, float lu, float lv, bool stereographic) {
-    vec2 r = light_coords(lu, lv, stereographic) - c.yz;
+// Specular lobe (eq. 3.7) at lc = light_coords, c = (eta, mu_x, mu_y, delta); delta is stored > 0,
+// the guard as in numpy
+float specular_value(vec4 c, vec2 lc) {
+    vec2 r = lc - c.yz;
     return c.x * exp(-dot(r, r) / max(c.w, 1e-6));
 }
 

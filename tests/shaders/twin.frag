@@ -22,11 +22,11 @@ void main() {
 #if defined(TWIN_PTM_VALUE)
     r.x = ptm_value(a, b, l.x, l.y);
 #elif defined(TWIN_SHADOW_MASK_VALUE)
-    r.x = shadow_mask_value(a, b, l.x, l.y, u_softness, u_stereographic);
+    r.x = shadow_mask_value(a, b, light_coords(l, u_stereographic), u_softness);
 #elif defined(TWIN_DIRECT_VALUE)
     r.x = direct_value(a.xyz, l.x, l.y, l.z);
 #elif defined(TWIN_SPECULAR_VALUE)
-    r.x = specular_value(a, l.x, l.y, u_stereographic);
+    r.x = specular_value(a, light_coords(l, u_stereographic));
 #elif defined(TWIN_GLOBAL_VALUE)
     r.x = global_value(a, b, l.x, l.y);
 #elif defined(TWIN_CBM_NORMALS)
