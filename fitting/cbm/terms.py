@@ -43,14 +43,18 @@ def fit_direct(dl: np.ndarray, lit: np.ndarray, valid: np.ndarray, design: np.nd
     usable = lit & valid
     d32 = design.astype(np.float32)
     spec = np.zeros_like(usable)
+    coeffs = masked_lstsq(design, dl, usable)
     for _ in range(FLAG_ROUNDS):
-        coeffs = masked_lstsq(design, dl, usable & ~spec)
         resid = dl - d32 @ coeffs.T
         keep = usable & ~spec
         # robust-enough scale: mean absolute residual of the kept samples, x1.25 (Gaussian MAD ratio)
         sigma = 1.25 * np.abs(resid * keep).sum(axis=0) / np.maximum(keep.sum(axis=0), 1)
-        spec = usable & (resid > np.maximum(flag_sigmas * sigma, SPECULAR_MIN_FRACTION * level)[None])
-    coeffs = masked_lstsq(design, dl, usable & ~spec)
+        flags = usable & (resid > np.maximum(flag_sigmas * sigma, SPECULAR_MIN_FRACTION * level)[None])
+        # refit only the pixels whose flags changed: the others keep their samples, so their fit
+        changed = np.flatnonzero((flags != spec).any(axis=0))
+        spec = flags
+        if len(changed):
+            coeffs[changed] = masked_lstsq(design, dl[:, changed], usable[:, changed] & ~spec[:, changed])
     return coeffs, spec, sigma
 
 
