@@ -288,6 +288,12 @@ def cmd_info(a) -> int:
               f"renders as RTIViewer shows it)")
     else:
         print(f"  fitted from {m.get('source')} ({len(m.get('lights', []))} lights, scale {m.get('scale')}, separation {m.get('separation')})")
+    if "cbm" in model.models:
+        from fitting.evaluate import CBMSettings
+
+        st = CBMSettings.from_meta(m)
+        print(f"  cbm form: {st.direct_model} direct, {st.global_model} global, shadows and lobes in {st.light_basis} "
+              f"coordinates, shadow softness {st.shadow_softness:.3g}")
     for name, err in m.get("errors", {}).items():
         print(f"  {name}: " + ", ".join(f"{k} {v:.4f}" for k, v in err.items()))
     print(f"  {len(model.channels)} channels: " + ", ".join(sorted(model.channels)))
