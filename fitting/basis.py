@@ -36,21 +36,22 @@ def biquadratic(lu: np.ndarray, lv: np.ndarray) -> np.ndarray:
     return np.stack([lu * lu, lv * lv, lu * lv, lu, lv, np.ones_like(lu)], axis=-1)
 
 
-#: coordinates of the light in the CBM's two sharp terms, the shadow classifier and the specular
-#: lobe: "lu_lv" as in the thesis (eq. 3.4-3.5, 3.7, and every model file written before the choice
-#: existed), or the light's stereographic projection (see :func:`light_coords`)
+#: coordinates of the light in the CBM's shadow classifier, specular lobe and global term: "lu_lv"
+#: as in the thesis (eq. 3.4-3.11, and every model file written before the choice existed), or the
+#: light's stereographic projection (see :func:`light_coords`).  The direct term keeps the light
+#: vector itself (Lambert) or (lu, lv) (bilinear), and PTM its (lu, lv).
 LIGHT_BASES = ("stereographic", "lu_lv")
 
 
 def light_coords(lu, lv, light_basis: str = "lu_lv"):
-    """The shadow classifier's and specular lobe's coordinates of the unit light vector whose x, y
-    are (lu, lv).
+    """The CBM's shadow classifier, specular lobe and global term coordinates of the unit light
+    vector whose x, y are (lu, lv).
 
     stereographic: (lu, lv) / (1 + lz).  The orthographic (lu, lv) squeeze the low lights, where
     cast shadows happen and where tilted facets mirror the camera, against the rim of the unit disc
     (radius cos(elevation)); the stereographic projection keeps them spread out (radius tan of half
     the zenith angle) and maps circles on the hemisphere of lights to circles, which a biquadratic
-    boundary and a round Gaussian lobe hold.  lz is taken from lu, lv (unit vector above the
+    boundary and a round Gaussian lobe hold; the global light's broad lobe is fitted better too.  lz is taken from lu, lv (unit vector above the
     surface), so both coordinate sets need only (lu, lv).
     """
     if light_basis == "lu_lv":

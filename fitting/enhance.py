@@ -150,7 +150,7 @@ def cbm_albedo(p: dict[str, np.ndarray], st: CBMSettings, n: np.ndarray) -> np.n
     """CBM colour under a light from the normal's direction, without shadow mask or specular lobe:
     direct_rgb * D(n) + global_rgb * G(n) (the unshadowed diffuse part of the model)."""
     d = direct_value(p["direct"], n[..., 0], n[..., 1], n[..., 2], st.direct_model)[..., None]
-    g = global_value(p["global"], n[..., 0], n[..., 1], st.global_model)[..., None]
+    g = global_value(p["global"], n[..., 0], n[..., 1], st.global_model, st.light_basis)[..., None]
     return p["direct_rgb"] * d + p["global_rgb"] * g
 
 

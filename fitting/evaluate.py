@@ -107,14 +107,16 @@ def specular_value(coeffs: np.ndarray, lu, lv, light_basis: str = "lu_lv") -> np
     return eta * np.exp(-r2 / np.maximum(delta, 1e-6))  # delta is stored > 0; the guard mirrors the shader
 
 
-def global_value(coeffs: np.ndarray, lu, lv, global_model: str = "gaussian") -> np.ndarray:
-    """Global luminance (eq. 3.8-3.11); coeffs (..., 6) = (a, b, c, d, e, k)::
+def global_value(coeffs: np.ndarray, lu, lv, global_model: str = "gaussian", light_basis: str = "lu_lv") -> np.ndarray:
+    """Global luminance (eq. 3.8-3.11); coeffs (..., 6) = (a, b, c, d, e, k), at the light's
+    (u, v) = basis.light_coords(lu, lv, light_basis)::
 
-        gaussian:    exp(k - (a lu^2 + b lv^2 + c lu lv + d lu + e lv))      (K = e^k)
-        biquadratic: max(0, a lu^2 + b lv^2 + c lu lv + d lu + e lv + k)
+        gaussian:    exp(k - (a u^2 + b v^2 + c u v + d u + e v))      (K = e^k)
+        biquadratic: max(0, a u^2 + b v^2 + c u v + d u + e v + k)
         paraboloid:  the biquadratic with c = 0 (stored so), 5 coefficients
     """
     a, b, c, d, e, k = np.moveaxis(np.asarray(coeffs), -1, 0)
+    lu, lv = basis.light_coords(lu, lv, light_basis)
     quad = a * lu * lu + b * lv * lv + c * lu * lv + d * lu + e * lv
     if global_model == "gaussian":
         return np.exp(np.minimum(k - quad, MAX_EXPONENT))
@@ -193,7 +195,7 @@ def render_cbm(model: Model, lights: list[Light], component: str | None = None) 
         terms = {
             "direct": p["direct_rgb"] * (m * direct_value(p["direct"], lu, lv, lz, st.direct_model)[..., None]),
             "specular": p["spec_rgb"] * specular_value(p["spec"], lu, lv, st.light_basis)[..., None],
-            "global": p["global_rgb"] * global_value(p["global"], lu, lv, st.global_model)[..., None],
+            "global": p["global_rgb"] * global_value(p["global"], lu, lv, st.global_model, st.light_basis)[..., None],
         }
         if component == "shadow":
             contrib = np.broadcast_to(m, out.shape)

@@ -151,8 +151,9 @@ def test_single_highlight_gets_the_width_prior(light_basis):
     assert lobe[1, 0] == 0 and lobe[1, 3] == prior  # no highlight: eta 0, delta still > 0
 
 
+@pytest.mark.parametrize("light_basis", basis.LIGHT_BASES)
 @pytest.mark.parametrize("model", ["gaussian", "biquadratic", "paraboloid"])
-def test_global_recovers_known_coefficients(model):
+def test_global_recovers_known_coefficients(model, light_basis):
     rng = np.random.default_rng(6)
     dirs = hemisphere_lights(30)
     lu, lv = basis.light_uv(dirs)
@@ -163,8 +164,8 @@ def test_global_recovers_known_coefficients(model):
         truth[:, 5] = 1.0  # keep the polynomial positive: rendering clamps it at 0
     if model == "paraboloid":
         truth[:, 2] = 0
-    gl = global_value(truth[None], lu[:, None], lv[:, None], model).astype(np.float32)
-    fit = terms.fit_global(gl, np.ones_like(gl, bool), dirs, model)
+    gl = global_value(truth[None], lu[:, None], lv[:, None], model, light_basis).astype(np.float32)
+    fit = terms.fit_global(gl, np.ones_like(gl, bool), dirs, model, light_basis)
     np.testing.assert_allclose(fit, truth, atol=2e-4)
 
 
@@ -260,8 +261,9 @@ def test_collinear_lights_train_without_densification():
     assert a.shape == (10, 6) and np.isfinite(a).all()
 
 
+@pytest.mark.parametrize("light_basis", basis.LIGHT_BASES)
 @pytest.mark.parametrize("model", ["gaussian", "biquadratic", "paraboloid"])
-def test_global_at_lights_equals_the_twin(model):
+def test_global_at_lights_equals_the_twin(model, light_basis):
     """The fit's matrix-product evaluation of the global term is the renderer's formula."""
     rng = np.random.default_rng(8)
     dirs = hemisphere_lights(20)
@@ -269,5 +271,5 @@ def test_global_at_lights_equals_the_twin(model):
     if model == "paraboloid":
         coeffs[:, 2] = 0.0
     lu, lv = basis.light_uv(dirs)
-    ref = global_value(coeffs[None], lu[:, None], lv[:, None], model)
-    np.testing.assert_allclose(terms.global_at_lights(coeffs, dirs, model), ref, rtol=1e-5, atol=1e-6)
+    ref = global_value(coeffs[None], lu[:, None], lv[:, None], model, light_basis)
+    np.testing.assert_allclose(terms.global_at_lights(coeffs, dirs, model, light_basis), ref, rtol=1e-5, atol=1e-6)

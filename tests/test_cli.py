@@ -37,7 +37,7 @@ def test_every_command_has_help_with_an_example(capsys):
 def test_fit_eval_relight_info(small_capture, small_model, tmp_path, capsys):
     assert main(["info", str(small_model)]) == 0
     out = capsys.readouterr().out
-    assert "models ptm, cbm" in out and "shadows and lobes in stereographic coordinates" in out
+    assert "models ptm, cbm" in out and "light terms in stereographic coordinates" in out
     held = small_capture / "heldout" / "heldout.lp"
     assert main(["eval", str(small_model), str(held), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)

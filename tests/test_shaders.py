@@ -205,7 +205,7 @@ def twin(gl_ctx):
         program = renderer.build("twin.frag", {f"TWIN_{name.upper()}": None, **(defines or {})}, loader)
         try:
             uniforms = {"u_softness": softness} if name == "shadow_mask_value" else {}
-            if name in ("shadow_mask_value", "specular_value"):
+            if name in ("shadow_mask_value", "specular_value", "global_value"):
                 uniforms["u_stereographic"] = stereographic
             renderer.run(program, camera, (w, h), Output.FLOAT, textures=textures, uniforms=uniforms)
             return renderer.read()
@@ -267,14 +267,16 @@ def test_specular_value_twin(twin, inputs, light_basis):
     _close(out[..., 0], specular_value(spec, d[..., 0], d[..., 1], light_basis))
 
 
+@pytest.mark.parametrize("light_basis", LIGHT_BASES)
 @pytest.mark.parametrize("global_model", GLOBAL_MODELS)
-def test_global_value_twin(twin, inputs, global_model):
+def test_global_value_twin(twin, inputs, global_model, light_basis):
     c0, c1, d = inputs
     c1 = c1.copy()
     if global_model == "gaussian":
         c1[..., 1] += 8.0  # some exponents reach the MAX_EXPONENT clamp
-    out = twin("global_value", c0, c1, d, defines={f"GLOBAL_{global_model.upper()}": None})
-    want = global_value(np.concatenate([c0, c1], -1), d[..., 0], d[..., 1], global_model)
+    out = twin("global_value", c0, c1, d, defines={f"GLOBAL_{global_model.upper()}": None},
+               stereographic=light_basis == "stereographic")
+    want = global_value(np.concatenate([c0, c1], -1), d[..., 0], d[..., 1], global_model, light_basis)
     _close(out[..., 0], want)
 
 

@@ -70,8 +70,8 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("--shadows", dest="shadow_rule", default="relative", choices=["relative", "otsu"],
                    help="shadow binarization: Otsu on each pixel's ratio to its own level (relative) or on the direct image (otsu)")
     f.add_argument("--light-basis", dest="light_basis", default="stereographic", choices=["stereographic", "lu_lv"],
-                   help="coordinates of the biquadratic shadow classifier: the light's stereographic projection "
-                        "(default: measured better) or (lu, lv) as in the thesis")
+                   help="light coordinates of the shadow classifier, specular lobe and global term: the light's "
+                        "stereographic projection (default: measured better) or (lu, lv) as in the thesis")
 
     r = sub.add_parser("relight", formatter_class=ex, help="render a model under new lights (numpy reference)",
                        description="Render a model file under one or more lights with the numpy reference renderer.",
@@ -292,7 +292,7 @@ def cmd_info(a) -> int:
         from fitting.evaluate import CBMSettings
 
         st = CBMSettings.from_meta(m)
-        print(f"  cbm form: {st.direct_model} direct, {st.global_model} global, shadows and lobes in {st.light_basis} "
+        print(f"  cbm form: {st.direct_model} direct, {st.global_model} global, light terms in {st.light_basis} "
               f"coordinates, shadow softness {st.shadow_softness:.3g}")
     for name, err in m.get("errors", {}).items():
         print(f"  {name}: " + ", ".join(f"{k} {v:.4f}" for k, v in err.items()))

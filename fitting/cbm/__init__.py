@@ -41,7 +41,7 @@ class CBMOptions:
     global_model: str = "gaussian"
     direct_model: str = "lambert"  # measured better than bilinear on all four simulated surfaces
     shadow_rule: str = "relative"
-    light_basis: str = "stereographic"  # shadows and lobes: measured better than (lu, lv) (README)
+    light_basis: str = "stereographic"  # shadows, lobes, global: measured better than (lu, lv) (README)
     global_alternatives: bool = False  # also fit the other two global models (Table 3.1)
     rows: int | None = None
     progress: bool | None = None
@@ -222,8 +222,8 @@ def _fit_tile(d, g, dl, gl, valid, lit, level, dirs, ddesign, prior, models, fla
     planes.update({f"cbm.direct.{c}": direct_rgb[:, i] for i, c in enumerate("RGB")})
     planes.update({f"cbm.spec.{c}": tint[:, i] for i, c in enumerate("RGB")})
     for k, model in enumerate(models):
-        coeffs = terms.fit_global(gl, valid, dirs, model)
-        fitted = terms.global_at_lights(coeffs, dirs, model)  # (N, P)
+        coeffs = terms.fit_global(gl, valid, dirs, model, light_basis)
+        fitted = terms.global_at_lights(coeffs, dirs, model, light_basis)  # (N, P)
         chroma, _ = fit_chroma(g, fitted, valid, residual=False)
         names = [f"cbm.global.{c}" for c in "abcdekRGB"] if k == 0 else list(alternative_channels(model))
         planes.update(zip(names, np.concatenate([coeffs, chroma], axis=1).T))
@@ -244,7 +244,8 @@ def _render_parts(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings):
                          settings.direct_model)
     spec = specular_value(stack(["cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta"]), lu, lv,
                           settings.light_basis)
-    glob = global_value(stack([f"cbm.global.{c}" for c in "abcdek"]), lu, lv, settings.global_model)
+    glob = global_value(stack([f"cbm.global.{c}" for c in "abcdek"]), lu, lv, settings.global_model,
+                        settings.light_basis)
     return q, rgb("direct") * d_hat[..., None], rgb("spec") * spec[..., None] + rgb("global") * glob[..., None]
 
 

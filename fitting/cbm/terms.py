@@ -148,14 +148,13 @@ def fit_tint(resid_rgb: np.ndarray, resid: np.ndarray, spec: np.ndarray) -> np.n
 
 # ---- global ----------------------------------------------------------------------------------
 
-def global_design(directions: np.ndarray, global_model: str) -> np.ndarray:
-    """Design matrix of the global fit (N, M).
+def global_design(directions: np.ndarray, global_model: str, light_basis: str = "lu_lv") -> np.ndarray:
+    """Design matrix of the global fit (N, M), in the light coordinates (u, v) of ``light_basis``.
 
-    gaussian (eq. 3.9): [lu^2, lv^2, lu lv, lu, lv, -1] against -ln G;  biquadratic (3.10):
-    [lu^2, lv^2, lu lv, lu, lv, 1];  paraboloid (3.11): [lu^2, lv^2, lu, lv, 1].
+    gaussian (eq. 3.9): [u^2, v^2, u v, u, v, -1] against -ln G;  biquadratic (3.10):
+    [u^2, v^2, u v, u, v, 1];  paraboloid (3.11): [u^2, v^2, u, v, 1].
     """
-    d = basis.unit(directions)
-    lu, lv = d[:, 0], d[:, 1]
+    lu, lv = basis.light_coords(*basis.light_uv(directions), light_basis)
     one = np.ones_like(lu)
     if global_model == "gaussian":
         return np.stack([lu * lu, lv * lv, lu * lv, lu, lv, -one], axis=1)
@@ -164,13 +163,13 @@ def global_design(directions: np.ndarray, global_model: str) -> np.ndarray:
     return np.stack([lu * lu, lv * lv, lu, lv, one], axis=1)
 
 
-def global_at_lights(coeffs: np.ndarray, directions: np.ndarray, global_model: str) -> np.ndarray:
+def global_at_lights(coeffs: np.ndarray, directions: np.ndarray, global_model: str, light_basis: str = "lu_lv"
+                     ) -> np.ndarray:
     """:func:`fitting.evaluate.global_value` of (P, 6) coefficients at the N training lights,
     (N, P), with the polynomial as one matrix product over the biquadratic basis."""
     from ..evaluate import MAX_EXPONENT
 
-    d = basis.unit(directions)
-    B = basis.biquadratic(d[:, 0], d[:, 1]).astype(np.float32)  # [lu^2, lv^2, lu lv, lu, lv, 1]
+    B = basis.biquadratic(*basis.light_coords(*basis.light_uv(directions), light_basis)).astype(np.float32)
     if global_model == "gaussian":  # exp(k - quad)
         B[:, 5] = -1.0
         return np.exp(np.minimum(-(B @ coeffs.T), np.float32(MAX_EXPONENT)))
@@ -184,12 +183,13 @@ LOG_FLOOR_FRACTION = 0.05
 LOG_FLOOR = 3e-5
 
 
-def fit_global(gl: np.ndarray, valid: np.ndarray, directions: np.ndarray, global_model: str) -> np.ndarray:
+def fit_global(gl: np.ndarray, valid: np.ndarray, directions: np.ndarray, global_model: str,
+               light_basis: str = "lu_lv") -> np.ndarray:
     """Global coefficients (P, 6) = (a, b, c, d, e, k) per :func:`fitting.evaluate.global_value`.
 
     The plain forms share one design matrix: one pseudo-inverse for all fully valid pixels.
     """
-    A = global_design(directions, global_model)
+    A = global_design(directions, global_model, light_basis)
     if global_model == "gaussian":
         # Guard the logarithm: zero global (a fully shadowed neighbourhood) has no log, and dark
         # samples are dominated by noise whose relative error explodes in log space, pulling the

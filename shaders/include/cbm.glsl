@@ -15,7 +15,7 @@
 #endif
 
 uniform float u_shadow_softness;  // CBMSettings.shadow_softness of the model file
-uniform bool u_light_stereographic;  // CBMSettings.light_basis == "stereographic" (shadows, lobes)
+uniform bool u_light_stereographic;  // CBMSettings.light_basis == "stereographic" (shadows, lobes, global)
 
 // The light-dependent coefficients of one texel.
 struct CbmTexel {
@@ -46,7 +46,7 @@ void cbm_light(CbmTexel t, vec3 l, vec3 rgb, inout CbmSums s) {
     if (t.spec.x != 0.0) s.spec += rgb * specular_value(t.spec, lc);  // eta = 0: no lobe
 #endif
 #if defined(CBM_ALL_TERMS) || defined(COMPONENT_GLOBAL)
-    s.global += rgb * global_value(t.global0, t.global1, l.x, l.y);
+    s.global += rgb * global_value(t.global0, t.global1, lc);
 #endif
 }
 
@@ -57,7 +57,8 @@ vec3 shade_cbm() {
 #elif defined(ENHANCE_SPECULAR)
     vec3 n = cbm_normals(direct);
     vec3 albedo = texel(cbm_direct_rgb).rgb * direct_value(direct, n.x, n.y, n.z)
-        + texel(cbm_global_rgb).rgb * global_value(texel(cbm_global0), texel(cbm_global1).xy, n.x, n.y);
+        + texel(cbm_global_rgb).rgb * global_value(texel(cbm_global0), texel(cbm_global1).xy,
+                                                   light_coords(n, u_light_stereographic));
     return specular_enhance(n, albedo);
 #else
     CbmTexel t = CbmTexel(texel(cbm_shadow0), texel(cbm_spec), texel(cbm_global0),

@@ -15,7 +15,7 @@ float ptm_value(vec4 a, vec2 b, float lu, float lv) {
     return max(biquadratic_value(a, b, lu, lv), 0.0);
 }
 
-// The shadow classifier's and specular lobe's coordinates of the unit light vector l
+// The shadow classifier's, specular lobe's and global term's coordinates of the unit light vector l
 // (fitting.basis.light_coords, which takes lz from lu, lv): l.xy, or with stereographic true
 // l.xy / (1 + l.z).  Computed once per light and shared by the two terms.
 vec2 light_coords(vec3 l, bool stereographic) {
@@ -45,15 +45,15 @@ float specular_value(vec4 c, vec2 lc) {
     return c.x * exp(-dot(r, r) / max(c.w, 1e-6));
 }
 
-// Global luminance (eq. 3.8-3.11), (a, b, c, d) = g.xyzw, (e, k) = h.xy
+// Global luminance (eq. 3.8-3.11) at lc = light_coords, (a, b, c, d) = g.xyzw, (e, k) = h.xy
 #if defined(GLOBAL_GAUSSIAN)
-float global_value(vec4 g, vec2 h, float lu, float lv) {
-    float quad = g.x * lu * lu + g.y * lv * lv + g.z * lu * lv + g.w * lu + h.x * lv;
+float global_value(vec4 g, vec2 h, vec2 lc) {
+    float quad = g.x * lc.x * lc.x + g.y * lc.y * lc.y + g.z * lc.x * lc.y + g.w * lc.x + h.x * lc.y;
     return exp(min(h.y - quad, MAX_EXPONENT));
 }
 #elif defined(GLOBAL_BIQUADRATIC) || defined(GLOBAL_PARABOLOID)
-float global_value(vec4 g, vec2 h, float lu, float lv) {
-    return max(biquadratic_value(g, h, lu, lv), 0.0);
+float global_value(vec4 g, vec2 h, vec2 lc) {
+    return max(biquadratic_value(g, h, lc.x, lc.y), 0.0);
 }
 #endif
 

@@ -12,7 +12,7 @@ uniform sampler2D coef0;    // four coefficients per pixel
 uniform sampler2D coef1;    // two more (xy), for the six-coefficient functions
 uniform sampler2D light;    // (lu, lv, lz) per pixel
 uniform float u_softness;   // shadow_mask_value
-uniform bool u_stereographic;  // shadow_mask_value, specular_value
+uniform bool u_stereographic;  // shadow_mask_value, specular_value, global_value
 
 void main() {
     vec4 a = texture(coef0, v_uv);
@@ -28,7 +28,7 @@ void main() {
 #elif defined(TWIN_SPECULAR_VALUE)
     r.x = specular_value(a, light_coords(l, u_stereographic));
 #elif defined(TWIN_GLOBAL_VALUE)
-    r.x = global_value(a, b, l.x, l.y);
+    r.x = global_value(a, b, light_coords(l, u_stereographic));
 #elif defined(TWIN_CBM_NORMALS)
     r.xyz = cbm_normals(a.xyz);
 #elif defined(TWIN_PTM_NORMALS)

@@ -114,7 +114,7 @@ def model_panel(state: ViewerState) -> None:
         cbm = meta.get("cbm") or {}
         if cbm:
             imgui.text_wrapped(f"CBM: {cbm.get('direct_model', '?')} direct, {cbm.get('global_model', '?')} global, "
-                               f"{cbm.get('light_basis', 'lu_lv')} shadows and lobes")
+                               f"light terms in {cbm.get('light_basis', 'lu_lv')} coordinates")
         for name, errors in (meta.get("errors") or {}).items():
             if isinstance(errors, dict):
                 text = ", ".join(f"{k} {v:.4f}" if isinstance(v, (int, float)) else f"{k} {v}" for k, v in errors.items())
