@@ -273,3 +273,22 @@ def test_global_at_lights_equals_the_twin(model, light_basis):
     lu, lv = basis.light_uv(dirs)
     ref = global_value(coeffs[None], lu[:, None], lv[:, None], model, light_basis)
     np.testing.assert_allclose(terms.global_at_lights(coeffs, dirs, model, light_basis), ref, rtol=1e-5, atol=1e-6)
+
+
+def test_thresholds_from_a_subsample_of_bands(monkeypatch):
+    """A large image takes its shadow thresholds from every k-th row band: the fit reads those
+    bands first, and the shadow masks it learns agree with those from the whole image's thresholds
+    (Otsu's threshold may move inside an empty valley of the histogram; the masks do not)."""
+    import fitting.cbm as cbm
+    from fitting.bench import synthetic_capture
+
+    cap = synthetic_capture(512, 12)  # 2x THRESHOLD_PIXELS: every other band
+    bands, sampled = cbm.read_plan(cap)
+    assert sampled == bands[::2]
+    part = fit_cbm(cap, CBMOptions(progress=False))
+    monkeypatch.setattr(cbm, "THRESHOLD_PIXELS", 512 * 512)
+    full = fit_cbm(cap, CBMOptions(progress=False))
+    q = lambda f, lu, lv: basis.biquadratic_value(np.stack([f.channels[f"cbm.shadow.a{i}"] for i in range(6)], -1),
+                                                  *basis.light_coords(lu, lv, "stereographic"))
+    for lu, lv in ((0.3, 0.2), (-0.6, 0.1), (0.1, -0.8)):
+        assert ((q(part, lu, lv) > 0) == (q(full, lu, lv) > 0)).mean() > 0.99
