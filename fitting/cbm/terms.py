@@ -136,11 +136,21 @@ def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, pr
     return out
 
 
-def fit_tint(resid_rgb: np.ndarray, resid: np.ndarray, spec: np.ndarray) -> np.ndarray:
-    """Specular tint (P, 3): RGB residual over luminance residual at specular samples; 1 if none."""
-    w = spec.astype(np.float32)
-    den = (w * np.maximum(resid, 0.0)).sum(axis=0)
-    num = np.einsum("np,npc->pc", w, np.maximum(resid_rgb, 0.0))
+def fit_tint(d: np.ndarray, predicted: np.ndarray, direct_rgb: np.ndarray, resid: np.ndarray,
+             spec: np.ndarray) -> np.ndarray:
+    """Specular tint (P, 3): RGB residual over luminance residual at specular samples; 1 if none.
+
+    d : (N, P, 3) direct light;  predicted : (N, P) unshadowed direct luminance (>= 0);
+    direct_rgb : (P, 3) its chroma;  resid : (N, P) luminance residual;  spec : (N, P) flags.
+    The RGB residual d - predicted * direct_rgb is formed at the specular samples only (a few
+    percent of all), and summed per pixel by bincount.
+    """
+    n, p = spec.shape
+    at = np.flatnonzero(spec)  # flat (light, pixel) indices of the specular samples
+    pix = at % p
+    rgb = np.maximum(d.reshape(-1, 3)[at] - predicted.ravel()[at, None] * direct_rgb[pix], 0.0)
+    den = np.bincount(pix, weights=np.maximum(resid.ravel()[at], 0.0), minlength=p)
+    num = np.stack([np.bincount(pix, weights=rgb[:, c], minlength=p) for c in range(3)], axis=1)
     # luminance is the mean of R, G, B, so the tint's mean is ~1 and it only colours the lobe
     tint = np.where(den[:, None] > 1e-9, num / np.maximum(den, 1e-9)[:, None], 1.0)
     return tint.astype(np.float32)
