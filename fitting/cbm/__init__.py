@@ -139,6 +139,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
         extra = {name: np.empty((h, w), np.float32) for m in models[1:] for name in alternative_channels(m)}
         sub = _Subsample(h, w)
         flag_sigmas = terms.SPECULAR_SIGMAS["nayar" if capture.has_patterns else "approximate"]
+
         def fit_band(band):
             r0, r1 = band
             tile = capture.tile(r0, r1)
