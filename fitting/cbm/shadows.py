@@ -134,7 +134,8 @@ def threshold_histogram(n_lights: int, rule: str) -> ThresholdHistogram:
     mode's flank (seen at 1.33 on the simulated sponge, and on a third of the real icon's lights):
     the search stops at RELATIVE_UPPER, and such lights take the other lights' median threshold.
     Measured CBM held-out RMSE, sponge / cloth / granite / sand: 11.32 / 13.64 / 10.74 / 11.11
-    unbounded.
+    unbounded, 11.09 / 13.82 / 8.81 / 10.28 bounded (both in (lu, lv) coordinates); granite's
+    shadow IoU 0 -> 0.37.
     """
     if rule == "relative":
         return ThresholdHistogram(n_lights, top=2.0, upper=RELATIVE_UPPER)
