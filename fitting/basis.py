@@ -62,6 +62,11 @@ def light_coords(lu, lv, light_basis: str = "lu_lv"):
     return lu / (1.0 + lz), lv / (1.0 + lz)
 
 
+def direction_coords(directions: np.ndarray, light_basis: str = "lu_lv"):
+    """:func:`light_coords` of (N, 3) light directions: (u, v), each (N,)."""
+    return light_coords(*light_uv(directions), light_basis)
+
+
 def biquadratic_value(coeffs: np.ndarray, lu, lv) -> np.ndarray:
     """Evaluate a0 lu^2 + a1 lv^2 + a2 lu lv + a3 lu + a4 lv + a5 for (..., 6) coefficients."""
     c = np.moveaxis(np.asarray(coeffs), -1, 0)

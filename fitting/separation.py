@@ -111,7 +111,7 @@ class ApproximateSeparation:
         interpolation weights come from a 1/32 table, which holds the k / step weights of an
         integer step of 1, 2, 4, 8, 16 or 32 exactly), ~12x faster than numpy broadcasting.
         """
-        h, w = self.shape
+        w = self.shape[1]
         s = float(self.step)
         inverse = np.array([[1.0 / s, 0.0, 0.0], [0.0, 1.0 / s, r0 / s]])
         out = np.empty((self.floor.shape[0], r1 - r0, w, 3), FLOAT)

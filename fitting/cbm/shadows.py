@@ -264,7 +264,7 @@ class ShadowTraining:
         edges = light_edges(directions)
         dirs = np.concatenate([basis.unit(directions), interpolated_directions(directions, edges)]) \
             if len(edges) else basis.unit(directions)
-        pinv = np.linalg.pinv(basis.biquadratic(*basis.light_coords(dirs[:, 0], dirs[:, 1], light_basis)))
+        pinv = np.linalg.pinv(basis.biquadratic(*basis.direction_coords(dirs, light_basis)))
         merged = pinv[:, :n].copy()
         steps = len(EDGE_STEPS)
         for e, first in enumerate(edges[:, 0]):

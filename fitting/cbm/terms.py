@@ -78,7 +78,7 @@ def width_prior(directions: np.ndarray, light_basis: str = "lu_lv") -> float:
     than the light spacing: the lobe falls to 1/e at PRIOR_WIDTH times the median nearest-neighbour
     distance between the training lights in the lobe's coordinates, i.e. delta = (w d_nn)^2.
     """
-    d = np.stack(basis.light_coords(*basis.light_uv(directions), light_basis), axis=1)
+    d = np.stack(basis.direction_coords(directions, light_basis), axis=1)
     if len(d) < 2:
         return 0.01
     dist = np.linalg.norm(d[:, None] - d[None], axis=-1)
@@ -93,14 +93,14 @@ def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, pr
     resid : (N, P) observed minus unshadowed direct prediction;  spec : (N, P) specular flags.
     Pixels with four or more specular samples get the log-linear fit of eq. 3.7,
     ``ln S = ln eta - ((u - mu_x)^2 + (v - mu_y)^2) / delta``, linear in [u^2 + v^2, u, v, 1] with
-    (u, v) the lobe's coordinates of the light (:func:`fitting.basis.light_coords`), weighted by S^2 (so it is least squares in S, not in ln S).  Pixels with one to three, or whose
-    fit is not a peak of plausible width, get a lobe of the prior width centred on the
+    (u, v) the lobe's coordinates of the light (:func:`fitting.basis.light_coords`), weighted by
+    S^2 (so it is least squares in S, not in ln S).  Pixels with one to three, or whose fit is not a peak of plausible width, get a lobe of the prior width centred on the
     residual-weighted mean of their specular lights, as high as their largest residual.
     Pixels with none get eta = 0 (and the prior width, so delta is never 0), and so do pixels whose
     lobe peak is below ``MIN_PEAK_SIGMAS`` times their residual scale ``sigma`` (P,): that lobe
     would be fitted noise, and it would add noise at new lights.
     """
-    lu, lv = (c.astype(np.float32) for c in basis.light_coords(*basis.light_uv(directions), light_basis))
+    lu, lv = (c.astype(np.float32) for c in basis.direction_coords(directions, light_basis))
     p = resid.shape[1]
     out = np.zeros((p, 4), np.float32)
     out[:, 3] = prior_delta
@@ -145,7 +145,7 @@ def fit_tint(d: np.ndarray, predicted: np.ndarray, direct_rgb: np.ndarray, resid
     The RGB residual d - predicted * direct_rgb is formed at the specular samples only (a few
     percent of all), and summed per pixel by bincount.
     """
-    n, p = spec.shape
+    p = spec.shape[1]
     at = np.flatnonzero(spec)  # flat (light, pixel) indices of the specular samples
     pix = at % p
     rgb = np.maximum(d.reshape(-1, 3)[at] - predicted.ravel()[at, None] * direct_rgb[pix], 0.0)
@@ -164,7 +164,7 @@ def global_design(directions: np.ndarray, global_model: str, light_basis: str = 
     gaussian (eq. 3.9): [u^2, v^2, u v, u, v, -1] against -ln G;  biquadratic (3.10):
     [u^2, v^2, u v, u, v, 1];  paraboloid (3.11): [u^2, v^2, u, v, 1].
     """
-    lu, lv = basis.light_coords(*basis.light_uv(directions), light_basis)
+    lu, lv = basis.direction_coords(directions, light_basis)
     one = np.ones_like(lu)
     if global_model == "gaussian":
         return np.stack([lu * lu, lv * lv, lu * lv, lu, lv, -one], axis=1)
@@ -179,7 +179,7 @@ def global_at_lights(coeffs: np.ndarray, directions: np.ndarray, global_model: s
     (N, P), with the polynomial as one matrix product over the biquadratic basis."""
     from ..evaluate import MAX_EXPONENT
 
-    B = basis.biquadratic(*basis.light_coords(*basis.light_uv(directions), light_basis)).astype(np.float32)
+    B = basis.biquadratic(*basis.direction_coords(directions, light_basis)).astype(np.float32)
     if global_model == "gaussian":  # exp(k - quad)
         B[:, 5] = -1.0
         return np.exp(np.minimum(-(B @ coeffs.T), np.float32(MAX_EXPONENT)))
