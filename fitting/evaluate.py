@@ -66,17 +66,23 @@ COMPONENTS = ("direct", "global", "shadow", "specular", "normals")
 MAX_EXPONENT = 10.0
 
 
-def shadow_mask_value(coeffs: np.ndarray, lu, lv, softness: float, light_basis: str = "lu_lv") -> np.ndarray:
-    """Soft shadow mask from the biquadratic classifier (eq. 3.4-3.5, Algorithm 1, Fig. 3.8)::
+def shadow_classifier_value(coeffs: np.ndarray, lu, lv, light_basis: str = "lu_lv") -> np.ndarray:
+    """The biquadratic shadow classifier (eq. 3.4-3.5) at the light (lu, lv)::
 
         (u, v) = basis.light_coords(lu, lv, light_basis)
         q = a0 u^2 + a1 v^2 + a2 u v + a3 u + a4 v + a5      (trained on lit +1 / shadow -1)
-        m = clamp(1 + q / softness, 0, 1)
 
-    1 on the lit side (q > 0), falling linearly to 0 at distance ``softness`` into the shadow side.
     coeffs : (..., 6) -> (...)
     """
-    q = basis.biquadratic_value(coeffs, *basis.light_coords(lu, lv, light_basis))
+    return basis.biquadratic_value(coeffs, *basis.light_coords(lu, lv, light_basis))
+
+
+def shadow_mask_value(coeffs: np.ndarray, lu, lv, softness: float, light_basis: str = "lu_lv") -> np.ndarray:
+    """Soft shadow mask (Algorithm 1, Fig. 3.8): m = clamp(1 + q / softness, 0, 1), q from
+    :func:`shadow_classifier_value`.  1 on the lit side (q > 0), falling linearly to 0 at distance
+    ``softness`` into the shadow side.  coeffs : (..., 6) -> (...)
+    """
+    q = shadow_classifier_value(coeffs, lu, lv, light_basis)
     return np.clip(1.0 + q / np.float32(softness), 0.0, 1.0)
 
 
@@ -131,6 +137,11 @@ class CBMSettings:
     direct_model: str = "bilinear"
     shadow_softness: float = 0.5
     light_basis: str = "lu_lv"  # files without the key were fitted in (lu, lv)
+
+    def describe(self) -> str:
+        """One line naming the forms, for people: ``lambert direct, gaussian global, ...``."""
+        return (f"{self.direct_model} direct, {self.global_model} global, light terms in {self.light_basis} "
+                f"coordinates, shadow softness {self.shadow_softness:.3g}")
 
     @classmethod
     def from_meta(cls, meta: dict) -> "CBMSettings":

@@ -291,9 +291,7 @@ def cmd_info(a) -> int:
     if "cbm" in model.models:
         from fitting.evaluate import CBMSettings
 
-        st = CBMSettings.from_meta(m)
-        print(f"  cbm form: {st.direct_model} direct, {st.global_model} global, light terms in {st.light_basis} "
-              f"coordinates, shadow softness {st.shadow_softness:.3g}")
+        print(f"  cbm form: {CBMSettings.from_meta(m).describe()}")
     for name, err in m.get("errors", {}).items():
         print(f"  {name}: " + ", ".join(f"{k} {v:.4f}" for k, v in err.items()))
     print(f"  {len(model.channels)} channels: " + ", ".join(sorted(model.channels)))

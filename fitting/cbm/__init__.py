@@ -19,7 +19,8 @@ import numpy as np
 from .. import colour
 from ..basis import LIGHT_BASES
 from ..capture import Capture
-from ..evaluate import CBMSettings, DIRECT_MODELS, GLOBAL_MODELS, direct_value, global_value, specular_value
+from ..evaluate import (CBMSettings, DIRECT_MODELS, GLOBAL_MODELS, direct_value, global_value, shadow_classifier_value,
+                        specular_value)
 from ..errors import CbmError
 from ..modelfile import CBM_CHANNELS
 from ..parallel import ordered_map
@@ -235,13 +236,12 @@ def _fit_tile(d, g, dl, gl, valid, lit, level, dirs, ddesign, prior, models, fla
 def _render_parts(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings):
     """On the subsample at the training lights: classifier values q (N, P), the unshadowed direct
     colour (N, P, 3) and the rest of the render, specular + global (N, P, 3)."""
-    from ..basis import biquadratic_value, light_coords
 
     lu, lv, lz = (dirs[:, i][:, None] for i in range(3))
     p = {k: sub.get(k)[0] for k in sub.parts if k.startswith("cbm.")}
     stack = lambda names: np.stack([p[n] for n in names], axis=-1)[None]
     rgb = lambda group: stack([f"cbm.{group}.{c}" for c in "RGB"])
-    q = biquadratic_value(stack([f"cbm.shadow.a{i}" for i in range(6)]), *light_coords(lu, lv, settings.light_basis))
+    q = shadow_classifier_value(stack([f"cbm.shadow.a{i}" for i in range(6)]), lu, lv, settings.light_basis)
     d_hat = direct_value(stack(["cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma"]), lu, lv, lz,
                          settings.direct_model)
     spec = specular_value(stack(["cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta"]), lu, lv,

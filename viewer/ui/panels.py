@@ -18,6 +18,7 @@ from imgui_bundle import ImVec2, ImVec4, imgui, imgui_ctx
 from imgui_bundle.im_col32 import IM_COL32
 
 from fitting.enhance import Enhance
+from fitting.evaluate import CBMSettings
 from fitting.lights import MAX_LIGHTS
 
 from ..renderer import Component, Mode
@@ -111,10 +112,8 @@ def model_panel(state: ViewerState) -> None:
             imgui.text_wrapped(f"fitted from {source}")
         imgui.text_wrapped(f"{len(state.capture_lights())} capture lights, separation "
                            f"{meta.get('separation', '?')}, scale {meta.get('scale', '?')}")
-        cbm = meta.get("cbm") or {}
-        if cbm:
-            imgui.text_wrapped(f"CBM: {cbm.get('direct_model', '?')} direct, {cbm.get('global_model', '?')} global, "
-                               f"light terms in {cbm.get('light_basis', 'lu_lv')} coordinates")
+        if "cbm" in model.models:
+            imgui.text_wrapped(f"CBM: {CBMSettings.from_meta(meta).describe()}")
         for name, errors in (meta.get("errors") or {}).items():
             if isinstance(errors, dict):
                 text = ", ".join(f"{k} {v:.4f}" if isinstance(v, (int, float)) else f"{k} {v}" for k, v in errors.items())
