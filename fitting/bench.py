@@ -69,9 +69,8 @@ def _separation_pass(capture: Capture) -> None:
     bands the fit reads, the threshold subsample and then every band, on the same thread pool),
     with the decoding of those bands."""
     from .cbm import read_plan
-    from .separation import ApproximateSeparation
-
     from .parallel import ordered_map
+    from .separation import ApproximateSeparation
 
     approx = ApproximateSeparation(capture)
     bands, sampled = read_plan(capture)

@@ -48,20 +48,16 @@ def masked_lstsq(A: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None,
     cols = slice(None) if 2 * len(rest) > p else rest
     # float64 sums: a pixel with few usable lights has an ill-conditioned normal matrix, and
     # float32 rounding of its entries (1e-7) would move its solution by ~1e-3
-    w = np.ones((n, p))[:, cols] if mask is None else mask[:, cols].astype(np.float64)
+    bc = b[:, cols]
+    w = np.ones(bc.shape) if mask is None else mask[:, cols].astype(np.float64)
     if weights is not None:
         w *= weights[:, cols]
     w[:, few[cols]] = 1.0
     # normal matrices of all pixels as one matrix product (BLAS): (M*M, N) @ (N, P)
     outer = (A[:, :, None] * A[:, None, :]).reshape(n, m * m)
-    solved = cholesky_solve((outer.T @ w).reshape(m, m, -1), A.T @ (w * b[:, cols]))
-    if isinstance(cols, slice):
-        x = solved
-        if plain.any():
-            x[plain] = pinv(plain)
-    else:
-        x = np.empty((p, m), dtype=np.float32)
-        x[rest] = solved
+    x = np.empty((p, m), dtype=np.float32)
+    x[cols] = cholesky_solve((outer.T @ w).reshape(m, m, -1), A.T @ (w * bc))
+    if plain.any():
         x[plain] = pinv(plain)
     return x
 
@@ -70,7 +66,8 @@ def cholesky_solve(G: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Solve G_p x_p = rhs_p for symmetric positive semi-definite G : (M, M, P), rhs : (M, P).
 
     M is small (3 to 6), so the factorisation runs over the M x M entries, each step an array
-    operation over all pixels (LAPACK's batched solve pays a call per pixel).  In float64, with the relative ridge ``_RIDGE`` on the diagonal.  Returns (P, M) float32.
+    operation over all pixels (LAPACK's batched solve pays a call per pixel).  In float64, with
+    the relative ridge ``_RIDGE`` on the diagonal.  Returns (P, M) float32.
     """
     m = G.shape[0]
     ridge = _RIDGE * np.einsum("iip->p", G) / m + 1e-30
