@@ -16,6 +16,8 @@ from typing import Callable, Iterable, Iterator, TypeVar
 
 from threadpoolctl import threadpool_limits
 
+from .errors import CbmError
+
 T = TypeVar("T")
 R = TypeVar("R")
 
@@ -24,6 +26,8 @@ def workers() -> int:
     """Threads to use: the ``CBM_THREADS`` environment variable, else the usable cores."""
     env = os.environ.get("CBM_THREADS")
     if env:
+        if not env.strip().isdigit():
+            raise CbmError(f"CBM_THREADS={env!r}: give a whole number of threads, e.g. CBM_THREADS=2")
         return max(1, int(env))
     try:
         return max(1, len(os.sched_getaffinity(0)))

@@ -65,6 +65,15 @@ def test_ordered_map_keeps_order_and_raises():
         list(ordered_map(boom, range(20), threads=2))
 
 
+def test_bad_thread_count_is_a_clear_error(monkeypatch):
+    from fitting.errors import CbmError
+    from fitting.parallel import workers
+
+    monkeypatch.setenv("CBM_THREADS", "two")
+    with pytest.raises(CbmError, match="CBM_THREADS='two': give a whole number"):
+        workers()
+
+
 def test_threaded_fit_equals_one_thread(monkeypatch):
     """Bands on a thread pool give exactly the single-threaded coefficients."""
     from fitting.bench import synthetic_capture
