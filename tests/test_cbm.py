@@ -53,7 +53,7 @@ def test_same_state_fraction_matches_loop():
     rng = np.random.default_rng(2)
     lit = rng.random((12, 13)) > 0.4
     lit[:6, :6] = True  # a solid block: its inner pixels need a larger window
-    fast = shadows.same_state_fraction(lit)
+    fast = shadows.same_state_fraction(lit) / shadows.FRACTION_ONE
     padded_idx = lambda i, n: min(max(i, 0), n - 1)  # mode="nearest"
     for y in range(12):
         for x in range(13):
@@ -64,7 +64,7 @@ def test_same_state_fraction_matches_loop():
                 frac = np.mean([v == lit[y, x] for v in vals])
                 if 0 < frac < 1:
                     break
-            assert abs(fast[y, x] - frac) < 1e-5, (y, x)
+            assert abs(fast[y, x] - frac) < 1e-5, (y, x)  # fixed point: 1 / 131070 at most
 
 
 def test_classifier_learns_a_known_boundary():
@@ -77,7 +77,7 @@ def test_classifier_learns_a_known_boundary():
     q_true = lu[:, None] * nrm[:, 0] + lv[:, None] * nrm[:, 1] + off
     lit = q_true > 0
     training = shadows.ShadowTraining.build(dirs)
-    a = training.fit(lit, np.full(lit.shape, 0.5, np.float32))
+    a = training.fit(lit, np.full(lit.shape, shadows.FRACTION_ONE // 2, np.uint16))
     test = hemisphere_lights(200, seed=9)
     tu, tv = basis.light_uv(test)
     truth = (tu[:, None] * nrm[:, 0] + tv[:, None] * nrm[:, 1] + off) > 0
@@ -89,11 +89,12 @@ def test_densified_label_transition_point():
     # a pixel shadowed at light 0, lit at light 1; its neighbours are mostly lit in image 1 (chi_ns
     # large): it comes out of shadow early, near light 0
     lit = np.array([[False], [True]])
-    same = np.array([[0.1], [0.9]], np.float32)  # chi_s = 0.1 (image 0), chi_ns = 0.9 (image 1)
+    fixed = lambda f: np.round(np.asarray(f) * shadows.FRACTION_ONE).astype(np.uint16)
+    same = fixed([[0.1], [0.9]])  # chi_s = 0.1 (image 0), chi_ns = 0.9 (image 1)
     labels = shadows.densified_labels(lit, same, np.array([[0, 1]]))
     assert labels.shape == (len(shadows.EDGE_STEPS), 1)
     assert np.all(labels > 0)  # t_x = 0.1: every interpolated position is past the transition
-    same2 = np.array([[0.9], [0.1]], np.float32)  # the reverse: transition late, near light 1
+    same2 = fixed([[0.9], [0.1]])  # the reverse: transition late, near light 1
     assert np.all(shadows.densified_labels(lit, same2, np.array([[0, 1]])) < 0)
 
 
@@ -245,7 +246,7 @@ def test_folded_classifier_equals_plain_pseudo_inverse():
     rng = np.random.default_rng(3)
     dirs = hemisphere_lights(20)
     lit = rng.random((20, 300)) > 0.4
-    same = rng.uniform(0.05, 0.95, (20, 300)).astype(np.float32)
+    same = rng.integers(shadows.FRACTION_ONE // 20, shadows.FRACTION_ONE, (20, 300)).astype(np.uint16)
     training = shadows.ShadowTraining.build(dirs)
     labels = np.concatenate([np.where(lit, 1.0, -1.0), shadows.densified_labels(lit, same, training.edges)])
     np.testing.assert_allclose(training.fit(lit, same), (training.pinv @ labels).T, atol=2e-5)
@@ -257,7 +258,7 @@ def test_collinear_lights_train_without_densification():
     dirs = np.stack([np.cos(elev), np.zeros_like(elev), np.sin(elev)], axis=1)
     assert len(shadows.light_edges(dirs)) == 0
     lit = np.random.default_rng(0).random((9, 10)) > 0.5
-    a = shadows.ShadowTraining.build(dirs).fit(lit, np.full(lit.shape, 0.5, np.float32))
+    a = shadows.ShadowTraining.build(dirs).fit(lit, np.full(lit.shape, shadows.FRACTION_ONE // 2, np.uint16))
     assert a.shape == (10, 6) and np.isfinite(a).all()
 
 

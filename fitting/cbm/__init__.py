@@ -7,7 +7,7 @@ Rendering: :func:`fitting.evaluate.render_cbm`.
 
 The fit reads the capture once, tile by tile, after a look at a subsample of its rows (the shadow
 thresholds are per light, over the whole image).  Memory stays bounded by the stored stack plus,
-per light, a bool shadow mask and a float16 map of neighbour fractions.
+per light, a bool shadow mask and a 16-bit map of neighbour fractions.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import colour
+from .. import colour, order
 from ..basis import LIGHT_BASES
 from ..capture import Capture
 from ..evaluate import (CBMSettings, DIRECT_MODELS, GLOBAL_MODELS, direct_value, global_value, shadow_classifier_value,
@@ -147,7 +147,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
             d, g = split(tile)
             valid = tile.valid.reshape(n, -1)
             dl, gl = colour.grey(d), colour.grey(g)
-            sorted_dl = np.sort(dl, axis=0)
+            sorted_dl = order.sort_over_lights(dl)
             lit_t = shadows.shadow_statistic(dl, options.shadow_rule, dirs, sorted_dl) > thr
             lit[:, r0:r1] = lit_t.reshape(n, r1 - r0, w)
             planes = _fit_tile(d, g, dl, gl, valid, lit_t, shadows.reference_level(dl, sorted_dl),
@@ -162,14 +162,14 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
                     **{k: v[idx][None] for k, v in planes.items() if k in out})
             bar.advance(r1 - r0)
         # the classifier, from the masks and their neighbour fractions (eq. 3.3; no photos needed)
-        same = np.empty((n, h, w), np.float16)
-        for k, frac in enumerate(ordered_map(shadows.same_state_fraction, lit)):
-            same[k] = frac
+        same = np.empty((n, h, w), np.uint16)
+        for _ in ordered_map(lambda k: shadows.same_state_fraction(lit[k], out=same[k]), range(n)):
+            pass
         training = shadows.ShadowTraining.build(dirs, options.light_basis)
 
         def classify(band):
             r0, r1 = band
-            coeffs = training.fit(lit[:, r0:r1].reshape(n, -1), same[:, r0:r1].reshape(n, -1).astype(np.float32))
+            coeffs = training.fit(lit[:, r0:r1].reshape(n, -1), same[:, r0:r1].reshape(n, -1))
             for i in range(6):
                 out[f"cbm.shadow.a{i}"][r0:r1] = coeffs[:, i].reshape(r1 - r0, w)
 

@@ -30,7 +30,7 @@ from scipy.spatial import Delaunay, QhullError
 
 from .. import basis, order
 from ..colour import linear_to_srgb
-from ..linsolve import masked_lstsq
+from . import kernels
 
 SHADOW_RULES = ("relative", "otsu")
 WINDOWS = (3, 5, 9, 17, 33)
@@ -63,34 +63,28 @@ def otsu_from_histogram(hist: np.ndarray, edges: np.ndarray, upper: float = np.i
 
 def reference_level(dl: np.ndarray, sorted_dl: np.ndarray | None = None) -> np.ndarray:
     """Per-pixel reference direct level (P,) from (N, P): the 90th percentile over lights.
-    ``sorted_dl``: ``dl`` already sorted over lights, if the caller has it."""
-    s = np.sort(dl, axis=0) if sorted_dl is None else sorted_dl
+    ``sorted_dl``: :func:`fitting.order.sort_over_lights` of ``dl``, if the caller has it."""
+    s = order.sort_over_lights(dl) if sorted_dl is None else sorted_dl
     return order.percentiles(s, [REFERENCE_PERCENTILE], presorted=True)[0].astype(np.float32)
-
-
-def lambertian_expectation(dl: np.ndarray, directions: np.ndarray, sorted_dl: np.ndarray | None = None
-                           ) -> np.ndarray:
-    """The direct luminance each sample would have unshadowed (N, P): a per-pixel Lambertian fit
-    rho (n . l) to the pixel's brighter half of samples (those are lit), clamped at 0."""
-    design = np.asarray(basis.unit(directions), np.float64)
-    s = np.sort(dl, axis=0) if sorted_dl is None else sorted_dl
-    lo, hi = order.percentiles(s, FIT_BAND, presorted=True)
-    bright = (dl >= lo) & (dl <= hi)
-    return np.maximum(design.astype(np.float32) @ masked_lstsq(design, dl, bright).T, 0.0)
 
 
 def shadow_statistic(dl: np.ndarray, rule: str, directions: np.ndarray, sorted_dl: np.ndarray | None = None
                      ) -> np.ndarray:
     """The value that is thresholded: the direct luminance (otsu), or its ratio to the pixel's own
-    unshadowed Lambertian expectation (relative), which is blind to albedo and to the cosine fall-off."""
+    unshadowed Lambertian expectation (relative), which is blind to albedo and to the cosine fall-off.
+
+    The expectation is a per-pixel Lambertian fit rho (n . l) to the pixel's brighter half of
+    samples (between its FIT_BAND percentiles: those are lit), clamped at 0.  Where it is ~0 (the
+    light grazes or is behind the facet: attached shadow, below ATTACHED_FRACTION of the pixel's
+    largest expectation) the ratio would be noise; such samples count as shadow (ratio 0).
+    ``sorted_dl``: :func:`fitting.order.sort_over_lights` of ``dl``, if the caller has it.
+    """
     if rule == "otsu":
         return dl
-    expected = lambertian_expectation(dl, directions, sorted_dl)
-    level = expected.max(axis=0, keepdims=True)
-    # guard: where the expectation is ~0 (the light grazes or is behind the facet: attached shadow)
-    # the ratio is noise; such samples count as shadow (ratio 0)
-    grazing = expected < ATTACHED_FRACTION * level
-    return np.where(grazing, 0.0, dl / np.maximum(expected, 1e-6)).astype(np.float32)
+    s = order.sort_over_lights(dl) if sorted_dl is None else sorted_dl
+    lo, hi = (np.ascontiguousarray(v, np.float32) for v in order.percentiles(s, FIT_BAND, presorted=True))
+    return kernels.relative_statistic(np.ascontiguousarray(dl, np.float32), lo, hi, basis.unit(directions),
+                                      np.float32(ATTACHED_FRACTION))
 
 
 class ThresholdHistogram:
@@ -142,31 +136,24 @@ def threshold_histogram(n_lights: int, rule: str) -> ThresholdHistogram:
     return ThresholdHistogram(n_lights, top=1.5)
 
 
-def same_state_fraction(lit: np.ndarray) -> np.ndarray:
+#: same-state fractions are uint16 fixed point: fraction = value / FRACTION_ONE
+FRACTION_ONE = kernels.FRACTION_ONE
+
+
+def same_state_fraction(lit: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """For each pixel of one (H, W) mask, the fraction of its neighbours sharing its state.
 
     Taken in the smallest box window of :data:`WINDOWS` where the fraction is strictly between 0
     and 1 (eq. 3.3's growing masks); the largest window's value where none is.  Box sums by
-    OpenCV's box filter (edges replicated; integer counts), from the largest
-    window down, each smaller window overwriting where its count is inside (0, all neighbours).
-    (H, W) float32.
+    OpenCV's box filter (edges replicated; integer counts).  (H, W) uint16 fixed point
+    (:data:`FRACTION_ONE` is 1), into ``out`` if given.
     """
     u = np.ascontiguousarray(lit).view(np.uint8)
-    neighbours = which = None
-    for w, size in reversed(list(enumerate(WINDOWS))):
-        # lit neighbours (the pixel itself removed from the window's count); the fraction is
-        # strictly inside (0, 1) for lit and shadowed pixels alike when 0 < count < size^2 - 1
-        count = cv2.boxFilter(u, cv2.CV_16U, (size, size), normalize=False, borderType=cv2.BORDER_REPLICATE)
-        count -= u
-        if neighbours is None:
-            neighbours, which = count, np.full(u.shape, w, np.uint8)
-            continue
-        inside = (count > 0) & (count < size * size - 1)
-        np.copyto(neighbours, count, where=inside)
-        which[inside] = w
-    per = np.array([1.0 / (size * size - 1) for size in WINDOWS], np.float32)
-    lit_frac = neighbours * per[which]
-    return np.where(lit, lit_frac, np.float32(1.0) - lit_frac)
+    counts = np.stack([cv2.boxFilter(u, cv2.CV_16U, (size, size), normalize=False, borderType=cv2.BORDER_REPLICATE)
+                       for size in WINDOWS])
+    out = np.empty(u.shape, np.uint16) if out is None else out
+    kernels.same_state_fraction(u, counts, np.array(WINDOWS, np.int64), out)
+    return out
 
 
 #: Delaunay edges longer than this many times the median are not interpolated along (hull edges
@@ -206,23 +193,14 @@ def _transitions(lit: np.ndarray, same: np.ndarray, edges: np.ndarray):
     Returns e, p (T,) indices, sorted by pixel, and soft (len(EDGE_STEPS), T): the sigmoid of
     eq. 3.2 across the transition point of eq. 3.3, at each interpolated position.
     """
-    n, npix = lit.shape
-    i, j = edges[:, 0], edges[:, 1]
-    lit_t = np.ascontiguousarray(lit.T)  # (P, N): the nonzero pairs come out ordered by pixel
-    flat = np.flatnonzero(lit_t[:, i] != lit_t[:, j])
-    p = flat // len(edges)
-    e = flat - p * len(edges)
-    # gathers from the flat (N, P) arrays: sample (light k, pixel p) is at k * P + p
-    first, second = i[e] * npix + p, j[e] * npix + p
-    si = lit.ravel()[first]  # True: lit at the edge's first light, so the shadowed end is the second
-    chi_first, chi_second = same.ravel()[first], same.ravel()[second]
-    # transition point, measured from the shadowed end: t_x = chi_s / (chi_s + chi_ns)
-    chi_s = np.where(si, chi_second, chi_first)
-    t_x = chi_s / np.maximum(chi_s + np.where(si, chi_first, chi_second), np.float32(1e-6))
-    # position along the edge from the shadowed end, for each step t from the first light
-    soft = np.stack([np.tanh((np.where(si, np.float32(1.0 - t), np.float32(t)) - t_x) / np.float32(TRANSITION))
-                     for t in EDGE_STEPS])
-    return e, p, soft.astype(np.float32)
+    return kernels.transitions(np.ascontiguousarray(lit).view(np.uint8), np.ascontiguousarray(same, np.uint16),
+                               *_edge_arrays(edges))
+
+
+def _edge_arrays(edges: np.ndarray):
+    """Kernel arguments: the edges' first and second lights, the steps and the transition width."""
+    return (np.ascontiguousarray(edges[:, 0], np.int64), np.ascontiguousarray(edges[:, 1], np.int64),
+            np.array(EDGE_STEPS, np.float32), np.float32(TRANSITION))
 
 
 def densified_labels(lit: np.ndarray, same: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -272,25 +250,12 @@ class ShadowTraining:
         return cls(edges, pinv.astype(np.float32), merged.astype(np.float32))
 
     def fit(self, lit: np.ndarray, same: np.ndarray) -> np.ndarray:
-        """Classifier coefficients (P, 6) from training masks (N, P) and their fractions."""
-        n, npix = lit.shape
-        coeffs = (self.merged @ np.where(lit, np.float32(1.0), np.float32(-1.0))).T  # (P, 6)
-        if not len(self.edges):
-            return coeffs
-        from scipy import sparse
-
-        e, p, soft = _transitions(lit, same, self.edges)
-        base = np.where(lit.ravel()[self.edges[e, 0] * npix + p], np.float32(1.0), np.float32(-1.0))
-        steps = len(EDGE_STEPS)
-        # corrections (soft - base) at the transitions, as a sparse (P, E * steps) matrix (built
-        # straight in CSR form: the transitions come ordered by pixel), times the interpolated
-        # lights' pinv columns: one sparse-dense product for all of them
-        data = (soft - base[None]).T.ravel()  # (T, steps), row-major
-        cols = (e[:, None] * steps + np.arange(steps)[None]).ravel()
-        indptr = np.zeros(npix + 1, np.int64)
-        np.cumsum(np.bincount(p, minlength=npix) * steps, out=indptr[1:])
-        corr = sparse.csr_matrix((data, cols, indptr), shape=(npix, len(self.edges) * steps))
-        return coeffs + np.asarray(corr @ self.pinv[:, n:].T, dtype=np.float32)
+        """Classifier coefficients (P, 6) from training masks (N, P) and their same-state
+        fractions (N, P) uint16 (:func:`same_state_fraction`)."""
+        n = lit.shape[0]
+        return kernels.classifier(np.ascontiguousarray(lit).view(np.uint8), np.ascontiguousarray(same, np.uint16),
+                                  *_edge_arrays(self.edges.reshape(-1, 2)), self.merged,
+                                  np.ascontiguousarray(self.pinv[:, n:]))
 
 
 SOFTNESS_CANDIDATES = np.geomspace(0.02, 2.0, 13).astype(np.float32)

@@ -10,6 +10,7 @@ import numpy as np
 
 from .. import basis
 from ..linsolve import masked_lstsq
+from . import kernels
 
 
 # ---- direct ----------------------------------------------------------------------------------
@@ -40,22 +41,11 @@ def fit_direct(dl: np.ndarray, lit: np.ndarray, valid: np.ndarray, design: np.nd
     flags are taken again from that refit (a highlight pulls the first fit up, which would flag
     ordinary samples), then the final fit.  ``level`` (P,) is the pixel's reference direct level.
     """
-    usable = lit & valid
-    d32 = design.astype(np.float32)
-    spec = np.zeros_like(usable)
-    coeffs = masked_lstsq(design, dl, usable)
-    for _ in range(FLAG_ROUNDS):
-        resid = dl - d32 @ coeffs.T
-        keep = usable & ~spec
-        # robust-enough scale: mean absolute residual of the kept samples, x1.25 (Gaussian MAD ratio)
-        sigma = 1.25 * np.abs(resid * keep).sum(axis=0) / np.maximum(keep.sum(axis=0), 1)
-        flags = usable & (resid > np.maximum(flag_sigmas * sigma, SPECULAR_MIN_FRACTION * level)[None])
-        # refit only the pixels whose flags changed: the others keep their samples, so their fit
-        changed = np.flatnonzero((flags != spec).any(axis=0))
-        spec = flags
-        if len(changed):
-            coeffs[changed] = masked_lstsq(design, dl[:, changed], usable[:, changed] & ~spec[:, changed])
-    return coeffs, spec, sigma
+    usable = np.ascontiguousarray(lit & valid).view(np.uint8)
+    coeffs, spec, sigma = kernels.fit_direct(np.ascontiguousarray(dl, np.float32), usable,
+                                             np.asarray(design, np.float64), np.ascontiguousarray(level, np.float32),
+                                             np.float32(flag_sigmas), np.float32(SPECULAR_MIN_FRACTION), FLAG_ROUNDS)
+    return coeffs, spec.view(bool), sigma
 
 
 # ---- specular --------------------------------------------------------------------------------
@@ -100,40 +90,12 @@ def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, pr
     lobe peak is below ``MIN_PEAK_SIGMAS`` times their residual scale ``sigma`` (P,): that lobe
     would be fitted noise, and it would add noise at new lights.
     """
-    lu, lv = (c.astype(np.float32) for c in basis.direction_coords(directions, light_basis))
+    u, v = (np.ascontiguousarray(c, np.float32) for c in basis.direction_coords(directions, light_basis))
     p = resid.shape[1]
-    out = np.zeros((p, 4), np.float32)
-    out[:, 3] = prior_delta
-    r = np.where(spec, np.maximum(resid, 0.0), 0.0)
-    count = spec.sum(axis=0)
-    # a flagged residual can underflow to 0 in a black pixel: only a positive total defines a centre
-    seen = (count > 0) & (r.sum(axis=0) > 1e-12)
-    if not seen.any():
-        return out
-    rs = r[:, seen]
-    wsum = rs.sum(axis=0)
-    out[seen, 0] = rs.max(axis=0)
-    out[seen, 1] = (lu[:, None] * rs).sum(axis=0) / wsum
-    out[seen, 2] = (lv[:, None] * rs).sum(axis=0) / wsum
-    many = np.flatnonzero(count >= 4)
-    if len(many):
-        A = np.stack([lu * lu + lv * lv, lu, lv, np.ones_like(lu)], axis=1)
-        rm = r[:, many]
-        mask = spec[:, many]
-        # guard: ln of a flagged residual is defined (flags require resid > 0); 1e-6 keeps it finite
-        x = masked_lstsq(A, np.log(np.maximum(rm, 1e-6)), mask, weights=rm * rm)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            delta = -1.0 / x[:, 0]
-            mx, my = 0.5 * x[:, 1] * delta, 0.5 * x[:, 2] * delta
-            eta = np.exp(np.minimum(x[:, 3] + (mx * mx + my * my) / delta, 10.0))
-        good = (np.isfinite(delta) & (delta > DELTA_RANGE[0]) & (delta < DELTA_RANGE[1])
-                & (mx * mx + my * my < 1.0) & np.isfinite(eta)
-                & (eta < 4.0 * rm.max(axis=0)))  # a peak far above every observation is extrapolation
-        idx = many[good]
-        out[idx] = np.stack([eta[good], mx[good], my[good], delta[good]], axis=1)
-    if sigma is not None:
-        out[out[:, 0] < MIN_PEAK_SIGMAS * sigma, 0] = 0.0
-    return out
+    min_lobe = np.zeros(p, np.float32) if sigma is None else np.float32(MIN_PEAK_SIGMAS) * sigma.astype(np.float32)
+    return kernels.fit_specular(np.ascontiguousarray(resid, np.float32), np.ascontiguousarray(spec).view(np.uint8),
+                                u, v, np.float32(prior_delta), min_lobe, np.float32(DELTA_RANGE[0]),
+                                np.float32(DELTA_RANGE[1]))
 
 
 def fit_tint(d: np.ndarray, predicted: np.ndarray, direct_rgb: np.ndarray, resid: np.ndarray,
@@ -143,17 +105,11 @@ def fit_tint(d: np.ndarray, predicted: np.ndarray, direct_rgb: np.ndarray, resid
     d : (N, P, 3) direct light;  predicted : (N, P) unshadowed direct luminance (>= 0);
     direct_rgb : (P, 3) its chroma;  resid : (N, P) luminance residual;  spec : (N, P) flags.
     The RGB residual d - predicted * direct_rgb is formed at the specular samples only (a few
-    percent of all), and summed per pixel by bincount.
+    percent of all).
     """
-    p = spec.shape[1]
-    at = np.flatnonzero(spec)  # flat (light, pixel) indices of the specular samples
-    pix = at % p
-    rgb = np.maximum(d.reshape(-1, 3)[at] - predicted.ravel()[at, None] * direct_rgb[pix], 0.0)
-    den = np.bincount(pix, weights=np.maximum(resid.ravel()[at], 0.0), minlength=p)
-    num = np.stack([np.bincount(pix, weights=rgb[:, c], minlength=p) for c in range(3)], axis=1)
-    # luminance is the mean of R, G, B, so the tint's mean is ~1 and it only colours the lobe
-    tint = np.where(den[:, None] > 1e-9, num / np.maximum(den, 1e-9)[:, None], 1.0)
-    return tint.astype(np.float32)
+    return kernels.fit_tint(np.ascontiguousarray(d, np.float32), np.ascontiguousarray(predicted, np.float32),
+                            np.ascontiguousarray(direct_rgb, np.float32), np.ascontiguousarray(resid, np.float32),
+                            np.ascontiguousarray(spec).view(np.uint8))
 
 
 # ---- global ----------------------------------------------------------------------------------

@@ -1,0 +1,406 @@
+"""Compiled per-pixel kernels of the CBM fit (numba).
+
+The CBM solves about a dozen small systems per pixel where PTM solves one.  As numpy array
+operations each step is several passes over a tile's (N lights, P pixels) samples, each with its
+own temporary.  These kernels fuse the passes: they work through the pixels in blocks of
+``BLOCK`` (so every per-pixel accumulator stays in the L1 cache), with loops over lights outside
+and over the block's pixels inside (contiguous, so LLVM vectorises them across pixels), and they
+release the GIL, so the fit's thread pool runs them on every core.
+
+Array conventions: samples (N, P) float32 and flags (N, P) bool, C-contiguous; designs (N, M)
+float64; per-pixel results (P, M) float32.  Normal equations are summed and solved in float64,
+with the relative ridge of :func:`fitting.linsolve.cholesky_solve`; a pixel with fewer usable
+samples than unknowns is fitted on all its samples, as :func:`fitting.linsolve.masked_lstsq` does.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from ..linsolve import _RIDGE
+
+BLOCK = 256  # pixels a block: 9 float64 accumulators x 256 = 18 KB
+_JIT = dict(nogil=True, cache=True, error_model="numpy")
+
+
+@nb.njit(inline="always")
+def _solve3(g00, g01, g02, g11, g12, g22, r0, r1, r2):
+    """Cholesky solve of one symmetric 3x3 system, with the relative ridge."""
+    ridge = _RIDGE * (g00 + g11 + g22) / 3.0 + 1e-30
+    l00 = np.sqrt(max(g00 + ridge, 1e-30))
+    l10 = g01 / l00
+    l20 = g02 / l00
+    l11 = np.sqrt(max(g11 + ridge - l10 * l10, 1e-30))
+    l21 = (g12 - l20 * l10) / l11
+    l22 = np.sqrt(max(g22 + ridge - l20 * l20 - l21 * l21, 1e-30))
+    y0 = r0 / l00
+    y1 = (r1 - l10 * y0) / l11
+    y2 = (r2 - l20 * y0 - l21 * y1) / l22
+    x2 = y2 / l22
+    x1 = (y1 - l21 * x2) / l11
+    x0 = (y0 - l10 * x1 - l20 * x2) / l00
+    return x0, x1, x2
+
+
+@nb.njit(inline="always")
+def _fit3_block(A, y, use, j0, j1, G, cnt, x):
+    """Least squares over the samples flagged ``use`` (N, P) uint8 of pixels [j0, j1), for the
+    3-column design A: x[:, j - j0] = (x0, x1, x2).  G (9, BLOCK) and cnt (BLOCK,) uint8 are
+    scratch.  (Inside the kernels flags are uint8 and rows are taken as 1-D slices: integer
+    arithmetic and unit-stride loops vectorise, where short-circuit ``and``/``or`` on bools and
+    2-D indexing would not.)"""
+    n = y.shape[0]
+    b = j1 - j0
+    c = cnt[:b]
+    c[:] = 0
+    for k in range(n):
+        uk = use[k, j0:j1]
+        for j in range(b):
+            c[j] += uk[j]
+    for j in range(b):
+        c[j] = c[j] < 3  # now: 1 where the pixel is fitted on all its samples
+    g0, g1, g2, g3, g4, g5, g6, g7, g8 = (G[0, :b], G[1, :b], G[2, :b], G[3, :b], G[4, :b], G[5, :b],
+                                          G[6, :b], G[7, :b], G[8, :b])
+    G[:, :b] = 0.0
+    for k in range(n):
+        a0, a1, a2 = A[k, 0], A[k, 1], A[k, 2]
+        c00, c01, c02, c11, c12, c22 = a0 * a0, a0 * a1, a0 * a2, a1 * a1, a1 * a2, a2 * a2
+        uk = use[k, j0:j1]
+        yk = y[k, j0:j1]
+        for j in range(b):
+            w = np.float64(uk[j] | c[j])
+            v = w * yk[j]
+            g0[j] += w * c00
+            g1[j] += w * c01
+            g2[j] += w * c02
+            g3[j] += w * c11
+            g4[j] += w * c12
+            g5[j] += w * c22
+            g6[j] += a0 * v
+            g7[j] += a1 * v
+            g8[j] += a2 * v
+    x0, x1, x2 = x[0, :b], x[1, :b], x[2, :b]
+    for j in range(b):
+        x0[j], x1[j], x2[j] = _solve3(g0[j], g1[j], g2[j], g3[j], g4[j], g5[j], g6[j], g7[j], g8[j])
+
+
+@nb.njit(**_JIT)
+def relative_statistic(dl, lo, hi, A, grazing_fraction):
+    """The relative shadow rule's statistic (N, P): each sample over its pixel's unshadowed
+    Lambertian expectation, the fit rho (n . l) to the samples between the pixel's ``lo`` and
+    ``hi`` (P,) levels, clamped at 0; 0 where the expectation is below ``grazing_fraction`` of
+    the pixel's largest (attached shadow).  A : (N, 3) unit light vectors."""
+    n, p = dl.shape
+    out = np.empty((n, p), np.float32)
+    A32 = A.astype(np.float32)
+    G = np.empty((9, BLOCK))
+    cnt = np.empty(BLOCK, np.uint8)
+    x = np.empty((3, BLOCK))
+    top = np.empty(BLOCK, np.float32)
+    use = np.empty((n, p), np.uint8)
+    for k in range(n):
+        dk, uk = dl[k], use[k]
+        for j in range(p):
+            uk[j] = (dk[j] >= lo[j]) & (dk[j] <= hi[j])
+    zero, tiny = np.float32(0.0), np.float32(1e-6)
+    for j0 in range(0, p, BLOCK):
+        j1 = min(j0 + BLOCK, p)
+        b = j1 - j0
+        _fit3_block(A, dl, use, j0, j1, G, cnt, x)
+        x0, x1, x2 = x[0, :b].astype(np.float32), x[1, :b].astype(np.float32), x[2, :b].astype(np.float32)
+        t = top[:b]
+        t[:] = 0.0
+        for k in range(n):  # the expectation, kept in out for now, and its maximum over lights
+            a0, a1, a2 = A32[k, 0], A32[k, 1], A32[k, 2]
+            ok = out[k, j0:j1]
+            for j in range(b):
+                e = max(a0 * x0[j] + a1 * x1[j] + a2 * x2[j], zero)
+                ok[j] = e
+                t[j] = max(t[j], e)
+        for k in range(n):
+            ok, dk = out[k, j0:j1], dl[k, j0:j1]
+            for j in range(b):
+                e = ok[j]
+                ok[j] = zero if e < grazing_fraction * t[j] else dk[j] / max(e, tiny)
+    return out
+
+
+@nb.njit(**_JIT)
+def fit_direct(dl, usable, A, level, flag_sigmas, min_fraction, rounds):
+    """The direct term with its specular flags (see :func:`fitting.cbm.terms.fit_direct`).
+
+    usable : (N, P) uint8.  Returns coefficients (P, 3) float32, flags (N, P) uint8 and the
+    residual scale sigma (P,) float32."""
+    n, p = dl.shape
+    coeffs = np.empty((p, 3), np.float32)
+    spec = np.zeros((n, p), np.uint8)
+    sigma = np.empty(p, np.float32)
+    A32 = A.astype(np.float32)
+    G = np.empty((9, BLOCK))
+    cnt = np.empty(BLOCK, np.uint8)
+    x = np.empty((3, BLOCK))
+    xs = np.empty((3, BLOCK), np.float32)
+    resid = np.empty((n, BLOCK), np.float32)
+    keep = np.empty((n, p), np.uint8)
+    s_abs = np.empty(BLOCK, np.float32)
+    n_keep = np.empty(BLOCK, np.int32)
+    changed = np.empty(BLOCK, np.uint8)
+    bar = np.empty(BLOCK, np.float32)
+    for j0 in range(0, p, BLOCK):
+        j1 = min(j0 + BLOCK, p)
+        b = j1 - j0
+        _fit3_block(A, dl, usable, j0, j1, G, cnt, x)
+        x0, x1, x2 = xs[0, :b], xs[1, :b], xs[2, :b]
+        for j in range(b):
+            x0[j], x1[j], x2[j] = np.float32(x[0, j]), np.float32(x[1, j]), np.float32(x[2, j])
+        sb, lb = sigma[j0:j1], level[j0:j1]
+        for _ in range(rounds):
+            s_abs[:b] = 0.0
+            n_keep[:b] = 0
+            for k in range(n):
+                a0, a1, a2 = A32[k, 0], A32[k, 1], A32[k, 2]
+                dk, uk, sk, rk = dl[k, j0:j1], usable[k, j0:j1], spec[k, j0:j1], resid[k, :b]
+                for j in range(b):
+                    r = dk[j] - (a0 * x0[j] + a1 * x1[j] + a2 * x2[j])
+                    rk[j] = r
+                    kept = uk[j] & (1 - sk[j])
+                    s_abs[j] += abs(r) * np.float32(kept)
+                    n_keep[j] += kept
+            # robust-enough scale: mean absolute residual of the kept samples x1.25 (Gaussian MAD ratio)
+            for j in range(b):
+                sb[j] = np.float32(1.25) * s_abs[j] / np.float32(max(n_keep[j], 1))
+                bar[j] = max(flag_sigmas * sb[j], min_fraction * lb[j])
+                changed[j] = 0
+            for k in range(n):
+                uk, sk, kk, rk = usable[k, j0:j1], spec[k, j0:j1], keep[k, j0:j1], resid[k, :b]
+                for j in range(b):
+                    f = uk[j] & np.uint8(rk[j] > bar[j])
+                    changed[j] |= f ^ sk[j]
+                    sk[j] = f
+                    kk[j] = uk[j] & (1 - f)
+            # refit on the kept samples; pixels whose flags did not change keep their fit
+            _fit3_block(A, dl, keep, j0, j1, G, cnt, x)
+            for j in range(b):
+                if changed[j]:
+                    x0[j], x1[j], x2[j] = np.float32(x[0, j]), np.float32(x[1, j]), np.float32(x[2, j])
+        for j in range(b):
+            coeffs[j0 + j, 0], coeffs[j0 + j, 1], coeffs[j0 + j, 2] = x0[j], x1[j], x2[j]
+    return coeffs, spec, sigma
+
+
+@nb.njit(inline="always")
+def _cholesky_solve(G, r, m, x):
+    """Solve the symmetric m x m system G x = r in place of scratch G (float64), with the
+    relative ridge; x : (m,) out."""
+    ridge = 0.0
+    for i in range(m):
+        ridge += G[i, i]
+    ridge = _RIDGE * ridge / m + 1e-30
+    for j in range(m):
+        s = G[j, j] + ridge
+        for k in range(j):
+            s -= G[j, k] * G[j, k]
+        G[j, j] = np.sqrt(max(s, 1e-30))
+        for i in range(j + 1, m):
+            s = G[i, j]
+            for k in range(j):
+                s -= G[i, k] * G[j, k]
+            G[i, j] = s / G[j, j]
+    for i in range(m):  # L y = r
+        s = r[i]
+        for k in range(i):
+            s -= G[i, k] * x[k]
+        x[i] = s / G[i, i]
+    for i in range(m - 1, -1, -1):  # L^T x = y
+        s = x[i]
+        for k in range(i + 1, m):
+            s -= G[k, i] * x[k]
+        x[i] = s / G[i, i]
+
+
+@nb.njit(**_JIT)
+def fit_specular(resid, spec, u, v, prior_delta, min_lobe, delta_lo, delta_hi):
+    """Lobes (P, 4) = (eta, mu_x, mu_y, delta) from the positive residuals at the flagged samples
+    (see :func:`fitting.cbm.terms.fit_specular`).  resid : (N, P) float32;  spec : (N, P) uint8;
+    u, v : (N,) float32 lobe coordinates of the lights;  min_lobe : (P,) the smallest peak kept."""
+    n, p = resid.shape
+    out = np.zeros((p, 4), np.float32)
+    G = np.empty((4, 4))
+    rhs = np.empty(4)
+    x = np.empty(4)
+    for j in range(p):
+        out[j, 3] = prior_delta
+        count = 0
+        rsum, peak, su, sv = np.float32(0.0), np.float32(0.0), np.float32(0.0), np.float32(0.0)
+        for k in range(n):
+            if spec[k, j]:
+                r = max(resid[k, j], np.float32(0.0))
+                count += 1
+                rsum += r
+                peak = max(peak, r)
+                su += u[k] * r
+                sv += v[k] * r
+        # a flagged residual can underflow to 0 in a black pixel: only a positive total defines a centre
+        if count == 0 or rsum <= 1e-12:
+            continue
+        eta, mx, my, delta = peak, su / rsum, sv / rsum, np.float32(prior_delta)
+        if count >= 4:
+            # ln S = ln eta - ((u - mu_x)^2 + (v - mu_y)^2) / delta: linear in [u^2 + v^2, u, v, 1],
+            # weighted by S^2 (least squares in S, not in ln S)
+            G[:] = 0.0
+            rhs[:] = 0.0
+            for k in range(n):
+                if spec[k, j]:
+                    r = max(resid[k, j], np.float32(0.0))
+                    w = np.float64(r * r)
+                    # guard: ln of a flagged residual is defined (flags need resid > 0); 1e-6 keeps it finite
+                    y = np.float64(np.log(max(r, np.float32(1e-6))))
+                    a = (np.float64(u[k] * u[k] + v[k] * v[k]), np.float64(u[k]), np.float64(v[k]), 1.0)
+                    for i in range(4):
+                        rhs[i] += w * a[i] * y
+                        for m in range(i + 1):
+                            G[i, m] += w * a[i] * a[m]
+            _cholesky_solve(G, rhs, 4, x)
+            x0, x1, x2, x3 = np.float32(x[0]), np.float32(x[1]), np.float32(x[2]), np.float32(x[3])
+            d = np.float32(-1.0) / x0 if x0 != 0 else np.float32(np.inf)
+            cx, cy = np.float32(0.5) * x1 * d, np.float32(0.5) * x2 * d
+            e = np.float32(np.exp(min(x3 + (cx * cx + cy * cy) / d, np.float32(10.0))))
+            if (np.isfinite(d) and delta_lo < d < delta_hi and cx * cx + cy * cy < 1.0 and np.isfinite(e)
+                    and e < np.float32(4.0) * peak):  # a peak far above every observation is extrapolation
+                eta, mx, my, delta = e, cx, cy, d
+        # a lobe whose peak is below the noise bar would be fitted noise
+        out[j, 0] = eta if eta >= min_lobe[j] else np.float32(0.0)
+        out[j, 1], out[j, 2], out[j, 3] = mx, my, delta
+    return out
+
+
+@nb.njit(**_JIT)
+def fit_tint(d, predicted, direct_rgb, resid, spec):
+    """Specular tint (P, 3) (see :func:`fitting.cbm.terms.fit_tint`).  d : (N, P, 3);
+    predicted, resid : (N, P) float32;  direct_rgb : (P, 3);  spec : (N, P) uint8."""
+    n, p = resid.shape
+    out = np.ones((p, 3), np.float32)
+    for j in range(p):
+        den, n0, n1, n2 = 0.0, 0.0, 0.0, 0.0
+        for k in range(n):
+            if spec[k, j]:
+                f = predicted[k, j]
+                den += max(resid[k, j], np.float32(0.0))
+                n0 += max(d[k, j, 0] - f * direct_rgb[j, 0], np.float32(0.0))
+                n1 += max(d[k, j, 1] - f * direct_rgb[j, 1], np.float32(0.0))
+                n2 += max(d[k, j, 2] - f * direct_rgb[j, 2], np.float32(0.0))
+        if den > 1e-9:
+            out[j, 0], out[j, 1], out[j, 2] = n0 / den, n1 / den, n2 / den
+    return out
+
+
+# ---- shadows -----------------------------------------------------------------------------------
+
+#: same-state fractions are stored as uint16 fixed point: fraction = value / FRACTION_ONE
+#: (a step of 1.5e-5, far below the 1/1088 of the largest window's count)
+FRACTION_ONE = 65535
+
+
+@nb.njit(**_JIT)
+def same_state_fraction(u, counts, sizes, out):
+    """Per pixel of one mask u (H, W) uint8 (1 lit), the fraction of its neighbours sharing its
+    state in the smallest window whose lit count is strictly between none and all (the largest
+    window where none is), into out (H, W) uint16 fixed point.  counts : (S, H, W) uint16 box
+    sums of u over the windows of ``sizes`` (S,), smallest first, the pixel itself included.
+    Row by row, from the largest window down, each smaller one taking over where it qualifies."""
+    h, w = u.shape
+    s = counts.shape[0]
+    full = np.empty(s, np.int32)
+    for i in range(s):
+        full[i] = sizes[i] * sizes[i] - 1  # neighbours in the window
+    lit = np.empty(w, np.int32)
+    nb_all = np.empty(w, np.int32)
+    for y in range(h):
+        uy = u[y]
+        cy = counts[s - 1, y]
+        for x in range(w):
+            lit[x] = np.int32(cy[x]) - np.int32(uy[x])  # lit neighbours, the pixel itself removed
+            nb_all[x] = full[s - 1]
+        for i in range(s - 2, -1, -1):
+            cy = counts[i, y]
+            f = full[i]
+            for x in range(w):
+                c = np.int32(cy[x]) - np.int32(uy[x])
+                inside = (c > 0) & (c < f)
+                lit[x] = c if inside else lit[x]
+                nb_all[x] = f if inside else nb_all[x]
+        oy = out[y]
+        for x in range(w):
+            same = lit[x] if uy[x] else nb_all[x] - lit[x]
+            oy[x] = np.uint16(np.float32(same) * (np.float32(FRACTION_ONE) / np.float32(nb_all[x])) + np.float32(0.5))
+
+
+@nb.njit(inline="always")
+def _soft_label(first_lit, same_first, same_second, t, transition):
+    """Eq. 3.2-3.3 at position t along an edge (0 at its first light) whose pixel changes state:
+    tanh of the distance past the transition point, from the shadowed end, over ``transition``.
+    same_* : the same-state fractions (floats) at the edge's two lights."""
+    # transition point, measured from the shadowed end: t_x = chi_s / (chi_s + chi_ns)
+    chi_s = same_second if first_lit else same_first
+    chi_ns = same_first if first_lit else same_second
+    t_x = chi_s / max(chi_s + chi_ns, np.float32(1e-6))
+    along = np.float32(1.0) - t if first_lit else t  # from the shadowed end
+    return np.float32(np.tanh((along - t_x) / transition))
+
+
+@nb.njit(**_JIT)
+def transitions(lit, same, ei, ej, steps, transition):
+    """The (edge, pixel) pairs whose pixel changes state along the edge, ordered by pixel, and
+    their soft labels (len(steps), T).  lit : (N, P) uint8;  same : (N, P) uint16 fixed point."""
+    n, p = lit.shape
+    t = 0
+    for j in range(p):
+        for e in range(len(ei)):
+            t += lit[ei[e], j] != lit[ej[e], j]
+    e_out = np.empty(t, np.int64)
+    p_out = np.empty(t, np.int64)
+    soft = np.empty((len(steps), t), np.float32)
+    scale = np.float32(1.0 / FRACTION_ONE)
+    t = 0
+    for j in range(p):
+        for e in range(len(ei)):
+            a, b = ei[e], ej[e]
+            if lit[a, j] != lit[b, j]:
+                e_out[t], p_out[t] = e, j
+                for s in range(len(steps)):
+                    soft[s, t] = _soft_label(lit[a, j], same[a, j] * scale, same[b, j] * scale, steps[s], transition)
+                t += 1
+    return e_out, p_out, soft
+
+
+@nb.njit(**_JIT)
+def classifier(lit, same, ei, ej, steps, transition, merged, pinv_interp):
+    """Classifier coefficients (P, 6) = pinv(Y) @ [training labels; densified labels] per pixel,
+    folded (see :class:`fitting.cbm.shadows.ShadowTraining`): ``merged`` (6, N) times the +-1
+    training labels, plus, at each transition, (soft label - its edge's first label) times the
+    interpolated light's column of ``pinv_interp`` (6, E * len(steps))."""
+    n, p = lit.shape
+    m = merged.shape[0]
+    ns = len(steps)
+    out = np.zeros((m, p), np.float32)
+    scale = np.float32(1.0 / FRACTION_ONE)
+    # the training labels, over lights outside and pixels inside (vectorised)
+    for i in range(m):
+        oi = out[i]
+        for k in range(n):
+            c = merged[i, k]
+            lk = lit[k]
+            for j in range(p):
+                oi[j] += c * np.float32(2 * np.int32(lk[j]) - 1)
+    for j in range(p):
+        for e in range(len(ei)):
+            a, b = ei[e], ej[e]
+            if lit[a, j] != lit[b, j]:
+                base = np.float32(1.0) if lit[a, j] else np.float32(-1.0)
+                for s in range(ns):
+                    d = _soft_label(lit[a, j], same[a, j] * scale, same[b, j] * scale, steps[s], transition) - base
+                    col = e * ns + s
+                    for i in range(m):
+                        out[i, j] += d * pinv_interp[i, col]
+    return np.ascontiguousarray(out.T)
