@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import basis, colour
+from . import basis, colour, kernels
 from .capture import Capture
 from .linsolve import masked_lstsq
 from .parallel import ordered_map
@@ -60,17 +60,13 @@ def fit_chroma(rgb: np.ndarray, lum: np.ndarray, mask: np.ndarray, residual: boo
     (P, 3), from sum w (c f - x)^2 = c^2 sum w f^2 - 2 c sum w f x + sum w x^2 (no residual array
     needed); else None.
     """
-    wf = np.where(mask, lum, np.float32(0.0))
-    # one channel at a time: a dot product over lights of contiguous-enough planes, ~2x faster
-    # than one einsum over the interleaved (N, P, 3) array
-    num = np.stack([np.einsum("np,np->p", wf, rgb[..., c]) for c in range(3)], axis=1)
-    den = np.einsum("np,np->p", wf, lum)[:, None]
+    num, den, sxx = kernels.chroma_sums(np.ascontiguousarray(rgb, np.float32), np.ascontiguousarray(lum, np.float32),
+                                        np.ascontiguousarray(mask).view(np.uint8), residual)
+    den = den[:, None]
     # a pixel that is black under every light has no defined chroma: make it grey (1, 1, 1)
     chroma = np.where(den > 1e-12, num / np.maximum(den, 1e-12), 1.0).astype(np.float32)
     if not residual:
         return chroma, None
-    rgb_w = rgb if mask.all() else rgb * mask[..., None]
-    sxx = np.einsum("npc,npc->pc", rgb_w, rgb)
     sse = np.maximum(chroma * chroma * den - 2.0 * chroma * num + sxx, 0.0)  # >= 0 up to rounding
     return chroma, sse
 

@@ -190,7 +190,7 @@ def interpolated_directions(directions: np.ndarray, edges: np.ndarray) -> np.nda
 def _transitions(lit: np.ndarray, same: np.ndarray, edges: np.ndarray):
     """The (edge, pixel) pairs whose pixel changes state along the edge, and their soft labels.
 
-    Returns e, p (T,) indices, sorted by pixel, and soft (len(EDGE_STEPS), T): the sigmoid of
+    Returns e, p (T,) indices, ordered by edge, and soft (len(EDGE_STEPS), T): the sigmoid of
     eq. 3.2 across the transition point of eq. 3.3, at each interpolated position.
     """
     return kernels.transitions(np.ascontiguousarray(lit).view(np.uint8), np.ascontiguousarray(same, np.uint16),
