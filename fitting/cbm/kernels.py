@@ -315,13 +315,13 @@ def same_state_fraction(u, counts, sizes, out):
     for i in range(s):
         full[i] = sizes[i] * sizes[i] - 1  # neighbours in the window
     lit = np.empty(w, np.int32)
-    nb_all = np.empty(w, np.int32)
+    pick = np.empty(w, np.int32)
     for y in range(h):
         uy = u[y]
         cy = counts[s - 1, y]
         for x in range(w):
             lit[x] = np.int32(cy[x]) - np.int32(uy[x])  # lit neighbours, the pixel itself removed
-            nb_all[x] = full[s - 1]
+            pick[x] = s - 1
         for i in range(s - 2, -1, -1):
             cy = counts[i, y]
             f = full[i]
@@ -329,11 +329,12 @@ def same_state_fraction(u, counts, sizes, out):
                 c = np.int32(cy[x]) - np.int32(uy[x])
                 inside = (c > 0) & (c < f)
                 lit[x] = c if inside else lit[x]
-                nb_all[x] = f if inside else nb_all[x]
+                pick[x] = i if inside else pick[x]
         oy = out[y]
         for x in range(w):
-            same = lit[x] if uy[x] else nb_all[x] - lit[x]
-            oy[x] = np.uint16(np.float32(same) * (np.float32(FRACTION_ONE) / np.float32(nb_all[x])) + np.float32(0.5))
+            f = full[pick[x]]
+            same = lit[x] if uy[x] else f - lit[x]
+            oy[x] = np.uint16(np.float32(same) * (np.float32(FRACTION_ONE) / np.float32(f)) + np.float32(0.5))
 
 
 @nb.njit(inline="always")
@@ -358,16 +359,37 @@ def _tanh(x):
 
 
 @nb.njit(inline="always")
-def _soft_label(first_lit, same_first, same_second, t, transition):
-    """Eq. 3.2-3.3 at position t along an edge (0 at its first light) whose pixel changes state:
-    tanh of the distance past the transition point, from the shadowed end, over ``transition``.
-    same_* : the same-state fractions (floats) at the edge's two lights."""
-    # transition point, measured from the shadowed end: t_x = chi_s / (chi_s + chi_ns)
-    chi_s = same_second if first_lit else same_first
-    chi_ns = same_first if first_lit else same_second
-    t_x = chi_s / max(chi_s + chi_ns, np.float32(1e-6))
-    along = np.float32(1.0) - t if first_lit else t  # from the shadowed end
-    return _tanh((along - t_x) / transition)
+def _edge_labels(la, lb, sa, sb, steps, transition, idx, tx, soft):
+    """The pixels whose state changes along one edge, and their soft labels (eq. 3.1-3.3).
+
+    la, lb : (P,) uint8 masks at the edge's first and second light;  sa, sb : (P,) uint16
+    same-state fractions there.  Writes the T changing pixels to idx[:T] and, at each position
+    ``steps[s]`` along the edge (0 at its first light), the label tanh((t - t_x) / transition)
+    with t and the transition point t_x = chi_s / (chi_s + chi_ns) measured from the shadowed
+    end, to soft[s, :T]; tx (P,) is scratch.  Returns T.  Each loop runs over contiguous arrays
+    without branches, so it vectorises.
+    """
+    p = la.shape[0]
+    t = 0
+    for j in range(p):  # compaction without branches
+        idx[t] = j
+        t += la[j] != lb[j]
+    scale = np.float32(1.0 / FRACTION_ONE)
+    for q in range(t):
+        j = idx[q]
+        f = np.float32(la[j])  # 1: lit at the first light, so the shadowed end is the second
+        c1, c2 = sa[j] * scale, sb[j] * scale
+        chi_s = f * c2 + (np.float32(1.0) - f) * c1
+        chi_ns = f * c1 + (np.float32(1.0) - f) * c2
+        tx[q] = chi_s / max(chi_s + chi_ns, np.float32(1e-6))
+    inv = np.float32(1.0) / transition
+    for s in range(len(steps)):
+        st, ss = steps[s], soft[s]
+        for q in range(t):
+            f = np.float32(la[idx[q]])
+            along = f * (np.float32(1.0) - st) + (np.float32(1.0) - f) * st  # from the shadowed end
+            ss[q] = _tanh((along - tx[q]) * inv)
+    return t
 
 
 @nb.njit(**_JIT)
@@ -375,24 +397,25 @@ def transitions(lit, same, ei, ej, steps, transition):
     """The (edge, pixel) pairs whose pixel changes state along the edge, ordered by edge, and
     their soft labels (len(steps), T).  lit : (N, P) uint8;  same : (N, P) uint16 fixed point."""
     n, p = lit.shape
-    t = 0
+    ns = len(steps)
+    idx = np.empty(p, np.int64)
+    tx = np.empty(p, np.float32)
+    buf = np.empty((ns, p), np.float32)
+    total = 0
     for e in range(len(ei)):
         la, lb = lit[ei[e]], lit[ej[e]]
         for j in range(p):
-            t += la[j] != lb[j]
-    e_out = np.empty(t, np.int64)
-    p_out = np.empty(t, np.int64)
-    soft = np.empty((len(steps), t), np.float32)
-    scale = np.float32(1.0 / FRACTION_ONE)
-    t = 0
+            total += la[j] != lb[j]
+    e_out = np.empty(total, np.int64)
+    p_out = np.empty(total, np.int64)
+    soft = np.empty((ns, total), np.float32)
+    at = 0
     for e in range(len(ei)):
-        la, lb, sa, sb = lit[ei[e]], lit[ej[e]], same[ei[e]], same[ej[e]]
-        for j in range(p):
-            if la[j] != lb[j]:
-                e_out[t], p_out[t] = e, j
-                for s in range(len(steps)):
-                    soft[s, t] = _soft_label(la[j], sa[j] * scale, sb[j] * scale, steps[s], transition)
-                t += 1
+        t = _edge_labels(lit[ei[e]], lit[ej[e]], same[ei[e]], same[ej[e]], steps, transition, idx, tx, buf)
+        e_out[at: at + t] = e
+        p_out[at: at + t] = idx[:t]
+        soft[:, at: at + t] = buf[:, :t]
+        at += t
     return e_out, p_out, soft
 
 
@@ -405,25 +428,29 @@ def classifier(lit, same, ei, ej, steps, transition, merged, pinv_interp):
     n, p = lit.shape
     m = merged.shape[0]
     ns = len(steps)
-    acc = np.zeros((m, p), np.float32)
-    scale = np.float32(1.0 / FRACTION_ONE)
+    labels = np.zeros((m, p), np.float32)
     # the training labels, over lights outside and pixels inside (vectorised)
     for i in range(m):
-        ai = acc[i]
+        li = labels[i]
         for k in range(n):
             c = merged[i, k]
             lk = lit[k]
             for j in range(p):
-                ai[j] += c * np.float32(2 * np.int32(lk[j]) - 1)
+                li[j] += c * np.float32(2 * np.int32(lk[j]) - 1)
+    out = np.ascontiguousarray(labels.T)  # (P, 6): a pixel's coefficients in one cache line
     cols = np.ascontiguousarray(pinv_interp.T)  # (E * steps, 6)
+    idx = np.empty(p, np.int64)
+    tx = np.empty(p, np.float32)
+    soft = np.empty((ns, p), np.float32)
     for e in range(len(ei)):
-        la, lb, sa, sb = lit[ei[e]], lit[ej[e]], same[ei[e]], same[ej[e]]
-        for j in range(p):
-            if la[j] != lb[j]:
-                base = np.float32(1.0) if la[j] else np.float32(-1.0)
-                for s in range(ns):
-                    d = _soft_label(la[j], sa[j] * scale, sb[j] * scale, steps[s], transition) - base
-                    c = cols[e * ns + s]
-                    for i in range(m):
-                        acc[i, j] += d * c[i]
-    return np.ascontiguousarray(acc.T)
+        la = lit[ei[e]]
+        t = _edge_labels(la, lit[ej[e]], same[ei[e]], same[ej[e]], steps, transition, idx, tx, soft)
+        ce = cols[e * ns: (e + 1) * ns]
+        for q in range(t):
+            oj = out[idx[q]]
+            base = np.float32(2 * np.int32(la[idx[q]]) - 1)
+            for s in range(ns):
+                d = soft[s, q] - base
+                for i in range(m):
+                    oj[i] += d * ce[s, i]
+    return out

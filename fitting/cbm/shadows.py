@@ -149,8 +149,9 @@ def same_state_fraction(lit: np.ndarray, out: np.ndarray | None = None) -> np.nd
     (:data:`FRACTION_ONE` is 1), into ``out`` if given.
     """
     u = np.ascontiguousarray(lit).view(np.uint8)
-    counts = np.stack([cv2.boxFilter(u, cv2.CV_16U, (size, size), normalize=False, borderType=cv2.BORDER_REPLICATE)
-                       for size in WINDOWS])
+    counts = np.empty((len(WINDOWS),) + u.shape, np.uint16)
+    for i, size in enumerate(WINDOWS):
+        cv2.boxFilter(u, cv2.CV_16U, (size, size), dst=counts[i], normalize=False, borderType=cv2.BORDER_REPLICATE)
     out = np.empty(u.shape, np.uint16) if out is None else out
     kernels.same_state_fraction(u, counts, np.array(WINDOWS, np.int64), out)
     return out
