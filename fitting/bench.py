@@ -55,15 +55,6 @@ def _one_pass(capture: Capture) -> None:
         colour.grey(t.full)
 
 
-def _timed(fn, repeat: int) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
 def _separation_pass(capture: Capture) -> None:
     """The approximate separation alone, as the CBM fit runs it (built once, applied to the row
     bands the fit reads, the threshold subsample and then every band, on the same thread pool),
@@ -78,25 +69,49 @@ def _separation_pass(capture: Capture) -> None:
         pass
 
 
+#: the CBM fit after separation, against the PTM fit (with its normals): at most this many times
+CBM_TARGET = 4.0
+
+
 def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=("ptm", "cbm")) -> str:
-    """Fit time per model beside one pass over the stack, and traced peak memory of each fit."""
+    """Fit time per model beside one pass over the stack, and traced peak memory of each fit.
+
+    Each repeat runs every step once, one after the other, and each step reports its best time:
+    on a shared machine whose speed drifts, interleaving keeps the ratios between steps fair.
+    """
     cap = synthetic_capture(size, n_lights)
-    lines = [f"fit benchmark: {size}x{size} x {n_lights} lights, uint8 stack {cap.nbytes / 1e6:.0f} MB; {machine()}",
-             f"{'step':<22} {'best s':>8} {'x pass':>8} {'peak MB':>9}"]
-    one = _timed(lambda: _one_pass(cap), repeat)
-    lines.append(f"{'one pass (decode)':<22} {one:8.3f} {1.0:8.2f} {'':>9}")
-    sep = _timed(lambda: _separation_pass(cap), max(1, repeat - 1)) if "cbm" in models else 0.0
+    steps = {"one pass (decode)": lambda: _one_pass(cap)}
     if "cbm" in models:
-        lines.append(f"{'separation (approx.)':<22} {sep:8.3f} {sep / one:8.2f} {'':>9}")
+        steps["separation (approx.)"] = lambda: _separation_pass(cap)
     for m in models:
         opts = FitOptions(models=(m,), progress=False)
-        sec = _timed(lambda: fit_capture(cap, opts), repeat if m == "ptm" else max(1, repeat - 1))
+        steps[f"{m} fit"] = lambda opts=opts: fit_capture(cap, opts)
+    best = dict.fromkeys(steps, np.inf)
+    for fn in steps.values():  # once untimed: numba's kernels load (or compile) on first use
+        fn()
+    for _ in range(max(1, repeat)):
+        for name, fn in steps.items():
+            t0 = time.perf_counter()
+            fn()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    peaks = {}
+    for m in models:
         tracemalloc.start()
-        fit_capture(cap, opts)
-        _, peak = tracemalloc.get_traced_memory()
+        fit_capture(cap, FitOptions(models=(m,), progress=False))
+        peaks[f"{m} fit"] = tracemalloc.get_traced_memory()[1] / 1e6
         tracemalloc.stop()
-        lines.append(f"{m + ' fit':<22} {sec:8.3f} {sec / one:8.2f} {peak / 1e6:9.0f}")
-        if m == "cbm":
-            lines.append(f"{'cbm fit - separation':<22} {sec - sep:8.3f} {(sec - sep) / one:8.2f} {'':>9}")
-    lines.append("peak MB: memory allocated by the fit beyond the loaded stack (tracemalloc)")
+    one = best["one pass (decode)"]
+    lines = [f"fit benchmark: {size}x{size} x {n_lights} lights, uint8 stack {cap.nbytes / 1e6:.0f} MB; {machine()}",
+             f"{'step':<22} {'best s':>8} {'x pass':>8} {'peak MB':>9}"]
+    for name, sec in best.items():
+        peak = f"{peaks[name]:9.0f}" if name in peaks else f"{'':>9}"
+        lines.append(f"{name:<22} {sec:8.3f} {sec / one:8.2f} {peak}")
+    if "cbm" in models:
+        after = best["cbm fit"] - best["separation (approx.)"]
+        lines.append(f"{'cbm fit - separation':<22} {after:8.3f} {after / one:8.2f} {'':>9}")
+        if "ptm" in models:
+            lines.append(f"cbm fit after separation = {after / best['ptm fit']:.2f}x the ptm fit "
+                         f"(target: at most {CBM_TARGET:g}x)")
+    lines.append(f"best of {max(1, repeat)} interleaved repeats; peak MB: memory allocated by the fit beyond the "
+                 "loaded stack (tracemalloc)")
     return "\n".join(lines)

@@ -14,27 +14,53 @@ import numpy as np
 JIT = dict(nogil=True, cache=True, error_model="numpy")
 
 
+@nb.njit(inline="always")
+def chroma_add(num, den, f, m, x):
+    """Add one light's samples to the chroma sums: num (P, 3) += w f x and den (P,) += w f^2,
+    with w = m (P,) uint8 usable flags, f (P,) float32 luminance, x (P, 3) float32 colour."""
+    for j in range(f.shape[0]):
+        w = f[j] * np.float32(m[j])
+        den[j] += w * f[j]
+        num[j, 0] += w * x[j, 0]
+        num[j, 1] += w * x[j, 1]
+        num[j, 2] += w * x[j, 2]
+
+
+@nb.njit(inline="always")
+def chroma_of(num, den):
+    """Least-squares chroma (P, 3) = num / den; grey (1, 1, 1) where den is ~0 (a pixel black
+    under every usable light has no defined chroma)."""
+    out = np.ones(num.shape, np.float32)
+    for j in range(den.shape[0]):
+        if den[j] > 1e-12:
+            for c in range(3):
+                out[j, c] = num[j, c] / den[j]
+    return out
+
+
 @nb.njit(**JIT)
-def chroma_sums(rgb, lum, mask, with_squares):
-    """Per pixel, over the samples flagged ``mask``: sum f x (P, 3), sum f^2 (P,) and, if
-    ``with_squares``, sum x^2 (P, 3), for rgb (N, P, 3) float32 x and lum (N, P) float32 f;
-    mask (N, P) uint8.  Sums in float32, over lights in order."""
+def fit_chroma(rgb, lum, mask, with_residual):
+    """Chroma c (P, 3) with rgb ~ c * lum over the samples flagged ``mask`` (N, P) uint8, for
+    rgb (N, P, 3) and lum (N, P) float32; and, if ``with_residual``, the per-channel sums of
+    squared residuals (P, 3), from sum w (c f - x)^2 = c^2 sum w f^2 - 2 c sum w f x + sum w x^2.
+    Sums in float32, over lights in order."""
     n, p = lum.shape
     num = np.zeros((p, 3), np.float32)
     den = np.zeros(p, np.float32)
     sxx = np.zeros((p, 3), np.float32)
     for k in range(n):
-        fk, mk, xk = lum[k], mask[k], rgb[k]
-        for j in range(p):
-            w = fk[j] * np.float32(mk[j])
-            den[j] += w * fk[j]
-            num[j, 0] += w * xk[j, 0]
-            num[j, 1] += w * xk[j, 1]
-            num[j, 2] += w * xk[j, 2]
-        if with_squares:
+        chroma_add(num, den, lum[k], mask[k], rgb[k])
+        if with_residual:
+            mk, xk = mask[k], rgb[k]
             for j in range(p):
                 m = np.float32(mk[j])
                 sxx[j, 0] += m * xk[j, 0] * xk[j, 0]
                 sxx[j, 1] += m * xk[j, 1] * xk[j, 1]
                 sxx[j, 2] += m * xk[j, 2] * xk[j, 2]
-    return num, den, sxx
+    chroma = chroma_of(num, den)
+    if with_residual:
+        for j in range(p):
+            for c in range(3):  # >= 0 up to rounding
+                sxx[j, c] = max(chroma[j, c] * chroma[j, c] * den[j] - np.float32(2.0) * chroma[j, c] * num[j, c]
+                                + sxx[j, c], np.float32(0.0))
+    return chroma, sxx

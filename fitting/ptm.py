@@ -56,19 +56,12 @@ def fit_chroma(rgb: np.ndarray, lum: np.ndarray, mask: np.ndarray, residual: boo
     """Least-squares chroma c per pixel with rgb_n ~ c * lum_n over usable samples.
 
     rgb : (N, P, 3);  lum : (N, P) fitted luminance;  mask : (N, P) bool.
-    Returns chroma (P, 3) and, if ``residual``, the per-pixel, per-channel sum of squared residuals
-    (P, 3), from sum w (c f - x)^2 = c^2 sum w f^2 - 2 c sum w f x + sum w x^2 (no residual array
-    needed); else None.
+    Returns chroma (P, 3), grey where the pixel has no light, and, if ``residual``, the per-pixel,
+    per-channel sum of squared residuals (P, 3) (:func:`fitting.kernels.fit_chroma`); else None.
     """
-    num, den, sxx = kernels.chroma_sums(np.ascontiguousarray(rgb, np.float32), np.ascontiguousarray(lum, np.float32),
-                                        np.ascontiguousarray(mask).view(np.uint8), residual)
-    den = den[:, None]
-    # a pixel that is black under every light has no defined chroma: make it grey (1, 1, 1)
-    chroma = np.where(den > 1e-12, num / np.maximum(den, 1e-12), 1.0).astype(np.float32)
-    if not residual:
-        return chroma, None
-    sse = np.maximum(chroma * chroma * den - 2.0 * chroma * num + sxx, 0.0)  # >= 0 up to rounding
-    return chroma, sse
+    chroma, sse = kernels.fit_chroma(np.ascontiguousarray(rgb, np.float32), np.ascontiguousarray(lum, np.float32),
+                                     np.ascontiguousarray(mask).view(np.uint8), residual)
+    return chroma, (sse if residual else None)
 
 
 def fit_tile(rgb: np.ndarray, valid: np.ndarray, design: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:

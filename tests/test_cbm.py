@@ -127,6 +127,27 @@ def test_direct_flags_highlights_as_specular():
     np.testing.assert_allclose(coeffs[1], [0.1, 0.0, 0.6], atol=1e-4)
 
 
+def test_direct_colour_recovers_chroma_tint_and_residual():
+    rng = np.random.default_rng(5)
+    dirs = hemisphere_lights(25)
+    A = terms.direct_design(dirs, "lambert")
+    coeffs = np.stack([rng.normal(0, 0.2, 6), rng.normal(0, 0.2, 6), rng.uniform(0.5, 1, 6)], axis=1)
+    shading = np.maximum(A @ coeffs.T, 0.0)  # (N, P)
+    chroma = rng.uniform(0.6, 1.4, (6, 3))
+    chroma /= chroma.mean(axis=1, keepdims=True)  # luminance is the mean of R, G, B
+    tint = np.array([1.3, 1.0, 0.7])  # mean 1: it colours the highlight without changing its luminance
+    d = shading[..., None] * chroma[None]
+    spec = np.zeros(shading.shape, bool)
+    spec[[3, 11, 19], [0, 2, 5]] = True  # one highlight in pixels 0, 2 and 5
+    d[spec] += 0.4 * tint
+    dl = d.mean(axis=-1)
+    got_chroma, got_tint, resid = terms.direct_colour(d, dl, A, coeffs, ~spec, spec)
+    np.testing.assert_allclose(got_chroma, chroma, rtol=1e-4)
+    np.testing.assert_allclose(got_tint[[0, 2, 5]], np.repeat(tint[None], 3, axis=0), rtol=1e-4)
+    np.testing.assert_array_equal(got_tint[[1, 3, 4]], 1.0)  # no highlight: a neutral tint
+    np.testing.assert_allclose(resid, np.where(spec, 0.4, 0.0), atol=1e-5)
+
+
 @pytest.mark.parametrize("light_basis", basis.LIGHT_BASES)
 def test_specular_lobe_recovered(light_basis):
     dirs = hemisphere_lights(60)

@@ -212,13 +212,8 @@ def _fit_tile(d, g, dl, gl, valid, lit, level, dirs, ddesign, prior, models, fla
               ) -> dict[str, np.ndarray]:
     """All coefficient planes (P,) of one tile but the classifier's, by channel name."""
     direct, spec, sigma = terms.fit_direct(dl, lit, valid, ddesign, level, flag_sigmas)
-    predicted = ddesign.astype(np.float32) @ direct.T  # unshadowed direct luminance, (N, P)
-    usable = lit & valid & ~spec
-    shading = np.maximum(predicted, 0.0)
-    direct_rgb, _ = fit_chroma(d, shading, usable, residual=False)
-    resid = dl - predicted
+    direct_rgb, tint, resid = terms.direct_colour(d, dl, ddesign, direct, lit & valid & ~spec, spec)
     lobe = terms.fit_specular(resid, spec, dirs, prior, sigma, light_basis)
-    tint = terms.fit_tint(d, shading, direct_rgb, resid, spec)
     planes: dict[str, np.ndarray] = {}
     planes.update(zip(("cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma"), direct.T))
     planes.update(zip(("cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta"), lobe.T))

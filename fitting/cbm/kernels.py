@@ -18,7 +18,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..kernels import JIT as _JIT
+from ..kernels import JIT as _JIT, chroma_add, chroma_of
 from ..linsolve import _RIDGE
 
 BLOCK = 256  # pixels a block: 9 float64 accumulators x 256 = 18 KB
@@ -276,23 +276,45 @@ def fit_specular(resid, spec, u, v, prior_delta, min_lobe, delta_lo, delta_hi):
 
 
 @nb.njit(**_JIT)
-def fit_tint(d, predicted, direct_rgb, resid, spec):
-    """Specular tint (P, 3) (see :func:`fitting.cbm.terms.fit_tint`).  d : (N, P, 3);
-    predicted, resid : (N, P) float32;  direct_rgb : (P, 3);  spec : (N, P) uint8."""
-    n, p = resid.shape
-    out = np.ones((p, 3), np.float32)
-    for j in range(p):
-        den, n0, n1, n2 = 0.0, 0.0, 0.0, 0.0
+def direct_colour(d, dl, A, coeffs, usable, spec):
+    """The direct term's colour, from its fit: per light, the unshadowed prediction
+    f = A . coeffs and the residual dl - f; the direct chroma, fitted to shading max(f, 0) over
+    the ``usable`` (lit, valid, non-specular) samples as :func:`fitting.kernels.fit_chroma` does;
+    and the specular tint, the RGB residual d - max(f, 0) * chroma over the luminance residual,
+    summed over the ``spec`` samples (1 where a pixel has none).
+
+    d : (N, P, 3);  dl : (N, P);  A : (N, 3);  coeffs : (P, 3);  usable, spec : (N, P) uint8.
+    Returns chroma (P, 3), tint (P, 3) and the residual (N, P), all float32."""
+    n, p = dl.shape
+    A32 = A.astype(np.float32)
+    c0, c1, c2 = coeffs[:, 0].copy(), coeffs[:, 1].copy(), coeffs[:, 2].copy()
+    resid = np.empty((n, p), np.float32)
+    shading = np.empty((n, p), np.float32)
+    num = np.zeros((p, 3), np.float32)
+    den = np.zeros(p, np.float32)
+    for k in range(n):
+        a0, a1, a2 = A32[k, 0], A32[k, 1], A32[k, 2]
+        dk, rk, sk = dl[k], resid[k], shading[k]
+        for j in range(p):
+            f = a0 * c0[j] + a1 * c1[j] + a2 * c2[j]
+            rk[j] = dk[j] - f
+            sk[j] = max(f, np.float32(0.0))
+        chroma_add(num, den, sk, usable[k], d[k])
+    chroma = chroma_of(num, den)
+    tint = np.ones((p, 3), np.float32)
+    for j in range(p):  # the specular samples are a few percent of all: one pixel at a time
+        t, n0, n1, n2 = 0.0, 0.0, 0.0, 0.0
         for k in range(n):
             if spec[k, j]:
-                f = predicted[k, j]
-                den += max(resid[k, j], np.float32(0.0))
-                n0 += max(d[k, j, 0] - f * direct_rgb[j, 0], np.float32(0.0))
-                n1 += max(d[k, j, 1] - f * direct_rgb[j, 1], np.float32(0.0))
-                n2 += max(d[k, j, 2] - f * direct_rgb[j, 2], np.float32(0.0))
-        if den > 1e-9:
-            out[j, 0], out[j, 1], out[j, 2] = n0 / den, n1 / den, n2 / den
-    return out
+                f = shading[k, j]
+                t += max(resid[k, j], np.float32(0.0))
+                n0 += max(d[k, j, 0] - f * chroma[j, 0], np.float32(0.0))
+                n1 += max(d[k, j, 1] - f * chroma[j, 1], np.float32(0.0))
+                n2 += max(d[k, j, 2] - f * chroma[j, 2], np.float32(0.0))
+        # luminance is the mean of R, G, B, so the tint's mean is ~1 and it only colours the lobe
+        if t > 1e-9:
+            tint[j, 0], tint[j, 1], tint[j, 2] = n0 / t, n1 / t, n2 / t
+    return chroma, tint, resid
 
 
 # ---- shadows -----------------------------------------------------------------------------------

@@ -98,18 +98,20 @@ def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, pr
                                 np.float32(DELTA_RANGE[1]))
 
 
-def fit_tint(d: np.ndarray, predicted: np.ndarray, direct_rgb: np.ndarray, resid: np.ndarray,
-             spec: np.ndarray) -> np.ndarray:
-    """Specular tint (P, 3): RGB residual over luminance residual at specular samples; 1 if none.
+def direct_colour(d: np.ndarray, dl: np.ndarray, design: np.ndarray, coeffs: np.ndarray, usable: np.ndarray,
+                  spec: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Direct chroma (P, 3), specular tint (P, 3) and the residual of the direct fit (N, P).
 
-    d : (N, P, 3) direct light;  predicted : (N, P) unshadowed direct luminance (>= 0);
-    direct_rgb : (P, 3) its chroma;  resid : (N, P) luminance residual;  spec : (N, P) flags.
-    The RGB residual d - predicted * direct_rgb is formed at the specular samples only (a few
-    percent of all).
+    d : (N, P, 3) direct light;  dl : (N, P) its luminance;  design, coeffs : the direct fit
+    (:func:`fit_direct`);  usable : (N, P) lit, valid, non-specular samples;  spec : (N, P) flags.
+    The chroma is fitted to the unshadowed shading max(design . coeffs, 0) over the usable
+    samples; the tint is the RGB residual d - shading * chroma over the luminance residual at the
+    specular samples (1 where a pixel has none).  One pass (:func:`.kernels.direct_colour`).
     """
-    return kernels.fit_tint(np.ascontiguousarray(d, np.float32), np.ascontiguousarray(predicted, np.float32),
-                            np.ascontiguousarray(direct_rgb, np.float32), np.ascontiguousarray(resid, np.float32),
-                            np.ascontiguousarray(spec).view(np.uint8))
+    u8 = lambda flags: np.ascontiguousarray(flags).view(np.uint8)
+    return kernels.direct_colour(np.ascontiguousarray(d, np.float32), np.ascontiguousarray(dl, np.float32),
+                                 np.asarray(design, np.float64), np.ascontiguousarray(coeffs, np.float32),
+                                 u8(usable), u8(spec))
 
 
 # ---- global ----------------------------------------------------------------------------------
