@@ -325,38 +325,36 @@ FRACTION_ONE = 65535
 
 
 @nb.njit(**_JIT)
-def same_state_fraction(u, counts, sizes, out):
+def same_state_fraction(u, integral, sizes, pad, out):
     """Per pixel of one mask u (H, W) uint8 (1 lit), the fraction of its neighbours sharing its
-    state in the smallest window whose lit count is strictly between none and all (the largest
-    window where none is), into out (H, W) uint16 fixed point.  counts : (S, H, W) uint16 box
-    sums of u over the windows of ``sizes`` (S,), smallest first, the pixel itself included.
-    Row by row, from the largest window down, each smaller one taking over where it qualifies."""
+    state in the smallest window of ``sizes`` (odd, ascending) whose lit count is strictly
+    between none and all (the largest window where none is), into out (H, W) uint16 fixed point.
+
+    integral : the (H + 2 pad + 1, W + 2 pad + 1) int32 integral image of u padded by ``pad``
+    (edges replicated), so each window's count is four lookups.  Row by row, from the largest
+    window down, each smaller one taking over where it qualifies (no branches: it vectorises).
+    """
     h, w = u.shape
-    s = counts.shape[0]
-    full = np.empty(s, np.int32)
-    for i in range(s):
-        full[i] = sizes[i] * sizes[i] - 1  # neighbours in the window
+    s = len(sizes)
     lit = np.empty(w, np.int32)
-    pick = np.empty(w, np.int32)
+    full = np.empty(w, np.int32)
     for y in range(h):
         uy = u[y]
-        cy = counts[s - 1, y]
-        for x in range(w):
-            lit[x] = np.int32(cy[x]) - np.int32(uy[x])  # lit neighbours, the pixel itself removed
-            pick[x] = s - 1
-        for i in range(s - 2, -1, -1):
-            cy = counts[i, y]
-            f = full[i]
+        for i in range(s - 1, -1, -1):
+            r = sizes[i] // 2
+            f = np.int32(sizes[i] * sizes[i] - 1)  # neighbours in the window
+            top, bot = integral[y + pad - r], integral[y + pad + r + 1]
+            # row slices: indices that are plain loop counters need no negative-index checks
+            tl, tr, bl, br = top[pad - r:], top[pad + r + 1:], bot[pad - r:], bot[pad + r + 1:]
             for x in range(w):
-                c = np.int32(cy[x]) - np.int32(uy[x])
-                inside = (c > 0) & (c < f)
-                lit[x] = c if inside else lit[x]
-                pick[x] = i if inside else pick[x]
+                c = br[x] - tr[x] - bl[x] + tl[x] - np.int32(uy[x])  # lit neighbours, itself removed
+                take = ((c > 0) & (c < f)) | (i == s - 1)
+                lit[x] = c if take else lit[x]
+                full[x] = f if take else full[x]
         oy = out[y]
         for x in range(w):
-            f = full[pick[x]]
-            same = lit[x] if uy[x] else f - lit[x]
-            oy[x] = np.uint16(np.float32(same) * (np.float32(FRACTION_ONE) / np.float32(f)) + np.float32(0.5))
+            same = lit[x] if uy[x] else full[x] - lit[x]
+            oy[x] = np.uint16(np.float32(same) * (np.float32(FRACTION_ONE) / np.float32(full[x])) + np.float32(0.5))
 
 
 @nb.njit(inline="always")

@@ -144,16 +144,15 @@ def same_state_fraction(lit: np.ndarray, out: np.ndarray | None = None) -> np.nd
     """For each pixel of one (H, W) mask, the fraction of its neighbours sharing its state.
 
     Taken in the smallest box window of :data:`WINDOWS` where the fraction is strictly between 0
-    and 1 (eq. 3.3's growing masks); the largest window's value where none is.  Box sums by
-    OpenCV's box filter (edges replicated; integer counts).  (H, W) uint16 fixed point
+    and 1 (eq. 3.3's growing masks); the largest window's value where none is.  Window counts
+    from one integral image of the mask (edges replicated).  (H, W) uint16 fixed point
     (:data:`FRACTION_ONE` is 1), into ``out`` if given.
     """
     u = np.ascontiguousarray(lit).view(np.uint8)
-    counts = np.empty((len(WINDOWS),) + u.shape, np.uint16)
-    for i, size in enumerate(WINDOWS):
-        cv2.boxFilter(u, cv2.CV_16U, (size, size), dst=counts[i], normalize=False, borderType=cv2.BORDER_REPLICATE)
+    pad = max(WINDOWS) // 2
+    integral = cv2.integral(cv2.copyMakeBorder(u, pad, pad, pad, pad, cv2.BORDER_REPLICATE), sdepth=cv2.CV_32S)
     out = np.empty(u.shape, np.uint16) if out is None else out
-    kernels.same_state_fraction(u, counts, np.array(WINDOWS, np.int64), out)
+    kernels.same_state_fraction(u, integral, np.array(WINDOWS, np.int64), pad, out)
     return out
 
 
