@@ -32,6 +32,8 @@ def masked_lstsq(A: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None,
     p = b.shape[1]
     plain = np.ones(p, dtype=bool)  # all samples usable, unweighted: the shared pseudo-inverse
     few = np.zeros(p, dtype=bool)
+    if mask is not None and np.all(mask):
+        mask = None  # the common case (no clipped samples): no per-pixel counts needed
     if mask is not None:
         mask = np.asarray(mask, dtype=bool)
         counts = mask.sum(axis=0)

@@ -30,6 +30,7 @@ from scipy.spatial import Delaunay, QhullError
 
 from .. import basis, order
 from ..colour import linear_to_srgb
+from ..parallel import ordered_map
 from . import kernels
 
 SHADOW_RULES = ("relative", "otsu")
@@ -295,13 +296,19 @@ class SoftnessCalibration:
         err = lambda render: np.einsum("pc,pc->p", *(2 * (linear_to_srgb(render) - target,))).astype(np.float64)
         lit_after = np.concatenate([np.cumsum(err(direct + rest)[::-1])[::-1], [0.0]])  # sum over [j, end)
         dark_before = np.concatenate([[0.0], np.cumsum(err(rest))])  # sum over [0, j)
-        for i, q0 in enumerate(OFFSET_CANDIDATES):
+
+        def offset_row(q0):  # the errors of every softness at one offset
             hi = int(np.searchsorted(qs, q0, side="left"))  # [hi, end): m >= 1
+            row = np.empty(len(SOFTNESS_CANDIDATES))
             for k, s in enumerate(SOFTNESS_CANDIDATES):
                 lo = int(np.searchsorted(qs, q0 - s, side="right"))  # [0, lo): m <= 0
                 m = 1.0 + (qs[lo:hi] - q0) / s
                 r = linear_to_srgb(direct[lo:hi] * m[:, None] + rest[lo:hi]) - target[lo:hi]
-                self.sse[i, k] += float(lit_after[hi] + dark_before[lo] + np.einsum("pc,pc->", r, r))
+                row[k] = lit_after[hi] + dark_before[lo] + np.einsum("pc,pc->", r, r)
+            return row
+
+        for i, row in enumerate(ordered_map(offset_row, OFFSET_CANDIDATES)):
+            self.sse[i] += row
 
     def best(self) -> tuple[float, float]:
         """(offset, softness) with the least error."""

@@ -138,9 +138,11 @@ def global_at_lights(coeffs: np.ndarray, directions: np.ndarray, global_model: s
     from ..evaluate import MAX_EXPONENT
 
     B = basis.biquadratic(*basis.direction_coords(directions, light_basis)).astype(np.float32)
-    if global_model == "gaussian":  # exp(k - quad)
-        B[:, 5] = -1.0
-        return np.exp(np.minimum(-(B @ coeffs.T), np.float32(MAX_EXPONENT)))
+    if global_model == "gaussian":  # exp(k - quad), in place
+        B[:, :5] *= -1.0
+        t = B @ coeffs.T
+        np.minimum(t, np.float32(MAX_EXPONENT), out=t)
+        return np.exp(t, out=t)
     return np.maximum(B @ coeffs.T, 0.0)  # the paraboloid is stored with c = 0
 
 
@@ -163,8 +165,10 @@ def fit_global(gl: np.ndarray, valid: np.ndarray, directions: np.ndarray, global
         # samples are dominated by noise whose relative error explodes in log space, pulling the
         # whole Gaussian down.  Raise each sample to 5% of the pixel's brightest global sample
         # (and at least LOG_FLOOR): the fit then follows the bright, informative part of the lobe.
-        floor = np.maximum(LOG_FLOOR_FRACTION * np.where(valid, gl, 0).max(axis=0), LOG_FLOOR)
-        return masked_lstsq(A, -np.log(np.maximum(gl, floor[None])), valid)
+        top = (gl if valid.all() else np.where(valid, gl, 0)).max(axis=0)
+        y = np.maximum(gl, np.maximum(LOG_FLOOR_FRACTION * top, np.float32(LOG_FLOOR))[None])
+        # the design is fitted to -ln G; least squares is linear, so fit ln G and negate
+        return -masked_lstsq(A, np.log(y, out=y), valid)
     x = masked_lstsq(A, gl, valid)
     if global_model == "paraboloid":  # (a, b, c, d, e) -> (a, b, 0, c, d, e) in the stored order
         x = np.concatenate([x[:, :2], np.zeros((len(x), 1), np.float32), x[:, 2:]], axis=1)
