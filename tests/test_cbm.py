@@ -98,14 +98,15 @@ def test_densified_label_transition_point():
     assert np.all(shadows.densified_labels(lit, same2, np.array([[0, 1]])) < 0)
 
 
-@pytest.mark.parametrize("model", ["lambert", "bilinear"])
-def test_direct_recovers_known_coefficients_and_equals_lstsq(model):
+@pytest.mark.parametrize("model,n_lights", [("lambert", 25), ("bilinear", 25), ("lambert", 300)])
+def test_direct_recovers_known_coefficients_and_equals_lstsq(model, n_lights):
+    # 300 lights, ~258 lit a pixel: more usable samples than an 8-bit count holds
     rng = np.random.default_rng(4)
-    dirs = hemisphere_lights(25)
+    dirs = hemisphere_lights(n_lights)
     A = terms.direct_design(dirs, model)
     truth = np.stack([rng.normal(0, 0.2, 30), rng.normal(0, 0.2, 30), rng.uniform(0.5, 1, 30)], axis=1)
     dl = (A @ truth.T).astype(np.float32)
-    lit = rng.random(dl.shape) > 0.3
+    lit = rng.random(dl.shape) > (0.3 if n_lights < 256 else 0.14)
     dl = np.where(lit, dl, 0.02)  # shadowed samples: near zero, excluded by the lit flags
     valid = np.ones_like(lit)
     coeffs, spec, _ = terms.fit_direct(dl, lit, valid, A, np.ones(30, np.float32))

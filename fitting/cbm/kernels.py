@@ -46,7 +46,7 @@ def _solve3(g00, g01, g02, g11, g12, g22, r0, r1, r2):
 @nb.njit(inline="always")
 def _fit3_block(A, y, use, j0, j1, G, cnt, x):
     """Least squares over the samples flagged ``use`` (N, P) uint8 of pixels [j0, j1), for the
-    3-column design A: x[:, j - j0] = (x0, x1, x2).  G (9, BLOCK) and cnt (BLOCK,) uint8 are
+    3-column design A: x[:, j - j0] = (x0, x1, x2).  G (9, BLOCK) and cnt (BLOCK,) int32 are
     scratch.  (Inside the kernels flags are uint8 and rows are taken as 1-D slices: integer
     arithmetic and unit-stride loops vectorise, where short-circuit ``and``/``or`` on bools and
     2-D indexing would not.)"""
@@ -95,7 +95,7 @@ def relative_statistic(dl, lo, hi, A, grazing_fraction):
     out = np.empty((n, p), np.float32)
     A32 = A.astype(np.float32)
     G = np.empty((9, BLOCK))
-    cnt = np.empty(BLOCK, np.uint8)
+    cnt = np.empty(BLOCK, np.int32)
     x = np.empty((3, BLOCK))
     top = np.empty(BLOCK, np.float32)
     use = np.empty((n, p), np.uint8)
@@ -138,7 +138,7 @@ def fit_direct(dl, usable, A, level, flag_sigmas, min_fraction, rounds):
     sigma = np.empty(p, np.float32)
     A32 = A.astype(np.float32)
     G = np.empty((9, BLOCK))
-    cnt = np.empty(BLOCK, np.uint8)
+    cnt = np.empty(BLOCK, np.int32)
     x = np.empty((3, BLOCK))
     xs = np.empty((3, BLOCK), np.float32)
     resid = np.empty((n, BLOCK), np.float32)
