@@ -64,3 +64,34 @@ def fit_chroma(rgb, lum, mask, with_residual):
                 sxx[j, c] = max(chroma[j, c] * chroma[j, c] * den[j] - np.float32(2.0) * chroma[j, c] * num[j, c]
                                 + sxx[j, c], np.float32(0.0))
     return chroma, sxx
+
+
+#: pixels a block of :func:`sort_columns` (the block's samples stay in the L1 cache)
+SORT_BLOCK = 256
+
+
+@nb.njit(**JIT)
+def sort_columns(a, comparators):
+    """Each column of a (N, M) sorted ascending, by the sorting network ``comparators`` (C, 2)
+    (pairs i < j: the smaller value to i): the same network for every column, so each comparator
+    is a min and a max over a block of columns (vectorised)."""
+    n, m = a.shape
+    out = np.empty_like(a)
+    buf = np.empty((n, SORT_BLOCK), a.dtype)
+    for j0 in range(0, m, SORT_BLOCK):
+        j1 = min(j0 + SORT_BLOCK, m)
+        b = j1 - j0
+        for k in range(n):
+            bk, ak = buf[k], a[k, j0:j1]
+            for j in range(b):
+                bk[j] = ak[j]
+        for c in range(comparators.shape[0]):
+            x, y = buf[comparators[c, 0]], buf[comparators[c, 1]]
+            for j in range(b):
+                lo, hi = min(x[j], y[j]), max(x[j], y[j])
+                x[j], y[j] = lo, hi
+        for k in range(n):
+            bk, ok = buf[k], out[k, j0:j1]
+            for j in range(b):
+                ok[j] = bk[j]
+    return out

@@ -7,9 +7,18 @@ from fitting import order
 from fitting.linsolve import cholesky_solve, masked_lstsq
 
 
+@pytest.mark.parametrize("n", [1, 2, 3, 7, 16, 30, 33, order.NETWORK_MAX_LIGHTS, 72])
+def test_sort_over_lights_equals_numpy_sort(n):
+    # up to NETWORK_MAX_LIGHTS a sorting network, beyond numpy's sort; ties and repeats included
+    rng = np.random.default_rng(n)
+    a = rng.random((n, 700, 3)).astype(np.float32)
+    a[:, :100] = np.round(a[:, :100] * 3)
+    np.testing.assert_array_equal(order.sort_over_lights(a), np.sort(a, axis=0))
+
+
 def test_percentiles_equal_numpy():
     rng = np.random.default_rng(3)
-    for n in (1, 2, 7, 30):
+    for n in (1, 2, 7, 30, 72):
         a = rng.random((n, 50, 3)).astype(np.float32)
         for q, got in zip((0, 10, 50, 90, 95, 100), order.percentiles(a, (0, 10, 50, 90, 95, 100))):
             np.testing.assert_allclose(got, np.percentile(a, q, axis=0), rtol=1e-6, atol=1e-7)

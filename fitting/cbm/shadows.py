@@ -12,12 +12,15 @@
 
    with chi_s the fraction of the pixel's neighbours in shadow in the shadowed image and chi_ns the
    fraction lit in the lit image, from the smallest box window (3, 5, 9, 17, 33 px) in which the
-   fraction is strictly between 0 and 1 (box filters, no loops over pixels).  The label is the
+   fraction is strictly between 0 and 1 (window counts from an integral image).  The label is the
    sigmoid of eq. 3.2 across p_x, as a soft target in [-1, 1].
 3. Train the biquadratic classifier Ya = b (eq. 3.4-3.5) on training plus interpolated lights: one
    pseudo-inverse shared by all pixels.
 4. Render it soft (Fig. 3.8): m = clamp(1 + q / softness, 0, 1), with ``softness`` calibrated on the
    training lights (:class:`SoftnessCalibration`).
+
+The per-pixel loops (the relative statistic, the same-state fractions, the transitions and the
+classifier) are compiled kernels in :mod:`.kernels`.
 """
 
 from __future__ import annotations

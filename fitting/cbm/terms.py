@@ -1,7 +1,8 @@
 """The direct (eq. 3.6), specular (eq. 3.7) and global (eq. 3.8-3.11) terms of the CBM.
 
-Each ``fit_*`` works on one tile of pixels, vectorised: luminance arrays are (N lights, P pixels).
-Rendering formulas are in :mod:`fitting.evaluate` (the numpy twins of the shaders).
+Each ``fit_*`` works on one tile of pixels: luminance arrays are (N lights, P pixels); the per-pixel
+loops are compiled kernels in :mod:`.kernels`.  Rendering formulas are in :mod:`fitting.evaluate`
+(the numpy twins of the shaders).
 """
 
 from __future__ import annotations
