@@ -180,11 +180,14 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
     for name in LOBE_CHANNELS:
         out[name] = smooth_lobe(out[name])
         sub.refresh(name, out[name])
-    offset, softness = _calibrate(sub, dirs, options)
+    parts = _render_parts(sub, dirs, CBMSettings(options.global_model, options.direct_model,
+                                                 light_basis=options.light_basis))
+    cal = shadows.SoftnessCalibration()
+    cal.add(*parts, sub.get("full"), sub.get("valid"))
+    offset, softness = cal.best()
     out["cbm.shadow.a5"] -= np.float32(offset)  # m = clamp(1 + (q - offset) / s): fold into a5
-    sub.parts["cbm.shadow.a5"] = [a - np.float32(offset) for a in sub.parts["cbm.shadow.a5"]]
     settings = CBMSettings(options.global_model, options.direct_model, softness, options.light_basis)
-    rmse = _training_rmse(sub, dirs, settings)
+    rmse = _training_rmse(sub, parts, offset, softness)
     return CBMFit(out, settings, rmse, [float(t) for t in thr[:, 0]], extra)
 
 
@@ -246,19 +249,11 @@ def _render_parts(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings):
     return q, rgb("direct") * d_hat[..., None], rgb("spec") * spec[..., None] + rgb("global") * glob[..., None]
 
 
-def _calibrate(sub: _Subsample, dirs: np.ndarray, options: CBMOptions) -> tuple[float, float]:
-    """The shadow (offset, softness) whose renders at the training lights best match the photos."""
-    q, direct, rest = _render_parts(sub, dirs, CBMSettings(options.global_model, options.direct_model,
-                                                           light_basis=options.light_basis))
-    cal = shadows.SoftnessCalibration()
-    cal.add(q, direct, rest, sub.get("full"), sub.get("valid"))
-    return cal.best()
-
-
-def _training_rmse(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings) -> float:
-    """RMSE (linear) of the full CBM render against the training photos on the subsample."""
-    q, direct, rest = _render_parts(sub, dirs, settings)
-    m = np.clip(1.0 + q / np.float32(settings.shadow_softness), 0.0, 1.0)
+def _training_rmse(sub: _Subsample, parts, offset: float, softness: float) -> float:
+    """RMSE (linear) of the full CBM render against the training photos on the subsample, from
+    :func:`_render_parts` before the offset was folded into the classifier (q is linear in a5)."""
+    q, direct, rest = parts
+    m = np.clip(1.0 + (q - np.float32(offset)) / np.float32(softness), 0.0, 1.0)
     valid = sub.get("valid")[..., None]
     r = (direct * m[..., None] + rest - sub.get("full")) * valid
     return float(np.sqrt(np.sum(r * r) / max(3 * valid.sum(), 1)))
