@@ -8,7 +8,6 @@ from __future__ import annotations
 import os
 import platform
 import time
-import tracemalloc
 
 import numpy as np
 
@@ -69,6 +68,37 @@ def _separation_pass(capture: Capture) -> None:
         pass
 
 
+def _status_kb(field: str) -> int:
+    """A memory figure of this process from /proc/self/status, kB (Linux)."""
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith(field + ":"))
+
+
+def _peak_child(size: int, n_lights: int, model: str) -> None:
+    """In a fresh interpreter: build the capture, reset the peak-RSS mark, fit ``model`` once and
+    print the peak resident memory it added, MB.  Counts everything the fit holds (numpy, OpenCV,
+    numba's arrays and its kernels' machine code), which tracemalloc does not see."""
+    cap = synthetic_capture(size, n_lights)
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")  # VmHWM := VmRSS
+    base = _status_kb("VmRSS")
+    fit_capture(cap, FitOptions(models=(model,), progress=False))
+    print((_status_kb("VmHWM") - base) / 1024.0)
+
+
+def _fit_peak_mb(size: int, n_lights: int, model: str) -> float | None:
+    """:func:`_peak_child` in a subprocess; None where /proc is not there to ask (not Linux)."""
+    import subprocess
+    import sys
+
+    code = f"from fitting.bench import _peak_child; _peak_child({size}, {n_lights}, {model!r})"
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    try:
+        return float(run.stdout.strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        return None
+
+
 #: the CBM fit after separation, against the PTM fit (with its normals): at most this many times
 CBM_TARGET = 4.0
 
@@ -94,17 +124,12 @@ def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=
             t0 = time.perf_counter()
             fn()
             best[name] = min(best[name], time.perf_counter() - t0)
-    peaks = {}
-    for m in models:
-        tracemalloc.start()
-        fit_capture(cap, FitOptions(models=(m,), progress=False))
-        peaks[f"{m} fit"] = tracemalloc.get_traced_memory()[1] / 1e6
-        tracemalloc.stop()
+    peaks = {f"{m} fit": _fit_peak_mb(size, n_lights, m) for m in models}
     one = best["one pass (decode)"]
     lines = [f"fit benchmark: {size}x{size} x {n_lights} lights, uint8 stack {cap.nbytes / 1e6:.0f} MB; {machine()}",
              f"{'step':<22} {'best s':>8} {'x pass':>8} {'peak MB':>9}"]
     for name, sec in best.items():
-        peak = f"{peaks[name]:9.0f}" if name in peaks else f"{'':>9}"
+        peak = f"{peaks[name]:9.0f}" if peaks.get(name) is not None else f"{'':>9}"
         lines.append(f"{name:<22} {sec:8.3f} {sec / one:8.2f} {peak}")
     if "cbm" in models:
         after = best["cbm fit"] - best["separation (approx.)"]
@@ -112,6 +137,6 @@ def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=
         if "ptm" in models:
             lines.append(f"cbm fit after separation = {after / best['ptm fit']:.2f}x the ptm fit "
                          f"(target: at most {CBM_TARGET:g}x)")
-    lines.append(f"best of {max(1, repeat)} interleaved repeats; peak MB: memory allocated by the fit beyond the "
-                 "loaded stack (tracemalloc)")
+    lines.append(f"best of {max(1, repeat)} interleaved repeats; peak MB: the most resident memory a first fit in a "
+                 "fresh process adds to the loaded stack")
     return "\n".join(lines)
