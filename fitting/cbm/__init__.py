@@ -124,10 +124,10 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
     with Progress(sum(r1 - r0 for r0, r1 in sampled) + 2 * h, "fitting CBM", options.progress) as bar:
         # the shadow statistic on a subsample of row bands: per-light Otsu thresholds
         hist = shadows.threshold_histogram(n, options.shadow_rule)
-        statistic = lambda band: shadows.shadow_statistic(colour.grey(split(capture.tile(*band))[0]),
-                                                          options.shadow_rule, dirs)
-        for (r0, r1), stat in zip(sampled, ordered_map(statistic, sampled)):
-            hist.add(stat)
+        counts = lambda band: hist.counts(shadows.shadow_statistic(colour.grey(split(capture.tile(*band))[0]),
+                                                                   options.shadow_rule, dirs))
+        for (r0, r1), c in zip(sampled, ordered_map(counts, sampled)):
+            hist.add_counts(c)
             bar.advance(r1 - r0)
         thr = hist.thresholds()[:, None]
         # one read of the capture: binary masks and every coefficient but the classifier's
@@ -177,9 +177,9 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
             bar.advance(r1 - r0)
     for name in SHADOW_CHANNELS:
         sub.refresh(name, out[name])
-    for name in LOBE_CHANNELS:
-        out[name] = smooth_lobe(out[name])
-        sub.refresh(name, out[name])
+    for name, plane in zip(LOBE_CHANNELS, ordered_map(lambda name: smooth_lobe(out[name]), LOBE_CHANNELS)):
+        out[name] = plane
+        sub.refresh(name, plane)
     parts = _render_parts(sub, dirs, CBMSettings(options.global_model, options.direct_model,
                                                  light_basis=options.light_basis))
     cal = shadows.SoftnessCalibration()

@@ -104,12 +104,21 @@ class ThresholdHistogram:
         self.edges = np.linspace(0.0, top, HIST_BINS + 1)
         self.hist = np.zeros((n_lights, HIST_BINS), np.int64)
 
-    def add(self, stat: np.ndarray) -> None:
-        """stat : (N, P) from :func:`shadow_statistic`."""
+    def counts(self, stat: np.ndarray) -> np.ndarray:
+        """The histograms (N, HIST_BINS) of one tile's ``stat`` (N, P) from :func:`shadow_statistic`
+        (reads nothing of the accumulated state: tiles can be counted on worker threads)."""
         s = np.clip(stat, 0, self.edges[-1])
         idx = np.minimum((s / self.edges[-1] * HIST_BINS).astype(np.int64), HIST_BINS - 1)
-        for i in range(idx.shape[0]):  # one bincount per light (N small), not per pixel
-            self.hist[i] += np.bincount(idx[i].ravel(), minlength=HIST_BINS)
+        idx += (np.arange(len(idx)) * HIST_BINS)[:, None]  # light i's bins at [i * BINS, (i + 1) * BINS)
+        return np.bincount(idx.ravel(), minlength=len(idx) * HIST_BINS).reshape(len(idx), HIST_BINS)
+
+    def add(self, stat: np.ndarray) -> None:
+        """Accumulate one tile's ``stat`` (N, P)."""
+        self.add_counts(self.counts(stat))
+
+    def add_counts(self, counts: np.ndarray) -> None:
+        """Accumulate one tile's :meth:`counts`."""
+        self.hist += counts
 
     def thresholds(self) -> np.ndarray:
         t = np.array([otsu_from_histogram(h, self.edges, self.upper) for h in self.hist], np.float32)
