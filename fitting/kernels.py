@@ -8,10 +8,31 @@ in the user's cache when that is read-only): the first fit after an install or a
 
 from __future__ import annotations
 
+import os
+import tempfile
+
 import numba as nb
 import numpy as np
 
-JIT = dict(nogil=True, cache=True, error_model="numpy")
+_OPTIONS = dict(nogil=True, error_model="numpy")
+
+
+def jit(fn):
+    """``numba.njit`` for the fits' kernels: no GIL, numpy's error model, machine code cached on disk.
+
+    numba caches beside the source, else in the user's cache folder; where neither is writable (a
+    read-only install and home: containers, build sandboxes) it would fail at import, so the cache
+    goes to the temporary folder, and without one the kernel compiles in every process.
+    """
+    try:
+        return nb.njit(cache=True, **_OPTIONS)(fn)
+    except RuntimeError:  # numba: "cannot cache function ...: no locator available"
+        pass
+    nb.config.CACHE_DIR = os.path.join(tempfile.gettempdir(), "cbm-numba-cache")
+    try:
+        return nb.njit(cache=True, **_OPTIONS)(fn)
+    except RuntimeError:
+        return nb.njit(**_OPTIONS)(fn)
 
 
 @nb.njit(inline="always")
@@ -38,7 +59,7 @@ def chroma_of(num, den):
     return out
 
 
-@nb.njit(**JIT)
+@jit
 def fit_chroma(rgb, lum, mask, with_residual):
     """Chroma c (P, 3) with rgb ~ c * lum over the samples flagged ``mask`` (N, P) uint8, for
     rgb (N, P, 3) and lum (N, P) float32; and, if ``with_residual``, the per-channel sums of
@@ -70,7 +91,7 @@ def fit_chroma(rgb, lum, mask, with_residual):
 SORT_BLOCK = 256
 
 
-@nb.njit(**JIT)
+@jit
 def sort_columns(a, comparators):
     """Each column of a (N, M) sorted ascending, by the sorting network ``comparators`` (C, 2)
     (pairs i < j: the smaller value to i): the same network for every column, so each comparator

@@ -95,3 +95,24 @@ def test_threaded_fit_equals_one_thread(monkeypatch):
         fits.append(fit_cbm(cap, CBMOptions(rows=5, progress=False)))
     for name, plane in fits[0].channels.items():
         np.testing.assert_array_equal(plane, fits[1].channels[name], err_msg=name)
+
+
+def test_kernels_compile_where_numba_finds_no_cache_folder(monkeypatch):
+    # a read-only install and home: numba's njit(cache=True) raises at decoration; the kernel must
+    # still be built, caching in the temporary folder (seen on a read-only tmpfs: import failed)
+    import numba
+
+    from fitting import kernels
+
+    real = numba.njit
+    monkeypatch.setattr(numba.config, "CACHE_DIR", "")
+
+    def no_locator(**options):
+        if options.get("cache") and not numba.config.CACHE_DIR:
+            raise RuntimeError("cannot cache function 'f': no locator available for file 'x.py'")
+        return real(**options)
+
+    monkeypatch.setattr(kernels.nb, "njit", no_locator)
+    f = kernels.jit(lambda x: x + 1)
+    assert f(2) == 3
+    assert "cbm-numba-cache" in numba.config.CACHE_DIR

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..kernels import JIT as _JIT, chroma_add, chroma_of
+from ..kernels import chroma_add, chroma_of, jit
 from ..linsolve import _RIDGE
 
 BLOCK = 256  # pixels a block: 9 float64 accumulators x 256 = 18 KB
@@ -85,7 +85,7 @@ def _fit3_block(A, y, use, j0, j1, G, cnt, x):
         x0[j], x1[j], x2[j] = _solve3(g0[j], g1[j], g2[j], g3[j], g4[j], g5[j], g6[j], g7[j], g8[j])
 
 
-@nb.njit(**_JIT)
+@jit
 def relative_statistic(dl, lo, hi, A, grazing_fraction):
     """The relative shadow rule's statistic (N, P): each sample over its pixel's unshadowed
     Lambertian expectation, the fit rho (n . l) to the samples between the pixel's ``lo`` and
@@ -126,7 +126,7 @@ def relative_statistic(dl, lo, hi, A, grazing_fraction):
     return out
 
 
-@nb.njit(**_JIT)
+@jit
 def fit_direct(dl, usable, A, level, flag_sigmas, min_fraction, rounds):
     """The direct term with its specular flags (see :func:`fitting.cbm.terms.fit_direct`).
 
@@ -219,7 +219,7 @@ def _cholesky_solve(G, r, m, x):
         x[i] = s / G[i, i]
 
 
-@nb.njit(**_JIT)
+@jit
 def fit_specular(resid, spec, u, v, prior_delta, min_lobe, delta_lo, delta_hi):
     """Lobes (P, 4) = (eta, mu_x, mu_y, delta) from the positive residuals at the flagged samples
     (see :func:`fitting.cbm.terms.fit_specular`).  resid : (N, P) float32;  spec : (N, P) uint8;
@@ -275,7 +275,7 @@ def fit_specular(resid, spec, u, v, prior_delta, min_lobe, delta_lo, delta_hi):
     return out
 
 
-@nb.njit(**_JIT)
+@jit
 def direct_colour(d, dl, A, coeffs, usable, spec):
     """The direct term's colour, from its fit: per light, the unshadowed prediction
     f = A . coeffs and the residual dl - f; the direct chroma, fitted to shading max(f, 0) over
@@ -324,7 +324,7 @@ def direct_colour(d, dl, A, coeffs, usable, spec):
 FRACTION_ONE = 65535
 
 
-@nb.njit(**_JIT)
+@jit
 def same_state_fraction(u, integral, sizes, pad, out):
     """Per pixel of one mask u (H, W) uint8 (1 lit), the fraction of its neighbours sharing its
     state in the smallest window of ``sizes`` (odd, ascending) whose lit count is strictly
@@ -412,7 +412,7 @@ def _edge_labels(la, lb, sa, sb, steps, transition, idx, tx, soft):
     return t
 
 
-@nb.njit(**_JIT)
+@jit
 def transitions(lit, same, ei, ej, steps, transition):
     """The (edge, pixel) pairs whose pixel changes state along the edge, ordered by edge, and
     their soft labels (len(steps), T).  lit : (N, P) uint8;  same : (N, P) uint16 fixed point."""
@@ -439,7 +439,7 @@ def transitions(lit, same, ei, ej, steps, transition):
     return e_out, p_out, soft
 
 
-@nb.njit(**_JIT)
+@jit
 def classifier(lit, same, ei, ej, steps, transition, merged, pinv_interp):
     """Classifier coefficients (P, 6) = pinv(Y) @ [training labels; densified labels] per pixel,
     folded (see :class:`fitting.cbm.shadows.ShadowTraining`): ``merged`` (6, N) times the +-1
