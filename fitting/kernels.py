@@ -9,10 +9,14 @@ in the user's cache when that is read-only): the first fit after an install or a
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
+import threading
+from contextlib import contextmanager
 
 import numba as nb
 import numpy as np
+from numba.core import event
 
 _OPTIONS = dict(nogil=True, error_model="numpy")
 
@@ -33,6 +37,35 @@ def jit(fn):
         return nb.njit(cache=True, **_OPTIONS)(fn)
     except RuntimeError:
         return nb.njit(**_OPTIONS)(fn)
+
+
+class _CompileNotice(event.Listener):
+    """Says once, on stderr, that kernels are being compiled (the bar would stand still)."""
+
+    def __init__(self):
+        self._said = False
+        self._lock = threading.Lock()
+
+    def on_start(self, ev) -> None:
+        with self._lock:
+            if not self._said:
+                self._said = True
+                sys.stderr.write("\ncompiling the fit kernels: once after an install, about 10 s\n")
+                sys.stderr.flush()
+
+    def on_end(self, ev) -> None:
+        pass
+
+
+@contextmanager
+def compile_notice(enabled: bool):
+    """Within the block, a one-line notice when numba compiles a kernel (not when it loads one from
+    its cache), if ``enabled``."""
+    if not enabled:
+        yield
+        return
+    with event.install_listener("numba:compile", _CompileNotice()):
+        yield
 
 
 @nb.njit(inline="always")

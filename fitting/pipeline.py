@@ -8,13 +8,14 @@ compares with its photos.
 from __future__ import annotations
 
 import resource
+import sys
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from . import ptm
+from . import kernels, ptm
 from .capture import Capture
 from .cbm import CBMOptions, fit_cbm
 from .errors import CbmError
@@ -54,24 +55,26 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
     report = FitReport()
     extra: dict = {}
     meta_cbm: dict = {}
-    for name in options.models:
-        t0 = time.perf_counter()
-        if name == "ptm":
-            fit = ptm.fit_ptm(capture, options.rows, options.progress)
-            channels.update(fit.channels())
-            normals = ptm.ptm_normals(fit.coeffs)
-            for i, c in enumerate("xyz"):
-                channels[f"ptm.normal.{c}"] = normals[..., i]
-            report.rmse[name] = fit.rmse
-        elif name == "cbm":
-            cbm_opts = replace(options.cbm, rows=options.rows, progress=options.progress)
-            fit = fit_cbm(capture, cbm_opts)
-            channels.update(fit.channels)
-            channels.update(fit.extra)
-            extra["cbm"] = {"shadow_rule": cbm_opts.shadow_rule, "thresholds": fit.thresholds}
-            meta_cbm = fit.meta()
-            report.rmse[name] = fit.rmse
-        report.seconds[name] = time.perf_counter() - t0
+    # the first fit after an install compiles the kernels: say so, or the bar seems stuck
+    with kernels.compile_notice(sys.stderr.isatty() if options.progress is None else bool(options.progress)):
+        for name in options.models:
+            t0 = time.perf_counter()
+            if name == "ptm":
+                fit = ptm.fit_ptm(capture, options.rows, options.progress)
+                channels.update(fit.channels())
+                normals = ptm.ptm_normals(fit.coeffs)
+                for i, c in enumerate("xyz"):
+                    channels[f"ptm.normal.{c}"] = normals[..., i]
+                report.rmse[name] = fit.rmse
+            elif name == "cbm":
+                cbm_opts = replace(options.cbm, rows=options.rows, progress=options.progress)
+                fit = fit_cbm(capture, cbm_opts)
+                channels.update(fit.channels)
+                channels.update(fit.extra)
+                extra["cbm"] = {"shadow_rule": cbm_opts.shadow_rule, "thresholds": fit.thresholds}
+                meta_cbm = fit.meta()
+                report.rmse[name] = fit.rmse
+            report.seconds[name] = time.perf_counter() - t0
     report.peak_mb = peak_rss_mb()
     meta = {
         **({"cbm": meta_cbm} if "cbm" in options.models else {}),

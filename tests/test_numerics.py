@@ -116,3 +116,17 @@ def test_kernels_compile_where_numba_finds_no_cache_folder(monkeypatch):
     f = kernels.jit(lambda x: x + 1)
     assert f(2) == 3
     assert "cbm-numba-cache" in numba.config.CACHE_DIR
+
+
+def test_compile_notice_says_once_that_kernels_compile(capsys):
+    import numba
+
+    from fitting import kernels
+
+    with kernels.compile_notice(True):
+        numba.njit(lambda x: x * 2)(3)  # uncached: numba compiles
+        numba.njit(lambda x: x * 3)(3)
+    assert capsys.readouterr().err.count("compiling the fit kernels") == 1
+    with kernels.compile_notice(False):
+        numba.njit(lambda x: x * 4)(3)
+    assert "compiling" not in capsys.readouterr().err
