@@ -7,10 +7,13 @@ own temporary.  These kernels fuse the passes: they work through the pixels in b
 and over the block's pixels inside (contiguous, so LLVM vectorises them across pixels), and they
 release the GIL, so the fit's thread pool runs them on every core.
 
-Array conventions: samples (N, P) float32 and flags (N, P) bool, C-contiguous; designs (N, M)
-float64; per-pixel results (P, M) float32.  Normal equations are summed and solved in float64,
-with the relative ridge of :func:`fitting.linsolve.cholesky_solve`; a pixel with fewer usable
-samples than unknowns is fitted on all its samples, as :func:`fitting.linsolve.masked_lstsq` does.
+Array conventions: samples (N, P) float32 and flags (N, P) uint8 (views of bool arrays),
+C-contiguous; designs (N, M) float64; per-pixel results (P, M) float32.  Normal equations are
+summed and solved in float64, with the relative ridge of :func:`fitting.linsolve.cholesky_solve`
+(here written out per pixel); a pixel with fewer usable samples than unknowns is fitted on all
+its samples, as :func:`fitting.linsolve.masked_lstsq` does.  The wrappers in :mod:`.terms` and
+:mod:`.shadows` give the same results as the numpy code these kernels replaced, within float32
+rounding (checked channel by channel on the bench and simulated captures).
 """
 
 from __future__ import annotations
