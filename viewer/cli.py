@@ -126,14 +126,16 @@ def _parser() -> argparse.ArgumentParser:
     _add_text_parsers(sub, ex)
 
     b = sub.add_parser("bench", formatter_class=ex, help="benchmarks (fit time and memory, GPU render time)",
-                       description="Time the fits on a synthetic capture and report peak memory (--fit); time GPU "
-                                   "frames of PTM and CBM against the numpy renderer (--render).",
+                       description="Time the fits on a synthetic capture and report peak memory and the CBM's "
+                                   "cost after separation against PTM's (--fit); time GPU frames of PTM and CBM "
+                                   "against the numpy renderer (--render).",
                        epilog="example:\n  cbm bench --fit --size 1024 --lights 30\n  cbm bench --render")
     b.add_argument("--fit", action="store_true", help="benchmark fitting")
     b.add_argument("--render", action="store_true", help="benchmark GPU rendering (512-2048 px, 1-16 lights)")
-    b.add_argument("--size", type=int, default=1024)
-    b.add_argument("--lights", type=int, default=30)
-    b.add_argument("--repeat", type=int, default=3)
+    b.add_argument("--size", type=int, default=1024, help="--fit: width and height of the synthetic capture")
+    b.add_argument("--lights", type=int, default=30, help="--fit: number of lights of the synthetic capture")
+    b.add_argument("--repeat", type=int, default=3,
+                   help="--fit: repeats, each running every step once; each step reports its best")
 
     d = sub.add_parser("demo", formatter_class=ex, help="simulate, fit and evaluate the bundled default",
                        description="The main job on the bundled default: simulate captures, fit them, relight at "
