@@ -24,7 +24,9 @@ def machine() -> str:
             cpu = next(l.split(":", 1)[1].strip() for l in f if l.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    return f"{cpu}, {os.cpu_count()} cores, numpy {np.__version__}"
+    import numba
+
+    return f"{cpu}, {os.cpu_count()} cores, numpy {np.__version__}, numba {numba.__version__}"
 
 
 def synthetic_capture(size: int, n_lights: int, seed: int = 0) -> Capture:
