@@ -180,6 +180,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
     for name, plane in zip(LOBE_CHANNELS, ordered_map(lambda name: smooth_lobe(out[name]), LOBE_CHANNELS)):
         out[name] = plane
         sub.refresh(name, plane)
+    # the shadow (offset, softness) whose renders at the training lights best match the photos
     parts = _render_parts(sub, dirs, CBMSettings(options.global_model, options.direct_model,
                                                  light_basis=options.light_basis))
     cal = shadows.SoftnessCalibration()
