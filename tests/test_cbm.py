@@ -67,6 +67,16 @@ def test_same_state_fraction_matches_loop():
             assert abs(fast[y, x] - frac) < 1e-5, (y, x)  # fixed point: 1 / 131070 at most
 
 
+def test_same_state_fraction_of_a_band_equals_the_whole_masks_rows():
+    # the fit computes the fractions band by band; a band's windows reach into the rows around it
+    rng = np.random.default_rng(8)
+    lit = rng.random((90, 70)) > 0.5
+    lit[20:60, 10:50] = True
+    whole = shadows.same_state_fraction(lit)
+    for r0, r1 in [(0, 5), (3, 40), (40, 41), (70, 90), (0, 90)]:
+        np.testing.assert_array_equal(shadows.same_state_fraction(lit, rows=(r0, r1)), whole[r0:r1])
+
+
 def test_classifier_learns_a_known_boundary():
     rng = np.random.default_rng(1)
     dirs = hemisphere_lights(40)

@@ -7,7 +7,7 @@ Rendering: :func:`fitting.evaluate.render_cbm`.
 
 The fit reads the capture once, tile by tile, after a look at a subsample of its rows (the shadow
 thresholds are per light, over the whole image).  Memory stays bounded by the stored stack plus,
-per light, a bool shadow mask and a 16-bit map of neighbour fractions.
+per light, a bool shadow mask (the classifier then needs every mask's neighbourhoods).
 """
 
 from __future__ import annotations
@@ -161,19 +161,21 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
             sub.add(full=tile.full.reshape(n, -1, 3)[:, idx], dl=dl[:, idx], valid=valid[:, idx],
                     **{k: v[idx][None] for k, v in planes.items() if k in out})
             bar.advance(r1 - r0)
-        # the classifier, from the masks and their neighbour fractions (eq. 3.3; no photos needed)
-        same = np.empty((n, h, w), np.uint16)
-        for _ in ordered_map(lambda k: shadows.same_state_fraction(lit[k], out=same[k]), range(n)):
-            pass
+        # the classifier, from the masks and their neighbour fractions (eq. 3.3; no photos needed),
+        # the fractions band by band (never all of them at once: 2 bytes a sample)
         training = shadows.ShadowTraining.build(dirs, options.light_basis)
 
         def classify(band):
             r0, r1 = band
-            coeffs = training.fit(lit[:, r0:r1].reshape(n, -1), same[:, r0:r1].reshape(n, -1))
+            same = np.empty((n, r1 - r0, w), np.uint16)
+            for k in range(n):
+                shadows.same_state_fraction(lit[k], out=same[k], rows=band)
+            coeffs = training.fit(lit[:, r0:r1].reshape(n, -1), same.reshape(n, -1))
             for i in range(6):
                 out[f"cbm.shadow.a{i}"][r0:r1] = coeffs[:, i].reshape(r1 - r0, w)
 
-        for (r0, r1), _ in zip(bands, ordered_map(classify, bands)):
+        classify_bands = capture.bands(max(bands[0][1] - bands[0][0], shadows.CLASSIFY_MIN_ROWS))
+        for (r0, r1), _ in zip(classify_bands, ordered_map(classify, classify_bands)):
             bar.advance(r1 - r0)
     for name in SHADOW_CHANNELS:
         sub.refresh(name, out[name])

@@ -153,20 +153,33 @@ def threshold_histogram(n_lights: int, rule: str) -> ThresholdHistogram:
 FRACTION_ONE = kernels.FRACTION_ONE
 
 
-def same_state_fraction(lit: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+def same_state_fraction(lit: np.ndarray, out: np.ndarray | None = None,
+                        rows: tuple[int, int] | None = None) -> np.ndarray:
     """For each pixel of one (H, W) mask, the fraction of its neighbours sharing its state.
 
     Taken in the smallest box window of :data:`WINDOWS` where the fraction is strictly between 0
     and 1 (eq. 3.3's growing masks); the largest window's value where none is.  Window counts
-    from one integral image of the mask (edges replicated).  (H, W) uint16 fixed point
+    from one integral image of the mask (edges replicated).  ``rows`` = (r0, r1): those rows only
+    (their windows reach :data:`HALO` rows beyond).  (r1 - r0, W) uint16 fixed point
     (:data:`FRACTION_ONE` is 1), into ``out`` if given.
     """
-    u = np.ascontiguousarray(lit).view(np.uint8)
-    pad = max(WINDOWS) // 2
-    integral = cv2.integral(cv2.copyMakeBorder(u, pad, pad, pad, pad, cv2.BORDER_REPLICATE), sdepth=cv2.CV_32S)
-    out = np.empty(u.shape, np.uint16) if out is None else out
-    kernels.same_state_fraction(u, integral, np.array(WINDOWS, np.int64), pad, out)
+    h = lit.shape[0]
+    r0, r1 = (0, h) if rows is None else rows
+    lo, hi = max(0, r0 - HALO), min(h, r1 + HALO)
+    u = np.ascontiguousarray(lit[lo:hi]).view(np.uint8)
+    # rows r0 - HALO .. r1 + HALO of the mask with its edges replicated, HALO columns each side
+    padded = cv2.copyMakeBorder(u, HALO - (r0 - lo), HALO - (hi - r1), HALO, HALO, cv2.BORDER_REPLICATE)
+    own = u[r0 - lo: r1 - lo]
+    out = np.empty(own.shape, np.uint16) if out is None else out
+    kernels.same_state_fraction(own, cv2.integral(padded, sdepth=cv2.CV_32S), np.array(WINDOWS, np.int64), HALO, out)
     return out
+
+
+#: rows (and columns) the largest window reaches beyond a pixel
+HALO = max(WINDOWS) // 2
+#: a band of the classifier's fit has at least this many rows, so that its neighbour fractions'
+#: halo adds at most half to their integral images
+CLASSIFY_MIN_ROWS = 4 * HALO
 
 
 #: Delaunay edges longer than this many times the median are not interpolated along (hull edges
