@@ -78,6 +78,25 @@ def percentiles(a: np.ndarray, qs, presorted: bool = False) -> list[np.ndarray]:
     return out
 
 
-def median(a: np.ndarray) -> np.ndarray:
-    """Median over axis 0 (``np.median(a, axis=0)``)."""
-    return percentiles(a, [50])[0]
+def median(a: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+    """Median over axis 0 (``np.median(a, axis=0)``).
+
+    ``valid`` (broadcastable to ``a``, e.g. (N, ...) against (N, ..., 3)): the median of the valid
+    samples only (``np.nanmedian`` with the others as NaN), where a column has any; of all its
+    samples where it has none.  The invalid samples sort last as +inf, and each column's middle
+    order statistics are taken at its own count.
+    """
+    if valid is None or np.all(valid):
+        return percentiles(a, [50])[0]
+    valid = np.broadcast_to(valid, a.shape)
+    count = valid.sum(axis=0)
+    s = sort_over_lights(np.where(valid, a, np.inf).astype(a.dtype))
+    none = count == 0
+    c = np.where(none, a.shape[0], count)[None]
+    lo = np.take_along_axis(s, (c - 1) // 2, axis=0)[0]
+    hi = np.take_along_axis(s, c // 2, axis=0)[0]
+    with np.errstate(invalid="ignore"):  # inf - inf in the columns without a valid sample, replaced below
+        out = lo + (hi - lo) * s.dtype.type(0.5)
+    if none.any():  # no valid sample: the median of them all
+        out[none] = percentiles(a, [50])[0][none]
+    return out

@@ -80,12 +80,8 @@ class ApproximateSeparation:
         def median(band):
             r0, r1 = band
             t = capture.tile(r0, r1)
-            med = order.median(t.full)
-            partial = ~t.valid.all(axis=0) & t.valid.any(axis=0)  # clipped somewhere: median of the rest
-            if partial.any():
-                masked = np.where(t.valid[:, partial][..., None], t.full[:, partial], np.nan)
-                med[partial] = np.nanmedian(masked, axis=0)
-            self.albedo[r0:r1] = med
+            # clipped somewhere: the median of the rest
+            self.albedo[r0:r1] = order.median(t.full, t.valid[..., None])
 
         for _ in ordered_map(median, capture.bands()):
             pass

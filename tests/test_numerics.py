@@ -25,6 +25,22 @@ def test_percentiles_equal_numpy():
         np.testing.assert_allclose(order.median(a), np.median(a, axis=0), rtol=1e-6)
 
 
+@pytest.mark.parametrize("n", [5, 30, 72])
+def test_median_of_the_valid_samples_equals_nanmedian(n):
+    # the separation's albedo: clipped samples left out; a pixel clipped everywhere keeps them all
+    rng = np.random.default_rng(n)
+    a = rng.random((n, 60, 3)).astype(np.float32)
+    valid = rng.random((n, 60)) > 0.3
+    valid[:, 0] = False  # no valid sample
+    valid[:, 1] = True
+    valid[:, 2] = False
+    valid[:2, 2] = True  # two valid samples
+    ref = np.nanmedian(np.where(valid[..., None], a, np.nan)[:, 1:], axis=0)
+    got = order.median(a, valid[..., None])
+    np.testing.assert_allclose(got[1:], ref, rtol=1e-6)
+    np.testing.assert_allclose(got[0], np.median(a[:, 0], axis=0), rtol=1e-6)
+
+
 def test_cholesky_solve_equals_lapack():
     rng = np.random.default_rng(4)
     for m in (1, 3, 4, 6):
