@@ -74,9 +74,16 @@ def alternative_channels(global_model: str) -> tuple[str, ...]:
     return tuple(f"cbm.global_{global_model}.{c}" for c in "abcdekRGB")
 
 
+#: samples (pixels x lights) the shadow softness is calibrated on: 6000 pixels at 30 lights, fewer
+#: with more lights (at least MIN_CALIBRATION_PIXELS).  Measured on the real icon (72 lights):
+#: 2500 pixels choose the same (offset, softness) as 6000 and the calibration costs 2.4x less.
+CALIBRATION_SAMPLES = 180_000
+MIN_CALIBRATION_PIXELS = 1_000
+
+
 class _Subsample:
-    """A fixed subsample of pixels (about 6k) kept across tiles to calibrate the shadow softness
-    and report the training error."""
+    """A fixed subsample of about ``target`` pixels kept across tiles to calibrate the shadow
+    softness and report the training error."""
 
     def __init__(self, h: int, w: int, target: int = 6_000):
         self.stride = max(1, (h * w) // target)
@@ -138,7 +145,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
             m for m in GLOBAL_MODELS if options.global_alternatives and m != options.global_model)
         out = {name: np.empty((h, w), np.float32) for name in CBM_CHANNELS}
         extra = {name: np.empty((h, w), np.float32) for m in models[1:] for name in alternative_channels(m)}
-        sub = _Subsample(h, w)
+        sub = _Subsample(h, w, max(MIN_CALIBRATION_PIXELS, CALIBRATION_SAMPLES // n))
         flag_sigmas = terms.SPECULAR_SIGMAS["nayar" if capture.has_patterns else "approximate"]
 
         def fit_band(band):
