@@ -1,9 +1,10 @@
 """Compiled per-pixel kernels shared by the fits (numba); the CBM's own are in
 :mod:`fitting.cbm.kernels`.
 
-numba compiles each kernel on its first call and caches the machine code beside the source (or
-in the user's cache when that is read-only): the first fit after an install or an upgrade takes
-~10 s longer.  Kernels release the GIL, so the fits' thread pool runs them on every core.
+numba compiles each kernel on its first call and caches the machine code (see :func:`jit`): the
+first fit after an install or an upgrade takes ~10 s longer.  Kernels release the GIL, so the fits'
+thread pool runs them on every core.  Flags (bool arrays) reach the kernels as uint8 views
+(:func:`flags`).
 """
 
 from __future__ import annotations
@@ -37,6 +38,12 @@ def jit(fn):
         return nb.njit(cache=True, **_OPTIONS)(fn)
     except RuntimeError:
         return nb.njit(**_OPTIONS)(fn)
+
+
+def flags(a: np.ndarray) -> np.ndarray:
+    """A bool array as the kernels take flags: C-contiguous, viewed as uint8 (no copy when it is
+    contiguous already)."""
+    return np.ascontiguousarray(a, dtype=bool).view(np.uint8)
 
 
 class _CompileNotice(event.Listener):

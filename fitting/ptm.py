@@ -60,7 +60,7 @@ def fit_chroma(rgb: np.ndarray, lum: np.ndarray, mask: np.ndarray, residual: boo
     per-channel sum of squared residuals (P, 3) (:func:`fitting.kernels.fit_chroma`); else None.
     """
     chroma, sse = kernels.fit_chroma(np.ascontiguousarray(rgb, np.float32), np.ascontiguousarray(lum, np.float32),
-                                     np.ascontiguousarray(mask).view(np.uint8), residual)
+                                     kernels.flags(mask), residual)
     return chroma, (sse if residual else None)
 
 

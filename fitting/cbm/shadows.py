@@ -34,6 +34,7 @@ from scipy.spatial import Delaunay, QhullError
 from .. import basis, order
 from ..colour import linear_to_srgb
 from ..parallel import ordered_map
+from ..kernels import flags
 from . import kernels
 
 SHADOW_RULES = ("relative", "otsu")
@@ -166,7 +167,7 @@ def same_state_fraction(lit: np.ndarray, out: np.ndarray | None = None,
     h = lit.shape[0]
     r0, r1 = (0, h) if rows is None else rows
     lo, hi = max(0, r0 - HALO), min(h, r1 + HALO)
-    u = np.ascontiguousarray(lit[lo:hi]).view(np.uint8)
+    u = flags(lit[lo:hi])
     # rows r0 - HALO .. r1 + HALO of the mask with its edges replicated, HALO columns each side
     padded = cv2.copyMakeBorder(u, HALO - (r0 - lo), HALO - (hi - r1), HALO, HALO, cv2.BORDER_REPLICATE)
     own = u[r0 - lo: r1 - lo]
@@ -219,7 +220,7 @@ def _transitions(lit: np.ndarray, same: np.ndarray, edges: np.ndarray):
     Returns e, p (T,) indices, ordered by edge, and soft (len(EDGE_STEPS), T): the sigmoid of
     eq. 3.2 across the transition point of eq. 3.3, at each interpolated position.
     """
-    return kernels.transitions(np.ascontiguousarray(lit).view(np.uint8), np.ascontiguousarray(same, np.uint16),
+    return kernels.transitions(flags(lit), np.ascontiguousarray(same, np.uint16),
                                *_edge_arrays(edges))
 
 
@@ -279,7 +280,7 @@ class ShadowTraining:
         """Classifier coefficients (P, 6) from training masks (N, P) and their same-state
         fractions (N, P) uint16 (:func:`same_state_fraction`)."""
         n = lit.shape[0]
-        return kernels.classifier(np.ascontiguousarray(lit).view(np.uint8), np.ascontiguousarray(same, np.uint16),
+        return kernels.classifier(flags(lit), np.ascontiguousarray(same, np.uint16),
                                   *_edge_arrays(self.edges.reshape(-1, 2)), self.merged,
                                   np.ascontiguousarray(self.pinv[:, n:]))
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from .. import basis
 from ..linsolve import masked_lstsq
+from ..kernels import flags
 from . import kernels
 
 
@@ -42,8 +43,7 @@ def fit_direct(dl: np.ndarray, lit: np.ndarray, valid: np.ndarray, design: np.nd
     flags are taken again from that refit (a highlight pulls the first fit up, which would flag
     ordinary samples), then the final fit.  ``level`` (P,) is the pixel's reference direct level.
     """
-    usable = np.ascontiguousarray(lit & valid).view(np.uint8)
-    coeffs, spec, sigma = kernels.fit_direct(np.ascontiguousarray(dl, np.float32), usable,
+    coeffs, spec, sigma = kernels.fit_direct(np.ascontiguousarray(dl, np.float32), flags(lit & valid),
                                              np.asarray(design, np.float64), np.ascontiguousarray(level, np.float32),
                                              np.float32(flag_sigmas), np.float32(SPECULAR_MIN_FRACTION), FLAG_ROUNDS)
     return coeffs, spec.view(bool), sigma
@@ -94,7 +94,7 @@ def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, pr
     u, v = (np.ascontiguousarray(c, np.float32) for c in basis.direction_coords(directions, light_basis))
     p = resid.shape[1]
     min_lobe = np.zeros(p, np.float32) if sigma is None else np.float32(MIN_PEAK_SIGMAS) * sigma.astype(np.float32)
-    return kernels.fit_specular(np.ascontiguousarray(resid, np.float32), np.ascontiguousarray(spec).view(np.uint8),
+    return kernels.fit_specular(np.ascontiguousarray(resid, np.float32), flags(spec),
                                 u, v, np.float32(prior_delta), min_lobe, np.float32(DELTA_RANGE[0]),
                                 np.float32(DELTA_RANGE[1]))
 
@@ -109,10 +109,9 @@ def direct_colour(d: np.ndarray, dl: np.ndarray, design: np.ndarray, coeffs: np.
     samples; the tint is the RGB residual d - shading * chroma over the luminance residual at the
     specular samples (1 where a pixel has none).  One pass (:func:`.kernels.direct_colour`).
     """
-    u8 = lambda flags: np.ascontiguousarray(flags).view(np.uint8)
     return kernels.direct_colour(np.ascontiguousarray(d, np.float32), np.ascontiguousarray(dl, np.float32),
                                  np.asarray(design, np.float64), np.ascontiguousarray(coeffs, np.float32),
-                                 u8(usable), u8(spec))
+                                 flags(usable), flags(spec))
 
 
 # ---- global ----------------------------------------------------------------------------------
