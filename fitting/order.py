@@ -98,5 +98,5 @@ def median(a: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
     with np.errstate(invalid="ignore"):  # inf - inf in the columns without a valid sample, replaced below
         out = lo + (hi - lo) * s.dtype.type(0.5)
     if none.any():  # no valid sample: the median of them all
-        out[none] = percentiles(a, [50])[0][none]
+        out[none] = median(a[:, none])
     return out

@@ -160,16 +160,17 @@ def fit_global(gl: np.ndarray, valid: np.ndarray, directions: np.ndarray, global
     The plain forms share one design matrix: one pseudo-inverse for all fully valid pixels.
     """
     A = global_design(directions, global_model, light_basis)
+    mask = None if valid.all() else valid  # the common case: no clipped sample, no per-pixel masks
     if global_model == "gaussian":
         # Guard the logarithm: zero global (a fully shadowed neighbourhood) has no log, and dark
         # samples are dominated by noise whose relative error explodes in log space, pulling the
         # whole Gaussian down.  Raise each sample to 5% of the pixel's brightest global sample
         # (and at least LOG_FLOOR): the fit then follows the bright, informative part of the lobe.
-        top = (gl if valid.all() else np.where(valid, gl, 0)).max(axis=0)
+        top = (gl if mask is None else np.where(mask, gl, 0)).max(axis=0)
         y = np.maximum(gl, np.maximum(LOG_FLOOR_FRACTION * top, np.float32(LOG_FLOOR))[None])
         # the design is fitted to -ln G; least squares is linear, so fit ln G and negate
-        return -masked_lstsq(A, np.log(y, out=y), valid)
-    x = masked_lstsq(A, gl, valid)
+        return -masked_lstsq(A, np.log(y, out=y), mask)
+    x = masked_lstsq(A, gl, mask)
     if global_model == "paraboloid":  # (a, b, c, d, e) -> (a, b, 0, c, d, e) in the stored order
         x = np.concatenate([x[:, :2], np.zeros((len(x), 1), np.float32), x[:, 2:]], axis=1)
     return x
