@@ -7,8 +7,11 @@ from __future__ import annotations
 
 import os
 import platform
+import subprocess
+import sys
 import time
 
+import numba
 import numpy as np
 
 from . import colour
@@ -24,8 +27,6 @@ def machine() -> str:
             cpu = next(l.split(":", 1)[1].strip() for l in f if l.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    import numba
-
     return f"{cpu}, {os.cpu_count()} cores, numpy {np.__version__}, numba {numba.__version__}"
 
 
@@ -90,9 +91,6 @@ def _peak_child(size: int, n_lights: int, model: str) -> None:
 
 def _fit_peak_mb(size: int, n_lights: int, model: str) -> float | None:
     """:func:`_peak_child` in a subprocess; None where /proc is not there to ask (not Linux)."""
-    import subprocess
-    import sys
-
     code = f"from fitting.bench import _peak_child; _peak_child({size}, {n_lights}, {model!r})"
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     try:
@@ -106,7 +104,8 @@ CBM_TARGET = 4.0
 
 
 def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=("ptm", "cbm")) -> str:
-    """Fit time per model beside one pass over the stack, and traced peak memory of each fit.
+    """Fit time per model beside one pass over the stack, and the peak resident memory of each fit
+    (:func:`_peak_child`).
 
     Each repeat runs every step once, one after the other, and each step reports its best time:
     on a shared machine whose speed drifts, interleaving keeps the ratios between steps fair.
