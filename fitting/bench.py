@@ -14,9 +14,9 @@ import time
 import numba
 import numpy as np
 
-from . import colour
-from .capture import Capture, CaptureSpec, LightSpec
-from .pipeline import FitOptions, fit_capture
+from cbm.fitting import colour
+from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec
+from cbm.fitting.pipeline import FitOptions, fit_capture
 
 
 def machine() -> str:
@@ -61,9 +61,9 @@ def _separation_pass(capture: Capture) -> None:
     """The approximate separation alone, as the CBM fit runs it (built once, applied to the row
     bands the fit reads, the threshold subsample and then every band, on the same thread pool),
     with the decoding of those bands."""
-    from .cbm import read_plan
-    from .parallel import ordered_map
-    from .separation import ApproximateSeparation
+    from cbm.fitting.models.cbm.fit import read_plan
+    from cbm.fitting.numerics.parallel import ordered_map
+    from cbm.fitting.separation import ApproximateSeparation
 
     approx = ApproximateSeparation(capture)
     bands, sampled = read_plan(capture)
@@ -91,7 +91,7 @@ def _peak_child(size: int, n_lights: int, model: str) -> None:
 
 def _fit_peak_mb(size: int, n_lights: int, model: str) -> float | None:
     """:func:`_peak_child` in a subprocess; None where /proc is not there to ask (not Linux)."""
-    code = f"from fitting.bench import _peak_child; _peak_child({size}, {n_lights}, {model!r})"
+    code = f"from cbm.fitting.bench import _peak_child; _peak_child({size}, {n_lights}, {model!r})"
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     try:
         return float(run.stdout.strip().splitlines()[-1])

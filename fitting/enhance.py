@@ -23,10 +23,11 @@ from enum import Enum
 
 import numpy as np
 
-from .errors import CbmError
-from .evaluate import CBMSettings, cbm_normals, cbm_planes, direct_value, global_value, ptm_value, shade_ptm
-from .lights import Light
-from .modelfile import Model, PTM_CHANNELS
+from cbm.fitting.errors import CbmError
+from cbm.fitting.models.settings import CBMSettings
+from cbm.fitting.models.reference import cbm_normals, cbm_planes, direct_value, global_value, ptm_value, shade_ptm
+from cbm.fitting.lights import Light
+from cbm.fitting.io.modelfile import Model, PTM_CHANNELS
 
 
 class Enhance(Enum):
@@ -102,7 +103,7 @@ def diffuse_gain_coeffs(coeffs: np.ndarray, lu0, lv0, gain: float) -> np.ndarray
         a5' = (1 - g)(a0 lu0^2 + a1 lv0^2 + a2 lu0 lv0) + (a3 - a3') lu0 + (a4 - a4') lv0 + a5
 
     so L'(l) = L(l0) + grad L(l0) . (l - l0) + g (L(l) - L(l0) - grad L(l0) . (l - l0)).  (lu0, lv0)
-    is the PTM's maximum, where the normal points (:func:`fitting.ptm.ptm_normals`' x, y).
+    is the PTM's maximum, where the normal points (:func:`cbm.fitting.models.ptm.ptm_normals`' x, y).
     coeffs : (..., 6);  lu0, lv0 : (...) -> (..., 6)
     """
     a0, a1, a2, a3, a4, a5 = np.moveaxis(np.asarray(coeffs, np.float32), -1, 0)
@@ -168,8 +169,7 @@ def render_enhanced(model: Model, which: str, lights: list[Light], enhance: Enha
 
     (Unsharp masking works on the displayed image; see :func:`unsharp_value`.)
     """
-    from .evaluate import render
-    from .ptm import ptm_normals
+    from cbm.fitting.models.ptm import ptm_normals
 
     if which not in enhance.models:
         raise CbmError(f"--enhance {enhance.value} applies to {' and '.join(enhance.models)} only, not {which}; "

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import CbmError
+from cbm.fitting.errors import CbmError
 
 MAX_LIGHTS = 16
 

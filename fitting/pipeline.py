@@ -1,6 +1,6 @@
 """The main jobs, shared by the CLI, the demo and the benchmarks: fit a capture, evaluate it.
 
-``fit_capture`` turns a loaded capture into a :class:`~fitting.modelfile.Model` holding every
+``fit_capture`` turns a loaded capture into a :class:`~cbm.fitting.io.modelfile.Model` holding every
 requested model; ``evaluate_heldout`` renders each model at the lights of a held-out capture and
 compares with its photos.
 """
@@ -15,13 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
-from . import kernels, ptm
-from .capture import Capture
-from .cbm import CBMOptions, fit_cbm
-from .errors import CbmError
-from .evaluate import ErrorStats, GLOBAL_MODELS, error_stats, highlight_recall, render, sharpness, ssim
-from .lights import Light, make_light
-from .modelfile import Model
+from cbm.fitting.numerics import kernels
+from cbm.fitting.models import ptm
+from cbm.fitting.io.capture import Capture
+from cbm.fitting.models.cbm.fit import CBMOptions, fit_cbm
+from cbm.fitting.errors import CbmError
+from cbm.fitting.metrics import ErrorStats, error_stats, highlight_recall, sharpness, ssim
+from cbm.fitting.models.settings import GLOBAL_MODELS
+from cbm.fitting.models.reference import render
+from cbm.fitting.lights import Light, make_light
+from cbm.fitting.io.modelfile import Model
 
 AVAILABLE_MODELS = ("ptm", "cbm")
 
@@ -149,7 +152,7 @@ def evaluate_heldout(model: Model, heldout: Capture, models: tuple[str, ...] | N
 
 
 def _truth_measures(model: Model, models, lights: list[Light], photos: np.ndarray, truth_dir: Path) -> dict:
-    from .fileio import read_exr_rgb, read_image
+    from cbm.fitting.io.images import read_exr_rgb, read_image
 
     cs = model.color_space
     out: dict[str, object] = {}
@@ -188,7 +191,7 @@ def _truth_measures(model: Model, models, lights: list[Light], photos: np.ndarra
 
 def global_view(model: Model, global_model: str) -> Model | None:
     """The model with its global term replaced by a stored alternative (or itself), or None."""
-    from .cbm import alternative_channels
+    from cbm.fitting.models.cbm.fit import alternative_channels
 
     main = model.meta.get("cbm", {}).get("global_model", "gaussian")
     if global_model == main:
@@ -232,8 +235,8 @@ def separation_report(capture: Capture, truth_dir: Path) -> dict:
     """Direct/global from the approximate separation (full photos only) and from Nayar's (the
     patterns) against the simulator's truth, and against each other: RMSE in 8-bit units and
     the mean absolute error relative to the mean true component, averaged over lights."""
-    from .fileio import read_exr_rgb
-    from .separation import ApproximateSeparation, nayar_separation
+    from cbm.fitting.io.images import read_exr_rgb
+    from cbm.fitting.separation import ApproximateSeparation, nayar_separation
 
     if not capture.has_patterns:
         raise CbmError(f"{capture.spec.source}: no pattern photos; separation is measured on a capture that has them "

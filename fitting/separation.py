@@ -21,10 +21,10 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from . import order
-from .capture import Capture, Tile
-from .colour import FLOAT
-from .parallel import ordered_map
+from cbm.fitting.numerics import order_statistics as order
+from cbm.fitting.io.capture import Capture, Tile
+from cbm.fitting.colour import FLOAT
+from cbm.fitting.numerics.parallel import ordered_map
 
 
 def nayar_separation(lmax: np.ndarray, lmin: np.ndarray, lit_fraction: float = 0.5,

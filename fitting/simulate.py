@@ -31,10 +31,11 @@ import numpy as np
 import scipy.fft
 from scipy.spatial import cKDTree
 
-from .colour import FLOAT, grey, to_uint8
-from .errors import CbmError
-from .fileio import atomic_output, write_exr_rgb, write_png
-from .progress import Progress
+from cbm.fitting.colour import FLOAT, grey, to_uint8
+from cbm.fitting.errors import CbmError
+from cbm.fitting.io.atomic import atomic_output
+from cbm.fitting.io.images import write_exr_rgb, write_png
+from cbm.fitting.progress import Progress
 
 SURFACES = ("sponge", "cloth", "granite", "sand")
 

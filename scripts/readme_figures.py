@@ -21,14 +21,14 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from fitting.fileio import write_png
-from fitting.pictures import labelled_row, stack_rows
+from cbm.fitting.io.images import write_png
+from cbm.fitting.pictures import labelled_row, stack_rows
 
 LIGHT = "0.5,0.5,0.707"
 
 
 def cbm(*args: str) -> None:
-    subprocess.run([sys.executable, "-m", "viewer.cli", *args], check=True, stdout=subprocess.DEVNULL)
+    subprocess.run([sys.executable, "-m", "cbm.cli", *args], check=True, stdout=subprocess.DEVNULL)
 
 
 def png(path: Path) -> np.ndarray:

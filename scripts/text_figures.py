@@ -12,10 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fitting.fileio import write_png  # noqa: E402
-from fitting.text import benchmark, binarize  # noqa: E402
+from cbm.fitting.io.images import write_png  # noqa: E402
+from cbm.fitting.text import benchmark, binarize  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -1,6 +1,6 @@
 """Train the linear text/non-text classifier of the ICA binarizer and write assets/text_classifier.json.
 
-Training data: generated word images (fitting.text.benchmark) with a seed different from the one
+Training data: generated word images (cbm.fitting.text.benchmark) with a seed different from the one
 ``cbm eval-text`` uses by default (0), so the benchmark is not scored on its own training set. For
 every image, each of the 12 Otsu candidates of its FastICA components (2 representations x 3
 components x 2 polarities) is labelled text when it
@@ -18,9 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fitting.text import benchmark, binarize  # noqa: E402
+from cbm.fitting.text import benchmark, binarize  # noqa: E402
 
 
 def dataset(n: int, seed: int):
@@ -66,7 +65,7 @@ def main(argv=None) -> int:
     picked = f[np.arange(len(f)), np.argmax(s, axis=1)]
     best = f.max(axis=1)
     main_rows = np.array([g in benchmark.MAIN_GROUPS for g in groups])
-    info = {"trained_on": f"fitting.text.benchmark.generate(n={a.n}, seed={a.seed})",
+    info = {"trained_on": f"cbm.fitting.text.benchmark.generate(n={a.n}, seed={a.seed})",
             "images": len(f), "picked_best_fraction": float(np.mean(picked >= best - 1.0)),
             "mean_f_picked_main": float(picked[main_rows].mean()), "mean_f_oracle_main": float(best[main_rows].mean())}
     a.out.write_text(clf.to_json(**info) + "\n")

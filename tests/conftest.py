@@ -40,7 +40,7 @@ def write_lp(path: Path, names: list[str], dirs: np.ndarray, count: bool = True,
 @pytest.fixture
 def make_capture(tmp_path):
     """Write images (list of (H, W, 3) uint8/uint16) and an .lp file; returns the .lp path."""
-    from fitting.fileio import write_png
+    from cbm.fitting.io.images import write_png
 
     def make(images, dirs, folder: str = "cap", names=None) -> Path:
         root = tmp_path / folder
@@ -60,7 +60,7 @@ def gl_ctx():
     A machine without the EGL/GL stack fails here with the CbmError that names the packages to
     install (it is not skipped).
     """
-    from viewer.gl.context import create_context
+    from cbm.viewer.gl.context import create_context
 
     ctx = create_context()
     yield ctx
@@ -84,7 +84,7 @@ def _gl_error_check(request):
 @pytest.fixture
 def cli_ctx(gl_ctx, monkeypatch):
     """Front ends get the session's context instead of making (and releasing) their own."""
-    from viewer.gl import context
+    from cbm.viewer.gl import context
 
     monkeypatch.setattr(context, "standalone", contextlib.contextmanager(lambda: (yield gl_ctx)))
     return gl_ctx
@@ -96,8 +96,8 @@ def shadowed_word(width: float = 2.0, snap_edge: bool = False) -> tuple[np.ndarr
     Returns the 8-bit sRGB image, the true text mask and the shadow edge's column (0.55 of the
     width, rounded down when ``snap_edge``); ``width`` is the sigmoid width of the shadow edge, px.
     """
-    from fitting.colour import linear_to_srgb
-    from fitting.text import benchmark
+    from cbm.fitting.colour import linear_to_srgb
+    from cbm.fitting.text import benchmark
 
     fonts = benchmark.font_files()
     glyphs = benchmark._glyphs("Shadow", fonts[0] if fonts else None, 40, 12)

@@ -2,7 +2,7 @@
 
 import re
 
-from fitting.bench import fit_benchmark
+from cbm.fitting.bench import fit_benchmark
 
 
 def test_fit_benchmark_reports_every_step_the_ratio_and_peak_memory():

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from conftest import REAL_CAPTURE, hemisphere_lights, write_lp
-from fitting import colour
-from fitting.capture import load_capture, read_spec
-from fitting.errors import CaptureError
-from fitting.fileio import write_exr_rgb, write_png
+from cbm.fitting import colour
+from cbm.fitting.io.capture import load_capture, read_spec
+from cbm.fitting.errors import CaptureError
+from cbm.fitting.io.images import write_exr_rgb, write_png
 
 
 def _imgs(n, h=6, w=5, dtype=np.uint8, seed=0):
@@ -169,7 +169,7 @@ def test_error_one_pattern(tmp_path):
 
 
 def test_error_too_few_lights_for_model(make_capture):
-    from fitting.ptm import fit_ptm
+    from cbm.fitting.models.ptm import fit_ptm
 
     cap = load_capture(make_capture(_imgs(4), hemisphere_lights(4)))
     with pytest.raises(CaptureError, match="4 lights, but PTM has 6 unknowns"):

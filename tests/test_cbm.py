@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from conftest import hemisphere_lights
-from fitting import basis
-from fitting.capture import Capture, CaptureSpec, LightSpec
-from fitting.cbm import CBMOptions, fit_cbm, shadows, terms
-from fitting.evaluate import global_value, specular_value
-from fitting.lights import make_light
-from fitting.modelfile import CBM_CHANNELS, Model
+from cbm.fitting.models import basis
+from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec
+from cbm.fitting.models.cbm.fit import CBMOptions, fit_cbm
+from cbm.fitting.models.cbm import shadows, terms
+from cbm.fitting.models.reference import global_value, specular_value
+from cbm.fitting.lights import make_light
+from cbm.fitting.io.modelfile import CBM_CHANNELS, Model
 
 
 def test_otsu_matches_brute_force():
@@ -224,7 +225,7 @@ def test_pathological_pixels_are_finite(direct):
     for name, arr in {**fit.channels, **fit.extra}.items():
         assert np.isfinite(arr).all(), name
     assert (fit.channels["cbm.spec.delta"] > 0).all()
-    from fitting.evaluate import render_cbm
+    from cbm.fitting.models.reference import render_cbm
 
     model = Model(fit.channels, {"cbm": fit.meta()})
     img = render_cbm(model, [make_light((0.3, 0.2, 0.9)), make_light((-0.5, 0.1, 0.5))])
@@ -245,8 +246,8 @@ def test_cbm_channels_complete_and_meta():
 def test_light_basis_in_file_drives_the_render():
     """The classifier and the lobe are evaluated in the coordinates they were fitted in, and files
     that predate the choice (no light_basis) are read as (lu, lv)."""
-    from fitting.evaluate import CBMSettings
-    from fitting.errors import CbmError
+    from cbm.fitting.models.settings import CBMSettings
+    from cbm.fitting.errors import CbmError
 
     assert CBMSettings.from_meta({"cbm": {}}).light_basis == "lu_lv"
     with pytest.raises(CbmError, match="light basis 'polar'"):
@@ -254,7 +255,7 @@ def test_light_basis_in_file_drives_the_render():
     # a classifier lit where u > 0.3, at a light whose lu is 0.5: stereographic u = 0.5 / (1 + lz) < 0.3
     coeffs = np.array([0, 0, 0, 1.0, 0, -0.3], np.float32)
     lu, lv = 0.5, 0.0
-    from fitting.evaluate import shadow_mask_value
+    from cbm.fitting.models.reference import shadow_mask_value
 
     assert shadow_mask_value(coeffs, lu, lv, 0.01, "lu_lv") == 1.0
     assert shadow_mask_value(coeffs, lu, lv, 0.01, "stereographic") == 0.0
@@ -266,7 +267,7 @@ def test_light_basis_in_file_drives_the_render():
 
 
 def test_too_few_lights_for_cbm():
-    from fitting.errors import CaptureError
+    from cbm.fitting.errors import CaptureError
 
     with pytest.raises(CaptureError, match="CBM has 6 unknowns"):
         fit_cbm(_memory_capture(np.ones((5, 2, 2, 3)), hemisphere_lights(5)))
@@ -312,14 +313,14 @@ def test_thresholds_from_a_subsample_of_bands(monkeypatch):
     """A large image takes its shadow thresholds from every k-th row band: the fit reads those
     bands first, and the shadow masks it learns agree with those from the whole image's thresholds
     (Otsu's threshold may move inside an empty valley of the histogram; the masks do not)."""
-    import fitting.cbm as cbm
-    from fitting.bench import synthetic_capture
+    from cbm.fitting.models.cbm import fit as cbm_fit
+    from cbm.fitting.bench import synthetic_capture
 
     cap = synthetic_capture(512, 12)  # 2x THRESHOLD_PIXELS: every other band
-    bands, sampled = cbm.read_plan(cap)
+    bands, sampled = cbm_fit.read_plan(cap)
     assert sampled == bands[::2]
     part = fit_cbm(cap, CBMOptions(progress=False))
-    monkeypatch.setattr(cbm, "THRESHOLD_PIXELS", 512 * 512)
+    monkeypatch.setattr(cbm_fit, "THRESHOLD_PIXELS", 512 * 512)
     full = fit_cbm(cap, CBMOptions(progress=False))
     q = lambda f, lu, lv: basis.biquadratic_value(np.stack([f.channels[f"cbm.shadow.a{i}"] for i in range(6)], -1),
                                                   *basis.light_coords(lu, lv, "stereographic"))

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import hemisphere_lights
-from viewer.cli import COMMANDS, _parser, main
+from cbm.cli import COMMANDS, build_parser, main
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +28,7 @@ def small_model(small_capture, tmp_path_factory):
 
 
 def test_every_command_has_help_with_an_example(capsys):
-    sub = next(a for a in _parser()._actions if a.dest == "command")
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
     for name in COMMANDS:
         text = sub.choices[name].format_help()
         assert "example:" in text and f"cbm {name}" in text, name
@@ -79,7 +79,7 @@ def test_bad_inputs_give_one_line_and_no_output(small_capture, small_model, tmp_
 
 def test_manifest_from_an_lp_loads_the_same_capture(tmp_path, capsys):
     from conftest import REAL_CAPTURE
-    from fitting.capture import load_capture
+    from cbm.fitting.io.capture import load_capture
 
     out = tmp_path / "sub" / "capture.json"
     assert main(["manifest", str(REAL_CAPTURE), "-o", str(out)]) == 0

@@ -1,24 +1,25 @@
 """Enhancement views (specular enhancement, diffuse gain, unsharp masking): the shaders against
-their numpy twins in fitting.enhance, the diffuse-gain algebra, and ``cbm render --enhance``."""
+their numpy twins in cbm.fitting.enhance, the diffuse-gain algebra, and ``cbm render --enhance``."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from fitting import basis, colour
-from fitting.enhance import (Enhance, EnhanceParams, blur_weights, diffuse_gain_coeffs, render_enhanced,
-                             specular_enhance_value, unsharp_value)
-from fitting.errors import CbmError
-from fitting.evaluate import exposure_to_uint8, render_cbm, render_ptm
-from fitting.fileio import read_image
-from fitting.modelfile import CBM_CHANNELS, Model, write_model
-from fitting.ptm import ptm_normals
+from cbm.fitting.models import basis
+from cbm.fitting import colour
+from cbm.fitting.enhance import Enhance, EnhanceParams, blur_weights, diffuse_gain_coeffs, render_enhanced, specular_enhance_value, unsharp_value
+from cbm.fitting.errors import CbmError
+from cbm.fitting.models.reference import exposure_to_uint8, render_cbm, render_ptm
+from cbm.fitting.io.images import read_image
+from cbm.fitting.io.modelfile import CBM_CHANNELS, Model, write_model
+from cbm.fitting.models.ptm import ptm_normals
 from test_render import TWO_LIGHTS, random_model
-from viewer.camera import PlaneCamera
-from viewer.headless import DEFAULT_LIGHT
-from viewer.meshes import plane
-from viewer.renderer import Mode, Output, Renderer, Variant, View
+from cbm.viewer.camera import PlaneCamera
+from cbm.viewer.headless import DEFAULT_LIGHT
+from cbm.viewer.meshes import plane
+from cbm.fitting.models.views import Mode
+from cbm.viewer.renderer import Output, Renderer, Variant, View
 
 #: float32 sums over lights; the PTM's normals come from float64 numpy against float32 GLSL, and
 #: the specular lobe's exponent multiplies that difference (75 * 1e-6 on llvmpipe; margin for GPUs)
@@ -165,7 +166,7 @@ def test_enhance_params_are_checked():
 
 
 def test_cli_render_enhance_writes_files(cli_ctx, tmp_path):
-    from viewer.cli import main
+    from cbm.cli import main
 
     model = random_model(h=16, w=20, seed=25)
     write_model(tmp_path / "m.exr", model)
@@ -186,7 +187,7 @@ def test_cli_render_enhance_writes_files(cli_ctx, tmp_path):
     (["--enhance", "diffuse-gain", "--gain", "20"], "--gain"),
 ])
 def test_cli_render_enhance_bad_combinations(cli_ctx, tmp_path, capsys, args, message):
-    from viewer.cli import main
+    from cbm.cli import main
 
     full = random_model(h=8, w=8, seed=26)
     cbm_only = Model({k: full.channels[k] for k in CBM_CHANNELS}, full.meta)

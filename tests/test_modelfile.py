@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from fitting.errors import ModelFileError
-from fitting.fileio import write_exr_channels, write_exr_rgb
-from fitting.modelfile import PTM_CHANNELS, TEXTURES, CBM_CHANNELS, Model, read_model, write_model
+from cbm.fitting.errors import ModelFileError
+from cbm.fitting.io.images import write_exr_channels, write_exr_rgb
+from cbm.fitting.io.modelfile import PTM_CHANNELS, TEXTURES, CBM_CHANNELS, Model, read_model, write_model
 
 
 def _model(h=5, w=4, names=PTM_CHANNELS):

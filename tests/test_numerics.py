@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from fitting import order
-from fitting.linsolve import cholesky_solve, masked_lstsq
+from cbm.fitting.numerics import order_statistics as order
+from cbm.fitting.numerics.linsolve import cholesky_solve, masked_lstsq
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 7, 16, 30, 33, order.NETWORK_MAX_LIGHTS, 72])
@@ -77,7 +77,7 @@ def test_singular_pixels_stay_finite():
 
 
 def test_ordered_map_keeps_order_and_raises():
-    from fitting.parallel import ordered_map
+    from cbm.fitting.numerics.parallel import ordered_map
 
     assert list(ordered_map(lambda x: x * x, range(50), threads=3)) == [x * x for x in range(50)]
 
@@ -91,8 +91,8 @@ def test_ordered_map_keeps_order_and_raises():
 
 
 def test_bad_thread_count_is_a_clear_error(monkeypatch):
-    from fitting.errors import CbmError
-    from fitting.parallel import workers
+    from cbm.fitting.errors import CbmError
+    from cbm.fitting.numerics.parallel import workers
 
     monkeypatch.setenv("CBM_THREADS", "two")
     with pytest.raises(CbmError, match="CBM_THREADS='two': give a whole number"):
@@ -101,8 +101,8 @@ def test_bad_thread_count_is_a_clear_error(monkeypatch):
 
 def test_threaded_fit_equals_one_thread(monkeypatch):
     """Bands on a thread pool give exactly the single-threaded coefficients."""
-    from fitting.bench import synthetic_capture
-    from fitting.cbm import CBMOptions, fit_cbm
+    from cbm.fitting.bench import synthetic_capture
+    from cbm.fitting.models.cbm.fit import CBMOptions, fit_cbm
 
     cap = synthetic_capture(64, 12)
     fits = []
@@ -118,7 +118,7 @@ def test_kernels_compile_where_numba_finds_no_cache_folder(monkeypatch):
     # still be built, caching in the temporary folder (seen on a read-only tmpfs: import failed)
     import numba
 
-    from fitting import kernels
+    from cbm.fitting.numerics import kernels
 
     real = numba.njit
     monkeypatch.setattr(numba.config, "CACHE_DIR", "")
@@ -137,7 +137,7 @@ def test_kernels_compile_where_numba_finds_no_cache_folder(monkeypatch):
 def test_compile_notice_says_once_that_kernels_compile(capsys):
     import numba
 
-    from fitting import kernels
+    from cbm.fitting.numerics import kernels
 
     with kernels.compile_notice(True):
         numba.njit(lambda x: x * 2)(3)  # uncached: numba compiles

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from conftest import hemisphere_lights
-from fitting import basis
-from fitting.capture import Capture, CaptureSpec, LightSpec
-from fitting.linsolve import masked_lstsq
-from fitting.ptm import fit_ptm, fit_tile, ptm_normals
+from cbm.fitting.models import basis
+from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec
+from cbm.fitting.numerics.linsolve import masked_lstsq
+from cbm.fitting.models.ptm import fit_ptm, fit_tile, ptm_normals
 
 
 def _float_capture(rgb: np.ndarray, dirs: np.ndarray) -> Capture:

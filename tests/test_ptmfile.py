@@ -9,12 +9,14 @@ import numpy as np
 import pytest
 
 from conftest import REAL_CAPTURE
-from fitting import ptmfile as pf
-from fitting.evaluate import exposure_to_uint8, render_ptm
-from fitting.fileio import read_exr_rgb, read_image
-from fitting.lights import make_light
-from fitting.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model, read_model, write_model
-from viewer.cli import main
+from cbm.fitting.io import ptmfile as pf
+from cbm.fitting.io.model_loader import load_any_model
+from cbm.fitting.models import display_ptm as dp
+from cbm.fitting.models.reference import exposure_to_uint8, render_ptm
+from cbm.fitting.io.images import read_exr_rgb, read_image
+from cbm.fitting.lights import make_light
+from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model, read_model, write_model
+from cbm.cli import main
 
 SCALE = [0.5, 1.0, 2.0, 0.25, 1.5, 1.0]
 BIAS = [10, 20, 30, 40, 50, 0]
@@ -84,7 +86,7 @@ def test_imported_lrgb_renders_exactly_as_rtiviewer(tmp_path):
     data, coef, rgb = _lrgb_file(h=4, w=5)
     path = tmp_path / "hand.ptm"
     path.write_bytes(data)
-    model = pf.read_ptm_model(path)
+    model = dp.read_ptm_model(path)
     assert model.models == ["ptm"] and model.meta["ptm_space"] == "display" and model.color_space == "linear"
     a = _expected(coef)
     for d in [(0.0, 0.0, 1.0), (0.6, -0.3, 0.74), (-0.5, 0.7, 0.5)]:
@@ -107,10 +109,10 @@ def test_rgb_file_becomes_an_lrgb_model(tmp_path):
     q = pf.quantise(coeffs)
     ptm = pf.PTMFile(pf.FORMAT_RGB, q.codes, q.scale, q.bias)
     pf.write_ptm(tmp_path / "rgb.ptm", ptm)
-    model = pf.read_ptm_model(tmp_path / "rgb.ptm")
+    model = dp.read_ptm_model(tmp_path / "rgb.ptm")
     err = model.meta["errors"]["ptm"]
     assert err["rgb_to_lrgb_rms_8bit"] < 0.5 and err["rgb_to_lrgb_max_8bit"] < 2.0
-    for d in pf.check_directions():
+    for d in dp.check_directions():
         light = make_light(d)
         got = render_ptm(model, [light]).clip(0, 1) * 255
         assert np.abs(got - ptm.display(*light.uv)).max() < 2.0
@@ -152,7 +154,7 @@ def test_model_written_as_ptm_reads_back_within_the_quantisation_step(tmp_path):
     write_model(tmp_path / "m.exr", model)
     assert main(["export", str(tmp_path / "m.exr"), "-o", str(tmp_path / "m.ptm")]) == 0
     ptm = pf.read_ptm(tmp_path / "m.ptm")
-    back = pf.load_any_model(tmp_path / "m.ptm")
+    back = load_any_model(tmp_path / "m.ptm")
     for i, name in enumerate(PTM_CHANNELS[:6]):
         step = ptm.scale[i] / 255.0  # one byte, in the model's 0..1 units
         assert np.abs(back.channels[name] - model.channels[name]).max() <= step / 2 * (1 + 1e-4)
@@ -260,8 +262,8 @@ def test_cbm_normal_map_from_the_direct_term(tmp_path):
 
 @pytest.fixture(scope="module")
 def real_model(tmp_path_factory):
-    from fitting.capture import load_capture
-    from fitting.ptm import fit_ptm
+    from cbm.fitting.io.capture import load_capture
+    from cbm.fitting.models.ptm import fit_ptm
 
     cap = load_capture(REAL_CAPTURE, scale=0.5, progress=False)
     model = Model(fit_ptm(cap, progress=False).channels(), {"color_space": cap.color_space})
@@ -279,17 +281,17 @@ def test_real_capture_model_to_ptm_and_back(real_model, tmp_path, capsys):
     assert main(["import", str(ptm_path), "-o", str(back_path)]) == 0
     back = read_model(back_path)
     # the display-space PTM before quantisation, as export fitted it
-    dirs = pf.sample_directions()
-    fit = pf.fit_display(pf.model_bands(model, "ptm", dirs), dirs, model.shape, pf.FORMAT_LRGB)
+    dirs = dp.sample_directions()
+    fit = dp.fit_display(dp.model_bands(model, "ptm", dirs), dirs, model.shape, pf.FORMAT_LRGB)
     assert fit.error.rms < 10.0  # the biquadratic in display space against sRGB(linear PTM); measured 8.5
-    for d in pf.check_directions():
+    for d in dp.check_directions():
         light = make_light(d)
         want = np.round(pf.display_value(fit.coeffs, fit.chroma, *light.uv)).astype(int)
         got = exposure_to_uint8(render_ptm(back, [light]), 1.0, back.color_space).astype(int)
         diff = np.abs(got - want)
         assert diff.max() <= 3 and np.sqrt(np.mean(diff ** 2.0)) < 1.0, (d, diff.max())
     # straight from the photos: a better display-space fit than through the linear model
-    direct, report = pf.export_ptm(cap)
+    direct, report = dp.export_ptm(cap)
     assert report.render.max <= 3.0 and report.fit.rms < 25.0
 
 

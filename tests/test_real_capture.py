@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from conftest import REAL_CAPTURE
-from fitting.capture import load_capture, read_spec
-from fitting.evaluate import error_stats
-from fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table
+from cbm.fitting.io.capture import load_capture, read_spec
+from cbm.fitting.metrics import error_stats
+from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table
 
 HELD_OUT = 8
 

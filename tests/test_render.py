@@ -10,18 +10,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fitting.errors import CbmError
-from fitting.evaluate import (COMPONENTS, DIRECT_MODELS, GLOBAL_MODELS, exposure_to_uint8, ptm_value,
-                              render_cbm, render_ptm)
-from fitting.fileio import read_image, write_png
-from fitting.lights import make_light
-from fitting.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model, write_model
-from viewer.bench_render import synthetic_model
-from viewer.camera import OrbitCamera, PlaneCamera, parse_camera
-from viewer.headless import frame_path, render_image
-from viewer.lights import BLOCK_DTYPE, PointLight, orbit_lights, pack_lights
-from viewer.meshes import get_mesh, load_mesh, plane, sphere, tangent_frames, teapot
-from viewer.renderer import Component, Mode, Output, Renderer, Variant, View, diff_value
+from cbm.fitting.errors import CbmError
+from cbm.fitting.models.views import Component, values
+from cbm.fitting.models.reference import exposure_to_uint8, ptm_value, render_cbm, render_ptm
+from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS
+from cbm.fitting.io.images import read_image, write_png
+from cbm.fitting.lights import make_light
+from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model, write_model
+from cbm.viewer.bench_render import synthetic_model
+from cbm.viewer.camera import OrbitCamera, PlaneCamera, parse_camera
+from cbm.viewer.headless import frame_path, render_image
+from cbm.viewer.lights import BLOCK_DTYPE, PointLight, orbit_lights, pack_lights
+from cbm.viewer.meshes import get_mesh, load_mesh, plane, sphere, tangent_frames, teapot
+from cbm.fitting.models.views import Component, Mode
+from cbm.viewer.renderer import Output, Renderer, Variant, View, diff_value
 
 #: 8-bit outputs may differ by one level where a value rounds at .5 (pow/exp last-bit differences)
 UINT8_TOL = 1
@@ -103,7 +105,7 @@ def test_cbm_forms_match_twin(renderer, global_model, direct_model):
     _close(gpu(renderer, model, TWO_LIGHTS), render_cbm(model, TWO_LIGHTS))
 
 
-@pytest.mark.parametrize("component", COMPONENTS)
+@pytest.mark.parametrize("component", values(Component))
 def test_cbm_components_match_twin(renderer, component):
     model = random_model(seed=4, direct_model="lambert")
     _close(gpu(renderer, model, TWO_LIGHTS, component=component), render_cbm(model, TWO_LIGHTS, component))
@@ -315,7 +317,7 @@ def test_teapot_matches_golden_image(gl_ctx):
 def test_missing_gl_stack_names_the_packages(monkeypatch):
     import moderngl
 
-    from viewer.gl import context
+    from cbm.viewer.gl import context
 
     def no_egl(**_):
         raise Exception("libEGL.so.1: cannot open shared object file: No such file or directory")
@@ -329,7 +331,7 @@ def test_missing_gl_stack_names_the_packages(monkeypatch):
 
 
 def test_cli_render(cli_ctx, tmp_path, capsys):
-    from viewer.cli import main
+    from cbm.cli import main
 
     model = random_model(seed=12)
     write_model(tmp_path / "m.exr", model)
@@ -353,7 +355,7 @@ def test_cli_render(cli_ctx, tmp_path, capsys):
     (["--mesh", "nope.obj"], "no such file"),
 ])
 def test_cli_render_bad_input(cli_ctx, tmp_path, capsys, args, message):
-    from viewer.cli import main
+    from cbm.cli import main
 
     write_model(tmp_path / "m.exr", random_model(seed=13))
     with contextlib.suppress(SystemExit):  # argparse exits 2 itself for malformed values
@@ -363,7 +365,7 @@ def test_cli_render_bad_input(cli_ctx, tmp_path, capsys, args, message):
 
 
 def test_render_benchmark_table(gl_ctx):
-    from viewer.bench_render import _benchmark
+    from cbm.viewer.bench_render import _benchmark
 
     table = _benchmark(gl_ctx, sizes=(32,), light_counts=(1, 2), frames=1, with_numpy=True)
     lines = table.splitlines()

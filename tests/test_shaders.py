@@ -8,25 +8,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fitting import colour
-from fitting.basis import LIGHT_BASES
-from fitting.evaluate import (DIRECT_MODELS, GLOBAL_MODELS, cbm_normals, direct_value, global_value, normals_rgb,
-                              ptm_value, shadow_mask_value, specular_value)
-from fitting.modelfile import TEXTURES
-from fitting.ptm import ptm_normals
-from viewer.camera import PlaneCamera
-from viewer.gl.shaders import (LINE_BASE, Diagnostic, ShaderError, ShaderLoader, ShaderSource, UniformError,
-                               build_program, package_root, parse_log)
-from viewer.lights import BLOCK_DTYPE, BLOCK_NAME
-from viewer.meshes import plane
-from viewer.renderer import Mode, Output, Renderer, Variant, heat_value
-from viewer.textures import float_texture
+from cbm.fitting import colour
+from cbm.fitting.models.basis import LIGHT_BASES
+from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS
+from cbm.fitting.models.reference import cbm_normals, direct_value, global_value, normals_rgb, ptm_value, shadow_mask_value, specular_value
+from cbm.fitting.io.modelfile import TEXTURES
+from cbm.fitting.models.ptm import ptm_normals
+from cbm.viewer.camera import PlaneCamera
+from cbm.viewer.gl.shaders import LINE_BASE, Diagnostic, ShaderError, ShaderLoader, ShaderSource, UniformError, build_program, package_root, parse_log
+from cbm.viewer.lights import BLOCK_DTYPE, BLOCK_NAME
+from cbm.viewer.meshes import plane
+from cbm.fitting.models.views import Mode
+from cbm.viewer.renderer import Output, Renderer, Variant, heat_value
+from cbm.viewer.textures import float_texture
 
 #: float32 evaluation order and fused multiply-adds differ between numpy and the driver (llvmpipe
 #: agrees to 1e-6; the margin is for GPUs, whose exp and pow are less exact)
 FLOAT32_RTOL = 1e-5
 FLOAT32_ATOL = 4e-6
-#: fitting.ptm.ptm_normals runs in float64; the shader in float32
+#: cbm.fitting.models.ptm.ptm_normals runs in float64; the shader in float32
 NORMALS_ATOL = 1e-4
 TWIN_SHAPE = (37, 53)  # (H, W), not square, so a transposed texture would show
 TESTS_SHADERS = Path(__file__).parent / "shaders"
@@ -175,8 +175,8 @@ def test_samplers_follow_the_texture_table(gl_ctx):
 
 
 def test_invalid_variant_is_a_clear_error():
-    from fitting.errors import CbmError
-    from viewer.renderer import Component
+    from cbm.fitting.errors import CbmError
+    from cbm.fitting.models.views import Component
 
     with pytest.raises(CbmError, match="PTM has only normals"):
         Variant(Mode.PTM, Component.SHADOW)

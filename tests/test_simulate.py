@@ -8,11 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fitting.colour import decode, grey
-from fitting.errors import CbmError
-from fitting.fileio import read_exr_rgb, read_image
-from fitting.simulate import (SURFACES, SimOptions, _normals, checker_patterns, heldout_lights, make_surface,
-                              render_truth, simulate, training_lights, visibility)
+from cbm.fitting.colour import decode, grey
+from cbm.fitting.errors import CbmError
+from cbm.fitting.io.images import read_exr_rgb, read_image
+from cbm.fitting.simulate import SURFACES, SimOptions, _normals, checker_patterns, heldout_lights, make_surface, render_truth, simulate, training_lights, visibility
 
 SMALL = dict(size=64, n_lights=3, n_heldout=2, n_patterns=4)
 

@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import json
-import os
 
 import numpy as np
 import pytest
 
 from conftest import shadowed_word
-from fitting.errors import CbmError
-from fitting.text import benchmark, binarize, ica, threshold
-from viewer.cli import main
+from cbm.fitting.errors import CbmError
+from cbm.fitting.text import benchmark, binarize, ica, threshold
+from cbm.cli import main
 
 
 # ---------------------------------------------------------------------------------------------- ICA
@@ -160,7 +159,7 @@ def test_benchmark_deterministic_and_target_holds():
     a, b = benchmark.make_sample(0, "specular", 3), benchmark.make_sample(0, "specular", 3)
     np.testing.assert_array_equal(a.image, b.image)
     samples = benchmark.generate(6, seed=0, groups=benchmark.MAIN_GROUPS)
-    res = benchmark.evaluate(samples, {m: (lambda im, m=m: binarize.binarize(im, m)) for m in binarize.METHODS})
+    res = benchmark.evaluate(samples, {m: binarize.method(m) for m in binarize.METHODS})
     for g in benchmark.MAIN_GROUPS:
         for proposed in ("ica", "bss"):
             assert all(res[proposed][g]["f"] > res[m][g]["f"] for m in binarize.BASELINES), (proposed, g)
@@ -169,7 +168,7 @@ def test_benchmark_deterministic_and_target_holds():
 # ---------------------------------------------------------------------------------------------- CLI
 
 def test_cli_binarize_writes_mask_and_components(tmp_path, capsys):
-    from fitting.fileio import read_image, write_png
+    from cbm.fitting.io.images import read_image, write_png
 
     img, truth = _shadowed_word()
     write_png(tmp_path / "w.png", img)
@@ -181,7 +180,7 @@ def test_cli_binarize_writes_mask_and_components(tmp_path, capsys):
 
 
 def test_cli_errors(tmp_path, capsys):
-    from fitting.fileio import write_png
+    from cbm.fitting.io.images import write_png
 
     assert main(["binarize", str(tmp_path / "nope.png"), "-o", str(tmp_path / "m.png")]) == 2
     assert "not found" in capsys.readouterr().err
@@ -213,7 +212,7 @@ def test_cli_eval_text_json(capsys):
 
 def test_cli_inscription_on_real_capture(tmp_path, capsys):
     from conftest import REAL_CAPTURE
-    from fitting.fileio import read_image
+    from cbm.fitting.io.images import read_image
 
     if not REAL_CAPTURE.is_file():
         pytest.fail(f"{REAL_CAPTURE} missing: the shared example capture is needed")

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from fitting.colour import linear_to_srgb
+from cbm.fitting.colour import linear_to_srgb
 from conftest import shadowed_word
-from fitting.errors import CbmError
-from fitting.text import applications, benchmark
-from viewer.cli import main
+from cbm.fitting.errors import CbmError
+from cbm.fitting.text import applications, benchmark
+from cbm.cli import main
 
 
 def _to_u8(rad: np.ndarray) -> np.ndarray:
@@ -72,7 +72,7 @@ def test_canny_of_flat_and_black_images_is_empty():
 
 
 def test_cli_edges_and_shadow_mask(tmp_path, capsys):
-    from fitting.fileio import read_image, write_png
+    from cbm.fitting.io.images import read_image, write_png
 
     img, _, _ = _word_under_shadow()
     write_png(tmp_path / "w.png", img)

@@ -7,25 +7,23 @@ headless renderer run on the app's).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
-from pathlib import Path
 
 import moderngl
 import numpy as np
 import pytest
 
-from fitting.errors import CbmError
-from fitting.fileio import read_image, write_exr_rgb
-from fitting.modelfile import read_model
-from viewer import app as viewer_app
-from viewer.app import App, AppOptions, Platform, resolve_platform, sample_model_file
-from viewer.headless import render_image
-from viewer.renderer import Mode
-from viewer.ui import state as st
-from viewer.ui.input import Action, InputFrame, drag_frames, handle_input
-from viewer.ui.state import Geometry, Level, ViewerState, ViewRect
+from cbm.fitting.io.images import read_image, write_exr_rgb
+from cbm.fitting.io.modelfile import read_model
+from cbm.viewer import app as viewer_app
+from cbm.viewer.app import App, AppOptions, resolve_platform, sample_model_file
+from cbm.viewer.choices import Platform
+from cbm.viewer.headless import render_image
+from cbm.fitting.models.views import Mode
+from cbm.viewer.ui import state as st
+from cbm.viewer.ui.input import Action, InputFrame, drag_frames, handle_input
+from cbm.viewer.ui.state import Geometry, Level, ViewerState, ViewRect
 
 #: a small window, so that frames stay cheap on llvmpipe; the view is right of the 340 px sidebar
 WINDOW = (720, 420)
@@ -325,7 +323,7 @@ def test_bad_files_keep_the_current_model(app, tmp_path):
 
 
 def test_opening_another_model(app, tmp_path):
-    from fitting.modelfile import Model, PTM_CHANNELS, write_model
+    from cbm.fitting.io.modelfile import Model, PTM_CHANNELS, write_model
 
     h, w = 24, 40
     ptm_only = Model({c: np.full((h, w), 0.3 if c.startswith("ptm.a5") or c[-1] in "RGB" else 0.0, np.float32)
@@ -366,7 +364,7 @@ def test_screenshot_keys_write_pngs(app, tmp_path):
 
 
 def test_cbm_view_scripted_run(tmp_path, monkeypatch, capsys):
-    from viewer.cli import main
+    from cbm.cli import main
 
     monkeypatch.chdir(tmp_path)
     shot = tmp_path / "split.png"
@@ -385,7 +383,7 @@ def test_cbm_view_scripted_run(tmp_path, monkeypatch, capsys):
 
 
 def test_cbm_view_errors(tmp_path, capsys):
-    from viewer.cli import main
+    from cbm.cli import main
 
     assert main(["view", "--lights", "17", "--frames", "1"]) == 2
     assert main(["view", str(tmp_path / "missing.exr"), "--frames", "1"]) == 2
@@ -396,7 +394,7 @@ def test_cbm_view_errors(tmp_path, capsys):
 
 
 def test_enhancement_views_render(app):
-    from fitting.enhance import Enhance
+    from cbm.fitting.enhance import Enhance
 
     s = app.state
     st.set_mode(s, Mode.PTM)
@@ -417,7 +415,7 @@ def test_enhancement_views_render(app):
 
 
 def test_cbm_view_opens_a_ptm_file_in_ptm_mode(tmp_path, capsys):
-    from viewer.cli import main
+    from cbm.cli import main
 
     ptm = tmp_path / "sample.ptm"
     with sample_model_file() as sample:
@@ -431,7 +429,7 @@ def test_cbm_view_opens_a_ptm_file_in_ptm_mode(tmp_path, capsys):
 def test_independent_component_view(app):
     """I shows IC 1..3 of the view's R, G, B in place of the render: the grey drawn is the numpy
     FastICA component of the rendered view (same seed), up to sign; a changed light recomputes it."""
-    from fitting.text.applications import component_view
+    from cbm.fitting.text.applications import component_view
 
     s = app.state
     h, w = WINDOW[1], WINDOW[0]

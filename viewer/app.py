@@ -1,8 +1,8 @@
 """The interactive viewer (``cbm view``): a glfw window, a moderngl context made from it, imgui's
-native backends, and the one render core (:class:`viewer.renderer.Renderer`).
+native backends, and the one render core (:class:`cbm.viewer.renderer.Renderer`).
 
 Per frame (:meth:`App.step`): events -> imgui frame -> input handlers and panels change the
-:class:`~viewer.ui.state.ViewerState` -> requests (open a file, screenshots) -> lights animate ->
+:class:`~cbm.viewer.ui.state.ViewerState` -> requests (open a file, screenshots) -> lights animate ->
 the renderer draws the model into the view rectangle of the window's framebuffer -> imgui draws
 the panels over it -> screenshots are read back -> buffers swap.
 
@@ -21,7 +21,6 @@ import math
 import os
 import time
 from dataclasses import dataclass, field
-from enum import Enum
 from importlib import resources
 from pathlib import Path
 from typing import Callable, ClassVar, Iterator
@@ -34,18 +33,21 @@ from imgui_bundle import imgui
 import glfw  # noqa: E402  (after imgui_bundle, see above)
 import moderngl  # noqa: E402
 
-from fitting.errors import CbmError
-from fitting.fileio import write_png
-from fitting.modelfile import Model
-from fitting.ptmfile import load_any_model
+from cbm.assets import asset
+from cbm.fitting.errors import CbmError
+from cbm.fitting.io.images import write_png
+from cbm.fitting.io.modelfile import Model
+from cbm.fitting.io.model_loader import load_any_model
 
-from .gl import context as glcontext
-from .meshes import Mesh, load_mesh, plane, sphere, teapot
-from .renderer import Component, Mode, Output, Renderer
-from .ui import panels
-from .ui import state as st
-from .ui.input import InputFrame, handle_input, read_imgui_input
-from .ui.state import Geometry, ViewerState
+from cbm.viewer.choices import Platform
+from cbm.viewer.gl import context as glcontext
+from cbm.viewer.meshes import Mesh, load_mesh, plane, sphere, teapot
+from cbm.fitting.models.views import Component, Mode
+from cbm.viewer.renderer import Output, Renderer
+from cbm.viewer.ui import panels
+from cbm.viewer.ui import state as st
+from cbm.viewer.ui.input import InputFrame, handle_input, read_imgui_input
+from cbm.viewer.ui.state import Geometry, ViewerState
 
 SAMPLE_ASSET = "sample.exr"
 GLSL_VERSION = "#version 330"
@@ -56,15 +58,6 @@ SCRIPT_DT = 1.0 / 30.0
 #: seconds between two separations of the IC view while the view keeps changing (dragged or
 #: animated lights): the picture lags a little instead of the UI stalling on every frame
 IC_INTERVAL = 0.2
-
-
-class Platform(Enum):
-    """glfw platform: AUTO picks NULL (+ EGL) when no display is set, else glfw's own choice."""
-
-    AUTO = "auto"
-    X11 = "x11"
-    WAYLAND = "wayland"
-    NULL = "null"
 
 
 def resolve_platform(requested: Platform = Platform.AUTO, environ: dict | None = None) -> Platform:
@@ -78,7 +71,7 @@ def resolve_platform(requested: Platform = Platform.AUTO, environ: dict | None =
 @contextlib.contextmanager
 def sample_model_file() -> Iterator[Path]:
     """The bundled sample model (a 128x128 PTM + CBM fit of a simulated sponge), as a file."""
-    with resources.as_file(resources.files("assets").joinpath(SAMPLE_ASSET)) as path:
+    with resources.as_file(asset(SAMPLE_ASSET)) as path:
         if not path.is_file():
             raise CbmError(f"the bundled sample model {path} is missing; reinstall cbm or pass a model file")
         yield path
@@ -134,7 +127,7 @@ class FrameTimes:
 
 class ComponentOverlay:
     """The IC view: independent component ``state.ic_view`` of the rendered view (FastICA of its
-    display R, G, B, :func:`fitting.text.applications.component_view`), uploaded as a one-channel
+    display R, G, B, :func:`cbm.fitting.text.applications.component_view`), uploaded as a one-channel
     float texture and drawn over the view rectangle in place of the render.
 
     The separation is cached by a key of everything the view depends on (mode, component, exposure,
@@ -177,7 +170,7 @@ void main() { float g = texture(grey, uv).r; colour = vec4(g, g, g, 1.0); }
         if (self.grey is not None and self.grey.shape == size[::-1] and index == self.index
                 and now - self.computed_at < self.interval):
             return
-        from fitting.text.applications import component_view
+        from cbm.fitting.text.applications import component_view
 
         grey = component_view(render().astype(np.float32) / 255.0, index)
         self.key, self.index, self.grey, self.computed_at = key, index, grey, time.perf_counter()
@@ -650,16 +643,3 @@ def run(options: AppOptions) -> None:
     with App(options) as app:
         while not app.should_close():
             app.step(wait=IDLE_WAIT if app.idle() else 0.0)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m viewer.app [ARGS]`` is ``cbm view [ARGS]``."""
-    import sys
-
-    from .cli import main as cli_main
-
-    return cli_main(["view", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -15,17 +15,18 @@ from typing import Sequence
 import moderngl
 import numpy as np
 
-from fitting.bench import machine
-from fitting.evaluate import render
-from fitting.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model
+from cbm.fitting.bench import machine
+from cbm.fitting.models.reference import render
+from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model
 
-from .camera import PlaneCamera
-from .gl import context as glcontext
-from .gl.context import describe, renderer_name
-from .headless import DEFAULT_LIGHT
-from .lights import orbit_lights
-from .meshes import plane
-from .renderer import Mode, Output, Renderer, View
+from cbm.viewer.camera import PlaneCamera
+from cbm.viewer.gl import context as glcontext
+from cbm.viewer.gl.context import describe, renderer_name
+from cbm.viewer.headless import DEFAULT_LIGHT
+from cbm.viewer.lights import orbit_lights
+from cbm.viewer.meshes import plane
+from cbm.fitting.models.views import Mode
+from cbm.viewer.renderer import Output, Renderer, View
 
 SIZES = (512, 1024, 2048)
 LIGHT_COUNTS = (1, 4, 16)

@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from fitting.errors import CbmError
+from cbm.fitting.errors import CbmError
 
 
 class Camera(Protocol):

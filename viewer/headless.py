@@ -1,6 +1,6 @@
 """Headless rendering: one call from a model to an 8-bit image, or to a numbered PNG sequence.
 
-Both build the same :class:`viewer.renderer.Renderer` the interactive app uses, on a standalone
+Both build the same :class:`cbm.viewer.renderer.Renderer` the interactive app uses, on a standalone
 EGL context (made here unless the caller passes one).
 """
 
@@ -15,18 +15,19 @@ from typing import Iterator, Sequence
 import moderngl
 import numpy as np
 
-from fitting.enhance import Enhance, EnhanceParams
-from fitting.errors import CbmError
-from fitting.fileio import write_png
-from fitting.lights import MAX_LIGHTS, Light, make_light
-from fitting.modelfile import Model
+from cbm.fitting.enhance import Enhance, EnhanceParams
+from cbm.fitting.errors import CbmError
+from cbm.fitting.io.images import write_png
+from cbm.fitting.lights import MAX_LIGHTS, Light, make_light
+from cbm.fitting.io.modelfile import Model
 
-from .camera import Camera, OrbitCamera, PlaneCamera
-from .gl import context as glcontext
-from .lights import SceneLight, orbit_lights
-from .meshes import Mesh, get_mesh
-from .renderer import Component, Mode, Output, Renderer, View
-from .textures import Filter
+from cbm.viewer.camera import Camera, OrbitCamera, PlaneCamera
+from cbm.viewer.gl import context as glcontext
+from cbm.viewer.lights import SceneLight, orbit_lights
+from cbm.viewer.meshes import Mesh, get_mesh
+from cbm.fitting.models.views import Component, Mode
+from cbm.viewer.renderer import Output, Renderer, View
+from cbm.viewer.choices import Filter
 
 DEFAULT_LIGHT = make_light((0.5, 0.5, 0.707))
 #: frame size on meshes other than the plane (the plane defaults to the texture's size)
@@ -51,7 +52,7 @@ def make_shot(model: Model, mode: str | Mode = Mode.CBM, size: tuple[int, int] |
               enhance: str | Enhance | None = None, enhance_params: EnhanceParams = EnhanceParams()) -> Shot:
     """Resolve defaults: the plane is seen orthographically at the texture's size, texel = pixel,
     nearest-filtered; other meshes at 800x600 through an orbit camera, trilinear-filtered.
-    ``enhance`` selects an enhancement view (fitting.enhance.Enhance) with ``enhance_params``."""
+    ``enhance`` selects an enhancement view (cbm.fitting.enhance.Enhance) with ``enhance_params``."""
     h, w = model.shape
     mesh = get_mesh(mesh, (w, h)) if isinstance(mesh, str) else mesh
     is_plane = mesh.name == "plane"

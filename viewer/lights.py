@@ -14,8 +14,8 @@ from typing import Sequence, Union
 
 import numpy as np
 
-from fitting.errors import CbmError
-from fitting.lights import MAX_LIGHTS, Light, make_light
+from cbm.fitting.errors import CbmError
+from cbm.fitting.lights import MAX_LIGHTS, Light, make_light
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ def check_block(size: int, program_label: str) -> None:
     """Raise unless the driver's block ``size`` (bytes) equals :data:`BLOCK_DTYPE`'s itemsize."""
     if size != BLOCK_DTYPE.itemsize:
         raise RuntimeError(f"program {program_label}: uniform block {BLOCK_NAME} is {size} bytes, "
-                           f"viewer.lights.BLOCK_DTYPE packs {BLOCK_DTYPE.itemsize}: update one to match the other")
+                           f"cbm.viewer.lights.BLOCK_DTYPE packs {BLOCK_DTYPE.itemsize}: update one to match the other")
 
 
 def orbit_lights(base: Light, n: int, angle: float, axis: Sequence[float] = (0.0, 0.0, 1.0)) -> list[Light]:

@@ -18,12 +18,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from fitting.errors import CbmError
+from cbm.assets import asset
+from cbm.fitting.errors import CbmError
 
 #: vertex attributes in buffer order: (shader name, float components)
 VERTEX_LAYOUT: tuple[tuple[str, int], ...] = (
@@ -159,7 +159,7 @@ def teapot(steps: int = 16) -> Mesh:
     poles (lid knob, bottom centre) one derivative vanishes; the frame is taken a little way into
     the patch there.
     """
-    text = resources.files("assets").joinpath(TEAPOT_ASSET).read_text()
+    text = asset(TEAPOT_ASSET).read_text()
     patches, vertices = read_bezier_patches(text)
     control = vertices[patches].reshape(-1, 4, 4, 3)
     t = np.linspace(0.0, 1.0, steps + 1)

@@ -16,17 +16,18 @@ from typing import Iterator, Mapping, Sequence
 import moderngl
 import numpy as np
 
-from fitting import colour
-from fitting.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams, blur_weights
-from fitting.errors import CbmError
-from fitting.evaluate import DIRECT_MODELS, GLOBAL_MODELS, MAX_EXPONENT, CBMSettings
-from fitting.modelfile import Model
+from cbm.fitting import colour
+from cbm.fitting.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams, blur_weights
+from cbm.fitting.errors import CbmError
+from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS, MAX_EXPONENT, CBMSettings
+from cbm.fitting.io.modelfile import Model
+from cbm.fitting.models.views import Component, Mode
 
-from .camera import Camera
-from .gl.shaders import Program, ShaderLoader, build_program
-from .lights import BLOCK_DTYPE, BLOCK_NAME, SceneLight, check_block, pack_lights, shader_defines
-from .meshes import VERTEX_LAYOUT, Mesh
-from .textures import Filter, ModelTextures, generated_sources
+from cbm.viewer.camera import Camera
+from cbm.viewer.gl.shaders import Program, ShaderLoader, build_program
+from cbm.viewer.lights import BLOCK_DTYPE, BLOCK_NAME, SceneLight, check_block, pack_lights, shader_defines
+from cbm.viewer.meshes import VERTEX_LAYOUT, Mesh
+from cbm.viewer.textures import Filter, ModelTextures, generated_sources
 
 VERTEX_SHADER = "mesh.vert"
 SCREEN_VERTEX_SHADER = "screen.vert"
@@ -36,37 +37,9 @@ FRAGMENT_ENHANCEMENTS = (Enhance.SPECULAR, Enhance.DIFFUSE_GAIN)
 LIGHTS_BINDING = 0
 
 
-class Mode(Enum):
-    """What a frame shows: one model, both side by side, or a heat map of their difference."""
-
-    CBM = "cbm"
-    PTM = "ptm"
-    SPLIT = "split"
-    DIFF = "diff"
-
-    @property
-    def models(self) -> tuple[str, ...]:
-        """The fitted models this mode reads."""
-        return {Mode.CBM: ("cbm",), Mode.PTM: ("ptm",)}.get(self, ("ptm", "cbm"))
-
-    @property
-    def shader(self) -> str:
-        return f"{self.value}.frag"
-
-    @property
-    def components(self) -> tuple["Component | None", ...]:
-        """Component views available: every CBM term; anything showing PTM has only normals."""
-        return (None, *Component) if self is Mode.CBM else (None, Component.NORMALS)
-
-
-class Component(Enum):
-    """One term of the model instead of the full relit colour (``COMPONENT_<NAME>`` define)."""
-
-    DIRECT = "direct"
-    GLOBAL = "global"
-    SHADOW = "shadow"
-    SPECULAR = "specular"
-    NORMALS = "normals"
+def shader_file(mode: Mode) -> str:
+    """The fragment shader that draws ``mode``: ``shaders/<mode>.frag``."""
+    return f"{mode.value}.frag"
 
 
 class Output(Enum):
@@ -141,7 +114,7 @@ class Variant:
 
     @property
     def label(self) -> str:
-        return program_label(self.mode.shader, self.defines)
+        return program_label(shader_file(self.mode), self.defines)
 
 
 @dataclass(frozen=True)
@@ -266,7 +239,7 @@ class Renderer:
     def program(self, variant: Variant) -> Program:
         """The compiled program of ``variant`` (compiled once per renderer)."""
         if variant not in self._programs:
-            fragment = self.loader.load(variant.mode.shader, {**constant_defines(), **variant.defines})
+            fragment = self.loader.load(shader_file(variant.mode), {**constant_defines(), **variant.defines})
             self._programs[variant] = build_program(self.ctx, self._vertex, fragment, variant.label)
         return self._programs[variant]
 
@@ -331,7 +304,7 @@ class Renderer:
 
     def unsharp(self, image: moderngl.Texture, params: EnhanceParams, size: tuple[int, int], output: Output,
                 *, target: moderngl.Framebuffer | None = None, origin: tuple[int, int] = (0, 0)) -> None:
-        """Image unsharp masking of ``image`` (twin: :func:`fitting.enhance.unsharp_value`) into the
+        """Image unsharp masking of ``image`` (twin: :func:`cbm.fitting.enhance.unsharp_value`) into the
         ``size`` target of ``output`` (clipped to [0, 1] for UINT8), or into ``target`` at ``origin``."""
         weights = blur_weights(params.sigma)
         radius = len(weights) // 2

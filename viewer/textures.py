@@ -1,4 +1,4 @@
-"""A model's coefficients as RGBA32F textures, packed per :data:`fitting.modelfile.TEXTURES`.
+"""A model's coefficients as RGBA32F textures, packed per :data:`cbm.fitting.io.modelfile.TEXTURES`.
 
 The same table generates the shaders' sampler declarations (:func:`sampler_declarations`), so the
 loader, the GLSL and the model file cannot disagree about names.  Rows are flipped on upload:
@@ -7,25 +7,17 @@ GL's texture row 0 is the bottom of the image (v = 0), the model's row 0 is its 
 
 from __future__ import annotations
 
-from enum import Enum
 
 import moderngl
 import numpy as np
 
-from fitting.modelfile import TEXTURES, Model
-
-
-class Filter(Enum):
-    """Texture filtering: NEAREST keeps one texel per pixel exact on the plane; LINEAR is
-    trilinear (mipmapped), for meshes where texels shrink and grow on screen."""
-
-    NEAREST = "nearest"
-    LINEAR = "linear"
+from cbm.viewer.choices import Filter
+from cbm.fitting.io.modelfile import TEXTURES, Model
 
 
 def sampler_declarations(model: str) -> str:
     """GLSL ``uniform sampler2D`` lines for ``model``'s textures, in table order, with their channels."""
-    lines = [f"// generated from fitting.modelfile.TEXTURES[{model!r}]: texture <- channels (x, y, z, w)"]
+    lines = [f"// generated from cbm.fitting.io.modelfile.TEXTURES[{model!r}]: texture <- channels (x, y, z, w)"]
     for name, slots in TEXTURES[model]:
         lines.append(f"uniform sampler2D {name};  // " + ", ".join(c or "-" for c in slots))
     return "\n".join(lines) + "\n"

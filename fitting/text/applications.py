@@ -3,7 +3,7 @@ text-like independent component, and shadow masks from a single photo.
 
 Edges (Fig. 4.19): Canny on the grey image finds the text's edges and every luminance step beside
 them (cast-shadow boundaries, texture). The text component of the R, G, B channels (chosen by the
-connected-component classifier of :mod:`fitting.text.binarize`) has the shadow separated out, so
+connected-component classifier of :mod:`cbm.fitting.text.binarize`) has the shadow separated out, so
 Canny on it keeps the word boundaries and drops most of the rest.
 
 Shadows (Fig. 4.20): a cast shadow scales the radiance of every channel by the same factor, so in
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from fitting.text import binarize, ica, threshold
+from cbm.fitting.text import binarize, ica, threshold
 
 #: Canny hysteresis thresholds as multiples of the Otsu threshold ``t`` of the (lightly blurred)
 #: 0-255 input, ``lo = 0.5 t``, ``hi = t`` (M. Fang et al., "The study on an application of Otsu
@@ -72,7 +72,7 @@ def ica_edges(image: np.ndarray, seed: int = 0) -> Edges:
 
 def _log_rgb(image: np.ndarray) -> np.ndarray:
     """(H, W, 3) float64 log of the linear radiance (sRGB decoded for integer images)."""
-    from fitting.colour import srgb_to_linear
+    from cbm.fitting.colour import srgb_to_linear
 
     image = binarize._check_image(image)
     f = binarize._to_float01(image)
@@ -132,7 +132,7 @@ def edges_png(mask: np.ndarray) -> np.ndarray:
 
 def edges_picture(image: np.ndarray, edges: Edges) -> np.ndarray:
     """(image | Canny | ICA + Canny) side by side, uint8, captions above (thesis Fig. 4.19)."""
-    from fitting.pictures import labelled_row
+    from cbm.fitting.pictures import labelled_row
 
     f = binarize._to_float01(binarize._check_image(image))
     rgb = np.clip(np.round(f * 255), 0, 255).astype(np.uint8)
@@ -151,7 +151,7 @@ def component_view(rgb: np.ndarray, index: int, seed: int = 0, max_samples: int 
     ``max_samples`` pixels (every k-th), applied to all, signed to correlate positively with the
     channel mean (so it reads like the image), stretched between its 0.5 and 99.5 percentiles.
     Raises :class:`CbmError` when the image has fewer than ``index + 1`` independent directions."""
-    from fitting.errors import CbmError
+    from cbm.fitting.errors import CbmError
 
     rgb = np.asarray(rgb, np.float64)
     if rgb.ndim != 3 or rgb.shape[2] != 3:

@@ -5,7 +5,7 @@ Pipeline (``method="ica"``; ``"bss"`` swaps step 2 for second-order separation):
 1. the R, G and B channels are three mixtures of ``N = H W`` samples (eq. 4.3), taken twice: as
    stored (sRGB, as in the thesis) and decoded to linear radiance (where highlights and reflections
    add exactly; a shadow scales, which the gamma of sRGB brings closer to adding);
-2. :func:`fitting.text.ica.fastica` separates three components from each; each is stretched to
+2. :func:`cbm.fitting.text.ica.fastica` separates three components from each; each is stretched to
    0-255 between its 0.5 and 99.5 percentiles;
 3. each component is thresholded by Otsu (eq. 4.4) in both polarities: 12 candidate text masks;
 4. the connected components (8-connected, ``scipy.ndimage.label``) of each candidate give the
@@ -23,18 +23,20 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+import functools
 from functools import lru_cache
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from scipy import ndimage
 
-from fitting.errors import CbmError
-from fitting.text import ica, threshold
-from fitting.text.threshold import Polarity
+from cbm.fitting.errors import CbmError
+from cbm.fitting.text import ica, threshold
+from cbm.fitting.text.threshold import Polarity
 
 #: ``ica``: FastICA components (thesis Algorithm 2); ``bss``: the same pipeline on second-order
-#: SVD separation (the thesis's alternative, :func:`fitting.text.ica.svd_bss`); then the baselines
+#: SVD separation (the thesis's alternative, :func:`cbm.fitting.text.ica.svd_bss`); then the baselines
 METHODS = ("ica", "bss", "otsu", "niblack", "sauvola", "kittler")
 BASELINES = METHODS[2:]
 
@@ -48,9 +50,9 @@ _MIN_AREA = 4
 
 def classifier_path() -> Path:
     """The shipped classifier, found relative to the installed ``assets`` package."""
-    import assets
+    from cbm.assets import asset
 
-    return Path(assets.__file__).parent / "text_classifier.json"
+    return Path(str(asset("text_classifier.json")))
 
 
 @dataclass(frozen=True)
@@ -195,7 +197,7 @@ def components(image: np.ndarray, separation: str = "fastica", seed: int = 0,
 
     ``separation`` is ``fastica`` (symmetric, g = tanh) or ``svd`` (second-order, :func:`ica.svd_bss`).
     """
-    from fitting.colour import srgb_to_linear
+    from cbm.fitting.colour import srgb_to_linear
 
     image = _check_image(image)
     f = _to_float01(image)
@@ -284,3 +286,10 @@ def to_png(mask: np.ndarray) -> np.ndarray:
     """Black text (0) on white (255), (H, W, 3) uint8."""
     g = np.where(np.asarray(mask, bool), 0, 255).astype(np.uint8)
     return np.repeat(g[:, :, None], 3, axis=2)
+
+
+def method(name: str) -> Callable[[np.ndarray], np.ndarray]:
+    """:func:`binarize` with ``method=name``: one image in, one mask out (for the benchmark)."""
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; choose from {', '.join(METHODS)}")
+    return functools.partial(binarize, method=name)

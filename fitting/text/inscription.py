@@ -5,7 +5,7 @@ shadows and shading, which change with the light. Taking the ``L`` grey photos a
 ``N = H W`` samples, whitening reduces them by PCA to ``n`` (default 3) directions and FastICA
 separates ``n`` components (the shading that follows the light direction, the albedo, the relief
 that casts shadows); the most text-like one is chosen by the same connected-component classifier as
-the colour binarizer (:func:`fitting.text.binarize.choose`).
+the colour binarizer (:func:`cbm.fitting.text.binarize.choose`).
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fitting.errors import CbmError
-from fitting.text import binarize, ica
+from cbm.fitting.errors import CbmError
+from cbm.fitting.text import binarize, ica
 
 _LUMA = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
 
@@ -34,7 +34,7 @@ class Inscription:
 
 
 def grey_mixtures(capture) -> np.ndarray:
-    """(L, H W) float64 luminance of every photo of a :class:`fitting.capture.Capture`."""
+    """(L, H W) float64 luminance of every photo of a :class:`cbm.fitting.io.capture.Capture`."""
     return np.stack([(capture.photo(i) @ _LUMA).ravel() for i in range(capture.n_lights)]).astype(np.float64)
 
 

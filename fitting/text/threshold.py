@@ -24,7 +24,7 @@ import enum
 import numpy as np
 from scipy import ndimage
 
-from fitting.errors import CbmError
+from cbm.fitting.errors import CbmError
 
 
 class Polarity(str, enum.Enum):

@@ -53,7 +53,7 @@ class UniformError(LookupError):
 
 def package_root() -> Traversable:
     """The shipped ``shaders`` package folder (found through importlib, not the working directory)."""
-    return resources.files("shaders")
+    return resources.files("cbm.shaders")
 
 
 @dataclass(frozen=True)

@@ -11,9 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum
 
-from ..renderer import Mode
-from . import state as st
-from .state import DragKind, DragTarget, Geometry, ViewerState, ViewRect
+from cbm.fitting.models.views import Mode
+from cbm.viewer.ui import state as st
+from cbm.viewer.ui.state import DragKind, DragTarget, Geometry, ViewerState, ViewRect
 
 
 class Action(Enum):

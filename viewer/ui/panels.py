@@ -2,7 +2,7 @@
 
 Each function takes the state, draws its widgets and changes the state in place; anything that
 needs GL (opening a file, writing a screenshot) it asks for with a request (see
-``viewer.ui.state``).  The only module of the viewer's UI that calls imgui widgets.
+``cbm.viewer.ui.state``).  The only module of the viewer's UI that calls imgui widgets.
 """
 
 from __future__ import annotations
@@ -17,15 +17,15 @@ from pathlib import Path
 from imgui_bundle import ImVec2, ImVec4, imgui, imgui_ctx
 from imgui_bundle.im_col32 import IM_COL32
 
-from fitting.enhance import Enhance
-from fitting.evaluate import CBMSettings
-from fitting.lights import MAX_LIGHTS
+from cbm.fitting.enhance import Enhance
+from cbm.fitting.models.settings import CBMSettings
+from cbm.fitting.lights import MAX_LIGHTS
 
-from ..renderer import Component, Mode
-from ..textures import Filter
-from . import state as st
-from .input import KEYS, MOUSE_HELP, near_divider
-from .state import DragKind, DragTarget, Geometry, Level, ViewerState, ViewRect
+from cbm.fitting.models.views import Mode
+from cbm.viewer.choices import Filter
+from cbm.viewer.ui import state as st
+from cbm.viewer.ui.input import KEYS, MOUSE_HELP, near_divider
+from cbm.viewer.ui.state import DragKind, DragTarget, Geometry, Level, ViewerState
 
 ERROR_COLOUR = ImVec4(1.0, 0.45, 0.4, 1.0)
 INFO_COLOUR = ImVec4(0.6, 0.85, 1.0, 1.0)

@@ -1,7 +1,7 @@
 """Everything the interactive viewer shows, in one :class:`ViewerState`, and the plain-Python
 operations on it (no GL, glfw or imgui here, so tests use them directly).
 
-GUI functions (``viewer.ui.panels``) and input handlers (``viewer.ui.input``) change the state;
+GUI functions (``cbm.viewer.ui.panels``) and input handlers (``cbm.viewer.ui.input``) change the state;
 what needs GL (loading a model or mesh, writing a screenshot) they ask for by appending a
 :data:`Request` to ``state.requests``, which the app carries out after the frame's GUI pass.
 
@@ -23,14 +23,15 @@ from typing import Union
 
 import numpy as np
 
-from fitting.enhance import Enhance, EnhanceParams
-from fitting.lights import MAX_LIGHTS, make_light
-from fitting.modelfile import Model
+from cbm.fitting.enhance import Enhance, EnhanceParams
+from cbm.fitting.lights import MAX_LIGHTS, make_light
+from cbm.fitting.io.modelfile import Model
 
-from ..camera import OrbitCamera, PlaneCamera
-from ..lights import PointLight, SceneLight
-from ..renderer import Component, Mode, View
-from ..textures import Filter
+from cbm.viewer.camera import OrbitCamera, PlaneCamera
+from cbm.viewer.lights import PointLight, SceneLight
+from cbm.fitting.models.views import Component, Mode
+from cbm.viewer.renderer import View
+from cbm.viewer.choices import Filter
 
 #: default window size (width, height), in window pixels
 DEFAULT_WINDOW = (1280, 800)
@@ -318,7 +319,7 @@ class ViewerState:
 
 @dataclass(frozen=True)
 class PanZoomCamera:
-    """The plane's orthographic camera (:class:`viewer.camera.PlaneCamera`), magnified ``zoom``
+    """The plane's orthographic camera (:class:`cbm.viewer.camera.PlaneCamera`), magnified ``zoom``
     times about the world point ``pan``; zoom 1 at (0, 0) is exactly the headless plane view."""
 
     half_w: float

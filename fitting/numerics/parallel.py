@@ -16,7 +16,7 @@ from typing import Callable, Iterable, Iterator, TypeVar
 
 from threadpoolctl import threadpool_limits
 
-from .errors import CbmError
+from cbm.fitting.errors import CbmError
 
 T = TypeVar("T")
 R = TypeVar("R")

@@ -1,23 +1,20 @@
-"""Reference (numpy) rendering of every model, the twin of each GLSL function, and error metrics.
+"""The reference (numpy) renderer of every model: the twin of each GLSL function.
 
 Every ``*_value`` / ``render_*`` function here has a GLSL counterpart in ``shaders/`` with the same
 name and formula; ``tests/test_shaders.py`` renders both and compares them.
-
-Metrics are computed in 8-bit display units (0-255 in the capture's colour space), as the thesis
-reports them: RMSE, PSNR, and the distribution of absolute differences of Fig. 3.11 (mean,
-quartiles, and outliers beyond the box plot's upper whisker, Q3 + 1.5 IQR).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, asdict
-
 import numpy as np
 
-from . import basis, colour
-from .errors import CbmError
-from .lights import Light
-from .modelfile import Model, PTM_CHANNELS
+from cbm.fitting.models import basis
+from cbm.fitting import colour
+from cbm.fitting.errors import CbmError
+from cbm.fitting.lights import Light
+from cbm.fitting.io.modelfile import Model, PTM_CHANNELS
+from cbm.fitting.models.views import Component
+from cbm.fitting.models.settings import MAX_EXPONENT, CBMSettings
 
 
 def ptm_value(coeffs: np.ndarray, lu: float, lv: float) -> np.ndarray:
@@ -57,14 +54,6 @@ def shade_ptm(coeffs: np.ndarray, chroma: np.ndarray, lights: list[Light]) -> np
 
 # --------------------------------------------------------------------------------------------------
 # CBM (thesis chapter 3): shadow mask x direct + specular + global, per light
-
-GLOBAL_MODELS = ("gaussian", "biquadratic", "paraboloid")
-DIRECT_MODELS = ("bilinear", "lambert")
-COMPONENTS = ("direct", "global", "shadow", "specular", "normals")
-#: largest exponent of the Gaussian global term: e^10 is far above any radiance, and the clamp keeps
-#: a badly conditioned pixel from overflowing to inf (the shaders clamp the same way)
-MAX_EXPONENT = 10.0
-
 
 def shadow_classifier_value(coeffs: np.ndarray, lu, lv, light_basis: str = "lu_lv") -> np.ndarray:
     """The biquadratic shadow classifier (eq. 3.4-3.5) at the light (lu, lv)::
@@ -129,30 +118,6 @@ def global_value(coeffs: np.ndarray, lu, lv, global_model: str = "gaussian", lig
     return np.maximum(quad + k, 0.0)
 
 
-@dataclass(frozen=True)
-class CBMSettings:
-    """Per-file CBM settings held in the model's metadata (``meta["cbm"]``)."""
-
-    global_model: str = "gaussian"
-    direct_model: str = "bilinear"
-    shadow_softness: float = 0.5
-    light_basis: str = "lu_lv"  # files without the key were fitted in (lu, lv)
-
-    def describe(self) -> str:
-        """One line naming the forms, for people: ``lambert direct, gaussian global, ...``."""
-        return (f"{self.direct_model} direct, {self.global_model} global, light terms in {self.light_basis} "
-                f"coordinates, shadow softness {self.shadow_softness:.3g}")
-
-    @classmethod
-    def from_meta(cls, meta: dict) -> "CBMSettings":
-        c = meta.get("cbm", {})
-        if c.get("light_basis", "lu_lv") not in basis.LIGHT_BASES:
-            raise CbmError(f"model file's light basis {c['light_basis']!r} is not one this cbm knows "
-                           f"({', '.join(basis.LIGHT_BASES)}); upgrade cbm or refit")
-        return cls(c.get("global_model", "gaussian"), c.get("direct_model", "bilinear"),
-                   float(c.get("shadow_softness", 0.5)), c.get("light_basis", "lu_lv"))
-
-
 def cbm_planes(model: Model) -> dict[str, np.ndarray]:
     """The CBM coefficient groups as (H, W, k) arrays."""
     model.require("cbm")
@@ -190,8 +155,8 @@ def render_cbm(model: Model, lights: list[Light], component: str | None = None) 
     ``component`` renders one term: "direct" (m * D), "global", "shadow" (m, grey),
     "specular", or "normals" (light-independent, RGB = (n + 1) / 2).  Returns (H, W, 3) linear.
     """
-    if component is not None and component not in COMPONENTS:
-        raise ValueError(f"unknown component {component!r}; choose from {', '.join(COMPONENTS)}")
+    if component is not None:
+        component = Component(component).value  # raises ValueError naming an unknown component
     p = cbm_planes(model)
     st = CBMSettings.from_meta(model.meta)
     if component == "normals":
@@ -219,8 +184,8 @@ def render_cbm(model: Model, lights: list[Light], component: str | None = None) 
 
 
 def render_ptm_normals(model: Model) -> np.ndarray:
-    """PTM normals view: RGB = (n + 1) / 2 of :func:`fitting.ptm.ptm_normals`."""
-    from .ptm import ptm_normals
+    """PTM normals view: RGB = (n + 1) / 2 of :func:`cbm.fitting.models.ptm.ptm_normals`."""
+    from cbm.fitting.models.ptm import ptm_normals
 
     model.require("ptm")
     return normals_rgb(ptm_normals(model.stack(PTM_CHANNELS[:6])))
@@ -237,86 +202,3 @@ def render(model: Model, which: str, lights: list[Light], **options) -> np.ndarr
 def exposure_to_uint8(img: np.ndarray, exposure: float = 1.0, color_space: str = "srgb") -> np.ndarray:
     """Linear render -> 8-bit image in the capture's colour space."""
     return colour.to_uint8(img * np.float32(exposure), color_space)
-
-
-# --------------------------------------------------------------------------------------------------
-# metrics
-
-
-#: an error of more than this many 8-bit levels counts as gross (a visibly wrong pixel)
-GROSS_ERROR = 25.0
-
-
-@dataclass(frozen=True)
-class ErrorStats:
-    """Errors of one rendering against one or more photos, in 8-bit display units."""
-
-    rmse: float
-    psnr: float
-    mean: float
-    q25: float
-    median: float
-    q75: float
-    outliers: float  # fraction of samples beyond Q3 + 1.5 IQR (the box plot's outliers)
-    p99: float
-    gross: float  # fraction of samples off by more than GROSS_ERROR levels: one yardstick for all models
-
-    def as_dict(self) -> dict:
-        return asdict(self)
-
-
-def display_units(img: np.ndarray, color_space: str) -> np.ndarray:
-    """Linear float -> display values 0..255 (not rounded)."""
-    return colour.encode(img, color_space) * np.float32(255.0)
-
-
-def error_stats(rendered: np.ndarray, photo: np.ndarray, color_space: str = "srgb",
-                mask: np.ndarray | None = None) -> ErrorStats:
-    """Compare linear renders with linear photos (same shape), in 8-bit display units.
-
-    mask : optional bool array of pixels to count (e.g. not saturated in the photo).
-    """
-    d = np.abs(display_units(rendered, color_space) - display_units(photo, color_space))
-    if mask is not None:
-        d = d[np.broadcast_to(mask[..., None] if mask.ndim == d.ndim - 1 else mask, d.shape)]
-    d = d.ravel().astype(np.float64)
-    rmse = float(np.sqrt(np.mean(d * d)))
-    # a perfect match has no finite PSNR; report the value of an RMSE of 1/1000 of a step
-    psnr = float(20 * np.log10(255.0 / max(rmse, 1e-3)))
-    q25, med, q75, p99 = np.percentile(d, [25, 50, 75, 99])
-    out = float(np.mean(d > q75 + 1.5 * (q75 - q25)))
-    return ErrorStats(rmse, psnr, float(d.mean()), float(q25), float(med), float(q75), out, float(p99),
-                      float(np.mean(d > GROSS_ERROR)))
-
-
-def _grey_display(img: np.ndarray, color_space: str) -> np.ndarray:
-    return colour.grey(display_units(img, color_space)).astype(np.float64)
-
-
-def sharpness(img: np.ndarray, color_space: str = "srgb") -> float:
-    """Mean gradient magnitude (central differences) of the grey display image, 8-bit units/px."""
-    g = _grey_display(img, color_space)
-    gy, gx = np.gradient(g)
-    return float(np.mean(np.hypot(gx, gy)))
-
-
-def ssim(a: np.ndarray, b: np.ndarray, color_space: str = "srgb") -> float:
-    """Mean structural similarity of the grey display images (Wang et al. 2004, Gaussian window
-    sigma 1.5, K1 0.01, K2 0.03, L 255), https://doi.org/10.1109/TIP.2003.819861."""
-    from scipy.ndimage import gaussian_filter
-
-    x, y = _grey_display(a, color_space), _grey_display(b, color_space)
-    f = lambda v: gaussian_filter(v, 1.5, truncate=3.5)
-    mx, my = f(x), f(y)
-    vx, vy, cxy = f(x * x) - mx * mx, f(y * y) - my * my, f(x * y) - mx * my
-    c1, c2 = (0.01 * 255) ** 2, (0.03 * 255) ** 2
-    s = ((2 * mx * my + c1) * (2 * cxy + c2)) / ((mx * mx + my * my + c1) * (vx + vy + c2))
-    return float(s.mean())
-
-
-def highlight_recall(render: np.ndarray, photo: np.ndarray, color_space: str = "srgb") -> float:
-    """Fraction of the photo's highlights (its brightest 0.5% of pixels) that the render also
-    shows among its brightest 2%: are the highlights where the photo has them?"""
-    gp, gr = _grey_display(photo, color_space), _grey_display(render, color_space)
-    hl = gp >= np.percentile(gp, 99.5)
-    return float(np.mean(gr[hl] >= np.percentile(gr, 98)))

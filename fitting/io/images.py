@@ -1,44 +1,22 @@
-"""Image and file I/O: atomic writes, 8/16-bit rasters, float EXR images.
+"""Images in and out: 8/16-bit rasters (PNG, JPEG, TIFF) and float EXR images.
 
 Rasters keep their stored integer type (uint8 or uint16) so that a large capture is decoded to float
-only tile by tile.  Every writer goes through :func:`atomic_output`: a failure never leaves a
-half-written file under the final name.
+only tile by tile.  Every writer goes through :func:`cbm.fitting.io.atomic.atomic_output`: a
+failure never leaves a half-written file under the final name.
 """
 
 from __future__ import annotations
 
-import contextlib
 import os
-import tempfile
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
-from .errors import CbmError
+from cbm.fitting.errors import CbmError
+from cbm.fitting.io.atomic import atomic_output
 
 RASTER_SUFFIXES = {".png", ".jpg", ".jpeg", ".tif", ".tiff"}
 EXR_SUFFIX = ".exr"
-
-
-@contextlib.contextmanager
-def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it over ``path`` only if the block succeeds."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    try:
-        yield tmp_path
-        # mkstemp makes the file private (0600); give it the mode a plain open() would have
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp_path, 0o666 & ~umask)
-        os.replace(tmp_path, path)
-    finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:

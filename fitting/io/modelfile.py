@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ModelFileError, CbmError
-from .fileio import read_exr_channels, write_exr_channels
+from cbm.fitting.errors import ModelFileError, CbmError
+from cbm.fitting.io.images import read_exr_channels, write_exr_channels
 
 FORMAT = "cbm-model"
 VERSION = 1

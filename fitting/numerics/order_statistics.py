@@ -3,7 +3,7 @@
 numpy's percentile and median partition the data once per call and are 5-6x slower than sorting
 along a short axis (N lights ~ 30-100); sorting once also serves several percentiles.  Up to
 :data:`NETWORK_MAX_LIGHTS` lights the sort is a sorting network run on blocks of pixels
-(:func:`fitting.kernels.sort_columns`): measured on 30 x 11264 float32, 0.22 ms against 0.79 ms
+(:func:`cbm.fitting.numerics.kernels.sort_columns`): measured on 30 x 11264 float32, 0.22 ms against 0.79 ms
 for numpy's vectorised sort along the last axis (transposition included) and 2 ms along the first.
 With more lights the network's N log^2 N comparisons lose (72 lights: 0.89 vs 0.71 ms), and numpy
 sorts.
@@ -15,7 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from . import kernels
+from cbm.fitting.numerics import kernels
 
 NETWORK_MAX_LIGHTS = 48
 

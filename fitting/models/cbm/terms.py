@@ -1,7 +1,7 @@
 """The direct (eq. 3.6), specular (eq. 3.7) and global (eq. 3.8-3.11) terms of the CBM.
 
 Each ``fit_*`` works on one tile of pixels: luminance arrays are (N lights, P pixels); the per-pixel
-loops are compiled kernels in :mod:`.kernels`.  Rendering formulas are in :mod:`fitting.evaluate`
+loops are compiled kernels in :mod:`.kernels`.  Rendering formulas are in :mod:`cbm.fitting.models.reference`
 (the numpy twins of the shaders).
 """
 
@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import basis
-from ..linsolve import masked_lstsq
-from ..kernels import flags
-from . import kernels
+from cbm.fitting.models import basis
+from cbm.fitting.numerics.linsolve import masked_lstsq
+from cbm.fitting.numerics.kernels import flags
+from cbm.fitting.models.cbm import kernels
 
 
 # ---- direct ----------------------------------------------------------------------------------
@@ -84,7 +84,7 @@ def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, pr
     resid : (N, P) observed minus unshadowed direct prediction;  spec : (N, P) specular flags.
     Pixels with four or more specular samples get the log-linear fit of eq. 3.7,
     ``ln S = ln eta - ((u - mu_x)^2 + (v - mu_y)^2) / delta``, linear in [u^2 + v^2, u, v, 1] with
-    (u, v) the lobe's coordinates of the light (:func:`fitting.basis.light_coords`), weighted by
+    (u, v) the lobe's coordinates of the light (:func:`cbm.fitting.models.basis.light_coords`), weighted by
     S^2 (so it is least squares in S, not in ln S).  Pixels with one to three, or whose fit is not a peak of plausible width, get a lobe of the prior width centred on the
     residual-weighted mean of their specular lights, as high as their largest residual.
     Pixels with none get eta = 0 (and the prior width, so delta is never 0), and so do pixels whose
@@ -133,9 +133,9 @@ def global_design(directions: np.ndarray, global_model: str, light_basis: str = 
 
 def global_at_lights(coeffs: np.ndarray, directions: np.ndarray, global_model: str, light_basis: str = "lu_lv"
                      ) -> np.ndarray:
-    """:func:`fitting.evaluate.global_value` of (P, 6) coefficients at the N training lights,
+    """:func:`cbm.fitting.models.reference.global_value` of (P, 6) coefficients at the N training lights,
     (N, P), with the polynomial as one matrix product over the biquadratic basis."""
-    from ..evaluate import MAX_EXPONENT
+    from cbm.fitting.models.settings import MAX_EXPONENT
 
     B = basis.biquadratic(*basis.direction_coords(directions, light_basis)).astype(np.float32)
     if global_model == "gaussian":  # exp(k - quad), in place
@@ -155,7 +155,7 @@ LOG_FLOOR = 3e-5
 
 def fit_global(gl: np.ndarray, valid: np.ndarray, directions: np.ndarray, global_model: str,
                light_basis: str = "lu_lv") -> np.ndarray:
-    """Global coefficients (P, 6) = (a, b, c, d, e, k) per :func:`fitting.evaluate.global_value`.
+    """Global coefficients (P, 6) = (a, b, c, d, e, k) per :func:`cbm.fitting.models.reference.global_value`.
 
     The plain forms share one design matrix: one pseudo-inverse for all fully valid pixels.
     """

@@ -1,5 +1,5 @@
 """Compiled per-pixel kernels shared by the fits (numba); the CBM's own are in
-:mod:`fitting.cbm.kernels`.
+:mod:`cbm.fitting.models.cbm.kernels`.
 
 numba compiles each kernel on its first call and caches the machine code (see :func:`jit`): the
 first fit after an install or an upgrade takes ~10 s longer.  Kernels release the GIL, so the fits'

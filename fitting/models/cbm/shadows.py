@@ -31,11 +31,12 @@ import cv2
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
-from .. import basis, order
-from ..colour import linear_to_srgb
-from ..parallel import ordered_map
-from ..kernels import flags
-from . import kernels
+from cbm.fitting.models import basis
+from cbm.fitting.numerics import order_statistics as order
+from cbm.fitting.colour import linear_to_srgb
+from cbm.fitting.numerics.parallel import ordered_map
+from cbm.fitting.numerics.kernels import flags
+from cbm.fitting.models.cbm import kernels
 
 SHADOW_RULES = ("relative", "otsu")
 WINDOWS = (3, 5, 9, 17, 33)
@@ -68,7 +69,7 @@ def otsu_from_histogram(hist: np.ndarray, edges: np.ndarray, upper: float = np.i
 
 def reference_level(dl: np.ndarray, sorted_dl: np.ndarray | None = None) -> np.ndarray:
     """Per-pixel reference direct level (P,) from (N, P): the 90th percentile over lights.
-    ``sorted_dl``: :func:`fitting.order.sort_over_lights` of ``dl``, if the caller has it."""
+    ``sorted_dl``: :func:`cbm.fitting.numerics.order_statistics.sort_over_lights` of ``dl``, if the caller has it."""
     s = order.sort_over_lights(dl) if sorted_dl is None else sorted_dl
     return order.percentiles(s, [REFERENCE_PERCENTILE], presorted=True)[0].astype(np.float32)
 
@@ -82,7 +83,7 @@ def shadow_statistic(dl: np.ndarray, rule: str, directions: np.ndarray, sorted_d
     samples (between its FIT_BAND percentiles: those are lit), clamped at 0.  Where it is ~0 (the
     light grazes or is behind the facet: attached shadow, below ATTACHED_FRACTION of the pixel's
     largest expectation) the ratio would be noise; such samples count as shadow (ratio 0).
-    ``sorted_dl``: :func:`fitting.order.sort_over_lights` of ``dl``, if the caller has it.
+    ``sorted_dl``: :func:`cbm.fitting.numerics.order_statistics.sort_over_lights` of ``dl``, if the caller has it.
     """
     if rule == "otsu":
         return dl
@@ -264,7 +265,7 @@ class ShadowTraining:
     @classmethod
     def build(cls, directions: np.ndarray, light_basis: str = "lu_lv") -> "ShadowTraining":
         """For the training light ``directions`` (N, 3), in the classifier coordinates of
-        :func:`fitting.basis.light_coords`."""
+        :func:`cbm.fitting.models.basis.light_coords`."""
         n = len(directions)
         edges = light_edges(directions)
         dirs = np.concatenate([basis.unit(directions), interpolated_directions(directions, edges)]) \

@@ -24,10 +24,10 @@ from typing import Iterator
 
 import numpy as np
 
-from . import colour
-from .errors import CaptureError, CbmError
-from .fileio import read_image
-from .progress import Progress
+from cbm.fitting import colour
+from cbm.fitting.errors import CaptureError, CbmError
+from cbm.fitting.io.images import read_image
+from cbm.fitting.progress import Progress
 
 CAPTURE_FORMAT = "cbm-capture"
 CAPTURE_VERSION = 1

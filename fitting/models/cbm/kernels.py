@@ -9,9 +9,9 @@ release the GIL, so the fit's thread pool runs them on every core.
 
 Array conventions: samples (N, P) float32 and flags (N, P) uint8 (views of bool arrays),
 C-contiguous; designs (N, M) float64; per-pixel results (P, M) float32.  Normal equations are
-summed and solved in float64, with the relative ridge of :func:`fitting.linsolve.cholesky_solve`
+summed and solved in float64, with the relative ridge of :func:`cbm.fitting.numerics.linsolve.cholesky_solve`
 (here written out per pixel); a pixel with fewer usable samples than unknowns is fitted on all
-its samples, as :func:`fitting.linsolve.masked_lstsq` does.  The wrappers in :mod:`.terms` and
+its samples, as :func:`cbm.fitting.numerics.linsolve.masked_lstsq` does.  The wrappers in :mod:`.terms` and
 :mod:`.shadows` give the same results as the numpy code these kernels replaced, within float32
 rounding (checked channel by channel on the bench and simulated captures).
 """
@@ -21,8 +21,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..kernels import chroma_add, chroma_of, jit
-from ..linsolve import _RIDGE
+from cbm.fitting.numerics.kernels import chroma_add, chroma_of, jit
+from cbm.fitting.numerics.linsolve import _RIDGE
 
 BLOCK = 256  # pixels a block: 9 float64 accumulators x 256 = 18 KB
 
@@ -131,7 +131,7 @@ def relative_statistic(dl, lo, hi, A, grazing_fraction):
 
 @jit
 def fit_direct(dl, usable, A, level, flag_sigmas, min_fraction, rounds):
-    """The direct term with its specular flags (see :func:`fitting.cbm.terms.fit_direct`).
+    """The direct term with its specular flags (see :func:`cbm.fitting.models.cbm.terms.fit_direct`).
 
     usable : (N, P) uint8.  Returns coefficients (P, 3) float32, flags (N, P) uint8 and the
     residual scale sigma (P,) float32."""
@@ -225,7 +225,7 @@ def _cholesky_solve(G, r, m, x):
 @jit
 def fit_specular(resid, spec, u, v, prior_delta, min_lobe, delta_lo, delta_hi):
     """Lobes (P, 4) = (eta, mu_x, mu_y, delta) from the positive residuals at the flagged samples
-    (see :func:`fitting.cbm.terms.fit_specular`).  resid : (N, P) float32;  spec : (N, P) uint8;
+    (see :func:`cbm.fitting.models.cbm.terms.fit_specular`).  resid : (N, P) float32;  spec : (N, P) uint8;
     u, v : (N,) float32 lobe coordinates of the lights;  min_lobe : (P,) the smallest peak kept."""
     n, p = resid.shape
     out = np.zeros((p, 4), np.float32)
@@ -282,7 +282,7 @@ def fit_specular(resid, spec, u, v, prior_delta, min_lobe, delta_lo, delta_hi):
 def direct_colour(d, dl, A, coeffs, usable, spec):
     """The direct term's colour, from its fit: per light, the unshadowed prediction
     f = A . coeffs and the residual dl - f; the direct chroma, fitted to shading max(f, 0) over
-    the ``usable`` (lit, valid, non-specular) samples as :func:`fitting.kernels.fit_chroma` does;
+    the ``usable`` (lit, valid, non-specular) samples as :func:`cbm.fitting.numerics.kernels.fit_chroma` does;
     and the specular tint, the RGB residual d - max(f, 0) * chroma over the luminance residual,
     summed over the ``spec`` samples (1 where a pixel has none).
 
@@ -445,7 +445,7 @@ def transitions(lit, same, ei, ej, steps, transition):
 @jit
 def classifier(lit, same, ei, ej, steps, transition, merged, pinv_interp):
     """Classifier coefficients (P, 6) = pinv(Y) @ [training labels; densified labels] per pixel,
-    folded (see :class:`fitting.cbm.shadows.ShadowTraining`): ``merged`` (6, N) times the +-1
+    folded (see :class:`cbm.fitting.models.cbm.shadows.ShadowTraining`): ``merged`` (6, N) times the +-1
     training labels, plus, at each transition, (soft label - its edge's first label) times the
     interpolated light's column of ``pinv_interp`` (6, E * len(steps))."""
     n, p = lit.shape

@@ -1,9 +1,9 @@
 """The component-based model (thesis chapter 3): 19 coefficients per pixel, plus chroma.
 
-Per light, each photo is separated into direct and global light (:mod:`fitting.separation`).  The
+Per light, each photo is separated into direct and global light (:mod:`cbm.fitting.separation`).  The
 direct part is modelled as a soft shadow mask (6, :mod:`.shadows`) times a bilinear term (3) plus
 a specular lobe (4); the global part as a Gaussian of the light direction (6) (:mod:`.terms`).
-Rendering: :func:`fitting.evaluate.render_cbm`.
+Rendering: :func:`cbm.fitting.models.reference.render_cbm`.
 
 The fit reads the capture once, tile by tile, after a look at a subsample of its rows (the shadow
 thresholds are per light, over the whole image).  Memory stays bounded by the stored stack plus,
@@ -16,18 +16,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import colour, order
-from ..basis import LIGHT_BASES
-from ..capture import Capture
-from ..evaluate import (CBMSettings, DIRECT_MODELS, GLOBAL_MODELS, direct_value, global_value, shadow_classifier_value,
-                        specular_value)
-from ..errors import CbmError
-from ..modelfile import CBM_CHANNELS
-from ..parallel import ordered_map
-from ..progress import Progress
-from ..ptm import fit_chroma
-from ..separation import ApproximateSeparation, separate_tile
-from . import shadows, terms
+from cbm.fitting import colour
+from cbm.fitting.numerics import order_statistics as order
+from cbm.fitting.models.basis import LIGHT_BASES
+from cbm.fitting.io.capture import Capture
+from cbm.fitting.models.settings import CBMSettings, DIRECT_MODELS, GLOBAL_MODELS
+from cbm.fitting.models.reference import direct_value, global_value, shadow_classifier_value, specular_value
+from cbm.fitting.errors import CbmError
+from cbm.fitting.io.modelfile import CBM_CHANNELS
+from cbm.fitting.numerics.parallel import ordered_map
+from cbm.fitting.progress import Progress
+from cbm.fitting.models.ptm import fit_chroma
+from cbm.fitting.separation import ApproximateSeparation, separate_tile
+from cbm.fitting.models.cbm import shadows, terms
 
 N_UNKNOWNS = 6  # the largest per-pixel system (classifier, global); fewer lights cannot fit CBM
 #: the per-light shadow thresholds come from about this many pixels (whole row bands, spread

@@ -5,7 +5,7 @@ Per pixel, luminance is a biquadratic in the light's (lu, lv) and colour is a pe
     L(lu, lv) = a0 lu^2 + a1 lv^2 + a2 lu lv + a3 lu + a4 lv + a5
     RGB       = chroma * max(L, 0)
 
-Luminance is the mean of R, G, B (:func:`fitting.colour.grey`).  The coefficients are one
+Luminance is the mean of R, G, B (:func:`cbm.fitting.colour.grey`).  The coefficients are one
 pseudo-inverse of the shared design matrix times the luminance of all pixels (batched normal
 equations only for pixels with clipped samples); the chroma is the least-squares fit of each
 channel against the fitted luminance, so it minimises the colour error of the model as rendered.
@@ -22,12 +22,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import basis, colour, kernels
-from .capture import Capture
-from .linsolve import masked_lstsq
-from .parallel import ordered_map
-from .modelfile import PTM_CHANNELS
-from .progress import Progress
+from cbm.fitting.models import basis
+from cbm.fitting import colour
+from cbm.fitting.numerics import kernels
+from cbm.fitting.io.capture import Capture
+from cbm.fitting.numerics.linsolve import masked_lstsq
+from cbm.fitting.numerics.parallel import ordered_map
+from cbm.fitting.io.modelfile import PTM_CHANNELS
+from cbm.fitting.progress import Progress
 
 N_UNKNOWNS = 6
 
@@ -57,7 +59,7 @@ def fit_chroma(rgb: np.ndarray, lum: np.ndarray, mask: np.ndarray, residual: boo
 
     rgb : (N, P, 3);  lum : (N, P) fitted luminance;  mask : (N, P) bool.
     Returns chroma (P, 3), grey where the pixel has no light, and, if ``residual``, the per-pixel,
-    per-channel sum of squared residuals (P, 3) (:func:`fitting.kernels.fit_chroma`); else None.
+    per-channel sum of squared residuals (P, 3) (:func:`cbm.fitting.numerics.kernels.fit_chroma`); else None.
     """
     chroma, sse = kernels.fit_chroma(np.ascontiguousarray(rgb, np.float32), np.ascontiguousarray(lum, np.float32),
                                      kernels.flags(mask), residual)

@@ -1,0 +1,134 @@
+"""How a command is declared: name, help, examples, arguments, and the function that runs it.
+
+Every group module (:mod:`.capture`, :mod:`.render`, :mod:`.rtifiles`, :mod:`.text`) lists its
+commands as :class:`Command` values; :func:`cbm.cli.build_parser` turns them into argparse
+subparsers.  Arguments that several commands take are defined here once.  Building the parser
+imports nothing heavy: a command's ``run`` imports what it needs when it runs, so library commands
+never load GL.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from cbm.fitting.models.views import Component, Mode, values
+
+
+class UsageError(Exception):
+    """A bad combination of command-line arguments, reported like a CbmError."""
+
+
+@dataclass(frozen=True)
+class Arg:
+    """One ``add_argument`` call: its flags (or positional name) and keyword options."""
+
+    flags: tuple[str, ...]
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def add_to(self, parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+        parser.add_argument(*self.flags, **self.options)
+
+
+def arg(*flags: str, **options: Any) -> Arg:
+    return Arg(flags, options)
+
+
+@dataclass(frozen=True)
+class Group:
+    """Arguments shown under their own heading in ``--help``."""
+
+    title: str
+    args: tuple[Arg, ...]
+
+
+@dataclass(frozen=True)
+class Command:
+    """A subcommand: ``cbm NAME``."""
+
+    name: str
+    help: str
+    description: str
+    examples: tuple[str, ...]
+    args: tuple[Arg | Group, ...]
+    run: Callable[[argparse.Namespace], int]
+
+    def add_to(self, sub: argparse._SubParsersAction) -> None:
+        p = sub.add_parser(self.name, help=self.help, description=self.description,
+                           epilog="example:\n" + "\n".join(f"  {e}" for e in self.examples),
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        for a in self.args:
+            if isinstance(a, Group):
+                g = p.add_argument_group(a.title)
+                for x in a.args:
+                    x.add_to(g)
+            else:
+                a.add_to(p)
+
+
+# --------------------------------------------------------------------------------------------------
+# value types
+
+
+def positive_scale(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not (0.0 < v <= 1.0):
+        raise argparse.ArgumentTypeError("must be in (0, 1]; 0.5 halves width and height")
+    return v
+
+
+def model_list(text: str) -> tuple[str, ...]:
+    return tuple(m.strip().lower() for m in text.split(",") if m.strip())
+
+
+def frame_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not WxH, e.g. 800x600") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"'{text}': width and height must be positive")
+    return w, h
+
+
+def require_suffix(path: Path, flag: str, suffixes: tuple[str, ...], what: str) -> None:
+    """A usage error unless ``path`` (given as ``flag``) ends in one of ``suffixes``."""
+    if path.suffix.lower() not in suffixes:
+        raise UsageError(f"{flag} {path}: {what}")
+
+
+# --------------------------------------------------------------------------------------------------
+# arguments several commands take
+
+CAPTURE = arg("capture", type=Path, help="capture.json, an .lp file, or a folder holding one")
+MODEL_FILE = arg("model_file", type=Path, help="model file (.exr) or RTI .ptm file")
+IMAGE = arg("image", type=Path, help="colour image (PNG, JPEG, TIFF)")
+JSON = arg("--json", action="store_true", help="print machine-readable JSON instead of a table")
+EXPOSURE = arg("--exposure", type=float, default=1.0, help="multiplies the radiance before display (default 1)")
+MESH = arg("--mesh", default="plane", help="plane (default), teapot, sphere, or an OBJ/PLY/glTF file with UVs")
+SCALE = arg("--scale", type=positive_scale, default=1.0, help="downsample photos on load, e.g. 0.25 for a quick look")
+COMPONENTS_DIR = arg("--components", type=Path, default=None, metavar="DIR",
+                     help="also write the independent components to DIR (ic_0.png, ic_1.png, ...)")
+
+
+def out(help: str, required: bool = True) -> Arg:
+    return arg("-o", "--out", required=required, type=Path, default=None, help=help)
+
+
+def lights(help_default: str = "", required: bool = False) -> Arg:
+    """``--light X,Y,Z[,I[,R,G,B]]``, repeatable (:func:`cbm.fitting.lights.parse_light`)."""
+    return arg("--light", action="append", required=required, default=None, metavar="X,Y,Z[,I[,R,G,B]]",
+               help="light toward direction x,y,z with intensity I and colour; repeat to add lights" + help_default)
+
+
+def mode(flag: str, help: str) -> Arg:
+    return arg(flag, default=None, choices=values(Mode), help=help)
+
+
+def component(help: str) -> Arg:
+    return arg("--component", default=None, choices=values(Component), help=help)

@@ -1,0 +1,38 @@
+"""The forms a CBM can take (global, direct, light basis) and the per-file settings that name them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from cbm.fitting.errors import CbmError
+from cbm.fitting.models import basis
+
+GLOBAL_MODELS = ("gaussian", "biquadratic", "paraboloid")
+DIRECT_MODELS = ("bilinear", "lambert")
+#: largest exponent of the Gaussian global term: e^10 is far above any radiance, and the clamp keeps
+#: a badly conditioned pixel from overflowing to inf (the shaders clamp the same way)
+MAX_EXPONENT = 10.0
+
+
+@dataclass(frozen=True)
+class CBMSettings:
+    """Per-file CBM settings held in the model's metadata (``meta["cbm"]``)."""
+
+    global_model: str = "gaussian"
+    direct_model: str = "bilinear"
+    shadow_softness: float = 0.5
+    light_basis: str = "lu_lv"  # files without the key were fitted in (lu, lv)
+
+    def describe(self) -> str:
+        """One line naming the forms, for people: ``lambert direct, gaussian global, ...``."""
+        return (f"{self.direct_model} direct, {self.global_model} global, light terms in {self.light_basis} "
+                f"coordinates, shadow softness {self.shadow_softness:.3g}")
+
+    @classmethod
+    def from_meta(cls, meta: dict) -> "CBMSettings":
+        c = meta.get("cbm", {})
+        if c.get("light_basis", "lu_lv") not in basis.LIGHT_BASES:
+            raise CbmError(f"model file's light basis {c['light_basis']!r} is not one this cbm knows "
+                           f"({', '.join(basis.LIGHT_BASES)}); upgrade cbm or refit")
+        return cls(c.get("global_model", "gaussian"), c.get("direct_model", "bilinear"),
+                   float(c.get("shadow_softness", 0.5)), c.get("light_basis", "lu_lv"))
