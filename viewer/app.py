@@ -41,6 +41,7 @@ from cbm.fitting.io.model_loader import load_any_model
 
 from cbm.viewer.choices import Platform
 from cbm.viewer.gl import context as glcontext
+from cbm.viewer.gl.shaders import ShaderLoader, build_program
 from cbm.viewer.meshes import Mesh, load_mesh, plane, sphere, teapot
 from cbm.fitting.models.views import Component, Mode
 from cbm.viewer.renderer import Output, Renderer
@@ -136,25 +137,17 @@ class ComponentOverlay:
     use); choosing another component or resizing is shown at once.
     """
 
-    VERTEX = """#version 330
-in vec2 in_pos;
-out vec2 uv;
-void main() { uv = in_pos * 0.5 + 0.5; gl_Position = vec4(in_pos, 0.0, 1.0); }
-"""
-    FRAGMENT = """#version 330
-uniform sampler2D grey;
-in vec2 uv;
-out vec4 colour;
-void main() { float g = texture(grey, uv).r; colour = vec4(g, g, g, 1.0); }
-"""
+    #: the shaders (shipped ``shaders`` package): one triangle over the viewport, the grey texture
+    VERTEX_SHADER = "screen.vert"
+    FRAGMENT_SHADER = "overlay.frag"
 
     def __init__(self, ctx: moderngl.Context, interval: float = IC_INTERVAL) -> None:
         self.ctx = ctx
         self.interval = interval
-        self.program = ctx.program(vertex_shader=self.VERTEX, fragment_shader=self.FRAGMENT)
-        quad = ctx.buffer(np.array([-1, -1, 1, -1, -1, 1, 1, 1], np.float32).tobytes())
-        self.vao = ctx.vertex_array(self.program, [(quad, "2f", "in_pos")])
-        self._quad = quad
+        loader = ShaderLoader()
+        self.program = build_program(ctx, loader.load(self.VERTEX_SHADER), loader.load(self.FRAGMENT_SHADER),
+                                     self.FRAGMENT_SHADER)
+        self.vao = ctx.vertex_array(self.program.gl, [])  # screen.vert needs no vertex buffers
         self.texture: moderngl.Texture | None = None
         self.key: tuple | None = None
         self.grey: np.ndarray | None = None  # (H, W) float32 0..1, row 0 at the top: what is shown
@@ -188,11 +181,13 @@ void main() { float g = texture(grey, uv).r; colour = vec4(g, g, g, 1.0); }
         target.viewport = (*origin, *size)
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
         self.texture.use(0)
-        self.program["grey"].value = 0
-        self.vao.render(moderngl.TRIANGLE_STRIP)
+        self.program["u_grey"] = 0
+        self.program["u_origin"] = (int(origin[0]), int(origin[1]))
+        self.program["u_size"] = (int(size[0]), int(size[1]))
+        self.vao.render(moderngl.TRIANGLES, vertices=3)
 
     def release(self) -> None:
-        for obj in (self.texture, self.vao, self._quad, self.program):
+        for obj in (self.texture, self.vao, self.program):
             if obj is not None:
                 obj.release()
         self.texture = None

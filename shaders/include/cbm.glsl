@@ -65,10 +65,7 @@ vec3 shade_cbm() {
                           texel(cbm_shadow1).xy, texel(cbm_global1).xy, direct);
     mat3 tbn = tangent_frame();
     CbmSums s = CbmSums(vec3(0.0), vec3(0.0), vec3(0.0));
-    FOR_LIGHTS(i, 0, u_directional_count)
-        cbm_light(t, directional_in_frame(i, tbn), light_rgb(i), s);
-    FOR_LIGHTS(i, u_directional_count, u_light_count)
-        cbm_light(t, point_in_frame(i, v_world, tbn), light_rgb(i), s);
+    SUM_LIGHTS(cbm_light, t, s, tbn);
 #if defined(COMPONENT_SHADOW)
     return s.direct;
 #else

@@ -9,19 +9,22 @@ uniform float u_ks;        // specular enhancement: specular weight
 uniform float u_exponent;  // specular enhancement: Blinn-Phong exponent
 uniform float u_gain;      // diffuse gain g
 
+// What the specular enhancement shades: the normal and the albedo at it.
+struct SpecularSurface {
+    vec3 n;
+    vec3 albedo;
+};
+
 // Add one light, l in the tangent frame, to the specular-enhancement sum.
-void specular_enhance_light(vec3 n, vec3 albedo, vec3 l, vec3 rgb, inout vec3 sum) {
+void specular_enhance_light(SpecularSurface f, vec3 l, vec3 rgb, inout vec3 sum) {
     if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
-    sum += rgb * specular_enhance_value(n, l, albedo, u_kd, u_ks, u_exponent);
+    sum += rgb * specular_enhance_value(f.n, l, f.albedo, u_kd, u_ks, u_exponent);
 }
 
 // Sum over lights of colour * specular_enhance_value (fitting.enhance.render_enhanced).
 vec3 specular_enhance(vec3 n, vec3 albedo) {
     mat3 tbn = tangent_frame();
     vec3 sum = vec3(0.0);
-    FOR_LIGHTS(i, 0, u_directional_count)
-        specular_enhance_light(n, albedo, directional_in_frame(i, tbn), light_rgb(i), sum);
-    FOR_LIGHTS(i, u_directional_count, u_light_count)
-        specular_enhance_light(n, albedo, point_in_frame(i, v_world, tbn), light_rgb(i), sum);
+    SUM_LIGHTS(specular_enhance_light, SpecularSurface(n, albedo), sum, tbn);
     return sum;
 }

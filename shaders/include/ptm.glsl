@@ -9,10 +9,16 @@
 #include "ptm_textures.glsl"
 #include "enhance_shading.glsl"
 
+// The PTM coefficients of one texel (a0..a3, a4..a5).
+struct PtmTexel {
+    vec4 a;
+    vec2 b;
+};
+
 // Add one light, (lu, lv, lz) = l in the tangent frame, to sum.
-void ptm_light(vec4 a, vec2 b, vec3 l, vec3 rgb, inout vec3 sum) {
+void ptm_light(PtmTexel t, vec3 l, vec3 rgb, inout vec3 sum) {
     if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
-    sum += rgb * ptm_value(a, b, l.x, l.y);
+    sum += rgb * ptm_value(t.a, t.b, l.x, l.y);
 }
 
 vec3 shade_ptm() {
@@ -30,10 +36,7 @@ vec3 shade_ptm() {
 #endif
     mat3 tbn = tangent_frame();
     vec3 sum = vec3(0.0);
-    FOR_LIGHTS(i, 0, u_directional_count)
-        ptm_light(a, b, directional_in_frame(i, tbn), light_rgb(i), sum);
-    FOR_LIGHTS(i, u_directional_count, u_light_count)
-        ptm_light(a, b, point_in_frame(i, v_world, tbn), light_rgb(i), sum);
+    SUM_LIGHTS(ptm_light, PtmTexel(a, b), sum, tbn);
     return texel(ptm_rgb).rgb * sum;
 #endif
 }
