@@ -1,5 +1,5 @@
-"""Thresholds for text binarization: global (Otsu, Kittler-Illingworth) on a histogram, local
-(Niblack, Sauvola) from box-filtered mean and standard deviation.
+"""Thresholds for text binarization: global (Otsu, from :mod:`cbm.fitting.numerics.thresholds`, and
+Kittler-Illingworth) on a histogram, local (Niblack, Sauvola) from box-filtered mean and standard deviation.
 
 Conventions: images are (H, W) float in grey levels (0-255 for the baselines); a histogram has one
 count per bin of width 1 over ``[lo, lo + bins)``. A histogram threshold ``t`` (a bin index) puts
@@ -25,45 +25,12 @@ import numpy as np
 from scipy import ndimage
 
 from cbm.fitting.errors import CbmError
+from cbm.fitting.numerics.thresholds import class_moments, otsu_threshold
 
 
 class Polarity(str, enum.Enum):
     DARK = "dark"
     LIGHT = "light"
-
-
-def _class_moments(hist: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Cumulative weights, means and variances of both classes for every split ``t``."""
-    h = np.asarray(hist, dtype=np.float64)
-    if h.ndim != 1 or h.size < 2 or np.any(h < 0) or not np.all(np.isfinite(h)):
-        raise CbmError("a threshold histogram must be 1-D, of at least 2 bins, finite and non-negative")
-    i = np.arange(h.size, dtype=np.float64)
-    w1 = np.cumsum(h)[:-1]
-    s1 = np.cumsum(h * i)[:-1]
-    q1 = np.cumsum(h * i * i)[:-1]
-    total, stotal, qtotal = h.sum(), (h * i).sum(), (h * i * i).sum()
-    w2, s2, q2 = total - w1, stotal - s1, qtotal - q1
-    with np.errstate(invalid="ignore", divide="ignore"):
-        m1, m2 = s1 / w1, s2 / w2
-        v1, v2 = q1 / w1 - m1 ** 2, q2 / w2 - m2 ** 2
-    return w1, w2, m1, m2, v1, v2, total
-
-
-def otsu_threshold(hist: np.ndarray) -> int:
-    """Otsu's threshold: the split maximising the between-class variance (thesis eq. 4.4)
-
-    ::
-
-        sigma_B^2(T) = alpha_1(T) alpha_2(T) [mu_1(T) - mu_2(T)]^2
-
-    with ``alpha_i`` the pixel counts and ``mu_i`` the means of both classes. All splits evaluated at
-    once from cumulative sums; a split leaving a class empty scores 0. Ties: the first maximum.
-    """
-    w1, w2, m1, m2, *_ , total = _class_moments(hist)
-    if total <= 0:
-        raise CbmError("Otsu threshold of an empty histogram (no pixels)")
-    score = np.where((w1 > 0) & (w2 > 0), w1 * w2 * np.nan_to_num(m1 - m2) ** 2, 0.0)
-    return int(np.argmax(score))
 
 
 def kittler_threshold(hist: np.ndarray) -> int:
@@ -77,7 +44,7 @@ def kittler_threshold(hist: np.ndarray) -> int:
     fitted Gaussians. Splits where a class is empty or has zero variance are not allowed; if no split
     qualifies (two or fewer occupied bins) Otsu's threshold is returned.
     """
-    w1, w2, _, _, v1, v2, total = _class_moments(hist)
+    w1, w2, _, _, v1, v2, total = class_moments(hist)
     if total <= 0:
         raise CbmError("Kittler threshold of an empty histogram (no pixels)")
     p1, p2 = w1 / total, w2 / total

@@ -33,6 +33,7 @@ from scipy.spatial import Delaunay, QhullError
 
 from cbm.fitting.models import basis
 from cbm.fitting.numerics import order_statistics as order
+from cbm.fitting.numerics.thresholds import otsu_threshold
 from cbm.fitting.colour import linear_to_srgb
 from cbm.fitting.numerics.parallel import ordered_map
 from cbm.fitting.numerics.kernels import flags
@@ -53,18 +54,9 @@ HIST_BINS = 512
 
 
 def otsu_from_histogram(hist: np.ndarray, edges: np.ndarray, upper: float = np.inf) -> float:
-    """Otsu's threshold (between-class variance maximum) of a histogram; returns a bin edge.
-    ``upper``: the largest threshold allowed (the maximum is taken over edges up to it)."""
-    hist = hist.astype(np.float64)
-    centres = 0.5 * (edges[:-1] + edges[1:])
-    w0 = np.cumsum(hist)
-    w1 = w0[-1] - w0
-    m0 = np.cumsum(hist * centres)
-    mean0 = m0 / np.maximum(w0, 1e-12)
-    mean1 = (m0[-1] - m0) / np.maximum(w1, 1e-12)
-    between = w0 * w1 * (mean0 - mean1) ** 2
-    between[edges[1:] > upper] = -1.0
-    return float(edges[1:][int(np.argmax(between))])
+    """Otsu's threshold (:func:`cbm.fitting.numerics.thresholds.otsu_threshold`) of a histogram over
+    bins ``edges``, as the bin edge between the classes; ``upper``: the largest threshold allowed."""
+    return float(edges[otsu_threshold(hist, allowed=edges[1:-1] <= upper) + 1])
 
 
 def reference_level(dl: np.ndarray, sorted_dl: np.ndarray | None = None) -> np.ndarray:
@@ -320,7 +312,11 @@ class SoftnessCalibration:
         qs = q.ravel()[order]
         direct, rest = direct.reshape(-1, 3)[order], rest.reshape(-1, 3)[order]
         target = linear_to_srgb(photo.reshape(-1, 3)[order])
-        err = lambda render: np.einsum("pc,pc->p", *(2 * (linear_to_srgb(render) - target,))).astype(np.float64)
+
+        def err(render: np.ndarray) -> np.ndarray:  # per-sample squared error in display values
+            r = linear_to_srgb(render) - target
+            return np.einsum("pc,pc->p", r, r).astype(np.float64)
+
         lit_after = np.concatenate([np.cumsum(err(direct + rest)[::-1])[::-1], [0.0]])  # sum over [j, end)
         dark_before = np.concatenate([[0.0], np.cumsum(err(rest))])  # sum over [0, j)
 
