@@ -33,7 +33,8 @@ from scipy.spatial import cKDTree
 
 from cbm.fitting.colour import FLOAT, grey, to_uint8
 from cbm.fitting.errors import CbmError
-from cbm.fitting.io.atomic import atomic_output
+from cbm.fitting.io.atomic import write_text
+from cbm.fitting.io.capture import lp_text, manifest_document
 from cbm.fitting.io.images import write_exr_rgb, write_png
 from cbm.fitting.progress import Progress
 
@@ -499,17 +500,6 @@ _OWN_DIRS = ("full", "patterns", "truth", "heldout")
 _OWN_FILES = ("capture.json", "lights.lp")
 
 
-def _write_text(path: Path, text: str) -> None:
-    with atomic_output(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
-
-
-def _lp_text(names: list[str], lights: np.ndarray) -> str:
-    """An RTI .lp file: the count, then one ``name x y z`` line per light."""
-    rows = [f"{name} {x:.6f} {y:.6f} {z:.6f}" for name, (x, y, z) in zip(names, lights)]
-    return "\n".join([str(len(rows)), *rows]) + "\n"
-
-
 def _prepare_dir(out_dir: Path) -> None:
     """Create ``out_dir``, or clear a previous simulation there; refuse anything else that is not empty."""
     if out_dir.exists() and not out_dir.is_dir():
@@ -546,7 +536,7 @@ def simulate(out_dir: str | Path, opts: SimOptions = SimOptions(), progress: boo
     scene = _Scene(surface)
     train = training_lights(opts.n_lights, opts.seed)
     held = heldout_lights(opts.n_heldout, train, opts.seed)
-    _write_text(out_dir / "sim.json", json.dumps({
+    write_text(out_dir / "sim.json", json.dumps({
         "format": SIM_FORMAT, "version": SIM_VERSION, "options": asdict(opts),
         "surface": {"name": surface.name, "params": surface.params, "subsurface": surface.subsurface,
                     "sigma_px": surface.sigma_px, "ambient": surface.ambient,
@@ -583,11 +573,9 @@ def simulate(out_dir: str | Path, opts: SimOptions = SimOptions(), progress: boo
             write_png(out_dir / f"heldout/truth/{i:03d}_shadow.png", true_lit_mask(irr))
             bar.advance()
 
-    _write_text(out_dir / "heldout/heldout.lp", _lp_text([f"{i:03d}.png" for i in range(len(held))], held))
-    _write_text(out_dir / "lights.lp", _lp_text([e["image"] for e in entries], train))
+    write_text(out_dir / "heldout/heldout.lp", lp_text([f"{i:03d}.png" for i in range(len(held))], held))
+    write_text(out_dir / "lights.lp", lp_text([e["image"] for e in entries], train))
     manifest = out_dir / "capture.json"
-    _write_text(manifest, json.dumps({
-        "format": "cbm-capture", "version": 1, "color_space": "srgb",
-        "pattern": {"lit_fraction": 0.5, "black_level": opts.black_level, "checker": opts.checker},
-        "lights": entries}, indent=1) + "\n")
+    pattern = {"lit_fraction": 0.5, "black_level": opts.black_level, "checker": opts.checker}
+    write_text(manifest, json.dumps(manifest_document(entries, "srgb", pattern), indent=1) + "\n")
     return manifest

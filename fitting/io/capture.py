@@ -316,10 +316,24 @@ def manifest_from_lp(lp: str | Path, manifest: str | Path, color_space: str = "s
     for light in spec.lights:
         if not light.image.is_file():
             raise CaptureError(f"{light.image}: image not found (listed at {light.where})")
+    entries = [{"direction": list(l.direction), "image": Path(os.path.relpath(l.image.resolve(), base)).as_posix()}
+               for l in spec.lights]
+    return manifest_document(entries, color_space)
+
+
+def manifest_document(lights: list[dict], color_space: str = "srgb", pattern: dict | None = None) -> dict:
+    """A ``capture.json`` document of this cbm's format and version: ``lights`` as its entries
+    (``direction``, ``image``, ``patterns``), ``pattern`` the projector's (default lit fraction 0.5,
+    black level 0)."""
     return {"format": CAPTURE_FORMAT, "version": CAPTURE_VERSION, "color_space": color_space,
-            "pattern": {"lit_fraction": 0.5, "black_level": 0.0},
-            "lights": [{"direction": list(l.direction),
-                        "image": Path(os.path.relpath(l.image.resolve(), base)).as_posix()} for l in spec.lights]}
+            "pattern": pattern if pattern is not None else {"lit_fraction": 0.5, "black_level": 0.0},
+            "lights": lights}
+
+
+def lp_text(names: list[str], directions: np.ndarray, digits: int = 6) -> str:
+    """An RTI .lp file: the count, then one ``name x y z`` line per light."""
+    rows = [f"{name} {x:.{digits}f} {y:.{digits}f} {z:.{digits}f}" for name, (x, y, z) in zip(names, directions)]
+    return "\n".join([str(len(rows)), *rows]) + "\n"
 
 
 def read_spec(path: str | Path) -> CaptureSpec:
