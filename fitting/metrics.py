@@ -76,7 +76,10 @@ def ssim(a: np.ndarray, b: np.ndarray, color_space: str = "srgb") -> float:
     from scipy.ndimage import gaussian_filter
 
     x, y = _grey_display(a, color_space), _grey_display(b, color_space)
-    f = lambda v: gaussian_filter(v, 1.5, truncate=3.5)
+
+    def f(v: np.ndarray) -> np.ndarray:
+        return gaussian_filter(v, 1.5, truncate=3.5)
+
     mx, my = f(x), f(y)
     vx, vy, cxy = f(x * x) - mx * mx, f(y * y) - my * my, f(x * y) - mx * my
     c1, c2 = (0.01 * 255) ** 2, (0.03 * 255) ** 2

@@ -26,14 +26,12 @@ from cbm.viewer.gl import context as glcontext
 from cbm.viewer.lights import SceneLight, orbit_lights
 from cbm.viewer.meshes import Mesh, get_mesh
 from cbm.fitting.models.views import Component, Mode
-from cbm.viewer.renderer import Output, Renderer, View
+from cbm.viewer.renderer import Output, Renderer, View, background
 from cbm.viewer.choices import Filter
 
 DEFAULT_LIGHT = make_light((0.5, 0.5, 0.707))
 #: frame size on meshes other than the plane (the plane defaults to the texture's size)
 DEFAULT_MESH_SIZE = (800, 600)
-#: linear grey behind meshes, so that black shadows stay visible against it
-MESH_BACKGROUND = (0.02, 0.02, 0.025)
 
 
 @dataclass(frozen=True)
@@ -65,7 +63,7 @@ def make_shot(model: Model, mode: str | Mode = Mode.CBM, size: tuple[int, int] |
     view = View(mode=Mode(mode), component=None if component is None else Component(component),
                 exposure=float(exposure),
                 filter=filter or (Filter.NEAREST if is_plane and isinstance(camera, PlaneCamera) else Filter.LINEAR),
-                background=(0.0, 0.0, 0.0) if is_plane else MESH_BACKGROUND,
+                background=background(is_plane),
                 enhance=None if enhance is None else Enhance(enhance), enhance_params=enhance_params)
     return Shot(mesh, camera, (int(size[0]), int(size[1])), view)
 

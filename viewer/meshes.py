@@ -59,9 +59,9 @@ class Mesh:
 
 
 def _mesh(name: str, positions, normals, tangents, bitangents, uvs, faces) -> Mesh:
-    f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
-    return Mesh(name, f32(positions), f32(_unit(normals)), f32(tangents), f32(bitangents), f32(uvs),
-                np.ascontiguousarray(faces, dtype=np.uint32))
+    positions, normals, tangents, bitangents, uvs = (
+        np.ascontiguousarray(a, dtype=np.float32) for a in (positions, _unit(normals), tangents, bitangents, uvs))
+    return Mesh(name, positions, normals, tangents, bitangents, uvs, np.ascontiguousarray(faces, dtype=np.uint32))
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -94,8 +94,8 @@ def plane(width: int, height: int) -> Mesh:
     hw, hh = width / s, height / s
     positions = [(-hw, -hh, 0), (hw, -hh, 0), (hw, hh, 0), (-hw, hh, 0)]
     uvs = [(0, 0), (1, 0), (1, 1), (0, 1)]
-    axis = lambda v: np.tile(v, (4, 1))  # noqa: E731
-    return _mesh("plane", positions, axis((0, 0, 1)), axis((1, 0, 0)), axis((0, 1, 0)), uvs, [(0, 1, 2), (0, 2, 3)])
+    normal, tangent, bitangent = (np.tile(v, (4, 1)) for v in ((0, 0, 1), (1, 0, 0), (0, 1, 0)))
+    return _mesh("plane", positions, normal, tangent, bitangent, uvs, [(0, 1, 2), (0, 2, 3)])
 
 
 def sphere(rings: int = 64, segments: int = 128) -> Mesh:

@@ -117,6 +117,17 @@ class Variant:
         return program_label(shader_file(self.mode), self.defines)
 
 
+#: linear colour behind meshes, so that black shadows stay visible against it; the plane (texel =
+#: pixel) has black around it
+MESH_BACKGROUND = (0.02, 0.02, 0.025)
+PLANE_BACKGROUND = (0.0, 0.0, 0.0)
+
+
+def background(on_plane: bool) -> tuple[float, float, float]:
+    """What a frame is cleared to where no mesh is drawn."""
+    return PLANE_BACKGROUND if on_plane else MESH_BACKGROUND
+
+
 @dataclass(frozen=True)
 class View:
     """Per-frame settings.

@@ -41,7 +41,10 @@ def masked_lstsq(A: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None,
         plain = (counts == n) | few
     if weights is not None:
         plain &= (weights == 1.0).all(axis=0)
-    pinv = lambda cols: (np.linalg.pinv(A).astype(np.float32) @ b[:, cols]).T
+
+    def pinv(cols) -> np.ndarray:  # the shared pseudo-inverse applied to the columns ``cols`` of b
+        return (np.linalg.pinv(A).astype(np.float32) @ b[:, cols]).T
+
     if plain.all():
         return pinv(slice(None)).copy()
     # Normal equations for the other pixels; when they are most of the tile, for all pixels (the

@@ -43,8 +43,7 @@ def _note(text: str) -> None:
 
 
 def _u32(r: float, g: float, b: float, a: float = 1.0) -> int:
-    clamp = lambda v: int(round(255 * min(max(v, 0.0), 1.0)))  # noqa: E731
-    return IM_COL32(clamp(r), clamp(g), clamp(b), clamp(a))
+    return IM_COL32(*(int(round(255 * min(max(v, 0.0), 1.0))) for v in (r, g, b, a)))
 
 
 def native_dialogs_available(null_platform: bool) -> bool:
@@ -264,7 +263,10 @@ def direction_pad(state: ViewerState, size: float) -> None:
     imgui.invisible_button("##direction_pad", ImVec2(size, size))
     cx, cy = origin.x + size / 2.0, origin.y + size / 2.0
     radius = size / 2.0 - 6.0
-    to_screen = lambda d: (cx + radius * float(d[0]), cy - radius * float(d[1]))  # noqa: E731
+
+    def to_screen(d) -> tuple[float, float]:
+        return cx + radius * float(d[0]), cy - radius * float(d[1])
+
     if imgui.is_item_activated():
         mouse = imgui.get_io().mouse_pos
         best = min(range(len(state.lights)), default=None,
@@ -274,11 +276,7 @@ def direction_pad(state: ViewerState, size: float) -> None:
     light = state.selected_light
     if imgui.is_item_active() and light is not None:
         mouse = imgui.get_io().mouse_pos
-        u, v = (mouse.x - cx) / radius, (cy - mouse.y) / radius
-        r = math.hypot(u, v)
-        if r > st.RIM:
-            u, v = u * st.RIM / r, v * st.RIM / r
-        light.set_direction((u, v, math.sqrt(max(1.0 - u * u - v * v, 0.0))))
+        light.set_direction(st.disk_direction((mouse.x, mouse.y), (cx, cy), radius))
     dl = imgui.get_window_draw_list()
     dl.add_circle_filled(ImVec2(cx, cy), radius, _u32(0.12, 0.13, 0.16), 64)
     for elevation in (30.0, 60.0):

@@ -30,7 +30,7 @@ from cbm.fitting.io.modelfile import Model
 from cbm.viewer.camera import OrbitCamera, PlaneCamera
 from cbm.viewer.lights import PointLight, SceneLight
 from cbm.fitting.models.views import Component, Mode
-from cbm.viewer.renderer import View
+from cbm.viewer.renderer import View, background
 from cbm.viewer.choices import Filter
 
 #: default window size (width, height), in window pixels
@@ -38,8 +38,6 @@ DEFAULT_WINDOW = (1280, 800)
 #: sidebar width at start, and its limits when the user drags its edge
 SIDEBAR_WIDTH = 340.0
 SIDEBAR_LIMITS = (240.0, 640.0)
-#: linear grey behind meshes (as the headless renderer) and around the letterboxed plane
-MESH_BACKGROUND = (0.02, 0.02, 0.025)
 #: seconds an information message stays up (errors stay until dismissed)
 INFO_SECONDS = 4.0
 #: distance in window pixels within which a press grabs the split divider
@@ -279,10 +277,9 @@ class ViewerState:
 
     def view(self) -> View:
         """The renderer's per-frame settings."""
-        background = (0.0, 0.0, 0.0) if self.geometry is Geometry.PLANE else MESH_BACKGROUND
         enhance = self.enhance if self.enhance in self.enhance_options else None
         return View(mode=self.mode, component=self.component, exposure=self.exposure, filter=self.filter,
-                    split=self.split, diff_range=self.diff_range, background=background,
+                    split=self.split, diff_range=self.diff_range, background=background(self.geometry is Geometry.PLANE),
                     enhance=enhance, enhance_params=self.enhance_params)
 
     def camera(self, extent: tuple[float, float]):
@@ -465,17 +462,22 @@ def camera_basis(state: ViewerState) -> np.ndarray:
     return state.orbit.view()[:3, :3]
 
 
-def direction_at(state: ViewerState, rect: ViewRect, p: tuple[float, float]) -> np.ndarray:
-    """The light direction a pointer at window point ``p`` asks for, as RTI viewers do: the view's
-    inscribed circle is the hemisphere of directions seen from the camera, its centre straight
-    toward the viewer, its rim grazing (kept just inside, ``RIM``)."""
-    cx, cy = rect.centre
-    u, v = (p[0] - cx) / rect.radius, (cy - p[1]) / rect.radius
+def disk_direction(p: tuple[float, float], centre: tuple[float, float], radius: float) -> np.ndarray:
+    """The unit direction a point ``p`` (window pixels, y down) picks on a disk of the hemisphere
+    seen from above (centre straight up, +z; x right, y up): (u, v, sqrt(1 - u^2 - v^2)) with
+    (u, v) the offset in radii, kept just inside the rim (``RIM``) so it never grazes."""
+    u, v = (p[0] - centre[0]) / radius, (centre[1] - p[1]) / radius
     r = math.hypot(u, v)
     if r > RIM:
         u, v = u * RIM / r, v * RIM / r
-    local = np.array([u, v, math.sqrt(max(1.0 - u * u - v * v, 0.0))])
-    return local @ camera_basis(state)
+    return np.array([u, v, math.sqrt(max(1.0 - u * u - v * v, 0.0))])
+
+
+def direction_at(state: ViewerState, rect: ViewRect, p: tuple[float, float]) -> np.ndarray:
+    """The light direction a pointer at window point ``p`` asks for, as RTI viewers do: the view's
+    inscribed circle is the hemisphere of directions seen from the camera (:func:`disk_direction`),
+    its centre straight toward the viewer."""
+    return disk_direction(p, rect.centre, rect.radius) @ camera_basis(state)
 
 
 def point_light_at(state: ViewerState, rect: ViewRect, p: tuple[float, float]) -> None:

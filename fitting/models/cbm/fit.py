@@ -132,8 +132,11 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
     with Progress(sum(r1 - r0 for r0, r1 in sampled) + 2 * h, "fitting CBM", options.progress) as bar:
         # the shadow statistic on a subsample of row bands: per-light Otsu thresholds
         hist = shadows.threshold_histogram(n, options.shadow_rule)
-        counts = lambda band: hist.counts(shadows.shadow_statistic(colour.grey(split(capture.tile(*band))[0]),
-                                                                   options.shadow_rule, dirs))
+
+        def counts(band: tuple[int, int]) -> np.ndarray:
+            direct = split(capture.tile(*band))[0]
+            return hist.counts(shadows.shadow_statistic(colour.grey(direct), options.shadow_rule, dirs))
+
         for (r0, r1), c in zip(sampled, ordered_map(counts, sampled)):
             hist.add_counts(c)
             bar.advance(r1 - r0)
@@ -248,8 +251,13 @@ def _render_parts(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings):
 
     lu, lv, lz = (dirs[:, i][:, None] for i in range(3))
     p = {k: sub.get(k)[0] for k in sub.parts if k.startswith("cbm.")}
-    stack = lambda names: np.stack([p[n] for n in names], axis=-1)[None]
-    rgb = lambda group: stack([f"cbm.{group}.{c}" for c in "RGB"])
+
+    def stack(names: list[str]) -> np.ndarray:
+        return np.stack([p[n] for n in names], axis=-1)[None]
+
+    def rgb(group: str) -> np.ndarray:
+        return stack([f"cbm.{group}.{c}" for c in "RGB"])
+
     q = shadow_classifier_value(stack([f"cbm.shadow.a{i}" for i in range(6)]), lu, lv, settings.light_basis)
     d_hat = direct_value(stack(["cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma"]), lu, lv, lz,
                          settings.direct_model)
