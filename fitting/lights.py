@@ -57,9 +57,3 @@ def parse_light(text: str) -> Light:
     intensity = vals[3] if len(vals) > 3 else 1.0
     colour = tuple(vals[4:7]) if len(vals) == 7 else (1.0, 1.0, 1.0)
     return make_light(vals[:3], intensity, colour)
-
-
-def lights_uv(lights: list[Light]) -> tuple[np.ndarray, np.ndarray]:
-    """(lu, lv) arrays of a light list."""
-    d = np.array([l.direction for l in lights], dtype=np.float64).reshape(-1, 3)
-    return d[:, 0], d[:, 1]

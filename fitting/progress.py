@@ -7,9 +7,7 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Iterable, Iterator, TypeVar
 
-T = TypeVar("T")
 
 
 class Progress:
@@ -52,11 +50,3 @@ class Progress:
         elapsed = now - self._start
         sys.stderr.write(f"\r{self.label:<14} [{bar}] {self.done}/{self.total} {elapsed:6.1f}s")
         sys.stderr.flush()
-
-
-def track(items: Iterable[T], total: int, label: str, enabled: bool | None = None) -> Iterator[T]:
-    """Iterate ``items`` while drawing a bar of ``total`` steps."""
-    with Progress(total, label, enabled) as bar:
-        for item in items:
-            yield item
-            bar.advance()

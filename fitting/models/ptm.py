@@ -46,12 +46,6 @@ class PTMFit:
         planes = [self.coeffs[..., i] for i in range(6)] + [self.chroma[..., i] for i in range(3)]
         return dict(zip(PTM_CHANNELS, planes))
 
-    @classmethod
-    def from_channels(cls, ch: dict[str, np.ndarray]) -> "PTMFit":
-        coeffs = np.stack([ch[f"ptm.a{i}"] for i in range(6)], axis=-1)
-        chroma = np.stack([ch[f"ptm.{c}"] for c in "RGB"], axis=-1)
-        return cls(coeffs, chroma, float("nan"))
-
 
 def fit_chroma(rgb: np.ndarray, lum: np.ndarray, mask: np.ndarray, residual: bool = True
                ) -> tuple[np.ndarray, np.ndarray | None]:

@@ -277,7 +277,7 @@ def format_table(result: dict, n: int, seed: int, ocr_note: str | None = None) -
     lines.append("P, R: mean per-image precision and recall of text pixels; F = 100 * 2PR / (P + R) per image, averaged "
                  "(thesis Fig. 4.9). The failure group (same-colour text, multi-coloured text; Fig. 4.13) is kept out "
                  "of overall.")
-    lines.append(f"thesis also reports MRF [35]: P .79 R .86 F 80.4 (not implemented here).")
+    lines.append("thesis also reports MRF [35]: P .79 R .86 F 80.4 (not implemented here).")
     if ocr_note:
         lines.append(ocr_note)
     return "\n".join(lines)
