@@ -151,34 +151,57 @@ def evaluate_heldout(model: Model, heldout: Capture, models: tuple[str, ...] | N
     return result
 
 
+def _truth_image(path: Path, shape: tuple[int, int], read, skipped: list[str]) -> np.ndarray | None:
+    """``read(path)`` when it is a readable image of ``shape`` (H, W); else None, and why in ``skipped``."""
+    if not path.is_file():
+        skipped.append(f"{path.name}: missing")
+        return None
+    try:
+        img = read(path)
+    except CbmError as exc:
+        skipped.append(str(exc))
+        return None
+    if img.shape[:2] != shape:
+        skipped.append(f"{path.name}: {img.shape[1]}x{img.shape[0]}, not {shape[1]}x{shape[0]}")
+        return None
+    return img
+
+
 def _truth_measures(model: Model, models, lights: list[Light], photos: np.ndarray, truth_dir: Path) -> dict:
+    """The measures against a simulator's true components in ``truth_dir`` (``NNN_shadow.png``,
+    ``NNN_global.exr``), each from the files that are there and fit; ``out["skipped"]`` lists the
+    rest (a ``truth/`` folder of something else is then skipped, not an error)."""
     from cbm.fitting.io.images import read_exr_rgb, read_image
 
     cs = model.color_space
     out: dict[str, object] = {}
+    skipped: list[str] = []
     if "cbm" in models:
         ious = []
         for i, light in enumerate(lights):
-            shadow_png = truth_dir / f"{i:03d}_shadow.png"
-            if shadow_png.is_file():
-                true_shadow = read_image(shadow_png)[..., 0] < 128
+            true_shadow = _truth_image(truth_dir / f"{i:03d}_shadow.png", model.shape, read_image, skipped)
+            if true_shadow is not None:
+                true_shadow = true_shadow[..., 0] < 128
                 ours = render(model, "cbm", [light], component="shadow")[..., 0] < 0.5
                 union = (true_shadow | ours).sum()
                 ious.append(float((true_shadow & ours).sum() / union) if union else 1.0)
         if ious:
             out["shadow_iou"] = float(np.mean(ious))
         table = {}
+        truths = [_truth_image(truth_dir / f"{i:03d}_global.exr", model.shape, read_exr_rgb, skipped)
+                  for i in range(len(lights))]
         for gm in GLOBAL_MODELS:
             view = global_view(model, gm)
             if view is None:
                 continue
-            errs = []
-            for i, light in enumerate(lights):
-                truth = read_exr_rgb(truth_dir / f"{i:03d}_global.exr")
-                errs.append(error_stats(render(view, "cbm", [light], component="global"), truth, cs).rmse)
-            table[gm] = float(np.mean(errs))
+            errs = [error_stats(render(view, "cbm", [light], component="global"), truth, cs).rmse
+                    for light, truth in zip(lights, truths) if truth is not None]
+            if errs:
+                table[gm] = float(np.mean(errs))
         if table:
             out["global_rmse"] = table
+    if skipped:
+        out["skipped"] = skipped
     if len(lights) >= 2:
         # two lights at once (Fig. 3.13): the pair farthest apart, against the sum of their photos
         d = np.array([l.direction for l in lights])
@@ -228,6 +251,9 @@ def format_table(result: HeldoutResult, title: str = "") -> str:
         tl = t["two_lights"]
         lines.append(f"two lights at once (held-out {tl['lights'][0]} + {tl['lights'][1]}) vs sum of photos, RMSE: " +
                      ", ".join(f"{m} {tl[m]:.2f}" for m in result.overall))
+    if "skipped" in t:
+        s = t["skipped"]
+        lines.append(f"truth files skipped ({len(s)}): " + "; ".join(s[:3]) + ("; ..." if len(s) > 3 else ""))
     return "\n".join(lines)
 
 

@@ -1,0 +1,39 @@
+"""The main jobs' edges: a held-out evaluation beside a truth/ folder that is not (all) a simulator's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cbm.fitting.io.capture import load_capture
+from cbm.fitting.io.images import write_png
+from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table
+from cbm.fitting.simulate import SimOptions, simulate
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    manifest = simulate(tmp_path_factory.mktemp("sim") / "cap",
+                        SimOptions(surface="sponge", size=40, n_lights=14, n_heldout=3, n_patterns=0))
+    model, _ = fit_capture(load_capture(manifest), FitOptions(progress=False))
+    return manifest.parent / "heldout", model
+
+
+def test_truth_folder_of_something_else_is_skipped_not_fatal(simulated, tmp_path):
+    heldout, model = simulated
+    held = load_capture(heldout / "heldout.lp")
+    full = evaluate_heldout(model, held, truth_dir=heldout / "truth")
+    assert "skipped" not in full.truth and "shadow_iou" in full.truth and "global_rmse" in full.truth
+    # a user's own truth/ folder: a photo under a truth name, a damaged file, a wrong size, the rest absent
+    other = tmp_path / "truth"
+    other.mkdir()
+    (other / "000_shadow.png").write_bytes(b"not a png")
+    write_png(other / "001_shadow.png", np.zeros((5, 7, 3), np.uint8))
+    write_png(other / "002_shadow.png", np.full(model.shape + (3,), 255, np.uint8))
+    result = evaluate_heldout(model, held, truth_dir=other)
+    assert result.overall["cbm"].rmse == full.overall["cbm"].rmse  # the errors do not depend on truth/
+    skipped = result.truth["skipped"]
+    assert any("000_shadow.png" in s for s in skipped) and any("7x5" in s for s in skipped)
+    assert sum("_global.exr: missing" in s for s in skipped) == 3
+    assert "global_rmse" not in result.truth and "shadow_iou" in result.truth  # from the one usable mask
+    assert "truth files skipped (5)" in format_table(result)
