@@ -323,7 +323,7 @@ def test_bad_files_keep_the_current_model(app, tmp_path):
 
 
 def test_opening_another_model(app, tmp_path):
-    from cbm.fitting.io.modelfile import Model, PTM_CHANNELS, write_model
+    from cbm.fitting.io.modelfile import Model, PTM_CHANNELS, read_model, write_model
 
     h, w = 24, 40
     ptm_only = Model({c: np.full((h, w), 0.3 if c.startswith("ptm.a5") or c[-1] in "RGB" else 0.0, np.float32)
@@ -344,7 +344,7 @@ def test_opening_another_model(app, tmp_path):
     finally:
         app.state.requests.append(st.OpenModel(sample_path))
         app.step(dt=0.0)
-    assert app.state.model.shape == (128, 128)
+    assert app.state.model.shape == read_model(sample_path).shape and app.state.model.models == ["ptm", "cbm"]
 
 
 def test_screenshot_keys_write_pngs(app, tmp_path):

@@ -71,7 +71,7 @@ def resolve_platform(requested: Platform = Platform.AUTO, environ: dict | None =
 
 @contextlib.contextmanager
 def sample_model_file() -> Iterator[Path]:
-    """The bundled sample model (a 128x128 PTM + CBM fit of a simulated sponge), as a file."""
+    """The bundled sample model (PTM + CBM of the real icon capture at 201x198, half floats), as a file."""
     with resources.as_file(asset(SAMPLE_ASSET)) as path:
         if not path.is_file():
             raise CbmError(f"the bundled sample model {path} is missing; reinstall cbm or pass a model file")
