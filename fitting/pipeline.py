@@ -17,7 +17,8 @@ import numpy as np
 
 from cbm.fitting.numerics import kernels
 from cbm.fitting.models import ptm
-from cbm.fitting.io.capture import Capture
+from cbm.fitting.io.atomic import write_text
+from cbm.fitting.io.capture import Capture, lp_text, read_spec
 from cbm.fitting.models.cbm.fit import CBMOptions, fit_cbm
 from cbm.fitting.errors import CbmError
 from cbm.fitting.metrics import ErrorStats, error_stats, highlight_recall, sharpness, ssim
@@ -90,6 +91,28 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
         "separation": "nayar" if capture.has_patterns else "approximate",
     }
     return Model(channels, meta), report
+
+
+def heldout_split(source: str | Path, folder: str | Path, every: int = 9, first: int = 4, count: int = 8
+                  ) -> tuple[Path, Path]:
+    """Split a capture's photos into ``folder/train.lp`` and ``folder/heldout.lp``: every ``every``-th
+    light from the ``first`` (at most ``count`` of them) held out, the others for training.
+
+    Image paths are written relative to ``folder``, directions to 9 decimals.  Returns both paths.
+    """
+    import os
+
+    spec = read_spec(source)
+    folder = Path(folder)
+    base = folder.resolve()
+    held = set(range(first, len(spec.lights), every)[:count])
+    names = [Path(os.path.relpath(light.image.resolve(), base)).as_posix() for light in spec.lights]
+    dirs = np.array([light.direction for light in spec.lights])
+    paths = folder / "train.lp", folder / "heldout.lp"
+    train = [i for i in range(len(names)) if i not in held]
+    for path, rows in zip(paths, (train, sorted(held))):
+        write_text(path, lp_text([names[i] for i in rows], dirs[rows], digits=9))
+    return paths
 
 
 def capture_lights(capture: Capture) -> list[Light]:

@@ -10,6 +10,7 @@ are atomic).  Building the parser loads no GL, glfw or imgui; only ``render``, `
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from cbm.cli import capture, render, rtifiles, text
@@ -64,3 +65,6 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("cbm: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of stdout went away (cbm info x | head): not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141

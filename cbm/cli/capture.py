@@ -42,7 +42,7 @@ def run_fit(a: argparse.Namespace) -> int:
                           light_basis=a.light_basis, global_alternatives=a.global_alternatives)
     model, report = fit_capture(cap, FitOptions(models=a.models or AVAILABLE_MODELS, rows=a.tile_rows, cbm=cbm_opts))
     model.meta["fit"]["scale"] = a.scale
-    write_model(a.out, model)
+    write_model(a.out, model, a.precision)
     for m, sec in report.seconds.items():
         print(f"  {m}: {sec:.2f} s, training RMSE {report.rmse[m]:.4f} (linear)")
     print(f"wrote {a.out} (peak memory {report.peak_mb:.0f} MB)")
@@ -153,6 +153,13 @@ def run_bench(a: argparse.Namespace) -> int:
     return 0
 
 
+def icon_capture() -> Path:
+    """The bundled real capture (72 photos of a painted icon)."""
+    from cbm.assets import asset
+
+    return Path(str(asset("samples/icon/dirs.lp")))
+
+
 def run_demo(a: argparse.Namespace) -> int:
     from cbm.fitting.io.capture import load_capture
     from cbm.fitting.io.atomic import write_text
@@ -160,7 +167,7 @@ def run_demo(a: argparse.Namespace) -> int:
     from cbm.fitting.io.modelfile import write_model
     from cbm.fitting.models.cbm.fit import CBMOptions
     from cbm.fitting.pictures import stack_rows
-    from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table
+    from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table, heldout_split
     from cbm.fitting.simulate import SimOptions, simulate
 
     surfaces = [s.strip() for s in a.surfaces.split(",") if s.strip()]
@@ -178,9 +185,20 @@ def run_demo(a: argparse.Namespace) -> int:
         table = format_table(result, f"{surface}: held-out error, 8-bit units")
         print(table)
         tables.append(table)
+    if not a.no_icon:
+        print(f"== icon: the real capture {icon_capture()}, 8 of its 72 lights held out")
+        train_lp, held_lp = heldout_split(icon_capture(), a.out / "icon")
+        model, _ = fit_capture(load_capture(train_lp))
+        write_model(a.out / "icon.exr", model)
+        result = evaluate_heldout(model, load_capture(held_lp), keep_renders=True)
+        rows = write_comparisons(a.out / "icon", model, result)
+        write_png(a.out / "icon_heldout.png", stack_rows(rows[:3]))
+        table = format_table(result, "icon (real capture): held-out error, 8-bit units")
+        print(table)
+        tables.append(table)
     write_text(a.out / "errors.txt", "\n\n".join(tables) + "\n")
-    print(f"\nimages: {a.out}/<surface>_heldout.png (photo | models), per light in {a.out}/<surface>/; "
-          f"table: {a.out}/errors.txt; models: {a.out}/<surface>.exr")
+    print(f"\nimages: {a.out}/<name>_heldout.png (photo | models), per light in {a.out}/<name>/; "
+          f"table: {a.out}/errors.txt; models: {a.out}/<name>.exr")
     return 0
 
 
@@ -206,6 +224,8 @@ COMMANDS = (
              out("model file to write (.exr)"),
              arg("--models", type=model_list, default=None, help="comma-separated models to fit (default: all)"),
              SCALE,
+             arg("--precision", default="float32", choices=["float32", "half"],
+                 help="how the model file stores its channels: float32 (default) or half floats (half the size)"),
              arg("--tile-rows", type=int, default=None, help="rows per fitting tile (default: ~4 MB per tile)"),
              arg("--global", dest="global_model", default="gaussian", choices=["gaussian", "biquadratic", "paraboloid"],
                  help="CBM global-light model (thesis eq. 3.8-3.11; default gaussian)"),
@@ -268,12 +288,14 @@ COMMANDS = (
                  help="--fit: repeats, each running every step once; each step reports its best")),
             run_bench),
     Command("demo", "simulate, fit and evaluate the bundled default",
-            "The main job on the bundled default: simulate captures, fit them, relight at held-out lights, "
-            "write side-by-side images and the error table.",
+            "The main job on the bundled data: simulate captures of four surfaces and take the real icon capture "
+            "(assets/samples/icon, 8 of its 72 lights held out), fit them, relight at the held-out lights, write "
+            "side-by-side images and the error tables.",
             ("cbm demo --out out",),
             (arg("--out", type=Path, default=Path("out")),
              arg("--surfaces", default="sponge,cloth,granite,sand",
                  help="comma-separated simulated surfaces (default: all four)"),
-             arg("--size", type=int, default=256)),
+             arg("--size", type=int, default=256, help="simulated width and height (default 256)"),
+             arg("--no-icon", action="store_true", help="leave out the real icon capture")),
             run_demo),
 )

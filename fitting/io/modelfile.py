@@ -104,8 +104,13 @@ class Model:
         return out
 
 
-def write_model(path: str | Path, model: Model) -> None:
-    """Write ``model`` atomically; metadata gains format, version, conventions and size."""
+#: how channels are stored: float32, or half floats (float16: 3 significant digits, half the bytes)
+PRECISIONS = {"float32": np.float32, "half": np.float16}
+
+
+def write_model(path: str | Path, model: Model, precision: str = "float32") -> None:
+    """Write ``model`` atomically, channels in ``precision`` (:data:`PRECISIONS`); metadata gains
+    format, version, conventions and size.  Reading gives float32 whatever the precision."""
     if not model.channels:
         raise ValueError("a model file needs at least one channel")
     h, w = model.shape
@@ -116,7 +121,7 @@ def write_model(path: str | Path, model: Model) -> None:
     for name, arr in model.channels.items():
         if arr.shape != (h, w):
             raise ValueError(f"channel {name} is {arr.shape}, expected {(h, w)}")
-        chans[name] = np.ascontiguousarray(arr, dtype=np.float32)
+        chans[name] = np.ascontiguousarray(arr, dtype=PRECISIONS[precision])
     write_exr_channels(path, chans, {META_ATTRIBUTE: json.dumps(meta, sort_keys=True)})
 
 
