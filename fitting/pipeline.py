@@ -33,7 +33,7 @@ AVAILABLE_MODELS = ("ptm", "cbm")
 @dataclass(frozen=True)
 class FitOptions:
     models: tuple[str, ...] = AVAILABLE_MODELS
-    rows: int | None = None  # tile height; None: about 32 MB of float32 per tile
+    rows: int | None = None  # tile height; None: about 4 MB per tile (capture.TILE_BYTES)
     progress: bool | None = None
     cbm: CBMOptions = field(default_factory=CBMOptions)
 

@@ -419,7 +419,7 @@ class _Scene:
         s = self.surface
         light = np.asarray(light, np.float64)
         light = (light / np.linalg.norm(light)).astype(FLOAT)
-        if light[2] <= 0:  # a light at or below the horizon contributes nothing (DESIGN conventions)
+        if light[2] <= 0:  # a light at or below the horizon contributes nothing (docs/ARCHITECTURE.md, conventions)
             zero = np.zeros(s.height.shape, FLOAT)
             return zero, zero
         vis = visibility(s.height, light, s.penumbra_deg)

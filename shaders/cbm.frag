@@ -1,5 +1,5 @@
 #version 330 core
-// CBM relighting (fitting.evaluate.render_cbm), or one of its components.
+// CBM relighting (cbm.fitting.models.reference.render_cbm), or one of its components.
 
 #include "cbm.glsl"
 

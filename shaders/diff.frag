@@ -1,6 +1,6 @@
 #version 330 core
 // Heat map of |CBM - PTM| in display units (largest channel difference), full scale at
-// u_diff_range; twin: viewer.renderer.diff_value.
+// u_diff_range; twin: cbm.viewer.renderer.diff_value.
 
 #include "ptm.glsl"
 #include "cbm.glsl"

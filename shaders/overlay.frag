@@ -1,5 +1,5 @@
 #version 330 core
-// The viewer's IC view (viewer.app.ComponentOverlay): the one-channel float texture u_grey drawn as
+// The viewer's IC view (cbm.viewer.app.ComponentOverlay): the one-channel float texture u_grey drawn as
 // grey over the view rectangle, drawn with screen.vert; u_origin and u_size are the viewport's.
 
 uniform sampler2D u_grey;  // the view rectangle's size; row 0 at the bottom (GL order)

@@ -1,5 +1,5 @@
 #version 330 core
-// PTM relighting (fitting.evaluate.render_ptm).
+// PTM relighting (cbm.fitting.models.reference.render_ptm).
 
 #include "ptm.glsl"
 

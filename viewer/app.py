@@ -41,7 +41,7 @@ from cbm.fitting.io.model_loader import load_any_model
 
 from cbm.viewer.choices import Platform
 from cbm.viewer.gl import context as glcontext
-from cbm.viewer.gl.shaders import ShaderLoader, build_program
+from cbm.viewer.component_overlay import IC_INTERVAL, ComponentOverlay
 from cbm.viewer.meshes import Mesh, load_mesh, plane, sphere, teapot
 from cbm.fitting.models.views import Component, Mode
 from cbm.viewer.renderer import Output, Renderer
@@ -56,9 +56,6 @@ GLSL_VERSION = "#version 330"
 IDLE_WAIT = 0.25
 #: the step of animated time in scripted runs (deterministic frames): 30 frames per second
 SCRIPT_DT = 1.0 / 30.0
-#: seconds between two separations of the IC view while the view keeps changing (dragged or
-#: animated lights): the picture lags a little instead of the UI stalling on every frame
-IC_INTERVAL = 0.2
 
 
 def resolve_platform(requested: Platform = Platform.AUTO, environ: dict | None = None) -> Platform:
@@ -124,73 +121,6 @@ class FrameTimes:
         """Mean frames per second, leaving out the first ``skip`` frames (shader compilation)."""
         kept = self.seconds[skip:] or self.seconds
         return len(kept) / sum(kept) if kept and sum(kept) > 0 else 0.0
-
-
-class ComponentOverlay:
-    """The IC view: independent component ``state.ic_view`` of the rendered view (FastICA of its
-    display R, G, B, :func:`cbm.fitting.text.applications.component_view`), uploaded as a one-channel
-    float texture and drawn over the view rectangle in place of the render.
-
-    The separation is cached by a key of everything the view depends on (mode, component, exposure,
-    lights, camera, geometry, size, model) and redone when the key changes, at most once per
-    ``interval`` seconds while the view keeps changing (0: every changed frame, as scripted runs
-    use); choosing another component or resizing is shown at once.
-    """
-
-    #: the shaders (shipped ``shaders`` package): one triangle over the viewport, the grey texture
-    VERTEX_SHADER = "screen.vert"
-    FRAGMENT_SHADER = "overlay.frag"
-
-    def __init__(self, ctx: moderngl.Context, interval: float = IC_INTERVAL) -> None:
-        self.ctx = ctx
-        self.interval = interval
-        loader = ShaderLoader()
-        self.program = build_program(ctx, loader.load(self.VERTEX_SHADER), loader.load(self.FRAGMENT_SHADER),
-                                     self.FRAGMENT_SHADER)
-        self.vao = ctx.vertex_array(self.program.gl, [])  # screen.vert needs no vertex buffers
-        self.texture: moderngl.Texture | None = None
-        self.key: tuple | None = None
-        self.grey: np.ndarray | None = None  # (H, W) float32 0..1, row 0 at the top: what is shown
-        self.index = -1
-        self.computed_at = -math.inf
-
-    def update(self, key: tuple, size: tuple[int, int], render: Callable[[], np.ndarray], index: int) -> None:
-        """Separate again if ``key`` changed (and ``interval`` has passed, or the size changed)."""
-        now = time.perf_counter()
-        if key == self.key:
-            return
-        # throttle only a view that keeps changing; a new component or size is shown at once
-        if (self.grey is not None and self.grey.shape == size[::-1] and index == self.index
-                and now - self.computed_at < self.interval):
-            return
-        from cbm.fitting.text.applications import component_view
-
-        grey = component_view(render().astype(np.float32) / 255.0, index)
-        self.key, self.index, self.grey, self.computed_at = key, index, grey, time.perf_counter()
-        if self.texture is None or self.texture.size != size:
-            if self.texture is not None:
-                self.texture.release()
-            self.texture = self.ctx.texture(size, 1, dtype="f4")
-            self.texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        self.texture.write(np.ascontiguousarray(grey[::-1]).tobytes())  # GL rows go bottom up
-
-    def draw(self, target: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int]) -> None:
-        if self.texture is None:
-            return
-        target.use()
-        target.viewport = (*origin, *size)
-        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
-        self.texture.use(0)
-        self.program["u_grey"] = 0
-        self.program["u_origin"] = (int(origin[0]), int(origin[1]))
-        self.program["u_size"] = (int(size[0]), int(size[1]))
-        self.vao.render(moderngl.TRIANGLES, vertices=3)
-
-    def release(self) -> None:
-        for obj in (self.texture, self.vao, self.program):
-            if obj is not None:
-                obj.release()
-        self.texture = None
 
 
 class App:

@@ -136,7 +136,7 @@ class Capture:
         return self._from_patterns(self.decode(self.pattern_max[i]), self.decode(self.pattern_min[i]))
 
     def _from_patterns(self, lmax: np.ndarray, lmin: np.ndarray) -> np.ndarray:
-        # lit + unlit patterns see Ld + Lg each scaled by (1 + b) (DESIGN.md, Separation)
+        # lit + unlit patterns see Ld + Lg each scaled by (1 + b) (fitting/separation.py, Nayar et al.)
         return (lmax + lmin) / np.float32(1.0 + self.spec.black_level)
 
     def tile(self, r0: int, r1: int) -> Tile:
@@ -262,7 +262,7 @@ def parse_lp(path: Path) -> CaptureSpec:
 
 
 def parse_manifest(path: Path) -> CaptureSpec:
-    """Parse a ``capture.json`` manifest (format in DESIGN.md)."""
+    """Parse a ``capture.json`` manifest (format in docs/ARCHITECTURE.md)."""
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:

@@ -1,6 +1,6 @@
-"""The model file: one OpenEXR file of named float32 channels plus JSON metadata.
+"""The model file: one OpenEXR file of named channels (float32, or half floats) plus JSON metadata.
 
-Channels are named per DESIGN.md (``ptm.a0`` .. ``ptm.a5``, ``ptm.R/G/B``, ``cbm.shadow.a0`` ..,
+Channels are named per docs/ARCHITECTURE.md (``ptm.a0`` .. ``ptm.a5``, ``ptm.R/G/B``, ``cbm.shadow.a0`` ..,
 ``cbm.direct.alpha`` ..), so any EXR viewer shows each coefficient as an image.  The header
 attribute ``cbm`` holds a JSON document: format, version, conventions, colour space, image size,
 fit options and per-model fit errors.

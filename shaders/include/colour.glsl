@@ -1,5 +1,5 @@
 // Colour conventions: the GLSL twins of fitting/colour.py (encode, linear_to_srgb) and of the
-// diff view's heat map (viewer.renderer.heat_value).
+// diff view's heat map (cbm.viewer.renderer.heat_value).
 
 // IEC 61966-2-1 sRGB encoding of linear values, clipped to [0, 1] first.
 vec3 linear_to_srgb(vec3 v) {

@@ -1,5 +1,5 @@
 // Up to MAX_LIGHTS lights in one std140 uniform block, packed on the CPU from the numpy
-// structured dtype viewer.lights.BLOCK_DTYPE (the renderer checks the sizes agree).  Directional
+// structured dtype cbm.viewer.lights.BLOCK_DTYPE (the renderer checks the sizes agree).  Directional
 // lights come first, point lights after them: the shading loops visit each kind in its own loop,
 // because a per-light branch on the kind costs both sides on SIMD rasterisers such as llvmpipe.
 // MAX_LIGHTS is injected as a #define by the renderer.

@@ -1,11 +1,11 @@
-// Per-pixel model functions: the GLSL twins of fitting/evaluate.py and fitting/ptm.py, with the
+// Per-pixel model functions: the GLSL twins of fitting/models/reference.py and fitting/models/ptm.py, with the
 // same names and formulas (tests/test_shaders.py compares each with its twin).  Six-coefficient
-// functions take them as (vec4 a0..a3, vec2 a4..a5), the packing of fitting.modelfile.TEXTURES.
+// functions take them as (vec4 a0..a3, vec2 a4..a5), the packing of cbm.fitting.io.modelfile.TEXTURES.
 // Variants: DIRECT_BILINEAR | DIRECT_LAMBERT, GLOBAL_GAUSSIAN | GLOBAL_BIQUADRATIC |
 // GLOBAL_PARABOLOID select direct_value and global_value; MAX_EXPONENT is injected from
-// fitting.evaluate.MAX_EXPONENT.
+// cbm.fitting.models.settings.MAX_EXPONENT.
 
-// a0 lu^2 + a1 lv^2 + a2 lu lv + a3 lu + a4 lv + a5 (fitting.basis.biquadratic_value)
+// a0 lu^2 + a1 lv^2 + a2 lu lv + a3 lu + a4 lv + a5 (cbm.fitting.models.basis.biquadratic_value)
 float biquadratic_value(vec4 a, vec2 b, float lu, float lv) {
     return a.x * lu * lu + a.y * lv * lv + a.z * lu * lv + a.w * lu + b.x * lv + b.y;
 }
@@ -16,7 +16,7 @@ float ptm_value(vec4 a, vec2 b, float lu, float lv) {
 }
 
 // The shadow classifier's, specular lobe's and global term's coordinates of the unit light vector l
-// (fitting.basis.light_coords, which takes lz from lu, lv): l.xy, or with stereographic true
+// (cbm.fitting.models.basis.light_coords, which takes lz from lu, lv): l.xy, or with stereographic true
 // l.xy / (1 + l.z).  Computed once per light and shared by the two terms.
 vec2 light_coords(vec3 l, bool stereographic) {
     return stereographic ? l.xy / (1.0 + l.z) : l.xy;
@@ -62,7 +62,7 @@ vec3 cbm_normals(vec3 direct) {
     return normalize(vec3(direct.xy, max(direct.z, 1e-6)));
 }
 
-// Normals from the light direction maximising the PTM (fitting.ptm.ptm_normals); where the
+// Normals from the light direction maximising the PTM (cbm.fitting.models.ptm.ptm_normals); where the
 // biquadratic has no maximum, the Lambertian reading (a3, a4, a5) of the linear terms.
 vec3 ptm_normals(vec4 a, vec2 b) {
     float det = 4.0 * a.x * a.y - a.z * a.z;

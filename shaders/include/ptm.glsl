@@ -1,6 +1,6 @@
 // PTM shading of one fragment: chroma * sum over lights of colour * ptm_value (render_ptm).
 // Component variant: COMPONENT_NORMALS (the PTM-maximum normals as RGB).  Enhancement variants
-// (fitting.enhance.render_enhanced): ENHANCE_SPECULAR (Blinn-Phong on the normals, albedo =
+// (cbm.fitting.enhance.render_enhanced): ENHANCE_SPECULAR (Blinn-Phong on the normals, albedo =
 // chroma * ptm_value at the normal's light), ENHANCE_DIFFUSE_GAIN (the PTM with its curvature
 // about the maximum times u_gain).
 

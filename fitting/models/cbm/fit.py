@@ -1,8 +1,9 @@
-"""The component-based model (thesis chapter 3): 19 coefficients per pixel, plus chroma.
+"""The CBM fit (thesis chapter 3): a capture in, 19 coefficients per pixel plus chroma out.
 
 Per light, each photo is separated into direct and global light (:mod:`cbm.fitting.separation`).  The
-direct part is modelled as a soft shadow mask (6, :mod:`.shadows`) times a bilinear term (3) plus
-a specular lobe (4); the global part as a Gaussian of the light direction (6) (:mod:`.terms`).
+direct part is modelled as a soft shadow mask (6, :mod:`.shadows`) times a direct term (3:
+Lambertian by default, or the bilinear eq. 3.6) plus a specular lobe (4); the global part as a
+Gaussian of the light direction (6) (:mod:`.terms`).
 Rendering: :func:`cbm.fitting.models.reference.render_cbm`.
 
 The fit reads the capture once, tile by tile, after a look at a subsample of its rows (the shadow
