@@ -1,4 +1,14 @@
-"""Shared fixtures.  Headless GL contexts, when tests need one, are made only here."""
+"""Shared fixtures.  Headless GL contexts, when tests need one, are made only here.
+
+Test modules never import from this module or from each other: what several of them share is a
+fixture here (a helper function is handed out by a fixture that returns it).
+
+Markers (the default run runs every test): ``gl``, a test that needs a GL context (given to every
+test that uses :func:`gl_ctx`, :func:`cli_ctx` or test_viewer's window, by
+:func:`pytest_collection_modifyitems`); ``slow``, a test that takes more than about 3 s.
+``pytest -m "not gl"`` runs the suite on a machine without the EGL/GL stack; ``-m "not slow"``
+is the quick run.
+"""
 
 from __future__ import annotations
 
@@ -18,10 +28,35 @@ if "MESA_SHADER_CACHE_DIR" not in os.environ:
     os.environ["MESA_SHADER_CACHE_DIR"] = tempfile.mkdtemp(prefix="cbm-mesa-cache-")
     atexit.register(shutil.rmtree, os.environ["MESA_SHADER_CACHE_DIR"], ignore_errors=True)
 
-REAL_CAPTURE = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "neuralrti-example" / "dirs.lp"
+REAL_CAPTURE = Path(__file__).resolve().parents[1] / "assets" / "samples" / "icon" / "dirs.lp"
+
+#: fixtures whose tests need a GL context (``app``: test_viewer's window, glfw + EGL); tests that
+#: open a window through ``cbm view`` carry ``@pytest.mark.gl`` themselves
+GL_FIXTURES = ("gl_ctx", "cli_ctx", "app")
 
 
-def hemisphere_lights(n: int, seed: int = 0) -> np.ndarray:
+def pytest_configure(config):
+    config.addinivalue_line("markers", "gl: needs a headless GL context (EGL; Mesa llvmpipe without a GPU)")
+    config.addinivalue_line("markers", "slow: takes more than about 3 s")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark ``gl`` every test that uses a GL context through the fixtures (``item.fixturenames``
+    is the whole closure, so a fixture built on gl_ctx counts)."""
+    for item in items:
+        if set(getattr(item, "fixturenames", ())) & set(GL_FIXTURES):
+            item.add_marker(pytest.mark.gl)
+
+
+@pytest.fixture(scope="session")
+def real_capture() -> Path:
+    """The bundled real capture's .lp file (72 photos of a painted icon)."""
+    if not REAL_CAPTURE.is_file():
+        pytest.fail(f"{REAL_CAPTURE} missing: the bundled sample capture is needed")
+    return REAL_CAPTURE
+
+
+def _hemisphere_lights(n: int, seed: int = 0) -> np.ndarray:
     """(n, 3) unit light directions spread over the upper hemisphere (elevation 20-80 degrees)."""
     rng = np.random.default_rng(seed)
     k = np.arange(n) + 0.5
@@ -30,11 +65,24 @@ def hemisphere_lights(n: int, seed: int = 0) -> np.ndarray:
     return np.stack([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)], axis=1)
 
 
-def write_lp(path: Path, names: list[str], dirs: np.ndarray, count: bool = True, sep: str = " ") -> Path:
+@pytest.fixture(scope="session")
+def hemisphere_lights():
+    """The function ``hemisphere_lights(n, seed=0)``: (n, 3) unit directions over the hemisphere."""
+    return _hemisphere_lights
+
+
+def _write_lp(path: Path, names: list[str], dirs: np.ndarray, count: bool = True, sep: str = " ") -> Path:
+    """An .lp file naming ``names`` with ``dirs``, with or without its count line; returns ``path``."""
     lines = ([str(len(names))] if count else []) + [
         sep.join([n] + [f"{v:.9f}" for v in d]) for n, d in zip(names, dirs)]
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+@pytest.fixture(scope="session")
+def write_lp():
+    """The function ``write_lp(path, names, dirs, count=True, sep=" ")``."""
+    return _write_lp
 
 
 @pytest.fixture
@@ -48,7 +96,7 @@ def make_capture(tmp_path):
         names = names or [f"img{i:02d}.png" for i in range(len(images))]
         for name, img in zip(names, images):
             write_png(root / name, img)
-        return write_lp(root / "lights.lp", names, dirs)
+        return _write_lp(root / "lights.lp", names, dirs)
 
     return make
 
@@ -90,7 +138,7 @@ def cli_ctx(gl_ctx, monkeypatch):
     return gl_ctx
 
 
-def shadowed_word(width: float = 2.0, snap_edge: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
+def _shadowed_word(width: float = 2.0, snap_edge: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
     """Dark red word on a textured green board, a cast shadow (x 0.3) over its right part.
 
     Returns the 8-bit sRGB image, the true text mask and the shadow edge's column (0.55 of the
@@ -111,3 +159,47 @@ def shadowed_word(width: float = 2.0, snap_edge: bool = False) -> tuple[np.ndarr
     shade = np.broadcast_to(1 - 0.7 / (1 + np.exp(-(np.arange(w) - edge) / width)), (h, w))
     rad = np.clip(albedo * shade[:, :, None] * 1.5 + rng.normal(0, 0.003, albedo.shape), 0, 1)
     return np.round(linear_to_srgb(rad.astype(np.float32)) * 255).astype(np.uint8), cover >= 0.5, edge
+
+
+@pytest.fixture(scope="session")
+def shadowed_word():
+    """The function ``shadowed_word(width=2.0, snap_edge=False)`` -> (image, text mask, edge column)."""
+    return _shadowed_word
+
+
+def _random_model(h: int = 29, w: int = 41, seed: int = 0, global_model: str = "gaussian",
+                  direct_model: str = "bilinear", color_space: str = "srgb"):
+    """Random PTM + CBM coefficients in plausible ranges (every shadow-mask regime, half the pixels
+    without a specular lobe)."""
+    from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model
+
+    rng = np.random.default_rng(seed)
+    u = lambda lo, hi: rng.uniform(lo, hi, (h, w))  # noqa: E731
+    n = lambda s=1.0: rng.normal(0.0, s, (h, w))  # noqa: E731
+    ptm = [n(0.2), n(0.2), n(0.2), n(0.3), n(0.3), u(0.2, 0.6)] + [u(0.5, 1.5) for _ in range(3)]
+    glob = ([u(0, 2), u(0, 2), n(0.3), n(0.3), n(0.3), np.log(u(0.02, 0.2))] if global_model == "gaussian"
+            else [n(0.05), n(0.05), n(0.05) if global_model == "biquadratic" else np.zeros((h, w)),
+                  n(0.05), n(0.05), u(0.02, 0.1)])
+    cbm = ([n(), n(), n(), n(), n(), n(0.5) + 0.3]
+           + [n(0.3), n(0.3), u(0.3, 0.8)]
+           + [u(0, 0.5) * (rng.random((h, w)) < 0.5), n(0.3), n(0.3), u(0.01, 0.1)]
+           + glob + [u(0.3, 1.2) for _ in range(9)])
+    channels = {k: v.astype(np.float32) for k, v in zip(PTM_CHANNELS + CBM_CHANNELS, ptm + cbm, strict=True)}
+    meta = {"color_space": color_space,
+            "cbm": {"global_model": global_model, "direct_model": direct_model, "shadow_softness": 0.4}}
+    return Model(channels, meta)
+
+
+@pytest.fixture(scope="session")
+def random_model():
+    """The factory ``random_model(h=29, w=41, seed=0, global_model="gaussian", direct_model="bilinear",
+    color_space="srgb")`` -> a Model with random PTM + CBM coefficients."""
+    return _random_model
+
+
+@pytest.fixture(scope="session")
+def two_lights():
+    """Two directional lights, the second dimmer and coloured: what the render tests draw with."""
+    from cbm.fitting.lights import make_light
+
+    return [make_light((0.5, 0.3, 0.8)), make_light((-0.6, 0.2, 0.7), 0.6, (1.0, 0.8, 0.5))]

@@ -2,9 +2,12 @@
 
 import re
 
+import pytest
+
 from cbm.fitting.bench import fit_benchmark
 
 
+@pytest.mark.slow  # ~4 s: every step runs twice, then each fit again in a child process for its peak memory
 def test_fit_benchmark_reports_every_step_the_ratio_and_peak_memory():
     table = fit_benchmark(size=48, n_lights=12, repeat=1)
     for step in ("one pass (decode)", "separation (approx.)", "ptm fit", "cbm fit", "cbm fit - separation"):

@@ -7,7 +7,6 @@ import json
 import numpy as np
 import pytest
 
-from conftest import REAL_CAPTURE, hemisphere_lights, write_lp
 from cbm.fitting import colour
 from cbm.fitting.io.capture import load_capture, read_spec
 from cbm.fitting.errors import CaptureError
@@ -20,7 +19,7 @@ def _imgs(n, h=6, w=5, dtype=np.uint8, seed=0):
     return [rng.integers(1, top - 1, (h, w, 3), endpoint=True).astype(dtype) for _ in range(n)]
 
 
-def test_lp_variants_parse_the_same(tmp_path):
+def test_lp_variants_parse_the_same(tmp_path, hemisphere_lights, write_lp):
     dirs = hemisphere_lights(3)
     names = ["a b.png", "c.png", "d.png"]  # a file name with a space
     for img, name in zip(_imgs(3), names):
@@ -34,13 +33,13 @@ def test_lp_variants_parse_the_same(tmp_path):
         np.testing.assert_allclose(spec.directions, dirs, atol=1e-8)
 
 
-def test_lp_directions_are_normalised(tmp_path):
+def test_lp_directions_are_normalised(tmp_path, write_lp):
     write_png(tmp_path / "a.png", _imgs(1)[0])
     spec = read_spec(write_lp(tmp_path / "l.lp", ["a.png"], np.array([[0.0, 0.0, 5.0]])))
     np.testing.assert_allclose(spec.directions, [[0, 0, 1]])
 
 
-def test_srgb_8bit_decodes_to_linear(make_capture):
+def test_srgb_8bit_decodes_to_linear(make_capture, hemisphere_lights):
     imgs = _imgs(6)
     cap = load_capture(make_capture(imgs, hemisphere_lights(6)))
     t = cap.tile(0, 6)
@@ -48,14 +47,14 @@ def test_srgb_8bit_decodes_to_linear(make_capture):
     np.testing.assert_allclose(t.full[2], colour.srgb_to_linear(imgs[2] / 255.0), rtol=1e-6)
 
 
-def test_16bit_png_keeps_full_depth(make_capture):
+def test_16bit_png_keeps_full_depth(make_capture, hemisphere_lights):
     imgs = _imgs(6, dtype=np.uint16)
     cap = load_capture(make_capture(imgs, hemisphere_lights(6)))
     assert cap.stack.dtype == np.uint16
     np.testing.assert_array_equal(cap.stack[3], imgs[3])
 
 
-def test_jpeg_tiff_and_exr_load(tmp_path):
+def test_jpeg_tiff_and_exr_load(tmp_path, hemisphere_lights, write_lp):
     from PIL import Image
 
     dirs = hemisphere_lights(3)
@@ -74,7 +73,7 @@ def test_jpeg_tiff_and_exr_load(tmp_path):
     np.testing.assert_array_equal(cap.tile(0, 4).full[1], lin * 2)
 
 
-def test_saturated_samples_are_masked(make_capture):
+def test_saturated_samples_are_masked(make_capture, hemisphere_lights):
     imgs = _imgs(6)
     imgs[4][1, 2] = (255, 10, 10)  # one clipped channel is enough
     cap = load_capture(make_capture(imgs, hemisphere_lights(6)))
@@ -82,7 +81,7 @@ def test_saturated_samples_are_masked(make_capture):
     assert not valid[4, 1, 2] and valid.sum() == valid.size - 1
 
 
-def test_scale_downsamples_and_keeps_saturation(make_capture):
+def test_scale_downsamples_and_keeps_saturation(make_capture, hemisphere_lights):
     imgs = _imgs(6, 8, 8)
     imgs[0][0, 0] = 255
     cap = load_capture(make_capture(imgs, hemisphere_lights(6)), scale=0.5)
@@ -90,7 +89,7 @@ def test_scale_downsamples_and_keeps_saturation(make_capture):
     assert not cap.tile(0, 4).valid[0, 0, 0]
 
 
-def test_manifest_with_patterns(tmp_path):
+def test_manifest_with_patterns(tmp_path, hemisphere_lights):
     dirs = hemisphere_lights(2)
     lights = []
     rng = np.random.default_rng(0)
@@ -108,8 +107,8 @@ def test_manifest_with_patterns(tmp_path):
     np.testing.assert_array_equal(cap.pattern_min, stored.min(axis=1))
 
 
-def test_real_capture_loads():
-    cap = load_capture(REAL_CAPTURE)
+def test_real_capture_loads(real_capture):
+    cap = load_capture(real_capture)
     assert cap.n_lights == 72 and cap.shape == (395, 402) and cap.stack.dtype == np.uint8
     assert np.all(cap.directions[:, 2] > 0)
 
@@ -124,27 +123,27 @@ def _error(path, **kw) -> str:
     return msg
 
 
-def test_error_missing_image(make_capture):
+def test_error_missing_image(make_capture, hemisphere_lights):
     lp = make_capture(_imgs(3), hemisphere_lights(3))
     (lp.parent / "img01.png").unlink()
     msg = _error(lp)
     assert "img01.png" in msg and "not found" in msg and "lights.lp:3" in msg
 
 
-def test_error_unreadable_image(make_capture):
+def test_error_unreadable_image(make_capture, hemisphere_lights):
     lp = make_capture(_imgs(3), hemisphere_lights(3))
     (lp.parent / "img02.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
     assert "img02.png" in _error(lp) and "cannot decode" in _error(lp)
 
 
-def test_error_sizes_differ(make_capture):
+def test_error_sizes_differ(make_capture, hemisphere_lights):
     imgs = _imgs(3)
     imgs[2] = _imgs(1, 7, 5)[0]
     msg = _error(make_capture(imgs, hemisphere_lights(3)))
     assert "img02.png" in msg and "5x7" in msg and "5x6" in msg
 
 
-def test_error_count_mismatch(tmp_path):
+def test_error_count_mismatch(tmp_path, hemisphere_lights, write_lp):
     for i, img in enumerate(_imgs(3)):
         write_png(tmp_path / f"{i}.png", img)
     lp = write_lp(tmp_path / "l.lp", ["0.png", "1.png", "2.png"], hemisphere_lights(3))
@@ -154,7 +153,7 @@ def test_error_count_mismatch(tmp_path):
 
 @pytest.mark.parametrize("bad,words", [((0, 0, 0), "zero"), ((np.nan, 0, 1), "NaN"), ((0.5, 0.5, -0.1), "z <= 0"),
                                        ((0.6, 0.8, 0.0), "z <= 0")])
-def test_error_bad_direction(tmp_path, bad, words):
+def test_error_bad_direction(tmp_path, bad, words, write_lp):
     write_png(tmp_path / "a.png", _imgs(1)[0])
     lp = write_lp(tmp_path / "l.lp", ["a.png"], np.array([bad], dtype=float))
     msg = _error(lp)
@@ -168,7 +167,7 @@ def test_error_one_pattern(tmp_path):
     assert "K >= 2" in _error(tmp_path / "capture.json")
 
 
-def test_error_too_few_lights_for_model(make_capture):
+def test_error_too_few_lights_for_model(make_capture, hemisphere_lights):
     from cbm.fitting.models.ptm import fit_ptm
 
     cap = load_capture(make_capture(_imgs(4), hemisphere_lights(4)))

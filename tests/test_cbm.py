@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import hemisphere_lights
 from cbm.fitting.models import basis
 from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec
 from cbm.fitting.models.cbm.fit import CBMOptions, fit_cbm
@@ -78,7 +77,7 @@ def test_same_state_fraction_of_a_band_equals_the_whole_masks_rows():
         np.testing.assert_array_equal(shadows.same_state_fraction(lit, rows=(r0, r1)), whole[r0:r1])
 
 
-def test_classifier_learns_a_known_boundary():
+def test_classifier_learns_a_known_boundary(hemisphere_lights):
     rng = np.random.default_rng(1)
     dirs = hemisphere_lights(40)
     lu, lv = basis.light_uv(dirs)
@@ -110,7 +109,7 @@ def test_densified_label_transition_point():
 
 
 @pytest.mark.parametrize("model,n_lights", [("lambert", 25), ("bilinear", 25), ("lambert", 300)])
-def test_direct_recovers_known_coefficients_and_equals_lstsq(model, n_lights):
+def test_direct_recovers_known_coefficients_and_equals_lstsq(model, n_lights, hemisphere_lights):
     # 300 lights, ~258 lit a pixel: more usable samples than an 8-bit count holds
     rng = np.random.default_rng(4)
     dirs = hemisphere_lights(n_lights)
@@ -128,7 +127,7 @@ def test_direct_recovers_known_coefficients_and_equals_lstsq(model, n_lights):
         np.testing.assert_allclose(coeffs[p], ref, atol=1e-4)
 
 
-def test_direct_flags_highlights_as_specular():
+def test_direct_flags_highlights_as_specular(hemisphere_lights):
     dirs = hemisphere_lights(25)
     A = terms.direct_design(dirs, "lambert")
     dl = np.repeat((A @ np.array([0.1, 0.0, 0.6]))[:, None], 3, axis=1).astype(np.float32)
@@ -139,7 +138,7 @@ def test_direct_flags_highlights_as_specular():
     np.testing.assert_allclose(coeffs[1], [0.1, 0.0, 0.6], atol=1e-4)
 
 
-def test_direct_colour_recovers_chroma_tint_and_residual():
+def test_direct_colour_recovers_chroma_tint_and_residual(hemisphere_lights):
     rng = np.random.default_rng(5)
     dirs = hemisphere_lights(25)
     A = terms.direct_design(dirs, "lambert")
@@ -161,7 +160,7 @@ def test_direct_colour_recovers_chroma_tint_and_residual():
 
 
 @pytest.mark.parametrize("light_basis", basis.LIGHT_BASES)
-def test_specular_lobe_recovered(light_basis):
+def test_specular_lobe_recovered(light_basis, hemisphere_lights):
     dirs = hemisphere_lights(60)
     lu, lv = basis.light_uv(dirs)
     truth = np.array([[0.5, 0.2, -0.1, 0.05], [0.3, -0.3, 0.25, 0.08]], np.float32)
@@ -173,7 +172,7 @@ def test_specular_lobe_recovered(light_basis):
 
 
 @pytest.mark.parametrize("light_basis", basis.LIGHT_BASES)
-def test_single_highlight_gets_the_width_prior(light_basis):
+def test_single_highlight_gets_the_width_prior(light_basis, hemisphere_lights):
     dirs = hemisphere_lights(30)
     resid = np.zeros((30, 2), np.float32)
     resid[12, 0] = 0.4  # seen under one light only
@@ -187,7 +186,7 @@ def test_single_highlight_gets_the_width_prior(light_basis):
 
 @pytest.mark.parametrize("light_basis", basis.LIGHT_BASES)
 @pytest.mark.parametrize("model", ["gaussian", "biquadratic", "paraboloid"])
-def test_global_recovers_known_coefficients(model, light_basis):
+def test_global_recovers_known_coefficients(model, light_basis, hemisphere_lights):
     rng = np.random.default_rng(6)
     dirs = hemisphere_lights(30)
     lu, lv = basis.light_uv(dirs)
@@ -204,12 +203,13 @@ def test_global_recovers_known_coefficients(model, light_basis):
 
 
 def _memory_capture(full: np.ndarray, dirs: np.ndarray) -> Capture:
-    spec = CaptureSpec(source=Path("<test>"), lights=tuple(LightSpec(tuple(d), None) for d in dirs), color_space="linear")
+    spec = CaptureSpec(source=Path("<test>"), lights=tuple(LightSpec(tuple(d), None) for d in dirs),
+                       color_space="linear")
     return Capture(spec, full.astype(np.float32))
 
 
 @pytest.mark.parametrize("direct", ["lambert", "bilinear"])
-def test_pathological_pixels_are_finite(direct):
+def test_pathological_pixels_are_finite(direct, hemisphere_lights):
     dirs = hemisphere_lights(20)
     n, h, w = 20, 6, 8
     rng = np.random.default_rng(0)
@@ -234,7 +234,7 @@ def test_pathological_pixels_are_finite(direct):
         np.testing.assert_allclose(render_cbm(model, [make_light(dirs[5])])[0, 1], 0.4, atol=0.03)
 
 
-def test_cbm_channels_complete_and_meta():
+def test_cbm_channels_complete_and_meta(hemisphere_lights):
     dirs = hemisphere_lights(12)
     full = np.random.default_rng(1).uniform(0.1, 0.5, (12, 4, 5, 3))
     fit = fit_cbm(_memory_capture(full, dirs), CBMOptions(progress=False))
@@ -266,14 +266,14 @@ def test_light_basis_in_file_drives_the_render():
     assert specular_value(lobe, lu, lv, "lu_lv") < 0.01
 
 
-def test_too_few_lights_for_cbm():
+def test_too_few_lights_for_cbm(hemisphere_lights):
     from cbm.fitting.errors import CaptureError
 
     with pytest.raises(CaptureError, match="CBM has 6 unknowns"):
         fit_cbm(_memory_capture(np.ones((5, 2, 2, 3)), hemisphere_lights(5)))
 
 
-def test_folded_classifier_equals_plain_pseudo_inverse():
+def test_folded_classifier_equals_plain_pseudo_inverse(hemisphere_lights):
     # the fit folds the densified labels into the training lights' columns; it must equal the
     # plain statement pinv(Y) @ [training labels; densified labels]
     rng = np.random.default_rng(3)
@@ -297,7 +297,7 @@ def test_collinear_lights_train_without_densification():
 
 @pytest.mark.parametrize("light_basis", basis.LIGHT_BASES)
 @pytest.mark.parametrize("model", ["gaussian", "biquadratic", "paraboloid"])
-def test_global_at_lights_equals_the_twin(model, light_basis):
+def test_global_at_lights_equals_the_twin(model, light_basis, hemisphere_lights):
     """The fit's matrix-product evaluation of the global term is the renderer's formula."""
     rng = np.random.default_rng(8)
     dirs = hemisphere_lights(20)
@@ -326,3 +326,192 @@ def test_thresholds_from_a_subsample_of_bands(monkeypatch):
                                                   *basis.light_coords(lu, lv, "stereographic"))
     for lu, lv in ((0.3, 0.2), (-0.6, 0.1), (0.1, -0.8)):
         assert ((q(part, lu, lv) > 0) == (q(full, lu, lv) > 0)).mean() > 0.99
+
+
+# --------------------------------------------------------------------------------------------------
+# compiled kernels against slow per-pixel numpy statements of their docstrings
+
+
+def _ridge_lstsq(design: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Least squares with the fits' relative Tikhonov term (cbm.fitting.numerics.linsolve): minimises
+    |design x - y|^2 + ridge |x|^2, ridge = _RIDGE * trace(design^T design) / M, by np.linalg.lstsq on
+    the augmented system [design; sqrt(ridge) I] x = [y; 0].  The ridge (1e-9 relative) only matters
+    where a pixel's system is nearly singular (a lobe fit whose flagged samples are mostly zero
+    residuals, of weight 0: there plain lstsq differs from the kernel by 2e-4); it is written out so
+    that the comparisons below are of arithmetic, not of how two solvers treat a singular system."""
+    from cbm.fitting.numerics.linsolve import _RIDGE
+
+    design = np.asarray(design, np.float64)
+    m = design.shape[1]
+    ridge = _RIDGE * np.trace(design.T @ design) / m + 1e-30
+    aug = np.concatenate([design, np.sqrt(ridge) * np.eye(m)])
+    return np.linalg.lstsq(aug, np.concatenate([np.asarray(y, np.float64), np.zeros(m)]), rcond=None)[0]
+
+
+def _relative_statistic_loop(dl, lo, hi, A, grazing_fraction):
+    """kernels.relative_statistic as its docstring says, one pixel at a time: fit rho (n . l) = A x
+    to the samples within [lo, hi] (on all samples where fewer than the 3 unknowns are there, the
+    module's rule), the expectation e = max(A x, 0); each sample over e, 0 where e is below
+    ``grazing_fraction`` of the pixel's largest e (attached shadow).  Also returns, per sample, how
+    far e is from that cut relative to the pixel's largest e (where rounding may put it either side)."""
+    n, p = dl.shape
+    out, margin = np.empty((n, p)), np.empty((n, p))
+    for j in range(p):
+        y = dl[:, j].astype(np.float64)
+        use = (dl[:, j] >= lo[j]) & (dl[:, j] <= hi[j])
+        if use.sum() < 3:
+            use = np.ones(n, bool)
+        e = np.maximum(A @ _ridge_lstsq(A[use], y[use]), 0.0)
+        top = e.max()
+        attached = e < grazing_fraction * top
+        out[:, j] = np.where(attached, 0.0, y / np.maximum(e, 1e-6))  # 1e-6: the kernel's guard for e = 0
+        margin[:, j] = np.abs(e - grazing_fraction * top) / max(top, 1e-30)
+    return out, margin
+
+
+def _lit_scene(dirs: np.ndarray, p: int, seed: int) -> np.ndarray:
+    """Direct luminance (N, P) float32 of random Lambertian facets: random albedo and normals
+    (some tilted away from part of the lights: attached shadow), cast shadows (x 0.1) at random
+    lights, a highlight now and then, noise."""
+    rng = np.random.default_rng(seed)
+    normals = basis.unit(np.column_stack([rng.normal(0, 0.5, (p, 2)), np.ones(p)]))
+    shade = np.maximum(basis.unit(dirs) @ normals.T, 0.0) * rng.uniform(0.05, 0.9, p)
+    shade *= np.where(rng.random(shade.shape) < rng.uniform(0, 0.4, p), 0.1, 1.0)  # cast shadows
+    shade += np.where(rng.random(shade.shape) < 0.03, rng.uniform(0.2, 1.0, shade.shape), 0.0)  # highlights
+    return np.abs(shade + rng.normal(0, 0.005, shade.shape)).astype(np.float32)
+
+
+#: relative_statistic computes the expectation in float32 (coefficients rounded from the float64
+#: solve, dot products of three float32 terms), so e carries ~1e-7 of the pixel's largest e; the
+#: samples compared are at least ATTACHED_FRACTION (5%) of it, so their ratio is within ~2e-6
+#: relative, even where the terms cancel; 2e-5 leaves a margin of ten.
+RELATIVE_RTOL = 2e-5
+#: samples whose expectation lies this close (relative to the pixel's largest) to the attached-shadow
+#: cut are not compared: float32 rounding may put them either side (ratio or 0)
+CUT_MARGIN = 1e-5
+
+
+def test_relative_statistic_kernel_equals_per_pixel_lstsq(hemisphere_lights):
+    from cbm.fitting.models.cbm import kernels
+
+    rng = np.random.default_rng(21)
+    n, p = 24, 300  # more than one block of kernels.BLOCK (256) pixels, the last one partial
+    dirs = hemisphere_lights(n, seed=4)
+    A = basis.unit(dirs)
+    dl = _lit_scene(dirs, p, seed=5)
+    dl[:, 7] = 0.0  # a black pixel: no expectation anywhere
+    # usable bands [lo, hi] picked on each pixel's sorted samples, so that they hold a chosen count
+    # of samples exactly (0, 1 and 2: fewer than the unknowns; then 3 and more)
+    s = np.sort(dl, axis=0)
+    counts = rng.choice([0, 1, 2, 3, 4, 8, 12, 24], p)
+    counts[7] = 12
+    first = rng.integers(0, n - np.maximum(counts, 1) + 1)
+    lo = s[first, np.arange(p)]
+    hi = s[first + np.maximum(counts, 1) - 1, np.arange(p)]
+    lo[counts == 0] = hi[counts == 0] + 1.0  # an empty band
+    usable = (dl >= lo) & (dl <= hi)
+    distinct = np.array([len(np.unique(dl[:, j])) == n for j in range(p)])
+    assert (usable.sum(axis=0)[distinct] == counts[distinct]).all() and distinct.sum() >= p - 1
+    assert (counts < 3).sum() > 50  # the fallback is exercised
+    got = kernels.relative_statistic(dl, lo, hi, A, np.float32(shadows.ATTACHED_FRACTION))
+    want, margin = _relative_statistic_loop(dl, lo, hi, A, shadows.ATTACHED_FRACTION)
+    assert got.shape == (n, p) and got.dtype == np.float32
+    clear = margin > CUT_MARGIN
+    assert clear.mean() > 0.99
+    np.testing.assert_allclose(got[clear], want[clear], rtol=RELATIVE_RTOL, atol=0)
+    assert (want == 0).any() and (want > 0.5).mean() > 0.3  # attached shadow and lit samples both occur
+    np.testing.assert_array_equal(got[:, 7], 0.0)
+
+
+def test_relative_shadow_statistic_equals_per_pixel_lstsq_on_the_fit_band(hemisphere_lights):
+    """shadows.shadow_statistic("relative"): the band is each pixel's FIT_BAND percentiles of its samples."""
+    n, p = 21, 280  # 21 lights: the 50th and 95th percentiles fall on samples 10 and 19, no interpolation
+    dirs = hemisphere_lights(n, seed=6)
+    dl = _lit_scene(dirs, p, seed=7)
+    lo, hi = np.percentile(dl, shadows.FIT_BAND, axis=0)
+    assert shadows.FIT_BAND == (50, 95) and np.array_equal(lo, np.sort(dl, axis=0)[10])
+    got = shadows.shadow_statistic(dl, "relative", dirs)
+    want, margin = _relative_statistic_loop(dl, lo, hi, basis.unit(dirs), shadows.ATTACHED_FRACTION)
+    clear = margin > CUT_MARGIN
+    assert clear.mean() > 0.99
+    np.testing.assert_allclose(got[clear], want[clear], rtol=RELATIVE_RTOL, atol=0)
+    np.testing.assert_array_equal(shadows.shadow_statistic(dl, "otsu", dirs), dl)  # the other rule: dl itself
+
+
+def _lobe_loop(resid, spec, u, v, prior_delta, min_lobe):
+    """terms.fit_specular as its docstring says, one pixel at a time.  Returns lobes (P, 4) and, per
+    pixel, which rule made its lobe: "none" (no flagged sample, or no positive residual there),
+    "prior" (one to three flagged samples), "rejected" (four or more, but the log-linear fit is not
+    a plausible peak: width outside DELTA_RANGE, centre outside the unit disc, or a peak above 4 times
+    the largest residual, i.e. extrapolated), "fit"; and whether the peak was dropped as noise."""
+    n, p = resid.shape
+    lobes, rule, dropped = np.zeros((p, 4)), np.empty(p, object), np.zeros(p, bool)
+    for j in range(p):
+        f = spec[:, j]
+        r = np.maximum(resid[f, j].astype(np.float64), 0.0)  # positive residuals at the flagged samples
+        lobe, rule[j] = [0.0, 0.0, 0.0, prior_delta], "none"
+        if f.any() and r.sum() > 1e-12:
+            uf, vf = u[f].astype(np.float64), v[f].astype(np.float64)
+            lobe = [r.max(), (uf * r).sum() / r.sum(), (vf * r).sum() / r.sum(), prior_delta]
+            rule[j] = "prior"
+            if f.sum() >= 4:
+                # ln S = ln eta - ((u - mu_x)^2 + (v - mu_y)^2) / delta = x0 (u^2 + v^2) + x1 u + x2 v + x3,
+                # weighted by S^2: rows scaled by S; ln of a zero residual (weight 0) floored to stay finite
+                design = np.column_stack([uf * uf + vf * vf, uf, vf, np.ones_like(uf)])
+                x = _ridge_lstsq(design * r[:, None], np.log(np.maximum(r, 1e-6)) * r)
+                with np.errstate(divide="ignore", over="ignore"):
+                    delta = -1.0 / x[0]
+                    mx, my = 0.5 * x[1] * delta, 0.5 * x[2] * delta
+                    eta = np.exp(x[3] + (mx * mx + my * my) / delta)
+                rule[j] = "rejected"
+                if (terms.DELTA_RANGE[0] < delta < terms.DELTA_RANGE[1] and mx * mx + my * my < 1.0
+                        and eta < 4.0 * r.max()):
+                    lobe, rule[j] = [eta, mx, my, delta], "fit"
+            if lobe[0] < min_lobe[j]:  # below MIN_PEAK_SIGMAS residual deviations: noise
+                lobe[0], dropped[j] = 0.0, True
+        lobes[j] = lobe
+    return lobes, rule, dropped
+
+
+@pytest.mark.parametrize("light_basis", basis.LIGHT_BASES)
+def test_fit_specular_kernel_equals_per_pixel_weighted_lstsq(light_basis, hemisphere_lights):
+    rng = np.random.default_rng(31)
+    n, p = 40, 360
+    dirs = hemisphere_lights(n, seed=8)
+    u, v = basis.direction_coords(dirs, light_basis)
+    kind = np.arange(p) % 6
+    # every pixel a noisy lobe of random height, centre and width; flags by kind:
+    eta = rng.uniform(0.05, 0.8, p)
+    mu = rng.uniform(-0.5, 0.5, (2, p))
+    delta = np.where(kind == 5, rng.uniform(0.6, 2.0, p), rng.uniform(0.01, 0.2, p))  # 5: too wide for a lobe
+    lobe = eta * np.exp(-((u[:, None] - mu[0]) ** 2 + (v[:, None] - mu[1]) ** 2) / delta)
+    resid = (lobe + rng.normal(0, 0.01, (n, p))).astype(np.float32)
+    spec = resid > 0.3 * eta                                         # 2, 5: the highlight's samples
+    spec[:, kind == 0] = False                                       # 0: no highlight
+    few = np.zeros((n, p), bool)                                     # 1: one to three flagged samples
+    for j in np.flatnonzero(kind == 1):
+        few[rng.choice(n, rng.integers(1, 4), replace=False), j] = True
+    spec[:, kind == 1] = few[:, kind == 1]
+    junk = kind == 3                                                 # 3: random flags on random residuals
+    resid[:, junk] = rng.uniform(-0.1, 0.5, (n, junk.sum()))
+    spec[:, junk] = rng.random((n, junk.sum())) < rng.uniform(0.05, 0.6, junk.sum())
+    neg = kind == 4                                                  # 4: flagged, but none above the fit
+    resid[:, neg] = -np.abs(resid[:, neg])
+    spec[:, neg] = rng.random((n, neg.sum())) < 0.3
+    spec[:6, np.flatnonzero(kind == 2)[:4]] = True                   # some zero-weight flags among the fitted
+    sigma = rng.uniform(0.0, 0.05, p).astype(np.float32)             # 3 sigma above some peaks: dropped
+    prior = terms.width_prior(dirs, light_basis)
+
+    got = terms.fit_specular(resid, spec, dirs, prior, sigma, light_basis)
+    min_lobe = terms.MIN_PEAK_SIGMAS * sigma.astype(np.float64)
+    want, rule, dropped = _lobe_loop(resid, spec, u, v, prior, min_lobe)
+    assert got.shape == (p, 4) and got.dtype == np.float32
+    # every rule, and the noise floor, is exercised
+    used = {r: int((rule == r).sum()) for r in ("none", "prior", "rejected", "fit")}
+    assert min(used.values()) >= 20, used
+    assert dropped.sum() >= 10 and (dropped & (rule == "fit")).any()
+    # float32 throughout the kernel: the centroid's sums of <= 40 products (~1e-6 relative); the fit's
+    # float64 solution rounded to float32, then eta = exp(x3 + |mu|^2 / delta) summed in float32 from
+    # terms up to ~|mu|^2 / delta_min = 0.5 / 1e-4, i.e. ~3e-4 absolute in the exponent at worst and
+    # ~1e-6 for the lobes here (delta >= 0.01).  1e-4 relative, 1e-6 absolute (for centres near 0).
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)

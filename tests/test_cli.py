@@ -8,8 +8,11 @@ import json
 import numpy as np
 import pytest
 
-from conftest import hemisphere_lights
 from cbm.cli import COMMANDS, build_parser, main
+from cbm.fitting.io.images import read_image
+from cbm.fitting.io.modelfile import read_model
+from cbm.fitting.lights import make_light
+from cbm.fitting.models.reference import exposure_to_uint8, render_cbm
 
 
 @pytest.fixture(scope="module")
@@ -17,6 +20,8 @@ def small_capture(tmp_path_factory):
     root = tmp_path_factory.mktemp("sim")
     assert main(["simulate", "sponge", "-o", str(root / "cap"), "--size", "48", "--lights", "14",
                  "--heldout", "3", "--patterns", "4"]) == 0
+    manifest = json.loads((root / "cap" / "capture.json").read_text())
+    assert len(manifest["lights"]) == 14 and (root / "cap" / "heldout" / "heldout.lp").is_file()
     return root / "cap"
 
 
@@ -24,6 +29,8 @@ def small_capture(tmp_path_factory):
 def small_model(small_capture, tmp_path_factory):
     out = tmp_path_factory.mktemp("model") / "m.exr"
     assert main(["fit", str(small_capture / "capture.json"), "-o", str(out)]) == 0
+    model = read_model(out)
+    assert model.models == ["ptm", "cbm"] and model.shape == (48, 48)
     return out
 
 
@@ -46,9 +53,20 @@ def test_fit_eval_relight_info(small_capture, small_model, tmp_path, capsys):
     png = tmp_path / "relit.png"
     assert main(["relight", str(small_model), "--model", "cbm", "--light", "-0.3,0.2,0.9",
                  "--light", "0.5,0,0.86,0.5", "-o", str(png)]) == 0
+    assert capsys.readouterr().out.strip() == f"wrote {png}"
     assert png.is_file()
+    # the picture is the model under both lights (the second at half intensity), as the library renders it
+    model = read_model(small_model)
+    want = exposure_to_uint8(render_cbm(model, [make_light((-0.3, 0.2, 0.9)), make_light((0.5, 0, 0.86), 0.5)]),
+                             1.0, model.color_space)
+    np.testing.assert_array_equal(read_image(png), want)
+    mask = tmp_path / "mask.png"
     assert main(["relight", str(small_model), "--model", "cbm", "--component", "shadow",
-                 "--light", "0.3,0.2,0.9", "-o", str(tmp_path / "mask.png")]) == 0
+                 "--light", "0.3,0.2,0.9", "-o", str(mask)]) == 0
+    assert capsys.readouterr().out.strip() == f"wrote {mask}"
+    shadow = read_image(mask)
+    assert shadow.shape == (48, 48, 3) and np.ptp(shadow, axis=-1).max() == 0  # grey: a mask, not a colour render
+    assert shadow.max() == 255 and shadow.min() < 128  # the sponge's cast shadows: lit and shadowed pixels
 
 
 def _fails(argv, capsys, *words):
@@ -60,30 +78,52 @@ def _fails(argv, capsys, *words):
     return err
 
 
-def test_bad_inputs_give_one_line_and_no_output(small_capture, small_model, tmp_path, capsys, make_capture):
+def test_bad_inputs_give_one_line_and_no_output(small_capture, small_model, tmp_path, capsys, make_capture,
+                                                hemisphere_lights):
     out = tmp_path / "out.exr"
     # a capture whose image is missing
     lp = make_capture([np.full((4, 4, 3), 100, np.uint8)] * 8, hemisphere_lights(8))
     (lp.parent / "img03.png").unlink()
-    _fails(["fit", str(lp), "-o", str(out)], capsys, "img03.png", "not found")
+    _fails(["fit", str(lp), "-o", str(out)], capsys, str(lp.parent / "img03.png"), "not found", f"{lp}:5")
     # too few lights for the models
     lp2 = make_capture([np.full((4, 4, 3), 100, np.uint8)] * 4, hemisphere_lights(4), folder="four")
-    _fails(["fit", str(lp2), "-o", str(out)], capsys, "4 lights")
-    _fails(["fit", str(small_capture / "capture.json"), "-o", str(tmp_path / "m.png")], capsys, ".exr")
-    _fails(["relight", str(small_model), "--light", "1,2", "-o", str(tmp_path / "r.png")], capsys, "x,y,z")
-    _fails(["info", str(small_capture / "heldout" / "truth" / "000_direct.exr")], capsys, "not a cbm model")
+    _fails(["fit", str(lp2), "-o", str(out)], capsys, f"{lp2}: 4 lights", "6 unknowns")
+    _fails(["fit", str(small_capture / "capture.json"), "-o", str(tmp_path / "m.png")], capsys,
+           f"-o {tmp_path / 'm.png'}", ".exr")
+    _fails(["relight", str(small_model), "--light", "1,2", "-o", str(tmp_path / "r.png")], capsys,
+           "--light '1,2'", "x,y,z")
+    truth = small_capture / "heldout" / "truth" / "000_direct.exr"
+    _fails(["info", str(truth)], capsys, f"{truth}: ", "not a cbm model")
     _fails(["fit", str(small_capture / "capture.json"), "-o", str(out), "--scale", "0.5", "--models", "xyz"],
-           capsys, "unknown model")
+           capsys, "--models", "unknown model xyz")
     assert sorted(p.name for p in tmp_path.iterdir() if p.suffix in (".exr", ".png")) == []
 
 
-def test_manifest_from_an_lp_loads_the_same_capture(tmp_path, capsys):
-    from conftest import REAL_CAPTURE
+@pytest.mark.parametrize("argv, message", [
+    (["fit", "c.json", "-o", "m.exr", "--scale", "2"], "cbm fit: error: argument --scale: must be in (0, 1]"),
+    (["fit", "c.json", "-o", "m.exr", "--scale", "half"], "cbm fit: error: argument --scale: 'half' is not a number"),
+    (["relight", "m.exr", "-o", "r.png"], "cbm relight: error: the following arguments are required: --light"),
+    (["fitt", "c.json"], "cbm: error: argument COMMAND: invalid choice: 'fitt'"),
+])
+def test_malformed_arguments_exit_2_with_the_usage(tmp_path, capsys, monkeypatch, argv, message):
+    """argparse refuses what it cannot parse before any command runs: exit status 2, the usage
+    and the offending argument on stderr, nothing written."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: cbm") and message in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_manifest_from_an_lp_loads_the_same_capture(tmp_path, capsys, real_capture):
     from cbm.fitting.io.capture import load_capture
 
     out = tmp_path / "sub" / "capture.json"
-    assert main(["manifest", str(REAL_CAPTURE), "-o", str(out)]) == 0
-    a, b = load_capture(REAL_CAPTURE, scale=0.25), load_capture(out, scale=0.25)
+    assert main(["manifest", str(real_capture), "-o", str(out)]) == 0
+    assert capsys.readouterr().out.startswith(f"wrote {out} (72 lights)")
+    a, b = load_capture(real_capture, scale=0.25), load_capture(out, scale=0.25)
     np.testing.assert_allclose(a.directions, b.directions, atol=1e-12)
     np.testing.assert_array_equal(a.stack, b.stack)
     doc = json.loads(out.read_text())

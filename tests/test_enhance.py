@@ -8,13 +8,13 @@ import pytest
 
 from cbm.fitting.models import basis
 from cbm.fitting import colour
-from cbm.fitting.enhance import Enhance, EnhanceParams, blur_weights, diffuse_gain_coeffs, render_enhanced, specular_enhance_value, unsharp_value
+from cbm.fitting.enhance import (Enhance, EnhanceParams, blur_weights, diffuse_gain_coeffs, render_enhanced,
+                                 specular_enhance_value, unsharp_value)
 from cbm.fitting.errors import CbmError
 from cbm.fitting.models.reference import exposure_to_uint8, render_cbm, render_ptm
 from cbm.fitting.io.images import read_image
 from cbm.fitting.io.modelfile import CBM_CHANNELS, Model, write_model
 from cbm.fitting.models.ptm import ptm_normals
-from test_render import TWO_LIGHTS, random_model
 from cbm.viewer.camera import PlaneCamera
 from cbm.viewer.headless import DEFAULT_LIGHT
 from cbm.viewer.meshes import plane
@@ -40,7 +40,7 @@ def renderer(gl_ctx):
         yield r
 
 
-def gpu(renderer: Renderer, model: Model, mode: str, enhance: Enhance, output=Output.FLOAT,
+def gpu(renderer: Renderer, model: Model, lights, mode: str, enhance: Enhance, output=Output.FLOAT,
         params: EnhanceParams = PARAMS) -> np.ndarray:
     """Plane render at texel = pixel."""
     h, w = model.shape
@@ -48,7 +48,7 @@ def gpu(renderer: Renderer, model: Model, mode: str, enhance: Enhance, output=Ou
     renderer.set_model(model)
     renderer.set_mesh(mesh)
     view = View(mode=Mode(mode), enhance=enhance, enhance_params=params)
-    return renderer.render(TWO_LIGHTS, view, PlaneCamera(*mesh.extent()), (w, h), output)
+    return renderer.render(lights, view, PlaneCamera(*mesh.extent()), (w, h), output)
 
 
 def _close(actual, expected, atol=ENHANCE_ATOL):
@@ -60,37 +60,37 @@ def _close(actual, expected, atol=ENHANCE_ATOL):
 
 
 @pytest.mark.parametrize("mode, direct_model", [("ptm", "bilinear"), ("cbm", "bilinear"), ("cbm", "lambert")])
-def test_specular_enhancement_matches_twin(renderer, mode, direct_model):
+def test_specular_enhancement_matches_twin(renderer, mode, direct_model, random_model, two_lights):
     model = random_model(seed=21, direct_model=direct_model)
-    want = render_enhanced(model, mode, TWO_LIGHTS, Enhance.SPECULAR, PARAMS)
+    want = render_enhanced(model, mode, two_lights, Enhance.SPECULAR, PARAMS)
     assert (want > 0.5).any()  # some highlights: the lobe is exercised, not only the diffuse part
-    _close(gpu(renderer, model, mode, Enhance.SPECULAR), want)
+    _close(gpu(renderer, model, two_lights, mode, Enhance.SPECULAR), want)
 
 
-def test_diffuse_gain_matches_twin(renderer):
+def test_diffuse_gain_matches_twin(renderer, random_model, two_lights):
     model = random_model(seed=22)
-    _close(gpu(renderer, model, "ptm", Enhance.DIFFUSE_GAIN), render_enhanced(model, "ptm", TWO_LIGHTS,
+    _close(gpu(renderer, model, two_lights, "ptm", Enhance.DIFFUSE_GAIN), render_enhanced(model, "ptm", two_lights,
                                                                              Enhance.DIFFUSE_GAIN, PARAMS))
 
 
 @pytest.mark.parametrize("mode", ["ptm", "cbm"])
-def test_unsharp_matches_twin(renderer, mode):
+def test_unsharp_matches_twin(renderer, mode, random_model, two_lights):
     model = random_model(seed=23)
-    plain = (render_ptm if mode == "ptm" else render_cbm)(model, TWO_LIGHTS)
+    plain = (render_ptm if mode == "ptm" else render_cbm)(model, two_lights)
     want = unsharp_value(plain, PARAMS.amount, PARAMS.sigma)
-    np.testing.assert_allclose(gpu(renderer, model, mode, Enhance.UNSHARP), want, rtol=ENHANCE_RTOL,
+    np.testing.assert_allclose(gpu(renderer, model, two_lights, mode, Enhance.UNSHARP), want, rtol=ENHANCE_RTOL,
                                atol=UNSHARP_ATOL)
     # 8-bit: sharpened display values, clipped to [0, 1]
     display = colour.encode(plain, model.color_space)  # unrounded display values, as the GPU keeps them
     want8 = np.round(np.clip(unsharp_value(display, PARAMS.amount, PARAMS.sigma), 0, 1) * 255)
-    got8 = gpu(renderer, model, mode, Enhance.UNSHARP, Output.UINT8)
+    got8 = gpu(renderer, model, two_lights, mode, Enhance.UNSHARP, Output.UINT8)
     assert np.abs(got8.astype(int) - want8).max() <= UINT8_TOL
 
 
-def test_unsharp_amount_zero_is_the_identity(renderer):
+def test_unsharp_amount_zero_is_the_identity(renderer, random_model, two_lights):
     model = random_model(seed=24)
-    got = gpu(renderer, model, "cbm", Enhance.UNSHARP, params=EnhanceParams(amount=0.0))
-    _close(got, render_cbm(model, TWO_LIGHTS), atol=UNSHARP_ATOL)
+    got = gpu(renderer, model, two_lights, "cbm", Enhance.UNSHARP, params=EnhanceParams(amount=0.0))
+    _close(got, render_cbm(model, two_lights), atol=UNSHARP_ATOL)
     img = np.random.default_rng(0).random((9, 11, 3), dtype=np.float32)
     np.testing.assert_array_equal(unsharp_value(img, 0.0, 2.0), img)
 
@@ -165,7 +165,7 @@ def test_enhance_params_are_checked():
 # command line
 
 
-def test_cli_render_enhance_writes_files(cli_ctx, tmp_path):
+def test_cli_render_enhance_writes_files(cli_ctx, tmp_path, random_model):
     from cbm.cli import main
 
     model = random_model(h=16, w=20, seed=25)
@@ -186,7 +186,7 @@ def test_cli_render_enhance_writes_files(cli_ctx, tmp_path):
     (["--enhance", "specular", "--component", "shadow"], "drop --component"),
     (["--enhance", "diffuse-gain", "--gain", "20"], "--gain"),
 ])
-def test_cli_render_enhance_bad_combinations(cli_ctx, tmp_path, capsys, args, message):
+def test_cli_render_enhance_bad_combinations(cli_ctx, tmp_path, capsys, args, message, random_model):
     from cbm.cli import main
 
     full = random_model(h=8, w=8, seed=26)
@@ -198,20 +198,20 @@ def test_cli_render_enhance_bad_combinations(cli_ctx, tmp_path, capsys, args, me
     assert not list(tmp_path.glob("*.png"))
 
 
-def test_unsharp_into_a_window_rectangle(renderer, gl_ctx):
+def test_unsharp_into_a_window_rectangle(renderer, gl_ctx, random_model, two_lights):
     """The viewer's path: the passes write into a rectangle of the caller's framebuffer at an origin."""
     model = random_model(h=20, w=24, seed=27)
-    want = gpu(renderer, model, "cbm", Enhance.UNSHARP, Output.UINT8)
+    want = gpu(renderer, model, two_lights, "cbm", Enhance.UNSHARP, Output.UINT8)
     mesh = plane(24, 20)
     colour_rb, depth_rb = gl_ctx.renderbuffer((40, 30), 4), gl_ctx.depth_renderbuffer((40, 30))
     screen = gl_ctx.framebuffer([colour_rb], depth_rb)
     try:
         view = View(mode=Mode.CBM, enhance=Enhance.UNSHARP, enhance_params=PARAMS)
-        renderer.draw(TWO_LIGHTS, view, PlaneCamera(*mesh.extent()), (24, 20), Output.UINT8, target=screen,
+        renderer.draw(two_lights, view, PlaneCamera(*mesh.extent()), (24, 20), Output.UINT8, target=screen,
                       origin=(9, 6))
         got = np.frombuffer(screen.read(components=3, viewport=(9, 6, 24, 20)), np.uint8).reshape(20, 24, 3)[::-1]
         np.testing.assert_array_equal(got, want)
     finally:
-        gpu(renderer, model, "cbm", Enhance.UNSHARP)  # bind the renderer's own target before releasing ours
+        gpu(renderer, model, two_lights, "cbm", Enhance.UNSHARP)  # bind the renderer's own target before releasing ours
         for obj in (screen, colour_rb, depth_rb):
             obj.release()

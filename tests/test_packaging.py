@@ -11,6 +11,7 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from cbm.fitting.io.images import write_png
 
@@ -31,6 +32,7 @@ def _gl_modules_after(argv: list[str]) -> tuple[int, list[str]]:
     return rc, gl
 
 
+@pytest.mark.slow
 def test_fit_and_binarize_load_no_gl(tmp_path, make_capture, hemisphere_lights):
     rng = np.random.default_rng(0)
     lp = make_capture([rng.integers(20, 230, (12, 12, 3), dtype=np.uint8) for _ in range(8)], hemisphere_lights(8))

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from conftest import hemisphere_lights
 from cbm.fitting.models import basis
 from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec
 from cbm.fitting.numerics.linsolve import masked_lstsq
@@ -17,7 +16,7 @@ def _float_capture(rgb: np.ndarray, dirs: np.ndarray) -> Capture:
     return Capture(spec, rgb.astype(np.float32))
 
 
-def test_known_coefficients_recovered_noise_free():
+def test_known_coefficients_recovered_noise_free(hemisphere_lights):
     rng = np.random.default_rng(3)
     dirs = hemisphere_lights(20)
     h, w = 5, 7
@@ -34,7 +33,7 @@ def test_known_coefficients_recovered_noise_free():
     assert fit.rmse < 1e-3  # the error is summed in float32: a quarter of an 8-bit step
 
 
-def test_vectorised_fit_equals_per_pixel_lstsq():
+def test_vectorised_fit_equals_per_pixel_lstsq(hemisphere_lights):
     rng = np.random.default_rng(5)
     dirs = hemisphere_lights(12)
     A = basis.biquadratic(*basis.light_uv(dirs))
@@ -49,7 +48,7 @@ def test_vectorised_fit_equals_per_pixel_lstsq():
         np.testing.assert_allclose(x[p], ref, atol=2e-4, err_msg=f"pixel {p}")
 
 
-def test_masked_samples_do_not_pull_the_fit():
+def test_masked_samples_do_not_pull_the_fit(hemisphere_lights):
     rng = np.random.default_rng(1)
     dirs = hemisphere_lights(15)
     A = basis.biquadratic(*basis.light_uv(dirs))

@@ -8,7 +8,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import REAL_CAPTURE
 from cbm.fitting.io import ptmfile as pf
 from cbm.fitting.io.model_loader import load_any_model
 from cbm.fitting.models import display_ptm as dp
@@ -261,11 +260,11 @@ def test_cbm_normal_map_from_the_direct_term(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def real_model(tmp_path_factory):
+def real_model(tmp_path_factory, real_capture):
     from cbm.fitting.io.capture import load_capture
     from cbm.fitting.models.ptm import fit_ptm
 
-    cap = load_capture(REAL_CAPTURE, scale=0.5, progress=False)
+    cap = load_capture(real_capture, scale=0.5, progress=False)
     model = Model(fit_ptm(cap, progress=False).channels(), {"color_space": cap.color_space})
     path = tmp_path_factory.mktemp("real") / "icon.exr"
     write_model(path, model)
@@ -295,7 +294,7 @@ def test_real_capture_model_to_ptm_and_back(real_model, tmp_path, capsys):
     assert report.render.max <= 3.0 and report.fit.rms < 25.0
 
 
-def test_ptm_file_on_the_gpu_matches_the_numpy_renderer(tmp_path):
+def test_ptm_file_on_the_gpu_matches_the_numpy_renderer(cli_ctx, tmp_path):
     data, _, _ = _lrgb_file(h=6, w=8)
     path = tmp_path / "g.ptm"
     path.write_bytes(data)

@@ -1,4 +1,4 @@
-"""The real 72-photo capture (../shared/data/neuralrti-example): loads, fits, relights; PTM and
+"""The real 72-photo capture (assets/samples/icon): loads, fits, relights; PTM and
 CBM errors on 8 held-out lights."""
 
 from __future__ import annotations
@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import REAL_CAPTURE
 from cbm.fitting.io.capture import load_capture, read_spec
 from cbm.fitting.metrics import error_stats
 from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table
@@ -14,9 +13,10 @@ from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, form
 HELD_OUT = 8
 
 
-def split_lp(tmp_path, every: int = 72 // HELD_OUT):
-    """Training and held-out .lp files over the real photos: every 9th light is held out."""
-    spec = read_spec(REAL_CAPTURE)
+def split_lp(capture, tmp_path, every: int = 72 // HELD_OUT):
+    """Training and held-out .lp files over the real photos of ``capture`` (its .lp): every 9th
+    light is held out."""
+    spec = read_spec(capture)
     lines = [f"{l.image.resolve()} {l.direction[0]:.9f} {l.direction[1]:.9f} {l.direction[2]:.9f}" for l in spec.lights]
     held = lines[4::every][:HELD_OUT]
     train = [ln for ln in lines if ln not in held]
@@ -26,14 +26,14 @@ def split_lp(tmp_path, every: int = 72 // HELD_OUT):
 
 
 @pytest.fixture(scope="module")
-def real_fit(tmp_path_factory):
-    train, held = split_lp(tmp_path_factory.mktemp("real"))
+def real_fit(tmp_path_factory, real_capture):
+    train, held = split_lp(real_capture, tmp_path_factory.mktemp("real"))
     cap = load_capture(train, scale=0.5)  # 201x198: keeps the suite fast; the README has full size
     model, _ = fit_capture(cap, FitOptions(progress=False))
     return model, load_capture(held, scale=0.5)
 
 
-def test_real_capture_fits_and_relights(real_fit, tmp_path):
+def test_real_capture_fits_and_relights(real_fit, tmp_path, real_capture):
     model, held = real_fit
     assert model.models == ["ptm", "cbm"]
     for name, arr in model.channels.items():
@@ -42,7 +42,7 @@ def test_real_capture_fits_and_relights(real_fit, tmp_path):
     print("\n" + format_table(result, "neuralrti-example, 8 held-out lights, scale 0.5"))
     # both must beat the light-independent guess (the mean training photo at every held-out light):
     # this icon's varnish makes brightness jump between neighbouring lights, so errors stay large
-    train, _ = split_lp(tmp_path)
+    train, _ = split_lp(real_capture, tmp_path)
     mean_photo = load_capture(train, scale=0.5).tile(0, held.shape[0]).full.mean(axis=0)
     baseline = error_stats(np.broadcast_to(mean_photo, held.tile(0, held.shape[0]).full.shape),
                            held.tile(0, held.shape[0]).full).rmse

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import os
 import tempfile
 from pathlib import Path
@@ -16,13 +15,13 @@ from cbm.fitting.models.reference import exposure_to_uint8, ptm_value, render_cb
 from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS
 from cbm.fitting.io.images import read_image, write_png
 from cbm.fitting.lights import make_light
-from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model, write_model
+from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, write_model
 from cbm.viewer.bench_render import synthetic_model
 from cbm.viewer.camera import OrbitCamera, PlaneCamera, parse_camera
 from cbm.viewer.headless import frame_path, render_image
 from cbm.viewer.lights import BLOCK_DTYPE, PointLight, orbit_lights, pack_lights
 from cbm.viewer.meshes import get_mesh, load_mesh, plane, sphere, tangent_frames, teapot
-from cbm.fitting.models.views import Component, Mode
+from cbm.fitting.models.views import Mode
 from cbm.viewer.renderer import Output, Renderer, Variant, View, diff_value
 
 #: 8-bit outputs may differ by one level where a value rounds at .5 (pow/exp last-bit differences)
@@ -36,30 +35,8 @@ GOLDEN_PIXEL_TOL = 16
 GOLDEN_MAX_OFF = 0.005
 GOLDEN_MEAN_TOL = 0.5
 GOLDEN = Path(__file__).parent / "golden"
-#: a light of the bundled capture (image01 of neuralrti-example/dirs.lp)
+#: a light of the bundled capture (image01 of assets/samples/icon/dirs.lp)
 CAPTURED_LIGHT = make_light((0.205158607891401, -0.237020612397229, 0.949595268999854))
-TWO_LIGHTS = [make_light((0.5, 0.3, 0.8)), make_light((-0.6, 0.2, 0.7), 0.6, (1.0, 0.8, 0.5))]
-
-
-def random_model(h: int = 29, w: int = 41, seed: int = 0, global_model: str = "gaussian",
-                 direct_model: str = "bilinear", color_space: str = "srgb") -> Model:
-    """Random PTM + CBM coefficients in plausible ranges (every shadow-mask regime, half the pixels
-    without a specular lobe)."""
-    rng = np.random.default_rng(seed)
-    u = lambda lo, hi: rng.uniform(lo, hi, (h, w))  # noqa: E731
-    n = lambda s=1.0: rng.normal(0.0, s, (h, w))  # noqa: E731
-    ptm = [n(0.2), n(0.2), n(0.2), n(0.3), n(0.3), u(0.2, 0.6)] + [u(0.5, 1.5) for _ in range(3)]
-    glob = ([u(0, 2), u(0, 2), n(0.3), n(0.3), n(0.3), np.log(u(0.02, 0.2))] if global_model == "gaussian"
-            else [n(0.05), n(0.05), n(0.05) if global_model == "biquadratic" else np.zeros((h, w)),
-                  n(0.05), n(0.05), u(0.02, 0.1)])
-    cbm = ([n(), n(), n(), n(), n(), n(0.5) + 0.3]
-           + [n(0.3), n(0.3), u(0.3, 0.8)]
-           + [u(0, 0.5) * (rng.random((h, w)) < 0.5), n(0.3), n(0.3), u(0.01, 0.1)]
-           + glob + [u(0.3, 1.2) for _ in range(9)])
-    channels = {k: v.astype(np.float32) for k, v in zip(PTM_CHANNELS + CBM_CHANNELS, ptm + cbm)}
-    meta = {"color_space": color_space,
-            "cbm": {"global_model": global_model, "direct_model": direct_model, "shadow_softness": 0.4}}
-    return Model(channels, meta)
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +65,7 @@ def _close(actual, expected):
 
 
 @pytest.mark.parametrize("which", ["ptm", "cbm"])
-def test_plane_at_captured_light_matches_relight_in_8_bit(renderer, which):
+def test_plane_at_captured_light_matches_relight_in_8_bit(renderer, which, random_model):
     model = synthetic_model(57, 83) if which == "ptm" else random_model()
     twin = render_ptm if which == "ptm" else render_cbm
     expected = exposure_to_uint8(twin(model, [CAPTURED_LIGHT]), 1.0, model.color_space)
@@ -100,26 +77,26 @@ def test_plane_at_captured_light_matches_relight_in_8_bit(renderer, which):
 
 @pytest.mark.parametrize("global_model", GLOBAL_MODELS)
 @pytest.mark.parametrize("direct_model", DIRECT_MODELS)
-def test_cbm_forms_match_twin(renderer, global_model, direct_model):
+def test_cbm_forms_match_twin(renderer, global_model, direct_model, random_model, two_lights):
     model = random_model(seed=3, global_model=global_model, direct_model=direct_model)
-    _close(gpu(renderer, model, TWO_LIGHTS), render_cbm(model, TWO_LIGHTS))
+    _close(gpu(renderer, model, two_lights), render_cbm(model, two_lights))
 
 
 @pytest.mark.parametrize("component", values(Component))
-def test_cbm_components_match_twin(renderer, component):
+def test_cbm_components_match_twin(renderer, component, random_model, two_lights):
     model = random_model(seed=4, direct_model="lambert")
-    _close(gpu(renderer, model, TWO_LIGHTS, component=component), render_cbm(model, TWO_LIGHTS, component))
+    _close(gpu(renderer, model, two_lights, component=component), render_cbm(model, two_lights, component))
 
 
-def test_ptm_and_its_normals_match_twin(renderer):
+def test_ptm_and_its_normals_match_twin(renderer, random_model, two_lights):
     model = random_model(seed=5)
-    _close(gpu(renderer, model, TWO_LIGHTS, "ptm"), render_ptm(model, TWO_LIGHTS))
-    np.testing.assert_allclose(gpu(renderer, model, TWO_LIGHTS, "ptm", "normals"),
-                               render_ptm(model, TWO_LIGHTS, "normals"), atol=1e-4)
+    _close(gpu(renderer, model, two_lights, "ptm"), render_ptm(model, two_lights))
+    np.testing.assert_allclose(gpu(renderer, model, two_lights, "ptm", "normals"),
+                               render_ptm(model, two_lights, "normals"), atol=1e-4)
 
 
 @pytest.mark.parametrize("which", ["ptm", "cbm"])
-def test_several_lights_add(renderer, which):
+def test_several_lights_add(renderer, which, random_model):
     model = random_model(seed=6)
     lights = orbit_lights(make_light((0.4, 0.1, 0.9), 2.0, (0.9, 1.0, 0.7)), 5, 0.2)
     together = gpu(renderer, model, lights, which)
@@ -128,24 +105,24 @@ def test_several_lights_add(renderer, which):
     _close(together, (render_ptm if which == "ptm" else render_cbm)(model, lights))
 
 
-def test_lights_at_or_below_the_surface_add_nothing(renderer):
+def test_lights_at_or_below_the_surface_add_nothing(renderer, random_model):
     model = random_model(seed=7)
     assert not gpu(renderer, model, [make_light((1.0, 0.0, 0.0)), make_light((0.3, 0.2, -0.9))]).any()
 
 
-def test_exposure_and_linear_colour_space(renderer):
+def test_exposure_and_linear_colour_space(renderer, random_model, two_lights):
     model = random_model(seed=8, color_space="linear")
-    expected = exposure_to_uint8(render_cbm(model, TWO_LIGHTS), 0.7, "linear")
-    actual = gpu(renderer, model, TWO_LIGHTS, output=Output.UINT8, exposure=0.7)
+    expected = exposure_to_uint8(render_cbm(model, two_lights), 0.7, "linear")
+    actual = gpu(renderer, model, two_lights, output=Output.UINT8, exposure=0.7)
     assert np.abs(actual.astype(int) - expected.astype(int)).max() <= UINT8_TOL
 
 
-def test_split_shows_ptm_left_cbm_right_and_a_divider(renderer):
+def test_split_shows_ptm_left_cbm_right_and_a_divider(renderer, random_model, two_lights):
     model = random_model(seed=9)
     w = model.shape[1]
-    split = gpu(renderer, model, TWO_LIGHTS, "split", output=Output.UINT8, split=0.5, divider_px=2.0)
-    ptm = exposure_to_uint8(render_ptm(model, TWO_LIGHTS), 1.0, "srgb")
-    cbm = exposure_to_uint8(render_cbm(model, TWO_LIGHTS), 1.0, "srgb")
+    split = gpu(renderer, model, two_lights, "split", output=Output.UINT8, split=0.5, divider_px=2.0)
+    ptm = exposure_to_uint8(render_ptm(model, two_lights), 1.0, "srgb")
+    cbm = exposure_to_uint8(render_cbm(model, two_lights), 1.0, "srgb")
     x = round(w / 2)  # the divider sits on a pixel edge; 2 px wide, it covers the column either side
     left, right = x - 1, x + 1
     assert np.abs(split[:, :left].astype(int) - ptm[:, :left]).max() <= UINT8_TOL
@@ -153,15 +130,15 @@ def test_split_shows_ptm_left_cbm_right_and_a_divider(renderer):
     assert (split[:, left:right] == 255).all()
 
 
-def test_diff_matches_twin(renderer):
+def test_diff_matches_twin(renderer, random_model, two_lights):
     model = random_model(seed=10)
-    out = gpu(renderer, model, TWO_LIGHTS, "diff", exposure=1.3, diff_range=0.2)
-    want = diff_value(render_cbm(model, TWO_LIGHTS), render_ptm(model, TWO_LIGHTS), 1.3, "srgb", 0.2)
+    out = gpu(renderer, model, two_lights, "diff", exposure=1.3, diff_range=0.2)
+    want = diff_value(render_cbm(model, two_lights), render_ptm(model, two_lights), 1.3, "srgb", 0.2)
     assert want.max() > 0.5  # the models do differ here
     np.testing.assert_allclose(out, want, atol=1e-4)
 
 
-def test_point_light_matches_per_pixel_twin(renderer):
+def test_point_light_matches_per_pixel_twin(renderer, random_model, two_lights):
     model = random_model(seed=11)
     h, w = model.shape
     light = PointLight((0.3, -0.2, 0.8), 1.5, (1.0, 0.9, 0.8))
@@ -175,22 +152,22 @@ def test_point_light_matches_per_pixel_twin(renderer):
     lum = ptm_value(model.stack(PTM_CHANNELS[:6]), d[..., 0].astype(np.float32), d[..., 1].astype(np.float32))
     np.testing.assert_allclose(out, lum[..., None] * model.stack(PTM_CHANNELS[6:]) * light.rgb, rtol=1e-4, atol=1e-5)
     # point and directional lights (packed in separate runs of the block) add, for CBM too
-    mixed = [light, TWO_LIGHTS[0], PointLight((-0.5, 0.4, 1.2)), TWO_LIGHTS[1]]
+    mixed = [light, two_lights[0], PointLight((-0.5, 0.4, 1.2)), two_lights[1]]
     for which in ("ptm", "cbm"):
         _close(gpu(renderer, model, mixed, which), sum(gpu(renderer, model, [l], which) for l in mixed))
 
 
-def test_light_block_matches_the_program(renderer):
+def test_light_block_matches_the_program(renderer, two_lights):
     block = renderer.program(Variant(Mode.CBM)).block("Lights")
-    assert block.size == BLOCK_DTYPE.itemsize == len(pack_lights(TWO_LIGHTS))
+    assert block.size == BLOCK_DTYPE.itemsize == len(pack_lights(two_lights))
     with pytest.raises(CbmError, match="at most 16"):
-        pack_lights([TWO_LIGHTS[0]] * 17)
+        pack_lights([two_lights[0]] * 17)
 
 
-def test_model_without_cbm_is_a_clear_error(renderer):
+def test_model_without_cbm_is_a_clear_error(renderer, random_model, two_lights):
     ptm_only = Model({k: v for k, v in random_model().channels.items() if k.startswith("ptm.")}, {})
     with pytest.raises(CbmError, match="has no CBM coefficients"):
-        gpu(renderer, ptm_only, TWO_LIGHTS, "split")
+        gpu(renderer, ptm_only, two_lights, "split")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -304,9 +281,9 @@ def _compare_golden(actual: np.ndarray, name: str) -> None:
                     f"actual, expected and diff images in {out} (refresh with CBM_UPDATE_GOLDEN=1 if intended)")
 
 
-def test_teapot_matches_golden_image(gl_ctx):
+def test_teapot_matches_golden_image(gl_ctx, two_lights):
     model = synthetic_model(96)
-    img = render_image(model, "cbm", TWO_LIGHTS, size=(240, 180), mesh="teapot", ctx=gl_ctx)
+    img = render_image(model, "cbm", two_lights, size=(240, 180), mesh="teapot", ctx=gl_ctx)
     _compare_golden(img, "teapot_cbm.png")
 
 
@@ -330,7 +307,7 @@ def test_missing_gl_stack_names_the_packages(monkeypatch):
     assert "apt-get install -y libegl1 libegl-mesa0 libgl1-mesa-dri libgl1" in message
 
 
-def test_cli_render(cli_ctx, tmp_path, capsys):
+def test_cli_render(cli_ctx, tmp_path, capsys, random_model, two_lights):
     from cbm.cli import main
 
     model = random_model(seed=12)
@@ -338,29 +315,53 @@ def test_cli_render(cli_ctx, tmp_path, capsys):
     out = tmp_path / "out.png"
     assert main(["render", str(tmp_path / "m.exr"), "-o", str(out), "--light", "0.5,0.3,0.8",
                  "--light=-0.6,0.2,0.7,0.6,1,0.8,0.5"]) == 0
-    assert cli_ctx.info["GL_RENDERER"] in capsys.readouterr().out  # the GL renderer is named
-    expected = exposure_to_uint8(render_cbm(model, TWO_LIGHTS), 1.0, "srgb")
+    printed = capsys.readouterr().out
+    assert cli_ctx.info["GL_RENDERER"] in printed  # the GL renderer is named
+    assert f"wrote {out} (41x29, cbm, plane)" in printed  # the file, its size, the view and the mesh
+    expected = exposure_to_uint8(render_cbm(model, two_lights), 1.0, "srgb")
     assert np.abs(read_image(out).astype(int) - expected).max() <= UINT8_TOL
     assert main(["render", str(tmp_path / "m.exr"), "-o", str(tmp_path / "orbit.png"), "--orbit-lights", "2",
                  "--frames", "3", "--mesh", "sphere", "--size", "64x48", "--model", "split"]) == 0
     frames = sorted(tmp_path.glob("orbit_*.png"))
     assert [f.name for f in frames] == ["orbit_0000.png", "orbit_0001.png", "orbit_0002.png"]
-    assert read_image(frames[0]).shape == (48, 64, 3)
+    printed = capsys.readouterr().out
+    assert f"wrote 3 frames {frames[0]} .. {frames[-1]}" in printed and cli_ctx.info["GL_RENDERER"] in printed
+    images = [read_image(f) for f in frames]
+    assert all(img.shape == (48, 64, 3) for img in images)
+    assert np.abs(images[0].astype(int) - images[1]).max() > 0  # the lights move from frame to frame
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--size", "0x10"], "--size"),
-    (["--model", "ptm", "--component", "global"], "PTM has only normals"),
-    (["--camera", "1,2"], "--camera"),
-    (["--mesh", "nope.obj"], "no such file"),
+    (["--size", "0x10"], "argument --size: '0x10': width and height must be positive"),
+    (["--size", "big"], "argument --size: 'big' is not WxH"),
+    (["--model", "ptm", "--component", "nope"], "argument --component: invalid choice: 'nope'"),
 ])
-def test_cli_render_bad_input(cli_ctx, tmp_path, capsys, args, message):
+def test_cli_render_malformed_values_are_usage_errors(cli_ctx, tmp_path, capsys, args, message, random_model):
+    """argparse refuses a malformed value itself: exit status 2, the usage and the bad value on stderr."""
     from cbm.cli import main
 
     write_model(tmp_path / "m.exr", random_model(seed=13))
-    with contextlib.suppress(SystemExit):  # argparse exits 2 itself for malformed values
-        assert main(["render", str(tmp_path / "m.exr"), "-o", str(tmp_path / "o.png"), *args]) == 2
-    assert message in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["render", str(tmp_path / "m.exr"), "-o", str(tmp_path / "o.png"), *args])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: cbm render") and f"cbm render: error: {message}" in err, err
+    assert not list(tmp_path.glob("*.png"))  # no partial output
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--model", "ptm", "--component", "global"], "--model ptm has no 'global' view (PTM has only normals)"),
+    (["--camera", "1,2"], "--camera '1,2': expected az,el,dist"),
+    (["--mesh", "nope.obj"], "--mesh nope.obj: no such file"),
+])
+def test_cli_render_bad_input(cli_ctx, tmp_path, capsys, args, message, random_model):
+    """Well-formed values that do not fit: status 2 and one line naming the bad input."""
+    from cbm.cli import main
+
+    write_model(tmp_path / "m.exr", random_model(seed=13))
+    assert main(["render", str(tmp_path / "m.exr"), "-o", str(tmp_path / "o.png"), *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"cbm: {message}") and err.count("\n") == 1, err
     assert not list(tmp_path.glob("*.png"))  # no partial output
 
 

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
 
-from conftest import shadowed_word
 from cbm.fitting.errors import CbmError
 from cbm.fitting.text import benchmark, binarize, ica, threshold
 from cbm.cli import main
@@ -76,7 +76,8 @@ def _brute(hist: np.ndarray, kind: str) -> int:
             if v1 <= 1e-12 or v2 <= 1e-12:
                 continue
             p1, p2 = w1 / hist.sum(), w2 / hist.sum()
-            val = 1 + 2 * (p1 * np.log(np.sqrt(v1)) + p2 * np.log(np.sqrt(v2))) - 2 * (p1 * np.log(p1) + p2 * np.log(p2))
+            val = (1 + 2 * (p1 * np.log(np.sqrt(v1)) + p2 * np.log(np.sqrt(v2)))
+                   - 2 * (p1 * np.log(p1) + p2 * np.log(p2)))
             better = best is None or val < best - 1e-12
         if better:
             best, best_t = val, t
@@ -127,22 +128,24 @@ def test_niblack_sauvola_match_per_pixel_loop(window):
 
 # ---------------------------------------------------------------------------------------- binarizer
 
-def _shadowed_word() -> tuple[np.ndarray, np.ndarray]:
-    """Dark red word on a textured green board, a soft cast shadow over its right half."""
+@pytest.fixture(scope="module")
+def word(shadowed_word) -> tuple[np.ndarray, np.ndarray]:
+    """Dark red word on a textured green board, a soft cast shadow over its right half: the 8-bit
+    image and the true text mask."""
     img, text, _ = shadowed_word(width=2.0)
     return img, text
 
 
-def test_binarizer_extracts_shadowed_word():
-    img, truth = _shadowed_word()
+def test_binarizer_extracts_shadowed_word(word):
+    img, truth = word
     p, r, f = benchmark.scores(binarize.binarize(img, "ica"), truth)
     assert f > 90, (p, r, f)
     # the shadow defeats a global threshold on grey (why the thesis separates components)
     assert benchmark.scores(binarize.binarize(img, "otsu"), truth)[2] < f
 
 
-def test_features_tell_text_from_blob():
-    img, truth = _shadowed_word()
+def test_features_tell_text_from_blob(word):
+    img, truth = word
     clf = binarize.default_classifier()
     blob = np.zeros_like(truth)
     blob[:, : truth.shape[1] // 2] = True
@@ -167,40 +170,69 @@ def test_benchmark_deterministic_and_target_holds():
 
 # ---------------------------------------------------------------------------------------------- CLI
 
-def test_cli_binarize_writes_mask_and_components(tmp_path, capsys):
+def _text_percent(printed: str) -> float:
+    """The text share a ``cbm binarize`` line reports: "wrote OUT (...; 20.2% text pixels)"."""
+    match = re.search(r"; (\d+\.\d)% text pixels\)$", printed.strip())
+    assert match, printed
+    return float(match.group(1))
+
+
+def test_cli_binarize_writes_mask_and_components(tmp_path, capsys, word):
     from cbm.fitting.io.images import read_image, write_png
 
-    img, truth = _shadowed_word()
+    img, truth = word
     write_png(tmp_path / "w.png", img)
-    assert main(["binarize", str(tmp_path / "w.png"), "-o", str(tmp_path / "m.png"), "--components", str(tmp_path / "ics")]) == 0
+    assert main(["binarize", str(tmp_path / "w.png"), "-o", str(tmp_path / "m.png"),
+                 "--components", str(tmp_path / "ics")]) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith(f"wrote {tmp_path / 'm.png'} (component ") and " of 6, " in printed
     m = read_image(tmp_path / "m.png")
     assert m.shape[:2] == truth.shape and set(np.unique(m)) <= {0, 255}
-    assert len(list((tmp_path / "ics").glob("ic_*.png"))) == 6
+    assert benchmark.scores(m[..., 0] == 0, truth)[2] > 90  # text 0, background 255: the word, as the library finds it
+    assert _text_percent(printed) == pytest.approx(100 * (m[..., 0] == 0).mean(), abs=0.05)
+    ics = sorted((tmp_path / "ics").glob("ic_*.png"))
+    assert [p.name for p in ics] == [f"ic_{k}.png" for k in range(6)]
+    assert all(read_image(p).shape == img.shape for p in ics)
     assert main(["binarize", str(tmp_path / "w.png"), "-o", str(tmp_path / "s.png"), "--method", "sauvola"]) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith(f"wrote {tmp_path / 's.png'} (sauvola; ")
+    s = read_image(tmp_path / "s.png")
+    assert s.shape[:2] == truth.shape and set(np.unique(s)) <= {0, 255}
+    assert _text_percent(printed) == pytest.approx(100 * (s[..., 0] == 0).mean(), abs=0.05)
 
 
-def test_cli_errors(tmp_path, capsys):
+def test_cli_errors(tmp_path, capsys, word):
     from cbm.fitting.io.images import write_png
 
+    def one_line(*words):
+        err = capsys.readouterr().err
+        assert err.startswith("cbm: ") and err.count("\n") == 1, err
+        assert all(w in err for w in words), (words, err)
+
     assert main(["binarize", str(tmp_path / "nope.png"), "-o", str(tmp_path / "m.png")]) == 2
-    assert "not found" in capsys.readouterr().err
+    one_line(str(tmp_path / "nope.png"), "not found")
     write_png(tmp_path / "tiny.png", np.zeros((4, 4, 3), np.uint8))
     assert main(["binarize", str(tmp_path / "tiny.png"), "-o", str(tmp_path / "m.png")]) == 2
-    assert "too small" in capsys.readouterr().err
+    one_line("too small")
     write_png(tmp_path / "flat.png", np.full((20, 20, 3), 90, np.uint8))
     assert main(["binarize", str(tmp_path / "flat.png"), "-o", str(tmp_path / "m.png")]) == 2
-    assert "constant" in capsys.readouterr().err
-    img, _ = _shadowed_word()
+    one_line("constant")
+    img, _ = word
     write_png(tmp_path / "w.png", img)
     assert main(["binarize", str(tmp_path / "w.png"), "-o", str(tmp_path / "m.png"), "--method", "otsu",
                  "--components", str(tmp_path / "c")]) == 2
+    one_line("--components is only for --method ica or bss")
+    assert not (tmp_path / "c").exists()
     assert main(["eval-text", "--n", "0"]) == 2
+    one_line("--n 0: need at least one image per group")
     assert main(["inscription", str(tmp_path / "none.lp"), "-o", str(tmp_path / "i.png")]) == 2
-    err = capsys.readouterr().err
-    assert all(line.startswith("cbm: ") for line in err.strip().splitlines())
-    with pytest.raises(SystemExit):
+    one_line(str(tmp_path / "none.lp"), "not found")
+    with pytest.raises(SystemExit) as exc:  # argparse: the usage, and the value it refuses
         main(["binarize", str(tmp_path / "w.png"), "-o", str(tmp_path / "m.png"), "--method", "magic"])
-    assert not (tmp_path / "m.png").exists()
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: cbm binarize") and "argument --method: invalid choice: 'magic'" in err, err
+    assert not (tmp_path / "m.png").exists() and not (tmp_path / "i.png").exists()
 
 
 def test_cli_eval_text_json(capsys):
@@ -210,21 +242,26 @@ def test_cli_eval_text_json(capsys):
     assert set(d["methods"]["ica"]) == {*benchmark.GROUPS, "overall"}
 
 
-def test_cli_inscription_on_real_capture(tmp_path, capsys):
-    from conftest import REAL_CAPTURE
+def test_cli_inscription_on_real_capture(tmp_path, capsys, real_capture):
     from cbm.fitting.io.images import read_image
 
-    if not REAL_CAPTURE.is_file():
-        pytest.fail(f"{REAL_CAPTURE} missing: the shared example capture is needed")
     out = tmp_path / "t.png"
-    assert main(["inscription", str(REAL_CAPTURE), "-o", str(out), "--scale", "0.25", "--mask", str(tmp_path / "m.png"),
-                 "--components", str(tmp_path / "c")]) == 0
-    assert read_image(out).shape[:2] == read_image(tmp_path / "m.png").shape[:2]
-    assert len(list((tmp_path / "c").glob("ic_*.png"))) == 3
+    assert main(["inscription", str(real_capture), "-o", str(out), "--scale", "0.25",
+                 "--mask", str(tmp_path / "m.png"), "--components", str(tmp_path / "c")]) == 0
+    printed = capsys.readouterr().out
+    assert re.match(rf"wrote {re.escape(str(out))} \(component [0-2] of 3 from 72 photos, (dark|light) text\)",
+                    printed), printed
+    text, mask = read_image(out), read_image(tmp_path / "m.png")
+    assert text.shape == mask.shape == (99, 100, 3)  # 402x395 photos at a quarter
+    assert np.ptp(text, axis=-1).max() == 0 and text.std() > 1.0  # a grey picture with something in it
+    assert set(np.unique(mask)) == {0, 255}
+    ics = sorted((tmp_path / "c").glob("ic_*.png"))
+    assert [p.name for p in ics] == ["ic_0.png", "ic_1.png", "ic_2.png"]
+    assert all(read_image(p).shape == text.shape for p in ics)
 
 
-def test_grey_input_gives_one_component_per_representation():
-    img, truth = _shadowed_word()
+def test_grey_input_gives_one_component_per_representation(word):
+    img, truth = word
     g = np.repeat(benchmark.grey(img).round().astype(np.uint8)[:, :, None], 3, axis=2)   # R = G = B: rank 1
     comps = binarize.components(g)
     assert comps.shape == (2, *truth.shape)

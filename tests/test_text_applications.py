@@ -8,7 +8,6 @@ import pytest
 from scipy import ndimage
 
 from cbm.fitting.colour import linear_to_srgb
-from conftest import shadowed_word
 from cbm.fitting.errors import CbmError
 from cbm.fitting.text import applications, benchmark
 from cbm.cli import main
@@ -30,7 +29,8 @@ def _cast_shadow_scene(h: int = 96, w: int = 128) -> tuple[np.ndarray, np.ndarra
     return _to_u8(albedo * shade[:, :, None] + rng.normal(0, 0.003, albedo.shape)), truth
 
 
-def _word_under_shadow() -> tuple[np.ndarray, np.ndarray, int]:
+@pytest.fixture(scope="module")
+def word_under_shadow(shadowed_word) -> tuple[np.ndarray, np.ndarray, int]:
     """The shadowed word with a sharp shadow edge (1 px) at a whole column."""
     return shadowed_word(width=1.0, snap_edge=True)
 
@@ -45,8 +45,8 @@ def test_shadow_mask_finds_cast_shadow():
     assert r.component[truth].mean() < r.component[~truth].mean()
 
 
-def test_ica_edges_follow_text_not_shadow_boundary():
-    img, text, edge = _word_under_shadow()
+def test_ica_edges_follow_text_not_shadow_boundary(word_under_shadow):
+    img, text, edge = word_under_shadow
     e = applications.ica_edges(img)
     text_edges = text ^ ndimage.binary_erosion(text)
     near = ndimage.binary_dilation(text_edges, iterations=2)
@@ -71,10 +71,10 @@ def test_canny_of_flat_and_black_images_is_empty():
     assert not applications.canny(np.full((20, 20), 200.0)).any()
 
 
-def test_cli_edges_and_shadow_mask(tmp_path, capsys):
+def test_cli_edges_and_shadow_mask(tmp_path, capsys, word_under_shadow):
     from cbm.fitting.io.images import read_image, write_png
 
-    img, _, _ = _word_under_shadow()
+    img, _, _ = word_under_shadow
     write_png(tmp_path / "w.png", img)
     assert main(["edges", str(tmp_path / "w.png"), "-o", str(tmp_path / "e.png"), "--components", str(tmp_path / "ics")]) == 0
     pic = read_image(tmp_path / "e.png")

@@ -363,6 +363,7 @@ def test_screenshot_keys_write_pngs(app, tmp_path):
 # the command line
 
 
+@pytest.mark.gl
 def test_cbm_view_scripted_run(tmp_path, monkeypatch, capsys):
     from cbm.cli import main
 
@@ -382,6 +383,7 @@ def test_cbm_view_scripted_run(tmp_path, monkeypatch, capsys):
     assert not (tmp_path / "imgui.ini").exists()
 
 
+@pytest.mark.gl
 def test_cbm_view_errors(tmp_path, capsys):
     from cbm.cli import main
 
@@ -414,6 +416,7 @@ def test_enhancement_views_render(app):
     s.enhance = None
 
 
+@pytest.mark.gl
 def test_cbm_view_opens_a_ptm_file_in_ptm_mode(tmp_path, capsys):
     from cbm.cli import main
 
