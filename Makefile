@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 # Mesa's EGL/GL for headless rendering (llvmpipe without a GPU); X11 client libs for imgui_bundle's import.
 SYS_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libx11-6 libxext6
 
-.PHONY: all setup sysdeps demo test bench clean
+.PHONY: all setup sysdeps demo test lint bench sample clean
 
 all: test
 
@@ -50,8 +50,17 @@ demo: setup
 test: setup
 	$(PY) -m pytest
 
+# ruff: the linter and the formatter, configured in pyproject.toml
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
 bench: setup
 	$(VENV)/bin/cbm bench --fit --render
+
+# the viewer's bundled sample: the real icon capture fitted at half size, stored in half floats
+sample: setup
+	$(VENV)/bin/cbm fit assets/samples/icon/dirs.lp -o assets/sample.exr --scale 0.5 --precision half
 
 clean:
 	rm -rf $(VENV) out build *.egg-info
