@@ -11,7 +11,8 @@ import pytest
 from cbm.fitting.colour import decode, grey
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.images import read_exr_rgb, read_image
-from cbm.fitting.simulate import SURFACES, SimOptions, _normals, checker_patterns, heldout_lights, make_surface, render_truth, simulate, training_lights, visibility
+from cbm.fitting.simulate import SimOptions, _normals, checker_patterns, heldout_lights, render_truth, simulate, training_lights, visibility
+from cbm.fitting.surfaces import SURFACES, make_surface
 
 SMALL = dict(size=64, n_lights=3, n_heldout=2, n_patterns=4)
 

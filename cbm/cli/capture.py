@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cbm.fitting.surfaces import SURFACES
 from cbm.cli.command import CAPTURE, JSON, MODEL_FILE, SCALE, Command, UsageError, arg, model_list, out, require_suffix
 
 
@@ -207,7 +208,7 @@ COMMANDS = (
             "Simulate a multi-light capture of a procedural surface (with projector patterns, held-out photos "
             "and the true direct/global components).",
             ("cbm simulate sponge -o caps/sponge --size 256 --lights 30 --patterns 16",),
-            (arg("surface", choices=["sponge", "cloth", "granite", "sand"]),
+            (arg("surface", choices=SURFACES),
              out("output folder (new, or a previous simulation)"),
              arg("--size", type=int, default=256, help="width and height in pixels (default 256)"),
              arg("--lights", type=int, default=30, help="training lights (default 30)"),
@@ -293,7 +294,7 @@ COMMANDS = (
             "side-by-side images and the error tables.",
             ("cbm demo --out out",),
             (arg("--out", type=Path, default=Path("out")),
-             arg("--surfaces", default="sponge,cloth,granite,sand",
+             arg("--surfaces", default=",".join(SURFACES),
                  help="comma-separated simulated surfaces (default: all four)"),
              arg("--size", type=int, default=256, help="simulated width and height (default 256)"),
              arg("--no-icon", action="store_true", help="leave out the real icon capture")),
