@@ -39,15 +39,19 @@ def synthetic_capture(size: int, n_lights: int, seed: int = 0) -> Capture:
     dirs = np.stack([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)], axis=1)
     yy, xx = np.mgrid[0:size, 0:size].astype(np.float32) / size
     hx = np.cos(40 * xx) * np.sin(31 * yy)
-    n = np.stack([-0.4 * np.sin(40 * xx) * np.sin(31 * yy), 0.3 * np.cos(40 * xx) * np.cos(31 * yy), np.ones_like(xx)], -1)
+    n = np.stack(
+        [-0.4 * np.sin(40 * xx) * np.sin(31 * yy), 0.3 * np.cos(40 * xx) * np.cos(31 * yy), np.ones_like(xx)], -1
+    )
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     albedo = 0.4 + 0.3 * rng.random((size, size, 3), dtype=np.float32)
     images = np.empty((n_lights, size, size, 3), np.uint8)
     for i, d in enumerate(dirs):
         shade = np.clip(n @ d.astype(np.float32), 0, None) * (hx > -0.8 + 0.5 * (1 - d[2]))
         images[i] = colour.to_uint8(albedo * shade[..., None] + 0.02)
-    spec = CaptureSpec(source=__import__("pathlib").Path("<synthetic>"),
-                       lights=tuple(LightSpec(tuple(map(float, d)), None) for d in dirs))
+    spec = CaptureSpec(
+        source=__import__("pathlib").Path("<synthetic>"),
+        lights=tuple(LightSpec(tuple(map(float, d)), None) for d in dirs),
+    )
     return Capture(spec, images)
 
 
@@ -127,8 +131,10 @@ def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=
             best[name] = min(best[name], time.perf_counter() - t0)
     peaks = {f"{m} fit": _fit_peak_mb(size, n_lights, m) for m in models}
     one = best["one pass (decode)"]
-    lines = [f"fit benchmark: {size}x{size} x {n_lights} lights, uint8 stack {cap.nbytes / 1e6:.0f} MB; {machine()}",
-             f"{'step':<22} {'best s':>8} {'x pass':>8} {'peak MB':>9}"]
+    lines = [
+        f"fit benchmark: {size}x{size} x {n_lights} lights, uint8 stack {cap.nbytes / 1e6:.0f} MB; {machine()}",
+        f"{'step':<22} {'best s':>8} {'x pass':>8} {'peak MB':>9}",
+    ]
     for name, sec in best.items():
         peak = f"{peaks[name]:9.0f}" if peaks.get(name) is not None else f"{'':>9}"
         lines.append(f"{name:<22} {sec:8.3f} {sec / one:8.2f} {peak}")
@@ -136,8 +142,12 @@ def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=
         after = best["cbm fit"] - best["separation (approx.)"]
         lines.append(f"{'cbm fit - separation':<22} {after:8.3f} {after / one:8.2f} {'':>9}")
         if "ptm" in models:
-            lines.append(f"cbm fit after separation = {after / best['ptm fit']:.2f}x the ptm fit "
-                         f"(target: at most {CBM_TARGET:g}x)")
-    lines.append(f"best of {max(1, repeat)} interleaved repeats; peak MB: the most resident memory a first fit in a "
-                 "fresh process adds to the loaded stack")
+            lines.append(
+                f"cbm fit after separation = {after / best['ptm fit']:.2f}x the ptm fit "
+                f"(target: at most {CBM_TARGET:g}x)"
+            )
+    lines.append(
+        f"best of {max(1, repeat)} interleaved repeats; peak MB: the most resident memory a first fit in a "
+        "fresh process adds to the loaded stack"
+    )
     return "\n".join(lines)

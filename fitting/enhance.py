@@ -24,10 +24,10 @@ from enum import Enum
 import numpy as np
 
 from cbm.fitting.errors import CbmError
-from cbm.fitting.models.settings import CBMSettings
-from cbm.fitting.models.reference import cbm_normals, cbm_planes, direct_value, global_value, ptm_value, shade_ptm
+from cbm.fitting.io.modelfile import PTM_CHANNELS, Model
 from cbm.fitting.lights import Light
-from cbm.fitting.io.modelfile import Model, PTM_CHANNELS
+from cbm.fitting.models.reference import cbm_normals, cbm_planes, direct_value, global_value, ptm_value, shade_ptm
+from cbm.fitting.models.settings import CBMSettings
 
 
 class Enhance(Enum):
@@ -73,8 +73,7 @@ class EnhanceParams:
             raise CbmError(f"--exponent {self.exponent}: the specular exponent must be positive")
 
 
-def specular_enhance_value(n: np.ndarray, l, albedo: np.ndarray, kd: float, ks: float,
-                           exponent: float) -> np.ndarray:
+def specular_enhance_value(n: np.ndarray, l, albedo: np.ndarray, kd: float, ks: float, exponent: float) -> np.ndarray:
     """Blinn-Phong shading of one light on the fitted normals (RTIViewer's specular enhancement)::
 
         h   = normalize(l + v),  v = (0, 0, 1)
@@ -163,8 +162,9 @@ def _specular_sum(n, albedo, lights: list[Light], params: EnhanceParams) -> np.n
     return out
 
 
-def render_enhanced(model: Model, which: str, lights: list[Light], enhance: Enhance,
-                    params: EnhanceParams = EnhanceParams()) -> np.ndarray:
+def render_enhanced(
+    model: Model, which: str, lights: list[Light], enhance: Enhance, params: EnhanceParams = EnhanceParams()
+) -> np.ndarray:
     """Twin of the GPU's specular-enhancement and diffuse-gain views: (H, W, 3) linear radiance.
 
     (Unsharp masking works on the displayed image; see :func:`unsharp_value`.)
@@ -172,8 +172,9 @@ def render_enhanced(model: Model, which: str, lights: list[Light], enhance: Enha
     from cbm.fitting.models.ptm import ptm_normals
 
     if which not in enhance.models:
-        raise CbmError(f"--enhance {enhance.value} applies to {' and '.join(enhance.models)} only, not {which}; "
-                       f"use --model ptm")
+        raise CbmError(
+            f"--enhance {enhance.value} applies to {' and '.join(enhance.models)} only, not {which}; use --model ptm"
+        )
     if enhance is Enhance.UNSHARP:
         raise ValueError("unsharp masking sharpens a render: use unsharp_value on render(...)")
     if which == "cbm":

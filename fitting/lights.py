@@ -33,7 +33,7 @@ class Light:
     @property
     def rgb(self) -> np.ndarray:
         """(3,) float32 radiance scale: intensity times colour."""
-        return (np.asarray(self.colour, dtype=np.float32) * np.float32(self.intensity))
+        return np.asarray(self.colour, dtype=np.float32) * np.float32(self.intensity)
 
 
 def make_light(direction, intensity: float = 1.0, colour=(1.0, 1.0, 1.0)) -> Light:

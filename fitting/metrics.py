@@ -40,8 +40,9 @@ def display_units(img: np.ndarray, color_space: str) -> np.ndarray:
     return colour.encode(img, color_space) * np.float32(255.0)
 
 
-def error_stats(rendered: np.ndarray, photo: np.ndarray, color_space: str = "srgb",
-                mask: np.ndarray | None = None) -> ErrorStats:
+def error_stats(
+    rendered: np.ndarray, photo: np.ndarray, color_space: str = "srgb", mask: np.ndarray | None = None
+) -> ErrorStats:
     """Compare linear renders with linear photos (same shape), in 8-bit display units.
 
     mask : optional bool array of pixels to count (e.g. not saturated in the photo).
@@ -55,8 +56,17 @@ def error_stats(rendered: np.ndarray, photo: np.ndarray, color_space: str = "srg
     psnr = float(20 * np.log10(255.0 / max(rmse, 1e-3)))
     q25, med, q75, p99 = np.percentile(d, [25, 50, 75, 99])
     out = float(np.mean(d > q75 + 1.5 * (q75 - q25)))
-    return ErrorStats(rmse, psnr, float(d.mean()), float(q25), float(med), float(q75), out, float(p99),
-                      float(np.mean(d > GROSS_ERROR)))
+    return ErrorStats(
+        rmse,
+        psnr,
+        float(d.mean()),
+        float(q25),
+        float(med),
+        float(q75),
+        out,
+        float(p99),
+        float(np.mean(d > GROSS_ERROR)),
+    )
 
 
 def _grey_display(img: np.ndarray, color_space: str) -> np.ndarray:

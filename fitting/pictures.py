@@ -28,6 +28,6 @@ def stack_rows(rows: list[np.ndarray], gap: int = 4) -> np.ndarray:
     out = np.full((sum(r.shape[0] for r in rows) + gap * (len(rows) - 1), w, 3), 24, np.uint8)
     y = 0
     for r in rows:
-        out[y:y + r.shape[0], : r.shape[1]] = r
+        out[y : y + r.shape[0], : r.shape[1]] = r
         y += r.shape[0] + gap
     return out

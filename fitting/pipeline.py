@@ -15,17 +15,17 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.numerics import kernels
-from cbm.fitting.models import ptm
+from cbm.fitting.errors import CbmError
 from cbm.fitting.io.atomic import write_text
 from cbm.fitting.io.capture import Capture, lp_text, read_spec
-from cbm.fitting.models.cbm.fit import CBMOptions, fit_cbm
-from cbm.fitting.errors import CbmError
-from cbm.fitting.metrics import ErrorStats, error_stats, highlight_recall, sharpness, ssim
-from cbm.fitting.models.settings import GLOBAL_MODELS
-from cbm.fitting.models.reference import render
-from cbm.fitting.lights import Light, make_light
 from cbm.fitting.io.modelfile import Model
+from cbm.fitting.lights import Light, make_light
+from cbm.fitting.metrics import ErrorStats, error_stats, highlight_recall, sharpness, ssim
+from cbm.fitting.models import ptm
+from cbm.fitting.models.cbm.fit import CBMOptions, fit_cbm
+from cbm.fitting.models.reference import render
+from cbm.fitting.models.settings import GLOBAL_MODELS
+from cbm.fitting.numerics import kernels
 
 AVAILABLE_MODELS = ("ptm", "cbm")
 
@@ -93,8 +93,9 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
     return Model(channels, meta), report
 
 
-def heldout_split(source: str | Path, folder: str | Path, every: int = 9, first: int = 4, count: int = 8
-                  ) -> tuple[Path, Path]:
+def heldout_split(
+    source: str | Path, folder: str | Path, every: int = 9, first: int = 4, count: int = 8
+) -> tuple[Path, Path]:
     """Split a capture's photos into ``folder/train.lp`` and ``folder/heldout.lp``: every ``every``-th
     light from the ``first`` (at most ``count`` of them) held out, the others for training.
 
@@ -132,13 +133,24 @@ class HeldoutResult:
     truth: dict[str, object] = field(default_factory=dict)  # shadow IoU, Table 3.1, two lights
 
     def as_dict(self) -> dict:
-        out = {m: {"overall": s.as_dict(), "per_light": [p.as_dict() for p in self.per_light[m]],
-                   **self.measures.get(m, {})} for m, s in self.overall.items()}
+        out = {
+            m: {
+                "overall": s.as_dict(),
+                "per_light": [p.as_dict() for p in self.per_light[m]],
+                **self.measures.get(m, {}),
+            }
+            for m, s in self.overall.items()
+        }
         return {"models": out, "truth": self.truth}
 
 
-def evaluate_heldout(model: Model, heldout: Capture, models: tuple[str, ...] | None = None,
-                     keep_renders: bool = False, truth_dir: Path | None = None) -> HeldoutResult:
+def evaluate_heldout(
+    model: Model,
+    heldout: Capture,
+    models: tuple[str, ...] | None = None,
+    keep_renders: bool = False,
+    truth_dir: Path | None = None,
+) -> HeldoutResult:
     """Render each model at the held-out lights and compare with the held-out photos.
 
     ``truth_dir`` (a simulation's ``heldout/truth``) adds the measures that need the true
@@ -148,7 +160,8 @@ def evaluate_heldout(model: Model, heldout: Capture, models: tuple[str, ...] | N
     if heldout.shape != model.shape:
         raise CbmError(
             f"{heldout.spec.source}: held-out photos are {heldout.shape[1]}x{heldout.shape[0]} but the model is "
-            f"{model.shape[1]}x{model.shape[0]}; fit and evaluate at one --scale")
+            f"{model.shape[1]}x{model.shape[0]}; fit and evaluate at one --scale"
+        )
     models = tuple(models or model.models)
     for m in models:
         model.require(m)
@@ -156,8 +169,7 @@ def evaluate_heldout(model: Model, heldout: Capture, models: tuple[str, ...] | N
     lights = capture_lights(heldout)
     cs = model.color_space
     renders = {m: [render(model, m, [l]) for l in lights] for m in models}
-    per_light = {m: [error_stats(r, tile.full[i], cs, tile.valid[i]) for i, r in enumerate(renders[m])]
-                 for m in models}
+    per_light = {m: [error_stats(r, tile.full[i], cs, tile.valid[i]) for i, r in enumerate(renders[m])] for m in models}
     overall = {m: error_stats(np.stack(renders[m]), tile.full, cs, tile.valid) for m in models}
     measures = {}
     for m in models:
@@ -167,8 +179,9 @@ def evaluate_heldout(model: Model, heldout: Capture, models: tuple[str, ...] | N
             "ssim": float(np.mean([ssim(r, p, cs) for r, p in pairs])),
             "highlight_recall": float(np.mean([highlight_recall(r, p, cs) for r, p in pairs])),
         }
-    result = HeldoutResult(overall, per_light, renders if keep_renders else {}, list(tile.full) if keep_renders else [],
-                           measures)
+    result = HeldoutResult(
+        overall, per_light, renders if keep_renders else {}, list(tile.full) if keep_renders else [], measures
+    )
     if truth_dir is not None and Path(truth_dir).is_dir():
         result.truth = _truth_measures(model, models, lights, tile.full, Path(truth_dir))
     return result
@@ -211,14 +224,19 @@ def _truth_measures(model: Model, models, lights: list[Light], photos: np.ndarra
         if ious:
             out["shadow_iou"] = float(np.mean(ious))
         table = {}
-        truths = [_truth_image(truth_dir / f"{i:03d}_global.exr", model.shape, read_exr_rgb, skipped)
-                  for i in range(len(lights))]
+        truths = [
+            _truth_image(truth_dir / f"{i:03d}_global.exr", model.shape, read_exr_rgb, skipped)
+            for i in range(len(lights))
+        ]
         for gm in GLOBAL_MODELS:
             view = global_view(model, gm)
             if view is None:
                 continue
-            errs = [error_stats(render(view, "cbm", [light], component="global"), truth, cs).rmse
-                    for light, truth in zip(lights, truths) if truth is not None]
+            errs = [
+                error_stats(render(view, "cbm", [light], component="global"), truth, cs).rmse
+                for light, truth in zip(lights, truths)
+                if truth is not None
+            ]
             if errs:
                 table[gm] = float(np.mean(errs))
         if table:
@@ -230,8 +248,10 @@ def _truth_measures(model: Model, models, lights: list[Light], photos: np.ndarra
         d = np.array([l.direction for l in lights])
         i, j = np.unravel_index(np.argmin(d @ d.T), (len(d), len(d)))
         both = photos[i] + photos[j]
-        out["two_lights"] = {"lights": [int(i), int(j)],
-                             **{m: error_stats(render(model, m, [lights[i], lights[j]]), both, cs).rmse for m in models}}
+        out["two_lights"] = {
+            "lights": [int(i), int(j)],
+            **{m: error_stats(render(model, m, [lights[i], lights[j]]), both, cs).rmse for m in models},
+        }
     return out
 
 
@@ -253,27 +273,38 @@ def global_view(model: Model, global_model: str) -> Model | None:
 
 def format_table(result: HeldoutResult, title: str = "") -> str:
     """The held-out error table (8-bit units), one row per model, and the truth measures."""
-    head = (f"{'model':<6} {'RMSE':>6} {'PSNR':>6} {'mean':>6} {'Q25':>6} {'median':>6} {'Q75':>6} {'P99':>6} "
-            f"{'outliers':>8} {'>25':>6} {'sharp':>6} {'SSIM':>6} {'hilite':>6}")
+    head = (
+        f"{'model':<6} {'RMSE':>6} {'PSNR':>6} {'mean':>6} {'Q25':>6} {'median':>6} {'Q75':>6} {'P99':>6} "
+        f"{'outliers':>8} {'>25':>6} {'sharp':>6} {'SSIM':>6} {'hilite':>6}"
+    )
     lines = [title] if title else []
     lines += [head, "-" * len(head)]
     for m, s in result.overall.items():
         x = result.measures.get(m, {})
-        lines.append(f"{m:<6} {s.rmse:6.2f} {s.psnr:6.2f} {s.mean:6.2f} {s.q25:6.2f} {s.median:6.2f} "
-                     f"{s.q75:6.2f} {s.p99:6.2f} {100 * s.outliers:7.2f}% {100 * s.gross:5.2f}% {x.get('sharpness_ratio', np.nan):6.2f} "
-                     f"{x.get('ssim', np.nan):6.3f} {x.get('highlight_recall', np.nan):6.2f}")
-    lines.append("outliers: beyond the box plot's whisker (Q3 + 1.5 IQR, Fig. 3.11); >25: off by more than 25 levels;\n"
-                 "sharp: mean gradient of render / photo; hilite: share of the photo's highlights the render shows")
+        lines.append(
+            f"{m:<6} {s.rmse:6.2f} {s.psnr:6.2f} {s.mean:6.2f} {s.q25:6.2f} {s.median:6.2f} "
+            f"{s.q75:6.2f} {s.p99:6.2f} {100 * s.outliers:7.2f}% {100 * s.gross:5.2f}% "
+            f"{x.get('sharpness_ratio', np.nan):6.2f} "
+            f"{x.get('ssim', np.nan):6.3f} {x.get('highlight_recall', np.nan):6.2f}"
+        )
+    lines.append(
+        "outliers: beyond the box plot's whisker (Q3 + 1.5 IQR, Fig. 3.11); >25: off by more than 25 levels;\n"
+        "sharp: mean gradient of render / photo; hilite: share of the photo's highlights the render shows"
+    )
     t = result.truth
     if "shadow_iou" in t:
         lines.append(f"shadow IoU of the CBM mask with the true shadows: {t['shadow_iou']:.3f}")
     if "global_rmse" in t:
-        lines.append("global term vs true global (Table 3.1), RMSE 8-bit: " +
-                     ", ".join(f"{k} {v:.2f}" for k, v in t["global_rmse"].items()))
+        lines.append(
+            "global term vs true global (Table 3.1), RMSE 8-bit: "
+            + ", ".join(f"{k} {v:.2f}" for k, v in t["global_rmse"].items())
+        )
     if "two_lights" in t:
         tl = t["two_lights"]
-        lines.append(f"two lights at once (held-out {tl['lights'][0]} + {tl['lights'][1]}) vs sum of photos, RMSE: " +
-                     ", ".join(f"{m} {tl[m]:.2f}" for m in result.overall))
+        lines.append(
+            f"two lights at once (held-out {tl['lights'][0]} + {tl['lights'][1]}) vs sum of photos, RMSE: "
+            + ", ".join(f"{m} {tl[m]:.2f}" for m in result.overall)
+        )
     if "skipped" in t:
         s = t["skipped"]
         lines.append(f"truth files skipped ({len(s)}): " + "; ".join(s[:3]) + ("; ..." if len(s) > 3 else ""))
@@ -288,8 +319,10 @@ def separation_report(capture: Capture, truth_dir: Path) -> dict:
     from cbm.fitting.separation import ApproximateSeparation, nayar_separation
 
     if not capture.has_patterns:
-        raise CbmError(f"{capture.spec.source}: no pattern photos; separation is measured on a capture that has them "
-                       f"(cbm simulate ... --patterns 16)")
+        raise CbmError(
+            f"{capture.spec.source}: no pattern photos; separation is measured on a capture that has them "
+            f"(cbm simulate ... --patterns 16)"
+        )
     missing = truth_dir / "000_direct.exr"
     if not missing.is_file():
         raise CbmError(f"{missing}: no true components here; give the truth/ folder of a simulated capture")
@@ -302,9 +335,11 @@ def separation_report(capture: Capture, truth_dir: Path) -> dict:
     for i in range(capture.n_lights):
         t_d = read_exr_rgb(truth_dir / f"{i:03d}_direct.exr")
         t_g = read_exr_rgb(truth_dir / f"{i:03d}_global.exr")
-        for name, (x, y) in {"approximate vs truth": ((a_d[i], a_g[i]), (t_d, t_g)),
-                             "nayar vs truth": ((n_d[i], n_g[i]), (t_d, t_g)),
-                             "approximate vs nayar": ((a_d[i], a_g[i]), (n_d[i], n_g[i]))}.items():
+        for name, (x, y) in {
+            "approximate vs truth": ((a_d[i], a_g[i]), (t_d, t_g)),
+            "nayar vs truth": ((n_d[i], n_g[i]), (t_d, t_g)),
+            "approximate vs nayar": ((a_d[i], a_g[i]), (n_d[i], n_g[i])),
+        }.items():
             r = rows.setdefault(name, {"direct_rmse": [], "global_rmse": [], "direct_rel": [], "global_rel": []})
             for comp, a, b in (("direct", x[0], y[0]), ("global", x[1], y[1])):
                 r[f"{comp}_rmse"].append(error_stats(a, b, cs).rmse)
@@ -315,7 +350,9 @@ def separation_report(capture: Capture, truth_dir: Path) -> dict:
 def format_separation(report: dict, title: str) -> str:
     lines = [title, f"{'':<22} {'direct RMSE':>11} {'global RMSE':>11} {'direct rel':>10} {'global rel':>10}"]
     for name, r in report.items():
-        lines.append(f"{name:<22} {r['direct_rmse']:11.2f} {r['global_rmse']:11.2f} "
-                     f"{100 * r['direct_rel']:9.1f}% {100 * r['global_rel']:9.1f}%")
+        lines.append(
+            f"{name:<22} {r['direct_rmse']:11.2f} {r['global_rmse']:11.2f} "
+            f"{100 * r['direct_rel']:9.1f}% {100 * r['global_rel']:9.1f}%"
+        )
     lines.append("RMSE in 8-bit display units; rel: mean |error| / mean of the reference component")
     return "\n".join(lines)

@@ -9,7 +9,6 @@ import sys
 import time
 
 
-
 class Progress:
     """``with Progress(total, "fitting") as p: ... p.advance(n)``."""
 
@@ -22,7 +21,7 @@ class Progress:
         self._start = time.perf_counter()
         self._last = 0.0
 
-    def __enter__(self) -> "Progress":
+    def __enter__(self) -> Progress:
         self._draw(force=True)
         return self
 

@@ -21,14 +21,15 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from cbm.fitting.numerics import order_statistics as order
-from cbm.fitting.io.capture import Capture, Tile
 from cbm.fitting.colour import FLOAT
+from cbm.fitting.io.capture import Capture, Tile
+from cbm.fitting.numerics import order_statistics as order
 from cbm.fitting.numerics.parallel import ordered_map
 
 
-def nayar_separation(lmax: np.ndarray, lmin: np.ndarray, lit_fraction: float = 0.5,
-                     black_level: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def nayar_separation(
+    lmax: np.ndarray, lmin: np.ndarray, lit_fraction: float = 0.5, black_level: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Direct and global radiance from the max/min over shifted patterns (any equal shapes).
 
     Solves [[1, alpha + b(1-alpha)], [b, (1-alpha) + alpha b]] [Ld, Lg]^T = [Lmax, Lmin]^T.
@@ -60,13 +61,15 @@ class ApproximateSeparation:
     holds no shadowed point the floor overestimates global light, which ``f_max`` (the largest
     fraction of a photo counted as global) bounds.  f_max = 0.6: on the simulator 0.3 tracks the
     true global better (its surfaces hold 10-30% global light), but on the real icon capture 0.6
-    gives the lower held-out CBM error (17.9 vs 21.8 RMSE at half size), and real data decide.  The smooth fields S_n are stored at 1/``step``
+    gives the lower held-out CBM error (17.9 vs 21.8 RMSE at half size), and real data decide.  The smooth
+    fields S_n are stored at 1/``step``
     resolution, so the estimate costs far less memory than a float copy of the capture.
     Measured against simulated truth, beside Nayar's separation, by ``cbm eval-separation``.
     """
 
-    def __init__(self, capture: Capture, window: int = 9, sigma: float | None = None,
-                 max_fraction: float = 0.6, step: int = 4):
+    def __init__(
+        self, capture: Capture, window: int = 9, sigma: float | None = None, max_fraction: float = 0.6, step: int = 4
+    ):
         self.window = int(window)
         self.sigma = float(sigma if sigma is not None else window)
         self.max_fraction = float(max_fraction)
@@ -94,10 +97,12 @@ class ApproximateSeparation:
         the blur on the grid (the field is smooth, so blurring 1/step^2 of the pixels is enough)."""
         # OpenCV's erosion is the same minimum (edges replicated, as mode="nearest"), ~4x faster
         # than ndimage.minimum_filter
-        r = cv2.erode(photo / self._safe, np.ones((self.window, self.window), np.uint8),
-                      borderType=cv2.BORDER_REPLICATE)
-        return ndimage.gaussian_filter(r[:: self.step, :: self.step], sigma=(self.sigma / self.step,) * 2 + (0,),
-                                       mode="nearest")
+        r = cv2.erode(
+            photo / self._safe, np.ones((self.window, self.window), np.uint8), borderType=cv2.BORDER_REPLICATE
+        )
+        return ndimage.gaussian_filter(
+            r[:: self.step, :: self.step], sigma=(self.sigma / self.step,) * 2 + (0,), mode="nearest"
+        )
 
     def _floor_rows(self, r0: int, r1: int) -> np.ndarray:
         """Bilinear upsampling of the stored floors to rows [r0, r1): (N, r1-r0, W, 3).
@@ -112,8 +117,13 @@ class ApproximateSeparation:
         inverse = np.array([[1.0 / s, 0.0, 0.0], [0.0, 1.0 / s, r0 / s]])
         out = np.empty((self.floor.shape[0], r1 - r0, w, 3), FLOAT)
         for n, coarse in enumerate(self.floor):
-            out[n] = cv2.warpAffine(coarse, inverse, (w, r1 - r0), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                    borderMode=cv2.BORDER_REPLICATE)
+            out[n] = cv2.warpAffine(
+                coarse,
+                inverse,
+                (w, r1 - r0),
+                flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
         return out
 
     def split(self, tile: Tile) -> tuple[np.ndarray, np.ndarray]:
@@ -124,8 +134,9 @@ class ApproximateSeparation:
         return tile.full - g, g
 
 
-def separate_tile(capture: Capture, tile: Tile, approx: ApproximateSeparation | None = None
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def separate_tile(
+    capture: Capture, tile: Tile, approx: ApproximateSeparation | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Direct and global (N, h, W, 3) of one tile: Nayar with patterns, else ``approx``."""
     if tile.lmax is not None:
         return nayar_separation(tile.lmax, tile.lmin, capture.spec.lit_fraction, capture.spec.black_level)

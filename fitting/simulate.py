@@ -179,8 +179,10 @@ def visibility(height: np.ndarray, light: np.ndarray, penumbra_deg: float = 2.0)
         ir, ic = math.floor(sr), math.floor(sc)
         fr, fc = FLOAT(sr - ir), FLOAT(sc - ic)
         r0, c0 = pad + ir, pad + ic
-        top = padded[r0:r0 + h, c0:c0 + w] * (1 - fc) + padded[r0:r0 + h, c0 + 1:c0 + 1 + w] * fc
-        bottom = padded[r0 + 1:r0 + 1 + h, c0:c0 + w] * (1 - fc) + padded[r0 + 1:r0 + 1 + h, c0 + 1:c0 + 1 + w] * fc
+        top = padded[r0 : r0 + h, c0 : c0 + w] * (1 - fc) + padded[r0 : r0 + h, c0 + 1 : c0 + 1 + w] * fc
+        bottom = (
+            padded[r0 + 1 : r0 + 1 + h, c0 : c0 + w] * (1 - fc) + padded[r0 + 1 : r0 + 1 + h, c0 + 1 : c0 + 1 + w] * fc
+        )
         np.maximum(horizon, ((top * (1 - fr) + bottom * fr) - height) * FLOAT(1.0 / d), out=horizon)
     horizon_elev = np.arctan(horizon)
     return smoothstep((elev - horizon_elev + half) / (2.0 * half)).astype(FLOAT)
@@ -226,22 +228,24 @@ class _Scene:
         half /= np.linalg.norm(half)
         cos_h = np.maximum(self.spec_normal @ half, 0.0)
         # lit side only: a facet facing away from the light gets no highlight
-        spec = np.where(cos_in > 0, vis * s.ks * cos_h ** s.shininess, 0.0)
+        spec = np.where(cos_in > 0, vis * s.ks * cos_h**s.shininess, 0.0)
         return irr.astype(FLOAT), spec.astype(FLOAT)
 
     def direct(self, irr: np.ndarray, spec: np.ndarray) -> np.ndarray:
         """Direct radiance (H, W, 3) from :meth:`irradiance`'s E and S."""
         s = self.surface
-        return (self.exposure * (s.albedo * irr[..., None]
-                                 + spec[..., None] * np.asarray(s.spec_tint, FLOAT))).astype(FLOAT)
+        return (self.exposure * (s.albedo * irr[..., None] + spec[..., None] * np.asarray(s.spec_tint, FLOAT))).astype(
+            FLOAT
+        )
 
     def global_(self, irr: np.ndarray, pattern: np.ndarray | None = None) -> np.ndarray:
         """Global radiance (H, W, 3) when the direct irradiance E (H, W) is modulated by ``pattern`` (H, W)."""
         s = self.surface
         lit = irr if pattern is None else irr * pattern
         reflected = s.albedo * lit[..., None]  # (H, W, 3) light leaving each point diffusely
-        near = scipy.fft.irfft2(scipy.fft.rfft2(reflected, axes=(0, 1)) * self._blur_tf[..., None],
-                                s=lit.shape, axes=(0, 1))
+        near = scipy.fft.irfft2(
+            scipy.fft.rfft2(reflected, axes=(0, 1)) * self._blur_tf[..., None], s=lit.shape, axes=(0, 1)
+        )
         far = reflected.mean(axis=(0, 1))
         return (self.exposure * s.albedo * (s.subsurface * near + s.ambient * far)).astype(FLOAT)
 
@@ -251,8 +255,9 @@ class _Scene:
         return self.direct(irr, spec), self.global_(irr)
 
 
-def checker_patterns(height: np.ndarray, light: np.ndarray, n: int, square: int,
-                     black_level: float = 0.0) -> np.ndarray:
+def checker_patterns(
+    height: np.ndarray, light: np.ndarray, n: int, square: int, black_level: float = 0.0
+) -> np.ndarray:
     """(n, H, W) float32 values of ``n`` x-shifted checkerboards projected along ``light`` onto the surface.
 
     A surface point (x, y_up, h) sees the checker at its projection along the light onto z = 0,
@@ -333,15 +338,32 @@ def simulate(out_dir: str | Path, opts: SimOptions = SimOptions(), progress: boo
     scene = _Scene(surface)
     train = training_lights(opts.n_lights, opts.seed)
     held = heldout_lights(opts.n_heldout, train, opts.seed)
-    write_text(out_dir / "sim.json", json.dumps({
-        "format": SIM_FORMAT, "version": SIM_VERSION, "options": asdict(opts),
-        "surface": {"name": surface.name, "params": surface.params, "subsurface": surface.subsurface,
-                    "sigma_px": surface.sigma_px, "ambient": surface.ambient,
-                    "penumbra_deg": surface.penumbra_deg, "spec_tint": list(surface.spec_tint),
-                    "exposure": scene.exposure},
-        "seed": opts.seed, "lights": train.tolist(), "heldout": held.tolist(),
-        "sensor": {"read_noise_8bit": opts.noise, "shot_knee": SHOT_KNEE, "mid_grey": MID_GREY},
-    }, indent=1) + "\n")
+    write_text(
+        out_dir / "sim.json",
+        json.dumps(
+            {
+                "format": SIM_FORMAT,
+                "version": SIM_VERSION,
+                "options": asdict(opts),
+                "surface": {
+                    "name": surface.name,
+                    "params": surface.params,
+                    "subsurface": surface.subsurface,
+                    "sigma_px": surface.sigma_px,
+                    "ambient": surface.ambient,
+                    "penumbra_deg": surface.penumbra_deg,
+                    "spec_tint": list(surface.spec_tint),
+                    "exposure": scene.exposure,
+                },
+                "seed": opts.seed,
+                "lights": train.tolist(),
+                "heldout": held.tolist(),
+                "sensor": {"read_noise_8bit": opts.noise, "shot_knee": SHOT_KNEE, "mid_grey": MID_GREY},
+            },
+            indent=1,
+        )
+        + "\n",
+    )
 
     rng = np.random.default_rng([opts.seed, _STREAM_SENSOR])
     entries = []

@@ -7,8 +7,8 @@ deterministically from a seed; :mod:`cbm.fitting.simulate` lights and photograph
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Callable
 
 import numpy as np
 import scipy.fft
@@ -61,7 +61,7 @@ def _blurred_noise(rng: np.random.Generator, size: int, sigma: float | tuple[flo
 
 def pixel_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
     """(rows, cols) index grids, each float32 of ``shape`` (H, W)."""
-    r, c = np.mgrid[0:shape[0], 0:shape[1]].astype(FLOAT)
+    r, c = np.mgrid[0 : shape[0], 0 : shape[1]].astype(FLOAT)
     return r, c
 
 
@@ -99,16 +99,27 @@ def _sponge(rng: np.random.Generator, size: int) -> Surface:
         rim = smoothstep((n - threshold) / 0.3)
         pores = np.maximum(pores, rim * (0.55 + 0.45 * smoothstep((n - threshold) / 1.2)))
     depth = 18.0 + 5.0 * _blurred_noise(rng, size, 10.0)
-    height = -np.clip(depth, 6.0, None) * pores + 1.2 * _blurred_noise(rng, size, 6.0) \
-        + 0.3 * _blurred_noise(rng, size, 1.0)
+    height = (
+        -np.clip(depth, 6.0, None) * pores + 1.2 * _blurred_noise(rng, size, 6.0) + 0.3 * _blurred_noise(rng, size, 1.0)
+    )
     tone = 1.0 + 0.08 * _blurred_noise(rng, size, 3.0)
     albedo = np.array([0.80, 0.62, 0.17], FLOAT) * tone[..., None]
     albedo *= (1.0 - 0.3 * pores)[..., None]  # pore interiors slightly darker (denser fibres)
     ks = (0.10 * (1.0 - pores)).astype(FLOAT)
-    return Surface("sponge", height.astype(FLOAT), albedo.astype(FLOAT), ks, _constant(size, 14.0),
-                   np.zeros((size, size, 2), FLOAT), (1.0, 1.0, 0.9),
-                   subsurface=0.45, sigma_px=5.0, ambient=0.3, penumbra_deg=2.0,
-                   params={"pore_scales_px": [3.5, 1.6], "pore_depth_px": 18.0})
+    return Surface(
+        "sponge",
+        height.astype(FLOAT),
+        albedo.astype(FLOAT),
+        ks,
+        _constant(size, 14.0),
+        np.zeros((size, size, 2), FLOAT),
+        (1.0, 1.0, 0.9),
+        subsurface=0.45,
+        sigma_px=5.0,
+        ambient=0.3,
+        penumbra_deg=2.0,
+        params={"pore_scales_px": [3.5, 1.6], "pore_depth_px": 18.0},
+    )
 
 
 def _cloth(rng: np.random.Generator, size: int) -> Surface:
@@ -146,10 +157,20 @@ def _cloth(rng: np.random.Generator, size: int) -> Surface:
     albedo = np.where(on_warp[..., None], warp_col * lot_warp[..., None], weft_col * lot_weft[..., None])
     albedo = albedo * (1.0 + 0.12 * fibre)[..., None] * np.where(in_gap, 0.6, 1.0)[..., None]
     ks = np.where(in_gap, 0.0, 0.35).astype(FLOAT)
-    return Surface("cloth", height.astype(FLOAT), albedo.astype(FLOAT), ks, _constant(size, 30.0),
-                   np.zeros((size, size, 2), FLOAT), (1.0, 0.85, 0.75),
-                   subsurface=0.5, sigma_px=4.0, ambient=0.3, penumbra_deg=2.0,
-                   params={"thread_period_px": period, "thread_radius_px": radius, "undulation_px": undulation})
+    return Surface(
+        "cloth",
+        height.astype(FLOAT),
+        albedo.astype(FLOAT),
+        ks,
+        _constant(size, 30.0),
+        np.zeros((size, size, 2), FLOAT),
+        (1.0, 0.85, 0.75),
+        subsurface=0.5,
+        sigma_px=4.0,
+        ambient=0.3,
+        penumbra_deg=2.0,
+        params={"thread_period_px": period, "thread_radius_px": radius, "undulation_px": undulation},
+    )
 
 
 def _granite(rng: np.random.Generator, size: int) -> Surface:
@@ -174,10 +195,21 @@ def _granite(rng: np.random.Generator, size: int) -> Surface:
     shininess = np.where(is_mica, 300.0, 250.0).astype(FLOAT)
     # Relief: quartz stands proud after polishing; a few plucked grains leave small pits.
     pit = (rng.uniform(size=n_sites) < 0.03)[cell] * smoothstep((dist[..., 1] - dist[..., 0] - 0.5) / 1.0)
-    height = (0.12 * (mineral[cell] == 1) - 3.0 * pit + 0.05 * _blurred_noise(rng, size, 3.0))
-    return Surface("granite", height.astype(FLOAT), albedo.astype(FLOAT), ks, shininess, spec_tilt,
-                   (1.0, 1.0, 1.0), subsurface=0.15, sigma_px=6.0, ambient=0.1, penumbra_deg=1.5,
-                   params={"grain_spacing_px": 5.0, "mica_ks": 4.0, "mica_shininess": 300.0, "pit_fraction": 0.03})
+    height = 0.12 * (mineral[cell] == 1) - 3.0 * pit + 0.05 * _blurred_noise(rng, size, 3.0)
+    return Surface(
+        "granite",
+        height.astype(FLOAT),
+        albedo.astype(FLOAT),
+        ks,
+        shininess,
+        spec_tilt,
+        (1.0, 1.0, 1.0),
+        subsurface=0.15,
+        sigma_px=6.0,
+        ambient=0.1,
+        penumbra_deg=1.5,
+        params={"grain_spacing_px": 5.0, "mica_ks": 4.0, "mica_shininess": 300.0, "pit_fraction": 0.03},
+    )
 
 
 def _sand(rng: np.random.Generator, size: int) -> Surface:
@@ -205,14 +237,28 @@ def _sand(rng: np.random.Generator, size: int) -> Surface:
     glint = (kind == 3) & (rng.uniform(size=n_grains) < 0.5)  # some quartz grains have a glassy face
     ks = np.where(glint[grain] & ~on_floor, 0.5, 0.04).astype(FLOAT)
     shininess = np.where(glint[grain], 150.0, 12.0).astype(FLOAT)
-    return Surface("sand", height.astype(FLOAT), albedo.astype(FLOAT), ks, shininess,
-                   np.zeros((size, size, 2), FLOAT), (1.0, 0.97, 0.92),
-                   subsurface=0.35, sigma_px=4.0, ambient=0.35, penumbra_deg=2.0,
-                   params={"grain_radius_px": [2.0, 4.5], "grains": n_grains})
+    return Surface(
+        "sand",
+        height.astype(FLOAT),
+        albedo.astype(FLOAT),
+        ks,
+        shininess,
+        np.zeros((size, size, 2), FLOAT),
+        (1.0, 0.97, 0.92),
+        subsurface=0.35,
+        sigma_px=4.0,
+        ambient=0.35,
+        penumbra_deg=2.0,
+        params={"grain_radius_px": [2.0, 4.5], "grains": n_grains},
+    )
 
 
 _BUILDERS: dict[str, Callable[[np.random.Generator, int], Surface]] = {
-    "sponge": _sponge, "cloth": _cloth, "granite": _granite, "sand": _sand}
+    "sponge": _sponge,
+    "cloth": _cloth,
+    "granite": _granite,
+    "sand": _sand,
+}
 
 
 def make_surface(name: str, size: int, seed: int = 0) -> Surface:

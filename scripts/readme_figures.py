@@ -52,22 +52,54 @@ def main() -> int:
         rows = []
         for model in ("ptm", "cbm"):
             panels, labels = [], []
-            for enhance, label in ((None, "plain"), ("specular", "specular enhancement"),
-                                   ("diffuse-gain", "diffuse gain"), ("unsharp", "unsharp mask")):
+            for enhance, label in (
+                (None, "plain"),
+                ("specular", "specular enhancement"),
+                ("diffuse-gain", "diffuse gain"),
+                ("unsharp", "unsharp mask"),
+            ):
                 if model == "cbm" and enhance == "diffuse-gain":  # a PTM-only view
                     panels.append(np.full_like(panels[0], 24))
                     labels.append("CBM: (no diffuse gain)")
                     continue
                 out = tmp / f"{model}_{enhance}.png"
-                cbm("render", str(half), "--model", model, "--light", LIGHT, "-o", str(out),
-                    *(["--enhance", enhance] if enhance else []))
+                cbm(
+                    "render",
+                    str(half),
+                    "--model",
+                    model,
+                    "--light",
+                    LIGHT,
+                    "-o",
+                    str(out),
+                    *(["--enhance", enhance] if enhance else []),
+                )
                 panels.append(png(out))
                 labels.append(f"{model.upper()}: {label}")
             rows.append(labelled_row(panels, labels))
         write_png(a.docs / "icon_enhance.png", stack_rows(rows))
-        cbm("render", str(a.icon / "icon.exr"), "--model", "ptm", "--component", "normals", "-o", str(a.docs / "icon_normals.png"))
-        cbm("render", str(a.demo / "sponge.exr"), "--mesh", "teapot", "--model", "cbm", "--light=0.5,0.4,0.77",
-            "--camera=-35,15,3.2", "-o", str(a.docs / "teapot_sponge_cbm.png"))
+        cbm(
+            "render",
+            str(a.icon / "icon.exr"),
+            "--model",
+            "ptm",
+            "--component",
+            "normals",
+            "-o",
+            str(a.docs / "icon_normals.png"),
+        )
+        cbm(
+            "render",
+            str(a.demo / "sponge.exr"),
+            "--mesh",
+            "teapot",
+            "--model",
+            "cbm",
+            "--light=0.5,0.4,0.77",
+            "--camera=-35,15,3.2",
+            "-o",
+            str(a.docs / "teapot_sponge_cbm.png"),
+        )
     print(f"pictures in {a.docs}")
     return 0
 

@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 
-
 from cbm.fitting.io.images import write_png  # noqa: E402
 from cbm.fitting.text import benchmark, binarize  # noqa: E402
 
@@ -25,7 +24,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     samples = [benchmark.make_sample(a.seed, g, i) for g in benchmark.MAIN_GROUPS for i in range(a.per_group)]
     kinds: dict[str, benchmark.Sample] = {}
-    for i in range(50):                           # failure rows: the first word of each failure kind
+    for i in range(50):  # failure rows: the first word of each failure kind
         s = benchmark.make_sample(a.seed, "failure", i)
         kinds.setdefault(s.kind, s)
     samples += [kinds[k] for k in sorted(kinds)]
@@ -35,13 +34,17 @@ def main(argv=None) -> int:
     gap = 4
     canvas = np.full((len(samples) * (h + gap), cols * (w + gap), 3), 96, np.uint8)
     for r, s in enumerate(samples):
-        tiles = [s.image, binarize.to_png(s.mask)] + [binarize.to_png(binarize.binarize(s.image, m)) for m in binarize.METHODS]
+        tiles = [s.image, binarize.to_png(s.mask)] + [
+            binarize.to_png(binarize.binarize(s.image, m)) for m in binarize.METHODS
+        ]
         for c, t in enumerate(tiles):
             y, x = r * (h + gap), c * (w + gap)
-            canvas[y: y + t.shape[0], x: x + t.shape[1]] = t
+            canvas[y : y + t.shape[0], x : x + t.shape[1]] = t
     write_png(a.out, canvas)
-    print(f"wrote {a.out}: rows {', '.join(f'{s.group}/{s.kind}' for s in samples)}; "
-          f"columns image, truth, {', '.join(binarize.METHODS)}")
+    print(
+        f"wrote {a.out}: rows {', '.join(f'{s.group}/{s.kind}' for s in samples)}; "
+        f"columns image, truth, {', '.join(binarize.METHODS)}"
+    )
     return 0
 
 

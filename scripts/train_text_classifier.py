@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-
 from cbm.fitting.text import benchmark, binarize  # noqa: E402
 
 
@@ -39,7 +38,7 @@ def dataset(n: int, seed: int):
 
 def fit_logistic(x: np.ndarray, y: np.ndarray, l2: float = 1e-2, steps: int = 4000, lr: float = 0.5):
     mean, std = x.mean(0), x.std(0)
-    std = np.where(std > 1e-9, std, 1.0)       # a constant feature: leave it unscaled, weight ~0
+    std = np.where(std > 1e-9, std, 1.0)  # a constant feature: leave it unscaled, weight ~0
     z = (x - mean) / std
     wpos = 0.5 / max(y.mean(), 1e-9)
     wneg = 0.5 / max(1 - y.mean(), 1e-9)
@@ -65,11 +64,17 @@ def main(argv=None) -> int:
     picked = f[np.arange(len(f)), np.argmax(s, axis=1)]
     best = f.max(axis=1)
     main_rows = np.array([g in benchmark.MAIN_GROUPS for g in groups])
-    info = {"trained_on": f"cbm.fitting.text.benchmark.generate(n={a.n}, seed={a.seed})",
-            "images": len(f), "picked_best_fraction": float(np.mean(picked >= best - 1.0)),
-            "mean_f_picked_main": float(picked[main_rows].mean()), "mean_f_oracle_main": float(best[main_rows].mean())}
+    info = {
+        "trained_on": f"cbm.fitting.text.benchmark.generate(n={a.n}, seed={a.seed})",
+        "images": len(f),
+        "picked_best_fraction": float(np.mean(picked >= best - 1.0)),
+        "mean_f_picked_main": float(picked[main_rows].mean()),
+        "mean_f_oracle_main": float(best[main_rows].mean()),
+    }
     a.out.write_text(clf.to_json(**info) + "\n")
-    print(f"wrote {a.out}: " + ", ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in info.items()))
+    print(
+        f"wrote {a.out}: " + ", ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in info.items())
+    )
     return 0
 
 

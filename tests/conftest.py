@@ -74,7 +74,8 @@ def hemisphere_lights():
 def _write_lp(path: Path, names: list[str], dirs: np.ndarray, count: bool = True, sep: str = " ") -> Path:
     """An .lp file naming ``names`` with ``dirs``, with or without its count line; returns ``path``."""
     lines = ([str(len(names))] if count else []) + [
-        sep.join([n] + [f"{v:.9f}" for v in d]) for n, d in zip(names, dirs)]
+        sep.join([n] + [f"{v:.9f}" for v in d]) for n, d in zip(names, dirs)
+    ]
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -167,8 +168,14 @@ def shadowed_word():
     return _shadowed_word
 
 
-def _random_model(h: int = 29, w: int = 41, seed: int = 0, global_model: str = "gaussian",
-                  direct_model: str = "bilinear", color_space: str = "srgb"):
+def _random_model(
+    h: int = 29,
+    w: int = 41,
+    seed: int = 0,
+    global_model: str = "gaussian",
+    direct_model: str = "bilinear",
+    color_space: str = "srgb",
+):
     """Random PTM + CBM coefficients in plausible ranges (every shadow-mask regime, half the pixels
     without a specular lobe)."""
     from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model
@@ -177,16 +184,30 @@ def _random_model(h: int = 29, w: int = 41, seed: int = 0, global_model: str = "
     u = lambda lo, hi: rng.uniform(lo, hi, (h, w))  # noqa: E731
     n = lambda s=1.0: rng.normal(0.0, s, (h, w))  # noqa: E731
     ptm = [n(0.2), n(0.2), n(0.2), n(0.3), n(0.3), u(0.2, 0.6)] + [u(0.5, 1.5) for _ in range(3)]
-    glob = ([u(0, 2), u(0, 2), n(0.3), n(0.3), n(0.3), np.log(u(0.02, 0.2))] if global_model == "gaussian"
-            else [n(0.05), n(0.05), n(0.05) if global_model == "biquadratic" else np.zeros((h, w)),
-                  n(0.05), n(0.05), u(0.02, 0.1)])
-    cbm = ([n(), n(), n(), n(), n(), n(0.5) + 0.3]
-           + [n(0.3), n(0.3), u(0.3, 0.8)]
-           + [u(0, 0.5) * (rng.random((h, w)) < 0.5), n(0.3), n(0.3), u(0.01, 0.1)]
-           + glob + [u(0.3, 1.2) for _ in range(9)])
+    glob = (
+        [u(0, 2), u(0, 2), n(0.3), n(0.3), n(0.3), np.log(u(0.02, 0.2))]
+        if global_model == "gaussian"
+        else [
+            n(0.05),
+            n(0.05),
+            n(0.05) if global_model == "biquadratic" else np.zeros((h, w)),
+            n(0.05),
+            n(0.05),
+            u(0.02, 0.1),
+        ]
+    )
+    cbm = (
+        [n(), n(), n(), n(), n(), n(0.5) + 0.3]
+        + [n(0.3), n(0.3), u(0.3, 0.8)]
+        + [u(0, 0.5) * (rng.random((h, w)) < 0.5), n(0.3), n(0.3), u(0.01, 0.1)]
+        + glob
+        + [u(0.3, 1.2) for _ in range(9)]
+    )
     channels = {k: v.astype(np.float32) for k, v in zip(PTM_CHANNELS + CBM_CHANNELS, ptm + cbm, strict=True)}
-    meta = {"color_space": color_space,
-            "cbm": {"global_model": global_model, "direct_model": direct_model, "shadow_softness": 0.4}}
+    meta = {
+        "color_space": color_space,
+        "cbm": {"global_model": global_model, "direct_model": direct_model, "shadow_softness": 0.4},
+    }
     return Model(channels, meta)
 
 

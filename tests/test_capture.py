@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from cbm.fitting import colour
-from cbm.fitting.io.capture import load_capture, read_spec
 from cbm.fitting.errors import CaptureError
+from cbm.fitting.io.capture import load_capture, read_spec
 from cbm.fitting.io.images import write_exr_rgb, write_png
 
 
@@ -102,7 +102,12 @@ def test_manifest_with_patterns(tmp_path, hemisphere_lights):
     (tmp_path / "capture.json").write_text(json.dumps({"format": "cbm-capture", "version": 1, "lights": lights}))
     cap = load_capture(tmp_path)  # a folder holding capture.json
     assert cap.has_patterns and cap.images is None
-    stored = np.stack([np.stack([np.asarray(__import__("PIL.Image").Image.open(tmp_path / f"p{i}{k}.png")) for k in range(3)]) for i in range(2)])
+    stored = np.stack(
+        [
+            np.stack([np.asarray(__import__("PIL.Image").Image.open(tmp_path / f"p{i}{k}.png")) for k in range(3)])
+            for i in range(2)
+        ]
+    )
     np.testing.assert_array_equal(cap.pattern_max, stored.max(axis=1))
     np.testing.assert_array_equal(cap.pattern_min, stored.min(axis=1))
 
@@ -114,6 +119,7 @@ def test_real_capture_loads(real_capture):
 
 
 # ---- errors: one line, naming the file, nothing else -----------------------------------------
+
 
 def _error(path, **kw) -> str:
     with pytest.raises(CaptureError) as info:
@@ -151,8 +157,10 @@ def test_error_count_mismatch(tmp_path, hemisphere_lights, write_lp):
     assert "says 4 lights but 3" in _error(lp)
 
 
-@pytest.mark.parametrize("bad,words", [((0, 0, 0), "zero"), ((np.nan, 0, 1), "NaN"), ((0.5, 0.5, -0.1), "z <= 0"),
-                                       ((0.6, 0.8, 0.0), "z <= 0")])
+@pytest.mark.parametrize(
+    "bad,words",
+    [((0, 0, 0), "zero"), ((np.nan, 0, 1), "NaN"), ((0.5, 0.5, -0.1), "z <= 0"), ((0.6, 0.8, 0.0), "z <= 0")],
+)
 def test_error_bad_direction(tmp_path, bad, words, write_lp):
     write_png(tmp_path / "a.png", _imgs(1)[0])
     lp = write_lp(tmp_path / "l.lp", ["a.png"], np.array([bad], dtype=float))
@@ -162,8 +170,9 @@ def test_error_bad_direction(tmp_path, bad, words, write_lp):
 
 def test_error_one_pattern(tmp_path):
     write_png(tmp_path / "p.png", _imgs(1)[0])
-    (tmp_path / "capture.json").write_text(json.dumps(
-        {"format": "cbm-capture", "version": 1, "lights": [{"direction": [0, 0, 1], "patterns": ["p.png"]}]}))
+    (tmp_path / "capture.json").write_text(
+        json.dumps({"format": "cbm-capture", "version": 1, "lights": [{"direction": [0, 0, 1], "patterns": ["p.png"]}]})
+    )
     assert "K >= 2" in _error(tmp_path / "capture.json")
 
 

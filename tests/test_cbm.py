@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cbm.fitting.models import basis
 from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec
-from cbm.fitting.models.cbm.fit import CBMOptions, fit_cbm
-from cbm.fitting.models.cbm import shadows, terms
-from cbm.fitting.models.reference import global_value, specular_value
-from cbm.fitting.lights import make_light
 from cbm.fitting.io.modelfile import CBM_CHANNELS, Model
+from cbm.fitting.lights import make_light
+from cbm.fitting.models import basis
+from cbm.fitting.models.cbm import shadows, terms
+from cbm.fitting.models.cbm.fit import CBMOptions, fit_cbm
+from cbm.fitting.models.reference import global_value, specular_value
 
 
 def test_otsu_matches_brute_force():
@@ -37,8 +37,9 @@ def test_relative_threshold_never_splits_lit_samples():
     with a long tail of highlights above; the threshold must separate the few shadowed samples
     (ratio ~0.1), not cut the lit mode (where unbounded Otsu puts it)."""
     rng = np.random.default_rng(1)
-    ratio = np.concatenate([rng.normal(0.1, 0.03, 300), rng.normal(1.0, 0.12, 20000),
-                            rng.uniform(1.2, 2.0, 9000)]).clip(0, 2)[None]
+    ratio = np.concatenate(
+        [rng.normal(0.1, 0.03, 300), rng.normal(1.0, 0.12, 20000), rng.uniform(1.2, 2.0, 9000)]
+    ).clip(0, 2)[None]
     unbounded = shadows.ThresholdHistogram(1, top=2.0)
     unbounded.add(ratio)
     assert unbounded.thresholds()[0] > 1.0  # the objective's other maximum
@@ -54,13 +55,20 @@ def test_same_state_fraction_matches_loop():
     lit = rng.random((12, 13)) > 0.4
     lit[:6, :6] = True  # a solid block: its inner pixels need a larger window
     fast = shadows.same_state_fraction(lit) / shadows.FRACTION_ONE
-    padded_idx = lambda i, n: min(max(i, 0), n - 1)  # mode="nearest"
+
+    def padded_idx(i: int, n: int) -> int:  # mode="nearest"
+        return min(max(i, 0), n - 1)
+
     for y in range(12):
         for x in range(13):
             for w in shadows.WINDOWS:
                 r = w // 2
-                vals = [lit[padded_idx(y + dy, 12), padded_idx(x + dx, 13)]
-                        for dy in range(-r, r + 1) for dx in range(-r, r + 1) if (dy, dx) != (0, 0)]
+                vals = [
+                    lit[padded_idx(y + dy, 12), padded_idx(x + dx, 13)]
+                    for dy in range(-r, r + 1)
+                    for dx in range(-r, r + 1)
+                    if (dy, dx) != (0, 0)
+                ]
                 frac = np.mean([v == lit[y, x] for v in vals])
                 if 0 < frac < 1:
                     break
@@ -99,7 +107,10 @@ def test_densified_label_transition_point():
     # a pixel shadowed at light 0, lit at light 1; its neighbours are mostly lit in image 1 (chi_ns
     # large): it comes out of shadow early, near light 0
     lit = np.array([[False], [True]])
-    fixed = lambda f: np.round(np.asarray(f) * shadows.FRACTION_ONE).astype(np.uint16)
+
+    def fixed(f) -> np.ndarray:
+        return np.round(np.asarray(f) * shadows.FRACTION_ONE).astype(np.uint16)
+
     same = fixed([[0.1], [0.9]])  # chi_s = 0.1 (image 0), chi_ns = 0.9 (image 1)
     labels = shadows.densified_labels(lit, same, np.array([[0, 1]]))
     assert labels.shape == (len(shadows.EDGE_STEPS), 1)
@@ -190,8 +201,17 @@ def test_global_recovers_known_coefficients(model, light_basis, hemisphere_light
     rng = np.random.default_rng(6)
     dirs = hemisphere_lights(30)
     lu, lv = basis.light_uv(dirs)
-    truth = np.stack([rng.uniform(0.5, 1.5, 8), rng.uniform(0.5, 1.5, 8), rng.normal(0, 0.2, 8),
-                      rng.normal(0, 0.2, 8), rng.normal(0, 0.2, 8), rng.uniform(-1.5, -1, 8)], axis=1)
+    truth = np.stack(
+        [
+            rng.uniform(0.5, 1.5, 8),
+            rng.uniform(0.5, 1.5, 8),
+            rng.normal(0, 0.2, 8),
+            rng.normal(0, 0.2, 8),
+            rng.normal(0, 0.2, 8),
+            rng.uniform(-1.5, -1, 8),
+        ],
+        axis=1,
+    )
     if model != "gaussian":
         truth[:, :2] *= -0.2
         truth[:, 5] = 1.0  # keep the polynomial positive: rendering clamps it at 0
@@ -203,8 +223,9 @@ def test_global_recovers_known_coefficients(model, light_basis, hemisphere_light
 
 
 def _memory_capture(full: np.ndarray, dirs: np.ndarray) -> Capture:
-    spec = CaptureSpec(source=Path("<test>"), lights=tuple(LightSpec(tuple(d), None) for d in dirs),
-                       color_space="linear")
+    spec = CaptureSpec(
+        source=Path("<test>"), lights=tuple(LightSpec(tuple(d), None) for d in dirs), color_space="linear"
+    )
     return Capture(spec, full.astype(np.float32))
 
 
@@ -214,12 +235,12 @@ def test_pathological_pixels_are_finite(direct, hemisphere_lights):
     n, h, w = 20, 6, 8
     rng = np.random.default_rng(0)
     full = rng.uniform(0.1, 0.6, (n, h, w, 3)).astype(np.float32)
-    full[:, 0, 0] = 0.0             # black under every light
-    full[:, 0, 1] = 0.4             # constant: always lit, no variation
-    full[:, 0, 2] = np.nan          # unusable (non-finite) everywhere
-    full[:3, 0, 3] = np.inf         # a few unusable samples
-    full[:, 1, :] = 0.3             # a whole constant row
-    full[::2, 2, 0] = 0.0           # shadowed under every other light
+    full[:, 0, 0] = 0.0  # black under every light
+    full[:, 0, 1] = 0.4  # constant: always lit, no variation
+    full[:, 0, 2] = np.nan  # unusable (non-finite) everywhere
+    full[:3, 0, 3] = np.inf  # a few unusable samples
+    full[:, 1, :] = 0.3  # a whole constant row
+    full[::2, 2, 0] = 0.0  # shadowed under every other light
     cap = _memory_capture(full, dirs)
     fit = fit_cbm(cap, CBMOptions(direct_model=direct, progress=False, global_alternatives=True))
     for name, arr in {**fit.channels, **fit.extra}.items():
@@ -246,8 +267,8 @@ def test_cbm_channels_complete_and_meta(hemisphere_lights):
 def test_light_basis_in_file_drives_the_render():
     """The classifier and the lobe are evaluated in the coordinates they were fitted in, and files
     that predate the choice (no light_basis) are read as (lu, lv)."""
-    from cbm.fitting.models.settings import CBMSettings
     from cbm.fitting.errors import CbmError
+    from cbm.fitting.models.settings import CBMSettings
 
     assert CBMSettings.from_meta({"cbm": {}}).light_basis == "lu_lv"
     with pytest.raises(CbmError, match="light basis 'polar'"):
@@ -313,8 +334,8 @@ def test_thresholds_from_a_subsample_of_bands(monkeypatch):
     """A large image takes its shadow thresholds from every k-th row band: the fit reads those
     bands first, and the shadow masks it learns agree with those from the whole image's thresholds
     (Otsu's threshold may move inside an empty valley of the histogram; the masks do not)."""
-    from cbm.fitting.models.cbm import fit as cbm_fit
     from cbm.fitting.bench import synthetic_capture
+    from cbm.fitting.models.cbm import fit as cbm_fit
 
     cap = synthetic_capture(512, 12)  # 2x THRESHOLD_PIXELS: every other band
     bands, sampled = cbm_fit.read_plan(cap)
@@ -322,8 +343,11 @@ def test_thresholds_from_a_subsample_of_bands(monkeypatch):
     part = fit_cbm(cap, CBMOptions(progress=False))
     monkeypatch.setattr(cbm_fit, "THRESHOLD_PIXELS", 512 * 512)
     full = fit_cbm(cap, CBMOptions(progress=False))
-    q = lambda f, lu, lv: basis.biquadratic_value(np.stack([f.channels[f"cbm.shadow.a{i}"] for i in range(6)], -1),
-                                                  *basis.light_coords(lu, lv, "stereographic"))
+
+    def q(f, lu, lv) -> np.ndarray:
+        coeffs = np.stack([f.channels[f"cbm.shadow.a{i}"] for i in range(6)], -1)
+        return basis.biquadratic_value(coeffs, *basis.light_coords(lu, lv, "stereographic"))
+
     for lu, lv in ((0.3, 0.2), (-0.6, 0.1), (0.1, -0.8)):
         assert ((q(part, lu, lv) > 0) == (q(full, lu, lv) > 0)).mean() > 0.99
 
@@ -464,8 +488,11 @@ def _lobe_loop(resid, spec, u, v, prior_delta, min_lobe):
                     mx, my = 0.5 * x[1] * delta, 0.5 * x[2] * delta
                     eta = np.exp(x[3] + (mx * mx + my * my) / delta)
                 rule[j] = "rejected"
-                if (terms.DELTA_RANGE[0] < delta < terms.DELTA_RANGE[1] and mx * mx + my * my < 1.0
-                        and eta < 4.0 * r.max()):
+                if (
+                    terms.DELTA_RANGE[0] < delta < terms.DELTA_RANGE[1]
+                    and mx * mx + my * my < 1.0
+                    and eta < 4.0 * r.max()
+                ):
                     lobe, rule[j] = [eta, mx, my, delta], "fit"
             if lobe[0] < min_lobe[j]:  # below MIN_PEAK_SIGMAS residual deviations: noise
                 lobe[0], dropped[j] = 0.0, True
@@ -486,20 +513,20 @@ def test_fit_specular_kernel_equals_per_pixel_weighted_lstsq(light_basis, hemisp
     delta = np.where(kind == 5, rng.uniform(0.6, 2.0, p), rng.uniform(0.01, 0.2, p))  # 5: too wide for a lobe
     lobe = eta * np.exp(-((u[:, None] - mu[0]) ** 2 + (v[:, None] - mu[1]) ** 2) / delta)
     resid = (lobe + rng.normal(0, 0.01, (n, p))).astype(np.float32)
-    spec = resid > 0.3 * eta                                         # 2, 5: the highlight's samples
-    spec[:, kind == 0] = False                                       # 0: no highlight
-    few = np.zeros((n, p), bool)                                     # 1: one to three flagged samples
+    spec = resid > 0.3 * eta  # 2, 5: the highlight's samples
+    spec[:, kind == 0] = False  # 0: no highlight
+    few = np.zeros((n, p), bool)  # 1: one to three flagged samples
     for j in np.flatnonzero(kind == 1):
         few[rng.choice(n, rng.integers(1, 4), replace=False), j] = True
     spec[:, kind == 1] = few[:, kind == 1]
-    junk = kind == 3                                                 # 3: random flags on random residuals
+    junk = kind == 3  # 3: random flags on random residuals
     resid[:, junk] = rng.uniform(-0.1, 0.5, (n, junk.sum()))
     spec[:, junk] = rng.random((n, junk.sum())) < rng.uniform(0.05, 0.6, junk.sum())
-    neg = kind == 4                                                  # 4: flagged, but none above the fit
+    neg = kind == 4  # 4: flagged, but none above the fit
     resid[:, neg] = -np.abs(resid[:, neg])
     spec[:, neg] = rng.random((n, neg.sum())) < 0.3
-    spec[:6, np.flatnonzero(kind == 2)[:4]] = True                   # some zero-weight flags among the fitted
-    sigma = rng.uniform(0.0, 0.05, p).astype(np.float32)             # 3 sigma above some peaks: dropped
+    spec[:6, np.flatnonzero(kind == 2)[:4]] = True  # some zero-weight flags among the fitted
+    sigma = rng.uniform(0.0, 0.05, p).astype(np.float32)  # 3 sigma above some peaks: dropped
     prior = terms.width_prior(dirs, light_basis)
 
     got = terms.fit_specular(resid, spec, dirs, prior, sigma, light_basis)

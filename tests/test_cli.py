@@ -18,8 +18,25 @@ from cbm.fitting.models.reference import exposure_to_uint8, render_cbm
 @pytest.fixture(scope="module")
 def small_capture(tmp_path_factory):
     root = tmp_path_factory.mktemp("sim")
-    assert main(["simulate", "sponge", "-o", str(root / "cap"), "--size", "48", "--lights", "14",
-                 "--heldout", "3", "--patterns", "4"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "sponge",
+                "-o",
+                str(root / "cap"),
+                "--size",
+                "48",
+                "--lights",
+                "14",
+                "--heldout",
+                "3",
+                "--patterns",
+                "4",
+            ]
+        )
+        == 0
+    )
     manifest = json.loads((root / "cap" / "capture.json").read_text())
     assert len(manifest["lights"]) == 14 and (root / "cap" / "heldout" / "heldout.lp").is_file()
     return root / "cap"
@@ -51,18 +68,49 @@ def test_fit_eval_relight_info(small_capture, small_model, tmp_path, capsys):
     assert set(report["results"]["models"]) == {"ptm", "cbm"}
     assert "shadow_iou" in report["results"]["truth"]  # the simulator's truth was found beside heldout.lp
     png = tmp_path / "relit.png"
-    assert main(["relight", str(small_model), "--model", "cbm", "--light", "-0.3,0.2,0.9",
-                 "--light", "0.5,0,0.86,0.5", "-o", str(png)]) == 0
+    assert (
+        main(
+            [
+                "relight",
+                str(small_model),
+                "--model",
+                "cbm",
+                "--light",
+                "-0.3,0.2,0.9",
+                "--light",
+                "0.5,0,0.86,0.5",
+                "-o",
+                str(png),
+            ]
+        )
+        == 0
+    )
     assert capsys.readouterr().out.strip() == f"wrote {png}"
     assert png.is_file()
     # the picture is the model under both lights (the second at half intensity), as the library renders it
     model = read_model(small_model)
-    want = exposure_to_uint8(render_cbm(model, [make_light((-0.3, 0.2, 0.9)), make_light((0.5, 0, 0.86), 0.5)]),
-                             1.0, model.color_space)
+    want = exposure_to_uint8(
+        render_cbm(model, [make_light((-0.3, 0.2, 0.9)), make_light((0.5, 0, 0.86), 0.5)]), 1.0, model.color_space
+    )
     np.testing.assert_array_equal(read_image(png), want)
     mask = tmp_path / "mask.png"
-    assert main(["relight", str(small_model), "--model", "cbm", "--component", "shadow",
-                 "--light", "0.3,0.2,0.9", "-o", str(mask)]) == 0
+    assert (
+        main(
+            [
+                "relight",
+                str(small_model),
+                "--model",
+                "cbm",
+                "--component",
+                "shadow",
+                "--light",
+                "0.3,0.2,0.9",
+                "-o",
+                str(mask),
+            ]
+        )
+        == 0
+    )
     assert capsys.readouterr().out.strip() == f"wrote {mask}"
     shadow = read_image(mask)
     assert shadow.shape == (48, 48, 3) and np.ptp(shadow, axis=-1).max() == 0  # grey: a mask, not a colour render
@@ -78,8 +126,9 @@ def _fails(argv, capsys, *words):
     return err
 
 
-def test_bad_inputs_give_one_line_and_no_output(small_capture, small_model, tmp_path, capsys, make_capture,
-                                                hemisphere_lights):
+def test_bad_inputs_give_one_line_and_no_output(
+    small_capture, small_model, tmp_path, capsys, make_capture, hemisphere_lights
+):
     out = tmp_path / "out.exr"
     # a capture whose image is missing
     lp = make_capture([np.full((4, 4, 3), 100, np.uint8)] * 8, hemisphere_lights(8))
@@ -88,23 +137,38 @@ def test_bad_inputs_give_one_line_and_no_output(small_capture, small_model, tmp_
     # too few lights for the models
     lp2 = make_capture([np.full((4, 4, 3), 100, np.uint8)] * 4, hemisphere_lights(4), folder="four")
     _fails(["fit", str(lp2), "-o", str(out)], capsys, f"{lp2}: 4 lights", "6 unknowns")
-    _fails(["fit", str(small_capture / "capture.json"), "-o", str(tmp_path / "m.png")], capsys,
-           f"-o {tmp_path / 'm.png'}", ".exr")
-    _fails(["relight", str(small_model), "--light", "1,2", "-o", str(tmp_path / "r.png")], capsys,
-           "--light '1,2'", "x,y,z")
+    _fails(
+        ["fit", str(small_capture / "capture.json"), "-o", str(tmp_path / "m.png")],
+        capsys,
+        f"-o {tmp_path / 'm.png'}",
+        ".exr",
+    )
+    _fails(
+        ["relight", str(small_model), "--light", "1,2", "-o", str(tmp_path / "r.png")], capsys, "--light '1,2'", "x,y,z"
+    )
     truth = small_capture / "heldout" / "truth" / "000_direct.exr"
     _fails(["info", str(truth)], capsys, f"{truth}: ", "not a cbm model")
-    _fails(["fit", str(small_capture / "capture.json"), "-o", str(out), "--scale", "0.5", "--models", "xyz"],
-           capsys, "--models", "unknown model xyz")
+    _fails(
+        ["fit", str(small_capture / "capture.json"), "-o", str(out), "--scale", "0.5", "--models", "xyz"],
+        capsys,
+        "--models",
+        "unknown model xyz",
+    )
     assert sorted(p.name for p in tmp_path.iterdir() if p.suffix in (".exr", ".png")) == []
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["fit", "c.json", "-o", "m.exr", "--scale", "2"], "cbm fit: error: argument --scale: must be in (0, 1]"),
-    (["fit", "c.json", "-o", "m.exr", "--scale", "half"], "cbm fit: error: argument --scale: 'half' is not a number"),
-    (["relight", "m.exr", "-o", "r.png"], "cbm relight: error: the following arguments are required: --light"),
-    (["fitt", "c.json"], "cbm: error: argument COMMAND: invalid choice: 'fitt'"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["fit", "c.json", "-o", "m.exr", "--scale", "2"], "cbm fit: error: argument --scale: must be in (0, 1]"),
+        (
+            ["fit", "c.json", "-o", "m.exr", "--scale", "half"],
+            "cbm fit: error: argument --scale: 'half' is not a number",
+        ),
+        (["relight", "m.exr", "-o", "r.png"], "cbm relight: error: the following arguments are required: --light"),
+        (["fitt", "c.json"], "cbm: error: argument COMMAND: invalid choice: 'fitt'"),
+    ],
+)
 def test_malformed_arguments_exit_2_with_the_usage(tmp_path, capsys, monkeypatch, argv, message):
     """argparse refuses what it cannot parse before any command runs: exit status 2, the usage
     and the offending argument on stderr, nothing written."""

@@ -6,19 +6,26 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbm.fitting.models import basis
 from cbm.fitting import colour
-from cbm.fitting.enhance import (Enhance, EnhanceParams, blur_weights, diffuse_gain_coeffs, render_enhanced,
-                                 specular_enhance_value, unsharp_value)
+from cbm.fitting.enhance import (
+    Enhance,
+    EnhanceParams,
+    blur_weights,
+    diffuse_gain_coeffs,
+    render_enhanced,
+    specular_enhance_value,
+    unsharp_value,
+)
 from cbm.fitting.errors import CbmError
-from cbm.fitting.models.reference import exposure_to_uint8, render_cbm, render_ptm
 from cbm.fitting.io.images import read_image
 from cbm.fitting.io.modelfile import CBM_CHANNELS, Model, write_model
+from cbm.fitting.models import basis
 from cbm.fitting.models.ptm import ptm_normals
+from cbm.fitting.models.reference import exposure_to_uint8, render_cbm, render_ptm
+from cbm.fitting.models.views import Mode
 from cbm.viewer.camera import PlaneCamera
 from cbm.viewer.headless import DEFAULT_LIGHT
 from cbm.viewer.meshes import plane
-from cbm.fitting.models.views import Mode
 from cbm.viewer.renderer import Output, Renderer, Variant, View
 
 #: float32 sums over lights; the PTM's normals come from float64 numpy against float32 GLSL, and
@@ -40,8 +47,15 @@ def renderer(gl_ctx):
         yield r
 
 
-def gpu(renderer: Renderer, model: Model, lights, mode: str, enhance: Enhance, output=Output.FLOAT,
-        params: EnhanceParams = PARAMS) -> np.ndarray:
+def gpu(
+    renderer: Renderer,
+    model: Model,
+    lights,
+    mode: str,
+    enhance: Enhance,
+    output=Output.FLOAT,
+    params: EnhanceParams = PARAMS,
+) -> np.ndarray:
     """Plane render at texel = pixel."""
     h, w = model.shape
     mesh = plane(w, h)
@@ -69,8 +83,10 @@ def test_specular_enhancement_matches_twin(renderer, mode, direct_model, random_
 
 def test_diffuse_gain_matches_twin(renderer, random_model, two_lights):
     model = random_model(seed=22)
-    _close(gpu(renderer, model, two_lights, "ptm", Enhance.DIFFUSE_GAIN), render_enhanced(model, "ptm", two_lights,
-                                                                             Enhance.DIFFUSE_GAIN, PARAMS))
+    _close(
+        gpu(renderer, model, two_lights, "ptm", Enhance.DIFFUSE_GAIN),
+        render_enhanced(model, "ptm", two_lights, Enhance.DIFFUSE_GAIN, PARAMS),
+    )
 
 
 @pytest.mark.parametrize("mode", ["ptm", "cbm"])
@@ -78,8 +94,9 @@ def test_unsharp_matches_twin(renderer, mode, random_model, two_lights):
     model = random_model(seed=23)
     plain = (render_ptm if mode == "ptm" else render_cbm)(model, two_lights)
     want = unsharp_value(plain, PARAMS.amount, PARAMS.sigma)
-    np.testing.assert_allclose(gpu(renderer, model, two_lights, mode, Enhance.UNSHARP), want, rtol=ENHANCE_RTOL,
-                               atol=UNSHARP_ATOL)
+    np.testing.assert_allclose(
+        gpu(renderer, model, two_lights, mode, Enhance.UNSHARP), want, rtol=ENHANCE_RTOL, atol=UNSHARP_ATOL
+    )
     # 8-bit: sharpened display values, clipped to [0, 1]
     display = colour.encode(plain, model.color_space)  # unrounded display values, as the GPU keeps them
     want8 = np.round(np.clip(unsharp_value(display, PARAMS.amount, PARAMS.sigma), 0, 1) * 255)
@@ -131,11 +148,14 @@ def test_diffuse_gain_keeps_value_gradient_and_maximum(gain):
     n = ptm_normals(c)
     lu0, lv0 = n[:, 0], n[:, 1]
     g = diffuse_gain_coeffs(c, lu0, lv0, gain)
-    np.testing.assert_allclose(basis.biquadratic_value(g, lu0, lv0), basis.biquadratic_value(c, lu0, lv0),
-                               atol=GAIN_ATOL)
+    np.testing.assert_allclose(
+        basis.biquadratic_value(g, lu0, lv0), basis.biquadratic_value(c, lu0, lv0), atol=GAIN_ATOL
+    )
     # gradient at (lu0, lv0): (2 a0 lu + a2 lv + a3, 2 a1 lv + a2 lu + a4)
-    grad = lambda a: np.stack([2 * a[:, 0] * lu0 + a[:, 2] * lv0 + a[:, 3],  # noqa: E731
-                               2 * a[:, 1] * lv0 + a[:, 2] * lu0 + a[:, 4]], -1)
+
+    def grad(a: np.ndarray) -> np.ndarray:
+        return np.stack([2 * a[:, 0] * lu0 + a[:, 2] * lv0 + a[:, 3], 2 * a[:, 1] * lv0 + a[:, 2] * lu0 + a[:, 4]], -1)
+
     np.testing.assert_allclose(grad(g), grad(c), atol=GAIN_ATOL * gain)
     np.testing.assert_allclose(g[:, :3], gain * c[:, :3], rtol=1e-6)
     # where the PTM has its maximum inside the disk, the gained PTM has it at the same place
@@ -170,22 +190,29 @@ def test_cli_render_enhance_writes_files(cli_ctx, tmp_path, random_model):
 
     model = random_model(h=16, w=20, seed=25)
     write_model(tmp_path / "m.exr", model)
-    for enhance, extra in [("specular", ["--exponent", "30"]), ("diffuse-gain", ["--gain", "4"]),
-                           ("unsharp", ["--model", "ptm", "--amount", "2", "--sigma", "1"])]:
+    for enhance, extra in [
+        ("specular", ["--exponent", "30"]),
+        ("diffuse-gain", ["--gain", "4"]),
+        ("unsharp", ["--model", "ptm", "--amount", "2", "--sigma", "1"]),
+    ]:
         out = tmp_path / f"{enhance}.png"
         assert main(["render", str(tmp_path / "m.exr"), "-o", str(out), "--enhance", enhance, *extra]) == 0
         assert read_image(out).shape == (16, 20, 3)
-    want = exposure_to_uint8(render_enhanced(model, "ptm", [DEFAULT_LIGHT], Enhance.DIFFUSE_GAIN,
-                                             EnhanceParams(gain=4.0)), 1.0, "srgb")
+    want = exposure_to_uint8(
+        render_enhanced(model, "ptm", [DEFAULT_LIGHT], Enhance.DIFFUSE_GAIN, EnhanceParams(gain=4.0)), 1.0, "srgb"
+    )
     assert np.abs(read_image(tmp_path / "diffuse-gain.png").astype(int) - want).max() <= UINT8_TOL
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--enhance", "diffuse-gain"], "no CBM form"),
-    (["--enhance", "specular", "--model", "split"], "one model"),
-    (["--enhance", "specular", "--component", "shadow"], "drop --component"),
-    (["--enhance", "diffuse-gain", "--gain", "20"], "--gain"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--enhance", "diffuse-gain"], "no CBM form"),
+        (["--enhance", "specular", "--model", "split"], "one model"),
+        (["--enhance", "specular", "--component", "shadow"], "drop --component"),
+        (["--enhance", "diffuse-gain", "--gain", "20"], "--gain"),
+    ],
+)
 def test_cli_render_enhance_bad_combinations(cli_ctx, tmp_path, capsys, args, message, random_model):
     from cbm.cli import main
 
@@ -207,8 +234,9 @@ def test_unsharp_into_a_window_rectangle(renderer, gl_ctx, random_model, two_lig
     screen = gl_ctx.framebuffer([colour_rb], depth_rb)
     try:
         view = View(mode=Mode.CBM, enhance=Enhance.UNSHARP, enhance_params=PARAMS)
-        renderer.draw(two_lights, view, PlaneCamera(*mesh.extent()), (24, 20), Output.UINT8, target=screen,
-                      origin=(9, 6))
+        renderer.draw(
+            two_lights, view, PlaneCamera(*mesh.extent()), (24, 20), Output.UINT8, target=screen, origin=(9, 6)
+        )
         got = np.frombuffer(screen.read(components=3, viewport=(9, 6, 24, 20)), np.uint8).reshape(20, 24, 3)[::-1]
         np.testing.assert_array_equal(got, want)
     finally:

@@ -9,12 +9,14 @@ import pytest
 
 from cbm.fitting.errors import ModelFileError
 from cbm.fitting.io.images import write_exr_channels, write_exr_rgb
-from cbm.fitting.io.modelfile import PTM_CHANNELS, TEXTURES, CBM_CHANNELS, Model, read_model, write_model
+from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, TEXTURES, Model, read_model, write_model
 
 
 def _model(h=5, w=4, names=PTM_CHANNELS):
     rng = np.random.default_rng(0)
-    return Model({n: rng.normal(size=(h, w)).astype(np.float32) for n in names}, {"color_space": "srgb", "errors": {"ptm": 1.5}})
+    return Model(
+        {n: rng.normal(size=(h, w)).astype(np.float32) for n in names}, {"color_space": "srgb", "errors": {"ptm": 1.5}}
+    )
 
 
 def test_round_trip_is_bit_exact(tmp_path):
@@ -51,7 +53,9 @@ def test_foreign_exr_is_refused(tmp_path):
 
 def test_wrong_version_is_refused(tmp_path):
     meta = {"format": "cbm-model", "version": 99}
-    write_exr_channels(tmp_path / "v.exr", {n: np.zeros((2, 2), np.float32) for n in PTM_CHANNELS}, {"cbm": json.dumps(meta)})
+    write_exr_channels(
+        tmp_path / "v.exr", {n: np.zeros((2, 2), np.float32) for n in PTM_CHANNELS}, {"cbm": json.dumps(meta)}
+    )
     with pytest.raises(ModelFileError, match="version 99"):
         read_model(tmp_path / "v.exr")
 

@@ -6,12 +6,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import tomllib
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomllib
 
 from cbm.fitting.io.images import write_png
 
@@ -21,11 +21,13 @@ GL_MODULES = ("moderngl", "glfw", "imgui_bundle", "OpenGL")
 
 def _gl_modules_after(argv: list[str]) -> tuple[int, list[str]]:
     """Run ``cbm ARGV`` in a fresh interpreter; its exit code and the GL modules it imported."""
-    code = ("import contextlib, io, json, sys\nfrom cbm.cli import main\n"
-            "try:\n    with contextlib.redirect_stdout(io.StringIO()):\n        rc = main(sys.argv[1:])\n"
-            "except SystemExit as exc:\n    rc = exc.code\n"
-            f"gl = sorted(m for m in sys.modules if m.split('.')[0] in {GL_MODULES!r})\n"
-            "print(json.dumps([rc, gl]))")
+    code = (
+        "import contextlib, io, json, sys\nfrom cbm.cli import main\n"
+        "try:\n    with contextlib.redirect_stdout(io.StringIO()):\n        rc = main(sys.argv[1:])\n"
+        "except SystemExit as exc:\n    rc = exc.code\n"
+        f"gl = sorted(m for m in sys.modules if m.split('.')[0] in {GL_MODULES!r})\n"
+        "print(json.dumps([rc, gl]))"
+    )
     done = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     rc, gl = json.loads(done.stdout.strip().splitlines()[-1])

@@ -13,8 +13,10 @@ from cbm.fitting.simulate import SimOptions, simulate
 
 @pytest.fixture(scope="module")
 def simulated(tmp_path_factory):
-    manifest = simulate(tmp_path_factory.mktemp("sim") / "cap",
-                        SimOptions(surface="sponge", size=40, n_lights=14, n_heldout=3, n_patterns=0))
+    manifest = simulate(
+        tmp_path_factory.mktemp("sim") / "cap",
+        SimOptions(surface="sponge", size=40, n_lights=14, n_heldout=3, n_patterns=0),
+    )
     model, _ = fit_capture(load_capture(manifest), FitOptions(progress=False))
     return manifest.parent / "heldout", model
 

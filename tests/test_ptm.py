@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from cbm.fitting.models import basis
 from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec
-from cbm.fitting.numerics.linsolve import masked_lstsq
+from cbm.fitting.models import basis
 from cbm.fitting.models.ptm import fit_ptm, fit_tile, ptm_normals
+from cbm.fitting.numerics.linsolve import masked_lstsq
 
 
 def _float_capture(rgb: np.ndarray, dirs: np.ndarray) -> Capture:
-    spec = CaptureSpec(source=__import__("pathlib").Path("<test>"), lights=tuple(LightSpec(tuple(d), None) for d in dirs),
-                       color_space="linear")
+    spec = CaptureSpec(
+        source=__import__("pathlib").Path("<test>"),
+        lights=tuple(LightSpec(tuple(d), None) for d in dirs),
+        color_space="linear",
+    )
     return Capture(spec, rgb.astype(np.float32))
 
 

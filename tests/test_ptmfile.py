@@ -8,21 +8,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cbm.cli import main
 from cbm.fitting.io import ptmfile as pf
+from cbm.fitting.io.images import read_exr_rgb, read_image
 from cbm.fitting.io.model_loader import load_any_model
+from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model, read_model, write_model
+from cbm.fitting.lights import make_light
 from cbm.fitting.models import display_ptm as dp
 from cbm.fitting.models.reference import exposure_to_uint8, render_ptm
-from cbm.fitting.io.images import read_exr_rgb, read_image
-from cbm.fitting.lights import make_light
-from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model, read_model, write_model
-from cbm.cli import main
 
 SCALE = [0.5, 1.0, 2.0, 0.25, 1.5, 1.0]
 BIAS = [10, 20, 30, 40, 50, 0]
 
 
-def _header(fmt: str, w: int, h: int, version: str = "PTM_1.2", size: str | None = None,
-            nl: str = "\n", scale=SCALE, bias=BIAS) -> bytes:
+def _header(
+    fmt: str, w: int, h: int, version: str = "PTM_1.2", size: str | None = None, nl: str = "\n", scale=SCALE, bias=BIAS
+) -> bytes:
     size = size if size is not None else f"{w}{nl}{h}"
     lines = [version, fmt, size, " ".join(str(s) for s in scale), " ".join(str(b) for b in bias)]
     return (nl.join(lines) + nl).encode()
@@ -50,11 +51,14 @@ def _lrgb_file(h=3, w=2, version="PTM_1.2", **kw) -> tuple[bytes, list, list]:
     return _header(pf.FORMAT_LRGB, w, h, version, **kw) + payload, coef, rgb
 
 
-@pytest.mark.parametrize("version, kw", [
-    ("PTM_1.2", {}),
-    ("PTM_1.2", {"size": "2 3", "nl": " \r\n"}),  # size on one line, CRLF, trailing blanks
-    ("PTM_1.1", {}),
-])
+@pytest.mark.parametrize(
+    "version, kw",
+    [
+        ("PTM_1.2", {}),
+        ("PTM_1.2", {"size": "2 3", "nl": " \r\n"}),  # size on one line, CRLF, trailing blanks
+        ("PTM_1.1", {}),
+    ],
+)
 def test_hand_made_lrgb_reads_to_its_coefficients(tmp_path, version, kw):
     data, coef, rgb = _lrgb_file(version=version, **kw)
     path = tmp_path / "hand.ptm"
@@ -91,7 +95,14 @@ def test_imported_lrgb_renders_exactly_as_rtiviewer(tmp_path):
     for d in [(0.0, 0.0, 1.0), (0.6, -0.3, 0.74), (-0.5, 0.7, 0.5)]:
         light = make_light(d)
         lu, lv = light.uv
-        poly = a[..., 0] * lu * lu + a[..., 1] * lv * lv + a[..., 2] * lu * lv + a[..., 3] * lu + a[..., 4] * lv + a[..., 5]
+        poly = (
+            a[..., 0] * lu * lu
+            + a[..., 1] * lv * lv
+            + a[..., 2] * lu * lv
+            + a[..., 3] * lu
+            + a[..., 4] * lv
+            + a[..., 5]
+        )
         want = np.clip(poly[..., None] * np.array(rgb) / 255.0, 0, 255)
         got = exposure_to_uint8(render_ptm(model, [light]), 1.0, model.color_space)
         np.testing.assert_allclose(render_ptm(model, [light]).clip(0, 1) * 255, want, atol=1e-3)
@@ -102,8 +113,17 @@ def test_rgb_file_becomes_an_lrgb_model(tmp_path):
     """Proportional channels convert exactly; the conversion error is kept in the metadata."""
     rng = np.random.default_rng(3)
     h, w = 6, 5
-    poly = np.stack([rng.uniform(-60, -10, (h, w)), rng.uniform(-60, -10, (h, w)), rng.uniform(-20, 20, (h, w)),
-                     rng.uniform(-40, 40, (h, w)), rng.uniform(-40, 40, (h, w)), rng.uniform(120, 220, (h, w))], -1)
+    poly = np.stack(
+        [
+            rng.uniform(-60, -10, (h, w)),
+            rng.uniform(-60, -10, (h, w)),
+            rng.uniform(-20, 20, (h, w)),
+            rng.uniform(-40, 40, (h, w)),
+            rng.uniform(-40, 40, (h, w)),
+            rng.uniform(120, 220, (h, w)),
+        ],
+        -1,
+    )
     coeffs = np.stack([poly, 0.5 * poly, 0.25 * poly], axis=2)
     q = pf.quantise(coeffs)
     ptm = pf.PTMFile(pf.FORMAT_RGB, q.codes, q.scale, q.bias)
@@ -139,8 +159,17 @@ def test_written_file_reads_back_within_half_a_step(tmp_path, fmt):
 def _display_model(h: int = 8, w: int = 10, seed: int = 0) -> Model:
     """A display-space PTM model whose chroma already peaks at 1 (what export writes as is)."""
     rng = np.random.default_rng(seed)
-    a = np.stack([rng.uniform(-0.4, -0.1, (h, w)), rng.uniform(-0.4, -0.1, (h, w)), rng.uniform(-0.1, 0.1, (h, w)),
-                  rng.uniform(-0.2, 0.2, (h, w)), rng.uniform(-0.2, 0.2, (h, w)), rng.uniform(0.5, 0.9, (h, w))], -1)
+    a = np.stack(
+        [
+            rng.uniform(-0.4, -0.1, (h, w)),
+            rng.uniform(-0.4, -0.1, (h, w)),
+            rng.uniform(-0.1, 0.1, (h, w)),
+            rng.uniform(-0.2, 0.2, (h, w)),
+            rng.uniform(-0.2, 0.2, (h, w)),
+            rng.uniform(0.5, 0.9, (h, w)),
+        ],
+        -1,
+    )
     chroma = rng.uniform(0.2, 1.0, (h, w, 3))
     chroma /= chroma.max(axis=-1, keepdims=True)
     planes = [a[..., i] for i in range(6)] + [chroma[..., i] for i in range(3)]
@@ -196,8 +225,11 @@ def test_damaged_file_gives_one_line_and_exit_2(tmp_path, capsys, name):
     path = tmp_path / f"{name}.ptm"
     path.write_bytes(data)
     out = tmp_path / "out.exr"
-    for argv in (["import", str(path), "-o", str(out)], ["info", str(path)],
-                 ["relight", str(path), "--light", "0,0,1", "-o", str(tmp_path / "r.png")]):
+    for argv in (
+        ["import", str(path), "-o", str(out)],
+        ["info", str(path)],
+        ["relight", str(path), "--light", "0,0,1", "-o", str(tmp_path / "r.png")],
+    ):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip()
         assert err.startswith(f"cbm: {path}: ") and "\n" not in err and words in err, err
@@ -223,11 +255,20 @@ def test_export_arguments_are_checked_before_anything_is_written(tmp_path, capsy
 def _tilted(h: int = 4, w: int = 3) -> tuple[Model, np.ndarray]:
     """A PTM peaking at light (lu0, lv0) = n_xy: top half tilted right and up, bottom half left."""
     n = np.zeros((h, w, 3))
-    n[: h // 2] = (0.3, 0.45, np.sqrt(1 - 0.3 ** 2 - 0.45 ** 2))
-    n[h // 2:] = (-0.6, 0.1, np.sqrt(1 - 0.6 ** 2 - 0.1 ** 2))
+    n[: h // 2] = (0.3, 0.45, np.sqrt(1 - 0.3**2 - 0.45**2))
+    n[h // 2 :] = (-0.6, 0.1, np.sqrt(1 - 0.6**2 - 0.1**2))
     # L = 1 - (lu - nx)^2 - (lv - ny)^2 = -lu^2 - lv^2 + 2 nx lu + 2 ny lv + 1 - nx^2 - ny^2
-    a = np.stack([-np.ones((h, w)), -np.ones((h, w)), np.zeros((h, w)), 2 * n[..., 0], 2 * n[..., 1],
-                  1 - n[..., 0] ** 2 - n[..., 1] ** 2], -1)
+    a = np.stack(
+        [
+            -np.ones((h, w)),
+            -np.ones((h, w)),
+            np.zeros((h, w)),
+            2 * n[..., 0],
+            2 * n[..., 1],
+            1 - n[..., 0] ** 2 - n[..., 1] ** 2,
+        ],
+        -1,
+    )
     planes = [a[..., i] for i in range(6)] + [np.ones((h, w))] * 3
     return Model({k: v.astype(np.float32) for k, v in zip(PTM_CHANNELS, planes)}, {"color_space": "srgb"}), n
 
@@ -249,7 +290,7 @@ def test_cbm_normal_map_from_the_direct_term(tmp_path):
     channels = {name: np.zeros((h, w), np.float32) for name in CBM_CHANNELS}
     channels["cbm.direct.alpha"][:] = 0.3 * 0.5  # albedo 0.5 times n = (0.3, -0.5, 0.812)
     channels["cbm.direct.beta"][:] = -0.5 * 0.5
-    channels["cbm.direct.gamma"][:] = np.sqrt(1 - 0.3 ** 2 - 0.5 ** 2) * 0.5
+    channels["cbm.direct.gamma"][:] = np.sqrt(1 - 0.3**2 - 0.5**2) * 0.5
     write_model(tmp_path / "c.exr", Model(channels, {"color_space": "srgb"}))
     assert main(["export", str(tmp_path / "c.exr"), "--normals", str(tmp_path / "n.png"), "--normals-from", "cbm"]) == 0
     assert tuple(read_image(tmp_path / "n.png")[0, 0]) == (166, 64, 231)
@@ -288,7 +329,7 @@ def test_real_capture_model_to_ptm_and_back(real_model, tmp_path, capsys):
         want = np.round(pf.display_value(fit.coeffs, fit.chroma, *light.uv)).astype(int)
         got = exposure_to_uint8(render_ptm(back, [light]), 1.0, back.color_space).astype(int)
         diff = np.abs(got - want)
-        assert diff.max() <= 3 and np.sqrt(np.mean(diff ** 2.0)) < 1.0, (d, diff.max())
+        assert diff.max() <= 3 and np.sqrt(np.mean(diff**2.0)) < 1.0, (d, diff.max())
     # straight from the photos: a better display-space fit than through the linear model
     direct, report = dp.export_ptm(cap)
     assert report.render.max <= 3.0 and report.fit.rms < 25.0

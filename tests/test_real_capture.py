@@ -44,7 +44,8 @@ def test_real_capture_fits_and_relights(real_fit, tmp_path, real_capture):
     # this icon's varnish makes brightness jump between neighbouring lights, so errors stay large
     train, _ = split_lp(real_capture, tmp_path)
     mean_photo = load_capture(train, scale=0.5).tile(0, held.shape[0]).full.mean(axis=0)
-    baseline = error_stats(np.broadcast_to(mean_photo, held.tile(0, held.shape[0]).full.shape),
-                           held.tile(0, held.shape[0]).full).rmse
+    baseline = error_stats(
+        np.broadcast_to(mean_photo, held.tile(0, held.shape[0]).full.shape), held.tile(0, held.shape[0]).full
+    ).rmse
     for m in ("ptm", "cbm"):
         assert result.overall[m].rmse < baseline, (m, result.overall[m].rmse, baseline)

@@ -10,18 +10,17 @@ import numpy as np
 import pytest
 
 from cbm.fitting.errors import CbmError
-from cbm.fitting.models.views import Component, values
+from cbm.fitting.io.images import read_image, write_png
+from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, write_model
+from cbm.fitting.lights import make_light
 from cbm.fitting.models.reference import exposure_to_uint8, ptm_value, render_cbm, render_ptm
 from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS
-from cbm.fitting.io.images import read_image, write_png
-from cbm.fitting.lights import make_light
-from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, write_model
+from cbm.fitting.models.views import Component, Mode, values
 from cbm.viewer.bench_render import synthetic_model
 from cbm.viewer.camera import OrbitCamera, PlaneCamera, parse_camera
 from cbm.viewer.headless import frame_path, render_image
 from cbm.viewer.lights import BLOCK_DTYPE, PointLight, orbit_lights, pack_lights
 from cbm.viewer.meshes import get_mesh, load_mesh, plane, sphere, tangent_frames, teapot
-from cbm.fitting.models.views import Mode
 from cbm.viewer.renderer import Output, Renderer, Variant, View, diff_value
 
 #: 8-bit outputs may differ by one level where a value rounds at .5 (pow/exp last-bit differences)
@@ -45,8 +44,16 @@ def renderer(gl_ctx):
         yield r
 
 
-def gpu(renderer: Renderer, model: Model, lights, mode="cbm", component=None, output=Output.FLOAT,
-        exposure: float = 1.0, **view) -> np.ndarray:
+def gpu(
+    renderer: Renderer,
+    model: Model,
+    lights,
+    mode="cbm",
+    component=None,
+    output=Output.FLOAT,
+    exposure: float = 1.0,
+    **view,
+) -> np.ndarray:
     """Plane render at texel = pixel."""
     h, w = model.shape
     mesh = plane(w, h)
@@ -91,8 +98,9 @@ def test_cbm_components_match_twin(renderer, component, random_model, two_lights
 def test_ptm_and_its_normals_match_twin(renderer, random_model, two_lights):
     model = random_model(seed=5)
     _close(gpu(renderer, model, two_lights, "ptm"), render_ptm(model, two_lights))
-    np.testing.assert_allclose(gpu(renderer, model, two_lights, "ptm", "normals"),
-                               render_ptm(model, two_lights, "normals"), atol=1e-4)
+    np.testing.assert_allclose(
+        gpu(renderer, model, two_lights, "ptm", "normals"), render_ptm(model, two_lights, "normals"), atol=1e-4
+    )
 
 
 @pytest.mark.parametrize("which", ["ptm", "cbm"])
@@ -146,8 +154,12 @@ def test_point_light_matches_per_pixel_twin(renderer, random_model, two_lights):
     half_w, half_h = plane(w, h).extent()
     x = ((np.arange(w) + 0.5) / w * 2 - 1) * half_w  # world position of each pixel centre
     y = (1 - (np.arange(h) + 0.5) / h * 2) * half_h  # row 0 at the top
-    d = np.stack(np.broadcast_arrays(light.position[0] - x[None, :], light.position[1] - y[:, None],
-                                     np.full((h, w), light.position[2])), -1)
+    d = np.stack(
+        np.broadcast_arrays(
+            light.position[0] - x[None, :], light.position[1] - y[:, None], np.full((h, w), light.position[2])
+        ),
+        -1,
+    )
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     lum = ptm_value(model.stack(PTM_CHANNELS[:6]), d[..., 0].astype(np.float32), d[..., 1].astype(np.float32))
     np.testing.assert_allclose(out, lum[..., None] * model.stack(PTM_CHANNELS[6:]) * light.rgb, rtol=1e-4, atol=1e-5)
@@ -277,8 +289,10 @@ def _compare_golden(actual: np.ndarray, name: str) -> None:
         write_png(out / f"actual_{name}", actual)
         write_png(out / f"expected_{name}", expected)
         write_png(out / f"diff_{name}", np.clip(diff * 8, 0, 255).astype(np.uint8))
-        pytest.fail(f"{name}: {off:.2%} of pixels off by > {GOLDEN_PIXEL_TOL}, mean difference {mean:.2f}; "
-                    f"actual, expected and diff images in {out} (refresh with CBM_UPDATE_GOLDEN=1 if intended)")
+        pytest.fail(
+            f"{name}: {off:.2%} of pixels off by > {GOLDEN_PIXEL_TOL}, mean difference {mean:.2f}; "
+            f"actual, expected and diff images in {out} (refresh with CBM_UPDATE_GOLDEN=1 if intended)"
+        )
 
 
 def test_teapot_matches_golden_image(gl_ctx, two_lights):
@@ -313,15 +327,46 @@ def test_cli_render(cli_ctx, tmp_path, capsys, random_model, two_lights):
     model = random_model(seed=12)
     write_model(tmp_path / "m.exr", model)
     out = tmp_path / "out.png"
-    assert main(["render", str(tmp_path / "m.exr"), "-o", str(out), "--light", "0.5,0.3,0.8",
-                 "--light=-0.6,0.2,0.7,0.6,1,0.8,0.5"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(tmp_path / "m.exr"),
+                "-o",
+                str(out),
+                "--light",
+                "0.5,0.3,0.8",
+                "--light=-0.6,0.2,0.7,0.6,1,0.8,0.5",
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert cli_ctx.info["GL_RENDERER"] in printed  # the GL renderer is named
     assert f"wrote {out} (41x29, cbm, plane)" in printed  # the file, its size, the view and the mesh
     expected = exposure_to_uint8(render_cbm(model, two_lights), 1.0, "srgb")
     assert np.abs(read_image(out).astype(int) - expected).max() <= UINT8_TOL
-    assert main(["render", str(tmp_path / "m.exr"), "-o", str(tmp_path / "orbit.png"), "--orbit-lights", "2",
-                 "--frames", "3", "--mesh", "sphere", "--size", "64x48", "--model", "split"]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(tmp_path / "m.exr"),
+                "-o",
+                str(tmp_path / "orbit.png"),
+                "--orbit-lights",
+                "2",
+                "--frames",
+                "3",
+                "--mesh",
+                "sphere",
+                "--size",
+                "64x48",
+                "--model",
+                "split",
+            ]
+        )
+        == 0
+    )
     frames = sorted(tmp_path.glob("orbit_*.png"))
     assert [f.name for f in frames] == ["orbit_0000.png", "orbit_0001.png", "orbit_0002.png"]
     printed = capsys.readouterr().out
@@ -331,11 +376,14 @@ def test_cli_render(cli_ctx, tmp_path, capsys, random_model, two_lights):
     assert np.abs(images[0].astype(int) - images[1]).max() > 0  # the lights move from frame to frame
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--size", "0x10"], "argument --size: '0x10': width and height must be positive"),
-    (["--size", "big"], "argument --size: 'big' is not WxH"),
-    (["--model", "ptm", "--component", "nope"], "argument --component: invalid choice: 'nope'"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--size", "0x10"], "argument --size: '0x10': width and height must be positive"),
+        (["--size", "big"], "argument --size: 'big' is not WxH"),
+        (["--model", "ptm", "--component", "nope"], "argument --component: invalid choice: 'nope'"),
+    ],
+)
 def test_cli_render_malformed_values_are_usage_errors(cli_ctx, tmp_path, capsys, args, message, random_model):
     """argparse refuses a malformed value itself: exit status 2, the usage and the bad value on stderr."""
     from cbm.cli import main
@@ -349,11 +397,14 @@ def test_cli_render_malformed_values_are_usage_errors(cli_ctx, tmp_path, capsys,
     assert not list(tmp_path.glob("*.png"))  # no partial output
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--model", "ptm", "--component", "global"], "--model ptm has no 'global' view (PTM has only normals)"),
-    (["--camera", "1,2"], "--camera '1,2': expected az,el,dist"),
-    (["--mesh", "nope.obj"], "--mesh nope.obj: no such file"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--model", "ptm", "--component", "global"], "--model ptm has no 'global' view (PTM has only normals)"),
+        (["--camera", "1,2"], "--camera '1,2': expected az,el,dist"),
+        (["--mesh", "nope.obj"], "--mesh nope.obj: no such file"),
+    ],
+)
 def test_cli_render_bad_input(cli_ctx, tmp_path, capsys, args, message, random_model):
     """Well-formed values that do not fit: status 2 and one line naming the bad input."""
     from cbm.cli import main

@@ -31,8 +31,8 @@ def test_nayar_never_negative():
 
 
 def test_pattern_extremes_reduce_the_noise_bias_of_max_min():
-    from cbm.fitting.io.capture import pattern_extremes
     from cbm.fitting.colour import decode, quantize
+    from cbm.fitting.io.capture import pattern_extremes
 
     rng = np.random.default_rng(0)
     lit, unlit = 0.5, 0.1  # linear radiance, half the shifts lit
@@ -50,8 +50,9 @@ def test_separation_measured_on_a_simulated_capture(tmp_path):
     from cbm.fitting.pipeline import separation_report
     from cbm.fitting.simulate import SimOptions, simulate
 
-    manifest = simulate(tmp_path / "cap", SimOptions(surface="sand", size=64, n_lights=12, n_heldout=2, n_patterns=8),
-                        progress=False)
+    manifest = simulate(
+        tmp_path / "cap", SimOptions(surface="sand", size=64, n_lights=12, n_heldout=2, n_patterns=8), progress=False
+    )
     report = separation_report(load_capture(manifest), manifest.parent / "truth")
     nayar, approx = report["nayar vs truth"], report["approximate vs truth"]
     assert nayar["direct_rel"] < 0.15 and nayar["global_rel"] < 0.3

@@ -9,16 +9,34 @@ import numpy as np
 import pytest
 
 from cbm.fitting import colour
-from cbm.fitting.models.basis import LIGHT_BASES
-from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS
-from cbm.fitting.models.reference import cbm_normals, direct_value, global_value, normals_rgb, ptm_value, shadow_mask_value, specular_value
 from cbm.fitting.io.modelfile import TEXTURES
+from cbm.fitting.models.basis import LIGHT_BASES
 from cbm.fitting.models.ptm import ptm_normals
+from cbm.fitting.models.reference import (
+    cbm_normals,
+    direct_value,
+    global_value,
+    normals_rgb,
+    ptm_value,
+    shadow_mask_value,
+    specular_value,
+)
+from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS
+from cbm.fitting.models.views import Mode
 from cbm.viewer.camera import PlaneCamera
-from cbm.viewer.gl.shaders import LINE_BASE, Diagnostic, ShaderError, ShaderLoader, ShaderSource, UniformError, build_program, package_root, parse_log
+from cbm.viewer.gl.shaders import (
+    LINE_BASE,
+    Diagnostic,
+    ShaderError,
+    ShaderLoader,
+    ShaderSource,
+    UniformError,
+    build_program,
+    package_root,
+    parse_log,
+)
 from cbm.viewer.lights import BLOCK_DTYPE, BLOCK_NAME
 from cbm.viewer.meshes import plane
-from cbm.fitting.models.views import Mode
 from cbm.viewer.renderer import Output, Renderer, Variant, heat_value
 from cbm.viewer.textures import float_texture
 
@@ -44,11 +62,14 @@ def _loader(tmp_path: Path, files: dict[str, str]) -> ShaderLoader:
 
 
 def test_include_expands_each_file_once(tmp_path):
-    loader = _loader(tmp_path, {
-        "main.frag": '#version 330 core\n#include "a.glsl"\n#include "b.glsl"\nvoid main() {}\n',
-        "a.glsl": '#include "b.glsl"\nfloat a() { return b(); }\n',
-        "b.glsl": "float b() { return 1.0; }\n",
-    })
+    loader = _loader(
+        tmp_path,
+        {
+            "main.frag": '#version 330 core\n#include "a.glsl"\n#include "b.glsl"\nvoid main() {}\n',
+            "a.glsl": '#include "b.glsl"\nfloat a() { return b(); }\n',
+            "b.glsl": "float b() { return 1.0; }\n",
+        },
+    )
     src = loader.load("main.frag")
     assert src.text.count("float b()") == 1
     assert src.text.index("float b()") < src.text.index("float a()")
@@ -57,20 +78,26 @@ def test_include_expands_each_file_once(tmp_path):
 
 
 def test_include_cycle_is_an_error_naming_the_chain(tmp_path):
-    loader = _loader(tmp_path, {
-        "main.frag": '#version 330 core\n#include "a.glsl"\n',
-        "a.glsl": '#include "b.glsl"\n',
-        "b.glsl": '\n#include "a.glsl"\n',
-    })
+    loader = _loader(
+        tmp_path,
+        {
+            "main.frag": '#version 330 core\n#include "a.glsl"\n',
+            "a.glsl": '#include "b.glsl"\n',
+            "b.glsl": '\n#include "a.glsl"\n',
+        },
+    )
     with pytest.raises(ShaderError, match=r"t/b.glsl:2: include cycle: t/a.glsl -> t/b.glsl -> t/a.glsl"):
         loader.load("main.frag")
 
 
 def test_line_directives_and_defines_after_version(tmp_path):
-    loader = _loader(tmp_path, {
-        "main.frag": '#version 330 core\nout vec4 o;\n#include "inc/a.glsl"\nvoid main() {}\n',
-        "inc/a.glsl": "float a;\n",
-    })
+    loader = _loader(
+        tmp_path,
+        {
+            "main.frag": '#version 330 core\nout vec4 o;\n#include "inc/a.glsl"\nvoid main() {}\n',
+            "inc/a.glsl": "float a;\n",
+        },
+    )
     src = loader.load("main.frag", {"FOO": None, "BAR": 2, "BAZ": 1.0})
     lines = src.text.splitlines()
     assert lines[0] == "#version 330 core"
@@ -83,8 +110,9 @@ def test_line_directives_and_defines_after_version(tmp_path):
 
 
 def test_missing_include_and_version_errors(tmp_path):
-    loader = _loader(tmp_path, {"main.frag": '#version 330 core\n#include "nope.glsl"\n',
-                                "noversion.frag": "void main() {}\n"})
+    loader = _loader(
+        tmp_path, {"main.frag": '#version 330 core\n#include "nope.glsl"\n', "noversion.frag": "void main() {}\n"}
+    )
     with pytest.raises(ShaderError, match=r"t/main.frag:2: cannot find include 'nope.glsl'"):
         loader.load("main.frag")
     with pytest.raises(ShaderError, match="must be #version"):
@@ -101,17 +129,27 @@ def test_shipped_shaders_found_through_the_package(monkeypatch, tmp_path):
 # --------------------------------------------------------------------------------------------------
 # driver logs (captured strings)
 
-MESA_LOG = ("0:3(20): error: `undefined_thing' undeclared\n"
-            "0:200002(15): error: cannot construct `vec4' from a non-numeric data type\n")
-NVIDIA_LOG = ('0(3) : error C1008: undefined variable "undefined_thing"\n'
-              "2(200002) : warning C7050: \"x\" might be used before being initialized\n")
+MESA_LOG = (
+    "0:3(20): error: `undefined_thing' undeclared\n"
+    "0:200002(15): error: cannot construct `vec4' from a non-numeric data type\n"
+)
+NVIDIA_LOG = (
+    '0(3) : error C1008: undefined variable "undefined_thing"\n'
+    '2(200002) : warning C7050: "x" might be used before being initialized\n'
+)
 AMD_LOG = "ERROR: 0:3: 'undefined_thing' : undeclared identifier\nERROR: 1 compilation errors.  No code generated.\n"
 
 
 def _fake_source() -> ShaderSource:
-    return ShaderSource("", ("shaders/cbm.frag", "<defines>", "shaders/include/models.glsl"),
-                        (("#version 330 core", "", "o = vec4(undefined_thing);"), ("#define X",),
-                         ("float f() {", "    return x;", "}")))
+    return ShaderSource(
+        "",
+        ("shaders/cbm.frag", "<defines>", "shaders/include/models.glsl"),
+        (
+            ("#version 330 core", "", "o = vec4(undefined_thing);"),
+            ("#define X",),
+            ("float f() {", "    return x;", "}"),
+        ),
+    )
 
 
 @pytest.mark.parametrize("log", [MESA_LOG, NVIDIA_LOG, AMD_LOG], ids=["mesa", "nvidia", "amd"])
@@ -131,10 +169,13 @@ def test_parse_log_formats(log):
 
 
 def test_broken_shader_reports_file_and_line(gl_ctx, tmp_path):
-    loader = _loader(tmp_path, {
-        "broken.frag": '#version 330 core\n#include "helpers.glsl"\nout vec4 o;\nvoid main() { o = vec4(f()); }\n',
-        "helpers.glsl": "// helpers\nfloat f() {\n    return not_declared;\n}\n",
-    })
+    loader = _loader(
+        tmp_path,
+        {
+            "broken.frag": '#version 330 core\n#include "helpers.glsl"\nout vec4 o;\nvoid main() { o = vec4(f()); }\n',
+            "helpers.glsl": "// helpers\nfloat f() {\n    return not_declared;\n}\n",
+        },
+    )
     vert = ShaderLoader().load("mesh.vert")
     with pytest.raises(ShaderError) as info:
         build_program(gl_ctx, vert, loader.load("broken.frag", {"SOME_DEFINE": None}), "broken")
@@ -199,9 +240,14 @@ def twin(gl_ctx):
 
     def run(name: str, coef0, coef1=None, light=None, defines=None, softness=0.5, stereographic=False) -> np.ndarray:
         zeros = np.zeros((h, w, 4), np.float32)
-        arrays = {"coef0": coef0, "coef1": zeros if coef1 is None else coef1, "light": zeros if light is None else light}
-        textures = {k: float_texture(gl_ctx, np.pad(v, ((0, 0), (0, 0), (0, 4 - v.shape[-1]))))
-                    for k, v in arrays.items()}
+        arrays = {
+            "coef0": coef0,
+            "coef1": zeros if coef1 is None else coef1,
+            "light": zeros if light is None else light,
+        }
+        textures = {
+            k: float_texture(gl_ctx, np.pad(v, ((0, 0), (0, 0), (0, 4 - v.shape[-1])))) for k, v in arrays.items()
+        }
         program = renderer.build("twin.frag", {f"TWIN_{name.upper()}": None, **(defines or {})}, loader)
         try:
             uniforms = {"u_softness": softness} if name == "shadow_mask_value" else {}
@@ -274,8 +320,14 @@ def test_global_value_twin(twin, inputs, global_model, light_basis):
     c1 = c1.copy()
     if global_model == "gaussian":
         c1[..., 1] += 8.0  # some exponents reach the MAX_EXPONENT clamp
-    out = twin("global_value", c0, c1, d, defines={f"GLOBAL_{global_model.upper()}": None},
-               stereographic=light_basis == "stereographic")
+    out = twin(
+        "global_value",
+        c0,
+        c1,
+        d,
+        defines={f"GLOBAL_{global_model.upper()}": None},
+        stereographic=light_basis == "stereographic",
+    )
     want = global_value(np.concatenate([c0, c1], -1), d[..., 0], d[..., 1], global_model, light_basis)
     _close(out[..., 0], want)
 
@@ -286,8 +338,9 @@ def test_normals_twins(twin, inputs):
     _close(twin("normals_rgb", c0)[..., :3], normals_rgb(c0[..., :3]))
     coeffs = np.concatenate([c0, c1], -1)
     coeffs[::2, :, 0] = -np.abs(coeffs[::2, :, 0])  # rows with a0 < 0: many pixels with a PTM maximum
-    np.testing.assert_allclose(twin("ptm_normals", coeffs[..., :4], coeffs[..., 4:])[..., :3], ptm_normals(coeffs),
-                               atol=NORMALS_ATOL)
+    np.testing.assert_allclose(
+        twin("ptm_normals", coeffs[..., :4], coeffs[..., 4:])[..., :3], ptm_normals(coeffs), atol=NORMALS_ATOL
+    )
 
 
 def test_colour_twins(twin):

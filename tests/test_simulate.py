@@ -11,7 +11,16 @@ import pytest
 from cbm.fitting.colour import decode, grey
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.images import read_exr_rgb, read_image
-from cbm.fitting.simulate import SimOptions, _normals, checker_patterns, heldout_lights, render_truth, simulate, training_lights, visibility
+from cbm.fitting.simulate import (
+    SimOptions,
+    _normals,
+    checker_patterns,
+    heldout_lights,
+    render_truth,
+    simulate,
+    training_lights,
+    visibility,
+)
 from cbm.fitting.surfaces import SURFACES, make_surface
 
 SMALL = dict(size=64, n_lights=3, n_heldout=2, n_patterns=4)
@@ -72,8 +81,9 @@ def test_layout(capture: Path):
 
 
 def test_no_patterns(tmp_path: Path):
-    manifest = json.loads(simulate(tmp_path / "plain", SimOptions(**{**SMALL, "n_patterns": 0}),
-                                   progress=False).read_text())
+    manifest = json.loads(
+        simulate(tmp_path / "plain", SimOptions(**{**SMALL, "n_patterns": 0}), progress=False).read_text()
+    )
     assert all("patterns" not in e for e in manifest["lights"])
     assert not (tmp_path / "plain/patterns").exists()
 

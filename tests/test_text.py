@@ -8,12 +8,12 @@ import re
 import numpy as np
 import pytest
 
+from cbm.cli import main
 from cbm.fitting.errors import CbmError
 from cbm.fitting.text import benchmark, binarize, ica, threshold
-from cbm.cli import main
-
 
 # ---------------------------------------------------------------------------------------------- ICA
+
 
 def _sources(n: int = 20000, seed: int = 1) -> np.ndarray:
     rng = np.random.default_rng(seed)
@@ -36,10 +36,10 @@ def test_fastica_recovers_known_sources(variant):
 
 def test_fastica_reduces_many_mixtures_and_svd_bss_separates():
     s = _sources()
-    a = np.random.default_rng(3).normal(size=(8, 3))                  # 8 mixtures of 3 sources
+    a = np.random.default_rng(3).normal(size=(8, 3))  # 8 mixtures of 3 sources
     r = ica.fastica(a @ s, n_components=3)
     assert r.sources.shape == (3, s.shape[1]) and ica.match_sources(r.sources, s).min() > 0.99
-    b = ica.svd_bss(a[:3] @ s)                                        # smooth sources: lag-1 statistics differ
+    b = ica.svd_bss(a[:3] @ s)  # smooth sources: lag-1 statistics differ
     assert ica.match_sources(b.sources, s).min() > 0.99
 
 
@@ -54,30 +54,32 @@ def test_fastica_is_seeded_and_rejects_bad_input():
 
 # ----------------------------------------------------------------------------------------- thresholds
 
+
 def _brute(hist: np.ndarray, kind: str) -> int:
     i = np.arange(len(hist), dtype=float)
     best, best_t = None, 0
     for t in range(len(hist) - 1):
-        h1, h2 = hist[: t + 1], hist[t + 1:]
+        h1, h2 = hist[: t + 1], hist[t + 1 :]
         w1, w2 = h1.sum(), h2.sum()
         if kind == "otsu":
             if w1 == 0 or w2 == 0:
                 val = 0.0
             else:
-                m1, m2 = (h1 * i[: t + 1]).sum() / w1, (h2 * i[t + 1:]).sum() / w2
+                m1, m2 = (h1 * i[: t + 1]).sum() / w1, (h2 * i[t + 1 :]).sum() / w2
                 val = w1 * w2 * (m1 - m2) ** 2
             better = best is None or val > best
         else:
             if w1 == 0 or w2 == 0:
                 continue
-            m1, m2 = (h1 * i[: t + 1]).sum() / w1, (h2 * i[t + 1:]).sum() / w2
+            m1, m2 = (h1 * i[: t + 1]).sum() / w1, (h2 * i[t + 1 :]).sum() / w2
             v1 = (h1 * (i[: t + 1] - m1) ** 2).sum() / w1
-            v2 = (h2 * (i[t + 1:] - m2) ** 2).sum() / w2
+            v2 = (h2 * (i[t + 1 :] - m2) ** 2).sum() / w2
             if v1 <= 1e-12 or v2 <= 1e-12:
                 continue
             p1, p2 = w1 / hist.sum(), w2 / hist.sum()
-            val = (1 + 2 * (p1 * np.log(np.sqrt(v1)) + p2 * np.log(np.sqrt(v2)))
-                   - 2 * (p1 * np.log(p1) + p2 * np.log(p2)))
+            val = (
+                1 + 2 * (p1 * np.log(np.sqrt(v1)) + p2 * np.log(np.sqrt(v2))) - 2 * (p1 * np.log(p1) + p2 * np.log(p2))
+            )
             better = best is None or val < best - 1e-12
         if better:
             best, best_t = val, t
@@ -100,18 +102,18 @@ def test_bimodal_threshold_separates_modes():
     img = np.concatenate([rng.normal(60, 8, 500), rng.normal(190, 12, 1500)])
     truth = np.arange(img.size) < 500
     for method in ("otsu", "kittler"):
-        t = threshold.global_threshold(img, method)       # any split in the empty gap is optimal
+        t = threshold.global_threshold(img, method)  # any split in the empty gap is optimal
         assert np.mean(threshold.apply(img, t, "dark") == truth) > 0.999
 
 
 def _slow_local(img: np.ndarray, window: int):
     r = window // 2
-    pad = np.pad(img, r, mode="symmetric")                 # = scipy.ndimage 'reflect'
+    pad = np.pad(img, r, mode="symmetric")  # = scipy.ndimage 'reflect'
     m = np.empty_like(img)
     s = np.empty_like(img)
     for y in range(img.shape[0]):
         for x in range(img.shape[1]):
-            patch = pad[y: y + window, x: x + window]
+            patch = pad[y : y + window, x : x + window]
             m[y, x], s[y, x] = patch.mean(), patch.std()
     return m, s
 
@@ -127,6 +129,7 @@ def test_niblack_sauvola_match_per_pixel_loop(window):
 
 
 # ---------------------------------------------------------------------------------------- binarizer
+
 
 @pytest.fixture(scope="module")
 def word(shadowed_word) -> tuple[np.ndarray, np.ndarray]:
@@ -170,6 +173,7 @@ def test_benchmark_deterministic_and_target_holds():
 
 # ---------------------------------------------------------------------------------------------- CLI
 
+
 def _text_percent(printed: str) -> float:
     """The text share a ``cbm binarize`` line reports: "wrote OUT (...; 20.2% text pixels)"."""
     match = re.search(r"; (\d+\.\d)% text pixels\)$", printed.strip())
@@ -182,8 +186,12 @@ def test_cli_binarize_writes_mask_and_components(tmp_path, capsys, word):
 
     img, truth = word
     write_png(tmp_path / "w.png", img)
-    assert main(["binarize", str(tmp_path / "w.png"), "-o", str(tmp_path / "m.png"),
-                 "--components", str(tmp_path / "ics")]) == 0
+    assert (
+        main(
+            ["binarize", str(tmp_path / "w.png"), "-o", str(tmp_path / "m.png"), "--components", str(tmp_path / "ics")]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert printed.startswith(f"wrote {tmp_path / 'm.png'} (component ") and " of 6, " in printed
     m = read_image(tmp_path / "m.png")
@@ -219,8 +227,21 @@ def test_cli_errors(tmp_path, capsys, word):
     one_line("constant")
     img, _ = word
     write_png(tmp_path / "w.png", img)
-    assert main(["binarize", str(tmp_path / "w.png"), "-o", str(tmp_path / "m.png"), "--method", "otsu",
-                 "--components", str(tmp_path / "c")]) == 2
+    assert (
+        main(
+            [
+                "binarize",
+                str(tmp_path / "w.png"),
+                "-o",
+                str(tmp_path / "m.png"),
+                "--method",
+                "otsu",
+                "--components",
+                str(tmp_path / "c"),
+            ]
+        )
+        == 2
+    )
     one_line("--components is only for --method ica or bss")
     assert not (tmp_path / "c").exists()
     assert main(["eval-text", "--n", "0"]) == 2
@@ -246,11 +267,27 @@ def test_cli_inscription_on_real_capture(tmp_path, capsys, real_capture):
     from cbm.fitting.io.images import read_image
 
     out = tmp_path / "t.png"
-    assert main(["inscription", str(real_capture), "-o", str(out), "--scale", "0.25",
-                 "--mask", str(tmp_path / "m.png"), "--components", str(tmp_path / "c")]) == 0
+    assert (
+        main(
+            [
+                "inscription",
+                str(real_capture),
+                "-o",
+                str(out),
+                "--scale",
+                "0.25",
+                "--mask",
+                str(tmp_path / "m.png"),
+                "--components",
+                str(tmp_path / "c"),
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
-    assert re.match(rf"wrote {re.escape(str(out))} \(component [0-2] of 3 from 72 photos, (dark|light) text\)",
-                    printed), printed
+    assert re.match(
+        rf"wrote {re.escape(str(out))} \(component [0-2] of 3 from 72 photos, (dark|light) text\)", printed
+    ), printed
     text, mask = read_image(out), read_image(tmp_path / "m.png")
     assert text.shape == mask.shape == (99, 100, 3)  # 402x395 photos at a quarter
     assert np.ptp(text, axis=-1).max() == 0 and text.std() > 1.0  # a grey picture with something in it
@@ -262,7 +299,7 @@ def test_cli_inscription_on_real_capture(tmp_path, capsys, real_capture):
 
 def test_grey_input_gives_one_component_per_representation(word):
     img, truth = word
-    g = np.repeat(benchmark.grey(img).round().astype(np.uint8)[:, :, None], 3, axis=2)   # R = G = B: rank 1
+    g = np.repeat(benchmark.grey(img).round().astype(np.uint8)[:, :, None], 3, axis=2)  # R = G = B: rank 1
     comps = binarize.components(g)
     assert comps.shape == (2, *truth.shape)
     assert binarize.binarize(g).shape == truth.shape

@@ -16,11 +16,11 @@ import pytest
 
 from cbm.fitting.io.images import read_image, write_exr_rgb
 from cbm.fitting.io.modelfile import read_model
+from cbm.fitting.models.views import Mode
 from cbm.viewer import app as viewer_app
 from cbm.viewer.app import App, AppOptions, resolve_platform, sample_model_file
 from cbm.viewer.choices import Platform
 from cbm.viewer.headless import render_image
-from cbm.fitting.models.views import Mode
 from cbm.viewer.ui import state as st
 from cbm.viewer.ui.input import Action, InputFrame, drag_frames, handle_input
 from cbm.viewer.ui.state import Geometry, Level, ViewerState, ViewRect
@@ -47,7 +47,7 @@ def same_picture(a: np.ndarray, b: np.ndarray) -> bool:
 def app(tmp_path_factory):
     folder = tmp_path_factory.mktemp("viewer")
     # a context the session made before (conftest's gl_ctx) must be current again afterwards
-    previous = getattr(moderngl, "_store").default_context
+    previous = moderngl._store.default_context
     cwd = os.getcwd()
     os.chdir(folder)  # anything written into the working folder (imgui.ini) would land here
     try:
@@ -174,16 +174,20 @@ def test_split_shows_ptm_left_and_cbm_right(app):
     view = app.render_view().astype(int)
     h, w = view.shape[:2]
     camera = s.camera(app.extent)
-    expected = {m: render_image(s.model, m, s.scene_lights(), size=(w, h), camera=camera, filter=s.filter,
-                                ctx=app.ctx).astype(int) for m in ("ptm", "cbm")}
+    expected = {
+        m: render_image(s.model, m, s.scene_lights(), size=(w, h), camera=camera, filter=s.filter, ctx=app.ctx).astype(
+            int
+        )
+        for m in ("ptm", "cbm")
+    }
     x = round(0.4 * w)
     half = int(math.ceil(s.view().divider_px / 2.0)) + 1  # the divider line, whole pixels either side
-    left, right = view[:, :x - half], view[:, x + half:]
-    assert np.abs(left - expected["ptm"][:, :x - half]).max() <= SAME_FRAME_TOL
-    assert np.abs(right - expected["cbm"][:, x + half:]).max() <= SAME_FRAME_TOL
+    left, right = view[:, : x - half], view[:, x + half :]
+    assert np.abs(left - expected["ptm"][:, : x - half]).max() <= SAME_FRAME_TOL
+    assert np.abs(right - expected["cbm"][:, x + half :]).max() <= SAME_FRAME_TOL
     # and the two models really differ there, so the halves are not interchangeable
-    assert np.abs(left - expected["cbm"][:, :x - half]).mean() > 1.0
-    assert (view[h // 2, x - 1:x + 1] == 255).all()  # the white divider (drawn on the plane)
+    assert np.abs(left - expected["cbm"][:, : x - half]).mean() > 1.0
+    assert (view[h // 2, x - 1 : x + 1] == 255).all()  # the white divider (drawn on the plane)
 
 
 def test_dragging_a_light_changes_the_picture(app):
@@ -207,9 +211,14 @@ def test_camera_drag_pans_and_wheel_zooms_the_plane(app):
     run_frames(app, drag_frames((cx, cy), (cx + 40, cy)))
     assert app.state.pan[0] < 0 and app.state.pan[1] == pytest.approx(0.0)
     run_frames(app, [InputFrame(mouse=(cx, cy), wheel=2.0)])
-    assert app.state.zoom == pytest.approx(1.15 ** 2)
-    run_frames(app, [InputFrame(mouse=(cx, cy), pressed=True, down=True, double_clicked=True),
-                     InputFrame(mouse=(cx, cy), released=True)])
+    assert app.state.zoom == pytest.approx(1.15**2)
+    run_frames(
+        app,
+        [
+            InputFrame(mouse=(cx, cy), pressed=True, down=True, double_clicked=True),
+            InputFrame(mouse=(cx, cy), released=True),
+        ],
+    )
     assert app.state.zoom == 1.0 and app.state.pan == (0.0, 0.0)
 
 
@@ -323,11 +332,16 @@ def test_bad_files_keep_the_current_model(app, tmp_path):
 
 
 def test_opening_another_model(app, tmp_path):
-    from cbm.fitting.io.modelfile import Model, PTM_CHANNELS, read_model, write_model
+    from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, read_model, write_model
 
     h, w = 24, 40
-    ptm_only = Model({c: np.full((h, w), 0.3 if c.startswith("ptm.a5") or c[-1] in "RGB" else 0.0, np.float32)
-                      for c in PTM_CHANNELS}, {"color_space": "srgb"})
+    ptm_only = Model(
+        {
+            c: np.full((h, w), 0.3 if c.startswith("ptm.a5") or c[-1] in "RGB" else 0.0, np.float32)
+            for c in PTM_CHANNELS
+        },
+        {"color_space": "srgb"},
+    )
     path = tmp_path / "flat.exr"
     write_model(path, ptm_only)
     with sample_model_file() as sample:
@@ -369,8 +383,21 @@ def test_cbm_view_scripted_run(tmp_path, monkeypatch, capsys):
 
     monkeypatch.chdir(tmp_path)
     shot = tmp_path / "split.png"
-    args = ["view", "--frames", "3", "--screenshot", str(shot), "--mode", "split", "--lights", "2",
-            "--animate", "--size", "640x360", "--fps"]
+    args = [
+        "view",
+        "--frames",
+        "3",
+        "--screenshot",
+        str(shot),
+        "--mode",
+        "split",
+        "--lights",
+        "2",
+        "--animate",
+        "--size",
+        "640x360",
+        "--fps",
+    ]
     assert main(args + ["--with-panels"]) == 0
     out = capsys.readouterr().out
     assert "fps" in out and "wrote" in out
@@ -379,7 +406,7 @@ def test_cbm_view_scripted_run(tmp_path, monkeypatch, capsys):
     assert main(args) == 0
     view = read_image(shot)
     assert view.shape[0] == 360 and view.shape[1] < 640
-    assert np.abs(panels[:, 640 - view.shape[1]:].astype(int) - view).mean() < 3.0  # overlays differ a little
+    assert np.abs(panels[:, 640 - view.shape[1] :].astype(int) - view).mean() < 3.0  # overlays differ a little
     assert not (tmp_path / "imgui.ini").exists()
 
 
@@ -445,8 +472,8 @@ def test_independent_component_view(app):
         st.set_ic_view(s, k)
         shown = app.step(dt=0.0, read_window=True)
         view = app.render_view()
-        assert np.abs(shown[:, x0:].astype(int) - plain[:, x0:]).mean() > 5.0   # the screenshot changed
-        assert np.ptp(shown[body, x0:], axis=-1).max() == 0                     # grey
+        assert np.abs(shown[:, x0:].astype(int) - plain[:, x0:]).mean() > 5.0  # the screenshot changed
+        assert np.ptp(shown[body, x0:], axis=-1).max() == 0  # grey
         want = component_view(view.astype(np.float32) / 255.0, k - 1)
         got = shown[body, x0:, 0].astype(np.float32) / 255.0
         err = min(np.abs(got - want[body]).mean(), np.abs(got - (1.0 - want[body])).mean())

@@ -20,30 +20,30 @@ import dataclasses
 import math
 import os
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Callable, ClassVar, Iterator
-
-import numpy as np
+from typing import ClassVar
 
 import imgui_bundle  # noqa: F401  (first: makes the glfw package load imgui_bundle's libglfw)
-from imgui_bundle import imgui
 
-import glfw  # noqa: E402  (after imgui_bundle, see above)
-import moderngl  # noqa: E402
+# isort: split
+import glfw  # after imgui_bundle, see above
+import moderngl
+import numpy as np
+from imgui_bundle import imgui
 
 from cbm.assets import asset
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.images import write_png
-from cbm.fitting.io.modelfile import Model
 from cbm.fitting.io.model_loader import load_any_model
-
-from cbm.viewer.choices import Platform
-from cbm.viewer.gl import context as glcontext
-from cbm.viewer.component_overlay import IC_INTERVAL, ComponentOverlay
-from cbm.viewer.meshes import Mesh, load_mesh, plane, sphere, teapot
+from cbm.fitting.io.modelfile import Model
 from cbm.fitting.models.views import Component, Mode
+from cbm.viewer.choices import Platform
+from cbm.viewer.component_overlay import IC_INTERVAL, ComponentOverlay
+from cbm.viewer.gl import context as glcontext
+from cbm.viewer.meshes import Mesh, load_mesh, plane, sphere, teapot
 from cbm.viewer.renderer import Output, Renderer
 from cbm.viewer.ui import panels
 from cbm.viewer.ui import state as st
@@ -161,15 +161,25 @@ class App:
 
     def _open_window(self):
         glfw.set_error_callback(self._on_glfw_error)
-        hint = {Platform.AUTO: glfw.ANY_PLATFORM, Platform.X11: glfw.PLATFORM_X11,
-                Platform.WAYLAND: glfw.PLATFORM_WAYLAND, Platform.NULL: glfw.PLATFORM_NULL}[self.platform]
+        hint = {
+            Platform.AUTO: glfw.ANY_PLATFORM,
+            Platform.X11: glfw.PLATFORM_X11,
+            Platform.WAYLAND: glfw.PLATFORM_WAYLAND,
+            Platform.NULL: glfw.PLATFORM_NULL,
+        }[self.platform]
         glfw.init_hint(glfw.PLATFORM, hint)
         if not glfw.init():
-            raise CbmError(f"cannot start glfw on the {self.platform.value} platform ({self._last_glfw_error()}); "
-                           f"without a display run with --platform null (EGL), or under Xvfb (xvfb-run cbm view)")
+            raise CbmError(
+                f"cannot start glfw on the {self.platform.value} platform ({self._last_glfw_error()}); "
+                f"without a display run with --platform null (EGL), or under Xvfb (xvfb-run cbm view)"
+            )
         # the NULL platform has no native context API: EGL (surfaceless Mesa / the GPU's driver).
         # On X11 or Wayland try the native API first, EGL second.
-        apis = [glfw.EGL_CONTEXT_API] if self.platform is Platform.NULL else [glfw.NATIVE_CONTEXT_API, glfw.EGL_CONTEXT_API]
+        apis = (
+            [glfw.EGL_CONTEXT_API]
+            if self.platform is Platform.NULL
+            else [glfw.NATIVE_CONTEXT_API, glfw.EGL_CONTEXT_API]
+        )
         w, h = self.options.size
         for api in apis:
             glfw.default_window_hints()
@@ -187,9 +197,11 @@ class App:
                 glfw.make_context_current(window)
                 glfw.swap_interval(1 if self.options.vsync else 0)
                 return window
-        raise CbmError(f"cannot open a {w}x{h} OpenGL 3.3 window on the {self.platform.value} platform "
-                       f"({self._last_glfw_error()}); install the GL stack: sudo apt-get install -y "
-                       f"{' '.join(glcontext.GL_PACKAGES)}")
+        raise CbmError(
+            f"cannot open a {w}x{h} OpenGL 3.3 window on the {self.platform.value} platform "
+            f"({self._last_glfw_error()}); install the GL stack: sudo apt-get install -y "
+            f"{' '.join(glcontext.GL_PACKAGES)}"
+        )
 
     def _detect_context(self) -> moderngl.Context:
         """The moderngl context of the window's (current) GL context.
@@ -202,8 +214,10 @@ class App:
             moderngl.init_context()
             ctx = moderngl.get_context()
         except Exception as exc:  # the loader raises bare Exceptions / RuntimeErrors
-            raise CbmError(f"cannot use the window's OpenGL context ({' '.join(str(exc).split())}); install the "
-                           f"GL stack: sudo apt-get install -y {' '.join(glcontext.GL_PACKAGES)}") from None
+            raise CbmError(
+                f"cannot use the window's OpenGL context ({' '.join(str(exc).split())}); install the "
+                f"GL stack: sudo apt-get install -y {' '.join(glcontext.GL_PACKAGES)}"
+            ) from None
         if ctx.version_code < glcontext.REQUIRED_GL:
             version = ctx.version_code
             ctx.release()
@@ -233,10 +247,12 @@ class App:
 
     def _initial_state(self) -> ViewerState:
         o = self.options
-        state = ViewerState(window_size=tuple(glfw.get_window_size(self._window)),
-                            screenshot_dir=o.screenshot_dir or Path.cwd(),
-                            can_browse=panels.native_dialogs_available(self.platform is Platform.NULL),
-                            gl_renderer=glcontext.describe(self.ctx))
+        state = ViewerState(
+            window_size=tuple(glfw.get_window_size(self._window)),
+            screenshot_dir=o.screenshot_dir or Path.cwd(),
+            can_browse=panels.native_dialogs_available(self.platform is Platform.NULL),
+            gl_renderer=glcontext.describe(self.ctx),
+        )
         self.state = state
         state.sidebar_width *= max(glfw.get_window_content_scale(self._window)[0], 1.0)
         self._meshes: dict[str, Mesh] = {}
@@ -285,8 +301,10 @@ class App:
             limit = int(self.ctx.info["GL_MAX_TEXTURE_SIZE"])
             if max(model.shape) > limit:
                 h, w = model.shape
-                raise CbmError(f"{path}: {w}x{h} is larger than this GL's textures ({limit} pixels a side); "
-                               f"refit it with cbm fit --scale")
+                raise CbmError(
+                    f"{path}: {w}x{h} is larger than this GL's textures ({limit} pixels a side); "
+                    f"refit it with cbm fit --scale"
+                )
         except CbmError as exc:
             state.error(f"kept {state.model_name}: {exc}")
             return False
@@ -339,8 +357,9 @@ class App:
         x0 = min(int(round(rect.x * sx)), max(fb_w - 1, 0))
         return (fb_w, fb_h), (x0, 0), (max(fb_w - x0, 1), max(fb_h, 1))
 
-    def step(self, inputs: InputFrame | None = None, dt: float | None = None, read_window: bool = False,
-             wait: float = 0.0) -> np.ndarray | None:
+    def step(
+        self, inputs: InputFrame | None = None, dt: float | None = None, read_window: bool = False, wait: float = 0.0
+    ) -> np.ndarray | None:
         """One frame.  ``inputs``: this frame's input (default: what imgui got from glfw);
         ``dt``: seconds of animation (default: imgui's frame time); ``read_window``: return the
         window as drawn, panels included, (H, W, 3) uint8; ``wait``: block up to that long for events."""
@@ -385,7 +404,9 @@ class App:
         state.stats.add(seconds)
         return window_image if read_window else None
 
-    def _draw_view(self, target: moderngl.Framebuffer | None, origin: tuple[int, int], size: tuple[int, int]) -> np.ndarray | None:
+    def _draw_view(
+        self, target: moderngl.Framebuffer | None, origin: tuple[int, int], size: tuple[int, int]
+    ) -> np.ndarray | None:
         """The model in the view: into ``target`` at ``origin``, or offscreen (returned) for None."""
         state = self.state
         lights = state.scene_lights()
@@ -400,11 +421,22 @@ class App:
             state.mode, state.component = state.available_modes()[0], None
         return None
 
-    def _draw_component_view(self, screen: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int]) -> None:
+    def _draw_component_view(
+        self, screen: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int]
+    ) -> None:
         """The IC view over the view rectangle (see :class:`ComponentOverlay`)."""
         state = self.state
-        key = (state.ic_view, repr(state.view()), repr(state.scene_lights()), repr(state.camera(self.extent)),
-               state.geometry, state.mesh_name, id(state.model), size)
+        key = (
+            state.ic_view,
+            repr(state.view()),
+            repr(state.scene_lights()),
+            repr(state.camera(self.extent)),
+            state.geometry,
+            state.mesh_name,
+            id(state.model),
+            size,
+        )
+
         def render() -> np.ndarray:
             image = self._draw_view(None, (0, 0), size)
             if image is None:
@@ -519,7 +551,7 @@ class App:
         if App._windows_open == 0:
             glfw.terminate()
 
-    def __enter__(self) -> "App":
+    def __enter__(self) -> App:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -541,8 +573,13 @@ class ScriptResult:
     mode: str  # the view mode shown (the default resolves per model)
 
 
-def run_scripted(options: AppOptions, frames: int, screenshot: Path | None = None, with_panels: bool = False,
-                 on_frame: Callable[[App, int], None] | None = None) -> ScriptResult:
+def run_scripted(
+    options: AppOptions,
+    frames: int,
+    screenshot: Path | None = None,
+    with_panels: bool = False,
+    on_frame: Callable[[App, int], None] | None = None,
+) -> ScriptResult:
     """Draw ``frames`` frames (animated time advancing 1/30 s each), write ``screenshot`` of the
     last one (the view, or with its panels the whole window), and report the frame rate."""
     if frames < 1:
@@ -558,8 +595,16 @@ def run_scripted(options: AppOptions, frames: int, screenshot: Path | None = Non
         if screenshot is not None:
             write_png(screenshot, image if with_panels else app.render_view())
         _, _, view = app._framebuffer_view()
-        return ScriptResult(frames, app.times.fps(), 1000.0 * app.times.seconds[0], view, app.state.window_size,
-                            app.state.gl_renderer, screenshot, app.state.mode.value)
+        return ScriptResult(
+            frames,
+            app.times.fps(),
+            1000.0 * app.times.seconds[0],
+            view,
+            app.state.window_size,
+            app.state.gl_renderer,
+            screenshot,
+            app.state.mode.value,
+        )
 
 
 def run(options: AppOptions) -> None:

@@ -2,7 +2,8 @@
 
 Frames are drawn on the plane at texel = pixel into the 8-bit target; each is synced with
 ``glFinish`` and the median of several is reported, PTM and CBM frames alternating (the first draw
-of a program, which JIT-compiles the shader on llvmpipe, is not counted).  The numpy time is one ``render_ptm`` / ``render_cbm`` of
+of a program, which JIT-compiles the shader on llvmpipe, is not counted).  The numpy time is one
+``render_ptm`` / ``render_cbm`` of
 the same frame.  Every heading names the GL renderer.
 """
 
@@ -10,22 +11,21 @@ from __future__ import annotations
 
 import statistics
 import time
-from typing import Sequence
+from collections.abc import Sequence
 
 import moderngl
 import numpy as np
 
 from cbm.fitting.bench import machine
-from cbm.fitting.models.reference import render
 from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model
-
+from cbm.fitting.models.reference import render
+from cbm.fitting.models.views import Mode
 from cbm.viewer.camera import PlaneCamera
 from cbm.viewer.gl import context as glcontext
 from cbm.viewer.gl.context import describe, renderer_name
 from cbm.viewer.headless import DEFAULT_LIGHT
 from cbm.viewer.lights import orbit_lights
 from cbm.viewer.meshes import plane
-from cbm.fitting.models.views import Mode
 from cbm.viewer.renderer import Output, Renderer, View
 
 SIZES = (512, 1024, 2048)
@@ -56,18 +56,22 @@ def synthetic_model(height: int, width: int | None = None, seed: int = 0) -> Mod
     g = 0.03 * rho  # global term ~ g exp(-(lu^2 + lv^2)) ~ g (1 - lu^2 - lv^2): PTM = unshadowed direct + that
     planes = [-g, -g, zero, rho * nx, rho * ny, rho * nz + g]
     planes += [tint[..., i] for i in range(3)]
-    planes += [zero, zero, zero, 3.0 * nx, 3.0 * ny, np.full_like(nx, 0.6)]        # shadow classifier
-    planes += [rho * nx, rho * ny, rho * nz]                                       # direct (bilinear)
-    planes += [0.5 * warm, 2 * nx * nz, 2 * ny * nz, np.full_like(nx, 0.08)]       # specular lobe
-    planes += [one, one, zero, zero, zero, np.log(g)]                              # Gaussian global
+    planes += [zero, zero, zero, 3.0 * nx, 3.0 * ny, np.full_like(nx, 0.6)]  # shadow classifier
+    planes += [rho * nx, rho * ny, rho * nz]  # direct (bilinear)
+    planes += [0.5 * warm, 2 * nx * nz, 2 * ny * nz, np.full_like(nx, 0.08)]  # specular lobe
+    planes += [one, one, zero, zero, zero, np.log(g)]  # Gaussian global
     planes += [tint[..., i] for i in range(3)] + [tint[..., i] ** 2 for i in range(3)] + [one] * 3
     channels = {name: np.ascontiguousarray(p, dtype=np.float32) for name, p in zip(PTM_CHANNELS + CBM_CHANNELS, planes)}
-    meta = {"color_space": "srgb", "cbm": {"global_model": "gaussian", "direct_model": "bilinear", "shadow_softness": 0.5}}
+    meta = {
+        "color_space": "srgb",
+        "cbm": {"global_model": "gaussian", "direct_model": "bilinear", "shadow_softness": 0.5},
+    }
     return Model(channels, meta)
 
 
-def _frame_ms(renderer: Renderer, lights, views: dict[str, View], camera, size: tuple[int, int],
-              frames: int) -> dict[str, float]:
+def _frame_ms(
+    renderer: Renderer, lights, views: dict[str, View], camera, size: tuple[int, int], frames: int
+) -> dict[str, float]:
     """Median ms per frame of each view; the views' frames alternate, so that a machine whose
     speed drifts (shared CPUs) slows them alike and their ratio holds."""
     for view in views.values():  # the first draw of a program JIT-compiles it: not counted
@@ -89,20 +93,27 @@ def _numpy_ms(model: Model, which: str, lights) -> float:
     return 1000.0 * (time.perf_counter() - t0)
 
 
-def render_benchmark(sizes: Sequence[int] = SIZES, light_counts: Sequence[int] = LIGHT_COUNTS,
-                     frames: int = FRAMES, with_numpy: bool = True) -> str:
+def render_benchmark(
+    sizes: Sequence[int] = SIZES,
+    light_counts: Sequence[int] = LIGHT_COUNTS,
+    frames: int = FRAMES,
+    with_numpy: bool = True,
+) -> str:
     """The benchmark table as text: one line per (size, lights), PTM and CBM, GPU and numpy."""
     with glcontext.standalone() as ctx:
         return _benchmark(ctx, sizes, light_counts, frames, with_numpy)
 
 
-def _benchmark(ctx: moderngl.Context, sizes: Sequence[int], light_counts: Sequence[int], frames: int,
-               with_numpy: bool) -> str:
+def _benchmark(
+    ctx: moderngl.Context, sizes: Sequence[int], light_counts: Sequence[int], frames: int, with_numpy: bool
+) -> str:
     tag = renderer_name(ctx).split()[0]  # "llvmpipe", or the GPU's first word, on every line
-    lines = [f"render benchmark on {describe(ctx)}",
-             f"  CPU: {machine()}; median of {frames} frames, glFinish after each; plane, texel = pixel, 8-bit out",
-             f"{'size':>6} {'lights':>6} {'PTM ms':>8} {'CBM ms':>8} {'CBM/PTM':>8} {'CBM fps':>8} "
-             f"{'numpy PTM ms':>13} {'numpy CBM ms':>13}  renderer"]
+    lines = [
+        f"render benchmark on {describe(ctx)}",
+        f"  CPU: {machine()}; median of {frames} frames, glFinish after each; plane, texel = pixel, 8-bit out",
+        f"{'size':>6} {'lights':>6} {'PTM ms':>8} {'CBM ms':>8} {'CBM/PTM':>8} {'CBM fps':>8} "
+        f"{'numpy PTM ms':>13} {'numpy CBM ms':>13}  renderer",
+    ]
     views = {m: View(mode=Mode(m)) for m in ("ptm", "cbm")}
     with Renderer(ctx) as renderer:
         for size in sizes:
@@ -116,6 +127,8 @@ def _benchmark(ctx: moderngl.Context, sizes: Sequence[int], light_counts: Sequen
             for n in light_counts:  # numpy after the GPU frames of this size, so as not to disturb them
                 cpu = " ".join(f"{_numpy_ms(model, m, rings[n]):13.0f}" if with_numpy else f"{'-':>13}" for m in views)
                 g = gpu[n]
-                lines.append(f"{size:>6} {n:>6} {g['ptm']:8.1f} {g['cbm']:8.1f} {g['cbm'] / g['ptm']:8.2f} "
-                             f"{1000.0 / g['cbm']:8.1f} {cpu}  {tag}")
+                lines.append(
+                    f"{size:>6} {n:>6} {g['ptm']:8.1f} {g['cbm']:8.1f} {g['cbm'] / g['ptm']:8.2f} "
+                    f"{1000.0 / g['cbm']:8.1f} {cpu}  {tag}"
+                )
     return "\n".join(lines)

@@ -119,7 +119,9 @@ def parse_camera(text: str) -> OrbitCamera:
     try:
         az, el, dist = (float(v) for v in text.split(","))
     except ValueError:
-        raise CbmError(f"--camera '{text}': expected az,el,dist (degrees, degrees, distance), e.g. -35,15,3.2") from None
+        raise CbmError(
+            f"--camera '{text}': expected az,el,dist (degrees, degrees, distance), e.g. -35,15,3.2"
+        ) from None
     if not (math.isfinite(az) and math.isfinite(el) and math.isfinite(dist)) or dist <= 0 or abs(el) >= 90:
         raise CbmError(f"--camera '{text}': need a finite azimuth, |elevation| < 90 and distance > 0")
     return OrbitCamera(az, el, dist)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import moderngl
 import numpy as np
@@ -35,8 +35,9 @@ class ComponentOverlay:
         self.ctx = ctx
         self.interval = interval
         loader = ShaderLoader()
-        self.program = build_program(ctx, loader.load(self.VERTEX_SHADER), loader.load(self.FRAGMENT_SHADER),
-                                     self.FRAGMENT_SHADER)
+        self.program = build_program(
+            ctx, loader.load(self.VERTEX_SHADER), loader.load(self.FRAGMENT_SHADER), self.FRAGMENT_SHADER
+        )
         self.vao = ctx.vertex_array(self.program.gl, [])  # screen.vert needs no vertex buffers
         self.texture: moderngl.Texture | None = None
         self.key: tuple | None = None
@@ -50,8 +51,12 @@ class ComponentOverlay:
         if key == self.key:
             return
         # throttle only a view that keeps changing; a new component or size is shown at once
-        if (self.grey is not None and self.grey.shape == size[::-1] and index == self.index
-                and now - self.computed_at < self.interval):
+        if (
+            self.grey is not None
+            and self.grey.shape == size[::-1]
+            and index == self.index
+            and now - self.computed_at < self.interval
+        ):
             return
         from cbm.fitting.text.applications import component_view
 

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import contextlib
 import math
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Sequence
 
 import moderngl
 import numpy as np
@@ -18,16 +18,15 @@ import numpy as np
 from cbm.fitting.enhance import Enhance, EnhanceParams
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.images import write_png
-from cbm.fitting.lights import MAX_LIGHTS, Light, make_light
 from cbm.fitting.io.modelfile import Model
-
+from cbm.fitting.lights import MAX_LIGHTS, Light, make_light
+from cbm.fitting.models.views import Component, Mode
 from cbm.viewer.camera import Camera, OrbitCamera, PlaneCamera
+from cbm.viewer.choices import Filter
 from cbm.viewer.gl import context as glcontext
 from cbm.viewer.lights import SceneLight, orbit_lights
 from cbm.viewer.meshes import Mesh, get_mesh
-from cbm.fitting.models.views import Component, Mode
 from cbm.viewer.renderer import Output, Renderer, View, background
-from cbm.viewer.choices import Filter
 
 DEFAULT_LIGHT = make_light((0.5, 0.5, 0.707))
 #: frame size on meshes other than the plane (the plane defaults to the texture's size)
@@ -44,10 +43,18 @@ class Shot:
     view: View
 
 
-def make_shot(model: Model, mode: str | Mode = Mode.CBM, size: tuple[int, int] | None = None,
-              mesh: str | Mesh = "plane", camera: Camera | None = None, exposure: float = 1.0,
-              component: str | Component | None = None, filter: Filter | None = None,
-              enhance: str | Enhance | None = None, enhance_params: EnhanceParams = EnhanceParams()) -> Shot:
+def make_shot(
+    model: Model,
+    mode: str | Mode = Mode.CBM,
+    size: tuple[int, int] | None = None,
+    mesh: str | Mesh = "plane",
+    camera: Camera | None = None,
+    exposure: float = 1.0,
+    component: str | Component | None = None,
+    filter: Filter | None = None,
+    enhance: str | Enhance | None = None,
+    enhance_params: EnhanceParams = EnhanceParams(),
+) -> Shot:
     """Resolve defaults: the plane is seen orthographically at the texture's size, texel = pixel,
     nearest-filtered; other meshes at 800x600 through an orbit camera, trilinear-filtered.
     ``enhance`` selects an enhancement view (cbm.fitting.enhance.Enhance) with ``enhance_params``."""
@@ -60,11 +67,15 @@ def make_shot(model: Model, mode: str | Mode = Mode.CBM, size: tuple[int, int] |
         size = (w, h) if is_plane else DEFAULT_MESH_SIZE
     if size[0] <= 0 or size[1] <= 0:
         raise CbmError(f"--size {size[0]}x{size[1]}: width and height must be positive")
-    view = View(mode=Mode(mode), component=None if component is None else Component(component),
-                exposure=float(exposure),
-                filter=filter or (Filter.NEAREST if is_plane and isinstance(camera, PlaneCamera) else Filter.LINEAR),
-                background=background(is_plane),
-                enhance=None if enhance is None else Enhance(enhance), enhance_params=enhance_params)
+    view = View(
+        mode=Mode(mode),
+        component=None if component is None else Component(component),
+        exposure=float(exposure),
+        filter=filter or (Filter.NEAREST if is_plane and isinstance(camera, PlaneCamera) else Filter.LINEAR),
+        background=background(is_plane),
+        enhance=None if enhance is None else Enhance(enhance),
+        enhance_params=enhance_params,
+    )
     return Shot(mesh, camera, (int(size[0]), int(size[1])), view)
 
 
@@ -79,11 +90,21 @@ def renderer_for(model: Model, ctx: moderngl.Context | None = None) -> Iterator[
         yield renderer
 
 
-def render_image(model: Model, mode: str | Mode = Mode.CBM, lights: Sequence[SceneLight] | None = None,
-                 size: tuple[int, int] | None = None, mesh: str | Mesh = "plane", camera: Camera | None = None,
-                 exposure: float = 1.0, component: str | Component | None = None, *,
-                 filter: Filter | None = None, ctx: moderngl.Context | None = None,
-                 enhance: str | Enhance | None = None, enhance_params: EnhanceParams = EnhanceParams()) -> np.ndarray:
+def render_image(
+    model: Model,
+    mode: str | Mode = Mode.CBM,
+    lights: Sequence[SceneLight] | None = None,
+    size: tuple[int, int] | None = None,
+    mesh: str | Mesh = "plane",
+    camera: Camera | None = None,
+    exposure: float = 1.0,
+    component: str | Component | None = None,
+    *,
+    filter: Filter | None = None,
+    ctx: moderngl.Context | None = None,
+    enhance: str | Enhance | None = None,
+    enhance_params: EnhanceParams = EnhanceParams(),
+) -> np.ndarray:
     """Render ``model`` once: (H, W, 3) uint8 in the capture's colour space.
 
     lights default to one at (0.5, 0.5, 0.707); see :func:`make_shot` for the other defaults.
@@ -99,11 +120,24 @@ def frame_path(out: Path, index: int) -> Path:
     return out.with_name(f"{out.stem}_{index:04d}{out.suffix}")
 
 
-def render_orbit(model: Model, out: str | Path, n_lights: int, frames: int, base: Light | None = None,
-                 mode: str | Mode = Mode.CBM, size: tuple[int, int] | None = None, mesh: str | Mesh = "plane",
-                 camera: Camera | None = None, exposure: float = 1.0, component: str | Component | None = None, *,
-                 filter: Filter | None = None, ctx: moderngl.Context | None = None,
-                 enhance: str | Enhance | None = None, enhance_params: EnhanceParams = EnhanceParams()) -> list[Path]:
+def render_orbit(
+    model: Model,
+    out: str | Path,
+    n_lights: int,
+    frames: int,
+    base: Light | None = None,
+    mode: str | Mode = Mode.CBM,
+    size: tuple[int, int] | None = None,
+    mesh: str | Mesh = "plane",
+    camera: Camera | None = None,
+    exposure: float = 1.0,
+    component: str | Component | None = None,
+    *,
+    filter: Filter | None = None,
+    ctx: moderngl.Context | None = None,
+    enhance: str | Enhance | None = None,
+    enhance_params: EnhanceParams = EnhanceParams(),
+) -> list[Path]:
     """Write ``frames`` PNGs (``OUT_0000.png`` ...) of ``n_lights`` copies of ``base`` circling the
     direction toward the viewer once, evenly spaced, each at 1 / n_lights of its intensity."""
     if not 1 <= n_lights <= MAX_LIGHTS:

@@ -9,8 +9,8 @@ every field.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence, Union
 
 import numpy as np
 
@@ -35,14 +35,15 @@ class PointLight:
         return np.asarray(self.colour, dtype=np.float32) * np.float32(self.intensity)
 
 
-SceneLight = Union[Light, PointLight]
+SceneLight = Light | PointLight
 
 #: one light: vec4 vector (homogeneous: direction, 0 or position, 1), vec4 rgb (colour * intensity, a unused)
 LIGHT_DTYPE = np.dtype([("vector", "<f4", (4,)), ("rgb", "<f4", (4,))])
 #: the std140 block: Light u_lights[MAX_LIGHTS]; int u_light_count; int u_directional_count;
 #: padded to a multiple of 16 bytes
-BLOCK_DTYPE = np.dtype([("lights", LIGHT_DTYPE, (MAX_LIGHTS,)), ("count", "<i4"), ("directional", "<i4"),
-                        ("_pad", "<i4", (2,))])
+BLOCK_DTYPE = np.dtype(
+    [("lights", LIGHT_DTYPE, (MAX_LIGHTS,)), ("count", "<i4"), ("directional", "<i4"), ("_pad", "<i4", (2,))]
+)
 BLOCK_NAME = "Lights"
 
 
@@ -60,7 +61,9 @@ def pack_lights(lights: Sequence[SceneLight]) -> bytes:
     points = [l for l in lights if isinstance(l, PointLight)]
     block = np.zeros((), BLOCK_DTYPE)
     for i, light in enumerate(directional + points):
-        block["lights"][i]["vector"] = (*light.position, 1.0) if isinstance(light, PointLight) else (*light.direction, 0.0)
+        block["lights"][i]["vector"] = (
+            (*light.position, 1.0) if isinstance(light, PointLight) else (*light.direction, 0.0)
+        )
         block["lights"][i]["rgb"][:3] = light.rgb
     block["count"] = len(lights)
     block["directional"] = len(directional)
@@ -70,8 +73,10 @@ def pack_lights(lights: Sequence[SceneLight]) -> bytes:
 def check_block(size: int, program_label: str) -> None:
     """Raise unless the driver's block ``size`` (bytes) equals :data:`BLOCK_DTYPE`'s itemsize."""
     if size != BLOCK_DTYPE.itemsize:
-        raise RuntimeError(f"program {program_label}: uniform block {BLOCK_NAME} is {size} bytes, "
-                           f"cbm.viewer.lights.BLOCK_DTYPE packs {BLOCK_DTYPE.itemsize}: update one to match the other")
+        raise RuntimeError(
+            f"program {program_label}: uniform block {BLOCK_NAME} is {size} bytes, "
+            f"cbm.viewer.lights.BLOCK_DTYPE packs {BLOCK_DTYPE.itemsize}: update one to match the other"
+        )
 
 
 def orbit_lights(base: Light, n: int, angle: float, axis: Sequence[float] = (0.0, 0.0, 1.0)) -> list[Light]:

@@ -27,7 +27,12 @@ from cbm.fitting.errors import CbmError
 
 #: vertex attributes in buffer order: (shader name, float components)
 VERTEX_LAYOUT: tuple[tuple[str, int], ...] = (
-    ("in_position", 3), ("in_normal", 3), ("in_tangent", 3), ("in_bitangent", 3), ("in_uv", 2))
+    ("in_position", 3),
+    ("in_normal", 3),
+    ("in_tangent", 3),
+    ("in_bitangent", 3),
+    ("in_uv", 2),
+)
 TEAPOT_ASSET = "teapot.bpt"
 #: a tangent frame whose |dP/du x dP/dv| is below this (relative to the mesh size) is degenerate
 DEGENERATE = 1e-6
@@ -49,8 +54,10 @@ class Mesh:
 
     def vertex_data(self) -> np.ndarray:
         """(N, 14) float32 interleaved in :data:`VERTEX_LAYOUT` order."""
-        return np.ascontiguousarray(np.concatenate(
-            [self.positions, self.normals, self.tangents, self.bitangents, self.uvs], axis=1), dtype=np.float32)
+        return np.ascontiguousarray(
+            np.concatenate([self.positions, self.normals, self.tangents, self.bitangents, self.uvs], axis=1),
+            dtype=np.float32,
+        )
 
     def extent(self) -> tuple[float, float]:
         """Half width and half height of the mesh's x, y bounding box (the plane's camera fits it)."""
@@ -60,7 +67,8 @@ class Mesh:
 
 def _mesh(name: str, positions, normals, tangents, bitangents, uvs, faces) -> Mesh:
     positions, normals, tangents, bitangents, uvs = (
-        np.ascontiguousarray(a, dtype=np.float32) for a in (positions, _unit(normals), tangents, bitangents, uvs))
+        np.ascontiguousarray(a, dtype=np.float32) for a in (positions, _unit(normals), tangents, bitangents, uvs)
+    )
     return Mesh(name, positions, normals, tangents, bitangents, uvs, np.ascontiguousarray(faces, dtype=np.uint32))
 
 
@@ -121,12 +129,19 @@ def read_bezier_patches(text: str) -> tuple[np.ndarray, np.ndarray]:
     rows = [line.strip() for line in text.splitlines() if line.strip()]
     try:
         n_patches = int(rows[0])
-        patches = np.array([[int(i) for i in r.split(",")] for r in rows[1:1 + n_patches]]) - 1
+        patches = np.array([[int(i) for i in r.split(",")] for r in rows[1 : 1 + n_patches]]) - 1
         n_vertices = int(rows[1 + n_patches])
-        vertices = np.array([[float(x) for x in r.split(",")] for r in rows[2 + n_patches:2 + n_patches + n_vertices]])
+        vertices = np.array(
+            [[float(x) for x in r.split(",")] for r in rows[2 + n_patches : 2 + n_patches + n_vertices]]
+        )
     except (ValueError, IndexError) as exc:
         raise ValueError(f"not a Bezier patch file: {exc}") from None
-    if patches.shape != (n_patches, 16) or vertices.shape != (n_vertices, 3) or patches.min() < 0 or patches.max() >= n_vertices:
+    if (
+        patches.shape != (n_patches, 16)
+        or vertices.shape != (n_vertices, 3)
+        or patches.min() < 0
+        or patches.max() >= n_vertices
+    ):
         raise ValueError("Bezier patch file: counts or indices do not match the data")
     return patches, vertices
 
@@ -134,7 +149,7 @@ def read_bezier_patches(text: str) -> tuple[np.ndarray, np.ndarray]:
 def _bernstein(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Cubic Bernstein basis and its derivative at t (...,) -> (..., 4) each."""
     s = 1.0 - t
-    b = np.stack([s ** 3, 3 * t * s * s, 3 * t * t * s, t ** 3], -1)
+    b = np.stack([s**3, 3 * t * s * s, 3 * t * t * s, t**3], -1)
     db = np.stack([-3 * s * s, 3 * s * s - 6 * t * s, 6 * t * s - 3 * t * t, 3 * t * t], -1)
     return b, db
 
@@ -187,8 +202,9 @@ def teapot(steps: int = 16) -> Mesh:
 # mesh files
 
 
-def tangent_frames(positions: np.ndarray, normals: np.ndarray, uvs: np.ndarray,
-                   faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def tangent_frames(
+    positions: np.ndarray, normals: np.ndarray, uvs: np.ndarray, faces: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Per-vertex (T, B) from the UV gradients of the triangles around each vertex (Lengyel).
 
     Per triangle, with edges e1, e2 and UV deltas (du1, dv1), (du2, dv2)::
@@ -240,8 +256,10 @@ def load_mesh(path: str | Path) -> Mesh:
         raise CbmError(f"{path}: holds no triangles to render")
     uv = getattr(mesh.visual, "uv", None)
     if uv is None or len(uv) != len(mesh.vertices):
-        raise CbmError(f"{path}: the mesh has no texture coordinates (UVs), so the model cannot be mapped onto it; "
-                       f"unwrap it (e.g. Blender: UV > Smart UV Project) and export it with UVs")
+        raise CbmError(
+            f"{path}: the mesh has no texture coordinates (UVs), so the model cannot be mapped onto it; "
+            f"unwrap it (e.g. Blender: UV > Smart UV Project) and export it with UVs"
+        )
     positions = normalise(mesh.vertices)
     normals = np.asarray(mesh.vertex_normals, np.float64)
     tangents, bitangents = tangent_frames(positions, normals, uv, mesh.faces)

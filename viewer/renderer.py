@@ -9,9 +9,9 @@ program of a :class:`Variant` (mode, component, and the model file's CBM setting
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
-from typing import Iterator, Mapping, Sequence
 
 import moderngl
 import numpy as np
@@ -19,10 +19,9 @@ import numpy as np
 from cbm.fitting import colour
 from cbm.fitting.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams, blur_weights
 from cbm.fitting.errors import CbmError
-from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS, MAX_EXPONENT, CBMSettings
 from cbm.fitting.io.modelfile import Model
+from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS, MAX_EXPONENT, CBMSettings
 from cbm.fitting.models.views import Component, Mode
-
 from cbm.viewer.camera import Camera
 from cbm.viewer.gl.shaders import Program, ShaderLoader, build_program
 from cbm.viewer.lights import BLOCK_DTYPE, BLOCK_NAME, SceneLight, check_block, pack_lights, shader_defines
@@ -71,15 +70,20 @@ class Variant:
             if self.enhance not in FRAGMENT_ENHANCEMENTS:
                 raise ValueError(f"{self.enhance.value} is an image pass, not a program variant")
         if self.component not in self.mode.components:
-            raise CbmError(f"--model {self.mode.value} has no '{self.component.value}' view (PTM has only normals); "
-                           f"use --model cbm --component {self.component.value}")
+            raise CbmError(
+                f"--model {self.mode.value} has no '{self.component.value}' view (PTM has only normals); "
+                f"use --model cbm --component {self.component.value}"
+            )
         if self.global_model not in GLOBAL_MODELS or self.direct_model not in DIRECT_MODELS:
-            raise CbmError(f"unknown CBM form global={self.global_model!r} direct={self.direct_model!r}; "
-                           f"known: {', '.join(GLOBAL_MODELS)} / {', '.join(DIRECT_MODELS)}")
+            raise CbmError(
+                f"unknown CBM form global={self.global_model!r} direct={self.direct_model!r}; "
+                f"known: {', '.join(GLOBAL_MODELS)} / {', '.join(DIRECT_MODELS)}"
+            )
 
     @classmethod
-    def for_model(cls, mode: Mode, component: Component | None, settings: CBMSettings,
-                  enhance: Enhance | None = None) -> "Variant":
+    def for_model(
+        cls, mode: Mode, component: Component | None, settings: CBMSettings, enhance: Enhance | None = None
+    ) -> Variant:
         """The variant for a model file; CBM forms only matter (and only count) where CBM is shown."""
         enhance = enhance if enhance in FRAGMENT_ENHANCEMENTS else None
         if "cbm" in mode.models:
@@ -87,12 +91,15 @@ class Variant:
         return cls(mode, component, enhance=enhance)
 
     @classmethod
-    def every(cls) -> Iterator["Variant"]:
+    def every(cls) -> Iterator[Variant]:
         """All distinct variants (what the compile-every-variant test builds)."""
         for mode in Mode:
             for component in mode.components:
-                forms = ([(g, d) for g in GLOBAL_MODELS for d in DIRECT_MODELS] if "cbm" in mode.models
-                         else [(GLOBAL_MODELS[0], DIRECT_MODELS[0])])
+                forms = (
+                    [(g, d) for g in GLOBAL_MODELS for d in DIRECT_MODELS]
+                    if "cbm" in mode.models
+                    else [(GLOBAL_MODELS[0], DIRECT_MODELS[0])]
+                )
                 for g, d in forms:
                     yield cls(mode, component, g, d)
                     if component is None:
@@ -161,8 +168,10 @@ def check_enhance(mode: Mode, component: Component | None, enhance: Enhance) -> 
     if mode not in (Mode.PTM, Mode.CBM):
         raise CbmError(f"--enhance {enhance.value} shows one model: use --model ptm or --model cbm, not {mode.value}")
     if mode.value not in enhance.models:
-        raise CbmError(f"--enhance {enhance.value} reshapes the PTM's biquadratic and has no CBM form; "
-                       f"use --model ptm (the file needs a PTM)")
+        raise CbmError(
+            f"--enhance {enhance.value} reshapes the PTM's biquadratic and has no CBM form; "
+            f"use --model ptm (the file needs a PTM)"
+        )
     if component is not None:
         raise CbmError(f"--enhance {enhance.value} replaces the full colour; drop --component {component.value}")
 
@@ -182,7 +191,7 @@ def constant_defines() -> dict[str, object]:
 
 
 def heat_value(t: np.ndarray) -> np.ndarray:
-    """"Hot" colour map (twin of colour.glsl): (...,) in [0, 1] -> (..., 3) = clip(3t, 3t - 1, 3t - 2)."""
+    """ "Hot" colour map (twin of colour.glsl): (...,) in [0, 1] -> (..., 3) = clip(3t, 3t - 1, 3t - 2)."""
     t = np.asarray(t, np.float32)[..., None] * np.float32(3.0)
     return np.clip(t - np.array([0.0, 1.0, 2.0], np.float32), 0.0, 1.0)
 
@@ -261,15 +270,29 @@ class Renderer:
 
     # -- frames ------------------------------------------------------------------------------------
 
-    def render(self, lights: Sequence[SceneLight], view: View, camera: Camera, size: tuple[int, int],
-               output: Output = Output.UINT8) -> np.ndarray:
+    def render(
+        self,
+        lights: Sequence[SceneLight],
+        view: View,
+        camera: Camera,
+        size: tuple[int, int],
+        output: Output = Output.UINT8,
+    ) -> np.ndarray:
         """One frame: (H, W, 3) uint8 display values, or float32 linear radiance for Output.FLOAT."""
         self.draw(lights, view, camera, size, output)
         return self.read()[..., :3]
 
-    def draw(self, lights: Sequence[SceneLight], view: View, camera: Camera, size: tuple[int, int],
-             output: Output = Output.UINT8, *, target: moderngl.Framebuffer | None = None,
-             origin: tuple[int, int] = (0, 0)) -> None:
+    def draw(
+        self,
+        lights: Sequence[SceneLight],
+        view: View,
+        camera: Camera,
+        size: tuple[int, int],
+        output: Output = Output.UINT8,
+        *,
+        target: moderngl.Framebuffer | None = None,
+        origin: tuple[int, int] = (0, 0),
+    ) -> None:
         """Draw one frame of the current model and mesh into the offscreen target (no readback).
 
         With ``target`` (e.g. a window's ``ctx.screen``), draw into its ``size`` rectangle whose
@@ -304,34 +327,67 @@ class Renderer:
             background = colour.encode(background, self._model.color_space)
         background = tuple(float(v) for v in background)
         if view.enhance is not Enhance.UNSHARP:
-            self.run(self.program(variant), camera, size, output, lights=lights, uniforms=uniforms,
-                     background=background, target=target, origin=origin)
+            self.run(
+                self.program(variant),
+                camera,
+                size,
+                output,
+                lights=lights,
+                uniforms=uniforms,
+                background=background,
+                target=target,
+                origin=origin,
+            )
             return
         # unsharp masking needs each pixel's neighbours: render to a float image, then two passes
         image, fbo = self._image(size, "render")
-        self.run(self.program(variant), camera, size, output, lights=lights, uniforms=uniforms,
-                 background=background, target=fbo)
+        self.run(
+            self.program(variant),
+            camera,
+            size,
+            output,
+            lights=lights,
+            uniforms=uniforms,
+            background=background,
+            target=fbo,
+        )
         self.unsharp(image, view.enhance_params, size, output, target=target, origin=origin)
 
-    def unsharp(self, image: moderngl.Texture, params: EnhanceParams, size: tuple[int, int], output: Output,
-                *, target: moderngl.Framebuffer | None = None, origin: tuple[int, int] = (0, 0)) -> None:
+    def unsharp(
+        self,
+        image: moderngl.Texture,
+        params: EnhanceParams,
+        size: tuple[int, int],
+        output: Output,
+        *,
+        target: moderngl.Framebuffer | None = None,
+        origin: tuple[int, int] = (0, 0),
+    ) -> None:
         """Image unsharp masking of ``image`` (twin: :func:`cbm.fitting.enhance.unsharp_value`) into the
         ``size`` target of ``output`` (clipped to [0, 1] for UINT8), or into ``target`` at ``origin``."""
         weights = blur_weights(params.sigma)
         radius = len(weights) // 2
         half = np.zeros(MAX_BLUR_RADIUS + 1, np.float32)
-        half[:radius + 1] = weights[radius:]
+        half[: radius + 1] = weights[radius:]
         common = {"u_weights": tuple(float(v) for v in half), "u_radius": radius}
         blurred, blur_fbo = self._image(size, "blur_x")
-        self._pass("UNSHARP_BLUR_X", blur_fbo, (0, 0, *size), {"u_image": image},
-                   {**common, "u_origin": (0, 0)})
+        self._pass("UNSHARP_BLUR_X", blur_fbo, (0, 0, *size), {"u_image": image}, {**common, "u_origin": (0, 0)})
         if target is None:
             fbo, viewport = self._target(size, output), (0, 0, int(size[0]), int(size[1]))
         else:
             fbo, viewport = target, (int(origin[0]), int(origin[1]), int(size[0]), int(size[1]))
-        self._pass("UNSHARP_COMBINE", fbo, viewport, {"u_image": image, "u_blurred_x": blurred},
-                   {**common, "u_amount": float(params.amount), "u_clamp": output is Output.UINT8,
-                    "u_origin": (int(viewport[0]), int(viewport[1]))})
+        self._pass(
+            "UNSHARP_COMBINE",
+            fbo,
+            viewport,
+            {"u_image": image, "u_blurred_x": blurred},
+            {
+                **common,
+                "u_amount": float(params.amount),
+                "u_clamp": output is Output.UINT8,
+                "u_origin": (int(viewport[0]), int(viewport[1])),
+            },
+        )
 
     def unsharp_program(self, stage: str) -> Program:
         """The compiled unsharp.frag pass ``stage`` (UNSHARP_BLUR_X or UNSHARP_COMBINE)."""
@@ -345,8 +401,14 @@ class Renderer:
             self._passes[stage] = (program, self.ctx.vertex_array(program.gl, []))
         return self._passes[stage]
 
-    def _pass(self, stage: str, fbo: moderngl.Framebuffer, viewport: tuple[int, int, int, int],
-              textures: Mapping[str, moderngl.Texture], uniforms: Mapping[str, object]) -> None:
+    def _pass(
+        self,
+        stage: str,
+        fbo: moderngl.Framebuffer,
+        viewport: tuple[int, int, int, int],
+        textures: Mapping[str, moderngl.Texture],
+        uniforms: Mapping[str, object],
+    ) -> None:
         program, vao = self._screen_pass(stage)
         fbo.viewport = viewport
         fbo.use()
@@ -368,10 +430,20 @@ class Renderer:
             self._images[key] = (tex, self.ctx.framebuffer([tex], self.ctx.depth_renderbuffer(key[0])))
         return self._images[key]
 
-    def run(self, program: Program, camera: Camera, size: tuple[int, int], output: Output, *,
-            lights: Sequence[SceneLight] = (), textures: Mapping[str, moderngl.Texture] | None = None,
-            uniforms: Mapping[str, object] | None = None, background: Sequence[float] = (0.0, 0.0, 0.0),
-            target: moderngl.Framebuffer | None = None, origin: tuple[int, int] = (0, 0)) -> None:
+    def run(
+        self,
+        program: Program,
+        camera: Camera,
+        size: tuple[int, int],
+        output: Output,
+        *,
+        lights: Sequence[SceneLight] = (),
+        textures: Mapping[str, moderngl.Texture] | None = None,
+        uniforms: Mapping[str, object] | None = None,
+        background: Sequence[float] = (0.0, 0.0, 0.0),
+        target: moderngl.Framebuffer | None = None,
+        origin: tuple[int, int] = (0, 0),
+    ) -> None:
         """Draw the current mesh with any ``program`` (its samplers bound by name from ``textures``,
         default the model's) into the ``size`` target of ``output``, cleared to ``background``;
         or into the ``size`` rectangle at ``origin`` of ``target`` (see :meth:`draw`)."""
@@ -394,8 +466,10 @@ class Renderer:
             self._lights.bind_to_uniform_block(LIGHTS_BINDING)
         for unit, name in enumerate(program.samplers):
             if name not in textures:
-                raise RuntimeError(f"program {program.label} samples {name!r}, which is not uploaded "
-                                   f"(have: {', '.join(sorted(textures)) or 'none'})")
+                raise RuntimeError(
+                    f"program {program.label} samples {name!r}, which is not uploaded "
+                    f"(have: {', '.join(sorted(textures)) or 'none'})"
+                )
             textures[name].use(unit)
             program[name] = unit
         program["u_view_projection"] = camera.view_projection(size[0] / size[1])
@@ -432,7 +506,9 @@ class Renderer:
             # attributes the driver removed (unused in this variant) are skipped as padding
             fmt = " ".join(f"{n}f" if name in kept else f"{4 * n}x" for name, n in VERTEX_LAYOUT)
             names = [name for name, _ in VERTEX_LAYOUT if name in kept]
-            self._vaos[program] = self.ctx.vertex_array(program.gl, [(vbo, fmt, *names)], index_buffer=ibo, index_element_size=4)
+            self._vaos[program] = self.ctx.vertex_array(
+                program.gl, [(vbo, fmt, *names)], index_buffer=ibo, index_element_size=4
+            )
         return self._vaos[program]
 
     def _release_mesh(self) -> None:
@@ -473,7 +549,7 @@ class Renderer:
         self._images.clear()
         self._lights.release()
 
-    def __enter__(self) -> "Renderer":
+    def __enter__(self) -> Renderer:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -7,12 +7,11 @@ GL's texture row 0 is the bottom of the image (v = 0), the model's row 0 is its 
 
 from __future__ import annotations
 
-
 import moderngl
 import numpy as np
 
-from cbm.viewer.choices import Filter
 from cbm.fitting.io.modelfile import TEXTURES, Model
+from cbm.viewer.choices import Filter
 
 
 def sampler_declarations(model: str) -> str:
@@ -47,7 +46,8 @@ class ModelTextures:
         self.models = tuple(model.models)
         self.size = model.shape[::-1]  # (width, height)
         self.textures: dict[str, moderngl.Texture] = {
-            name: float_texture(ctx, model.texture(name, m)) for m in self.models for name, _ in TEXTURES[m]}
+            name: float_texture(ctx, model.texture(name, m)) for m in self.models for name, _ in TEXTURES[m]
+        }
         self._filter = Filter.NEAREST
         self._mipmapped = False
 
@@ -59,7 +59,11 @@ class ModelTextures:
             for tex in self.textures.values():
                 tex.build_mipmaps()
             self._mipmapped = True
-        mode = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR) if filt is Filter.LINEAR else (moderngl.NEAREST, moderngl.NEAREST)
+        mode = (
+            (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+            if filt is Filter.LINEAR
+            else (moderngl.NEAREST, moderngl.NEAREST)
+        )
         for tex in self.textures.values():
             tex.filter = mode
         self._filter = filt

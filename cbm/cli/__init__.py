@@ -17,9 +17,7 @@ from cbm.cli import capture, render, rtifiles, text
 from cbm.cli.command import Command, UsageError
 from cbm.fitting.errors import CbmError
 
-COMMANDS: dict[str, Command] = {
-    c.name: c for group in (capture, render, rtifiles, text) for c in group.COMMANDS
-}
+COMMANDS: dict[str, Command] = {c.name: c for group in (capture, render, rtifiles, text) for c in group.COMMANDS}
 
 #: options whose values are comma-separated numbers that may start with a minus sign
 NUMERIC_LISTS = ("--light", "--camera")
@@ -27,11 +25,13 @@ NUMERIC_LISTS = ("--light", "--camera")
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="cbm", formatter_class=argparse.RawDescriptionHelpFormatter,
+        prog="cbm",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Relightable textures: fit PTM and the component-based model (CBM) from multi-light "
-                    "photographs, relight them, evaluate them on held-out lights.",
+        "photographs, relight them, evaluate them on held-out lights.",
         epilog="example:\n  cbm simulate sponge -o caps/sponge\n  cbm fit caps/sponge/capture.json -o sponge.exr\n"
-               "  cbm eval sponge.exr caps/sponge/heldout/heldout.lp")
+        "  cbm eval sponge.exr caps/sponge/heldout/heldout.lp",
+    )
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for command in COMMANDS.values():

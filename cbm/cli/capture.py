@@ -9,19 +9,28 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.surfaces import SURFACES
 from cbm.cli.command import CAPTURE, JSON, MODEL_FILE, SCALE, Command, UsageError, arg, model_list, out, require_suffix
+from cbm.fitting.surfaces import SURFACES
 
 
 def run_simulate(a: argparse.Namespace) -> int:
     from cbm.fitting.simulate import SimOptions, simulate
 
-    opts = SimOptions(surface=a.surface, size=a.size, n_lights=a.lights, n_heldout=a.heldout,
-                      n_patterns=a.patterns, black_level=a.black_level, seed=a.seed)
+    opts = SimOptions(
+        surface=a.surface,
+        size=a.size,
+        n_lights=a.lights,
+        n_heldout=a.heldout,
+        n_patterns=a.patterns,
+        black_level=a.black_level,
+        seed=a.seed,
+    )
     t0 = time.perf_counter()
     manifest = simulate(a.out, opts)
-    print(f"wrote {manifest} ({a.lights} lights, {a.heldout} held out, {a.patterns} patterns each) "
-          f"in {time.perf_counter() - t0:.1f} s")
+    print(
+        f"wrote {manifest} ({a.lights} lights, {a.heldout} held out, {a.patterns} patterns each) "
+        f"in {time.perf_counter() - t0:.1f} s"
+    )
     print(f"held-out photos: {manifest.parent / 'heldout' / 'heldout.lp'}")
     return 0
 
@@ -37,10 +46,17 @@ def run_fit(a: argparse.Namespace) -> int:
     cap = load_capture(a.capture, scale=a.scale)
     h, w = cap.shape
     separation = "patterns (Nayar separation)" if cap.has_patterns else "no patterns (approximate separation)"
-    print(f"{cap.spec.source}: {cap.n_lights} lights, {w}x{h}, {cap.stack.dtype}, {separation}; "
-          f"stack {cap.nbytes / 1e6:.0f} MB in {time.perf_counter() - t0:.1f} s")
-    cbm_opts = CBMOptions(global_model=a.global_model, direct_model=a.direct_model, shadow_rule=a.shadow_rule,
-                          light_basis=a.light_basis, global_alternatives=a.global_alternatives)
+    print(
+        f"{cap.spec.source}: {cap.n_lights} lights, {w}x{h}, {cap.stack.dtype}, {separation}; "
+        f"stack {cap.nbytes / 1e6:.0f} MB in {time.perf_counter() - t0:.1f} s"
+    )
+    cbm_opts = CBMOptions(
+        global_model=a.global_model,
+        direct_model=a.direct_model,
+        shadow_rule=a.shadow_rule,
+        light_basis=a.light_basis,
+        global_alternatives=a.global_alternatives,
+    )
     model, report = fit_capture(cap, FitOptions(models=a.models or AVAILABLE_MODELS, rows=a.tile_rows, cbm=cbm_opts))
     model.meta["fit"]["scale"] = a.scale
     write_model(a.out, model, a.precision)
@@ -62,8 +78,17 @@ def run_eval(a: argparse.Namespace) -> int:
     if a.images is not None:
         write_comparisons(a.images, model, result)
     if a.json:
-        print(json.dumps({"model_file": str(a.model_file), "heldout": str(a.heldout), "lights": held.n_lights,
-                          "results": result.as_dict()}, indent=2))
+        print(
+            json.dumps(
+                {
+                    "model_file": str(a.model_file),
+                    "heldout": str(a.heldout),
+                    "lights": held.n_lights,
+                    "results": result.as_dict(),
+                },
+                indent=2,
+            )
+        )
     else:
         print(format_table(result, f"{a.model_file} vs {held.n_lights} held-out photos ({a.heldout}); 8-bit units"))
         if a.images is not None:
@@ -97,19 +122,23 @@ def run_eval_separation(a: argparse.Namespace) -> int:
     cap = load_capture(a.capture)
     truth = a.truth if a.truth is not None else cap.spec.source.parent / "truth"
     report = separation_report(cap, truth)
-    print(json.dumps(report, indent=2) if a.json else
-          format_separation(report, f"{a.capture}: direct/global separation over {cap.n_lights} lights"))
+    print(
+        json.dumps(report, indent=2)
+        if a.json
+        else format_separation(report, f"{a.capture}: direct/global separation over {cap.n_lights} lights")
+    )
     return 0
 
 
 def run_manifest(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.capture import manifest_from_lp
     from cbm.fitting.io.atomic import write_text
+    from cbm.fitting.io.capture import manifest_from_lp
 
     doc = manifest_from_lp(a.lp, a.out, "linear" if a.linear else "srgb")
     write_text(a.out, json.dumps(doc, indent=1) + "\n")
-    print(f"wrote {a.out} ({len(doc['lights'])} lights); "
-          "add \"patterns\": [...] to a light to give it projector patterns")
+    print(
+        f'wrote {a.out} ({len(doc["lights"])} lights); add "patterns": [...] to a light to give it projector patterns'
+    )
     return 0
 
 
@@ -122,14 +151,20 @@ def run_info(a: argparse.Namespace) -> int:
         return 0
     h, w = model.shape
     m = model.meta
-    print(f"{a.model_file}: {w}x{h}, models {', '.join(model.models)}, colour space {model.color_space}, "
-          f"format {m.get('format')} v{m.get('version')}")
+    print(
+        f"{a.model_file}: {w}x{h}, models {', '.join(model.models)}, colour space {model.color_space}, "
+        f"format {m.get('format')} v{m.get('version')}"
+    )
     if "ptm_file" in m:
-        print(f"  imported from {m.get('source')} ({m['ptm_file']['format']} {m['ptm_file']['version']}; "
-              "display space, renders as RTIViewer shows it)")
+        print(
+            f"  imported from {m.get('source')} ({m['ptm_file']['format']} {m['ptm_file']['version']}; "
+            "display space, renders as RTIViewer shows it)"
+        )
     else:
-        print(f"  fitted from {m.get('source')} ({len(m.get('lights', []))} lights, scale {m.get('scale')}, "
-              f"separation {m.get('separation')})")
+        print(
+            f"  fitted from {m.get('source')} ({len(m.get('lights', []))} lights, scale {m.get('scale')}, "
+            f"separation {m.get('separation')})"
+        )
     if "cbm" in model.models:
         from cbm.fitting.models.settings import CBMSettings
 
@@ -162,8 +197,8 @@ def icon_capture() -> Path:
 
 
 def run_demo(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.capture import load_capture
     from cbm.fitting.io.atomic import write_text
+    from cbm.fitting.io.capture import load_capture
     from cbm.fitting.io.images import write_png
     from cbm.fitting.io.modelfile import write_model
     from cbm.fitting.models.cbm.fit import CBMOptions
@@ -198,105 +233,189 @@ def run_demo(a: argparse.Namespace) -> int:
         print(table)
         tables.append(table)
     write_text(a.out / "errors.txt", "\n\n".join(tables) + "\n")
-    print(f"\nimages: {a.out}/<name>_heldout.png (photo | models), per light in {a.out}/<name>/; "
-          f"table: {a.out}/errors.txt; models: {a.out}/<name>.exr")
+    print(
+        f"\nimages: {a.out}/<name>_heldout.png (photo | models), per light in {a.out}/<name>/; "
+        f"table: {a.out}/errors.txt; models: {a.out}/<name>.exr"
+    )
     return 0
 
 
 COMMANDS = (
-    Command("simulate", "write a simulated capture with known truth",
-            "Simulate a multi-light capture of a procedural surface (with projector patterns, held-out photos "
-            "and the true direct/global components).",
-            ("cbm simulate sponge -o caps/sponge --size 256 --lights 30 --patterns 16",),
-            (arg("surface", choices=SURFACES),
-             out("output folder (new, or a previous simulation)"),
-             arg("--size", type=int, default=256, help="width and height in pixels (default 256)"),
-             arg("--lights", type=int, default=30, help="training lights (default 30)"),
-             arg("--heldout", type=int, default=6, help="held-out lights (default 6)"),
-             arg("--patterns", type=int, default=16,
-                 help="shifted checkerboards per light, 0 for a plain capture (default 16)"),
-             arg("--black-level", type=float, default=0.0, help="projector black level b (default 0)"),
-             arg("--seed", type=int, default=0)),
-            run_simulate),
-    Command("fit", "fit models to a capture and write a model file",
-            "Fit PTM (and CBM) to a capture.json or RTI .lp capture; write one OpenEXR model file.",
-            ("cbm fit caps/sponge/capture.json -o sponge.exr", "cbm fit photos/dirs.lp -o icon.exr --scale 0.5"),
-            (CAPTURE,
-             out("model file to write (.exr)"),
-             arg("--models", type=model_list, default=None, help="comma-separated models to fit (default: all)"),
-             SCALE,
-             arg("--precision", default="float32", choices=["float32", "half"],
-                 help="how the model file stores its channels: float32 (default) or half floats (half the size)"),
-             arg("--tile-rows", type=int, default=None, help="rows per fitting tile (default: ~4 MB per tile)"),
-             arg("--global", dest="global_model", default="gaussian", choices=["gaussian", "biquadratic", "paraboloid"],
-                 help="CBM global-light model (thesis eq. 3.8-3.11; default gaussian)"),
-             arg("--global-alternatives", action="store_true",
-                 help="also store the other two global models (for cbm eval's Table 3.1)"),
-             arg("--direct", dest="direct_model", default="lambert", choices=["lambert", "bilinear"],
-                 help="CBM direct term: alpha lu + beta lv + gamma lz (lambert, default: measured better) "
-                      "or alpha lu + beta lv + gamma (bilinear, eq. 3.6)"),
-             arg("--shadows", dest="shadow_rule", default="relative", choices=["relative", "otsu"],
-                 help="shadow binarization: Otsu on each pixel's ratio to its own level (relative) or on the "
-                      "direct image (otsu)"),
-             arg("--light-basis", dest="light_basis", default="stereographic", choices=["stereographic", "lu_lv"],
-                 help="light coordinates of the shadow classifier, specular lobe and global term: the light's "
-                      "stereographic projection (default: measured better) or (lu, lv) as in the thesis")),
-            run_fit),
-    Command("eval", "error table against held-out photos",
-            "Render each model at the lights of a held-out capture and compare with its photos (8-bit units: "
-            "RMSE, PSNR, and the distribution of absolute differences).",
-            ("cbm eval sponge.exr caps/sponge/heldout/heldout.lp --images out/eval",),
-            (arg("model_file", type=Path, help="model file (.exr)"),
-             arg("heldout", type=Path, help=".lp or capture.json of photos NOT used in the fit"),
-             JSON,
-             arg("--images", type=Path, default=None, help="folder for side-by-side photo | model images"),
-             arg("--truth", type=Path, default=None,
-                 help="folder of true components (NNN_global.exr, NNN_shadow.png); default: truth/ beside HELDOUT")),
-            run_eval),
-    Command("eval-separation", "measure the approximate separation on a simulated capture",
-            "On a simulated capture with patterns and true components, compare the approximate direct/global "
-            "separation (from the full photos only) and Nayar's (from the patterns) with the truth and with "
-            "each other.",
-            ("cbm simulate sponge -o caps/sponge", "cbm eval-separation caps/sponge/capture.json"),
-            (arg("capture", type=Path, help="capture.json of a simulated capture (with patterns)"),
-             arg("--truth", type=Path, default=None,
-                 help="folder of true components (default: truth/ beside the capture)"),
-             JSON),
-            run_eval_separation),
-    Command("manifest", "write a capture.json for the photos of an .lp file",
-            "Write a capture.json manifest listing the photos and light directions of an RTI .lp file (paths "
-            "relative to the manifest), so projector patterns can be added to an existing capture: give each "
-            "light a \"patterns\" list of K >= 2 photos.",
-            ("cbm manifest photos/dirs.lp -o photos/capture.json",),
-            (arg("lp", type=Path, help="the RTI light-position file"),
-             out("capture.json to write"),
-             arg("--linear", action="store_true", help="the photos are linear (default: sRGB)")),
-            run_manifest),
-    Command("info", "describe a model file",
-            "Print a model file's size, models, channels and fit metadata.",
-            ("cbm info sponge.exr",),
-            (MODEL_FILE, JSON),
-            run_info),
-    Command("bench", "benchmarks (fit time and memory, GPU render time)",
-            "Time the fits on a synthetic capture and report peak memory and the CBM's cost after separation "
-            "against PTM's (--fit); time GPU frames of PTM and CBM against the numpy renderer (--render).",
-            ("cbm bench --fit --size 1024 --lights 30", "cbm bench --render"),
-            (arg("--fit", action="store_true", help="benchmark fitting"),
-             arg("--render", action="store_true", help="benchmark GPU rendering (512-2048 px, 1-16 lights)"),
-             arg("--size", type=int, default=1024, help="--fit: width and height of the synthetic capture"),
-             arg("--lights", type=int, default=30, help="--fit: number of lights of the synthetic capture"),
-             arg("--repeat", type=int, default=3,
-                 help="--fit: repeats, each running every step once; each step reports its best")),
-            run_bench),
-    Command("demo", "simulate, fit and evaluate the bundled default",
-            "The main job on the bundled data: simulate captures of four surfaces and take the real icon capture "
-            "(assets/samples/icon, 8 of its 72 lights held out), fit them, relight at the held-out lights, write "
-            "side-by-side images and the error tables.",
-            ("cbm demo --out out",),
-            (arg("--out", type=Path, default=Path("out")),
-             arg("--surfaces", default=",".join(SURFACES),
-                 help="comma-separated simulated surfaces (default: all four)"),
-             arg("--size", type=int, default=256, help="simulated width and height (default 256)"),
-             arg("--no-icon", action="store_true", help="leave out the real icon capture")),
-            run_demo),
+    Command(
+        "simulate",
+        "write a simulated capture with known truth",
+        "Simulate a multi-light capture of a procedural surface (with projector patterns, held-out photos "
+        "and the true direct/global components).",
+        ("cbm simulate sponge -o caps/sponge --size 256 --lights 30 --patterns 16",),
+        (
+            arg("surface", choices=SURFACES),
+            out("output folder (new, or a previous simulation)"),
+            arg("--size", type=int, default=256, help="width and height in pixels (default 256)"),
+            arg("--lights", type=int, default=30, help="training lights (default 30)"),
+            arg("--heldout", type=int, default=6, help="held-out lights (default 6)"),
+            arg(
+                "--patterns",
+                type=int,
+                default=16,
+                help="shifted checkerboards per light, 0 for a plain capture (default 16)",
+            ),
+            arg("--black-level", type=float, default=0.0, help="projector black level b (default 0)"),
+            arg("--seed", type=int, default=0),
+        ),
+        run_simulate,
+    ),
+    Command(
+        "fit",
+        "fit models to a capture and write a model file",
+        "Fit PTM (and CBM) to a capture.json or RTI .lp capture; write one OpenEXR model file.",
+        ("cbm fit caps/sponge/capture.json -o sponge.exr", "cbm fit photos/dirs.lp -o icon.exr --scale 0.5"),
+        (
+            CAPTURE,
+            out("model file to write (.exr)"),
+            arg("--models", type=model_list, default=None, help="comma-separated models to fit (default: all)"),
+            SCALE,
+            arg(
+                "--precision",
+                default="float32",
+                choices=["float32", "half"],
+                help="how the model file stores its channels: float32 (default) or half floats (half the size)",
+            ),
+            arg("--tile-rows", type=int, default=None, help="rows per fitting tile (default: ~4 MB per tile)"),
+            arg(
+                "--global",
+                dest="global_model",
+                default="gaussian",
+                choices=["gaussian", "biquadratic", "paraboloid"],
+                help="CBM global-light model (thesis eq. 3.8-3.11; default gaussian)",
+            ),
+            arg(
+                "--global-alternatives",
+                action="store_true",
+                help="also store the other two global models (for cbm eval's Table 3.1)",
+            ),
+            arg(
+                "--direct",
+                dest="direct_model",
+                default="lambert",
+                choices=["lambert", "bilinear"],
+                help="CBM direct term: alpha lu + beta lv + gamma lz (lambert, default: measured better) "
+                "or alpha lu + beta lv + gamma (bilinear, eq. 3.6)",
+            ),
+            arg(
+                "--shadows",
+                dest="shadow_rule",
+                default="relative",
+                choices=["relative", "otsu"],
+                help="shadow binarization: Otsu on each pixel's ratio to its own level (relative) or on the "
+                "direct image (otsu)",
+            ),
+            arg(
+                "--light-basis",
+                dest="light_basis",
+                default="stereographic",
+                choices=["stereographic", "lu_lv"],
+                help="light coordinates of the shadow classifier, specular lobe and global term: the light's "
+                "stereographic projection (default: measured better) or (lu, lv) as in the thesis",
+            ),
+        ),
+        run_fit,
+    ),
+    Command(
+        "eval",
+        "error table against held-out photos",
+        "Render each model at the lights of a held-out capture and compare with its photos (8-bit units: "
+        "RMSE, PSNR, and the distribution of absolute differences).",
+        ("cbm eval sponge.exr caps/sponge/heldout/heldout.lp --images out/eval",),
+        (
+            arg("model_file", type=Path, help="model file (.exr)"),
+            arg("heldout", type=Path, help=".lp or capture.json of photos NOT used in the fit"),
+            JSON,
+            arg("--images", type=Path, default=None, help="folder for side-by-side photo | model images"),
+            arg(
+                "--truth",
+                type=Path,
+                default=None,
+                help="folder of true components (NNN_global.exr, NNN_shadow.png); default: truth/ beside HELDOUT",
+            ),
+        ),
+        run_eval,
+    ),
+    Command(
+        "eval-separation",
+        "measure the approximate separation on a simulated capture",
+        "On a simulated capture with patterns and true components, compare the approximate direct/global "
+        "separation (from the full photos only) and Nayar's (from the patterns) with the truth and with "
+        "each other.",
+        ("cbm simulate sponge -o caps/sponge", "cbm eval-separation caps/sponge/capture.json"),
+        (
+            arg("capture", type=Path, help="capture.json of a simulated capture (with patterns)"),
+            arg(
+                "--truth",
+                type=Path,
+                default=None,
+                help="folder of true components (default: truth/ beside the capture)",
+            ),
+            JSON,
+        ),
+        run_eval_separation,
+    ),
+    Command(
+        "manifest",
+        "write a capture.json for the photos of an .lp file",
+        "Write a capture.json manifest listing the photos and light directions of an RTI .lp file (paths "
+        "relative to the manifest), so projector patterns can be added to an existing capture: give each "
+        'light a "patterns" list of K >= 2 photos.',
+        ("cbm manifest photos/dirs.lp -o photos/capture.json",),
+        (
+            arg("lp", type=Path, help="the RTI light-position file"),
+            out("capture.json to write"),
+            arg("--linear", action="store_true", help="the photos are linear (default: sRGB)"),
+        ),
+        run_manifest,
+    ),
+    Command(
+        "info",
+        "describe a model file",
+        "Print a model file's size, models, channels and fit metadata.",
+        ("cbm info sponge.exr",),
+        (MODEL_FILE, JSON),
+        run_info,
+    ),
+    Command(
+        "bench",
+        "benchmarks (fit time and memory, GPU render time)",
+        "Time the fits on a synthetic capture and report peak memory and the CBM's cost after separation "
+        "against PTM's (--fit); time GPU frames of PTM and CBM against the numpy renderer (--render).",
+        ("cbm bench --fit --size 1024 --lights 30", "cbm bench --render"),
+        (
+            arg("--fit", action="store_true", help="benchmark fitting"),
+            arg("--render", action="store_true", help="benchmark GPU rendering (512-2048 px, 1-16 lights)"),
+            arg("--size", type=int, default=1024, help="--fit: width and height of the synthetic capture"),
+            arg("--lights", type=int, default=30, help="--fit: number of lights of the synthetic capture"),
+            arg(
+                "--repeat",
+                type=int,
+                default=3,
+                help="--fit: repeats, each running every step once; each step reports its best",
+            ),
+        ),
+        run_bench,
+    ),
+    Command(
+        "demo",
+        "simulate, fit and evaluate the bundled default",
+        "The main job on the bundled data: simulate captures of four surfaces and take the real icon capture "
+        "(assets/samples/icon, 8 of its 72 lights held out), fit them, relight at the held-out lights, write "
+        "side-by-side images and the error tables.",
+        ("cbm demo --out out",),
+        (
+            arg("--out", type=Path, default=Path("out")),
+            arg(
+                "--surfaces", default=",".join(SURFACES), help="comma-separated simulated surfaces (default: all four)"
+            ),
+            arg("--size", type=int, default=256, help="simulated width and height (default 256)"),
+            arg("--no-icon", action="store_true", help="leave out the real icon capture"),
+        ),
+        run_demo,
+    ),
 )

@@ -10,9 +10,10 @@ never load GL.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from cbm.fitting.models.views import Component, Mode, values
 
@@ -56,9 +57,13 @@ class Command:
     run: Callable[[argparse.Namespace], int]
 
     def add_to(self, sub: argparse._SubParsersAction) -> None:
-        p = sub.add_parser(self.name, help=self.help, description=self.description,
-                           epilog="example:\n" + "\n".join(f"  {e}" for e in self.examples),
-                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        p = sub.add_parser(
+            self.name,
+            help=self.help,
+            description=self.description,
+            epilog="example:\n" + "\n".join(f"  {e}" for e in self.examples),
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
         for a in self.args:
             if isinstance(a, Group):
                 g = p.add_argument_group(a.title)
@@ -112,8 +117,13 @@ JSON = arg("--json", action="store_true", help="print machine-readable JSON inst
 EXPOSURE = arg("--exposure", type=float, default=1.0, help="multiplies the radiance before display (default 1)")
 MESH = arg("--mesh", default="plane", help="plane (default), teapot, sphere, or an OBJ/PLY/glTF file with UVs")
 SCALE = arg("--scale", type=positive_scale, default=1.0, help="downsample photos on load, e.g. 0.25 for a quick look")
-COMPONENTS_DIR = arg("--components", type=Path, default=None, metavar="DIR",
-                     help="also write the independent components to DIR (ic_0.png, ic_1.png, ...)")
+COMPONENTS_DIR = arg(
+    "--components",
+    type=Path,
+    default=None,
+    metavar="DIR",
+    help="also write the independent components to DIR (ic_0.png, ic_1.png, ...)",
+)
 
 
 def out(help: str, required: bool = True) -> Arg:
@@ -122,8 +132,14 @@ def out(help: str, required: bool = True) -> Arg:
 
 def lights(help_default: str = "", required: bool = False) -> Arg:
     """``--light X,Y,Z[,I[,R,G,B]]``, repeatable (:func:`cbm.fitting.lights.parse_light`)."""
-    return arg("--light", action="append", required=required, default=None, metavar="X,Y,Z[,I[,R,G,B]]",
-               help="light toward direction x,y,z with intensity I and colour; repeat to add lights" + help_default)
+    return arg(
+        "--light",
+        action="append",
+        required=required,
+        default=None,
+        metavar="X,Y,Z[,I[,R,G,B]]",
+        help="light toward direction x,y,z with intensity I and colour; repeat to add lights" + help_default,
+    )
 
 
 def mode(flag: str, help: str) -> Arg:

@@ -8,13 +8,25 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cbm.cli.command import (EXPOSURE, MESH, MODEL_FILE, Command, Group, UsageError, arg, component, frame_size,
-                             lights, mode, out, require_suffix)
+from cbm.cli.command import (
+    EXPOSURE,
+    MESH,
+    MODEL_FILE,
+    Command,
+    Group,
+    UsageError,
+    arg,
+    component,
+    frame_size,
+    lights,
+    mode,
+    out,
+    require_suffix,
+)
 from cbm.fitting.enhance import Enhance, EnhanceParams
 from cbm.fitting.lights import MAX_LIGHTS
 from cbm.fitting.models.views import values
 from cbm.viewer.choices import Filter, Platform
-
 
 
 def run_relight(a: argparse.Namespace) -> int:
@@ -43,9 +55,9 @@ def run_render(a: argparse.Namespace) -> int:
     from cbm.fitting.io.model_loader import load_any_model
     from cbm.fitting.lights import parse_light
     from cbm.viewer.camera import parse_camera
+    from cbm.viewer.choices import Filter
     from cbm.viewer.gl import context
     from cbm.viewer.headless import render_image, render_orbit
-    from cbm.viewer.choices import Filter
 
     require_suffix(a.out, "-o", (".png",), "write a .png")
     parsed = [parse_light(t) for t in a.light] if a.light else None
@@ -57,8 +69,18 @@ def run_render(a: argparse.Namespace) -> int:
     view_mode = a.model or ("ptm" if ptm_only else "cbm")
     params = EnhanceParams(a.kd, a.ks, a.exponent, a.gain, a.amount, a.sigma)
     with context.standalone() as ctx:
-        options = dict(mode=view_mode, size=a.size, mesh=a.mesh, camera=camera, exposure=a.exposure,
-                       component=a.component, filter=filt, ctx=ctx, enhance=a.enhance, enhance_params=params)
+        options = dict(
+            mode=view_mode,
+            size=a.size,
+            mesh=a.mesh,
+            camera=camera,
+            exposure=a.exposure,
+            component=a.component,
+            filter=filt,
+            ctx=ctx,
+            enhance=a.enhance,
+            enhance_params=params,
+        )
         if a.orbit_lights is not None:
             paths = render_orbit(model, a.out, a.orbit_lights, a.frames, parsed[0] if parsed else None, **options)
             print(f"wrote {len(paths)} frames {paths[0]} .. {paths[-1]} on {context.renderer_name(ctx)}")
@@ -91,13 +113,22 @@ def run_view(a: argparse.Namespace) -> int:
 
     platform = Platform(a.platform)
     if frames is None and viewer_app.resolve_platform(platform) is Platform.NULL:
-        raise UsageError("no display to show a window on (DISPLAY and WAYLAND_DISPLAY are unset, or --platform "
-                         "null): run it on a desktop, under xvfb-run, or as a scripted run: --frames N "
-                         "--screenshot OUT.png")
+        raise UsageError(
+            "no display to show a window on (DISPLAY and WAYLAND_DISPLAY are unset, or --platform "
+            "null): run it on a desktop, under xvfb-run, or as a scripted run: --frames N "
+            "--screenshot OUT.png"
+        )
     options = viewer_app.AppOptions(
-        model_path=a.model_file, size=a.size or DEFAULT_WINDOW, mode=Mode(a.mode) if a.mode else None,
-        component=Component(a.component) if a.component else None, lights=a.lights, animate=a.animate,
-        mesh=a.mesh, exposure=a.exposure, platform=platform)
+        model_path=a.model_file,
+        size=a.size or DEFAULT_WINDOW,
+        mode=Mode(a.mode) if a.mode else None,
+        component=Component(a.component) if a.component else None,
+        lights=a.lights,
+        animate=a.animate,
+        mesh=a.mesh,
+        exposure=a.exposure,
+        platform=platform,
+    )
     if frames is None:
         viewer_app.run(options)
         return 0
@@ -109,95 +140,197 @@ def run_view(a: argparse.Namespace) -> int:
         w, h = result.window_size
         vw, vh = result.view_size
         ms = 1000.0 / result.fps if result.fps else 0.0
-        print(f"{result.fps:.1f} fps ({ms:.1f} ms/frame) over {max(result.frames - 1, 1)} frames after the first "
-              f"({result.first_frame_ms:.0f} ms, shader compilation); {result.mode}, {a.lights} lights, "
-              f"window {w}x{h}, view {vw}x{vh}; {result.gl_renderer}")
+        print(
+            f"{result.fps:.1f} fps ({ms:.1f} ms/frame) over {max(result.frames - 1, 1)} frames after the first "
+            f"({result.first_frame_ms:.0f} ms, shader compilation); {result.mode}, {a.lights} lights, "
+            f"window {w}x{h}, view {vw}x{vh}; {result.gl_renderer}"
+        )
     return 0
 
 
 _ENHANCE = EnhanceParams()
 
 COMMANDS = (
-    Command("relight", "render a model under new lights (numpy reference)",
-            "Render a model file under one or more lights with the numpy reference renderer.",
-            ("cbm relight sponge.exr --model ptm --light 0.5,0.2,0.84 --light -0.3,0,0.95,0.5 -o relit.png",),
-            (MODEL_FILE,
-             arg("--model", default="ptm", choices=["ptm", "cbm"], help="which model to render (default ptm)"),
-             lights(required=True),
-             component("render one CBM term (normals also for PTM) instead of the whole model"),
-             EXPOSURE,
-             out("PNG to write")),
-            run_relight),
-    Command("render", "render a model on the GPU (headless)",
-            "Render a model file with the GPU renderer (EGL; llvmpipe without a GPU) on the plane (texel = "
-            "pixel), the Utah teapot, a sphere or a mesh file with UVs.",
-            ("cbm render sponge.exr -o relit.png --light 0.5,0.2,0.84 --light=-0.3,0,0.95,0.5",
-             "cbm render sponge.exr -o split.png --model split",
-             "cbm render sponge.exr -o pot.png --mesh teapot --camera=-35,15,3.2",
-             "cbm render sponge.exr -o orbit.png --orbit-lights 3 --frames 36",
-             "cbm render sponge.exr -o spec.png --model ptm --enhance specular --exponent 40"),
-            (MODEL_FILE,
-             out("PNG to write (with --orbit-lights: OUT_0000.png ...)"),
-             mode("--model", "cbm, ptm, split (PTM left, CBM right) or diff (heat map of |CBM - PTM|); "
-                             "default cbm, or ptm for a file without CBM (a .ptm)"),
-             component("show one CBM term instead of the relit colour (PTM has only normals)"),
-             MESH,
-             arg("--size", type=frame_size, default=None, metavar="WxH",
-                 help="frame size (default: the model's size on the plane, 800x600 on meshes)"),
-             lights(" (default one at 0.5,0.5,0.707)"),
-             arg("--camera", default=None, metavar="AZ,EL,DIST",
-                 help="orbit camera: azimuth and elevation in degrees, distance (default -35,15,3.2 on meshes; "
-                      "the plane is seen straight on, texel = pixel, unless this is given)"),
-             EXPOSURE,
-             arg("--filter", default=None, choices=values(Filter),
-                 help="texture filtering (default nearest on the plane, linear on meshes)"),
-             arg("--orbit-lights", type=int, default=None, metavar="N",
-                 help="write a sequence: N lights (the first --light or the default, 1/N intensity each) "
-                      "circling once around the view direction"),
-             arg("--frames", type=int, default=36, help="frames of the --orbit-lights sequence (default 36)"),
-             Group("enhancement views (RTIViewer's)", (
-                 arg("--enhance", default=None, choices=values(Enhance),
-                     help="specular: Blinn-Phong on the fitted normals (PTM or CBM); diffuse-gain: the PTM's "
-                          "curvature exaggerated (PTM only); unsharp: the rendered image sharpened (PTM or CBM)"),
-                 arg("--kd", type=float, default=_ENHANCE.kd, help=f"specular: diffuse weight (default {_ENHANCE.kd})"),
-                 arg("--ks", type=float, default=_ENHANCE.ks, help=f"specular: specular weight (default {_ENHANCE.ks})"),
-                 arg("--exponent", type=float, default=_ENHANCE.exponent,
-                     help=f"specular: exponent (default {_ENHANCE.exponent:g})"),
-                 arg("--gain", type=float, default=_ENHANCE.gain,
-                     help=f"diffuse-gain: gain g, 1 to 10 (default {_ENHANCE.gain:g})"),
-                 arg("--amount", type=float, default=_ENHANCE.amount,
-                     help=f"unsharp: strength (default {_ENHANCE.amount:g})"),
-                 arg("--sigma", type=float, default=_ENHANCE.sigma,
-                     help=f"unsharp: blur sigma in pixels (default {_ENHANCE.sigma:g})")))),
-            run_render),
-    Command("view", "interactive viewer (window with panels)",
-            "Open a model file in a window: CBM, PTM, split or diff views and components,\n"
-            "up to 16 lights (drag them, animate them), plane / teapot / sphere / mesh files,\n"
-            "screenshots.  Press H in the window for the keys.  Without a display the window is\n"
-            "made on glfw's NULL platform with EGL, so scripted runs (--frames) work headless.",
-            ("cbm view                       # the bundled sample model",
-             "cbm view sponge.exr --mode split --lights 2 --animate",
-             "cbm view sponge.exr --frames 3 --screenshot shot.png --with-panels --mode split",
-             "cbm view --frames 200 --fps --mode split"),
-            (arg("model_file", type=Path, nargs="?", default=None,
-                 help="model file (.exr or .ptm); default: the bundled sample"),
-             mode("--mode", "cbm (default; ptm for a file without CBM, such as a .ptm), ptm, split (PTM left, "
-                            "CBM right) or diff"),
-             component("show one CBM term instead of the relit colour"),
-             arg("--lights", type=int, default=1, metavar="N",
-                 help="start with N lights spread around the pole, 1/N intensity each (1-16, default 1)"),
-             arg("--animate", action="store_true", help="the lights orbit from the start"),
-             MESH,
-             EXPOSURE,
-             arg("--size", type=frame_size, default=None, metavar="WxH", help="window size (default 1280x800)"),
-             arg("--platform", default="auto", choices=values(Platform),
-                 help="glfw platform; auto: null (EGL, no window on screen) when DISPLAY and WAYLAND_DISPLAY "
-                      "are unset, else the desktop's"),
-             arg("--frames", type=int, default=None, metavar="N",
-                 help="scripted run: draw N frames (animation advancing 1/30 s each) and exit"),
-             arg("--screenshot", type=Path, default=None, metavar="OUT.png",
-                 help="after the scripted frames, write the view (or with --with-panels the whole window) as PNG"),
-             arg("--with-panels", action="store_true", help="the screenshot includes the panels"),
-             arg("--fps", action="store_true", help="print the frame rate of the scripted frames")),
-            run_view),
+    Command(
+        "relight",
+        "render a model under new lights (numpy reference)",
+        "Render a model file under one or more lights with the numpy reference renderer.",
+        ("cbm relight sponge.exr --model ptm --light 0.5,0.2,0.84 --light -0.3,0,0.95,0.5 -o relit.png",),
+        (
+            MODEL_FILE,
+            arg("--model", default="ptm", choices=["ptm", "cbm"], help="which model to render (default ptm)"),
+            lights(required=True),
+            component("render one CBM term (normals also for PTM) instead of the whole model"),
+            EXPOSURE,
+            out("PNG to write"),
+        ),
+        run_relight,
+    ),
+    Command(
+        "render",
+        "render a model on the GPU (headless)",
+        "Render a model file with the GPU renderer (EGL; llvmpipe without a GPU) on the plane (texel = "
+        "pixel), the Utah teapot, a sphere or a mesh file with UVs.",
+        (
+            "cbm render sponge.exr -o relit.png --light 0.5,0.2,0.84 --light=-0.3,0,0.95,0.5",
+            "cbm render sponge.exr -o split.png --model split",
+            "cbm render sponge.exr -o pot.png --mesh teapot --camera=-35,15,3.2",
+            "cbm render sponge.exr -o orbit.png --orbit-lights 3 --frames 36",
+            "cbm render sponge.exr -o spec.png --model ptm --enhance specular --exponent 40",
+        ),
+        (
+            MODEL_FILE,
+            out("PNG to write (with --orbit-lights: OUT_0000.png ...)"),
+            mode(
+                "--model",
+                "cbm, ptm, split (PTM left, CBM right) or diff (heat map of |CBM - PTM|); "
+                "default cbm, or ptm for a file without CBM (a .ptm)",
+            ),
+            component("show one CBM term instead of the relit colour (PTM has only normals)"),
+            MESH,
+            arg(
+                "--size",
+                type=frame_size,
+                default=None,
+                metavar="WxH",
+                help="frame size (default: the model's size on the plane, 800x600 on meshes)",
+            ),
+            lights(" (default one at 0.5,0.5,0.707)"),
+            arg(
+                "--camera",
+                default=None,
+                metavar="AZ,EL,DIST",
+                help="orbit camera: azimuth and elevation in degrees, distance (default -35,15,3.2 on meshes; "
+                "the plane is seen straight on, texel = pixel, unless this is given)",
+            ),
+            EXPOSURE,
+            arg(
+                "--filter",
+                default=None,
+                choices=values(Filter),
+                help="texture filtering (default nearest on the plane, linear on meshes)",
+            ),
+            arg(
+                "--orbit-lights",
+                type=int,
+                default=None,
+                metavar="N",
+                help="write a sequence: N lights (the first --light or the default, 1/N intensity each) "
+                "circling once around the view direction",
+            ),
+            arg("--frames", type=int, default=36, help="frames of the --orbit-lights sequence (default 36)"),
+            Group(
+                "enhancement views (RTIViewer's)",
+                (
+                    arg(
+                        "--enhance",
+                        default=None,
+                        choices=values(Enhance),
+                        help="specular: Blinn-Phong on the fitted normals (PTM or CBM); diffuse-gain: the PTM's "
+                        "curvature exaggerated (PTM only); unsharp: the rendered image sharpened (PTM or CBM)",
+                    ),
+                    arg(
+                        "--kd",
+                        type=float,
+                        default=_ENHANCE.kd,
+                        help=f"specular: diffuse weight (default {_ENHANCE.kd})",
+                    ),
+                    arg(
+                        "--ks",
+                        type=float,
+                        default=_ENHANCE.ks,
+                        help=f"specular: specular weight (default {_ENHANCE.ks})",
+                    ),
+                    arg(
+                        "--exponent",
+                        type=float,
+                        default=_ENHANCE.exponent,
+                        help=f"specular: exponent (default {_ENHANCE.exponent:g})",
+                    ),
+                    arg(
+                        "--gain",
+                        type=float,
+                        default=_ENHANCE.gain,
+                        help=f"diffuse-gain: gain g, 1 to 10 (default {_ENHANCE.gain:g})",
+                    ),
+                    arg(
+                        "--amount",
+                        type=float,
+                        default=_ENHANCE.amount,
+                        help=f"unsharp: strength (default {_ENHANCE.amount:g})",
+                    ),
+                    arg(
+                        "--sigma",
+                        type=float,
+                        default=_ENHANCE.sigma,
+                        help=f"unsharp: blur sigma in pixels (default {_ENHANCE.sigma:g})",
+                    ),
+                ),
+            ),
+        ),
+        run_render,
+    ),
+    Command(
+        "view",
+        "interactive viewer (window with panels)",
+        "Open a model file in a window: CBM, PTM, split or diff views and components,\n"
+        "up to 16 lights (drag them, animate them), plane / teapot / sphere / mesh files,\n"
+        "screenshots.  Press H in the window for the keys.  Without a display the window is\n"
+        "made on glfw's NULL platform with EGL, so scripted runs (--frames) work headless.",
+        (
+            "cbm view                       # the bundled sample model",
+            "cbm view sponge.exr --mode split --lights 2 --animate",
+            "cbm view sponge.exr --frames 3 --screenshot shot.png --with-panels --mode split",
+            "cbm view --frames 200 --fps --mode split",
+        ),
+        (
+            arg(
+                "model_file",
+                type=Path,
+                nargs="?",
+                default=None,
+                help="model file (.exr or .ptm); default: the bundled sample",
+            ),
+            mode(
+                "--mode",
+                "cbm (default; ptm for a file without CBM, such as a .ptm), ptm, split (PTM left, CBM right) or diff",
+            ),
+            component("show one CBM term instead of the relit colour"),
+            arg(
+                "--lights",
+                type=int,
+                default=1,
+                metavar="N",
+                help="start with N lights spread around the pole, 1/N intensity each (1-16, default 1)",
+            ),
+            arg("--animate", action="store_true", help="the lights orbit from the start"),
+            MESH,
+            EXPOSURE,
+            arg("--size", type=frame_size, default=None, metavar="WxH", help="window size (default 1280x800)"),
+            arg(
+                "--platform",
+                default="auto",
+                choices=values(Platform),
+                help="glfw platform; auto: null (EGL, no window on screen) when DISPLAY and WAYLAND_DISPLAY "
+                "are unset, else the desktop's",
+            ),
+            arg(
+                "--frames",
+                type=int,
+                default=None,
+                metavar="N",
+                help="scripted run: draw N frames (animation advancing 1/30 s each) and exit",
+            ),
+            arg(
+                "--screenshot",
+                type=Path,
+                default=None,
+                metavar="OUT.png",
+                help="after the scripted frames, write the view (or with --with-panels the whole window) as PNG",
+            ),
+            arg("--with-panels", action="store_true", help="the screenshot includes the panels"),
+            arg("--fps", action="store_true", help="print the frame rate of the scripted frames"),
+        ),
+        run_view,
+    ),
 )

@@ -39,8 +39,10 @@ def run_export(a: argparse.Namespace) -> int:
         print("\n".join(report.lines()))
     if a.normals is not None:
         write_normal_map(a.normals, normal_map(source, a.normals_from))
-        print(f"wrote {a.normals} (normals from the {a.normals_from.upper()}: R = x right, G = y up, "
-              "B = z toward the camera)")
+        print(
+            f"wrote {a.normals} (normals from the {a.normals_from.upper()}: R = x right, G = y up, "
+            "B = z toward the camera)"
+        )
     return 0
 
 
@@ -53,41 +55,66 @@ def run_import(a: argparse.Namespace) -> int:
     write_model(a.out, model)
     h, w = model.shape
     info = model.meta["ptm_file"]
-    print(f"wrote {a.out} ({w}x{h} PTM from {info['format']} {info['version']}, display space: "
-          "renders as RTIViewer shows it)")
+    print(
+        f"wrote {a.out} ({w}x{h} PTM from {info['format']} {info['version']}, display space: "
+        "renders as RTIViewer shows it)"
+    )
     for name, value in model.meta.get("errors", {}).get("ptm", {}).items():
         print(f"  {name}: {value:.2f}")
     return 0
 
 
 COMMANDS = (
-    Command("export", "write an RTI .ptm file and/or a normal map",
-            "Write a model (or a capture, or a .ptm) as an HP PTM file for RTIViewer and other RTI tools.  A "
-            ".ptm lives in display space: from a model, a display-space PTM is fitted per pixel to the model's "
-            "own renders (sRGB 0-255) at 64 light directions over the hemisphere; from a capture (.lp, "
-            "capture.json), straight to its photos.  Prints the refit and quantisation errors.  --normals writes "
-            "a normal map (R = x right, G = y up, B = z toward the camera; PNG (n+1)/2 8-bit, EXR raw float).",
-            ("cbm export icon.exr -o icon.ptm",
-             "cbm export icon.exr -o icon_rgb.ptm --format rgb --model cbm",
-             "cbm export photos/dirs.lp -o icon.ptm",
-             "cbm export icon.exr --normals icon_normals.png --normals-from cbm"),
-            (arg("source", type=Path,
-                 help="model file (.exr), RTI file (.ptm), or a capture (.lp, capture.json, folder)"),
-             out(".ptm file to write", required=False),
-             arg("--format", dest="ptm_format", default="lrgb", choices=list(FORMATS),
-                 help="PTM_FORMAT_LRGB (6 coefficients + RGB, default) or PTM_FORMAT_RGB (6 per channel)"),
-             arg("--model", default="ptm", choices=["ptm", "cbm"],
-                 help="which model's renders the .ptm is fitted to (default ptm)"),
-             arg("--normals", type=Path, default=None, metavar="OUT.png|OUT.exr", help="normal map to write"),
-             arg("--normals-from", default="ptm", choices=NORMAL_SOURCES,
-                 help="normals from the PTM maximum (default) or the CBM direct term")),
-            run_export),
-    Command("import", "convert an RTI .ptm file to a model file",
-            "Read an HP PTM file (PTM_FORMAT_LRGB or PTM_FORMAT_RGB, raw, version 1.1 or 1.2) and write a "
-            "PTM-only model file.  It stays in display space, so every renderer here shows it as RTIViewer "
-            "does.  cbm relight, render and info also read a .ptm directly.",
-            ("cbm import coin.ptm -o coin.exr", "cbm relight coin.ptm --light 0.5,0.3,0.8 -o lit.png"),
-            (arg("ptm_file", type=Path, help=".ptm file to read"),
-             out("model file to write (.exr)")),
-            run_import),
+    Command(
+        "export",
+        "write an RTI .ptm file and/or a normal map",
+        "Write a model (or a capture, or a .ptm) as an HP PTM file for RTIViewer and other RTI tools.  A "
+        ".ptm lives in display space: from a model, a display-space PTM is fitted per pixel to the model's "
+        "own renders (sRGB 0-255) at 64 light directions over the hemisphere; from a capture (.lp, "
+        "capture.json), straight to its photos.  Prints the refit and quantisation errors.  --normals writes "
+        "a normal map (R = x right, G = y up, B = z toward the camera; PNG (n+1)/2 8-bit, EXR raw float).",
+        (
+            "cbm export icon.exr -o icon.ptm",
+            "cbm export icon.exr -o icon_rgb.ptm --format rgb --model cbm",
+            "cbm export photos/dirs.lp -o icon.ptm",
+            "cbm export icon.exr --normals icon_normals.png --normals-from cbm",
+        ),
+        (
+            arg(
+                "source", type=Path, help="model file (.exr), RTI file (.ptm), or a capture (.lp, capture.json, folder)"
+            ),
+            out(".ptm file to write", required=False),
+            arg(
+                "--format",
+                dest="ptm_format",
+                default="lrgb",
+                choices=list(FORMATS),
+                help="PTM_FORMAT_LRGB (6 coefficients + RGB, default) or PTM_FORMAT_RGB (6 per channel)",
+            ),
+            arg(
+                "--model",
+                default="ptm",
+                choices=["ptm", "cbm"],
+                help="which model's renders the .ptm is fitted to (default ptm)",
+            ),
+            arg("--normals", type=Path, default=None, metavar="OUT.png|OUT.exr", help="normal map to write"),
+            arg(
+                "--normals-from",
+                default="ptm",
+                choices=NORMAL_SOURCES,
+                help="normals from the PTM maximum (default) or the CBM direct term",
+            ),
+        ),
+        run_export,
+    ),
+    Command(
+        "import",
+        "convert an RTI .ptm file to a model file",
+        "Read an HP PTM file (PTM_FORMAT_LRGB or PTM_FORMAT_RGB, raw, version 1.1 or 1.2) and write a "
+        "PTM-only model file.  It stays in display space, so every renderer here shows it as RTIViewer "
+        "does.  cbm relight, render and info also read a .ptm directly.",
+        ("cbm import coin.ptm -o coin.exr", "cbm relight coin.ptm --light 0.5,0.3,0.8 -o lit.png"),
+        (arg("ptm_file", type=Path, help=".ptm file to read"), out("model file to write (.exr)")),
+        run_import,
+    ),
 )

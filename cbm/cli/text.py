@@ -58,11 +58,18 @@ def run_eval_text(a: argparse.Namespace) -> int:
     samples = benchmark.generate(a.n, a.seed)
     methods = {m: binarize.method(m) for m in binarize.METHODS}
     result = benchmark.evaluate(samples, methods)
-    ocr = None if shutil.which("tesseract") else (
-        "OCR word accuracy (Table 4.2) is not reported: no OCR engine (tesseract) is installed.")
+    ocr = (
+        None
+        if shutil.which("tesseract")
+        else ("OCR word accuracy (Table 4.2) is not reported: no OCR engine (tesseract) is installed.")
+    )
     if a.json:
-        print(json.dumps({"n_per_group": a.n, "seed": a.seed, "methods": result,
-                          "thesis": benchmark.THESIS_TABLE, "ocr": ocr}, indent=1))
+        print(
+            json.dumps(
+                {"n_per_group": a.n, "seed": a.seed, "methods": result, "thesis": benchmark.THESIS_TABLE, "ocr": ocr},
+                indent=1,
+            )
+        )
     else:
         print(benchmark.format_table(result, a.n, a.seed, ocr))
     return 0
@@ -82,8 +89,10 @@ def run_inscription(a: argparse.Namespace) -> int:
         write_png(a.mask, binarize.to_png(res.choice.mask))
     if a.components is not None:
         write_components(a.components, res.components)
-    print(f"wrote {a.out} (component {res.choice.component} of {len(res.components)} from {cap.n_lights} photos, "
-          f"{res.choice.polarity.value} text)")
+    print(
+        f"wrote {a.out} (component {res.choice.component} of {len(res.components)} from {cap.n_lights} photos, "
+        f"{res.choice.polarity.value} text)"
+    )
     return 0
 
 
@@ -96,8 +105,7 @@ def run_edges(a: argparse.Namespace) -> int:
     write_png(a.out, applications.edges_png(e.ica) if a.mask else applications.edges_picture(img, e))
     if a.components is not None:
         write_components(a.components, e.components)
-    print(f"wrote {a.out} (Canny {int(e.plain.sum())} edge pixels, ICA component {e.index} + Canny "
-          f"{int(e.ica.sum())})")
+    print(f"wrote {a.out} (Canny {int(e.plain.sum())} edge pixels, ICA component {e.index} + Canny {int(e.ica.sum())})")
     return 0
 
 
@@ -114,60 +122,97 @@ def run_shadow_mask(a: argparse.Namespace) -> int:
 
 
 COMMANDS = (
-    Command("binarize", "binarize scene text (ICA of the colour channels)",
-            "Binarize a word image: black text on white. 'ica' (default) separates the R, G, B channels into "
-            "independent components, thresholds each by Otsu and keeps the component a connected-component "
-            "classifier finds most text-like (thesis §4.2); 'bss' does the same with second-order (SVD) "
-            "separation; the others are the grey-level baselines of Table 4.1.",
-            ("cbm binarize word.jpg -o word_mask.png",
-             "cbm binarize word.jpg -o word_mask.png --components out/ics",
-             "cbm binarize word.jpg -o word_otsu.png --method otsu"),
-            (IMAGE,
-             out("mask PNG to write (text 0, background 255)"),
-             arg("--method", default="ica", choices=METHODS),
-             arg("--components", type=Path, default=None, metavar="DIR",
-                 help="also write the independent components to DIR (ic_0..2.png from sRGB, ic_3..5.png from "
-                      "linear values)")),
-            run_binarize),
-    Command("eval-text", "Table 4.1 on generated word images",
-            "Generate word images with known masks (shadow, reflection, specular, and the thesis's failure "
-            "cases) and print pixel precision, recall and F-score of every method beside the thesis's numbers "
-            "on ICDAR 2003.",
-            ("cbm eval-text", "cbm eval-text --n 50 --seed 3 --json"),
-            (arg("--n", type=int, default=25, help="images per group (default 25)"),
-             arg("--seed", type=int, default=0, help="benchmark seed (default 0; the classifier was trained on 1000)"),
-             JSON),
-            run_eval_text),
-    Command("inscription", "bring out inscribed text from a multi-light capture",
-            "ICA over the grey photos of a multi-light capture (PCA-reduced to --n components while whitening); "
-            "write the most text-like component, text dark (thesis §4.3.1).",
-            ("cbm inscription photos/dirs.lp -o text.png",
-             "cbm inscription photos/dirs.lp -o text.png --mask text_mask.png --components out/ics --scale 0.5"),
-            (CAPTURE,
-             out("PNG of the chosen component"),
-             arg("--mask", type=Path, default=None, help="also write its binarization (text 0, background 255)"),
-             COMPONENTS_DIR,
-             arg("--n", dest="n_components", type=int, default=3, help="components to separate (default 3)"),
-             SCALE),
-            run_inscription),
-    Command("edges", "Canny edges on the text's independent component",
-            "Canny on the grey image and on the most text-like independent component of the R, G, B channels "
-            "(thesis §4.3.2, Fig. 4.19): the component has cast shadows separated out, so its edges follow the "
-            "text. Hysteresis thresholds 0.5 and 1 x the Otsu threshold of each input, after a 1-pixel Gaussian "
-            "blur.",
-            ("cbm edges word.jpg -o edges.png", "cbm edges word.jpg -o edges_mask.png --mask --components out/ics"),
-            (IMAGE,
-             out("PNG to write: image | Canny | ICA + Canny side by side (or, with --mask, the ICA edges alone)"),
-             arg("--mask", action="store_true", help="write only the ICA + Canny edge mask (white edges on black)"),
-             COMPONENTS_DIR),
-            run_edges),
-    Command("shadow-mask", "shadow mask of a single photo (ICA of log R, G, B)",
-            "Separate log R, log G, log B into independent components; the one following log-luminance and not "
-            "log-chromaticity is the shadow, split by Otsu (thesis §4.3.3, Fig. 4.20). Writes black shadows on "
-            "white.",
-            ("cbm shadow-mask photo.jpg -o shadow.png", "cbm shadow-mask photo.jpg -o shadow.png --component shadow_ic.png"),
-            (IMAGE,
-             out("mask PNG to write (shadow 0, lit 255)"),
-             arg("--component", type=Path, default=None, help="also write the shadow component (grey, shadow dark)")),
-            run_shadow_mask),
+    Command(
+        "binarize",
+        "binarize scene text (ICA of the colour channels)",
+        "Binarize a word image: black text on white. 'ica' (default) separates the R, G, B channels into "
+        "independent components, thresholds each by Otsu and keeps the component a connected-component "
+        "classifier finds most text-like (thesis §4.2); 'bss' does the same with second-order (SVD) "
+        "separation; the others are the grey-level baselines of Table 4.1.",
+        (
+            "cbm binarize word.jpg -o word_mask.png",
+            "cbm binarize word.jpg -o word_mask.png --components out/ics",
+            "cbm binarize word.jpg -o word_otsu.png --method otsu",
+        ),
+        (
+            IMAGE,
+            out("mask PNG to write (text 0, background 255)"),
+            arg("--method", default="ica", choices=METHODS),
+            arg(
+                "--components",
+                type=Path,
+                default=None,
+                metavar="DIR",
+                help="also write the independent components to DIR (ic_0..2.png from sRGB, ic_3..5.png from "
+                "linear values)",
+            ),
+        ),
+        run_binarize,
+    ),
+    Command(
+        "eval-text",
+        "Table 4.1 on generated word images",
+        "Generate word images with known masks (shadow, reflection, specular, and the thesis's failure "
+        "cases) and print pixel precision, recall and F-score of every method beside the thesis's numbers "
+        "on ICDAR 2003.",
+        ("cbm eval-text", "cbm eval-text --n 50 --seed 3 --json"),
+        (
+            arg("--n", type=int, default=25, help="images per group (default 25)"),
+            arg("--seed", type=int, default=0, help="benchmark seed (default 0; the classifier was trained on 1000)"),
+            JSON,
+        ),
+        run_eval_text,
+    ),
+    Command(
+        "inscription",
+        "bring out inscribed text from a multi-light capture",
+        "ICA over the grey photos of a multi-light capture (PCA-reduced to --n components while whitening); "
+        "write the most text-like component, text dark (thesis §4.3.1).",
+        (
+            "cbm inscription photos/dirs.lp -o text.png",
+            "cbm inscription photos/dirs.lp -o text.png --mask text_mask.png --components out/ics --scale 0.5",
+        ),
+        (
+            CAPTURE,
+            out("PNG of the chosen component"),
+            arg("--mask", type=Path, default=None, help="also write its binarization (text 0, background 255)"),
+            COMPONENTS_DIR,
+            arg("--n", dest="n_components", type=int, default=3, help="components to separate (default 3)"),
+            SCALE,
+        ),
+        run_inscription,
+    ),
+    Command(
+        "edges",
+        "Canny edges on the text's independent component",
+        "Canny on the grey image and on the most text-like independent component of the R, G, B channels "
+        "(thesis §4.3.2, Fig. 4.19): the component has cast shadows separated out, so its edges follow the "
+        "text. Hysteresis thresholds 0.5 and 1 x the Otsu threshold of each input, after a 1-pixel Gaussian "
+        "blur.",
+        ("cbm edges word.jpg -o edges.png", "cbm edges word.jpg -o edges_mask.png --mask --components out/ics"),
+        (
+            IMAGE,
+            out("PNG to write: image | Canny | ICA + Canny side by side (or, with --mask, the ICA edges alone)"),
+            arg("--mask", action="store_true", help="write only the ICA + Canny edge mask (white edges on black)"),
+            COMPONENTS_DIR,
+        ),
+        run_edges,
+    ),
+    Command(
+        "shadow-mask",
+        "shadow mask of a single photo (ICA of log R, G, B)",
+        "Separate log R, log G, log B into independent components; the one following log-luminance and not "
+        "log-chromaticity is the shadow, split by Otsu (thesis §4.3.3, Fig. 4.20). Writes black shadows on "
+        "white.",
+        (
+            "cbm shadow-mask photo.jpg -o shadow.png",
+            "cbm shadow-mask photo.jpg -o shadow.png --component shadow_ic.png",
+        ),
+        (
+            IMAGE,
+            out("mask PNG to write (shadow 0, lit 255)"),
+            arg("--component", type=Path, default=None, help="also write the shadow component (grey, shadow dark)"),
+        ),
+        run_shadow_mask,
+    ),
 )

@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -121,7 +121,8 @@ class Capture:
         if self.n_lights < unknowns:
             raise CaptureError(
                 f"{self.spec.source}: {self.n_lights} lights, but {model} has {unknowns} unknowns per "
-                f"pixel; capture at least {unknowns} lights")
+                f"pixel; capture at least {unknowns} lights"
+            )
 
     def decode(self, stored: np.ndarray) -> np.ndarray:
         """Stored values -> linear float32 in this capture's colour space; non-finite (unusable EXR)
@@ -206,7 +207,8 @@ def _direction(values, where: str) -> tuple[float, float, float]:
     if d[2] <= 0.0:
         raise CaptureError(
             f"{where}: light direction {tuple(round(v, 4) for v in d)} points at or below the surface "
-            f"(z <= 0); z must be toward the camera — check the sign convention or drop this light")
+            f"(z <= 0); z must be toward the camera — check the sign convention or drop this light"
+        )
     return tuple(float(v) for v in d / n)
 
 
@@ -243,7 +245,9 @@ def parse_lp(path: Path) -> CaptureSpec:
         try:
             count = int(first[0])
         except ValueError:
-            raise CaptureError(f"{path}:{lines[0][0]}: expected a light count or 'filename x y z', got '{lines[0][1]}'") from None
+            raise CaptureError(
+                f"{path}:{lines[0][0]}: expected a light count or 'filename x y z', got '{lines[0][1]}'"
+            ) from None
         lines = lines[1:]
     lights = []
     for lineno, ln in lines:
@@ -255,7 +259,8 @@ def parse_lp(path: Path) -> CaptureSpec:
     if count is not None and count != len(lights):
         raise CaptureError(
             f"{path}: first line says {count} lights but {len(lights)} image lines follow; "
-            f"fix the count or add the missing lines")
+            f"fix the count or add the missing lines"
+        )
     if not lights:
         raise CaptureError(f"{path}: no lights listed")
     return CaptureSpec(path, tuple(lights))
@@ -270,12 +275,15 @@ def parse_manifest(path: Path) -> CaptureSpec:
     except json.JSONDecodeError as exc:
         raise CaptureError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
     if not isinstance(doc, dict) or doc.get("format") != CAPTURE_FORMAT:
-        raise CaptureError(f"{path}: not a cbm capture manifest (expected \"format\": \"{CAPTURE_FORMAT}\")")
+        raise CaptureError(f'{path}: not a cbm capture manifest (expected "format": "{CAPTURE_FORMAT}")')
     if doc.get("version") != CAPTURE_VERSION:
-        raise CaptureError(f"{path}: manifest version {doc.get('version')!r} is not supported (this cbm reads version {CAPTURE_VERSION})")
+        raise CaptureError(
+            f"{path}: manifest version {doc.get('version')!r} is not supported (this cbm reads version "
+            f"{CAPTURE_VERSION})"
+        )
     cs = doc.get("color_space", "srgb")
     if cs not in ("srgb", "linear"):
-        raise CaptureError(f"{path}: color_space must be \"srgb\" or \"linear\", not {cs!r}")
+        raise CaptureError(f'{path}: color_space must be "srgb" or "linear", not {cs!r}')
     pattern = doc.get("pattern") or {}
     alpha = float(pattern.get("lit_fraction", 0.5))
     black = float(pattern.get("black_level", 0.0))
@@ -283,25 +291,34 @@ def parse_manifest(path: Path) -> CaptureSpec:
         raise CaptureError(f"{path}: pattern lit_fraction must be in (0, 1) and black_level in [0, 1)")
     raw = doc.get("lights")
     if not isinstance(raw, list) or not raw:
-        raise CaptureError(f"{path}: \"lights\" must be a non-empty list")
+        raise CaptureError(f'{path}: "lights" must be a non-empty list')
     lights = []
     for i, item in enumerate(raw):
         where = f"{path}: lights[{i}]"
         if not isinstance(item, dict) or "direction" not in item:
-            raise CaptureError(f"{where}: each light needs a \"direction\"")
+            raise CaptureError(f'{where}: each light needs a "direction"')
         image = item.get("image")
         patterns = item.get("patterns") or []
         if image is None and not patterns:
-            raise CaptureError(f"{where}: give an \"image\", \"patterns\", or both")
+            raise CaptureError(f'{where}: give an "image", "patterns", or both')
         if patterns and len(patterns) < 2:
-            raise CaptureError(f"{where}: {len(patterns)} pattern image; separation needs K >= 2 shifted patterns per light")
-        lights.append(LightSpec(_direction(item["direction"], where),
-                                path.parent / image if image is not None else None,
-                                tuple(path.parent / p for p in patterns), where))
+            raise CaptureError(
+                f"{where}: {len(patterns)} pattern image; separation needs K >= 2 shifted patterns per light"
+            )
+        lights.append(
+            LightSpec(
+                _direction(item["direction"], where),
+                path.parent / image if image is not None else None,
+                tuple(path.parent / p for p in patterns),
+                where,
+            )
+        )
     with_pat = {bool(l.patterns) for l in lights}
     with_img = {l.image is not None for l in lights}
     if len(with_pat) > 1 or len(with_img) > 1:
-        raise CaptureError(f"{path}: some lights have patterns (or images) and others do not; give them for every light or none")
+        raise CaptureError(
+            f"{path}: some lights have patterns (or images) and others do not; give them for every light or none"
+        )
     return CaptureSpec(path, tuple(lights), cs, alpha, black)
 
 
@@ -316,8 +333,10 @@ def manifest_from_lp(lp: str | Path, manifest: str | Path, color_space: str = "s
     for light in spec.lights:
         if not light.image.is_file():
             raise CaptureError(f"{light.image}: image not found (listed at {light.where})")
-    entries = [{"direction": list(l.direction), "image": Path(os.path.relpath(l.image.resolve(), base)).as_posix()}
-               for l in spec.lights]
+    entries = [
+        {"direction": list(l.direction), "image": Path(os.path.relpath(l.image.resolve(), base)).as_posix()}
+        for l in spec.lights
+    ]
     return manifest_document(entries, color_space)
 
 
@@ -325,9 +344,13 @@ def manifest_document(lights: list[dict], color_space: str = "srgb", pattern: di
     """A ``capture.json`` document of this cbm's format and version: ``lights`` as its entries
     (``direction``, ``image``, ``patterns``), ``pattern`` the projector's (default lit fraction 0.5,
     black level 0)."""
-    return {"format": CAPTURE_FORMAT, "version": CAPTURE_VERSION, "color_space": color_space,
-            "pattern": pattern if pattern is not None else {"lit_fraction": 0.5, "black_level": 0.0},
-            "lights": lights}
+    return {
+        "format": CAPTURE_FORMAT,
+        "version": CAPTURE_VERSION,
+        "color_space": color_space,
+        "pattern": pattern if pattern is not None else {"lit_fraction": 0.5, "black_level": 0.0},
+        "lights": lights,
+    }
 
 
 def lp_text(names: list[str], directions: np.ndarray, digits: int = 6) -> str:
@@ -414,9 +437,14 @@ class _Stack:
         if img.shape != self.array.shape[1:]:
             h, w = img.shape[:2]
             H, W = self.array.shape[1:3]
-            raise CaptureError(f"{path}: image is {w}x{h} but {self.first} is {W}x{H}; all photos of a capture must have one size")
+            raise CaptureError(
+                f"{path}: image is {w}x{h} but {self.first} is {W}x{H}; all photos of a capture must have one size"
+            )
         if img.dtype != self.array.dtype:
-            raise CaptureError(f"{path}: stored as {img.dtype} but {self.first} as {self.array.dtype}; save all photos with one bit depth")
+            raise CaptureError(
+                f"{path}: stored as {img.dtype} but {self.first} as {self.array.dtype}; save all photos with "
+                "one bit depth"
+            )
         self.array[i] = img
 
 
@@ -447,14 +475,18 @@ def load_capture(path: str | Path, scale: float = 1.0, progress: bool | None = N
                 for p in light.patterns:
                     img = _read(p, light.where, scale)
                     if shots and img.shape != shots[0].shape:
-                        raise CaptureError(f"{p}: pattern image size {img.shape[1]}x{img.shape[0]} differs from {light.patterns[0]}; all photos of a capture must have one size")
+                        raise CaptureError(
+                            f"{p}: pattern image size {img.shape[1]}x{img.shape[0]} differs from "
+                            f"{light.patterns[0]}; all photos of a capture must have one size"
+                        )
                     shots.append(img)
                     bar.advance()
                 hi, lo = pattern_extremes(np.stack(shots), spec.color_space)
                 pmax.put(i, hi, light.patterns[0])
                 pmin.put(i, lo, light.patterns[0])
-    cap = Capture(spec, images.array if images else None,
-                  pmax.array if pmax else None, pmin.array if pmin else None, scale)
+    cap = Capture(
+        spec, images.array if images else None, pmax.array if pmax else None, pmin.array if pmin else None, scale
+    )
     if images is not None and pmax is not None and images.array.shape != pmax.array.shape:
         raise CaptureError(f"{spec.source}: photos and pattern photos differ in size or bit depth; all must match")
     return cap

@@ -67,8 +67,9 @@ def write_png(path: str | os.PathLike, img: np.ndarray) -> None:
         buf.tofile(tmp)
 
 
-def write_exr_channels(path: str | os.PathLike, channels: dict[str, np.ndarray],
-                       attributes: dict[str, str] | None = None) -> None:
+def write_exr_channels(
+    path: str | os.PathLike, channels: dict[str, np.ndarray], attributes: dict[str, str] | None = None
+) -> None:
     """Write named (H, W) float channels (float32 or float16) to one ZIP-compressed EXR, atomically."""
     import OpenEXR
 

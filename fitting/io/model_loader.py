@@ -16,5 +16,3 @@ def load_any_model(path: str | Path) -> Model:
 
         return read_ptm_model(path)
     return read_model(path)
-
-

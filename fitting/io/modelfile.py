@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.errors import ModelFileError, CbmError
+from cbm.fitting.errors import CbmError, ModelFileError
 from cbm.fitting.io.images import read_exr_channels, write_exr_channels
 
 FORMAT = "cbm-model"
@@ -87,7 +87,10 @@ class Model:
     def require(self, model: str) -> None:
         if model not in self.models:
             where = self.path or "model"
-            raise CbmError(f"{where}: has no {model.upper()} coefficients (it holds: {', '.join(self.models) or 'none'}); refit with cbm fit --models {model}")
+            raise CbmError(
+                f"{where}: has no {model.upper()} coefficients (it holds: "
+                f"{', '.join(self.models) or 'none'}); refit with cbm fit --models {model}"
+            )
 
     def stack(self, names) -> np.ndarray:
         """Channels ``names`` stacked on the last axis: (H, W, len(names))."""
@@ -114,8 +117,15 @@ def write_model(path: str | Path, model: Model, precision: str = "float32") -> N
     if not model.channels:
         raise ValueError("a model file needs at least one channel")
     h, w = model.shape
-    meta = {"format": FORMAT, "version": VERSION, "conventions": CONVENTIONS,
-            "width": w, "height": h, "models": model.models, **model.meta}
+    meta = {
+        "format": FORMAT,
+        "version": VERSION,
+        "conventions": CONVENTIONS,
+        "width": w,
+        "height": h,
+        "models": model.models,
+        **model.meta,
+    }
     meta["format"], meta["version"] = FORMAT, VERSION
     chans = {}
     for name, arr in model.channels.items():
@@ -134,7 +144,9 @@ def read_model(path: str | Path) -> Model:
         raise ModelFileError(str(exc)) from None
     raw = header.get(META_ATTRIBUTE)
     if raw is None:
-        raise ModelFileError(f"{path}: an OpenEXR file, but not a cbm model (no '{META_ATTRIBUTE}' metadata); make one with cbm fit")
+        raise ModelFileError(
+            f"{path}: an OpenEXR file, but not a cbm model (no '{META_ATTRIBUTE}' metadata); make one with cbm fit"
+        )
     try:
         meta = json.loads(raw if isinstance(raw, str) else raw.decode())
     except (ValueError, UnicodeDecodeError):
@@ -142,8 +154,13 @@ def read_model(path: str | Path) -> Model:
     if meta.get("format") != FORMAT:
         raise ModelFileError(f"{path}: metadata format is {meta.get('format')!r}, not {FORMAT!r}")
     if meta.get("version") != VERSION:
-        raise ModelFileError(f"{path}: model file version {meta.get('version')!r}; this cbm reads version {VERSION} — refit or upgrade cbm")
+        raise ModelFileError(
+            f"{path}: model file version {meta.get('version')!r}; this cbm reads version {VERSION} — refit or "
+            "upgrade cbm"
+        )
     model = Model({k: v.astype(np.float32, copy=False) for k, v in channels.items()}, meta, path)
     if not model.models:
-        raise ModelFileError(f"{path}: holds neither a complete PTM nor a complete CBM channel set; the file is damaged, refit it")
+        raise ModelFileError(
+            f"{path}: holds neither a complete PTM nor a complete CBM channel set; the file is damaged, refit it"
+        )
     return model

@@ -28,15 +28,15 @@ How a .ptm's display values meet the models' linear radiance: :mod:`cbm.fitting.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from cbm.fitting.models import basis
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.atomic import atomic_output
+from cbm.fitting.models import basis
 
 PTM_SUFFIX = ".ptm"
 FORMAT_LRGB = "PTM_FORMAT_LRGB"
@@ -121,10 +121,17 @@ def write_ptm(path: str | Path, ptm: PTMFile) -> None:
     h, w = ptm.shape
     if not np.array_equal(ptm.bias, np.round(ptm.bias)):
         raise ValueError(f"PTM biases must be whole numbers, got {ptm.bias}")
-    header = "\n".join([
-        WRITE_VERSION, ptm.format, str(w), str(h),
-        " ".join(_format_float(s) for s in ptm.scale),
-        " ".join(str(int(b)) for b in ptm.bias), ""])
+    header = "\n".join(
+        [
+            WRITE_VERSION,
+            ptm.format,
+            str(w),
+            str(h),
+            " ".join(_format_float(s) for s in ptm.scale),
+            " ".join(str(int(b)) for b in ptm.bias),
+            "",
+        ]
+    )
     if ptm.format == FORMAT_LRGB:
         blocks = [ptm.coef_bytes[::-1], ptm.rgb[::-1]]
     else:
@@ -155,7 +162,7 @@ class _Reader:
         end = self.data.find(b"\n", self.pos, self.pos + 256)
         if end < 0:
             raise self.fail(f"no {what} line; not a PTM file, or the file is truncated")
-        text = self.data[self.pos:end].strip().decode("ascii", errors="replace")
+        text = self.data[self.pos : end].strip().decode("ascii", errors="replace")
         self.pos = end + 1
         return text
 
@@ -168,7 +175,7 @@ class _Reader:
             self.pos += 1
         if start == self.pos:
             raise self.fail(f"the header ends before the {what}; the file is truncated")
-        return data[start:self.pos].decode("ascii", errors="replace")
+        return data[start : self.pos].decode("ascii", errors="replace")
 
     def number(self, what: str, kind: Callable[[str], float]) -> float:
         text = self.token(what)
@@ -178,7 +185,9 @@ class _Reader:
             value = None
         if value is None or not math.isfinite(value):
             shown = text if len(text) <= 20 else text[:20] + "..."
-            raise self.fail(f"{what} is {shown!r}, not a {'whole ' if kind is int else ''}number; the header is damaged")
+            raise self.fail(
+                f"{what} is {shown!r}, not a {'whole ' if kind is int else ''}number; the header is damaged"
+            )
         return value
 
     def end_of_header(self) -> None:
@@ -214,8 +223,10 @@ def read_ptm(path: str | Path) -> PTMFile:
         raise r.fail(f"PTM version {version!r} is not supported (this reads {' and '.join(READ_VERSIONS)})")
     fmt = r.line("format")
     if fmt in UNSUPPORTED_FORMATS:
-        raise r.fail(f"{fmt} ({UNSUPPORTED_FORMATS[fmt]}) is not supported; save it from RTIViewer or "
-                     f"PTMfitter as {FORMAT_LRGB} or {FORMAT_RGB}")
+        raise r.fail(
+            f"{fmt} ({UNSUPPORTED_FORMATS[fmt]}) is not supported; save it from RTIViewer or "
+            f"PTMfitter as {FORMAT_LRGB} or {FORMAT_RGB}"
+        )
     if fmt not in (FORMAT_LRGB, FORMAT_RGB):
         raise r.fail(f"unknown PTM format {fmt[:40]!r}; this reads {FORMAT_LRGB} and {FORMAT_RGB}")
     w = int(r.number("width", int))
@@ -229,8 +240,10 @@ def read_ptm(path: str | Path) -> PTMFile:
     have = len(data) - r.pos
     if have != need:
         what = "truncated" if have < need else f"{have - need} bytes too long"
-        raise r.fail(f"{have} bytes of coefficients, but a {w}x{h} {fmt} holds {need} "
-                     f"({need // (w * h)} per pixel): the file is {what}")
+        raise r.fail(
+            f"{have} bytes of coefficients, but a {w}x{h} {fmt} holds {need} "
+            f"({need // (w * h)} per pixel): the file is {what}"
+        )
     payload = np.frombuffer(data, np.uint8, need, r.pos)
     n = w * h
     if fmt == FORMAT_RGB:
@@ -240,10 +253,11 @@ def read_ptm(path: str | Path) -> PTMFile:
         pixels = payload.reshape(h, w, 9)[::-1]
         coef, rgb = pixels[..., :N_COEFFS], pixels[..., N_COEFFS:]
     else:
-        coef = payload[:N_COEFFS * n].reshape(h, w, N_COEFFS)[::-1]
-        rgb = payload[N_COEFFS * n:].reshape(h, w, 3)[::-1]
-    return PTMFile(fmt, np.ascontiguousarray(coef), scale, bias,
-                   None if rgb is None else np.ascontiguousarray(rgb), version)
+        coef = payload[: N_COEFFS * n].reshape(h, w, N_COEFFS)[::-1]
+        rgb = payload[N_COEFFS * n :].reshape(h, w, 3)[::-1]
+    return PTMFile(
+        fmt, np.ascontiguousarray(coef), scale, bias, None if rgb is None else np.ascontiguousarray(rgb), version
+    )
 
 
 # --------------------------------------------------------------------------------------------------

@@ -51,7 +51,8 @@ def light_coords(lu, lv, light_basis: str = "lu_lv"):
     cast shadows happen and where tilted facets mirror the camera, against the rim of the unit disc
     (radius cos(elevation)); the stereographic projection keeps them spread out (radius tan of half
     the zenith angle) and maps circles on the hemisphere of lights to circles, which a biquadratic
-    boundary and a round Gaussian lobe hold; the global light's broad lobe is fitted better too.  lz is taken from lu, lv (unit vector above the
+    boundary and a round Gaussian lobe hold; the global light's broad lobe is fitted better too.  lz is taken
+    from lu, lv (unit vector above the
     surface), so both coordinate sets need only (lu, lv).
     """
     if light_basis == "lu_lv":

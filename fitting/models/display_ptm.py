@@ -31,19 +31,21 @@ with no linearisation.  So:
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
 from cbm.fitting import colour
-from cbm.fitting.models import basis
 from cbm.fitting.io.capture import Capture, tile_rows
+from cbm.fitting.io.modelfile import CONVENTIONS, PTM_CHANNELS, Model
+from cbm.fitting.io.modelfile import FORMAT as MODEL_FORMAT
+from cbm.fitting.io.modelfile import VERSION as MODEL_VERSION
 from cbm.fitting.io.ptmfile import FORMAT_LRGB, N_COEFFS, PTMFile, display_value, quantise, read_ptm
 from cbm.fitting.lights import make_light
+from cbm.fitting.models import basis
 from cbm.fitting.numerics.linsolve import masked_lstsq
-from cbm.fitting.io.modelfile import CONVENTIONS, FORMAT as MODEL_FORMAT, PTM_CHANNELS, VERSION as MODEL_VERSION, Model
 
 #: light directions a display-space PTM is fitted at, when the samples are renders
 SAMPLE_LIGHTS = 64
@@ -236,8 +238,10 @@ class ExportReport:
             out.append(f"  {self.samples}")
         else:
             out.append(f"  display-space fit to {self.samples}: {self.fit} (8-bit levels)")
-        out.append("  quantisation, coefficients (0-255 units, RMS/max): "
-                   + ", ".join(f"{n} {r:.3f}/{m:.3f}" for n, r, m in zip(names, self.coeff_rms, self.coeff_max)))
+        out.append(
+            "  quantisation, coefficients (0-255 units, RMS/max): "
+            + ", ".join(f"{n} {r:.3f}/{m:.3f}" for n, r, m in zip(names, self.coeff_rms, self.coeff_max))
+        )
         out.append(f"  quantisation, renders at {len(check_directions())} lights: {self.render} (8-bit levels)")
         return out
 
@@ -284,8 +288,13 @@ def export_ptm(source: Model | Capture, fmt: str = FORMAT_LRGB, which: str = "pt
         samples = f"the model's {which.upper()} renders at {len(dirs)} lights"
     ptm = fit.quantised()
     d = (ptm.coeffs.astype(np.float64) - fit.coeffs).reshape(-1, N_COEFFS)
-    return ptm, ExportReport(None if copied else fit.error, samples, tuple(np.sqrt(np.mean(d * d, axis=0))),
-                             tuple(np.abs(d).max(axis=0)), _render_error(ptm, fit))
+    return ptm, ExportReport(
+        None if copied else fit.error,
+        samples,
+        tuple(np.sqrt(np.mean(d * d, axis=0))),
+        tuple(np.abs(d).max(axis=0)),
+        _render_error(ptm, fit),
+    )
 
 
 def _render_error(ptm: PTMFile, fit: DisplayFit) -> Error8:
@@ -309,14 +318,22 @@ def ptm_to_model(ptm: PTMFile, source: str | Path | None = None) -> Model:
     from cbm.fitting.models.ptm import ptm_normals
 
     meta: dict = {
-        "format": MODEL_FORMAT, "version": MODEL_VERSION,
+        "format": MODEL_FORMAT,
+        "version": MODEL_VERSION,
         "color_space": "linear",
         "ptm_space": "display",
-        "conventions": {**CONVENTIONS, "values": "display values 0..1 of an imported .ptm (RTIViewer's pixel / 255); "
-                                                 "rendering at a light reproduces RTIViewer's view"},
+        "conventions": {
+            **CONVENTIONS,
+            "values": "display values 0..1 of an imported .ptm (RTIViewer's pixel / 255); "
+            "rendering at a light reproduces RTIViewer's view",
+        },
         "source": str(source) if source is not None else None,
-        "ptm_file": {"format": ptm.format, "version": ptm.version,
-                     "scale": [float(s) for s in ptm.scale], "bias": [float(b) for b in ptm.bias]},
+        "ptm_file": {
+            "format": ptm.format,
+            "version": ptm.version,
+            "scale": [float(s) for s in ptm.scale],
+            "bias": [float(b) for b in ptm.bias],
+        },
         "fit": {"models": ["ptm"]},
     }
     if ptm.format == FORMAT_LRGB:
@@ -331,8 +348,11 @@ def ptm_to_model(ptm: PTMFile, source: str | Path | None = None) -> Model:
     channels.update({name: chroma[..., i] for i, name in enumerate(PTM_CHANNELS[6:])})
     normals = ptm_normals(coeffs)
     channels.update({f"ptm.normal.{c}": normals[..., i] for i, c in enumerate("xyz")})
-    return Model({k: np.ascontiguousarray(v, np.float32) for k, v in channels.items()}, meta,
-                 Path(source) if source is not None else None)
+    return Model(
+        {k: np.ascontiguousarray(v, np.float32) for k, v in channels.items()},
+        meta,
+        Path(source) if source is not None else None,
+    )
 
 
 def read_ptm_model(path: str | Path) -> Model:

@@ -25,8 +25,8 @@ def normal_map(model: Model, source: str = "ptm") -> np.ndarray:
     ptm: the light direction maximising the PTM (:func:`cbm.fitting.models.ptm.ptm_normals`);
     cbm: the CBM direct term (:func:`cbm.fitting.models.reference.cbm_normals`).
     """
-    from cbm.fitting.models.reference import cbm_normals, cbm_planes
     from cbm.fitting.models.ptm import ptm_normals
+    from cbm.fitting.models.reference import cbm_normals, cbm_planes
 
     if source == "ptm":
         model.require("ptm")

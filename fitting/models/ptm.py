@@ -22,13 +22,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbm.fitting.models import basis
 from cbm.fitting import colour
-from cbm.fitting.numerics import kernels
 from cbm.fitting.io.capture import Capture
+from cbm.fitting.io.modelfile import PTM_CHANNELS
+from cbm.fitting.models import basis
+from cbm.fitting.numerics import kernels
 from cbm.fitting.numerics.linsolve import masked_lstsq
 from cbm.fitting.numerics.parallel import ordered_map
-from cbm.fitting.io.modelfile import PTM_CHANNELS
 from cbm.fitting.progress import Progress
 
 N_UNKNOWNS = 6
@@ -47,16 +47,18 @@ class PTMFit:
         return dict(zip(PTM_CHANNELS, planes))
 
 
-def fit_chroma(rgb: np.ndarray, lum: np.ndarray, mask: np.ndarray, residual: bool = True
-               ) -> tuple[np.ndarray, np.ndarray | None]:
+def fit_chroma(
+    rgb: np.ndarray, lum: np.ndarray, mask: np.ndarray, residual: bool = True
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Least-squares chroma c per pixel with rgb_n ~ c * lum_n over usable samples.
 
     rgb : (N, P, 3);  lum : (N, P) fitted luminance;  mask : (N, P) bool.
     Returns chroma (P, 3), grey where the pixel has no light, and, if ``residual``, the per-pixel,
     per-channel sum of squared residuals (P, 3) (:func:`cbm.fitting.numerics.kernels.fit_chroma`); else None.
     """
-    chroma, sse = kernels.fit_chroma(np.ascontiguousarray(rgb, np.float32), np.ascontiguousarray(lum, np.float32),
-                                     kernels.flags(mask), residual)
+    chroma, sse = kernels.fit_chroma(
+        np.ascontiguousarray(rgb, np.float32), np.ascontiguousarray(lum, np.float32), kernels.flags(mask), residual
+    )
     return chroma, (sse if residual else None)
 
 

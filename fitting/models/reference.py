@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from cbm.fitting.models import basis
 from cbm.fitting import colour
 from cbm.fitting.errors import CbmError
+from cbm.fitting.io.modelfile import PTM_CHANNELS, Model
 from cbm.fitting.lights import Light
-from cbm.fitting.io.modelfile import Model, PTM_CHANNELS
-from cbm.fitting.models.views import Component
+from cbm.fitting.models import basis
 from cbm.fitting.models.settings import MAX_EXPONENT, CBMSettings
+from cbm.fitting.models.views import Component
 
 
 def ptm_value(coeffs: np.ndarray, lu: float, lv: float) -> np.ndarray:
@@ -54,6 +54,7 @@ def shade_ptm(coeffs: np.ndarray, chroma: np.ndarray, lights: list[Light]) -> np
 
 # --------------------------------------------------------------------------------------------------
 # CBM (thesis chapter 3): shadow mask x direct + specular + global, per light
+
 
 def shadow_classifier_value(coeffs: np.ndarray, lu, lv, light_basis: str = "lu_lv") -> np.ndarray:
     """The biquadratic shadow classifier (eq. 3.4-3.5) at the light (lu, lv)::

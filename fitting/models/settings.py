@@ -25,14 +25,22 @@ class CBMSettings:
 
     def describe(self) -> str:
         """One line naming the forms, for people: ``lambert direct, gaussian global, ...``."""
-        return (f"{self.direct_model} direct, {self.global_model} global, light terms in {self.light_basis} "
-                f"coordinates, shadow softness {self.shadow_softness:.3g}")
+        return (
+            f"{self.direct_model} direct, {self.global_model} global, light terms in {self.light_basis} "
+            f"coordinates, shadow softness {self.shadow_softness:.3g}"
+        )
 
     @classmethod
-    def from_meta(cls, meta: dict) -> "CBMSettings":
+    def from_meta(cls, meta: dict) -> CBMSettings:
         c = meta.get("cbm", {})
         if c.get("light_basis", "lu_lv") not in basis.LIGHT_BASES:
-            raise CbmError(f"model file's light basis {c['light_basis']!r} is not one this cbm knows "
-                           f"({', '.join(basis.LIGHT_BASES)}); upgrade cbm or refit")
-        return cls(c.get("global_model", "gaussian"), c.get("direct_model", "bilinear"),
-                   float(c.get("shadow_softness", 0.5)), c.get("light_basis", "lu_lv"))
+            raise CbmError(
+                f"model file's light basis {c['light_basis']!r} is not one this cbm knows "
+                f"({', '.join(basis.LIGHT_BASES)}); upgrade cbm or refit"
+            )
+        return cls(
+            c.get("global_model", "gaussian"),
+            c.get("direct_model", "bilinear"),
+            float(c.get("shadow_softness", 0.5)),
+            c.get("light_basis", "lu_lv"),
+        )

@@ -122,8 +122,10 @@ def fit_chroma(rgb, lum, mask, with_residual):
     if with_residual:
         for j in range(p):
             for c in range(3):  # >= 0 up to rounding
-                sxx[j, c] = max(chroma[j, c] * chroma[j, c] * den[j] - np.float32(2.0) * chroma[j, c] * num[j, c]
-                                + sxx[j, c], np.float32(0.0))
+                sxx[j, c] = max(
+                    chroma[j, c] * chroma[j, c] * den[j] - np.float32(2.0) * chroma[j, c] * num[j, c] + sxx[j, c],
+                    np.float32(0.0),
+                )
     return chroma, sxx
 
 

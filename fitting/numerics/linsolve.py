@@ -16,8 +16,9 @@ import numpy as np
 _RIDGE = 1e-9
 
 
-def masked_lstsq(A: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None,
-                 weights: np.ndarray | None = None) -> np.ndarray:
+def masked_lstsq(
+    A: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None, weights: np.ndarray | None = None
+) -> np.ndarray:
     """Solve ``min_x sum_n w_pn (A_n . x_p - b_pn)^2`` for every pixel p.
 
     A : (N, M) design matrix shared by all pixels;  b : (N, P) samples.

@@ -28,7 +28,7 @@ def class_moments(hist: np.ndarray) -> tuple[np.ndarray, ...]:
     w2, s2, q2 = total - w1, stotal - s1, qtotal - q1
     with np.errstate(invalid="ignore", divide="ignore"):
         m1, m2 = s1 / w1, s2 / w2
-        v1, v2 = q1 / w1 - m1 ** 2, q2 / w2 - m2 ** 2
+        v1, v2 = q1 / w1 - m1**2, q2 / w2 - m2**2
     return w1, w2, m1, m2, v1, v2, total
 
 
@@ -43,7 +43,7 @@ def otsu_threshold(hist: np.ndarray, allowed: np.ndarray | None = None) -> int:
     once from cumulative sums; a split leaving a class empty scores 0. Ties: the first maximum.
     ``allowed``: optional (bins - 1,) bool, the splits that may be chosen (the first split if none is).
     """
-    w1, w2, m1, m2, *_ , total = class_moments(hist)
+    w1, w2, m1, m2, *_, total = class_moments(hist)
     if total <= 0:
         raise CbmError("Otsu threshold of an empty histogram (no pixels)")
     score = np.where((w1 > 0) & (w2 > 0), w1 * w2 * np.nan_to_num(m1 - m2) ** 2, 0.0)

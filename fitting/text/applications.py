@@ -54,11 +54,11 @@ def canny(grey: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Edges:
-    plain: np.ndarray        # (H, W) bool, Canny on the grey image
-    ica: np.ndarray          # (H, W) bool, Canny on the chosen independent component
-    component: np.ndarray    # (H, W) float 0-255, the component Canny ran on
-    components: np.ndarray   # (k, H, W) float 0-255, all independent components
-    index: int               # which of ``components`` was chosen
+    plain: np.ndarray  # (H, W) bool, Canny on the grey image
+    ica: np.ndarray  # (H, W) bool, Canny on the chosen independent component
+    component: np.ndarray  # (H, W) float 0-255, the component Canny ran on
+    components: np.ndarray  # (k, H, W) float 0-255, all independent components
+    index: int  # which of ``components`` was chosen
 
 
 def ica_edges(image: np.ndarray, seed: int = 0) -> Edges:
@@ -90,10 +90,10 @@ def _corr(a: np.ndarray, b: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class ShadowMask:
-    mask: np.ndarray         # (H, W) bool, True in shadow
-    component: np.ndarray    # (H, W) float64, the shadow component, oriented so shadow is low
-    index: int               # which source of the separation it is
-    scores: np.ndarray       # (3,) |corr with log L| - max |corr with log chromaticity|
+    mask: np.ndarray  # (H, W) bool, True in shadow
+    component: np.ndarray  # (H, W) float64, the shadow component, oriented so shadow is low
+    index: int  # which source of the separation it is
+    scores: np.ndarray  # (3,) |corr with log L| - max |corr with log chromaticity|
 
 
 def shadow_mask(image: np.ndarray, seed: int = 0, sigma: float = 1.0) -> ShadowMask:
@@ -136,8 +136,10 @@ def edges_picture(image: np.ndarray, edges: Edges) -> np.ndarray:
 
     f = binarize._to_float01(binarize._check_image(image))
     rgb = np.clip(np.round(f * 255), 0, 255).astype(np.uint8)
-    return labelled_row([rgb, edges_png(edges.plain), edges_png(edges.ica)],
-                        ["image", f"Canny ({edges.plain.sum()} px)", f"ICA {edges.index} + Canny ({edges.ica.sum()} px)"])
+    return labelled_row(
+        [rgb, edges_png(edges.plain), edges_png(edges.ica)],
+        ["image", f"Canny ({edges.plain.sum()} px)", f"ICA {edges.index} + Canny ({edges.ica.sum()} px)"],
+    )
 
 
 #: pixels the viewer's component view fits its unmixing on (a regular stride through the image);
@@ -161,8 +163,10 @@ def component_view(rgb: np.ndarray, index: int, seed: int = 0, max_samples: int 
     step = max(1, -(-x.shape[1] // max_samples))
     sep = ica.fastica(x[:, ::step], seed=seed)
     if not 0 <= index < len(sep.sources):
-        raise CbmError(f"the view has {len(sep.sources)} independent component(s) (a grey or flat picture has fewer "
-                       f"than 3); there is no component {index + 1}")
+        raise CbmError(
+            f"the view has {len(sep.sources)} independent component(s) (a grey or flat picture has fewer "
+            f"than 3); there is no component {index + 1}"
+        )
     s = sep.unmixing[index] @ (x - sep.mean[:, None])
     s = s if _corr(s, x.mean(axis=0)) >= 0 else -s
     return (binarize.stretch(s) / 255.0).astype(np.float32).reshape(h, w)

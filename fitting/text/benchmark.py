@@ -37,14 +37,58 @@ GROUPS = ("shadow", "reflection", "specular", "failure")
 #: groups of complex backgrounds the method is meant for (the "overall" row averages these)
 MAIN_GROUPS = GROUPS[:3]
 
-WORDS = ("EXIT", "Coffee", "HOTEL", "market", "STOP", "Garden", "OPEN", "police", "Station", "BANK",
-         "Pizza", "london", "TAXI", "Museum", "sale", "Street", "PARK", "Bakery", "ticket", "CINEMA",
-         "Library", "fresh", "Office", "ROAD", "bridge", "Quick", "NORTH", "winter", "Books", "CLOSED",
-         "Tower", "river", "Square", "PHARMACY", "glass", "Theatre", "ENTRY", "lights", "Harbour", "MAIN")
+WORDS = (
+    "EXIT",
+    "Coffee",
+    "HOTEL",
+    "market",
+    "STOP",
+    "Garden",
+    "OPEN",
+    "police",
+    "Station",
+    "BANK",
+    "Pizza",
+    "london",
+    "TAXI",
+    "Museum",
+    "sale",
+    "Street",
+    "PARK",
+    "Bakery",
+    "ticket",
+    "CINEMA",
+    "Library",
+    "fresh",
+    "Office",
+    "ROAD",
+    "bridge",
+    "Quick",
+    "NORTH",
+    "winter",
+    "Books",
+    "CLOSED",
+    "Tower",
+    "river",
+    "Square",
+    "PHARMACY",
+    "glass",
+    "Theatre",
+    "ENTRY",
+    "lights",
+    "Harbour",
+    "MAIN",
+)
 
 #: thesis Table 4.1 (ICDAR 2003 subset): precision, recall, F-score
-THESIS_TABLE = {"ica": (0.86, 0.83, 83.60), "otsu": (0.68, 0.75, 69.17), "sauvola": (0.63, 0.81, 66.94),
-                "kittler": (0.66, 0.76, 64.33), "niblack": (0.70, 0.76, 71.32), "mrf": (0.79, 0.86, 80.38)}
+THESIS_TABLE = {
+    "ica": (0.86, 0.83, 83.60),
+    "otsu": (0.68, 0.75, 69.17),
+    "sauvola": (0.63, 0.81, 66.94),
+    "kittler": (0.66, 0.76, 64.33),
+    "niblack": (0.70, 0.76, 71.32),
+    "mrf": (0.79, 0.86, 80.38),
+}
 
 _SKIP_FONTS = ("ExtraLight", "Math", "Light", "Thin", "Emoji", "Symbol")
 
@@ -63,8 +107,12 @@ class Sample:
 @lru_cache(maxsize=1)
 def font_files() -> tuple[str, ...]:
     """TrueType/OpenType fonts under /usr/share/fonts, sorted (empty: use Pillow's default)."""
-    found = sorted(set(glob.glob("/usr/share/fonts/**/*.ttf", recursive=True)
-                       + glob.glob("/usr/share/fonts/**/*.otf", recursive=True)))
+    found = sorted(
+        set(
+            glob.glob("/usr/share/fonts/**/*.ttf", recursive=True)
+            + glob.glob("/usr/share/fonts/**/*.otf", recursive=True)
+        )
+    )
     return tuple(f for f in found if not any(s in f for s in _SKIP_FONTS))
 
 
@@ -99,7 +147,7 @@ def _glyphs(word: str, font_path: str | None, size: int, margin: int) -> list[np
 def _colour(rng: np.random.Generator, lum: float) -> np.ndarray:
     """A saturated-ish linear RGB colour of roughly luminance ``lum``."""
     c = rng.uniform(0.05, 1.0, 3)
-    c[rng.integers(3)] *= rng.uniform(0.1, 0.5)            # push away from grey
+    c[rng.integers(3)] *= rng.uniform(0.1, 0.5)  # push away from grey
     y = c @ np.array([0.2126, 0.7152, 0.0722])
     return np.clip(c * lum / max(y, 1e-3), 0.005, 1.0)
 
@@ -196,7 +244,7 @@ def make_sample(seed: int, group: str, index: int) -> Sample:
     for g, c in zip(glyphs, colours):
         a = g[:, :, None]
         albedo = albedo * (1 - a) + c[None, None, :] * (1 + 0.05 * _smooth_noise(rng, shape, 2.0))[:, :, None] * a
-    light = 1.0 + 0.15 * _smooth_noise(rng, shape, 20.0)[:, :, None]    # gentle uneven lighting
+    light = 1.0 + 0.15 * _smooth_noise(rng, shape, 20.0)[:, :, None]  # gentle uneven lighting
     radiance = albedo * light
     effect = group if group != "failure" else ("shadow" if rng.random() < 0.5 else "specular")
     if effect == "shadow":
@@ -205,8 +253,8 @@ def make_sample(seed: int, group: str, index: int) -> Sample:
         radiance = radiance + _reflection(rng, shape)
     elif effect == "specular":
         radiance = radiance + _highlight(rng, shape)
-    radiance = ndimage.gaussian_filter(radiance, (0.5, 0.5, 0))             # lens blur
-    radiance = radiance + rng.normal(0, 0.004, radiance.shape)               # sensor noise
+    radiance = ndimage.gaussian_filter(radiance, (0.5, 0.5, 0))  # lens blur
+    radiance = radiance + rng.normal(0, 0.004, radiance.shape)  # sensor noise
     from cbm.fitting.colour import linear_to_srgb
 
     img = np.round(np.clip(linear_to_srgb(np.clip(radiance, 0, 1).astype(np.float32)), 0, 1) * 255).astype(np.uint8)
@@ -242,8 +290,16 @@ def evaluate(samples: list[Sample], methods: dict[str, callable]) -> dict:
             per.setdefault(s.group, []).append(scores(fn(s.image), s.mask))
         rows = {g: v for g, v in per.items()}
         rows["overall"] = [x for g in MAIN_GROUPS for x in per.get(g, [])]
-        out[name] = {g: {"precision": float(np.mean([x[0] for x in v])), "recall": float(np.mean([x[1] for x in v])),
-                         "f": float(np.mean([x[2] for x in v])), "n": len(v)} for g, v in rows.items() if v}
+        out[name] = {
+            g: {
+                "precision": float(np.mean([x[0] for x in v])),
+                "recall": float(np.mean([x[1] for x in v])),
+                "f": float(np.mean([x[2] for x in v])),
+                "n": len(v),
+            }
+            for g, v in rows.items()
+            if v
+        }
     return out
 
 
@@ -257,8 +313,14 @@ def linear(image: np.ndarray) -> np.ndarray:
     return srgb_to_linear(np.asarray(image, dtype=np.float32) / 255.0)
 
 
-_LABELS = {"ica": "Proposed (ICA)", "bss": "Proposed (SVD BSS)", "otsu": "Otsu", "sauvola": "Sauvola", "kittler": "Kittler",
-           "niblack": "Niblack"}
+_LABELS = {
+    "ica": "Proposed (ICA)",
+    "bss": "Proposed (SVD BSS)",
+    "otsu": "Otsu",
+    "sauvola": "Sauvola",
+    "kittler": "Kittler",
+    "niblack": "Niblack",
+}
 
 
 def format_table(result: dict, n: int, seed: int, ocr_note: str | None = None) -> str:
@@ -266,17 +328,25 @@ def format_table(result: dict, n: int, seed: int, ocr_note: str | None = None) -
     groups = [g for g in (*GROUPS, "overall") if any(g in r for r in result.values())]
     head = f"{'method':20s}" + "".join(f"{g:>20s}" for g in groups) + f"{'thesis (ICDAR 2003)':>24s}"
     sub = f"{'':20s}" + "".join(f"{'P    R     F':>20s}" for _ in groups) + f"{'P    R     F':>24s}"
-    lines = [f"Table 4.1 on generated word images (pixel level; {n} per group, seed {seed}; overall = "
-             f"{', '.join(MAIN_GROUPS)})", head, sub]
+    lines = [
+        f"Table 4.1 on generated word images (pixel level; {n} per group, seed {seed}; overall = "
+        f"{', '.join(MAIN_GROUPS)})",
+        head,
+        sub,
+    ]
     for m, rows in result.items():
-        cells = "".join(f"{rows[g]['precision']:>9.2f}{rows[g]['recall']:>5.2f}{rows[g]['f']:>6.1f}" if g in rows else f"{'-':>20s}"
-                        for g in groups)
+        cells = "".join(
+            f"{rows[g]['precision']:>9.2f}{rows[g]['recall']:>5.2f}{rows[g]['f']:>6.1f}" if g in rows else f"{'-':>20s}"
+            for g in groups
+        )
         t = THESIS_TABLE.get(m)
         ref = f"{t[0]:>13.2f}{t[1]:>5.2f}{t[2]:>6.1f}" if t else f"{'-':>24s}"
         lines.append(f"{_LABELS.get(m, m):20s}{cells}{ref}")
-    lines.append("P, R: mean per-image precision and recall of text pixels; F = 100 * 2PR / (P + R) per image, averaged "
-                 "(thesis Fig. 4.9). The failure group (same-colour text, multi-coloured text; Fig. 4.13) is kept out "
-                 "of overall.")
+    lines.append(
+        "P, R: mean per-image precision and recall of text pixels; F = 100 * 2PR / (P + R) per image, averaged "
+        "(thesis Fig. 4.9). The failure group (same-colour text, multi-coloured text; Fig. 4.13) is kept out "
+        "of overall."
+    )
     lines.append("thesis also reports MRF [35]: P .79 R .86 F 80.4 (not implemented here).")
     if ocr_note:
         lines.append(ocr_note)

@@ -21,12 +21,12 @@ All methods return a (H, W) bool mask, True on text; :func:`to_png` makes black 
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass
 import functools
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from scipy import ndimage
@@ -40,8 +40,16 @@ from cbm.fitting.text.threshold import Polarity
 METHODS = ("ica", "bss", "otsu", "niblack", "sauvola", "kittler")
 BASELINES = METHODS[2:]
 
-FEATURES = ("mean_aspect", "size_cv", "line_deviation", "height_cv", "foreground_fraction",
-            "border_fraction", "log_count", "small_fraction")
+FEATURES = (
+    "mean_aspect",
+    "size_cv",
+    "line_deviation",
+    "height_cv",
+    "foreground_fraction",
+    "border_fraction",
+    "log_count",
+    "small_fraction",
+)
 
 _EIGHT = np.ones((3, 3), dtype=bool)
 #: components smaller than this (pixels) are specks: ignored by the features, removed by clean()
@@ -69,21 +77,35 @@ class TextClassifier:
         return f @ self.weights + self.bias
 
     def to_json(self, **info) -> str:
-        return json.dumps({"features": list(FEATURES), "weights": self.weights.tolist(), "bias": self.bias,
-                           "mean": self.mean.tolist(), "std": self.std.tolist(), **info}, indent=1)
+        return json.dumps(
+            {
+                "features": list(FEATURES),
+                "weights": self.weights.tolist(),
+                "bias": self.bias,
+                "mean": self.mean.tolist(),
+                "std": self.std.tolist(),
+                **info,
+            },
+            indent=1,
+        )
 
     @staticmethod
-    def load(path: Path | None = None) -> "TextClassifier":
+    def load(path: Path | None = None) -> TextClassifier:
         path = classifier_path() if path is None else Path(path)
         try:
             d = json.loads(path.read_text())
         except (OSError, ValueError) as exc:
-            raise CbmError(f"{path}: cannot read the text classifier ({exc}); rerun scripts/train_text_classifier.py") from None
+            raise CbmError(
+                f"{path}: cannot read the text classifier ({exc}); rerun scripts/train_text_classifier.py"
+            ) from None
         if d.get("features") != list(FEATURES):
-            raise CbmError(f"{path}: classifier features {d.get('features')} differ from {list(FEATURES)}; "
-                           "rerun scripts/train_text_classifier.py")
-        return TextClassifier(np.array(d["weights"], float), float(d["bias"]), np.array(d["mean"], float),
-                              np.array(d["std"], float))
+            raise CbmError(
+                f"{path}: classifier features {d.get('features')} differ from {list(FEATURES)}; "
+                "rerun scripts/train_text_classifier.py"
+            )
+        return TextClassifier(
+            np.array(d["weights"], float), float(d["bias"]), np.array(d["mean"], float), np.array(d["std"], float)
+        )
 
 
 @lru_cache(maxsize=1)
@@ -135,7 +157,7 @@ def cc_features(mask: np.ndarray) -> np.ndarray:
         coef, *_ = np.linalg.lstsq(a, cy, rcond=None)
         dev = float(np.sqrt(np.mean((cy - a @ coef) ** 2)) / med_h)
     else:
-        dev = 1.0                                   # one or two blobs: no evidence of a text line
+        dev = 1.0  # one or two blobs: no evidence of a text line
     # share of the foreground in components under a tenth of the largest: noise, broken strokes
     small = float(area[area < 0.1 * area.max()].sum() / area.sum())
     return np.array([aspect, size_cv, min(dev, 5.0), float(hgt.std() / med_h), fg, bd, np.log1p(area.size), small])
@@ -155,8 +177,9 @@ def clean(mask: np.ndarray) -> np.ndarray:
     for i, s in enumerate(ndimage.find_objects(lab), start=1):
         bh, bw = s[0].stop - s[0].start, s[1].stop - s[1].start
         touches = s[0].start == 0 or s[1].start == 0 or s[0].stop == h or s[1].stop == w
-        drop[i] = (area[i - 1] < _MIN_AREA or bw > 12 * bh or bh > 12 * bw
-                   or (touches and (bh > 0.8 * h or bw > 0.5 * w)))
+        drop[i] = (
+            area[i - 1] < _MIN_AREA or bw > 12 * bh or bh > 12 * bw or (touches and (bh > 0.8 * h or bw > 0.5 * w))
+        )
     return mask & ~drop[lab]
 
 
@@ -165,7 +188,9 @@ def _check_image(image: np.ndarray) -> np.ndarray:
     if image.ndim != 3 or image.shape[2] != 3:
         raise CbmError(f"text binarization wants an (H, W, 3) colour image, got shape {image.shape}")
     if min(image.shape[:2]) < 8:
-        raise CbmError(f"image of {image.shape[1]}x{image.shape[0]} pixels is too small for text binarization (min 8x8)")
+        raise CbmError(
+            f"image of {image.shape[1]}x{image.shape[0]} pixels is too small for text binarization (min 8x8)"
+        )
     return image
 
 
@@ -190,8 +215,9 @@ def stretch(c: np.ndarray) -> np.ndarray:
 REPRESENTATIONS = ("srgb", "linear")
 
 
-def components(image: np.ndarray, separation: str = "fastica", seed: int = 0,
-               representations: tuple[str, ...] = REPRESENTATIONS) -> np.ndarray:
+def components(
+    image: np.ndarray, separation: str = "fastica", seed: int = 0, representations: tuple[str, ...] = REPRESENTATIONS
+) -> np.ndarray:
     """Independent components of an (H, W, 3) image as (3 k, H, W) float 0-255 (thesis Fig. 4.5),
     three per representation in ``representations`` (``srgb``: stored values; ``linear``: decoded).
 
@@ -229,10 +255,10 @@ def candidates(comps: np.ndarray) -> list[tuple[np.ndarray, int, Polarity]]:
 
 @dataclass(frozen=True)
 class Choice:
-    mask: np.ndarray          # cleaned text mask of the chosen candidate
+    mask: np.ndarray  # cleaned text mask of the chosen candidate
     component: int
     polarity: Polarity
-    scores: np.ndarray        # classifier score of every candidate, in candidates() order
+    scores: np.ndarray  # classifier score of every candidate, in candidates() order
 
 
 def choose(comps: np.ndarray, classifier: TextClassifier | None = None) -> Choice:

@@ -104,8 +104,14 @@ def _sym_decorrelate(w: np.ndarray) -> np.ndarray:
     return (e * (1.0 / np.sqrt(d))[None, :]) @ e.T @ w
 
 
-def fastica(x: np.ndarray, n_components: int | None = None, variant: Variant | str = Variant.SYMMETRIC,
-            max_iter: int = 200, tol: float = 1e-6, seed: int = 0) -> Separation:
+def fastica(
+    x: np.ndarray,
+    n_components: int | None = None,
+    variant: Variant | str = Variant.SYMMETRIC,
+    max_iter: int = 200,
+    tol: float = 1e-6,
+    seed: int = 0,
+) -> Separation:
     """Fixed-point ICA with the ``g = tanh`` non-linearity (thesis Algorithm 2).
 
     After centring and whitening (:func:`whiten`), each unmixing row ``w`` is updated by the
@@ -135,12 +141,12 @@ def fastica(x: np.ndarray, n_components: int | None = None, variant: Variant | s
 
     def update(w: np.ndarray) -> np.ndarray:
         # w: (r, n) rows; vectorised expectations over all samples
-        y = np.tanh(w @ z)                                     # (r, N)
+        y = np.tanh(w @ z)  # (r, N)
         return (y @ z.T) / n_samples - (1.0 - y * y).mean(axis=1)[:, None] * w
 
     if variant is Variant.SYMMETRIC:
         w = _sym_decorrelate(w0)
-        for n_iter in range(1, max_iter + 1):
+        for n_iter in range(1, max_iter + 1):  # noqa: B007 (read after the loop: iterations taken)
             w_new = _sym_decorrelate(update(w))
             lim = np.max(1.0 - np.abs(np.sum(w_new * w, axis=1)))
             w = w_new
@@ -153,9 +159,9 @@ def fastica(x: np.ndarray, n_components: int | None = None, variant: Variant | s
         for i in range(n):
             wi = w0[i] / np.linalg.norm(w0[i])
             ok = False
-            for it in range(1, max_iter + 1):
+            for it in range(1, max_iter + 1):  # noqa: B007 (read after the loop)
                 wn = update(wi[None, :])[0]
-                wn -= w[:i].T @ (w[:i] @ wn)                   # Gram-Schmidt against found rows
+                wn -= w[:i].T @ (w[:i] @ wn)  # Gram-Schmidt against found rows
                 wn /= np.linalg.norm(wn)
                 lim = 1.0 - abs(float(wn @ wi))
                 wi = wn
@@ -166,7 +172,7 @@ def fastica(x: np.ndarray, n_components: int | None = None, variant: Variant | s
             converged &= ok
             w[i] = wi
     unmixing = w @ k
-    mixing = k_pinv @ w.T                                      # W orthogonal: (W K)^+ = K^+ W^T
+    mixing = k_pinv @ w.T  # W orthogonal: (W K)^+ = K^+ W^T
     sources = w @ z
     return Separation(sources, mixing, unmixing, mean, n_iter, converged)
 
@@ -201,7 +207,7 @@ def svd_bss(x: np.ndarray, n_components: int | None = None, lag: int = 1) -> Sep
 def match_sources(estimated: np.ndarray, true: np.ndarray) -> np.ndarray:
     """|correlation| of each true source with its best-matching estimated one (order, sign and scale
     free; greedy assignment). ``estimated`` (n, N), ``true`` (n, N) -> (n,)."""
-    c = np.abs(np.corrcoef(true, estimated)[: len(true), len(true):])
+    c = np.abs(np.corrcoef(true, estimated)[: len(true), len(true) :])
     out = np.zeros(len(true))
     for _ in range(len(true)):
         i, j = np.unravel_index(np.argmax(c), c.shape)

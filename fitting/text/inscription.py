@@ -22,7 +22,7 @@ _LUMA = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
 
 @dataclass(frozen=True)
 class Inscription:
-    components: np.ndarray     # (n, H, W) float 0-255
+    components: np.ndarray  # (n, H, W) float 0-255
     choice: binarize.Choice
 
     @property
@@ -41,7 +41,9 @@ def grey_mixtures(capture) -> np.ndarray:
 def separate(capture, n_components: int = 3, seed: int = 0) -> Inscription:
     """ICA of the capture's photos; the classifier picks the text component."""
     if capture.n_lights < 2:
-        raise CbmError(f"{capture.spec.source}: {capture.n_lights} photo; inscription separation needs at least 2 lights")
+        raise CbmError(
+            f"{capture.spec.source}: {capture.n_lights} photo; inscription separation needs at least 2 lights"
+        )
     n = min(n_components, capture.n_lights)
     h, w = capture.shape
     sep = ica.fastica(grey_mixtures(capture), n_components=n, seed=seed)

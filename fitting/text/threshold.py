@@ -112,4 +112,8 @@ def sauvola_threshold(img: np.ndarray, window: int = 15, k: float = 0.5, r: floa
 
 def flip_for_light_text(img: np.ndarray, polarity: Polarity | str) -> np.ndarray:
     """Local thresholds are defined for dark text; light text is thresholded on ``255 - img``."""
-    return np.asarray(img, dtype=np.float64) if Polarity(polarity) is Polarity.DARK else 255.0 - np.asarray(img, dtype=np.float64)
+    return (
+        np.asarray(img, dtype=np.float64)
+        if Polarity(polarity) is Polarity.DARK
+        else 255.0 - np.asarray(img, dtype=np.float64)
+    )

@@ -7,7 +7,7 @@ headless renderer, the benchmarks and the tests, and names the machine's GL rend
 from __future__ import annotations
 
 import contextlib
-from typing import Iterator
+from collections.abc import Iterator
 
 import moderngl
 
@@ -29,8 +29,10 @@ def create_context() -> moderngl.Context:
         return moderngl.create_standalone_context(backend="egl", require=REQUIRED_GL)
     except Exception as exc:  # glcontext raises bare Exceptions for missing libraries or drivers
         reason = " ".join(str(exc).split()) or type(exc).__name__
-        raise CbmError(f"cannot create a headless OpenGL {REQUIRED_GL // 100}.{REQUIRED_GL % 100 // 10} context "
-                       f"({reason}); install the EGL/GL stack: sudo apt-get install -y {' '.join(GL_PACKAGES)}") from None
+        raise CbmError(
+            f"cannot create a headless OpenGL {REQUIRED_GL // 100}.{REQUIRED_GL % 100 // 10} context "
+            f"({reason}); install the EGL/GL stack: sudo apt-get install -y {' '.join(GL_PACKAGES)}"
+        ) from None
 
 
 @contextlib.contextmanager

@@ -17,11 +17,11 @@ optimised away (unused in this variant) is ignored.
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
-from typing import Mapping
 
 import moderngl
 import numpy as np
@@ -38,7 +38,9 @@ _BLOCK = re.compile(r"\buniform\s+(\w+)\s*\{")
 #: AMD/Intel/Apple ``ERROR: 0:12: ...``
 _LOG_FORMATS = (
     re.compile(r"^(?P<file>\d+):(?P<line>\d+)\((?P<col>\d+)\):\s*(?P<kind>error|warning)\s*:\s*(?P<msg>.*)$", re.I),
-    re.compile(r"^(?P<file>\d+)\((?P<line>\d+)\)\s*:\s*(?P<kind>error|warning)\s+(?P<code>\w+)\s*:\s*(?P<msg>.*)$", re.I),
+    re.compile(
+        r"^(?P<file>\d+)\((?P<line>\d+)\)\s*:\s*(?P<kind>error|warning)\s+(?P<code>\w+)\s*:\s*(?P<msg>.*)$", re.I
+    ),
     re.compile(r"^(?P<kind>error|warning)\s*:\s*(?P<file>\d+):(?P<line>\d+):\s*(?P<msg>.*)$", re.I),
 )
 
@@ -118,8 +120,9 @@ class ShaderLoader:
                 found before any folder
     """
 
-    def __init__(self, roots: Mapping[str, Traversable | Path] | None = None,
-                 generated: Mapping[str, str] | None = None) -> None:
+    def __init__(
+        self, roots: Mapping[str, Traversable | Path] | None = None, generated: Mapping[str, str] | None = None
+    ) -> None:
         self.roots: dict[str, Traversable | Path] = dict(roots) if roots else {"shaders": package_root()}
         self.generated = dict(generated or {})
 
@@ -160,7 +163,7 @@ class ShaderLoader:
                 raise ShaderError(f"{key}:{number}: cannot find include {match.group(1)!r}")
             inc_key, inc_lines = found
             if inc_key in state.stack:
-                chain = " -> ".join(state.stack[state.stack.index(inc_key):] + [inc_key])
+                chain = " -> ".join(state.stack[state.stack.index(inc_key) :] + [inc_key])
                 raise ShaderError(f"{key}:{number}: include cycle: {chain}")
             if inc_key in state.done:
                 state.out.append("")  # included once already: keep the line count
@@ -181,7 +184,7 @@ class ShaderLoader:
         if including is not None:
             for label, root in self.roots.items():
                 if including.startswith(label + "/"):
-                    folder = Path(including[len(label) + 1:]).parent
+                    folder = Path(including[len(label) + 1 :]).parent
                     candidates.append((f"{label}/{(folder / name).as_posix()}", root.joinpath(*folder.parts, name)))
         for label, root in self.roots.items():
             candidates.append((f"{label}/{name}", root.joinpath(name)))
@@ -257,8 +260,9 @@ class Program:
 
     def _member(self, name: str):
         if name not in self.declared:
-            raise UniformError(f"program {self.label}: no uniform {name!r} "
-                               f"(it declares {', '.join(sorted(self.declared)) or 'none'})")
+            raise UniformError(
+                f"program {self.label}: no uniform {name!r} (it declares {', '.join(sorted(self.declared)) or 'none'})"
+            )
         return self.gl.get(name, None)
 
     def __setitem__(self, name: str, value: object) -> None:

@@ -115,8 +115,12 @@ class InputFrame:
 
 def apply_action(state: ViewerState, action: Action) -> None:
     """What a key does (the help overlay lists them from :data:`KEYS`)."""
-    modes = {Action.MODE_CBM: Mode.CBM, Action.MODE_PTM: Mode.PTM, Action.MODE_SPLIT: Mode.SPLIT,
-             Action.MODE_DIFF: Mode.DIFF}
+    modes = {
+        Action.MODE_CBM: Mode.CBM,
+        Action.MODE_PTM: Mode.PTM,
+        Action.MODE_SPLIT: Mode.SPLIT,
+        Action.MODE_DIFF: Mode.DIFF,
+    }
     if action in modes:
         st.set_mode(state, modes[action])
     elif action is Action.NEXT_COMPONENT:
@@ -162,8 +166,7 @@ def apply_action(state: ViewerState, action: Action) -> None:
 
 def near_divider(state: ViewerState, rect: ViewRect, p: tuple[float, float]) -> bool:
     """Is ``p`` on the split divider (split mode only)?"""
-    return (state.mode is Mode.SPLIT and rect.contains(p)
-            and abs(p[0] - rect.divider_x(state.split)) <= st.DIVIDER_GRAB)
+    return state.mode is Mode.SPLIT and rect.contains(p) and abs(p[0] - rect.divider_x(state.split)) <= st.DIVIDER_GRAB
 
 
 def handle_input(state: ViewerState, inp: InputFrame, rect: ViewRect, extent: tuple[float, float]) -> None:
@@ -203,17 +206,22 @@ def handle_input(state: ViewerState, inp: InputFrame, rect: ViewRect, extent: tu
         else:
             st.orbit_by(state, dx, dy)
         state.drag.last = p
-    if state.drag is not None and (inp.released or not (inp.down or inp.other_down or inp.pressed or inp.other_pressed)):
+    if state.drag is not None and (
+        inp.released or not (inp.down or inp.other_down or inp.pressed or inp.other_pressed)
+    ):
         state.drag = None
     if inp.wheel and inside:
         st.zoom_by(state, rect, extent, inp.wheel, p)
 
 
-def drag_frames(start: tuple[float, float], end: tuple[float, float], steps: int = 4, shift: bool = False,
-                other: bool = False) -> list[InputFrame]:
+def drag_frames(
+    start: tuple[float, float], end: tuple[float, float], steps: int = 4, shift: bool = False, other: bool = False
+) -> list[InputFrame]:
     """Input frames of a drag from ``start`` to ``end`` with the left button (``other``: the right),
     pressed on the first frame, moved in ``steps``, released on the last (for tests and scripts)."""
-    frames = [InputFrame(mouse=start, pressed=not other, down=not other, other_pressed=other, other_down=other, shift=shift)]
+    frames = [
+        InputFrame(mouse=start, pressed=not other, down=not other, other_pressed=other, other_down=other, shift=shift)
+    ]
     for k in range(1, steps + 1):
         t = k / steps
         p = (start[0] + t * (end[0] - start[0]), start[1] + t * (end[1] - start[1]))
@@ -246,7 +254,9 @@ def read_imgui_input() -> InputFrame:
         other_pressed=imgui.is_mouse_clicked(right) or imgui.is_mouse_clicked(middle),
         other_down=imgui.is_mouse_down(right) or imgui.is_mouse_down(middle),
         wheel=float(io.mouse_wheel),
-        shift=shift, ctrl=ctrl, actions=tuple(actions),
+        shift=shift,
+        ctrl=ctrl,
+        actions=tuple(actions),
         captured_mouse=io.want_capture_mouse,
         captured_keys=io.want_capture_keyboard or io.want_text_input,
     )

@@ -18,9 +18,8 @@ from imgui_bundle import ImVec2, ImVec4, imgui, imgui_ctx
 from imgui_bundle.im_col32 import IM_COL32
 
 from cbm.fitting.enhance import Enhance
-from cbm.fitting.models.settings import CBMSettings
 from cbm.fitting.lights import MAX_LIGHTS
-
+from cbm.fitting.models.settings import CBMSettings
 from cbm.fitting.models.views import Mode
 from cbm.viewer.choices import Filter
 from cbm.viewer.ui import state as st
@@ -30,8 +29,12 @@ from cbm.viewer.ui.state import DragKind, DragTarget, Geometry, Level, ViewerSta
 ERROR_COLOUR = ImVec4(1.0, 0.45, 0.4, 1.0)
 INFO_COLOUR = ImVec4(0.6, 0.85, 1.0, 1.0)
 MODE_LABELS = {Mode.CBM: "CBM", Mode.PTM: "PTM", Mode.SPLIT: "Split", Mode.DIFF: "Diff"}
-ENHANCE_LABELS = {None: "none", Enhance.SPECULAR: "specular enhancement", Enhance.DIFFUSE_GAIN: "diffuse gain",
-                  Enhance.UNSHARP: "unsharp mask"}
+ENHANCE_LABELS = {
+    None: "none",
+    Enhance.SPECULAR: "specular enhancement",
+    Enhance.DIFFUSE_GAIN: "diffuse gain",
+    Enhance.UNSHARP: "unsharp mask",
+}
 #: helpers portable_file_dialogs runs on Linux; without one (and a desktop) it cannot show a dialog
 DIALOG_HELPERS = ("zenity", "kdialog", "matedialog", "qarma")
 
@@ -64,8 +67,12 @@ def sidebar(state: ViewerState) -> None:
     imgui.set_next_window_pos(ImVec2(0.0, 0.0), imgui.Cond_.always)
     imgui.set_next_window_size(ImVec2(state.sidebar_width, float(h)), imgui.Cond_.appearing)
     imgui.set_next_window_size_constraints(ImVec2(lo, float(h)), ImVec2(hi, float(h)))
-    flags = (imgui.WindowFlags_.no_move | imgui.WindowFlags_.no_collapse | imgui.WindowFlags_.no_title_bar
-             | imgui.WindowFlags_.no_saved_settings)
+    flags = (
+        imgui.WindowFlags_.no_move
+        | imgui.WindowFlags_.no_collapse
+        | imgui.WindowFlags_.no_title_bar
+        | imgui.WindowFlags_.no_saved_settings
+    )
     with imgui_ctx.begin("cbm view##sidebar", None, flags) as window:
         state.sidebar_width = float(imgui.get_window_width())
         if window:
@@ -109,20 +116,40 @@ def model_panel(state: ViewerState) -> None:
         source = meta.get("source")
         if source:
             imgui.text_wrapped(f"fitted from {source}")
-        imgui.text_wrapped(f"{len(state.capture_lights())} capture lights, separation "
-                           f"{meta.get('separation', '?')}, scale {meta.get('scale', '?')}")
+        imgui.text_wrapped(
+            f"{len(state.capture_lights())} capture lights, separation "
+            f"{meta.get('separation', '?')}, scale {meta.get('scale', '?')}"
+        )
         if "cbm" in model.models:
             imgui.text_wrapped(f"CBM: {CBMSettings.from_meta(meta).describe()}")
         for name, errors in (meta.get("errors") or {}).items():
             if isinstance(errors, dict):
-                text = ", ".join(f"{k} {v:.4f}" if isinstance(v, (int, float)) else f"{k} {v}" for k, v in errors.items())
+                text = ", ".join(
+                    f"{k} {v:.4f}" if isinstance(v, (int, float)) else f"{k} {v}" for k, v in errors.items()
+                )
                 imgui.text_wrapped(f"{name.upper()}: {text}")
-    _path_opener(state, "model", "Open", -60.0, "path of a model file (.exr) to open", st.OpenModel,
-                 "Open a cbm model", ["OpenEXR model", "*.exr", "All files", "*"])
+    _path_opener(
+        state,
+        "model",
+        "Open",
+        -60.0,
+        "path of a model file (.exr) to open",
+        st.OpenModel,
+        "Open a cbm model",
+        ["OpenEXR model", "*.exr", "All files", "*"],
+    )
 
 
-def _path_opener(state: ViewerState, kind: str, button: str, width: float, tooltip: str, request,
-                 dialog_title: str, patterns: list[str]) -> None:
+def _path_opener(
+    state: ViewerState,
+    kind: str,
+    button: str,
+    width: float,
+    tooltip: str,
+    request,
+    dialog_title: str,
+    patterns: list[str],
+) -> None:
     """A path field (``state.<kind>_path_input``) with an Open button, and Browse... where native
     dialogs exist; opening queues ``request(path)``."""
     attr = f"{kind}_path_input"
@@ -171,8 +198,9 @@ def view_panel(state: ViewerState) -> None:
         _, state.split = imgui.slider_float("divider", state.split, 0.0, 1.0, "%.2f")
         _note("PTM left, CBM right; drag the divider in the view")
     if state.mode is Mode.DIFF:
-        _, state.diff_range = imgui.slider_float("diff range", state.diff_range, 0.01, 1.0, "%.2f",
-                                                 imgui.SliderFlags_.logarithmic)
+        _, state.diff_range = imgui.slider_float(
+            "diff range", state.diff_range, 0.01, 1.0, "%.2f", imgui.SliderFlags_.logarithmic
+        )
         _note("white = |CBM - PTM| of this much (display units)")
     enhance_section(state)
 
@@ -228,8 +256,10 @@ def lights_panel(state: ViewerState) -> None:
             r, g, b = light.colour
             imgui.color_button("##swatch", ImVec4(r, g, b, 1.0), imgui.ColorEditFlags_.no_tooltip)
             imgui.same_line()
-            label = (f"{i + 1:2d}  az {light.azimuth:3.0f}  el {light.elevation:3.0f}  x{light.intensity:.2f}"
-                     f"{'  orbit' if light.animate else ''}{'  point' if light.point else ''}")
+            label = (
+                f"{i + 1:2d}  az {light.azimuth:3.0f}  el {light.elevation:3.0f}  x{light.intensity:.2f}"
+                f"{'  orbit' if light.animate else ''}{'  point' if light.point else ''}"
+            )
             if imgui.selectable(label, i == state.selected)[0]:
                 state.selected = i
     light = state.selected_light
@@ -269,8 +299,11 @@ def direction_pad(state: ViewerState, size: float) -> None:
 
     if imgui.is_item_activated():
         mouse = imgui.get_io().mouse_pos
-        best = min(range(len(state.lights)), default=None,
-                   key=lambda i: math.dist(to_screen(state.lights[i].direction), (mouse.x, mouse.y)))
+        best = min(
+            range(len(state.lights)),
+            default=None,
+            key=lambda i: math.dist(to_screen(state.lights[i].direction), (mouse.x, mouse.y)),
+        )
         if best is not None and math.dist(to_screen(state.lights[best].direction), (mouse.x, mouse.y)) < 9.0:
             state.selected = best
     light = state.selected_light
@@ -312,8 +345,16 @@ def geometry_panel(state: ViewerState) -> None:
             st.set_geometry(state, geometry)
     if state.geometry is Geometry.FILE:
         imgui.text(f"mesh: {state.mesh_name}")
-    _path_opener(state, "mesh", "Open mesh", -96.0, "OBJ, PLY or glTF file with texture coordinates", st.OpenMesh,
-                 "Open a mesh with UVs", ["Meshes", "*.obj *.ply *.glb *.gltf", "All files", "*"])
+    _path_opener(
+        state,
+        "mesh",
+        "Open mesh",
+        -96.0,
+        "OBJ, PLY or glTF file with texture coordinates",
+        st.OpenMesh,
+        "Open a mesh with UVs",
+        ["Meshes", "*.obj *.ply *.glb *.gltf", "All files", "*"],
+    )
     imgui.text("drag moves:")
     for target in DragTarget:
         imgui.same_line()
@@ -413,7 +454,9 @@ def help_overlay(state: ViewerState) -> None:
         return
     w, h = state.window_size
     imgui.set_next_window_pos(ImVec2(w / 2.0, h / 2.0), imgui.Cond_.always, ImVec2(0.5, 0.5))
-    flags = imgui.WindowFlags_.always_auto_resize | imgui.WindowFlags_.no_saved_settings | imgui.WindowFlags_.no_collapse
+    flags = (
+        imgui.WindowFlags_.always_auto_resize | imgui.WindowFlags_.no_saved_settings | imgui.WindowFlags_.no_collapse
+    )
     with imgui_ctx.begin("Viewer controls (H)", True, flags) as window:
         if window.opened is False:
             state.show_help = False

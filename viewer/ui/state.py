@@ -19,19 +19,17 @@ import time
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
-from typing import Union
 
 import numpy as np
 
 from cbm.fitting.enhance import Enhance, EnhanceParams
-from cbm.fitting.lights import MAX_LIGHTS, make_light
 from cbm.fitting.io.modelfile import Model
-
-from cbm.viewer.camera import OrbitCamera, PlaneCamera
-from cbm.viewer.lights import PointLight, SceneLight
+from cbm.fitting.lights import MAX_LIGHTS, make_light
 from cbm.fitting.models.views import Component, Mode
-from cbm.viewer.renderer import View, background
+from cbm.viewer.camera import OrbitCamera, PlaneCamera
 from cbm.viewer.choices import Filter
+from cbm.viewer.lights import PointLight, SceneLight
+from cbm.viewer.renderer import View, background
 
 #: default window size (width, height), in window pixels
 DEFAULT_WINDOW = (1280, 800)
@@ -118,7 +116,7 @@ class Quit:
     pass
 
 
-Request = Union[OpenModel, OpenMesh, Screenshot, Quit]
+Request = OpenModel | OpenMesh | Screenshot | Quit
 
 
 @dataclass(frozen=True)
@@ -262,7 +260,7 @@ class ViewerState:
 
     @property
     def exposure(self) -> float:
-        return 2.0 ** self.exposure_stops
+        return 2.0**self.exposure_stops
 
     @property
     def selected_light(self) -> LightState | None:
@@ -278,9 +276,17 @@ class ViewerState:
     def view(self) -> View:
         """The renderer's per-frame settings."""
         enhance = self.enhance if self.enhance in self.enhance_options else None
-        return View(mode=self.mode, component=self.component, exposure=self.exposure, filter=self.filter,
-                    split=self.split, diff_range=self.diff_range, background=background(self.geometry is Geometry.PLANE),
-                    enhance=enhance, enhance_params=self.enhance_params)
+        return View(
+            mode=self.mode,
+            component=self.component,
+            exposure=self.exposure,
+            filter=self.filter,
+            split=self.split,
+            diff_range=self.diff_range,
+            background=background(self.geometry is Geometry.PLANE),
+            enhance=enhance,
+            enhance_params=self.enhance_params,
+        )
 
     def camera(self, extent: tuple[float, float]):
         """The camera: the plane seen straight on (zoomed and panned), or the orbit camera."""
@@ -363,7 +369,9 @@ def remove_light(state: ViewerState, index: int | None = None) -> bool:
     if len(state.lights) <= 1 or not 0 <= index < len(state.lights):
         return False
     del state.lights[index]
-    state.selected = min(state.selected if state.selected < index else max(state.selected - 1, 0), len(state.lights) - 1)
+    state.selected = min(
+        state.selected if state.selected < index else max(state.selected - 1, 0), len(state.lights) - 1
+    )
     return True
 
 
@@ -390,7 +398,9 @@ def set_mode(state: ViewerState, mode: Mode) -> None:
 
 def set_component(state: ViewerState, component: Component | None) -> None:
     if component not in state.mode.components:
-        state.error(f"{state.mode.value} has no {component.value} view; the components are CBM's (PTM has only normals)")
+        state.error(
+            f"{state.mode.value} has no {component.value} view; the components are CBM's (PTM has only normals)"
+        )
         return
     state.component = component
 
@@ -490,8 +500,11 @@ def point_light_at(state: ViewerState, rect: ViewRect, p: tuple[float, float]) -
 def orbit_by(state: ViewerState, dx: float, dy: float) -> None:
     """Turn the orbit camera by a drag of (dx, dy) window pixels (0.4 degrees a pixel)."""
     cam = state.orbit
-    state.orbit = dataclasses.replace(cam, azimuth=(cam.azimuth - 0.4 * dx + 180.0) % 360.0 - 180.0,
-                                      elevation=float(np.clip(cam.elevation + 0.4 * dy, -85.0, 85.0)))
+    state.orbit = dataclasses.replace(
+        cam,
+        azimuth=(cam.azimuth - 0.4 * dx + 180.0) % 360.0 - 180.0,
+        elevation=float(np.clip(cam.elevation + 0.4 * dy, -85.0, 85.0)),
+    )
 
 
 def _pixel_scale(state: ViewerState, rect: ViewRect, extent: tuple[float, float]) -> tuple[float, float]:
@@ -506,11 +519,12 @@ def pan_by(state: ViewerState, rect: ViewRect, extent: tuple[float, float], dx: 
     state.pan = (state.pan[0] - dx * sx, state.pan[1] + dy * sy)
 
 
-def zoom_by(state: ViewerState, rect: ViewRect, extent: tuple[float, float], wheel: float,
-            at: tuple[float, float] | None = None) -> None:
+def zoom_by(
+    state: ViewerState, rect: ViewRect, extent: tuple[float, float], wheel: float, at: tuple[float, float] | None = None
+) -> None:
     """Wheel ``wheel`` notches: the orbit camera moves closer, or the plane magnifies about the
     point under the pointer ``at`` (default the view's centre), which stays put."""
-    factor = 1.15 ** wheel
+    factor = 1.15**wheel
     if state.geometry is not Geometry.PLANE:
         d = float(np.clip(state.orbit.distance / factor, *DISTANCE_LIMITS))
         state.orbit = dataclasses.replace(state.orbit, distance=d)

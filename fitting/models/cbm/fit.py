@@ -18,18 +18,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cbm.fitting import colour
-from cbm.fitting.numerics import order_statistics as order
-from cbm.fitting.models.basis import LIGHT_BASES
-from cbm.fitting.io.capture import Capture
-from cbm.fitting.models.settings import CBMSettings, DIRECT_MODELS, GLOBAL_MODELS
-from cbm.fitting.models.reference import direct_value, global_value, shadow_classifier_value, specular_value
 from cbm.fitting.errors import CbmError
+from cbm.fitting.io.capture import Capture
 from cbm.fitting.io.modelfile import CBM_CHANNELS
+from cbm.fitting.models.basis import LIGHT_BASES
+from cbm.fitting.models.cbm import shadows, terms
+from cbm.fitting.models.ptm import fit_chroma
+from cbm.fitting.models.reference import direct_value, global_value, shadow_classifier_value, specular_value
+from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS, CBMSettings
+from cbm.fitting.numerics import order_statistics as order
 from cbm.fitting.numerics.parallel import ordered_map
 from cbm.fitting.progress import Progress
-from cbm.fitting.models.ptm import fit_chroma
 from cbm.fitting.separation import ApproximateSeparation, separate_tile
-from cbm.fitting.models.cbm import shadows, terms
 
 N_UNKNOWNS = 6  # the largest per-pixel system (classifier, global); fewer lights cannot fit CBM
 #: the per-light shadow thresholds come from about this many pixels (whole row bands, spread
@@ -50,10 +50,12 @@ class CBMOptions:
     progress: bool | None = None
 
     def __post_init__(self):
-        for value, allowed, flag in ((self.global_model, GLOBAL_MODELS, "--global"),
-                                     (self.direct_model, DIRECT_MODELS, "--direct"),
-                                     (self.shadow_rule, shadows.SHADOW_RULES, "--shadows"),
-                                     (self.light_basis, LIGHT_BASES, "--light-basis")):
+        for value, allowed, flag in (
+            (self.global_model, GLOBAL_MODELS, "--global"),
+            (self.direct_model, DIRECT_MODELS, "--direct"),
+            (self.shadow_rule, shadows.SHADOW_RULES, "--shadows"),
+            (self.light_basis, LIGHT_BASES, "--light-basis"),
+        ):
             if value not in allowed:
                 raise CbmError(f"{flag} {value}: choose one of {', '.join(allowed)}")
 
@@ -67,8 +69,12 @@ class CBMFit:
     extra: dict[str, np.ndarray] = field(default_factory=dict)  # alternative global models
 
     def meta(self) -> dict:
-        return {"global_model": self.settings.global_model, "direct_model": self.settings.direct_model,
-                "shadow_softness": self.settings.shadow_softness, "light_basis": self.settings.light_basis}
+        return {
+            "global_model": self.settings.global_model,
+            "direct_model": self.settings.direct_model,
+            "shadow_softness": self.settings.shadow_softness,
+            "light_basis": self.settings.light_basis,
+        }
 
 
 def alternative_channels(global_model: str) -> tuple[str, ...]:
@@ -114,7 +120,7 @@ def read_plan(capture: Capture, rows: int | None = None) -> tuple[list[tuple[int
     """The row bands [r0, r1) a fit reads: all of them, and the subsample for the thresholds."""
     h, w = capture.shape
     bands = capture.bands(rows)
-    return bands, bands[::max(1, round(h * w / THRESHOLD_PIXELS))]  # every k-th: ~1/k of the pixels
+    return bands, bands[:: max(1, round(h * w / THRESHOLD_PIXELS))]  # every k-th: ~1/k of the pixels
 
 
 def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
@@ -147,7 +153,8 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
         ddesign = terms.direct_design(dirs, options.direct_model)
         prior = terms.width_prior(dirs, options.light_basis)
         models = (options.global_model,) + tuple(
-            m for m in GLOBAL_MODELS if options.global_alternatives and m != options.global_model)
+            m for m in GLOBAL_MODELS if options.global_alternatives and m != options.global_model
+        )
         out = {name: np.empty((h, w), np.float32) for name in CBM_CHANNELS}
         extra = {name: np.empty((h, w), np.float32) for m in models[1:] for name in alternative_channels(m)}
         sub = _Subsample(h, w, max(MIN_CALIBRATION_PIXELS, CALIBRATION_SAMPLES // n))
@@ -162,16 +169,33 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
             sorted_dl = order.sort_over_lights(dl)
             lit_t = shadows.shadow_statistic(dl, options.shadow_rule, dirs, sorted_dl) > thr
             lit[:, r0:r1] = lit_t.reshape(n, r1 - r0, w)
-            planes = _fit_tile(d, g, dl, gl, valid, lit_t, shadows.reference_level(dl, sorted_dl),
-                               dirs, ddesign, prior, models, flag_sigmas, options.light_basis)
+            planes = _fit_tile(
+                d,
+                g,
+                dl,
+                gl,
+                valid,
+                lit_t,
+                shadows.reference_level(dl, sorted_dl),
+                dirs,
+                ddesign,
+                prior,
+                models,
+                flag_sigmas,
+                options.light_basis,
+            )
             for name, arr in planes.items():
                 (out if name in out else extra)[name][r0:r1] = arr.reshape(r1 - r0, w)
             return tile, dl, valid, planes
 
         for (r0, r1), (tile, dl, valid, planes) in zip(bands, ordered_map(fit_band, bands)):
             idx = sub.take(r0 * w, (r1 - r0) * w)
-            sub.add(full=tile.full.reshape(n, -1, 3)[:, idx], dl=dl[:, idx], valid=valid[:, idx],
-                    **{k: v[idx][None] for k, v in planes.items() if k in out})
+            sub.add(
+                full=tile.full.reshape(n, -1, 3)[:, idx],
+                dl=dl[:, idx],
+                valid=valid[:, idx],
+                **{k: v[idx][None] for k, v in planes.items() if k in out},
+            )
             bar.advance(r1 - r0)
         # the classifier, from the masks and their neighbour fractions (eq. 3.3; no photos needed),
         # the fractions band by band (never all of them at once: 2 bytes a sample)
@@ -195,8 +219,9 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
         out[name] = plane
         sub.refresh(name, plane)
     # the shadow (offset, softness) whose renders at the training lights best match the photos
-    parts = _render_parts(sub, dirs, CBMSettings(options.global_model, options.direct_model,
-                                                 light_basis=options.light_basis))
+    parts = _render_parts(
+        sub, dirs, CBMSettings(options.global_model, options.direct_model, light_basis=options.light_basis)
+    )
     cal = shadows.SoftnessCalibration()
     cal.add(*parts, sub.get("full"), sub.get("valid"))
     offset, softness = cal.best()
@@ -226,8 +251,9 @@ def smooth_lobe(plane: np.ndarray) -> np.ndarray:
     return cv2.medianBlur(np.ascontiguousarray(plane, np.float32), LOBE_WINDOW)
 
 
-def _fit_tile(d, g, dl, gl, valid, lit, level, dirs, ddesign, prior, models, flag_sigmas, light_basis
-              ) -> dict[str, np.ndarray]:
+def _fit_tile(
+    d, g, dl, gl, valid, lit, level, dirs, ddesign, prior, models, flag_sigmas, light_basis
+) -> dict[str, np.ndarray]:
     """All coefficient planes (P,) of one tile but the classifier's, by channel name."""
     direct, spec, sigma = terms.fit_direct(dl, lit, valid, ddesign, level, flag_sigmas)
     direct_rgb, tint, resid = terms.direct_colour(d, dl, ddesign, direct, lit & valid & ~spec, spec)
@@ -260,12 +286,15 @@ def _render_parts(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings):
         return stack([f"cbm.{group}.{c}" for c in "RGB"])
 
     q = shadow_classifier_value(stack([f"cbm.shadow.a{i}" for i in range(6)]), lu, lv, settings.light_basis)
-    d_hat = direct_value(stack(["cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma"]), lu, lv, lz,
-                         settings.direct_model)
-    spec = specular_value(stack(["cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta"]), lu, lv,
-                          settings.light_basis)
-    glob = global_value(stack([f"cbm.global.{c}" for c in "abcdek"]), lu, lv, settings.global_model,
-                        settings.light_basis)
+    d_hat = direct_value(
+        stack(["cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma"]), lu, lv, lz, settings.direct_model
+    )
+    spec = specular_value(
+        stack(["cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta"]), lu, lv, settings.light_basis
+    )
+    glob = global_value(
+        stack([f"cbm.global.{c}" for c in "abcdek"]), lu, lv, settings.global_model, settings.light_basis
+    )
     return q, rgb("direct") * d_hat[..., None], rgb("spec") * spec[..., None] + rgb("global") * glob[..., None]
 
 

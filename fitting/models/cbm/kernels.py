@@ -63,8 +63,17 @@ def _fit3_block(A, y, use, j0, j1, G, cnt, x):
             c[j] += uk[j]
     for j in range(b):
         c[j] = c[j] < 3  # now: 1 where the pixel is fitted on all its samples
-    g0, g1, g2, g3, g4, g5, g6, g7, g8 = (G[0, :b], G[1, :b], G[2, :b], G[3, :b], G[4, :b], G[5, :b],
-                                          G[6, :b], G[7, :b], G[8, :b])
+    g0, g1, g2, g3, g4, g5, g6, g7, g8 = (
+        G[0, :b],
+        G[1, :b],
+        G[2, :b],
+        G[3, :b],
+        G[4, :b],
+        G[5, :b],
+        G[6, :b],
+        G[7, :b],
+        G[8, :b],
+    )
     G[:, :b] = 0.0
     for k in range(n):
         a0, a1, a2 = A[k, 0], A[k, 1], A[k, 2]
@@ -269,8 +278,13 @@ def fit_specular(resid, spec, u, v, prior_delta, min_lobe, delta_lo, delta_hi):
             d = np.float32(-1.0) / x0 if x0 != 0 else np.float32(np.inf)
             cx, cy = np.float32(0.5) * x1 * d, np.float32(0.5) * x2 * d
             e = np.float32(np.exp(min(x3 + (cx * cx + cy * cy) / d, np.float32(10.0))))
-            if (np.isfinite(d) and delta_lo < d < delta_hi and cx * cx + cy * cy < 1.0 and np.isfinite(e)
-                    and e < np.float32(4.0) * peak):  # a peak far above every observation is extrapolation
+            if (
+                np.isfinite(d)
+                and delta_lo < d < delta_hi
+                and cx * cx + cy * cy < 1.0
+                and np.isfinite(e)
+                and e < np.float32(4.0) * peak
+            ):  # a peak far above every observation is extrapolation
                 eta, mx, my, delta = e, cx, cy, d
         # a lobe whose peak is below the noise bar would be fitted noise
         out[j, 0] = eta if eta >= min_lobe[j] else np.float32(0.0)
@@ -348,7 +362,7 @@ def same_state_fraction(u, integral, sizes, pad, out):
             f = np.int32(sizes[i] * sizes[i] - 1)  # neighbours in the window
             top, bot = integral[y + pad - r], integral[y + pad + r + 1]
             # row slices: indices that are plain loop counters need no negative-index checks
-            tl, tr, bl, br = top[pad - r:], top[pad + r + 1:], bot[pad - r:], bot[pad + r + 1:]
+            tl, tr, bl, br = top[pad - r :], top[pad + r + 1 :], bot[pad - r :], bot[pad + r + 1 :]
             for x in range(w):
                 c = br[x] - tr[x] - bl[x] + tl[x] - np.int32(uy[x])  # lit neighbours, itself removed
                 take = ((c > 0) & (c < f)) | (i == s - 1)
@@ -435,9 +449,9 @@ def transitions(lit, same, ei, ej, steps, transition):
     at = 0
     for e in range(len(ei)):
         t = _edge_labels(lit[ei[e]], lit[ej[e]], same[ei[e]], same[ej[e]], steps, transition, idx, tx, buf)
-        e_out[at: at + t] = e
-        p_out[at: at + t] = idx[:t]
-        soft[:, at: at + t] = buf[:, :t]
+        e_out[at : at + t] = e
+        p_out[at : at + t] = idx[:t]
+        soft[:, at : at + t] = buf[:, :t]
         at += t
     return e_out, p_out, soft
 
@@ -468,7 +482,7 @@ def classifier(lit, same, ei, ej, steps, transition, merged, pinv_interp):
     for e in range(len(ei)):
         la = lit[ei[e]]
         t = _edge_labels(la, lit[ej[e]], same[ei[e]], same[ej[e]], steps, transition, idx, tx, soft)
-        ce = cols[e * ns: (e + 1) * ns]
+        ce = cols[e * ns : (e + 1) * ns]
         for q in range(t):
             oj = out[idx[q]]
             base = np.float32(2 * np.int32(la[idx[q]]) - 1)

@@ -3,7 +3,8 @@
 1. Binarize each direct image: lit / shadow.  ``otsu`` thresholds the direct luminance of each light
    with Otsu's method, as the thesis does; ``relative`` thresholds (again by Otsu) the ratio of each
    sample to the pixel's own unshadowed expectation, a Lambertian fit to its brighter half of
-   samples, so neither dark albedo (paint, flecks) nor the cosine fall-off reads as shadow.  Both are measured against the simulator's true shadows.
+   samples, so neither dark albedo (paint, flecks) nor the cosine fall-off reads as shadow.  Both are measured
+   against the simulator's true shadows.
 2. Densify the masks between neighbouring lights (Delaunay edges of the lights' (lu, lv)) by the
    interpolation of eq. 3.1-3.3: where both ends agree the state is kept; where the pixel changes
    state the transition point along the edge is::
@@ -31,13 +32,13 @@ import cv2
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
-from cbm.fitting.models import basis
-from cbm.fitting.numerics import order_statistics as order
-from cbm.fitting.numerics.thresholds import otsu_threshold
 from cbm.fitting.colour import linear_to_srgb
-from cbm.fitting.numerics.parallel import ordered_map
-from cbm.fitting.numerics.kernels import flags
+from cbm.fitting.models import basis
 from cbm.fitting.models.cbm import kernels
+from cbm.fitting.numerics import order_statistics as order
+from cbm.fitting.numerics.kernels import flags
+from cbm.fitting.numerics.parallel import ordered_map
+from cbm.fitting.numerics.thresholds import otsu_threshold
 
 SHADOW_RULES = ("relative", "otsu")
 WINDOWS = (3, 5, 9, 17, 33)
@@ -66,8 +67,9 @@ def reference_level(dl: np.ndarray, sorted_dl: np.ndarray | None = None) -> np.n
     return order.percentiles(s, [REFERENCE_PERCENTILE], presorted=True)[0].astype(np.float32)
 
 
-def shadow_statistic(dl: np.ndarray, rule: str, directions: np.ndarray, sorted_dl: np.ndarray | None = None
-                     ) -> np.ndarray:
+def shadow_statistic(
+    dl: np.ndarray, rule: str, directions: np.ndarray, sorted_dl: np.ndarray | None = None
+) -> np.ndarray:
     """The value that is thresholded: the direct luminance (otsu), or its ratio to the pixel's own
     unshadowed Lambertian expectation (relative), which is blind to albedo and to the cosine fall-off.
 
@@ -81,8 +83,9 @@ def shadow_statistic(dl: np.ndarray, rule: str, directions: np.ndarray, sorted_d
         return dl
     s = order.sort_over_lights(dl) if sorted_dl is None else sorted_dl
     lo, hi = (np.ascontiguousarray(v, np.float32) for v in order.percentiles(s, FIT_BAND, presorted=True))
-    return kernels.relative_statistic(np.ascontiguousarray(dl, np.float32), lo, hi, basis.unit(directions),
-                                      np.float32(ATTACHED_FRACTION))
+    return kernels.relative_statistic(
+        np.ascontiguousarray(dl, np.float32), lo, hi, basis.unit(directions), np.float32(ATTACHED_FRACTION)
+    )
 
 
 class ThresholdHistogram:
@@ -147,8 +150,9 @@ def threshold_histogram(n_lights: int, rule: str) -> ThresholdHistogram:
 FRACTION_ONE = kernels.FRACTION_ONE
 
 
-def same_state_fraction(lit: np.ndarray, out: np.ndarray | None = None,
-                        rows: tuple[int, int] | None = None) -> np.ndarray:
+def same_state_fraction(
+    lit: np.ndarray, out: np.ndarray | None = None, rows: tuple[int, int] | None = None
+) -> np.ndarray:
     """For each pixel of one (H, W) mask, the fraction of its neighbours sharing its state.
 
     Taken in the smallest box window of :data:`WINDOWS` where the fraction is strictly between 0
@@ -163,7 +167,7 @@ def same_state_fraction(lit: np.ndarray, out: np.ndarray | None = None,
     u = flags(lit[lo:hi])
     # rows r0 - HALO .. r1 + HALO of the mask with its edges replicated, HALO columns each side
     padded = cv2.copyMakeBorder(u, HALO - (r0 - lo), HALO - (hi - r1), HALO, HALO, cv2.BORDER_REPLICATE)
-    own = u[r0 - lo: r1 - lo]
+    own = u[r0 - lo : r1 - lo]
     out = np.empty(own.shape, np.uint16) if out is None else out
     kernels.same_state_fraction(own, cv2.integral(padded, sdepth=cv2.CV_32S), np.array(WINDOWS, np.int64), HALO, out)
     return out
@@ -213,14 +217,17 @@ def _transitions(lit: np.ndarray, same: np.ndarray, edges: np.ndarray):
     Returns e, p (T,) indices, ordered by edge, and soft (len(EDGE_STEPS), T): the sigmoid of
     eq. 3.2 across the transition point of eq. 3.3, at each interpolated position.
     """
-    return kernels.transitions(flags(lit), np.ascontiguousarray(same, np.uint16),
-                               *_edge_arrays(edges))
+    return kernels.transitions(flags(lit), np.ascontiguousarray(same, np.uint16), *_edge_arrays(edges))
 
 
 def _edge_arrays(edges: np.ndarray):
     """Kernel arguments: the edges' first and second lights, the steps and the transition width."""
-    return (np.ascontiguousarray(edges[:, 0], np.int64), np.ascontiguousarray(edges[:, 1], np.int64),
-            np.array(EDGE_STEPS, np.float32), np.float32(TRANSITION))
+    return (
+        np.ascontiguousarray(edges[:, 0], np.int64),
+        np.ascontiguousarray(edges[:, 1], np.int64),
+        np.array(EDGE_STEPS, np.float32),
+        np.float32(TRANSITION),
+    )
 
 
 def densified_labels(lit: np.ndarray, same: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -255,27 +262,34 @@ class ShadowTraining:
     merged: np.ndarray  # (6, N)
 
     @classmethod
-    def build(cls, directions: np.ndarray, light_basis: str = "lu_lv") -> "ShadowTraining":
+    def build(cls, directions: np.ndarray, light_basis: str = "lu_lv") -> ShadowTraining:
         """For the training light ``directions`` (N, 3), in the classifier coordinates of
         :func:`cbm.fitting.models.basis.light_coords`."""
         n = len(directions)
         edges = light_edges(directions)
-        dirs = np.concatenate([basis.unit(directions), interpolated_directions(directions, edges)]) \
-            if len(edges) else basis.unit(directions)
+        dirs = (
+            np.concatenate([basis.unit(directions), interpolated_directions(directions, edges)])
+            if len(edges)
+            else basis.unit(directions)
+        )
         pinv = np.linalg.pinv(basis.biquadratic(*basis.direction_coords(dirs, light_basis)))
         merged = pinv[:, :n].copy()
         steps = len(EDGE_STEPS)
         for e, first in enumerate(edges[:, 0]):
-            merged[:, first] += pinv[:, n + e * steps: n + (e + 1) * steps].sum(axis=1)
+            merged[:, first] += pinv[:, n + e * steps : n + (e + 1) * steps].sum(axis=1)
         return cls(edges, pinv.astype(np.float32), merged.astype(np.float32))
 
     def fit(self, lit: np.ndarray, same: np.ndarray) -> np.ndarray:
         """Classifier coefficients (P, 6) from training masks (N, P) and their same-state
         fractions (N, P) uint16 (:func:`same_state_fraction`)."""
         n = lit.shape[0]
-        return kernels.classifier(flags(lit), np.ascontiguousarray(same, np.uint16),
-                                  *_edge_arrays(self.edges.reshape(-1, 2)), self.merged,
-                                  np.ascontiguousarray(self.pinv[:, n:]))
+        return kernels.classifier(
+            flags(lit),
+            np.ascontiguousarray(same, np.uint16),
+            *_edge_arrays(self.edges.reshape(-1, 2)),
+            self.merged,
+            np.ascontiguousarray(self.pinv[:, n:]),
+        )
 
 
 SOFTNESS_CANDIDATES = np.geomspace(0.02, 2.0, 13).astype(np.float32)
@@ -297,8 +311,7 @@ class SoftnessCalibration:
     def __init__(self):
         self.sse = np.zeros((len(OFFSET_CANDIDATES), len(SOFTNESS_CANDIDATES)), np.float64)
 
-    def add(self, q: np.ndarray, direct: np.ndarray, rest: np.ndarray, photo: np.ndarray,
-            valid: np.ndarray) -> None:
+    def add(self, q: np.ndarray, direct: np.ndarray, rest: np.ndarray, photo: np.ndarray, valid: np.ndarray) -> None:
         """q : (N, P);  direct (unshadowed), rest (specular + global), photo : (N, P, 3);  valid : (N, P).
 
         A sample's render is ``direct * m + rest``: at m = 1 (lit, q >= offset) and m = 0

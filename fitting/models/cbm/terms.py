@@ -10,12 +10,12 @@ from __future__ import annotations
 import numpy as np
 
 from cbm.fitting.models import basis
-from cbm.fitting.numerics.linsolve import masked_lstsq
-from cbm.fitting.numerics.kernels import flags
 from cbm.fitting.models.cbm import kernels
-
+from cbm.fitting.numerics.kernels import flags
+from cbm.fitting.numerics.linsolve import masked_lstsq
 
 # ---- direct ----------------------------------------------------------------------------------
+
 
 def direct_design(directions: np.ndarray, direct_model: str) -> np.ndarray:
     """(N, 3): [lu, lv, 1] (bilinear, eq. 3.6) or [lu, lv, lz] (lambert)."""
@@ -34,8 +34,14 @@ SPECULAR_MIN_FRACTION = 0.01
 FLAG_ROUNDS = 2
 
 
-def fit_direct(dl: np.ndarray, lit: np.ndarray, valid: np.ndarray, design: np.ndarray, level: np.ndarray,
-               flag_sigmas: float = SPECULAR_SIGMAS["nayar"]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def fit_direct(
+    dl: np.ndarray,
+    lit: np.ndarray,
+    valid: np.ndarray,
+    design: np.ndarray,
+    level: np.ndarray,
+    flag_sigmas: float = SPECULAR_SIGMAS["nayar"],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Direct coefficients (P, 3) on lit, valid, non-specular samples; the specular flags (N, P);
     and the residual scale sigma (P,) of the non-specular samples.
 
@@ -43,9 +49,15 @@ def fit_direct(dl: np.ndarray, lit: np.ndarray, valid: np.ndarray, design: np.nd
     flags are taken again from that refit (a highlight pulls the first fit up, which would flag
     ordinary samples), then the final fit.  ``level`` (P,) is the pixel's reference direct level.
     """
-    coeffs, spec, sigma = kernels.fit_direct(np.ascontiguousarray(dl, np.float32), flags(lit & valid),
-                                             np.asarray(design, np.float64), np.ascontiguousarray(level, np.float32),
-                                             np.float32(flag_sigmas), np.float32(SPECULAR_MIN_FRACTION), FLAG_ROUNDS)
+    coeffs, spec, sigma = kernels.fit_direct(
+        np.ascontiguousarray(dl, np.float32),
+        flags(lit & valid),
+        np.asarray(design, np.float64),
+        np.ascontiguousarray(level, np.float32),
+        np.float32(flag_sigmas),
+        np.float32(SPECULAR_MIN_FRACTION),
+        FLAG_ROUNDS,
+    )
     return coeffs, spec.view(bool), sigma
 
 
@@ -77,15 +89,22 @@ def width_prior(directions: np.ndarray, light_basis: str = "lu_lv") -> float:
     return float(np.clip((PRIOR_WIDTH * np.median(dist.min(axis=1))) ** 2, *DELTA_RANGE))
 
 
-def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, prior_delta: float,
-                 sigma: np.ndarray | None = None, light_basis: str = "lu_lv") -> np.ndarray:
+def fit_specular(
+    resid: np.ndarray,
+    spec: np.ndarray,
+    directions: np.ndarray,
+    prior_delta: float,
+    sigma: np.ndarray | None = None,
+    light_basis: str = "lu_lv",
+) -> np.ndarray:
     """Lobe (P, 4) = (eta, mu_x, mu_y, delta) from positive direct residuals at specular samples.
 
     resid : (N, P) observed minus unshadowed direct prediction;  spec : (N, P) specular flags.
     Pixels with four or more specular samples get the log-linear fit of eq. 3.7,
     ``ln S = ln eta - ((u - mu_x)^2 + (v - mu_y)^2) / delta``, linear in [u^2 + v^2, u, v, 1] with
     (u, v) the lobe's coordinates of the light (:func:`cbm.fitting.models.basis.light_coords`), weighted by
-    S^2 (so it is least squares in S, not in ln S).  Pixels with one to three, or whose fit is not a peak of plausible width, get a lobe of the prior width centred on the
+    S^2 (so it is least squares in S, not in ln S).  Pixels with one to three, or whose fit is not a peak of
+    plausible width, get a lobe of the prior width centred on the
     residual-weighted mean of their specular lights, as high as their largest residual.
     Pixels with none get eta = 0 (and the prior width, so delta is never 0), and so do pixels whose
     lobe peak is below ``MIN_PEAK_SIGMAS`` times their residual scale ``sigma`` (P,): that lobe
@@ -94,13 +113,21 @@ def fit_specular(resid: np.ndarray, spec: np.ndarray, directions: np.ndarray, pr
     u, v = (np.ascontiguousarray(c, np.float32) for c in basis.direction_coords(directions, light_basis))
     p = resid.shape[1]
     min_lobe = np.zeros(p, np.float32) if sigma is None else np.float32(MIN_PEAK_SIGMAS) * sigma.astype(np.float32)
-    return kernels.fit_specular(np.ascontiguousarray(resid, np.float32), flags(spec),
-                                u, v, np.float32(prior_delta), min_lobe, np.float32(DELTA_RANGE[0]),
-                                np.float32(DELTA_RANGE[1]))
+    return kernels.fit_specular(
+        np.ascontiguousarray(resid, np.float32),
+        flags(spec),
+        u,
+        v,
+        np.float32(prior_delta),
+        min_lobe,
+        np.float32(DELTA_RANGE[0]),
+        np.float32(DELTA_RANGE[1]),
+    )
 
 
-def direct_colour(d: np.ndarray, dl: np.ndarray, design: np.ndarray, coeffs: np.ndarray, usable: np.ndarray,
-                  spec: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def direct_colour(
+    d: np.ndarray, dl: np.ndarray, design: np.ndarray, coeffs: np.ndarray, usable: np.ndarray, spec: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Direct chroma (P, 3), specular tint (P, 3) and the residual of the direct fit (N, P).
 
     d : (N, P, 3) direct light;  dl : (N, P) its luminance;  design, coeffs : the direct fit
@@ -109,12 +136,18 @@ def direct_colour(d: np.ndarray, dl: np.ndarray, design: np.ndarray, coeffs: np.
     samples; the tint is the RGB residual d - shading * chroma over the luminance residual at the
     specular samples (1 where a pixel has none).  One pass (:func:`.kernels.direct_colour`).
     """
-    return kernels.direct_colour(np.ascontiguousarray(d, np.float32), np.ascontiguousarray(dl, np.float32),
-                                 np.asarray(design, np.float64), np.ascontiguousarray(coeffs, np.float32),
-                                 flags(usable), flags(spec))
+    return kernels.direct_colour(
+        np.ascontiguousarray(d, np.float32),
+        np.ascontiguousarray(dl, np.float32),
+        np.asarray(design, np.float64),
+        np.ascontiguousarray(coeffs, np.float32),
+        flags(usable),
+        flags(spec),
+    )
 
 
 # ---- global ----------------------------------------------------------------------------------
+
 
 def global_design(directions: np.ndarray, global_model: str, light_basis: str = "lu_lv") -> np.ndarray:
     """Design matrix of the global fit (N, M), in the light coordinates (u, v) of ``light_basis``.
@@ -131,8 +164,9 @@ def global_design(directions: np.ndarray, global_model: str, light_basis: str = 
     return np.stack([lu * lu, lv * lv, lu, lv, one], axis=1)
 
 
-def global_at_lights(coeffs: np.ndarray, directions: np.ndarray, global_model: str, light_basis: str = "lu_lv"
-                     ) -> np.ndarray:
+def global_at_lights(
+    coeffs: np.ndarray, directions: np.ndarray, global_model: str, light_basis: str = "lu_lv"
+) -> np.ndarray:
     """:func:`cbm.fitting.models.reference.global_value` of (P, 6) coefficients at the N training lights,
     (N, P), with the polynomial as one matrix product over the biquadratic basis."""
     from cbm.fitting.models.settings import MAX_EXPONENT
@@ -153,8 +187,9 @@ LOG_FLOOR_FRACTION = 0.05
 LOG_FLOOR = 3e-5
 
 
-def fit_global(gl: np.ndarray, valid: np.ndarray, directions: np.ndarray, global_model: str,
-               light_basis: str = "lu_lv") -> np.ndarray:
+def fit_global(
+    gl: np.ndarray, valid: np.ndarray, directions: np.ndarray, global_model: str, light_basis: str = "lu_lv"
+) -> np.ndarray:
     """Global coefficients (P, 6) = (a, b, c, d, e, k) per :func:`cbm.fitting.models.reference.global_value`.
 
     The plain forms share one design matrix: one pseudo-inverse for all fully valid pixels.
