@@ -24,9 +24,10 @@ from cbm.fitting.models.ptm import ptm_normals
 from cbm.fitting.models.reference import exposure_to_uint8, render_cbm, render_ptm
 from cbm.fitting.models.views import Mode
 from cbm.viewer.camera import PlaneCamera
+from cbm.viewer.frame_spec import Output, Variant, View
 from cbm.viewer.headless import DEFAULT_LIGHT
 from cbm.viewer.meshes import plane
-from cbm.viewer.renderer import Output, Renderer, Variant, View
+from cbm.viewer.renderer import Renderer
 
 #: float32 sums over lights; the PTM's normals come from float64 numpy against float32 GLSL, and
 #: the specular lobe's exponent multiplies that difference (75 * 1e-6 on llvmpipe; margin for GPUs)

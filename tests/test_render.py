@@ -18,10 +18,11 @@ from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS
 from cbm.fitting.models.views import Component, Mode, values
 from cbm.viewer.bench_render import synthetic_model
 from cbm.viewer.camera import OrbitCamera, PlaneCamera, parse_camera
+from cbm.viewer.frame_spec import Output, Variant, View, diff_value
 from cbm.viewer.headless import frame_path, render_image
 from cbm.viewer.lights import BLOCK_DTYPE, PointLight, orbit_lights, pack_lights
 from cbm.viewer.meshes import get_mesh, load_mesh, plane, sphere, tangent_frames, teapot
-from cbm.viewer.renderer import Output, Renderer, Variant, View, diff_value
+from cbm.viewer.renderer import Renderer
 
 #: 8-bit outputs may differ by one level where a value rounds at .5 (pow/exp last-bit differences)
 UINT8_TOL = 1

@@ -24,6 +24,7 @@ from cbm.fitting.models.reference import (
 from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS
 from cbm.fitting.models.views import Mode
 from cbm.viewer.camera import PlaneCamera
+from cbm.viewer.frame_spec import Output, Variant, heat_value
 from cbm.viewer.gl.shaders import (
     LINE_BASE,
     Diagnostic,
@@ -37,7 +38,7 @@ from cbm.viewer.gl.shaders import (
 )
 from cbm.viewer.lights import BLOCK_DTYPE, BLOCK_NAME
 from cbm.viewer.meshes import plane
-from cbm.viewer.renderer import Output, Renderer, Variant, heat_value
+from cbm.viewer.renderer import Renderer
 from cbm.viewer.textures import float_texture
 
 #: float32 evaluation order and fused multiply-adds differ between numpy and the driver (llvmpipe

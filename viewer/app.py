@@ -42,9 +42,10 @@ from cbm.fitting.io.modelfile import Model
 from cbm.fitting.models.views import Component, Mode
 from cbm.viewer.choices import Platform
 from cbm.viewer.component_overlay import IC_INTERVAL, ComponentOverlay
+from cbm.viewer.frame_spec import Output
 from cbm.viewer.gl import context as glcontext
 from cbm.viewer.meshes import Mesh, load_mesh, plane, sphere, teapot
-from cbm.viewer.renderer import Output, Renderer
+from cbm.viewer.renderer import Renderer
 from cbm.viewer.ui import panels
 from cbm.viewer.ui import state as st
 from cbm.viewer.ui.input import InputFrame, handle_input, read_imgui_input

@@ -21,12 +21,13 @@ from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model
 from cbm.fitting.models.reference import render
 from cbm.fitting.models.views import Mode
 from cbm.viewer.camera import PlaneCamera
+from cbm.viewer.frame_spec import Output, View
 from cbm.viewer.gl import context as glcontext
 from cbm.viewer.gl.context import describe, renderer_name
 from cbm.viewer.headless import DEFAULT_LIGHT
 from cbm.viewer.lights import orbit_lights
 from cbm.viewer.meshes import plane
-from cbm.viewer.renderer import Output, Renderer, View
+from cbm.viewer.renderer import Renderer
 
 SIZES = (512, 1024, 2048)
 LIGHT_COUNTS = (1, 4, 16)

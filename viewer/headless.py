@@ -23,10 +23,11 @@ from cbm.fitting.lights import MAX_LIGHTS, Light, make_light
 from cbm.fitting.models.views import Component, Mode
 from cbm.viewer.camera import Camera, OrbitCamera, PlaneCamera
 from cbm.viewer.choices import Filter
+from cbm.viewer.frame_spec import Output, View, background
 from cbm.viewer.gl import context as glcontext
 from cbm.viewer.lights import SceneLight, orbit_lights
 from cbm.viewer.meshes import Mesh, get_mesh
-from cbm.viewer.renderer import Output, Renderer, View, background
+from cbm.viewer.renderer import Renderer
 
 DEFAULT_LIGHT = make_light((0.5, 0.5, 0.707))
 #: frame size on meshes other than the plane (the plane defaults to the texture's size)

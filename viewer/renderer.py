@@ -9,201 +9,34 @@ program of a :class:`Variant` (mode, component, and the model file's CBM setting
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
-from enum import Enum
+from collections.abc import Mapping, Sequence
 
 import moderngl
 import numpy as np
 
 from cbm.fitting import colour
 from cbm.fitting.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams, blur_weights
-from cbm.fitting.errors import CbmError
 from cbm.fitting.io.modelfile import Model
-from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS, MAX_EXPONENT, CBMSettings
-from cbm.fitting.models.views import Component, Mode
+from cbm.fitting.models.settings import CBMSettings
+from cbm.fitting.models.views import Mode
 from cbm.viewer.camera import Camera
+from cbm.viewer.frame_spec import (
+    Output,
+    Variant,
+    View,
+    constant_defines,
+    program_label,
+    shader_file,
+)
 from cbm.viewer.gl.shaders import Program, ShaderLoader, build_program
-from cbm.viewer.lights import BLOCK_DTYPE, BLOCK_NAME, SceneLight, check_block, pack_lights, shader_defines
+from cbm.viewer.lights import BLOCK_DTYPE, BLOCK_NAME, SceneLight, check_block, pack_lights
 from cbm.viewer.meshes import VERTEX_LAYOUT, Mesh
-from cbm.viewer.textures import Filter, ModelTextures, generated_sources
+from cbm.viewer.textures import ModelTextures, generated_sources
 
 VERTEX_SHADER = "mesh.vert"
 SCREEN_VERTEX_SHADER = "screen.vert"
 UNSHARP_SHADER = "unsharp.frag"
-#: the enhancements computed per fragment (ENHANCE_<NAME> variants); unsharp masking is an image pass
-FRAGMENT_ENHANCEMENTS = (Enhance.SPECULAR, Enhance.DIFFUSE_GAIN)
 LIGHTS_BINDING = 0
-
-
-def shader_file(mode: Mode) -> str:
-    """The fragment shader that draws ``mode``: ``shaders/<mode>.frag``."""
-    return f"{mode.value}.frag"
-
-
-class Output(Enum):
-    """UINT8: display values (exposure, then the capture's colour space); FLOAT: linear radiance."""
-
-    UINT8 = "uint8"
-    FLOAT = "float32"
-
-    @property
-    def gl_dtype(self) -> str:
-        """moderngl's name of the framebuffer format: normalised RGBA8 or RGBA32F."""
-        return "f1" if self is Output.UINT8 else "f4"
-
-
-@dataclass(frozen=True)
-class Variant:
-    """One compiled program: mode, component, per-fragment enhancement and (for modes showing CBM)
-    the file's CBM forms."""
-
-    mode: Mode
-    component: Component | None = None
-    global_model: str = GLOBAL_MODELS[0]
-    direct_model: str = DIRECT_MODELS[0]
-    enhance: Enhance | None = None
-
-    def __post_init__(self) -> None:
-        if self.enhance is not None:
-            check_enhance(self.mode, self.component, self.enhance)
-            if self.enhance not in FRAGMENT_ENHANCEMENTS:
-                raise ValueError(f"{self.enhance.value} is an image pass, not a program variant")
-        if self.component not in self.mode.components:
-            raise CbmError(
-                f"--model {self.mode.value} has no '{self.component.value}' view (PTM has only normals); "
-                f"use --model cbm --component {self.component.value}"
-            )
-        if self.global_model not in GLOBAL_MODELS or self.direct_model not in DIRECT_MODELS:
-            raise CbmError(
-                f"unknown CBM form global={self.global_model!r} direct={self.direct_model!r}; "
-                f"known: {', '.join(GLOBAL_MODELS)} / {', '.join(DIRECT_MODELS)}"
-            )
-
-    @classmethod
-    def for_model(
-        cls, mode: Mode, component: Component | None, settings: CBMSettings, enhance: Enhance | None = None
-    ) -> Variant:
-        """The variant for a model file; CBM forms only matter (and only count) where CBM is shown."""
-        enhance = enhance if enhance in FRAGMENT_ENHANCEMENTS else None
-        if "cbm" in mode.models:
-            return cls(mode, component, settings.global_model, settings.direct_model, enhance)
-        return cls(mode, component, enhance=enhance)
-
-    @classmethod
-    def every(cls) -> Iterator[Variant]:
-        """All distinct variants (what the compile-every-variant test builds)."""
-        for mode in Mode:
-            for component in mode.components:
-                forms = (
-                    [(g, d) for g in GLOBAL_MODELS for d in DIRECT_MODELS]
-                    if "cbm" in mode.models
-                    else [(GLOBAL_MODELS[0], DIRECT_MODELS[0])]
-                )
-                for g, d in forms:
-                    yield cls(mode, component, g, d)
-                    if component is None:
-                        for e in FRAGMENT_ENHANCEMENTS:
-                            if mode in (Mode.PTM, Mode.CBM) and mode.value in e.models:
-                                yield cls(mode, None, g, d, e)
-
-    @property
-    def defines(self) -> dict[str, None]:
-        out: dict[str, None] = {}
-        if self.component is not None:
-            out[f"COMPONENT_{self.component.name}"] = None
-        if self.enhance is not None:
-            out[f"ENHANCE_{self.enhance.name}"] = None
-        if "cbm" in self.mode.models:
-            out[f"GLOBAL_{self.global_model.upper()}"] = None
-            out[f"DIRECT_{self.direct_model.upper()}"] = None
-        return out
-
-    @property
-    def label(self) -> str:
-        return program_label(shader_file(self.mode), self.defines)
-
-
-#: linear colour behind meshes, so that black shadows stay visible against it; the plane (texel =
-#: pixel) has black around it
-MESH_BACKGROUND = (0.02, 0.02, 0.025)
-PLANE_BACKGROUND = (0.0, 0.0, 0.0)
-
-
-def background(on_plane: bool) -> tuple[float, float, float]:
-    """What a frame is cleared to where no mesh is drawn."""
-    return PLANE_BACKGROUND if on_plane else MESH_BACKGROUND
-
-
-@dataclass(frozen=True)
-class View:
-    """Per-frame settings.
-
-    split      : divider position as a fraction of the width (split mode)
-    divider_px : divider line width in pixels, 0 for none
-    diff_range : display-unit difference |CBM - PTM| that the heat map shows as white (diff mode)
-    background : linear colour where no mesh is drawn
-    enhance    : an RTIViewer-style enhancement view (PTM or CBM mode, full colour), or None
-    enhance_params : its parameters
-    """
-
-    mode: Mode = Mode.CBM
-    component: Component | None = None
-    exposure: float = 1.0
-    filter: Filter = Filter.NEAREST
-    split: float = 0.5
-    divider_px: float = 2.0
-    diff_range: float = 0.1
-    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    enhance: Enhance | None = None
-    enhance_params: EnhanceParams = EnhanceParams()
-
-    def __post_init__(self) -> None:
-        if self.enhance is not None:
-            check_enhance(self.mode, self.component, self.enhance)
-
-
-def check_enhance(mode: Mode, component: Component | None, enhance: Enhance) -> None:
-    """Raise CbmError unless ``enhance`` applies to ``mode`` (PTM or CBM) shown in full colour."""
-    if mode not in (Mode.PTM, Mode.CBM):
-        raise CbmError(f"--enhance {enhance.value} shows one model: use --model ptm or --model cbm, not {mode.value}")
-    if mode.value not in enhance.models:
-        raise CbmError(
-            f"--enhance {enhance.value} reshapes the PTM's biquadratic and has no CBM form; "
-            f"use --model ptm (the file needs a PTM)"
-        )
-    if component is not None:
-        raise CbmError(f"--enhance {enhance.value} replaces the full colour; drop --component {component.value}")
-
-
-def program_label(fragment: str, defines: Mapping[str, object]) -> str:
-    """How errors name a program: ``cbm.frag[COMPONENT_SHADOW, GLOBAL_GAUSSIAN, DIRECT_BILINEAR]``."""
-    return f"{fragment}[{', '.join(defines) or 'full'}]"
-
-
-def constant_defines() -> dict[str, object]:
-    """#defines every program gets: light block size and kinds, the global term's exponent clamp."""
-    return {**shader_defines(), "MAX_EXPONENT": float(MAX_EXPONENT), "MAX_BLUR_RADIUS": MAX_BLUR_RADIUS}
-
-
-# --------------------------------------------------------------------------------------------------
-# numpy twins of what only the viewer computes
-
-
-def heat_value(t: np.ndarray) -> np.ndarray:
-    """ "Hot" colour map (twin of colour.glsl): (...,) in [0, 1] -> (..., 3) = clip(3t, 3t - 1, 3t - 2)."""
-    t = np.asarray(t, np.float32)[..., None] * np.float32(3.0)
-    return np.clip(t - np.array([0.0, 1.0, 2.0], np.float32), 0.0, 1.0)
-
-
-def diff_value(cbm: np.ndarray, ptm: np.ndarray, exposure: float, color_space: str, diff_range: float) -> np.ndarray:
-    """Twin of diff.frag: heat map of the largest channel of |encode(cbm) - encode(ptm)| / diff_range.
-
-    cbm, ptm : (H, W, 3) linear renders -> (H, W, 3) display colours.
-    """
-    e = np.float32(exposure)
-    d = np.abs(colour.encode(cbm * e, color_space) - colour.encode(ptm * e, color_space)).max(axis=-1)
-    return heat_value(d / np.float32(diff_range))
 
 
 # --------------------------------------------------------------------------------------------------

@@ -28,8 +28,8 @@ from cbm.fitting.lights import MAX_LIGHTS, make_light
 from cbm.fitting.models.views import Component, Mode
 from cbm.viewer.camera import OrbitCamera, PlaneCamera
 from cbm.viewer.choices import Filter
+from cbm.viewer.frame_spec import View, background
 from cbm.viewer.lights import PointLight, SceneLight
-from cbm.viewer.renderer import View, background
 
 #: default window size (width, height), in window pixels
 DEFAULT_WINDOW = (1280, 800)
