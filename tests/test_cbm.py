@@ -1,5 +1,9 @@
 """CBM fit: each part recovers known parameters; batched fits equal slow per-pixel fits;
-pathological pixels never give NaN or inf."""
+pathological pixels never give NaN or inf.
+
+Longer than 500 lines on purpose: the four parts of the CBM fit (shadows, terms, kernels, the fit
+itself) are tested against slow references here, sharing their small inputs.
+"""
 
 from __future__ import annotations
 

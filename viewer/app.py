@@ -10,6 +10,10 @@ Without a display (no ``DISPLAY`` / ``WAYLAND_DISPLAY``) the window is made on g
 platform with an EGL context (Mesa llvmpipe without a GPU), so scripted runs and tests work on
 headless machines; under X (or Xvfb) glfw's native platform is used.  glfw is the one imgui_bundle
 bundles: ``imgui_bundle`` is imported first, which points the ``glfw`` package at its library.
+
+Longer than 500 lines on purpose: :class:`App` is one object that owns a window's whole lifetime
+(glfw window, GL context, imgui context and backends, renderer, overlay); its steps share that
+state, and a split would pass it around instead of holding it.
 """
 
 from __future__ import annotations

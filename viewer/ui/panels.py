@@ -3,6 +3,9 @@
 Each function takes the state, draws its widgets and changes the state in place; anything that
 needs GL (opening a file, writing a screenshot) it asks for with a request (see
 ``cbm.viewer.ui.state``).  The only module of the viewer's UI that calls imgui widgets.
+
+Longer than 500 lines on purpose: one small function per panel of the sidebar, side by side;
+they share only the widget helpers at the top.
 """
 
 from __future__ import annotations

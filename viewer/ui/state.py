@@ -9,6 +9,9 @@ Light directions are world-frame unit vectors, as everywhere in the viewer: on t
 capture's frame (x image right, y image top, z toward the camera).  A light is kept as azimuth
 (degrees counter-clockwise from +x in the xy plane) and elevation (degrees above that plane,
 toward +z), the two numbers its animation and its direction pad change.
+
+Longer than 500 lines on purpose: the state and every plain operation on it stay in one module,
+so the viewer's behaviour is read and tested in one place without a window.
 """
 
 from __future__ import annotations
