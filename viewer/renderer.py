@@ -159,21 +159,9 @@ class Renderer:
         if output is Output.UINT8:  # the clear colour bypasses the shader's encoding
             background = colour.encode(background, self._model.color_space)
         background = tuple(float(v) for v in background)
-        if view.enhance is not Enhance.UNSHARP:
-            self.run(
-                self.program(variant),
-                camera,
-                size,
-                output,
-                lights=lights,
-                uniforms=uniforms,
-                background=background,
-                target=target,
-                origin=origin,
-            )
-            return
         # unsharp masking needs each pixel's neighbours: render to a float image, then two passes
-        image, fbo = self._image(size, "render")
+        unsharp = view.enhance is Enhance.UNSHARP
+        image, fbo = self._image(size, "render") if unsharp else (None, target)
         self.run(
             self.program(variant),
             camera,
@@ -183,8 +171,10 @@ class Renderer:
             uniforms=uniforms,
             background=background,
             target=fbo,
+            origin=(0, 0) if unsharp else origin,
         )
-        self.unsharp(image, view.enhance_params, size, output, target=target, origin=origin)
+        if unsharp:
+            self.unsharp(image, view.enhance_params, size, output, target=target, origin=origin)
 
     def unsharp(
         self,

@@ -12,6 +12,7 @@ from cbm.cli.command import (
     EXPOSURE,
     MESH,
     MODEL_FILE,
+    Arg,
     Command,
     Group,
     UsageError,
@@ -150,6 +151,13 @@ def run_view(a: argparse.Namespace) -> int:
 
 _ENHANCE = EnhanceParams()
 
+
+def enhance_param(name: str, help: str) -> Arg:
+    """``--NAME``: the enhancement parameter :class:`EnhanceParams`.NAME, its default said in the help."""
+    default = getattr(_ENHANCE, name)
+    return arg(f"--{name}", type=float, default=default, help=f"{help} (default {default:g})")
+
+
 COMMANDS = (
     Command(
         "relight",
@@ -229,42 +237,12 @@ COMMANDS = (
                         help="specular: Blinn-Phong on the fitted normals (PTM or CBM); diffuse-gain: the PTM's "
                         "curvature exaggerated (PTM only); unsharp: the rendered image sharpened (PTM or CBM)",
                     ),
-                    arg(
-                        "--kd",
-                        type=float,
-                        default=_ENHANCE.kd,
-                        help=f"specular: diffuse weight (default {_ENHANCE.kd})",
-                    ),
-                    arg(
-                        "--ks",
-                        type=float,
-                        default=_ENHANCE.ks,
-                        help=f"specular: specular weight (default {_ENHANCE.ks})",
-                    ),
-                    arg(
-                        "--exponent",
-                        type=float,
-                        default=_ENHANCE.exponent,
-                        help=f"specular: exponent (default {_ENHANCE.exponent:g})",
-                    ),
-                    arg(
-                        "--gain",
-                        type=float,
-                        default=_ENHANCE.gain,
-                        help=f"diffuse-gain: gain g, 1 to 10 (default {_ENHANCE.gain:g})",
-                    ),
-                    arg(
-                        "--amount",
-                        type=float,
-                        default=_ENHANCE.amount,
-                        help=f"unsharp: strength (default {_ENHANCE.amount:g})",
-                    ),
-                    arg(
-                        "--sigma",
-                        type=float,
-                        default=_ENHANCE.sigma,
-                        help=f"unsharp: blur sigma in pixels (default {_ENHANCE.sigma:g})",
-                    ),
+                    enhance_param("kd", "specular: diffuse weight"),
+                    enhance_param("ks", "specular: specular weight"),
+                    enhance_param("exponent", "specular: exponent"),
+                    enhance_param("gain", "diffuse-gain: gain g, 1 to 10"),
+                    enhance_param("amount", "unsharp: strength"),
+                    enhance_param("sigma", "unsharp: blur sigma in pixels"),
                 ),
             ),
         ),
