@@ -7,7 +7,7 @@ import pytest
 
 from cbm.fitting.io.capture import load_capture
 from cbm.fitting.io.images import write_png
-from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table
+from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table, heldout_split
 from cbm.fitting.simulate import SimOptions, simulate
 
 
@@ -39,3 +39,15 @@ def test_truth_folder_of_something_else_is_skipped_not_fatal(simulated, tmp_path
     assert sum("_global.exr: missing" in s for s in skipped) == 3
     assert "global_rmse" not in result.truth and "shadow_iou" in result.truth  # from the one usable mask
     assert "truth files skipped (5)" in format_table(result)
+
+
+def test_heldout_split_every_ninth_light(real_capture, tmp_path):
+    from cbm.fitting.io.capture import read_spec
+
+    train, held = heldout_split(real_capture, tmp_path / "split")
+    lights = read_spec(real_capture).lights
+    t, h = read_spec(train).lights, read_spec(held).lights
+    assert [x.image.name for x in h] == [lights[i].image.name for i in range(4, 72, 9)]  # 8 lights
+    assert len(t) == 64 and not {x.image for x in t} & {x.image for x in h}
+    assert all(x.image.is_file() for x in t + h)  # paths relative to the split's folder resolve
+    np.testing.assert_allclose([x.direction for x in h], [lights[i].direction for i in range(4, 72, 9)], atol=1e-8)

@@ -6,28 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbm.fitting.io.capture import load_capture, read_spec
+from cbm.fitting.io.capture import load_capture
 from cbm.fitting.metrics import error_stats
-from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table
-
-HELD_OUT = 8
-
-
-def split_lp(capture, tmp_path, every: int = 72 // HELD_OUT):
-    """Training and held-out .lp files over the real photos of ``capture`` (its .lp): every 9th
-    light is held out."""
-    spec = read_spec(capture)
-    lines = [f"{l.image.resolve()} {l.direction[0]:.9f} {l.direction[1]:.9f} {l.direction[2]:.9f}" for l in spec.lights]
-    held = lines[4::every][:HELD_OUT]
-    train = [ln for ln in lines if ln not in held]
-    (tmp_path / "train.lp").write_text(f"{len(train)}\n" + "\n".join(train) + "\n")
-    (tmp_path / "held.lp").write_text(f"{len(held)}\n" + "\n".join(held) + "\n")
-    return tmp_path / "train.lp", tmp_path / "held.lp"
+from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table, heldout_split
 
 
 @pytest.fixture(scope="module")
 def real_fit(tmp_path_factory, real_capture):
-    train, held = split_lp(real_capture, tmp_path_factory.mktemp("real"))
+    train, held = heldout_split(real_capture, tmp_path_factory.mktemp("real"))
     cap = load_capture(train, scale=0.5)  # 201x198: keeps the suite fast; the README has full size
     model, _ = fit_capture(cap, FitOptions(progress=False))
     return model, load_capture(held, scale=0.5)
@@ -39,10 +25,10 @@ def test_real_capture_fits_and_relights(real_fit, tmp_path, real_capture):
     for name, arr in model.channels.items():
         assert np.isfinite(arr).all(), name
     result = evaluate_heldout(model, held)
-    print("\n" + format_table(result, "neuralrti-example, 8 held-out lights, scale 0.5"))
+    print("\n" + format_table(result, "icon, 8 held-out lights, scale 0.5"))
     # both must beat the light-independent guess (the mean training photo at every held-out light):
     # this icon's varnish makes brightness jump between neighbouring lights, so errors stay large
-    train, _ = split_lp(real_capture, tmp_path)
+    train, _ = heldout_split(real_capture, tmp_path)
     mean_photo = load_capture(train, scale=0.5).tile(0, held.shape[0]).full.mean(axis=0)
     baseline = error_stats(
         np.broadcast_to(mean_photo, held.tile(0, held.shape[0]).full.shape), held.tile(0, held.shape[0]).full
