@@ -26,7 +26,7 @@ from cbm.cli.command import (
 )
 from cbm.fitting.enhance import Enhance, EnhanceParams
 from cbm.fitting.lights import MAX_LIGHTS
-from cbm.fitting.models.views import values
+from cbm.fitting.models.views import Component, values
 from cbm.viewer.choices import Filter, Platform
 
 
@@ -44,7 +44,7 @@ def run_relight(a: argparse.Namespace) -> int:
     model.require(a.model)
     img = render(model, a.model, parsed, component=a.component)
     # a normal map stores (n + 1) / 2 as is; everything else is radiance in the model's colour space
-    normals = a.component == "normals"
+    normals = a.component == Component.NORMALS.value
     space = "linear" if normals else model.color_space
     write_png(a.out, exposure_to_uint8(img, 1.0 if normals else a.exposure, space))
     print(f"wrote {a.out}")
@@ -108,7 +108,7 @@ def run_view(a: argparse.Namespace) -> int:
     if frames is not None and frames < 1:
         raise UsageError(f"--frames {frames}: need at least one frame")
 
-    from cbm.fitting.models.views import Component, Mode
+    from cbm.fitting.models.views import Mode
     from cbm.viewer import app as viewer_app
     from cbm.viewer.ui.state import DEFAULT_WINDOW
 

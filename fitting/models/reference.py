@@ -25,17 +25,19 @@ def ptm_value(coeffs: np.ndarray, lu: float, lv: float) -> np.ndarray:
     return np.maximum(basis.biquadratic_value(coeffs, lu, lv), 0.0)
 
 
-def render_ptm(model: Model, lights: list[Light], component: str | None = None) -> np.ndarray:
+def render_ptm(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
     """Sum over lights of intensity * colour * chroma * ptm_value.  Returns (H, W, 3) float32 linear.
 
     ``component`` may be "normals" (the PTM-maximum normals as RGB = (n + 1) / 2); PTM has no other
     components.
     """
     model.require("ptm")
-    if component == "normals":
+    component = None if component is None else Component(component)
+    if component is Component.NORMALS:
         return render_ptm_normals(model)
     if component is not None:
-        raise CbmError(f"PTM has no '{component}' component (only normals); use --model cbm for {component}")
+        name = component.value
+        raise CbmError(f"PTM has no '{name}' component (only normals); use --model cbm for {name}")
     return shade_ptm(model.stack(PTM_CHANNELS[:6]), model.stack(PTM_CHANNELS[6:]), lights)
 
 
@@ -148,7 +150,7 @@ def normals_rgb(n: np.ndarray) -> np.ndarray:
     return ((n + 1.0) * 0.5).astype(np.float32)
 
 
-def render_cbm(model: Model, lights: list[Light], component: str | None = None) -> np.ndarray:
+def render_cbm(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
     """Sum over lights of intensity * colour * (direct_rgb * m * D + spec_rgb * S + global_rgb * G).
 
     m : :func:`shadow_mask_value`, D : :func:`direct_value`, S : :func:`specular_value`,
@@ -156,11 +158,10 @@ def render_cbm(model: Model, lights: list[Light], component: str | None = None) 
     ``component`` renders one term: "direct" (m * D), "global", "shadow" (m, grey),
     "specular", or "normals" (light-independent, RGB = (n + 1) / 2).  Returns (H, W, 3) linear.
     """
-    if component is not None:
-        component = Component(component).value  # raises ValueError naming an unknown component
+    component = None if component is None else Component(component)  # ValueError names an unknown one
     p = cbm_planes(model)
     st = CBMSettings.from_meta(model.meta)
-    if component == "normals":
+    if component is Component.NORMALS:
         return normals_rgb(cbm_normals(p["direct"]))
     out = np.zeros(p["direct_rgb"].shape, np.float32)
     for light in lights:
@@ -170,16 +171,17 @@ def render_cbm(model: Model, lights: list[Light], component: str | None = None) 
         lz = light.direction[2]
         m = shadow_mask_value(p["shadow"], lu, lv, st.shadow_softness, st.light_basis)[..., None]
         terms = {
-            "direct": p["direct_rgb"] * (m * direct_value(p["direct"], lu, lv, lz, st.direct_model)[..., None]),
-            "specular": p["spec_rgb"] * specular_value(p["spec"], lu, lv, st.light_basis)[..., None],
-            "global": p["global_rgb"] * global_value(p["global"], lu, lv, st.global_model, st.light_basis)[..., None],
+            Component.DIRECT: p["direct_rgb"] * (m * direct_value(p["direct"], lu, lv, lz, st.direct_model)[..., None]),
+            Component.SPECULAR: p["spec_rgb"] * specular_value(p["spec"], lu, lv, st.light_basis)[..., None],
+            Component.GLOBAL: p["global_rgb"]
+            * global_value(p["global"], lu, lv, st.global_model, st.light_basis)[..., None],
         }
-        if component == "shadow":
+        if component is Component.SHADOW:
             contrib = np.broadcast_to(m, out.shape)
         elif component is not None:
             contrib = terms[component]
         else:
-            contrib = terms["direct"] + terms["specular"] + terms["global"]
+            contrib = sum(terms.values())
         out += contrib * light.rgb
     return out
 
