@@ -15,8 +15,8 @@ from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, write_model
 from cbm.fitting.lights import make_light
 from cbm.fitting.models.reference import exposure_to_uint8, ptm_value, render_cbm, render_ptm
 from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS
+from cbm.fitting.models.synthetic import synthetic_model
 from cbm.fitting.models.views import Component, Mode, values
-from cbm.viewer.bench_render import synthetic_model
 from cbm.viewer.camera import OrbitCamera, PlaneCamera, parse_camera
 from cbm.viewer.frame_spec import Output, Variant, View, diff_value
 from cbm.viewer.headless import frame_path, render_image
