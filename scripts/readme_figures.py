@@ -1,10 +1,9 @@
 """Regenerate the README's pictures of fitted models (docs/*.png) from the runs that give its tables.
 
-usage: python scripts/readme_figures.py DEMO_DIR ICON_DIR [--docs docs]
+usage: python scripts/readme_figures.py DEMO_DIR [--docs docs]
 
-DEMO_DIR: the output of ``cbm demo --surfaces sponge,cloth,granite,sand --size 256 --out DEMO_DIR``.
-ICON_DIR: holds ``icon.exr`` (``cbm fit train.lp``, the real capture without its held-out lights) and
-``eval/`` (``cbm eval icon.exr held.lp --images ICON_DIR/eval``).
+DEMO_DIR: the output of ``cbm demo --out DEMO_DIR`` (the four simulated surfaces and the real icon:
+``icon.exr`` fitted without its held-out lights, ``icon/train.lp`` and ``icon/heldout_NN.png``).
 Writes sponge_heldout.png and cloth_heldout.png (first held-out light), icon_heldout.png (first two),
 icon_enhance.png (plain and RTIViewer's three enhancement views, PTM above CBM, half size),
 icon_normals.png and teapot_sponge_cbm.png, all by the cbm command line's own renderers.
@@ -28,7 +27,7 @@ LIGHT = "0.5,0.5,0.707"
 
 
 def cbm(*args: str) -> None:
-    subprocess.run([sys.executable, "-m", "cbm.cli", *args], check=True, stdout=subprocess.DEVNULL)
+    subprocess.run([sys.executable, "-m", "cbm", *args], check=True, stdout=subprocess.DEVNULL)
 
 
 def png(path: Path) -> np.ndarray:
@@ -39,16 +38,16 @@ def png(path: Path) -> np.ndarray:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("demo", type=Path)
-    p.add_argument("icon", type=Path)
     p.add_argument("--docs", type=Path, default=Path("docs"))
     a = p.parse_args()
+    icon = a.demo / "icon"
     for surface in ("sponge", "cloth"):
         write_png(a.docs / f"{surface}_heldout.png", png(a.demo / surface / "heldout_00.png"))
-    write_png(a.docs / "icon_heldout.png", stack_rows([png(a.icon / "eval" / f"heldout_{i:02d}.png") for i in (0, 1)]))
+    write_png(a.docs / "icon_heldout.png", stack_rows([png(icon / f"heldout_{i:02d}.png") for i in (0, 1)]))
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         half = tmp / "icon_half.exr"
-        cbm("fit", str(a.icon / "train.lp"), "-o", str(half), "--scale", "0.5")
+        cbm("fit", str(icon / "train.lp"), "-o", str(half), "--scale", "0.5")
         rows = []
         for model in ("ptm", "cbm"):
             panels, labels = [], []
@@ -80,7 +79,7 @@ def main() -> int:
         write_png(a.docs / "icon_enhance.png", stack_rows(rows))
         cbm(
             "render",
-            str(a.icon / "icon.exr"),
+            str(a.demo / "icon.exr"),
             "--model",
             "ptm",
             "--component",
