@@ -21,19 +21,23 @@ from cbm.fitting.io.capture import Capture, lp_text, read_spec
 from cbm.fitting.io.modelfile import Model
 from cbm.fitting.lights import Light, make_light
 from cbm.fitting.metrics import ErrorStats, error_stats, highlight_recall, sharpness, ssim
-from cbm.fitting.models import ptm
+from cbm.fitting.models import hsh, ptm
 from cbm.fitting.models.cbm.fit import CBMOptions, fit_cbm
 from cbm.fitting.models.reference import render
 from cbm.fitting.models.settings import GLOBAL_MODELS
+from cbm.fitting.models.views import MODELS
 from cbm.fitting.numerics import kernels
 
-AVAILABLE_MODELS = ("ptm", "cbm")
+#: the models ``cbm fit`` can fit, and those it fits unless told (``--models``)
+AVAILABLE_MODELS = MODELS
+DEFAULT_MODELS = ("ptm", "cbm")
 
 
 @dataclass(frozen=True)
 class FitOptions:
-    models: tuple[str, ...] = AVAILABLE_MODELS
+    models: tuple[str, ...] = DEFAULT_MODELS
     rows: int | None = None  # tile height; None: about 4 MB per tile (capture.TILE_BYTES)
+    hsh_terms: int = hsh.DEFAULT_TERMS
     progress: bool | None = None
     cbm: CBMOptions = field(default_factory=CBMOptions)
 
@@ -69,6 +73,10 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
                 normals = ptm.ptm_normals(fit.coeffs)
                 for i, c in enumerate("xyz"):
                     channels[f"ptm.normal.{c}"] = normals[..., i]
+                report.rmse[name] = fit.rmse
+            elif name == "hsh":
+                fit = hsh.fit_hsh(capture, options.hsh_terms, options.rows, options.progress)
+                channels.update(fit.channels())
                 report.rmse[name] = fit.rmse
             elif name == "cbm":
                 cbm_opts = replace(options.cbm, rows=options.rows, progress=options.progress)

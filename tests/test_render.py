@@ -104,6 +104,26 @@ def test_ptm_and_its_normals_match_twin(renderer, random_model, two_lights):
     )
 
 
+@pytest.mark.parametrize("terms", [4, 9, 16])
+def test_hsh_matches_twin(renderer, random_model, two_lights, terms):
+    from cbm.fitting.io.modelfile import hsh_channels
+    from cbm.fitting.models.reference import render_hsh
+
+    model = random_model(seed=8)
+    rng = np.random.default_rng(terms)
+    h, w = model.shape
+    # a plausible HSH: a positive constant term, smaller higher terms (some pixels clamp at zero)
+    for name in hsh_channels(terms):
+        scale = 0.6 if name.endswith(".c0") else 0.15
+        model.channels[name] = (rng.normal(size=(h, w)) * scale + (0.8 if name.endswith(".c0") else 0)).astype(
+            np.float32
+        )
+    assert model.hsh_terms == terms
+    want = render_hsh(model, two_lights)
+    assert (want == 0).any() and want.max() > 0.1
+    _close(gpu(renderer, model, two_lights, "hsh"), want)
+
+
 @pytest.mark.parametrize("which", ["ptm", "cbm"])
 def test_several_lights_add(renderer, which, random_model):
     model = random_model(seed=6)

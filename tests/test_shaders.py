@@ -199,8 +199,9 @@ def test_unknown_uniform_raises_naming_program_and_variable(gl_ctx):
 
 def test_every_variant_compiles(gl_ctx):
     variants = list(Variant.every())
-    # ptm (+ its specular and diffuse-gain views), cbm x (components + specular view) x forms, split, diff
-    assert len(variants) == 2 + 2 + 6 * 6 + 6 + 2 * 2 * 6
+    # ptm (+ its specular and diffuse-gain views), cbm x (components + specular view) x forms, split, diff,
+    # hsh at 4, 9 and 16 terms
+    assert len(variants) == 2 + 2 + 6 * 6 + 6 + 2 * 2 * 6 + 3
     with Renderer(gl_ctx) as renderer:
         for v in variants:
             program = renderer.program(v)
@@ -212,6 +213,9 @@ def test_samplers_follow_the_texture_table(gl_ctx):
         for mode in (Mode.PTM, Mode.CBM):
             want = {name for name, _ in TEXTURES[mode.value]}
             assert set(renderer.program(Variant(mode)).samplers) == want
+        for n, k in ((4, 1), (9, 3), (16, 4)):  # an HSH samples only the textures its terms fill
+            want = {f"hsh_{c}{i}" for c in "RGB" for i in range(k)}
+            assert set(renderer.program(Variant(Mode.HSH, hsh_terms=n)).samplers) == want
         split = set(renderer.program(Variant(Mode.SPLIT)).samplers)
         assert split == {name for m in ("ptm", "cbm") for name, _ in TEXTURES[m]}
 
@@ -285,6 +289,17 @@ def test_ptm_value_twin(twin, inputs):
     c0, c1, d = inputs
     out = twin("ptm_value", c0, c1, d)
     _close(out[..., 0], ptm_value(np.concatenate([c0, c1], -1), d[..., 0], d[..., 1]))
+
+
+@pytest.mark.parametrize("group", range(4))
+def test_hsh_weights_twin(twin, inputs, group):
+    from cbm.fitting.models.basis import hsh
+
+    _, _, d = inputs
+    out = twin("hsh_weights", np.zeros(d.shape[:2] + (4,), np.float32), light=d, defines={"HSH_GROUP": group})
+    want = hsh(d[..., 0].astype(np.float64), d[..., 1].astype(np.float64), 16)[..., 4 * group : 4 * group + 4]
+    # sqrt(z - z^2) and the cubes lose a little more than the plain products near the pole
+    _close(out, want, atol=2e-5)
 
 
 @pytest.mark.parametrize("light_basis", LIGHT_BASES)

@@ -17,6 +17,7 @@ import numpy as np
 from cbm.fitting import colour
 from cbm.fitting.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams
 from cbm.fitting.errors import CbmError
+from cbm.fitting.io.modelfile import HSH_TERM_COUNTS
 from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS, MAX_EXPONENT, CBMSettings
 from cbm.fitting.models.views import Component, Mode
 from cbm.viewer.choices import Filter
@@ -45,14 +46,15 @@ class Output(Enum):
 
 @dataclass(frozen=True)
 class Variant:
-    """One compiled program: mode, component, per-fragment enhancement and (for modes showing CBM)
-    the file's CBM forms."""
+    """One compiled program: mode, component, per-fragment enhancement, and the file's forms of
+    the models shown: CBM's global and direct terms, HSH's terms per colour."""
 
     mode: Mode
     component: Component | None = None
     global_model: str = GLOBAL_MODELS[0]
     direct_model: str = DIRECT_MODELS[0]
     enhance: Enhance | None = None
+    hsh_terms: int = HSH_TERM_COUNTS[-1]
 
     def __post_init__(self) -> None:
         if self.enhance is not None:
@@ -64,6 +66,8 @@ class Variant:
                 f"--model {self.mode.value} has no '{self.component.value}' view (PTM has only normals); "
                 f"use --model cbm --component {self.component.value}"
             )
+        if self.hsh_terms not in HSH_TERM_COUNTS:
+            raise CbmError(f"an HSH has {', '.join(map(str, HSH_TERM_COUNTS))} terms per colour, not {self.hsh_terms}")
         if self.global_model not in GLOBAL_MODELS or self.direct_model not in DIRECT_MODELS:
             raise CbmError(
                 f"unknown CBM form global={self.global_model!r} direct={self.direct_model!r}; "
@@ -72,13 +76,21 @@ class Variant:
 
     @classmethod
     def for_model(
-        cls, mode: Mode, component: Component | None, settings: CBMSettings, enhance: Enhance | None = None
+        cls,
+        mode: Mode,
+        component: Component | None,
+        settings: CBMSettings,
+        enhance: Enhance | None = None,
+        hsh_terms: int = HSH_TERM_COUNTS[-1],
     ) -> Variant:
-        """The variant for a model file; CBM forms only matter (and only count) where CBM is shown."""
+        """The variant for a model file; a model's forms only matter (and only count) where it is shown."""
         enhance = enhance if enhance in FRAGMENT_ENHANCEMENTS else None
+        forms: dict = {}
         if "cbm" in mode.models:
-            return cls(mode, component, settings.global_model, settings.direct_model, enhance)
-        return cls(mode, component, enhance=enhance)
+            forms.update(global_model=settings.global_model, direct_model=settings.direct_model)
+        if "hsh" in mode.models:
+            forms.update(hsh_terms=hsh_terms)
+        return cls(mode, component, enhance=enhance, **forms)
 
     @classmethod
     def every(cls) -> Iterator[Variant]:
@@ -90,8 +102,9 @@ class Variant:
                     if "cbm" in mode.models
                     else [(GLOBAL_MODELS[0], DIRECT_MODELS[0])]
                 )
-                for g, d in forms:
-                    yield cls(mode, component, g, d)
+                terms = HSH_TERM_COUNTS if "hsh" in mode.models else HSH_TERM_COUNTS[-1:]
+                for (g, d), n in ((f, n) for f in forms for n in terms):
+                    yield cls(mode, component, g, d, hsh_terms=n)
                     if component is None:
                         for e in FRAGMENT_ENHANCEMENTS:
                             if mode in (Mode.PTM, Mode.CBM) and mode.value in e.models:
@@ -110,8 +123,14 @@ class Variant:
         return out
 
     @property
+    def values(self) -> dict[str, object]:
+        """#defines with a value: HSH's terms per colour where HSH is shown."""
+        return {"HSH_TERMS": self.hsh_terms} if "hsh" in self.mode.models else {}
+
+    @property
     def label(self) -> str:
-        return program_label(shader_file(self.mode), self.defines)
+        valued = {f"{k}={v}": None for k, v in self.values.items()}
+        return program_label(shader_file(self.mode), {**self.defines, **valued})
 
 
 #: linear colour behind meshes, so that black shadows stay visible against it; the plane (texel =

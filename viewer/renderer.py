@@ -92,7 +92,8 @@ class Renderer:
     def program(self, variant: Variant) -> Program:
         """The compiled program of ``variant`` (compiled once per renderer)."""
         if variant not in self._programs:
-            fragment = self.loader.load(shader_file(variant.mode), {**constant_defines(), **variant.defines})
+            defines = {**constant_defines(), **variant.defines, **variant.values}
+            fragment = self.loader.load(shader_file(variant.mode), defines)
             self._programs[variant] = build_program(self.ctx, self._vertex, fragment, variant.label)
         return self._programs[variant]
 
@@ -136,7 +137,9 @@ class Renderer:
             raise RuntimeError("Renderer.draw: call set_model first")
         for m in view.mode.models:
             self._model.require(m)
-        variant = Variant.for_model(view.mode, view.component, self._settings, view.enhance)
+        variant = Variant.for_model(
+            view.mode, view.component, self._settings, view.enhance, self._model.hsh_terms or 16
+        )
         self._textures.set_filter(view.filter)
         uniforms: dict[str, object] = {
             "u_exposure": float(view.exposure),

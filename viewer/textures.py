@@ -46,7 +46,10 @@ class ModelTextures:
         self.models = tuple(model.models)
         self.size = model.shape[::-1]  # (width, height)
         self.textures: dict[str, moderngl.Texture] = {
-            name: float_texture(ctx, model.texture(name, m)) for m in self.models for name, _ in TEXTURES[m]
+            name: float_texture(ctx, model.texture(name, m))
+            for m in self.models
+            for name, slots in TEXTURES[m]
+            if any(c in model.channels for c in slots if c)  # an HSH of fewer terms has no higher textures
         }
         self._filter = Filter.NEAREST
         self._mipmapped = False

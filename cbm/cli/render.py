@@ -26,7 +26,7 @@ from cbm.cli.command import (
 )
 from cbm.fitting.enhance import Enhance, EnhanceParams
 from cbm.fitting.lights import MAX_LIGHTS
-from cbm.fitting.models.views import Component, values
+from cbm.fitting.models.views import MODELS, Component, values
 from cbm.viewer.choices import Filter, Platform
 
 
@@ -166,7 +166,7 @@ COMMANDS = (
         ("cbm relight sponge.exr --model ptm --light 0.5,0.2,0.84 --light -0.3,0,0.95,0.5 -o relit.png",),
         (
             MODEL_FILE,
-            arg("--model", default="ptm", choices=["ptm", "cbm"], help="which model to render (default ptm)"),
+            arg("--model", default="ptm", choices=MODELS, help="which model to render (default ptm)"),
             lights(required=True),
             component("render one CBM term (normals also for PTM) instead of the whole model"),
             EXPOSURE,

@@ -8,6 +8,7 @@ from pathlib import Path
 from cbm.cli.command import Command, UsageError, arg, out, require_suffix
 from cbm.fitting.io.ptmfile import FORMATS
 from cbm.fitting.models.normals import NORMAL_SOURCES, NORMAL_SUFFIXES
+from cbm.fitting.models.views import MODELS
 
 
 def is_capture(path: Path) -> bool:
@@ -94,7 +95,7 @@ COMMANDS = (
             arg(
                 "--model",
                 default="ptm",
-                choices=["ptm", "cbm"],
+                choices=MODELS,
                 help="which model's renders the .ptm is fitted to (default ptm)",
             ),
             arg("--normals", type=Path, default=None, metavar="OUT.png|OUT.exr", help="normal map to write"),

@@ -41,6 +41,16 @@ CBM_CHANNELS = (
     + tuple(f"cbm.global.{c}" for c in "RGB")
     + tuple(f"cbm.spec.{c}" for c in "RGB")
 )
+#: HSH (hemispherical harmonics), one set of terms per colour channel: ``hsh.R.c0`` .. ``hsh.B.c15``;
+#: a file holds the first 4, 9 or 16 terms of each (order 1, 2 or 3)
+HSH_TERM_COUNTS = (4, 9, 16)
+
+
+def hsh_channels(terms: int) -> tuple[str, ...]:
+    """The channels of an HSH of ``terms`` terms per colour: R's terms, then G's, then B's."""
+    return tuple(f"hsh.{c}.c{i}" for c in "RGB" for i in range(terms))
+
+
 MODEL_CHANNELS = {"ptm": PTM_CHANNELS, "cbm": CBM_CHANNELS}
 
 #: model -> ordered (texture name, 4 channel names or None); the shaders' sampler order
@@ -61,6 +71,8 @@ TEXTURES: dict[str, tuple[tuple[str, tuple[str | None, ...]], ...]] = {
         ("cbm_global_rgb", ("cbm.global.R", "cbm.global.G", "cbm.global.B", None)),
         ("cbm_spec_rgb", ("cbm.spec.R", "cbm.spec.G", "cbm.spec.B", None)),
     ),
+    # four terms of one colour a texture; a file with fewer than 16 terms leaves the rest out (zero)
+    "hsh": tuple((f"hsh_{c}{k}", tuple(f"hsh.{c}.c{4 * k + i}" for i in range(4))) for c in "RGB" for k in range(4)),
 }
 
 
@@ -74,7 +86,15 @@ class Model:
 
     @property
     def models(self) -> list[str]:
-        return [m for m, names in MODEL_CHANNELS.items() if all(n in self.channels for n in names)]
+        held = [m for m, names in MODEL_CHANNELS.items() if all(n in self.channels for n in names)]
+        if self.hsh_terms:
+            held.append("hsh")
+        return held
+
+    @property
+    def hsh_terms(self) -> int:
+        """Terms per colour of the HSH this model holds (4, 9 or 16), 0 for none."""
+        return max((n for n in HSH_TERM_COUNTS if all(c in self.channels for c in hsh_channels(n))), default=0)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -102,7 +122,7 @@ class Model:
         h, w = self.shape
         out = np.zeros((h, w, 4), np.float32)
         for i, ch in enumerate(slots):
-            if ch is not None:
+            if ch is not None and ch in self.channels:  # absent: a higher HSH term, zero
                 out[..., i] = self.channels[ch]
         return out
 

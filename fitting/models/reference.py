@@ -194,11 +194,45 @@ def render_ptm_normals(model: Model) -> np.ndarray:
     return normals_rgb(ptm_normals(model.stack(PTM_CHANNELS[:6])))
 
 
-RENDERERS = {"ptm": render_ptm, "cbm": render_cbm}
+# --------------------------------------------------------------------------------------------------
+# HSH: one set of hemispherical-harmonic terms per colour channel
+
+
+def hsh_value(coeffs: np.ndarray, lu: float, lv: float) -> np.ndarray:
+    """HSH radiance of each colour, clamped at zero: max(0, sum_i c_i h_i(lu, lv)) with h the basis
+    of :func:`cbm.fitting.models.basis.hsh`.
+
+    coeffs : (..., 3, terms) -> (..., 3)
+    """
+    c = np.asarray(coeffs)
+    weights = basis.hsh(lu, lv, c.shape[-1]).astype(np.float32)
+    return np.maximum(c @ weights, 0.0)
+
+
+def hsh_coeffs(model: Model) -> np.ndarray:
+    """The model's HSH coefficients as (H, W, 3, terms) float32."""
+    model.require("hsh")
+    n = model.hsh_terms
+    return np.stack([model.stack([f"hsh.{c}.c{i}" for i in range(n)]) for c in "RGB"], axis=-2)
+
+
+def render_hsh(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
+    """Sum over lights above the surface of intensity * colour * hsh_value.  (H, W, 3) float32."""
+    if component is not None:
+        raise CbmError(f"HSH has no '{Component(component).value}' component; render it whole")
+    coeffs = hsh_coeffs(model)
+    out = np.zeros(coeffs.shape[:-1], np.float32)
+    for light in lights:
+        if light.above:
+            out += hsh_value(coeffs, *light.uv) * light.rgb
+    return out
+
+
+RENDERERS = {"ptm": render_ptm, "cbm": render_cbm, "hsh": render_hsh}
 
 
 def render(model: Model, which: str, lights: list[Light], **options) -> np.ndarray:
-    """Render ``which`` model ("ptm" or "cbm") of ``model`` under ``lights``: (H, W, 3) linear."""
+    """Render ``which`` model ("ptm", "cbm" or "hsh") of ``model`` under ``lights``: (H, W, 3) linear."""
     return RENDERERS[which](model, lights, **options)
 
 

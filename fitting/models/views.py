@@ -8,6 +8,9 @@ from __future__ import annotations
 
 from enum import Enum
 
+#: the fitted models a model file can hold, by the names a user types
+MODELS = ("ptm", "hsh", "cbm")
+
 
 class Mode(Enum):
     """What a frame shows: one model, both side by side, or a heat map of their difference."""
@@ -16,15 +19,18 @@ class Mode(Enum):
     PTM = "ptm"
     SPLIT = "split"
     DIFF = "diff"
+    HSH = "hsh"
 
     @property
     def models(self) -> tuple[str, ...]:
         """The fitted models this mode reads."""
-        return {Mode.CBM: ("cbm",), Mode.PTM: ("ptm",)}.get(self, ("ptm", "cbm"))
+        return {Mode.CBM: ("cbm",), Mode.PTM: ("ptm",), Mode.HSH: ("hsh",)}.get(self, ("ptm", "cbm"))
 
     @property
     def components(self) -> tuple[Component | None, ...]:
-        """Component views available: every CBM term; anything showing PTM has only normals."""
+        """Component views available: every CBM term; anything showing PTM has only normals; HSH none."""
+        if self is Mode.HSH:
+            return (None,)
         return (None, *Component) if self is Mode.CBM else (None, Component.NORMALS)
 
 

@@ -82,3 +82,27 @@ vec3 ptm_normals(vec4 a, vec2 b) {
 vec3 normals_rgb(vec3 n) {
     return (n + 1.0) * 0.5;
 }
+
+// Hemispherical harmonics (cbm.fitting.models.basis.hsh): the 16 basis functions at the unit light
+// vector l, four to a vec4 (h[0] = h0..h3, ...).  cos(phi), sin(phi) from l.xy / r; straight
+// overhead (r = 0) phi = 0, where every phi term is multiplied by s = 0.
+void hsh_weights(vec3 l, out vec4 h[4]) {
+    const float PI = 3.14159265358979;
+    float r = length(l.xy);
+    float c1 = r > 1e-12 ? l.x / r : 1.0;
+    float s1 = r > 1e-12 ? l.y / r : 0.0;
+    float c2 = c1 * c1 - s1 * s1, s2 = 2.0 * c1 * s1;
+    float c3 = c1 * (4.0 * c1 * c1 - 3.0), s3 = s1 * (3.0 - 4.0 * s1 * s1);
+    float z = sqrt(clamp(1.0 - dot(l.xy, l.xy), 0.0, 1.0));
+    float s = sqrt(max(z - z * z, 0.0));
+    float zz = z * z - z, t = 2.0 * z - 1.0;
+    float q = 5.0 * z * z - 5.0 * z + 1.0;
+    h[0] = vec4(1.0 / sqrt(2.0 * PI), sqrt(6.0 / PI) * c1 * s, sqrt(3.0 / (2.0 * PI)) * t, sqrt(6.0 / PI) * s1 * s);
+    h[1] = vec4(sqrt(30.0 / PI) * c2 * zz, sqrt(30.0 / PI) * c1 * t * s,
+                sqrt(5.0 / (2.0 * PI)) * (6.0 * z * z - 6.0 * z + 1.0), sqrt(30.0 / PI) * s1 * t * s);
+    h[2] = vec4(sqrt(30.0 / PI) * s2 * zz, 2.0 * sqrt(35.0 / PI) * c3 * s * s * s,
+                sqrt(210.0 / PI) * c2 * t * zz, 2.0 * sqrt(21.0 / PI) * c1 * s * q);
+    h[3] = vec4(sqrt(7.0 / (2.0 * PI)) * (20.0 * z * z * z - 30.0 * z * z + 12.0 * z - 1.0),
+                2.0 * sqrt(21.0 / PI) * s1 * s * q, sqrt(210.0 / PI) * s2 * t * zz,
+                2.0 * sqrt(35.0 / PI) * s3 * s * s * s);
+}

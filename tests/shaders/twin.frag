@@ -37,6 +37,10 @@ void main() {
     r.xyz = normals_rgb(a.xyz);
 #elif defined(TWIN_LINEAR_TO_SRGB)
     r.xyz = linear_to_srgb(a.xyz);
+#elif defined(TWIN_HSH_WEIGHTS)
+    vec4 h[4];
+    hsh_weights(l, h);
+    r = h[HSH_GROUP];
 #elif defined(TWIN_HEAT_VALUE)
     r.xyz = heat_value(a.x);
 #else

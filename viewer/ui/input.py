@@ -21,6 +21,7 @@ class Action(Enum):
     MODE_PTM = "PTM"
     MODE_SPLIT = "split: PTM left, CBM right"
     MODE_DIFF = "diff: heat map of |CBM - PTM|"
+    MODE_HSH = "HSH"
     NEXT_COMPONENT = "next component (direct, global, shadow, specular, normals)"
     NEXT_IC = "independent components of the view: off, IC 1, IC 2, IC 3"
     SCREENSHOT = "screenshot of the view"
@@ -58,6 +59,7 @@ KEYS: tuple[KeyBinding, ...] = (
     KeyBinding(("_2",), "2", Action.MODE_PTM),
     KeyBinding(("_3",), "3", Action.MODE_SPLIT),
     KeyBinding(("_4",), "4", Action.MODE_DIFF),
+    KeyBinding(("_5",), "5", Action.MODE_HSH),
     KeyBinding(("c",), "C", Action.NEXT_COMPONENT),
     KeyBinding(("i",), "I", Action.NEXT_IC),
     KeyBinding(("s", "f12"), "S / F12", Action.SCREENSHOT),
@@ -120,6 +122,7 @@ def apply_action(state: ViewerState, action: Action) -> None:
         Action.MODE_PTM: Mode.PTM,
         Action.MODE_SPLIT: Mode.SPLIT,
         Action.MODE_DIFF: Mode.DIFF,
+        Action.MODE_HSH: Mode.HSH,
     }
     if action in modes:
         st.set_mode(state, modes[action])

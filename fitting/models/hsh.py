@@ -1,0 +1,74 @@
+"""HSH: hemispherical harmonics per colour channel (Gautron et al. 2004), the basis of RTIBuilder,
+RTIViewer and relight, fitted to a capture by least squares.
+
+Per pixel and colour c, the radiance under the light with (lu, lv) is ``max(0, sum_i a_ci h_i(lu, lv))``
+with ``h`` the first 4, 9 or 16 functions of :func:`cbm.fitting.models.basis.hsh` (order 1, 2, 3).
+The design is shared by every pixel: one pseudo-inverse for pixels with every sample usable, batched
+normal equations for those with clipped samples (left out, as for PTM).  Rendering:
+:func:`cbm.fitting.models.reference.render_hsh`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cbm.fitting.io.capture import Capture
+from cbm.fitting.io.modelfile import HSH_TERM_COUNTS, hsh_channels
+from cbm.fitting.models import basis
+from cbm.fitting.numerics.linsolve import masked_lstsq
+from cbm.fitting.numerics.parallel import ordered_map
+from cbm.fitting.progress import Progress
+
+#: terms per colour fitted by default: order 2, as RTIBuilder and relight (27 coefficients in RGB)
+DEFAULT_TERMS = 9
+
+
+@dataclass(frozen=True)
+class HSHFit:
+    """coeffs : (H, W, 3, terms);  rmse : training RMSE, linear units."""
+
+    coeffs: np.ndarray
+    rmse: float
+
+    def channels(self) -> dict[str, np.ndarray]:
+        terms = self.coeffs.shape[-1]
+        planes = [self.coeffs[..., c, i] for c in range(3) for i in range(terms)]
+        return dict(zip(hsh_channels(terms), planes))
+
+
+def fit_hsh(
+    capture: Capture, terms: int = DEFAULT_TERMS, rows: int | None = None, progress: bool | None = None
+) -> HSHFit:
+    """Fit an HSH of ``terms`` terms per colour to a capture's full photos, tile by tile."""
+    if terms not in HSH_TERM_COUNTS:
+        raise ValueError(f"HSH has 4, 9 or 16 terms per colour, not {terms}")
+    capture.require_lights(terms, f"HSH with {terms} terms")
+    h, w = capture.shape
+    design = basis.hsh(*basis.light_uv(capture.directions), terms)
+    coeffs = np.empty((h, w, 3, terms), np.float32)
+    d32 = design.astype(np.float32)
+
+    def fit_band(band):
+        r0, r1 = band
+        t = capture.tile(r0, r1)
+        n = t.full.shape[0]
+        rgb = t.full.reshape(n, -1, 3)
+        valid = t.valid.reshape(n, -1)
+        sse = 0.0
+        for c in range(3):
+            a = masked_lstsq(design, rgb[..., c], valid)  # (P, terms)
+            coeffs[r0:r1, :, c] = a.reshape(r1 - r0, w, terms)
+            r = np.maximum(d32 @ a.T, 0.0) - rgb[..., c]  # rendering clamps at 0
+            sse += float(np.sum(r[valid] ** 2, dtype=np.float64))
+        return sse, int(valid.sum()) * 3
+
+    sse, count = 0.0, 0
+    bands = capture.bands(rows)
+    with Progress(h, "fitting HSH", progress) as bar:
+        for (r0, r1), (e, k) in zip(bands, ordered_map(fit_band, bands)):
+            sse += e
+            count += k
+            bar.advance(r1 - r0)
+    return HSHFit(coeffs, float(np.sqrt(sse / max(count, 1))))

@@ -1,0 +1,57 @@
+// HSH shading of one fragment: sum over lights of colour * hsh_value (render_hsh), the coefficients
+// of each colour four terms to a texture.  HSH_TERMS (4, 9 or 16, the file's terms per colour) is
+// injected by the renderer; textures past it are neither uploaded nor sampled.
+
+#include "surface.glsl"
+#include "models.glsl"
+#include "hsh_textures.glsl"
+
+// The HSH coefficients of one texel: terms 4k..4k+3 of each colour in r[k], g[k], b[k].
+struct HshTexel {
+    vec4 r[4];
+    vec4 g[4];
+    vec4 b[4];
+};
+
+HshTexel hsh_texel() {
+    HshTexel t;
+    for (int k = 0; k < 4; ++k) {
+        t.r[k] = vec4(0.0);
+        t.g[k] = vec4(0.0);
+        t.b[k] = vec4(0.0);
+    }
+    t.r[0] = texel(hsh_R0); t.g[0] = texel(hsh_G0); t.b[0] = texel(hsh_B0);
+#if HSH_TERMS > 4
+    t.r[1] = texel(hsh_R1); t.g[1] = texel(hsh_G1); t.b[1] = texel(hsh_B1);
+    t.r[2] = texel(hsh_R2); t.g[2] = texel(hsh_G2); t.b[2] = texel(hsh_B2);
+#endif
+#if HSH_TERMS > 9
+    t.r[3] = texel(hsh_R3); t.g[3] = texel(hsh_G3); t.b[3] = texel(hsh_B3);
+#endif
+    return t;
+}
+
+// Each colour's sum of coefficients times basis functions, clamped at zero (hsh_value).
+vec3 hsh_value(HshTexel t, vec3 l) {
+    vec4 h[4];
+    hsh_weights(l, h);
+    vec3 v = vec3(0.0);
+    for (int k = 0; k < 4; ++k) {
+        v += vec3(dot(t.r[k], h[k]), dot(t.g[k], h[k]), dot(t.b[k], h[k]));
+    }
+    return max(v, 0.0);
+}
+
+// Add one light, l = (lu, lv, lz) in the tangent frame, to sum.
+void hsh_light(HshTexel t, vec3 l, vec3 rgb, inout vec3 sum) {
+    if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
+    sum += rgb * hsh_value(t, l);
+}
+
+vec3 shade_hsh() {
+    HshTexel t = hsh_texel();
+    mat3 tbn = tangent_frame();
+    vec3 sum = vec3(0.0);
+    SUM_LIGHTS(hsh_light, t, sum, tbn);
+    return sum;
+}
