@@ -39,15 +39,16 @@ def run_fit(a: argparse.Namespace) -> int:
     from cbm.fitting.io.capture import load_capture
     from cbm.fitting.io.modelfile import write_model
     from cbm.fitting.models.cbm.fit import CBMOptions
-    from cbm.fitting.pipeline import AVAILABLE_MODELS, FitOptions, fit_capture
+    from cbm.fitting.pipeline import DEFAULT_MODELS, FitOptions, fit_capture
 
     require_suffix(a.out, "-o", (".exr",), "the model file must end in .exr")
     t0 = time.perf_counter()
-    cap = load_capture(a.capture, scale=a.scale)
+    cap = load_capture(a.capture, scale=a.scale, lights=a.lights)
     h, w = cap.shape
     separation = "patterns (Nayar separation)" if cap.has_patterns else "no patterns (approximate separation)"
+    lit = f" (lights from {a.lights}, photos in name order)" if a.lights is not None else ""
     print(
-        f"{cap.spec.source}: {cap.n_lights} lights, {w}x{h}, {cap.stack.dtype}, {separation}; "
+        f"{cap.spec.source}{lit}: {cap.n_lights} lights, {w}x{h}, {cap.stack.dtype}, {separation}; "
         f"stack {cap.nbytes / 1e6:.0f} MB in {time.perf_counter() - t0:.1f} s"
     )
     cbm_opts = CBMOptions(
@@ -57,7 +58,9 @@ def run_fit(a: argparse.Namespace) -> int:
         light_basis=a.light_basis,
         global_alternatives=a.global_alternatives,
     )
-    model, report = fit_capture(cap, FitOptions(models=a.models or AVAILABLE_MODELS, rows=a.tile_rows, cbm=cbm_opts))
+    model, report = fit_capture(
+        cap, FitOptions(models=a.models or DEFAULT_MODELS, rows=a.tile_rows, hsh_terms=a.hsh_terms, cbm=cbm_opts)
+    )
     model.meta["fit"]["scale"] = a.scale
     write_model(a.out, model, a.precision)
     for m, sec in report.seconds.items():
@@ -267,12 +270,40 @@ COMMANDS = (
     Command(
         "fit",
         "fit models to a capture and write a model file",
-        "Fit PTM (and CBM) to a capture.json or RTI .lp capture; write one OpenEXR model file.",
-        ("cbm fit caps/sponge/capture.json -o sponge.exr", "cbm fit photos/dirs.lp -o icon.exr --scale 0.5"),
+        "Fit PTM (and CBM) to a capture.json or RTI .lp capture; write one OpenEXR model file.  An .lp's "
+        "photos are found beside it, or by file name in its folder, its parent and their subfolders (an "
+        "RTIBuilder project folder, whose .lp names Windows paths, works as it is).  A dome's light-only .lp "
+        "(a count, then 'x y z' lines) goes with --lights, the capture then being the folder of photos.",
+        (
+            "cbm fit caps/sponge/capture.json -o sponge.exr",
+            "cbm fit photos/dirs.lp -o icon.exr --scale 0.5",
+            "cbm fit rtibuilder_project/ -o project.exr",
+            "cbm fit photos/ --lights dome.lp -o m.exr",
+        ),
         (
             CAPTURE,
             out("model file to write (.exr)"),
-            arg("--models", type=model_list, default=None, help="comma-separated models to fit (default: all)"),
+            arg(
+                "--lights",
+                type=Path,
+                default=None,
+                metavar="LIGHTS.lp",
+                help="a light-only .lp (a count, then one 'x y z' line per light, as domes ship it); CAPTURE is "
+                "then the folder of photos, taken in name order (img2 before img10), one per light",
+            ),
+            arg(
+                "--models",
+                type=model_list,
+                default=None,
+                help="comma-separated models to fit, of ptm, hsh, cbm (default ptm,cbm)",
+            ),
+            arg(
+                "--hsh-terms",
+                type=int,
+                default=9,
+                choices=[4, 9, 16],
+                help="HSH terms per colour: 4, 9 (default, order 2) or 16",
+            ),
             SCALE,
             arg(
                 "--precision",

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +27,7 @@ import numpy as np
 
 from cbm.fitting import colour
 from cbm.fitting.errors import CaptureError, CbmError
-from cbm.fitting.io.images import read_image
+from cbm.fitting.io.images import EXR_SUFFIX, RASTER_SUFFIXES, read_image
 from cbm.fitting.progress import Progress
 
 CAPTURE_FORMAT = "cbm-capture"
@@ -212,25 +213,143 @@ def _direction(values, where: str) -> tuple[float, float, float]:
     return tuple(float(v) for v in d / n)
 
 
-def _resolve(base: Path, name: str) -> Path:
-    """A path from a light file: relative to the file; Windows absolute paths fall back to the base name."""
+#: how far the search for an .lp's photos by file name goes (:class:`_NameIndex`): this many
+#: folder levels below the .lp's folder and below its parent, at most this many folders in all
+SEARCH_DEPTH = 2
+SEARCH_MAX_FOLDERS = 256
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _name_parts(name: str) -> list[str]:
+    """The components of a path written on any system: ``H:\\a\\b.jpg`` -> ``["H:", "a", "b.jpg"]``."""
+    return [p for p in name.replace("\\", "/").split("/") if p]
+
+
+class _NameIndex:
+    """The image files of a capture's folder tree by lower-case file name, listed once, on first use.
+
+    Folders searched: the .lp's folder and its parent (the project folder of an RTIBuilder
+    ``assembly-files/`` .lp), each down to :data:`SEARCH_DEPTH` levels, breadth first, hidden
+    folders skipped, symlinked folders not followed, at most :data:`SEARCH_MAX_FOLDERS` folders.
+    """
+
+    def __init__(self, lp: Path):
+        self.lp = lp
+        folder = lp.parent
+        # Path("..").parent is ".": resolve such folders to find their parent
+        parent = folder.resolve().parent if folder.name in ("", ".", "..") else folder.parent
+        self.roots = [folder] if parent.resolve() == folder.resolve() else [folder, parent]
+        self.files: dict[str, list[Path]] | None = None
+        self.truncated = False
+
+    def _build(self) -> dict[str, list[Path]]:
+        import os
+
+        files: dict[str, list[Path]] = {}
+        seen: set[str] = set()
+        visited = 0
+        for root in self.roots:
+            queue = [(root, 0)]
+            while queue:
+                folder, depth = queue.pop(0)
+                key = os.path.realpath(folder)
+                if key in seen:
+                    continue
+                if visited >= SEARCH_MAX_FOLDERS:
+                    self.truncated = True
+                    return files
+                seen.add(key)
+                visited += 1
+                try:
+                    entries = sorted(os.scandir(folder), key=lambda e: e.name)
+                except OSError:
+                    continue
+                for e in entries:
+                    if e.name.startswith("."):
+                        continue
+                    try:
+                        if e.is_dir(follow_symlinks=False):
+                            if depth < SEARCH_DEPTH:
+                                queue.append((Path(e.path), depth + 1))
+                        elif e.is_file():
+                            files.setdefault(e.name.lower(), []).append(Path(e.path))
+                    except OSError:
+                        continue
+        return files
+
+    def find(self, name: str, where: str) -> Path | None:
+        """The one file named like ``name``'s last component (any case), None if there is none.
+
+        Several matches: the one whose folders agree with most of ``name``'s trailing folders
+        (``jpeg-exports\\x_01.jpg`` picks ``jpeg-exports/x_01.jpg`` over ``originals/x_01.jpg``);
+        a tie is an error naming them.
+        """
+        if self.files is None:
+            self.files = self._build()
+        parts = [p.lower() for p in _name_parts(name)]
+        found = self.files.get(parts[-1], []) if parts else []
+        if len(found) <= 1:
+            return found[0] if found else None
+
+        def agreement(path: Path) -> int:
+            k = 1
+            theirs = [p.lower() for p in path.parts]
+            while k < min(len(parts), len(theirs)) and parts[-1 - k] == theirs[-1 - k]:
+                k += 1
+            return k
+
+        best = max(agreement(p) for p in found)
+        top = [p for p in found if agreement(p) == best]
+        if len(top) == 1:
+            return top[0]
+        more = f" and {len(top) - 2} more" if len(top) > 2 else ""
+        raise CaptureError(
+            f"{where}: '{name}' matches both {top[0]} and {top[1]}{more}; remove the extra copy or write the "
+            f"photo's path relative to {self.lp.name}"
+        )
+
+    def places(self) -> str:
+        roots = ", ".join(str(r) for r in self.roots) + (" and their" if len(self.roots) > 1 else " and its")
+        cut = f", stopping after {SEARCH_MAX_FOLDERS} folders" if self.truncated else ""
+        return f"{roots} subfolders ({SEARCH_DEPTH} levels down{cut})"
+
+
+def _resolve(base: Path, name: str, index: _NameIndex, where: str) -> Path:
+    """A photo named in a light file: relative to the file's folder (``\\`` read as ``/``), or absolute
+    if that exists; else the one file of that name (any case) in the capture's folder tree
+    (:class:`_NameIndex`), so an RTIBuilder .lp naming ``H:\\RTI_Data\\x\\jpeg-exports\\x_01.jpg`` finds
+    ``x/jpeg-exports/x_01.jpg``."""
     p = Path(name)
-    if p.is_absolute() and p.exists():
+    if p.is_absolute() and p.is_file():
         return p
     candidate = base / name
-    if candidate.exists():
-        return candidate
-    leaf = name.replace("\\", "/").rsplit("/", 1)[-1]
-    if (base / leaf).exists():
-        return base / leaf
-    return candidate  # reported as missing when it is read
+    parts = _name_parts(name) or [name]
+    for path in (candidate, base.joinpath(*parts), base / parts[-1]):
+        if path.is_file():
+            return path
+    found = index.find(name, where)
+    if found is not None:
+        return found
+    leaf = parts[-1]
+    elsewhere = p.is_absolute() or re.match(r"[A-Za-z]:[\\/]|\\\\", name)  # a path of this or another machine
+    raise CaptureError(
+        f"{where}: image {name if elsewhere else candidate} not found, nor a file named {leaf} (any case) in "
+        f"{index.places()}; put the photos beside the .lp or in its project folder, or fix the name"
+    )
 
 
-def parse_lp(path: Path) -> CaptureSpec:
-    """Parse an RTI light-position file: optional count line, then ``filename x y z`` per line.
+def _lp_rows(path: Path) -> list[tuple[str, str | None, tuple[str, ...]]]:
+    """The light lines of an .lp file as (where, file name or None, direction fields).
 
-    Tabs or spaces; blank lines and trailing blanks ignored; file names may contain spaces (the last
-    three fields are the direction).  A count that disagrees with the lines is an error.
+    Either every line names a photo (``filename x y z``) or none does (``x y z``: a dome's
+    light-only file).  The optional first count line must agree with the lines.
     """
     try:
         text = path.read_text(encoding="utf-8-sig", errors="replace")
@@ -249,21 +368,108 @@ def parse_lp(path: Path) -> CaptureSpec:
                 f"{path}:{lines[0][0]}: expected a light count or 'filename x y z', got '{lines[0][1]}'"
             ) from None
         lines = lines[1:]
-    lights = []
+    rows: list[tuple[str, str | None, tuple[str, ...]]] = []
     for lineno, ln in lines:
-        parts = ln.rsplit(None, 3)
         where = f"{path}:{lineno}"
-        if len(parts) != 4:
-            raise CaptureError(f"{where}: expected 'filename x y z', got '{ln}'")
-        lights.append(LightSpec(_direction(parts[1:], where), _resolve(path.parent, parts[0]), (), where))
-    if count is not None and count != len(lights):
+        fields = ln.split()
+        if len(fields) == 3 and all(_is_number(f) for f in fields):
+            rows.append((where, None, tuple(fields)))
+        else:
+            parts = ln.rsplit(None, 3)
+            if len(parts) != 4:
+                raise CaptureError(f"{where}: expected 'filename x y z' (or 'x y z' in a light-only file), got '{ln}'")
+            rows.append((where, parts[0], tuple(parts[1:])))
+        if (rows[-1][1] is None) != (rows[0][1] is None):
+            kind = "'x y z' with no file name" if rows[0][1] is None else "'filename x y z'"
+            raise CaptureError(f"{where}: the lines before are {kind}, this one is not: '{ln}'; give every line alike")
+    if count is not None and count != len(rows):
         raise CaptureError(
-            f"{path}: first line says {count} lights but {len(lights)} image lines follow; "
+            f"{path}: first line says {count} lights but {len(rows)} light lines follow; "
             f"fix the count or add the missing lines"
         )
-    if not lights:
+    if not rows:
         raise CaptureError(f"{path}: no lights listed")
-    return CaptureSpec(path, tuple(lights))
+    return rows
+
+
+def is_light_only(path: str | Path) -> bool:
+    """Whether an .lp file lists light directions without photo names (a dome's ``x y z`` file)."""
+    return _lp_rows(Path(path))[0][1] is None
+
+
+def parse_lp(path: Path) -> CaptureSpec:
+    """Parse an RTI light-position file: optional count line, then ``filename x y z`` per line.
+
+    Tabs or spaces; blank lines and trailing blanks ignored; file names may contain spaces (the last
+    three fields are the direction).  A count that disagrees with the lines is an error.  Photos are
+    found as :func:`_resolve` says; one that is not found is an error here.  A light-only file
+    (``x y z`` lines) needs its photos from a folder: :func:`read_spec` with ``lights``.
+    """
+    path = Path(path)
+    rows = _lp_rows(path)
+    if rows[0][1] is None:
+        raise CaptureError(
+            f"{path}: lists light directions but no photo names; give the folder of photos as the capture and "
+            f"this file as its lights (cbm fit PHOTOS_FOLDER --lights {path})"
+        )
+    index = _NameIndex(path)
+    lights = tuple(
+        LightSpec(_direction(fields, where), _resolve(path.parent, name, index, where), (), where)
+        for where, name, fields in rows
+    )
+    return CaptureSpec(path, lights)
+
+
+#: what :func:`photo_files` takes from a folder: the suffixes :func:`read_image` reads
+PHOTO_SUFFIXES = frozenset(RASTER_SUFFIXES | {EXR_SUFFIX})
+
+
+def natural_key(name: str) -> tuple:
+    """Sort key of a file name with its digit runs compared as numbers: img2 < img10; case ignored,
+    ties (img01, img1; IMG1, img1) broken by the plain name."""
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)], name
+
+
+def photo_files(folder: str | Path) -> list[Path]:
+    """The photos in ``folder`` (not its subfolders): files with a suffix of :data:`PHOTO_SUFFIXES`,
+    any case, hidden files (``._x.jpg`` of macOS) left out, in :func:`natural_key` order."""
+    folder = Path(folder)
+    try:
+        entries = list(folder.iterdir())
+    except OSError as exc:
+        raise CaptureError(f"{folder}: cannot list the photos folder ({exc.strerror})") from None
+    photos = [p for p in entries if p.suffix.lower() in PHOTO_SUFFIXES and not p.name.startswith(".") and p.is_file()]
+    return sorted(photos, key=lambda p: natural_key(p.name))
+
+
+def photos_with_lights(folder: str | Path, lights: str | Path) -> CaptureSpec:
+    """A capture of the photos in ``folder`` (:func:`photo_files`: name order, img2 before img10) lit
+    from the directions of the light-only .lp ``lights``, the i-th photo by the i-th light."""
+    folder, lights = Path(folder), Path(lights)
+    if not lights.is_file():
+        raise CaptureError(f"{lights}: light file not found")
+    if lights.suffix.lower() != ".lp":
+        raise CaptureError(f"{lights}: not an .lp light file; give the dome's .lp (a count, then 'x y z' lines)")
+    if not folder.is_dir():
+        what = "is a file" if folder.exists() else "not found"
+        raise CaptureError(f"{folder}: {what}; with --lights {lights}, give the folder that holds the photos")
+    rows = _lp_rows(lights)
+    if rows[0][1] is not None:
+        raise CaptureError(
+            f"{lights}: names its photos ('filename x y z'); give it as the capture itself, without --lights"
+        )
+    photos = photo_files(folder)
+    if len(photos) != len(rows):
+        kinds = sorted({p.suffix.lower() for p in photos})
+        found = f"{len(photos)} photos ({', '.join(kinds)})" if photos else "no photos (PNG, JPEG, TIFF or EXR)"
+        raise CaptureError(
+            f"{folder}: {found} but {lights} lists {len(rows)} lights; the folder must hold exactly one photo "
+            f"per light, nothing else"
+        )
+    specs = tuple(
+        LightSpec(_direction(fields, where), photo, (), where) for (where, _, fields), photo in zip(rows, photos)
+    )
+    return CaptureSpec(folder, specs)
 
 
 def parse_manifest(path: Path) -> CaptureSpec:
@@ -359,14 +565,40 @@ def lp_text(names: list[str], directions: np.ndarray, digits: int = 6) -> str:
     return "\n".join([str(len(rows)), *rows]) + "\n"
 
 
-def read_spec(path: str | Path) -> CaptureSpec:
-    """Parse a capture file: ``capture.json``, a ``.lp`` file, or a folder holding one of them."""
+def _lp_files(folder: Path) -> list[Path]:
+    return sorted((p for p in folder.iterdir() if p.suffix.lower() == ".lp" and p.is_file()), key=lambda p: p.name)
+
+
+def capture_file_in(folder: Path) -> Path:
+    """The capture file a folder stands for: its ``capture.json``, else its one .lp file, else the one
+    .lp of its ``assembly-files/`` (an RTIBuilder project folder)."""
+    if (folder / "capture.json").is_file():
+        return folder / "capture.json"
+    found, where = _lp_files(folder), folder
+    if not found:
+        sub = [p for p in folder.iterdir() if p.name.lower() == "assembly-files" and p.is_dir()]
+        if sub:
+            found, where = _lp_files(sub[0]), sub[0]
+    if len(found) == 1:
+        return found[0]
+    if found:
+        names = ", ".join(p.name for p in found)
+        raise CaptureError(f"{where}: {len(found)} .lp files ({names}); give the one to use")
+    raise CaptureError(
+        f"{folder}: no capture.json or .lp file here or in assembly-files/; give the capture file, or, if this "
+        f"folder holds the photos, the dome's light file with --lights LIGHTS.lp"
+    )
+
+
+def read_spec(path: str | Path, lights: str | Path | None = None) -> CaptureSpec:
+    """Parse a capture: ``capture.json``, a ``.lp`` file, or a folder standing for one
+    (:func:`capture_file_in`); with ``lights`` (a light-only .lp), ``path`` is the folder of photos
+    (:func:`photos_with_lights`)."""
     path = Path(path)
+    if lights is not None:
+        return photos_with_lights(path, lights)
     if path.is_dir():
-        found = [path / "capture.json"] if (path / "capture.json").is_file() else sorted(path.glob("*.lp"))
-        if len(found) != 1:
-            raise CaptureError(f"{path}: expected one capture.json or one .lp file in this folder, found {len(found)}")
-        path = found[0]
+        path = capture_file_in(path)
     if not path.is_file():
         raise CaptureError(f"{path}: capture file not found")
     if path.suffix.lower() == ".lp":
@@ -456,11 +688,14 @@ def _read(path: Path, where: str, scale: float) -> np.ndarray:
     return _resample(img, scale) if scale != 1.0 else img
 
 
-def load_capture(path: str | Path, scale: float = 1.0, progress: bool | None = None) -> Capture:
-    """Read and validate a capture; see the module docstring for memory and saturation rules."""
+def load_capture(
+    path: str | Path, scale: float = 1.0, progress: bool | None = None, lights: str | Path | None = None
+) -> Capture:
+    """Read and validate a capture (:func:`read_spec`: ``lights`` is a light-only .lp for a folder of
+    photos); see the module docstring for memory and saturation rules."""
     if not (0.0 < scale <= 1.0) or not math.isfinite(scale):
         raise CaptureError(f"--scale {scale}: must be in (0, 1]; 0.5 halves width and height")
-    spec = read_spec(path)
+    spec = read_spec(path, lights)
     n = len(spec.lights)
     images = _Stack(n) if spec.lights[0].image is not None else None
     pmax, pmin = (_Stack(n), _Stack(n)) if spec.has_patterns else (None, None)
