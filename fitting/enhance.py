@@ -24,9 +24,18 @@ from enum import Enum
 import numpy as np
 
 from cbm.fitting.errors import CbmError
-from cbm.fitting.io.modelfile import PTM_CHANNELS, Model
+from cbm.fitting.io.modelfile import Model
 from cbm.fitting.lights import Light
-from cbm.fitting.models.reference import cbm_normals, cbm_planes, direct_value, global_value, ptm_value, shade_ptm
+from cbm.fitting.models.reference import (
+    cbm_normals,
+    cbm_planes,
+    direct_value,
+    global_value,
+    ptm_colour,
+    ptm_luminance,
+    ptm_planes,
+    shade_ptm,
+)
 from cbm.fitting.models.settings import CBMSettings
 
 
@@ -141,9 +150,9 @@ def unsharp_value(img: np.ndarray, amount: float, sigma: float) -> np.ndarray:
 # whole renders (twins of the ENHANCE_* variants of ptm.glsl / cbm.glsl)
 
 
-def ptm_albedo(coeffs: np.ndarray, chroma: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """PTM colour under a light from the normal's direction: chroma * ptm_value(nx, ny)."""
-    return chroma * ptm_value(coeffs, n[..., 0], n[..., 1])[..., None]
+def ptm_albedo(coeffs: np.ndarray, chroma: np.ndarray | None, n: np.ndarray) -> np.ndarray:
+    """PTM colour under a light from the normal's direction: :func:`ptm_colour` at (nx, ny)."""
+    return ptm_colour(coeffs, chroma, n[..., 0], n[..., 1])
 
 
 def cbm_albedo(p: dict[str, np.ndarray], st: CBMSettings, n: np.ndarray) -> np.ndarray:
@@ -181,10 +190,10 @@ def render_enhanced(
         p = cbm_planes(model)
         n = cbm_normals(p["direct"])
         return _specular_sum(n, cbm_albedo(p, CBMSettings.from_meta(model.meta), n), lights, params)
-    model.require("ptm")
-    coeffs = model.stack(PTM_CHANNELS[:6])
-    chroma = model.stack(PTM_CHANNELS[6:])
-    n = ptm_normals(coeffs)
+    coeffs, chroma = ptm_planes(model)
+    n = ptm_normals(ptm_luminance(coeffs))
     if enhance is Enhance.SPECULAR:
         return _specular_sum(n, ptm_albedo(coeffs, chroma, n), lights, params)
-    return shade_ptm(diffuse_gain_coeffs(coeffs, n[..., 0], n[..., 1], params.gain), chroma, lights)
+    # the RGB form: each colour's polynomial gains about the luminance's maximum
+    lu0, lv0 = (n[..., k] if chroma is not None else n[..., k, None] for k in (0, 1))
+    return shade_ptm(diffuse_gain_coeffs(coeffs, lu0, lv0, params.gain), chroma, lights)

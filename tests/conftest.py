@@ -224,3 +224,25 @@ def two_lights():
     from cbm.fitting.lights import make_light
 
     return [make_light((0.5, 0.3, 0.8)), make_light((-0.6, 0.2, 0.7), 0.6, (1.0, 0.8, 0.5))]
+
+
+def _as_rgb_ptm(model, seed: int = 0):
+    """``model`` with its LRGB PTM replaced by an RGB-form one (PTM_FORMAT_RGB): each colour's
+    polynomial its chroma times the luminance's, perturbed so that the three are not proportional."""
+    from cbm.fitting.io.modelfile import PTM_CHANNELS, Model
+
+    rng = np.random.default_rng(seed)
+    channels = {k: v for k, v in model.channels.items() if k not in PTM_CHANNELS}
+    for c in "RGB":
+        for i in range(6):
+            a = model.channels[f"ptm.a{i}"] * model.channels[f"ptm.{c}"]
+            channels[f"ptm.{c}.a{i}"] = (a + rng.normal(0, 0.03, a.shape)).astype(np.float32)
+    out = Model(channels, dict(model.meta))
+    assert out.ptm_form == "rgb"
+    return out
+
+
+@pytest.fixture(scope="session")
+def as_rgb_ptm():
+    """The factory ``as_rgb_ptm(model, seed=0)``: the model with an RGB-form PTM instead of LRGB."""
+    return _as_rgb_ptm

@@ -82,8 +82,16 @@ def test_specular_enhancement_matches_twin(renderer, mode, direct_model, random_
     _close(gpu(renderer, model, two_lights, mode, Enhance.SPECULAR), want)
 
 
-def test_diffuse_gain_matches_twin(renderer, random_model, two_lights):
+def test_rgb_ptm_specular_enhancement_matches_twin(renderer, random_model, two_lights, as_rgb_ptm):
+    model = as_rgb_ptm(random_model(seed=24))
+    want = render_enhanced(model, "ptm", two_lights, Enhance.SPECULAR, PARAMS)
+    _close(gpu(renderer, model, two_lights, "ptm", Enhance.SPECULAR), want)
+
+
+@pytest.mark.parametrize("form", ["lrgb", "rgb"])
+def test_diffuse_gain_matches_twin(renderer, random_model, two_lights, as_rgb_ptm, form):
     model = random_model(seed=22)
+    model = as_rgb_ptm(model) if form == "rgb" else model
     _close(
         gpu(renderer, model, two_lights, "ptm", Enhance.DIFFUSE_GAIN),
         render_enhanced(model, "ptm", two_lights, Enhance.DIFFUSE_GAIN, PARAMS),

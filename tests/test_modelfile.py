@@ -33,7 +33,9 @@ def test_round_trip_is_bit_exact(tmp_path):
 
 
 def test_texture_table_covers_every_channel_once():
-    for model, names in (("ptm", PTM_CHANNELS), ("cbm", CBM_CHANNELS)):
+    from cbm.fitting.io.modelfile import PTM_RGB_CHANNELS, hsh_channels
+
+    for model, names in (("ptm", PTM_CHANNELS + PTM_RGB_CHANNELS), ("cbm", CBM_CHANNELS), ("hsh", hsh_channels(16))):
         packed = [c for _, slots in TEXTURES[model] for c in slots if c is not None]
         assert sorted(packed) == sorted(names)
 

@@ -109,32 +109,40 @@ def test_imported_lrgb_renders_exactly_as_rtiviewer(tmp_path):
         assert np.abs(got.astype(int) - np.round(want)).max() <= 1
 
 
-def test_rgb_file_becomes_an_lrgb_model(tmp_path):
-    """Proportional channels convert exactly; the conversion error is kept in the metadata."""
+def test_rgb_file_stays_rgb_and_renders_as_rtiviewer(tmp_path):
+    """An RGB file keeps its three polynomials (no refit): renders are RTIViewer's to float rounding,
+    and it is written back byte for byte; as LRGB it is refitted, with the error reported."""
     rng = np.random.default_rng(3)
     h, w = 6, 5
-    poly = np.stack(
-        [
-            rng.uniform(-60, -10, (h, w)),
-            rng.uniform(-60, -10, (h, w)),
-            rng.uniform(-20, 20, (h, w)),
-            rng.uniform(-40, 40, (h, w)),
-            rng.uniform(-40, 40, (h, w)),
-            rng.uniform(120, 220, (h, w)),
-        ],
-        -1,
-    )
-    coeffs = np.stack([poly, 0.5 * poly, 0.25 * poly], axis=2)
+    poly = [
+        np.stack(
+            [
+                rng.uniform(-60, -10, (h, w)),
+                rng.uniform(-60, -10, (h, w)),
+                rng.uniform(-20, 20, (h, w)),
+                rng.uniform(-40, 40, (h, w)),
+                rng.uniform(-40, 40, (h, w)),
+                rng.uniform(120, 220, (h, w)),
+            ],
+            -1,
+        )
+        for _ in range(3)
+    ]
+    coeffs = np.stack(poly, axis=2)  # three unrelated polynomials: no LRGB holds them
     q = pf.quantise(coeffs)
     ptm = pf.PTMFile(pf.FORMAT_RGB, q.codes, q.scale, q.bias)
     pf.write_ptm(tmp_path / "rgb.ptm", ptm)
     model = dp.read_ptm_model(tmp_path / "rgb.ptm")
-    err = model.meta["errors"]["ptm"]
-    assert err["rgb_to_lrgb_rms_8bit"] < 0.5 and err["rgb_to_lrgb_max_8bit"] < 2.0
+    assert model.ptm_form == "rgb" and "errors" not in model.meta
     for d in dp.check_directions():
         light = make_light(d)
         got = render_ptm(model, [light]).clip(0, 1) * 255
-        assert np.abs(got - ptm.display(*light.uv)).max() < 2.0
+        assert np.abs(got - ptm.display(*light.uv)).max() < 1e-3
+    again, report = dp.export_ptm(model, pf.FORMAT_RGB)
+    assert report.fit is None  # copied
+    np.testing.assert_array_equal(again.coef_bytes, ptm.coef_bytes)
+    lrgb, report = dp.export_ptm(model, pf.FORMAT_LRGB)
+    assert lrgb.format == pf.FORMAT_LRGB and report.fit is not None and report.fit.rms > 0.5
 
 
 @pytest.mark.parametrize("fmt", [pf.FORMAT_LRGB, pf.FORMAT_RGB])

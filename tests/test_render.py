@@ -104,6 +104,19 @@ def test_ptm_and_its_normals_match_twin(renderer, random_model, two_lights):
     )
 
 
+def test_rgb_ptm_and_its_normals_match_twin(renderer, random_model, two_lights, as_rgb_ptm):
+    model = as_rgb_ptm(random_model(seed=9))
+    want = render_ptm(model, two_lights)
+    assert not np.allclose(want[..., 0] * want[..., 1].mean(), want[..., 1] * want[..., 0].mean(), atol=1e-3)
+    _close(gpu(renderer, model, two_lights, "ptm"), want)
+    np.testing.assert_allclose(
+        gpu(renderer, model, two_lights, "ptm", "normals"), render_ptm(model, two_lights, "normals"), atol=1e-4
+    )
+    split = gpu(renderer, model, two_lights, "split", divider_px=0.0)  # the RGB form beside CBM
+    w = model.shape[1]
+    _close(split[:, : w // 2 - 1], want[:, : w // 2 - 1])
+
+
 @pytest.mark.parametrize("terms", [4, 9, 16])
 def test_hsh_matches_twin(renderer, random_model, two_lights, terms):
     from cbm.fitting.io.modelfile import hsh_channels

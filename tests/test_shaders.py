@@ -199,9 +199,9 @@ def test_unknown_uniform_raises_naming_program_and_variable(gl_ctx):
 
 def test_every_variant_compiles(gl_ctx):
     variants = list(Variant.every())
-    # ptm (+ its specular and diffuse-gain views), cbm x (components + specular view) x forms, split, diff,
-    # hsh at 4, 9 and 16 terms
-    assert len(variants) == 2 + 2 + 6 * 6 + 6 + 2 * 2 * 6 + 3
+    # ptm (+ its specular and diffuse-gain views) x (LRGB, RGB form), cbm x (components + specular view) x
+    # forms, split and diff x 2 components x cbm forms x ptm forms, hsh at 4, 9 and 16 terms
+    assert len(variants) == (2 + 2) * 2 + 6 * 6 + 6 + 2 * 2 * 6 * 2 + 3
     with Renderer(gl_ctx) as renderer:
         for v in variants:
             program = renderer.program(v)
@@ -210,14 +210,17 @@ def test_every_variant_compiles(gl_ctx):
 
 def test_samplers_follow_the_texture_table(gl_ctx):
     with Renderer(gl_ctx) as renderer:
-        for mode in (Mode.PTM, Mode.CBM):
-            want = {name for name, _ in TEXTURES[mode.value]}
-            assert set(renderer.program(Variant(mode)).samplers) == want
+        assert set(renderer.program(Variant(Mode.CBM)).samplers) == {name for name, _ in TEXTURES["cbm"]}
+        lrgb = {"ptm_coef0", "ptm_coef1", "ptm_rgb"}
+        assert set(renderer.program(Variant(Mode.PTM)).samplers) == lrgb
+        rgb = {f"ptm_{c}{k}" for c in "RGB" for k in (0, 1)}
+        assert set(renderer.program(Variant(Mode.PTM, ptm_rgb=True)).samplers) == rgb
+        assert lrgb | rgb == {name for name, _ in TEXTURES["ptm"]}
         for n, k in ((4, 1), (9, 3), (16, 4)):  # an HSH samples only the textures its terms fill
             want = {f"hsh_{c}{i}" for c in "RGB" for i in range(k)}
             assert set(renderer.program(Variant(Mode.HSH, hsh_terms=n)).samplers) == want
         split = set(renderer.program(Variant(Mode.SPLIT)).samplers)
-        assert split == {name for m in ("ptm", "cbm") for name, _ in TEXTURES[m]}
+        assert split == lrgb | {name for name, _ in TEXTURES["cbm"]}
 
 
 def test_invalid_variant_is_a_clear_error():

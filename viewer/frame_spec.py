@@ -47,7 +47,7 @@ class Output(Enum):
 @dataclass(frozen=True)
 class Variant:
     """One compiled program: mode, component, per-fragment enhancement, and the file's forms of
-    the models shown: CBM's global and direct terms, HSH's terms per colour."""
+    the models shown: CBM's global and direct terms, HSH's terms per colour, PTM's RGB form."""
 
     mode: Mode
     component: Component | None = None
@@ -55,6 +55,7 @@ class Variant:
     direct_model: str = DIRECT_MODELS[0]
     enhance: Enhance | None = None
     hsh_terms: int = HSH_TERM_COUNTS[-1]
+    ptm_rgb: bool = False
 
     def __post_init__(self) -> None:
         if self.enhance is not None:
@@ -82,6 +83,7 @@ class Variant:
         settings: CBMSettings,
         enhance: Enhance | None = None,
         hsh_terms: int = HSH_TERM_COUNTS[-1],
+        ptm_rgb: bool = False,
     ) -> Variant:
         """The variant for a model file; a model's forms only matter (and only count) where it is shown."""
         enhance = enhance if enhance in FRAGMENT_ENHANCEMENTS else None
@@ -90,6 +92,8 @@ class Variant:
             forms.update(global_model=settings.global_model, direct_model=settings.direct_model)
         if "hsh" in mode.models:
             forms.update(hsh_terms=hsh_terms)
+        if "ptm" in mode.models:
+            forms.update(ptm_rgb=ptm_rgb)
         return cls(mode, component, enhance=enhance, **forms)
 
     @classmethod
@@ -103,12 +107,13 @@ class Variant:
                     else [(GLOBAL_MODELS[0], DIRECT_MODELS[0])]
                 )
                 terms = HSH_TERM_COUNTS if "hsh" in mode.models else HSH_TERM_COUNTS[-1:]
-                for (g, d), n in ((f, n) for f in forms for n in terms):
-                    yield cls(mode, component, g, d, hsh_terms=n)
+                ptm_forms = (False, True) if "ptm" in mode.models else (False,)
+                for (g, d), n, rgb in ((f, n, r) for f in forms for n in terms for r in ptm_forms):
+                    yield cls(mode, component, g, d, hsh_terms=n, ptm_rgb=rgb)
                     if component is None:
                         for e in FRAGMENT_ENHANCEMENTS:
                             if mode in (Mode.PTM, Mode.CBM) and mode.value in e.models:
-                                yield cls(mode, None, g, d, e)
+                                yield cls(mode, None, g, d, e, ptm_rgb=rgb)
 
     @property
     def defines(self) -> dict[str, None]:
@@ -120,6 +125,8 @@ class Variant:
         if "cbm" in self.mode.models:
             out[f"GLOBAL_{self.global_model.upper()}"] = None
             out[f"DIRECT_{self.direct_model.upper()}"] = None
+        if self.ptm_rgb and "ptm" in self.mode.models:
+            out["PTM_RGB"] = None
         return out
 
     @property

@@ -138,7 +138,12 @@ class Renderer:
         for m in view.mode.models:
             self._model.require(m)
         variant = Variant.for_model(
-            view.mode, view.component, self._settings, view.enhance, self._model.hsh_terms or 16
+            view.mode,
+            view.component,
+            self._settings,
+            view.enhance,
+            self._model.hsh_terms or 16,
+            self._model.ptm_form == "rgb",
         )
         self._textures.set_filter(view.filter)
         uniforms: dict[str, object] = {

@@ -31,7 +31,10 @@ CONVENTIONS = {
     "values": "linear radiance; rendering at a captured light reproduces that photo",
 }
 
+#: a PTM in LRGB form: one biquadratic of luminance, times a per-pixel RGB chroma
 PTM_CHANNELS = tuple(f"ptm.a{i}" for i in range(6)) + ("ptm.R", "ptm.G", "ptm.B")
+#: a PTM in RGB form (PTM_FORMAT_RGB): one biquadratic per colour channel, ``ptm.R.a0`` .. ``ptm.B.a5``
+PTM_RGB_CHANNELS = tuple(f"ptm.{c}.a{i}" for c in "RGB" for i in range(6))
 CBM_CHANNELS = (
     tuple(f"cbm.shadow.a{i}" for i in range(6))
     + ("cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma")
@@ -59,6 +62,17 @@ TEXTURES: dict[str, tuple[tuple[str, tuple[str | None, ...]], ...]] = {
         ("ptm_coef0", ("ptm.a0", "ptm.a1", "ptm.a2", "ptm.a3")),
         ("ptm_coef1", ("ptm.a4", "ptm.a5", None, None)),
         ("ptm_rgb", ("ptm.R", "ptm.G", "ptm.B", None)),
+        # the RGB form: each colour's six coefficients in two textures (a PTM has one form or the other)
+        *(
+            (
+                f"ptm_{c}{k}",
+                tuple(f"ptm.{c}.a{i}" for i in range(4 * k, 4 * k + 4))
+                if k == 0
+                else (f"ptm.{c}.a4", f"ptm.{c}.a5", None, None),
+            )
+            for c in "RGB"
+            for k in range(2)
+        ),
     ),
     "cbm": (
         ("cbm_shadow0", ("cbm.shadow.a0", "cbm.shadow.a1", "cbm.shadow.a2", "cbm.shadow.a3")),
@@ -87,9 +101,18 @@ class Model:
     @property
     def models(self) -> list[str]:
         held = [m for m, names in MODEL_CHANNELS.items() if all(n in self.channels for n in names)]
+        if "ptm" not in held and self.ptm_form == "rgb":
+            held.insert(0, "ptm")
         if self.hsh_terms:
             held.append("hsh")
         return held
+
+    @property
+    def ptm_form(self) -> str | None:
+        """ "lrgb" (luminance times chroma), "rgb" (a polynomial per colour), or None for no PTM."""
+        if all(c in self.channels for c in PTM_CHANNELS):
+            return "lrgb"
+        return "rgb" if all(c in self.channels for c in PTM_RGB_CHANNELS) else None
 
     @property
     def hsh_terms(self) -> int:

@@ -39,12 +39,13 @@ import numpy as np
 
 from cbm.fitting import colour
 from cbm.fitting.io.capture import Capture, tile_rows
-from cbm.fitting.io.modelfile import CONVENTIONS, PTM_CHANNELS, Model
+from cbm.fitting.io.modelfile import CONVENTIONS, PTM_CHANNELS, PTM_RGB_CHANNELS, Model
 from cbm.fitting.io.modelfile import FORMAT as MODEL_FORMAT
 from cbm.fitting.io.modelfile import VERSION as MODEL_VERSION
-from cbm.fitting.io.ptmfile import FORMAT_LRGB, N_COEFFS, PTMFile, display_value, quantise, read_ptm
+from cbm.fitting.io.ptmfile import FORMAT_LRGB, FORMAT_RGB, N_COEFFS, PTMFile, display_value, quantise, read_ptm
 from cbm.fitting.lights import make_light
 from cbm.fitting.models import basis
+from cbm.fitting.models.reference import ptm_luminance, ptm_planes
 from cbm.fitting.numerics.linsolve import masked_lstsq
 
 #: light directions a display-space PTM is fitted at, when the samples are renders
@@ -249,12 +250,15 @@ class ExportReport:
 def _display_copy(model: Model) -> DisplayFit:
     """The PTM of a display-space model in file units (a_i * 255, chroma); a pixel whose chroma
     exceeds 1 (byte 255) is rescaled to a brightest channel of 1, the others are kept, and so is
-    the quantisation grid of the .ptm it was imported from."""
+    the quantisation grid of the .ptm it was imported from.  The RGB form is copied as it is."""
+    info = model.meta.get("ptm_file") or {}
+    grid = (info["scale"], info["bias"]) if "scale" in info and "bias" in info else None
+    if model.ptm_form == "rgb":
+        coeffs = ptm_planes(model)[0] * np.float32(255.0)
+        return DisplayFit(FORMAT_RGB, coeffs, None, Error8(0.0, 0.0), grid)
     coeffs = model.stack(PTM_CHANNELS[:6]) * np.float32(255.0)
     chroma = model.stack(PTM_CHANNELS[6:])
     peak = np.maximum(chroma.max(axis=-1, keepdims=True), 1.0).astype(np.float32)
-    info = model.meta.get("ptm_file") or {}
-    grid = (info["scale"], info["bias"]) if "scale" in info and "bias" in info else None
     return DisplayFit(FORMAT_LRGB, coeffs * peak, chroma / peak, Error8(0.0, 0.0), grid)
 
 
@@ -278,8 +282,8 @@ def export_ptm(source: Model | Capture, fmt: str = FORMAT_LRGB, which: str = "pt
         source.require_lights(N_COEFFS, "PTM")
         fit = fit_display(capture_bands(source), source.directions, source.shape, fmt)
         samples = f"the {source.n_lights} photos"
-    elif which == "ptm" and is_display_model(source):
-        source.require("ptm")
+    elif which == "ptm" and is_display_model(source) and (source.ptm_form == "lrgb" or fmt == FORMAT_RGB):
+        # an LRGB PTM is also an RGB one; an RGB one as LRGB is refitted below, to its renders
         fit, copied = _as_format(_display_copy(source), fmt), True
         samples = "copied: the model is already a display-space PTM"
     else:
@@ -314,7 +318,7 @@ def _render_error(ptm: PTMFile, fit: DisplayFit) -> Error8:
 
 def ptm_to_model(ptm: PTMFile, source: str | Path | None = None) -> Model:
     """A display-space PTM-only model of ``ptm`` (see the module docstring: render_ptm * 255 is
-    RTIViewer's pixel).  An RGB file is converted to LRGB by a fit to its renders."""
+    RTIViewer's pixel), in the file's form: LRGB, or RGB (a polynomial per colour, no refit)."""
     from cbm.fitting.models.ptm import ptm_normals
 
     meta: dict = {
@@ -336,17 +340,14 @@ def ptm_to_model(ptm: PTMFile, source: str | Path | None = None) -> Model:
         },
         "fit": {"models": ["ptm"]},
     }
+    coeffs = ptm.coeffs / np.float32(255.0)
     if ptm.format == FORMAT_LRGB:
-        coeffs, chroma = ptm.coeffs, ptm.rgb.astype(np.float32) / np.float32(255.0)
-    else:
-        dirs = sample_directions()
-        fit = fit_display(ptm_bands(ptm, dirs), dirs, ptm.shape, FORMAT_LRGB)
-        coeffs, chroma = fit.coeffs, fit.chroma
-        meta["errors"] = {"ptm": {"rgb_to_lrgb_rms_8bit": fit.error.rms, "rgb_to_lrgb_max_8bit": fit.error.max}}
-    coeffs = coeffs / np.float32(255.0)
-    channels = {name: coeffs[..., i] for i, name in enumerate(PTM_CHANNELS[:6])}
-    channels.update({name: chroma[..., i] for i, name in enumerate(PTM_CHANNELS[6:])})
-    normals = ptm_normals(coeffs)
+        chroma = ptm.rgb.astype(np.float32) / np.float32(255.0)
+        channels = {name: coeffs[..., i] for i, name in enumerate(PTM_CHANNELS[:6])}
+        channels.update({name: chroma[..., i] for i, name in enumerate(PTM_CHANNELS[6:])})
+    else:  # (H, W, 3, 6): each colour's polynomial
+        channels = {name: coeffs[..., k // 6, k % 6] for k, name in enumerate(PTM_RGB_CHANNELS)}
+    normals = ptm_normals(ptm_luminance(coeffs))
     channels.update({f"ptm.normal.{c}": normals[..., i] for i, c in enumerate("xyz")})
     return Model(
         {k: np.ascontiguousarray(v, np.float32) for k, v in channels.items()},

@@ -13,7 +13,7 @@ import numpy as np
 
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.images import write_exr_rgb, write_png
-from cbm.fitting.io.modelfile import PTM_CHANNELS, Model
+from cbm.fitting.io.modelfile import Model
 
 NORMAL_SOURCES = ("ptm", "cbm")
 NORMAL_SUFFIXES = (".png", ".exr")
@@ -26,11 +26,10 @@ def normal_map(model: Model, source: str = "ptm") -> np.ndarray:
     cbm: the CBM direct term (:func:`cbm.fitting.models.reference.cbm_normals`).
     """
     from cbm.fitting.models.ptm import ptm_normals
-    from cbm.fitting.models.reference import cbm_normals, cbm_planes
+    from cbm.fitting.models.reference import cbm_normals, cbm_planes, ptm_luminance, ptm_planes
 
     if source == "ptm":
-        model.require("ptm")
-        return ptm_normals(model.stack(PTM_CHANNELS[:6]))
+        return ptm_normals(ptm_luminance(ptm_planes(model)[0]))
     if source == "cbm":
         return cbm_normals(cbm_planes(model)["direct"])
     raise ValueError(f"unknown normal source {source!r}; choose from {', '.join(NORMAL_SOURCES)}")

@@ -10,7 +10,7 @@ import numpy as np
 
 from cbm.fitting import colour
 from cbm.fitting.errors import CbmError
-from cbm.fitting.io.modelfile import PTM_CHANNELS, Model
+from cbm.fitting.io.modelfile import PTM_CHANNELS, PTM_RGB_CHANNELS, Model
 from cbm.fitting.lights import Light
 from cbm.fitting.models import basis
 from cbm.fitting.models.settings import MAX_EXPONENT, CBMSettings
@@ -38,19 +38,41 @@ def render_ptm(model: Model, lights: list[Light], component: str | Component | N
     if component is not None:
         name = component.value
         raise CbmError(f"PTM has no '{name}' component (only normals); use --model cbm for {name}")
-    return shade_ptm(model.stack(PTM_CHANNELS[:6]), model.stack(PTM_CHANNELS[6:]), lights)
+    return shade_ptm(*ptm_planes(model), lights)
 
 
-def shade_ptm(coeffs: np.ndarray, chroma: np.ndarray, lights: list[Light]) -> np.ndarray:
-    """Sum over lights above the surface of intensity * colour * chroma * ptm_value.
+def ptm_planes(model: Model) -> tuple[np.ndarray, np.ndarray | None]:
+    """A PTM's coefficients and chroma: (H, W, 6) and (H, W, 3) in LRGB form, or (H, W, 3, 6) (a
+    polynomial per colour) and None in RGB form (PTM_FORMAT_RGB)."""
+    model.require("ptm")
+    if model.ptm_form == "lrgb":
+        return model.stack(PTM_CHANNELS[:6]), model.stack(PTM_CHANNELS[6:])
+    return np.stack([model.stack(PTM_RGB_CHANNELS[6 * c : 6 * c + 6]) for c in range(3)], axis=-2), None
 
-    coeffs : (H, W, 6);  chroma : (H, W, 3) -> (H, W, 3) float32 linear.
+
+def ptm_luminance(coeffs: np.ndarray) -> np.ndarray:
+    """The luminance polynomial (H, W, 6) of :func:`ptm_planes`' coefficients: LRGB's own, or the
+    mean of the RGB form's three (what its normals and enhancement views are taken from)."""
+    return coeffs if coeffs.ndim == 3 else coeffs.mean(axis=-2)
+
+
+def ptm_colour(coeffs: np.ndarray, chroma: np.ndarray | None, lu, lv) -> np.ndarray:
+    """(H, W, 3) colour of a PTM at (lu, lv) (scalars or (H, W) arrays): chroma * ptm_value (LRGB)
+    or each colour's ptm_value (RGB)."""
+    if chroma is not None:
+        return ptm_value(coeffs, lu, lv)[..., None] * chroma
+    return ptm_value(coeffs, np.asarray(lu)[..., None], np.asarray(lv)[..., None])
+
+
+def shade_ptm(coeffs: np.ndarray, chroma: np.ndarray | None, lights: list[Light]) -> np.ndarray:
+    """Sum over lights above the surface of intensity * colour * :func:`ptm_colour`.
+
+    coeffs, chroma : as :func:`ptm_planes` -> (H, W, 3) float32 linear.
     """
-    out = np.zeros(chroma.shape, np.float32)
+    out = np.zeros(coeffs.shape[:2] + (3,), np.float32)
     for light in lights:
         if light.above:
-            lu, lv = light.uv
-            out += ptm_value(coeffs, lu, lv)[..., None] * chroma * light.rgb
+            out += ptm_colour(coeffs, chroma, *light.uv) * light.rgb
     return out
 
 
@@ -190,8 +212,7 @@ def render_ptm_normals(model: Model) -> np.ndarray:
     """PTM normals view: RGB = (n + 1) / 2 of :func:`cbm.fitting.models.ptm.ptm_normals`."""
     from cbm.fitting.models.ptm import ptm_normals
 
-    model.require("ptm")
-    return normals_rgb(ptm_normals(model.stack(PTM_CHANNELS[:6])))
+    return normals_rgb(ptm_normals(ptm_luminance(ptm_planes(model)[0])))
 
 
 # --------------------------------------------------------------------------------------------------
