@@ -4,7 +4,8 @@ The .ptm format (HP Labs "PTM file format 1.2"; cross-checked against the open r
 cceh/rti ``rti-builder/ptmlib.c``)::
 
     PTM_1.2                      version line (PTM_1.1 is read too)
-    PTM_FORMAT_LRGB              format line: PTM_FORMAT_LRGB or PTM_FORMAT_RGB (raw payloads)
+    PTM_FORMAT_LRGB              format line: PTM_FORMAT_LRGB or PTM_FORMAT_RGB (raw payloads),
+                                 PTM_FORMAT_JPEG_LRGB or PTM_FORMAT_JPEG_RGB (compressed)
     W H                          width and height: whitespace separated, on one line or two
     s0 s1 s2 s3 s4 s5            6 scales (floats)  } on one line each or split anywhere:
     b0 b1 b2 b3 b4 b5            6 biases (ints)    } the header is read as tokens
@@ -16,6 +17,12 @@ dequantised as ``a = (byte - bias) * scale``.  Rows run bottom to top.  Payloads
 - LRGB 1.2: a block of W*H pixels x 6 coefficient bytes, then a block of W*H x 3 RGB bytes;
 - LRGB 1.1: W*H pixels x 9 bytes (a0..a5, R, G, B) interleaved;
 - RGB: three blocks (R, G, B) of W*H pixels x 6 coefficient bytes; one scale/bias set for all.
+
+The JPEG formats hold the same bytes as one grayscale JPEG per plane (9 for LRGB, 18 for RGB),
+some predicted from others, after more header lines: :mod:`cbm.fitting.io.ptm_jpeg`.  Reading
+one gives the :class:`PTMFile` of the raw format (``format`` LRGB or RGB, ``file_format`` the
+JPEG format line).  Recognised but refused: PTM_FORMAT_LUM, PTM_FORMAT_PTM_LUT,
+PTM_FORMAT_PTM_C_LUT and the JPEG-LS formats (:data:`UNSUPPORTED_FORMATS`).
 
 Quantisation (:func:`quantise`): per coefficient, over all pixels (and channels),
 ``scale = (max - min) / 254`` and the integer ``bias = round(-min / scale)``: every value in
@@ -42,13 +49,18 @@ PTM_SUFFIX = ".ptm"
 FORMAT_LRGB = "PTM_FORMAT_LRGB"
 FORMAT_RGB = "PTM_FORMAT_RGB"
 FORMATS = {"lrgb": FORMAT_LRGB, "rgb": FORMAT_RGB}
+FORMAT_JPEG_LRGB = "PTM_FORMAT_JPEG_LRGB"
+FORMAT_JPEG_RGB = "PTM_FORMAT_JPEG_RGB"
+#: the JPEG-compressed formats and the raw format each decodes to
+JPEG_FORMATS = {FORMAT_JPEG_LRGB: FORMAT_LRGB, FORMAT_JPEG_RGB: FORMAT_RGB}
+READ_FORMATS = (FORMAT_LRGB, FORMAT_RGB, FORMAT_JPEG_LRGB, FORMAT_JPEG_RGB)
 READ_VERSIONS = ("PTM_1.1", "PTM_1.2")
 WRITE_VERSION = "PTM_1.2"
 #: formats of the PTM family that this reader recognises but does not decode
 UNSUPPORTED_FORMATS = {
-    "PTM_FORMAT_LUM": "luminance-only (LUM)",
-    "PTM_FORMAT_JPEG_RGB": "JPEG-compressed",
-    "PTM_FORMAT_JPEG_LRGB": "JPEG-compressed",
+    "PTM_FORMAT_LUM": "luminance, LUM",
+    "PTM_FORMAT_PTM_LUT": "coefficients through a lookup table",
+    "PTM_FORMAT_PTM_C_LUT": "coefficients and colour through a lookup table",
     "PTM_FORMAT_JPEGLS_RGB": "JPEG-LS-compressed",
     "PTM_FORMAT_JPEGLS_LRGB": "JPEG-LS-compressed",
 }
@@ -67,6 +79,8 @@ class PTMFile:
 
     coef_bytes : (H, W, 6) uint8 for LRGB, (H, W, 3, 6) for RGB (channel, coefficient);
     rgb : (H, W, 3) uint8 for LRGB, None for RGB;  scale, bias : (6,) float64.
+    format is FORMAT_LRGB or FORMAT_RGB, what the bytes are; file_format is the format line of a
+    file read that stored them otherwise (PTM_FORMAT_JPEG_LRGB, PTM_FORMAT_JPEG_RGB), else None.
     """
 
     format: str
@@ -75,6 +89,7 @@ class PTMFile:
     bias: np.ndarray
     rgb: np.ndarray | None = None
     version: str = WRITE_VERSION
+    file_format: str | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -116,22 +131,26 @@ def _payload_size(fmt: str, pixels: int) -> int:
     return pixels * (9 if fmt == FORMAT_LRGB else 18)
 
 
-def write_ptm(path: str | Path, ptm: PTMFile) -> None:
-    """Write ``ptm`` as a raw (uncompressed) PTM 1.2 file, atomically."""
+def header_lines(ptm: PTMFile, fmt: str | None = None) -> list[str]:
+    """The header lines every format shares, version to biases (``fmt``: the format line, by
+    default ``ptm.format``)."""
     h, w = ptm.shape
     if not np.array_equal(ptm.bias, np.round(ptm.bias)):
         raise ValueError(f"PTM biases must be whole numbers, got {ptm.bias}")
-    header = "\n".join(
-        [
-            WRITE_VERSION,
-            ptm.format,
-            str(w),
-            str(h),
-            " ".join(_format_float(s) for s in ptm.scale),
-            " ".join(str(int(b)) for b in ptm.bias),
-            "",
-        ]
-    )
+    return [
+        WRITE_VERSION,
+        fmt or ptm.format,
+        str(w),
+        str(h),
+        " ".join(_format_float(s) for s in ptm.scale),
+        " ".join(str(int(b)) for b in ptm.bias),
+    ]
+
+
+def write_ptm(path: str | Path, ptm: PTMFile) -> None:
+    """Write ``ptm`` as a raw (uncompressed) PTM 1.2 file, atomically
+    (:func:`cbm.fitting.io.ptm_jpeg.write_ptm_jpeg` writes the JPEG formats)."""
+    header = "\n".join([*header_lines(ptm), ""])
     if ptm.format == FORMAT_LRGB:
         blocks = [ptm.coef_bytes[::-1], ptm.rgb[::-1]]
     else:
@@ -190,23 +209,25 @@ class _Reader:
             )
         return value
 
-    def end_of_header(self) -> None:
-        """Skip blanks to the end of the bias line: the payload starts after its newline."""
+    def end_of_header(self, last: str = "6 biases") -> None:
+        """Skip blanks to the end of the header's last line (``last`` names what it holds): the
+        payload starts after its newline."""
         data, n = self.data, len(self.data)
         while self.pos < n and data[self.pos] in b" \t\r":
             self.pos += 1
         if self.pos >= n:
             raise self.fail("the file ends after its header: no coefficients; the file is truncated")
         if data[self.pos] != ord("\n"):
-            raise self.fail("more than 6 biases, or no line end after them; the header is damaged")
+            raise self.fail(f"more than {last}, or no line end after them; the header is damaged")
         self.pos += 1
 
 
 def read_ptm(path: str | Path) -> PTMFile:
-    """Read a raw PTM_FORMAT_LRGB or PTM_FORMAT_RGB file (version 1.1 or 1.2).
+    """Read a PTM_FORMAT_LRGB or PTM_FORMAT_RGB file (version 1.1 or 1.2), raw or JPEG-compressed
+    (PTM_FORMAT_JPEG_LRGB, PTM_FORMAT_JPEG_RGB: :mod:`cbm.fitting.io.ptm_jpeg`).
 
     Raises :class:`CbmError` naming the file and the fault for anything else: another format,
-    a damaged header, a truncated or over-long payload.
+    a damaged header, a truncated or over-long payload, an undecodable JPEG plane.
     """
     path = Path(path)
     try:
@@ -222,19 +243,24 @@ def read_ptm(path: str | Path) -> PTMFile:
     if version not in READ_VERSIONS:
         raise r.fail(f"PTM version {version!r} is not supported (this reads {' and '.join(READ_VERSIONS)})")
     fmt = r.line("format")
+    readable = ", ".join(READ_FORMATS[:-1]) + " and " + READ_FORMATS[-1]
     if fmt in UNSUPPORTED_FORMATS:
         raise r.fail(
-            f"{fmt} ({UNSUPPORTED_FORMATS[fmt]}) is not supported; save it from RTIViewer or "
-            f"PTMfitter as {FORMAT_LRGB} or {FORMAT_RGB}"
+            f"{fmt} ({UNSUPPORTED_FORMATS[fmt]}) is not supported: this reads {readable}; "
+            "fit a new PTM from the original photographs (cbm fit CAPTURE.lp) if you have them"
         )
-    if fmt not in (FORMAT_LRGB, FORMAT_RGB):
-        raise r.fail(f"unknown PTM format {fmt[:40]!r}; this reads {FORMAT_LRGB} and {FORMAT_RGB}")
+    if fmt not in READ_FORMATS:
+        raise r.fail(f"unknown PTM format {fmt[:40]!r}; this reads {readable}")
     w = int(r.number("width", int))
     h = int(r.number("height", int))
     if w <= 0 or h <= 0:
         raise r.fail(f"size {w}x{h}: width and height must be positive; the header is damaged")
     scale = np.array([r.number(f"scale {i}", float) for i in range(N_COEFFS)], np.float64)
     bias = np.array([r.number(f"bias {i}", float) for i in range(N_COEFFS)], np.float64)
+    if fmt in JPEG_FORMATS:
+        from cbm.fitting.io.ptm_jpeg import read_jpeg_body
+
+        return read_jpeg_body(r, fmt, w, h, scale, bias, version)
     r.end_of_header()
     need = _payload_size(fmt, w * h)
     have = len(data) - r.pos
