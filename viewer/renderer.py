@@ -17,6 +17,7 @@ import numpy as np
 from cbm.fitting import colour
 from cbm.fitting.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams, blur_weights
 from cbm.fitting.io.modelfile import Model
+from cbm.fitting.models.reference import hsh_max_radius
 from cbm.fitting.models.settings import CBMSettings
 from cbm.fitting.models.views import Mode
 from cbm.viewer.camera import Camera
@@ -151,6 +152,8 @@ class Renderer:
             "u_display_srgb": self._model.color_space == "srgb",
             "u_encode": output is Output.UINT8,
         }
+        if "hsh" in view.mode.models:
+            uniforms["u_hsh_max_radius"] = hsh_max_radius(self._model)
         if "cbm" in view.mode.models:
             uniforms["u_shadow_softness"] = float(self._settings.shadow_softness)
             uniforms["u_light_stereographic"] = self._settings.light_basis == "stereographic"

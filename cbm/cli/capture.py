@@ -158,7 +158,12 @@ def run_info(a: argparse.Namespace) -> int:
         f"{a.model_file}: {w}x{h}, models {', '.join(model.models)}, colour space {model.color_space}, "
         f"format {m.get('format')} v{m.get('version')}"
     )
-    if "ptm_file" in m:
+    if "rti_file" in m:
+        print(
+            f"  imported from {m.get('source')} (HSH .rti, {model.hsh_terms} terms per colour; display space, "
+            "renders as RTIViewer shows it)"
+        )
+    elif "ptm_file" in m:
         print(
             f"  imported from {m.get('source')} ({m['ptm_file']['format']} {m['ptm_file']['version']}; "
             "display space, renders as RTIViewer shows it)"

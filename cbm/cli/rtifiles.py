@@ -1,4 +1,4 @@
-"""Commands for RTI interchange files: export (.ptm, normal maps) and import (.ptm)."""
+"""Commands for RTI interchange files: export (.ptm, .rti, normal maps) and import (.ptm, .rti)."""
 
 from __future__ import annotations
 
@@ -15,28 +15,47 @@ def is_capture(path: Path) -> bool:
     return path.is_dir() or path.suffix.lower() in (".lp", ".json")
 
 
+def rendered_model(source, preferred: str) -> str:
+    """The model whose renders an export is fitted to when --model is not given: ``preferred`` if
+    the source holds it (a capture's photos need none), else PTM, else the first it holds."""
+    models = getattr(source, "models", None)
+    if models is None or preferred in models:
+        return preferred
+    return "ptm" if "ptm" in models else models[0]
+
+
 def run_export(a: argparse.Namespace) -> int:
     from cbm.fitting.io.capture import load_capture
     from cbm.fitting.io.model_loader import load_any_model
     from cbm.fitting.io.ptmfile import write_ptm
+    from cbm.fitting.io.rtifile import write_rti
     from cbm.fitting.models.display_ptm import export_ptm
+    from cbm.fitting.models.display_rti import export_rti
     from cbm.fitting.models.normals import normal_map, write_normal_map
 
     if a.out is None and a.normals is None:
-        raise UsageError("say what to write: -o OUT.ptm, --normals OUT.png|OUT.exr, or both")
+        raise UsageError("say what to write: -o OUT.ptm|OUT.rti, --normals OUT.png|OUT.exr, or both")
     if a.out is not None:
-        require_suffix(a.out, "-o", (".ptm",), "the RTI file must end in .ptm")
+        require_suffix(a.out, "-o", (".ptm", ".rti"), "write an RTI file: OUT.ptm (PTM) or OUT.rti (HSH)")
     if a.normals is not None:
         require_suffix(a.normals, "--normals", NORMAL_SUFFIXES, "write a .png (8-bit) or .exr (float) normal map")
     capture = is_capture(a.source)
     if capture and a.normals is not None:
         raise UsageError(f"--normals needs a model file, not the capture {a.source}; fit it first with cbm fit")
     source = load_capture(a.source) if capture else load_any_model(a.source)
-    if a.out is not None:
-        ptm, report = export_ptm(source, FORMATS[a.ptm_format], a.model)
+    rti = a.out is not None and a.out.suffix.lower() == ".rti"
+    which = a.model or rendered_model(source, "hsh" if rti else "ptm")
+    if a.out is not None and not rti:
+        ptm, report = export_ptm(source, FORMATS[a.ptm_format], which)
         write_ptm(a.out, ptm)
         h, w = ptm.shape
         print(f"wrote {a.out} ({ptm.format}, {w}x{h}, {a.out.stat().st_size / 1e6:.1f} MB)")
+        print("\n".join(report.lines()))
+    elif a.out is not None:
+        hsh, report = export_rti(source, a.hsh_terms, which)
+        write_rti(a.out, hsh)
+        h, w = hsh.shape
+        print(f"wrote {a.out} (HSH, {hsh.terms} terms per colour, {w}x{h}, {a.out.stat().st_size / 1e6:.1f} MB)")
         print("\n".join(report.lines()))
     if a.normals is not None:
         write_normal_map(a.normals, normal_map(source, a.normals_from))
@@ -48,18 +67,21 @@ def run_export(a: argparse.Namespace) -> int:
 
 
 def run_import(a: argparse.Namespace) -> int:
+    from cbm.fitting.io.model_loader import load_any_model, sniff
     from cbm.fitting.io.modelfile import write_model
-    from cbm.fitting.models.display_ptm import read_ptm_model
 
     require_suffix(a.out, "-o", (".exr",), "the model file must end in .exr")
-    model = read_ptm_model(a.ptm_file)
+    if sniff(a.rti_file) == "exr":
+        raise UsageError(f"{a.rti_file} is already a model file (OpenEXR); cbm reads it as it is")
+    model = load_any_model(a.rti_file)
     write_model(a.out, model)
     h, w = model.shape
-    info = model.meta["ptm_file"]
-    print(
-        f"wrote {a.out} ({w}x{h} PTM from {info['format']} {info['version']}, display space: "
-        "renders as RTIViewer shows it)"
-    )
+    if "ptm_file" in model.meta:
+        info = model.meta["ptm_file"]
+        what = f"PTM from {info['format']} {info['version']}"
+    else:
+        what = f"HSH of {model.hsh_terms} terms per colour from an .rti"
+    print(f"wrote {a.out} ({w}x{h} {what}, display space: renders as RTIViewer shows it)")
     for name, value in model.meta.get("errors", {}).get("ptm", {}).items():
         print(f"  {name}: {value:.2f}")
     return 0
@@ -84,7 +106,7 @@ COMMANDS = (
             arg(
                 "source", type=Path, help="model file (.exr), RTI file (.ptm), or a capture (.lp, capture.json, folder)"
             ),
-            out(".ptm file to write", required=False),
+            out(".ptm (PTM) or .rti (HSH) file to write", required=False),
             arg(
                 "--format",
                 dest="ptm_format",
@@ -94,9 +116,17 @@ COMMANDS = (
             ),
             arg(
                 "--model",
-                default="ptm",
+                default=None,
                 choices=MODELS,
-                help="which model's renders the .ptm is fitted to (default ptm)",
+                help="which model's renders the file is fitted to (default: the file's own kind, PTM for "
+                ".ptm and HSH for .rti, where the model has it; else its PTM)",
+            ),
+            arg(
+                "--hsh-terms",
+                type=int,
+                default=9,
+                choices=[4, 9, 16],
+                help=".rti: HSH terms per colour (default 9; RTIViewer reads 4 and 9)",
             ),
             arg("--normals", type=Path, default=None, metavar="OUT.png|OUT.exr", help="normal map to write"),
             arg(
@@ -110,12 +140,17 @@ COMMANDS = (
     ),
     Command(
         "import",
-        "convert an RTI .ptm file to a model file",
-        "Read an HP PTM file (PTM_FORMAT_LRGB or PTM_FORMAT_RGB, raw, version 1.1 or 1.2) and write a "
-        "PTM-only model file.  It stays in display space, so every renderer here shows it as RTIViewer "
-        "does.  cbm relight, render and info also read a .ptm directly.",
-        ("cbm import coin.ptm -o coin.exr", "cbm relight coin.ptm --light 0.5,0.3,0.8 -o lit.png"),
-        (arg("ptm_file", type=Path, help=".ptm file to read"), out("model file to write (.exr)")),
+        "convert an RTI file (.ptm, .rti) to a model file",
+        "Read an HP PTM file (PTM_FORMAT_LRGB or _RGB, raw or JPEG-compressed, version 1.1 or 1.2) or an HSH "
+        ".rti (RTIBuilder's) and write a model file of its one model.  It stays in display space, so every "
+        "renderer here shows it as RTIViewer does.  cbm relight, render, view, info and export also read these "
+        "files directly (recognised by their content, not their name).",
+        (
+            "cbm import coin.ptm -o coin.exr",
+            "cbm import vase.rti -o vase.exr",
+            "cbm relight vase.rti --model hsh --light 0.5,0.3,0.8 -o lit.png",
+        ),
+        (arg("rti_file", type=Path, help=".ptm or .rti file to read"), out("model file to write (.exr)")),
         run_import,
     ),
 )

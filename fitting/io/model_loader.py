@@ -1,18 +1,62 @@
-"""Open any model file the tools read: a cbm model file (.exr) or an RTI .ptm file."""
+"""Open any model file the tools read, recognised by its content: a cbm model file (OpenEXR), an HP
+.ptm, an HSH .rti, or a relight / OpenLIME web-format folder."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from cbm.fitting.errors import CbmError, ModelFileError
 from cbm.fitting.io.modelfile import Model, read_model
-from cbm.fitting.io.ptmfile import PTM_SUFFIX
+
+#: the first bytes of an OpenEXR file
+EXR_MAGIC = b"\x76\x2f\x31\x01"
+#: what each reader is, for messages
+KINDS = "a cbm model file (OpenEXR), an HP .ptm, an HSH .rti, or a relight/OpenLIME folder (info.json)"
+
+
+#: what a file whose content is not recognised is taken for, by its suffix: its reader then says
+#: what is wrong with it (a damaged .ptm is best told so by the .ptm reader)
+SUFFIX_KINDS = {".ptm": "ptm", ".rti": "rti", ".hsh": "rti", ".exr": "exr"}
+
+
+def sniff(path: Path) -> str:
+    """What ``path`` holds, by content: "exr", "ptm", "rti", "relight"; failing that by suffix
+    (:data:`SUFFIX_KINDS`); a CbmError naming what it found otherwise."""
+    if path.is_dir():
+        if (path / "info.json").is_file():
+            return "relight"
+        raise CbmError(f"{path}: a folder without info.json; cbm opens {KINDS}")
+    if not path.is_file():
+        raise CbmError(f"{path}: file not found")
+    with open(path, "rb") as f:
+        head = f.read(64)
+    if head.startswith(EXR_MAGIC):
+        return "exr"
+    if head.startswith(b"PTM_1."):
+        return "ptm"
+    if head.startswith(b"#HSH") or head.lstrip(b"#").startswith(b"HSH"):
+        return "rti"
+    if path.name == "info.json":
+        return "relight"
+    if path.suffix.lower() in SUFFIX_KINDS:
+        return SUFFIX_KINDS[path.suffix.lower()]
+    shown = head[:16].decode("ascii", "replace").encode("unicode_escape").decode()
+    raise CbmError(f"{path}: not a file cbm reads (it starts with '{shown}'); cbm opens {KINDS}")
 
 
 def load_any_model(path: str | Path) -> Model:
-    """A model from a cbm model file (.exr) or an RTI .ptm file, by the file's suffix."""
+    """A model from any file or folder :func:`sniff` recognises (``.ptm``, ``.rti`` as display-space
+    models that render as RTIViewer shows them)."""
     path = Path(path)
-    if path.suffix.lower() == PTM_SUFFIX:
+    kind = sniff(path)
+    if kind == "ptm":
         from cbm.fitting.models.display_ptm import read_ptm_model
 
         return read_ptm_model(path)
+    if kind == "rti":
+        from cbm.fitting.models.display_rti import read_rti_model
+
+        return read_rti_model(path)
+    if kind == "relight":
+        raise ModelFileError(f"{path}: a relight/OpenLIME web-format folder; cbm does not read that format yet")
     return read_model(path)

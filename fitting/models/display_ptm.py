@@ -96,7 +96,7 @@ class Error8:
         return f"RMS {self.rms:.2f}, max {self.max:.1f}"
 
 
-class _ErrorSum:
+class ErrorSum:
     def __init__(self):
         self.sse, self.count, self.max = 0.0, 0, 0.0
 
@@ -150,7 +150,7 @@ def fit_display(bands: Iterator[Band], directions: np.ndarray, shape: tuple[int,
     lrgb = fmt == FORMAT_LRGB
     coeffs = np.empty((h, w, N_COEFFS) if lrgb else (h, w, 3, N_COEFFS), np.float32)
     chroma = np.empty((h, w, 3), np.float32) if lrgb else None
-    err = _ErrorSum()
+    err = ErrorSum()
     for (r0, r1), values, valid in bands:
         n = values.shape[0]
         flat = values.reshape(n, -1, 3)
@@ -303,7 +303,7 @@ def export_ptm(source: Model | Capture, fmt: str = FORMAT_LRGB, which: str = "pt
 
 def _render_error(ptm: PTMFile, fit: DisplayFit) -> Error8:
     """Quantised ``ptm`` against the unquantised ``fit`` rendered at :func:`check_directions`."""
-    err = _ErrorSum()
+    err = ErrorSum()
     h, w = ptm.shape
     coeffs, chroma = ptm.coeffs, ptm.chroma
     step = tile_rows(1, w)

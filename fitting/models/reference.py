@@ -237,15 +237,30 @@ def hsh_coeffs(model: Model) -> np.ndarray:
     return np.stack([model.stack([f"hsh.{c}.c{i}" for i in range(n)]) for c in "RGB"], axis=-2)
 
 
+def hsh_max_radius(model: Model) -> float:
+    """The largest |(lu, lv)| the model's HSH is evaluated at: sin of its ``meta["hsh"]["max_zenith"]``
+    (RTIViewer limits the zenith angle of an imported .rti's light), 1 for no limit."""
+    zenith = (model.meta.get("hsh") or {}).get("max_zenith")
+    return 1.0 if zenith is None else float(np.sin(zenith))
+
+
+def limit_zenith(lu: float, lv: float, max_radius: float) -> tuple[float, float]:
+    """(lu, lv) moved toward the pole so that its radius is at most ``max_radius`` (same azimuth)."""
+    r = float(np.hypot(lu, lv))
+    return (lu, lv) if r <= max_radius else (lu * max_radius / r, lv * max_radius / r)
+
+
 def render_hsh(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
-    """Sum over lights above the surface of intensity * colour * hsh_value.  (H, W, 3) float32."""
+    """Sum over lights above the surface of intensity * colour * hsh_value, each light's zenith
+    angle limited as :func:`hsh_max_radius` says.  (H, W, 3) float32."""
     if component is not None:
         raise CbmError(f"HSH has no '{Component(component).value}' component; render it whole")
     coeffs = hsh_coeffs(model)
+    r = hsh_max_radius(model)
     out = np.zeros(coeffs.shape[:-1], np.float32)
     for light in lights:
         if light.above:
-            out += hsh_value(coeffs, *light.uv) * light.rgb
+            out += hsh_value(coeffs, *limit_zenith(*light.uv, r)) * light.rgb
     return out
 
 

@@ -42,9 +42,16 @@ vec3 hsh_value(HshTexel t, vec3 l) {
     return max(v, 0.0);
 }
 
-// Add one light, l = (lu, lv, lz) in the tangent frame, to sum.
+uniform float u_hsh_max_radius;  // largest |(lu, lv)| evaluated (hsh_max_radius): RTIViewer's zenith limit
+
+// Add one light, l = (lu, lv, lz) in the tangent frame, to sum; its zenith angle limited (limit_zenith).
 void hsh_light(HshTexel t, vec3 l, vec3 rgb, inout vec3 sum) {
     if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
+    float r = length(l.xy);
+    if (r > u_hsh_max_radius) {
+        l.xy *= u_hsh_max_radius / r;
+        l.z = sqrt(max(1.0 - dot(l.xy, l.xy), 0.0));
+    }
     sum += rgb * hsh_value(t, l);
 }
 
