@@ -21,7 +21,7 @@ from cbm.fitting.io.capture import Capture, lp_text, read_spec
 from cbm.fitting.io.modelfile import Model
 from cbm.fitting.lights import Light, make_light
 from cbm.fitting.metrics import ErrorStats, error_stats, highlight_recall, sharpness, ssim
-from cbm.fitting.models import hsh, ptm
+from cbm.fitting.models import hsh, ptm, rbf
 from cbm.fitting.models.cbm.fit import CBMOptions, fit_cbm
 from cbm.fitting.models.reference import render
 from cbm.fitting.models.settings import GLOBAL_MODELS
@@ -38,6 +38,7 @@ class FitOptions:
     models: tuple[str, ...] = DEFAULT_MODELS
     rows: int | None = None  # tile height; None: about 4 MB per tile (capture.TILE_BYTES)
     hsh_terms: int = hsh.DEFAULT_TERMS
+    rbf_planes: int = rbf.DEFAULT_PLANES
     progress: bool | None = None
     cbm: CBMOptions = field(default_factory=CBMOptions)
 
@@ -63,6 +64,7 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
     report = FitReport()
     extra: dict = {}
     meta_cbm: dict = {}
+    extra_meta: dict = {}
     # the first fit after an install compiles the kernels: say so, or the bar seems stuck
     with kernels.compile_notice(sys.stderr.isatty() if options.progress is None else bool(options.progress)):
         for name in options.models:
@@ -78,6 +80,11 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
                 fit = hsh.fit_hsh(capture, options.hsh_terms, options.rows, options.progress)
                 channels.update(fit.channels())
                 report.rmse[name] = fit.rmse
+            elif name == "rbf":
+                fit = rbf.fit_rbf(capture, options.rbf_planes, rows=options.rows, progress=options.progress)
+                channels.update(fit.channels())
+                extra_meta["rbf"] = fit.basis.meta()
+                report.rmse[name] = fit.rmse
             elif name == "cbm":
                 cbm_opts = replace(options.cbm, rows=options.rows, progress=options.progress)
                 fit = fit_cbm(capture, cbm_opts)
@@ -90,6 +97,7 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
     report.peak_mb = peak_rss_mb()
     meta = {
         **({"cbm": meta_cbm} if "cbm" in options.models else {}),
+        **extra_meta,
         "color_space": capture.color_space,
         "source": str(capture.spec.source),
         "scale": capture.scale,

@@ -137,6 +137,26 @@ def test_hsh_matches_twin(renderer, random_model, two_lights, terms):
     _close(gpu(renderer, model, two_lights, "hsh"), want)
 
 
+@pytest.mark.parametrize("planes", [3, 10])
+def test_rbf_matches_twin(renderer, random_model, two_lights, hemisphere_lights, planes):
+    from cbm.fitting.models.rbf import RBFBasis, rbf_channels
+    from cbm.fitting.models.reference import render_rbf
+
+    model = random_model(seed=12)
+    rng = np.random.default_rng(planes)
+    h, w = model.shape
+    lights = hemisphere_lights(25)
+    comps = np.linalg.qr(rng.normal(size=(75, planes)))[0].T.reshape(planes, 25, 3)
+    basis = RBFBasis(lights, rng.uniform(0.0, 0.4, (25, 3)), comps * 3.0, sigma=0.3)
+    model.meta["rbf"] = basis.meta()
+    for p, name in enumerate(rbf_channels(planes)):
+        model.channels[name] = rng.normal(0, 0.3, (h, w)).astype(np.float32)
+    assert model.rbf_planes == planes
+    want = render_rbf(model, two_lights)
+    assert (render_rbf(model, two_lights[:1]) == 0).any() and want.max() > 0.3  # the clamp at 0 acts
+    _close(gpu(renderer, model, two_lights, "rbf"), want)
+
+
 @pytest.mark.parametrize("which", ["ptm", "cbm"])
 def test_several_lights_add(renderer, which, random_model):
     model = random_model(seed=6)

@@ -56,6 +56,8 @@ class Variant:
     enhance: Enhance | None = None
     hsh_terms: int = HSH_TERM_COUNTS[-1]
     ptm_rgb: bool = False
+    rbf_planes: int = 18
+    rbf_lights: int = 49
 
     def __post_init__(self) -> None:
         if self.enhance is not None:
@@ -84,6 +86,7 @@ class Variant:
         enhance: Enhance | None = None,
         hsh_terms: int = HSH_TERM_COUNTS[-1],
         ptm_rgb: bool = False,
+        rbf_shape: tuple[int, int] = (18, 49),
     ) -> Variant:
         """The variant for a model file; a model's forms only matter (and only count) where it is shown."""
         enhance = enhance if enhance in FRAGMENT_ENHANCEMENTS else None
@@ -94,6 +97,8 @@ class Variant:
             forms.update(hsh_terms=hsh_terms)
         if "ptm" in mode.models:
             forms.update(ptm_rgb=ptm_rgb)
+        if "rbf" in mode.models:
+            forms.update(rbf_planes=rbf_shape[0], rbf_lights=rbf_shape[1])
         return cls(mode, component, enhance=enhance, **forms)
 
     @classmethod
@@ -131,8 +136,13 @@ class Variant:
 
     @property
     def values(self) -> dict[str, object]:
-        """#defines with a value: HSH's terms per colour where HSH is shown."""
-        return {"HSH_TERMS": self.hsh_terms} if "hsh" in self.mode.models else {}
+        """#defines with a value: HSH's terms per colour, RBF's components and lights, where shown."""
+        out: dict[str, object] = {}
+        if "hsh" in self.mode.models:
+            out["HSH_TERMS"] = self.hsh_terms
+        if "rbf" in self.mode.models:
+            out.update(RBF_PLANES=self.rbf_planes, RBF_LIGHTS=self.rbf_lights)
+        return out
 
     @property
     def label(self) -> str:

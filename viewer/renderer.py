@@ -145,6 +145,7 @@ class Renderer:
             view.enhance,
             self._model.hsh_terms or 16,
             self._model.ptm_form == "rgb",
+            self._textures.rbf_shape,
         )
         self._textures.set_filter(view.filter)
         uniforms: dict[str, object] = {
@@ -154,6 +155,8 @@ class Renderer:
         }
         if "hsh" in view.mode.models:
             uniforms["u_hsh_max_radius"] = hsh_max_radius(self._model)
+        if "rbf" in view.mode.models:
+            uniforms["u_rbf_sigma"] = float(self._textures.rbf_sigma)
         if "cbm" in view.mode.models:
             uniforms["u_shadow_softness"] = float(self._settings.shadow_softness)
             uniforms["u_light_stereographic"] = self._settings.light_basis == "stereographic"

@@ -51,15 +51,33 @@ class ModelTextures:
             for name, slots in TEXTURES[m]
             if any(c in model.channels for c in slots if c)  # an HSH of fewer terms has no higher textures
         }
+        #: RBF: (components, capture lights) and sigma of the basis texture ``rbf_basis``
+        self.rbf_shape, self.rbf_sigma = (18, 49), 0.125
+        if "rbf" in self.models:
+            self.textures["rbf_basis"] = self._rbf_basis(ctx, model)
         self._filter = Filter.NEAREST
         self._mipmapped = False
+
+    def _rbf_basis(self, ctx: moderngl.Context, model: Model) -> moderngl.Texture:
+        """The RBF's shared basis as an RGB32F texture: a column per capture light; row 0 its
+        direction, row 1 the mean, row 2 + p component p (read by texelFetch in rbf.glsl)."""
+        from cbm.fitting.models.rbf import RBFBasis
+
+        rbf = RBFBasis.from_meta(model.meta)
+        n = len(rbf.lights)
+        rows = np.concatenate([rbf.lights[None], rbf.mean[None], rbf.components]).astype(np.float32)
+        tex = ctx.texture((n, rbf.planes + 2), 3, np.ascontiguousarray(rows).tobytes(), dtype="f4")
+        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self.rbf_shape, self.rbf_sigma = (rbf.planes, n), rbf.sigma
+        return tex
 
     def set_filter(self, filt: Filter) -> None:
         """Switch every texture to ``filt`` (mipmaps are built the first time LINEAR is asked for)."""
         if filt is self._filter:
             return
+        coefficients = [tex for name, tex in self.textures.items() if name != "rbf_basis"]  # read by texelFetch
         if filt is Filter.LINEAR and not self._mipmapped:
-            for tex in self.textures.values():
+            for tex in coefficients:
                 tex.build_mipmaps()
             self._mipmapped = True
         mode = (
@@ -67,7 +85,7 @@ class ModelTextures:
             if filt is Filter.LINEAR
             else (moderngl.NEAREST, moderngl.NEAREST)
         )
-        for tex in self.textures.values():
+        for tex in coefficients:
             tex.filter = mode
         self._filter = filt
 

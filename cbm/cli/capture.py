@@ -59,7 +59,14 @@ def run_fit(a: argparse.Namespace) -> int:
         global_alternatives=a.global_alternatives,
     )
     model, report = fit_capture(
-        cap, FitOptions(models=a.models or DEFAULT_MODELS, rows=a.tile_rows, hsh_terms=a.hsh_terms, cbm=cbm_opts)
+        cap,
+        FitOptions(
+            models=a.models or DEFAULT_MODELS,
+            rows=a.tile_rows,
+            hsh_terms=a.hsh_terms,
+            rbf_planes=a.rbf_planes,
+            cbm=cbm_opts,
+        ),
     )
     model.meta["fit"]["scale"] = a.scale
     write_model(a.out, model, a.precision)
@@ -300,7 +307,7 @@ COMMANDS = (
                 "--models",
                 type=model_list,
                 default=None,
-                help="comma-separated models to fit, of ptm, hsh, cbm (default ptm,cbm)",
+                help="comma-separated models to fit, of ptm, hsh, rbf, cbm (default ptm,cbm)",
             ),
             arg(
                 "--hsh-terms",
@@ -308,6 +315,12 @@ COMMANDS = (
                 default=9,
                 choices=[4, 9, 16],
                 help="HSH terms per colour: 4, 9 (default, order 2) or 16",
+            ),
+            arg(
+                "--rbf-planes",
+                type=int,
+                default=18,
+                help="RBF: principal components kept per pixel (default 18; a multiple of 3 for relight's format)",
             ),
             SCALE,
             arg(

@@ -54,6 +54,10 @@ def hsh_channels(terms: int) -> tuple[str, ...]:
     return tuple(f"hsh.{c}.c{i}" for c in "RGB" for i in range(terms))
 
 
+#: RBF (a PCA of the samples, interpolated over the lights): per pixel the coefficients ``rbf.c0`` ..
+#: of at most this many components; the shared basis is in the metadata (``meta["rbf"]``)
+RBF_MAX_PLANES = 48
+
 MODEL_CHANNELS = {"ptm": PTM_CHANNELS, "cbm": CBM_CHANNELS}
 
 #: model -> ordered (texture name, 4 channel names or None); the shaders' sampler order
@@ -85,6 +89,8 @@ TEXTURES: dict[str, tuple[tuple[str, tuple[str | None, ...]], ...]] = {
         ("cbm_global_rgb", ("cbm.global.R", "cbm.global.G", "cbm.global.B", None)),
         ("cbm_spec_rgb", ("cbm.spec.R", "cbm.spec.G", "cbm.spec.B", None)),
     ),
+    # four components a texture; the basis they weight is uploaded from the metadata (viewer/textures.py)
+    "rbf": tuple((f"rbf_c{k}", tuple(f"rbf.c{4 * k + i}" for i in range(4))) for k in range(RBF_MAX_PLANES // 4)),
     # four terms of one colour a texture; a file with fewer than 16 terms leaves the rest out (zero)
     "hsh": tuple((f"hsh_{c}{k}", tuple(f"hsh.{c}.c{4 * k + i}" for i in range(4))) for c in "RGB" for k in range(4)),
 }
@@ -105,7 +111,19 @@ class Model:
             held.insert(0, "ptm")
         if self.hsh_terms:
             held.append("hsh")
+        if self.rbf_planes:
+            held.append("rbf")
         return held
+
+    @property
+    def rbf_planes(self) -> int:
+        """Components of the RBF this model holds (its channels ``rbf.c0`` .. and ``meta["rbf"]``), 0 for none."""
+        if "rbf" not in self.meta:
+            return 0
+        n = 0
+        while f"rbf.c{n}" in self.channels:
+            n += 1
+        return n
 
     @property
     def ptm_form(self) -> str | None:

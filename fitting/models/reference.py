@@ -264,7 +264,37 @@ def render_hsh(model: Model, lights: list[Light], component: str | Component | N
     return out
 
 
-RENDERERS = {"ptm": render_ptm, "cbm": render_cbm, "hsh": render_hsh}
+# --------------------------------------------------------------------------------------------------
+# RBF: a PCA of the samples, its basis interpolated over the capture's lights
+
+
+def rbf_value(coeffs: np.ndarray, mean: np.ndarray, components: np.ndarray) -> np.ndarray:
+    """max(0, m(L) + sum_p c_p E_p(L)) per colour (:mod:`cbm.fitting.models.rbf`).
+
+    coeffs : (..., P);  mean : (3,) m(L);  components : (P, 3) E(L) -> (..., 3)
+    """
+    return np.maximum(mean.astype(np.float32) + coeffs @ components.astype(np.float32), 0.0)
+
+
+def render_rbf(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
+    """Sum over lights above the surface of intensity * colour * rbf_value at the light.  (H, W, 3)."""
+    from cbm.fitting.models.rbf import RBFBasis, rbf_channels
+
+    if component is not None:
+        raise CbmError(f"RBF has no '{Component(component).value}' component; render it whole")
+    model.require("rbf")
+    rbf = RBFBasis.from_meta(model.meta)
+    coeffs = model.stack(rbf_channels(model.rbf_planes))
+    if coeffs.shape[-1] != rbf.planes:
+        raise CbmError(f"{model.path or 'model'}: {coeffs.shape[-1]} RBF channels for {rbf.planes} components; refit")
+    out = np.zeros(coeffs.shape[:2] + (3,), np.float32)
+    for light in lights:
+        if light.above:
+            out += rbf_value(coeffs, *rbf.at(light.direction)) * light.rgb
+    return out
+
+
+RENDERERS = {"ptm": render_ptm, "cbm": render_cbm, "hsh": render_hsh, "rbf": render_rbf}
 
 
 def render(model: Model, which: str, lights: list[Light], **options) -> np.ndarray:

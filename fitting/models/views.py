@@ -9,7 +9,7 @@ from __future__ import annotations
 from enum import Enum
 
 #: the fitted models a model file can hold, by the names a user types
-MODELS = ("ptm", "hsh", "cbm")
+MODELS = ("ptm", "hsh", "rbf", "cbm")
 
 
 class Mode(Enum):
@@ -20,16 +20,18 @@ class Mode(Enum):
     SPLIT = "split"
     DIFF = "diff"
     HSH = "hsh"
+    RBF = "rbf"
 
     @property
     def models(self) -> tuple[str, ...]:
         """The fitted models this mode reads."""
-        return {Mode.CBM: ("cbm",), Mode.PTM: ("ptm",), Mode.HSH: ("hsh",)}.get(self, ("ptm", "cbm"))
+        single = {Mode.CBM: ("cbm",), Mode.PTM: ("ptm",), Mode.HSH: ("hsh",), Mode.RBF: ("rbf",)}
+        return single.get(self, ("ptm", "cbm"))
 
     @property
     def components(self) -> tuple[Component | None, ...]:
         """Component views available: every CBM term; anything showing PTM has only normals; HSH none."""
-        if self is Mode.HSH:
+        if self in (Mode.HSH, Mode.RBF):
             return (None,)
         return (None, *Component) if self is Mode.CBM else (None, Component.NORMALS)
 

@@ -22,6 +22,7 @@ class Action(Enum):
     MODE_SPLIT = "split: PTM left, CBM right"
     MODE_DIFF = "diff: heat map of |CBM - PTM|"
     MODE_HSH = "HSH"
+    MODE_RBF = "RBF"
     NEXT_COMPONENT = "next component (direct, global, shadow, specular, normals)"
     NEXT_IC = "independent components of the view: off, IC 1, IC 2, IC 3"
     SCREENSHOT = "screenshot of the view"
@@ -60,6 +61,7 @@ KEYS: tuple[KeyBinding, ...] = (
     KeyBinding(("_3",), "3", Action.MODE_SPLIT),
     KeyBinding(("_4",), "4", Action.MODE_DIFF),
     KeyBinding(("_5",), "5", Action.MODE_HSH),
+    KeyBinding(("_6",), "6", Action.MODE_RBF),
     KeyBinding(("c",), "C", Action.NEXT_COMPONENT),
     KeyBinding(("i",), "I", Action.NEXT_IC),
     KeyBinding(("s", "f12"), "S / F12", Action.SCREENSHOT),
@@ -123,6 +125,7 @@ def apply_action(state: ViewerState, action: Action) -> None:
         Action.MODE_SPLIT: Mode.SPLIT,
         Action.MODE_DIFF: Mode.DIFF,
         Action.MODE_HSH: Mode.HSH,
+        Action.MODE_RBF: Mode.RBF,
     }
     if action in modes:
         st.set_mode(state, modes[action])

@@ -31,7 +31,14 @@ from cbm.viewer.ui.state import DragKind, DragTarget, Geometry, Level, ViewerSta
 
 ERROR_COLOUR = ImVec4(1.0, 0.45, 0.4, 1.0)
 INFO_COLOUR = ImVec4(0.6, 0.85, 1.0, 1.0)
-MODE_LABELS = {Mode.CBM: "CBM", Mode.PTM: "PTM", Mode.SPLIT: "Split", Mode.DIFF: "Diff", Mode.HSH: "HSH"}
+MODE_LABELS = {
+    Mode.CBM: "CBM",
+    Mode.PTM: "PTM",
+    Mode.SPLIT: "Split",
+    Mode.DIFF: "Diff",
+    Mode.HSH: "HSH",
+    Mode.RBF: "RBF",
+}
 ENHANCE_LABELS = {
     None: "none",
     Enhance.SPECULAR: "specular enhancement",
@@ -168,7 +175,7 @@ def _path_opener(
 
 
 def view_panel(state: ViewerState) -> None:
-    """Mode (CBM, PTM, split, diff, HSH), component, exposure, filtering."""
+    """Mode (CBM, PTM, split, diff, HSH, RBF), component, exposure, filtering."""
     if not imgui.collapsing_header("View", imgui.TreeNodeFlags_.default_open):
         return
     available = state.available_modes()
