@@ -149,7 +149,7 @@ def test_rbf_matches_twin(renderer, random_model, two_lights, hemisphere_lights,
     comps = np.linalg.qr(rng.normal(size=(75, planes)))[0].T.reshape(planes, 25, 3)
     basis = RBFBasis(lights, rng.uniform(0.0, 0.4, (25, 3)), comps * 3.0, sigma=0.3)
     model.meta["rbf"] = basis.meta()
-    for p, name in enumerate(rbf_channels(planes)):
+    for name in rbf_channels(planes):
         model.channels[name] = rng.normal(0, 0.3, (h, w)).astype(np.float32)
     assert model.rbf_planes == planes
     want = render_rbf(model, two_lights)
