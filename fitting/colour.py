@@ -40,6 +40,12 @@ def encode(v: np.ndarray, color_space: str = "srgb") -> np.ndarray:
     return linear_to_srgb(v) if color_space == "srgb" else np.clip(np.asarray(v, FLOAT), 0.0, 1.0)
 
 
+def decode_display(v: np.ndarray, color_space: str = "srgb") -> np.ndarray:
+    """A model's value fitted to display values -> linear radiance: sRGB-decoded (after a clip at
+    1, the brightest display value) in an sRGB capture, unchanged in a linear one."""
+    return srgb_to_linear(np.minimum(v, 1.0)) if color_space == "srgb" else np.asarray(v, FLOAT)
+
+
 def to_uint8(v: np.ndarray, color_space: str = "srgb") -> np.ndarray:
     """Linear float -> 8-bit in the given colour space, rounded to nearest."""
     return quantize(v, np.uint8, color_space)

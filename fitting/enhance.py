@@ -35,6 +35,7 @@ from cbm.fitting.models.reference import (
     ptm_luminance,
     ptm_planes,
     shade_ptm,
+    to_linear,
 )
 from cbm.fitting.models.settings import CBMSettings
 
@@ -191,9 +192,11 @@ def render_enhanced(
         n = cbm_normals(p["direct"])
         return _specular_sum(n, cbm_albedo(p, CBMSettings.from_meta(model.meta), n), lights, params)
     coeffs, chroma = ptm_planes(model)
+    linear = to_linear(model, "ptm")
     n = ptm_normals(ptm_luminance(coeffs))
     if enhance is Enhance.SPECULAR:
-        return _specular_sum(n, ptm_albedo(coeffs, chroma, n), lights, params)
+        albedo = ptm_albedo(coeffs, chroma, n)
+        return _specular_sum(n, albedo if linear is None else linear(albedo), lights, params)
     # the RGB form: each colour's polynomial gains about the luminance's maximum
     lu0, lv0 = (n[..., k] if chroma is not None else n[..., k, None] for k in (0, 1))
-    return shade_ptm(diffuse_gain_coeffs(coeffs, lu0, lv0, params.gain), chroma, lights)
+    return shade_ptm(diffuse_gain_coeffs(coeffs, lu0, lv0, params.gain), chroma, lights, linear)

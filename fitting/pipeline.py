@@ -7,6 +7,7 @@ compares with its photos.
 
 from __future__ import annotations
 
+import functools
 import resource
 import sys
 import time
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cbm.fitting import colour
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.atomic import write_text
 from cbm.fitting.io.capture import Capture, lp_text, read_spec
@@ -31,6 +33,10 @@ from cbm.fitting.numerics import kernels
 #: the models ``cbm fit`` can fit, and those it fits unless told (``--models``)
 AVAILABLE_MODELS = MODELS
 DEFAULT_MODELS = ("ptm", "cbm")
+#: the space each basis is fitted in by default: linear radiance, or the stored (display) values as
+#: RTI tools fit them; the CBM is always linear (its separation adds light).  docs/results.md measures it
+DEFAULT_SPACES = {"ptm": "linear", "hsh": "linear", "rbf": "linear"}
+FIT_SPACES = ("linear", "display")
 
 
 @dataclass(frozen=True)
@@ -39,6 +45,7 @@ class FitOptions:
     rows: int | None = None  # tile height; None: about 4 MB per tile (capture.TILE_BYTES)
     hsh_terms: int = hsh.DEFAULT_TERMS
     rbf_planes: int = rbf.DEFAULT_PLANES
+    space: str | None = None  # linear or display for ptm, hsh, rbf; None: DEFAULT_SPACES
     progress: bool | None = None
     cbm: CBMOptions = field(default_factory=CBMOptions)
 
@@ -60,6 +67,8 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
     unknown = [m for m in options.models if m not in AVAILABLE_MODELS]
     if unknown:
         raise CbmError(f"--models: unknown model {', '.join(unknown)}; choose from {', '.join(AVAILABLE_MODELS)}")
+    if options.space is not None and options.space not in FIT_SPACES:
+        raise CbmError(f"--space {options.space}: choose from {', '.join(FIT_SPACES)}")
     channels: dict[str, np.ndarray] = {}
     report = FitReport()
     extra: dict = {}
@@ -69,21 +78,27 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
     with kernels.compile_notice(sys.stderr.isatty() if options.progress is None else bool(options.progress)):
         for name in options.models:
             t0 = time.perf_counter()
+            space = options.space or DEFAULT_SPACES.get(name, "linear")
+            encode = None if space == "linear" else functools.partial(colour.encode, color_space=capture.color_space)
+            if name != "cbm":
+                extra_meta[name] = {"space": space}
             if name == "ptm":
-                fit = ptm.fit_ptm(capture, options.rows, options.progress)
+                fit = ptm.fit_ptm(capture, options.rows, options.progress, encode)
                 channels.update(fit.channels())
                 normals = ptm.ptm_normals(fit.coeffs)
                 for i, c in enumerate("xyz"):
                     channels[f"ptm.normal.{c}"] = normals[..., i]
                 report.rmse[name] = fit.rmse
             elif name == "hsh":
-                fit = hsh.fit_hsh(capture, options.hsh_terms, options.rows, options.progress)
+                fit = hsh.fit_hsh(capture, options.hsh_terms, options.rows, options.progress, encode)
                 channels.update(fit.channels())
                 report.rmse[name] = fit.rmse
             elif name == "rbf":
-                fit = rbf.fit_rbf(capture, options.rbf_planes, rows=options.rows, progress=options.progress)
+                fit = rbf.fit_rbf(
+                    capture, options.rbf_planes, rows=options.rows, progress=options.progress, encode=encode
+                )
                 channels.update(fit.channels())
-                extra_meta["rbf"] = fit.basis.meta()
+                extra_meta["rbf"].update(fit.basis.meta())
                 report.rmse[name] = fit.rmse
             elif name == "cbm":
                 cbm_opts = replace(options.cbm, rows=options.rows, progress=options.progress)
@@ -191,6 +206,8 @@ def evaluate_heldout(
     for m in models:
         pairs = list(zip(renders[m], tile.full))
         measures[m] = {
+            # PSNR as the field reports it: the mean over the held-out photos of each one's PSNR
+            "psnr_mean": float(np.mean([s.psnr for s in per_light[m]])),
             "sharpness_ratio": float(np.mean([sharpness(r, cs) / max(sharpness(p, cs), 1e-9) for r, p in pairs])),
             "ssim": float(np.mean([ssim(r, p, cs) for r, p in pairs])),
             "highlight_recall": float(np.mean([highlight_recall(r, p, cs) for r, p in pairs])),
@@ -290,7 +307,7 @@ def global_view(model: Model, global_model: str) -> Model | None:
 def format_table(result: HeldoutResult, title: str = "") -> str:
     """The held-out error table (8-bit units), one row per model, and the truth measures."""
     head = (
-        f"{'model':<6} {'RMSE':>6} {'PSNR':>6} {'mean':>6} {'Q25':>6} {'median':>6} {'Q75':>6} {'P99':>6} "
+        f"{'model':<6} {'RMSE':>6} {'PSNR':>6} {'mPSNR':>6} {'mean':>6} {'Q25':>6} {'median':>6} {'Q75':>6} {'P99':>6} "
         f"{'outliers':>8} {'>25':>6} {'sharp':>6} {'SSIM':>6} {'hilite':>6}"
     )
     lines = [title] if title else []
@@ -298,12 +315,14 @@ def format_table(result: HeldoutResult, title: str = "") -> str:
     for m, s in result.overall.items():
         x = result.measures.get(m, {})
         lines.append(
-            f"{m:<6} {s.rmse:6.2f} {s.psnr:6.2f} {s.mean:6.2f} {s.q25:6.2f} {s.median:6.2f} "
+            f"{m:<6} {s.rmse:6.2f} {s.psnr:6.2f} {x.get('psnr_mean', np.nan):6.2f} "
+            f"{s.mean:6.2f} {s.q25:6.2f} {s.median:6.2f} "
             f"{s.q75:6.2f} {s.p99:6.2f} {100 * s.outliers:7.2f}% {100 * s.gross:5.2f}% "
             f"{x.get('sharpness_ratio', np.nan):6.2f} "
             f"{x.get('ssim', np.nan):6.3f} {x.get('highlight_recall', np.nan):6.2f}"
         )
     lines.append(
+        "PSNR: of all photos pooled; mPSNR: the mean of each photo's PSNR (as RTI papers report it);\n"
         "outliers: beyond the box plot's whisker (Q3 + 1.5 IQR, Fig. 3.11); >25: off by more than 25 levels;\n"
         "sharp: mean gradient of render / photo; hilite: share of the photo's highlights the render shows"
     )

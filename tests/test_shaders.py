@@ -366,4 +366,6 @@ def test_colour_twins(twin):
     h, w = TWIN_SHAPE
     v = np.linspace(-0.2, 1.2, h * w * 4, dtype=np.float32).reshape(h, w, 4)
     _close(twin("linear_to_srgb", v)[..., :3], colour.linear_to_srgb(v[..., :3]))
+    # decode_display's sRGB branch (clipped to [0, 1] as the GLSL clamps)
+    _close(twin("srgb_to_linear", v)[..., :3], colour.decode_display(np.clip(v[..., :3], 0, 1), "srgb"))
     _close(twin("heat_value", v)[..., :3], heat_value(v[..., 0]))

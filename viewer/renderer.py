@@ -17,7 +17,7 @@ import numpy as np
 from cbm.fitting import colour
 from cbm.fitting.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams, blur_weights
 from cbm.fitting.io.modelfile import Model
-from cbm.fitting.models.reference import hsh_max_radius
+from cbm.fitting.models.reference import fit_space, hsh_max_radius
 from cbm.fitting.models.settings import CBMSettings
 from cbm.fitting.models.views import Mode
 from cbm.viewer.camera import Camera
@@ -153,6 +153,9 @@ class Renderer:
             "u_display_srgb": self._model.color_space == "srgb",
             "u_encode": output is Output.UINT8,
         }
+        for m in view.mode.models:
+            if m != "cbm":
+                uniforms[f"u_{m}_display"] = fit_space(self._model, m) == "display"
         if "hsh" in view.mode.models:
             uniforms["u_hsh_max_radius"] = hsh_max_radius(self._model)
         if "rbf" in view.mode.models:

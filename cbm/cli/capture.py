@@ -65,6 +65,7 @@ def run_fit(a: argparse.Namespace) -> int:
             rows=a.tile_rows,
             hsh_terms=a.hsh_terms,
             rbf_planes=a.rbf_planes,
+            space=a.space,
             cbm=cbm_opts,
         ),
     )
@@ -315,6 +316,13 @@ COMMANDS = (
                 default=9,
                 choices=[4, 9, 16],
                 help="HSH terms per colour: 4, 9 (default, order 2) or 16",
+            ),
+            arg(
+                "--space",
+                default=None,
+                choices=["linear", "display"],
+                help="fit PTM, HSH and RBF to linear radiance or to the stored (display, e.g. sRGB) values as RTI "
+                "tools do (default: each basis in the space measured better, docs/results.md); CBM is always linear",
             ),
             arg(
                 "--rbf-planes",

@@ -39,9 +39,10 @@ class HSHFit:
 
 
 def fit_hsh(
-    capture: Capture, terms: int = DEFAULT_TERMS, rows: int | None = None, progress: bool | None = None
+    capture: Capture, terms: int = DEFAULT_TERMS, rows: int | None = None, progress: bool | None = None, encode=None
 ) -> HSHFit:
-    """Fit an HSH of ``terms`` terms per colour to a capture's full photos, tile by tile."""
+    """Fit an HSH of ``terms`` terms per colour to a capture's full photos, tile by tile; ``encode``
+    maps the decoded (linear) samples into the fit's space (None: linear)."""
     if terms not in HSH_TERM_COUNTS:
         raise ValueError(f"HSH has 4, 9 or 16 terms per colour, not {terms}")
     capture.require_lights(terms, f"HSH with {terms} terms")
@@ -54,7 +55,7 @@ def fit_hsh(
         r0, r1 = band
         t = capture.tile(r0, r1)
         n = t.full.shape[0]
-        rgb = t.full.reshape(n, -1, 3)
+        rgb = (t.full if encode is None else encode(t.full)).reshape(n, -1, 3)
         valid = t.valid.reshape(n, -1)
         sse = 0.0
         for c in range(3):

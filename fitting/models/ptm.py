@@ -74,8 +74,9 @@ def fit_tile(rgb: np.ndarray, valid: np.ndarray, design: np.ndarray) -> tuple[np
     return coeffs, chroma, float(sse.sum(dtype=np.float64))
 
 
-def fit_ptm(capture: Capture, rows: int | None = None, progress: bool | None = None) -> PTMFit:
-    """Fit an LRGB PTM to a capture's full photos, tile by tile."""
+def fit_ptm(capture: Capture, rows: int | None = None, progress: bool | None = None, encode=None) -> PTMFit:
+    """Fit an LRGB PTM to a capture's full photos, tile by tile; ``encode`` maps the decoded
+    (linear) samples into the fit's space (None: linear)."""
     capture.require_lights(N_UNKNOWNS, "PTM")
     h, w = capture.shape
     design = basis.biquadratic(*basis.light_uv(capture.directions))
@@ -87,7 +88,8 @@ def fit_ptm(capture: Capture, rows: int | None = None, progress: bool | None = N
         r0, r1 = band
         t = capture.tile(r0, r1)
         n = t.full.shape[0]
-        c, k, e = fit_tile(t.full.reshape(n, -1, 3), t.valid.reshape(n, -1), design)
+        full = t.full if encode is None else encode(t.full)
+        c, k, e = fit_tile(full.reshape(n, -1, 3), t.valid.reshape(n, -1), design)
         coeffs[r0:r1] = c.reshape(r1 - r0, w, 6)
         chroma[r0:r1] = k.reshape(r1 - r0, w, 3)
         return e, int(t.valid.sum()) * 3

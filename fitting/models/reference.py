@@ -6,6 +6,8 @@ name and formula; ``tests/test_shaders.py`` renders both and compares them.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from cbm.fitting import colour
@@ -38,7 +40,24 @@ def render_ptm(model: Model, lights: list[Light], component: str | Component | N
     if component is not None:
         name = component.value
         raise CbmError(f"PTM has no '{name}' component (only normals); use --model cbm for {name}")
-    return shade_ptm(*ptm_planes(model), lights)
+    return shade_ptm(*ptm_planes(model), lights, to_linear(model, "ptm"))
+
+
+def fit_space(model: Model, name: str) -> str:
+    """Where model ``name`` was fitted: "linear" (radiance) or "display" (the stored values, e.g.
+    sRGB), from ``meta[name]["space"]`` (default linear)."""
+    space = (model.meta.get(name) or {}).get("space", "linear")
+    if space not in ("linear", "display"):
+        raise CbmError(f"{model.path or 'model'}: {name} fitted in an unknown space {space!r}; refit it")
+    return space
+
+
+def to_linear(model: Model, name: str):
+    """The function from model ``name``'s values to linear radiance: None (they are radiance) or
+    :func:`cbm.fitting.colour.decode_display` in the model's colour space (a display-space fit)."""
+    if fit_space(model, name) == "linear":
+        return None
+    return functools.partial(colour.decode_display, color_space=model.color_space)
 
 
 def ptm_planes(model: Model) -> tuple[np.ndarray, np.ndarray | None]:
@@ -64,15 +83,17 @@ def ptm_colour(coeffs: np.ndarray, chroma: np.ndarray | None, lu, lv) -> np.ndar
     return ptm_value(coeffs, np.asarray(lu)[..., None], np.asarray(lv)[..., None])
 
 
-def shade_ptm(coeffs: np.ndarray, chroma: np.ndarray | None, lights: list[Light]) -> np.ndarray:
-    """Sum over lights above the surface of intensity * colour * :func:`ptm_colour`.
+def shade_ptm(coeffs: np.ndarray, chroma: np.ndarray | None, lights: list[Light], linear=None) -> np.ndarray:
+    """Sum over lights above the surface of intensity * colour * :func:`ptm_colour` (taken to
+    linear radiance by ``linear``, :func:`to_linear`, for a display-space fit).
 
     coeffs, chroma : as :func:`ptm_planes` -> (H, W, 3) float32 linear.
     """
     out = np.zeros(coeffs.shape[:2] + (3,), np.float32)
     for light in lights:
         if light.above:
-            out += ptm_colour(coeffs, chroma, *light.uv) * light.rgb
+            v = ptm_colour(coeffs, chroma, *light.uv)
+            out += (v if linear is None else linear(v)) * light.rgb
     return out
 
 
@@ -257,10 +278,12 @@ def render_hsh(model: Model, lights: list[Light], component: str | Component | N
         raise CbmError(f"HSH has no '{Component(component).value}' component; render it whole")
     coeffs = hsh_coeffs(model)
     r = hsh_max_radius(model)
+    linear = to_linear(model, "hsh")
     out = np.zeros(coeffs.shape[:-1], np.float32)
     for light in lights:
         if light.above:
-            out += hsh_value(coeffs, *limit_zenith(*light.uv, r)) * light.rgb
+            v = hsh_value(coeffs, *limit_zenith(*light.uv, r))
+            out += (v if linear is None else linear(v)) * light.rgb
     return out
 
 
@@ -287,10 +310,12 @@ def render_rbf(model: Model, lights: list[Light], component: str | Component | N
     coeffs = model.stack(rbf_channels(model.rbf_planes))
     if coeffs.shape[-1] != rbf.planes:
         raise CbmError(f"{model.path or 'model'}: {coeffs.shape[-1]} RBF channels for {rbf.planes} components; refit")
+    linear = to_linear(model, "rbf")
     out = np.zeros(coeffs.shape[:2] + (3,), np.float32)
     for light in lights:
         if light.above:
-            out += rbf_value(coeffs, *rbf.at(light.direction)) * light.rgb
+            v = rbf_value(coeffs, *rbf.at(light.direction))
+            out += (v if linear is None else linear(v)) * light.rgb
     return out
 
 

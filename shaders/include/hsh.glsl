@@ -42,6 +42,7 @@ vec3 hsh_value(HshTexel t, vec3 l) {
     return max(v, 0.0);
 }
 
+uniform bool u_hsh_display;  // fitted to display values: decode them (to_linear)
 uniform float u_hsh_max_radius;  // largest |(lu, lv)| evaluated (hsh_max_radius): RTIViewer's zenith limit
 
 // Add one light, l = (lu, lv, lz) in the tangent frame, to sum; its zenith angle limited (limit_zenith).
@@ -52,7 +53,8 @@ void hsh_light(HshTexel t, vec3 l, vec3 rgb, inout vec3 sum) {
         l.xy *= u_hsh_max_radius / r;
         l.z = sqrt(max(1.0 - dot(l.xy, l.xy), 0.0));
     }
-    sum += rgb * hsh_value(t, l);
+    vec3 v = hsh_value(t, l);
+    sum += rgb * (u_hsh_display ? decode_display(v, u_display_srgb) : v);
 }
 
 vec3 shade_hsh() {

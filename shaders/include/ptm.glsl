@@ -70,10 +70,17 @@ void ptm_diffuse_gain(inout PtmTexel t, float lu0, float lv0, float gain) {
 }
 #endif
 
+uniform bool u_ptm_display;  // the PTM was fitted to display values: decode them (to_linear)
+
+// The PTM's value as linear radiance.
+vec3 ptm_linear(vec3 v) {
+    return u_ptm_display ? decode_display(v, u_display_srgb) : v;
+}
+
 // Add one light, (lu, lv, lz) = l in the tangent frame, to sum.
 void ptm_light(PtmTexel t, vec3 l, vec3 rgb, inout vec3 sum) {
     if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
-    sum += rgb * ptm_colour(t, l.x, l.y);
+    sum += rgb * ptm_linear(ptm_colour(t, l.x, l.y));
 }
 
 vec3 shade_ptm() {
@@ -83,7 +90,7 @@ vec3 shade_ptm() {
     return normals_rgb(ptm_normals(lum.a[0], lum.b[0]));
 #elif defined(ENHANCE_SPECULAR)
     vec3 n = ptm_normals(lum.a[0], lum.b[0]);
-    return specular_enhance(n, ptm_colour(t, n.x, n.y));
+    return specular_enhance(n, ptm_linear(ptm_colour(t, n.x, n.y)));
 #else
 #if defined(ENHANCE_DIFFUSE_GAIN)
     vec3 n0 = ptm_normals(lum.a[0], lum.b[0]);  // (lu0, lv0): the light of the luminance's maximum

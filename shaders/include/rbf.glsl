@@ -7,6 +7,7 @@
 #include "rbf_textures.glsl"
 
 uniform sampler2D rbf_basis;
+uniform bool u_rbf_display;  // fitted to display values: decode them (to_linear)
 uniform float u_rbf_sigma;  // Gaussian width, chord distance between unit vectors
 
 // The RBF coefficients of one texel: components 4k..4k+3 in c[k].
@@ -90,7 +91,8 @@ vec3 rbf_value(RbfTexel t, vec3 l) {
 // Add one light, l = (lu, lv, lz) in the tangent frame, to sum.
 void rbf_light(RbfTexel t, vec3 l, vec3 rgb, inout vec3 sum) {
     if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
-    sum += rgb * rbf_value(t, l);
+    vec3 v = rbf_value(t, l);
+    sum += rgb * (u_rbf_display ? decode_display(v, u_display_srgb) : v);
 }
 
 vec3 shade_rbf() {

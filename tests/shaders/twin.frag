@@ -35,6 +35,8 @@ void main() {
     r.xyz = ptm_normals(a, b);
 #elif defined(TWIN_NORMALS_RGB)
     r.xyz = normals_rgb(a.xyz);
+#elif defined(TWIN_SRGB_TO_LINEAR)
+    r.xyz = srgb_to_linear(a.xyz);
 #elif defined(TWIN_LINEAR_TO_SRGB)
     r.xyz = linear_to_srgb(a.xyz);
 #elif defined(TWIN_HSH_WEIGHTS)
