@@ -157,6 +157,64 @@ def test_rbf_matches_twin(renderer, random_model, two_lights, hemisphere_lights,
     _close(gpu(renderer, model, two_lights, "rbf"), want)
 
 
+@pytest.mark.parametrize("pair", [("hsh", "cbm"), ("cbm", "ptm"), ("rbf", "hsh")])
+def test_split_and_diff_compare_any_two_models(renderer, random_model, two_lights, hemisphere_lights, pair):
+    from cbm.fitting.io.modelfile import hsh_channels
+    from cbm.fitting.models.rbf import RBFBasis, rbf_channels
+    from cbm.fitting.models.reference import render
+    from cbm.viewer.frame_spec import diff_value
+
+    model = random_model(seed=13)
+    rng = np.random.default_rng(1)
+    h, w = model.shape
+    for name in hsh_channels(9):
+        model.channels[name] = (rng.normal(0, 0.1, (h, w)) + (0.8 if name.endswith(".c0") else 0)).astype(np.float32)
+    comps = np.linalg.qr(rng.normal(size=(60, 6)))[0].T.reshape(6, 20, 3)
+    model.meta["rbf"] = RBFBasis(hemisphere_lights(20), rng.uniform(0.1, 0.4, (20, 3)), comps, 0.3).meta()
+    for name in rbf_channels(6):
+        model.channels[name] = rng.normal(0, 0.3, (h, w)).astype(np.float32)
+    left, right = (render(model, m, two_lights) for m in pair)
+    split = gpu(renderer, model, two_lights, "split", divider_px=0.0, pair=pair)
+    half = w // 2
+    _close(split[:, : half - 1], left[:, : half - 1])
+    _close(split[:, half + 1 :], right[:, half + 1 :])
+    diff = gpu(renderer, model, two_lights, "diff", output=Output.UINT8, pair=pair).astype(int)
+    want = np.round(diff_value(right, left, 1.0, model.color_space, 0.1) * 255).astype(int)
+    assert np.abs(diff - want).max() <= UINT8_TOL
+
+
+def test_cli_render_compares_the_pair_asked_for(cli_ctx, tmp_path, capsys, random_model):
+    from cbm.cli import main
+    from cbm.fitting.io.modelfile import hsh_channels
+
+    model = random_model(seed=14)
+    h, w = model.shape
+    for name in hsh_channels(4):
+        model.channels[name] = np.full((h, w), 0.9 if name.endswith(".c0") else 0.0, np.float32)
+    write_model(tmp_path / "m.exr", model)
+    out = tmp_path / "s.png"
+    assert main(["render", str(tmp_path / "m.exr"), "--model", "split", "--compare", "hsh,cbm", "-o", str(out)]) == 0
+    assert f"wrote {out} ({w}x{h}, split" in capsys.readouterr().out
+    img = read_image(out)
+    flat = np.asarray(img[:, : w // 2 - 2], float)  # the HSH half: one constant term, one colour
+    assert flat.std(axis=(0, 1)).max() < 1e-6 and img[:, w // 2 + 2 :].std() > 0.01
+    with pytest.raises(SystemExit):
+        main(["render", str(tmp_path / "m.exr"), "--model", "split", "--compare", "hsh,hsh", "-o", str(out)])
+    assert "two different models" in capsys.readouterr().err
+    assert main(["render", str(tmp_path / "m.exr"), "--model", "split", "--compare", "rbf,cbm", "-o", str(out)]) == 2
+    assert "has no RBF" in capsys.readouterr().err
+
+
+def test_a_pair_needs_two_different_models():
+    from cbm.fitting.errors import CbmError
+    from cbm.viewer.frame_spec import Variant
+
+    with pytest.raises(CbmError, match="two different models"):
+        Variant(Mode.SPLIT, pair=("hsh", "hsh"))
+    with pytest.raises(CbmError, match="HSH has none"):
+        Variant(Mode.SPLIT, Component.NORMALS, pair=("ptm", "hsh"))
+
+
 @pytest.mark.parametrize("which", ["ptm", "cbm"])
 def test_several_lights_add(renderer, which, random_model):
     model = random_model(seed=6)

@@ -102,6 +102,7 @@ class AppOptions:
     model_path: Path | None = None
     size: tuple[int, int] = st.DEFAULT_WINDOW
     mode: Mode | None = None  # None: CBM, or PTM for a file without CBM
+    compare: tuple[str, str] | None = None  # split and diff: None, PTM | CBM or the file's first two
     component: Component | None = None
     lights: int = 1
     animate: bool = False
@@ -269,12 +270,17 @@ class App:
             model = load_any_model(o.model_path)
             name = Path(o.model_path).name
         self._take_model(model, name)
-        mode = o.mode or (Mode.CBM if Mode.CBM in state.available_modes() else Mode.PTM)
+        if o.compare is not None:
+            if not set(o.compare) <= set(model.models):
+                raise CbmError(f"--compare {','.join(o.compare)}: {name} holds only {', '.join(model.models)}")
+            state.pair = tuple(o.compare)
+        available = state.available_modes()
+        mode = o.mode or next((m for m in (Mode.CBM, Mode.PTM) if m in available), available[0])
         if mode not in state.available_modes():
             raise CbmError(f"--mode {mode.value}: {name} holds only {', '.join(model.models)}")
         st.set_mode(state, mode)
         if o.component is not None:
-            if o.component not in mode.components:
+            if o.component not in state.components:
                 raise CbmError(f"--component {o.component.value}: {mode.value} has no such view (PTM has only normals)")
             state.component = o.component
         state.exposure_stops = math.log2(o.exposure) if o.exposure > 0 else 0.0

@@ -19,7 +19,7 @@ from cbm.fitting.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.modelfile import HSH_TERM_COUNTS
 from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS, MAX_EXPONENT, CBMSettings
-from cbm.fitting.models.views import Component, Mode
+from cbm.fitting.models.views import DEFAULT_PAIR, MODELS, Component, Mode, check_pair
 from cbm.viewer.choices import Filter
 from cbm.viewer.lights import shader_defines
 
@@ -46,8 +46,9 @@ class Output(Enum):
 
 @dataclass(frozen=True)
 class Variant:
-    """One compiled program: mode, component, per-fragment enhancement, and the file's forms of
-    the models shown: CBM's global and direct terms, HSH's terms per colour, PTM's RGB form."""
+    """One compiled program: mode (and for split and diff the pair of models compared), component,
+    per-fragment enhancement, and the file's forms of the models shown: CBM's global and direct
+    terms, HSH's terms per colour, PTM's RGB form, RBF's components and lights."""
 
     mode: Mode
     component: Component | None = None
@@ -58,15 +59,22 @@ class Variant:
     ptm_rgb: bool = False
     rbf_planes: int = 18
     rbf_lights: int = 49
+    pair: tuple[str, str] = DEFAULT_PAIR
 
     def __post_init__(self) -> None:
+        try:
+            check_pair(self.pair)
+        except ValueError as exc:
+            raise CbmError(str(exc)) from None
         if self.enhance is not None:
             check_enhance(self.mode, self.component, self.enhance)
             if self.enhance not in FRAGMENT_ENHANCEMENTS:
                 raise ValueError(f"{self.enhance.value} is an image pass, not a program variant")
-        if self.component not in self.mode.components:
+        if self.component not in self.mode.components_of(self.pair):
+            has = {"ptm": "PTM has only normals", "hsh": "HSH has none", "rbf": "RBF has none"}
+            why = ", ".join(has[m] for m in self.models if m in has)
             raise CbmError(
-                f"--model {self.mode.value} has no '{self.component.value}' view (PTM has only normals); "
+                f"--model {self.mode.value} has no '{self.component.value}' view ({why}); "
                 f"use --model cbm --component {self.component.value}"
             )
         if self.hsh_terms not in HSH_TERM_COUNTS:
@@ -76,6 +84,11 @@ class Variant:
                 f"unknown CBM form global={self.global_model!r} direct={self.direct_model!r}; "
                 f"known: {', '.join(GLOBAL_MODELS)} / {', '.join(DIRECT_MODELS)}"
             )
+
+    @property
+    def models(self) -> tuple[str, ...]:
+        """The fitted models the program reads."""
+        return self.mode.models_of(self.pair)
 
     @classmethod
     def for_model(
@@ -87,23 +100,26 @@ class Variant:
         hsh_terms: int = HSH_TERM_COUNTS[-1],
         ptm_rgb: bool = False,
         rbf_shape: tuple[int, int] = (18, 49),
+        pair: tuple[str, str] = DEFAULT_PAIR,
     ) -> Variant:
         """The variant for a model file; a model's forms only matter (and only count) where it is shown."""
         enhance = enhance if enhance in FRAGMENT_ENHANCEMENTS else None
-        forms: dict = {}
-        if "cbm" in mode.models:
+        shown = mode.models_of(pair)
+        forms: dict = {"pair": tuple(pair) if mode.compares else DEFAULT_PAIR}
+        if "cbm" in shown:
             forms.update(global_model=settings.global_model, direct_model=settings.direct_model)
-        if "hsh" in mode.models:
+        if "hsh" in shown:
             forms.update(hsh_terms=hsh_terms)
-        if "ptm" in mode.models:
+        if "ptm" in shown:
             forms.update(ptm_rgb=ptm_rgb)
-        if "rbf" in mode.models:
+        if "rbf" in shown:
             forms.update(rbf_planes=rbf_shape[0], rbf_lights=rbf_shape[1])
         return cls(mode, component, enhance=enhance, **forms)
 
     @classmethod
     def every(cls) -> Iterator[Variant]:
-        """All distinct variants (what the compile-every-variant test builds)."""
+        """All distinct variants (what the compile-every-variant test builds): every form with the
+        default pair, and every other ordered pair in its default forms."""
         for mode in Mode:
             for component in mode.components:
                 forms = (
@@ -119,6 +135,9 @@ class Variant:
                         for e in FRAGMENT_ENHANCEMENTS:
                             if mode in (Mode.PTM, Mode.CBM) and mode.value in e.models:
                                 yield cls(mode, None, g, d, e, ptm_rgb=rgb)
+            if mode.compares:
+                for pair in ((a, b) for a in MODELS for b in MODELS if a != b and (a, b) != DEFAULT_PAIR):
+                    yield cls(mode, pair=pair)
 
     @property
     def defines(self) -> dict[str, None]:
@@ -127,10 +146,13 @@ class Variant:
             out[f"COMPONENT_{self.component.name}"] = None
         if self.enhance is not None:
             out[f"ENHANCE_{self.enhance.name}"] = None
-        if "cbm" in self.mode.models:
+        if self.mode.compares:
+            out[f"LEFT_{self.pair[0].upper()}"] = None
+            out[f"RIGHT_{self.pair[1].upper()}"] = None
+        if "cbm" in self.models:
             out[f"GLOBAL_{self.global_model.upper()}"] = None
             out[f"DIRECT_{self.direct_model.upper()}"] = None
-        if self.ptm_rgb and "ptm" in self.mode.models:
+        if self.ptm_rgb and "ptm" in self.models:
             out["PTM_RGB"] = None
         return out
 
@@ -138,9 +160,9 @@ class Variant:
     def values(self) -> dict[str, object]:
         """#defines with a value: HSH's terms per colour, RBF's components and lights, where shown."""
         out: dict[str, object] = {}
-        if "hsh" in self.mode.models:
+        if "hsh" in self.models:
             out["HSH_TERMS"] = self.hsh_terms
-        if "rbf" in self.mode.models:
+        if "rbf" in self.models:
             out.update(RBF_PLANES=self.rbf_planes, RBF_LIGHTS=self.rbf_lights)
         return out
 
@@ -171,6 +193,7 @@ class View:
     background : linear colour where no mesh is drawn
     enhance    : an RTIViewer-style enhancement view (PTM or CBM mode, full colour), or None
     enhance_params : its parameters
+    pair       : the two models split (left, right) and diff (|right - left|) compare
     """
 
     mode: Mode = Mode.CBM
@@ -183,10 +206,16 @@ class View:
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
     enhance: Enhance | None = None
     enhance_params: EnhanceParams = EnhanceParams()
+    pair: tuple[str, str] = DEFAULT_PAIR
 
     def __post_init__(self) -> None:
         if self.enhance is not None:
             check_enhance(self.mode, self.component, self.enhance)
+
+    @property
+    def models(self) -> tuple[str, ...]:
+        """The fitted models the frame reads."""
+        return self.mode.models_of(self.pair)
 
 
 def check_enhance(mode: Mode, component: Component | None, enhance: Enhance) -> None:

@@ -20,7 +20,7 @@ from cbm.fitting.errors import CbmError
 from cbm.fitting.io.images import write_png
 from cbm.fitting.io.modelfile import Model
 from cbm.fitting.lights import MAX_LIGHTS, Light, make_light
-from cbm.fitting.models.views import Component, Mode
+from cbm.fitting.models.views import DEFAULT_PAIR, Component, Mode
 from cbm.viewer.camera import Camera, OrbitCamera, PlaneCamera
 from cbm.viewer.choices import Filter
 from cbm.viewer.frame_spec import Output, View, background
@@ -55,10 +55,12 @@ def make_shot(
     filter: Filter | None = None,
     enhance: str | Enhance | None = None,
     enhance_params: EnhanceParams = EnhanceParams(),
+    pair: tuple[str, str] = DEFAULT_PAIR,
 ) -> Shot:
     """Resolve defaults: the plane is seen orthographically at the texture's size, texel = pixel,
     nearest-filtered; other meshes at 800x600 through an orbit camera, trilinear-filtered.
-    ``enhance`` selects an enhancement view (cbm.fitting.enhance.Enhance) with ``enhance_params``."""
+    ``enhance`` selects an enhancement view (cbm.fitting.enhance.Enhance) with ``enhance_params``;
+    ``pair`` the two models split and diff compare."""
     h, w = model.shape
     mesh = get_mesh(mesh, (w, h)) if isinstance(mesh, str) else mesh
     is_plane = mesh.name == "plane"
@@ -76,6 +78,7 @@ def make_shot(
         background=background(is_plane),
         enhance=None if enhance is None else Enhance(enhance),
         enhance_params=enhance_params,
+        pair=tuple(pair),
     )
     return Shot(mesh, camera, (int(size[0]), int(size[1])), view)
 
@@ -95,22 +98,16 @@ def render_image(
     model: Model,
     mode: str | Mode = Mode.CBM,
     lights: Sequence[SceneLight] | None = None,
-    size: tuple[int, int] | None = None,
-    mesh: str | Mesh = "plane",
-    camera: Camera | None = None,
-    exposure: float = 1.0,
-    component: str | Component | None = None,
     *,
-    filter: Filter | None = None,
     ctx: moderngl.Context | None = None,
-    enhance: str | Enhance | None = None,
-    enhance_params: EnhanceParams = EnhanceParams(),
+    **shot,
 ) -> np.ndarray:
     """Render ``model`` once: (H, W, 3) uint8 in the capture's colour space.
 
-    lights default to one at (0.5, 0.5, 0.707); see :func:`make_shot` for the other defaults.
+    lights default to one at (0.5, 0.5, 0.707); ``shot`` is :func:`make_shot`'s options (size, mesh,
+    camera, exposure, component, filter, enhance, enhance_params, pair) and defaults.
     """
-    shot = make_shot(model, mode, size, mesh, camera, exposure, component, filter, enhance, enhance_params)
+    shot = make_shot(model, mode, **shot)
     with renderer_for(model, ctx) as renderer:
         renderer.set_mesh(shot.mesh)
         return renderer.render(list(lights or [DEFAULT_LIGHT]), shot.view, shot.camera, shot.size, Output.UINT8)
@@ -128,25 +125,19 @@ def render_orbit(
     frames: int,
     base: Light | None = None,
     mode: str | Mode = Mode.CBM,
-    size: tuple[int, int] | None = None,
-    mesh: str | Mesh = "plane",
-    camera: Camera | None = None,
-    exposure: float = 1.0,
-    component: str | Component | None = None,
     *,
-    filter: Filter | None = None,
     ctx: moderngl.Context | None = None,
-    enhance: str | Enhance | None = None,
-    enhance_params: EnhanceParams = EnhanceParams(),
+    **shot,
 ) -> list[Path]:
     """Write ``frames`` PNGs (``OUT_0000.png`` ...) of ``n_lights`` copies of ``base`` circling the
-    direction toward the viewer once, evenly spaced, each at 1 / n_lights of its intensity."""
+    direction toward the viewer once, evenly spaced, each at 1 / n_lights of its intensity.
+    ``shot`` as :func:`render_image`'s."""
     if not 1 <= n_lights <= MAX_LIGHTS:
         raise CbmError(f"--orbit-lights {n_lights}: choose 1 to {MAX_LIGHTS}")
     if frames < 1:
         raise CbmError(f"--frames {frames}: need at least one frame")
     out = Path(out)
-    shot = make_shot(model, mode, size, mesh, camera, exposure, component, filter, enhance, enhance_params)
+    shot = make_shot(model, mode, **shot)
     base = base or DEFAULT_LIGHT
     paths = []
     with renderer_for(model, ctx) as renderer:

@@ -136,7 +136,7 @@ class Renderer:
         """
         if self._model is None or self._textures is None:
             raise RuntimeError("Renderer.draw: call set_model first")
-        for m in view.mode.models:
+        for m in view.models:
             self._model.require(m)
         variant = Variant.for_model(
             view.mode,
@@ -146,6 +146,7 @@ class Renderer:
             self._model.hsh_terms or 16,
             self._model.ptm_form == "rgb",
             self._textures.rbf_shape,
+            view.pair,
         )
         self._textures.set_filter(view.filter)
         uniforms: dict[str, object] = {
@@ -153,14 +154,14 @@ class Renderer:
             "u_display_srgb": self._model.color_space == "srgb",
             "u_encode": output is Output.UINT8,
         }
-        for m in view.mode.models:
+        for m in view.models:
             if m != "cbm":
                 uniforms[f"u_{m}_display"] = fit_space(self._model, m) == "display"
-        if "hsh" in view.mode.models:
+        if "hsh" in view.models:
             uniforms["u_hsh_max_radius"] = hsh_max_radius(self._model)
-        if "rbf" in view.mode.models:
+        if "rbf" in view.models:
             uniforms["u_rbf_sigma"] = float(self._textures.rbf_sigma)
-        if "cbm" in view.mode.models:
+        if "cbm" in view.models:
             uniforms["u_shadow_softness"] = float(self._settings.shadow_softness)
             uniforms["u_light_stereographic"] = self._settings.light_basis == "stereographic"
         if view.mode is Mode.SPLIT:

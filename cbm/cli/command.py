@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cbm.fitting.models.views import Component, Mode, values
+from cbm.fitting.models.views import DEFAULT_PAIR, Component, Mode, check_pair, values
 
 
 class UsageError(Exception):
@@ -101,6 +101,32 @@ def frame_size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def model_pair(text: str) -> tuple[str, str]:
+    """``hsh,cbm`` -> ("hsh", "cbm"): the two models split and diff compare (left, right)."""
+    try:
+        return check_pair(m.strip().lower() for m in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def default_view(models: list[str], enhance: str | None = None) -> str:
+    """The view of a file when none is asked for: CBM, else PTM (also for the PTM-only diffuse
+    gain), else its first model."""
+    if enhance == "diffuse-gain" and "ptm" in models:
+        return "ptm"
+    return next((m for m in ("cbm", "ptm") if m in models), models[0] if models else "cbm")
+
+
+def default_pair(models: list[str], pair: tuple[str, str] | None) -> tuple[str, str]:
+    """The pair split and diff compare: ``pair`` if given, PTM | CBM if the file has both, else its
+    first two models (a file of one model has no pair: that error comes where it is drawn)."""
+    if pair is not None:
+        return pair
+    if all(m in models for m in DEFAULT_PAIR) or len(models) < 2:
+        return DEFAULT_PAIR
+    return models[0], models[1]
+
+
 def require_suffix(path: Path, flag: str, suffixes: tuple[str, ...], what: str) -> None:
     """A usage error unless ``path`` (given as ``flag``) ends in one of ``suffixes``."""
     if path.suffix.lower() not in suffixes:
@@ -148,3 +174,12 @@ def mode(flag: str, help: str) -> Arg:
 
 def component(help: str) -> Arg:
     return arg("--component", default=None, choices=values(Component), help=help)
+
+
+COMPARE = arg(
+    "--compare",
+    type=model_pair,
+    default=None,
+    metavar="LEFT,RIGHT",
+    help="the two models split and diff compare, e.g. hsh,cbm (default ptm,cbm, or the file's first two)",
+)

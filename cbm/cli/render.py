@@ -9,6 +9,7 @@ import argparse
 from pathlib import Path
 
 from cbm.cli.command import (
+    COMPARE,
     EXPOSURE,
     MESH,
     MODEL_FILE,
@@ -18,6 +19,8 @@ from cbm.cli.command import (
     UsageError,
     arg,
     component,
+    default_pair,
+    default_view,
     frame_size,
     lights,
     mode,
@@ -65,9 +68,7 @@ def run_render(a: argparse.Namespace) -> int:
     camera = parse_camera(a.camera) if a.camera else None
     filt = Filter(a.filter) if a.filter else None
     model = load_any_model(a.model_file)
-    # default cbm, or ptm for a file without CBM (a .ptm) or for the PTM-only diffuse gain
-    ptm_only = "cbm" not in model.models or (a.enhance == Enhance.DIFFUSE_GAIN.value and "ptm" in model.models)
-    view_mode = a.model or ("ptm" if ptm_only else "cbm")
+    view_mode = a.model or default_view(model.models, a.enhance)
     params = EnhanceParams(a.kd, a.ks, a.exponent, a.gain, a.amount, a.sigma)
     with context.standalone() as ctx:
         options = dict(
@@ -81,6 +82,7 @@ def run_render(a: argparse.Namespace) -> int:
             ctx=ctx,
             enhance=a.enhance,
             enhance_params=params,
+            pair=default_pair(model.models, a.compare),
         )
         if a.orbit_lights is not None:
             paths = render_orbit(model, a.out, a.orbit_lights, a.frames, parsed[0] if parsed else None, **options)
@@ -129,6 +131,7 @@ def run_view(a: argparse.Namespace) -> int:
         mesh=a.mesh,
         exposure=a.exposure,
         platform=platform,
+        compare=a.compare,
     )
     if frames is None:
         viewer_app.run(options)
@@ -189,6 +192,7 @@ COMMANDS = (
         (
             MODEL_FILE,
             out("PNG to write (with --orbit-lights: OUT_0000.png ...)"),
+            COMPARE,
             mode(
                 "--model",
                 "cbm, ptm, split (PTM left, CBM right) or diff (heat map of |CBM - PTM|); "
@@ -269,6 +273,7 @@ COMMANDS = (
                 default=None,
                 help="model file (.exr or .ptm); default: the bundled sample",
             ),
+            COMPARE,
             mode(
                 "--mode",
                 "cbm (default; ptm for a file without CBM, such as a .ptm), ptm, split (PTM left, CBM right) or diff",

@@ -12,8 +12,13 @@ from enum import Enum
 MODELS = ("ptm", "hsh", "rbf", "cbm")
 
 
+#: the pair split and diff compare unless told otherwise (left, right)
+DEFAULT_PAIR = ("ptm", "cbm")
+
+
 class Mode(Enum):
-    """What a frame shows: one model, both side by side, or a heat map of their difference."""
+    """What a frame shows: one model, two side by side (split), or a heat map of their difference
+    (diff); which two is the view's ``pair``."""
 
     CBM = "cbm"
     PTM = "ptm"
@@ -23,17 +28,36 @@ class Mode(Enum):
     RBF = "rbf"
 
     @property
+    def compares(self) -> bool:
+        """True for the modes that show two models (split, diff)."""
+        return self in (Mode.SPLIT, Mode.DIFF)
+
+    def models_of(self, pair: tuple[str, str] = DEFAULT_PAIR) -> tuple[str, ...]:
+        """The fitted models this mode reads: its own, or ``pair`` for split and diff."""
+        return tuple(pair) if self.compares else (self.value,)
+
+    @property
     def models(self) -> tuple[str, ...]:
-        """The fitted models this mode reads."""
-        single = {Mode.CBM: ("cbm",), Mode.PTM: ("ptm",), Mode.HSH: ("hsh",), Mode.RBF: ("rbf",)}
-        return single.get(self, ("ptm", "cbm"))
+        """The fitted models this mode reads with the default pair."""
+        return self.models_of()
+
+    def components_of(self, pair: tuple[str, str] = DEFAULT_PAIR) -> tuple[Component | None, ...]:
+        """Component views available: those every model shown has (CBM every term, PTM normals,
+        HSH and RBF none)."""
+        shown = [COMPONENTS[m] for m in self.models_of(pair)]
+        return tuple(c for c in shown[0] if all(c in s for s in shown[1:]))
 
     @property
     def components(self) -> tuple[Component | None, ...]:
-        """Component views available: every CBM term; anything showing PTM has only normals; HSH none."""
-        if self in (Mode.HSH, Mode.RBF):
-            return (None,)
-        return (None, *Component) if self is Mode.CBM else (None, Component.NORMALS)
+        return self.components_of()
+
+
+def check_pair(pair) -> tuple[str, str]:
+    """``pair`` as two different model names, or a ValueError saying what is wrong."""
+    pair = tuple(pair)
+    if len(pair) != 2 or pair[0] == pair[1] or not all(m in MODELS for m in pair):
+        raise ValueError(f"compare two different models of {', '.join(MODELS)}, not {','.join(pair)}")
+    return pair
 
 
 class Component(Enum):
@@ -49,3 +73,12 @@ class Component(Enum):
 def values(enum: type[Enum]) -> list[str]:
     """The names a user types for each member (command-line choices)."""
     return [m.value for m in enum]
+
+
+#: the component views each model has
+COMPONENTS: dict[str, tuple[Component | None, ...]] = {
+    "cbm": (None, *Component),
+    "ptm": (None, Component.NORMALS),
+    "hsh": (None,),
+    "rbf": (None,),
+}

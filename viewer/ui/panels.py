@@ -174,6 +174,16 @@ def _path_opener(
         _start_dialog(state, kind, dialog_title, patterns)
 
 
+def pair_panel(state: ViewerState) -> None:
+    """The two models split and diff compare, chosen among the file's."""
+    have = list(state.model.models)
+    left, right = state.pair
+    changed_l, i = imgui.combo("left", have.index(left) if left in have else 0, [m.upper() for m in have])
+    changed_r, j = imgui.combo("right", have.index(right) if right in have else 0, [m.upper() for m in have])
+    if changed_l or changed_r:
+        st.set_pair(state, have[i], have[j])
+
+
 def view_panel(state: ViewerState) -> None:
     """Mode (CBM, PTM, split, diff, HSH, RBF), component, exposure, filtering."""
     if not imgui.collapsing_header("View", imgui.TreeNodeFlags_.default_open):
@@ -186,8 +196,11 @@ def view_panel(state: ViewerState) -> None:
         if imgui.radio_button(MODE_LABELS[mode], state.mode is mode):
             st.set_mode(state, mode)
         imgui.end_disabled()
-        imgui.set_item_tooltip(f"key {i + 1}" if mode in available else f"needs {' and '.join(mode.models)}")
-    options = list(state.mode.components)
+        needs = " and ".join(mode.models_of(state.pair))
+        imgui.set_item_tooltip(f"key {i + 1}" if mode in available else f"needs {needs}")
+    if state.mode.compares and state.model is not None:
+        pair_panel(state)
+    options = list(state.components)
     names = ["full" if c is None else c.value for c in options]
     changed, index = imgui.combo("component (C)", options.index(state.component), names)
     if changed:
@@ -206,12 +219,12 @@ def view_panel(state: ViewerState) -> None:
     imgui.set_item_tooltip("off: nearest texels (one texel per pixel at zoom 1, the fastest); on: trilinear")
     if state.mode is Mode.SPLIT:
         _, state.split = imgui.slider_float("divider", state.split, 0.0, 1.0, "%.2f")
-        _note("PTM left, CBM right; drag the divider in the view")
+        _note(f"{state.pair[0].upper()} left, {state.pair[1].upper()} right; drag the divider in the view")
     if state.mode is Mode.DIFF:
         _, state.diff_range = imgui.slider_float(
             "diff range", state.diff_range, 0.01, 1.0, "%.2f", imgui.SliderFlags_.logarithmic
         )
-        _note("white = |CBM - PTM| of this much (display units)")
+        _note(f"white = |{state.pair[1].upper()} - {state.pair[0].upper()}| of this much (display units)")
     enhance_section(state)
 
 

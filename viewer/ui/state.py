@@ -28,7 +28,7 @@ import numpy as np
 from cbm.fitting.enhance import Enhance, EnhanceParams
 from cbm.fitting.io.modelfile import Model
 from cbm.fitting.lights import MAX_LIGHTS, make_light
-from cbm.fitting.models.views import Component, Mode
+from cbm.fitting.models.views import DEFAULT_PAIR, Component, Mode
 from cbm.viewer.camera import OrbitCamera, PlaneCamera
 from cbm.viewer.choices import Filter
 from cbm.viewer.frame_spec import View, background
@@ -218,6 +218,7 @@ class ViewerState:
     model_name: str = ""
     mode: Mode = Mode.CBM
     component: Component | None = None
+    pair: tuple[str, str] = DEFAULT_PAIR  # the models split (left, right) and diff compare
     ic_view: int = 0  # 0: the render; k = 1..IC_VIEWS: independent component k of it, in grey
     exposure_stops: float = 0.0
     filter: Filter = Filter.NEAREST
@@ -289,6 +290,7 @@ class ViewerState:
             background=background(self.geometry is Geometry.PLANE),
             enhance=enhance,
             enhance_params=self.enhance_params,
+            pair=self.pair,
         )
 
     def camera(self, extent: tuple[float, float]):
@@ -301,9 +303,14 @@ class ViewerState:
         return [light.scene_light() for light in self.lights if light.enabled]
 
     def available_modes(self) -> list[Mode]:
-        """Modes the loaded model can show (split and diff need both PTM and CBM)."""
+        """Modes the loaded model can show (split and diff: its two models of ``pair``)."""
         have = set(self.model.models) if self.model is not None else set()
-        return [m for m in Mode if set(m.models) <= have]
+        return [m for m in Mode if set(m.models_of(self.pair)) <= have]
+
+    @property
+    def components(self) -> tuple[Component | None, ...]:
+        """The component views of the mode (for split and diff: those both models of the pair have)."""
+        return self.mode.components_of(self.pair)
 
     def capture_lights(self) -> np.ndarray:
         """(N, 3) light directions of the photos the model was fitted from (empty if unknown)."""
@@ -392,15 +399,27 @@ def set_mode(state: ViewerState, mode: Mode) -> None:
     """Switch mode, dropping a component view the new mode lacks; refuse modes the model cannot show."""
     if mode not in state.available_modes():
         have = ", ".join(state.model.models) if state.model is not None else "nothing"
-        state.error(f"{mode.value} needs {' and '.join(m.upper() for m in mode.models)}; this model holds {have}")
+        needs = " and ".join(m.upper() for m in mode.models_of(state.pair))
+        state.error(f"{mode.value} needs {needs}; this model holds {have}")
         return
     state.mode = mode
-    if state.component not in mode.components:
+    if state.component not in state.components:
+        state.component = None
+
+
+def set_pair(state: ViewerState, left: str, right: str) -> None:
+    """Compare ``left`` and ``right`` in split and diff; refuse a pair the model does not hold."""
+    have = state.model.models if state.model is not None else []
+    if left == right or left not in have or right not in have:
+        state.error(f"compare two different models of this file ({', '.join(have)}), not {left} and {right}")
+        return
+    state.pair = (left, right)
+    if state.component not in state.components:
         state.component = None
 
 
 def set_component(state: ViewerState, component: Component | None) -> None:
-    if component not in state.mode.components:
+    if component not in state.components:
         state.error(
             f"{state.mode.value} has no {component.value} view; the components are CBM's (PTM has only normals)"
         )
@@ -409,7 +428,7 @@ def set_component(state: ViewerState, component: Component | None) -> None:
 
 
 def cycle_component(state: ViewerState) -> None:
-    options = state.mode.components
+    options = state.components
     state.component = options[(options.index(state.component) + 1) % len(options)]
 
 
@@ -459,11 +478,13 @@ def set_geometry(state: ViewerState, geometry: Geometry, mesh_name: str | None =
 def model_loaded(state: ViewerState, model: Model, name: str) -> None:
     """Take ``model`` (already uploaded by the app); keep the mode if it can show it."""
     state.model, state.model_name = model, name
+    if not set(state.pair) <= set(model.models) and len(model.models) >= 2:
+        state.pair = DEFAULT_PAIR if set(DEFAULT_PAIR) <= set(model.models) else (model.models[0], model.models[1])
     if state.mode not in state.available_modes():
         fallback = state.available_modes()[0]
         state.info(f"{name} holds only {', '.join(model.models)}: showing {fallback.value}")
         state.mode = fallback
-    if state.component not in state.mode.components:
+    if state.component not in state.components:
         state.component = None
     state.zoom, state.pan = 1.0, (0.0, 0.0)
 
