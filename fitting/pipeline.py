@@ -33,9 +33,11 @@ from cbm.fitting.numerics import kernels
 #: the models ``cbm fit`` can fit, and those it fits unless told (``--models``)
 AVAILABLE_MODELS = MODELS
 DEFAULT_MODELS = ("ptm", "cbm")
-#: the space each basis is fitted in by default: linear radiance, or the stored (display) values as
-#: RTI tools fit them; the CBM is always linear (its separation adds light).  docs/results.md measures it
-DEFAULT_SPACES = {"ptm": "linear", "hsh": "linear", "rbf": "linear"}
+#: the space each basis is fitted in by default: the stored (display) values, as RTI tools fit them,
+#: rendered better on held-out lights than linear radiance for all three on the SynthRTI development
+#: sets, the simulated surfaces and the icon (docs/results.md); the CBM is always linear (its
+#: separation adds light)
+DEFAULT_SPACES = {"ptm": "display", "hsh": "display", "rbf": "display"}
 FIT_SPACES = ("linear", "display")
 
 
