@@ -157,6 +157,24 @@ def test_rbf_matches_twin(renderer, random_model, two_lights, hemisphere_lights,
     _close(gpu(renderer, model, two_lights, "rbf"), want)
 
 
+def test_rbf_per_fragment_path_matches_the_per_light_one(renderer, random_model, hemisphere_lights):
+    """Directional lights on the plane take the RBF's per-light basis from the CPU; a point light
+    (or a mesh) evaluates the weights per fragment: a far point light must look like the light."""
+    from cbm.fitting.models.rbf import RBFBasis, rbf_channels
+
+    model = random_model(seed=15)
+    rng = np.random.default_rng(5)
+    h, w = model.shape
+    comps = np.linalg.qr(rng.normal(size=(90, 9)))[0].T.reshape(9, 30, 3) * 3.0
+    model.meta["rbf"] = RBFBasis(hemisphere_lights(30), rng.uniform(0.1, 0.4, (30, 3)), comps, 0.3).meta()
+    for name in rbf_channels(9):
+        model.channels[name] = rng.normal(0, 0.3, (h, w)).astype(np.float32)
+    d = np.array([0.4, 0.3, 0.866])
+    directional = gpu(renderer, model, [make_light(d)], "rbf")
+    far = gpu(renderer, model, [PointLight(tuple(d * 1e5))], "rbf")
+    np.testing.assert_allclose(far, directional, atol=2e-4)
+
+
 @pytest.mark.parametrize("pair", [("hsh", "cbm"), ("cbm", "ptm"), ("rbf", "hsh")])
 def test_split_and_diff_compare_any_two_models(renderer, random_model, two_lights, hemisphere_lights, pair):
     from cbm.fitting.io.modelfile import hsh_channels

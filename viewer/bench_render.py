@@ -1,4 +1,4 @@
-"""Render benchmark (``cbm bench --render``): GPU ms per frame for PTM and CBM beside the numpy twin.
+"""Render benchmark (``cbm bench --render``): GPU ms per frame for PTM, CBM, HSH and RBF beside the numpy twin.
 
 Frames are drawn on the plane at texel = pixel into the 8-bit target; each is synced with
 ``glFinish`` and the median of several is reported, PTM and CBM frames alternating (the first draw
@@ -64,7 +64,8 @@ def render_benchmark(
     frames: int = FRAMES,
     with_numpy: bool = True,
 ) -> str:
-    """The benchmark table as text: one line per (size, lights), PTM and CBM, GPU and numpy."""
+    """The benchmark table as text: one line per (size, lights); PTM, CBM, HSH and RBF on the GPU,
+    PTM and CBM in numpy."""
     with glcontext.standalone() as ctx:
         return _benchmark(ctx, sizes, light_counts, frames, with_numpy)
 
@@ -76,13 +77,13 @@ def _benchmark(
     lines = [
         f"render benchmark on {describe(ctx)}",
         f"  CPU: {machine()}; median of {frames} frames, glFinish after each; plane, texel = pixel, 8-bit out",
-        f"{'size':>6} {'lights':>6} {'PTM ms':>8} {'CBM ms':>8} {'CBM/PTM':>8} {'CBM fps':>8} "
-        f"{'numpy PTM ms':>13} {'numpy CBM ms':>13}  renderer",
+        f"{'size':>6} {'lights':>6} {'PTM ms':>8} {'CBM ms':>8} {'HSH ms':>8} {'RBF ms':>8} {'CBM/PTM':>8} "
+        f"{'CBM fps':>8} {'numpy PTM ms':>13} {'numpy CBM ms':>13}  renderer",
     ]
-    views = {m: View(mode=Mode(m)) for m in ("ptm", "cbm")}
+    views = {m: View(mode=Mode(m)) for m in ("ptm", "cbm", "hsh", "rbf")}
     with Renderer(ctx) as renderer:
         for size in sizes:
-            model = synthetic_model(size)
+            model = synthetic_model(size, extra=("hsh", "rbf"))
             renderer.set_model(model)
             mesh = plane(size, size)
             renderer.set_mesh(mesh)
@@ -90,10 +91,12 @@ def _benchmark(
             rings = {n: orbit_lights(DEFAULT_LIGHT, n, 0.3) for n in light_counts}
             gpu = {n: _frame_ms(renderer, rings[n], views, camera, (size, size), frames) for n in light_counts}
             for n in light_counts:  # numpy after the GPU frames of this size, so as not to disturb them
-                cpu = " ".join(f"{_numpy_ms(model, m, rings[n]):13.0f}" if with_numpy else f"{'-':>13}" for m in views)
+                cpu = " ".join(
+                    f"{_numpy_ms(model, m, rings[n]):13.0f}" if with_numpy else f"{'-':>13}" for m in ("ptm", "cbm")
+                )
                 g = gpu[n]
                 lines.append(
-                    f"{size:>6} {n:>6} {g['ptm']:8.1f} {g['cbm']:8.1f} {g['cbm'] / g['ptm']:8.2f} "
-                    f"{1000.0 / g['cbm']:8.1f} {cpu}  {tag}"
+                    f"{size:>6} {n:>6} {g['ptm']:8.1f} {g['cbm']:8.1f} {g['hsh']:8.1f} {g['rbf']:8.1f} "
+                    f"{g['cbm'] / g['ptm']:8.2f} {1000.0 / g['cbm']:8.1f} {cpu}  {tag}"
                 )
     return "\n".join(lines)

@@ -60,6 +60,7 @@ class Variant:
     rbf_planes: int = 18
     rbf_lights: int = 49
     pair: tuple[str, str] = DEFAULT_PAIR
+    rbf_precomputed: bool = False  # directional lights on the plane: m(L), E(L) once per light
 
     def __post_init__(self) -> None:
         try:
@@ -101,6 +102,7 @@ class Variant:
         ptm_rgb: bool = False,
         rbf_shape: tuple[int, int] = (18, 49),
         pair: tuple[str, str] = DEFAULT_PAIR,
+        rbf_precomputed: bool = False,
     ) -> Variant:
         """The variant for a model file; a model's forms only matter (and only count) where it is shown."""
         enhance = enhance if enhance in FRAGMENT_ENHANCEMENTS else None
@@ -113,7 +115,7 @@ class Variant:
         if "ptm" in shown:
             forms.update(ptm_rgb=ptm_rgb)
         if "rbf" in shown:
-            forms.update(rbf_planes=rbf_shape[0], rbf_lights=rbf_shape[1])
+            forms.update(rbf_planes=rbf_shape[0], rbf_lights=rbf_shape[1], rbf_precomputed=rbf_precomputed)
         return cls(mode, component, enhance=enhance, **forms)
 
     @classmethod
@@ -135,6 +137,8 @@ class Variant:
                         for e in FRAGMENT_ENHANCEMENTS:
                             if mode in (Mode.PTM, Mode.CBM) and mode.value in e.models:
                                 yield cls(mode, None, g, d, e, ptm_rgb=rgb)
+            if "rbf" in mode.models:
+                yield cls(mode, rbf_precomputed=True)
             if mode.compares:
                 for pair in ((a, b) for a in MODELS for b in MODELS if a != b and (a, b) != DEFAULT_PAIR):
                     yield cls(mode, pair=pair)
@@ -154,6 +158,8 @@ class Variant:
             out[f"DIRECT_{self.direct_model.upper()}"] = None
         if self.ptm_rgb and "ptm" in self.models:
             out["PTM_RGB"] = None
+        if self.rbf_precomputed and "rbf" in self.models:
+            out["RBF_PRECOMPUTED"] = None
         return out
 
     @property

@@ -30,7 +30,7 @@ from cbm.viewer.frame_spec import (
     shader_file,
 )
 from cbm.viewer.gl.shaders import Program, ShaderLoader, build_program
-from cbm.viewer.lights import BLOCK_DTYPE, BLOCK_NAME, SceneLight, check_block, pack_lights
+from cbm.viewer.lights import BLOCK_DTYPE, BLOCK_NAME, PointLight, SceneLight, check_block, pack_lights
 from cbm.viewer.meshes import VERTEX_LAYOUT, Mesh
 from cbm.viewer.textures import ModelTextures, generated_sources
 
@@ -61,6 +61,7 @@ class Renderer:
         self._lights = ctx.buffer(reserve=BLOCK_DTYPE.itemsize)
         self._model: Model | None = None
         self._textures: ModelTextures | None = None
+        self._rbf_lit_texture: moderngl.Texture | None = None
         self._settings = CBMSettings()
         self._mesh: Mesh | None = None
         self._buffers: tuple[moderngl.Buffer, moderngl.Buffer] | None = None
@@ -138,6 +139,16 @@ class Renderer:
             raise RuntimeError("Renderer.draw: call set_model first")
         for m in view.models:
             self._model.require(m)
+        # on the plane a directional light is seen from one direction by every fragment: the RBF's
+        # interpolated basis is computed once per light here, not per fragment in the shader
+        rbf_lit = (
+            self._rbf_lit(lights)
+            if "rbf" in view.models
+            and self._mesh is not None
+            and self._mesh.name == "plane"
+            and not any(isinstance(light, PointLight) for light in lights)
+            else None
+        )
         variant = Variant.for_model(
             view.mode,
             view.component,
@@ -147,6 +158,7 @@ class Renderer:
             self._model.ptm_form == "rgb",
             self._textures.rbf_shape,
             view.pair,
+            rbf_lit is not None,
         )
         self._textures.set_filter(view.filter)
         uniforms: dict[str, object] = {
@@ -190,6 +202,7 @@ class Renderer:
             background=background,
             target=fbo,
             origin=(0, 0) if unsharp else origin,
+            textures=None if rbf_lit is None else {**self.textures, "rbf_lit": rbf_lit},
         )
         if unsharp:
             self.unsharp(image, view.enhance_params, size, output, target=target, origin=origin)
@@ -362,9 +375,31 @@ class Renderer:
         self._buffers = None
         self._mesh = None
 
+    def _rbf_lit(self, lights: Sequence[SceneLight]) -> moderngl.Texture:
+        """m(L) and E(L) of the model's RBF for each light (row i: light i of the block; column 0 the
+        mean, 1 + p component p), as an RGB32F texture read by rbf.glsl's RBF_PRECOMPUTED path."""
+        from cbm.fitting.models.rbf import RBFBasis
+
+        rbf = RBFBasis.from_meta(self._model.meta)
+        rows = np.zeros((max(len(lights), 1), rbf.planes + 1, 3), np.float32)
+        for i, light in enumerate(lights):
+            mean, comps = rbf.at(light.direction)
+            rows[i, 0], rows[i, 1:] = mean, comps
+        size = (rbf.planes + 1, rows.shape[0])
+        if self._rbf_lit_texture is None or self._rbf_lit_texture.size != size:
+            if self._rbf_lit_texture is not None:
+                self._rbf_lit_texture.release()
+            self._rbf_lit_texture = self.ctx.texture(size, 3, dtype="f4")
+            self._rbf_lit_texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self._rbf_lit_texture.write(rows.tobytes())
+        return self._rbf_lit_texture
+
     def release(self) -> None:
         """Free every GL object this renderer made (the context stays its owner's)."""
         self._release_mesh()
+        if self._rbf_lit_texture is not None:
+            self._rbf_lit_texture.release()
+            self._rbf_lit_texture = None
         if self._textures is not None:
             self._textures.release()
         if self.ctx.fbo in [*self._targets.values(), *(fbo for _, fbo in self._images.values())]:

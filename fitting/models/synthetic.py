@@ -1,4 +1,5 @@
-"""A synthetic PTM + CBM model written down in closed form (no fit): the render benchmark's input."""
+"""A synthetic model written down in closed form (PTM + CBM) and, on request, the HSH and RBF of
+its Lambertian shading fitted at 49 lights: the render benchmark's input."""
 
 from __future__ import annotations
 
@@ -6,14 +7,19 @@ import numpy as np
 
 from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model
 
+#: lights the HSH and RBF of :func:`synthetic_model` are fitted at (a spiral over the hemisphere)
+SAMPLE_LIGHTS = 49
 
-def synthetic_model(height: int, width: int | None = None, seed: int = 0) -> Model:
+
+def synthetic_model(height: int, width: int | None = None, seed: int = 0, extra: tuple[str, ...] = ()) -> Model:
     """A plausible PTM + CBM model of a bumpy two-colour checkerboard (8 x 8 cells): Lambertian
     direct term, shadows on the side of each bump facing away from the light, a specular lobe on
     the warm cells and a weak Gaussian global term, built in memory.
 
     Deterministic for a given size and seed: the render benchmark's input (``cbm bench --render``),
-    and a model whose every term is known for the renderer's tests.
+    and a model whose every term is known for the renderer's tests.  ``extra`` may ask for "hsh"
+    (9 terms per colour) and "rbf" (18 components) of the unshadowed Lambertian shading
+    ``tint * rho * max(n . l, 0)`` at :data:`SAMPLE_LIGHTS` lights.
     """
     width = width or height
     rng = np.random.default_rng(seed)
@@ -41,4 +47,45 @@ def synthetic_model(height: int, width: int | None = None, seed: int = 0) -> Mod
         "color_space": "srgb",
         "cbm": {"global_model": "gaussian", "direct_model": "bilinear", "shadow_softness": 0.5},
     }
-    return Model(channels, meta)
+    model = Model(channels, meta)
+    if extra:
+        normal = np.stack([nx, ny, nz], axis=-1)
+        _add_fitted(model, tint * rho[..., None], normal, extra)
+    return model
+
+
+def _add_fitted(model: Model, albedo: np.ndarray, normal: np.ndarray, extra: tuple[str, ...]) -> None:
+    """Fit the HSH and/or RBF of ``albedo * max(n . l, 0)`` at the sample lights, row band by band."""
+    from cbm.fitting.io.modelfile import hsh_channels
+    from cbm.fitting.models import basis
+    from cbm.fitting.models.rbf import SIGMA, RBFBasis, pca, rbf_channels
+
+    k = np.arange(SAMPLE_LIGHTS) + 0.5
+    r = 0.95 * np.sqrt(k / SAMPLE_LIGHTS)
+    theta = k * np.pi * (3.0 - np.sqrt(5.0))
+    dirs = np.stack([r * np.cos(theta), r * np.sin(theta), np.sqrt(1 - r * r)], axis=1)
+    h, w = model.shape
+    step = max(1, (1 << 20) // (w * SAMPLE_LIGHTS))
+
+    def samples(r0: int, r1: int) -> np.ndarray:  # (N, rows * W * 3)
+        shade = np.maximum(np.einsum("hwc,nc->nhw", normal[r0:r1], dirs), 0.0)[..., None] * albedo[r0:r1]
+        return shade.reshape(SAMPLE_LIGHTS, -1).astype(np.float32)
+
+    if "hsh" in extra:
+        pinv = np.linalg.pinv(basis.hsh(dirs[:, 0], dirs[:, 1], 9)).astype(np.float32)  # (9, N)
+        coeffs = np.empty((h, w, 3, 9), np.float32)
+        for r0 in range(0, h, step):
+            r1 = min(h, r0 + step)
+            coeffs[r0:r1] = (pinv @ samples(r0, r1)).T.reshape(r1 - r0, w, 3, 9)
+        model.channels.update({n: coeffs[..., i // 9, i % 9] for i, n in enumerate(hsh_channels(9))})
+    if "rbf" in extra:
+        sub = samples(0, min(h, step)).reshape(SAMPLE_LIGHTS, -1, 3).transpose(1, 0, 2).reshape(-1, 3 * SAMPLE_LIGHTS)
+        mean, comps = pca(sub, 18)
+        coeffs = np.empty((h, w, 18), np.float32)
+        for r0 in range(0, h, step):
+            r1 = min(h, r0 + step)
+            s = samples(r0, r1).reshape(SAMPLE_LIGHTS, -1, 3).transpose(1, 0, 2).reshape(-1, 3 * SAMPLE_LIGHTS)
+            coeffs[r0:r1] = ((s - mean) @ comps.T).reshape(r1 - r0, w, 18)
+        model.channels.update({n: coeffs[..., p] for p, n in enumerate(rbf_channels(18))})
+        rbf = RBFBasis(dirs, mean.reshape(SAMPLE_LIGHTS, 3), comps.reshape(18, SAMPLE_LIGHTS, 3), SIGMA * 2)
+        model.meta["rbf"] = rbf.meta()

@@ -30,7 +30,7 @@ struct CbmSums {
 };
 
 // Add one light, (lu, lv, lz) = l in the tangent frame, to the sums of the terms shown.
-void cbm_light(CbmTexel t, vec3 l, vec3 rgb, inout CbmSums s) {
+void cbm_light(CbmTexel t, int i, vec3 l, vec3 rgb, inout CbmSums s) {
     if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
     vec2 lc = light_coords(l, u_light_stereographic);
 #if defined(CBM_ALL_TERMS) || defined(COMPONENT_DIRECT) || defined(COMPONENT_SHADOW)

@@ -16,7 +16,7 @@ struct SpecularSurface {
 };
 
 // Add one light, l in the tangent frame, to the specular-enhancement sum.
-void specular_enhance_light(SpecularSurface f, vec3 l, vec3 rgb, inout vec3 sum) {
+void specular_enhance_light(SpecularSurface f, int i, vec3 l, vec3 rgb, inout vec3 sum) {
     if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
     sum += rgb * specular_enhance_value(f.n, l, f.albedo, u_kd, u_ks, u_exponent);
 }

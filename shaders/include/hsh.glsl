@@ -46,7 +46,7 @@ uniform bool u_hsh_display;  // fitted to display values: decode them (to_linear
 uniform float u_hsh_max_radius;  // largest |(lu, lv)| evaluated (hsh_max_radius): RTIViewer's zenith limit
 
 // Add one light, l = (lu, lv, lz) in the tangent frame, to sum; its zenith angle limited (limit_zenith).
-void hsh_light(HshTexel t, vec3 l, vec3 rgb, inout vec3 sum) {
+void hsh_light(HshTexel t, int i, vec3 l, vec3 rgb, inout vec3 sum) {
     if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
     float r = length(l.xy);
     if (r > u_hsh_max_radius) {

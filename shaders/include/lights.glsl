@@ -22,8 +22,9 @@ layout(std140) uniform Lights {
     for (int i = (first), lights_left_ = (last) - (first); lights_left_ > 0; --lights_left_, i = (last) - lights_left_)
 
 // Every light added to sum by a model's per-light function, one loop per kind of light:
-//     void light_fn(T data, vec3 l, vec3 rgb, inout S sum)
-// is called with l = (lu, lv, lz), the unit vector toward the light in the orthonormal frame tbn
+//     void light_fn(T data, int i, vec3 l, vec3 rgb, inout S sum)
+// is called with the light's index i in the block, l = (lu, lv, lz), the unit vector toward it in
+// the orthonormal frame tbn
 // (point lights seen from the fragment's v_world, surface.glsl), and rgb = light_rgb.  What the
 // model needs of its texel travels in the one value data (a struct when it is several values):
 // GLSL 330 macros take no variadic arguments.  Directional lights and point lights have loops of
@@ -32,9 +33,9 @@ layout(std140) uniform Lights {
 // A statement: SUM_LIGHTS(ptm_light, PtmTexel(a, b), sum, tbn);
 #define SUM_LIGHTS(light_fn, data, sum, tbn) \
     FOR_LIGHTS(light_, 0, u_directional_count) \
-        light_fn(data, directional_in_frame(light_, tbn), light_rgb(light_), sum); \
+        light_fn(data, light_, directional_in_frame(light_, tbn), light_rgb(light_), sum); \
     FOR_LIGHTS(light_, u_directional_count, u_light_count) \
-        light_fn(data, point_in_frame(light_, v_world, tbn), light_rgb(light_), sum)
+        light_fn(data, light_, point_in_frame(light_, v_world, tbn), light_rgb(light_), sum)
 
 // Light i (directional) in the orthonormal frame tbn: (lu, lv, lz) of the unit vector toward it.
 vec3 directional_in_frame(int i, mat3 tbn) {

@@ -78,7 +78,7 @@ vec3 ptm_linear(vec3 v) {
 }
 
 // Add one light, (lu, lv, lz) = l in the tangent frame, to sum.
-void ptm_light(PtmTexel t, vec3 l, vec3 rgb, inout vec3 sum) {
+void ptm_light(PtmTexel t, int i, vec3 l, vec3 rgb, inout vec3 sum) {
     if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
     sum += rgb * ptm_linear(ptm_colour(t, l.x, l.y));
 }

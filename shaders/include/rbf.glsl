@@ -88,10 +88,29 @@ vec3 rbf_value(RbfTexel t, vec3 l) {
     return max(sum / kept, 0.0);
 }
 
-// Add one light, l = (lu, lv, lz) in the tangent frame, to sum.
-void rbf_light(RbfTexel t, vec3 l, vec3 rgb, inout vec3 sum) {
+#if defined(RBF_PRECOMPUTED)
+// Directional lights on the plane: every fragment sees each light from the same direction, so the
+// renderer computes m(L) and E(L) once per light (RBFBasis.at) into rbf_lit: row i is light i,
+// column 0 m(L), column 1 + p E_p(L).
+uniform sampler2D rbf_lit;
+
+vec3 rbf_value_at(RbfTexel t, int i) {
+    vec3 v = texelFetch(rbf_lit, ivec2(0, i), 0).rgb;
+    for (int p = 0; p < RBF_PLANES; ++p) {
+        v += t.c[p / 4][p % 4] * texelFetch(rbf_lit, ivec2(1 + p, i), 0).rgb;
+    }
+    return max(v, 0.0);
+}
+#endif
+
+// Add light i, l = (lu, lv, lz) in the tangent frame, to sum.
+void rbf_light(RbfTexel t, int i, vec3 l, vec3 rgb, inout vec3 sum) {
     if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
+#if defined(RBF_PRECOMPUTED)
+    vec3 v = rbf_value_at(t, i);
+#else
     vec3 v = rbf_value(t, l);
+#endif
     sum += rgb * (u_rbf_display ? decode_display(v, u_display_srgb) : v);
 }
 
