@@ -120,7 +120,8 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
         "scale": capture.scale,
         "lights": [list(map(float, d)) for d in capture.directions],
         "fit": {"models": list(options.models), **extra},
-        "errors": {m: {"train_rmse_linear": r} for m, r in report.rmse.items()},
+        # in each model's fit space (meta[model]["space"]): linear radiance or display values
+        "errors": {m: {"train_rmse": r} for m, r in report.rmse.items()},
         "separation": "nayar" if capture.has_patterns else "approximate",
     }
     return Model(channels, meta), report

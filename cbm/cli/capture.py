@@ -72,7 +72,8 @@ def run_fit(a: argparse.Namespace) -> int:
     model.meta["fit"]["scale"] = a.scale
     write_model(a.out, model, a.precision)
     for m, sec in report.seconds.items():
-        print(f"  {m}: {sec:.2f} s, training RMSE {report.rmse[m]:.4f} (linear)")
+        space = (model.meta.get(m) or {}).get("space", "linear")
+        print(f"  {m}: {sec:.2f} s, training RMSE {report.rmse[m]:.4f} ({space} values)")
     print(f"wrote {a.out} (peak memory {report.peak_mb:.0f} MB)")
     return 0
 
