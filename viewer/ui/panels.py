@@ -113,6 +113,10 @@ def message_banner(state: ViewerState) -> None:
     imgui.separator()
 
 
+#: metadata that marks an imported RTI file, and what to call it
+IMPORTED = {"ptm_file": "an HP .ptm", "rti_file": "an HSH .rti", "relight": "a relight web-format folder"}
+
+
 def model_panel(state: ViewerState) -> None:
     """File name, size, metadata and fit errors; open another file."""
     if not imgui.collapsing_header("Model", imgui.TreeNodeFlags_.default_open):
@@ -124,12 +128,16 @@ def model_panel(state: ViewerState) -> None:
         imgui.text(state.model_name)
         _note(f"{w} x {h}, {', '.join(m.upper() for m in model.models)}, {model.color_space}")
         source = meta.get("source")
-        if source:
-            imgui.text_wrapped(f"fitted from {source}")
-        imgui.text_wrapped(
-            f"{len(state.capture_lights())} capture lights, separation "
-            f"{meta.get('separation', '?')}, scale {meta.get('scale', '?')}"
-        )
+        imported = next((kind for key, kind in IMPORTED.items() if key in meta), None)
+        if imported:
+            imgui.text_wrapped(f"imported from {source} ({imported}, display space: as RTI viewers show it)")
+        else:
+            if source:
+                imgui.text_wrapped(f"fitted from {source}")
+            imgui.text_wrapped(
+                f"{len(state.capture_lights())} capture lights, separation "
+                f"{meta.get('separation', '?')}, scale {meta.get('scale', '?')}"
+            )
         if "cbm" in model.models:
             imgui.text_wrapped(f"CBM: {CBMSettings.from_meta(meta).describe()}")
         for name, errors in (meta.get("errors") or {}).items():
@@ -190,7 +198,7 @@ def view_panel(state: ViewerState) -> None:
         return
     available = state.available_modes()
     for i, mode in enumerate(Mode):
-        if i:
+        if i and i != 4:  # two rows: the single models after the first four
             imgui.same_line()
         imgui.begin_disabled(mode not in available)
         if imgui.radio_button(MODE_LABELS[mode], state.mode is mode):
