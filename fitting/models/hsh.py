@@ -18,8 +18,7 @@ from cbm.fitting.io.capture import Capture
 from cbm.fitting.io.modelfile import HSH_TERM_COUNTS, hsh_channels
 from cbm.fitting.models import basis
 from cbm.fitting.numerics.linsolve import masked_lstsq
-from cbm.fitting.numerics.parallel import ordered_map
-from cbm.fitting.progress import Progress
+from cbm.fitting.numerics.parallel import fit_bands
 
 #: terms per colour fitted by default: order 2, as RTIBuilder and relight (27 coefficients in RGB)
 DEFAULT_TERMS = 9
@@ -65,11 +64,4 @@ def fit_hsh(
             sse += float(np.sum(r[valid] ** 2, dtype=np.float64))
         return sse, int(valid.sum()) * 3
 
-    sse, count = 0.0, 0
-    bands = capture.bands(rows)
-    with Progress(h, "fitting HSH", progress) as bar:
-        for (r0, r1), (e, k) in zip(bands, ordered_map(fit_band, bands)):
-            sse += e
-            count += k
-            bar.advance(r1 - r0)
-    return HSHFit(coeffs, float(np.sqrt(sse / max(count, 1))))
+    return HSHFit(coeffs, fit_bands(capture.bands(rows), fit_band, "fitting HSH", progress))

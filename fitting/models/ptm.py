@@ -28,8 +28,7 @@ from cbm.fitting.io.modelfile import PTM_CHANNELS
 from cbm.fitting.models import basis
 from cbm.fitting.numerics import kernels
 from cbm.fitting.numerics.linsolve import masked_lstsq
-from cbm.fitting.numerics.parallel import ordered_map
-from cbm.fitting.progress import Progress
+from cbm.fitting.numerics.parallel import fit_bands
 
 N_UNKNOWNS = 6
 
@@ -82,7 +81,6 @@ def fit_ptm(capture: Capture, rows: int | None = None, progress: bool | None = N
     design = basis.biquadratic(*basis.light_uv(capture.directions))
     coeffs = np.empty((h, w, 6), np.float32)
     chroma = np.empty((h, w, 3), np.float32)
-    sse, count = 0.0, 0
 
     def fit_band(band):
         r0, r1 = band
@@ -94,13 +92,8 @@ def fit_ptm(capture: Capture, rows: int | None = None, progress: bool | None = N
         chroma[r0:r1] = k.reshape(r1 - r0, w, 3)
         return e, int(t.valid.sum()) * 3
 
-    bands = capture.bands(rows)
-    with Progress(h, "fitting PTM", progress) as bar:
-        for (r0, r1), (e, c) in zip(bands, ordered_map(fit_band, bands)):
-            sse += e
-            count += c
-            bar.advance(r1 - r0)
-    return PTMFit(coeffs, chroma, float(np.sqrt(sse / max(count, 1))))
+    rmse = fit_bands(capture.bands(rows), fit_band, "fitting PTM", progress)
+    return PTMFit(coeffs, chroma, rmse)
 
 
 def ptm_normals(coeffs: np.ndarray) -> np.ndarray:

@@ -51,3 +51,22 @@ def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int | None = 
                 yield pending.popleft().result()
         while pending:
             yield pending.popleft().result()
+
+
+def fit_bands(
+    bands: list[tuple[int, int]],
+    fit_band: Callable[[tuple[int, int]], tuple[float, int]],
+    label: str,
+    progress: bool | None = None,
+) -> float:
+    """Run ``fit_band`` over row ``bands`` on the pool with a progress bar of ``label``; each call
+    fits its band in place and returns (sum of squared residuals, samples); returns the RMSE."""
+    from cbm.fitting.progress import Progress
+
+    sse, count = 0.0, 0
+    with Progress(bands[-1][1] - bands[0][0] if bands else 0, label, progress) as bar:
+        for (r0, r1), (e, n) in zip(bands, ordered_map(fit_band, bands)):
+            sse += e
+            count += n
+            bar.advance(r1 - r0)
+    return float((sse / max(count, 1)) ** 0.5)
