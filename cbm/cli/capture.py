@@ -167,7 +167,13 @@ def run_info(a: argparse.Namespace) -> int:
         f"{a.model_file}: {w}x{h}, models {', '.join(model.models)}, colour space {model.color_space}, "
         f"format {m.get('format')} v{m.get('version')}"
     )
-    if "rti_file" in m:
+    if "relight" in m:
+        r = m["relight"]
+        print(
+            f"  imported from {m.get('source')} (relight {r.get('type')}/{r.get('colorspace')}, "
+            f"{r.get('nplanes')} planes; display space, renders as relight shows it)"
+        )
+    elif "rti_file" in m:
         print(
             f"  imported from {m.get('source')} (HSH .rti, {model.hsh_terms} terms per colour; display space, "
             "renders as RTIViewer shows it)"

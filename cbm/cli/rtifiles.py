@@ -12,6 +12,8 @@ from cbm.fitting.models.views import MODELS
 
 
 def is_capture(path: Path) -> bool:
+    if path.name == "info.json" or (path.is_dir() and (path / "info.json").is_file()):
+        return False  # a relight folder
     return path.is_dir() or path.suffix.lower() in (".lp", ".json")
 
 
@@ -24,6 +26,19 @@ def rendered_model(source, preferred: str) -> str:
     return "ptm" if "ptm" in models else models[0]
 
 
+def relight_basis(source) -> str:
+    """The basis a relight folder gets when --model is not given: RBF if the source holds one (a
+    capture's photos: RBF, relight's own default), else HSH, else PTM."""
+    models = getattr(source, "models", None)
+    if models is None or "rbf" in models:
+        return "rbf"
+    return "hsh" if "hsh" in models else "ptm"
+
+
+#: what -o cannot be for --format relight (a folder)
+FILE_SUFFIXES = (".ptm", ".rti", ".hsh", ".exr", ".json", ".png", ".jpg", ".jpeg")
+
+
 def run_export(a: argparse.Namespace) -> int:
     from cbm.fitting.io.capture import load_capture
     from cbm.fitting.io.model_loader import load_any_model
@@ -34,18 +49,47 @@ def run_export(a: argparse.Namespace) -> int:
     from cbm.fitting.models.normals import normal_map, write_normal_map
 
     if a.out is None and a.normals is None:
-        raise UsageError("say what to write: -o OUT.ptm|OUT.rti, --normals OUT.png|OUT.exr, or both")
-    if a.out is not None:
-        require_suffix(a.out, "-o", (".ptm", ".rti"), "write an RTI file: OUT.ptm (PTM) or OUT.rti (HSH)")
+        raise UsageError("say what to write: -o OUT.ptm|OUT.rti|FOLDER, --normals OUT.png|OUT.exr, or both")
+    relight = a.ptm_format == "relight"
+    if a.out is not None and relight:
+        if a.out.suffix.lower() in FILE_SUFFIXES:
+            raise UsageError(f"-o {a.out}: --format relight writes a folder (info.json, plane_N.jpg); give its name")
+    elif a.out is not None:
+        what = "write an RTI file: OUT.ptm (PTM), OUT.rti (HSH), or a relight folder with --format relight"
+        require_suffix(a.out, "-o", (".ptm", ".rti"), what)
+    if a.rbf_planes is not None and not (relight and a.out is not None):
+        raise UsageError("--rbf-planes is for a relight folder: --format relight -o FOLDER --model rbf")
+    if relight and a.model == "cbm":
+        raise UsageError(
+            "--format relight holds a PTM, HSH or RBF basis: give --model ptm, hsh or rbf (fitted to the CBM's "
+            "renders where the model has no such model)"
+        )
     if a.normals is not None:
         require_suffix(a.normals, "--normals", NORMAL_SUFFIXES, "write a .png (8-bit) or .exr (float) normal map")
     capture = is_capture(a.source)
     if capture and a.normals is not None:
         raise UsageError(f"--normals needs a model file, not the capture {a.source}; fit it first with cbm fit")
     source = load_capture(a.source) if capture else load_any_model(a.source)
-    rti = a.out is not None and a.out.suffix.lower() == ".rti"
-    which = a.model or rendered_model(source, "hsh" if rti else "ptm")
-    if a.out is not None and not rti:
+    rti = a.out is not None and a.out.suffix.lower() == ".rti" and not relight
+    if relight:
+        which = a.model or relight_basis(source)
+    else:
+        which = a.model or rendered_model(source, "hsh" if rti else "ptm")
+    if a.rbf_planes is not None and which != "rbf":
+        raise UsageError(f"--rbf-planes is for --model rbf, not {which}")
+    if a.out is not None and relight:
+        from cbm.fitting.io.relight import write_relight
+        from cbm.fitting.models.display_relight import export_relight
+
+        folder, report = export_relight(source, which, a.rbf_planes)
+        write_relight(a.out, folder)
+        size = sum(p.stat().st_size for p in a.out.iterdir())
+        print(
+            f"wrote {a.out}/ (relight {folder.type}/{folder.colorspace}, {folder.nplanes} planes, "
+            f"{folder.width}x{folder.height}, {size / 1e6:.1f} MB)"
+        )
+        print("\n".join(report.lines()))
+    elif a.out is not None and not rti:
         ptm, report = export_ptm(source, FORMATS[a.ptm_format], which)
         write_ptm(a.out, ptm)
         h, w = ptm.shape
@@ -79,9 +123,13 @@ def run_import(a: argparse.Namespace) -> int:
     if "ptm_file" in model.meta:
         info = model.meta["ptm_file"]
         what = f"PTM from {info['format']} {info['version']}"
+    elif "relight" in model.meta:
+        info = model.meta["relight"]
+        what = f"{info['type'].upper()} ({info['colorspace']}, {info['nplanes']} planes) from a relight folder"
     else:
         what = f"HSH of {model.hsh_terms} terms per colour from an .rti"
-    print(f"wrote {a.out} ({w}x{h} {what}, display space: renders as RTIViewer shows it)")
+    viewer = "relight" if "relight" in model.meta else "RTIViewer"
+    print(f"wrote {a.out} ({w}x{h} {what}, display space: renders as {viewer} shows it)")
     for name, value in model.meta.get("errors", {}).get("ptm", {}).items():
         print(f"  {name}: {value:.2f}")
     return 0
@@ -94,32 +142,44 @@ COMMANDS = (
         "Write a model (or a capture, or a .ptm) as an HP PTM file for RTIViewer and other RTI tools.  A "
         ".ptm lives in display space: from a model, a display-space PTM is fitted per pixel to the model's "
         "own renders (sRGB 0-255) at 64 light directions over the hemisphere; from a capture (.lp, "
-        "capture.json), straight to its photos.  Prints the refit and quantisation errors.  --normals writes "
-        "a normal map (R = x right, G = y up, B = z toward the camera; PNG (n+1)/2 8-bit, EXR raw float).",
+        "capture.json), straight to its photos.  Prints the refit and quantisation errors.  --format relight "
+        "-o FOLDER writes a relight/OpenLIME web folder (info.json, plane_N.jpg) of a PTM (18 planes), HSH "
+        "(27) or RBF (a display-space PCA, --rbf-planes) basis, chosen by --model (default: RBF if the model "
+        "has one, else HSH, else PTM).  --normals writes a normal map (R = x right, G = y up, B = z toward "
+        "the camera; PNG (n+1)/2 8-bit, EXR raw float).",
         (
             "cbm export icon.exr -o icon.ptm",
             "cbm export icon.exr -o icon_rgb.ptm --format rgb --model cbm",
             "cbm export photos/dirs.lp -o icon.ptm",
+            "cbm export icon.exr --format relight --model rbf -o icon_web/",
             "cbm export icon.exr --normals icon_normals.png --normals-from cbm",
         ),
         (
             arg(
                 "source", type=Path, help="model file (.exr), RTI file (.ptm), or a capture (.lp, capture.json, folder)"
             ),
-            out(".ptm (PTM) or .rti (HSH) file to write", required=False),
+            out(".ptm (PTM) or .rti (HSH) file, or the folder of --format relight, to write", required=False),
             arg(
                 "--format",
                 dest="ptm_format",
                 default="lrgb",
-                choices=list(FORMATS),
-                help="PTM_FORMAT_LRGB (6 coefficients + RGB, default) or PTM_FORMAT_RGB (6 per channel)",
+                choices=[*FORMATS, "relight"],
+                help=".ptm: PTM_FORMAT_LRGB (6 coefficients + RGB, default) or PTM_FORMAT_RGB (6 per channel); "
+                "relight: a relight/OpenLIME web folder (-o FOLDER)",
             ),
             arg(
                 "--model",
                 default=None,
                 choices=MODELS,
                 help="which model's renders the file is fitted to (default: the file's own kind, PTM for "
-                ".ptm and HSH for .rti, where the model has it; else its PTM)",
+                ".ptm and HSH for .rti, where the model has it; else its PTM); for --format relight the basis "
+                "(ptm, hsh, rbf), fitted to that model's renders, or the CBM's where the model lacks it",
+            ),
+            arg(
+                "--rbf-planes",
+                type=int,
+                default=None,
+                help="--format relight --model rbf: principal components (a multiple of 3, default 18)",
             ),
             arg(
                 "--hsh-terms",

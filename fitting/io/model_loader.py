@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cbm.fitting.errors import CbmError, ModelFileError
+from cbm.fitting.errors import CbmError
 from cbm.fitting.io.modelfile import Model, read_model
 
 #: the first bytes of an OpenEXR file
@@ -46,7 +46,7 @@ def sniff(path: Path) -> str:
 
 def load_any_model(path: str | Path) -> Model:
     """A model from any file or folder :func:`sniff` recognises (``.ptm``, ``.rti`` as display-space
-    models that render as RTIViewer shows them)."""
+    models that render as RTIViewer shows them, a relight folder as relight shows it)."""
     path = Path(path)
     kind = sniff(path)
     if kind == "ptm":
@@ -58,5 +58,7 @@ def load_any_model(path: str | Path) -> Model:
 
         return read_rti_model(path)
     if kind == "relight":
-        raise ModelFileError(f"{path}: a relight/OpenLIME web-format folder; cbm does not read that format yet")
+        from cbm.fitting.models.display_relight import read_relight_model
+
+        return read_relight_model(path)
     return read_model(path)
