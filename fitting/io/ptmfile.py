@@ -99,7 +99,10 @@ class PTMFile:
     def coeffs(self) -> np.ndarray:
         """Dequantised coefficients ``(byte - bias) * scale``, 0-255 units, float32, shaped as
         :attr:`coef_bytes`."""
-        return ((self.coef_bytes.astype(np.float64) - self.bias) * self.scale).astype(np.float32)
+        # one table of the 256 values of each coefficient (computed in double, as before, then
+        # float32): a lookup per byte instead of two float64 passes over the whole file
+        table = ((np.arange(256)[:, None] - np.asarray(self.bias, np.float64)) * self.scale).astype(np.float32)
+        return table[self.coef_bytes, np.arange(N_COEFFS)]
 
     @property
     def chroma(self) -> np.ndarray | None:
