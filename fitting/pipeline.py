@@ -7,7 +7,6 @@ compares with its photos.
 
 from __future__ import annotations
 
-import functools
 import resource
 import sys
 import time
@@ -16,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting import colour
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.atomic import write_text
 from cbm.fitting.io.capture import Capture, lp_text, read_spec
@@ -81,23 +79,22 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
         for name in options.models:
             t0 = time.perf_counter()
             space = options.space or DEFAULT_SPACES.get(name, "linear")
-            encode = None if space == "linear" else functools.partial(colour.encode, color_space=capture.color_space)
             if name != "cbm":
                 extra_meta[name] = {"space": space}
             if name == "ptm":
-                fit = ptm.fit_ptm(capture, options.rows, options.progress, encode)
+                fit = ptm.fit_ptm(capture, options.rows, options.progress, space)
                 channels.update(fit.channels())
                 normals = ptm.ptm_normals(fit.coeffs)
                 for i, c in enumerate("xyz"):
                     channels[f"ptm.normal.{c}"] = normals[..., i]
                 report.rmse[name] = fit.rmse
             elif name == "hsh":
-                fit = hsh.fit_hsh(capture, options.hsh_terms, options.rows, options.progress, encode)
+                fit = hsh.fit_hsh(capture, options.hsh_terms, options.rows, options.progress, space)
                 channels.update(fit.channels())
                 report.rmse[name] = fit.rmse
             elif name == "rbf":
                 fit = rbf.fit_rbf(
-                    capture, options.rbf_planes, rows=options.rows, progress=options.progress, encode=encode
+                    capture, options.rbf_planes, rows=options.rows, progress=options.progress, space=space
                 )
                 channels.update(fit.channels())
                 extra_meta["rbf"].update(fit.basis.meta())

@@ -141,8 +141,11 @@ class Capture:
         # lit + unlit patterns see Ld + Lg each scaled by (1 + b) (fitting/separation.py, Nayar et al.)
         return (lmax + lmin) / np.float32(1.0 + self.spec.black_level)
 
-    def tile(self, r0: int, r1: int) -> Tile:
-        """Decode rows [r0, r1) of every light."""
+    def tile(self, r0: int, r1: int, space: str = "linear") -> Tile:
+        """Decode rows [r0, r1) of every light: ``full`` as linear radiance, or with ``space``
+        "display" as the display values of the capture's colour space (8/16-bit photos: their
+        stored values scaled to 0..1, read straight from the bytes; the patterns and ``lmax``,
+        ``lmin`` stay linear)."""
         lmax = lmin = None
         if self.has_patterns:
             smax = self.pattern_max[:, r0:r1]
@@ -159,6 +162,13 @@ class Capture:
             full = self.decode(simg)
             sat = colour.clipped(simg)
         valid = ~sat
+        if space == "display":
+            if self.images is not None and self.images.dtype.kind == "u":
+                full = colour.decode(self.images[:, r0:r1], "linear")  # stored / max: the display values
+            else:
+                full = colour.encode(full, self.color_space)
+        elif space != "linear":
+            raise ValueError(f"space {space!r}: linear or display")
         return Tile((r0, r1), full, valid, lmax, lmin)
 
     def bands(self, rows: int | None = None) -> list[tuple[int, int]]:

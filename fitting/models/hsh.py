@@ -38,10 +38,14 @@ class HSHFit:
 
 
 def fit_hsh(
-    capture: Capture, terms: int = DEFAULT_TERMS, rows: int | None = None, progress: bool | None = None, encode=None
+    capture: Capture,
+    terms: int = DEFAULT_TERMS,
+    rows: int | None = None,
+    progress: bool | None = None,
+    space: str = "linear",
 ) -> HSHFit:
-    """Fit an HSH of ``terms`` terms per colour to a capture's full photos, tile by tile; ``encode``
-    maps the decoded (linear) samples into the fit's space (None: linear)."""
+    """Fit an HSH of ``terms`` terms per colour to a capture's full photos, tile by tile; ``space``:
+    "linear" radiance or the capture's "display" values (:meth:`Capture.tile`)."""
     if terms not in HSH_TERM_COUNTS:
         raise ValueError(f"HSH has 4, 9 or 16 terms per colour, not {terms}")
     capture.require_lights(terms, f"HSH with {terms} terms")
@@ -52,9 +56,9 @@ def fit_hsh(
 
     def fit_band(band):
         r0, r1 = band
-        t = capture.tile(r0, r1)
+        t = capture.tile(r0, r1, space)
         n = t.full.shape[0]
-        rgb = (t.full if encode is None else encode(t.full)).reshape(n, -1, 3)
+        rgb = t.full.reshape(n, -1, 3)
         valid = t.valid.reshape(n, -1)
         sse = 0.0
         for c in range(3):

@@ -73,9 +73,9 @@ def fit_tile(rgb: np.ndarray, valid: np.ndarray, design: np.ndarray) -> tuple[np
     return coeffs, chroma, float(sse.sum(dtype=np.float64))
 
 
-def fit_ptm(capture: Capture, rows: int | None = None, progress: bool | None = None, encode=None) -> PTMFit:
-    """Fit an LRGB PTM to a capture's full photos, tile by tile; ``encode`` maps the decoded
-    (linear) samples into the fit's space (None: linear)."""
+def fit_ptm(capture: Capture, rows: int | None = None, progress: bool | None = None, space: str = "linear") -> PTMFit:
+    """Fit an LRGB PTM to a capture's full photos, tile by tile; ``space``: "linear"
+    radiance or the capture's "display" values (:meth:`Capture.tile`)."""
     capture.require_lights(N_UNKNOWNS, "PTM")
     h, w = capture.shape
     design = basis.biquadratic(*basis.light_uv(capture.directions))
@@ -84,9 +84,9 @@ def fit_ptm(capture: Capture, rows: int | None = None, progress: bool | None = N
 
     def fit_band(band):
         r0, r1 = band
-        t = capture.tile(r0, r1)
+        t = capture.tile(r0, r1, space)
         n = t.full.shape[0]
-        full = t.full if encode is None else encode(t.full)
+        full = t.full
         c, k, e = fit_tile(full.reshape(n, -1, 3), t.valid.reshape(n, -1), design)
         coeffs[r0:r1] = c.reshape(r1 - r0, w, 6)
         chroma[r0:r1] = k.reshape(r1 - r0, w, 3)

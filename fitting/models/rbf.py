@@ -135,10 +135,10 @@ def fit_rbf(
     sigma: float = SIGMA,
     rows: int | None = None,
     progress: bool | None = None,
-    encode=None,
+    space: str = "linear",
 ) -> RBFFit:
-    """Fit an RBF of ``planes`` components to a capture's full photos.  ``encode`` maps the decoded
-    (linear) samples into the fit's space (None: linear)."""
+    """Fit an RBF of ``planes`` components to a capture's full photos, in ``space``: "linear"
+    radiance or the capture's "display" values (:meth:`Capture.tile`)."""
     n = capture.n_lights
     if not 1 <= planes <= 3 * n:
         raise ValueError(f"an RBF of {n} lights has 1 to {3 * n} components, not {planes}")
@@ -147,8 +147,7 @@ def fit_rbf(
     take = max(1, int(np.ceil(h * w / PCA_PIXELS)))
 
     def samples(band) -> np.ndarray:  # (pixels, 3N), light-major then R, G, B (relight's order)
-        t = capture.tile(*band)
-        v = t.full if encode is None else encode(t.full)
+        v = capture.tile(*band, space).full
         return np.ascontiguousarray(np.moveaxis(v.reshape(n, -1, 3), 1, 0).reshape(-1, 3 * n), np.float32)
 
     with Progress(2 * h, "fitting RBF", progress) as bar:
