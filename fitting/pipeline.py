@@ -44,6 +44,7 @@ class FitOptions:
     models: tuple[str, ...] = DEFAULT_MODELS
     rows: int | None = None  # tile height; None: about 4 MB per tile (capture.TILE_BYTES)
     hsh_terms: int = hsh.DEFAULT_TERMS
+    hsh_form: str = "rgb"  # or lrgb: luminance terms times a chroma
     rbf_planes: int = rbf.DEFAULT_PLANES
     space: str | None = None  # linear or display for ptm, hsh, rbf; None: DEFAULT_SPACES
     progress: bool | None = None
@@ -89,7 +90,7 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
                     channels[f"ptm.normal.{c}"] = normals[..., i]
                 report.rmse[name] = fit.rmse
             elif name == "hsh":
-                fit = hsh.fit_hsh(capture, options.hsh_terms, options.rows, options.progress, space)
+                fit = hsh.fit_hsh(capture, options.hsh_terms, options.rows, options.progress, space, options.hsh_form)
                 channels.update(fit.channels())
                 report.rmse[name] = fit.rmse
             elif name == "rbf":

@@ -99,3 +99,21 @@ def test_fit_writes_named_channels_and_renders(tmp_path, hemisphere_lights):
     assert model.models == ["hsh"] and model.hsh_terms == 9 and set(hsh_channels(9)) <= set(model.channels)
     light = make_light(dirs[3])
     np.testing.assert_allclose(render_hsh(model, [light]), rgb[3], atol=1e-4)  # reproduces a photo
+
+
+def test_lrgb_form_recovers_luminance_and_chroma_and_renders_as_rgb(hemisphere_lights):
+    rng = np.random.default_rng(6)
+    dirs = hemisphere_lights(30)
+    lum = rng.normal(0, 0.05, (4, 5, 9)).astype(np.float32)
+    lum[..., 0] += 1.0
+    chroma = rng.uniform(0.5, 1.5, (4, 5, 3)).astype(np.float32)
+    chroma /= chroma.mean(-1, keepdims=True)
+    w = basis.hsh(*basis.light_uv(dirs), 9)
+    rgb = np.einsum("hwt,nt->nhw", lum, w)[..., None] * chroma
+    fit = fit_hsh(_capture(rgb, dirs), 9, progress=False, form="lrgb")
+    np.testing.assert_allclose(fit.coeffs, lum, atol=2e-4)
+    np.testing.assert_allclose(fit.chroma, chroma, atol=2e-4)
+    model = Model(fit.channels(), {"color_space": "linear"})
+    assert model.models == ["hsh"] and model.hsh_form == "lrgb" and model.hsh_terms == 9
+    assert model.provides("hsh.G.c4") and not model.provides("hsh.G.c9")
+    np.testing.assert_allclose(render_hsh(model, [make_light(dirs[7])]), rgb[7], atol=1e-4)  # a training photo

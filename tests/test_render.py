@@ -135,6 +135,14 @@ def test_hsh_matches_twin(renderer, random_model, two_lights, terms):
     want = render_hsh(model, two_lights)
     assert (want == 0).any() and want.max() > 0.1
     _close(gpu(renderer, model, two_lights, "hsh"), want)
+    # the LRGB form: luminance terms and a chroma, uploaded as the RGB terms they equal
+    from cbm.fitting.io.modelfile import hsh_lrgb_channels
+
+    lrgb = {n: model.channels[f"hsh.G.{n.split('.')[-1]}"] for n in hsh_lrgb_channels(terms)[:terms]}
+    lrgb.update({f"hsh.{c}": np.full((h, w), s, np.float32) for c, s in zip("RGB", (1.2, 0.9, 0.6))})
+    lmodel = Model({**{k: v for k, v in model.channels.items() if not k.startswith("hsh.")}, **lrgb}, model.meta)
+    assert lmodel.hsh_form == "lrgb"
+    _close(gpu(renderer, lmodel, two_lights, "hsh"), render_hsh(lmodel, two_lights))
 
 
 @pytest.mark.parametrize("planes", [3, 10])

@@ -49,7 +49,7 @@ class ModelTextures:
             name: float_texture(ctx, model.texture(name, m))
             for m in self.models
             for name, slots in TEXTURES[m]
-            if any(c in model.channels for c in slots if c)  # an HSH of fewer terms has no higher textures
+            if any(model.provides(c) for c in slots if c)  # an HSH of fewer terms has no higher textures
         }
         #: RBF: (components, capture lights) and sigma of the basis texture ``rbf_basis``
         self.rbf_shape, self.rbf_sigma = (18, 49), 0.125

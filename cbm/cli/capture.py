@@ -64,6 +64,7 @@ def run_fit(a: argparse.Namespace) -> int:
             models=a.models or DEFAULT_MODELS,
             rows=a.tile_rows,
             hsh_terms=a.hsh_terms,
+            hsh_form=a.hsh_form,
             rbf_planes=a.rbf_planes,
             space=a.space,
             cbm=cbm_opts,
@@ -330,6 +331,13 @@ COMMANDS = (
                 choices=["linear", "display"],
                 help="fit PTM, HSH and RBF to linear radiance or to the stored (display, e.g. sRGB) values as RTI "
                 "tools do (default: each basis in the space measured better, docs/results.md); CBM is always linear",
+            ),
+            arg(
+                "--hsh-form",
+                default="rgb",
+                choices=["rgb", "lrgb"],
+                help="HSH: terms per colour (rgb, default, as RTIBuilder and relight) or luminance terms times "
+                "a per-pixel chroma (lrgb, a third of the coefficients)",
             ),
             arg(
                 "--rbf-planes",

@@ -54,6 +54,12 @@ def hsh_channels(terms: int) -> tuple[str, ...]:
     return tuple(f"hsh.{c}.c{i}" for c in "RGB" for i in range(terms))
 
 
+def hsh_lrgb_channels(terms: int) -> tuple[str, ...]:
+    """The channels of an HSH in LRGB form: the luminance's terms ``hsh.L.c0`` .., then the chroma
+    ``hsh.R``, ``hsh.G``, ``hsh.B``; it renders as the RGB form with terms ``chroma_c * L_i``."""
+    return tuple(f"hsh.L.c{i}" for i in range(terms)) + ("hsh.R", "hsh.G", "hsh.B")
+
+
 #: RBF (a PCA of the samples, interpolated over the lights): per pixel the coefficients ``rbf.c0`` ..
 #: of at most this many components; the shared basis is in the metadata (``meta["rbf"]``)
 RBF_MAX_PLANES = 48
@@ -133,9 +139,39 @@ class Model:
         return "rgb" if all(c in self.channels for c in PTM_RGB_CHANNELS) else None
 
     @property
+    def hsh_form(self) -> str | None:
+        """ "rgb" (terms per colour), "lrgb" (luminance terms times chroma), or None for no HSH."""
+        if any(all(c in self.channels for c in hsh_channels(n)) for n in HSH_TERM_COUNTS):
+            return "rgb"
+        if any(all(c in self.channels for c in hsh_lrgb_channels(n)) for n in HSH_TERM_COUNTS):
+            return "lrgb"
+        return None
+
+    @property
     def hsh_terms(self) -> int:
         """Terms per colour of the HSH this model holds (4, 9 or 16), 0 for none."""
-        return max((n for n in HSH_TERM_COUNTS if all(c in self.channels for c in hsh_channels(n))), default=0)
+        names = {"rgb": hsh_channels, "lrgb": hsh_lrgb_channels}.get(self.hsh_form)
+        return 0 if names is None else max(n for n in HSH_TERM_COUNTS if all(c in self.channels for c in names(n)))
+
+    def provides(self, name: str) -> bool:
+        """True if channel ``name`` is stored, or follows from those stored (an LRGB HSH's RGB terms)."""
+        return name in self.channels or self._lrgb_hsh_term(name) is not None
+
+    def channel(self, name: str) -> np.ndarray:
+        """Channel ``name``, stored or (an LRGB HSH's ``hsh.R.c3`` = ``hsh.R * hsh.L.c3``) derived."""
+        if name in self.channels:
+            return self.channels[name]
+        parts = self._lrgb_hsh_term(name)
+        if parts is None:
+            raise KeyError(name)
+        return self.channels[parts[0]] * self.channels[parts[1]]
+
+    def _lrgb_hsh_term(self, name: str) -> tuple[str, str] | None:
+        p = name.split(".")
+        if len(p) == 3 and p[0] == "hsh" and p[1] in "RGB" and f"hsh.L.{p[2]}" in self.channels:
+            if f"hsh.{p[1]}" in self.channels:
+                return f"hsh.{p[1]}", f"hsh.L.{p[2]}"
+        return None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -163,8 +199,8 @@ class Model:
         h, w = self.shape
         out = np.zeros((h, w, 4), np.float32)
         for i, ch in enumerate(slots):
-            if ch is not None and ch in self.channels:  # absent: a higher HSH term, zero
-                out[..., i] = self.channels[ch]
+            if ch is not None and self.provides(ch):  # absent: a higher HSH term, zero
+                out[..., i] = self.channel(ch)
         return out
 
 

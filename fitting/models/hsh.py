@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from cbm.fitting.io.capture import Capture
-from cbm.fitting.io.modelfile import HSH_TERM_COUNTS, hsh_channels
+from cbm.fitting.io.modelfile import HSH_TERM_COUNTS, hsh_channels, hsh_lrgb_channels
 from cbm.fitting.models import basis
+from cbm.fitting.models.ptm import fit_tile
 from cbm.fitting.numerics.linsolve import masked_lstsq
 from cbm.fitting.numerics.parallel import fit_bands
 
@@ -24,15 +25,24 @@ from cbm.fitting.numerics.parallel import fit_bands
 DEFAULT_TERMS = 9
 
 
+#: the forms an HSH is fitted in: a set of terms per colour, or luminance terms times a chroma
+FORMS = ("rgb", "lrgb")
+
+
 @dataclass(frozen=True)
 class HSHFit:
-    """coeffs : (H, W, 3, terms);  rmse : training RMSE, linear units."""
+    """coeffs : (H, W, 3, terms) per colour, or (H, W, terms) of luminance with chroma (H, W, 3)
+    (LRGB form);  rmse : training RMSE in the fit's space."""
 
     coeffs: np.ndarray
     rmse: float
+    chroma: np.ndarray | None = None
 
     def channels(self) -> dict[str, np.ndarray]:
         terms = self.coeffs.shape[-1]
+        if self.chroma is not None:
+            planes = [self.coeffs[..., i] for i in range(terms)] + [self.chroma[..., c] for c in range(3)]
+            return dict(zip(hsh_lrgb_channels(terms), planes))
         planes = [self.coeffs[..., c, i] for c in range(3) for i in range(terms)]
         return dict(zip(hsh_channels(terms), planes))
 
@@ -43,15 +53,22 @@ def fit_hsh(
     rows: int | None = None,
     progress: bool | None = None,
     space: str = "linear",
+    form: str = "rgb",
 ) -> HSHFit:
-    """Fit an HSH of ``terms`` terms per colour to a capture's full photos, tile by tile; ``space``:
-    "linear" radiance or the capture's "display" values (:meth:`Capture.tile`)."""
+    """Fit an HSH of ``terms`` terms to a capture's full photos, tile by tile; ``space``: "linear"
+    radiance or the capture's "display" values (:meth:`Capture.tile`); ``form``: "rgb" (terms per
+    colour) or "lrgb" (luminance terms, the mean of R, G, B, and a least-squares chroma as PTM's,
+    kept non-negative so that it renders as the RGB form ``chroma_c * L``)."""
     if terms not in HSH_TERM_COUNTS:
         raise ValueError(f"HSH has 4, 9 or 16 terms per colour, not {terms}")
+    if form not in FORMS:
+        raise ValueError(f"HSH form {form!r}: choose from {', '.join(FORMS)}")
     capture.require_lights(terms, f"HSH with {terms} terms")
     h, w = capture.shape
     design = basis.hsh(*basis.light_uv(capture.directions), terms)
-    coeffs = np.empty((h, w, 3, terms), np.float32)
+    lrgb = form == "lrgb"
+    coeffs = np.empty((h, w, terms) if lrgb else (h, w, 3, terms), np.float32)
+    chroma = np.empty((h, w, 3), np.float32) if lrgb else None
     d32 = design.astype(np.float32)
 
     def fit_band(band):
@@ -60,6 +77,14 @@ def fit_hsh(
         n = t.full.shape[0]
         rgb = t.full.reshape(n, -1, 3)
         valid = t.valid.reshape(n, -1)
+        if lrgb:
+            c, k, _ = fit_tile(rgb, valid, design)
+            k = np.maximum(k, 0.0)
+            coeffs[r0:r1] = c.reshape(r1 - r0, w, terms)
+            chroma[r0:r1] = k.reshape(r1 - r0, w, 3)
+            fitted = np.maximum(d32 @ c.T, 0.0)[..., None] * k  # (N, P, 3)
+            r = fitted - rgb
+            return float(np.sum(r[valid] ** 2, dtype=np.float64)), int(valid.sum()) * 3
         sse = 0.0
         for c in range(3):
             a = masked_lstsq(design, rgb[..., c], valid)  # (P, terms)
@@ -68,4 +93,4 @@ def fit_hsh(
             sse += float(np.sum(r[valid] ** 2, dtype=np.float64))
         return sse, int(valid.sum()) * 3
 
-    return HSHFit(coeffs, fit_bands(capture.bands(rows), fit_band, "fitting HSH", progress))
+    return HSHFit(coeffs, fit_bands(capture.bands(rows), fit_band, "fitting HSH", progress), chroma)

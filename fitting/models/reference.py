@@ -252,10 +252,11 @@ def hsh_value(coeffs: np.ndarray, lu: float, lv: float) -> np.ndarray:
 
 
 def hsh_coeffs(model: Model) -> np.ndarray:
-    """The model's HSH coefficients as (H, W, 3, terms) float32."""
+    """The model's HSH coefficients as (H, W, 3, terms) float32 (an LRGB one expanded per colour)."""
     model.require("hsh")
     n = model.hsh_terms
-    return np.stack([model.stack([f"hsh.{c}.c{i}" for i in range(n)]) for c in "RGB"], axis=-2)
+    # an LRGB HSH as the RGB one it equals: chroma_c * max(L, 0) = max(chroma_c * L, 0), chroma >= 0
+    return np.stack([np.stack([model.channel(f"hsh.{c}.c{i}") for i in range(n)], -1) for c in "RGB"], axis=-2)
 
 
 def hsh_max_radius(model: Model) -> float:
