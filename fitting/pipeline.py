@@ -176,6 +176,18 @@ class HeldoutResult:
         return {"models": out, "truth": self.truth}
 
 
+#: a held-out photo whose mean gradient is below this (8-bit levels a pixel) is flat: a render's
+#: sharpness relative to it says nothing (a ratio over ~0), so it is left out of the ratio
+FLAT_SHARPNESS = 0.05
+
+
+def sharpness_ratio(pairs, color_space: str) -> float:
+    """Mean over (render, photo) pairs of sharpness(render) / sharpness(photo), leaving out flat
+    photos (:data:`FLAT_SHARPNESS`); NaN when every photo is flat."""
+    ratios = [sharpness(r, color_space) / s for r, p in pairs if (s := sharpness(p, color_space)) >= FLAT_SHARPNESS]
+    return float(np.mean(ratios)) if ratios else float("nan")
+
+
 def evaluate_heldout(
     model: Model,
     heldout: Capture,
@@ -209,7 +221,7 @@ def evaluate_heldout(
         measures[m] = {
             # PSNR as the field reports it: the mean over the held-out photos of each one's PSNR
             "psnr_mean": float(np.mean([s.psnr for s in per_light[m]])),
-            "sharpness_ratio": float(np.mean([sharpness(r, cs) / max(sharpness(p, cs), 1e-9) for r, p in pairs])),
+            "sharpness_ratio": sharpness_ratio(pairs, cs),
             "ssim": float(np.mean([ssim(r, p, cs) for r, p in pairs])),
             "highlight_recall": float(np.mean([highlight_recall(r, p, cs) for r, p in pairs])),
         }

@@ -51,3 +51,16 @@ def test_heldout_split_every_ninth_light(real_capture, tmp_path):
     assert len(t) == 64 and not {x.image for x in t} & {x.image for x in h}
     assert all(x.image.is_file() for x in t + h)  # paths relative to the split's folder resolve
     np.testing.assert_allclose([x.direction for x in h], [lights[i].direction for i in range(4, 72, 9)], atol=1e-8)
+
+
+def test_sharpness_ratio_leaves_out_flat_photos():
+    from cbm.fitting.pipeline import sharpness_ratio
+
+    rng = np.random.default_rng(0)
+    textured = rng.uniform(0.1, 0.9, (20, 20, 3)).astype(np.float32)
+    flat = np.full((20, 20, 3), 0.4, np.float32)
+    noisy = flat + rng.normal(0, 0.01, flat.shape).astype(np.float32)
+    assert sharpness_ratio([(textured, textured)], "srgb") == pytest.approx(1.0)
+    # a flat photo against a render with a little noise: no ratio over a near-zero gradient
+    assert sharpness_ratio([(textured, textured), (noisy, flat)], "srgb") == pytest.approx(1.0)
+    assert np.isnan(sharpness_ratio([(noisy, flat)], "srgb"))
