@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 # Mesa's EGL/GL for headless rendering (llvmpipe without a GPU); X11 client libs for imgui_bundle's import.
 SYS_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libx11-6 libxext6
 
-.PHONY: all setup sysdeps demo test lint bench sample clean
+.PHONY: all setup sysdeps demo test lint bench sample fuzz clean
 
 all: test
 
@@ -57,6 +57,10 @@ lint: setup
 
 bench: setup
 	$(VENV)/bin/cbm bench --fit --render
+
+# a long mutation-fuzzing campaign over every reader (the tests run a short one)
+fuzz: setup
+	$(PY) -m cbm.fuzz --cases 30000 --seed 0
 
 # the viewer's bundled sample: the real icon capture fitted at half size, stored in half floats
 sample: setup
