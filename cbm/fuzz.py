@@ -99,6 +99,10 @@ def make_seeds(root: Path) -> dict[str, Path]:
     write_rti(root / "m.rti", rti)
     rf, _ = export_relight(model, "hsh")
     write_relight(root / "web", rf)
+    meta = root / "meta"
+    meta.mkdir()
+    shutil.copy(root / "model.exr", meta / "model.exr")
+    seeds["model_meta"] = meta / "model.exr"
     seeds.update(ptm=root / "m.ptm", ptm_jpeg=root / "mj.ptm", rti=root / "m.rti", relight=root / "web" / "info.json")
     return seeds
 
@@ -163,6 +167,17 @@ def mutate_text(text: str, rnd: random.Random) -> str:
     return mutate_bytes(text.encode(), rnd).decode("utf-8", "replace")
 
 
+def _mutate_model_meta(path: Path, rnd: random.Random) -> None:
+    """Rewrite the model file at ``path`` with its ``cbm`` metadata attribute mutated as text."""
+    from cbm.fitting.io.images import read_exr_channels, write_exr_channels
+    from cbm.fitting.io.modelfile import META_ATTRIBUTE
+
+    channels, header = read_exr_channels(path)
+    raw = header.get(META_ATTRIBUTE)
+    text = raw if isinstance(raw, str) else bytes(raw).decode()
+    write_exr_channels(path, channels, {META_ATTRIBUTE: mutate_text(text, rnd)})
+
+
 # --------------------------------------------------------------------------------------------------
 # readers, as the commands use them
 
@@ -170,15 +185,32 @@ def mutate_text(text: str, rnd: random.Random) -> str:
 def _reader(kind: str) -> Callable[[Path], object]:
     from cbm.fitting.io.capture import load_capture
     from cbm.fitting.io.images import read_image
-    from cbm.fitting.io.model_loader import load_any_model
 
     if kind in ("lp", "manifest"):
         return lambda p: load_capture(p, progress=False).tile(0, 1)
     if kind in ("png", "jpeg", "tiff", "exr"):
         return read_image
     if kind == "relight":
-        return lambda p: load_any_model(p.parent)
-    return load_any_model
+        return lambda p: use_model(p.parent)
+    return use_model
+
+
+def use_model(path: Path) -> None:
+    """What the commands do with a model file: describe it (``cbm info``) and render each of its
+    models at a light (numpy)."""
+    import contextlib
+    import io
+
+    from cbm.cli.capture import run_info
+    from cbm.fitting.io.model_loader import load_any_model
+    from cbm.fitting.lights import make_light
+    from cbm.fitting.models.reference import render
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        run_info(argparse.Namespace(model_file=path, json=False))
+    model = load_any_model(path)
+    for m in model.models:
+        render(model, m, [make_light((0.3, 0.2, 0.93))])
 
 
 TEXT_KINDS = ("lp", "manifest", "relight")
@@ -205,10 +237,15 @@ def run(cases: int, seed: int, root: Path, out=sys.stdout) -> dict:
                 shutil.rmtree(work)
             shutil.copytree(src.parent, work)
             target = work / src.name
-            if kind in TEXT_KINDS and rnd.random() < 0.7:
-                target.write_text(mutate_text(src.read_text(), rnd), encoding="utf-8", errors="surrogateescape")
+            if kind in ("relight", "lp", "manifest") and rnd.random() < 0.3:  # a plane or a photo of it
+                others = sorted(p for p in work.iterdir() if p.suffix in (".jpg", ".png"))
+                target = rnd.choice(others) if others else target
+            if kind == "model_meta":  # the model file's JSON metadata, rewritten mutated
+                _mutate_model_meta(target, rnd)
+            elif kind in TEXT_KINDS and target.suffix in (".lp", ".json") and rnd.random() < 0.7:
+                target.write_text(mutate_text(target.read_text(), rnd), encoding="utf-8", errors="surrogateescape")
             else:
-                target.write_bytes(mutate_bytes(src.read_bytes(), rnd))
+                target.write_bytes(mutate_bytes(target.read_bytes(), rnd))
             table[kind]["cases"] += 1
             signal.alarm(CASE_SECONDS)
             try:
