@@ -16,6 +16,7 @@ import sys
 from cbm.cli import capture, render, rtifiles, text
 from cbm.cli.command import Command, UsageError
 from cbm.fitting.errors import CbmError
+from cbm.fitting.io.atomic import os_error_text
 
 COMMANDS: dict[str, Command] = {c.name: c for group in (capture, render, rtifiles, text) for c in group.COMMANDS}
 
@@ -68,3 +69,6 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # the reader of stdout went away (cbm info x | head): not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    except OSError as exc:  # an input or output path the system refuses: too long, a folder, disk full ...
+        print(f"cbm: {os_error_text(exc)}", file=sys.stderr)
+        return 2

@@ -194,7 +194,10 @@ def run_info(a: argparse.Namespace) -> int:
 
         print(f"  cbm form: {CBMSettings.from_meta(m).describe()}")
     for name, err in m.get("errors", {}).items():
-        print(f"  {name}: " + ", ".join(f"{k} {v:.4f}" for k, v in err.items()))
+        if isinstance(err, dict):
+            print(f"  {name}: " + ", ".join(f"{k} {v:.4f}" if v is not None else f"{k} -" for k, v in err.items()))
+        else:
+            print(f"  {name}: {err:.4f}" if err is not None else f"  {name}: -")
     print(f"  {len(model.channels)} channels: " + ", ".join(sorted(model.channels)))
     return 0
 

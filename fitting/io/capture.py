@@ -9,14 +9,19 @@ separation uses; :func:`pattern_extremes`), stored in the same type, so a patter
 stacks, not K.
 Fits read the capture tile by tile (:meth:`Capture.tiles`), decoding one band of rows at a time.
 
-Saturated samples (any channel at the top of the stored range, or non-finite in EXR) are invalid
-and masked out of every fit.  ``scale`` < 1 resamples on load (area averaging); a resampled pixel
-that covered a saturated sample stays saturated.
+Saturated samples (any channel at the top of the stored range, or in EXR non-finite or beyond
+:data:`cbm.fitting.io.images.MAX_SAMPLE` in size) are invalid and masked out of every fit.
+
+Hostile input is refused at the boundary, once: ``capture.json`` is parsed safely and checked
+against :data:`CAPTURE_SCHEMA` (a JSON Schema); each photo's header size is checked against a pixel
+budget and against the first photo's before any pixel is decoded (:class:`_Sizes`).
+
+``scale`` < 1 resamples on load (area averaging); a resampled pixel that covered a saturated
+sample stays saturated.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from collections.abc import Iterator
@@ -27,11 +32,66 @@ import numpy as np
 
 from cbm.fitting import colour
 from cbm.fitting.errors import CaptureError, CbmError
-from cbm.fitting.io.images import EXR_SUFFIX, RASTER_SUFFIXES, read_image
+from cbm.fitting.io.images import EXR_SUFFIX, RASTER_SUFFIXES, image_size, read_image
+from cbm.fitting.io.modelfile import check_schema, finite_number, parse_json
 from cbm.fitting.progress import Progress
 
 CAPTURE_FORMAT = "cbm-capture"
 CAPTURE_VERSION = 1
+#: largest magnitude of a light direction's component: directions may be unnormalised positions
+#: (millimetres, say), but 1e12 of anything is no light position, and beyond ~1e154 the length overflows
+MAX_COMPONENT = 1e12
+
+_PATH = {"type": "string", "minLength": 1, "x-expected": "a file name (a non-empty string)"}
+#: ``capture.json`` as :func:`parse_manifest` reads it (format and version are checked before it,
+#: with their own messages); docs/ARCHITECTURE.md describes the format
+CAPTURE_SCHEMA = {
+    "type": "object",
+    "x-expected": "a JSON object",
+    "required": ["lights"],
+    "properties": {
+        "version": {"type": "integer", "x-expected": f"the whole number {CAPTURE_VERSION}"},  # true == 1 in Python
+        "color_space": {"enum": ["srgb", "linear"], "x-expected": '"srgb" or "linear"'},
+        "pattern": {
+            "type": ["object", "null"],
+            "x-expected": "an object (lit_fraction, black_level, checker) or null",
+            "properties": {
+                "lit_fraction": finite_number("a number in (0, 1)", exclusiveMinimum=0, exclusiveMaximum=1),
+                "black_level": finite_number("a number in [0, 1)", minimum=0, exclusiveMaximum=1),
+                "checker": {"type": "integer", "minimum": 1, "x-expected": "a positive whole number (pixels)"},
+            },
+        },
+        "lights": {
+            "type": "array",
+            "minItems": 1,
+            "x-expected": "a non-empty list of lights",
+            "items": {
+                "type": "object",
+                "x-expected": 'an object with a "direction" and an "image" or "patterns"',
+                "required": ["direction"],
+                "properties": {
+                    "direction": {
+                        "type": "array",
+                        "minItems": 3,
+                        "maxItems": 3,
+                        "x-expected": "three numbers x, y, z toward the light",
+                        "items": finite_number(
+                            f"a finite number of size at most {MAX_COMPONENT:g}",
+                            minimum=-MAX_COMPONENT,
+                            maximum=MAX_COMPONENT,
+                        ),
+                    },
+                    "image": {**_PATH, "type": ["string", "null"], "x-expected": "a file name or null"},
+                    "patterns": {
+                        "type": ["array", "null"],
+                        "items": _PATH,
+                        "x-expected": "a list of file names (the pattern photos)",
+                    },
+                },
+            },
+        },
+    },
+}
 
 
 @dataclass(frozen=True)
@@ -206,13 +266,21 @@ def tile_rows(stacks: int, width: int, budget_bytes: int = TILE_BYTES) -> int:
 def _direction(values, where: str) -> tuple[float, float, float]:
     try:
         d = np.asarray([float(v) for v in values], dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise CaptureError(f"{where}: light direction {values!r} is not three numbers") from None
     if d.shape != (3,):
         raise CaptureError(f"{where}: light direction {values!r} is not three numbers")
     if not np.all(np.isfinite(d)):
-        raise CaptureError(f"{where}: light direction {tuple(d)} has NaN or infinite components; fix the light file")
-    n = float(np.linalg.norm(d))
+        raise CaptureError(
+            f"{where}: light direction {tuple(float(v) for v in d)} has NaN or infinite components; fix the light file"
+        )
+    big = float(np.abs(d).max())
+    if big > MAX_COMPONENT:
+        raise CaptureError(
+            f"{where}: light direction {tuple(float(v) for v in d)} has a component larger than {MAX_COMPONENT:g}; "
+            "not a light direction or position — fix the light file"
+        )
+    n = big * float(np.linalg.norm(d / big)) if big > 0.0 else 0.0  # scaled first: the length cannot overflow
     if n == 0.0:
         raise CaptureError(f"{where}: light direction is the zero vector; give a direction toward the light")
     if d[2] <= 0.0:
@@ -337,6 +405,8 @@ def _resolve(base: Path, name: str, index: _NameIndex, where: str) -> Path:
     (:class:`_NameIndex`), so an RTIBuilder .lp naming ``H:\\RTI_Data\\x\\jpeg-exports\\x_01.jpg`` finds
     ``x/jpeg-exports/x_01.jpg``."""
     p = Path(name)
+    if any(len(part.encode("utf-8", "surrogateescape")) > 255 for part in _name_parts(name)):
+        raise CaptureError(f"{where}: image name {name[:40]!r}... is too long (the system allows 255 bytes a name)")
     if p.is_absolute() and p.is_file():
         return p
     candidate = base / name
@@ -485,11 +555,10 @@ def photos_with_lights(folder: str | Path, lights: str | Path) -> CaptureSpec:
 def parse_manifest(path: Path) -> CaptureSpec:
     """Parse a ``capture.json`` manifest (format in docs/ARCHITECTURE.md)."""
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        data = path.read_bytes()
     except OSError as exc:
         raise CaptureError(f"{path}: cannot read manifest ({exc.strerror})") from None
-    except json.JSONDecodeError as exc:
-        raise CaptureError(f"{path}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+    doc = parse_json(data, path, CaptureError, "manifest")
     if not isinstance(doc, dict) or doc.get("format") != CAPTURE_FORMAT:
         raise CaptureError(f'{path}: not a cbm capture manifest (expected "format": "{CAPTURE_FORMAT}")')
     if doc.get("version") != CAPTURE_VERSION:
@@ -497,22 +566,14 @@ def parse_manifest(path: Path) -> CaptureSpec:
             f"{path}: manifest version {doc.get('version')!r} is not supported (this cbm reads version "
             f"{CAPTURE_VERSION})"
         )
+    check_schema(doc, CAPTURE_SCHEMA, path, CaptureError)  # from here on every field has its type
     cs = doc.get("color_space", "srgb")
-    if cs not in ("srgb", "linear"):
-        raise CaptureError(f'{path}: color_space must be "srgb" or "linear", not {cs!r}')
     pattern = doc.get("pattern") or {}
     alpha = float(pattern.get("lit_fraction", 0.5))
     black = float(pattern.get("black_level", 0.0))
-    if not (0.0 < alpha < 1.0) or not (0.0 <= black < 1.0):
-        raise CaptureError(f"{path}: pattern lit_fraction must be in (0, 1) and black_level in [0, 1)")
-    raw = doc.get("lights")
-    if not isinstance(raw, list) or not raw:
-        raise CaptureError(f'{path}: "lights" must be a non-empty list')
     lights = []
-    for i, item in enumerate(raw):
+    for i, item in enumerate(doc["lights"]):
         where = f"{path}: lights[{i}]"
-        if not isinstance(item, dict) or "direction" not in item:
-            raise CaptureError(f'{where}: each light needs a "direction"')
         image = item.get("image")
         patterns = item.get("patterns") or []
         if image is None and not patterns:
@@ -690,7 +751,36 @@ class _Stack:
         self.array[i] = img
 
 
-def _read(path: Path, where: str, scale: float) -> np.ndarray:
+class _Sizes:
+    """The size the first photo's header declares; every later photo's header is compared with it
+    before that photo is decoded (a 30000x30000 JPEG among 200x200 photos is refused unread)."""
+
+    def __init__(self):
+        self.first: Path | None = None
+        self.size: tuple[int, int] | None = None
+
+    def check(self, path: Path, where: str) -> None:
+        try:
+            size = image_size(path) if path.is_file() else None  # missing: read_image says so
+        except OSError:
+            size = None  # a name too long ...: read_image says so
+        except CbmError as exc:
+            raise CaptureError(f"{exc} (listed at {where})") from None
+        if size is None:
+            return
+        if self.size is None:
+            self.first, self.size = path, size
+        elif size != self.size:
+            (w, h), (W, H) = size, self.size
+            raise CaptureError(
+                f"{path}: image is {w}x{h} but {self.first} is {W}x{H}; all photos of a capture must have one "
+                f"size (listed at {where})"
+            )
+
+
+def _read(path: Path, where: str, scale: float, sizes: _Sizes | None = None) -> np.ndarray:
+    if sizes is not None:
+        sizes.check(path, where)
     try:
         img = read_image(path)
     except CbmError as exc:
@@ -710,15 +800,16 @@ def load_capture(
     images = _Stack(n) if spec.lights[0].image is not None else None
     pmax, pmin = (_Stack(n), _Stack(n)) if spec.has_patterns else (None, None)
     work = sum((l.image is not None) + len(l.patterns) for l in spec.lights)
+    sizes = _Sizes()
     with Progress(work, "loading", progress) as bar:
         for i, light in enumerate(spec.lights):
             if images is not None:
-                images.put(i, _read(light.image, light.where, scale), light.image)
+                images.put(i, _read(light.image, light.where, scale, sizes), light.image)
                 bar.advance()
             if light.patterns:
                 shots = []
                 for p in light.patterns:
-                    img = _read(p, light.where, scale)
+                    img = _read(p, light.where, scale, sizes)
                     if shots and img.shape != shots[0].shape:
                         raise CaptureError(
                             f"{p}: pattern image size {img.shape[1]}x{img.shape[0]} differs from "

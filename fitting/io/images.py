@@ -8,6 +8,7 @@ failure never leaves a half-written file under the final name.
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,87 @@ from cbm.fitting.io.atomic import atomic_output
 
 RASTER_SUFFIXES = {".png", ".jpg", ".jpeg", ".tif", ".tiff"}
 EXR_SUFFIX = ".exr"
+#: most pixels of one image read: 2^28 (16384 x 16384) is 1.5 GB as 16-bit RGB; a header that
+#: declares more is refused before anything is decoded (a decompression bomb, or a damaged header).
+#: Pillow's own bomb limit (2 x ``PIL.Image.MAX_IMAGE_PIXELS``, 179 million by default: a 150 MP
+#: back passes) applies where it is lower: :func:`pixel_limit`
+MAX_PIXELS = 1 << 28
+
+
+def pixel_limit() -> int:
+    """The most pixels an image header may declare: :data:`MAX_PIXELS`, or Pillow's bomb limit if lower."""
+    from PIL import Image
+
+    return MAX_PIXELS if Image.MAX_IMAGE_PIXELS is None else min(MAX_PIXELS, 2 * int(Image.MAX_IMAGE_PIXELS))
+
+
+#: largest magnitude of a usable EXR photo sample: beyond it (3e38 is a finite float32) squares and
+#: sums overflow, so such samples are unusable, as non-finite ones are (masked out of every fit)
+MAX_SAMPLE = 1e30
+
+
+def _is_file(path: Path) -> bool:
+    try:
+        return path.is_file()
+    except OSError as exc:  # a name too long, a parent that is not readable ...
+        from cbm.fitting.io.atomic import os_error_text
+
+        raise CbmError(os_error_text(exc, path)) from None
+
+
+def image_size(path: str | os.PathLike) -> tuple[int, int] | None:
+    """(width, height) that a PNG, JPEG, TIFF or EXR header declares, read without decoding its
+    pixels (Pillow, OpenEXR's header_only); None for a header Pillow does not know (the decoder then
+    says what is wrong).  Raises :class:`CbmError` naming the file for more than :data:`MAX_PIXELS`."""
+    from PIL import Image
+
+    path = Path(path)
+    most = pixel_limit()
+    limit = f"{most:,} pixels (about {int(most**0.5)}x{int(most**0.5)})"
+    if path.suffix.lower() == EXR_SUFFIX:
+        w, h = _exr_size(path)
+        if w * h > most:
+            raise CbmError(f"{path}: its header declares {w}x{h} pixels, more than {limit}; not read")
+        return w, h
+    if path.suffix.lower() not in RASTER_SUFFIXES:
+        return None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter(
+                "ignore"
+            )  # DecompressionBombWarning, "Tag data larger than file" ...: refused or decoded below
+            with Image.open(path) as im:
+                w, h = im.size
+    except Image.DecompressionBombError:
+        raise CbmError(
+            f"{path}: its header declares more than {limit}; a damaged file or a decompression bomb, not read"
+        ) from None
+    except OSError as exc:
+        if exc.errno is not None:
+            from cbm.fitting.io.atomic import os_error_text
+
+            raise CbmError(os_error_text(exc, path)) from None
+        return None  # Pillow does not know this header: the decoder says what is wrong
+    except Exception:  # noqa: BLE001 - a damaged header: the decoder says what is wrong
+        return None
+    if w * h > most:
+        raise CbmError(
+            f"{path}: its header declares {w}x{h} pixels, more than {limit}; a damaged file or a decompression "
+            "bomb, not read"
+        )
+    return int(w), int(h)
+
+
+def _exr_size(path: Path) -> tuple[int, int]:
+    """(width, height) of an EXR's data window, from its header alone."""
+    import OpenEXR
+
+    try:
+        with OpenEXR.File(str(path), header_only=True) as f:
+            lo, hi = f.header()["dataWindow"]
+        return int(hi[0]) - int(lo[0]) + 1, int(hi[1]) - int(lo[1]) + 1
+    except Exception as exc:  # noqa: BLE001 - OpenEXR raises bare RuntimeErrors for corrupt files
+        raise CbmError(f"{path}: not a readable OpenEXR file ({exc})") from None
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
@@ -26,16 +108,26 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
     Raises :class:`CbmError` naming the file when it is missing or cannot be decoded.
     """
     path = Path(path)
-    if not path.is_file():
+    if not _is_file(path):
         raise CbmError(f"{path}: image not found; check the path in the capture file")
     suffix = path.suffix.lower()
     if suffix == EXR_SUFFIX:
+        image_size(path)  # refuses a header declaring too many pixels before anything is decoded
         img = read_exr_rgb(path)
+        with np.errstate(invalid="ignore"):
+            img[np.abs(img) > MAX_SAMPLE] = np.inf  # absurd samples are unusable, as non-finite ones
     elif suffix in RASTER_SUFFIXES:
         import cv2  # OpenCV keeps 16-bit PNG/TIFF at full depth (Pillow does not)
 
+        image_size(path)  # refuses a header declaring too many pixels before anything is decoded
         data = np.fromfile(path, dtype=np.uint8)
-        img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+        try:
+            img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+        except cv2.error:  # OpenCV's own pixel limit (2^30), or a header it cannot use
+            raise CbmError(
+                f"{path}: cannot decode this image (its header declares a size OpenCV refuses); is it a real "
+                f"{suffix[1:].upper()}?"
+            ) from None
         if img is None:
             raise CbmError(f"{path}: cannot decode this image; is the file complete and a real {suffix[1:].upper()}?")
         if img.dtype not in (np.uint8, np.uint16):
@@ -87,7 +179,7 @@ def read_exr_channels(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], d
     import OpenEXR
 
     path = Path(path)
-    if not path.is_file():
+    if not _is_file(path):
         raise CbmError(f"{path}: file not found")
     try:
         with OpenEXR.File(str(path), separate_channels=True) as f:

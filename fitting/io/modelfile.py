@@ -3,7 +3,9 @@
 Channels are named per docs/ARCHITECTURE.md (``ptm.a0`` .. ``ptm.a5``, ``ptm.R/G/B``, ``cbm.shadow.a0`` ..,
 ``cbm.direct.alpha`` ..), so any EXR viewer shows each coefficient as an image.  The header
 attribute ``cbm`` holds a JSON document: format, version, conventions, colour space, image size,
-fit options and per-model fit errors.
+fit options and per-model fit errors.  Reading checks that document once, against
+:data:`MODEL_META_SCHEMA` (a JSON Schema, :func:`check_schema`), and refuses channels holding
+non-finite or absurd (beyond :data:`MAX_COEFFICIENT`) values.
 
 :data:`TEXTURES` is the one table that maps channels to the packed RGBA32F textures the shaders
 sample; the GPU loader and the shaders both follow it (``None`` marks an unused slot).
@@ -12,6 +14,8 @@ sample; the GPU loader and the shaders both follow it (``None`` marks an unused 
 from __future__ import annotations
 
 import json
+import math
+import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,6 +23,187 @@ import numpy as np
 
 from cbm.fitting.errors import CbmError, ModelFileError
 from cbm.fitting.io.images import read_exr_channels, write_exr_channels
+
+# --------------------------------------------------------------------------------------------------
+# JSON documents read from files (capture.json, the model's metadata): parsed safely, then checked
+# once against a declared JSON Schema (jsonschema), with errors naming the file, the field and what
+# was expected
+
+
+def _finite(value) -> bool:
+    """The ``"format": "finite"`` of the schemas: a number that is not NaN, infinite, or an integer
+    too large for a float (10^400)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return True
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
+def _format_checker():
+    import jsonschema
+
+    checker = jsonschema.FormatChecker(formats=())
+    checker.checks("finite")(_finite)
+    return checker
+
+
+def parse_json(data: str | bytes, source, error: type[CbmError] = CbmError, what: str = "file") -> object:
+    """``data`` as JSON, or ``error`` naming ``source``: not UTF-8, not JSON, nested too deep
+    (Python's recursion limit), an integer of more digits than Python converts (4300)."""
+    try:
+        text = data.decode("utf-8") if isinstance(data, bytes) else data
+    except UnicodeDecodeError as exc:
+        raise error(f"{source}: not UTF-8 text (byte {exc.start}); save the {what} as UTF-8") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise error(f"{source}:{exc.lineno}: not valid JSON ({exc.msg})") from None
+    except RecursionError:
+        raise error(f"{source}: not valid JSON for cbm: nested too deep") from None
+    except ValueError as exc:  # Python's limit on the digits of an integer
+        raise error(f"{source}: not valid JSON for cbm ({exc})") from None
+
+
+def _shown(value) -> str:
+    """``value`` for a message: JSON for a scalar, short either way."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**15:
+        return f"an integer of {len(str(abs(value)))} digits"
+    try:
+        text = json.dumps(value)
+    except (ValueError, TypeError, RecursionError):
+        r = reprlib.Repr()
+        r.maxlevel, r.maxstring, r.maxother, r.maxlist, r.maxdict = 2, 40, 40, 4, 4
+        text = r.repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def field_path(parts) -> str:
+    """``["lights", 2, "direction"]`` -> ``lights[2].direction``."""
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out or "the document"
+
+
+def check_schema(doc: object, schema: dict, source, error: type[CbmError] = CbmError) -> None:
+    """Raise ``error`` ``<source>: <field>: expected <what>, got <value>`` for the first place
+    where ``doc`` breaks ``schema`` (a JSON Schema, draft 2020-12; ``"x-expected"`` of a field's
+    schema says in words what it must be)."""
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(schema, format_checker=_format_checker())
+    try:
+        errors = list(validator.iter_errors(doc))
+        # the first fault in the document's order (items by index), then jsonschema's pick inside it
+        key = lambda e: [(0, p, "") if isinstance(p, int) else (1, 0, str(p)) for p in e.absolute_path]  # noqa: E731
+        err = jsonschema.exceptions.best_match([min(errors, key=key)]) if errors else None
+    except RecursionError:
+        raise error(f"{source}: nested too deep to be a cbm file") from None
+    if err is None:
+        return
+    where = field_path(err.absolute_path)
+    if err.validator == "required":
+        missing = next((k for k in err.validator_value if k not in err.instance), err.validator_value[0])
+        raise error(f"{source}: {where}: {missing!r} is missing; it is required")
+    expected = err.schema.get("x-expected") if isinstance(err.schema, dict) else None
+    raise error(f"{source}: {where}: expected {expected or err.message}, got {_shown(err.instance)}")
+
+
+def finite_number(expected: str = "a finite number", **bounds) -> dict:
+    """The schema of a finite number (``bounds``: JSON Schema's minimum, exclusiveMaximum, ...)."""
+    return {"type": "number", "format": "finite", "x-expected": expected, **bounds}
+
+
+def number_list(n: int, expected: str) -> dict:
+    """The schema of a list of ``n`` finite numbers."""
+    return {
+        "type": "array",
+        "minItems": n,
+        "maxItems": n,
+        "items": finite_number(),
+        "x-expected": expected,
+    }
+
+
+_SPACE = {"enum": ["linear", "display"], "x-expected": '"linear" or "display"'}
+_TEXT = {"type": "string", "x-expected": "a string"}
+_ERRORS = {"type": ["number", "null"], "x-expected": "a number"}
+
+#: the metadata of a model file (the ``cbm`` header attribute) as far as this code reads it;
+#: format and version are checked before it, with their own messages
+MODEL_META_SCHEMA = {
+    "type": "object",
+    "x-expected": "a JSON object",
+    "properties": {
+        "version": {"type": "integer", "x-expected": "a whole number"},  # true == 1 in Python
+        "color_space": {"enum": ["srgb", "linear"], "x-expected": '"srgb" or "linear"'},
+        "width": {"type": "integer", "minimum": 1, "x-expected": "a positive whole number"},
+        "height": {"type": "integer", "minimum": 1, "x-expected": "a positive whole number"},
+        "models": {"type": "array", "items": _TEXT, "x-expected": "a list of model names"},
+        "source": {"type": ["string", "null"], "x-expected": "a string or null"},
+        "conventions": {"type": "object", "x-expected": "an object"},
+        "fit": {"type": "object", "x-expected": "an object"},
+        "scale": {"type": ["number", "null"], "format": "finite", "x-expected": "a number or null"},
+        "cbm": {
+            "type": "object",
+            "x-expected": "an object of CBM settings",
+            "properties": {
+                "global_model": {"enum": ["gaussian", "biquadratic", "paraboloid"], "x-expected": "a global model"},
+                "direct_model": {"enum": ["bilinear", "lambert"], "x-expected": '"bilinear" or "lambert"'},
+                "shadow_softness": finite_number("a finite number above 0", exclusiveMinimum=0, maximum=1e6),
+                "light_basis": _TEXT,
+                "space": _SPACE,
+            },
+        },
+        **{m: {"type": "object", "x-expected": "an object", "properties": {"space": _SPACE}} for m in ("ptm", "rbf")},
+        "hsh": {
+            "type": "object",
+            "x-expected": "an object",
+            "properties": {"space": _SPACE, "max_zenith": finite_number("an angle in radians", minimum=0, maximum=4)},
+        },
+        "ptm_file": {
+            "type": "object",
+            "x-expected": "an object describing the imported .ptm",
+            "required": ["format", "version"],
+            "properties": {
+                "format": _TEXT,
+                "version": _TEXT,
+                "scale": number_list(6, "6 finite numbers (the .ptm's scales)"),
+                "bias": number_list(6, "6 finite numbers (the .ptm's biases)"),
+            },
+        },
+        "relight": {
+            "type": "object",
+            "x-expected": "an object describing the imported relight folder",
+            "properties": {
+                "type": _TEXT,
+                "colorspace": _TEXT,
+                "nplanes": {"type": "integer", "x-expected": "an integer"},
+            },
+        },
+        "lights": {
+            "type": "array",
+            "items": number_list(3, "3 finite numbers (a light direction)"),
+            "x-expected": "a list of light directions",
+        },
+        "errors": {
+            "type": "object",
+            "x-expected": "an object of fit errors by model",
+            "additionalProperties": {
+                "anyOf": [_ERRORS, {"type": "object", "additionalProperties": _ERRORS}],
+                "x-expected": "an object of numbers (the errors of one model)",
+            },
+        },
+        "rbf_space": _TEXT,
+        "hsh_space": _TEXT,
+        "ptm_space": _TEXT,
+    },
+}
+
+#: largest magnitude of a stored coefficient: beyond it renders overflow float32 (3.4e38)
+MAX_COEFFICIENT = 1e30
 
 FORMAT = "cbm-model"
 VERSION = 1
@@ -232,6 +417,19 @@ def write_model(path: str | Path, model: Model, precision: str = "float32") -> N
     write_exr_channels(path, chans, {META_ATTRIBUTE: json.dumps(meta, sort_keys=True)})
 
 
+def check_coefficients(model: Model, where) -> None:
+    """A ModelFileError naming ``where``, the channel and the pixel unless every coefficient is
+    finite and at most :data:`MAX_COEFFICIENT` in size (read files, and RTI files imported)."""
+    for name, arr in model.channels.items():
+        bad = ~(np.abs(arr) <= MAX_COEFFICIENT)  # NaN compares False: caught too
+        if bad.any():
+            y, x = (int(i) for i in np.argwhere(bad)[0])
+            raise ModelFileError(
+                f"{where}: channel {name} holds {arr[y, x]} at pixel ({x}, {y}) (row 0 the top); coefficients must "
+                f"be finite and at most {MAX_COEFFICIENT:g} in size — the file is damaged"
+            )
+
+
 def read_model(path: str | Path) -> Model:
     """Read a model file, checking that it is ours and of a version this code reads."""
     path = Path(path)
@@ -244,10 +442,19 @@ def read_model(path: str | Path) -> Model:
         raise ModelFileError(
             f"{path}: an OpenEXR file, but not a cbm model (no '{META_ATTRIBUTE}' metadata); make one with cbm fit"
         )
+    if not isinstance(raw, (str, bytes)):
+        raise ModelFileError(
+            f"{path}: the '{META_ATTRIBUTE}' metadata is a {type(raw).__name__}, not JSON text; the file is damaged, "
+            "refit it"
+        )
     try:
         meta = json.loads(raw if isinstance(raw, str) else raw.decode())
-    except (ValueError, UnicodeDecodeError):
+    except (ValueError, UnicodeDecodeError, RecursionError):
         raise ModelFileError(f"{path}: the cbm metadata is not valid JSON; the file is damaged, refit it") from None
+    if not isinstance(meta, dict):
+        raise ModelFileError(
+            f"{path}: the cbm metadata is a JSON {type(meta).__name__}, not an object; the file is damaged, refit it"
+        )
     if meta.get("format") != FORMAT:
         raise ModelFileError(f"{path}: metadata format is {meta.get('format')!r}, not {FORMAT!r}")
     if meta.get("version") != VERSION:
@@ -255,7 +462,9 @@ def read_model(path: str | Path) -> Model:
             f"{path}: model file version {meta.get('version')!r}; this cbm reads version {VERSION} — refit or "
             "upgrade cbm"
         )
+    check_schema(meta, MODEL_META_SCHEMA, f"{path}: metadata", ModelFileError)
     model = Model({k: v.astype(np.float32, copy=False) for k, v in channels.items()}, meta, path)
+    check_coefficients(model, path)
     if not model.models:
         raise ModelFileError(
             f"{path}: holds neither a complete PTM nor a complete CBM channel set; the file is damaged, refit it"

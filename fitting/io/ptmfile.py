@@ -65,6 +65,9 @@ UNSUPPORTED_FORMATS = {
     "PTM_FORMAT_JPEGLS_LRGB": "JPEG-LS-compressed",
 }
 N_COEFFS = 6
+#: largest magnitude of a dequantised coefficient ``(byte - bias) * scale`` accepted: real scales
+#: are near 1 (0-255 units); beyond this the model's float32 channels and renders overflow to inf
+MAX_COEFFICIENT = 1e30
 #: longest header token read (a number); anything longer is not a number
 _MAX_TOKEN = 64
 
@@ -260,6 +263,13 @@ def read_ptm(path: str | Path) -> PTMFile:
         raise r.fail(f"size {w}x{h}: width and height must be positive; the header is damaged")
     scale = np.array([r.number(f"scale {i}", float) for i in range(N_COEFFS)], np.float64)
     bias = np.array([r.number(f"bias {i}", float) for i in range(N_COEFFS)], np.float64)
+    reach = np.maximum(np.abs(bias), np.abs(255.0 - bias)) * np.abs(scale)  # the largest |(byte - bias) * scale|
+    if not np.all(reach <= MAX_COEFFICIENT):
+        i = int(np.argmax(np.where(np.isfinite(reach), reach, np.inf)))
+        raise r.fail(
+            f"scale {i} ({scale[i]:g}) and bias {i} ({bias[i]:g}) give coefficients beyond {MAX_COEFFICIENT:g} "
+            "(not finite as 32-bit floats); the header is damaged"
+        )
     if fmt in JPEG_FORMATS:
         from cbm.fitting.io.ptm_jpeg import read_jpeg_body
 

@@ -156,7 +156,8 @@ class RelightFile:
 def dequantise(planes: np.ndarray, scale, bias) -> np.ndarray:
     scale = np.asarray(scale, np.float64)
     bias = np.asarray(bias, np.float64)
-    return ((planes - 255.0 * bias) * scale).astype(np.float32)
+    with np.errstate(over="ignore"):  # an absurd scale gives inf, refused by check_coefficients
+        return ((planes - 255.0 * bias) * scale).astype(np.float32)
 
 
 def _check(rf: RelightFile) -> None:

@@ -39,7 +39,7 @@ import numpy as np
 
 from cbm.fitting import colour
 from cbm.fitting.io.capture import Capture, tile_rows
-from cbm.fitting.io.modelfile import CONVENTIONS, PTM_CHANNELS, PTM_RGB_CHANNELS, Model
+from cbm.fitting.io.modelfile import CONVENTIONS, PTM_CHANNELS, PTM_RGB_CHANNELS, Model, check_coefficients
 from cbm.fitting.io.modelfile import FORMAT as MODEL_FORMAT
 from cbm.fitting.io.modelfile import VERSION as MODEL_VERSION
 from cbm.fitting.io.ptmfile import FORMAT_LRGB, FORMAT_RGB, N_COEFFS, PTMFile, display_value, quantise, read_ptm
@@ -358,4 +358,6 @@ def ptm_to_model(ptm: PTMFile, source: str | Path | None = None) -> Model:
 
 def read_ptm_model(path: str | Path) -> Model:
     """Read a .ptm file as a display-space PTM model (:func:`ptm_to_model`)."""
-    return ptm_to_model(read_ptm(path), path)
+    model = ptm_to_model(read_ptm(path), path)
+    check_coefficients(model, path)
+    return model

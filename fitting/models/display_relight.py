@@ -53,6 +53,7 @@ from cbm.fitting.io.modelfile import (
     PTM_RGB_CHANNELS,
     RBF_MAX_PLANES,
     Model,
+    check_coefficients,
 )
 from cbm.fitting.io.modelfile import FORMAT as MODEL_FORMAT
 from cbm.fitting.io.modelfile import VERSION as MODEL_VERSION
@@ -239,7 +240,9 @@ def relight_to_model(rf: RelightFile, source: str | Path | None = None) -> Model
 
 def read_relight_model(path: str | Path) -> Model:
     """Read a relight folder (or its info.json) as a display-space model (:func:`relight_to_model`)."""
-    return relight_to_model(read_relight(path), path)
+    model = relight_to_model(read_relight(path), path)
+    check_coefficients(model, path)
+    return model
 
 
 # --------------------------------------------------------------------------------------------------

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from cbm.fitting.io.capture import Capture, tile_rows
-from cbm.fitting.io.modelfile import CONVENTIONS, Model, hsh_channels
+from cbm.fitting.io.modelfile import CONVENTIONS, Model, check_coefficients, hsh_channels
 from cbm.fitting.io.modelfile import FORMAT as MODEL_FORMAT
 from cbm.fitting.io.modelfile import VERSION as MODEL_VERSION
 from cbm.fitting.io.rtifile import RTIFile, quantise, read_rti
@@ -67,7 +67,9 @@ def rti_to_model(rti: RTIFile, source: str | Path | None = None) -> Model:
 
 def read_rti_model(path: str | Path) -> Model:
     """Read an HSH .rti file as a display-space HSH model (:func:`rti_to_model`)."""
-    return rti_to_model(read_rti(path), path)
+    model = rti_to_model(read_rti(path), path)
+    check_coefficients(model, path)
+    return model
 
 
 def is_display_hsh(model: Model) -> bool:

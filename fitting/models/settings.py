@@ -33,6 +33,17 @@ class CBMSettings:
     @classmethod
     def from_meta(cls, meta: dict) -> CBMSettings:
         c = meta.get("cbm", {})
+        if not isinstance(c, dict):
+            raise CbmError(f"model file's CBM settings are a {type(c).__name__}, not an object; refit")
+        softness = c.get("shadow_softness", 0.5)
+        if isinstance(softness, bool) or not isinstance(softness, (int, float)) or not 0 < softness <= 1e6:
+            raise CbmError(f"model file's CBM shadow_softness is {softness!r}, not a number above 0; refit")
+        for key, known in (("global_model", GLOBAL_MODELS), ("direct_model", DIRECT_MODELS)):
+            if c.get(key, known[0]) not in known:
+                raise CbmError(
+                    f"model file's CBM {key} {c[key]!r} is not one this cbm knows ({', '.join(known)}); upgrade "
+                    "cbm or refit"
+                )
         if c.get("light_basis", "lu_lv") not in basis.LIGHT_BASES:
             raise CbmError(
                 f"model file's light basis {c['light_basis']!r} is not one this cbm knows "
