@@ -5,8 +5,8 @@
 JPEG-compressed, an HSH .rti, a relight folder), then mutates one of them per case (byte flips,
 truncation, inserted garbage, repeated chunks; for text formats also numbers made huge, negative,
 non-finite or strings, values of the wrong type, deep nesting) and reads it the way the commands
-do.  The contract: only :class:`~cbm.fitting.errors.CbmError` escapes, within a time limit, and a
-valid seed is still accepted.  Prints a table of cases, clean errors and failures by kind; exit 1
+do.  The contract: only :class:`~cbm.fitting.errors.CbmError` escapes, within a time limit and
+a memory limit, and a valid seed is still accepted.  Prints a table of cases, clean errors and failures by kind; exit 1
 if anything failed.
 """
 
@@ -29,6 +29,8 @@ import numpy as np
 
 #: seconds one case may take before it counts as a hang
 CASE_SECONDS = 20
+#: the most resident memory the whole campaign may reach (MB): no case decodes a bomb
+MEMORY_LIMIT_MB = 1500
 
 
 class Hang(Exception):
@@ -271,9 +273,15 @@ def run(cases: int, seed: int, root: Path, out=sys.stdout) -> dict:
         print(f"{kind:<10} {c['cases']:>7} {c['accepted']:>9} {c['clean']:>7} {c['failed']:>7}", file=out)
     total = sum(table.values(), Counter())
     print(f"{'all':<10} {total['cases']:>7} {total['accepted']:>9} {total['clean']:>7} {total['failed']:>7}", file=out)
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(f"peak resident memory {peak:.0f} MB (limit {MEMORY_LIMIT_MB})", file=out)
+    if peak > MEMORY_LIMIT_MB:
+        failures[("memory", "campaign")] = f"peak resident memory {peak:.0f} MB over {MEMORY_LIMIT_MB} MB"
     for (name, where), example in sorted(failures.items()):
         print(f"  {name} at {where}: {example}", file=out)
-    return {"table": table, "failures": failures}
+    return {"table": table, "failures": failures, "peak_mb": peak}
 
 
 def main(argv: list[str] | None = None) -> int:

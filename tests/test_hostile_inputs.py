@@ -520,3 +520,23 @@ def test_imported_rti_files_with_absurd_coefficients_are_refused(tmp_path, capsy
     (tmp_path / "b.rti").write_bytes(bytes(data))
     assert main(["info", str(tmp_path / "b.rti")]) == 2
     assert "must be finite and at most" in capsys.readouterr().err
+
+
+def test_relight_quality_of_1e400_is_ignored_not_fatal(tmp_path):
+    """Found by the fuzzer: info.json's "quality": 1e400 parses as inf, and int(inf) raised."""
+    from cbm.fitting.io.modelfile import Model, hsh_channels
+    from cbm.fitting.io.relight import read_relight, write_relight
+    from cbm.fitting.models.display_relight import export_relight
+
+    coeffs = np.zeros((4, 5, 3, 9))
+    coeffs[..., 0] = 1.0
+    model = Model({n: coeffs[..., k // 9, k % 9].astype(np.float32) for k, n in enumerate(hsh_channels(9))},
+                  {"color_space": "linear"})  # fmt: skip
+    write_relight(tmp_path / "web", export_relight(model, "hsh")[0])
+    info = tmp_path / "web" / "info.json"
+    text = info.read_text()
+    assert '"quality"' in text
+    import re
+
+    info.write_text(re.sub(r'"quality":\s*[0-9.]+', '"quality": 1e400', text))
+    assert read_relight(tmp_path / "web").quality is None

@@ -585,7 +585,9 @@ def read_relight(path: str | Path) -> RelightFile:
         else:
             raise r.fail("an rbf with no basis: no 'basis' in info.json and no materials.bin")
     quality = doc.get("quality")
-    quality = int(quality) if isinstance(quality, (int, float)) and not isinstance(quality, bool) else None
+    # only a JPEG quality (1..100) is kept; anything else (1e400 reads as inf) is ignored: not needed to read
+    number = isinstance(quality, (int, float)) and not isinstance(quality, bool)
+    quality = int(quality) if number and math.isfinite(quality) and 1 <= quality <= 100 else None
     profile = doc.get("colorprofile")
     profile = profile if isinstance(profile, str) else None
     extra = {k: doc[k] for k in ("pixelSizeInMM",) if k in doc}
