@@ -248,11 +248,13 @@ def test_class8_jpeg_bomb_is_refused_before_decoding_within_500_mb(tmp_path):
     # the capture's loader alone, where the photo would be decoded: a fresh process's peak memory is
     # then the bomb's (cbm fit would add numba's compiler, should its kernel cache be empty)
     code = (
-        "import resource, sys\n"
+        "import sys\n"
         "from cbm.fitting.errors import CbmError\nfrom cbm.fitting.io.capture import load_capture\n"
         f"try:\n    load_capture({str(m)!r}, progress=False)\n    rc = 0\n"
         "except CbmError as exc:\n    print('cbm: ' + str(exc), file=sys.stderr)\n    rc = 2\n"
-        "print(rc, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+        # VmHWM: this process's own peak (ru_maxrss would include the forking parent's, on Linux)
+        "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1]\n"
+        "print(rc, hwm)\n"
     )
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     rc, peak_kb = run.stdout.split()
