@@ -131,6 +131,26 @@ def test_lights_add_remove_and_limit():
     assert len(s.lights) == 1  # the last light stays
 
 
+def test_space_always_does_something_visible():
+    """Space with no orbiting light used to tick "pause" only: it now starts the selected light."""
+    s = ViewerState()
+    s.lights = st.spread_lights(2)
+    s.selected = 1
+    assert not any(light.animate for light in s.lights)
+    handle_input(s, InputFrame(actions=(Action.PAUSE,)), s.view_rect, (1.0, 1.0))
+    assert [light.animate for light in s.lights] == [False, True] and not s.paused
+    before = s.lights[1].direction.copy()
+    st.animate(s, 0.5)
+    assert not np.allclose(s.lights[1].direction, before)  # it moved
+    handle_input(s, InputFrame(actions=(Action.PAUSE,)), s.view_rect, (1.0, 1.0))
+    assert s.paused
+    before = s.lights[1].direction.copy()
+    st.animate(s, 0.5)
+    np.testing.assert_allclose(s.lights[1].direction, before)  # paused: it stays
+    handle_input(s, InputFrame(actions=(Action.PAUSE,)), s.view_rect, (1.0, 1.0))
+    assert not s.paused
+
+
 def test_drag_in_the_view_points_the_selected_light():
     s = ViewerState(window_size=(800, 600))
     rect = s.view_rect

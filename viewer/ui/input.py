@@ -31,7 +31,7 @@ class Action(Enum):
     HELP = "this help"
     PANELS = "show / hide the panels"
     LIGHT_DRAG = "drag mode: camera / light"
-    PAUSE = "pause / resume light animation"
+    PAUSE = "pause / resume light animation (start the selected light orbiting if none does)"
     ADD_LIGHT = "add a light"
     REMOVE_LIGHT = "remove the selected light"
     NEXT_LIGHT = "select the next light"
@@ -147,7 +147,7 @@ def apply_action(state: ViewerState, action: Action) -> None:
         state.drag_target = DragTarget.LIGHT if state.drag_target is DragTarget.CAMERA else DragTarget.CAMERA
         state.info(f"drag moves the {state.drag_target.value}")
     elif action is Action.PAUSE:
-        state.paused = not state.paused
+        st.toggle_animation(state)
     elif action is Action.ADD_LIGHT:
         st.add_light(state)
     elif action is Action.REMOVE_LIGHT:

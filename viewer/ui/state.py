@@ -385,6 +385,20 @@ def remove_light(state: ViewerState, index: int | None = None) -> bool:
     return True
 
 
+def toggle_animation(state: ViewerState) -> None:
+    """Space: pause or resume the orbiting lights; with none orbiting, start the selected light
+    orbiting (all enabled lights if none is selected), so that the key always does something."""
+    if not any(light.animate and light.enabled for light in state.lights):
+        chosen = [state.selected_light] if state.selected_light is not None else state.lights
+        for light in chosen:
+            light.animate = True
+        state.paused = False
+        state.info("the light orbits (Space pauses it)")
+        return
+    state.paused = not state.paused
+    state.info("light animation paused" if state.paused else "light animation resumed")
+
+
 def animate(state: ViewerState, dt: float) -> None:
     """Advance time by ``dt`` seconds: animated lights orbit the pole at their speed."""
     state.time += dt
