@@ -172,7 +172,7 @@ class Renderer:
         if "hsh" in view.models:
             uniforms["u_hsh_max_radius"] = hsh_max_radius(self._model)
         if "rbf" in view.models:
-            uniforms["u_rbf_sigma"] = float(self._textures.rbf_sigma)
+            uniforms["u_rbf_sigma"] = float(self._textures.rbf.sigma)
         if "cbm" in view.models:
             uniforms["u_shadow_softness"] = float(self._settings.shadow_softness)
             uniforms["u_light_stereographic"] = self._settings.light_basis == "stereographic"
@@ -378,9 +378,7 @@ class Renderer:
     def _rbf_lit(self, lights: Sequence[SceneLight]) -> moderngl.Texture:
         """m(L) and E(L) of the model's RBF for each light (row i: light i of the block; column 0 the
         mean, 1 + p component p), as an RGB32F texture read by rbf.glsl's RBF_PRECOMPUTED path."""
-        from cbm.fitting.models.rbf import RBFBasis
-
-        rbf = RBFBasis.from_meta(self._model.meta)
+        rbf = self._textures.rbf
         rows = np.zeros((max(len(lights), 1), rbf.planes + 1, 3), np.float32)
         for i, light in enumerate(lights):
             mean, comps = rbf.at(light.direction)

@@ -11,6 +11,7 @@ import moderngl
 import numpy as np
 
 from cbm.fitting.io.modelfile import TEXTURES, Model
+from cbm.fitting.models.rbf import RBFBasis
 from cbm.viewer.choices import Filter
 
 
@@ -51,24 +52,27 @@ class ModelTextures:
             for name, slots in TEXTURES[m]
             if any(model.provides(c) for c in slots if c)  # an HSH of fewer terms has no higher textures
         }
-        #: RBF: (components, capture lights) and sigma of the basis texture ``rbf_basis``
-        self.rbf_shape, self.rbf_sigma = (18, 49), 0.125
+        #: the model's RBF basis, read from its metadata once (None when it holds no RBF)
+        self.rbf: RBFBasis | None = None
         if "rbf" in self.models:
-            self.textures["rbf_basis"] = self._rbf_basis(ctx, model)
+            self.rbf = RBFBasis.from_meta(model.meta)
+            self.textures["rbf_basis"] = self._rbf_basis(ctx, self.rbf)
         self._filter = Filter.NEAREST
         self._mipmapped = False
 
-    def _rbf_basis(self, ctx: moderngl.Context, model: Model) -> moderngl.Texture:
+    @property
+    def rbf_shape(self) -> tuple[int, int]:
+        """(components, capture lights) of the basis texture ``rbf_basis`` (a placeholder without RBF)."""
+        return (18, 49) if self.rbf is None else (self.rbf.planes, len(self.rbf.lights))
+
+    @staticmethod
+    def _rbf_basis(ctx: moderngl.Context, rbf: RBFBasis) -> moderngl.Texture:
         """The RBF's shared basis as an RGB32F texture: a column per capture light; row 0 its
         direction, row 1 the mean, row 2 + p component p (read by texelFetch in rbf.glsl)."""
-        from cbm.fitting.models.rbf import RBFBasis
-
-        rbf = RBFBasis.from_meta(model.meta)
         n = len(rbf.lights)
         rows = np.concatenate([rbf.lights[None], rbf.mean[None], rbf.components]).astype(np.float32)
         tex = ctx.texture((n, rbf.planes + 2), 3, np.ascontiguousarray(rows).tobytes(), dtype="f4")
         tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        self.rbf_shape, self.rbf_sigma = (rbf.planes, n), rbf.sigma
         return tex
 
     def set_filter(self, filt: Filter) -> None:
