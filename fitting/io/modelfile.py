@@ -295,6 +295,13 @@ class Model:
     meta: dict = field(default_factory=dict)
     path: Path | None = None
 
+    @classmethod
+    def imported(cls, channels: dict[str, np.ndarray], meta: dict, source: str | Path | None) -> Model:
+        """A model of coefficients imported from another format's file ``source``: each plane made
+        float32 and C-contiguous, as the textures upload it."""
+        planes = {k: np.ascontiguousarray(v, np.float32) for k, v in channels.items()}
+        return cls(planes, meta, Path(source) if source is not None else None)
+
     @property
     def models(self) -> list[str]:
         held = [m for m, names in MODEL_CHANNELS.items() if all(n in self.channels for n in names)]

@@ -349,11 +349,7 @@ def ptm_to_model(ptm: PTMFile, source: str | Path | None = None) -> Model:
         channels = {name: coeffs[..., k // 6, k % 6] for k, name in enumerate(PTM_RGB_CHANNELS)}
     normals = ptm_normals(ptm_luminance(coeffs))
     channels.update({f"ptm.normal.{c}": normals[..., i] for i, c in enumerate("xyz")})
-    return Model(
-        {k: np.ascontiguousarray(v, np.float32) for k, v in channels.items()},
-        meta,
-        Path(source) if source is not None else None,
-    )
+    return Model.imported(channels, meta, source)
 
 
 def read_ptm_model(path: str | Path) -> Model:

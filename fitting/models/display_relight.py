@@ -231,11 +231,7 @@ def relight_to_model(rf: RelightFile, source: str | Path | None = None) -> Model
         rbf = RBFBasis(basis.unit(rf.lights), mean / 255.0, comps, float(rf.sigma))
         meta["rbf"] = rbf.meta()
         channels.update({name: coeffs[..., p] for p, name in enumerate(rbf_channels(n))})
-    return Model(
-        {k: np.ascontiguousarray(v, np.float32) for k, v in channels.items()},
-        meta,
-        Path(source) if source is not None else None,
-    )
+    return Model.imported(channels, meta, source)
 
 
 def read_relight_model(path: str | Path) -> Model:

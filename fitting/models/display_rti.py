@@ -45,8 +45,7 @@ RTIVIEWER_MAX_ZENITH = math.pi / 2 - 0.04
 def rti_to_model(rti: RTIFile, source: str | Path | None = None) -> Model:
     """A display-space HSH-only model of ``rti`` (see the module docstring)."""
     coeffs = rti.coeffs
-    channels = {name: np.ascontiguousarray(coeffs[..., k // rti.terms, k % rti.terms]) for k, name in
-                enumerate(hsh_channels(rti.terms))}  # fmt: skip
+    channels = {name: coeffs[..., k // rti.terms, k % rti.terms] for k, name in enumerate(hsh_channels(rti.terms))}
     meta = {
         "format": MODEL_FORMAT,
         "version": MODEL_VERSION,
@@ -62,7 +61,7 @@ def rti_to_model(rti: RTIFile, source: str | Path | None = None) -> Model:
         "rti_file": {"scale": [float(s) for s in rti.scale], "bias": [float(b) for b in rti.bias]},
         "fit": {"models": ["hsh"]},
     }
-    return Model(channels, meta, Path(source) if source is not None else None)
+    return Model.imported(channels, meta, source)
 
 
 def read_rti_model(path: str | Path) -> Model:
