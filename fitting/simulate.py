@@ -35,6 +35,7 @@ from cbm.fitting.io.atomic import write_text
 from cbm.fitting.io.capture import lp_text, manifest_document
 from cbm.fitting.io.images import write_exr_rgb, write_png
 from cbm.fitting.progress import Progress
+from cbm.fitting.spheres.render import composite, placements
 from cbm.fitting.surfaces import SURFACES, Surface, make_surface, pixel_grid, smoothstep
 
 #: Elevation band of the training lights, degrees above the surface plane.
@@ -67,6 +68,8 @@ class SimOptions:
     black_level: float = 0.0
     noise: float = 0.75
     seed: int = 0
+    elevation: tuple[float, float] = ELEVATION_RANGE_DEG  # training lights' band, degrees
+    spheres: bool = False  # a chrome and a black glossy sphere in every photo (highlight RTI)
 
     def __post_init__(self) -> None:
         if self.surface not in SURFACES:
@@ -83,6 +86,9 @@ class SimOptions:
             raise CbmError(f"black level {self.black_level}: must be in [0, 1)")
         if self.noise < 0:
             raise CbmError(f"noise {self.noise}: must be >= 0")
+        lo, hi = self.elevation
+        if not 0.0 < lo < hi <= 90.0:
+            raise CbmError(f"elevation {lo:g},{hi:g}: give LOW,HIGH degrees with 0 < LOW < HIGH <= 90")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -100,13 +106,14 @@ def _directions(z: np.ndarray, phi: np.ndarray) -> np.ndarray:
     return np.round(np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1), 6)
 
 
-def training_lights(n: int, seed: int = 0) -> np.ndarray:
-    """(n, 3) training light directions: a jittered spiral, uniform in solid angle over 15-80 degrees.
+def training_lights(n: int, seed: int = 0, elevation: tuple[float, float] = ELEVATION_RANGE_DEG) -> np.ndarray:
+    """(n, 3) training light directions: a jittered spiral, uniform in solid angle over the
+    ``elevation`` band (degrees; 15-80 by default).
 
     Ordered by rising elevation; deterministic in ``seed``.
     """
     rng = np.random.default_rng([seed, _STREAM_LIGHTS])
-    z_lo, z_hi = np.sin(np.radians(ELEVATION_RANGE_DEG))
+    z_lo, z_hi = np.sin(np.radians(elevation))
     t = (np.arange(n) + 0.5 + rng.uniform(-0.3, 0.3, n)) / n
     phi = np.arange(n) * _GOLDEN_ANGLE + rng.uniform(-0.2, 0.2, n)
     return _directions(z_lo + (z_hi - z_lo) * t, phi)
@@ -336,8 +343,19 @@ def simulate(out_dir: str | Path, opts: SimOptions = SimOptions(), progress: boo
     _prepare_dir(out_dir)
     surface = make_surface(opts.surface, opts.size, opts.seed)
     scene = _Scene(surface)
-    train = training_lights(opts.n_lights, opts.seed)
+    train = training_lights(opts.n_lights, opts.seed, opts.elevation)
     held = heldout_lights(opts.n_heldout, train, opts.seed)
+    spheres = placements(opts.size) if opts.spheres else []
+
+    def draw_spheres(direct: np.ndarray, light: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The spheres over the surface's direct light, and (H, W, 1) how much of the surface is
+        still seen (its global light is hidden under the spheres; theirs is in their direct)."""
+        seen = np.ones(direct.shape[:2] + (1,), FLOAT)
+        for kind, sphere in spheres:
+            direct, cover = composite(direct, sphere, kind, light)
+            seen *= 1.0 - cover[..., None]
+        return direct, seen
+
     write_text(
         out_dir / "sim.json",
         json.dumps(
@@ -359,6 +377,7 @@ def simulate(out_dir: str | Path, opts: SimOptions = SimOptions(), progress: boo
                 "lights": train.tolist(),
                 "heldout": held.tolist(),
                 "sensor": {"read_noise_8bit": opts.noise, "shot_knee": SHOT_KNEE, "mid_grey": MID_GREY},
+                "spheres": [{"kind": k, "cx": q.cx, "cy": q.cy, "r": q.r} for k, q in spheres],
             },
             indent=1,
         )
@@ -370,14 +389,15 @@ def simulate(out_dir: str | Path, opts: SimOptions = SimOptions(), progress: boo
     with Progress(len(train) + len(held), f"sim {opts.surface}", enabled=progress) as bar:
         for i, light in enumerate(train):
             irr, spec = scene.irradiance(light)
-            direct, glob = scene.direct(irr, spec), scene.global_(irr)
+            direct, seen = draw_spheres(scene.direct(irr, spec), light)
+            glob = scene.global_(irr) * seen
             entry = {"direction": light.tolist(), "image": f"full/{i:03d}.png"}
             write_png(out_dir / entry["image"], sensor(direct + glob, rng, opts.noise))
             if opts.n_patterns:
                 pats = checker_patterns(surface.height, light, opts.n_patterns, opts.checker, opts.black_level)
                 entry["patterns"] = [f"patterns/{i:03d}_{k:02d}.png" for k in range(opts.n_patterns)]
                 for name, pat in zip(entry["patterns"], pats):
-                    photo = direct * pat[..., None] + scene.global_(irr, pat)
+                    photo = direct * pat[..., None] + scene.global_(irr, pat) * seen
                     write_png(out_dir / name, sensor(photo, rng, opts.noise))
             write_exr_rgb(out_dir / f"truth/{i:03d}_direct.exr", direct, half=True)
             write_exr_rgb(out_dir / f"truth/{i:03d}_global.exr", glob, half=True)
@@ -385,7 +405,8 @@ def simulate(out_dir: str | Path, opts: SimOptions = SimOptions(), progress: boo
             bar.advance()
         for i, light in enumerate(held):
             irr, spec = scene.irradiance(light)
-            direct, glob = scene.direct(irr, spec), scene.global_(irr)
+            direct, seen = draw_spheres(scene.direct(irr, spec), light)
+            glob = scene.global_(irr) * seen
             write_png(out_dir / f"heldout/{i:03d}.png", sensor(direct + glob, rng, opts.noise))
             write_exr_rgb(out_dir / f"heldout/truth/{i:03d}_direct.exr", direct, half=True)
             write_exr_rgb(out_dir / f"heldout/truth/{i:03d}_global.exr", glob, half=True)

@@ -10,7 +10,16 @@ from pathlib import Path
 import numpy as np
 
 from cbm.cli.command import CAPTURE, JSON, MODEL_FILE, SCALE, Command, UsageError, arg, model_list, out, require_suffix
+from cbm.cli.lights import SPHERE_OPTIONS, find_capture_lights, report_lights, wants_spheres
 from cbm.fitting.surfaces import SURFACES
+
+
+def elevation_band(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give LOW,HIGH in degrees, e.g. 10,90") from None
+    return lo, hi
 
 
 def run_simulate(a: argparse.Namespace) -> int:
@@ -24,6 +33,8 @@ def run_simulate(a: argparse.Namespace) -> int:
         n_patterns=a.patterns,
         black_level=a.black_level,
         seed=a.seed,
+        elevation=a.elevation,
+        spheres=a.sphere,
     )
     t0 = time.perf_counter()
     manifest = simulate(a.out, opts)
@@ -36,17 +47,28 @@ def run_simulate(a: argparse.Namespace) -> int:
 
 
 def run_fit(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.capture import load_capture
+    from cbm.fitting.io.capture import load_capture, load_spec
     from cbm.fitting.io.modelfile import write_model
     from cbm.fitting.models.cbm.fit import CBMOptions
     from cbm.fitting.pipeline import DEFAULT_MODELS, FitOptions, fit_capture
 
     require_suffix(a.out, "-o", (".exr",), "the model file must end in .exr")
     t0 = time.perf_counter()
-    cap = load_capture(a.capture, scale=a.scale, lights=a.lights)
+    if wants_spheres(a):
+        if a.lights is not None:
+            raise UsageError("--lights gives the directions and --sphere finds them: give one of the two")
+        found = find_capture_lights(a.capture, a)
+        if found.flagged:
+            report_lights(found)
+        lights_lp = a.out.with_name(a.out.stem + ".lights.lp")
+        found.write(lights_lp)
+        cap = load_spec(found.capture_spec(a.capture), scale=a.scale)
+        lit = f" (lights from the spheres: {lights_lp})"
+    else:
+        cap = load_capture(a.capture, scale=a.scale, lights=a.lights)
+        lit = f" (lights from {a.lights}, photos in name order)" if a.lights is not None else ""
     h, w = cap.shape
     separation = "patterns (Nayar separation)" if cap.has_patterns else "no patterns (approximate separation)"
-    lit = f" (lights from {a.lights}, photos in name order)" if a.lights is not None else ""
     print(
         f"{cap.spec.source}{lit}: {cap.n_lights} lights, {w}x{h}, {cap.stack.dtype}, {separation}; "
         f"stack {cap.nbytes / 1e6:.0f} MB in {time.perf_counter() - t0:.1f} s"
@@ -223,6 +245,34 @@ def icon_capture() -> Path:
     return Path(str(asset("samples/icon/dirs.lp")))
 
 
+def spheres_demo(out_dir: Path) -> str:
+    """Simulate a highlight-RTI capture (a chrome and a black sphere beside granite, 40 lights from
+    10 to 90 degrees, 8-bit sRGB photos), find its spheres and lights, and say how far they
+    are from the truth; writes the contact sheet.  Returns the summary."""
+    from cbm.fitting.io.capture import photo_files
+    from cbm.fitting.simulate import SimOptions, simulate
+    from cbm.fitting.spheres.geometry import angle_deg
+    from cbm.fitting.spheres.lights import find_lights
+    from cbm.fitting.spheres.preview import write_preview
+
+    print("== spheres: simulating 512x512 photos with a chrome and a black sphere, 40 lights at 10-90 degrees")
+    opts = SimOptions(
+        surface="granite", size=512, n_lights=40, n_heldout=0, n_patterns=0, elevation=(10.0, 90.0), spheres=True
+    )
+    manifest = simulate(out_dir / "captures" / "spheres", opts)
+    found = find_lights(photo_files(manifest.parent / "full"))
+    write_preview(out_dir / "spheres_sheet.png", found)
+    truth = np.array(json.loads((manifest.parent / "sim.json").read_text())["lights"])
+    has = [p.direction is not None for p in found.photos]
+    err = angle_deg(np.array([p.direction for p in found.usable]), truth[has])
+    text = (
+        f"spheres (cbm lights on simulated photos): {len(found.spheres)} spheres found, {len(found.usable)} of "
+        f"{len(truth)} lights; angle to the true light: mean {err.mean():.2f}, max {err.max():.2f} degrees"
+    )
+    print(text + f"\ncontact sheet: {out_dir / 'spheres_sheet.png'}")
+    return text
+
+
 def run_demo(a: argparse.Namespace) -> int:
     from cbm.fitting.io.atomic import write_text
     from cbm.fitting.io.capture import load_capture
@@ -248,6 +298,7 @@ def run_demo(a: argparse.Namespace) -> int:
         table = format_table(result, f"{surface}: held-out error, 8-bit units")
         print(table)
         tables.append(table)
+    tables.append(spheres_demo(a.out))
     if not a.no_icon:
         print(f"== icon: the real capture {icon_capture()}, 8 of its 72 lights held out")
         train_lp, held_lp = heldout_split(icon_capture(), a.out / "icon")
@@ -273,7 +324,10 @@ COMMANDS = (
         "write a simulated capture with known truth",
         "Simulate a multi-light capture of a procedural surface (with projector patterns, held-out photos "
         "and the true direct/global components).",
-        ("cbm simulate sponge -o caps/sponge --size 256 --lights 30 --patterns 16",),
+        (
+            "cbm simulate sponge -o caps/sponge --size 256 --lights 30 --patterns 16",
+            "cbm simulate granite -o caps/spheres --size 512 --lights 40 --patterns 0 --elevation 10,90 --sphere",
+        ),
         (
             arg("surface", choices=SURFACES),
             out("output folder (new, or a previous simulation)"),
@@ -287,6 +341,19 @@ COMMANDS = (
                 help="shifted checkerboards per light, 0 for a plain capture (default 16)",
             ),
             arg("--black-level", type=float, default=0.0, help="projector black level b (default 0)"),
+            arg(
+                "--elevation",
+                type=elevation_band,
+                default=(15.0, 80.0),
+                metavar="LOW,HIGH",
+                help="elevation band of the training lights, degrees (default 15,80)",
+            ),
+            arg(
+                "--sphere",
+                action="store_true",
+                help="draw a chrome and a black glossy sphere in every photo (their outlines go in sim.json), "
+                "for cbm lights",
+            ),
             arg("--seed", type=int, default=0),
         ),
         run_simulate,
@@ -392,6 +459,7 @@ COMMANDS = (
                 help="light coordinates of the shadow classifier, specular lobe and global term: the light's "
                 "stereographic projection (default: measured better) or (lu, lv) as in the thesis",
             ),
+            SPHERE_OPTIONS,
         ),
         run_fit,
     ),

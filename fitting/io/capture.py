@@ -793,9 +793,13 @@ def load_capture(
 ) -> Capture:
     """Read and validate a capture (:func:`read_spec`: ``lights`` is a light-only .lp for a folder of
     photos); see the module docstring for memory and saturation rules."""
+    return load_spec(read_spec(path, lights), scale, progress)
+
+
+def load_spec(spec: CaptureSpec, scale: float = 1.0, progress: bool | None = None) -> Capture:
+    """Read the photos of a parsed capture (:func:`load_capture` of a capture file)."""
     if not (0.0 < scale <= 1.0) or not math.isfinite(scale):
         raise CaptureError(f"--scale {scale}: must be in (0, 1]; 0.5 halves width and height")
-    spec = read_spec(path, lights)
     n = len(spec.lights)
     images = _Stack(n) if spec.lights[0].image is not None else None
     pmax, pmin = (_Stack(n), _Stack(n)) if spec.has_patterns else (None, None)
