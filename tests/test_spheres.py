@@ -153,6 +153,33 @@ def test_found_spheres_have_their_outlines_and_directions_within_half_a_degree(s
     assert all(p.position is None or p.position[2] > 0 for p in result.photos)
 
 
+@pytest.mark.slow
+def test_bright_texture_around_the_spheres_does_not_move_their_outlines_or_lights(sphere_capture, tmp_path):
+    """A white speckled stand just outside each sphere (from 1.04 to 1.35 radii) is brighter than
+    any highlight's surroundings: the outline must stay the sphere's, the highlight inside it."""
+    lights, spheres = _truth(sphere_capture)
+    rng = np.random.default_rng(1)
+    yy, xx = np.mgrid[:512, :512]
+    ring = np.zeros((512, 512), bool)
+    for s in spheres.values():
+        d = np.hypot(xx - s.cx, yy - s.cy) / s.r
+        ring |= (d > 1.04) & (d < 1.35)
+    speckle = ring & (rng.random((512, 512)) < 0.3)
+    photos = tmp_path / "stand"
+    photos.mkdir()
+    for p in photo_files(sphere_capture / "full"):
+        img = np.array(Image.open(p).convert("RGB"))
+        img[speckle] = 250
+        Image.fromarray(img).save(photos / f"{p.stem}.jpg", quality=85)
+    result = find_lights(photo_files(photos), progress=False)
+    assert len(result.spheres) == 2
+    for k, s in enumerate(result.spheres):
+        true = min(spheres.values(), key=lambda t: math.hypot(t.cx - s.cx, t.cy - s.cy))
+        assert abs(s.r - true.r) < 0.5, (s, true)
+        err = _errors(result, lights, k)
+        assert err.mean() <= 0.5 and err.max() <= 2.0, (s, err.mean(), err.max())
+
+
 def _paint_disc(path: Path, sphere: Sphere, value: int) -> None:
     img = np.array(Image.open(path).convert("RGB"))
     yy, xx = np.mgrid[: img.shape[0], : img.shape[1]]

@@ -180,32 +180,33 @@ def find_highlight(crop: np.ndarray, sphere: Sphere, origin: tuple[int, int], sh
 
 
 def _limb_points(image: np.ndarray, sphere: Sphere, origin: tuple[int, int], rays: int):
-    """Along ``rays`` rays from the centre, the first point, going outward, where the photo crosses
-    halfway between the sphere's level just inside the outline and the background's just outside
-    (the sphere's smooth inside makes the first crossing the limb; texture beyond it does not
-    matter); (x, y, usable) per ray."""
+    """Along ``rays`` rays from the centre, the first strong edge going outward (a peak of the
+    profile's slope of at least a third of the ray's steepest, at least MIN_LIMB_STEP over two
+    pixels; to a fraction of a pixel by a parabola through the peak): the sphere's inside is
+    smooth, so the first edge is its limb, whatever lies beyond (texture, a bright stand);
+    (x, y, usable) per ray."""
     from scipy import ndimage
 
     y0, x0 = origin
-    t = np.arange(0.7 * sphere.r, 1.3 * sphere.r, 0.25)
+    step = 0.25
+    t = np.arange(0.7 * sphere.r, 1.3 * sphere.r, step)
     ang = np.linspace(0.0, 2 * math.pi, rays, endpoint=False)
     xs = sphere.cx - x0 + np.cos(ang)[:, None] * t[None]
     ys = sphere.cy - y0 + np.sin(ang)[:, None] * t[None]
     h, w = image.shape
     ok = np.all((xs >= 0) & (xs <= w - 1) & (ys >= 0) & (ys <= h - 1), axis=1)
     prof = ndimage.map_coordinates(image.astype(np.float64), [ys, xs], order=1, mode="nearest")
-    inner = np.median(prof[:, t < 0.85 * sphere.r], axis=1)
-    outer = np.median(prof[:, t > 1.15 * sphere.r], axis=1)
-    step = outer - inner
-    rel = (prof - ((inner + outer) / 2)[:, None]) * np.sign(step)[:, None]  # < 0 inside, > 0 beyond
-    crossed = rel > 0
-    k = np.argmax(crossed, axis=1)  # first sample beyond halfway
-    k = np.clip(k, 1, len(t) - 1)
-    r_lo, r_hi = rel[np.arange(rays), k - 1], rel[np.arange(rays), k]
-    frac = np.where(r_hi > r_lo, -r_lo / np.where(r_hi > r_lo, r_hi - r_lo, 1.0), 0.0)
-    radius = t[k - 1] + 0.25 * np.clip(frac, 0.0, 1.0)
-    spread = np.median(np.abs(np.diff(prof, axis=1)), axis=1)
-    usable = ok & np.any(crossed, axis=1) & (np.abs(step) > MIN_LIMB_STEP) & (np.abs(step) > 4 * spread)
+    prof = ndimage.gaussian_filter1d(prof, 0.5 / step, axis=1)
+    slope = np.abs(np.gradient(prof, step, axis=1))  # per pixel
+    peak = (slope[:, 1:-1] >= slope[:, :-2]) & (slope[:, 1:-1] > slope[:, 2:])
+    strong = peak & (slope[:, 1:-1] >= np.maximum(slope.max(axis=1, keepdims=True) / 3, MIN_LIMB_STEP / 2))
+    usable = ok & strong.any(axis=1)
+    k = np.argmax(strong, axis=1) + 1  # the first strong peak
+    rows = np.arange(rays)
+    g0, g1, g2 = slope[rows, k - 1], slope[rows, k], slope[rows, np.minimum(k + 1, len(t) - 1)]
+    denom = g0 - 2 * g1 + g2
+    frac = np.where(denom < 0, 0.5 * (g0 - g2) / np.where(denom < 0, denom, -1.0), 0.0)
+    radius = t[k] + step * np.clip(frac, -0.5, 0.5)
     return sphere.cx + np.cos(ang) * radius, sphere.cy + np.sin(ang) * radius, usable
 
 
@@ -245,7 +246,7 @@ def circle_candidates(image: np.ndarray, max_candidates: int = 12) -> list[Spher
     u8 = np.clip(image * 255.0 + 0.5, 0, 255).astype(np.uint8)
     u8 = cv2.GaussianBlur(u8, (0, 0), 1.5)
     side = min(image.shape)
-    lo, hi = max(6, int(0.02 * side)), int(0.3 * side)
+    lo, hi = max(6, int(0.02 * side)), int(0.5 * side)
     found = []
     for method, p1, p2 in ((cv2.HOUGH_GRADIENT_ALT, 100, 0.6), (cv2.HOUGH_GRADIENT, 200, 40)):
         c = cv2.HoughCircles(u8, method, 1.5, lo, param1=p1, param2=p2, minRadius=lo, maxRadius=hi)
