@@ -1,5 +1,5 @@
 """Write docs/text_binarization.png: generated word images of each group (rows) and the masks of the
-truth and of every method (columns: image, truth, ICA, Otsu, Niblack, Sauvola, Kittler).
+truth and of every method (columns: image, truth, then binarize.METHODS in order).
 
 usage: python scripts/text_figures.py [--seed 0] [--per-group 2] [--out docs/text_binarization.png]
 """

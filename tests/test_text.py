@@ -167,7 +167,7 @@ def test_benchmark_deterministic_and_target_holds():
     samples = benchmark.generate(6, seed=0, groups=benchmark.MAIN_GROUPS)
     res = benchmark.evaluate(samples, {m: binarize.method(m) for m in binarize.METHODS})
     for g in benchmark.MAIN_GROUPS:
-        for proposed in ("ica", "bss"):
+        for proposed in ("ica", "ica-thesis", "bss"):
             assert all(res[proposed][g]["f"] > res[m][g]["f"] for m in binarize.BASELINES), (proposed, g)
 
 
@@ -193,7 +193,7 @@ def test_cli_binarize_writes_mask_and_components(tmp_path, capsys, word):
         == 0
     )
     printed = capsys.readouterr().out
-    assert printed.startswith(f"wrote {tmp_path / 'm.png'} (component ") and " of 6, " in printed
+    assert printed.startswith(f"wrote {tmp_path / 'm.png'} (") and " candidate, " in printed
     m = read_image(tmp_path / "m.png")
     assert m.shape[:2] == truth.shape and set(np.unique(m)) <= {0, 255}
     assert benchmark.scores(m[..., 0] == 0, truth)[2] > 90  # text 0, background 255: the word, as the library finds it
@@ -242,7 +242,7 @@ def test_cli_errors(tmp_path, capsys, word):
         )
         == 2
     )
-    one_line("--components is only for --method ica or bss")
+    one_line("--components is only for --method ica, ica-thesis or bss")
     assert not (tmp_path / "c").exists()
     assert main(["eval-text", "--n", "0"]) == 2
     one_line("--n 0: need at least one image per group")

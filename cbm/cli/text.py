@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.cli.command import CAPTURE, COMPONENTS_DIR, IMAGE, JSON, SCALE, Command, UsageError, arg, out
+from cbm.cli.command import CAPTURE, COMPONENTS_DIR, IMAGE, JSON, SCALE, Command, UsageError, arg, out, require_suffix
 from cbm.fitting.text.binarize import METHODS
 
 
@@ -30,8 +30,16 @@ def run_binarize(a: argparse.Namespace) -> int:
     from cbm.fitting.text import binarize
 
     img = read_image(a.image)
-    if a.method in ("ica", "bss"):
-        comps = binarize.components(img, "fastica" if a.method == "ica" else "svd")
+    if a.method == "ica":
+        from cbm.fitting.text.picker import pick
+
+        chosen = pick(img)
+        mask = chosen.mask
+        if a.components is not None:
+            write_components(a.components, binarize.components(img))
+        note = f"{chosen.kind.replace('_', ' ')} candidate, {chosen.polarity.value} text"
+    elif a.method in binarize.SEPARATING:
+        comps = binarize.components(img, "fastica" if a.method == "ica-thesis" else "svd")
         choice = binarize.choose(comps)
         mask = choice.mask
         if a.components is not None:
@@ -39,7 +47,7 @@ def run_binarize(a: argparse.Namespace) -> int:
         note = f"component {choice.component} of {len(comps)}, {choice.polarity.value} text"
     else:
         if a.components is not None:
-            raise UsageError("--components is only for --method ica or bss (the baselines have no components)")
+            raise UsageError("--components is only for --method ica, ica-thesis or bss (the baselines have none)")
         mask = binarize.binarize(img, a.method)
         note = a.method
     write_png(a.out, binarize.to_png(mask))
@@ -55,8 +63,16 @@ def run_eval_text(a: argparse.Namespace) -> int:
 
     if a.n < 1:
         raise UsageError(f"--n {a.n}: need at least one image per group")
+    names = binarize.METHODS if a.methods is None else tuple(m.strip() for m in a.methods.split(",") if m.strip())
+    unknown = [m for m in names if m not in binarize.METHODS]
+    if unknown or not names:
+        raise UsageError(f"--methods {a.methods}: choose from {', '.join(binarize.METHODS)}")
+    methods = {m: binarize.method(m) for m in names}
+    if a.kaist is not None:
+        return _eval_kaist(a, methods)
+    if a.sheet is not None or a.categories is not None:
+        raise UsageError("--sheet and --categories go with --kaist FOLDER")
     samples = benchmark.generate(a.n, a.seed)
-    methods = {m: binarize.method(m) for m in binarize.METHODS}
     result = benchmark.evaluate(samples, methods)
     ocr = (
         None
@@ -72,6 +88,41 @@ def run_eval_text(a: argparse.Namespace) -> int:
         )
     else:
         print(benchmark.format_table(result, a.n, a.seed, ocr))
+    return 0
+
+
+def _eval_kaist(a: argparse.Namespace, methods: dict) -> int:
+    import json
+
+    from cbm.fitting.io.images import write_png
+    from cbm.fitting.text import benchmark, kaist
+
+    if a.sheet is not None:
+        require_suffix(a.sheet, "--sheet", (".png",), "the contact sheet is a PNG")
+    cats = None if a.categories is None else tuple(c.strip() for c in a.categories.split(",") if c.strip())
+    data = kaist.read_kaist(a.kaist, cats)
+    if not data.crops:
+        raise UsageError(f"{a.kaist}: no word crops (every photo lacks its image or mask)")
+    result = kaist.evaluate(data.crops, methods)
+    if a.json:
+        per = {
+            m: {
+                "precision": float(v[:, 0].mean()),
+                "recall": float(v[:, 1].mean()),
+                "f": float(v[:, 2].mean()),
+                "under_20": float(np.mean(v[:, 2] < 20)),
+            }
+            for m, v in result.scores.items()
+        }
+        print(json.dumps({"crops": len(data.crops), "skipped": data.skipped, "methods": per}, indent=1))
+    else:
+        print(kaist.format_table(result, data.crops, benchmark.LABELS))
+        if data.skipped:
+            more = " ..." if len(data.skipped) > 5 else ""
+            print(f"{len(data.skipped)} photos skipped: {'; '.join(data.skipped[:5])}{more}")
+    if a.sheet is not None:
+        write_png(a.sheet, kaist.worst_sheet(result, data.crops))
+        print(f"worst crops per method: {a.sheet}")
     return 0
 
 
@@ -125,10 +176,12 @@ COMMANDS = (
     Command(
         "binarize",
         "binarize scene text (ICA of the colour channels)",
-        "Binarize a word image: black text on white. 'ica' (default) separates the R, G, B channels into "
-        "independent components, thresholds each by Otsu and keeps the component a connected-component "
-        "classifier finds most text-like (thesis §4.2); 'bss' does the same with second-order (SVD) "
-        "separation; the others are the grey-level baselines of Table 4.1.",
+        "Binarize a word image (a word box with a small margin): black text on white. 'ica' (default) "
+        "separates the R, G, B channels into independent components, thresholds each by Otsu, adds plain "
+        "thresholds of seven colour channels, and keeps the mask a picker trained on real photos expects "
+        "best; 'ica-thesis' keeps the component a connected-component classifier trained on generated "
+        "words finds most text-like (thesis §4.2); 'bss' does that with second-order (SVD) separation; the "
+        "others are the grey-level baselines of Table 4.1.",
         (
             "cbm binarize word.jpg -o word_mask.png",
             "cbm binarize word.jpg -o word_mask.png --components out/ics",
@@ -154,11 +207,28 @@ COMMANDS = (
         "Table 4.1 on generated word images",
         "Generate word images with known masks (shadow, reflection, specular, and the thesis's failure "
         "cases) and print pixel precision, recall and F-score of every method beside the thesis's numbers "
-        "on ICDAR 2003.",
-        ("cbm eval-text", "cbm eval-text --n 50 --seed 3 --json"),
+        "on ICDAR 2003; or, with --kaist, score the word crops of real photos (the KAIST Scene Text "
+        "Database: each word box with 10% of its height around it) and show the worst.",
+        (
+            "cbm eval-text",
+            "cbm eval-text --n 50 --seed 3 --json",
+            "cbm eval-text --kaist KAIST/English --sheet worst.png",
+            "cbm eval-text --kaist KAIST/English --categories '(E.S)A-shadow' --methods ica,otsu",
+        ),
         (
             arg("--n", type=int, default=25, help="images per group (default 25)"),
             arg("--seed", type=int, default=0, help="benchmark seed (default 0; the classifier was trained on 1000)"),
+            arg(
+                "--kaist",
+                type=Path,
+                default=None,
+                metavar="FOLDER",
+                help="score real photos instead: the word boxes of the KAIST Scene Text Database under FOLDER "
+                "(its XML, photos and masks)",
+            ),
+            arg("--categories", default=None, help="with --kaist: comma-separated category folders to score"),
+            arg("--sheet", type=Path, default=None, metavar="PNG", help="with --kaist: the worst crops per method"),
+            arg("--methods", default=None, help=f"comma-separated methods (default all: {', '.join(METHODS)})"),
             JSON,
         ),
         run_eval_text,

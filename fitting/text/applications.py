@@ -75,7 +75,7 @@ def _log_rgb(image: np.ndarray) -> np.ndarray:
     from cbm.fitting.colour import srgb_to_linear
 
     image = binarize._check_image(image)
-    f = binarize._to_float01(image)
+    f = binarize.to_float01(image)
     lin = srgb_to_linear(f) if image.dtype.kind in "ui" else f
     # clip: log of 0 (black, clipped shadows) is -inf
     return np.log(np.clip(np.asarray(lin, np.float64), _LOG_FLOOR, None))
@@ -134,7 +134,7 @@ def edges_picture(image: np.ndarray, edges: Edges) -> np.ndarray:
     """(image | Canny | ICA + Canny) side by side, uint8, captions above (thesis Fig. 4.19)."""
     from cbm.fitting.pictures import labelled_row
 
-    f = binarize._to_float01(binarize._check_image(image))
+    f = binarize.to_float01(binarize._check_image(image))
     rgb = np.clip(np.round(f * 255), 0, 255).astype(np.uint8)
     return labelled_row(
         [rgb, edges_png(edges.plain), edges_png(edges.ica)],

@@ -82,7 +82,7 @@ WORDS = (
 
 #: thesis Table 4.1 (ICDAR 2003 subset): precision, recall, F-score
 THESIS_TABLE = {
-    "ica": (0.86, 0.83, 83.60),
+    "ica-thesis": (0.86, 0.83, 83.60),
     "otsu": (0.68, 0.75, 69.17),
     "sauvola": (0.63, 0.81, 66.94),
     "kittler": (0.66, 0.76, 64.33),
@@ -313,8 +313,9 @@ def linear(image: np.ndarray) -> np.ndarray:
     return srgb_to_linear(np.asarray(image, dtype=np.float32) / 255.0)
 
 
-_LABELS = {
-    "ica": "Proposed (ICA)",
+LABELS = {
+    "ica": "ICA + picker",
+    "ica-thesis": "Proposed (ICA)",
     "bss": "Proposed (SVD BSS)",
     "otsu": "Otsu",
     "sauvola": "Sauvola",
@@ -341,7 +342,7 @@ def format_table(result: dict, n: int, seed: int, ocr_note: str | None = None) -
         )
         t = THESIS_TABLE.get(m)
         ref = f"{t[0]:>13.2f}{t[1]:>5.2f}{t[2]:>6.1f}" if t else f"{'-':>24s}"
-        lines.append(f"{_LABELS.get(m, m):20s}{cells}{ref}")
+        lines.append(f"{LABELS.get(m, m):20s}{cells}{ref}")
     lines.append(
         "P, R: mean per-image precision and recall of text pixels; F = 100 * 2PR / (P + R) per image, averaged "
         "(thesis Fig. 4.9). The failure group (same-colour text, multi-coloured text; Fig. 4.13) is kept out "

@@ -1,6 +1,8 @@
 """Scene-text binarization by independent components (thesis §4.2, Fig. 4.3) and the baselines.
 
-Pipeline (``method="ica"``; ``"bss"`` swaps step 2 for second-order separation):
+The thesis's pipeline (``method="ica-thesis"``; ``"bss"`` swaps step 2 for second-order
+separation; the default ``"ica"`` adds candidates and picks among them as
+:mod:`cbm.fitting.text.picker` says):
 
 1. the R, G and B channels are three mixtures of ``N = H W`` samples (eq. 4.3), taken twice: as
    stored (sRGB, as in the thesis) and decoded to linear radiance (where highlights and reflections
@@ -22,7 +24,6 @@ All methods return a (H, W) bool mask, True on text; :func:`to_png` makes black 
 from __future__ import annotations
 
 import functools
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
@@ -33,12 +34,18 @@ from scipy import ndimage
 
 from cbm.fitting.errors import CbmError
 from cbm.fitting.text import ica, threshold
+from cbm.fitting.text.linear import LinearModel
 from cbm.fitting.text.threshold import Polarity
 
-#: ``ica``: FastICA components (thesis Algorithm 2); ``bss``: the same pipeline on second-order
-#: SVD separation (the thesis's alternative, :func:`cbm.fitting.text.ica.svd_bss`); then the baselines
-METHODS = ("ica", "bss", "otsu", "niblack", "sauvola", "kittler")
-BASELINES = METHODS[2:]
+#: ``ica`` (the default): the candidates of ``ica-thesis`` and plain thresholds of seven colour
+#: channels, the one the picker trained on real photos expects best (:mod:`cbm.fitting.text.picker`);
+#: ``ica-thesis``: FastICA components (thesis Algorithm 2) and the classifier trained on generated
+#: words, as above; ``bss``: that pipeline on second-order SVD separation (the thesis's alternative,
+#: :func:`cbm.fitting.text.ica.svd_bss`); then the baselines
+METHODS = ("ica", "ica-thesis", "bss", "otsu", "niblack", "sauvola", "kittler")
+BASELINES = METHODS[3:]
+#: the methods that separate independent components (``--components`` writes them)
+SEPARATING = METHODS[:3]
 
 FEATURES = (
     "mean_aspect",
@@ -63,49 +70,19 @@ def classifier_path() -> Path:
     return Path(str(asset("text_classifier.json")))
 
 
-@dataclass(frozen=True)
-class TextClassifier:
+class TextClassifier(LinearModel):
     """Linear text/non-text classifier on standardised features: ``score = w . (f - mean) / std + b``."""
 
-    weights: np.ndarray
-    bias: float
-    mean: np.ndarray
-    std: np.ndarray
-
     def score(self, features: np.ndarray) -> np.ndarray:
-        f = (np.atleast_2d(features) - self.mean) / self.std
-        return f @ self.weights + self.bias
+        return self.apply(features)
 
     def to_json(self, **info) -> str:
-        return json.dumps(
-            {
-                "features": list(FEATURES),
-                "weights": self.weights.tolist(),
-                "bias": self.bias,
-                "mean": self.mean.tolist(),
-                "std": self.std.tolist(),
-                **info,
-            },
-            indent=1,
-        )
+        return super().to_json(FEATURES, **info)
 
     @staticmethod
     def load(path: Path | None = None) -> TextClassifier:
         path = classifier_path() if path is None else Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except (OSError, ValueError) as exc:
-            raise CbmError(
-                f"{path}: cannot read the text classifier ({exc}); rerun scripts/train_text_classifier.py"
-            ) from None
-        if d.get("features") != list(FEATURES):
-            raise CbmError(
-                f"{path}: classifier features {d.get('features')} differ from {list(FEATURES)}; "
-                "rerun scripts/train_text_classifier.py"
-            )
-        return TextClassifier(
-            np.array(d["weights"], float), float(d["bias"]), np.array(d["mean"], float), np.array(d["std"], float)
-        )
+        return TextClassifier.read(path, FEATURES, "text classifier", "scripts/train_text_classifier.py")
 
 
 @lru_cache(maxsize=1)
@@ -194,7 +171,7 @@ def _check_image(image: np.ndarray) -> np.ndarray:
     return image
 
 
-def _to_float01(image: np.ndarray) -> np.ndarray:
+def to_float01(image: np.ndarray) -> np.ndarray:
     if image.dtype == np.uint8:
         return image.astype(np.float32) / 255.0
     if image.dtype == np.uint16:
@@ -226,7 +203,7 @@ def components(
     from cbm.fitting.colour import srgb_to_linear
 
     image = _check_image(image)
-    f = _to_float01(image)
+    f = to_float01(image)
     h, w, _ = f.shape
     out = []
     for rep in representations:
@@ -295,7 +272,7 @@ def _baseline(image: np.ndarray, method: str) -> np.ndarray:
 def threshold_grey(image: np.ndarray) -> np.ndarray:
     """(H, W) 0-255 grey (BT.601 luma of the stored values) on which the baselines work."""
     image = _check_image(image)
-    f = _to_float01(image) * 255.0
+    f = to_float01(image) * 255.0
     return f.astype(np.float64) @ np.array([0.299, 0.587, 0.114])
 
 
@@ -303,8 +280,12 @@ def binarize(image: np.ndarray, method: str = "ica", classifier: TextClassifier 
     """(H, W) bool text mask of an (H, W, 3) image by ``method`` (one of :data:`METHODS`)."""
     if method not in METHODS:
         raise CbmError(f"unknown binarization method '{method}'; choose one of {', '.join(METHODS)}")
-    if method in ("ica", "bss"):
-        return choose(components(image, "fastica" if method == "ica" else "svd"), classifier).mask
+    if method == "ica":
+        from cbm.fitting.text.picker import pick
+
+        return pick(image).mask
+    if method in ("ica-thesis", "bss"):
+        return choose(components(image, "fastica" if method == "ica-thesis" else "svd"), classifier).mask
     return _baseline(image, method)
 
 
