@@ -1,15 +1,16 @@
 """Train the default text binarizer's picker and write assets/text_picker.json.
 
-usage: python scripts/train_text_picker.py KAIST_FOLDER [--generated 20] [--ridge 10] [--folds 5]
+usage: python scripts/train_text_picker.py KAIST_FOLDER [--generated 20] [--l2 0.001] [--temperature 2] [--folds 5]
 
 Training data: every word crop of the KAIST Scene Text Database's development categories
 (:data:`cbm.fitting.text.kaist.DEV_CATEGORIES`; the others are held out and never read here), and
 generated words (:mod:`cbm.fitting.text.benchmark`, seed 1000: not the benchmark's seed 0).  Each
 crop's candidate masks (:func:`cbm.fitting.text.picker.candidate_masks`) are described by their
-features and labelled with their F-score against the truth; a ridge regression predicts the
-F-score (:class:`cbm.fitting.text.picker.Picker`).  Before the final fit on everything, a K-fold
-cross-validation over the KAIST photos (all words of a photo in one fold) reports the mean F and
-the share of crops under F 20 that the picker would get on photos it has not seen.
+features and labelled with their F-score against the truth, and the picker
+(:class:`cbm.fitting.text.picker.Picker`) learns to rank each crop's candidates by it.  Before the
+final fit on everything, a K-fold cross-validation over the KAIST photos (all words of a photo in
+one fold) reports the mean F and the share of crops under F 20 that the picker would get on photos
+it has not seen.
 """
 
 from __future__ import annotations
@@ -28,14 +29,14 @@ def labelled(image: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return feats, np.array([benchmark.scores(c.mask, truth)[2] for c in cands])
 
 
-def cross_validate(real, generated, folds: int, ridge: float) -> np.ndarray:
+def cross_validate(real, generated, folds: int, **training) -> np.ndarray:
     """F-score of the candidate picked for each real crop by a picker trained without its photo."""
     photos = sorted({p for p, _, _ in real})
     fold_of = {p: i % folds for i, p in enumerate(np.random.default_rng(0).permutation(photos))}
     out = np.empty(len(real))
     for k in range(folds):
         train = [(x, f) for p, x, f in real if fold_of[p] != k] + generated
-        model = picker.Picker.fit(np.concatenate([x for x, _ in train]), np.concatenate([f for _, f in train]), ridge)
+        model = picker.Picker.fit(train, **training)
         for i, (p, x, f) in enumerate(real):
             if fold_of[p] == k:
                 out[i] = f[int(np.argmax(model.predict(x)))]
@@ -46,22 +47,23 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("kaist", type=Path, help="the KAIST database's English folder (or one above it)")
     ap.add_argument("--generated", type=int, default=20, help="generated words per group (default 20; 0: none)")
-    ap.add_argument("--ridge", type=float, default=10.0)
+    ap.add_argument("--l2", type=float, default=1e-3, help="weight decay (default 0.001)")
+    ap.add_argument("--temperature", type=float, default=2.0, help="of the F-scores' softmax (default 2)")
     ap.add_argument("--folds", type=int, default=5)
     ap.add_argument("--out", type=Path, default=picker.picker_path())
     a = ap.parse_args(argv)
     crops = read_kaist(a.kaist, DEV_CATEGORIES).crops
     real = [(f"{c.category}/{c.photo}", *labelled(c.image, c.truth)) for c in crops]
     generated = [labelled(s.image, s.mask) for s in benchmark.generate(a.generated, 1000)] if a.generated else []
-    cv = cross_validate(real, generated, a.folds, a.ridge)
+    training = {"l2": a.l2, "temperature": a.temperature}
+    cv = cross_validate(real, generated, a.folds, **training)
     best = np.array([f.max() for _, _, f in real])
     print(
         f"{len(real)} KAIST crops ({', '.join(DEV_CATEGORIES)}), {len(generated)} generated words; "
         f"{a.folds}-fold cross-validated over photos: mean F {cv.mean():.1f}, F < 20 on {100 * np.mean(cv < 20):.1f}% "
         f"(best candidate of each crop: {best.mean():.1f})"
     )
-    rows = [(x, f) for _, x, f in real] + generated
-    model = picker.Picker.fit(np.concatenate([x for x, _ in rows]), np.concatenate([f for _, f in rows]), a.ridge)
+    model = picker.Picker.fit([(x, f) for _, x, f in real] + generated, **training)
     a.out.write_text(
         model.to_json(
             trained_on={
@@ -69,7 +71,7 @@ def main(argv=None) -> int:
                 "kaist_crops": len(real),
                 "generated": len(generated),
             },
-            ridge=a.ridge,
+            training=training,
             cross_validated={
                 "folds": a.folds,
                 "mean_f": round(float(cv.mean()), 2),

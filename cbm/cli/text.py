@@ -114,9 +114,12 @@ def _eval_kaist(a: argparse.Namespace, methods: dict) -> int:
             }
             for m, v in result.scores.items()
         }
-        print(json.dumps({"crops": len(data.crops), "skipped": data.skipped, "methods": per}, indent=1))
+        doc = {"crops": len(data.crops), "unmarked_boxes": data.unmarked, "skipped": data.skipped, "methods": per}
+        print(json.dumps(doc, indent=1))
     else:
         print(kaist.format_table(result, data.crops, benchmark.LABELS))
+        if data.unmarked:
+            print(f"{data.unmarked} word boxes left out: their mask marks no text")
         if data.skipped:
             more = " ..." if len(data.skipped) > 5 else ""
             print(f"{len(data.skipped)} photos skipped: {'; '.join(data.skipped[:5])}{more}")

@@ -4,7 +4,8 @@ The database (Lee et al., KAIST 2010) holds photos (``*.JPG``), one XML file per
 and its word boxes (``<word x= y= width= height=>``), and a bitmap mask per photo (``*.bmp``, text
 where the red channel is >= 128). Each word box is cropped with a margin of 10% of its height on
 every side (clipped to the photo); the crop's truth is the mask in the same window. Photos whose
-mask or image is missing are skipped and counted. Nothing of the database is in this repository
+mask or image is missing are skipped and listed; word boxes where the mask marks no text (the
+database marks some words of a photo only) are left out and counted. Nothing of the database is in this repository
 (it states no licence): give the folder.
 """
 
@@ -48,6 +49,7 @@ class Crop:
 class KaistSet:
     crops: list[Crop]
     skipped: list[str]  # photos left out, with the reason
+    unmarked: int = 0  # word boxes whose mask marks no text (left out)
 
 
 def _read_rgb(path: Path) -> np.ndarray:
@@ -108,7 +110,7 @@ def read_kaist(folder: str | Path, categories: tuple[str, ...] | None = None) ->
     if not xmls:
         what = f" in the categories {', '.join(categories)}" if categories else ""
         raise CbmError(f"{folder}: no KAIST XML files{what}; give the folder holding the database's English part")
-    crops, skipped = [], []
+    crops, skipped, unmarked = [], [], 0
     for xml_path in xmls:
         name, boxes = word_boxes(xml_path)
         img_path = _beside(xml_path.parent, name)
@@ -124,8 +126,12 @@ def read_kaist(folder: str | Path, categories: tuple[str, ...] | None = None) ->
             y0, y1, x0, x1 = crop_window(box, img.shape[:2])
             if y1 - y0 < MIN_SIDE or x1 - x0 < MIN_SIDE:
                 continue
-            crops.append(Crop(xml_path.parent.name, name, i, img[y0:y1, x0:x1], mask[y0:y1, x0:x1]))
-    return KaistSet(crops, skipped)
+            truth = mask[y0:y1, x0:x1]
+            if not truth.any():  # the database marks some words only: no truth here, nothing to score
+                unmarked += 1
+                continue
+            crops.append(Crop(xml_path.parent.name, name, i, img[y0:y1, x0:x1], truth))
+    return KaistSet(crops, skipped, unmarked)
 
 
 @dataclass

@@ -9,8 +9,9 @@ Candidates (:func:`candidate_masks`, all cleaned by :func:`cbm.fitting.text.bina
 
 Each candidate is described by :func:`candidate_features` (its connected components, the image
 gradient along its outline, stroke width regularity, how far it fills the crop, the colour
-contrast between text and the rest, its kind and polarity) and the picker, a ridge regression on
-those features and their pairwise products, predicts its F-score; the highest wins.  The weights
+contrast between text and the rest, its kind and polarity) and the picker, a linear score of
+those features and their pairwise products trained to rank each image's candidates by their
+F-scores, keeps the highest.  The weights
 (``assets/text_picker.json``) are made by ``scripts/train_text_picker.py`` from real word crops of
 the KAIST database's development categories and generated words.
 
@@ -156,20 +157,46 @@ def expand(x: np.ndarray) -> np.ndarray:
 
 
 class Picker(LinearModel):
-    """Ridge regression of a candidate's F-score on its expanded, standardised features."""
+    """A linear score of a candidate's expanded, standardised features; the highest-scoring
+    candidate of an image is its text."""
 
     def predict(self, features: np.ndarray) -> np.ndarray:
         return self.apply(expand(features))
 
     @staticmethod
-    def fit(features: np.ndarray, target: np.ndarray, ridge: float) -> Picker:
-        x = expand(features)
-        mean, std = x.mean(0), x.std(0)
+    def fit(
+        groups: list[tuple[np.ndarray, np.ndarray]],
+        l2: float = 1e-3,
+        temperature: float = 2.0,
+        steps: int = 300,
+        rate: float = 0.05,
+    ) -> Picker:
+        """Train on ``groups``, one (features (N, F), F-scores (N,)) pair per image, listwise
+        (ListNet, Cao et al. 2007): the softmax of each image's scores is pulled toward the softmax
+        of its F-scores over ``temperature`` (cross-entropy, plus ``l2`` times half the squared
+        weights), by ``steps`` of Adam from zero.  Only the order of an image's candidates
+        matters, which is what picking needs; deterministic."""
+        xs = [expand(x) for x, _ in groups]
+        every = np.concatenate(xs)
+        mean, std = every.mean(0), every.std(0)
         std = np.where(std > 1e-9, std, 1.0)
-        z = (x - mean) / std
-        zc, tc = z - z.mean(0), target - target.mean()
-        w = np.linalg.solve(zc.T @ zc + ridge * np.eye(z.shape[1]), zc.T @ tc)
-        return Picker(w, float(target.mean() - z.mean(0) @ w), mean, std)
+        zs = [(x - mean) / std for x in xs]
+        targets = []
+        for _, f in groups:
+            q = np.exp((f - f.max()) / temperature)
+            targets.append(q / q.sum())
+        w = np.zeros(every.shape[1])
+        m, v = np.zeros_like(w), np.zeros_like(w)
+        for t in range(1, steps + 1):
+            g = l2 * w
+            for z, q in zip(zs, targets):
+                s = z @ w
+                p = np.exp(s - s.max())
+                g += z.T @ (p / p.sum() - q) / len(zs)
+            m = 0.9 * m + 0.1 * g
+            v = 0.999 * v + 0.001 * g * g
+            w -= rate * (m / (1 - 0.9**t)) / (np.sqrt(v / (1 - 0.999**t)) + 1e-8)
+        return Picker(w, 0.0, mean, std)
 
     def to_json(self, **info) -> str:
         return super().to_json(FEATURES, **info)
