@@ -102,3 +102,15 @@ def test_a_broken_xml_is_named(tmp_path, capsys):
     assert main(["eval-text", "--kaist", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert "a.xml" in err and "not a KAIST XML file" in err
+
+
+def test_a_word_box_the_mask_leaves_unmarked_is_left_out_and_counted(tmp_path, capsys):
+    words = benchmark.generate(1, seed=3, groups=("shadow",))
+    folder = tmp_path / "English" / "(E.S)A-shadow"
+    _photo(folder, "DSC100", words)
+    xml = folder / "DSC100.xml"
+    xml.write_text(xml.read_text().replace("</words>", '<word x="200" y="100" width="60" height="30"></word></words>'))
+    data = read_kaist(tmp_path)
+    assert len(data.crops) == 1 and data.unmarked == 1
+    assert main(["eval-text", "--kaist", str(tmp_path), "--methods", "otsu"]) == 0
+    assert "1 word boxes left out: their mask marks no text" in capsys.readouterr().out
