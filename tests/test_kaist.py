@@ -66,7 +66,7 @@ def test_word_boxes_are_cropped_with_their_margin(kaist_folder):
     assert [c.category for c in read_kaist(kaist_folder, ("(E.M)B-indoor",)).crops] == ["(E.M)B-indoor"] * 2
 
 
-def test_eval_text_kaist_prints_the_table_and_the_worst_crops(kaist_folder, tmp_path, capsys):
+def test_eval_text_kaist_prints_the_table_and_the_worst_crops(kaist_folder, tmp_path, capsys, monkeypatch):
     sheet = tmp_path / "worst.png"
     argv = ["eval-text", "--kaist", str(kaist_folder), "--methods", "ica,otsu", "--sheet", str(sheet)]
     assert main(argv) == 0
@@ -74,9 +74,11 @@ def test_eval_text_kaist_prints_the_table_and_the_worst_crops(kaist_folder, tmp_
     assert "KAIST word crops: 4 from 2 photos" in out and "Otsu" in out and "1 photos skipped" in out
     img = np.asarray(Image.open(sheet))
     assert img.shape[0] > 2 * 48 and img.shape[2] == 3
+    monkeypatch.chdir(tmp_path)  # without --sheet, the sheet goes to the current folder
     assert main(["eval-text", "--kaist", str(kaist_folder), "--methods", "otsu", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["crops"] == 4 and 0 <= d["methods"]["otsu"]["f"] <= 100
+    assert d["worst_crops_sheet"] == "kaist_worst.png" and (tmp_path / "kaist_worst.png").is_file()
 
 
 @pytest.mark.parametrize(
@@ -104,7 +106,8 @@ def test_a_broken_xml_is_named(tmp_path, capsys):
     assert "a.xml" in err and "not a KAIST XML file" in err
 
 
-def test_a_word_box_the_mask_leaves_unmarked_is_left_out_and_counted(tmp_path, capsys):
+def test_a_word_box_the_mask_leaves_unmarked_is_left_out_and_counted(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     words = benchmark.generate(1, seed=3, groups=("shadow",))
     folder = tmp_path / "English" / "(E.S)A-shadow"
     _photo(folder, "DSC100", words)

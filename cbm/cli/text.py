@@ -91,19 +91,24 @@ def run_eval_text(a: argparse.Namespace) -> int:
     return 0
 
 
+#: the worst-crops sheet ``eval-text --kaist`` writes unless told where
+DEFAULT_SHEET = "kaist_worst.png"
+
+
 def _eval_kaist(a: argparse.Namespace, methods: dict) -> int:
     import json
 
     from cbm.fitting.io.images import write_png
     from cbm.fitting.text import benchmark, kaist
 
-    if a.sheet is not None:
-        require_suffix(a.sheet, "--sheet", (".png",), "the contact sheet is a PNG")
+    sheet = a.sheet if a.sheet is not None else Path(DEFAULT_SHEET)
+    require_suffix(sheet, "--sheet", (".png",), "the contact sheet is a PNG")
     cats = None if a.categories is None else tuple(c.strip() for c in a.categories.split(",") if c.strip())
     data = kaist.read_kaist(a.kaist, cats)
     if not data.crops:
         raise UsageError(f"{a.kaist}: no word crops (every photo lacks its image or mask)")
     result = kaist.evaluate(data.crops, methods)
+    write_png(sheet, kaist.worst_sheet(result, data.crops))
     if a.json:
         per = {
             m: {
@@ -115,7 +120,7 @@ def _eval_kaist(a: argparse.Namespace, methods: dict) -> int:
             for m, v in result.scores.items()
         }
         doc = {"crops": len(data.crops), "unmarked_boxes": data.unmarked, "skipped": data.skipped, "methods": per}
-        print(json.dumps(doc, indent=1))
+        print(json.dumps({**doc, "worst_crops_sheet": str(sheet)}, indent=1))
     else:
         print(kaist.format_table(result, data.crops, benchmark.LABELS))
         if data.unmarked:
@@ -123,9 +128,7 @@ def _eval_kaist(a: argparse.Namespace, methods: dict) -> int:
         if data.skipped:
             more = " ..." if len(data.skipped) > 5 else ""
             print(f"{len(data.skipped)} photos skipped: {'; '.join(data.skipped[:5])}{more}")
-    if a.sheet is not None:
-        write_png(a.sheet, kaist.worst_sheet(result, data.crops))
-        print(f"worst crops per method: {a.sheet}")
+        print(f"worst crops per method: {sheet}")
     return 0
 
 
@@ -230,7 +233,13 @@ COMMANDS = (
                 "(its XML, photos and masks)",
             ),
             arg("--categories", default=None, help="with --kaist: comma-separated category folders to score"),
-            arg("--sheet", type=Path, default=None, metavar="PNG", help="with --kaist: the worst crops per method"),
+            arg(
+                "--sheet",
+                type=Path,
+                default=None,
+                metavar="PNG",
+                help=f"with --kaist: where to write the worst crops of each method (default {DEFAULT_SHEET})",
+            ),
             arg("--methods", default=None, help=f"comma-separated methods (default all: {', '.join(METHODS)})"),
             JSON,
         ),
