@@ -151,6 +151,31 @@ def test_space_always_does_something_visible():
     assert not s.paused
 
 
+def test_clicking_a_lights_dot_on_the_pad_selects_it_without_moving_it():
+    """Issue 18, defect 6: the press selected the light and also moved it to the pointer (az 236 ->
+    235.4). Now it is grabbed where it is, and then follows the pointer by as much as it moves."""
+    s = ViewerState()
+    s.lights = st.spread_lights(2)
+    s.selected = 0
+    centre, radius = (120.0, 140.0), 80.0
+    before = s.lights[1].direction.copy()
+    dot = st.pad_point(before, centre, radius)
+    press = (dot[0] + 4.0, dot[1] - 3.0)  # near the dot, not on its centre
+    st.pad_press(s, press, centre, radius)
+    st.pad_drag(s, press, centre, radius)  # held still
+    assert s.selected == 1
+    np.testing.assert_array_equal(s.lights[1].direction, before)
+    st.pad_drag(s, (press[0] + 10.0, press[1]), centre, radius)
+    np.testing.assert_allclose(
+        s.lights[1].direction, st.disk_direction((dot[0] + 10.0, dot[1]), centre, radius), atol=1e-9
+    )
+    # a press away from every dot points the selected light there at once
+    st.pad_press(s, (centre[0], centre[1] - 40.0), centre, radius)
+    np.testing.assert_allclose(
+        s.lights[1].direction, st.disk_direction((centre[0], centre[1] - 40.0), centre, radius), atol=1e-9
+    )
+
+
 def test_drag_in_the_view_points_the_selected_light():
     s = ViewerState(window_size=(800, 600))
     rect = s.view_rect

@@ -326,21 +326,15 @@ def direction_pad(state: ViewerState, size: float) -> None:
     radius = size / 2.0 - 6.0
 
     def to_screen(d) -> tuple[float, float]:
-        return cx + radius * float(d[0]), cy - radius * float(d[1])
+        return st.pad_point(d, (cx, cy), radius)
 
+    mouse = imgui.get_io().mouse_pos
     if imgui.is_item_activated():
-        mouse = imgui.get_io().mouse_pos
-        best = min(
-            range(len(state.lights)),
-            default=None,
-            key=lambda i: math.dist(to_screen(state.lights[i].direction), (mouse.x, mouse.y)),
-        )
-        if best is not None and math.dist(to_screen(state.lights[best].direction), (mouse.x, mouse.y)) < 9.0:
-            state.selected = best
-    light = state.selected_light
-    if imgui.is_item_active() and light is not None:
-        mouse = imgui.get_io().mouse_pos
-        light.set_direction(st.disk_direction((mouse.x, mouse.y), (cx, cy), radius))
+        st.pad_press(state, (mouse.x, mouse.y), (cx, cy), radius)
+    elif imgui.is_item_active():
+        st.pad_drag(state, (mouse.x, mouse.y), (cx, cy), radius)
+    if imgui.is_item_deactivated():
+        state.pad_grab = None
     dl = imgui.get_window_draw_list()
     dl.add_circle_filled(ImVec2(cx, cy), radius, _u32(0.12, 0.13, 0.16), 64)
     for elevation in (30.0, 60.0):

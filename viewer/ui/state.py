@@ -236,6 +236,7 @@ class ViewerState:
     pan: tuple[float, float] = (0.0, 0.0)
     drag_target: DragTarget = DragTarget.CAMERA
     drag: ActiveDrag | None = None
+    pad_grab: PadGrab | None = None  # a press held on the direction pad
     show_panels: bool = True
     show_help: bool = False
     sidebar_width: float = SIDEBAR_WIDTH
@@ -519,6 +520,51 @@ def disk_direction(p: tuple[float, float], centre: tuple[float, float], radius: 
     if r > RIM:
         u, v = u * RIM / r, v * RIM / r
     return np.array([u, v, math.sqrt(max(1.0 - u * u - v * v, 0.0))])
+
+
+#: a press within this many pixels of a light's dot on the direction pad grabs that light
+PAD_PICK_PX = 9.0
+
+
+@dataclass(frozen=True)
+class PadGrab:
+    """A press held on the direction pad: the grabbed dot's offset from the pointer, and where the
+    press was (the light keeps its direction until the pointer moves from there)."""
+
+    offset: tuple[float, float]
+    press: tuple[float, float]
+
+
+def pad_point(d: np.ndarray, centre: tuple[float, float], radius: float) -> tuple[float, float]:
+    """Where direction ``d`` sits on the direction pad (window pixels, y down)."""
+    return centre[0] + radius * float(d[0]), centre[1] - radius * float(d[1])
+
+
+def pad_press(state: ViewerState, mouse: tuple[float, float], centre: tuple[float, float], radius: float) -> None:
+    """A press on the direction pad. On a light's dot (within PAD_PICK_PX) it selects that light and
+    grabs it where it is: it does not move until the pointer does, and then by as much. Elsewhere
+    the selected light jumps to the press."""
+    near = min(
+        range(len(state.lights)),
+        default=None,
+        key=lambda i: math.dist(pad_point(state.lights[i].direction, centre, radius), mouse),
+    )
+    if near is not None and math.dist(pad_point(state.lights[near].direction, centre, radius), mouse) < PAD_PICK_PX:
+        state.selected = near
+        dot = pad_point(state.lights[near].direction, centre, radius)
+        state.pad_grab = PadGrab((dot[0] - mouse[0], dot[1] - mouse[1]), mouse)
+        return
+    state.pad_grab = PadGrab((0.0, 0.0), mouse)
+    if state.selected_light is not None:
+        state.selected_light.set_direction(disk_direction(mouse, centre, radius))
+
+
+def pad_drag(state: ViewerState, mouse: tuple[float, float], centre: tuple[float, float], radius: float) -> None:
+    """The pointer held on the direction pad: the grabbed light follows it, once it has moved."""
+    grab, light = state.pad_grab, state.selected_light
+    if grab is None or light is None or mouse == grab.press:
+        return
+    light.set_direction(disk_direction((mouse[0] + grab.offset[0], mouse[1] + grab.offset[1]), centre, radius))
 
 
 def direction_at(state: ViewerState, rect: ViewRect, p: tuple[float, float]) -> np.ndarray:
