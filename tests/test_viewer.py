@@ -507,6 +507,7 @@ def test_independent_component_view(app):
     from cbm.fitting.text.applications import component_view
 
     s = app.state
+    s.zoom = 0.7  # a black border around the model
     h, w = WINDOW[1], WINDOW[0]
     plain = app.step(dt=0.0, read_window=True)
     x0 = w - app.render_view().shape[1]
@@ -519,10 +520,15 @@ def test_independent_component_view(app):
         view = app.render_view()
         assert np.abs(shown[:, x0:].astype(int) - plain[:, x0:]).mean() > 5.0  # the screenshot changed
         assert np.ptp(shown[body, x0:], axis=-1).max() == 0  # grey
-        want = component_view(view.astype(np.float32) / 255.0, k - 1)
+        image, covered = app.view_and_coverage()
+        np.testing.assert_array_equal(image, view)
+        want = component_view(view.astype(np.float32) / 255.0, k - 1, mask=covered)
         got = shown[body, x0:, 0].astype(np.float32) / 255.0
-        err = min(np.abs(got - want[body]).mean(), np.abs(got - (1.0 - want[body])).mean())
+        inside = covered[body]
+        err = min(np.abs(got - want[body])[inside].mean(), np.abs(got - (1.0 - want[body]))[inside].mean())
         assert err < 0.01, (k, err)
+        # issue 18, defect 5: the border around the model stays black (IC 2 had tinted it grey 48)
+        assert covered.any() and (~inside).sum() > 1000 and (shown[body, x0:][~inside] == 0).all()
     # a moved light changes the view and so the component (the app's cache is keyed by the lights)
     before = app.components.grey.copy()
     s.lights[0].azimuth += 90.0
@@ -532,5 +538,6 @@ def test_independent_component_view(app):
     app.components.interval = viewer_app.IC_INTERVAL
     run_frames(app, [InputFrame(actions=(Action.NEXT_IC,))])
     assert s.ic_view == 0
+    s.zoom = 1.0
     st.set_ic_view(s, 4)
     assert s.ic_view == 0 and s.message.level is Level.ERROR

@@ -416,17 +416,23 @@ class App:
         return window_image if read_window else None
 
     def _draw_view(
-        self, target: moderngl.Framebuffer | None, origin: tuple[int, int], size: tuple[int, int]
+        self,
+        target: moderngl.Framebuffer | None,
+        origin: tuple[int, int],
+        size: tuple[int, int],
+        background: tuple[float, float, float] | None = None,
     ) -> np.ndarray | None:
-        """The model in the view: into ``target`` at ``origin``, or offscreen (returned) for None."""
+        """The model in the view: into ``target`` at ``origin``, or offscreen (returned) for None;
+        ``background`` replaces the view's where no model is drawn."""
         state = self.state
         lights = state.scene_lights()
+        view = state.view() if background is None else dataclasses.replace(state.view(), background=background)
         try:
             self.renderer.set_mesh(self.mesh())
             camera = state.camera(self.extent)
             if target is None:
-                return self.renderer.render(lights, state.view(), camera, size, Output.UINT8)
-            self.renderer.draw(lights, state.view(), camera, size, Output.UINT8, target=target, origin=origin)
+                return self.renderer.render(lights, view, camera, size, Output.UINT8)
+            self.renderer.draw(lights, view, camera, size, Output.UINT8, target=target, origin=origin)
         except CbmError as exc:  # e.g. a mode the model cannot show: say so, show what it can
             state.error(str(exc))
             state.mode, state.component = state.available_modes()[0], None
@@ -448,14 +454,8 @@ class App:
             size,
         )
 
-        def render() -> np.ndarray:
-            image = self._draw_view(None, (0, 0), size)
-            if image is None:
-                raise CbmError(state.message.text if state.message else "nothing to render")
-            return image
-
         try:
-            self.components.update(key, size, render, state.ic_view - 1)
+            self.components.update(key, size, lambda: self.view_and_coverage(size), state.ic_view - 1)
         except CbmError as exc:  # a grey or flat view has fewer components: say so, show the render
             state.error(f"IC view off: {exc}")
             state.ic_view = 0
@@ -465,6 +465,17 @@ class App:
     def _make_current(self) -> None:
         glfw.make_context_current(self._window)
         imgui.set_current_context(self._imgui)
+
+    def view_and_coverage(self, size: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The view (H, W, 3) uint8 and where the model covers it (H, W) bool: the pixels that stay
+        the same when the background changes (drawn twice)."""
+        self._make_current()
+        size = self._framebuffer_view()[2] if size is None else size
+        image = self._draw_view(None, (0, 0), size)
+        other = self._draw_view(None, (0, 0), size, background=(1.0, 0.0, 1.0))
+        if image is None or other is None:
+            raise CbmError(self.state.message.text if self.state.message else "nothing to render")
+        return image, np.all(image == other, axis=-1)
 
     def render_view(self) -> np.ndarray:
         """The view as it is now, without panels or overlays: (H, W, 3) uint8 at the view's size."""

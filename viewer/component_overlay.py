@@ -45,8 +45,12 @@ class ComponentOverlay:
         self.index = -1
         self.computed_at = -math.inf
 
-    def update(self, key: tuple, size: tuple[int, int], render: Callable[[], np.ndarray], index: int) -> None:
-        """Separate again if ``key`` changed (and ``interval`` has passed, or the size changed)."""
+    def update(
+        self, key: tuple, size: tuple[int, int], render: Callable[[], tuple[np.ndarray, np.ndarray]], index: int
+    ) -> None:
+        """Separate again if ``key`` changed (and ``interval`` has passed, or the size changed).
+        ``render`` gives the view (H, W, 3) uint8 and where the model covers it (H, W) bool: only
+        those pixels are separated; the background stays black."""
         now = time.perf_counter()
         if key == self.key:
             return
@@ -60,7 +64,8 @@ class ComponentOverlay:
             return
         from cbm.fitting.text.applications import component_view
 
-        grey = component_view(render().astype(np.float32) / 255.0, index)
+        image, covered = render()
+        grey = component_view(image.astype(np.float32) / 255.0, index, mask=covered)
         self.key, self.index, self.grey, self.computed_at = key, index, grey, time.perf_counter()
         if self.texture is None or self.texture.size != size:
             if self.texture is not None:

@@ -147,11 +147,15 @@ def edges_picture(image: np.ndarray, edges: Edges) -> np.ndarray:
 VIEW_SAMPLES = 1 << 16
 
 
-def component_view(rgb: np.ndarray, index: int, seed: int = 0, max_samples: int = VIEW_SAMPLES) -> np.ndarray:
+def component_view(
+    rgb: np.ndarray, index: int, seed: int = 0, max_samples: int = VIEW_SAMPLES, mask: np.ndarray | None = None
+) -> np.ndarray:
     """Independent component ``index`` (0, 1, 2) of an (H, W, 3) float image's R, G, B as (H, W)
     float32 grey in 0..1 (the viewer's IC view): symmetric FastICA (``seed``) fitted on at most
     ``max_samples`` pixels (every k-th), applied to all, signed to correlate positively with the
     channel mean (so it reads like the image), stretched between its 0.5 and 99.5 percentiles.
+    With ``mask`` (H, W) bool, only its pixels are separated and stretched; the others are 0 (the
+    background around a model is no part of its picture).
     Raises :class:`CbmError` when the image has fewer than ``index + 1`` independent directions."""
     from cbm.fitting.errors import CbmError
 
@@ -159,6 +163,13 @@ def component_view(rgb: np.ndarray, index: int, seed: int = 0, max_samples: int 
     if rgb.ndim != 3 or rgb.shape[2] != 3:
         raise CbmError(f"the component view wants an (H, W, 3) image, got shape {rgb.shape}")
     h, w, _ = rgb.shape
+    if mask is not None:
+        inside = np.asarray(mask, bool).reshape(-1)
+        if inside.sum() < 8:
+            raise CbmError("the model covers too little of the view for its components; zoom in")
+        out = np.zeros(h * w, np.float32)
+        out[inside] = component_view(rgb.reshape(-1, 1, 3)[inside], index, seed, max_samples).reshape(-1)
+        return out.reshape(h, w)
     x = rgb.reshape(-1, 3).T
     step = max(1, -(-x.shape[1] // max_samples))
     sep = ica.fastica(x[:, ::step], seed=seed)
