@@ -1,0 +1,166 @@
+"""Measure candidate CBM terms fitted to display values, before any of them becomes a model.
+
+usage: python scripts/explore_cbm_terms.py --synthrti ROOT [--stride 11]
+       python scripts/explore_cbm_terms.py --capture TRAIN HELD [--capture TRAIN HELD ...] [--stride 3]
+
+Each variant is fitted per pixel (weighted least squares, clipped samples out) to the photos' stored
+display values, on every ``stride``-th pixel, and scored at the held-out lights: mPSNR (mean of each
+photo's 8-bit PSNR) on SynthRTI (fit on Dome/, score on Test/ of each development set: Single/Object2
+materials 1-8, Multi/Object1 materials 1-9; the other objects are held out and never read), RMSE in
+8-bit levels on other captures.  Variants (floats per pixel in brackets):
+
+  hsh9, hsh16           RTIViewer's HSH, per colour (27, 48)
+  lrgb16                HSH16 of the luminance (mean of R, G, B) times a chroma (19)
+  lrgbc16               ... plus a per-colour constant: light whose colour differs from the direct's (22)
+  +peak                 a Gaussian lobe in the light's stereographic coordinates, at the training light
+                        of the largest positive residual of the smooth fit, its width per pixel from a
+                        grid by training error, its height per colour (+6)
+  +dip                  a second lobe at the most negative residual: a shadow's notch (+6)
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from cbm.fitting.io.capture import load_capture
+from cbm.fitting.models import basis
+
+DEV_SETS = ("Single/Object2", "Multi/Object1")
+WIDTHS = (0.005, 0.01, 0.02, 0.04, 0.08, 0.16)
+VARIANTS = (
+    ("hsh9", 9, (), "rgb"),
+    ("hsh16", 16, (), "rgb"),
+    ("lrgb16", 16, (), "lrgb"),
+    ("lrgbc16", 16, (), "lrgbc"),
+    ("hsh9+peak", 9, ("peak",), "rgb"),
+    ("lrgb16+peak", 16, ("peak",), "lrgb"),
+    ("lrgbc16+peak", 16, ("peak",), "lrgbc"),
+    ("lrgbc16+peak+dip", 16, ("peak", "dip"), "lrgbc"),
+)
+
+
+def solve(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Per-pixel weighted least squares: x (N, P, M), y (N, P, C), w (N, P) -> (P, M, C)."""
+    xw = x * w[..., None]
+    g = np.einsum("npi,npj->pij", xw, x) + 1e-4 * np.eye(x.shape[2])  # a lobe seen only at clipped lights stays small
+    return np.linalg.solve(g, np.einsum("npi,npc->pic", xw, y))
+
+
+def lobe(uv: np.ndarray, centre: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """(N, P) Gaussian lobes of (P,) widths at (P, 2) centres, for lights at uv (N, 2)."""
+    return np.exp(-(((uv[:, None, :] - centre[None]) ** 2).sum(-1)) / width[None])
+
+
+class Fit:
+    """One variant fitted to display values d (N, P, 3) with weights w (N, P) at lights uv (N, 2)."""
+
+    def __init__(self, h: np.ndarray, d: np.ndarray, w: np.ndarray, uv: np.ndarray, lobes, form: str):
+        n, p, _ = d.shape
+        lum = d.mean(-1, keepdims=True)
+        hb = np.broadcast_to(h[:, None, :], (n, p, h.shape[1]))
+        resid = (lum - np.einsum("npm,pmc->npc", hb, solve(hb, lum, w)))[..., 0]
+        self.centres = [uv[np.argmax(resid if k == "peak" else -resid, axis=0)] for k in lobes]
+        self.form, self.terms = form, h.shape[1]
+        best = np.full(p, np.inf)
+        for width in WIDTHS:
+            widths = np.full(p, width)
+            coef = self._solve(hb, d, lum, w, [lobe(uv, c, widths) for c in self.centres])
+            err = (
+                ((np.clip(self._eval(hb, [lobe(uv, c, widths) for c in self.centres], coef), 0, 1) - d) ** 2).sum(2) * w
+            ).sum(0)
+            better = err < best
+            if np.isinf(best).all():
+                self.coef, self.widths = coef, widths.copy()
+            else:
+                for a, b in zip(self.coef, coef):
+                    a[better] = b[better]
+                self.widths[better] = width
+            best = np.minimum(err, best)
+
+    def _design(self, hb, smooth, lobes):
+        extra = [np.ones_like(smooth)[..., None]] if self.form == "lrgbc" else []
+        return np.concatenate([smooth[..., None], *extra, *(g[..., None] for g in lobes)], -1)
+
+    def _solve(self, hb, d, lum, w, lobes):
+        x = np.concatenate([hb, *(g[..., None] for g in lobes)], -1)
+        if self.form == "rgb":
+            return (solve(x, d, w),)
+        cl = solve(x, lum, w)[..., 0]
+        smooth = np.einsum("npm,pm->np", hb, cl[:, : self.terms])
+        return cl, solve(self._design(hb, smooth, lobes), d, w)
+
+    def _eval(self, hb, lobes, coef):
+        if self.form == "rgb":
+            return np.einsum("npm,pmc->npc", np.concatenate([hb, *(g[..., None] for g in lobes)], -1), coef[0])
+        smooth = np.einsum("npm,pm->np", hb, coef[0][:, : self.terms])
+        return np.einsum("npm,pmc->npc", self._design(hb, smooth, lobes), coef[1])
+
+    def render(self, h: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        hb = np.broadcast_to(h[:, None, :], (h.shape[0], self.widths.size, h.shape[1]))
+        return np.clip(self._eval(hb, [lobe(uv, c, self.widths) for c in self.centres], self.coef), 0, 1)
+
+
+def levels(v: np.ndarray) -> np.ndarray:
+    return np.round(np.clip(v, 0, 1) * 255)
+
+
+def run(train_path: Path, held_path: Path, stride: int) -> dict[str, np.ndarray]:
+    """Each variant's held-out renders (N, P, 3) and the photos, on every ``stride``-th pixel."""
+    train, held = load_capture(train_path), load_capture(held_path)
+    h = train.shape[0]
+    t = train.tile(0, h, "display")
+    d = t.full.reshape(train.n_lights, -1, 3)[:, ::stride].astype(np.float64)
+    w = t.valid.reshape(train.n_lights, -1)[:, ::stride].astype(np.float64)
+    photos = held.tile(0, h, "display").full.reshape(held.n_lights, -1, 3)[:, ::stride].astype(np.float64)
+    (lu, lv), (hu, hv) = basis.light_uv(train.directions), basis.light_uv(held.directions)
+    uv = np.stack(basis.light_coords(lu, lv, "stereographic"), -1)
+    uv_held = np.stack(basis.light_coords(hu, hv, "stereographic"), -1)
+    out = {"photos": photos}
+    for name, terms, lobes, form in VARIANTS:
+        f = Fit(basis.hsh(lu, lv, terms), d, w, uv, lobes, form)
+        out[name] = f.render(basis.hsh(hu, hv, terms), uv_held)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--synthrti", type=Path, default=None)
+    ap.add_argument("--capture", nargs=2, type=Path, action="append", default=[], metavar=("TRAIN", "HELD"))
+    ap.add_argument("--stride", type=int, default=None, help="every k-th pixel (default 11 on SynthRTI, 3 else)")
+    a = ap.parse_args(argv)
+    names = [v[0] for v in VARIANTS]
+    if a.synthrti is not None:
+        rows = {}
+        for group in DEV_SETS:
+            for s in sorted((a.synthrti / group).glob("material*"), key=lambda p: int(p.name[8:])):
+                r = run(s / "Dome" / "dirs.lp", s / "Test" / "dirs.lp", a.stride or 11)
+                p = levels(r["photos"])
+                rows[f"{group}/{s.name}"] = [
+                    np.mean(
+                        [
+                            20 * np.log10(255 / max(np.sqrt(np.mean((levels(x) - y) ** 2)), 1e-3))
+                            for x, y in zip(r[n], p)
+                        ]
+                    )
+                    for n in names
+                ]
+                print(
+                    f"{group}/{s.name}: " + "  ".join(f"{n} {v:.2f}" for n, v in zip(names, rows[f"{group}/{s.name}"])),
+                    flush=True,
+                )
+        print("mean mPSNR: " + "  ".join(f"{n} {v:.2f}" for n, v in zip(names, np.mean(list(rows.values()), 0))))
+    for train, held in a.capture:
+        r = run(train, held, a.stride or 3)
+        p = levels(r["photos"])
+        print(
+            f"{train}: RMSE " + "  ".join(f"{n} {np.sqrt(np.mean((levels(r[n]) - p) ** 2)):.2f}" for n in names),
+            flush=True,
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
