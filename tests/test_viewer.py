@@ -376,6 +376,26 @@ def test_bad_files_keep_the_current_model(app, tmp_path):
     assert app.state.geometry is Geometry.PLANE and app.state.message.level is Level.ERROR
 
 
+def test_open_says_what_a_folder_an_lp_or_an_empty_field_is(app, tmp_path, real_capture):
+    """Issue 18, defect 4: a folder said "file not found", an empty field did nothing, an .lp got a
+    raw OpenEXR error. Now each says what it is and what to do; the model stays."""
+    model = app.state.model
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    cases = [
+        (empty, "a folder without info.json"),
+        (real_capture, "a capture, not a model: fit it first (cbm fit"),
+        (real_capture.parent, "a capture, not a model: fit it first (cbm fit"),
+    ]
+    for path, words in cases:
+        app.state.requests.append(st.OpenModel(path))
+        app.step(dt=0.0)
+        msg = app.state.message
+        assert app.state.model is model and msg.level is Level.ERROR and words in msg.text, msg.text
+    st.request_open(app.state, "   ", st.OpenModel, "model")
+    assert not app.state.requests and "type the path of a model file" in app.state.message.text
+
+
 def test_opening_another_model(app, tmp_path):
     from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, read_model, write_model
 

@@ -19,15 +19,29 @@ KINDS = "a cbm model file (OpenEXR), an HP .ptm, an HSH .rti, or a relight/OpenL
 SUFFIX_KINDS = {".ptm": "ptm", ".rti": "rti", ".hsh": "rti", ".exr": "exr"}
 
 
+def _holds_capture(folder: Path) -> bool:
+    """A capture's folder: a capture.json or an .lp file in it (the photos of a capture)."""
+    try:
+        return any(p.name.lower() == "capture.json" or p.suffix.lower() == ".lp" for p in folder.iterdir())
+    except OSError:
+        return False
+
+
 def sniff(path: Path) -> str:
     """What ``path`` holds, by content: "exr", "ptm", "rti", "relight"; failing that by suffix
     (:data:`SUFFIX_KINDS`); a CbmError naming what it found otherwise."""
     if path.is_dir():
         if (path / "info.json").is_file():
             return "relight"
+        if _holds_capture(path):
+            raise CbmError(
+                f"{path}: a capture, not a model: fit it first (cbm fit {path} -o model.exr), then open that"
+            )
         raise CbmError(f"{path}: a folder without info.json; cbm opens {KINDS}")
     if not path.is_file():
         raise CbmError(f"{path}: file not found")
+    if path.suffix.lower() == ".lp" or path.name.lower() == "capture.json":
+        raise CbmError(f"{path}: a capture, not a model: fit it first (cbm fit {path} -o model.exr), then open that")
     with open(path, "rb") as f:
         head = f.read(64)
     if head.startswith(EXR_MAGIC):

@@ -176,8 +176,8 @@ def _path_opener(
     setattr(state, attr, value)
     imgui.set_item_tooltip(tooltip)
     imgui.same_line()
-    if (imgui.button(button) or entered) and value.strip():
-        state.requests.append(request(Path(value.strip()).expanduser()))
+    if imgui.button(button) or entered:
+        st.request_open(state, value, request, kind)
     if state.can_browse and imgui.button(f"Browse...##{kind}") and state.dialog is None:
         _start_dialog(state, kind, dialog_title, patterns)
 

@@ -522,6 +522,15 @@ def disk_direction(p: tuple[float, float], centre: tuple[float, float], radius: 
     return np.array([u, v, math.sqrt(max(1.0 - u * u - v * v, 0.0))])
 
 
+def request_open(state: ViewerState, text: str, request, kind: str) -> None:
+    """The Open button of a path field: queue ``request(path)``, or say what to type when the field
+    is empty (an Open that did nothing looked broken)."""
+    if not text.strip():
+        state.error(f"type the path of a {kind} file to open" + (", or use Browse..." if state.can_browse else ""))
+        return
+    state.requests.append(request(Path(text.strip()).expanduser()))
+
+
 #: a press within this many pixels of a light's dot on the direction pad grabs that light
 PAD_PICK_PX = 9.0
 
