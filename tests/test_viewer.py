@@ -195,18 +195,38 @@ def test_opens_the_sample_and_draws_panels(app):
     view = app.render_view()
     h, w = WINDOW[1], WINDOW[0]
     assert window.shape == (h, w, 3)
-    x0 = w - view.shape[1]
-    assert view.shape[0] == h and x0 == round(app.state.sidebar_width)
-    # the view part of the window is the view (no overlay in plain CBM mode)
-    assert same_picture(window[:, x0:], view)
+    x0, bar = w - view.shape[1], round(st.STATUS_BAR)
+    assert view.shape[0] == h - bar and x0 == round(app.state.sidebar_width)
+    # the view part of the window is the view (no overlay in plain CBM mode), the status bar under it
+    assert same_picture(window[: h - bar, x0:], view)
     assert view.std() > 5.0  # the model is there, not a cleared screen
     panel = window[:, :x0]
     assert len(np.unique(panel.reshape(-1, 3), axis=0)) > 20  # text and widgets, not a blank panel
-    # without panels the view fills the window, and the panel region shows the model instead
+    # without panels the view fills the window's width, and the panel region shows the model instead
     app.state.show_panels = False
     bare = app.step(dt=0.0, read_window=True)
-    assert same_picture(bare, app.render_view())
-    assert np.abs(bare[:, :x0].astype(int) - panel).mean() > 10.0
+    assert same_picture(bare[: h - bar], app.render_view())
+    assert np.abs(bare[: h - bar, :x0].astype(int) - panel[: h - bar]).mean() > 10.0
+    app.state.show_panels = True
+
+
+def test_messages_go_to_the_status_bar_and_move_no_control(app):
+    """Issue 18, defect 2: a message at the top of the panel pushed every control down by 20-80 px
+    (a click meant for the Open field collapsed a section). Messages now show in the fixed bar
+    under the view; the panel is the same picture with or without one."""
+    h = WINDOW[1]
+    bar = round(st.STATUS_BAR)
+    app.state.message = None
+    app.step(dt=0.0)
+    before = app.step(dt=0.0, read_window=True)
+    x0 = round(app.state.sidebar_width)
+    app.state.error("kept sample.exr: /no/such/file.exr: file not found")
+    after = app.step(dt=0.0, read_window=True)
+    np.testing.assert_array_equal(after[:, : x0 - 8], before[:, : x0 - 8])  # the panel did not move
+    changed = np.abs(after.astype(int) - before).sum(axis=-1) > 30
+    rows = np.nonzero(changed[:, x0:].any(axis=1))[0]
+    assert rows.size and rows.min() >= h - bar  # the message is in the bar, under the view
+    app.state.message = None
 
 
 def test_split_shows_ptm_left_and_cbm_right(app):
@@ -435,7 +455,7 @@ def test_screenshot_keys_write_pngs(app, tmp_path):
     sizes = {p.name.endswith("-panels.png"): read_image(p).shape for p in shots}
     assert sizes[True] == (WINDOW[1], WINDOW[0], 3)
     rect = view_rect(app)
-    assert sizes[False] == (WINDOW[1], int(rect.w), 3)
+    assert sizes[False] == (int(rect.h), int(rect.w), 3)  # the view: right of the panel, above the status bar
 
 
 # --------------------------------------------------------------------------------------------------
@@ -470,8 +490,8 @@ def test_cbm_view_scripted_run(tmp_path, monkeypatch, capsys):
     assert panels.shape == (360, 640, 3)
     assert main(args) == 0
     view = read_image(shot)
-    assert view.shape[0] == 360 and view.shape[1] < 640
-    assert np.abs(panels[:, 640 - view.shape[1] :].astype(int) - view).mean() < 3.0  # overlays differ a little
+    assert view.shape[0] == 360 - round(st.STATUS_BAR) and view.shape[1] < 640
+    assert np.abs(panels[: view.shape[0], 640 - view.shape[1] :].astype(int) - view).mean() < 3.0  # overlays differ
     assert not (tmp_path / "imgui.ini").exists()
 
 
@@ -531,7 +551,7 @@ def test_independent_component_view(app):
     h, w = WINDOW[1], WINDOW[0]
     plain = app.step(dt=0.0, read_window=True)
     x0 = w - app.render_view().shape[1]
-    body = slice(0, h - 40)  # above the overlay's caption line
+    body = slice(0, h - round(st.STATUS_BAR) - 40)  # above the overlay's caption line
     run_frames(app, [InputFrame(actions=(Action.NEXT_IC,))])
     assert s.ic_view == 1
     for k in (1, 2, 3):

@@ -89,7 +89,6 @@ def sidebar(state: ViewerState) -> None:
             imgui.text("cbm view")
             imgui.same_line()
             imgui.text_disabled("H: help   Tab: hide panels")
-            message_banner(state)
             model_panel(state)
             view_panel(state)
             lights_panel(state)
@@ -98,19 +97,47 @@ def sidebar(state: ViewerState) -> None:
             stats_panel(state)
 
 
-def message_banner(state: ViewerState) -> None:
-    """The last message: errors stay until dismissed, information fades after a few seconds."""
-    msg = state.message
-    if msg is None:
-        return
-    if msg.expired(time.monotonic()):
-        state.message = None
-        return
-    with imgui_ctx.push_style_color(imgui.Col_.text, ERROR_COLOUR if msg.level is Level.ERROR else INFO_COLOUR):
-        imgui.text_wrapped(msg.text)
-    if msg.level is Level.ERROR and imgui.small_button("dismiss"):
-        state.message = None
-    imgui.separator()
+def status_bar(state: ViewerState) -> None:
+    """The bar under the view, fixed: the last message (errors stay until dismissed, information
+    fades after a few seconds), the frame rate at the right. Nothing above it moves when a message
+    comes or goes."""
+    w, h = state.window_size
+    rect = state.view_rect
+    imgui.set_next_window_pos(ImVec2(rect.x, float(h) - st.STATUS_BAR), imgui.Cond_.always)
+    imgui.set_next_window_size(ImVec2(rect.w, st.STATUS_BAR), imgui.Cond_.always)
+    flags = (
+        imgui.WindowFlags_.no_decoration
+        | imgui.WindowFlags_.no_move
+        | imgui.WindowFlags_.no_saved_settings
+        | imgui.WindowFlags_.no_focus_on_appearing
+        | imgui.WindowFlags_.no_bring_to_front_on_focus
+    )
+    with imgui_ctx.push_style_var(imgui.StyleVar_.window_padding, ImVec2(6.0, 3.0)):
+        with imgui_ctx.begin("##status", None, flags) as window:
+            if not window:
+                return
+            msg = state.message
+            if msg is not None and msg.expired(time.monotonic()):
+                state.message = msg = None
+            rate = f"{state.stats.fps:5.1f} fps  {state.stats.frame_ms:6.2f} ms"
+            room = rect.w - imgui.calc_text_size(rate).x - 70.0
+            if msg is not None:
+                if msg.level is Level.ERROR and imgui.small_button("x##dismiss"):
+                    state.message = None
+                if msg.level is Level.ERROR:
+                    imgui.same_line()
+                text = msg.text
+                while text and imgui.calc_text_size(text).x > room:  # one line: the end gives way
+                    text = text[: max(len(text) - 8, 0)]
+                shown = text if text == msg.text else text + "..."
+                with imgui_ctx.push_style_color(
+                    imgui.Col_.text, ERROR_COLOUR if msg.level is Level.ERROR else INFO_COLOUR
+                ):
+                    imgui.text(shown)
+                if shown != msg.text and imgui.is_item_hovered():
+                    imgui.set_tooltip(msg.text)
+            imgui.same_line(max(rect.w - imgui.calc_text_size(rate).x - 8.0, 0.0))
+            imgui.text_disabled(rate)
 
 
 #: metadata that marks an imported RTI file, and what to call it
@@ -433,7 +460,7 @@ def stats_panel(state: ViewerState) -> None:
 
 def view_overlay(state: ViewerState) -> None:
     """Drawn over the model, under the panels: split labels and divider grip, the hemisphere while
-    a light is dragged, the drag mode, and the message when the panels are hidden."""
+    a light is dragged, the drag mode."""
     rect = state.view_rect
     dl = imgui.get_background_draw_list()
     io = imgui.get_io()
@@ -464,8 +491,6 @@ def view_overlay(state: ViewerState) -> None:
         lines.append(f"{MODE_LABELS[state.mode]}: {state.component.value}")
     if state.ic_view:
         lines.append(f"independent component {state.ic_view} of the view's R, G, B (I)")
-    if not state.show_panels and state.message is not None:
-        lines.append(state.message.text)
     for k, text in enumerate(lines):
         y = rect.y + rect.h - 24.0 * (len(lines) - k)
         size = imgui.calc_text_size(text)
@@ -505,6 +530,7 @@ def draw_ui(state: ViewerState) -> None:
     poll_dialog(state)
     if state.show_panels:
         sidebar(state)
+    status_bar(state)
     view_overlay(state)
     help_overlay(state)
 

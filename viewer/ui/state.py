@@ -39,6 +39,8 @@ DEFAULT_WINDOW = (1280, 800)
 #: sidebar width at start, and its limits when the user drags its edge
 SIDEBAR_WIDTH = 340.0
 SIDEBAR_LIMITS = (240.0, 640.0)
+#: height of the status bar under the view (window pixels): messages, the frame rate
+STATUS_BAR = 24.0
 #: seconds an information message stays up (errors stay until dismissed)
 INFO_SECONDS = 4.0
 #: distance in window pixels within which a press grabs the split divider
@@ -258,10 +260,11 @@ class ViewerState:
 
     @property
     def view_rect(self) -> ViewRect:
-        """Where the model is drawn: right of the sidebar, or the whole window without panels."""
+        """Where the model is drawn: right of the sidebar (or from the window's left edge without
+        panels), above the status bar."""
         w, h = self.window_size
         left = min(self.sidebar_width, w - 1.0) if self.show_panels else 0.0
-        return ViewRect(left, 0.0, max(w - left, 1.0), float(max(h, 1)))
+        return ViewRect(left, 0.0, max(w - left, 1.0), max(float(h) - STATUS_BAR, 1.0))
 
     @property
     def exposure(self) -> float:
