@@ -396,6 +396,24 @@ def test_bad_files_keep_the_current_model(app, tmp_path):
     assert app.state.geometry is Geometry.PLANE and app.state.message.level is Level.ERROR
 
 
+def test_diff_mode_shows_its_colour_scale(app):
+    """Issue 18, defect 10: diff mode had no colour scale. The legend is the shader's heat map from 0
+    to the diff range (the gain, in 8-bit levels), at the view's lower right."""
+    from cbm.viewer.frame_spec import heat_value
+    from cbm.viewer.ui import panels
+
+    s = app.state
+    s.mode = Mode.DIFF
+    window = app.step(dt=0.0, read_window=True)
+    x0, y0, x1, y1 = panels.legend_box(s)
+    y = int((y0 + y1) / 2)
+    for frac in (0.1, 0.3, 0.5, 0.7, 0.9):
+        x = int(x0 + frac * (x1 - x0))
+        want = heat_value(np.array((int((x - x0) / (x1 - x0) * panels.LEGEND_STEPS) + 0.5) / panels.LEGEND_STEPS))
+        np.testing.assert_allclose(window[y, x], 255 * want, atol=3)
+    s.mode = Mode.CBM
+
+
 def test_open_says_what_a_folder_an_lp_or_an_empty_field_is(app, tmp_path, real_capture):
     """Issue 18, defect 4: a folder said "file not found", an empty field did nothing, an .lp got a
     raw OpenEXR error. Now each says what it is and what to do; the model stays."""

@@ -137,16 +137,17 @@ def run_view(a: argparse.Namespace) -> int:
         viewer_app.run(options)
         return 0
     result = viewer_app.run_scripted(options, frames, a.screenshot, a.with_panels)
+    lights = f"{a.lights} light{'s' if a.lights != 1 else ''}"
     if a.screenshot is not None:
         shown = "window with panels" if a.with_panels else "view"
-        print(f"wrote {a.screenshot} ({shown}, {result.mode}, {a.lights} lights)")
+        print(f"wrote {a.screenshot} ({shown}, {result.mode}, {lights})")
     if a.fps:
         w, h = result.window_size
         vw, vh = result.view_size
         ms = 1000.0 / result.fps if result.fps else 0.0
         print(
             f"{result.fps:.1f} fps ({ms:.1f} ms/frame) over {max(result.frames - 1, 1)} frames after the first "
-            f"({result.first_frame_ms:.0f} ms, shader compilation); {result.mode}, {a.lights} lights, "
+            f"({result.first_frame_ms:.0f} ms, shader compilation); {result.mode}, {lights}, "
             f"window {w}x{h}, view {vw}x{vh}; {result.gl_renderer}"
         )
     return 0

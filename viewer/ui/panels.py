@@ -17,6 +17,7 @@ import shutil
 import time
 from pathlib import Path
 
+import numpy as np
 from imgui_bundle import ImVec2, ImVec4, imgui, imgui_ctx
 from imgui_bundle.im_col32 import IM_COL32
 
@@ -25,6 +26,7 @@ from cbm.fitting.lights import MAX_LIGHTS
 from cbm.fitting.models.settings import CBMSettings
 from cbm.fitting.models.views import Mode
 from cbm.viewer.choices import Filter
+from cbm.viewer.frame_spec import heat_value
 from cbm.viewer.ui import state as st
 from cbm.viewer.ui.input import KEYS, MOUSE_HELP, near_divider
 from cbm.viewer.ui.state import DragKind, DragTarget, Geometry, Level, ViewerState
@@ -450,7 +452,8 @@ def stats_panel(state: ViewerState) -> None:
         return
     rect = state.view_rect
     imgui.text(f"{state.stats.fps:6.1f} fps   {state.stats.frame_ms:6.2f} ms / frame")
-    _note(f"view {int(rect.w)} x {int(rect.h)}, {len(state.scene_lights())} lights on")
+    on = len(state.scene_lights())
+    _note(f"view {int(rect.w)} x {int(rect.h)}, {on} light{'s' if on != 1 else ''} on")
     imgui.text_wrapped(state.gl_renderer)
 
 
@@ -484,6 +487,8 @@ def view_overlay(state: ViewerState) -> None:
             p = ImVec2(cx + rect.radius * float(local[0]), cy - rect.radius * float(local[1]))
             dl.add_circle_filled(p, 6.0, _u32(*light.colour))
             dl.add_circle(p, 9.0, white, 0, 1.5)
+    if state.mode is Mode.DIFF:
+        diff_legend(state, dl)
     lines = []
     if state.drag_target is DragTarget.LIGHT:
         lines.append("light-drag mode (L)")
@@ -496,6 +501,35 @@ def view_overlay(state: ViewerState) -> None:
         size = imgui.calc_text_size(text)
         dl.add_rect_filled(ImVec2(rect.x + 6.0, y), ImVec2(rect.x + 14.0 + size.x, y + 20.0), dim, 3.0)
         dl.add_text(ImVec2(rect.x + 10.0, y + 3.0), white, text)
+
+
+#: the diff legend's colour bar: width, height (window pixels) and how many steps it is drawn in
+LEGEND_SIZE = (200.0, 12.0)
+LEGEND_STEPS = 50
+
+
+def legend_box(state: ViewerState) -> tuple[float, float, float, float]:
+    """(x0, y0, x1, y1) of the diff legend's colour bar: the view's lower right corner."""
+    rect = state.view_rect
+    x1, y1 = rect.x + rect.w - 14.0, rect.y + rect.h - 12.0
+    return x1 - LEGEND_SIZE[0], y1 - LEGEND_SIZE[1], x1, y1
+
+
+def diff_legend(state: ViewerState, dl) -> None:
+    """Diff mode's colour scale: the heat map (:func:`cbm.viewer.frame_spec.heat_value`, as the
+    shader draws it) from no difference to ``diff_range``, labelled in 8-bit levels; the range is
+    the View panel's "diff range" (the gain)."""
+    x0, y0, x1, y1 = legend_box(state)
+    dl.add_rect_filled(ImVec2(x0 - 8.0, y0 - 22.0), ImVec2(x1 + 8.0, y1 + 6.0), _u32(0.0, 0.0, 0.0, 0.6), 3.0)
+    step = (x1 - x0) / LEGEND_STEPS
+    for i, rgb in enumerate(heat_value((np.arange(LEGEND_STEPS) + 0.5) / LEGEND_STEPS)):
+        dl.add_rect_filled(ImVec2(x0 + i * step, y0), ImVec2(x0 + (i + 1) * step + 0.5, y1), _u32(*map(float, rgb)))
+    white = _u32(1.0, 1.0, 1.0)
+    top = state.diff_range * 255.0
+    for frac, label in ((0.0, "0"), (0.5, f"{top / 2:.0f}"), (1.0, f"{top:.0f} levels")):
+        size = imgui.calc_text_size(label)
+        x = min(max(x0 + frac * (x1 - x0) - size.x / 2.0, x0 - 6.0), x1 + 6.0 - size.x)
+        dl.add_text(ImVec2(x, y0 - 18.0), white, label)
 
 
 def help_overlay(state: ViewerState) -> None:
