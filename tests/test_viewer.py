@@ -176,6 +176,24 @@ def test_clicking_a_lights_dot_on_the_pad_selects_it_without_moving_it():
     )
 
 
+def test_a_small_window_keeps_a_usable_view(app):
+    """Issue 18, defect 9: the panel was a fixed 340 px, so a 520 x 400 window left the view 180 px.
+    It now takes at most 45% of the window's width (and can still be dragged narrower or wider)."""
+    import glfw
+
+    assert ViewerState(window_size=(520, 400)).view_rect.w >= 0.55 * 520
+    width = app.state.sidebar_width
+    try:
+        glfw.set_window_size(app._window, 520, 400)
+        app.step(dt=0.0)
+        view = app.step(dt=0.0, read_window=True)
+        assert view.shape[1] == 520 and app.render_view().shape[1] >= 0.55 * 520
+    finally:
+        glfw.set_window_size(app._window, *WINDOW)
+        app.state.sidebar_width = width
+        app.step(dt=0.0)
+
+
 def test_drag_in_the_view_points_the_selected_light():
     s = ViewerState(window_size=(800, 600))
     rect = s.view_rect

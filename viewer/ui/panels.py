@@ -74,10 +74,10 @@ def native_dialogs_available(null_platform: bool) -> bool:
 
 def sidebar(state: ViewerState) -> None:
     """All panels, in a column at the window's left edge (its right edge drags its width)."""
-    _, h = state.window_size
-    lo, hi = st.SIDEBAR_LIMITS
+    w, h = state.window_size
+    lo, hi = st.sidebar_limits(w)
     imgui.set_next_window_pos(ImVec2(0.0, 0.0), imgui.Cond_.always)
-    imgui.set_next_window_size(ImVec2(state.sidebar_width, float(h)), imgui.Cond_.appearing)
+    imgui.set_next_window_size(ImVec2(state.view_rect.x, float(h)), imgui.Cond_.appearing)
     imgui.set_next_window_size_constraints(ImVec2(lo, float(h)), ImVec2(hi, float(h)))
     flags = (
         imgui.WindowFlags_.no_move

@@ -39,6 +39,16 @@ DEFAULT_WINDOW = (1280, 800)
 #: sidebar width at start, and its limits when the user drags its edge
 SIDEBAR_WIDTH = 340.0
 SIDEBAR_LIMITS = (240.0, 640.0)
+#: the panel takes at most this share of the window's width (a small window keeps a usable view)
+SIDEBAR_SHARE = 0.45
+
+
+def sidebar_limits(window_width: float) -> tuple[float, float]:
+    """(narrowest, widest) the side panel may be in a window ``window_width`` pixels wide."""
+    hi = min(SIDEBAR_LIMITS[1], SIDEBAR_SHARE * window_width)
+    return min(SIDEBAR_LIMITS[0], hi), hi
+
+
 #: height of the status bar under the view (window pixels): messages, the frame rate
 STATUS_BAR = 24.0
 #: seconds an information message stays up (errors stay until dismissed)
@@ -263,7 +273,8 @@ class ViewerState:
         """Where the model is drawn: right of the sidebar (or from the window's left edge without
         panels), above the status bar."""
         w, h = self.window_size
-        left = min(self.sidebar_width, w - 1.0) if self.show_panels else 0.0
+        lo, hi = sidebar_limits(w)
+        left = min(max(self.sidebar_width, lo), hi) if self.show_panels else 0.0
         return ViewRect(left, 0.0, max(w - left, 1.0), max(float(h) - STATUS_BAR, 1.0))
 
     @property
