@@ -7,6 +7,7 @@ headless renderer run on the app's).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 
@@ -192,6 +193,27 @@ def test_a_small_window_keeps_a_usable_view(app):
         glfw.set_window_size(app._window, *WINDOW)
         app.state.sidebar_width = width
         app.step(dt=0.0)
+
+
+def test_on_a_mesh_the_drag_the_pad_and_the_readout_share_the_views_frame():
+    """Issue 18, defect 7: on meshes Shift+drag worked in the camera's frame and the pad and readout
+    in the object's (a drag to the right edge read az 10, el 56). All three use the view's now."""
+    s = ViewerState(window_size=(800, 600))
+    st.set_geometry(s, Geometry.TEAPOT)
+    s.orbit = dataclasses.replace(s.orbit, azimuth=70.0, elevation=25.0)  # turned away from the object's axes
+    rect = s.view_rect
+    cx, cy = rect.centre
+    for f in drag_frames((cx, cy), (cx + rect.radius * 0.98, cy), shift=True):
+        handle_input(s, f, rect, (1.0, 1.0))
+    light = s.lights[0]
+    az, el = st.view_angles(s, light)
+    assert (az < 1.0 or az > 359.0) and el < 15.0, (az, el)  # the readout: from the view's right
+    centre, radius = (100.0, 100.0), 80.0
+    x, y = st.pad_point(st.view_direction(s, light.direction), centre, radius)
+    assert x > centre[0] + 0.9 * radius and abs(y - centre[1]) < 1.0  # the pad: at its right edge
+    assert not np.allclose(light.direction, st.view_direction(s, light.direction))  # not the object's frame
+    st.set_view_angles(s, light, 90.0, 30.0)  # the slider, in the same frame
+    np.testing.assert_allclose(st.view_angles(s, light), (90.0, 30.0), atol=1e-9)
 
 
 def test_drag_in_the_view_points_the_selected_light():

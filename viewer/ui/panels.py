@@ -316,8 +316,9 @@ def lights_panel(state: ViewerState) -> None:
             r, g, b = light.colour
             imgui.color_button("##swatch", ImVec4(r, g, b, 1.0), imgui.ColorEditFlags_.no_tooltip)
             imgui.same_line()
+            az, el = st.view_angles(state, light)
             label = (
-                f"{i + 1:2d}  az {light.azimuth:3.0f}  el {light.elevation:3.0f}  x{light.intensity:.2f}"
+                f"{i + 1:2d}  az {az:3.0f}  el {el:3.0f}  x{light.intensity:.2f}"
                 f"{'  orbit' if light.animate else ''}{'  point' if light.point else ''}"
             )
             if imgui.selectable(label, i == state.selected)[0]:
@@ -327,8 +328,11 @@ def lights_panel(state: ViewerState) -> None:
         return
     imgui.separator_text(f"light {state.selected + 1}")
     direction_pad(state, min(imgui.get_content_region_avail().x, 220.0))
-    _, light.azimuth = imgui.slider_float("azimuth", light.azimuth, 0.0, 360.0, "%.1f deg")
-    _, light.elevation = imgui.slider_float("elevation", light.elevation, -90.0, 90.0, "%.1f deg")
+    az, el = st.view_angles(state, light)  # in the pad's frame: the view's
+    moved_az, az = imgui.slider_float("azimuth", az, 0.0, 360.0, "%.1f deg")
+    moved_el, el = imgui.slider_float("elevation", el, -90.0, 90.0, "%.1f deg")
+    if moved_az or moved_el:
+        st.set_view_angles(state, light, az, el)
     _, light.intensity = imgui.slider_float("intensity", light.intensity, 0.0, 4.0, "%.2f")
     changed, colour = imgui.color_edit3("colour", list(light.colour), imgui.ColorEditFlags_.float)
     if changed:
@@ -354,8 +358,8 @@ def direction_pad(state: ViewerState, size: float) -> None:
     cx, cy = origin.x + size / 2.0, origin.y + size / 2.0
     radius = size / 2.0 - 6.0
 
-    def to_screen(d) -> tuple[float, float]:
-        return st.pad_point(d, (cx, cy), radius)
+    def to_screen(d) -> tuple[float, float]:  # d in the world's frame, shown in the view's
+        return st.pad_point(st.view_direction(state, d), (cx, cy), radius)
 
     mouse = imgui.get_io().mouse_pos
     if imgui.is_item_activated():
@@ -372,11 +376,11 @@ def direction_pad(state: ViewerState, size: float) -> None:
     dl.add_line(ImVec2(cx - radius, cy), ImVec2(cx + radius, cy), _u32(0.3, 0.3, 0.35))
     dl.add_line(ImVec2(cx, cy - radius), ImVec2(cx, cy + radius), _u32(0.3, 0.3, 0.35))
     for d in state.capture_lights():
-        if d[2] > 0:
+        if st.view_direction(state, d)[2] > 0:
             dl.add_circle_filled(ImVec2(*to_screen(d)), 2.0, _u32(0.55, 0.55, 0.55, 0.8))
     for i, lt in enumerate(state.lights):
-        d = lt.direction
-        p = ImVec2(*to_screen(d))
+        d = st.view_direction(state, lt.direction)
+        p = ImVec2(*st.pad_point(d, (cx, cy), radius))
         col = _u32(*lt.colour, 1.0 if lt.enabled else 0.35)
         if d[2] > 0 and lt.enabled:
             dl.add_circle_filled(p, 5.0, col)
@@ -385,7 +389,7 @@ def direction_pad(state: ViewerState, size: float) -> None:
         if i == state.selected:
             dl.add_circle(p, 8.0, _u32(1.0, 1.0, 1.0), 0, 1.5)
         dl.add_text(ImVec2(p.x + 7.0, p.y - 7.0), _u32(0.85, 0.85, 0.85), str(i + 1))
-    _note("x right, y up, centre toward the camera")
+    _note("x right, y up, centre toward the camera" + ("" if state.geometry is Geometry.PLANE else " (the view's)"))
 
 
 def geometry_panel(state: ViewerState) -> None:
@@ -483,7 +487,7 @@ def view_overlay(state: ViewerState) -> None:
         dl.add_circle(ImVec2(cx, cy), rect.radius * st.RIM, _u32(1.0, 1.0, 1.0, 0.35), 96, 1.0)
         light = state.selected_light
         if light is not None:
-            local = st.camera_basis(state) @ light.direction  # into the view's (right, up, toward) frame
+            local = st.view_direction(state, light.direction)
             p = ImVec2(cx + rect.radius * float(local[0]), cy - rect.radius * float(local[1]))
             dl.add_circle_filled(p, 6.0, _u32(*light.colour))
             dl.add_circle(p, 9.0, white, 0, 1.5)

@@ -525,6 +525,32 @@ def camera_basis(state: ViewerState) -> np.ndarray:
     return state.orbit.view()[:3, :3]
 
 
+def view_direction(state: ViewerState, d: np.ndarray) -> np.ndarray:
+    """A world (the object's) direction in the view's frame (right, up, toward the viewer): the frame
+    of the direction pad, the readout and the drag alike, on every geometry (the plane's is the
+    world's)."""
+    return camera_basis(state) @ np.asarray(d, np.float64)
+
+
+def set_view_direction(state: ViewerState, light: LightState, v: np.ndarray) -> None:
+    """Point ``light`` toward ``v``, a direction in the view's frame (:func:`view_direction`)."""
+    light.set_direction(camera_basis(state).T @ np.asarray(v, np.float64))
+
+
+def view_angles(state: ViewerState, light: LightState) -> tuple[float, float]:
+    """(azimuth, elevation) of a light in the view's frame, degrees, as the readout shows them."""
+    v = view_direction(state, light.direction)
+    el = math.degrees(math.asin(float(np.clip(v[2], -1.0, 1.0))))
+    az = math.degrees(math.atan2(v[1], v[0])) % 360.0 if math.hypot(v[0], v[1]) > 1e-9 else light.azimuth
+    return az, el
+
+
+def set_view_angles(state: ViewerState, light: LightState, azimuth: float, elevation: float) -> None:
+    """Point ``light`` at (azimuth, elevation) degrees in the view's frame."""
+    az, el = math.radians(azimuth), math.radians(elevation)
+    set_view_direction(state, light, np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]))
+
+
 def disk_direction(p: tuple[float, float], centre: tuple[float, float], radius: float) -> np.ndarray:
     """The unit direction a point ``p`` (window pixels, y down) picks on a disk of the hemisphere
     seen from above (centre straight up, +z; x right, y up): (u, v, sqrt(1 - u^2 - v^2)) with
@@ -567,19 +593,15 @@ def pad_press(state: ViewerState, mouse: tuple[float, float], centre: tuple[floa
     """A press on the direction pad. On a light's dot (within PAD_PICK_PX) it selects that light and
     grabs it where it is: it does not move until the pointer does, and then by as much. Elsewhere
     the selected light jumps to the press."""
-    near = min(
-        range(len(state.lights)),
-        default=None,
-        key=lambda i: math.dist(pad_point(state.lights[i].direction, centre, radius), mouse),
-    )
-    if near is not None and math.dist(pad_point(state.lights[near].direction, centre, radius), mouse) < PAD_PICK_PX:
+    dots = [pad_point(view_direction(state, light.direction), centre, radius) for light in state.lights]
+    near = min(range(len(dots)), default=None, key=lambda i: math.dist(dots[i], mouse))
+    if near is not None and math.dist(dots[near], mouse) < PAD_PICK_PX:
         state.selected = near
-        dot = pad_point(state.lights[near].direction, centre, radius)
-        state.pad_grab = PadGrab((dot[0] - mouse[0], dot[1] - mouse[1]), mouse)
+        state.pad_grab = PadGrab((dots[near][0] - mouse[0], dots[near][1] - mouse[1]), mouse)
         return
     state.pad_grab = PadGrab((0.0, 0.0), mouse)
     if state.selected_light is not None:
-        state.selected_light.set_direction(disk_direction(mouse, centre, radius))
+        set_view_direction(state, state.selected_light, disk_direction(mouse, centre, radius))
 
 
 def pad_drag(state: ViewerState, mouse: tuple[float, float], centre: tuple[float, float], radius: float) -> None:
@@ -587,14 +609,16 @@ def pad_drag(state: ViewerState, mouse: tuple[float, float], centre: tuple[float
     grab, light = state.pad_grab, state.selected_light
     if grab is None or light is None or mouse == grab.press:
         return
-    light.set_direction(disk_direction((mouse[0] + grab.offset[0], mouse[1] + grab.offset[1]), centre, radius))
+    set_view_direction(
+        state, light, disk_direction((mouse[0] + grab.offset[0], mouse[1] + grab.offset[1]), centre, radius)
+    )
 
 
 def direction_at(state: ViewerState, rect: ViewRect, p: tuple[float, float]) -> np.ndarray:
     """The light direction a pointer at window point ``p`` asks for, as RTI viewers do: the view's
     inscribed circle is the hemisphere of directions seen from the camera (:func:`disk_direction`),
     its centre straight toward the viewer."""
-    return disk_direction(p, rect.centre, rect.radius) @ camera_basis(state)
+    return camera_basis(state).T @ disk_direction(p, rect.centre, rect.radius)
 
 
 def point_light_at(state: ViewerState, rect: ViewRect, p: tuple[float, float]) -> None:
