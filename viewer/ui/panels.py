@@ -57,6 +57,13 @@ def _note(text: str) -> None:
         imgui.text_disabled(text)
 
 
+def _number(label: str, value: float, lo: float, hi: float, fmt: str, flags: int = 0) -> tuple[bool, float]:
+    """A number in [lo, hi]: drag it sideways, or Ctrl+click (double-click) and type it. (imgui's
+    slider drew its handle over the number.)"""
+    speed = (hi - lo) / 300.0
+    return imgui.drag_float(label, value, speed, lo, hi, fmt, flags | imgui.SliderFlags_.always_clamp)
+
+
 def _u32(r: float, g: float, b: float, a: float = 1.0) -> int:
     return IM_COL32(*(int(round(255 * min(max(v, 0.0), 1.0))) for v in (r, g, b, a)))
 
@@ -243,11 +250,11 @@ def view_panel(state: ViewerState) -> None:
     if changed:
         st.set_component(state, options[index])
     ic_names = ["off", *(f"ICA {k}" for k in range(1, st.IC_VIEWS + 1))]
-    changed, k = imgui.combo("independent components (I)", state.ic_view, ic_names)
+    changed, k = imgui.combo("IC view (I)", state.ic_view, ic_names)
     if changed:
         st.set_ic_view(state, k)
     imgui.set_item_tooltip("FastICA of the view's R, G, B: one independent component in grey, instead of the render")
-    changed, stops = imgui.slider_float("exposure", state.exposure_stops, *st.EXPOSURE_LIMITS, "%+.2f stops")
+    changed, stops = _number("exposure", state.exposure_stops, *st.EXPOSURE_LIMITS, "%+.2f stops")
     if changed:
         st.set_exposure(state, stops)
     changed, linear = imgui.checkbox("linear filtering", state.filter is Filter.LINEAR)
@@ -255,12 +262,10 @@ def view_panel(state: ViewerState) -> None:
         state.filter = Filter.LINEAR if linear else Filter.NEAREST
     imgui.set_item_tooltip("off: nearest texels (one texel per pixel at zoom 1, the fastest); on: trilinear")
     if state.mode is Mode.SPLIT:
-        _, state.split = imgui.slider_float("divider", state.split, 0.0, 1.0, "%.2f")
+        _, state.split = _number("divider", state.split, 0.0, 1.0, "%.2f")
         _note(f"{state.pair[0].upper()} left, {state.pair[1].upper()} right; drag the divider in the view")
     if state.mode is Mode.DIFF:
-        _, state.diff_range = imgui.slider_float(
-            "diff range", state.diff_range, 0.01, 1.0, "%.2f", imgui.SliderFlags_.logarithmic
-        )
+        _, state.diff_range = _number("diff range", state.diff_range, 0.01, 1.0, "%.2f", imgui.SliderFlags_.logarithmic)
         _note(f"white = |{state.pair[1].upper()} - {state.pair[0].upper()}| of this much (display units)")
     enhance_section(state)
 
@@ -277,16 +282,16 @@ def enhance_section(state: ViewerState) -> None:
         state.enhance = current = options[index]
     p = state.enhance_params
     if current is Enhance.SPECULAR:
-        _, kd = imgui.slider_float("kd", p.kd, 0.0, 1.0, "%.2f")
-        _, ks = imgui.slider_float("ks", p.ks, 0.0, 1.0, "%.2f")
-        _, exponent = imgui.slider_float("exponent", p.exponent, 1.0, 150.0, "%.0f", imgui.SliderFlags_.logarithmic)
+        _, kd = _number("kd", p.kd, 0.0, 1.0, "%.2f")
+        _, ks = _number("ks", p.ks, 0.0, 1.0, "%.2f")
+        _, exponent = _number("exponent", p.exponent, 1.0, 150.0, "%.0f", imgui.SliderFlags_.logarithmic)
         p = dataclasses.replace(p, kd=kd, ks=ks, exponent=exponent)
     elif current is Enhance.DIFFUSE_GAIN:
-        _, gain = imgui.slider_float("gain", p.gain, 1.0, 10.0, "%.1f")
+        _, gain = _number("gain", p.gain, 1.0, 10.0, "%.1f")
         p = dataclasses.replace(p, gain=gain)
     elif current is Enhance.UNSHARP:
-        _, amount = imgui.slider_float("amount", p.amount, 0.0, 4.0, "%.2f")
-        _, sigma = imgui.slider_float("sigma (px)", p.sigma, 0.5, 5.0, "%.1f")
+        _, amount = _number("amount", p.amount, 0.0, 4.0, "%.2f")
+        _, sigma = _number("sigma (px)", p.sigma, 0.5, 5.0, "%.1f")
         p = dataclasses.replace(p, amount=amount, sigma=sigma)
     state.enhance_params = p
 
@@ -329,23 +334,23 @@ def lights_panel(state: ViewerState) -> None:
     imgui.separator_text(f"light {state.selected + 1}")
     direction_pad(state, min(imgui.get_content_region_avail().x, 220.0))
     az, el = st.view_angles(state, light)  # in the pad's frame: the view's
-    moved_az, az = imgui.slider_float("azimuth", az, 0.0, 360.0, "%.1f deg")
-    moved_el, el = imgui.slider_float("elevation", el, -90.0, 90.0, "%.1f deg")
+    moved_az, az = _number("azimuth", az, 0.0, 360.0, "%.1f deg")
+    moved_el, el = _number("elevation", el, -90.0, 90.0, "%.1f deg")
     if moved_az or moved_el:
         st.set_view_angles(state, light, az, el)
-    _, light.intensity = imgui.slider_float("intensity", light.intensity, 0.0, 4.0, "%.2f")
+    _, light.intensity = _number("intensity", light.intensity, 0.0, 4.0, "%.2f")
     changed, colour = imgui.color_edit3("colour", list(light.colour), imgui.ColorEditFlags_.float)
     if changed:
         light.colour = tuple(float(c) for c in colour)
     _, light.animate = imgui.checkbox("orbit", light.animate)
     imgui.same_line()
     imgui.set_next_item_width(-1.0)
-    _, light.speed = imgui.slider_float("##speed", light.speed, -180.0, 180.0, "%.0f deg/s")
+    _, light.speed = _number("##speed", light.speed, -180.0, 180.0, "%.0f deg/s")
     _, light.point = imgui.checkbox("point light", light.point)
     if light.point:
         imgui.same_line()
         imgui.set_next_item_width(-1.0)
-        _, light.distance = imgui.slider_float("##distance", light.distance, 0.5, 10.0, "at %.2f")
+        _, light.distance = _number("##distance", light.distance, 0.5, 10.0, "at %.2f")
 
 
 def direction_pad(state: ViewerState, size: float) -> None:
@@ -421,14 +426,14 @@ def geometry_panel(state: ViewerState) -> None:
     imgui.same_line()
     imgui.text_disabled("(L)")
     if state.geometry is Geometry.PLANE:
-        changed, zoom = imgui.slider_float("zoom", state.zoom, *st.ZOOM_LIMITS, "%.2fx", imgui.SliderFlags_.logarithmic)
+        changed, zoom = _number("zoom", state.zoom, *st.ZOOM_LIMITS, "%.2fx", imgui.SliderFlags_.logarithmic)
         if changed:
             state.zoom = zoom
     else:
         cam = state.orbit
-        ch1, az = imgui.slider_float("azimuth##cam", cam.azimuth, -180.0, 180.0, "%.1f deg")
-        ch2, el = imgui.slider_float("elevation##cam", cam.elevation, -85.0, 85.0, "%.1f deg")
-        ch3, dist = imgui.slider_float("distance", cam.distance, *st.DISTANCE_LIMITS, "%.2f")
+        ch1, az = _number("azimuth##cam", cam.azimuth, -180.0, 180.0, "%.1f deg")
+        ch2, el = _number("elevation##cam", cam.elevation, -85.0, 85.0, "%.1f deg")
+        ch3, dist = _number("distance", cam.distance, *st.DISTANCE_LIMITS, "%.2f")
         if ch1 or ch2 or ch3:
             state.orbit = dataclasses.replace(cam, azimuth=az, elevation=el, distance=dist)
     if imgui.button("Reset camera (double-click)"):
