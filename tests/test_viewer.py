@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+from pathlib import Path
 
 import moderngl
 import numpy as np
@@ -472,6 +473,22 @@ def test_open_says_what_a_folder_an_lp_or_an_empty_field_is(app, tmp_path, real_
         assert app.state.model is model and msg.level is Level.ERROR and words in msg.text, msg.text
     st.request_open(app.state, "   ", st.OpenModel, "model")
     assert not app.state.requests and "type the path of a model file" in app.state.message.text
+
+
+def test_a_file_dropped_on_the_window_is_opened(app, tmp_path):
+    """Issue 18, file handling: drag-and-drop of a file onto the window (glfw's drop callback)."""
+    import shutil
+
+    with viewer_app.sample_model_file() as sample:
+        dropped = tmp_path / "dropped.exr"
+        shutil.copy(sample, dropped)
+    app._on_drop(None, [str(dropped), str(tmp_path / "second.exr")])
+    assert app.state.message.text.startswith("2 files dropped: opening dropped.exr")
+    app.step(dt=0.0)
+    assert app.state.model_name == "dropped.exr" and "opened" in app.state.message.text
+    s = ViewerState()
+    st.dropped(s, ["/data/bust.OBJ"])
+    assert s.requests == [st.OpenMesh(Path("/data/bust.OBJ"))]
 
 
 def test_opening_another_model(app, tmp_path):

@@ -165,6 +165,10 @@ class App:
         text = description.decode(errors="replace") if isinstance(description, bytes) else str(description)
         self._glfw_errors.append(f"{text} (glfw error {code:#x})")
 
+    def _on_drop(self, _window, paths) -> None:
+        """Files dropped on the window (glfw's drop callback): opened on the next frame."""
+        st.dropped(self.state, [str(p) for p in paths])
+
     def _open_window(self):
         glfw.set_error_callback(self._on_glfw_error)
         hint = {
@@ -250,6 +254,7 @@ class App:
         address = ctypes.cast(self._window, ctypes.c_void_p).value
         imgui.backends.glfw_init_for_opengl(address, True)
         imgui.backends.opengl3_init(GLSL_VERSION)
+        glfw.set_drop_callback(self._window, self._on_drop)  # imgui's backend leaves drops to us
 
     def _initial_state(self) -> ViewerState:
         o = self.options

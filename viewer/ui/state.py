@@ -133,6 +133,21 @@ class Quit:
 
 Request = OpenModel | OpenMesh | Screenshot | Quit
 
+#: files dropped on the window with these suffixes are meshes to draw the model on; anything else is
+#: opened as a model (the loader knows by content: a model file, .ptm, .rti, a relight folder)
+MESH_SUFFIXES = (".obj", ".ply", ".gltf", ".glb", ".off", ".stl")
+
+
+def dropped(state: ViewerState, paths: list[str]) -> None:
+    """Files dropped on the window: the first is opened (a mesh by its suffix, else a model); more
+    than one is said to be too many."""
+    if not paths:
+        return
+    path = Path(paths[0])
+    state.requests.append(OpenMesh(path) if path.suffix.lower() in MESH_SUFFIXES else OpenModel(path))
+    if len(paths) > 1:
+        state.info(f"{len(paths)} files dropped: opening {path.name}, the first")
+
 
 @dataclass(frozen=True)
 class ViewRect:
