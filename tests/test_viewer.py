@@ -475,6 +475,23 @@ def test_open_says_what_a_folder_an_lp_or_an_empty_field_is(app, tmp_path, real_
     assert not app.state.requests and "type the path of a model file" in app.state.message.text
 
 
+def test_z_zooms_the_plane_to_one_texel_a_pixel(app):
+    """Issue 18: a 1:1 pixel zoom. After Z, neighbouring texels of the model land on neighbouring
+    pixels: the rendered view shows the model's own resolution (its texel grid, one pixel each)."""
+    s = app.state
+    run_frames(app, [InputFrame(actions=(Action.ZOOM_ONE,))])
+    h, w = s.model.shape
+    rect = s.view_rect
+    assert s.zoom == pytest.approx(max(w / rect.w, h / rect.h)) and "1:1" in s.message.text
+    view = app.render_view().astype(int)
+    # nearest filtering at 1:1: no texel is drawn twice, so rows/columns never repeat exactly
+    centre = view[int(rect.h) // 2 - 40 : int(rect.h) // 2 + 40, int(rect.w) // 2 - 40 : int(rect.w) // 2 + 40]
+    assert (np.abs(np.diff(centre, axis=1)).sum(axis=(0, 2)) > 0).all()
+    assert (np.abs(np.diff(centre, axis=0)).sum(axis=(1, 2)) > 0).all()
+    run_frames(app, [InputFrame(actions=(Action.RESET,))])
+    assert s.zoom == 1.0
+
+
 def test_a_file_dropped_on_the_window_is_opened(app, tmp_path):
     """Issue 18, file handling: drag-and-drop of a file onto the window (glfw's drop callback)."""
     import shutil

@@ -28,6 +28,7 @@ class Action(Enum):
     SCREENSHOT = "screenshot of the view"
     SCREENSHOT_PANELS = "screenshot of the window, panels included"
     RESET = "reset camera, exposure and divider"
+    ZOOM_ONE = "zoom 1:1 on the plane: one texel a screen pixel"
     HELP = "this help"
     PANELS = "show / hide the panels"
     LIGHT_DRAG = "drag mode: camera / light"
@@ -67,6 +68,7 @@ KEYS: tuple[KeyBinding, ...] = (
     KeyBinding(("s", "f12"), "S / F12", Action.SCREENSHOT),
     KeyBinding(("s", "f12"), "Shift+S / Shift+F12", Action.SCREENSHOT_PANELS, shift=True),
     KeyBinding(("r",), "R", Action.RESET),
+    KeyBinding(("z",), "Z", Action.ZOOM_ONE),
     KeyBinding(("h", "f1"), "H / F1", Action.HELP),
     KeyBinding(("tab",), "Tab", Action.PANELS),
     KeyBinding(("l",), "L", Action.LIGHT_DRAG),
@@ -139,6 +141,8 @@ def apply_action(state: ViewerState, action: Action) -> None:
         state.requests.append(st.Screenshot(with_panels=True))
     elif action is Action.RESET:
         st.reset_view(state)
+    elif action is Action.ZOOM_ONE:
+        st.zoom_one_to_one(state)
     elif action is Action.HELP:
         state.show_help = not state.show_help
     elif action is Action.PANELS:

@@ -384,6 +384,26 @@ class PanZoomCamera:
 # operations
 
 
+def one_to_one_zoom(state: ViewerState) -> float:
+    """The plane's zoom at which one texel of the model is one window pixel: at zoom 1 the plane is
+    fitted into the view (:class:`cbm.viewer.camera.PlaneCamera`), ``min(view / texture)`` pixels a
+    texel."""
+    if state.model is None:
+        return 1.0
+    h, w = state.model.shape
+    rect = state.view_rect
+    return max(w / rect.w, h / rect.h)
+
+
+def zoom_one_to_one(state: ViewerState) -> None:
+    """Z: the plane at 1:1, keeping its pan (meshes have no texel size on screen)."""
+    if state.geometry is not Geometry.PLANE:
+        state.info("1:1 zoom is for the plane (G cycles the geometry)")
+        return
+    state.zoom = float(np.clip(one_to_one_zoom(state), *ZOOM_LIMITS))
+    state.info(f"zoom 1:1 ({state.zoom:.2f}x)")
+
+
 def spread_lights(n: int, elevation: float = 45.0, intensity: float | None = None) -> list[LightState]:
     """``n`` lights evenly around the pole from azimuth 45 degrees, each of 1 / n the intensity
     (the total stays that of one light, as ``cbm render --orbit-lights``)."""
