@@ -476,18 +476,17 @@ def test_open_says_what_a_folder_an_lp_or_an_empty_field_is(app, tmp_path, real_
 
 
 def test_z_zooms_the_plane_to_one_texel_a_pixel(app):
-    """Issue 18: a 1:1 pixel zoom. After Z, neighbouring texels of the model land on neighbouring
-    pixels: the rendered view shows the model's own resolution (its texel grid, one pixel each)."""
+    """Issue 18: a 1:1 pixel zoom. After Z the middle of the view is the model rendered at its own
+    size (headless, one pixel a texel), pixel for pixel."""
     s = app.state
     run_frames(app, [InputFrame(actions=(Action.ZOOM_ONE,))])
     h, w = s.model.shape
-    rect = s.view_rect
-    assert s.zoom == pytest.approx(max(w / rect.w, h / rect.h)) and "1:1" in s.message.text
     view = app.render_view().astype(int)
-    # nearest filtering at 1:1: no texel is drawn twice, so rows/columns never repeat exactly
-    centre = view[int(rect.h) // 2 - 40 : int(rect.h) // 2 + 40, int(rect.w) // 2 - 40 : int(rect.w) // 2 + 40]
-    assert (np.abs(np.diff(centre, axis=1)).sum(axis=(0, 2)) > 0).all()
-    assert (np.abs(np.diff(centre, axis=0)).sum(axis=(1, 2)) > 0).all()
+    assert s.zoom == pytest.approx(max(w / view.shape[1], h / view.shape[0])) and "1:1" in s.message.text
+    native = render_image(s.model, s.mode, s.scene_lights(), size=(w, h), ctx=app.ctx).astype(int)
+    y0, x0 = (view.shape[0] - h) // 2, (view.shape[1] - w) // 2
+    middle = view[y0 + 2 : y0 + h - 2, x0 + 2 : x0 + w - 2]
+    assert np.abs(middle - native[2:-2, 2:-2]).mean() < 1.0
     run_frames(app, [InputFrame(actions=(Action.RESET,))])
     assert s.zoom == 1.0
 

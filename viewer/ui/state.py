@@ -391,8 +391,10 @@ def one_to_one_zoom(state: ViewerState) -> float:
     if state.model is None:
         return 1.0
     h, w = state.model.shape
-    rect = state.view_rect
-    return max(w / rect.w, h / rect.h)
+    win_w, win_h = state.window_size
+    # the view in whole pixels, as the app sizes its viewport (App._framebuffer_view)
+    vw, vh = max(win_w - round(state.view_rect.x), 1), max(win_h - round(STATUS_BAR), 1)
+    return max(w / vw, h / vh)
 
 
 def zoom_one_to_one(state: ViewerState) -> None:
