@@ -475,6 +475,36 @@ def test_open_says_what_a_folder_an_lp_or_an_empty_field_is(app, tmp_path, real_
     assert not app.state.requests and "type the path of a model file" in app.state.message.text
 
 
+def test_rtiviewers_rendering_modes_under_their_own_names(app):
+    """Issue 18: RTIViewer's rendering modes in one list, by its names; each shows what it says."""
+    from cbm.fitting.enhance import Enhance
+    from cbm.fitting.models.views import Component
+
+    s = app.state
+    st.set_mode(s, Mode.PTM)
+    assert st.rendering_modes(s) == [
+        "Default",
+        "Diffuse Gain",
+        "Specular Enhancement",
+        "Normals",
+        "Image Unsharp Masking",
+    ]
+    pictures = {}
+    for name in st.rendering_modes(s):
+        st.set_rendering_mode(s, name)
+        assert st.rendering_mode(s) == name
+        pictures[name] = app.render_view().astype(int)
+    assert s.component is None and s.enhance is Enhance.UNSHARP
+    st.set_rendering_mode(s, "Normals")
+    assert s.component is Component.NORMALS and s.enhance is None
+    for name, picture in pictures.items():  # five different pictures
+        assert all(np.abs(picture - other).mean() > 0.5 for o, other in pictures.items() if o != name), name
+    st.set_rendering_mode(s, "Default")
+    st.set_mode(s, Mode.SPLIT)
+    assert st.rendering_modes(s) == ["Default", "Normals"]  # the enhancements are views of PTM or CBM alone
+    st.set_mode(s, Mode.CBM)
+
+
 def test_z_zooms_the_plane_to_one_texel_a_pixel(app):
     """Issue 18: a 1:1 pixel zoom. After Z the middle of the view is the model rendered at its own
     size (headless, one pixel a texel), pixel for pixel."""

@@ -41,12 +41,6 @@ MODE_LABELS = {
     Mode.HSH: "HSH",
     Mode.RBF: "RBF",
 }
-ENHANCE_LABELS = {
-    None: "none",
-    Enhance.SPECULAR: "specular enhancement",
-    Enhance.DIFFUSE_GAIN: "diffuse gain",
-    Enhance.UNSHARP: "unsharp mask",
-}
 #: helpers portable_file_dialogs runs on Linux; without one (and a desktop) it cannot show a dialog
 DIALOG_HELPERS = ("zenity", "kdialog", "matedialog", "qarma")
 
@@ -271,15 +265,17 @@ def view_panel(state: ViewerState) -> None:
 
 
 def enhance_section(state: ViewerState) -> None:
-    """RTIViewer's enhancement views (none / specular / diffuse gain / unsharp) and their parameters."""
-    options = state.enhance_options
-    if len(options) == 1:
-        _note("enhancements: PTM or CBM mode, full colour")
-        return
-    current = state.enhance if state.enhance in options else None
-    changed, index = imgui.combo("enhance", options.index(current), [ENHANCE_LABELS[e] for e in options])
+    """RTIViewer's rendering modes under their names (Default, Diffuse Gain, Specular Enhancement,
+    Normals, Image Unsharp Masking) in one list, and the parameters of the one shown."""
+    names = st.rendering_modes(state)
+    now = st.rendering_mode(state)
+    if now not in names:
+        names = [now, *names]
+    changed, index = imgui.combo("rendering", names.index(now), names)
+    imgui.set_item_tooltip("RTIViewer's rendering modes; the enhancements are for PTM or CBM mode")
     if changed:
-        state.enhance = current = options[index]
+        st.set_rendering_mode(state, names[index])
+    current = state.enhance if state.enhance in state.enhance_options else None
     p = state.enhance_params
     if current is Enhance.SPECULAR:
         _, kd = _number("kd", p.kd, 0.0, 1.0, "%.2f")

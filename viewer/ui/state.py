@@ -484,6 +484,42 @@ def set_pair(state: ViewerState, left: str, right: str) -> None:
         state.component = None
 
 
+#: RTIViewer's rendering modes under its own names: (name, enhancement view, component view)
+RENDERING_MODES = (
+    ("Default", None, None),
+    ("Diffuse Gain", Enhance.DIFFUSE_GAIN, None),
+    ("Specular Enhancement", Enhance.SPECULAR, None),
+    ("Normals", None, Component.NORMALS),
+    ("Image Unsharp Masking", Enhance.UNSHARP, None),
+)
+
+
+def rendering_modes(state: ViewerState) -> list[str]:
+    """The RTIViewer rendering modes the current model and mode can show, in RTIViewer's order."""
+    out = []
+    for name, enhance, component in RENDERING_MODES:
+        if enhance is not None and (state.mode not in (Mode.PTM, Mode.CBM) or state.mode.value not in enhance.models):
+            continue
+        if component is not None and component not in state.components:
+            continue
+        out.append(name)
+    return out
+
+
+def rendering_mode(state: ViewerState) -> str:
+    """The RTIViewer name of what is shown ("Default" for the full render and CBM's own components)."""
+    if state.component is Component.NORMALS:
+        return "Normals"
+    enhance = state.enhance if state.enhance in state.enhance_options else None
+    return next(name for name, e, c in RENDERING_MODES if e is enhance and c is None)
+
+
+def set_rendering_mode(state: ViewerState, name: str) -> None:
+    """Show RTIViewer's rendering mode ``name`` (one of :func:`rendering_modes`)."""
+    _, enhance, component = next(m for m in RENDERING_MODES if m[0] == name)
+    state.component, state.enhance = component, enhance
+
+
 def set_component(state: ViewerState, component: Component | None) -> None:
     if component not in state.components:
         state.error(
