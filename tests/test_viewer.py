@@ -215,6 +215,10 @@ def test_on_a_mesh_the_drag_the_pad_and_the_readout_share_the_views_frame():
     assert not np.allclose(light.direction, st.view_direction(s, light.direction))  # not the object's frame
     st.set_view_angles(s, light, 90.0, 30.0)  # the slider, in the same frame
     np.testing.assert_allclose(st.view_angles(s, light), (90.0, 30.0), atol=1e-9)
+    st.set_view_xy(s, light, 0.6, -0.0)  # typed x / y, in the same frame
+    np.testing.assert_allclose(st.view_direction(s, light.direction), (0.6, 0.0, 0.8), atol=1e-9)
+    st.set_view_xy(s, light, 3.0, 4.0)  # beyond the rim: on it
+    np.testing.assert_allclose(st.view_direction(s, light.direction), (0.6, 0.8, 0.0), atol=1e-9)
 
 
 def test_drag_in_the_view_points_the_selected_light():

@@ -328,12 +328,17 @@ def lights_panel(state: ViewerState) -> None:
     if light is None:
         return
     imgui.separator_text(f"light {state.selected + 1}")
-    direction_pad(state, min(imgui.get_content_region_avail().x, 220.0))
+    direction_pad(state, min(imgui.get_content_region_avail().x, 280.0))
     az, el = st.view_angles(state, light)  # in the pad's frame: the view's
     moved_az, az = _number("azimuth", az, 0.0, 360.0, "%.1f deg")
     moved_el, el = _number("elevation", el, -90.0, 90.0, "%.1f deg")
     if moved_az or moved_el:
         st.set_view_angles(state, light, az, el)
+    x, y, _ = st.view_direction(state, light.direction)
+    moved_x, x = _number("x (right)", float(x), -1.0, 1.0, "%.3f")
+    moved_y, y = _number("y (up)", float(y), -1.0, 1.0, "%.3f")
+    if moved_x or moved_y:
+        st.set_view_xy(state, light, x, y)
     _, light.intensity = _number("intensity", light.intensity, 0.0, 4.0, "%.2f")
     changed, colour = imgui.color_edit3("colour", list(light.colour), imgui.ColorEditFlags_.float)
     if changed:
@@ -372,7 +377,9 @@ def direction_pad(state: ViewerState, size: float) -> None:
     dl = imgui.get_window_draw_list()
     dl.add_circle_filled(ImVec2(cx, cy), radius, _u32(0.12, 0.13, 0.16), 64)
     for elevation in (30.0, 60.0):
-        dl.add_circle(ImVec2(cx, cy), radius * math.cos(math.radians(elevation)), _u32(0.3, 0.3, 0.35), 48)
+        r = radius * math.cos(math.radians(elevation))
+        dl.add_circle(ImVec2(cx, cy), r, _u32(0.3, 0.3, 0.35), 48)
+        dl.add_text(ImVec2(cx + 3.0, cy - r + 1.0), _u32(0.5, 0.5, 0.55), f"{elevation:.0f}")  # elevation, degrees
     dl.add_circle(ImVec2(cx, cy), radius, _u32(0.6, 0.6, 0.65), 64, 1.5)
     dl.add_line(ImVec2(cx - radius, cy), ImVec2(cx + radius, cy), _u32(0.3, 0.3, 0.35))
     dl.add_line(ImVec2(cx, cy - radius), ImVec2(cx, cy + radius), _u32(0.3, 0.3, 0.35))

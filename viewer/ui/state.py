@@ -624,6 +624,15 @@ def set_view_angles(state: ViewerState, light: LightState, azimuth: float, eleva
     set_view_direction(state, light, np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]))
 
 
+def set_view_xy(state: ViewerState, light: LightState, x: float, y: float) -> None:
+    """Point ``light`` at (x, y) of the pad, the view's frame, above the surface (z >= 0): the
+    typed x/y entry RTI users know. A point beyond the rim is taken on it."""
+    r = math.hypot(x, y)
+    if r > 1.0:
+        x, y = x / r, y / r
+    set_view_direction(state, light, np.array([x, y, math.sqrt(max(1.0 - x * x - y * y, 0.0))]))
+
+
 def disk_direction(p: tuple[float, float], centre: tuple[float, float], radius: float) -> np.ndarray:
     """The unit direction a point ``p`` (window pixels, y down) picks on a disk of the hemisphere
     seen from above (centre straight up, +z; x right, y up): (u, v, sqrt(1 - u^2 - v^2)) with
