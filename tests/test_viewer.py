@@ -581,6 +581,15 @@ def test_screenshot_keys_write_pngs(app, tmp_path):
     assert sizes[True] == (WINDOW[1], WINDOW[0], 3)
     rect = view_rect(app)
     assert sizes[False] == (int(rect.h), int(rect.w), 3)  # the view: right of the panel, above the status bar
+    # Ctrl+S: the view at the model's own resolution, whatever the zoom (issue 18)
+    app.state.zoom = 3.0
+    run_frames(app, [InputFrame(actions=(Action.SCREENSHOT_NATIVE,))])
+    native = sorted(tmp_path.glob("*-native.png"))
+    h, w = app.state.model.shape
+    assert len(native) == 1 and read_image(native[0]).shape == (h, w, 3) and app.state.zoom == 3.0
+    want = render_image(app.state.model, app.state.mode, app.state.scene_lights(), size=(w, h), ctx=app.ctx)
+    assert np.abs(read_image(native[0]).astype(int) - want).mean() < 1.0
+    app.state.zoom = 1.0
 
 
 # --------------------------------------------------------------------------------------------------

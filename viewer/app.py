@@ -483,6 +483,22 @@ class App:
             raise CbmError(self.state.message.text if self.state.message else "nothing to render")
         return image, np.all(image == other, axis=-1)
 
+    def render_native(self) -> np.ndarray:
+        """The view at the model's own resolution, (H, W, 3) uint8 for an H x W model: on the plane
+        at zoom 1 and no pan (one texel a pixel), on a mesh a frame of the model's size."""
+        self._make_current()
+        h, w = self.state.model.shape
+        state = self.state
+        saved = state.zoom, state.pan
+        state.zoom, state.pan = 1.0, (0.0, 0.0)
+        try:
+            image = self._draw_view(None, (0, 0), (w, h))
+        finally:
+            state.zoom, state.pan = saved
+        if image is None:
+            raise CbmError(state.message.text if state.message else "nothing to render")
+        return image
+
     def render_view(self) -> np.ndarray:
         """The view as it is now, without panels or overlays: (H, W, 3) uint8 at the view's size."""
         self._make_current()
@@ -523,9 +539,9 @@ class App:
         return shots
 
     def _write_screenshot(self, shot: st.Screenshot, window_image: np.ndarray | None) -> None:
-        path = shot.path or st.screenshot_path(self.state, shot.with_panels)
+        path = shot.path or st.screenshot_path(self.state, shot.with_panels, shot.native)
         try:
-            image = window_image if shot.with_panels else self.render_view()
+            image = window_image if shot.with_panels else self.render_native() if shot.native else self.render_view()
             write_png(path, image)
         except (CbmError, OSError) as exc:
             self.state.error(f"screenshot not written: {exc}")

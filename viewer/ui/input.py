@@ -27,6 +27,7 @@ class Action(Enum):
     NEXT_IC = "independent components of the view: off, IC 1, IC 2, IC 3"
     SCREENSHOT = "screenshot of the view"
     SCREENSHOT_PANELS = "screenshot of the window, panels included"
+    SCREENSHOT_NATIVE = "screenshot at the model's own resolution (one texel a pixel)"
     RESET = "reset camera, exposure and divider"
     ZOOM_ONE = "zoom 1:1 on the plane: one texel a screen pixel"
     HELP = "this help"
@@ -67,6 +68,7 @@ KEYS: tuple[KeyBinding, ...] = (
     KeyBinding(("i",), "I", Action.NEXT_IC),
     KeyBinding(("s", "f12"), "S / F12", Action.SCREENSHOT),
     KeyBinding(("s", "f12"), "Shift+S / Shift+F12", Action.SCREENSHOT_PANELS, shift=True),
+    KeyBinding(("s",), "Ctrl+S", Action.SCREENSHOT_NATIVE, ctrl=True),
     KeyBinding(("r",), "R", Action.RESET),
     KeyBinding(("z",), "Z", Action.ZOOM_ONE),
     KeyBinding(("h", "f1"), "H / F1", Action.HELP),
@@ -139,6 +141,8 @@ def apply_action(state: ViewerState, action: Action) -> None:
         state.requests.append(st.Screenshot(with_panels=False))
     elif action is Action.SCREENSHOT_PANELS:
         state.requests.append(st.Screenshot(with_panels=True))
+    elif action is Action.SCREENSHOT_NATIVE:
+        state.requests.append(st.Screenshot(native=True))
     elif action is Action.RESET:
         st.reset_view(state)
     elif action is Action.ZOOM_ONE:

@@ -455,6 +455,8 @@ def screenshot_panel(state: ViewerState) -> None:
     imgui.same_line()
     if imgui.button("With panels (Shift+S)"):
         state.requests.append(st.Screenshot(with_panels=True))
+    if imgui.button("At the model's resolution (Ctrl+S)"):
+        state.requests.append(st.Screenshot(native=True))
     if state.last_screenshot is not None:
         imgui.text_wrapped(f"last: {state.last_screenshot}")
 

@@ -124,6 +124,7 @@ class Screenshot:
 
     with_panels: bool = False
     path: Path | None = None
+    native: bool = False  # the view at the model's own resolution (the plane at zoom 1, a texel a pixel)
 
 
 @dataclass(frozen=True)
@@ -753,10 +754,11 @@ def zoom_by(
     state.pan = (px - (at[0] - cx) * sx * ratio, py + (at[1] - cy) * sy * ratio)
 
 
-def screenshot_path(state: ViewerState, with_panels: bool) -> Path:
-    """A new name in the screenshot folder: cbm-<model>-<mode>-YYYYmmdd-HHMMSS[-panels][-N].png."""
+def screenshot_path(state: ViewerState, with_panels: bool, native: bool = False) -> Path:
+    """A new name in the screenshot folder: cbm-<model>-<mode>-YYYYmmdd-HHMMSS[-panels|-native][-N].png."""
     stem = Path(state.model_name).stem or "view"
-    base = f"cbm-{stem}-{state.mode.value}-{time.strftime('%Y%m%d-%H%M%S')}{'-panels' if with_panels else ''}"
+    tail = "-panels" if with_panels else "-native" if native else ""
+    base = f"cbm-{stem}-{state.mode.value}-{time.strftime('%Y%m%d-%H%M%S')}{tail}"
     path = state.screenshot_dir / f"{base}.png"
     k = 1
     while path.exists():
