@@ -28,6 +28,11 @@ if "MESA_SHADER_CACHE_DIR" not in os.environ:
     os.environ["MESA_SHADER_CACHE_DIR"] = tempfile.mkdtemp(prefix="cbm-mesa-cache-")
     atexit.register(shutil.rmtree, os.environ["MESA_SHADER_CACHE_DIR"], ignore_errors=True)
 
+# The viewer keeps its recent files under $XDG_CONFIG_HOME: a run's own folder, never the user's.
+if "CBM_TEST_CONFIG" not in os.environ:
+    os.environ["CBM_TEST_CONFIG"] = os.environ["XDG_CONFIG_HOME"] = tempfile.mkdtemp(prefix="cbm-config-")
+    atexit.register(shutil.rmtree, os.environ["CBM_TEST_CONFIG"], ignore_errors=True)
+
 REAL_CAPTURE = Path(__file__).resolve().parents[1] / "assets" / "samples" / "icon" / "dirs.lp"
 
 #: fixtures whose tests need a GL context (``app``: test_viewer's window, glfw + EGL); tests that

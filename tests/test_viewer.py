@@ -541,6 +541,26 @@ def test_a_file_dropped_on_the_window_is_opened(app, tmp_path):
     assert s.requests == [st.OpenMesh(Path("/data/bust.OBJ"))]
 
 
+def test_opened_files_are_remembered_newest_first(app, tmp_path):
+    """Issue 18, file handling: recent files, kept across sessions (under $XDG_CONFIG_HOME, the
+    test run's own folder here), offered in the Model panel."""
+    import os
+    import shutil
+
+    assert str(st.recent_file()).startswith(os.environ["CBM_TEST_CONFIG"])  # never the user's home
+    with viewer_app.sample_model_file() as sample:
+        first, second = tmp_path / "first.exr", tmp_path / "second.exr"
+        shutil.copy(sample, first)
+        shutil.copy(sample, second)
+    for path in (first, second, first):
+        assert app.open_model(path)
+    assert app.state.recent[:2] == [first.resolve(), second.resolve()]  # no duplicate, newest first
+    assert st.load_recent()[:2] == [first.resolve(), second.resolve()]  # a new session gets them
+    bad = tmp_path / "recent.json"
+    bad.write_text("{not json")
+    assert st.load_recent(bad) == []
+
+
 def test_opening_another_model(app, tmp_path):
     from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, read_model, write_model
 

@@ -263,6 +263,7 @@ class App:
             screenshot_dir=o.screenshot_dir or Path.cwd(),
             can_browse=panels.native_dialogs_available(self.platform is Platform.NULL),
             gl_renderer=glcontext.describe(self.ctx),
+            recent=st.load_recent(),
         )
         self.state = state
         state.sidebar_width *= max(glfw.get_window_content_scale(self._window)[0], 1.0)
@@ -334,6 +335,7 @@ class App:
             return False
         if state.message is None:  # (model_loaded may have said which mode it fell back to)
             state.info(f"opened {path}")
+        st.remember(state, Path(path))
         return True
 
     def open_mesh(self, path: Path) -> bool:

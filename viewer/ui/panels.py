@@ -186,6 +186,12 @@ def model_panel(state: ViewerState) -> None:
         "Open a cbm model",
         ["OpenEXR model", "*.exr", "All files", "*"],
     )
+    if state.recent and imgui.tree_node("Recent files"):
+        for k, path in enumerate(state.recent):
+            if imgui.selectable(f"{path.name}##recent{k}", False)[0]:
+                state.requests.append(st.OpenModel(path))
+            imgui.set_item_tooltip(str(path))
+        imgui.tree_pop()
 
 
 def _path_opener(

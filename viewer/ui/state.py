@@ -17,7 +17,9 @@ so the viewer's behaviour is read and tested in one place without a window.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from enum import Enum
@@ -280,6 +282,7 @@ class ViewerState:
     can_browse: bool = False
     dialog: object | None = None  # a pending native file dialog (portable_file_dialogs), polled per frame
     dialog_kind: str = ""
+    recent: list[Path] = field(default_factory=list)  # recently opened model files, newest first
     time: float = 0.0
 
     # -- derived ------------------------------------------------------------------------------------
@@ -752,6 +755,42 @@ def zoom_by(
     ratio = state.zoom / zoom
     state.zoom = zoom
     state.pan = (px - (at[0] - cx) * sx * ratio, py + (at[1] - cy) * sy * ratio)
+
+
+#: how many recently opened files the Model panel offers
+RECENT_FILES = 8
+
+
+def recent_file() -> Path:
+    """Where the recently opened files are kept: $XDG_CONFIG_HOME/cbm/recent.json (~/.config)."""
+    base = os.environ.get("XDG_CONFIG_HOME") or str(Path.home() / ".config")
+    return Path(base) / "cbm" / "recent.json"
+
+
+def load_recent(path: Path | None = None) -> list[Path]:
+    """The recently opened files, newest first; an unreadable or foreign file gives none."""
+    path = recent_file() if path is None else path
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        return [Path(p) for p in data.get("files", []) if isinstance(p, str)][:RECENT_FILES]
+    except (OSError, ValueError, AttributeError):
+        return []
+
+
+def remember(state: ViewerState, opened: Path, path: Path | None = None) -> None:
+    """Put ``opened`` first in the recent files and save them (atomically; a failure to save is
+    said, never fatal)."""
+    from cbm.fitting.errors import CbmError
+    from cbm.fitting.io.atomic import write_text
+
+    opened = Path(opened).resolve()
+    state.recent = [opened, *(p for p in state.recent if p != opened)][:RECENT_FILES]
+    try:
+        write_text(
+            recent_file() if path is None else path, json.dumps({"files": [str(p) for p in state.recent]}) + "\n"
+        )
+    except CbmError as exc:
+        state.error(f"recent files not saved: {exc}")
 
 
 def screenshot_path(state: ViewerState, with_panels: bool, native: bool = False) -> Path:
