@@ -5,8 +5,25 @@ Silent when stderr is not a terminal unless ``force`` is set, so logs and tests 
 
 from __future__ import annotations
 
+import contextlib
 import sys
+import threading
 import time
+from collections.abc import Callable, Iterator
+
+_watch = threading.local()
+
+
+@contextlib.contextmanager
+def listen(listener: Callable[[str, int, int], None]) -> Iterator[None]:
+    """Call ``listener(label, done, total)`` whenever a Progress of this thread moves (shown or not):
+    how a window shows the progress of work it runs in a thread of its own."""
+    previous = getattr(_watch, "listener", None)
+    _watch.listener = listener
+    try:
+        yield
+    finally:
+        _watch.listener = previous
 
 
 class Progress:
@@ -35,6 +52,9 @@ class Progress:
 
     def advance(self, n: int = 1) -> None:
         self.done = min(self.done + n, self.total)
+        listener = getattr(_watch, "listener", None)
+        if listener is not None:
+            listener(self.label, self.done, self.total)
         self._draw()
 
     def _draw(self, force: bool = False) -> None:

@@ -467,16 +467,42 @@ def test_open_says_what_a_folder_an_lp_or_an_empty_field_is(app, tmp_path, real_
     empty.mkdir()
     cases = [
         (empty, "a folder without info.json"),
-        (real_capture, "a capture, not a model: fit it first (cbm fit"),
-        (real_capture.parent, "a capture, not a model: fit it first (cbm fit"),
+        (real_capture, "is a capture, not a model: fit it to dirs.exr?"),
+        (real_capture.parent, "is a capture, not a model: fit it to icon.exr?"),
     ]
     for path, words in cases:
         app.state.requests.append(st.OpenModel(path))
         app.step(dt=0.0)
         msg = app.state.message
         assert app.state.model is model and msg.level is Level.ERROR and words in msg.text, msg.text
+    assert app.state.fit_offer == real_capture.parent  # the status bar offers to fit it
+    app.state.fit_offer = None
     st.request_open(app.state, "   ", st.OpenModel, "model")
     assert not app.state.requests and "type the path of a model file" in app.state.message.text
+
+
+def test_a_capture_opened_is_fitted_in_the_background_then_shown(app, make_capture, hemisphere_lights):
+    """Issue 18, defect 4: an .lp opened in the viewer is offered to be fitted; the fit runs in a
+    thread while the window keeps drawing, with its progress in the status bar; then it opens."""
+    import time as _time
+
+    rng = np.random.default_rng(5)
+    lp = make_capture([rng.integers(20, 230, (24, 32, 3), dtype=np.uint8) for _ in range(8)], hemisphere_lights(8))
+    app.state.requests.append(st.OpenModel(lp))
+    app.step(dt=0.0)
+    assert app.state.fit_offer == lp
+    app.state.requests.append(st.FitCapture(lp))
+    app.step(dt=0.0)
+    seen, t0 = [], _time.monotonic()
+    while app.state.model_name != "lights.exr" and _time.monotonic() - t0 < 120:
+        if app.state.fitting is not None:
+            seen.append((app.state.fitting.stage, app.state.fitting.fraction))
+        app.step(dt=0.0)  # the window stays live meanwhile
+    assert app.state.model_name == "lights.exr" and (lp.parent / "lights.exr").is_file()
+    assert app.state.model.shape == (24, 32) and app.state.fitting is None
+    assert seen and all(0.0 <= f <= 1.0 for _, f in seen)  # progress was shown while it ran
+    with viewer_app.sample_model_file() as sample:  # the next tests expect the sample
+        assert app.open_model(sample)
 
 
 def test_rtiviewers_rendering_modes_under_their_own_names(app):

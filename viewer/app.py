@@ -23,6 +23,8 @@ import ctypes
 import dataclasses
 import math
 import os
+import queue
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -41,7 +43,7 @@ from imgui_bundle import imgui
 from cbm.assets import asset
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.images import write_png
-from cbm.fitting.io.model_loader import load_any_model
+from cbm.fitting.io.model_loader import is_capture, load_any_model
 from cbm.fitting.io.modelfile import Model
 from cbm.fitting.models.views import Component, Mode
 from cbm.viewer.choices import Platform
@@ -148,6 +150,8 @@ class App:
         self._readback: moderngl.Framebuffer | None = None
         self.times = FrameTimes()
         self.quit = False
+        self._from_fit: queue.SimpleQueue = queue.SimpleQueue()  # a background fit's OpenModel
+        self._fit_thread: threading.Thread | None = None
         try:
             self._window = self._open_window()
             self.ctx = self._detect_context()
@@ -311,8 +315,13 @@ class App:
         st.model_loaded(self.state, model, name)
 
     def open_model(self, path: Path) -> bool:
-        """Open a model file; on any problem keep the current model and show why."""
+        """Open a model file; on any problem keep the current model and show why. A capture (.lp,
+        capture.json, its folder) is offered to be fitted (:meth:`fit_capture`)."""
         state = self.state
+        if is_capture(path):
+            state.fit_offer = Path(path)
+            state.error(f"{path} is a capture, not a model: fit it to {st.fitted_model_path(Path(path)).name}?")
+            return False
         try:
             model = load_any_model(path)
             limit = int(self.ctx.info["GL_MAX_TEXTURE_SIZE"])
@@ -337,6 +346,40 @@ class App:
             state.info(f"opened {path}")
         st.remember(state, Path(path))
         return True
+
+    def fit_capture(self, capture: Path) -> None:
+        """Fit ``capture`` (PTM and CBM, as ``cbm fit``) in a thread of its own, the window staying
+        live with the progress in the status bar; write the model beside the capture, then open it."""
+        state = self.state
+        if state.fitting is not None:
+            state.error(f"already fitting {state.fitting.capture}")
+            return
+        job = st.FitJob(Path(capture), st.fitted_model_path(Path(capture)))
+        state.fitting, state.fit_offer = job, None
+
+        def report(label: str, done: int, total: int) -> None:
+            job.stage, job.fraction = label, done / max(total, 1)
+
+        def work() -> None:
+            from cbm.fitting.io.capture import load_capture
+            from cbm.fitting.io.modelfile import write_model
+            from cbm.fitting.pipeline import FitOptions, fit_capture
+            from cbm.fitting.progress import listen
+
+            try:
+                with listen(report):
+                    model, _ = fit_capture(load_capture(job.capture, progress=False), FitOptions(progress=False))
+                    job.stage, job.fraction = "writing", 1.0
+                    write_model(job.out, model)
+            except (CbmError, OSError, MemoryError) as exc:
+                state.error(f"fit of {job.capture} failed: {exc}")
+            else:
+                self._from_fit.put(st.OpenModel(job.out))  # opened by the window's own thread
+            finally:
+                state.fitting = None
+
+        self._fit_thread = threading.Thread(target=work, name="cbm-fit", daemon=True)
+        self._fit_thread.start()
 
     def open_mesh(self, path: Path) -> bool:
         try:
@@ -528,12 +571,16 @@ class App:
     def _carry_out_requests(self) -> list[st.Screenshot]:
         """Open what was asked for now; return the screenshots, taken once the frame is drawn."""
         shots = []
+        while not self._from_fit.empty():
+            self.state.requests.append(self._from_fit.get())
         requests, self.state.requests = self.state.requests, []
         for request in requests:
             if isinstance(request, st.OpenModel):
                 self.open_model(request.path)
             elif isinstance(request, st.OpenMesh):
                 self.open_mesh(request.path)
+            elif isinstance(request, st.FitCapture):
+                self.fit_capture(request.path)
             elif isinstance(request, st.Screenshot):
                 shots.append(request)
             elif isinstance(request, st.Quit):
@@ -565,7 +612,7 @@ class App:
         """Nothing moves: no animated light, no drag (the loop may then wait for events)."""
         s = self.state
         moving = not s.paused and any(l.animate and l.enabled for l in s.lights)
-        return not moving and s.drag is None and s.dialog is None
+        return not moving and s.drag is None and s.dialog is None and s.fitting is None
 
     def close(self) -> None:
         """Free everything (safe to call twice)."""

@@ -27,6 +27,15 @@ def _holds_capture(folder: Path) -> bool:
         return False
 
 
+def is_capture(path: str | Path) -> bool:
+    """A capture to fit rather than a model to open: an .lp, a capture.json, or a folder holding one
+    (and no relight info.json)."""
+    path = Path(path)
+    if path.is_dir():
+        return not (path / "info.json").is_file() and _holds_capture(path)
+    return path.is_file() and (path.suffix.lower() == ".lp" or path.name.lower() == "capture.json")
+
+
 def sniff(path: Path) -> str:
     """What ``path`` holds, by content: "exr", "ptm", "rti", "relight"; failing that by suffix
     (:data:`SUFFIX_KINDS`); a CbmError naming what it found otherwise."""

@@ -122,6 +122,21 @@ def status_bar(state: ViewerState) -> None:
             msg = state.message
             if msg is not None and msg.expired(time.monotonic()):
                 state.message = msg = None
+            job = state.fitting
+            if job is not None:  # a background fit: its progress instead of a message
+                imgui.progress_bar(
+                    job.fraction, ImVec2(min(rect.w * 0.5, 320.0), 0.0), f"{job.stage} {job.fraction:.0%}"
+                )
+                imgui.same_line()
+                imgui.text(f"fitting {job.capture.name} -> {job.out.name}")
+                msg = None
+            elif state.fit_offer is not None:
+                if imgui.small_button("fit it"):
+                    state.requests.append(st.FitCapture(state.fit_offer))
+                imgui.same_line()
+                if imgui.small_button("no"):
+                    state.fit_offer, state.message = None, None
+                imgui.same_line()
             rate = f"{state.stats.fps:5.1f} fps  {state.stats.frame_ms:6.2f} ms"
             room = rect.w - imgui.calc_text_size(rate).x - 70.0
             if msg is not None:

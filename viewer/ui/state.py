@@ -120,6 +120,23 @@ class OpenMesh:
 
 
 @dataclass(frozen=True)
+class FitCapture:
+    """Fit the capture at ``path`` in the background, write the model beside it, then open it."""
+
+    path: Path
+
+
+@dataclass
+class FitJob:
+    """A fit running in the background: what it does now and how far it is (0..1)."""
+
+    capture: Path
+    out: Path
+    stage: str = "loading"
+    fraction: float = 0.0
+
+
+@dataclass(frozen=True)
 class Screenshot:
     """Write the view (``with_panels`` False) or the whole window after the panels are drawn.
     ``path`` None: a new time-stamped name in ``ViewerState.screenshot_dir``."""
@@ -134,7 +151,7 @@ class Quit:
     pass
 
 
-Request = OpenModel | OpenMesh | Screenshot | Quit
+Request = OpenModel | OpenMesh | FitCapture | Screenshot | Quit
 
 #: files dropped on the window with these suffixes are meshes to draw the model on; anything else is
 #: opened as a model (the loader knows by content: a model file, .ptm, .rti, a relight folder)
@@ -283,6 +300,8 @@ class ViewerState:
     dialog: object | None = None  # a pending native file dialog (portable_file_dialogs), polled per frame
     dialog_kind: str = ""
     recent: list[Path] = field(default_factory=list)  # recently opened model files, newest first
+    fit_offer: Path | None = None  # a capture opened as a model: the status bar offers to fit it
+    fitting: FitJob | None = None  # a background fit (FitCapture) in progress
     time: float = 0.0
 
     # -- derived ------------------------------------------------------------------------------------
@@ -406,7 +425,8 @@ def zoom_one_to_one(state: ViewerState) -> None:
     if state.geometry is not Geometry.PLANE:
         state.info("1:1 zoom is for the plane (G cycles the geometry)")
         return
-    state.zoom = float(np.clip(one_to_one_zoom(state), *ZOOM_LIMITS))
+    z = one_to_one_zoom(state)
+    state.zoom = float(min(z, ZOOM_LIMITS[1]))  # below the wheel's limit if a small model needs it
     state.info(f"zoom 1:1 ({state.zoom:.2f}x)")
 
 
@@ -755,6 +775,13 @@ def zoom_by(
     ratio = state.zoom / zoom
     state.zoom = zoom
     state.pan = (px - (at[0] - cx) * sx * ratio, py + (at[1] - cy) * sy * ratio)
+
+
+def fitted_model_path(capture: Path) -> Path:
+    """Where a capture fitted from the viewer is written: beside its .lp or capture.json, with the
+    .exr suffix (a folder: <folder>/<folder name>.exr)."""
+    capture = Path(capture)
+    return capture / f"{capture.name}.exr" if capture.is_dir() else capture.with_suffix(".exr")
 
 
 #: how many recently opened files the Model panel offers
