@@ -255,6 +255,25 @@ def test_opens_the_sample_and_draws_panels(app):
     app.state.show_panels = True
 
 
+def test_an_unchanged_view_is_drawn_from_the_cache_without_rendering(app, monkeypatch):
+    """Issue 18, defect 1 (in part): typing, hovering and panel frames rendered the whole model
+    again (50 ms on llvmpipe), so typed characters trickled in. A frame whose view is unchanged
+    draws the last render instead; any change of the view renders it again."""
+    calls = []
+    draw = app.renderer.draw
+    monkeypatch.setattr(app.renderer, "draw", lambda *a, **k: calls.append(1) or draw(*a, **k))
+    first = app.step(dt=0.0, read_window=True)
+    n = len(calls)
+    again = app.step(dt=0.0, read_window=True)
+    assert len(calls) == n and same_picture(again, first)  # nothing changed: no render, same picture
+    app.state.lights[0].azimuth += 30.0
+    moved = app.step(dt=0.0, read_window=True)
+    assert len(calls) == n + 1 and not same_picture(moved, first)  # a changed light renders again
+    x0, h = round(app.state.view_rect.x), round(app.state.view_rect.h)
+    assert same_picture(moved[:h, x0:], app.render_view())  # and what is shown is the render
+    app.state.lights[0].azimuth -= 30.0
+
+
 def test_messages_go_to_the_status_bar_and_move_no_control(app):
     """Issue 18, defect 2: a message at the top of the panel pushed every control down by 20-80 px
     (a click meant for the Open field collapsed a section). Messages now show in the fixed bar

@@ -56,6 +56,7 @@ from cbm.viewer.ui import panels
 from cbm.viewer.ui import state as st
 from cbm.viewer.ui.input import InputFrame, handle_input, read_imgui_input
 from cbm.viewer.ui.state import Geometry, ViewerState
+from cbm.viewer.view_cache import ViewCache
 
 SAMPLE_ASSET = "sample.exr"
 GLSL_VERSION = "#version 330"
@@ -99,6 +100,8 @@ class AppOptions:
     mesh        : plane, teapot, sphere or a mesh file
     ini_file    : imgui's settings file; None keeps no settings file at all
     sync_frames : wait for the GPU at the end of every frame (honest frame times in scripted runs)
+    reuse_view  : a frame whose view did not change draws the last render again (ViewCache); scripted
+                  runs render every frame, so that their frame times are the render's
     """
 
     model_path: Path | None = None
@@ -115,6 +118,7 @@ class AppOptions:
     screenshot_dir: Path | None = None
     vsync: bool = True
     sync_frames: bool = False
+    reuse_view: bool = True
     visible: bool = True
     title: str = "cbm view"
 
@@ -157,6 +161,7 @@ class App:
             self.ctx = self._detect_context()
             self.renderer = Renderer(self.ctx)
             self.components = ComponentOverlay(self.ctx, 0.0 if options.sync_frames else IC_INTERVAL)
+            self.view_cache = ViewCache(self.ctx)
             self._start_imgui()
             self.state = self._initial_state()
         except BaseException:
@@ -447,7 +452,13 @@ class App:
         screen.viewport = (0, 0, *fb_size)
         screen.use()
         screen.clear(0.06, 0.06, 0.07, 1.0)
-        self._draw_view(target=screen, origin=origin, size=size)
+        if self.options.reuse_view:
+            fbo = self.view_cache.target(self.view_key(size), size)
+            if fbo is not None:
+                self._draw_view(target=fbo, origin=(0, 0), size=size)
+            self.view_cache.draw(screen, origin, size)
+        else:
+            self._draw_view(target=screen, origin=origin, size=size)
         if state.ic_view:
             self._draw_component_view(screen, origin, size)
         screen.viewport = (0, 0, *fb_size)
@@ -485,25 +496,32 @@ class App:
                 return self.renderer.render(lights, view, camera, size, Output.UINT8)
             self.renderer.draw(lights, view, camera, size, Output.UINT8, target=target, origin=origin)
         except CbmError as exc:  # e.g. a mode the model cannot show: say so, show what it can
+            self.view_cache.forget()
             state.error(str(exc))
             state.mode, state.component = state.available_modes()[0], None
         return None
+
+    def view_key(self, size: tuple[int, int]) -> tuple:
+        """Everything the rendered view depends on: the view's settings, lights, camera, geometry
+        and mesh, model and size (a frame with the same key looks the same)."""
+        state = self.state
+        return (
+            repr(state.view()),
+            repr(state.scene_lights()),
+            repr(state.camera(self.extent)),
+            state.geometry,
+            state.mesh_name,
+            id(self.mesh()),
+            id(state.model),
+            size,
+        )
 
     def _draw_component_view(
         self, screen: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int]
     ) -> None:
         """The IC view over the view rectangle (see :class:`ComponentOverlay`)."""
         state = self.state
-        key = (
-            state.ic_view,
-            repr(state.view()),
-            repr(state.scene_lights()),
-            repr(state.camera(self.extent)),
-            state.geometry,
-            state.mesh_name,
-            id(state.model),
-            size,
-        )
+        key = (state.ic_view, *self.view_key(size))
 
         try:
             self.components.update(key, size, lambda: self.view_and_coverage(size), state.ic_view - 1)
@@ -634,6 +652,9 @@ class App:
         if getattr(self, "components", None) is not None:
             self.components.release()
             self.components = None
+        if getattr(self, "view_cache", None) is not None:
+            self.view_cache.close()
+            self.view_cache = None
         if getattr(self, "ctx", None) is not None:
             self.ctx.release()
             self.ctx = None
@@ -677,7 +698,7 @@ def run_scripted(
     last one (the view, or with its panels the whole window), and report the frame rate."""
     if frames < 1:
         raise CbmError(f"--frames {frames}: need at least one frame")
-    options = dataclasses.replace(options, vsync=False, sync_frames=True)
+    options = dataclasses.replace(options, vsync=False, sync_frames=True, reuse_view=False)
     with App(options) as app:
         image = None
         for k in range(frames):

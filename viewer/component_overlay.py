@@ -72,6 +72,7 @@ class ComponentOverlay:
                 self.texture.release()
             self.texture = self.ctx.texture(size, 1, dtype="f4")
             self.texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self.texture.swizzle = "RRR1"  # one channel, drawn grey
         self.texture.write(np.ascontiguousarray(grey[::-1]).tobytes())  # GL rows go bottom up
 
     def draw(self, target: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int]) -> None:
@@ -81,7 +82,7 @@ class ComponentOverlay:
         target.viewport = (*origin, *size)
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
         self.texture.use(0)
-        self.program["u_grey"] = 0
+        self.program["u_image"] = 0
         self.program["u_origin"] = (int(origin[0]), int(origin[1]))
         self.program["u_size"] = (int(size[0]), int(size[1]))
         self.vao.render(moderngl.TRIANGLES, vertices=3)

@@ -1,0 +1,69 @@
+"""The view drawn last, kept in a texture: a frame in which nothing the view depends on changed
+(typing in a field, hovering, a panel opening) draws it again instead of rendering the model.
+
+On llvmpipe a full frame of the bundled sample at the default window size costs about 50 ms; a
+panel-only frame drawn from this cache costs a few. Keyed by everything the render depends on
+(:meth:`cbm.viewer.app.App.view_key`).
+"""
+
+from __future__ import annotations
+
+import moderngl
+
+from cbm.viewer.gl.shaders import ShaderLoader, build_program
+
+
+class ViewCache:
+    VERTEX_SHADER = "screen.vert"
+    FRAGMENT_SHADER = "overlay.frag"
+
+    def __init__(self, ctx: moderngl.Context) -> None:
+        self.ctx = ctx
+        loader = ShaderLoader()
+        self.program = build_program(
+            ctx, loader.load(self.VERTEX_SHADER), loader.load(self.FRAGMENT_SHADER), self.FRAGMENT_SHADER
+        )
+        self.vao = ctx.vertex_array(self.program.gl, [])  # screen.vert needs no vertex buffers
+        self.texture: moderngl.Texture | None = None
+        self.fbo: moderngl.Framebuffer | None = None
+        self.key: tuple | None = None
+
+    def target(self, key: tuple, size: tuple[int, int]) -> moderngl.Framebuffer | None:
+        """The framebuffer to render the view into when ``key`` changed (None: the kept one holds)."""
+        if key == self.key and self.texture is not None and self.texture.size == size:
+            return None
+        if self.texture is None or self.texture.size != size:
+            self.release()
+            self.texture = self.ctx.texture(size, 4)
+            self.texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self.fbo = self.ctx.framebuffer([self.texture], self.ctx.depth_renderbuffer(size))
+        self.key = key
+        return self.fbo
+
+    def forget(self) -> None:
+        """The next frame renders again (the last render failed, or its input is not in the key)."""
+        self.key = None
+
+    def draw(self, target: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int]) -> None:
+        target.use()
+        target.viewport = (*origin, *size)
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
+        self.texture.use(0)
+        self.program["u_image"] = 0
+        self.program["u_origin"] = (int(origin[0]), int(origin[1]))
+        self.program["u_size"] = (int(size[0]), int(size[1]))
+        self.vao.render(moderngl.TRIANGLES, vertices=3)
+
+    def release(self) -> None:
+        """Free the texture and framebuffer (drawing again makes new ones); ``close`` frees the rest."""
+        depth = self.fbo.depth_attachment if self.fbo is not None else None
+        for obj in (self.fbo, depth, self.texture):
+            if obj is not None:
+                obj.release()
+        self.fbo = self.texture = None
+        self.key = None
+
+    def close(self) -> None:
+        self.release()
+        self.vao.release()
+        self.program.release()
