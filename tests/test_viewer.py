@@ -274,6 +274,27 @@ def test_an_unchanged_view_is_drawn_from_the_cache_without_rendering(app, monkey
     app.state.lights[0].azimuth -= 30.0
 
 
+def test_a_drag_renders_smaller_frames_past_its_budget_then_refines(app, monkeypatch):
+    """Issue 18: while a light is dragged and a full render takes longer than the budget, the view
+    is rendered at a reduced size (drawn stretched); when the drag ends it is rendered in full."""
+    monkeypatch.setattr(viewer_app, "DRAG_BUDGET_MS", 1e-3)  # every render is "too slow"
+    app.view_cache.forget()
+    app.step(dt=0.0)
+    app.view_cache.forget()
+    app.step(dt=0.0)  # a timed full render
+    full = app.view_cache.size
+    rect = app.state.view_rect
+    cx, cy = rect.centre
+    frames = drag_frames((cx, cy), (cx + 0.5 * rect.radius, cy), steps=4, shift=True)
+    sizes = []
+    for f in frames:
+        app.step(f, dt=0.0)
+        sizes.append(app.view_cache.size)
+    assert all(w < full[0] and h < full[1] for w, h in sizes[1:-1])  # while dragging: smaller
+    app.step(dt=0.0)
+    assert app.view_cache.size == full  # refined once it ends
+
+
 def test_messages_go_to_the_status_bar_and_move_no_control(app):
     """Issue 18, defect 2: a message at the top of the panel pushed every control down by 20-80 px
     (a click meant for the Open field collapsed a section). Messages now show in the fixed bar
@@ -659,6 +680,20 @@ def test_screenshot_keys_write_pngs(app, tmp_path):
 
 # --------------------------------------------------------------------------------------------------
 # the command line
+
+
+@pytest.mark.gl
+def test_cbm_view_bench_drag_reports_input_to_screen_times(capsys):
+    # another App in this process, as test_cbm_view_scripted_run: after the tests of the shared window
+    from cbm.cli import main
+
+    assert main(["view", "--bench-drag", "8", "--size", "480x320"]) == 0
+    out = capsys.readouterr().out
+    assert (
+        out.startswith("light drag, ")
+        and "input to frame on screen median" in out
+        and "window 480x320, view 264x296" in out
+    )
 
 
 @pytest.mark.gl

@@ -156,6 +156,8 @@ class App:
         self.quit = False
         self._from_fit: queue.SimpleQueue = queue.SimpleQueue()  # a background fit's OpenModel
         self._fit_thread: threading.Thread | None = None
+        self._full_render_ms = 0.0  # the last full-size render of the view (drag frames shrink past the budget)
+        self._renders = 0
         try:
             self._window = self._open_window()
             self.ctx = self._detect_context()
@@ -453,9 +455,15 @@ class App:
         screen.use()
         screen.clear(0.06, 0.06, 0.07, 1.0)
         if self.options.reuse_view:
-            fbo = self.view_cache.target(self.view_key(size), size)
+            scale = self._drag_scale()
+            fbo = self.view_cache.target(self.view_key(size), size, scale)
             if fbo is not None:
-                self._draw_view(target=fbo, origin=(0, 0), size=size)
+                t = time.perf_counter()
+                self._draw_view(target=fbo, origin=(0, 0), size=self.view_cache.size)
+                self.ctx.finish()  # the render's own time decides the next drag frame's size
+                if scale == 1.0 and self._renders:  # (the first compiles the shaders: not its time)
+                    self._full_render_ms = 1000.0 * (time.perf_counter() - t)
+                self._renders += 1
             self.view_cache.draw(screen, origin, size)
         else:
             self._draw_view(target=screen, origin=origin, size=size)
@@ -500,6 +508,15 @@ class App:
             state.error(str(exc))
             state.mode, state.component = state.available_modes()[0], None
         return None
+
+    def _drag_scale(self) -> float:
+        """1, or less while a light or the camera is dragged and a full render took longer than
+        DRAG_BUDGET_MS: the share of the view's width and height to render so that it fits."""
+        state = self.state
+        dragging = state.drag is not None or state.pad_grab is not None
+        if not dragging or self._full_render_ms <= DRAG_BUDGET_MS:
+            return 1.0
+        return max(0.25, math.sqrt(DRAG_BUDGET_MS / self._full_render_ms))
 
     def view_key(self, size: tuple[int, int]) -> tuple:
         """Everything the rendered view depends on: the view's settings, lights, camera, geometry
@@ -687,6 +704,10 @@ class ScriptResult:
     mode: str  # the view mode shown (the default resolves per model)
 
 
+#: a drag's frames render at a reduced size when a full render takes longer than this (ms)
+DRAG_BUDGET_MS = 30.0
+
+
 def run_scripted(
     options: AppOptions,
     frames: int,
@@ -718,6 +739,44 @@ def run_scripted(
             app.state.gl_renderer,
             screenshot,
             app.state.mode.value,
+        )
+
+
+@dataclass(frozen=True)
+class DragBench:
+    """Milliseconds from each input of a light drag to its frame on screen (handled, rendered,
+    drawn, swapped; the GPU waited for), and the size the frames were rendered at."""
+
+    frame_ms: tuple[float, ...]
+    render_sizes: tuple[tuple[int, int], ...]
+    window_size: tuple[int, int]
+    view_size: tuple[int, int]
+    gl_renderer: str
+
+
+def run_drag_bench(options: AppOptions, steps: int = 60) -> DragBench:
+    """Drag the selected light with Shift across the view in ``steps`` frames, as a user would, the
+    window working as it does interactively (the view kept, drag frames shrunk past the budget)."""
+    from cbm.viewer.ui.input import drag_frames
+
+    if steps < 2:
+        raise CbmError(f"--bench-drag {steps}: need at least two frames")
+    options = dataclasses.replace(options, vsync=False, sync_frames=True, reuse_view=True)
+    with App(options) as app:
+        for _ in range(3):  # shaders compiled, then full renders timed
+            app.view_cache.forget()
+            app.step(dt=0.0)
+        rect = app.state.view_rect
+        cx, cy = rect.centre
+        frames = drag_frames((cx - 0.8 * rect.radius, cy), (cx + 0.8 * rect.radius, cy), steps=steps, shift=True)
+        times, sizes = [], []
+        for f in frames:
+            t = time.perf_counter()
+            app.step(f, dt=0.0)
+            times.append(1000.0 * (time.perf_counter() - t))
+            sizes.append(app.view_cache.size)
+        return DragBench(
+            tuple(times), tuple(sizes), app.state.window_size, app._framebuffer_view()[2], app.state.gl_renderer
         )
 
 

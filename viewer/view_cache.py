@@ -1,5 +1,7 @@
 """The view drawn last, kept in a texture: a frame in which nothing the view depends on changed
-(typing in a field, hovering, a panel opening) draws it again instead of rendering the model.
+(typing in a field, hovering, a panel opening) draws it again instead of rendering the model; while
+a light or the camera is dragged and a full render takes longer than the drag's budget, the view
+is rendered at a reduced size and drawn stretched, then at full size once the drag ends.
 
 On llvmpipe a full frame of the bundled sample at the default window size costs about 50 ms; a
 panel-only frame drawn from this cache costs a few. Keyed by everything the render depends on
@@ -28,8 +30,11 @@ class ViewCache:
         self.fbo: moderngl.Framebuffer | None = None
         self.key: tuple | None = None
 
-    def target(self, key: tuple, size: tuple[int, int]) -> moderngl.Framebuffer | None:
-        """The framebuffer to render the view into when ``key`` changed (None: the kept one holds)."""
+    def target(self, key: tuple, size: tuple[int, int], scale: float = 1.0) -> moderngl.Framebuffer | None:
+        """The framebuffer to render the view into when ``key`` changed (None: the kept one holds);
+        ``scale`` < 1 renders fewer pixels (drawn stretched over the view: a drag's quick frames)."""
+        size = (max(1, round(size[0] * scale)), max(1, round(size[1] * scale)))
+        key = (key, size)
         if key == self.key and self.texture is not None and self.texture.size == size:
             return None
         if self.texture is None or self.texture.size != size:
@@ -43,6 +48,11 @@ class ViewCache:
     def forget(self) -> None:
         """The next frame renders again (the last render failed, or its input is not in the key)."""
         self.key = None
+
+    @property
+    def size(self) -> tuple[int, int] | None:
+        """The size the kept view was rendered at (the view's, or less during a drag)."""
+        return None if self.texture is None else self.texture.size
 
     def draw(self, target: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int]) -> None:
         target.use()

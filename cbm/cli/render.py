@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
+
 from cbm.cli.command import (
     COMPARE,
     EXPOSURE,
@@ -115,7 +117,7 @@ def run_view(a: argparse.Namespace) -> int:
     from cbm.viewer.ui.state import DEFAULT_WINDOW
 
     platform = Platform(a.platform)
-    if frames is None and viewer_app.resolve_platform(platform) is Platform.NULL:
+    if frames is None and a.bench_drag is None and viewer_app.resolve_platform(platform) is Platform.NULL:
         raise UsageError(
             "no display to show a window on (DISPLAY and WAYLAND_DISPLAY are unset, or --platform "
             "null): run it on a desktop, under xvfb-run, or as a scripted run: --frames N "
@@ -133,6 +135,17 @@ def run_view(a: argparse.Namespace) -> int:
         platform=platform,
         compare=a.compare,
     )
+    if a.bench_drag is not None:
+        b = viewer_app.run_drag_bench(options, a.bench_drag)
+        ms = np.array(b.frame_ms)
+        small = sum(size != b.view_size for size in b.render_sizes)
+        print(
+            f"light drag, {len(ms)} frames: input to frame on screen median {np.median(ms):.1f} ms, "
+            f"95% {np.percentile(ms, 95):.1f} ms, max {ms.max():.1f} ms; {small} of them rendered at a reduced "
+            f"size (budget {viewer_app.DRAG_BUDGET_MS:.0f} ms); window {b.window_size[0]}x{b.window_size[1]}, "
+            f"view {b.view_size[0]}x{b.view_size[1]}; {b.gl_renderer}"
+        )
+        return 0
     if frames is None:
         viewer_app.run(options)
         return 0
@@ -314,6 +327,14 @@ COMMANDS = (
             ),
             arg("--with-panels", action="store_true", help="the screenshot includes the panels"),
             arg("--fps", action="store_true", help="print the frame rate of the scripted frames"),
+            arg(
+                "--bench-drag",
+                type=int,
+                default=None,
+                metavar="FRAMES",
+                help="drag a light across the view in FRAMES frames and print how long each input took to reach "
+                "the screen (a benchmark; the window closes when it is done)",
+            ),
         ),
         run_view,
     ),
