@@ -444,6 +444,47 @@ def test_shift_drag_through_glfw_and_imgui(app):
     np.testing.assert_allclose(app.state.lights[0].direction, (0.0, 0.6, 0.8), atol=0.01)
 
 
+def test_typed_path_goes_to_the_field_never_to_hotkeys_even_in_one_burst(app):
+    """Issue 18, defect 1: with the machine busy, a click on the Open field and the keys after it
+    arrive between two frames; the keys ran as hotkeys (teapot, IC 1, ...) or were lost. Here the
+    click, Ctrl+A and a path full of hotkey letters are queued at once, as a slow frame sees them;
+    every character lands in the field, in order, and no hotkey fires."""
+    import glfw
+    from imgui_bundle import imgui
+
+    s = app.state
+    app.step(dt=0.0)
+    x0, y0, x1, y1 = s.widgets["model_path"]
+    s.model_path_input = "old/path.exr"
+    io = imgui.get_io()
+    before = (s.geometry, s.mode, s.ic_view, s.show_panels, s.component, len(s.lights))
+    glfw.set_cursor_pos(app.window, (x0 + x1) / 2, (y0 + y1) / 2)
+    app.step(dt=0.0)  # the pointer is over the field
+    typed = "g1ic/teapot/a4.exr"  # G: geometry, 1: CBM, I: IC view, C: component, A: add light, 4: diff
+    io.add_mouse_button_event(0, True)
+    io.add_mouse_button_event(0, False)
+    io.add_key_event(imgui.Key.mod_ctrl, True)
+    io.add_key_event(imgui.Key.a, True)
+    io.add_key_event(imgui.Key.a, False)
+    io.add_key_event(imgui.Key.mod_ctrl, False)
+    for ch in typed:
+        io.add_input_character(ord(ch))
+    for _ in range(60):  # imgui hands queued events to the frames one at a time where they conflict
+        app.step(dt=0.0)
+        if s.model_path_input == typed:
+            break
+    assert s.model_path_input == typed  # Ctrl+A selected the old path; the new one replaced it
+    assert (s.geometry, s.mode, s.ic_view, s.show_panels, s.component, len(s.lights)) == before
+    io.add_key_event(imgui.Key.escape, True)
+    io.add_key_event(imgui.Key.escape, False)
+    glfw.set_cursor_pos(app.window, view_rect(app).centre[0], view_rect(app).centre[1])
+    io.add_mouse_button_event(0, True)
+    io.add_mouse_button_event(0, False)
+    for _ in range(3):
+        app.step(dt=0.0)
+    s.model_path_input = ""
+
+
 def test_components_and_meshes_render(app):
     s = app.state
     run_frames(app, [InputFrame(actions=(Action.NEXT_COMPONENT,))])

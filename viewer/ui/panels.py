@@ -225,6 +225,8 @@ def _path_opener(
     imgui.set_next_item_width(width)
     entered, value = imgui.input_text(f"##{kind}_path", getattr(state, attr), imgui.InputTextFlags_.enter_returns_true)
     setattr(state, attr, value)
+    lo, hi = imgui.get_item_rect_min(), imgui.get_item_rect_max()
+    state.widgets[f"{kind}_path"] = (lo.x, lo.y, hi.x, hi.y)  # where it is: scripted sessions click it
     imgui.set_item_tooltip(tooltip)
     imgui.same_line()
     if imgui.button(button) or entered:

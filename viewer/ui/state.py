@@ -301,6 +301,7 @@ class ViewerState:
     dialog_kind: str = ""
     recent: list[Path] = field(default_factory=list)  # recently opened model files, newest first
     fit_offer: Path | None = None  # a capture opened as a model: the status bar offers to fit it
+    widgets: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)  # name -> screen rect
     fitting: FitJob | None = None  # a background fit (FitCapture) in progress
     time: float = 0.0
 
