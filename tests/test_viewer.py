@@ -485,6 +485,21 @@ def test_typed_path_goes_to_the_field_never_to_hotkeys_even_in_one_burst(app):
     s.model_path_input = ""
 
 
+def test_the_panels_labels_fit_beside_their_widgets(app):
+    """Issue 18, defect 8: labels were cut ("independent co..."): imgui gave widgets 65% of the
+    panel and the labels what was left. Widgets now leave the widest label its room."""
+    from imgui_bundle import imgui
+
+    from cbm.viewer.ui import panels
+
+    app.step(dt=0.0)
+    room = panels.label_room()  # the widgets leave this much: every label fits, whatever the width
+    assert all(imgui.calc_text_size(label).x < room for label in panels.LABELS)
+    assert room < 0.5 * st.SIDEBAR_LIMITS[0]  # and the widgets keep most of even the narrowest panel
+    x0, y0, x1, y1 = app.state.widgets["model_path"]
+    assert x1 <= app.state.sidebar_width  # inside the panel
+
+
 def test_components_and_meshes_render(app):
     s = app.state
     run_frames(app, [InputFrame(actions=(Action.NEXT_COMPONENT,))])

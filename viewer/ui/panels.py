@@ -88,6 +88,7 @@ def sidebar(state: ViewerState) -> None:
     )
     with imgui_ctx.begin("cbm view##sidebar", None, flags) as window:
         state.sidebar_width = float(imgui.get_window_width())
+        imgui.push_item_width(-label_room())  # widgets leave their labels the room they need
         if window:
             imgui.text("cbm view")
             imgui.same_line()
@@ -98,6 +99,17 @@ def sidebar(state: ViewerState) -> None:
             geometry_panel(state)
             screenshot_panel(state)
             stats_panel(state)
+        imgui.pop_item_width()
+
+
+#: the labels shown beside widgets in the panels: the widest sets the label column
+LABELS = ("component (C)", "IC view (I)", "exposure", "rendering", "divider", "diff range", "left", "right")
+LABELS += ("azimuth", "elevation", "x (right)", "y (up)", "intensity", "colour", "zoom", "distance")
+
+
+def label_room() -> float:
+    """Pixels the widest label needs beside its widget (with imgui's spacing before it)."""
+    return max(imgui.calc_text_size(label).x for label in LABELS) + 2.0 * imgui.get_style().item_inner_spacing.x
 
 
 def status_bar(state: ViewerState) -> None:
