@@ -500,6 +500,80 @@ def test_the_panels_labels_fit_beside_their_widgets(app):
     assert x1 <= app.state.sidebar_width  # inside the panel
 
 
+def test_a_scripted_session_loses_and_misroutes_no_input(app, tmp_path):
+    """Issue 18: one session through the real input path (glfw's window and cursor, imgui's event
+    queue, several events per frame as a busy machine delivers them): resize, type a path and open
+    it with Enter, keys, a Shift+drag, resize back. Every step does what it should, nothing else."""
+    import shutil
+
+    import glfw
+    from imgui_bundle import imgui
+
+    io, s = imgui.get_io(), app.state
+
+    def frames(n: int = 4) -> None:
+        for _ in range(n):
+            app.step(dt=0.0)
+
+    def press(*keys) -> None:
+        for k in keys:
+            io.add_key_event(k, True)
+            io.add_key_event(k, False)
+        frames(2 * len(keys) + 2)
+
+    def click(x: float, y: float) -> None:
+        glfw.set_cursor_pos(app.window, x, y)
+        frames(1)
+        io.add_mouse_button_event(0, True)
+        io.add_mouse_button_event(0, False)
+        frames(2)
+
+    with viewer_app.sample_model_file() as sample:
+        other = tmp_path / "other.exr"
+        shutil.copy(sample, other)
+    try:
+        glfw.set_window_size(app.window, 640, 400)  # 1. a smaller window
+        frames()
+        assert s.window_size == (640, 400) and app.render_view().shape[1] == 640 - round(s.view_rect.x)
+        x0, y0, x1, y1 = s.widgets["model_path"]  # 2. a typed path, opened with Enter
+        click((x0 + x1) / 2, (y0 + y1) / 2)
+        for ch in str(other):
+            io.add_input_character(ord(ch))
+        io.add_key_event(imgui.Key.enter, True)
+        io.add_key_event(imgui.Key.enter, False)
+        for _ in range(len(str(other)) + 20):
+            app.step(dt=0.0)
+            if s.model_name == "other.exr":
+                break
+        assert s.model_name == "other.exr" and s.geometry is Geometry.PLANE and s.mode is Mode.CBM
+        click(*view_rect(app).centre)  # 3. back to the view: keys are hotkeys again
+        press(imgui.Key._3, imgui.Key.i)
+        assert s.mode is Mode.SPLIT and s.ic_view == 1
+        press(imgui.Key.i, imgui.Key.i, imgui.Key.i, imgui.Key._1)
+        assert s.mode is Mode.CBM and s.ic_view == 0
+        cx, cy = view_rect(app).centre  # 4. Shift+drag the light to the top of the view
+        r = view_rect(app).radius
+        io.add_key_event(imgui.Key.mod_shift, True)
+        glfw.set_cursor_pos(app.window, cx, cy)
+        frames(1)
+        io.add_mouse_button_event(0, True)
+        frames(1)
+        for k in range(1, 4):
+            glfw.set_cursor_pos(app.window, cx, cy - 0.2 * k * r)
+            frames(1)
+        io.add_mouse_button_event(0, False)
+        io.add_key_event(imgui.Key.mod_shift, False)
+        frames(2)
+        np.testing.assert_allclose(s.lights[0].direction, (0.0, 0.6, 0.8), atol=0.01)
+    finally:
+        glfw.set_window_size(app.window, *WINDOW)  # 5. and back
+        frames()
+        s.model_path_input = ""
+    assert s.window_size == WINDOW
+    with viewer_app.sample_model_file() as sample:
+        assert app.open_model(sample)
+
+
 def test_components_and_meshes_render(app):
     s = app.state
     run_frames(app, [InputFrame(actions=(Action.NEXT_COMPONENT,))])
