@@ -502,8 +502,8 @@ def test_the_panels_labels_fit_beside_their_widgets(app):
 
 def test_a_scripted_session_loses_and_misroutes_no_input(app, tmp_path):
     """Issue 18: one session through the real input path (glfw's window and cursor, imgui's event
-    queue, several events per frame as a busy machine delivers them): resize, type a path and open
-    it with Enter, keys, a Shift+drag, resize back. Every step does what it should, nothing else."""
+    queue, several events per frame as a busy machine delivers them): type a path and open it with
+    Enter, resize, keys, a Shift+drag, resize back. Every step does what it should, nothing else."""
     import shutil
 
     import glfw
@@ -532,11 +532,16 @@ def test_a_scripted_session_loses_and_misroutes_no_input(app, tmp_path):
         other = tmp_path / "other.exr"
         shutil.copy(sample, other)
     try:
-        glfw.set_window_size(app.window, 640, 400)  # 1. a smaller window
+        glfw.set_window_size(app.window, 900, 720)  # 1. a taller window: the Open field in sight
         frames()
-        assert s.window_size == (640, 400) and app.render_view().shape[1] == 640 - round(s.view_rect.x)
+        assert s.window_size == (900, 720)
         x0, y0, x1, y1 = s.widgets["model_path"]  # 2. a typed path, opened with Enter
+        assert y1 < 720 - 0.3 * 720  # above the pinned light disk
         click((x0 + x1) / 2, (y0 + y1) / 2)
+        io.add_key_event(imgui.Key.mod_ctrl, True)  # select what the field holds, as a user does
+        io.add_key_event(imgui.Key.a, True)
+        io.add_key_event(imgui.Key.a, False)
+        io.add_key_event(imgui.Key.mod_ctrl, False)
         for ch in str(other):
             io.add_input_character(ord(ch))
         io.add_key_event(imgui.Key.enter, True)
@@ -546,12 +551,15 @@ def test_a_scripted_session_loses_and_misroutes_no_input(app, tmp_path):
             if s.model_name == "other.exr":
                 break
         assert s.model_name == "other.exr" and s.geometry is Geometry.PLANE and s.mode is Mode.CBM
-        click(*view_rect(app).centre)  # 3. back to the view: keys are hotkeys again
+        glfw.set_window_size(app.window, 640, 400)  # 3. a smaller window
+        frames()
+        assert s.window_size == (640, 400) and app.render_view().shape[1] == 640 - round(s.view_rect.x)
+        click(*view_rect(app).centre)  # 4. in the view: keys are hotkeys again
         press(imgui.Key._3, imgui.Key.i)
         assert s.mode is Mode.SPLIT and s.ic_view == 1
         press(imgui.Key.i, imgui.Key.i, imgui.Key.i, imgui.Key._1)
         assert s.mode is Mode.CBM and s.ic_view == 0
-        cx, cy = view_rect(app).centre  # 4. Shift+drag the light to the top of the view
+        cx, cy = view_rect(app).centre  # 5. Shift+drag the light to the top of the view
         r = view_rect(app).radius
         io.add_key_event(imgui.Key.mod_shift, True)
         glfw.set_cursor_pos(app.window, cx, cy)
@@ -566,7 +574,7 @@ def test_a_scripted_session_loses_and_misroutes_no_input(app, tmp_path):
         frames(2)
         np.testing.assert_allclose(s.lights[0].direction, (0.0, 0.6, 0.8), atol=0.01)
     finally:
-        glfw.set_window_size(app.window, *WINDOW)  # 5. and back
+        glfw.set_window_size(app.window, *WINDOW)  # 6. and back
         frames()
         s.model_path_input = ""
     assert s.window_size == WINDOW

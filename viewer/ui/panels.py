@@ -93,13 +93,39 @@ def sidebar(state: ViewerState) -> None:
             imgui.text("cbm view")
             imgui.same_line()
             imgui.text_disabled("H: help   Tab: hide panels")
-            model_panel(state)
-            view_panel(state)
-            lights_panel(state)
-            geometry_panel(state)
-            screenshot_panel(state)
-            stats_panel(state)
+            if not disk_pinned(state):  # a short window: the disk scrolls with the Lights panel
+                _panels(state)
+            else:  # the panels scroll; the light disk stays pinned under them
+                pad = pinned_pad_size(state, imgui.get_content_region_avail().x)
+                footer = pad + 2.0 * imgui.get_text_line_height_with_spacing() + imgui.get_style().item_spacing.y
+                with imgui_ctx.begin_child("##panels", ImVec2(0.0, -footer)):
+                    _panels(state)
+                imgui.separator_text(f"light {state.selected + 1}" if state.selected_light is not None else "lights")
+                direction_pad(state, pad)
         imgui.pop_item_width()
+
+
+def _panels(state: ViewerState) -> None:
+    model_panel(state)
+    view_panel(state)
+    lights_panel(state)
+    geometry_panel(state)
+    screenshot_panel(state)
+    stats_panel(state)
+
+
+#: windows at least this tall keep the light disk pinned under the scrolling panels
+PIN_DISK_MIN_HEIGHT = 600.0
+
+
+def disk_pinned(state: ViewerState) -> bool:
+    return state.window_size[1] >= PIN_DISK_MIN_HEIGHT
+
+
+def pinned_pad_size(state: ViewerState, width: float) -> float:
+    """The pinned light disk: the panel's width, at most 280 px, and at most 30% of the window's
+    height so that the panels above keep room to scroll."""
+    return max(min(width, 280.0, 0.3 * state.window_size[1]), 80.0)
 
 
 #: the labels shown beside widgets in the panels: the widest sets the label column
@@ -362,8 +388,11 @@ def lights_panel(state: ViewerState) -> None:
     light = state.selected_light
     if light is None:
         return
-    imgui.separator_text(f"light {state.selected + 1}")
-    direction_pad(state, min(imgui.get_content_region_avail().x, 280.0))
+    if disk_pinned(state):
+        imgui.separator_text(f"light {state.selected + 1} (its disk is pinned below)")
+    else:
+        imgui.separator_text(f"light {state.selected + 1}")
+        direction_pad(state, min(imgui.get_content_region_avail().x, 280.0))
     az, el = st.view_angles(state, light)  # in the pad's frame: the view's
     moved_az, az = _number("azimuth", az, 0.0, 360.0, "%.1f deg")
     moved_el, el = _number("elevation", el, -90.0, 90.0, "%.1f deg")
