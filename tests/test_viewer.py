@@ -745,6 +745,33 @@ def test_a_file_dropped_on_the_window_is_opened(app, tmp_path):
     assert s.requests == [st.OpenMesh(Path("/data/bust.OBJ"))]
 
 
+def test_a_folder_of_photos_is_fitted_with_the_lights_of_its_spheres(app, tmp_path):
+    """Issue 18 (and 17): a folder holding only photos, a chrome and a black sphere in them, is
+    offered to be fitted; its lights come from the spheres."""
+    import json
+    import time as _time
+
+    from cbm.fitting.simulate import SimOptions, simulate
+    from cbm.fitting.spheres.geometry import angle_deg
+
+    opts = SimOptions(surface="cloth", size=256, n_lights=16, n_heldout=0, n_patterns=0, elevation=(20.0, 80.0))
+    simulate(tmp_path / "sim", dataclasses.replace(opts, spheres=True), progress=False)
+    photos = tmp_path / "sim" / "full"
+    app.state.requests.append(st.OpenModel(photos))
+    app.step(dt=0.0)
+    assert app.state.fit_offer == photos and "lights from the spheres" in app.state.message.text
+    app.state.requests.append(st.FitCapture(photos))
+    t0 = _time.monotonic()
+    while app.state.model_name != "full.exr" and _time.monotonic() - t0 < 120:
+        app.step(dt=0.0)
+    assert app.state.model_name == "full.exr", app.state.message
+    truth = np.array(json.loads((tmp_path / "sim" / "sim.json").read_text())["lights"])
+    got = np.array(app.state.model.meta["lights"])
+    assert len(got) == len(truth) and float(angle_deg(got / np.linalg.norm(got, axis=1)[:, None], truth).max()) < 2.0
+    with viewer_app.sample_model_file() as sample:
+        assert app.open_model(sample)
+
+
 def test_opened_files_are_remembered_newest_first(app, tmp_path):
     """Issue 18, file handling: recent files, kept across sessions (under $XDG_CONFIG_HOME, the
     test run's own folder here), offered in the Model panel."""

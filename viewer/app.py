@@ -325,9 +325,10 @@ class App:
         """Open a model file; on any problem keep the current model and show why. A capture (.lp,
         capture.json, its folder) is offered to be fitted (:meth:`fit_capture`)."""
         state = self.state
-        if is_capture(path):
+        if is_capture(path) or _photo_folder(Path(path)):
             state.fit_offer = Path(path)
-            state.error(f"{path} is a capture, not a model: fit it to {st.fitted_model_path(Path(path)).name}?")
+            what = "a capture" if is_capture(path) else "a folder of photos (lights from the spheres in them)"
+            state.error(f"{path} is {what}, not a model: fit it to {st.fitted_model_path(Path(path)).name}?")
             return False
         try:
             model = load_any_model(path)
@@ -375,7 +376,16 @@ class App:
 
             try:
                 with listen(report):
-                    model, _ = fit_capture(load_capture(job.capture, progress=False), FitOptions(progress=False))
+                    if _photo_folder(job.capture):  # photos only: their lights from the spheres in them
+                        from cbm.fitting.io.capture import load_spec, photo_files
+                        from cbm.fitting.spheres.lights import find_lights
+
+                        job.stage = "finding lights"
+                        found = find_lights(photo_files(job.capture), progress=False)
+                        capture = load_spec(found.capture_spec(job.capture), progress=False)
+                    else:
+                        capture = load_capture(job.capture, progress=False)
+                    model, _ = fit_capture(capture, FitOptions(progress=False))
                     job.stage, job.fraction = "writing", 1.0
                     write_model(job.out, model)
             except (CbmError, OSError, MemoryError) as exc:
@@ -702,6 +712,19 @@ class ScriptResult:
     gl_renderer: str
     screenshot: Path | None
     mode: str  # the view mode shown (the default resolves per model)
+
+
+def _photo_folder(path: Path) -> bool:
+    """A folder of photos and nothing that makes it a capture or a model (no .lp, capture.json or
+    info.json): fitted with its lights from the spheres in the photos."""
+    from cbm.fitting.io.capture import photo_files
+
+    if not path.is_dir() or is_capture(path) or (path / "info.json").is_file():
+        return False
+    try:
+        return bool(photo_files(path))
+    except CbmError:
+        return False
 
 
 #: a drag's frames render at a reduced size when a full render takes longer than this (ms)
