@@ -477,7 +477,8 @@ def test_typed_path_goes_to_the_field_never_to_hotkeys_even_in_one_burst(app):
     assert (s.geometry, s.mode, s.ic_view, s.show_panels, s.component, len(s.lights)) == before
     io.add_key_event(imgui.Key.escape, True)
     io.add_key_event(imgui.Key.escape, False)
-    glfw.set_cursor_pos(app.window, view_rect(app).centre[0], view_rect(app).centre[1])
+    corner = view_rect(app)  # unfocus the field by a click in the view, off its centre (where other
+    glfw.set_cursor_pos(app.window, corner.x + 20.0, corner.y + 20.0)  # tests press: no double-click)
     io.add_mouse_button_event(0, True)
     io.add_mouse_button_event(0, False)
     for _ in range(3):
@@ -554,7 +555,10 @@ def test_a_scripted_session_loses_and_misroutes_no_input(app, tmp_path):
         glfw.set_window_size(app.window, 640, 400)  # 3. a smaller window
         frames()
         assert s.window_size == (640, 400) and app.render_view().shape[1] == 640 - round(s.view_rect.x)
-        click(*view_rect(app).centre)  # 4. in the view: keys are hotkeys again
+        # 4. a click in the view (away from where the drag starts, or the drag's press would make it
+        # a double-click, which resets the camera instead): keys are hotkeys again
+        vx, vy = view_rect(app).centre
+        click(vx + 0.3 * view_rect(app).radius, vy + 0.3 * view_rect(app).radius)
         press(imgui.Key._3, imgui.Key.i)
         assert s.mode is Mode.SPLIT and s.ic_view == 1
         press(imgui.Key.i, imgui.Key.i, imgui.Key.i, imgui.Key._1)
