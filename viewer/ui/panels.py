@@ -369,7 +369,9 @@ def lights_panel(state: ViewerState) -> None:
     imgui.same_line()
     if imgui.button("Reset##lights"):
         st.reset_lights(state)
-    imgui.same_line()
+    pause = imgui.get_frame_height() + imgui.calc_text_size("pause").x + 2.0 * imgui.get_style().item_spacing.x
+    if imgui.get_content_region_avail().x - imgui.get_item_rect_max().x + imgui.get_cursor_screen_pos().x > pause:
+        imgui.same_line()  # on the buttons' line where it fits, under them in a narrow panel
     _, state.paused = imgui.checkbox("pause", state.paused)
     for i, light in enumerate(state.lights):
         with imgui_ctx.push_id(i):
