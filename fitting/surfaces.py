@@ -11,8 +11,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import scipy.fft
-from scipy.spatial import cKDTree
 
 from cbm.fitting.colour import FLOAT
 from cbm.fitting.errors import CbmError
@@ -50,6 +48,8 @@ def _blurred_noise(rng: np.random.Generator, size: int, sigma: float | tuple[flo
 
     ``sigma`` in pixels, one value or (along y, along x) for streaks.
     """
+    import scipy.fft  # here, not at import: every cbm command imports this module for SURFACES (0.5 s)
+
     sy, sx = (sigma, sigma) if np.isscalar(sigma) else sigma
     white = rng.standard_normal((size, size)).astype(FLOAT)
     fy = scipy.fft.fftfreq(size).astype(FLOAT)[:, None]
@@ -70,6 +70,8 @@ def _cells(rng: np.random.Generator, size: int, spacing: float, k: int = 2) -> t
 
     Returns the distances to the ``k`` nearest sites (size, size, k) and their indices (size, size, k).
     """
+    from scipy.spatial import cKDTree
+
     n_sites = max(int(size * size / spacing**2), k)
     sites = rng.uniform(0.0, size, (n_sites, 2))
     r, c = pixel_grid((size, size))
@@ -214,6 +216,8 @@ def _granite(rng: np.random.Generator, size: int) -> Surface:
 
 def _sand(rng: np.random.Generator, size: int) -> Surface:
     """A bed of overlapping spherical grains of mixed colour: many small sharp shadows, little gloss."""
+    from scipy.spatial import cKDTree
+
     n_grains = int(size * size / 9.0)
     centres = rng.uniform(0.0, size, (n_grains, 2))
     radius = rng.uniform(2.0, 4.5, n_grains)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from cbm.cli.command import CAPTURE, COMPONENTS_DIR, IMAGE, JSON, SCALE, Command, UsageError, arg, out, require_suffix
-from cbm.fitting.text.binarize import METHODS
+from cbm.fitting.text.methods import METHODS
 
 
 def grey_png(c: np.ndarray) -> np.ndarray:

@@ -35,17 +35,8 @@ from scipy import ndimage
 from cbm.fitting.errors import CbmError
 from cbm.fitting.text import ica, threshold
 from cbm.fitting.text.linear import LinearModel
+from cbm.fitting.text.methods import BASELINES, METHODS, SEPARATING  # noqa: F401  (binarize.METHODS ...)
 from cbm.fitting.text.threshold import Polarity
-
-#: ``ica`` (the default): the candidates of ``ica-thesis`` and plain thresholds of seven colour
-#: channels, the one the picker trained on real photos expects best (:mod:`cbm.fitting.text.picker`);
-#: ``ica-thesis``: FastICA components (thesis Algorithm 2) and the classifier trained on generated
-#: words, as above; ``bss``: that pipeline on second-order SVD separation (the thesis's alternative,
-#: :func:`cbm.fitting.text.ica.svd_bss`); then the baselines
-METHODS = ("ica", "ica-thesis", "bss", "otsu", "niblack", "sauvola", "kittler")
-BASELINES = METHODS[3:]
-#: the methods that separate independent components (``--components`` writes them)
-SEPARATING = METHODS[:3]
 
 FEATURES = (
     "mean_aspect",
