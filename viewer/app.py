@@ -50,6 +50,7 @@ from cbm.viewer.choices import Platform
 from cbm.viewer.component_overlay import IC_INTERVAL, ComponentOverlay
 from cbm.viewer.frame_spec import Output
 from cbm.viewer.gl import context as glcontext
+from cbm.viewer.gl.painter import TexturePainter
 from cbm.viewer.meshes import Mesh, load_mesh, plane, sphere, teapot
 from cbm.viewer.renderer import Renderer
 from cbm.viewer.ui import panels
@@ -162,8 +163,9 @@ class App:
             self._window = self._open_window()
             self.ctx = self._detect_context()
             self.renderer = Renderer(self.ctx)
-            self.components = ComponentOverlay(self.ctx, 0.0 if options.sync_frames else IC_INTERVAL)
-            self.view_cache = ViewCache(self.ctx)
+            self.painter = TexturePainter(self.ctx)  # one program for both pictures kept below
+            self.components = ComponentOverlay(self.painter, 0.0 if options.sync_frames else IC_INTERVAL)
+            self.view_cache = ViewCache(self.painter)
             self._start_imgui()
             self.state = self._initial_state()
         except BaseException:
@@ -680,8 +682,11 @@ class App:
             self.components.release()
             self.components = None
         if getattr(self, "view_cache", None) is not None:
-            self.view_cache.close()
+            self.view_cache.release()
             self.view_cache = None
+        if getattr(self, "painter", None) is not None:
+            self.painter.release()
+            self.painter = None
         if getattr(self, "ctx", None) is not None:
             self.ctx.release()
             self.ctx = None

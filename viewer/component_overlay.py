@@ -9,7 +9,7 @@ from collections.abc import Callable
 import moderngl
 import numpy as np
 
-from cbm.viewer.gl.shaders import ShaderLoader, build_program
+from cbm.viewer.gl.painter import TexturePainter
 
 #: seconds between two separations of the IC view while the view keeps changing (dragged or
 #: animated lights): the picture lags a little instead of the UI stalling on every frame
@@ -27,18 +27,10 @@ class ComponentOverlay:
     use); choosing another component or resizing is shown at once.
     """
 
-    #: the shaders (shipped ``shaders`` package): one triangle over the viewport, the grey texture
-    VERTEX_SHADER = "screen.vert"
-    FRAGMENT_SHADER = "overlay.frag"
-
-    def __init__(self, ctx: moderngl.Context, interval: float = IC_INTERVAL) -> None:
-        self.ctx = ctx
+    def __init__(self, painter: TexturePainter, interval: float = IC_INTERVAL) -> None:
+        self.ctx = painter.ctx
+        self.painter = painter
         self.interval = interval
-        loader = ShaderLoader()
-        self.program = build_program(
-            ctx, loader.load(self.VERTEX_SHADER), loader.load(self.FRAGMENT_SHADER), self.FRAGMENT_SHADER
-        )
-        self.vao = ctx.vertex_array(self.program.gl, [])  # screen.vert needs no vertex buffers
         self.texture: moderngl.Texture | None = None
         self.key: tuple | None = None
         self.grey: np.ndarray | None = None  # (H, W) float32 0..1, row 0 at the top: what is shown
@@ -76,19 +68,10 @@ class ComponentOverlay:
         self.texture.write(np.ascontiguousarray(grey[::-1]).tobytes())  # GL rows go bottom up
 
     def draw(self, target: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int]) -> None:
-        if self.texture is None:
-            return
-        target.use()
-        target.viewport = (*origin, *size)
-        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
-        self.texture.use(0)
-        self.program["u_image"] = 0
-        self.program["u_origin"] = (int(origin[0]), int(origin[1]))
-        self.program["u_size"] = (int(size[0]), int(size[1]))
-        self.vao.render(moderngl.TRIANGLES, vertices=3)
+        if self.texture is not None:
+            self.painter.draw(self.texture, target, origin, size)
 
     def release(self) -> None:
-        for obj in (self.texture, self.vao, self.program):
-            if obj is not None:
-                obj.release()
+        if self.texture is not None:
+            self.texture.release()
         self.texture = None

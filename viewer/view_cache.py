@@ -12,20 +12,13 @@ from __future__ import annotations
 
 import moderngl
 
-from cbm.viewer.gl.shaders import ShaderLoader, build_program
+from cbm.viewer.gl.painter import TexturePainter
 
 
 class ViewCache:
-    VERTEX_SHADER = "screen.vert"
-    FRAGMENT_SHADER = "overlay.frag"
-
-    def __init__(self, ctx: moderngl.Context) -> None:
-        self.ctx = ctx
-        loader = ShaderLoader()
-        self.program = build_program(
-            ctx, loader.load(self.VERTEX_SHADER), loader.load(self.FRAGMENT_SHADER), self.FRAGMENT_SHADER
-        )
-        self.vao = ctx.vertex_array(self.program.gl, [])  # screen.vert needs no vertex buffers
+    def __init__(self, painter: TexturePainter) -> None:
+        self.ctx = painter.ctx
+        self.painter = painter
         self.texture: moderngl.Texture | None = None
         self.fbo: moderngl.Framebuffer | None = None
         self.key: tuple | None = None
@@ -35,7 +28,7 @@ class ViewCache:
         ``scale`` < 1 renders fewer pixels (drawn stretched over the view: a drag's quick frames)."""
         size = (max(1, round(size[0] * scale)), max(1, round(size[1] * scale)))
         key = (key, size)
-        if key == self.key and self.texture is not None and self.texture.size == size:
+        if key == self.key:  # (release() forgets the key with the texture)
             return None
         if self.texture is None or self.texture.size != size:
             self.release()
@@ -55,25 +48,13 @@ class ViewCache:
         return None if self.texture is None else self.texture.size
 
     def draw(self, target: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int]) -> None:
-        target.use()
-        target.viewport = (*origin, *size)
-        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
-        self.texture.use(0)
-        self.program["u_image"] = 0
-        self.program["u_origin"] = (int(origin[0]), int(origin[1]))
-        self.program["u_size"] = (int(size[0]), int(size[1]))
-        self.vao.render(moderngl.TRIANGLES, vertices=3)
+        self.painter.draw(self.texture, target, origin, size)
 
     def release(self) -> None:
-        """Free the texture and framebuffer (drawing again makes new ones); ``close`` frees the rest."""
+        """Free the texture and framebuffer (drawing again makes new ones)."""
         depth = self.fbo.depth_attachment if self.fbo is not None else None
         for obj in (self.fbo, depth, self.texture):
             if obj is not None:
                 obj.release()
         self.fbo = self.texture = None
         self.key = None
-
-    def close(self) -> None:
-        self.release()
-        self.vao.release()
-        self.program.release()
