@@ -36,6 +36,20 @@ class Light:
         return np.asarray(self.colour, dtype=np.float32) * np.float32(self.intensity)
 
 
+def azimuth_elevation(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Azimuth (degrees from +x, counter-clockwise, 0-360) and elevation (degrees above the plane) of
+    unit directions (..., 3)."""
+    d = np.asarray(d, np.float64)
+    az = np.degrees(np.arctan2(d[..., 1], d[..., 0])) % 360.0
+    return az, np.degrees(np.arcsin(np.clip(d[..., 2], -1.0, 1.0)))
+
+
+def direction_of(azimuth: float, elevation: float) -> np.ndarray:
+    """(3,) unit direction of (azimuth, elevation) degrees: the inverse of :func:`azimuth_elevation`."""
+    az, el = math.radians(azimuth), math.radians(elevation)
+    return np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+
+
 def make_light(direction, intensity: float = 1.0, colour=(1.0, 1.0, 1.0)) -> Light:
     """Build a light, normalising ``direction``; raises CbmError for a zero or non-finite vector."""
     d = np.asarray(direction, dtype=np.float64)

@@ -19,7 +19,8 @@ import numpy as np
 
 from cbm.cli.lights import SPHERE_OPTIONS, find_capture_lights
 from cbm.fitting.errors import CbmError
-from cbm.fitting.spheres.geometry import angle_deg, azimuth_elevation
+from cbm.fitting.lights import azimuth_elevation
+from cbm.fitting.spheres.geometry import angle_deg
 
 
 def reference_lights(path: Path) -> dict[str, np.ndarray]:

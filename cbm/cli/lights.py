@@ -89,7 +89,7 @@ def find_capture_lights(folder: Path, a: argparse.Namespace, progress: bool | No
 
 def report_lights(result) -> None:
     """One line per photo, then the photos without a direction by name."""
-    from cbm.fitting.spheres.geometry import azimuth_elevation
+    from cbm.fitting.lights import azimuth_elevation
 
     for i, p in enumerate(result.photos):
         if p.direction is None:

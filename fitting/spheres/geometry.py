@@ -117,13 +117,6 @@ def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
-def azimuth_elevation(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Azimuth (degrees from +x, counter-clockwise, 0-360) and elevation (degrees above the plane)."""
-    d = np.asarray(d, np.float64)
-    az = np.degrees(np.arctan2(d[..., 1], d[..., 0])) % 360.0
-    return az, np.degrees(np.arcsin(np.clip(d[..., 2], -1.0, 1.0)))
-
-
 @dataclass(frozen=True)
 class NearLight:
     """A light's position from the rays of two or more spheres' highlights (image-plane pixels, z

@@ -14,8 +14,8 @@ import numpy as np
 
 from cbm.fitting.io.atomic import atomic_output
 from cbm.fitting.io.images import read_image
+from cbm.fitting.lights import azimuth_elevation
 from cbm.fitting.spheres.detect import crop_box
-from cbm.fitting.spheres.geometry import azimuth_elevation
 from cbm.fitting.spheres.lights import SphereLights, grey_display
 
 TILE = 128

@@ -29,7 +29,7 @@ import numpy as np
 
 from cbm.fitting.enhance import Enhance, EnhanceParams
 from cbm.fitting.io.modelfile import Model
-from cbm.fitting.lights import MAX_LIGHTS, make_light
+from cbm.fitting.lights import MAX_LIGHTS, azimuth_elevation, direction_of, make_light
 from cbm.fitting.models.views import DEFAULT_PAIR, Component, Mode
 from cbm.viewer.camera import OrbitCamera, PlaneCamera
 from cbm.viewer.choices import Filter
@@ -194,6 +194,15 @@ class ViewRect:
         return self.x + round(split * self.w)
 
 
+def angles(d, azimuth_at_pole: float) -> tuple[float, float]:
+    """(azimuth, elevation) degrees of a non-zero 3-vector (:func:`azimuth_elevation`); straight up or
+    down, where no azimuth is defined, ``azimuth_at_pole`` (the light keeps the one it had)."""
+    d = np.asarray(d, np.float64)
+    d = d / np.linalg.norm(d)
+    az, el = azimuth_elevation(d)
+    return (float(az) if math.hypot(d[0], d[1]) > 1e-9 else azimuth_at_pole), float(el)
+
+
 @dataclass
 class LightState:
     """One light as the panels edit it.
@@ -216,16 +225,11 @@ class LightState:
     @property
     def direction(self) -> np.ndarray:
         """(3,) unit vector toward the light."""
-        az, el = math.radians(self.azimuth), math.radians(self.elevation)
-        return np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+        return direction_of(self.azimuth, self.elevation)
 
     def set_direction(self, d) -> None:
         """Point the light along ``d`` (any non-zero 3-vector)."""
-        d = np.asarray(d, np.float64)
-        d = d / np.linalg.norm(d)
-        self.elevation = math.degrees(math.asin(float(np.clip(d[2], -1.0, 1.0))))
-        if math.hypot(d[0], d[1]) > 1e-9:  # straight up keeps its azimuth
-            self.azimuth = math.degrees(math.atan2(d[1], d[0])) % 360.0
+        self.azimuth, self.elevation = angles(d, self.azimuth)
 
     def scene_light(self) -> SceneLight:
         """The light the renderer takes."""
@@ -637,16 +641,12 @@ def set_view_direction(state: ViewerState, light: LightState, v: np.ndarray) -> 
 
 def view_angles(state: ViewerState, light: LightState) -> tuple[float, float]:
     """(azimuth, elevation) of a light in the view's frame, degrees, as the readout shows them."""
-    v = view_direction(state, light.direction)
-    el = math.degrees(math.asin(float(np.clip(v[2], -1.0, 1.0))))
-    az = math.degrees(math.atan2(v[1], v[0])) % 360.0 if math.hypot(v[0], v[1]) > 1e-9 else light.azimuth
-    return az, el
+    return angles(view_direction(state, light.direction), light.azimuth)
 
 
 def set_view_angles(state: ViewerState, light: LightState, azimuth: float, elevation: float) -> None:
     """Point ``light`` at (azimuth, elevation) degrees in the view's frame."""
-    az, el = math.radians(azimuth), math.radians(elevation)
-    set_view_direction(state, light, np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]))
+    set_view_direction(state, light, direction_of(azimuth, elevation))
 
 
 def set_view_xy(state: ViewerState, light: LightState, x: float, y: float) -> None:
