@@ -58,10 +58,10 @@ def grey_display(img: np.ndarray) -> np.ndarray:
     from cbm.fitting import colour
 
     if img.dtype.kind == "u":
-        v = img.astype(np.float32) / np.float32(np.iinfo(img.dtype).max)
+        v = colour.decode(img, "linear")  # stored / max: the display values, as Capture.tile gives them
     else:
         v = colour.encode(np.nan_to_num(img, nan=0.0, posinf=1.0, neginf=0.0))
-    return v.mean(axis=2)
+    return colour.grey(v)
 
 
 @dataclass
