@@ -37,7 +37,6 @@ class Highlight:
     y: float
     contrast: float
     rival: float
-    saturated: bool
     problem: str | None = None
 
     @property
@@ -96,7 +95,9 @@ def outline_from_points(text: str) -> Sphere:
     return s
 
 
-def _box(sphere: Sphere, shape: tuple[int, int], margin: float = 1.3) -> tuple[int, int, int, int]:
+def crop_box(sphere: Sphere, shape: tuple[int, int], margin: float = 1.3) -> tuple[int, int, int, int]:
+    """(y0, y1, x0, x1): the part of an image within ``margin`` radii (and 2 px) of a sphere's centre;
+    the default is what a sphere's detection reads."""
     h, w = shape
     m = margin * sphere.r + 2
     return (
@@ -107,14 +108,9 @@ def _box(sphere: Sphere, shape: tuple[int, int], margin: float = 1.3) -> tuple[i
     )
 
 
-def crop_box(sphere: Sphere, shape: tuple[int, int]) -> tuple[int, int, int, int]:
-    """(y0, y1, x0, x1): the part of an image a sphere's detection reads."""
-    return _box(sphere, shape)
-
-
 def visible_fraction(sphere: Sphere, shape: tuple[int, int]) -> float:
     """Share of the sphere's disc inside the image."""
-    y0, y1, x0, x1 = _box(sphere, shape, 1.0)
+    y0, y1, x0, x1 = crop_box(sphere, shape, 1.0)
     if y1 <= y0 or x1 <= x0:
         return 0.0
     yy, xx = np.mgrid[y0:y1, x0:x1]
@@ -137,16 +133,14 @@ def find_highlight(crop: np.ndarray, sphere: Sphere, origin: tuple[int, int], sh
     dist = np.hypot(xx + x0 - sphere.cx, yy + y0 - sphere.cy)
     inside = dist <= INNER * sphere.r
     if inside.sum() < 12:
-        return Highlight(float("nan"), float("nan"), 0.0, 0.0, False, "the sphere is outside the photo")
+        return Highlight(float("nan"), float("nan"), 0.0, 0.0, "the sphere is outside the photo")
     level = float(np.median(smooth[inside]))
     noise = 1.4826 * float(np.median(np.abs(crop - smooth)[inside]))  # pixel noise: JPEG, sensor, sparkle
     peak_idx = int(np.argmax(np.where(inside, smooth, -np.inf)))
     py, px = divmod(peak_idx, w)
     contrast = float(smooth[py, px]) - level
     if contrast < max(MIN_CONTRAST, MIN_CONTRAST_NOISE * noise):
-        return Highlight(
-            float("nan"), float("nan"), max(contrast, 0.0), 0.0, False, "no highlight on the sphere (in shadow?)"
-        )
+        return Highlight(float("nan"), float("nan"), max(contrast, 0.0), 0.0, "no highlight on the sphere (in shadow?)")
     # the spot: the part of the brightest point's neighbourhood above CORE of its height (a glow
     # beside a sharp highlight, the lit ground mirrored next to the light, stays out)
     thr = level + CORE * contrast
@@ -162,12 +156,11 @@ def find_highlight(crop: np.ndarray, sphere: Sphere, origin: tuple[int, int], sh
     n, labels = cv2.connectedComponents(merged, connectivity=8)
     others = [float(smooth[(labels == k) & above].max()) - level for k in range(1, n) if k != labels[py, px]]
     rival = max(others, default=0.0) / contrast
-    saturated = bool(crop[py, px] >= 0.995)
     # the brightest point at the edge of the searched disc, or at the photo's border: the highlight's
     # middle may lie beyond it
     edge = max(2.0, 0.03 * sphere.r)
     if dist[py, px] >= INNER * sphere.r - edge:
-        return Highlight(cx, cy, contrast, rival, saturated, "the highlight is cut off at the sphere's edge")
+        return Highlight(cx, cy, contrast, rival, "the highlight is cut off at the sphere's edge")
     by, bx = np.nonzero(blob)
     if (
         np.any(by + y0 == 0)
@@ -175,8 +168,8 @@ def find_highlight(crop: np.ndarray, sphere: Sphere, origin: tuple[int, int], sh
         or np.any(by + y0 == shape[0] - 1)
         or np.any(bx + x0 == shape[1] - 1)
     ):
-        return Highlight(cx, cy, contrast, rival, saturated, "the highlight is cut off by the photo's border")
-    return Highlight(cx, cy, contrast, rival, saturated)
+        return Highlight(cx, cy, contrast, rival, "the highlight is cut off by the photo's border")
+    return Highlight(cx, cy, contrast, rival)
 
 
 def _limb_points(image: np.ndarray, sphere: Sphere, origin: tuple[int, int], rays: int):
