@@ -31,6 +31,7 @@ import math
 import sys
 from pathlib import Path
 
+import light_options  # scripts/ is on sys.path when a script runs
 import numpy as np
 from PIL import Image
 
@@ -39,8 +40,6 @@ from cbm.fitting.io.images import write_png
 from cbm.fitting.io.model_loader import load_any_model
 from cbm.fitting.lights import make_light
 from cbm.fitting.models.reference import render
-
-DEFAULT_LIGHTS = ((0.0, 0.0, 1.0), (0.5, 0.5, 0.707))
 
 
 def read_folder(folder: Path) -> tuple[dict, np.ndarray, np.ndarray | None]:
@@ -123,21 +122,12 @@ def relight_render(info: dict, planes: np.ndarray, basis: np.ndarray | None, lig
     return np.clip(np.trunc(out), 0, 255).astype(np.uint8)
 
 
-def parse_light(text: str) -> tuple[float, float, float]:
-    try:
-        x, y, z = (float(p) for p in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"a light is LX,LY,LZ (three numbers), not {text!r}") from None
-    return x, y, z
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("folders", nargs="+", type=Path, metavar="FOLDER")
-    p.add_argument("--light", action="append", type=parse_light, help="LX,LY,LZ (repeatable)")
-    p.add_argument("--out", type=Path, default=Path("."), help="folder for the PNGs (default: here)")
+    light_options.add_light_options(p)
     a = p.parse_args(argv)
-    lights = a.light or list(DEFAULT_LIGHTS)
+    lights = light_options.lights(a)
     try:
         for folder in a.folders:
             model = load_any_model(folder)

@@ -19,13 +19,13 @@ import math
 import sys
 from pathlib import Path
 
+import light_options  # scripts/ is on sys.path when a script runs
 import numpy as np
 
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.images import write_png
 from cbm.fitting.io.rtifile import read_rti
 
-DEFAULT_LIGHTS = ((0.0, 0.0, 1.0), (0.5, 0.5, 0.707))
 #: RTIViewer's limit on the light's angle from the normal (defaultrendering.h)
 THETA_MAX = math.pi / 2 - 0.04
 
@@ -78,21 +78,12 @@ def render(coeffs: np.ndarray, light: tuple[float, float, float]) -> np.ndarray:
     return np.clip(value, 0.0, 255.0).astype(np.uint8)  # tobyte(): below 0 -> 0, above 255 -> 255, else truncated
 
 
-def parse_light(text: str) -> tuple[float, float, float]:
-    try:
-        x, y, z = (float(p) for p in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"a light is LX,LY,LZ (three numbers), not {text!r}") from None
-    return x, y, z
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("files", nargs="+", type=Path, metavar="FILE")
-    p.add_argument("--light", action="append", type=parse_light, help="LX,LY,LZ (repeatable)")
-    p.add_argument("--out", type=Path, default=Path("."), help="folder for the PNGs (default: here)")
+    light_options.add_light_options(p)
     a = p.parse_args(argv)
-    lights = a.light or list(DEFAULT_LIGHTS)
+    lights = light_options.lights(a)
     try:
         for path in a.files:
             rti = read_rti(path)
