@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
             for light in lights:
                 got = np.round(np.clip(render(model, which, [make_light(light)]), 0, 1) * 255).astype(np.uint8)
                 want = relight_render(info, planes, basis, light)
-                name = f"{folder.name}_{'_'.join(f'{c:g}' for c in light)}.png"
+                name = light_options.png_name(folder.name, light)
                 write_png(a.out / name, got)
                 d = np.abs(got.astype(int) - want)
                 print(

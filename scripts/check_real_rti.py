@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
             coeffs = rti.coeffs
             for light in lights:
                 img = render(coeffs, light)
-                name = f"{path.stem}_{'_'.join(f'{c:g}' for c in light)}.png"
+                name = light_options.png_name(path.stem, light)
                 write_png(a.out / name, img)
                 theta, phi = light_angles(light)
                 print(

@@ -26,3 +26,8 @@ def add_light_options(p: argparse.ArgumentParser) -> None:
 def lights(a: argparse.Namespace) -> list[tuple[float, float, float]]:
     """The lights asked for, or DEFAULT_LIGHTS."""
     return a.light or list(DEFAULT_LIGHTS)
+
+
+def png_name(stem: str, light: tuple[float, float, float]) -> str:
+    """The file a render at ``light`` is written to: <stem>_<lx>_<ly>_<lz>.png."""
+    return f"{stem}_{'_'.join(f'{c:g}' for c in light)}.png"
