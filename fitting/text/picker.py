@@ -57,13 +57,18 @@ def _u8(image: np.ndarray) -> np.ndarray:
     return np.clip(binarize.to_float01(image) * 255 + 0.5, 0, 255).astype(np.uint8)
 
 
-def _channels(image: np.ndarray) -> list[np.ndarray]:
-    """Seven (H, W) 0-255 channels: grey, R, G, B, Lab a, Lab b, HSV saturation."""
+def _lab(image: np.ndarray) -> np.ndarray:
+    import cv2
+
+    return cv2.cvtColor(_u8(image), cv2.COLOR_RGB2LAB).astype(np.float64)
+
+
+def _channels(image: np.ndarray, lab: np.ndarray) -> list[np.ndarray]:
+    """Seven (H, W) 0-255 channels: grey, R, G, B, Lab a, Lab b (of ``lab``), HSV saturation."""
     import cv2
 
     u8 = _u8(image)
     f = u8.astype(np.float64)
-    lab = cv2.cvtColor(u8, cv2.COLOR_RGB2LAB).astype(np.float64)
     hsv = cv2.cvtColor(u8, cv2.COLOR_RGB2HSV).astype(np.float64)
     return [binarize.threshold_grey(u8), f[..., 0], f[..., 1], f[..., 2], lab[..., 1], lab[..., 2], hsv[..., 1]]
 
@@ -75,11 +80,12 @@ class Candidate:
     polarity: Polarity
 
 
-def candidate_masks(image: np.ndarray, comps: np.ndarray | None = None) -> list[Candidate]:
-    """Every candidate text mask of an (H, W, 3) image (see the module docstring)."""
-    comps = binarize.components(image) if comps is None else comps
+def candidate_masks(image: np.ndarray, lab: np.ndarray | None = None) -> list[Candidate]:
+    """Every candidate text mask of an (H, W, 3) image (see the module docstring); ``lab``: its Lab
+    colours if already converted (:class:`Context` has them)."""
+    comps = binarize.components(image)
     out = [Candidate(binarize.clean(m), "ica", pol) for m, _, pol in binarize.candidates(comps)]
-    for j, ch in enumerate(_channels(image)):
+    for j, ch in enumerate(_channels(image, _lab(image) if lab is None else lab)):
         ch = ndimage.gaussian_filter(ch, binarize.SMOOTH_SIGMA)
         t = threshold.global_threshold(ch, "otsu")
         for pol in Polarity:
@@ -100,11 +106,8 @@ class Context:
 
     @staticmethod
     def of(image: np.ndarray) -> Context:
-        import cv2
-
         g = ndimage.gaussian_filter(binarize.threshold_grey(image), 1.0)
-        lab = cv2.cvtColor(_u8(image), cv2.COLOR_RGB2LAB).astype(np.float64)
-        return Context(np.hypot(ndimage.sobel(g, 0), ndimage.sobel(g, 1)), lab)
+        return Context(np.hypot(ndimage.sobel(g, 0), ndimage.sobel(g, 1)), _lab(image))
 
 
 def candidate_features(c: Candidate, ctx: Context) -> np.ndarray:
@@ -220,8 +223,8 @@ def default_picker() -> Picker:
 
 def described(image: np.ndarray) -> tuple[list[Candidate], np.ndarray]:
     """The candidates of an image and their (N, len(FEATURES)) features."""
-    cands = candidate_masks(image)
     ctx = Context.of(image)
+    cands = candidate_masks(image, ctx.lab)  # (one Lab conversion for the channels and the features)
     return cands, np.stack([candidate_features(c, ctx) for c in cands])
 
 
