@@ -3,7 +3,8 @@ a direction per photo (spheres averaged, weighted by confidence), near-light pos
 more spheres see the light.
 
 The photos are read twice at most: once at a reduced size to find the spheres (only when none is
-given), once for the crops around them.  Memory: the crops, never the whole stack.
+given), once for the crops around them (photos small enough not to be reduced are read once).
+Memory: the reduced photos while the spheres are found, then the crops.
 """
 
 from __future__ import annotations
@@ -213,6 +214,7 @@ def find_lights(
     found = spheres is None
     first = grey_display(read_image(photos[0]))
     shape = first.shape
+    full: list[np.ndarray] | None = None  # the photos already read at full size (found at factor 1)
     if found:
         factor = max(1, math.ceil(max(shape) / SEARCH_SIDE))
         small = []
@@ -225,6 +227,7 @@ def find_lights(
             Sphere(s.cx * factor + (factor - 1) / 2, s.cy * factor + (factor - 1) / 2, s.r * factor)
             for s in find_spheres(small)
         ]
+        full = small if factor == 1 else None  # small photos: read once, not again for the crops
         del small
         if not spheres:
             raise CbmError(
@@ -240,10 +243,11 @@ def find_lights(
     crops: list[list[np.ndarray]] = [[] for _ in spheres]
     with Progress(len(photos), "reading highlights", progress) as bar:
         for i, p in enumerate(photos):
-            g = first if i == 0 else _load(p, shape)
+            g = full[i] if full is not None else first if i == 0 else _load(p, shape)
             for k, (y0, y1, x0, x1) in enumerate(boxes):
                 crops[k].append(g[y0:y1, x0:x1].copy())
             bar.advance()
+    del full
     if found:  # the outline to a fraction of a pixel, from the median crop (highlights averaged out)
         spheres = [refine_outline(np.median(np.stack(c), 0), s, b[::2]) for s, c, b in zip(spheres, crops, boxes)]
     highlights = [
