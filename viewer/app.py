@@ -466,9 +466,10 @@ class App:
         screen.viewport = (0, 0, *fb_size)
         screen.use()
         screen.clear(0.06, 0.06, 0.07, 1.0)
+        key = self.view_key(size)
         if self.options.reuse_view:
             scale = self._drag_scale()
-            fbo = self.view_cache.target(self.view_key(size), size, scale)
+            fbo = self.view_cache.target(key, size, scale)
             if fbo is not None:
                 t = time.perf_counter()
                 self._draw_view(target=fbo, origin=(0, 0), size=self.view_cache.size)
@@ -480,7 +481,7 @@ class App:
         else:
             self._draw_view(target=screen, origin=origin, size=size)
         if state.ic_view:
-            self._draw_component_view(screen, origin, size)
+            self._draw_component_view(screen, origin, size, key)
         screen.viewport = (0, 0, *fb_size)
         screen.use()
         imgui.render()
@@ -546,11 +547,12 @@ class App:
         )
 
     def _draw_component_view(
-        self, screen: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int]
+        self, screen: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int], view_key: tuple
     ) -> None:
-        """The IC view over the view rectangle (see :class:`ComponentOverlay`)."""
+        """The IC view over the view rectangle (see :class:`ComponentOverlay`); ``view_key``: this
+        frame's :meth:`view_key`."""
         state = self.state
-        key = (state.ic_view, *self.view_key(size))
+        key = (state.ic_view, *view_key)
 
         try:
             self.components.update(key, size, lambda: self.view_and_coverage(size), state.ic_view - 1)
