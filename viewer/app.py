@@ -430,13 +430,8 @@ class App:
 
     def _framebuffer_view(self) -> tuple[tuple[int, int], tuple[int, int], tuple[int, int]]:
         """(framebuffer size, view origin (GL, y up), view size) in framebuffer pixels."""
-        fb_w, fb_h = glfw.get_framebuffer_size(self._window)
-        win_w, win_h = self.state.window_size
-        sx, sy = fb_w / max(win_w, 1), fb_h / max(win_h, 1)
-        rect = self.state.view_rect
-        x0 = min(int(round(rect.x * sx)), max(fb_w - 1, 0))
-        bar = min(int(round(st.STATUS_BAR * sy)), max(fb_h - 1, 0))  # the status bar, under the view
-        return (fb_w, fb_h), (x0, bar), (max(fb_w - x0, 1), max(fb_h - bar, 1))
+        fb = tuple(glfw.get_framebuffer_size(self._window))
+        return (fb, *st.view_viewport(self.state, fb))
 
     def step(
         self, inputs: InputFrame | None = None, dt: float | None = None, read_window: bool = False, wait: float = 0.0

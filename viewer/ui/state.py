@@ -412,6 +412,17 @@ class PanZoomCamera:
 # operations
 
 
+def view_viewport(state: ViewerState, framebuffer: tuple[int, int]) -> tuple[tuple[int, int], tuple[int, int]]:
+    """(origin (GL, y up), size) of the view in whole pixels of a ``framebuffer`` (w, h) the window
+    is drawn into (HiDPI: more pixels than the window has): right of the panel, above the status bar."""
+    fb_w, fb_h = framebuffer
+    win_w, win_h = state.window_size
+    sx, sy = fb_w / max(win_w, 1), fb_h / max(win_h, 1)
+    x0 = min(int(round(state.view_rect.x * sx)), max(fb_w - 1, 0))
+    bar = min(int(round(STATUS_BAR * sy)), max(fb_h - 1, 0))
+    return (x0, bar), (max(fb_w - x0, 1), max(fb_h - bar, 1))
+
+
 def one_to_one_zoom(state: ViewerState) -> float:
     """The plane's zoom at which one texel of the model is one window pixel: at zoom 1 the plane is
     fitted into the view (:class:`cbm.viewer.camera.PlaneCamera`), ``min(view / texture)`` pixels a
@@ -419,9 +430,7 @@ def one_to_one_zoom(state: ViewerState) -> float:
     if state.model is None:
         return 1.0
     h, w = state.model.shape
-    win_w, win_h = state.window_size
-    # the view in whole pixels, as the app sizes its viewport (App._framebuffer_view)
-    vw, vh = max(win_w - round(state.view_rect.x), 1), max(win_h - round(STATUS_BAR), 1)
+    _, (vw, vh) = view_viewport(state, state.window_size)
     return max(w / vw, h / vh)
 
 
