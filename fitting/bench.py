@@ -10,12 +10,15 @@ import platform
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numba
 import numpy as np
 
 from cbm.fitting import colour
-from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec
+from cbm.fitting.errors import CbmError
+from cbm.fitting.io.atomic import write_text
+from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec, lp_text
 from cbm.fitting.pipeline import FitOptions, fit_capture
 
 
@@ -30,29 +33,61 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, numpy {np.__version__}, numba {numba.__version__}"
 
 
-def synthetic_capture(size: int, n_lights: int, seed: int = 0) -> Capture:
-    """An 8-bit sRGB capture of a bumpy Lambertian surface with shadows, built in memory."""
-    rng = np.random.default_rng(seed)
+def synthetic_directions(n_lights: int) -> np.ndarray:
+    """(N, 3) light directions of the synthetic captures: a golden-angle spiral, 20-80 degrees up."""
     k = np.arange(n_lights) + 0.5
     elev = np.deg2rad(20 + 60 * (k / n_lights))
-    azim = k * np.pi * (3 - np.sqrt(5))  # golden-angle spiral
-    dirs = np.stack([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)], axis=1)
-    yy, xx = np.mgrid[0:size, 0:size].astype(np.float32) / size
-    hx = np.cos(40 * xx) * np.sin(31 * yy)
-    n = np.stack(
-        [-0.4 * np.sin(40 * xx) * np.sin(31 * yy), 0.3 * np.cos(40 * xx) * np.cos(31 * yy), np.ones_like(xx)], -1
-    )
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    azim = k * np.pi * (3 - np.sqrt(5))
+    return np.stack([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)], axis=1)
+
+
+def synthetic_photos(size: int, n_lights: int, seed: int = 0, rows: int = 512):
+    """The 8-bit sRGB photos (size, size, 3) of a bumpy Lambertian surface with shadows, one light
+    at a time, built in row bands of ``rows`` (a 6000x6000 photo never holds its float32 shading)."""
+    rng = np.random.default_rng(seed)
     albedo = 0.4 + 0.3 * rng.random((size, size, 3), dtype=np.float32)
-    images = np.empty((n_lights, size, size, 3), np.uint8)
-    for i, d in enumerate(dirs):
-        shade = np.clip(n @ d.astype(np.float32), 0, None) * (hx > -0.8 + 0.5 * (1 - d[2]))
-        images[i] = colour.to_uint8(albedo * shade[..., None] + 0.02)
+    for d in synthetic_directions(n_lights).astype(np.float32):
+        img = np.empty((size, size, 3), np.uint8)
+        for r0 in range(0, size, rows):
+            r1 = min(r0 + rows, size)
+            yy, xx = np.mgrid[r0:r1, 0:size].astype(np.float32) / size
+            hx = np.cos(40 * xx) * np.sin(31 * yy)
+            n = np.stack(
+                [-0.4 * np.sin(40 * xx) * np.sin(31 * yy), 0.3 * np.cos(40 * xx) * np.cos(31 * yy), np.ones_like(xx)],
+                -1,
+            )
+            n /= np.linalg.norm(n, axis=-1, keepdims=True)
+            shade = np.clip(n @ d, 0, None) * (hx > -0.8 + 0.5 * (1 - d[2]))
+            img[r0:r1] = colour.to_uint8(albedo[r0:r1] * shade[..., None] + 0.02)
+        yield img
+
+
+def synthetic_capture(size: int, n_lights: int, seed: int = 0) -> Capture:
+    """:func:`synthetic_photos` as a capture in memory."""
+    images = np.stack(list(synthetic_photos(size, n_lights, seed)))
     spec = CaptureSpec(
-        source=__import__("pathlib").Path("<synthetic>"),
-        lights=tuple(LightSpec(tuple(map(float, d)), None) for d in dirs),
+        source=Path("<synthetic>"),
+        lights=tuple(LightSpec(tuple(map(float, d)), None) for d in synthetic_directions(n_lights)),
     )
     return Capture(spec, images)
+
+
+def write_synthetic_capture(folder: Path, size: int, n_lights: int, seed: int = 0, quality: int = 90) -> Path:
+    """:func:`synthetic_photos` as JPEG files (quality ``quality``) and their ``dirs.lp`` in ``folder``,
+    as a camera would leave them; returns the .lp.  Photos already there (a kept folder) are reused."""
+    import cv2
+
+    folder.mkdir(parents=True, exist_ok=True)
+    lp = folder / "dirs.lp"
+    names = [f"photo{i:03d}.jpg" for i in range(n_lights)]
+    text = lp_text(names, synthetic_directions(n_lights))
+    if lp.exists() and lp.read_text() == text and all((folder / n).exists() for n in names):
+        return lp
+    for name, img in zip(names, synthetic_photos(size, n_lights, seed)):
+        ok, buf = cv2.imencode(".jpg", img[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+        buf.tofile(folder / name)
+    write_text(lp, text)
+    return lp
 
 
 def _one_pass(capture: Capture) -> None:
@@ -149,5 +184,57 @@ def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=
     lines.append(
         f"best of {max(1, repeat)} interleaved repeats; peak MB: the most resident memory a first fit in a "
         "fresh process adds to the loaded stack"
+    )
+    return "\n".join(lines)
+
+
+def _timed_process(cmd: list[str]) -> tuple[float, float, float, str]:
+    """Run ``cmd``; its wall seconds, peak resident memory (MB), CPU use (user + system over wall, 1.0 =
+    one core busy) and its output's tail.  A failing command is a CbmError with that tail."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    out = proc.stdout.read().decode(errors="replace")
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    tail = "\n".join(out.strip().splitlines()[-3:])
+    if proc.returncode != 0:
+        raise CbmError(f"{' '.join(cmd)} failed ({proc.returncode}): {tail}")
+    return wall, usage.ru_maxrss / 1024.0, (usage.ru_utime + usage.ru_stime) / wall, tail
+
+
+def process_benchmark(
+    size: int, n_lights: int, model_sets: list[str], repeat: int = 3, folder: Path | None = None, fit_args=()
+) -> str:
+    """Whole ``cbm fit`` processes, as a user runs them (start-up, JPEG decode and the model file's
+    writing included), on :func:`write_synthetic_capture` JPEGs: per model set (``"ptm"``,
+    ``"ptm,cbm"``) the best wall time of ``repeat`` interleaved runs, the most resident memory and
+    CPU use of any run, and the model file's size.  ``folder`` keeps the photos (reused next time);
+    ``fit_args`` go to every ``cbm fit``."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="cbm-bench-") as tmp:
+        lp = write_synthetic_capture(folder or Path(tmp) / "capture", size, n_lights)
+        stack_mb = size * size * 3 * n_lights / 1e6
+        runs: dict[str, list[tuple[float, float, float]]] = {m: [] for m in model_sets}
+        sizes = {}
+        for _ in range(max(1, repeat)):
+            for m in model_sets:
+                out = Path(tmp) / f"{m.replace(',', '+')}.exr"
+                cmd = [sys.executable, "-m", "cbm", "fit", str(lp), "--models", m, "-o", str(out), *fit_args]
+                runs[m].append(_timed_process(cmd)[:3])
+                sizes[m] = out.stat().st_size / 1e6
+    lines = [
+        f"process benchmark: cbm fit of {size}x{size} x {n_lights} JPEG photos (8-bit stack {stack_mb:.0f} MB); "
+        f"{machine()}",
+        f"{'models':<14} {'best s':>8} {'peak MB':>9} {'CPU cores':>10} {'file MB':>9}",
+    ]
+    for m, r in runs.items():
+        wall, peak, cpu = min(x[0] for x in r), max(x[1] for x in r), max(x[2] for x in r)
+        lines.append(f"{m:<14} {wall:8.2f} {peak:9.0f} {cpu:10.2f} {sizes[m]:9.1f}")
+    extra = f", fit options {' '.join(fit_args)}" if fit_args else ""
+    lines.append(
+        f"best wall of {max(1, repeat)} interleaved runs, whole processes{extra}; peak MB and CPU cores (user + "
+        "system time over wall) the most of any run"
     )
     return "\n".join(lines)

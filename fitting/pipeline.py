@@ -7,6 +7,7 @@ compares with its photos.
 
 from __future__ import annotations
 
+import contextlib
 import resource
 import sys
 import time
@@ -22,11 +23,9 @@ from cbm.fitting.io.modelfile import Model
 from cbm.fitting.lights import Light, make_light
 from cbm.fitting.metrics import ErrorStats, error_stats, highlight_recall, sharpness, ssim
 from cbm.fitting.models import hsh, ptm, rbf
-from cbm.fitting.models.cbm.fit import CBMOptions, fit_cbm
 from cbm.fitting.models.reference import render
-from cbm.fitting.models.settings import GLOBAL_MODELS
+from cbm.fitting.models.settings import GLOBAL_MODELS, CBMOptions
 from cbm.fitting.models.views import MODELS
-from cbm.fitting.numerics import kernels
 
 #: the models ``cbm fit`` can fit, and those it fits unless told (``--models``)
 AVAILABLE_MODELS = MODELS
@@ -63,6 +62,19 @@ class FitReport:
     peak_mb: float = 0.0
 
 
+#: the models whose fits run compiled (numba) kernels; the others never load numba (a second of start-up)
+COMPILED_MODELS = ("cbm",)
+
+
+def _compile_notice(options: FitOptions):
+    """The first fit after an install compiles the kernels: a notice says so, or the bar seems stuck."""
+    if not any(m in COMPILED_MODELS for m in options.models):
+        return contextlib.nullcontext()
+    from cbm.fitting.numerics import kernels
+
+    return kernels.compile_notice(sys.stderr.isatty() if options.progress is None else bool(options.progress))
+
+
 def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[Model, FitReport]:
     """Fit every model in ``options.models``; returns the model and a timing/error report."""
     unknown = [m for m in options.models if m not in AVAILABLE_MODELS]
@@ -75,8 +87,7 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
     extra: dict = {}
     meta_cbm: dict = {}
     extra_meta: dict = {}
-    # the first fit after an install compiles the kernels: say so, or the bar seems stuck
-    with kernels.compile_notice(sys.stderr.isatty() if options.progress is None else bool(options.progress)):
+    with _compile_notice(options):
         for name in options.models:
             t0 = time.perf_counter()
             space = options.space or DEFAULT_SPACES.get(name, "linear")
@@ -101,6 +112,9 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
                 extra_meta["rbf"].update(fit.basis.meta())
                 report.rmse[name] = fit.rmse
             elif name == "cbm":
+                # imported here: its compiled kernels take a second to load (COMPILED_MODELS)
+                from cbm.fitting.models.cbm.fit import fit_cbm
+
                 cbm_opts = replace(options.cbm, rows=options.rows, progress=options.progress)
                 fit = fit_cbm(capture, cbm_opts)
                 channels.update(fit.channels)

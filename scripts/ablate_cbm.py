@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from cbm.fitting.io.capture import load_capture
-from cbm.fitting.models.cbm.fit import CBMOptions
+from cbm.fitting.models.settings import CBMOptions
 from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture
 
 DEV_SETS = ("Single/Object2", "Multi/Object1")

@@ -4,7 +4,7 @@ import re
 
 import pytest
 
-from cbm.fitting.bench import fit_benchmark
+from cbm.fitting.bench import fit_benchmark, process_benchmark
 
 
 @pytest.mark.slow  # ~4 s: every step runs twice, then each fit again in a child process for its peak memory
@@ -16,3 +16,13 @@ def test_fit_benchmark_reports_every_step_the_ratio_and_peak_memory():
     for model in ("ptm", "cbm"):  # the peak column, measured in a fresh process
         peak = re.search(rf"^{model} fit\s+\S+\s+\S+\s+(\d+)$", table, re.M)
         assert peak and int(peak.group(1)) > 0, model
+
+
+def test_process_benchmark_runs_cbm_fit_on_jpegs_and_reports_its_costs(tmp_path):
+    table = process_benchmark(40, 10, ["ptm"], repeat=1, folder=tmp_path / "cap", fit_args=("--precision", "half"))
+    row = re.search(r"^ptm\s+(\d+\.\d\d)\s+(\d+)\s+(\d+\.\d\d)\s+(\d+\.\d)$", table, re.M)
+    assert row and float(row.group(1)) > 0 and int(row.group(2)) > 0 and float(row.group(3)) > 0, table
+    assert "--precision half" in table
+    assert len(list((tmp_path / "cap").glob("*.jpg"))) == 10  # the photos stay where the user asked
+    lp = (tmp_path / "cap" / "dirs.lp").read_text().splitlines()
+    assert lp[0] == "10" and lp[1].startswith("photo000.jpg ")

@@ -64,3 +64,26 @@ def test_sharpness_ratio_leaves_out_flat_photos():
     # a flat photo against a render with a little noise: no ratio over a near-zero gradient
     assert sharpness_ratio([(textured, textured), (noisy, flat)], "srgb") == pytest.approx(1.0)
     assert np.isnan(sharpness_ratio([(noisy, flat)], "srgb"))
+
+
+def test_fits_without_compiled_kernels_never_load_numba():
+    """A PTM, HSH or RBF fit pays no compiled-kernel start-up (about a second): numba is never imported."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from pathlib import Path\n"
+        "import numpy as np\n"
+        "from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec\n"
+        "from cbm.fitting.pipeline import FitOptions, fit_capture\n"
+        "rng = np.random.default_rng(0)\n"
+        "dirs = [(np.cos(a) * 0.6, np.sin(a) * 0.6, 0.8) for a in np.linspace(0, 6, 12)]\n"
+        "spec = CaptureSpec(source=Path('<test>'), lights=tuple(LightSpec(d, None) for d in dirs))\n"
+        "cap = Capture(spec, rng.integers(0, 255, (12, 16, 16, 3), dtype=np.uint8))\n"
+        "model, _ = fit_capture(cap, FitOptions(models=('ptm', 'hsh', 'rbf'), progress=False))\n"
+        "assert 'ptm.a0' in model.channels, sorted(model.channels)\n"
+        "print('numba' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False", out.stderr

@@ -49,7 +49,7 @@ def run_simulate(a: argparse.Namespace) -> int:
 def run_fit(a: argparse.Namespace) -> int:
     from cbm.fitting.io.capture import load_capture, load_spec
     from cbm.fitting.io.modelfile import write_model
-    from cbm.fitting.models.cbm.fit import CBMOptions
+    from cbm.fitting.models.settings import CBMOptions
     from cbm.fitting.pipeline import DEFAULT_MODELS, FitOptions, fit_capture
 
     require_suffix(a.out, "-o", (".exr",), "the model file must end in .exr")
@@ -225,12 +225,14 @@ def run_info(a: argparse.Namespace) -> int:
 
 
 def run_bench(a: argparse.Namespace) -> int:
-    if not (a.fit or a.render):
-        raise UsageError("say what to benchmark: --fit, --render or both")
-    if a.fit:
+    if not (a.fit or a.render or a.process):
+        raise UsageError("say what to benchmark: --fit, --process, --render or more than one")
+    if a.fit or a.process:
         from cbm.fitting import bench
-
+    if a.fit:
         print(bench.fit_benchmark(a.size, a.lights, a.repeat))
+    if a.process:
+        print(bench.process_benchmark(a.size, a.lights, a.models or ["ptm", "ptm,cbm"], a.repeat, a.keep, a.fit_args))
     if a.render:
         from cbm.viewer.bench_render import render_benchmark
 
@@ -278,7 +280,7 @@ def run_demo(a: argparse.Namespace) -> int:
     from cbm.fitting.io.capture import load_capture
     from cbm.fitting.io.images import write_png
     from cbm.fitting.io.modelfile import write_model
-    from cbm.fitting.models.cbm.fit import CBMOptions
+    from cbm.fitting.models.settings import CBMOptions
     from cbm.fitting.pictures import stack_rows
     from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table, heldout_split
     from cbm.fitting.simulate import SimOptions, simulate
@@ -528,18 +530,39 @@ COMMANDS = (
         "bench",
         "benchmarks (fit time and memory, GPU render time)",
         "Time the fits on a synthetic capture and report peak memory and the CBM's cost after separation "
-        "against PTM's (--fit); time GPU frames of PTM and CBM against the numpy renderer (--render).",
-        ("cbm bench --fit --size 1024 --lights 30", "cbm bench --render"),
+        "against PTM's (--fit); time whole cbm fit processes on synthetic JPEG photos, with their peak memory, "
+        "CPU use and model file size (--process); time GPU frames of PTM and CBM against the numpy renderer "
+        "(--render).",
+        (
+            "cbm bench --fit --size 1024 --lights 30",
+            "cbm bench --process --size 320 --lights 49 --models ptm --models ptm,cbm",
+            "cbm bench --render",
+        ),
         (
             arg("--fit", action="store_true", help="benchmark fitting"),
+            arg("--process", action="store_true", help="benchmark whole cbm fit processes on JPEG photos"),
+            arg(
+                "--models",
+                action="append",
+                default=None,
+                help="--process: models of one cbm fit run, e.g. ptm or ptm,cbm; repeat for more runs (default both)",
+            ),
+            arg("--keep", type=Path, default=None, help="--process: keep the generated photos here, reused next time"),
+            arg(
+                "--fit-args",
+                nargs="+",
+                default=(),
+                metavar="ARG",
+                help="--process: options for every cbm fit run, e.g. --fit-args=--precision=half (last option)",
+            ),
             arg("--render", action="store_true", help="benchmark GPU rendering (512-2048 px, 1-16 lights)"),
-            arg("--size", type=int, default=1024, help="--fit: width and height of the synthetic capture"),
-            arg("--lights", type=int, default=30, help="--fit: number of lights of the synthetic capture"),
+            arg("--size", type=int, default=1024, help="--fit, --process: width and height of the synthetic capture"),
+            arg("--lights", type=int, default=30, help="--fit, --process: number of lights of the synthetic capture"),
             arg(
                 "--repeat",
                 type=int,
                 default=3,
-                help="--fit: repeats, each running every step once; each step reports its best",
+                help="--fit, --process: repeats, each running every step once; each step reports its best",
             ),
         ),
         run_bench,

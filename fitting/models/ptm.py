@@ -26,7 +26,6 @@ from cbm.fitting import colour
 from cbm.fitting.io.capture import Capture
 from cbm.fitting.io.modelfile import PTM_CHANNELS
 from cbm.fitting.models import basis
-from cbm.fitting.numerics import kernels
 from cbm.fitting.numerics.linsolve import masked_lstsq
 from cbm.fitting.numerics.parallel import fit_bands
 
@@ -52,13 +51,24 @@ def fit_chroma(
     """Least-squares chroma c per pixel with rgb_n ~ c * lum_n over usable samples.
 
     rgb : (N, P, 3);  lum : (N, P) fitted luminance;  mask : (N, P) bool.
-    Returns chroma (P, 3), grey where the pixel has no light, and, if ``residual``, the per-pixel,
-    per-channel sum of squared residuals (P, 3) (:func:`cbm.fitting.numerics.kernels.fit_chroma`); else None.
+    Returns chroma (P, 3), grey (1, 1, 1) where the pixel is black under every usable light (it has
+    no defined chroma), and, if ``residual``, the per-pixel, per-channel sum of squared residuals
+    (P, 3), from sum w (c f - x)^2 = c^2 sum w f^2 - 2 c sum w f x + sum w x^2; else None.
+    Sums in float32.
     """
-    chroma, sse = kernels.fit_chroma(
-        np.ascontiguousarray(rgb, np.float32), np.ascontiguousarray(lum, np.float32), kernels.flags(mask), residual
-    )
-    return chroma, (sse if residual else None)
+    rgb = np.asarray(rgb, np.float32)
+    m = np.asarray(mask, np.float32)
+    wf = m * np.asarray(lum, np.float32)
+    den = np.einsum("np,np->p", wf, lum)
+    num = np.einsum("np,npc->pc", wf, rgb)
+    lit = den > 1e-12
+    chroma = np.ones(num.shape, np.float32)
+    chroma[lit] = num[lit] / den[lit, None]
+    if not residual:
+        return chroma, None
+    sxx = np.einsum("np,npc->pc", m, rgb * rgb)
+    sse = np.maximum(chroma * chroma * den[:, None] - 2.0 * chroma * num + sxx, 0.0)  # >= 0 up to rounding
+    return chroma, sse
 
 
 def fit_tile(rgb: np.ndarray, valid: np.ndarray, design: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:

@@ -9,6 +9,8 @@ from cbm.fitting.models import basis
 
 GLOBAL_MODELS = ("gaussian", "biquadratic", "paraboloid")
 DIRECT_MODELS = ("bilinear", "lambert")
+#: how a light's shadow threshold is chosen from its direct image (:mod:`cbm.fitting.models.cbm.shadows`)
+SHADOW_RULES = ("relative", "otsu")
 #: largest exponent of the Gaussian global term: e^10 is far above any radiance, and the clamp keeps
 #: a badly conditioned pixel from overflowing to inf (the shaders clamp the same way)
 MAX_EXPONENT = 10.0
@@ -55,3 +57,27 @@ class CBMSettings:
             float(c.get("shadow_softness", 0.5)),
             c.get("light_basis", "lu_lv"),
         )
+
+
+@dataclass(frozen=True)
+class CBMOptions:
+    """How ``cbm fit`` fits the CBM (command-line choices); kept apart from the fit so that naming them
+    loads none of the compiled kernels."""
+
+    global_model: str = "gaussian"
+    direct_model: str = "lambert"  # measured better than bilinear on all four simulated surfaces
+    shadow_rule: str = "relative"
+    light_basis: str = "stereographic"  # shadows, lobes, global: measured better than (lu, lv) (README)
+    global_alternatives: bool = False  # also fit the other two global models (Table 3.1)
+    rows: int | None = None
+    progress: bool | None = None
+
+    def __post_init__(self):
+        for value, allowed, flag in (
+            (self.global_model, GLOBAL_MODELS, "--global"),
+            (self.direct_model, DIRECT_MODELS, "--direct"),
+            (self.shadow_rule, SHADOW_RULES, "--shadows"),
+            (self.light_basis, basis.LIGHT_BASES, "--light-basis"),
+        ):
+            if value not in allowed:
+                raise CbmError(f"{flag} {value}: choose one of {', '.join(allowed)}")

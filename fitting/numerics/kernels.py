@@ -99,36 +99,6 @@ def chroma_of(num, den):
     return out
 
 
-@jit
-def fit_chroma(rgb, lum, mask, with_residual):
-    """Chroma c (P, 3) with rgb ~ c * lum over the samples flagged ``mask`` (N, P) uint8, for
-    rgb (N, P, 3) and lum (N, P) float32; and, if ``with_residual``, the per-channel sums of
-    squared residuals (P, 3), from sum w (c f - x)^2 = c^2 sum w f^2 - 2 c sum w f x + sum w x^2.
-    Sums in float32, over lights in order."""
-    n, p = lum.shape
-    num = np.zeros((p, 3), np.float32)
-    den = np.zeros(p, np.float32)
-    sxx = np.zeros((p, 3), np.float32)
-    for k in range(n):
-        chroma_add(num, den, lum[k], mask[k], rgb[k])
-        if with_residual:
-            mk, xk = mask[k], rgb[k]
-            for j in range(p):
-                m = np.float32(mk[j])
-                sxx[j, 0] += m * xk[j, 0] * xk[j, 0]
-                sxx[j, 1] += m * xk[j, 1] * xk[j, 1]
-                sxx[j, 2] += m * xk[j, 2] * xk[j, 2]
-    chroma = chroma_of(num, den)
-    if with_residual:
-        for j in range(p):
-            for c in range(3):  # >= 0 up to rounding
-                sxx[j, c] = max(
-                    chroma[j, c] * chroma[j, c] * den[j] - np.float32(2.0) * chroma[j, c] * num[j, c] + sxx[j, c],
-                    np.float32(0.0),
-                )
-    return chroma, sxx
-
-
 #: pixels a block of :func:`sort_columns` (the block's samples stay in the L1 cache)
 SORT_BLOCK = 256
 

@@ -18,14 +18,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cbm.fitting import colour
-from cbm.fitting.errors import CbmError
 from cbm.fitting.io.capture import Capture
 from cbm.fitting.io.modelfile import CBM_CHANNELS
-from cbm.fitting.models.basis import LIGHT_BASES
 from cbm.fitting.models.cbm import shadows, terms
 from cbm.fitting.models.ptm import fit_chroma
 from cbm.fitting.models.reference import direct_value, global_value, shadow_classifier_value, specular_value
-from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS, CBMSettings
+from cbm.fitting.models.settings import GLOBAL_MODELS, CBMOptions, CBMSettings
 from cbm.fitting.numerics import order_statistics as order
 from cbm.fitting.numerics.parallel import ordered_map
 from cbm.fitting.progress import Progress
@@ -37,27 +35,6 @@ N_UNKNOWNS = 6  # the largest per-pixel system (classifier, global); fewer light
 #: classify all but 0.003% of the samples as the whole image's do on the 1024x1024 bench capture,
 #: all but 0.06% on a 512x512 simulated sponge.
 THRESHOLD_PIXELS = 131_072
-
-
-@dataclass(frozen=True)
-class CBMOptions:
-    global_model: str = "gaussian"
-    direct_model: str = "lambert"  # measured better than bilinear on all four simulated surfaces
-    shadow_rule: str = "relative"
-    light_basis: str = "stereographic"  # shadows, lobes, global: measured better than (lu, lv) (README)
-    global_alternatives: bool = False  # also fit the other two global models (Table 3.1)
-    rows: int | None = None
-    progress: bool | None = None
-
-    def __post_init__(self):
-        for value, allowed, flag in (
-            (self.global_model, GLOBAL_MODELS, "--global"),
-            (self.direct_model, DIRECT_MODELS, "--direct"),
-            (self.shadow_rule, shadows.SHADOW_RULES, "--shadows"),
-            (self.light_basis, LIGHT_BASES, "--light-basis"),
-        ):
-            if value not in allowed:
-                raise CbmError(f"{flag} {value}: choose one of {', '.join(allowed)}")
 
 
 @dataclass

@@ -296,7 +296,7 @@ def fit_specular(resid, spec, u, v, prior_delta, min_lobe, delta_lo, delta_hi):
 def direct_colour(d, dl, A, coeffs, usable, spec):
     """The direct term's colour, from its fit: per light, the unshadowed prediction
     f = A . coeffs and the residual dl - f; the direct chroma, fitted to shading max(f, 0) over
-    the ``usable`` (lit, valid, non-specular) samples as :func:`cbm.fitting.numerics.kernels.fit_chroma` does;
+    the ``usable`` (lit, valid, non-specular) samples as :func:`cbm.fitting.models.ptm.fit_chroma` does;
     and the specular tint, the RGB residual d - max(f, 0) * chroma over the luminance residual,
     summed over the ``spec`` samples (1 where a pixel has none).
 

@@ -40,7 +40,6 @@ from cbm.fitting.numerics.kernels import flags
 from cbm.fitting.numerics.parallel import ordered_map
 from cbm.fitting.numerics.thresholds import otsu_threshold
 
-SHADOW_RULES = ("relative", "otsu")
 WINDOWS = (3, 5, 9, 17, 33)
 #: positions along each edge at which masks are interpolated (fractions from p1 to p2)
 EDGE_STEPS = (0.25, 0.5, 0.75)
