@@ -171,13 +171,14 @@ def mutate_text(text: str, rnd: random.Random) -> str:
 
 def _mutate_model_meta(path: Path, rnd: random.Random) -> None:
     """Rewrite the model file at ``path`` with its ``cbm`` metadata attribute mutated as text."""
-    from cbm.fitting.io.images import read_exr_channels, write_exr_channels
-    from cbm.fitting.io.modelfile import META_ATTRIBUTE
+    import numpy as np
 
-    channels, header = read_exr_channels(path)
-    raw = header.get(META_ATTRIBUTE)
-    text = raw if isinstance(raw, str) else bytes(raw).decode()
-    write_exr_channels(path, channels, {META_ATTRIBUTE: mutate_text(text, rnd)})
+    from cbm.fitting.io.modelfile import META_ATTRIBUTE
+    from cbm.fitting.io.tiled import TiledReader, write_tiled
+
+    with TiledReader(path) as reader:
+        channels, text = reader.channels(), reader.attribute(META_ATTRIBUTE)
+    write_tiled(path, channels, {META_ATTRIBUTE: mutate_text(text, rnd)}, dict.fromkeys(channels, np.float32))
 
 
 # --------------------------------------------------------------------------------------------------

@@ -94,7 +94,7 @@ def test_fit_writes_named_channels_and_renders(tmp_path, hemisphere_lights):
     rgb = np.einsum("hwct,nt->nhwc", coeffs, basis.hsh(*basis.light_uv(dirs), 9))
     fit = fit_hsh(_capture(rgb, dirs), 9, progress=False)
     path = tmp_path / "h.exr"
-    write_model(path, Model(fit.channels(), {"color_space": "linear"}))
+    write_model(path, Model(fit.channels(), {"color_space": "linear"}), "float32")
     model = read_model(path)
     assert model.models == ["hsh"] and model.hsh_terms == 9 and set(hsh_channels(9)) <= set(model.channels)
     light = make_light(dirs[3])

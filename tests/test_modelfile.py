@@ -19,10 +19,10 @@ def _model(h=5, w=4, names=PTM_CHANNELS):
     )
 
 
-def test_round_trip_is_bit_exact(tmp_path):
+def test_round_trip_in_float32_is_bit_exact(tmp_path):
     m = _model(names=PTM_CHANNELS + CBM_CHANNELS)
     m.channels["ptm.a0"][0, 0] = np.float32(1e-38)  # denormal-adjacent values survive too
-    write_model(tmp_path / "m.exr", m)
+    write_model(tmp_path / "m.exr", m, "float32")
     back = read_model(tmp_path / "m.exr")
     assert set(back.channels) == set(m.channels)
     for n, arr in m.channels.items():
@@ -30,6 +30,19 @@ def test_round_trip_is_bit_exact(tmp_path):
         assert back.channels[n].tobytes() == arr.tobytes(), n
     assert back.meta["errors"] == {"ptm": 1.5} and back.meta["width"] == 4 and back.meta["height"] == 5
     assert back.models == ["ptm", "cbm"]
+
+
+def test_default_half_rounds_each_value_to_its_nearest_half_and_keeps_big_channels_float32(tmp_path):
+    m = _model(64, 64)
+    m.channels["ptm.a1"][2, 3] = 1.5e5  # beyond a half float (65504): this channel must stay float32
+    write_model(tmp_path / "m.exr", m)
+    back = read_model(tmp_path / "m.exr")
+    for n, arr in m.channels.items():
+        want = arr if n == "ptm.a1" else arr.astype(np.float16).astype(np.float32)
+        assert back.channels[n].dtype == np.float32 and np.array_equal(back.channels[n], want), n
+    full = tmp_path / "f.exr"
+    write_model(full, m, "float32")
+    assert (tmp_path / "m.exr").stat().st_size < 0.75 * full.stat().st_size
 
 
 def test_texture_table_covers_every_channel_once():

@@ -187,7 +187,7 @@ def _display_model(h: int = 8, w: int = 10, seed: int = 0) -> Model:
 
 def test_model_written_as_ptm_reads_back_within_the_quantisation_step(tmp_path):
     model = _display_model()
-    write_model(tmp_path / "m.exr", model)
+    write_model(tmp_path / "m.exr", model, "float32")
     assert main(["export", str(tmp_path / "m.exr"), "-o", str(tmp_path / "m.ptm")]) == 0
     ptm = pf.read_ptm(tmp_path / "m.ptm")
     back = load_any_model(tmp_path / "m.ptm")
@@ -283,7 +283,7 @@ def _tilted(h: int = 4, w: int = 3) -> tuple[Model, np.ndarray]:
 
 def test_normal_map_convention(tmp_path):
     model, n = _tilted()
-    write_model(tmp_path / "t.exr", model)
+    write_model(tmp_path / "t.exr", model, "float32")
     assert main(["export", str(tmp_path / "t.exr"), "--normals", str(tmp_path / "n.png")]) == 0
     png = read_image(tmp_path / "n.png")
     assert png.dtype == np.uint8

@@ -73,7 +73,9 @@ def test_the_basis_survives_the_model_file(tmp_path, hemisphere_lights):
     dirs = hemisphere_lights(15)
     rgb = rng.uniform(0.1, 0.8, (15, 4, 6, 3))
     fit = fit_rbf(_capture(rgb, dirs), planes=9, progress=False)
-    write_model(tmp_path / "r.exr", Model(fit.channels(), {"color_space": "linear", "rbf": fit.basis.meta()}))
+    write_model(
+        tmp_path / "r.exr", Model(fit.channels(), {"color_space": "linear", "rbf": fit.basis.meta()}), "float32"
+    )
     back = read_model(tmp_path / "r.exr")
     assert back.models == ["rbf"] and back.rbf_planes == 9
     light = make_light((0.2, 0.3, 0.93))

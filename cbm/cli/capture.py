@@ -48,7 +48,7 @@ def run_simulate(a: argparse.Namespace) -> int:
 
 def run_fit(a: argparse.Namespace) -> int:
     from cbm.fitting.io.capture import load_capture, load_spec
-    from cbm.fitting.io.modelfile import write_model
+    from cbm.fitting.io.modelfile import DEFAULT_PRECISION, write_model
     from cbm.fitting.models.settings import CBMOptions
     from cbm.fitting.pipeline import DEFAULT_MODELS, FitOptions, fit_capture
 
@@ -93,7 +93,7 @@ def run_fit(a: argparse.Namespace) -> int:
         ),
     )
     model.meta["fit"]["scale"] = a.scale
-    write_model(a.out, model, a.precision)
+    write_model(a.out, model, a.precision or DEFAULT_PRECISION)
     for m, sec in report.seconds.items():
         space = (model.meta.get(m) or {}).get("space", "linear")
         print(f"  {m}: {sec:.2f} s, training RMSE {report.rmse[m]:.4f} ({space} values)")
@@ -420,9 +420,10 @@ COMMANDS = (
             SCALE,
             arg(
                 "--precision",
-                default="float32",
+                default=None,
                 choices=["float32", "half"],
-                help="how the model file stores its channels: float32 (default) or half floats (half the size)",
+                help="how the model file stores its channels: half floats (default; held-out error as float32's, "
+                "2.3-2.7x smaller files) or float32",
             ),
             arg("--tile-rows", type=int, default=None, help="rows per fitting tile (default: ~4 MB per tile)"),
             arg(

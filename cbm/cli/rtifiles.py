@@ -118,7 +118,7 @@ def run_import(a: argparse.Namespace) -> int:
     if sniff(a.rti_file) == "exr":
         raise UsageError(f"{a.rti_file} is already a model file (OpenEXR); cbm reads it as it is")
     model = load_any_model(a.rti_file)
-    write_model(a.out, model)
+    write_model(a.out, model, "float32")  # the file's coefficients exactly as read
     h, w = model.shape
     if "ptm_file" in model.meta:
         info = model.meta["ptm_file"]

@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from cbm.fitting.errors import CbmError, ModelFileError
-from cbm.fitting.io.images import read_exr_channels, write_exr_channels
+from cbm.fitting.io.tiled import TiledReader, write_tiled
+from cbm.fitting.numerics.scratch import release
 
 # --------------------------------------------------------------------------------------------------
 # JSON documents read from files (capture.json, the model's metadata): parsed safely, then checked
@@ -398,11 +399,32 @@ class Model:
 
 #: how channels are stored: float32, or half floats (float16: 3 significant digits, half the bytes)
 PRECISIONS = {"float32": np.float32, "half": np.float16}
+#: what ``cbm fit`` writes unless told: half floats render the held-out lights of the simulated
+#: surfaces and the icon within 0.01 levels of float32 in files 2.3-2.7x smaller (docs/results.md)
+DEFAULT_PRECISION = "half"
+#: the largest magnitude a half float holds (65504) with room for rounding: a channel with larger
+#: values is stored as float32 whatever the precision asked
+HALF_LIMIT = 65000.0
 
 
-def write_model(path: str | Path, model: Model, precision: str = "float32") -> None:
-    """Write ``model`` atomically, channels in ``precision`` (:data:`PRECISIONS`); metadata gains
-    format, version, conventions and size.  Reading gives float32 whatever the precision."""
+def storage_dtype(arr: np.ndarray, precision: str) -> type:
+    """The type a channel is stored in: ``precision``'s, unless half is asked and its values would
+    overflow a half float (a pixel's coefficient of 1e5 would read back as inf).  Read in bands: a
+    memory-mapped channel's pages are handed back as it goes."""
+    if precision == "half":
+        for r0 in range(0, arr.shape[0], 512):
+            band = arr[r0 : r0 + 512]
+            big = band.size and not np.abs(band).max() <= HALF_LIMIT
+            release(arr, r0, r0 + band.shape[0])
+            if big:
+                return np.float32
+    return PRECISIONS[precision]
+
+
+def write_model(path: str | Path, model: Model, precision: str = DEFAULT_PRECISION) -> None:
+    """Write ``model`` atomically, channels in ``precision`` (:data:`PRECISIONS`; per channel,
+    :func:`storage_dtype`); metadata gains format, version, conventions and size.  Reading gives
+    float32 whatever the precision."""
     if not model.channels:
         raise ValueError("a model file needs at least one channel")
     h, w = model.shape
@@ -416,12 +438,11 @@ def write_model(path: str | Path, model: Model, precision: str = "float32") -> N
         **model.meta,
     }
     meta["format"], meta["version"] = FORMAT, VERSION
-    chans = {}
     for name, arr in model.channels.items():
         if arr.shape != (h, w):
             raise ValueError(f"channel {name} is {arr.shape}, expected {(h, w)}")
-        chans[name] = np.ascontiguousarray(arr, dtype=PRECISIONS[precision])
-    write_exr_channels(path, chans, {META_ATTRIBUTE: json.dumps(meta, sort_keys=True)})
+    dtypes = {name: storage_dtype(arr, precision) for name, arr in model.channels.items()}
+    write_tiled(path, model.channels, {META_ATTRIBUTE: json.dumps(meta, sort_keys=True)}, dtypes)
 
 
 def check_coefficients(model: Model, where) -> None:
@@ -441,10 +462,11 @@ def read_model(path: str | Path) -> Model:
     """Read a model file, checking that it is ours and of a version this code reads."""
     path = Path(path)
     try:
-        channels, header = read_exr_channels(path)
+        with TiledReader(path) as reader:
+            raw = reader.attribute(META_ATTRIBUTE)
+            channels = reader.channels() if raw is not None else {}
     except CbmError as exc:
         raise ModelFileError(str(exc)) from None
-    raw = header.get(META_ATTRIBUTE)
     if raw is None:
         raise ModelFileError(
             f"{path}: an OpenEXR file, but not a cbm model (no '{META_ATTRIBUTE}' metadata); make one with cbm fit"
