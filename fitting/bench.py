@@ -188,11 +188,46 @@ def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=
     return "\n".join(lines)
 
 
-def _timed_process(cmd: list[str]) -> tuple[float, float, float, str]:
-    """Run ``cmd``; its wall seconds, peak resident memory (MB), CPU use (user + system over wall, 1.0 =
-    one core busy) and its output's tail.  A failing command is a CbmError with that tail."""
+class MemoryCgroup:
+    """A memory cgroup of ``limit`` bytes for benchmark runs (Linux, root): a process started with
+    :meth:`enter` as its ``preexec_fn`` is killed by the kernel if it holds more (page cache is
+    reclaimed first).  cgroup v2 (memory.max) or v1 (memory.limit_in_bytes)."""
+
+    ROOTS = (("/sys/fs/cgroup", "memory.max"), ("/sys/fs/cgroup/memory", "memory.limit_in_bytes"))
+
+    def __init__(self, limit: int):
+        for root, knob in self.ROOTS:
+            if os.path.exists(os.path.join(root, knob)) or os.path.exists(os.path.join(root, "cgroup.subtree_control")):
+                path = os.path.join(root, f"cbm-bench-{os.getpid()}")
+                try:
+                    os.makedirs(path, exist_ok=True)
+                    with open(os.path.join(path, knob), "w") as f:
+                        f.write(str(int(limit)))
+                except OSError:
+                    continue
+                self.path, self.limit = path, limit
+                return
+        raise CbmError("--memory-limit needs a writable cgroup memory controller (Linux, run as root)")
+
+    def enter(self) -> None:
+        with open(os.path.join(self.path, "cgroup.procs"), "w") as f:
+            f.write(str(os.getpid()))
+
+    def close(self) -> None:
+        try:
+            os.rmdir(self.path)
+        except OSError:
+            pass
+
+
+def _timed_process(cmd: list[str], cgroup: MemoryCgroup | None = None) -> tuple[float, float, float, str]:
+    """Run ``cmd`` (in ``cgroup`` if given); its wall seconds, peak resident memory (MB), CPU use (user
+    + system over wall, 1.0 = one core busy) and its output's tail.  A failing command is a CbmError
+    with that tail."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, preexec_fn=cgroup.enter if cgroup else None
+    )
     out = proc.stdout.read().decode(errors="replace")
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
@@ -204,13 +239,31 @@ def _timed_process(cmd: list[str]) -> tuple[float, float, float, str]:
 
 
 def process_benchmark(
-    size: int, n_lights: int, model_sets: list[str], repeat: int = 3, folder: Path | None = None, fit_args=()
+    size: int,
+    n_lights: int,
+    model_sets: list[str],
+    repeat: int = 3,
+    folder: Path | None = None,
+    fit_args=(),
+    memory_limit: int | None = None,
 ) -> str:
     """Whole ``cbm fit`` processes, as a user runs them (start-up, JPEG decode and the model file's
     writing included), on :func:`write_synthetic_capture` JPEGs: per model set (``"ptm"``,
     ``"ptm,cbm"``) the best wall time of ``repeat`` interleaved runs, the most resident memory and
     CPU use of any run, and the model file's size.  ``folder`` keeps the photos (reused next time);
-    ``fit_args`` go to every ``cbm fit``."""
+    ``fit_args`` go to every ``cbm fit``; ``memory_limit`` (bytes) runs each in a memory cgroup of
+    that size and tells the fit (``--memory``)."""
+    cgroup = MemoryCgroup(memory_limit) if memory_limit else None
+    if memory_limit:
+        fit_args = (*fit_args, "--memory", str(memory_limit))
+    try:
+        return _process_runs(size, n_lights, model_sets, repeat, folder, fit_args, cgroup)
+    finally:
+        if cgroup is not None:
+            cgroup.close()
+
+
+def _process_runs(size, n_lights, model_sets, repeat, folder, fit_args, cgroup) -> str:
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="cbm-bench-") as tmp:
@@ -222,7 +275,7 @@ def process_benchmark(
             for m in model_sets:
                 out = Path(tmp) / f"{m.replace(',', '+')}.exr"
                 cmd = [sys.executable, "-m", "cbm", "fit", str(lp), "--models", m, "-o", str(out), *fit_args]
-                runs[m].append(_timed_process(cmd)[:3])
+                runs[m].append(_timed_process(cmd, cgroup)[:3])
                 sizes[m] = out.stat().st_size / 1e6
     lines = [
         f"process benchmark: cbm fit of {size}x{size} x {n_lights} JPEG photos (8-bit stack {stack_mb:.0f} MB); "
@@ -233,6 +286,8 @@ def process_benchmark(
         wall, peak, cpu = min(x[0] for x in r), max(x[1] for x in r), max(x[2] for x in r)
         lines.append(f"{m:<14} {wall:8.2f} {peak:9.0f} {cpu:10.2f} {sizes[m]:9.1f}")
     extra = f", fit options {' '.join(fit_args)}" if fit_args else ""
+    if cgroup is not None:
+        extra += f", each in a memory cgroup of {cgroup.limit / 1e9:.1f} GB"
     lines.append(
         f"best wall of {max(1, repeat)} interleaved runs, whole processes{extra}; peak MB and CPU cores (user + "
         "system time over wall) the most of any run"

@@ -26,6 +26,7 @@ from cbm.fitting.models import hsh, ptm, rbf
 from cbm.fitting.models.reference import render
 from cbm.fitting.models.settings import GLOBAL_MODELS, CBMOptions
 from cbm.fitting.models.views import MODELS
+from cbm.fitting.numerics.scratch import Scratch
 
 #: the models ``cbm fit`` can fit, and those it fits unless told (``--models``)
 AVAILABLE_MODELS = MODELS
@@ -48,6 +49,9 @@ class FitOptions:
     space: str | None = None  # linear or display for ptm, hsh, rbf; None: DEFAULT_SPACES
     progress: bool | None = None
     cbm: CBMOptions = field(default_factory=CBMOptions)
+    #: makes the image-sized arrays of the fits (None: in memory); a spilling one keeps them in
+    #: memory-mapped files, so that a fit's memory does not grow with the image (plan_memory)
+    scratch: Scratch | None = None
 
 
 def peak_rss_mb() -> float:
@@ -94,19 +98,23 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
             if name != "cbm":
                 extra_meta[name] = {"space": space}
             if name == "ptm":
-                fit = ptm.fit_ptm(capture, options.rows, options.progress, space)
+                fit = ptm.fit_ptm(capture, options.rows, options.progress, space, options.scratch)
                 channels.update(fit.channels())
-                normals = ptm.ptm_normals(fit.coeffs)
-                for i, c in enumerate("xyz"):
-                    channels[f"ptm.normal.{c}"] = normals[..., i]
                 report.rmse[name] = fit.rmse
             elif name == "hsh":
-                fit = hsh.fit_hsh(capture, options.hsh_terms, options.rows, options.progress, space, options.hsh_form)
+                fit = hsh.fit_hsh(
+                    capture, options.hsh_terms, options.rows, options.progress, space, options.hsh_form, options.scratch
+                )
                 channels.update(fit.channels())
                 report.rmse[name] = fit.rmse
             elif name == "rbf":
                 fit = rbf.fit_rbf(
-                    capture, options.rbf_planes, rows=options.rows, progress=options.progress, space=space
+                    capture,
+                    options.rbf_planes,
+                    rows=options.rows,
+                    progress=options.progress,
+                    space=space,
+                    scratch=options.scratch,
                 )
                 channels.update(fit.channels())
                 extra_meta["rbf"].update(fit.basis.meta())
@@ -116,7 +124,7 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
                 from cbm.fitting.models.cbm.fit import fit_cbm
 
                 cbm_opts = replace(options.cbm, rows=options.rows, progress=options.progress)
-                fit = fit_cbm(capture, cbm_opts)
+                fit = fit_cbm(capture, cbm_opts, options.scratch)
                 channels.update(fit.channels)
                 channels.update(fit.extra)
                 extra["cbm"] = {"shadow_rule": cbm_opts.shadow_rule, "thresholds": fit.thresholds}

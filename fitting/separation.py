@@ -25,6 +25,7 @@ from cbm.fitting.colour import FLOAT
 from cbm.fitting.io.capture import Capture, Tile
 from cbm.fitting.numerics import order_statistics as order
 from cbm.fitting.numerics.parallel import ordered_map
+from cbm.fitting.numerics.scratch import Scratch
 
 
 def nayar_separation(
@@ -68,7 +69,13 @@ class ApproximateSeparation:
     """
 
     def __init__(
-        self, capture: Capture, window: int = 9, sigma: float | None = None, max_fraction: float = 0.6, step: int = 4
+        self,
+        capture: Capture,
+        window: int = 9,
+        sigma: float | None = None,
+        max_fraction: float = 0.6,
+        step: int = 4,
+        scratch: Scratch | None = None,
     ):
         self.window = int(window)
         self.sigma = float(sigma if sigma is not None else window)
@@ -77,32 +84,50 @@ class ApproximateSeparation:
         n = capture.n_lights
         h, w = capture.shape
         self.shape = (h, w)
+        scratch = scratch or Scratch()  # albedo and floors: in memory, or spilled with the fit's outputs
         # per-pixel median over lights, channel by channel, tile by tile
-        self.albedo = np.empty((h, w, 3), FLOAT)
+        self.albedo = scratch.empty((h, w, 3), FLOAT)
 
         def median(band):
             r0, r1 = band
             t = capture.tile(r0, r1)
             # clipped somewhere: the median of the rest
             self.albedo[r0:r1] = order.median(t.full, t.valid[..., None])
+            scratch.release(self.albedo, r0, r1)
 
         for _ in ordered_map(median, capture.bands()):
             pass
-        # guard: a pixel black under most lights has no scale; the floor there is taken as 0
-        self._safe = np.maximum(self.albedo, 1e-6)
-        self.floor = np.stack(list(ordered_map(lambda i: self._floor(capture.photo(i)), range(n))))
+        self.floor = scratch.empty((n, -(-h // self.step), -(-w // self.step), 3), FLOAT)
+        for _ in ordered_map(lambda i: self._floor(capture, i), range(n)):
+            pass
 
-    def _floor(self, photo: np.ndarray) -> np.ndarray:
-        """One light's smooth shadow floor on the coarse grid: the minimum at full resolution, then
-        the blur on the grid (the field is smooth, so blurring 1/step^2 of the pixels is enough)."""
-        # OpenCV's erosion is the same minimum (edges replicated, as mode="nearest"), ~4x faster
-        # than ndimage.minimum_filter
-        r = cv2.erode(
-            photo / self._safe, np.ones((self.window, self.window), np.uint8), borderType=cv2.BORDER_REPLICATE
-        )
-        return ndimage.gaussian_filter(
-            r[:: self.step, :: self.step], sigma=(self.sigma / self.step,) * 2 + (0,), mode="nearest"
-        )
+    def _safe(self, r0: int, r1: int) -> np.ndarray:
+        """The albedo of rows [r0, r1), where a pixel black under most lights has no scale: the
+        floor there is taken as 0."""
+        return np.maximum(self.albedo[r0:r1], 1e-6)
+
+    #: rows of a photo the floor is computed on at once (a multiple of every step used)
+    FLOOR_ROWS = 256
+
+    def _floor(self, capture: Capture, i: int) -> None:
+        """Light ``i``'s smooth shadow floor on the coarse grid: the minimum at full resolution, in
+        row bands with the window's halo (the same minimum as over the whole photo), then the blur
+        on the grid (the field is smooth, so blurring 1/step^2 of the pixels is enough)."""
+        h, w = self.shape
+        half, step = self.window // 2, self.step
+        rows = max(step, self.FLOOR_ROWS // step * step)
+        coarse = np.empty(self.floor.shape[1:], FLOAT)
+        kernel = np.ones((self.window, self.window), np.uint8)
+        for r0 in range(0, h, rows):
+            r1 = min(h, r0 + rows)
+            a0, a1 = max(0, r0 - half), min(h, r1 + half)
+            # OpenCV's erosion is the same minimum (edges replicated, as mode="nearest"), ~4x faster
+            # than ndimage.minimum_filter
+            r = cv2.erode(capture.photo(i, (a0, a1)) / self._safe(a0, a1), kernel, borderType=cv2.BORDER_REPLICATE)
+            coarse[r0 // step : -(-r1 // step)] = r[r0 - a0 : r1 - a0 : step, ::step]
+        self.floor[i] = ndimage.gaussian_filter(coarse, sigma=(self.sigma / step,) * 2 + (0,), mode="nearest")
+        Scratch.release(self.floor[i], 0, coarse.shape[0])
+        Scratch.release(self.albedo, 0, h)
 
     def _floor_rows(self, r0: int, r1: int) -> np.ndarray:
         """Bilinear upsampling of the stored floors to rows [r0, r1): (N, r1-r0, W, 3).
@@ -130,6 +155,7 @@ class ApproximateSeparation:
         """Direct and global (N, h, W, 3) for one tile of the capture."""
         r0, r1 = tile.rows
         g = self.albedo[r0:r1][None] * self._floor_rows(r0, r1)
+        Scratch.release(self.albedo, r0, r1)
         g = np.minimum(g, self.max_fraction * tile.full)
         return tile.full - g, g
 

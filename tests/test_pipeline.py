@@ -87,3 +87,27 @@ def test_fits_without_compiled_kernels_never_load_numba():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False", out.stderr
+
+
+def test_a_fit_spilled_to_disk_gives_the_same_model_as_in_memory(tmp_path):
+    """With the stack and the outputs in memory-mapped scratch files (pages handed back band by band),
+    every model's coefficients are bit for bit those of the fit in memory, and the files go after."""
+    from cbm.fitting.io.modelfile import read_model, write_model
+    from cbm.fitting.numerics.scratch import Scratch
+    from cbm.fitting.simulate import SimOptions, simulate
+
+    manifest = simulate(tmp_path / "cap", SimOptions(surface="sponge", size=48, n_lights=14, n_heldout=1, n_patterns=0))
+    options = FitOptions(models=("ptm", "hsh", "rbf", "cbm"), rows=5, progress=False)
+    plain, _ = fit_capture(load_capture(manifest), options)
+    with Scratch(spill=True, folder=tmp_path) as scratch:
+        cap = load_capture(manifest, scratch=scratch)
+        assert isinstance(cap.images, np.memmap)
+        spilled, _ = fit_capture(cap, FitOptions(**{**options.__dict__, "scratch": scratch}))
+        assert any(isinstance(a, np.memmap) or isinstance(a.base, np.memmap) for a in spilled.channels.values())
+        write_model(tmp_path / "m.exr", spilled, "float32")
+        assert len(list(tmp_path.glob("cbm-scratch-*/*.bin"))) > 10
+    assert not list(tmp_path.glob("cbm-scratch-*"))
+    back = read_model(tmp_path / "m.exr")
+    assert set(back.channels) == set(plain.channels)
+    for name, arr in plain.channels.items():
+        assert np.array_equal(back.channels[name], arr), name

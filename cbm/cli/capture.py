@@ -47,12 +47,16 @@ def run_simulate(a: argparse.Namespace) -> int:
 
 
 def run_fit(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.capture import load_capture, load_spec
+    from cbm.fitting import memory
+    from cbm.fitting.io.capture import load_spec, read_spec
     from cbm.fitting.io.modelfile import DEFAULT_PRECISION, write_model
     from cbm.fitting.models.settings import CBMOptions
-    from cbm.fitting.pipeline import DEFAULT_MODELS, FitOptions, fit_capture
+    from cbm.fitting.numerics.scratch import Scratch
+    from cbm.fitting.pipeline import DEFAULT_MODELS, FitOptions, fit_capture, peak_rss_mb
 
     require_suffix(a.out, "-o", (".exr",), "the model file must end in .exr")
+    budget = memory.parse_size(a.memory, "--memory") if a.memory is not None else None
+    models = a.models or DEFAULT_MODELS
     t0 = time.perf_counter()
     if wants_spheres(a):
         if a.lights is not None:
@@ -62,42 +66,53 @@ def run_fit(a: argparse.Namespace) -> int:
             report_lights(found)
         lights_lp = a.out.with_name(a.out.stem + ".lights.lp")
         found.write(lights_lp)
-        cap = load_spec(found.capture_spec(a.capture), scale=a.scale)
+        spec = found.capture_spec(a.capture)
         lit = f" (lights from the spheres: {lights_lp})"
     else:
-        cap = load_capture(a.capture, scale=a.scale, lights=a.lights)
+        spec = read_spec(a.capture, a.lights)
         lit = f" (lights from {a.lights}, photos in name order)" if a.lights is not None else ""
-    h, w = cap.shape
-    separation = "patterns (Nayar separation)" if cap.has_patterns else "no patterns (approximate separation)"
-    print(
-        f"{cap.spec.source}{lit}: {cap.n_lights} lights, {w}x{h}, {cap.stack.dtype}, {separation}; "
-        f"stack {cap.nbytes / 1e6:.0f} MB in {time.perf_counter() - t0:.1f} s"
-    )
-    cbm_opts = CBMOptions(
-        global_model=a.global_model,
-        direct_model=a.direct_model,
-        shadow_rule=a.shadow_rule,
-        light_basis=a.light_basis,
-        global_alternatives=a.global_alternatives,
-    )
-    model, report = fit_capture(
-        cap,
-        FitOptions(
-            models=a.models or DEFAULT_MODELS,
-            rows=a.tile_rows,
-            hsh_terms=a.hsh_terms,
-            hsh_form=a.hsh_form,
-            rbf_planes=a.rbf_planes,
-            space=a.space,
-            cbm=cbm_opts,
-        ),
-    )
-    model.meta["fit"]["scale"] = a.scale
-    write_model(a.out, model, a.precision or DEFAULT_PRECISION)
+    plan = memory.plan_memory(spec, a.scale, models, a.hsh_terms, a.hsh_form, a.rbf_planes, budget)
+    scratch_dir = memory.scratch_folder(a.scratch)
+    if plan.worth_saying:
+        print(plan.describe(scratch_dir), flush=True)
+    memory.check_disk(plan, scratch_dir, a.out)
+    with Scratch(plan.spill_stack, scratch_dir) as stack_scratch, Scratch(plan.spill_outputs, scratch_dir) as scratch:
+        cap = load_spec(spec, scale=a.scale, scratch=stack_scratch)
+        h, w = cap.shape
+        separation = "patterns (Nayar separation)" if cap.has_patterns else "no patterns (approximate separation)"
+        print(
+            f"{cap.spec.source}{lit}: {cap.n_lights} lights, {w}x{h}, {cap.stack.dtype}, {separation}; "
+            f"stack {cap.nbytes / 1e6:.0f} MB in {time.perf_counter() - t0:.1f} s"
+        )
+        cbm_opts = CBMOptions(
+            global_model=a.global_model,
+            direct_model=a.direct_model,
+            shadow_rule=a.shadow_rule,
+            light_basis=a.light_basis,
+            global_alternatives=a.global_alternatives,
+        )
+        model, report = fit_capture(
+            cap,
+            FitOptions(
+                models=models,
+                rows=a.tile_rows,
+                hsh_terms=a.hsh_terms,
+                hsh_form=a.hsh_form,
+                rbf_planes=a.rbf_planes,
+                space=a.space,
+                cbm=cbm_opts,
+                scratch=scratch,
+            ),
+        )
+        model.meta["fit"]["scale"] = a.scale
+        del cap  # the photos are done with: their memory is the model file's while it is written
+        t1 = time.perf_counter()
+        write_model(a.out, model, a.precision or DEFAULT_PRECISION, scratch)
+        written = time.perf_counter() - t1
     for m, sec in report.seconds.items():
         space = (model.meta.get(m) or {}).get("space", "linear")
         print(f"  {m}: {sec:.2f} s, training RMSE {report.rmse[m]:.4f} ({space} values)")
-    print(f"wrote {a.out} (peak memory {report.peak_mb:.0f} MB)")
+    print(f"wrote {a.out} ({a.out.stat().st_size / 1e6:.0f} MB in {written:.1f} s; peak memory {peak_rss_mb():.0f} MB)")
     return 0
 
 
@@ -232,7 +247,11 @@ def run_bench(a: argparse.Namespace) -> int:
     if a.fit:
         print(bench.fit_benchmark(a.size, a.lights, a.repeat))
     if a.process:
-        print(bench.process_benchmark(a.size, a.lights, a.models or ["ptm", "ptm,cbm"], a.repeat, a.keep, a.fit_args))
+        from cbm.fitting.memory import parse_size
+
+        limit = parse_size(a.memory_limit, "--memory-limit") if a.memory_limit else None
+        models = a.models or ["ptm", "ptm,cbm"]
+        print(bench.process_benchmark(a.size, a.lights, models, a.repeat, a.keep, a.fit_args, limit))
     if a.render:
         from cbm.viewer.bench_render import render_benchmark
 
@@ -427,6 +446,20 @@ COMMANDS = (
             ),
             arg("--tile-rows", type=int, default=None, help="rows per fitting tile (default: ~4 MB per tile)"),
             arg(
+                "--memory",
+                default=None,
+                metavar="SIZE",
+                help="memory the fit may use, e.g. 4G (default: what the system has available); a stack that "
+                "does not fit beside the fit's work is kept in a scratch file",
+            ),
+            arg(
+                "--scratch",
+                type=Path,
+                default=None,
+                metavar="DIR",
+                help="folder for the scratch files of a big fit (default: the system's temporary folder)",
+            ),
+            arg(
                 "--global",
                 dest="global_model",
                 default="gaussian",
@@ -549,6 +582,13 @@ COMMANDS = (
                 help="--process: models of one cbm fit run, e.g. ptm or ptm,cbm; repeat for more runs (default both)",
             ),
             arg("--keep", type=Path, default=None, help="--process: keep the generated photos here, reused next time"),
+            arg(
+                "--memory-limit",
+                default=None,
+                metavar="SIZE",
+                help="--process: run each fit in a memory cgroup of this size, e.g. 4G (Linux, root), and say so "
+                "to the fit (--memory)",
+            ),
             arg(
                 "--fit-args",
                 nargs="+",

@@ -34,6 +34,8 @@ from cbm.fitting import colour
 from cbm.fitting.errors import CaptureError, CbmError
 from cbm.fitting.io.images import EXR_SUFFIX, RASTER_SUFFIXES, image_size, read_image
 from cbm.fitting.io.modelfile import check_schema, finite_number, parse_json
+from cbm.fitting.numerics.parallel import ordered_map
+from cbm.fitting.numerics.scratch import Scratch, release
 from cbm.fitting.progress import Progress
 
 CAPTURE_FORMAT = "cbm-capture"
@@ -191,11 +193,18 @@ class Capture:
         out = colour.decode(stored, self.color_space)
         return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0) if stored.dtype.kind == "f" else out
 
-    def photo(self, i: int) -> np.ndarray:
-        """Light ``i``'s full photo as linear (H, W, 3) float32 (from its patterns if it has no photo)."""
+    def photo(self, i: int, rows: tuple[int, int] | None = None) -> np.ndarray:
+        """Light ``i``'s full photo, or its ``rows`` (r0, r1), as linear (h, W, 3) float32 (from its
+        patterns if it has no photo)."""
+        r0, r1 = rows or (0, self.shape[0])
         if self.images is not None:
-            return self.decode(self.images[i])
-        return self._from_patterns(self.decode(self.pattern_max[i]), self.decode(self.pattern_min[i]))
+            out = self.decode(self.images[i, r0:r1])
+        else:
+            out = self._from_patterns(self.decode(self.pattern_max[i, r0:r1]), self.decode(self.pattern_min[i, r0:r1]))
+        for stored in (self.images, self.pattern_max, self.pattern_min):
+            if stored is not None:
+                release(stored[i], r0, r1)
+        return out
 
     def _from_patterns(self, lmax: np.ndarray, lmin: np.ndarray) -> np.ndarray:
         # lit + unlit patterns see Ld + Lg each scaled by (1 + b) (fitting/separation.py, Nayar et al.)
@@ -229,6 +238,10 @@ class Capture:
                 full = colour.encode(full, self.color_space)
         elif space != "linear":
             raise ValueError(f"space {space!r}: linear or display")
+        for stored in (self.images, self.pattern_max, self.pattern_min):
+            if stored is not None:  # decoded: a spilled stack's pages of these rows go back
+                for k in range(stored.shape[0]):
+                    release(stored[k], r0, r1)
         return Tile((r0, r1), full, valid, lmax, lmin)
 
     def bands(self, rows: int | None = None) -> list[tuple[int, int]]:
@@ -726,16 +739,18 @@ def pattern_extremes(shots: np.ndarray, color_space: str) -> tuple[np.ndarray, n
 
 
 class _Stack:
-    """Fills an (N, H, W, 3) array light by light, checking every image against the first."""
+    """Fills an (N, H, W, 3) array light by light, checking every image against the first; made by
+    ``scratch`` (a spilling one keeps it in a file, each photo's pages handed back once stored)."""
 
-    def __init__(self, n: int):
+    def __init__(self, n: int, scratch: Scratch | None = None):
         self.n = n
         self.array: np.ndarray | None = None
         self.first: Path | None = None
+        self.scratch = scratch or Scratch()
 
     def put(self, i: int, img: np.ndarray, path: Path) -> None:
         if self.array is None:
-            self.array = np.empty((self.n,) + img.shape, dtype=img.dtype)
+            self.array = self.scratch.empty((self.n,) + img.shape, img.dtype)
             self.first = path
         if img.shape != self.array.shape[1:]:
             h, w = img.shape[:2]
@@ -749,6 +764,7 @@ class _Stack:
                 "one bit depth"
             )
         self.array[i] = img
+        release(self.array[i], 0, img.shape[0])
 
 
 class _Sizes:
@@ -789,27 +805,43 @@ def _read(path: Path, where: str, scale: float, sizes: _Sizes | None = None) -> 
 
 
 def load_capture(
-    path: str | Path, scale: float = 1.0, progress: bool | None = None, lights: str | Path | None = None
+    path: str | Path,
+    scale: float = 1.0,
+    progress: bool | None = None,
+    lights: str | Path | None = None,
+    scratch: Scratch | None = None,
 ) -> Capture:
     """Read and validate a capture (:func:`read_spec`: ``lights`` is a light-only .lp for a folder of
     photos); see the module docstring for memory and saturation rules."""
-    return load_spec(read_spec(path, lights), scale, progress)
+    return load_spec(read_spec(path, lights), scale, progress, scratch)
 
 
-def load_spec(spec: CaptureSpec, scale: float = 1.0, progress: bool | None = None) -> Capture:
-    """Read the photos of a parsed capture (:func:`load_capture` of a capture file)."""
+def load_spec(
+    spec: CaptureSpec, scale: float = 1.0, progress: bool | None = None, scratch: Scratch | None = None
+) -> Capture:
+    """Read the photos of a parsed capture (:func:`load_capture` of a capture file); the stacks are
+    made by ``scratch`` (default: in memory)."""
     if not (0.0 < scale <= 1.0) or not math.isfinite(scale):
         raise CaptureError(f"--scale {scale}: must be in (0, 1]; 0.5 halves width and height")
     n = len(spec.lights)
-    images = _Stack(n) if spec.lights[0].image is not None else None
-    pmax, pmin = (_Stack(n), _Stack(n)) if spec.has_patterns else (None, None)
+    images = _Stack(n, scratch) if spec.lights[0].image is not None else None
+    pmax, pmin = (_Stack(n, scratch), _Stack(n, scratch)) if spec.has_patterns else (None, None)
     work = sum((l.image is not None) + len(l.patterns) for l in spec.lights)
     sizes = _Sizes()
     with Progress(work, "loading", progress) as bar:
-        for i, light in enumerate(spec.lights):
-            if images is not None:
-                images.put(i, _read(light.image, light.where, scale, sizes), light.image)
+        if images is not None:
+            # every header first (a photo of another size is refused before any is decoded), then
+            # the photos decoded on every core, stored in order
+            for light in spec.lights:
+                sizes.check(light.image, light.where)
+
+            def read(light: LightSpec) -> np.ndarray:
+                return _read(light.image, light.where, scale)
+
+            for i, (light, img) in enumerate(zip(spec.lights, ordered_map(read, spec.lights))):
+                images.put(i, img, light.image)
                 bar.advance()
+        for i, light in enumerate(spec.lights):
             if light.patterns:
                 shots = []
                 for p in light.patterns:

@@ -23,7 +23,7 @@ import numpy as np
 
 from cbm.fitting.errors import CbmError, ModelFileError
 from cbm.fitting.io.tiled import TiledReader, write_tiled
-from cbm.fitting.numerics.scratch import release
+from cbm.fitting.numerics.scratch import Scratch, release
 
 # --------------------------------------------------------------------------------------------------
 # JSON documents read from files (capture.json, the model's metadata): parsed safely, then checked
@@ -421,10 +421,13 @@ def storage_dtype(arr: np.ndarray, precision: str) -> type:
     return PRECISIONS[precision]
 
 
-def write_model(path: str | Path, model: Model, precision: str = DEFAULT_PRECISION) -> None:
+def write_model(
+    path: str | Path, model: Model, precision: str = DEFAULT_PRECISION, scratch: Scratch | None = None
+) -> None:
     """Write ``model`` atomically, channels in ``precision`` (:data:`PRECISIONS`; per channel,
     :func:`storage_dtype`); metadata gains format, version, conventions and size.  Reading gives
-    float32 whatever the precision."""
+    float32 whatever the precision.  ``scratch`` makes the writer's copy of the first MIP level
+    (a quarter of the pixels; default: in memory)."""
     if not model.channels:
         raise ValueError("a model file needs at least one channel")
     h, w = model.shape
@@ -442,7 +445,7 @@ def write_model(path: str | Path, model: Model, precision: str = DEFAULT_PRECISI
         if arr.shape != (h, w):
             raise ValueError(f"channel {name} is {arr.shape}, expected {(h, w)}")
     dtypes = {name: storage_dtype(arr, precision) for name, arr in model.channels.items()}
-    write_tiled(path, model.channels, {META_ATTRIBUTE: json.dumps(meta, sort_keys=True)}, dtypes)
+    write_tiled(path, model.channels, {META_ATTRIBUTE: json.dumps(meta, sort_keys=True)}, dtypes, scratch)
 
 
 def check_coefficients(model: Model, where) -> None:

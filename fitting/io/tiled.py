@@ -25,6 +25,7 @@ import numpy as np
 
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.atomic import atomic_output
+from cbm.fitting.numerics.parallel import ordered_map
 from cbm.fitting.numerics.scratch import Scratch, release
 
 TILE = 128
@@ -57,20 +58,35 @@ def level_sizes(width: int, height: int) -> list[tuple[int, int]]:
     return sizes
 
 
-def reduce(rows: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """The next level's rows from an even number of rows (R, W, C): the 2x2 mean, ``size`` = (w, h)
-    of the next level cropping the odd last column (and, at 1-pixel levels, repeating)."""
+def halve(planes: list[np.ndarray], size: tuple[int, int]) -> list[np.ndarray]:
+    """The next level's rows of (R, W) planes, R even (or the image's last rows): the 2x2 mean,
+    ``size`` = (w, h) of the next level (an odd last column or row is left out, as OpenEXR's
+    rounding down does; a level one pixel high or wide halves along the other axis only)."""
+    import cv2
+
     w2 = size[0]
-    r, w = rows.shape[:2]
-    if r == 1 or w == 1:  # a level one pixel high or wide: only the other axis halves
-        a = rows.astype(np.float32)
-        if r > 1:
-            a = 0.5 * (a[0 : r // 2 * 2 : 2] + a[1 : r // 2 * 2 : 2])
-        if w > 1:
-            a = 0.5 * (a[:, 0 : w2 * 2 : 2] + a[:, 1 : w2 * 2 : 2])
-        return a
-    a = rows[: r // 2 * 2, : w2 * 2].astype(np.float32)
-    return 0.25 * (a[0::2, 0::2] + a[1::2, 0::2] + a[0::2, 1::2] + a[1::2, 1::2])
+    r, w = planes[0].shape
+    r2 = max(1, r // 2) if r > 1 else 1
+    out = []
+    for p in planes:
+        a = np.asarray(p[: max(1, r // 2 * 2), : max(1, w2 * 2)], np.float32)
+        if a.shape[0] >= 2 and a.shape[1] >= 2:  # OpenCV's area mean is the 2x2 mean at exactly half
+            out.append(cv2.resize(a, (w2, r2), interpolation=cv2.INTER_AREA))
+        else:
+            if a.shape[0] >= 2:
+                a = 0.5 * (a[0::2] + a[1::2])
+            if a.shape[1] >= 2:
+                a = 0.5 * (a[:, 0::2] + a[:, 1::2])
+            out.append(np.ascontiguousarray(a))
+    return out
+
+
+def interleave(planes: list[np.ndarray], dtype) -> np.ndarray:
+    """(R, W) planes -> (R, W, C) pixels of ``dtype`` (OpenCV's merge: ~10x numpy's stack)."""
+    import cv2
+
+    planes = [np.ascontiguousarray(p, dtype) for p in planes]
+    return planes[0][..., None] if len(planes) == 1 else cv2.merge(planes)
 
 
 class TiledWriter:
@@ -91,6 +107,8 @@ class TiledWriter:
         self.path = Path(path)
         self.names, self.width, self.height = list(names), width, height
         self.formats = [_TYPES[np.dtype(d)] for d in dtypes]
+        #: the pixels handed to OpenImageIO: half when every channel is (it converts the rest)
+        self.dtype = np.float16 if "float" not in self.formats else np.float32
         self.attributes = attributes or {}
         self.sizes = level_sizes(width, height)
         self._stack = contextlib.ExitStack()
@@ -100,17 +118,15 @@ class TiledWriter:
             raise CbmError(f"{self.path}: cannot write OpenEXR ({_reason(oiio.geterror())})")
         self._open(0, "Create")
         self._next = 0  # the next row of level 0 to write
-        self._pending: np.ndarray | None = None  # rows waiting for a whole band of tiles
-        self._scratch = scratch or Scratch()
+        self._pending: list[np.ndarray] | None = None  # planes of rows waiting for a whole band of tiles
         w1, h1 = self.sizes[1] if len(self.sizes) > 1 else (0, 0)
-        kind = np.float16 if "float" not in self.formats else np.float32
-        self._level1 = self._scratch.empty((h1, w1, len(names)), kind)
+        self._level1 = (scratch or Scratch()).empty((h1, w1, len(names)), self.dtype)
         self._filled1 = 0
 
     def _spec(self, level: int):
         oiio = _oiio()
         w, h = self.sizes[level]
-        spec = oiio.ImageSpec(w, h, len(self.names), "half" if "float" not in self.formats else "float")
+        spec = oiio.ImageSpec(w, h, len(self.names), "half" if self.dtype == np.float16 else "float")
         spec.channelnames = tuple(self.names)
         spec.channelformats = tuple(oiio.TypeDesc(f) for f in self.formats)
         spec.tile_width = spec.tile_height = TILE
@@ -125,30 +141,42 @@ class TiledWriter:
         if not self._out.open(str(self._tmp), self._spec(level), mode):
             raise CbmError(f"{self.path}: cannot write OpenEXR ({_reason(self._out.geterror())})")
 
-    def _put(self, level: int, y0: int, rows: np.ndarray) -> None:
+    def _put(self, level: int, y0: int, pixels: np.ndarray) -> None:
         w = self.sizes[level][0]
-        if not self._out.write_tiles(0, w, y0, y0 + rows.shape[0], 0, 1, np.ascontiguousarray(rows, np.float32)):
+        if not self._out.write_tiles(0, w, y0, y0 + pixels.shape[0], 0, 1, np.ascontiguousarray(pixels, self.dtype)):
             raise CbmError(f"{self.path}: writing failed ({_reason(self._out.geterror())})")
 
-    def write(self, rows: np.ndarray) -> None:
-        """Append rows (R, W, C) of level 0, in channel order."""
-        if rows.shape[1:] != (self.width, len(self.names)):
-            raise ValueError(f"rows of shape {rows.shape}, expected (R, {self.width}, {len(self.names)})")
+    def prepare(self, planes: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
+        """Level 0's pixels (R, W, C) of a band of planes and its rows of level 1 (None for a 1x1
+        image): the work of :meth:`write` that needs no file, so bands can be prepared on threads."""
+        top = interleave(planes, self.dtype)
+        half = interleave(halve(planes, self.sizes[1]), self.dtype) if len(self.sizes) > 1 else None
+        return top, half
+
+    def commit(self, top: np.ndarray, half: np.ndarray | None) -> None:
+        """Write a prepared band (:meth:`prepare`) of whole tiles, or the image's last rows."""
+        self._put(0, self._next, top)
+        if half is not None:  # whole bands are even (TILE is), but for the image's last rows
+            n = min(half.shape[0], self._level1.shape[0] - self._filled1)
+            self._level1[self._filled1 : self._filled1 + n] = half[:n]
+            release(self._level1, self._filled1, self._filled1 + n)
+            self._filled1 += n
+        self._next += top.shape[0]
+
+    def write(self, planes: list[np.ndarray]) -> None:
+        """Append rows of level 0: one (R, W) plane per channel, in channel order, in bands of any
+        height (rows short of a whole tile wait for the next band)."""
+        if len(planes) != len(self.names) or any(p.shape[1:] != (self.width,) for p in planes):
+            raise ValueError(f"{len(planes)} planes, expected {len(self.names)} of width {self.width}")
         if self._pending is not None:
-            rows = np.concatenate([self._pending, rows])
+            planes = [np.concatenate([a, b]) for a, b in zip(self._pending, planes)]
             self._pending = None
-        end = self._next + rows.shape[0]
-        whole = rows.shape[0] if end == self.height else (rows.shape[0] // TILE) * TILE
-        if whole < rows.shape[0]:
-            self._pending = rows[whole:].copy()
+        count = planes[0].shape[0]
+        whole = count if self._next + count == self.height else (count // TILE) * TILE
+        if whole < count:
+            self._pending = [p[whole:].copy() for p in planes]
         if whole:
-            self._put(0, self._next, rows[:whole])
-            if len(self.sizes) > 1:  # whole bands are even (TILE is), but for the image's last rows
-                half = reduce(rows[:whole], self.sizes[1])
-                n = min(half.shape[0], self._level1.shape[0] - self._filled1)
-                self._level1[self._filled1 : self._filled1 + n] = half[:n]
-                self._filled1 += n
-            self._next += whole
+            self.commit(*self.prepare([p[:whole] for p in planes]))
 
     def close(self) -> None:
         """Write the smaller levels and put the file in place."""
@@ -162,21 +190,25 @@ class TiledWriter:
                 below = None
                 if level + 1 < len(self.sizes):
                     w2, h2 = self.sizes[level + 1]
-                    below = np.empty((h2, w2, len(self.names)), np.float32)
-                step = max(TILE, (TILE * 64) // max(1, w // TILE) // TILE * TILE)  # bands of a few MB
+                    below = np.empty((h2, w2, len(self.names)), self.dtype)
                 filled = 0
-                for y0 in range(0, h, step):
-                    band = np.asarray(above[y0 : y0 + step], np.float32)
+                for y0 in range(0, h, TILE * 4):
+                    band = np.asarray(above[y0 : y0 + TILE * 4])
                     self._put(level, y0, band)
                     if below is not None:
-                        part = reduce(band, self.sizes[level + 1])
+                        part = interleave(
+                            halve([band[..., i] for i in range(band.shape[2])], self.sizes[level + 1]), self.dtype
+                        )
                         n = min(part.shape[0], below.shape[0] - filled)
                         below[filled : filled + n] = part[:n]
                         filled += n
-                    release(above, y0, min(h, y0 + step))
+                    release(above, y0, min(h, y0 + TILE * 4))
                 above = below
             if not self._out.close():
                 raise CbmError(f"{self.path}: writing failed ({_reason(self._out.geterror())})")
+            # OpenEXR completes the file (its tile offsets) only when the output object goes: before
+            # the rename, or the file under its name is cut short while the writer lives
+            self._out = None
         except BaseException:
             self.abort()
             raise
@@ -186,22 +218,35 @@ class TiledWriter:
         """Leave nothing behind (the temporary file goes)."""
         with contextlib.suppress(Exception):
             self._out.close()
+        self._out = None
         with contextlib.suppress(BaseException):  # the temporary file goes
             self._stack.__exit__(CbmError, CbmError("aborted"), None)
 
 
-def write_tiled(path: str | Path, channels: dict[str, np.ndarray], attributes: dict[str, str], dtypes: dict) -> None:
+def write_tiled(
+    path: str | Path,
+    channels: dict[str, np.ndarray],
+    attributes: dict[str, str],
+    dtypes: dict,
+    scratch: Scratch | None = None,
+) -> None:
     """Write (H, W) ``channels`` (each stored as ``dtypes[name]``) as a tiled MIP-mapped EXR, band by
-    band (channels may be memory-mapped: each band's pages are released once written)."""
+    band (channels may be memory-mapped: each band's pages are released once written); ``scratch``
+    makes the copy of MIP level 1 (:class:`TiledWriter`)."""
     names = list(channels)
     h, w = next(iter(channels.values())).shape
-    writer = TiledWriter(path, w, h, names, [dtypes[n] for n in names], attributes)
-    try:
-        for r0 in range(0, h, TILE * 4):
-            r1 = min(h, r0 + TILE * 4)
-            writer.write(np.stack([channels[n][r0:r1] for n in names], axis=-1))
-            for n in names:
-                release(channels[n], r0, r1)
+    writer = TiledWriter(path, w, h, names, [dtypes[n] for n in names], attributes, scratch)
+
+    def prepare(band: tuple[int, int]):
+        r0, r1 = band
+        pixels = writer.prepare([channels[n][r0:r1] for n in names])
+        for n in names:
+            release(channels[n], r0, r1)
+        return pixels
+
+    try:  # bands of whole tiles prepared on the thread pool while the file compresses the last one
+        for pixels in ordered_map(prepare, [(r0, min(h, r0 + TILE * 4)) for r0 in range(0, h, TILE * 4)]):
+            writer.commit(*pixels)
     except BaseException:
         writer.abort()
         raise

@@ -45,7 +45,7 @@ from cbm.fitting.io.modelfile import VERSION as MODEL_VERSION
 from cbm.fitting.io.ptmfile import FORMAT_LRGB, FORMAT_RGB, N_COEFFS, PTMFile, display_value, quantise, read_ptm
 from cbm.fitting.lights import make_light
 from cbm.fitting.models import basis
-from cbm.fitting.models.reference import ptm_luminance, ptm_planes
+from cbm.fitting.models.reference import ptm_planes
 from cbm.fitting.numerics.linsolve import masked_lstsq
 
 #: light directions a display-space PTM is fitted at, when the samples are renders
@@ -319,7 +319,6 @@ def _render_error(ptm: PTMFile, fit: DisplayFit) -> Error8:
 def ptm_to_model(ptm: PTMFile, source: str | Path | None = None) -> Model:
     """A display-space PTM-only model of ``ptm`` (see the module docstring: render_ptm * 255 is
     RTIViewer's pixel), in the file's form: LRGB, or RGB (a polynomial per colour, no refit)."""
-    from cbm.fitting.models.ptm import ptm_normals
 
     meta: dict = {
         "format": MODEL_FORMAT,
@@ -347,8 +346,6 @@ def ptm_to_model(ptm: PTMFile, source: str | Path | None = None) -> Model:
         channels.update({name: chroma[..., i] for i, name in enumerate(PTM_CHANNELS[6:])})
     else:  # (H, W, 3, 6): each colour's polynomial
         channels = {name: coeffs[..., k // 6, k % 6] for k, name in enumerate(PTM_RGB_CHANNELS)}
-    normals = ptm_normals(ptm_luminance(coeffs))
-    channels.update({f"ptm.normal.{c}": normals[..., i] for i, c in enumerate("xyz")})
     return Model.imported(channels, meta, source)
 
 

@@ -80,7 +80,7 @@ from cbm.fitting.models.display_ptm import (
 )
 from cbm.fitting.models.display_rti import fit_display_hsh, is_display_hsh
 from cbm.fitting.models.rbf import DEFAULT_PLANES, PCA_PIXELS, SIGMA, RBFBasis, light_weights, pca, rbf_channels
-from cbm.fitting.models.reference import hsh_coeffs, limit_zenith, ptm_luminance, ptm_planes, to_linear
+from cbm.fitting.models.reference import hsh_coeffs, limit_zenith, ptm_planes, to_linear
 
 #: relight C++'s largest zenith angle of the light for HSH (``lightWeightsHsh``), radians
 RELIGHT_MAX_ZENITH = math.pi / 2 - 0.01
@@ -177,7 +177,6 @@ def _record(rf: RelightFile) -> dict:
 
 def relight_to_model(rf: RelightFile, source: str | Path | None = None) -> Model:
     """A display-space model of ``rf`` (see the module docstring: rendering is relight's pixel / 255)."""
-    from cbm.fitting.models.ptm import ptm_normals
 
     coeffs = rf.coeffs() / np.float32(255.0)
     n = rf.nplanes
@@ -206,18 +205,12 @@ def relight_to_model(rf: RelightFile, source: str | Path | None = None) -> Model
                 channels[f"ptm.a{RELIGHT_PTM_TERMS[t]}"] = coeffs[..., 3 + t]
             chroma = rf.planes[..., :3].astype(np.float32) / np.float32(255.0)  # relight: the bytes themselves
             channels.update({name: chroma[..., k] for k, name in enumerate(PTM_CHANNELS[6:])})
-            lum = np.stack([channels[f"ptm.a{i}"] for i in range(6)], axis=-1)
         else:
             terms = n // 3
             channels.update({name: zero for name in PTM_RGB_CHANNELS})
             for t in range(terms):
                 for k, c in enumerate("RGB"):
                     channels[f"ptm.{c}.a{RELIGHT_PTM_TERMS[t]}"] = coeffs[..., 3 * t + k]
-            lum = ptm_luminance(
-                np.stack([np.stack([channels[f"ptm.{c}.a{i}"] for i in range(6)], -1) for c in "RGB"], axis=-2)
-            )
-        normals = ptm_normals(lum)
-        channels.update({f"ptm.normal.{c}": normals[..., i] for i, c in enumerate("xyz")})
     elif rf.type == "hsh":
         meta["hsh_space"] = "display"
         meta["hsh"] = {"max_zenith": RELIGHT_MAX_ZENITH}

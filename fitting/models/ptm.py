@@ -28,13 +28,14 @@ from cbm.fitting.io.modelfile import PTM_CHANNELS
 from cbm.fitting.models import basis
 from cbm.fitting.numerics.linsolve import masked_lstsq
 from cbm.fitting.numerics.parallel import fit_bands
+from cbm.fitting.numerics.scratch import Scratch
 
 N_UNKNOWNS = 6
 
 
 @dataclass(frozen=True)
 class PTMFit:
-    """coeffs : (H, W, 6) a0..a5;  chroma : (H, W, 3);  rmse : training RMSE, linear units."""
+    """coeffs : (H, W, 6) a0..a5;  chroma : (H, W, 3);  rmse : training RMSE (fit space units)."""
 
     coeffs: np.ndarray
     chroma: np.ndarray
@@ -83,14 +84,22 @@ def fit_tile(rgb: np.ndarray, valid: np.ndarray, design: np.ndarray) -> tuple[np
     return coeffs, chroma, float(sse.sum(dtype=np.float64))
 
 
-def fit_ptm(capture: Capture, rows: int | None = None, progress: bool | None = None, space: str = "linear") -> PTMFit:
+def fit_ptm(
+    capture: Capture,
+    rows: int | None = None,
+    progress: bool | None = None,
+    space: str = "linear",
+    scratch: Scratch | None = None,
+) -> PTMFit:
     """Fit an LRGB PTM to a capture's full photos, tile by tile; ``space``: "linear"
-    radiance or the capture's "display" values (:meth:`Capture.tile`)."""
+    radiance or the capture's "display" values (:meth:`Capture.tile`).  The outputs are made by
+    ``scratch`` (default: in memory), each band's pages handed back once written."""
     capture.require_lights(N_UNKNOWNS, "PTM")
     h, w = capture.shape
     design = basis.biquadratic(*basis.light_uv(capture.directions))
-    coeffs = np.empty((h, w, 6), np.float32)
-    chroma = np.empty((h, w, 3), np.float32)
+    scratch = scratch or Scratch()
+    coeffs = scratch.empty((h, w, 6), np.float32)
+    chroma = scratch.empty((h, w, 3), np.float32)
 
     def fit_band(band):
         r0, r1 = band
@@ -100,6 +109,8 @@ def fit_ptm(capture: Capture, rows: int | None = None, progress: bool | None = N
         c, k, e = fit_tile(full.reshape(n, -1, 3), t.valid.reshape(n, -1), design)
         coeffs[r0:r1] = c.reshape(r1 - r0, w, 6)
         chroma[r0:r1] = k.reshape(r1 - r0, w, 3)
+        for a in (coeffs, chroma):
+            scratch.release(a, r0, r1)
         return e, int(t.valid.sum()) * 3
 
     rmse = fit_bands(capture.bands(rows), fit_band, "fitting PTM", progress)

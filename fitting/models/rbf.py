@@ -25,6 +25,7 @@ import numpy as np
 from cbm.fitting.io.capture import Capture
 from cbm.fitting.models import basis
 from cbm.fitting.numerics.parallel import ordered_map
+from cbm.fitting.numerics.scratch import Scratch
 from cbm.fitting.progress import Progress
 
 #: relight's default Gaussian width, in chord distance between unit vectors (about 7 degrees)
@@ -136,6 +137,7 @@ def fit_rbf(
     rows: int | None = None,
     progress: bool | None = None,
     space: str = "linear",
+    scratch: Scratch | None = None,
 ) -> RBFFit:
     """Fit an RBF of ``planes`` components to a capture's full photos, in ``space``: "linear"
     radiance or the capture's "display" values (:meth:`Capture.tile`)."""
@@ -160,7 +162,8 @@ def fit_rbf(
             sub.append(s)
             bar.advance(r1 - r0)
         mean, comps = pca(np.concatenate(sub), planes)
-        coeffs = np.empty((h, w, planes), np.float32)
+        scratch = scratch or Scratch()  # the output: in memory, or spilled (each band handed back)
+        coeffs = scratch.empty((h, w, planes), np.float32)
         m32, c32 = mean.astype(np.float32), comps.astype(np.float32)
 
         def project(band) -> float:
@@ -168,6 +171,7 @@ def fit_rbf(
             s = samples(band) - m32
             c = s @ c32.T
             coeffs[r0:r1] = c.reshape(r1 - r0, w, planes)
+            scratch.release(coeffs, r0, r1)
             r = s - c @ c32
             return float(np.sum(r * r, dtype=np.float64))
 

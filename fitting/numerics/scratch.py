@@ -15,6 +15,7 @@ from __future__ import annotations
 import mmap
 import shutil
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -61,10 +62,15 @@ class Scratch:
         self._dir: Path | None = None
         self._folder = folder
         self._count = 0
+        self._lock = threading.Lock()  # fits make arrays from their thread pools
 
     def empty(self, shape: tuple[int, ...], dtype=np.float32) -> np.ndarray:
         if not self.spill:
             return np.empty(shape, dtype)
+        with self._lock:
+            return self._file_array(shape, dtype)
+
+    def _file_array(self, shape: tuple[int, ...], dtype) -> np.ndarray:
         if self._dir is None:
             try:
                 self._dir = Path(tempfile.mkdtemp(prefix="cbm-scratch-", dir=self._folder))

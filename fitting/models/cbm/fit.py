@@ -26,6 +26,7 @@ from cbm.fitting.models.reference import direct_value, global_value, shadow_clas
 from cbm.fitting.models.settings import GLOBAL_MODELS, CBMOptions, CBMSettings
 from cbm.fitting.numerics import order_statistics as order
 from cbm.fitting.numerics.parallel import ordered_map
+from cbm.fitting.numerics.scratch import Scratch
 from cbm.fitting.progress import Progress
 from cbm.fitting.separation import ApproximateSeparation, separate_tile
 
@@ -82,8 +83,10 @@ class _Subsample:
         return idx
 
     def refresh(self, name: str, plane: np.ndarray) -> None:
-        """Re-read channel ``name`` at the subsample's pixels from its final (H, W) plane."""
+        """Re-read channel ``name`` at the subsample's pixels from its final (H, W) plane (a spilled
+        plane's pages go back after)."""
         self.parts[name] = [plane.ravel()[np.concatenate(self.flat)][None]]
+        Scratch.release(plane, 0, plane.shape[0])
 
     def add(self, **arrays) -> None:
         for k, v in arrays.items():
@@ -100,13 +103,16 @@ def read_plan(capture: Capture, rows: int | None = None) -> tuple[list[tuple[int
     return bands, bands[:: max(1, round(h * w / THRESHOLD_PIXELS))]  # every k-th: ~1/k of the pixels
 
 
-def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
-    """Fit the CBM to a capture (with patterns: Nayar separation; without: the approximation)."""
+def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions(), scratch: Scratch | None = None) -> CBMFit:
+    """Fit the CBM to a capture (with patterns: Nayar separation; without: the approximation).  The
+    image-sized arrays (outputs, shadow masks, the separation's albedo) are made by ``scratch``
+    (default: in memory); a spilling one gets each band's pages back once the band is done."""
     capture.require_lights(N_UNKNOWNS, "CBM")
     n = capture.n_lights
     h, w = capture.shape
     dirs = capture.directions
-    approx = None if capture.has_patterns else ApproximateSeparation(capture)
+    scratch = scratch or Scratch()
+    approx = None if capture.has_patterns else ApproximateSeparation(capture, scratch=scratch)
 
     def split(tile):
         d, g = separate_tile(capture, tile, approx)
@@ -126,14 +132,14 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
             bar.advance(r1 - r0)
         thr = hist.thresholds()[:, None]
         # one read of the capture: binary masks and every coefficient but the classifier's
-        lit = np.empty((n, h, w), bool)
+        lit = scratch.empty((n, h, w), bool)
         ddesign = terms.direct_design(dirs, options.direct_model)
         prior = terms.width_prior(dirs, options.light_basis)
         models = (options.global_model,) + tuple(
             m for m in GLOBAL_MODELS if options.global_alternatives and m != options.global_model
         )
-        out = {name: np.empty((h, w), np.float32) for name in CBM_CHANNELS}
-        extra = {name: np.empty((h, w), np.float32) for m in models[1:] for name in alternative_channels(m)}
+        out = {name: scratch.empty((h, w), np.float32) for name in CBM_CHANNELS}
+        extra = {name: scratch.empty((h, w), np.float32) for m in models[1:] for name in alternative_channels(m)}
         sub = _Subsample(h, w, max(MIN_CALIBRATION_PIXELS, CALIBRATION_SAMPLES // n))
         flag_sigmas = terms.SPECULAR_SIGMAS["nayar" if capture.has_patterns else "approximate"]
 
@@ -146,6 +152,8 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
             sorted_dl = order.sort_over_lights(dl)
             lit_t = shadows.shadow_statistic(dl, options.shadow_rule, dirs, sorted_dl) > thr
             lit[:, r0:r1] = lit_t.reshape(n, r1 - r0, w)
+            for k in range(n):
+                scratch.release(lit[k], r0, r1)
             planes = _fit_tile(
                 d,
                 g,
@@ -162,7 +170,9 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
                 options.light_basis,
             )
             for name, arr in planes.items():
-                (out if name in out else extra)[name][r0:r1] = arr.reshape(r1 - r0, w)
+                plane = (out if name in out else extra)[name]
+                plane[r0:r1] = arr.reshape(r1 - r0, w)
+                scratch.release(plane, r0, r1)
             return tile, dl, valid, planes
 
         for (r0, r1), (tile, dl, valid, planes) in zip(bands, ordered_map(fit_band, bands)):
@@ -184,15 +194,20 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
             for k in range(n):
                 shadows.same_state_fraction(lit[k], out=same[k], rows=band)
             coeffs = training.fit(lit[:, r0:r1].reshape(n, -1), same.reshape(n, -1))
+            for k in range(n):
+                scratch.release(lit[k], r0, r1)
             for i in range(6):
                 out[f"cbm.shadow.a{i}"][r0:r1] = coeffs[:, i].reshape(r1 - r0, w)
+                scratch.release(out[f"cbm.shadow.a{i}"], r0, r1)
 
         classify_bands = capture.bands(max(bands[0][1] - bands[0][0], shadows.CLASSIFY_MIN_ROWS))
         for (r0, r1), _ in zip(classify_bands, ordered_map(classify, classify_bands)):
             bar.advance(r1 - r0)
     for name in SHADOW_CHANNELS:
         sub.refresh(name, out[name])
-    for name, plane in zip(LOBE_CHANNELS, ordered_map(lambda name: smooth_lobe(out[name]), LOBE_CHANNELS)):
+    for name, plane in zip(
+        LOBE_CHANNELS, ordered_map(lambda name: smooth_lobe(out[name], scratch.empty((h, w))), LOBE_CHANNELS)
+    ):
         out[name] = plane
         sub.refresh(name, plane)
     # the shadow (offset, softness) whose renders at the training lights best match the photos
@@ -202,7 +217,10 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions()) -> CBMFit:
     cal = shadows.SoftnessCalibration()
     cal.add(*parts, sub.get("full"), sub.get("valid"))
     offset, softness = cal.best()
-    out["cbm.shadow.a5"] -= np.float32(offset)  # m = clamp(1 + (q - offset) / s): fold into a5
+    a5 = out["cbm.shadow.a5"]
+    for r0, r1 in bands:  # m = clamp(1 + (q - offset) / s): fold into a5
+        a5[r0:r1] -= np.float32(offset)
+        scratch.release(a5, r0, r1)
     settings = CBMSettings(options.global_model, options.direct_model, softness, options.light_basis)
     rmse = _training_rmse(sub, parts, offset, softness)
     return CBMFit(out, settings, rmse, [float(t) for t in thr[:, 0]], extra)
@@ -214,8 +232,9 @@ LOBE_CHANNELS = ("cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.del
 LOBE_WINDOW = 3  # OpenCV's float median takes 3 or 5
 
 
-def smooth_lobe(plane: np.ndarray) -> np.ndarray:
-    """Median of a lobe parameter over LOBE_WINDOW x LOBE_WINDOW pixels.
+def smooth_lobe(plane: np.ndarray, out: np.ndarray | None = None, rows: int = 256) -> np.ndarray:
+    """Median of a lobe parameter over LOBE_WINDOW x LOBE_WINDOW pixels, into ``out`` (default: a
+    new array), in bands of ``rows`` with the window's halo (a spilled plane's pages go back).
 
     Gloss varies smoothly across a surface and a highlight covers more than one pixel, while lobes
     fitted pixel by pixel to noisy residuals scatter their centres and heights, which sparkles at
@@ -224,8 +243,18 @@ def smooth_lobe(plane: np.ndarray) -> np.ndarray:
     """
     import cv2
 
-    # OpenCV's median (edges replicated, as ndimage's mode="nearest"): the same values, 100x faster
-    return cv2.medianBlur(np.ascontiguousarray(plane, np.float32), LOBE_WINDOW)
+    h = plane.shape[0]
+    out = np.empty(plane.shape, np.float32) if out is None else out
+    half = LOBE_WINDOW // 2
+    for r0 in range(0, h, rows):
+        r1 = min(h, r0 + rows)
+        a0, a1 = max(0, r0 - half), min(h, r1 + half)
+        # OpenCV's median (edges replicated, as ndimage's mode="nearest"): the same values, 100x faster
+        band = cv2.medianBlur(np.ascontiguousarray(plane[a0:a1], np.float32), LOBE_WINDOW)
+        out[r0:r1] = band[r0 - a0 : r1 - a0]
+        Scratch.release(plane, a0, a1)
+        Scratch.release(out, r0, r1)
+    return out
 
 
 def _fit_tile(
