@@ -1,0 +1,102 @@
+"""`cbm batch`: a collection fitted on a 2-worker local Dask cluster, as sequential fits would, a
+worker killed mid-task, a damaged capture listed, a rerun skipping what is done."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from cbm.cli import main
+from cbm.fitting.batch import find_captures, run_batch
+from cbm.fitting.io.modelfile import read_model
+from cbm.fitting.simulate import SimOptions, simulate
+
+pytestmark = pytest.mark.slow  # a Dask cluster starts in each test (~3 s)
+
+
+@pytest.fixture(scope="module")
+def collection(tmp_path_factory):
+    root = tmp_path_factory.mktemp("museum")
+    for i, name in enumerate(("coin", "drawers/tablet", "drawers/seal")):
+        simulate(root / name, SimOptions(surface="granite", size=64, n_lights=16, n_heldout=0, n_patterns=0, seed=i))
+    bad = root / "drawers" / "broken"
+    bad.mkdir()
+    (bad / "dirs.lp").write_text("2\nmissing.png 0 0 1\nalso.png 0.5 0 0.8\n")
+    return root
+
+
+def _same(a, b):
+    ma, mb = read_model(a), read_model(b)
+    return set(ma.channels) == set(mb.channels) and all(
+        np.array_equal(ma.channels[k], mb.channels[k]) for k in ma.channels
+    )
+
+
+def test_captures_are_found_under_the_folder_and_named_by_their_path(collection):
+    names = [n for n, _ in find_captures(collection)]
+    assert names == ["coin", "drawers/broken", "drawers/seal", "drawers/tablet"]
+
+
+def test_a_batch_matches_sequential_fits_lists_failures_and_skips_on_rerun(collection, tmp_path):
+    out = tmp_path / "models"
+    results = run_batch(collection, out, ("--models", "ptm"), workers=2, progress=False)
+    status = {r.name: r.status for r in results}
+    assert status == {
+        "coin": "fitted",
+        "drawers/broken": "failed",
+        "drawers/seal": "fitted",
+        "drawers/tablet": "fitted",
+    }
+    broken = next(r for r in results if r.name == "drawers/broken")
+    assert "missing.png" in broken.error and "\n" not in broken.error
+    # the same coefficients as cbm fit of each capture on its own
+    assert (
+        main(["fit", str(collection / "coin" / "capture.json"), "--models", "ptm", "-o", str(tmp_path / "c.exr")]) == 0
+    )
+    assert _same(out / "coin.exr", tmp_path / "c.exr")
+    summary = json.loads((out / "batch.json").read_text())
+    assert [c["status"] for c in summary["captures"]] == ["fitted", "failed", "fitted", "fitted"]
+    again = run_batch(collection, out, ("--models", "ptm"), workers=2, progress=False)
+    assert {r.name: r.status for r in again} == {
+        **status,
+        "coin": "skipped",
+        "drawers/seal": "skipped",
+        "drawers/tablet": "skipped",
+    }
+
+
+def test_a_worker_killed_mid_task_costs_a_retry_never_a_half_written_file(collection, tmp_path):
+    out = tmp_path / "models"
+    killed = []
+
+    def kill_a_busy_worker(client):
+        pids = client.run(os.getpid)  # worker address -> its process
+
+        def watch():
+            deadline = time.time() + 60
+            while time.time() < deadline and not killed:
+                busy = [w for w, keys in client.processing().items() if keys]
+                if busy:
+                    time.sleep(0.3)  # well into the fit
+                    os.kill(pids[busy[0]], signal.SIGKILL)
+                    killed.append(busy[0])
+                time.sleep(0.05)
+
+        threading.Thread(target=watch, daemon=True).start()
+
+    results = run_batch(
+        collection, out, ("--models", "ptm,cbm"), workers=2, progress=False, on_start=kill_a_busy_worker
+    )
+    assert killed, "no worker was busy to kill"
+    assert {r.name: r.status for r in results if r.name != "drawers/broken"} == dict.fromkeys(
+        ("coin", "drawers/seal", "drawers/tablet"), "fitted"
+    )
+    assert not [p for p in out.rglob("*") if p.name.startswith(".")]  # no temporary file left
+    for name in ("coin", "drawers/seal", "drawers/tablet"):
+        read_model(out / f"{name}.exr")  # every model whole and readable
