@@ -442,7 +442,7 @@ COMMANDS = (
                 default=None,
                 choices=["float32", "half"],
                 help="how the model file stores its channels: half floats (default; held-out error as float32's, "
-                "2.3-2.7x smaller files) or float32",
+                "2.4-2.6x smaller files) or float32",
             ),
             arg("--tile-rows", type=int, default=None, help="rows per fitting tile (default: ~4 MB per tile)"),
             arg(

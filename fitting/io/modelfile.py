@@ -400,7 +400,8 @@ class Model:
 #: how channels are stored: float32, or half floats (float16: 3 significant digits, half the bytes)
 PRECISIONS = {"float32": np.float32, "half": np.float16}
 #: what ``cbm fit`` writes unless told: half floats render the held-out lights of the simulated
-#: surfaces and the icon within 0.01 levels of float32 in files 2.3-2.7x smaller (docs/results.md)
+#: sponge, the sand and the icon as float32 does (RMSE equal to 0.01 levels) from files 2.4-2.6x
+#: smaller (docs/results.md)
 DEFAULT_PRECISION = "half"
 #: the largest magnitude a half float holds (65504) with room for rounding: a channel with larger
 #: values is stored as float32 whatever the precision asked

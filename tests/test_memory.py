@@ -1,0 +1,63 @@
+"""A fit's memory plan: what it says up front, what spills to scratch files, and that a spilled fit
+writes the model a fit in memory writes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cbm.cli import main
+from cbm.fitting.errors import CbmError
+from cbm.fitting.io.capture import read_spec
+from cbm.fitting.io.modelfile import read_model
+from cbm.fitting.memory import check_disk, parse_size, plan_memory
+from cbm.fitting.simulate import SimOptions, simulate
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory):
+    return simulate(
+        tmp_path_factory.mktemp("cap") / "cap",
+        SimOptions(surface="sand", size=48, n_lights=14, n_heldout=0, n_patterns=0),
+    )
+
+
+def test_sizes_read_as_people_write_them():
+    assert parse_size("4G") == 4 << 30 and parse_size("512M") == 512 << 20 and parse_size("2.5GB") == int(2.5 * 2**30)
+    assert parse_size("1000") == 1000
+    for bad in ("lots", "-3G", "0", ""):
+        with pytest.raises(CbmError, match=r"--memory .*: give a size such as 4G"):
+            parse_size(bad)
+
+
+def test_the_plan_counts_the_stack_and_spills_it_past_the_memory_allowed(capture):
+    spec = read_spec(capture)
+    plan = plan_memory(spec, 1.0, ("ptm", "cbm"))
+    assert plan.stack_bytes == 14 * 48 * 48 * 3  # 8-bit photos, one byte a sample
+    assert not plan.spill_stack and not plan.spill_outputs and not plan.worth_saying
+    tight = plan_memory(spec, 1.0, ("ptm", "cbm"), budget_bytes=1 << 20)
+    assert tight.spill_stack and tight.scratch_bytes >= tight.stack_bytes and tight.worth_saying
+    assert "in a scratch file" in tight.describe(capture.parent) and "1.0 GB allowed" not in tight.describe(
+        capture.parent
+    )
+    assert plan_memory(spec, 0.5, ("ptm",)).stack_bytes == 14 * 24 * 24 * 3
+
+
+def test_a_disk_too_small_is_refused_before_any_work(capture, monkeypatch):
+    import shutil
+
+    plan = plan_memory(read_spec(capture), 1.0, ("ptm", "cbm"), budget_bytes=1 << 20)
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: shutil._ntuple_diskusage(10**12, 10**12 - 10, 10))
+    with pytest.raises(CbmError, match=r"GB free, but this fit needs up to .* --scratch DIR"):
+        check_disk(plan, capture.parent, capture.parent / "m.exr")
+
+
+def test_a_fit_whose_photos_spill_to_scratch_writes_the_same_model(capture, tmp_path, capsys):
+    assert main(["fit", str(capture), "-o", str(tmp_path / "a.exr")]) == 0
+    assert not capsys.readouterr().out.startswith("memory:")  # a small fit is not worth a plan line
+    assert main(["fit", str(capture), "-o", str(tmp_path / "b.exr"), "--memory", "1M", "--scratch", str(tmp_path)]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith("memory: ") and "stack in a scratch file" in first and str(tmp_path) in first
+    a, b = read_model(tmp_path / "a.exr"), read_model(tmp_path / "b.exr")
+    assert all(np.array_equal(a.channels[k], b.channels[k]) for k in a.channels)
+    assert not list(tmp_path.glob("cbm-scratch-*"))  # the scratch files are gone
