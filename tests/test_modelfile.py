@@ -92,3 +92,40 @@ def test_failed_write_leaves_nothing(tmp_path):
     with pytest.raises(ValueError):
         write_model(tmp_path / "m.exr", bad)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_crop_or_a_level_reads_only_that_part(tmp_path):
+    from cbm.fitting.io.modelfile import Region, level_for
+
+    m = _model(300, 260, names=PTM_CHANNELS)
+    write_model(tmp_path / "m.exr", m, "float32")
+    part = read_model(tmp_path / "m.exr", Region((100, 40, 50, 30)))
+    assert part.shape == (30, 50) and part.meta["region"] == {"level": 0, "crop": [100, 40, 50, 30], "size": [50, 30]}
+    for name, arr in m.channels.items():
+        assert np.array_equal(part.channels[name], arr[40:70, 100:150]), name
+    half = read_model(tmp_path / "m.exr", Region(level=1))
+    assert half.shape == (150, 130)
+    np.testing.assert_allclose(
+        half.channels["ptm.a0"], m.channels["ptm.a0"].reshape(150, 2, 130, 2).mean((1, 3)), atol=1e-5
+    )
+    assert read_model(tmp_path / "m.exr", Region((100, 40, 50, 30), level=1)).shape == (15, 25)
+    assert level_for((6000, 6000), (800, 800), 13) == 2 and level_for((300, 260), (400, 400), 9) == 0
+    with pytest.raises(ModelFileError, match="outside the model"):
+        read_model(tmp_path / "m.exr", Region((400, 0, 10, 10)))
+    with pytest.raises(ModelFileError, match="--level 20: .* has levels 0 to 8"):
+        read_model(tmp_path / "m.exr", Region(level=20))
+
+
+def test_a_render_of_a_reduced_size_reads_the_smallest_level_big_enough(tmp_path):
+    import argparse
+
+    from cbm.cli.command import read_region
+
+    write_model(tmp_path / "m.exr", _model(512, 512, names=PTM_CHANNELS))
+    a = argparse.Namespace(model_file=tmp_path / "m.exr", crop=None, level=None)
+    assert read_region(a, (120, 100)).level == 2  # 128 px across is the last level at least 120
+    assert read_region(a, None).level == 0 and read_region(a, (600, 600)).level == 0
+    a.crop = (0, 0, 256, 256)
+    assert read_region(a, (64, 64)).level == 2
+    a.level = 1
+    assert read_region(a, (64, 64)).level == 1  # asked for: kept

@@ -101,6 +101,35 @@ def frame_size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def crop_box(text: str) -> tuple[int, int, int, int]:
+    """``X,Y,W,H`` in full-resolution pixels of the model (from its top-left corner)."""
+    try:
+        x, y, w, h = (int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not X,Y,W,H in pixels, e.g. 2000,1500,800,600") from None
+    if x < 0 or y < 0 or w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"'{text}': X and Y at least 0, W and H above 0")
+    return x, y, w, h
+
+
+def read_region(a: argparse.Namespace, wanted: tuple[int, int] | None = None):
+    """The part of the model file ``a.model_file`` that ``--crop`` and ``--level`` ask for; without
+    ``--level``, the smallest MIP level still at least ``wanted`` (w, h) pixels across the crop."""
+    from cbm.fitting.io.model_loader import sniff
+    from cbm.fitting.io.modelfile import Region, level_for
+
+    level = a.level
+    if level is None:
+        level = 0
+        if wanted is not None and sniff(a.model_file) == "exr":
+            from cbm.fitting.io.tiled import TiledReader
+
+            with TiledReader(a.model_file) as r:
+                full = (a.crop[2], a.crop[3]) if a.crop else (r.width, r.height)
+                level = level_for(full, wanted, r.levels)
+    return Region(a.crop, level)
+
+
 def model_pair(text: str) -> tuple[str, str]:
     """``hsh,cbm`` -> ("hsh", "cbm"): the two models split and diff compare (left, right)."""
     try:
@@ -141,6 +170,20 @@ MODEL_FILE = arg("model_file", type=Path, help="model file (.exr) or RTI .ptm fi
 IMAGE = arg("image", type=Path, help="colour image (PNG, JPEG, TIFF)")
 JSON = arg("--json", action="store_true", help="print machine-readable JSON instead of a table")
 EXPOSURE = arg("--exposure", type=float, default=1.0, help="multiplies the radiance before display (default 1)")
+CROP = arg(
+    "--crop",
+    type=crop_box,
+    default=None,
+    metavar="X,Y,W,H",
+    help="only this part of the model, in its full-resolution pixels from the top-left (reads only its tiles)",
+)
+LEVEL = arg(
+    "--level",
+    type=int,
+    default=None,
+    help="MIP level of the model file to use: 0 full resolution, each level half the size (default: the "
+    "smallest one at least --size across, else 0)",
+)
 MESH = arg("--mesh", default="plane", help="plane (default), teapot, sphere, or an OBJ/PLY/glTF file with UVs")
 SCALE = arg("--scale", type=positive_scale, default=1.0, help="downsample photos on load, e.g. 0.25 for a quick look")
 COMPONENTS_DIR = arg(

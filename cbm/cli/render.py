@@ -12,7 +12,9 @@ import numpy as np
 
 from cbm.cli.command import (
     COMPARE,
+    CROP,
     EXPOSURE,
+    LEVEL,
     MESH,
     MODEL_FILE,
     Arg,
@@ -27,6 +29,7 @@ from cbm.cli.command import (
     lights,
     mode,
     out,
+    read_region,
     require_suffix,
 )
 from cbm.fitting.enhance import Enhance, EnhanceParams
@@ -45,7 +48,7 @@ def run_relight(a: argparse.Namespace) -> int:
     parsed = [parse_light(t) for t in a.light]
     if len(parsed) > MAX_LIGHTS:
         raise UsageError(f"{len(parsed)} lights given; at most {MAX_LIGHTS}")
-    model = load_any_model(a.model_file)
+    model = load_any_model(a.model_file, read_region(a))
     model.require(a.model)
     img = render(model, a.model, parsed, component=a.component)
     # a normal map stores (n + 1) / 2 as is; everything else is radiance in the model's colour space
@@ -69,7 +72,7 @@ def run_render(a: argparse.Namespace) -> int:
     parsed = [parse_light(t) for t in a.light] if a.light else None
     camera = parse_camera(a.camera) if a.camera else None
     filt = Filter(a.filter) if a.filter else None
-    model = load_any_model(a.model_file)
+    model = load_any_model(a.model_file, read_region(a, a.size))
     view_mode = a.model or default_view(model.models, a.enhance)
     params = EnhanceParams(a.kd, a.ks, a.exponent, a.gain, a.amount, a.sigma)
     with context.standalone() as ctx:
@@ -180,12 +183,17 @@ COMMANDS = (
         "relight",
         "render a model under new lights (numpy reference)",
         "Render a model file under one or more lights with the numpy reference renderer.",
-        ("cbm relight sponge.exr --model ptm --light 0.5,0.2,0.84 --light -0.3,0,0.95,0.5 -o relit.png",),
+        (
+            "cbm relight sponge.exr --model ptm --light 0.5,0.2,0.84 --light -0.3,0,0.95,0.5 -o relit.png",
+            "cbm relight big.exr --model cbm --light 0.5,0.2,0.84 --crop 2000,1500,800,600 -o detail.png",
+        ),
         (
             MODEL_FILE,
             arg("--model", default="ptm", choices=MODELS, help="which model to render (default ptm)"),
             lights(required=True),
             component("render one CBM term (normals also for PTM) instead of the whole model"),
+            CROP,
+            LEVEL,
             EXPOSURE,
             out("PNG to write"),
         ),
@@ -202,6 +210,7 @@ COMMANDS = (
             "cbm render sponge.exr -o pot.png --mesh teapot --camera=-35,15,3.2",
             "cbm render sponge.exr -o orbit.png --orbit-lights 3 --frames 36",
             "cbm render sponge.exr -o spec.png --model ptm --enhance specular --exponent 40",
+            "cbm render big.exr -o preview.png --size 800x800   # reads the MIP level of ~800 px only",
         ),
         (
             MODEL_FILE,
@@ -221,6 +230,8 @@ COMMANDS = (
                 metavar="WxH",
                 help="frame size (default: the model's size on the plane, 800x600 on meshes)",
             ),
+            CROP,
+            LEVEL,
             lights(" (default one at 0.5,0.5,0.707)"),
             arg(
                 "--camera",

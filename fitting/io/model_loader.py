@@ -5,8 +5,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from cbm.fitting.errors import CbmError
-from cbm.fitting.io.modelfile import Model, read_model
+from cbm.fitting.io.modelfile import Model, Region, read_model
 
 #: the first bytes of an OpenEXR file
 EXR_MAGIC = b"\x76\x2f\x31\x01"
@@ -67,11 +69,14 @@ def sniff(path: Path) -> str:
     raise CbmError(f"{path}: not a file cbm reads (it starts with '{shown}'); cbm opens {KINDS}")
 
 
-def load_any_model(path: str | Path) -> Model:
+def load_any_model(path: str | Path, region: Region | None = None) -> Model:
     """A model from any file or folder :func:`sniff` recognises (``.ptm``, ``.rti`` as display-space
-    models that render as RTIViewer shows them, a relight folder as relight shows it)."""
+    models that render as RTIViewer shows them, a relight folder as relight shows it); ``region``
+    (a crop, a MIP level) reads only those tiles of a model file, and crops the others once read."""
     path = Path(path)
     kind = sniff(path)
+    if kind in ("ptm", "rti", "relight") and region is not None and region != Region():
+        return _cropped(load_any_model(path), region)
     if kind == "ptm":
         from cbm.fitting.models.display_ptm import read_ptm_model
 
@@ -84,4 +89,13 @@ def load_any_model(path: str | Path) -> Model:
         from cbm.fitting.models.display_relight import read_relight_model
 
         return read_relight_model(path)
-    return read_model(path)
+    return read_model(path, region)
+
+
+def _cropped(model: Model, region: Region) -> Model:
+    """An RTI file's model cut to ``region`` (these formats have no MIP levels: level 0 only)."""
+    if region.level:
+        raise CbmError(f"--level {region.level}: {model.path} is an RTI file, which has full resolution only")
+    h, w = model.shape
+    (y0, y1), (x0, x1) = region.window(w, h)
+    return Model({k: np.ascontiguousarray(v[y0:y1, x0:x1]) for k, v in model.channels.items()}, model.meta, model.path)

@@ -462,13 +462,53 @@ def check_coefficients(model: Model, where) -> None:
             )
 
 
-def read_model(path: str | Path) -> Model:
-    """Read a model file, checking that it is ours and of a version this code reads."""
+@dataclass(frozen=True)
+class Region:
+    """Which part of a model file to read: a crop ``(x, y, w, h)`` in full-resolution pixels (x right,
+    y down from the top-left corner; None: all of it) at MIP ``level`` (0: full resolution; each
+    level halves the size).  The crop is scaled to the level and clipped to the image."""
+
+    crop: tuple[int, int, int, int] | None = None
+    level: int = 0
+
+    def window(self, width: int, height: int) -> tuple[tuple[int, int], tuple[int, int]]:
+        """(rows, cols) to read at this level, whose size is ``width`` x ``height``."""
+        if self.crop is None:
+            return (0, height), (0, width)
+        x, y, w, h = self.crop
+        f = 2**self.level
+        x0, y0 = max(0, x // f), max(0, y // f)
+        x1, y1 = min(width, -(-(x + w) // f)), min(height, -(-(y + h) // f))
+        if x1 <= x0 or y1 <= y0:
+            raise CbmError(f"--crop {x},{y},{w},{h}: outside the model ({width * f}x{height * f} pixels)")
+        return (y0, y1), (x0, x1)
+
+
+def level_for(full: tuple[int, int], wanted: tuple[int, int], levels: int) -> int:
+    """The smallest MIP level of a ``full`` (w, h) image still at least ``wanted`` (w, h) in size."""
+    level = 0
+    while level + 1 < levels and all(f // 2 ** (level + 1) >= n for f, n in zip(full, wanted)):
+        level += 1
+    return level
+
+
+def read_model(path: str | Path, region: Region | None = None) -> Model:
+    """Read a model file, checking that it is ours and of a version this code reads; ``region``
+    reads only the tiles of a crop or a smaller MIP level (its metadata then says which:
+    ``meta["region"]``)."""
     path = Path(path)
     try:
         with TiledReader(path) as reader:
             raw = reader.attribute(META_ATTRIBUTE)
-            channels = reader.channels() if raw is not None else {}
+            channels: dict[str, np.ndarray] = {}
+            if raw is not None and (region is None or region == Region()):
+                channels = reader.channels()
+            elif raw is not None:
+                if region.level >= reader.levels:
+                    raise CbmError(f"--level {region.level}: {path} has levels 0 to {reader.levels - 1}")
+                rows, cols = region.window(*reader.size(region.level))
+                data = reader.read(region.level, rows, cols)
+                channels = {n: np.ascontiguousarray(data[..., i]) for i, n in enumerate(reader.names)}
     except CbmError as exc:
         raise ModelFileError(str(exc)) from None
     if raw is None:
@@ -496,6 +536,9 @@ def read_model(path: str | Path) -> Model:
             "upgrade cbm"
         )
     check_schema(meta, MODEL_META_SCHEMA, f"{path}: metadata", ModelFileError)
+    if region is not None and region != Region():
+        h, w = next(iter(channels.values())).shape
+        meta["region"] = {"level": region.level, "crop": list(region.crop) if region.crop else None, "size": [w, h]}
     model = Model({k: v.astype(np.float32, copy=False) for k, v in channels.items()}, meta, path)
     check_coefficients(model, path)
     if not model.models:
