@@ -984,3 +984,26 @@ def test_independent_component_view(app):
     s.zoom = 1.0
     st.set_ic_view(s, 4)
     assert s.ic_view == 0 and s.message.level is Level.ERROR
+
+
+def test_a_model_bigger_than_the_gpu_budget_opens_at_a_mip_level_within_it(app, tmp_path):
+    from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, texture_count, write_model
+
+    rng = np.random.default_rng(3)
+    channels = {n: rng.uniform(0.1, 0.5, (400, 300)).astype(np.float32) for n in PTM_CHANNELS}
+    path = tmp_path / "big.exr"
+    write_model(path, Model(channels, {"color_space": "srgb"}))
+    full = 400 * 300 * texture_count(PTM_CHANNELS) * 16
+    budget = full // 3  # level 0 does not fit, level 1 (a quarter of the texels) does
+    saved = app.options
+    try:
+        app.options = dataclasses.replace(saved, gpu_budget=budget)
+        assert app.open_model(path)
+        assert app.state.model.shape == (200, 150) and "level 1 of 300x400" in app.state.model_name
+        assert app.renderer._textures.nbytes <= budget
+        app.step(dt=0.0)  # and it draws
+        app.options = dataclasses.replace(saved, gpu_budget=full)
+        assert app.open_model(path) and app.state.model.shape == (400, 300)  # within the budget: whole
+        assert app.renderer._textures.nbytes == full
+    finally:
+        app.options = saved

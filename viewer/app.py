@@ -90,6 +90,11 @@ def default_ini_file() -> Path:
     return base / "cbm" / "imgui.ini"
 
 
+#: GPU memory a model's textures may take (cbm view --gpu-budget): a model file that needs more is
+#: shown at the finest MIP level that fits
+DEFAULT_GPU_BUDGET = 512 << 20
+
+
 @dataclass(frozen=True)
 class AppOptions:
     """How the viewer starts.
@@ -107,6 +112,7 @@ class AppOptions:
 
     model_path: Path | None = None
     size: tuple[int, int] = st.DEFAULT_WINDOW
+    gpu_budget: int = DEFAULT_GPU_BUDGET  # bytes of model textures; a bigger model opens at a MIP level
     mode: Mode | None = None  # None: CBM, or PTM for a file without CBM
     compare: tuple[str, str] | None = None  # split and diff: None, PTM | CBM or the file's first two
     component: Component | None = None
@@ -286,8 +292,7 @@ class App:
                 model = load_any_model(path)
             name = f"{SAMPLE_ASSET} (bundled sample)"
         else:
-            model = load_any_model(o.model_path)
-            name = Path(o.model_path).name
+            model, name = self._load(Path(o.model_path))
         self._take_model(model, name)
         if o.compare is not None:
             if not set(o.compare) <= set(model.models):
@@ -317,6 +322,21 @@ class App:
 
     # -- models and meshes -------------------------------------------------------------------------
 
+    def _load(self, path: Path) -> tuple[Model, str]:
+        """A model file, at the finest MIP level whose textures fit the GPU budget and the GL's
+        texture size (an RTI file whole); its name for the status bar says which level."""
+        from cbm.fitting.io.model_loader import sniff
+        from cbm.fitting.io.modelfile import Region, level_within
+
+        if sniff(path) != "exr":
+            return load_any_model(path), path.name
+        limit = int(self.ctx.info["GL_MAX_TEXTURE_SIZE"])
+        level, w, h = level_within(path, self.options.gpu_budget, limit)
+        if level == 0:
+            return load_any_model(path), path.name
+        model = load_any_model(path, Region(level=level))
+        return model, f"{path.name}, level {level} of {model.meta.get('width')}x{model.meta.get('height')}"
+
     def _take_model(self, model: Model, name: str) -> None:
         self.renderer.set_model(model)
         h, w = model.shape
@@ -333,7 +353,7 @@ class App:
             state.error(f"{path} is {what}, not a model: fit it to {st.fitted_model_path(Path(path)).name}?")
             return False
         try:
-            model = load_any_model(path)
+            model, name = self._load(Path(path))
             limit = int(self.ctx.info["GL_MAX_TEXTURE_SIZE"])
             if max(model.shape) > limit:
                 h, w = model.shape
@@ -347,7 +367,7 @@ class App:
         previous, previous_name = state.model, state.model_name
         state.message = None
         try:
-            self._take_model(model, Path(path).name)
+            self._take_model(model, name)
         except Exception as exc:  # the upload failed (GL out of memory...): back to the model we had
             self._take_model(previous, previous_name)
             state.error(f"kept {previous_name}: cannot upload {path} ({exc})")

@@ -61,6 +61,11 @@ class ModelTextures:
         self._mipmapped = False
 
     @property
+    def nbytes(self) -> int:
+        """GPU memory of the model's textures (without the mipmaps linear filtering adds)."""
+        return sum(t.width * t.height * t.components * 4 for t in self.textures.values())
+
+    @property
     def rbf_shape(self) -> tuple[int, int]:
         """(components, capture lights) of the basis texture ``rbf_basis`` (a placeholder without RBF)."""
         return (18, 49) if self.rbf is None else (self.rbf.planes, len(self.rbf.lights))

@@ -126,9 +126,12 @@ def run_view(a: argparse.Namespace) -> int:
             "null): run it on a desktop, under xvfb-run, or as a scripted run: --frames N "
             "--screenshot OUT.png"
         )
+    from cbm.fitting.memory import parse_size
+
     options = viewer_app.AppOptions(
         model_path=a.model_file,
         size=a.size or DEFAULT_WINDOW,
+        gpu_budget=parse_size(a.gpu_budget, "--gpu-budget"),
         mode=Mode(a.mode) if a.mode else None,
         component=Component(a.component) if a.component else None,
         lights=a.lights,
@@ -315,6 +318,13 @@ COMMANDS = (
             MESH,
             EXPOSURE,
             arg("--size", type=frame_size, default=None, metavar="WxH", help="window size (default 1280x800)"),
+            arg(
+                "--gpu-budget",
+                default="512M",
+                metavar="SIZE",
+                help="GPU memory the model's textures may take (default 512M); a model needing more opens at "
+                "the finest MIP level that fits",
+            ),
             arg(
                 "--platform",
                 default="auto",

@@ -492,6 +492,30 @@ def level_for(full: tuple[int, int], wanted: tuple[int, int], levels: int) -> in
     return level
 
 
+#: bytes a texel of a packed texture takes on the GPU (RGBA32F)
+TEXEL_BYTES = 16
+
+
+def texture_count(names) -> int:
+    """The packed textures (:data:`TEXTURES`) a model of these channels uploads."""
+    names = set(names)
+    return sum(1 for entries in TEXTURES.values() for _, slots in entries if any(c in names for c in slots if c))
+
+
+def level_within(path: str | Path, budget_bytes: int, max_side: int | None = None) -> tuple[int, int, int]:
+    """(level, width, height) of the finest MIP level of the model file whose packed textures fit
+    ``budget_bytes`` of GPU memory and, if given, ``max_side`` pixels a side (the GL's texture
+    limit); the coarsest level if none does."""
+    with TiledReader(path) as reader:
+        textures = texture_count(reader.names)
+        for level in range(reader.levels):
+            w, h = reader.size(level)
+            fits = w * h * textures * TEXEL_BYTES <= budget_bytes
+            if fits and (max_side is None or max(w, h) <= max_side):
+                return level, w, h
+        return reader.levels - 1, *reader.size(reader.levels - 1)
+
+
 def read_model(path: str | Path, region: Region | None = None) -> Model:
     """Read a model file, checking that it is ours and of a version this code reads; ``region``
     reads only the tiles of a crop or a smaller MIP level (its metadata then says which:
