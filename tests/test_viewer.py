@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import time
 from pathlib import Path
 
 import moderngl
@@ -994,7 +995,7 @@ def test_a_model_bigger_than_the_gpu_budget_opens_at_a_mip_level_within_it(app, 
     path = tmp_path / "big.exr"
     write_model(path, Model(channels, {"color_space": "srgb"}))
     full = 400 * 300 * texture_count(PTM_CHANNELS) * 16
-    budget = full // 3  # level 0 does not fit, level 1 (a quarter of the texels) does
+    budget = full * 3 // 5  # level 0 does not fit; level 1 (a quarter of the texels) in half the budget does
     saved = app.options
     try:
         app.options = dataclasses.replace(saved, gpu_budget=budget)
@@ -1005,5 +1006,49 @@ def test_a_model_bigger_than_the_gpu_budget_opens_at_a_mip_level_within_it(app, 
         app.options = dataclasses.replace(saved, gpu_budget=full)
         assert app.open_model(path) and app.state.model.shape == (400, 300)  # within the budget: whole
         assert app.renderer._textures.nbytes == full
+    finally:
+        app.options = saved
+
+
+def test_a_zoomed_big_model_pages_in_its_finer_tiles_and_looks_as_if_loaded_whole(app, tmp_path):
+    """Opened at a coarse MIP level (half the budget), a zoomed view reads the finer tiles of what it
+    shows on a thread and then draws exactly what the whole model would; GPU memory stays in budget."""
+    from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, texture_count, write_model
+
+    rng = np.random.default_rng(5)
+    channels = {n: rng.uniform(0.0, 0.4, (384, 512)).astype(np.float32) for n in PTM_CHANNELS}
+    path = tmp_path / "big.exr"
+    write_model(path, Model(channels, {"color_space": "srgb"}), "float32")
+    budget = 512 * 384 * texture_count(PTM_CHANNELS) * 16 * 2 // 5  # level 0 does not fit; level 1 does
+    saved = app.options
+
+    def view(zoom: float, pan: tuple[float, float]) -> np.ndarray:
+        app.state.zoom, app.state.pan = zoom, pan
+        image = app.step(dt=0.0, read_window=True)
+        (x0, bar), _ = st.view_viewport(app.state, app.state.window_size)
+        return image[: image.shape[0] - bar, x0:]
+
+    try:
+        app.options = dataclasses.replace(saved, gpu_budget=budget)
+        assert app.open_model(path)
+        assert app.state.model.shape == (96, 128)  # level 2: the coarse level takes at most half the budget
+        view(7.3, (0.3137, -0.2071))
+        for _ in range(200):  # the region is read on a thread
+            if app.renderer.detail_key is not None:
+                break
+            time.sleep(0.02)
+            view(7.3, (0.3137, -0.2071))
+        detail = app.renderer.detail_key
+        assert detail is not None and detail.level == 0
+        assert app.renderer.texture_bytes <= budget
+        paged = view(7.3, (0.3137, -0.2071))
+        app.options = dataclasses.replace(saved, gpu_budget=1 << 30)
+        assert app.open_model(path) and app.state.model.shape == (384, 512)  # the whole model
+        whole = view(7.3, (0.3137, -0.2071))
+        assert paged.shape == whole.shape and same_picture(paged, whole)
+        app.options = dataclasses.replace(saved, gpu_budget=budget)
+        assert app.open_model(path)
+        view(1.0, (0.0, 0.0))
+        assert app.renderer.detail_key is None  # unzoomed: the coarse level is a texel a pixel
     finally:
         app.options = saved

@@ -52,6 +52,7 @@ from cbm.viewer.frame_spec import Output
 from cbm.viewer.gl import context as glcontext
 from cbm.viewer.gl.painter import TexturePainter
 from cbm.viewer.meshes import Mesh, load_mesh, plane, sphere, teapot
+from cbm.viewer.paging import Pager, visible_uv, wanted_detail
 from cbm.viewer.renderer import Renderer
 from cbm.viewer.ui import panels
 from cbm.viewer.ui import state as st
@@ -165,6 +166,7 @@ class App:
         self._fit_thread: threading.Thread | None = None
         self._full_render_ms = 0.0  # the last full-size render of the view (drag frames shrink past the budget)
         self._renders = 0
+        self._pager: Pager | None = None  # a big model's finer tiles (viewer/paging.py)
         try:
             self._window = self._open_window()
             self.ctx = self._detect_context()
@@ -290,10 +292,10 @@ class App:
         if o.model_path is None:
             with sample_model_file() as path:
                 model = load_any_model(path)
-            name = f"{SAMPLE_ASSET} (bundled sample)"
+            name, pager = f"{SAMPLE_ASSET} (bundled sample)", None
         else:
-            model, name = self._load(Path(o.model_path))
-        self._take_model(model, name)
+            model, name, pager = self._load(Path(o.model_path))
+        self._take_model(model, name, pager)
         if o.compare is not None:
             if not set(o.compare) <= set(model.models):
                 raise CbmError(f"--compare {','.join(o.compare)}: {name} holds only {', '.join(model.models)}")
@@ -322,23 +324,32 @@ class App:
 
     # -- models and meshes -------------------------------------------------------------------------
 
-    def _load(self, path: Path) -> tuple[Model, str]:
+    def _load(self, path: Path) -> tuple[Model, str, Pager | None]:
         """A model file, at the finest MIP level whose textures fit the GPU budget and the GL's
-        texture size (an RTI file whole); its name for the status bar says which level."""
+        texture size (an RTI file whole); its name for the status bar says which level; the pager
+        of its finer tiles when it is not at level 0."""
         from cbm.fitting.io.model_loader import sniff
-        from cbm.fitting.io.modelfile import Region, level_within
+        from cbm.fitting.io.modelfile import TEXEL_BYTES, Region, level_within, texture_count
 
         if sniff(path) != "exr":
-            return load_any_model(path), path.name
+            return load_any_model(path), path.name, None
         limit = int(self.ctx.info["GL_MAX_TEXTURE_SIZE"])
+        # the coarse level whole in half the budget, the finer tiles of a zoomed view in the rest
         level, w, h = level_within(path, self.options.gpu_budget, limit)
+        if level > 0:
+            level, w, h = level_within(path, self.options.gpu_budget // 2, limit)
         if level == 0:
-            return load_any_model(path), path.name
+            return load_any_model(path), path.name, None
         model = load_any_model(path, Region(level=level))
-        return model, f"{path.name}, level {level} of {model.meta.get('width')}x{model.meta.get('height')}"
+        full = (int(model.meta.get("width", w)), int(model.meta.get("height", h)))
+        textures = texture_count(model.channels)
+        left = self.options.gpu_budget - w * h * textures * TEXEL_BYTES  # what the finer tiles may take
+        pager = Pager(path, full, level, textures, left)
+        return model, f"{path.name}, level {level} of {full[0]}x{full[1]}", pager
 
-    def _take_model(self, model: Model, name: str) -> None:
+    def _take_model(self, model: Model, name: str, pager: Pager | None = None) -> None:
         self.renderer.set_model(model)
+        self._pager = pager
         h, w = model.shape
         self._plane = plane(w, h)
         st.model_loaded(self.state, model, name)
@@ -353,7 +364,7 @@ class App:
             state.error(f"{path} is {what}, not a model: fit it to {st.fitted_model_path(Path(path)).name}?")
             return False
         try:
-            model, name = self._load(Path(path))
+            model, name, pager = self._load(Path(path))
             limit = int(self.ctx.info["GL_MAX_TEXTURE_SIZE"])
             if max(model.shape) > limit:
                 h, w = model.shape
@@ -364,12 +375,12 @@ class App:
         except CbmError as exc:
             state.error(f"kept {state.model_name}: {exc}")
             return False
-        previous, previous_name = state.model, state.model_name
+        previous, previous_name, previous_pager = state.model, state.model_name, self._pager
         state.message = None
         try:
-            self._take_model(model, name)
+            self._take_model(model, name, pager)
         except Exception as exc:  # the upload failed (GL out of memory...): back to the model we had
-            self._take_model(previous, previous_name)
+            self._take_model(previous, previous_name, previous_pager)
             state.error(f"kept {previous_name}: cannot upload {path} ({exc})")
             return False
         if state.message is None:  # (model_loaded may have said which mode it fell back to)
@@ -481,6 +492,7 @@ class App:
         screen.viewport = (0, 0, *fb_size)
         screen.use()
         screen.clear(0.06, 0.06, 0.07, 1.0)
+        self._page(size)
         key = self.view_key(size)
         if self.options.reuse_view:
             scale = self._drag_scale()
@@ -558,8 +570,36 @@ class App:
             state.mesh_name,
             id(self.mesh()),
             id(state.model),
+            self.renderer.detail_key,
             size,
         )
+
+    def _page(self, size: tuple[int, int]) -> None:
+        """A big model's finer tiles where the plane is zoomed (viewer/paging.py): the region read
+        is drawn once uploaded; the coarse level while it loads and once the view leaves it."""
+        pager, state = self._pager, self.state
+        if pager is None:
+            return
+        if pager.error:
+            state.error(pager.error)
+            pager.error = None
+        if state.geometry is not Geometry.PLANE:
+            self.renderer.set_detail(None)
+            return
+        uv = visible_uv(self.extent, state.zoom, state.pan, size)
+        want = wanted_detail(
+            pager.full, pager.coarse_level, pager.textures, pager.budget, uv, self.extent, state.zoom, size
+        )
+        current = self.renderer.detail_key
+        done = pager.poll()
+        if done is not None and done[0].covers(uv) and want is not None and done[0].level <= want.level:
+            self.renderer.set_detail(done[1], done[0].uv_transform(), key=done[0])
+            current = done[0]
+        if current is not None and (want is None or not current.covers(uv) or current.level > want.level):
+            self.renderer.set_detail(None)  # the coarse level, until the region the view needs is read
+            current = None
+        if want is not None and current is None:
+            pager.request(want)
 
     def _draw_component_view(
         self, screen: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int], view_key: tuple

@@ -61,6 +61,9 @@ class Renderer:
         self._lights = ctx.buffer(reserve=BLOCK_DTYPE.itemsize)
         self._model: Model | None = None
         self._textures: ModelTextures | None = None
+        #: a finer region of the model drawn instead of it (viewer/paging.py), with its uv transform
+        self._detail: tuple[ModelTextures, tuple[float, float, float, float]] | None = None
+        self.detail_key: object | None = None
         self._rbf_lit_texture: moderngl.Texture | None = None
         self._settings = CBMSettings()
         self._mesh: Mesh | None = None
@@ -73,14 +76,36 @@ class Renderer:
 
     def set_model(self, model: Model) -> None:
         """Upload ``model``'s textures (every model it holds), replacing the previous model's."""
+        self.set_detail(None)
         if self._textures is not None:
             self._textures.release()
         self._textures = ModelTextures(self.ctx, model)
         self._model = model
         self._settings = CBMSettings.from_meta(model.meta)
 
+    def set_detail(
+        self, model: Model | None, uv_transform: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 1.0), key=None
+    ) -> None:
+        """Draw ``model``, a finer region of the current model (same channels), through the plane's
+        uv mapped by ``uv_transform`` (offset u, v, scale u, v) instead of the model; None: the
+        model again.  ``key`` names the region (part of a frame's view key)."""
+        if self._detail is not None:
+            self._detail[0].release()
+            self._detail = None
+        self.detail_key = None
+        if model is not None:
+            self._detail = (ModelTextures(self.ctx, model), tuple(float(v) for v in uv_transform))
+            self.detail_key = key
+
+    @property
+    def texture_bytes(self) -> int:
+        """GPU memory of the model's textures and the detail's."""
+        return sum(t.nbytes for t in (self._textures, self._detail[0] if self._detail else None) if t is not None)
+
     @property
     def textures(self) -> Mapping[str, moderngl.Texture]:
+        if self._detail is not None:
+            return self._detail[0].textures
         return self._textures.textures if self._textures else {}
 
     def set_mesh(self, mesh: Mesh) -> None:
@@ -161,7 +186,10 @@ class Renderer:
             rbf_lit is not None,
         )
         self._textures.set_filter(view.filter)
+        if self._detail is not None:
+            self._detail[0].set_filter(view.filter)
         uniforms: dict[str, object] = {
+            "u_uv_region": self._detail[1] if self._detail is not None else (0.0, 0.0, 1.0, 1.0),
             "u_exposure": float(view.exposure),
             "u_display_srgb": self._model.color_space == "srgb",
             "u_encode": output is Output.UINT8,
@@ -398,6 +426,7 @@ class Renderer:
         if self._rbf_lit_texture is not None:
             self._rbf_lit_texture.release()
             self._rbf_lit_texture = None
+        self.set_detail(None)
         if self._textures is not None:
             self._textures.release()
         if self.ctx.fbo in [*self._targets.values(), *(fbo for _, fbo in self._images.values())]:

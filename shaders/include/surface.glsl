@@ -16,9 +16,13 @@ uniform float u_exposure;     // multiplies linear radiance before encoding
 uniform bool u_display_srgb;  // display values are sRGB (else linear), the capture's colour space
 uniform bool u_encode;        // write display values (8-bit output); false: raw linear radiance
 
+// The plane's uv -> the bound textures' uv: (offset, scale); the identity but while a region of a big
+// model is drawn from its finer tiles (cbm.viewer.paging.Detail.uv_transform)
+uniform vec4 u_uv_region = vec4(0.0, 0.0, 1.0, 1.0);
+
 // The coefficient texel of this fragment.
 vec4 texel(sampler2D s) {
-    return texture(s, v_uv);
+    return texture(s, v_uv * u_uv_region.zw + u_uv_region.xy);
 }
 
 // Orthonormal (T, B, N) frame of the fragment: T along +u, B along +v (the image's x right and

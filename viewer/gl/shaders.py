@@ -32,7 +32,7 @@ LINE_BASE = 100_000
 _INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"\s*(//.*)?$')
 _VERSION = re.compile(r"^\s*#\s*version\b")
 _COMMENTS = re.compile(r"//[^\n]*|/\*.*?\*/", re.S)
-_UNIFORM = re.compile(r"\buniform\s+(?:(?:lowp|mediump|highp)\s+)?(\w+)\s+(\w+)\s*(?:\[[^\]]*\])?\s*;")
+_UNIFORM = re.compile(r"\buniform\s+(?:(?:lowp|mediump|highp)\s+)?(\w+)\s+(\w+)\s*(?:\[[^\]]*\])?\s*(?:=[^;]*)?;")
 _BLOCK = re.compile(r"\buniform\s+(\w+)\s*\{")
 #: driver log formats: Mesa ``0:12(5): error: ...``, NVIDIA ``0(12) : error C1008: ...``,
 #: AMD/Intel/Apple ``ERROR: 0:12: ...``
