@@ -157,33 +157,37 @@ def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=
         opts = FitOptions(models=(m,), progress=False)
         steps[f"{m} fit"] = lambda opts=opts: fit_capture(cap, opts)
     best = dict.fromkeys(steps, np.inf)
+    cores = dict.fromkeys(steps, 0.0)  # CPU time over wall of the best run: the cores kept busy
     for fn in steps.values():  # once untimed: numba's kernels load (or compile) on first use
         fn()
     for _ in range(max(1, repeat)):
         for name, fn in steps.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), os.times()
             fn()
-            best[name] = min(best[name], time.perf_counter() - t0)
+            wall, c1 = time.perf_counter() - t0, os.times()
+            if wall < best[name]:
+                best[name] = wall
+                cores[name] = (c1.user - c0.user + c1.system - c0.system) / max(wall, 1e-9)
     peaks = {f"{m} fit": _fit_peak_mb(size, n_lights, m) for m in models}
     one = best["one pass (decode)"]
     lines = [
         f"fit benchmark: {size}x{size} x {n_lights} lights, uint8 stack {cap.nbytes / 1e6:.0f} MB; {machine()}",
-        f"{'step':<22} {'best s':>8} {'x pass':>8} {'peak MB':>9}",
+        f"{'step':<22} {'best s':>8} {'x pass':>8} {'CPU cores':>10} {'peak MB':>9}",
     ]
     for name, sec in best.items():
         peak = f"{peaks[name]:9.0f}" if peaks.get(name) is not None else f"{'':>9}"
-        lines.append(f"{name:<22} {sec:8.3f} {sec / one:8.2f} {peak}")
+        lines.append(f"{name:<22} {sec:8.3f} {sec / one:8.2f} {cores[name]:10.2f} {peak}")
     if "cbm" in models:
         after = best["cbm fit"] - best["separation (approx.)"]
-        lines.append(f"{'cbm fit - separation':<22} {after:8.3f} {after / one:8.2f} {'':>9}")
+        lines.append(f"{'cbm fit - separation':<22} {after:8.3f} {after / one:8.2f} {'':>10} {'':>9}")
         if "ptm" in models:
             lines.append(
                 f"cbm fit after separation = {after / best['ptm fit']:.2f}x the ptm fit "
                 f"(target: at most {CBM_TARGET:g}x)"
             )
     lines.append(
-        f"best of {max(1, repeat)} interleaved repeats; peak MB: the most resident memory a first fit in a "
-        "fresh process adds to the loaded stack"
+        f"best of {max(1, repeat)} interleaved repeats; CPU cores: user + system time over wall of that run; "
+        "peak MB: the most resident memory a first fit in a fresh process adds to the loaded stack"
     )
     return "\n".join(lines)
 
