@@ -129,3 +129,15 @@ def test_a_render_of_a_reduced_size_reads_the_smallest_level_big_enough(tmp_path
     assert read_region(a, (64, 64)).level == 2
     a.level = 1
     assert read_region(a, (64, 64)).level == 1  # asked for: kept
+
+
+def test_info_describes_the_file_from_its_header_and_coarsest_level(tmp_path, capsys):
+    from cbm.cli import main
+
+    m = _model(300, 260, names=PTM_CHANNELS)
+    m.channels["ptm.a1"][5, 5] = 1e5  # beyond half: kept float32
+    write_model(tmp_path / "m.exr", m)
+    assert main(["info", str(tmp_path / "m.exr")]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith(f"{tmp_path / 'm.exr'}: 260x300, models ptm")
+    assert "tiled 128x128, 9 MIP levels, channels 1 float, 8 half" in out[1]

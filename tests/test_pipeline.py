@@ -111,3 +111,19 @@ def test_a_fit_spilled_to_disk_gives_the_same_model_as_in_memory(tmp_path):
     assert set(back.channels) == set(plain.channels)
     for name, arr in plain.channels.items():
         assert np.array_equal(back.channels[name], arr), name
+
+
+def test_the_scratch_folder_of_a_killed_fit_is_removed_by_the_next(tmp_path):
+    import subprocess
+    import sys
+
+    from cbm.fitting.numerics.scratch import Scratch
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    orphan = tmp_path / f"cbm-scratch-{dead.stdout.strip()}-abcd"
+    orphan.mkdir()
+    (orphan / "a1.bin").write_bytes(b"x" * 100)
+    with Scratch(spill=True, folder=tmp_path) as scratch:
+        live = scratch.empty((4, 4))
+        assert live.shape == (4, 4) and not orphan.exists()
+        assert len(list(tmp_path.glob("cbm-scratch-*"))) == 1  # its own, named by this process

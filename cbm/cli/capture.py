@@ -193,18 +193,34 @@ def run_manifest(a: argparse.Namespace) -> int:
 
 
 def run_info(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.model_loader import load_any_model
+    from collections import Counter
 
-    model = load_any_model(a.model_file)
+    from cbm.fitting.io.model_loader import load_any_model, sniff
+    from cbm.fitting.io.modelfile import Region
+    from cbm.fitting.io.tiled import TiledReader
+
+    storage = None
+    if sniff(a.model_file) == "exr":  # its coarsest level: the metadata without reading the pixels
+        with TiledReader(a.model_file) as r:
+            kinds = ", ".join(f"{n} {k}" for k, n in sorted(Counter(r.formats).items()))
+            layout = f"tiled {r.tile}x{r.tile}, {r.levels} MIP levels" if r.tile else "scanline, one level"
+            storage = f"{a.model_file.stat().st_size / 1e6:.1f} MB, {layout}, channels {kinds}"
+            model = load_any_model(a.model_file, Region(level=r.levels - 1))
+            w, h = r.width, r.height
+        model.meta.pop("region", None)
+    else:
+        model = load_any_model(a.model_file)
+        h, w = model.shape
     if a.json:
         print(json.dumps({"channels": sorted(model.channels), **model.meta}, indent=2))
         return 0
-    h, w = model.shape
     m = model.meta
     print(
         f"{a.model_file}: {w}x{h}, models {', '.join(model.models)}, colour space {model.color_space}, "
         f"format {m.get('format')} v{m.get('version')}"
     )
+    if storage:
+        print(f"  file: {storage}")
     if "relight" in m:
         r = m["relight"]
         print(

@@ -270,6 +270,9 @@ class TiledReader:
         except UnicodeDecodeError:  # a channel name or the file's error text, not UTF-8
             raise CbmError(f"{self.path}: its header holds names that are not UTF-8; the file is damaged") from None
         self.width, self.height = spec.width, spec.height
+        self.tile = spec.tile_width  # 0: a scanline file
+        formats = list(spec.channelformats) or [spec.format] * len(self.names)
+        self.formats = [str(f) for f in formats]  # "half" or "float" per channel
         self.levels = 1
         while self._in.seek_subimage(0, self.levels):
             self.levels += 1

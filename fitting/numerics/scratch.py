@@ -13,6 +13,7 @@ nothing.
 from __future__ import annotations
 
 import mmap
+import os
 import shutil
 import tempfile
 import threading
@@ -23,6 +24,37 @@ import numpy as np
 from cbm.fitting.errors import CbmError
 
 _PAGE = mmap.PAGESIZE
+#: scratch folders are named cbm-scratch-<pid>-<random>: a folder whose process is gone (killed: a
+#: batch worker, an out-of-memory kill) is removed by the next fit that spills there
+PREFIX = "cbm-scratch-"
+
+
+def remove_orphans(folder: str | Path | None = None) -> int:
+    """Remove the scratch folders under ``folder`` (default: the temporary folder) of processes
+    that no longer run; the count removed."""
+    base = Path(folder) if folder is not None else Path(tempfile.gettempdir())
+    removed = 0
+    try:
+        entries = list(base.glob(f"{PREFIX}*-*"))
+    except OSError:
+        return 0
+    for d in entries:
+        pid = d.name[len(PREFIX) :].split("-", 1)[0]
+        if not pid.isdigit() or _alive(int(pid)):
+            continue
+        shutil.rmtree(d, ignore_errors=True)
+        removed += 1
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
 
 
 def _mmap_of(arr: np.ndarray) -> mmap.mmap | None:
@@ -72,8 +104,9 @@ class Scratch:
 
     def _file_array(self, shape: tuple[int, ...], dtype) -> np.ndarray:
         if self._dir is None:
+            remove_orphans(self._folder)
             try:
-                self._dir = Path(tempfile.mkdtemp(prefix="cbm-scratch-", dir=self._folder))
+                self._dir = Path(tempfile.mkdtemp(prefix=f"{PREFIX}{os.getpid()}-", dir=self._folder))
             except OSError as exc:
                 where = self._folder or tempfile.gettempdir()
                 raise CbmError(f"{where}: cannot make a scratch folder ({exc})") from None
