@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -126,6 +127,9 @@ def fit_job(job: Job, fit_args: tuple[str, ...], threads: int = 1) -> Result:
             rc = main(["fit", job.capture, "-o", job.out, *fit_args])  # no bar: stderr is not a terminal
         except SystemExit as exc:  # argparse: a bad option among fit_args
             rc = exc.code if isinstance(exc.code, int) else 2
+        except Exception as exc:  # a bug of ours: this capture fails, named, and the batch goes on
+            print(f"cbm: internal error {type(exc).__name__}: {exc}", file=sys.stderr)
+            rc = 1
     seconds = time.perf_counter() - t0
     if rc == 0:
         return Result(job.name, "fitted", seconds, out=job.out)
@@ -165,6 +169,7 @@ def run_batch(
 ) -> list[Result]:
     """Fit every capture of ``source`` into ``out`` (see the module docstring); ``on_start(client)``
     is called once the cluster is up (the CLI prints the dashboard's address there)."""
+    import dask
     from distributed import Client, LocalCluster, as_completed
 
     from cbm.fitting.progress import Progress
@@ -187,21 +192,21 @@ def run_batch(
             cluster = None
             client = Client(scheduler)
         else:
-            cluster = LocalCluster(
-                n_workers=workers or max(1, (os.cpu_count() or 1) // threads),
-                threads_per_worker=threads,
-                processes=True,
-                memory_limit=memory_limit or "auto",
-                dashboard_address=":0",
-            )
+            # a task whose worker dies runs again, up to ``retries`` times (the scheduler's count)
+            with dask.config.set({"distributed.scheduler.allowed-failures": retries}):
+                cluster = LocalCluster(
+                    n_workers=workers or max(1, (os.cpu_count() or 1) // threads),
+                    threads_per_worker=threads,
+                    processes=True,
+                    memory_limit=memory_limit or "auto",
+                    dashboard_address=":0",
+                )
             client = Client(cluster)
         try:
             if on_start is not None:
                 on_start(client)
             futures = [
-                client.submit(
-                    fit_job, job, tuple(fit_args), threads, key=f"fit-{i}-{job.name}", retries=retries, pure=False
-                )
+                client.submit(fit_job, job, tuple(fit_args), threads, key=f"fit-{i}-{job.name}", pure=False)
                 for i, job in enumerate(todo)
             ]
             by_key = {f.key: job for f, job in zip(futures, todo)}
@@ -210,7 +215,7 @@ def run_batch(
                     job = by_key[future.key]
                     try:
                         results[job.name] = future.result()
-                    except Exception as exc:  # the task itself was lost (its workers kept dying)
+                    except Exception as exc:  # lost: its workers died more than ``retries`` times
                         results[job.name] = Result(job.name, "failed", error=f"worker lost: {exc}".splitlines()[0])
                     bar.advance()
         finally:

@@ -68,7 +68,12 @@ COMMANDS = (
                 metavar="SIZE",
                 help="local cluster: memory of each worker, e.g. 4GB (default: the machine's share a worker)",
             ),
-            arg("--retries", type=int, default=2, help="times a capture is re-run when its worker dies (default 2)"),
+            arg(
+                "--retries",
+                type=int,
+                default=2,
+                help="local cluster: times a capture runs again when its worker dies (default 2)",
+            ),
             arg(
                 "--fit-args",
                 nargs=argparse.REMAINDER,
