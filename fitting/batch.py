@@ -66,8 +66,14 @@ def find_captures(source: str | Path) -> list[tuple[str, Path]]:
     if not source.is_dir():
         raise CbmError(f"{source}: not found; give a folder of captures or a text file listing them")
     found = []
-    for here, subdirs, _ in os.walk(source):
+    seen: set[str] = set()  # real paths walked: folders linked in are followed, a loop of links once
+    for here, subdirs, _ in os.walk(source, followlinks=True):
         folder = Path(here)
+        real = os.path.realpath(here)
+        if real in seen:
+            subdirs[:] = []
+            continue
+        seen.add(real)
         subdirs[:] = sorted(d for d in subdirs if not d.startswith(".") and d != "assembly-files")
         try:
             path = capture_file_in(folder)
@@ -110,6 +116,30 @@ def remove_stale_temporaries(out: Path) -> int:
     return n
 
 
+#: the share of a worker's memory limit a fit plans for: Dask's nanny restarts a worker past 95%
+WORKER_MEMORY_SHARE = 0.75
+
+
+def _worker_memory() -> int | None:
+    """The memory limit of the Dask worker this runs in (None outside a worker, or unlimited)."""
+    try:
+        from distributed import get_worker
+
+        limit = get_worker().memory_manager.memory_limit
+    except (ImportError, ValueError, AttributeError):
+        return None
+    return int(limit) if limit else None
+
+
+def with_memory(fit_args: tuple[str, ...], worker_limit: int | None) -> tuple[str, ...]:
+    """``fit_args`` with ``--memory`` at :data:`WORKER_MEMORY_SHARE` of the worker's limit, unless
+    given: a capture whose stack does not fit beside the fit's work then keeps it in a scratch file,
+    instead of growing until the nanny kills the worker (again on every retry)."""
+    if worker_limit is None or any(a == "--memory" or a.startswith("--memory=") for a in fit_args):
+        return tuple(fit_args)
+    return (*fit_args, "--memory", str(int(worker_limit * WORKER_MEMORY_SHARE)))
+
+
 def fit_job(job: Job, fit_args: tuple[str, ...], threads: int = 1) -> Result:
     """Run ``cbm fit`` of one capture in this process (a Dask worker); its errors come back as a
     failed result, never as an exception (the batch goes on)."""
@@ -119,6 +149,7 @@ def fit_job(job: Job, fit_args: tuple[str, ...], threads: int = 1) -> Result:
     from cbm.cli import main
 
     os.environ["CBM_THREADS"] = str(threads)
+    fit_args = with_memory(fit_args, _worker_memory())
     t0 = time.perf_counter()
     err, log = io.StringIO(), io.StringIO()
     Path(job.out).parent.mkdir(parents=True, exist_ok=True)

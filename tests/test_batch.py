@@ -100,3 +100,19 @@ def test_a_worker_killed_mid_task_costs_a_retry_never_a_half_written_file(collec
     assert not [p for p in out.rglob("*") if p.name.startswith(".")]  # no temporary file left
     for name in ("coin", "drawers/seal", "drawers/tablet"):
         read_model(out / f"{name}.exr")  # every model whole and readable
+
+
+def test_a_fit_in_a_worker_plans_for_the_worker_s_memory():
+    from cbm.fitting.batch import with_memory
+
+    assert with_memory(("--models", "ptm"), 4_000_000_000) == ("--models", "ptm", "--memory", "3000000000")
+    assert with_memory(("--memory", "1G"), 4_000_000_000) == ("--memory", "1G")  # the user's word stands
+    assert with_memory(("--memory=1G",), 4_000_000_000) == ("--memory=1G",)
+    assert with_memory((), None) == ()  # not in a worker, or no limit
+
+
+def test_folders_linked_into_the_collection_are_followed_once(collection, tmp_path):
+    (tmp_path / "linked").symlink_to(collection / "coin", target_is_directory=True)
+    (tmp_path / "loop").mkdir()
+    (tmp_path / "loop" / "back").symlink_to(tmp_path, target_is_directory=True)
+    assert [n for n, _ in find_captures(tmp_path)] == ["linked"]
