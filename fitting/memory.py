@@ -104,14 +104,19 @@ class MemoryPlan:
         return self.spill_stack or self.spill_outputs
 
     def describe(self, scratch_dir: Path) -> str:
-        where = "in memory" if not self.spill_stack else f"in a scratch file ({self.stack_bytes / GB:.1f} GB)"
-        line = f"memory: about {self.memory_bytes / GB:.1f} GB (the {self.stack_bytes / GB:.1f} GB stack {where}"
+        where = "in memory" if not self.spill_stack else "in a scratch file"
+        line = f"memory: about {size_text(self.memory_bytes)} (the {size_text(self.stack_bytes)} stack {where}"
         if self.budget_bytes is not None:
-            line += f"; {self.budget_bytes / GB:.1f} GB allowed"
+            line += f"; {size_text(self.budget_bytes)} allowed"
         line += ")"
         if self.spills:
-            line += f"; disk: {self.scratch_bytes / GB:.1f} GB of scratch under {scratch_dir}"
-        return line + f"; model file at most {self.model_bytes / GB:.1f} GB"
+            line += f"; disk: {size_text(self.scratch_bytes)} of scratch under {scratch_dir}"
+        return line + f"; model file at most {size_text(self.model_bytes)}"
+
+
+def size_text(n: int) -> str:
+    """Bytes for people: 15 MB, 2.6 GB."""
+    return f"{n / GB:.1f} GB" if n >= GB else f"{n / 1e6:.0f} MB"
 
 
 def plan_memory(

@@ -108,8 +108,12 @@ class Scratch:
             try:
                 self._dir = Path(tempfile.mkdtemp(prefix=f"{PREFIX}{os.getpid()}-", dir=self._folder))
             except OSError as exc:
+                from cbm.fitting.io.atomic import os_error_text
+
                 where = self._folder or tempfile.gettempdir()
-                raise CbmError(f"{where}: cannot make a scratch folder ({exc})") from None
+                raise CbmError(
+                    f"cannot make a scratch folder: {os_error_text(exc, where)}; give --scratch DIR, a folder with room"
+                ) from None
         self._count += 1
         try:
             return np.memmap(self._dir / f"a{self._count}.bin", dtype=dtype, mode="w+", shape=shape)
