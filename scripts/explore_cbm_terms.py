@@ -16,6 +16,8 @@ materials 1-8, Multi/Object1 materials 1-9; the other objects are held out and n
                         of the largest positive residual of the smooth fit, its width per pixel from a
                         grid by training error, its height per colour (+6)
   +dip                  a second lobe at the most negative residual: a shadow's notch (+6)
+  pcaKof16              per colour, K coefficients of a basis fitted to the capture: the K principal
+                        directions of the pixels' HSH16 coefficient vectors (3K)
 """
 
 from __future__ import annotations
@@ -39,6 +41,9 @@ VARIANTS = (
     ("lrgb16+peak", 16, ("peak",), "lrgb"),
     ("lrgbc16+peak", 16, ("peak",), "lrgbc"),
     ("lrgbc16+peak+dip", 16, ("peak", "dip"), "lrgbc"),
+    ("pca9of16", 16, (), "pca9"),
+    ("pca9of16+peak", 16, ("peak",), "pca9"),
+    ("pca10of16+peak", 16, ("peak",), "pca10"),
 )
 
 
@@ -120,9 +125,25 @@ def run(train_path: Path, held_path: Path, stride: int) -> dict[str, np.ndarray]
     uv_held = np.stack(basis.light_coords(hu, hv, "stereographic"), -1)
     out = {"photos": photos}
     for name, terms, lobes, form in VARIANTS:
-        f = Fit(basis.hsh(lu, lv, terms), d, w, uv, lobes, form)
-        out[name] = f.render(basis.hsh(hu, hv, terms), uv_held)
+        h, h_held = basis.hsh(lu, lv, terms), basis.hsh(hu, hv, terms)
+        if form.startswith("pca"):
+            b = capture_basis(h, d, w, int(form[3:]))
+            h, h_held, form = h @ b.T, h_held @ b.T, "rgb"
+        f = Fit(h, d, w, uv, lobes, form)
+        out[name] = f.render(h_held, uv_held)
     return out
+
+
+def capture_basis(h: np.ndarray, d: np.ndarray, w: np.ndarray, k: int) -> np.ndarray:
+    """(k, M): the k functions of the basis h (N, M) that render this capture's training photos
+    best: the principal directions of every pixel's and colour's least-squares render at the
+    training lights (which lie in the span of h), written back as coefficients of h."""
+    n, p, _ = d.shape
+    hb = np.broadcast_to(h[:, None, :], (n, p, h.shape[1]))
+    c = solve(hb, d, w)  # (P, M, 3)
+    renders = np.moveaxis(c, 2, 1).reshape(-1, h.shape[1]) @ h.T  # (3P, N)
+    _, _, vt = np.linalg.svd(renders, full_matrices=False)  # uncentred: the mean render is kept
+    return vt[:k] @ np.linalg.pinv(h).T  # (k, N) light-space directions -> (k, M) coefficients
 
 
 def main(argv=None) -> int:
@@ -130,7 +151,12 @@ def main(argv=None) -> int:
     ap.add_argument("--synthrti", type=Path, default=None)
     ap.add_argument("--capture", nargs=2, type=Path, action="append", default=[], metavar=("TRAIN", "HELD"))
     ap.add_argument("--stride", type=int, default=None, help="every k-th pixel (default 11 on SynthRTI, 3 else)")
+    ap.add_argument("--variants", default=None, help="comma-separated names (default: all)")
     a = ap.parse_args(argv)
+    global VARIANTS
+    if a.variants:
+        wanted = a.variants.split(",")
+        VARIANTS = tuple(v for v in VARIANTS if v[0] in wanted)
     names = [v[0] for v in VARIANTS]
     if a.synthrti is not None:
         rows = {}
