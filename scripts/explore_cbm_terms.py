@@ -17,7 +17,11 @@ materials 1-8, Multi/Object1 materials 1-9; the other objects are held out and n
                         grid by training error, its height per colour (+6)
   +dip                  a second lobe at the most negative residual: a shadow's notch (+6)
   pcaKof16              per colour, K coefficients of a basis fitted to the capture: the K principal
-                        directions of the pixels' HSH16 coefficient vectors (3K)
+                        directions of the pixels' HSH16 renders at the training lights (3K)
+  +bits                 a shadow bit per training light (lit where the luminance is at least
+                        SHADOW_SHARE of the smooth fit's, refitted on the lit samples), stored as
+                        bits (2 floats for up to 64 lights); at a new light the bits of the VOTERS
+                        nearest training lights vote, and the shadowed share shows only the constant
 """
 
 from __future__ import annotations
@@ -44,7 +48,13 @@ VARIANTS = (
     ("pca9of16", 16, (), "pca9"),
     ("pca9of16+peak", 16, ("peak",), "pca9"),
     ("pca10of16+peak", 16, ("peak",), "pca10"),
+    ("lrgbc16+bits", 16, (), "bits"),
+    ("lrgbc16+bits+peak", 16, ("peak",), "bits"),
 )
+#: a training sample is in shadow when its luminance is below this share of the smooth fit's
+SHADOW_SHARE = 0.6
+#: the training lights whose shadow bits vote at a new light, and the vote's angular width (radians)
+VOTERS, VOTE_WIDTH = 3, 0.15
 
 
 def solve(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -129,9 +139,48 @@ def run(train_path: Path, held_path: Path, stride: int) -> dict[str, np.ndarray]
         if form.startswith("pca"):
             b = capture_basis(h, d, w, int(form[3:]))
             h, h_held, form = h @ b.T, h_held @ b.T, "rgb"
+        if form == "bits":
+            out[name] = shadow_bits(h, h_held, d, w, uv, uv_held, train.directions, held.directions, lobes)
+            continue
         f = Fit(h, d, w, uv, lobes, form)
         out[name] = f.render(h_held, uv_held)
     return out
+
+
+def shadow_bits(h, h_held, d, w, uv, uv_held, dirs, dirs_held, lobes) -> np.ndarray:
+    """Held-out renders (N', P, 3) of the lrgbc form with a shadow bit per training light (see the
+    module docstring): render = lit * (k_c smooth + lobe_c) + g_c."""
+    n, p, _ = d.shape
+    lum = d.mean(-1)
+    hb = np.broadcast_to(h[:, None, :], (n, p, h.shape[1]))
+    lit = np.ones((n, p))
+    for _ in range(3):  # the shadowed samples out of the smooth fit, then flagged again
+        c = solve(hb, lum[..., None], w * lit)[..., 0]
+        smooth = np.einsum("npm,pm->np", hb, c)
+        lit = (lum >= SHADOW_SHARE * smooth).astype(np.float64)
+    ang = np.arccos(np.clip(dirs_held @ dirs.T, -1, 1))  # (N', N)
+    near = np.argsort(ang, axis=1)[:, :VOTERS]
+    vw = np.exp(-((np.take_along_axis(ang, near, 1) / VOTE_WIDTH) ** 2)) + 1e-12
+    vote = np.einsum("hk,hkp->hp", vw / vw.sum(1, keepdims=True), lit[near])  # (N', P) lit share
+    smooth_held = h_held @ c.T
+    design = [lit * smooth, np.ones_like(smooth)]
+    design_held = [vote * smooth_held, np.ones_like(smooth_held)]
+    if lobes:
+        resid = lum - smooth
+        centre = uv[np.argmax(np.where(lit > 0, resid, -np.inf), axis=0)]
+        best, rows = np.full(p, np.inf), None
+        for width in WIDTHS:
+            g, gh = lobe(uv, centre, np.full(p, width)), lobe(uv_held, centre, np.full(p, width))
+            x = np.stack([*design, lit * g], -1)
+            coef = solve(x, d, w)
+            err = (((np.clip(np.einsum("npm,pmc->npc", x, coef), 0, 1) - d) ** 2).sum(2) * w).sum(0)
+            xh = np.stack([*design_held, vote * gh], -1)
+            pred = np.einsum("npm,pmc->npc", xh, coef)
+            rows = pred if rows is None else np.where((err < best)[None, :, None], pred, rows)
+            best = np.minimum(best, err)
+        return np.clip(rows, 0, 1)
+    coef = solve(np.stack(design, -1), d, w)
+    return np.clip(np.einsum("npm,pmc->npc", np.stack(design_held, -1), coef), 0, 1)
 
 
 def capture_basis(h: np.ndarray, d: np.ndarray, w: np.ndarray, k: int) -> np.ndarray:
