@@ -18,6 +18,8 @@ materials 1-8, Multi/Object1 materials 1-9; the other objects are held out and n
   +dip                  a second lobe at the most negative residual: a shadow's notch (+6)
   pcaKof16              per colour, K coefficients of a basis fitted to the capture: the K principal
                         directions of the pixels' HSH16 renders at the training lights (3K)
+  mask*                 the smooth term and the lobe times the CBM's shadow mask (its classifier,
+                        eq. 3.4-3.5, fitted by cbm fit to linear radiance; +6 and the softness)
   +bits                 a shadow bit per training light (lit where the luminance is at least
                         SHADOW_SHARE of the smooth fit's, refitted on the lit samples), stored as
                         bits (2 floats for up to 64 lights); at a new light the bits of the VOTERS
@@ -50,6 +52,9 @@ VARIANTS = (
     ("pca10of16+peak", 16, ("peak",), "pca10"),
     ("lrgbc16+bits", 16, (), "bits"),
     ("lrgbc16+bits+peak", 16, ("peak",), "bits"),
+    ("mask*lrgbc16", 16, (), "mask"),
+    ("mask*lrgbc16+peak", 16, ("peak",), "mask"),
+    ("mask*lrgbc9+peak", 9, ("peak",), "mask"),
 )
 #: a training sample is in shadow when its luminance is below this share of the smooth fit's
 SHADOW_SHARE = 0.6
@@ -134,6 +139,7 @@ def run(train_path: Path, held_path: Path, stride: int) -> dict[str, np.ndarray]
     uv = np.stack(basis.light_coords(lu, lv, "stereographic"), -1)
     uv_held = np.stack(basis.light_coords(hu, hv, "stereographic"), -1)
     out = {"photos": photos}
+    masks = None
     for name, terms, lobes, form in VARIANTS:
         h, h_held = basis.hsh(lu, lv, terms), basis.hsh(hu, hv, terms)
         if form.startswith("pca"):
@@ -142,9 +148,56 @@ def run(train_path: Path, held_path: Path, stride: int) -> dict[str, np.ndarray]
         if form == "bits":
             out[name] = shadow_bits(h, h_held, d, w, uv, uv_held, train.directions, held.directions, lobes)
             continue
+        if form == "mask":
+            if masks is None:
+                masks = cbm_masks(train, (lu, lv), (hu, hv), stride)
+            out[name] = masked(h, h_held, d, w, uv, uv_held, *masks, lobes)
+            continue
         f = Fit(h, d, w, uv, lobes, form)
         out[name] = f.render(h_held, uv_held)
     return out
+
+
+def cbm_masks(train, train_uv, held_uv, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """The CBM's soft shadow masks (N, P) at the training and the held-out lights, on every
+    ``stride``-th pixel: its classifier fitted by ``cbm fit`` (linear radiance)."""
+    from cbm.fitting.models.cbm.fit import fit_cbm
+    from cbm.fitting.models.reference import shadow_mask_value
+    from cbm.fitting.models.settings import CBMOptions
+
+    fit = fit_cbm(train, CBMOptions(progress=False))
+    coeffs = np.stack([fit.channels[f"cbm.shadow.a{i}"].ravel()[::stride] for i in range(6)], -1)
+    s, basis_name = fit.settings.shadow_softness, fit.settings.light_basis
+    return tuple(
+        np.stack([shadow_mask_value(coeffs, u, v, s, basis_name) for u, v in zip(*lights)]).astype(np.float64)
+        for lights in (train_uv, held_uv)
+    )
+
+
+def masked(h, h_held, d, w, uv, uv_held, m, m_held, lobes) -> np.ndarray:
+    """Held-out renders of m * (k_c smooth + lobe_c) + g_c, the smooth term fitted through the mask."""
+    n, p, _ = d.shape
+    lum = d.mean(-1, keepdims=True)
+    mh = m[..., None] * h[:, None, :]
+    ones = np.ones((n, p, 1))
+    c = solve(np.concatenate([mh, ones], -1), lum, w)[:, :-1, 0]  # (P, M): the lit surface's smooth term
+    smooth, smooth_held = np.einsum("npm,pm->np", mh, c), m_held * (h_held @ c.T)
+    design, design_held = [smooth, np.ones_like(smooth)], [smooth_held, np.ones_like(smooth_held)]
+    if not lobes:
+        coef = solve(np.stack(design, -1), d, w)
+        return np.clip(np.einsum("npm,pmc->npc", np.stack(design_held, -1), coef), 0, 1)
+    resid = lum[..., 0] - smooth
+    centre = uv[np.argmax(resid, axis=0)]
+    best, rows = np.full(p, np.inf), None
+    for width in WIDTHS:
+        g, gh = lobe(uv, centre, np.full(p, width)), lobe(uv_held, centre, np.full(p, width))
+        x = np.stack([*design, m * g], -1)
+        coef = solve(x, d, w)
+        err = (((np.clip(np.einsum("npm,pmc->npc", x, coef), 0, 1) - d) ** 2).sum(2) * w).sum(0)
+        pred = np.einsum("npm,pmc->npc", np.stack([*design_held, m_held * gh], -1), coef)
+        rows = pred if rows is None else np.where((err < best)[None, :, None], pred, rows)
+        best = np.minimum(best, err)
+    return np.clip(rows, 0, 1)
 
 
 def shadow_bits(h, h_held, d, w, uv, uv_held, dirs, dirs_held, lobes) -> np.ndarray:
