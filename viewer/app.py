@@ -595,11 +595,11 @@ class App:
         if done is not None and done[0].covers(uv) and want is not None and done[0].level <= want.level:
             self.renderer.set_detail(done[1], done[0].uv_transform(), key=done[0])
             current = done[0]
-        if current is not None and (want is None or not current.covers(uv) or current.level > want.level):
+        if current is not None and (want is None or not current.covers(uv)):
             self.renderer.set_detail(None)  # the coarse level, until the region the view needs is read
             current = None
-        if want is not None and current is None:
-            pager.request(want)
+        if want is not None and (current is None or current.level > want.level):
+            pager.request(want)  # (a coarser region that covers the view stays until then)
 
     def _draw_component_view(
         self, screen: moderngl.Framebuffer, origin: tuple[int, int], size: tuple[int, int], view_key: tuple
