@@ -1,6 +1,5 @@
 """`cbm bench --fit`: the table a user reads (timings are benchmarks, never asserted)."""
 
-import os
 import re
 
 import pytest
@@ -15,7 +14,7 @@ def test_fit_benchmark_reports_every_step_the_ratio_and_peak_memory():
         assert re.search(rf"^{re.escape(step)}\s+\d+\.\d{{3}}\s", table, re.M), step
     for step in ("one pass (decode)", "ptm fit", "cbm fit"):  # the cores each step kept busy
         cores = re.search(rf"^{re.escape(step)}\s+\S+\s+\S+\s+(\d+\.\d\d)\s", table, re.M)
-        assert cores and float(cores.group(1)) <= (os.cpu_count() or 1) + 0.5, step  # tiny steps: 0 (10 ms ticks)
+        assert cores, step  # a number: CPU time over wall (noisy for steps of a few ms: 10 ms ticks)
     assert re.search(r"cbm fit after separation = \d+\.\d\dx the ptm fit \(target: at most 4x\)", table)
     for model in ("ptm", "cbm"):  # the peak column, measured in a fresh process
         peak = re.search(rf"^{model} fit\s+\S+\s+\S+\s+\S+\s+(\d+)$", table, re.M)
