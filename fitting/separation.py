@@ -24,8 +24,8 @@ from scipy import ndimage
 from cbm.fitting.colour import FLOAT
 from cbm.fitting.io.capture import Capture, Tile
 from cbm.fitting.numerics import order_statistics as order
-from cbm.fitting.numerics.parallel import ordered_map
-from cbm.fitting.numerics.scratch import Scratch
+from cbm.fitting.numerics.parallel import halo_bands, ordered_map
+from cbm.fitting.numerics.scratch import Scratch, release
 
 
 def nayar_separation(
@@ -93,7 +93,7 @@ class ApproximateSeparation:
             t = capture.tile(r0, r1)
             # clipped somewhere: the median of the rest
             self.albedo[r0:r1] = order.median(t.full, t.valid[..., None])
-            scratch.release(self.albedo, r0, r1)
+            release(self.albedo, r0, r1)
 
         for _ in ordered_map(median, capture.bands()):
             pass
@@ -113,21 +113,19 @@ class ApproximateSeparation:
         """Light ``i``'s smooth shadow floor on the coarse grid: the minimum at full resolution, in
         row bands with the window's halo (the same minimum as over the whole photo), then the blur
         on the grid (the field is smooth, so blurring 1/step^2 of the pixels is enough)."""
-        h, w = self.shape
-        half, step = self.window // 2, self.step
+        h = self.shape[0]
+        step = self.step
         rows = max(step, self.FLOOR_ROWS // step * step)
         coarse = np.empty(self.floor.shape[1:], FLOAT)
         kernel = np.ones((self.window, self.window), np.uint8)
-        for r0 in range(0, h, rows):
-            r1 = min(h, r0 + rows)
-            a0, a1 = max(0, r0 - half), min(h, r1 + half)
+        for r0, r1, a0, a1 in halo_bands(h, rows, self.window // 2):
             # OpenCV's erosion is the same minimum (edges replicated, as mode="nearest"), ~4x faster
             # than ndimage.minimum_filter
             r = cv2.erode(capture.photo(i, (a0, a1)) / self._safe(a0, a1), kernel, borderType=cv2.BORDER_REPLICATE)
             coarse[r0 // step : -(-r1 // step)] = r[r0 - a0 : r1 - a0 : step, ::step]
         self.floor[i] = ndimage.gaussian_filter(coarse, sigma=(self.sigma / step,) * 2 + (0,), mode="nearest")
-        Scratch.release(self.floor[i], 0, coarse.shape[0])
-        Scratch.release(self.albedo, 0, h)
+        release(self.floor[i], 0, coarse.shape[0])
+        release(self.albedo, 0, h)
 
     def _floor_rows(self, r0: int, r1: int) -> np.ndarray:
         """Bilinear upsampling of the stored floors to rows [r0, r1): (N, r1-r0, W, 3).
@@ -155,7 +153,7 @@ class ApproximateSeparation:
         """Direct and global (N, h, W, 3) for one tile of the capture."""
         r0, r1 = tile.rows
         g = self.albedo[r0:r1][None] * self._floor_rows(r0, r1)
-        Scratch.release(self.albedo, r0, r1)
+        release(self.albedo, r0, r1)
         g = np.minimum(g, self.max_fraction * tile.full)
         return tile.full - g, g
 

@@ -35,7 +35,7 @@ from cbm.fitting.errors import CaptureError, CbmError
 from cbm.fitting.io.images import EXR_SUFFIX, RASTER_SUFFIXES, image_size, read_image
 from cbm.fitting.io.modelfile import check_schema, finite_number, parse_json
 from cbm.fitting.numerics.parallel import ordered_map
-from cbm.fitting.numerics.scratch import Scratch, release
+from cbm.fitting.numerics.scratch import Scratch, release, release_band
 from cbm.fitting.progress import Progress
 
 CAPTURE_FORMAT = "cbm-capture"
@@ -201,10 +201,19 @@ class Capture:
             out = self.decode(self.images[i, r0:r1])
         else:
             out = self._from_patterns(self.decode(self.pattern_max[i, r0:r1]), self.decode(self.pattern_min[i, r0:r1]))
-        for stored in (self.images, self.pattern_max, self.pattern_min):
-            if stored is not None:
-                release(stored[i], r0, r1)
+        self._hand_back(r0, r1, i)
         return out
+
+    def _hand_back(self, r0: int, r1: int, light: int | None = None) -> None:
+        """Rows [r0, r1) of the stored photos are decoded: a spilled stack's pages of them go back
+        (of every light, or of ``light``)."""
+        for stored in (self.images, self.pattern_max, self.pattern_min):
+            if stored is None:
+                continue
+            if light is None:
+                release_band(stored, r0, r1)
+            else:
+                release(stored[light], r0, r1)
 
     def _from_patterns(self, lmax: np.ndarray, lmin: np.ndarray) -> np.ndarray:
         # lit + unlit patterns see Ld + Lg each scaled by (1 + b) (fitting/separation.py, Nayar et al.)
@@ -238,10 +247,7 @@ class Capture:
                 full = colour.encode(full, self.color_space)
         elif space != "linear":
             raise ValueError(f"space {space!r}: linear or display")
-        for stored in (self.images, self.pattern_max, self.pattern_min):
-            if stored is not None:  # decoded: a spilled stack's pages of these rows go back
-                for k in range(stored.shape[0]):
-                    release(stored[k], r0, r1)
+        self._hand_back(r0, r1)
         return Tile((r0, r1), full, valid, lmax, lmin)
 
     def bands(self, rows: int | None = None) -> list[tuple[int, int]]:

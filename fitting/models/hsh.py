@@ -20,7 +20,7 @@ from cbm.fitting.models import basis
 from cbm.fitting.models.ptm import fit_tile
 from cbm.fitting.numerics.linsolve import masked_lstsq
 from cbm.fitting.numerics.parallel import fit_bands
-from cbm.fitting.numerics.scratch import Scratch
+from cbm.fitting.numerics.scratch import Scratch, release
 
 #: terms per colour fitted by default: order 2, as RTIBuilder and relight (27 coefficients in RGB)
 DEFAULT_TERMS = 9
@@ -85,8 +85,8 @@ def fit_hsh(
             k = np.maximum(k, 0.0)
             coeffs[r0:r1] = c.reshape(r1 - r0, w, terms)
             chroma[r0:r1] = k.reshape(r1 - r0, w, 3)
-            scratch.release(coeffs, r0, r1)
-            scratch.release(chroma, r0, r1)
+            release(coeffs, r0, r1)
+            release(chroma, r0, r1)
             fitted = np.maximum(d32 @ c.T, 0.0)[..., None] * k  # (N, P, 3)
             r = fitted - rgb
             return float(np.sum(r[valid] ** 2, dtype=np.float64)), int(valid.sum()) * 3
@@ -96,7 +96,7 @@ def fit_hsh(
             coeffs[r0:r1, :, c] = a.reshape(r1 - r0, w, terms)
             r = np.maximum(d32 @ a.T, 0.0) - rgb[..., c]  # rendering clamps at 0
             sse += float(np.sum(r[valid] ** 2, dtype=np.float64))
-        scratch.release(coeffs, r0, r1)
+        release(coeffs, r0, r1)
         return sse, int(valid.sum()) * 3
 
     return HSHFit(coeffs, fit_bands(capture.bands(rows), fit_band, "fitting HSH", progress), chroma)

@@ -28,7 +28,7 @@ from cbm.fitting.io.modelfile import PTM_CHANNELS
 from cbm.fitting.models import basis
 from cbm.fitting.numerics.linsolve import masked_lstsq
 from cbm.fitting.numerics.parallel import fit_bands
-from cbm.fitting.numerics.scratch import Scratch
+from cbm.fitting.numerics.scratch import Scratch, release
 
 N_UNKNOWNS = 6
 
@@ -110,7 +110,7 @@ def fit_ptm(
         coeffs[r0:r1] = c.reshape(r1 - r0, w, 6)
         chroma[r0:r1] = k.reshape(r1 - r0, w, 3)
         for a in (coeffs, chroma):
-            scratch.release(a, r0, r1)
+            release(a, r0, r1)
         return e, int(t.valid.sum()) * 3
 
     rmse = fit_bands(capture.bands(rows), fit_band, "fitting PTM", progress)

@@ -25,7 +25,7 @@ import numpy as np
 from cbm.fitting.io.capture import Capture
 from cbm.fitting.models import basis
 from cbm.fitting.numerics.parallel import ordered_map
-from cbm.fitting.numerics.scratch import Scratch
+from cbm.fitting.numerics.scratch import Scratch, release
 from cbm.fitting.progress import Progress
 
 #: relight's default Gaussian width, in chord distance between unit vectors (about 7 degrees)
@@ -171,7 +171,7 @@ def fit_rbf(
             s = samples(band) - m32
             c = s @ c32.T
             coeffs[r0:r1] = c.reshape(r1 - r0, w, planes)
-            scratch.release(coeffs, r0, r1)
+            release(coeffs, r0, r1)
             r = s - c @ c32
             return float(np.sum(r * r, dtype=np.float64))
 

@@ -70,3 +70,12 @@ def fit_bands(
             count += n
             bar.advance(r1 - r0)
     return float((sse / max(count, 1)) ** 0.5)
+
+
+def halo_bands(height: int, rows: int, halo: int) -> Iterator[tuple[int, int, int, int]]:
+    """(r0, r1, a0, a1): bands [r0, r1) of ``rows`` rows top to bottom, each with the rows [a0, a1)
+    a filter of ``halo`` rows each side reads (clipped to the image), so that filtering [a0, a1) and
+    keeping its rows r0 - a0 .. r1 - a0 gives what filtering the whole image gives there."""
+    for r0 in range(0, height, rows):
+        r1 = min(height, r0 + rows)
+        yield r0, r1, max(0, r0 - halo), min(height, r1 + halo)

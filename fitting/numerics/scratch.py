@@ -3,11 +3,11 @@
 A 6000x6000 capture's stack is 2.6 GB and its fitted channels 5 GB of float32: held in memory
 together, with the fit's own work, a 50-megapixel fit needs three times its stack.  A spilling
 :class:`Scratch` puts those arrays in files of a temporary folder instead (``np.memmap``), and the
-fit hands each band's pages back to the system once it is done with them (:meth:`Scratch.release`:
+fit hands each band's pages back to the system once it is done with them (:func:`release`:
 ``madvise(MADV_DONTNEED)``, which for a shared file mapping drops the pages from the process and
 keeps their data in the file), so resident memory stays at a few bands however large the image.
-A plain :class:`Scratch` (``spill=False``) is ``np.empty`` and a no-op ``release``: small fits pay
-nothing.
+A plain :class:`Scratch` (``spill=False``) is ``np.empty``, and :func:`release` (or
+:func:`release_band`) is a no-op on its arrays: small fits pay nothing.
 """
 
 from __future__ import annotations
@@ -85,6 +85,12 @@ def release(arr: np.ndarray, r0: int, r1: int) -> None:
         mm.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
 
 
+def release_band(stack: np.ndarray, r0: int, r1: int) -> None:
+    """:func:`release` rows [r0, r1) of every light of an (N, H, ...) stack (axis 1)."""
+    for k in range(stack.shape[0]):
+        release(stack[k], r0, r1)
+
+
 class Scratch:
     """Makes the big arrays of one fit: in memory, or (``spill``) in files of a temporary folder
     under ``folder`` (default: the system's temporary folder), removed by :meth:`close`."""
@@ -122,8 +128,6 @@ class Scratch:
                 f"{self._dir}: cannot make a {np.prod(shape) * np.dtype(dtype).itemsize / 1e9:.1f} GB scratch file "
                 f"({exc.strerror or exc}); free disk space there or give another folder (--scratch DIR)"
             ) from None
-
-    release = staticmethod(release)
 
     def close(self) -> None:
         if self._dir is not None:

@@ -25,8 +25,8 @@ from cbm.fitting.models.ptm import fit_chroma
 from cbm.fitting.models.reference import direct_value, global_value, shadow_classifier_value, specular_value
 from cbm.fitting.models.settings import GLOBAL_MODELS, CBMOptions, CBMSettings
 from cbm.fitting.numerics import order_statistics as order
-from cbm.fitting.numerics.parallel import ordered_map
-from cbm.fitting.numerics.scratch import Scratch
+from cbm.fitting.numerics.parallel import halo_bands, ordered_map
+from cbm.fitting.numerics.scratch import Scratch, release, release_band
 from cbm.fitting.progress import Progress
 from cbm.fitting.separation import ApproximateSeparation, separate_tile
 
@@ -86,7 +86,7 @@ class _Subsample:
         """Re-read channel ``name`` at the subsample's pixels from its final (H, W) plane (a spilled
         plane's pages go back after)."""
         self.parts[name] = [plane.ravel()[np.concatenate(self.flat)][None]]
-        Scratch.release(plane, 0, plane.shape[0])
+        release(plane, 0, plane.shape[0])
 
     def add(self, **arrays) -> None:
         for k, v in arrays.items():
@@ -152,8 +152,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions(), scratch: Scrat
             sorted_dl = order.sort_over_lights(dl)
             lit_t = shadows.shadow_statistic(dl, options.shadow_rule, dirs, sorted_dl) > thr
             lit[:, r0:r1] = lit_t.reshape(n, r1 - r0, w)
-            for k in range(n):
-                scratch.release(lit[k], r0, r1)
+            release_band(lit, r0, r1)
             planes = _fit_tile(
                 d,
                 g,
@@ -172,7 +171,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions(), scratch: Scrat
             for name, arr in planes.items():
                 plane = (out if name in out else extra)[name]
                 plane[r0:r1] = arr.reshape(r1 - r0, w)
-                scratch.release(plane, r0, r1)
+                release(plane, r0, r1)
             return tile, dl, valid, planes
 
         for (r0, r1), (tile, dl, valid, planes) in zip(bands, ordered_map(fit_band, bands)):
@@ -194,11 +193,10 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions(), scratch: Scrat
             for k in range(n):
                 shadows.same_state_fraction(lit[k], out=same[k], rows=band)
             coeffs = training.fit(lit[:, r0:r1].reshape(n, -1), same.reshape(n, -1))
-            for k in range(n):
-                scratch.release(lit[k], r0, r1)
+            release_band(lit, r0, r1)
             for i in range(6):
                 out[f"cbm.shadow.a{i}"][r0:r1] = coeffs[:, i].reshape(r1 - r0, w)
-                scratch.release(out[f"cbm.shadow.a{i}"], r0, r1)
+                release(out[f"cbm.shadow.a{i}"], r0, r1)
 
         classify_bands = capture.bands(max(bands[0][1] - bands[0][0], shadows.CLASSIFY_MIN_ROWS))
         for (r0, r1), _ in zip(classify_bands, ordered_map(classify, classify_bands)):
@@ -220,7 +218,7 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions(), scratch: Scrat
     a5 = out["cbm.shadow.a5"]
     for r0, r1 in bands:  # m = clamp(1 + (q - offset) / s): fold into a5
         a5[r0:r1] -= np.float32(offset)
-        scratch.release(a5, r0, r1)
+        release(a5, r0, r1)
     settings = CBMSettings(options.global_model, options.direct_model, softness, options.light_basis)
     rmse = _training_rmse(sub, parts, offset, softness)
     return CBMFit(out, settings, rmse, [float(t) for t in thr[:, 0]], extra)
@@ -243,17 +241,13 @@ def smooth_lobe(plane: np.ndarray, out: np.ndarray | None = None, rows: int = 25
     """
     import cv2
 
-    h = plane.shape[0]
     out = np.empty(plane.shape, np.float32) if out is None else out
-    half = LOBE_WINDOW // 2
-    for r0 in range(0, h, rows):
-        r1 = min(h, r0 + rows)
-        a0, a1 = max(0, r0 - half), min(h, r1 + half)
+    for r0, r1, a0, a1 in halo_bands(plane.shape[0], rows, LOBE_WINDOW // 2):
         # OpenCV's median (edges replicated, as ndimage's mode="nearest"): the same values, 100x faster
         band = cv2.medianBlur(np.ascontiguousarray(plane[a0:a1], np.float32), LOBE_WINDOW)
         out[r0:r1] = band[r0 - a0 : r1 - a0]
-        Scratch.release(plane, a0, a1)
-        Scratch.release(out, r0, r1)
+        release(plane, a0, a1)
+        release(out, r0, r1)
     return out
 
 
