@@ -29,6 +29,8 @@ from cbm.fitting.numerics.parallel import ordered_map
 from cbm.fitting.numerics.scratch import Scratch, release
 
 TILE = 128
+#: rows written (and prepared on a thread) at once: whole tiles
+BAND = 4 * TILE
 _TYPES = {np.dtype(np.float16): "half", np.dtype(np.float32): "float"}
 
 
@@ -87,6 +89,15 @@ def interleave(planes: list[np.ndarray], dtype) -> np.ndarray:
 
     planes = [np.ascontiguousarray(p, dtype) for p in planes]
     return planes[0][..., None] if len(planes) == 1 else cv2.merge(planes)
+
+
+def _append(level: np.ndarray, filled: int, rows: np.ndarray) -> int:
+    """Store ``rows`` of a MIP level after its first ``filled`` rows (the image's last odd row of the
+    level above makes none: the rows past the level's height are left out); the rows now filled."""
+    n = min(rows.shape[0], level.shape[0] - filled)
+    level[filled : filled + n] = rows[:n]
+    release(level, filled, filled + n)
+    return filled + n
 
 
 class TiledWriter:
@@ -157,10 +168,7 @@ class TiledWriter:
         """Write a prepared band (:meth:`prepare`) of whole tiles, or the image's last rows."""
         self._put(0, self._next, top)
         if half is not None:  # whole bands are even (TILE is), but for the image's last rows
-            n = min(half.shape[0], self._level1.shape[0] - self._filled1)
-            self._level1[self._filled1 : self._filled1 + n] = half[:n]
-            release(self._level1, self._filled1, self._filled1 + n)
-            self._filled1 += n
+            self._filled1 = _append(self._level1, self._filled1, half)
         self._next += top.shape[0]
 
     def write(self, planes: list[np.ndarray]) -> None:
@@ -192,17 +200,13 @@ class TiledWriter:
                     w2, h2 = self.sizes[level + 1]
                     below = np.empty((h2, w2, len(self.names)), self.dtype)
                 filled = 0
-                for y0 in range(0, h, TILE * 4):
-                    band = np.asarray(above[y0 : y0 + TILE * 4])
+                for y0 in range(0, h, BAND):
+                    band = np.asarray(above[y0 : y0 + BAND])
                     self._put(level, y0, band)
                     if below is not None:
-                        part = interleave(
-                            halve([band[..., i] for i in range(band.shape[2])], self.sizes[level + 1]), self.dtype
-                        )
-                        n = min(part.shape[0], below.shape[0] - filled)
-                        below[filled : filled + n] = part[:n]
-                        filled += n
-                    release(above, y0, min(h, y0 + TILE * 4))
+                        planes = [band[..., i] for i in range(band.shape[2])]
+                        filled = _append(below, filled, interleave(halve(planes, self.sizes[level + 1]), self.dtype))
+                    release(above, y0, min(h, y0 + BAND))
                 above = below
             if not self._out.close():
                 raise CbmError(f"{self.path}: writing failed ({_reason(self._out.geterror())})")
@@ -245,7 +249,7 @@ def write_tiled(
         return pixels
 
     try:  # bands of whole tiles prepared on the thread pool while the file compresses the last one
-        for pixels in ordered_map(prepare, [(r0, min(h, r0 + TILE * 4)) for r0 in range(0, h, TILE * 4)]):
+        for pixels in ordered_map(prepare, [(r0, min(h, r0 + BAND)) for r0 in range(0, h, BAND)]):
             writer.commit(*pixels)
     except BaseException:
         writer.abort()
