@@ -52,7 +52,7 @@ from cbm.viewer.frame_spec import Output
 from cbm.viewer.gl import context as glcontext
 from cbm.viewer.gl.painter import TexturePainter
 from cbm.viewer.meshes import Mesh, load_mesh, plane, sphere, teapot
-from cbm.viewer.paging import Pager, visible_uv, wanted_detail
+from cbm.viewer.paging import Pager, view_window, visible_uv, wanted_detail
 from cbm.viewer.renderer import Renderer
 from cbm.viewer.ui import panels
 from cbm.viewer.ui import state as st
@@ -586,10 +586,9 @@ class App:
         if state.geometry is not Geometry.PLANE:
             self.renderer.set_detail(None)
             return
-        uv = visible_uv(self.extent, state.zoom, state.pan, size)
-        want = wanted_detail(
-            pager.full, pager.coarse_level, pager.textures, pager.budget, uv, self.extent, state.zoom, size
-        )
+        window = view_window(self.extent, state.zoom, state.pan, size)
+        uv = visible_uv(self.extent, window)
+        want = wanted_detail(pager.full, pager.coarse_level, pager.textures, pager.budget, self.extent, window, size)
         current = self.renderer.detail_key
         done = pager.poll()
         if done is not None and done[0].covers(uv) and want is not None and done[0].level <= want.level:

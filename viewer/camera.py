@@ -94,6 +94,14 @@ class OrbitCamera:
         return (perspective(self.fov_y, aspect, self.near, self.far) @ self.view()).astype(np.float32)
 
 
+def letterbox(half_w: float, half_h: float, aspect: float) -> tuple[float, float]:
+    """The half width and height a viewport of ``aspect`` (width / height) shows of the rectangle
+    [-half_w, half_w] x [-half_h, half_h] fitted into it, the longer way bounded."""
+    if half_w / half_h >= aspect:
+        return half_w, half_w / aspect
+    return half_h * aspect, half_h
+
+
 @dataclass(frozen=True)
 class PlaneCamera:
     """Orthographic view down -z of the plane [-half_w, half_w] x [-half_h, half_h], fitted
@@ -107,11 +115,7 @@ class PlaneCamera:
         return np.array([0.0, 0.0, 1.0])
 
     def view_projection(self, aspect: float) -> np.ndarray:
-        if self.half_w / self.half_h >= aspect:
-            hw, hh = self.half_w, self.half_w / aspect
-        else:
-            hw, hh = self.half_h * aspect, self.half_h
-        return orthographic(hw, hh, -10.0, 10.0).astype(np.float32)
+        return orthographic(*letterbox(self.half_w, self.half_h, aspect), -10.0, 10.0).astype(np.float32)
 
 
 def parse_camera(text: str) -> OrbitCamera:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cbm.fitting.io.modelfile import TEXEL_BYTES, Model, Region, read_model
+from cbm.viewer.camera import letterbox
 
 #: the region read around the visible part: this share of its width and height on every side
 MARGIN = 0.5
@@ -48,19 +49,17 @@ class Detail:
         return (-u0 * su, -v0 * sv, su, sv)
 
 
-def visible_uv(
+def view_window(
     extent: tuple[float, float], zoom: float, pan: tuple[float, float], viewport: tuple[int, int]
 ) -> tuple[float, float, float, float]:
-    """The plane's uv rectangle the view shows (clipped to the plane): the plane camera's
+    """(x0, y0, x1, y1) in the plane's world units that the view shows: the plane camera's
     letterboxed window of ``extent`` (half width, half height) / ``zoom`` about ``pan``."""
-    hw, hh = extent[0] / zoom, extent[1] / zoom
-    aspect = viewport[0] / max(viewport[1], 1)
-    if hw / hh >= aspect:
-        hh = hw / aspect
-    else:
-        hw = hh * aspect
-    x0, x1 = pan[0] - hw, pan[0] + hw
-    y0, y1 = pan[1] - hh, pan[1] + hh
+    hw, hh = letterbox(extent[0] / zoom, extent[1] / zoom, viewport[0] / max(viewport[1], 1))
+    return pan[0] - hw, pan[1] - hh, pan[0] + hw, pan[1] + hh
+
+
+def visible_uv(extent: tuple[float, float], window: tuple[float, float, float, float]) -> tuple[float, ...]:
+    """The plane's uv rectangle (u0, v0, u1, v1) a :func:`view_window` shows, clipped to the plane."""
 
     def u(x: float) -> float:
         return min(1.0, max(0.0, (x + extent[0]) / (2 * extent[0])))
@@ -68,7 +67,7 @@ def visible_uv(
     def v(y: float) -> float:
         return min(1.0, max(0.0, (y + extent[1]) / (2 * extent[1])))
 
-    return u(x0), v(y0), u(x1), v(y1)
+    return u(window[0]), v(window[1]), u(window[2]), v(window[3])
 
 
 def wanted_detail(
@@ -76,24 +75,20 @@ def wanted_detail(
     coarse_level: int,
     textures: int,
     budget: int,
-    uv: tuple[float, float, float, float],
     extent: tuple[float, float],
-    zoom: float,
+    window: tuple[float, float, float, float],
     viewport: tuple[int, int],
 ) -> Detail | None:
     """The region and level to read for the view (None: the coarse level is fine enough).
 
     ``full``: (w, h) of level 0; ``textures``: packed textures a texel; ``budget``: GPU bytes left
-    for the detail; ``viewport``: the view's size in pixels."""
+    for the detail; ``window``: :func:`view_window`; ``viewport``: the view's size in pixels."""
     w0, h0 = full
-    # screen pixels per level-0 texel: the plane's longer side spans 2 * extent / zoom of the letterbox
-    shown_w = (uv[2] - uv[0]) * w0
-    if shown_w <= 0:
+    uv = visible_uv(extent, window)
+    if uv[2] <= uv[0]:  # the view is off the plane
         return None
-    hw, hh = extent[0] / zoom, extent[1] / zoom
-    aspect = viewport[0] / max(viewport[1], 1)
-    window_w = 2 * max(hw, hh * aspect)  # world width the viewport spans
-    px_per_texel0 = viewport[0] / (window_w / (2 * extent[0]) * w0)
+    # screen pixels per level-0 texel: the window's width in plane widths holds that many texels
+    px_per_texel0 = viewport[0] / ((window[2] - window[0]) / (2 * extent[0]) * w0)
     if px_per_texel0 * 2**coarse_level <= MAGNIFICATION:
         return None
     level = max(0, min(coarse_level - 1, math.floor(math.log2(max(1.0 / px_per_texel0, 1.0)))))
