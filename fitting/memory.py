@@ -18,7 +18,7 @@ from pathlib import Path
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.capture import CaptureSpec
 from cbm.fitting.io.images import EXR_SUFFIX, image_size
-from cbm.fitting.io.modelfile import CBM_CHANNELS, hsh_channels
+from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, hsh_channels, hsh_lrgb_channels
 
 #: outputs larger than this are kept in scratch files, whatever the memory
 SPILL_OUTPUTS_BYTES = 768 << 20
@@ -33,11 +33,13 @@ GB = 1e9
 
 
 def channels_per_pixel(models, hsh_terms: int, hsh_form: str, rbf_planes: int) -> int:
-    """Channels of the model file of ``models``."""
+    """Channels of the model file of ``models`` (the model file's own channel lists)."""
+    from cbm.fitting.models.rbf import rbf_channels
+
     per = {
-        "ptm": 12,
-        "hsh": len(hsh_channels(hsh_terms)) if hsh_form == "rgb" else hsh_terms + 3,
-        "rbf": rbf_planes,
+        "ptm": len(PTM_CHANNELS),
+        "hsh": len(hsh_channels(hsh_terms) if hsh_form == "rgb" else hsh_lrgb_channels(hsh_terms)),
+        "rbf": len(rbf_channels(rbf_planes)),
         "cbm": len(CBM_CHANNELS),
     }
     return sum(per.get(m, 0) for m in models)  # an unknown model: the fit names it
