@@ -184,17 +184,29 @@ def masked(h, h_held, d, w, uv, uv_held, m, m_held, lobes) -> np.ndarray:
     smooth, smooth_held = np.einsum("npm,pm->np", mh, c), m_held * (h_held @ c.T)
     design, design_held = [smooth, np.ones_like(smooth)], [smooth_held, np.ones_like(smooth_held)]
     if not lobes:
-        coef = solve(np.stack(design, -1), d, w)
-        return np.clip(np.einsum("npm,pmc->npc", np.stack(design_held, -1), coef), 0, 1)
-    resid = lum[..., 0] - smooth
-    centre = uv[np.argmax(resid, axis=0)]
+        return design_render(design, design_held, d, w)
+    centre = uv[np.argmax(lum[..., 0] - smooth, axis=0)]
+    return lobe_render(design, design_held, m, m_held, centre, uv, uv_held, d, w)
+
+
+def design_render(design, design_held, d, w) -> np.ndarray:
+    """Held-out renders (N', P, 3) of the per-pixel least-squares fit of d on the (N, P) columns
+    ``design``, evaluated on ``design_held``."""
+    coef = solve(np.stack(design, -1), d, w)
+    return np.clip(np.einsum("npm,pmc->npc", np.stack(design_held, -1), coef), 0, 1)
+
+
+def lobe_render(design, design_held, gate, gate_held, centre, uv, uv_held, d, w) -> np.ndarray:
+    """:func:`design_render` with a lobe at ``centre`` (P, 2) times ``gate`` as one more column, its
+    width per pixel the one of WIDTHS with the least training error."""
+    p = d.shape[1]
     best, rows = np.full(p, np.inf), None
     for width in WIDTHS:
         g, gh = lobe(uv, centre, np.full(p, width)), lobe(uv_held, centre, np.full(p, width))
-        x = np.stack([*design, m * g], -1)
+        x = np.stack([*design, gate * g], -1)
         coef = solve(x, d, w)
         err = (((np.clip(np.einsum("npm,pmc->npc", x, coef), 0, 1) - d) ** 2).sum(2) * w).sum(0)
-        pred = np.einsum("npm,pmc->npc", np.stack([*design_held, m_held * gh], -1), coef)
+        pred = np.einsum("npm,pmc->npc", np.stack([*design_held, gate_held * gh], -1), coef)
         rows = pred if rows is None else np.where((err < best)[None, :, None], pred, rows)
         best = np.minimum(best, err)
     return np.clip(rows, 0, 1)
@@ -218,22 +230,10 @@ def shadow_bits(h, h_held, d, w, uv, uv_held, dirs, dirs_held, lobes) -> np.ndar
     smooth_held = h_held @ c.T
     design = [lit * smooth, np.ones_like(smooth)]
     design_held = [vote * smooth_held, np.ones_like(smooth_held)]
-    if lobes:
-        resid = lum - smooth
-        centre = uv[np.argmax(np.where(lit > 0, resid, -np.inf), axis=0)]
-        best, rows = np.full(p, np.inf), None
-        for width in WIDTHS:
-            g, gh = lobe(uv, centre, np.full(p, width)), lobe(uv_held, centre, np.full(p, width))
-            x = np.stack([*design, lit * g], -1)
-            coef = solve(x, d, w)
-            err = (((np.clip(np.einsum("npm,pmc->npc", x, coef), 0, 1) - d) ** 2).sum(2) * w).sum(0)
-            xh = np.stack([*design_held, vote * gh], -1)
-            pred = np.einsum("npm,pmc->npc", xh, coef)
-            rows = pred if rows is None else np.where((err < best)[None, :, None], pred, rows)
-            best = np.minimum(best, err)
-        return np.clip(rows, 0, 1)
-    coef = solve(np.stack(design, -1), d, w)
-    return np.clip(np.einsum("npm,pmc->npc", np.stack(design_held, -1), coef), 0, 1)
+    if not lobes:
+        return design_render(design, design_held, d, w)
+    centre = uv[np.argmax(np.where(lit > 0, lum - smooth, -np.inf), axis=0)]
+    return lobe_render(design, design_held, lit, vote, centre, uv, uv_held, d, w)
 
 
 def capture_basis(h: np.ndarray, d: np.ndarray, w: np.ndarray, k: int) -> np.ndarray:
