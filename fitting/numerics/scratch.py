@@ -86,7 +86,10 @@ def release(arr: np.ndarray, r0: int, r1: int) -> None:
 
 
 def release_band(stack: np.ndarray, r0: int, r1: int) -> None:
-    """:func:`release` rows [r0, r1) of every light of an (N, H, ...) stack (axis 1)."""
+    """:func:`release` rows [r0, r1) of every light of an (N, H, ...) stack (axis 1); nothing to do,
+    and no loop over lights, for a stack in memory (every tile of every fit calls this)."""
+    if _mmap_of(stack) is None:
+        return
     for k in range(stack.shape[0]):
         release(stack[k], r0, r1)
 
