@@ -32,17 +32,38 @@ def test_round_trip_in_float32_is_bit_exact(tmp_path):
     assert back.models == ["ptm", "cbm"]
 
 
-def test_default_half_rounds_each_value_to_its_nearest_half_and_keeps_big_channels_float32(tmp_path):
+@pytest.mark.parametrize("precision", ["half", "compact"])
+def test_half_precisions_round_each_value_to_nearest_and_keep_big_channels_float32(tmp_path, precision):
     m = _model(64, 64)
     m.channels["ptm.a1"][2, 3] = 1.5e5  # beyond a half float (65504): this channel must stay float32
-    write_model(tmp_path / "m.exr", m)
+    write_model(tmp_path / "m.exr", m, precision)
     back = read_model(tmp_path / "m.exr")
     for n, arr in m.channels.items():
-        want = arr if n == "ptm.a1" else arr.astype(np.float16).astype(np.float32)
-        assert back.channels[n].dtype == np.float32 and np.array_equal(back.channels[n], want), n
+        if precision == "compact":  # 9 significant bits: within half of a unit in the 9th bit
+            near = np.abs(back.channels[n] - arr) <= np.abs(arr) * 2.0**-9
+            assert near.all(), n
+            _, exp = np.frexp(back.channels[n])
+            mantissa_bits = back.channels[n] * np.ldexp(1.0, 9 - exp)  # whole numbers with 9 bits or fewer
+            assert np.array_equal(mantissa_bits, np.round(mantissa_bits)), n
+        else:
+            want = arr if n == "ptm.a1" else arr.astype(np.float16).astype(np.float32)
+            assert back.channels[n].dtype == np.float32 and np.array_equal(back.channels[n], want), n
     full = tmp_path / "f.exr"
     write_model(full, m, "float32")
     assert (tmp_path / "m.exr").stat().st_size < 0.75 * full.stat().st_size
+
+
+def test_compact_is_the_default_and_smaller_than_half(tmp_path):
+    rng = np.random.default_rng(1)
+    m = _model(128, 128)
+    for arr in m.channels.values():
+        arr[:] = rng.normal(size=arr.shape).astype(np.float32)  # full-entropy values: the worst case for ZIP
+    write_model(tmp_path / "d.exr", m)
+    write_model(tmp_path / "c.exr", m, "compact")
+    write_model(tmp_path / "h.exr", m, "half")
+    default, compact = read_model(tmp_path / "d.exr"), read_model(tmp_path / "c.exr")
+    assert all(np.array_equal(default.channels[n], compact.channels[n]) for n in m.channels)
+    assert (tmp_path / "c.exr").stat().st_size < 0.9 * (tmp_path / "h.exr").stat().st_size
 
 
 def test_texture_table_covers_every_channel_once():

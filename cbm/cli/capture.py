@@ -456,9 +456,9 @@ COMMANDS = (
             arg(
                 "--precision",
                 default=None,
-                choices=["float32", "half"],
-                help="how the model file stores its channels: half floats (default; held-out error as float32's, "
-                "2.4-2.6x smaller files) or float32",
+                choices=["compact", "half", "float32"],
+                help="how the model file stores its channels: compact (default: half floats rounded to 9 significant "
+                "bits; held-out error as float32's, files ~3x smaller), half (11 bits) or float32",
             ),
             arg("--tile-rows", type=int, default=None, help="rows per fitting tile (default: ~4 MB per tile)"),
             arg(

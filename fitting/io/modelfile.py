@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from cbm.fitting.errors import CbmError, ModelFileError
-from cbm.fitting.io.tiled import TiledReader, write_tiled
+from cbm.fitting.io.tiled import TiledReader, TiledWriter, write_tiled
 from cbm.fitting.numerics.scratch import Scratch, release
 
 # --------------------------------------------------------------------------------------------------
@@ -397,12 +397,16 @@ class Model:
         return out
 
 
-#: how channels are stored: float32, or half floats (float16: 3 significant digits, half the bytes)
-PRECISIONS = {"float32": np.float32, "half": np.float16}
-#: what ``cbm fit`` writes unless told: half floats render the held-out lights of the simulated
-#: sponge, the sand and the icon as float32 does (RMSE equal to 0.01 levels) from files 2.4-2.6x
-#: smaller (docs/results.md)
-DEFAULT_PRECISION = "half"
+#: how channels are stored: (type, significant bits kept, None: all of the type's).  float32; half
+#: floats (float16: 11 bits, 3 significant digits, half the bytes); compact: every value rounded to
+#: 9 significant bits (a relative error of at most 2^-9) in half floats, whose zeroed low bits ZIP
+#: stores almost free
+PRECISIONS = {"float32": (np.float32, None), "half": (np.float16, None), "compact": (np.float16, 9)}
+#: what ``cbm fit`` writes unless told: compact renders the held-out lights of the simulated
+#: surfaces and the icon as float32 does (RMSE equal to 0.001 levels; every render within 1.3
+#: levels of float32's, 0.18 RMS) from files 3.0-3.4x smaller, 15-18% smaller than half's
+#: (docs/results.md)
+DEFAULT_PRECISION = "compact"
 #: the largest magnitude a half float holds (65504) with room for rounding: a channel with larger
 #: values is stored as float32 whatever the precision asked
 HALF_LIMIT = 65000.0
@@ -412,41 +416,68 @@ def storage_dtype(arr: np.ndarray, precision: str) -> type:
     """The type a channel is stored in: ``precision``'s, unless half is asked and its values would
     overflow a half float (a pixel's coefficient of 1e5 would read back as inf).  Read in bands: a
     memory-mapped channel's pages are handed back as it goes."""
-    if precision == "half":
+    dtype, _ = PRECISIONS[precision]
+    if dtype == np.float16:
         for r0 in range(0, arr.shape[0], 512):
             band = arr[r0 : r0 + 512]
             big = band.size and not np.abs(band).max() <= HALF_LIMIT
             release(arr, r0, r0 + band.shape[0])
             if big:
                 return np.float32
-    return PRECISIONS[precision]
+    return dtype
+
+
+def file_attributes(meta: dict, models: list[str], width: int, height: int) -> dict[str, str]:
+    """The header attributes of a model file: its metadata gains format, version, conventions,
+    size and the models held."""
+    full = {
+        "format": FORMAT,
+        "version": VERSION,
+        "conventions": CONVENTIONS,
+        "width": width,
+        "height": height,
+        "models": models,
+        **meta,
+    }
+    full["format"], full["version"] = FORMAT, VERSION
+    return {META_ATTRIBUTE: json.dumps(full, sort_keys=True)}
 
 
 def write_model(
     path: str | Path, model: Model, precision: str = DEFAULT_PRECISION, scratch: Scratch | None = None
 ) -> None:
     """Write ``model`` atomically, channels in ``precision`` (:data:`PRECISIONS`; per channel,
-    :func:`storage_dtype`); metadata gains format, version, conventions and size.  Reading gives
-    float32 whatever the precision.  ``scratch`` makes the writer's copy of the first MIP level
-    (a quarter of the pixels; default: in memory)."""
+    :func:`storage_dtype`); metadata as :func:`file_attributes`.  Reading gives float32 whatever
+    the precision.  ``scratch`` makes the writer's copy of the first MIP level (a quarter of the
+    pixels; default: in memory)."""
     if not model.channels:
         raise ValueError("a model file needs at least one channel")
     h, w = model.shape
-    meta = {
-        "format": FORMAT,
-        "version": VERSION,
-        "conventions": CONVENTIONS,
-        "width": w,
-        "height": h,
-        "models": model.models,
-        **model.meta,
-    }
-    meta["format"], meta["version"] = FORMAT, VERSION
     for name, arr in model.channels.items():
         if arr.shape != (h, w):
             raise ValueError(f"channel {name} is {arr.shape}, expected {(h, w)}")
     dtypes = {name: storage_dtype(arr, precision) for name, arr in model.channels.items()}
-    write_tiled(path, model.channels, {META_ATTRIBUTE: json.dumps(meta, sort_keys=True)}, dtypes, scratch)
+    attributes = file_attributes(model.meta, model.models, w, h)
+    write_tiled(path, model.channels, attributes, dtypes, scratch, PRECISIONS[precision][1])
+
+
+def model_writer(
+    path: str | Path,
+    width: int,
+    height: int,
+    meta: dict,
+    dtypes: dict,
+    precision: str = DEFAULT_PRECISION,
+    scratch: Scratch | None = None,
+) -> TiledWriter:
+    """A model file written band by band (:class:`~cbm.fitting.io.tiled.TiledWriter`: ``write``
+    every channel's rows in ``dtypes``' order, then ``close``), for channels that are never whole
+    in one place (the parts of a capture fitted in row bands); ``dtypes`` by channel name, as
+    :func:`storage_dtype` of each channel's values."""
+    models = Model({n: np.zeros((1, 1), np.float32) for n in dtypes}, meta).models
+    attributes = file_attributes(meta, models, width, height)
+    bits = PRECISIONS[precision][1]
+    return TiledWriter(path, width, height, list(dtypes), list(dtypes.values()), attributes, scratch, bits)
 
 
 def check_coefficients(model: Model, where) -> None:

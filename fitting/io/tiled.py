@@ -4,7 +4,8 @@ The model file's layout (OpenImageIO writes and reads it: the OpenEXR Python bin
 images only and cannot read MIP levels):
 
 - one tiled part of :data:`TILE` x :data:`TILE` tiles, ZIP-compressed, every channel of the model;
-  each channel half or float32 (:func:`write_tiled` takes the type per channel);
+  each channel half or float32 (:func:`write_tiled` takes the type per channel), optionally rounded
+  to fewer significant bits first (:func:`round_significant`: ZIP then stores less);
 - MIP levels down to 1x1 (OpenEXR's MIPMAP_LEVELS, sizes rounded down), each level the 2x2 mean of
   the one above (coefficients of a linear basis average as their renders do), so a viewer can draw
   a coarse level of a big model first and a renderer read only the tiles of a crop;
@@ -83,11 +84,23 @@ def halve(planes: list[np.ndarray], size: tuple[int, int]) -> list[np.ndarray]:
     return out
 
 
-def interleave(planes: list[np.ndarray], dtype) -> np.ndarray:
-    """(R, W) planes -> (R, W, C) pixels of ``dtype`` (OpenCV's merge: ~10x numpy's stack)."""
+def round_significant(a: np.ndarray, bits: int) -> np.ndarray:
+    """float32 ``a`` rounded to the nearest value of ``bits`` significant bits (1 to 23: a relative
+    error of at most 2^-bits; float32 has 24, a half float 11), ties away from zero: the low bits
+    of the mantissa zeroed, which compress to nothing.  A copy."""
+    a = np.ascontiguousarray(a, np.float32)
+    drop = 24 - bits
+    u = a.view(np.uint32) + np.uint32(1 << (drop - 1))  # a carry into the exponent rounds up a binade
+    u &= np.uint32((0xFFFFFFFF << drop) & 0xFFFFFFFF)
+    return u.view(np.float32)
+
+
+def interleave(planes: list[np.ndarray], dtype, bits: int | None = None) -> np.ndarray:
+    """(R, W) planes -> (R, W, C) pixels of ``dtype``, each value first rounded to ``bits``
+    significant bits if given (:func:`round_significant`) (OpenCV's merge: ~10x numpy's stack)."""
     import cv2
 
-    planes = [np.ascontiguousarray(p, dtype) for p in planes]
+    planes = [np.ascontiguousarray(p if bits is None else round_significant(p, bits), dtype) for p in planes]
     return planes[0][..., None] if len(planes) == 1 else cv2.merge(planes)
 
 
@@ -101,8 +114,9 @@ def _append(level: np.ndarray, filled: int, rows: np.ndarray) -> int:
 
 
 class TiledWriter:
-    """Write a tiled MIP-mapped EXR of ``names`` channels (``dtypes``: np.float16 or np.float32 each)
-    and string ``attributes``, band by band: :meth:`write` rows in order, then :meth:`close`."""
+    """Write a tiled MIP-mapped EXR of ``names`` channels (``dtypes``: np.float16 or np.float32 each;
+    every value of every level rounded to ``bits`` significant bits if given, :func:`round_significant`) and
+    string ``attributes``, band by band: :meth:`write` rows in order, then :meth:`close`."""
 
     def __init__(
         self,
@@ -113,8 +127,10 @@ class TiledWriter:
         dtypes: list,
         attributes: dict[str, str] | None = None,
         scratch: Scratch | None = None,
+        bits: int | None = None,
     ):
         oiio = _oiio()
+        self.bits = bits
         self.path = Path(path)
         self.names, self.width, self.height = list(names), width, height
         self.formats = [_TYPES[np.dtype(d)] for d in dtypes]
@@ -160,8 +176,8 @@ class TiledWriter:
     def prepare(self, planes: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
         """Level 0's pixels (R, W, C) of a band of planes and its rows of level 1 (None for a 1x1
         image): the work of :meth:`write` that needs no file, so bands can be prepared on threads."""
-        top = interleave(planes, self.dtype)
-        half = interleave(halve(planes, self.sizes[1]), self.dtype) if len(self.sizes) > 1 else None
+        top = interleave(planes, self.dtype, self.bits)
+        half = interleave(halve(planes, self.sizes[1]), self.dtype, self.bits) if len(self.sizes) > 1 else None
         return top, half
 
     def commit(self, top: np.ndarray, half: np.ndarray | None) -> None:
@@ -205,7 +221,9 @@ class TiledWriter:
                     self._put(level, y0, band)
                     if below is not None:
                         planes = [band[..., i] for i in range(band.shape[2])]
-                        filled = _append(below, filled, interleave(halve(planes, self.sizes[level + 1]), self.dtype))
+                        filled = _append(
+                            below, filled, interleave(halve(planes, self.sizes[level + 1]), self.dtype, self.bits)
+                        )
                     release(above, y0, min(h, y0 + BAND))
                 above = below
             if not self._out.close():
@@ -233,13 +251,14 @@ def write_tiled(
     attributes: dict[str, str],
     dtypes: dict,
     scratch: Scratch | None = None,
+    bits: int | None = None,
 ) -> None:
-    """Write (H, W) ``channels`` (each stored as ``dtypes[name]``) as a tiled MIP-mapped EXR, band by
-    band (channels may be memory-mapped: each band's pages are released once written); ``scratch``
-    makes the copy of MIP level 1 (:class:`TiledWriter`)."""
+    """Write (H, W) ``channels`` (each stored as ``dtypes[name]``, rounded to ``bits`` significant
+    bits if given) as a tiled MIP-mapped EXR, band by band (channels may be memory-mapped: each band's pages
+    are released once written); ``scratch`` makes the copy of MIP level 1 (:class:`TiledWriter`)."""
     names = list(channels)
     h, w = next(iter(channels.values())).shape
-    writer = TiledWriter(path, w, h, names, [dtypes[n] for n in names], attributes, scratch)
+    writer = TiledWriter(path, w, h, names, [dtypes[n] for n in names], attributes, scratch, bits)
 
     def prepare(band: tuple[int, int]):
         r0, r1 = band
