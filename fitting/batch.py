@@ -15,12 +15,18 @@ dashboard shows the workers at work.
   the summary (``OUT/batch.json`` and the table printed); the others go on.
 - Each worker fits with one thread per Dask thread (``CBM_THREADS``), so workers x threads is the
   cores used.
+- A capture too big for a worker's memory (its stack and the fit's outputs beyond
+  :data:`WORKER_MEMORY_SHARE` of the smallest worker's limit), or every capture with ``parts``, is
+  fitted in row bands spread over the workers (:mod:`cbm.fitting.parts`): one task for its shadow
+  thresholds, one a part, one that writes the model; the parts wait in ``OUT/<name>.parts/`` until
+  then, and a batch run again fits only the parts missing.  The same model as one fit.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -140,6 +146,87 @@ def with_memory(fit_args: tuple[str, ...], worker_limit: int | None) -> tuple[st
     return (*fit_args, "--memory", str(int(worker_limit * WORKER_MEMORY_SHARE)))
 
 
+def parts_folder(job: Job) -> Path:
+    """Where the parts of a capture fitted in row bands wait until its model is written."""
+    return Path(job.out).with_suffix(".parts")
+
+
+def _setup(job: Job, fit_args: tuple[str, ...]):
+    """The job's fit as a :class:`cbm.fitting.parts.Setup`, or None when it cannot be split (lights
+    from spheres) or its capture or options are bad (the whole fit's task then says what is wrong)."""
+    import contextlib
+    import io
+
+    from cbm.cli.capture import fit_setup
+
+    with contextlib.redirect_stderr(io.StringIO()):
+        try:
+            return fit_setup(job.capture, fit_args)
+        except (CbmError, SystemExit, OSError):
+            return None
+
+
+def parts_of(job: Job, fit_args: tuple[str, ...], parts: int | None, worker_limit: int | None):
+    """(Setup, parts) of a capture to fit in row bands, or None to fit it whole: ``parts`` of them
+    if given, else as few as fit in :data:`WORKER_MEMORY_SHARE` of ``worker_limit`` when the whole
+    fit does not (:func:`cbm.fitting.parts.parts_needed`)."""
+    from cbm.fitting import parts as split
+
+    if parts == 1 or (parts is None and worker_limit is None):
+        return None
+    setup = _setup(job, fit_args)
+    if setup is None or not split.splittable(setup):
+        return None
+    try:
+        count = parts or split.parts_needed(setup, int(worker_limit * WORKER_MEMORY_SHARE))
+        height, _ = split.image_shape(setup.spec, setup.scale)
+    except (CbmError, OSError):
+        return None
+    if count <= 1:
+        return None
+    return setup, split.plan_parts(height, count, split.halo(setup))
+
+
+def _threads(threads: int) -> None:
+    os.environ["CBM_THREADS"] = str(threads)
+
+
+def thresholds_task(setup, threads: int = 1):
+    from cbm.fitting import parts
+
+    _threads(threads)
+    return parts.thresholds(setup)
+
+
+def part_task(setup, part, thresholds, folder: str, threads: int = 1) -> float:
+    """Fit one part (a Dask task); its seconds."""
+    from cbm.fitting import parts
+
+    _threads(threads)
+    t0 = time.perf_counter()
+    parts.fit_part(setup, part, thresholds, folder)
+    return time.perf_counter() - t0
+
+
+def assemble_task(job: Job, setup, plan, part_seconds: list[float], threads: int = 1) -> Result:
+    """Write the model of a capture fitted in parts (a Dask task); its errors come back as a failed result."""
+    from cbm.fitting import parts
+
+    _threads(threads)
+    t0 = time.perf_counter()
+    try:
+        parts.assemble(setup, plan, parts_folder(job), job.out)
+    except (CbmError, OSError) as exc:
+        return Result(job.name, "failed", error=str(exc))
+    return Result(job.name, "fitted", sum(part_seconds) + time.perf_counter() - t0, out=job.out)
+
+
+def _worker_limit(client) -> int | None:
+    """The smallest memory limit of the cluster's workers (None: unknown or unlimited)."""
+    limits = [w.get("memory_limit") or 0 for w in client.scheduler_info().get("workers", {}).values()]
+    return min(limits) if limits and min(limits) > 0 else None
+
+
 def fit_job(job: Job, fit_args: tuple[str, ...], threads: int = 1) -> Result:
     """Run ``cbm fit`` of one capture in this process (a Dask worker); its errors come back as a
     failed result, never as an exception (the batch goes on)."""
@@ -148,7 +235,7 @@ def fit_job(job: Job, fit_args: tuple[str, ...], threads: int = 1) -> Result:
 
     from cbm.cli import main
 
-    os.environ["CBM_THREADS"] = str(threads)
+    _threads(threads)
     fit_args = with_memory(fit_args, _worker_memory())
     t0 = time.perf_counter()
     err, log = io.StringIO(), io.StringIO()
@@ -186,6 +273,23 @@ def write_summary(out: Path, results: list[Result]) -> Path:
     return path
 
 
+def _submit(client, i: int, job: Job, fit_args: tuple[str, ...], threads: int, parts: int | None, limit: int | None):
+    """The future of one capture's :class:`Result`: one task of the whole fit, or the tasks of its
+    parts (:func:`parts_of`) ending in the one that writes the model."""
+    split = parts_of(job, fit_args, parts, limit)
+    key = f"fit-{i}-{job.name}"
+    if split is None:
+        return client.submit(fit_job, job, fit_args, threads, key=key, pure=False)
+    setup, plan = split
+    folder = str(parts_folder(job))
+    thr = client.submit(thresholds_task, setup, threads, key=f"thresholds-{i}-{job.name}", pure=False)
+    done = [
+        client.submit(part_task, setup, p, thr, folder, threads, key=f"part-{i}-{p.index}-{job.name}", pure=False)
+        for p in plan
+    ]
+    return client.submit(assemble_task, job, setup, plan, done, threads, key=key, pure=False)
+
+
 def run_batch(
     source: str | Path,
     out: str | Path,
@@ -197,11 +301,14 @@ def run_batch(
     retries: int = 2,
     progress: bool | None = None,
     on_start=None,
+    parts: int | None = None,
 ) -> list[Result]:
     """Fit every capture of ``source`` into ``out`` (see the module docstring); ``on_start(client)``
-    is called once the cluster is up (the CLI prints the dashboard's address there)."""
+    is called once the cluster is up (the CLI prints the dashboard's address there); ``parts``:
+    fit every capture in that many row bands (default: only those too big for a worker)."""
     import dask
     from distributed import Client, LocalCluster, as_completed
+    from distributed.scheduler import KilledWorker
 
     from cbm.fitting.progress import Progress
 
@@ -216,6 +323,7 @@ def run_batch(
     for job in jobs:
         if Path(job.out).is_file():
             results[job.name] = Result(job.name, "skipped", out=job.out)
+            shutil.rmtree(parts_folder(job), ignore_errors=True)  # a run killed as it finished
         else:
             todo.append(job)
     if todo:
@@ -236,18 +344,19 @@ def run_batch(
         try:
             if on_start is not None:
                 on_start(client)
-            futures = [
-                client.submit(fit_job, job, tuple(fit_args), threads, key=f"fit-{i}-{job.name}", pure=False)
-                for i, job in enumerate(todo)
-            ]
+            limit = _worker_limit(client)
+            futures = [_submit(client, i, job, tuple(fit_args), threads, parts, limit) for i, job in enumerate(todo)]
             by_key = {f.key: job for f, job in zip(futures, todo)}
             with Progress(len(futures), "fitting captures", progress) as bar:
                 for future in as_completed(futures):
                     job = by_key[future.key]
                     try:
                         results[job.name] = future.result()
-                    except Exception as exc:  # lost: its workers died more than ``retries`` times
+                    except KilledWorker as exc:  # lost: its workers died more than ``retries`` times
                         results[job.name] = Result(job.name, "failed", error=f"worker lost: {exc}".splitlines()[0])
+                    except Exception as exc:  # a part of it could not be fitted: named, and the batch goes on
+                        text = str(exc) if isinstance(exc, (CbmError, OSError)) else f"{type(exc).__name__}: {exc}"
+                        results[job.name] = Result(job.name, "failed", error=(text.splitlines() or [""])[0])
                     bar.advance()
         finally:
             client.close()

@@ -64,6 +64,8 @@ class FitReport:
     seconds: dict[str, float] = field(default_factory=dict)
     rmse: dict[str, float] = field(default_factory=dict)
     peak_mb: float = 0.0
+    #: a part's CBM (fit_capture's ``band``): its share of the calibration subsample
+    cbm_samples: dict[str, np.ndarray] | None = None
 
 
 #: the models whose fits run compiled (numba) kernels; the others never load numba (a second of start-up)
@@ -79,8 +81,10 @@ def _compile_notice(options: FitOptions):
     return kernels.compile_notice(sys.stderr.isatty() if options.progress is None else bool(options.progress))
 
 
-def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[Model, FitReport]:
-    """Fit every model in ``options.models``; returns the model and a timing/error report."""
+def fit_capture(capture: Capture, options: FitOptions = FitOptions(), band=None) -> tuple[Model, FitReport]:
+    """Fit every model in ``options.models``; returns the model and a timing/error report.
+    ``band``: the capture is a band of rows of a bigger one, fitted as a part of it
+    (:class:`cbm.fitting.models.cbm.fit.Band`, :mod:`cbm.fitting.parts`)."""
     unknown = [m for m in options.models if m not in AVAILABLE_MODELS]
     if unknown:
         raise CbmError(f"--models: unknown model {', '.join(unknown)}; choose from {', '.join(AVAILABLE_MODELS)}")
@@ -124,7 +128,8 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions()) -> tuple[M
                 from cbm.fitting.models.cbm.fit import fit_cbm
 
                 cbm_opts = replace(options.cbm, rows=options.rows, progress=options.progress)
-                fit = fit_cbm(capture, cbm_opts, options.scratch)
+                fit = fit_cbm(capture, cbm_opts, options.scratch, band)
+                report.cbm_samples = fit.samples
                 channels.update(fit.channels)
                 channels.update(fit.extra)
                 extra["cbm"] = {"shadow_rule": cbm_opts.shadow_rule, "thresholds": fit.thresholds}

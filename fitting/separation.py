@@ -101,6 +101,16 @@ class ApproximateSeparation:
         for _ in ordered_map(lambda i: self._floor(capture, i), range(n)):
             pass
 
+    @staticmethod
+    def halo(window: int = 9, sigma: float | None = None, step: int = 4) -> int:
+        """Rows beyond a band that its direct and global depend on, a multiple of ``step``: a band
+        of a capture read with this many rows more on each side (from a multiple of ``step``)
+        separates as the whole capture does.  A pixel's floor is the bilinear mix of two coarse
+        rows, each the blur (ndimage's radius: 4 sigma) of coarse rows that are minima over the
+        window's rows."""
+        radius = int(4.0 * float(sigma if sigma is not None else window) / step + 0.5)
+        return (radius + 1) * step + -(-(int(window) // 2) // step) * step
+
     def _safe(self, r0: int, r1: int) -> np.ndarray:
         """The albedo of rows [r0, r1), where a pixel black under most lights has no scale: the
         floor there is taken as 0."""

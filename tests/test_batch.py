@@ -71,7 +71,20 @@ def test_a_batch_matches_sequential_fits_lists_failures_and_skips_on_rerun(colle
     }
 
 
-def test_a_worker_killed_mid_task_costs_a_retry_never_a_half_written_file(collection, tmp_path):
+def test_captures_fitted_in_row_bands_across_workers_match_whole_fits(collection, tmp_path):
+    out = tmp_path / "models"
+    results = run_batch(collection, out, ("--models", "ptm,cbm"), workers=2, progress=False, parts=3)
+    assert {r.name: r.status for r in results if r.name != "drawers/broken"} == dict.fromkeys(
+        ("coin", "drawers/seal", "drawers/tablet"), "fitted"
+    )
+    args = ["--models", "ptm,cbm", "-o", str(tmp_path / "c.exr")]
+    assert main(["fit", str(collection / "coin" / "capture.json"), *args]) == 0
+    assert _same(out / "coin.exr", tmp_path / "c.exr")
+    assert not list(out.rglob("*.parts"))  # the parts go once the model is written
+
+
+@pytest.mark.parametrize("parts", [None, 3], ids=["whole", "in parts"])
+def test_a_worker_killed_mid_task_costs_a_retry_never_a_half_written_file(collection, tmp_path, parts):
     out = tmp_path / "models"
     killed = []
 
@@ -91,13 +104,13 @@ def test_a_worker_killed_mid_task_costs_a_retry_never_a_half_written_file(collec
         threading.Thread(target=watch, daemon=True).start()
 
     results = run_batch(
-        collection, out, ("--models", "ptm,cbm"), workers=2, progress=False, on_start=kill_a_busy_worker
+        collection, out, ("--models", "ptm,cbm"), workers=2, progress=False, on_start=kill_a_busy_worker, parts=parts
     )
     assert killed, "no worker was busy to kill"
     assert {r.name: r.status for r in results if r.name != "drawers/broken"} == dict.fromkeys(
         ("coin", "drawers/seal", "drawers/tablet"), "fitted"
     )
-    assert not [p for p in out.rglob("*") if p.name.startswith(".")]  # no temporary file left
+    assert not [p for p in out.rglob("*") if p.name.startswith(".") or p.suffix == ".parts"]  # nothing half-written
     for name in ("coin", "drawers/seal", "drawers/tablet"):
         read_model(out / f"{name}.exr")  # every model whole and readable
 

@@ -17,6 +17,8 @@ def run_batch(a: argparse.Namespace) -> int:
 
     if a.out.exists() and not a.out.is_dir():
         raise UsageError(f"-o {a.out}: is a file; give the folder the models go to")
+    if a.parts is not None and a.parts < 1:
+        raise UsageError(f"--parts {a.parts}: give 1 or more row bands a capture")
 
     def started(client) -> None:
         workers = len(client.scheduler_info().get("workers", {}))
@@ -33,6 +35,7 @@ def run_batch(a: argparse.Namespace) -> int:
         memory_limit=a.memory_limit,
         retries=a.retries,
         on_start=started,
+        parts=a.parts,
     )
     if a.json:
         print(json.dumps({"captures": [asdict(r) for r in results]}, indent=1))
@@ -51,10 +54,13 @@ COMMANDS = (
         "as a Dask task, into OUT/<its path>.exr: an embedded local cluster by default, or --scheduler to "
         "use a running one. Models are written atomically; a rerun skips the captures whose model is "
         "there; a capture that fails is listed with its error in the summary (OUT/batch.json) and the "
-        "rest go on; the task of a worker that dies runs again. Exits 1 if any capture failed.",
+        "rest go on; the task of a worker that dies runs again. A capture too big for a worker's memory (or "
+        "each, with --parts) is fitted in row bands on several workers (PTM, HSH, CBM; an RBF is fitted "
+        "whole). Exits 1 if any capture failed.",
         (
             "cbm batch museum/ -o models/",
             "cbm batch todo.txt -o models/ --scheduler tcp://10.0.0.5:8786 --fit-args --models ptm,hsh",
+            "cbm batch big/ -o models/ --parts 8",
         ),
         (
             arg("source", type=Path, help="folder of captures (searched below), or a text file listing them"),
@@ -73,6 +79,14 @@ COMMANDS = (
                 type=int,
                 default=2,
                 help="local cluster: times a capture runs again when its worker dies (default 2)",
+            ),
+            arg(
+                "--parts",
+                type=int,
+                default=None,
+                metavar="N",
+                help="fit every capture in N row bands spread over the workers (the same model as one fit); "
+                "default: only a capture too big for a worker's memory, in as few bands as fit",
             ),
             arg(
                 "--fit-args",

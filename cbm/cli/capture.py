@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -46,13 +47,50 @@ def run_simulate(a: argparse.Namespace) -> int:
     return 0
 
 
+def fit_options(a: argparse.Namespace):
+    """The :class:`~cbm.fitting.pipeline.FitOptions` that ``cbm fit``'s options ask for."""
+    from cbm.fitting.models.settings import CBMOptions
+    from cbm.fitting.pipeline import DEFAULT_MODELS, FitOptions
+
+    cbm_opts = CBMOptions(
+        global_model=a.global_model,
+        direct_model=a.direct_model,
+        shadow_rule=a.shadow_rule,
+        light_basis=a.light_basis,
+        global_alternatives=a.global_alternatives,
+    )
+    return FitOptions(
+        models=a.models or DEFAULT_MODELS,
+        rows=a.tile_rows,
+        hsh_terms=a.hsh_terms,
+        hsh_form=a.hsh_form,
+        rbf_planes=a.rbf_planes,
+        space=a.space,
+        cbm=cbm_opts,
+    )
+
+
+def fit_setup(capture: str, fit_args: tuple[str, ...] = ()):
+    """What ``cbm fit CAPTURE ... fit_args`` would fit, as a :class:`cbm.fitting.parts.Setup` (for a
+    capture fitted in parts by ``cbm batch``); None when its lights come from spheres in the photos
+    (found by the whole fit)."""
+    from cbm.cli import attach_negative_values, build_parser
+    from cbm.fitting.io.capture import read_spec
+    from cbm.fitting.io.modelfile import DEFAULT_PRECISION
+    from cbm.fitting.parts import Setup
+
+    a = build_parser().parse_args(attach_negative_values(["fit", str(capture), "-o", "part.exr", *fit_args]))
+    if wants_spheres(a):
+        return None
+    return Setup(read_spec(a.capture, a.lights), a.scale, fit_options(a), a.precision or DEFAULT_PRECISION)
+
+
 def run_fit(a: argparse.Namespace) -> int:
     from cbm.fitting import memory
     from cbm.fitting.io.capture import load_spec, read_spec
     from cbm.fitting.io.modelfile import DEFAULT_PRECISION, write_model
-    from cbm.fitting.models.settings import CBMOptions
     from cbm.fitting.numerics.scratch import Scratch
-    from cbm.fitting.pipeline import DEFAULT_MODELS, FitOptions, fit_capture, peak_rss_mb
+    from cbm.fitting.pipeline import DEFAULT_MODELS, fit_capture, peak_rss_mb
 
     require_suffix(a.out, "-o", (".exr",), "the model file must end in .exr")
     budget = memory.parse_size(a.memory, "--memory") if a.memory is not None else None
@@ -84,26 +122,7 @@ def run_fit(a: argparse.Namespace) -> int:
             f"{cap.spec.source}{lit}: {cap.n_lights} lights, {w}x{h}, {cap.stack.dtype}, {separation}; "
             f"stack {cap.nbytes / 1e6:.0f} MB in {time.perf_counter() - t0:.1f} s"
         )
-        cbm_opts = CBMOptions(
-            global_model=a.global_model,
-            direct_model=a.direct_model,
-            shadow_rule=a.shadow_rule,
-            light_basis=a.light_basis,
-            global_alternatives=a.global_alternatives,
-        )
-        model, report = fit_capture(
-            cap,
-            FitOptions(
-                models=models,
-                rows=a.tile_rows,
-                hsh_terms=a.hsh_terms,
-                hsh_form=a.hsh_form,
-                rbf_planes=a.rbf_planes,
-                space=a.space,
-                cbm=cbm_opts,
-                scratch=scratch,
-            ),
-        )
+        model, report = fit_capture(cap, replace(fit_options(a), scratch=scratch))
         model.meta["fit"]["scale"] = a.scale
         del cap  # the photos are done with: their memory is the model file's while it is written
         t1 = time.perf_counter()

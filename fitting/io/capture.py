@@ -254,9 +254,7 @@ class Capture:
         """Row bands [r0, r1) of ``rows`` rows (default: about 4 MB of float32 each, see
         :func:`tile_rows`), top to bottom."""
         h, w = self.shape
-        if rows is None:
-            rows = tile_rows(self.n_lights * (3 if self.has_patterns else 1), w)
-        return [(r0, min(h, r0 + rows)) for r0 in range(0, h, rows)]
+        return band_bounds(h, w, self.n_lights * (3 if self.has_patterns else 1), rows)
 
     def tiles(self, rows: int | None = None, progress: Progress | None = None) -> Iterator[Tile]:
         """Yield the tiles of :meth:`bands`."""
@@ -271,6 +269,13 @@ class Capture:
 #: on every operation.  Measured at 1024x1024 x 30 lights: CBM fit 19.7 s with 32 MB tiles, 14.5 s
 #: with 3 MB; PTM 0.77 -> 0.59 s.
 TILE_BYTES = 4 << 20
+
+
+def band_bounds(height: int, width: int, stacks: int, rows: int | None = None) -> list[tuple[int, int]]:
+    """:meth:`Capture.bands` of an image ``height`` x ``width`` of ``stacks`` photos (lights, times
+    3 with patterns)."""
+    rows = rows or tile_rows(stacks, width)
+    return [(r0, min(height, r0 + rows)) for r0 in range(0, height, rows)]
 
 
 def tile_rows(stacks: int, width: int, budget_bytes: int = TILE_BYTES) -> int:
@@ -822,11 +827,26 @@ def load_capture(
     return load_spec(read_spec(path, lights), scale, progress, scratch)
 
 
+def _rows_of(img: np.ndarray, rows: list[tuple[int, int]] | None, path: Path) -> np.ndarray:
+    """The row ranges ``rows`` of a photo, one after another (None: the whole photo)."""
+    if rows is None:
+        return img
+    if any(not 0 <= a < b <= img.shape[0] for a, b in rows):
+        raise CaptureError(f"{path}: rows {rows} are not all within its {img.shape[0]} rows")
+    return np.concatenate([img[a:b] for a, b in rows]) if len(rows) > 1 else img[rows[0][0] : rows[0][1]].copy()
+
+
 def load_spec(
-    spec: CaptureSpec, scale: float = 1.0, progress: bool | None = None, scratch: Scratch | None = None
+    spec: CaptureSpec,
+    scale: float = 1.0,
+    progress: bool | None = None,
+    scratch: Scratch | None = None,
+    rows: list[tuple[int, int]] | None = None,
 ) -> Capture:
     """Read the photos of a parsed capture (:func:`load_capture` of a capture file); the stacks are
-    made by ``scratch`` (default: in memory)."""
+    made by ``scratch`` (default: in memory).  ``rows``: only those row ranges [a, b) of every photo
+    (after ``scale``), one after another, as a capture of their height (a band of a capture fitted
+    in parts, :mod:`cbm.fitting.parts`)."""
     if not (0.0 < scale <= 1.0) or not math.isfinite(scale):
         raise CaptureError(f"--scale {scale}: must be in (0, 1]; 0.5 halves width and height")
     n = len(spec.lights)
@@ -842,7 +862,7 @@ def load_spec(
                 sizes.check(light.image, light.where)
 
             def read(light: LightSpec) -> np.ndarray:
-                return _read(light.image, light.where, scale)
+                return _rows_of(_read(light.image, light.where, scale), rows, light.image)
 
             for i, (light, img) in enumerate(zip(spec.lights, ordered_map(read, spec.lights))):
                 images.put(i, img, light.image)
@@ -851,7 +871,7 @@ def load_spec(
             if light.patterns:
                 shots = []
                 for p in light.patterns:
-                    img = _read(p, light.where, scale, sizes)
+                    img = _rows_of(_read(p, light.where, scale, sizes), rows, p)
                     if shots and img.shape != shots[0].shape:
                         raise CaptureError(
                             f"{p}: pattern image size {img.shape[1]}x{img.shape[0]} differs from "

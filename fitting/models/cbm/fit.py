@@ -13,7 +13,7 @@ per light, a bool shadow mask (the classifier then needs every mask's neighbourh
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -45,6 +45,9 @@ class CBMFit:
     rmse: float  # training RMSE (linear) on a pixel subsample
     thresholds: list[float] = field(default_factory=list)
     extra: dict[str, np.ndarray] = field(default_factory=dict)  # alternative global models
+    #: a part's fit (:class:`Band`): its share of the calibration subsample (uncalibrated: the
+    #: shadow offset is not yet in a5, and the softness and rmse wait for :func:`calibrate`)
+    samples: dict[str, np.ndarray] | None = None
 
     def meta(self) -> dict:
         return {
@@ -67,19 +70,41 @@ CALIBRATION_SAMPLES = 180_000
 MIN_CALIBRATION_PIXELS = 1_000
 
 
+@dataclass(frozen=True)
+class Band:
+    """A capture of some rows of a bigger one, fitted as one part of a fit split into row bands
+    (:mod:`cbm.fitting.parts`): it holds the whole image's rows from ``first`` on, of a whole image
+    ``height`` rows high; its rows ``own`` = (a, b) are the part's, the others its halo (they only
+    feed the filters of the own rows); ``thresholds`` are the whole image's per-light shadow
+    thresholds (:func:`shadow_thresholds`)."""
+
+    first: int
+    height: int
+    own: tuple[int, int]
+    thresholds: tuple[float, ...]
+
+
 class _Subsample:
     """A fixed subsample of about ``target`` pixels kept across tiles to calibrate the shadow
-    softness and report the training error."""
+    softness and report the training error: every ``stride``-th pixel of the whole image (of
+    ``band``'s own rows when the capture is a band of it), so that the bands' subsamples, one after
+    another, are the whole image's."""
 
-    def __init__(self, h: int, w: int, target: int = 6_000):
-        self.stride = max(1, (h * w) // target)
+    def __init__(self, h: int, w: int, target: int = 6_000, band: Band | None = None):
+        self.w = w
+        self.first = band.first if band else 0
+        self.own = band.own if band else (0, h)
+        self.stride = max(1, ((band.height if band else h) * w) // target)
         self.parts: dict[str, list[np.ndarray]] = {}
         self.flat: list[np.ndarray] = []
 
     def take(self, tile_first_pixel: int, n_pixels: int) -> np.ndarray:
-        start = (-tile_first_pixel) % self.stride
+        start = (-(tile_first_pixel + self.first * self.w)) % self.stride
         idx = np.arange(start, n_pixels, self.stride)
-        self.flat.append(tile_first_pixel + idx)
+        at = tile_first_pixel + idx
+        keep = (at >= self.own[0] * self.w) & (at < self.own[1] * self.w)
+        idx, at = idx[keep], at[keep]
+        self.flat.append(at)
         return idx
 
     def refresh(self, name: str, plane: np.ndarray) -> None:
@@ -95,42 +120,75 @@ class _Subsample:
     def get(self, key: str) -> np.ndarray:
         return np.concatenate(self.parts[key], axis=1)
 
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every array kept, by name: (1 or N, pixels, ...)."""
+        return {k: self.get(k) for k in self.parts}
+
+
+def sampled_bands(bands: list[tuple[int, int]], width: int) -> list[tuple[int, int]]:
+    """The row bands of an image (all of them, top to bottom) the shadow thresholds come from:
+    every k-th, about :data:`THRESHOLD_PIXELS` pixels."""
+    return bands[:: max(1, round(bands[-1][1] * width / THRESHOLD_PIXELS))]
+
 
 def read_plan(capture: Capture, rows: int | None = None) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
     """The row bands [r0, r1) a fit reads: all of them, and the subsample for the thresholds."""
-    h, w = capture.shape
     bands = capture.bands(rows)
-    return bands, bands[:: max(1, round(h * w / THRESHOLD_PIXELS))]  # every k-th: ~1/k of the pixels
+    return bands, sampled_bands(bands, capture.shape[1])
 
 
-def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions(), scratch: Scratch | None = None) -> CBMFit:
-    """Fit the CBM to a capture (with patterns: Nayar separation; without: the approximation).  The
-    image-sized arrays (outputs, shadow masks, the separation's albedo) are made by ``scratch``
-    (default: in memory); a spilling one gets each band's pages back once the band is done."""
-    capture.require_lights(N_UNKNOWNS, "CBM")
+def shadow_thresholds(capture: Capture, bands: list[tuple[int, int]], rule: str, split, progress=None) -> np.ndarray:
+    """The per-light shadow thresholds (N,): Otsu's, over the shadow statistic of the direct parts
+    (``split(tile)`` -> direct, global) of the row ``bands`` of ``capture``."""
+    hist = shadows.threshold_histogram(capture.n_lights, rule)
+
+    def counts(band: tuple[int, int]) -> np.ndarray:
+        direct = split(capture.tile(*band))[0]
+        return hist.counts(shadows.shadow_statistic(colour.grey(direct), rule, capture.directions))
+
+    for (r0, r1), c in zip(bands, ordered_map(counts, bands)):
+        hist.add_counts(c)
+        if progress is not None:
+            progress.advance(r1 - r0)
+    return hist.thresholds()
+
+
+def separation_of(capture: Capture, scratch: Scratch | None = None):
+    """``split(tile)`` -> direct, global (N, P, 3) of a capture: Nayar's with patterns, else the
+    approximate separation (built here: it reads the capture once)."""
     n = capture.n_lights
-    h, w = capture.shape
-    dirs = capture.directions
-    scratch = scratch or Scratch()
     approx = None if capture.has_patterns else ApproximateSeparation(capture, scratch=scratch)
 
     def split(tile):
         d, g = separate_tile(capture, tile, approx)
         return d.reshape(n, -1, 3), g.reshape(n, -1, 3)
 
+    return split
+
+
+def fit_cbm(
+    capture: Capture, options: CBMOptions = CBMOptions(), scratch: Scratch | None = None, band: Band | None = None
+) -> CBMFit:
+    """Fit the CBM to a capture (with patterns: Nayar separation; without: the approximation).  The
+    image-sized arrays (outputs, shadow masks, the separation's albedo) are made by ``scratch``
+    (default: in memory); a spilling one gets each band's pages back once the band is done.
+    ``band``: the capture is a band of a bigger one, fitted as one part (:class:`Band`): the fit
+    is left uncalibrated, its subsample in ``samples`` (:func:`calibrate` of every part's)."""
+    capture.require_lights(N_UNKNOWNS, "CBM")
+    n = capture.n_lights
+    h, w = capture.shape
+    dirs = capture.directions
+    scratch = scratch or Scratch()
+    split = separation_of(capture, scratch)
     bands, sampled = read_plan(capture, options.rows)
+    if band is not None:
+        sampled = []  # the whole image's thresholds come with the band
     with Progress(sum(r1 - r0 for r0, r1 in sampled) + 2 * h, "fitting CBM", options.progress) as bar:
         # the shadow statistic on a subsample of row bands: per-light Otsu thresholds
-        hist = shadows.threshold_histogram(n, options.shadow_rule)
-
-        def counts(band: tuple[int, int]) -> np.ndarray:
-            direct = split(capture.tile(*band))[0]
-            return hist.counts(shadows.shadow_statistic(colour.grey(direct), options.shadow_rule, dirs))
-
-        for (r0, r1), c in zip(sampled, ordered_map(counts, sampled)):
-            hist.add_counts(c)
-            bar.advance(r1 - r0)
-        thr = hist.thresholds()[:, None]
+        if band is None:
+            thr = shadow_thresholds(capture, sampled, options.shadow_rule, split, bar)[:, None]
+        else:
+            thr = np.asarray(band.thresholds, np.float64)[:, None]
         # one read of the capture: binary masks and every coefficient but the classifier's
         lit = scratch.empty((n, h, w), bool)
         ddesign = terms.direct_design(dirs, options.direct_model)
@@ -140,11 +198,11 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions(), scratch: Scrat
         )
         out = {name: scratch.empty((h, w), np.float32) for name in CBM_CHANNELS}
         extra = {name: scratch.empty((h, w), np.float32) for m in models[1:] for name in alternative_channels(m)}
-        sub = _Subsample(h, w, max(MIN_CALIBRATION_PIXELS, CALIBRATION_SAMPLES // n))
+        sub = _Subsample(h, w, max(MIN_CALIBRATION_PIXELS, CALIBRATION_SAMPLES // n), band)
         flag_sigmas = terms.SPECULAR_SIGMAS["nayar" if capture.has_patterns else "approximate"]
 
-        def fit_band(band):
-            r0, r1 = band
+        def fit_band(rows):
+            r0, r1 = rows
             tile = capture.tile(r0, r1)
             d, g = split(tile)
             valid = tile.valid.reshape(n, -1)
@@ -172,13 +230,12 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions(), scratch: Scrat
                 plane = (out if name in out else extra)[name]
                 plane[r0:r1] = arr.reshape(r1 - r0, w)
                 release(plane, r0, r1)
-            return tile, dl, valid, planes
+            return tile, valid, planes
 
-        for (r0, r1), (tile, dl, valid, planes) in zip(bands, ordered_map(fit_band, bands)):
+        for (r0, r1), (tile, valid, planes) in zip(bands, ordered_map(fit_band, bands)):
             idx = sub.take(r0 * w, (r1 - r0) * w)
             sub.add(
                 full=tile.full.reshape(n, -1, 3)[:, idx],
-                dl=dl[:, idx],
                 valid=valid[:, idx],
                 **{k: v[idx][None] for k, v in planes.items() if k in out},
             )
@@ -187,11 +244,11 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions(), scratch: Scrat
         # the fractions band by band (never all of them at once: 2 bytes a sample)
         training = shadows.ShadowTraining.build(dirs, options.light_basis)
 
-        def classify(band):
-            r0, r1 = band
+        def classify(rows):
+            r0, r1 = rows
             same = np.empty((n, r1 - r0, w), np.uint16)
             for k in range(n):
-                shadows.same_state_fraction(lit[k], out=same[k], rows=band)
+                shadows.same_state_fraction(lit[k], out=same[k], rows=rows)
             coeffs = training.fit(lit[:, r0:r1].reshape(n, -1), same.reshape(n, -1))
             release_band(lit, r0, r1)
             for i in range(6):
@@ -208,20 +265,33 @@ def fit_cbm(capture: Capture, options: CBMOptions = CBMOptions(), scratch: Scrat
     ):
         out[name] = plane
         sub.refresh(name, plane)
-    # the shadow (offset, softness) whose renders at the training lights best match the photos
-    parts = _render_parts(
-        sub, dirs, CBMSettings(options.global_model, options.direct_model, light_basis=options.light_basis)
-    )
+    settings = CBMSettings(options.global_model, options.direct_model, light_basis=options.light_basis)
+    thresholds = [float(t) for t in thr[:, 0]]
+    if band is not None:
+        return CBMFit(out, settings, float("nan"), thresholds, extra, sub.arrays())
+    offset, softness, rmse = calibrate(sub.arrays(), dirs, settings)
+    fold_offset(out["cbm.shadow.a5"], offset)
+    return CBMFit(out, replace(settings, shadow_softness=softness), rmse, thresholds, extra)
+
+
+def calibrate(samples: dict[str, np.ndarray], dirs: np.ndarray, settings: CBMSettings) -> tuple[float, float, float]:
+    """The shadow (offset, softness) whose renders at the training lights best match the photos on
+    the calibration subsample (:class:`_Subsample` arrays: ``full``, ``valid`` and every channel but
+    the alternatives), and the training RMSE (linear) with them."""
+    parts = _render_parts(samples, dirs, settings)
     cal = shadows.SoftnessCalibration()
-    cal.add(*parts, sub.get("full"), sub.get("valid"))
+    cal.add(*parts, samples["full"], samples["valid"])
     offset, softness = cal.best()
-    a5 = out["cbm.shadow.a5"]
-    for r0, r1 in bands:  # m = clamp(1 + (q - offset) / s): fold into a5
+    return offset, softness, _training_rmse(samples, parts, offset, softness)
+
+
+def fold_offset(a5: np.ndarray, offset: float, rows: int = 512) -> None:
+    """m = clamp(1 + (q - offset) / s): the calibrated offset folded into the classifier's constant
+    term, in place, band by band (a spilled plane's pages handed back)."""
+    for r0 in range(0, a5.shape[0], rows):
+        r1 = min(a5.shape[0], r0 + rows)
         a5[r0:r1] -= np.float32(offset)
         release(a5, r0, r1)
-    settings = CBMSettings(options.global_model, options.direct_model, softness, options.light_basis)
-    rmse = _training_rmse(sub, parts, offset, softness)
-    return CBMFit(out, settings, rmse, [float(t) for t in thr[:, 0]], extra)
 
 
 SHADOW_CHANNELS = tuple(f"cbm.shadow.a{i}" for i in range(6))
@@ -272,12 +342,12 @@ def _fit_tile(
     return planes
 
 
-def _render_parts(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings):
+def _render_parts(samples: dict[str, np.ndarray], dirs: np.ndarray, settings: CBMSettings):
     """On the subsample at the training lights: classifier values q (N, P), the unshadowed direct
     colour (N, P, 3) and the rest of the render, specular + global (N, P, 3)."""
 
     lu, lv, lz = (dirs[:, i][:, None] for i in range(3))
-    p = {k: sub.get(k)[0] for k in sub.parts if k.startswith("cbm.")}
+    p = {k: v[0] for k, v in samples.items() if k.startswith("cbm.")}
 
     def stack(names: list[str]) -> np.ndarray:
         return np.stack([p[n] for n in names], axis=-1)[None]
@@ -298,11 +368,11 @@ def _render_parts(sub: _Subsample, dirs: np.ndarray, settings: CBMSettings):
     return q, rgb("direct") * d_hat[..., None], rgb("spec") * spec[..., None] + rgb("global") * glob[..., None]
 
 
-def _training_rmse(sub: _Subsample, parts, offset: float, softness: float) -> float:
+def _training_rmse(samples: dict[str, np.ndarray], parts, offset: float, softness: float) -> float:
     """RMSE (linear) of the full CBM render against the training photos on the subsample, from
     :func:`_render_parts` before the offset was folded into the classifier (q is linear in a5)."""
     q, direct, rest = parts
     m = np.clip(1.0 + (q - np.float32(offset)) / np.float32(softness), 0.0, 1.0)
-    valid = sub.get("valid")[..., None]
-    r = (direct * m[..., None] + rest - sub.get("full")) * valid
+    valid = samples["valid"][..., None]
+    r = (direct * m[..., None] + rest - samples["full"]) * valid
     return float(np.sqrt(np.sum(r * r) / max(3 * valid.sum(), 1)))

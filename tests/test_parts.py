@@ -1,0 +1,94 @@
+"""A capture fitted in row bands (parts, each reading its rows and halo alone): the same model file
+as one fit of the whole, with and without patterns; parts done are not fitted again."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cbm.fitting import parts
+from cbm.fitting.io.capture import read_spec
+from cbm.fitting.io.modelfile import read_model
+from cbm.fitting.simulate import SimOptions, simulate
+
+
+def _fit_whole(src, out, models):
+    from cbm.cli import main
+
+    assert main(["fit", str(src), "-o", str(out), "--models", ",".join(models)]) == 0
+
+
+def _fit_in_parts(src, out, models, count, folder):
+    from cbm.cli.capture import fit_setup
+
+    setup = fit_setup(src, ("--models", ",".join(models)))
+    h, _ = parts.image_shape(setup.spec, setup.scale)
+    plan = parts.plan_parts(h, count, parts.halo(setup))
+    thr = parts.thresholds(setup)
+    for p in plan:
+        parts.fit_part(setup, p, thr, folder)
+    parts.assemble(setup, plan, folder, out)
+    return plan
+
+
+def _assert_same_model(a, b):
+    ma, mb = read_model(a), read_model(b)
+    assert sorted(ma.channels) == sorted(mb.channels)
+    for name in ma.channels:
+        assert np.array_equal(ma.channels[name], mb.channels[name]), name
+    assert ma.meta.get("cbm") == mb.meta.get("cbm")
+    assert ma.meta["fit"] == mb.meta["fit"]
+
+
+@pytest.mark.slow
+def test_the_real_icon_in_three_parts_is_the_whole_fit(real_capture, tmp_path):
+    models = ("ptm", "hsh", "cbm")
+    _fit_whole(real_capture, tmp_path / "whole.exr", models)
+    plan = _fit_in_parts(real_capture, tmp_path / "parts.exr", models, 3, tmp_path / "p")
+    assert len(plan) == 3 and all(p.read[0] < p.rows[0] or p.rows[0] == 0 for p in plan)  # halos read
+    _assert_same_model(tmp_path / "whole.exr", tmp_path / "parts.exr")
+    assert not (tmp_path / "p").exists()  # the parts go once the model is written
+
+
+def test_a_capture_with_patterns_in_four_parts_is_the_whole_fit(tmp_path):
+    simulate(tmp_path / "cap", SimOptions(surface="sand", size=96, n_lights=12, n_heldout=0, n_patterns=4, seed=3))
+    src = tmp_path / "cap" / "capture.json"
+    _fit_whole(src, tmp_path / "whole.exr", ("ptm", "cbm"))
+    _fit_in_parts(src, tmp_path / "parts.exr", ("ptm", "cbm"), 4, tmp_path / "p")
+    _assert_same_model(tmp_path / "whole.exr", tmp_path / "parts.exr")
+
+
+def test_parts_done_are_kept_and_missing_ones_refused(tmp_path):
+    simulate(tmp_path / "cap", SimOptions(surface="granite", size=64, n_lights=10, n_heldout=0, n_patterns=0))
+    from cbm.cli.capture import fit_setup
+
+    setup = fit_setup(tmp_path / "cap" / "capture.json", ("--models", "ptm"))
+    plan = parts.plan_parts(64, 2, parts.halo(setup))
+    assert parts.halo(setup) == 0 and [p.rows for p in plan] == [(0, 32), (32, 64)]
+    first = parts.fit_part(setup, plan[0], None, tmp_path / "p")
+    stamp = (first / "ptm.a0.npy").stat().st_mtime_ns
+    parts.fit_part(setup, plan[0], None, tmp_path / "p")  # a rerun: kept as it is
+    assert (first / "ptm.a0.npy").stat().st_mtime_ns == stamp
+    with pytest.raises(parts.CbmError, match="part-0001 are not fitted"):
+        parts.assemble(setup, plan, tmp_path / "p", tmp_path / "m.exr")
+    assert not (tmp_path / "m.exr").exists()
+
+
+def test_a_capture_beyond_a_worker_s_memory_needs_parts_that_each_fit(tmp_path):
+    from cbm.cli.capture import fit_setup
+    from cbm.fitting import memory
+
+    simulate(tmp_path / "cap", SimOptions(surface="granite", size=256, n_lights=8, n_heldout=0, n_patterns=0))
+    setup = fit_setup(tmp_path / "cap" / "capture.json", ("--models", "ptm,cbm"))
+    whole = memory.plan_memory(setup.spec, 1.0, setup.options.models)
+    per_row = (whole.stack_bytes + whole.output_bytes) / 256
+    budget = int(whole.work_bytes + per_row * (64 + 2 * parts.halo(setup)))  # room for 64 rows and the halo
+    count = parts.parts_needed(setup, budget)
+    assert count == 4
+    for p in parts.plan_parts(256, count, parts.halo(setup)):
+        assert whole.work_bytes + per_row * (p.read[1] - p.read[0]) <= budget
+    assert parts.parts_needed(setup, 10 * whole.memory_bytes) == 1
+    assert parts.parts_needed(setup, whole.work_bytes + int(per_row * 2 * parts.halo(setup))) == 0  # halo alone
+    rbf = fit_setup(tmp_path / "cap" / "capture.json", ("--models", "ptm,rbf"))
+    assert not parts.splittable(rbf) and parts.splittable(setup)
+    assert read_spec(tmp_path / "cap" / "capture.json").lights == setup.spec.lights
