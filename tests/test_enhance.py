@@ -18,7 +18,7 @@ from cbm.fitting.enhance import (
 )
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.images import read_image
-from cbm.fitting.io.modelfile import CBM_CHANNELS, Model, write_model
+from cbm.fitting.io.modelfile import CBM_CHANNELS, Model, read_model, write_model
 from cbm.fitting.models import basis
 from cbm.fitting.models.ptm import ptm_normals
 from cbm.fitting.models.reference import exposure_to_uint8, render_cbm, render_ptm
@@ -207,8 +207,9 @@ def test_cli_render_enhance_writes_files(cli_ctx, tmp_path, random_model):
         out = tmp_path / f"{enhance}.png"
         assert main(["render", str(tmp_path / "m.exr"), "-o", str(out), "--enhance", enhance, *extra]) == 0
         assert read_image(out).shape == (16, 20, 3)
+    stored = read_model(tmp_path / "m.exr")  # the coefficients as the file holds them (the gain amplifies rounding)
     want = exposure_to_uint8(
-        render_enhanced(model, "ptm", [DEFAULT_LIGHT], Enhance.DIFFUSE_GAIN, EnhanceParams(gain=4.0)), 1.0, "srgb"
+        render_enhanced(stored, "ptm", [DEFAULT_LIGHT], Enhance.DIFFUSE_GAIN, EnhanceParams(gain=4.0)), 1.0, "srgb"
     )
     assert np.abs(read_image(tmp_path / "diffuse-gain.png").astype(int) - want).max() <= UINT8_TOL
 
