@@ -1,0 +1,183 @@
+"""Where the CBM loses on the simulated surfaces: its terms swapped for the simulator's truth at the
+held-out lights, and how well a per-pixel shadow classifier can predict a cast shadow at all.
+
+    python scripts/shadow_oracles.py components MODEL.exr CAPTURE.json HELDOUT.lp
+        held-out RMSE (8-bit) of the CBM; with the true shadow mask times its unshadowed direct
+        term; with the true global light; with the true direct light (mask x direct + specular)
+    python scripts/shadow_oracles.py training MODEL.exr CAPTURE.json HELDOUT.lp
+        the classifier retrained on the CBM's own lit labels (least squares on hard labels, ridge
+        logistic regression): shadow IoU and held-out RMSE with each mask
+    python scripts/shadow_oracles.py families SIMULATED_FOLDER
+        classifier families trained on true masks: a capture simulated with many held-out lights
+        (``cbm simulate sand -o F --heldout 60 --patterns 0``), 30 of its lights for training, 12 others
+        for testing (shadow IoU)
+
+The figures are in docs/results.md ("Where the CBM loses on the simulated surfaces").
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from cbm.fitting import colour
+from cbm.fitting.io.capture import load_capture, read_spec
+from cbm.fitting.io.images import read_exr_rgb, read_image
+from cbm.fitting.io.modelfile import Model, read_model
+from cbm.fitting.metrics import error_stats
+from cbm.fitting.models import basis
+from cbm.fitting.models.cbm import shadows
+from cbm.fitting.models.cbm.fit import separation_of
+from cbm.fitting.models.reference import render
+from cbm.fitting.pipeline import capture_lights
+
+
+def true_lit(truth: Path, i: int) -> np.ndarray:
+    return read_image(truth / f"{i:03d}_shadow.png")[..., 0] >= 128  # 255 lit, 0 shadow
+
+
+def shadow_iou(pred_lit: np.ndarray, lit: np.ndarray) -> float:
+    """IoU of the shadowed pixels (as ``cbm eval`` reports it)."""
+    union = (~pred_lit | ~lit).sum()
+    return float((~pred_lit & ~lit).sum() / union) if union else 1.0
+
+
+def logistic(x: np.ndarray, y: np.ndarray, lam: float, iters: int = 15) -> np.ndarray:
+    """Ridge logistic regression per pixel, Newton's method: design ``x`` (N, F) shared by all
+    pixels, labels ``y`` (N, P) of +-1; weights (F, P)."""
+    w = np.zeros((x.shape[1], y.shape[1]))
+    for _ in range(iters):
+        s = 1.0 / (1.0 + np.exp(np.clip((x @ w) * y, -30, 30)))
+        g = -(x.T @ (y * s)) + lam * w
+        h = np.einsum("np,ni,nj->pij", s * (1 - s), x, x) + lam * np.eye(x.shape[1])
+        w -= np.linalg.solve(h, g.T[..., None])[..., 0].T
+    return w
+
+
+class Held:
+    """The CBM's terms at the held-out lights and the photos there."""
+
+    def __init__(self, model: Model, heldout: Path):
+        self.model = model
+        self.truth = heldout.parent / "truth"
+        held = load_capture(heldout)
+        self.directions = held.directions
+        self.lights = capture_lights(held)
+        self.tile = held.tile(0, held.shape[0])
+        ch = dict(model.channels)
+        ch["cbm.shadow.a5"] = np.full_like(ch["cbm.shadow.a5"], 1e3)  # every pixel lit: the unshadowed direct
+        unmasked = Model(ch, model.meta)
+        self.terms = [
+            {
+                "mask": render(model, "cbm", [light], component="shadow")[..., :1],
+                "direct": render(unmasked, "cbm", [light], component="direct"),
+                "spec": render(model, "cbm", [light], component="specular"),
+                "global": render(model, "cbm", [light], component="global"),
+            }
+            for light in self.lights
+        ]
+
+    def rmse(self, images) -> float:
+        errs = [
+            error_stats(img, self.tile.full[i], self.model.color_space, self.tile.valid[i]).rmse
+            for i, img in enumerate(images)
+        ]
+        return float(np.sqrt(np.mean(np.square(errs))))
+
+    def with_masks(self, masks) -> float:
+        return self.rmse(m[..., None] * t["direct"] + t["spec"] + t["global"] for m, t in zip(masks, self.terms))
+
+
+def components(a) -> None:
+    held = Held(read_model(a.model), a.heldout)
+    n = len(held.lights)
+    truths = [true_lit(held.truth, i).astype(np.float32) for i in range(n)]
+    tg = [read_exr_rgb(held.truth / f"{i:03d}_global.exr") for i in range(n)]
+    td = [read_exr_rgb(held.truth / f"{i:03d}_direct.exr") for i in range(n)]
+    t = held.terms
+    print(
+        f"CBM {held.with_masks(x['mask'][..., 0] for x in t):.2f}  true mask {held.with_masks(truths):.2f}  "
+        f"true global {held.rmse(x['mask'] * x['direct'] + x['spec'] + g for x, g in zip(t, tg)):.2f}  "
+        f"true direct {held.rmse(d + x['global'] for x, d in zip(t, td)):.2f}"
+    )
+
+
+def training(a) -> None:
+    model = read_model(a.model)
+    held = Held(model, a.heldout)
+    train = load_capture(a.capture)
+    h, w = train.shape
+    direct = separation_of(train)(train.tile(0, h))[0]
+    rule = model.meta["fit"]["cbm"].get("shadow_rule", "relative")
+    stat = shadows.shadow_statistic(colour.grey(direct), rule, train.directions)
+    lit = stat > np.array(model.meta["fit"]["cbm"]["thresholds"])[:, None]  # the CBM's own labels
+    y = np.where(lit, 1.0, -1.0)
+    lb = model.meta["cbm"]["light_basis"]
+    x = basis.biquadratic(*basis.direction_coords(train.directions, lb)).astype(np.float64)
+    xh = basis.biquadratic(*basis.direction_coords(held.directions, lb)).astype(np.float64)
+    truths = [true_lit(held.truth, i) for i in range(len(held.lights))]
+
+    def report(name, masks):
+        masks = [m.reshape(h, w) for m in masks]
+        iou = np.mean([shadow_iou(m >= 0.5, t) for m, t in zip(masks, truths)])
+        print(f"{name:32s} shadow IoU {iou:.3f}  RMSE {held.with_masks(masks):.2f}")
+
+    report("CBM", [t["mask"][..., 0] for t in held.terms])
+    q = xh @ (np.linalg.pinv(x) @ y)
+    report("least squares, hard labels", [np.clip(0.5 + v, 0, 1) for v in q])
+    for lam in (0.01, 0.1):
+        z = xh @ logistic(x, y, lam)
+        report(f"ridge logistic, lambda {lam}", [1 / (1 + np.exp(-v)) for v in z])
+
+
+def families(a) -> None:
+    root = Path(a.folder) / "heldout"
+    dirs = read_spec(root / "heldout.lp").directions
+    n = len(dirs)
+    lit = np.stack([true_lit(root / "truth", i).ravel() for i in range(n)])
+    rng = np.random.default_rng(0)
+    test = rng.choice(n, 12, replace=False)
+    train = np.setdiff1d(np.arange(n), test)[:30]
+    pixels = rng.choice(lit.shape[1], min(20_000, lit.shape[1]), replace=False)
+    y = np.where(lit[:, pixels], 1.0, -1.0)
+    elev, azim = np.arcsin(np.clip(dirs[:, 2], -1, 1)), np.arctan2(dirs[:, 1], dirs[:, 0])
+
+    def horizon(k):  # lit where the elevation is above a horizon of k azimuth harmonics
+        return np.stack([elev, np.ones(n)] + [f(j * azim) for j in range(1, k + 1) for f in (np.cos, np.sin)], 1)
+
+    designs = {
+        "biquadratic, stereographic": basis.biquadratic(*basis.direction_coords(dirs, "stereographic")),
+        "biquadratic, (lu, lv)": basis.biquadratic(*basis.direction_coords(dirs, "lu_lv")),
+        "horizon, 2 harmonics": horizon(2),
+        "horizon, 3 harmonics": horizon(3),
+    }
+    t = y[test] > 0
+    for name, x in designs.items():
+        x = x.astype(np.float64)
+        ls = x[test] @ (np.linalg.pinv(x[train]) @ y[train]) > 0
+        lg = x[test] @ logistic(x[train], y[train], 1e-3) > 0
+        print(
+            f"{name:28s} least squares IoU {np.mean([shadow_iou(p, q) for p, q in zip(ls, t)]):.3f}  "
+            f"logistic IoU {np.mean([shadow_iou(p, q) for p, q in zip(lg, t)]):.3f}"
+        )
+    near = y[train][np.argmax(dirs[test] @ dirs[train].T, axis=1)] > 0
+    print(f"{'nearest training light':28s} IoU {np.mean([shadow_iou(p, q) for p, q in zip(near, t)]):.3f}")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="what", required=True)
+    for name in ("components", "training"):
+        s = sub.add_parser(name)
+        s.add_argument("model", type=Path)
+        s.add_argument("capture", type=Path)
+        s.add_argument("heldout", type=Path)
+    sub.add_parser("families").add_argument("folder", type=Path)
+    a = p.parse_args()
+    {"components": components, "training": training, "families": families}[a.what](a)
+
+
+if __name__ == "__main__":
+    main()
