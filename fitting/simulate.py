@@ -159,24 +159,16 @@ def _normals(height: np.ndarray, extra_slope: np.ndarray | None = None) -> np.nd
     return (n / np.linalg.norm(n, axis=-1, keepdims=True)).astype(FLOAT)
 
 
-def visibility(height: np.ndarray, light: np.ndarray, penumbra_deg: float = 2.0) -> np.ndarray:
-    """Cast-shadow visibility (H, W) in [0, 1] of a disc light of angular radius ``penumbra_deg``.
-
-    Marches the periodic height field (pixel units) toward the light one pixel per step with bilinear
-    sampling, keeping the highest horizon slope; visibility is a smooth step of the light's elevation
-    above that horizon, from 0 (light fully below it) to 1 (fully above) over 2 * penumbra_deg.
-    """
+def horizon_elevation(height: np.ndarray, light: np.ndarray, lowest: float) -> np.ndarray:
+    """Elevation (radians, (H, W)) of each pixel's horizon toward ``light``'s azimuth: the periodic
+    height field (pixel units) marched toward the light one pixel per step with bilinear sampling,
+    keeping the highest slope, as far as an occluder could rise above the elevation ``lowest``
+    (clamped at 1 degree so the march stays bounded for grazing lights; one period at most)."""
     light = np.asarray(light, dtype=np.float64)
     rho = math.hypot(light[0], light[1])
-    elev = math.atan2(light[2], rho)
-    half = math.radians(penumbra_deg)
-    if rho < 1e-9 or elev - half >= math.pi / 2:  # overhead: no horizon can block it
-        return np.ones(height.shape, FLOAT)
     h, w = height.shape
-    # Beyond this distance no occluder can rise above the light's lower edge (elevation clamped at
-    # 1 degree so the march stays bounded for grazing lights; one period is the most that matters).
     rise = float(height.max() - height.min())
-    d_max = min(int(math.ceil(rise / math.tan(max(elev - half, math.radians(1.0))))), max(h, w))
+    d_max = min(int(math.ceil(rise / math.tan(max(lowest, math.radians(1.0))))), max(h, w))
     step_c, step_r = light[0] / rho, -light[1] / rho  # toward the light; rows grow downward
     pad = d_max + 2
     padded = np.pad(height, pad, mode="wrap")
@@ -191,7 +183,21 @@ def visibility(height: np.ndarray, light: np.ndarray, penumbra_deg: float = 2.0)
             padded[r0 + 1 : r0 + 1 + h, c0 : c0 + w] * (1 - fc) + padded[r0 + 1 : r0 + 1 + h, c0 + 1 : c0 + 1 + w] * fc
         )
         np.maximum(horizon, ((top * (1 - fr) + bottom * fr) - height) * FLOAT(1.0 / d), out=horizon)
-    horizon_elev = np.arctan(horizon)
+    return np.arctan(horizon)
+
+
+def visibility(height: np.ndarray, light: np.ndarray, penumbra_deg: float = 2.0) -> np.ndarray:
+    """Cast-shadow visibility (H, W) in [0, 1] of a disc light of angular radius ``penumbra_deg``: a
+    smooth step of the light's elevation above the horizon (:func:`horizon_elevation`), from 0
+    (light fully below it) to 1 (fully above) over 2 * penumbra_deg."""
+    light = np.asarray(light, dtype=np.float64)
+    rho = math.hypot(light[0], light[1])
+    elev = math.atan2(light[2], rho)
+    half = math.radians(penumbra_deg)
+    if rho < 1e-9 or elev - half >= math.pi / 2:  # overhead: no horizon can block it
+        return np.ones(height.shape, FLOAT)
+    # beyond the light's lower edge no occluder can rise
+    horizon_elev = horizon_elevation(height, light, elev - half)
     return smoothstep((elev - horizon_elev + half) / (2.0 * half)).astype(FLOAT)
 
 

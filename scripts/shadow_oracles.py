@@ -11,6 +11,11 @@ held-out lights, and how well a per-pixel shadow classifier can predict a cast s
         classifier families trained on true masks: a capture simulated with many held-out lights
         (``cbm simulate sand -o F --heldout 60 --patterns 0``), 30 of its lights for training, 12 others
         for testing (shadow IoU)
+    python scripts/shadow_oracles.py shape MODEL.exr CAPTURE.json HELDOUT.lp
+        a shadow predicted from the surface's shape: heights integrated from the CBM's normals
+        (Frankot-Chellappa; the simulated surfaces are periodic), the light's elevation above their
+        horizon (the margin) at every light, and per pixel a logistic regression of the CBM's lit
+        labels on [margin, 1] and on [margin, the CBM's classifier q, 1]
 
 The figures are in docs/results.md ("Where the CBM loses on the simulated surfaces").
 """
@@ -18,6 +23,7 @@ The figures are in docs/results.md ("Where the CBM loses on the simulated surfac
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import numpy as np
@@ -107,12 +113,8 @@ def components(a) -> None:
 def training(a) -> None:
     model = read_model(a.model)
     held = Held(model, a.heldout)
-    train = load_capture(a.capture)
+    train, lit = cbm_labels(model, a.capture)
     h, w = train.shape
-    direct = separation_of(train)(train.tile(0, h))[0]
-    rule = model.meta["fit"]["cbm"].get("shadow_rule", "relative")
-    stat = shadows.shadow_statistic(colour.grey(direct), rule, train.directions)
-    lit = stat > np.array(model.meta["fit"]["cbm"]["thresholds"])[:, None]  # the CBM's own labels
     y = np.where(lit, 1.0, -1.0)
     lb = model.meta["cbm"]["light_basis"]
     x = basis.biquadratic(*basis.direction_coords(train.directions, lb)).astype(np.float64)
@@ -166,17 +168,95 @@ def families(a) -> None:
     print(f"{'nearest training light':28s} IoU {np.mean([shadow_iou(p, q) for p, q in zip(near, t)]):.3f}")
 
 
+def integrate_normals(n: np.ndarray) -> np.ndarray:
+    """Heights (H, W) in pixel units, rows downward, of a periodic surface with unit normals ``n``
+    (x right, y up, z out): Frankot and Chellappa's least-squares integration, in Fourier space,
+    of the central-difference gradients."""
+    nz = np.maximum(n[..., 2], 0.05)
+    gx, grow = -n[..., 0] / nz, n[..., 1] / nz  # dh/dx; dh/drow = -dh/dy
+    h, w = gx.shape
+    sx = np.sin(2 * np.pi * np.fft.fftfreq(w))[None, :]
+    sy = np.sin(2 * np.pi * np.fft.fftfreq(h))[:, None]
+    den = sx**2 + sy**2
+    den[0, 0] = 1.0
+    f = (-1j * sx * np.fft.fft2(gx) - 1j * sy * np.fft.fft2(grow)) / den
+    f[0, 0] = 0.0
+    return np.real(np.fft.ifft2(f)).astype(np.float32)
+
+
+def horizon_margin(height: np.ndarray, light: np.ndarray) -> np.ndarray:
+    """The light's elevation above each pixel's horizon toward it (radians; < 0: cast shadow), the
+    height field marched as the simulator marches it."""
+    from cbm.fitting.simulate import horizon_elevation
+
+    light = np.asarray(light, np.float64)
+    rho = math.hypot(light[0], light[1])
+    if rho < 1e-9:
+        return np.full(height.shape, np.pi / 2, np.float32)
+    elev = math.atan2(light[2], rho)
+    return (elev - horizon_elevation(height, light, elev)).astype(np.float32)
+
+
+def logistic_features(x: np.ndarray, y: np.ndarray, lam: float, iters: int = 20) -> np.ndarray:
+    """Ridge logistic regression per pixel with per-pixel features ``x`` (N, P, F); weights (F, P)."""
+    w = np.zeros((x.shape[2], x.shape[1]))
+    for _ in range(iters):
+        s = 1.0 / (1.0 + np.exp(np.clip(np.einsum("npf,fp->np", x, w) * y, -30, 30)))
+        g = -np.einsum("npf,np->fp", x, y * s) + lam * w
+        hess = np.einsum("np,npf,npg->pfg", s * (1 - s), x, x) + lam * np.eye(x.shape[2])
+        w -= np.linalg.solve(hess, g.T[..., None])[..., 0].T
+    return w
+
+
+def cbm_labels(model: Model, capture: Path):
+    """The training capture and the CBM's own lit labels (N, P) of it."""
+    train = load_capture(capture)
+    direct = separation_of(train)(train.tile(0, train.shape[0]))[0]
+    rule = model.meta["fit"]["cbm"].get("shadow_rule", "relative")
+    stat = shadows.shadow_statistic(colour.grey(direct), rule, train.directions)
+    return train, stat > np.array(model.meta["fit"]["cbm"]["thresholds"])[:, None]
+
+
+def shape(a) -> None:
+    from cbm.fitting.models.reference import cbm_normals, cbm_planes
+
+    model = read_model(a.model)
+    held = Held(model, a.heldout)
+    train, lit = cbm_labels(model, a.capture)
+    h, w = train.shape
+    y = np.where(lit, 1.0, -1.0)
+    planes = cbm_planes(model)
+    normals = cbm_normals(planes["direct"])
+    height = integrate_normals(normals)
+    lb = model.meta["cbm"]["light_basis"]
+    coeffs = planes["shadow"].reshape(-1, 6).T.astype(np.float64)
+
+    def features(dirs, with_q):
+        m = np.stack([horizon_margin(height, d).ravel() for d in dirs]).astype(np.float64)
+        cols = [m] + ([basis.biquadratic(*basis.direction_coords(dirs, lb)) @ coeffs] if with_q else [])
+        return np.stack(cols + [np.ones_like(m)], -1)
+
+    truths = [true_lit(held.truth, i) for i in range(len(held.lights))]
+    for name, with_q in (("[margin, 1]", False), ("[margin, q, 1]", True)):
+        wgt = logistic_features(features(train.directions, with_q), y, 0.01)
+        logit = np.einsum("npf,fp->np", features(held.directions, with_q), wgt)
+        masks = [(1.0 / (1.0 + np.exp(-v))).reshape(h, w) for v in logit]
+        facing = [(normals @ np.asarray(light.direction)) > 0.05 for light in held.lights]  # attached shadows
+        iou = np.mean([shadow_iou((m >= 0.5) & f, t) for m, f, t in zip(masks, facing, truths)])
+        print(f"logistic on {name:16s} shadow IoU {iou:.3f}  RMSE {held.with_masks(masks):.2f}")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="what", required=True)
-    for name in ("components", "training"):
+    for name in ("components", "training", "shape"):
         s = sub.add_parser(name)
         s.add_argument("model", type=Path)
         s.add_argument("capture", type=Path)
         s.add_argument("heldout", type=Path)
     sub.add_parser("families").add_argument("folder", type=Path)
     a = p.parse_args()
-    {"components": components, "training": training, "families": families}[a.what](a)
+    {"components": components, "training": training, "families": families, "shape": shape}[a.what](a)
 
 
 if __name__ == "__main__":
