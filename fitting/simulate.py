@@ -159,11 +159,12 @@ def _normals(height: np.ndarray, extra_slope: np.ndarray | None = None) -> np.nd
     return (n / np.linalg.norm(n, axis=-1, keepdims=True)).astype(FLOAT)
 
 
-def horizon_elevation(height: np.ndarray, light: np.ndarray, lowest: float) -> np.ndarray:
-    """Elevation (radians, (H, W)) of each pixel's horizon toward ``light``'s azimuth: the periodic
-    height field (pixel units) marched toward the light one pixel per step with bilinear sampling,
-    keeping the highest slope, as far as an occluder could rise above the elevation ``lowest``
-    (clamped at 1 degree so the march stays bounded for grazing lights; one period at most)."""
+def horizon_elevation(height: np.ndarray, light: np.ndarray, lowest: float, periodic: bool = True) -> np.ndarray:
+    """Elevation (radians, (H, W)) of each pixel's horizon toward ``light``'s azimuth: the height
+    field (pixel units; periodic, or else its edges repeated beyond it) marched toward the light
+    one pixel per step with bilinear sampling, keeping the highest slope, as far as an occluder
+    could rise above the elevation ``lowest`` (clamped at 1 degree so the march stays bounded for
+    grazing lights; one period at most)."""
     light = np.asarray(light, dtype=np.float64)
     rho = math.hypot(light[0], light[1])
     h, w = height.shape
@@ -171,7 +172,7 @@ def horizon_elevation(height: np.ndarray, light: np.ndarray, lowest: float) -> n
     d_max = min(int(math.ceil(rise / math.tan(max(lowest, math.radians(1.0))))), max(h, w))
     step_c, step_r = light[0] / rho, -light[1] / rho  # toward the light; rows grow downward
     pad = d_max + 2
-    padded = np.pad(height, pad, mode="wrap")
+    padded = np.pad(height, pad, mode="wrap" if periodic else "edge")
     horizon = np.full(height.shape, -np.inf, FLOAT)
     for d in range(1, d_max + 1):
         sr, sc = d * step_r, d * step_c

@@ -11,7 +11,7 @@ held-out lights, and how well a per-pixel shadow classifier can predict a cast s
         classifier families trained on true masks: a capture simulated with many held-out lights
         (``cbm simulate sand -o F --heldout 60 --patterns 0``), 30 of its lights for training, 12 others
         for testing (shadow IoU)
-    python scripts/shadow_oracles.py shape MODEL.exr CAPTURE.json HELDOUT.lp
+    python scripts/shadow_oracles.py shape MODEL.exr CAPTURE.json HELDOUT.lp [--not-periodic]
         a shadow predicted from the surface's shape: heights integrated from the CBM's normals
         (Frankot-Chellappa; the simulated surfaces are periodic), the light's elevation above their
         horizon (the margin) at every light, and per pixel a logistic regression of the CBM's lit
@@ -168,12 +168,22 @@ def families(a) -> None:
     print(f"{'nearest training light':28s} IoU {np.mean([shadow_iou(p, q) for p, q in zip(near, t)]):.3f}")
 
 
-def integrate_normals(n: np.ndarray) -> np.ndarray:
-    """Heights (H, W) in pixel units, rows downward, of a periodic surface with unit normals ``n``
-    (x right, y up, z out): Frankot and Chellappa's least-squares integration, in Fourier space,
-    of the central-difference gradients."""
+def integrate_normals(n: np.ndarray, periodic: bool = True) -> np.ndarray:
+    """Heights (H, W) in pixel units, rows downward, of a surface with unit normals ``n`` (x right,
+    y up, z out): Frankot and Chellappa's least-squares integration, in Fourier space, of the
+    central-difference gradients; a surface that is not periodic is mirrored first (its gradients
+    odd across the mirror)."""
     nz = np.maximum(n[..., 2], 0.05)
     gx, grow = -n[..., 0] / nz, n[..., 1] / nz  # dh/dx; dh/drow = -dh/dy
+    if not periodic:
+        rows, cols = gx.shape
+        gx = np.block([[gx, -gx[:, ::-1]], [gx[::-1], -gx[::-1, ::-1]]])
+        grow = np.block([[grow, grow[:, ::-1]], [-grow[::-1], -grow[::-1, ::-1]]])
+        return _fourier_heights(gx, grow)[:rows, :cols]
+    return _fourier_heights(gx, grow)
+
+
+def _fourier_heights(gx: np.ndarray, grow: np.ndarray) -> np.ndarray:
     h, w = gx.shape
     sx = np.sin(2 * np.pi * np.fft.fftfreq(w))[None, :]
     sy = np.sin(2 * np.pi * np.fft.fftfreq(h))[:, None]
@@ -184,7 +194,7 @@ def integrate_normals(n: np.ndarray) -> np.ndarray:
     return np.real(np.fft.ifft2(f)).astype(np.float32)
 
 
-def horizon_margin(height: np.ndarray, light: np.ndarray) -> np.ndarray:
+def horizon_margin(height: np.ndarray, light: np.ndarray, periodic: bool = True) -> np.ndarray:
     """The light's elevation above each pixel's horizon toward it (radians; < 0: cast shadow), the
     height field marched as the simulator marches it."""
     from cbm.fitting.simulate import horizon_elevation
@@ -194,7 +204,7 @@ def horizon_margin(height: np.ndarray, light: np.ndarray) -> np.ndarray:
     if rho < 1e-9:
         return np.full(height.shape, np.pi / 2, np.float32)
     elev = math.atan2(light[2], rho)
-    return (elev - horizon_elevation(height, light, elev)).astype(np.float32)
+    return (elev - horizon_elevation(height, light, elev, periodic)).astype(np.float32)
 
 
 def logistic_features(x: np.ndarray, y: np.ndarray, lam: float, iters: int = 20) -> np.ndarray:
@@ -227,22 +237,24 @@ def shape(a) -> None:
     y = np.where(lit, 1.0, -1.0)
     planes = cbm_planes(model)
     normals = cbm_normals(planes["direct"])
-    height = integrate_normals(normals)
+    periodic = not a.not_periodic
+    height = integrate_normals(normals, periodic)
     lb = model.meta["cbm"]["light_basis"]
     coeffs = planes["shadow"].reshape(-1, 6).T.astype(np.float64)
 
     def features(dirs, with_q):
-        m = np.stack([horizon_margin(height, d).ravel() for d in dirs]).astype(np.float64)
+        m = np.stack([horizon_margin(height, d, periodic).ravel() for d in dirs]).astype(np.float64)
         cols = [m] + ([basis.biquadratic(*basis.direction_coords(dirs, lb)) @ coeffs] if with_q else [])
         return np.stack(cols + [np.ones_like(m)], -1)
 
-    truths = [true_lit(held.truth, i) for i in range(len(held.lights))]
+    truths = [true_lit(held.truth, i) for i in range(len(held.lights))] if held.truth.is_dir() else None
+    print(f"CBM                          RMSE {held.with_masks(t['mask'][..., 0] for t in held.terms):.2f}")
     for name, with_q in (("[margin, 1]", False), ("[margin, q, 1]", True)):
         wgt = logistic_features(features(train.directions, with_q), y, 0.01)
         logit = np.einsum("npf,fp->np", features(held.directions, with_q), wgt)
         masks = [(1.0 / (1.0 + np.exp(-v))).reshape(h, w) for v in logit]
         facing = [(normals @ np.asarray(light.direction)) > 0.05 for light in held.lights]  # attached shadows
-        iou = np.mean([shadow_iou((m >= 0.5) & f, t) for m, f, t in zip(masks, facing, truths)])
+        iou = np.mean([shadow_iou((m >= 0.5) & f, t) for m, f, t in zip(masks, facing, truths)]) if truths else np.nan
         print(f"logistic on {name:16s} shadow IoU {iou:.3f}  RMSE {held.with_masks(masks):.2f}")
 
 
@@ -254,6 +266,8 @@ def main() -> None:
         s.add_argument("model", type=Path)
         s.add_argument("capture", type=Path)
         s.add_argument("heldout", type=Path)
+        if name == "shape":
+            s.add_argument("--not-periodic", action="store_true", help="a real capture: mirrored, edges repeated")
     sub.add_parser("families").add_argument("folder", type=Path)
     a = p.parse_args()
     {"components": components, "training": training, "families": families, "shape": shape}[a.what](a)
