@@ -38,6 +38,7 @@ def test_half_precisions_round_each_value_to_nearest_and_keep_big_channels_float
     m.channels["ptm.a1"][2, 3] = 1.5e5  # beyond a half float (65504): this channel must stay float32
     write_model(tmp_path / "m.exr", m, precision)
     back = read_model(tmp_path / "m.exr")
+    assert back.meta["precision"] == precision  # what cbm info reports
     for n, arr in m.channels.items():
         if precision == "compact":  # 9 significant bits: within half of a unit in the 9th bit
             near = np.abs(back.channels[n] - arr) <= np.abs(arr) * 2.0**-9

@@ -84,3 +84,13 @@ def test_a_damaged_file_is_one_clear_line(tmp_path):
         with TiledReader(tmp_path / "cut.exr") as r:
             r.channels()
     assert "cut.exr" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_rounding_to_significant_bits_is_to_the_nearest_and_carries_into_the_exponent():
+    from cbm.fitting.io.tiled import round_significant
+
+    a = np.array([1 + 2**-10, 1 + 3 * 2**-10, 2 - 2**-10, -(1 + 3 * 2**-10), 0.0, 3.0e-5], np.float32)
+    got = round_significant(a, 9)  # steps of 2^-8 between 1 and 2
+    np.testing.assert_array_equal(got[:5], np.array([1.0, 1 + 2**-8, 2.0, -(1 + 2**-8), 0.0], np.float32))
+    assert abs(got[5] - 3.0e-5) <= 3.0e-5 * 2.0**-9
+    assert a[0] == np.float32(1 + 2**-10)  # a copy: the input is left as it was

@@ -215,7 +215,7 @@ def run_info(a: argparse.Namespace) -> int:
     from collections import Counter
 
     from cbm.fitting.io.model_loader import load_any_model, sniff
-    from cbm.fitting.io.modelfile import Region
+    from cbm.fitting.io.modelfile import PRECISIONS, Region
     from cbm.fitting.io.tiled import TiledReader
 
     storage = None
@@ -225,6 +225,9 @@ def run_info(a: argparse.Namespace) -> int:
             layout = f"tiled {r.tile}x{r.tile}, {r.levels} MIP levels" if r.tile else "scanline, one level"
             storage = f"{a.model_file.stat().st_size / 1e6:.1f} MB, {layout}, channels {kinds}"
             model = load_any_model(a.model_file, Region(level=r.levels - 1))
+            bits = PRECISIONS.get(model.meta.get("precision"), (None, None))[1]
+            if bits is not None:
+                storage += f" ({model.meta['precision']}: values rounded to {bits} significant bits)"
             w, h = r.width, r.height
         model.meta.pop("region", None)
     else:

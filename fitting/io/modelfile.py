@@ -427,9 +427,9 @@ def storage_dtype(arr: np.ndarray, precision: str) -> type:
     return dtype
 
 
-def file_attributes(meta: dict, models: list[str], width: int, height: int) -> dict[str, str]:
+def file_attributes(meta: dict, models: list[str], width: int, height: int, precision: str) -> dict[str, str]:
     """The header attributes of a model file: its metadata gains format, version, conventions,
-    size and the models held."""
+    size, the models held and the precision it was written in."""
     full = {
         "format": FORMAT,
         "version": VERSION,
@@ -439,7 +439,7 @@ def file_attributes(meta: dict, models: list[str], width: int, height: int) -> d
         "models": models,
         **meta,
     }
-    full["format"], full["version"] = FORMAT, VERSION
+    full["format"], full["version"], full["precision"] = FORMAT, VERSION, precision
     return {META_ATTRIBUTE: json.dumps(full, sort_keys=True)}
 
 
@@ -457,7 +457,7 @@ def write_model(
         if arr.shape != (h, w):
             raise ValueError(f"channel {name} is {arr.shape}, expected {(h, w)}")
     dtypes = {name: storage_dtype(arr, precision) for name, arr in model.channels.items()}
-    attributes = file_attributes(model.meta, model.models, w, h)
+    attributes = file_attributes(model.meta, model.models, w, h, precision)
     write_tiled(path, model.channels, attributes, dtypes, scratch, PRECISIONS[precision][1])
 
 
@@ -475,7 +475,7 @@ def model_writer(
     in one place (the parts of a capture fitted in row bands); ``dtypes`` by channel name, as
     :func:`storage_dtype` of each channel's values."""
     models = Model({n: np.zeros((1, 1), np.float32) for n in dtypes}, meta).models
-    attributes = file_attributes(meta, models, width, height)
+    attributes = file_attributes(meta, models, width, height, precision)
     bits = PRECISIONS[precision][1]
     return TiledWriter(path, width, height, list(dtypes), list(dtypes.values()), attributes, scratch, bits)
 
