@@ -274,12 +274,13 @@ def write_summary(out: Path, results: list[Result]) -> Path:
 
 
 def _submit(client, i: int, job: Job, fit_args: tuple[str, ...], threads: int, parts: int | None, limit: int | None):
-    """The future of one capture's :class:`Result`: one task of the whole fit, or the tasks of its
-    parts (:func:`parts_of`) ending in the one that writes the model."""
+    """The future of one capture's :class:`Result` and those of its parts: one task of the whole
+    fit (no parts), or the tasks of its parts (:func:`parts_of`) ending in the one that writes the
+    model."""
     split = parts_of(job, fit_args, parts, limit)
     key = f"fit-{i}-{job.name}"
     if split is None:
-        return client.submit(fit_job, job, fit_args, threads, key=key, pure=False)
+        return client.submit(fit_job, job, fit_args, threads, key=key, pure=False), []
     setup, plan = split
     folder = str(parts_folder(job))
     thr = client.submit(thresholds_task, setup, threads, key=f"thresholds-{i}-{job.name}", pure=False)
@@ -287,7 +288,7 @@ def _submit(client, i: int, job: Job, fit_args: tuple[str, ...], threads: int, p
         client.submit(part_task, setup, p, thr, folder, threads, key=f"part-{i}-{p.index}-{job.name}", pure=False)
         for p in plan
     ]
-    return client.submit(assemble_task, job, setup, plan, done, threads, key=key, pure=False)
+    return client.submit(assemble_task, job, setup, plan, done, threads, key=key, pure=False), done
 
 
 def run_batch(
@@ -345,11 +346,16 @@ def run_batch(
             if on_start is not None:
                 on_start(client)
             limit = _worker_limit(client)
-            futures = [_submit(client, i, job, tuple(fit_args), threads, parts, limit) for i, job in enumerate(todo)]
-            by_key = {f.key: job for f, job in zip(futures, todo)}
-            with Progress(len(futures), "fitting captures", progress) as bar:
-                for future in as_completed(futures):
-                    job = by_key[future.key]
+            submitted = [_submit(client, i, job, tuple(fit_args), threads, parts, limit) for i, job in enumerate(todo)]
+            by_key = {f.key: job for (f, _), job in zip(submitted, todo)}
+            steps = [f for final, done in submitted for f in (*done, final)]  # the bar counts parts too
+            label = "fitting captures" + (" and their row bands" if len(steps) > len(submitted) else "")
+            with Progress(len(steps), label, progress) as bar:
+                for future in as_completed(steps):
+                    job = by_key.get(future.key)
+                    if job is None:  # a part: its capture's last task says how it went
+                        bar.advance()
+                        continue
                     try:
                         results[job.name] = future.result()
                     except KilledWorker as exc:  # lost: its workers died more than ``retries`` times
