@@ -3,7 +3,8 @@ held-out lights, and how well a per-pixel shadow classifier can predict a cast s
 
     python scripts/shadow_oracles.py components MODEL.exr CAPTURE.json HELDOUT.lp
         held-out RMSE (8-bit) of the CBM; with the true shadow mask times its unshadowed direct
-        term; with the true global light; with the true direct light (mask x direct + specular)
+        term; with the true global light; with the true direct light (mask x direct + specular);
+        without its specular lobe
     python scripts/shadow_oracles.py training MODEL.exr CAPTURE.json HELDOUT.lp
         the classifier retrained on the CBM's own lit labels (least squares on hard labels, ridge
         logistic regression): shadow IoU and held-out RMSE with each mask
@@ -106,7 +107,8 @@ def components(a) -> None:
     print(
         f"CBM {held.with_masks(x['mask'][..., 0] for x in t):.2f}  true mask {held.with_masks(truths):.2f}  "
         f"true global {held.rmse(x['mask'] * x['direct'] + x['spec'] + g for x, g in zip(t, tg)):.2f}  "
-        f"true direct {held.rmse(d + x['global'] for x, d in zip(t, td)):.2f}"
+        f"true direct {held.rmse(d + x['global'] for x, d in zip(t, td)):.2f}  "
+        f"no specular {held.rmse(x['mask'] * x['direct'] + x['global'] for x in t):.2f}"
     )
 
 
