@@ -51,18 +51,6 @@ def shadow_iou(pred_lit: np.ndarray, lit: np.ndarray) -> float:
     return float((~pred_lit & ~lit).sum() / union) if union else 1.0
 
 
-def logistic(x: np.ndarray, y: np.ndarray, lam: float, iters: int = 15) -> np.ndarray:
-    """Ridge logistic regression per pixel, Newton's method: design ``x`` (N, F) shared by all
-    pixels, labels ``y`` (N, P) of +-1; weights (F, P)."""
-    w = np.zeros((x.shape[1], y.shape[1]))
-    for _ in range(iters):
-        s = 1.0 / (1.0 + np.exp(np.clip((x @ w) * y, -30, 30)))
-        g = -(x.T @ (y * s)) + lam * w
-        h = np.einsum("np,ni,nj->pij", s * (1 - s), x, x) + lam * np.eye(x.shape[1])
-        w -= np.linalg.solve(h, g.T[..., None])[..., 0].T
-    return w
-
-
 class Held:
     """The CBM's terms at the held-out lights and the photos there."""
 
@@ -113,11 +101,8 @@ def components(a) -> None:
 
 
 def training(a) -> None:
-    model = read_model(a.model)
-    held = Held(model, a.heldout)
-    train, lit = cbm_labels(model, a.capture)
+    model, held, train, y = _labelled(a)
     h, w = train.shape
-    y = np.where(lit, 1.0, -1.0)
     lb = model.meta["cbm"]["light_basis"]
     x = basis.biquadratic(*basis.direction_coords(train.directions, lb)).astype(np.float64)
     xh = basis.biquadratic(*basis.direction_coords(held.directions, lb)).astype(np.float64)
@@ -209,8 +194,11 @@ def horizon_margin(height: np.ndarray, light: np.ndarray, periodic: bool = True)
     return (elev - horizon_elevation(height, light, elev, periodic)).astype(np.float32)
 
 
-def logistic_features(x: np.ndarray, y: np.ndarray, lam: float, iters: int = 20) -> np.ndarray:
-    """Ridge logistic regression per pixel with per-pixel features ``x`` (N, P, F); weights (F, P)."""
+def logistic(x: np.ndarray, y: np.ndarray, lam: float, iters: int = 15) -> np.ndarray:
+    """Ridge logistic regression per pixel, Newton's method: features ``x`` (N, P, F), or (N, F)
+    shared by every pixel; labels ``y`` (N, P) of +-1; weights (F, P)."""
+    if x.ndim == 2:
+        x = np.broadcast_to(x[:, None, :], (x.shape[0], y.shape[1], x.shape[1]))
     w = np.zeros((x.shape[2], x.shape[1]))
     for _ in range(iters):
         s = 1.0 / (1.0 + np.exp(np.clip(np.einsum("npf,fp->np", x, w) * y, -30, 30)))
@@ -229,14 +217,19 @@ def cbm_labels(model: Model, capture: Path):
     return train, stat > np.array(model.meta["fit"]["cbm"]["thresholds"])[:, None]
 
 
+def _labelled(a):
+    """The model, its terms at the held-out lights, the training capture and the CBM's lit labels
+    of it as +-1 (N, P)."""
+    model = read_model(a.model)
+    train, lit = cbm_labels(model, a.capture)
+    return model, Held(model, a.heldout), train, np.where(lit, 1.0, -1.0)
+
+
 def shape(a) -> None:
     from cbm.fitting.models.reference import cbm_normals, cbm_planes
 
-    model = read_model(a.model)
-    held = Held(model, a.heldout)
-    train, lit = cbm_labels(model, a.capture)
+    model, held, train, y = _labelled(a)
     h, w = train.shape
-    y = np.where(lit, 1.0, -1.0)
     planes = cbm_planes(model)
     normals = cbm_normals(planes["direct"])
     periodic = not a.not_periodic
@@ -252,7 +245,7 @@ def shape(a) -> None:
     truths = [true_lit(held.truth, i) for i in range(len(held.lights))] if held.truth.is_dir() else None
     print(f"CBM                          RMSE {held.with_masks(t['mask'][..., 0] for t in held.terms):.2f}")
     for name, with_q in (("[margin, 1]", False), ("[margin, q, 1]", True)):
-        wgt = logistic_features(features(train.directions, with_q), y, 0.01)
+        wgt = logistic(features(train.directions, with_q), y, 0.01, iters=20)
         logit = np.einsum("npf,fp->np", features(held.directions, with_q), wgt)
         masks = [(1.0 / (1.0 + np.exp(-v))).reshape(h, w) for v in logit]
         facing = [(normals @ np.asarray(light.direction)) > 0.05 for light in held.lights]  # attached shadows
