@@ -17,6 +17,9 @@ held-out lights, and how well a per-pixel shadow classifier can predict a cast s
         (Frankot-Chellappa; the simulated surfaces are periodic), the light's elevation above their
         horizon (the margin) at every light, and per pixel a logistic regression of the CBM's lit
         labels on [margin, 1] and on [margin, the CBM's classifier q, 1]
+    python scripts/shadow_oracles.py figure MODEL.exr CAPTURE.json HELDOUT.lp -o PICTURE.png
+        the lowest held-out light: the photo, the CBM with its own, the true and the cast mask, and
+        their errors
 
 The figures are in docs/results.md ("Where the CBM loses on the simulated surfaces").
 """
@@ -225,10 +228,11 @@ def _labelled(a):
     return model, Held(model, a.heldout), train, np.where(lit, 1.0, -1.0)
 
 
-def shape(a) -> None:
+def shape_masks(a, held: Held, model: Model, train, y, with_q: bool) -> tuple[list[np.ndarray], np.ndarray]:
+    """The masks (H, W) at the held-out lights cast from the integrated heights (see ``shape``),
+    and the normals."""
     from cbm.fitting.models.reference import cbm_normals, cbm_planes
 
-    model, held, train, y = _labelled(a)
     h, w = train.shape
     planes = cbm_planes(model)
     normals = cbm_normals(planes["direct"])
@@ -237,35 +241,81 @@ def shape(a) -> None:
     lb = model.meta["cbm"]["light_basis"]
     coeffs = planes["shadow"].reshape(-1, 6).T.astype(np.float64)
 
-    def features(dirs, with_q):
+    def features(dirs):
         m = np.stack([horizon_margin(height, d, periodic).ravel() for d in dirs]).astype(np.float64)
         cols = [m] + ([basis.biquadratic(*basis.direction_coords(dirs, lb)) @ coeffs] if with_q else [])
         return np.stack(cols + [np.ones_like(m)], -1)
 
+    wgt = logistic(features(train.directions), y, 0.01, iters=20)
+    logit = np.einsum("npf,fp->np", features(held.directions), wgt)
+    return [(1.0 / (1.0 + np.exp(-v))).reshape(h, w) for v in logit], normals
+
+
+def shape(a) -> None:
+    model, held, train, y = _labelled(a)
     truths = [true_lit(held.truth, i) for i in range(len(held.lights))] if held.truth.is_dir() else None
     print(f"CBM                          RMSE {held.with_masks(t['mask'][..., 0] for t in held.terms):.2f}")
     for name, with_q in (("[margin, 1]", False), ("[margin, q, 1]", True)):
-        wgt = logistic(features(train.directions, with_q), y, 0.01, iters=20)
-        logit = np.einsum("npf,fp->np", features(held.directions, with_q), wgt)
-        masks = [(1.0 / (1.0 + np.exp(-v))).reshape(h, w) for v in logit]
+        masks, normals = shape_masks(a, held, model, train, y, with_q)
         facing = [(normals @ np.asarray(light.direction)) > 0.05 for light in held.lights]  # attached shadows
         iou = np.mean([shadow_iou((m >= 0.5) & f, t) for m, f, t in zip(masks, facing, truths)]) if truths else np.nan
         print(f"logistic on {name:16s} shadow IoU {iou:.3f}  RMSE {held.with_masks(masks):.2f}")
 
 
+def figure(a) -> None:
+    """``a.out``: at the lowest held-out light, the photo and the CBM with its own, the true and the
+    cast mask, above the true mask and each render's error (heat map, 0 to 64 levels)."""
+    from cbm.fitting.io.images import write_png
+    from cbm.fitting.pictures import labelled_row, stack_rows
+    from cbm.viewer.frame_spec import heat_value
+
+    model, held, train, y = _labelled(a)
+    i = int(np.argmin(held.directions[:, 2]))
+    t = held.terms[i]
+    cast, _ = shape_masks(a, held, model, train, y, True)
+    masks = {"CBM": t["mask"][..., 0], "true mask": true_lit(held.truth, i).astype(np.float32), "cast mask": cast[i]}
+    cs = model.color_space
+    photo = colour.encode(held.tile.full[i], cs)
+    top, bottom = [photo], [masks["true mask"][..., None].repeat(3, -1)]
+    labels, under = ["held-out photo"], []
+    for name, m in masks.items():
+        img = colour.encode(m[..., None] * t["direct"] + t["spec"] + t["global"], cs)
+        err = np.abs(img - photo).max(-1) * 255
+        top.append(img)
+        bottom.append(heat_value(err / 64.0))
+        rmse = error_stats(m[..., None] * t["direct"] + t["spec"] + t["global"], held.tile.full[i], cs).rmse
+        labels.append(f"{name} ({rmse:.1f})")
+        under.append(f"error: {name}")
+    h, w = photo.shape[:2]
+    crop = (slice(h // 4, h // 4 + h // 2), slice(w // 4, w // 4 + w // 2))  # the middle, twice as large
+
+    def panel(x):
+        return np.clip(x[crop] * 255 + 0.5, 0, 255).astype(np.uint8).repeat(2, 0).repeat(2, 1)
+
+    rows = [
+        labelled_row([panel(x) for x in top], labels),
+        labelled_row([panel(x) for x in bottom], ["true shadow mask"] + under),
+    ]
+    write_png(a.out, stack_rows(rows))
+    print(f"wrote {a.out} (held-out light {i}, {np.degrees(np.arcsin(held.directions[i, 2])):.0f} degrees up)")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="what", required=True)
-    for name in ("components", "training", "shape"):
+    for name in ("components", "training", "shape", "figure"):
         s = sub.add_parser(name)
         s.add_argument("model", type=Path)
         s.add_argument("capture", type=Path)
         s.add_argument("heldout", type=Path)
-        if name == "shape":
+        if name in ("shape", "figure"):
             s.add_argument("--not-periodic", action="store_true", help="a real capture: mirrored, edges repeated")
+        if name == "figure":
+            s.add_argument("-o", "--out", type=Path, required=True, help="the picture (.png)")
     sub.add_parser("families").add_argument("folder", type=Path)
     a = p.parse_args()
-    {"components": components, "training": training, "families": families, "shape": shape}[a.what](a)
+    commands = {"components": components, "training": training, "families": families, "shape": shape}
+    {**commands, "figure": figure}[a.what](a)
 
 
 if __name__ == "__main__":
