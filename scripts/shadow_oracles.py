@@ -109,11 +109,11 @@ def training(a) -> None:
     lb = model.meta["cbm"]["light_basis"]
     x = basis.biquadratic(*basis.direction_coords(train.directions, lb)).astype(np.float64)
     xh = basis.biquadratic(*basis.direction_coords(held.directions, lb)).astype(np.float64)
-    truths = [true_lit(held.truth, i) for i in range(len(held.lights))]
+    truths = [true_lit(held.truth, i) for i in range(len(held.lights))] if held.truth.is_dir() else None
 
     def report(name, masks):
         masks = [m.reshape(h, w) for m in masks]
-        iou = np.mean([shadow_iou(m >= 0.5, t) for m, t in zip(masks, truths)])
+        iou = np.mean([shadow_iou(m >= 0.5, t) for m, t in zip(masks, truths)]) if truths else np.nan
         print(f"{name:32s} shadow IoU {iou:.3f}  RMSE {held.with_masks(masks):.2f}")
 
     report("CBM", [t["mask"][..., 0] for t in held.terms])
