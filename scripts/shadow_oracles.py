@@ -17,6 +17,9 @@ held-out lights, and how well a per-pixel shadow classifier can predict a cast s
         (Frankot-Chellappa; the simulated surfaces are periodic), the light's elevation above their
         horizon (the margin) at every light, and per pixel a logistic regression of the CBM's lit
         labels on [margin, 1] and on [margin, the CBM's classifier q, 1]
+    python scripts/shadow_oracles.py select MODEL.exr CAPTURE.json
+        five-fold cross-validation over the training lights of the CBM's mask against the logistic
+        probability: which a fit could choose for this capture
     python scripts/shadow_oracles.py figure MODEL.exr CAPTURE.json HELDOUT.lp -o PICTURE.png
         the lowest held-out light: the photo, the CBM with its own, the true and the cast mask, and
         their errors
@@ -122,6 +125,42 @@ def training(a) -> None:
     for lam in (0.01, 0.1):
         z = xh @ logistic(x, y, lam)
         report(f"ridge logistic, lambda {lam}", [1 / (1 + np.exp(-v)) for v in z])
+
+
+def select(a) -> None:
+    """Five-fold cross-validation over the training lights: the CBM's classifier (densified labels,
+    its calibrated clamp) and the logistic probability, each refitted without a fold's lights and
+    rendered at them with the CBM's other terms; the lower error is the mask this capture would
+    choose."""
+    model = read_model(a.model)
+    train, lit = cbm_labels(model, a.capture)
+    h, w = train.shape
+    n = train.n_lights
+    dirs, lb = train.directions, model.meta["cbm"]["light_basis"]
+    softness = model.meta["cbm"]["shadow_softness"]
+    same = np.stack([shadows.same_state_fraction(lit[k].reshape(h, w)).ravel() for k in range(n)])
+    refit = shadows.ShadowTraining.build(dirs, lb).fit(lit, same)
+    offset = float(np.median(refit[:, 5] - model.channels["cbm.shadow.a5"].ravel()))  # folded into a5 by the fit
+    at_training = Held(model, a.capture)
+    x = basis.biquadratic(*basis.direction_coords(dirs, lb)).astype(np.float64)
+    y = np.where(lit, 1.0, -1.0)
+    errors: dict[str, list[float]] = {"CBM": [], "logistic": []}
+    for fold in range(5):
+        out = np.arange(fold, n, 5)
+        kept = np.setdiff1d(np.arange(n), out)
+        c = shadows.ShadowTraining.build(dirs[kept], lb).fit(lit[kept], same[kept]).astype(np.float64)
+        masks = {
+            "CBM": np.clip(1 + (x[out] @ c.T - offset) / softness, 0, 1),
+            "logistic": 1 / (1 + np.exp(-(x[out] @ logistic(x[kept], y[kept], 0.01)))),
+        }
+        for name, m in masks.items():
+            for j, k in enumerate(out):
+                t = at_training.terms[k]
+                img = m[j].reshape(h, w)[..., None] * t["direct"] + t["spec"] + t["global"]
+                tile = at_training.tile
+                errors[name].append(error_stats(img, tile.full[k], model.color_space, tile.valid[k]).rmse)
+    cv = {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in errors.items()}
+    print(f"cross-validated on the training lights: CBM {cv['CBM']:.2f}, logistic {cv['logistic']:.2f}")
 
 
 def families(a) -> None:
@@ -313,9 +352,12 @@ def main() -> None:
         if name == "figure":
             s.add_argument("-o", "--out", type=Path, required=True, help="the picture (.png)")
     sub.add_parser("families").add_argument("folder", type=Path)
+    s = sub.add_parser("select")
+    s.add_argument("model", type=Path)
+    s.add_argument("capture", type=Path)
     a = p.parse_args()
     commands = {"components": components, "training": training, "families": families, "shape": shape}
-    {**commands, "figure": figure}[a.what](a)
+    {**commands, "figure": figure, "select": select}[a.what](a)
 
 
 if __name__ == "__main__":
