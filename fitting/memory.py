@@ -121,6 +121,27 @@ def size_text(n: int) -> str:
     return f"{n / GB:.1f} GB" if n >= GB else f"{n / 1e6:.0f} MB"
 
 
+def _first_photo(spec: CaptureSpec) -> Path | None:
+    return next((l.image or (l.patterns[0] if l.patterns else None) for l in spec.lights), None)
+
+
+def photo_shape(spec: CaptureSpec, scale: float) -> tuple[int, int] | None:
+    """(height, width) of the capture's photos at ``scale``, from the first photo's header; None
+    when it cannot be read (the loader will say what is wrong with the photo)."""
+    first = _first_photo(spec)
+    size = image_size(first) if first is not None and first.is_file() else None
+    if size is None:
+        return None
+    w, h = (max(1, round(v * scale)) for v in size)
+    return h, w
+
+
+def plan_fit(spec: CaptureSpec, scale: float, options, budget_bytes: int | None = None) -> MemoryPlan:
+    """:func:`plan_memory` of the models a :class:`~cbm.fitting.pipeline.FitOptions` asks for."""
+    o = options
+    return plan_memory(spec, scale, o.models, o.hsh_terms, o.hsh_form, o.rbf_planes, budget_bytes)
+
+
 def plan_memory(
     spec: CaptureSpec,
     scale: float,
@@ -131,14 +152,13 @@ def plan_memory(
     budget_bytes: int | None = None,
 ) -> MemoryPlan:
     """The plan for fitting ``models`` to ``spec``'s photos (their size from the first one's header)."""
-    first = next((l.image or (l.patterns[0] if l.patterns else None) for l in spec.lights), None)
-    size = image_size(first) if first is not None and first.is_file() else None
-    if size is None:  # the loader will say what is wrong with the photo
+    shape = photo_shape(spec, scale)
+    if shape is None:  # the loader will say what is wrong with the photo
         return MemoryPlan(0, 0, budget_bytes, False, False, 0)
-    w, h = (max(1, round(v * scale)) for v in size)
+    h, w = shape
     n = len(spec.lights)
     shots = n * (1 + (2 if spec.has_patterns else 0))
-    stack = shots * h * w * 3 * sample_bytes(first)
+    stack = shots * h * w * 3 * sample_bytes(_first_photo(spec))
     channels = channels_per_pixel(models, hsh_terms, hsh_form, rbf_planes)
     outputs = int((channels + work_floats_per_pixel(models, n)) * 4 * h * w)
     model = int(channels * 2 * h * w * 4 / 3)

@@ -70,14 +70,15 @@ class Part:
 
 def image_shape(spec: CaptureSpec, scale: float) -> tuple[int, int]:
     """(height, width) of the capture's photos at ``scale``, from the first photo's header."""
-    from cbm.fitting.io.images import image_size
+    from cbm.fitting.memory import photo_shape
 
-    first = next(l.image or l.patterns[0] for l in spec.lights)
-    size = image_size(first)
-    if size is None:
-        raise CbmError(f"{first}: cannot read its size; a capture fitted in parts needs PNG, JPEG, TIFF or EXR photos")
-    w, h = (max(1, round(v * scale)) for v in size)
-    return h, w
+    shape = photo_shape(spec, scale)
+    if shape is None:
+        raise CbmError(
+            f"{spec.source}: cannot read its first photo's size; a capture fitted in parts needs PNG, "
+            "JPEG, TIFF or EXR photos"
+        )
+    return shape
 
 
 def splittable(setup: Setup) -> bool:
@@ -115,8 +116,7 @@ def parts_needed(setup: Setup, budget_bytes: int) -> int:
     when the whole capture does; 0 when even thin parts would not (the halo alone is too big)."""
     from cbm.fitting import memory
 
-    o = setup.options
-    plan = memory.plan_memory(setup.spec, setup.scale, o.models, o.hsh_terms, o.hsh_form, o.rbf_planes, budget_bytes)
+    plan = memory.plan_fit(setup.spec, setup.scale, setup.options, budget_bytes)
     if not plan.spill_stack:
         return 1
     h, _ = image_shape(setup.spec, setup.scale)
@@ -225,14 +225,13 @@ def assemble(setup: Setup, parts: list[Part], folder: str | Path, out: str | Pat
         for m in notes[0]["rmse"]
         if m != "cbm"
     }
-    offset = 0.0
+    offset = None
     if "cbm" in setup.options.models:
-        from cbm.fitting.models.cbm.fit import calibrate
+        from cbm.fitting.models.cbm.fit import calibrate, fold_offset
 
         loaded = [np.load(folder / p.name / "samples.npz") for p in parts]
         samples = {k: np.concatenate([s[k] for s in loaded], axis=1) for k in loaded[0].files}
-        o = setup.options.cbm
-        settings = CBMSettings(o.global_model, o.direct_model, light_basis=o.light_basis)
+        settings = CBMSettings.from_meta(meta)  # the parts' forms, not yet calibrated
         offset, softness, errors["cbm"] = calibrate(samples, np.asarray(setup.spec.directions), settings)
         meta["cbm"] = {**meta["cbm"], "shadow_softness": softness}
     meta["errors"] = {m: {"train_rmse": errors[m]} for m in notes[0]["rmse"]}
@@ -245,8 +244,8 @@ def assemble(setup: Setup, parts: list[Part], folder: str | Path, out: str | Pat
                 planes = [np.load(folder / p.name / f"{n}.npy", mmap_mode="r") for n in names]
                 for r0 in range(0, p.rows[1] - p.rows[0], WRITE_ROWS):
                     band = [np.array(x[r0 : r0 + WRITE_ROWS]) for x in planes]
-                    if offset:
-                        band[names.index("cbm.shadow.a5")] -= np.float32(offset)
+                    if offset is not None:
+                        fold_offset(band[names.index("cbm.shadow.a5")], offset)
                     writer.write(band)
         except BaseException:
             writer.abort()

@@ -90,11 +90,11 @@ def run_fit(a: argparse.Namespace) -> int:
     from cbm.fitting.io.capture import load_spec, read_spec
     from cbm.fitting.io.modelfile import DEFAULT_PRECISION, write_model
     from cbm.fitting.numerics.scratch import Scratch
-    from cbm.fitting.pipeline import DEFAULT_MODELS, fit_capture, peak_rss_mb
+    from cbm.fitting.pipeline import fit_capture, peak_rss_mb
 
     require_suffix(a.out, "-o", (".exr",), "the model file must end in .exr")
     budget = memory.parse_size(a.memory, "--memory") if a.memory is not None else None
-    models = a.models or DEFAULT_MODELS
+    options = fit_options(a)
     t0 = time.perf_counter()
     if wants_spheres(a):
         if a.lights is not None:
@@ -109,7 +109,7 @@ def run_fit(a: argparse.Namespace) -> int:
     else:
         spec = read_spec(a.capture, a.lights)
         lit = f" (lights from {a.lights}, photos in name order)" if a.lights is not None else ""
-    plan = memory.plan_memory(spec, a.scale, models, a.hsh_terms, a.hsh_form, a.rbf_planes, budget)
+    plan = memory.plan_fit(spec, a.scale, options, budget)
     scratch_dir = memory.scratch_folder(a.scratch)
     if plan.worth_saying:
         print(plan.describe(scratch_dir), flush=True)
@@ -122,7 +122,7 @@ def run_fit(a: argparse.Namespace) -> int:
             f"{cap.spec.source}{lit}: {cap.n_lights} lights, {w}x{h}, {cap.stack.dtype}, {separation}; "
             f"stack {cap.nbytes / 1e6:.0f} MB in {time.perf_counter() - t0:.1f} s"
         )
-        model, report = fit_capture(cap, replace(fit_options(a), scratch=scratch))
+        model, report = fit_capture(cap, replace(options, scratch=scratch))
         model.meta["fit"]["scale"] = a.scale
         del cap  # the photos are done with: their memory is the model file's while it is written
         t1 = time.perf_counter()
