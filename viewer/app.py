@@ -329,7 +329,7 @@ class App:
         texture size (an RTI file whole); its name for the status bar says which level; the pager
         of its finer tiles when it is not at level 0."""
         from cbm.fitting.io.model_loader import sniff
-        from cbm.fitting.io.modelfile import TEXEL_BYTES, Region, level_within, texture_count
+        from cbm.fitting.io.modelfile import Region, level_within, texture_bytes, texture_count
 
         if sniff(path) != "exr":
             return load_any_model(path), path.name, None
@@ -343,7 +343,7 @@ class App:
         model = load_any_model(path, Region(level=level))
         full = (int(model.meta.get("width", w)), int(model.meta.get("height", h)))
         textures = texture_count(model.channels)
-        left = self.options.gpu_budget - w * h * textures * TEXEL_BYTES  # what the finer tiles may take
+        left = self.options.gpu_budget - texture_bytes(w * h, textures)  # what the finer tiles may take
         pager = Pager(path, full, level, textures, left)
         return model, f"{path.name}, level {level} of {full[0]}x{full[1]}", pager
 

@@ -19,7 +19,7 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from cbm.fitting.io.modelfile import TEXEL_BYTES, Model, Region, read_model
+from cbm.fitting.io.modelfile import Model, Region, read_model, texture_bytes
 from cbm.viewer.camera import letterbox
 
 #: the region read around the visible part: this share of its width and height on every side
@@ -102,7 +102,7 @@ def wanted_detail(
         y0 = int(math.floor((1.0 - region[3]) * h0 / f)) * f
         y1 = min(h0, int(math.ceil((1.0 - region[1]) * h0 / f)) * f)
         texels = -(-(x1 - x0) // f) * -(-(y1 - y0) // f)
-        if texels * textures * TEXEL_BYTES <= budget:
+        if texture_bytes(texels, textures) <= budget:
             uv_read = (x0 / w0, 1.0 - y1 / h0, x1 / w0, 1.0 - y0 / h0)
             return Detail(level, (x0, y0, x1 - x0, y1 - y0), uv_read)
         level += 1

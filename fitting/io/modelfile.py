@@ -527,6 +527,11 @@ def level_for(full: tuple[int, int], wanted: tuple[int, int], levels: int) -> in
 TEXEL_BYTES = 16
 
 
+def texture_bytes(texels: int, textures: int) -> int:
+    """GPU memory of ``textures`` packed textures of ``texels`` texels each."""
+    return texels * textures * TEXEL_BYTES
+
+
 def texture_count(names) -> int:
     """The packed textures (:data:`TEXTURES`) a model of these channels uploads."""
     names = set(names)
@@ -541,7 +546,7 @@ def level_within(path: str | Path, budget_bytes: int, max_side: int | None = Non
         textures = texture_count(reader.names)
         for level in range(reader.levels):
             w, h = reader.size(level)
-            fits = w * h * textures * TEXEL_BYTES <= budget_bytes
+            fits = texture_bytes(w * h, textures) <= budget_bytes
             if fits and (max_side is None or max(w, h) <= max_side):
                 return level, w, h
         return reader.levels - 1, *reader.size(reader.levels - 1)
