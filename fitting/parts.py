@@ -40,8 +40,6 @@ from cbm.fitting.numerics.scratch import Scratch
 PART_MODELS = ("ptm", "hsh", "cbm")
 #: parts start on rows of the approximate separation's coarse grid
 STEP = 4
-#: rows of a part's channels handed to the model file at once
-WRITE_ROWS = 512
 
 
 @dataclass(frozen=True)
@@ -209,6 +207,7 @@ def assemble(setup: Setup, parts: list[Part], folder: str | Path, out: str | Pat
     a5 as it is written), training errors the parts' pooled by pixel count."""
     from cbm.fitting import memory
     from cbm.fitting.io.modelfile import model_writer
+    from cbm.fitting.io.tiled import BAND
     from cbm.fitting.models.settings import CBMSettings
 
     folder = Path(folder)
@@ -242,8 +241,8 @@ def assemble(setup: Setup, parts: list[Part], folder: str | Path, out: str | Pat
         try:
             for p in parts:
                 planes = [np.load(folder / p.name / f"{n}.npy", mmap_mode="r") for n in names]
-                for r0 in range(0, p.rows[1] - p.rows[0], WRITE_ROWS):
-                    band = [np.array(x[r0 : r0 + WRITE_ROWS]) for x in planes]
+                for r0 in range(0, p.rows[1] - p.rows[0], BAND):  # the writer's own bands of whole tiles
+                    band = [np.array(x[r0 : r0 + BAND]) for x in planes]
                     if offset is not None:
                         fold_offset(band[names.index("cbm.shadow.a5")], offset)
                     writer.write(band)
