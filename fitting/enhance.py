@@ -23,12 +23,14 @@ from enum import Enum
 
 import numpy as np
 
+from cbm.fitting import colour
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.modelfile import Model
 from cbm.fitting.lights import Light
 from cbm.fitting.models.reference import (
     cbm_normals,
     cbm_planes,
+    direct_hsh_value,
     direct_value,
     global_value,
     ptm_colour,
@@ -156,9 +158,15 @@ def ptm_albedo(coeffs: np.ndarray, chroma: np.ndarray | None, n: np.ndarray) -> 
     return ptm_colour(coeffs, chroma, n[..., 0], n[..., 1])
 
 
-def cbm_albedo(p: dict[str, np.ndarray], st: CBMSettings, n: np.ndarray) -> np.ndarray:
+def cbm_albedo(p: dict[str, np.ndarray], st: CBMSettings, n: np.ndarray, color_space: str = "srgb") -> np.ndarray:
     """CBM colour under a light from the normal's direction, without shadow mask or specular lobe:
-    direct_rgb * D(n) + global_rgb * G(n) (the unshadowed diffuse part of the model)."""
+    direct_rgb * D(n) + global_rgb * G(n) (the unshadowed diffuse part of the model); for the
+    hsh-lobe variant max(0, direct_rgb * D(n) + global_rgb), decoded from its display values."""
+    if not st.thesis:
+        v = np.maximum(
+            p["direct_rgb"] * direct_hsh_value(p["direct"], n[..., 0], n[..., 1])[..., None] + p["global_rgb"], 0
+        )
+        return colour.decode_display(v, color_space)
     d = direct_value(p["direct"], n[..., 0], n[..., 1], n[..., 2], st.direct_model)[..., None]
     g = global_value(p["global"], n[..., 0], n[..., 1], st.global_model, st.light_basis)[..., None]
     return p["direct_rgb"] * d + p["global_rgb"] * g
@@ -190,7 +198,8 @@ def render_enhanced(
     if which == "cbm":
         p = cbm_planes(model)
         n = cbm_normals(p["direct"])
-        return _specular_sum(n, cbm_albedo(p, CBMSettings.from_meta(model.meta), n), lights, params)
+        albedo = cbm_albedo(p, CBMSettings.from_meta(model.meta), n, model.color_space)
+        return _specular_sum(n, albedo, lights, params)
     coeffs, chroma = ptm_planes(model)
     linear = to_linear(model, "ptm")
     n = ptm_normals(ptm_luminance(coeffs))

@@ -251,3 +251,34 @@ def _as_rgb_ptm(model, seed: int = 0):
 def as_rgb_ptm():
     """The factory ``as_rgb_ptm(model, seed=0)``: the model with an RGB-form PTM instead of LRGB."""
     return _as_rgb_ptm
+
+
+def _as_lobe_cbm(model, seed: int = 0):
+    """``model`` with its CBM replaced by a random one of the hsh-lobe variant (display values
+    mostly in [0, 1], some below 0 where the clamp acts; lobes of several widths)."""
+    from cbm.fitting.io.modelfile import CBM_CHANNELS, CBM_LOBE_CHANNELS, Model
+
+    rng = np.random.default_rng(seed)
+    h, w = model.shape
+    u = lambda lo, hi: rng.uniform(lo, hi, (h, w))  # noqa: E731
+    n = lambda s=1.0: rng.normal(0.0, s, (h, w))  # noqa: E731
+    planes = (
+        [u(0.5, 1.5)]
+        + [n(0.15) for _ in range(15)]
+        + [np.ones((h, w)), n(0.3), n(0.3), u(0.005, 0.16)]
+        + [u(0.4, 1.1) for _ in range(3)]
+        + [u(-0.05, 0.2) for _ in range(3)]
+        + [u(-0.1, 0.6) for _ in range(3)]
+    )
+    channels = {k: v for k, v in model.channels.items() if k not in CBM_CHANNELS}
+    channels.update({k: p.astype(np.float32) for k, p in zip(CBM_LOBE_CHANNELS, planes, strict=True)})
+    meta = {**model.meta, "cbm": {"variant": "hsh-lobe", "light_basis": "stereographic", "space": "display"}}
+    out = Model(channels, meta)
+    assert out.cbm_variant == "hsh-lobe"
+    return out
+
+
+@pytest.fixture(scope="session")
+def as_lobe_cbm():
+    """The factory ``as_lobe_cbm(model, seed=0)``: the model with a random hsh-lobe CBM instead."""
+    return _as_lobe_cbm

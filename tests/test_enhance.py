@@ -82,6 +82,13 @@ def test_specular_enhancement_matches_twin(renderer, mode, direct_model, random_
     _close(gpu(renderer, model, two_lights, mode, Enhance.SPECULAR), want)
 
 
+def test_hsh_lobe_cbm_specular_enhancement_matches_twin(renderer, random_model, as_lobe_cbm, two_lights):
+    model = as_lobe_cbm(random_model(seed=6), seed=3)
+    want = render_enhanced(model, "cbm", two_lights, Enhance.SPECULAR, PARAMS)
+    assert (want > 0.5).any()
+    _close(gpu(renderer, model, two_lights, "cbm", Enhance.SPECULAR), want)
+
+
 def test_rgb_ptm_specular_enhancement_matches_twin(renderer, random_model, two_lights, as_rgb_ptm):
     model = as_rgb_ptm(random_model(seed=24))
     want = render_enhanced(model, "ptm", two_lights, Enhance.SPECULAR, PARAMS)

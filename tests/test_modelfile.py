@@ -68,9 +68,10 @@ def test_compact_is_the_default_and_smaller_than_half(tmp_path):
 
 
 def test_texture_table_covers_every_channel_once():
-    from cbm.fitting.io.modelfile import PTM_RGB_CHANNELS, hsh_channels
+    from cbm.fitting.io.modelfile import CBM_LOBE_CHANNELS, PTM_RGB_CHANNELS, hsh_channels
 
-    for model, names in (("ptm", PTM_CHANNELS + PTM_RGB_CHANNELS), ("cbm", CBM_CHANNELS), ("hsh", hsh_channels(16))):
+    cbm = tuple(dict.fromkeys(CBM_CHANNELS + CBM_LOBE_CHANNELS))  # the two variants share their colours and lobe
+    for model, names in (("ptm", PTM_CHANNELS + PTM_RGB_CHANNELS), ("cbm", cbm), ("hsh", hsh_channels(16))):
         packed = [c for _, slots in TEXTURES[model] for c in slots if c is not None]
         assert sorted(packed) == sorted(names)
 

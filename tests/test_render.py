@@ -96,6 +96,18 @@ def test_cbm_components_match_twin(renderer, component, random_model, two_lights
     _close(gpu(renderer, model, two_lights, component=component), render_cbm(model, two_lights, component))
 
 
+@pytest.mark.parametrize("color_space", ["srgb", "linear"])
+@pytest.mark.parametrize("component", [None, *values(Component)])
+def test_hsh_lobe_cbm_and_its_components_match_twin(
+    renderer, random_model, as_lobe_cbm, two_lights, component, color_space
+):
+    model = as_lobe_cbm(random_model(seed=11, color_space=color_space), seed=2)
+    want = render_cbm(model, two_lights, component)
+    if component is None:
+        assert (want == 0).any() and want.max() > 0.1  # the clamp at 0 acts somewhere
+    _close(gpu(renderer, model, two_lights, component=component), want)
+
+
 def test_ptm_and_its_normals_match_twin(renderer, random_model, two_lights):
     model = random_model(seed=5)
     _close(gpu(renderer, model, two_lights, "ptm"), render_ptm(model, two_lights))

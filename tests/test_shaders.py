@@ -10,10 +10,11 @@ import pytest
 
 from cbm.fitting import colour
 from cbm.fitting.io.modelfile import TEXTURES
-from cbm.fitting.models.basis import LIGHT_BASES
+from cbm.fitting.models.basis import LIGHT_BASES, hsh_lambert
 from cbm.fitting.models.ptm import ptm_normals
 from cbm.fitting.models.reference import (
     cbm_normals,
+    direct_hsh_value,
     direct_value,
     global_value,
     normals_rgb,
@@ -202,8 +203,9 @@ def test_every_variant_compiles(gl_ctx):
     # ptm (+ its specular and diffuse-gain views) x (LRGB, RGB form), cbm x (components + specular view) x
     # forms, split and diff x 2 components x cbm forms x ptm forms, hsh at 4, 9 and 16 terms, rbf (per
     # fragment, precomputed per light), and
-    # split and diff of the other 11 ordered pairs of the 4 models
-    assert len(variants) == (2 + 2) * 2 + 6 * 6 + 6 + 2 * 2 * 6 * 2 + 3 + 2 + 2 * 11
+    # split and diff of the other 11 ordered pairs of the 4 models; the hsh-lobe CBM (one form): its
+    # components and specular view, and in split and diff
+    assert len(variants) == (2 + 2) * 2 + 6 * 6 + 6 + 2 * 2 * 6 * 2 + 3 + 2 + 2 * 11 + (6 + 1 + 2 * 2)
     with Renderer(gl_ctx) as renderer:
         for v in variants:
             program = renderer.program(v)
@@ -212,7 +214,12 @@ def test_every_variant_compiles(gl_ctx):
 
 def test_samplers_follow_the_texture_table(gl_ctx):
     with Renderer(gl_ctx) as renderer:
-        assert set(renderer.program(Variant(Mode.CBM)).samplers) == {name for name, _ in TEXTURES["cbm"]}
+        lobe = {f"cbm_direct_hsh{k}" for k in range(4)} | {f"cbm_{t}_rgb" for t in ("direct", "global", "spec")}
+        lobe.add("cbm_spec")
+        thesis = {name for name, _ in TEXTURES["cbm"]} - {f"cbm_direct_hsh{k}" for k in range(4)}
+        assert set(renderer.program(Variant(Mode.CBM)).samplers) == thesis
+        assert set(renderer.program(Variant(Mode.CBM, cbm_variant="hsh-lobe")).samplers) == lobe
+        assert thesis | lobe == {name for name, _ in TEXTURES["cbm"]}
         lrgb = {"ptm_coef0", "ptm_coef1", "ptm_rgb"}
         assert set(renderer.program(Variant(Mode.PTM)).samplers) == lrgb
         rgb = {f"ptm_{c}{k}" for c in "RGB" for k in (0, 1)}
@@ -222,7 +229,7 @@ def test_samplers_follow_the_texture_table(gl_ctx):
             want = {f"hsh_{c}{i}" for c in "RGB" for i in range(k)}
             assert set(renderer.program(Variant(Mode.HSH, hsh_terms=n)).samplers) == want
         split = set(renderer.program(Variant(Mode.SPLIT)).samplers)
-        assert split == lrgb | {name for name, _ in TEXTURES["cbm"]}
+        assert split == lrgb | thesis
 
 
 def test_invalid_variant_is_a_clear_error():
@@ -305,6 +312,17 @@ def test_hsh_weights_twin(twin, inputs, group):
     want = hsh(d[..., 0].astype(np.float64), d[..., 1].astype(np.float64), 16)[..., 4 * group : 4 * group + 4]
     # sqrt(z - z^2) and the cubes lose a little more than the plain products near the pole
     _close(out, want, atol=2e-5)
+
+
+@pytest.mark.parametrize("group", range(4))
+def test_direct_hsh_value_and_hsh_lambert_twins(twin, inputs, group):
+    c0, _, d = inputs
+    coeffs = np.zeros(d.shape[:2] + (16,), np.float32)
+    coeffs[..., 4 * group : 4 * group + 4] = c0
+    out = twin("direct_hsh_value", c0, light=d, defines={"HSH_GROUP": group})
+    _close(out[..., 0], direct_hsh_value(coeffs, d[..., 0].astype(np.float64), d[..., 1].astype(np.float64)), atol=5e-5)
+    out = twin("hsh_lambert", c0, defines={"HSH_GROUP": group})
+    _close(out[..., :3], hsh_lambert(coeffs))
 
 
 @pytest.mark.parametrize("light_basis", LIGHT_BASES)

@@ -18,7 +18,8 @@ from cbm.fitting import colour
 from cbm.fitting.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.modelfile import HSH_TERM_COUNTS
-from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS, MAX_EXPONENT, CBMSettings
+from cbm.fitting.models import basis
+from cbm.fitting.models.settings import CBM_VARIANTS, DIRECT_MODELS, GLOBAL_MODELS, MAX_EXPONENT, CBMSettings
 from cbm.fitting.models.views import DEFAULT_PAIR, MODELS, Component, Mode, check_pair
 from cbm.viewer.choices import Filter
 from cbm.viewer.lights import shader_defines
@@ -61,6 +62,7 @@ class Variant:
     rbf_lights: int = 49
     pair: tuple[str, str] = DEFAULT_PAIR
     rbf_precomputed: bool = False  # directional lights on the plane: m(L), E(L) once per light
+    cbm_variant: str = "thesis"  # the file's CBM variant (CBM_VARIANTS); hsh-lobe has one form
 
     def __post_init__(self) -> None:
         try:
@@ -80,6 +82,8 @@ class Variant:
             )
         if self.hsh_terms not in HSH_TERM_COUNTS:
             raise CbmError(f"an HSH has {', '.join(map(str, HSH_TERM_COUNTS))} terms per colour, not {self.hsh_terms}")
+        if self.cbm_variant not in CBM_VARIANTS:
+            raise CbmError(f"unknown CBM variant {self.cbm_variant!r}; known: {', '.join(CBM_VARIANTS)}")
         if self.global_model not in GLOBAL_MODELS or self.direct_model not in DIRECT_MODELS:
             raise CbmError(
                 f"unknown CBM form global={self.global_model!r} direct={self.direct_model!r}; "
@@ -109,7 +113,9 @@ class Variant:
         shown = mode.models_of(pair)
         forms: dict = {"pair": tuple(pair) if mode.compares else DEFAULT_PAIR}
         if "cbm" in shown:
-            forms.update(global_model=settings.global_model, direct_model=settings.direct_model)
+            forms.update(
+                global_model=settings.global_model, direct_model=settings.direct_model, cbm_variant=settings.variant
+            )
         if "hsh" in shown:
             forms.update(hsh_terms=hsh_terms)
         if "ptm" in shown:
@@ -137,6 +143,10 @@ class Variant:
                         for e in FRAGMENT_ENHANCEMENTS:
                             if mode in (Mode.PTM, Mode.CBM) and mode.value in e.models:
                                 yield cls(mode, None, g, d, e, ptm_rgb=rgb)
+                if "cbm" in mode.models:  # the hsh-lobe variant: one form
+                    yield cls(mode, component, cbm_variant="hsh-lobe")
+                    if component is None and mode is Mode.CBM:
+                        yield cls(mode, None, enhance=Enhance.SPECULAR, cbm_variant="hsh-lobe")
             if "rbf" in mode.models:
                 yield cls(mode, rbf_precomputed=True)
             if mode.compares:
@@ -156,6 +166,8 @@ class Variant:
         if "cbm" in self.models:
             out[f"GLOBAL_{self.global_model.upper()}"] = None
             out[f"DIRECT_{self.direct_model.upper()}"] = None
+            if self.cbm_variant == "hsh-lobe":
+                out["CBM_HSH_LOBE"] = None
         if self.ptm_rgb and "ptm" in self.models:
             out["PTM_RGB"] = None
         if self.rbf_precomputed and "rbf" in self.models:
@@ -244,7 +256,19 @@ def program_label(fragment: str, defines: Mapping[str, object]) -> str:
 
 def constant_defines() -> dict[str, object]:
     """#defines every program gets: light block size and kinds, the global term's exponent clamp."""
-    return {**shader_defines(), "MAX_EXPONENT": float(MAX_EXPONENT), "MAX_BLUR_RADIUS": MAX_BLUR_RADIUS}
+    return {
+        **shader_defines(),
+        "MAX_EXPONENT": float(MAX_EXPONENT),
+        "MAX_BLUR_RADIUS": MAX_BLUR_RADIUS,
+        "HSH_LAMBERT": hsh_lambert_glsl(),
+    }
+
+
+def hsh_lambert_glsl() -> str:
+    """:data:`cbm.fitting.models.basis.HSH_LAMBERT` as GLSL: its three rows as mat4s (column k =
+    terms 4k..4k+3)."""
+    rows = (f"mat4({', '.join(repr(float(v)) for v in row)})" for row in basis.HSH_LAMBERT)
+    return f"mat4[3]({', '.join(rows)})"
 
 
 # --------------------------------------------------------------------------------------------------

@@ -156,6 +156,7 @@ MODEL_META_SCHEMA = {
                 "shadow_softness": finite_number("a finite number above 0", exclusiveMinimum=0, maximum=1e6),
                 "light_basis": _TEXT,
                 "space": _SPACE,
+                "variant": {"enum": ["hsh-lobe", "thesis"], "x-expected": '"hsh-lobe" or "thesis"'},
             },
         },
         **{m: {"type": "object", "x-expected": "an object", "properties": {"space": _SPACE}} for m in ("ptm", "rbf")},
@@ -230,6 +231,19 @@ CBM_CHANNELS = (
     + tuple(f"cbm.global.{c}" for c in "RGB")
     + tuple(f"cbm.spec.{c}" for c in "RGB")
 )
+#: the default CBM (``hsh-lobe``, :mod:`cbm.fitting.models.cbm.lobe`): the direct term's 16 HSH terms
+#: ``cbm.direct.c0`` .., the lobe (eta, centre, width), and the direct, global and specular colours;
+#: no shadow classifier and no global shape (its global term is a constant)
+CBM_LOBE_TERMS = 16
+CBM_LOBE_CHANNELS = (
+    tuple(f"cbm.direct.c{i}" for i in range(CBM_LOBE_TERMS))
+    + ("cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta")
+    + tuple(f"cbm.direct.{c}" for c in "RGB")
+    + tuple(f"cbm.global.{c}" for c in "RGB")
+    + tuple(f"cbm.spec.{c}" for c in "RGB")
+)
+#: the CBM's variants and their channels (``cbm fit --cbm-variant``)
+CBM_VARIANT_CHANNELS = {"hsh-lobe": CBM_LOBE_CHANNELS, "thesis": CBM_CHANNELS}
 #: HSH (hemispherical harmonics), one set of terms per colour channel: ``hsh.R.c0`` .. ``hsh.B.c15``;
 #: a file holds the first 4, 9 or 16 terms of each (order 1, 2 or 3)
 HSH_TERM_COUNTS = (4, 9, 16)
@@ -250,7 +264,6 @@ def hsh_lrgb_channels(terms: int) -> tuple[str, ...]:
 #: of at most this many components; the shared basis is in the metadata (``meta["rbf"]``)
 RBF_MAX_PLANES = 48
 
-MODEL_CHANNELS = {"ptm": PTM_CHANNELS, "cbm": CBM_CHANNELS}
 
 #: model -> ordered (texture name, 4 channel names or None); the shaders' sampler order
 TEXTURES: dict[str, tuple[tuple[str, tuple[str | None, ...]], ...]] = {
@@ -274,6 +287,8 @@ TEXTURES: dict[str, tuple[tuple[str, tuple[str | None, ...]], ...]] = {
         ("cbm_shadow0", ("cbm.shadow.a0", "cbm.shadow.a1", "cbm.shadow.a2", "cbm.shadow.a3")),
         ("cbm_shadow1", ("cbm.shadow.a4", "cbm.shadow.a5", None, None)),
         ("cbm_direct", ("cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma", None)),
+        # the hsh-lobe variant's direct term: four terms a texture (a file has one direct form)
+        *((f"cbm_direct_hsh{k}", tuple(f"cbm.direct.c{4 * k + i}" for i in range(4))) for k in range(4)),
         ("cbm_spec", ("cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta")),
         ("cbm_global0", ("cbm.global.a", "cbm.global.b", "cbm.global.c", "cbm.global.d")),
         ("cbm_global1", ("cbm.global.e", "cbm.global.k", None, None)),
@@ -305,14 +320,19 @@ class Model:
 
     @property
     def models(self) -> list[str]:
-        held = [m for m, names in MODEL_CHANNELS.items() if all(n in self.channels for n in names)]
-        if "ptm" not in held and self.ptm_form == "rgb":
-            held.insert(0, "ptm")
+        held = ["ptm"] if self.ptm_form else []
+        if self.cbm_variant:
+            held.append("cbm")
         if self.hsh_terms:
             held.append("hsh")
         if self.rbf_planes:
             held.append("rbf")
         return held
+
+    @property
+    def cbm_variant(self) -> str | None:
+        """The CBM variant whose channels this model holds ("hsh-lobe", "thesis"), None for no CBM."""
+        return next((v for v, names in CBM_VARIANT_CHANNELS.items() if all(n in self.channels for n in names)), None)
 
     @property
     def rbf_planes(self) -> int:

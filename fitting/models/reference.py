@@ -12,7 +12,7 @@ import numpy as np
 
 from cbm.fitting import colour
 from cbm.fitting.errors import CbmError
-from cbm.fitting.io.modelfile import PTM_CHANNELS, PTM_RGB_CHANNELS, Model
+from cbm.fitting.io.modelfile import CBM_LOBE_TERMS, PTM_CHANNELS, PTM_RGB_CHANNELS, Model
 from cbm.fitting.lights import Light
 from cbm.fitting.models import basis
 from cbm.fitting.models.settings import MAX_EXPONENT, CBMSettings
@@ -164,9 +164,24 @@ def global_value(coeffs: np.ndarray, lu, lv, global_model: str = "gaussian", lig
     return np.maximum(quad + k, 0.0)
 
 
+def direct_hsh_value(coeffs: np.ndarray, lu, lv) -> np.ndarray:
+    """The hsh-lobe variant's direct luminance: sum_i c_i h_i(lu, lv) over the 16 hemispherical
+    harmonics (:func:`cbm.fitting.models.basis.hsh`), not clamped (the variant clamps its sum of
+    terms).  coeffs : (..., 16) -> (...)"""
+    h = basis.hsh(lu, lv, CBM_LOBE_TERMS).astype(np.float32)
+    return np.asarray(coeffs) @ h if h.ndim == 1 else (np.asarray(coeffs) * h).sum(-1)
+
+
 def cbm_planes(model: Model) -> dict[str, np.ndarray]:
-    """The CBM coefficient groups as (H, W, k) arrays."""
+    """The CBM coefficient groups as (H, W, k) arrays (the hsh-lobe variant's direct term has 16
+    coefficients, and it has no shadow or global shape)."""
     model.require("cbm")
+    if model.cbm_variant == "hsh-lobe":
+        return {
+            "direct": model.stack([f"cbm.direct.c{i}" for i in range(CBM_LOBE_TERMS)]),
+            "spec": model.stack(["cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta"]),
+            **{f"{t}_rgb": model.stack([f"cbm.{t}.{c}" for c in "RGB"]) for t in ("direct", "global", "spec")},
+        }
     return {
         "shadow": model.stack([f"cbm.shadow.a{i}" for i in range(6)]),
         "direct": model.stack(["cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma"]),
@@ -182,8 +197,11 @@ def cbm_normals(direct: np.ndarray) -> np.ndarray:
     """Normals from the direct term: normalize(alpha, beta, max(gamma, 1e-6)); (..., 3) -> (..., 3).
 
     Exact for ``--direct lambert`` (its coefficients are albedo * normal); a reading of the light
-    gradient for the bilinear form.
+    gradient for the bilinear form; the hsh-lobe variant's 16 HSH terms (..., 16) are read as
+    their Lambertian fit (:func:`cbm.fitting.models.basis.hsh_lambert`) first.
     """
+    if direct.shape[-1] == CBM_LOBE_TERMS:
+        direct = basis.hsh_lambert(direct)
     n = np.concatenate([direct[..., :2], np.maximum(direct[..., 2:3], 1e-6)], axis=-1)
     return (n / np.linalg.norm(n, axis=-1, keepdims=True)).astype(np.float32)
 
@@ -206,6 +224,8 @@ def render_cbm(model: Model, lights: list[Light], component: str | Component | N
     st = CBMSettings.from_meta(model.meta)
     if component is Component.NORMALS:
         return normals_rgb(cbm_normals(p["direct"]))
+    if model.cbm_variant == "hsh-lobe":
+        return render_cbm_lobe(p, lights, component, to_linear(model, "cbm"))
     out = np.zeros(p["direct_rgb"].shape, np.float32)
     for light in lights:
         if not light.above:
@@ -226,6 +246,31 @@ def render_cbm(model: Model, lights: list[Light], component: str | Component | N
         else:
             contrib = sum(terms.values())
         out += contrib * light.rgb
+    return out
+
+
+def render_cbm_lobe(p: dict[str, np.ndarray], lights: list[Light], component: Component | None, linear) -> np.ndarray:
+    """The hsh-lobe variant: sum over lights of intensity * colour * linear(max(0, direct_rgb * D +
+    global_rgb + spec_rgb * S)), D : :func:`direct_hsh_value`, S : :func:`specular_value` (in
+    stereographic coordinates), ``linear`` the display values' decoding (None: none).  A
+    ``component`` shows its term alone, decoded; it has no shadow term ("shadow": 1, all lit)."""
+    out = np.zeros(p["direct_rgb"].shape, np.float32)
+    for light in lights:
+        if not light.above:
+            continue
+        if component is Component.SHADOW:
+            out += np.float32(1.0) * light.rgb
+            continue
+        lu, lv = light.uv
+        v = np.zeros(out.shape, np.float32)
+        if component in (None, Component.DIRECT):
+            v += p["direct_rgb"] * direct_hsh_value(p["direct"], lu, lv)[..., None]
+        if component in (None, Component.SPECULAR):
+            v += p["spec_rgb"] * specular_value(p["spec"], lu, lv, "stereographic")[..., None]
+        if component in (None, Component.GLOBAL):
+            v += p["global_rgb"]
+        v = np.maximum(v, 0.0)
+        out += (v if linear is None else linear(v)) * light.rgb
     return out
 
 

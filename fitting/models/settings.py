@@ -9,6 +9,11 @@ from cbm.fitting.models import basis
 
 GLOBAL_MODELS = ("gaussian", "biquadratic", "paraboloid")
 DIRECT_MODELS = ("bilinear", "lambert")
+#: the CBM's variants (``cbm fit --cbm-variant``), the default first: ``hsh-lobe``
+#: (:mod:`cbm.fitting.models.cbm.lobe`: an order-3 HSH direct term, a specular lobe and a constant
+#: global term, fitted to display values) and ``thesis`` (chapter 3: a shadow classifier times a
+#: Lambert direct term, a lobe and a Gaussian global term, fitted to linear radiance after separation)
+CBM_VARIANTS = ("hsh-lobe", "thesis")
 #: how a light's shadow threshold is chosen from its direct image (:mod:`cbm.fitting.models.cbm.shadows`)
 SHADOW_RULES = ("relative", "otsu")
 #: largest exponent of the Gaussian global term: e^10 is far above any radiance, and the clamp keeps
@@ -24,9 +29,16 @@ class CBMSettings:
     direct_model: str = "bilinear"
     shadow_softness: float = 0.5
     light_basis: str = "lu_lv"  # files without the key were fitted in (lu, lv)
+    variant: str = "thesis"  # files without the key hold the thesis's CBM
+
+    @property
+    def thesis(self) -> bool:
+        return self.variant == "thesis"
 
     def describe(self) -> str:
         """One line naming the forms, for people: ``lambert direct, gaussian global, ...``."""
+        if not self.thesis:
+            return "hsh-lobe: order-3 HSH direct term, specular lobe and constant global term, fitted to display values"
         return (
             f"{self.direct_model} direct, {self.global_model} global, light terms in {self.light_basis} "
             f"coordinates, shadow softness {self.shadow_softness:.3g}"
@@ -46,6 +58,11 @@ class CBMSettings:
                     f"model file's CBM {key} {c[key]!r} is not one this cbm knows ({', '.join(known)}); upgrade "
                     "cbm or refit"
                 )
+        if c.get("variant", "thesis") not in CBM_VARIANTS:
+            raise CbmError(
+                f"model file's CBM variant {c['variant']!r} is not one this cbm knows ({', '.join(CBM_VARIANTS)}); "
+                "upgrade cbm or refit"
+            )
         if c.get("light_basis", "lu_lv") not in basis.LIGHT_BASES:
             raise CbmError(
                 f"model file's light basis {c['light_basis']!r} is not one this cbm knows "
@@ -56,6 +73,7 @@ class CBMSettings:
             c.get("direct_model", "bilinear"),
             float(c.get("shadow_softness", 0.5)),
             c.get("light_basis", "lu_lv"),
+            c.get("variant", "thesis"),
         )
 
 
@@ -64,6 +82,8 @@ class CBMOptions:
     """How ``cbm fit`` fits the CBM (command-line choices); kept apart from the fit so that naming them
     loads none of the compiled kernels."""
 
+    variant: str = CBM_VARIANTS[0]
+    # the thesis variant's forms (the hsh-lobe variant has one form)
     global_model: str = "gaussian"
     direct_model: str = "lambert"  # measured better than bilinear on all four simulated surfaces
     shadow_rule: str = "relative"
@@ -74,6 +94,7 @@ class CBMOptions:
 
     def __post_init__(self):
         for value, allowed, flag in (
+            (self.variant, CBM_VARIANTS, "--cbm-variant"),
             (self.global_model, GLOBAL_MODELS, "--global"),
             (self.direct_model, DIRECT_MODELS, "--direct"),
             (self.shadow_rule, SHADOW_RULES, "--shadows"),

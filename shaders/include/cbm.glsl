@@ -1,5 +1,5 @@
 // CBM shading of one fragment (render_cbm): sum over lights of colour *
-// (direct_rgb * m * D + spec_rgb * S + global_rgb * G).
+// (direct_rgb * m * D + spec_rgb * S + global_rgb * G); CBM_HSH_LOBE: the hsh-lobe variant.
 // Component variants: COMPONENT_DIRECT (m * D), COMPONENT_GLOBAL, COMPONENT_SHADOW (m, grey),
 // COMPONENT_SPECULAR, COMPONENT_NORMALS; none of them: the full model.  ENHANCE_SPECULAR: Blinn-Phong
 // on the normals with albedo = direct_rgb * D + global_rgb * G at the normal's light (cbm_albedo).
@@ -50,6 +50,60 @@ void cbm_light(CbmTexel t, int i, vec3 l, vec3 rgb, inout CbmSums s) {
 #endif
 }
 
+#if defined(CBM_HSH_LOBE)
+// The hsh-lobe variant (render_cbm_lobe): per light, the display value max(0, direct_rgb * D +
+// global_rgb + spec_rgb * S) decoded to linear radiance; it has no shadow term (COMPONENT_SHADOW:
+// 1, all lit).  u_light_stereographic is true in its files.
+struct CbmLobeTexel {
+    vec4 direct[4];
+    vec4 spec;
+    vec3 direct_rgb, global_rgb, spec_rgb;
+};
+
+void cbm_lobe_light(CbmLobeTexel t, int i, vec3 l, vec3 rgb, inout vec3 sum) {
+    if (l.z <= 0.0) return;  // lights at or below the surface plane contribute nothing
+#if defined(COMPONENT_SHADOW)
+    sum += rgb;
+#else
+    vec3 v = vec3(0.0);
+#if defined(CBM_ALL_TERMS) || defined(COMPONENT_DIRECT)
+    v += t.direct_rgb * direct_hsh_value(t.direct, l);
+#endif
+#if defined(CBM_ALL_TERMS) || defined(COMPONENT_SPECULAR)
+    v += t.spec_rgb * specular_value(t.spec, light_coords(l, true));
+#endif
+#if defined(CBM_ALL_TERMS) || defined(COMPONENT_GLOBAL)
+    v += t.global_rgb;
+#endif
+    sum += rgb * decode_display(max(v, 0.0), u_display_srgb);
+#endif
+}
+
+vec3 shade_cbm() {
+    CbmLobeTexel t;
+    t.direct[0] = texel(cbm_direct_hsh0);
+    t.direct[1] = texel(cbm_direct_hsh1);
+    t.direct[2] = texel(cbm_direct_hsh2);
+    t.direct[3] = texel(cbm_direct_hsh3);
+    t.direct_rgb = texel(cbm_direct_rgb).rgb;
+    t.global_rgb = texel(cbm_global_rgb).rgb;
+#if defined(COMPONENT_NORMALS)
+    return normals_rgb(cbm_normals(hsh_lambert(t.direct)));
+#elif defined(ENHANCE_SPECULAR)
+    vec3 n = cbm_normals(hsh_lambert(t.direct));
+    vec3 albedo = decode_display(max(t.direct_rgb * direct_hsh_value(t.direct, n) + t.global_rgb, 0.0),
+                                 u_display_srgb);
+    return specular_enhance(n, albedo);
+#else
+    t.spec = texel(cbm_spec);
+    t.spec_rgb = texel(cbm_spec_rgb).rgb;
+    mat3 tbn = tangent_frame();
+    vec3 sum = vec3(0.0);
+    SUM_LIGHTS(cbm_lobe_light, t, sum, tbn);
+    return sum;
+#endif
+}
+#else
 vec3 shade_cbm() {
     vec3 direct = texel(cbm_direct).xyz;
 #if defined(COMPONENT_NORMALS)
@@ -74,3 +128,4 @@ vec3 shade_cbm() {
 #endif
 #endif
 }
+#endif

@@ -106,3 +106,23 @@ void hsh_weights(vec3 l, out vec4 h[4]) {
                 2.0 * sqrt(21.0 / PI) * s1 * s * q, sqrt(210.0 / PI) * s2 * t * zz,
                 2.0 * sqrt(35.0 / PI) * s3 * s * s * s);
 }
+
+// The hsh-lobe variant's direct luminance (direct_hsh_value): sum of its 16 HSH terms c at the unit
+// light vector l, not clamped (the variant clamps its sum of terms).
+float direct_hsh_value(vec4 c[4], vec3 l) {
+    vec4 h[4];
+    hsh_weights(l, h);
+    return dot(c[0], h[0]) + dot(c[1], h[1]) + dot(c[2], h[2]) + dot(c[3], h[3]);
+}
+
+// The Lambertian reading (alpha, beta, gamma) of 16 HSH terms (cbm.fitting.models.basis.hsh_lambert):
+// HSH_LAMBERT, injected from basis.HSH_LAMBERT, holds its three rows as mat4s whose columns are
+// terms 4k..4k+3.
+vec3 hsh_lambert(vec4 c[4]) {
+    const mat4 rows[3] = HSH_LAMBERT;
+    vec3 n = vec3(0.0);
+    for (int k = 0; k < 4; ++k) {
+        n += vec3(dot(c[k], rows[0][k]), dot(c[k], rows[1][k]), dot(c[k], rows[2][k]));
+    }
+    return n;
+}
