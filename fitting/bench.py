@@ -19,6 +19,7 @@ from cbm.fitting import colour
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.atomic import write_text
 from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec, lp_text
+from cbm.fitting.models.settings import CBM_VARIANTS, CBMOptions
 from cbm.fitting.pipeline import FitOptions, fit_capture
 
 
@@ -116,7 +117,7 @@ def _status_kb(field: str) -> int:
         return next(int(line.split()[1]) for line in f if line.startswith(field + ":"))
 
 
-def _peak_child(size: int, n_lights: int, model: str) -> None:
+def _peak_child(size: int, n_lights: int, model: str, variant: str = CBM_VARIANTS[0]) -> None:
     """In a fresh interpreter: build the capture, reset the peak-RSS mark, fit ``model`` once and
     print the peak resident memory it added, MB.  Counts everything the fit holds (numpy, OpenCV,
     numba's arrays and its kernels' machine code), which tracemalloc does not see."""
@@ -124,13 +125,17 @@ def _peak_child(size: int, n_lights: int, model: str) -> None:
     with open("/proc/self/clear_refs", "w") as f:
         f.write("5")  # VmHWM := VmRSS
     base = _status_kb("VmRSS")
-    fit_capture(cap, FitOptions(models=(model,), progress=False))
+    fit_capture(cap, _fit_options(model, variant))
     print((_status_kb("VmHWM") - base) / 1024.0)
 
 
-def _fit_peak_mb(size: int, n_lights: int, model: str) -> float | None:
+def _fit_options(model: str, variant: str = CBM_VARIANTS[0]) -> FitOptions:
+    return FitOptions(models=(model,), progress=False, cbm=CBMOptions(variant=variant))
+
+
+def _fit_peak_mb(size: int, n_lights: int, model: str, variant: str = CBM_VARIANTS[0]) -> float | None:
     """:func:`_peak_child` in a subprocess; None where /proc is not there to ask (not Linux)."""
-    code = f"from cbm.fitting.bench import _peak_child; _peak_child({size}, {n_lights}, {model!r})"
+    code = f"from cbm.fitting.bench import _peak_child; _peak_child({size}, {n_lights}, {model!r}, {variant!r})"
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     try:
         return float(run.stdout.strip().splitlines()[-1])
@@ -138,24 +143,28 @@ def _fit_peak_mb(size: int, n_lights: int, model: str) -> float | None:
         return None
 
 
-#: the CBM fit after separation, against the PTM fit (with its normals): at most this many times
-CBM_TARGET = 4.0
+#: the CBM fit against the PTM fit (with its normals): at most this many times (the default
+#: variant; the thesis's after its separation: THESIS_TARGET)
+CBM_TARGET = 3.0
+THESIS_TARGET = 4.0
 
 
 def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=("ptm", "cbm")) -> str:
     """Fit time per model beside one pass over the stack, and the peak resident memory of each fit
-    (:func:`_peak_child`).
+    (:func:`_peak_child`); with the CBM, its thesis variant too, and the separation that variant runs.
 
     Each repeat runs every step once, one after the other, and each step reports its best time:
     on a shared machine whose speed drifts, interleaving keeps the ratios between steps fair.
     """
     cap = synthetic_capture(size, n_lights)
     steps = {"one pass (decode)": lambda: _one_pass(cap)}
+    fits = {f"{m} fit": (m, CBM_VARIANTS[0]) for m in models}
     if "cbm" in models:
         steps["separation (approx.)"] = lambda: _separation_pass(cap)
-    for m in models:
-        opts = FitOptions(models=(m,), progress=False)
-        steps[f"{m} fit"] = lambda opts=opts: fit_capture(cap, opts)
+        fits["cbm thesis fit"] = ("cbm", "thesis")
+    for name, (m, variant) in fits.items():
+        opts = _fit_options(m, variant)
+        steps[name] = lambda opts=opts: fit_capture(cap, opts)
     best = dict.fromkeys(steps, np.inf)
     cores = dict.fromkeys(steps, 0.0)  # CPU time over wall of the best run: the cores kept busy
     for fn in steps.values():  # once untimed: numba's kernels load (or compile) on first use
@@ -168,7 +177,7 @@ def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=
             if wall < best[name]:
                 best[name] = wall
                 cores[name] = (c1.user - c0.user + c1.system - c0.system) / max(wall, 1e-9)
-    peaks = {f"{m} fit": _fit_peak_mb(size, n_lights, m) for m in models}
+    peaks = {name: _fit_peak_mb(size, n_lights, m, variant) for name, (m, variant) in fits.items()}
     one = best["one pass (decode)"]
     lines = [
         f"fit benchmark: {size}x{size} x {n_lights} lights, uint8 stack {cap.nbytes / 1e6:.0f} MB; {machine()}",
@@ -178,12 +187,14 @@ def fit_benchmark(size: int = 1024, n_lights: int = 30, repeat: int = 3, models=
         peak = f"{peaks[name]:9.0f}" if peaks.get(name) is not None else f"{'':>9}"
         lines.append(f"{name:<22} {sec:8.3f} {sec / one:8.2f} {cores[name]:10.2f} {peak}")
     if "cbm" in models:
-        after = best["cbm fit"] - best["separation (approx.)"]
-        lines.append(f"{'cbm fit - separation':<22} {after:8.3f} {after / one:8.2f} {'':>10} {'':>9}")
+        after = best["cbm thesis fit"] - best["separation (approx.)"]
+        lines.append(f"{'thesis - separation':<22} {after:8.3f} {after / one:8.2f} {'':>10} {'':>9}")
         if "ptm" in models:
+            ptm_s = best["ptm fit"]
+            lines.append(f"cbm fit = {best['cbm fit'] / ptm_s:.2f}x the ptm fit (target: at most {CBM_TARGET:g}x)")
             lines.append(
-                f"cbm fit after separation = {after / best['ptm fit']:.2f}x the ptm fit "
-                f"(target: at most {CBM_TARGET:g}x)"
+                f"cbm thesis fit after separation = {after / ptm_s:.2f}x the ptm fit "
+                f"(target: at most {THESIS_TARGET:g}x)"
             )
     lines.append(
         f"best of {max(1, repeat)} interleaved repeats; CPU cores: user + system time over wall of that run; "

@@ -5,7 +5,8 @@ Every model fitted here is per pixel but for a few image-wide steps, and those a
 parts, so that the parts' model file equals the whole fit's (tests/test_parts.py):
 
 - PTM and HSH: per pixel; a part fits its own rows alone.
-- CBM: the per-light shadow thresholds come from a subsample of row bands of the whole image, as a
+- The default CBM (``hsh-lobe``): per pixel, as PTM and HSH.
+- The thesis's CBM: the per-light shadow thresholds come from a subsample of row bands of the whole image, as a
   whole fit takes them; :func:`thresholds` reads only those bands and their halo.  The separation's
   floors, the shadow classifier's neighbour windows and the lobe's median filter reach :func:`halo`
   rows beyond a pixel, so a part reads its rows and that halo around them, and keeps its own rows.
@@ -84,11 +85,17 @@ def splittable(setup: Setup) -> bool:
     return all(m in PART_MODELS for m in setup.options.models)
 
 
+def _thesis_cbm(setup: Setup) -> bool:
+    """Whether the fit has the thesis's CBM, the one model here with image-wide steps (the default
+    CBM, ``hsh-lobe``, is per pixel as PTM and HSH are)."""
+    return "cbm" in setup.options.models and setup.options.cbm.variant == "thesis"
+
+
 def halo(setup: Setup) -> int:
-    """Rows beyond a part's own that its fit depends on: none for PTM and HSH; for the CBM the
-    separation's (none with patterns: Nayar's is per pixel) and the shadow classifier's windows
-    (which also cover the lobe's 3x3 median)."""
-    if "cbm" not in setup.options.models:
+    """Rows beyond a part's own that its fit depends on: none for PTM, HSH and the default CBM; for
+    the thesis's CBM the separation's (none with patterns: Nayar's is per pixel) and the shadow
+    classifier's windows (which also cover the lobe's 3x3 median)."""
+    if not _thesis_cbm(setup):
         return 0
     from cbm.fitting.models.cbm import shadows
     from cbm.fitting.models.cbm.fit import LOBE_WINDOW
@@ -126,9 +133,9 @@ def parts_needed(setup: Setup, budget_bytes: int) -> int:
 
 
 def thresholds(setup: Setup) -> tuple[float, ...] | None:
-    """The CBM's per-light shadow thresholds of the whole image, as a whole fit takes them, from its
-    sampled row bands alone (each read with the separation's halo); None without a CBM."""
-    if "cbm" not in setup.options.models:
+    """The thesis CBM's per-light shadow thresholds of the whole image, as a whole fit takes them,
+    from its sampled row bands alone (each read with the separation's halo); None without one."""
+    if not _thesis_cbm(setup):
         return None
     from cbm.fitting.io.capture import band_bounds
     from cbm.fitting.models.cbm.fit import sampled_bands, separation_of, shadow_thresholds
@@ -222,10 +229,10 @@ def assemble(setup: Setup, parts: list[Part], folder: str | Path, out: str | Pat
     errors = {
         m: math.sqrt(sum(s * x["rmse"][m] ** 2 for s, x in zip(sizes, notes)) / sum(sizes))
         for m in notes[0]["rmse"]
-        if m != "cbm"
+        if m != "cbm" or not _thesis_cbm(setup)
     }
     offset = None
-    if "cbm" in setup.options.models:
+    if _thesis_cbm(setup):
         from cbm.fitting.models.cbm.fit import calibrate, fold_offset
 
         loaded = [np.load(folder / p.name / "samples.npz") for p in parts]

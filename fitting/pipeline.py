@@ -126,13 +126,17 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions(), band=None)
             elif name == "cbm":
                 # imported here: its compiled kernels take a second to load (COMPILED_MODELS)
                 from cbm.fitting.models.cbm.fit import fit_cbm
+                from cbm.fitting.models.cbm.lobe import fit_lobe
 
                 cbm_opts = replace(options.cbm, rows=options.rows, progress=options.progress)
-                fit = fit_cbm(capture, cbm_opts, options.scratch, band)
+                if cbm_opts.variant == "thesis":
+                    fit = fit_cbm(capture, cbm_opts, options.scratch, band)
+                    extra["cbm"] = {"shadow_rule": cbm_opts.shadow_rule, "thresholds": fit.thresholds}
+                else:  # per pixel: a band fits as the whole image does
+                    fit = fit_lobe(capture, cbm_opts, options.scratch)
                 report.cbm_samples = fit.samples
                 channels.update(fit.channels)
                 channels.update(fit.extra)
-                extra["cbm"] = {"shadow_rule": cbm_opts.shadow_rule, "thresholds": fit.thresholds}
                 meta_cbm = fit.meta()
                 report.rmse[name] = fit.rmse
             report.seconds[name] = time.perf_counter() - t0
@@ -285,7 +289,7 @@ def _truth_measures(model: Model, models, lights: list[Light], photos: np.ndarra
     cs = model.color_space
     out: dict[str, object] = {}
     skipped: list[str] = []
-    if "cbm" in models:
+    if "cbm" in models and model.cbm_variant == "thesis":  # the variant with a shadow term and a global shape
         ious = []
         for i, light in enumerate(lights):
             true_shadow = _truth_image(truth_dir / f"{i:03d}_shadow.png", model.shape, read_image, skipped)

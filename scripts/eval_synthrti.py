@@ -8,9 +8,11 @@ licence, so nothing of it is in this repository).  Each set ``<object>/materialN
 Single/Object2 (materials 1-8) and Multi/Object1 (materials 1-9); the other objects are held out
 for evaluation and must not be used to tune anything.
 
-For each set and basis (PTM, HSH, RBF, fitted in linear radiance and in the stored sRGB values;
-CBM, always linear), prints the mean over the held-out photos of each photo's PSNR (8-bit RGB, as
-RTI papers report it) and the fit time; then the mean over sets and how often HSH beats PTM.
+For each set and basis (PTM, HSH of 9 and 16 terms, RBF, each fitted in linear radiance and in the
+stored sRGB values; the CBM, its default variant and the thesis's), prints the mean over the
+held-out photos of each photo's PSNR (8-bit RGB, as RTI papers report it) and the fit time; then
+the mean over sets, how often HSH beats PTM, and on how many sets the default CBM beats the best of
+HSH (9 or 16 terms) and RBF, each in its better space for that set.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from cbm.fitting.io.capture import load_capture
+from cbm.fitting.models.settings import CBMOptions
 from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture
 
 DEV_SETS = ("Single/Object2", "Multi/Object1")
@@ -39,13 +42,15 @@ def sets_under(root: Path, groups) -> list[Path]:
 def evaluate_set(folder: Path) -> dict:
     dome, test = load_capture(folder / "Dome" / "dirs.lp"), load_capture(folder / "Test" / "dirs.lp")
     row: dict = {}
-    runs = [(m, s) for s in ("linear", "display") for m in BASES] + [("cbm", "linear")]
-    for m, space in runs:
+    runs = [(m, s, {}) for s in ("linear", "display") for m in BASES]
+    runs += [("hsh", s, {"hsh_terms": 16}) for s in ("linear", "display")]
+    runs += [("cbm", None, {}), ("cbm", None, {"cbm": CBMOptions(variant="thesis")})]
+    for m, space, extra in runs:
         t0 = time.perf_counter()
-        model, _ = fit_capture(dome, FitOptions(models=(m,), space=space, progress=False))
+        model, _ = fit_capture(dome, FitOptions(models=(m,), space=space, progress=False, **extra))
         seconds = time.perf_counter() - t0
         result = evaluate_heldout(model, test)
-        key = m if m == "cbm" else f"{m}/{space}"
+        key = f"{m}{extra.get('hsh_terms', '')}/{space}" if space else "cbm thesis" if extra else "cbm"
         row[key] = {"psnr_mean": result.measures[m]["psnr_mean"], "psnr_pooled": result.overall[m].psnr,
                     "rmse": result.overall[m].rmse, "seconds": seconds}  # fmt: skip
     return row
@@ -69,6 +74,14 @@ def main() -> int:
     for space in ("linear", "display"):
         wins = sum(r[f"hsh/{space}"]["psnr_mean"] > r[f"ptm/{space}"]["psnr_mean"] for r in table.values())
         print(f"HSH beats PTM ({space}) on {wins} of {len(table)} sets")
+    rivals = [k for k in keys if k.startswith(("hsh", "rbf"))]
+    best = {n: max(r[k]["psnr_mean"] for k in rivals) for n, r in table.items()}
+    wins = [n for n, r in table.items() if r["cbm"]["psnr_mean"] > best[n]]
+    print(
+        f"CBM beats the best of HSH (9, 16 terms) and RBF, each in its better space, on {len(wins)} of "
+        f"{len(table)} sets; mean {np.mean([r['cbm']['psnr_mean'] for r in table.values()]):.2f} against the "
+        f"per-set best's {np.mean(list(best.values())):.2f}"
+    )
     if a.json:
         a.json.write_text(json.dumps(table, indent=1))
     return 0

@@ -10,13 +10,15 @@ from cbm.fitting.bench import fit_benchmark, process_benchmark
 @pytest.mark.slow  # ~4 s: every step runs twice, then each fit again in a child process for its peak memory
 def test_fit_benchmark_reports_every_step_the_ratio_and_peak_memory():
     table = fit_benchmark(size=48, n_lights=12, repeat=1)
-    for step in ("one pass (decode)", "separation (approx.)", "ptm fit", "cbm fit", "cbm fit - separation"):
-        assert re.search(rf"^{re.escape(step)}\s+\d+\.\d{{3}}\s", table, re.M), step
-    for step in ("one pass (decode)", "ptm fit", "cbm fit"):  # the cores each step kept busy
+    steps = ("one pass (decode)", "separation (approx.)", "ptm fit", "cbm fit", "cbm thesis fit", "thesis - separation")
+    for step in steps:
+        assert re.search(rf"^{re.escape(step)}\s+-?\d+\.\d{{3}}\s", table, re.M), step
+    for step in ("one pass (decode)", "ptm fit", "cbm fit", "cbm thesis fit"):  # the cores each step kept busy
         cores = re.search(rf"^{re.escape(step)}\s+\S+\s+\S+\s+(\d+\.\d\d)\s", table, re.M)
         assert cores, step  # a number: CPU time over wall (noisy for steps of a few ms: 10 ms ticks)
-    assert re.search(r"cbm fit after separation = \d+\.\d\dx the ptm fit \(target: at most 4x\)", table)
-    for model in ("ptm", "cbm"):  # the peak column, measured in a fresh process
+    assert re.search(r"^cbm fit = \d+\.\d\dx the ptm fit \(target: at most 3x\)", table, re.M)
+    assert re.search(r"cbm thesis fit after separation = -?\d+\.\d\dx the ptm fit \(target: at most 4x\)", table)
+    for model in ("ptm", "cbm", "cbm thesis"):  # the peak column, measured in a fresh process
         peak = re.search(rf"^{model} fit\s+\S+\s+\S+\s+\S+\s+(\d+)$", table, re.M)
         assert peak and int(peak.group(1)) > 0, model
 

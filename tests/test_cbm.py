@@ -546,3 +546,53 @@ def test_fit_specular_kernel_equals_per_pixel_weighted_lstsq(light_basis, hemisp
     # terms up to ~|mu|^2 / delta_min = 0.5 / 1e-4, i.e. ~3e-4 absolute in the exponent at worst and
     # ~1e-6 for the lobes here (delta >= 0.01).  1e-4 relative, 1e-6 absolute (for centres near 0).
     np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
+
+
+# --------------------------------------------------------------------------------------------------
+# the default variant (hsh-lobe)
+
+
+def _lobe_truth(dirs: np.ndarray, h: int, w: int, seed: int = 0):
+    """A random hsh-lobe model whose lobes sit at training lights with widths of the fit's grid,
+    so that the fit can find it exactly; returns the model and its renders at ``dirs`` (display
+    values of a linear capture: the values themselves)."""
+    from cbm.fitting.io.modelfile import CBM_LOBE_CHANNELS
+    from cbm.fitting.models.cbm.lobe import WIDTHS
+
+    rng = np.random.default_rng(seed)
+    p = h * w
+    c = np.zeros((p, 16))
+    c[:, 0] = rng.uniform(0.6, 1.0, p)
+    c[:, 1:] = rng.normal(0, 0.04, (p, 15))
+    uv = np.stack(basis.direction_coords(dirs, "stereographic"), -1)
+    centre = uv[rng.integers(0, len(dirs), p)]
+    width = np.asarray(WIDTHS[:4])[rng.integers(0, 4, p)]  # narrow enough to peak where they sit
+    rgb = [rng.uniform(0.3, 0.6, (p, 3)), rng.uniform(0.0, 0.1, (p, 3)), rng.uniform(0.15, 0.35, (p, 3))]
+    planes = [*c.T, np.ones(p), *centre.T, width, *rgb[0].T, *rgb[1].T, *rgb[2].T]
+    model = Model({k: v.reshape(h, w).astype(np.float32) for k, v in zip(CBM_LOBE_CHANNELS, planes, strict=True)})
+    model.meta = {
+        "color_space": "linear",
+        "cbm": {"variant": "hsh-lobe", "light_basis": "stereographic", "space": "display"},
+    }
+    return model
+
+
+def test_hsh_lobe_fit_recovers_a_model_of_its_own_form(hemisphere_lights):
+    from cbm.fitting.models.cbm.lobe import fit_lobe
+    from cbm.fitting.models.reference import render_cbm
+
+    dirs, held = hemisphere_lights(48, seed=1), hemisphere_lights(8, seed=2)
+    truth = _lobe_truth(dirs, 6, 7)
+    photos = np.stack([render_cbm(truth, [make_light(d)]) for d in dirs])
+    assert photos.max() < 1.0 and photos.min() > 0.0  # nothing clipped: the fit sees the whole model
+    fit = fit_lobe(_memory_capture(photos, dirs), CBMOptions(progress=False))
+    model = Model(fit.channels, {**truth.meta, "cbm": fit.meta()})
+    assert model.cbm_variant == "hsh-lobe" and fit.rmse < 1e-4
+    for d in held:  # the same renders at lights it never saw
+        np.testing.assert_allclose(render_cbm(model, [make_light(d)]), render_cbm(truth, [make_light(d)]), atol=2e-3)
+
+
+def test_hsh_lobe_order_follows_the_lights():
+    from cbm.fitting.models.cbm.lobe import MIN_LIGHTS, direct_terms
+
+    assert [direct_terms(n) for n in (MIN_LIGHTS, 19, 20, 39, 40, 200)] == [4, 4, 9, 9, 16, 16]

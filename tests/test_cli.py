@@ -58,15 +58,28 @@ def test_every_command_has_help_with_an_example(capsys):
         assert "example:" in text and f"cbm {name}" in text, name
 
 
-def test_fit_eval_relight_info(small_capture, small_model, tmp_path, capsys):
+@pytest.fixture(scope="module")
+def thesis_model(small_capture, tmp_path_factory):
+    out = tmp_path_factory.mktemp("thesis") / "m.exr"
+    assert main(["fit", str(small_capture / "capture.json"), "-o", str(out), "--cbm-variant", "thesis"]) == 0
+    assert read_model(out).cbm_variant == "thesis"
+    return out
+
+
+@pytest.mark.parametrize("variant", ["hsh-lobe", "thesis"])
+def test_fit_eval_relight_info(small_capture, small_model, thesis_model, tmp_path, capsys, variant):
+    small_model = thesis_model if variant == "thesis" else small_model
     assert main(["info", str(small_model)]) == 0
     out = capsys.readouterr().out
-    assert "models ptm, cbm" in out and "light terms in stereographic coordinates" in out
+    form = "light terms in stereographic coordinates" if variant == "thesis" else "hsh-lobe: order-3 HSH direct term"
+    assert "models ptm, cbm" in out and form in out
     held = small_capture / "heldout" / "heldout.lp"
     assert main(["eval", str(small_model), str(held), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert set(report["results"]["models"]) == {"ptm", "cbm"}
-    assert "shadow_iou" in report["results"]["truth"]  # the simulator's truth was found beside heldout.lp
+    # the simulator's truth was found beside heldout.lp; the shadow mask is the thesis's alone
+    assert ("shadow_iou" in report["results"]["truth"]) == (variant == "thesis")
+    assert "two_lights" in report["results"]["truth"]
     png = tmp_path / "relit.png"
     assert (
         main(
@@ -114,7 +127,10 @@ def test_fit_eval_relight_info(small_capture, small_model, tmp_path, capsys):
     assert capsys.readouterr().out.strip() == f"wrote {mask}"
     shadow = read_image(mask)
     assert shadow.shape == (48, 48, 3) and np.ptp(shadow, axis=-1).max() == 0  # grey: a mask, not a colour render
-    assert shadow.max() == 255 and shadow.min() < 128  # the sponge's cast shadows: lit and shadowed pixels
+    if variant == "thesis":
+        assert shadow.max() == 255 and shadow.min() < 128  # the sponge's cast shadows: lit and shadowed pixels
+    else:
+        assert shadow.min() == 255  # no shadow term: lit everywhere
 
 
 def _fails(argv, capsys, *words):

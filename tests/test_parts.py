@@ -12,16 +12,16 @@ from cbm.fitting.io.modelfile import read_model
 from cbm.fitting.simulate import SimOptions, simulate
 
 
-def _fit_whole(src, out, models):
+def _fit_whole(src, out, models, variant="hsh-lobe"):
     from cbm.cli import main
 
-    assert main(["fit", str(src), "-o", str(out), "--models", ",".join(models)]) == 0
+    assert main(["fit", str(src), "-o", str(out), "--models", ",".join(models), "--cbm-variant", variant]) == 0
 
 
-def _fit_in_parts(src, out, models, count, folder):
+def _fit_in_parts(src, out, models, count, folder, variant="hsh-lobe"):
     from cbm.cli.capture import fit_setup
 
-    setup = fit_setup(src, ("--models", ",".join(models)))
+    setup = fit_setup(src, ("--models", ",".join(models), "--cbm-variant", variant))
     h, _ = parts.image_shape(setup.spec, setup.scale)
     plan = parts.plan_parts(h, count, parts.halo(setup))
     thr = parts.thresholds(setup)
@@ -41,11 +41,16 @@ def _assert_same_model(a, b):
 
 
 @pytest.mark.slow
-def test_the_real_icon_in_three_parts_is_the_whole_fit(real_capture, tmp_path):
+@pytest.mark.parametrize("variant", ["hsh-lobe", "thesis"])
+def test_the_real_icon_in_three_parts_is_the_whole_fit(real_capture, tmp_path, variant):
     models = ("ptm", "hsh", "cbm")
-    _fit_whole(real_capture, tmp_path / "whole.exr", models)
-    plan = _fit_in_parts(real_capture, tmp_path / "parts.exr", models, 3, tmp_path / "p")
-    assert len(plan) == 3 and all(p.read[0] < p.rows[0] or p.rows[0] == 0 for p in plan)  # halos read
+    _fit_whole(real_capture, tmp_path / "whole.exr", models, variant)
+    plan = _fit_in_parts(real_capture, tmp_path / "parts.exr", models, 3, tmp_path / "p", variant)
+    assert len(plan) == 3
+    if variant == "thesis":  # its separation and classifier reach beyond a pixel: halos read
+        assert all(p.read[0] < p.rows[0] or p.rows[0] == 0 for p in plan)
+    else:  # per pixel
+        assert all(p.read == p.rows for p in plan)
     _assert_same_model(tmp_path / "whole.exr", tmp_path / "parts.exr")
     assert not (tmp_path / "p").exists()  # the parts go once the model is written
 
@@ -53,8 +58,8 @@ def test_the_real_icon_in_three_parts_is_the_whole_fit(real_capture, tmp_path):
 def test_a_capture_with_patterns_in_four_parts_is_the_whole_fit(tmp_path):
     simulate(tmp_path / "cap", SimOptions(surface="sand", size=96, n_lights=12, n_heldout=0, n_patterns=4, seed=3))
     src = tmp_path / "cap" / "capture.json"
-    _fit_whole(src, tmp_path / "whole.exr", ("ptm", "cbm"))
-    _fit_in_parts(src, tmp_path / "parts.exr", ("ptm", "cbm"), 4, tmp_path / "p")
+    _fit_whole(src, tmp_path / "whole.exr", ("ptm", "cbm"), "thesis")
+    _fit_in_parts(src, tmp_path / "parts.exr", ("ptm", "cbm"), 4, tmp_path / "p", "thesis")
     _assert_same_model(tmp_path / "whole.exr", tmp_path / "parts.exr")
 
 
@@ -79,8 +84,8 @@ def test_a_capture_beyond_a_worker_s_memory_needs_parts_that_each_fit(tmp_path):
     from cbm.fitting import memory
 
     simulate(tmp_path / "cap", SimOptions(surface="granite", size=256, n_lights=8, n_heldout=0, n_patterns=0))
-    setup = fit_setup(tmp_path / "cap" / "capture.json", ("--models", "ptm,cbm"))
-    whole = memory.plan_memory(setup.spec, 1.0, setup.options.models)
+    setup = fit_setup(tmp_path / "cap" / "capture.json", ("--models", "ptm,cbm", "--cbm-variant", "thesis"))
+    whole = memory.plan_memory(setup.spec, 1.0, setup.options.models, cbm_variant="thesis")
     per_row = (whole.stack_bytes + whole.output_bytes) / 256
     budget = int(whole.work_bytes + per_row * (64 + 2 * parts.halo(setup)))  # room for 64 rows and the halo
     count = parts.parts_needed(setup, budget)

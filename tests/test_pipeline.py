@@ -7,6 +7,7 @@ import pytest
 
 from cbm.fitting.io.capture import load_capture
 from cbm.fitting.io.images import write_png
+from cbm.fitting.models.settings import CBMOptions
 from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table, heldout_split
 from cbm.fitting.simulate import SimOptions, simulate
 
@@ -17,7 +18,8 @@ def simulated(tmp_path_factory):
         tmp_path_factory.mktemp("sim") / "cap",
         SimOptions(surface="sponge", size=40, n_lights=14, n_heldout=3, n_patterns=0),
     )
-    model, _ = fit_capture(load_capture(manifest), FitOptions(progress=False))
+    # the thesis's CBM: the variant with a shadow mask and a global term to hold against the truth
+    model, _ = fit_capture(load_capture(manifest), FitOptions(progress=False, cbm=CBMOptions(variant="thesis")))
     return manifest.parent / "heldout", model
 
 

@@ -53,6 +53,7 @@ def fit_options(a: argparse.Namespace):
     from cbm.fitting.pipeline import DEFAULT_MODELS, FitOptions
 
     cbm_opts = CBMOptions(
+        variant=a.cbm_variant,
         global_model=a.global_model,
         direct_model=a.direct_model,
         shadow_rule=a.shadow_rule,
@@ -459,7 +460,8 @@ COMMANDS = (
                 default=None,
                 choices=["linear", "display"],
                 help="fit PTM, HSH and RBF to linear radiance or to the stored (display, e.g. sRGB) values as RTI "
-                "tools do (default: each basis in the space measured better, docs/results.md); CBM is always linear",
+                "tools do (default: each basis in the space measured better, docs/results.md); the CBM's variant "
+                "sets its space (hsh-lobe: display, thesis: linear)",
             ),
             arg(
                 "--hsh-form",
@@ -496,6 +498,16 @@ COMMANDS = (
                 default=None,
                 metavar="DIR",
                 help="folder for the scratch files of a big fit (default: the system's temporary folder)",
+            ),
+            arg(
+                "--cbm-variant",
+                dest="cbm_variant",
+                default="hsh-lobe",
+                choices=["hsh-lobe", "thesis"],
+                help="CBM terms: hsh-lobe (default: an order-3 HSH direct term, a specular lobe and a coloured "
+                "constant, fitted to display values; measured best on held-out lights) or thesis (chapter 3: "
+                "shadow classifier, direct term, lobe and global term on the separated light; --global, "
+                "--direct, --shadows, --light-basis and --global-alternatives choose its forms)",
             ),
             arg(
                 "--global",

@@ -50,7 +50,10 @@ class CBMFit:
     samples: dict[str, np.ndarray] | None = None
 
     def meta(self) -> dict:
+        if not self.settings.thesis:  # one form, fitted to display values
+            return {"variant": self.settings.variant, "light_basis": self.settings.light_basis, "space": "display"}
         return {
+            "variant": "thesis",
             "global_model": self.settings.global_model,
             "direct_model": self.settings.direct_model,
             "shadow_softness": self.settings.shadow_softness,

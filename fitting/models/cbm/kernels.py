@@ -491,3 +491,144 @@ def classifier(lit, same, ei, ej, steps, transition, merged, pinv_interp):
                 for i in range(m):
                     oj[i] += d * ce[s, i]
     return out
+
+
+@jit
+def fit_lobe(lum, resid, rgb, coef0, h, qinv, u, v, widths, ridge):
+    """The ``hsh-lobe`` variant's lobe and colours (:func:`cbm.fitting.models.cbm.lobe.fit_tile`),
+    for pixels whose samples are all usable.
+
+    lum, resid : (N, P) float32, the luminance and the residual of its smooth fit coef0 (P, M);
+    rgb : (3, N, P) float32;  h : (N, M) the smooth design, qinv = (h^T h)^-1;  u, v : (N,) the
+    lights' lobe coordinates;  widths : the candidate widths, each twice the one before.  Per pixel
+    the lobe sits at the light of the largest residual; for each width its least-squares height k
+    (ridge ``ridge``) with the smooth term refitted, and the training error it removes,
+    k * (g . resid), in closed form: g projected off span(h) has |g|^2 - (h^T g) . qinv (h^T g).
+    Returns the smooth coefficients (P, M), the lobes (P, 3) = (mu_x, mu_y, delta), the colours
+    (P, 9) = direct RGB, global RGB, specular RGB (least squares of rgb on [smooth, 1, g]) and the
+    sum of squared residuals of max(0, fit) over the pixels' samples."""
+    n, p = lum.shape
+    m = h.shape[1]
+    nw = widths.shape[0]
+    coef = np.empty((p, m), np.float32)
+    lobes = np.empty((p, 3), np.float32)
+    colours = np.empty((p, 9), np.float32)
+    g = np.empty((n, BLOCK))  # the lobes at the lights; at the end the smooth term
+    g2 = np.empty((n, BLOCK))  # the chosen lobe at the lights
+    hg = np.empty((m, BLOCK))
+    t = np.empty((m, BLOCK))
+    cb = np.empty((m, BLOCK))
+    acc = np.empty((15, BLOCK))
+    mx = np.empty(BLOCK)
+    my = np.empty(BLOCK)
+    best = np.empty(BLOCK)
+    bw = np.empty(BLOCK)
+    gg = np.empty(BLOCK)
+    gr = np.empty(BLOCK)
+    sse = 0.0
+    for j0 in range(0, p, BLOCK):
+        j1 = min(j0 + BLOCK, p)
+        b = j1 - j0
+        for j in range(b):
+            gr[j] = resid[0, j0 + j]
+            mx[j], my[j] = u[0], v[0]
+        for k in range(1, n):  # the centre: the training light of the largest residual
+            for j in range(b):
+                if resid[k, j0 + j] > gr[j]:
+                    gr[j] = resid[k, j0 + j]
+                    mx[j], my[j] = u[k], v[k]
+        for j in range(b):
+            best[j] = -np.inf
+            bw[j] = widths[0]
+        for i in range(m):
+            for j in range(b):
+                cb[i, j] = coef0[j0 + j, i]
+        for k in range(n):  # the widest lobe; each narrower one is its square
+            for j in range(b):
+                du, dv = u[k] - mx[j], v[k] - my[j]
+                g[k, j] = np.exp(-(du * du + dv * dv) / widths[nw - 1])
+        for w in range(nw - 1, -1, -1):
+            if w < nw - 1:
+                for k in range(n):
+                    for j in range(b):
+                        g[k, j] *= g[k, j]
+            hg[:, :b] = 0.0
+            t[:, :b] = 0.0
+            gg[:b] = 0.0
+            gr[:b] = 0.0
+            for k in range(n):
+                for j in range(b):
+                    gv = g[k, j]
+                    gg[j] += gv * gv
+                    gr[j] += gv * resid[k, j0 + j]
+                for i in range(m):
+                    hki = h[k, i]
+                    for j in range(b):
+                        hg[i, j] += hki * g[k, j]
+            for i in range(m):  # t = qinv hg: the smooth coefficients' change per unit of lobe
+                for l in range(m):
+                    q = qinv[i, l]
+                    for j in range(b):
+                        t[i, j] += q * hg[l, j]
+            for i in range(m):  # |g projected off span(h)|^2 = |g|^2 - hg . t
+                for j in range(b):
+                    gg[j] -= hg[i, j] * t[i, j]
+            for j in range(b):
+                kj = gr[j] / (max(gg[j], 0.0) + ridge)
+                gain = kj * gr[j]
+                if gain > best[j]:
+                    best[j] = gain
+                    bw[j] = widths[w]
+                    gr[j] = kj  # the height, where this width is the best so far; else 0
+                else:
+                    gr[j] = 0.0
+            for i in range(m):
+                for j in range(b):
+                    if bw[j] == widths[w]:  # this width is the best so far
+                        cb[i, j] = coef0[j0 + j, i] - gr[j] * t[i, j]
+        # colours: rgb on [s, 1, g] with s = h . coef, g the chosen lobe
+        acc[:, :b] = 0.0
+        for k in range(n):
+            for j in range(b):
+                s = 0.0
+                for i in range(m):
+                    s += h[k, i] * cb[i, j]
+                du, dv = u[k] - mx[j], v[k] - my[j]
+                gv = np.exp(-(du * du + dv * dv) / bw[j])
+                g[k, j] = s
+                g2[k, j] = gv
+                acc[0, j] += s * s
+                acc[1, j] += s
+                acc[2, j] += s * gv
+                acc[3, j] += 1.0
+                acc[4, j] += gv
+                acc[5, j] += gv * gv
+                for c in range(3):
+                    y = rgb[c, k, j0 + j]
+                    acc[6 + 3 * c, j] += s * y
+                    acc[7 + 3 * c, j] += y
+                    acc[8 + 3 * c, j] += gv * y
+        for j in range(b):
+            for c in range(3):
+                x0, x1, x2 = _solve3(
+                    acc[0, j] + ridge,
+                    acc[1, j],
+                    acc[2, j],
+                    acc[3, j] + ridge,
+                    acc[4, j],
+                    acc[5, j] + ridge,
+                    acc[6 + 3 * c, j],
+                    acc[7 + 3 * c, j],
+                    acc[8 + 3 * c, j],
+                )
+                colours[j0 + j, c], colours[j0 + j, 3 + c], colours[j0 + j, 6 + c] = x0, x1, x2
+            for i in range(m):
+                coef[j0 + j, i] = cb[i, j]
+            lobes[j0 + j, 0], lobes[j0 + j, 1], lobes[j0 + j, 2] = mx[j], my[j], bw[j]
+        for k in range(n):
+            for j in range(b):
+                for c in range(3):
+                    f = colours[j0 + j, c] * g[k, j] + colours[j0 + j, 3 + c] + colours[j0 + j, 6 + c] * g2[k, j]
+                    e = max(f, 0.0) - rgb[c, k, j0 + j]
+                    sse += e * e
+    return coef, lobes, colours, sse

@@ -1,0 +1,134 @@
+"""The default CBM (``--cbm-variant hsh-lobe``): per pixel, in the capture's display values,
+
+    value_c(l) = max(0, direct_c * D(l) + global_c + spec_c * S(l))
+
+- D: the direct light's luminance as an order-3 hemispherical harmonic of the light (16 terms,
+  :func:`cbm.fitting.models.basis.hsh`), times a colour ``direct_c``;
+- global_c: light that does not follow the direct term (the global light's colour, a constant);
+- S: a Gaussian specular lobe in the light's stereographic coordinates (eq. 3.7 with eta = 1),
+  centred at the training light where the smooth term falls shortest, of the width from
+  :data:`WIDTHS` that lowers the training error most, its height per colour ``spec_c``.
+
+29 floats a pixel.  It is fitted where it is judged, on the display values (an 8-bit photo's bytes),
+and renders a light as the display value decoded to linear radiance (as PTM, HSH and RBF fitted to
+display values do).  Why these terms and not the thesis's (docs/results.md, "Bases"): on the
+SynthRTI development sets and the real icon, the thesis's per-pixel shadow classifier darkens the
+held-out lights more often than it saves them, and its three-term direct light and Gaussian global
+light are smoother than what the photos show; this variant is what measured best within 30 floats.
+
+Fitting is linear least squares with one shared design (the HSH at the training lights):
+the smooth term by :func:`cbm.fitting.numerics.linsolve.masked_lstsq` (clipped samples left out);
+each candidate lobe's training-error gain in closed form, by eliminating the smooth term (a pixel's
+lobe column projected off the HSH's span); then a 3x3 system per pixel for the colours.  No
+separation, no calibration, nothing image-wide: a row band fits as the whole image does.
+Rendering: :func:`cbm.fitting.models.reference.render_cbm`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cbm.fitting import colour
+from cbm.fitting.io.capture import Capture
+from cbm.fitting.io.modelfile import CBM_LOBE_CHANNELS as CHANNELS
+from cbm.fitting.io.modelfile import CBM_LOBE_TERMS as DIRECT_TERMS
+from cbm.fitting.models import basis
+from cbm.fitting.models.cbm import kernels
+from cbm.fitting.models.cbm.fit import CBMFit
+from cbm.fitting.models.settings import CBMOptions, CBMSettings
+from cbm.fitting.numerics.linsolve import masked_lstsq
+from cbm.fitting.numerics.parallel import fit_bands
+from cbm.fitting.numerics.scratch import Scratch, release
+
+#: the fewest lights it is fitted from: four HSH terms, the lobe and one more
+MIN_LIGHTS = 6
+#: lights from which the direct term has order 3 (16 terms) and order 2 (9).  Measured on held-out
+#: lights (docs/results.md): with 30 lights (the simulated surfaces) 9 terms are better than 16 on
+#: all four (sponge 10.11 against 10.48 levels), with 49 (SynthRTI) and 64 (the icon: 8.02 against
+#: 8.94) 16 are
+ORDER3_LIGHTS, ORDER2_LIGHTS = 40, 20
+#: the lobe's light coordinates
+LIGHT_BASIS = "stereographic"
+#: the specular lobe's candidate widths delta (squared stereographic distance), each twice the last:
+#: from a highlight a few degrees across to one that covers a quarter of the hemisphere
+WIDTHS = (0.005, 0.01, 0.02, 0.04, 0.08, 0.16)
+#: Tikhonov term of the lobe's height and of the per-pixel colour systems: keeps a lobe seen only at
+#: clipped lights small
+RIDGE = 1e-4
+
+
+def direct_terms(lights: int) -> int:
+    """The HSH terms the direct term is fitted with (the rest of its 16 are 0): order 3 from
+    :data:`ORDER3_LIGHTS` lights, order 2 from :data:`ORDER2_LIGHTS`, order 1 below."""
+    return 16 if lights >= ORDER3_LIGHTS else 9 if lights >= ORDER2_LIGHTS else 4
+
+
+def fill_unusable(d: np.ndarray, usable: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """d (N, P, 3) with its unusable samples (non-finite in the photo: ``usable`` False) replaced by
+    an HSH fitted per colour to the pixel's usable ones, so that every pixel shares one design."""
+    cols = np.flatnonzero(~usable.all(0))
+    if cols.size == 0:
+        return d
+    d = d.copy()
+    sub, use = d[:, cols], usable[:, cols]
+    for c in range(3):
+        sub[..., c] = np.where(use, sub[..., c], h.astype(np.float32) @ masked_lstsq(h, sub[..., c], use).T)
+    d[:, cols] = sub
+    return d
+
+
+def fit_tile(d: np.ndarray, usable: np.ndarray, h: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, float]:
+    """Fit one tile: display values d (N, P, 3) float32, ``usable`` (N, P) bool, the HSH design
+    h (N, 16) and the lights' stereographic coordinates uv (N, 2).  Returns the (P, 29) channels
+    in :data:`CHANNELS` order and the tile's sum of squared residuals."""
+    d = fill_unusable(d, usable, h)
+    lum = colour.grey(d)
+    c0 = (np.linalg.pinv(h).astype(np.float32) @ lum).T  # (P, M): the smooth term alone
+    resid = lum - h.astype(np.float32) @ c0.T
+    rgb = np.ascontiguousarray(np.moveaxis(d, 2, 0))
+    coef, lobes, colours, sse = kernels.fit_lobe(
+        lum,
+        resid,
+        rgb,
+        np.ascontiguousarray(c0),
+        h,
+        np.linalg.inv(h.T @ h),
+        uv[:, 0].copy(),
+        uv[:, 1].copy(),
+        np.asarray(WIDTHS),
+        RIDGE,
+    )
+    p = d.shape[1]
+    unused = np.zeros((p, DIRECT_TERMS - h.shape[1]), np.float32)  # terms past the fitted order
+    return np.concatenate([coef, unused, np.ones((p, 1), np.float32), lobes, colours], axis=1), float(sse)
+
+
+def fit_lobe(capture: Capture, options: CBMOptions, scratch: Scratch | None = None) -> CBMFit:
+    """Fit the variant to a capture's display values, tile by tile (``options``: its rows and
+    progress; the thesis's forms do not apply)."""
+    capture.require_lights(MIN_LIGHTS, "the CBM (hsh-lobe)")
+    height, width = capture.shape
+    lu, lv = basis.light_uv(capture.directions)
+    terms = direct_terms(capture.n_lights)
+    h = basis.hsh(lu, lv, terms)
+    uv = np.stack(basis.light_coords(lu, lv, LIGHT_BASIS), -1)
+    scratch = scratch or Scratch()
+    planes = [scratch.empty((height, width), np.float32) for _ in CHANNELS]
+    floats = (capture.images if capture.images is not None else capture.pattern_max).dtype.kind == "f"
+
+    def fit_band(band):
+        r0, r1 = band
+        t = capture.tile(r0, r1, "display")
+        n = t.full.shape[0]
+        # a saturated sample's display value is what a photo at that light shows: it is fitted
+        # (left out, the smooth term can sink far below a clipped highlight); only samples that
+        # hold no number (non-finite in a float photo) are not
+        usable = t.valid if floats else np.ones_like(t.valid)
+        out, sse = fit_tile(t.full.reshape(n, -1, 3), usable.reshape(n, -1), h, uv)
+        for i, plane in enumerate(planes):
+            plane[r0:r1] = out[:, i].reshape(r1 - r0, width)
+            release(plane, r0, r1)
+        return sse, n * out.shape[0] * 3
+
+    rmse = fit_bands(capture.bands(options.rows), fit_band, "fitting CBM", options.progress)
+    return CBMFit(dict(zip(CHANNELS, planes)), CBMSettings(variant="hsh-lobe", light_basis=LIGHT_BASIS), rmse)
