@@ -64,8 +64,8 @@ def render_benchmark(
     frames: int = FRAMES,
     with_numpy: bool = True,
 ) -> str:
-    """The benchmark table as text: one line per (size, lights); PTM, CBM, HSH and RBF on the GPU,
-    PTM and CBM in numpy."""
+    """The benchmark table as text: one line per (size, lights); PTM, CBM (the default variant and
+    the thesis's), HSH and RBF on the GPU, PTM and CBM in numpy."""
     with glcontext.standalone() as ctx:
         return _benchmark(ctx, sizes, light_counts, frames, with_numpy)
 
@@ -77,18 +77,24 @@ def _benchmark(
     lines = [
         f"render benchmark on {describe(ctx)}",
         f"  CPU: {machine()}; median of {frames} frames, glFinish after each; plane, texel = pixel, 8-bit out",
-        f"{'size':>6} {'lights':>6} {'PTM ms':>8} {'CBM ms':>8} {'HSH ms':>8} {'RBF ms':>8} {'CBM/PTM':>8} "
-        f"{'CBM fps':>8} {'numpy PTM ms':>13} {'numpy CBM ms':>13}  renderer",
+        f"{'size':>6} {'lights':>6} {'PTM ms':>8} {'CBM ms':>8} {'thesis ms':>9} {'HSH ms':>8} {'RBF ms':>8} "
+        f"{'CBM/PTM':>8} {'CBM fps':>8} {'numpy PTM ms':>13} {'numpy CBM ms':>13}  renderer",
     ]
     views = {m: View(mode=Mode(m)) for m in ("ptm", "cbm", "hsh", "rbf")}
     with Renderer(ctx) as renderer:
         for size in sizes:
-            model = synthetic_model(size, extra=("hsh", "rbf"))
-            renderer.set_model(model)
+            thesis = synthetic_model(size, extra=("hsh", "rbf"))  # the thesis's CBM
+            model = synthetic_model(size, extra=("hsh", "rbf", "lobe"))  # the default CBM (hsh-lobe)
             mesh = plane(size, size)
             renderer.set_mesh(mesh)
             camera = PlaneCamera(*mesh.extent())
             rings = {n: orbit_lights(DEFAULT_LIGHT, n, 0.3) for n in light_counts}
+            renderer.set_model(thesis)
+            old = {
+                n: _frame_ms(renderer, rings[n], {"cbm": views["cbm"]}, camera, (size, size), frames)
+                for n in light_counts
+            }
+            renderer.set_model(model)
             gpu = {n: _frame_ms(renderer, rings[n], views, camera, (size, size), frames) for n in light_counts}
             for n in light_counts:  # numpy after the GPU frames of this size, so as not to disturb them
                 cpu = " ".join(
@@ -96,7 +102,7 @@ def _benchmark(
                 )
                 g = gpu[n]
                 lines.append(
-                    f"{size:>6} {n:>6} {g['ptm']:8.1f} {g['cbm']:8.1f} {g['hsh']:8.1f} {g['rbf']:8.1f} "
-                    f"{g['cbm'] / g['ptm']:8.2f} {1000.0 / g['cbm']:8.1f} {cpu}  {tag}"
+                    f"{size:>6} {n:>6} {g['ptm']:8.1f} {g['cbm']:8.1f} {old[n]['cbm']:9.1f} {g['hsh']:8.1f} "
+                    f"{g['rbf']:8.1f} {g['cbm'] / g['ptm']:8.2f} {1000.0 / g['cbm']:8.1f} {cpu}  {tag}"
                 )
     return "\n".join(lines)

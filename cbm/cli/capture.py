@@ -349,15 +349,23 @@ def run_demo(a: argparse.Namespace) -> int:
         print(f"== {surface}: simulating {a.size}x{a.size}, 30 lights + 6 held out")
         manifest = simulate(a.out / "captures" / surface, SimOptions(surface=surface, size=a.size))
         cap = load_capture(manifest)
-        model, _ = fit_capture(cap, FitOptions(cbm=CBMOptions(global_alternatives=True)))
-        write_model(a.out / f"{surface}.exr", model)
         held = load_capture(manifest.parent / "heldout" / "heldout.lp")
-        result = evaluate_heldout(model, held, keep_renders=True, truth_dir=manifest.parent / "heldout" / "truth")
+        truth = manifest.parent / "heldout" / "truth"
+        model, _ = fit_capture(cap)
+        write_model(a.out / f"{surface}.exr", model)
+        result = evaluate_heldout(model, held, keep_renders=True, truth_dir=truth)
         rows = write_comparisons(a.out / surface, model, result)
         write_png(a.out / f"{surface}_heldout.png", stack_rows(rows[:3]))
-        table = format_table(result, f"{surface}: held-out error, 8-bit units")
-        print(table)
-        tables.append(table)
+        tables.append(format_table(result, f"{surface}: held-out error, 8-bit units"))
+        print(tables[-1])
+        # the thesis's CBM (chapter 3), with its shadow mask and its three global models against the truth
+        thesis, _ = fit_capture(
+            cap, FitOptions(models=("cbm",), cbm=CBMOptions(variant="thesis", global_alternatives=True))
+        )
+        write_model(a.out / f"{surface}_thesis.exr", thesis)
+        result = evaluate_heldout(thesis, held, truth_dir=truth)
+        tables.append(format_table(result, f"{surface}, the thesis's CBM (--cbm-variant thesis): held-out error"))
+        print(tables[-1])
     tables.append(spheres_demo(a.out))
     if not a.no_icon:
         print(f"== icon: the real capture {icon_capture()}, 8 of its 72 lights held out")
@@ -367,13 +375,16 @@ def run_demo(a: argparse.Namespace) -> int:
         result = evaluate_heldout(model, load_capture(held_lp), keep_renders=True)
         rows = write_comparisons(a.out / "icon", model, result)
         write_png(a.out / "icon_heldout.png", stack_rows(rows[:3]))
-        table = format_table(result, "icon (real capture): held-out error, 8-bit units")
-        print(table)
-        tables.append(table)
+        tables.append(format_table(result, "icon (real capture): held-out error, 8-bit units"))
+        print(tables[-1])
+        thesis, _ = fit_capture(load_capture(train_lp), FitOptions(models=("cbm",), cbm=CBMOptions(variant="thesis")))
+        result = evaluate_heldout(thesis, load_capture(held_lp))
+        tables.append(format_table(result, "icon, the thesis's CBM (--cbm-variant thesis): held-out error"))
+        print(tables[-1])
     write_text(a.out / "errors.txt", "\n\n".join(tables) + "\n")
     print(
         f"\nimages: {a.out}/<name>_heldout.png (photo | models), per light in {a.out}/<name>/; "
-        f"table: {a.out}/errors.txt; models: {a.out}/<name>.exr"
+        f"table: {a.out}/errors.txt; models: {a.out}/<name>.exr (the thesis's CBM: <surface>_thesis.exr)"
     )
     return 0
 

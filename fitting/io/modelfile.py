@@ -331,8 +331,12 @@ class Model:
 
     @property
     def cbm_variant(self) -> str | None:
-        """The CBM variant whose channels this model holds ("hsh-lobe", "thesis"), None for no CBM."""
-        return next((v for v, names in CBM_VARIANT_CHANNELS.items() if all(n in self.channels for n in names)), None)
+        """The CBM variant this model holds ("hsh-lobe", "thesis"), None for no CBM: the one its
+        metadata names (none: the thesis's) when its channels are all there, else the one whose are."""
+        held = [v for v, names in CBM_VARIANT_CHANNELS.items() if all(n in self.channels for n in names)]
+        settings = self.meta.get("cbm")
+        named = settings.get("variant", "thesis") if isinstance(settings, dict) else "thesis"
+        return named if named in held else next(iter(held), None)
 
     @property
     def rbf_planes(self) -> int:

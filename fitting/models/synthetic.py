@@ -19,7 +19,8 @@ def synthetic_model(height: int, width: int | None = None, seed: int = 0, extra:
     Deterministic for a given size and seed: the render benchmark's input (``cbm bench --render``),
     and a model whose every term is known for the renderer's tests.  ``extra`` may ask for "hsh"
     (9 terms per colour) and "rbf" (18 components) of the unshadowed Lambertian shading
-    ``tint * rho * max(n . l, 0)`` at :data:`SAMPLE_LIGHTS` lights.
+    ``tint * rho * max(n . l, 0)`` at :data:`SAMPLE_LIGHTS` lights, and "lobe": the default CBM
+    variant (hsh-lobe) in place of the thesis's.
     """
     width = width or height
     rng = np.random.default_rng(seed)
@@ -54,6 +55,34 @@ def synthetic_model(height: int, width: int | None = None, seed: int = 0, extra:
     return model
 
 
+def _as_lobe_cbm(model: Model, rho: np.ndarray, normal: np.ndarray, dirs: np.ndarray, step: int) -> None:
+    """Replace ``model``'s CBM by the default variant's (hsh-lobe) of the same surface: the
+    luminance HSH (16 terms) of ``rho * max(n . l, 0)`` at the sample lights ``dirs``, the thesis
+    CBM's lobe, colours and global term's colour kept."""
+    from cbm.fitting.io.modelfile import CBM_CHANNELS, CBM_LOBE_TERMS
+    from cbm.fitting.models import basis
+
+    c = model.channels
+    h, w = model.shape
+    pinv = np.linalg.pinv(basis.hsh(dirs[:, 0], dirs[:, 1], CBM_LOBE_TERMS)).astype(np.float32)  # (16, N)
+    coeffs = np.empty((h, w, CBM_LOBE_TERMS), np.float32)
+    for r0 in range(0, h, step):
+        r1 = min(h, r0 + step)
+        shade = np.maximum(np.einsum("hwc,nc->nhw", normal[r0:r1], dirs), 0.0) * rho[r0:r1]
+        coeffs[r0:r1] = (pinv @ shade.reshape(len(dirs), -1)).T.reshape(r1 - r0, w, CBM_LOBE_TERMS)
+    lobe = {f"cbm.direct.c{i}": coeffs[..., i] for i in range(CBM_LOBE_TERMS)}
+    lobe.update({f"cbm.spec.{k}": c[f"cbm.spec.{k}"] for k in ("mu_x", "mu_y", "delta", "R", "G", "B")})
+    lobe["cbm.spec.eta"] = np.ones((h, w), np.float32)
+    for k in "RGB":
+        lobe[f"cbm.spec.{k}"] = c["cbm.spec.eta"] * c[f"cbm.spec.{k}"]
+        lobe[f"cbm.global.{k}"] = np.exp(c["cbm.global.k"]) * c[f"cbm.global.{k}"]
+        lobe[f"cbm.direct.{k}"] = c[f"cbm.direct.{k}"]
+    for name in CBM_CHANNELS:
+        del c[name]
+    c.update({k: np.ascontiguousarray(v, np.float32) for k, v in lobe.items()})
+    model.meta["cbm"] = {"variant": "hsh-lobe", "light_basis": "stereographic", "space": "display"}
+
+
 def _add_fitted(model: Model, albedo: np.ndarray, normal: np.ndarray, extra: tuple[str, ...]) -> None:
     """Fit the HSH and/or RBF of ``albedo * max(n . l, 0)`` at the sample lights, row band by band."""
     from cbm.fitting.io.modelfile import hsh_channels
@@ -78,6 +107,8 @@ def _add_fitted(model: Model, albedo: np.ndarray, normal: np.ndarray, extra: tup
             r1 = min(h, r0 + step)
             coeffs[r0:r1] = (pinv @ samples(r0, r1)).T.reshape(r1 - r0, w, 3, 9)
         model.channels.update({n: coeffs[..., i // 9, i % 9] for i, n in enumerate(hsh_channels(9))})
+    if "lobe" in extra:
+        _as_lobe_cbm(model, np.linalg.norm(albedo, axis=-1) / np.sqrt(3.0), normal, dirs, step)
     if "rbf" in extra:
         sub = samples(0, min(h, step)).reshape(SAMPLE_LIGHTS, -1, 3).transpose(1, 0, 2).reshape(-1, 3 * SAMPLE_LIGHTS)
         mean, comps = pca(sub, 18)
