@@ -494,36 +494,36 @@ def classifier(lit, same, ei, ej, steps, transition, merged, pinv_interp):
 
 
 @jit
-def fit_lobe(lum, resid, rgb, coef0, h, qinv, u, v, widths, ridge):
+def fit_lobe(resid, rgb, coef0, h, rinv, widths, lobes_at, qt, den, ridge):
     """The ``hsh-lobe`` variant's lobe and colours (:func:`cbm.fitting.models.cbm.lobe.fit_tile`),
     for pixels whose samples are all usable.
 
-    lum, resid : (N, P) float32, the luminance and the residual of its smooth fit coef0 (P, M);
-    rgb : (3, N, P) float32;  h : (N, M) the smooth design, qinv = (h^T h)^-1;  u, v : (N,) the
-    lights' lobe coordinates;  widths : the candidate widths, each twice the one before.  Per pixel
-    the lobe sits at the light of the largest residual; for each width its least-squares height k
-    (ridge ``ridge``) with the smooth term refitted, and the training error it removes,
-    k * (g . resid), in closed form: g projected off span(h) has |g|^2 - (h^T g) . qinv (h^T g).
-    Returns the smooth coefficients (P, M), the lobes (P, 3) = (mu_x, mu_y, delta), the colours
-    (P, 9) = direct RGB, global RGB, specular RGB (least squares of rgb on [smooth, 1, g]) and the
-    sum of squared residuals of max(0, fit) over the pixels' samples."""
-    n, p = lum.shape
+    resid : (N, P) float32, the residual of the luminance's smooth fit coef0 (P, M); rgb : (3, N, P)
+    float32;  h : (N, M) the smooth design, h = q r with q orthonormal and rinv = r^-1;  widths :
+    the candidate widths.  A pixel's lobe sits at the training light l of its largest residual, so
+    everything about it but its residuals is a table over (width, l) (:func:`.lobe.lobe_tables`):
+    lobes_at (widths, N, N) its value at each training light, qt (widths, M, N) q^T of it, and den
+    (widths, N) |g projected off span(h)|^2 = |g|^2 - |q^T g|^2.  For each width the lobe's
+    least-squares height k = (g . resid) / (den + ridge), the smooth term refitted with it
+    (coefficients -k rinv q^T g), and the training error it removes, k (g . resid): the width that
+    removes most is kept.  Returns the smooth coefficients (P, M), the lobes' centre index (P,) and
+    width (P,), the colours (P, 9) = direct RGB, global RGB, specular RGB (least squares of rgb on
+    [smooth, 1, g]) and the sum of squared residuals of max(0, fit) over the pixels' samples."""
+    n, p = resid.shape
     m = h.shape[1]
     nw = widths.shape[0]
     coef = np.empty((p, m), np.float32)
-    lobes = np.empty((p, 3), np.float32)
+    centre = np.empty(p, np.int64)
+    width = np.empty(p, np.float32)
     colours = np.empty((p, 9), np.float32)
-    g = np.empty((n, BLOCK))  # the lobes at the lights; at the end the smooth term
-    g2 = np.empty((n, BLOCK))  # the chosen lobe at the lights
-    hg = np.empty((m, BLOCK))
-    t = np.empty((m, BLOCK))
+    s = np.empty((n, BLOCK))  # the smooth term at the lights
+    g = np.empty((n, BLOCK))  # the chosen lobe at the lights
     cb = np.empty((m, BLOCK))
     acc = np.empty((15, BLOCK))
-    mx = np.empty(BLOCK)
-    my = np.empty(BLOCK)
+    top = np.empty(BLOCK, np.int64)
+    bi = np.empty(BLOCK, np.int64)
     best = np.empty(BLOCK)
-    bw = np.empty(BLOCK)
-    gg = np.empty(BLOCK)
+    bk = np.empty(BLOCK)
     gr = np.empty(BLOCK)
     sse = 0.0
     for j0 in range(0, p, BLOCK):
@@ -531,81 +531,53 @@ def fit_lobe(lum, resid, rgb, coef0, h, qinv, u, v, widths, ridge):
         b = j1 - j0
         for j in range(b):
             gr[j] = resid[0, j0 + j]
-            mx[j], my[j] = u[0], v[0]
+            top[j] = 0
         for k in range(1, n):  # the centre: the training light of the largest residual
             for j in range(b):
                 if resid[k, j0 + j] > gr[j]:
                     gr[j] = resid[k, j0 + j]
-                    mx[j], my[j] = u[k], v[k]
+                    top[j] = k
         for j in range(b):
             best[j] = -np.inf
-            bw[j] = widths[0]
-        for i in range(m):
-            for j in range(b):
-                cb[i, j] = coef0[j0 + j, i]
-        for k in range(n):  # the widest lobe; each narrower one is its square
-            for j in range(b):
-                du, dv = u[k] - mx[j], v[k] - my[j]
-                g[k, j] = np.exp(-(du * du + dv * dv) / widths[nw - 1])
-        for w in range(nw - 1, -1, -1):
-            if w < nw - 1:
+            bk[j] = 0.0
+            bi[j] = 0
+            for w in range(nw):
+                l = top[j]
+                dot = 0.0
                 for k in range(n):
-                    for j in range(b):
-                        g[k, j] *= g[k, j]
-            hg[:, :b] = 0.0
-            t[:, :b] = 0.0
-            gg[:b] = 0.0
-            gr[:b] = 0.0
-            for k in range(n):
-                for j in range(b):
-                    gv = g[k, j]
-                    gg[j] += gv * gv
-                    gr[j] += gv * resid[k, j0 + j]
-                for i in range(m):
-                    hki = h[k, i]
-                    for j in range(b):
-                        hg[i, j] += hki * g[k, j]
-            for i in range(m):  # t = qinv hg: the smooth coefficients' change per unit of lobe
-                for l in range(m):
-                    q = qinv[i, l]
-                    for j in range(b):
-                        t[i, j] += q * hg[l, j]
-            for i in range(m):  # |g projected off span(h)|^2 = |g|^2 - hg . t
-                for j in range(b):
-                    gg[j] -= hg[i, j] * t[i, j]
+                    dot += lobes_at[w, k, l] * resid[k, j0 + j]
+                kj = dot / (max(den[w, l], 0.0) + ridge)
+                if kj * dot > best[j]:
+                    best[j] = kj * dot
+                    bk[j] = kj
+                    bi[j] = w
+        for i in range(m):  # coef = coef0 - k rinv q^T g
             for j in range(b):
-                kj = gr[j] / (max(gg[j], 0.0) + ridge)
-                gain = kj * gr[j]
-                if gain > best[j]:
-                    best[j] = gain
-                    bw[j] = widths[w]
-                    gr[j] = kj  # the height, where this width is the best so far; else 0
-                else:
-                    gr[j] = 0.0
-            for i in range(m):
-                for j in range(b):
-                    if bw[j] == widths[w]:  # this width is the best so far
-                        cb[i, j] = coef0[j0 + j, i] - gr[j] * t[i, j]
+                t = 0.0
+                for l in range(i, m):
+                    t += rinv[i, l] * qt[bi[j], l, top[j]]
+                cb[i, j] = coef0[j0 + j, i] - bk[j] * t
         # colours: rgb on [s, 1, g] with s = h . coef, g the chosen lobe
         acc[:, :b] = 0.0
         for k in range(n):
             for j in range(b):
-                s = 0.0
-                for i in range(m):
-                    s += h[k, i] * cb[i, j]
-                du, dv = u[k] - mx[j], v[k] - my[j]
-                gv = np.exp(-(du * du + dv * dv) / bw[j])
-                g[k, j] = s
-                g2[k, j] = gv
-                acc[0, j] += s * s
-                acc[1, j] += s
-                acc[2, j] += s * gv
+                s[k, j] = 0.0
+                g[k, j] = lobes_at[bi[j], k, top[j]]
+            for i in range(m):
+                hki = h[k, i]
+                for j in range(b):
+                    s[k, j] += hki * cb[i, j]
+            for j in range(b):
+                sv, gv = s[k, j], g[k, j]
+                acc[0, j] += sv * sv
+                acc[1, j] += sv
+                acc[2, j] += sv * gv
                 acc[3, j] += 1.0
                 acc[4, j] += gv
                 acc[5, j] += gv * gv
                 for c in range(3):
-                    y = rgb[c, k, j0 + j]
-                    acc[6 + 3 * c, j] += s * y
+                    y = np.float64(rgb[c, k, j0 + j])
+                    acc[6 + 3 * c, j] += sv * y
                     acc[7 + 3 * c, j] += y
                     acc[8 + 3 * c, j] += gv * y
         for j in range(b):
@@ -624,11 +596,12 @@ def fit_lobe(lum, resid, rgb, coef0, h, qinv, u, v, widths, ridge):
                 colours[j0 + j, c], colours[j0 + j, 3 + c], colours[j0 + j, 6 + c] = x0, x1, x2
             for i in range(m):
                 coef[j0 + j, i] = cb[i, j]
-            lobes[j0 + j, 0], lobes[j0 + j, 1], lobes[j0 + j, 2] = mx[j], my[j], bw[j]
+            centre[j0 + j] = top[j]
+            width[j0 + j] = widths[bi[j]]
         for k in range(n):
             for j in range(b):
                 for c in range(3):
-                    f = colours[j0 + j, c] * g[k, j] + colours[j0 + j, 3 + c] + colours[j0 + j, 6 + c] * g2[k, j]
-                    e = max(f, 0.0) - rgb[c, k, j0 + j]
+                    f = colours[j0 + j, c] * s[k, j] + colours[j0 + j, 3 + c] + colours[j0 + j, 6 + c] * g[k, j]
+                    e = max(f, np.float32(0.0)) - rgb[c, k, j0 + j]
                     sse += e * e
-    return coef, lobes, colours, sse
+    return coef, centre, width, colours, sse

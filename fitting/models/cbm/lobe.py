@@ -77,6 +77,19 @@ def fill_unusable(d: np.ndarray, usable: np.ndarray, h: np.ndarray) -> np.ndarra
     return d
 
 
+def lobe_tables(h: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What a lobe centred at a training light is, for each of :data:`WIDTHS` and each centre l (the
+    fit's lobes sit at training lights): its value at training light k, exp(-|uv_k - uv_l|^2 /
+    delta) (widths, N, N); q^T of it (widths, M, N) with h = q r, q orthonormal; its squared norm
+    off the span of h (widths, N); and r^-1 (M, M)."""
+    q, r = np.linalg.qr(h)
+    d2 = ((uv[:, None, :] - uv[None, :, :]) ** 2).sum(-1)
+    at = np.stack([np.exp(-d2 / w) for w in WIDTHS])  # (W, N, N): [w, k, l]
+    qt = np.einsum("ki,wkl->wil", q, at)
+    den = (at * at).sum(1) - (qt * qt).sum(1)
+    return at, qt, den, np.linalg.inv(r)
+
+
 def fit_tile(d: np.ndarray, usable: np.ndarray, h: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, float]:
     """Fit one tile: display values d (N, P, 3) float32, ``usable`` (N, P) bool, the HSH design
     h (N, 16) and the lights' stereographic coordinates uv (N, 2).  Returns the (P, 29) channels
@@ -85,19 +98,20 @@ def fit_tile(d: np.ndarray, usable: np.ndarray, h: np.ndarray, uv: np.ndarray) -
     lum = colour.grey(d)
     c0 = (np.linalg.pinv(h).astype(np.float32) @ lum).T  # (P, M): the smooth term alone
     resid = lum - h.astype(np.float32) @ c0.T
-    rgb = np.ascontiguousarray(np.moveaxis(d, 2, 0))
-    coef, lobes, colours, sse = kernels.fit_lobe(
-        lum,
+    at, qt, den, rinv = lobe_tables(h, uv)
+    coef, centre, width, colours, sse = kernels.fit_lobe(
         resid,
-        rgb,
+        np.ascontiguousarray(np.moveaxis(d, 2, 0)),
         np.ascontiguousarray(c0),
         h,
-        np.linalg.inv(h.T @ h),
-        uv[:, 0].copy(),
-        uv[:, 1].copy(),
+        rinv,
         np.asarray(WIDTHS),
+        at,
+        qt,
+        den,
         RIDGE,
     )
+    lobes = np.concatenate([uv[centre], width[:, None]], axis=1).astype(np.float32)
     p = d.shape[1]
     unused = np.zeros((p, DIRECT_TERMS - h.shape[1]), np.float32)  # terms past the fitted order
     return np.concatenate([coef, unused, np.ones((p, 1), np.float32), lobes, colours], axis=1), float(sse)
