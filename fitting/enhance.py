@@ -197,7 +197,7 @@ def render_enhanced(
         raise ValueError("unsharp masking sharpens a render: use unsharp_value on render(...)")
     if which == "cbm":
         p = cbm_planes(model)
-        n = cbm_normals(p["direct"])
+        n = cbm_normals(p["direct"], model.color_space)
         albedo = cbm_albedo(p, CBMSettings.from_meta(model.meta), n, model.color_space)
         return _specular_sum(n, albedo, lights, params)
     coeffs, chroma = ptm_planes(model)

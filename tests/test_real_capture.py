@@ -35,3 +35,5 @@ def test_real_capture_fits_and_relights(real_fit, tmp_path, real_capture):
     ).rmse
     for m in ("ptm", "cbm"):
         assert result.overall[m].rmse < baseline, (m, result.overall[m].rmse, baseline)
+    # the default CBM follows the varnish's gloss where PTM's biquadratic cannot (issue 14's target)
+    assert result.overall["cbm"].rmse <= 0.75 * result.overall["ptm"].rmse

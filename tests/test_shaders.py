@@ -10,13 +10,14 @@ import pytest
 
 from cbm.fitting import colour
 from cbm.fitting.io.modelfile import TEXTURES
-from cbm.fitting.models.basis import LIGHT_BASES, hsh_lambert
+from cbm.fitting.models.basis import LIGHT_BASES
 from cbm.fitting.models.ptm import ptm_normals
 from cbm.fitting.models.reference import (
     cbm_normals,
     direct_hsh_value,
     direct_value,
     global_value,
+    hsh_normals,
     normals_rgb,
     ptm_value,
     shadow_mask_value,
@@ -268,7 +269,7 @@ def twin(gl_ctx):
         program = renderer.build("twin.frag", {f"TWIN_{name.upper()}": None, **(defines or {})}, loader)
         try:
             uniforms = {"u_softness": softness} if name == "shadow_mask_value" else {}
-            if name in ("shadow_mask_value", "specular_value", "global_value"):
+            if name in ("shadow_mask_value", "specular_value", "global_value", "hsh_normals"):
                 uniforms["u_stereographic"] = stereographic
             renderer.run(program, camera, (w, h), Output.FLOAT, textures=textures, uniforms=uniforms)
             return renderer.read()
@@ -315,14 +316,24 @@ def test_hsh_weights_twin(twin, inputs, group):
 
 
 @pytest.mark.parametrize("group", range(4))
-def test_direct_hsh_value_and_hsh_lambert_twins(twin, inputs, group):
+def test_direct_hsh_value_twin(twin, inputs, group):
     c0, _, d = inputs
     coeffs = np.zeros(d.shape[:2] + (16,), np.float32)
     coeffs[..., 4 * group : 4 * group + 4] = c0
     out = twin("direct_hsh_value", c0, light=d, defines={"HSH_GROUP": group})
     _close(out[..., 0], direct_hsh_value(coeffs, d[..., 0].astype(np.float64), d[..., 1].astype(np.float64)), atol=5e-5)
-    out = twin("hsh_lambert", c0, defines={"HSH_GROUP": group})
-    _close(out[..., :3], hsh_lambert(coeffs))
+
+
+@pytest.mark.parametrize("srgb", [True, False])
+def test_hsh_normals_twin(twin, inputs, srgb):
+    c0, _, _ = inputs
+    coeffs = np.zeros(c0.shape[:2] + (16,), np.float32)
+    coeffs[..., 0] = np.abs(c0[..., 0]) + 1.0  # a lit surface, tilted by the first-order terms
+    coeffs[..., 1:4] = 0.3 * c0[..., 1:4]
+    out = twin("hsh_normals", coeffs[..., :4], defines={"HSH_GROUP": 0}, stereographic=srgb)
+    want = hsh_normals(coeffs, "srgb" if srgb else "linear")
+    assert want[..., 2].min() < 0.9  # some normals tilt
+    _close(out[..., :3], want, atol=1e-4)
 
 
 @pytest.mark.parametrize("light_basis", LIGHT_BASES)

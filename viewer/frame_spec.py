@@ -260,15 +260,22 @@ def constant_defines() -> dict[str, object]:
         **shader_defines(),
         "MAX_EXPONENT": float(MAX_EXPONENT),
         "MAX_BLUR_RADIUS": MAX_BLUR_RADIUS,
-        "HSH_LAMBERT": hsh_lambert_glsl(),
+        **normal_lights_glsl(),
     }
 
 
-def hsh_lambert_glsl() -> str:
-    """:data:`cbm.fitting.models.basis.HSH_LAMBERT` as GLSL: its three rows as mat4s (column k =
-    terms 4k..4k+3)."""
-    rows = (f"mat4({', '.join(repr(float(v)) for v in row)})" for row in basis.HSH_LAMBERT)
-    return f"mat4[3]({', '.join(rows)})"
+def normal_lights_glsl() -> dict[str, str | int]:
+    """:data:`cbm.fitting.models.basis.NORMAL_LIGHTS` and the columns of ``NORMAL_PINV`` as GLSL
+    vec3 arrays, with their count (the hsh-lobe CBM's normals)."""
+
+    def array(rows) -> str:
+        return f"vec3[{len(rows)}](" + ", ".join(f"vec3({', '.join(repr(float(v)) for v in r)})" for r in rows) + ")"
+
+    return {
+        "NORMAL_LIGHT_COUNT": len(basis.NORMAL_LIGHTS),
+        "NORMAL_LIGHTS": array(basis.NORMAL_LIGHTS),
+        "NORMAL_PINV": array(basis.NORMAL_PINV.T),
+    }
 
 
 # --------------------------------------------------------------------------------------------------

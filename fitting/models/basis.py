@@ -134,23 +134,20 @@ def hsh(lu, lv, terms: int = 16) -> np.ndarray:
     return np.stack(h[:terms], axis=-1)
 
 
-def _hsh_lambert() -> np.ndarray:
-    """(3, 16): the Lambertian reading of an HSH, c -> (alpha, beta, gamma), the least-squares fit of
-    alpha lu + beta lv + gamma lz to sum_i c_i h_i over the hemisphere (uniform in solid angle, a
-    2-degree grid).  Only the cos(phi), sin(phi) and phi-free terms reach it."""
-    theta, phi = np.meshgrid(np.radians(np.arange(1.0, 90.0, 2.0)), np.radians(np.arange(1.0, 360.0, 2.0)))
-    lu, lv, lz = (a.ravel() for a in (np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)))
-    w = np.sqrt(np.sin(theta).ravel())[:, None]  # solid angle sin(theta) dtheta dphi, as a weight
-    lam = np.stack([lu, lv, lz], -1)
-    m = np.linalg.lstsq(lam * w, hsh(lu, lv, 16) * w, rcond=None)[0]  # (3, 16)
-    m[np.abs(m) < 1e-9] = 0.0  # exact zeros where symmetry makes them so
-    return m
+def _normal_lights() -> np.ndarray:
+    """(25, 3): the lights the hsh-lobe CBM's normals are read at (:func:`cbm.fitting.models.reference.hsh_normals`):
+    straight overhead, 8 at 60 degrees of elevation and 16 at 30, evenly round."""
+    rings = [(90.0, 1), (60.0, 8), (30.0, 16)]
+    out = []
+    for elevation, count in rings:
+        e = np.radians(elevation)
+        for k in range(count):
+            a = 2 * np.pi * (k + 0.5) / count
+            out.append((np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)))
+    return np.array(out)
 
 
-#: :func:`_hsh_lambert`, computed once (the shaders get the same numbers as HSH_LAMBERT)
-HSH_LAMBERT = _hsh_lambert()
-
-
-def hsh_lambert(coeffs: np.ndarray) -> np.ndarray:
-    """The Lambertian reading (alpha, beta, gamma) of 16 HSH coefficients: (..., 16) -> (..., 3)."""
-    return np.asarray(coeffs) @ HSH_LAMBERT.T.astype(np.float32)
+#: :func:`_normal_lights` and the pseudo-inverse (3, 25) of their directions: the least-squares
+#: Lambertian fit of values at them (the shaders get the same numbers, viewer/frame_spec.py)
+NORMAL_LIGHTS = _normal_lights()
+NORMAL_PINV = np.linalg.pinv(NORMAL_LIGHTS)

@@ -31,7 +31,7 @@ def normal_map(model: Model, source: str = "ptm") -> np.ndarray:
     if source == "ptm":
         return ptm_normals(ptm_luminance(ptm_planes(model)[0]))
     if source == "cbm":
-        return cbm_normals(cbm_planes(model)["direct"])
+        return cbm_normals(cbm_planes(model)["direct"], model.color_space)
     raise ValueError(f"unknown normal source {source!r}; choose from {', '.join(NORMAL_SOURCES)}")
 
 

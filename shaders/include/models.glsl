@@ -5,6 +5,8 @@
 // GLOBAL_PARABOLOID select direct_value and global_value; MAX_EXPONENT is injected from
 // cbm.fitting.models.settings.MAX_EXPONENT.
 
+#include "colour.glsl"
+
 // a0 lu^2 + a1 lv^2 + a2 lu lv + a3 lu + a4 lv + a5 (cbm.fitting.models.basis.biquadratic_value)
 float biquadratic_value(vec4 a, vec2 b, float lu, float lv) {
     return a.x * lu * lu + a.y * lv * lv + a.z * lu * lv + a.w * lu + b.x * lv + b.y;
@@ -115,14 +117,16 @@ float direct_hsh_value(vec4 c[4], vec3 l) {
     return dot(c[0], h[0]) + dot(c[1], h[1]) + dot(c[2], h[2]) + dot(c[3], h[3]);
 }
 
-// The Lambertian reading (alpha, beta, gamma) of 16 HSH terms (cbm.fitting.models.basis.hsh_lambert):
-// HSH_LAMBERT, injected from basis.HSH_LAMBERT, holds its three rows as mat4s whose columns are
-// terms 4k..4k+3.
-vec3 hsh_lambert(vec4 c[4]) {
-    const mat4 rows[3] = HSH_LAMBERT;
+// Normals of the hsh-lobe direct term by photometric stereo on it (hsh_normals): its luminance at
+// the NORMAL_LIGHT_COUNT lights NORMAL_LIGHTS, clamped at 0 and decoded (srgb), fitted by rho n . l
+// through the pseudo-inverse's columns NORMAL_PINV (both injected from cbm.fitting.models.basis).
+vec3 hsh_normals(vec4 c[4], bool srgb) {
+    const vec3 lights[NORMAL_LIGHT_COUNT] = NORMAL_LIGHTS;
+    const vec3 pinv[NORMAL_LIGHT_COUNT] = NORMAL_PINV;
     vec3 n = vec3(0.0);
-    for (int k = 0; k < 4; ++k) {
-        n += vec3(dot(c[k], rows[0][k]), dot(c[k], rows[1][k]), dot(c[k], rows[2][k]));
+    for (int k = 0; k < NORMAL_LIGHT_COUNT; ++k) {
+        vec3 v = vec3(max(direct_hsh_value(c, lights[k]), 0.0));
+        n += pinv[k] * decode_display(v, srgb).x;
     }
-    return n;
+    return cbm_normals(n);
 }

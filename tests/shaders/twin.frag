@@ -43,13 +43,13 @@ void main() {
     vec4 h[4];
     hsh_weights(l, h);
     r = h[HSH_GROUP];
-#elif defined(TWIN_DIRECT_HSH_VALUE) || defined(TWIN_HSH_LAMBERT)
+#elif defined(TWIN_DIRECT_HSH_VALUE) || defined(TWIN_HSH_NORMALS)
     vec4 c[4] = vec4[4](vec4(0.0), vec4(0.0), vec4(0.0), vec4(0.0));
     c[HSH_GROUP] = a;  // terms 4 HSH_GROUP .. + 3; both functions are linear in the terms
 #if defined(TWIN_DIRECT_HSH_VALUE)
     r.x = direct_hsh_value(c, l);
 #else
-    r.xyz = hsh_lambert(c);
+    r.xyz = hsh_normals(c, u_stereographic);  // (the flag is the sRGB decoding here)
 #endif
 #elif defined(TWIN_HEAT_VALUE)
     r.xyz = heat_value(a.x);
