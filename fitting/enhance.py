@@ -28,8 +28,8 @@ from cbm.fitting.errors import CbmError
 from cbm.fitting.io.modelfile import Model
 from cbm.fitting.lights import Light
 from cbm.fitting.models.reference import (
-    cbm_normals,
     cbm_planes,
+    cbm_surface_normals,
     direct_hsh_value,
     direct_value,
     global_value,
@@ -197,7 +197,7 @@ def render_enhanced(
         raise ValueError("unsharp masking sharpens a render: use unsharp_value on render(...)")
     if which == "cbm":
         p = cbm_planes(model)
-        n = cbm_normals(p["direct"], model.color_space)
+        n = cbm_surface_normals(p, model.color_space)
         albedo = cbm_albedo(p, CBMSettings.from_meta(model.meta), n, model.color_space)
         return _specular_sum(n, albedo, lights, params)
     coeffs, chroma = ptm_planes(model)

@@ -330,8 +330,11 @@ def test_hsh_normals_twin(twin, inputs, srgb):
     coeffs = np.zeros(c0.shape[:2] + (16,), np.float32)
     coeffs[..., 0] = np.abs(c0[..., 0]) + 1.0  # a lit surface, tilted by the first-order terms
     coeffs[..., 1:4] = 0.3 * c0[..., 1:4]
-    out = twin("hsh_normals", coeffs[..., :4], defines={"HSH_GROUP": 0}, stereographic=srgb)
-    want = hsh_normals(coeffs, "srgb" if srgb else "linear")
+    rng = np.random.default_rng(3)
+    direct_rgb = rng.uniform(0.3, 1.2, c0.shape[:2] + (3,)).astype(np.float32)
+    global_rgb = rng.uniform(-0.1, 0.3, c0.shape[:2] + (3,)).astype(np.float32)
+    out = twin("hsh_normals", coeffs[..., :4], global_rgb, direct_rgb, defines={"HSH_GROUP": 0}, stereographic=srgb)
+    want = hsh_normals(coeffs, direct_rgb, global_rgb, "srgb" if srgb else "linear")
     assert want[..., 2].min() < 0.9  # some normals tilt
     _close(out[..., :3], want, atol=1e-4)
 

@@ -23,15 +23,15 @@ def normal_map(model: Model, source: str = "ptm") -> np.ndarray:
     """(H, W, 3) float32 unit normals (x right, y up, z toward the camera) of ``model``:
 
     ptm: the light direction maximising the PTM (:func:`cbm.fitting.models.ptm.ptm_normals`);
-    cbm: the CBM direct term (:func:`cbm.fitting.models.reference.cbm_normals`).
+    cbm: the CBM (:func:`cbm.fitting.models.reference.cbm_surface_normals`).
     """
     from cbm.fitting.models.ptm import ptm_normals
-    from cbm.fitting.models.reference import cbm_normals, cbm_planes, ptm_luminance, ptm_planes
+    from cbm.fitting.models.reference import cbm_planes, cbm_surface_normals, ptm_luminance, ptm_planes
 
     if source == "ptm":
         return ptm_normals(ptm_luminance(ptm_planes(model)[0]))
     if source == "cbm":
-        return cbm_normals(cbm_planes(model)["direct"], model.color_space)
+        return cbm_surface_normals(cbm_planes(model), model.color_space)
     raise ValueError(f"unknown normal source {source!r}; choose from {', '.join(NORMAL_SOURCES)}")
 
 

@@ -193,28 +193,39 @@ def cbm_planes(model: Model) -> dict[str, np.ndarray]:
     }
 
 
-def cbm_normals(direct: np.ndarray, color_space: str = "srgb") -> np.ndarray:
+def cbm_normals(direct: np.ndarray) -> np.ndarray:
     """Normals from the direct term: normalize(alpha, beta, max(gamma, 1e-6)); (..., 3) -> (..., 3).
 
     Exact for ``--direct lambert`` (its coefficients are albedo * normal); a reading of the light
-    gradient for the bilinear form.  The hsh-lobe variant's 16 HSH terms (..., 16) are read by
-    :func:`hsh_normals` (in the model's ``color_space``).
+    gradient for the bilinear form.
     """
-    if direct.shape[-1] == CBM_LOBE_TERMS:
-        return hsh_normals(direct, color_space)
     n = np.concatenate([direct[..., :2], np.maximum(direct[..., 2:3], 1e-6)], axis=-1)
     return (n / np.linalg.norm(n, axis=-1, keepdims=True)).astype(np.float32)
 
 
-def hsh_normals(coeffs: np.ndarray, color_space: str = "srgb") -> np.ndarray:
-    """Normals of the hsh-lobe CBM's direct term by photometric stereo on it: its luminance
-    (:func:`direct_hsh_value`, display values) at :data:`cbm.fitting.models.basis.NORMAL_LIGHTS`,
-    clamped at 0 and decoded to linear radiance, fitted by least squares with rho n . l (the
-    pseudo-inverse ``basis.NORMAL_PINV``), then as :func:`cbm_normals`.  (A linear reading of the
-    terms would be bent toward the zenith by the display encoding.)  coeffs : (..., 16) -> (..., 3)"""
+def hsh_normals(
+    coeffs: np.ndarray, direct_rgb: np.ndarray, global_rgb: np.ndarray, color_space: str = "srgb"
+) -> np.ndarray:
+    """Normals of the hsh-lobe CBM by photometric stereo on its diffuse part: at each of
+    :data:`cbm.fitting.models.basis.NORMAL_LIGHTS`, max(0, direct_rgb * D + global_rgb) (D:
+    :func:`direct_hsh_value`), decoded to linear radiance and averaged over the colours, fitted by
+    least squares with rho n . l (the pseudo-inverse ``basis.NORMAL_PINV``), then as
+    :func:`cbm_normals`.  (A linear reading of the terms would be bent toward the zenith by the
+    display encoding; the direct term alone is meaningless where the fit gave the light to the
+    constant.)  coeffs : (..., 16), the colours (..., 3) -> (..., 3)"""
     lights = basis.NORMAL_LIGHTS
-    s = np.maximum(np.asarray(coeffs) @ basis.hsh(lights[:, 0], lights[:, 1], CBM_LOBE_TERMS).T.astype(np.float32), 0.0)
-    return cbm_normals(colour.decode_display(s, color_space) @ basis.NORMAL_PINV.T.astype(np.float32))
+    s = np.asarray(coeffs) @ basis.hsh(lights[:, 0], lights[:, 1], CBM_LOBE_TERMS).T.astype(np.float32)
+    v = np.maximum(s[..., None] * direct_rgb[..., None, :] + global_rgb[..., None, :], 0.0)  # (..., K, 3)
+    lin = colour.grey(colour.decode_display(v, color_space))
+    return cbm_normals(lin @ basis.NORMAL_PINV.T.astype(np.float32))
+
+
+def cbm_surface_normals(p: dict[str, np.ndarray], color_space: str = "srgb") -> np.ndarray:
+    """The normals of a CBM from its :func:`cbm_planes`: :func:`cbm_normals` of the thesis's direct
+    term, :func:`hsh_normals` of the hsh-lobe variant's."""
+    if p["direct"].shape[-1] == CBM_LOBE_TERMS:
+        return hsh_normals(p["direct"], p["direct_rgb"], p["global_rgb"], color_space)
+    return cbm_normals(p["direct"])
 
 
 def normals_rgb(n: np.ndarray) -> np.ndarray:
@@ -234,7 +245,7 @@ def render_cbm(model: Model, lights: list[Light], component: str | Component | N
     p = cbm_planes(model)
     st = CBMSettings.from_meta(model.meta)
     if component is Component.NORMALS:
-        return normals_rgb(cbm_normals(p["direct"], model.color_space))
+        return normals_rgb(cbm_surface_normals(p, model.color_space))
     if model.cbm_variant == "hsh-lobe":
         return render_cbm_lobe(p, lights, component, to_linear(model, "cbm"))
     out = np.zeros(p["direct_rgb"].shape, np.float32)

@@ -88,9 +88,9 @@ vec3 shade_cbm() {
     t.direct_rgb = texel(cbm_direct_rgb).rgb;
     t.global_rgb = texel(cbm_global_rgb).rgb;
 #if defined(COMPONENT_NORMALS)
-    return normals_rgb(hsh_normals(t.direct, u_display_srgb));
+    return normals_rgb(hsh_normals(t.direct, t.direct_rgb, t.global_rgb, u_display_srgb));
 #elif defined(ENHANCE_SPECULAR)
-    vec3 n = hsh_normals(t.direct, u_display_srgb);
+    vec3 n = hsh_normals(t.direct, t.direct_rgb, t.global_rgb, u_display_srgb);
     vec3 albedo = decode_display(max(t.direct_rgb * direct_hsh_value(t.direct, n) + t.global_rgb, 0.0),
                                  u_display_srgb);
     return specular_enhance(n, albedo);

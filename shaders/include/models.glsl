@@ -117,16 +117,17 @@ float direct_hsh_value(vec4 c[4], vec3 l) {
     return dot(c[0], h[0]) + dot(c[1], h[1]) + dot(c[2], h[2]) + dot(c[3], h[3]);
 }
 
-// Normals of the hsh-lobe direct term by photometric stereo on it (hsh_normals): its luminance at
-// the NORMAL_LIGHT_COUNT lights NORMAL_LIGHTS, clamped at 0 and decoded (srgb), fitted by rho n . l
-// through the pseudo-inverse's columns NORMAL_PINV (both injected from cbm.fitting.models.basis).
-vec3 hsh_normals(vec4 c[4], bool srgb) {
+// Normals of the hsh-lobe CBM by photometric stereo on its diffuse part (hsh_normals): at the
+// NORMAL_LIGHT_COUNT lights NORMAL_LIGHTS, max(0, direct_rgb * D + global_rgb) decoded (srgb) and
+// averaged over the colours, fitted by rho n . l through the pseudo-inverse's columns NORMAL_PINV
+// (both injected from cbm.fitting.models.basis).
+vec3 hsh_normals(vec4 c[4], vec3 direct_rgb, vec3 global_rgb, bool srgb) {
     const vec3 lights[NORMAL_LIGHT_COUNT] = NORMAL_LIGHTS;
     const vec3 pinv[NORMAL_LIGHT_COUNT] = NORMAL_PINV;
     vec3 n = vec3(0.0);
     for (int k = 0; k < NORMAL_LIGHT_COUNT; ++k) {
-        vec3 v = vec3(max(direct_hsh_value(c, lights[k]), 0.0));
-        n += pinv[k] * decode_display(v, srgb).x;
+        vec3 v = decode_display(max(direct_rgb * direct_hsh_value(c, lights[k]) + global_rgb, 0.0), srgb);
+        n += pinv[k] * ((v.r + v.g + v.b) * (1.0 / 3.0));
     }
     return cbm_normals(n);
 }

@@ -49,7 +49,8 @@ void main() {
 #if defined(TWIN_DIRECT_HSH_VALUE)
     r.x = direct_hsh_value(c, l);
 #else
-    r.xyz = hsh_normals(c, u_stereographic);  // (the flag is the sRGB decoding here)
+    // colours from the light texture; the flag is the sRGB decoding here
+    r.xyz = hsh_normals(c, l, texture(coef1, v_uv).xyz, u_stereographic);
 #endif
 #elif defined(TWIN_HEAT_VALUE)
     r.xyz = heat_value(a.x);
