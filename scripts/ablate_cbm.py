@@ -1,11 +1,12 @@
-"""The CBM's choices on SynthRTI sets: each fit option against the default, mean per-photo PSNR.
+"""The thesis CBM's choices on SynthRTI sets: each fit option against its default, mean per-photo PSNR.
 
 usage: python scripts/ablate_cbm.py SYNTHRTI_ROOT [--sets Single/Object2 Multi/Object1]
 
-Fits the CBM on each set's Dome/ photos with the default options and with one choice changed at a
-time (the thesis's bilinear direct term, its Otsu on the direct image, its (lu, lv) light
-coordinates), and prints the mean over Test/'s held-out photos of each photo's PSNR.  Tune only on
-the development sets (the default ``--sets``); see scripts/eval_synthrti.py for the data.
+Fits the thesis's CBM (``--cbm-variant thesis``) on each set's Dome/ photos with its default
+options and with one choice changed at a time (the thesis's bilinear direct term, its Otsu on the
+direct image, its (lu, lv) light coordinates), and prints the mean over Test/'s held-out photos of
+each photo's PSNR.  Tune only on the development sets (the default ``--sets``); see
+scripts/eval_synthrti.py for the data.
 """
 
 from __future__ import annotations
@@ -39,7 +40,9 @@ def main() -> int:
             dome, test = load_capture(folder / "Dome" / "dirs.lp"), load_capture(folder / "Test" / "dirs.lp")
             row = {}
             for name, change in VARIANTS.items():
-                opts = FitOptions(models=("cbm",), cbm=CBMOptions(progress=False, **change), progress=False)
+                opts = FitOptions(
+                    models=("cbm",), cbm=CBMOptions(variant="thesis", progress=False, **change), progress=False
+                )
                 model, _ = fit_capture(dome, opts)
                 row[name] = evaluate_heldout(model, test).measures["cbm"]["psnr_mean"]
             name = str(folder.relative_to(a.root))

@@ -24,7 +24,8 @@ held-out lights, and how well a per-pixel shadow classifier can predict a cast s
         the lowest held-out light: the photo, the CBM with its own, the true and the cast mask, and
         their errors
 
-The figures are in docs/results.md ("Where the CBM loses on the simulated surfaces").
+MODEL.exr is a fit of the thesis's CBM (``cbm fit --cbm-variant thesis``). The figures are in
+docs/results.md ("Where the CBM loses on the simulated surfaces").
 """
 
 from __future__ import annotations
