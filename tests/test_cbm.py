@@ -596,3 +596,21 @@ def test_hsh_lobe_order_follows_the_lights():
     from cbm.fitting.models.cbm.lobe import MIN_LIGHTS, direct_terms
 
     assert [direct_terms(n) for n in (MIN_LIGHTS, 19, 20, 39, 40, 200)] == [4, 4, 9, 9, 16, 16]
+
+
+def test_hsh_lobe_fits_no_lobe_to_a_matte_pixel(hemisphere_lights):
+    """Noise on a surface without highlights is not worth a lobe (LOBE_SIGNIFICANCE): a third of the
+    pixels or more get none (without the threshold, none would; the rest keep the best of the 49 x 6
+    candidates tried on their noise)."""
+    from cbm.fitting.models.cbm.lobe import fit_lobe
+    from cbm.fitting.models.reference import render_cbm
+
+    dirs = hemisphere_lights(48, seed=1)
+    truth = _lobe_truth(dirs, 8, 9)
+    for c in "RGB":
+        truth.channels[f"cbm.spec.{c}"][:] = 0.0
+    photos = np.stack([render_cbm(truth, [make_light(d)]) for d in dirs])
+    photos += np.random.default_rng(4).normal(0, 0.004, photos.shape).astype(np.float32)
+    fit = fit_lobe(_memory_capture(photos, dirs), CBMOptions(progress=False))
+    lobes = np.stack([fit.channels[f"cbm.spec.{c}"] for c in "RGB"], -1)
+    assert (np.abs(lobes).max(-1) == 0).mean() > 0.3

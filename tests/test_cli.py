@@ -71,7 +71,7 @@ def test_fit_eval_relight_info(small_capture, small_model, thesis_model, tmp_pat
     small_model = thesis_model if variant == "thesis" else small_model
     assert main(["info", str(small_model)]) == 0
     out = capsys.readouterr().out
-    form = "light terms in stereographic coordinates" if variant == "thesis" else "hsh-lobe: order-3 HSH direct term"
+    form = "light terms in stereographic coordinates" if variant == "thesis" else "hsh-lobe: HSH direct term"
     assert "models ptm, cbm" in out and form in out
     held = small_capture / "heldout" / "heldout.lp"
     assert main(["eval", str(small_model), str(held), "--json"]) == 0

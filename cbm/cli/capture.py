@@ -432,7 +432,8 @@ COMMANDS = (
     Command(
         "fit",
         "fit models to a capture and write a model file",
-        "Fit PTM (and CBM) to a capture.json or RTI .lp capture; write one OpenEXR model file.  An .lp's "
+        "Fit PTM and CBM (or the --models asked) to a capture.json or RTI .lp capture; write one OpenEXR "
+        "model file.  An .lp's "
         "photos are found beside it, or by file name in its folder, its parent and their subfolders (an "
         "RTIBuilder project folder, whose .lp names Windows paths, works as it is).  A dome's light-only .lp "
         "(a count, then 'x y z' lines) goes with --lights, the capture then being the folder of photos.",
@@ -441,6 +442,7 @@ COMMANDS = (
             "cbm fit photos/dirs.lp -o icon.exr --scale 0.5",
             "cbm fit rtibuilder_project/ -o project.exr",
             "cbm fit photos/ --lights dome.lp -o m.exr",
+            "cbm fit caps/sponge/capture.json -o sponge_thesis.exr --cbm-variant thesis",
         ),
         (
             CAPTURE,
@@ -515,8 +517,9 @@ COMMANDS = (
                 dest="cbm_variant",
                 default="hsh-lobe",
                 choices=["hsh-lobe", "thesis"],
-                help="CBM terms: hsh-lobe (default: an order-3 HSH direct term, a specular lobe and a coloured "
-                "constant, fitted to display values; measured best on held-out lights) or thesis (chapter 3: "
+                help="CBM terms: hsh-lobe (default: an HSH direct term, order 3 from 40 lights, a specular lobe "
+                "and a coloured constant, fitted to display values; measured best on held-out lights) or thesis "
+                "(chapter 3: "
                 "shadow classifier, direct term, lobe and global term on the separated light; --global, "
                 "--direct, --shadows, --light-basis and --global-alternatives choose its forms)",
             ),

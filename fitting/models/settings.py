@@ -38,7 +38,7 @@ class CBMSettings:
     def describe(self) -> str:
         """One line naming the forms, for people: ``lambert direct, gaussian global, ...``."""
         if not self.thesis:
-            return "hsh-lobe: order-3 HSH direct term, specular lobe and constant global term, fitted to display values"
+            return "hsh-lobe: HSH direct term, specular lobe and constant global term, fitted to display values"
         return (
             f"{self.direct_model} direct, {self.global_model} global, light terms in {self.light_basis} "
             f"coordinates, shadow softness {self.shadow_softness:.3g}"

@@ -494,7 +494,7 @@ def classifier(lit, same, ei, ej, steps, transition, merged, pinv_interp):
 
 
 @jit
-def fit_lobe(resid, rgb, coef0, h, rinv, widths, lobes_at, qt, den, ridge):
+def fit_lobe(resid, rgb, coef0, h, rinv, widths, lobes_at, qt, den, ridge, tau):
     """The ``hsh-lobe`` variant's lobe and colours (:func:`cbm.fitting.models.cbm.lobe.fit_tile`),
     for pixels whose samples are all usable.
 
@@ -506,9 +506,11 @@ def fit_lobe(resid, rgb, coef0, h, rinv, widths, lobes_at, qt, den, ridge):
     (widths, N) |g projected off span(h)|^2 = |g|^2 - |q^T g|^2.  For each width the lobe's
     least-squares height k = (g . resid) / (den + ridge), the smooth term refitted with it
     (coefficients -k rinv q^T g), and the training error it removes, k (g . resid): the width that
-    removes most is kept.  Returns the smooth coefficients (P, M), the lobes' centre index (P,) and
-    width (P,), the colours (P, 9) = direct RGB, global RGB, specular RGB (least squares of rgb on
-    [smooth, 1, g]) and the sum of squared residuals of max(0, fit) over the pixels' samples."""
+    removes most is kept, if it removes at least ``tau`` times the residuals' variance (|resid|^2
+    / (N - M)); else the pixel has no lobe (height and colour 0).  Returns the smooth coefficients
+    (P, M), the lobes' centre index (P,) and width (P,), the colours (P, 9) = direct RGB, global RGB,
+    specular RGB (least squares of rgb on [smooth, 1, g]) and the sum of squared residuals of
+    max(0, fit) over the pixels' samples."""
     n, p = resid.shape
     m = h.shape[1]
     nw = widths.shape[0]
@@ -551,18 +553,25 @@ def fit_lobe(resid, rgb, coef0, h, rinv, widths, lobes_at, qt, den, ridge):
                     best[j] = kj * dot
                     bk[j] = kj
                     bi[j] = w
+        for j in range(b):  # no lobe where it removes less than tau times the residual variance
+            r2 = 0.0
+            for k in range(n):
+                r2 += resid[k, j0 + j] * resid[k, j0 + j]
+            if best[j] < tau * r2 / max(n - m, 1):
+                bk[j] = 0.0
+                bi[j] = -1
         for i in range(m):  # coef = coef0 - k rinv q^T g
             for j in range(b):
                 t = 0.0
                 for l in range(i, m):
-                    t += rinv[i, l] * qt[bi[j], l, top[j]]
+                    t += rinv[i, l] * qt[max(bi[j], 0), l, top[j]]
                 cb[i, j] = coef0[j0 + j, i] - bk[j] * t
         # colours: rgb on [s, 1, g] with s = h . coef, g the chosen lobe
         acc[:, :b] = 0.0
         for k in range(n):
             for j in range(b):
                 s[k, j] = 0.0
-                g[k, j] = lobes_at[bi[j], k, top[j]]
+                g[k, j] = lobes_at[bi[j], k, top[j]] if bi[j] >= 0 else 0.0
             for i in range(m):
                 hki = h[k, i]
                 for j in range(b):
@@ -597,7 +606,7 @@ def fit_lobe(resid, rgb, coef0, h, rinv, widths, lobes_at, qt, den, ridge):
             for i in range(m):
                 coef[j0 + j, i] = cb[i, j]
             centre[j0 + j] = top[j]
-            width[j0 + j] = widths[bi[j]]
+            width[j0 + j] = widths[max(bi[j], 0)]
         for k in range(n):
             for j in range(b):
                 for c in range(3):

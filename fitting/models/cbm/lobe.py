@@ -2,25 +2,30 @@
 
     value_c(l) = max(0, direct_c * D(l) + global_c + spec_c * S(l))
 
-- D: the direct light's luminance as an order-3 hemispherical harmonic of the light (16 terms,
-  :func:`cbm.fitting.models.basis.hsh`), times a colour ``direct_c``;
+- D: the direct light's luminance as a hemispherical harmonic of the light
+  (:func:`cbm.fitting.models.basis.hsh`: order 3, 16 terms, or fewer with few lights,
+  :func:`direct_terms`), times a colour ``direct_c``;
 - global_c: light that does not follow the direct term (the global light's colour, a constant);
 - S: a Gaussian specular lobe in the light's stereographic coordinates (eq. 3.7 with eta = 1),
   centred at the training light where the smooth term falls shortest, of the width from
-  :data:`WIDTHS` that lowers the training error most, its height per colour ``spec_c``.
+  :data:`WIDTHS` that lowers the training error most, its height per colour ``spec_c``; none where
+  it lowers it by less than :data:`LOBE_SIGNIFICANCE` residual variances.
 
 29 floats a pixel.  It is fitted where it is judged, on the display values (an 8-bit photo's bytes),
 and renders a light as the display value decoded to linear radiance (as PTM, HSH and RBF fitted to
-display values do).  Why these terms and not the thesis's (docs/results.md, "Bases"): on the
-SynthRTI development sets and the real icon, the thesis's per-pixel shadow classifier darkens the
-held-out lights more often than it saves them, and its three-term direct light and Gaussian global
-light are smoother than what the photos show; this variant is what measured best within 30 floats.
+display values do).  Why these terms and not the thesis's (docs/results.md, "The default CBM"): on
+the SynthRTI development sets and the real icon, the thesis's per-pixel shadow classifier darkens
+the held-out lights more often than it saves them, and its three-term direct light and Gaussian
+global light are smoother than what the photos show; this variant is what measured best within 30
+floats.
 
-Fitting is linear least squares with one shared design (the HSH at the training lights):
-the smooth term by :func:`cbm.fitting.numerics.linsolve.masked_lstsq` (clipped samples left out);
-each candidate lobe's training-error gain in closed form, by eliminating the smooth term (a pixel's
-lobe column projected off the HSH's span); then a 3x3 system per pixel for the colours.  No
-separation, no calibration, nothing image-wide: a row band fits as the whole image does.
+Fitting is linear least squares with one shared design (the HSH at the training lights), every
+finite sample in (a clipped one at its clipped value: what a photo at that light shows): the
+smooth term by the design's pseudo-inverse; each candidate lobe's training-error gain in closed
+form, by eliminating the smooth term (the lobe projected off the HSH's span, a table per width
+and centre: :func:`lobe_tables`); then a 3x3 system per pixel for the colours
+(:func:`cbm.fitting.models.cbm.kernels.fit_lobe`).  No separation, no calibration, nothing
+image-wide: a row band fits as the whole image does.
 Rendering: :func:`cbm.fitting.models.reference.render_cbm`.
 """
 
@@ -52,6 +57,11 @@ LIGHT_BASIS = "stereographic"
 #: the specular lobe's candidate widths delta (squared stereographic distance), each twice the last:
 #: from a highlight a few degrees across to one that covers a quarter of the hemisphere
 WIDTHS = (0.005, 0.01, 0.02, 0.04, 0.08, 0.16)
+#: a pixel keeps its lobe where it removes at least this many times the variance of the smooth
+#: term's residuals (about what a criterion like Akaike's asks of its parameters).  Measured on the
+#: development sets (docs/results.md): 5 leaves SynthRTI's mean as it is and lowers the error of the
+#: cloth, the sand and the icon; 10 and more cost the glossy sets
+LOBE_SIGNIFICANCE = 5.0
 #: Tikhonov term of the lobe's height and of the per-pixel colour systems: keeps a lobe seen only at
 #: clipped lights small
 RIDGE = 1e-4
@@ -90,7 +100,9 @@ def lobe_tables(h: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return at, qt, den, np.linalg.inv(r)
 
 
-def fit_tile(d: np.ndarray, usable: np.ndarray, h: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, float]:
+def fit_tile(
+    d: np.ndarray, usable: np.ndarray, h: np.ndarray, uv: np.ndarray, tau: float | None = None
+) -> tuple[np.ndarray, float]:
     """Fit one tile: display values d (N, P, 3) float32, ``usable`` (N, P) bool, the HSH design
     h (N, 16) and the lights' stereographic coordinates uv (N, 2).  Returns the (P, 29) channels
     in :data:`CHANNELS` order and the tile's sum of squared residuals."""
@@ -110,6 +122,7 @@ def fit_tile(d: np.ndarray, usable: np.ndarray, h: np.ndarray, uv: np.ndarray) -
         qt,
         den,
         RIDGE,
+        LOBE_SIGNIFICANCE if tau is None else tau,
     )
     lobes = np.concatenate([uv[centre], width[:, None]], axis=1).astype(np.float32)
     p = d.shape[1]
