@@ -17,8 +17,9 @@ dashboard shows the workers at work.
   cores used.
 - A capture too big for a worker's memory (its stack and the fit's outputs beyond
   :data:`WORKER_MEMORY_SHARE` of the smallest worker's limit), or every capture with ``parts``, is
-  fitted in row bands spread over the workers (:mod:`cbm.fitting.parts`): one task for its shadow
-  thresholds, one a part, one that writes the model; the parts wait in ``OUT/<name>.parts/`` until
+  fitted in row bands spread over the workers (:mod:`cbm.fitting.parts`): one task for the CBM's
+  image-wide step (the thesis's shadow thresholds, the default's lobe significance), one a part,
+  one that writes the model; the parts wait in ``OUT/<name>.parts/`` until
   then, and a batch run again fits only the parts missing.  The same model as one fit.
 """
 

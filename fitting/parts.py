@@ -5,7 +5,8 @@ Every model fitted here is per pixel but for a few image-wide steps, and those a
 parts, so that the parts' model file equals the whole fit's (tests/test_parts.py):
 
 - PTM and HSH: per pixel; a part fits its own rows alone.
-- The default CBM (``hsh-lobe``): per pixel, as PTM and HSH.
+- The default CBM (``hsh-lobe``): per pixel, as PTM and HSH, but for its lobe significance, chosen
+  once from a few rows of the whole image (:func:`thresholds`) and given to every part.
 - The thesis's CBM: the per-light shadow thresholds come from a subsample of row bands of the whole image, as a
   whole fit takes them; :func:`thresholds` reads only those bands and their halo.  The separation's
   floors, the shadow classifier's neighbour windows and the lobe's median filter reach :func:`halo`
@@ -132,9 +133,18 @@ def parts_needed(setup: Setup, budget_bytes: int) -> int:
     return math.ceil(h / rows)
 
 
-def thresholds(setup: Setup) -> tuple[float, ...] | None:
-    """The thesis CBM's per-light shadow thresholds of the whole image, as a whole fit takes them,
-    from its sampled row bands alone (each read with the separation's halo); None without one."""
+def thresholds(setup: Setup) -> tuple[float, ...] | float | None:
+    """The CBM's image-wide step, as a whole fit takes it, from the rows it samples alone: the
+    thesis CBM's per-light shadow thresholds (its sampled row bands, each read with the separation's
+    halo), or the default CBM's lobe significance (:func:`cbm.fitting.models.cbm.lobe.choose_significance`);
+    None without a CBM."""
+    if "cbm" in setup.options.models and not _thesis_cbm(setup):
+        from cbm.fitting.models.cbm.lobe import choose_significance, sample_rows
+
+        if setup.options.cbm.lobe_significance is not None:
+            return setup.options.cbm.lobe_significance
+        h, _ = image_shape(setup.spec, setup.scale)
+        return choose_significance(load_spec(setup.spec, setup.scale, rows=sample_rows(h)), sampled=True)
     if not _thesis_cbm(setup):
         return None
     from cbm.fitting.io.capture import band_bounds
@@ -182,9 +192,14 @@ def fit_part(setup: Setup, part: Part, thr: tuple[float, ...] | None, folder: st
     capture = load_spec(setup.spec, setup.scale, rows=[part.read])
     a = part.rows[0] - part.read[0]
     own = (a, a + part.rows[1] - part.rows[0])
-    band = Band(part.read[0], h, own, thr) if thr is not None else None
+    options = setup.options
+    band = None
+    if _thesis_cbm(setup):
+        band = Band(part.read[0], h, own, thr)
+    elif thr is not None:  # the default CBM: the whole image's lobe significance
+        options = replace(options, cbm=replace(options.cbm, lobe_significance=float(thr)))
     with Scratch() as scratch:
-        model, report = fit_capture(capture, replace(setup.options, scratch=scratch, progress=False), band)
+        model, report = fit_capture(capture, replace(options, scratch=scratch, progress=False), band)
         del capture
         folder.mkdir(parents=True, exist_ok=True)
         tmp = folder / f".{part.name}.{os.getpid()}.tmp"

@@ -614,3 +614,27 @@ def test_hsh_lobe_fits_no_lobe_to_a_matte_pixel(hemisphere_lights):
     fit = fit_lobe(_memory_capture(photos, dirs), CBMOptions(progress=False))
     lobes = np.stack([fit.channels[f"cbm.spec.{c}"] for c in "RGB"], -1)
     assert (np.abs(lobes).max(-1) == 0).mean() > 0.3
+
+
+def test_hsh_lobe_chooses_its_lobes_by_the_lights_it_leaves_out(hemisphere_lights):
+    """A glossy capture keeps its lobes, a matte one whose noise (10 levels) lobes would chase is
+    fitted without (cross-validated over its own training lights); the rows a fit in parts reads
+    for its choice give the same one (parts.thresholds)."""
+    from cbm.fitting.models.cbm.lobe import SIGNIFICANCES, choose_significance, sample_rows
+    from cbm.fitting.models.reference import render_cbm
+
+    dirs = hemisphere_lights(48, seed=1)
+    rng = np.random.default_rng(5)
+    choices = {}
+    for kind in ("glossy", "matte"):
+        truth = _lobe_truth(dirs, 40, 12, seed=2)
+        if kind == "matte":
+            for c in "RGB":
+                truth.channels[f"cbm.spec.{c}"][:] = 0.0
+        photos = np.stack([render_cbm(truth, [make_light(d)]) for d in dirs])
+        photos = np.clip(photos + rng.normal(0, 0.04, photos.shape), 0, 1).astype(np.float32)
+        cap = _memory_capture(photos, dirs)
+        choices[kind] = choose_significance(cap)
+        rows = np.concatenate([photos[:, r0:r1] for r0, r1 in sample_rows(40)], axis=1)
+        assert choose_significance(_memory_capture(rows, dirs), sampled=True) == choices[kind]
+    assert choices["glossy"] == SIGNIFICANCES[0] and choices["matte"] > SIGNIFICANCES[0]

@@ -157,6 +157,7 @@ MODEL_META_SCHEMA = {
                 "light_basis": _TEXT,
                 "space": _SPACE,
                 "variant": {"enum": ["hsh-lobe", "thesis"], "x-expected": '"hsh-lobe" or "thesis"'},
+                "lobe_significance": finite_number("a finite number", minimum=0),
             },
         },
         **{m: {"type": "object", "x-expected": "an object", "properties": {"space": _SPACE}} for m in ("ptm", "rbf")},

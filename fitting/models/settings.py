@@ -30,6 +30,7 @@ class CBMSettings:
     shadow_softness: float = 0.5
     light_basis: str = "lu_lv"  # files without the key were fitted in (lu, lv)
     variant: str = "thesis"  # files without the key hold the thesis's CBM
+    lobe_significance: float | None = None  # hsh-lobe: the one its fit chose (cbm.fitting.models.cbm.lobe)
 
     @property
     def thesis(self) -> bool:
@@ -74,6 +75,7 @@ class CBMSettings:
             float(c.get("shadow_softness", 0.5)),
             c.get("light_basis", "lu_lv"),
             c.get("variant", "thesis"),
+            c.get("lobe_significance"),
         )
 
 
@@ -83,6 +85,9 @@ class CBMOptions:
     loads none of the compiled kernels."""
 
     variant: str = CBM_VARIANTS[0]
+    #: the hsh-lobe fit's lobe significance; None: chosen per capture (a fit in parts passes the
+    #: whole image's choice to each part)
+    lobe_significance: float | None = None
     # the thesis variant's forms (the hsh-lobe variant has one form)
     global_model: str = "gaussian"
     direct_model: str = "lambert"  # measured better than bilinear on all four simulated surfaces

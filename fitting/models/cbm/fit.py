@@ -51,7 +51,12 @@ class CBMFit:
 
     def meta(self) -> dict:
         if not self.settings.thesis:  # one form, fitted to display values
-            return {"variant": self.settings.variant, "light_basis": self.settings.light_basis, "space": "display"}
+            return {
+                "variant": self.settings.variant,
+                "light_basis": self.settings.light_basis,
+                "space": "display",
+                "lobe_significance": self.settings.lobe_significance,
+            }
         return {
             "variant": "thesis",
             "global_model": self.settings.global_model,

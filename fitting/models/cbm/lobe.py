@@ -58,10 +58,16 @@ LIGHT_BASIS = "stereographic"
 #: from a highlight a few degrees across to one that covers a quarter of the hemisphere
 WIDTHS = (0.005, 0.01, 0.02, 0.04, 0.08, 0.16)
 #: a pixel keeps its lobe where it removes at least this many times the variance of the smooth
-#: term's residuals (about what a criterion like Akaike's asks of its parameters).  Measured on the
-#: development sets (docs/results.md): 5 leaves SynthRTI's mean as it is and lowers the error of the
-#: cloth, the sand and the icon; 10 and more cost the glossy sets
-LOBE_SIGNIFICANCE = 5.0
+#: term's residuals (about what a criterion like Akaike's asks of its parameters), one of these per
+#: capture, the one with the least error at its own training lights left out in turn
+#: (:func:`choose_significance`): 5 (glossy surfaces), 20, or so many that no pixel keeps one (a
+#: matte surface, where lobes fit noise).  Measured on the development sets (docs/results.md)
+SIGNIFICANCES = (5.0, 20.0, 1e6)
+#: the significance of a capture with too few lights to leave some out
+LOBE_SIGNIFICANCE = SIGNIFICANCES[0]
+#: the cross-validation behind the choice: folds of the training lights (light k in fold k mod 5),
+#: on the pixels of this many rows spread down the image, every few columns, at most CV_PIXELS
+CV_FOLDS, CV_ROWS, CV_PIXELS = 5, 16, 4096
 #: Tikhonov term of the lobe's height and of the per-pixel colour systems: keeps a lobe seen only at
 #: clipped lights small
 RIDGE = 1e-4
@@ -87,6 +93,57 @@ def fill_unusable(d: np.ndarray, usable: np.ndarray, h: np.ndarray) -> np.ndarra
     return d
 
 
+def sample_rows(height: int) -> list[tuple[int, int]]:
+    """The rows (each as [r, r + 1)) :func:`choose_significance` looks at: :data:`CV_ROWS` spread
+    evenly down an image ``height`` rows high (all of a smaller one)."""
+    rows = sorted({min(height - 1, int((k + 0.5) * height / CV_ROWS)) for k in range(CV_ROWS)})
+    return [(r, r + 1) for r in rows]
+
+
+def choose_significance(capture: Capture, sampled: bool = False) -> float:
+    """The lobe significance of :data:`SIGNIFICANCES` whose fits render the capture's training
+    lights best when left out (:data:`CV_FOLDS`-fold cross-validation over the lights, the error in
+    display values), on the pixels of :func:`sample_rows`; ``sampled``: ``capture`` holds just
+    those rows, one after another (the image-wide step of a fit in parts)."""
+    n = capture.n_lights
+    if n < CV_FOLDS * MIN_LIGHTS // (CV_FOLDS - 1) + 1:
+        return LOBE_SIGNIFICANCE
+    rows = [(k, k + 1) for k in range(capture.shape[0])] if sampled else sample_rows(capture.shape[0])
+    step = max(1, -(-len(rows) * capture.shape[1] // CV_PIXELS))
+    tiles = [capture.tile(r0, r1, "display") for r0, r1 in rows]
+    d = np.concatenate([t.full[:, 0, ::step] for t in tiles], axis=1)  # (N, P, 3)
+    usable = np.concatenate([t.valid[:, 0, ::step] for t in tiles], axis=1) if _floats(capture) else None
+    lu, lv = basis.light_uv(capture.directions)
+    uv = np.stack(basis.light_coords(lu, lv, LIGHT_BASIS), -1)
+    errors = np.zeros(len(SIGNIFICANCES))
+    for fold in range(CV_FOLDS):
+        out = np.arange(fold, n, CV_FOLDS)
+        keep = np.setdiff1d(np.arange(n), out)
+        h = basis.hsh(lu[keep], lv[keep], direct_terms(len(keep)))
+        seen = np.ones((len(keep), d.shape[1]), bool) if usable is None else usable[keep]
+        for i, tau in enumerate(SIGNIFICANCES):
+            channels, _ = fit_tile(np.ascontiguousarray(d[keep]), seen, h, uv[keep], tau)
+            errors[i] += float(((np.clip(render_channels(channels, lu[out], lv[out]), 0, 1) - d[out]) ** 2).sum())
+    return SIGNIFICANCES[int(np.argmin(errors))]
+
+
+def render_channels(channels: np.ndarray, lu: np.ndarray, lv: np.ndarray) -> np.ndarray:
+    """The display values (N, P, 3) of :func:`fit_tile`'s (P, 29) channels at the lights (lu, lv) (N,):
+    max(0, direct_rgb D + global_rgb + spec_rgb S), as :func:`cbm.fitting.models.reference.render_cbm_lobe`
+    takes them before decoding."""
+    s = basis.hsh(lu, lv, DIRECT_TERMS).astype(np.float32) @ channels[:, :DIRECT_TERMS].T  # (N, P)
+    uv = np.stack(basis.light_coords(lu, lv, LIGHT_BASIS), -1).astype(np.float32)
+    centre, delta = channels[:, DIRECT_TERMS + 1 : DIRECT_TERMS + 3], channels[:, DIRECT_TERMS + 3]
+    g = np.exp(-((uv[:, None, :] - centre[None]) ** 2).sum(-1) / np.maximum(delta, 1e-6)[None])
+    rgb = channels[:, DIRECT_TERMS + 4 :].reshape(-1, 3, 3)  # (P, term, colour)
+    return np.maximum(s[..., None] * rgb[None, :, 0] + rgb[None, :, 1] + g[..., None] * rgb[None, :, 2], 0.0)
+
+
+def _floats(capture: Capture) -> bool:
+    """Whether the capture's photos are floats (then only its non-finite samples are unusable)."""
+    return (capture.images if capture.images is not None else capture.pattern_max).dtype.kind == "f"
+
+
 def lobe_tables(h: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """What a lobe centred at a training light is, for each of :data:`WIDTHS` and each centre l (the
     fit's lobes sit at training lights): its value at training light k, exp(-|uv_k - uv_l|^2 /
@@ -101,7 +158,7 @@ def lobe_tables(h: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
 
 
 def fit_tile(
-    d: np.ndarray, usable: np.ndarray, h: np.ndarray, uv: np.ndarray, tau: float | None = None
+    d: np.ndarray, usable: np.ndarray, h: np.ndarray, uv: np.ndarray, tau: float = LOBE_SIGNIFICANCE
 ) -> tuple[np.ndarray, float]:
     """Fit one tile: display values d (N, P, 3) float32, ``usable`` (N, P) bool, the HSH design
     h (N, 16) and the lights' stereographic coordinates uv (N, 2).  Returns the (P, 29) channels
@@ -122,7 +179,7 @@ def fit_tile(
         qt,
         den,
         RIDGE,
-        LOBE_SIGNIFICANCE if tau is None else tau,
+        tau,
     )
     lobes = np.concatenate([uv[centre], width[:, None]], axis=1).astype(np.float32)
     p = d.shape[1]
@@ -131,17 +188,18 @@ def fit_tile(
 
 
 def fit_lobe(capture: Capture, options: CBMOptions, scratch: Scratch | None = None) -> CBMFit:
-    """Fit the variant to a capture's display values, tile by tile (``options``: its rows and
-    progress; the thesis's forms do not apply)."""
+    """Fit the variant to a capture's display values, tile by tile (``options``: its rows, progress
+    and lobe significance, None: :func:`choose_significance`; the thesis's forms do not apply)."""
     capture.require_lights(MIN_LIGHTS, "the CBM (hsh-lobe)")
     height, width = capture.shape
     lu, lv = basis.light_uv(capture.directions)
     terms = direct_terms(capture.n_lights)
     h = basis.hsh(lu, lv, terms)
     uv = np.stack(basis.light_coords(lu, lv, LIGHT_BASIS), -1)
+    tau = options.lobe_significance if options.lobe_significance is not None else choose_significance(capture)
     scratch = scratch or Scratch()
     planes = [scratch.empty((height, width), np.float32) for _ in CHANNELS]
-    floats = (capture.images if capture.images is not None else capture.pattern_max).dtype.kind == "f"
+    floats = _floats(capture)
 
     def fit_band(band):
         r0, r1 = band
@@ -151,11 +209,12 @@ def fit_lobe(capture: Capture, options: CBMOptions, scratch: Scratch | None = No
         # (left out, the smooth term can sink far below a clipped highlight); only samples that
         # hold no number (non-finite in a float photo) are not
         usable = t.valid if floats else np.ones_like(t.valid)
-        out, sse = fit_tile(t.full.reshape(n, -1, 3), usable.reshape(n, -1), h, uv)
+        out, sse = fit_tile(t.full.reshape(n, -1, 3), usable.reshape(n, -1), h, uv, tau)
         for i, plane in enumerate(planes):
             plane[r0:r1] = out[:, i].reshape(r1 - r0, width)
             release(plane, r0, r1)
         return sse, n * out.shape[0] * 3
 
     rmse = fit_bands(capture.bands(options.rows), fit_band, "fitting CBM", options.progress)
-    return CBMFit(dict(zip(CHANNELS, planes)), CBMSettings(variant="hsh-lobe", light_basis=LIGHT_BASIS), rmse)
+    settings = CBMSettings(variant="hsh-lobe", light_basis=LIGHT_BASIS, lobe_significance=tau)
+    return CBMFit(dict(zip(CHANNELS, planes)), settings, rmse)
