@@ -94,3 +94,20 @@ def test_rounding_to_significant_bits_is_to_the_nearest_and_carries_into_the_exp
     np.testing.assert_array_equal(got[:5], np.array([1.0, 1 + 2**-8, 2.0, -(1 + 2**-8), 0.0], np.float32))
     assert abs(got[5] - 3.0e-5) <= 3.0e-5 * 2.0**-9
     assert a[0] == np.float32(1 + 2**-10)  # a copy: the input is left as it was
+
+
+def test_an_error_message_that_is_not_text_still_gives_a_reason():
+    """OpenImageIO hands its message over as UTF-8; a damaged file's bytes quoted in it are not
+    (fuzzing found one): the reason says so instead of raising UnicodeDecodeError."""
+    from cbm.fitting.io.tiled import _reason
+
+    class Source:
+        def geterror(self):
+            raise UnicodeDecodeError("utf-8", b"\x92", 0, 1, "invalid start byte")
+
+    class Plain:
+        def geterror(self):
+            return "EXR Error (m.exr): bad chunk"
+
+    assert _reason(Source()) == "its error message is not readable text"
+    assert _reason(Plain()) == "bad chunk"

@@ -429,7 +429,7 @@ class _Info:
         if len(v) > 3 * MAX_LIGHTS:
             raise self.fail(f"info.json lists {len(v) // 3} lights; at most {MAX_LIGHTS} are read")
         a = self._finite(v, "'lights'").reshape(-1, 3)
-        if np.any(np.linalg.norm(a, axis=1) == 0):
+        if np.any(np.all(a == 0, axis=1)):  # (a norm would overflow on 1e308s)
             raise self.fail("info.json's 'lights' holds a zero vector")
         return a
 

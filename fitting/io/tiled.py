@@ -41,8 +41,19 @@ def _oiio():
     return OpenImageIO
 
 
-def _reason(text: str) -> str:
-    """OpenImageIO's error text as one short clause: its last line, without the file's name."""
+def _error_text(source) -> str:
+    """``source.geterror()`` (OpenImageIO's module, ImageInput or ImageOutput); a message that is not
+    UTF-8 (a damaged file's bytes quoted in it) cannot come back as text, and says so."""
+    try:
+        return source.geterror()
+    except UnicodeDecodeError:
+        return "its error message is not readable text"
+
+
+def _reason(source) -> str:
+    """OpenImageIO's error of ``source`` (:func:`_error_text`) as one short clause: its last line,
+    without the file's name."""
+    text = _error_text(source)
     lines = [l.strip() for l in text.strip().splitlines() if l.strip()]
     if not lines:
         return "unknown format"
@@ -142,7 +153,7 @@ class TiledWriter:
         self._tmp = self._stack.enter_context(atomic_output(self.path))
         self._out = oiio.ImageOutput.create(str(self._tmp))
         if self._out is None:
-            raise CbmError(f"{self.path}: cannot write OpenEXR ({_reason(oiio.geterror())})")
+            raise CbmError(f"{self.path}: cannot write OpenEXR ({_reason(oiio)})")
         self._open(0, "Create")
         self._next = 0  # the next row of level 0 to write
         self._pending: list[np.ndarray] | None = None  # planes of rows waiting for a whole band of tiles
@@ -166,12 +177,12 @@ class TiledWriter:
 
     def _open(self, level: int, mode: str) -> None:
         if not self._out.open(str(self._tmp), self._spec(level), mode):
-            raise CbmError(f"{self.path}: cannot write OpenEXR ({_reason(self._out.geterror())})")
+            raise CbmError(f"{self.path}: cannot write OpenEXR ({_reason(self._out)})")
 
     def _put(self, level: int, y0: int, pixels: np.ndarray) -> None:
         w = self.sizes[level][0]
         if not self._out.write_tiles(0, w, y0, y0 + pixels.shape[0], 0, 1, np.ascontiguousarray(pixels, self.dtype)):
-            raise CbmError(f"{self.path}: writing failed ({_reason(self._out.geterror())})")
+            raise CbmError(f"{self.path}: writing failed ({_reason(self._out)})")
 
     def prepare(self, planes: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
         """Level 0's pixels (R, W, C) of a band of planes and its rows of level 1 (None for a 1x1
@@ -227,7 +238,7 @@ class TiledWriter:
                     release(above, y0, min(h, y0 + BAND))
                 above = below
             if not self._out.close():
-                raise CbmError(f"{self.path}: writing failed ({_reason(self._out.geterror())})")
+                raise CbmError(f"{self.path}: writing failed ({_reason(self._out)})")
             # OpenEXR completes the file (its tile offsets) only when the output object goes: before
             # the rename, or the file under its name is cut short while the writer lives
             self._out = None
@@ -287,7 +298,7 @@ class TiledReader:
         try:
             self._in = oiio.ImageInput.open(str(self.path))
             if self._in is None:
-                raise CbmError(f"{self.path}: not a readable OpenEXR file ({_reason(oiio.geterror())})")
+                raise CbmError(f"{self.path}: not a readable OpenEXR file ({_reason(oiio)})")
             spec = self._in.spec()
             self.names = list(spec.channelnames)
         except UnicodeDecodeError:  # a channel name or the file's error text, not UTF-8
@@ -334,7 +345,7 @@ class TiledReader:
             if data is not None:
                 data = data.reshape(y1 - y0, w, c)[:, x0:x1]
         if data is None:
-            raise CbmError(f"{self.path}: cannot read its pixels ({_reason(self._in.geterror())}); the file is damaged")
+            raise CbmError(f"{self.path}: cannot read its pixels ({_reason(self._in)}); the file is damaged")
         return data
 
     def channels(self, level: int = 0, band: int = 512) -> dict[str, np.ndarray]:
