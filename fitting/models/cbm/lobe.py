@@ -24,8 +24,9 @@ finite sample in (a clipped one at its clipped value: what a photo at that light
 smooth term by the design's pseudo-inverse; each candidate lobe's training-error gain in closed
 form, by eliminating the smooth term (the lobe projected off the HSH's span, a table per width
 and centre: :func:`lobe_tables`); then a 3x3 system per pixel for the colours
-(:func:`cbm.fitting.models.cbm.kernels.fit_lobe`).  No separation, no calibration, nothing
-image-wide: a row band fits as the whole image does.
+(:func:`cbm.fitting.models.cbm.kernels.fit_lobe`).  No separation, no calibration; one image-wide
+choice, the lobes' significance, from a few rows (:func:`choose_significance`): given it, a row band
+fits as the whole image does.
 Rendering: :func:`cbm.fitting.models.reference.render_cbm`.
 """
 
