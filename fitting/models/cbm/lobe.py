@@ -129,15 +129,15 @@ def choose_significance(capture: Capture, sampled: bool = False) -> float:
 
 
 def render_channels(channels: np.ndarray, lu: np.ndarray, lv: np.ndarray) -> np.ndarray:
-    """The display values (N, P, 3) of :func:`fit_tile`'s (P, 29) channels at the lights (lu, lv) (N,):
-    max(0, direct_rgb D + global_rgb + spec_rgb S), as :func:`cbm.fitting.models.reference.render_cbm_lobe`
-    takes them before decoding."""
-    s = basis.hsh(lu, lv, DIRECT_TERMS).astype(np.float32) @ channels[:, :DIRECT_TERMS].T  # (N, P)
-    uv = np.stack(basis.light_coords(lu, lv, LIGHT_BASIS), -1).astype(np.float32)
-    centre, delta = channels[:, DIRECT_TERMS + 1 : DIRECT_TERMS + 3], channels[:, DIRECT_TERMS + 3]
-    g = np.exp(-((uv[:, None, :] - centre[None]) ** 2).sum(-1) / np.maximum(delta, 1e-6)[None])
+    """The display values (N, P, 3) of :func:`fit_tile`'s (P, 29) channels at the lights (lu, lv) (N,),
+    before decoding: the renderer's own terms (:func:`cbm.fitting.models.reference.render_cbm_lobe`)."""
+    from cbm.fitting.models.reference import direct_hsh_value, specular_value
+
+    lu, lv = np.asarray(lu)[:, None], np.asarray(lv)[:, None]
+    d = direct_hsh_value(channels[:, :DIRECT_TERMS], lu, lv)  # (N, P)
+    s = specular_value(channels[:, DIRECT_TERMS : DIRECT_TERMS + 4], lu, lv, LIGHT_BASIS)
     rgb = channels[:, DIRECT_TERMS + 4 :].reshape(-1, 3, 3)  # (P, term, colour)
-    return np.maximum(s[..., None] * rgb[None, :, 0] + rgb[None, :, 1] + g[..., None] * rgb[None, :, 2], 0.0)
+    return np.maximum(d[..., None] * rgb[None, :, 0] + rgb[None, :, 1] + s[..., None] * rgb[None, :, 2], 0.0)
 
 
 def _floats(capture: Capture) -> bool:
