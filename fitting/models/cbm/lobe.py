@@ -61,9 +61,9 @@ WIDTHS = (0.005, 0.01, 0.02, 0.04, 0.08, 0.16)
 #: a pixel keeps its lobe where it removes at least this many times the variance of the smooth
 #: term's residuals (about what a criterion like Akaike's asks of its parameters), one of these per
 #: capture, the one with the least error at its own training lights left out in turn
-#: (:func:`choose_significance`): 5 (glossy surfaces), 20, or so many that no pixel keeps one (a
+#: (:func:`choose_significance`): 5 (glossy surfaces), 10, 20, or so many that no pixel keeps one (a
 #: matte surface, where lobes fit noise).  Measured on the development sets (docs/results.md)
-SIGNIFICANCES = (5.0, 20.0, 1e6)
+SIGNIFICANCES = (5.0, 10.0, 20.0, 1e6)
 #: the significance of a capture with too few lights to leave some out
 LOBE_SIGNIFICANCE = SIGNIFICANCES[0]
 #: the cross-validation behind the choice: folds of the training lights (light k in fold k mod 5),
