@@ -495,13 +495,13 @@ def classifier(lit, same, ei, ej, steps, transition, merged, pinv_interp):
 
 @jit
 def fit_lobe(resid, rgb, coef0, h, rinv, widths, lobes_at, qt, den, ridge, tau):
-    """The ``hsh-lobe`` variant's lobe and colours (:func:`cbm.fitting.models.cbm.lobe.fit_tile`),
+    """The ``hsh-lobe`` variant's lobe and colours (:func:`cbm.fitting.models.cbm.lobe.lobe_fit`),
     for pixels whose samples are all usable.
 
     resid : (N, P) float32, the residual of the luminance's smooth fit coef0 (P, M); rgb : (3, N, P)
     float32;  h : (N, M) the smooth design, h = q r with q orthonormal and rinv = r^-1;  widths :
     the candidate widths.  A pixel's lobe sits at the training light l of its largest residual, so
-    everything about it but its residuals is a table over (width, l) (:func:`.lobe.lobe_tables`):
+    everything about it but its residuals is a table over (width, l) (:class:`.lobe.Design`):
     lobes_at (widths, N, N) its value at each training light, qt (widths, M, N) q^T of it, and den
     (widths, N) |g projected off span(h)|^2 = |g|^2 - |q^T g|^2.  For each width the lobe's
     least-squares height k = (g . resid) / (den + ridge), the smooth term refitted with it

@@ -23,7 +23,7 @@ Fitting is linear least squares with one shared design (the HSH at the training 
 finite sample in (a clipped one at its clipped value: what a photo at that light shows): the
 smooth term by the design's pseudo-inverse; each candidate lobe's training-error gain in closed
 form, by eliminating the smooth term (the lobe projected off the HSH's span, a table per width
-and centre: :func:`lobe_tables`); then a 3x3 system per pixel for the colours
+and centre: :class:`Design`); then a 3x3 system per pixel for the colours
 (:func:`cbm.fitting.models.cbm.kernels.fit_lobe`).  No separation, no calibration; one image-wide
 choice, the lobes' significance, from a few rows (:func:`choose_significance`): given it, a row band
 fits as the whole image does.
@@ -31,6 +31,8 @@ Rendering: :func:`cbm.fitting.models.reference.render_cbm`.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -120,10 +122,11 @@ def choose_significance(capture: Capture, sampled: bool = False) -> float:
     for fold in range(CV_FOLDS):
         out = np.arange(fold, n, CV_FOLDS)
         keep = np.setdiff1d(np.arange(n), out)
-        h = basis.hsh(lu[keep], lv[keep], direct_terms(len(keep)))
+        design = Design.of(basis.hsh(lu[keep], lv[keep], direct_terms(len(keep))), uv[keep])
         seen = np.ones((len(keep), d.shape[1]), bool) if usable is None else usable[keep]
+        smooth = smooth_fit(np.ascontiguousarray(d[keep]), seen, design)  # the same for every tau
         for i, tau in enumerate(SIGNIFICANCES):
-            channels, _ = fit_tile(np.ascontiguousarray(d[keep]), seen, h, uv[keep], tau)
+            channels, _ = lobe_fit(*smooth, design, tau)
             errors[i] += float(((np.clip(render_channels(channels, lu[out], lv[out]), 0, 1) - d[out]) ** 2).sum())
     return SIGNIFICANCES[int(np.argmin(errors))]
 
@@ -145,47 +148,73 @@ def _floats(capture: Capture) -> bool:
     return (capture.images if capture.images is not None else capture.pattern_max).dtype.kind == "f"
 
 
-def lobe_tables(h: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """What a lobe centred at a training light is, for each of :data:`WIDTHS` and each centre l (the
-    fit's lobes sit at training lights): its value at training light k, exp(-|uv_k - uv_l|^2 /
-    delta) (widths, N, N); q^T of it (widths, M, N) with h = q r, q orthonormal; its squared norm
-    off the span of h (widths, N); and r^-1 (M, M)."""
-    q, r = np.linalg.qr(h)
-    d2 = ((uv[:, None, :] - uv[None, :, :]) ** 2).sum(-1)
-    at = np.stack([np.exp(-d2 / w) for w in WIDTHS])  # (W, N, N): [w, k, l]
-    qt = np.einsum("ki,wkl->wil", q, at)
-    den = (at * at).sum(1) - (qt * qt).sum(1)
-    return at, qt, den, np.linalg.inv(r)
+@dataclass(frozen=True)
+class Design:
+    """What every pixel of a fit shares, made once (:meth:`of`): the HSH design ``h`` (N, M) at the
+    training lights, their stereographic coordinates ``uv`` (N, 2), h's pseudo-inverse, and the
+    tables of a lobe centred at a training light (the fit's lobes sit at one), for each of
+    :data:`WIDTHS` and each centre l: ``at`` (widths, N, N) its value at training light k,
+    exp(-|uv_k - uv_l|^2 / delta); ``qt`` (widths, M, N) q^T of it with h = q r, q orthonormal;
+    ``den`` (widths, N) its squared norm off the span of h; and ``rinv`` = r^-1 (M, M)."""
+
+    h: np.ndarray
+    uv: np.ndarray
+    pinv: np.ndarray
+    at: np.ndarray
+    qt: np.ndarray
+    den: np.ndarray
+    rinv: np.ndarray
+
+    @classmethod
+    def of(cls, h: np.ndarray, uv: np.ndarray) -> Design:
+        q, r = np.linalg.qr(h)
+        d2 = ((uv[:, None, :] - uv[None, :, :]) ** 2).sum(-1)
+        at = np.stack([np.exp(-d2 / w) for w in WIDTHS])  # (W, N, N): [w, k, l]
+        qt = np.einsum("ki,wkl->wil", q, at)
+        den = (at * at).sum(1) - (qt * qt).sum(1)
+        return cls(h, uv, np.linalg.pinv(h).astype(np.float32), at, qt, den, np.linalg.inv(r))
 
 
-def fit_tile(
-    d: np.ndarray, usable: np.ndarray, h: np.ndarray, uv: np.ndarray, tau: float = LOBE_SIGNIFICANCE
-) -> tuple[np.ndarray, float]:
-    """Fit one tile: display values d (N, P, 3) float32, ``usable`` (N, P) bool, the HSH design
-    h (N, 16) and the lights' stereographic coordinates uv (N, 2).  Returns the (P, 29) channels
-    in :data:`CHANNELS` order and the tile's sum of squared residuals."""
-    d = fill_unusable(d, usable, h)
+def smooth_fit(d: np.ndarray, usable: np.ndarray, design: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The smooth term alone of one tile: display values d (N, P, 3) float32 (its unusable samples,
+    ``usable`` (N, P) False, filled: :func:`fill_unusable`), its coefficients c0 (P, M) and the
+    luminance's residuals (N, P).  Returns (d filled, c0, residuals)."""
+    d = fill_unusable(d, usable, design.h)
     lum = colour.grey(d)
-    c0 = (np.linalg.pinv(h).astype(np.float32) @ lum).T  # (P, M): the smooth term alone
-    resid = lum - h.astype(np.float32) @ c0.T
-    at, qt, den, rinv = lobe_tables(h, uv)
+    c0 = (design.pinv @ lum).T
+    return d, c0, lum - design.h.astype(np.float32) @ c0.T
+
+
+def lobe_fit(d: np.ndarray, c0: np.ndarray, resid: np.ndarray, design: Design, tau: float) -> tuple[np.ndarray, float]:
+    """The lobes and colours on :func:`smooth_fit`'s result, with lobe significance ``tau``
+    (:func:`cbm.fitting.models.cbm.kernels.fit_lobe`).  Returns the (P, 29) channels in
+    :data:`CHANNELS` order and the tile's sum of squared residuals."""
     coef, centre, width, colours, sse = kernels.fit_lobe(
         resid,
         np.ascontiguousarray(np.moveaxis(d, 2, 0)),
         np.ascontiguousarray(c0),
-        h,
-        rinv,
+        design.h,
+        design.rinv,
         np.asarray(WIDTHS),
-        at,
-        qt,
-        den,
+        design.at,
+        design.qt,
+        design.den,
         RIDGE,
         tau,
     )
-    lobes = np.concatenate([uv[centre], width[:, None]], axis=1).astype(np.float32)
+    lobes = np.concatenate([design.uv[centre], width[:, None]], axis=1).astype(np.float32)
     p = d.shape[1]
-    unused = np.zeros((p, DIRECT_TERMS - h.shape[1]), np.float32)  # terms past the fitted order
+    unused = np.zeros((p, DIRECT_TERMS - design.h.shape[1]), np.float32)  # terms past the fitted order
     return np.concatenate([coef, unused, np.ones((p, 1), np.float32), lobes, colours], axis=1), float(sse)
+
+
+def fit_tile(
+    d: np.ndarray, usable: np.ndarray, design: Design, tau: float = LOBE_SIGNIFICANCE
+) -> tuple[np.ndarray, float]:
+    """Fit one tile: display values d (N, P, 3) float32, ``usable`` (N, P) bool, the capture's
+    :class:`Design`.  Returns the (P, 29) channels in :data:`CHANNELS` order and the tile's sum of
+    squared residuals."""
+    return lobe_fit(*smooth_fit(d, usable, design), design, tau)
 
 
 def fit_lobe(capture: Capture, options: CBMOptions, scratch: Scratch | None = None) -> CBMFit:
@@ -194,9 +223,8 @@ def fit_lobe(capture: Capture, options: CBMOptions, scratch: Scratch | None = No
     capture.require_lights(MIN_LIGHTS, "the CBM (hsh-lobe)")
     height, width = capture.shape
     lu, lv = basis.light_uv(capture.directions)
-    terms = direct_terms(capture.n_lights)
-    h = basis.hsh(lu, lv, terms)
     uv = np.stack(basis.light_coords(lu, lv, LIGHT_BASIS), -1)
+    design = Design.of(basis.hsh(lu, lv, direct_terms(capture.n_lights)), uv)  # once, for every tile
     tau = options.lobe_significance if options.lobe_significance is not None else choose_significance(capture)
     scratch = scratch or Scratch()
     planes = [scratch.empty((height, width), np.float32) for _ in CHANNELS]
@@ -210,7 +238,7 @@ def fit_lobe(capture: Capture, options: CBMOptions, scratch: Scratch | None = No
         # (left out, the smooth term can sink far below a clipped highlight); only samples that
         # hold no number (non-finite in a float photo) are not
         usable = t.valid if floats else np.ones_like(t.valid)
-        out, sse = fit_tile(t.full.reshape(n, -1, 3), usable.reshape(n, -1), h, uv, tau)
+        out, sse = fit_tile(t.full.reshape(n, -1, 3), usable.reshape(n, -1), design, tau)
         for i, plane in enumerate(planes):
             plane[r0:r1] = out[:, i].reshape(r1 - r0, width)
             release(plane, r0, r1)
