@@ -145,7 +145,7 @@ def render_channels(channels: np.ndarray, lu: np.ndarray, lv: np.ndarray) -> np.
 
 def _floats(capture: Capture) -> bool:
     """Whether the capture's photos are floats (then only its non-finite samples are unusable)."""
-    return (capture.images if capture.images is not None else capture.pattern_max).dtype.kind == "f"
+    return capture.stack.dtype.kind == "f"
 
 
 @dataclass(frozen=True)
