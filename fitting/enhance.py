@@ -198,7 +198,7 @@ def render_enhanced(
     if which == "cbm":
         p = cbm_planes(model)
         n = cbm_surface_normals(p, model.color_space)
-        albedo = cbm_albedo(p, CBMSettings.from_meta(model.meta), n, model.color_space)
+        albedo = cbm_albedo(p, CBMSettings.of(model), n, model.color_space)
         return _specular_sum(n, albedo, lights, params)
     coeffs, chroma = ptm_planes(model)
     linear = to_linear(model, "ptm")

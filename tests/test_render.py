@@ -573,3 +573,16 @@ def test_render_benchmark_table(gl_ctx):
     lines = table.splitlines()
     assert gl_ctx.info["GL_RENDERER"] in lines[0] and len(lines) == 5
     assert all(line.rstrip().endswith(gl_ctx.info["GL_RENDERER"].split()[0]) for line in lines[3:])
+
+
+def test_an_hsh_lobe_cbm_is_drawn_as_one_whatever_its_metadata_says(renderer, random_model, as_lobe_cbm, two_lights):
+    """The model's channels name its variant: with metadata that says nothing of it (a file from
+    elsewhere), numpy and GLSL still draw the hsh-lobe CBM, and cbm info names it."""
+    from cbm.fitting.models.settings import CBMSettings
+
+    model = as_lobe_cbm(random_model(seed=12), seed=4)
+    bare = Model(model.channels, {**model.meta, "cbm": {}})
+    want = render_cbm(model, two_lights)
+    np.testing.assert_array_equal(render_cbm(bare, two_lights), want)
+    _close(gpu(renderer, bare, two_lights), want)
+    assert CBMSettings.of(bare).describe().startswith("hsh-lobe")

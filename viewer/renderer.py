@@ -81,7 +81,7 @@ class Renderer:
             self._textures.release()
         self._textures = ModelTextures(self.ctx, model)
         self._model = model
-        self._settings = CBMSettings.from_meta(model.meta)
+        self._settings = CBMSettings.of(model)
 
     def set_detail(
         self, model: Model | None, uv_transform: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 1.0), key=None

@@ -268,7 +268,7 @@ def run_info(a: argparse.Namespace) -> int:
     if "cbm" in model.models:
         from cbm.fitting.models.settings import CBMSettings
 
-        print(f"  cbm form: {CBMSettings.from_meta(m).describe()}")
+        print(f"  cbm form: {CBMSettings.of(model).describe()}")
     for name, err in m.get("errors", {}).items():
         if isinstance(err, dict):
             print(f"  {name}: " + ", ".join(f"{k} {v:.4f}" if v is not None else f"{k} -" for k, v in err.items()))

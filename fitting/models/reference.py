@@ -243,11 +243,11 @@ def render_cbm(model: Model, lights: list[Light], component: str | Component | N
     """
     component = None if component is None else Component(component)  # ValueError names an unknown one
     p = cbm_planes(model)
-    st = CBMSettings.from_meta(model.meta)
+    st = CBMSettings.of(model)
     if component is Component.NORMALS:
         return normals_rgb(cbm_surface_normals(p, model.color_space))
     if model.cbm_variant == "hsh-lobe":
-        return render_cbm_lobe(p, lights, component, to_linear(model, "cbm"))
+        return render_cbm_lobe(p, lights, component, model.color_space)
     out = np.zeros(p["direct_rgb"].shape, np.float32)
     for light in lights:
         if not light.above:
@@ -271,11 +271,14 @@ def render_cbm(model: Model, lights: list[Light], component: str | Component | N
     return out
 
 
-def render_cbm_lobe(p: dict[str, np.ndarray], lights: list[Light], component: Component | None, linear) -> np.ndarray:
-    """The hsh-lobe variant: sum over lights of intensity * colour * linear(max(0, direct_rgb * D +
-    global_rgb + spec_rgb * S)), D : :func:`direct_hsh_value`, S : :func:`specular_value` (in
-    stereographic coordinates), ``linear`` the display values' decoding (None: none).  A
-    ``component`` shows its term alone, decoded; it has no shadow term ("shadow": 1, all lit)."""
+def render_cbm_lobe(
+    p: dict[str, np.ndarray], lights: list[Light], component: Component | None, color_space: str
+) -> np.ndarray:
+    """The hsh-lobe variant: sum over lights of intensity * colour * decode_display(max(0, direct_rgb
+    * D + global_rgb + spec_rgb * S)), D : :func:`direct_hsh_value`, S : :func:`specular_value` (in
+    stereographic coordinates); it is always fitted to display values, decoded in the model's
+    ``color_space``, as the shader does.  A ``component`` shows its term alone, decoded; it has no
+    shadow term ("shadow": 1, all lit)."""
     out = np.zeros(p["direct_rgb"].shape, np.float32)
     for light in lights:
         if not light.above:
@@ -291,8 +294,7 @@ def render_cbm_lobe(p: dict[str, np.ndarray], lights: list[Light], component: Co
             v += p["spec_rgb"] * specular_value(p["spec"], lu, lv, "stereographic")[..., None]
         if component in (None, Component.GLOBAL):
             v += p["global_rgb"]
-        v = np.maximum(v, 0.0)
-        out += (v if linear is None else linear(v)) * light.rgb
+        out += colour.decode_display(np.maximum(v, 0.0), color_space) * light.rgb
     return out
 
 

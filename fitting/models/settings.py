@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from cbm.fitting.errors import CbmError
 from cbm.fitting.models import basis
@@ -44,6 +44,13 @@ class CBMSettings:
             f"{self.direct_model} direct, {self.global_model} global, light terms in {self.light_basis} "
             f"coordinates, shadow softness {self.shadow_softness:.3g}"
         )
+
+    @classmethod
+    def of(cls, model) -> CBMSettings:
+        """The settings of a :class:`~cbm.fitting.io.modelfile.Model` holding a CBM: its metadata's
+        (:meth:`from_meta`), with the variant its channels hold (``Model.cbm_variant``: the
+        metadata's when its channels are all there), so that every renderer draws the same one."""
+        return replace(cls.from_meta(model.meta), variant=model.cbm_variant or "thesis")
 
     @classmethod
     def from_meta(cls, meta: dict) -> CBMSettings:

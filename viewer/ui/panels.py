@@ -222,7 +222,7 @@ def model_panel(state: ViewerState) -> None:
                 f"{meta.get('separation', '?')}, scale {meta.get('scale', '?')}"
             )
         if "cbm" in model.models:
-            imgui.text_wrapped(f"CBM: {CBMSettings.from_meta(meta).describe()}")
+            imgui.text_wrapped(f"CBM: {CBMSettings.of(model).describe()}")
         for name, errors in (meta.get("errors") or {}).items():
             if isinstance(errors, dict):
                 text = ", ".join(
