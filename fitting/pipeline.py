@@ -132,7 +132,7 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions(), band=None)
                 if cbm_opts.variant == "thesis":
                     fit = fit_cbm(capture, cbm_opts, options.scratch, band)
                     extra["cbm"] = {"shadow_rule": cbm_opts.shadow_rule, "thresholds": fit.thresholds}
-                else:  # per pixel: a band fits as the whole image does
+                else:  # per pixel: given the lobe significance (a part's options), a band fits as the whole
                     fit = fit_lobe(capture, cbm_opts, options.scratch)
                 report.cbm_samples = fit.samples
                 channels.update(fit.channels)
