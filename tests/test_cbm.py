@@ -552,12 +552,12 @@ def test_fit_specular_kernel_equals_per_pixel_weighted_lstsq(light_basis, hemisp
 # the default variant (hsh-lobe)
 
 
-def _lobe_truth(dirs: np.ndarray, h: int, w: int, seed: int = 0):
-    """A random hsh-lobe model whose lobes sit at training lights with widths of the fit's grid,
-    so that the fit can find it exactly; returns the model and its renders at ``dirs`` (display
-    values of a linear capture: the values themselves)."""
+def _lobe_truth(dirs: np.ndarray, h: int, w: int, seed: int = 0, between: bool = False):
+    """A random hsh-lobe model whose lobes sit at training lights ``dirs`` (``between``: at the
+    points between them the fit also tries, :func:`lobe_centres`) with widths of the fit's grid, so
+    that the fit can find it exactly; a linear capture's display values are the values themselves."""
     from cbm.fitting.io.modelfile import CBM_LOBE_CHANNELS
-    from cbm.fitting.models.cbm.lobe import WIDTHS
+    from cbm.fitting.models.cbm.lobe import WIDTHS, lobe_centres
 
     rng = np.random.default_rng(seed)
     p = h * w
@@ -565,7 +565,8 @@ def _lobe_truth(dirs: np.ndarray, h: int, w: int, seed: int = 0):
     c[:, 0] = rng.uniform(0.6, 1.0, p)
     c[:, 1:] = rng.normal(0, 0.04, (p, 15))
     uv = np.stack(basis.direction_coords(dirs, "stereographic"), -1)
-    centre = uv[rng.integers(0, len(dirs), p)]
+    places = lobe_centres(uv)[0][len(dirs) :] if between else uv
+    centre = places[rng.integers(0, len(places), p)]
     width = np.asarray(WIDTHS[:4])[rng.integers(0, 4, p)]  # narrow enough to peak where they sit
     rgb = [rng.uniform(0.3, 0.6, (p, 3)), rng.uniform(0.0, 0.1, (p, 3)), rng.uniform(0.15, 0.35, (p, 3))]
     planes = [*c.T, np.ones(p), *centre.T, width, *rgb[0].T, *rgb[1].T, *rgb[2].T]
@@ -577,19 +578,32 @@ def _lobe_truth(dirs: np.ndarray, h: int, w: int, seed: int = 0):
     return model
 
 
-def test_hsh_lobe_fit_recovers_a_model_of_its_own_form(hemisphere_lights):
+@pytest.mark.parametrize("between", [False, True], ids=["at lights", "between lights"])
+def test_hsh_lobe_fit_recovers_a_model_of_its_own_form(hemisphere_lights, between):
+    """Highlights peaking at a training light or between lights (seen at two or three of them)
+    are found where they are, and render as they do at lights the fit never saw, at their peaks
+    too.  Between lights the search starts from the light of the largest residual, which the
+    smooth term can move off the light next to the peak: nearly all, not all, are found."""
     from cbm.fitting.models.cbm.lobe import fit_lobe
     from cbm.fitting.models.reference import render_cbm
 
-    dirs, held = hemisphere_lights(48, seed=1), hemisphere_lights(8, seed=2)
-    truth = _lobe_truth(dirs, 6, 7)
+    dirs = hemisphere_lights(48, seed=1)
+    truth = _lobe_truth(dirs, 6, 7, between=between)
     photos = np.stack([render_cbm(truth, [make_light(d)]) for d in dirs])
     assert photos.max() < 1.0 and photos.min() > 0.0  # nothing clipped: the fit sees the whole model
     fit = fit_lobe(_memory_capture(photos, dirs), CBMOptions(progress=False))
     model = Model(fit.channels, {**truth.meta, "cbm": fit.meta()})
-    assert model.cbm_variant == "hsh-lobe" and fit.rmse < 1e-4
-    for d in held:  # the same renders at lights it never saw
-        np.testing.assert_allclose(render_cbm(model, [make_light(d)]), render_cbm(truth, [make_light(d)]), atol=2e-3)
+    assert model.cbm_variant == "hsh-lobe" and fit.rmse < (1e-3 if between else 1e-4)
+    u, v = (truth.channels[f"cbm.spec.mu_{a}"].ravel()[:8] for a in "xy")
+    r2 = u * u + v * v  # the lobes' peaks: stereographic (u, v) back to directions
+    peaks = np.stack([2 * u, 2 * v, 1 - r2], -1) / (1 + r2)[:, None]
+    off = np.stack(  # at lights it never saw: each pixel's largest difference from the truth
+        [
+            np.abs(render_cbm(model, [make_light(d)]) - render_cbm(truth, [make_light(d)])).max(-1)
+            for d in [*hemisphere_lights(8, seed=2), *peaks]
+        ]
+    ).max(0)
+    assert (off < 2e-3).mean() >= (0.95 if between else 1.0)
 
 
 def test_hsh_lobe_order_follows_the_lights():
@@ -599,9 +613,9 @@ def test_hsh_lobe_order_follows_the_lights():
 
 
 def test_hsh_lobe_fits_no_lobe_to_a_matte_pixel(hemisphere_lights):
-    """Noise on a surface without highlights is not worth a lobe (LOBE_SIGNIFICANCE): a third of the
-    pixels or more get none (without the threshold, none would; the rest keep the best of the 49 x 6
-    candidates tried on their noise)."""
+    """Noise on a surface without highlights is not worth a lobe (LOBE_SIGNIFICANCE): a fifth of the
+    pixels or more get none (without the threshold, none would; the rest keep the best of the 7 x 6
+    places and widths tried around their largest residual, on their noise)."""
     from cbm.fitting.models.cbm.lobe import fit_lobe
     from cbm.fitting.models.reference import render_cbm
 
@@ -613,7 +627,7 @@ def test_hsh_lobe_fits_no_lobe_to_a_matte_pixel(hemisphere_lights):
     photos += np.random.default_rng(4).normal(0, 0.004, photos.shape).astype(np.float32)
     fit = fit_lobe(_memory_capture(photos, dirs), CBMOptions(progress=False))
     lobes = np.stack([fit.channels[f"cbm.spec.{c}"] for c in "RGB"], -1)
-    assert (np.abs(lobes).max(-1) == 0).mean() > 0.3
+    assert (np.abs(lobes).max(-1) == 0).mean() > 0.2
 
 
 def test_hsh_lobe_chooses_its_lobes_by_the_lights_it_leaves_out(hemisphere_lights):

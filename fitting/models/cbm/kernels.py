@@ -494,26 +494,30 @@ def classifier(lit, same, ei, ej, steps, transition, merged, pinv_interp):
 
 
 @jit
-def fit_lobe(resid, rgb, coef0, h, rinv, widths, lobes_at, qt, den, ridge, tau):
-    """The ``hsh-lobe`` variant's lobe and colours (:func:`cbm.fitting.models.cbm.lobe.lobe_fit`),
-    for pixels whose samples are all usable.
+def fit_lobe(resid, rgb, coef0, h, rinv, widths, candidates, order, reach, lobes_near, lobes_at, qt, den, ridge, tau):
+    """The ``hsh-lobe`` variant's lobe and colours (:func:`cbm.fitting.models.cbm.lobe.lobe_fit`), for
+    pixels whose samples are all usable.
 
     resid : (N, P) float32, the residual of the luminance's smooth fit coef0 (P, M); rgb : (3, N, P)
     float32;  h : (N, M) the smooth design, h = q r with q orthonormal and rinv = r^-1;  widths :
-    the candidate widths.  A pixel's lobe sits at the training light l of its largest residual, so
-    everything about it but its residuals is a table over (width, l) (:class:`.lobe.Design`):
-    lobes_at (widths, N, N) its value at each training light, qt (widths, M, N) q^T of it, and den
-    (widths, N) |g projected off span(h)|^2 = |g|^2 - |q^T g|^2.  For each width the lobe's
-    least-squares height k = (g . resid) / (den + ridge), the smooth term refitted with it
-    (coefficients -k rinv q^T g), and the training error it removes, k (g . resid): the width that
-    removes most is kept, if it removes at least ``tau`` times the residuals' variance (|resid|^2
-    / (N - M)); else the pixel has no lobe (height and colour 0).  Returns the smooth coefficients
-    (P, M), the lobes' centre index (P,) and width (P,), the colours (P, 9) = direct RGB, global RGB,
-    specular RGB (least squares of rgb on [smooth, 1, g]) and the sum of squared residuals of
-    max(0, fit) over the pixels' samples."""
+    the candidate widths.  A pixel's lobe is centred at one of ``candidates`` (N, K) of the training
+    light l of its largest residual (indices of the design's lobe centres), so everything about it
+    but its residuals is a table over (width, centre) (:class:`.lobe.Design`): lobes_at (widths, C,
+    N) its value at each training light, qt (widths, C, M) q^T of it, and den (widths, C) |g
+    projected off span(h)|^2 = |g|^2 - |q^T g|^2; and for the search, order (C, N) the lights by
+    distance from the centre, reach (widths, C) how many of them the lobe reaches (the rest it gives
+    less than :data:`.lobe.REACH`) and lobes_near (widths, C, N) its values in that order.  For each
+    width and centre the lobe's least-squares height k = (g . resid) / (den + ridge), the smooth
+    term refitted with it (coefficients -k rinv q^T g), and the training error it removes, k (g .
+    resid): the pair that removes most is kept, if it removes at least ``tau`` times the residuals'
+    variance (|resid|^2 / (N - M)); else the pixel has no lobe (height and colour 0).  Returns the
+    smooth coefficients (P, M), the lobes' centre index (P,) and width (P,), the colours (P, 9) =
+    direct RGB, global RGB, specular RGB (least squares of rgb on [smooth, 1, g]) and the sum of
+    squared residuals of max(0, fit) over the pixels' samples."""
     n, p = resid.shape
     m = h.shape[1]
     nw = widths.shape[0]
+    nc = candidates.shape[1]
     coef = np.empty((p, m), np.float32)
     centre = np.empty(p, np.int64)
     width = np.empty(p, np.float32)
@@ -524,9 +528,11 @@ def fit_lobe(resid, rgb, coef0, h, rinv, widths, lobes_at, qt, den, ridge, tau):
     acc = np.empty((15, BLOCK))
     top = np.empty(BLOCK, np.int64)
     bi = np.empty(BLOCK, np.int64)
+    bc = np.empty(BLOCK, np.int64)
     best = np.empty(BLOCK)
     bk = np.empty(BLOCK)
     gr = np.empty(BLOCK)
+    r = np.empty(n)
     sse = 0.0
     for j0 in range(0, p, BLOCK):
         j1 = min(j0 + BLOCK, p)
@@ -534,7 +540,7 @@ def fit_lobe(resid, rgb, coef0, h, rinv, widths, lobes_at, qt, den, ridge, tau):
         for j in range(b):
             gr[j] = resid[0, j0 + j]
             top[j] = 0
-        for k in range(1, n):  # the centre: the training light of the largest residual
+        for k in range(1, n):  # the training light of the largest residual
             for j in range(b):
                 if resid[k, j0 + j] > gr[j]:
                     gr[j] = resid[k, j0 + j]
@@ -543,16 +549,23 @@ def fit_lobe(resid, rgb, coef0, h, rinv, widths, lobes_at, qt, den, ridge, tau):
             best[j] = -np.inf
             bk[j] = 0.0
             bi[j] = 0
-            for w in range(nw):
-                l = top[j]
-                dot = 0.0
-                for k in range(n):
-                    dot += lobes_at[w, k, l] * resid[k, j0 + j]
-                kj = dot / (max(den[w, l], 0.0) + ridge)
-                if kj * dot > best[j]:
-                    best[j] = kj * dot
-                    bk[j] = kj
-                    bi[j] = w
+            bc[j] = top[j]
+            for ci in range(nc):
+                c = candidates[top[j], ci]
+                near = order[c]
+                for t in range(reach[nw - 1, c]):  # the residuals in the order of their distance
+                    r[t] = resid[near[t], j0 + j]
+                for w in range(nw):
+                    at = lobes_near[w, c]
+                    dot = 0.0
+                    for t in range(reach[w, c]):
+                        dot += at[t] * r[t]
+                    kj = dot / (max(den[w, c], 0.0) + ridge)
+                    if kj * dot > best[j]:
+                        best[j] = kj * dot
+                        bk[j] = kj
+                        bi[j] = w
+                        bc[j] = c
         for j in range(b):  # no lobe where it removes less than tau times the residual variance
             r2 = 0.0
             for k in range(n):
@@ -564,14 +577,14 @@ def fit_lobe(resid, rgb, coef0, h, rinv, widths, lobes_at, qt, den, ridge, tau):
             for j in range(b):
                 t = 0.0
                 for l in range(i, m):
-                    t += rinv[i, l] * qt[max(bi[j], 0), l, top[j]]
+                    t += rinv[i, l] * qt[max(bi[j], 0), bc[j], l]
                 cb[i, j] = coef0[j0 + j, i] - bk[j] * t
         # colours: rgb on [s, 1, g] with s = h . coef, g the chosen lobe
         acc[:, :b] = 0.0
         for k in range(n):
             for j in range(b):
                 s[k, j] = 0.0
-                g[k, j] = lobes_at[bi[j], k, top[j]] if bi[j] >= 0 else 0.0
+                g[k, j] = lobes_at[bi[j], bc[j], k] if bi[j] >= 0 else 0.0
             for i in range(m):
                 hki = h[k, i]
                 for j in range(b):
@@ -605,7 +618,7 @@ def fit_lobe(resid, rgb, coef0, h, rinv, widths, lobes_at, qt, den, ridge, tau):
                 colours[j0 + j, c], colours[j0 + j, 3 + c], colours[j0 + j, 6 + c] = x0, x1, x2
             for i in range(m):
                 coef[j0 + j, i] = cb[i, j]
-            centre[j0 + j] = top[j]
+            centre[j0 + j] = bc[j]
             width[j0 + j] = widths[max(bi[j], 0)]
         for k in range(n):
             for j in range(b):

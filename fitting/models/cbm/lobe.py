@@ -7,9 +7,10 @@
   :func:`direct_terms`), times a colour ``direct_c``;
 - global_c: light that does not follow the direct term (the global light's colour, a constant);
 - S: a Gaussian specular lobe in the light's stereographic coordinates (eq. 3.7 with eta = 1),
-  centred at the training light where the smooth term falls shortest, of the width from
-  :data:`WIDTHS` that lowers the training error most, its height per colour ``spec_c``; none where
-  it lowers it by less than :data:`LOBE_SIGNIFICANCE` residual variances.
+  centred at the training light where the smooth term falls shortest or a little way towards one
+  of its nearest lights (:func:`lobe_centres`), of the centre and width (:data:`WIDTHS`) that lower
+  the training error most, its height per colour ``spec_c``; none where it lowers it by less than
+  :data:`LOBE_SIGNIFICANCE` residual variances.
 
 29 floats a pixel.  It is fitted where it is judged, on the display values (an 8-bit photo's bytes),
 and renders a light as the display value decoded to linear radiance (as PTM, HSH and RBF fitted to
@@ -23,7 +24,7 @@ Fitting is linear least squares with one shared design (the HSH at the training 
 finite sample in (a clipped one at its clipped value: what a photo at that light shows): the
 smooth term by the design's pseudo-inverse; each candidate lobe's training-error gain in closed
 form, by eliminating the smooth term (the lobe projected off the HSH's span, a table per width
-and centre: :class:`Design`); then a 3x3 system per pixel for the colours
+and possible centre: :class:`Design`); then a 3x3 system per pixel for the colours
 (:func:`cbm.fitting.models.cbm.kernels.fit_lobe`).  No separation, no calibration; one image-wide
 choice, the lobes' significance, from a few rows (:func:`choose_significance`): given it, a row band
 fits as the whole image does.
@@ -60,6 +61,15 @@ LIGHT_BASIS = "stereographic"
 #: the specular lobe's candidate widths delta (squared stereographic distance), each twice the last:
 #: from a highlight a few degrees across to one that covers a quarter of the hemisphere
 WIDTHS = (0.005, 0.01, 0.02, 0.04, 0.08, 0.16)
+#: a lobe sits at the training light of the pixel's largest residual or this far (a fraction of
+#: the way) towards one of its this many nearest lights: a highlight seen at two or three lights
+#: peaks between them, and a lobe on one of them fits it as a spike there and misses it in between
+#: (on the simulated granite's mica, 24 held-out lights: 11.26 levels RMSE at the lights alone,
+#: 9.07 with these; docs/results.md)
+CENTRE_STEPS, NEIGHBOURS = (0.25,), 6
+#: the search for a pixel's lobe leaves out the lights where the lobe is below this, most of them for
+#: its narrow widths (its fit does not); at 1e-3 the fit's own lobes were no longer always found
+REACH = 1e-5
 #: a pixel keeps its lobe where it removes at least this many times the variance of the smooth
 #: term's residuals (about what a criterion like Akaike's asks of its parameters), one of these per
 #: capture, the one with the least error at its own training lights left out in turn
@@ -148,31 +158,56 @@ def _floats(capture: Capture) -> bool:
     return capture.stack.dtype.kind == "f"
 
 
+def lobe_centres(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where a lobe may sit, from the training lights' stereographic coordinates uv (N, 2): each
+    light, and the points each of :data:`CENTRE_STEPS` of the way from it to each of its
+    :data:`NEIGHBOURS` nearest lights.  Returns the centres (C, 2) and, per light, the indices of its
+    own (N, K): the light first."""
+    n = len(uv)
+    k = min(NEIGHBOURS, n - 1)
+    d2 = ((uv[:, None, :] - uv[None, :, :]) ** 2).sum(-1)
+    np.fill_diagonal(d2, np.inf)
+    near = np.argsort(d2, axis=1, kind="stable")[:, :k]  # (N, k)
+    between = np.stack([(1.0 - t) * uv[:, None, :] + t * uv[near] for t in CENTRE_STEPS], 1)  # (N, steps, k, 2)
+    centres = np.concatenate([uv, between.reshape(-1, 2)])
+    own = np.concatenate([np.arange(n)[:, None], n + np.arange(n * k * len(CENTRE_STEPS)).reshape(n, -1)], axis=1)
+    return centres, own
+
+
 @dataclass(frozen=True)
 class Design:
     """What every pixel of a fit shares, made once (:meth:`of`): the HSH design ``h`` (N, M) at the
-    training lights, their stereographic coordinates ``uv`` (N, 2), h's pseudo-inverse, and the
-    tables of a lobe centred at a training light (the fit's lobes sit at one), for each of
-    :data:`WIDTHS` and each centre l: ``at`` (widths, N, N) its value at training light k,
-    exp(-|uv_k - uv_l|^2 / delta); ``qt`` (widths, M, N) q^T of it with h = q r, q orthonormal;
-    ``den`` (widths, N) its squared norm off the span of h; and ``rinv`` = r^-1 (M, M)."""
+    training lights, h's pseudo-inverse, the lobes' possible centres (C, 2) in stereographic
+    coordinates and each light's own (``candidates`` (N, K): :func:`lobe_centres`), and the tables of
+    a lobe at each of :data:`WIDTHS` and each centre c: ``at`` (widths, C, N) its value at training
+    light k, exp(-|uv_k - uv_c|^2 / delta); ``qt`` (widths, C, M) q^T of it with h = q r, q
+    orthonormal; ``den`` (widths, C) its squared norm off the span of h; and ``rinv`` = r^-1 (M, M)."""
 
     h: np.ndarray
-    uv: np.ndarray
     pinv: np.ndarray
+    centres: np.ndarray
+    candidates: np.ndarray
     at: np.ndarray
     qt: np.ndarray
     den: np.ndarray
     rinv: np.ndarray
+    order: np.ndarray
+    reach: np.ndarray
+    near: np.ndarray
 
     @classmethod
     def of(cls, h: np.ndarray, uv: np.ndarray) -> Design:
         q, r = np.linalg.qr(h)
-        d2 = ((uv[:, None, :] - uv[None, :, :]) ** 2).sum(-1)
-        at = np.stack([np.exp(-d2 / w) for w in WIDTHS])  # (W, N, N): [w, k, l]
-        qt = np.einsum("ki,wkl->wil", q, at)
-        den = (at * at).sum(1) - (qt * qt).sum(1)
-        return cls(h, uv, np.linalg.pinv(h).astype(np.float32), at, qt, den, np.linalg.inv(r))
+        centres, candidates = lobe_centres(uv)
+        d2 = ((centres[:, None, :] - uv[None, :, :]) ** 2).sum(-1)  # (C, N)
+        at = np.stack([np.exp(-d2 / w) for w in WIDTHS])  # (W, C, N): [w, c, k]
+        qt = at @ q  # (W, C, M)
+        den = (at * at).sum(2) - (qt * qt).sum(2)
+        order = np.argsort(d2, axis=1, kind="stable")
+        near = np.take_along_axis(at, order[None], axis=2)
+        reach = np.maximum((near >= REACH).sum(2), 1)  # near decreases along its last axis
+        pinv = np.linalg.pinv(h).astype(np.float32)
+        return cls(h, pinv, centres, candidates, at, qt, den, np.linalg.inv(r), order, reach, near)
 
 
 def smooth_fit(d: np.ndarray, usable: np.ndarray, design: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -196,13 +231,17 @@ def lobe_fit(d: np.ndarray, c0: np.ndarray, resid: np.ndarray, design: Design, t
         design.h,
         design.rinv,
         np.asarray(WIDTHS),
+        design.candidates,
+        design.order,
+        design.reach,
+        design.near,
         design.at,
         design.qt,
         design.den,
         RIDGE,
         tau,
     )
-    lobes = np.concatenate([design.uv[centre], width[:, None]], axis=1).astype(np.float32)
+    lobes = np.concatenate([design.centres[centre], width[:, None]], axis=1).astype(np.float32)
     p = d.shape[1]
     unused = np.zeros((p, DIRECT_TERMS - design.h.shape[1]), np.float32)  # terms past the fitted order
     return np.concatenate([coef, unused, np.ones((p, 1), np.float32), lobes, colours], axis=1), float(sse)
