@@ -579,13 +579,18 @@ def _lobe_truth(dirs: np.ndarray, h: int, w: int, seed: int = 0, between: bool =
 
 
 @pytest.mark.parametrize("between", [False, True], ids=["at lights", "between lights"])
-def test_hsh_lobe_fit_recovers_a_model_of_its_own_form(hemisphere_lights, between):
+def test_hsh_lobe_fit_recovers_a_model_of_its_own_form(hemisphere_lights, between, monkeypatch):
     """Highlights peaking at a training light or between lights (seen at two or three of them)
     are found where they are, and render as they do at lights the fit never saw, at their peaks
     too.  Between lights the search starts from the light of the largest residual, which the
-    smooth term can move off the light next to the peak: nearly all, not all, are found."""
+    smooth term can move off the light next to the peak: nearly all, not all, are found.  (The
+    fit's algebra, without the smoothness penalty, which would shrink the random model's higher
+    terms: the next test.)"""
+    from cbm.fitting.models.cbm import lobe
     from cbm.fitting.models.cbm.lobe import fit_lobe
     from cbm.fitting.models.reference import render_cbm
+
+    monkeypatch.setattr(lobe, "SMOOTHNESS", 0.0)
 
     dirs = hemisphere_lights(48, seed=1)
     truth = _lobe_truth(dirs, 6, 7, between=between)
@@ -606,6 +611,31 @@ def test_hsh_lobe_fit_recovers_a_model_of_its_own_form(hemisphere_lights, betwee
     assert (off < 2e-3).mean() >= (0.95 if between else 1.0)
 
 
+def test_hsh_lobe_smoothness_renders_unseen_lights_of_noisy_photos_better(hemisphere_lights, monkeypatch):
+    """Photos of a smooth matte surface with noise (4 levels): the penalty on the direct term's
+    higher degrees (SMOOTHNESS) renders lights the fit never saw closer to the noise-free truth
+    than the unpenalised fit, which follows the noise of its 48 lights."""
+    from cbm.fitting.models.cbm import lobe
+    from cbm.fitting.models.reference import render_cbm
+
+    dirs, held = hemisphere_lights(48, seed=1), hemisphere_lights(16, seed=3)
+    truth = _lobe_truth(dirs, 12, 12)
+    for name in truth.channels:
+        if name.startswith("cbm.direct.c") and int(name[12:]) >= 4 or name.startswith("cbm.spec."):
+            truth.channels[name][:] = 0.0 if name != "cbm.spec.eta" else 1.0
+    photos = np.stack([render_cbm(truth, [make_light(d)]) for d in dirs])
+    photos += np.random.default_rng(6).normal(0, 4 / 255, photos.shape).astype(np.float32)
+    errors = {}
+    for smoothness in (0.0, lobe.SMOOTHNESS):
+        monkeypatch.setattr(lobe, "SMOOTHNESS", smoothness)
+        fit = lobe.fit_lobe(_memory_capture(photos, dirs), CBMOptions(progress=False))
+        model = Model(fit.channels, {**truth.meta, "cbm": fit.meta()})
+        errors[smoothness] = np.sqrt(
+            np.mean([(render_cbm(model, [make_light(d)]) - render_cbm(truth, [make_light(d)])) ** 2 for d in held])
+        )
+    assert lobe.SMOOTHNESS > 0 and errors[lobe.SMOOTHNESS] < 0.95 * errors[0.0]
+
+
 def test_hsh_lobe_order_follows_the_lights():
     from cbm.fitting.models.cbm.lobe import MIN_LIGHTS, direct_terms
 
@@ -613,8 +643,8 @@ def test_hsh_lobe_order_follows_the_lights():
 
 
 def test_hsh_lobe_fits_no_lobe_to_a_matte_pixel(hemisphere_lights):
-    """Noise on a surface without highlights is not worth a lobe (LOBE_SIGNIFICANCE): a fifth of the
-    pixels or more get none (without the threshold, none would; the rest keep the best of the 7 x 6
+    """Noise on a smooth surface without highlights is not worth a lobe (LOBE_SIGNIFICANCE): a third of
+    the pixels or more get none (without the threshold, none would; the rest keep the best of the 7 x 6
     places and widths tried around their largest residual, on their noise)."""
     from cbm.fitting.models.cbm.lobe import fit_lobe
     from cbm.fitting.models.reference import render_cbm
@@ -623,11 +653,13 @@ def test_hsh_lobe_fits_no_lobe_to_a_matte_pixel(hemisphere_lights):
     truth = _lobe_truth(dirs, 8, 9)
     for c in "RGB":
         truth.channels[f"cbm.spec.{c}"][:] = 0.0
+    for i in range(4, 16):  # smooth: the direct term of order 1
+        truth.channels[f"cbm.direct.c{i}"][:] = 0.0
     photos = np.stack([render_cbm(truth, [make_light(d)]) for d in dirs])
     photos += np.random.default_rng(4).normal(0, 0.004, photos.shape).astype(np.float32)
     fit = fit_lobe(_memory_capture(photos, dirs), CBMOptions(progress=False))
     lobes = np.stack([fit.channels[f"cbm.spec.{c}"] for c in "RGB"], -1)
-    assert (np.abs(lobes).max(-1) == 0).mean() > 0.2
+    assert (np.abs(lobes).max(-1) == 0).mean() > 0.3
 
 
 def test_hsh_lobe_chooses_its_lobes_by_the_lights_it_leaves_out(hemisphere_lights):

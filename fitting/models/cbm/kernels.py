@@ -499,21 +499,22 @@ def fit_lobe(resid, rgb, coef0, h, rinv, widths, candidates, order, reach, lobes
     pixels whose samples are all usable.
 
     resid : (N, P) float32, the residual of the luminance's smooth fit coef0 (P, M); rgb : (3, N, P)
-    float32;  h : (N, M) the smooth design, h = q r with q orthonormal and rinv = r^-1;  widths :
-    the candidate widths.  A pixel's lobe is centred at one of ``candidates`` (N, K) of the training
-    light l of its largest residual (indices of the design's lobe centres), so everything about it
-    but its residuals is a table over (width, centre) (:class:`.lobe.Design`): lobes_at (widths, C,
-    N) its value at each training light, qt (widths, C, M) q^T of it, and den (widths, C) |g
-    projected off span(h)|^2 = |g|^2 - |q^T g|^2; and for the search, order (C, N) the lights by
-    distance from the centre, reach (widths, C) how many of them the lobe reaches (the rest it gives
-    less than :data:`.lobe.REACH`) and lobes_near (widths, C, N) its values in that order.  For each
-    width and centre the lobe's least-squares height k = (g . resid) / (den + ridge), the smooth
-    term refitted with it (coefficients -k rinv q^T g), and the training error it removes, k (g .
-    resid): the pair that removes most is kept, if it removes at least ``tau`` times the residuals'
-    variance (|resid|^2 / (N - M)); else the pixel has no lobe (height and colour 0).  Returns the
-    smooth coefficients (P, M), the lobes' centre index (P,) and width (P,), the colours (P, 9) =
-    direct RGB, global RGB, specular RGB (least squares of rgb on [smooth, 1, g]) and the sum of
-    squared residuals of max(0, fit) over the pixels' samples."""
+    float32;  h : (N, M) the smooth design, stacked on its penalty's rows (:class:`.lobe.Design`) q'
+    r with q' orthonormal, q its first N rows and rinv = r^-1;  widths : the candidate widths.  A
+    pixel's lobe is centred at one of ``candidates`` (N, K) of the training light l of its largest
+    residual (indices of the design's lobe centres), so everything about it but its residuals is a
+    table over (width, centre) (:class:`.lobe.Design`): lobes_at (widths, C, N) its value at each
+    training light, qt (widths, C, M) q^T of it, and den (widths, C) |g projected off span(q')|^2 =
+    |g|^2 - |q^T g|^2; and for the search, order (C, N) the lights by distance from the centre,
+    reach (widths, C) how many of them the lobe reaches (the rest it gives less than
+    :data:`.lobe.REACH`) and lobes_near (widths, C, N) its values in that order.  For each width and
+    centre the lobe's least-squares height k = (g . resid) / (den + ridge), the smooth term refitted
+    with it (coefficients -k rinv q^T g), and the training error it removes, k (g . resid): the pair
+    that removes most is kept, if it removes at least ``tau`` times the residuals' variance
+    (|resid|^2 / (N - M)); else the pixel has no lobe (height and colour 0).  Returns the smooth
+    coefficients (P, M), the lobes' centre index (P,) and width (P,), the colours (P, 9) = direct
+    RGB, global RGB, specular RGB (least squares of rgb on [smooth, 1, g]) and the sum of squared
+    residuals of max(0, fit) over the pixels' samples."""
     n, p = resid.shape
     m = h.shape[1]
     nw = widths.shape[0]

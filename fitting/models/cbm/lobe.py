@@ -20,9 +20,10 @@ the held-out lights more often than it saves them, and its three-term direct lig
 global light are smoother than what the photos show; this variant is what measured best within 30
 floats.
 
-Fitting is linear least squares with one shared design (the HSH at the training lights), every
-finite sample in (a clipped one at its clipped value: what a photo at that light shows): the
-smooth term by the design's pseudo-inverse; each candidate lobe's training-error gain in closed
+Fitting is linear least squares with one shared design (the HSH at the training lights, with a
+penalty on its higher degrees: :data:`SMOOTHNESS`), every finite sample in (a clipped one at its
+clipped value: what a photo at that light shows): the smooth term by the design's penalised
+pseudo-inverse; each candidate lobe's training-error gain in closed
 form, by eliminating the smooth term (the lobe projected off the HSH's span, a table per width
 and possible centre: :class:`Design`); then a 3x3 system per pixel for the colours
 (:func:`cbm.fitting.models.cbm.kernels.fit_lobe`).  No separation, no calibration; one image-wide
@@ -67,6 +68,12 @@ WIDTHS = (0.005, 0.01, 0.02, 0.04, 0.08, 0.16)
 #: (on the simulated granite's mica, 24 held-out lights: 11.26 levels RMSE at the lights alone,
 #: 9.07 with these; docs/results.md)
 CENTRE_STEPS, NEIGHBOURS = (0.25,), 6
+#: the smooth term's penalty on its higher degrees: lambda sum_i (l_i (l_i + 1))^2 c_i^2 over its
+#: HSH terms (l_i the degree of term i: the penalty grows with it as a curvature's would), lambda
+#: this times the number of lights.  Unpenalised, 16 terms from 49 lights follow noise, clipping
+#: and the edges of highlights between the lights; measured on SynthRTI's development sets
+#: (docs/results.md): 1e-4, 2e-4 and 5e-4 give a mean of 32.49, 32.59 and 32.53 dB, against 31.42
+SMOOTHNESS = 2e-4
 #: the search for a pixel's lobe leaves out the lights where the lobe is below this, most of them for
 #: its narrow widths (its fit does not); at 1e-3 the fit's own lobes were no longer always found
 REACH = 1e-5
@@ -177,11 +184,15 @@ def lobe_centres(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 @dataclass(frozen=True)
 class Design:
     """What every pixel of a fit shares, made once (:meth:`of`): the HSH design ``h`` (N, M) at the
-    training lights, h's pseudo-inverse, the lobes' possible centres (C, 2) in stereographic
-    coordinates and each light's own (``candidates`` (N, K): :func:`lobe_centres`), and the tables of
-    a lobe at each of :data:`WIDTHS` and each centre c: ``at`` (widths, C, N) its value at training
-    light k, exp(-|uv_k - uv_c|^2 / delta); ``qt`` (widths, C, M) q^T of it with h = q r, q
-    orthonormal; ``den`` (widths, C) its squared norm off the span of h; and ``rinv`` = r^-1 (M, M)."""
+    training lights; its pseudo-inverse ``pinv`` penalised by :data:`SMOOTHNESS` (the least squares
+    of h stacked on M rows of the penalty: that stack's QR is q' r, and q its first N rows); the
+    lobes' possible centres (C, 2) in stereographic coordinates and each light's own
+    (``candidates`` (N, K): :func:`lobe_centres`); the tables of a lobe at each of :data:`WIDTHS`
+    and each centre c: ``at`` (widths, C, N) its value at training light k, exp(-|uv_k - uv_c|^2 /
+    delta), ``qt`` (widths, C, M) q^T of it, ``den`` (widths, C) its squared norm off the span of
+    q' (whose penalty rows a lobe leaves at 0); ``rinv`` = r^-1 (M, M); and for the search,
+    ``order`` (C, N) the lights by distance from each centre, ``reach`` (widths, C) how many of
+    them the lobe gives at least :data:`REACH`, ``near`` (widths, C, N) its values in that order."""
 
     h: np.ndarray
     pinv: np.ndarray
@@ -197,7 +208,14 @@ class Design:
 
     @classmethod
     def of(cls, h: np.ndarray, uv: np.ndarray) -> Design:
-        q, r = np.linalg.qr(h)
+        n, m = h.shape
+        # the smoothness penalty as m rows of pseudo-observations of 0 below h: the least squares of
+        # h c = y with it are those of the stacked system, whose lobe rows are 0 there
+        lam = SMOOTHNESS * n
+        degree = np.floor(np.sqrt(np.arange(m)))
+        q, r = np.linalg.qr(np.vstack([h, np.diag(np.sqrt(lam) * degree * (degree + 1))]))
+        pinv = (np.linalg.inv(r) @ q[:n].T).astype(np.float32)
+        q = q[:n]
         centres, candidates = lobe_centres(uv)
         d2 = ((centres[:, None, :] - uv[None, :, :]) ** 2).sum(-1)  # (C, N)
         at = np.stack([np.exp(-d2 / w) for w in WIDTHS])  # (W, C, N): [w, c, k]
@@ -206,7 +224,6 @@ class Design:
         order = np.argsort(d2, axis=1, kind="stable")
         near = np.take_along_axis(at, order[None], axis=2)
         reach = np.maximum((near >= REACH).sum(2), 1)  # near decreases along its last axis
-        pinv = np.linalg.pinv(h).astype(np.float32)
         return cls(h, pinv, centres, candidates, at, qt, den, np.linalg.inv(r), order, reach, near)
 
 
