@@ -639,7 +639,7 @@ def test_hsh_lobe_smoothness_renders_unseen_lights_of_noisy_photos_better(hemisp
 def test_hsh_lobe_order_follows_the_lights():
     from cbm.fitting.models.cbm.lobe import MIN_LIGHTS, direct_terms
 
-    assert [direct_terms(n) for n in (MIN_LIGHTS, 19, 20, 39, 40, 200)] == [4, 4, 9, 9, 16, 16]
+    assert [direct_terms(n) for n in (MIN_LIGHTS, 19, 20, 24, 25, 200)] == [4, 4, 9, 9, 16, 16]
 
 
 def test_hsh_lobe_fits_no_lobe_to_a_matte_pixel(hemisphere_lights):
@@ -674,6 +674,8 @@ def test_hsh_lobe_chooses_its_lobes_by_the_lights_it_leaves_out(hemisphere_light
     choices = {}
     for kind in ("glossy", "matte"):
         truth = _lobe_truth(dirs, 40, 12, seed=2)
+        for i in range(4, 16):  # a smooth direct term, as the penalty on its higher degrees expects
+            truth.channels[f"cbm.direct.c{i}"][:] = 0.0
         if kind == "matte":
             for c in "RGB":
                 truth.channels[f"cbm.spec.{c}"][:] = 0.0

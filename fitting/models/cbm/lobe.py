@@ -52,11 +52,12 @@ from cbm.fitting.numerics.scratch import Scratch, release
 
 #: the fewest lights it is fitted from: four HSH terms, the lobe and one more
 MIN_LIGHTS = 6
-#: lights from which the direct term has order 3 (16 terms) and order 2 (9).  Measured on held-out
-#: lights (docs/results.md): with 30 lights (the simulated surfaces) 9 terms are better than 16 on
-#: all four (sponge 10.11 against 10.48 levels), with 49 (SynthRTI) and 64 (the icon: 8.02 against
-#: 8.94) 16 are
-ORDER3_LIGHTS, ORDER2_LIGHTS = 40, 20
+#: lights from which the direct term has order 3 (16 terms) and order 2 (9), with its penalty
+#: (:data:`SMOOTHNESS`).  Measured on held-out lights of simulated captures (docs/results.md): 16
+#: terms are better than 9 from 30 lights on all four surfaces (sponge 9.74 against 10.13 levels)
+#: and from 25 as good or better (sponge 10.43 against 10.87, granite 9.12 against 9.14), from 20
+#: worse (granite 11.81 against 9.80)
+ORDER3_LIGHTS, ORDER2_LIGHTS = 25, 20
 #: the lobe's light coordinates
 LIGHT_BASIS = "stereographic"
 #: the specular lobe's candidate widths delta (squared stereographic distance), each twice the last:
@@ -71,9 +72,11 @@ CENTRE_STEPS, NEIGHBOURS = (0.25,), 6
 #: the smooth term's penalty on its higher degrees: lambda sum_i (l_i (l_i + 1))^2 c_i^2 over its
 #: HSH terms (l_i the degree of term i: the penalty grows with it as a curvature's would), lambda
 #: this times the number of lights.  Unpenalised, 16 terms from 49 lights follow noise, clipping
-#: and the edges of highlights between the lights; measured on SynthRTI's development sets
-#: (docs/results.md): 1e-4, 2e-4 and 5e-4 give a mean of 32.49, 32.59 and 32.53 dB, against 31.42
-SMOOTHNESS = 2e-4
+#: and the edges of highlights between the lights.  Measured (docs/results.md): on SynthRTI's
+#: development sets 1e-4, 2e-4 and 5e-4 give a mean of 32.49, 32.59 and 32.53 dB (none: 31.42); on
+#: the simulated surfaces' 30 lights 5e-4 is best (sponge 9.84, 9.74, 9.76 and 9.95 levels with
+#: 2e-4, 5e-4, 1e-3 and 2e-3)
+SMOOTHNESS = 5e-4
 #: the search for a pixel's lobe leaves out the lights where the lobe is below this, most of them for
 #: its narrow widths (its fit does not); at 1e-3 the fit's own lobes were no longer always found
 REACH = 1e-5
@@ -136,10 +139,11 @@ def choose_significance(capture: Capture, sampled: bool = False) -> float:
     lu, lv = basis.light_uv(capture.directions)
     uv = np.stack(basis.light_coords(lu, lv, LIGHT_BASIS), -1)
     errors = np.zeros(len(SIGNIFICANCES))
+    terms = direct_terms(n)  # each fold judges the order the whole fit will have
     for fold in range(CV_FOLDS):
         out = np.arange(fold, n, CV_FOLDS)
         keep = np.setdiff1d(np.arange(n), out)
-        design = Design.of(basis.hsh(lu[keep], lv[keep], direct_terms(len(keep))), uv[keep])
+        design = Design.of(basis.hsh(lu[keep], lv[keep], terms), uv[keep])
         seen = np.ones((len(keep), d.shape[1]), bool) if usable is None else usable[keep]
         smooth = smooth_fit(np.ascontiguousarray(d[keep]), seen, design)  # the same for every tau
         for i, tau in enumerate(SIGNIFICANCES):
