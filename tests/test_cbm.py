@@ -552,10 +552,14 @@ def test_fit_specular_kernel_equals_per_pixel_weighted_lstsq(light_basis, hemisp
 # the default variant (hsh-lobe)
 
 
-def _lobe_truth(dirs: np.ndarray, h: int, w: int, seed: int = 0, between: bool = False):
+def _lobe_truth(
+    dirs: np.ndarray, h: int, w: int, seed: int = 0, between: bool = False, smooth: bool = False, matte: bool = False
+):
     """A random hsh-lobe model whose lobes sit at training lights ``dirs`` (``between``: at the
     points between them the fit also tries, :func:`lobe_centres`) with widths of the fit's grid, so
-    that the fit can find it exactly; a linear capture's display values are the values themselves."""
+    that the fit can find it exactly; a linear capture's display values are the values themselves.
+    ``smooth``: a direct term of order 1 (what the penalty on higher degrees expects); ``matte``: no
+    highlights (the lobes' colours 0)."""
     from cbm.fitting.io.modelfile import CBM_LOBE_CHANNELS
     from cbm.fitting.models.cbm.lobe import WIDTHS, lobe_centres
 
@@ -564,11 +568,15 @@ def _lobe_truth(dirs: np.ndarray, h: int, w: int, seed: int = 0, between: bool =
     c = np.zeros((p, 16))
     c[:, 0] = rng.uniform(0.6, 1.0, p)
     c[:, 1:] = rng.normal(0, 0.04, (p, 15))
+    if smooth:
+        c[:, 4:] = 0.0
     uv = np.stack(basis.direction_coords(dirs, "stereographic"), -1)
     places = lobe_centres(uv)[0][len(dirs) :] if between else uv
     centre = places[rng.integers(0, len(places), p)]
     width = np.asarray(WIDTHS[:4])[rng.integers(0, 4, p)]  # narrow enough to peak where they sit
     rgb = [rng.uniform(0.3, 0.6, (p, 3)), rng.uniform(0.0, 0.1, (p, 3)), rng.uniform(0.15, 0.35, (p, 3))]
+    if matte:
+        rgb[2][:] = 0.0
     planes = [*c.T, np.ones(p), *centre.T, width, *rgb[0].T, *rgb[1].T, *rgb[2].T]
     model = Model({k: v.reshape(h, w).astype(np.float32) for k, v in zip(CBM_LOBE_CHANNELS, planes, strict=True)})
     model.meta = {
@@ -619,10 +627,7 @@ def test_hsh_lobe_smoothness_renders_unseen_lights_of_noisy_photos_better(hemisp
     from cbm.fitting.models.reference import render_cbm
 
     dirs, held = hemisphere_lights(48, seed=1), hemisphere_lights(16, seed=3)
-    truth = _lobe_truth(dirs, 12, 12)
-    for name in truth.channels:
-        if name.startswith("cbm.direct.c") and int(name[12:]) >= 4 or name.startswith("cbm.spec."):
-            truth.channels[name][:] = 0.0 if name != "cbm.spec.eta" else 1.0
+    truth = _lobe_truth(dirs, 12, 12, smooth=True, matte=True)
     photos = np.stack([render_cbm(truth, [make_light(d)]) for d in dirs])
     photos += np.random.default_rng(6).normal(0, 4 / 255, photos.shape).astype(np.float32)
     errors = {}
@@ -650,11 +655,7 @@ def test_hsh_lobe_fits_no_lobe_to_a_matte_pixel(hemisphere_lights):
     from cbm.fitting.models.reference import render_cbm
 
     dirs = hemisphere_lights(48, seed=1)
-    truth = _lobe_truth(dirs, 8, 9)
-    for c in "RGB":
-        truth.channels[f"cbm.spec.{c}"][:] = 0.0
-    for i in range(4, 16):  # smooth: the direct term of order 1
-        truth.channels[f"cbm.direct.c{i}"][:] = 0.0
+    truth = _lobe_truth(dirs, 8, 9, smooth=True, matte=True)
     photos = np.stack([render_cbm(truth, [make_light(d)]) for d in dirs])
     photos += np.random.default_rng(4).normal(0, 0.004, photos.shape).astype(np.float32)
     fit = fit_lobe(_memory_capture(photos, dirs), CBMOptions(progress=False))
@@ -673,12 +674,7 @@ def test_hsh_lobe_chooses_its_lobes_by_the_lights_it_leaves_out(hemisphere_light
     rng = np.random.default_rng(5)
     choices = {}
     for kind in ("glossy", "matte"):
-        truth = _lobe_truth(dirs, 40, 12, seed=2)
-        for i in range(4, 16):  # a smooth direct term, as the penalty on its higher degrees expects
-            truth.channels[f"cbm.direct.c{i}"][:] = 0.0
-        if kind == "matte":
-            for c in "RGB":
-                truth.channels[f"cbm.spec.{c}"][:] = 0.0
+        truth = _lobe_truth(dirs, 40, 12, seed=2, smooth=True, matte=kind == "matte")
         photos = np.stack([render_cbm(truth, [make_light(d)]) for d in dirs])
         photos = np.clip(photos + rng.normal(0, 0.04, photos.shape), 0, 1).astype(np.float32)
         cap = _memory_capture(photos, dirs)

@@ -218,7 +218,7 @@ class Design:
         lam = SMOOTHNESS * n
         degree = np.floor(np.sqrt(np.arange(m)))
         q, r = np.linalg.qr(np.vstack([h, np.diag(np.sqrt(lam) * degree * (degree + 1))]))
-        pinv = (np.linalg.inv(r) @ q[:n].T).astype(np.float32)
+        rinv = np.linalg.inv(r)
         q = q[:n]
         centres, candidates = lobe_centres(uv)
         d2 = ((centres[:, None, :] - uv[None, :, :]) ** 2).sum(-1)  # (C, N)
@@ -228,7 +228,8 @@ class Design:
         order = np.argsort(d2, axis=1, kind="stable")
         near = np.take_along_axis(at, order[None], axis=2)
         reach = np.maximum((near >= REACH).sum(2), 1)  # near decreases along its last axis
-        return cls(h, pinv, centres, candidates, at, qt, den, np.linalg.inv(r), order, reach, near)
+        pinv = (rinv @ q.T).astype(np.float32)
+        return cls(h, pinv, centres, candidates, at, qt, den, rinv, order, reach, near)
 
 
 def smooth_fit(d: np.ndarray, usable: np.ndarray, design: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
