@@ -1,5 +1,6 @@
 """Where the CBM loses on the simulated surfaces: its terms swapped for the simulator's truth at the
-held-out lights, and how well a per-pixel shadow classifier can predict a cast shadow at all.
+held-out lights, how well a per-pixel shadow classifier can predict a cast shadow at all, and what a
+shadow cast from the surface's integrated heights would give the default CBM.
 
     python scripts/shadow_oracles.py components MODEL.exr CAPTURE.json HELDOUT.lp
         held-out RMSE (8-bit) of the CBM; with the true shadow mask times its unshadowed direct
@@ -23,9 +24,20 @@ held-out lights, and how well a per-pixel shadow classifier can predict a cast s
     python scripts/shadow_oracles.py figure MODEL.exr CAPTURE.json HELDOUT.lp -o PICTURE.png
         the lowest held-out light: the photo, the CBM with its own, the true and the cast mask, and
         their errors
+    python scripts/shadow_oracles.py cast CAPTURE.json HELDOUT.lp [--not-periodic]
+        the default CBM's smooth term (no lobe) under a soft cast shadow: heights integrated from
+        photometric-stereo normals, the visibility sigmoid(margin / softness) at every light, the
+        smooth term refitted under it; the heights' scale and the softness chosen by five-fold
+        cross-validation over the training lights (and, for the headroom, at the held-out lights)
+    python scripts/shadow_oracles.py cost
+        what the cast shadow would add to a fit, compiled (numba), at 1024x1024 x 30 lights (the
+        bench's synthetic capture, the simulated sand's heights): the margins at the training lights
+        and the smooth term's per-pixel solve under the visibility, interleaved with the PTM and
+        CBM fits, best of 3
 
 MODEL.exr is a fit of the thesis's CBM (``cbm fit --cbm-variant thesis``). The figures are in
-docs/results.md ("Where the CBM loses on the simulated surfaces").
+docs/results.md ("Where the CBM loses on the simulated surfaces"; ``cast``'s in "The default CBM",
+"A cast shadow"). CAPTURE is the training capture (a capture.json or a .lp file).
 """
 
 from __future__ import annotations
@@ -34,6 +46,7 @@ import argparse
 import math
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from cbm.fitting import colour
@@ -42,7 +55,7 @@ from cbm.fitting.io.images import read_exr_rgb, read_image
 from cbm.fitting.io.modelfile import Model, read_model
 from cbm.fitting.metrics import error_stats
 from cbm.fitting.models import basis
-from cbm.fitting.models.cbm import shadows
+from cbm.fitting.models.cbm import lobe, shadows
 from cbm.fitting.models.cbm.fit import separation_of
 from cbm.fitting.models.reference import render
 from cbm.fitting.pipeline import capture_lights
@@ -302,6 +315,217 @@ def shape(a) -> None:
         print(f"logistic on {name:16s} shadow IoU {iou:.3f}  RMSE {held.with_masks(masks):.2f}")
 
 
+#: the cast shadow's image-wide choices: the integrated heights' scale (0: no shadow) and the
+#: visibility's softness (degrees of margin per unit of logit)
+CAST_SCALES, CAST_SOFTNESS = (0.0, 0.5, 1.0, 1.5, 2.0), (3.0, 6.0, 10.0)
+
+
+def photometric_normals(linear: np.ndarray, directions: np.ndarray, keep: float = 0.6) -> np.ndarray:
+    """Unit normals (H, W, 3) of a Lambertian fit to each pixel's brightest ``keep`` of its
+    samples (linear luminance (N, H, W); the darker ones are the likeliest shadowed)."""
+    n, h, w = linear.shape
+    lum = linear.reshape(n, -1).astype(np.float64)
+    use = (lum >= np.quantile(lum, 1.0 - keep, axis=0)).astype(np.float64)
+    a = np.einsum("np,ni,nj->pij", use, directions, directions) + 1e-6 * np.eye(3)
+    g = np.linalg.solve(a, np.einsum("np,ni->pi", use * lum, directions)[..., None])[..., 0]
+    g[:, 2] = np.maximum(g[:, 2], 1e-6)
+    return (g / np.linalg.norm(g, axis=1, keepdims=True)).reshape(h, w, 3)
+
+
+def smooth_under(display: np.ndarray, vis: np.ndarray, h: np.ndarray, vis_at: np.ndarray, h_at: np.ndarray):
+    """The default CBM's smooth term (its HSH and penalty, :mod:`cbm.fitting.models.cbm.lobe`)
+    refitted under a visibility: luminance = vis * (h c) + g per pixel, then each colour
+    a_c (vis * h c) + b_c; rendered as display values at the lights of ``vis_at`` / ``h_at``.
+    display (N, P, 3); vis (N, P); h (N, M); returns (K, P, 3)."""
+    n, m = h.shape
+    degree = np.floor(np.sqrt(np.arange(m)))
+    pen = np.append(lobe.SMOOTHNESS * n * (degree * (degree + 1)) ** 2, 0.0)
+    x = np.concatenate([vis[..., None] * h[:, None, :], np.ones((n, vis.shape[1], 1))], -1)  # (N, P, M+1)
+    lum = colour.grey(display)
+    coef = np.linalg.solve(np.einsum("npi,npj->pij", x, x) + np.diag(pen), np.einsum("npi,np->pi", x, lum)[..., None])[
+        ..., 0
+    ]
+    shade, shade_at = (v * (hh @ coef[:, :m].T) for v, hh in ((vis, h), (vis_at, h_at)))  # (., P)
+    s0, s1 = shade.mean(0), (shade * shade).mean(0)
+    var = np.maximum(s1 - s0 * s0, 1e-9)[:, None]
+    a = ((shade[..., None] * display).mean(0) - s0[:, None] * display.mean(0)) / var
+    b = display.mean(0) - a * s0[:, None]
+    return np.clip(a[None] * shade_at[..., None] + b[None], 0.0, 1.0)
+
+
+def cast_scores(capture: Path, heldout: Path, periodic: bool = True) -> dict:
+    """For each (heights' scale, softness) of :data:`CAST_SCALES` x :data:`CAST_SOFTNESS` (scale 0:
+    no shadow), the smooth term under the cast shadow (:func:`smooth_under`): its five-fold
+    cross-validation error over the training lights (summed squares of display values, every few
+    pixels) and its held-out RMSE and mean PSNR (8-bit, as ``cbm eval``)."""
+    train, held = load_capture(capture), load_capture(heldout)
+    rows, cols = train.shape
+    photos = held.tile(0, rows)
+    d = train.tile(0, rows, "display").full.reshape(train.n_lights, -1, 3).astype(np.float64)
+    height = integrate_normals(photometric_normals(colour.grey(train.tile(0, rows).full), train.directions), periodic)
+    terms = lobe.direct_terms(train.n_lights)
+    ht, hh = (basis.hsh(*basis.light_uv(dirs), terms) for dirs in (train.directions, held.directions))
+    margins = {
+        (s, which): np.degrees(np.stack([horizon_margin(height * s, light, periodic).ravel() for light in dirs]))
+        for s in CAST_SCALES[1:]
+        for which, dirs in (("train", train.directions), ("held", held.directions))
+    }
+
+    def vis(scale, soft, which):
+        if scale == 0.0:
+            return np.ones(((train if which == "train" else held).n_lights, d.shape[1]))
+        return 1.0 / (1.0 + np.exp(-margins[scale, which] / soft))
+
+    # the cross-validation's folds leave lights out of the smooth term, not of the heights
+    take = slice(None, None, max(1, d.shape[1] // 16384))
+
+    def cv(v):
+        err = 0.0
+        for fold in range(5):
+            out = np.arange(fold, train.n_lights, 5)
+            inn = np.setdiff1d(np.arange(train.n_lights), out)
+            pred = smooth_under(d[inn][:, take], v[inn][:, take], ht[inn], v[out][:, take], ht[out])
+            err += float(((pred - d[out][:, take]) ** 2).sum())
+        return err
+
+    scores = {}
+    for c in [(0.0, 1.0)] + [(s, t) for s in CAST_SCALES[1:] for t in CAST_SOFTNESS]:
+        v = vis(*c, "train")
+        pred = smooth_under(d, v, ht, vis(*c, "held"), hh)
+        linear = colour.decode_display(pred, train.color_space).reshape(held.n_lights, rows, cols, 3)
+        stats = [
+            error_stats(linear[i], photos.full[i], train.color_space, photos.valid[i]) for i in range(held.n_lights)
+        ]
+        scores[c] = (
+            cv(v),
+            float(np.sqrt(np.mean([s.rmse**2 for s in stats]))),
+            float(np.mean([s.psnr for s in stats])),
+        )
+    return scores
+
+
+def cast(a) -> None:
+    scores = cast_scores(a.capture, a.heldout, not a.not_periodic)
+    for (s, t), (e, r, p) in scores.items():
+        print(f"scale {s:3.1f} softness {t:4.1f} deg   CV {e:10.1f}   held-out RMSE {r:.2f}  PSNR {p:.2f} dB")
+    chosen = min(scores, key=lambda c: scores[c][0])
+    best = min(scores, key=lambda c: scores[c][1])
+
+    def said(c):
+        return f"RMSE {scores[c][1]:.2f}, PSNR {scores[c][2]:.2f} dB"
+
+    print(
+        f"no shadow {said((0.0, 1.0))}; chosen by CV {chosen}: {said(chosen)}; "
+        f"at the held-out lights' best {best}: {said(best)}"
+    )
+
+
+# The two per-pixel steps a fit with the cast shadow would add (``cost``), compiled as plainly as the
+# project's kernels are: the margins (radians) of ``height`` at ``dirs`` (the simulator's march,
+# edges repeated) into ``out`` (K, P), and the smooth term's penalised least squares under ``vis``
+# (N, P) on ``design`` (N, M) and a constant, by Cholesky, into ``out`` (P, M + 1).
+
+
+@numba.njit(parallel=True, fastmath=True)
+def cast_margins(height, dirs, out):
+    h, w = height.shape
+    rise = height.max() - height.min()
+    for k in range(dirs.shape[0]):
+        rho = math.hypot(dirs[k, 0], dirs[k, 1])
+        elev = math.atan2(dirs[k, 2], rho)
+        steps = min(int(math.ceil(rise / math.tan(max(elev, 0.0175)))), max(h, w))
+        sc, sr = dirs[k, 0] / rho, -dirs[k, 1] / rho
+        for r in numba.prange(h):
+            for c in range(w):
+                best = -1e9
+                for d in range(1, steps + 1):
+                    rr = min(max(r + d * sr, 0.0), h - 1.001)
+                    cc = min(max(c + d * sc, 0.0), w - 1.001)
+                    ir, ic = int(rr), int(cc)
+                    fr, fc = rr - ir, cc - ic
+                    top = height[ir, ic] * (1 - fc) + height[ir, ic + 1] * fc
+                    bottom = height[ir + 1, ic] * (1 - fc) + height[ir + 1, ic + 1] * fc
+                    best = max(best, (top * (1 - fr) + bottom * fr - height[r, c]) / d)
+                out[k, r * w + c] = elev - math.atan(best)
+
+
+@numba.njit(parallel=True, fastmath=True)
+def solve_under_visibility(lum, vis, design, pen, out):
+    n, p = lum.shape
+    m = design.shape[1] + 1
+    for j in numba.prange(p):
+        a = np.zeros((m, m))
+        b = np.zeros(m)
+        x = np.empty(m)
+        for k in range(n):
+            v = vis[k, j]
+            y = lum[k, j]
+            for i in range(m - 1):
+                x[i] = v * design[k, i]
+            x[m - 1] = 1.0
+            for i in range(m):
+                b[i] += x[i] * y
+                for q in range(i + 1):
+                    a[i, q] += x[i] * x[q]
+        for i in range(m):
+            a[i, i] += pen[i]
+        for i in range(m):  # Cholesky, in place, then the two triangular solves
+            for q in range(i + 1):
+                t = a[i, q]
+                for u in range(q):
+                    t -= a[i, u] * a[q, u]
+                if i == q:
+                    a[i, i] = math.sqrt(max(t, 1e-12))
+                else:
+                    a[i, q] = t / a[q, q]
+        for i in range(m):
+            t = b[i]
+            for u in range(i):
+                t -= a[i, u] * x[u]
+            x[i] = t / a[i, i]
+        for i in range(m - 1, -1, -1):
+            t = x[i]
+            for u in range(i + 1, m):
+                t -= a[u, i] * out[j, u]
+            out[j, i] = t / a[i, i]
+
+
+def cost(a) -> None:
+    import time
+
+    from cbm.fitting import bench
+    from cbm.fitting.pipeline import fit_capture
+    from cbm.fitting.surfaces import make_surface
+
+    size, n = 1024, 30
+    capture = bench.synthetic_capture(size, n)
+    dirs = np.ascontiguousarray(capture.directions)
+    height = make_surface("sand", size, 0).height.astype(np.float64)
+    lum = np.ascontiguousarray(colour.grey(capture.tile(0, size, "display").full).reshape(n, -1), np.float64)
+    design = np.ascontiguousarray(basis.hsh(*basis.light_uv(dirs), lobe.direct_terms(n)), np.float64)
+    pen = np.append(np.full(design.shape[1], 1e-3), 0.0)
+    margins, solve_under = cast_margins, solve_under_visibility
+    vis = np.ones_like(lum)  # the cost does not depend on its values
+    marg, coef = np.empty((n, size * size)), np.empty((size * size, design.shape[1] + 1))
+    margins(height[:8, :8].copy(), dirs, np.empty((n, 64)))  # compile
+    solve_under(lum[:, :8].copy(), np.ones((n, 8)), design, pen, np.empty((8, coef.shape[1])))
+    steps = {
+        "PTM fit": lambda: fit_capture(capture, bench._fit_options("ptm")),
+        "CBM fit": lambda: fit_capture(capture, bench._fit_options("cbm")),
+        "margins": lambda: margins(height, dirs, marg),
+        "solve under V": lambda: solve_under(lum, vis, design, pen, coef),
+    }
+    best = dict.fromkeys(steps, np.inf)
+    for _ in range(3):
+        for name, step in steps.items():
+            t = time.perf_counter()
+            step()
+            best[name] = min(best[name], time.perf_counter() - t)
+    print(f"sand heights: {np.ptp(height):.1f} pixels high; {size}x{size}, {n} lights")
+    for name, t in best.items():
+        print(f"{name:14s} {t:6.3f} s  {t / best['PTM fit']:5.2f}x PTM")
+
+
 def figure(a) -> None:
     """``a.out``: at the lowest held-out light, the photo and the CBM with its own, the true and the
     cast mask, above the true mask and each render's error (heat map, 0 to 64 levels)."""
@@ -353,12 +577,17 @@ def main() -> None:
         if name == "figure":
             s.add_argument("-o", "--out", type=Path, required=True, help="the picture (.png)")
     sub.add_parser("families").add_argument("folder", type=Path)
+    sub.add_parser("cost")
+    s = sub.add_parser("cast")
+    s.add_argument("capture", type=Path)
+    s.add_argument("heldout", type=Path)
+    s.add_argument("--not-periodic", action="store_true", help="a real capture: mirrored, edges repeated")
     s = sub.add_parser("select")
     s.add_argument("model", type=Path)
     s.add_argument("capture", type=Path)
     a = p.parse_args()
     commands = {"components": components, "training": training, "families": families, "shape": shape}
-    {**commands, "figure": figure, "select": select}[a.what](a)
+    {**commands, "figure": figure, "select": select, "cast": cast, "cost": cost}[a.what](a)
 
 
 if __name__ == "__main__":

@@ -54,6 +54,21 @@ def pytest_collection_modifyitems(config, items):
 
 
 @pytest.fixture(scope="session")
+def load_script():
+    """A function that loads ``scripts/NAME.py`` as a module (the scripts are not a package)."""
+    import importlib.util
+
+    def load(name: str):
+        path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load
+
+
+@pytest.fixture(scope="session")
 def real_capture() -> Path:
     """The bundled real capture's .lp file (72 photos of a painted icon)."""
     if not REAL_CAPTURE.is_file():

@@ -3,20 +3,13 @@ those of its loss, and its training fits a capture it can represent."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 
 @pytest.fixture(scope="module")
-def nr():
-    path = Path(__file__).resolve().parents[1] / "scripts" / "eval_neuralrti.py"
-    spec = importlib.util.spec_from_file_location("eval_neuralrti", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def nr(load_script):
+    return load_script("eval_neuralrti")
 
 
 def test_gradients_are_the_losss(nr):

@@ -1,0 +1,37 @@
+"""scripts/shadow_oracles.py's cast shadow for the default CBM (docs/results.md, "A cast shadow,
+measured outside the model"): its normals are a Lambertian surface's, and on a simulated sand its
+own cross-validation chooses a shadow that renders the held-out lights better than the smooth term
+alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cbm.fitting.simulate import SimOptions, simulate
+
+
+@pytest.fixture(scope="module")
+def so(load_script):
+    return load_script("shadow_oracles")
+
+
+def test_photometric_normals_of_a_lambertian_plane(so):
+    rng = np.random.default_rng(1)
+    dirs = rng.normal(size=(20, 3))
+    dirs[:, 2] = np.abs(dirs[:, 2]) + 0.3
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    normal = np.array([0.3, -0.2, 0.9]) / np.linalg.norm([0.3, -0.2, 0.9])
+    lum = np.maximum(dirs @ normal, 0.0)[:, None, None] * np.full((1, 4, 5), 0.7)  # (N, H, W)
+    lum[:3] *= 0.1  # three dark (shadowed) photos: among the darkest, left out
+    got = so.photometric_normals(lum, dirs)
+    assert np.abs(got - normal).max() < 1e-6
+
+
+@pytest.mark.slow
+def test_cast_shadow_is_chosen_on_sand_and_renders_unseen_lights_better(so, tmp_path):
+    simulate(tmp_path / "sand", SimOptions(surface="sand", size=96, n_lights=30, n_heldout=8, n_patterns=0))
+    scores = so.cast_scores(tmp_path / "sand" / "lights.lp", tmp_path / "sand" / "heldout" / "heldout.lp")
+    chosen = min(scores, key=lambda c: scores[c][0])
+    assert chosen[0] > 0  # a shadow
+    assert scores[chosen][1] < 0.95 * scores[0.0, 1.0][1]  # held-out RMSE, with against without
