@@ -35,3 +35,26 @@ def test_cast_shadow_is_chosen_on_sand_and_renders_unseen_lights_better(so, tmp_
     chosen = min(scores, key=lambda c: scores[c][0])
     assert chosen[0] > 0  # a shadow
     assert scores[chosen][1] < 0.95 * scores[0.0, 1.0][1]  # held-out RMSE, with against without
+
+
+@pytest.mark.slow  # numba compiles both kernels
+def test_cost_kernels_compute_what_they_time(so):
+    """``cost`` times compiled twins of the march and of the smooth term's solve: the same margins
+    as the simulator's march (edges repeated) and the same coefficients as numpy's solve."""
+    rng = np.random.default_rng(2)
+    height = np.cumsum(np.cumsum(rng.normal(size=(24, 20)), 0), 1) * 0.05
+    dirs = np.array([[0.8, 0.3, 0.52], [-0.5, 0.7, 0.5], [0.1, -0.9, 0.42]])
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    got = np.empty((3, height.size))
+    so.cast_margins(height, dirs, got)
+    want = np.stack([so.horizon_margin(height.astype(np.float32), d, periodic=False).ravel() for d in dirs])
+    assert np.abs(got - want).max() < 2e-3  # radians; the march clamps a hair inside the edge
+
+    lum, vis = rng.uniform(size=(30, 50)), rng.uniform(0.2, 1.0, size=(30, 50))
+    design = rng.normal(size=(30, 9))
+    pen = np.append(rng.uniform(0.0, 0.1, 9), 0.0)
+    coef = np.empty((50, 10))
+    so.solve_under_visibility(lum, vis, design, pen, coef)
+    for j in range(50):
+        x = np.hstack([vis[:, j : j + 1] * design, np.ones((30, 1))])
+        assert np.allclose(coef[j], np.linalg.solve(x.T @ x + np.diag(pen), x.T @ lum[:, j]), atol=1e-8)
