@@ -682,3 +682,31 @@ def test_hsh_lobe_chooses_its_lobes_by_the_lights_it_leaves_out(hemisphere_light
         rows = np.concatenate([photos[:, r0:r1] for r0, r1 in sample_rows(40)], axis=1)
         assert choose_significance(_memory_capture(rows, dirs), sampled=True) == choices[kind]
     assert choices["glossy"] == SIGNIFICANCES[0] and choices["matte"] > SIGNIFICANCES[0]
+
+
+def test_hsh_lobe_every_significance_chooses_between_two_fits(hemisphere_lights):
+    """The cross-validation fits each fold twice, with every pixel's best lobe and without, and lets
+    each significance choose per pixel (keeps_lobe): that is the fit at that significance, channel
+    for channel (on a capture half glossy, half matte: some pixels keep their lobe, some do not)."""
+    from cbm.fitting.models.cbm import lobe
+    from cbm.fitting.models.reference import render_cbm
+
+    dirs = hemisphere_lights(30, seed=1)
+    truth = _lobe_truth(dirs, 10, 12, seed=3, smooth=True)
+    for c in "RGB":  # the top half matte
+        truth.channels[f"cbm.spec.{c}"][:5] = 0.0
+    photos = np.stack([render_cbm(truth, [make_light(d)]) for d in dirs])
+    photos += np.random.default_rng(7).normal(0, 0.01, photos.shape).astype(np.float32)
+    uv = np.stack(basis.direction_coords(dirs, "stereographic"), -1)
+    design = lobe.Design.of(basis.hsh(*basis.light_uv(dirs), lobe.direct_terms(len(dirs))), uv)
+    d = np.ascontiguousarray(photos.reshape(len(dirs), -1, 3))
+    smooth = lobe.smooth_fit(d, np.ones(d.shape[:2], bool), design)
+    with_lobe, _, gain, rsq = lobe.lobe_fit(*smooth, design, 0.0)
+    without = lobe.lobe_fit(*smooth, design, np.inf)[0]
+    for tau in (*lobe.SIGNIFICANCES, 2.0, 40.0):
+        keeps = lobe.keeps_lobe(gain, rsq, len(dirs), design.h.shape[1], tau)
+        np.testing.assert_array_equal(
+            lobe.lobe_fit(*smooth, design, tau)[0], np.where(keeps[:, None], with_lobe, without)
+        )
+        if tau == lobe.SIGNIFICANCES[0]:
+            assert 0.05 < keeps.mean() < 0.95

@@ -513,8 +513,10 @@ def fit_lobe(resid, rgb, coef0, h, rinv, widths, candidates, order, reach, lobes
     that removes most is kept, if it removes at least ``tau`` times the residuals' variance
     (|resid|^2 / (N - M)); else the pixel has no lobe (height and colour 0).  Returns the smooth
     coefficients (P, M), the lobes' centre index (P,) and width (P,), the colours (P, 9) = direct
-    RGB, global RGB, specular RGB (least squares of rgb on [smooth, 1, g]) and the sum of squared
-    residuals of max(0, fit) over the pixels' samples."""
+    RGB, global RGB, specular RGB (least squares of rgb on [smooth, 1, g]), the sum of squared
+    residuals of max(0, fit) over the pixels' samples, and per pixel the best pair's gain (P,) and
+    |resid|^2 (P,) (float64: the test against ``tau``, for another tau, is
+    :func:`cbm.fitting.models.cbm.lobe.keeps_lobe`)."""
     n, p = resid.shape
     m = h.shape[1]
     nw = widths.shape[0]
@@ -523,6 +525,8 @@ def fit_lobe(resid, rgb, coef0, h, rinv, widths, candidates, order, reach, lobes
     centre = np.empty(p, np.int64)
     width = np.empty(p, np.float32)
     colours = np.empty((p, 9), np.float32)
+    gain = np.empty(p)
+    rsq = np.empty(p)
     s = np.empty((n, BLOCK))  # the smooth term at the lights
     g = np.empty((n, BLOCK))  # the chosen lobe at the lights
     cb = np.empty((m, BLOCK))
@@ -571,6 +575,8 @@ def fit_lobe(resid, rgb, coef0, h, rinv, widths, candidates, order, reach, lobes
             r2 = 0.0
             for k in range(n):
                 r2 += resid[k, j0 + j] * resid[k, j0 + j]
+            gain[j0 + j] = best[j]
+            rsq[j0 + j] = r2
             if best[j] < tau * r2 / max(n - m, 1):
                 bk[j] = 0.0
                 bi[j] = -1
@@ -627,4 +633,4 @@ def fit_lobe(resid, rgb, coef0, h, rinv, widths, candidates, order, reach, lobes
                     f = colours[j0 + j, c] * s[k, j] + colours[j0 + j, 3 + c] + colours[j0 + j, 6 + c] * g[k, j]
                     e = max(f, np.float32(0.0)) - rgb[c, k, j0 + j]
                     sse += e * e
-    return coef, centre, width, colours, sse
+    return coef, centre, width, colours, sse, gain, rsq

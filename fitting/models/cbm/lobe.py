@@ -146,9 +146,16 @@ def choose_significance(capture: Capture, sampled: bool = False) -> float:
         design = Design.of(basis.hsh(lu[keep], lv[keep], terms), uv[keep])
         seen = np.ones((len(keep), d.shape[1]), bool) if usable is None else usable[keep]
         smooth = smooth_fit(np.ascontiguousarray(d[keep]), seen, design)  # the same for every tau
+        # a pixel's fit is one of two whatever tau is: with its best lobe or without one (where its
+        # residual is 0 the latter keeps the lobe too, and so does every tau)
+        with_lobe, _, gain, rsq = lobe_fit(*smooth, design, 0.0)
+        without = lobe_fit(*smooth, design, np.inf)[0]
+        err = [
+            ((np.clip(render_channels(ch, lu[out], lv[out]), 0, 1) - d[out]) ** 2).sum(axis=(0, 2))
+            for ch in (with_lobe, without)
+        ]
         for i, tau in enumerate(SIGNIFICANCES):
-            channels, _ = lobe_fit(*smooth, design, tau)
-            errors[i] += float(((np.clip(render_channels(channels, lu[out], lv[out]), 0, 1) - d[out]) ** 2).sum())
+            errors[i] += float(np.where(keeps_lobe(gain, rsq, len(keep), terms, tau), *err).sum())
     return SIGNIFICANCES[int(np.argmin(errors))]
 
 
@@ -242,11 +249,15 @@ def smooth_fit(d: np.ndarray, usable: np.ndarray, design: Design) -> tuple[np.nd
     return d, c0, lum - design.h.astype(np.float32) @ c0.T
 
 
-def lobe_fit(d: np.ndarray, c0: np.ndarray, resid: np.ndarray, design: Design, tau: float) -> tuple[np.ndarray, float]:
+def lobe_fit(
+    d: np.ndarray, c0: np.ndarray, resid: np.ndarray, design: Design, tau: float
+) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
     """The lobes and colours on :func:`smooth_fit`'s result, with lobe significance ``tau``
     (:func:`cbm.fitting.models.cbm.kernels.fit_lobe`).  Returns the (P, 29) channels in
-    :data:`CHANNELS` order and the tile's sum of squared residuals."""
-    coef, centre, width, colours, sse = kernels.fit_lobe(
+    :data:`CHANNELS` order, the tile's sum of squared residuals, and per pixel its best lobe's gain
+    and its smooth residuals' sum of squares (P,), from which :func:`keeps_lobe` tells whether
+    another significance keeps the lobe."""
+    coef, centre, width, colours, sse, gain, rsq = kernels.fit_lobe(
         resid,
         np.ascontiguousarray(np.moveaxis(d, 2, 0)),
         np.ascontiguousarray(c0),
@@ -266,7 +277,14 @@ def lobe_fit(d: np.ndarray, c0: np.ndarray, resid: np.ndarray, design: Design, t
     lobes = np.concatenate([design.centres[centre], width[:, None]], axis=1).astype(np.float32)
     p = d.shape[1]
     unused = np.zeros((p, DIRECT_TERMS - design.h.shape[1]), np.float32)  # terms past the fitted order
-    return np.concatenate([coef, unused, np.ones((p, 1), np.float32), lobes, colours], axis=1), float(sse)
+    channels = np.concatenate([coef, unused, np.ones((p, 1), np.float32), lobes, colours], axis=1)
+    return channels, float(sse), gain, rsq
+
+
+def keeps_lobe(gain: np.ndarray, rsq: np.ndarray, lights: int, terms: int, tau: float) -> np.ndarray:
+    """Whether a fit of significance ``tau`` keeps each pixel's lobe, from :func:`lobe_fit`'s gain and
+    residual sum of squares (the kernel's test, operation for operation)."""
+    return ~(gain < tau * rsq / max(lights - terms, 1))
 
 
 def fit_tile(
@@ -275,7 +293,7 @@ def fit_tile(
     """Fit one tile: display values d (N, P, 3) float32, ``usable`` (N, P) bool, the capture's
     :class:`Design`.  Returns the (P, 29) channels in :data:`CHANNELS` order and the tile's sum of
     squared residuals."""
-    return lobe_fit(*smooth_fit(d, usable, design), design, tau)
+    return lobe_fit(*smooth_fit(d, usable, design), design, tau)[:2]
 
 
 def fit_lobe(capture: Capture, options: CBMOptions, scratch: Scratch | None = None) -> CBMFit:
