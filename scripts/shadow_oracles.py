@@ -24,7 +24,7 @@ shadow cast from the surface's integrated heights would give the default CBM.
     python scripts/shadow_oracles.py figure MODEL.exr CAPTURE.json HELDOUT.lp -o PICTURE.png
         the lowest held-out light: the photo, the CBM with its own, the true and the cast mask, and
         their errors
-    python scripts/shadow_oracles.py cast CAPTURE.json HELDOUT.lp [--not-periodic]
+    python scripts/shadow_oracles.py cast CAPTURE.json HELDOUT.lp [--not-periodic] [-o PICTURE.png]
         the default CBM's smooth term (no lobe) under a soft cast shadow: heights integrated from
         photometric-stereo normals, the visibility sigmoid(margin / softness) at every light, the
         smooth term refitted under it; the heights' scale and the softness chosen by five-fold
@@ -353,11 +353,13 @@ def smooth_under(display: np.ndarray, vis: np.ndarray, h: np.ndarray, vis_at: np
     return np.clip(a[None] * shade_at[..., None] + b[None], 0.0, 1.0)
 
 
-def cast_scores(capture: Path, heldout: Path, periodic: bool = True) -> dict:
+def cast_scores(capture: Path, heldout: Path, periodic: bool = True, keep: dict | None = None) -> dict:
     """For each (heights' scale, softness) of :data:`CAST_SCALES` x :data:`CAST_SOFTNESS` (scale 0:
     no shadow), the smooth term under the cast shadow (:func:`smooth_under`): its five-fold
     cross-validation error over the training lights (summed squares of display values, every few
-    pixels) and its held-out RMSE and mean PSNR (8-bit, as ``cbm eval``)."""
+    pixels) and its held-out RMSE and mean PSNR (8-bit, as ``cbm eval``).  ``keep``, a dict: filled
+    with each one's held-out renders (linear, (K, H, W, 3)) and visibility ((K, H, W)), the held-out
+    photos' tile, their directions and the colour space."""
     train, held = load_capture(capture), load_capture(heldout)
     rows, cols = train.shape
     photos = held.tile(0, rows)
@@ -393,6 +395,9 @@ def cast_scores(capture: Path, heldout: Path, periodic: bool = True) -> dict:
         v = vis(*c, "train")
         pred = smooth_under(d, v, ht, vis(*c, "held"), hh)
         linear = colour.decode_display(pred, train.color_space).reshape(held.n_lights, rows, cols, 3)
+        if keep is not None:
+            keep.setdefault("renders", {})[c] = linear
+            keep.setdefault("visibility", {})[c] = vis(*c, "held").reshape(held.n_lights, rows, cols)
         stats = [
             error_stats(linear[i], photos.full[i], train.color_space, photos.valid[i]) for i in range(held.n_lights)
         ]
@@ -401,11 +406,14 @@ def cast_scores(capture: Path, heldout: Path, periodic: bool = True) -> dict:
             float(np.sqrt(np.mean([s.rmse**2 for s in stats]))),
             float(np.mean([s.psnr for s in stats])),
         )
+    if keep is not None:
+        keep.update(photos=photos, directions=held.directions, color_space=train.color_space)
     return scores
 
 
 def cast(a) -> None:
-    scores = cast_scores(a.capture, a.heldout, not a.not_periodic)
+    kept = {} if a.figure else None
+    scores = cast_scores(a.capture, a.heldout, not a.not_periodic, kept)
     for (s, t), (e, r, p) in scores.items():
         print(f"scale {s:3.1f} softness {t:4.1f} deg   CV {e:10.1f}   held-out RMSE {r:.2f}  PSNR {p:.2f} dB")
     chosen = min(scores, key=lambda c: scores[c][0])
@@ -418,6 +426,46 @@ def cast(a) -> None:
         f"no shadow {said((0.0, 1.0))}; chosen by CV {chosen}: {said(chosen)}; "
         f"at the held-out lights' best {best}: {said(best)}"
     )
+    if a.figure:
+        cast_figure(kept, chosen, a.figure)
+
+
+def cast_figure(kept: dict, chosen, out: Path) -> None:
+    """``out``: at the lowest held-out light, the photo, the smooth term alone and under the cast
+    shadow (RMSE at this light), above the cast visibility and each render's error (heat map, 0 to
+    64 levels); the middle of the image, twice as large."""
+    from cbm.fitting.io.images import write_png
+    from cbm.fitting.pictures import labelled_row, stack_rows
+    from cbm.viewer.frame_spec import heat_value
+
+    i = int(np.argmin(kept["directions"][:, 2]))
+    cs, photo_linear = kept["color_space"], kept["photos"].full[i]
+    photo = colour.encode(photo_linear, cs)
+    top, bottom, labels, under = (
+        [photo],
+        [kept["visibility"][chosen][i][..., None].repeat(3, -1)],
+        ["held-out photo"],
+        [],
+    )
+    for name, c in (("smooth term alone", (0.0, 1.0)), ("under the cast shadow", chosen)):
+        render = kept["renders"][c][i]
+        img = colour.encode(render, cs)
+        top.append(img)
+        bottom.append(heat_value(np.abs(img - photo).max(-1) * 255 / 64.0))
+        labels.append(f"{name} ({error_stats(render, photo_linear, cs).rmse:.1f})")
+        under.append(f"error: {name}")
+    h, w = photo.shape[:2]
+    crop = (slice(h // 4, h // 4 + h // 2), slice(w // 4, w // 4 + w // 2))
+
+    def panel(x):
+        return np.clip(x[crop] * 255 + 0.5, 0, 255).astype(np.uint8).repeat(2, 0).repeat(2, 1)
+
+    rows = [
+        labelled_row([panel(x) for x in top], labels),
+        labelled_row([panel(x) for x in bottom], ["cast visibility"] + under),
+    ]
+    write_png(out, stack_rows(rows))
+    print(f"wrote {out} (held-out light {i}, {np.degrees(np.arcsin(kept['directions'][i, 2])):.0f} degrees up)")
 
 
 # The two per-pixel steps a fit with the cast shadow would add (``cost``), compiled as plainly as the
@@ -582,6 +630,7 @@ def main() -> None:
     s.add_argument("capture", type=Path)
     s.add_argument("heldout", type=Path)
     s.add_argument("--not-periodic", action="store_true", help="a real capture: mirrored, edges repeated")
+    s.add_argument("-o", "--figure", type=Path, help="a picture (.png) of the lowest held-out light")
     s = sub.add_parser("select")
     s.add_argument("model", type=Path)
     s.add_argument("capture", type=Path)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cbm.fitting.io.images import read_image
 from cbm.fitting.simulate import SimOptions, simulate
 
 
@@ -31,10 +32,14 @@ def test_photometric_normals_of_a_lambertian_plane(so):
 @pytest.mark.slow
 def test_cast_shadow_is_chosen_on_sand_and_renders_unseen_lights_better(so, tmp_path):
     simulate(tmp_path / "sand", SimOptions(surface="sand", size=96, n_lights=30, n_heldout=8, n_patterns=0))
-    scores = so.cast_scores(tmp_path / "sand" / "lights.lp", tmp_path / "sand" / "heldout" / "heldout.lp")
+    kept = {}
+    scores = so.cast_scores(tmp_path / "sand" / "lights.lp", tmp_path / "sand" / "heldout" / "heldout.lp", keep=kept)
     chosen = min(scores, key=lambda c: scores[c][0])
     assert chosen[0] > 0  # a shadow
     assert scores[chosen][1] < 0.95 * scores[0.0, 1.0][1]  # held-out RMSE, with against without
+    so.cast_figure(kept, chosen, tmp_path / "cast.png")
+    picture = read_image(tmp_path / "cast.png")
+    assert picture.shape[1] == 3 * 96 + 2 * 4 and picture.astype(float).std() > 10  # 3 panels: the middle, x2
 
 
 @pytest.mark.slow  # numba compiles both kernels
