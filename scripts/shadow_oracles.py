@@ -338,8 +338,7 @@ def smooth_under(display: np.ndarray, vis: np.ndarray, h: np.ndarray, vis_at: np
     a_c (vis * h c) + b_c; rendered as display values at the lights of ``vis_at`` / ``h_at``.
     display (N, P, 3); vis (N, P); h (N, M); returns (K, P, 3)."""
     n, m = h.shape
-    degree = np.floor(np.sqrt(np.arange(m)))
-    pen = np.append(lobe.SMOOTHNESS * n * (degree * (degree + 1)) ** 2, 0.0)
+    pen = np.append(lobe.penalty_weights(n, m) ** 2, 0.0)  # the constant unpenalised
     x = np.concatenate([vis[..., None] * h[:, None, :], np.ones((n, vis.shape[1], 1))], -1)  # (N, P, M+1)
     lum = colour.grey(display)
     coef = np.linalg.solve(np.einsum("npi,npj->pij", x, x) + np.diag(pen), np.einsum("npi,np->pi", x, lum)[..., None])[
@@ -392,12 +391,12 @@ def cast_scores(capture: Path, heldout: Path, periodic: bool = True, keep: dict 
 
     scores = {}
     for c in [(0.0, 1.0)] + [(s, t) for s in CAST_SCALES[1:] for t in CAST_SOFTNESS]:
-        v = vis(*c, "train")
-        pred = smooth_under(d, v, ht, vis(*c, "held"), hh)
+        v, v_held = vis(*c, "train"), vis(*c, "held")
+        pred = smooth_under(d, v, ht, v_held, hh)
         linear = colour.decode_display(pred, train.color_space).reshape(held.n_lights, rows, cols, 3)
         if keep is not None:
             keep.setdefault("renders", {})[c] = linear
-            keep.setdefault("visibility", {})[c] = vis(*c, "held").reshape(held.n_lights, rows, cols)
+            keep.setdefault("visibility", {})[c] = v_held.reshape(held.n_lights, rows, cols)
         stats = [
             error_stats(linear[i], photos.full[i], train.color_space, photos.valid[i]) for i in range(held.n_lights)
         ]
@@ -434,10 +433,6 @@ def cast_figure(kept: dict, chosen, out: Path) -> None:
     """``out``: at the lowest held-out light, the photo, the smooth term alone and under the cast
     shadow (RMSE at this light), above the cast visibility and each render's error (heat map, 0 to
     64 levels); the middle of the image, twice as large."""
-    from cbm.fitting.io.images import write_png
-    from cbm.fitting.pictures import labelled_row, stack_rows
-    from cbm.viewer.frame_spec import heat_value
-
     i = int(np.argmin(kept["directions"][:, 2]))
     cs, photo_linear = kept["color_space"], kept["photos"].full[i]
     photo = colour.encode(photo_linear, cs)
@@ -451,21 +446,33 @@ def cast_figure(kept: dict, chosen, out: Path) -> None:
         render = kept["renders"][c][i]
         img = colour.encode(render, cs)
         top.append(img)
-        bottom.append(heat_value(np.abs(img - photo).max(-1) * 255 / 64.0))
+        bottom.append(_error_heat(img, photo))
         labels.append(f"{name} ({error_stats(render, photo_linear, cs).rmse:.1f})")
         under.append(f"error: {name}")
-    h, w = photo.shape[:2]
+    _write_middles(out, (top, labels), (bottom, ["cast visibility"] + under))
+    print(f"wrote {out} (held-out light {i}, {np.degrees(np.arcsin(kept['directions'][i, 2])):.0f} degrees up)")
+
+
+def _error_heat(img: np.ndarray, photo: np.ndarray) -> np.ndarray:
+    """A render's error against the photo (display values), as a heat map from 0 to 64 levels."""
+    from cbm.viewer.frame_spec import heat_value
+
+    return heat_value(np.abs(img - photo).max(-1) * 255 / 64.0)
+
+
+def _write_middles(out: Path, *rows: tuple[list[np.ndarray], list[str]]) -> None:
+    """Write a picture of labelled rows of images (0..1), each cropped to the middle of the image
+    and shown twice as large."""
+    from cbm.fitting.io.images import write_png
+    from cbm.fitting.pictures import labelled_row, stack_rows
+
+    h, w = rows[0][0][0].shape[:2]
     crop = (slice(h // 4, h // 4 + h // 2), slice(w // 4, w // 4 + w // 2))
 
     def panel(x):
         return np.clip(x[crop] * 255 + 0.5, 0, 255).astype(np.uint8).repeat(2, 0).repeat(2, 1)
 
-    rows = [
-        labelled_row([panel(x) for x in top], labels),
-        labelled_row([panel(x) for x in bottom], ["cast visibility"] + under),
-    ]
-    write_png(out, stack_rows(rows))
-    print(f"wrote {out} (held-out light {i}, {np.degrees(np.arcsin(kept['directions'][i, 2])):.0f} degrees up)")
+    write_png(out, stack_rows([labelled_row([panel(x) for x in images], names) for images, names in rows]))
 
 
 # The two per-pixel steps a fit with the cast shadow would add (``cost``), compiled as plainly as the
@@ -551,17 +558,16 @@ def cost(a) -> None:
     height = make_surface("sand", size, 0).height.astype(np.float64)
     lum = np.ascontiguousarray(colour.grey(capture.tile(0, size, "display").full).reshape(n, -1), np.float64)
     design = np.ascontiguousarray(basis.hsh(*basis.light_uv(dirs), lobe.direct_terms(n)), np.float64)
-    pen = np.append(np.full(design.shape[1], 1e-3), 0.0)
-    margins, solve_under = cast_margins, solve_under_visibility
+    pen = np.append(lobe.penalty_weights(n, design.shape[1]) ** 2, 0.0)
     vis = np.ones_like(lum)  # the cost does not depend on its values
     marg, coef = np.empty((n, size * size)), np.empty((size * size, design.shape[1] + 1))
-    margins(height[:8, :8].copy(), dirs, np.empty((n, 64)))  # compile
-    solve_under(lum[:, :8].copy(), np.ones((n, 8)), design, pen, np.empty((8, coef.shape[1])))
+    cast_margins(height[:8, :8].copy(), dirs, np.empty((n, 64)))  # compile
+    solve_under_visibility(lum[:, :8].copy(), vis[:, :8].copy(), design, pen, np.empty((8, coef.shape[1])))
     steps = {
         "PTM fit": lambda: fit_capture(capture, bench._fit_options("ptm")),
         "CBM fit": lambda: fit_capture(capture, bench._fit_options("cbm")),
-        "margins": lambda: margins(height, dirs, marg),
-        "solve under V": lambda: solve_under(lum, vis, design, pen, coef),
+        "margins": lambda: cast_margins(height, dirs, marg),
+        "solve under V": lambda: solve_under_visibility(lum, vis, design, pen, coef),
     }
     best = dict.fromkeys(steps, np.inf)
     for _ in range(3):
@@ -577,10 +583,6 @@ def cost(a) -> None:
 def figure(a) -> None:
     """``a.out``: at the lowest held-out light, the photo and the CBM with its own, the true and the
     cast mask, above the true mask and each render's error (heat map, 0 to 64 levels)."""
-    from cbm.fitting.io.images import write_png
-    from cbm.fitting.pictures import labelled_row, stack_rows
-    from cbm.viewer.frame_spec import heat_value
-
     model, held, train, y = _labelled(a)
     i = int(np.argmin(held.directions[:, 2]))
     t = held.terms[i]
@@ -591,24 +593,13 @@ def figure(a) -> None:
     top, bottom = [photo], [masks["true mask"][..., None].repeat(3, -1)]
     labels, under = ["held-out photo"], []
     for name, m in masks.items():
-        img = colour.encode(m[..., None] * t["direct"] + t["spec"] + t["global"], cs)
-        err = np.abs(img - photo).max(-1) * 255
+        render = m[..., None] * t["direct"] + t["spec"] + t["global"]
+        img = colour.encode(render, cs)
         top.append(img)
-        bottom.append(heat_value(err / 64.0))
-        rmse = error_stats(m[..., None] * t["direct"] + t["spec"] + t["global"], held.tile.full[i], cs).rmse
-        labels.append(f"{name} ({rmse:.1f})")
+        bottom.append(_error_heat(img, photo))
+        labels.append(f"{name} ({error_stats(render, held.tile.full[i], cs).rmse:.1f})")
         under.append(f"error: {name}")
-    h, w = photo.shape[:2]
-    crop = (slice(h // 4, h // 4 + h // 2), slice(w // 4, w // 4 + w // 2))  # the middle, twice as large
-
-    def panel(x):
-        return np.clip(x[crop] * 255 + 0.5, 0, 255).astype(np.uint8).repeat(2, 0).repeat(2, 1)
-
-    rows = [
-        labelled_row([panel(x) for x in top], labels),
-        labelled_row([panel(x) for x in bottom], ["true shadow mask"] + under),
-    ]
-    write_png(a.out, stack_rows(rows))
+    _write_middles(a.out, (top, labels), (bottom, ["true shadow mask"] + under))
     print(f"wrote {a.out} (held-out light {i}, {np.degrees(np.arcsin(held.directions[i, 2])):.0f} degrees up)")
 
 

@@ -176,6 +176,14 @@ def _floats(capture: Capture) -> bool:
     return capture.stack.dtype.kind == "f"
 
 
+def penalty_weights(lights: int, terms: int) -> np.ndarray:
+    """The weights (terms,) of the :data:`SMOOTHNESS` penalty's pseudo-observations, one per HSH
+    term: sqrt(lambda) l (l + 1), l the term's degree, lambda SMOOTHNESS times the lights; their
+    squares are the penalty's diagonal."""
+    degree = np.floor(np.sqrt(np.arange(terms)))
+    return np.sqrt(SMOOTHNESS * lights) * degree * (degree + 1)
+
+
 def lobe_centres(uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Where a lobe may sit, from the training lights' stereographic coordinates uv (N, 2): each
     light, and the points each of :data:`CENTRE_STEPS` of the way from it to each of its
@@ -222,9 +230,7 @@ class Design:
         n, m = h.shape
         # the smoothness penalty as m rows of pseudo-observations of 0 below h: the least squares of
         # h c = y with it are those of the stacked system, whose lobe rows are 0 there
-        lam = SMOOTHNESS * n
-        degree = np.floor(np.sqrt(np.arange(m)))
-        q, r = np.linalg.qr(np.vstack([h, np.diag(np.sqrt(lam) * degree * (degree + 1))]))
+        q, r = np.linalg.qr(np.vstack([h, np.diag(penalty_weights(n, m))]))
         rinv = np.linalg.inv(r)
         q = q[:n]
         centres, candidates = lobe_centres(uv)
