@@ -283,7 +283,25 @@ def test_jpeg_ptm_imports_and_renders_as_its_raw_twin(tmp_path, fmt):
         assert main(["relight", src, "--light", "0.3,-0.4,0.866", "-o", str(tmp_path / f"{name}.png")]) == 0
     raw, jpeg = (read_image(tmp_path / f"{n}.png").astype(int) for n in ("raw", "jpeg"))
     assert raw.shape == jpeg.shape == (h, w, 3) and np.abs(raw - jpeg).max() <= 2
-    assert load_any_model(tmp_path / "jpeg.ptm").meta["ptm_file"]["format"] == fmt
+    assert load_any_model(tmp_path / "raw.ptm").meta["ptm_file"]["format"] == fmt
+
+
+@pytest.mark.parametrize("fmt", [pf.FORMAT_LRGB, pf.FORMAT_RGB])
+def test_info_and_import_name_a_jpeg_ptm_by_its_headers_format(tmp_path, capsys, fmt):
+    """A JPEG-compressed .ptm is called what its header says (PTM_FORMAT_JPEG_LRGB), not the raw
+    format its planes decode to."""
+    h, w = 8, 8
+    shape = (h, w, 6) if fmt == pf.FORMAT_LRGB else (h, w, 3, 6)
+    codes = np.random.default_rng(3).integers(0, 256, shape, dtype=np.uint8)
+    rgb = np.full((h, w, 3), 200, np.uint8) if fmt == pf.FORMAT_LRGB else None
+    ptm = pf.PTMFile(fmt, codes, np.ones(6), np.zeros(6), rgb)
+    pj.write_ptm_jpeg(tmp_path / "j.ptm", ptm, quality=90)
+    header = "PTM_FORMAT_JPEG_" + fmt.removeprefix("PTM_FORMAT_")
+    capsys.readouterr()
+    assert main(["info", str(tmp_path / "j.ptm")]) == 0
+    assert f"({header} PTM_1.2;" in capsys.readouterr().out
+    assert main(["import", str(tmp_path / "j.ptm"), "-o", str(tmp_path / "j.exr")]) == 0
+    assert f"PTM from {header} PTM_1.2" in capsys.readouterr().out
 
 
 # --------------------------------------------------------------------------------------------------

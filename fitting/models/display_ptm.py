@@ -332,7 +332,7 @@ def ptm_to_model(ptm: PTMFile, source: str | Path | None = None) -> Model:
         },
         "source": str(source) if source is not None else None,
         "ptm_file": {
-            "format": ptm.format,
+            "format": ptm.file_format or ptm.format,  # as its header says (a JPEG format's planes are raw)
             "version": ptm.version,
             "scale": [float(s) for s in ptm.scale],
             "bias": [float(b) for b in ptm.bias],
