@@ -50,12 +50,24 @@ def direction_of(azimuth: float, elevation: float) -> np.ndarray:
     return np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
 
 
+def direction_length(d: np.ndarray) -> float:
+    """The length of a finite (3,) float64 vector, computed so that it cannot overflow; 0.0 for a
+    vector too short to normalise exactly: one whose largest component is zero or subnormal (below
+    the smallest normal float64, where a quotient keeps too few significant bits to be a unit
+    vector: [1e-320, 0, 1e-320] would normalise to a length of 1.0002)."""
+    big = float(np.abs(d).max())
+    if big < np.finfo(np.float64).tiny:
+        return 0.0
+    return big * float(np.linalg.norm(d / big))  # scaled first: the length cannot overflow
+
+
 def make_light(direction, intensity: float = 1.0, colour=(1.0, 1.0, 1.0)) -> Light:
-    """Build a light, normalising ``direction``; raises CbmError for a zero or non-finite vector."""
+    """Build a light, normalising ``direction``; raises CbmError for a zero, too short to normalise
+    (:func:`direction_length`) or non-finite vector."""
     d = np.asarray(direction, dtype=np.float64)
-    n = float(np.linalg.norm(d))
-    if d.shape != (3,) or not np.all(np.isfinite(d)) or n == 0.0:
-        raise CbmError(f"light direction {tuple(direction)} is not a non-zero 3-vector")
+    if d.shape != (3,) or not np.all(np.isfinite(d)) or direction_length(d) == 0.0:
+        raise CbmError(f"light direction {tuple(direction)} is not a non-zero 3-vector long enough to normalise")
+    n = direction_length(d)
     d = d / n
     return Light(tuple(float(v) for v in d), float(intensity), tuple(float(v) for v in colour))
 

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from cbm.fitting import colour
-from cbm.fitting.errors import CaptureError
+from cbm.fitting.errors import CaptureError, CbmError
 from cbm.fitting.io.capture import load_capture, read_spec
 from cbm.fitting.io.images import write_exr_rgb, write_png
+from cbm.fitting.lights import make_light
 
 
 def _imgs(n, h=6, w=5, dtype=np.uint8, seed=0):
@@ -166,6 +167,25 @@ def test_error_bad_direction(tmp_path, bad, words, write_lp):
     lp = write_lp(tmp_path / "l.lp", ["a.png"], np.array([bad], dtype=float))
     msg = _error(lp)
     assert words in msg and "l.lp:2" in msg
+
+
+def test_a_direction_too_short_to_normalise_is_refused_and_a_tiny_normal_one_is_unit(tmp_path):
+    """[1e-320, 0, 1e-320] (subnormal components) would normalise to a length of 1.0002: refused as a
+    zero direction is; [1e-300, 0, 1e-300] is a direction like any other and comes out unit."""
+    write_png(tmp_path / "a.png", _imgs(1)[0])
+
+    def manifest(direction):
+        (tmp_path / "capture.json").write_text(
+            json.dumps({"format": "cbm-capture", "version": 1, "lights": [{"direction": direction, "image": "a.png"}]})
+        )
+        return tmp_path / "capture.json"
+
+    assert "too short to normalise" in _error(manifest([1e-320, 0, 1e-320]))
+    d = np.asarray(read_spec(manifest([1e-300, 0, 1e-300])).lights[0].direction)
+    assert np.linalg.norm(d) == pytest.approx(1.0, abs=1e-15) and d[0] == pytest.approx(d[2])
+    with pytest.raises(CbmError, match="long enough to normalise"):
+        make_light([1e-320, 0.0, 1e-320])
+    assert np.linalg.norm(make_light([3e-300, 0.0, 4e-300]).direction) == pytest.approx(1.0, abs=1e-15)
 
 
 def test_error_one_pattern(tmp_path):

@@ -34,6 +34,7 @@ from cbm.fitting import colour
 from cbm.fitting.errors import CaptureError, CbmError
 from cbm.fitting.io.images import EXR_SUFFIX, RASTER_SUFFIXES, image_size, read_image
 from cbm.fitting.io.modelfile import check_schema, finite_number, parse_json
+from cbm.fitting.lights import direction_length
 from cbm.fitting.numerics.parallel import ordered_map
 from cbm.fitting.numerics.scratch import Scratch, release, release_band
 from cbm.fitting.progress import Progress
@@ -304,9 +305,12 @@ def _direction(values, where: str) -> tuple[float, float, float]:
             f"{where}: light direction {tuple(float(v) for v in d)} has a component larger than {MAX_COMPONENT:g}; "
             "not a light direction or position — fix the light file"
         )
-    n = big * float(np.linalg.norm(d / big)) if big > 0.0 else 0.0  # scaled first: the length cannot overflow
+    n = direction_length(d)
     if n == 0.0:
-        raise CaptureError(f"{where}: light direction is the zero vector; give a direction toward the light")
+        raise CaptureError(
+            f"{where}: light direction {tuple(float(v) for v in d)} is zero or too short to normalise; "
+            "give a direction toward the light"
+        )
     if d[2] <= 0.0:
         raise CaptureError(
             f"{where}: light direction {tuple(round(v, 4) for v in d)} points at or below the surface "
