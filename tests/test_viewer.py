@@ -445,11 +445,70 @@ def test_shift_drag_through_glfw_and_imgui(app):
     np.testing.assert_allclose(app.state.lights[0].direction, (0.0, 0.6, 0.8), atol=0.01)
 
 
+def leave_the_path_field(app: App) -> None:
+    """Esc, then a click in the view off its centre (where other tests press: no double-click)."""
+    import glfw
+    from imgui_bundle import imgui
+
+    io = imgui.get_io()
+    io.add_key_event(imgui.Key.escape, True)
+    io.add_key_event(imgui.Key.escape, False)
+    corner = view_rect(app)
+    glfw.set_cursor_pos(app.window, corner.x + 20.0, corner.y + 20.0)
+    io.add_mouse_button_event(0, True)
+    io.add_mouse_button_event(0, False)
+    for _ in range(3):
+        app.step(dt=0.0)
+    app.state.model_path_input = ""
+
+
+def queue_typing(text: str) -> None:
+    """Queue ``text`` as glfw's backend does a keyboard's: a letter or digit is its key's press, its
+    character, its key's release; other characters come as characters alone."""
+    from imgui_bundle import imgui
+
+    io = imgui.get_io()
+    for ch in text:
+        key = getattr(imgui.Key, ch.lower() if ch.isalpha() else f"_{ch}", None) if ch.isalnum() else None
+        if key is not None:
+            io.add_key_event(key, True)
+        io.add_input_character(ord(ch))
+        if key is not None:
+            io.add_key_event(key, False)
+
+
+def test_a_typed_path_and_a_quick_ctrl_a_land_in_the_field_within_two_frames(app):
+    """A burst queued while one frame renders, as a busy view leaves it: Ctrl held over that frame
+    and let go between A's press and release, then a 38-character path typed key by key. The next
+    frame takes it all: Ctrl+A selects the old path, the typed one replaces it."""
+    import glfw
+    from imgui_bundle import imgui
+
+    s, io = app.state, imgui.get_io()
+    app.step(dt=0.0)
+    x0, y0, x1, y1 = s.widgets["model_path"]
+    s.model_path_input = "old/path.exr"
+    glfw.set_cursor_pos(app.window, (x0 + x1) / 2, (y0 + y1) / 2)
+    app.step(dt=0.0)  # the pointer is over the field
+    io.add_mouse_button_event(0, True)
+    io.add_mouse_button_event(0, False)
+    app.step(dt=0.0)
+    typed = "/home/user/captures/coin-2024/coin.exr"
+    io.add_key_event(imgui.Key.mod_ctrl, True)
+    app.step(dt=0.0)
+    io.add_key_event(imgui.Key.a, True)
+    io.add_key_event(imgui.Key.mod_ctrl, False)
+    io.add_key_event(imgui.Key.a, False)
+    queue_typing(typed)
+    for _ in range(2):
+        app.step(dt=0.0)
+    assert s.model_path_input == typed
+    leave_the_path_field(app)
+
+
 def test_typed_path_goes_to_the_field_never_to_hotkeys_even_in_one_burst(app):
-    """Issue 18, defect 1: with the machine busy, a click on the Open field and the keys after it
-    arrive between two frames; the keys ran as hotkeys (teapot, IC 1, ...) or were lost. Here the
-    click, Ctrl+A and a path full of hotkey letters are queued at once, as a slow frame sees them;
-    every character lands in the field, in order, and no hotkey fires."""
+    """A click on the Open field, Ctrl+A and a path full of hotkey letters queued at once, as a slow
+    frame sees them: every character lands in the field, in order, and no hotkey fires."""
     import glfw
     from imgui_bundle import imgui
 
@@ -470,21 +529,10 @@ def test_typed_path_goes_to_the_field_never_to_hotkeys_even_in_one_burst(app):
     io.add_key_event(imgui.Key.mod_ctrl, False)
     for ch in typed:
         io.add_input_character(ord(ch))
-    for _ in range(60):  # imgui hands queued events to the frames one at a time where they conflict
-        app.step(dt=0.0)
-        if s.model_path_input == typed:
-            break
+    app.step(dt=0.0)
     assert s.model_path_input == typed  # Ctrl+A selected the old path; the new one replaced it
     assert (s.geometry, s.mode, s.ic_view, s.show_panels, s.component, len(s.lights)) == before
-    io.add_key_event(imgui.Key.escape, True)
-    io.add_key_event(imgui.Key.escape, False)
-    corner = view_rect(app)  # unfocus the field by a click in the view, off its centre (where other
-    glfw.set_cursor_pos(app.window, corner.x + 20.0, corner.y + 20.0)  # tests press: no double-click)
-    io.add_mouse_button_event(0, True)
-    io.add_mouse_button_event(0, False)
-    for _ in range(3):
-        app.step(dt=0.0)
-    s.model_path_input = ""
+    leave_the_path_field(app)
 
 
 def test_the_panels_labels_fit_beside_their_widgets(app):

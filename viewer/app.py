@@ -56,7 +56,14 @@ from cbm.viewer.paging import Pager, view_window, visible_uv, wanted_detail
 from cbm.viewer.renderer import Renderer
 from cbm.viewer.ui import panels
 from cbm.viewer.ui import state as st
-from cbm.viewer.ui.input import InputFrame, handle_input, read_imgui_input
+from cbm.viewer.ui.input import (
+    MAX_INPUT_PASSES,
+    InputFrame,
+    handle_input,
+    input_queued,
+    new_frame_one_key_change,
+    read_imgui_input,
+)
 from cbm.viewer.ui.state import Geometry, ViewerState
 from cbm.viewer.view_cache import ViewCache
 
@@ -480,13 +487,9 @@ class App:
         if glfw.window_should_close(self._window):
             self.quit = True
         self._make_current()
-        imgui.backends.opengl3_new_frame()
-        imgui.backends.glfw_new_frame()
-        imgui.new_frame()
-        handle_input(state, read_imgui_input() if inputs is None else inputs, state.view_rect, self.extent)
-        panels.draw_ui(state)
+        elapsed = self._take_input(inputs)
         shots = self._carry_out_requests()
-        st.animate(state, min(imgui.get_io().delta_time, 0.25) if dt is None else dt)
+        st.animate(state, min(elapsed, 0.25) if dt is None else dt)
         fb_size, origin, size = self._framebuffer_view()
         screen = self.ctx.screen
         screen.viewport = (0, 0, *fb_size)
@@ -524,6 +527,25 @@ class App:
             self.times.seconds.append(seconds)
         state.stats.add(seconds)
         return window_image if read_window else None
+
+    def _take_input(self, inputs: InputFrame | None) -> float:
+        """The frame's input and panels: ``inputs`` in one imgui frame, or (None) every event imgui
+        has queued, in as many imgui frames as its key changes need (each frame's panels drawn,
+        only the last one's rendered), so that typing keeps up however long the view takes to
+        render. Returns the seconds imgui's frames spanned."""
+        state, elapsed = self.state, 0.0
+        for k in range(1 if inputs is not None else MAX_INPUT_PASSES):
+            if k:
+                imgui.end_frame()
+            imgui.backends.opengl3_new_frame()
+            imgui.backends.glfw_new_frame()
+            new_frame_one_key_change()
+            elapsed += imgui.get_io().delta_time
+            handle_input(state, read_imgui_input() if inputs is None else inputs, state.view_rect, self.extent)
+            panels.draw_ui(state)
+            if not input_queued():
+                break
+        return elapsed
 
     def _draw_view(
         self,

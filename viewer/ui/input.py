@@ -244,6 +244,37 @@ def drag_frames(
     return frames
 
 
+#: the most imgui frames one viewer frame runs to take the input queued since the last
+MAX_INPUT_PASSES = 256
+
+
+def new_frame_one_key_change() -> None:
+    """``imgui.new_frame()`` handed imgui's queued input up to its second key event; the events from
+    there wait in the queue for the next frame. Every key change is then seen by a frame of its
+    own, with the characters typed after it: a shortcut sees its modifiers (Ctrl+A with Ctrl let go
+    before A), a key tapped within one frame is pressed in one and released in the next."""
+    from imgui_bundle import imgui
+
+    queue = imgui.get_current_context().input_events_queue
+    keys = [i for i, event in enumerate(queue) if event.type == imgui.internal.InputEventType.key]
+    cut = keys[1] if len(keys) > 1 else len(queue)
+    held = type(queue)()  # a copy of the events from the cut (the queue's items are views into it)
+    for i in range(cut, len(queue)):
+        held.push_back(queue[i])
+    for _ in range(cut, len(queue)):
+        queue.pop_back()
+    imgui.new_frame()
+    for event in held:  # after what imgui left of this frame's part, in their order
+        queue.push_back(event)
+
+
+def input_queued() -> bool:
+    """Does imgui's queue hold input no frame has taken yet?"""
+    from imgui_bundle import imgui
+
+    return len(imgui.get_current_context().input_events_queue) > 0
+
+
 def read_imgui_input() -> InputFrame:
     """This frame's input as imgui has it (call between ``imgui.new_frame()`` and the panels)."""
     from imgui_bundle import imgui
