@@ -420,6 +420,24 @@ def test_keys_from_imgui_events(app):
     assert not app.state.show_help
 
 
+def test_plus_typed_with_shift_brightens_as_equals_and_the_keypad_do(app):
+    """+ is Shift+= on most keyboards: with Shift held the = key raises the exposure a quarter stop,
+    as = alone and the keypad's + do."""
+    from imgui_bundle import imgui
+
+    io, s = imgui.get_io(), app.state
+    for key, shift in ((imgui.Key.equal, True), (imgui.Key.equal, False), (imgui.Key.keypad_add, True)):
+        before = s.exposure_stops
+        if shift:
+            io.add_key_event(imgui.Key.mod_shift, True)
+        io.add_key_event(key, True)
+        io.add_input_character(ord("+" if shift or key is imgui.Key.keypad_add else "="))
+        io.add_key_event(key, False)
+        io.add_key_event(imgui.Key.mod_shift, False)
+        app.step(dt=0.0)
+        assert s.exposure_stops == before + 0.25, (key, shift)
+
+
 def test_shift_drag_through_glfw_and_imgui(app):
     """The whole input path: the window's cursor (glfw), a button and Shift (imgui's event queue),
     read back by ``read_imgui_input`` into the same handlers."""

@@ -48,13 +48,18 @@ class Action(Enum):
 @dataclass(frozen=True)
 class KeyBinding:
     """``keys``: imgui key names (``imgui.Key`` attributes), any of which triggers ``action``;
-    ``shift`` / ``ctrl``: the modifier must be held (True), must not be (False)."""
+    ``shift`` / ``ctrl``: the modifier must be held (True), must not be (False), or may be either
+    (None: a character typed with Shift on some keyboards and without on others, + among them)."""
 
     keys: tuple[str, ...]
     label: str
     action: Action
-    shift: bool = False
-    ctrl: bool = False
+    shift: bool | None = False
+    ctrl: bool | None = False
+
+    def takes(self, shift: bool, ctrl: bool) -> bool:
+        """Does the binding fire with these modifiers held?"""
+        return self.shift in (None, shift) and self.ctrl in (None, ctrl)
 
 
 KEYS: tuple[KeyBinding, ...] = (
@@ -79,7 +84,7 @@ KEYS: tuple[KeyBinding, ...] = (
     KeyBinding(("delete",), "Delete", Action.REMOVE_LIGHT),
     KeyBinding(("right_bracket",), "]", Action.NEXT_LIGHT),
     KeyBinding(("left_bracket",), "[", Action.PREVIOUS_LIGHT),
-    KeyBinding(("equal", "keypad_add"), "+ / =", Action.BRIGHTER),
+    KeyBinding(("equal", "keypad_add"), "+ / =", Action.BRIGHTER, shift=None),  # + is Shift+= on most keyboards
     KeyBinding(("minus", "keypad_subtract"), "-", Action.DARKER),
     KeyBinding(("g",), "G", Action.NEXT_GEOMETRY),
     KeyBinding(("escape",), "Esc", Action.CLOSE),
@@ -283,9 +288,7 @@ def read_imgui_input() -> InputFrame:
     ctrl, shift = io.key_ctrl, io.key_shift
     actions = []
     for binding in KEYS:
-        if binding.shift != shift or binding.ctrl != ctrl:
-            continue
-        if any(imgui.is_key_pressed(getattr(imgui.Key, k), False) for k in binding.keys):
+        if binding.takes(shift, ctrl) and any(imgui.is_key_pressed(getattr(imgui.Key, k), False) for k in binding.keys):
             actions.append(binding.action)
     pos = io.mouse_pos
     right = imgui.MouseButton_.right.value
