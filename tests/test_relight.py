@@ -343,8 +343,11 @@ def test_cli_exports_a_relight_folder_that_the_other_commands_read(tmp_path, cap
     assert png.is_file()
     assert main(["import", str(web), "-o", str(tmp_path / "back.exr")]) == 0
     assert "HSH (rgb, 27 planes) from a relight folder" in capsys.readouterr().out
-    # again over the folder it wrote: replaced whole
-    assert main(["export", str(tmp_path / "m.exr"), "--format", "relight", "--model", "ptm", "-o", str(web)]) == 0
+    # again over the folder it wrote: refused unless --force, then replaced whole
+    again = ["export", str(tmp_path / "m.exr"), "--format", "relight", "--model", "ptm", "-o", str(web)]
+    assert main(again) == 2 and "exists; give --force" in capsys.readouterr().err
+    assert read_relight(web).type == "hsh"
+    assert main([*again, "--force"]) == 0
     assert read_relight(web).type == "ptm" and not (web / "plane_6.jpg").exists()
 
 
@@ -367,11 +370,11 @@ def test_cli_usage_errors(tmp_path, capsys, monkeypatch, args, message):
 
 def test_a_failed_export_leaves_no_folder(tmp_path, capsys, monkeypatch):
     write_model(tmp_path / "m.exr", _hsh_model())
-    # a non-empty folder that is not a relight folder is refused, and left as it was
+    # a non-empty folder that is not a relight folder is refused, even with --force, and left as it was
     keep = tmp_path / "photos"
     keep.mkdir()
     (keep / "a.jpg").write_bytes(b"x")
-    assert main(["export", str(tmp_path / "m.exr"), "--format", "relight", "-o", str(keep)]) == 2
+    assert main(["export", str(tmp_path / "m.exr"), "--format", "relight", "-o", str(keep), "--force"]) == 2
     assert "holds no info.json" in capsys.readouterr().err and [p.name for p in keep.iterdir()] == ["a.jpg"]
     # a write that fails half way leaves neither the folder nor its temporary sibling
     calls = []

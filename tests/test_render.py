@@ -83,6 +83,33 @@ def test_plane_at_captured_light_matches_relight_in_8_bit(renderer, which, rando
     assert diff.max() <= UINT8_TOL, f"{(diff > UINT8_TOL).sum()} pixels differ by more than {UINT8_TOL}"
 
 
+@pytest.mark.parametrize("which", ["ptm", "hsh", "rbf", "cbm", "hsh-lobe cbm"])
+def test_every_models_normals_view_is_the_normal_map_its_twin_writes(renderer, which):
+    """The Normals view of any model is RGB = (n + 1) / 2 as a normal map file stores it: the same
+    8-bit picture as cbm relight --component normals, neither exposed nor sRGB-encoded."""
+    from cbm.fitting.models.reference import render
+
+    model = synthetic_model(24, 32, extra=("hsh", "rbf", "lobe") if which.startswith("hsh-lobe") else ("hsh", "rbf"))
+    name = which.split()[-1]
+    want = exposure_to_uint8(render(model, name, [CAPTURED_LIGHT], component="normals"), 1.0, "linear")
+    got = gpu(renderer, model, [CAPTURED_LIGHT], name, "normals", Output.UINT8, exposure=2.5)
+    assert np.abs(got.astype(int) - want).max() <= UINT8_TOL
+
+
+def test_a_flat_surfaces_normals_read_128_128_255(renderer):
+    """A flat, matte surface (its PTM's maximum straight overhead): the Normals view shows the
+    (128, 128, 255) of a normal map, on the GPU and in numpy."""
+    from cbm.fitting.models.reference import render_ptm
+
+    h, w = 6, 8
+    planes = [-0.1, -0.1, 0.0, 0.0, 0.0, 0.6] + [0.8, 0.7, 0.6]
+    model = Model({n: np.full((h, w), v, np.float32) for n, v in zip(PTM_CHANNELS, planes)}, {"color_space": "srgb"})
+    got = gpu(renderer, model, [CAPTURED_LIGHT], "ptm", "normals", Output.UINT8)
+    want = exposure_to_uint8(render_ptm(model, [], "normals"), 1.0, "linear")
+    for img in (got, want):
+        assert np.abs(img.astype(int) - (128, 128, 255)).max() <= 1
+
+
 @pytest.mark.parametrize("global_model", GLOBAL_MODELS)
 @pytest.mark.parametrize("direct_model", DIRECT_MODELS)
 def test_cbm_forms_match_twin(renderer, global_model, direct_model, random_model, two_lights):
@@ -249,8 +276,9 @@ def test_a_pair_needs_two_different_models():
 
     with pytest.raises(CbmError, match="two different models"):
         Variant(Mode.SPLIT, pair=("hsh", "hsh"))
-    with pytest.raises(CbmError, match="HSH has none"):
-        Variant(Mode.SPLIT, Component.NORMALS, pair=("ptm", "hsh"))
+    with pytest.raises(CbmError, match="HSH has only normals"):
+        Variant(Mode.SPLIT, Component.SHADOW, pair=("ptm", "hsh"))
+    assert Variant(Mode.SPLIT, Component.NORMALS, pair=("rbf", "hsh")).component is Component.NORMALS
 
 
 @pytest.mark.parametrize("which", ["ptm", "cbm"])

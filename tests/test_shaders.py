@@ -202,11 +202,11 @@ def test_unknown_uniform_raises_naming_program_and_variable(gl_ctx):
 def test_every_variant_compiles(gl_ctx):
     variants = list(Variant.every())
     # ptm (+ its specular and diffuse-gain views) x (LRGB, RGB form), cbm x (components + specular view) x
-    # forms, split and diff x 2 components x cbm forms x ptm forms, hsh at 4, 9 and 16 terms, rbf (per
-    # fragment, precomputed per light), and
+    # forms, split and diff x 2 components x cbm forms x ptm forms, hsh at 4, 9 and 16 terms (each also its
+    # normals), rbf (per fragment, its normals, precomputed per light), and
     # split and diff of the other 11 ordered pairs of the 4 models; the hsh-lobe CBM (one form): its
     # components and specular view, and in split and diff
-    assert len(variants) == (2 + 2) * 2 + 6 * 6 + 6 + 2 * 2 * 6 * 2 + 3 + 2 + 2 * 11 + (6 + 1 + 2 * 2)
+    assert len(variants) == (2 + 2) * 2 + 6 * 6 + 6 + 2 * 2 * 6 * 2 + 3 * 2 + 3 + 2 * 11 + (6 + 1 + 2 * 2)
     with Renderer(gl_ctx) as renderer:
         for v in variants:
             program = renderer.program(v)

@@ -74,8 +74,7 @@ class Variant:
             if self.enhance not in FRAGMENT_ENHANCEMENTS:
                 raise ValueError(f"{self.enhance.value} is an image pass, not a program variant")
         if self.component not in self.mode.components_of(self.pair):
-            has = {"ptm": "PTM has only normals", "hsh": "HSH has none", "rbf": "RBF has none"}
-            why = ", ".join(has[m] for m in self.models if m in has)
+            why = ", ".join(f"{m.upper()} has only normals" for m in self.models if m != "cbm")
             raise CbmError(
                 f"--model {self.mode.value} has no '{self.component.value}' view ({why}); "
                 f"use --model cbm --component {self.component.value}"

@@ -60,8 +60,10 @@ def attach_negative_values(argv: list[str]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(attach_negative_values(list(sys.argv[1:] if argv is None else argv)))
+    command = COMMANDS[args.command]
     try:
-        return COMMANDS[args.command].run(args)
+        command.check_outputs(args, input if sys.stdin is not None and sys.stdin.isatty() else None)
+        return command.run(args)
     except (CbmError, UsageError) as exc:
         print(f"cbm: {exc}", file=sys.stderr)
         return 2

@@ -562,6 +562,7 @@ COMMANDS = (
             SPHERE_OPTIONS,
         ),
         run_fit,
+        keeps=("out",),
     ),
     Command(
         "eval",

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cbm.fitting.models.views import DEFAULT_PAIR, Component, Mode, check_pair, values
+from cbm.fitting.models.views import DEFAULT_PAIR, Component, Mode, check_pair, own_model, values
 
 
 class UsageError(Exception):
@@ -55,6 +55,9 @@ class Command:
     examples: tuple[str, ...]
     args: tuple[Arg | Group, ...]
     run: Callable[[argparse.Namespace], int]
+    #: the arguments (by dest) naming what the command makes for the user to keep (models, exports,
+    #: light files): an existing one is replaced only when --force says so or the user says yes
+    keeps: tuple[str, ...] = ()
 
     def add_to(self, sub: argparse._SubParsersAction) -> None:
         p = sub.add_parser(
@@ -71,6 +74,23 @@ class Command:
                     x.add_to(g)
             else:
                 a.add_to(p)
+        if self.keeps:
+            FORCE.add_to(p)
+
+    def check_outputs(self, a: argparse.Namespace, answer: Callable[[str], str] | None = None) -> None:
+        """Refuse to replace an existing output of :attr:`keeps` unless ``a.force``: ask the user
+        (``answer``, given a question, returns the reply: a terminal's input), or, with no one to
+        ask, a UsageError that says how to replace it."""
+        if getattr(a, "force", False):
+            return
+        for dest in self.keeps:
+            path = getattr(a, dest, None)
+            # an empty folder holds nothing to lose (a file's writer says it cannot replace a folder)
+            if path is None or not Path(path).exists() or (Path(path).is_dir() and not any(Path(path).iterdir())):
+                continue
+            question = f"{path} exists: replace it? [y/N] "
+            if answer is None or answer(question).strip().lower() not in ("y", "yes"):
+                raise UsageError(f"{path} exists; give --force to replace it, or another name")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -138,12 +158,12 @@ def model_pair(text: str) -> tuple[str, str]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def default_view(models: list[str], enhance: str | None = None) -> str:
-    """The view of a file when none is asked for: CBM, else PTM (also for the PTM-only diffuse
-    gain), else its first model."""
-    if enhance == "diffuse-gain" and "ptm" in models:
+def default_view(model, enhance: str | None = None) -> str:
+    """The view of a file when none is asked for: its PTM for the PTM-only diffuse gain, else the
+    file's own model (:func:`own_model`)."""
+    if enhance == "diffuse-gain" and "ptm" in model.models:
         return "ptm"
-    return next((m for m in ("cbm", "ptm") if m in models), models[0] if models else "cbm")
+    return own_model(model)
 
 
 def default_pair(models: list[str], pair: tuple[str, str] | None) -> tuple[str, str]:
@@ -192,6 +212,11 @@ COMPONENTS_DIR = arg(
     default=None,
     metavar="DIR",
     help="also write the independent components to DIR (ic_0.png, ic_1.png, ...)",
+)
+
+
+FORCE = arg(
+    "--force", action="store_true", help="replace an output file or folder that exists (default: ask, or refuse)"
 )
 
 

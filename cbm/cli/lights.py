@@ -151,5 +151,6 @@ COMMANDS = (
             SPHERE_OPTIONS,
         ),
         run_lights,
+        keeps=("out",),
     ),
 )

@@ -34,7 +34,7 @@ from cbm.cli.command import (
 )
 from cbm.fitting.enhance import Enhance, EnhanceParams
 from cbm.fitting.lights import MAX_LIGHTS
-from cbm.fitting.models.views import MODELS, Component, values
+from cbm.fitting.models.views import MODELS, Component, own_model, values
 from cbm.viewer.choices import Filter, Platform
 
 
@@ -49,8 +49,9 @@ def run_relight(a: argparse.Namespace) -> int:
     if len(parsed) > MAX_LIGHTS:
         raise UsageError(f"{len(parsed)} lights given; at most {MAX_LIGHTS}")
     model = load_any_model(a.model_file, read_region(a))
-    model.require(a.model)
-    img = render(model, a.model, parsed, component=a.component)
+    which = a.model or own_model(model)
+    model.require(which)
+    img = render(model, which, parsed, component=a.component)
     # a normal map stores (n + 1) / 2 as is; everything else is radiance in the model's colour space
     normals = a.component == Component.NORMALS.value
     space = "linear" if normals else model.color_space
@@ -73,7 +74,7 @@ def run_render(a: argparse.Namespace) -> int:
     camera = parse_camera(a.camera) if a.camera else None
     filt = Filter(a.filter) if a.filter else None
     model = load_any_model(a.model_file, read_region(a, a.size))
-    view_mode = a.model or default_view(model.models, a.enhance)
+    view_mode = a.model or default_view(model, a.enhance)
     params = EnhanceParams(a.kd, a.ks, a.exponent, a.gain, a.amount, a.sigma)
     with context.standalone() as ctx:
         options = dict(
@@ -192,9 +193,14 @@ COMMANDS = (
         ),
         (
             MODEL_FILE,
-            arg("--model", default="ptm", choices=MODELS, help="which model to render (default ptm)"),
+            arg(
+                "--model",
+                default=None,
+                choices=MODELS,
+                help="which model to render (default: the file's own model, the best it holds)",
+            ),
             lights(required=True),
-            component("render one CBM term (normals also for PTM) instead of the whole model"),
+            component("render one CBM term (normals: any model) instead of the whole model"),
             CROP,
             LEVEL,
             EXPOSURE,

@@ -7,8 +7,8 @@ from pathlib import Path
 
 from cbm.cli.command import Command, UsageError, arg, out, require_suffix
 from cbm.fitting.io.ptmfile import FORMATS
-from cbm.fitting.models.normals import NORMAL_SOURCES, NORMAL_SUFFIXES
-from cbm.fitting.models.views import MODELS
+from cbm.fitting.models.normals import NORMAL_SUFFIXES
+from cbm.fitting.models.views import MODELS, own_model
 
 
 def is_capture(path: Path) -> bool:
@@ -19,11 +19,11 @@ def is_capture(path: Path) -> bool:
 
 def rendered_model(source, preferred: str) -> str:
     """The model whose renders an export is fitted to when --model is not given: ``preferred`` if
-    the source holds it (a capture's photos need none), else PTM, else the first it holds."""
+    the source holds it (a capture's photos need none), else the file's own model (:func:`own_model`)."""
     models = getattr(source, "models", None)
     if models is None or preferred in models:
         return preferred
-    return "ptm" if "ptm" in models else models[0]
+    return own_model(source)
 
 
 def relight_basis(source) -> str:
@@ -102,9 +102,10 @@ def run_export(a: argparse.Namespace) -> int:
         print(f"wrote {a.out} (HSH, {hsh.terms} terms per colour, {w}x{h}, {a.out.stat().st_size / 1e6:.1f} MB)")
         print("\n".join(report.lines()))
     if a.normals is not None:
-        write_normal_map(a.normals, normal_map(source, a.normals_from))
+        source_of_normals = a.normals_from or own_model(source)
+        write_normal_map(a.normals, normal_map(source, source_of_normals))
         print(
-            f"wrote {a.normals} (normals from the {a.normals_from.upper()}: R = x right, G = y up, "
+            f"wrote {a.normals} (normals from the {source_of_normals.upper()}: R = x right, G = y up, "
             "B = z toward the camera)"
         )
     return 0
@@ -172,8 +173,9 @@ COMMANDS = (
                 default=None,
                 choices=MODELS,
                 help="which model's renders the file is fitted to (default: the file's own kind, PTM for "
-                ".ptm and HSH for .rti, where the model has it; else its PTM); for --format relight the basis "
-                "(ptm, hsh, rbf), fitted to that model's renders, or the CBM's where the model lacks it",
+                ".ptm and HSH for .rti, where the model has it; else the best model it holds); for --format "
+                "relight the basis (ptm, hsh, rbf), fitted to that model's renders, or the CBM's where the model "
+                "lacks it",
             ),
             arg(
                 "--rbf-planes",
@@ -191,12 +193,14 @@ COMMANDS = (
             arg("--normals", type=Path, default=None, metavar="OUT.png|OUT.exr", help="normal map to write"),
             arg(
                 "--normals-from",
-                default="ptm",
-                choices=NORMAL_SOURCES,
-                help="normals from the PTM maximum (default) or the CBM direct term",
+                default=None,
+                choices=MODELS,
+                help="the model the normals are taken from: PTM's maximum, the CBM's or HSH's and RBF's "
+                "Lambertian fit to their renders (default: the file's own model, the best it holds)",
             ),
         ),
         run_export,
+        keeps=("out", "normals"),
     ),
     Command(
         "import",
@@ -212,5 +216,6 @@ COMMANDS = (
         ),
         (arg("rti_file", type=Path, help=".ptm or .rti file to read"), out("model file to write (.exr)")),
         run_import,
+        keeps=("out",),
     ),
 )

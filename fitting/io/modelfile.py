@@ -399,13 +399,23 @@ class Model:
     def color_space(self) -> str:
         return self.meta.get("color_space", "srgb")
 
+    @property
+    def from_other_tool(self) -> bool:
+        """True for a model read from another tool's file (.ptm, .rti, a relight folder): it holds
+        that file's one model and cannot be refitted from it."""
+        return any(k in self.meta for k in ("ptm_file", "rti_file", "relight"))
+
     def require(self, model: str) -> None:
+        """A CbmError unless this holds ``model``, saying what it holds and what to do: ask for a
+        model it has (another tool's file) or refit with ``model`` (a fitted model file)."""
         if model not in self.models:
             where = self.path or "model"
-            raise CbmError(
-                f"{where}: has no {model.upper()} coefficients (it holds: "
-                f"{', '.join(self.models) or 'none'}); refit with cbm fit --models {model}"
-            )
+            held = ", ".join(self.models) or "none"
+            if self.from_other_tool and self.models:
+                todo = f"give --model {self.models[0]}, or leave --model out for the file's own"
+            else:
+                todo = f"refit with cbm fit --models {model}"
+            raise CbmError(f"{where}: has no {model.upper()} coefficients (it holds: {held}); {todo}")
 
     def stack(self, names) -> np.ndarray:
         """Channels ``names`` stacked on the last axis: (H, W, len(names))."""

@@ -1,4 +1,4 @@
-"""Normal maps of a model: from the PTM maximum or the CBM direct term, and their files.
+"""Normal maps of a model (any model: PTM, HSH, RBF or CBM), and their files.
 
 Normal maps (:func:`normal_map`, :func:`write_normal_map`): R = x (image right), G = y (image
 top), B = z (toward the camera); PNG as round((n + 1) / 2 * 255) in 8 bits, no sRGB; EXR as the raw
@@ -14,25 +14,18 @@ import numpy as np
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.images import write_exr_rgb, write_png
 from cbm.fitting.io.modelfile import Model
+from cbm.fitting.models.views import own_model
 
-NORMAL_SOURCES = ("ptm", "cbm")
 NORMAL_SUFFIXES = (".png", ".exr")
 
 
-def normal_map(model: Model, source: str = "ptm") -> np.ndarray:
-    """(H, W, 3) float32 unit normals (x right, y up, z toward the camera) of ``model``:
+def normal_map(model: Model, source: str | None = None) -> np.ndarray:
+    """(H, W, 3) float32 unit normals (x right, y up, z toward the camera) of model ``source`` of
+    ``model`` (:func:`cbm.fitting.models.reference.surface_normals`), by default the file's own
+    model (:func:`cbm.fitting.models.views.own_model`)."""
+    from cbm.fitting.models.reference import surface_normals
 
-    ptm: the light direction maximising the PTM (:func:`cbm.fitting.models.ptm.ptm_normals`);
-    cbm: the CBM (:func:`cbm.fitting.models.reference.cbm_surface_normals`).
-    """
-    from cbm.fitting.models.ptm import ptm_normals
-    from cbm.fitting.models.reference import cbm_planes, cbm_surface_normals, ptm_luminance, ptm_planes
-
-    if source == "ptm":
-        return ptm_normals(ptm_luminance(ptm_planes(model)[0]))
-    if source == "cbm":
-        return cbm_surface_normals(cbm_planes(model), model.color_space)
-    raise ValueError(f"unknown normal source {source!r}; choose from {', '.join(NORMAL_SOURCES)}")
+    return surface_normals(model, source or own_model(model))
 
 
 def write_normal_map(path: str | Path, normals: np.ndarray) -> None:

@@ -7,6 +7,7 @@ name and formula; ``tests/test_shaders.py`` renders both and compares them.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 
 import numpy as np
 
@@ -34,12 +35,8 @@ def render_ptm(model: Model, lights: list[Light], component: str | Component | N
     components.
     """
     model.require("ptm")
-    component = None if component is None else Component(component)
-    if component is Component.NORMALS:
-        return render_ptm_normals(model)
-    if component is not None:
-        name = component.value
-        raise CbmError(f"PTM has no '{name}' component (only normals); use --model cbm for {name}")
+    if only_normals("ptm", component) is Component.NORMALS:
+        return normals_rgb(surface_normals(model, "ptm"))
     return shade_ptm(*ptm_planes(model), lights, to_linear(model, "ptm"))
 
 
@@ -203,21 +200,33 @@ def cbm_normals(direct: np.ndarray) -> np.ndarray:
     return (n / np.linalg.norm(n, axis=-1, keepdims=True)).astype(np.float32)
 
 
+def lambertian_normals(value_at: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """Normals by photometric stereo on a model's renders: ``value_at(l)``, the (..., 3) linear
+    radiance at each unit light l of :data:`cbm.fitting.models.basis.NORMAL_LIGHTS`, averaged over
+    the colours and fitted by least squares with rho n . l (the pseudo-inverse ``basis.NORMAL_PINV``),
+    then as :func:`cbm_normals`.  One light at a time: memory of two images, whatever the lights.
+    -> (..., 3)"""
+    n = None
+    for light, column in zip(basis.NORMAL_LIGHTS, basis.NORMAL_PINV.T.astype(np.float32)):
+        term = colour.grey(value_at(light))[..., None] * column
+        n = term if n is None else n + term
+    return cbm_normals(n)
+
+
 def hsh_normals(
     coeffs: np.ndarray, direct_rgb: np.ndarray, global_rgb: np.ndarray, color_space: str = "srgb"
 ) -> np.ndarray:
-    """Normals of the hsh-lobe CBM by photometric stereo on its diffuse part: at each of
-    :data:`cbm.fitting.models.basis.NORMAL_LIGHTS`, max(0, direct_rgb * D + global_rgb) (D:
-    :func:`direct_hsh_value`), decoded to linear radiance and averaged over the colours, fitted by
-    least squares with rho n . l (the pseudo-inverse ``basis.NORMAL_PINV``), then as
-    :func:`cbm_normals`.  (A linear reading of the terms would be bent toward the zenith by the
-    display encoding; the direct term alone is meaningless where the fit gave the light to the
-    constant.)  coeffs : (..., 16), the colours (..., 3) -> (..., 3)"""
-    lights = basis.NORMAL_LIGHTS
-    s = np.asarray(coeffs) @ basis.hsh(lights[:, 0], lights[:, 1], CBM_LOBE_TERMS).T.astype(np.float32)
-    v = np.maximum(s[..., None] * direct_rgb[..., None, :] + global_rgb[..., None, :], 0.0)  # (..., K, 3)
-    lin = colour.grey(colour.decode_display(v, color_space))
-    return cbm_normals(lin @ basis.NORMAL_PINV.T.astype(np.float32))
+    """Normals of the hsh-lobe CBM: :func:`lambertian_normals` of its diffuse part
+    max(0, direct_rgb * D + global_rgb) (D: :func:`direct_hsh_value`), decoded to linear radiance.
+    (A linear reading of the terms would be bent toward the zenith by the display encoding; the
+    direct term alone is meaningless where the fit gave the light to the constant.)
+    coeffs : (..., 16), the colours (..., 3) -> (..., 3)"""
+
+    def diffuse(light: np.ndarray) -> np.ndarray:
+        d = direct_hsh_value(coeffs, light[0], light[1])[..., None]
+        return colour.decode_display(np.maximum(d * direct_rgb + global_rgb, 0.0), color_space)
+
+    return lambertian_normals(diffuse)
 
 
 def cbm_surface_normals(p: dict[str, np.ndarray], color_space: str = "srgb") -> np.ndarray:
@@ -245,7 +254,7 @@ def render_cbm(model: Model, lights: list[Light], component: str | Component | N
     p = cbm_planes(model)
     st = CBMSettings.of(model)
     if component is Component.NORMALS:
-        return normals_rgb(cbm_surface_normals(p, model.color_space))
+        return normals_rgb(surface_normals(model, "cbm"))
     if model.cbm_variant == "hsh-lobe":
         return render_cbm_lobe(p, lights, component, model.color_space)
     out = np.zeros(p["direct_rgb"].shape, np.float32)
@@ -298,13 +307,6 @@ def render_cbm_lobe(
     return out
 
 
-def render_ptm_normals(model: Model) -> np.ndarray:
-    """PTM normals view: RGB = (n + 1) / 2 of :func:`cbm.fitting.models.ptm.ptm_normals`."""
-    from cbm.fitting.models.ptm import ptm_normals
-
-    return normals_rgb(ptm_normals(ptm_luminance(ptm_planes(model)[0])))
-
-
 # --------------------------------------------------------------------------------------------------
 # HSH: one set of hemispherical-harmonic terms per colour channel
 
@@ -341,11 +343,32 @@ def limit_zenith(lu: float, lv: float, max_radius: float) -> tuple[float, float]
     return (lu, lv) if r <= max_radius else (lu * max_radius / r, lv * max_radius / r)
 
 
+def hsh_surface_normals(model: Model) -> np.ndarray:
+    """The normals of an HSH: :func:`lambertian_normals` of its radiance (:func:`hsh_value`, decoded
+    where it was fitted to display values) at the normal lights, where no zenith limit applies (it
+    limits a viewer's light, not the surface).  (H, W, 3)"""
+    coeffs = hsh_coeffs(model)
+    linear = to_linear(model, "hsh") or (lambda v: v)
+    return lambertian_normals(lambda light: linear(hsh_value(coeffs, light[0], light[1])))
+
+
+def only_normals(name: str, component: str | Component | None) -> Component | None:
+    """``component`` as a Component: None or NORMALS, the one view every model has; a CbmError for
+    any other, which only the CBM has."""
+    component = None if component is None else Component(component)  # ValueError names an unknown one
+    if component not in (None, Component.NORMALS):
+        raise CbmError(
+            f"{name.upper()} has no '{component.value}' component (only normals); use --model cbm for {component.value}"
+        )
+    return component
+
+
 def render_hsh(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
     """Sum over lights above the surface of intensity * colour * hsh_value, each light's zenith
-    angle limited as :func:`hsh_max_radius` says.  (H, W, 3) float32."""
-    if component is not None:
-        raise CbmError(f"HSH has no '{Component(component).value}' component; render it whole")
+    angle limited as :func:`hsh_max_radius` says; ``component`` "normals": RGB = (n + 1) / 2 of
+    :func:`hsh_surface_normals`.  (H, W, 3) float32."""
+    if only_normals("hsh", component) is Component.NORMALS:
+        return normals_rgb(hsh_surface_normals(model))
     coeffs = hsh_coeffs(model)
     r = hsh_max_radius(model)
     linear = to_linear(model, "hsh")
@@ -369,31 +392,60 @@ def rbf_value(coeffs: np.ndarray, mean: np.ndarray, components: np.ndarray) -> n
     return np.maximum(mean.astype(np.float32) + coeffs @ components.astype(np.float32), 0.0)
 
 
-def render_rbf(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
-    """Sum over lights above the surface of intensity * colour * rbf_value at the light.  (H, W, 3)."""
+def rbf_parts(model: Model):
+    """The RBF of ``model``: (coeffs (H, W, P), its :class:`~cbm.fitting.models.rbf.RBFBasis`, the
+    function from its values to linear radiance)."""
     from cbm.fitting.models.rbf import RBFBasis, rbf_channels
 
-    if component is not None:
-        raise CbmError(f"RBF has no '{Component(component).value}' component; render it whole")
     model.require("rbf")
     rbf = RBFBasis.from_meta(model.meta)
     coeffs = model.stack(rbf_channels(model.rbf_planes))
     if coeffs.shape[-1] != rbf.planes:
         raise CbmError(f"{model.path or 'model'}: {coeffs.shape[-1]} RBF channels for {rbf.planes} components; refit")
-    linear = to_linear(model, "rbf")
+    return coeffs, rbf, to_linear(model, "rbf") or (lambda v: v)
+
+
+def rbf_surface_normals(model: Model) -> np.ndarray:
+    """The normals of an RBF: :func:`lambertian_normals` of its radiance (:func:`rbf_value`, decoded
+    where it was fitted to display values) at the normal lights.  (H, W, 3)"""
+    coeffs, rbf, linear = rbf_parts(model)
+    return lambertian_normals(lambda light: linear(rbf_value(coeffs, *rbf.at(light))))
+
+
+def render_rbf(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
+    """Sum over lights above the surface of intensity * colour * rbf_value at the light;
+    ``component`` "normals": RGB = (n + 1) / 2 of :func:`rbf_surface_normals`.  (H, W, 3)."""
+    if only_normals("rbf", component) is Component.NORMALS:
+        return normals_rgb(rbf_surface_normals(model))
+    coeffs, rbf, linear = rbf_parts(model)
     out = np.zeros(coeffs.shape[:2] + (3,), np.float32)
     for light in lights:
         if light.above:
-            v = rbf_value(coeffs, *rbf.at(light.direction))
-            out += (v if linear is None else linear(v)) * light.rgb
+            out += linear(rbf_value(coeffs, *rbf.at(light.direction))) * light.rgb
     return out
 
 
 RENDERERS = {"ptm": render_ptm, "cbm": render_cbm, "hsh": render_hsh, "rbf": render_rbf}
 
 
+def surface_normals(model: Model, which: str) -> np.ndarray:
+    """(H, W, 3) unit normals (x right, y up, z toward the camera) of model ``which`` of ``model``:
+    PTM's light of maximum (:func:`cbm.fitting.models.ptm.ptm_normals`), the CBM's
+    (:func:`cbm_surface_normals`), HSH's and RBF's Lambertian fit to their renders."""
+    from cbm.fitting.models.ptm import ptm_normals
+
+    model.require(which)
+    normals = {
+        "ptm": lambda: ptm_normals(ptm_luminance(ptm_planes(model)[0])),
+        "cbm": lambda: cbm_surface_normals(cbm_planes(model), model.color_space),
+        "hsh": lambda: hsh_surface_normals(model),
+        "rbf": lambda: rbf_surface_normals(model),
+    }
+    return normals[which]()
+
+
 def render(model: Model, which: str, lights: list[Light], **options) -> np.ndarray:
-    """Render ``which`` model ("ptm", "cbm" or "hsh") of ``model`` under ``lights``: (H, W, 3) linear."""
+    """Render ``which`` model ("ptm", "cbm", "hsh" or "rbf") of ``model`` under ``lights``: (H, W, 3) linear."""
     return RENDERERS[which](model, lights, **options)
 
 

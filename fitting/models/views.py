@@ -7,6 +7,7 @@ line (whose choices are these values).
 from __future__ import annotations
 
 from enum import Enum
+from typing import Protocol
 
 #: the fitted models a model file can hold, by the names a user types
 MODELS = ("ptm", "hsh", "rbf", "cbm")
@@ -14,6 +15,30 @@ MODELS = ("ptm", "hsh", "rbf", "cbm")
 
 #: the pair split and diff compare unless told otherwise (left, right)
 DEFAULT_PAIR = ("ptm", "cbm")
+
+#: the order a file's own model is chosen in, best first: (model, CBM variant or None for any).
+#: The default CBM, HSH, RBF, the thesis's CBM, PTM: their order of mean held-out PSNR on the
+#: SynthRTI development sets (docs/results.md, "Bases" and "The default CBM").
+OWN_MODEL_ORDER = (("cbm", "hsh-lobe"), ("hsh", None), ("rbf", None), ("cbm", None), ("ptm", None))
+
+
+class HoldsModels(Protocol):
+    """What :func:`own_model` reads of a model file (:class:`cbm.fitting.io.modelfile.Model`)."""
+
+    @property
+    def models(self) -> list[str]: ...
+
+    @property
+    def cbm_variant(self) -> str | None: ...
+
+
+def own_model(model: HoldsModels) -> str:
+    """The model every command renders, exports and takes normals from, and the viewer shows, when
+    none is asked for: the best ``model`` holds, in the order of :data:`OWN_MODEL_ORDER`."""
+    for name, variant in OWN_MODEL_ORDER:
+        if name in model.models and variant in (None, model.cbm_variant):
+            return name
+    raise ValueError(f"a model file holds one of {', '.join(MODELS)}; this one holds none")
 
 
 class Mode(Enum):
@@ -42,8 +67,8 @@ class Mode(Enum):
         return self.models_of()
 
     def components_of(self, pair: tuple[str, str] = DEFAULT_PAIR) -> tuple[Component | None, ...]:
-        """Component views available: those every model shown has (CBM every term, PTM normals,
-        HSH and RBF none)."""
+        """Component views available: those every model shown has (CBM every term, the others
+        normals)."""
         shown = [COMPONENTS[m] for m in self.models_of(pair)]
         return tuple(c for c in shown[0] if all(c in s for s in shown[1:]))
 
@@ -79,6 +104,6 @@ def values(enum: type[Enum]) -> list[str]:
 COMPONENTS: dict[str, tuple[Component | None, ...]] = {
     "cbm": (None, *Component),
     "ptm": (None, Component.NORMALS),
-    "hsh": (None,),
-    "rbf": (None,),
+    "hsh": (None, Component.NORMALS),
+    "rbf": (None, Component.NORMALS),
 }

@@ -43,6 +43,11 @@ vec3 hsh_value(HshTexel t, vec3 l) {
 }
 
 uniform bool u_hsh_display;  // fitted to display values: decode them (to_linear)
+
+// The model's values to linear radiance (to_linear): decoded where they are display values.
+vec3 hsh_to_linear(vec3 v) {
+    return u_hsh_display ? decode_display(v, u_display_srgb) : v;
+}
 uniform float u_hsh_max_radius;  // largest |(lu, lv)| evaluated (hsh_max_radius): RTIViewer's zenith limit
 
 // Add one light, l = (lu, lv, lz) in the tangent frame, to sum; its zenith angle limited (limit_zenith).
@@ -54,11 +59,21 @@ void hsh_light(HshTexel t, int i, vec3 l, vec3 rgb, inout vec3 sum) {
         l.z = sqrt(max(1.0 - dot(l.xy, l.xy), 0.0));
     }
     vec3 v = hsh_value(t, l);
-    sum += rgb * (u_hsh_display ? decode_display(v, u_display_srgb) : v);
+    sum += rgb * hsh_to_linear(v);
+}
+
+// Linear radiance of the texel at the unit light l, no zenith limit (hsh_surface_normals' value_at).
+vec3 hsh_linear_value(HshTexel t, vec3 l) {
+    return hsh_to_linear(hsh_value(t, l));
 }
 
 vec3 shade_hsh() {
     HshTexel t = hsh_texel();
+#if defined(COMPONENT_NORMALS)
+    vec3 n;
+    LAMBERTIAN_NORMALS(hsh_linear_value, t, n);  // hsh_surface_normals
+    return normals_rgb(n);
+#endif
     mat3 tbn = tangent_frame();
     vec3 sum = vec3(0.0);
     SUM_LIGHTS(hsh_light, t, sum, tbn);

@@ -117,17 +117,38 @@ float direct_hsh_value(vec4 c[4], vec3 l) {
     return dot(c[0], h[0]) + dot(c[1], h[1]) + dot(c[2], h[2]) + dot(c[3], h[3]);
 }
 
-// Normals of the hsh-lobe CBM by photometric stereo on its diffuse part (hsh_normals): at the
-// NORMAL_LIGHT_COUNT lights NORMAL_LIGHTS, max(0, direct_rgb * D + global_rgb) decoded (srgb) and
-// averaged over the colours, fitted by rho n . l through the pseudo-inverse's columns NORMAL_PINV
-// (both injected from cbm.fitting.models.basis).
-vec3 hsh_normals(vec4 c[4], vec3 direct_rgb, vec3 global_rgb, bool srgb) {
-    const vec3 lights[NORMAL_LIGHT_COUNT] = NORMAL_LIGHTS;
-    const vec3 pinv[NORMAL_LIGHT_COUNT] = NORMAL_PINV;
-    vec3 n = vec3(0.0);
-    for (int k = 0; k < NORMAL_LIGHT_COUNT; ++k) {
-        vec3 v = decode_display(max(direct_rgb * direct_hsh_value(c, lights[k]) + global_rgb, 0.0), srgb);
-        n += pinv[k] * ((v.r + v.g + v.b) * (1.0 / 3.0));
+// Normals by photometric stereo on a model's renders (lambertian_normals): value_at(data, l), the
+// linear radiance at each of the NORMAL_LIGHT_COUNT lights NORMAL_LIGHTS, averaged over the colours
+// and fitted by rho n . l through the pseudo-inverse's columns NORMAL_PINV (both injected from
+// cbm.fitting.models.basis), then as cbm_normals; the result goes to n.
+#define LAMBERTIAN_NORMALS(value_at, data, n) \
+    { \
+        const vec3 lights_[NORMAL_LIGHT_COUNT] = NORMAL_LIGHTS; \
+        const vec3 pinv_[NORMAL_LIGHT_COUNT] = NORMAL_PINV; \
+        vec3 sum_ = vec3(0.0); \
+        for (int k_ = 0; k_ < NORMAL_LIGHT_COUNT; ++k_) { \
+            vec3 v_ = value_at(data, lights_[k_]); \
+            sum_ += pinv_[k_] * ((v_.r + v_.g + v_.b) * (1.0 / 3.0)); \
+        } \
+        n = cbm_normals(sum_); \
     }
-    return cbm_normals(n);
+
+// The hsh-lobe CBM's diffuse part at the unit light l: max(0, direct_rgb * D + global_rgb) decoded
+// (srgb); c[4] its direct term's 16 coefficients, then direct_rgb and global_rgb.
+struct LobeDiffuse {
+    vec4 c[4];
+    vec3 direct_rgb;
+    vec3 global_rgb;
+    bool srgb;
+};
+
+vec3 lobe_diffuse_value(LobeDiffuse d, vec3 l) {
+    return decode_display(max(d.direct_rgb * direct_hsh_value(d.c, l) + d.global_rgb, 0.0), d.srgb);
+}
+
+// Normals of the hsh-lobe CBM (hsh_normals): LAMBERTIAN_NORMALS of its diffuse part.
+vec3 hsh_normals(vec4 c[4], vec3 direct_rgb, vec3 global_rgb, bool srgb) {
+    vec3 n;
+    LAMBERTIAN_NORMALS(lobe_diffuse_value, LobeDiffuse(c, direct_rgb, global_rgb, srgb), n);
+    return n;
 }

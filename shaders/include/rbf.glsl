@@ -4,10 +4,16 @@
 // coefficients four to a texture.  RBF_PLANES and RBF_LIGHTS are injected by the renderer.
 
 #include "surface.glsl"
+#include "models.glsl"
 #include "rbf_textures.glsl"
 
 uniform sampler2D rbf_basis;
 uniform bool u_rbf_display;  // fitted to display values: decode them (to_linear)
+
+// The model's values to linear radiance (to_linear): decoded where they are display values.
+vec3 rbf_to_linear(vec3 v) {
+    return u_rbf_display ? decode_display(v, u_display_srgb) : v;
+}
 uniform float u_rbf_sigma;  // Gaussian width, chord distance between unit vectors
 
 // The RBF coefficients of one texel: components 4k..4k+3 in c[k].
@@ -111,11 +117,21 @@ void rbf_light(RbfTexel t, int i, vec3 l, vec3 rgb, inout vec3 sum) {
 #else
     vec3 v = rbf_value(t, l);
 #endif
-    sum += rgb * (u_rbf_display ? decode_display(v, u_display_srgb) : v);
+    sum += rgb * rbf_to_linear(v);
+}
+
+// Linear radiance of the texel at the unit light l (rbf_surface_normals' value_at).
+vec3 rbf_linear_value(RbfTexel t, vec3 l) {
+    return rbf_to_linear(rbf_value(t, l));
 }
 
 vec3 shade_rbf() {
     RbfTexel t = rbf_texel();
+#if defined(COMPONENT_NORMALS)
+    vec3 n;
+    LAMBERTIAN_NORMALS(rbf_linear_value, t, n);  // rbf_surface_normals
+    return normals_rgb(n);
+#endif
     mat3 tbn = tangent_frame();
     vec3 sum = vec3(0.0);
     SUM_LIGHTS(rbf_light, t, sum, tbn);

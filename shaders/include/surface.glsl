@@ -34,10 +34,16 @@ mat3 tangent_frame() {
     return mat3(t, dot(b, v_bitangent) < 0.0 ? -b : b, n);
 }
 
-// Write linear radiance: exposure, then the display encoding unless raw output is wanted.
+// Write linear radiance: exposure, then the display encoding unless raw output is wanted.  A normal
+// map (COMPONENT_NORMALS: RGB = (n + 1) / 2) is a colour as it is, as RTIViewer shows it and a
+// normal map file stores it: neither exposed nor encoded.
 void write_radiance(vec3 linear) {
+#if defined(COMPONENT_NORMALS)
+    frag_colour = vec4(linear, 1.0);
+#else
     vec3 v = linear * u_exposure;
     frag_colour = vec4(u_encode ? encode(v, u_display_srgb) : v, 1.0);
+#endif
 }
 
 // Write a value that is already a display colour (divider lines, heat maps).
