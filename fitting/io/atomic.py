@@ -57,9 +57,31 @@ def _check_target(path: Path) -> None:
             break
 
 
+def _publish(tmp: Path, path: Path, replace: bool) -> None:
+    """Put the finished ``tmp`` in place under ``path`` in one step: over a file there, or with
+    ``replace`` False only where there is none (a hard link, which the system refuses onto an
+    existing name; where the file system has no hard links, a check just before the rename)."""
+    if replace:
+        os.replace(tmp, path)
+        return
+    kept = CbmError(f"{path}: already exists; left as it was, not replaced")
+    try:
+        os.link(tmp, path)
+    except FileExistsError:
+        raise kept from None
+    except OSError as exc:
+        if exc.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV, errno.EMLINK):
+            raise
+        if path.exists():
+            raise kept from None
+        os.replace(tmp, path)
+
+
 @contextlib.contextmanager
-def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it over ``path`` only if the block succeeds.
+def atomic_output(path: str | os.PathLike, replace: bool = True) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; put it in place under ``path`` only if the block
+    succeeds, over a file there only with ``replace`` (else a :class:`CbmError` says it exists and
+    the file there stays as it was).
 
     OS errors on the output (a name too long, no permission, disk full) raise :class:`CbmError`
     naming ``path``."""
@@ -79,7 +101,7 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
             umask = os.umask(0)
             os.umask(umask)
             os.chmod(tmp_path, 0o666 & ~umask)
-            os.replace(tmp_path, path)
+            _publish(tmp_path, path, replace)
         except OSError as exc:
             if exc.filename not in (None, str(tmp_path), tmp_path) and exc.filename2 is None:
                 raise  # an error on another file (one the block reads): not ours to word

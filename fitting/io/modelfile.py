@@ -479,12 +479,17 @@ def file_attributes(meta: dict, models: list[str], width: int, height: int, prec
 
 
 def write_model(
-    path: str | Path, model: Model, precision: str = DEFAULT_PRECISION, scratch: Scratch | None = None
+    path: str | Path,
+    model: Model,
+    precision: str = DEFAULT_PRECISION,
+    scratch: Scratch | None = None,
+    replace: bool = True,
 ) -> None:
     """Write ``model`` atomically, channels in ``precision`` (:data:`PRECISIONS`; per channel,
     :func:`storage_dtype`); metadata as :func:`file_attributes`.  Reading gives float32 whatever
     the precision.  ``scratch`` makes the writer's copy of the first MIP level (a quarter of the
-    pixels; default: in memory)."""
+    pixels; default: in memory).  With ``replace`` False a file already at ``path`` stays and a
+    CbmError says so."""
     if not model.channels:
         raise ValueError("a model file needs at least one channel")
     h, w = model.shape
@@ -493,7 +498,7 @@ def write_model(
             raise ValueError(f"channel {name} is {arr.shape}, expected {(h, w)}")
     dtypes = {name: storage_dtype(arr, precision) for name, arr in model.channels.items()}
     attributes = file_attributes(model.meta, model.models, w, h, precision)
-    write_tiled(path, model.channels, attributes, dtypes, scratch, PRECISIONS[precision][1])
+    write_tiled(path, model.channels, attributes, dtypes, scratch, PRECISIONS[precision][1], replace)
 
 
 def model_writer(
@@ -606,6 +611,41 @@ def read_model(path: str | Path, region: Region | None = None) -> Model:
                 channels = {n: np.ascontiguousarray(data[..., i]) for i, n in enumerate(reader.names)}
     except CbmError as exc:
         raise ModelFileError(str(exc)) from None
+    meta = _checked_meta(path, raw)
+    if region is not None and region != Region():
+        h, w = next(iter(channels.values())).shape
+        meta["region"] = {"level": region.level, "crop": list(region.crop) if region.crop else None, "size": [w, h]}
+    model = Model({k: v.astype(np.float32, copy=False) for k, v in channels.items()}, meta, path)
+    check_coefficients(model, path)
+    return _holding_a_model(model)
+
+
+def held_models(path: str | Path) -> list[str]:
+    """The models a model file holds (``read_model(path).models``), from its header alone: its
+    channel names and metadata, no pixel read."""
+    path = Path(path)
+    try:
+        with TiledReader(path) as reader:
+            names, raw = reader.names, reader.attribute(META_ATTRIBUTE)
+    except CbmError as exc:
+        raise ModelFileError(str(exc)) from None
+    return _holding_a_model(
+        Model({n: np.zeros((1, 1), np.float32) for n in names}, _checked_meta(path, raw), path)
+    ).models
+
+
+def _holding_a_model(model: Model) -> Model:
+    """``model``, or a ModelFileError where its channels make no complete model."""
+    if not model.models:
+        raise ModelFileError(
+            f"{model.path}: holds neither a complete PTM nor a complete CBM channel set; the file is damaged, refit it"
+        )
+    return model
+
+
+def _checked_meta(path: Path, raw) -> dict:
+    """The cbm metadata of the model file ``path`` from its header attribute ``raw``, checked: ours,
+    of a version this code reads, of :data:`MODEL_META_SCHEMA` (a ModelFileError says what is wrong)."""
     if raw is None:
         raise ModelFileError(
             f"{path}: an OpenEXR file, but not a cbm model (no '{META_ATTRIBUTE}' metadata); make one with cbm fit"
@@ -631,13 +671,4 @@ def read_model(path: str | Path, region: Region | None = None) -> Model:
             "upgrade cbm"
         )
     check_schema(meta, MODEL_META_SCHEMA, f"{path}: metadata", ModelFileError)
-    if region is not None and region != Region():
-        h, w = next(iter(channels.values())).shape
-        meta["region"] = {"level": region.level, "crop": list(region.crop) if region.crop else None, "size": [w, h]}
-    model = Model({k: v.astype(np.float32, copy=False) for k, v in channels.items()}, meta, path)
-    check_coefficients(model, path)
-    if not model.models:
-        raise ModelFileError(
-            f"{path}: holds neither a complete PTM nor a complete CBM channel set; the file is damaged, refit it"
-        )
-    return model
+    return meta

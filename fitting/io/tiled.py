@@ -127,7 +127,8 @@ def _append(level: np.ndarray, filled: int, rows: np.ndarray) -> int:
 class TiledWriter:
     """Write a tiled MIP-mapped EXR of ``names`` channels (``dtypes``: np.float16 or np.float32 each;
     every value of every level rounded to ``bits`` significant bits if given, :func:`round_significant`) and
-    string ``attributes``, band by band: :meth:`write` rows in order, then :meth:`close`."""
+    string ``attributes``, band by band: :meth:`write` rows in order, then :meth:`close`; over a file
+    at ``path`` only with ``replace`` (:func:`~cbm.fitting.io.atomic.atomic_output`)."""
 
     def __init__(
         self,
@@ -139,6 +140,7 @@ class TiledWriter:
         attributes: dict[str, str] | None = None,
         scratch: Scratch | None = None,
         bits: int | None = None,
+        replace: bool = True,
     ):
         oiio = _oiio()
         self.bits = bits
@@ -150,7 +152,7 @@ class TiledWriter:
         self.attributes = attributes or {}
         self.sizes = level_sizes(width, height)
         self._stack = contextlib.ExitStack()
-        self._tmp = self._stack.enter_context(atomic_output(self.path))
+        self._tmp = self._stack.enter_context(atomic_output(self.path, replace))
         self._out = oiio.ImageOutput.create(str(self._tmp))
         if self._out is None:
             raise CbmError(f"{self.path}: cannot write OpenEXR ({_reason(oiio)})")
@@ -263,13 +265,15 @@ def write_tiled(
     dtypes: dict,
     scratch: Scratch | None = None,
     bits: int | None = None,
+    replace: bool = True,
 ) -> None:
     """Write (H, W) ``channels`` (each stored as ``dtypes[name]``, rounded to ``bits`` significant
     bits if given) as a tiled MIP-mapped EXR, band by band (channels may be memory-mapped: each band's pages
-    are released once written); ``scratch`` makes the copy of MIP level 1 (:class:`TiledWriter`)."""
+    are released once written); ``scratch`` makes the copy of MIP level 1, ``replace`` lets it go
+    over a file at ``path`` (:class:`TiledWriter`)."""
     names = list(channels)
     h, w = next(iter(channels.values())).shape
-    writer = TiledWriter(path, w, h, names, [dtypes[n] for n in names], attributes, scratch, bits)
+    writer = TiledWriter(path, w, h, names, [dtypes[n] for n in names], attributes, scratch, bits, replace)
 
     def prepare(band: tuple[int, int]):
         r0, r1 = band
