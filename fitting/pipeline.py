@@ -27,6 +27,7 @@ from cbm.fitting.models.reference import render
 from cbm.fitting.models.settings import GLOBAL_MODELS, CBMOptions
 from cbm.fitting.models.views import MODELS
 from cbm.fitting.numerics.scratch import Scratch
+from cbm.fitting.progress import Progress
 
 #: the models ``cbm fit`` can fit, and those it fits unless told (``--models``)
 AVAILABLE_MODELS = MODELS
@@ -97,48 +98,56 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions(), band=None)
     extra_meta: dict = {}
     with _compile_notice(options):
         for name in options.models:
-            t0 = time.perf_counter()
-            space = options.space or DEFAULT_SPACES.get(name, "linear")
-            if name != "cbm":
-                extra_meta[name] = {"space": space}
-            if name == "ptm":
-                fit = ptm.fit_ptm(capture, options.rows, options.progress, space, options.scratch)
-                channels.update(fit.channels())
-                report.rmse[name] = fit.rmse
-            elif name == "hsh":
-                fit = hsh.fit_hsh(
-                    capture, options.hsh_terms, options.rows, options.progress, space, options.hsh_form, options.scratch
-                )
-                channels.update(fit.channels())
-                report.rmse[name] = fit.rmse
-            elif name == "rbf":
-                fit = rbf.fit_rbf(
-                    capture,
-                    options.rbf_planes,
-                    rows=options.rows,
-                    progress=options.progress,
-                    space=space,
-                    scratch=options.scratch,
-                )
-                channels.update(fit.channels())
-                extra_meta["rbf"].update(fit.basis.meta())
-                report.rmse[name] = fit.rmse
-            elif name == "cbm":
-                # imported here: its compiled kernels take a second to load (COMPILED_MODELS)
-                from cbm.fitting.models.cbm.fit import fit_cbm
-                from cbm.fitting.models.cbm.lobe import fit_lobe
+            # the step running, as a window shows it, from the start: before the model's own bar
+            with Progress(1, f"fitting {name.upper()}", enabled=False):
+                t0 = time.perf_counter()
+                space = options.space or DEFAULT_SPACES.get(name, "linear")
+                if name != "cbm":
+                    extra_meta[name] = {"space": space}
+                if name == "ptm":
+                    fit = ptm.fit_ptm(capture, options.rows, options.progress, space, options.scratch)
+                    channels.update(fit.channels())
+                    report.rmse[name] = fit.rmse
+                elif name == "hsh":
+                    fit = hsh.fit_hsh(
+                        capture,
+                        options.hsh_terms,
+                        options.rows,
+                        options.progress,
+                        space,
+                        options.hsh_form,
+                        options.scratch,
+                    )
+                    channels.update(fit.channels())
+                    report.rmse[name] = fit.rmse
+                elif name == "rbf":
+                    fit = rbf.fit_rbf(
+                        capture,
+                        options.rbf_planes,
+                        rows=options.rows,
+                        progress=options.progress,
+                        space=space,
+                        scratch=options.scratch,
+                    )
+                    channels.update(fit.channels())
+                    extra_meta["rbf"].update(fit.basis.meta())
+                    report.rmse[name] = fit.rmse
+                elif name == "cbm":
+                    # imported here: its compiled kernels take a second to load (COMPILED_MODELS)
+                    from cbm.fitting.models.cbm.fit import fit_cbm
+                    from cbm.fitting.models.cbm.lobe import fit_lobe
 
-                cbm_opts = replace(options.cbm, rows=options.rows, progress=options.progress)
-                if cbm_opts.variant == "thesis":
-                    fit = fit_cbm(capture, cbm_opts, options.scratch, band)
-                    extra["cbm"] = {"shadow_rule": cbm_opts.shadow_rule, "thresholds": fit.thresholds}
-                else:  # per pixel: given the lobe significance (a part's options), a band fits as the whole
-                    fit = fit_lobe(capture, cbm_opts, options.scratch)
-                report.cbm_samples = fit.samples
-                channels.update(fit.channels)
-                channels.update(fit.extra)
-                meta_cbm = fit.meta()
-                report.rmse[name] = fit.rmse
+                    cbm_opts = replace(options.cbm, rows=options.rows, progress=options.progress)
+                    if cbm_opts.variant == "thesis":
+                        fit = fit_cbm(capture, cbm_opts, options.scratch, band)
+                        extra["cbm"] = {"shadow_rule": cbm_opts.shadow_rule, "thresholds": fit.thresholds}
+                    else:  # per pixel: given the lobe significance (a part's options), a band fits as the whole
+                        fit = fit_lobe(capture, cbm_opts, options.scratch)
+                    report.cbm_samples = fit.samples
+                    channels.update(fit.channels)
+                    channels.update(fit.extra)
+                    meta_cbm = fit.meta()
+                    report.rmse[name] = fit.rmse
             report.seconds[name] = time.perf_counter() - t0
     report.peak_mb = peak_rss_mb()
     meta = {

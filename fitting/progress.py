@@ -16,8 +16,9 @@ _watch = threading.local()
 
 @contextlib.contextmanager
 def listen(listener: Callable[[str, int, int], None]) -> Iterator[None]:
-    """Call ``listener(label, done, total)`` whenever a Progress of this thread moves (shown or not):
-    how a window shows the progress of work it runs in a thread of its own."""
+    """Call ``listener(label, done, total)`` whenever a Progress of this thread starts or moves
+    (shown or not): how a window shows the progress of the step running, of work it runs in a
+    thread of its own."""
     previous = getattr(_watch, "listener", None)
     _watch.listener = listener
     try:
@@ -27,7 +28,8 @@ def listen(listener: Callable[[str, int, int], None]) -> Iterator[None]:
 
 
 class Progress:
-    """``with Progress(total, "fitting") as p: ... p.advance(n)``."""
+    """``with Progress(total, "fitting") as p: ... p.advance(n)``; a step of work that a listener
+    (:func:`listen`) hears of as it starts and as it advances, drawn on stderr if ``enabled``."""
 
     def __init__(self, total: int, label: str, enabled: bool | None = None, width: int = 28):
         self.total = max(int(total), 1)
@@ -39,6 +41,7 @@ class Progress:
         self._last = 0.0
 
     def __enter__(self) -> Progress:
+        self._tell()
         self._draw(force=True)
         return self
 
@@ -52,10 +55,14 @@ class Progress:
 
     def advance(self, n: int = 1) -> None:
         self.done = min(self.done + n, self.total)
+        self._tell()
+        self._draw()
+
+    def _tell(self) -> None:
+        """Tell this thread's listener (:func:`listen`) where this step is."""
         listener = getattr(_watch, "listener", None)
         if listener is not None:
             listener(self.label, self.done, self.total)
-        self._draw()
 
     def _draw(self, force: bool = False) -> None:
         if not self.enabled:
