@@ -86,6 +86,15 @@ def fit_setup(capture: str, fit_args: tuple[str, ...] = ()):
     return Setup(read_spec(a.capture, a.lights), a.scale, fit_options(a), a.precision or DEFAULT_PRECISION)
 
 
+def default_model_file(a: argparse.Namespace) -> None:
+    """``-o`` not given: the capture's own model file (:func:`~cbm.fitting.io.capture.capture_model_path`),
+    the one the viewer opens and fits it to."""
+    from cbm.fitting.io.capture import capture_model_path
+
+    if a.out is None:
+        a.out = capture_model_path(a.capture)
+
+
 def run_fit(a: argparse.Namespace) -> int:
     from cbm.fitting import memory
     from cbm.fitting.io.capture import load_spec, read_spec
@@ -439,6 +448,7 @@ COMMANDS = (
         "(a count, then 'x y z' lines) goes with --lights, the capture then being the folder of photos.",
         (
             "cbm fit caps/sponge/capture.json -o sponge.exr",
+            "cbm fit photos/dirs.lp  (writes photos/dirs.exr)",
             "cbm fit photos/dirs.lp -o icon.exr --scale 0.5",
             "cbm fit rtibuilder_project/ -o project.exr",
             "cbm fit photos/ --lights dome.lp -o m.exr",
@@ -446,7 +456,11 @@ COMMANDS = (
         ),
         (
             CAPTURE,
-            out("model file to write (.exr)"),
+            out(
+                "model file to write (.exr; default: the capture's own, beside its .lp and named after it, "
+                "or named after the folder of its capture.json or photos)",
+                required=False,
+            ),
             arg(
                 "--lights",
                 type=Path,
@@ -563,6 +577,7 @@ COMMANDS = (
         ),
         run_fit,
         keeps=("out",),
+        defaults=default_model_file,
     ),
     Command(
         "eval",

@@ -58,6 +58,9 @@ class Command:
     #: the arguments (by dest) naming what the command makes for the user to keep (models, exports,
     #: light files): an existing one is replaced only when --force says so or the user says yes
     keeps: tuple[str, ...] = ()
+    #: fills in the arguments whose default follows from the others (a fit's model file from its
+    #: capture), before the outputs are checked and the command runs
+    defaults: Callable[[argparse.Namespace], None] | None = None
 
     def add_to(self, sub: argparse._SubParsersAction) -> None:
         p = sub.add_parser(
@@ -81,6 +84,8 @@ class Command:
         """Refuse to replace an existing output of :attr:`keeps` unless ``a.force``: ask the user
         (``answer``, given a question, returns the reply: a terminal's input), or, with no one to
         ask, a UsageError that says how to replace it."""
+        if self.defaults is not None:
+            self.defaults(a)
         if getattr(a, "force", False):
             return
         for dest in self.keeps:
