@@ -92,5 +92,23 @@ def test_files_are_recognised_by_content(rti_file, tmp_path):
     web.mkdir()
     (web / "info.json").write_text("{}")
     assert sniff(web) == "relight"
+
+
+def test_a_photo_or_binary_file_opened_as_a_model_is_named_in_words_never_raw_bytes(tmp_path):
+    """A JPEG dropped on the viewer is called a JPEG image, with what to do with photos; a file of
+    unknown bytes shows them in hex, not as replacement characters."""
+    from PIL import Image
+
+    photo = tmp_path / "IMG_0001.jpg"
+    Image.fromarray(np.full((8, 8, 3), 128, np.uint8)).save(photo)
+    with pytest.raises(CbmError) as err:
+        load_any_model(photo)
+    words = str(err.value)
+    assert words.startswith(f"{photo}: a JPEG image, not a model (to relight photos, open their capture")
+    assert "\\x" not in words and "\ufffd" not in words and "JFIF" not in words
+    blob = tmp_path / "blob.bin"
+    blob.write_bytes(bytes([0, 1, 2, 250, 251]) + b"x" * 20)
+    with pytest.raises(CbmError, match=r"blob\.bin: not a file cbm reads \(it starts with bytes 00 01 02 fa fb 78"):
+        load_any_model(blob)
     with pytest.raises(CbmError, match="missing: file not found"):
         sniff(tmp_path / "missing")

@@ -20,6 +20,18 @@ KINDS = "a cbm model file (OpenEXR), an HP .ptm, an HSH .rti, or a relight/OpenL
 #: what is wrong with it (a damaged .ptm is best told so by the .ptm reader)
 SUFFIX_KINDS = {".ptm": "ptm", ".rti": "rti", ".hsh": "rti", ".exr": "exr"}
 
+#: the first bytes of the image and archive files people drop on a viewer by mistake, and their names
+OTHER_MAGIC = (
+    (b"\xff\xd8\xff", "a JPEG image"),
+    (b"\x89PNG\r\n\x1a\n", "a PNG image"),
+    (b"II*\x00", "a TIFF image"),
+    (b"MM\x00*", "a TIFF image"),
+    (b"GIF8", "a GIF image"),
+    (b"BM", "a BMP image"),
+    (b"%PDF", "a PDF document"),
+    (b"PK\x03\x04", "a ZIP archive"),
+)
+
 
 def _holds_capture(folder: Path) -> bool:
     """A capture's folder: a capture.json or an .lp file in it (the photos of a capture)."""
@@ -65,8 +77,23 @@ def sniff(path: Path) -> str:
         return "relight"
     if path.suffix.lower() in SUFFIX_KINDS:
         return SUFFIX_KINDS[path.suffix.lower()]
-    shown = head[:16].decode("ascii", "replace").encode("unicode_escape").decode()
-    raise CbmError(f"{path}: not a file cbm reads (it starts with '{shown}'); cbm opens {KINDS}")
+    raise CbmError(f"{path}: {_what_it_is(head)}; cbm opens {KINDS}")
+
+
+def _what_it_is(head: bytes) -> str:
+    """Why a file starting with ``head`` is not opened, in words: what it is where it is a known
+    kind (:data:`OTHER_MAGIC`; an image is taken for a photo of a capture), else its first bytes,
+    as text where they are printable ASCII, else in hex (never raw bytes)."""
+    kind = "a WebP image" if head.startswith(b"RIFF") and head[8:12] == b"WEBP" else None
+    kind = kind or next((name for magic, name in OTHER_MAGIC if head.startswith(magic)), None)
+    if kind is not None and kind.endswith("image"):
+        return f"{kind}, not a model (to relight photos, open their capture's folder or .lp and fit it)"
+    if kind is not None:
+        return f"{kind}, not a model"
+    first = head[:16]
+    if first and all(32 <= b < 127 or b in b"\t\r\n" for b in first):
+        return f"not a file cbm reads (it starts with '{first.decode('ascii').strip()}')"
+    return f"not a file cbm reads (it starts with bytes {first.hex(' ')})"
 
 
 def load_any_model(path: str | Path, region: Region | None = None) -> Model:
