@@ -8,6 +8,7 @@ headless renderer run on the app's).
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 import time
@@ -94,6 +95,55 @@ def centre(a: App) -> tuple[float, float]:
 def run_frames(a: App, frames) -> None:
     for f in frames:
         a.step(inputs=f, dt=0.0)
+
+
+def settle(a: App, seconds: float = 120.0) -> None:
+    """Frames until the work on a capture in the background (reading it, fitting it) is over and
+    what came of it is shown."""
+    t0 = time.monotonic()
+    a.step(dt=0.0)
+    while a.state.fitting is not None and time.monotonic() - t0 < seconds:
+        a.step(dt=0.0)
+    a.step(dt=0.0)
+
+
+def click(a: App, widget: str) -> None:
+    """A click on what the panels drew as ``widget`` (``state.widgets``), as a user makes one: the
+    pointer moved there, the button pressed, then let go."""
+    import glfw
+    from imgui_bundle import imgui
+
+    x0, y0, x1, y1 = a.state.widgets[widget]
+    glfw.set_cursor_pos(a.window, (x0 + x1) / 2, (y0 + y1) / 2)
+    a.step(dt=0.0)
+    imgui.get_io().add_mouse_button_event(0, True)
+    a.step(dt=0.0)
+    imgui.get_io().add_mouse_button_event(0, False)
+    a.step(dt=0.0)
+
+
+def press(a: App, key) -> None:
+    """A key (an ``imgui.Key``) pressed and let go, through imgui's event queue."""
+    from imgui_bundle import imgui
+
+    imgui.get_io().add_key_event(key, True)
+    a.step(dt=0.0)
+    imgui.get_io().add_key_event(key, False)
+    a.step(dt=0.0)
+
+
+def fitted_capture(make_capture, hemisphere_lights, models: tuple[str, ...]) -> tuple[Path, Path]:
+    """A capture of 20 photos (its .lp, ``lights.lp``) and its model file beside it, ``lights.exr``,
+    fitted with ``models``: (the .lp, the model file)."""
+    from cbm.fitting.io.capture import load_capture
+    from cbm.fitting.io.modelfile import write_model
+    from cbm.fitting.pipeline import FitOptions, fit_capture
+
+    rng = np.random.default_rng(7)
+    lp = make_capture([rng.integers(20, 230, (16, 24, 3), dtype=np.uint8) for _ in range(20)], hemisphere_lights(20))
+    model, _ = fit_capture(load_capture(lp, progress=False), FitOptions(models=models, progress=False))
+    write_model(lp.with_suffix(".exr"), model)
+    return lp, lp.with_suffix(".exr").resolve()
 
 
 # --------------------------------------------------------------------------------------------------
@@ -208,18 +258,18 @@ def test_on_a_mesh_the_drag_the_pad_and_the_readout_share_the_views_frame():
     for f in drag_frames((cx, cy), (cx + rect.radius * 0.98, cy), shift=True):
         handle_input(s, f, rect, (1.0, 1.0))
     light = s.lights[0]
-    az, el = st.view_angles(s, light)
+    az, el = light.azimuth, light.elevation
     assert (az < 1.0 or az > 359.0) and el < 15.0, (az, el)  # the readout: from the view's right
     centre, radius = (100.0, 100.0), 80.0
-    x, y = st.pad_point(st.view_direction(s, light.direction), centre, radius)
+    x, y = st.pad_point(light.direction, centre, radius)
     assert x > centre[0] + 0.9 * radius and abs(y - centre[1]) < 1.0  # the pad: at its right edge
-    assert not np.allclose(light.direction, st.view_direction(s, light.direction))  # not the object's frame
-    st.set_view_angles(s, light, 90.0, 30.0)  # the slider, in the same frame
-    np.testing.assert_allclose(st.view_angles(s, light), (90.0, 30.0), atol=1e-9)
-    st.set_view_xy(s, light, 0.6, -0.0)  # typed x / y, in the same frame
-    np.testing.assert_allclose(st.view_direction(s, light.direction), (0.6, 0.0, 0.8), atol=1e-9)
-    st.set_view_xy(s, light, 3.0, 4.0)  # beyond the rim: on it
-    np.testing.assert_allclose(st.view_direction(s, light.direction), (0.6, 0.8, 0.0), atol=1e-9)
+    world = st.world_direction(s, light)  # the renderer's, in the object's frame
+    assert not np.allclose(world, light.direction)
+    np.testing.assert_allclose(s.scene_lights()[0].direction, world, atol=1e-9)
+    st.set_light_xy(light, 0.6, -0.0)  # typed x / y, in the same frame
+    np.testing.assert_allclose(light.direction, (0.6, 0.0, 0.8), atol=1e-9)
+    st.set_light_xy(light, 3.0, 4.0)  # beyond the rim: on it
+    np.testing.assert_allclose(light.direction, (0.6, 0.8, 0.0), atol=1e-9)
 
 
 def test_drag_in_the_view_points_the_selected_light():
@@ -242,7 +292,7 @@ def test_opens_the_sample_and_draws_panels(app):
     h, w = WINDOW[1], WINDOW[0]
     assert window.shape == (h, w, 3)
     x0, bar = w - view.shape[1], round(st.STATUS_BAR)
-    assert view.shape[0] == h - bar and x0 == round(app.state.sidebar_width)
+    assert view.shape[0] == h - bar and x0 == round(app.state.view_rect.x)
     # the view part of the window is the view (no overlay in plain CBM mode), the status bar under it
     assert same_picture(window[: h - bar, x0:], view)
     assert view.std() > 5.0  # the model is there, not a cleared screen
@@ -297,15 +347,15 @@ def test_a_drag_renders_smaller_frames_past_its_budget_then_refines(app, monkeyp
 
 
 def test_messages_go_to_the_status_bar_and_move_no_control(app):
-    """Issue 18, defect 2: a message at the top of the panel pushed every control down by 20-80 px
-    (a click meant for the Open field collapsed a section). Messages now show in the fixed bar
-    under the view; the panel is the same picture with or without one."""
+    """Messages show in the fixed bar under the view, never at the top of the panel, where they
+    pushed every control down (a click meant for the Open field collapsed a section): the panel is
+    the same picture with or without one."""
     h = WINDOW[1]
     bar = round(st.STATUS_BAR)
     app.state.message = None
     app.step(dt=0.0)
     before = app.step(dt=0.0, read_window=True)
-    x0 = round(app.state.sidebar_width)
+    x0 = round(app.state.view_rect.x)
     app.state.error("kept sample.exr: /no/such/file.exr: file not found")
     after = app.step(dt=0.0, read_window=True)
     np.testing.assert_array_equal(after[:, : x0 - 8], before[:, : x0 - 8])  # the panel did not move
@@ -554,8 +604,8 @@ def test_typed_path_goes_to_the_field_never_to_hotkeys_even_in_one_burst(app):
 
 
 def test_the_panels_labels_fit_beside_their_widgets(app):
-    """Issue 18, defect 8: labels were cut ("independent co..."): imgui gave widgets 65% of the
-    panel and the labels what was left. Widgets now leave the widest label its room."""
+    """Widgets leave the widest label its room beside them, whatever the panel's width (imgui's
+    default gave widgets 65% of it and cut the labels: "independent co...")."""
     from imgui_bundle import imgui
 
     from cbm.viewer.ui import panels
@@ -565,17 +615,178 @@ def test_the_panels_labels_fit_beside_their_widgets(app):
     assert all(imgui.calc_text_size(label).x < room for label in panels.LABELS)
     assert room < 0.5 * st.SIDEBAR_LIMITS[0]  # and the widgets keep most of even the narrowest panel
     x0, y0, x1, y1 = app.state.widgets["model_path"]
-    assert x1 <= app.state.sidebar_width  # inside the panel
+    assert x1 <= app.state.view_rect.x  # inside the panel
 
 
-def test_a_scripted_session_loses_and_misroutes_no_input(app, tmp_path):
-    """Issue 18: one session through the real input path (glfw's window and cursor, imgui's event
-    queue, several events per frame as a busy machine delivers them): type a path and open it with
-    Enter, resize, keys, a Shift+drag, resize back. Every step does what it should, nothing else."""
+@dataclasses.dataclass(frozen=True)
+class Drawn:
+    """A text a panel drew: the widget, the text, how wide it is drawn and how wide its room is
+    (window pixels), and the window it is in."""
+
+    widget: str
+    text: str
+    width: float
+    room: float
+    window: str
+    scrolls: bool  # the window scrolls (it holds more than it shows)
+
+    @property
+    def fits(self) -> bool:
+        return self.width <= self.room + 0.5
+
+
+class DrawnTexts:
+    """Stands in for imgui in the panels module and records each text its widgets draw: a label
+    from its item's left edge to the window's right edge; a value (a number, a combo's choice)
+    inside its frame; and whether its window scrolls. ``open_all``: every collapsing header is
+    drawn open."""
+
+    LABELLED = ("text", "text_disabled", "text_wrapped", "button", "small_button", "radio_button")
+    LABELLED += ("checkbox", "selectable", "combo", "drag_float", "color_edit3", "input_text")
+    LABELLED += ("collapsing_header", "separator_text", "tree_node")
+
+    def __init__(self, real, open_all: bool = False) -> None:
+        self.real, self.open_all, self.drawn = real, open_all, []
+
+    def __getattr__(self, name: str):
+        attr = getattr(self.real, name)
+        return self._recording(name, attr) if name in self.LABELLED else attr
+
+    def _lead(self, widget: str) -> float:
+        """Pixels from a row-wide item's left edge to its text."""
+        style = self.real.get_style()
+        if widget in ("collapsing_header", "tree_node"):
+            return self.real.get_font_size() + 2.0 * style.frame_padding.x
+        return style.separator_text_padding.x if widget == "separator_text" else 0.0
+
+    def _recording(self, widget: str, call):
+        real = self.real
+
+        def drawn(*args, **kwargs):
+            if widget == "collapsing_header" and self.open_all:
+                real.set_next_item_open(True, real.Cond_.always)
+            window = real.internal.get_current_window()
+            right = window.work_rect.max.x
+            frame = real.calc_item_width()
+            out = call(*args, **kwargs)
+            lo, hi = real.get_item_rect_min(), real.get_item_rect_max()
+            label = str(args[0]).split("##")[0]
+            if widget in ("selectable", "collapsing_header", "separator_text", "tree_node"):
+                end = lo.x + self._lead(widget) + real.calc_text_size(label).x
+            else:
+                end = hi.x if label or widget.startswith("text") else lo.x
+            scrolls = window.scroll_max.y > 0.0
+            self.drawn.append(Drawn(widget, label, end - lo.x, right - lo.x, window.name, scrolls))
+            value = self._value(widget, args)
+            if value is not None:
+                pad = 2.0 * real.get_style().frame_padding.x
+                room = frame - (real.get_frame_height() if widget == "combo" else 0.0)
+                width = real.calc_text_size(value).x + pad
+                self.drawn.append(Drawn(widget, value, width, room, window.name, scrolls))
+            return out
+
+        return drawn
+
+    @staticmethod
+    def _value(widget: str, args) -> str | None:
+        if widget == "drag_float":
+            return args[5] % args[1]
+        if widget == "combo":
+            return str(args[2][args[1]])
+        return None
+
+    def cut(self) -> list[Drawn]:
+        return [d for d in self.drawn if not d.fits]
+
+
+def texts_drawn(app: App, monkeypatch, open_all: bool = True) -> DrawnTexts:
+    """The texts of one frame of the panels (after three to settle a new window size)."""
+    from cbm.viewer.ui import panels
+
+    for _ in range(3):
+        app.step(dt=0.0)
+    recorder = DrawnTexts(panels.imgui, open_all)
+    monkeypatch.setattr(panels, "imgui", recorder)
+    try:
+        app.step(dt=0.0)
+    finally:
+        monkeypatch.setattr(panels, "imgui", recorder.real)
+    return recorder
+
+
+@pytest.fixture
+def window_size(app, monkeypatch):
+    """Set the window's size (restored afterwards, the headers closed as they start)."""
+    import glfw
+
+    def resize(w: int, h: int) -> None:
+        glfw.set_window_size(app.window, w, h)
+        app.step(dt=0.0)
+        assert app.state.window_size == (w, h)
+
+    yield resize
+    glfw.set_window_size(app.window, *WINDOW)
+    from cbm.viewer.ui import panels
+
+    closed = DrawnTexts(panels.imgui)
+    closed._recording = lambda widget, call: (
+        (lambda *a, **k: (closed.real.set_next_item_open(bool(a[1:]), closed.real.Cond_.always), call(*a, **k))[1])
+        if widget == "collapsing_header"
+        else call
+    )
+    monkeypatch.setattr(panels, "imgui", closed)
+    app.step(dt=0.0)
+    monkeypatch.setattr(panels, "imgui", closed.real)
+    app.step(dt=0.0)
+
+
+def test_the_panel_regains_its_width_when_the_window_grows_again(app, window_size, monkeypatch):
+    """A window made narrower narrows the panel; grown again, the panel is as wide as before and
+    every label beside its widget fits."""
+    window_size(520, 400)
+    assert app.state.view_rect.x <= st.SIDEBAR_SHARE * 520
+    window_size(1280, 800)
+    drawn = texts_drawn(app, monkeypatch)
+    assert app.state.view_rect.x == st.SIDEBAR_WIDTH
+    assert drawn.cut() == []
+
+
+@pytest.mark.parametrize(
+    "size, geometry",
+    [
+        ((1280, 800), Geometry.PLANE),
+        ((1280, 800), Geometry.TEAPOT),
+        ((520, 400), Geometry.PLANE),
+        ((360, 280), Geometry.PLANE),
+    ],
+)
+def test_every_text_the_panels_draw_fits_its_room(app, window_size, monkeypatch, size, geometry):
+    """Every label, caption, number and choice the panels draw is whole: wrapped or shortened to
+    the panel's width, numbers with their units, at the default window, a small one and a tiny one."""
+    from cbm.viewer.ui import panels
+
+    s = app.state
+    s.lights = st.spread_lights(2)
+    s.lights[1].animate, s.lights[1].point, s.selected = True, True, 1
+    st.set_mode(s, Mode.SPLIT)
+    st.set_geometry(s, geometry)
+    window_size(*size)
+    drawn = texts_drawn(app, monkeypatch)
+    assert drawn.cut() == []
+    if panels.disk_pinned(s):  # the panels scroll above the disk; the disk and its caption never do
+        assert not any(d.scrolls for d in drawn.drawn if d.window == "cbm view##sidebar")
+
+
+def test_a_scripted_session_loses_and_misroutes_no_input(app, tmp_path, make_capture, hemisphere_lights):
+    """One session through the real input path (glfw's window and cursor, imgui's event queue,
+    several events per frame as a busy machine delivers them): type a path and open it with Enter,
+    resize, keys, a Shift+drag, Shift+= and the geometries, Z and R, a photo and a fitted capture
+    typed in, resize back. Every step does what it should, nothing else, and nothing is overwritten."""
     import shutil
 
     import glfw
     from imgui_bundle import imgui
+    from PIL import Image
 
     io, s = imgui.get_io(), app.state
 
@@ -644,11 +855,57 @@ def test_a_scripted_session_loses_and_misroutes_no_input(app, tmp_path):
         io.add_key_event(imgui.Key.mod_shift, False)
         frames(2)
         np.testing.assert_allclose(s.lights[0].direction, (0.0, 0.6, 0.8), atol=0.01)
+        stops = s.exposure_stops  # 6. + typed as Shift+=
+        io.add_key_event(imgui.Key.mod_shift, True)
+        io.add_key_event(imgui.Key.equal, True)
+        io.add_input_character(ord("+"))
+        io.add_key_event(imgui.Key.equal, False)
+        io.add_key_event(imgui.Key.mod_shift, False)
+        frames(2)
+        assert s.exposure_stops == stops + 0.25
+        for geometry in (Geometry.TEAPOT, Geometry.SPHERE, Geometry.PLANE):  # 7. G: the light stays set
+            press(imgui.Key.g)
+            assert s.geometry is geometry
+            np.testing.assert_allclose(s.lights[0].direction, (0.0, 0.6, 0.8), atol=0.01)
+        press(imgui.Key.z)  # 8. Z then R: what Z said goes with the zoom
+        assert "1:1" in s.message.text and s.zoom != 1.0
+        press(imgui.Key.r)
+        assert s.zoom == 1.0 and (s.message is None or "1:1" not in s.message.text)
+
+        def typed(path: Path) -> None:
+            x0, y0, x1, y1 = s.widgets["model_path"]
+            click((x0 + x1) / 2, (y0 + y1) / 2)
+            io.add_key_event(imgui.Key.mod_ctrl, True)
+            io.add_key_event(imgui.Key.a, True)
+            io.add_key_event(imgui.Key.mod_ctrl, False)
+            io.add_key_event(imgui.Key.a, False)
+            for ch in str(path):
+                io.add_input_character(ord(ch))
+            io.add_key_event(imgui.Key.enter, True)
+            io.add_key_event(imgui.Key.enter, False)
+            frames(3)
+            settle(app)
+
+        photo = tmp_path / "IMG_0001.jpg"  # 9. a photo typed in: said in words, the model kept
+        Image.fromarray(np.full((8, 8, 3), 90, np.uint8)).save(photo)
+        typed(photo)
+        assert s.model_name == "other.exr" and s.message.level is Level.ERROR
+        assert "a JPEG image, not a model" in s.message.text and "\\x" not in s.message.text
+        s.message = None
+        lp, model = fitted_capture(make_capture, hemisphere_lights, ("ptm", "hsh"))  # 10. a fitted capture
+        before = model.read_bytes()
+        typed(lp)
+        assert s.message.level is Level.QUESTION and s.fit_offer.choices()[0].label == "open it"
+        vx, vy = view_rect(app).centre
+        click(vx + 0.3 * view_rect(app).radius, vy + 0.3 * view_rect(app).radius)  # out of the field
+        press(imgui.Key.enter)  # the default: open it
+        settle(app)
+        assert s.model_name == model.name and model.read_bytes() == before and s.mode is Mode.HSH
     finally:
-        glfw.set_window_size(app.window, *WINDOW)  # 6. and back
+        glfw.set_window_size(app.window, *WINDOW)  # 11. and back: the panel as wide as it was
         frames()
         s.model_path_input = ""
-    assert s.window_size == WINDOW
+    assert s.window_size == WINDOW and s.view_rect.x == min(st.SIDEBAR_WIDTH, st.sidebar_limits(WINDOW[0])[1])
     with viewer_app.sample_model_file() as sample:
         assert app.open_model(sample)
 
@@ -715,17 +972,18 @@ def test_open_says_what_a_folder_an_lp_or_an_empty_field_is(app, tmp_path, real_
     empty = tmp_path / "empty"
     empty.mkdir()
     cases = [
-        (empty, "a folder without info.json"),
-        (real_capture, "is a capture, not a model: fit it to dirs.exr?"),
-        (real_capture.parent, "is a capture, not a model: fit it to icon.exr?"),
+        (empty, Level.ERROR, "a folder without info.json"),
+        (real_capture, Level.QUESTION, "is a capture, not a model: fit it to dirs.exr?"),
+        (real_capture.parent, Level.QUESTION, "is a capture, not a model: fit it to dirs.exr?"),
     ]
-    for path, words in cases:
+    for path, level, words in cases:
         app.state.requests.append(st.OpenModel(path))
-        app.step(dt=0.0)
+        settle(app)
         msg = app.state.message
-        assert app.state.model is model and msg.level is Level.ERROR and words in msg.text, msg.text
-    assert app.state.fit_offer == real_capture.parent  # the status bar offers to fit it
-    app.state.fit_offer = None
+        assert app.state.model is model and msg.level is level and words in msg.text, msg.text
+    assert app.state.fit_offer.capture == real_capture.parent  # the status bar asks whether to fit it
+    click(app, "fit_choice_1")  # no
+    assert app.state.fit_offer is None and app.state.message is None
     st.request_open(app.state, "   ", st.OpenModel, "model")
     assert not app.state.requests and "type the path of a model file" in app.state.message.text
 
@@ -738,10 +996,9 @@ def test_a_capture_opened_is_fitted_in_the_background_then_shown(app, make_captu
     rng = np.random.default_rng(5)
     lp = make_capture([rng.integers(20, 230, (24, 32, 3), dtype=np.uint8) for _ in range(8)], hemisphere_lights(8))
     app.state.requests.append(st.OpenModel(lp))
-    app.step(dt=0.0)
-    assert app.state.fit_offer == lp
-    app.state.requests.append(st.FitCapture(lp))
-    app.step(dt=0.0)
+    settle(app)
+    assert app.state.fit_offer.capture == lp and app.state.fit_offer.model == lp.with_suffix(".exr").resolve()
+    click(app, "fit_choice_0")  # fit it
     seen, t0 = [], _time.monotonic()
     while app.state.model_name != "lights.exr" and _time.monotonic() - t0 < 120:
         if app.state.fitting is not None:
@@ -797,7 +1054,7 @@ def test_z_zooms_the_plane_to_one_texel_a_pixel(app):
     middle = view[y0 + 2 : y0 + h - 2, x0 + 2 : x0 + w - 2]
     assert np.abs(middle - native[2:-2, 2:-2]).mean() < 1.0
     run_frames(app, [InputFrame(actions=(Action.RESET,))])
-    assert s.zoom == 1.0
+    assert s.zoom == 1.0 and s.message is None  # what Z said went with its zoom
 
 
 def test_a_file_dropped_on_the_window_is_opened(app, tmp_path):
@@ -829,9 +1086,9 @@ def test_a_folder_of_photos_is_fitted_with_the_lights_of_its_spheres(app, tmp_pa
     simulate(tmp_path / "sim", dataclasses.replace(opts, spheres=True), progress=False)
     photos = tmp_path / "sim" / "full"
     app.state.requests.append(st.OpenModel(photos))
-    app.step(dt=0.0)
-    assert app.state.fit_offer == photos and "lights from the spheres" in app.state.message.text
-    app.state.requests.append(st.FitCapture(photos))
+    settle(app)
+    assert app.state.fit_offer.capture == photos and "lights from the spheres" in app.state.message.text
+    click(app, "fit_choice_0")  # fit it
     t0 = _time.monotonic()
     while app.state.model_name != "full.exr" and _time.monotonic() - t0 < 120:
         app.step(dt=0.0)
@@ -841,6 +1098,221 @@ def test_a_folder_of_photos_is_fitted_with_the_lights_of_its_spheres(app, tmp_pa
     assert len(got) == len(truth) and float(angle_deg(got / np.linalg.norm(got, axis=1)[:, None], truth).max()) < 2.0
     with viewer_app.sample_model_file() as sample:
         assert app.open_model(sample)
+
+
+def test_opening_a_capture_whose_model_is_there_opens_that_model_unchanged(app, make_capture, hemisphere_lights):
+    """A capture whose model file is there, fitted with PTM, HSH, RBF and CBM, dropped on the
+    window: the status bar asks first whether to open that model, and Enter takes that default.
+    The model opens, nothing is fitted, and the file stays as it was, byte for byte; "fit again"
+    says what it would replace."""
+    from imgui_bundle import imgui
+
+    s = app.state
+    lp, model = fitted_capture(make_capture, hemisphere_lights, ("ptm", "hsh", "rbf", "cbm"))
+    before = model.read_bytes()
+    app._on_drop(None, [str(lp)])
+    settle(app)
+    assert s.message.level is Level.QUESTION and s.fitting is None
+    first, again, _ = s.fit_offer.choices()
+    assert first.label == "open it" and s.fit_offer.model == model
+    assert again.says == f"fit again: replaces {model}, which holds PTM, CBM, HSH, RBF"
+    press(app, imgui.Key.enter)
+    settle(app)
+    assert s.model_name == model.name and set(s.model.models) == {"ptm", "hsh", "rbf", "cbm"}
+    assert s.fitting is None and s.fit_offer is None and model.read_bytes() == before
+    with viewer_app.sample_model_file() as sample:
+        assert app.open_model(sample)
+
+
+def test_one_capture_has_one_model_file_whichever_way_it_is_opened(app, make_capture, hemisphere_lights):
+    """A capture's folder and its .lp name one model file (beside the .lp, named after it), as a
+    folder and its capture.json do (named after the folder)."""
+    from cbm.fitting.io.atomic import write_text
+    from cbm.fitting.io.capture import capture_model_path, manifest_from_lp
+
+    rng = np.random.default_rng(3)
+    lp = make_capture(
+        [rng.integers(20, 230, (8, 8, 3), dtype=np.uint8) for _ in range(8)], hemisphere_lights(8), "capture_copy"
+    )
+    asked = []
+    for path in (lp.parent, lp):
+        app.state.requests.append(st.OpenModel(path))
+        settle(app)
+        asked.append(app.state.fit_offer.model)
+        assert app.state.message.text.endswith("fit it to lights.exr?"), app.state.message.text
+    assert asked == [lp.with_suffix(".exr").resolve()] * 2
+    click(app, "fit_choice_1")  # no
+    sponge = lp.parent.parent / "sponge"
+    sponge.mkdir()
+    write_text(sponge / "capture.json", json.dumps(manifest_from_lp(lp, sponge / "capture.json")))
+    model = (sponge / "sponge.exr").resolve()
+    assert capture_model_path(sponge) == capture_model_path(sponge / "capture.json") == model
+
+
+def test_fit_again_replaces_the_model_only_once_chosen_after_the_question_that_names_it(
+    app, make_capture, hemisphere_lights
+):
+    """A fit asked for without "fit again" leaves a model file that is there as it was; "fit again",
+    whose words say which file it replaces and what that holds, replaces it."""
+    from cbm.fitting.io.modelfile import held_models
+
+    s = app.state
+    lp, model = fitted_capture(make_capture, hemisphere_lights, ("ptm", "hsh"))
+    before = model.read_bytes()
+    s.requests.append(st.OpenModel(lp))
+    settle(app)
+    question = s.fit_offer
+    s.requests.append(st.FitCapture(question))  # a fit, not "fit again"
+    settle(app)
+    assert model.read_bytes() == before and s.message.level is Level.ERROR and str(model) in s.message.text
+    s.requests.append(st.OpenModel(lp))
+    settle(app)
+    assert s.fit_offer.choices()[1].label == "fit again: replaces lights.exr (PTM, HSH)"
+    assert model.read_bytes() == before  # asked, not yet answered
+    click(app, "fit_choice_1")
+    t0 = time.monotonic()
+    while s.model_name != model.name and time.monotonic() - t0 < 120:
+        app.step(dt=0.0)
+    assert s.model_name == model.name and held_models(model) == ["ptm", "cbm"] and model.read_bytes() != before
+    with viewer_app.sample_model_file() as sample:
+        assert app.open_model(sample)
+
+
+def test_a_folder_of_photos_without_light_directions_says_so_instead_of_offering_a_fit(app, tmp_path):
+    """A folder of photos with no .lp, no capture.json and no shiny sphere in them: what is missing
+    is said, and no fit is offered (it would fail)."""
+    from cbm.fitting.io.images import write_png
+
+    rng = np.random.default_rng(11)
+    folder = tmp_path / "holiday"
+    folder.mkdir()
+    for i in range(6):
+        write_png(folder / f"IMG_{i:04d}.png", rng.integers(0, 255, (40, 60, 3), dtype=np.uint8))
+    model = app.state.model
+    app.state.requests.append(st.OpenModel(folder))
+    settle(app)
+    msg = app.state.message
+    assert app.state.fit_offer is None and app.state.model is model and msg.level is Level.ERROR, msg
+    assert "no light directions for its 6 photos" in msg.text and "no capture.json or .lp file" in msg.text
+    assert "no sphere found" in msg.text
+
+
+def test_a_fits_progress_names_the_step_running(app, make_capture, hemisphere_lights, monkeypatch):
+    """While the CBM's fit prepares (its lobes' significance chosen) the status bar says the CBM is
+    fitting, not that the PTM is at 100%; while the file is written, that it is written."""
+    from cbm.fitting.io import modelfile
+    from cbm.fitting.models.cbm import lobe
+
+    rng = np.random.default_rng(5)
+    lp = make_capture([rng.integers(20, 230, (16, 24, 3), dtype=np.uint8) for _ in range(8)], hemisphere_lights(8))
+    shown = {}
+    choose, write = lobe.choose_significance, modelfile.write_model
+
+    def choosing(*args, **kwargs):
+        shown["choosing the CBM's significance"] = app.state.fitting.stage
+        return choose(*args, **kwargs)
+
+    def writing(*args, **kwargs):
+        shown["writing"] = app.state.fitting.stage
+        return write(*args, **kwargs)
+
+    monkeypatch.setattr(lobe, "choose_significance", choosing)
+    monkeypatch.setattr(modelfile, "write_model", writing)
+    app.state.requests.append(st.OpenModel(lp))
+    settle(app)
+    click(app, "fit_choice_0")  # fit it
+    settle(app)
+    assert app.state.model_name == "lights.exr", app.state.message
+    assert shown == {"choosing the CBM's significance": "fitting CBM", "writing": "writing lights.exr"}
+    with viewer_app.sample_model_file() as sample:
+        assert app.open_model(sample)
+
+
+def test_a_question_is_drawn_in_the_text_colour_and_an_error_in_red(app, make_capture, hemisphere_lights):
+    """The status bar's question (fit a capture?) is in the normal text colour, an error in red."""
+    rng = np.random.default_rng(2)
+    lp = make_capture([rng.integers(20, 230, (8, 8, 3), dtype=np.uint8) for _ in range(8)], hemisphere_lights(8))
+
+    def red_pixels() -> int:
+        bar = app.step(dt=0.0, read_window=True)[-round(st.STATUS_BAR) :, round(app.state.view_rect.x) :].astype(int)
+        return int(np.sum((bar[..., 0] > 180) & (bar[..., 1] < 140) & (bar[..., 2] < 140)))
+
+    app.state.requests.append(st.OpenModel(lp))
+    settle(app)
+    assert red_pixels() == 0 and app.state.message.text.endswith("fit it to lights.exr?")
+    app.state.error("a failure")
+    assert red_pixels() > 20
+    app.state.fit_offer = app.state.message = None
+
+
+def test_switching_geometry_and_orbiting_keep_the_light_where_the_user_set_it(app):
+    """Az 45, el 45 set on the plane; G pressed through the teapot, the sphere and back, the camera
+    orbited on each: the light is still at az 45, el 45 as the view shows it, as the panel reads it."""
+    from imgui_bundle import imgui
+
+    from cbm.fitting.lights import azimuth_elevation
+
+    s = app.state
+    light = s.lights[0]
+    light.azimuth, light.elevation = 45.0, 45.0  # what the panel's azimuth and elevation set
+
+    def as_shown() -> tuple[float, float]:
+        """The light the renderer gets, seen from the camera: the direction the view shows."""
+        az, el = azimuth_elevation(st.camera_basis(s) @ np.asarray(s.scene_lights()[0].direction))
+        return float(az), float(el)
+
+    cx, cy = centre(app)
+    seen = []
+    for _ in range(4):  # plane -> teapot -> sphere -> plane -> teapot
+        press(app, imgui.Key.g)
+        seen.append((s.geometry, as_shown(), (light.azimuth, light.elevation)))
+        run_frames(app, drag_frames((cx, cy), (cx + 60.0, cy - 30.0)))  # orbits (on the plane: pans)
+        seen.append((s.geometry, as_shown(), (light.azimuth, light.elevation)))
+    assert {g for g, _, _ in seen} == {Geometry.PLANE, Geometry.TEAPOT, Geometry.SPHERE}
+    for geometry, shown, panel in seen:
+        assert shown == pytest.approx((45.0, 45.0), abs=0.1), geometry
+        assert panel == pytest.approx((45.0, 45.0), abs=0.1), geometry
+
+
+def test_a_mode_that_cannot_show_the_enhancement_drops_it_and_says_so(app):
+    """Diffuse Gain (the PTM's) in PTM mode, then 1 (CBM): the view goes back to Default and the
+    status bar says why; the rendering list keeps Diffuse Gain, disabled, saying whose it is."""
+    from imgui_bundle import imgui
+
+    s = app.state
+    press(app, imgui.Key._2)
+    st.set_rendering_mode(s, "Diffuse Gain")  # as the rendering list sets it
+    assert s.mode is Mode.PTM and st.rendering_mode(s) == "Diffuse Gain"
+    press(app, imgui.Key._1)
+    assert s.mode is Mode.CBM and st.rendering_mode(s) == "Default" and s.enhance is None
+    assert s.message.text == "diffuse gain is PTM's; back to Default"
+    scroll_to(app, "rendering")
+    click(app, "rendering")  # the list opens
+    assert dict(st.rendering_mode_choices(s))["Diffuse Gain"] == "Diffuse Gain is PTM's: switch to PTM mode"
+    click(app, "rendering:Diffuse Gain")  # disabled: nothing changes
+    assert st.rendering_mode(s) == "Default" and s.mode is Mode.CBM
+    press(app, imgui.Key.escape)
+    scroll_the_panel(app, 50.0)  # back to its top
+
+
+def scroll_the_panel(a: App, notches: float) -> None:
+    """The wheel turned over the side panel (down: negative)."""
+    import glfw
+    from imgui_bundle import imgui
+
+    glfw.set_cursor_pos(a.window, 0.5 * a.state.view_rect.x, 0.5 * a.state.window_size[1])
+    a.step(dt=0.0)
+    imgui.get_io().add_mouse_wheel_event(0.0, notches)
+    for _ in range(2):
+        a.step(dt=0.0)
+
+
+def scroll_to(a: App, widget: str) -> None:
+    """The side panel scrolled down, a notch at a time, until ``widget`` is in the window."""
+    for _ in range(40):
+        if a.state.widgets[widget][3] < a.state.window_size[1] - 8.0:
+            return
+        scroll_the_panel(a, -0.25)
 
 
 def test_opened_files_are_remembered_newest_first(app, tmp_path):
@@ -1118,3 +1590,77 @@ def test_a_zoomed_big_model_pages_in_its_finer_tiles_and_looks_as_if_loaded_whol
         assert app.renderer.detail_key is None  # unzoomed: the coarse level is a texel a pixel
     finally:
         app.options = saved
+
+
+def test_a_long_message_keeps_its_words_in_a_narrow_window_and_its_tooltip_inside_it(app, window_size, monkeypatch):
+    """At 520 x 400 the status bar gives a message the room the frame rate took (the Performance
+    panel shows that too); hovered, its whole text is a tooltip wrapped inside the window."""
+    import glfw
+
+    window_size(520, 400)
+    text = "kept sample.exr: /home/user/photos/IMG_0001.jpg: a JPEG image, not a model (to relight photos, open"
+    text += " their capture's folder or .lp and fit it); cbm opens a cbm model file (OpenEXR) or an HP .ptm"
+    app.state.error(text)
+    drawn = texts_drawn(app, monkeypatch, open_all=False)
+    shown = next(d.text for d in drawn.drawn if d.window == "##status" and d.text.startswith("kept"))
+    assert (
+        len(shown) >= 30
+        and shown.endswith("...")
+        and not any("fps" in d.text for d in drawn.drawn if d.window == "##status")
+    )
+    from imgui_bundle import imgui
+
+    x, y = app.state.view_rect.x + 80.0, 400 - st.STATUS_BAR / 2  # the pointer over the message
+    glfw.set_cursor_pos(app.window, x, y)
+    imgui.get_io().add_mouse_pos_event(x, y)  # as glfw tells imgui when the pointer enters the window
+    for _ in range(3):
+        app.step(dt=0.0)
+
+    tips = [w for w in imgui.get_current_context().windows if w.name.startswith("##Tooltip") and w.active]
+    assert len(tips) == 1
+    tip = tips[0]
+    assert tip.pos.x >= 0.0 and tip.pos.x + tip.size.x <= 520.0 and tip.size.y > 2 * imgui.get_font_size()
+    app.state.message = None
+
+
+def test_an_imported_files_values_are_called_display_values_not_linear(app, tmp_path, monkeypatch):
+    """A .ptm opened is labelled with what its values are (display values, as RTI viewers show
+    them), not with the "linear" its metadata keeps for the renderer's encode."""
+    from cbm.cli import main
+
+    ptm = tmp_path / "sample.ptm"
+    with viewer_app.sample_model_file() as sample:
+        assert main(["export", str(sample), "-o", str(ptm)]) == 0
+        assert app.open_model(ptm)
+        texts = [d.text for d in texts_drawn(app, monkeypatch, open_all=False).drawn]
+        assert app.open_model(sample)
+        own = [d.text for d in texts_drawn(app, monkeypatch, open_all=False).drawn]
+    assert any(t.endswith(", PTM, display values") for t in texts) and not any(", linear" in t for t in texts)
+    assert any(t.endswith(", PTM, CBM, sRGB photos") for t in own), own
+
+
+def test_the_pads_elevation_labels_keep_clear_of_a_light_on_their_ring(app):
+    """A light at the top of the 60-degree ring, where that ring's label was drawn: the label moves
+    along its ring to a place clear of the light's dot and number."""
+    from imgui_bundle import imgui
+
+    from cbm.viewer.ui import panels
+
+    s = app.state
+    s.lights[0].azimuth, s.lights[0].elevation = 90.0, 60.0
+    centre, radius = (150.0, 150.0), 130.0
+    imgui.new_frame()  # text sizes need a frame
+    try:
+        taken = panels.light_marks(s, centre, radius)
+    finally:
+        imgui.end_frame()
+    r = radius * math.cos(math.radians(60.0))
+    top = (centre[0] + 3.0, centre[1] - r + 1.0, centre[0] + 17.0, centre[1] - r + 14.0)
+    box = panels.ring_label_box(centre, r, (14.0, 13.0), taken)
+
+    def overlaps(a, b) -> bool:
+        return not (a[2] <= b[0] or b[2] <= a[0] or a[3] <= b[1] or b[3] <= a[1])
+
+    assert any(overlaps(top, t) for t in taken)  # where it was: under the light
+    assert not any(overlaps(box, t) for t in taken)
+    assert abs(math.dist(((box[0] + box[2]) / 2, (box[1] + box[3]) / 2), centre) - r) < 12.0  # by its ring

@@ -45,7 +45,7 @@ from cbm.fitting.errors import CbmError
 from cbm.fitting.io.images import write_png
 from cbm.fitting.io.model_loader import is_capture, load_any_model
 from cbm.fitting.io.modelfile import Model
-from cbm.fitting.models.views import Component, Mode
+from cbm.fitting.models.views import Component, Mode, own_model
 from cbm.viewer.choices import Platform
 from cbm.viewer.component_overlay import IC_INTERVAL, ComponentOverlay
 from cbm.viewer.frame_spec import Output
@@ -307,14 +307,14 @@ class App:
             if not set(o.compare) <= set(model.models):
                 raise CbmError(f"--compare {','.join(o.compare)}: {name} holds only {', '.join(model.models)}")
             state.pair = tuple(o.compare)
-        available = state.available_modes()
-        mode = o.mode or next((m for m in (Mode.CBM, Mode.PTM) if m in available), available[0])
+        mode = o.mode or Mode(own_model(model))
         if mode not in state.available_modes():
             raise CbmError(f"--mode {mode.value}: {name} holds only {', '.join(model.models)}")
         st.set_mode(state, mode)
         if o.component is not None:
             if o.component not in state.components:
-                raise CbmError(f"--component {o.component.value}: {mode.value} has no such view (PTM has only normals)")
+                why = "only the CBM has its terms"
+                raise CbmError(f"--component {o.component.value}: {mode.value} has no such view ({why})")
             state.component = o.component
         state.exposure_stops = math.log2(o.exposure) if o.exposure > 0 else 0.0
         state.lights = st.spread_lights(o.lights)
@@ -363,12 +363,11 @@ class App:
 
     def open_model(self, path: Path) -> bool:
         """Open a model file; on any problem keep the current model and show why. A capture (.lp,
-        capture.json, its folder) is offered to be fitted (:meth:`fit_capture`)."""
+        capture.json, its folder, a folder of photos) is asked about instead (:meth:`ask_about_capture`)."""
         state = self.state
+        state.fit_offer = None
         if is_capture(path) or _photo_folder(Path(path)):
-            state.fit_offer = Path(path)
-            what = "a capture" if is_capture(path) else "a folder of photos (lights from the spheres in them)"
-            state.error(f"{path} is {what}, not a model: fit it to {st.fitted_model_path(Path(path)).name}?")
+            self.ask_about_capture(Path(path))
             return False
         try:
             model, name, pager = self._load(Path(path))
@@ -395,47 +394,76 @@ class App:
         st.remember(state, Path(path))
         return True
 
-    def fit_capture(self, capture: Path) -> None:
-        """Fit ``capture`` (PTM and CBM, as ``cbm fit``) in a thread of its own, the window staying
-        live with the progress in the status bar; write the model beside the capture, then open it."""
+    def ask_about_capture(self, capture: Path) -> None:
+        """Ask in the status bar what to do with a capture opened as a model. Where its model file
+        (:func:`~cbm.fitting.io.capture.capture_model_path`) is there: open it, or fit again over
+        it; else, once the capture reads as a fit reads it (in the background: its lights may come
+        from spheres in the photos), fit it. What keeps it from a fit is said instead."""
+        from cbm.fitting.io.capture import capture_model_path, read_capture_spec
+
+        state = self.state
+        kind = "a capture" if is_capture(capture) else "a folder of photos (lights from the spheres in them)"
+        try:
+            model = capture_model_path(capture)
+        except CbmError as exc:
+            state.error(f"kept {state.model_name}: {exc}")
+            return
+        if model.exists():
+            state.ask(st.FitQuestion(capture, model, _what_it_holds(model), kind=kind))
+            return
+
+        def read() -> st.FitQuestion:
+            return st.FitQuestion(capture, model, spec=read_capture_spec(capture, progress=False), kind=kind)
+
+        self._in_background(st.FitJob(capture), read)
+
+    def fit_capture(self, question: st.FitQuestion, replace: bool = False) -> None:
+        """Fit the capture of ``question`` (PTM and CBM, as ``cbm fit``) in the background, write its
+        model file (over one there only with ``replace``: the user chose "fit again"), then open it."""
+        from cbm.fitting.io.capture import load_spec, read_capture_spec
+        from cbm.fitting.io.modelfile import write_model
+        from cbm.fitting.pipeline import FitOptions, fit_capture
+        from cbm.fitting.progress import Progress
+
+        out = question.model
+        if out.exists() and not replace:
+            self.state.error(f"{out} is there now; open the capture again to open it or fit again over it")
+            return
+
+        def work() -> st.OpenModel:
+            spec = question.spec or read_capture_spec(question.capture, progress=False)
+            model, _ = fit_capture(load_spec(spec, progress=False), FitOptions(progress=False))
+            with Progress(1, f"writing {out.name}", enabled=False):
+                write_model(out, model, replace=replace)
+            return st.OpenModel(out)
+
+        self._in_background(st.FitJob(question.capture, out), work)
+
+    def _in_background(self, job: st.FitJob, work: Callable[[], st.Request]) -> None:
+        """Run ``work`` in a thread of its own, the window staying live with ``job``'s progress in the
+        status bar (its steps' :class:`~cbm.fitting.progress.Progress`); the request it returns is
+        carried out by the window's thread, a failure said in the status bar."""
+        from cbm.fitting.progress import listen
+
         state = self.state
         if state.fitting is not None:
-            state.error(f"already fitting {state.fitting.capture}")
+            state.error(f"still {state.fitting.title}; wait for it to end")
             return
-        job = st.FitJob(Path(capture), st.fitted_model_path(Path(capture)))
-        state.fitting, state.fit_offer = job, None
+        state.fitting = job
 
         def report(label: str, done: int, total: int) -> None:
             job.stage, job.fraction = label, done / max(total, 1)
 
-        def work() -> None:
-            from cbm.fitting.io.capture import load_capture
-            from cbm.fitting.io.modelfile import write_model
-            from cbm.fitting.pipeline import FitOptions, fit_capture
-            from cbm.fitting.progress import listen
-
+        def run() -> None:
             try:
                 with listen(report):
-                    if _photo_folder(job.capture):  # photos only: their lights from the spheres in them
-                        from cbm.fitting.io.capture import load_spec, photo_files
-                        from cbm.fitting.spheres.lights import find_lights
-
-                        job.stage = "finding lights"
-                        found = find_lights(photo_files(job.capture), progress=False)
-                        capture = load_spec(found.capture_spec(job.capture), progress=False)
-                    else:
-                        capture = load_capture(job.capture, progress=False)
-                    model, _ = fit_capture(capture, FitOptions(progress=False))
-                    job.stage, job.fraction = "writing", 1.0
-                    write_model(job.out, model)
+                    self._from_fit.put(work())  # carried out by the window's own thread
             except (CbmError, OSError, MemoryError) as exc:
-                state.error(f"fit of {job.capture} failed: {exc}")
-            else:
-                self._from_fit.put(st.OpenModel(job.out))  # opened by the window's own thread
+                state.error(f"{job.title} failed: {exc}")
             finally:
                 state.fitting = None
 
-        self._fit_thread = threading.Thread(target=work, name="cbm-fit", daemon=True)
+        self._fit_thread = threading.Thread(target=run, name="cbm-fit", daemon=True)
         self._fit_thread.start()
 
     def open_mesh(self, path: Path) -> bool:
@@ -705,7 +733,9 @@ class App:
             elif isinstance(request, st.OpenMesh):
                 self.open_mesh(request.path)
             elif isinstance(request, st.FitCapture):
-                self.fit_capture(request.path)
+                self.fit_capture(request.question, request.replace)
+            elif isinstance(request, st.FitQuestion):
+                self.state.ask(request)
             elif isinstance(request, st.Screenshot):
                 shots.append(request)
             elif isinstance(request, st.Quit):
@@ -808,6 +838,16 @@ def _photo_folder(path: Path) -> bool:
         return bool(photo_files(path))
     except CbmError:
         return False
+
+
+def _what_it_holds(model: Path) -> str:
+    """The models a model file holds, in words ("PTM, CBM, HSH"), or that it holds none cbm reads."""
+    from cbm.fitting.io.modelfile import held_models
+
+    try:
+        return ", ".join(m.upper() for m in held_models(model))
+    except CbmError as exc:
+        return f"no model cbm reads ({exc})"
 
 
 #: a drag's frames render at a reduced size when a full render takes longer than this (ms)

@@ -33,6 +33,8 @@ from cbm.viewer.ui.state import DragKind, DragTarget, Geometry, Level, ViewerSta
 
 ERROR_COLOUR = ImVec4(1.0, 0.45, 0.4, 1.0)
 INFO_COLOUR = ImVec4(0.6, 0.85, 1.0, 1.0)
+#: the status bar's colour of each kind of message; a question is in the normal text colour
+MESSAGE_COLOURS = {Level.ERROR: ERROR_COLOUR, Level.INFO: INFO_COLOUR}
 MODE_LABELS = {
     Mode.CBM: "CBM",
     Mode.PTM: "PTM",
@@ -53,9 +55,97 @@ def _note(text: str) -> None:
 
 def _number(label: str, value: float, lo: float, hi: float, fmt: str, flags: int = 0) -> tuple[bool, float]:
     """A number in [lo, hi]: drag it sideways, or Ctrl+click (double-click) and type it. (imgui's
-    slider drew its handle over the number.)"""
+    slider drew its handle over the number.) Its frame holds the widest number of the range, its
+    unit with it (:func:`_label`)."""
     speed = (hi - lo) / 300.0
+    needs = max(_text_width(fmt % v) for v in (lo, hi)) + 2.0 * imgui.get_style().frame_padding.x
+    label = _label(label, needs)
     return imgui.drag_float(label, value, speed, lo, hi, fmt, flags | imgui.SliderFlags_.always_clamp)
+
+
+def _combo(label: str, index: int, names: list[str]) -> tuple[bool, int]:
+    """A choice among ``names``, its frame as wide as the widest of them (:func:`_label`)."""
+    needs = max(map(_text_width, names)) + 2.0 * imgui.get_style().frame_padding.x + imgui.get_frame_height()
+    return imgui.combo(_label(label, needs), index, names)
+
+
+def _label(label: str, needs: float) -> str:
+    """The label for a widget whose frame needs ``needs`` pixels: ``label``, beside it, where the
+    panel's label column (:func:`label_room`) leaves the frame that much; else the label on a line
+    of its own and the widget under it across the panel ("##" + label, no label beside it)."""
+    if imgui.calc_item_width() >= needs:
+        return label
+    imgui.text(label.split("##")[0])
+    imgui.set_next_item_width(RIGHT_EDGE)
+    return f"##{label}"
+
+
+#: an item width that reaches the panel's right edge (a negative one leaves that many pixels)
+RIGHT_EDGE = -1e-6
+
+
+def _text_width(text: str) -> float:
+    """Pixels ``text`` takes, what follows "##" in a label not shown."""
+    return imgui.calc_text_size(text, True).x
+
+
+def _box_width(label: str) -> float:
+    """Pixels a checkbox or radio button takes with its label."""
+    return imgui.get_frame_height() + imgui.get_style().item_inner_spacing.x + _text_width(label)
+
+
+def _button_width(label: str) -> float:
+    return _text_width(label) + 2.0 * imgui.get_style().frame_padding.x
+
+
+def _flow(width: float) -> None:
+    """Put the next item, ``width`` pixels wide, beside the last one where the line has room for
+    it, else under it (call right after the last item)."""
+    right = imgui.get_cursor_screen_pos().x + imgui.get_content_region_avail().x
+    if imgui.get_item_rect_max().x + imgui.get_style().item_spacing.x + width <= right:
+        imgui.same_line()
+
+
+def _fitting(room: float, *captions: str) -> str:
+    """The first of ``captions`` (the fullest first) at most ``room`` pixels wide, else the last."""
+    return next((c for c in captions if _text_width(c) <= room), captions[-1])
+
+
+def _fitting_label(room: float, *captions: str) -> str:
+    """:func:`_fitting` as a widget's label, its id the fullest caption's whichever is shown."""
+    caption = _fitting(room, *captions)
+    return caption if caption == captions[0] else f"{caption}###{captions[0]}"
+
+
+def _button(*captions: str, beside: bool = False) -> bool:
+    """A button under the fullest of ``captions`` that fits the panel's width (the fullest in its
+    tooltip where it is shortened); ``beside``: on the last item's line where it fits there."""
+    pad = 2.0 * imgui.get_style().frame_padding.x
+    label = _fitting_label(imgui.get_content_region_avail().x - pad, *captions)
+    if beside:
+        _flow(_button_width(label))
+    pressed = imgui.button(label)
+    if label != captions[0]:
+        imgui.set_item_tooltip(captions[0])
+    return pressed
+
+
+def azimuth_shown(azimuth: float, decimals: int = 0) -> float:
+    """``azimuth`` degrees as shown to ``decimals`` decimals, in [0, 360): 359.7 shows as 0."""
+    return round(azimuth, decimals) % 360.0
+
+
+def _parts_fitting(room: float, parts: list[str]) -> str:
+    """``parts`` spaced by two spaces where they fit ``room`` pixels, else by one, else as many of
+    the first of them as fit so (at least the first)."""
+    full = "  ".join(parts)
+    if _text_width(full) <= room:
+        return full
+    for n in range(len(parts), 1, -1):
+        text = " ".join(parts[:n])
+        if _text_width(text) <= room:
+            return text
+    return parts[0]
 
 
 def _u32(r: float, g: float, b: float, a: float = 1.0) -> int:
@@ -74,11 +164,13 @@ def native_dialogs_available(null_platform: bool) -> bool:
 
 
 def sidebar(state: ViewerState) -> None:
-    """All panels, in a column at the window's left edge (its right edge drags its width)."""
+    """All panels, in a column at the window's left edge, as wide as ``state.sidebar_width`` where
+    the window leaves the room (``view_rect``); dragging its right edge sets that width."""
     w, h = state.window_size
     lo, hi = st.sidebar_limits(w)
+    shown = state.view_rect.x
     imgui.set_next_window_pos(ImVec2(0.0, 0.0), imgui.Cond_.always)
-    imgui.set_next_window_size(ImVec2(state.view_rect.x, float(h)), imgui.Cond_.appearing)
+    imgui.set_next_window_size(ImVec2(shown, float(h)), imgui.Cond_.always)
     imgui.set_next_window_size_constraints(ImVec2(lo, float(h)), ImVec2(hi, float(h)))
     flags = (
         imgui.WindowFlags_.no_move
@@ -87,25 +179,31 @@ def sidebar(state: ViewerState) -> None:
         | imgui.WindowFlags_.no_saved_settings
     )
     with imgui_ctx.begin("cbm view##sidebar", None, flags) as window:
-        state.sidebar_width = float(imgui.get_window_width())
-        imgui.push_item_width(-label_room())  # widgets leave their labels the room they need
+        width = float(imgui.get_window_width())
+        if abs(width - shown) >= 1.0:  # its edge dragged (imgui keeps whole pixels)
+            state.sidebar_width = width
         if window:
             imgui.text("cbm view")
-            imgui.same_line()
-            imgui.text_disabled("H: help   Tab: hide panels")
+            hint = "H: help   Tab: hide panels"
+            _flow(_text_width(hint))
+            _note(hint)
             if not disk_pinned(state):  # a short window: the disk scrolls with the Lights panel
                 _panels(state)
             else:  # the panels scroll; the light disk stays pinned under them
                 pad = pinned_pad_size(state, imgui.get_content_region_avail().x)
-                footer = pad + 2.0 * imgui.get_text_line_height_with_spacing() + imgui.get_style().item_spacing.y
-                with imgui_ctx.begin_child("##panels", ImVec2(0.0, -footer)):
+                with imgui_ctx.begin_child("##panels", ImVec2(0.0, -pinned_footer(state, pad))):
                     _panels(state)
                 imgui.separator_text(f"light {state.selected + 1}" if state.selected_light is not None else "lights")
                 direction_pad(state, pad)
-        imgui.pop_item_width()
 
 
 def _panels(state: ViewerState) -> None:
+    """The panels, one under the other, their widgets leaving their labels the room they need."""
+    with imgui_ctx.push_item_width(-label_room()):  # (each window has its own item width)
+        _each_panel(state)
+
+
+def _each_panel(state: ViewerState) -> None:
     model_panel(state)
     view_panel(state)
     lights_panel(state)
@@ -128,6 +226,15 @@ def pinned_pad_size(state: ViewerState, width: float) -> float:
     return max(min(width, 280.0, 0.3 * state.window_size[1]), 80.0)
 
 
+def pinned_footer(state: ViewerState, pad: float) -> float:
+    """Pixels under the scrolling panels that the pinned disk takes: its caption, the disk ``pad``
+    pixels tall and its note wrapped to the panel's width, imgui's spacing before each."""
+    style = imgui.get_style()
+    caption = imgui.get_font_size() + 2.0 * style.separator_text_padding.y
+    note = imgui.calc_text_size(pad_note(state), False, imgui.get_content_region_avail().x).y
+    return caption + pad + note + 3.0 * style.item_spacing.y
+
+
 #: the labels shown beside widgets in the panels: the widest sets the label column
 LABELS = ("component (C)", "IC view (I)", "exposure", "rendering", "divider", "diff range", "left", "right")
 LABELS += ("azimuth", "elevation", "x (right)", "y (up)", "intensity", "colour", "zoom", "distance")
@@ -140,8 +247,8 @@ def label_room() -> float:
 
 def status_bar(state: ViewerState) -> None:
     """The bar under the view, fixed: the last message (errors stay until dismissed, information
-    fades after a few seconds), the frame rate at the right. Nothing above it moves when a message
-    comes or goes."""
+    fades after a few seconds, a question stays with its buttons until answered), the frame rate at
+    the right. Nothing above it moves when a message comes or goes."""
     w, h = state.window_size
     rect = state.view_rect
     imgui.set_next_window_pos(ImVec2(rect.x, float(h) - st.STATUS_BAR), imgui.Cond_.always)
@@ -166,34 +273,71 @@ def status_bar(state: ViewerState) -> None:
                     job.fraction, ImVec2(min(rect.w * 0.5, 320.0), 0.0), f"{job.stage} {job.fraction:.0%}"
                 )
                 imgui.same_line()
-                imgui.text(f"fitting {job.capture.name} -> {job.out.name}")
+                imgui.text(job.title)
                 msg = None
-            elif state.fit_offer is not None:
-                if imgui.small_button("fit it"):
-                    state.requests.append(st.FitCapture(state.fit_offer))
-                imgui.same_line()
-                if imgui.small_button("no"):
-                    state.fit_offer, state.message = None, None
-                imgui.same_line()
-            rate = f"{state.stats.fps:5.1f} fps  {state.stats.frame_ms:6.2f} ms"
-            room = rect.w - imgui.calc_text_size(rate).x - 70.0
+            elif state.fit_offer is not None and msg is not None and msg.level is Level.QUESTION:
+                fit_answers(state, state.fit_offer)
+            style = imgui.get_style()
+            dismiss = _button_width("x") + style.item_spacing.x if msg is not None and msg.level is Level.ERROR else 0.0
+            needs = _text_width(msg.text) if msg is not None else 0.0
+            rate, room = frame_rate_fitting(state, rect.w - imgui.get_cursor_pos_x() - dismiss, needs)
             if msg is not None:
                 if msg.level is Level.ERROR and imgui.small_button("x##dismiss"):
                     state.message = None
                 if msg.level is Level.ERROR:
                     imgui.same_line()
                 text = msg.text
-                while text and imgui.calc_text_size(text).x > room:  # one line: the end gives way
-                    text = text[: max(len(text) - 8, 0)]
-                shown = text if text == msg.text else text + "..."
-                with imgui_ctx.push_style_color(
-                    imgui.Col_.text, ERROR_COLOUR if msg.level is Level.ERROR else INFO_COLOUR
-                ):
+                while text and _text_width(text + "...") > room:  # one line: the end gives way
+                    text = text[: max(len(text) - 4, 0)]
+                shown = msg.text if needs <= room else text + "..."
+                colour = MESSAGE_COLOURS.get(msg.level) or imgui.get_style_color_vec4(imgui.Col_.text)
+                with imgui_ctx.push_style_color(imgui.Col_.text, colour):
                     imgui.text(shown)
                 if shown != msg.text and imgui.is_item_hovered():
-                    imgui.set_tooltip(msg.text)
-            imgui.same_line(max(rect.w - imgui.calc_text_size(rate).x - 8.0, 0.0))
-            imgui.text_disabled(rate)
+                    wrapped_tooltip(state, msg.text)
+            if rate:
+                imgui.same_line(max(rect.w - _text_width(rate) - 8.0, 0.0))
+                imgui.text_disabled(rate)
+
+
+def frame_rate_fitting(state: ViewerState, room: float, needs: float) -> tuple[str, float]:
+    """The frame rate the status bar shows beside a message ``needs`` pixels wide, in a bar with
+    ``room`` pixels left, and the room it leaves the message: in full, shortened, or not at all
+    where the message needs the room (the Performance panel shows it too)."""
+    fps, ms = state.stats.fps, state.stats.frame_ms
+    gap = 2.0 * imgui.get_style().item_spacing.x + 8.0
+    rates = (f"{fps:5.1f} fps  {ms:6.2f} ms", f"{fps:.0f} fps")
+    for rate in rates:
+        left = room - _text_width(rate) - gap
+        if needs <= left:
+            return rate, left
+    return "", room - 8.0
+
+
+def wrapped_tooltip(state: ViewerState, text: str) -> None:
+    """A tooltip for the item hovered, ``text`` wrapped to fit the window (imgui keeps a tooltip
+    inside the window; an unwrapped line longer than it runs off)."""
+    width = min(state.window_size[0] - 4.0 * imgui.get_style().window_padding.x, 36.0 * imgui.get_font_size())
+    with imgui_ctx.begin_tooltip() as shown:
+        if shown:
+            imgui.push_text_wrap_pos(max(width, 40.0))
+            imgui.text_unformatted(text)
+            imgui.pop_text_wrap_pos()
+
+
+def fit_answers(state: ViewerState, question: st.FitQuestion) -> None:
+    """The buttons that answer the question in the status bar (its text follows them), each
+    saying what it does; Enter, outside a text field, takes the first (the default)."""
+    keys = (imgui.Key.enter, imgui.Key.keypad_enter)
+    enter = not imgui.get_io().want_text_input and any(imgui.is_key_pressed(k, False) for k in keys)
+    for k, choice in enumerate(question.choices()):
+        if imgui.small_button(choice.label) or (k == 0 and enter):
+            st.answer(state, choice)
+        lo, hi = imgui.get_item_rect_min(), imgui.get_item_rect_max()
+        state.widgets[f"fit_choice_{k}"] = (lo.x, lo.y, hi.x, hi.y)  # where it is: scripted sessions click it
+        if imgui.is_item_hovered(imgui.HoveredFlags_.for_tooltip):
+            wrapped_tooltip(state, choice.says)
+        imgui.same_line()
 
 
 #: metadata that marks an imported RTI file, and what to call it
@@ -208,10 +352,11 @@ def model_panel(state: ViewerState) -> None:
     if model is not None:
         h, w = model.shape
         meta = model.meta
-        imgui.text(state.model_name)
-        _note(f"{w} x {h}, {', '.join(m.upper() for m in model.models)}, {model.color_space}")
-        source = meta.get("source")
+        imgui.text_wrapped(state.model_name)
         imported = next((kind for key, kind in IMPORTED.items() if key in meta), None)
+        values = "display values" if imported else f"{'sRGB' if model.color_space == 'srgb' else 'linear'} photos"
+        _note(f"{w} x {h}, {', '.join(m.upper() for m in model.models)}, {values}")
+        source = meta.get("source")
         if imported:
             imgui.text_wrapped(f"imported from {source} ({imported}, display space: as RTI viewers show it)")
         else:
@@ -277,8 +422,9 @@ def pair_panel(state: ViewerState) -> None:
     """The two models split and diff compare, chosen among the file's."""
     have = list(state.model.models)
     left, right = state.pair
-    changed_l, i = imgui.combo("left", have.index(left) if left in have else 0, [m.upper() for m in have])
-    changed_r, j = imgui.combo("right", have.index(right) if right in have else 0, [m.upper() for m in have])
+    names = [m.upper() for m in have]
+    changed_l, i = _combo("left", have.index(left) if left in have else 0, names)
+    changed_r, j = _combo("right", have.index(right) if right in have else 0, names)
     if changed_l or changed_r:
         st.set_pair(state, have[i], have[j])
 
@@ -289,8 +435,8 @@ def view_panel(state: ViewerState) -> None:
         return
     available = state.available_modes()
     for i, mode in enumerate(Mode):
-        if i and i != 4:  # two rows: the single models after the first four
-            imgui.same_line()
+        if i and i != 4:  # the single models after the first four, on a row of their own
+            _flow(_box_width(MODE_LABELS[mode]))
         imgui.begin_disabled(mode not in available)
         if imgui.radio_button(MODE_LABELS[mode], state.mode is mode):
             st.set_mode(state, mode)
@@ -301,18 +447,19 @@ def view_panel(state: ViewerState) -> None:
         pair_panel(state)
     options = list(state.components)
     names = ["full" if c is None else c.value for c in options]
-    changed, index = imgui.combo("component (C)", options.index(state.component), names)
+    changed, index = _combo("component (C)", options.index(state.component), names)
     if changed:
         st.set_component(state, options[index])
     ic_names = ["off", *(f"ICA {k}" for k in range(1, st.IC_VIEWS + 1))]
-    changed, k = imgui.combo("IC view (I)", state.ic_view, ic_names)
+    changed, k = _combo("IC view (I)", state.ic_view, ic_names)
     if changed:
         st.set_ic_view(state, k)
     imgui.set_item_tooltip("FastICA of the view's R, G, B: one independent component in grey, instead of the render")
     changed, stops = _number("exposure", state.exposure_stops, *st.EXPOSURE_LIMITS, "%+.2f stops")
     if changed:
         st.set_exposure(state, stops)
-    changed, linear = imgui.checkbox("linear filtering", state.filter is Filter.LINEAR)
+    room = imgui.get_content_region_avail().x - _box_width("")
+    changed, linear = imgui.checkbox(_fitting_label(room, "linear filtering", "linear"), state.filter is Filter.LINEAR)
     if changed:
         state.filter = Filter.LINEAR if linear else Filter.NEAREST
     imgui.set_item_tooltip("off: nearest texels (one texel per pixel at zoom 1, the fastest); on: trilinear")
@@ -327,15 +474,24 @@ def view_panel(state: ViewerState) -> None:
 
 def enhance_section(state: ViewerState) -> None:
     """RTIViewer's rendering modes under their names (Default, Diffuse Gain, Specular Enhancement,
-    Normals, Image Unsharp Masking) in one list, and the parameters of the one shown."""
-    names = st.rendering_modes(state)
+    Normals, Image Unsharp Masking) in one list, and the parameters of the one shown; one the
+    current model and mode cannot show is there, disabled, its tooltip saying whose it is."""
     now = st.rendering_mode(state)
-    if now not in names:
-        names = [now, *names]
-    changed, index = imgui.combo("rendering", names.index(now), names)
-    imgui.set_item_tooltip("RTIViewer's rendering modes; the enhancements are for PTM or CBM mode")
-    if changed:
-        st.set_rendering_mode(state, names[index])
+    if not imgui.begin_combo("rendering", now):
+        imgui.set_item_tooltip("RTIViewer's rendering modes; the enhancements are for PTM or CBM mode")
+        lo, hi = imgui.get_item_rect_min(), imgui.get_item_rect_max()
+        state.widgets["rendering"] = (lo.x, lo.y, hi.x, hi.y)  # where it is: scripted sessions click it
+    else:
+        for name, why_not in st.rendering_mode_choices(state):
+            imgui.begin_disabled(why_not is not None)
+            if imgui.selectable(name, name == now)[0]:
+                st.set_rendering_mode(state, name)
+            imgui.end_disabled()
+            if why_not is not None and imgui.is_item_hovered(imgui.HoveredFlags_.allow_when_disabled):
+                imgui.set_tooltip(why_not)
+            lo, hi = imgui.get_item_rect_min(), imgui.get_item_rect_max()
+            state.widgets[f"rendering:{name}"] = (lo.x, lo.y, hi.x, hi.y)
+        imgui.end_combo()
     current = state.enhance if state.enhance in state.enhance_options else None
     p = state.enhance_params
     if current is Enhance.SPECULAR:
@@ -358,20 +514,16 @@ def lights_panel(state: ViewerState) -> None:
     if not imgui.collapsing_header("Lights", imgui.TreeNodeFlags_.default_open):
         return
     imgui.begin_disabled(len(state.lights) >= MAX_LIGHTS)
-    if imgui.button("Add (A)"):
+    if _button("Add (A)"):
         st.add_light(state)
     imgui.end_disabled()
-    imgui.same_line()
     imgui.begin_disabled(len(state.lights) <= 1)
-    if imgui.button("Remove (Del)"):
+    if _button("Remove (Del)", beside=True):
         st.remove_light(state)
     imgui.end_disabled()
-    imgui.same_line()
-    if imgui.button("Reset##lights"):
+    if _button("Reset##lights", beside=True):
         st.reset_lights(state)
-    pause = imgui.get_frame_height() + imgui.calc_text_size("pause").x + 2.0 * imgui.get_style().item_spacing.x
-    if imgui.get_content_region_avail().x - imgui.get_item_rect_max().x + imgui.get_cursor_screen_pos().x > pause:
-        imgui.same_line()  # on the buttons' line where it fits, under them in a narrow panel
+    _flow(_box_width("pause"))
     _, state.paused = imgui.checkbox("pause", state.paused)
     for i, light in enumerate(state.lights):
         with imgui_ctx.push_id(i):
@@ -380,31 +532,33 @@ def lights_panel(state: ViewerState) -> None:
             r, g, b = light.colour
             imgui.color_button("##swatch", ImVec4(r, g, b, 1.0), imgui.ColorEditFlags_.no_tooltip)
             imgui.same_line()
-            az, el = st.view_angles(state, light)
-            label = (
-                f"{i + 1:2d}  az {az:3.0f}  el {el:3.0f}  x{light.intensity:.2f}"
-                f"{'  orbit' if light.animate else ''}{'  point' if light.point else ''}"
-            )
+            az, el = light.azimuth, light.elevation
+            parts = [f"{i + 1:2d}", f"az {azimuth_shown(az):3.0f}", f"el {el:3.0f}", f"x{light.intensity:.2f}"]
+            parts += ["orbit"] * light.animate + ["point"] * light.point
+            label = _parts_fitting(imgui.get_content_region_avail().x, parts)
             if imgui.selectable(label, i == state.selected)[0]:
                 state.selected = i
+            if label != "  ".join(parts):
+                imgui.set_item_tooltip("  ".join(parts))
     light = state.selected_light
     if light is None:
         return
     if disk_pinned(state):
-        imgui.separator_text(f"light {state.selected + 1} (its disk is pinned below)")
+        room = imgui.get_content_region_avail().x - 2.0 * imgui.get_style().separator_text_padding.x
+        name = f"light {state.selected + 1}"
+        imgui.separator_text(_fitting(room, f"{name} (its disk is pinned below)", f"{name} (disk below)", name))
     else:
         imgui.separator_text(f"light {state.selected + 1}")
         direction_pad(state, min(imgui.get_content_region_avail().x, 280.0))
-    az, el = st.view_angles(state, light)  # in the pad's frame: the view's
-    moved_az, az = _number("azimuth", az, 0.0, 360.0, "%.1f deg")
-    moved_el, el = _number("elevation", el, -90.0, 90.0, "%.1f deg")
+    moved_az, az = _number("azimuth", light.azimuth, 0.0, 360.0, "%.1f deg")  # in the pad's frame: the view's
+    moved_el, el = _number("elevation", light.elevation, -90.0, 90.0, "%.1f deg")
     if moved_az or moved_el:
-        st.set_view_angles(state, light, az, el)
-    x, y, _ = st.view_direction(state, light.direction)
+        light.azimuth, light.elevation = az, el
+    x, y, _ = light.direction
     moved_x, x = _number("x (right)", float(x), -1.0, 1.0, "%.3f")
     moved_y, y = _number("y (up)", float(y), -1.0, 1.0, "%.3f")
     if moved_x or moved_y:
-        st.set_view_xy(state, light, x, y)
+        st.set_light_xy(light, x, y)
     _, light.intensity = _number("intensity", light.intensity, 0.0, 4.0, "%.2f")
     changed, colour = imgui.color_edit3("colour", list(light.colour), imgui.ColorEditFlags_.float)
     if changed:
@@ -442,10 +596,14 @@ def direction_pad(state: ViewerState, size: float) -> None:
         state.pad_grab = None
     dl = imgui.get_window_draw_list()
     dl.add_circle_filled(ImVec2(cx, cy), radius, _u32(0.12, 0.13, 0.16), 64)
+    taken = light_marks(state, (cx, cy), radius)
     for elevation in (30.0, 60.0):
         r = radius * math.cos(math.radians(elevation))
         dl.add_circle(ImVec2(cx, cy), r, _u32(0.3, 0.3, 0.35), 48)
-        dl.add_text(ImVec2(cx + 3.0, cy - r + 1.0), _u32(0.5, 0.5, 0.55), f"{elevation:.0f}")  # elevation, degrees
+        text = f"{elevation:.0f}"  # elevation, degrees
+        size = imgui.calc_text_size(text)
+        x, y, _, _ = ring_label_box((cx, cy), r, (size.x, size.y), taken)
+        dl.add_text(ImVec2(x, y), _u32(0.5, 0.5, 0.55), text)
     dl.add_circle(ImVec2(cx, cy), radius, _u32(0.6, 0.6, 0.65), 64, 1.5)
     dl.add_line(ImVec2(cx - radius, cy), ImVec2(cx + radius, cy), _u32(0.3, 0.3, 0.35))
     dl.add_line(ImVec2(cx, cy - radius), ImVec2(cx, cy + radius), _u32(0.3, 0.3, 0.35))
@@ -453,7 +611,7 @@ def direction_pad(state: ViewerState, size: float) -> None:
         if st.view_direction(state, d)[2] > 0:
             dl.add_circle_filled(ImVec2(*to_screen(d)), 2.0, _u32(0.55, 0.55, 0.55, 0.8))
     for i, lt in enumerate(state.lights):
-        d = st.view_direction(state, lt.direction)
+        d = lt.direction
         p = ImVec2(*st.pad_point(d, (cx, cy), radius))
         col = _u32(*lt.colour, 1.0 if lt.enabled else 0.35)
         if d[2] > 0 and lt.enabled:
@@ -463,16 +621,58 @@ def direction_pad(state: ViewerState, size: float) -> None:
         if i == state.selected:
             dl.add_circle(p, 8.0, _u32(1.0, 1.0, 1.0), 0, 1.5)
         dl.add_text(ImVec2(p.x + 7.0, p.y - 7.0), _u32(0.85, 0.85, 0.85), str(i + 1))
-    _note("x right, y up, centre toward the camera" + ("" if state.geometry is Geometry.PLANE else " (the view's)"))
+    _note(pad_note(state))
+
+
+#: where on its ring an elevation's label may go (degrees counter-clockwise from the pad's right),
+#: the first clear of every light's dot and number taken
+RING_LABEL_ANGLES = (90.0, 135.0, 45.0, 180.0, 0.0, 225.0, 315.0, 270.0)
+#: half the size of the box a light's dot and its selection ring take on the pad (pixels)
+DOT_REACH = 9.0
+
+Box = tuple[float, float, float, float]
+
+
+def light_marks(state: ViewerState, centre: tuple[float, float], radius: float) -> list[Box]:
+    """The boxes (x0, y0, x1, y1) each light's dot and number take on the pad."""
+    boxes = []
+    for i, lt in enumerate(state.lights):
+        x, y = st.pad_point(lt.direction, centre, radius)
+        w, h = imgui.calc_text_size(str(i + 1))
+        boxes.append((x - DOT_REACH, y - DOT_REACH, x + DOT_REACH, y + DOT_REACH))
+        boxes.append((x + 7.0, y - 7.0, x + 7.0 + w, y - 7.0 + h))  # its number, as direction_pad draws it
+    return boxes
+
+
+def ring_label_box(centre: tuple[float, float], r: float, size: tuple[float, float], taken: list[Box]) -> Box:
+    """The box of a ring's label (``size`` pixels) just inside the ring of radius ``r``: where the first
+    of :data:`RING_LABEL_ANGLES` leaves it clear of every box ``taken`` (the lights'), else at the top."""
+
+    def box(angle: float) -> Box:  # just inside the ring, centred on its radius at ``angle``
+        a, inside = math.radians(angle), r - 0.5 * max(size) - 2.0
+        x, y = centre[0] + inside * math.cos(a) - 0.5 * size[0], centre[1] - inside * math.sin(a) - 0.5 * size[1]
+        return x, y, x + size[0], y + size[1]
+
+    def clear(b: Box) -> bool:
+        return all(b[2] <= t[0] or t[2] <= b[0] or b[3] <= t[1] or t[3] <= b[1] for t in taken)
+
+    return next((b for b in map(box, RING_LABEL_ANGLES) if clear(b)), box(RING_LABEL_ANGLES[0]))
+
+
+def pad_note(state: ViewerState) -> str:
+    """The note under the direction pad: its axes."""
+    return "x right, y up, centre toward the camera" + ("" if state.geometry is Geometry.PLANE else " (the view's)")
 
 
 def geometry_panel(state: ViewerState) -> None:
     """Plane, teapot, sphere or a mesh file; the camera; what a drag moves."""
-    if not imgui.collapsing_header("Geometry and camera"):
+    lead = imgui.get_font_size() + 2.0 * imgui.get_style().frame_padding.x  # the header's arrow
+    room = imgui.get_content_region_avail().x - lead
+    if not imgui.collapsing_header(_fitting_label(room, "Geometry and camera", "Geometry")):
         return
     for i, geometry in enumerate((Geometry.PLANE, Geometry.TEAPOT, Geometry.SPHERE)):
         if i:
-            imgui.same_line()
+            _flow(_box_width(geometry.value))
         if imgui.radio_button(geometry.value, state.geometry is geometry):
             st.set_geometry(state, geometry)
     if state.geometry is Geometry.FILE:
@@ -489,10 +689,10 @@ def geometry_panel(state: ViewerState) -> None:
     )
     imgui.text("drag moves:")
     for target in DragTarget:
-        imgui.same_line()
+        _flow(_box_width(target.value))
         if imgui.radio_button(target.value, state.drag_target is target):
             state.drag_target = target
-    imgui.same_line()
+    _flow(_text_width("(L)"))
     imgui.text_disabled("(L)")
     if state.geometry is Geometry.PLANE:
         changed, zoom = _number("zoom", state.zoom, *st.ZOOM_LIMITS, "%.2fx", imgui.SliderFlags_.logarithmic)
@@ -505,7 +705,7 @@ def geometry_panel(state: ViewerState) -> None:
         ch3, dist = _number("distance", cam.distance, *st.DISTANCE_LIMITS, "%.2f")
         if ch1 or ch2 or ch3:
             state.orbit = dataclasses.replace(cam, azimuth=az, elevation=el, distance=dist)
-    if imgui.button("Reset camera (double-click)"):
+    if _button("Reset camera (double-click)", "Reset camera"):
         st.reset_camera(state)
 
 
@@ -516,12 +716,11 @@ def screenshot_panel(state: ViewerState) -> None:
     changed, folder = imgui.input_text("folder", folder)
     if changed:
         state.screenshot_dir = Path(folder).expanduser()
-    if imgui.button("View (S)"):
+    if _button("View (S)"):
         state.requests.append(st.Screenshot(with_panels=False))
-    imgui.same_line()
-    if imgui.button("With panels (Shift+S)"):
+    if _button("With panels (Shift+S)", "Panels (Shift+S)", beside=True):
         state.requests.append(st.Screenshot(with_panels=True))
-    if imgui.button("At the model's resolution (Ctrl+S)"):
+    if _button("At the model's resolution (Ctrl+S)", "Model's resolution (Ctrl+S)", "Native (Ctrl+S)"):
         state.requests.append(st.Screenshot(native=True))
     if state.last_screenshot is not None:
         imgui.text_wrapped(f"last: {state.last_screenshot}")
@@ -531,7 +730,9 @@ def stats_panel(state: ViewerState) -> None:
     if not imgui.collapsing_header("Performance", imgui.TreeNodeFlags_.default_open):
         return
     rect = state.view_rect
-    imgui.text(f"{state.stats.fps:6.1f} fps   {state.stats.frame_ms:6.2f} ms / frame")
+    fps, ms = state.stats.fps, state.stats.frame_ms
+    room = imgui.get_content_region_avail().x
+    imgui.text(_fitting(room, f"{fps:6.1f} fps   {ms:6.2f} ms / frame", f"{fps:.1f} fps  {ms:.1f} ms"))
     on = len(state.scene_lights())
     _note(f"view {int(rect.w)} x {int(rect.h)}, {on} light{'s' if on != 1 else ''} on")
     imgui.text_wrapped(state.gl_renderer)
@@ -563,7 +764,7 @@ def view_overlay(state: ViewerState) -> None:
         dl.add_circle(ImVec2(cx, cy), rect.radius * st.RIM, _u32(1.0, 1.0, 1.0, 0.35), 96, 1.0)
         light = state.selected_light
         if light is not None:
-            local = st.view_direction(state, light.direction)
+            local = light.direction
             p = ImVec2(cx + rect.radius * float(local[0]), cy - rect.radius * float(local[1]))
             dl.add_circle_filled(p, 6.0, _u32(*light.colour))
             dl.add_circle(p, 9.0, white, 0, 1.5)

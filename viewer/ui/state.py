@@ -5,10 +5,12 @@ GUI functions (``cbm.viewer.ui.panels``) and input handlers (``cbm.viewer.ui.inp
 what needs GL (loading a model or mesh, writing a screenshot) they ask for by appending a
 :data:`Request` to ``state.requests``, which the app carries out after the frame's GUI pass.
 
-Light directions are world-frame unit vectors, as everywhere in the viewer: on the plane the
-capture's frame (x image right, y image top, z toward the camera).  A light is kept as azimuth
-(degrees counter-clockwise from +x in the xy plane) and elevation (degrees above that plane,
-toward +z), the two numbers its animation and its direction pad change.
+A light is kept in the view's frame (x right, y up, z toward the viewer), the frame its direction
+pad, its readout and a drag in the view show it in, as azimuth (degrees counter-clockwise from +x
+in the xy plane) and elevation (degrees above that plane, toward +z), the two numbers its
+animation and its pad change: switching the geometry or turning the camera leaves it where the
+user set it.  The renderer takes it in the world's (the object's) frame, :meth:`ViewerState.scene_lights`;
+on the plane the two frames are the capture's (x image right, y image top, z toward the camera).
 
 Longer than 500 lines on purpose: the state and every plain operation on it stay in one module,
 so the viewer's behaviour is read and tested in one place without a window.
@@ -24,17 +26,21 @@ import time
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cbm.fitting.enhance import Enhance, EnhanceParams
 from cbm.fitting.io.modelfile import Model
 from cbm.fitting.lights import MAX_LIGHTS, azimuth_elevation, direction_of, make_light
-from cbm.fitting.models.views import DEFAULT_PAIR, Component, Mode
+from cbm.fitting.models.views import COMPONENTS, DEFAULT_PAIR, Component, Mode, own_model
 from cbm.viewer.camera import OrbitCamera, PlaneCamera
 from cbm.viewer.choices import Filter
 from cbm.viewer.frame_spec import View, background
 from cbm.viewer.lights import PointLight, SceneLight
+
+if TYPE_CHECKING:
+    from cbm.fitting.io.capture import CaptureSpec
 
 #: default window size (width, height), in window pixels
 DEFAULT_WINDOW = (1280, 800)
@@ -93,8 +99,11 @@ class DragKind(Enum):
 
 
 class Level(Enum):
+    """What a message is: information (it fades), an error, or a question its buttons answer (both stay)."""
+
     INFO = "info"
     ERROR = "error"
+    QUESTION = "question"
 
 
 @dataclass(frozen=True)
@@ -120,20 +129,70 @@ class OpenMesh:
 
 
 @dataclass(frozen=True)
-class FitCapture:
-    """Fit the capture at ``path`` in the background, write the model beside it, then open it."""
+class FitQuestion:
+    """A capture opened in place of a model, and what the status bar asks about it: fit it to its
+    model file ``model``, or, where that file is there (``holds``: what it holds, in words), open
+    it or fit again over it.  ``spec``: the capture as read (None: read when it is fitted);
+    ``kind``: what the capture is, in words."""
 
-    path: Path
+    capture: Path
+    model: Path
+    holds: str | None = None
+    spec: CaptureSpec | None = None
+    kind: str = "a capture"
+
+    @property
+    def text(self) -> str:
+        if self.holds is None:
+            return f"{self.capture} is {self.kind}, not a model: fit it to {self.model.name}?"
+        return f"{self.capture} is {self.kind}; its model {self.model} is there: open it?"
+
+    def choices(self) -> tuple[FitChoice, ...]:
+        """The answers, the default (Enter) first: open the model where it is there, else fit; "fit
+        again" says what it replaces."""
+        no = FitChoice("no", None, "leave it: keep the model shown")
+        if self.holds is None:
+            return FitChoice("fit it", FitCapture(self), f"fit it in the background, then open {self.model}"), no
+        replaces = FitChoice(
+            f"fit again: replaces {self.model.name} ({self.holds})",
+            FitCapture(self, replace=True),
+            f"fit again: replaces {self.model}, which holds {self.holds}",
+        )
+        return FitChoice("open it", OpenModel(self.model), f"open {self.model}"), replaces, no
+
+
+@dataclass(frozen=True)
+class FitChoice:
+    """One answer to a :class:`FitQuestion`: its button's label, what it asks for (None: nothing)
+    and what it does, in words (the button's tooltip)."""
+
+    label: str
+    request: Request | None
+    says: str
+
+
+@dataclass(frozen=True)
+class FitCapture:
+    """Fit the capture of ``question`` in the background, write its model file, then open it; over
+    a file already there only with ``replace`` (the user chose "fit again", which says so)."""
+
+    question: FitQuestion
+    replace: bool = False
 
 
 @dataclass
 class FitJob:
-    """A fit running in the background: what it does now and how far it is (0..1)."""
+    """Work on a capture running in the background: reading it (``out`` None) or fitting it to
+    ``out``; the step it is at and how far that is (0..1)."""
 
     capture: Path
-    out: Path
+    out: Path | None = None
     stage: str = "loading"
     fraction: float = 0.0
+
+    @property
+    def title(self) -> str:
+        return f"reading {self.capture.name}" if self.out is None else f"fitting {self.capture.name} -> {self.out.name}"
 
 
 @dataclass(frozen=True)
@@ -151,7 +210,7 @@ class Quit:
     pass
 
 
-Request = OpenModel | OpenMesh | FitCapture | Screenshot | Quit
+Request = OpenModel | OpenMesh | FitCapture | FitQuestion | Screenshot | Quit
 
 #: files dropped on the window with these suffixes are meshes to draw the model on; anything else is
 #: opened as a model (the loader knows by content: a model file, .ptm, .rti, a relight folder)
@@ -224,18 +283,20 @@ class LightState:
 
     @property
     def direction(self) -> np.ndarray:
-        """(3,) unit vector toward the light."""
+        """(3,) unit vector toward the light, in the view's frame."""
         return direction_of(self.azimuth, self.elevation)
 
     def set_direction(self, d) -> None:
-        """Point the light along ``d`` (any non-zero 3-vector)."""
+        """Point the light along ``d`` (any non-zero 3-vector in the view's frame)."""
         self.azimuth, self.elevation = angles(d, self.azimuth)
 
-    def scene_light(self) -> SceneLight:
-        """The light the renderer takes."""
+    def scene_light(self, basis: np.ndarray) -> SceneLight:
+        """The light the renderer takes, in the world's frame: ``basis`` holds the view's right, up
+        and toward-viewer directions in world coordinates as rows (:func:`camera_basis`)."""
+        d = np.asarray(basis, np.float64).T @ self.direction
         if self.point:
-            return PointLight(tuple(float(v) for v in self.direction * self.distance), self.intensity, self.colour)
-        return make_light(self.direction, self.intensity, self.colour)
+            return PointLight(tuple(float(v) for v in d * self.distance), self.intensity, self.colour)
+        return make_light(d, self.intensity, self.colour)
 
 
 @dataclass
@@ -275,7 +336,7 @@ class ViewerState:
     filter: Filter = Filter.NEAREST
     split: float = 0.5
     diff_range: float = 0.1
-    enhance: Enhance | None = None  # kept across modes; shown only where it applies (enhance_options)
+    enhance: Enhance | None = None  # shown where it applies (enhance_options); a mode that cannot drops it
     enhance_params: EnhanceParams = field(default_factory=EnhanceParams)
     lights: list[LightState] = field(default_factory=lambda: [LightState()])
     selected: int = 0
@@ -304,7 +365,7 @@ class ViewerState:
     dialog: object | None = None  # a pending native file dialog (portable_file_dialogs), polled per frame
     dialog_kind: str = ""
     recent: list[Path] = field(default_factory=list)  # recently opened model files, newest first
-    fit_offer: Path | None = None  # a capture opened as a model: the status bar offers to fit it
+    fit_offer: FitQuestion | None = None  # a capture opened as a model: the status bar asks what to do
     widgets: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)  # name -> screen rect
     fitting: FitJob | None = None  # a background fit (FitCapture) in progress
     time: float = 0.0
@@ -358,7 +419,9 @@ class ViewerState:
         return self.orbit
 
     def scene_lights(self) -> list[SceneLight]:
-        return [light.scene_light() for light in self.lights if light.enabled]
+        """The enabled lights as the renderer takes them: in the world's frame, as the view shows them."""
+        basis = camera_basis(self)
+        return [light.scene_light(basis) for light in self.lights if light.enabled]
 
     def available_modes(self) -> list[Mode]:
         """Modes the loaded model can show (split and diff: its two models of ``pair``)."""
@@ -386,6 +449,10 @@ class ViewerState:
 
     def error(self, text: str) -> None:
         self.message = Message(text, Level.ERROR)
+
+    def ask(self, question: FitQuestion) -> None:
+        """Put ``question`` in the status bar, with its buttons (:func:`answer`)."""
+        self.fit_offer, self.message = question, Message(question.text, Level.QUESTION)
 
 
 @dataclass(frozen=True)
@@ -506,9 +573,13 @@ def set_mode(state: ViewerState, mode: Mode) -> None:
         needs = " and ".join(m.upper() for m in mode.models_of(state.pair))
         state.error(f"{mode.value} needs {needs}; this model holds {have}")
         return
+    before = rendering_mode(state)
     state.mode = mode
     if state.component not in state.components:
         state.component = None
+    dropped = back_to_default(state, before)
+    if dropped:
+        state.info(dropped)
 
 
 def set_pair(state: ViewerState, left: str, right: str) -> None:
@@ -532,16 +603,51 @@ RENDERING_MODES = (
 )
 
 
-def rendering_modes(state: ViewerState) -> list[str]:
-    """The RTIViewer rendering modes the current model and mode can show, in RTIViewer's order."""
+def rendering_mode_models(name: str) -> tuple[str, ...]:
+    """The models whose views RTIViewer's rendering mode ``name`` is (an enhancement's, or those
+    with its component view)."""
+    _, enhance, component = next(m for m in RENDERING_MODES if m[0] == name)
+    if enhance is not None:
+        return enhance.models
+    return tuple(m for m, views in COMPONENTS.items() if component in views)
+
+
+def _owners(models: tuple[str, ...]) -> str:
+    """("ptm", "cbm") -> "PTM's and CBM's"."""
+    return " and ".join(f"{m.upper()}'s" for m in models)
+
+
+def rendering_mode_choices(state: ViewerState) -> list[tuple[str, str | None]]:
+    """Every RTIViewer rendering mode in RTIViewer's order, with why the current model and mode
+    cannot show it, in words (None: they can)."""
     out = []
     for name, enhance, component in RENDERING_MODES:
-        if enhance is not None and (state.mode not in (Mode.PTM, Mode.CBM) or state.mode.value not in enhance.models):
-            continue
-        if component is not None and component not in state.components:
-            continue
-        out.append(name)
+        shown = enhance is None or (state.mode in (Mode.PTM, Mode.CBM) and state.mode.value in enhance.models)
+        shown = shown and (component is None or component in state.components)
+        out.append((name, None if shown else _why_not_shown(state, name)))
     return out
+
+
+def _why_not_shown(state: ViewerState, name: str) -> str:
+    models = rendering_mode_models(name)
+    modes = " or ".join(m.upper() for m in models)
+    have = state.model.models if state.model is not None else []
+    where = f"switch to {modes} mode" if set(models) & set(have) else f"this file holds no {modes}"
+    return f"{name} is {_owners(models)}: {where}"
+
+
+def rendering_modes(state: ViewerState) -> list[str]:
+    """The RTIViewer rendering modes the current model and mode can show, in RTIViewer's order."""
+    return [name for name, why_not in rendering_mode_choices(state) if why_not is None]
+
+
+def back_to_default(state: ViewerState, before: str) -> str | None:
+    """After a change of mode: where the rendering mode ``before`` can no longer be shown, show
+    Default instead (the enhancement is dropped) and return that in words, else None."""
+    if before == "Default" or rendering_mode(state) != "Default":
+        return None
+    state.enhance = None
+    return f"{before.lower()} is {_owners(rendering_mode_models(before))}; back to Default"
 
 
 def rendering_mode(state: ViewerState) -> str:
@@ -560,9 +666,7 @@ def set_rendering_mode(state: ViewerState, name: str) -> None:
 
 def set_component(state: ViewerState, component: Component | None) -> None:
     if component not in state.components:
-        state.error(
-            f"{state.mode.value} has no {component.value} view; the components are CBM's (PTM has only normals)"
-        )
+        state.error(f"{state.mode.value} has no {component.value} view; only the CBM has its terms")
         return
     state.component = component
 
@@ -590,8 +694,12 @@ def set_exposure(state: ViewerState, stops: float) -> None:
 
 
 def reset_camera(state: ViewerState) -> None:
+    """The camera (orbit, zoom and pan) back to its start; information shown about the view it had
+    ("zoom 1:1") goes with it."""
     state.orbit = OrbitCamera()
     state.zoom, state.pan = 1.0, (0.0, 0.0)
+    if state.message is not None and state.message.level is Level.INFO:
+        state.message = None
 
 
 def reset_view(state: ViewerState) -> None:
@@ -608,7 +716,8 @@ def reset_lights(state: ViewerState) -> None:
 
 def set_geometry(state: ViewerState, geometry: Geometry, mesh_name: str | None = None) -> None:
     """Draw on ``geometry``; the filter follows, as in ``cbm render``: nearest on the plane (one
-    texel per pixel at zoom 1, and the fastest), trilinear on meshes where texels shrink and grow."""
+    texel per pixel at zoom 1, and the fastest), trilinear on meshes where texels shrink and grow.
+    The lights stay as the view shows them (they are kept in its frame)."""
     state.geometry = geometry
     state.mesh_name = mesh_name or geometry.value
     state.filter = Filter.NEAREST if geometry is Geometry.PLANE else Filter.LINEAR
@@ -616,16 +725,21 @@ def set_geometry(state: ViewerState, geometry: Geometry, mesh_name: str | None =
 
 
 def model_loaded(state: ViewerState, model: Model, name: str) -> None:
-    """Take ``model`` (already uploaded by the app); keep the mode if it can show it."""
+    """Take ``model`` (already uploaded by the app); keep the mode if it can show it, and the
+    rendering mode where the mode it shows can (:func:`back_to_default` says when not)."""
+    before = rendering_mode(state)
     state.model, state.model_name = model, name
     if not set(state.pair) <= set(model.models) and len(model.models) >= 2:
         state.pair = DEFAULT_PAIR if set(DEFAULT_PAIR) <= set(model.models) else (model.models[0], model.models[1])
+    said = []
     if state.mode not in state.available_modes():
-        fallback = state.available_modes()[0]
-        state.info(f"{name} holds only {', '.join(model.models)}: showing {fallback.value}")
-        state.mode = fallback
+        state.mode = Mode(own_model(model))
+        said.append(f"{name} holds only {', '.join(model.models)}: showing {state.mode.value}")
     if state.component not in state.components:
         state.component = None
+    said.append(back_to_default(state, before))
+    if any(said):
+        state.info("; ".join(filter(None, said)))
     state.zoom, state.pan = 1.0, (0.0, 0.0)
 
 
@@ -637,34 +751,24 @@ def camera_basis(state: ViewerState) -> np.ndarray:
 
 
 def view_direction(state: ViewerState, d: np.ndarray) -> np.ndarray:
-    """A world (the object's) direction in the view's frame (right, up, toward the viewer): the frame
-    of the direction pad, the readout and the drag alike, on every geometry (the plane's is the
-    world's)."""
+    """A world (the object's) direction, a capture's light, in the view's frame (right, up, toward
+    the viewer): the frame of the direction pad, the readout and the drag alike, on every geometry
+    (the plane's is the world's)."""
     return camera_basis(state) @ np.asarray(d, np.float64)
 
 
-def set_view_direction(state: ViewerState, light: LightState, v: np.ndarray) -> None:
-    """Point ``light`` toward ``v``, a direction in the view's frame (:func:`view_direction`)."""
-    light.set_direction(camera_basis(state).T @ np.asarray(v, np.float64))
+def world_direction(state: ViewerState, light: LightState) -> np.ndarray:
+    """A light's direction in the world's (the object's) frame, as the renderer takes it."""
+    return camera_basis(state).T @ light.direction
 
 
-def view_angles(state: ViewerState, light: LightState) -> tuple[float, float]:
-    """(azimuth, elevation) of a light in the view's frame, degrees, as the readout shows them."""
-    return angles(view_direction(state, light.direction), light.azimuth)
-
-
-def set_view_angles(state: ViewerState, light: LightState, azimuth: float, elevation: float) -> None:
-    """Point ``light`` at (azimuth, elevation) degrees in the view's frame."""
-    set_view_direction(state, light, direction_of(azimuth, elevation))
-
-
-def set_view_xy(state: ViewerState, light: LightState, x: float, y: float) -> None:
+def set_light_xy(light: LightState, x: float, y: float) -> None:
     """Point ``light`` at (x, y) of the pad, the view's frame, above the surface (z >= 0): the
     typed x/y entry RTI users know. A point beyond the rim is taken on it."""
     r = math.hypot(x, y)
     if r > 1.0:
         x, y = x / r, y / r
-    set_view_direction(state, light, np.array([x, y, math.sqrt(max(1.0 - x * x - y * y, 0.0))]))
+    light.set_direction(np.array([x, y, math.sqrt(max(1.0 - x * x - y * y, 0.0))]))
 
 
 def disk_direction(p: tuple[float, float], centre: tuple[float, float], radius: float) -> np.ndarray:
@@ -709,7 +813,7 @@ def pad_press(state: ViewerState, mouse: tuple[float, float], centre: tuple[floa
     """A press on the direction pad. On a light's dot (within PAD_PICK_PX) it selects that light and
     grabs it where it is: it does not move until the pointer does, and then by as much. Elsewhere
     the selected light jumps to the press."""
-    dots = [pad_point(view_direction(state, light.direction), centre, radius) for light in state.lights]
+    dots = [pad_point(light.direction, centre, radius) for light in state.lights]
     near = min(range(len(dots)), default=None, key=lambda i: math.dist(dots[i], mouse))
     if near is not None and math.dist(dots[near], mouse) < PAD_PICK_PX:
         state.selected = near
@@ -717,7 +821,7 @@ def pad_press(state: ViewerState, mouse: tuple[float, float], centre: tuple[floa
         return
     state.pad_grab = PadGrab((0.0, 0.0), mouse)
     if state.selected_light is not None:
-        set_view_direction(state, state.selected_light, disk_direction(mouse, centre, radius))
+        state.selected_light.set_direction(disk_direction(mouse, centre, radius))
 
 
 def pad_drag(state: ViewerState, mouse: tuple[float, float], centre: tuple[float, float], radius: float) -> None:
@@ -725,23 +829,16 @@ def pad_drag(state: ViewerState, mouse: tuple[float, float], centre: tuple[float
     grab, light = state.pad_grab, state.selected_light
     if grab is None or light is None or mouse == grab.press:
         return
-    set_view_direction(
-        state, light, disk_direction((mouse[0] + grab.offset[0], mouse[1] + grab.offset[1]), centre, radius)
-    )
-
-
-def direction_at(state: ViewerState, rect: ViewRect, p: tuple[float, float]) -> np.ndarray:
-    """The light direction a pointer at window point ``p`` asks for, as RTI viewers do: the view's
-    inscribed circle is the hemisphere of directions seen from the camera (:func:`disk_direction`),
-    its centre straight toward the viewer."""
-    return camera_basis(state).T @ disk_direction(p, rect.centre, rect.radius)
+    light.set_direction(disk_direction((mouse[0] + grab.offset[0], mouse[1] + grab.offset[1]), centre, radius))
 
 
 def point_light_at(state: ViewerState, rect: ViewRect, p: tuple[float, float]) -> None:
-    """Point the selected light toward window point ``p`` (see :func:`direction_at`)."""
+    """Point the selected light toward window point ``p``, as RTI viewers do: the view's inscribed
+    circle is the hemisphere of directions seen from the camera (:func:`disk_direction`), its
+    centre straight toward the viewer."""
     light = state.selected_light
     if light is not None:
-        light.set_direction(direction_at(state, rect, p))
+        light.set_direction(disk_direction(p, rect.centre, rect.radius))
 
 
 def orbit_by(state: ViewerState, dx: float, dy: float) -> None:
@@ -787,11 +884,11 @@ def zoom_by(
     state.pan = (px - (at[0] - cx) * sx * ratio, py + (at[1] - cy) * sy * ratio)
 
 
-def fitted_model_path(capture: Path) -> Path:
-    """Where a capture fitted from the viewer is written: beside its .lp or capture.json, with the
-    .exr suffix (a folder: <folder>/<folder name>.exr)."""
-    capture = Path(capture)
-    return capture / f"{capture.name}.exr" if capture.is_dir() else capture.with_suffix(".exr")
+def answer(state: ViewerState, choice: FitChoice) -> None:
+    """The user's answer to the question in the status bar: carry out ``choice``, the question goes."""
+    state.fit_offer, state.message = None, None
+    if choice.request is not None:
+        state.requests.append(choice.request)
 
 
 #: how many recently opened files the Model panel offers
