@@ -160,3 +160,19 @@ def test_a_fit_with_no_output_writes_the_captures_own_model_file_once(make_captu
     before = lp.with_suffix(".exr").read_bytes()
     assert main(["fit", str(lp.parent), "--models", "ptm"]) == 2
     assert "exists; give --force" in capsys.readouterr().err and lp.with_suffix(".exr").read_bytes() == before
+
+
+@pytest.mark.parametrize("which", ["ptm", "hsh", "rbf", "cbm"])
+def test_renders_at_many_lights_are_each_lights_own_render(which):
+    """An export's samples (every model at many lights, one picture each; one matrix product for
+    HSH and RBF) are the model rendered at each light alone, below-surface lights black."""
+    from cbm.fitting.lights import make_light
+    from cbm.fitting.models.reference import at_lights, render
+
+    model = synthetic_model(12, 10, extra=("hsh", "rbf", "lobe"))
+    dirs = [(0.3, -0.2, 0.93), (-0.7, 0.1, 0.7), (0.0, 0.0, 1.0), (0.5, 0.5, -0.7), (0.9, 0.0, 0.436)]
+    lights = [make_light(np.array(d) / np.linalg.norm(d), 1.0 + 0.5 * k) for k, d in enumerate(dirs)]
+    many = at_lights(model, which, lights)
+    assert many.shape == (len(lights), 12, 10, 3) and np.all(many[3] == 0.0)
+    for k, light in enumerate(lights):
+        np.testing.assert_allclose(many[k], render(model, which, [light]), rtol=1e-5, atol=1e-6)

@@ -52,6 +52,9 @@ from cbm.fitting.numerics.linsolve import masked_lstsq
 SAMPLE_LIGHTS = 64
 #: radius of the (lu, lv) disk they cover: elevations down to about 8 degrees
 SAMPLE_RADIUS = 0.99
+#: bytes of the samples of one row band (RGB float32 at every light): bands of a few dozen rows,
+#: few enough that a band's fixed costs (its renders' matrix product, its fit's solve) stay small
+SAMPLE_BYTES = 48 << 20
 #: the few lights at which export reports the rendered quantisation error: overhead, and four
 #: azimuths at 45 and at 20 degrees of elevation
 CHECK_ELEVATIONS_DEG = (45.0, 20.0)
@@ -97,15 +100,18 @@ class Error8:
 
 
 class ErrorSum:
+    """The RMS and maximum of differences added band by band (float32 bands, summed in float64
+    across them)."""
+
     def __init__(self):
         self.sse, self.count, self.max = 0.0, 0, 0.0
 
     def add(self, d: np.ndarray) -> None:
         if d.size:
-            d = d.astype(np.float64)
-            self.sse += float(np.sum(d * d))
-            self.count += d.size
-            self.max = max(self.max, float(np.abs(d).max()))
+            flat = np.ascontiguousarray(d, np.float32).reshape(-1)
+            self.sse += float(np.dot(flat, flat))
+            self.count += flat.size
+            self.max = max(self.max, float(flat.max()), -float(flat.min()))
 
     def result(self) -> Error8:
         return Error8(math.sqrt(self.sse / max(self.count, 1)), self.max)
@@ -154,37 +160,41 @@ def fit_display(bands: Iterator[Band], directions: np.ndarray, shape: tuple[int,
     for (r0, r1), values, valid in bands:
         n = values.shape[0]
         flat = values.reshape(n, -1, 3)
-        ok = np.ones(flat.shape[:2], bool) if valid is None else valid.reshape(n, -1)
+        ok = None if valid is None else valid.reshape(n, -1)
         if lrgb:
-            c, k, _ = fit_tile(flat, ok, design)
+            c, k, _ = fit_tile(flat, ok, design, residual=False)
             peak = k.max(axis=1, keepdims=True)
             # a pixel black in every channel keeps its (zero) chroma and polynomial as they are
             peak = np.where(peak > 1e-6, peak, 1.0).astype(np.float32)
             c, k = c * peak, k / peak
-            fitted = display_value(c[None], k[None], design[:, 3:4], design[:, 4:5])
+            # display_value at every sample's light, the polynomial as one product with the design
+            poly = np.maximum(design @ c.T, 0.0)
+            fitted = np.clip(poly[..., None] * k[None], 0.0, 255.0)
             chroma[r0:r1] = k.reshape(r1 - r0, w, 3)
         else:
             c = np.stack([masked_lstsq(design, flat[..., ch], ok) for ch in range(3)], axis=1)
             fitted = display_value(c[None], None, design[:, 3:4, None], design[:, 4:5, None])
         coeffs[r0:r1] = c.reshape(coeffs[r0:r1].shape)
-        err.add((fitted - flat)[ok])
+        fitted -= flat
+        err.add(fitted if ok is None else fitted[ok])
     return DisplayFit(fmt, coeffs, chroma, err.result())
 
 
 def model_bands(model: Model, which: str, directions: np.ndarray) -> Iterator[Band]:
     """Display samples of ``model``'s ``which`` renders at ``directions``: encode(render) * 255 in
-    the model's colour space, by row bands (all samples usable)."""
-    from cbm.fitting.models.reference import render
+    the model's colour space, by row bands (all samples usable) of :data:`SAMPLE_BYTES`."""
+    from cbm.fitting.models.reference import at_lights
 
     model.require(which)
     lights = [make_light(d) for d in directions]
     h, w = model.shape
-    step = tile_rows(len(lights), w)
+    step = tile_rows(len(lights), w, SAMPLE_BYTES)
     for r0 in range(0, h, step):
         r1 = min(h, r0 + step)
-        band = Model({k: v[r0:r1] for k, v in model.channels.items()}, model.meta)
-        values = np.stack([colour.encode(render(band, which, [l]), model.color_space) for l in lights])
-        yield (r0, r1), values * np.float32(255.0), None
+        values = at_lights(Model({k: v[r0:r1] for k, v in model.channels.items()}, model.meta), which, lights)
+        values = colour.encode(values, model.color_space)
+        values *= np.float32(255.0)
+        yield (r0, r1), values, None
 
 
 def capture_bands(capture: Capture) -> Iterator[Band]:

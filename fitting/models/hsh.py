@@ -81,7 +81,7 @@ def fit_hsh(
         rgb = t.full.reshape(n, -1, 3)
         valid = t.valid.reshape(n, -1)
         if lrgb:
-            c, k, _ = fit_tile(rgb, valid, design)
+            c, k, _ = fit_tile(rgb, valid, design, residual=False)
             k = np.maximum(k, 0.0)
             coeffs[r0:r1] = c.reshape(r1 - r0, w, terms)
             chroma[r0:r1] = k.reshape(r1 - r0, w, 3)

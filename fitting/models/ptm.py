@@ -47,19 +47,19 @@ class PTMFit:
 
 
 def fit_chroma(
-    rgb: np.ndarray, lum: np.ndarray, mask: np.ndarray, residual: bool = True
+    rgb: np.ndarray, lum: np.ndarray, mask: np.ndarray | None, residual: bool = True
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Least-squares chroma c per pixel with rgb_n ~ c * lum_n over usable samples.
 
-    rgb : (N, P, 3);  lum : (N, P) fitted luminance;  mask : (N, P) bool.
+    rgb : (N, P, 3);  lum : (N, P) fitted luminance;  mask : (N, P) bool, None for all usable.
     Returns chroma (P, 3), grey (1, 1, 1) where the pixel is black under every usable light (it has
     no defined chroma), and, if ``residual``, the per-pixel, per-channel sum of squared residuals
     (P, 3), from sum w (c f - x)^2 = c^2 sum w f^2 - 2 c sum w f x + sum w x^2; else None.
     Sums in float32.
     """
     rgb = np.asarray(rgb, np.float32)
-    m = np.asarray(mask, np.float32)
-    wf = m * np.asarray(lum, np.float32)
+    lum = np.asarray(lum, np.float32)
+    wf = lum if mask is None else np.asarray(mask, np.float32) * lum
     den = np.einsum("np,np->p", wf, lum)
     num = np.einsum("np,npc->pc", wf, rgb)
     lit = den > 1e-12
@@ -67,21 +67,25 @@ def fit_chroma(
     chroma[lit] = num[lit] / den[lit, None]
     if not residual:
         return chroma, None
-    sxx = np.einsum("np,npc->pc", m, rgb * rgb)
+    squares = rgb * rgb
+    sxx = squares.sum(axis=0) if mask is None else np.einsum("np,npc->pc", np.asarray(mask, np.float32), squares)
     sse = np.maximum(chroma * chroma * den[:, None] - 2.0 * chroma * num + sxx, 0.0)  # >= 0 up to rounding
     return chroma, sse
 
 
-def fit_tile(rgb: np.ndarray, valid: np.ndarray, design: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """Fit one tile.  rgb : (N, P, 3) linear;  valid : (N, P);  design : (N, 6).
+def fit_tile(
+    rgb: np.ndarray, valid: np.ndarray | None, design: np.ndarray, residual: bool = True
+) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """Fit one tile.  rgb : (N, P, 3) linear;  valid : (N, P), None for all usable;  design : (N, 6).
 
-    Returns coeffs (P, 6), chroma (P, 3) and the sum of squared RGB residuals over valid samples.
+    Returns coeffs (P, 6), chroma (P, 3) and, if ``residual``, the sum of squared RGB residuals
+    over valid samples (else None).
     """
     lum = colour.grey(rgb)
     coeffs = masked_lstsq(design, lum, valid)
     fitted = np.maximum(design.astype(np.float32) @ coeffs.T, 0.0)  # (N, P): rendering clamps at 0
-    chroma, sse = fit_chroma(rgb, fitted, valid)
-    return coeffs, chroma, float(sse.sum(dtype=np.float64))
+    chroma, sse = fit_chroma(rgb, fitted, valid, residual)
+    return coeffs, chroma, None if sse is None else float(sse.sum(dtype=np.float64))
 
 
 def fit_ptm(

@@ -19,6 +19,18 @@ from cbm.fitting.models import basis
 from cbm.fitting.models.settings import MAX_EXPONENT, CBMSettings
 from cbm.fitting.models.views import Component
 
+#: one light's (H, W, 3) linear render of a model, its intensity and colour included (zero for a
+#: light at or below the surface): what the render_* functions add up over their lights
+LightShader = Callable[[Light], np.ndarray]
+
+
+def sum_lights(shade: LightShader, lights: list[Light], shape: tuple[int, int]) -> np.ndarray:
+    """The sum of ``shade`` over ``lights``: (H, W, 3) float32, zero for no light."""
+    out = np.zeros((*shape, 3), np.float32)
+    for light in lights:
+        out += shade(light)
+    return out
+
 
 def ptm_value(coeffs: np.ndarray, lu: float, lv: float) -> np.ndarray:
     """PTM luminance, clamped at zero: max(0, a0 lu^2 + a1 lv^2 + a2 lu lv + a3 lu + a4 lv + a5).
@@ -34,10 +46,17 @@ def render_ptm(model: Model, lights: list[Light], component: str | Component | N
     ``component`` may be "normals" (the PTM-maximum normals as RGB = (n + 1) / 2); PTM has no other
     components.
     """
-    model.require("ptm")
     if only_normals("ptm", component) is Component.NORMALS:
         return normals_rgb(surface_normals(model, "ptm"))
-    return shade_ptm(*ptm_planes(model), lights, to_linear(model, "ptm"))
+    return sum_lights(ptm_light(model), lights, model.shape)
+
+
+def ptm_light(model: Model, component: Component | None = None) -> LightShader:
+    """The PTM of ``model`` as a :data:`LightShader` (its planes gathered once)."""
+    model.require("ptm")
+    coeffs, chroma = ptm_planes(model)
+    linear = to_linear(model, "ptm")
+    return lambda light: shade_ptm(coeffs, chroma, [light], linear)
 
 
 def fit_space(model: Model, name: str) -> str:
@@ -251,33 +270,44 @@ def render_cbm(model: Model, lights: list[Light], component: str | Component | N
     "specular", or "normals" (light-independent, RGB = (n + 1) / 2).  Returns (H, W, 3) linear.
     """
     component = None if component is None else Component(component)  # ValueError names an unknown one
-    p = cbm_planes(model)
-    st = CBMSettings.of(model)
     if component is Component.NORMALS:
         return normals_rgb(surface_normals(model, "cbm"))
+    return sum_lights(cbm_light(model, component), lights, model.shape)
+
+
+def cbm_light(model: Model, component: Component | None = None) -> LightShader:
+    """The CBM of ``model`` (or its ``component``) as a :data:`LightShader` (its planes gathered once)."""
+    p = cbm_planes(model)
     if model.cbm_variant == "hsh-lobe":
-        return render_cbm_lobe(p, lights, component, model.color_space)
-    out = np.zeros(p["direct_rgb"].shape, np.float32)
-    for light in lights:
-        if not light.above:
-            continue
-        lu, lv = light.uv
-        lz = light.direction[2]
-        m = shadow_mask_value(p["shadow"], lu, lv, st.shadow_softness, st.light_basis)[..., None]
-        terms = {
-            Component.DIRECT: p["direct_rgb"] * (m * direct_value(p["direct"], lu, lv, lz, st.direct_model)[..., None]),
-            Component.SPECULAR: p["spec_rgb"] * specular_value(p["spec"], lu, lv, st.light_basis)[..., None],
-            Component.GLOBAL: p["global_rgb"]
-            * global_value(p["global"], lu, lv, st.global_model, st.light_basis)[..., None],
-        }
-        if component is Component.SHADOW:
-            contrib = np.broadcast_to(m, out.shape)
-        elif component is not None:
-            contrib = terms[component]
-        else:
-            contrib = sum(terms.values())
-        out += contrib * light.rgb
-    return out
+        return lambda light: render_cbm_lobe(p, [light], component, model.color_space)
+    st = CBMSettings.of(model)
+    return lambda light: thesis_cbm_light(p, st, light, component)
+
+
+def thesis_cbm_light(
+    p: dict[str, np.ndarray], st: CBMSettings, light: Light, component: Component | None
+) -> np.ndarray:
+    """One light's term of :func:`render_cbm` for the thesis's variant (planes ``p`` of
+    :func:`cbm_planes`, its settings ``st``): (H, W, 3), zero for a light at or below the surface."""
+    shape = p["direct_rgb"].shape
+    if not light.above:
+        return np.zeros(shape, np.float32)
+    lu, lv = light.uv
+    lz = light.direction[2]
+    m = shadow_mask_value(p["shadow"], lu, lv, st.shadow_softness, st.light_basis)[..., None]
+    if component is Component.SHADOW:
+        return np.broadcast_to(m, shape) * light.rgb
+    terms = {
+        Component.DIRECT: lambda: (
+            p["direct_rgb"] * (m * direct_value(p["direct"], lu, lv, lz, st.direct_model)[..., None])
+        ),
+        Component.SPECULAR: lambda: p["spec_rgb"] * specular_value(p["spec"], lu, lv, st.light_basis)[..., None],
+        Component.GLOBAL: lambda: (
+            p["global_rgb"] * global_value(p["global"], lu, lv, st.global_model, st.light_basis)[..., None]
+        ),
+    }
+    contrib = terms[component]() if component is not None else sum(t() for t in terms.values())
+    return contrib * light.rgb
 
 
 def render_cbm_lobe(
@@ -369,15 +399,21 @@ def render_hsh(model: Model, lights: list[Light], component: str | Component | N
     :func:`hsh_surface_normals`.  (H, W, 3) float32."""
     if only_normals("hsh", component) is Component.NORMALS:
         return normals_rgb(hsh_surface_normals(model))
+    return sum_lights(hsh_light(model), lights, model.shape)
+
+
+def hsh_light(model: Model, component: Component | None = None) -> LightShader:
+    """The HSH of ``model`` as a :data:`LightShader` (its coefficients gathered once)."""
     coeffs = hsh_coeffs(model)
     r = hsh_max_radius(model)
-    linear = to_linear(model, "hsh")
-    out = np.zeros(coeffs.shape[:-1], np.float32)
-    for light in lights:
-        if light.above:
-            v = hsh_value(coeffs, *limit_zenith(*light.uv, r))
-            out += (v if linear is None else linear(v)) * light.rgb
-    return out
+    linear = to_linear(model, "hsh") or (lambda v: v)
+
+    def shade(light: Light) -> np.ndarray:
+        if not light.above:
+            return np.zeros(coeffs.shape[:-1], np.float32)
+        return linear(hsh_value(coeffs, *limit_zenith(*light.uv, r))) * light.rgb
+
+    return shade
 
 
 # --------------------------------------------------------------------------------------------------
@@ -417,12 +453,19 @@ def render_rbf(model: Model, lights: list[Light], component: str | Component | N
     ``component`` "normals": RGB = (n + 1) / 2 of :func:`rbf_surface_normals`.  (H, W, 3)."""
     if only_normals("rbf", component) is Component.NORMALS:
         return normals_rgb(rbf_surface_normals(model))
+    return sum_lights(rbf_light(model), lights, model.shape)
+
+
+def rbf_light(model: Model, component: Component | None = None) -> LightShader:
+    """The RBF of ``model`` as a :data:`LightShader` (its coefficients and basis gathered once)."""
     coeffs, rbf, linear = rbf_parts(model)
-    out = np.zeros(coeffs.shape[:2] + (3,), np.float32)
-    for light in lights:
-        if light.above:
-            out += linear(rbf_value(coeffs, *rbf.at(light.direction))) * light.rgb
-    return out
+
+    def shade(light: Light) -> np.ndarray:
+        if not light.above:
+            return np.zeros(coeffs.shape[:2] + (3,), np.float32)
+        return linear(rbf_value(coeffs, *rbf.at(light.direction))) * light.rgb
+
+    return shade
 
 
 RENDERERS = {"ptm": render_ptm, "cbm": render_cbm, "hsh": render_hsh, "rbf": render_rbf}
@@ -442,6 +485,65 @@ def surface_normals(model: Model, which: str) -> np.ndarray:
         "rbf": lambda: rbf_surface_normals(model),
     }
     return normals[which]()
+
+
+LIGHT_SHADERS: dict[str, Callable[[Model, Component | None], LightShader]] = {
+    "ptm": ptm_light,
+    "cbm": cbm_light,
+    "hsh": hsh_light,
+    "rbf": rbf_light,
+}
+
+
+def hsh_at_lights(model: Model, lights: list[Light]) -> np.ndarray:
+    """:func:`hsh_light` at each of ``lights``, in one matrix product: (N, H, W, 3)."""
+    coeffs = hsh_coeffs(model)
+    terms, r = coeffs.shape[-1], hsh_max_radius(model)
+    linear = to_linear(model, "hsh") or (lambda v: v)
+    uv = np.array([limit_zenith(*light.uv, r) for light in lights], np.float64).reshape(-1, 2)
+    above = np.array([light.above for light in lights], np.float32)
+    weights = basis.hsh(uv[:, 0], uv[:, 1], terms).astype(np.float32) * above[:, None]  # (N, terms)
+    v = weights @ coeffs.reshape(-1, terms).T  # (N, H W 3)
+    v = linear(np.maximum(v, 0.0, out=v).reshape(len(lights), *coeffs.shape[:-1]))
+    v *= _rgbs(lights)
+    return v
+
+
+def rbf_at_lights(model: Model, lights: list[Light]) -> np.ndarray:
+    """:func:`rbf_light` at each of ``lights``, in one matrix product: (N, H, W, 3)."""
+    coeffs, rbf, linear = rbf_parts(model)
+    n, planes = len(lights), coeffs.shape[-1]
+    means, components = np.zeros((n, 3), np.float32), np.zeros((n, planes, 3), np.float32)
+    for k, light in enumerate(lights):
+        if light.above:
+            means[k], components[k] = rbf.at(light.direction)
+    v = coeffs.reshape(-1, planes) @ np.moveaxis(components, 1, 0).reshape(planes, 3 * n) + means.reshape(-1)
+    v = np.moveaxis(np.maximum(v, 0.0, out=v).reshape(*coeffs.shape[:-1], n, 3), -2, 0)
+    above = np.array([light.above for light in lights], np.float32)[:, None, None, None]
+    return linear(v) * (above * _rgbs(lights))
+
+
+def _rgbs(lights: list[Light]) -> np.ndarray:
+    """(N, 1, 1, 3): each light's intensity times its colour, to scale (N, H, W, 3) renders."""
+    return np.array([light.rgb for light in lights], np.float32).reshape(-1, 1, 1, 3)
+
+
+#: the models whose renders at many lights are one matrix product (they are linear in their coefficients)
+AT_LIGHTS: dict[str, Callable[[Model, list[Light]], np.ndarray]] = {"hsh": hsh_at_lights, "rbf": rbf_at_lights}
+
+
+def at_lights(model: Model, which: str, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
+    """Model ``which`` of ``model`` rendered at each of ``lights`` alone, one picture each (an
+    export's samples): (N, H, W, 3) linear, as ``render(model, which, [light])`` for each light;
+    its planes gathered once, and one matrix product for all of them where the model is linear."""
+    component = None if component is None else Component(component)
+    if component is Component.NORMALS:
+        raise ValueError("normals do not depend on the light: use surface_normals")
+    model.require(which)
+    if component is None and which in AT_LIGHTS:
+        return AT_LIGHTS[which](model, lights)
+    shade = LIGHT_SHADERS[which](model, component)
+    return np.stack([shade(light) for light in lights]) if lights else np.zeros((0, *model.shape, 3), np.float32)
 
 
 def render(model: Model, which: str, lights: list[Light], **options) -> np.ndarray:
