@@ -308,3 +308,54 @@ def _process_runs(size, n_lights, model_sets, repeat, folder, fit_args, cgroup) 
         "system time over wall) the most of any run"
     )
     return "\n".join(lines)
+
+
+def write_synthetic_hsh_folder(folder: Path, width: int, height: int, seed: int = 0) -> Path:
+    """A relight web folder of a display-space 9-term HSH, ``width`` x ``height``, its planes smooth
+    waves and noise as a real surface's are neither (JPEG planes cost what real ones cost), written
+    through an HSH ``.rti`` as ``cbm export --format relight`` writes it.  Returns the folder."""
+    from cbm.fitting.io.relight import write_relight
+    from cbm.fitting.io.rtifile import RTIFile, write_rti
+    from cbm.fitting.models.display_relight import export_relight
+    from cbm.fitting.models.display_rti import read_rti_model
+
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:height, 0:width].astype(np.float32)
+    codes = np.empty((height, width, 3, 9), np.uint8)
+    for t in range(9):
+        for c in range(3):
+            wave = 0.5 + 0.3 * np.sin(x / (40 + 7 * t) + c) * np.cos(y / (55 + 5 * t))
+            codes[..., c, t] = np.clip((wave + rng.normal(0.0, 0.05, wave.shape)) * 255, 0, 255)
+    scale = np.array([1.0] + [0.6] * 3 + [0.3] * 5, np.float32)
+    bias = np.array([0.0] + [-0.3] * 3 + [-0.15] * 5, np.float32)
+    rti = folder.with_suffix(".rti")
+    write_rti(rti, RTIFile(codes, scale, bias))
+    write_relight(folder, export_relight(read_rti_model(rti), "hsh")[0])
+    return folder
+
+
+#: the formats ``cbm bench --export`` writes, the copy first (its time is the others' yardstick)
+EXPORT_FORMATS = (".rti", ".ptm")
+
+
+def export_benchmark(width: int, height: int, repeat: int = 3) -> str:
+    """Whole ``cbm export`` processes from a display-space HSH relight folder
+    (:func:`write_synthetic_hsh_folder`) to an HSH ``.rti`` (a copy of its coefficients) and to an
+    LRGB ``.ptm`` (a display-space PTM fitted to its renders at 64 lights), interleaved: each one's
+    median wall time of ``repeat`` runs and its ratio to the ``.rti``'s."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="cbm-bench-") as tmp:
+        source = write_synthetic_hsh_folder(Path(tmp) / "hsh", width, height)
+        runs: dict[str, list[float]] = {s: [] for s in EXPORT_FORMATS}
+        for _ in range(max(1, repeat)):
+            for suffix in EXPORT_FORMATS:
+                cmd = [sys.executable, "-m", "cbm", "export", str(source), "-o", str(Path(tmp) / f"out{suffix}")]
+                runs[suffix].append(_timed_process([*cmd, "--force"])[0])
+    medians = {s: float(np.median(r)) for s, r in runs.items()}
+    lines = [f"export benchmark: cbm export of a {width}x{height} display-space HSH relight folder; {machine()}"]
+    lines.append(f"{'to':<6} {'median s':>9} {'x .rti':>7}")
+    for suffix, t in medians.items():
+        lines.append(f"{suffix:<6} {t:9.2f} {t / medians['.rti']:7.2f}")
+    lines.append(f"median wall of {max(1, repeat)} interleaved runs, whole processes")
+    return "\n".join(lines)

@@ -4,7 +4,7 @@ import re
 
 import pytest
 
-from cbm.fitting.bench import fit_benchmark, process_benchmark
+from cbm.fitting.bench import export_benchmark, fit_benchmark, process_benchmark
 
 
 @pytest.mark.slow  # ~4 s: every step runs twice, then each fit again in a child process for its peak memory
@@ -31,3 +31,10 @@ def test_process_benchmark_runs_cbm_fit_on_jpegs_and_reports_its_costs(tmp_path)
     assert len(list((tmp_path / "cap").glob("*.jpg"))) == 10  # the photos stay where the user asked
     lp = (tmp_path / "cap" / "dirs.lp").read_text().splitlines()
     assert lp[0] == "10" and lp[1].startswith("photo000.jpg ")
+
+
+def test_export_benchmark_times_an_hsh_folder_to_rti_and_ptm_and_their_ratio():
+    table = export_benchmark(40, 30, repeat=1)
+    assert table.startswith("export benchmark: cbm export of a 40x30 display-space HSH relight folder; ")
+    assert re.search(r"^\.rti\s+\d+\.\d\d\s+1\.00$", table, re.M)
+    assert re.search(r"^\.ptm\s+\d+\.\d\d\s+\d+\.\d\d$", table, re.M)

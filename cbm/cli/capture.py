@@ -10,7 +10,19 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.cli.command import CAPTURE, JSON, MODEL_FILE, SCALE, Command, UsageError, arg, model_list, out, require_suffix
+from cbm.cli.command import (
+    CAPTURE,
+    JSON,
+    MODEL_FILE,
+    SCALE,
+    Command,
+    UsageError,
+    arg,
+    frame_size,
+    model_list,
+    out,
+    require_suffix,
+)
 from cbm.cli.lights import SPHERE_OPTIONS, find_capture_lights, report_lights, wants_spheres
 from cbm.fitting.surfaces import SURFACES
 
@@ -288,9 +300,9 @@ def run_info(a: argparse.Namespace) -> int:
 
 
 def run_bench(a: argparse.Namespace) -> int:
-    if not (a.fit or a.render or a.process):
-        raise UsageError("say what to benchmark: --fit, --process, --render or more than one")
-    if a.fit or a.process:
+    if not (a.fit or a.render or a.process or a.export):
+        raise UsageError("say what to benchmark: --fit, --process, --export, --render or more than one")
+    if a.fit or a.process or a.export:
         from cbm.fitting import bench
     if a.fit:
         print(bench.fit_benchmark(a.size, a.lights, a.repeat))
@@ -300,6 +312,9 @@ def run_bench(a: argparse.Namespace) -> int:
         limit = parse_size(a.memory_limit, "--memory-limit") if a.memory_limit else None
         models = a.models or ["ptm", "ptm,cbm"]
         print(bench.process_benchmark(a.size, a.lights, models, a.repeat, a.keep, a.fit_args, limit))
+    if a.export:
+        width, height = a.export_size
+        print(bench.export_benchmark(width, height, a.repeat))
     if a.render:
         from cbm.viewer.bench_render import render_benchmark
 
@@ -645,11 +660,12 @@ COMMANDS = (
         "benchmarks (fit time and memory, GPU render time)",
         "Time the fits on a synthetic capture and report peak memory and the CBM's cost after separation "
         "against PTM's (--fit); time whole cbm fit processes on synthetic JPEG photos, with their peak memory, "
-        "CPU use and model file size (--process); time GPU frames of PTM and CBM against the numpy renderer "
-        "(--render).",
+        "CPU use and model file size (--process); time whole cbm export processes from an HSH web folder to "
+        ".rti and .ptm (--export); time GPU frames of PTM and CBM against the numpy renderer (--render).",
         (
             "cbm bench --fit --size 1024 --lights 30",
             "cbm bench --process --size 320 --lights 49 --models ptm --models ptm,cbm",
+            "cbm bench --export --export-size 1733x2158",
             "cbm bench --render",
         ),
         (
@@ -676,6 +692,18 @@ COMMANDS = (
                 metavar="ARG",
                 help="--process: options for every cbm fit run, e.g. --fit-args=--precision=half (last option)",
             ),
+            arg(
+                "--export",
+                action="store_true",
+                help="benchmark whole cbm export processes: an HSH web folder to .rti (a copy) and to .ptm (a refit)",
+            ),
+            arg(
+                "--export-size",
+                type=frame_size,
+                default=(1733, 2158),
+                metavar="WxH",
+                help="--export: width and height of the HSH folder (default 1733x2158)",
+            ),
             arg("--render", action="store_true", help="benchmark GPU rendering (512-2048 px, 1-16 lights)"),
             arg("--size", type=int, default=1024, help="--fit, --process: width and height of the synthetic capture"),
             arg("--lights", type=int, default=30, help="--fit, --process: number of lights of the synthetic capture"),
@@ -683,7 +711,8 @@ COMMANDS = (
                 "--repeat",
                 type=int,
                 default=3,
-                help="--fit, --process: repeats, each running every step once; each step reports its best",
+                help="--fit, --process, --export: repeats, each running every step once; each step reports its best "
+                "(--export: its median)",
             ),
         ),
         run_bench,
