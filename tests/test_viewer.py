@@ -1664,3 +1664,11 @@ def test_the_pads_elevation_labels_keep_clear_of_a_light_on_their_ring(app):
     assert any(overlaps(top, t) for t in taken)  # where it was: under the light
     assert not any(overlaps(box, t) for t in taken)
     assert abs(math.dist(((box[0] + box[2]) / 2, (box[1] + box[3]) / 2), centre) - r) < 12.0  # by its ring
+
+
+def test_a_light_at_azimuth_359_7_is_listed_at_0_not_360(app, monkeypatch):
+    """The Lights list rounds an azimuth to whole degrees within 0-359: 359.7 reads "az   0"."""
+    s = app.state
+    s.lights[0].azimuth = 359.7
+    texts = [d.text for d in texts_drawn(app, monkeypatch).drawn if d.widget == "selectable"]
+    assert any("az   0" in t for t in texts) and not any("az 360" in t for t in texts), texts
