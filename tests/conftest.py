@@ -37,7 +37,7 @@ REAL_CAPTURE = Path(__file__).resolve().parents[1] / "assets" / "samples" / "ico
 
 #: fixtures whose tests need a GL context (``app``: test_viewer's window, glfw + EGL); tests that
 #: open a window through ``cbm view`` carry ``@pytest.mark.gl`` themselves
-GL_FIXTURES = ("gl_ctx", "cli_ctx", "app", "window_of_its_own")
+GL_FIXTURES = ("gl_ctx", "cli_ctx", "app")
 
 
 def pytest_configure(config):
@@ -148,18 +148,6 @@ def _gl_error_check(request):
     yield
     after = ctx.error
     assert after == "GL_NO_ERROR", f"{request.node.name} left GL error {after}"
-
-
-@pytest.fixture
-def window_of_its_own():
-    """For a test that opens a window of its own (``cbm view``), which leaves its context current:
-    the context current before the test is current again after it."""
-    import moderngl
-
-    previous = moderngl._store.default_context
-    yield
-    if previous is not None and not isinstance(previous.mglo, moderngl.InvalidObject):
-        previous.__enter__()
 
 
 @pytest.fixture

@@ -137,15 +137,6 @@ def test_an_existing_model_or_export_is_replaced_only_when_the_user_says_so(file
     assert isinstance(load_any_model(model), Model) and load_any_model(model).models == ["ptm"]
 
 
-@pytest.mark.parametrize("name", ["icon.rti", "web_rbf", "all.exr"])
-def test_the_viewer_opens_a_file_in_its_own_model(files, tmp_path, capsys, window_of_its_own, name):
-    shot = tmp_path / "view.png"
-    capsys.readouterr()
-    assert main(["view", str(files[name]), "--frames", "2", "--screenshot", str(shot)]) == 0
-    assert f"view, {OWN[name]}," in capsys.readouterr().out
-    assert read_image(shot).std() > 1.0
-
-
 def test_a_fit_with_no_output_writes_the_captures_own_model_file_once(make_capture, hemisphere_lights, capsys):
     """``cbm fit dirs.lp`` writes ``dirs.exr`` beside it (the file the viewer opens for that
     capture, :func:`capture_model_path`), and a second fit refuses to replace it unasked."""

@@ -1483,6 +1483,26 @@ def test_cbm_view_opens_a_ptm_file_in_ptm_mode(tmp_path, capsys):
     assert read_image(shot).std() > 1.0
 
 
+@pytest.mark.gl
+@pytest.mark.parametrize("fmt, own", [("rti", "hsh"), ("relight", "rbf"), ("exr", "cbm")])
+def test_cbm_view_opens_a_file_in_its_own_model(tmp_path, capsys, fmt, own):
+    """No --mode: an HSH .rti shows its HSH, an RBF web folder its RBF, a model file its CBM."""
+    from cbm.cli import main
+
+    with sample_model_file() as sample:
+        if fmt == "exr":
+            path = sample
+        else:
+            path = tmp_path / ("icon.rti" if fmt == "rti" else "web")
+            extra = ["--format", "relight", "--model", "rbf"] if fmt == "relight" else []
+            assert main(["export", str(sample), "-o", str(path), *extra]) == 0
+        shot = tmp_path / "view.png"
+        capsys.readouterr()
+        assert main(["view", str(path), "--frames", "2", "--screenshot", str(shot)]) == 0
+    assert f"view, {own}," in capsys.readouterr().out
+    assert read_image(shot).std() > 1.0
+
+
 def test_independent_component_view(app):
     """I shows IC 1..3 of the view's R, G, B in place of the render: the grey drawn is the numpy
     FastICA component of the rendered view (same seed), up to sign; a changed light recomputes it."""
