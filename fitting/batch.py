@@ -1,8 +1,9 @@
 """Fit whole collections of captures on a Dask cluster (``cbm batch``).
 
 Every capture found (a folder holding a ``capture.json``, one ``.lp``, or an RTIBuilder project's
-``assembly-files/``; or the paths listed in a text file) is one task: ``cbm fit`` of it, in a worker
-process, to ``OUT/<its path under the root>.exr``.  Why Dask (``dask.distributed``): the same client
+``assembly-files/``; or the paths listed in a text file) is one task: the fit job that ``cbm fit``
+runs (:func:`cbm.fitting.fit_job.fit_to_file`, its typed :class:`~cbm.fitting.fit_job.FitJob`), in
+a worker process, to ``OUT/<its path under the root>.exr``.  Why Dask (``dask.distributed``): the same client
 runs an embedded local cluster (nothing to set up) or an institution's cluster
 (``--scheduler tcp://host:8786``); its scheduler re-runs the task of a worker that dies, and its
 dashboard shows the workers at work.
@@ -28,13 +29,13 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from cbm.fitting.errors import CbmError
-from cbm.fitting.io.atomic import write_text
+from cbm.fitting.fit_job import FitJob
+from cbm.fitting.io.atomic import os_error_text, write_text
 from cbm.fitting.io.capture import capture_file_in
 
 SUMMARY = "batch.json"
@@ -138,36 +139,21 @@ def _worker_memory() -> int | None:
     return int(limit) if limit else None
 
 
-def with_memory(fit_args: tuple[str, ...], worker_limit: int | None) -> tuple[str, ...]:
-    """``fit_args`` with ``--memory`` at :data:`WORKER_MEMORY_SHARE` of the worker's limit, unless
-    given: a capture whose stack does not fit beside the fit's work then keeps it in a scratch file,
-    instead of growing until the nanny kills the worker (again on every retry)."""
-    if worker_limit is None or any(a == "--memory" or a.startswith("--memory=") for a in fit_args):
-        return tuple(fit_args)
-    return (*fit_args, "--memory", str(int(worker_limit * WORKER_MEMORY_SHARE)))
-
-
 def parts_folder(job: Job) -> Path:
     """Where the parts of a capture fitted in row bands wait until its model is written."""
     return Path(job.out).with_suffix(".parts")
 
 
-def _setup(job: Job, fit_args: tuple[str, ...]):
-    """The job's fit as a :class:`cbm.fitting.parts.Setup`, or None when it cannot be split (lights
-    from spheres) or its capture or options are bad (the whole fit's task then says what is wrong)."""
-    import contextlib
-    import io
-
-    from cbm.cli.capture import fit_setup
-
-    with contextlib.redirect_stderr(io.StringIO()):
-        try:
-            return fit_setup(job.capture, fit_args)
-        except (CbmError, SystemExit, OSError):
-            return None
+def _setup(job: Job, fit: FitJob):
+    """The job's fit as a :class:`cbm.fitting.parts.Setup`, or None when its capture is bad (the
+    whole fit's task then says what is wrong)."""
+    try:
+        return fit.setup(job.capture)
+    except (CbmError, OSError):
+        return None
 
 
-def parts_of(job: Job, fit_args: tuple[str, ...], parts: int | None, worker_limit: int | None):
+def parts_of(job: Job, fit: FitJob, parts: int | None, worker_limit: int | None):
     """(Setup, parts) of a capture to fit in row bands, or None to fit it whole: ``parts`` of them
     if given, else as few as fit in :data:`WORKER_MEMORY_SHARE` of ``worker_limit`` when the whole
     fit does not (:func:`cbm.fitting.parts.parts_needed`)."""
@@ -175,7 +161,7 @@ def parts_of(job: Job, fit_args: tuple[str, ...], parts: int | None, worker_limi
 
     if parts == 1 or (parts is None and worker_limit is None):
         return None
-    setup = _setup(job, fit_args)
+    setup = _setup(job, fit)
     if setup is None or not split.splittable(setup):
         return None
     try:
@@ -228,33 +214,31 @@ def _worker_limit(client) -> int | None:
     return min(limits) if limits and min(limits) > 0 else None
 
 
-def fit_job(job: Job, fit_args: tuple[str, ...], threads: int = 1) -> Result:
-    """Run ``cbm fit`` of one capture in this process (a Dask worker); its errors come back as a
-    failed result, never as an exception (the batch goes on)."""
-    import contextlib
-    import io
-
-    from cbm.cli import main
+def fit_task(job: Job, fit: FitJob, threads: int = 1) -> Result:
+    """Fit one capture whole in this process (a Dask worker), planned for the worker's memory
+    (:meth:`FitJob.within`); its errors come back as a failed result, never as an exception (the
+    batch goes on)."""
+    from cbm.fitting.fit_job import fit_to_file
 
     _threads(threads)
-    fit_args = with_memory(fit_args, _worker_memory())
+    fit = fit.within(_worker_memory(), WORKER_MEMORY_SHARE)
+    fit = replace(fit, options=replace(fit.options, progress=False))
     t0 = time.perf_counter()
-    err, log = io.StringIO(), io.StringIO()
     Path(job.out).parent.mkdir(parents=True, exist_ok=True)
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(log):
-        try:
-            rc = main(["fit", job.capture, "-o", job.out, *fit_args])  # no bar: stderr is not a terminal
-        except SystemExit as exc:  # argparse: a bad option among fit_args
-            rc = exc.code if isinstance(exc.code, int) else 2
-        except Exception as exc:  # a bug of ours: this capture fails, named, and the batch goes on
-            print(f"cbm: internal error {type(exc).__name__}: {exc}", file=sys.stderr)
-            rc = 1
-    seconds = time.perf_counter() - t0
-    if rc == 0:
-        return Result(job.name, "fitted", seconds, out=job.out)
-    lines = [l for l in err.getvalue().splitlines() if l.strip()]
-    reason = lines[-1].removeprefix("cbm: ") if lines else f"cbm fit exited with {rc}"
-    return Result(job.name, "failed", seconds, reason)
+    try:
+        fit_to_file(fit.spec(job.capture), job.out, fit)
+    except (CbmError, OSError, MemoryError) as exc:
+        return Result(job.name, "failed", time.perf_counter() - t0, _first_line(exc))
+    except Exception as exc:  # a bug of ours: this capture fails, named, and the batch goes on
+        return Result(job.name, "failed", time.perf_counter() - t0, f"internal error {_first_line(exc, True)}")
+    return Result(job.name, "fitted", time.perf_counter() - t0, out=job.out)
+
+
+def _first_line(exc: BaseException, named: bool = False) -> str:
+    """An exception's message, its first line (a summary's line each), its type first if ``named``."""
+    text = os_error_text(exc) if isinstance(exc, OSError) else str(exc)
+    text = (text.splitlines() or [""])[0]
+    return f"{type(exc).__name__}: {text}" if named else text
 
 
 def format_summary(results: list[Result]) -> str:
@@ -274,14 +258,14 @@ def write_summary(out: Path, results: list[Result]) -> Path:
     return path
 
 
-def _submit(client, i: int, job: Job, fit_args: tuple[str, ...], threads: int, parts: int | None, limit: int | None):
+def _submit(client, i: int, job: Job, fit: FitJob, threads: int, parts: int | None, limit: int | None):
     """The future of one capture's :class:`Result` and those of its parts: one task of the whole
     fit (no parts), or the tasks of its parts (:func:`parts_of`) ending in the one that writes the
     model."""
-    split = parts_of(job, fit_args, parts, limit)
+    split = parts_of(job, fit, parts, limit)
     key = f"fit-{i}-{job.name}"
     if split is None:
-        return client.submit(fit_job, job, fit_args, threads, key=key, pure=False), []
+        return client.submit(fit_task, job, fit, threads, key=key, pure=False), []
     setup, plan = split
     folder = str(parts_folder(job))
     thr = client.submit(thresholds_task, setup, threads, key=f"thresholds-{i}-{job.name}", pure=False)
@@ -295,7 +279,7 @@ def _submit(client, i: int, job: Job, fit_args: tuple[str, ...], threads: int, p
 def run_batch(
     source: str | Path,
     out: str | Path,
-    fit_args: tuple[str, ...] = (),
+    fit: FitJob = FitJob(),
     scheduler: str | None = None,
     workers: int | None = None,
     threads: int = 1,
@@ -305,7 +289,7 @@ def run_batch(
     on_start=None,
     parts: int | None = None,
 ) -> list[Result]:
-    """Fit every capture of ``source`` into ``out`` (see the module docstring); ``on_start(client)``
+    """Fit every capture of ``source`` into ``out`` as ``fit`` says (see the module docstring); ``on_start(client)``
     is called once the cluster is up (the CLI prints the dashboard's address there); ``parts``:
     fit every capture in that many row bands (default: only those too big for a worker)."""
     import dask
@@ -347,7 +331,7 @@ def run_batch(
             if on_start is not None:
                 on_start(client)
             limit = _worker_limit(client)
-            submitted = [_submit(client, i, job, tuple(fit_args), threads, parts, limit) for i, job in enumerate(todo)]
+            submitted = [_submit(client, i, job, fit, threads, parts, limit) for i, job in enumerate(todo)]
             by_key = {f.key: job for (f, _), job in zip(submitted, todo)}
             steps = [f for final, done in submitted for f in (*done, final)]  # the bar counts parts too
             label = "fitting captures" + (" and their row bands" if len(steps) > len(submitted) else "")

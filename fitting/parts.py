@@ -46,8 +46,8 @@ STEP = 4
 
 @dataclass(frozen=True)
 class Setup:
-    """What one ``cbm fit`` of a capture is asked (made from its options by
-    :func:`cbm.cli.capture.fit_setup`): the capture, its scale, the fit's options, the precision."""
+    """What one fit of a capture is asked (:meth:`cbm.fitting.fit_job.FitJob.setup`): the capture,
+    its scale, the fit's options, the precision."""
 
     spec: CaptureSpec
     scale: float

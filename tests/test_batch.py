@@ -13,11 +13,16 @@ import numpy as np
 import pytest
 
 from cbm.cli import main
+from cbm.cli.capture import fit_job_from_args
 from cbm.fitting.batch import find_captures, run_batch
 from cbm.fitting.io.modelfile import read_model
 from cbm.fitting.simulate import SimOptions, simulate
 
 pytestmark = pytest.mark.slow  # a Dask cluster starts in each test (~3 s)
+
+#: the fits the batches here are asked for, as ``--fit-args`` gives them
+PTM = fit_job_from_args(("--models", "ptm"))
+PTM_CBM = fit_job_from_args(("--models", "ptm,cbm"))
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +50,7 @@ def test_captures_are_found_under_the_folder_and_named_by_their_path(collection)
 
 def test_a_batch_matches_sequential_fits_lists_failures_and_skips_on_rerun(collection, tmp_path):
     out = tmp_path / "models"
-    results = run_batch(collection, out, ("--models", "ptm"), workers=2, progress=False)
+    results = run_batch(collection, out, PTM, workers=2, progress=False)
     status = {r.name: r.status for r in results}
     assert status == {
         "coin": "fitted",
@@ -62,7 +67,7 @@ def test_a_batch_matches_sequential_fits_lists_failures_and_skips_on_rerun(colle
     assert _same(out / "coin.exr", tmp_path / "c.exr")
     summary = json.loads((out / "batch.json").read_text())
     assert [c["status"] for c in summary["captures"]] == ["fitted", "failed", "fitted", "fitted"]
-    again = run_batch(collection, out, ("--models", "ptm"), workers=2, progress=False)
+    again = run_batch(collection, out, PTM, workers=2, progress=False)
     assert {r.name: r.status for r in again} == {
         **status,
         "coin": "skipped",
@@ -73,7 +78,7 @@ def test_a_batch_matches_sequential_fits_lists_failures_and_skips_on_rerun(colle
 
 def test_captures_fitted_in_row_bands_across_workers_match_whole_fits(collection, tmp_path):
     out = tmp_path / "models"
-    results = run_batch(collection, out, ("--models", "ptm,cbm"), workers=2, progress=False, parts=3)
+    results = run_batch(collection, out, PTM_CBM, workers=2, progress=False, parts=3)
     assert {r.name: r.status for r in results if r.name != "drawers/broken"} == dict.fromkeys(
         ("coin", "drawers/seal", "drawers/tablet"), "fitted"
     )
@@ -103,9 +108,7 @@ def test_a_worker_killed_mid_task_costs_a_retry_never_a_half_written_file(collec
 
         threading.Thread(target=watch, daemon=True).start()
 
-    results = run_batch(
-        collection, out, ("--models", "ptm,cbm"), workers=2, progress=False, on_start=kill_a_busy_worker, parts=parts
-    )
+    results = run_batch(collection, out, PTM_CBM, workers=2, progress=False, on_start=kill_a_busy_worker, parts=parts)
     assert killed, "no worker was busy to kill"
     assert {r.name: r.status for r in results if r.name != "drawers/broken"} == dict.fromkeys(
         ("coin", "drawers/seal", "drawers/tablet"), "fitted"
@@ -116,12 +119,18 @@ def test_a_worker_killed_mid_task_costs_a_retry_never_a_half_written_file(collec
 
 
 def test_a_fit_in_a_worker_plans_for_the_worker_s_memory():
-    from cbm.fitting.batch import with_memory
+    assert PTM.within(4_000_000_000, 0.75).memory == 3_000_000_000
+    given = fit_job_from_args(("--models", "ptm", "--memory", "1G"))
+    assert given.within(4_000_000_000, 0.75).memory == given.memory == 1 << 30  # the user's word stands
+    assert PTM.within(None, 0.75) == PTM  # not in a worker, or no limit
 
-    assert with_memory(("--models", "ptm"), 4_000_000_000) == ("--models", "ptm", "--memory", "3000000000")
-    assert with_memory(("--memory", "1G"), 4_000_000_000) == ("--memory", "1G")  # the user's word stands
-    assert with_memory(("--memory=1G",), 4_000_000_000) == ("--memory=1G",)
-    assert with_memory((), None) == ()  # not in a worker, or no limit
+
+def test_batch_fit_options_are_cbm_fits_and_a_wrong_one_is_said_before_any_worker_starts(tmp_path, capsys):
+    assert fit_job_from_args(("--models", "ptm")) == PTM
+    assert main(["batch", str(tmp_path), "-o", str(tmp_path / "m"), "--fit-args", "--no-such-option"]) == 2
+    assert "--fit-args --no-such-option: not options of cbm fit" in capsys.readouterr().err
+    assert main(["batch", str(tmp_path), "-o", str(tmp_path / "m"), "--fit-args", "--sphere", "auto"]) == 2
+    assert "find lights with cbm lights first" in capsys.readouterr().err
 
 
 def test_folders_linked_into_the_collection_are_followed_once(collection, tmp_path):

@@ -19,9 +19,9 @@ def _fit_whole(src, out, models, variant="hsh-lobe"):
 
 
 def _fit_in_parts(src, out, models, count, folder, variant="hsh-lobe"):
-    from cbm.cli.capture import fit_setup
+    from cbm.cli.capture import fit_job_from_args
 
-    setup = fit_setup(src, ("--models", ",".join(models), "--cbm-variant", variant))
+    setup = fit_job_from_args(("--models", ",".join(models), "--cbm-variant", variant)).setup(src)
     h, _ = parts.image_shape(setup.spec, setup.scale)
     plan = parts.plan_parts(h, count, parts.halo(setup))
     thr = parts.thresholds(setup)
@@ -65,9 +65,9 @@ def test_a_capture_with_patterns_in_four_parts_is_the_whole_fit(tmp_path):
 
 def test_parts_done_are_kept_and_missing_ones_refused(tmp_path):
     simulate(tmp_path / "cap", SimOptions(surface="granite", size=64, n_lights=10, n_heldout=0, n_patterns=0))
-    from cbm.cli.capture import fit_setup
+    from cbm.cli.capture import fit_job_from_args
 
-    setup = fit_setup(tmp_path / "cap" / "capture.json", ("--models", "ptm"))
+    setup = fit_job_from_args(("--models", "ptm")).setup(tmp_path / "cap" / "capture.json")
     plan = parts.plan_parts(64, 2, parts.halo(setup))
     assert parts.halo(setup) == 0 and [p.rows for p in plan] == [(0, 32), (32, 64)]
     first = parts.fit_part(setup, plan[0], None, tmp_path / "p")
@@ -80,11 +80,13 @@ def test_parts_done_are_kept_and_missing_ones_refused(tmp_path):
 
 
 def test_a_capture_beyond_a_worker_s_memory_needs_parts_that_each_fit(tmp_path):
-    from cbm.cli.capture import fit_setup
+    from cbm.cli.capture import fit_job_from_args
     from cbm.fitting import memory
 
     simulate(tmp_path / "cap", SimOptions(surface="granite", size=256, n_lights=8, n_heldout=0, n_patterns=0))
-    setup = fit_setup(tmp_path / "cap" / "capture.json", ("--models", "ptm,cbm", "--cbm-variant", "thesis"))
+    setup = fit_job_from_args(("--models", "ptm,cbm", "--cbm-variant", "thesis")).setup(
+        tmp_path / "cap" / "capture.json"
+    )
     whole = memory.plan_memory(setup.spec, 1.0, setup.options.models, cbm_variant="thesis")
     per_row = (whole.stack_bytes + whole.output_bytes) / 256
     budget = int(whole.work_bytes + per_row * (64 + 2 * parts.halo(setup)))  # room for 64 rows and the halo
@@ -94,6 +96,6 @@ def test_a_capture_beyond_a_worker_s_memory_needs_parts_that_each_fit(tmp_path):
         assert whole.work_bytes + per_row * (p.read[1] - p.read[0]) <= budget
     assert parts.parts_needed(setup, 10 * whole.memory_bytes) == 1
     assert parts.parts_needed(setup, whole.work_bytes + int(per_row * 2 * parts.halo(setup))) == 0  # halo alone
-    rbf = fit_setup(tmp_path / "cap" / "capture.json", ("--models", "ptm,rbf"))
+    rbf = fit_job_from_args(("--models", "ptm,rbf")).setup(tmp_path / "cap" / "capture.json")
     assert not parts.splittable(rbf) and parts.splittable(setup)
     assert read_spec(tmp_path / "cap" / "capture.json").lights == setup.spec.lights

@@ -1200,13 +1200,13 @@ def test_a_folder_of_photos_without_light_directions_says_so_instead_of_offering
 def test_a_fits_progress_names_the_step_running(app, make_capture, hemisphere_lights, monkeypatch):
     """While the CBM's fit prepares (its lobes' significance chosen) the status bar says the CBM is
     fitting, not that the PTM is at 100%; while the file is written, that it is written."""
-    from cbm.fitting.io import modelfile
+    from cbm.fitting import fit_job
     from cbm.fitting.models.cbm import lobe
 
     rng = np.random.default_rng(5)
     lp = make_capture([rng.integers(20, 230, (16, 24, 3), dtype=np.uint8) for _ in range(8)], hemisphere_lights(8))
     shown = {}
-    choose, write = lobe.choose_significance, modelfile.write_model
+    choose, write = lobe.choose_significance, fit_job.write_model
 
     def choosing(*args, **kwargs):
         shown["choosing the CBM's significance"] = app.state.fitting.stage
@@ -1217,7 +1217,7 @@ def test_a_fits_progress_names_the_step_running(app, make_capture, hemisphere_li
         return write(*args, **kwargs)
 
     monkeypatch.setattr(lobe, "choose_significance", choosing)
-    monkeypatch.setattr(modelfile, "write_model", writing)
+    monkeypatch.setattr(fit_job, "write_model", writing)
     app.state.requests.append(st.OpenModel(lp))
     settle(app)
     click(app, "fit_choice_0")  # fit it

@@ -169,7 +169,7 @@ class App:
         self._readback: moderngl.Framebuffer | None = None
         self.times = FrameTimes()
         self.quit = False
-        self._from_fit: queue.SimpleQueue = queue.SimpleQueue()  # a background fit's OpenModel
+        self._from_fit: queue.SimpleQueue = queue.SimpleQueue()  # what came of background work (Finished)
         self._fit_thread: threading.Thread | None = None
         self._full_render_ms = 0.0  # the last full-size render of the view (drag frames shrink past the budget)
         self._renders = 0
@@ -420,10 +420,9 @@ class App:
     def fit_capture(self, question: st.FitQuestion, replace: bool = False) -> None:
         """Fit the capture of ``question`` (PTM and CBM, as ``cbm fit``) in the background, write its
         model file (over one there only with ``replace``: the user chose "fit again"), then open it."""
-        from cbm.fitting.io.capture import load_spec, read_capture_spec
-        from cbm.fitting.io.modelfile import write_model
-        from cbm.fitting.pipeline import FitOptions, fit_capture
-        from cbm.fitting.progress import Progress
+        from cbm.fitting.fit_job import FitJob, fit_to_file
+        from cbm.fitting.io.capture import read_capture_spec
+        from cbm.fitting.pipeline import FitOptions
 
         out = question.model
         if out.exists() and not replace:
@@ -432,17 +431,16 @@ class App:
 
         def work() -> st.OpenModel:
             spec = question.spec or read_capture_spec(question.capture, progress=False)
-            model, _ = fit_capture(load_spec(spec, progress=False), FitOptions(progress=False))
-            with Progress(1, f"writing {out.name}", enabled=False):
-                write_model(out, model, replace=replace)
+            fit_to_file(spec, out, FitJob(FitOptions(progress=False)), replace_file=replace)
             return st.OpenModel(out)
 
         self._in_background(st.FitJob(question.capture, out), work)
 
     def _in_background(self, job: st.FitJob, work: Callable[[], st.Request]) -> None:
         """Run ``work`` in a thread of its own, the window staying live with ``job``'s progress in the
-        status bar (its steps' :class:`~cbm.fitting.progress.Progress`); the request it returns is
-        carried out by the window's thread, a failure said in the status bar."""
+        status bar (its steps' :class:`~cbm.fitting.progress.Progress`). The thread hands back what
+        came of it through one queue (:class:`~cbm.viewer.ui.state.Finished`): the window's thread
+        carries out the request it returns, or says its failure, and ends the job."""
         from cbm.fitting.progress import listen
 
         state = self.state
@@ -457,11 +455,12 @@ class App:
         def run() -> None:
             try:
                 with listen(report):
-                    self._from_fit.put(work())  # carried out by the window's own thread
+                    self._from_fit.put(st.Finished(job, request=work()))
             except (CbmError, OSError, MemoryError) as exc:
-                state.error(f"{job.title} failed: {exc}")
-            finally:
-                state.fitting = None
+                self._from_fit.put(st.Finished(job, error=f"{job.title} failed: {exc}"))
+            except BaseException as exc:  # a bug of ours: said, and the window goes on
+                self._from_fit.put(st.Finished(job, error=f"{job.title} failed: {type(exc).__name__}: {exc}"))
+                raise
 
         self._fit_thread = threading.Thread(target=run, name="cbm-fit", daemon=True)
         self._fit_thread.start()
@@ -725,7 +724,7 @@ class App:
         """Open what was asked for now; return the screenshots, taken once the frame is drawn."""
         shots = []
         while not self._from_fit.empty():
-            self.state.requests.append(self._from_fit.get())
+            st.finished(self.state, self._from_fit.get())
         requests, self.state.requests = self.state.requests, []
         for request in requests:
             if isinstance(request, st.OpenModel):

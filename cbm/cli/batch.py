@@ -13,6 +13,7 @@ from cbm.cli.command import JSON, Command, UsageError, arg
 def run_batch(a: argparse.Namespace) -> int:
     from dataclasses import asdict
 
+    from cbm.cli.capture import fit_job_from_args
     from cbm.fitting.batch import format_summary, run_batch
 
     if a.out.exists() and not a.out.is_dir():
@@ -25,10 +26,11 @@ def run_batch(a: argparse.Namespace) -> int:
         where = a.scheduler or "a local cluster"
         print(f"{where}: {workers} workers; dashboard {client.dashboard_link}", file=sys.stderr, flush=True)
 
+    fit = fit_job_from_args(tuple(a.fit_args))  # a bad option said before any cluster starts
     results = run_batch(
         a.source,
         a.out,
-        tuple(a.fit_args),
+        fit,
         scheduler=a.scheduler,
         workers=a.workers,
         threads=a.threads,

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -83,19 +82,31 @@ def fit_options(a: argparse.Namespace):
     )
 
 
-def fit_setup(capture: str, fit_args: tuple[str, ...] = ()):
-    """What ``cbm fit CAPTURE ... fit_args`` would fit, as a :class:`cbm.fitting.parts.Setup` (for a
-    capture fitted in parts by ``cbm batch``); None when its lights come from spheres in the photos
-    (found by the whole fit)."""
-    from cbm.cli import attach_negative_values, build_parser
-    from cbm.fitting.io.capture import read_spec
+def fit_job(a: argparse.Namespace):
+    """The :class:`~cbm.fitting.fit_job.FitJob` that ``cbm fit``'s options ask for."""
+    from cbm.fitting import memory
+    from cbm.fitting.fit_job import FitJob
     from cbm.fitting.io.modelfile import DEFAULT_PRECISION
-    from cbm.fitting.parts import Setup
 
-    a = build_parser().parse_args(attach_negative_values(["fit", str(capture), "-o", "part.exr", *fit_args]))
+    budget = memory.parse_size(a.memory, "--memory") if a.memory is not None else None
+    return FitJob(fit_options(a), a.scale, a.precision or DEFAULT_PRECISION, budget, a.scratch, a.lights)
+
+
+def fit_job_from_args(fit_args: tuple[str, ...] = ()):
+    """The :class:`~cbm.fitting.fit_job.FitJob` of ``cbm fit CAPTURE ... fit_args`` for any capture
+    (``cbm batch --fit-args``): a UsageError for an option that is not a fit's, or for spheres (a
+    batch's captures bring their light files)."""
+    from cbm.cli import attach_negative_values, build_parser
+
+    try:
+        a = build_parser().parse_args(attach_negative_values(["fit", "CAPTURE", *fit_args]))
+    except SystemExit:  # argparse said what is wrong on stderr
+        raise UsageError(f"--fit-args {' '.join(fit_args)}: not options of cbm fit (see cbm fit --help)") from None
     if wants_spheres(a):
-        return None
-    return Setup(read_spec(a.capture, a.lights), a.scale, fit_options(a), a.precision or DEFAULT_PRECISION)
+        raise UsageError("--fit-args: a batch's captures bring their light files; find lights with cbm lights first")
+    if a.out is not None:
+        raise UsageError("--fit-args: -o is the batch's (each model goes to OUT/<its path>.exr)")
+    return fit_job(a)
 
 
 def default_model_file(a: argparse.Namespace) -> None:
@@ -108,16 +119,11 @@ def default_model_file(a: argparse.Namespace) -> None:
 
 
 def run_fit(a: argparse.Namespace) -> int:
-    from cbm.fitting import memory
-    from cbm.fitting.io.capture import load_spec, read_spec
-    from cbm.fitting.io.modelfile import DEFAULT_PRECISION, write_model
-    from cbm.fitting.numerics.scratch import Scratch
-    from cbm.fitting.pipeline import fit_capture, peak_rss_mb
+    from cbm.fitting.fit_job import fit_to_file
+    from cbm.fitting.io.capture import read_spec
 
     require_suffix(a.out, "-o", (".exr",), "the model file must end in .exr")
-    budget = memory.parse_size(a.memory, "--memory") if a.memory is not None else None
-    options = fit_options(a)
-    t0 = time.perf_counter()
+    job = fit_job(a)
     if wants_spheres(a):
         if a.lights is not None:
             raise UsageError("--lights gives the directions and --sphere finds them: give one of the two")
@@ -131,29 +137,8 @@ def run_fit(a: argparse.Namespace) -> int:
     else:
         spec = read_spec(a.capture, a.lights)
         lit = f" (lights from {a.lights}, photos in name order)" if a.lights is not None else ""
-    plan = memory.plan_fit(spec, a.scale, options, budget)
-    scratch_dir = memory.scratch_folder(a.scratch)
-    if plan.worth_saying:
-        print(plan.describe(scratch_dir), flush=True)
-    memory.check_disk(plan, scratch_dir, a.out)
-    with Scratch(plan.spill_stack, scratch_dir) as stack_scratch, Scratch(plan.spill_outputs, scratch_dir) as scratch:
-        cap = load_spec(spec, scale=a.scale, scratch=stack_scratch)
-        h, w = cap.shape
-        separation = "patterns (Nayar separation)" if cap.has_patterns else "no patterns (approximate separation)"
-        print(
-            f"{cap.spec.source}{lit}: {cap.n_lights} lights, {w}x{h}, {cap.stack.dtype}, {separation}; "
-            f"stack {cap.nbytes / 1e6:.0f} MB in {time.perf_counter() - t0:.1f} s"
-        )
-        model, report = fit_capture(cap, replace(options, scratch=scratch))
-        model.meta["fit"]["scale"] = a.scale
-        del cap  # the photos are done with: their memory is the model file's while it is written
-        t1 = time.perf_counter()
-        write_model(a.out, model, a.precision or DEFAULT_PRECISION, scratch)
-        written = time.perf_counter() - t1
-    for m, sec in report.seconds.items():
-        space = (model.meta.get(m) or {}).get("space", "linear")
-        print(f"  {m}: {sec:.2f} s, training RMSE {report.rmse[m]:.4f} ({space} values)")
-    print(f"wrote {a.out} ({a.out.stat().st_size / 1e6:.0f} MB in {written:.1f} s; peak memory {peak_rss_mb():.0f} MB)")
+    done = fit_to_file(spec, a.out, job, say=lambda text: print(text, flush=True), lit=lit)
+    print("\n".join(done.lines()))
     return 0
 
 

@@ -196,6 +196,27 @@ class FitJob:
 
 
 @dataclass(frozen=True)
+class Finished:
+    """What came of background work on a capture (:class:`FitJob`), handed to the window's thread:
+    the request to carry out, or the failure to say."""
+
+    job: FitJob
+    request: Request | None = None
+    error: str | None = None
+
+
+def finished(state: ViewerState, done: Finished) -> None:
+    """The window's thread takes what came of background work: the job ends, its request is asked
+    for or its failure said."""
+    if state.fitting is done.job:
+        state.fitting = None
+    if done.error is not None:
+        state.error(done.error)
+    elif done.request is not None:
+        state.requests.append(done.request)
+
+
+@dataclass(frozen=True)
 class Screenshot:
     """Write the view (``with_panels`` False) or the whole window after the panels are drawn.
     ``path`` None: a new time-stamped name in ``ViewerState.screenshot_dir``."""
