@@ -50,10 +50,12 @@ demo: setup
 test: setup
 	$(PY) -m pytest
 
-# ruff: the linter and the formatter, configured in pyproject.toml
+# ruff: the linter and the formatter, configured in pyproject.toml; import-linter: the import
+# contract (the library imports neither the command line nor the viewer), scripts/check_imports.py
 lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(PY) scripts/check_imports.py
 
 bench: setup
 	$(VENV)/bin/cbm bench --fit --render

@@ -75,3 +75,16 @@ def test_shaders_and_assets_are_this_projects():
     from cbm.assets import asset
 
     assert asset("samples/icon/dirs.lp").is_file()
+
+
+def test_the_import_contract_holds_and_fails_on_a_library_import_of_the_front_ends(load_script, tmp_path):
+    """`make lint`'s contract: the package as installed keeps it; one module of the library that
+    imports the command line (even inside a function) breaks it, and the report names that import."""
+    check_imports = load_script("check_imports")
+    tree = check_imports.lay_out(tmp_path / "tree")
+    assert (tree / "cbm" / "fitting" / "io" / "capture.py").is_file()  # laid out as installed
+    kept = check_imports.check(tree)
+    assert kept.returncode == 0, kept.stdout + kept.stderr
+    (tree / "cbm" / "fitting" / "breach.py").write_text("def fit():\n    from cbm.cli import main\n")
+    broken = check_imports.check(tree)
+    assert broken.returncode != 0 and "cbm.fitting.breach -> cbm.cli" in broken.stdout

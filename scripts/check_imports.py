@@ -1,0 +1,65 @@
+"""The import contract of ``make lint``: import-linter's ``lint-imports`` on the package as it is
+installed (its contracts in pyproject.toml, ``[tool.importlinter]``).
+
+import-linter finds a package's modules on disk, below its folder; the repository maps its
+folders into ``cbm`` (``[tool.setuptools.package-dir]``: ``fitting/`` is ``cbm.fitting``), which
+an editable install resolves at import time only. So the package is laid out as installed in a
+folder of its own (``build/imports/cbm/...``), and checked there.
+
+    python scripts/check_imports.py            # exit status 0: every contract kept
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import tomllib
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def lay_out(tree: Path, root: Path = ROOT) -> Path:
+    """The ``cbm`` package's Python files under ``tree`` as installed (package-dir applied).
+    Returns ``tree``."""
+    config = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    folders = config.get("package-dir", {})
+    shutil.rmtree(tree, ignore_errors=True)
+    for package in config["packages"]:
+        target = tree.joinpath(*package.split("."))
+        target.mkdir(parents=True, exist_ok=True)
+        for py in source_folder(package, folders, root).glob("*.py"):
+            shutil.copy2(py, target / py.name)
+    return tree
+
+
+def source_folder(package: str, folders: dict[str, str], root: Path) -> Path:
+    """The repository folder of ``package``: under the folder its longest mapped prefix names
+    (``cbm.fitting.io`` -> ``fitting/io``), else its own path (``cbm.cli`` -> ``cbm/cli``)."""
+    for prefix in sorted(folders, key=len, reverse=True):
+        if package == prefix or package.startswith(prefix + "."):
+            rest = package[len(prefix) :].lstrip(".")
+            return root / folders[prefix] / Path(*rest.split(".")) if rest else root / folders[prefix]
+    return root.joinpath(*package.split("."))
+
+
+def check(tree: Path, root: Path = ROOT) -> subprocess.CompletedProcess:
+    """``lint-imports`` of the package laid out under ``tree``, with ``root``'s contracts."""
+    lint = Path(sys.executable).with_name("lint-imports")
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    cmd = [str(lint), "--no-cache", str(root / "pyproject.toml")]
+    return subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True)
+
+
+def main() -> int:
+    done = check(lay_out(ROOT / "build" / "imports"))
+    report = done.stdout + done.stderr
+    print(report[report.find("Contracts\n") :] if "Contracts\n" in report else report, end="")
+    return done.returncode
+
+
+if __name__ == "__main__":
+    sys.exit(main())
