@@ -62,7 +62,7 @@ bench: setup
 
 # a long mutation-fuzzing campaign over every reader (the tests run a short one)
 fuzz: setup
-	$(PY) -m cbm.fuzz --cases 30000 --seed 0
+	$(PY) scripts/fuzz.py --cases 30000 --seed 0
 
 # the viewer's bundled sample: the real icon capture fitted at half size, stored in half floats
 sample: setup

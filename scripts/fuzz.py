@@ -1,13 +1,14 @@
 """A mutation fuzzer over every reader: valid files made here, mutated, read back.
 
-``python -m cbm.fuzz --cases 30000 --seed 0`` (``make fuzz``) writes valid seeds of every kind (an
-.lp and a capture.json capture, PNG/JPEG/TIFF/EXR photos, a model EXR, an HP .ptm raw and
-JPEG-compressed, an HSH .rti, a relight folder), then mutates one of them per case (byte flips,
-truncation, inserted garbage, repeated chunks; for text formats also numbers made huge, negative,
-non-finite or strings, values of the wrong type, deep nesting) and reads it the way the commands
-do.  The contract: only :class:`~cbm.fitting.errors.CbmError` escapes, within a time limit and
-a memory limit, and a valid seed is still accepted.  Prints a table of cases, clean errors and failures by kind; exit 1
-if anything failed.
+A development tool, not installed with the package.  ``python scripts/fuzz.py --cases 30000
+--seed 0`` (``make fuzz``) writes valid seeds of every kind (an .lp and a capture.json capture,
+PNG/JPEG/TIFF/EXR photos, a model EXR, an HP .ptm raw and JPEG-compressed, an HSH .rti, a relight
+folder), then mutates one of them per case (byte flips, truncation, inserted garbage, repeated
+chunks; for text formats also numbers made huge, negative, non-finite or strings, values of the
+wrong type, deep nesting) and reads it the way the commands do.  The contract: only
+:class:`~cbm.fitting.errors.CbmError` escapes, within a time limit and a memory limit, and a valid
+seed is still accepted.  Prints a table of cases, clean errors and failures by kind; exit 1 if
+anything failed.
 """
 
 from __future__ import annotations
@@ -286,7 +287,7 @@ def run(cases: int, seed: int, root: Path, out=sys.stdout) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m cbm.fuzz", description=__doc__,
+    p = argparse.ArgumentParser(prog="python scripts/fuzz.py", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     p.add_argument("--cases", type=int, default=30_000)
     p.add_argument("--seed", type=int, default=0)
