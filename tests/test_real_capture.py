@@ -35,5 +35,5 @@ def test_real_capture_fits_and_relights(real_fit, tmp_path, real_capture):
     ).rmse
     for m in ("ptm", "cbm"):
         assert result.overall[m].rmse < baseline, (m, result.overall[m].rmse, baseline)
-    # the default CBM follows the varnish's gloss where PTM's biquadratic cannot (issue 14's target)
+    # the default CBM follows the varnish's gloss where PTM's biquadratic cannot: at most 0.75 of its error
     assert result.overall["cbm"].rmse <= 0.75 * result.overall["ptm"].rmse

@@ -205,8 +205,8 @@ def test_space_always_does_something_visible():
 
 
 def test_clicking_a_lights_dot_on_the_pad_selects_it_without_moving_it():
-    """Issue 18, defect 6: the press selected the light and also moved it to the pointer (az 236 ->
-    235.4). Now it is grabbed where it is, and then follows the pointer by as much as it moves."""
+    """A press on a light's dot selects it and grabs it where it is (it does not jump to the
+    pointer); it then follows the pointer by as much as it moves."""
     s = ViewerState()
     s.lights = st.spread_lights(2)
     s.selected = 0
@@ -230,8 +230,8 @@ def test_clicking_a_lights_dot_on_the_pad_selects_it_without_moving_it():
 
 
 def test_a_small_window_keeps_a_usable_view(app):
-    """Issue 18, defect 9: the panel was a fixed 340 px, so a 520 x 400 window left the view 180 px.
-    It now takes at most 45% of the window's width (and can still be dragged narrower or wider)."""
+    """The panel takes at most 45% of the window's width, so a 520 x 400 window keeps most of it
+    for the view (and the panel can still be dragged narrower or wider)."""
     import glfw
 
     assert ViewerState(window_size=(520, 400)).view_rect.w >= 0.55 * 520
@@ -248,8 +248,8 @@ def test_a_small_window_keeps_a_usable_view(app):
 
 
 def test_on_a_mesh_the_drag_the_pad_and_the_readout_share_the_views_frame():
-    """Issue 18, defect 7: on meshes Shift+drag worked in the camera's frame and the pad and readout
-    in the object's (a drag to the right edge read az 10, el 56). All three use the view's now."""
+    """On meshes Shift+drag, the pad and the readout share one frame, the view's: a drag to the
+    view's right edge reads az 0 and a low elevation, and puts the pad's dot at its right edge."""
     s = ViewerState(window_size=(800, 600))
     st.set_geometry(s, Geometry.TEAPOT)
     s.orbit = dataclasses.replace(s.orbit, azimuth=70.0, elevation=25.0)  # turned away from the object's axes
@@ -307,9 +307,9 @@ def test_opens_the_sample_and_draws_panels(app):
 
 
 def test_an_unchanged_view_is_drawn_from_the_cache_without_rendering(app, monkeypatch):
-    """Issue 18, defect 1 (in part): typing, hovering and panel frames rendered the whole model
-    again (50 ms on llvmpipe), so typed characters trickled in. A frame whose view is unchanged
-    draws the last render instead; any change of the view renders it again."""
+    """A frame whose view is unchanged (typing, hovering, the panels) draws the last render instead
+    of rendering the whole model again, so typed characters never wait on a render; any change of
+    the view renders it again."""
     calls = []
     draw = app.renderer.draw
     monkeypatch.setattr(app.renderer, "draw", lambda *a, **k: calls.append(1) or draw(*a, **k))
@@ -326,7 +326,7 @@ def test_an_unchanged_view_is_drawn_from_the_cache_without_rendering(app, monkey
 
 
 def test_a_drag_renders_smaller_frames_past_its_budget_then_refines(app, monkeypatch):
-    """Issue 18: while a light is dragged and a full render takes longer than the budget, the view
+    """While a light is dragged and a full render takes longer than the budget, the view
     is rendered at a reduced size (drawn stretched); when the drag ends it is rendered in full."""
     monkeypatch.setattr(viewer_app, "DRAG_BUDGET_MS", 1e-3)  # every render is "too slow"
     app.view_cache.forget()
@@ -948,8 +948,8 @@ def test_bad_files_keep_the_current_model(app, tmp_path):
 
 
 def test_diff_mode_shows_its_colour_scale(app):
-    """Issue 18, defect 10: diff mode had no colour scale. The legend is the shader's heat map from 0
-    to the diff range (the gain, in 8-bit levels), at the view's lower right."""
+    """Diff mode draws its colour scale: the shader's heat map from 0 to the diff range (the gain,
+    in 8-bit levels), at the view's lower right."""
     from cbm.viewer.frame_spec import heat_value
     from cbm.viewer.ui import panels
 
@@ -966,8 +966,8 @@ def test_diff_mode_shows_its_colour_scale(app):
 
 
 def test_open_says_what_a_folder_an_lp_or_an_empty_field_is(app, tmp_path, real_capture):
-    """Issue 18, defect 4: a folder said "file not found", an empty field did nothing, an .lp got a
-    raw OpenEXR error. Now each says what it is and what to do; the model stays."""
+    """A folder, an empty field and an .lp opened as a model each say what they are and what to do
+    (never "file not found" or a raw OpenEXR error); the model shown stays."""
     model = app.state.model
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -989,7 +989,7 @@ def test_open_says_what_a_folder_an_lp_or_an_empty_field_is(app, tmp_path, real_
 
 
 def test_a_capture_opened_is_fitted_in_the_background_then_shown(app, make_capture, hemisphere_lights):
-    """Issue 18, defect 4: an .lp opened in the viewer is offered to be fitted; the fit runs in a
+    """An .lp opened in the viewer is offered to be fitted; the fit runs in a
     thread while the window keeps drawing, with its progress in the status bar; then it opens."""
     import time as _time
 
@@ -1012,7 +1012,7 @@ def test_a_capture_opened_is_fitted_in_the_background_then_shown(app, make_captu
 
 
 def test_rtiviewers_rendering_modes_under_their_own_names(app):
-    """Issue 18: RTIViewer's rendering modes in one list, by its names; each shows what it says."""
+    """RTIViewer's rendering modes in one list, by its names; each shows what it says."""
     from cbm.fitting.enhance import Enhance
     from cbm.fitting.models.views import Component
 
@@ -1042,7 +1042,7 @@ def test_rtiviewers_rendering_modes_under_their_own_names(app):
 
 
 def test_z_zooms_the_plane_to_one_texel_a_pixel(app):
-    """Issue 18: a 1:1 pixel zoom. After Z the middle of the view is the model rendered at its own
+    """Z zooms to 1:1: the middle of the view is then the model rendered at its own
     size (headless, one pixel a texel), pixel for pixel."""
     s = app.state
     run_frames(app, [InputFrame(actions=(Action.ZOOM_ONE,))])
@@ -1058,7 +1058,7 @@ def test_z_zooms_the_plane_to_one_texel_a_pixel(app):
 
 
 def test_a_file_dropped_on_the_window_is_opened(app, tmp_path):
-    """Issue 18, file handling: drag-and-drop of a file onto the window (glfw's drop callback)."""
+    """A file dragged and dropped onto the window (glfw's drop callback) is opened."""
     import shutil
 
     with viewer_app.sample_model_file() as sample:
@@ -1074,7 +1074,7 @@ def test_a_file_dropped_on_the_window_is_opened(app, tmp_path):
 
 
 def test_a_folder_of_photos_is_fitted_with_the_lights_of_its_spheres(app, tmp_path):
-    """Issue 18 (and 17): a folder holding only photos, a chrome and a black sphere in them, is
+    """A folder holding only photos, a chrome and a black sphere in them, is
     offered to be fitted; its lights come from the spheres."""
     import json
     import time as _time
@@ -1316,7 +1316,7 @@ def scroll_to(a: App, widget: str) -> None:
 
 
 def test_opened_files_are_remembered_newest_first(app, tmp_path):
-    """Issue 18, file handling: recent files, kept across sessions (under $XDG_CONFIG_HOME, the
+    """Recent files are kept across sessions (under $XDG_CONFIG_HOME, the
     test run's own folder here), offered in the Model panel."""
     import os
     import shutil
@@ -1375,7 +1375,7 @@ def test_screenshot_keys_write_pngs(app, tmp_path):
     assert sizes[True] == (WINDOW[1], WINDOW[0], 3)
     rect = view_rect(app)
     assert sizes[False] == (int(rect.h), int(rect.w), 3)  # the view: right of the panel, above the status bar
-    # Ctrl+S: the view at the model's own resolution, whatever the zoom (issue 18)
+    # Ctrl+S: the view at the model's own resolution, whatever the zoom
     app.state.zoom = 3.0
     run_frames(app, [InputFrame(actions=(Action.SCREENSHOT_NATIVE,))])
     native = sorted(tmp_path.glob("*-native.png"))
@@ -1529,7 +1529,7 @@ def test_independent_component_view(app):
         inside = covered[body]
         err = min(np.abs(got - want[body])[inside].mean(), np.abs(got - (1.0 - want[body]))[inside].mean())
         assert err < 0.01, (k, err)
-        # issue 18, defect 5: the border around the model stays black (IC 2 had tinted it grey 48)
+        # the border around the model stays black (an IC view must not tint it)
         assert covered.any() and (~inside).sum() > 1000 and (shown[body, x0:][~inside] == 0).all()
     # a moved light changes the view and so the component (the app's cache is keyed by the lights)
     before = app.components.grey.copy()

@@ -24,7 +24,7 @@ from cbm.fitting.errors import CbmError
 MARGIN = 0.10
 #: text pixels of a KAIST mask: red channel at least this
 TEXT_RED = 128
-#: the categories the picker is trained and tuned on (issue 19); the others are held out for evaluation
+#: the categories the picker is trained and tuned on; the others are held out for evaluation
 DEV_CATEGORIES = ("(E.S)A-shadow", "(E.S)C-outdoor1", "(E.S)D-indoor", "(E.M)B-indoor")
 #: crops smaller than this (pixels, either side) are left out: too small to binarize
 MIN_SIDE = 8
