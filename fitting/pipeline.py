@@ -34,8 +34,9 @@ AVAILABLE_MODELS = MODELS
 DEFAULT_MODELS = ("ptm", "cbm")
 #: the space each basis is fitted in by default: the stored (display) values, as RTI tools fit them,
 #: rendered better on held-out lights than linear radiance for all three on the SynthRTI development
-#: sets, the simulated surfaces and the icon (docs/results.md); the CBM is always linear (its
-#: separation adds light)
+#: sets, the simulated surfaces and the icon (docs/results.md).  The CBM is not here: its space goes
+#: with its variant (meta["cbm"]), the default ``hsh-lobe`` fitted to display values and the thesis's
+#: to linear radiance (its separation adds light)
 DEFAULT_SPACES = {"ptm": "display", "hsh": "display", "rbf": "display"}
 FIT_SPACES = ("linear", "display")
 

@@ -267,8 +267,8 @@ class Capture:
 
 #: bytes of RGB float32 per tile.  Small tiles keep the fits' temporaries in cache and below
 #: glibc's mmap threshold (32 MB), so they reuse heap memory instead of page-faulting fresh pages
-#: on every operation.  Measured at 1024x1024 x 30 lights: CBM fit 19.7 s with 32 MB tiles, 14.5 s
-#: with 3 MB; PTM 0.77 -> 0.59 s.
+#: on every operation, and the fits are faster with them (measured: docs/results.md, 'Choices in the
+#: code').
 TILE_BYTES = 4 << 20
 
 

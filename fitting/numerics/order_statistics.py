@@ -1,12 +1,11 @@
 """Order statistics over the first (lights) axis, by one sort.
 
-numpy's percentile and median partition the data once per call and are 5-6x slower than sorting
-along a short axis (N lights ~ 30-100); sorting once also serves several percentiles.  Up to
+numpy's percentile and median partition the data once per call and are slower than sorting along a
+short axis (N lights ~ 30-100); sorting once also serves several percentiles.  Up to
 :data:`NETWORK_MAX_LIGHTS` lights the sort is a sorting network run on blocks of pixels
-(:func:`cbm.fitting.numerics.kernels.sort_columns`): measured on 30 x 11264 float32, 0.22 ms against 0.79 ms
-for numpy's vectorised sort along the last axis (transposition included) and 2 ms along the first.
-With more lights the network's N log^2 N comparisons lose (72 lights: 0.89 vs 0.71 ms), and numpy
-sorts.
+(:func:`cbm.fitting.numerics.kernels.sort_columns`), faster than numpy's vectorised sort along either
+axis.  With more lights the network's N log^2 N comparisons lose, and numpy sorts (measured:
+docs/results.md, 'Choices in the code').
 """
 
 from __future__ import annotations

@@ -3,8 +3,8 @@
 numpy, OpenCV and BLAS release the GIL inside their loops, and every band of a fit is independent,
 so threads (not processes: no copies of the stack) share the cores.  Results come back in band
 order, so consumers stay sequential and deterministic.  While the pool runs, BLAS is held to one
-thread per band: its own threads on top would oversubscribe the cores (measured at 1024x1024 x 30
-on 2 cores: CBM fit 8.6 s with both, 5.4 s with BLAS held to one thread, 6.6 s without the pool).
+thread per band: its own threads on top would oversubscribe the cores, and the fit is slower with
+both than with either alone (measured: docs/results.md, 'Choices in the code').
 """
 
 from __future__ import annotations

@@ -32,9 +32,8 @@ from cbm.fitting.separation import ApproximateSeparation, separate_tile
 
 N_UNKNOWNS = 6  # the largest per-pixel system (classifier, global); fewer lights cannot fit CBM
 #: the per-light shadow thresholds come from about this many pixels (whole row bands, spread
-#: evenly down the image; all rows of a smaller image).  Measured: thresholds from 1/8 of the bands
-#: classify all but 0.003% of the samples as the whole image's do on the 1024x1024 bench capture,
-#: all but 0.06% on a 512x512 simulated sponge.
+#: evenly down the image; all rows of a smaller image): thresholds from a part of the bands classify
+#: nearly all samples as the whole image's do (measured: docs/results.md, 'Choices in the code').
 THRESHOLD_PIXELS = 131_072
 
 
@@ -72,8 +71,8 @@ def alternative_channels(global_model: str) -> tuple[str, ...]:
 
 
 #: samples (pixels x lights) the shadow softness is calibrated on: 6000 pixels at 30 lights, fewer
-#: with more lights (at least MIN_CALIBRATION_PIXELS).  Measured on the real icon (72 lights):
-#: 2500 pixels choose the same (offset, softness) as 6000 and the calibration costs 2.4x less.
+#: with more lights (at least MIN_CALIBRATION_PIXELS): with many lights fewer pixels choose the same
+#: (offset, softness) for less time (measured: docs/results.md, 'Choices in the code').
 CALIBRATION_SAMPLES = 180_000
 MIN_CALIBRATION_PIXELS = 1_000
 
@@ -314,14 +313,15 @@ def smooth_lobe(plane: np.ndarray, out: np.ndarray | None = None, rows: int = 25
 
     Gloss varies smoothly across a surface and a highlight covers more than one pixel, while lobes
     fitted pixel by pixel to noisy residuals scatter their centres and heights, which sparkles at
-    new lights.  Measured: held-out RMSE on the real icon 17.9 -> 16.3 (sharpness 1.59 -> 1.34 of
-    the photos'), sponge 12.9 -> 12.4, granite 10.9 -> 10.5.
+    new lights.  The median lowers the held-out error and the excess sharpness on the real icon and
+    the simulated surfaces (measured: docs/results.md, 'Choices in the code').
     """
     import cv2
 
     out = np.empty(plane.shape, np.float32) if out is None else out
     for r0, r1, a0, a1 in halo_bands(plane.shape[0], rows, LOBE_WINDOW // 2):
-        # OpenCV's median (edges replicated, as ndimage's mode="nearest"): the same values, 100x faster
+        # OpenCV's median (edges replicated, as ndimage's mode="nearest"): the same values, far faster
+        # (measured: docs/results.md, 'Choices in the code')
         band = cv2.medianBlur(np.ascontiguousarray(plane[a0:a1], np.float32), LOBE_WINDOW)
         out[r0:r1] = band[r0 - a0 : r1 - a0]
         release(plane, a0, a1)

@@ -378,7 +378,8 @@ def same_state_fraction(u, integral, sizes, pad, out):
 def _tanh(x):
     """tanh of a float32 by the rational approximation of Eigen's fast float tanh (odd degree-13
     numerator, even degree-6 denominator, argument clamped to +-7.9053: beyond it tanh rounds to
-    +-1 in float32).  Measured: within 3.4e-7 of tanh over [-12, 12]; 4x faster than libm's."""
+    +-1 in float32): within a few float32 steps of tanh, and faster than libm's (measured:
+    docs/results.md, 'Choices in the code')."""
     x = min(max(x, np.float32(-7.90531110763549805)), np.float32(7.90531110763549805))
     x2 = x * x
     p = np.float32(-2.76076847742355e-16)

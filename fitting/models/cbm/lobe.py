@@ -53,10 +53,8 @@ from cbm.fitting.numerics.scratch import Scratch, release
 #: the fewest lights it is fitted from: four HSH terms, the lobe and one more
 MIN_LIGHTS = 6
 #: lights from which the direct term has order 3 (16 terms) and order 2 (9), with its penalty
-#: (:data:`SMOOTHNESS`).  Measured on held-out lights of simulated captures (docs/results.md): 16
-#: terms are better than 9 from 30 lights on all four surfaces (sponge 9.74 against 10.13 levels)
-#: and from 25 as good or better (sponge 10.43 against 10.87, granite 9.12 against 9.14), from 20
-#: worse (granite 11.81 against 9.80)
+#: (:data:`SMOOTHNESS`): on held-out lights of simulated captures 16 terms are better than 9 from 30
+#: lights, as good or better from 25, worse from 20 (measured: docs/results.md, 'Choices in the code')
 ORDER3_LIGHTS, ORDER2_LIGHTS = 25, 20
 #: the lobe's light coordinates
 LIGHT_BASIS = "stereographic"
@@ -66,16 +64,15 @@ WIDTHS = (0.005, 0.01, 0.02, 0.04, 0.08, 0.16)
 #: a lobe sits at the training light of the pixel's largest residual or this far (a fraction of
 #: the way) towards one of its this many nearest lights: a highlight seen at two or three lights
 #: peaks between them, and a lobe on one of them fits it as a spike there and misses it in between
-#: (on the simulated granite's mica, 24 held-out lights: 11.26 levels RMSE at the lights alone,
-#: 9.07 with these; docs/results.md)
+#: (centres between the lights lower the held-out error on the simulated granite's mica; measured:
+#: docs/results.md, 'Choices in the code')
 CENTRE_STEPS, NEIGHBOURS = (0.25,), 6
 #: the smooth term's penalty on its higher degrees: lambda sum_i (l_i (l_i + 1))^2 c_i^2 over its
 #: HSH terms (l_i the degree of term i: the penalty grows with it as a curvature's would), lambda
 #: this times the number of lights.  Unpenalised, 16 terms from 49 lights follow noise, clipping
-#: and the edges of highlights between the lights.  Measured (docs/results.md): on SynthRTI's
-#: development sets 1e-4, 2e-4 and 5e-4 give a mean of 32.49, 32.59 and 32.53 dB (none: 31.42); on
-#: the simulated surfaces' 30 lights 5e-4 is best (sponge 9.84, 9.74, 9.76 and 9.95 levels with
-#: 2e-4, 5e-4, 1e-3 and 2e-3)
+#: and the edges of highlights between the lights.  Any penalty from 1e-4 to 5e-4 does about equally
+#: well on SynthRTI's development sets, all better than none, and 5e-4 is best on the simulated
+#: surfaces' 30 lights (measured: docs/results.md, 'Choices in the code')
 SMOOTHNESS = 5e-4
 #: the search for a pixel's lobe leaves out the lights where the lobe is below this, most of them for
 #: its narrow widths (its fit does not); at 1e-3 the fit's own lobes were no longer always found

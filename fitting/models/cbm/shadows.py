@@ -134,11 +134,10 @@ def threshold_histogram(n_lights: int, rule: str) -> ThresholdHistogram:
     Relative rule: a lit sample's ratio to its unshadowed expectation is ~1, so a threshold at
     or above 1 splits the lit samples, not lit from shadow.  Under a high light with few shadows
     the ratio's histogram has one mode, and Otsu's objective has its maximum above it or at the
-    mode's flank (seen at 1.33 on the simulated sponge, and on a third of the real icon's lights):
-    the search stops at RELATIVE_UPPER, and such lights take the other lights' median threshold.
-    Measured CBM held-out RMSE, sponge / cloth / granite / sand: 11.32 / 13.64 / 10.74 / 11.11
-    unbounded, 11.09 / 13.82 / 8.81 / 10.28 bounded (both in (lu, lv) coordinates); granite's
-    shadow IoU 0 -> 0.37.
+    mode's flank (seen on the simulated sponge and on some of the real icon's lights): the search
+    stops at RELATIVE_UPPER, and such lights take the other lights' median threshold.  Bounded, the
+    held-out error falls on most simulated surfaces and granite's shadows are found at all
+    (measured: docs/results.md, 'Choices in the code').
     """
     if rule == "relative":
         return ThresholdHistogram(n_lights, top=2.0, upper=RELATIVE_UPPER)
@@ -180,9 +179,9 @@ CLASSIFY_MIN_ROWS = 4 * HALO
 
 
 #: Delaunay edges longer than this many times the median are not interpolated along (hull edges
-#: between far-apart lights, where interpolation would be a guess).  Measured held-out CBM RMSE,
-#: sponge / cloth / granite / sand / real icon: 10.89 / 13.80 / 8.69 / 9.92 / 15.38 at 2,
-#: 10.75 / 13.61 / 8.75 / 9.89 / 15.37 at 3, 10.75 / 13.61 / 8.75 / 9.89 / 15.93 with every edge.
+#: between far-apart lights, where interpolation would be a guess): 3 is as good as every edge on
+#: the simulated surfaces and better on the real icon, and as good as 2 or better on all but one
+#: (measured: docs/results.md, 'Choices in the code').
 MAX_EDGE_RATIO = 3.0
 
 

@@ -26,8 +26,8 @@ def direct_design(directions: np.ndarray, direct_model: str) -> np.ndarray:
 
 #: a sample more than this many residual deviations above the direct fit counts as specular: with
 #: a measured (Nayar) separation, and with the approximate one, whose error the direct residuals
-#: carry, so a lobe there needs stronger evidence.  Measured held-out CBM RMSE: simulator (Nayar)
-#: cloth 13.6 at 1 sigma vs 14.9 at 2; real icon (approximate, half size) 16.3 at 1 vs 15.1 at 2.
+#: carry, so a lobe there needs stronger evidence: each value is the better one on held-out lights
+#: with its separation (measured: docs/results.md, 'Choices in the code').
 SPECULAR_SIGMAS = {"nayar": 1.0, "approximate": 2.0}
 #: ...and it must also exceed this fraction of the pixel's direct level (noise alone never does)
 SPECULAR_MIN_FRACTION = 0.01
@@ -67,10 +67,9 @@ def fit_direct(
 MIN_PEAK_SIGMAS = 3.0
 #: lobe widths (delta) outside this range are not lobes: they fall back to the width prior
 DELTA_RANGE = (1e-4, 0.5)
-#: the 1/e radius of a lobe seen in fewer than four photos, in nearest-light spacings.  Measured
-#: held-out CBM RMSE (stereographic lobes), sponge / cloth / granite / sand / icon: 10.91 / 12.43 /
-#: 8.82 / 9.88 / 15.33 at 0.5, 10.89 / 12.32 / 8.30 / 9.88 / 15.35 at 0.8, 11.01 / 12.23 / 9.04 /
-#: 9.87 / 15.45 at 1.1.
+#: the 1/e radius of a lobe seen in fewer than four photos, in nearest-light spacings: the middle of
+#: the widths tried, best or near best on every surface (measured: docs/results.md, 'Choices in the
+#: code').
 PRIOR_WIDTH = 0.8
 
 
