@@ -51,23 +51,20 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cbm.fitting.io.atomic import atomic_output
-from cbm.fitting.io.ptmfile import (
+from cbm.fitting.io.ptm_header import (
     FORMAT_JPEG_LRGB,
     FORMAT_JPEG_RGB,
     FORMAT_LRGB,
     JPEG_FORMATS,
     N_COEFFS,
+    HeaderReader,
     PTMFile,
     header_lines,
 )
-
-if TYPE_CHECKING:
-    from cbm.fitting.io.ptmfile import _Reader
 
 #: coefficient planes of each JPEG format
 N_PLANES = {FORMAT_JPEG_LRGB: 9, FORMAT_JPEG_RGB: 18}
@@ -141,7 +138,9 @@ def check_scheme(scheme: Scheme, names: Sequence[str], fail: Callable[[str], Exc
 # reading
 
 
-def read_jpeg_body(r: _Reader, fmt: str, w: int, h: int, scale: np.ndarray, bias: np.ndarray, version: str) -> PTMFile:
+def read_jpeg_body(
+    r: HeaderReader, fmt: str, w: int, h: int, scale: np.ndarray, bias: np.ndarray, version: str
+) -> PTMFile:
     """The rest of a JPEG .ptm after its biases (``r`` positioned there): the compression lines,
     then the planes, rebuilt into the :class:`PTMFile` of the raw format."""
     names = plane_names(fmt)
