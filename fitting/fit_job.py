@@ -14,7 +14,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from cbm.fitting import memory
-from cbm.fitting.io.capture import CaptureSpec, load_spec, read_spec
+from cbm.fitting.errors import CbmError
+from cbm.fitting.io.capture import CaptureError, CaptureSpec, capture_files, load_spec, photo_files, read_spec
 from cbm.fitting.io.modelfile import DEFAULT_PRECISION, write_model
 from cbm.fitting.numerics.scratch import Scratch
 from cbm.fitting.pipeline import FitOptions, FitReport, fit_capture, peak_rss_mb
@@ -117,3 +118,24 @@ def fit_to_file(
             write_model(out, model, job.precision, scratch, replace=replace_file)
         written = time.perf_counter() - t1
     return FitDone(out, report, model.meta, loaded, written, peak_rss_mb())
+
+
+def read_capture_spec(path: str | Path, progress: bool | None = None) -> CaptureSpec:
+    """The capture at ``path`` as a fit takes it: :func:`read_spec` of a capture file or of a
+    folder holding one; a folder of photos alone, lit as the shiny spheres in them say
+    (:func:`cbm.fitting.spheres.lights.find_lights`).  A CaptureError says what is missing."""
+    from cbm.fitting.spheres.lights import find_lights
+
+    folder = Path(path)
+    if not folder.is_dir() or capture_files(folder)[0]:
+        return read_spec(folder)
+    photos = photo_files(folder)
+    if not photos:
+        raise CaptureError(f"{folder}: no capture.json, .lp file or photos (PNG, JPEG, TIFF or EXR) here")
+    try:
+        return find_lights(photos, progress=progress).capture_spec(folder)
+    except CbmError as exc:
+        raise CaptureError(
+            f"{folder}: no light directions for its {len(photos)} photos: no capture.json or .lp file here, and "
+            f"none from spheres in the photos ({exc})"
+        ) from None

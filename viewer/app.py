@@ -399,7 +399,8 @@ class App:
         (:func:`~cbm.fitting.io.capture.capture_model_path`) is there: open it, or fit again over
         it; else, once the capture reads as a fit reads it (in the background: its lights may come
         from spheres in the photos), fit it. What keeps it from a fit is said instead."""
-        from cbm.fitting.io.capture import capture_model_path, read_capture_spec
+        from cbm.fitting.fit_job import read_capture_spec
+        from cbm.fitting.io.capture import capture_model_path
 
         state = self.state
         kind = "a capture" if is_capture(capture) else "a folder of photos (lights from the spheres in them)"
@@ -420,8 +421,7 @@ class App:
     def fit_capture(self, question: st.FitQuestion, replace: bool = False) -> None:
         """Fit the capture of ``question`` (PTM and CBM, as ``cbm fit``) in the background, write its
         model file (over one there only with ``replace``: the user chose "fit again"), then open it."""
-        from cbm.fitting.fit_job import FitJob, fit_to_file
-        from cbm.fitting.io.capture import read_capture_spec
+        from cbm.fitting.fit_job import FitJob, fit_to_file, read_capture_spec
         from cbm.fitting.pipeline import FitOptions
 
         out = question.model

@@ -96,10 +96,10 @@ def fit_job_from_args(fit_args: tuple[str, ...] = ()):
     """The :class:`~cbm.fitting.fit_job.FitJob` of ``cbm fit CAPTURE ... fit_args`` for any capture
     (``cbm batch --fit-args``): a UsageError for an option that is not a fit's, or for spheres (a
     batch's captures bring their light files)."""
-    from cbm.cli import attach_negative_values, build_parser
-
+    parser = argparse.ArgumentParser(prog="cbm")
+    next(c for c in COMMANDS if c.name == "fit").add_to(parser.add_subparsers(dest="command"))
     try:
-        a = build_parser().parse_args(attach_negative_values(["fit", "CAPTURE", *fit_args]))
+        a = parser.parse_args(["fit", "CAPTURE", *fit_args])
     except SystemExit:  # argparse said what is wrong on stderr
         raise UsageError(f"--fit-args {' '.join(fit_args)}: not options of cbm fit (see cbm fit --help)") from None
     if wants_spheres(a):

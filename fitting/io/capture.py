@@ -668,7 +668,7 @@ def _lp_files(folder: Path) -> list[Path]:
     return sorted((p for p in folder.iterdir() if p.suffix.lower() == ".lp" and p.is_file()), key=lambda p: p.name)
 
 
-def _capture_files(folder: Path) -> tuple[list[Path], Path]:
+def capture_files(folder: Path) -> tuple[list[Path], Path]:
     """The capture files a folder may stand for, and the folder they are in: its ``capture.json``,
     else its .lp files, else those of its ``assembly-files/`` (an RTIBuilder project folder)."""
     if (folder / "capture.json").is_file():
@@ -684,7 +684,7 @@ def _capture_files(folder: Path) -> tuple[list[Path], Path]:
 def capture_file_in(folder: Path) -> Path:
     """The capture file a folder stands for: its ``capture.json``, else its one .lp file, else the one
     .lp of its ``assembly-files/`` (an RTIBuilder project folder)."""
-    found, where = _capture_files(folder)
+    found, where = capture_files(folder)
     if len(found) == 1:
         return found[0]
     if found:
@@ -722,34 +722,13 @@ def capture_model_path(path: str | Path) -> Path:
     (``photos.exr`` next to ``photos/``, out of the photos).  A folder stands for its capture file
     (:func:`capture_file_in`: a CaptureError where it holds several .lp files)."""
     source = Path(path).resolve()
-    if source.is_dir() and _capture_files(source)[0]:
+    if source.is_dir() and capture_files(source)[0]:
         source = capture_file_in(source)
     if source.is_dir():
         return source.with_name(f"{source.name}.exr")
     if source.suffix.lower() == ".lp":
         return source.with_suffix(".exr")
     return source.parent / f"{source.parent.name}.exr"
-
-
-def read_capture_spec(path: str | Path, progress: bool | None = None) -> CaptureSpec:
-    """The capture at ``path`` as a fit takes it: :func:`read_spec` of a capture file or of a
-    folder holding one; a folder of photos alone, lit as the shiny spheres in them say
-    (:func:`cbm.fitting.spheres.lights.find_lights`).  A CaptureError says what is missing."""
-    from cbm.fitting.spheres.lights import find_lights
-
-    folder = Path(path)
-    if not folder.is_dir() or _capture_files(folder)[0]:
-        return read_spec(folder)
-    photos = photo_files(folder)
-    if not photos:
-        raise CaptureError(f"{folder}: no capture.json, .lp file or photos (PNG, JPEG, TIFF or EXR) here")
-    try:
-        return find_lights(photos, progress=progress).capture_spec(folder)
-    except CbmError as exc:
-        raise CaptureError(
-            f"{folder}: no light directions for its {len(photos)} photos: no capture.json or .lp file here, and "
-            f"none from spheres in the photos ({exc})"
-        ) from None
 
 
 # --------------------------------------------------------------------------------------------------
