@@ -24,7 +24,7 @@ from cbm.fitting.lights import Light, make_light
 from cbm.fitting.metrics import ErrorStats, error_stats, highlight_recall, sharpness, ssim
 from cbm.fitting.models import hsh, ptm, rbf
 from cbm.fitting.models.reference import render
-from cbm.fitting.models.settings import GLOBAL_MODELS, CBMOptions
+from cbm.fitting.models.settings import FIT_SPACES, GLOBAL_MODELS, HSH_FORMS, CBMOptions
 from cbm.fitting.models.views import MODELS
 from cbm.fitting.numerics.scratch import Scratch
 from cbm.fitting.progress import Progress
@@ -38,7 +38,6 @@ DEFAULT_MODELS = ("ptm", "cbm")
 #: with its variant (meta["cbm"]), the default ``hsh-lobe`` fitted to display values and the thesis's
 #: to linear radiance (its separation adds light)
 DEFAULT_SPACES = {"ptm": "display", "hsh": "display", "rbf": "display"}
-FIT_SPACES = ("linear", "display")
 
 
 @dataclass(frozen=True)
@@ -46,7 +45,7 @@ class FitOptions:
     models: tuple[str, ...] = DEFAULT_MODELS
     rows: int | None = None  # tile height; None: about 4 MB per tile (capture.TILE_BYTES)
     hsh_terms: int = hsh.DEFAULT_TERMS
-    hsh_form: str = "rgb"  # or lrgb: luminance terms times a chroma
+    hsh_form: str = HSH_FORMS[0]  # or lrgb: luminance terms times a chroma
     rbf_planes: int = rbf.DEFAULT_PLANES
     space: str | None = None  # linear or display for ptm, hsh, rbf; None: DEFAULT_SPACES
     progress: bool | None = None

@@ -208,3 +208,11 @@ def test_manifest_from_an_lp_loads_the_same_capture(tmp_path, capsys, real_captu
     np.testing.assert_array_equal(a.stack, b.stack)
     doc = json.loads(out.read_text())
     assert doc["lights"][0]["image"].startswith("../")  # relative to the manifest, not absolute
+
+
+def test_cbm_fit_with_no_options_asks_for_the_fits_own_defaults():
+    """The command line's defaults are the options' dataclasses' (said once, in the library)."""
+    from cbm.cli.capture import fit_job_from_args
+    from cbm.fitting.fit_job import FitJob
+
+    assert fit_job_from_args(()) == FitJob()

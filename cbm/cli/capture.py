@@ -23,7 +23,23 @@ from cbm.cli.command import (
     require_suffix,
 )
 from cbm.cli.lights import SPHERE_OPTIONS, find_capture_lights, report_lights, wants_spheres
+from cbm.fitting.io.modelfile import HSH_TERM_COUNTS, PRECISIONS
+from cbm.fitting.models.basis import LIGHT_BASES
+from cbm.fitting.models.settings import (
+    CBM_VARIANTS,
+    DEFAULT_HSH_TERMS,
+    DEFAULT_RBF_PLANES,
+    DIRECT_MODELS,
+    FIT_SPACES,
+    GLOBAL_MODELS,
+    HSH_FORMS,
+    SHADOW_RULES,
+    CBMOptions,
+)
 from cbm.fitting.surfaces import SURFACES
+
+#: the CBM's options as cbm fit offers them: their defaults are the dataclass's
+CBM = CBMOptions()
 
 
 def elevation_band(text: str) -> tuple[float, float]:
@@ -478,36 +494,37 @@ COMMANDS = (
             arg(
                 "--hsh-terms",
                 type=int,
-                default=9,
-                choices=[4, 9, 16],
-                help="HSH terms per colour: 4, 9 (default, order 2) or 16",
+                default=DEFAULT_HSH_TERMS,
+                choices=HSH_TERM_COUNTS,
+                help=f"HSH terms per colour: {', '.join(map(str, HSH_TERM_COUNTS))} (default {DEFAULT_HSH_TERMS})",
             ),
             arg(
                 "--space",
                 default=None,
-                choices=["linear", "display"],
+                choices=FIT_SPACES,
                 help="fit PTM, HSH and RBF to linear radiance or to the stored (display, e.g. sRGB) values as RTI "
                 "tools do (default: each basis in the space measured better, docs/results.md); the CBM's variant "
                 "sets its space (hsh-lobe: display, thesis: linear)",
             ),
             arg(
                 "--hsh-form",
-                default="rgb",
-                choices=["rgb", "lrgb"],
+                default=HSH_FORMS[0],
+                choices=HSH_FORMS,
                 help="HSH: terms per colour (rgb, default, as RTIBuilder and relight) or luminance terms times "
                 "a per-pixel chroma (lrgb, a third of the coefficients)",
             ),
             arg(
                 "--rbf-planes",
                 type=int,
-                default=18,
-                help="RBF: principal components kept per pixel (default 18; a multiple of 3 for relight's format)",
+                default=DEFAULT_RBF_PLANES,
+                help=f"RBF: principal components kept per pixel (default {DEFAULT_RBF_PLANES}; a multiple of 3 for "
+                "relight's format)",
             ),
             SCALE,
             arg(
                 "--precision",
                 default=None,
-                choices=["compact", "half", "float32"],
+                choices=list(PRECISIONS),
                 help="how the model file stores its channels: compact (default: half floats rounded to 9 significant "
                 "bits; held-out error as float32's, files ~3x smaller), half (11 bits) or float32",
             ),
@@ -529,8 +546,8 @@ COMMANDS = (
             arg(
                 "--cbm-variant",
                 dest="cbm_variant",
-                default="hsh-lobe",
-                choices=["hsh-lobe", "thesis"],
+                default=CBM.variant,
+                choices=CBM_VARIANTS,
                 help="CBM terms: hsh-lobe (default: an HSH direct term, order 3 from 40 lights, a specular lobe "
                 "and a coloured constant, fitted to display values; measured best on held-out lights) or thesis "
                 "(chapter 3: "
@@ -540,9 +557,9 @@ COMMANDS = (
             arg(
                 "--global",
                 dest="global_model",
-                default="gaussian",
-                choices=["gaussian", "biquadratic", "paraboloid"],
-                help="CBM global-light model (thesis eq. 3.8-3.11; default gaussian)",
+                default=CBM.global_model,
+                choices=GLOBAL_MODELS,
+                help=f"CBM global-light model (thesis eq. 3.8-3.11; default {CBM.global_model})",
             ),
             arg(
                 "--global-alternatives",
@@ -552,24 +569,24 @@ COMMANDS = (
             arg(
                 "--direct",
                 dest="direct_model",
-                default="lambert",
-                choices=["lambert", "bilinear"],
+                default=CBM.direct_model,
+                choices=DIRECT_MODELS,
                 help="CBM direct term: alpha lu + beta lv + gamma lz (lambert, default: measured better) "
                 "or alpha lu + beta lv + gamma (bilinear, eq. 3.6)",
             ),
             arg(
                 "--shadows",
                 dest="shadow_rule",
-                default="relative",
-                choices=["relative", "otsu"],
+                default=CBM.shadow_rule,
+                choices=SHADOW_RULES,
                 help="shadow binarization: Otsu on each pixel's ratio to its own level (relative) or on the "
                 "direct image (otsu)",
             ),
             arg(
                 "--light-basis",
                 dest="light_basis",
-                default="stereographic",
-                choices=["stereographic", "lu_lv"],
+                default=CBM.light_basis,
+                choices=LIGHT_BASES,
                 help="light coordinates of the shadow classifier, specular lobe and global term: the light's "
                 "stereographic projection (default: measured better) or (lu, lv) as in the thesis",
             ),

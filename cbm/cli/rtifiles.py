@@ -6,8 +6,10 @@ import argparse
 from pathlib import Path
 
 from cbm.cli.command import Command, UsageError, arg, out, require_suffix
+from cbm.fitting.io.modelfile import HSH_TERM_COUNTS
 from cbm.fitting.io.ptmfile import FORMATS
 from cbm.fitting.models.normals import NORMAL_SUFFIXES
+from cbm.fitting.models.settings import DEFAULT_HSH_TERMS, DEFAULT_RBF_PLANES
 from cbm.fitting.models.views import MODELS, own_model
 
 
@@ -181,14 +183,15 @@ COMMANDS = (
                 "--rbf-planes",
                 type=int,
                 default=None,
-                help="--format relight --model rbf: principal components (a multiple of 3, default 18)",
+                help="--format relight --model rbf: principal components (a multiple of 3, default "
+                f"{DEFAULT_RBF_PLANES})",
             ),
             arg(
                 "--hsh-terms",
                 type=int,
-                default=9,
-                choices=[4, 9, 16],
-                help=".rti: HSH terms per colour (default 9; RTIViewer reads 4 and 9)",
+                default=DEFAULT_HSH_TERMS,
+                choices=HSH_TERM_COUNTS,
+                help=f".rti: HSH terms per colour (default {DEFAULT_HSH_TERMS}; RTIViewer reads 4 and 9)",
             ),
             arg("--normals", type=Path, default=None, metavar="OUT.png|OUT.exr", help="normal map to write"),
             arg(

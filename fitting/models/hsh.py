@@ -18,16 +18,17 @@ from cbm.fitting.io.capture import Capture
 from cbm.fitting.io.modelfile import HSH_TERM_COUNTS, hsh_channels, hsh_lrgb_channels
 from cbm.fitting.models import basis
 from cbm.fitting.models.ptm import fit_tile
+from cbm.fitting.models.settings import DEFAULT_HSH_TERMS, HSH_FORMS
 from cbm.fitting.numerics.linsolve import masked_lstsq
 from cbm.fitting.numerics.parallel import fit_bands
 from cbm.fitting.numerics.scratch import Scratch, release
 
 #: terms per colour fitted by default: order 2, as RTIBuilder and relight (27 coefficients in RGB)
-DEFAULT_TERMS = 9
+DEFAULT_TERMS = DEFAULT_HSH_TERMS
 
 
 #: the forms an HSH is fitted in: a set of terms per colour, or luminance terms times a chroma
-FORMS = ("rgb", "lrgb")
+FORMS = HSH_FORMS
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ import numpy as np
 
 from cbm.fitting.io.capture import Capture
 from cbm.fitting.models import basis
+from cbm.fitting.models.settings import DEFAULT_RBF_PLANES
 from cbm.fitting.numerics.parallel import ordered_map
 from cbm.fitting.numerics.scratch import Scratch, release
 from cbm.fitting.progress import Progress
@@ -31,7 +32,7 @@ from cbm.fitting.progress import Progress
 #: relight's default Gaussian width, in chord distance between unit vectors (about 7 degrees)
 SIGMA = 0.125
 #: components kept by default (a multiple of 3: relight's web format packs three to a JPEG)
-DEFAULT_PLANES = 18
+DEFAULT_PLANES = DEFAULT_RBF_PLANES
 #: a normalised weight at most this is dropped (relight's threshold)
 WEIGHT_CUT = 0.001
 #: pixels the PCA's covariance is estimated from, at most (spread evenly over the image)

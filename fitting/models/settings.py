@@ -16,6 +16,14 @@ DIRECT_MODELS = ("bilinear", "lambert")
 CBM_VARIANTS = ("hsh-lobe", "thesis")
 #: how a light's shadow threshold is chosen from its direct image (:mod:`cbm.fitting.models.cbm.shadows`)
 SHADOW_RULES = ("relative", "otsu")
+#: HSH terms a colour fitted unless asked (order 2; the choices: modelfile.HSH_TERM_COUNTS)
+DEFAULT_HSH_TERMS = 9
+#: an HSH's forms: terms per colour (as RTIBuilder and relight), or luminance terms times a chroma
+HSH_FORMS = ("rgb", "lrgb")
+#: RBF principal components kept per pixel unless asked (a multiple of 3, as relight's format needs)
+DEFAULT_RBF_PLANES = 18
+#: the values PTM, HSH and RBF may be fitted to: linear radiance, or the photos' stored display values
+FIT_SPACES = ("linear", "display")
 #: largest exponent of the Gaussian global term: e^10 is far above any radiance, and the clamp keeps
 #: a badly conditioned pixel from overflowing to inf (the shaders clamp the same way)
 MAX_EXPONENT = 10.0
