@@ -18,37 +18,33 @@ from pathlib import Path
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.capture import CaptureSpec
 from cbm.fitting.io.images import EXR_SUFFIX, image_size
-from cbm.fitting.io.modelfile import CBM_VARIANT_CHANNELS, PTM_CHANNELS, hsh_channels, hsh_lrgb_channels
 
 #: outputs larger than this are kept in scratch files, whatever the memory
 SPILL_OUTPUTS_BYTES = 768 << 20
 #: what a fit needs beside its stack and (unspilled) outputs: the interpreter, its libraries and the
-#: bands in flight on every thread; the thesis CBM's more (its kernels, masks of a band's neighbourhoods,
-#: the calibration subsample).  Measured at 6000x6000 x 24 lights: docs/results.md
+#: bands in flight on every thread (a model's own more: its kind's ``work_bytes``).  Measured at
+#: 6000x6000 x 24 lights: docs/results.md
 WORK_BYTES = 640 << 20
-CBM_WORK_BYTES = 1280 << 20
 #: a fit whose memory plan is printed (below, it is not worth a line)
 SAY_BYTES = 1 << 30
 GB = 1e9
 
 
-def channels_per_pixel(models, hsh_terms: int, hsh_form: str, rbf_planes: int, cbm_variant: str = "hsh-lobe") -> int:
-    """Channels of the model file of ``models`` (the model file's own channel lists)."""
-    from cbm.fitting.models.rbf import rbf_channels
+def channels_per_pixel(options) -> int:
+    """Channels of the model file the :class:`~cbm.fitting.pipeline.FitOptions` ask for (each
+    model's own count, :mod:`cbm.fitting.models.registry`; an unknown model: the fit names it)."""
+    from cbm.fitting.models.registry import kinds
 
-    per = {
-        "ptm": len(PTM_CHANNELS),
-        "hsh": len(hsh_channels(hsh_terms) if hsh_form == "rgb" else hsh_lrgb_channels(hsh_terms)),
-        "rbf": len(rbf_channels(rbf_planes)),
-        "cbm": len(CBM_VARIANT_CHANNELS[cbm_variant]),
-    }
-    return sum(per.get(m, 0) for m in models)  # an unknown model: the fit names it
+    known = kinds()
+    return sum(known[m].channels(options) for m in options.models if m in known)
 
 
-def work_floats_per_pixel(models, n_lights: int, cbm_variant: str = "hsh-lobe") -> float:
-    """Floats per pixel the fits hold beside their channels: the thesis CBM's bool shadow mask per
-    light and the separation's albedo and floors (at 1/16 of the pixels)."""
-    return (n_lights / 4 + 3 + n_lights * 3 / 16) if "cbm" in models and cbm_variant == "thesis" else 0.0
+def work_floats_per_pixel(options, n_lights: int) -> float:
+    """Floats per pixel the fits hold beside their channels (the thesis CBM's shadow masks ...)."""
+    from cbm.fitting.models.registry import kinds
+
+    known = kinds()
+    return sum(known[m].work_floats(options, n_lights) for m in options.models if m in known)
 
 
 def sample_bytes(path: Path) -> int:
@@ -137,22 +133,10 @@ def photo_shape(spec: CaptureSpec, scale: float) -> tuple[int, int] | None:
 
 
 def plan_fit(spec: CaptureSpec, scale: float, options, budget_bytes: int | None = None) -> MemoryPlan:
-    """:func:`plan_memory` of the models a :class:`~cbm.fitting.pipeline.FitOptions` asks for."""
-    o = options
-    return plan_memory(spec, scale, o.models, o.hsh_terms, o.hsh_form, o.rbf_planes, budget_bytes, o.cbm.variant)
+    """The plan for fitting the models a :class:`~cbm.fitting.pipeline.FitOptions` asks for to
+    ``spec``'s photos (their size from the first one's header)."""
+    from cbm.fitting.models.registry import kinds
 
-
-def plan_memory(
-    spec: CaptureSpec,
-    scale: float,
-    models,
-    hsh_terms: int = 9,
-    hsh_form: str = "rgb",
-    rbf_planes: int = 18,
-    budget_bytes: int | None = None,
-    cbm_variant: str = "hsh-lobe",
-) -> MemoryPlan:
-    """The plan for fitting ``models`` to ``spec``'s photos (their size from the first one's header)."""
     shape = photo_shape(spec, scale)
     if shape is None:  # the loader will say what is wrong with the photo
         return MemoryPlan(0, 0, budget_bytes, False, False, 0)
@@ -160,11 +144,12 @@ def plan_memory(
     n = len(spec.lights)
     shots = n * (1 + (2 if spec.has_patterns else 0))
     stack = shots * h * w * 3 * sample_bytes(_first_photo(spec))
-    channels = channels_per_pixel(models, hsh_terms, hsh_form, rbf_planes, cbm_variant)
-    outputs = int((channels + work_floats_per_pixel(models, n, cbm_variant)) * 4 * h * w)
+    channels = channels_per_pixel(options)
+    outputs = int((channels + work_floats_per_pixel(options, n)) * 4 * h * w)
     model = int(channels * 2 * h * w * 4 / 3)
     budget = budget_bytes if budget_bytes is not None else available_bytes()
-    work = WORK_BYTES + (CBM_WORK_BYTES if "cbm" in models and cbm_variant == "thesis" else 0)
+    known = kinds()
+    work = WORK_BYTES + sum(known[m].work_bytes(options) for m in options.models if m in known)
     spill_outputs = outputs > SPILL_OUTPUTS_BYTES
     resident = work + (0 if spill_outputs else outputs)
     spill_stack = budget is not None and stack + resident > budget

@@ -13,7 +13,7 @@ parts, so that the parts' model file equals the whole fit's (tests/test_parts.py
   rows beyond a pixel, so a part reads its rows and that halo around them, and keeps its own rows.
   The shadow softness is calibrated on the parts' subsamples put together, which is the whole fit's
   subsample (:func:`assemble`).
-- RBF: its PCA is image-wide (:data:`PART_MODELS` leaves it out): a capture with an RBF is fitted
+- RBF: its PCA is image-wide (its kind is not ``in_parts``): a capture with an RBF is fitted
   whole, in bounded memory (its stack in a scratch file).
 
 A part is a folder of one .npy file per channel, its subsample and a JSON note, written under a
@@ -38,8 +38,6 @@ from cbm.fitting.io.atomic import write_text
 from cbm.fitting.io.capture import CaptureSpec, load_spec
 from cbm.fitting.numerics.scratch import Scratch
 
-#: the models a part can fit (RBF's PCA is image-wide)
-PART_MODELS = ("ptm", "hsh", "cbm")
 #: parts start on rows of the approximate separation's coarse grid
 STEP = 4
 
@@ -82,8 +80,12 @@ def image_shape(spec: CaptureSpec, scale: float) -> tuple[int, int]:
 
 
 def splittable(setup: Setup) -> bool:
-    """Whether the models asked can be fitted in parts (:data:`PART_MODELS`)."""
-    return all(m in PART_MODELS for m in setup.options.models)
+    """Whether the models asked can be fitted in parts (their kinds' ``in_parts``: not an RBF,
+    whose PCA is image-wide)."""
+    from cbm.fitting.models.registry import kinds
+
+    known = kinds()
+    return all(m in known and known[m].in_parts for m in setup.options.models)
 
 
 def _thesis_cbm(setup: Setup) -> bool:

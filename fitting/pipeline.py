@@ -11,7 +11,7 @@ import contextlib
 import resource
 import sys
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -22,36 +22,37 @@ from cbm.fitting.io.capture import Capture, lp_text, read_spec
 from cbm.fitting.io.modelfile import Model
 from cbm.fitting.lights import Light, make_light
 from cbm.fitting.metrics import ErrorStats, error_stats, highlight_recall, sharpness, ssim
-from cbm.fitting.models import hsh, ptm, rbf
 from cbm.fitting.models.reference import render
-from cbm.fitting.models.settings import FIT_SPACES, GLOBAL_MODELS, HSH_FORMS, CBMOptions
-from cbm.fitting.models.views import MODELS
+from cbm.fitting.models.registry import kinds
+from cbm.fitting.models.settings import (
+    DEFAULT_HSH_TERMS,
+    DEFAULT_RBF_PLANES,
+    FIT_SPACES,
+    GLOBAL_MODELS,
+    HSH_FORMS,
+    CBMOptions,
+)
 from cbm.fitting.numerics.scratch import Scratch
 from cbm.fitting.progress import Progress
 
-#: the models ``cbm fit`` can fit, and those it fits unless told (``--models``)
-AVAILABLE_MODELS = MODELS
+#: the models ``cbm fit`` fits unless told (``--models``); those it can fit are the registry's
+#: (:func:`cbm.fitting.models.registry.kinds`), each fitted to its kind's ``default_space`` unless
+#: ``--space`` says
 DEFAULT_MODELS = ("ptm", "cbm")
-#: the space each basis is fitted in by default: the stored (display) values, as RTI tools fit them,
-#: rendered better on held-out lights than linear radiance for all three on the SynthRTI development
-#: sets, the simulated surfaces and the icon (docs/results.md).  The CBM is not here: its space goes
-#: with its variant (meta["cbm"]), the default ``hsh-lobe`` fitted to display values and the thesis's
-#: to linear radiance (its separation adds light)
-DEFAULT_SPACES = {"ptm": "display", "hsh": "display", "rbf": "display"}
 
 
 @dataclass(frozen=True)
 class FitOptions:
     models: tuple[str, ...] = DEFAULT_MODELS
     rows: int | None = None  # tile height; None: about 4 MB per tile (capture.TILE_BYTES)
-    hsh_terms: int = hsh.DEFAULT_TERMS
+    hsh_terms: int = DEFAULT_HSH_TERMS
     hsh_form: str = HSH_FORMS[0]  # or lrgb: luminance terms times a chroma
-    rbf_planes: int = rbf.DEFAULT_PLANES
-    space: str | None = None  # linear or display for ptm, hsh, rbf; None: DEFAULT_SPACES
+    rbf_planes: int = DEFAULT_RBF_PLANES
+    space: str | None = None  # linear or display for ptm, hsh, rbf; None: each one's default_space
     progress: bool | None = None
     cbm: CBMOptions = field(default_factory=CBMOptions)
     #: makes the image-sized arrays of the fits (None: in memory); a spilling one keeps them in
-    #: memory-mapped files, so that a fit's memory does not grow with the image (plan_memory)
+    #: memory-mapped files, so that a fit's memory does not grow with the image (memory.plan_fit)
     scratch: Scratch | None = None
 
 
@@ -69,13 +70,11 @@ class FitReport:
     cbm_samples: dict[str, np.ndarray] | None = None
 
 
-#: the models whose fits run compiled (numba) kernels; the others never load numba (a second of start-up)
-COMPILED_MODELS = ("cbm",)
-
-
 def _compile_notice(options: FitOptions):
-    """The first fit after an install compiles the kernels: a notice says so, or the bar seems stuck."""
-    if not any(m in COMPILED_MODELS for m in options.models):
+    """The first fit after an install compiles the kernels (the models whose kinds are ``compiled``;
+    the others never load numba, a second of start-up): a notice says so, or the bar seems stuck."""
+    known = kinds()
+    if not any(known[m].compiled for m in options.models if m in known):
         return contextlib.nullcontext()
     from cbm.fitting.numerics import kernels
 
@@ -86,73 +85,35 @@ def fit_capture(capture: Capture, options: FitOptions = FitOptions(), band=None)
     """Fit every model in ``options.models``; returns the model and a timing/error report.
     ``band``: the capture is a band of rows of a bigger one, fitted as a part of it
     (:class:`cbm.fitting.models.cbm.fit.Band`, :mod:`cbm.fitting.parts`)."""
-    unknown = [m for m in options.models if m not in AVAILABLE_MODELS]
+    known = kinds()
+    unknown = [m for m in options.models if m not in known]
     if unknown:
-        raise CbmError(f"--models: unknown model {', '.join(unknown)}; choose from {', '.join(AVAILABLE_MODELS)}")
+        raise CbmError(f"--models: unknown model {', '.join(unknown)}; choose from {', '.join(known)}")
     if options.space is not None and options.space not in FIT_SPACES:
         raise CbmError(f"--space {options.space}: choose from {', '.join(FIT_SPACES)}")
     channels: dict[str, np.ndarray] = {}
     report = FitReport()
-    extra: dict = {}
-    meta_cbm: dict = {}
-    extra_meta: dict = {}
+    sections: dict = {}  # meta[model]: each model's own
+    extra: dict = {}  # meta["fit"][model]
     with _compile_notice(options):
         for name in options.models:
+            kind = known[name]
             # the step running, as a window shows it, from the start: before the model's own bar
             with Progress(1, f"fitting {name.upper()}", enabled=False):
                 t0 = time.perf_counter()
-                space = options.space or DEFAULT_SPACES.get(name, "linear")
-                if name != "cbm":
-                    extra_meta[name] = {"space": space}
-                if name == "ptm":
-                    fit = ptm.fit_ptm(capture, options.rows, options.progress, space, options.scratch)
-                    channels.update(fit.channels())
-                    report.rmse[name] = fit.rmse
-                elif name == "hsh":
-                    fit = hsh.fit_hsh(
-                        capture,
-                        options.hsh_terms,
-                        options.rows,
-                        options.progress,
-                        space,
-                        options.hsh_form,
-                        options.scratch,
-                    )
-                    channels.update(fit.channels())
-                    report.rmse[name] = fit.rmse
-                elif name == "rbf":
-                    fit = rbf.fit_rbf(
-                        capture,
-                        options.rbf_planes,
-                        rows=options.rows,
-                        progress=options.progress,
-                        space=space,
-                        scratch=options.scratch,
-                    )
-                    channels.update(fit.channels())
-                    extra_meta["rbf"].update(fit.basis.meta())
-                    report.rmse[name] = fit.rmse
-                elif name == "cbm":
-                    # imported here: its compiled kernels take a second to load (COMPILED_MODELS)
-                    from cbm.fitting.models.cbm.fit import fit_cbm
-                    from cbm.fitting.models.cbm.lobe import fit_lobe
-
-                    cbm_opts = replace(options.cbm, rows=options.rows, progress=options.progress)
-                    if cbm_opts.variant == "thesis":
-                        fit = fit_cbm(capture, cbm_opts, options.scratch, band)
-                        extra["cbm"] = {"shadow_rule": cbm_opts.shadow_rule, "thresholds": fit.thresholds}
-                    else:  # per pixel: given the lobe significance (a part's options), a band fits as the whole
-                        fit = fit_lobe(capture, cbm_opts, options.scratch)
-                    report.cbm_samples = fit.samples
-                    channels.update(fit.channels)
-                    channels.update(fit.extra)
-                    meta_cbm = fit.meta()
-                    report.rmse[name] = fit.rmse
+                space = None if kind.default_space is None else options.space or kind.default_space
+                fitted = kind.fit(capture, options, space, band)
+                channels.update(fitted.channels)
+                sections[name] = fitted.meta
+                if fitted.fit_meta is not None:
+                    extra[name] = fitted.fit_meta
+                if fitted.samples is not None:
+                    report.cbm_samples = fitted.samples
+                report.rmse[name] = fitted.rmse
             report.seconds[name] = time.perf_counter() - t0
     report.peak_mb = peak_rss_mb()
     meta = {
-        **({"cbm": meta_cbm} if "cbm" in options.models else {}),
-        **extra_meta,
+        **sections,
         "color_space": capture.color_space,
         "source": str(capture.spec.source),
         "scale": capture.scale,

@@ -10,7 +10,8 @@ from cbm.cli import main
 from cbm.fitting.errors import CbmError
 from cbm.fitting.io.capture import read_spec
 from cbm.fitting.io.modelfile import read_model
-from cbm.fitting.memory import check_disk, parse_size, plan_memory
+from cbm.fitting.memory import check_disk, parse_size, plan_fit
+from cbm.fitting.pipeline import FitOptions
 from cbm.fitting.simulate import SimOptions, simulate
 
 
@@ -32,21 +33,21 @@ def test_sizes_read_as_people_write_them():
 
 def test_the_plan_counts_the_stack_and_spills_it_past_the_memory_allowed(capture):
     spec = read_spec(capture)
-    plan = plan_memory(spec, 1.0, ("ptm", "cbm"))
+    plan = plan_fit(spec, 1.0, FitOptions(models=("ptm", "cbm")))
     assert plan.stack_bytes == 14 * 48 * 48 * 3  # 8-bit photos, one byte a sample
     assert not plan.spill_stack and not plan.spill_outputs and not plan.worth_saying
-    tight = plan_memory(spec, 1.0, ("ptm", "cbm"), budget_bytes=1 << 20)
+    tight = plan_fit(spec, 1.0, FitOptions(models=("ptm", "cbm")), 1 << 20)
     assert tight.spill_stack and tight.scratch_bytes >= tight.stack_bytes and tight.worth_saying
     assert "in a scratch file" in tight.describe(capture.parent) and "1.0 GB allowed" not in tight.describe(
         capture.parent
     )
-    assert plan_memory(spec, 0.5, ("ptm",)).stack_bytes == 14 * 24 * 24 * 3
+    assert plan_fit(spec, 0.5, FitOptions(models=("ptm",))).stack_bytes == 14 * 24 * 24 * 3
 
 
 def test_a_disk_too_small_is_refused_before_any_work(capture, monkeypatch):
     import shutil
 
-    plan = plan_memory(read_spec(capture), 1.0, ("ptm", "cbm"), budget_bytes=1 << 20)
+    plan = plan_fit(read_spec(capture), 1.0, FitOptions(models=("ptm", "cbm")), 1 << 20)
     monkeypatch.setattr(shutil, "disk_usage", lambda p: shutil._ntuple_diskusage(10**12, 10**12 - 10, 10))
     with pytest.raises(CbmError, match=r"GB free, but this fit needs up to .* --scratch DIR"):
         check_disk(plan, capture.parent, capture.parent / "m.exr")

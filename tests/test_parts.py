@@ -87,7 +87,7 @@ def test_a_capture_beyond_a_worker_s_memory_needs_parts_that_each_fit(tmp_path):
     setup = fit_job_from_args(("--models", "ptm,cbm", "--cbm-variant", "thesis")).setup(
         tmp_path / "cap" / "capture.json"
     )
-    whole = memory.plan_memory(setup.spec, 1.0, setup.options.models, cbm_variant="thesis")
+    whole = memory.plan_fit(setup.spec, 1.0, setup.options)
     per_row = (whole.stack_bytes + whole.output_bytes) / 256
     budget = int(whole.work_bytes + per_row * (64 + 2 * parts.halo(setup)))  # room for 64 rows and the halo
     count = parts.parts_needed(setup, budget)

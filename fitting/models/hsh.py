@@ -18,6 +18,7 @@ from cbm.fitting.io.capture import Capture
 from cbm.fitting.io.modelfile import HSH_TERM_COUNTS, hsh_channels, hsh_lrgb_channels
 from cbm.fitting.models import basis
 from cbm.fitting.models.ptm import fit_tile
+from cbm.fitting.models.registry import Fitted, ModelKind, register
 from cbm.fitting.models.settings import DEFAULT_HSH_TERMS, HSH_FORMS
 from cbm.fitting.numerics.linsolve import masked_lstsq
 from cbm.fitting.numerics.parallel import fit_bands
@@ -101,3 +102,16 @@ def fit_hsh(
         return sse, int(valid.sum()) * 3
 
     return HSHFit(coeffs, fit_bands(capture.bands(rows), fit_band, "fitting HSH", progress), chroma)
+
+
+def _fit(capture: Capture, options, space: str | None, band=None) -> Fitted:
+    fit = fit_hsh(capture, options.hsh_terms, options.rows, options.progress, space, options.hsh_form, options.scratch)
+    return Fitted(fit.channels(), fit.rmse, {"space": space})
+
+
+def _channels(options) -> int:
+    names = hsh_channels if options.hsh_form == "rgb" else hsh_lrgb_channels
+    return len(names(options.hsh_terms))
+
+
+register(ModelKind("hsh", _fit, channels=_channels))

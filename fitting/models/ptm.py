@@ -26,6 +26,7 @@ from cbm.fitting import colour
 from cbm.fitting.io.capture import Capture
 from cbm.fitting.io.modelfile import PTM_CHANNELS
 from cbm.fitting.models import basis
+from cbm.fitting.models.registry import Fitted, ModelKind, register
 from cbm.fitting.numerics.linsolve import masked_lstsq
 from cbm.fitting.numerics.parallel import fit_bands
 from cbm.fitting.numerics.scratch import Scratch, release
@@ -153,3 +154,11 @@ def ptm_normals(coeffs: np.ndarray) -> np.ndarray:
     n[..., 2] = np.where(has_max, nz, np.maximum(a5, 1e-6))
     n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
     return n
+
+
+def _fit(capture: Capture, options, space: str | None, band=None) -> Fitted:
+    fit = fit_ptm(capture, options.rows, options.progress, space, options.scratch)
+    return Fitted(fit.channels(), fit.rmse, {"space": space})
+
+
+register(ModelKind("ptm", _fit, channels=lambda options: len(PTM_CHANNELS)))

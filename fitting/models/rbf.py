@@ -24,6 +24,7 @@ import numpy as np
 
 from cbm.fitting.io.capture import Capture
 from cbm.fitting.models import basis
+from cbm.fitting.models.registry import Fitted, ModelKind, register
 from cbm.fitting.models.settings import DEFAULT_RBF_PLANES
 from cbm.fitting.numerics.parallel import ordered_map
 from cbm.fitting.numerics.scratch import Scratch, release
@@ -182,3 +183,14 @@ def fit_rbf(
             bar.advance(r1 - r0)
     rbf = RBFBasis(basis.unit(capture.directions), mean.reshape(n, 3), comps.reshape(planes, n, 3), sigma)
     return RBFFit(coeffs, rbf, float(np.sqrt(sse / max(h * w * 3 * n, 1))))
+
+
+def _fit(capture: Capture, options, space: str | None, band=None) -> Fitted:
+    fit = fit_rbf(
+        capture, options.rbf_planes, rows=options.rows, progress=options.progress, space=space, scratch=options.scratch
+    )
+    return Fitted(fit.channels(), fit.rmse, {"space": space, **fit.basis.meta()})
+
+
+# its PCA is image-wide: a band alone would find other components
+register(ModelKind("rbf", _fit, channels=lambda options: len(rbf_channels(options.rbf_planes)), in_parts=False))
