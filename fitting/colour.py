@@ -73,10 +73,10 @@ def decode(stored: np.ndarray, color_space: str = "srgb") -> np.ndarray:
     if stored.dtype.kind == "u":
         table = decode_table(stored.dtype.str, color_space)
         if stored.dtype == np.uint8 and stored.size:
-            # OpenCV's table lookup: the same values as table[stored], ~10x faster
+            # OpenCV's table lookup: the same values as table[stored], faster (docs/results.md, 'Choices in the code')
             flat = np.ascontiguousarray(stored).reshape(-1, 1)
             return cv2.LUT(flat, table).reshape(stored.shape)
-        return np.take(table, stored)  # 16-bit: take is ~2x faster than fancy indexing
+        return np.take(table, stored)  # 16-bit: take is faster than fancy indexing (docs/results.md)
     return np.asarray(stored, dtype=FLOAT)  # EXR/float data are linear already
 
 
@@ -96,5 +96,5 @@ def clipped(stored: np.ndarray) -> np.ndarray:
 
 def grey(rgb: np.ndarray) -> np.ndarray:
     """Luminance used by the LRGB models: the mean of R, G, B (last axis)."""
-    # explicit sum of the three planes: numpy's reduction over a length-3 last axis is ~5x slower
+    # explicit sum of the three planes: numpy's reduction over a length-3 last axis is slower (docs/results.md)
     return (rgb[..., 0] + rgb[..., 1] + rgb[..., 2]) * FLOAT(1.0 / 3.0)

@@ -129,8 +129,8 @@ class ApproximateSeparation:
         coarse = np.empty(self.floor.shape[1:], FLOAT)
         kernel = np.ones((self.window, self.window), np.uint8)
         for r0, r1, a0, a1 in halo_bands(h, rows, self.window // 2):
-            # OpenCV's erosion is the same minimum (edges replicated, as mode="nearest"), ~4x faster
-            # than ndimage.minimum_filter
+            # OpenCV's erosion is the same minimum (edges replicated, as mode="nearest"), faster than
+            # ndimage.minimum_filter (docs/results.md, 'Choices in the code')
             r = cv2.erode(capture.photo(i, (a0, a1)) / self._safe(a0, a1), kernel, borderType=cv2.BORDER_REPLICATE)
             coarse[r0 // step : -(-r1 // step)] = r[r0 - a0 : r1 - a0 : step, ::step]
         self.floor[i] = ndimage.gaussian_filter(coarse, sigma=(self.sigma / step,) * 2 + (0,), mode="nearest")
@@ -143,7 +143,8 @@ class ApproximateSeparation:
         Output pixel (x, y) samples the coarse grid at (x / step, y / step), the last coarse row
         and column repeated past the edge: OpenCV's affine warp with that inverse map (its
         interpolation weights come from a 1/32 table, which holds the k / step weights of an
-        integer step of 1, 2, 4, 8, 16 or 32 exactly), ~12x faster than numpy broadcasting.
+        integer step of 1, 2, 4, 8, 16 or 32 exactly), faster than numpy broadcasting (docs/results.md,
+        'Choices in the code').
         """
         w = self.shape[1]
         s = float(self.step)

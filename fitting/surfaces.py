@@ -48,7 +48,7 @@ def _blurred_noise(rng: np.random.Generator, size: int, sigma: float | tuple[flo
 
     ``sigma`` in pixels, one value or (along y, along x) for streaks.
     """
-    import scipy.fft  # here, not at import: every cbm command imports this module for SURFACES (0.5 s)
+    import scipy.fft  # here, not at import: every cbm command imports this module for SURFACES
 
     sy, sx = (sigma, sigma) if np.isscalar(sigma) else sigma
     white = rng.standard_normal((size, size)).astype(FLOAT)

@@ -108,7 +108,8 @@ def round_significant(a: np.ndarray, bits: int) -> np.ndarray:
 
 def interleave(planes: list[np.ndarray], dtype, bits: int | None = None) -> np.ndarray:
     """(R, W) planes -> (R, W, C) pixels of ``dtype``, each value first rounded to ``bits``
-    significant bits if given (:func:`round_significant`) (OpenCV's merge: ~10x numpy's stack)."""
+    significant bits if given (:func:`round_significant`) (OpenCV's merge: faster than numpy's stack,
+    docs/results.md, 'Choices in the code')."""
     import cv2
 
     planes = [np.ascontiguousarray(p if bits is None else round_significant(p, bits), dtype) for p in planes]

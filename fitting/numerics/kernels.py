@@ -2,9 +2,9 @@
 :mod:`cbm.fitting.models.cbm.kernels`.
 
 numba compiles each kernel on its first call and caches the machine code (see :func:`jit`): the
-first fit after an install or an upgrade takes ~10 s longer.  Kernels release the GIL, so the fits'
-thread pool runs them on every core.  Flags (bool arrays) reach the kernels as uint8 views
-(:func:`flags`).
+first fit after an install or an upgrade takes seconds longer (docs/results.md, 'Choices in the
+code').  Kernels release the GIL, so the fits' thread pool runs them on every core.  Flags (bool
+arrays) reach the kernels as uint8 views (:func:`flags`).
 """
 
 from __future__ import annotations
