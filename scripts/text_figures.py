@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from cbm.fitting.io.images import write_png  # noqa: E402
-from cbm.fitting.text import benchmark, binarize  # noqa: E402
+from cbm.fitting.text import benchmark, binarize, segment  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -35,7 +35,7 @@ def main(argv=None) -> int:
     canvas = np.full((len(samples) * (h + gap), cols * (w + gap), 3), 96, np.uint8)
     for r, s in enumerate(samples):
         tiles = [s.image, binarize.to_png(s.mask)] + [
-            binarize.to_png(binarize.binarize(s.image, m)) for m in binarize.METHODS
+            binarize.to_png(segment.binarize(s.image, m)) for m in binarize.METHODS
         ]
         for c, t in enumerate(tiles):
             y, x = r * (h + gap), c * (w + gap)

@@ -10,7 +10,7 @@ import pytest
 
 from cbm.cli import main
 from cbm.fitting.errors import CbmError
-from cbm.fitting.text import benchmark, binarize, ica, threshold
+from cbm.fitting.text import benchmark, binarize, ica, segment, threshold
 
 # ---------------------------------------------------------------------------------------------- ICA
 
@@ -141,10 +141,10 @@ def word(shadowed_word) -> tuple[np.ndarray, np.ndarray]:
 
 def test_binarizer_extracts_shadowed_word(word):
     img, truth = word
-    p, r, f = benchmark.scores(binarize.binarize(img, "ica"), truth)
+    p, r, f = benchmark.scores(segment.binarize(img, "ica"), truth)
     assert f > 90, (p, r, f)
     # the shadow defeats a global threshold on grey (why the thesis separates components)
-    assert benchmark.scores(binarize.binarize(img, "otsu"), truth)[2] < f
+    assert benchmark.scores(segment.binarize(img, "otsu"), truth)[2] < f
 
 
 def test_features_tell_text_from_blob(word):
@@ -165,7 +165,7 @@ def test_benchmark_deterministic_and_target_holds():
     a, b = benchmark.make_sample(0, "specular", 3), benchmark.make_sample(0, "specular", 3)
     np.testing.assert_array_equal(a.image, b.image)
     samples = benchmark.generate(6, seed=0, groups=benchmark.MAIN_GROUPS)
-    res = benchmark.evaluate(samples, {m: binarize.method(m) for m in binarize.METHODS})
+    res = benchmark.evaluate(samples, {m: segment.method(m) for m in binarize.METHODS})
     for g in benchmark.MAIN_GROUPS:
         for proposed in ("ica", "ica-thesis", "bss"):
             assert all(res[proposed][g]["f"] > res[m][g]["f"] for m in binarize.BASELINES), (proposed, g)
@@ -302,4 +302,4 @@ def test_grey_input_gives_one_component_per_representation(word):
     g = np.repeat(benchmark.grey(img).round().astype(np.uint8)[:, :, None], 3, axis=2)  # R = G = B: rank 1
     comps = binarize.components(g)
     assert comps.shape == (2, *truth.shape)
-    assert binarize.binarize(g).shape == truth.shape
+    assert segment.binarize(g).shape == truth.shape

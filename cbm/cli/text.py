@@ -48,7 +48,7 @@ def run_binarize(a: argparse.Namespace) -> int:
     else:
         if a.components is not None:
             raise UsageError("--components is only for --method ica, ica-thesis or bss (the baselines have none)")
-        mask = binarize.binarize(img, a.method)
+        mask = binarize.baseline(img, a.method)
         note = a.method
     write_png(a.out, binarize.to_png(mask))
     print(f"wrote {a.out} ({note}; {100 * mask.mean():.1f}% text pixels)")
@@ -59,7 +59,7 @@ def run_eval_text(a: argparse.Namespace) -> int:
     import json
     import shutil
 
-    from cbm.fitting.text import benchmark, binarize
+    from cbm.fitting.text import benchmark, binarize, segment
 
     if a.n < 1:
         raise UsageError(f"--n {a.n}: need at least one image per group")
@@ -67,7 +67,7 @@ def run_eval_text(a: argparse.Namespace) -> int:
     unknown = [m for m in names if m not in binarize.METHODS]
     if unknown or not names:
         raise UsageError(f"--methods {a.methods}: choose from {', '.join(binarize.METHODS)}")
-    methods = {m: binarize.method(m) for m in names}
+    methods = {m: segment.method(m) for m in names}
     if a.kaist is not None:
         return _eval_kaist(a, methods)
     if a.sheet is not None or a.categories is not None:

@@ -23,8 +23,6 @@ All methods return a (H, W) bool mask, True on text; :func:`to_png` makes black 
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -250,7 +248,7 @@ def grey_polarity(g: np.ndarray) -> Polarity:
     return Polarity.DARK if _border_fraction(dark) <= 0.5 else Polarity.LIGHT
 
 
-def _baseline(image: np.ndarray, method: str) -> np.ndarray:
+def baseline(image: np.ndarray, method: str) -> np.ndarray:
     g = threshold_grey(image)
     pol = grey_polarity(g)
     if method in ("otsu", "kittler"):
@@ -267,27 +265,7 @@ def threshold_grey(image: np.ndarray) -> np.ndarray:
     return f.astype(np.float64) @ np.array([0.299, 0.587, 0.114])
 
 
-def binarize(image: np.ndarray, method: str = "ica", classifier: TextClassifier | None = None) -> np.ndarray:
-    """(H, W) bool text mask of an (H, W, 3) image by ``method`` (one of :data:`METHODS`)."""
-    if method not in METHODS:
-        raise CbmError(f"unknown binarization method '{method}'; choose one of {', '.join(METHODS)}")
-    if method == "ica":
-        from cbm.fitting.text.picker import pick
-
-        return pick(image).mask
-    if method in ("ica-thesis", "bss"):
-        return choose(components(image, "fastica" if method == "ica-thesis" else "svd"), classifier).mask
-    return _baseline(image, method)
-
-
 def to_png(mask: np.ndarray) -> np.ndarray:
     """Black text (0) on white (255), (H, W, 3) uint8."""
     g = np.where(np.asarray(mask, bool), 0, 255).astype(np.uint8)
     return np.repeat(g[:, :, None], 3, axis=2)
-
-
-def method(name: str) -> Callable[[np.ndarray], np.ndarray]:
-    """:func:`binarize` with ``method=name``: one image in, one mask out (for the benchmark)."""
-    if name not in METHODS:
-        raise ValueError(f"unknown method {name!r}; choose from {', '.join(METHODS)}")
-    return functools.partial(binarize, method=name)
