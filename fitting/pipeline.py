@@ -24,36 +24,8 @@ from cbm.fitting.lights import Light, make_light
 from cbm.fitting.metrics import ErrorStats, error_stats, highlight_recall, sharpness, ssim
 from cbm.fitting.models.reference import render
 from cbm.fitting.models.registry import kinds
-from cbm.fitting.models.settings import (
-    DEFAULT_HSH_TERMS,
-    DEFAULT_RBF_PLANES,
-    FIT_SPACES,
-    GLOBAL_MODELS,
-    HSH_FORMS,
-    CBMOptions,
-)
-from cbm.fitting.numerics.scratch import Scratch
+from cbm.fitting.models.settings import FIT_SPACES, GLOBAL_MODELS, FitOptions
 from cbm.fitting.progress import Progress
-
-#: the models ``cbm fit`` fits unless told (``--models``); those it can fit are the registry's
-#: (:func:`cbm.fitting.models.registry.kinds`), each fitted to its kind's ``default_space`` unless
-#: ``--space`` says
-DEFAULT_MODELS = ("ptm", "cbm")
-
-
-@dataclass(frozen=True)
-class FitOptions:
-    models: tuple[str, ...] = DEFAULT_MODELS
-    rows: int | None = None  # tile height; None: about 4 MB per tile (capture.TILE_BYTES)
-    hsh_terms: int = DEFAULT_HSH_TERMS
-    hsh_form: str = HSH_FORMS[0]  # or lrgb: luminance terms times a chroma
-    rbf_planes: int = DEFAULT_RBF_PLANES
-    space: str | None = None  # linear or display for ptm, hsh, rbf; None: each one's default_space
-    progress: bool | None = None
-    cbm: CBMOptions = field(default_factory=CBMOptions)
-    #: makes the image-sized arrays of the fits (None: in memory); a spilling one keeps them in
-    #: memory-mapped files, so that a fit's memory does not grow with the image (memory.plan_fit)
-    scratch: Scratch | None = None
 
 
 def peak_rss_mb() -> float:

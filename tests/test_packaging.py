@@ -88,3 +88,12 @@ def test_the_import_contract_holds_and_fails_on_a_library_import_of_the_front_en
     (tree / "cbm" / "fitting" / "breach.py").write_text("def fit():\n    from cbm.cli import main\n")
     broken = check_imports.check(tree)
     assert broken.returncode != 0 and "cbm.fitting.breach -> cbm.cli" in broken.stdout
+
+
+def test_no_two_modules_of_the_package_import_each_other(load_script, tmp_path):
+    check_imports = load_script("check_imports")
+    tree = check_imports.lay_out(tmp_path / "tree")
+    assert check_imports.cycles(tree) == []
+    (tree / "cbm" / "fitting" / "io" / "loop.py").write_text("def f():\n    from cbm.fitting.io import capture\n")
+    (tree / "cbm" / "fitting" / "io" / "capture.py").write_text("from cbm.fitting.io import loop\n")
+    assert ("cbm.fitting.io.capture", "cbm.fitting.io.loop") in check_imports.cycles(tree)

@@ -76,8 +76,7 @@ def run_simulate(a: argparse.Namespace) -> int:
 
 def fit_options(a: argparse.Namespace):
     """The :class:`~cbm.fitting.pipeline.FitOptions` that ``cbm fit``'s options ask for."""
-    from cbm.fitting.models.settings import CBMOptions
-    from cbm.fitting.pipeline import DEFAULT_MODELS, FitOptions
+    from cbm.fitting.models.settings import DEFAULT_MODELS, CBMOptions, FitOptions
 
     cbm_opts = CBMOptions(
         variant=a.cbm_variant,

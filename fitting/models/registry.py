@@ -21,7 +21,7 @@ if TYPE_CHECKING:
     import numpy as np
 
     from cbm.fitting.io.capture import Capture
-    from cbm.fitting.pipeline import FitOptions
+    from cbm.fitting.models.settings import FitOptions
 
 #: the built-in models, in the order they are listed everywhere (views.MODELS), and their modules
 BUILTIN = {

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 from cbm.fitting.errors import CbmError
 from cbm.fitting.models import basis
+
+if TYPE_CHECKING:
+    from cbm.fitting.numerics.scratch import Scratch
 
 GLOBAL_MODELS = ("gaussian", "biquadratic", "paraboloid")
 DIRECT_MODELS = ("bilinear", "lambert")
@@ -122,3 +126,24 @@ class CBMOptions:
         ):
             if value not in allowed:
                 raise CbmError(f"{flag} {value}: choose one of {', '.join(allowed)}")
+
+
+#: the models ``cbm fit`` fits unless told (``--models``); those it can fit are the registry's
+#: (:func:`cbm.fitting.models.registry.kinds`), each fitted to its kind's ``default_space`` unless
+#: ``--space`` says
+DEFAULT_MODELS = ("ptm", "cbm")
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    models: tuple[str, ...] = DEFAULT_MODELS
+    rows: int | None = None  # tile height; None: about 4 MB per tile (capture.TILE_BYTES)
+    hsh_terms: int = DEFAULT_HSH_TERMS
+    hsh_form: str = HSH_FORMS[0]  # or lrgb: luminance terms times a chroma
+    rbf_planes: int = DEFAULT_RBF_PLANES
+    space: str | None = None  # linear or display for ptm, hsh, rbf; None: each one's default_space
+    progress: bool | None = None
+    cbm: CBMOptions = field(default_factory=CBMOptions)
+    #: makes the image-sized arrays of the fits (None: in memory); a spilling one keeps them in
+    #: memory-mapped files, so that a fit's memory does not grow with the image (memory.plan_fit)
+    scratch: Scratch | None = None
