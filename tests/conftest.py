@@ -5,7 +5,8 @@ fixture here (a helper function is handed out by a fixture that returns it).
 
 Markers (the default run runs every test): ``gl``, a test that needs a GL context (given to every
 test that uses :func:`gl_ctx`, :func:`cli_ctx` or test_viewer's window, by
-:func:`pytest_collection_modifyitems`); ``slow``, a test that takes more than about 3 s.
+:func:`pytest_collection_modifyitems`); ``slow``, a test that takes more than about 3 s;
+``research``, a test of a research script (``scripts/``) rather than of the package.
 ``pytest -m "not gl"`` runs the suite on a machine without the EGL/GL stack; ``-m "not slow"``
 is the quick run.
 """
@@ -43,6 +44,7 @@ GL_FIXTURES = ("gl_ctx", "cli_ctx", "app")
 def pytest_configure(config):
     config.addinivalue_line("markers", "gl: needs a headless GL context (EGL; Mesa llvmpipe without a GPU)")
     config.addinivalue_line("markers", "slow: takes more than about 3 s")
+    config.addinivalue_line("markers", "research: tests a research script of scripts/, not the package")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.research  # a research script's test (scripts/): -m "not research" leaves it out
+
 
 @pytest.fixture(scope="module")
 def nr(load_script):

@@ -11,6 +11,8 @@ import pytest
 from cbm.fitting.io.images import read_image
 from cbm.fitting.simulate import SimOptions, simulate
 
+pytestmark = pytest.mark.research  # a research script's test (scripts/): -m "not research" leaves it out
+
 
 @pytest.fixture(scope="module")
 def so(load_script):
