@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 # Mesa's EGL/GL for headless rendering (llvmpipe without a GPU); X11 client libs for imgui_bundle's import.
 SYS_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libx11-6 libxext6
 
-.PHONY: all setup sysdeps demo test lint bench sample fuzz clean
+.PHONY: all setup sysdeps demo test test-research lint bench sample fuzz clean
 
 all: test
 
@@ -47,8 +47,12 @@ demo: setup
 	  echo "no display: viewer screenshot in out/viewer_split.png, teapot in out/teapot_split.png"; \
 	fi
 
+# the package's tests; the research scripts' own (scripts/, marked research) run with test-research
 test: setup
-	$(PY) -m pytest
+	$(PY) -m pytest -m "not research"
+
+test-research: setup
+	$(PY) -m pytest -m research
 
 # ruff: the linter and the formatter, configured in pyproject.toml; import-linter: the import
 # contract (the library imports neither the command line nor the viewer), scripts/check_imports.py
