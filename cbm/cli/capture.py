@@ -1,4 +1,7 @@
-"""Commands on captures and fits: simulate, manifest, fit, eval, eval-separation, info, demo, bench."""
+"""Commands on captures and fits: simulate, manifest, fit, eval, eval-separation, info, demo, bench.
+
+Longer than 500 lines on purpose: each command's options (most of its lines) sit beside the
+function that runs it, the way ``cbm COMMAND --help`` reads them."""
 
 from __future__ import annotations
 

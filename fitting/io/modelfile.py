@@ -9,6 +9,9 @@ non-finite or absurd (beyond :data:`MAX_COEFFICIENT`) values.
 
 :data:`TEXTURES` is the one table that maps channels to the packed RGBA32F textures the shaders
 sample; the GPU loader and the shaders both follow it (``None`` marks an unused slot).
+
+Longer than 500 lines on purpose: the file format in one place (channel names, texture packing,
+metadata schema, reading and writing), the one module a reader of the format needs.
 """
 
 from __future__ import annotations

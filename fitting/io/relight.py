@@ -35,6 +35,9 @@ Quantisation (:func:`quantise_planes`, :func:`quantise_basis`) as relight's ``mi
 ``finalizeMaterial``: per plane ``min``, ``max`` = the 0.25 % and 99.75 % quantiles of its
 coefficients, ``scale = (max - min) / 255``, ``bias = -min / (max - min)``, the byte the nearest
 (relight truncates); the basis with ``range_p = 127 / max |E_p|``.
+
+Longer than 500 lines on purpose: the layout is described once, above its reader and its writer,
+which check every field against it.
 """
 
 from __future__ import annotations

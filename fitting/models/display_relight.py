@@ -33,6 +33,9 @@ photos' bytes).  So:
   so the basis bytes' rounding is compensated.  A model already in display space (an imported
   folder, .ptm or .rti) is copied with no refit, its quantisation kept where its values lie on it,
   so an imported folder goes out with the same plane bytes.
+
+Longer than 500 lines on purpose: the formulas above, for the three bases, in both directions
+(import and export), stay beside the one description of how relight renders.
 """
 
 from __future__ import annotations

@@ -2,6 +2,10 @@
 
 Every ``*_value`` / ``render_*`` function here has a GLSL counterpart in ``shaders/`` with the same
 name and formula; ``tests/test_shaders.py`` renders both and compares them.
+
+Longer than 500 lines on purpose: the twins of the shaders' model functions are one set, read
+beside ``shaders/include/``, as the shaders are; a model's twins split off would part a render from
+the normals and the enhancement views it shares with the others.
 """
 
 from __future__ import annotations

@@ -1,5 +1,8 @@
 """Compiled per-pixel kernels of the CBM fit (numba).
 
+Longer than 500 lines on purpose: numba compiles and caches a module's kernels together, and the
+fit's kernels call one another (one cache, one compile notice).
+
 The CBM solves about a dozen small systems per pixel where PTM solves one.  As numpy array
 operations each step is several passes over a tile's (N lights, P pixels) samples, each with its
 own temporary.  These kernels fuse the passes: they work through the pixels in blocks of
