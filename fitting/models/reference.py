@@ -408,14 +408,26 @@ def render_hsh(model: Model, lights: list[Light], component: str | Component | N
 
 def hsh_light(model: Model, component: Component | None = None) -> LightShader:
     """The HSH of ``model`` as a :data:`LightShader` (its coefficients gathered once)."""
+    many = _hsh_shader(model)
+    return lambda light: many([light])[0]
+
+
+def _hsh_shader(model: Model) -> Callable[[list[Light]], np.ndarray]:
+    """The HSH of ``model`` at each of a list of lights (:func:`hsh_value` of each light's zenith-
+    limited (lu, lv), decoded, times the light), in one matrix product: (N, H, W, 3), zero for a
+    light at or below the surface; its coefficients gathered once."""
     coeffs = hsh_coeffs(model)
-    r = hsh_max_radius(model)
+    terms, r = coeffs.shape[-1], hsh_max_radius(model)
     linear = to_linear(model, "hsh") or (lambda v: v)
 
-    def shade(light: Light) -> np.ndarray:
-        if not light.above:
-            return np.zeros(coeffs.shape[:-1], np.float32)
-        return linear(hsh_value(coeffs, *limit_zenith(*light.uv, r))) * light.rgb
+    def shade(lights: list[Light]) -> np.ndarray:
+        uv = np.array([limit_zenith(*light.uv, r) for light in lights], np.float64).reshape(-1, 2)
+        above = np.array([light.above for light in lights], np.float32)
+        weights = basis.hsh(uv[:, 0], uv[:, 1], terms).astype(np.float32) * above[:, None]  # (N, terms)
+        v = weights @ coeffs.reshape(-1, terms).T  # (N, H W 3)
+        v = linear(np.maximum(v, 0.0, out=v).reshape(len(lights), *coeffs.shape[:-1]))
+        v *= _rgbs(lights)
+        return v
 
     return shade
 
@@ -462,12 +474,27 @@ def render_rbf(model: Model, lights: list[Light], component: str | Component | N
 
 def rbf_light(model: Model, component: Component | None = None) -> LightShader:
     """The RBF of ``model`` as a :data:`LightShader` (its coefficients and basis gathered once)."""
-    coeffs, rbf, linear = rbf_parts(model)
+    many = _rbf_shader(model)
+    return lambda light: many([light])[0]
 
-    def shade(light: Light) -> np.ndarray:
-        if not light.above:
-            return np.zeros(coeffs.shape[:2] + (3,), np.float32)
-        return linear(rbf_value(coeffs, *rbf.at(light.direction))) * light.rgb
+
+def _rbf_shader(model: Model) -> Callable[[list[Light]], np.ndarray]:
+    """The RBF of ``model`` at each of a list of lights (:func:`rbf_value` with the basis at each
+    light, decoded, times the light), in one matrix product: (N, H, W, 3), zero for a light at or
+    below the surface; its coefficients and basis gathered once."""
+    coeffs, rbf, linear = rbf_parts(model)
+    planes = coeffs.shape[-1]
+
+    def shade(lights: list[Light]) -> np.ndarray:
+        n = len(lights)
+        means, components = np.zeros((n, 3), np.float32), np.zeros((n, planes, 3), np.float32)
+        for k, light in enumerate(lights):
+            if light.above:
+                means[k], components[k] = rbf.at(light.direction)
+        v = coeffs.reshape(-1, planes) @ np.moveaxis(components, 1, 0).reshape(planes, 3 * n) + means.reshape(-1)
+        v = np.moveaxis(np.maximum(v, 0.0, out=v).reshape(*coeffs.shape[:-1], n, 3), -2, 0)
+        above = np.array([light.above for light in lights], np.float32)[:, None, None, None]
+        return linear(v) * (above * _rgbs(lights))
 
     return shade
 
@@ -499,41 +526,13 @@ LIGHT_SHADERS: dict[str, Callable[[Model, Component | None], LightShader]] = {
 }
 
 
-def hsh_at_lights(model: Model, lights: list[Light]) -> np.ndarray:
-    """:func:`hsh_light` at each of ``lights``, in one matrix product: (N, H, W, 3)."""
-    coeffs = hsh_coeffs(model)
-    terms, r = coeffs.shape[-1], hsh_max_radius(model)
-    linear = to_linear(model, "hsh") or (lambda v: v)
-    uv = np.array([limit_zenith(*light.uv, r) for light in lights], np.float64).reshape(-1, 2)
-    above = np.array([light.above for light in lights], np.float32)
-    weights = basis.hsh(uv[:, 0], uv[:, 1], terms).astype(np.float32) * above[:, None]  # (N, terms)
-    v = weights @ coeffs.reshape(-1, terms).T  # (N, H W 3)
-    v = linear(np.maximum(v, 0.0, out=v).reshape(len(lights), *coeffs.shape[:-1]))
-    v *= _rgbs(lights)
-    return v
-
-
-def rbf_at_lights(model: Model, lights: list[Light]) -> np.ndarray:
-    """:func:`rbf_light` at each of ``lights``, in one matrix product: (N, H, W, 3)."""
-    coeffs, rbf, linear = rbf_parts(model)
-    n, planes = len(lights), coeffs.shape[-1]
-    means, components = np.zeros((n, 3), np.float32), np.zeros((n, planes, 3), np.float32)
-    for k, light in enumerate(lights):
-        if light.above:
-            means[k], components[k] = rbf.at(light.direction)
-    v = coeffs.reshape(-1, planes) @ np.moveaxis(components, 1, 0).reshape(planes, 3 * n) + means.reshape(-1)
-    v = np.moveaxis(np.maximum(v, 0.0, out=v).reshape(*coeffs.shape[:-1], n, 3), -2, 0)
-    above = np.array([light.above for light in lights], np.float32)[:, None, None, None]
-    return linear(v) * (above * _rgbs(lights))
-
-
 def _rgbs(lights: list[Light]) -> np.ndarray:
     """(N, 1, 1, 3): each light's intensity times its colour, to scale (N, H, W, 3) renders."""
     return np.array([light.rgb for light in lights], np.float32).reshape(-1, 1, 1, 3)
 
 
 #: the models whose renders at many lights are one matrix product (they are linear in their coefficients)
-AT_LIGHTS: dict[str, Callable[[Model, list[Light]], np.ndarray]] = {"hsh": hsh_at_lights, "rbf": rbf_at_lights}
+AT_LIGHTS: dict[str, Callable[[Model], Callable[[list[Light]], np.ndarray]]] = {"hsh": _hsh_shader, "rbf": _rbf_shader}
 
 
 def at_lights(model: Model, which: str, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
@@ -545,7 +544,7 @@ def at_lights(model: Model, which: str, lights: list[Light], component: str | Co
         raise ValueError("normals do not depend on the light: use surface_normals")
     model.require(which)
     if component is None and which in AT_LIGHTS:
-        return AT_LIGHTS[which](model, lights)
+        return AT_LIGHTS[which](model)(lights)
     shade = LIGHT_SHADERS[which](model, component)
     return np.stack([shade(light) for light in lights]) if lights else np.zeros((0, *model.shape, 3), np.float32)
 
