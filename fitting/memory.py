@@ -30,21 +30,24 @@ SAY_BYTES = 1 << 30
 GB = 1e9
 
 
-def channels_per_pixel(options) -> int:
-    """Channels of the model file the :class:`~cbm.fitting.pipeline.FitOptions` ask for (each
-    model's own count, :mod:`cbm.fitting.models.registry`; an unknown model: the fit names it)."""
+def _asked(options) -> list:
+    """The registry's kinds of the models ``options`` asks for (:mod:`cbm.fitting.models.registry`;
+    an unknown model is left to the fit to name)."""
     from cbm.fitting.models.registry import kinds
 
     known = kinds()
-    return sum(known[m].channels(options) for m in options.models if m in known)
+    return [known[m] for m in options.models if m in known]
+
+
+def channels_per_pixel(options) -> int:
+    """Channels of the model file the :class:`~cbm.fitting.pipeline.FitOptions` ask for (each
+    model's own count)."""
+    return sum(kind.channels(options) for kind in _asked(options))
 
 
 def work_floats_per_pixel(options, n_lights: int) -> float:
     """Floats per pixel the fits hold beside their channels (the thesis CBM's shadow masks ...)."""
-    from cbm.fitting.models.registry import kinds
-
-    known = kinds()
-    return sum(known[m].work_floats(options, n_lights) for m in options.models if m in known)
+    return sum(kind.work_floats(options, n_lights) for kind in _asked(options))
 
 
 def sample_bytes(path: Path) -> int:
@@ -135,8 +138,6 @@ def photo_shape(spec: CaptureSpec, scale: float) -> tuple[int, int] | None:
 def plan_fit(spec: CaptureSpec, scale: float, options, budget_bytes: int | None = None) -> MemoryPlan:
     """The plan for fitting the models a :class:`~cbm.fitting.pipeline.FitOptions` asks for to
     ``spec``'s photos (their size from the first one's header)."""
-    from cbm.fitting.models.registry import kinds
-
     shape = photo_shape(spec, scale)
     if shape is None:  # the loader will say what is wrong with the photo
         return MemoryPlan(0, 0, budget_bytes, False, False, 0)
@@ -148,8 +149,7 @@ def plan_fit(spec: CaptureSpec, scale: float, options, budget_bytes: int | None 
     outputs = int((channels + work_floats_per_pixel(options, n)) * 4 * h * w)
     model = int(channels * 2 * h * w * 4 / 3)
     budget = budget_bytes if budget_bytes is not None else available_bytes()
-    known = kinds()
-    work = WORK_BYTES + sum(known[m].work_bytes(options) for m in options.models if m in known)
+    work = WORK_BYTES + sum(kind.work_bytes(options) for kind in _asked(options))
     spill_outputs = outputs > SPILL_OUTPUTS_BYTES
     resident = work + (0 if spill_outputs else outputs)
     spill_stack = budget is not None and stack + resident > budget
