@@ -807,6 +807,21 @@ def test_a_scripted_session_loses_and_misroutes_no_input(app, tmp_path, make_cap
         io.add_mouse_button_event(0, False)
         frames(2)
 
+    def typed(path: Path, quick_ctrl: bool = False) -> None:
+        """A click on the Open field, Ctrl+A (``quick_ctrl``: Ctrl let go before A), ``path`` typed
+        and Enter, as a user does, then a few frames."""
+        x0, y0, x1, y1 = s.widgets["model_path"]
+        click((x0 + x1) / 2, (y0 + y1) / 2)
+        io.add_key_event(imgui.Key.mod_ctrl, True)  # select what the field holds
+        io.add_key_event(imgui.Key.a, True)
+        for key in (imgui.Key.mod_ctrl, imgui.Key.a) if quick_ctrl else (imgui.Key.a, imgui.Key.mod_ctrl):
+            io.add_key_event(key, False)
+        for ch in str(path):
+            io.add_input_character(ord(ch))
+        io.add_key_event(imgui.Key.enter, True)
+        io.add_key_event(imgui.Key.enter, False)
+        frames(3)
+
     with viewer_app.sample_model_file() as sample:
         other = tmp_path / "other.exr"
         shutil.copy(sample, other)
@@ -814,17 +829,8 @@ def test_a_scripted_session_loses_and_misroutes_no_input(app, tmp_path, make_cap
         glfw.set_window_size(app.window, 900, 720)  # 1. a taller window: the Open field in sight
         frames()
         assert s.window_size == (900, 720)
-        x0, y0, x1, y1 = s.widgets["model_path"]  # 2. a typed path, opened with Enter
-        assert y1 < 720 - 0.3 * 720  # above the pinned light disk
-        click((x0 + x1) / 2, (y0 + y1) / 2)
-        io.add_key_event(imgui.Key.mod_ctrl, True)  # select what the field holds, as a user does
-        io.add_key_event(imgui.Key.a, True)
-        io.add_key_event(imgui.Key.a, False)
-        io.add_key_event(imgui.Key.mod_ctrl, False)
-        for ch in str(other):
-            io.add_input_character(ord(ch))
-        io.add_key_event(imgui.Key.enter, True)
-        io.add_key_event(imgui.Key.enter, False)
+        assert s.widgets["model_path"][3] < 720 - 0.3 * 720  # 2. a typed path: above the pinned light disk
+        typed(other)
         for _ in range(len(str(other)) + 20):
             app.step(dt=0.0)
             if s.model_name == "other.exr":
@@ -872,29 +878,17 @@ def test_a_scripted_session_loses_and_misroutes_no_input(app, tmp_path, make_cap
         press(imgui.Key.r)
         assert s.zoom == 1.0 and (s.message is None or "1:1" not in s.message.text)
 
-        def typed(path: Path) -> None:
-            x0, y0, x1, y1 = s.widgets["model_path"]
-            click((x0 + x1) / 2, (y0 + y1) / 2)
-            io.add_key_event(imgui.Key.mod_ctrl, True)
-            io.add_key_event(imgui.Key.a, True)
-            io.add_key_event(imgui.Key.mod_ctrl, False)
-            io.add_key_event(imgui.Key.a, False)
-            for ch in str(path):
-                io.add_input_character(ord(ch))
-            io.add_key_event(imgui.Key.enter, True)
-            io.add_key_event(imgui.Key.enter, False)
-            frames(3)
-            settle(app)
-
         photo = tmp_path / "IMG_0001.jpg"  # 9. a photo typed in: said in words, the model kept
         Image.fromarray(np.full((8, 8, 3), 90, np.uint8)).save(photo)
-        typed(photo)
+        typed(photo, quick_ctrl=True)
+        settle(app)
         assert s.model_name == "other.exr" and s.message.level is Level.ERROR
         assert "a JPEG image, not a model" in s.message.text and "\\x" not in s.message.text
         s.message = None
         lp, model = fitted_capture(make_capture, hemisphere_lights, ("ptm", "hsh"))  # 10. a fitted capture
         before = model.read_bytes()
-        typed(lp)
+        typed(lp, quick_ctrl=True)
+        settle(app)
         assert s.message.level is Level.QUESTION and s.fit_offer.choices()[0].label == "open it"
         vx, vy = view_rect(app).centre
         click(vx + 0.3 * view_rect(app).radius, vy + 0.3 * view_rect(app).radius)  # out of the field
