@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.io.capture import load_capture
+from cbm.fitting.capture.capture import load_capture
+from cbm.fitting.jobs.pipeline import FitOptions, evaluate_heldout, fit_capture
 from cbm.fitting.models.settings import CBMOptions
-from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture
 
 DEV_SETS = ("Single/Object2", "Multi/Object1")
 VARIANTS = {

@@ -42,7 +42,7 @@ def lay_out(tree: Path, root: Path = ROOT) -> Path:
 
 def source_folder(package: str, folders: dict[str, str], root: Path) -> Path:
     """The repository folder of ``package``: under the folder its longest mapped prefix names
-    (``cbm.fitting.io`` -> ``fitting/io``), else its own path (``cbm.cli`` -> ``cbm/cli``)."""
+    (``cbm.fitting.capture`` -> ``fitting/capture``), else its own path (``cbm.cli`` -> ``cbm/cli``)."""
     for prefix in sorted(folders, key=len, reverse=True):
         if package == prefix or package.startswith(prefix + "."):
             rest = package[len(prefix) :].lstrip(".")

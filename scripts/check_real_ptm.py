@@ -17,11 +17,11 @@ import sys
 from pathlib import Path
 
 from cbm.cli import main as cbm
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.ptmfile import JPEG_FORMATS, read_ptm
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.formats.ptm.ptmfile import JPEG_FORMATS, read_ptm
 
 LIGHTS = {"top": "0,0,1", "left": "-0.7,0,0.714"}
-#: the JPEG header's lines after the biases (cbm.fitting.io.ptm_jpeg's docstring)
+#: the JPEG header's lines after the biases (cbm.fitting.formats.ptm.ptm_jpeg's docstring)
 JPEG_LINES = ("quality", "transforms", "motion x", "motion y", "order", "references", "JPEG sizes", "side info sizes")
 
 

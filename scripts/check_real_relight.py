@@ -2,7 +2,7 @@
 
 usage: python scripts/check_real_relight.py FOLDER... [--light LX,LY,LZ]... [--out DIR]
 
-Each folder is opened with :func:`cbm.fitting.io.model_loader.load_any_model` and rendered with
+Each folder is opened with :func:`cbm.fitting.formats.loader.load_any_model` and rendered with
 :func:`cbm.fitting.models.reference.render` (values * 255, clipped, rounded).  Beside it, the folder
 is evaluated here, independently of the package: info.json and the plane JPEGs read straight with
 json and Pillow (the rbf basis from info.json's "basis" or materials.bin), and relight's C++
@@ -35,10 +35,10 @@ import light_options  # scripts/ is on sys.path when a script runs
 import numpy as np
 from PIL import Image
 
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.images import write_png
-from cbm.fitting.io.model_loader import load_any_model
-from cbm.fitting.lights import make_light
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.images import write_png
+from cbm.fitting.core.lights import make_light
+from cbm.fitting.formats.loader import load_any_model
 from cbm.fitting.models.reference import render
 
 

@@ -2,7 +2,7 @@
 
 usage: python scripts/check_real_rti.py FILE.rti... [--light LX,LY,LZ]... [--out DIR]
 
-Reads each file with :func:`cbm.fitting.io.rtifile.read_rti` and evaluates its hemispherical
+Reads each file with :func:`cbm.fitting.formats.rti.rtifile.read_rti` and evaluates its hemispherical
 harmonics here, independently of the package's own HSH code: the 16 basis functions as
 joncooper/rti ``js/rti.coffee`` ``computeWeights`` writes them, and the light handled as RTIViewer
 1.1's default HSH rendering does (``defaultrendering.h`` applyHSH): the light normalised,
@@ -22,9 +22,9 @@ from pathlib import Path
 import light_options  # scripts/ is on sys.path when a script runs
 import numpy as np
 
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.images import write_png
-from cbm.fitting.io.rtifile import read_rti
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.images import write_png
+from cbm.fitting.formats.rti.rtifile import read_rti
 
 #: RTIViewer's limit on the light's angle from the normal (defaultrendering.h)
 THETA_MAX = math.pi / 2 - 0.04

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from cbm.cli.lights import SPHERE_OPTIONS, find_capture_lights
-from cbm.fitting.errors import CbmError
-from cbm.fitting.lights import azimuth_elevation
-from cbm.fitting.spheres.geometry import angle_deg
+from cbm.fitting.capture.spheres.geometry import angle_deg
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.lights import azimuth_elevation
 
 
 def reference_lights(path: Path) -> dict[str, np.ndarray]:

@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.io.capture import load_capture
-from cbm.fitting.metrics import error_stats
-from cbm.fitting.progress import Progress
+from cbm.fitting.capture.capture import load_capture
+from cbm.fitting.core.progress import Progress
+from cbm.fitting.evaluation.metrics import error_stats
 
 ENCODER = (150, 150, 150, 9)
 DECODER = (50, 50, 3)
@@ -144,7 +144,7 @@ def display_stack(capture) -> np.ndarray:
 
 
 def mean_psnr(renders: np.ndarray, photos: np.ndarray) -> float:
-    """Mean over photos of each one's PSNR (:func:`cbm.fitting.metrics.error_stats`, 8-bit), renders
+    """Mean over photos of each one's PSNR (:func:`cbm.fitting.evaluation.metrics.error_stats`, 8-bit), renders
     and photos (M, P, 3) display values in [0, 1]; the renders rounded to 8 bits first, as a viewer
     shows them (the CBM's figures in eval_synthrti.py are not: that costs NeuralRTI up to about 0.1 dB)."""
     return float(np.mean([error_stats(np.round(r * 255) / 255, ph, "linear").psnr for r, ph in zip(renders, photos)]))

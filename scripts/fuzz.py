@@ -6,7 +6,7 @@ PNG/JPEG/TIFF/EXR photos, a model EXR, an HP .ptm raw and JPEG-compressed, an HS
 folder), then mutates one of them per case (byte flips, truncation, inserted garbage, repeated
 chunks; for text formats also numbers made huge, negative, non-finite or strings, values of the
 wrong type, deep nesting) and reads it the way the commands do.  The contract: only
-:class:`~cbm.fitting.errors.CbmError` escapes, within a time limit and a memory limit, and a valid
+:class:`~cbm.fitting.core.errors.CbmError` escapes, within a time limit and a memory limit, and a valid
 seed is still accepted.  Prints a table of cases, clean errors and failures by kind; exit 1 if
 anything failed.
 """
@@ -48,16 +48,16 @@ def _alarm(signum, frame):
 
 def make_seeds(root: Path) -> dict[str, Path]:
     """Write one valid input of every kind under ``root``; returns kind -> path."""
-    from cbm.fitting.io.images import write_exr_rgb, write_png
-    from cbm.fitting.io.modelfile import write_model
-    from cbm.fitting.io.ptm_jpeg import write_ptm_jpeg
-    from cbm.fitting.io.ptmfile import write_ptm
-    from cbm.fitting.io.relight import write_relight
-    from cbm.fitting.io.rtifile import write_rti
-    from cbm.fitting.models.display_ptm import export_ptm
-    from cbm.fitting.models.display_relight import export_relight
-    from cbm.fitting.models.display_rti import export_rti
-    from cbm.fitting.pipeline import FitOptions, fit_capture
+    from cbm.fitting.core.images import write_exr_rgb, write_png
+    from cbm.fitting.formats.exr.modelfile import write_model
+    from cbm.fitting.formats.ptm.display_ptm import export_ptm
+    from cbm.fitting.formats.ptm.ptm_jpeg import write_ptm_jpeg
+    from cbm.fitting.formats.ptm.ptmfile import write_ptm
+    from cbm.fitting.formats.relight.display_relight import export_relight
+    from cbm.fitting.formats.relight.relight import write_relight
+    from cbm.fitting.formats.rti.display_rti import export_rti
+    from cbm.fitting.formats.rti.rtifile import write_rti
+    from cbm.fitting.jobs.pipeline import FitOptions, fit_capture
 
     rng = np.random.default_rng(0)
     cap = root / "cap"
@@ -81,7 +81,7 @@ def make_seeds(root: Path) -> dict[str, Path]:
         "lights": [{"direction": list(map(float, d)), "image": f"p{i:02d}.png"} for i, d in enumerate(dirs)],
     }
     (cap / "capture.json").write_text(json.dumps(manifest, indent=1))
-    from cbm.fitting.io.capture import load_capture
+    from cbm.fitting.capture.capture import load_capture
 
     capture = load_capture(cap / "dirs.lp", progress=False)
     model, _ = fit_capture(capture, FitOptions(models=("ptm", "hsh", "cbm"), progress=False))
@@ -174,8 +174,8 @@ def _mutate_model_meta(path: Path, rnd: random.Random) -> None:
     """Rewrite the model file at ``path`` with its ``cbm`` metadata attribute mutated as text."""
     import numpy as np
 
-    from cbm.fitting.io.modelfile import META_ATTRIBUTE
-    from cbm.fitting.io.tiled import TiledReader, write_tiled
+    from cbm.fitting.formats.exr.modelfile import META_ATTRIBUTE
+    from cbm.fitting.formats.exr.tiled import TiledReader, write_tiled
 
     with TiledReader(path) as reader:
         channels, text = reader.channels(), reader.attribute(META_ATTRIBUTE)
@@ -187,8 +187,8 @@ def _mutate_model_meta(path: Path, rnd: random.Random) -> None:
 
 
 def _reader(kind: str) -> Callable[[Path], object]:
-    from cbm.fitting.io.capture import load_capture
-    from cbm.fitting.io.images import read_image
+    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.core.images import read_image
 
     if kind in ("lp", "manifest"):
         return lambda p: load_capture(p, progress=False).tile(0, 1)
@@ -206,8 +206,8 @@ def use_model(path: Path) -> None:
     import io
 
     from cbm.cli.capture import run_info
-    from cbm.fitting.io.model_loader import load_any_model
-    from cbm.fitting.lights import make_light
+    from cbm.fitting.core.lights import make_light
+    from cbm.fitting.formats.loader import load_any_model
     from cbm.fitting.models.reference import render
 
     with contextlib.redirect_stdout(io.StringIO()):
@@ -222,7 +222,7 @@ TEXT_KINDS = ("lp", "manifest", "relight")
 
 def run(cases: int, seed: int, root: Path, out=sys.stdout) -> dict:
     """Fuzz ``cases`` cases; returns {kind: Counter(cases, clean, failed)} and prints failures."""
-    from cbm.fitting.errors import CbmError
+    from cbm.fitting.core.errors import CbmError
 
     seeds = make_seeds(root / "seeds")
     rnd = random.Random(seed)

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from cbm.fitting.io.images import write_png
-from cbm.fitting.pictures import labelled_row, stack_rows
+from cbm.fitting.core.images import write_png
+from cbm.fitting.evaluation.pictures import labelled_row, stack_rows
 
 LIGHT = "0.5,0.5,0.707"
 

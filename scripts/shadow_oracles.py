@@ -49,16 +49,17 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from cbm.fitting import colour
-from cbm.fitting.io.capture import load_capture, read_spec
-from cbm.fitting.io.images import read_exr_rgb, read_image
-from cbm.fitting.io.modelfile import Model, read_model
-from cbm.fitting.metrics import error_stats
+from cbm.fitting.capture.capture import load_capture, read_spec
+from cbm.fitting.core import colour
+from cbm.fitting.core.images import read_exr_rgb, read_image
+from cbm.fitting.evaluation.metrics import error_stats
+from cbm.fitting.formats.exr.modelfile import read_model
+from cbm.fitting.jobs.pipeline import capture_lights
 from cbm.fitting.models import basis
 from cbm.fitting.models.cbm import lobe, shadows
 from cbm.fitting.models.cbm.fit import separation_of
+from cbm.fitting.models.model import Model
 from cbm.fitting.models.reference import render
-from cbm.fitting.pipeline import capture_lights
 
 
 def true_lit(truth: Path, i: int) -> np.ndarray:
@@ -240,7 +241,7 @@ def _fourier_heights(gx: np.ndarray, grow: np.ndarray) -> np.ndarray:
 def horizon_margin(height: np.ndarray, light: np.ndarray, periodic: bool = True) -> np.ndarray:
     """The light's elevation above each pixel's horizon toward it (radians; < 0: cast shadow), the
     height field marched as the simulator marches it."""
-    from cbm.fitting.simulate import horizon_elevation
+    from cbm.fitting.simulation.simulate import horizon_elevation
 
     light = np.asarray(light, np.float64)
     rho = math.hypot(light[0], light[1])
@@ -463,8 +464,8 @@ def _error_heat(img: np.ndarray, photo: np.ndarray) -> np.ndarray:
 def _write_middles(out: Path, *rows: tuple[list[np.ndarray], list[str]]) -> None:
     """Write a picture of labelled rows of images (0..1), each cropped to the middle of the image
     and shown twice as large."""
-    from cbm.fitting.io.images import write_png
-    from cbm.fitting.pictures import labelled_row, stack_rows
+    from cbm.fitting.core.images import write_png
+    from cbm.fitting.evaluation.pictures import labelled_row, stack_rows
 
     h, w = rows[0][0][0].shape[:2]
     crop = (slice(h // 4, h // 4 + h // 2), slice(w // 4, w // 4 + w // 2))
@@ -548,9 +549,9 @@ def solve_under_visibility(lum, vis, design, pen, out):
 def cost(a) -> None:
     import time
 
-    from cbm.fitting import bench
-    from cbm.fitting.pipeline import fit_capture
-    from cbm.fitting.surfaces import make_surface
+    from cbm.fitting.jobs import bench
+    from cbm.fitting.jobs.pipeline import fit_capture
+    from cbm.fitting.simulation.surfaces import make_surface
 
     size, n = 1024, 30
     capture = bench.synthetic_capture(size, n)

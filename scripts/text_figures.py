@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.io.images import write_png  # noqa: E402
+from cbm.fitting.core.images import write_png  # noqa: E402
 from cbm.fitting.text import benchmark, binarize, segment  # noqa: E402
 
 

@@ -1,8 +1,8 @@
 #version 330 core
-// Image unsharp masking (cbm.fitting.enhance.unsharp_value), two passes over a rendered image:
+// Image unsharp masking (cbm.fitting.models.enhance.unsharp_value), two passes over a rendered image:
 // UNSHARP_BLUR_X blurs u_image along x; UNSHARP_COMBINE blurs that (u_blurred_x) along y and
 // writes u_image + u_amount * (u_image - blur).  Texel fetches are clamped to the image (edges
-// repeated, scipy.ndimage mode "nearest").  MAX_BLUR_RADIUS is injected from cbm.fitting.enhance.
+// repeated, scipy.ndimage mode "nearest").  MAX_BLUR_RADIUS is injected from cbm.fitting.models.enhance.
 
 uniform sampler2D u_image;      // the render (display values, or linear radiance for float output)
 uniform sampler2D u_blurred_x;  // UNSHARP_COMBINE: u_image blurred along x

@@ -111,7 +111,7 @@ def write_lp():
 @pytest.fixture
 def make_capture(tmp_path):
     """Write images (list of (H, W, 3) uint8/uint16) and an .lp file; returns the .lp path."""
-    from cbm.fitting.io.images import write_png
+    from cbm.fitting.core.images import write_png
 
     def make(images, dirs, folder: str = "cap", names=None) -> Path:
         root = tmp_path / folder
@@ -167,7 +167,7 @@ def _shadowed_word(width: float = 2.0, snap_edge: bool = False) -> tuple[np.ndar
     Returns the 8-bit sRGB image, the true text mask and the shadow edge's column (0.55 of the
     width, rounded down when ``snap_edge``); ``width`` is the sigmoid width of the shadow edge, px.
     """
-    from cbm.fitting.colour import linear_to_srgb
+    from cbm.fitting.core.colour import linear_to_srgb
     from cbm.fitting.text import benchmark
 
     fonts = benchmark.font_files()
@@ -200,7 +200,7 @@ def _random_model(
 ):
     """Random PTM + CBM coefficients in plausible ranges (every shadow-mask regime, half the pixels
     without a specular lobe)."""
-    from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model
+    from cbm.fitting.models.model import CBM_CHANNELS, PTM_CHANNELS, Model
 
     rng = np.random.default_rng(seed)
     u = lambda lo, hi: rng.uniform(lo, hi, (h, w))  # noqa: E731
@@ -243,7 +243,7 @@ def random_model():
 @pytest.fixture(scope="session")
 def two_lights():
     """Two directional lights, the second dimmer and coloured: what the render tests draw with."""
-    from cbm.fitting.lights import make_light
+    from cbm.fitting.core.lights import make_light
 
     return [make_light((0.5, 0.3, 0.8)), make_light((-0.6, 0.2, 0.7), 0.6, (1.0, 0.8, 0.5))]
 
@@ -251,7 +251,7 @@ def two_lights():
 def _as_rgb_ptm(model, seed: int = 0):
     """``model`` with its LRGB PTM replaced by an RGB-form one (PTM_FORMAT_RGB): each colour's
     polynomial its chroma times the luminance's, perturbed so that the three are not proportional."""
-    from cbm.fitting.io.modelfile import PTM_CHANNELS, Model
+    from cbm.fitting.models.model import PTM_CHANNELS, Model
 
     rng = np.random.default_rng(seed)
     channels = {k: v for k, v in model.channels.items() if k not in PTM_CHANNELS}
@@ -273,7 +273,7 @@ def as_rgb_ptm():
 def _as_lobe_cbm(model, seed: int = 0):
     """``model`` with its CBM replaced by a random one of the hsh-lobe variant (display values
     mostly in [0, 1], some below 0 where the clamp acts; lobes of several widths)."""
-    from cbm.fitting.io.modelfile import CBM_CHANNELS, CBM_LOBE_CHANNELS, Model
+    from cbm.fitting.models.model import CBM_CHANNELS, CBM_LOBE_CHANNELS, Model
 
     rng = np.random.default_rng(seed)
     h, w = model.shape

@@ -14,9 +14,9 @@ import pytest
 
 from cbm.cli import main
 from cbm.cli.capture import fit_job_from_args
-from cbm.fitting.batch import find_captures, run_batch
-from cbm.fitting.io.modelfile import read_model
-from cbm.fitting.simulate import SimOptions, simulate
+from cbm.fitting.formats.exr.modelfile import read_model
+from cbm.fitting.jobs.batch import find_captures, run_batch
+from cbm.fitting.simulation.simulate import SimOptions, simulate
 
 pytestmark = pytest.mark.slow  # a Dask cluster starts in each test (~3 s)
 

@@ -4,7 +4,7 @@ import re
 
 import pytest
 
-from cbm.fitting.bench import export_benchmark, fit_benchmark, process_benchmark
+from cbm.fitting.jobs.bench import export_benchmark, fit_benchmark, process_benchmark
 
 
 @pytest.mark.slow  # ~4 s: every step runs twice, then each fit again in a child process for its peak memory

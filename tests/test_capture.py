@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from cbm.fitting import colour
-from cbm.fitting.errors import CaptureError, CbmError
-from cbm.fitting.io.capture import load_capture, read_spec
-from cbm.fitting.io.images import write_exr_rgb, write_png
-from cbm.fitting.lights import make_light
+from cbm.fitting.capture.capture import load_capture, read_spec
+from cbm.fitting.core import colour
+from cbm.fitting.core.errors import CaptureError, CbmError
+from cbm.fitting.core.images import write_exr_rgb, write_png
+from cbm.fitting.core.lights import make_light
 
 
 def _imgs(n, h=6, w=5, dtype=np.uint8, seed=0):

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from cbm.cli import main
-from cbm.fitting.errors import CaptureError
-from cbm.fitting.io import capture as capture_module
-from cbm.fitting.io.capture import load_capture, photo_files, read_spec
-from cbm.fitting.io.images import write_png
-from cbm.fitting.io.modelfile import read_model
+from cbm.fitting.capture import capture as capture_module
+from cbm.fitting.capture.capture import load_capture, photo_files, read_spec
+from cbm.fitting.core.errors import CaptureError
+from cbm.fitting.core.images import write_png
+from cbm.fitting.formats.exr.modelfile import read_model
 
 N = 8  # lights: enough for a PTM fit
 

@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec
-from cbm.fitting.io.modelfile import CBM_CHANNELS, Model
-from cbm.fitting.lights import make_light
+from cbm.fitting.capture.capture import Capture, CaptureSpec, LightSpec
+from cbm.fitting.core.lights import make_light
 from cbm.fitting.models import basis
 from cbm.fitting.models.cbm import shadows, terms
 from cbm.fitting.models.cbm.fit import CBMOptions, fit_cbm
+from cbm.fitting.models.model import CBM_CHANNELS, Model
 from cbm.fitting.models.reference import global_value, specular_value
 
 
@@ -271,7 +271,7 @@ def test_cbm_channels_complete_and_meta(hemisphere_lights):
 def test_light_basis_in_file_drives_the_render():
     """The classifier and the lobe are evaluated in the coordinates they were fitted in, and files
     that predate the choice (no light_basis) are read as (lu, lv)."""
-    from cbm.fitting.errors import CbmError
+    from cbm.fitting.core.errors import CbmError
     from cbm.fitting.models.settings import CBMSettings
 
     assert CBMSettings.from_meta({"cbm": {}}).light_basis == "lu_lv"
@@ -292,7 +292,7 @@ def test_light_basis_in_file_drives_the_render():
 
 
 def test_too_few_lights_for_cbm(hemisphere_lights):
-    from cbm.fitting.errors import CaptureError
+    from cbm.fitting.core.errors import CaptureError
 
     with pytest.raises(CaptureError, match="CBM has 6 unknowns"):
         fit_cbm(_memory_capture(np.ones((5, 2, 2, 3)), hemisphere_lights(5)))
@@ -338,7 +338,7 @@ def test_thresholds_from_a_subsample_of_bands(monkeypatch):
     """A large image takes its shadow thresholds from every k-th row band: the fit reads those
     bands first, and the shadow masks it learns agree with those from the whole image's thresholds
     (Otsu's threshold may move inside an empty valley of the histogram; the masks do not)."""
-    from cbm.fitting.bench import synthetic_capture
+    from cbm.fitting.jobs.bench import synthetic_capture
     from cbm.fitting.models.cbm import fit as cbm_fit
 
     cap = synthetic_capture(512, 12)  # 2x THRESHOLD_PIXELS: every other band
@@ -560,8 +560,8 @@ def _lobe_truth(
     that the fit can find it exactly; a linear capture's display values are the values themselves.
     ``smooth``: a direct term of order 1 (what the penalty on higher degrees expects); ``matte``: no
     highlights (the lobes' colours 0)."""
-    from cbm.fitting.io.modelfile import CBM_LOBE_CHANNELS
     from cbm.fitting.models.cbm.lobe import WIDTHS, lobe_centres
+    from cbm.fitting.models.model import CBM_LOBE_CHANNELS
 
     rng = np.random.default_rng(seed)
     p = h * w

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from cbm.cli import COMMANDS, build_parser, main
-from cbm.fitting.io.images import read_image
-from cbm.fitting.io.modelfile import read_model
-from cbm.fitting.lights import make_light
+from cbm.fitting.core.images import read_image
+from cbm.fitting.core.lights import make_light
+from cbm.fitting.formats.exr.modelfile import read_model
 from cbm.fitting.models.reference import exposure_to_uint8, render_cbm
 
 
@@ -198,7 +198,7 @@ def test_malformed_arguments_exit_2_with_the_usage(tmp_path, capsys, monkeypatch
 
 
 def test_manifest_from_an_lp_loads_the_same_capture(tmp_path, capsys, real_capture):
-    from cbm.fitting.io.capture import load_capture
+    from cbm.fitting.capture.capture import load_capture
 
     out = tmp_path / "sub" / "capture.json"
     assert main(["manifest", str(real_capture), "-o", str(out)]) == 0
@@ -213,6 +213,6 @@ def test_manifest_from_an_lp_loads_the_same_capture(tmp_path, capsys, real_captu
 def test_cbm_fit_with_no_options_asks_for_the_fits_own_defaults():
     """The command line's defaults are the options' dataclasses' (said once, in the library)."""
     from cbm.cli.capture import fit_job_from_args
-    from cbm.fitting.fit_job import FitJob
+    from cbm.fitting.jobs.fit_job import FitJob
 
     assert fit_job_from_args(()) == FitJob()

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from cbm.cli import main
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.model_loader import load_any_model, sniff
-from cbm.fitting.io.rtifile import quantise, read_rti, write_rti
-from cbm.fitting.lights import make_light
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.lights import make_light
+from cbm.fitting.formats.loader import load_any_model, sniff
+from cbm.fitting.formats.rti.display_rti import RTIVIEWER_MAX_ZENITH, export_rti
+from cbm.fitting.formats.rti.rtifile import quantise, read_rti, write_rti
 from cbm.fitting.models import basis
-from cbm.fitting.models.display_rti import RTIVIEWER_MAX_ZENITH, export_rti
 from cbm.fitting.models.reference import render_hsh
 
 
@@ -56,7 +56,7 @@ def test_rti_round_trips_through_import_and_export(rti_file, tmp_path, capsys):
 
 
 def test_a_fitted_model_exports_as_rti(tmp_path, hemisphere_lights):
-    from cbm.fitting.io.modelfile import Model, hsh_channels
+    from cbm.fitting.models.model import Model, hsh_channels
 
     rng = np.random.default_rng(11)
     coeffs = rng.normal(0, 0.04, (9, 12, 3, 9))

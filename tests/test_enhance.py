@@ -1,13 +1,17 @@
 """Enhancement views (specular enhancement, diffuse gain, unsharp masking): the shaders against
-their numpy twins in cbm.fitting.enhance, the diffuse-gain algebra, and ``cbm render --enhance``."""
+their numpy twins in cbm.fitting.models.enhance, the diffuse-gain algebra, and ``cbm render --enhance``."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from cbm.fitting import colour
-from cbm.fitting.enhance import (
+from cbm.fitting.core import colour
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.images import read_image
+from cbm.fitting.formats.exr.modelfile import read_model, write_model
+from cbm.fitting.models import basis
+from cbm.fitting.models.enhance import (
     Enhance,
     EnhanceParams,
     blur_weights,
@@ -16,10 +20,7 @@ from cbm.fitting.enhance import (
     specular_enhance_value,
     unsharp_value,
 )
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.images import read_image
-from cbm.fitting.io.modelfile import CBM_CHANNELS, Model, read_model, write_model
-from cbm.fitting.models import basis
+from cbm.fitting.models.model import CBM_CHANNELS, Model
 from cbm.fitting.models.ptm import ptm_normals
 from cbm.fitting.models.reference import exposure_to_uint8, render_cbm, render_ptm
 from cbm.fitting.models.views import Mode

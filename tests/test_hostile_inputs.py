@@ -161,7 +161,7 @@ def test_class5_huge_directions_in_an_lp_are_refused(tmp_path, capsys, xyz):
 
 
 def test_safe_length_of_a_large_but_sane_direction():
-    from cbm.fitting.io.capture import _direction
+    from cbm.fitting.capture.capture import _direction
 
     assert np.allclose(_direction(["3e11", "0", "4e11"], "x"), (0.6, 0.0, 0.8))
 
@@ -224,8 +224,8 @@ def test_class7_jpeg_header_over_2_30_pixels(tmp_path, capsys):
 
 def test_class7_opencv_limit_is_a_cbm_error(tmp_path, monkeypatch):
     """Should Pillow not know a header, OpenCV's own refusal (cv2.error) is still a CbmError."""
-    from cbm.fitting.errors import CbmError
-    from cbm.fitting.io import images
+    from cbm.fitting.core import images
+    from cbm.fitting.core.errors import CbmError
 
     _png_claiming(tmp_path / "x.png", 40000, 40000)
     monkeypatch.setattr(images, "image_size", lambda path: None)
@@ -249,7 +249,7 @@ def test_class8_jpeg_bomb_is_refused_before_decoding_within_500_mb(tmp_path):
     # then the bomb's (cbm fit would add numba's compiler, should its kernel cache be empty)
     code = (
         "import sys\n"
-        "from cbm.fitting.errors import CbmError\nfrom cbm.fitting.io.capture import load_capture\n"
+        "from cbm.fitting.core.errors import CbmError\nfrom cbm.fitting.capture.capture import load_capture\n"
         f"try:\n    load_capture({str(m)!r}, progress=False)\n    rc = 0\n"
         "except CbmError as exc:\n    print('cbm: ' + str(exc), file=sys.stderr)\n    rc = 2\n"
         # VmHWM: this process's own peak (ru_maxrss would include the forking parent's, on Linux)
@@ -267,8 +267,9 @@ def test_class8_jpeg_bomb_is_refused_before_decoding_within_500_mb(tmp_path):
 
 
 def _model_file(path: Path, meta: dict | None = None, raw=None) -> Path:
-    from cbm.fitting.io.images import write_exr_channels
-    from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, write_model
+    from cbm.fitting.core.images import write_exr_channels
+    from cbm.fitting.formats.exr.modelfile import write_model
+    from cbm.fitting.models.model import PTM_CHANNELS, Model
 
     rng = np.random.default_rng(0)
     channels = {n: rng.uniform(0.1, 0.5, (5, 4)).astype(np.float32) for n in PTM_CHANNELS}
@@ -310,7 +311,7 @@ def test_class9_metadata_attribute_not_a_json_object(tmp_path, capsys, raw, word
 
 
 def test_class9_settings_from_meta_refuse_wrong_types():
-    from cbm.fitting.errors import CbmError
+    from cbm.fitting.core.errors import CbmError
     from cbm.fitting.models.settings import CBMSettings
 
     for bad in ({"cbm": 5}, {"cbm": {"shadow_softness": "soft"}}, {"cbm": {"global_model": [1]}}):
@@ -330,8 +331,8 @@ def test_info_prints_errors_of_either_shape(tmp_path, capsys):
 
 def test_class10_absurd_exr_samples_are_unusable_not_fatal(tmp_path, capsys):
     """A finite but absurd EXR sample (3e38) is masked out, as a non-finite one is: the fit works."""
-    from cbm.fitting.io.images import write_exr_rgb
-    from cbm.fitting.io.modelfile import read_model
+    from cbm.fitting.core.images import write_exr_rgb
+    from cbm.fitting.formats.exr.modelfile import read_model
 
     folder = tmp_path / "cap"
     folder.mkdir()
@@ -388,7 +389,7 @@ def test_class10_output_not_writable_or_disk_full(tmp_path, capsys, monkeypatch)
     import errno
     import os
 
-    from cbm.fitting.io import atomic
+    from cbm.fitting.core import atomic
 
     argv = _outputs(tmp_path, tmp_path / "out")[1]
     for code, words in ((errno.ENOSPC, "disk full"), (errno.EACCES, "not allowed")):
@@ -420,7 +421,7 @@ def test_os_errors_from_any_command_are_one_line(capsys, monkeypatch):
 
 @pytest.mark.parametrize("scale", ["1e39", "1e30000"])
 def test_ptm_with_absurd_scale_is_refused(tmp_path, capsys, scale):
-    from cbm.fitting.io.ptmfile import FORMAT_LRGB, PTMFile, write_ptm
+    from cbm.fitting.formats.ptm.ptmfile import FORMAT_LRGB, PTMFile, write_ptm
 
     h, w = 4, 5
     rng = np.random.default_rng(0)
@@ -468,7 +469,8 @@ def test_class7_tiff_header_over_2_30_pixels(tmp_path, capsys):
 
 @pytest.mark.parametrize("value", [np.nan, np.inf, 3e38])
 def test_model_with_non_finite_or_absurd_coefficients_is_refused(tmp_path, capsys, value):
-    from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, write_model
+    from cbm.fitting.formats.exr.modelfile import write_model
+    from cbm.fitting.models.model import PTM_CHANNELS, Model
 
     channels = {n: np.full((5, 4), 0.25, np.float32) for n in PTM_CHANNELS}
     channels["ptm.a3"][2, 1] = value
@@ -479,7 +481,7 @@ def test_model_with_non_finite_or_absurd_coefficients_is_refused(tmp_path, capsy
 
 
 def test_exr_photo_header_over_the_budget(tmp_path, capsys, monkeypatch):
-    from cbm.fitting.io import images
+    from cbm.fitting.core import images
 
     folder = tmp_path / "cap"
     folder.mkdir()
@@ -498,10 +500,10 @@ def test_imported_rti_files_with_absurd_coefficients_are_refused(tmp_path, capsy
     """A relight folder whose scale is 1e300 (or an .rti whose is) would import as infinities."""
     import json
 
-    from cbm.fitting.io.modelfile import Model, hsh_channels
-    from cbm.fitting.io.relight import write_relight
-    from cbm.fitting.io.rtifile import quantise, write_rti
-    from cbm.fitting.models.display_relight import export_relight
+    from cbm.fitting.formats.relight.display_relight import export_relight
+    from cbm.fitting.formats.relight.relight import write_relight
+    from cbm.fitting.formats.rti.rtifile import quantise, write_rti
+    from cbm.fitting.models.model import Model, hsh_channels
 
     rng = np.random.default_rng(0)
     coeffs = rng.normal(0, 0.05, (6, 7, 3, 9))
@@ -528,9 +530,9 @@ def test_imported_rti_files_with_absurd_coefficients_are_refused(tmp_path, capsy
 
 def test_relight_quality_of_1e400_is_ignored_not_fatal(tmp_path):
     """Found by the fuzzer: info.json's "quality": 1e400 parses as inf, and int(inf) raised."""
-    from cbm.fitting.io.modelfile import Model, hsh_channels
-    from cbm.fitting.io.relight import read_relight, write_relight
-    from cbm.fitting.models.display_relight import export_relight
+    from cbm.fitting.formats.relight.display_relight import export_relight
+    from cbm.fitting.formats.relight.relight import read_relight, write_relight
+    from cbm.fitting.models.model import Model, hsh_channels
 
     coeffs = np.zeros((4, 5, 3, 9))
     coeffs[..., 0] = 1.0

@@ -8,11 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec
-from cbm.fitting.io.modelfile import Model, hsh_channels, read_model, write_model
-from cbm.fitting.lights import make_light
+from cbm.fitting.capture.capture import Capture, CaptureSpec, LightSpec
+from cbm.fitting.core.lights import make_light
+from cbm.fitting.formats.exr.modelfile import read_model, write_model
 from cbm.fitting.models import basis
 from cbm.fitting.models.hsh import fit_hsh
+from cbm.fitting.models.model import Model, hsh_channels
 from cbm.fitting.models.reference import render_hsh
 
 

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from cbm.cli import main
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.capture import read_spec
-from cbm.fitting.io.modelfile import read_model
-from cbm.fitting.memory import check_disk, parse_size, plan_fit
-from cbm.fitting.pipeline import FitOptions
-from cbm.fitting.simulate import SimOptions, simulate
+from cbm.fitting.capture.capture import read_spec
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.formats.exr.modelfile import read_model
+from cbm.fitting.jobs.memory import check_disk, parse_size, plan_fit
+from cbm.fitting.jobs.pipeline import FitOptions
+from cbm.fitting.simulation.simulate import SimOptions, simulate
 
 
 @pytest.fixture(scope="module")

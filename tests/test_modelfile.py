@@ -7,9 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from cbm.fitting.errors import ModelFileError
-from cbm.fitting.io.images import write_exr_channels, write_exr_rgb
-from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, TEXTURES, Model, read_model, write_model
+from cbm.fitting.core.errors import ModelFileError
+from cbm.fitting.core.images import write_exr_channels, write_exr_rgb
+from cbm.fitting.formats.exr.modelfile import read_model, write_model
+from cbm.fitting.models.model import CBM_CHANNELS, PTM_CHANNELS, TEXTURES, Model
 
 
 def _model(h=5, w=4, names=PTM_CHANNELS):
@@ -68,7 +69,7 @@ def test_compact_is_the_default_and_smaller_than_half(tmp_path):
 
 
 def test_texture_table_covers_every_channel_once():
-    from cbm.fitting.io.modelfile import CBM_LOBE_CHANNELS, PTM_RGB_CHANNELS, hsh_channels
+    from cbm.fitting.models.model import CBM_LOBE_CHANNELS, PTM_RGB_CHANNELS, hsh_channels
 
     cbm = tuple(dict.fromkeys(CBM_CHANNELS + CBM_LOBE_CHANNELS))  # the two variants share their colours and lobe
     for model, names in (("ptm", PTM_CHANNELS + PTM_RGB_CHANNELS), ("cbm", cbm), ("hsh", hsh_channels(16))):
@@ -118,7 +119,7 @@ def test_failed_write_leaves_nothing(tmp_path):
 
 
 def test_a_crop_or_a_level_reads_only_that_part(tmp_path):
-    from cbm.fitting.io.modelfile import Region, level_for
+    from cbm.fitting.formats.exr.modelfile import Region, level_for
 
     m = _model(300, 260, names=PTM_CHANNELS)
     write_model(tmp_path / "m.exr", m, "float32")

@@ -91,7 +91,7 @@ def test_ordered_map_keeps_order_and_raises():
 
 
 def test_bad_thread_count_is_a_clear_error(monkeypatch):
-    from cbm.fitting.errors import CbmError
+    from cbm.fitting.core.errors import CbmError
     from cbm.fitting.numerics.parallel import workers
 
     monkeypatch.setenv("CBM_THREADS", "two")
@@ -101,7 +101,7 @@ def test_bad_thread_count_is_a_clear_error(monkeypatch):
 
 def test_threaded_fit_equals_one_thread(monkeypatch):
     """Bands on a thread pool give exactly the single-threaded coefficients."""
-    from cbm.fitting.bench import synthetic_capture
+    from cbm.fitting.jobs.bench import synthetic_capture
     from cbm.fitting.models.cbm.fit import CBMOptions, fit_cbm
 
     cap = synthetic_capture(64, 12)

@@ -11,12 +11,12 @@ import pytest
 
 from cbm.cli import COMMANDS, build_parser, main
 from cbm.cli.command import UsageError
-from cbm.fitting.io.images import read_image
-from cbm.fitting.io.model_loader import load_any_model
-from cbm.fitting.io.modelfile import Model
+from cbm.fitting.core.images import read_image
+from cbm.fitting.formats.loader import load_any_model
+from cbm.fitting.models.model import Model
 from cbm.fitting.models.reference import surface_normals
-from cbm.fitting.models.synthetic import synthetic_model
 from cbm.fitting.models.views import own_model
+from cbm.fitting.simulation.synthetic import synthetic_model
 from cbm.viewer.app import sample_model_file
 
 LIGHT = "0.3,-0.2,0.93"
@@ -140,7 +140,7 @@ def test_an_existing_model_or_export_is_replaced_only_when_the_user_says_so(file
 def test_a_fit_with_no_output_writes_the_captures_own_model_file_once(make_capture, hemisphere_lights, capsys):
     """``cbm fit dirs.lp`` writes ``dirs.exr`` beside it (the file the viewer opens for that
     capture, :func:`capture_model_path`), and a second fit refuses to replace it unasked."""
-    from cbm.fitting.io.capture import capture_model_path
+    from cbm.fitting.capture.capture import capture_model_path
 
     rng = np.random.default_rng(4)
     lp = make_capture([rng.integers(20, 230, (8, 10, 3), dtype=np.uint8) for _ in range(8)], hemisphere_lights(8))
@@ -157,7 +157,7 @@ def test_a_fit_with_no_output_writes_the_captures_own_model_file_once(make_captu
 def test_renders_at_many_lights_are_each_lights_own_render(which):
     """An export's samples (every model at many lights, one picture each; one matrix product for
     HSH and RBF) are the model rendered at each light alone, below-surface lights black."""
-    from cbm.fitting.lights import make_light
+    from cbm.fitting.core.lights import make_light
     from cbm.fitting.models.reference import at_lights, render
 
     model = synthetic_model(12, 10, extra=("hsh", "rbf", "lobe"))

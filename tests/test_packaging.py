@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import tomllib
 
-from cbm.fitting.io.images import write_png
+from cbm.fitting.core.images import write_png
 
 ROOT = Path(__file__).resolve().parents[1]
 GL_MODULES = ("moderngl", "glfw", "imgui_bundle", "OpenGL")
@@ -82,7 +82,7 @@ def test_the_import_contract_holds_and_fails_on_a_library_import_of_the_front_en
     imports the command line (even inside a function) breaks it, and the report names that import."""
     check_imports = load_script("check_imports")
     tree = check_imports.lay_out(tmp_path / "tree")
-    assert (tree / "cbm" / "fitting" / "io" / "capture.py").is_file()  # laid out as installed
+    assert (tree / "cbm" / "fitting" / "capture" / "capture.py").is_file()  # laid out as installed
     kept = check_imports.check(tree)
     assert kept.returncode == 0, kept.stdout + kept.stderr
     (tree / "cbm" / "fitting" / "breach.py").write_text("def fit():\n    from cbm.cli import main\n")
@@ -94,6 +94,8 @@ def test_no_two_modules_of_the_package_import_each_other(load_script, tmp_path):
     check_imports = load_script("check_imports")
     tree = check_imports.lay_out(tmp_path / "tree")
     assert check_imports.cycles(tree) == []
-    (tree / "cbm" / "fitting" / "io" / "loop.py").write_text("def f():\n    from cbm.fitting.io import capture\n")
-    (tree / "cbm" / "fitting" / "io" / "capture.py").write_text("from cbm.fitting.io import loop\n")
-    assert ("cbm.fitting.io.capture", "cbm.fitting.io.loop") in check_imports.cycles(tree)
+    (tree / "cbm" / "fitting" / "capture" / "loop.py").write_text(
+        "def f():\n    from cbm.fitting.capture import capture\n"
+    )
+    (tree / "cbm" / "fitting" / "capture" / "capture.py").write_text("from cbm.fitting.capture import loop\n")
+    assert ("cbm.fitting.capture.capture", "cbm.fitting.capture.loop") in check_imports.cycles(tree)

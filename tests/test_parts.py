@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbm.fitting import parts
-from cbm.fitting.io.capture import read_spec
-from cbm.fitting.io.modelfile import read_model
-from cbm.fitting.simulate import SimOptions, simulate
+from cbm.fitting.capture.capture import read_spec
+from cbm.fitting.formats.exr.modelfile import read_model
+from cbm.fitting.jobs import parts
+from cbm.fitting.simulation.simulate import SimOptions, simulate
 
 
 def _fit_whole(src, out, models, variant="hsh-lobe"):
@@ -81,7 +81,7 @@ def test_parts_done_are_kept_and_missing_ones_refused(tmp_path):
 
 def test_a_capture_beyond_a_worker_s_memory_needs_parts_that_each_fit(tmp_path):
     from cbm.cli.capture import fit_job_from_args
-    from cbm.fitting import memory
+    from cbm.fitting.jobs import memory
 
     simulate(tmp_path / "cap", SimOptions(surface="granite", size=256, n_lights=8, n_heldout=0, n_patterns=0))
     setup = fit_job_from_args(("--models", "ptm,cbm", "--cbm-variant", "thesis")).setup(

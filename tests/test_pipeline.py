@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbm.fitting.io.capture import load_capture
-from cbm.fitting.io.images import write_png
+from cbm.fitting.capture.capture import load_capture
+from cbm.fitting.core.images import write_png
+from cbm.fitting.jobs.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table, heldout_split
 from cbm.fitting.models.settings import CBMOptions
-from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table, heldout_split
-from cbm.fitting.simulate import SimOptions, simulate
+from cbm.fitting.simulation.simulate import SimOptions, simulate
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +44,7 @@ def test_truth_folder_of_something_else_is_skipped_not_fatal(simulated, tmp_path
 
 
 def test_heldout_split_every_ninth_light(real_capture, tmp_path):
-    from cbm.fitting.io.capture import read_spec
+    from cbm.fitting.capture.capture import read_spec
 
     train, held = heldout_split(real_capture, tmp_path / "split")
     lights = read_spec(real_capture).lights
@@ -56,7 +56,7 @@ def test_heldout_split_every_ninth_light(real_capture, tmp_path):
 
 
 def test_sharpness_ratio_leaves_out_flat_photos():
-    from cbm.fitting.pipeline import sharpness_ratio
+    from cbm.fitting.jobs.pipeline import sharpness_ratio
 
     rng = np.random.default_rng(0)
     textured = rng.uniform(0.1, 0.9, (20, 20, 3)).astype(np.float32)
@@ -77,8 +77,8 @@ def test_fits_without_compiled_kernels_never_load_numba():
         "import sys\n"
         "from pathlib import Path\n"
         "import numpy as np\n"
-        "from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec\n"
-        "from cbm.fitting.pipeline import FitOptions, fit_capture\n"
+        "from cbm.fitting.capture.capture import Capture, CaptureSpec, LightSpec\n"
+        "from cbm.fitting.jobs.pipeline import FitOptions, fit_capture\n"
         "rng = np.random.default_rng(0)\n"
         "dirs = [(np.cos(a) * 0.6, np.sin(a) * 0.6, 0.8) for a in np.linspace(0, 6, 12)]\n"
         "spec = CaptureSpec(source=Path('<test>'), lights=tuple(LightSpec(d, None) for d in dirs))\n"
@@ -94,9 +94,9 @@ def test_fits_without_compiled_kernels_never_load_numba():
 def test_a_fit_spilled_to_disk_gives_the_same_model_as_in_memory(tmp_path):
     """With the stack and the outputs in memory-mapped scratch files (pages handed back band by band),
     every model's coefficients are bit for bit those of the fit in memory, and the files go after."""
-    from cbm.fitting.io.modelfile import read_model, write_model
+    from cbm.fitting.formats.exr.modelfile import read_model, write_model
     from cbm.fitting.numerics.scratch import Scratch
-    from cbm.fitting.simulate import SimOptions, simulate
+    from cbm.fitting.simulation.simulate import SimOptions, simulate
 
     manifest = simulate(tmp_path / "cap", SimOptions(surface="sponge", size=48, n_lights=14, n_heldout=1, n_patterns=0))
     options = FitOptions(models=("ptm", "hsh", "rbf", "cbm"), rows=5, progress=False)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec
+from cbm.fitting.capture.capture import Capture, CaptureSpec, LightSpec
 from cbm.fitting.models import basis
 from cbm.fitting.models.ptm import fit_ptm, fit_tile, ptm_normals
 from cbm.fitting.numerics.linsolve import masked_lstsq

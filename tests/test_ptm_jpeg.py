@@ -16,11 +16,11 @@ import pytest
 from PIL import Image
 
 from cbm.cli import main
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io import ptm_jpeg as pj
-from cbm.fitting.io import ptmfile as pf
-from cbm.fitting.io.images import read_image
-from cbm.fitting.io.model_loader import load_any_model
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.images import read_image
+from cbm.fitting.formats.loader import load_any_model
+from cbm.fitting.formats.ptm import ptm_jpeg as pj
+from cbm.fitting.formats.ptm import ptmfile as pf
 
 SCALE = [0.5, 1.0, 2.0, 0.25, 1.5, 1.0]
 BIAS = [10, 20, 30, 40, 50, 0]

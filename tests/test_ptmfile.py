@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from cbm.cli import main
-from cbm.fitting.io import ptmfile as pf
-from cbm.fitting.io.images import read_exr_rgb, read_image
-from cbm.fitting.io.model_loader import load_any_model
-from cbm.fitting.io.modelfile import CBM_CHANNELS, PTM_CHANNELS, Model, read_model, write_model
-from cbm.fitting.lights import make_light
-from cbm.fitting.models import display_ptm as dp
+from cbm.fitting.core.images import read_exr_rgb, read_image
+from cbm.fitting.core.lights import make_light
+from cbm.fitting.formats.exr.modelfile import read_model, write_model
+from cbm.fitting.formats.loader import load_any_model
+from cbm.fitting.formats.ptm import display_ptm as dp
+from cbm.fitting.formats.ptm import ptmfile as pf
+from cbm.fitting.models.model import CBM_CHANNELS, PTM_CHANNELS, Model
 from cbm.fitting.models.reference import exposure_to_uint8, render_ptm
 
 SCALE = [0.5, 1.0, 2.0, 0.25, 1.5, 1.0]
@@ -310,7 +311,7 @@ def test_cbm_normal_map_from_the_direct_term(tmp_path):
 
 @pytest.fixture(scope="module")
 def real_model(tmp_path_factory, real_capture):
-    from cbm.fitting.io.capture import load_capture
+    from cbm.fitting.capture.capture import load_capture
     from cbm.fitting.models.ptm import fit_ptm
 
     cap = load_capture(real_capture, scale=0.5, progress=False)

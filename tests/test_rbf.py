@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cbm.fitting.errors import ModelFileError
-from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec
-from cbm.fitting.io.modelfile import Model, read_model, write_model
-from cbm.fitting.lights import make_light
+from cbm.fitting.capture.capture import Capture, CaptureSpec, LightSpec
+from cbm.fitting.core.errors import ModelFileError
+from cbm.fitting.core.lights import make_light
+from cbm.fitting.formats.exr.modelfile import read_model, write_model
+from cbm.fitting.models.model import Model
 from cbm.fitting.models.rbf import WEIGHT_CUT, RBFBasis, fit_rbf, light_weights, pca
 from cbm.fitting.models.reference import render_rbf
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbm.fitting.io.capture import load_capture
-from cbm.fitting.metrics import error_stats
-from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table, heldout_split
+from cbm.fitting.capture.capture import load_capture
+from cbm.fitting.evaluation.metrics import error_stats
+from cbm.fitting.jobs.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table, heldout_split
 
 
 @pytest.fixture(scope="module")

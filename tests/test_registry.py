@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbm.fitting import memory, parts
-from cbm.fitting.io.capture import load_capture, read_spec
+from cbm.fitting.capture.capture import load_capture, read_spec
+from cbm.fitting.jobs import memory, parts
+from cbm.fitting.jobs.pipeline import FitOptions, fit_capture
 from cbm.fitting.models import registry
 from cbm.fitting.models.registry import Fitted, ModelKind
-from cbm.fitting.pipeline import FitOptions, fit_capture
 
 
 def _mean_photo(capture, options, space, band=None) -> Fitted:
@@ -45,7 +45,7 @@ def test_a_model_declared_in_the_registry_is_fitted_planned_and_kept_whole(toy, 
 
 
 def test_an_unknown_model_is_named_with_those_there_are(make_capture, hemisphere_lights):
-    from cbm.fitting.errors import CbmError
+    from cbm.fitting.core.errors import CbmError
 
     rng = np.random.default_rng(2)
     lp = make_capture([rng.integers(20, 230, (6, 6, 3), dtype=np.uint8) for _ in range(8)], hemisphere_lights(8))

@@ -13,14 +13,21 @@ import pytest
 from PIL import Image
 
 from cbm.cli import main
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io import relight as relight_io
-from cbm.fitting.io.capture import Capture, CaptureSpec, LightSpec
-from cbm.fitting.io.model_loader import load_any_model
-from cbm.fitting.io.modelfile import PTM_RGB_CHANNELS, Model, hsh_channels, write_model
-from cbm.fitting.io.relight import RelightFile, quantise_basis, quantise_planes, read_relight, write_relight
-from cbm.fitting.lights import make_light
-from cbm.fitting.models.display_relight import export_relight, read_relight_model, relight_to_model
+from cbm.fitting.capture.capture import Capture, CaptureSpec, LightSpec
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.lights import make_light
+from cbm.fitting.formats.exr.modelfile import write_model
+from cbm.fitting.formats.loader import load_any_model
+from cbm.fitting.formats.relight import relight as relight_io
+from cbm.fitting.formats.relight.display_relight import export_relight, read_relight_model, relight_to_model
+from cbm.fitting.formats.relight.relight import (
+    RelightFile,
+    quantise_basis,
+    quantise_planes,
+    read_relight,
+    write_relight,
+)
+from cbm.fitting.models.model import PTM_RGB_CHANNELS, Model, hsh_channels
 from cbm.fitting.models.rbf import fit_rbf
 from cbm.fitting.models.reference import render
 

@@ -9,14 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.images import read_image, write_png
-from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, write_model
-from cbm.fitting.lights import make_light
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.images import read_image, write_png
+from cbm.fitting.core.lights import make_light
+from cbm.fitting.formats.exr.modelfile import write_model
+from cbm.fitting.models.model import PTM_CHANNELS, Model
 from cbm.fitting.models.reference import exposure_to_uint8, ptm_value, render_cbm, render_ptm
 from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS
-from cbm.fitting.models.synthetic import synthetic_model
 from cbm.fitting.models.views import Component, Mode, values
+from cbm.fitting.simulation.synthetic import synthetic_model
 from cbm.viewer.camera import OrbitCamera, PlaneCamera, parse_camera
 from cbm.viewer.frame_spec import Output, Variant, View, diff_value
 from cbm.viewer.headless import frame_path, render_image
@@ -158,7 +159,7 @@ def test_rgb_ptm_and_its_normals_match_twin(renderer, random_model, two_lights, 
 
 @pytest.mark.parametrize("terms", [4, 9, 16])
 def test_hsh_matches_twin(renderer, random_model, two_lights, terms):
-    from cbm.fitting.io.modelfile import hsh_channels
+    from cbm.fitting.models.model import hsh_channels
     from cbm.fitting.models.reference import render_hsh
 
     model = random_model(seed=8)
@@ -175,7 +176,7 @@ def test_hsh_matches_twin(renderer, random_model, two_lights, terms):
     assert (want == 0).any() and want.max() > 0.1
     _close(gpu(renderer, model, two_lights, "hsh"), want)
     # the LRGB form: luminance terms and a chroma, uploaded as the RGB terms they equal
-    from cbm.fitting.io.modelfile import hsh_lrgb_channels
+    from cbm.fitting.models.model import hsh_lrgb_channels
 
     lrgb = {n: model.channels[f"hsh.G.{n.split('.')[-1]}"] for n in hsh_lrgb_channels(terms)[:terms]}
     lrgb.update({f"hsh.{c}": np.full((h, w), s, np.float32) for c, s in zip("RGB", (1.2, 0.9, 0.6))})
@@ -224,7 +225,7 @@ def test_rbf_per_fragment_path_matches_the_per_light_one(renderer, random_model,
 
 @pytest.mark.parametrize("pair", [("hsh", "cbm"), ("cbm", "ptm"), ("rbf", "hsh")])
 def test_split_and_diff_compare_any_two_models(renderer, random_model, two_lights, hemisphere_lights, pair):
-    from cbm.fitting.io.modelfile import hsh_channels
+    from cbm.fitting.models.model import hsh_channels
     from cbm.fitting.models.rbf import RBFBasis, rbf_channels
     from cbm.fitting.models.reference import render
     from cbm.viewer.frame_spec import diff_value
@@ -250,7 +251,7 @@ def test_split_and_diff_compare_any_two_models(renderer, random_model, two_light
 
 def test_cli_render_compares_the_pair_asked_for(cli_ctx, tmp_path, capsys, random_model):
     from cbm.cli import main
-    from cbm.fitting.io.modelfile import hsh_channels
+    from cbm.fitting.models.model import hsh_channels
 
     model = random_model(seed=14)
     h, w = model.shape
@@ -271,7 +272,7 @@ def test_cli_render_compares_the_pair_asked_for(cli_ctx, tmp_path, capsys, rando
 
 
 def test_a_pair_needs_two_different_models():
-    from cbm.fitting.errors import CbmError
+    from cbm.fitting.core.errors import CbmError
     from cbm.viewer.frame_spec import Variant
 
     with pytest.raises(CbmError, match="two different models"):

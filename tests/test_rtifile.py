@@ -9,8 +9,8 @@ import struct
 import numpy as np
 import pytest
 
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io import rtifile as rf
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.formats.rti import rtifile as rf
 
 W, H, BANDS, TERMS = 3, 2, 3, 9
 SCALE = [1.5, 2.0, 0.25, 1.0, 0.5, 0.75, 3.0, 0.125, 1.25]

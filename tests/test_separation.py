@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbm.fitting.separation import nayar_separation
+from cbm.fitting.capture.separation import nayar_separation
 
 
 @pytest.mark.parametrize("alpha,b", [(0.5, 0.0), (0.5, 0.1), (0.4, 0.05), (0.25, 0.2)])
@@ -31,8 +31,8 @@ def test_nayar_never_negative():
 
 
 def test_pattern_extremes_reduce_the_noise_bias_of_max_min():
-    from cbm.fitting.colour import decode, quantize
-    from cbm.fitting.io.capture import pattern_extremes
+    from cbm.fitting.capture.capture import pattern_extremes
+    from cbm.fitting.core.colour import decode, quantize
 
     rng = np.random.default_rng(0)
     lit, unlit = 0.5, 0.1  # linear radiance, half the shifts lit
@@ -46,9 +46,9 @@ def test_pattern_extremes_reduce_the_noise_bias_of_max_min():
 
 
 def test_separation_measured_on_a_simulated_capture(tmp_path):
-    from cbm.fitting.io.capture import load_capture
-    from cbm.fitting.pipeline import separation_report
-    from cbm.fitting.simulate import SimOptions, simulate
+    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.jobs.pipeline import separation_report
+    from cbm.fitting.simulation.simulate import SimOptions, simulate
 
     manifest = simulate(
         tmp_path / "cap", SimOptions(surface="sand", size=64, n_lights=12, n_heldout=2, n_patterns=8), progress=False

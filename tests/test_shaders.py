@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cbm.fitting import colour
-from cbm.fitting.io.modelfile import TEXTURES
+from cbm.fitting.core import colour
 from cbm.fitting.models.basis import LIGHT_BASES
+from cbm.fitting.models.model import TEXTURES
 from cbm.fitting.models.ptm import ptm_normals
 from cbm.fitting.models.reference import (
     cbm_normals,
@@ -234,7 +234,7 @@ def test_samplers_follow_the_texture_table(gl_ctx):
 
 
 def test_invalid_variant_is_a_clear_error():
-    from cbm.fitting.errors import CbmError
+    from cbm.fitting.core.errors import CbmError
     from cbm.fitting.models.views import Component
 
     with pytest.raises(CbmError, match="PTM has only normals"):

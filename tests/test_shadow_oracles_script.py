@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbm.fitting.io.images import read_image
-from cbm.fitting.simulate import SimOptions, simulate
+from cbm.fitting.core.images import read_image
+from cbm.fitting.simulation.simulate import SimOptions, simulate
 
 pytestmark = pytest.mark.research  # a research script's test (scripts/): -m "not research" leaves it out
 

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cbm.fitting.colour import decode, grey
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.images import read_exr_rgb, read_image
-from cbm.fitting.simulate import (
+from cbm.fitting.core.colour import decode, grey
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.images import read_exr_rgb, read_image
+from cbm.fitting.simulation.simulate import (
     SimOptions,
     _normals,
     checker_patterns,
@@ -21,7 +21,7 @@ from cbm.fitting.simulate import (
     training_lights,
     visibility,
 )
-from cbm.fitting.surfaces import SURFACES, make_surface
+from cbm.fitting.simulation.surfaces import SURFACES, make_surface
 
 SMALL = dict(size=64, n_lights=3, n_heldout=2, n_patterns=4)
 

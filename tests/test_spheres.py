@@ -17,9 +17,8 @@ import pytest
 from PIL import Image
 
 from cbm.cli import main
-from cbm.fitting.io.capture import parse_lp, photo_files
-from cbm.fitting.simulate import SimOptions, simulate
-from cbm.fitting.spheres.geometry import (
+from cbm.fitting.capture.capture import parse_lp, photo_files
+from cbm.fitting.capture.spheres.geometry import (
     Lens,
     Sphere,
     angle_deg,
@@ -30,7 +29,8 @@ from cbm.fitting.spheres.geometry import (
     reflect,
     sphere_centre,
 )
-from cbm.fitting.spheres.lights import find_lights
+from cbm.fitting.capture.spheres.lights import find_lights
+from cbm.fitting.simulation.simulate import SimOptions, simulate
 
 
 def _unit(v):
@@ -246,7 +246,7 @@ def test_cbm_lights_writes_the_lp_the_json_and_a_contact_sheet(sphere_capture, t
 
 @pytest.mark.slow
 def test_fit_with_sphere_auto_fits_the_photos_with_the_found_lights(sphere_capture, tmp_path, capsys):
-    from cbm.fitting.io.modelfile import read_model
+    from cbm.fitting.formats.exr.modelfile import read_model
 
     lights, _ = _truth(sphere_capture)
     out = tmp_path / "m.exr"

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cbm.cli import main
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 from cbm.fitting.text import benchmark, binarize, ica, segment, threshold
 
 # ---------------------------------------------------------------------------------------------- ICA
@@ -182,7 +182,7 @@ def _text_percent(printed: str) -> float:
 
 
 def test_cli_binarize_writes_mask_and_components(tmp_path, capsys, word):
-    from cbm.fitting.io.images import read_image, write_png
+    from cbm.fitting.core.images import read_image, write_png
 
     img, truth = word
     write_png(tmp_path / "w.png", img)
@@ -210,7 +210,7 @@ def test_cli_binarize_writes_mask_and_components(tmp_path, capsys, word):
 
 
 def test_cli_errors(tmp_path, capsys, word):
-    from cbm.fitting.io.images import write_png
+    from cbm.fitting.core.images import write_png
 
     def one_line(*words):
         err = capsys.readouterr().err
@@ -264,7 +264,7 @@ def test_cli_eval_text_json(capsys):
 
 
 def test_cli_inscription_on_real_capture(tmp_path, capsys, real_capture):
-    from cbm.fitting.io.images import read_image
+    from cbm.fitting.core.images import read_image
 
     out = tmp_path / "t.png"
     assert (

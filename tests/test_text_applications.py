@@ -8,8 +8,8 @@ import pytest
 from scipy import ndimage
 
 from cbm.cli import main
-from cbm.fitting.colour import linear_to_srgb
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.colour import linear_to_srgb
+from cbm.fitting.core.errors import CbmError
 from cbm.fitting.text import applications, benchmark
 
 
@@ -73,7 +73,7 @@ def test_canny_of_flat_and_black_images_is_empty():
 
 
 def test_cli_edges_and_shadow_mask(tmp_path, capsys, word_under_shadow):
-    from cbm.fitting.io.images import read_image, write_png
+    from cbm.fitting.core.images import read_image, write_png
 
     img, _, _ = word_under_shadow
     write_png(tmp_path / "w.png", img)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.tiled import TILE, TiledReader, TiledWriter, level_sizes, write_tiled
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.formats.exr.tiled import TILE, TiledReader, TiledWriter, level_sizes, write_tiled
 
 
 def _channels(h=300, w=261, n=5, seed=0):
@@ -87,7 +87,7 @@ def test_a_damaged_file_is_one_clear_line(tmp_path):
 
 
 def test_rounding_to_significant_bits_is_to_the_nearest_and_carries_into_the_exponent():
-    from cbm.fitting.io.tiled import round_significant
+    from cbm.fitting.formats.exr.tiled import round_significant
 
     a = np.array([1 + 2**-10, 1 + 3 * 2**-10, 2 - 2**-10, -(1 + 3 * 2**-10), 0.0, 3.0e-5], np.float32)
     got = round_significant(a, 9)  # steps of 2^-8 between 1 and 2
@@ -99,7 +99,7 @@ def test_rounding_to_significant_bits_is_to_the_nearest_and_carries_into_the_exp
 def test_an_error_message_that_is_not_text_still_gives_a_reason():
     """OpenImageIO hands its message over as UTF-8; a damaged file's bytes quoted in it are not
     (fuzzing found one): the reason says so instead of raising UnicodeDecodeError."""
-    from cbm.fitting.io.tiled import _reason
+    from cbm.fitting.formats.exr.tiled import _reason
 
     class Source:
         def geterror(self):

@@ -18,8 +18,8 @@ import moderngl
 import numpy as np
 import pytest
 
-from cbm.fitting.io.images import read_image, write_exr_rgb
-from cbm.fitting.io.modelfile import read_model
+from cbm.fitting.core.images import read_image, write_exr_rgb
+from cbm.fitting.formats.exr.modelfile import read_model
 from cbm.fitting.models.views import Mode
 from cbm.viewer import app as viewer_app
 from cbm.viewer.app import App, AppOptions, resolve_platform, sample_model_file
@@ -135,9 +135,9 @@ def press(a: App, key) -> None:
 def fitted_capture(make_capture, hemisphere_lights, models: tuple[str, ...]) -> tuple[Path, Path]:
     """A capture of 20 photos (its .lp, ``lights.lp``) and its model file beside it, ``lights.exr``,
     fitted with ``models``: (the .lp, the model file)."""
-    from cbm.fitting.io.capture import load_capture
-    from cbm.fitting.io.modelfile import write_model
-    from cbm.fitting.pipeline import FitOptions, fit_capture
+    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.formats.exr.modelfile import write_model
+    from cbm.fitting.jobs.pipeline import FitOptions, fit_capture
 
     rng = np.random.default_rng(7)
     lp = make_capture([rng.integers(20, 230, (16, 24, 3), dtype=np.uint8) for _ in range(20)], hemisphere_lights(20))
@@ -1007,7 +1007,7 @@ def test_a_capture_opened_is_fitted_in_the_background_then_shown(app, make_captu
 
 def test_rtiviewers_rendering_modes_under_their_own_names(app):
     """RTIViewer's rendering modes in one list, by its names; each shows what it says."""
-    from cbm.fitting.enhance import Enhance
+    from cbm.fitting.models.enhance import Enhance
     from cbm.fitting.models.views import Component
 
     s = app.state
@@ -1073,8 +1073,8 @@ def test_a_folder_of_photos_is_fitted_with_the_lights_of_its_spheres(app, tmp_pa
     import json
     import time as _time
 
-    from cbm.fitting.simulate import SimOptions, simulate
-    from cbm.fitting.spheres.geometry import angle_deg
+    from cbm.fitting.capture.spheres.geometry import angle_deg
+    from cbm.fitting.simulation.simulate import SimOptions, simulate
 
     opts = SimOptions(surface="cloth", size=256, n_lights=16, n_heldout=0, n_patterns=0, elevation=(20.0, 80.0))
     simulate(tmp_path / "sim", dataclasses.replace(opts, spheres=True), progress=False)
@@ -1121,8 +1121,8 @@ def test_opening_a_capture_whose_model_is_there_opens_that_model_unchanged(app, 
 def test_one_capture_has_one_model_file_whichever_way_it_is_opened(app, make_capture, hemisphere_lights):
     """A capture's folder and its .lp name one model file (beside the .lp, named after it), as a
     folder and its capture.json do (named after the folder)."""
-    from cbm.fitting.io.atomic import write_text
-    from cbm.fitting.io.capture import capture_model_path, manifest_from_lp
+    from cbm.fitting.capture.capture import capture_model_path, manifest_from_lp
+    from cbm.fitting.core.atomic import write_text
 
     rng = np.random.default_rng(3)
     lp = make_capture(
@@ -1148,7 +1148,7 @@ def test_fit_again_replaces_the_model_only_once_chosen_after_the_question_that_n
 ):
     """A fit asked for without "fit again" leaves a model file that is there as it was; "fit again",
     whose words say which file it replaces and what that holds, replaces it."""
-    from cbm.fitting.io.modelfile import held_models
+    from cbm.fitting.formats.exr.modelfile import held_models
 
     s = app.state
     lp, model = fitted_capture(make_capture, hemisphere_lights, ("ptm", "hsh"))
@@ -1175,7 +1175,7 @@ def test_fit_again_replaces_the_model_only_once_chosen_after_the_question_that_n
 def test_a_folder_of_photos_without_light_directions_says_so_instead_of_offering_a_fit(app, tmp_path):
     """A folder of photos with no .lp, no capture.json and no shiny sphere in them: what is missing
     is said, and no fit is offered (it would fail)."""
-    from cbm.fitting.io.images import write_png
+    from cbm.fitting.core.images import write_png
 
     rng = np.random.default_rng(11)
     folder = tmp_path / "holiday"
@@ -1194,7 +1194,7 @@ def test_a_folder_of_photos_without_light_directions_says_so_instead_of_offering
 def test_a_fits_progress_names_the_step_running(app, make_capture, hemisphere_lights, monkeypatch):
     """While the CBM's fit prepares (its lobes' significance chosen) the status bar says the CBM is
     fitting, not that the PTM is at 100%; while the file is written, that it is written."""
-    from cbm.fitting import fit_job
+    from cbm.fitting.jobs import fit_job
     from cbm.fitting.models.cbm import lobe
 
     rng = np.random.default_rng(5)
@@ -1244,7 +1244,7 @@ def test_switching_geometry_and_orbiting_keep_the_light_where_the_user_set_it(ap
     orbited on each: the light is still at az 45, el 45 as the view shows it, as the panel reads it."""
     from imgui_bundle import imgui
 
-    from cbm.fitting.lights import azimuth_elevation
+    from cbm.fitting.core.lights import azimuth_elevation
 
     s = app.state
     light = s.lights[0]
@@ -1330,7 +1330,8 @@ def test_opened_files_are_remembered_newest_first(app, tmp_path):
 
 
 def test_opening_another_model(app, tmp_path):
-    from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, read_model, write_model
+    from cbm.fitting.formats.exr.modelfile import read_model, write_model
+    from cbm.fitting.models.model import PTM_CHANNELS, Model
 
     h, w = 24, 40
     ptm_only = Model(
@@ -1444,7 +1445,7 @@ def test_cbm_view_errors(tmp_path, capsys):
 
 
 def test_enhancement_views_render(app):
-    from cbm.fitting.enhance import Enhance
+    from cbm.fitting.models.enhance import Enhance
 
     s = app.state
     st.set_mode(s, Mode.PTM)
@@ -1540,7 +1541,8 @@ def test_independent_component_view(app):
 
 
 def test_a_model_bigger_than_the_gpu_budget_opens_at_a_mip_level_within_it(app, tmp_path):
-    from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, texture_count, write_model
+    from cbm.fitting.formats.exr.modelfile import texture_count, write_model
+    from cbm.fitting.models.model import PTM_CHANNELS, Model
 
     rng = np.random.default_rng(3)
     channels = {n: rng.uniform(0.1, 0.5, (400, 300)).astype(np.float32) for n in PTM_CHANNELS}
@@ -1565,7 +1567,8 @@ def test_a_model_bigger_than_the_gpu_budget_opens_at_a_mip_level_within_it(app, 
 def test_a_zoomed_big_model_pages_in_its_finer_tiles_and_looks_as_if_loaded_whole(app, tmp_path):
     """Opened at a coarse MIP level (half the budget), a zoomed view reads the finer tiles of what it
     shows on a thread and then draws exactly what the whole model would; GPU memory stays in budget."""
-    from cbm.fitting.io.modelfile import PTM_CHANNELS, Model, texture_count, write_model
+    from cbm.fitting.formats.exr.modelfile import texture_count, write_model
+    from cbm.fitting.models.model import PTM_CHANNELS, Model
 
     rng = np.random.default_rng(5)
     channels = {n: rng.uniform(0.0, 0.4, (384, 512)).astype(np.float32) for n in PTM_CHANNELS}

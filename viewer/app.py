@@ -41,10 +41,10 @@ import numpy as np
 from imgui_bundle import imgui
 
 from cbm.assets import asset
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.images import write_png
-from cbm.fitting.io.model_loader import is_capture, load_any_model
-from cbm.fitting.io.modelfile import Model
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.images import write_png
+from cbm.fitting.formats.loader import is_capture, load_any_model
+from cbm.fitting.models.model import Model
 from cbm.fitting.models.views import Component, Mode, own_model
 from cbm.viewer.choices import Platform
 from cbm.viewer.component_overlay import IC_INTERVAL, ComponentOverlay
@@ -335,8 +335,8 @@ class App:
         """A model file, at the finest MIP level whose textures fit the GPU budget and the GL's
         texture size (an RTI file whole); its name for the status bar says which level; the pager
         of its finer tiles when it is not at level 0."""
-        from cbm.fitting.io.model_loader import sniff
-        from cbm.fitting.io.modelfile import Region, level_within, texture_bytes, texture_count
+        from cbm.fitting.formats.exr.modelfile import Region, level_within, texture_bytes, texture_count
+        from cbm.fitting.formats.loader import sniff
 
         if sniff(path) != "exr":
             return load_any_model(path), path.name, None
@@ -396,11 +396,11 @@ class App:
 
     def ask_about_capture(self, capture: Path) -> None:
         """Ask in the status bar what to do with a capture opened as a model. Where its model file
-        (:func:`~cbm.fitting.io.capture.capture_model_path`) is there: open it, or fit again over
+        (:func:`~cbm.fitting.capture.capture.capture_model_path`) is there: open it, or fit again over
         it; else, once the capture reads as a fit reads it (in the background: its lights may come
         from spheres in the photos), fit it. What keeps it from a fit is said instead."""
-        from cbm.fitting.fit_job import read_capture_spec
-        from cbm.fitting.io.capture import capture_model_path
+        from cbm.fitting.capture.capture import capture_model_path
+        from cbm.fitting.jobs.fit_job import read_capture_spec
 
         state = self.state
         kind = "a capture" if is_capture(capture) else "a folder of photos (lights from the spheres in them)"
@@ -421,8 +421,8 @@ class App:
     def fit_capture(self, question: st.FitQuestion, replace: bool = False) -> None:
         """Fit the capture of ``question`` (PTM and CBM, as ``cbm fit``) in the background, write its
         model file (over one there only with ``replace``: the user chose "fit again"), then open it."""
-        from cbm.fitting.fit_job import FitJob, fit_to_file, read_capture_spec
-        from cbm.fitting.pipeline import FitOptions
+        from cbm.fitting.jobs.fit_job import FitJob, fit_to_file, read_capture_spec
+        from cbm.fitting.jobs.pipeline import FitOptions
 
         out = question.model
         if out.exists() and not replace:
@@ -438,10 +438,10 @@ class App:
 
     def _in_background(self, job: st.FitJob, work: Callable[[], st.Request]) -> None:
         """Run ``work`` in a thread of its own, the window staying live with ``job``'s progress in the
-        status bar (its steps' :class:`~cbm.fitting.progress.Progress`). The thread hands back what
+        status bar (its steps' :class:`~cbm.fitting.core.progress.Progress`). The thread hands back what
         came of it through one queue (:class:`~cbm.viewer.ui.state.Finished`): the window's thread
         carries out the request it returns, or says its failure, and ends the job."""
-        from cbm.fitting.progress import listen
+        from cbm.fitting.core.progress import listen
 
         state = self.state
         if state.fitting is not None:
@@ -829,7 +829,7 @@ class ScriptResult:
 def _photo_folder(path: Path) -> bool:
     """A folder of photos and nothing that makes it a capture or a model (no .lp, capture.json or
     info.json): fitted with its lights from the spheres in the photos."""
-    from cbm.fitting.io.capture import photo_files
+    from cbm.fitting.capture.capture import photo_files
 
     if not path.is_dir() or is_capture(path) or (path / "info.json").is_file():
         return False
@@ -841,7 +841,7 @@ def _photo_folder(path: Path) -> bool:
 
 def _what_it_holds(model: Path) -> str:
     """The models a model file holds, in words ("PTM, CBM, HSH"), or that it holds none cbm reads."""
-    from cbm.fitting.io.modelfile import held_models
+    from cbm.fitting.formats.exr.modelfile import held_models
 
     try:
         return ", ".join(m.upper() for m in held_models(model))

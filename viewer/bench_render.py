@@ -15,11 +15,11 @@ from collections.abc import Sequence
 
 import moderngl
 
-from cbm.fitting.bench import machine
-from cbm.fitting.io.modelfile import Model
+from cbm.fitting.jobs.bench import machine
+from cbm.fitting.models.model import Model
 from cbm.fitting.models.reference import render
-from cbm.fitting.models.synthetic import synthetic_model
 from cbm.fitting.models.views import Mode
+from cbm.fitting.simulation.synthetic import synthetic_model
 from cbm.viewer.camera import PlaneCamera
 from cbm.viewer.frame_spec import Output, View
 from cbm.viewer.gl import context as glcontext

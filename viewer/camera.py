@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 
 
 class Camera(Protocol):

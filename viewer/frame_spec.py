@@ -14,11 +14,11 @@ from enum import Enum
 
 import numpy as np
 
-from cbm.fitting import colour
-from cbm.fitting.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.modelfile import HSH_TERM_COUNTS
+from cbm.fitting.core import colour
+from cbm.fitting.core.errors import CbmError
 from cbm.fitting.models import basis
+from cbm.fitting.models.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams
+from cbm.fitting.models.model import HSH_TERM_COUNTS
 from cbm.fitting.models.settings import CBM_VARIANTS, DIRECT_MODELS, GLOBAL_MODELS, MAX_EXPONENT, CBMSettings
 from cbm.fitting.models.views import DEFAULT_PAIR, MODELS, Component, Mode, check_pair
 from cbm.viewer.choices import Filter

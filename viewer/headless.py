@@ -15,11 +15,11 @@ from pathlib import Path
 import moderngl
 import numpy as np
 
-from cbm.fitting.enhance import Enhance, EnhanceParams
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.images import write_png
-from cbm.fitting.io.modelfile import Model
-from cbm.fitting.lights import MAX_LIGHTS, Light, make_light
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.images import write_png
+from cbm.fitting.core.lights import MAX_LIGHTS, Light, make_light
+from cbm.fitting.models.enhance import Enhance, EnhanceParams
+from cbm.fitting.models.model import Model
 from cbm.fitting.models.views import DEFAULT_PAIR, Component, Mode
 from cbm.viewer.camera import Camera, OrbitCamera, PlaneCamera
 from cbm.viewer.choices import Filter
@@ -59,7 +59,7 @@ def make_shot(
 ) -> Shot:
     """Resolve defaults: the plane is seen orthographically at the texture's size, texel = pixel,
     nearest-filtered; other meshes at 800x600 through an orbit camera, trilinear-filtered.
-    ``enhance`` selects an enhancement view (cbm.fitting.enhance.Enhance) with ``enhance_params``;
+    ``enhance`` selects an enhancement view (cbm.fitting.models.enhance.Enhance) with ``enhance_params``;
     ``pair`` the two models split and diff compare."""
     h, w = model.shape
     mesh = get_mesh(mesh, (w, h)) if isinstance(mesh, str) else mesh

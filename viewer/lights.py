@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbm.fitting.errors import CbmError
-from cbm.fitting.lights import MAX_LIGHTS, Light, make_light
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.lights import MAX_LIGHTS, Light, make_light
 
 
 @dataclass(frozen=True)

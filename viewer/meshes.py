@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from cbm.assets import asset
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 
 #: vertex attributes in buffer order: (shader name, float components)
 VERTEX_LAYOUT: tuple[tuple[str, int], ...] = (

@@ -5,7 +5,7 @@ The viewer opens such a file at the finest MIP level whose textures fit the budg
 model, always resident: :meth:`cbm.viewer.app.App._load`).  When the plane is zoomed in so far that
 a coarse texel spans more than a screen pixel, the visible part of the plane, with a margin, is
 read at the level that gives about a texel a pixel, on a thread (:class:`Pager`: only the tiles of
-that region are read, :class:`cbm.fitting.io.modelfile.Region`), and drawn over the coarse level
+that region are read, :class:`cbm.fitting.formats.exr.modelfile.Region`), and drawn over the coarse level
 once it is uploaded (:meth:`cbm.viewer.renderer.Renderer.set_detail`: the shaders map the plane's uv
 into the region's textures).  Until then, and as soon as the view leaves the region, the coarse
 level is drawn: the picture is never blank, only blurred for the moment a region loads.  The detail
@@ -19,7 +19,8 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from cbm.fitting.io.modelfile import Model, Region, read_model, texture_bytes
+from cbm.fitting.formats.exr.modelfile import Region, read_model, texture_bytes
+from cbm.fitting.models.model import Model
 from cbm.viewer.camera import letterbox
 
 #: the region read around the visible part: this share of its width and height on every side

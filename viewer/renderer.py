@@ -14,9 +14,9 @@ from collections.abc import Mapping, Sequence
 import moderngl
 import numpy as np
 
-from cbm.fitting import colour
-from cbm.fitting.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams, blur_weights
-from cbm.fitting.io.modelfile import Model
+from cbm.fitting.core import colour
+from cbm.fitting.models.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams, blur_weights
+from cbm.fitting.models.model import Model
 from cbm.fitting.models.reference import fit_space, hsh_max_radius
 from cbm.fitting.models.settings import CBMSettings
 from cbm.fitting.models.views import Mode
@@ -245,7 +245,7 @@ class Renderer:
         target: moderngl.Framebuffer | None = None,
         origin: tuple[int, int] = (0, 0),
     ) -> None:
-        """Image unsharp masking of ``image`` (twin: :func:`cbm.fitting.enhance.unsharp_value`) into the
+        """Image unsharp masking of ``image`` (twin: :func:`cbm.fitting.models.enhance.unsharp_value`) into the
         ``size`` target of ``output`` (clipped to [0, 1] for UINT8), or into ``target`` at ``origin``."""
         weights = blur_weights(params.sigma)
         radius = len(weights) // 2

@@ -1,4 +1,4 @@
-"""A model's coefficients as RGBA32F textures, packed per :data:`cbm.fitting.io.modelfile.TEXTURES`.
+"""A model's coefficients as RGBA32F textures, packed per :data:`cbm.fitting.models.model.TEXTURES`.
 
 The same table generates the shaders' sampler declarations (:func:`sampler_declarations`), so the
 loader, the GLSL and the model file cannot disagree about names.  Rows are flipped on upload:
@@ -10,14 +10,14 @@ from __future__ import annotations
 import moderngl
 import numpy as np
 
-from cbm.fitting.io.modelfile import TEXTURES, Model
+from cbm.fitting.models.model import TEXTURES, Model
 from cbm.fitting.models.rbf import RBFBasis
 from cbm.viewer.choices import Filter
 
 
 def sampler_declarations(model: str) -> str:
     """GLSL ``uniform sampler2D`` lines for ``model``'s textures, in table order, with their channels."""
-    lines = [f"// generated from cbm.fitting.io.modelfile.TEXTURES[{model!r}]: texture <- channels (x, y, z, w)"]
+    lines = [f"// generated from cbm.fitting.models.model.TEXTURES[{model!r}]: texture <- channels (x, y, z, w)"]
     for name, slots in TEXTURES[model]:
         lines.append(f"uniform sampler2D {name};  // " + ", ".join(c or "-" for c in slots))
     return "\n".join(lines) + "\n"

@@ -15,8 +15,8 @@ import sys
 
 from cbm.cli import batch, capture, lights, render, rtifiles, text
 from cbm.cli.command import Command, UsageError
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.atomic import os_error_text
+from cbm.fitting.core.atomic import os_error_text
+from cbm.fitting.core.errors import CbmError
 
 COMMANDS: dict[str, Command] = {
     c.name: c for group in (capture, batch, lights, render, rtifiles, text) for c in group.COMMANDS

@@ -14,7 +14,7 @@ def run_batch(a: argparse.Namespace) -> int:
     from dataclasses import asdict
 
     from cbm.cli.capture import fit_job_from_args
-    from cbm.fitting.batch import format_summary, run_batch
+    from cbm.fitting.jobs.batch import format_summary, run_batch
 
     if a.out.exists() and not a.out.is_dir():
         raise UsageError(f"-o {a.out}: is a file; give the folder the models go to")

@@ -26,8 +26,9 @@ from cbm.cli.command import (
     require_suffix,
 )
 from cbm.cli.lights import SPHERE_OPTIONS, find_capture_lights, report_lights, wants_spheres
-from cbm.fitting.io.modelfile import HSH_TERM_COUNTS, PRECISIONS
+from cbm.fitting.formats.exr.modelfile import PRECISIONS
 from cbm.fitting.models.basis import LIGHT_BASES
+from cbm.fitting.models.model import HSH_TERM_COUNTS
 from cbm.fitting.models.settings import (
     CBM_VARIANTS,
     DEFAULT_HSH_TERMS,
@@ -39,7 +40,7 @@ from cbm.fitting.models.settings import (
     SHADOW_RULES,
     CBMOptions,
 )
-from cbm.fitting.surfaces import SURFACES
+from cbm.fitting.simulation.surfaces import SURFACES
 
 #: the CBM's options as cbm fit offers them: their defaults are the dataclass's
 CBM = CBMOptions()
@@ -54,7 +55,7 @@ def elevation_band(text: str) -> tuple[float, float]:
 
 
 def run_simulate(a: argparse.Namespace) -> int:
-    from cbm.fitting.simulate import SimOptions, simulate
+    from cbm.fitting.simulation.simulate import SimOptions, simulate
 
     opts = SimOptions(
         surface=a.surface,
@@ -78,7 +79,7 @@ def run_simulate(a: argparse.Namespace) -> int:
 
 
 def fit_options(a: argparse.Namespace):
-    """The :class:`~cbm.fitting.pipeline.FitOptions` that ``cbm fit``'s options ask for."""
+    """The :class:`~cbm.fitting.jobs.pipeline.FitOptions` that ``cbm fit``'s options ask for."""
     from cbm.fitting.models.settings import DEFAULT_MODELS, CBMOptions, FitOptions
 
     cbm_opts = CBMOptions(
@@ -101,17 +102,17 @@ def fit_options(a: argparse.Namespace):
 
 
 def fit_job(a: argparse.Namespace):
-    """The :class:`~cbm.fitting.fit_job.FitJob` that ``cbm fit``'s options ask for."""
-    from cbm.fitting import memory
-    from cbm.fitting.fit_job import FitJob
-    from cbm.fitting.io.modelfile import DEFAULT_PRECISION
+    """The :class:`~cbm.fitting.jobs.fit_job.FitJob` that ``cbm fit``'s options ask for."""
+    from cbm.fitting.formats.exr.modelfile import DEFAULT_PRECISION
+    from cbm.fitting.jobs import memory
+    from cbm.fitting.jobs.fit_job import FitJob
 
     budget = memory.parse_size(a.memory, "--memory") if a.memory is not None else None
     return FitJob(fit_options(a), a.scale, a.precision or DEFAULT_PRECISION, budget, a.scratch, a.lights)
 
 
 def fit_job_from_args(fit_args: tuple[str, ...] = ()):
-    """The :class:`~cbm.fitting.fit_job.FitJob` of ``cbm fit CAPTURE ... fit_args`` for any capture
+    """The :class:`~cbm.fitting.jobs.fit_job.FitJob` of ``cbm fit CAPTURE ... fit_args`` for any capture
     (``cbm batch --fit-args``): a UsageError for an option that is not a fit's, or for spheres (a
     batch's captures bring their light files)."""
     parser = argparse.ArgumentParser(prog="cbm")
@@ -128,17 +129,17 @@ def fit_job_from_args(fit_args: tuple[str, ...] = ()):
 
 
 def default_model_file(a: argparse.Namespace) -> None:
-    """``-o`` not given: the capture's own model file (:func:`~cbm.fitting.io.capture.capture_model_path`),
+    """``-o`` not given: the capture's own model file (:func:`~cbm.fitting.capture.capture.capture_model_path`),
     the one the viewer opens and fits it to."""
-    from cbm.fitting.io.capture import capture_model_path
+    from cbm.fitting.capture.capture import capture_model_path
 
     if a.out is None:
         a.out = capture_model_path(a.capture)
 
 
 def run_fit(a: argparse.Namespace) -> int:
-    from cbm.fitting.fit_job import fit_to_file
-    from cbm.fitting.io.capture import read_spec
+    from cbm.fitting.capture.capture import read_spec
+    from cbm.fitting.jobs.fit_job import fit_to_file
 
     require_suffix(a.out, "-o", (".exr",), "the model file must end in .exr")
     job = fit_job(a)
@@ -161,9 +162,9 @@ def run_fit(a: argparse.Namespace) -> int:
 
 
 def run_eval(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.capture import load_capture
-    from cbm.fitting.io.modelfile import read_model
-    from cbm.fitting.pipeline import evaluate_heldout, format_table
+    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.formats.exr.modelfile import read_model
+    from cbm.fitting.jobs.pipeline import evaluate_heldout, format_table
 
     model = read_model(a.model_file)
     held = load_capture(a.heldout, scale=float(model.meta.get("scale", 1.0)))
@@ -192,9 +193,9 @@ def run_eval(a: argparse.Namespace) -> int:
 
 def write_comparisons(folder: Path, model, result) -> list[np.ndarray]:
     """Write photo | model renders for each held-out light into ``folder``; returns the pictures."""
-    from cbm.fitting.io.images import write_png
+    from cbm.fitting.core.images import write_png
+    from cbm.fitting.evaluation.pictures import labelled_row
     from cbm.fitting.models.reference import exposure_to_uint8
-    from cbm.fitting.pictures import labelled_row
 
     rows = []
     cs = model.color_space
@@ -210,8 +211,8 @@ def write_comparisons(folder: Path, model, result) -> list[np.ndarray]:
 
 
 def run_eval_separation(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.capture import load_capture
-    from cbm.fitting.pipeline import format_separation, separation_report
+    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.jobs.pipeline import format_separation, separation_report
 
     cap = load_capture(a.capture)
     truth = a.truth if a.truth is not None else cap.spec.source.parent / "truth"
@@ -225,8 +226,8 @@ def run_eval_separation(a: argparse.Namespace) -> int:
 
 
 def run_manifest(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.atomic import write_text
-    from cbm.fitting.io.capture import manifest_from_lp
+    from cbm.fitting.capture.capture import manifest_from_lp
+    from cbm.fitting.core.atomic import write_text
 
     doc = manifest_from_lp(a.lp, a.out, "linear" if a.linear else "srgb")
     write_text(a.out, json.dumps(doc, indent=1) + "\n")
@@ -239,9 +240,9 @@ def run_manifest(a: argparse.Namespace) -> int:
 def run_info(a: argparse.Namespace) -> int:
     from collections import Counter
 
-    from cbm.fitting.io.model_loader import load_any_model, sniff
-    from cbm.fitting.io.modelfile import PRECISIONS, Region
-    from cbm.fitting.io.tiled import TiledReader
+    from cbm.fitting.formats.exr.modelfile import PRECISIONS, Region
+    from cbm.fitting.formats.exr.tiled import TiledReader
+    from cbm.fitting.formats.loader import load_any_model, sniff
 
     storage = None
     if sniff(a.model_file) == "exr":  # its coarsest level: the metadata without reading the pixels
@@ -306,11 +307,11 @@ def run_bench(a: argparse.Namespace) -> int:
     if not (a.fit or a.render or a.process or a.export):
         raise UsageError("say what to benchmark: --fit, --process, --export, --render or more than one")
     if a.fit or a.process or a.export:
-        from cbm.fitting import bench
+        from cbm.fitting.jobs import bench
     if a.fit:
         print(bench.fit_benchmark(a.size, a.lights, a.repeat))
     if a.process:
-        from cbm.fitting.memory import parse_size
+        from cbm.fitting.jobs.memory import parse_size
 
         limit = parse_size(a.memory_limit, "--memory-limit") if a.memory_limit else None
         models = a.models or ["ptm", "ptm,cbm"]
@@ -336,11 +337,11 @@ def spheres_demo(out_dir: Path) -> str:
     """Simulate a highlight-RTI capture (a chrome and a black sphere beside granite, 40 lights from
     10 to 90 degrees, 8-bit sRGB photos), find its spheres and lights, and say how far they
     are from the truth; writes the contact sheet.  Returns the summary."""
-    from cbm.fitting.io.capture import photo_files
-    from cbm.fitting.simulate import SimOptions, simulate
-    from cbm.fitting.spheres.geometry import angle_deg
-    from cbm.fitting.spheres.lights import find_lights
-    from cbm.fitting.spheres.preview import write_preview
+    from cbm.fitting.capture.capture import photo_files
+    from cbm.fitting.capture.spheres.geometry import angle_deg
+    from cbm.fitting.capture.spheres.lights import find_lights
+    from cbm.fitting.capture.spheres.preview import write_preview
+    from cbm.fitting.simulation.simulate import SimOptions, simulate
 
     print("== spheres: simulating 512x512 photos with a chrome and a black sphere, 40 lights at 10-90 degrees")
     opts = SimOptions(
@@ -361,14 +362,14 @@ def spheres_demo(out_dir: Path) -> str:
 
 
 def run_demo(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.atomic import write_text
-    from cbm.fitting.io.capture import load_capture
-    from cbm.fitting.io.images import write_png
-    from cbm.fitting.io.modelfile import write_model
+    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.core.atomic import write_text
+    from cbm.fitting.core.images import write_png
+    from cbm.fitting.evaluation.pictures import stack_rows
+    from cbm.fitting.formats.exr.modelfile import write_model
+    from cbm.fitting.jobs.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table, heldout_split
     from cbm.fitting.models.settings import CBMOptions
-    from cbm.fitting.pictures import stack_rows
-    from cbm.fitting.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table, heldout_split
-    from cbm.fitting.simulate import SimOptions, simulate
+    from cbm.fitting.simulation.simulate import SimOptions, simulate
 
     surfaces = [s.strip() for s in a.surfaces.split(",") if s.strip()]
     tables = []

@@ -140,14 +140,14 @@ def crop_box(text: str) -> tuple[int, int, int, int]:
 def read_region(a: argparse.Namespace, wanted: tuple[int, int] | None = None):
     """The part of the model file ``a.model_file`` that ``--crop`` and ``--level`` ask for; without
     ``--level``, the smallest MIP level still at least ``wanted`` (w, h) pixels across the crop."""
-    from cbm.fitting.io.model_loader import sniff
-    from cbm.fitting.io.modelfile import Region, level_for
+    from cbm.fitting.formats.exr.modelfile import Region, level_for
+    from cbm.fitting.formats.loader import sniff
 
     level = a.level
     if level is None:
         level = 0
         if wanted is not None and sniff(a.model_file) == "exr":
-            from cbm.fitting.io.tiled import TiledReader
+            from cbm.fitting.formats.exr.tiled import TiledReader
 
             with TiledReader(a.model_file) as r:
                 full = (a.crop[2], a.crop[3]) if a.crop else (r.width, r.height)
@@ -230,7 +230,7 @@ def out(help: str, required: bool = True) -> Arg:
 
 
 def lights(help_default: str = "", required: bool = False) -> Arg:
-    """``--light X,Y,Z[,I[,R,G,B]]``, repeatable (:func:`cbm.fitting.lights.parse_light`)."""
+    """``--light X,Y,Z[,I[,R,G,B]]``, repeatable (:func:`cbm.fitting.core.lights.parse_light`)."""
     return arg(
         "--light",
         action="append",

@@ -48,14 +48,14 @@ def wants_spheres(a: argparse.Namespace) -> bool:
 
 
 def find_capture_lights(folder: Path, a: argparse.Namespace, progress: bool | None = None):
-    """:func:`cbm.fitting.spheres.lights.find_lights` of the photos in ``folder`` as the sphere
+    """:func:`cbm.fitting.capture.spheres.lights.find_lights` of the photos in ``folder`` as the sphere
     options of ``a`` say; prints which spheres and projection it used."""
-    from cbm.fitting.errors import CbmError
-    from cbm.fitting.io.capture import photo_files
-    from cbm.fitting.io.images import image_size
-    from cbm.fitting.spheres.detect import outline_from_points, parse_circle
-    from cbm.fitting.spheres.geometry import Lens
-    from cbm.fitting.spheres.lights import find_lights, lens_from_exif
+    from cbm.fitting.capture.capture import photo_files
+    from cbm.fitting.capture.spheres.detect import outline_from_points, parse_circle
+    from cbm.fitting.capture.spheres.geometry import Lens
+    from cbm.fitting.capture.spheres.lights import find_lights, lens_from_exif
+    from cbm.fitting.core.errors import CbmError
+    from cbm.fitting.core.images import image_size
 
     if not folder.is_dir():
         raise CbmError(f"{folder}: {'is a file' if folder.exists() else 'not found'}; give the folder of photos")
@@ -89,7 +89,7 @@ def find_capture_lights(folder: Path, a: argparse.Namespace, progress: bool | No
 
 def report_lights(result) -> None:
     """One line per photo, then the photos without a direction by name."""
-    from cbm.fitting.lights import azimuth_elevation
+    from cbm.fitting.core.lights import azimuth_elevation
 
     for i, p in enumerate(result.photos):
         if p.direction is None:
@@ -115,7 +115,7 @@ def run_lights(a: argparse.Namespace) -> int:
     else:
         report_lights(result)
     if a.preview is not None:
-        from cbm.fitting.spheres.preview import write_preview
+        from cbm.fitting.capture.spheres.preview import write_preview
 
         write_preview(a.preview, result)
         print(f"contact sheet: {a.preview}")

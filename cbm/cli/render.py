@@ -32,16 +32,16 @@ from cbm.cli.command import (
     read_region,
     require_suffix,
 )
-from cbm.fitting.enhance import Enhance, EnhanceParams
-from cbm.fitting.lights import MAX_LIGHTS
+from cbm.fitting.core.lights import MAX_LIGHTS
+from cbm.fitting.models.enhance import Enhance, EnhanceParams
 from cbm.fitting.models.views import MODELS, Component, own_model, values
 from cbm.viewer.choices import Filter, Platform
 
 
 def run_relight(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.images import write_png
-    from cbm.fitting.io.model_loader import load_any_model
-    from cbm.fitting.lights import parse_light
+    from cbm.fitting.core.images import write_png
+    from cbm.fitting.core.lights import parse_light
+    from cbm.fitting.formats.loader import load_any_model
     from cbm.fitting.models.reference import exposure_to_uint8, render
 
     require_suffix(a.out, "-o", (".png",), "write a .png")
@@ -61,9 +61,9 @@ def run_relight(a: argparse.Namespace) -> int:
 
 
 def run_render(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.images import write_png
-    from cbm.fitting.io.model_loader import load_any_model
-    from cbm.fitting.lights import parse_light
+    from cbm.fitting.core.images import write_png
+    from cbm.fitting.core.lights import parse_light
+    from cbm.fitting.formats.loader import load_any_model
     from cbm.viewer.camera import parse_camera
     from cbm.viewer.choices import Filter
     from cbm.viewer.gl import context
@@ -127,7 +127,7 @@ def run_view(a: argparse.Namespace) -> int:
             "null): run it on a desktop, under xvfb-run, or as a scripted run: --frames N "
             "--screenshot OUT.png"
         )
-    from cbm.fitting.memory import parse_size
+    from cbm.fitting.jobs.memory import parse_size
 
     options = viewer_app.AppOptions(
         model_path=a.model_file,

@@ -6,8 +6,8 @@ import argparse
 from pathlib import Path
 
 from cbm.cli.command import Command, UsageError, arg, out, require_suffix
-from cbm.fitting.io.modelfile import HSH_TERM_COUNTS
-from cbm.fitting.io.ptmfile import FORMATS
+from cbm.fitting.formats.ptm.ptmfile import FORMATS
+from cbm.fitting.models.model import HSH_TERM_COUNTS
 from cbm.fitting.models.normals import NORMAL_SUFFIXES
 from cbm.fitting.models.settings import DEFAULT_HSH_TERMS, DEFAULT_RBF_PLANES
 from cbm.fitting.models.views import MODELS, own_model
@@ -42,12 +42,12 @@ FILE_SUFFIXES = (".ptm", ".rti", ".hsh", ".exr", ".json", ".png", ".jpg", ".jpeg
 
 
 def run_export(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.capture import load_capture
-    from cbm.fitting.io.model_loader import load_any_model
-    from cbm.fitting.io.ptmfile import write_ptm
-    from cbm.fitting.io.rtifile import write_rti
-    from cbm.fitting.models.display_ptm import export_ptm
-    from cbm.fitting.models.display_rti import export_rti
+    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.formats.loader import load_any_model
+    from cbm.fitting.formats.ptm.display_ptm import export_ptm
+    from cbm.fitting.formats.ptm.ptmfile import write_ptm
+    from cbm.fitting.formats.rti.display_rti import export_rti
+    from cbm.fitting.formats.rti.rtifile import write_rti
     from cbm.fitting.models.normals import normal_map, write_normal_map
 
     if a.out is None and a.normals is None:
@@ -80,8 +80,8 @@ def run_export(a: argparse.Namespace) -> int:
     if a.rbf_planes is not None and which != "rbf":
         raise UsageError(f"--rbf-planes is for --model rbf, not {which}")
     if a.out is not None and relight:
-        from cbm.fitting.io.relight import write_relight
-        from cbm.fitting.models.display_relight import export_relight
+        from cbm.fitting.formats.relight.display_relight import export_relight
+        from cbm.fitting.formats.relight.relight import write_relight
 
         folder, report = export_relight(source, which, a.rbf_planes)
         write_relight(a.out, folder)
@@ -114,8 +114,8 @@ def run_export(a: argparse.Namespace) -> int:
 
 
 def run_import(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.model_loader import load_any_model, sniff
-    from cbm.fitting.io.modelfile import write_model
+    from cbm.fitting.formats.exr.modelfile import write_model
+    from cbm.fitting.formats.loader import load_any_model, sniff
 
     require_suffix(a.out, "-o", (".exr",), "the model file must end in .exr")
     if sniff(a.rti_file) == "exr":

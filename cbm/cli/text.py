@@ -18,7 +18,7 @@ def grey_png(c: np.ndarray) -> np.ndarray:
 
 def write_components(folder: Path, components: list[np.ndarray]) -> None:
     """Write each independent component (0-255 floats) as ``folder/ic_K.png``."""
-    from cbm.fitting.io.images import write_png
+    from cbm.fitting.core.images import write_png
 
     folder.mkdir(parents=True, exist_ok=True)
     for k, c in enumerate(components):
@@ -26,7 +26,7 @@ def write_components(folder: Path, components: list[np.ndarray]) -> None:
 
 
 def run_binarize(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.images import read_image, write_png
+    from cbm.fitting.core.images import read_image, write_png
     from cbm.fitting.text import binarize
 
     img = read_image(a.image)
@@ -98,7 +98,7 @@ DEFAULT_SHEET = "kaist_worst.png"
 def _eval_kaist(a: argparse.Namespace, methods: dict) -> int:
     import json
 
-    from cbm.fitting.io.images import write_png
+    from cbm.fitting.core.images import write_png
     from cbm.fitting.text import benchmark, kaist
 
     sheet = a.sheet if a.sheet is not None else Path(DEFAULT_SHEET)
@@ -133,8 +133,8 @@ def _eval_kaist(a: argparse.Namespace, methods: dict) -> int:
 
 
 def run_inscription(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.capture import load_capture
-    from cbm.fitting.io.images import write_png
+    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.core.images import write_png
     from cbm.fitting.text import binarize, inscription
 
     if a.n_components < 1:
@@ -154,7 +154,7 @@ def run_inscription(a: argparse.Namespace) -> int:
 
 
 def run_edges(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.images import read_image, write_png
+    from cbm.fitting.core.images import read_image, write_png
     from cbm.fitting.text import applications
 
     img = read_image(a.image)
@@ -167,7 +167,7 @@ def run_edges(a: argparse.Namespace) -> int:
 
 
 def run_shadow_mask(a: argparse.Namespace) -> int:
-    from cbm.fitting.io.images import read_image, write_png
+    from cbm.fitting.core.images import read_image, write_png
     from cbm.fitting.text import applications, binarize
 
     r = applications.shadow_mask(read_image(a.image))

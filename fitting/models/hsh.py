@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbm.fitting.io.capture import Capture
-from cbm.fitting.io.modelfile import HSH_TERM_COUNTS, hsh_channels, hsh_lrgb_channels
+from cbm.fitting.capture.capture import Capture
 from cbm.fitting.models import basis
+from cbm.fitting.models.model import HSH_TERM_COUNTS, hsh_channels, hsh_lrgb_channels
 from cbm.fitting.models.ptm import fit_tile
 from cbm.fitting.models.registry import Fitted, ModelKind, register
 from cbm.fitting.models.settings import DEFAULT_HSH_TERMS, HSH_FORMS

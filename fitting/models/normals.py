@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.images import write_exr_rgb, write_png
-from cbm.fitting.io.modelfile import Model
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.images import write_exr_rgb, write_png
+from cbm.fitting.models.model import Model
 from cbm.fitting.models.views import own_model
 
 NORMAL_SUFFIXES = (".png", ".exr")

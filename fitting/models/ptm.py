@@ -5,7 +5,7 @@ Per pixel, luminance is a biquadratic in the light's (lu, lv) and colour is a pe
     L(lu, lv) = a0 lu^2 + a1 lv^2 + a2 lu lv + a3 lu + a4 lv + a5
     RGB       = chroma * max(L, 0)
 
-Luminance is the mean of R, G, B (:func:`cbm.fitting.colour.grey`).  The coefficients are one
+Luminance is the mean of R, G, B (:func:`cbm.fitting.core.colour.grey`).  The coefficients are one
 pseudo-inverse of the shared design matrix times the luminance of all pixels (batched normal
 equations only for pixels with clipped samples); the chroma is the least-squares fit of each
 channel against the fitted luminance, so it minimises the colour error of the model as rendered.
@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbm.fitting import colour
-from cbm.fitting.io.capture import Capture
-from cbm.fitting.io.modelfile import PTM_CHANNELS
+from cbm.fitting.capture.capture import Capture
+from cbm.fitting.core import colour
 from cbm.fitting.models import basis
+from cbm.fitting.models.model import PTM_CHANNELS
 from cbm.fitting.models.registry import Fitted, ModelKind, register
 from cbm.fitting.numerics.linsolve import masked_lstsq
 from cbm.fitting.numerics.parallel import fit_bands

@@ -22,13 +22,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbm.fitting.io.capture import Capture
+from cbm.fitting.capture.capture import Capture
+from cbm.fitting.core.progress import Progress
 from cbm.fitting.models import basis
 from cbm.fitting.models.registry import Fitted, ModelKind, register
 from cbm.fitting.models.settings import DEFAULT_RBF_PLANES
 from cbm.fitting.numerics.parallel import ordered_map
 from cbm.fitting.numerics.scratch import Scratch, release
-from cbm.fitting.progress import Progress
 
 #: relight's default Gaussian width, in chord distance between unit vectors (about 7 degrees)
 SIGMA = 0.125
@@ -86,7 +86,7 @@ class RBFBasis:
 
     @classmethod
     def from_meta(cls, meta: dict) -> RBFBasis:
-        from cbm.fitting.errors import ModelFileError
+        from cbm.fitting.core.errors import ModelFileError
 
         r = meta.get("rbf")
         try:

@@ -15,11 +15,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from cbm.fitting import colour
-from cbm.fitting.errors import CbmError
-from cbm.fitting.io.modelfile import CBM_LOBE_TERMS, PTM_CHANNELS, PTM_RGB_CHANNELS, Model
-from cbm.fitting.lights import Light
+from cbm.fitting.core import colour
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.lights import Light
 from cbm.fitting.models import basis
+from cbm.fitting.models.model import CBM_LOBE_TERMS, PTM_CHANNELS, PTM_RGB_CHANNELS, Model
 from cbm.fitting.models.settings import MAX_EXPONENT, CBMSettings
 from cbm.fitting.models.views import Component
 
@@ -74,7 +74,7 @@ def fit_space(model: Model, name: str) -> str:
 
 def to_linear(model: Model, name: str):
     """The function from model ``name``'s values to linear radiance: None (they are radiance) or
-    :func:`cbm.fitting.colour.decode_display` in the model's colour space (a display-space fit)."""
+    :func:`cbm.fitting.core.colour.decode_display` in the model's colour space (a display-space fit)."""
     if fit_space(model, name) == "linear":
         return None
     return functools.partial(colour.decode_display, color_space=model.color_space)

@@ -1,8 +1,8 @@
 """The models a fit can make, each declared once, in its own module, as a :class:`ModelKind`: how
 it is fitted, how many channels and working floats a pixel it needs, whether it fits in row bands,
 whether it runs compiled kernels, the values it is fitted to by default.  The pipeline
-(:func:`cbm.fitting.pipeline.fit_capture`), the memory plan (:mod:`cbm.fitting.memory`) and the
-row-band fits (:mod:`cbm.fitting.parts`) read this registry and name no model.
+(:func:`cbm.fitting.jobs.pipeline.fit_capture`), the memory plan (:mod:`cbm.fitting.jobs.memory`) and the
+row-band fits (:mod:`cbm.fitting.jobs.parts`) read this registry and name no model.
 
 A model module declares its kind with :func:`register` at import; :func:`kinds` imports the
 built-in ones (:data:`BUILTIN`) first, in the order the models are listed everywhere.
@@ -15,14 +15,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 
 if TYPE_CHECKING:
     import numpy as np
 
-    from cbm.fitting.io.capture import Capture
+    from cbm.fitting.capture.capture import Capture
     from cbm.fitting.models.settings import FitOptions
-
 #: the built-in models, in the order they are listed everywhere (views.MODELS), and their modules
 BUILTIN = {
     "ptm": "cbm.fitting.models.ptm",
@@ -36,7 +35,7 @@ BUILTIN = {
 class Fitted:
     """What a model's fit gives the model file: its channels, its training RMSE (in its fit
     space), its own metadata section (``meta[name]``), what goes into ``meta["fit"][name]`` (None:
-    nothing), and the CBM's calibration subsample (a part's share, :mod:`cbm.fitting.parts`)."""
+    nothing), and the CBM's calibration subsample (a part's share, :mod:`cbm.fitting.jobs.parts`)."""
 
     channels: dict[str, np.ndarray]
     rmse: float

@@ -5,12 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 from cbm.fitting.models import basis
 
 if TYPE_CHECKING:
     from cbm.fitting.numerics.scratch import Scratch
-
 GLOBAL_MODELS = ("gaussian", "biquadratic", "paraboloid")
 DIRECT_MODELS = ("bilinear", "lambert")
 #: the CBM's variants (``cbm fit --cbm-variant``), the default first: ``hsh-lobe``
@@ -20,7 +19,7 @@ DIRECT_MODELS = ("bilinear", "lambert")
 CBM_VARIANTS = ("hsh-lobe", "thesis")
 #: how a light's shadow threshold is chosen from its direct image (:mod:`cbm.fitting.models.cbm.shadows`)
 SHADOW_RULES = ("relative", "otsu")
-#: HSH terms a colour fitted unless asked (order 2; the choices: modelfile.HSH_TERM_COUNTS)
+#: HSH terms a colour fitted unless asked (order 2; the choices: model.HSH_TERM_COUNTS)
 DEFAULT_HSH_TERMS = 9
 #: an HSH's forms: terms per colour (as RTIBuilder and relight), or luminance terms times a chroma
 HSH_FORMS = ("rgb", "lrgb")
@@ -59,7 +58,7 @@ class CBMSettings:
 
     @classmethod
     def of(cls, model) -> CBMSettings:
-        """The settings of a :class:`~cbm.fitting.io.modelfile.Model` holding a CBM: its metadata's
+        """The settings of a :class:`~cbm.fitting.models.model.Model` holding a CBM: its metadata's
         (:meth:`from_meta`), with the variant its channels hold (``Model.cbm_variant``: the
         metadata's when its channels are all there), so that every renderer draws the same one."""
         return replace(cls.from_meta(model.meta), variant=model.cbm_variant or "thesis")

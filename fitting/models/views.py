@@ -23,7 +23,7 @@ OWN_MODEL_ORDER = (("cbm", "hsh-lobe"), ("hsh", None), ("rbf", None), ("cbm", No
 
 
 class HoldsModels(Protocol):
-    """What :func:`own_model` reads of a model file (:class:`cbm.fitting.io.modelfile.Model`)."""
+    """What :func:`own_model` reads of a model file (:class:`cbm.fitting.models.model.Model`)."""
 
     @property
     def models(self) -> list[str]: ...

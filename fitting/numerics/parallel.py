@@ -17,7 +17,7 @@ from typing import TypeVar
 
 from threadpoolctl import threadpool_limits
 
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -61,7 +61,7 @@ def fit_bands(
 ) -> float:
     """Run ``fit_band`` over row ``bands`` on the pool with a progress bar of ``label``; each call
     fits its band in place and returns (sum of squared residuals, samples); returns the RMSE."""
-    from cbm.fitting.progress import Progress
+    from cbm.fitting.core.progress import Progress
 
     sse, count = 0.0, 0
     with Progress(bands[-1][1] - bands[0][0] if bands else 0, label, progress) as bar:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 
 _PAGE = mmap.PAGESIZE
 #: scratch folders are named cbm-scratch-<pid>-<random>: a folder whose process is gone (killed: a
@@ -117,7 +117,7 @@ class Scratch:
             try:
                 self._dir = Path(tempfile.mkdtemp(prefix=f"{PREFIX}{os.getpid()}-", dir=self._folder))
             except OSError as exc:
-                from cbm.fitting.io.atomic import os_error_text
+                from cbm.fitting.core.atomic import os_error_text
 
                 where = self._folder or tempfile.gettempdir()
                 raise CbmError(

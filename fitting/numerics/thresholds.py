@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 
 
 def class_moments(hist: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -72,7 +72,7 @@ def ica_edges(image: np.ndarray, seed: int = 0) -> Edges:
 
 def _log_rgb(image: np.ndarray) -> np.ndarray:
     """(H, W, 3) float64 log of the linear radiance (sRGB decoded for integer images)."""
-    from cbm.fitting.colour import srgb_to_linear
+    from cbm.fitting.core.colour import srgb_to_linear
 
     image = binarize._check_image(image)
     f = binarize.to_float01(image)
@@ -132,7 +132,7 @@ def edges_png(mask: np.ndarray) -> np.ndarray:
 
 def edges_picture(image: np.ndarray, edges: Edges) -> np.ndarray:
     """(image | Canny | ICA + Canny) side by side, uint8, captions above (thesis Fig. 4.19)."""
-    from cbm.fitting.pictures import labelled_row
+    from cbm.fitting.evaluation.pictures import labelled_row
 
     f = binarize.to_float01(binarize._check_image(image))
     rgb = np.clip(np.round(f * 255), 0, 255).astype(np.uint8)
@@ -157,7 +157,7 @@ def component_view(
     With ``mask`` (H, W) bool, only its pixels are separated and stretched; the others are 0 (the
     background around a model is no part of its picture).
     Raises :class:`CbmError` when the image has fewer than ``index + 1`` independent directions."""
-    from cbm.fitting.errors import CbmError
+    from cbm.fitting.core.errors import CbmError
 
     rgb = np.asarray(rgb, np.float64)
     if rgb.ndim != 3 or rgb.shape[2] != 3:

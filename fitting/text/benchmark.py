@@ -31,7 +31,7 @@ from functools import lru_cache
 import numpy as np
 from scipy import ndimage
 
-from cbm.fitting.colour import srgb_to_linear
+from cbm.fitting.core.colour import srgb_to_linear
 
 GROUPS = ("shadow", "reflection", "specular", "failure")
 #: groups of complex backgrounds the method is meant for (the "overall" row averages these)
@@ -255,7 +255,7 @@ def make_sample(seed: int, group: str, index: int) -> Sample:
         radiance = radiance + _highlight(rng, shape)
     radiance = ndimage.gaussian_filter(radiance, (0.5, 0.5, 0))  # lens blur
     radiance = radiance + rng.normal(0, 0.004, radiance.shape)  # sensor noise
-    from cbm.fitting.colour import linear_to_srgb
+    from cbm.fitting.core.colour import linear_to_srgb
 
     img = np.round(np.clip(linear_to_srgb(np.clip(radiance, 0, 1).astype(np.float32)), 0, 1) * 255).astype(np.uint8)
     return Sample(img, cover >= 0.5, group, kind, word)

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 from cbm.fitting.text import ica, threshold
 from cbm.fitting.text.linear import LinearModel
 from cbm.fitting.text.methods import BASELINES, METHODS, SEPARATING  # noqa: F401  (binarize.METHODS ...)
@@ -189,7 +189,7 @@ def components(
 
     ``separation`` is ``fastica`` (symmetric, g = tanh) or ``svd`` (second-order, :func:`ica.svd_bss`).
     """
-    from cbm.fitting.colour import srgb_to_linear
+    from cbm.fitting.core.colour import srgb_to_linear
 
     image = _check_image(image)
     f = to_float01(image)

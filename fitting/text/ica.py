@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 
 #: relative eigenvalue below which a whitened direction is treated as absent (rank-deficient mixtures)
 _RANK_TOL = 1e-10

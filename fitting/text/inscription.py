@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 from cbm.fitting.text import binarize, ica
 
 _LUMA = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
@@ -34,7 +34,7 @@ class Inscription:
 
 
 def grey_mixtures(capture) -> np.ndarray:
-    """(L, H W) float64 luminance of every photo of a :class:`cbm.fitting.io.capture.Capture`."""
+    """(L, H W) float64 luminance of every photo of a :class:`cbm.fitting.capture.capture.Capture`."""
     return np.stack([(capture.photo(i) @ _LUMA).ravel() for i in range(capture.n_lights)]).astype(np.float64)
 
 

@@ -18,7 +18,7 @@ from pathlib import Path, PureWindowsPath
 
 import numpy as np
 
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 
 #: margin around each word box, as a share of its height
 MARGIN = 0.10
@@ -144,7 +144,7 @@ class KaistResult:
 
 def evaluate(crops: list[Crop], methods: dict, progress: bool | None = None) -> KaistResult:
     """Score every method (name -> ``f(image) -> text mask``) on every crop."""
-    from cbm.fitting.progress import Progress
+    from cbm.fitting.core.progress import Progress
     from cbm.fitting.text.benchmark import scores
 
     out = {m: [] for m in methods}

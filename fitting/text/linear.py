@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 
 
 @dataclass(frozen=True)

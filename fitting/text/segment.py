@@ -10,7 +10,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 from cbm.fitting.text.binarize import TextClassifier, baseline, choose, components
 from cbm.fitting.text.methods import METHODS
 from cbm.fitting.text.picker import pick

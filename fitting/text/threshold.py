@@ -24,7 +24,7 @@ import enum
 import numpy as np
 from scipy import ndimage
 
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 from cbm.fitting.numerics.thresholds import class_moments, otsu_threshold
 
 

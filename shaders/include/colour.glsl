@@ -1,4 +1,4 @@
-// Colour conventions: the GLSL twins of fitting/colour.py (encode, linear_to_srgb, srgb_to_linear,
+// Colour conventions: the GLSL twins of fitting/core/colour.py (encode, linear_to_srgb, srgb_to_linear,
 // decode_display) and of the
 // diff view's heat map (cbm.viewer.renderer.heat_value).
 

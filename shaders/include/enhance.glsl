@@ -1,4 +1,4 @@
-// RTIViewer-style enhancement functions: the GLSL twins of fitting/enhance.py, same names and
+// RTIViewer-style enhancement functions: the GLSL twins of fitting/models/enhance.py, same names and
 // formulas (tests/test_enhance.py compares each with its twin).  Six-coefficient PTMs are
 // (vec4 a0..a3, vec2 a4..a5) as in models.glsl.
 

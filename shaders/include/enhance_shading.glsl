@@ -1,5 +1,5 @@
 // The enhancement views' per-fragment shading (ENHANCE_SPECULAR, ENHANCE_DIFFUSE_GAIN variants of
-// ptm.glsl and cbm.glsl); parameters as uniforms (cbm.fitting.enhance.EnhanceParams).
+// ptm.glsl and cbm.glsl); parameters as uniforms (cbm.fitting.models.enhance.EnhanceParams).
 
 #include "surface.glsl"
 #include "enhance.glsl"
@@ -21,7 +21,7 @@ void specular_enhance_light(SpecularSurface f, int i, vec3 l, vec3 rgb, inout ve
     sum += rgb * specular_enhance_value(f.n, l, f.albedo, u_kd, u_ks, u_exponent);
 }
 
-// Sum over lights of colour * specular_enhance_value (cbm.fitting.enhance.render_enhanced).
+// Sum over lights of colour * specular_enhance_value (cbm.fitting.models.enhance.render_enhanced).
 vec3 specular_enhance(vec3 n, vec3 albedo) {
     mat3 tbn = tangent_frame();
     vec3 sum = vec3(0.0);

@@ -1,6 +1,6 @@
 // Per-pixel model functions: the GLSL twins of fitting/models/reference.py and fitting/models/ptm.py, with the
 // same names and formulas (tests/test_shaders.py compares each with its twin).  Six-coefficient
-// functions take them as (vec4 a0..a3, vec2 a4..a5), the packing of cbm.fitting.io.modelfile.TEXTURES.
+// functions take them as (vec4 a0..a3, vec2 a4..a5), the packing of cbm.fitting.formats.exr.modelfile.TEXTURES.
 // Variants: DIRECT_BILINEAR | DIRECT_LAMBERT, GLOBAL_GAUSSIAN | GLOBAL_BIQUADRATIC |
 // GLOBAL_PARABOLOID select direct_value and global_value; MAX_EXPONENT is injected from
 // cbm.fitting.models.settings.MAX_EXPONENT.

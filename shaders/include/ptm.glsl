@@ -1,7 +1,7 @@
 // PTM shading of one fragment: sum over lights of colour * ptm_colour (render_ptm), in LRGB form
 // (chroma * ptm_value) or, with PTM_RGB, RGB form (a polynomial per colour).
 // Component variant: COMPONENT_NORMALS (the PTM-maximum normals as RGB).  Enhancement variants
-// (cbm.fitting.enhance.render_enhanced): ENHANCE_SPECULAR (Blinn-Phong on the normals, albedo =
+// (cbm.fitting.models.enhance.render_enhanced): ENHANCE_SPECULAR (Blinn-Phong on the normals, albedo =
 // chroma * ptm_value at the normal's light), ENHANCE_DIFFUSE_GAIN (the PTM with its curvature
 // about the maximum times u_gain).
 

@@ -11,7 +11,7 @@ from collections.abc import Iterator
 
 import moderngl
 
-from cbm.fitting.errors import CbmError
+from cbm.fitting.core.errors import CbmError
 
 #: Debian/Ubuntu packages that provide headless EGL + OpenGL (Mesa llvmpipe when there is no GPU)
 GL_PACKAGES = ("libegl1", "libegl-mesa0", "libgl1-mesa-dri", "libgl1")

@@ -21,8 +21,8 @@ import numpy as np
 from imgui_bundle import ImVec2, ImVec4, imgui, imgui_ctx
 from imgui_bundle.im_col32 import IM_COL32
 
-from cbm.fitting.enhance import Enhance
-from cbm.fitting.lights import MAX_LIGHTS
+from cbm.fitting.core.lights import MAX_LIGHTS
+from cbm.fitting.models.enhance import Enhance
 from cbm.fitting.models.settings import CBMSettings
 from cbm.fitting.models.views import Mode
 from cbm.viewer.choices import Filter

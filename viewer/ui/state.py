@@ -30,9 +30,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cbm.fitting.enhance import Enhance, EnhanceParams
-from cbm.fitting.io.modelfile import Model
-from cbm.fitting.lights import MAX_LIGHTS, azimuth_elevation, direction_of, make_light
+from cbm.fitting.core.lights import MAX_LIGHTS, azimuth_elevation, direction_of, make_light
+from cbm.fitting.models.enhance import Enhance, EnhanceParams
+from cbm.fitting.models.model import Model
 from cbm.fitting.models.views import COMPONENTS, DEFAULT_PAIR, Component, Mode, own_model
 from cbm.viewer.camera import OrbitCamera, PlaneCamera
 from cbm.viewer.choices import Filter
@@ -40,8 +40,7 @@ from cbm.viewer.frame_spec import View, background
 from cbm.viewer.lights import PointLight, SceneLight
 
 if TYPE_CHECKING:
-    from cbm.fitting.io.capture import CaptureSpec
-
+    from cbm.fitting.capture.capture import CaptureSpec
 #: default window size (width, height), in window pixels
 DEFAULT_WINDOW = (1280, 800)
 #: sidebar width at start, and its limits when the user drags its edge
@@ -935,8 +934,8 @@ def load_recent(path: Path | None = None) -> list[Path]:
 def remember(state: ViewerState, opened: Path, path: Path | None = None) -> None:
     """Put ``opened`` first in the recent files and save them (atomically; a failure to save is
     said, never fatal)."""
-    from cbm.fitting.errors import CbmError
-    from cbm.fitting.io.atomic import write_text
+    from cbm.fitting.core.atomic import write_text
+    from cbm.fitting.core.errors import CbmError
 
     opened = Path(opened).resolve()
     state.recent = [opened, *(p for p in state.recent if p != opened)][:RECENT_FILES]

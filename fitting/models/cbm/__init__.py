@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from cbm.fitting.io.modelfile import CBM_VARIANT_CHANNELS
+from cbm.fitting.models.model import CBM_VARIANT_CHANNELS
 from cbm.fitting.models.registry import Fitted, ModelKind, register
 
 #: what the thesis variant's fit needs beyond the common working memory: its kernels, the masks of

@@ -1,6 +1,6 @@
 """The CBM fit (thesis chapter 3): a capture in, 19 coefficients per pixel plus chroma out.
 
-Per light, each photo is separated into direct and global light (:mod:`cbm.fitting.separation`).  The
+Per light, each photo is separated into direct and global light (:mod:`cbm.fitting.capture.separation`).  The
 direct part is modelled as a soft shadow mask (6, :mod:`.shadows`) times a direct term (3:
 Lambertian by default, or the bilinear eq. 3.6) plus a specular lobe (4); the global part as a
 Gaussian of the light direction (6) (:mod:`.terms`).
@@ -17,18 +17,18 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from cbm.fitting import colour
-from cbm.fitting.io.capture import Capture
-from cbm.fitting.io.modelfile import CBM_CHANNELS
+from cbm.fitting.capture.capture import Capture
+from cbm.fitting.capture.separation import ApproximateSeparation, separate_tile
+from cbm.fitting.core import colour
+from cbm.fitting.core.progress import Progress
 from cbm.fitting.models.cbm import shadows, terms
+from cbm.fitting.models.model import CBM_CHANNELS
 from cbm.fitting.models.ptm import fit_chroma
 from cbm.fitting.models.reference import direct_value, global_value, shadow_classifier_value, specular_value
 from cbm.fitting.models.settings import GLOBAL_MODELS, CBMOptions, CBMSettings
 from cbm.fitting.numerics import order_statistics as order
 from cbm.fitting.numerics.parallel import halo_bands, ordered_map
 from cbm.fitting.numerics.scratch import Scratch, release, release_band
-from cbm.fitting.progress import Progress
-from cbm.fitting.separation import ApproximateSeparation, separate_tile
 
 N_UNKNOWNS = 6  # the largest per-pixel system (classifier, global); fewer lights cannot fit CBM
 #: the per-light shadow thresholds come from about this many pixels (whole row bands, spread
@@ -80,7 +80,7 @@ MIN_CALIBRATION_PIXELS = 1_000
 @dataclass(frozen=True)
 class Band:
     """A capture of some rows of a bigger one, fitted as one part of a fit split into row bands
-    (:mod:`cbm.fitting.parts`): it holds the whole image's rows from ``first`` on, of a whole image
+    (:mod:`cbm.fitting.jobs.parts`): it holds the whole image's rows from ``first`` on, of a whole image
     ``height`` rows high; its rows ``own`` = (a, b) are the part's, the others its halo (they only
     feed the filters of the own rows); ``thresholds`` are the whole image's per-light shadow
     thresholds (:func:`shadow_thresholds`)."""

@@ -38,13 +38,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cbm.fitting import colour
-from cbm.fitting.io.capture import Capture
-from cbm.fitting.io.modelfile import CBM_LOBE_CHANNELS as CHANNELS
-from cbm.fitting.io.modelfile import CBM_LOBE_TERMS as DIRECT_TERMS
+from cbm.fitting.capture.capture import Capture
+from cbm.fitting.core import colour
 from cbm.fitting.models import basis
 from cbm.fitting.models.cbm import kernels
 from cbm.fitting.models.cbm.fit import CBMFit
+from cbm.fitting.models.model import CBM_LOBE_CHANNELS as CHANNELS
+from cbm.fitting.models.model import CBM_LOBE_TERMS as DIRECT_TERMS
 from cbm.fitting.models.settings import CBMOptions, CBMSettings
 from cbm.fitting.numerics.linsolve import masked_lstsq
 from cbm.fitting.numerics.parallel import fit_bands

@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 from scipy.spatial import Delaunay, QhullError
 
-from cbm.fitting.colour import linear_to_srgb
+from cbm.fitting.core.colour import linear_to_srgb
 from cbm.fitting.models import basis
 from cbm.fitting.models.cbm import kernels
 from cbm.fitting.numerics import order_statistics as order
