@@ -60,7 +60,8 @@ def check(tree: Path, root: Path = ROOT) -> subprocess.CompletedProcess:
 
 def cycles(tree: Path) -> list[tuple[str, str]]:
     """The pairs of modules of the package laid out under ``tree`` that import each other, directly
-    or through others (grimp's graph, the one import-linter builds: imports inside functions count),
+    or through others (grimp's graph, the one import-linter builds: imports inside functions count,
+    those under ``if TYPE_CHECKING:`` do not: annotations alone never run an import),
     found in a fresh interpreter that imports ``cbm`` from ``tree``."""
     env = {**os.environ, "PYTHONPATH": str(tree)}
     done = subprocess.run(
@@ -72,7 +73,7 @@ def cycles(tree: Path) -> list[tuple[str, str]]:
 def _cycles_here() -> list[tuple[str, str]]:
     import grimp
 
-    graph = grimp.build_graph("cbm", cache_dir=None)
+    graph = grimp.build_graph("cbm", cache_dir=None, exclude_type_checking_imports=True)
     found = set()
     for module in graph.modules:
         for imported in graph.find_modules_directly_imported_by(module):

@@ -299,3 +299,69 @@ def _as_lobe_cbm(model, seed: int = 0):
 def as_lobe_cbm():
     """The factory ``as_lobe_cbm(model, seed=0)``: the model with a random hsh-lobe CBM instead."""
     return _as_lobe_cbm
+
+
+TOY_SHADER = """// The toy model of the registry's tests: its albedo times the light's cosine at a flat normal.
+#include "surface.glsl"
+#include "toy_textures.glsl"
+
+void toy_light(vec3 albedo, int i, vec3 l, vec3 rgb, inout vec3 sum) {
+    if (l.z <= 0.0) return;
+    sum += rgb * albedo * l.z;
+}
+
+vec3 shade_toy() {
+#if defined(COMPONENT_NORMALS)
+    return vec3(0.5, 0.5, 1.0);
+#else
+    mat3 tbn = tangent_frame();
+    vec3 sum = vec3(0.0);
+    SUM_LIGHTS(toy_light, texel(toy_rgb).rgb, sum, tbn);
+    return sum;
+#endif
+}
+"""
+
+
+@pytest.fixture
+def toy_model(monkeypatch, tmp_path_factory):
+    """A model declared in the test alone, as a new basis would be in its own module: a Lambertian
+    albedo at a flat normal (channels ``toy.R``, ``toy.G``, ``toy.B``), fitted by least squares to
+    linear radiance, with its numpy render and its GLSL include (written to a folder of the test's).
+    Registered for the test only; returns its ModelKind."""
+    from cbm.fitting.models import registry
+    from cbm.fitting.models.registry import Fitted, ModelKind, Shader
+
+    channels = ("toy.R", "toy.G", "toy.B")
+
+    def fit(capture, options, space, band=None) -> Fitted:
+        lz = np.asarray(capture.directions, np.float32)[:, 2]
+        bands = [np.tensordot(lz, t.full, axes=(0, 0)) / float(lz @ lz) for t in capture.tiles()]
+        albedo = np.concatenate(bands, axis=0).astype(np.float32)  # (H, W, 3)
+        return Fitted({c: np.ascontiguousarray(albedo[..., k]) for k, c in enumerate(channels)}, 0.0, {"space": space})
+
+    def light(model, component=None):
+        albedo = model.stack(channels)
+        return lambda l: albedo * np.float32(max(l.direction[2], 0.0) if l.above else 0.0) * l.rgb
+
+    def normals(model):
+        return np.broadcast_to(np.array([0.0, 0.0, 1.0], np.float32), (*model.shape, 3)).copy()
+
+    shader = tmp_path_factory.mktemp("toy") / "toy.glsl"
+    shader.write_text(TOY_SHADER)
+    kind = ModelKind(
+        "toy",
+        fit,
+        channels=lambda options: 3,
+        in_parts=True,
+        default_space="linear",
+        holds=lambda model: all(c in model.channels for c in channels),
+        textures=(("toy_rgb", (*channels, None)),),
+        light=light,
+        normals=normals,
+        shader=Shader("toy.glsl", source=shader),
+        label="Toy",
+    )
+    registry.kinds()  # the built-in ones first
+    monkeypatch.setitem(registry._KINDS, "toy", kind)
+    return kind

@@ -21,8 +21,7 @@ from cbm.fitting.models.enhance import (
     unsharp_value,
 )
 from cbm.fitting.models.model import CBM_CHANNELS, Model
-from cbm.fitting.models.ptm import ptm_normals
-from cbm.fitting.models.reference import exposure_to_uint8, render_cbm, render_ptm
+from cbm.fitting.models.reference import exposure_to_uint8, ptm_normals, render_cbm, render_ptm
 from cbm.fitting.models.views import Mode
 from cbm.viewer.camera import PlaneCamera
 from cbm.viewer.frame_spec import Output, Variant, View

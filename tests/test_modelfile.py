@@ -10,7 +10,7 @@ import pytest
 from cbm.fitting.core.errors import ModelFileError
 from cbm.fitting.core.images import write_exr_channels, write_exr_rgb
 from cbm.fitting.formats.exr.modelfile import read_model, write_model
-from cbm.fitting.models.model import CBM_CHANNELS, PTM_CHANNELS, TEXTURES, Model
+from cbm.fitting.models.model import CBM_CHANNELS, PTM_CHANNELS, Model, textures
 
 
 def _model(h=5, w=4, names=PTM_CHANNELS):
@@ -73,7 +73,7 @@ def test_texture_table_covers_every_channel_once():
 
     cbm = tuple(dict.fromkeys(CBM_CHANNELS + CBM_LOBE_CHANNELS))  # the two variants share their colours and lobe
     for model, names in (("ptm", PTM_CHANNELS + PTM_RGB_CHANNELS), ("cbm", cbm), ("hsh", hsh_channels(16))):
-        packed = [c for _, slots in TEXTURES[model] for c in slots if c is not None]
+        packed = [c for _, slots in textures()[model] for c in slots if c is not None]
         assert sorted(packed) == sorted(names)
 
 

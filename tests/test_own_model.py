@@ -119,7 +119,7 @@ def test_an_existing_model_or_export_is_replaced_only_when_the_user_says_so(file
     capsys.readouterr()
     assert main(fit) == 2
     assert f"{model} exists; give --force to replace it" in capsys.readouterr().err
-    assert model.read_bytes() == before and load_any_model(model).models == ["ptm", "cbm", "hsh", "rbf"]
+    assert model.read_bytes() == before and load_any_model(model).models == ["ptm", "hsh", "rbf", "cbm"]
     normals = tmp_path / "n.png"
     normals.write_bytes(b"mine")
     assert main(["export", str(model), "--normals", str(normals)]) == 2 and normals.read_bytes() == b"mine"

@@ -6,7 +6,8 @@ import numpy as np
 
 from cbm.fitting.capture.capture import Capture, CaptureSpec, LightSpec
 from cbm.fitting.models import basis
-from cbm.fitting.models.ptm import fit_ptm, fit_tile, ptm_normals
+from cbm.fitting.models.ptm import fit_ptm, fit_tile
+from cbm.fitting.models.reference import ptm_normals
 from cbm.fitting.numerics.linsolve import masked_lstsq
 
 

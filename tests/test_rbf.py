@@ -13,7 +13,8 @@ from cbm.fitting.core.errors import ModelFileError
 from cbm.fitting.core.lights import make_light
 from cbm.fitting.formats.exr.modelfile import read_model, write_model
 from cbm.fitting.models.model import Model
-from cbm.fitting.models.rbf import WEIGHT_CUT, RBFBasis, fit_rbf, light_weights, pca
+from cbm.fitting.models.rbf import fit_rbf, pca
+from cbm.fitting.models.rbf_basis import WEIGHT_CUT, RBFBasis, light_weights
 from cbm.fitting.models.reference import render_rbf
 
 

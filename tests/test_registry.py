@@ -1,5 +1,6 @@
 """The model registry: a model declared once (a ModelKind) is fitted, planned for and split into
-row bands by code that names no model."""
+row bands, written and read back, rendered in numpy and GLSL and offered by the command line, by
+code that names no model (the viewer's half: tests/test_viewer.py)."""
 
 from __future__ import annotations
 
@@ -51,3 +52,40 @@ def test_an_unknown_model_is_named_with_those_there_are(make_capture, hemisphere
     lp = make_capture([rng.integers(20, 230, (6, 6, 3), dtype=np.uint8) for _ in range(8)], hemisphere_lights(8))
     with pytest.raises(CbmError, match="unknown model nope; choose from ptm, hsh, rbf, cbm"):
         fit_capture(load_capture(lp, progress=False), FitOptions(models=("nope",), progress=False))
+
+
+def test_a_model_declared_in_a_test_alone_is_fitted_written_read_and_rendered_by_every_part(
+    toy_model, make_capture, hemisphere_lights, tmp_path, cli_ctx, capsys
+):
+    """The toy model of conftest, declared in the test and nowhere else: ``cbm fit --models toy``
+    writes it, the file reads back holding it, the numpy renderer and the GLSL render core draw it
+    alike, and ``cbm render --model toy`` and ``cbm relight --model toy`` take it."""
+    from cbm.cli import main
+    from cbm.fitting.core.colour import to_uint8
+    from cbm.fitting.core.lights import make_light
+    from cbm.fitting.formats.exr.modelfile import read_model
+    from cbm.fitting.models.reference import render
+    from cbm.viewer.headless import render_image
+
+    rng = np.random.default_rng(3)
+    albedo = rng.uniform(0.2, 0.8, (16, 20, 3))
+    dirs = hemisphere_lights(10)
+    photos = [to_uint8(albedo * d[2], "srgb") for d in dirs]
+    lp = make_capture(photos, dirs)
+    out = tmp_path / "toy.exr"
+    assert main(["fit", str(lp), "--models", "toy", "-o", str(out), "--precision", "float32"]) == 0
+    model = read_model(out)
+    assert model.models == ["toy"] and model.meta["toy"] == {"space": "linear"}
+    fitted = model.stack(("toy.R", "toy.G", "toy.B"))
+    assert np.abs(fitted - albedo).max() < 0.01  # 8-bit photos of an exact albedo
+
+    light = make_light((0.3, -0.2, 0.93))
+    numpy_render = render(model, "toy", [light])
+    assert np.allclose(numpy_render, fitted * light.direction[2], atol=1e-6)
+    gpu = render_image(model, "toy", [light], ctx=cli_ctx).astype(int)
+    assert np.abs(gpu - to_uint8(numpy_render, "srgb").astype(int)).max() <= 1
+
+    png = tmp_path / "toy.png"
+    assert main(["render", str(out), "--model", "toy", "--light", "0.3,-0.2,0.93", "-o", str(png)]) == 0
+    assert main(["relight", str(out), "--light", "0.3,-0.2,0.93", "-o", str(tmp_path / "relit.png")]) == 0
+    assert main(["info", str(out)]) == 0 and "toy" in capsys.readouterr().out

@@ -187,7 +187,7 @@ def test_hsh_matches_twin(renderer, random_model, two_lights, terms):
 
 @pytest.mark.parametrize("planes", [3, 10])
 def test_rbf_matches_twin(renderer, random_model, two_lights, hemisphere_lights, planes):
-    from cbm.fitting.models.rbf import RBFBasis, rbf_channels
+    from cbm.fitting.models.rbf_basis import RBFBasis, rbf_channels
     from cbm.fitting.models.reference import render_rbf
 
     model = random_model(seed=12)
@@ -208,7 +208,7 @@ def test_rbf_matches_twin(renderer, random_model, two_lights, hemisphere_lights,
 def test_rbf_per_fragment_path_matches_the_per_light_one(renderer, random_model, hemisphere_lights):
     """Directional lights on the plane take the RBF's per-light basis from the CPU; a point light
     (or a mesh) evaluates the weights per fragment: a far point light must look like the light."""
-    from cbm.fitting.models.rbf import RBFBasis, rbf_channels
+    from cbm.fitting.models.rbf_basis import RBFBasis, rbf_channels
 
     model = random_model(seed=15)
     rng = np.random.default_rng(5)
@@ -226,7 +226,7 @@ def test_rbf_per_fragment_path_matches_the_per_light_one(renderer, random_model,
 @pytest.mark.parametrize("pair", [("hsh", "cbm"), ("cbm", "ptm"), ("rbf", "hsh")])
 def test_split_and_diff_compare_any_two_models(renderer, random_model, two_lights, hemisphere_lights, pair):
     from cbm.fitting.models.model import hsh_channels
-    from cbm.fitting.models.rbf import RBFBasis, rbf_channels
+    from cbm.fitting.models.rbf_basis import RBFBasis, rbf_channels
     from cbm.fitting.models.reference import render
     from cbm.viewer.frame_spec import diff_value
 

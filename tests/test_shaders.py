@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from cbm.fitting.core import colour
+from cbm.fitting.models import registry
 from cbm.fitting.models.basis import LIGHT_BASES
-from cbm.fitting.models.model import TEXTURES
-from cbm.fitting.models.ptm import ptm_normals
+from cbm.fitting.models.model import textures
 from cbm.fitting.models.reference import (
     cbm_normals,
     direct_hsh_value,
@@ -19,14 +19,15 @@ from cbm.fitting.models.reference import (
     global_value,
     hsh_normals,
     normals_rgb,
+    ptm_normals,
     ptm_value,
     shadow_mask_value,
     specular_value,
 )
 from cbm.fitting.models.settings import DIRECT_MODELS, GLOBAL_MODELS
-from cbm.fitting.models.views import Mode
+from cbm.fitting.models.views import DEFAULT_PAIR, Mode
 from cbm.viewer.camera import PlaneCamera
-from cbm.viewer.frame_spec import Output, Variant, heat_value
+from cbm.viewer.frame_spec import FRAGMENT_ENHANCEMENTS, Output, Variant, heat_value
 from cbm.viewer.gl.shaders import (
     LINE_BASE,
     Diagnostic,
@@ -190,7 +191,7 @@ def test_broken_shader_reports_file_and_line(gl_ctx, tmp_path):
 def test_unknown_uniform_raises_naming_program_and_variable(gl_ctx):
     with Renderer(gl_ctx) as renderer:
         program = renderer.program(Variant(Mode.PTM))
-        with pytest.raises(UniformError, match=r"program ptm.frag\[full\]: no uniform 'u_exposre'"):
+        with pytest.raises(UniformError, match=r"program model.frag\[LEFT_PTM\]: no uniform 'u_exposre'"):
             program["u_exposre"] = 1.0
         program["u_exposure"] = 2.0  # declared: fine
 
@@ -201,12 +202,19 @@ def test_unknown_uniform_raises_naming_program_and_variable(gl_ctx):
 
 def test_every_variant_compiles(gl_ctx):
     variants = list(Variant.every())
-    # ptm (+ its specular and diffuse-gain views) x (LRGB, RGB form), cbm x (components + specular view) x
-    # forms, split and diff x 2 components x cbm forms x ptm forms, hsh at 4, 9 and 16 terms (each also its
-    # normals), rbf (per fragment, its normals, precomputed per light), and
-    # split and diff of the other 11 ordered pairs of the 4 models; the hsh-lobe CBM (one form): its
-    # components and specular view, and in split and diff
-    assert len(variants) == (2 + 2) * 2 + 6 * 6 + 6 + 2 * 2 * 6 * 2 + 3 * 2 + 3 + 2 * 11 + (6 + 1 + 2 * 2)
+    assert len({v.label for v in variants}) == len(variants)  # each a program of its own
+    kinds = registry.kinds()
+    for name, kind in kinds.items():  # every model in each of its forms, whole and in each of its views
+        forms = [tuple(f.items()) for f in kind.shader.forms()]
+        shown = [v for v in variants if v.mode is Mode(name)]
+        views = len(Mode(name).components) + sum(name in e.models for e in FRAGMENT_ENHANCEMENTS)
+        assert len(shown) == len(forms) * views + (kind.shader.per_light is not None)
+        assert {dict(v.forms)[name] for v in shown} == set(forms)
+    pairs = {v.pair for v in variants if v.mode is Mode.SPLIT}
+    assert len(pairs) == len(kinds) * (len(kinds) - 1)  # every ordered pair, split and diff
+    assert {dict(v.forms)["cbm"] for v in variants if v.mode is Mode.DIFF and v.pair == DEFAULT_PAIR} == {
+        tuple(f.items()) for f in kinds["cbm"].shader.forms()
+    }
     with Renderer(gl_ctx) as renderer:
         for v in variants:
             program = renderer.program(v)
@@ -217,18 +225,19 @@ def test_samplers_follow_the_texture_table(gl_ctx):
     with Renderer(gl_ctx) as renderer:
         lobe = {f"cbm_direct_hsh{k}" for k in range(4)} | {f"cbm_{t}_rgb" for t in ("direct", "global", "spec")}
         lobe.add("cbm_spec")
-        thesis = {name for name, _ in TEXTURES["cbm"]} - {f"cbm_direct_hsh{k}" for k in range(4)}
+        thesis = {name for name, _ in textures()["cbm"]} - {f"cbm_direct_hsh{k}" for k in range(4)}
         assert set(renderer.program(Variant(Mode.CBM)).samplers) == thesis
-        assert set(renderer.program(Variant(Mode.CBM, cbm_variant="hsh-lobe")).samplers) == lobe
-        assert thesis | lobe == {name for name, _ in TEXTURES["cbm"]}
+        hsh_lobe = {"GLOBAL_GAUSSIAN": None, "DIRECT_BILINEAR": None, "CBM_HSH_LOBE": None}
+        assert set(renderer.program(Variant(Mode.CBM, forms={"cbm": hsh_lobe})).samplers) == lobe
+        assert thesis | lobe == {name for name, _ in textures()["cbm"]}
         lrgb = {"ptm_coef0", "ptm_coef1", "ptm_rgb"}
         assert set(renderer.program(Variant(Mode.PTM)).samplers) == lrgb
         rgb = {f"ptm_{c}{k}" for c in "RGB" for k in (0, 1)}
-        assert set(renderer.program(Variant(Mode.PTM, ptm_rgb=True)).samplers) == rgb
-        assert lrgb | rgb == {name for name, _ in TEXTURES["ptm"]}
+        assert set(renderer.program(Variant(Mode.PTM, forms={"ptm": {"PTM_RGB": None}})).samplers) == rgb
+        assert lrgb | rgb == {name for name, _ in textures()["ptm"]}
         for n, k in ((4, 1), (9, 3), (16, 4)):  # an HSH samples only the textures its terms fill
             want = {f"hsh_{c}{i}" for c in "RGB" for i in range(k)}
-            assert set(renderer.program(Variant(Mode.HSH, hsh_terms=n)).samplers) == want
+            assert set(renderer.program(Variant(Mode.HSH, forms={"hsh": {"HSH_TERMS": n}})).samplers) == want
         split = set(renderer.program(Variant(Mode.SPLIT)).samplers)
         assert split == lrgb | thesis
 

@@ -366,7 +366,7 @@ def test_messages_go_to_the_status_bar_and_move_no_control(app):
 
 
 def test_split_shows_ptm_left_and_cbm_right(app):
-    run_frames(app, [InputFrame(actions=(Action.MODE_SPLIT, Action.ADD_LIGHT))])
+    run_frames(app, [InputFrame(actions=(Mode.SPLIT, Action.ADD_LIGHT))])
     s = app.state
     assert s.mode is Mode.SPLIT and len(s.lights) == 2
     s.split = 0.4
@@ -424,7 +424,7 @@ def test_camera_drag_pans_and_wheel_zooms_the_plane(app):
 
 
 def test_divider_follows_the_mouse(app):
-    run_frames(app, [InputFrame(actions=(Action.MODE_SPLIT,))])
+    run_frames(app, [InputFrame(actions=(Mode.SPLIT,))])
     rect = view_rect(app)
     x = rect.divider_x(0.5)
     run_frames(app, drag_frames((x, rect.y + 100), (x + 0.25 * rect.w, rect.y + 120)))
@@ -1109,7 +1109,7 @@ def test_opening_a_capture_whose_model_is_there_opens_that_model_unchanged(app, 
     assert s.message.level is Level.QUESTION and s.fitting is None
     first, again, _ = s.fit_offer.choices()
     assert first.label == "open it" and s.fit_offer.model == model
-    assert again.says == f"fit again: replaces {model}, which holds PTM, CBM, HSH, RBF"
+    assert again.says == f"fit again: replaces {model}, which holds PTM, HSH, RBF, CBM"
     press(app, imgui.Key.enter)
     settle(app)
     assert s.model_name == model.name and set(s.model.models) == {"ptm", "hsh", "rbf", "cbm"}
@@ -1351,7 +1351,7 @@ def test_opening_another_model(app, tmp_path):
     try:
         assert app.state.model.shape == (h, w) and app.state.model_name == "flat.exr"
         assert app.state.mode is Mode.PTM  # split needs CBM too
-        run_frames(app, [InputFrame(actions=(Action.MODE_CBM,))])
+        run_frames(app, [InputFrame(actions=(Mode.CBM,))])
         assert app.state.mode is Mode.PTM and app.state.message.level is Level.ERROR
         assert app.render_view().std() > 1.0  # the flat plane, letterboxed in black
     finally:
@@ -1379,6 +1379,45 @@ def test_screenshot_keys_write_pngs(app, tmp_path):
     want = render_image(app.state.model, app.state.mode, app.state.scene_lights(), size=(w, h), ctx=app.ctx)
     assert np.abs(read_image(native[0]).astype(int) - want).mean() < 1.0
     app.state.zoom = 1.0
+
+
+def test_a_model_declared_in_a_test_alone_is_listed_shown_and_keyed_in_the_viewer(
+    app, toy_model, make_capture, hemisphere_lights, tmp_path, monkeypatch
+):
+    """The toy model of conftest, declared nowhere but in the test: a file holding it opens in it,
+    the View panel offers it by its label, a number key selects it, the help lists it, and the view
+    draws its render."""
+    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.core.colour import to_uint8
+    from cbm.fitting.formats.exr.modelfile import write_model
+    from cbm.fitting.jobs.pipeline import FitOptions, fit_capture
+    from cbm.viewer.ui.input import apply_action, describe, keys
+
+    rng = np.random.default_rng(4)
+    albedo = rng.uniform(0.2, 0.8, (24, 32, 3))
+    dirs = hemisphere_lights(8)
+    lp = make_capture([to_uint8(albedo * d[2], "srgb") for d in dirs], dirs)
+    model, _ = fit_capture(load_capture(lp, progress=False), FitOptions(models=("ptm", "toy"), progress=False))
+    path = tmp_path / "toy.exr"
+    write_model(path, model, "float32")
+    s = app.state
+    s.requests.append(st.OpenModel(path))
+    app.step(dt=0.0)
+    assert s.model.models == ["ptm", "toy"] and Mode("toy") in s.available_modes()
+    toy_key = next(b for b in keys() if b.action is Mode("toy"))
+    assert describe(toy_key.action) == "Toy"
+    apply_action(s, toy_key.action)
+    assert s.mode is Mode("toy")
+    drawn = texts_drawn(app, monkeypatch)
+    assert any(d.widget == "radio_button" and d.text == "Toy" for d in drawn.drawn)
+    toy_view = app.step(dt=0.0, read_window=True)
+    apply_action(s, Mode.PTM)
+    ptm_view = app.step(dt=0.0, read_window=True)
+    assert toy_view.std() > 1.0 and np.abs(toy_view.astype(int) - ptm_view).mean() > 0.1  # its own render
+    with sample_model_file() as sample:  # the next tests' model again, while the toy is declared
+        s.requests.append(st.OpenModel(sample))
+        app.step(dt=0.0)
+    assert s.model.models == ["ptm", "cbm"] and "toy" not in s.pair
 
 
 # --------------------------------------------------------------------------------------------------

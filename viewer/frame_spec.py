@@ -1,6 +1,6 @@
 """What the render core is asked to draw: program variants, per-frame settings, output formats.
 
-A :class:`Variant` (mode, component, per-fragment enhancement, the file's CBM forms) picks one
+A :class:`Variant` (mode, component, per-fragment enhancement, the file's forms) picks one
 compiled program by its ``#define``s; a :class:`View` holds a frame's settings.  Plain Python and
 numpy, no GL: the viewer's state builds these without a context.  The numpy twins of what only the
 viewer computes (the diff view's heat map) are here too.
@@ -11,16 +11,17 @@ from __future__ import annotations
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from enum import Enum
+from itertools import product
 
 import numpy as np
 
 from cbm.fitting.core import colour
 from cbm.fitting.core.errors import CbmError
-from cbm.fitting.models import basis
+from cbm.fitting.models import basis, registry
 from cbm.fitting.models.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams
-from cbm.fitting.models.model import HSH_TERM_COUNTS
-from cbm.fitting.models.settings import CBM_VARIANTS, DIRECT_MODELS, GLOBAL_MODELS, MAX_EXPONENT, CBMSettings
-from cbm.fitting.models.views import DEFAULT_PAIR, MODELS, Component, Mode, check_pair
+from cbm.fitting.models.model import Model
+from cbm.fitting.models.settings import MAX_EXPONENT
+from cbm.fitting.models.views import DEFAULT_PAIR, Component, Mode, check_pair, component_note, models
 from cbm.viewer.choices import Filter
 from cbm.viewer.lights import shader_defines
 
@@ -29,8 +30,9 @@ FRAGMENT_ENHANCEMENTS = (Enhance.SPECULAR, Enhance.DIFFUSE_GAIN)
 
 
 def shader_file(mode: Mode) -> str:
-    """The fragment shader that draws ``mode``: ``shaders/<mode>.frag``."""
-    return f"{mode.value}.frag"
+    """The fragment shader that draws ``mode``: ``split.frag`` or ``diff.frag`` for a pair, else
+    ``model.frag`` (the model the variant's LEFT_<MODEL> names)."""
+    return f"{mode.value}.frag" if mode.compares else "model.frag"
 
 
 class Output(Enum):
@@ -45,48 +47,50 @@ class Output(Enum):
         return "f1" if self is Output.UINT8 else "f4"
 
 
+#: a model's form in a program: its #defines as (name, value) pairs (a value of None: a flag)
+Form = tuple[tuple[str, object], ...]
+
+
+def default_form(model: str) -> dict[str, object]:
+    """Model ``model``'s first form (its kind's ``Shader.forms``): what a variant compiles without a file's."""
+    return dict(next(iter(registry.kind(model).shader.forms())))
+
+
 @dataclass(frozen=True)
 class Variant:
     """One compiled program: mode (and for split and diff the pair of models compared), component,
-    per-fragment enhancement, and the file's forms of the models shown: CBM's global and direct
-    terms, HSH's terms per colour, PTM's RGB form, RBF's components and lights."""
+    per-fragment enhancement, the file's forms of the models shown (each model's #defines, by its
+    kind: the CBM's global and direct terms, HSH's terms, PTM's RGB form, RBF's components and
+    lights; a model not in ``forms``: its default form), and ``per_light``: the shown models' tables
+    computed once per light (directional lights on the plane) where their kinds have one.
+
+    ``forms`` may be given as a mapping, model -> #defines."""
 
     mode: Mode
     component: Component | None = None
-    global_model: str = GLOBAL_MODELS[0]
-    direct_model: str = DIRECT_MODELS[0]
     enhance: Enhance | None = None
-    hsh_terms: int = HSH_TERM_COUNTS[-1]
-    ptm_rgb: bool = False
-    rbf_planes: int = 18
-    rbf_lights: int = 49
     pair: tuple[str, str] = DEFAULT_PAIR
-    rbf_precomputed: bool = False  # directional lights on the plane: m(L), E(L) once per light
-    cbm_variant: str = "thesis"  # the file's CBM variant (CBM_VARIANTS); hsh-lobe has one form
+    forms: tuple[tuple[str, Form], ...] = ()
+    per_light: bool = False
 
     def __post_init__(self) -> None:
         try:
             check_pair(self.pair)
         except ValueError as exc:
             raise CbmError(str(exc)) from None
+        given = dict(self.forms.items() if isinstance(self.forms, Mapping) else self.forms)
+        forms = tuple((m, tuple(dict(given[m] if m in given else default_form(m)).items())) for m in self.models)
+        object.__setattr__(self, "pair", tuple(self.pair) if self.mode.compares else DEFAULT_PAIR)
+        object.__setattr__(self, "forms", forms)
         if self.enhance is not None:
             check_enhance(self.mode, self.component, self.enhance)
             if self.enhance not in FRAGMENT_ENHANCEMENTS:
                 raise ValueError(f"{self.enhance.value} is an image pass, not a program variant")
         if self.component not in self.mode.components_of(self.pair):
-            why = ", ".join(f"{m.upper()} has only normals" for m in self.models if m != "cbm")
+            why = ", ".join(f"{registry.kind(m).title} has {component_note(m)}" for m in self.models)
             raise CbmError(
                 f"--model {self.mode.value} has no '{self.component.value}' view ({why}); "
                 f"use --model cbm --component {self.component.value}"
-            )
-        if self.hsh_terms not in HSH_TERM_COUNTS:
-            raise CbmError(f"an HSH has {', '.join(map(str, HSH_TERM_COUNTS))} terms per colour, not {self.hsh_terms}")
-        if self.cbm_variant not in CBM_VARIANTS:
-            raise CbmError(f"unknown CBM variant {self.cbm_variant!r}; known: {', '.join(CBM_VARIANTS)}")
-        if self.global_model not in GLOBAL_MODELS or self.direct_model not in DIRECT_MODELS:
-            raise CbmError(
-                f"unknown CBM form global={self.global_model!r} direct={self.direct_model!r}; "
-                f"known: {', '.join(GLOBAL_MODELS)} / {', '.join(DIRECT_MODELS)}"
             )
 
     @property
@@ -99,89 +103,65 @@ class Variant:
         cls,
         mode: Mode,
         component: Component | None,
-        settings: CBMSettings,
+        model: Model,
         enhance: Enhance | None = None,
-        hsh_terms: int = HSH_TERM_COUNTS[-1],
-        ptm_rgb: bool = False,
-        rbf_shape: tuple[int, int] = (18, 49),
         pair: tuple[str, str] = DEFAULT_PAIR,
-        rbf_precomputed: bool = False,
+        per_light: bool = False,
     ) -> Variant:
-        """The variant for a model file; a model's forms only matter (and only count) where it is shown."""
+        """The variant for a model file: the forms of the models shown, as their kinds read them."""
         enhance = enhance if enhance in FRAGMENT_ENHANCEMENTS else None
         shown = mode.models_of(pair)
-        forms: dict = {"pair": tuple(pair) if mode.compares else DEFAULT_PAIR}
-        if "cbm" in shown:
-            forms.update(
-                global_model=settings.global_model, direct_model=settings.direct_model, cbm_variant=settings.variant
-            )
-        if "hsh" in shown:
-            forms.update(hsh_terms=hsh_terms)
-        if "ptm" in shown:
-            forms.update(ptm_rgb=ptm_rgb)
-        if "rbf" in shown:
-            forms.update(rbf_planes=rbf_shape[0], rbf_lights=rbf_shape[1], rbf_precomputed=rbf_precomputed)
-        return cls(mode, component, enhance=enhance, **forms)
+        forms = {m: registry.kind(m).shader.defines(model) for m in shown}
+        return cls(mode, component, enhance, tuple(pair), forms, per_light)
 
     @classmethod
     def every(cls) -> Iterator[Variant]:
-        """All distinct variants (what the compile-every-variant test builds): every form with the
-        default pair, and every other ordered pair in its default forms."""
-        for mode in Mode:
-            for component in mode.components:
-                forms = (
-                    [(g, d) for g in GLOBAL_MODELS for d in DIRECT_MODELS]
-                    if "cbm" in mode.models
-                    else [(GLOBAL_MODELS[0], DIRECT_MODELS[0])]
-                )
-                terms = HSH_TERM_COUNTS if "hsh" in mode.models else HSH_TERM_COUNTS[-1:]
-                ptm_forms = (False, True) if "ptm" in mode.models else (False,)
-                for (g, d), n, rgb in ((f, n, r) for f in forms for n in terms for r in ptm_forms):
-                    yield cls(mode, component, g, d, hsh_terms=n, ptm_rgb=rgb)
-                    if component is None:
-                        for e in FRAGMENT_ENHANCEMENTS:
-                            if mode in (Mode.PTM, Mode.CBM) and mode.value in e.models:
-                                yield cls(mode, None, g, d, e, ptm_rgb=rgb)
-                if "cbm" in mode.models:  # the hsh-lobe variant: one form
-                    yield cls(mode, component, cbm_variant="hsh-lobe")
-                    if component is None and mode is Mode.CBM:
-                        yield cls(mode, None, enhance=Enhance.SPECULAR, cbm_variant="hsh-lobe")
-            if "rbf" in mode.models:
-                yield cls(mode, rbf_precomputed=True)
+        """All distinct variants (what the compile-every-variant test builds): every model in each of
+        its forms, with each component and enhancement it has; the per-light tables where a model
+        has them; every ordered pair in its default forms, split and diff."""
+        for mode in Mode.all():
             if mode.compares:
-                for pair in ((a, b) for a in MODELS for b in MODELS if a != b and (a, b) != DEFAULT_PAIR):
-                    yield cls(mode, pair=pair)
+                for a, b in ((a, b) for a in models() for b in models() if a != b):
+                    yield cls(mode, pair=(a, b))
+                # the default pair in every form of both, whole and in the views both have
+                left, right = (tuple(registry.kind(m).shader.forms()) for m in DEFAULT_PAIR)
+                for fl, fr, component in product(left, right, mode.components):
+                    if (fl, fr, component) != (left[0], right[0], None):
+                        yield cls(mode, component, forms=dict(zip(DEFAULT_PAIR, (fl, fr))))
+                continue
+            shader = registry.kind(mode.value).shader
+            for form in shader.forms():
+                forms = {mode.value: form}
+                for component in mode.components:
+                    yield cls(mode, component, forms=forms)
+                for e in FRAGMENT_ENHANCEMENTS:
+                    if mode.value in e.models:
+                        yield cls(mode, None, e, forms=forms)
+            if shader.per_light is not None:
+                yield cls(mode, per_light=True)
 
     @property
     def defines(self) -> dict[str, None]:
+        """The flags: the component, the enhancement, the models shown (LEFT_<MODEL>, and for a pair
+        RIGHT_<MODEL>), their forms' flags, their per-light tables."""
         out: dict[str, None] = {}
         if self.component is not None:
             out[f"COMPONENT_{self.component.name}"] = None
         if self.enhance is not None:
             out[f"ENHANCE_{self.enhance.name}"] = None
+        out[f"LEFT_{self.models[0].upper()}"] = None
         if self.mode.compares:
-            out[f"LEFT_{self.pair[0].upper()}"] = None
-            out[f"RIGHT_{self.pair[1].upper()}"] = None
-        if "cbm" in self.models:
-            out[f"GLOBAL_{self.global_model.upper()}"] = None
-            out[f"DIRECT_{self.direct_model.upper()}"] = None
-            if self.cbm_variant == "hsh-lobe":
-                out["CBM_HSH_LOBE"] = None
-        if self.ptm_rgb and "ptm" in self.models:
-            out["PTM_RGB"] = None
-        if self.rbf_precomputed and "rbf" in self.models:
-            out["RBF_PRECOMPUTED"] = None
+            out[f"RIGHT_{self.models[1].upper()}"] = None
+        for _, form in self.forms:
+            out.update({k: None for k, v in form if v is None})
+        if self.per_light:
+            out.update({f"{m.upper()}_PRECOMPUTED": None for m in self.models if registry.kind(m).shader.per_light})
         return out
 
     @property
     def values(self) -> dict[str, object]:
-        """#defines with a value: HSH's terms per colour, RBF's components and lights, where shown."""
-        out: dict[str, object] = {}
-        if "hsh" in self.models:
-            out["HSH_TERMS"] = self.hsh_terms
-        if "rbf" in self.models:
-            out.update(RBF_PLANES=self.rbf_planes, RBF_LIGHTS=self.rbf_lights)
-        return out
+        """#defines with a value: the forms' (HSH's terms per colour, RBF's components and lights)."""
+        return {k: v for _, form in self.forms for k, v in form if v is not None}
 
     @property
     def label(self) -> str:
@@ -236,9 +216,13 @@ class View:
 
 
 def check_enhance(mode: Mode, component: Component | None, enhance: Enhance) -> None:
-    """Raise CbmError unless ``enhance`` applies to ``mode`` (PTM or CBM) shown in full colour."""
-    if mode not in (Mode.PTM, Mode.CBM):
-        raise CbmError(f"--enhance {enhance.value} shows one model: use --model ptm or --model cbm, not {mode.value}")
+    """Raise CbmError unless ``enhance`` applies to ``mode`` (one of the models it has a form for)
+    shown in full colour."""
+    if mode.compares:
+        raise CbmError(
+            f"--enhance {enhance.value} shows one model: use --model {' or --model '.join(enhance.models)}, "
+            f"not {mode.value}"
+        )
     if mode.value not in enhance.models:
         raise CbmError(
             f"--enhance {enhance.value} reshapes the PTM's biquadratic and has no CBM form; "

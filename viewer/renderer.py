@@ -9,16 +9,16 @@ program of a :class:`Variant` (mode, component, and the model file's CBM setting
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 
 import moderngl
 import numpy as np
 
 from cbm.fitting.core import colour
+from cbm.fitting.models import registry
 from cbm.fitting.models.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams, blur_weights
 from cbm.fitting.models.model import Model
-from cbm.fitting.models.reference import fit_space, hsh_max_radius
-from cbm.fitting.models.settings import CBMSettings
 from cbm.fitting.models.views import Mode
 from cbm.viewer.camera import Camera
 from cbm.viewer.frame_spec import (
@@ -32,7 +32,7 @@ from cbm.viewer.frame_spec import (
 from cbm.viewer.gl.shaders import Program, ShaderLoader, build_program
 from cbm.viewer.lights import BLOCK_DTYPE, BLOCK_NAME, PointLight, SceneLight, check_block, pack_lights
 from cbm.viewer.meshes import VERTEX_LAYOUT, Mesh
-from cbm.viewer.textures import ModelTextures, generated_sources
+from cbm.viewer.textures import GeneratedSources, ModelTextures
 
 VERTEX_SHADER = "mesh.vert"
 SCREEN_VERTEX_SHADER = "screen.vert"
@@ -41,6 +41,21 @@ LIGHTS_BINDING = 0
 
 
 # --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Shading:
+    """What a model file gives the programs of one model it holds, read once per file (its kind's
+    ``Shader``): the uniforms, and the function of the lights' directions giving its per-light
+    table (None: it has none)."""
+
+    uniforms: dict[str, object]
+    per_light: Callable[[np.ndarray], np.ndarray] | None
+
+    @classmethod
+    def of(cls, model: Model, name: str) -> Shading:
+        shader = registry.kind(name).shader
+        return cls(shader.uniforms(model), None if shader.per_light is None else shader.per_light(model))
 
 
 class Renderer:
@@ -52,7 +67,7 @@ class Renderer:
     def __init__(self, ctx: moderngl.Context) -> None:
         self.ctx = ctx
         self._outer_fbo = ctx.fbo  # the caller's framebuffer (None on a standalone context)
-        self.loader = ShaderLoader(generated=generated_sources())
+        self.loader = ShaderLoader(generated=GeneratedSources())
         self._vertex = self.loader.load(VERTEX_SHADER)
         self._screen_vertex = self.loader.load(SCREEN_VERTEX_SHADER)
         self._passes: dict[str, tuple[Program, moderngl.VertexArray]] = {}
@@ -64,8 +79,9 @@ class Renderer:
         #: a finer region of the model drawn instead of it (viewer/paging.py), with its uv transform
         self._detail: tuple[ModelTextures, tuple[float, float, float, float]] | None = None
         self.detail_key: object | None = None
-        self._rbf_lit_texture: moderngl.Texture | None = None
-        self._settings = CBMSettings()
+        #: each model's uniforms and per-light table of the current model file, read once
+        self._shading: dict[str, Shading] = {}
+        self._lit_textures: dict[str, moderngl.Texture] = {}
         self._mesh: Mesh | None = None
         self._buffers: tuple[moderngl.Buffer, moderngl.Buffer] | None = None
         self._vaos: dict[Program, moderngl.VertexArray] = {}
@@ -81,7 +97,7 @@ class Renderer:
             self._textures.release()
         self._textures = ModelTextures(self.ctx, model)
         self._model = model
-        self._settings = CBMSettings.of(model)
+        self._shading = {m: Shading.of(model, m) for m in model.models}
 
     def set_detail(
         self, model: Model | None, uv_transform: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 1.0), key=None
@@ -164,26 +180,16 @@ class Renderer:
             raise RuntimeError("Renderer.draw: call set_model first")
         for m in view.models:
             self._model.require(m)
-        # on the plane a directional light is seen from one direction by every fragment: the RBF's
-        # interpolated basis is computed once per light here, not per fragment in the shader
-        rbf_lit = (
-            self._rbf_lit(lights)
-            if "rbf" in view.models
-            and self._mesh is not None
+        # on the plane a directional light is seen from one direction by every fragment: a model's
+        # per-light table (the RBF's interpolated basis) is computed once per light here, not per fragment
+        directional = (
+            self._mesh is not None
             and self._mesh.name == "plane"
             and not any(isinstance(light, PointLight) for light in lights)
-            else None
         )
+        per_light = self._per_light_textures(view.models, lights) if directional else {}
         variant = Variant.for_model(
-            view.mode,
-            view.component,
-            self._settings,
-            view.enhance,
-            self._model.hsh_terms or 16,
-            self._model.ptm_form == "rgb",
-            self._textures.rbf_shape,
-            view.pair,
-            rbf_lit is not None,
+            view.mode, view.component, self._model, view.enhance, view.pair, per_light=bool(per_light)
         )
         self._textures.set_filter(view.filter)
         if self._detail is not None:
@@ -195,15 +201,7 @@ class Renderer:
             "u_encode": output is Output.UINT8,
         }
         for m in view.models:
-            if m != "cbm":
-                uniforms[f"u_{m}_display"] = fit_space(self._model, m) == "display"
-        if "hsh" in view.models:
-            uniforms["u_hsh_max_radius"] = hsh_max_radius(self._model)
-        if "rbf" in view.models:
-            uniforms["u_rbf_sigma"] = float(self._textures.rbf.sigma)
-        if "cbm" in view.models:
-            uniforms["u_shadow_softness"] = float(self._settings.shadow_softness)
-            uniforms["u_light_stereographic"] = self._settings.light_basis == "stereographic"
+            uniforms.update(self._shading[m].uniforms)
         if view.mode is Mode.SPLIT:
             # gl_FragCoord counts from the framebuffer's corner; on a pixel edge: a line of whole pixels
             uniforms["u_split_x"] = float(origin[0] + round(view.split * size[0]))
@@ -230,7 +228,7 @@ class Renderer:
             background=background,
             target=fbo,
             origin=(0, 0) if unsharp else origin,
-            textures=None if rbf_lit is None else {**self.textures, "rbf_lit": rbf_lit},
+            textures={**self.textures, **per_light} if per_light else None,
         )
         if unsharp:
             self.unsharp(image, view.enhance_params, size, output, target=target, origin=origin)
@@ -403,29 +401,33 @@ class Renderer:
         self._buffers = None
         self._mesh = None
 
-    def _rbf_lit(self, lights: Sequence[SceneLight]) -> moderngl.Texture:
-        """m(L) and E(L) of the model's RBF for each light (row i: light i of the block; column 0 the
-        mean, 1 + p component p), as an RGB32F texture read by rbf.glsl's RBF_PRECOMPUTED path."""
-        rbf = self._textures.rbf
-        rows = np.zeros((max(len(lights), 1), rbf.planes + 1, 3), np.float32)
-        for i, light in enumerate(lights):
-            mean, comps = rbf.at(light.direction)
-            rows[i, 0], rows[i, 1:] = mean, comps
-        size = (rbf.planes + 1, rows.shape[0])
-        if self._rbf_lit_texture is None or self._rbf_lit_texture.size != size:
-            if self._rbf_lit_texture is not None:
-                self._rbf_lit_texture.release()
-            self._rbf_lit_texture = self.ctx.texture(size, 3, dtype="f4")
-            self._rbf_lit_texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        self._rbf_lit_texture.write(rows.tobytes())
-        return self._rbf_lit_texture
+    def _per_light_textures(self, shown: Sequence[str], lights: Sequence[SceneLight]) -> dict[str, moderngl.Texture]:
+        """The per-light tables of the models ``shown`` that have one (texture ``<model>_lit``: a
+        row per light, RGB32F, read by texelFetch), computed from the lights' directions."""
+        out = {}
+        directions = np.array([light.direction for light in lights], np.float64).reshape(-1, 3)
+        for m in shown:
+            table = self._shading[m].per_light
+            if table is None:
+                continue
+            rows = np.ascontiguousarray(table(directions), np.float32)
+            name, size = f"{m}_lit", (rows.shape[1], rows.shape[0])
+            tex = self._lit_textures.get(name)
+            if tex is None or tex.size != size:
+                if tex is not None:
+                    tex.release()
+                tex = self._lit_textures[name] = self.ctx.texture(size, 3, dtype="f4")
+                tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            tex.write(rows.tobytes())
+            out[name] = tex
+        return out
 
     def release(self) -> None:
         """Free every GL object this renderer made (the context stays its owner's)."""
         self._release_mesh()
-        if self._rbf_lit_texture is not None:
-            self._rbf_lit_texture.release()
-            self._rbf_lit_texture = None
+        for tex in self._lit_textures.values():
+            tex.release()
+        self._lit_textures.clear()
         self.set_detail(None)
         if self._textures is not None:
             self._textures.release()

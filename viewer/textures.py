@@ -1,31 +1,77 @@
-"""A model's coefficients as RGBA32F textures, packed per :data:`cbm.fitting.models.model.TEXTURES`.
+"""A model's coefficients as RGBA32F textures, packed per each model's kind
+(:func:`cbm.fitting.models.model.textures`), and its tables from the metadata.
 
 The same table generates the shaders' sampler declarations (:func:`sampler_declarations`), so the
-loader, the GLSL and the model file cannot disagree about names.  Rows are flipped on upload:
-GL's texture row 0 is the bottom of the image (v = 0), the model's row 0 is its top.
+loader, the GLSL and the model file cannot disagree about names; the registry generates the pair
+dispatch too (:func:`pair_source`: which model's ``shade_<name>()`` LEFT_<MODEL> and RIGHT_<MODEL>
+pick).  Rows are flipped on upload: GL's texture row 0 is the bottom of the image (v = 0), the
+model's row 0 is its top.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
+
 import moderngl
 import numpy as np
 
-from cbm.fitting.models.model import TEXTURES, Model
-from cbm.fitting.models.rbf import RBFBasis
+from cbm.fitting.models import registry
+from cbm.fitting.models.model import Model, textures
 from cbm.viewer.choices import Filter
 
 
 def sampler_declarations(model: str) -> str:
     """GLSL ``uniform sampler2D`` lines for ``model``'s textures, in table order, with their channels."""
-    lines = [f"// generated from cbm.fitting.models.model.TEXTURES[{model!r}]: texture <- channels (x, y, z, w)"]
-    for name, slots in TEXTURES[model]:
+    kind = registry.kind(model)
+    lines = [f"// generated from the textures of {kind.title}'s ModelKind: texture <- channels (x, y, z, w)"]
+    for name, slots in kind.textures:
         lines.append(f"uniform sampler2D {name};  // " + ", ".join(c or "-" for c in slots))
     return "\n".join(lines) + "\n"
 
 
+def pair_source() -> str:
+    """``pair.glsl``: every model's include where LEFT_<MODEL> or RIGHT_<MODEL> asks for it, and
+    ``shade_left()`` / ``shade_right()`` calling that model's ``shade_<name>()``.  The shared
+    includes come first, so that a model's own, inside a block its defines switch off, never holds
+    the only copy of one."""
+    shaded = {name: kind.shader for name, kind in registry.kinds().items() if kind.shader is not None}
+    lines = ["// generated from the model registry (viewer/textures.py, pair_source)", ""]
+    lines += ['#include "surface.glsl"', '#include "models.glsl"', '#include "enhance_shading.glsl"', ""]
+    for name, shader in shaded.items():
+        n = name.upper()
+        lines += [f"#if defined(LEFT_{n}) || defined(RIGHT_{n})", f'#include "{shader.include}"', "#endif"]
+    for side in ("left", "right"):
+        s = side.upper()
+        lines += ["", f"#if {' || '.join(f'defined({s}_{n.upper()})' for n in shaded)}", f"vec3 shade_{side}() {{"]
+        for i, name in enumerate(shaded):
+            lines += [f"#{'if' if i == 0 else 'elif'} defined({s}_{name.upper()})", f"    return shade_{name}();"]
+        lines += ["#endif", "}", "#endif"]
+    return "\n".join(lines) + "\n"
+
+
 def generated_sources() -> dict[str, str]:
-    """Generated include files: ``<model>_textures.glsl`` for every model in the table."""
-    return {f"{model}_textures.glsl": sampler_declarations(model) for model in TEXTURES}
+    """Generated include files: ``<model>_textures.glsl`` for every model, ``pair.glsl``, and the
+    include of a model whose kind gives its file's place (``Shader.source``)."""
+    out = {f"{model}_textures.glsl": sampler_declarations(model) for model in registry.kinds()}
+    out["pair.glsl"] = pair_source()
+    for kind in registry.kinds().values():
+        if kind.shader is not None and kind.shader.source is not None:
+            out[kind.shader.include] = kind.shader.source.read_text()
+    return out
+
+
+class GeneratedSources(Mapping):
+    """:func:`generated_sources`, made when the loader looks a file up: a model declared after the
+    renderer was made is found too."""
+
+    def __getitem__(self, name: str) -> str:
+        return generated_sources()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(generated_sources())
+
+    def __len__(self) -> int:
+        return len(generated_sources())
 
 
 def float_texture(ctx: moderngl.Context, image: np.ndarray) -> moderngl.Texture:
@@ -40,6 +86,15 @@ def float_texture(ctx: moderngl.Context, image: np.ndarray) -> moderngl.Texture:
     return tex
 
 
+def table_texture(ctx: moderngl.Context, table: np.ndarray) -> moderngl.Texture:
+    """A (rows, columns, 3) float table as an RGB32F texture of ``columns`` x ``rows`` texels, row
+    0 first (read by texelFetch, nearest)."""
+    rows, columns, _ = table.shape
+    tex = ctx.texture((columns, rows), 3, np.ascontiguousarray(table, np.float32).tobytes(), dtype="f4")
+    tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+    return tex
+
+
 class ModelTextures:
     """The packed textures of every model ``model`` holds, uploaded once, by texture name."""
 
@@ -49,14 +104,17 @@ class ModelTextures:
         self.textures: dict[str, moderngl.Texture] = {
             name: float_texture(ctx, model.texture(name, m))
             for m in self.models
-            for name, slots in TEXTURES[m]
+            for name, slots in textures()[m]
             if any(model.provides(c) for c in slots if c)  # an HSH of fewer terms has no higher textures
         }
-        #: the model's RBF basis, read from its metadata once (None when it holds no RBF)
-        self.rbf: RBFBasis | None = None
-        if "rbf" in self.models:
-            self.rbf = RBFBasis.from_meta(model.meta)
-            self.textures["rbf_basis"] = self._rbf_basis(ctx, self.rbf)
+        #: the models' tables from the metadata (the RBF's basis), read by texelFetch: never filtered
+        self.tables = {
+            name: table_texture(ctx, table)
+            for m in self.models
+            if registry.kind(m).shader is not None
+            for name, table in registry.kind(m).shader.tables(model).items()
+        }
+        self.textures.update(self.tables)
         self._filter = Filter.NEAREST
         self._mipmapped = False
 
@@ -65,26 +123,11 @@ class ModelTextures:
         """GPU memory of the model's textures (without the mipmaps linear filtering adds)."""
         return sum(t.width * t.height * t.components * 4 for t in self.textures.values())
 
-    @property
-    def rbf_shape(self) -> tuple[int, int]:
-        """(components, capture lights) of the basis texture ``rbf_basis`` (a placeholder without RBF)."""
-        return (18, 49) if self.rbf is None else (self.rbf.planes, len(self.rbf.lights))
-
-    @staticmethod
-    def _rbf_basis(ctx: moderngl.Context, rbf: RBFBasis) -> moderngl.Texture:
-        """The RBF's shared basis as an RGB32F texture: a column per capture light; row 0 its
-        direction, row 1 the mean, row 2 + p component p (read by texelFetch in rbf.glsl)."""
-        n = len(rbf.lights)
-        rows = np.concatenate([rbf.lights[None], rbf.mean[None], rbf.components]).astype(np.float32)
-        tex = ctx.texture((n, rbf.planes + 2), 3, np.ascontiguousarray(rows).tobytes(), dtype="f4")
-        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        return tex
-
     def set_filter(self, filt: Filter) -> None:
         """Switch every texture to ``filt`` (mipmaps are built the first time LINEAR is asked for)."""
         if filt is self._filter:
             return
-        coefficients = [tex for name, tex in self.textures.items() if name != "rbf_basis"]  # read by texelFetch
+        coefficients = [tex for name, tex in self.textures.items() if name not in self.tables]
         if filt is Filter.LINEAR and not self._mipmapped:
             for tex in coefficients:
                 tex.build_mipmaps()

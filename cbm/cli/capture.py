@@ -290,10 +290,11 @@ def run_info(a: argparse.Namespace) -> int:
             f"  fitted from {m.get('source')} ({len(m.get('lights', []))} lights, scale {m.get('scale')}, "
             f"separation {m.get('separation')})"
         )
-    if "cbm" in model.models:
-        from cbm.fitting.models.settings import CBMSettings
+    from cbm.fitting.models import registry
 
-        print(f"  cbm form: {CBMSettings.of(model).describe()}")
+    for name in model.models:
+        if registry.kind(name).describe(model):
+            print(f"  {name} form: {registry.kind(name).describe(model)}")
     for name, err in m.get("errors", {}).items():
         if isinstance(err, dict):
             print(f"  {name}: " + ", ".join(f"{k} {v:.4f}" if v is not None else f"{k} -" for k, v in err.items()))

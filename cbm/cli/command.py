@@ -10,12 +10,12 @@ never load GL.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cbm.fitting.models.views import DEFAULT_PAIR, Component, Mode, check_pair, own_model, values
+from cbm.fitting.models.views import DEFAULT_PAIR, Component, Mode, check_pair, models, own_model, values
 
 
 class UsageError(Exception):
@@ -110,6 +110,27 @@ def positive_scale(text: str) -> float:
     if not (0.0 < v <= 1.0):
         raise argparse.ArgumentTypeError("must be in (0, 1]; 0.5 halves width and height")
     return v
+
+
+class Choices:
+    """An option's choices read when the parser checks or lists them: the registry's models and modes
+    as they are when the command runs, a model declared after this module was imported included."""
+
+    def __init__(self, values: Callable[[], Iterable[str]]) -> None:
+        self._values = values
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._values())
+
+    def __contains__(self, value: object) -> bool:
+        return value in self._values()
+
+    def __len__(self) -> int:
+        return len(list(self._values()))
+
+
+#: the models a model file can hold, as --model's choices
+MODEL_CHOICES = Choices(models)
 
 
 def model_list(text: str) -> tuple[str, ...]:
@@ -242,7 +263,7 @@ def lights(help_default: str = "", required: bool = False) -> Arg:
 
 
 def mode(flag: str, help: str) -> Arg:
-    return arg(flag, default=None, choices=values(Mode), help=help)
+    return arg(flag, default=None, choices=Choices(lambda: values(Mode)), help=help)
 
 
 def component(help: str) -> Arg:

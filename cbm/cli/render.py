@@ -16,6 +16,7 @@ from cbm.cli.command import (
     EXPOSURE,
     LEVEL,
     MESH,
+    MODEL_CHOICES,
     MODEL_FILE,
     Arg,
     Command,
@@ -34,7 +35,7 @@ from cbm.cli.command import (
 )
 from cbm.fitting.core.lights import MAX_LIGHTS
 from cbm.fitting.models.enhance import Enhance, EnhanceParams
-from cbm.fitting.models.views import MODELS, Component, own_model, values
+from cbm.fitting.models.views import Component, own_model, values
 from cbm.viewer.choices import Filter, Platform
 
 
@@ -196,7 +197,7 @@ COMMANDS = (
             arg(
                 "--model",
                 default=None,
-                choices=MODELS,
+                choices=MODEL_CHOICES,
                 help="which model to render (default: the file's own model, the best it holds)",
             ),
             lights(required=True),

@@ -5,12 +5,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cbm.cli.command import Command, UsageError, arg, out, require_suffix
+from cbm.cli.command import MODEL_CHOICES, Command, UsageError, arg, out, require_suffix
 from cbm.fitting.formats.ptm.ptmfile import FORMATS
 from cbm.fitting.models.model import HSH_TERM_COUNTS
 from cbm.fitting.models.normals import NORMAL_SUFFIXES
 from cbm.fitting.models.settings import DEFAULT_HSH_TERMS, DEFAULT_RBF_PLANES
-from cbm.fitting.models.views import MODELS, own_model
+from cbm.fitting.models.views import own_model
 
 
 def is_capture(path: Path) -> bool:
@@ -173,7 +173,7 @@ COMMANDS = (
             arg(
                 "--model",
                 default=None,
-                choices=MODELS,
+                choices=MODEL_CHOICES,
                 help="which model's renders the file is fitted to (default: the file's own kind, PTM for "
                 ".ptm and HSH for .rti, where the model has it; else the best model it holds); for --format "
                 "relight the basis (ptm, hsh, rbf), fitted to that model's renders, or the CBM's where the model "
@@ -197,7 +197,7 @@ COMMANDS = (
             arg(
                 "--normals-from",
                 default=None,
-                choices=MODELS,
+                choices=MODEL_CHOICES,
                 help="the model the normals are taken from: PTM's maximum, the CBM's or HSH's and RBF's "
                 "Lambertian fit to their renders (default: the file's own model, the best it holds)",
             ),

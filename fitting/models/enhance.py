@@ -187,7 +187,7 @@ def render_enhanced(
 
     (Unsharp masking works on the displayed image; see :func:`unsharp_value`.)
     """
-    from cbm.fitting.models.ptm import ptm_normals
+    from cbm.fitting.models.reference import ptm_normals
 
     if which not in enhance.models:
         raise CbmError(

@@ -15,10 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from cbm.fitting.capture.capture import Capture
-from cbm.fitting.models import basis
-from cbm.fitting.models.model import HSH_TERM_COUNTS, hsh_channels, hsh_lrgb_channels
+from cbm.fitting.core.documents import finite_number
+from cbm.fitting.models import basis, reference
+from cbm.fitting.models.model import HSH_TERM_COUNTS, Model, hsh_channels, hsh_lrgb_channels
 from cbm.fitting.models.ptm import fit_tile
-from cbm.fitting.models.registry import Fitted, ModelKind, register
+from cbm.fitting.models.registry import Fitted, ModelKind, Shader, register, section_schema
 from cbm.fitting.models.settings import DEFAULT_HSH_TERMS, HSH_FORMS
 from cbm.fitting.numerics.linsolve import masked_lstsq
 from cbm.fitting.numerics.parallel import fit_bands
@@ -114,4 +115,34 @@ def _channels(options) -> int:
     return len(names(options.hsh_terms))
 
 
-register(ModelKind("hsh", _fit, channels=_channels))
+#: four terms of one colour a texture; a file with fewer than 16 terms leaves the rest out (zero)
+TEXTURES = tuple((f"hsh_{c}{k}", tuple(f"hsh.{c}.c{4 * k + i}" for i in range(4))) for c in "RGB" for k in range(4))
+
+
+def _uniforms(model: Model) -> dict[str, object]:
+    return {
+        "u_hsh_display": reference.fit_space(model, "hsh") == "display",
+        "u_hsh_max_radius": reference.hsh_max_radius(model),
+    }
+
+
+register(
+    ModelKind(
+        "hsh",
+        _fit,
+        channels=_channels,
+        holds=lambda model: model.hsh_terms > 0,
+        textures=TEXTURES,
+        schema=section_schema(max_zenith=finite_number("an angle in radians", minimum=0, maximum=4)),
+        light=reference.hsh_light,
+        at_lights=reference.hsh_at_lights,
+        normals=reference.hsh_surface_normals,
+        shader=Shader(
+            "hsh.glsl",
+            defines=lambda model: {"HSH_TERMS": model.hsh_terms or HSH_TERM_COUNTS[-1]},
+            forms=lambda: tuple({"HSH_TERMS": n} for n in sorted(HSH_TERM_COUNTS, reverse=True)),
+            uniforms=_uniforms,
+        ),
+        rank=lambda model: 1,  # after the default CBM: docs/results.md, "Bases"
+    )
+)

@@ -1,8 +1,9 @@
 """A model file's coefficients in memory: :class:`Model`, (H, W) float32 channels by name and
 the metadata, and the channel names of each model (``ptm.a0`` .., ``hsh.R.c0`` .., ``cbm.direct.c0``
-..) with :data:`TEXTURES`, the one table that maps channels to the packed RGBA32F textures the
-shaders sample (``None`` marks an unused slot).  Reading and writing the file is
-:mod:`cbm.fitting.formats.exr.modelfile`'s.
+..) of the built-in models, which their fits, numpy twins and the other tools' formats share.  Which
+models a file holds, and how its channels pack into the textures the shaders sample
+(:func:`textures`), each model's kind says (:mod:`cbm.fitting.models.registry`).  Reading and writing
+the file is :mod:`cbm.fitting.formats.exr.modelfile`'s.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from cbm.fitting.core.errors import CbmError
+from cbm.fitting.models import registry
 
 #: a PTM in LRGB form: one biquadratic of luminance, times a per-pixel RGB chroma
 PTM_CHANNELS = tuple(f"ptm.a{i}" for i in range(6)) + ("ptm.R", "ptm.G", "ptm.B")
@@ -61,42 +63,11 @@ def hsh_lrgb_channels(terms: int) -> tuple[str, ...]:
 RBF_MAX_PLANES = 48
 
 
-#: model -> ordered (texture name, 4 channel names or None); the shaders' sampler order
-TEXTURES: dict[str, tuple[tuple[str, tuple[str | None, ...]], ...]] = {
-    "ptm": (
-        ("ptm_coef0", ("ptm.a0", "ptm.a1", "ptm.a2", "ptm.a3")),
-        ("ptm_coef1", ("ptm.a4", "ptm.a5", None, None)),
-        ("ptm_rgb", ("ptm.R", "ptm.G", "ptm.B", None)),
-        # the RGB form: each colour's six coefficients in two textures (a PTM has one form or the other)
-        *(
-            (
-                f"ptm_{c}{k}",
-                tuple(f"ptm.{c}.a{i}" for i in range(4 * k, 4 * k + 4))
-                if k == 0
-                else (f"ptm.{c}.a4", f"ptm.{c}.a5", None, None),
-            )
-            for c in "RGB"
-            for k in range(2)
-        ),
-    ),
-    "cbm": (
-        ("cbm_shadow0", ("cbm.shadow.a0", "cbm.shadow.a1", "cbm.shadow.a2", "cbm.shadow.a3")),
-        ("cbm_shadow1", ("cbm.shadow.a4", "cbm.shadow.a5", None, None)),
-        ("cbm_direct", ("cbm.direct.alpha", "cbm.direct.beta", "cbm.direct.gamma", None)),
-        # the hsh-lobe variant's direct term: four terms a texture (a file has one direct form)
-        *((f"cbm_direct_hsh{k}", tuple(f"cbm.direct.c{4 * k + i}" for i in range(4))) for k in range(4)),
-        ("cbm_spec", ("cbm.spec.eta", "cbm.spec.mu_x", "cbm.spec.mu_y", "cbm.spec.delta")),
-        ("cbm_global0", ("cbm.global.a", "cbm.global.b", "cbm.global.c", "cbm.global.d")),
-        ("cbm_global1", ("cbm.global.e", "cbm.global.k", None, None)),
-        ("cbm_direct_rgb", ("cbm.direct.R", "cbm.direct.G", "cbm.direct.B", None)),
-        ("cbm_global_rgb", ("cbm.global.R", "cbm.global.G", "cbm.global.B", None)),
-        ("cbm_spec_rgb", ("cbm.spec.R", "cbm.spec.G", "cbm.spec.B", None)),
-    ),
-    # four components a texture; the basis they weight is uploaded from the metadata (viewer/textures.py)
-    "rbf": tuple((f"rbf_c{k}", tuple(f"rbf.c{4 * k + i}" for i in range(4))) for k in range(RBF_MAX_PLANES // 4)),
-    # four terms of one colour a texture; a file with fewer than 16 terms leaves the rest out (zero)
-    "hsh": tuple((f"hsh_{c}{k}", tuple(f"hsh.{c}.c{4 * k + i}" for i in range(4))) for c in "RGB" for k in range(4)),
-}
+def textures() -> dict[str, tuple[tuple[str, tuple[str | None, ...]], ...]]:
+    """Model -> its packed textures in order (texture name, 4 channel names or None), each model's
+    ``ModelKind.textures``: the one table that maps channels to the RGBA32F textures the shaders
+    sample (their sampler order); the GPU loader and the shaders' generated declarations follow it."""
+    return {name: kind.textures for name, kind in registry.kinds().items()}
 
 
 @dataclass
@@ -116,14 +87,8 @@ class Model:
 
     @property
     def models(self) -> list[str]:
-        held = ["ptm"] if self.ptm_form else []
-        if self.cbm_variant:
-            held.append("cbm")
-        if self.hsh_terms:
-            held.append("hsh")
-        if self.rbf_planes:
-            held.append("rbf")
-        return held
+        """The models this holds, in the registry's order: each kind's ``holds``."""
+        return [name for name, kind in registry.kinds().items() if kind.holds(self)]
 
     @property
     def cbm_variant(self) -> str | None:
@@ -217,8 +182,8 @@ class Model:
         return np.stack([self.channels[n] for n in names], axis=-1)
 
     def texture(self, name: str, model: str) -> np.ndarray:
-        """The packed (H, W, 4) float32 texture ``name`` of ``model`` per :data:`TEXTURES`."""
-        slots = dict(TEXTURES[model])[name]
+        """The packed (H, W, 4) float32 texture ``name`` of ``model`` per its kind's ``textures``."""
+        slots = dict(registry.kind(model).textures)[name]
         h, w = self.shape
         out = np.zeros((h, w, 4), np.float32)
         for i, ch in enumerate(slots):

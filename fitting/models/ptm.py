@@ -24,9 +24,9 @@ import numpy as np
 
 from cbm.fitting.capture.capture import Capture
 from cbm.fitting.core import colour
-from cbm.fitting.models import basis
-from cbm.fitting.models.model import PTM_CHANNELS
-from cbm.fitting.models.registry import Fitted, ModelKind, register
+from cbm.fitting.models import basis, reference
+from cbm.fitting.models.model import PTM_CHANNELS, Model
+from cbm.fitting.models.registry import Fitted, ModelKind, Shader, register
 from cbm.fitting.numerics.linsolve import masked_lstsq
 from cbm.fitting.numerics.parallel import fit_bands
 from cbm.fitting.numerics.scratch import Scratch, release
@@ -122,43 +122,47 @@ def fit_ptm(
     return PTMFit(coeffs, chroma, rmse)
 
 
-def ptm_normals(coeffs: np.ndarray) -> np.ndarray:
-    """Surface normals from the light direction that maximises each pixel's PTM (Malzbender 2001)::
-
-        lu0 = (a2 a4 - 2 a1 a3) / (4 a0 a1 - a2^2)
-        lv0 = (a2 a3 - 2 a0 a4) / (4 a0 a1 - a2^2)
-        n   = (lu0, lv0, sqrt(1 - lu0^2 - lv0^2))
-
-    Where the biquadratic has no maximum (Hessian not negative definite) the Lambertian reading of
-    the linear terms is used instead: a3 ~ rho nx, a4 ~ rho ny, a5 ~ rho nz.
-    coeffs : (..., 6) -> (..., 3) unit normals (x right, y up, z toward the camera).
-    """
-    c = np.asarray(coeffs, np.float32)
-    a0, a1, a2, a3, a4, a5 = (c[..., k] for k in range(6))
-    det = 4.0 * a0 * a1 - a2 * a2
-    has_max = (a0 < 0) & (det > 1e-12)
-    inv = 1.0 / np.where(has_max, det, 1.0)  # avoid dividing by ~0 where the branch is not taken
-    n = np.empty(c.shape[:-1] + (3,), np.float32)
-    lu0 = (a2 * a4 - 2.0 * a1 * a3) * inv
-    lv0 = (a2 * a3 - 2.0 * a0 * a4) * inv
-    r2 = lu0 * lu0 + lv0 * lv0
-    # a maximum outside the unit disk is pulled onto its rim: a grazing normal, z = 0 exactly
-    # (sqrt(1 - |l0|^2) of the rescaled l0 would turn float32 rounding into ~1e-4; the shader agrees)
-    outside = r2 > 1.0
-    shrink = np.where(outside, 1.0 / np.sqrt(np.maximum(r2, 1.0)), 1.0)
-    lu0 *= shrink
-    lv0 *= shrink
-    nz = np.where(outside, 0.0, np.sqrt(np.maximum(1.0 - r2, 0.0)))
-    n[..., 0] = np.where(has_max, lu0, a3)
-    n[..., 1] = np.where(has_max, lv0, a4)
-    n[..., 2] = np.where(has_max, nz, np.maximum(a5, 1e-6))
-    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
-    return n
-
-
 def _fit(capture: Capture, options, space: str | None, band=None) -> Fitted:
     fit = fit_ptm(capture, options.rows, options.progress, space, options.scratch)
     return Fitted(fit.channels(), fit.rmse, {"space": space})
 
 
-register(ModelKind("ptm", _fit, channels=lambda options: len(PTM_CHANNELS)))
+#: the PTM's textures: LRGB's coefficients and chroma, or the RGB form's six coefficients of each
+#: colour in two textures (a PTM has one form or the other)
+TEXTURES = (
+    ("ptm_coef0", ("ptm.a0", "ptm.a1", "ptm.a2", "ptm.a3")),
+    ("ptm_coef1", ("ptm.a4", "ptm.a5", None, None)),
+    ("ptm_rgb", ("ptm.R", "ptm.G", "ptm.B", None)),
+    *(
+        (
+            f"ptm_{c}{k}",
+            tuple(f"ptm.{c}.a{i}" for i in range(4)) if k == 0 else (f"ptm.{c}.a4", f"ptm.{c}.a5", None, None),
+        )
+        for c in "RGB"
+        for k in range(2)
+    ),
+)
+
+
+def _uniforms(model: Model) -> dict[str, object]:
+    return {"u_ptm_display": reference.fit_space(model, "ptm") == "display"}
+
+
+register(
+    ModelKind(
+        "ptm",
+        _fit,
+        channels=lambda options: len(PTM_CHANNELS),
+        holds=lambda model: model.ptm_form is not None,
+        textures=TEXTURES,
+        light=reference.ptm_light,
+        normals=reference.ptm_surface_normals,
+        shader=Shader(
+            "ptm.glsl",
+            defines=lambda model: {"PTM_RGB": None} if model.ptm_form == "rgb" else {},
+            forms=lambda: ({}, {"PTM_RGB": None}),
+            uniforms=_uniforms,
+        ),
+        rank=lambda model: 4,  # the last: docs/results.md, "Bases"
+    )
+)

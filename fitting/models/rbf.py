@@ -24,85 +24,18 @@ import numpy as np
 
 from cbm.fitting.capture.capture import Capture
 from cbm.fitting.core.progress import Progress
-from cbm.fitting.models import basis
-from cbm.fitting.models.registry import Fitted, ModelKind, register
+from cbm.fitting.models import basis, reference
+from cbm.fitting.models.model import RBF_MAX_PLANES, Model
+from cbm.fitting.models.rbf_basis import SIGMA, RBFBasis, rbf_channels
+from cbm.fitting.models.registry import Fitted, ModelKind, Shader, register
 from cbm.fitting.models.settings import DEFAULT_RBF_PLANES
 from cbm.fitting.numerics.parallel import ordered_map
 from cbm.fitting.numerics.scratch import Scratch, release
 
-#: relight's default Gaussian width, in chord distance between unit vectors (about 7 degrees)
-SIGMA = 0.125
 #: components kept by default (a multiple of 3: relight's web format packs three to a JPEG)
 DEFAULT_PLANES = DEFAULT_RBF_PLANES
-#: a normalised weight at most this is dropped (relight's threshold)
-WEIGHT_CUT = 0.001
 #: pixels the PCA's covariance is estimated from, at most (spread evenly over the image)
 PCA_PIXELS = 200_000
-
-
-def rbf_channels(planes: int) -> tuple[str, ...]:
-    return tuple(f"rbf.c{p}" for p in range(planes))
-
-
-def light_weights(lights: np.ndarray, direction, sigma: float = SIGMA) -> np.ndarray:
-    """(N,) weights of the capture's ``lights`` (N, 3) at a unit ``direction`` (see the module docstring)."""
-    d = np.asarray(direction, np.float64)
-    d2 = np.sum((np.asarray(lights, np.float64) - d) ** 2, axis=1)
-    w = np.exp(-d2 / (sigma * sigma))
-    total = w.sum()
-    if total <= 0.0:  # far from every light (below the horizon): the nearest one alone
-        w = (d2 == d2.min()).astype(np.float64)
-        total = w.sum()
-    w /= total
-    w[w <= WEIGHT_CUT] = 0.0
-    return w / w.sum()
-
-
-@dataclass(frozen=True)
-class RBFBasis:
-    """The shared part of an RBF: lights (N, 3) unit, mean (N, 3), components (P, N, 3), sigma."""
-
-    lights: np.ndarray
-    mean: np.ndarray
-    components: np.ndarray
-    sigma: float = SIGMA
-
-    @property
-    def planes(self) -> int:
-        return self.components.shape[0]
-
-    def at(self, direction) -> tuple[np.ndarray, np.ndarray]:
-        """m(L) (3,) and E(L) (P, 3) at a unit light direction."""
-        w = light_weights(self.lights, direction, self.sigma)
-        return w @ self.mean, np.einsum("i,pic->pc", w, self.components)
-
-    def meta(self) -> dict:
-        return {
-            "sigma": float(self.sigma),
-            "lights": np.round(self.lights, 9).tolist(),
-            "mean": self.mean.astype(np.float32).tolist(),
-            "components": self.components.astype(np.float32).tolist(),
-        }
-
-    @classmethod
-    def from_meta(cls, meta: dict) -> RBFBasis:
-        from cbm.fitting.core.errors import ModelFileError
-
-        r = meta.get("rbf")
-        try:
-            lights = np.asarray(r["lights"], np.float64)
-            mean = np.asarray(r["mean"], np.float64)
-            comps = np.asarray(r["components"], np.float64)
-            sigma = float(r.get("sigma", SIGMA))
-        except (TypeError, KeyError, ValueError):
-            raise ModelFileError("the RBF metadata is missing or damaged; refit: cbm fit --models rbf") from None
-        n = len(lights)
-        if lights.shape != (n, 3) or mean.shape != (n, 3) or comps.ndim != 3 or comps.shape[1:] != (n, 3):
-            shapes = f"{lights.shape}, {mean.shape}, {comps.shape}"
-            raise ModelFileError(f"the RBF metadata has mismatched shapes {shapes}; refit: cbm fit --models rbf")
-        if not (np.isfinite(lights).all() and np.isfinite(mean).all() and np.isfinite(comps).all() and sigma > 0):
-            raise ModelFileError("the model's RBF metadata holds non-finite values; refit with cbm fit --models rbf")
-        return cls(basis.unit(lights), mean, comps, sigma)
 
 
 @dataclass(frozen=True)
@@ -192,5 +125,64 @@ def _fit(capture: Capture, options, space: str | None, band=None) -> Fitted:
     return Fitted(fit.channels(), fit.rmse, {"space": space, **fit.basis.meta()})
 
 
-# its PCA is image-wide: a band alone would find other components
-register(ModelKind("rbf", _fit, channels=lambda options: len(rbf_channels(options.rbf_planes)), in_parts=False))
+#: four components a texture; the basis they weight is a table from the metadata (``rbf_basis``)
+TEXTURES = tuple((f"rbf_c{k}", tuple(f"rbf.c{4 * k + i}" for i in range(4))) for k in range(RBF_MAX_PLANES // 4))
+
+
+def _defines(model: Model) -> dict[str, object]:
+    rbf = RBFBasis.from_meta(model.meta)
+    return {"RBF_PLANES": rbf.planes, "RBF_LIGHTS": len(rbf.lights)}
+
+
+def _uniforms(model: Model) -> dict[str, object]:
+    return {
+        "u_rbf_display": reference.fit_space(model, "rbf") == "display",
+        "u_rbf_sigma": float(RBFBasis.from_meta(model.meta).sigma),
+    }
+
+
+def _basis_table(model: Model) -> dict[str, np.ndarray]:
+    """The shared basis as one table: a column per capture light; row 0 its direction, row 1 the
+    mean, row 2 + p component p (read by texelFetch in rbf.glsl)."""
+    rbf = RBFBasis.from_meta(model.meta)
+    return {"rbf_basis": np.concatenate([rbf.lights[None], rbf.mean[None], rbf.components]).astype(np.float32)}
+
+
+def _per_light(model: Model):
+    """On the plane a directional light is seen from one direction by every fragment: the basis
+    interpolated once per light (a row per light: its mean, then its P components), not per
+    fragment (rbf.glsl's RBF_PRECOMPUTED path)."""
+    rbf = RBFBasis.from_meta(model.meta)
+
+    def table(directions: np.ndarray) -> np.ndarray:
+        rows = np.zeros((max(len(directions), 1), rbf.planes + 1, 3), np.float32)
+        for i, direction in enumerate(directions):
+            mean, comps = rbf.at(direction)
+            rows[i, 0], rows[i, 1:] = mean, comps
+        return rows
+
+    return table
+
+
+register(
+    ModelKind(
+        "rbf",
+        _fit,
+        channels=lambda options: len(rbf_channels(options.rbf_planes)),
+        in_parts=False,  # its PCA is image-wide: a band alone would find other components
+        holds=lambda model: model.rbf_planes > 0,
+        textures=TEXTURES,
+        light=reference.rbf_light,
+        at_lights=reference.rbf_at_lights,
+        normals=reference.rbf_surface_normals,
+        shader=Shader(
+            "rbf.glsl",
+            defines=_defines,
+            forms=lambda: ({"RBF_PLANES": DEFAULT_PLANES, "RBF_LIGHTS": 49},),
+            uniforms=_uniforms,
+            tables=_basis_table,
+            per_light=_per_light,
+        ),
+        rank=lambda model: 2,  # after HSH: docs/results.md, "Bases"
+    )
+)

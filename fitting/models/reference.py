@@ -18,14 +18,12 @@ import numpy as np
 from cbm.fitting.core import colour
 from cbm.fitting.core.errors import CbmError
 from cbm.fitting.core.lights import Light
-from cbm.fitting.models import basis
+from cbm.fitting.models import basis, registry
 from cbm.fitting.models.model import CBM_LOBE_TERMS, PTM_CHANNELS, PTM_RGB_CHANNELS, Model
+from cbm.fitting.models.rbf_basis import RBFBasis, rbf_channels
+from cbm.fitting.models.registry import LightShader
 from cbm.fitting.models.settings import MAX_EXPONENT, CBMSettings
-from cbm.fitting.models.views import Component
-
-#: one light's (H, W, 3) linear render of a model, its intensity and colour included (zero for a
-#: light at or below the surface): what the render_* functions add up over their lights
-LightShader = Callable[[Light], np.ndarray]
+from cbm.fitting.models.views import Component, component_note, components
 
 
 def sum_lights(shade: LightShader, lights: list[Light], shape: tuple[int, int]) -> np.ndarray:
@@ -42,17 +40,6 @@ def ptm_value(coeffs: np.ndarray, lu: float, lv: float) -> np.ndarray:
     coeffs : (..., 6) -> (...)
     """
     return np.maximum(basis.biquadratic_value(coeffs, lu, lv), 0.0)
-
-
-def render_ptm(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
-    """Sum over lights of intensity * colour * chroma * ptm_value.  Returns (H, W, 3) float32 linear.
-
-    ``component`` may be "normals" (the PTM-maximum normals as RGB = (n + 1) / 2); PTM has no other
-    components.
-    """
-    if only_normals("ptm", component) is Component.NORMALS:
-        return normals_rgb(surface_normals(model, "ptm"))
-    return sum_lights(ptm_light(model), lights, model.shape)
 
 
 def ptm_light(model: Model, component: Component | None = None) -> LightShader:
@@ -115,6 +102,45 @@ def shade_ptm(coeffs: np.ndarray, chroma: np.ndarray | None, lights: list[Light]
             v = ptm_colour(coeffs, chroma, *light.uv)
             out += (v if linear is None else linear(v)) * light.rgb
     return out
+
+
+def ptm_normals(coeffs: np.ndarray) -> np.ndarray:
+    """Surface normals from the light direction that maximises each pixel's PTM (Malzbender 2001)::
+
+        lu0 = (a2 a4 - 2 a1 a3) / (4 a0 a1 - a2^2)
+        lv0 = (a2 a3 - 2 a0 a4) / (4 a0 a1 - a2^2)
+        n   = (lu0, lv0, sqrt(1 - lu0^2 - lv0^2))
+
+    Where the biquadratic has no maximum (Hessian not negative definite) the Lambertian reading of
+    the linear terms is used instead: a3 ~ rho nx, a4 ~ rho ny, a5 ~ rho nz.
+    coeffs : (..., 6) -> (..., 3) unit normals (x right, y up, z toward the camera).
+    """
+    c = np.asarray(coeffs, np.float32)
+    a0, a1, a2, a3, a4, a5 = (c[..., k] for k in range(6))
+    det = 4.0 * a0 * a1 - a2 * a2
+    has_max = (a0 < 0) & (det > 1e-12)
+    inv = 1.0 / np.where(has_max, det, 1.0)  # avoid dividing by ~0 where the branch is not taken
+    n = np.empty(c.shape[:-1] + (3,), np.float32)
+    lu0 = (a2 * a4 - 2.0 * a1 * a3) * inv
+    lv0 = (a2 * a3 - 2.0 * a0 * a4) * inv
+    r2 = lu0 * lu0 + lv0 * lv0
+    # a maximum outside the unit disk is pulled onto its rim: a grazing normal, z = 0 exactly
+    # (sqrt(1 - |l0|^2) of the rescaled l0 would turn float32 rounding into ~1e-4; the shader agrees)
+    outside = r2 > 1.0
+    shrink = np.where(outside, 1.0 / np.sqrt(np.maximum(r2, 1.0)), 1.0)
+    lu0 *= shrink
+    lv0 *= shrink
+    nz = np.where(outside, 0.0, np.sqrt(np.maximum(1.0 - r2, 0.0)))
+    n[..., 0] = np.where(has_max, lu0, a3)
+    n[..., 1] = np.where(has_max, lv0, a4)
+    n[..., 2] = np.where(has_max, nz, np.maximum(a5, 1e-6))
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+    return n
+
+
+def ptm_surface_normals(model: Model) -> np.ndarray:
+    """The normals of a PTM: :func:`ptm_normals` of its luminance polynomial.  (H, W, 3)"""
+    return ptm_normals(ptm_luminance(ptm_planes(model)[0]))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -260,23 +286,14 @@ def cbm_surface_normals(p: dict[str, np.ndarray], color_space: str = "srgb") -> 
     return cbm_normals(p["direct"])
 
 
+def cbm_model_normals(model: Model) -> np.ndarray:
+    """The normals of the CBM ``model`` holds: :func:`cbm_surface_normals` of its planes.  (H, W, 3)"""
+    return cbm_surface_normals(cbm_planes(model), model.color_space)
+
+
 def normals_rgb(n: np.ndarray) -> np.ndarray:
     """Normal map encoding, as a linear image: RGB = (n + 1) / 2."""
     return ((n + 1.0) * 0.5).astype(np.float32)
-
-
-def render_cbm(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
-    """Sum over lights of intensity * colour * (direct_rgb * m * D + spec_rgb * S + global_rgb * G).
-
-    m : :func:`shadow_mask_value`, D : :func:`direct_value`, S : :func:`specular_value`,
-    G : :func:`global_value` (the thesis adds the specular lobe after masking, Fig. 3.7).
-    ``component`` renders one term: "direct" (m * D), "global", "shadow" (m, grey),
-    "specular", or "normals" (light-independent, RGB = (n + 1) / 2).  Returns (H, W, 3) linear.
-    """
-    component = None if component is None else Component(component)  # ValueError names an unknown one
-    if component is Component.NORMALS:
-        return normals_rgb(surface_normals(model, "cbm"))
-    return sum_lights(cbm_light(model, component), lights, model.shape)
 
 
 def cbm_light(model: Model, component: Component | None = None) -> LightShader:
@@ -386,33 +403,13 @@ def hsh_surface_normals(model: Model) -> np.ndarray:
     return lambertian_normals(lambda light: linear(hsh_value(coeffs, light[0], light[1])))
 
 
-def only_normals(name: str, component: str | Component | None) -> Component | None:
-    """``component`` as a Component: None or NORMALS, the one view every model has; a CbmError for
-    any other, which only the CBM has."""
-    component = None if component is None else Component(component)  # ValueError names an unknown one
-    if component not in (None, Component.NORMALS):
-        raise CbmError(
-            f"{name.upper()} has no '{component.value}' component (only normals); use --model cbm for {component.value}"
-        )
-    return component
-
-
-def render_hsh(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
-    """Sum over lights above the surface of intensity * colour * hsh_value, each light's zenith
-    angle limited as :func:`hsh_max_radius` says; ``component`` "normals": RGB = (n + 1) / 2 of
-    :func:`hsh_surface_normals`.  (H, W, 3) float32."""
-    if only_normals("hsh", component) is Component.NORMALS:
-        return normals_rgb(hsh_surface_normals(model))
-    return sum_lights(hsh_light(model), lights, model.shape)
-
-
 def hsh_light(model: Model, component: Component | None = None) -> LightShader:
     """The HSH of ``model`` as a :data:`LightShader` (its coefficients gathered once)."""
-    many = _hsh_shader(model)
+    many = hsh_at_lights(model)
     return lambda light: many([light])[0]
 
 
-def _hsh_shader(model: Model) -> Callable[[list[Light]], np.ndarray]:
+def hsh_at_lights(model: Model) -> Callable[[list[Light]], np.ndarray]:
     """The HSH of ``model`` at each of a list of lights (:func:`hsh_value` of each light's zenith-
     limited (lu, lv), decoded, times the light), in one matrix product: (N, H, W, 3), zero for a
     light at or below the surface; its coefficients gathered once."""
@@ -447,8 +444,6 @@ def rbf_value(coeffs: np.ndarray, mean: np.ndarray, components: np.ndarray) -> n
 def rbf_parts(model: Model):
     """The RBF of ``model``: (coeffs (H, W, P), its :class:`~cbm.fitting.models.rbf.RBFBasis`, the
     function from its values to linear radiance)."""
-    from cbm.fitting.models.rbf import RBFBasis, rbf_channels
-
     model.require("rbf")
     rbf = RBFBasis.from_meta(model.meta)
     coeffs = model.stack(rbf_channels(model.rbf_planes))
@@ -464,21 +459,13 @@ def rbf_surface_normals(model: Model) -> np.ndarray:
     return lambertian_normals(lambda light: linear(rbf_value(coeffs, *rbf.at(light))))
 
 
-def render_rbf(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
-    """Sum over lights above the surface of intensity * colour * rbf_value at the light;
-    ``component`` "normals": RGB = (n + 1) / 2 of :func:`rbf_surface_normals`.  (H, W, 3)."""
-    if only_normals("rbf", component) is Component.NORMALS:
-        return normals_rgb(rbf_surface_normals(model))
-    return sum_lights(rbf_light(model), lights, model.shape)
-
-
 def rbf_light(model: Model, component: Component | None = None) -> LightShader:
     """The RBF of ``model`` as a :data:`LightShader` (its coefficients and basis gathered once)."""
-    many = _rbf_shader(model)
+    many = rbf_at_lights(model)
     return lambda light: many([light])[0]
 
 
-def _rbf_shader(model: Model) -> Callable[[list[Light]], np.ndarray]:
+def rbf_at_lights(model: Model) -> Callable[[list[Light]], np.ndarray]:
     """The RBF of ``model`` at each of a list of lights (:func:`rbf_value` with the basis at each
     light, decoded, times the light), in one matrix product: (N, H, W, 3), zero for a light at or
     below the surface; its coefficients and basis gathered once."""
@@ -499,31 +486,12 @@ def _rbf_shader(model: Model) -> Callable[[list[Light]], np.ndarray]:
     return shade
 
 
-RENDERERS = {"ptm": render_ptm, "cbm": render_cbm, "hsh": render_hsh, "rbf": render_rbf}
-
-
 def surface_normals(model: Model, which: str) -> np.ndarray:
-    """(H, W, 3) unit normals (x right, y up, z toward the camera) of model ``which`` of ``model``:
-    PTM's light of maximum (:func:`cbm.fitting.models.ptm.ptm_normals`), the CBM's
+    """(H, W, 3) unit normals (x right, y up, z toward the camera) of model ``which`` of ``model``,
+    by its kind's ``normals``: PTM's light of maximum (:func:`ptm_normals`), the CBM's
     (:func:`cbm_surface_normals`), HSH's and RBF's Lambertian fit to their renders."""
-    from cbm.fitting.models.ptm import ptm_normals
-
     model.require(which)
-    normals = {
-        "ptm": lambda: ptm_normals(ptm_luminance(ptm_planes(model)[0])),
-        "cbm": lambda: cbm_surface_normals(cbm_planes(model), model.color_space),
-        "hsh": lambda: hsh_surface_normals(model),
-        "rbf": lambda: rbf_surface_normals(model),
-    }
-    return normals[which]()
-
-
-LIGHT_SHADERS: dict[str, Callable[[Model, Component | None], LightShader]] = {
-    "ptm": ptm_light,
-    "cbm": cbm_light,
-    "hsh": hsh_light,
-    "rbf": rbf_light,
-}
+    return registry.kind(which).normals(model)
 
 
 def _rgbs(lights: list[Light]) -> np.ndarray:
@@ -531,27 +499,62 @@ def _rgbs(lights: list[Light]) -> np.ndarray:
     return np.array([light.rgb for light in lights], np.float32).reshape(-1, 1, 1, 3)
 
 
-#: the models whose renders at many lights are one matrix product (they are linear in their coefficients)
-AT_LIGHTS: dict[str, Callable[[Model], Callable[[list[Light]], np.ndarray]]] = {"hsh": _hsh_shader, "rbf": _rbf_shader}
-
-
 def at_lights(model: Model, which: str, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
     """Model ``which`` of ``model`` rendered at each of ``lights`` alone, one picture each (an
     export's samples): (N, H, W, 3) linear, as ``render(model, which, [light])`` for each light;
-    its planes gathered once, and one matrix product for all of them where the model is linear."""
+    its planes gathered once, and one matrix product for all of them where the model is linear
+    (its kind's ``at_lights``)."""
     component = None if component is None else Component(component)
     if component is Component.NORMALS:
         raise ValueError("normals do not depend on the light: use surface_normals")
     model.require(which)
-    if component is None and which in AT_LIGHTS:
-        return AT_LIGHTS[which](model)(lights)
-    shade = LIGHT_SHADERS[which](model, component)
+    kind = registry.kind(which)
+    if component is None and kind.at_lights is not None:
+        return kind.at_lights(model)(lights)
+    shade = kind.light(model, component)
     return np.stack([shade(light) for light in lights]) if lights else np.zeros((0, *model.shape, 3), np.float32)
 
 
-def render(model: Model, which: str, lights: list[Light], **options) -> np.ndarray:
-    """Render ``which`` model ("ptm", "cbm", "hsh" or "rbf") of ``model`` under ``lights``: (H, W, 3) linear."""
-    return RENDERERS[which](model, lights, **options)
+def render(model: Model, which: str, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
+    """Model ``which`` of ``model`` (any in the registry) under ``lights``: the sum over the lights of
+    its kind's one-light render, or one ``component`` of it (one its kind has; "normals": RGB =
+    (n + 1) / 2 of its normals).  (H, W, 3) float32 linear."""
+    component = None if component is None else Component(component)  # ValueError names an unknown one
+    model.require(which)
+    kind = registry.kind(which)
+    if component not in components(which):
+        raise CbmError(
+            f"{kind.title} has no '{component.value}' component ({component_note(which)}); "
+            f"use --model cbm for {component.value}"
+        )
+    if component is Component.NORMALS:
+        return normals_rgb(kind.normals(model))
+    return sum_lights(kind.light(model, component), lights, model.shape)
+
+
+def render_ptm(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
+    """:func:`render` of the PTM: sum over lights of intensity * colour * chroma * ptm_value (LRGB),
+    or each colour's ptm_value (RGB); ``component`` "normals": the PTM-maximum normals."""
+    return render(model, "ptm", lights, component)
+
+
+def render_cbm(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
+    """:func:`render` of the CBM: sum over lights of intensity * colour * (direct_rgb * m * D +
+    spec_rgb * S + global_rgb * G) (:func:`cbm_light`), or one ``component``: "direct" (m * D),
+    "global", "shadow" (m, grey), "specular", "normals" (light-independent, RGB = (n + 1) / 2)."""
+    return render(model, "cbm", lights, component)
+
+
+def render_hsh(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
+    """:func:`render` of the HSH: sum over lights above the surface of intensity * colour *
+    hsh_value, each light's zenith angle limited as :func:`hsh_max_radius` says."""
+    return render(model, "hsh", lights, component)
+
+
+def render_rbf(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
+    """:func:`render` of the RBF: sum over lights above the surface of intensity * colour *
+    rbf_value at the light."""
+    return render(model, "rbf", lights, component)
 
 
 def exposure_to_uint8(img: np.ndarray, exposure: float = 1.0, color_space: str = "srgb") -> np.ndarray:

@@ -87,7 +87,8 @@ def _add_fitted(model: Model, albedo: np.ndarray, normal: np.ndarray, extra: tup
     """Fit the HSH and/or RBF of ``albedo * max(n . l, 0)`` at the sample lights, row band by band."""
     from cbm.fitting.models import basis
     from cbm.fitting.models.model import hsh_channels
-    from cbm.fitting.models.rbf import SIGMA, RBFBasis, pca, rbf_channels
+    from cbm.fitting.models.rbf import pca
+    from cbm.fitting.models.rbf_basis import SIGMA, RBFBasis, rbf_channels
 
     k = np.arange(SAMPLE_LIGHTS) + 0.5
     r = 0.95 * np.sqrt(k / SAMPLE_LIGHTS)

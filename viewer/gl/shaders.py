@@ -124,7 +124,7 @@ class ShaderLoader:
         self, roots: Mapping[str, Traversable | Path] | None = None, generated: Mapping[str, str] | None = None
     ) -> None:
         self.roots: dict[str, Traversable | Path] = dict(roots) if roots else {"shaders": package_root()}
-        self.generated = dict(generated or {})
+        self.generated = generated if generated is not None else {}
 
     def load(self, name: str, defines: Mapping[str, object] | None = None) -> ShaderSource:
         """Expand ``name``; ``defines`` (name -> value or None) go right after its ``#version``."""

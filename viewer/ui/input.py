@@ -2,7 +2,7 @@
 
 :func:`read_imgui_input` takes a frame's input from imgui (which the glfw backend feeds);
 :func:`handle_input` applies any :class:`InputFrame`, so tests simulate drags, wheels and keys by
-handing it frames of their own.  Keys go through :data:`KEYS`, the one table that the help overlay
+handing it frames of their own.  Keys go through :func:`keys`, the one table that the help overlay
 lists too.
 """
 
@@ -11,18 +11,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum
 
-from cbm.fitting.models.views import Mode
+from cbm.fitting.models import registry
+from cbm.fitting.models.views import DEFAULT_PAIR, Mode
 from cbm.viewer.ui import state as st
 from cbm.viewer.ui.state import DragKind, DragTarget, Geometry, ViewerState, ViewRect
 
 
 class Action(Enum):
-    MODE_CBM = "CBM"
-    MODE_PTM = "PTM"
-    MODE_SPLIT = "split: PTM left, CBM right"
-    MODE_DIFF = "diff: heat map of |CBM - PTM|"
-    MODE_HSH = "HSH"
-    MODE_RBF = "RBF"
     NEXT_COMPONENT = "next component (direct, global, shadow, specular, normals)"
     NEXT_IC = "independent components of the view: off, IC 1, IC 2, IC 3"
     SCREENSHOT = "screenshot of the view"
@@ -53,7 +48,7 @@ class KeyBinding:
 
     keys: tuple[str, ...]
     label: str
-    action: Action
+    action: Action | Mode
     shift: bool | None = False
     ctrl: bool | None = False
 
@@ -62,13 +57,8 @@ class KeyBinding:
         return self.shift in (None, shift) and self.ctrl in (None, ctrl)
 
 
+#: the keys of everything but the modes (:func:`keys` adds those)
 KEYS: tuple[KeyBinding, ...] = (
-    KeyBinding(("_1",), "1", Action.MODE_CBM),
-    KeyBinding(("_2",), "2", Action.MODE_PTM),
-    KeyBinding(("_3",), "3", Action.MODE_SPLIT),
-    KeyBinding(("_4",), "4", Action.MODE_DIFF),
-    KeyBinding(("_5",), "5", Action.MODE_HSH),
-    KeyBinding(("_6",), "6", Action.MODE_RBF),
     KeyBinding(("c",), "C", Action.NEXT_COMPONENT),
     KeyBinding(("i",), "I", Action.NEXT_IC),
     KeyBinding(("s", "f12"), "S / F12", Action.SCREENSHOT),
@@ -90,6 +80,23 @@ KEYS: tuple[KeyBinding, ...] = (
     KeyBinding(("escape",), "Esc", Action.CLOSE),
     KeyBinding(("q",), "Ctrl+Q", Action.QUIT, ctrl=True),
 )
+
+
+def keys() -> tuple[KeyBinding, ...]:
+    """Every key binding: 1, 2, ... for the modes in their order (``Mode.all()``: every model the
+    registry holds, split and diff), then :data:`KEYS`."""
+    modes = tuple(KeyBinding((f"_{i + 1}",), str(i + 1), mode) for i, mode in enumerate(Mode.all()[:9]))
+    return (*modes, *KEYS)
+
+
+def describe(action: Action | Mode) -> str:
+    """What a key does, in words (the help overlay's second column)."""
+    if isinstance(action, Action):
+        return action.value
+    left, right = (registry.kind(m).title for m in DEFAULT_PAIR)
+    compares = {"split": f"split: {left} left, {right} right", "diff": f"diff: heat map of |{right} - {left}|"}
+    return compares.get(action.value, action.label)
+
 
 #: mouse gestures, for the help overlay
 MOUSE_HELP: tuple[tuple[str, str], ...] = (
@@ -121,23 +128,15 @@ class InputFrame:
     wheel: float = 0.0
     shift: bool = False
     ctrl: bool = False
-    actions: tuple[Action, ...] = ()
+    actions: tuple[Action | Mode, ...] = ()
     captured_mouse: bool = False
     captured_keys: bool = False
 
 
-def apply_action(state: ViewerState, action: Action) -> None:
-    """What a key does (the help overlay lists them from :data:`KEYS`)."""
-    modes = {
-        Action.MODE_CBM: Mode.CBM,
-        Action.MODE_PTM: Mode.PTM,
-        Action.MODE_SPLIT: Mode.SPLIT,
-        Action.MODE_DIFF: Mode.DIFF,
-        Action.MODE_HSH: Mode.HSH,
-        Action.MODE_RBF: Mode.RBF,
-    }
-    if action in modes:
-        st.set_mode(state, modes[action])
+def apply_action(state: ViewerState, action: Action | Mode) -> None:
+    """What a key does (the help overlay lists them from :func:`keys`): a mode's key shows it."""
+    if isinstance(action, Mode):
+        st.set_mode(state, action)
     elif action is Action.NEXT_COMPONENT:
         st.cycle_component(state)
     elif action is Action.NEXT_IC:
@@ -287,7 +286,7 @@ def read_imgui_input() -> InputFrame:
     io = imgui.get_io()
     ctrl, shift = io.key_ctrl, io.key_shift
     actions = []
-    for binding in KEYS:
+    for binding in keys():
         if binding.takes(shift, ctrl) and any(imgui.is_key_pressed(getattr(imgui.Key, k), False) for k in binding.keys):
             actions.append(binding.action)
     pos = io.mouse_pos

@@ -22,27 +22,19 @@ from imgui_bundle import ImVec2, ImVec4, imgui, imgui_ctx
 from imgui_bundle.im_col32 import IM_COL32
 
 from cbm.fitting.core.lights import MAX_LIGHTS
+from cbm.fitting.models import registry
 from cbm.fitting.models.enhance import Enhance
-from cbm.fitting.models.settings import CBMSettings
 from cbm.fitting.models.views import Mode
 from cbm.viewer.choices import Filter
 from cbm.viewer.frame_spec import heat_value
 from cbm.viewer.ui import state as st
-from cbm.viewer.ui.input import KEYS, MOUSE_HELP, near_divider
+from cbm.viewer.ui.input import MOUSE_HELP, describe, keys, near_divider
 from cbm.viewer.ui.state import DragKind, DragTarget, Geometry, Level, ViewerState
 
 ERROR_COLOUR = ImVec4(1.0, 0.45, 0.4, 1.0)
 INFO_COLOUR = ImVec4(0.6, 0.85, 1.0, 1.0)
 #: the status bar's colour of each kind of message; a question is in the normal text colour
 MESSAGE_COLOURS = {Level.ERROR: ERROR_COLOUR, Level.INFO: INFO_COLOUR}
-MODE_LABELS = {
-    Mode.CBM: "CBM",
-    Mode.PTM: "PTM",
-    Mode.SPLIT: "Split",
-    Mode.DIFF: "Diff",
-    Mode.HSH: "HSH",
-    Mode.RBF: "RBF",
-}
 #: helpers portable_file_dialogs runs on Linux; without one (and a desktop) it cannot show a dialog
 DIALOG_HELPERS = ("zenity", "kdialog", "matedialog", "qarma")
 
@@ -355,7 +347,7 @@ def model_panel(state: ViewerState) -> None:
         imgui.text_wrapped(state.model_name)
         imported = next((kind for key, kind in IMPORTED.items() if key in meta), None)
         values = "display values" if imported else f"{'sRGB' if model.color_space == 'srgb' else 'linear'} photos"
-        _note(f"{w} x {h}, {', '.join(m.upper() for m in model.models)}, {values}")
+        _note(f"{w} x {h}, {', '.join(registry.kind(m).title for m in model.models)}, {values}")
         source = meta.get("source")
         if imported:
             imgui.text_wrapped(f"imported from {source} ({imported}, display space: as RTI viewers show it)")
@@ -366,8 +358,10 @@ def model_panel(state: ViewerState) -> None:
                 f"{len(state.capture_lights())} capture lights, separation "
                 f"{meta.get('separation', '?')}, scale {meta.get('scale', '?')}"
             )
-        if "cbm" in model.models:
-            imgui.text_wrapped(f"CBM: {CBMSettings.of(model).describe()}")
+        for name in model.models:
+            kind = registry.kind(name)
+            if kind.describe(model):
+                imgui.text_wrapped(f"{kind.title}: {kind.describe(model)}")
         for name, errors in (meta.get("errors") or {}).items():
             if isinstance(errors, dict):
                 text = ", ".join(
@@ -422,7 +416,7 @@ def pair_panel(state: ViewerState) -> None:
     """The two models split and diff compare, chosen among the file's."""
     have = list(state.model.models)
     left, right = state.pair
-    names = [m.upper() for m in have]
+    names = [registry.kind(m).title for m in have]
     changed_l, i = _combo("left", have.index(left) if left in have else 0, names)
     changed_r, j = _combo("right", have.index(right) if right in have else 0, names)
     if changed_l or changed_r:
@@ -430,15 +424,15 @@ def pair_panel(state: ViewerState) -> None:
 
 
 def view_panel(state: ViewerState) -> None:
-    """Mode (CBM, PTM, split, diff, HSH, RBF), component, exposure, filtering."""
+    """Mode (every model the registry holds, split, diff), component, exposure, filtering."""
     if not imgui.collapsing_header("View", imgui.TreeNodeFlags_.default_open):
         return
     available = state.available_modes()
-    for i, mode in enumerate(Mode):
+    for i, mode in enumerate(Mode.all()):
         if i and i != 4:  # the single models after the first four, on a row of their own
-            _flow(_box_width(MODE_LABELS[mode]))
+            _flow(_box_width(mode.label))
         imgui.begin_disabled(mode not in available)
-        if imgui.radio_button(MODE_LABELS[mode], state.mode is mode):
+        if imgui.radio_button(mode.label, state.mode is mode):
             st.set_mode(state, mode)
         imgui.end_disabled()
         needs = " and ".join(mode.models_of(state.pair))
@@ -774,7 +768,7 @@ def view_overlay(state: ViewerState) -> None:
     if state.drag_target is DragTarget.LIGHT:
         lines.append("light-drag mode (L)")
     if state.component is not None:
-        lines.append(f"{MODE_LABELS[state.mode]}: {state.component.value}")
+        lines.append(f"{state.mode.label}: {state.component.value}")
     if state.ic_view:
         lines.append(f"independent component {state.ic_view} of the view's R, G, B (I)")
     for k, text in enumerate(lines):
@@ -814,7 +808,7 @@ def diff_legend(state: ViewerState, dl) -> None:
 
 
 def help_overlay(state: ViewerState) -> None:
-    """H / F1: every key of ``KEYS`` and the mouse gestures."""
+    """H / F1: every key (:func:`~cbm.viewer.ui.input.keys`) and the mouse gestures."""
     if not state.show_help:
         return
     w, h = state.window_size
@@ -828,11 +822,11 @@ def help_overlay(state: ViewerState) -> None:
         if window:
             with imgui_ctx.begin_table("keys", 2, imgui.TableFlags_.row_bg) as table:
                 if table:
-                    for binding in KEYS:
+                    for binding in keys():
                         imgui.table_next_column()
                         imgui.text(binding.label)
                         imgui.table_next_column()
-                        imgui.text(binding.action.value)
+                        imgui.text(describe(binding.action))
                     for gesture, what in MOUSE_HELP:
                         imgui.table_next_column()
                         imgui.text(gesture)

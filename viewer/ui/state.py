@@ -33,7 +33,7 @@ import numpy as np
 from cbm.fitting.core.lights import MAX_LIGHTS, azimuth_elevation, direction_of, make_light
 from cbm.fitting.models.enhance import Enhance, EnhanceParams
 from cbm.fitting.models.model import Model
-from cbm.fitting.models.views import COMPONENTS, DEFAULT_PAIR, Component, Mode, own_model
+from cbm.fitting.models.views import DEFAULT_PAIR, Component, Mode, components, models, own_model
 from cbm.viewer.camera import OrbitCamera, PlaneCamera
 from cbm.viewer.choices import Filter
 from cbm.viewer.frame_spec import View, background
@@ -411,8 +411,9 @@ class ViewerState:
 
     @property
     def enhance_options(self) -> tuple[Enhance | None, ...]:
-        """Enhancement views of the current mode: none outside PTM / CBM or with a component shown."""
-        if self.mode not in (Mode.PTM, Mode.CBM) or self.component is not None:
+        """Enhancement views of the current mode: those with a form for its model, none for a pair or
+        with a component shown."""
+        if self.mode.compares or self.component is not None:
             return (None,)
         return (None, *(e for e in Enhance if self.mode.value in e.models))
 
@@ -446,7 +447,7 @@ class ViewerState:
     def available_modes(self) -> list[Mode]:
         """Modes the loaded model can show (split and diff: its two models of ``pair``)."""
         have = set(self.model.models) if self.model is not None else set()
-        return [m for m in Mode if set(m.models_of(self.pair)) <= have]
+        return [m for m in Mode.all() if set(m.models_of(self.pair)) <= have]
 
     @property
     def components(self) -> tuple[Component | None, ...]:
@@ -629,7 +630,7 @@ def rendering_mode_models(name: str) -> tuple[str, ...]:
     _, enhance, component = next(m for m in RENDERING_MODES if m[0] == name)
     if enhance is not None:
         return enhance.models
-    return tuple(m for m, views in COMPONENTS.items() if component in views)
+    return tuple(m for m in models() if component in components(m))
 
 
 def _owners(models: tuple[str, ...]) -> str:
@@ -642,7 +643,7 @@ def rendering_mode_choices(state: ViewerState) -> list[tuple[str, str | None]]:
     cannot show it, in words (None: they can)."""
     out = []
     for name, enhance, component in RENDERING_MODES:
-        shown = enhance is None or (state.mode in (Mode.PTM, Mode.CBM) and state.mode.value in enhance.models)
+        shown = enhance is None or (not state.mode.compares and state.mode.value in enhance.models)
         shown = shown and (component is None or component in state.components)
         out.append((name, None if shown else _why_not_shown(state, name)))
     return out

@@ -1,17 +1,14 @@
 """The model file: one OpenEXR file of named channels (float32, or half floats) plus JSON metadata.
 
 Channels are named per docs/ARCHITECTURE.md (``ptm.a0`` .. ``ptm.a5``, ``ptm.R/G/B``, ``cbm.shadow.a0`` ..,
-``cbm.direct.alpha`` ..), so any EXR viewer shows each coefficient as an image.  The header
+``cbm.direct.alpha`` ..), so any EXR viewer shows each coefficient as an image; which models a file
+holds, and their channels' packing into textures, each model's kind says
+(:mod:`cbm.fitting.models.registry`).  The header
 attribute ``cbm`` holds a JSON document: format, version, conventions, colour space, image size,
 fit options and per-model fit errors.  Reading checks that document once, against
-:data:`MODEL_META_SCHEMA` (a JSON Schema, :func:`check_schema`), and refuses channels holding
+:func:`model_meta_schema` (a JSON Schema, :func:`check_schema`), and refuses channels holding
 non-finite or absurd (beyond :data:`MAX_COEFFICIENT`) values.
 
-:data:`TEXTURES` is the one table that maps channels to the packed RGBA32F textures the shaders
-sample; the GPU loader and the shaders both follow it (``None`` marks an unused slot).
-
-Longer than 500 lines on purpose: the file format in one place (channel names, texture packing,
-metadata schema, reading and writing), the one module a reader of the format needs.
 """
 
 from __future__ import annotations
@@ -22,19 +19,20 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.core.documents import check_schema, finite_number, number_list
+from cbm.fitting.core.documents import check_schema, number_list
 from cbm.fitting.core.errors import CbmError, ModelFileError
 from cbm.fitting.formats.exr.tiled import TiledReader, TiledWriter, write_tiled
-from cbm.fitting.models.model import TEXTURES, Model
+from cbm.fitting.models import registry
+from cbm.fitting.models.model import Model, textures
 from cbm.fitting.numerics.scratch import Scratch, release
 
-_SPACE = {"enum": ["linear", "display"], "x-expected": '"linear" or "display"'}
 _TEXT = {"type": "string", "x-expected": "a string"}
 _ERRORS = {"type": ["number", "null"], "x-expected": "a number"}
 
-#: the metadata of a model file (the ``cbm`` header attribute) as far as this code reads it;
-#: format and version are checked before it, with their own messages
-MODEL_META_SCHEMA = {
+#: the metadata of a model file (the ``cbm`` header attribute) as far as this code reads it, but for
+#: each model's own section (its kind's ``schema``, :func:`model_meta_schema`); format and version
+#: are checked before it, with their own messages
+_META_SCHEMA = {
     "type": "object",
     "x-expected": "a JSON object",
     "properties": {
@@ -47,25 +45,6 @@ MODEL_META_SCHEMA = {
         "conventions": {"type": "object", "x-expected": "an object"},
         "fit": {"type": "object", "x-expected": "an object"},
         "scale": {"type": ["number", "null"], "format": "finite", "x-expected": "a number or null"},
-        "cbm": {
-            "type": "object",
-            "x-expected": "an object of CBM settings",
-            "properties": {
-                "global_model": {"enum": ["gaussian", "biquadratic", "paraboloid"], "x-expected": "a global model"},
-                "direct_model": {"enum": ["bilinear", "lambert"], "x-expected": '"bilinear" or "lambert"'},
-                "shadow_softness": finite_number("a finite number above 0", exclusiveMinimum=0, maximum=1e6),
-                "light_basis": _TEXT,
-                "space": _SPACE,
-                "variant": {"enum": ["hsh-lobe", "thesis"], "x-expected": '"hsh-lobe" or "thesis"'},
-                "lobe_significance": finite_number("a finite number", minimum=0),
-            },
-        },
-        **{m: {"type": "object", "x-expected": "an object", "properties": {"space": _SPACE}} for m in ("ptm", "rbf")},
-        "hsh": {
-            "type": "object",
-            "x-expected": "an object",
-            "properties": {"space": _SPACE, "max_zenith": finite_number("an angle in radians", minimum=0, maximum=4)},
-        },
         "ptm_file": {
             "type": "object",
             "x-expected": "an object describing the imported .ptm",
@@ -104,6 +83,13 @@ MODEL_META_SCHEMA = {
         "ptm_space": _TEXT,
     },
 }
+
+
+def model_meta_schema() -> dict:
+    """The JSON Schema of a model file's metadata: the common fields and each model's section."""
+    sections = {name: kind.schema for name, kind in registry.kinds().items()}
+    return {**_META_SCHEMA, "properties": {**_META_SCHEMA["properties"], **sections}}
+
 
 #: largest magnitude of a stored coefficient: beyond it renders overflow float32 (3.4e38)
 MAX_COEFFICIENT = 1e30
@@ -260,9 +246,9 @@ def texture_bytes(texels: int, textures: int) -> int:
 
 
 def texture_count(names) -> int:
-    """The packed textures (:data:`TEXTURES`) a model of these channels uploads."""
+    """The packed textures (each model's kind's ``textures``) a model of these channels uploads."""
     names = set(names)
-    return sum(1 for entries in TEXTURES.values() for _, slots in entries if any(c in names for c in slots if c))
+    return sum(1 for entries in textures().values() for _, slots in entries if any(c in names for c in slots if c))
 
 
 def level_within(path: str | Path, budget_bytes: int, max_side: int | None = None) -> tuple[int, int, int]:
@@ -325,14 +311,15 @@ def _holding_a_model(model: Model) -> Model:
     """``model``, or a ModelFileError where its channels make no complete model."""
     if not model.models:
         raise ModelFileError(
-            f"{model.path}: holds neither a complete PTM nor a complete CBM channel set; the file is damaged, refit it"
+            f"{model.path}: holds no model's complete channel set ({', '.join(registry.names())}); the file is "
+            "damaged, refit it"
         )
     return model
 
 
 def _checked_meta(path: Path, raw) -> dict:
     """The cbm metadata of the model file ``path`` from its header attribute ``raw``, checked: ours,
-    of a version this code reads, of :data:`MODEL_META_SCHEMA` (a ModelFileError says what is wrong)."""
+    of a version this code reads, of :func:`model_meta_schema` (a ModelFileError says what is wrong)."""
     if raw is None:
         raise ModelFileError(
             f"{path}: an OpenEXR file, but not a cbm model (no '{META_ATTRIBUTE}' metadata); make one with cbm fit"
@@ -357,5 +344,5 @@ def _checked_meta(path: Path, raw) -> dict:
             f"{path}: model file version {meta.get('version')!r}; this cbm reads version {VERSION} — refit or "
             "upgrade cbm"
         )
-    check_schema(meta, MODEL_META_SCHEMA, f"{path}: metadata", ModelFileError)
+    check_schema(meta, model_meta_schema(), f"{path}: metadata", ModelFileError)
     return meta

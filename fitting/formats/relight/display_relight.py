@@ -76,7 +76,8 @@ from cbm.fitting.formats.relight.relight import (
 from cbm.fitting.formats.rti.display_rti import fit_display_hsh, is_display_hsh
 from cbm.fitting.models import basis
 from cbm.fitting.models.model import PTM_CHANNELS, PTM_RGB_CHANNELS, RBF_MAX_PLANES, Model
-from cbm.fitting.models.rbf import DEFAULT_PLANES, PCA_PIXELS, SIGMA, RBFBasis, light_weights, pca, rbf_channels
+from cbm.fitting.models.rbf import DEFAULT_PLANES, PCA_PIXELS, pca
+from cbm.fitting.models.rbf_basis import SIGMA, RBFBasis, light_weights, rbf_channels
 from cbm.fitting.models.reference import hsh_coeffs, limit_zenith, ptm_planes, to_linear
 
 #: relight C++'s largest zenith angle of the light for HSH (``lightWeightsHsh``), radians
