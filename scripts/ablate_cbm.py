@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from cbm.fitting.capture.capture import load_capture
-from cbm.fitting.jobs.pipeline import FitOptions, evaluate_heldout, fit_capture
+from cbm.fitting.evaluation.heldout import evaluate_heldout
+from cbm.fitting.jobs.pipeline import FitOptions, fit_capture
 from cbm.fitting.models.settings import CBMOptions
 
 DEV_SETS = ("Single/Object2", "Multi/Object1")

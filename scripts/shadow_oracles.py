@@ -52,9 +52,9 @@ import numpy as np
 from cbm.fitting.capture.capture import load_capture, read_spec
 from cbm.fitting.core import colour
 from cbm.fitting.core.images import read_exr_rgb, read_image
+from cbm.fitting.evaluation.heldout import capture_lights
 from cbm.fitting.evaluation.metrics import error_stats
 from cbm.fitting.formats.exr.modelfile import read_model
-from cbm.fitting.jobs.pipeline import capture_lights
 from cbm.fitting.models import basis
 from cbm.fitting.models.cbm import lobe, shadows
 from cbm.fitting.models.cbm.fit import separation_of

@@ -666,7 +666,7 @@ def test_hsh_lobe_fits_no_lobe_to_a_matte_pixel(hemisphere_lights):
 def test_hsh_lobe_chooses_its_lobes_by_the_lights_it_leaves_out(hemisphere_lights):
     """A glossy capture keeps its lobes, a matte one whose noise (10 levels) lobes would chase is
     fitted without (cross-validated over its own training lights); the rows a fit in parts reads
-    for its choice give the same one (parts.thresholds)."""
+    for its choice give the same one (parts.whole_steps)."""
     from cbm.fitting.models.cbm.lobe import SIGNIFICANCES, choose_significance, sample_rows
     from cbm.fitting.models.reference import render_cbm
 

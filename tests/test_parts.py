@@ -24,7 +24,7 @@ def _fit_in_parts(src, out, models, count, folder, variant="hsh-lobe"):
     setup = fit_job_from_args(("--models", ",".join(models), "--cbm-variant", variant)).setup(src)
     h, _ = parts.image_shape(setup.spec, setup.scale)
     plan = parts.plan_parts(h, count, parts.halo(setup))
-    thr = parts.thresholds(setup)
+    thr = parts.whole_steps(setup)
     for p in plan:
         parts.fit_part(setup, p, thr, folder)
     parts.assemble(setup, plan, folder, out)
@@ -70,9 +70,9 @@ def test_parts_done_are_kept_and_missing_ones_refused(tmp_path):
     setup = fit_job_from_args(("--models", "ptm")).setup(tmp_path / "cap" / "capture.json")
     plan = parts.plan_parts(64, 2, parts.halo(setup))
     assert parts.halo(setup) == 0 and [p.rows for p in plan] == [(0, 32), (32, 64)]
-    first = parts.fit_part(setup, plan[0], None, tmp_path / "p")
+    first = parts.fit_part(setup, plan[0], {}, tmp_path / "p")
     stamp = (first / "ptm.a0.npy").stat().st_mtime_ns
-    parts.fit_part(setup, plan[0], None, tmp_path / "p")  # a rerun: kept as it is
+    parts.fit_part(setup, plan[0], {}, tmp_path / "p")  # a rerun: kept as it is
     assert (first / "ptm.a0.npy").stat().st_mtime_ns == stamp
     with pytest.raises(parts.CbmError, match="part-0001 are not fitted"):
         parts.assemble(setup, plan, tmp_path / "p", tmp_path / "m.exr")

@@ -7,7 +7,8 @@ import pytest
 
 from cbm.fitting.capture.capture import load_capture
 from cbm.fitting.core.images import write_png
-from cbm.fitting.jobs.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table, heldout_split
+from cbm.fitting.evaluation.heldout import evaluate_heldout, format_table, heldout_split
+from cbm.fitting.jobs.pipeline import FitOptions, fit_capture
 from cbm.fitting.models.settings import CBMOptions
 from cbm.fitting.simulation.simulate import SimOptions, simulate
 
@@ -56,7 +57,7 @@ def test_heldout_split_every_ninth_light(real_capture, tmp_path):
 
 
 def test_sharpness_ratio_leaves_out_flat_photos():
-    from cbm.fitting.jobs.pipeline import sharpness_ratio
+    from cbm.fitting.evaluation.heldout import sharpness_ratio
 
     rng = np.random.default_rng(0)
     textured = rng.uniform(0.1, 0.9, (20, 20, 3)).astype(np.float32)

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from cbm.fitting.capture.capture import load_capture
+from cbm.fitting.evaluation.heldout import evaluate_heldout, format_table, heldout_split
 from cbm.fitting.evaluation.metrics import error_stats
-from cbm.fitting.jobs.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table, heldout_split
+from cbm.fitting.jobs.pipeline import FitOptions, fit_capture
 
 
 @pytest.fixture(scope="module")

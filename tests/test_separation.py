@@ -47,7 +47,7 @@ def test_pattern_extremes_reduce_the_noise_bias_of_max_min():
 
 def test_separation_measured_on_a_simulated_capture(tmp_path):
     from cbm.fitting.capture.capture import load_capture
-    from cbm.fitting.jobs.pipeline import separation_report
+    from cbm.fitting.evaluation.heldout import separation_report
     from cbm.fitting.simulation.simulate import SimOptions, simulate
 
     manifest = simulate(

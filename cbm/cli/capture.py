@@ -163,8 +163,8 @@ def run_fit(a: argparse.Namespace) -> int:
 
 def run_eval(a: argparse.Namespace) -> int:
     from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.evaluation.heldout import evaluate_heldout, format_table
     from cbm.fitting.formats.exr.modelfile import read_model
-    from cbm.fitting.jobs.pipeline import evaluate_heldout, format_table
 
     model = read_model(a.model_file)
     held = load_capture(a.heldout, scale=float(model.meta.get("scale", 1.0)))
@@ -212,7 +212,7 @@ def write_comparisons(folder: Path, model, result) -> list[np.ndarray]:
 
 def run_eval_separation(a: argparse.Namespace) -> int:
     from cbm.fitting.capture.capture import load_capture
-    from cbm.fitting.jobs.pipeline import format_separation, separation_report
+    from cbm.fitting.evaluation.heldout import format_separation, separation_report
 
     cap = load_capture(a.capture)
     truth = a.truth if a.truth is not None else cap.spec.source.parent / "truth"
@@ -366,9 +366,10 @@ def run_demo(a: argparse.Namespace) -> int:
     from cbm.fitting.capture.capture import load_capture
     from cbm.fitting.core.atomic import write_text
     from cbm.fitting.core.images import write_png
+    from cbm.fitting.evaluation.heldout import evaluate_heldout, format_table, heldout_split
     from cbm.fitting.evaluation.pictures import stack_rows
     from cbm.fitting.formats.exr.modelfile import write_model
-    from cbm.fitting.jobs.pipeline import FitOptions, evaluate_heldout, fit_capture, format_table, heldout_split
+    from cbm.fitting.jobs.pipeline import FitOptions, fit_capture
     from cbm.fitting.models.settings import CBMOptions
     from cbm.fitting.simulation.simulate import SimOptions, simulate
 

@@ -41,6 +41,9 @@ from cbm.fitting.numerics.scratch import Scratch, release, release_band
 
 CAPTURE_FORMAT = "cbm-capture"
 CAPTURE_VERSION = 1
+#: the approximate separation's coarse grid (:mod:`cbm.fitting.capture.separation`: its shadow floors
+#: are taken every this many pixels), on whose rows the parts of a fit in row bands start
+GRID_STEP = 4
 #: largest magnitude of a light direction's component: directions may be unnormalised positions
 #: (millimetres, say), but 1e12 of anything is no light position, and beyond ~1e154 the length overflows
 MAX_COMPONENT = 1e12

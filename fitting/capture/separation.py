@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from cbm.fitting.capture.capture import Capture, Tile
+from cbm.fitting.capture.capture import GRID_STEP, Capture, Tile
 from cbm.fitting.core.colour import FLOAT
 from cbm.fitting.numerics import order_statistics as order
 from cbm.fitting.numerics.parallel import halo_bands, ordered_map
@@ -74,7 +74,7 @@ class ApproximateSeparation:
         window: int = 9,
         sigma: float | None = None,
         max_fraction: float = 0.6,
-        step: int = 4,
+        step: int = GRID_STEP,
         scratch: Scratch | None = None,
     ):
         self.window = int(window)
@@ -102,7 +102,7 @@ class ApproximateSeparation:
             pass
 
     @staticmethod
-    def halo(window: int = 9, sigma: float | None = None, step: int = 4) -> int:
+    def halo(window: int = 9, sigma: float | None = None, step: int = GRID_STEP) -> int:
         """Rows beyond a band that its direct and global depend on, a multiple of ``step``: a band
         of a capture read with this many rows more on each side (from a multiple of ``step``)
         separates as the whole capture does.  A pixel's floor is the bilinear mix of two coarse

@@ -178,20 +178,21 @@ def _threads(threads: int) -> None:
     os.environ["CBM_THREADS"] = str(threads)
 
 
-def thresholds_task(setup, threads: int = 1):
+def whole_steps_task(setup, threads: int = 1) -> dict:
+    """The models' image-wide steps, once for all parts (a Dask task)."""
     from cbm.fitting.jobs import parts
 
     _threads(threads)
-    return parts.thresholds(setup)
+    return parts.whole_steps(setup)
 
 
-def part_task(setup, part, thresholds, folder: str, threads: int = 1) -> float:
+def part_task(setup, part, steps: dict, folder: str, threads: int = 1) -> float:
     """Fit one part (a Dask task); its seconds."""
     from cbm.fitting.jobs import parts
 
     _threads(threads)
     t0 = time.perf_counter()
-    parts.fit_part(setup, part, thresholds, folder)
+    parts.fit_part(setup, part, steps, folder)
     return time.perf_counter() - t0
 
 
@@ -268,7 +269,7 @@ def _submit(client, i: int, job: Job, fit: FitJob, threads: int, parts: int | No
         return client.submit(fit_task, job, fit, threads, key=key, pure=False), []
     setup, plan = split
     folder = str(parts_folder(job))
-    thr = client.submit(thresholds_task, setup, threads, key=f"thresholds-{i}-{job.name}", pure=False)
+    thr = client.submit(whole_steps_task, setup, threads, key=f"whole-steps-{i}-{job.name}", pure=False)
     done = [
         client.submit(part_task, setup, p, thr, folder, threads, key=f"part-{i}-{p.index}-{job.name}", pure=False)
         for p in plan

@@ -2,19 +2,13 @@
 a capture too big for one worker's memory, or ``--parts N``).
 
 Every model fitted here is per pixel but for a few image-wide steps, and those are done once for all
-parts, so that the parts' model file equals the whole fit's (tests/test_parts.py):
-
-- PTM and HSH: per pixel; a part fits its own rows alone.
-- The default CBM (``hsh-lobe``): per pixel, as PTM and HSH, but for its lobe significance, chosen
-  once from a few rows of the whole image (:func:`thresholds`) and given to every part.
-- The thesis's CBM: the per-light shadow thresholds come from a subsample of row bands of the whole image, as a
-  whole fit takes them; :func:`thresholds` reads only those bands and their halo.  The separation's
-  floors, the shadow classifier's neighbour windows and the lobe's median filter reach :func:`halo`
-  rows beyond a pixel, so a part reads its rows and that halo around them, and keeps its own rows.
-  The shadow softness is calibrated on the parts' subsamples put together, which is the whole fit's
-  subsample (:func:`assemble`).
-- RBF: its PCA is image-wide (its kind is not ``in_parts``): a capture with an RBF is fitted
-  whole, in bounded memory (its stack in a scratch file).
+parts, so that the parts' model file equals the whole fit's (tests/test_parts.py).  What a model
+needs beyond its per-pixel fit is its kind's :class:`~cbm.fitting.models.registry.PartSteps`: the
+rows beyond a part's own its fit reads (:func:`halo`), its image-wide step from the rows it samples
+alone (:func:`whole_steps`), what a part's fit is given of it (:func:`fit_part`), and how the parts
+are put together (:func:`assemble`).  PTM and HSH need none; the CBM's are
+:mod:`cbm.fitting.models.cbm.parts`; a model whose kind is not ``in_parts`` (the RBF: its PCA is
+image-wide) is fitted whole, in bounded memory (its stack in a scratch file).
 
 A part is a folder of one .npy file per channel, its subsample and a JSON note, written under a
 temporary name and renamed when complete, in ``<model>.parts/``: a part done is not fitted again
@@ -33,13 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.capture.capture import CaptureSpec, load_spec
+from cbm.fitting.capture.capture import GRID_STEP, CaptureSpec, load_spec
 from cbm.fitting.core.atomic import write_text
 from cbm.fitting.core.errors import CbmError
 from cbm.fitting.numerics.scratch import Scratch
 
 #: parts start on rows of the approximate separation's coarse grid
-STEP = 4
+STEP = GRID_STEP
 
 
 @dataclass(frozen=True)
@@ -88,24 +82,16 @@ def splittable(setup: Setup) -> bool:
     return all(m in known and known[m].in_parts for m in setup.options.models)
 
 
-def _thesis_cbm(setup: Setup) -> bool:
-    """Whether the fit has the thesis's CBM, the one model here with image-wide steps (the default
-    CBM, ``hsh-lobe``, is per pixel as PTM and HSH are)."""
-    return "cbm" in setup.options.models and setup.options.cbm.variant == "thesis"
+def _kinds(setup: Setup) -> dict:
+    from cbm.fitting.models.registry import kind
+
+    return {m: kind(m) for m in setup.options.models}
 
 
 def halo(setup: Setup) -> int:
-    """Rows beyond a part's own that its fit depends on: none for PTM, HSH and the default CBM; for
-    the thesis's CBM the separation's (none with patterns: Nayar's is per pixel) and the shadow
-    classifier's windows (which also cover the lobe's 3x3 median)."""
-    if not _thesis_cbm(setup):
-        return 0
-    from cbm.fitting.capture.separation import ApproximateSeparation
-    from cbm.fitting.models.cbm import shadows
-    from cbm.fitting.models.cbm.fit import LOBE_WINDOW
-
-    separation = 0 if setup.spec.has_patterns else ApproximateSeparation.halo()
-    return separation + -(-max(shadows.HALO, LOBE_WINDOW // 2) // STEP) * STEP
+    """Rows beyond a part's own that its fit depends on: the most any model asked needs (its
+    kind's ``parts.halo``; none for PTM, HSH and the default CBM)."""
+    return max((k.parts.halo(setup.spec, setup.options) for k in _kinds(setup).values()), default=0)
 
 
 def plan_parts(height: int, count: int, halo_rows: int) -> list[Part]:
@@ -135,56 +121,26 @@ def parts_needed(setup: Setup, budget_bytes: int) -> int:
     return math.ceil(h / rows)
 
 
-def thresholds(setup: Setup) -> tuple[float, ...] | float | None:
-    """The CBM's image-wide step, as a whole fit takes it, from the rows it samples alone: the
-    thesis CBM's per-light shadow thresholds (its sampled row bands, each read with the separation's
-    halo), or the default CBM's lobe significance (:func:`cbm.fitting.models.cbm.lobe.choose_significance`);
-    None without a CBM."""
-    if "cbm" in setup.options.models and not _thesis_cbm(setup):
-        from cbm.fitting.models.cbm.lobe import choose_significance, sample_rows
-
-        if setup.options.cbm.lobe_significance is not None:
-            return setup.options.cbm.lobe_significance
-        h, _ = image_shape(setup.spec, setup.scale)
-        return choose_significance(load_spec(setup.spec, setup.scale, rows=sample_rows(h)), sampled=True)
-    if not _thesis_cbm(setup):
-        return None
-    from cbm.fitting.capture.capture import band_bounds
-    from cbm.fitting.capture.separation import ApproximateSeparation
-    from cbm.fitting.models.cbm.fit import sampled_bands, separation_of, shadow_thresholds
-
-    h, w = image_shape(setup.spec, setup.scale)
-    stacks = len(setup.spec.lights) * (3 if setup.spec.has_patterns else 1)
-    sampled = sampled_bands(band_bounds(h, w, stacks, setup.options.rows), w)
-    reach = 0 if setup.spec.has_patterns else ApproximateSeparation.halo()
-    # the bands with their halo, on the coarse grid's rows, overlapping ones merged
-    ranges: list[list[int]] = []
-    for r0, r1 in sampled:
-        a0 = max(0, r0 - reach) // STEP * STEP
-        a1 = min(h, -(-(r1 + reach) // STEP) * STEP)
-        if ranges and a0 <= ranges[-1][1]:
-            ranges[-1][1] = max(ranges[-1][1], a1)
-        else:
-            ranges.append([a0, a1])
-    capture = load_spec(setup.spec, setup.scale, rows=[tuple(r) for r in ranges])
-    local, at = [], 0  # each sampled band's rows in the capture of the ranges one after another
-    for a0, a1 in ranges:
-        local += [(r0 - a0 + at, r1 - a0 + at) for r0, r1 in sampled if a0 <= r0 and r1 <= a1]
-        at += a1 - a0
-    split = separation_of(capture)
-    return tuple(float(t) for t in shadow_thresholds(capture, local, setup.options.cbm.shadow_rule, split))
+def whole_steps(setup: Setup) -> dict:
+    """Each model's image-wide step, as a whole fit takes it, from the rows it samples alone (its
+    kind's ``parts.whole``: the thesis CBM's per-light shadow thresholds, the default CBM's lobe
+    significance), by model; the models without one are left out."""
+    shape = image_shape(setup.spec, setup.scale)
+    steps = {m: k.parts.whole(setup.spec, setup.scale, setup.options, shape) for m, k in _kinds(setup).items()}
+    return {m: s for m, s in steps.items() if s is not None}
 
 
 def _done(folder: Path, part: Part) -> bool:
     return (folder / part.name / "part.json").is_file()
 
 
-def fit_part(setup: Setup, part: Part, thr: tuple[float, ...] | None, folder: str | Path) -> Path:
-    """Fit ``part`` (its rows and halo read alone) into ``folder/<part name>/``, atomically; a part
-    already there is kept.  Returns its folder."""
+def fit_part(setup: Setup, part: Part, steps: dict, folder: str | Path) -> Path:
+    """Fit ``part`` (its rows and halo read alone) into ``folder/<part name>/``, atomically, each
+    model given its image-wide step of ``steps`` (:func:`whole_steps`); a part already there is
+    kept.  Returns its folder."""
     from cbm.fitting.formats.exr.modelfile import storage_dtype
     from cbm.fitting.jobs.pipeline import fit_capture
-    from cbm.fitting.models.cbm.fit import Band
+    from cbm.fitting.models.registry import PartRows
 
     folder = Path(folder)
     done = folder / part.name
@@ -194,14 +150,11 @@ def fit_part(setup: Setup, part: Part, thr: tuple[float, ...] | None, folder: st
     capture = load_spec(setup.spec, setup.scale, rows=[part.read])
     a = part.rows[0] - part.read[0]
     own = (a, a + part.rows[1] - part.rows[0])
-    options = setup.options
-    band = None
-    if _thesis_cbm(setup):
-        band = Band(part.read[0], h, own, thr)
-    elif thr is not None:  # the default CBM: the whole image's lobe significance
-        options = replace(options, cbm=replace(options.cbm, lobe_significance=float(thr)))
+    options, bands, rows = setup.options, {}, PartRows(part.read[0], h, own)
+    for m, kind in _kinds(setup).items():
+        options, bands[m] = kind.parts.part(options, steps.get(m), rows)
     with Scratch() as scratch:
-        model, report = fit_capture(capture, replace(options, scratch=scratch, progress=False), band)
+        model, report = fit_capture(capture, replace(options, scratch=scratch, progress=False), bands)
         del capture
         folder.mkdir(parents=True, exist_ok=True)
         tmp = folder / f".{part.name}.{os.getpid()}.tmp"
@@ -212,8 +165,8 @@ def fit_part(setup: Setup, part: Part, thr: tuple[float, ...] | None, folder: st
             rows = np.ascontiguousarray(arr[own[0] : own[1]])
             np.save(tmp / f"{name}.npy", rows)
             dtypes[name] = np.dtype(storage_dtype(rows, setup.precision)).name
-        if report.cbm_samples is not None:
-            np.savez(tmp / "samples.npz", **report.cbm_samples)
+        for m, samples in report.samples.items():
+            np.savez(tmp / f"samples-{m}.npz", **samples)
         note = {"rows": list(part.rows), "meta": model.meta, "rmse": report.rmse, "dtypes": dtypes}
         write_text(tmp / "part.json", json.dumps(note))
     try:
@@ -227,12 +180,12 @@ def fit_part(setup: Setup, part: Part, thr: tuple[float, ...] | None, folder: st
 
 def assemble(setup: Setup, parts: list[Part], folder: str | Path, out: str | Path) -> None:
     """Write the model file ``out`` from the parts in ``folder`` (every part fitted), then remove
-    them: the CBM calibrated on the parts' subsamples together (its offset folded into each part's
-    a5 as it is written), training errors the parts' pooled by pixel count."""
+    them: training errors the parts' pooled by pixel count, or a model's own from its kind's
+    ``parts.assemble`` (the thesis CBM calibrated on the parts' subsamples together, its offset
+    folded into each part's a5 as it is written)."""
     from cbm.fitting.formats.exr.modelfile import model_writer
     from cbm.fitting.formats.exr.tiled import BAND
     from cbm.fitting.jobs import memory
-    from cbm.fitting.models.settings import CBMSettings
 
     folder = Path(folder)
     missing = [p.name for p in parts if not _done(folder, p)]
@@ -244,19 +197,16 @@ def assemble(setup: Setup, parts: list[Part], folder: str | Path, out: str | Pat
     dtypes = {n: np.float32 if any(x["dtypes"][n] == "float32" for x in notes) else np.float16 for n in names}
     sizes = [p.rows[1] - p.rows[0] for p in parts]
     errors = {
-        m: math.sqrt(sum(s * x["rmse"][m] ** 2 for s, x in zip(sizes, notes)) / sum(sizes))
-        for m in notes[0]["rmse"]
-        if m != "cbm" or not _thesis_cbm(setup)
+        m: math.sqrt(sum(s * x["rmse"][m] ** 2 for s, x in zip(sizes, notes)) / sum(sizes)) for m in notes[0]["rmse"]
     }
-    offset = None
-    if _thesis_cbm(setup):
-        from cbm.fitting.models.cbm.fit import calibrate, fold_offset
-
-        loaded = [np.load(folder / p.name / "samples.npz") for p in parts]
-        samples = {k: np.concatenate([s[k] for s in loaded], axis=1) for k in loaded[0].files}
-        settings = CBMSettings.from_meta(meta)  # the parts' forms, not yet calibrated
-        offset, softness, errors["cbm"] = calibrate(samples, np.asarray(setup.spec.directions), settings)
-        meta["cbm"] = {**meta["cbm"], "shadow_softness": softness}
+    adjust: dict = {}  # channel -> what is done to each band of it as it is written
+    for m, kind in _kinds(setup).items():
+        files = [folder / p.name / f"samples-{m}.npz" for p in parts]
+        samples = [dict(np.load(f)) for f in files] if all(f.is_file() for f in files) else []
+        together = kind.parts.assemble(samples, np.asarray(setup.spec.directions), meta, setup.options)
+        if together is not None:
+            meta[m], errors[m] = together.meta, together.rmse
+            adjust.update(together.adjust)
     meta["errors"] = {m: {"train_rmse": errors[m]} for m in notes[0]["rmse"]}
     meta["fit"]["scale"] = setup.scale
     h, w = image_shape(setup.spec, setup.scale)
@@ -267,8 +217,8 @@ def assemble(setup: Setup, parts: list[Part], folder: str | Path, out: str | Pat
                 planes = [np.load(folder / p.name / f"{n}.npy", mmap_mode="r") for n in names]
                 for r0 in range(0, p.rows[1] - p.rows[0], BAND):  # the writer's own bands of whole tiles
                     band = [np.array(x[r0 : r0 + BAND]) for x in planes]
-                    if offset is not None:
-                        fold_offset(band[names.index("cbm.shadow.a5")], offset)
+                    for name, change in adjust.items():
+                        change(band[names.index(name)])
                     writer.write(band)
         except BaseException:
             writer.abort()

@@ -26,7 +26,7 @@ from cbm.fitting.core.errors import CbmError
 if TYPE_CHECKING:
     import numpy as np
 
-    from cbm.fitting.capture.capture import Capture
+    from cbm.fitting.capture.capture import Capture, CaptureSpec
     from cbm.fitting.core.lights import Light
     from cbm.fitting.models.model import Model
     from cbm.fitting.models.settings import FitOptions
@@ -102,6 +102,47 @@ class Shader:
     source: Path | None = None
 
 
+@dataclass(frozen=True)
+class PartRows:
+    """A part of a fit in row bands, as a model's fit sees it: the whole image's rows from ``first``
+    on are read, of an image ``height`` rows high; ``own`` = (a, b): the part's own rows among those
+    read (the others its halo, read only to feed the filters of its own)."""
+
+    first: int
+    height: int
+    own: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class Assembled:
+    """A model's parts put together (:class:`PartSteps` ``assemble``): its metadata section, its
+    training RMSE, and per channel a function applied in place to each band of it as the model file
+    is written."""
+
+    meta: dict
+    rmse: float
+    adjust: dict[str, Callable[[np.ndarray], None]] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class PartSteps:
+    """What a model fitted in row bands (:mod:`cbm.fitting.jobs.parts`) needs beyond its per-pixel
+    fit, so that the parts make the model a whole fit makes; the defaults: nothing (PTM, HSH).
+
+    halo(spec, options) : rows beyond a part's own its fit reads;  whole(spec, scale, options,
+    shape) : its image-wide step, from the rows it samples alone (None: none);  part(options, step,
+    rows) : (options, band) of a part's fit given that step (``band`` reaches its fit);
+    assemble(samples, directions, meta, options) : the parts put together from their subsamples
+    (each part's ``Fitted.samples``), an :class:`Assembled`, or None to pool the parts' errors."""
+
+    halo: Callable[[CaptureSpec, FitOptions], int] = lambda spec, options: 0
+    whole: Callable[[CaptureSpec, float, FitOptions, tuple[int, int]], Any] = lambda spec, scale, options, shape: None
+    part: Callable[[FitOptions, Any, PartRows], tuple[FitOptions, Any]] = lambda options, step, rows: (options, None)
+    assemble: Callable[[list, np.ndarray, dict, FitOptions], Assembled | None] = (
+        lambda samples, directions, meta, options: None
+    )
+
+
 #: one light's (H, W, 3) linear render of a model, its intensity and colour included (zero for a
 #: light at or below the surface)
 LightShader = Callable[["Light"], "np.ndarray"]
@@ -115,7 +156,8 @@ class ModelKind:
     to, None where the model's options choose, ``band``: a part of a bigger capture or None);
     channels(options) : the model file's channels a pixel;  work_floats(options, n_lights) : floats
     a pixel the fit holds beside them;  work_bytes(options) : what its fit needs beyond the
-    common working memory;  in_parts : whether it fits in row bands as it fits whole;
+    common working memory;  in_parts : whether it fits in row bands as it fits whole, with
+    ``parts`` (:class:`PartSteps`) for its image-wide steps;
     compiled : whether its fit runs compiled (numba) kernels;  default_space : the values it is
     fitted to unless ``--space`` says (None: its options say, as the CBM's variant does).
 
@@ -140,6 +182,7 @@ class ModelKind:
     work_floats: Callable[[FitOptions, int], float] = lambda options, n_lights: 0.0
     work_bytes: Callable[[FitOptions], int] = lambda options: 0
     in_parts: bool = True
+    parts: PartSteps = PartSteps()
     compiled: bool = False
     #: the stored (display) values, as RTI tools fit them: measured better at held-out lights than
     #: linear radiance for PTM, HSH and RBF (docs/results.md, "Fit space")

@@ -8,8 +8,9 @@ from dataclasses import replace
 
 from cbm.fitting.core.documents import finite_number
 from cbm.fitting.models import reference
+from cbm.fitting.models.cbm import parts
 from cbm.fitting.models.model import CBM_VARIANT_CHANNELS, Model
-from cbm.fitting.models.registry import Fitted, ModelKind, Shader, register, section_schema
+from cbm.fitting.models.registry import Fitted, ModelKind, PartSteps, Shader, register, section_schema
 from cbm.fitting.models.settings import CBM_VARIANTS, DIRECT_MODELS, GLOBAL_MODELS, CBMSettings
 
 #: what the thesis variant's fit needs beyond the common working memory: its kernels, the masks of
@@ -94,6 +95,7 @@ register(
         work_bytes=lambda options: THESIS_WORK_BYTES if _thesis(options) else 0,
         compiled=True,
         default_space=None,
+        parts=PartSteps(parts.halo, parts.whole, parts.part, parts.assemble),
         holds=lambda model: model.cbm_variant is not None,
         textures=TEXTURES,
         schema=SCHEMA,
