@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.capture.capture import load_capture
+from cbm.fitting.capture.load import load_capture
 from cbm.fitting.core.progress import Progress
 from cbm.fitting.evaluation.metrics import error_stats
 

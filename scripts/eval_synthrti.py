@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.capture.capture import load_capture
+from cbm.fitting.capture.load import load_capture
 from cbm.fitting.evaluation.heldout import evaluate_heldout
 from cbm.fitting.jobs.pipeline import FitOptions, fit_capture
 from cbm.fitting.models.settings import CBMOptions

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.capture.capture import load_capture
+from cbm.fitting.capture.load import load_capture
 from cbm.fitting.models import basis
 
 DEV_SETS = ("Single/Object2", "Multi/Object1")

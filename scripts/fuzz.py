@@ -81,7 +81,7 @@ def make_seeds(root: Path) -> dict[str, Path]:
         "lights": [{"direction": list(map(float, d)), "image": f"p{i:02d}.png"} for i, d in enumerate(dirs)],
     }
     (cap / "capture.json").write_text(json.dumps(manifest, indent=1))
-    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.capture.load import load_capture
 
     capture = load_capture(cap / "dirs.lp", progress=False)
     model, _ = fit_capture(capture, FitOptions(models=("ptm", "hsh", "cbm"), progress=False))
@@ -187,7 +187,7 @@ def _mutate_model_meta(path: Path, rnd: random.Random) -> None:
 
 
 def _reader(kind: str) -> Callable[[Path], object]:
-    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.capture.load import load_capture
     from cbm.fitting.core.images import read_image
 
     if kind in ("lp", "manifest"):

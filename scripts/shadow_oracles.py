@@ -49,7 +49,8 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from cbm.fitting.capture.capture import load_capture, read_spec
+from cbm.fitting.capture.files import read_spec
+from cbm.fitting.capture.load import load_capture
 from cbm.fitting.core import colour
 from cbm.fitting.core.images import read_exr_rgb, read_image
 from cbm.fitting.evaluation.heldout import capture_lights

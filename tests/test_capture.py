@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from cbm.fitting.capture.capture import load_capture, read_spec
+from cbm.fitting.capture.files import read_spec
+from cbm.fitting.capture.load import load_capture
 from cbm.fitting.core import colour
 from cbm.fitting.core.errors import CaptureError, CbmError
 from cbm.fitting.core.images import write_exr_rgb, write_png

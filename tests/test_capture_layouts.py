@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from cbm.cli import main
-from cbm.fitting.capture import capture as capture_module
-from cbm.fitting.capture.capture import load_capture, photo_files, read_spec
+from cbm.fitting.capture import files as capture_files_module
+from cbm.fitting.capture.files import photo_files, read_spec
+from cbm.fitting.capture.load import load_capture
 from cbm.fitting.core.errors import CaptureError
 from cbm.fitting.core.images import write_png
 from cbm.fitting.formats.exr.modelfile import read_model
@@ -133,7 +134,7 @@ def test_the_search_is_bounded(tmp_path, write_lp, hemisphere_lights, monkeypatc
     assert load_capture(lp).spec.lights[0].image == tmp_path / "cap" / "a" / "x.png"
     for i in range(5):
         (tmp_path / "cap" / f"0{i}").mkdir()  # listed before a/: the limit is reached first
-    monkeypatch.setattr(capture_module, "SEARCH_MAX_FOLDERS", 3)
+    monkeypatch.setattr(capture_files_module, "SEARCH_MAX_FOLDERS", 3)
     assert "stopping after 3 folders" in _error(lp)
 
 

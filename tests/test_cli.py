@@ -198,7 +198,7 @@ def test_malformed_arguments_exit_2_with_the_usage(tmp_path, capsys, monkeypatch
 
 
 def test_manifest_from_an_lp_loads_the_same_capture(tmp_path, capsys, real_capture):
-    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.capture.load import load_capture
 
     out = tmp_path / "sub" / "capture.json"
     assert main(["manifest", str(real_capture), "-o", str(out)]) == 0

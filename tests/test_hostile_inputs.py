@@ -161,7 +161,7 @@ def test_class5_huge_directions_in_an_lp_are_refused(tmp_path, capsys, xyz):
 
 
 def test_safe_length_of_a_large_but_sane_direction():
-    from cbm.fitting.capture.capture import _direction
+    from cbm.fitting.capture.files import _direction
 
     assert np.allclose(_direction(["3e11", "0", "4e11"], "x"), (0.6, 0.0, 0.8))
 
@@ -249,7 +249,7 @@ def test_class8_jpeg_bomb_is_refused_before_decoding_within_500_mb(tmp_path):
     # then the bomb's (cbm fit would add numba's compiler, should its kernel cache be empty)
     code = (
         "import sys\n"
-        "from cbm.fitting.core.errors import CbmError\nfrom cbm.fitting.capture.capture import load_capture\n"
+        "from cbm.fitting.core.errors import CbmError\nfrom cbm.fitting.capture.load import load_capture\n"
         f"try:\n    load_capture({str(m)!r}, progress=False)\n    rc = 0\n"
         "except CbmError as exc:\n    print('cbm: ' + str(exc), file=sys.stderr)\n    rc = 2\n"
         # VmHWM: this process's own peak (ru_maxrss would include the forking parent's, on Linux)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from cbm.cli import main
-from cbm.fitting.capture.capture import read_spec
+from cbm.fitting.capture.files import read_spec
 from cbm.fitting.core.errors import CbmError
 from cbm.fitting.formats.exr.modelfile import read_model
 from cbm.fitting.jobs.memory import check_disk, parse_size, plan_fit

@@ -140,7 +140,7 @@ def test_an_existing_model_or_export_is_replaced_only_when_the_user_says_so(file
 def test_a_fit_with_no_output_writes_the_captures_own_model_file_once(make_capture, hemisphere_lights, capsys):
     """``cbm fit dirs.lp`` writes ``dirs.exr`` beside it (the file the viewer opens for that
     capture, :func:`capture_model_path`), and a second fit refuses to replace it unasked."""
-    from cbm.fitting.capture.capture import capture_model_path
+    from cbm.fitting.capture.files import capture_model_path
 
     rng = np.random.default_rng(4)
     lp = make_capture([rng.integers(20, 230, (8, 10, 3), dtype=np.uint8) for _ in range(8)], hemisphere_lights(8))

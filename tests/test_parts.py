@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbm.fitting.capture.capture import read_spec
+from cbm.fitting.capture.files import read_spec
 from cbm.fitting.formats.exr.modelfile import read_model
 from cbm.fitting.jobs import parts
 from cbm.fitting.simulation.simulate import SimOptions, simulate

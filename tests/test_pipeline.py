@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbm.fitting.capture.capture import load_capture
+from cbm.fitting.capture.load import load_capture
 from cbm.fitting.core.images import write_png
 from cbm.fitting.evaluation.heldout import evaluate_heldout, format_table, heldout_split
 from cbm.fitting.jobs.pipeline import FitOptions, fit_capture
@@ -45,7 +45,7 @@ def test_truth_folder_of_something_else_is_skipped_not_fatal(simulated, tmp_path
 
 
 def test_heldout_split_every_ninth_light(real_capture, tmp_path):
-    from cbm.fitting.capture.capture import read_spec
+    from cbm.fitting.capture.files import read_spec
 
     train, held = heldout_split(real_capture, tmp_path / "split")
     lights = read_spec(real_capture).lights

@@ -311,7 +311,7 @@ def test_cbm_normal_map_from_the_direct_term(tmp_path):
 
 @pytest.fixture(scope="module")
 def real_model(tmp_path_factory, real_capture):
-    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.capture.load import load_capture
     from cbm.fitting.models.ptm import fit_ptm
 
     cap = load_capture(real_capture, scale=0.5, progress=False)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbm.fitting.capture.capture import load_capture
+from cbm.fitting.capture.load import load_capture
 from cbm.fitting.evaluation.heldout import evaluate_heldout, format_table, heldout_split
 from cbm.fitting.evaluation.metrics import error_stats
 from cbm.fitting.jobs.pipeline import FitOptions, fit_capture

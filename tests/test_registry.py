@@ -7,7 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cbm.fitting.capture.capture import load_capture, read_spec
+from cbm.fitting.capture.files import read_spec
+from cbm.fitting.capture.load import load_capture
 from cbm.fitting.jobs import memory, parts
 from cbm.fitting.jobs.pipeline import FitOptions, fit_capture
 from cbm.fitting.models import registry

@@ -31,7 +31,7 @@ def test_nayar_never_negative():
 
 
 def test_pattern_extremes_reduce_the_noise_bias_of_max_min():
-    from cbm.fitting.capture.capture import pattern_extremes
+    from cbm.fitting.capture.load import pattern_extremes
     from cbm.fitting.core.colour import decode, quantize
 
     rng = np.random.default_rng(0)
@@ -46,7 +46,7 @@ def test_pattern_extremes_reduce_the_noise_bias_of_max_min():
 
 
 def test_separation_measured_on_a_simulated_capture(tmp_path):
-    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.capture.load import load_capture
     from cbm.fitting.evaluation.heldout import separation_report
     from cbm.fitting.simulation.simulate import SimOptions, simulate
 

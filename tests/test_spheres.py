@@ -17,7 +17,7 @@ import pytest
 from PIL import Image
 
 from cbm.cli import main
-from cbm.fitting.capture.capture import parse_lp, photo_files
+from cbm.fitting.capture.files import parse_lp, photo_files
 from cbm.fitting.capture.spheres.geometry import (
     Lens,
     Sphere,

@@ -135,7 +135,7 @@ def press(a: App, key) -> None:
 def fitted_capture(make_capture, hemisphere_lights, models: tuple[str, ...]) -> tuple[Path, Path]:
     """A capture of 20 photos (its .lp, ``lights.lp``) and its model file beside it, ``lights.exr``,
     fitted with ``models``: (the .lp, the model file)."""
-    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.capture.load import load_capture
     from cbm.fitting.formats.exr.modelfile import write_model
     from cbm.fitting.jobs.pipeline import FitOptions, fit_capture
 
@@ -1121,7 +1121,7 @@ def test_opening_a_capture_whose_model_is_there_opens_that_model_unchanged(app, 
 def test_one_capture_has_one_model_file_whichever_way_it_is_opened(app, make_capture, hemisphere_lights):
     """A capture's folder and its .lp name one model file (beside the .lp, named after it), as a
     folder and its capture.json do (named after the folder)."""
-    from cbm.fitting.capture.capture import capture_model_path, manifest_from_lp
+    from cbm.fitting.capture.files import capture_model_path, manifest_from_lp
     from cbm.fitting.core.atomic import write_text
 
     rng = np.random.default_rng(3)
@@ -1387,7 +1387,7 @@ def test_a_model_declared_in_a_test_alone_is_listed_shown_and_keyed_in_the_viewe
     """The toy model of conftest, declared nowhere but in the test: a file holding it opens in it,
     the View panel offers it by its label, a number key selects it, the help lists it, and the view
     draws its render."""
-    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.capture.load import load_capture
     from cbm.fitting.core.colour import to_uint8
     from cbm.fitting.formats.exr.modelfile import write_model
     from cbm.fitting.jobs.pipeline import FitOptions, fit_capture

@@ -396,10 +396,10 @@ class App:
 
     def ask_about_capture(self, capture: Path) -> None:
         """Ask in the status bar what to do with a capture opened as a model. Where its model file
-        (:func:`~cbm.fitting.capture.capture.capture_model_path`) is there: open it, or fit again over
+        (:func:`~cbm.fitting.capture.files.capture_model_path`) is there: open it, or fit again over
         it; else, once the capture reads as a fit reads it (in the background: its lights may come
         from spheres in the photos), fit it. What keeps it from a fit is said instead."""
-        from cbm.fitting.capture.capture import capture_model_path
+        from cbm.fitting.capture.files import capture_model_path
         from cbm.fitting.jobs.fit_job import read_capture_spec
 
         state = self.state
@@ -829,7 +829,7 @@ class ScriptResult:
 def _photo_folder(path: Path) -> bool:
     """A folder of photos and nothing that makes it a capture or a model (no .lp, capture.json or
     info.json): fitted with its lights from the spheres in the photos."""
-    from cbm.fitting.capture.capture import photo_files
+    from cbm.fitting.capture.files import photo_files
 
     if not path.is_dir() or is_capture(path) or (path / "info.json").is_file():
         return False

@@ -129,16 +129,16 @@ def fit_job_from_args(fit_args: tuple[str, ...] = ()):
 
 
 def default_model_file(a: argparse.Namespace) -> None:
-    """``-o`` not given: the capture's own model file (:func:`~cbm.fitting.capture.capture.capture_model_path`),
+    """``-o`` not given: the capture's own model file (:func:`~cbm.fitting.capture.files.capture_model_path`),
     the one the viewer opens and fits it to."""
-    from cbm.fitting.capture.capture import capture_model_path
+    from cbm.fitting.capture.files import capture_model_path
 
     if a.out is None:
         a.out = capture_model_path(a.capture)
 
 
 def run_fit(a: argparse.Namespace) -> int:
-    from cbm.fitting.capture.capture import read_spec
+    from cbm.fitting.capture.files import read_spec
     from cbm.fitting.jobs.fit_job import fit_to_file
 
     require_suffix(a.out, "-o", (".exr",), "the model file must end in .exr")
@@ -162,7 +162,7 @@ def run_fit(a: argparse.Namespace) -> int:
 
 
 def run_eval(a: argparse.Namespace) -> int:
-    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.capture.load import load_capture
     from cbm.fitting.evaluation.heldout import evaluate_heldout, format_table
     from cbm.fitting.formats.exr.modelfile import read_model
 
@@ -211,7 +211,7 @@ def write_comparisons(folder: Path, model, result) -> list[np.ndarray]:
 
 
 def run_eval_separation(a: argparse.Namespace) -> int:
-    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.capture.load import load_capture
     from cbm.fitting.evaluation.heldout import format_separation, separation_report
 
     cap = load_capture(a.capture)
@@ -226,7 +226,7 @@ def run_eval_separation(a: argparse.Namespace) -> int:
 
 
 def run_manifest(a: argparse.Namespace) -> int:
-    from cbm.fitting.capture.capture import manifest_from_lp
+    from cbm.fitting.capture.files import manifest_from_lp
     from cbm.fitting.core.atomic import write_text
 
     doc = manifest_from_lp(a.lp, a.out, "linear" if a.linear else "srgb")
@@ -338,7 +338,7 @@ def spheres_demo(out_dir: Path) -> str:
     """Simulate a highlight-RTI capture (a chrome and a black sphere beside granite, 40 lights from
     10 to 90 degrees, 8-bit sRGB photos), find its spheres and lights, and say how far they
     are from the truth; writes the contact sheet.  Returns the summary."""
-    from cbm.fitting.capture.capture import photo_files
+    from cbm.fitting.capture.files import photo_files
     from cbm.fitting.capture.spheres.geometry import angle_deg
     from cbm.fitting.capture.spheres.lights import find_lights
     from cbm.fitting.capture.spheres.preview import write_preview
@@ -363,7 +363,7 @@ def spheres_demo(out_dir: Path) -> str:
 
 
 def run_demo(a: argparse.Namespace) -> int:
-    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.capture.load import load_capture
     from cbm.fitting.core.atomic import write_text
     from cbm.fitting.core.images import write_png
     from cbm.fitting.evaluation.heldout import evaluate_heldout, format_table, heldout_split

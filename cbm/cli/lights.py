@@ -50,7 +50,7 @@ def wants_spheres(a: argparse.Namespace) -> bool:
 def find_capture_lights(folder: Path, a: argparse.Namespace, progress: bool | None = None):
     """:func:`cbm.fitting.capture.spheres.lights.find_lights` of the photos in ``folder`` as the sphere
     options of ``a`` say; prints which spheres and projection it used."""
-    from cbm.fitting.capture.capture import photo_files
+    from cbm.fitting.capture.files import photo_files
     from cbm.fitting.capture.spheres.detect import outline_from_points, parse_circle
     from cbm.fitting.capture.spheres.geometry import Lens
     from cbm.fitting.capture.spheres.lights import find_lights, lens_from_exif

@@ -42,7 +42,7 @@ FILE_SUFFIXES = (".ptm", ".rti", ".hsh", ".exr", ".json", ".png", ".jpg", ".jpeg
 
 
 def run_export(a: argparse.Namespace) -> int:
-    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.capture.load import load_capture
     from cbm.fitting.formats.loader import load_any_model
     from cbm.fitting.formats.ptm.display_ptm import export_ptm
     from cbm.fitting.formats.ptm.ptmfile import write_ptm

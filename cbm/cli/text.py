@@ -133,7 +133,7 @@ def _eval_kaist(a: argparse.Namespace, methods: dict) -> int:
 
 
 def run_inscription(a: argparse.Namespace) -> int:
-    from cbm.fitting.capture.capture import load_capture
+    from cbm.fitting.capture.load import load_capture
     from cbm.fitting.core.images import write_png
     from cbm.fitting.text import binarize, inscription
 

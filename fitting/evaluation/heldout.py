@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.capture.capture import Capture, lp_text, read_spec
+from cbm.fitting.capture.capture import Capture
+from cbm.fitting.capture.files import lp_text, read_spec
 from cbm.fitting.core.atomic import write_text
 from cbm.fitting.core.errors import CbmError
 from cbm.fitting.core.lights import Light, make_light

@@ -33,7 +33,7 @@ import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from cbm.fitting.capture.capture import capture_file_in
+from cbm.fitting.capture.files import capture_file_in
 from cbm.fitting.core.atomic import os_error_text, write_text
 from cbm.fitting.core.errors import CbmError
 from cbm.fitting.jobs.fit_job import FitJob

@@ -15,7 +15,8 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from cbm.fitting.capture.capture import Capture, CaptureSpec, LightSpec, lp_text
+from cbm.fitting.capture.capture import Capture, CaptureSpec, LightSpec
+from cbm.fitting.capture.files import lp_text
 from cbm.fitting.core import colour
 from cbm.fitting.core.atomic import write_text
 from cbm.fitting.core.errors import CbmError

@@ -13,7 +13,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from cbm.fitting.capture.capture import CaptureError, CaptureSpec, capture_files, load_spec, photo_files, read_spec
+from cbm.fitting.capture.capture import CaptureError, CaptureSpec
+from cbm.fitting.capture.files import capture_files, photo_files, read_spec
+from cbm.fitting.capture.load import load_spec
 from cbm.fitting.core.errors import CbmError
 from cbm.fitting.core.progress import Progress
 from cbm.fitting.formats.exr.modelfile import DEFAULT_PRECISION, write_model

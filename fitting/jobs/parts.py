@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.capture.capture import GRID_STEP, CaptureSpec, load_spec
+from cbm.fitting.capture.capture import GRID_STEP, CaptureSpec
+from cbm.fitting.capture.load import load_spec
 from cbm.fitting.core.atomic import write_text
 from cbm.fitting.core.errors import CbmError
 from cbm.fitting.numerics.scratch import Scratch

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import scipy.fft
 
-from cbm.fitting.capture.capture import lp_text, manifest_document
+from cbm.fitting.capture.files import lp_text, manifest_document
 from cbm.fitting.capture.spheres.render import composite, placements
 from cbm.fitting.core.atomic import write_text
 from cbm.fitting.core.colour import FLOAT, grey, to_uint8

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.capture.capture import CaptureSpec, LightSpec, lp_text
+from cbm.fitting.capture.capture import CaptureSpec, LightSpec
+from cbm.fitting.capture.files import lp_text
 from cbm.fitting.capture.spheres.detect import (
     Highlight,
     circle_candidates,

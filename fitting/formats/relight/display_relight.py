@@ -36,6 +36,9 @@ photos' bytes).  So:
 
 Longer than 500 lines on purpose: the formulas above, for the three bases, in both directions
 (import and export), stay beside the one description of how relight renders.
+
+Longer than 500 lines on purpose: the three types' renders, imports and exports are one set, as
+relight's ``rti.cpp`` holds them, read beside the formulas above.
 """
 
 from __future__ import annotations

@@ -38,6 +38,9 @@ coefficients, ``scale = (max - min) / 255``, ``bias = -min / (max - min)``, the 
 
 Longer than 500 lines on purpose: the layout is described once, above its reader and its writer,
 which check every field against it.
+
+Longer than 500 lines on purpose: the layout's reading, every field checked against the files
+before anything is allocated from it, and its writing are one format, read beside the layout above.
 """
 
 from __future__ import annotations

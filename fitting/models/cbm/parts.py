@@ -19,7 +19,8 @@ from dataclasses import replace
 import numpy as np
 
 from cbm.fitting.capture.capture import GRID_STEP as STEP
-from cbm.fitting.capture.capture import CaptureSpec, band_bounds, load_spec
+from cbm.fitting.capture.capture import CaptureSpec, band_bounds
+from cbm.fitting.capture.load import load_spec
 from cbm.fitting.models.registry import Assembled, PartRows
 
 

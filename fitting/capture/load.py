@@ -1,0 +1,206 @@
+"""Captures loaded: the photos of a :class:`~cbm.fitting.capture.capture.CaptureSpec` read in their
+stored type (uint8, uint16, or float32 for EXR), resampled on load when ``scale`` < 1 (area
+averaging; a resampled pixel that covered a saturated sample stays saturated), pattern photos
+reduced to their per-pixel lit and unlit levels (:func:`pattern_extremes`).  Each photo's header
+size is checked against a pixel budget and against the first photo's before any pixel is decoded
+(:class:`_Sizes`).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from cbm.fitting.capture.capture import Capture, CaptureSpec, LightSpec
+from cbm.fitting.capture.files import read_spec
+from cbm.fitting.core import colour
+from cbm.fitting.core.errors import CaptureError, CbmError
+from cbm.fitting.core.images import image_size, read_image
+from cbm.fitting.core.progress import Progress
+from cbm.fitting.numerics.parallel import ordered_map
+from cbm.fitting.numerics.scratch import Scratch, release
+
+
+def _resample(img: np.ndarray, scale: float) -> np.ndarray:
+    """Area-average resample, keeping the stored type; saturated samples stay saturated."""
+    import cv2
+
+    h, w = img.shape[:2]
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    out = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+    top = colour.saturation_level(img.dtype)
+    if np.isfinite(top):
+        sat = colour.clipped(img).astype(np.float32)
+        if sat.any():
+            # float area average > 0: the output pixel covered at least one clipped sample
+            out[cv2.resize(sat, size, interpolation=cv2.INTER_AREA) > 0] = img.dtype.type(top)
+    return out
+
+
+def pattern_extremes(shots: np.ndarray, color_space: str) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel lit and unlit levels (Lmax, Lmin) of K pattern shots (K, H, W, 3), stored type.
+
+    Nayar's Lmax/Lmin are the max and min over the shifts.  With sensor noise the max of K noisy
+    samples is biased up and the min down (about 2.8 sigma apart for K = 16), which moves light from
+    the global into the direct part.  So for K >= 4 the samples are split at the midpoint of their
+    range and each level is the mean of its side, averaged in linear radiance and stored back in
+    the shots' type: the mean of every lit (unlit) shot instead of its most extreme one.  A pixel
+    clipped in any shot keeps its clipped maximum.
+    """
+    if shots.shape[0] < 4:
+        return shots.max(axis=0), shots.min(axis=0)
+    lin = colour.decode(shots, color_space)
+    mid = 0.5 * (lin.max(axis=0) + lin.min(axis=0))
+    upper = lin >= mid
+    n_up = upper.sum(axis=0)
+    hi = np.where(upper, lin, 0).sum(axis=0) / np.maximum(n_up, 1)
+    lo = np.where(upper, 0, lin).sum(axis=0) / np.maximum(shots.shape[0] - n_up, 1)
+    lo = np.where(n_up == shots.shape[0], hi, lo)  # all shots equal: both levels are that value
+    if shots.dtype.kind != "u":
+        return hi.astype(shots.dtype), lo.astype(shots.dtype)
+    hi, lo = colour.quantize(hi, shots.dtype, color_space), colour.quantize(lo, shots.dtype, color_space)
+    hi[colour.clipped(shots.max(axis=0))] = np.iinfo(shots.dtype).max
+    return hi, lo
+
+
+class _Stack:
+    """Fills an (N, H, W, 3) array light by light, checking every image against the first; made by
+    ``scratch`` (a spilling one keeps it in a file, each photo's pages handed back once stored)."""
+
+    def __init__(self, n: int, scratch: Scratch | None = None):
+        self.n = n
+        self.array: np.ndarray | None = None
+        self.first: Path | None = None
+        self.scratch = scratch or Scratch()
+
+    def put(self, i: int, img: np.ndarray, path: Path) -> None:
+        if self.array is None:
+            self.array = self.scratch.empty((self.n,) + img.shape, img.dtype)
+            self.first = path
+        if img.shape != self.array.shape[1:]:
+            h, w = img.shape[:2]
+            H, W = self.array.shape[1:3]
+            raise CaptureError(
+                f"{path}: image is {w}x{h} but {self.first} is {W}x{H}; all photos of a capture must have one size"
+            )
+        if img.dtype != self.array.dtype:
+            raise CaptureError(
+                f"{path}: stored as {img.dtype} but {self.first} as {self.array.dtype}; save all photos with "
+                "one bit depth"
+            )
+        self.array[i] = img
+        release(self.array[i], 0, img.shape[0])
+
+
+class _Sizes:
+    """The size the first photo's header declares; every later photo's header is compared with it
+    before that photo is decoded (a 30000x30000 JPEG among 200x200 photos is refused unread)."""
+
+    def __init__(self):
+        self.first: Path | None = None
+        self.size: tuple[int, int] | None = None
+
+    def check(self, path: Path, where: str) -> None:
+        try:
+            size = image_size(path) if path.is_file() else None  # missing: read_image says so
+        except OSError:
+            size = None  # a name too long ...: read_image says so
+        except CbmError as exc:
+            raise CaptureError(f"{exc} (listed at {where})") from None
+        if size is None:
+            return
+        if self.size is None:
+            self.first, self.size = path, size
+        elif size != self.size:
+            (w, h), (W, H) = size, self.size
+            raise CaptureError(
+                f"{path}: image is {w}x{h} but {self.first} is {W}x{H}; all photos of a capture must have one "
+                f"size (listed at {where})"
+            )
+
+
+def _read(path: Path, where: str, scale: float, sizes: _Sizes | None = None) -> np.ndarray:
+    if sizes is not None:
+        sizes.check(path, where)
+    try:
+        img = read_image(path)
+    except CbmError as exc:
+        raise CaptureError(f"{exc} (listed at {where})") from None
+    return _resample(img, scale) if scale != 1.0 else img
+
+
+def load_capture(
+    path: str | Path,
+    scale: float = 1.0,
+    progress: bool | None = None,
+    lights: str | Path | None = None,
+    scratch: Scratch | None = None,
+) -> Capture:
+    """Read and validate a capture (:func:`read_spec`: ``lights`` is a light-only .lp for a folder of
+    photos); see the module docstring for memory and saturation rules."""
+    return load_spec(read_spec(path, lights), scale, progress, scratch)
+
+
+def _rows_of(img: np.ndarray, rows: list[tuple[int, int]] | None, path: Path) -> np.ndarray:
+    """The row ranges ``rows`` of a photo, one after another (None: the whole photo)."""
+    if rows is None:
+        return img
+    if any(not 0 <= a < b <= img.shape[0] for a, b in rows):
+        raise CaptureError(f"{path}: rows {rows} are not all within its {img.shape[0]} rows")
+    return np.concatenate([img[a:b] for a, b in rows]) if len(rows) > 1 else img[rows[0][0] : rows[0][1]].copy()
+
+
+def load_spec(
+    spec: CaptureSpec,
+    scale: float = 1.0,
+    progress: bool | None = None,
+    scratch: Scratch | None = None,
+    rows: list[tuple[int, int]] | None = None,
+) -> Capture:
+    """Read the photos of a parsed capture (:func:`load_capture` of a capture file); the stacks are
+    made by ``scratch`` (default: in memory).  ``rows``: only those row ranges [a, b) of every photo
+    (after ``scale``), one after another, as a capture of their height (a band of a capture fitted
+    in parts, :mod:`cbm.fitting.jobs.parts`)."""
+    if not (0.0 < scale <= 1.0) or not math.isfinite(scale):
+        raise CaptureError(f"--scale {scale}: must be in (0, 1]; 0.5 halves width and height")
+    n = len(spec.lights)
+    images = _Stack(n, scratch) if spec.lights[0].image is not None else None
+    pmax, pmin = (_Stack(n, scratch), _Stack(n, scratch)) if spec.has_patterns else (None, None)
+    work = sum((l.image is not None) + len(l.patterns) for l in spec.lights)
+    sizes = _Sizes()
+    with Progress(work, "loading", progress) as bar:
+        if images is not None:
+            # every header first (a photo of another size is refused before any is decoded), then
+            # the photos decoded on every core, stored in order
+            for light in spec.lights:
+                sizes.check(light.image, light.where)
+
+            def read(light: LightSpec) -> np.ndarray:
+                return _rows_of(_read(light.image, light.where, scale), rows, light.image)
+
+            for i, (light, img) in enumerate(zip(spec.lights, ordered_map(read, spec.lights))):
+                images.put(i, img, light.image)
+                bar.advance()
+        for i, light in enumerate(spec.lights):
+            if light.patterns:
+                shots = []
+                for p in light.patterns:
+                    img = _rows_of(_read(p, light.where, scale, sizes), rows, p)
+                    if shots and img.shape != shots[0].shape:
+                        raise CaptureError(
+                            f"{p}: pattern image size {img.shape[1]}x{img.shape[0]} differs from "
+                            f"{light.patterns[0]}; all photos of a capture must have one size"
+                        )
+                    shots.append(img)
+                    bar.advance()
+                hi, lo = pattern_extremes(np.stack(shots), spec.color_space)
+                pmax.put(i, hi, light.patterns[0])
+                pmin.put(i, lo, light.patterns[0])
+    cap = Capture(
+        spec, images.array if images else None, pmax.array if pmax else None, pmin.array if pmin else None, scale
+    )
+    if images is not None and pmax is not None and images.array.shape != pmax.array.shape:
+        raise CaptureError(f"{spec.source}: photos and pattern photos differ in size or bit depth; all must match")
+    return cap
