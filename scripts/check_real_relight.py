@@ -2,7 +2,8 @@
 
 usage: python scripts/check_real_relight.py FOLDER... [--light LX,LY,LZ]... [--out DIR]
 
-Each folder is opened with :func:`cbm.fitting.formats.loader.load_any_model` and rendered with
+Each folder (the plain layout, or deepzoom) is opened with
+:func:`cbm.fitting.formats.loader.load_any_model` and rendered with
 :func:`cbm.fitting.models.reference.render` (values * 255, clipped, rounded).  Beside it, the folder
 is evaluated here, independently of the package: info.json and the plane JPEGs read straight with
 json and Pillow (the rbf basis from info.json's "basis" or materials.bin), and relight's C++
@@ -42,14 +43,33 @@ from cbm.fitting.formats.loader import load_any_model
 from cbm.fitting.models.reference import render
 
 
+def plane_image(folder: Path, j: int, width: int, height: int) -> Image.Image:
+    """Plane image j: plane_j.jpg, or a deepzoom pyramid's (plane_j.dzi) full-size tiles pasted
+    at their places, their overlap cut (the highest level folder is full size, as OpenLIME reads it)."""
+    if (folder / f"plane_{j}.jpg").is_file():
+        return Image.open(folder / f"plane_{j}.jpg").convert("RGB")
+    dzi = (folder / f"plane_{j}.dzi").read_text()
+    size = int(dzi.split('TileSize="')[1].split('"')[0])
+    over = int(dzi.split('Overlap="')[1].split('"')[0])
+    files = folder / f"plane_{j}_files"
+    full = files / str(max(int(p.name) for p in files.iterdir() if p.name.isdigit()))
+    out = Image.new("RGB", (width, height))
+    for tile in full.iterdir():
+        x, y = (int(v) for v in tile.stem.split("_"))
+        with Image.open(tile) as im:
+            left, top = (over if x else 0), (over if y else 0)
+            out.paste(im.crop((left, top, left + size, top + size)), (x * size, y * size))
+    return out
+
+
 def read_folder(folder: Path) -> tuple[dict, np.ndarray, np.ndarray | None]:
     """info.json, the planes (H, W, P) uint8 and the rbf basis bytes ((P + 1) * N * 3,) or None."""
     info = json.loads((folder / "info.json").read_text())
     n = info["nplanes"]
     planes = []
     for j in range((n + 2) // 3):
-        with Image.open(folder / f"plane_{j}.jpg") as im:
-            planes.append(np.asarray(im.convert("RGB")))
+        with plane_image(folder, j, info["width"], info["height"]) as im:
+            planes.append(np.asarray(im))
     planes = np.concatenate(planes, axis=-1)[..., :n]
     basis = None
     if info["type"] == "rbf":

@@ -454,13 +454,17 @@ MALFORMED = {
     "ycc": (lambda f: _edit(f, type="ptm", colorspace="ycc"), "colorspace 'ycc' (YCbCr planes)"),
     "rbf in rgb": (lambda f: _edit(f, colorspace="rgb"), "a rbf in colorspace 'rgb' is not read"),
     "png planes": (lambda f: _edit(f, format="png"), 'planes in format "png"'),
-    "deepzoom": (
+    "deepzoom of a jpeg": (
         lambda f: ((f / "plane_0.jpg").rename(f / "plane_0.dzi"), (f / "plane_0_files").mkdir()),
-        "a tiled layout, deepzoom (plane_0.dzi)",
+        "plane_0.dzi: no Format; not a Deep Zoom descriptor (.dzi)",
     ),
-    "itarzoom": (
+    "itarzoom of nothing": (
         lambda f: ((f / "plane_0.jpg").unlink(), (f / "planes.tzi").write_text("{}")),
-        "a tiled layout, itarzoom (planes.tzi)",
+        "planes.tzi: 'offsets' is not a list of whole numbers",
+    ),
+    "iip": (
+        lambda f: (f / "plane_0.jpg").rename(f / "plane_0.tif"),
+        "a tiled layout, IIP (tiled TIFF) (plane_0.tif), with no plane_0.jpg",
     ),
     "no planes": (lambda f: (f / "plane_0.jpg").unlink(), "no plane_0.jpg"),
     "missing plane": (lambda f: (f / "plane_1.jpg").unlink(), "plane_1.jpg: missing"),

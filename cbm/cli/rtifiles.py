@@ -61,6 +61,8 @@ def run_export(a: argparse.Namespace) -> int:
         require_suffix(a.out, "-o", (".ptm", ".rti"), what)
     if a.rbf_planes is not None and not (relight and a.out is not None):
         raise UsageError("--rbf-planes is for a relight folder: --format relight -o FOLDER --model rbf")
+    if a.layout != "image" and not (relight and a.out is not None):
+        raise UsageError(f"--layout {a.layout} is for a relight folder: --format relight -o FOLDER")
     if relight and a.model == "cbm":
         raise UsageError(
             "--format relight holds a PTM, HSH or RBF basis: give --model ptm, hsh or rbf (fitted to the CBM's "
@@ -84,11 +86,11 @@ def run_export(a: argparse.Namespace) -> int:
         from cbm.fitting.formats.relight.relight import write_relight
 
         folder, report = export_relight(source, which, a.rbf_planes)
-        write_relight(a.out, folder)
-        size = sum(p.stat().st_size for p in a.out.iterdir())
+        write_relight(a.out, folder, layout=a.layout)
+        size = sum(p.stat().st_size for p in a.out.rglob("*") if p.is_file())
         print(
             f"wrote {a.out}/ (relight {folder.type}/{folder.colorspace}, {folder.nplanes} planes, "
-            f"{folder.width}x{folder.height}, {size / 1e6:.1f} MB)"
+            f"{folder.width}x{folder.height}, {a.layout} layout, {size / 1e6:.1f} MB)"
         )
         print("\n".join(report.lines()))
     elif a.out is not None and not rti:
@@ -155,6 +157,7 @@ COMMANDS = (
             "cbm export icon.exr -o icon_rgb.ptm --format rgb --model cbm",
             "cbm export photos/dirs.lp -o icon.ptm",
             "cbm export icon.exr --format relight --model rbf -o icon_web/",
+            "cbm export big.exr --format relight --layout deepzoom -o big_web/",
             "cbm export icon.exr --normals icon_normals.png --normals-from cbm",
         ),
         (
@@ -169,6 +172,13 @@ COMMANDS = (
                 choices=[*FORMATS, "relight"],
                 help=".ptm: PTM_FORMAT_LRGB (6 coefficients + RGB, default) or PTM_FORMAT_RGB (6 per channel); "
                 "relight: a relight/OpenLIME web folder (-o FOLDER)",
+            ),
+            arg(
+                "--layout",
+                default="image",
+                choices=("image", "deepzoom"),
+                help="--format relight: plane_N.jpg (image, default), or each plane a Deep Zoom tile pyramid of "
+                "256-pixel tiles (deepzoom, plane_N.dzi + plane_N_files/), as OpenLIME opens big images",
             ),
             arg(
                 "--model",

@@ -21,8 +21,9 @@ C order: plane 0 is the mean (its value the byte, 0..255), plane p >= 1 is compo
 
 Read: ptm in rgb (9 or 18 planes) or lrgb (6 or 9), hsh in rgb (12 or 27), rbf in mrgb (1 to
 :data:`~cbm.fitting.models.model.RBF_MAX_PLANES`).  Refused, each with one line naming what was
-found: tiled layouts (deepzoom, tarzoom, itarzoom, IIP/TIFF, zoomify: no ``plane_0.jpg``), the ycc
-and mycc colour spaces, the sh, h and bilinear types, several materials, an rbf without a basis,
+found: the tiled layouts but deepzoom, tarzoom and itarzoom (those three are read, by
+:mod:`cbm.fitting.formats.relight.tiles`; IIP/TIFF, zoomify: no ``plane_0.jpg``), the ycc and mycc
+colour spaces, the sh, h and bilinear types, several materials, an rbf without a basis,
 planes whose size is not the header's, and JSON that is not an object of the right types and sane
 sizes (every size is checked against the files before anything is allocated from it).
 
@@ -59,6 +60,7 @@ from pathlib import Path
 import numpy as np
 
 from cbm.fitting.core.errors import CbmError, ModelFileError
+from cbm.fitting.formats.relight import tiles
 from cbm.fitting.models.model import RBF_MAX_PLANES
 
 INFO = "info.json"
@@ -78,14 +80,9 @@ SUPPORTED_TYPES = ("ptm", "hsh", "rbf")
 #: relight types this reader knows but does not read
 OTHER_TYPES = {"sh": "spherical harmonics", "h": "H-basis", "bilinear": "bilinear", "dmd": "DMD"}
 OTHER_COLORSPACES = {"ycc": "YCbCr planes", "mycc": "YCoCg planes"}
-#: the files of the tiled layouts relight and OpenLIME use, and their names
+#: the files of the tiled layouts cbm does not read (deepzoom, tarzoom and itarzoom it does:
+#: :mod:`cbm.fitting.formats.relight.tiles`), and their names
 TILED_MARKERS = (
-    ("plane_0.dzi", "deepzoom"),
-    ("plane_0_files", "deepzoom"),
-    ("plane_0.tzi", "tarzoom"),
-    ("plane_0.tzb", "tarzoom"),
-    ("planes.tzi", "itarzoom"),
-    ("planes.tzb", "itarzoom"),
     ("plane_0.tif", "IIP (tiled TIFF)"),
     ("plane_0.tiff", "IIP (tiled TIFF)"),
     ("plane_0", "zoomify/google"),
@@ -111,7 +108,9 @@ class RelightFile:
     planes : (H, W, P) uint8 coefficient planes;  scale, bias : (P,) float64 (info.json's materials);
     lights : (N, 3) as in info.json, or None;  sigma : the rbf Gaussian width (None elsewhere);
     range : (P,) the rbf basis scales;  basis : (P + 1, N, 3) uint8 rbf basis bytes;
-    quality : the JPEG quality info.json states;  colorprofile : info.json's "colorprofile" or None.
+    quality : the JPEG quality info.json states;  colorprofile : info.json's "colorprofile" or None;
+    layout : how its plane images are stored, "image" (plane_N.jpg) or a tiled one
+    (:data:`cbm.fitting.formats.relight.tiles.LAYOUTS`).
     """
 
     type: str
@@ -126,6 +125,7 @@ class RelightFile:
     quality: int | None = None
     colorprofile: str | None = None
     extra: dict = field(default_factory=dict)
+    layout: str = "image"
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -353,10 +353,13 @@ def _writable_target(folder: Path) -> None:
         )
 
 
-def write_relight(folder: str | Path, rf: RelightFile, quality: int = QUALITY) -> None:
+def write_relight(folder: str | Path, rf: RelightFile, quality: int = QUALITY, layout: str = "image") -> None:
     """Write ``rf`` as a relight folder, atomically: into a temporary sibling folder, renamed over
     ``folder`` when complete (an existing relight folder is replaced whole; a non-empty folder of
-    anything else is refused)."""
+    anything else is refused).  ``layout``: ``image`` (plane_N.jpg) or ``deepzoom`` (each plane
+    image a tile pyramid, :func:`cbm.fitting.formats.relight.tiles.write_deepzoom`)."""
+    if layout not in ("image", "deepzoom"):
+        raise ValueError(f"--layout {layout}: cbm writes the image and deepzoom layouts")
     _check(rf)
     folder = Path(folder)
     _writable_target(folder)
@@ -364,7 +367,10 @@ def write_relight(folder: str | Path, rf: RelightFile, quality: int = QUALITY) -
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
     old = None
     try:
-        for j, img in enumerate(_jpeg_groups(rf.planes)):
+        groups = _jpeg_groups(rf.planes)
+        if layout == "deepzoom":
+            tiles.write_deepzoom(tmp, groups, lambda img: _encode_jpeg(img, rf.colorspace, quality))
+        for j, img in enumerate(groups if layout == "image" else ()):
             (tmp / f"plane_{j}.jpg").write_bytes(_encode_jpeg(img, rf.colorspace, quality))
         (tmp / INFO).write_text(json.dumps(info_document(rf, quality)), encoding="utf-8")
         umask = os.umask(0)
@@ -538,11 +544,15 @@ def read_relight(path: str | Path) -> RelightFile:
     fmt = doc.get("format", "jpg")
     if fmt not in ("jpg", "jpeg"):
         raise r.fail(f"planes in format {_shown(fmt)}; cbm reads JPEG planes (format 'jpg')")
-    if not (folder / "plane_0.jpg").is_file():
-        layout = _tiled_layout(folder)
-        if layout is not None:
-            raise r.fail(f"a tiled layout, {layout}, with no plane_0.jpg; cbm reads the plain layout (plane_N.jpg)")
-        raise r.fail("no plane_0.jpg; a relight folder holds info.json and plane_N.jpg")
+    layout = tiles.layout_of(folder)
+    if layout == "image" and not (folder / "plane_0.jpg").is_file():
+        other = _tiled_layout(folder)
+        if other is not None:
+            raise r.fail(
+                f"a tiled layout, {other}, with no plane_0.jpg; cbm reads the plain layout (plane_N.jpg), "
+                "deepzoom, tarzoom and itarzoom"
+            )
+        raise r.fail("no plane_0.jpg; a relight folder holds info.json and plane_N.jpg (or a tiled layout of them)")
     w = r.integer("width", 1, MAX_SIDE)
     h = r.integer("height", 1, MAX_SIDE)
     counts = PLANE_COUNTS[(kind, space)]
@@ -597,6 +607,12 @@ def read_relight(path: str | Path) -> RelightFile:
     profile = doc.get("colorprofile")
     profile = profile if isinstance(profile, str) else None
     extra = {k: doc[k] for k in ("pixelSizeInMM",) if k in doc}
+    if layout != "image":
+        planes = np.empty((h, w, n), np.uint8)
+        for j, rgb in enumerate(tiles.read_plane_images(folder, layout, (n + 2) // 3, w, h)):
+            k = min(3, n - 3 * j)
+            planes[..., 3 * j : 3 * j + k] = rgb[..., :k]
+        return RelightFile(kind, space, planes, scale, bias, lights, sigma, rng, basis, quality, profile, extra, layout)
     images = []
     try:
         for j in range((n + 2) // 3):  # every header checked before the planes are allocated
