@@ -2,7 +2,7 @@
 
 usage: python scripts/check_real_relight.py FOLDER... [--light LX,LY,LZ]... [--out DIR]
 
-Each folder (the plain layout, or deepzoom) is opened with
+Each folder (the plain layout, deepzoom or tarzoom) is opened with
 :func:`cbm.fitting.formats.loader.load_any_model` and rendered with
 :func:`cbm.fitting.models.reference.render` (values * 255, clipped, rounded).  Beside it, the folder
 is evaluated here, independently of the package: info.json and the plane JPEGs read straight with
@@ -16,6 +16,8 @@ rendering (``src/rti.cpp``: ``Material::dequantize``, ``lightWeightsPtm`` / ``Hs
     hsh    the same with the 9 HSH functions at theta = min(acos lz, pi/2 - 0.01), phi = atan2(ly, lx)
     rbf    w_i = exp(-|L - l_i|^2 / sigma^2), normalised, w <= 0.001 dropped, renormalised;
            out_k = sum_i w_i mean_ik + sum_p coeff_p sum_i w_i E_pik, E = (B - 127) / range_p
+    bilinear  the same, with the weights of the four nodes around ((lx + ly) / s, (ly - lx) / s),
+           s = |lx| + |ly| + |lz|, on a grid of resolution x resolution over [-1, 1]^2 (OpenLIME's BLN)
     out = clamp(int(out), 0, 255)
 
 The light is normalised; x is image right, y image top, z toward the viewer; the PNG's first row is
@@ -27,6 +29,7 @@ from the independent evaluation in 8-bit levels.
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import math
 import sys
@@ -48,6 +51,19 @@ def plane_image(folder: Path, j: int, width: int, height: int) -> Image.Image:
     at their places, their overlap cut (the highest level folder is full size, as OpenLIME reads it)."""
     if (folder / f"plane_{j}.jpg").is_file():
         return Image.open(folder / f"plane_{j}.jpg").convert("RGB")
+    if (folder / f"plane_{j}.tzi").is_file():  # tarzoom: the tiles' JPEGs one after another
+        index = json.loads((folder / f"plane_{j}.tzi").read_text())
+        size, offsets = index["tilesize"], index["offsets"]
+        cols, rows = -(-width // size), -(-height // size)
+        first = len(offsets) - 1 - cols * rows  # the full-size level's tiles come last
+        body = (folder / f"plane_{j}.tzb").read_bytes()
+        out = Image.new("RGB", (width, height))
+        for y in range(rows):
+            for x in range(cols):
+                k = first + y * cols + x
+                with Image.open(io.BytesIO(body[offsets[k] : offsets[k + 1]])) as im:
+                    out.paste(im.convert("RGB"), (x * size, y * size))
+        return out
     dzi = (folder / f"plane_{j}.dzi").read_text()
     size = int(dzi.split('TileSize="')[1].split('"')[0])
     over = int(dzi.split('Overlap="')[1].split('"')[0])
@@ -72,7 +88,7 @@ def read_folder(folder: Path) -> tuple[dict, np.ndarray, np.ndarray | None]:
             planes.append(np.asarray(im))
     planes = np.concatenate(planes, axis=-1)[..., :n]
     basis = None
-    if info["type"] == "rbf":
+    if info["type"] in ("rbf", "bilinear"):
         if "basis" in info:
             basis = np.asarray(info["basis"], np.float64)
         else:
@@ -116,14 +132,29 @@ def relight_render(info: dict, planes: np.ndarray, basis: np.ndarray | None, lig
     scale, bias = mat["scale"], mat["bias"]
     coeff = np.stack([255.0 * (planes[..., p] / 255.0 - bias[p]) * scale[p] for p in range(n)], axis=-1)
     out = np.zeros(planes.shape[:2] + (3,))
-    if info["type"] == "rbf":
-        lights = np.asarray(info["lights"], np.float64).reshape(-1, 3)
+    if info["type"] in ("rbf", "bilinear"):
         nl = np.array([lx, ly, math.sqrt(max(0.0, 1 - lx * lx - ly * ly))])
-        w = np.exp(-np.sum((nl - lights) ** 2, axis=1) / info["sigma"] ** 2)
-        w /= w.sum()
-        w[w <= 0.001] = 0.0
-        w /= w.sum()
-        b = basis.reshape(n + 1, len(lights), 3)
+        if info["type"] == "bilinear":  # OpenLIME's BLN.lightWeights: a grid over an octahedral map
+            r = info["resolution"]
+            s = np.abs(nl).sum()
+            x, y = ((nl[0] + nl[1]) / s + 1) / 2 * (r - 1), ((nl[1] - nl[0]) / s + 1) / 2 * (r - 1)
+            sx, sy = min(r - 2, max(0, math.floor(x))), min(r - 2, max(0, math.floor(y)))
+            dx, dy = x - sx, y - sy
+            w = np.zeros(r * r)
+            for cx, cy, k in (
+                (0, 0, (1 - dx) * (1 - dy)),
+                (1, 0, dx * (1 - dy)),
+                (0, 1, (1 - dx) * dy),
+                (1, 1, dx * dy),
+            ):
+                w[sx + cx + (sy + cy) * r] += k
+        else:
+            lights = np.asarray(info["lights"], np.float64).reshape(-1, 3)
+            w = np.exp(-np.sum((nl - lights) ** 2, axis=1) / info["sigma"] ** 2)
+            w /= w.sum()
+            w[w <= 0.001] = 0.0
+            w /= w.sum()
+        b = basis.reshape(n + 1, len(w), 3)
         lw = np.empty((n + 1, 3))
         lw[0] = w @ b[0]
         for p in range(1, n + 1):

@@ -158,7 +158,28 @@ def _cpp_render(info: dict, planes: np.ndarray, basis: np.ndarray | None, light)
         [_cpp_dequantise(planes[..., p].astype(np.float64), m["scale"][p], m["bias"][p]) for p in range(n)], -1
     )
     out = np.zeros(planes.shape[:2] + (3,))
-    if info["type"] == "rbf":
+    if info["type"] == "bilinear":  # OpenLIME's BLN.lightWeights: the basis on a grid, bilinearly
+        r = info["resolution"]
+        lz = math.sqrt(max(0.0, 1 - lx * lx - ly * ly))
+        s = abs(lx) + abs(ly) + abs(lz)
+        x, y = ((lx + ly) / s + 1) / 2 * (r - 1), ((ly - lx) / s + 1) / 2 * (r - 1)
+        sx, sy = min(r - 2, max(0, math.floor(x))), min(r - 2, max(0, math.floor(y)))
+        dx, dy = x - sx, y - sy
+        b = basis.astype(np.float64)
+        vals = np.concatenate([b[:1], (b[1:] - 127.0) / np.asarray(m["range"])[:, None, None]])  # (P + 1, r r, 3)
+        lw = sum(
+            k * vals[:, (sx + cx) + (sy + cy) * r]
+            for cx, cy, k in (
+                (0, 0, (1 - dx) * (1 - dy)),
+                (1, 0, dx * (1 - dy)),
+                (0, 1, (1 - dx) * dy),
+                (1, 1, dx * dy),
+            )
+        )
+        out[:] = lw[0]
+        for p in range(n):
+            out += c[..., p : p + 1] * lw[p + 1]
+    elif info["type"] == "rbf":
         lights = np.asarray(info["lights"], np.float64).reshape(-1, 3)
         nl = np.array([lx, ly, math.sqrt(1 - lx * lx - ly * ly)])
         w = np.exp(-np.sum((nl - lights) ** 2, 1) / info["sigma"] ** 2)
@@ -213,22 +234,27 @@ def _hand_made_cases():
         "rbf", "mrgb", 3, [2.0, 1.5, 1.0], [0.5] * 3, {"range": [400.0, 350.0, 500.0]}, sigma=0.4, lights=lights
     )
     rbf["basis"] = basis.reshape(-1).tolist()
+    grid = rng.integers(30, 225, (4, 9, 3)).astype(np.uint8)
+    bilinear = _info("bilinear", "mrgb", 3, [2.0, 1.5, 1.0], [0.5] * 3, {"range": [400.0, 350.0, 500.0]}, resolution=3)
+    bilinear["basis"] = grid.reshape(-1).tolist()
     return {
         "ptm-rgb": (_info("ptm", "rgb", 9, [1.3] * 9, [0.3] * 9), planes9, None),
         "ptm-lrgb": (lrgb, planes9[..., :6], None),
         "hsh": (_info("hsh", "rgb", 27, [0.9] * 27, [0.05] * 3 + [0.5] * 24), planes27, None),
         "rbf": (rbf, planes9[..., :3], basis),
+        "bilinear": (bilinear, planes9[..., 3:6], grid),
     }
 
 
-@pytest.mark.parametrize("case", ["ptm-rgb", "ptm-lrgb", "hsh", "rbf"])
+@pytest.mark.parametrize("case", ["ptm-rgb", "ptm-lrgb", "hsh", "rbf", "bilinear"])
 @pytest.mark.parametrize("light", [(0.0, 0.0, 1.0), (0.4, -0.3, 0.866), (-0.5, 0.5, 0.707), (0.999, 0.0, 0.045)])
 def test_a_hand_made_folder_renders_as_relight(tmp_path, case, light):
     info, planes, basis = _hand_made_cases()[case]
     decoded = _hand_made(tmp_path / case, info, planes)
     model = load_any_model(tmp_path / case)
-    assert model.color_space == "linear" and model.models == [info["type"]]
-    got = np.round(np.clip(render(model, info["type"], [make_light(light)]), 0, 1) * 255)
+    which = {"bilinear": "rbf"}.get(info["type"], info["type"])  # relight's bilinear: an RBF on a grid
+    assert model.color_space == "linear" and model.models == [which]
+    got = np.round(np.clip(render(model, which, [make_light(light)]), 0, 1) * 255)
     want = _cpp_render(info, decoded, basis, light)
     assert np.abs(got - want).max() <= 1  # our rounding against relight's truncation
 
@@ -447,7 +473,7 @@ def _claim_size(folder: Path, w: int, h: int):
 MALFORMED = {
     "not json": (lambda f: (f / "info.json").write_text("{'width': 3"), "not valid JSON"),
     "a list": (lambda f: (f / "info.json").write_text("[1, 2]"), "holds a JSON list, not an object"),
-    "bilinear": (lambda f: _edit(f, type="bilinear"), "'bilinear' (bilinear) file"),
+    "bilinear without a grid": (lambda f: _edit(f, type="bilinear"), "'resolution' is missing"),
     "sh": (lambda f: _edit(f, type="sh"), "'sh' (spherical harmonics)"),
     "unknown type": (lambda f: _edit(f, type="nurbs"), "type 'nurbs' is not a relight type"),
     "mycc": (lambda f: _edit(f, colorspace="mycc", yccplanes=[2, 2, 2]), "colorspace 'mycc' (YCoCg planes)"),

@@ -223,6 +223,30 @@ def test_rbf_per_fragment_path_matches_the_per_light_one(renderer, random_model,
     np.testing.assert_allclose(far, directional, atol=2e-4)
 
 
+def test_a_bilinear_rbf_matches_its_twin_per_light_and_per_fragment(renderer, random_model, two_lights):
+    """relight's bilinear type (the basis on a grid over the light's octahedral map): the GPU's
+    per-light table (directional lights on the plane) and its per-fragment weights (a far point
+    light) both render as the numpy twin does."""
+    from cbm.fitting.models.rbf_basis import RBFBasis, grid_directions, grid_weights, rbf_channels
+    from cbm.fitting.models.reference import render_rbf
+
+    model = random_model(seed=16)
+    rng = np.random.default_rng(7)
+    h, w = model.shape
+    comps = np.linalg.qr(rng.normal(size=(3 * 36, 6)))[0].T.reshape(6, 36, 3) * 3.0
+    model.meta["rbf"] = RBFBasis(grid_directions(6), rng.uniform(0.1, 0.4, (36, 3)), comps, resolution=6).meta()
+    for name in rbf_channels(6):
+        model.channels[name] = rng.normal(0, 0.3, (h, w)).astype(np.float32)
+    weights = grid_weights(6, np.array([0.4, 0.3, 0.866]) / np.linalg.norm([0.4, 0.3, 0.866]))
+    assert np.count_nonzero(weights) == 4 and abs(weights.sum() - 1.0) < 1e-12  # four nodes, bilinearly
+    assert np.allclose(grid_weights(6, grid_directions(6)[15]), np.eye(36)[15])  # a node is itself
+    want = render_rbf(model, two_lights)
+    _close(gpu(renderer, model, two_lights, "rbf"), want)
+    d = np.array([0.4, 0.3, 0.866])
+    far = gpu(renderer, model, [PointLight(tuple(d * 1e5))], "rbf")
+    np.testing.assert_allclose(far, render_rbf(model, [make_light(d)]), atol=2e-4)
+
+
 @pytest.mark.parametrize("pair", [("hsh", "cbm"), ("cbm", "ptm"), ("rbf", "hsh")])
 def test_split_and_diff_compare_any_two_models(renderer, random_model, two_lights, hemisphere_lights, pair):
     from cbm.fitting.models.model import hsh_channels

@@ -131,7 +131,8 @@ TEXTURES = tuple((f"rbf_c{k}", tuple(f"rbf.c{4 * k + i}" for i in range(4))) for
 
 def _defines(model: Model) -> dict[str, object]:
     rbf = RBFBasis.from_meta(model.meta)
-    return {"RBF_PLANES": rbf.planes, "RBF_LIGHTS": len(rbf.lights)}
+    grid = {} if rbf.resolution is None else {"RBF_BILINEAR": None, "RBF_RESOLUTION": rbf.resolution}
+    return {"RBF_PLANES": rbf.planes, "RBF_LIGHTS": len(rbf.lights), **grid}
 
 
 def _uniforms(model: Model) -> dict[str, object]:
@@ -178,7 +179,10 @@ register(
         shader=Shader(
             "rbf.glsl",
             defines=_defines,
-            forms=lambda: ({"RBF_PLANES": DEFAULT_PLANES, "RBF_LIGHTS": 49},),
+            forms=lambda: (
+                {"RBF_PLANES": DEFAULT_PLANES, "RBF_LIGHTS": 49},
+                {"RBF_PLANES": DEFAULT_PLANES, "RBF_LIGHTS": 64, "RBF_BILINEAR": None, "RBF_RESOLUTION": 8},
+            ),
             uniforms=_uniforms,
             tables=_basis_table,
             per_light=_per_light,

@@ -64,6 +64,34 @@ vec3 rbf_row(int row, int light) {
     return texelFetch(rbf_basis, ivec2(light, row), 0).rgb;
 }
 
+// m(node) + sum_p c_p E_p(node): the basis at one of its nodes (a capture light, or a grid node)
+vec3 rbf_node_value(RbfTexel t, int i) {
+    vec3 v = rbf_row(1, i);
+    for (int p = 0; p < RBF_PLANES; ++p) {
+        v += t.c[p / 4][p % 4] * rbf_row(2 + p, i);
+    }
+    return v;
+}
+
+#if defined(RBF_BILINEAR)
+// relight's bilinear type: the basis on an RBF_RESOLUTION x RBF_RESOLUTION grid over an octahedral
+// map of the light turned 45 degrees, interpolated bilinearly (rbf_value and
+// cbm.fitting.models.rbf_basis.grid_weights)
+vec3 rbf_value(RbfTexel t, vec3 l) {
+    float s = abs(l.x) + abs(l.y) + abs(l.z);
+    float last = float(RBF_RESOLUTION - 1);
+    float x = ((l.x + l.y) / s + 1.0) * 0.5 * last;
+    float y = ((l.y - l.x) / s + 1.0) * 0.5 * last;
+    int sx = clamp(int(floor(x)), 0, RBF_RESOLUTION - 2);
+    int sy = clamp(int(floor(y)), 0, RBF_RESOLUTION - 2);
+    float dx = x - float(sx);
+    float dy = y - float(sy);
+    int i = sx + sy * RBF_RESOLUTION;
+    vec3 v = (1.0 - dx) * (1.0 - dy) * rbf_node_value(t, i) + dx * (1.0 - dy) * rbf_node_value(t, i + 1)
+           + (1.0 - dx) * dy * rbf_node_value(t, i + RBF_RESOLUTION) + dx * dy * rbf_node_value(t, i + RBF_RESOLUTION + 1);
+    return max(v, 0.0);
+}
+#else
 // max(0, m(L) + sum_p c_p E_p(L)) with relight's renormalised Gaussian weights of the capture's
 // lights at the unit vector l (rbf_value and cbm.fitting.models.rbf.light_weights).
 vec3 rbf_value(RbfTexel t, vec3 l) {
@@ -84,15 +112,12 @@ vec3 rbf_value(RbfTexel t, vec3 l) {
         // far from every light the weights underflow: the nearest light alone
         float w = total > 0.0 ? exp(-d2 * inv) / total : (d2 == nearest ? 1.0 : 0.0);
         if (w <= 0.001) continue;  // relight's cut of the normalised weights
-        vec3 v = rbf_row(1, i);
-        for (int p = 0; p < RBF_PLANES; ++p) {
-            v += t.c[p / 4][p % 4] * rbf_row(2 + p, i);
-        }
-        sum += w * v;
+        sum += w * rbf_node_value(t, i);
         kept += w;
     }
     return max(sum / kept, 0.0);
 }
+#endif
 
 #if defined(RBF_PRECOMPUTED)
 // Directional lights on the plane: every fragment sees each light from the same direction, so the

@@ -8,7 +8,10 @@ How relight renders (``src/rti.cpp`` lightWeights* and render; OpenLIME's shader
     ptm lrgb   out_k = (sum_t w_t c_{3+t} / 255) * byte_k   (planes 0-2: the base colour's bytes)
     hsh rgb    out_k = sum_t h_t c_{3t+k},   h = RTIViewer's HSH at theta = min(acos lz, pi/2 - 0.01)
     rbf mrgb   out_k = m_k(L) + sum_p c_p E_{p,k}(L)   (the basis averaged over the lights with
-               relight's renormalised Gaussian weights, :func:`cbm.fitting.models.rbf.light_weights`)
+               relight's renormalised Gaussian weights, :func:`cbm.fitting.models.rbf_basis.light_weights`)
+    bilinear   the same, the basis on a grid of R x R light directions, bilinearly between the four
+               nodes around the light's octahedral map turned 45 degrees (OpenLIME's BLN,
+               :func:`cbm.fitting.models.rbf_basis.grid_weights`); imported as an RBF on that grid
 
 each clamped to 0..255 and cut to a byte: display values, no linearisation (relight fits the
 photos' bytes).  So:
@@ -80,7 +83,7 @@ from cbm.fitting.formats.rti.display_rti import fit_display_hsh, is_display_hsh
 from cbm.fitting.models import basis
 from cbm.fitting.models.model import PTM_CHANNELS, PTM_RGB_CHANNELS, RBF_MAX_PLANES, Model
 from cbm.fitting.models.rbf import DEFAULT_PLANES, PCA_PIXELS, pca
-from cbm.fitting.models.rbf_basis import SIGMA, RBFBasis, light_weights, rbf_channels
+from cbm.fitting.models.rbf_basis import SIGMA, RBFBasis, grid_directions, grid_weights, light_weights, rbf_channels
 from cbm.fitting.models.reference import hsh_coeffs, limit_zenith, ptm_planes, to_linear
 
 #: relight C++'s largest zenith angle of the light for HSH (``lightWeightsHsh``), radians
@@ -121,15 +124,16 @@ def relight_value(
     """relight's unclamped (H, W, 3) value (0..255) of coefficients (H, W, P) at a light.
 
     base : (H, W, 3) the lrgb base colour bytes;  rbf : (lights (N, 3), mean (N, 3) 0..255,
-    components (P, N, 3), sigma).
+    components (P, N, 3), sigma[, the bilinear grid's side or None]), of an rbf or a bilinear type.
     """
     d = np.asarray(direction, np.float64)
     d = d / np.linalg.norm(d)
     lx, ly = float(d[0]), float(d[1])
     n = coeffs.shape[-1]
-    if kind == "rbf":
-        lights, mean, comps, sigma = rbf
-        w = light_weights(lights, d, sigma)
+    if kind in ("rbf", "bilinear"):
+        lights, mean, comps, sigma, *grid = rbf
+        resolution = grid[0] if grid else None
+        w = light_weights(lights, d, sigma) if resolution is None else grid_weights(resolution, d)
         m, e = w @ mean, np.einsum("i,pic->pc", w, comps)
         return (m.astype(np.float32) + coeffs @ e.astype(np.float32)).astype(np.float32)
     if kind == "ptm" and colorspace == "lrgb":
@@ -143,9 +147,10 @@ def relight_value(
 def render_relight(rf: RelightFile, direction) -> np.ndarray:
     """relight's pixel of ``rf`` at a light: (H, W, 3) uint8 (clamped, truncated, as ``Rti::render``)."""
     rbf = None
-    if rf.type == "rbf":
+    if rf.type in ("rbf", "bilinear"):
         mean, comps = rf.basis_values()
-        rbf = (np.asarray(rf.lights, np.float64), mean, comps, rf.sigma)
+        lights = grid_directions(rf.resolution) if rf.resolution else np.asarray(rf.lights, np.float64)
+        rbf = (lights, mean, comps, rf.sigma, rf.resolution)
     value = relight_value(rf.type, rf.colorspace, rf.coeffs(), direction, rf.planes[..., :3], rbf)
     return np.clip(np.trunc(value), 0, 255).astype(np.uint8)
 
@@ -219,10 +224,13 @@ def relight_to_model(rf: RelightFile, source: str | Path | None = None) -> Model
         for t in range(terms):
             for k, c in enumerate("RGB"):
                 channels[f"hsh.{c}.c{t}"] = coeffs[..., 3 * t + k]
-    else:
+    else:  # rbf, or bilinear: the same basis on a grid of nodes instead of the capture's lights
         meta["rbf_space"] = "display"
         mean, comps = rf.basis_values()
-        rbf = RBFBasis(basis.unit(rf.lights), mean / 255.0, comps, float(rf.sigma))
+        if rf.resolution is not None:
+            rbf = RBFBasis(grid_directions(rf.resolution), mean / 255.0, comps, resolution=rf.resolution)
+        else:
+            rbf = RBFBasis(basis.unit(rf.lights), mean / 255.0, comps, float(rf.sigma))
         meta["rbf"] = rbf.meta()
         channels.update({name: coeffs[..., p] for p, name in enumerate(rbf_channels(n))})
     return Model.imported(channels, meta, source)

@@ -20,11 +20,12 @@ C order: plane 0 is the mean (its value the byte, 0..255), plane p >= 1 is compo
 :mod:`cbm.fitting.formats.relight.display_relight`.
 
 Read: ptm in rgb (9 or 18 planes) or lrgb (6 or 9), hsh in rgb (12 or 27), rbf in mrgb (1 to
-:data:`~cbm.fitting.models.model.RBF_MAX_PLANES`).  Refused, each with one line naming what was
-found: the tiled layouts but deepzoom, tarzoom and itarzoom (those three are read, by
-:mod:`cbm.fitting.formats.relight.tiles`; IIP/TIFF, zoomify: no ``plane_0.jpg``), the ycc and mycc
-colour spaces, the sh, h and bilinear types, several materials, an rbf without a basis,
-planes whose size is not the header's, and JSON that is not an object of the right types and sane
+:data:`~cbm.fitting.models.model.RBF_MAX_PLANES`), bilinear in mrgb (as rbf, its basis on a
+``resolution`` x ``resolution`` grid of light directions instead of the capture's lights).
+Refused, each with one line naming what was found: the tiled layouts but deepzoom, tarzoom and
+itarzoom (those three are read, by :mod:`cbm.fitting.formats.relight.tiles`; IIP/TIFF, zoomify: no
+``plane_0.jpg``), the ycc and mycc colour spaces, the sh, h and dmd types, several materials, an rbf
+without a basis, planes whose size is not the header's, and JSON that is not an object of the right types and sane
 sizes (every size is checked against the files before anything is allocated from it).
 
 Written (:func:`write_relight`): the same layout, the basis in info.json, JPEGs at
@@ -75,10 +76,13 @@ PLANE_COUNTS = {
     ("ptm", "lrgb"): (6, 9),
     ("hsh", "rgb"): (12, 27),
     ("rbf", "mrgb"): tuple(range(1, RBF_MAX_PLANES + 1)),
+    ("bilinear", "mrgb"): tuple(range(1, RBF_MAX_PLANES + 1)),
 }
-SUPPORTED_TYPES = ("ptm", "hsh", "rbf")
+SUPPORTED_TYPES = ("ptm", "hsh", "rbf", "bilinear")
+#: the sides of a bilinear type's grid cbm reads (relight writes 8)
+BILINEAR_RESOLUTIONS = (2, 64)
 #: relight types this reader knows but does not read
-OTHER_TYPES = {"sh": "spherical harmonics", "h": "H-basis", "bilinear": "bilinear", "dmd": "DMD"}
+OTHER_TYPES = {"sh": "spherical harmonics", "h": "H-basis", "dmd": "DMD"}
 OTHER_COLORSPACES = {"ycc": "YCbCr planes", "mycc": "YCoCg planes"}
 #: the files of the tiled layouts cbm does not read (deepzoom, tarzoom and itarzoom it does:
 #: :mod:`cbm.fitting.formats.relight.tiles`), and their names
@@ -109,7 +113,8 @@ class RelightFile:
     lights : (N, 3) as in info.json, or None;  sigma : the rbf Gaussian width (None elsewhere);
     range : (P,) the rbf basis scales;  basis : (P + 1, N, 3) uint8 rbf basis bytes;
     quality : the JPEG quality info.json states;  colorprofile : info.json's "colorprofile" or None;
-    layout : how its plane images are stored, "image" (plane_N.jpg) or a tiled one
+    resolution : a bilinear type's grid side (its basis (P + 1, R * R, 3): the grid's nodes, not
+    lights), None for the others;  layout : how its plane images are stored, "image" (plane_N.jpg) or a tiled one
     (:data:`cbm.fitting.formats.relight.tiles.LAYOUTS`).
     """
 
@@ -126,6 +131,7 @@ class RelightFile:
     colorprofile: str | None = None
     extra: dict = field(default_factory=dict)
     layout: str = "image"
+    resolution: int | None = None
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -530,9 +536,9 @@ def read_relight(path: str | Path) -> RelightFile:
     r = _Info(doc, folder)
     kind = r.string("type")
     if kind in OTHER_TYPES:
-        raise r.fail(f"a relight '{kind}' ({OTHER_TYPES[kind]}) file; cbm reads the ptm, hsh and rbf types")
+        raise r.fail(f"a relight '{kind}' ({OTHER_TYPES[kind]}) file; cbm reads the ptm, hsh, rbf and bilinear types")
     if kind not in SUPPORTED_TYPES:
-        raise r.fail(f"info.json's type {kind!r} is not a relight type cbm reads (ptm, hsh, rbf)")
+        raise r.fail(f"info.json's type {kind!r} is not a relight type cbm reads (ptm, hsh, rbf, bilinear)")
     if "yccplanes" in doc and doc.get("colorspace") is None:
         raise r.fail("'yccplanes' without a colorspace: a mycc file, not supported; refit it as mrgb")
     space = r.string("colorspace")
@@ -571,35 +577,40 @@ def read_relight(path: str | Path) -> RelightFile:
     scale = r.numbers(mat, "scale", n, "materials scale")
     bias = r.numbers(mat, "bias", n, "materials bias")
     lights = r.lights() if (kind == "rbf" or doc.get("lights") is not None) else None
-    sigma = rng = basis = None
-    if kind == "rbf":
-        s = doc.get("sigma")
-        if isinstance(s, bool) or not isinstance(s, (int, float)) or not (math.isfinite(s) and s > 0):
-            raise r.fail(f"info.json's 'sigma' is {_shown(s)}, not a positive number")
-        sigma = float(s)
+    sigma = rng = basis = resolution = None
+    if kind in ("rbf", "bilinear"):
+        if kind == "rbf":
+            s = doc.get("sigma")
+            if isinstance(s, bool) or not isinstance(s, (int, float)) or not (math.isfinite(s) and s > 0):
+                raise r.fail(f"info.json's 'sigma' is {_shown(s)}, not a positive number")
+            sigma, nodes, what = float(s), len(lights), "lights"
+        else:
+            resolution = r.integer("resolution", *BILINEAR_RESOLUTIONS)
+            nodes, what = resolution * resolution, f"grid nodes ({resolution} x {resolution})"
         rng = r.numbers(mat, "range", n, "materials range")
         if np.any(rng == 0):
             raise r.fail("info.json's materials range holds a zero")
-        size = (n + 1) * len(lights) * 3
+        size = (n + 1) * nodes * 3
         if doc.get("basis") is not None:
             v = doc["basis"]
             if not isinstance(v, list) or len(v) != size:
                 got = f"{len(v)} values" if isinstance(v, list) else _shown(v)
-                raise r.fail(f"info.json's 'basis' is {got}; {n + 1} planes x {len(lights)} lights x 3 is {size}")
+                raise r.fail(f"info.json's 'basis' is {got}; {n + 1} planes x {nodes} {what} x 3 is {size}")
             b = r._finite(v, "'basis'")
             if b.min() < 0 or b.max() > 255:
                 raise r.fail("info.json's 'basis' holds values outside 0..255")
-            basis = np.round(b).astype(np.uint8).reshape(n + 1, len(lights), 3)
+            basis = np.round(b).astype(np.uint8).reshape(n + 1, nodes, 3)
         elif (folder / MATERIALS_BIN).is_file():
             got = (folder / MATERIALS_BIN).stat().st_size
             if got != size:
                 raise r.fail(
-                    f"materials.bin holds {got} bytes; {n + 1} planes x {len(lights)} lights x 3 is {size} "
+                    f"materials.bin holds {got} bytes; {n + 1} planes x {nodes} {what} x 3 is {size} "
                     "(several materials are not read)"
                 )
-            basis = np.fromfile(folder / MATERIALS_BIN, np.uint8).reshape(n + 1, len(lights), 3)
+            basis = np.fromfile(folder / MATERIALS_BIN, np.uint8).reshape(n + 1, nodes, 3)
         else:
-            raise r.fail("an rbf with no basis: no 'basis' in info.json and no materials.bin")
+            article = "an" if kind == "rbf" else "a"
+            raise r.fail(f"{article} {kind} with no basis: no 'basis' in info.json and no materials.bin")
     quality = doc.get("quality")
     # only a JPEG quality (1..100) is kept; anything else (1e400 reads as inf) is ignored: not needed to read
     number = isinstance(quality, (int, float)) and not isinstance(quality, bool)
@@ -612,7 +623,9 @@ def read_relight(path: str | Path) -> RelightFile:
         for j, rgb in enumerate(tiles.read_plane_images(folder, layout, (n + 2) // 3, w, h)):
             k = min(3, n - 3 * j)
             planes[..., 3 * j : 3 * j + k] = rgb[..., :k]
-        return RelightFile(kind, space, planes, scale, bias, lights, sigma, rng, basis, quality, profile, extra, layout)
+        return RelightFile(
+            kind, space, planes, scale, bias, lights, sigma, rng, basis, quality, profile, extra, layout, resolution
+        )
     images = []
     try:
         for j in range((n + 2) // 3):  # every header checked before the planes are allocated
@@ -628,4 +641,6 @@ def read_relight(path: str | Path) -> RelightFile:
     finally:
         for im in images:
             im.close()
-    return RelightFile(kind, space, planes, scale, bias, lights, sigma, rng, basis, quality, profile, extra)
+    return RelightFile(
+        kind, space, planes, scale, bias, lights, sigma, rng, basis, quality, profile, extra, "image", resolution
+    )
