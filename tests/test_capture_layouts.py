@@ -80,10 +80,15 @@ def test_rtibuilder_lp_finds_its_photos_in_the_project(tmp_path, write_lp, hemis
 
 
 def test_project_folder_is_a_capture(tmp_path, write_lp, hemisphere_lights):
+    """``cbm fit`` and every place that tells a capture from a model (the viewer's open and drop,
+    ``cbm export``) take an RTIBuilder project folder as the capture its assembly-files/ .lp is."""
+    from cbm.fitting.formats.loader import is_capture
+
     dirs = hemisphere_lights(N)
     root, lp, photos = _project(tmp_path, write_lp, dirs)
     assert read_spec(root).source == lp
     _assert_photos(load_capture(root), photos, dirs)
+    assert is_capture(root) and is_capture(lp) and not is_capture(root / "jpeg-exports")
 
 
 def test_names_match_in_any_case(tmp_path, write_lp, hemisphere_lights):

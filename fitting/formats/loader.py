@@ -35,9 +35,12 @@ OTHER_MAGIC = (
 
 
 def _holds_capture(folder: Path) -> bool:
-    """A capture's folder: a capture.json or an .lp file in it (the photos of a capture)."""
+    """A capture's folder, as ``cbm fit`` takes one (:func:`cbm.fitting.capture.files.capture_files`):
+    a capture.json or .lp files in it, or in its assembly-files/ (an RTIBuilder project folder)."""
+    from cbm.fitting.capture.files import capture_files
+
     try:
-        return any(p.name.lower() == "capture.json" or p.suffix.lower() == ".lp" for p in folder.iterdir())
+        return bool(capture_files(folder)[0])
     except OSError:
         return False
 
