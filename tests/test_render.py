@@ -40,9 +40,11 @@ GOLDEN = Path(__file__).parent / "golden"
 CAPTURED_LIGHT = make_light((0.205158607891401, -0.237020612397229, 0.949595268999854))
 
 
-@pytest.fixture(scope="module")
-def renderer(gl_ctx):
-    with Renderer(gl_ctx) as r:
+@pytest.fixture(scope="module", params=["gl330", "webgl2"])
+def renderer(gl_ctx, request):
+    """The render core, its programs built from the same sources as the desktop's GLSL 3.30 and as
+    WebGL2's GLSL ES 3.00: every render of this module is held to the numpy twins in both."""
+    with Renderer(gl_ctx, target=request.param) as r:
         yield r
 
 

@@ -113,6 +113,19 @@ def test_line_directives_and_defines_after_version(tmp_path):
     assert src.files[1] == "<defines>"
 
 
+def test_the_webgl2_target_is_the_same_source_as_glsl_es_3(tmp_path):
+    """WebGL2's programs are the desktop files: their #version becomes GLSL ES 3.00's, with the
+    precision its fragment shaders have no default for, then the defines and the files as they are."""
+    loader = _loader(tmp_path, {"main.frag": "#version 330 core\nout vec4 o;\nvoid main() { o = vec4(1.0); }\n"})
+    desktop, web = (loader.load("main.frag", {"FOO": None}, target) for target in ("gl330", "webgl2"))
+    lines = web.text.splitlines()
+    assert lines[0] == "#version 300 es" and "precision highp float;" in lines[1:5]
+    assert "#define FOO" in lines and web.text.endswith("void main() { o = vec4(1.0); }\n")
+    assert desktop.text.splitlines()[0] == "#version 330 core" and "precision" not in desktop.text
+    with pytest.raises(ValueError, match="shader target 'gles2'"):
+        loader.load("main.frag", target="gles2")
+
+
 def test_missing_include_and_version_errors(tmp_path):
     loader = _loader(
         tmp_path, {"main.frag": '#version 330 core\n#include "nope.glsl"\n', "noversion.frag": "void main() {}\n"}
@@ -200,7 +213,9 @@ def test_unknown_uniform_raises_naming_program_and_variable(gl_ctx):
 # programs
 
 
-def test_every_variant_compiles(gl_ctx):
+@pytest.mark.parametrize("target", ["gl330", "webgl2"])
+def test_every_variant_compiles(gl_ctx, target):
+    """Every program, from the same sources, as desktop GLSL 3.30 and as WebGL2's GLSL ES 3.00."""
     variants = list(Variant.every())
     assert len({v.label for v in variants}) == len(variants)  # each a program of its own
     kinds = registry.kinds()
@@ -215,7 +230,7 @@ def test_every_variant_compiles(gl_ctx):
     assert {dict(v.forms)["cbm"] for v in variants if v.mode is Mode.DIFF and v.pair == DEFAULT_PAIR} == {
         tuple(f.items()) for f in kinds["cbm"].shader.forms()
     }
-    with Renderer(gl_ctx) as renderer:
+    with Renderer(gl_ctx, target) as renderer:
         for v in variants:
             program = renderer.program(v)
             assert program.block(BLOCK_NAME) is None or program.block(BLOCK_NAME).size == BLOCK_DTYPE.itemsize

@@ -62,14 +62,18 @@ class Renderer:
     """Renders models on meshes into offscreen framebuffers of a moderngl context.
 
     Usage: ``set_model``, ``set_mesh``, then ``render`` (or ``draw`` + ``read`` to time frames).
+    ``target``: the GLSL its programs are built as, the files' own desktop GLSL 3.30 (``gl330``) or
+    WebGL2's GLSL ES 3.00 (``webgl2``, :data:`cbm.viewer.gl.shaders.TARGETS`): the same sources, for
+    the web as for the desktop.
     """
 
-    def __init__(self, ctx: moderngl.Context) -> None:
+    def __init__(self, ctx: moderngl.Context, target: str = "gl330") -> None:
         self.ctx = ctx
+        self.target = target
         self._outer_fbo = ctx.fbo  # the caller's framebuffer (None on a standalone context)
         self.loader = ShaderLoader(generated=GeneratedSources())
-        self._vertex = self.loader.load(VERTEX_SHADER)
-        self._screen_vertex = self.loader.load(SCREEN_VERTEX_SHADER)
+        self._vertex = self.loader.load(VERTEX_SHADER, target=target)
+        self._screen_vertex = self.loader.load(SCREEN_VERTEX_SHADER, target=target)
         self._passes: dict[str, tuple[Program, moderngl.VertexArray]] = {}
         self._images: dict[tuple[tuple[int, int], str], tuple[moderngl.Texture, moderngl.Framebuffer]] = {}
         self._programs: dict[Variant, Program] = {}
@@ -136,13 +140,13 @@ class Renderer:
         """The compiled program of ``variant`` (compiled once per renderer)."""
         if variant not in self._programs:
             defines = {**constant_defines(), **variant.defines, **variant.values}
-            fragment = self.loader.load(shader_file(variant.mode), defines)
+            fragment = self.loader.load(shader_file(variant.mode), defines, self.target)
             self._programs[variant] = build_program(self.ctx, self._vertex, fragment, variant.label)
         return self._programs[variant]
 
     def build(self, fragment: str, defines: Mapping[str, object], loader: ShaderLoader | None = None) -> Program:
         """Compile ``fragment`` (from ``loader``, default the shipped shaders) against mesh.vert, uncached."""
-        source = (loader or self.loader).load(fragment, {**constant_defines(), **defines})
+        source = (loader or self.loader).load(fragment, {**constant_defines(), **defines}, self.target)
         return build_program(self.ctx, self._vertex, source, program_label(fragment, defines))
 
     # -- frames ------------------------------------------------------------------------------------
@@ -276,7 +280,7 @@ class Renderer:
     def _screen_pass(self, stage: str) -> tuple[Program, moderngl.VertexArray]:
         if stage not in self._passes:
             defines = {stage: None}
-            source = self.loader.load(UNSHARP_SHADER, {**constant_defines(), **defines})
+            source = self.loader.load(UNSHARP_SHADER, {**constant_defines(), **defines}, self.target)
             program = build_program(self.ctx, self._screen_vertex, source, program_label(UNSHARP_SHADER, defines))
             self._passes[stage] = (program, self.ctx.vertex_array(program.gl, []))
         return self._passes[stage]
@@ -353,6 +357,8 @@ class Renderer:
             textures[name].use(unit)
             program[name] = unit
         program["u_view_projection"] = camera.view_projection(size[0] / size[1])
+        if "u_uv_region" in program.declared:  # the whole texture unless the caller says (GLSL ES has no defaults)
+            program["u_uv_region"] = (0.0, 0.0, 1.0, 1.0)
         for name, value in (uniforms or {}).items():
             program[name] = value
         self._vao(program).render(moderngl.TRIANGLES)

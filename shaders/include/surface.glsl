@@ -18,7 +18,7 @@ uniform bool u_encode;        // write display values (8-bit output); false: raw
 
 // The plane's uv -> the bound textures' uv: (offset, scale); the identity but while a region of a big
 // model is drawn from its finer tiles (cbm.viewer.paging.Detail.uv_transform)
-uniform vec4 u_uv_region = vec4(0.0, 0.0, 1.0, 1.0);
+uniform vec4 u_uv_region;  // the renderer sets (0, 0, 1, 1) unless a detail region is drawn
 
 // The coefficient texel of this fragment.
 vec4 texel(sampler2D s) {

@@ -110,6 +110,20 @@ class _Expansion:
         return len(self.files) - 1
 
 
+#: the GLSL each target reads: its version line (None: the file's own, ``#version 330 core``) and
+#: what follows it; GLSL ES has no default float precision in fragment shaders, and highp is what
+#: the desktop's float is
+TARGETS = {
+    "gl330": (None,),
+    "webgl2": (
+        "#version 300 es",
+        "precision highp float;",
+        "precision highp int;",
+        "precision highp sampler2D;",
+    ),
+}
+
+
 class ShaderLoader:
     """Loads shader files from ``roots`` (label -> folder; each searched itself, then its ``include/``).
 
@@ -126,8 +140,12 @@ class ShaderLoader:
         self.roots: dict[str, Traversable | Path] = dict(roots) if roots else {"shaders": package_root()}
         self.generated = generated if generated is not None else {}
 
-    def load(self, name: str, defines: Mapping[str, object] | None = None) -> ShaderSource:
-        """Expand ``name``; ``defines`` (name -> value or None) go right after its ``#version``."""
+    def load(self, name: str, defines: Mapping[str, object] | None = None, target: str = "gl330") -> ShaderSource:
+        """Expand ``name``; ``defines`` (name -> value or None) go right after its ``#version``.
+        ``target``: the desktop GLSL 3.30 the files are written in (``gl330``), or WebGL2's GLSL ES
+        3.00 (``webgl2``: its version line and the precision statements, :data:`TARGETS`)."""
+        if target not in TARGETS:
+            raise ValueError(f"shader target {target!r}: one of {', '.join(TARGETS)}")
         state = _Expansion()
         found = self._find(name, None)
         if found is None:
@@ -136,7 +154,12 @@ class ShaderLoader:
         main = state.add_file(key, lines)
         if not lines or not _VERSION.match(lines[0]):
             raise ShaderError(f"{key}:1: the first line of a main shader file must be #version")
-        state.out.append(lines[0])
+        version, *preamble = TARGETS[target]
+        state.out.append(lines[0] if version is None else version)
+        if preamble:
+            index = state.add_file("<precision>", tuple(preamble))
+            state.out.append(_line_directive(index, 1))
+            state.out.extend(preamble)
         if defines:
             block = tuple(f"#define {k} {_define_value(v)}".rstrip() for k, v in defines.items())
             index = state.add_file("<defines>", block)
