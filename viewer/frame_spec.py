@@ -19,7 +19,6 @@ from cbm.fitting.core import colour
 from cbm.fitting.core.errors import CbmError
 from cbm.fitting.models import basis, registry
 from cbm.fitting.models.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams
-from cbm.fitting.models.model import Model
 from cbm.fitting.models.settings import MAX_EXPONENT
 from cbm.fitting.models.views import DEFAULT_PAIR, Component, Mode, check_pair, component_note, models
 from cbm.viewer.choices import Filter
@@ -103,16 +102,17 @@ class Variant:
         cls,
         mode: Mode,
         component: Component | None,
-        model: Model,
+        forms: Mapping[str, Mapping[str, object]],
         enhance: Enhance | None = None,
         pair: tuple[str, str] = DEFAULT_PAIR,
         per_light: bool = False,
     ) -> Variant:
-        """The variant for a model file: the forms of the models shown, as their kinds read them."""
+        """The variant for a model file: ``forms``, the file's form of each model it holds (its
+        kind's ``Shader.defines``, read once per file), of the models shown; an image-pass
+        enhancement is no program variant."""
         enhance = enhance if enhance in FRAGMENT_ENHANCEMENTS else None
-        shown = mode.models_of(pair)
-        forms = {m: registry.kind(m).shader.defines(model) for m in shown}
-        return cls(mode, component, enhance, tuple(pair), forms, per_light)
+        shown = {m: forms[m] for m in mode.models_of(pair)}
+        return cls(mode, component, enhance, tuple(pair), shown, per_light)
 
     @classmethod
     def every(cls) -> Iterator[Variant]:

@@ -46,16 +46,18 @@ LIGHTS_BINDING = 0
 @dataclass(frozen=True)
 class Shading:
     """What a model file gives the programs of one model it holds, read once per file (its kind's
-    ``Shader``): the uniforms, and the function of the lights' directions giving its per-light
-    table (None: it has none)."""
+    ``Shader``), not every frame: its form's #defines, the uniforms, and the function of the
+    lights' directions giving its per-light table (None: it has none)."""
 
+    defines: dict[str, object]
     uniforms: dict[str, object]
     per_light: Callable[[np.ndarray], np.ndarray] | None
 
     @classmethod
     def of(cls, model: Model, name: str) -> Shading:
         shader = registry.kind(name).shader
-        return cls(shader.uniforms(model), None if shader.per_light is None else shader.per_light(model))
+        per_light = None if shader.per_light is None else shader.per_light(model)
+        return cls(shader.defines(model), shader.uniforms(model), per_light)
 
 
 class Renderer:
@@ -192,9 +194,8 @@ class Renderer:
             and not any(isinstance(light, PointLight) for light in lights)
         )
         per_light = self._per_light_textures(view.models, lights) if directional else {}
-        variant = Variant.for_model(
-            view.mode, view.component, self._model, view.enhance, view.pair, per_light=bool(per_light)
-        )
+        forms = {m: s.defines for m, s in self._shading.items()}
+        variant = Variant.for_model(view.mode, view.component, forms, view.enhance, view.pair, bool(per_light))
         self._textures.set_filter(view.filter)
         if self._detail is not None:
             self._detail[0].set_filter(view.filter)
