@@ -618,22 +618,18 @@ def read_relight(path: str | Path) -> RelightFile:
     profile = doc.get("colorprofile")
     profile = profile if isinstance(profile, str) else None
     extra = {k: doc[k] for k in ("pixelSizeInMM",) if k in doc}
-    if layout != "image":
-        planes = np.empty((h, w, n), np.uint8)
-        for j, rgb in enumerate(tiles.read_plane_images(folder, layout, (n + 2) // 3, w, h)):
-            k = min(3, n - 3 * j)
-            planes[..., 3 * j : 3 * j + k] = rgb[..., :k]
-        return RelightFile(
-            kind, space, planes, scale, bias, lights, sigma, rng, basis, quality, profile, extra, layout, resolution
-        )
-    images = []
+    images, count = [], (n + 2) // 3
     try:
-        for j in range((n + 2) // 3):  # every header checked before the planes are allocated
-            images.append(_plane_header(folder / f"plane_{j}.jpg", w, h))
+        # every header or tile index checked before the planes are allocated; then one image at a time
+        if layout == "image":
+            for j in range(count):
+                images.append(_plane_header(folder / f"plane_{j}.jpg", w, h))  # closed below, should one fail
+        else:
+            sources = tiles.plane_sources(folder, layout, count, w, h)
         planes = np.empty((h, w, n), np.uint8)
-        for j, im in enumerate(images):
+        for j in range(count):
             path = folder / f"plane_{j}.jpg"
-            rgb = _decode(im, path)
+            rgb = _decode(images[j], path) if layout == "image" else tiles.assemble(sources[j])
             if rgb.shape != (h, w, 3):
                 raise ModelFileError(f"{path}: decodes to {rgb.shape}, not {h}x{w} RGB")
             k = min(3, n - 3 * j)
@@ -642,5 +638,5 @@ def read_relight(path: str | Path) -> RelightFile:
         for im in images:
             im.close()
     return RelightFile(
-        kind, space, planes, scale, bias, lights, sigma, rng, basis, quality, profile, extra, "image", resolution
+        kind, space, planes, scale, bias, lights, sigma, rng, basis, quality, profile, extra, layout, resolution
     )

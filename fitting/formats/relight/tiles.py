@@ -193,8 +193,9 @@ def _tarzoom_index(path: Path) -> dict:
     return doc
 
 
-def _tarzoom(folder: Path, index: Path, w: int, h: int, stride: int, j: int):
-    doc = _tarzoom_index(index)
+def _tarzoom(index: Path, doc: dict, w: int, h: int, stride: int, j: int):
+    """The full-size grid and tile reader of image ``j`` of the tarzoom index ``doc`` (read from
+    ``index``), whose tiles hold ``stride`` images each (1: one image a .tzb)."""
     grid = Grid(
         _whole(doc.get("width"), "width", index, 1, 1 << 20),
         _whole(doc.get("height"), "height", index, 1, 1 << 20),
@@ -218,45 +219,46 @@ def _tarzoom(folder: Path, index: Path, w: int, h: int, stride: int, j: int):
     if body.stat().st_size < offsets[-1]:
         raise _fail(body, f"{body.stat().st_size} bytes; its index needs {offsets[-1]}: the file is truncated")
     first = sum(counts[:-1])  # the full-size level is the last
-    handle = body.open("rb")
 
     def tile(x: int, y: int) -> tuple[bytes, str]:
         k = (first + y * grid.columns + x) * stride + j
-        handle.seek(offsets[k])
-        return handle.read(offsets[k + 1] - offsets[k]), f"{body} tile {k}"
+        with body.open("rb") as handle:
+            handle.seek(offsets[k])
+            return handle.read(offsets[k + 1] - offsets[k]), f"{body} tile {k}"
 
-    tile.close = handle.close  # type: ignore[attr-defined]
     return grid, tile
 
 
-def read_plane_images(folder: Path, layout: str, count: int, w: int, h: int) -> list[np.ndarray]:
-    """The ``count`` plane images (each (h, w, 3) uint8) of a tiled ``layout``, each assembled from
-    its full-size level's tiles."""
-    out = []
-    for j in range(count):
-        if layout == "deepzoom":
-            grid, tile = _deepzoom(folder, j, w, h)
-        elif layout == "tarzoom":
-            grid, tile = _tarzoom(folder, folder / f"plane_{j}.tzi", w, h, 1, 0)
-        elif layout == "itarzoom":
-            stride = _tarzoom_index(folder / "planes.tzi").get("stride", count)
-            if stride != count:
-                raise _fail(
-                    folder / "planes.tzi", f"stride {stride!r}; the folder's nplanes needs {count} images a tile"
-                )
-            grid, tile = _tarzoom(folder, folder / "planes.tzi", w, h, count, j)
-        else:
-            raise ValueError(f"not a tiled layout: {layout}")
-        image = np.empty((h, w, 3), np.uint8)
-        try:
-            for y in range(grid.rows):
-                for x in range(grid.columns):
-                    data, where = tile(x, y)
-                    grid.place(image, x, y, _decode_tile(data, where), where)
-        finally:
-            getattr(tile, "close", lambda: None)()
-        out.append(image)
-    return out
+#: one plane image of a tiled layout: its full-size grid, and its tile (x, y) as (JPEG bytes, where)
+Source = tuple[Grid, Callable[[int, int], tuple[bytes, str]]]
+
+
+def plane_sources(folder: Path, layout: str, count: int, w: int, h: int) -> list[Source]:
+    """The ``count`` plane images of a tiled ``layout``, every descriptor read and checked against
+    info.json's ``w`` x ``h`` (before anything is allocated from those sizes); no tile read yet."""
+    if layout == "deepzoom":
+        return [_deepzoom(folder, j, w, h) for j in range(count)]
+    if layout == "tarzoom":
+        return [_tarzoom(p, _tarzoom_index(p), w, h, 1, 0) for p in (folder / f"plane_{j}.tzi" for j in range(count))]
+    if layout == "itarzoom":  # one index for every image
+        index = folder / "planes.tzi"
+        doc = _tarzoom_index(index)
+        stride = doc.get("stride", count)
+        if stride != count:
+            raise _fail(index, f"stride {stride!r}; the folder's nplanes needs {count} images a tile")
+        return [_tarzoom(index, doc, w, h, count, j) for j in range(count)]
+    raise ValueError(f"not a tiled layout: {layout}")
+
+
+def assemble(source: Source) -> np.ndarray:
+    """A plane image, (H, W, 3) uint8, from its full-size level's tiles (each checked, its overlap cut)."""
+    grid, tile = source
+    image = np.empty((grid.height, grid.width, 3), np.uint8)
+    for y in range(grid.rows):
+        for x in range(grid.columns):
+            data, where = tile(x, y)
+            grid.place(image, x, y, _decode_tile(data, where), where)
+    return image
 
 
 def _levels(image: np.ndarray, grid: Grid) -> list[np.ndarray]:
