@@ -10,7 +10,8 @@ model's row 0 is its top.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from functools import partial
 
 import moderngl
 import numpy as np
@@ -49,29 +50,29 @@ def pair_source() -> str:
     return "\n".join(lines) + "\n"
 
 
-def generated_sources() -> dict[str, str]:
-    """Generated include files: ``<model>_textures.glsl`` for every model, ``pair.glsl``, and the
-    include of a model whose kind gives its file's place (``Shader.source``)."""
-    out = {f"{model}_textures.glsl": sampler_declarations(model) for model in registry.kinds()}
-    out["pair.glsl"] = pair_source()
-    for kind in registry.kinds().values():
-        if kind.shader is not None and kind.shader.source is not None:
-            out[kind.shader.include] = kind.shader.source.read_text()
-    return out
-
-
 class GeneratedSources(Mapping):
-    """:func:`generated_sources`, made when the loader looks a file up: a model declared after the
-    renderer was made is found too."""
+    """The include files made in code: ``<model>_textures.glsl`` for every model, ``pair.glsl``, and
+    the include of a model whose kind gives its file's place (``Shader.source``).  Each is made when
+    the loader looks it up, alone: a model declared after the renderer was made is found too."""
+
+    @staticmethod
+    def _makers() -> dict[str, Callable[[], str]]:
+        kinds = registry.kinds()
+        out: dict[str, Callable[[], str]] = {f"{m}_textures.glsl": partial(sampler_declarations, m) for m in kinds}
+        out["pair.glsl"] = pair_source
+        for kind in kinds.values():
+            if kind.shader is not None and kind.shader.source is not None:
+                out[kind.shader.include] = kind.shader.source.read_text
+        return out
 
     def __getitem__(self, name: str) -> str:
-        return generated_sources()[name]
+        return self._makers()[name]()
 
     def __iter__(self) -> Iterator[str]:
-        return iter(generated_sources())
+        return iter(self._makers())
 
     def __len__(self) -> int:
-        return len(generated_sources())
+        return len(self._makers())
 
 
 def float_texture(ctx: moderngl.Context, image: np.ndarray) -> moderngl.Texture:

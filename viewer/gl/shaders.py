@@ -201,8 +201,9 @@ class ShaderLoader:
 
     def _find(self, name: str, including: str | None) -> tuple[str, tuple[str, ...]] | None:
         """(key, lines) of ``name``: generated, beside the including file, then in the roots."""
-        if name in self.generated:
-            return f"<generated>/{name}", tuple(self.generated[name].splitlines())
+        made = self.generated.get(name)  # one lookup: a generated file may be made when asked for
+        if made is not None:
+            return f"<generated>/{name}", tuple(made.splitlines())
         candidates: list[tuple[str, Traversable | Path]] = []
         if including is not None:
             for label, root in self.roots.items():
