@@ -259,6 +259,23 @@ def test_a_hand_made_folder_renders_as_relight(tmp_path, case, light):
     assert np.abs(got - want).max() <= 1  # our rounding against relight's truncation
 
 
+def test_a_bilinear_folder_goes_out_as_an_rbf_fitted_to_its_renders(tmp_path):
+    """relight's rbf type weights its lights by a Gaussian, not the bilinear grid: an imported
+    bilinear folder is not copied as an rbf but refitted to its renders, which it then follows."""
+    info, planes, _ = _hand_made_cases()["bilinear"]
+    _hand_made(tmp_path / "bln", info, planes)
+    model = load_any_model(tmp_path / "bln")
+    out, report = export_relight(model, "rbf")
+    assert out.type == "rbf" and "copied" not in report.lines()[1]
+    write_relight(tmp_path / "web", out)
+    back = load_any_model(tmp_path / "web")
+    # relight's Gaussian weights average the lights around one (not an exact interpolation): a few
+    # levels off where the hand-made grid's random nodes differ; its nodes copied as lights: tens
+    for light in [(0.0, 0.0, 1.0), (0.4, -0.3, 0.866), (-0.5, 0.5, 0.707), (0.2, 0.6, 0.77)]:
+        a, b = (np.clip(render(m, "rbf", [make_light(light)]), 0, 1) * 255 for m in (model, back))
+        assert np.abs(a - b).mean() < 6.0, light
+
+
 def test_an_old_rbf_folder_reads_its_basis_from_materials_bin(tmp_path):
     info, planes, basis = _hand_made_cases()["rbf"]
     del info["basis"]

@@ -463,7 +463,14 @@ def _fit_pca(vectors: Vectors, n_lights: int, shape: tuple[int, int], planes: in
 
 def _rbf_planes(source, rendered: str, planes: int | None) -> _Planes:
     rec = _relight_record(source, "rbf")
-    if isinstance(source, Model) and rendered == "rbf" and source.meta.get("rbf_space") == "display":
+    # an RBF on relight's bilinear grid is no relight rbf (Gaussian weights of lights): refitted to its renders
+    gridded = (
+        isinstance(source, Model)
+        and rendered == "rbf"
+        and "rbf" in source.models
+        and RBFBasis.from_meta(source.meta).resolution is not None
+    )
+    if isinstance(source, Model) and rendered == "rbf" and source.meta.get("rbf_space") == "display" and not gridded:
         rb = RBFBasis.from_meta(source.meta)
         have = source.rbf_planes
         n = have if planes is None else planes
@@ -491,7 +498,7 @@ def _rbf_planes(source, rendered: str, planes: int | None) -> _Planes:
         def vectors() -> Iterator[np.ndarray]:
             return _as_vectors(capture_bands(source))
 
-    elif rendered == "rbf":
+    elif rendered == "rbf" and not gridded:
         source.require("rbf")
         rb = RBFBasis.from_meta(source.meta)
         lights, sigma = rb.lights, rb.sigma
