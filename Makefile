@@ -4,8 +4,9 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
-# Mesa's EGL/GL for headless rendering (llvmpipe without a GPU); X11 client libs for imgui_bundle's import.
-SYS_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libx11-6 libxext6
+# Mesa's EGL/GL for headless rendering (llvmpipe without a GPU); X11 client libs for imgui_bundle's import;
+# chromium, the browser the web page's tests drive through Playwright (never a browser download)
+SYS_PKGS := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libx11-6 libxext6 chromium
 
 .PHONY: all setup sysdeps demo test test-research lint bench sample fuzz clean
 

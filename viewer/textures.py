@@ -27,6 +27,13 @@ def sampler_declarations(model: str) -> str:
     lines = [f"// generated from the textures of {kind.title}'s ModelKind: texture <- channels (x, y, z, w)"]
     for name, slots in kind.textures:
         lines.append(f"uniform sampler2D {name};  // " + ", ".join(c or "-" for c in slots))
+    # a web folder's stored units (cbm.web.planes.dequantise): each texture's fetch is the macro its
+    # name makes, value = offset + scale * unit (GLSL ES has no token pasting for texel() to build)
+    lines.append("#if defined(QUANTISED_TEXELS)")
+    for name, _ in kind.textures:
+        lines.append(f"uniform vec4 {name}_scale, {name}_offset;")
+        lines.append(f"#define {name}(uv) ({name}_offset + {name}_scale * texture({name}, uv))")
+    lines.append("#endif")
     return "\n".join(lines) + "\n"
 
 

@@ -1,7 +1,7 @@
 """The ``cbm`` command line: a front end above the library and the render core.
 
 Each group of commands has its module (:mod:`.capture`, :mod:`.batch`, :mod:`.render`,
-:mod:`.rtifiles`, :mod:`.text`, :mod:`.lights`), declared the one way of :mod:`.command`.  Every
+:mod:`.rtifiles`, :mod:`.text`, :mod:`.lights`, :mod:`.web`), declared the one way of :mod:`.command`.  Every
 command exits 0 on success, 2 with a one-line ``cbm: ...`` message on bad input, and never leaves a
 partial output file (all writers are atomic).  Building the parser loads no GL, glfw or imgui;
 only ``render``, ``view`` and ``bench --render`` import them, when they run.
@@ -13,13 +13,13 @@ import argparse
 import os
 import sys
 
-from cbm.cli import batch, capture, lights, render, rtifiles, text
+from cbm.cli import batch, capture, lights, render, rtifiles, text, web
 from cbm.cli.command import Command, UsageError
 from cbm.fitting.core.atomic import os_error_text
 from cbm.fitting.core.errors import CbmError
 
 COMMANDS: dict[str, Command] = {
-    c.name: c for group in (capture, batch, lights, render, rtifiles, text) for c in group.COMMANDS
+    c.name: c for group in (capture, batch, lights, render, rtifiles, text, web) for c in group.COMMANDS
 }
 
 #: options whose values are comma-separated numbers that may start with a minus sign

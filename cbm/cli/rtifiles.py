@@ -52,6 +52,8 @@ def run_export(a: argparse.Namespace) -> int:
 
     if a.out is None and a.normals is None:
         raise UsageError("say what to write: -o OUT.ptm|OUT.rti|FOLDER, --normals OUT.png|OUT.exr, or both")
+    if a.ptm_format == "web":
+        return _export_web(a)
     relight = a.ptm_format == "relight"
     if a.out is not None and relight:
         if a.out.suffix.lower() in FILE_SUFFIXES:
@@ -115,6 +117,21 @@ def run_export(a: argparse.Namespace) -> int:
     return 0
 
 
+def _export_web(a: argparse.Namespace) -> int:
+    from cbm.cli.web import export_web
+
+    if a.out is None or a.out.suffix.lower() in FILE_SUFFIXES:
+        raise UsageError("--format web writes a folder (index.html, manifest.json, planes/): give its name with -o")
+    given = [f for f, v in (("--model", a.model), ("--rbf-planes", a.rbf_planes), ("--normals", a.normals)) if v]
+    if a.layout != "image":
+        given.append("--layout")
+    if given:
+        raise UsageError(f"{given[0]} is not for --format web, which publishes every model the file holds")
+    if is_capture(a.source):
+        raise UsageError(f"--format web needs a model file, not the capture {a.source}; fit it first with cbm fit")
+    return export_web(a.source, a.out)
+
+
 def run_import(a: argparse.Namespace) -> int:
     from cbm.fitting.formats.exr.modelfile import write_model
     from cbm.fitting.formats.loader import load_any_model, sniff
@@ -151,13 +168,16 @@ COMMANDS = (
         "-o FOLDER writes a relight/OpenLIME web folder (info.json, plane_N.jpg) of a PTM (18 planes), HSH "
         "(27) or RBF (a display-space PCA, --rbf-planes) basis, chosen by --model (default: RBF if the model "
         "has one, else HSH, else PTM).  --normals writes a normal map (R = x right, G = y up, B = z toward "
-        "the camera; PNG (n+1)/2 8-bit, EXR raw float).",
+        "the camera; PNG (n+1)/2 8-bit, EXR raw float).  --format web -o FOLDER writes a static web folder of "
+        "every model the file holds (index.html, manifest.json, 8-bit Deep Zoom tiles), which any web server "
+        "serves as it is (cbm serve FOLDER).",
         (
             "cbm export icon.exr -o icon.ptm",
             "cbm export icon.exr -o icon_rgb.ptm --format rgb --model cbm",
             "cbm export photos/dirs.lp -o icon.ptm",
             "cbm export icon.exr --format relight --model rbf -o icon_web/",
             "cbm export big.exr --format relight --layout deepzoom -o big_web/",
+            "cbm export icon.exr --format web -o icon_site/",
             "cbm export icon.exr --normals icon_normals.png --normals-from cbm",
         ),
         (
@@ -169,9 +189,10 @@ COMMANDS = (
                 "--format",
                 dest="ptm_format",
                 default="lrgb",
-                choices=[*FORMATS, "relight"],
+                choices=[*FORMATS, "relight", "web"],
                 help=".ptm: PTM_FORMAT_LRGB (6 coefficients + RGB, default) or PTM_FORMAT_RGB (6 per channel); "
-                "relight: a relight/OpenLIME web folder (-o FOLDER)",
+                "relight: a relight/OpenLIME web folder (-o FOLDER); web: every model of the file, the CBM "
+                "included, as a page with deep zoom (-o FOLDER; open it with cbm serve FOLDER)",
             ),
             arg(
                 "--layout",

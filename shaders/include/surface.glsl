@@ -20,10 +20,16 @@ uniform bool u_encode;        // write display values (8-bit output); false: raw
 // model is drawn from its finer tiles (cbm.viewer.paging.Detail.uv_transform)
 uniform vec4 u_uv_region;  // the renderer sets (0, 0, 1, 1) unless a detail region is drawn
 
-// The coefficient texel of this fragment.
+// The coefficient texel of this fragment.  QUANTISED_TEXELS: the textures hold a web folder's stored
+// units (cbm.web.planes), and texel(s) is the dequantising fetch each texture's name is defined as
+// (<model>_textures.glsl).
+#if defined(QUANTISED_TEXELS)
+#define texel(s) s(v_uv * u_uv_region.zw + u_uv_region.xy)
+#else
 vec4 texel(sampler2D s) {
     return texture(s, v_uv * u_uv_region.zw + u_uv_region.xy);
 }
+#endif
 
 // Orthonormal (T, B, N) frame of the fragment: T along +u, B along +v (the image's x right and
 // y top), N the outward normal (flipped on back faces).  B keeps the mesh's handedness.

@@ -50,16 +50,14 @@ from __future__ import annotations
 import io
 import json
 import math
-import os
 import re
-import shutil
-import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from cbm.fitting.core.atomic import atomic_folder
 from cbm.fitting.core.errors import CbmError, ModelFileError
 from cbm.fitting.formats.relight import tiles
 from cbm.fitting.models.model import RBF_MAX_PLANES
@@ -369,28 +367,13 @@ def write_relight(folder: str | Path, rf: RelightFile, quality: int = QUALITY, l
     _check(rf)
     folder = Path(folder)
     _writable_target(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
-    old = None
-    try:
+    with atomic_folder(folder) as tmp:
         groups = _jpeg_groups(rf.planes)
         if layout == "deepzoom":
             tiles.write_deepzoom(tmp, groups, lambda img: _encode_jpeg(img, rf.colorspace, quality))
         for j, img in enumerate(groups if layout == "image" else ()):
             (tmp / f"plane_{j}.jpg").write_bytes(_encode_jpeg(img, rf.colorspace, quality))
         (tmp / INFO).write_text(json.dumps(info_document(rf, quality)), encoding="utf-8")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private
-        if folder.is_dir() and any(folder.iterdir()):
-            old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent))
-            os.replace(folder, old)  # onto the empty folder just made
-        os.replace(tmp, folder)  # a new name, or an empty folder
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -1,0 +1,203 @@
+"""``cbm export MODEL --format web -o SITE/``: a static folder any web server serves as it is.
+
+What it holds::
+
+    index.html, cbm.css, js/*.js   the page: ES modules shipped in this package (web/static/), no build step
+    manifest.json                  the image's size, its models, their views, uniforms and tables, the
+                                   programs' sources, each texture's scale and offset
+    planes/<model>_<j>.dzi, planes/<model>_<j>_files/L/C_R.jpg|png
+                                   each model's channels, three to an 8-bit image, each image a
+                                   Deep Zoom pyramid (:mod:`cbm.web.planes`); the manifest says
+                                   which image and channel each texture's slot is
+
+The programs are the desktop's: ``mesh.vert`` and ``model.frag`` through the shader loader for
+WebGL2 (GLSL ES 3.00), each model in its file's form, with ``QUANTISED_TEXELS`` (the textures hold
+8-bit levels).  A view (a component, an enhancement) is its ``#define`` flags, which the page puts
+after the source's first line, so each model's source ships once.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from concurrent.futures import ThreadPoolExecutor
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from cbm.fitting.core.atomic import atomic_folder
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.lights import MAX_LIGHTS
+from cbm.fitting.core.progress import Progress
+from cbm.fitting.models import registry
+from cbm.fitting.models.enhance import EnhanceParams
+from cbm.fitting.models.model import Model
+from cbm.fitting.models.views import Mode, own_model
+from cbm.viewer.frame_spec import FRAGMENT_ENHANCEMENTS, Variant, constant_defines
+from cbm.viewer.gl.shaders import ShaderLoader
+from cbm.viewer.lights import BLOCK_DTYPE
+from cbm.viewer.textures import GeneratedSources
+from cbm.web import planes
+
+FORMAT = "cbm-web"
+VERSION = 1
+MANIFEST = "manifest.json"
+#: what the page's files are (web/static/), copied into every site
+STATIC = ("index.html", "cbm.css", "js")
+#: the flag every web program compiles with: 8-bit textures with a scale and offset per channel
+QUANTISED = "QUANTISED_TEXELS"
+
+
+def static_root():
+    return resources.files("cbm.web").joinpath("static")
+
+
+def _flags(variant: Variant) -> dict[str, object]:
+    return {**variant.defines, **variant.values}
+
+
+def model_views(model: Model, name: str) -> tuple[str, list[dict]]:
+    """``name``'s fragment source (its file's form) and the views the page offers of it: the full
+    model, each component it has, each per-fragment enhancement that applies; a view's ``defines``
+    are the flags it adds to the source."""
+    kind = registry.kind(name)
+    form = kind.shader.defines(model)
+    mode = Mode(name)
+    base = Variant(mode, forms={name: form})
+    loader = ShaderLoader(generated=GeneratedSources())
+    source = loader.load("model.frag", {**constant_defines(), QUANTISED: None, **_flags(base)}, "webgl2").text
+    views = [{"id": "model", "label": kind.title, "defines": []}]
+    for component in mode.components:
+        if component is None:
+            continue
+        v = Variant(mode, component, forms={name: form})
+        extra = [k for k in v.defines if k not in base.defines]
+        views.append({"id": component.value, "label": component.value.capitalize(), "defines": extra})
+    for enhance in FRAGMENT_ENHANCEMENTS:
+        if name in enhance.models:
+            v = Variant(mode, None, enhance, forms={name: form})
+            extra = [k for k in v.defines if k not in base.defines]
+            label = enhance.value.replace("-", " ").capitalize() + " enhancement"
+            views.append({"id": f"enhance-{enhance.value}", "label": label, "defines": extra})
+    return source, views
+
+
+def _jsonable(value):
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    return float(value)
+
+
+def manifest(model: Model, stored: dict[str, tuple[planes.Planes, list[str]]]) -> dict:
+    """The page's description of ``model`` (see the module docstring); ``stored``: each model's
+    plane images and their formats."""
+    h, w = model.shape
+    loader = ShaderLoader(generated=GeneratedSources())
+    vertex = loader.load("mesh.vert", constant_defines(), "webgl2").text
+    models = []
+    for name in sorted(model.models, key=lambda m: registry.kind(m).rank(model)):
+        kind = registry.kind(name)
+        source, views = model_views(model, name)
+        tables = {
+            t: {"rows": int(a.shape[0]), "columns": int(a.shape[1]), "data": [float(v) for v in a.reshape(-1)]}
+            for t, a in kind.shader.tables(model).items()
+        }
+        models.append(
+            {
+                "name": name,
+                "label": kind.title,
+                "describe": kind.describe(model) if kind.describe else "",
+                "fragment": source,
+                "views": views,
+                "images": [
+                    {"name": p.name(j), "format": planes.extension(f), "coding": f, "lossless": p.lossless(j)}
+                    for p, fs in [stored[name]]
+                    for j, f in enumerate(fs)
+                ],
+                "slots": stored[name][0].slots(),
+                "wide": sorted(stored[name][0].wide),
+                "uniforms": {k: _jsonable(v) for k, v in kind.shader.uniforms(model).items()},
+                "tables": tables,
+            }
+        )
+    params = EnhanceParams()
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "width": w,
+        "height": h,
+        "color_space": model.color_space,
+        "own_model": own_model(model),
+        "tile_size": planes.TILE_SIZE,
+        "overlap": planes.OVERLAP,
+        "levels": len(planes.level_sizes(w, h)),
+        "max_lights": MAX_LIGHTS,
+        "lights_block_bytes": BLOCK_DTYPE.itemsize,
+        "vertex": vertex,
+        "models": models,
+        "planes": {t: v for p, _ in stored.values() for t, v in p.texture_scales().items()},
+        "enhance": {"kd": params.kd, "ks": params.ks, "exponent": params.exponent, "gain": params.gain},
+        "source": model.path.name if model.path is not None else "",
+    }
+
+
+def _writable(folder: Path) -> None:
+    """Refuse a target that is a file, or a non-empty folder that is not a web folder (cbm replaces
+    one of its own whole)."""
+    if not folder.exists() and not folder.is_symlink():
+        return
+    if not folder.is_dir() or folder.is_symlink():
+        raise CbmError(
+            f"{folder}: exists and is not a folder; a web export writes a folder (index.html, manifest.json)"
+        )
+    names = {p.name for p in folder.iterdir()}
+    if names and MANIFEST not in names:
+        raise CbmError(f"{folder}: a folder that is not empty and holds no {MANIFEST}; give a new or empty folder")
+    foreign = sorted(names - {MANIFEST, "planes", *STATIC})
+    if foreign:
+        raise CbmError(
+            f"{folder}: holds {foreign[0]!r}, not only a web folder's files; give a new or empty folder "
+            "(cbm replaces a web folder whole)"
+        )
+
+
+def copy_static(folder: Path) -> None:
+    """The page's files (index.html, cbm.css, js/) into ``folder``."""
+    root = static_root()
+    for name in STATIC:
+        with resources.as_file(root.joinpath(name)) as src:
+            if Path(src).is_dir():
+                shutil.copytree(src, folder / name)
+            else:
+                shutil.copyfile(src, folder / name)
+
+
+def write_site(folder: str | Path, model: Model, progress: bool | None = None) -> dict:
+    """Write ``model`` as a web folder at ``folder``, atomically (a web folder there is replaced
+    whole, anything else refused); returns the manifest."""
+    folder = Path(folder)
+    _writable(folder)
+    h, w = model.shape
+    stored = {}
+    for m in model.models:
+        p = planes.choose_bits(model, m)
+        stored[m] = (p, planes.choose_formats(model, p))
+    total = sum(p.count for p, _ in stored.values()) * planes.tile_count(w, h)
+    with atomic_folder(folder) as tmp, Progress(total, "writing tiles", progress) as bar:
+        (tmp / "planes").mkdir()
+        with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+            for p, formats in stored.values():
+                for j, fmt in enumerate(formats):
+                    planes.write_pyramid(tmp / "planes", p, j, fmt, pool, lambda: bar.advance(1))
+        doc = manifest(model, stored)
+        (tmp / MANIFEST).write_text(json.dumps(doc), encoding="utf-8")
+        copy_static(tmp)
+    return doc
+
+
+def folder_bytes(folder: Path) -> int:
+    return sum(p.stat().st_size for p in Path(folder).rglob("*") if p.is_file())
