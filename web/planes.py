@@ -30,9 +30,11 @@ from __future__ import annotations
 
 import io
 import math
+import re
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -44,15 +46,17 @@ from cbm.fitting.models.reference import exposure_to_uint8, render
 
 TILE_SIZE = 256
 OVERLAP = 1
+#: a colour in a channel's name: cbm.direct.R, hsh.G.c3, ptm.B
+_COLOUR = re.compile(r"(^|\.)([RGB])(\.|$)")
 #: the JPEG qualities tried; each image is JPEG at the one that makes the model's planes smallest
-JPEG_QUALITIES = (80, 90, 95)
+JPEG_QUALITIES = (90, 95)
 #: what the stored planes may add to the model's renders, in 8-bit display levels: their RMS
 #: difference (against a held-out photo's error of 5 levels or more, 1 more costs at most 0.2 dB)
 #: and the largest
-RMSE_BUDGET = 1.0
-MAX_BUDGET = 5.0
+RMSE_BUDGET = 1.25
+MAX_BUDGET = 6.5
 #: the pixels the choices render: every k-th of each row and column, about this many a side
-CHECK_SIDE = 200
+CHECK_SIDE = 150
 
 
 @dataclass(frozen=True)
@@ -70,15 +74,36 @@ class Planes:
     def top(self, i: int) -> int:
         return 65535 if self.channels[i] in self.wide else 255
 
-    @property
+    @cached_property
     def layout(self) -> list[tuple[int, str]]:
-        """The image channels in order: (channel index, "byte" | "hi" | "lo"); the 8-bit channels
-        first, three to an image, then each 16-bit one's two bytes, from a new image on."""
-        narrow = [(i, "byte") for i, c in enumerate(self.channels) if c not in self.wide]
+        """The image channels in order: (channel index, "byte" | "hi" | "lo" | "pad").  The 8-bit
+        channels first: each colour triple (a term's R, G and B) an image of its own, as relight
+        groups its planes, then the rest three to an image; then each 16-bit one's two bytes, from
+        a new image on."""
+        narrow = [i for i, c in enumerate(self.channels) if c not in self.wide]
+        by_term: dict[str, dict[str, int]] = {}
+        for i in narrow:
+            m = _COLOUR.search(self.channels[i])
+            if m is not None:
+                term = self.channels[i][: m.start(2)] + "*" + self.channels[i][m.end(2) :]
+                by_term.setdefault(term, {})[m.group(2)] = i
+        triples = [[t[c] for c in "RGB"] for t in by_term.values() if len(t) == 3]
+        grouped = {i for t in triples for i in t}
+        out = [(i, "byte") for t in triples for i in t]
+        out += [(i, "byte") for i in narrow if i not in grouped]
         wide = [(i, part) for i, c in enumerate(self.channels) if c in self.wide for part in ("hi", "lo")]
-        if wide and len(narrow) % 3:
-            narrow += [(-1, "pad")] * (3 - len(narrow) % 3)
-        return narrow + wide
+        if wide and len(out) % 3:
+            out += [(-1, "pad")] * (3 - len(out) % 3)
+        return out + wide
+
+    def colour(self, j: int) -> bool:
+        """Is image j a colour triple (which JPEG codes best in YCbCr, the three being alike)?"""
+        part = self.layout[3 * j : 3 * j + 3]
+        if len(part) < 3 or any(p != "byte" for _, p in part):
+            return False
+        names = [self.channels[i] for i, _ in part]
+        keys = {_COLOUR.sub(lambda m: m.group(1) + "*" + m.group(3), n) for n in names}
+        return len(keys) == 1 and [_COLOUR.search(n).group(2) for n in names] == ["R", "G", "B"]
 
     @property
     def count(self) -> int:
@@ -180,22 +205,23 @@ def dequantise(units: np.ndarray, scale, offset) -> np.ndarray:
 
 
 def extension(fmt: str) -> str:
-    """A format's file name extension: jpg for every JPEG quality, png."""
-    return "jpg" if fmt.startswith("jpg") else "png"
+    """A coding's file name extension: jpg for JPEG (``jpg<quality>``, ``ycc<quality>``), else png."""
+    return "png" if fmt == "png" else "jpg"
 
 
 def encode(image: np.ndarray, fmt: str) -> bytes:
-    """An (h, w, 3) uint8 plane image as JPEG (``jpg<quality>``, 4:4:4, no colour transform: its
-    channels are coded apart) or PNG (``png``) bytes; neither carries a gamma or a profile."""
+    """An (h, w, 3) uint8 plane image as JPEG, 4:4:4, ``jpg<quality>`` with no colour transform
+    (its channels coded apart) or ``ycc<quality>`` in YCbCr (a colour triple), or as PNG (``png``);
+    none carries a gamma or a profile."""
     from PIL import Image
 
     buf = io.BytesIO()
     im = Image.fromarray(np.ascontiguousarray(image), "RGB")
-    if fmt.startswith("jpg"):
-        # no optimised Huffman tables: Pillow's buffer for them overflows on noisy planes at high quality
-        im.save(buf, "JPEG", quality=int(fmt[3:]), subsampling=0, keep_rgb=True)
-    else:
+    if fmt == "png":
         im.save(buf, "PNG", compress_level=6)
+    else:
+        # no optimised Huffman tables: Pillow's buffer for them overflows on noisy planes at high quality
+        im.save(buf, "JPEG", quality=int(fmt[3:]), subsampling=0, keep_rgb=fmt.startswith("jpg"))
     return buf.getvalue()
 
 
@@ -271,7 +297,8 @@ def choose_formats(model: Model, planes: Planes) -> list[str]:
     best: tuple[int, list[str]] | None = None
     for quality in JPEG_QUALITIES:
         # each image coded whole (JPEG's blocks see the neighbours a subsample would lose), then subsampled
-        coded = {j: encode(planes.image(j), f"jpg{quality}") for j in range(p.count) if not p.lossless(j)}
+        codings = {j: f"{'ycc' if p.colour(j) else 'jpg'}{quality}" for j in range(p.count) if not p.lossless(j)}
+        coded = {j: encode(planes.image(j), c) for j, c in codings.items()}
         jpeg = {j: decode(c)[::k, ::k] for j, c in coded.items()}
 
         def cost(chosen: set[int], jpeg=jpeg) -> float:
@@ -282,7 +309,7 @@ def choose_formats(model: Model, planes: Planes) -> list[str]:
         for j in sorted(jpeg, key=lambda j: cost({j})):  # the cheapest first, within the budget
             if cost(chosen | {j}) <= 1.0:
                 chosen.add(j)
-        formats = [f"jpg{quality}" if j in chosen else "png" for j in range(p.count)]
+        formats = [codings[j] if j in chosen else "png" for j in range(p.count)]
         size = sum(len(coded[j]) if j in chosen else len(encode(images[j], "png")) * k * k for j in range(p.count))
         if best is None or size < best[0]:
             best = (size, formats)
