@@ -249,6 +249,57 @@ def test_a_bilinear_rbf_matches_its_twin_per_light_and_per_fragment(renderer, ra
     np.testing.assert_allclose(far, render_rbf(model, [make_light(d)]), atol=2e-4)
 
 
+@pytest.mark.parametrize("bilinear", [True, False], ids=["bilinear", "gaussian"])
+def test_the_rbf_per_light_pass_computes_the_cpu_table(renderer, random_model, hemisphere_lights, bilinear):
+    """rbf_lit.frag (the web page's per-light table) against the desktop's, RBFBasis.at."""
+    import moderngl
+
+    from cbm.fitting.models import registry
+    from cbm.fitting.models.rbf_basis import RBFBasis, grid_directions
+    from cbm.viewer.frame_spec import constant_defines
+    from cbm.viewer.gl.shaders import build_program
+    from cbm.viewer.textures import table_texture
+
+    model = random_model(seed=18)
+    rng = np.random.default_rng(9)
+    nodes = grid_directions(6) if bilinear else hemisphere_lights(30)
+    comps = np.linalg.qr(rng.normal(size=(3 * len(nodes), 6)))[0].T.reshape(6, len(nodes), 3) * 3.0
+    mean = rng.uniform(0.1, 0.4, (len(nodes), 3))
+    basis = RBFBasis(nodes, mean, comps, resolution=6) if bilinear else RBFBasis(nodes, mean, comps, 0.3)
+    model.meta["rbf"] = basis.meta()
+    shader = registry.kind("rbf").shader
+    ctx, loader = renderer.ctx, renderer.loader
+    program = build_program(
+        ctx,
+        loader.load("screen.vert", constant_defines(), renderer.target),
+        loader.load("rbf_lit.frag", {**constant_defines(), **shader.defines(model)}, renderer.target),
+        "rbf_lit",
+    )
+    lights = [make_light(d) for d in ((0.4, 0.3, 0.866), (-0.7, 0.1, 0.7), (0.0, 0.0, 1.0), (0.1, -0.9, 0.3))]
+    table = table_texture(ctx, shader.tables(model)["rbf_basis"])
+    table.use(0)
+    program["rbf_basis"] = 0
+    for name, value in shader.uniforms(model).items():
+        if name in program.declared:
+            program[name] = value
+    block = ctx.buffer(pack_lights(lights))
+    program.block("Lights").binding = 7  # a binding of its own: the renderer's is left as it was
+    block.bind_to_uniform_block(7)
+    size = (basis.planes + 1, len(lights))
+    target = ctx.renderbuffer(size, 4, dtype="f4")
+    fbo = ctx.framebuffer([target])
+    fbo.use()
+    fbo.viewport = (0, 0, *size)
+    vao = ctx.vertex_array(program.gl, [])
+    ctx.disable(moderngl.DEPTH_TEST)  # the target has no depth buffer
+    vao.render(moderngl.TRIANGLES, vertices=3)
+    got = np.frombuffer(fbo.read(components=4, dtype="f4"), np.float32).reshape(len(lights), size[0], 4)[..., :3]
+    want = shader.per_light(model)(np.array([light.direction for light in lights]))
+    np.testing.assert_allclose(got, want, atol=2e-5, rtol=1e-5)
+    # the pass's objects stay with the session's context: releasing them here made the next pass's
+    # draw fail (GL_INVALID_OPERATION on Mesa), a state of moderngl's this test does not own
+
+
 @pytest.mark.parametrize("pair", [("hsh", "cbm"), ("cbm", "ptm"), ("rbf", "hsh")])
 def test_split_and_diff_compare_any_two_models(renderer, random_model, two_lights, hemisphere_lights, pair):
     from cbm.fitting.models.model import hsh_channels

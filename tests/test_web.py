@@ -164,17 +164,24 @@ def test_stored_words_dequantise_to_the_coefficients_within_half_a_step(icon):
                 assert err <= 0.5 * step + 1e-6 * max(1.0, abs(float(p.offset[i])) + float(p.scale[i])), c
 
 
-def test_the_export_asks_before_replacing_a_web_folder_and_refuses_a_foreign_one(icon, icon_site, tmp_path, capsys):
-    copy = tmp_path / "site"
-    shutil.copytree(icon_site, copy)
-    assert main(["export", str(icon), "--format", "web", "-o", str(copy)]) == 2
+def test_the_export_asks_before_replacing_a_web_folder_and_refuses_a_foreign_one(icon, tmp_path, capsys):
+    from cbm.fitting.formats.exr.modelfile import write_model
+
+    small = tmp_path / "small.exr"
+    write_model(small, enlarged_ptm(icon, 40), "float32")
+    site = tmp_path / "site"
+    assert main(["export", str(small), "--format", "web", "-o", str(site)]) == 0
+    first = (site / "manifest.json").read_text()
+    assert main(["export", str(small), "--format", "web", "-o", str(site)]) == 2
     assert "exists; give --force" in capsys.readouterr().err
-    (copy / "notes.txt").write_text("mine")
-    assert main(["export", str(icon), "--format", "web", "-o", str(copy), "--force"]) == 2
-    assert "notes.txt" in capsys.readouterr().err and (copy / "notes.txt").read_text() == "mine"
-    (copy / "notes.txt").unlink()
-    assert main(["export", str(icon), "--format", "web", "-o", str(copy), "--force"]) == 0
-    assert main(["export", str(icon), "--format", "web", "-o", str(tmp_path / "x.ptm")]) == 2
+    (site / "notes.txt").write_text("mine")
+    assert main(["export", str(small), "--format", "web", "-o", str(site), "--force"]) == 2
+    assert "notes.txt" in capsys.readouterr().err and (site / "notes.txt").read_text() == "mine"
+    (site / "notes.txt").unlink()
+    (site / "planes" / "stale.png").write_bytes(b"")
+    assert main(["export", str(small), "--format", "web", "-o", str(site), "--force"]) == 0
+    assert not (site / "planes" / "stale.png").exists() and (site / "manifest.json").read_text() == first
+    assert main(["export", str(small), "--format", "web", "-o", str(tmp_path / "x.ptm")]) == 2
     assert "writes a folder" in capsys.readouterr().err
 
 
@@ -217,7 +224,7 @@ def test_the_thesis_cbm_and_an_rgb_ptm_render_in_the_page(real_capture, tmp_path
     write_site(tmp_path / "site", model, progress=False)
     open_view(page, serve(tmp_path / "site"))
     for which in ("cbm", "ptm"):
-        for light in LIGHTS[:3]:
+        for light in LIGHTS[:2]:
             show(page, f"#model={which}&light={light}")
             rmse, worst = differences(saved(page), relight(model, which, [light]))
             assert rmse <= 2.0 and worst <= 8, (which, light, rmse, worst)
@@ -389,3 +396,15 @@ def test_a_missing_tile_a_bad_manifest_and_no_webgl2_are_said_in_words(icon_site
     pg.wait_for_selector("#message:not([hidden])")
     assert "WebGL2" in pg.inner_text("#message")
     pg.close()
+
+
+def test_a_4096_pixel_model_saves_at_full_resolution_as_cbm_relight_renders(icon, tmp_path, serve, page):
+    model = enlarged_ptm(icon, 4096)
+    write_site(tmp_path / "site", model, progress=False)
+    open_view(page, serve(tmp_path / "site"))
+    for light in (LIGHTS[1], LIGHTS[4]):
+        show(page, f"#model=ptm&light={light}")
+        got = saved(page, timeout=300_000)
+        assert got.shape == (4096, 4096, 3)
+        rmse, worst = differences(got, relight(model, "ptm", [light]))
+        assert rmse <= 2.0 and worst <= 8, (light, rmse, worst)

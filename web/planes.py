@@ -52,9 +52,9 @@ _COLOUR = re.compile(r"(^|\.)([RGB])(\.|$)")
 JPEG_QUALITIES = (90, 95)
 #: what the stored planes may add to the model's renders, in 8-bit display levels: their RMS
 #: difference (against a held-out photo's error of 5 levels or more, 1 more costs at most 0.2 dB)
-#: and the largest
+#: and the largest (a margin below 8: the check renders a subsample of the pixels at 17 lights)
 RMSE_BUDGET = 1.25
-MAX_BUDGET = 6.5
+MAX_BUDGET = 5.5
 #: the pixels the choices render: every k-th of each row and column, about this many a side
 CHECK_SIDE = 150
 

@@ -12,8 +12,10 @@ What it holds::
 
 The programs are the desktop's: ``mesh.vert`` and ``model.frag`` through the shader loader for
 WebGL2 (GLSL ES 3.00), each model in its file's form, with ``QUANTISED_TEXELS`` (the textures hold
-8-bit levels).  A view (a component, an enhancement) is its ``#define`` flags, which the page puts
-after the source's first line, so each model's source ships once.
+the stored units); a model with a per-light table (the RBF's basis at each light) has it drawn by
+its ``<name>_lit.frag`` pass once per frame.  A view (a component, an enhancement) is its
+``#define`` flags, which the page puts after the source's first line, so each model's source ships
+once.
 """
 
 from __future__ import annotations
@@ -69,6 +71,9 @@ def model_views(model: Model, name: str) -> tuple[str, list[dict]]:
     loader = ShaderLoader(generated=GeneratedSources())
     source = loader.load("model.frag", {**constant_defines(), QUANTISED: None, **_flags(base)}, "webgl2").text
     views = [{"id": "model", "label": kind.title, "defines": []}]
+    if kind.shader.per_light is not None:  # the page computes the per-light table on the GPU (<name>_lit.frag)
+        lit = Variant(mode, forms={name: form}, per_light=True)
+        views[0]["defines"] = [k for k in lit.defines if k not in base.defines]
     for component in mode.components:
         if component is None:
             continue
@@ -98,6 +103,7 @@ def manifest(model: Model, stored: dict[str, tuple[planes.Planes, list[str]]]) -
     h, w = model.shape
     loader = ShaderLoader(generated=GeneratedSources())
     vertex = loader.load("mesh.vert", constant_defines(), "webgl2").text
+    screen = loader.load("screen.vert", constant_defines(), "webgl2").text
     models = []
     for name in sorted(model.models, key=lambda m: registry.kind(m).rank(model)):
         kind = registry.kind(name)
@@ -106,6 +112,15 @@ def manifest(model: Model, stored: dict[str, tuple[planes.Planes, list[str]]]) -
             t: {"rows": int(a.shape[0]), "columns": int(a.shape[1]), "data": [float(v) for v in a.reshape(-1)]}
             for t, a in kind.shader.tables(model).items()
         }
+        light_pass = None
+        if kind.shader.per_light is not None:
+            columns = kind.shader.per_light(model)(np.array([[0.0, 0.0, 1.0]])).shape[1]
+            defines = {**constant_defines(), **kind.shader.defines(model)}
+            light_pass = {
+                "fragment": loader.load(f"{name}_lit.frag", defines, "webgl2").text,
+                "texture": f"{name}_lit",
+                "columns": int(columns),
+            }
         models.append(
             {
                 "name": name,
@@ -122,6 +137,7 @@ def manifest(model: Model, stored: dict[str, tuple[planes.Planes, list[str]]]) -
                 "wide": sorted(stored[name][0].wide),
                 "uniforms": {k: _jsonable(v) for k, v in kind.shader.uniforms(model).items()},
                 "tables": tables,
+                "light_pass": light_pass,
             }
         )
     params = EnhanceParams()
@@ -138,6 +154,7 @@ def manifest(model: Model, stored: dict[str, tuple[planes.Planes, list[str]]]) -
         "max_lights": MAX_LIGHTS,
         "lights_block_bytes": BLOCK_DTYPE.itemsize,
         "vertex": vertex,
+        "screen_vertex": screen,
         "models": models,
         "planes": {t: v for p, _ in stored.values() for t, v in p.texture_scales().items()},
         "enhance": {"kd": params.kd, "ks": params.ks, "exponent": params.exponent, "gain": params.gain},

@@ -64,7 +64,9 @@ export class Renderer {
     gl.bindBuffer(gl.UNIFORM_BUFFER, this.lights);
     gl.bufferData(gl.UNIFORM_BUFFER, manifest.lights_block_bytes, gl.DYNAMIC_DRAW);
     this.tables = new Map();
+    this.passes = new Map(); // model -> its per-light pass: program, target texture, framebuffer
     for (const model of manifest.models) {
+      if (model.light_pass) this.passes.set(model.name, this.lightPass(model));
       for (const [name, t] of Object.entries(model.tables)) {
         const tex = gl.createTexture();
         gl.bindTexture(gl.TEXTURE_2D, tex);
@@ -73,6 +75,65 @@ export class Renderer {
         this.tables.set(name, tex);
       }
     }
+  }
+
+  // A model's per-light table pass (the RBF's basis at each light, rbf_lit.frag): a (columns x
+  // max_lights) RGBA32F texture the model's program reads as a table.
+  lightPass(model) {
+    const gl = this.gl;
+    const p = model.light_pass;
+    if (!gl.getExtension('EXT_color_buffer_float')) {
+      throw new PageError('This browser cannot render to float textures (EXT_color_buffer_float), which the RBF needs.');
+    }
+    const program = gl.createProgram();
+    gl.attachShader(program, compile(gl, gl.VERTEX_SHADER, this.manifest.screen_vertex, 'screen'));
+    gl.attachShader(program, compile(gl, gl.FRAGMENT_SHADER, p.fragment, `${model.label} per-light`));
+    gl.linkProgram(program);
+    if (!gl.getProgramParameter(program, gl.LINK_STATUS)) {
+      throw new PageError(`The ${model.label} per-light program does not link: ${gl.getProgramInfoLog(program)}`);
+    }
+    const block = gl.getUniformBlockIndex(program, 'Lights');
+    if (block !== gl.INVALID_INDEX) gl.uniformBlockBinding(program, block, 0);
+    const texture = gl.createTexture();
+    gl.bindTexture(gl.TEXTURE_2D, texture);
+    gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA32F, p.columns, this.manifest.max_lights, 0, gl.RGBA, gl.FLOAT, null);
+    for (const f of [gl.TEXTURE_MIN_FILTER, gl.TEXTURE_MAG_FILTER]) gl.texParameteri(gl.TEXTURE_2D, f, gl.NEAREST);
+    const fbo = gl.createFramebuffer();
+    gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
+    gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, texture, 0);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    this.tables.set(p.texture, texture);
+    const uniforms = new Map();
+    for (let i = 0; i < gl.getProgramParameter(program, gl.ACTIVE_UNIFORMS); i++) {
+      const info = gl.getActiveUniform(program, i);
+      const loc = gl.getUniformLocation(program, info.name);
+      if (loc !== null) uniforms.set(info.name, { loc, type: info.type });
+    }
+    return { program, uniforms, fbo, columns: p.columns, model, vao: gl.createVertexArray() };
+  }
+
+  // Draw every model's per-light table for the lights of the block (before a frame's target is bound).
+  drawLightPasses(count) {
+    const gl = this.gl;
+    for (const pass of this.passes.values()) {
+      gl.bindFramebuffer(gl.FRAMEBUFFER, pass.fbo);
+      gl.viewport(0, 0, pass.columns, Math.max(1, count));
+      gl.disable(gl.SCISSOR_TEST);
+      gl.useProgram(pass.program);
+      gl.bindBufferBase(gl.UNIFORM_BUFFER, 0, this.lights);
+      let unit = 0;
+      for (const [name, u] of pass.uniforms) {
+        if (u.type === gl.SAMPLER_2D) {
+          gl.activeTexture(gl.TEXTURE0 + unit);
+          gl.bindTexture(gl.TEXTURE_2D, this.tables.get(name));
+          gl.uniform1i(u.loc, unit++);
+        }
+      }
+      for (const [k, v] of Object.entries(pass.model.uniforms)) setUniform(gl, pass, k, v);
+      gl.bindVertexArray(pass.vao);
+      gl.drawArrays(gl.TRIANGLES, 0, 3);
+    }
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
   }
 
   model(name) {
@@ -130,6 +191,7 @@ export class Renderer {
 
   // The lights' std140 block (viewer/lights.py BLOCK_DTYPE): MAX_LIGHTS x (vec4 vector, vec4 rgb),
   // then the count and the directional count; every light here is directional, white, intensity 1.
+  // The models' per-light tables are drawn for them: call it before binding a frame's target.
   setLights(lights) {
     const gl = this.gl;
     const max = this.manifest.max_lights;
@@ -142,6 +204,7 @@ export class Renderer {
     n[max * 8 + 1] = Math.min(lights.length, max);
     gl.bindBuffer(gl.UNIFORM_BUFFER, this.lights);
     gl.bufferSubData(gl.UNIFORM_BUFFER, 0, data);
+    this.drawLightPasses(Math.min(lights.length, max));
   }
 
   // Draw `tiles` (each {rect: image pixels [x0, y0, x1, y1], uv: [u0, v0, u1, v1], textures: Map}) with

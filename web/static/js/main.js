@@ -171,13 +171,13 @@ class App {
   // One frame into `fbo` (null: the canvas) of width x height; true when it is complete.
   render(fbo, width, height, view = this.viewRect(width, height)) {
     const gl = this.gl;
+    this.renderer.setLights(this.state.lights);
     gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
     gl.viewport(0, 0, width, height);
     gl.disable(gl.SCISSOR_TEST);
     gl.disable(gl.DEPTH_TEST);
     gl.clearColor(0, 0, 0, 1);
     gl.clear(gl.COLOR_BUFFER_BIT);
-    this.renderer.setLights(this.state.lights);
     const k = this.pyramid.levelFor(view.zoom);
     let complete = true;
     gl.enable(gl.SCISSOR_TEST);
@@ -224,11 +224,11 @@ class App {
           const prog = this.renderer.program(model, viewId);
           loaded.push(await Promise.all(tiles.map((t) => this.cache.load(t, prog.model, prog.textures))));
         }
+        this.renderer.setLights(this.state.lights);
         gl.bindFramebuffer(gl.FRAMEBUFFER, fbo);
         gl.viewport(0, 0, width, height);
         gl.disable(gl.DEPTH_TEST);
         gl.enable(gl.SCISSOR_TEST);
-        this.renderer.setLights(this.state.lights);
         sides.forEach(([model, viewId, x0, x1], i) => {
           // GL's rows count from the bottom: this band's are height - band[3] .. height - band[1]
           gl.scissor(x0, height - band[3], x1 - x0, band[3] - band[1]);
