@@ -1,7 +1,7 @@
 """The web folder measured: what its storage costs at held-out lights, its size against relight's
 folders, how fast a big model opens in the page, and a frame of each model on the page.
 
-usage: python scripts/bench_web.py [--side 6000] [--skip-heldout] [--skip-big]
+usage: python scripts/bench_web.py [--side 6000] [--skip-big]
 
 1. Held-out: the bundled icon split as ``cbm demo`` splits it, every basis fitted on the rest
    (``--models ptm,hsh,rbf,cbm``), exported to a web folder; the models the folder's own full-size
@@ -31,28 +31,6 @@ CHROMIUM = "/usr/bin/chromium"
 LIGHTS = ("0.3,0.3,0.9", "-0.6,0.2,0.77", "0.1,-0.8,0.59", "0,0,1", "0.9,0.1,0.42")
 
 
-def stored_model(site: Path, model):
-    """The model a web folder's full-size tiles hold."""
-    from PIL import Image
-
-    from cbm.web import planes
-
-    doc = json.loads((site / "manifest.json").read_text())
-    size, top = (doc["width"], doc["height"]), doc["levels"] - 1
-    for entry in doc["models"]:
-        p = planes.quantise(model, entry["name"], frozenset(entry["wide"]))
-        images = []
-        for image in entry["images"]:
-            full = np.zeros((size[1], size[0], 3), np.uint8)
-            for c, r in planes.tiles_of(size):
-                x0, y0, x1, y1 = planes.tile_box(size, c, r)
-                tile = site / "planes" / f"{image['name']}_files" / str(top) / f"{c}_{r}.{image['format']}"
-                full[y0:y1, x0:x1] = np.asarray(Image.open(tile).convert("RGB"))
-            images.append(full)
-        model = planes.with_words(model, p, p.from_images(images))
-    return model
-
-
 def folder_mb(path: Path) -> float:
     return sum(f.stat().st_size for f in Path(path).rglob("*") if f.is_file()) / 1e6
 
@@ -64,6 +42,7 @@ def heldout(tmp: Path) -> None:
     from cbm.fitting.evaluation.metrics import error_stats
     from cbm.fitting.formats.loader import load_any_model
     from cbm.fitting.models.reference import render
+    from cbm.web.site import stored_model
 
     source = Path(str(asset("samples/icon/dirs.lp")))
     train, held = heldout_split(source, tmp)

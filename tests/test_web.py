@@ -24,7 +24,7 @@ from cbm.fitting.models.model import Model
 from cbm.fitting.models.reference import exposure_to_uint8, render, surface_normals
 from cbm.web import planes
 from cbm.web.serve import server, url_of
-from cbm.web.site import write_site
+from cbm.web.site import stored_model, write_site
 
 CHROMIUM = Path("/usr/bin/chromium")
 LIGHTS = ("0.3,0.3,0.9", "-0.6,0.2,0.77", "0.1,-0.8,0.59", "0,0,1", "0.9,0.1,0.42")
@@ -234,22 +234,9 @@ def test_the_page_renders_its_stored_planes_as_the_numpy_twin_does(icon, icon_si
     """The shaders' dequantising fetch and the page's tile decoding against numpy: the model of the
     folder's own full-size tiles, rendered by numpy, is the page's image to one level."""
     model = load_any_model(icon)
-    doc = json.loads((icon_site / "manifest.json").read_text())
-    top = doc["levels"] - 1
-    size = (doc["width"], doc["height"])
+    stored = stored_model(icon_site, model)
     open_view(page, serve(icon_site))
     for which in ("cbm", "ptm"):
-        entry = next(m for m in doc["models"] if m["name"] == which)
-        p = planes.quantise(model, which, frozenset(entry["wide"]))
-        images = []
-        for image in entry["images"]:
-            full = np.zeros((size[1], size[0], 3), np.uint8)
-            for c, r in planes.tiles_of(size):
-                x0, y0, x1, y1 = planes.tile_box(size, c, r)
-                tile = icon_site / "planes" / f"{image['name']}_files" / str(top) / f"{c}_{r}.{image['format']}"
-                full[y0:y1, x0:x1] = np.asarray(Image.open(tile).convert("RGB"))
-            images.append(full)
-        stored = planes.with_words(model, p, p.from_images(images))
         for light in LIGHTS[:2]:
             show(page, f"#model={which}&light={light}")
             rmse, worst = differences(saved(page), relight(stored, which, [light]))

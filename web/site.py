@@ -216,5 +216,27 @@ def write_site(folder: str | Path, model: Model, progress: bool | None = None) -
     return doc
 
 
+def stored_model(folder: str | Path, model: Model) -> Model:
+    """``model`` with each model's channels as the web folder at ``folder`` stores them: its
+    full-size tiles decoded, assembled and dequantised (what the page reads, in numpy)."""
+    from PIL import Image
+
+    folder = Path(folder)
+    doc = json.loads((folder / MANIFEST).read_text())
+    size, top = (doc["width"], doc["height"]), doc["levels"] - 1
+    for entry in doc["models"]:
+        p = planes.quantise(model, entry["name"], frozenset(entry["wide"]))
+        images = []
+        for image in entry["images"]:
+            full = np.zeros((size[1], size[0], 3), np.uint8)
+            for c, r in planes.tiles_of(size):
+                x0, y0, x1, y1 = planes.tile_box(size, c, r)
+                tile = folder / "planes" / f"{image['name']}_files" / str(top) / f"{c}_{r}.{image['format']}"
+                full[y0:y1, x0:x1] = np.asarray(Image.open(tile).convert("RGB"))
+            images.append(full)
+        model = planes.with_words(model, p, p.from_images(images))
+    return model
+
+
 def folder_bytes(folder: Path) -> int:
     return sum(p.stat().st_size for p in Path(folder).rglob("*") if p.is_file())

@@ -57,6 +57,7 @@ class App {
     this.failed = false;
     this.scheduled = false;
     this.controls = new Controls(this);
+    this.prefetch();
     window.addEventListener('resize', () => this.request());
     window.addEventListener('hashchange', () => {
       if (location.hash === this.hash) return;
@@ -65,6 +66,20 @@ class App {
       this.request();
     });
     this.request();
+  }
+
+  // Ask for the first view's tiles before its program compiles (a compile takes the main thread
+  // for a while on a software rasteriser; the tiles arrive meanwhile).  The full model view reads
+  // every texture of the model.
+  prefetch() {
+    const s = this.state;
+    if (s.view !== 'model' || s.right) return;
+    const model = this.renderer.model(s.model);
+    const width = Math.max(1, Math.round(canvas.clientWidth * devicePixelRatio));
+    const height = Math.max(1, Math.round(canvas.clientHeight * devicePixelRatio));
+    const view = this.viewRect(width, height);
+    const k = this.pyramid.levelFor(view.zoom);
+    for (const t of this.pyramid.tilesIn(k, view.rect)) this.cache.get(t, model, Object.keys(model.slots));
   }
 
   fail(text) {
