@@ -18,6 +18,7 @@ import pytest
 from PIL import Image
 
 from cbm.cli import main
+from cbm.fitting.core.errors import CbmError
 from cbm.fitting.core.lights import parse_light
 from cbm.fitting.formats.loader import load_any_model
 from cbm.fitting.models.model import Model
@@ -183,6 +184,19 @@ def test_the_export_asks_before_replacing_a_web_folder_and_refuses_a_foreign_one
     assert not (site / "planes" / "stale.png").exists() and (site / "manifest.json").read_text() == first
     assert main(["export", str(small), "--format", "web", "-o", str(tmp_path / "x.ptm")]) == 2
     assert "writes a folder" in capsys.readouterr().err
+
+
+def test_serve_serves_a_web_folder_as_it_is_and_exports_any_other_model_first(icon, icon_site, tmp_path):
+    from cbm.cli.web import site_for
+
+    assert site_for(icon_site, tmp_path) == icon_site
+    relight = tmp_path / "relight"
+    assert main(["export", str(icon), "--format", "relight", "--model", "ptm", "-o", str(relight)]) == 0
+    served = site_for(relight, tmp_path / "t")
+    doc = json.loads((served / "manifest.json").read_text())
+    assert [m["name"] for m in doc["models"]] == ["ptm"] and (served / "index.html").is_file()
+    with pytest.raises(CbmError):
+        site_for(tmp_path / "nothing", tmp_path / "u")
 
 
 def test_serve_listens_on_localhost_and_answers_byte_ranges(icon_site, serve):

@@ -26,23 +26,25 @@ def export_web(source: Path, out: Path) -> int:
     return 0
 
 
-def run_serve(a: argparse.Namespace) -> int:
+def site_for(source: Path, tmp: Path) -> Path:
+    """The web folder ``cbm serve`` serves for ``source``: the folder itself when it is one (it holds
+    manifest.json), else ``source`` read as a model (a model file, an RTI file, a relight folder)
+    and exported into ``tmp``."""
     from cbm.fitting.formats.loader import load_any_model
-    from cbm.web.serve import server, url_of
     from cbm.web.site import MANIFEST, write_site
 
-    source: Path = a.source
+    if source.is_dir() and (source / MANIFEST).is_file():
+        return source
+    folder = tmp / "site"
+    write_site(folder, load_any_model(source))
+    return folder
+
+
+def run_serve(a: argparse.Namespace) -> int:
+    from cbm.web.serve import server, url_of
+
     with tempfile.TemporaryDirectory(prefix="cbm-serve-") as tmp:
-        if source.is_dir():
-            if not (source / MANIFEST).is_file() and not (source / "info.json").is_file():
-                raise UsageError(
-                    f"{source}: holds no {MANIFEST} (a cbm web folder) or info.json (a relight folder); "
-                    "give a model file or a folder cbm export --format web wrote"
-                )
-            folder = source
-        else:
-            folder = Path(tmp) / "site"
-            write_site(folder, load_any_model(source))
+        folder = site_for(a.source, Path(tmp))
         try:
             httpd = server(folder, a.host, a.port)
         except OSError as exc:
@@ -50,7 +52,7 @@ def run_serve(a: argparse.Namespace) -> int:
                 f"cannot listen on {a.host}:{a.port}: {exc.strerror or exc}; give another --port"
             ) from None
         with httpd:
-            print(f"serving {source} at {url_of(httpd)}  (Ctrl+C stops)", flush=True)
+            print(f"serving {a.source} at {url_of(httpd)}  (Ctrl+C stops)", flush=True)
             try:
                 httpd.serve_forever()
             except KeyboardInterrupt:
@@ -63,7 +65,8 @@ COMMANDS = (
         "serve",
         "serve a model or a web folder on this computer, for a browser",
         "Serve a web folder (cbm export MODEL --format web -o FOLDER) on a local web server and print "
-        "its address; given a model file instead, export it to a temporary folder first.  It listens on "
+        "its address; given a model instead (a model file, a .ptm or .rti, a relight folder), export it to a "
+        "temporary folder first.  It listens on "
         "127.0.0.1, this computer alone, unless --host says otherwise (0.0.0.0: every interface, the "
         "network can see the model).  Byte ranges are served, for tiled folders that read them.",
         ("cbm serve icon.exr", "cbm serve site/ --port 8080", "cbm serve site/ --host 0.0.0.0 --port 8080"),
