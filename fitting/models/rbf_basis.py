@@ -21,6 +21,10 @@ def rbf_channels(planes: int) -> tuple[str, ...]:
     return tuple(f"rbf.c{p}" for p in range(planes))
 
 
+#: the sides of relight's bilinear grid cbm reads (relight writes 8)
+GRID_RESOLUTIONS = (2, 64)
+
+
 def grid_directions(resolution: int) -> np.ndarray:
     """(R * R, 3) unit directions of relight's bilinear grid nodes, node x + y R: the inverse of
     :func:`grid_weights`' mapping (an octahedral map turned 45 degrees)."""
@@ -115,6 +119,7 @@ class RBFBasis:
             raise ModelFileError(f"the RBF metadata has mismatched shapes {shapes}; refit: cbm fit --models rbf")
         if not (np.isfinite(lights).all() and np.isfinite(mean).all() and np.isfinite(comps).all() and sigma > 0):
             raise ModelFileError("the model's RBF metadata holds non-finite values; refit with cbm fit --models rbf")
-        if resolution is not None and not (2 <= resolution <= 64 and n == resolution * resolution):
+        lo, hi = GRID_RESOLUTIONS
+        if resolution is not None and not (lo <= resolution <= hi and n == resolution * resolution):
             raise ModelFileError(f"the RBF metadata's bilinear grid of {resolution} does not hold {n} nodes; refit")
         return cls(basis.unit(lights), mean, comps, sigma, resolution)

@@ -37,11 +37,8 @@ photos' bytes).  So:
   folder, .ptm or .rti) is copied with no refit, its quantisation kept where its values lie on it,
   so an imported folder goes out with the same plane bytes.
 
-Longer than 500 lines on purpose: the formulas above, for the three bases, in both directions
+Longer than 500 lines on purpose: the formulas above, for every type, in both directions
 (import and export), stay beside the one description of how relight renders.
-
-Longer than 500 lines on purpose: the three types' renders, imports and exports are one set, as
-relight's ``rti.cpp`` holds them, read beside the formulas above.
 """
 
 from __future__ import annotations

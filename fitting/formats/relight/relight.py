@@ -39,10 +39,7 @@ coefficients, ``scale = (max - min) / 255``, ``bias = -min / (max - min)``, the 
 (relight truncates); the basis with ``range_p = 127 / max |E_p|``.
 
 Longer than 500 lines on purpose: the layout is described once, above its reader and its writer,
-which check every field against it.
-
-Longer than 500 lines on purpose: the layout's reading, every field checked against the files
-before anything is allocated from it, and its writing are one format, read beside the layout above.
+which check every field against it (every size against the files before anything is allocated).
 """
 
 from __future__ import annotations
@@ -61,6 +58,7 @@ from cbm.fitting.core.atomic import atomic_folder
 from cbm.fitting.core.errors import CbmError, ModelFileError
 from cbm.fitting.formats.relight import tiles
 from cbm.fitting.models.model import RBF_MAX_PLANES
+from cbm.fitting.models.rbf_basis import GRID_RESOLUTIONS
 
 INFO = "info.json"
 MATERIALS_BIN = "materials.bin"
@@ -77,8 +75,6 @@ PLANE_COUNTS = {
     ("bilinear", "mrgb"): tuple(range(1, RBF_MAX_PLANES + 1)),
 }
 SUPPORTED_TYPES = ("ptm", "hsh", "rbf", "bilinear")
-#: the sides of a bilinear type's grid cbm reads (relight writes 8)
-BILINEAR_RESOLUTIONS = (2, 64)
 #: relight types this reader knows but does not read
 OTHER_TYPES = {"sh": "spherical harmonics", "h": "H-basis", "dmd": "DMD"}
 OTHER_COLORSPACES = {"ycc": "YCbCr planes", "mycc": "YCoCg planes"}
@@ -568,7 +564,7 @@ def read_relight(path: str | Path) -> RelightFile:
                 raise r.fail(f"info.json's 'sigma' is {_shown(s)}, not a positive number")
             sigma, nodes, what = float(s), len(lights), "lights"
         else:
-            resolution = r.integer("resolution", *BILINEAR_RESOLUTIONS)
+            resolution = r.integer("resolution", *GRID_RESOLUTIONS)
             nodes, what = resolution * resolution, f"grid nodes ({resolution} x {resolution})"
         rng = r.numbers(mat, "range", n, "materials range")
         if np.any(rng == 0):

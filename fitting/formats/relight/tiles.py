@@ -274,6 +274,15 @@ def _levels(image: np.ndarray, grid: Grid) -> list[np.ndarray]:
     return out[::-1]
 
 
+def dzi_text(width: int, height: int, fmt: str, tile: int, overlap: int) -> str:
+    """A Deep Zoom descriptor (.dzi) of a ``width`` x ``height`` image in tiles of ``tile`` pixels."""
+    return (
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        f'<Image xmlns="http://schemas.microsoft.com/deepzoom/2008" Format="{fmt}" Overlap="{overlap}" '
+        f'TileSize="{tile}">\n  <Size Width="{width}" Height="{height}"/>\n</Image>\n'
+    )
+
+
 def write_deepzoom(folder: Path, images: list[np.ndarray], encode: Callable[[np.ndarray], bytes]) -> None:
     """Write the plane images ``images`` ((H, W, 3) uint8 each) into ``folder`` as OpenLIME's
     deepzoom: ``plane_j.dzi`` and ``plane_j_files/L/X_Y.jpg``, tiles of :data:`TILE_SIZE`, no
@@ -281,11 +290,7 @@ def write_deepzoom(folder: Path, images: list[np.ndarray], encode: Callable[[np.
     for j, image in enumerate(images):
         h, w = image.shape[:2]
         grid = Grid(w, h, TILE_SIZE, 0, folder)
-        (folder / f"plane_{j}.dzi").write_text(
-            '<?xml version="1.0" encoding="UTF-8"?>\n'
-            f'<Image xmlns="http://schemas.microsoft.com/deepzoom/2008" Format="jpg" Overlap="0" '
-            f'TileSize="{TILE_SIZE}">\n  <Size Width="{w}" Height="{h}"/>\n</Image>\n'
-        )
+        (folder / f"plane_{j}.dzi").write_text(dzi_text(w, h, "jpg", TILE_SIZE, 0))
         for level, img in enumerate(_levels(image, grid)):
             lh, lw = img.shape[:2]
             d = folder / f"plane_{j}_files" / str(level)
