@@ -39,7 +39,9 @@ from pathlib import Path
 
 import numpy as np
 
+from cbm.fitting.core.errors import CbmError
 from cbm.fitting.core.lights import make_light
+from cbm.fitting.formats.relight.tiles import dzi_text
 from cbm.fitting.models import registry
 from cbm.fitting.models.model import Model
 from cbm.fitting.models.reference import exposure_to_uint8, render
@@ -75,11 +77,8 @@ class Planes:
         return 65535 if self.channels[i] in self.wide else 255
 
     @cached_property
-    def layout(self) -> list[tuple[int, str]]:
-        """The image channels in order: (channel index, "byte" | "hi" | "lo" | "pad").  The 8-bit
-        channels first: each colour triple (a term's R, G and B) an image of its own, as relight
-        groups its planes, then the rest three to an image; then each 16-bit one's two bytes, from
-        a new image on."""
+    def _grouping(self) -> tuple[list[tuple[int, str]], int]:
+        """(the layout, how many colour-triple images lead it)."""
         narrow = [i for i, c in enumerate(self.channels) if c not in self.wide]
         by_term: dict[str, dict[str, int]] = {}
         for i in narrow:
@@ -94,16 +93,19 @@ class Planes:
         wide = [(i, part) for i, c in enumerate(self.channels) if c in self.wide for part in ("hi", "lo")]
         if wide and len(out) % 3:
             out += [(-1, "pad")] * (3 - len(out) % 3)
-        return out + wide
+        return out + wide, len(triples)
+
+    @property
+    def layout(self) -> list[tuple[int, str]]:
+        """The image channels in order: (channel index, "byte" | "hi" | "lo" | "pad").  The 8-bit
+        channels first: each colour triple (a term's R, G and B) an image of its own, as relight
+        groups its planes, then the rest three to an image; then each 16-bit one's two bytes, from
+        a new image on."""
+        return self._grouping[0]
 
     def colour(self, j: int) -> bool:
         """Is image j a colour triple (which JPEG codes best in YCbCr, the three being alike)?"""
-        part = self.layout[3 * j : 3 * j + 3]
-        if len(part) < 3 or any(p != "byte" for _, p in part):
-            return False
-        names = [self.channels[i] for i, _ in part]
-        keys = {_COLOUR.sub(lambda m: m.group(1) + "*" + m.group(3), n) for n in names}
-        return len(keys) == 1 and [_COLOUR.search(n).group(2) for n in names] == ["R", "G", "B"]
+        return j < self._grouping[1]
 
     @property
     def count(self) -> int:
@@ -187,8 +189,6 @@ def quantise(model: Model, which: str, wide=frozenset()) -> Planes:
     for i, c in enumerate(names):
         a = model.channel(c).astype(np.float64)
         if not np.all(np.isfinite(a)):
-            from cbm.fitting.core.errors import CbmError
-
             raise CbmError(f"channel {c} holds NaN or infinite values; the model is damaged, refit it")
         lo, hi = float(a.min()), float(a.max())
         top = 65535 if c in wide else 255
@@ -268,10 +268,17 @@ class _Check:
         return Planes(p.model, p.channels, p.words[::k, ::k], p.scale, p.offset, p.wide)
 
 
-def choose_bits(model: Model, which: str) -> Planes:
+def store(model: Model, which: str) -> tuple[Planes, list[str]]:
+    """How ``which`` is stored: its planes (:func:`choose_bits`) and each image's format
+    (:func:`choose_formats`), both measured by one check of its renders."""
+    check = _Check(model, which)
+    p = choose_bits(model, which, check)
+    return p, choose_formats(model, p, check)
+
+
+def choose_bits(model: Model, which: str, check: _Check) -> Planes:
     """``which`` quantised with 16 bits for the channels whose 8 bits cost its renders most, as few
     as keep the lossless planes within half the budget (none where 8 bits everywhere are)."""
-    check = _Check(model, which)
     wide: set[str] = set()
     p = quantise(check.small, which)
     if check.cost(with_words(check.small, p)) > 0.5:
@@ -288,9 +295,8 @@ def choose_bits(model: Model, which: str) -> Planes:
     return quantise(model, which, frozenset(wide))
 
 
-def choose_formats(model: Model, planes: Planes) -> list[str]:
-    """Per plane image its format: "jpg<quality>" or "png" (see the module docstring)."""
-    check = _Check(model, planes.model)
+def choose_formats(model: Model, planes: Planes, check: _Check) -> list[str]:
+    """Per plane image its format: "jpg<quality>", "ycc<quality>" or "png" (see the module docstring)."""
     k = check.k
     p = check.planes(planes)
     images = [p.image(j) for j in range(p.count)]
@@ -366,21 +372,13 @@ def _pyramid(planes: Planes, j: int) -> Iterator[np.ndarray]:
         yield Planes(planes.model, planes.channels, full, planes.scale, planes.offset, planes.wide).image(j)
 
 
-def dzi_text(width: int, height: int, fmt: str) -> str:
-    return (
-        '<?xml version="1.0" encoding="UTF-8"?>\n'
-        f'<Image xmlns="http://schemas.microsoft.com/deepzoom/2008" Format="{fmt}" '
-        f'Overlap="{OVERLAP}" TileSize="{TILE_SIZE}">\n  <Size Width="{width}" Height="{height}"/>\n</Image>\n'
-    )
-
-
 def write_pyramid(
     folder: Path, planes: Planes, j: int, fmt: str, pool: ThreadPoolExecutor, tick: Callable[[], None]
 ) -> None:
     """Write plane image j of ``planes`` as ``folder/<name>.dzi`` and its tiles in ``fmt``."""
     h, w = planes.words.shape[:2]
     name = planes.name(j)
-    (folder / f"{name}.dzi").write_text(dzi_text(w, h, extension(fmt)))
+    (folder / f"{name}.dzi").write_text(dzi_text(w, h, extension(fmt), TILE_SIZE, OVERLAP))
     top = len(level_sizes(w, h)) - 1
     jobs = []
     for k, level in zip(range(top, -1, -1), _pyramid(planes, j)):

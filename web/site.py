@@ -48,7 +48,7 @@ VERSION = 1
 MANIFEST = "manifest.json"
 #: what the page's files are (web/static/), copied into every site
 STATIC = ("index.html", "cbm.css", "js")
-#: the flag every web program compiles with: 8-bit textures with a scale and offset per channel
+#: the flag every web program compiles with: the textures hold stored units, dequantised per channel
 QUANTISED = "QUANTISED_TEXELS"
 
 
@@ -60,32 +60,33 @@ def _flags(variant: Variant) -> dict[str, object]:
     return {**variant.defines, **variant.values}
 
 
-def model_views(model: Model, name: str) -> tuple[str, list[dict]]:
+def model_views(model: Model, name: str, loader: ShaderLoader) -> tuple[str, list[dict]]:
     """``name``'s fragment source (its file's form) and the views the page offers of it: the full
     model, each component it has, each per-fragment enhancement that applies; a view's ``defines``
     are the flags it adds to the source."""
     kind = registry.kind(name)
-    form = kind.shader.defines(model)
+    form = {name: kind.shader.defines(model)}
     mode = Mode(name)
-    base = Variant(mode, forms={name: form})
-    loader = ShaderLoader(generated=GeneratedSources())
+    base = Variant(mode, forms=form)
     source = loader.load("model.frag", {**constant_defines(), QUANTISED: None, **_flags(base)}, "webgl2").text
-    views = [{"id": "model", "label": kind.title, "defines": []}]
-    if kind.shader.per_light is not None:  # the page computes the per-light table on the GPU (<name>_lit.frag)
-        lit = Variant(mode, forms={name: form}, per_light=True)
-        views[0]["defines"] = [k for k in lit.defines if k not in base.defines]
+
+    def added(variant: Variant) -> list[str]:
+        return [k for k in variant.defines if k not in base.defines]
+
+    # with a per-light table, the full model reads it (the page draws it on the GPU, <name>_lit.frag)
+    lit = kind.shader.per_light is not None
+    views = [{"id": "model", "label": kind.title, "defines": added(Variant(mode, forms=form, per_light=lit))}]
     for component in mode.components:
-        if component is None:
-            continue
-        v = Variant(mode, component, forms={name: form})
-        extra = [k for k in v.defines if k not in base.defines]
-        views.append({"id": component.value, "label": component.value.capitalize(), "defines": extra})
+        if component is not None:
+            label = component.value.capitalize()
+            views.append(
+                {"id": component.value, "label": label, "defines": added(Variant(mode, component, forms=form))}
+            )
     for enhance in FRAGMENT_ENHANCEMENTS:
         if name in enhance.models:
-            v = Variant(mode, None, enhance, forms={name: form})
-            extra = [k for k in v.defines if k not in base.defines]
             label = enhance.value.replace("-", " ").capitalize() + " enhancement"
-            views.append({"id": f"enhance-{enhance.value}", "label": label, "defines": extra})
+            defines = added(Variant(mode, None, enhance, forms=form))
+            views.append({"id": f"enhance-{enhance.value}", "label": label, "defines": defines})
     return source, views
 
 
@@ -107,7 +108,7 @@ def manifest(model: Model, stored: dict[str, tuple[planes.Planes, list[str]]]) -
     models = []
     for name in sorted(model.models, key=lambda m: registry.kind(m).rank(model)):
         kind = registry.kind(name)
-        source, views = model_views(model, name)
+        source, views = model_views(model, name, loader)
         tables = {
             t: {"rows": int(a.shape[0]), "columns": int(a.shape[1]), "data": [float(v) for v in a.reshape(-1)]}
             for t, a in kind.shader.tables(model).items()
@@ -121,6 +122,7 @@ def manifest(model: Model, stored: dict[str, tuple[planes.Planes, list[str]]]) -
                 "texture": f"{name}_lit",
                 "columns": int(columns),
             }
+        p, formats = stored[name]
         models.append(
             {
                 "name": name,
@@ -130,11 +132,10 @@ def manifest(model: Model, stored: dict[str, tuple[planes.Planes, list[str]]]) -
                 "views": views,
                 "images": [
                     {"name": p.name(j), "format": planes.extension(f), "coding": f, "lossless": p.lossless(j)}
-                    for p, fs in [stored[name]]
-                    for j, f in enumerate(fs)
+                    for j, f in enumerate(formats)
                 ],
-                "slots": stored[name][0].slots(),
-                "wide": sorted(stored[name][0].wide),
+                "slots": p.slots(),
+                "wide": sorted(p.wide),
                 "uniforms": {k: _jsonable(v) for k, v in kind.shader.uniforms(model).items()},
                 "tables": tables,
                 "light_pass": light_pass,
@@ -201,8 +202,7 @@ def write_site(folder: str | Path, model: Model, progress: bool | None = None) -
     h, w = model.shape
     stored = {}
     for m in model.models:
-        p = planes.choose_bits(model, m)
-        stored[m] = (p, planes.choose_formats(model, p))
+        stored[m] = planes.store(model, m)
     total = sum(p.count for p, _ in stored.values()) * planes.tile_count(w, h)
     with atomic_folder(folder) as tmp, Progress(total, "writing tiles", progress) as bar:
         (tmp / "planes").mkdir()
