@@ -30,6 +30,38 @@ function compile(gl, type, source, label) {
   return shader;
 }
 
+// A linked program of two compiled shaders, its active uniforms by name ({loc, type}; an array by
+// its name without [0]) and its samplers, its Lights block bound at 0 (its size checked against
+// what the page packs: the lights, then two ints; drivers differ on the padding after them).
+function link(gl, vertex, fragment, label, manifest) {
+  const program = gl.createProgram();
+  gl.attachShader(program, vertex);
+  gl.attachShader(program, fragment);
+  gl.linkProgram(program);
+  if (!gl.getProgramParameter(program, gl.LINK_STATUS)) {
+    throw new PageError(`The ${label} program does not link: ${gl.getProgramInfoLog(program)}`);
+  }
+  const uniforms = new Map();
+  const samplers = [];
+  for (let i = 0; i < gl.getProgramParameter(program, gl.ACTIVE_UNIFORMS); i++) {
+    const info = gl.getActiveUniform(program, i);
+    const loc = gl.getUniformLocation(program, info.name);
+    if (loc === null) continue; // a member of the lights' block
+    uniforms.set(info.name.replace(/\[0\]$/, ''), { loc, type: info.type });
+    if (info.type === gl.SAMPLER_2D) samplers.push(info.name);
+  }
+  const block = gl.getUniformBlockIndex(program, 'Lights');
+  if (block !== gl.INVALID_INDEX) {
+    const size = gl.getActiveUniformBlockParameter(program, block, gl.UNIFORM_BLOCK_DATA_SIZE);
+    const packed = manifest.max_lights * 32 + 8;
+    if (size < packed || size > manifest.lights_block_bytes) {
+      throw new PageError(`the Lights block is ${size} bytes; the page packs ${packed} (of ${manifest.lights_block_bytes})`);
+    }
+    gl.uniformBlockBinding(program, block, 0);
+  }
+  return { program, uniforms, samplers };
+}
+
 // Set uniform `name` of `prog` to `value` by its declared type; one the program lacks is skipped.
 function setUniform(gl, prog, name, value) {
   const u = prog.uniforms.get(name);
@@ -85,15 +117,9 @@ export class Renderer {
     if (!gl.getExtension('EXT_color_buffer_float')) {
       throw new PageError('This browser cannot render to float textures (EXT_color_buffer_float), which the RBF needs.');
     }
-    const program = gl.createProgram();
-    gl.attachShader(program, compile(gl, gl.VERTEX_SHADER, this.manifest.screen_vertex, 'screen'));
-    gl.attachShader(program, compile(gl, gl.FRAGMENT_SHADER, p.fragment, `${model.label} per-light`));
-    gl.linkProgram(program);
-    if (!gl.getProgramParameter(program, gl.LINK_STATUS)) {
-      throw new PageError(`The ${model.label} per-light program does not link: ${gl.getProgramInfoLog(program)}`);
-    }
-    const block = gl.getUniformBlockIndex(program, 'Lights');
-    if (block !== gl.INVALID_INDEX) gl.uniformBlockBinding(program, block, 0);
+    const screen = compile(gl, gl.VERTEX_SHADER, this.manifest.screen_vertex, 'screen');
+    const fragment = compile(gl, gl.FRAGMENT_SHADER, p.fragment, `${model.label} per-light`);
+    const { program, uniforms, samplers } = link(gl, screen, fragment, `${model.label} per-light`, this.manifest);
     const texture = gl.createTexture();
     gl.bindTexture(gl.TEXTURE_2D, texture);
     gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA32F, p.columns, this.manifest.max_lights, 0, gl.RGBA, gl.FLOAT, null);
@@ -103,13 +129,7 @@ export class Renderer {
     gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, texture, 0);
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
     this.tables.set(p.texture, texture);
-    const uniforms = new Map();
-    for (let i = 0; i < gl.getProgramParameter(program, gl.ACTIVE_UNIFORMS); i++) {
-      const info = gl.getActiveUniform(program, i);
-      const loc = gl.getUniformLocation(program, info.name);
-      if (loc !== null) uniforms.set(info.name, { loc, type: info.type });
-    }
-    return { program, uniforms, fbo, columns: p.columns, model, vao: gl.createVertexArray() };
+    return { program, uniforms, samplers, fbo, columns: p.columns, model, vao: gl.createVertexArray() };
   }
 
   // Draw every model's per-light table for the lights of the block (before a frame's target is bound).
@@ -121,14 +141,11 @@ export class Renderer {
       gl.disable(gl.SCISSOR_TEST);
       gl.useProgram(pass.program);
       gl.bindBufferBase(gl.UNIFORM_BUFFER, 0, this.lights);
-      let unit = 0;
-      for (const [name, u] of pass.uniforms) {
-        if (u.type === gl.SAMPLER_2D) {
-          gl.activeTexture(gl.TEXTURE0 + unit);
-          gl.bindTexture(gl.TEXTURE_2D, this.tables.get(name));
-          gl.uniform1i(u.loc, unit++);
-        }
-      }
+      pass.samplers.forEach((name, unit) => {
+        gl.activeTexture(gl.TEXTURE0 + unit);
+        gl.bindTexture(gl.TEXTURE_2D, this.tables.get(name));
+        setUniform(gl, pass, name, unit);
+      });
       for (const [k, v] of Object.entries(pass.model.uniforms)) setUniform(gl, pass, k, v);
       gl.bindVertexArray(pass.vao);
       gl.drawArrays(gl.TRIANGLES, 0, 3);
@@ -150,32 +167,7 @@ export class Renderer {
     const lines = model.fragment.split('\n');
     lines.splice(1, 0, ...view.defines.map((d) => `#define ${d}`));
     const fragment = compile(gl, gl.FRAGMENT_SHADER, lines.join('\n'), `${model.label} ${view.label}`);
-    const program = gl.createProgram();
-    gl.attachShader(program, this.vertex);
-    gl.attachShader(program, fragment);
-    gl.linkProgram(program);
-    if (!gl.getProgramParameter(program, gl.LINK_STATUS)) {
-      throw new PageError(`The ${model.label} ${view.label} program does not link: ${gl.getProgramInfoLog(program)}`);
-    }
-    const uniforms = new Map();
-    const samplers = [];
-    for (let i = 0; i < gl.getProgramParameter(program, gl.ACTIVE_UNIFORMS); i++) {
-      const info = gl.getActiveUniform(program, i);
-      const loc = gl.getUniformLocation(program, info.name);
-      if (loc === null) continue; // a member of the lights' block
-      uniforms.set(info.name.replace(/\[0\]$/, ''), { loc, type: info.type });
-      if (info.type === gl.SAMPLER_2D) samplers.push(info.name);
-    }
-    const block = gl.getUniformBlockIndex(program, 'Lights');
-    if (block !== gl.INVALID_INDEX) {
-      const size = gl.getActiveUniformBlockParameter(program, block, gl.UNIFORM_BLOCK_DATA_SIZE);
-      // std140: the lights, then two ints; drivers differ on the padding after them
-      const packed = this.manifest.max_lights * 32 + 8;
-      if (size < packed || size > this.manifest.lights_block_bytes) {
-        throw new PageError(`the Lights block is ${size} bytes; the page packs ${packed} (of ${this.manifest.lights_block_bytes})`);
-      }
-      gl.uniformBlockBinding(program, block, 0);
-    }
+    const { program, uniforms, samplers } = link(gl, this.vertex, fragment, `${model.label} ${view.label}`, this.manifest);
     const attributes = {};
     for (const a of ['in_position', 'in_normal', 'in_tangent', 'in_bitangent', 'in_uv']) {
       attributes[a] = gl.getAttribLocation(program, a);
@@ -193,6 +185,9 @@ export class Renderer {
   // then the count and the directional count; every light here is directional, white, intensity 1.
   // The models' per-light tables are drawn for them: call it before binding a frame's target.
   setLights(lights) {
+    const key = JSON.stringify(lights);
+    if (key === this.lightsKey) return; // the block and the tables hold these lights already
+    this.lightsKey = key;
     const gl = this.gl;
     const max = this.manifest.max_lights;
     const data = new ArrayBuffer(this.manifest.lights_block_bytes);

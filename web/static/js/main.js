@@ -11,6 +11,20 @@ const root = document.getElementById('cbm');
 const canvas = document.getElementById('view');
 const message = document.getElementById('message');
 
+// The canvas's size in device pixels.
+function canvasSize() {
+  return [Math.max(1, Math.round(canvas.clientWidth * devicePixelRatio)), Math.max(1, Math.round(canvas.clientHeight * devicePixelRatio))];
+}
+
+// The split's divider, two pixels white left and right of where the right side starts, over rows
+// y .. y + h of the bound target (scissor on).
+function drawDivider(gl, sides, y, h) {
+  if (sides.length < 2) return;
+  gl.scissor(Math.max(0, sides[1][2] - 1), y, 2, h);
+  gl.clearColor(1, 1, 1, 1);
+  gl.clear(gl.COLOR_BUFFER_BIT);
+}
+
 function showError(text) {
   message.textContent = text;
   message.hidden = false;
@@ -75,9 +89,7 @@ class App {
     const s = this.state;
     if (s.view !== 'model' || s.right) return;
     const model = this.renderer.model(s.model);
-    const width = Math.max(1, Math.round(canvas.clientWidth * devicePixelRatio));
-    const height = Math.max(1, Math.round(canvas.clientHeight * devicePixelRatio));
-    const view = this.viewRect(width, height);
+    const view = this.viewRect(...canvasSize());
     const k = this.pyramid.levelFor(view.zoom);
     for (const t of this.pyramid.tilesIn(k, view.rect)) this.cache.get(t, model, Object.keys(model.slots));
   }
@@ -157,9 +169,7 @@ class App {
 
   frame(time) {
     if (this.failed) return;
-    const gl = this.gl;
-    const width = Math.max(1, Math.round(canvas.clientWidth * devicePixelRatio));
-    const height = Math.max(1, Math.round(canvas.clientHeight * devicePixelRatio));
+    const [width, height] = canvasSize();
     if (canvas.width !== width || canvas.height !== height) {
       canvas.width = width;
       canvas.height = height;
@@ -203,11 +213,7 @@ class App {
       const prog = this.renderer.program(model, viewId);
       complete = this.drawSide(prog, k, view.rect, this.settings()) && complete;
     }
-    if (sides.length > 1) {
-      gl.scissor(Math.max(0, sides[1][2] - 1), 0, 2, height);
-      gl.clearColor(1, 1, 1, 1);
-      gl.clear(gl.COLOR_BUFFER_BIT);
-    }
+    drawDivider(gl, sides, 0, height);
     gl.disable(gl.SCISSOR_TEST);
     return complete;
   }
@@ -251,11 +257,7 @@ class App {
           const quads = tiles.map((t, j) => ({ ...this.pyramid.geometry(t), textures: loaded[i][j].textures }));
           this.renderer.draw(prog, quads, [0, 0, width, height], this.settings());
         });
-        if (sides.length > 1) {
-          gl.scissor(Math.max(0, sides[1][2] - 1), height - band[3], 2, band[3] - band[1]);
-          gl.clearColor(1, 1, 1, 1);
-          gl.clear(gl.COLOR_BUFFER_BIT);
-        }
+        drawDivider(gl, sides, height - band[3], band[3] - band[1]);
         gl.disable(gl.SCISSOR_TEST);
       }
       gl.readPixels(0, 0, width, height, gl.RGBA, gl.UNSIGNED_BYTE, pixels);

@@ -84,6 +84,7 @@ export class TileCache {
     this.queue = []; // [{tile, name}] not yet fetched
     this.pending = new Set(); // `${key}:${name}` queued or in flight
     this.running = 0;
+    this.waiters = []; // load()s to check again when a fetch ends
     this.fetched = []; // every URL fetched, in order (what tests count)
     this.clock = 0;
     this.failed = false;
@@ -173,11 +174,6 @@ export class TileCache {
       };
       check();
     });
-  }
-
-  get waiters() {
-    if (!this._waiters) this._waiters = [];
-    return this._waiters;
   }
 
   pump() {
