@@ -7,6 +7,7 @@ model's full resolution, compared with what ``cbm relight`` writes (the numpy re
 
 from __future__ import annotations
 
+import io
 import json
 import shutil
 import threading
@@ -163,6 +164,34 @@ def test_stored_words_dequantise_to_the_coefficients_within_half_a_step(icon):
                 step = max(float(p.scale[i]) / p.top(i), 1e-12)
                 err = np.abs(values[..., i] - model.channel(c)).max()
                 assert err <= 0.5 * step + 1e-6 * max(1.0, abs(float(p.offset[i])) + float(p.scale[i])), c
+
+
+def folder_bytes(path: Path) -> int:
+    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+
+
+def test_the_planes_of_ptm_hsh_and_rbf_take_at_most_half_again_relights_folders_of_them(icon, icon_site, tmp_path):
+    doc = json.loads((icon_site / "manifest.json").read_text())
+    ours = relights = 0
+    for m in doc["models"]:
+        if m["name"] in ("ptm", "hsh", "rbf"):
+            ours += sum(folder_bytes(icon_site / "planes" / f"{i['name']}_files") for i in m["images"])
+            out = tmp_path / m["name"]
+            assert main(["export", str(icon), "--format", "relight", "--model", m["name"], "-o", str(out)]) == 0
+            relights += folder_bytes(out)
+    assert ours <= 1.5 * relights, (ours, relights)
+
+
+def test_plane_images_encode_at_every_quality_quietly_and_with_optimised_tables_where_they_fit(capfd):
+    noise = np.random.default_rng(0).integers(0, 256, (258, 258, 3), dtype=np.uint8)
+    for q in planes.JPEG_QUALITIES:
+        for fmt in (f"jpg{q}", f"ycc{q}", "png"):
+            assert planes.decode(planes.encode(noise, fmt)).shape == noise.shape
+    smooth = np.repeat(np.linspace(0, 255, 258).astype(np.uint8)[None, :, None], 258, 0).repeat(3, 2)
+    standard = io.BytesIO()
+    Image.fromarray(smooth).save(standard, "JPEG", quality=90, subsampling=0)
+    assert len(planes.encode(smooth, "ycc90")) < len(standard.getvalue())
+    assert capfd.readouterr().err == ""  # libjpeg says "Suspension not allowed here" where the tables overflow
 
 
 def test_the_export_asks_before_replacing_a_web_folder_and_refuses_a_foreign_one(icon, tmp_path, capsys):
@@ -403,7 +432,7 @@ def test_a_4096_pixel_model_saves_at_full_resolution_as_cbm_relight_renders(icon
     model = enlarged_ptm(icon, 4096)
     write_site(tmp_path / "site", model, progress=False)
     open_view(page, serve(tmp_path / "site"))
-    for light in (LIGHTS[1], LIGHTS[4]):
+    for light in LIGHTS:
         show(page, f"#model=ptm&light={light}")
         got = saved(page, timeout=300_000)
         assert got.shape == (4096, 4096, 3)

@@ -16,10 +16,10 @@ What the storage may cost is measured on the model's own renders: at 17 lights o
 (overhead, four azimuths at 45 and at 20 degrees, eight spread over the disk), on a subsample of
 the pixels, against the model's float renders, in 8-bit display levels: RMS :data:`RMSE_BUDGET`,
 largest :data:`MAX_BUDGET`.  :func:`choose_bits` widens to 16 bits the channels whose 8 bits cost
-most, until the lossless planes are within half of it; :func:`choose_formats` makes JPEG (4:4:4,
-each channel coded apart) the 8-bit images whose JPEG costs least while the renders stay within
-it, at the quality of :data:`JPEG_QUALITIES` that makes them smallest, and PNG the rest (a 16-bit
-channel's images are PNG).
+most, until the lossless planes are within half of it; :func:`choose_formats` makes JPEG (4:4:4;
+YCbCr for a colour triple, else each channel coded apart) each 8-bit image whose JPEG the renders
+allow, at the lowest quality of :data:`JPEG_QUALITIES` they allow it beside the others, and PNG
+the rest (a 16-bit channel's images are PNG).
 
 :func:`dequantise` is the numpy twin of the shaders' ``QUANTISED_TEXELS`` fetch
 (``<model>_textures.glsl``): value = offset + scale * unit, unit = word / top, which the page's
@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from cbm.fitting.core.errors import CbmError
+from cbm.fitting.core.images import jpeg_bytes
 from cbm.fitting.core.lights import make_light
 from cbm.fitting.formats.relight.tiles import dzi_text
 from cbm.fitting.models import registry
@@ -50,8 +51,8 @@ TILE_SIZE = 256
 OVERLAP = 1
 #: a colour in a channel's name: cbm.direct.R, hsh.G.c3, ptm.B
 _COLOUR = re.compile(r"(^|\.)([RGB])(\.|$)")
-#: the JPEG qualities tried; each image is JPEG at the one that makes the model's planes smallest
-JPEG_QUALITIES = (90, 95)
+#: the JPEG qualities tried, ascending (:func:`choose_formats`)
+JPEG_QUALITIES = (80, 85, 90, 95, 98)
 #: what the stored planes may add to the model's renders, in 8-bit display levels: their RMS
 #: difference (against a held-out photo's error of 5 levels or more, 1 more costs at most 0.2 dB)
 #: and the largest (a margin below 8: the check renders a subsample of the pixels at 17 lights)
@@ -213,15 +214,12 @@ def encode(image: np.ndarray, fmt: str) -> bytes:
     """An (h, w, 3) uint8 plane image as JPEG, 4:4:4, ``jpg<quality>`` with no colour transform
     (its channels coded apart) or ``ycc<quality>`` in YCbCr (a colour triple), or as PNG (``png``);
     none carries a gamma or a profile."""
+    if fmt != "png":
+        return jpeg_bytes(image, int(fmt[3:]), ycc=fmt.startswith("ycc"))
     from PIL import Image
 
     buf = io.BytesIO()
-    im = Image.fromarray(np.ascontiguousarray(image), "RGB")
-    if fmt == "png":
-        im.save(buf, "PNG", compress_level=6)
-    else:
-        # no optimised Huffman tables: Pillow's buffer for them overflows on noisy planes at high quality
-        im.save(buf, "JPEG", quality=int(fmt[3:]), subsampling=0, keep_rgb=fmt.startswith("jpg"))
+    Image.fromarray(np.ascontiguousarray(image), "RGB").save(buf, "PNG", compress_level=6)
     return buf.getvalue()
 
 
@@ -296,30 +294,43 @@ def choose_bits(model: Model, which: str, check: _Check) -> Planes:
 
 
 def choose_formats(model: Model, planes: Planes, check: _Check) -> list[str]:
-    """Per plane image its format: "jpg<quality>", "ycc<quality>" or "png" (see the module docstring)."""
+    """Per plane image its format: "jpg<quality>", "ycc<quality>" or "png" (see the module docstring).
+
+    Every 8-bit image is coded whole at each of :data:`JPEG_QUALITIES` (JPEG's blocks see the
+    neighbours a subsample would lose), then subsampled.  First each takes the best quality, the
+    cheapest first, while the renders stay within the budget; then each, the largest first, the
+    lowest quality the others leave room for."""
     k = check.k
     p = check.planes(planes)
     images = [p.image(j) for j in range(p.count)]
-    best: tuple[int, list[str]] | None = None
-    for quality in JPEG_QUALITIES:
-        # each image coded whole (JPEG's blocks see the neighbours a subsample would lose), then subsampled
-        codings = {j: f"{'ycc' if p.colour(j) else 'jpg'}{quality}" for j in range(p.count) if not p.lossless(j)}
-        coded = {j: encode(planes.image(j), c) for j, c in codings.items()}
-        jpeg = {j: decode(c)[::k, ::k] for j, c in coded.items()}
+    lossy = [j for j in range(p.count) if not p.lossless(j)]
+    coding = {j: "ycc" if p.colour(j) else "jpg" for j in lossy}
+    with ThreadPoolExecutor() as pool:
+        keys = [(j, q) for j in lossy for q in JPEG_QUALITIES]
+        coded = dict(zip(keys, pool.map(lambda key: encode(planes.image(key[0]), f"{coding[key[0]]}{key[1]}"), keys)))
+        png = dict(zip(lossy, pool.map(lambda j: len(encode(images[j], "png")) * k * k, lossy)))
+    seen = {key: decode(data)[::k, ::k] for key, data in coded.items()}
 
-        def cost(chosen: set[int], jpeg=jpeg) -> float:
-            shown = [jpeg[j] if j in chosen else images[j] for j in range(p.count)]
-            return check.cost(with_words(check.small, p, p.from_images(shown)))
+    def cost(chosen: dict[int, int]) -> float:  # image -> quality; the rest lossless
+        shown = [seen[j, chosen[j]] if j in chosen else images[j] for j in range(p.count)]
+        return check.cost(with_words(check.small, p, p.from_images(shown)))
 
-        chosen: set[int] = set()
-        for j in sorted(jpeg, key=lambda j: cost({j})):  # the cheapest first, within the budget
-            if cost(chosen | {j}) <= 1.0:
-                chosen.add(j)
-        formats = [codings[j] if j in chosen else "png" for j in range(p.count)]
-        size = sum(len(coded[j]) if j in chosen else len(encode(images[j], "png")) * k * k for j in range(p.count))
-        if best is None or size < best[0]:
-            best = (size, formats)
-    return best[1]
+    def size(j: int, chosen: dict[int, int]) -> int:
+        return len(coded[j, chosen[j]]) if j in chosen else png[j]
+
+    best = JPEG_QUALITIES[-1]
+    chosen: dict[int, int] = {}
+    for j in sorted(lossy, key=lambda j: cost({j: best})):
+        if cost({**chosen, j: best}) <= 1.0:
+            chosen[j] = best
+    for j in sorted(lossy, key=lambda j: size(j, chosen), reverse=True):
+        for q in JPEG_QUALITIES:
+            if q >= chosen.get(j, best + 1):
+                break
+            if len(coded[j, q]) < size(j, chosen) and cost({**chosen, j: q}) <= 1.0:
+                chosen[j] = q
+                break
+    return [f"{coding[j]}{chosen[j]}" if j in chosen else "png" for j in range(p.count)]
 
 
 def level_sizes(width: int, height: int) -> list[tuple[int, int]]:

@@ -7,6 +7,7 @@ failure never leaves a half-written file under the final name.
 
 from __future__ import annotations
 
+import io
 import os
 import warnings
 from pathlib import Path
@@ -157,6 +158,30 @@ def write_png(path: str | os.PathLike, img: np.ndarray) -> None:
         raise CbmError(f"{path}: PNG encoding failed")
     with atomic_output(path) as tmp:
         buf.tofile(tmp)
+
+
+def jpeg_bytes(rgb: np.ndarray, quality: int, ycc: bool) -> bytes:
+    """An (h, w, 3) uint8 image as a baseline JPEG, 4:4:4, in YCbCr (``ycc``) or with its three
+    channels coded apart, no gamma or profile; with optimised Huffman tables where they fit the
+    output buffer Pillow gives them (the whole file must: 2 bytes a pixel at quality 95 and above,
+    else 1, at least 64 KiB), else with the standard ones."""
+    from PIL import Image, ImageFile
+
+    im = Image.fromarray(np.ascontiguousarray(rgb), "RGB")
+
+    def save(optimize: bool) -> bytes:
+        buf = io.BytesIO()
+        im.save(buf, "JPEG", quality=int(quality), subsampling=0, optimize=optimize, keep_rgb=not ycc)
+        return buf.getvalue()
+
+    plain = save(False)
+    room = max(ImageFile.MAXBLOCK, (2 if quality >= 95 else 1) * im.size[0] * im.size[1])
+    if len(plain) > 0.9 * room:  # optimised tables shrink it less than that
+        return plain
+    try:
+        return save(True)
+    except OSError:  # libjpeg's "Suspension not allowed here": the buffer was too small after all
+        return plain
 
 
 def write_exr_channels(

@@ -56,6 +56,7 @@ import numpy as np
 
 from cbm.fitting.core.atomic import atomic_folder
 from cbm.fitting.core.errors import CbmError, ModelFileError
+from cbm.fitting.core.images import jpeg_bytes
 from cbm.fitting.formats.relight import tiles
 from cbm.fitting.models.model import RBF_MAX_PLANES
 from cbm.fitting.models.rbf_basis import GRID_RESOLUTIONS
@@ -271,13 +272,7 @@ def quantise_basis(
 
 
 def _encode_jpeg(rgb: np.ndarray, colorspace: str, quality: int) -> bytes:
-    from PIL import Image
-
-    buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(rgb), "RGB").save(
-        buf, "JPEG", quality=quality, subsampling=0, optimize=True, keep_rgb=colorspace != "rgb"
-    )
-    return buf.getvalue()
+    return jpeg_bytes(rgb, quality, ycc=colorspace == "rgb")
 
 
 def _jpeg_groups(planes: np.ndarray) -> list[np.ndarray]:
