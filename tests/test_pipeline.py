@@ -130,3 +130,43 @@ def test_the_scratch_folder_of_a_killed_fit_is_removed_by_the_next(tmp_path):
         live = scratch.empty((4, 4))
         assert live.shape == (4, 4) and not orphan.exists()
         assert len(list(tmp_path.glob("cbm-scratch-*"))) == 1  # its own, named by this process
+
+
+def _lambertian(dirs: np.ndarray, size: int = 40) -> list[np.ndarray]:
+    """8-bit sRGB photos of a smooth Lambertian surface lit from ``dirs``, no point in shadow."""
+    from cbm.fitting.core import colour
+
+    y, x = np.mgrid[0:size, 0:size] / size
+    n = np.stack([0.25 * np.sin(6 * x), 0.25 * np.cos(5 * y), np.ones_like(x)], -1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    albedo = np.stack([0.5 + 0.3 * x, 0.6 - 0.2 * y, 0.4 + 0.1 * x * y], -1)
+    return [colour.to_uint8(albedo * np.clip(n @ d, 0, None)[..., None] * 0.9) for d in dirs]
+
+
+def test_each_basis_is_fitted_in_the_space_that_renders_lights_left_out_better(
+    make_capture, hemisphere_lights, real_capture, tmp_path
+):
+    def fits(train, held, scale=1.0):
+        c, t = load_capture(train, scale=scale, progress=False), load_capture(held, scale=scale, progress=False)
+        for m in ("ptm", "hsh"):
+            chosen = fit_capture(c, FitOptions(models=(m,), progress=False))[0]
+            forced = {
+                s: evaluate_heldout(fit_capture(c, FitOptions(models=(m,), space=s, progress=False))[0], t)
+                for s in ("linear", "display")
+            }
+            better = max(forced, key=lambda s: forced[s].measures[m]["psnr_mean"])
+            yield m, chosen.meta[m]["space"], better, chosen.meta["fit"][m]["space"]
+
+    # light adds as light in radiance: a Lambertian surface out of shadow is linear in the light
+    dirs = hemisphere_lights(40, seed=3)
+    dirs = dirs[dirs[:, 2] > 0.6]
+    images = _lambertian(dirs)
+    train = make_capture(images[::2], dirs[::2], "train")
+    held = make_capture(images[1::2], dirs[1::2], "held")
+    for m, space, better, choice in fits(train, held):
+        assert space == better == "linear", (m, choice)
+        assert choice["chosen"] == "linear" and choice["left_out_rms"]["linear"] < choice["left_out_rms"]["display"]
+    # the icon's varnish, shadows and highlights: display values
+    train, held = heldout_split(real_capture, tmp_path / "split")
+    for m, space, better, choice in fits(train, held, scale=0.25):
+        assert space == better == "display", (m, choice)

@@ -508,8 +508,9 @@ COMMANDS = (
                 default=None,
                 choices=FIT_SPACES,
                 help="fit PTM, HSH and RBF to linear radiance or to the stored (display, e.g. sRGB) values as RTI "
-                "tools do (default: each basis in the space measured better, docs/results.md); the CBM's variant "
-                "sets its space (hsh-lobe: display, thesis: linear)",
+                "tools do (default: for each basis the one that renders the capture's own lights better when they "
+                "are left out, recorded in the file: cbm info shows it); the CBM's variant sets its space "
+                "(hsh-lobe: display, thesis: linear)",
             ),
             arg(
                 "--hsh-form",

@@ -17,6 +17,7 @@ import numpy as np
 from cbm.fitting.capture.capture import Capture
 from cbm.fitting.core.errors import CbmError
 from cbm.fitting.core.progress import Progress
+from cbm.fitting.models import fit_space
 from cbm.fitting.models.model import Model
 from cbm.fitting.models.registry import kinds
 from cbm.fitting.models.settings import FIT_SPACES, FitOptions
@@ -69,11 +70,19 @@ def fit_capture(
             # the step running, as a window shows it, from the start: before the model's own bar
             with Progress(1, f"fitting {kind.title}", enabled=False):
                 t0 = time.perf_counter()
-                space = None if kind.default_space is None else options.space or kind.default_space
-                fitted = kind.fit(capture, options, space, (bands or {}).get(name))
+                band = (bands or {}).get(name)
+                choice = None
+                if kind.default_space is None or options.space is not None:
+                    space = None if kind.default_space is None else options.space
+                else:  # a linear basis in its better space for this capture (a part's is the whole's)
+                    choice = band if band is not None else fit_space.choose(capture, name, options)
+                    space, band = choice.space, None
+                fitted = kind.fit(capture, options, space, band)
                 channels.update(fitted.channels)
                 sections[name] = fitted.meta
-                if fitted.fit_meta is not None:
+                if choice is not None:
+                    extra[name] = {**(fitted.fit_meta or {}), "space": choice.as_dict()}
+                elif fitted.fit_meta is not None:
                     extra[name] = fitted.fit_meta
                 if fitted.samples is not None:
                     report.samples[name] = fitted.samples

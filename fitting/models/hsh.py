@@ -16,7 +16,7 @@ import numpy as np
 
 from cbm.fitting.capture.capture import Capture
 from cbm.fitting.core.documents import finite_number
-from cbm.fitting.models import basis, reference
+from cbm.fitting.models import basis, fit_space, reference
 from cbm.fitting.models.model import HSH_TERM_COUNTS, Model, hsh_channels, hsh_lrgb_channels
 from cbm.fitting.models.ptm import fit_tile
 from cbm.fitting.models.registry import Fitted, ModelKind, Shader, register, section_schema
@@ -130,6 +130,8 @@ register(
     ModelKind(
         "hsh",
         _fit,
+        parts=fit_space.parts("hsh"),
+        describe=lambda model: fit_space.describe(model, "hsh"),
         channels=_channels,
         holds=lambda model: model.hsh_terms > 0,
         textures=TEXTURES,

@@ -24,7 +24,7 @@ import numpy as np
 
 from cbm.fitting.capture.capture import Capture
 from cbm.fitting.core import colour
-from cbm.fitting.models import basis, reference
+from cbm.fitting.models import basis, fit_space, reference
 from cbm.fitting.models.model import PTM_CHANNELS, Model
 from cbm.fitting.models.registry import Fitted, ModelKind, Shader, register
 from cbm.fitting.numerics.linsolve import masked_lstsq
@@ -152,6 +152,8 @@ register(
     ModelKind(
         "ptm",
         _fit,
+        parts=fit_space.parts("ptm"),
+        describe=lambda model: fit_space.describe(model, "ptm"),
         channels=lambda options: len(PTM_CHANNELS),
         holds=lambda model: model.ptm_form is not None,
         textures=TEXTURES,

@@ -24,7 +24,7 @@ import numpy as np
 
 from cbm.fitting.capture.capture import Capture
 from cbm.fitting.core.progress import Progress
-from cbm.fitting.models import basis, reference
+from cbm.fitting.models import basis, fit_space, reference
 from cbm.fitting.models.model import RBF_MAX_PLANES, Model
 from cbm.fitting.models.rbf_basis import SIGMA, RBFBasis, rbf_channels
 from cbm.fitting.models.registry import Fitted, ModelKind, Shader, register
@@ -169,6 +169,8 @@ register(
     ModelKind(
         "rbf",
         _fit,
+        parts=fit_space.parts("rbf"),
+        describe=lambda model: fit_space.describe(model, "rbf"),
         channels=lambda options: len(rbf_channels(options.rbf_planes)),
         in_parts=False,  # its PCA is image-wide: a band alone would find other components
         holds=lambda model: model.rbf_planes > 0,

@@ -158,8 +158,10 @@ class ModelKind:
     a pixel the fit holds beside them;  work_bytes(options) : what its fit needs beyond the
     common working memory;  in_parts : whether it fits in row bands as it fits whole, with
     ``parts`` (:class:`PartSteps`) for its image-wide steps;
-    compiled : whether its fit runs compiled (numba) kernels;  default_space : the values it is
-    fitted to unless ``--space`` says (None: its options say, as the CBM's variant does).
+    compiled : whether its fit runs compiled (numba) kernels;  default_space : not None for a
+    basis fitted in the space that suits the capture (:mod:`cbm.fitting.models.fit_space`, unless
+    ``--space`` says), the one it keeps where leaving lights out cannot tell; None: its options
+    say, as the CBM's variant does.
 
     File.  holds(model) : whether a model file's channels (and metadata) hold this model;
     textures : its channels packed four a texture, the shaders' sampler order;  schema : the JSON
@@ -184,8 +186,8 @@ class ModelKind:
     in_parts: bool = True
     parts: PartSteps = PartSteps()
     compiled: bool = False
-    #: the stored (display) values, as RTI tools fit them: measured better at held-out lights than
-    #: linear radiance for PTM, HSH and RBF (docs/results.md, "Fit space")
+    #: the stored (display) values, as RTI tools fit them: better at held-out lights than linear
+    #: radiance for PTM, HSH and RBF on most captures (docs/results.md, "Fit space")
     default_space: str | None = "display"
     holds: Callable[[Model], bool] = lambda model: False
     textures: tuple[Texture, ...] = ()

@@ -128,8 +128,8 @@ class CBMOptions:
 
 
 #: the models ``cbm fit`` fits unless told (``--models``); those it can fit are the registry's
-#: (:func:`cbm.fitting.models.registry.kinds`), each fitted to its kind's ``default_space`` unless
-#: ``--space`` says
+#: (:func:`cbm.fitting.models.registry.kinds`), PTM, HSH and RBF each in the space that suits the
+#: capture (:mod:`cbm.fitting.models.fit_space`) unless ``--space`` says
 DEFAULT_MODELS = ("ptm", "cbm")
 
 
@@ -140,7 +140,7 @@ class FitOptions:
     hsh_terms: int = DEFAULT_HSH_TERMS
     hsh_form: str = HSH_FORMS[0]  # or lrgb: luminance terms times a chroma
     rbf_planes: int = DEFAULT_RBF_PLANES
-    space: str | None = None  # linear or display for ptm, hsh, rbf; None: each one's default_space
+    space: str | None = None  # linear or display for ptm, hsh, rbf; None: chosen per capture (fit_space)
     progress: bool | None = None
     cbm: CBMOptions = field(default_factory=CBMOptions)
     #: makes the image-sized arrays of the fits (None: in memory); a spilling one keeps them in
