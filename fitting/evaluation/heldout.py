@@ -2,7 +2,8 @@
 ``evaluate_heldout`` renders each model of a model file at the lights of a held-out capture and
 compares with its photos (pooled errors, and mPSNR: the mean of each held-out photo's PSNR), with
 the thesis CBM's components against a simulator's truth where it has one; ``heldout_split`` parts
-a capture's photos into training and held-out ones; the error and separation tables.
+a capture's photos into training and held-out ones (``light_subset`` writes any selection); the
+error and separation tables.
 """
 
 from __future__ import annotations
@@ -31,19 +32,28 @@ def heldout_split(
 
     Image paths are written relative to ``folder``, directions to 9 decimals.  Returns both paths.
     """
+    n = len(read_spec(source).lights)
+    held = set(range(first, n, every)[:count])
+    folder = Path(folder)
+    train = light_subset(source, folder / "train.lp", lambda i, _: i not in held)
+    return train, light_subset(source, folder / "heldout.lp", lambda i, _: i in held)
+
+
+def light_subset(source: str | Path, path: str | Path, keep) -> Path:
+    """Write ``path``, a light file of the photos of capture ``source`` for which ``keep(index,
+    direction)`` is true, their image paths relative to its folder.  Returns ``path``."""
     import os
 
     spec = read_spec(source)
-    folder = Path(folder)
-    base = folder.resolve()
-    held = set(range(first, len(spec.lights), every)[:count])
-    names = [Path(os.path.relpath(light.image.resolve(), base)).as_posix() for light in spec.lights]
-    dirs = np.array([light.direction for light in spec.lights])
-    paths = folder / "train.lp", folder / "heldout.lp"
-    train = [i for i in range(len(names)) if i not in held]
-    for path, rows in zip(paths, (train, sorted(held))):
-        write_text(path, lp_text([names[i] for i in rows], dirs[rows], digits=9))
-    return paths
+    path = Path(path)
+    base = path.parent.resolve()
+    rows = [i for i, light in enumerate(spec.lights) if keep(i, np.asarray(light.direction))]
+    if not rows:
+        raise CbmError(f"{source}: no light of its {len(spec.lights)} is kept for {path.name}")
+    names = [Path(os.path.relpath(spec.lights[i].image.resolve(), base)).as_posix() for i in rows]
+    dirs = np.array([spec.lights[i].direction for i in rows])
+    write_text(path, lp_text(names, dirs, digits=9))
+    return path
 
 
 def capture_lights(capture: Capture) -> list[Light]:
