@@ -50,8 +50,8 @@ def sample_rows(height: int) -> list[tuple[int, int]]:
 def _part(capture: Capture, lights: np.ndarray, rows: np.ndarray, step: int) -> Capture:
     """The capture's ``lights`` on its ``rows``, every ``step``-th column, in memory."""
 
-    def take(a):
-        return None if a is None else np.ascontiguousarray(a[lights][:, rows, ::step])
+    def take(a):  # the rows first: a big (or spilled) stack is never copied whole
+        return None if a is None else np.ascontiguousarray(a[:, rows][lights][:, :, ::step])
 
     spec = CaptureSpec(
         capture.spec.source,
