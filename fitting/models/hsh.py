@@ -131,6 +131,7 @@ register(
         "hsh",
         _fit,
         parts=fit_space.parts("hsh"),
+        chooses_space=True,
         describe=lambda model: fit_space.describe(model, "hsh"),
         channels=_channels,
         holds=lambda model: model.hsh_terms > 0,

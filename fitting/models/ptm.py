@@ -153,6 +153,7 @@ register(
         "ptm",
         _fit,
         parts=fit_space.parts("ptm"),
+        chooses_space=True,
         describe=lambda model: fit_space.describe(model, "ptm"),
         channels=lambda options: len(PTM_CHANNELS),
         holds=lambda model: model.ptm_form is not None,

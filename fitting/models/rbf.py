@@ -170,6 +170,7 @@ register(
         "rbf",
         _fit,
         parts=fit_space.parts("rbf"),
+        chooses_space=True,
         describe=lambda model: fit_space.describe(model, "rbf"),
         channels=lambda options: len(rbf_channels(options.rbf_planes)),
         in_parts=False,  # its PCA is image-wide: a band alone would find other components

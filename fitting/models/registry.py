@@ -158,10 +158,10 @@ class ModelKind:
     a pixel the fit holds beside them;  work_bytes(options) : what its fit needs beyond the
     common working memory;  in_parts : whether it fits in row bands as it fits whole, with
     ``parts`` (:class:`PartSteps`) for its image-wide steps;
-    compiled : whether its fit runs compiled (numba) kernels;  default_space : not None for a
-    basis fitted in the space that suits the capture (:mod:`cbm.fitting.models.fit_space`, unless
-    ``--space`` says), the one it keeps where leaving lights out cannot tell; None: its options
-    say, as the CBM's variant does.
+    compiled : whether its fit runs compiled (numba) kernels;  default_space : the values it is
+    fitted to unless ``--space`` says (None: its options say, as the CBM's variant does);
+    chooses_space : whether, unless ``--space`` says, its space is the one that suits the capture
+    (:mod:`cbm.fitting.models.fit_space`), ``default_space`` where leaving lights out cannot tell.
 
     File.  holds(model) : whether a model file's channels (and metadata) hold this model;
     textures : its channels packed four a texture, the shaders' sampler order;  schema : the JSON
@@ -189,6 +189,7 @@ class ModelKind:
     #: the stored (display) values, as RTI tools fit them: better at held-out lights than linear
     #: radiance for PTM, HSH and RBF on most captures (docs/results.md, "Fit space")
     default_space: str | None = "display"
+    chooses_space: bool = False
     holds: Callable[[Model], bool] = lambda model: False
     textures: tuple[Texture, ...] = ()
     schema: dict = field(default_factory=section_schema)
