@@ -25,6 +25,8 @@ from cbm.fitting.core.lights import make_light
 from cbm.fitting.models import registry
 from cbm.fitting.models.model import Model
 
+#: the cross-validation of a choice by leaving lights out (this one and the default CBM's lobe
+#: significance): folds of the lights, rows spread down the image, at most this many pixels
 CV_FOLDS, CV_ROWS, CV_PIXELS = 5, 16, 4096
 
 

@@ -43,6 +43,7 @@ from cbm.fitting.core import colour
 from cbm.fitting.models import basis
 from cbm.fitting.models.cbm import kernels
 from cbm.fitting.models.cbm.fit import CBMFit
+from cbm.fitting.models.fit_space import CV_FOLDS, CV_PIXELS, sample_rows
 from cbm.fitting.models.model import CBM_LOBE_CHANNELS as CHANNELS
 from cbm.fitting.models.model import CBM_LOBE_TERMS as DIRECT_TERMS
 from cbm.fitting.models.settings import CBMOptions, CBMSettings
@@ -85,9 +86,8 @@ REACH = 1e-5
 SIGNIFICANCES = (5.0, 10.0, 20.0, 1e6)
 #: the significance of a capture with too few lights to leave some out
 LOBE_SIGNIFICANCE = SIGNIFICANCES[0]
-#: the cross-validation behind the choice: folds of the training lights (light k in fold k mod 5),
-#: on the pixels of this many rows spread down the image, every few columns, at most CV_PIXELS
-CV_FOLDS, CV_ROWS, CV_PIXELS = 5, 16, 4096
+#: the cross-validation behind the choice is the fit space's (light k in fold k mod CV_FOLDS, on the
+#: pixels of fit_space.sample_rows, every few columns, at most CV_PIXELS)
 #: Tikhonov term of the lobe's height and of the per-pixel colour systems: keeps a lobe seen only at
 #: clipped lights small
 RIDGE = 1e-4
@@ -111,13 +111,6 @@ def fill_unusable(d: np.ndarray, usable: np.ndarray, h: np.ndarray) -> np.ndarra
         sub[..., c] = np.where(use, sub[..., c], h.astype(np.float32) @ masked_lstsq(h, sub[..., c], use).T)
     d[:, cols] = sub
     return d
-
-
-def sample_rows(height: int) -> list[tuple[int, int]]:
-    """The rows (each as [r, r + 1)) :func:`choose_significance` looks at: :data:`CV_ROWS` spread
-    evenly down an image ``height`` rows high (all of a smaller one)."""
-    rows = sorted({min(height - 1, int((k + 0.5) * height / CV_ROWS)) for k in range(CV_ROWS)})
-    return [(r, r + 1) for r in rows]
 
 
 def choose_significance(capture: Capture, sampled: bool = False) -> float:

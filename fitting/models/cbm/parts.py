@@ -49,7 +49,8 @@ def whole(spec: CaptureSpec, scale: float, options, shape: tuple[int, int]):
     separation's halo).  ``shape``: the image's (height, width) at ``scale``."""
     h, w = shape
     if not _thesis(options):
-        from cbm.fitting.models.cbm.lobe import choose_significance, sample_rows
+        from cbm.fitting.models.cbm.lobe import choose_significance
+        from cbm.fitting.models.fit_space import sample_rows
 
         if options.cbm.lobe_significance is not None:
             return options.cbm.lobe_significance
