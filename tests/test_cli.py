@@ -73,7 +73,7 @@ def test_fit_eval_relight_info(small_capture, small_model, thesis_model, tmp_pat
     out = capsys.readouterr().out
     form = "light terms in stereographic coordinates" if variant == "thesis" else "hsh-lobe: HSH direct term"
     assert "models ptm, cbm" in out and form in out
-    assert "ptm form: fitted to display values, which rendered its lights better left out (RMS " in out
+    assert "ptm form: fitted to display values, which rendered its lights better left out (RMS error at them" in out
     held = small_capture / "heldout" / "heldout.lp"
     assert main(["eval", str(small_model), str(held), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)

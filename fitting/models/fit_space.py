@@ -139,6 +139,6 @@ def describe(model: Model, name: str) -> str | None:
     if not isinstance(rms, dict) or not all(isinstance(rms.get(s), (int, float)) for s in _WORDS):
         return f"fitted to {_WORDS[space]} (too few lights to leave some out and compare)"
     return (
-        f"fitted to {_WORDS[space]}, which rendered its lights better left out "
-        f"(RMS {rms['display']:.4f} in display values; {rms['linear']:.4f} fitted to linear radiance)"
+        f"fitted to {_WORDS[space]}, which rendered its lights better left out (RMS error at them "
+        f"{rms['display']:.4f} fitted to display values, {rms['linear']:.4f} to linear radiance)"
     )
