@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from cbm.fitting.capture.load import load_capture
+from cbm.fitting.core.lights import azimuth_elevation
 from cbm.fitting.evaluation.heldout import evaluate_heldout, light_subset
 from cbm.fitting.jobs.pipeline import FitOptions, fit_capture
 from cbm.fitting.models.settings import CBMOptions
@@ -49,7 +50,7 @@ RAKING_AT = 20.0
 
 
 def elevation(direction) -> float:
-    return float(np.degrees(np.arcsin(np.clip(direction[2] / np.linalg.norm(direction), -1.0, 1.0))))
+    return float(azimuth_elevation(direction / np.linalg.norm(direction))[1])
 
 
 def split(folder: Path, protocol: str, scratch: Path) -> tuple[Path, Path]:

@@ -26,7 +26,7 @@ from cbm.fitting.models.model import Model
 from cbm.fitting.models.reference import exposure_to_uint8, render, surface_normals
 from cbm.web import planes
 from cbm.web.serve import server, url_of
-from cbm.web.site import stored_model, write_site
+from cbm.web.site import folder_bytes, stored_model, write_site
 
 CHROMIUM = Path("/usr/bin/chromium")
 LIGHTS = ("0.3,0.3,0.9", "-0.6,0.2,0.77", "0.1,-0.8,0.59", "0,0,1", "0.9,0.1,0.42")
@@ -164,10 +164,6 @@ def test_stored_words_dequantise_to_the_coefficients_within_half_a_step(icon):
                 step = max(float(p.scale[i]) / p.top(i), 1e-12)
                 err = np.abs(values[..., i] - model.channel(c)).max()
                 assert err <= 0.5 * step + 1e-6 * max(1.0, abs(float(p.offset[i])) + float(p.scale[i])), c
-
-
-def folder_bytes(path: Path) -> int:
-    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
 
 
 def test_the_planes_of_ptm_hsh_and_rbf_take_at_most_half_again_relights_folders_of_them(icon, icon_site, tmp_path):

@@ -219,8 +219,6 @@ def write_site(folder: str | Path, model: Model, progress: bool | None = None) -
 def stored_model(folder: str | Path, model: Model) -> Model:
     """``model`` with each model's channels as the web folder at ``folder`` stores them: its
     full-size tiles decoded, assembled and dequantised (what the page reads, in numpy)."""
-    from PIL import Image
-
     folder = Path(folder)
     doc = json.loads((folder / MANIFEST).read_text())
     size, top = (doc["width"], doc["height"]), doc["levels"] - 1
@@ -232,7 +230,7 @@ def stored_model(folder: str | Path, model: Model) -> Model:
             for c, r in planes.tiles_of(size):
                 x0, y0, x1, y1 = planes.tile_box(size, c, r)
                 tile = folder / "planes" / f"{image['name']}_files" / str(top) / f"{c}_{r}.{image['format']}"
-                full[y0:y1, x0:x1] = np.asarray(Image.open(tile).convert("RGB"))
+                full[y0:y1, x0:x1] = planes.decode(tile.read_bytes())
             images.append(full)
         model = planes.with_words(model, p, p.from_images(images))
     return model

@@ -72,11 +72,12 @@ def fit_capture(
                 t0 = time.perf_counter()
                 band = (bands or {}).get(name)
                 choice = None
-                if kind.default_space is None or options.space is not None or not kind.chooses_space:
-                    space = None if kind.default_space is None else options.space or kind.default_space
-                else:  # a linear basis in its better space for this capture (a part's is the whole's)
+                if kind.chooses_space and options.space is None:
+                    # a linear basis in its better space for this capture (a part's is the whole's)
                     choice = band if band is not None else fit_space.choose(capture, name, options)
                     space, band = choice.space, None
+                else:
+                    space = None if kind.default_space is None else options.space or kind.default_space
                 fitted = kind.fit(capture, options, space, band)
                 channels.update(fitted.channels)
                 sections[name] = fitted.meta

@@ -68,7 +68,7 @@ def _part(capture: Capture, lights: np.ndarray, rows: np.ndarray, step: int) -> 
 def choose(capture: Capture, name: str, options, sampled: bool = False) -> SpaceChoice:
     """Basis ``name``'s fit space for ``capture`` (see the module docstring); ``sampled``: the
     capture holds just the rows of :func:`sample_rows`, one after another (a fit in parts)."""
-    from cbm.fitting.models.reference import render
+    from cbm.fitting.models.reference import at_lights
     from cbm.fitting.models.settings import FIT_SPACES
 
     kind = registry.kind(name)
@@ -93,11 +93,10 @@ def choose(capture: Capture, name: str, options, sampled: bool = False) -> Space
             except CaptureError:  # too few lights left for the basis: nothing to choose by
                 return SpaceChoice(preferred)
             model = Model(fitted.channels, {name: fitted.meta, "color_space": capture.color_space})
-            for j, i in enumerate(out):
-                shown = colour.encode(np.maximum(render(model, name, [make_light(capture.directions[i])]), 0.0),
-                                      capture.color_space)  # fmt: skip
-                d = np.clip(shown, 0.0, 1.0) - truth.full[i]
-                sse[space] += float((d * d * seen[j]).sum(dtype=np.float64))
+            renders = at_lights(model, name, [make_light(capture.directions[i]) for i in out])
+            shown = colour.encode(np.maximum(renders, 0.0), capture.color_space)
+            d = np.clip(shown, 0.0, 1.0) - truth.full[out]
+            sse[space] += float((d * d * seen).sum(dtype=np.float64))
     rms = {s: float(np.sqrt(e / max(count, 1))) for s, e in sse.items()}
     best = min(rms, key=lambda s: (rms[s], s != preferred))
     return SpaceChoice(best, rms)
@@ -132,7 +131,7 @@ def describe(model: Model, name: str) -> str | None:
     space = (model.meta.get(name) or {}).get("space")
     if space not in _WORDS:
         return None
-    choice = (fit.get(name) or {}).get("space") if isinstance(fit.get(name), dict) else None
+    choice = fit[name].get("space") if isinstance(fit.get(name), dict) else None
     if not isinstance(choice, dict):
         return f"fitted to {_WORDS[space]}, as --space said"
     rms = choice.get("left_out_rms")

@@ -86,8 +86,9 @@ REACH = 1e-5
 SIGNIFICANCES = (5.0, 10.0, 20.0, 1e6)
 #: the significance of a capture with too few lights to leave some out
 LOBE_SIGNIFICANCE = SIGNIFICANCES[0]
-#: the cross-validation behind the choice is the fit space's (light k in fold k mod CV_FOLDS, on the
-#: pixels of fit_space.sample_rows, every few columns, at most CV_PIXELS)
+# the cross-validation behind the choice is the fit space's (light k in fold k mod CV_FOLDS, on the
+# pixels of fit_space.sample_rows, every few columns, at most CV_PIXELS)
+
 #: Tikhonov term of the lobe's height and of the per-pixel colour systems: keeps a lobe seen only at
 #: clipped lights small
 RIDGE = 1e-4
