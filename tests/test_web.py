@@ -190,6 +190,20 @@ def test_plane_images_encode_at_every_quality_quietly_and_with_optimised_tables_
     assert capfd.readouterr().err == ""  # libjpeg says "Suspension not allowed here" where the tables overflow
 
 
+def test_the_formats_are_chosen_on_pixels_that_decode_as_in_the_whole_image(icon):
+    model = load_any_model(icon)
+    big = enlarged_ptm(icon, 1000)
+    for m, which in ((model, "hsh"), (big, "ptm")):
+        check = planes._Check(m, which)
+        p = planes.quantise(m, which)
+        assert len(check.rows) * len(check.columns) <= (planes.CHECK_SIDE + planes.JPEG_BLOCK) ** 2
+        for j in range(p.count):
+            for fmt in ("jpg80", "ycc90", "jpg98"):
+                whole = planes.decode(planes.encode(p.image(j), fmt))
+                sample = planes.decode(planes.encode(check.planes(p).image(j), fmt))
+                assert np.array_equal(check.sample(whole), sample), (which, j, fmt)
+
+
 def test_the_export_asks_before_replacing_a_web_folder_and_refuses_a_foreign_one(icon, tmp_path, capsys):
     from cbm.fitting.formats.exr.modelfile import write_model
 

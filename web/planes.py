@@ -58,8 +58,10 @@ JPEG_QUALITIES = (80, 85, 90, 95, 98)
 #: and the largest (a margin below 8: the check renders a subsample of the pixels at 17 lights)
 RMSE_BUDGET = 1.25
 MAX_BUDGET = 5.5
-#: the pixels the choices render: every k-th of each row and column, about this many a side
+#: the pixels the choices render: about this many a side, in whole JPEG blocks (:class:`_Check`)
 CHECK_SIDE = 150
+#: JPEG's block side: a block's decoded pixels depend on that block alone (4:4:4, no smoothing)
+JPEG_BLOCK = 8
 
 
 @dataclass(frozen=True)
@@ -239,18 +241,27 @@ def with_words(model: Model, planes: Planes, words: np.ndarray | None = None) ->
 
 
 class _Check:
-    """The model's renders on a subsample of its pixels at the check lights, and what stored planes
-    cost them (:meth:`cost`: the larger of RMSE / RMSE_BUDGET and largest / MAX_BUDGET)."""
+    """The model's renders on a sample of its pixels at the check lights, and what stored planes
+    cost them (:meth:`cost`: the larger of RMSE / RMSE_BUDGET and largest / MAX_BUDGET).
+
+    The sample is the whole image where it is at most :data:`CHECK_SIDE` a side, else a mosaic of
+    whole :data:`JPEG_BLOCK`-pixel blocks on a regular grid, each at its place in the mosaic's own
+    block grid: a JPEG of the mosaic decodes to the pixels a JPEG of the whole image decodes to
+    there (4:4:4 blocks are coded apart), so :func:`choose_formats` codes the mosaic, not the image."""
 
     def __init__(self, model: Model, which: str) -> None:
         from cbm.fitting.formats.ptm.display_ptm import check_directions, sample_directions
 
-        self.k = max(1, -(-max(model.shape) // CHECK_SIDE))
-        k = self.k
-        self.small = Model({c: np.ascontiguousarray(v[::k, ::k]) for c, v in model.channels.items()}, model.meta)
+        h, w = model.shape
+        self.rows, self.columns = (_block_grid(n) for n in (h, w))
+        self.small = Model({c: self.sample(v) for c, v in model.channels.items()}, model.meta)
         self.which = which
         self.lights = [make_light(d) for d in (*check_directions(), *sample_directions(8, 0.95))]
         self.exact = self.renders(self.small)
+
+    def sample(self, a: np.ndarray) -> np.ndarray:
+        """The sample's pixels of an (H, W, ...) array."""
+        return np.ascontiguousarray(a[self.rows][:, self.columns])
 
     def renders(self, m: Model) -> list[np.ndarray]:
         space = m.color_space
@@ -262,8 +273,17 @@ class _Check:
         return max(rmse / RMSE_BUDGET, max(float(x.max()) for x in d) / MAX_BUDGET)
 
     def planes(self, p: Planes) -> Planes:
-        k = self.k
-        return Planes(p.model, p.channels, p.words[::k, ::k], p.scale, p.offset, p.wide)
+        return Planes(p.model, p.channels, self.sample(p.words), p.scale, p.offset, p.wide)
+
+
+def _block_grid(n: int) -> np.ndarray:
+    """The indices sampled along a side of n pixels: all of them where n <= CHECK_SIDE, else those
+    of about CHECK_SIDE / JPEG_BLOCK whole blocks spread evenly over the side."""
+    blocks = n // JPEG_BLOCK
+    if n <= CHECK_SIDE or blocks == 0:
+        return np.arange(n)
+    chosen = np.unique(np.linspace(0, blocks - 1, -(-CHECK_SIDE // JPEG_BLOCK)).round().astype(int))
+    return (chosen[:, None] * JPEG_BLOCK + np.arange(JPEG_BLOCK)).ravel()
 
 
 def store(model: Model, which: str) -> tuple[Planes, list[str]]:
@@ -296,26 +316,25 @@ def choose_bits(model: Model, which: str, check: _Check) -> Planes:
 def choose_formats(model: Model, planes: Planes, check: _Check) -> list[str]:
     """Per plane image its format: "jpg<quality>", "ycc<quality>" or "png" (see the module docstring).
 
-    Every 8-bit image is coded whole at each of :data:`JPEG_QUALITIES` (JPEG's blocks see the
-    neighbours a subsample would lose), then subsampled.  First each takes the best quality, the
-    cheapest first, while the renders stay within the budget; then each, the largest first, the
-    lowest quality the others leave room for."""
-    k = check.k
+    Every 8-bit image's sample (:class:`_Check`: whole JPEG blocks, which decode as they do in the
+    whole image) is coded at each of :data:`JPEG_QUALITIES`; its sizes stand for the whole
+    image's.  First each takes the best quality, the cheapest first, while the renders stay within
+    the budget; then each, the largest first, the lowest quality the others leave room for."""
     p = check.planes(planes)
     images = [p.image(j) for j in range(p.count)]
     lossy = [j for j in range(p.count) if not p.lossless(j)]
     coding = {j: "ycc" if p.colour(j) else "jpg" for j in lossy}
     with ThreadPoolExecutor() as pool:
         keys = [(j, q) for j in lossy for q in JPEG_QUALITIES]
-        coded = dict(zip(keys, pool.map(lambda key: encode(planes.image(key[0]), f"{coding[key[0]]}{key[1]}"), keys)))
-        png = dict(zip(lossy, pool.map(lambda j: len(encode(images[j], "png")) * k * k, lossy)))
-    seen = {key: decode(data)[::k, ::k] for key, data in coded.items()}
+        coded = dict(zip(keys, pool.map(lambda key: encode(images[key[0]], f"{coding[key[0]]}{key[1]}"), keys)))
+        png = dict(zip(lossy, pool.map(lambda j: len(encode(images[j], "png")), lossy)))
+    seen = {key: decode(data) for key, data in coded.items()}
 
     def cost(chosen: dict[int, int]) -> float:  # image -> quality; the rest lossless
         shown = [seen[j, chosen[j]] if j in chosen else images[j] for j in range(p.count)]
         return check.cost(with_words(check.small, p, p.from_images(shown)))
 
-    def size(j: int, chosen: dict[int, int]) -> int:
+    def size(j: int, chosen: dict[int, int]) -> int:  # the sample's bytes: what the image's compare as
         return len(coded[j, chosen[j]]) if j in chosen else png[j]
 
     best = JPEG_QUALITIES[-1]
