@@ -143,6 +143,29 @@ def _lambertian(dirs: np.ndarray, size: int = 40) -> list[np.ndarray]:
     return [colour.to_uint8(albedo * np.clip(n @ d, 0, None)[..., None] * 0.9) for d in dirs]
 
 
+def test_every_model_renders_the_icons_photos_below_its_lights_nearer_than_its_functions_there(real_capture, tmp_path):
+    """Fitted to the icon's photos lit from 25 degrees up, each model renders the photos lit from
+    below 20 degrees (10 of them, down to 6 degrees) nearer as the light raised to its lowest and
+    dimmed than its fitted functions evaluated there (the same file without its lights)."""
+    from cbm.fitting.core.lights import azimuth_elevation
+    from cbm.fitting.evaluation.heldout import light_subset
+    from cbm.fitting.models.model import Model
+
+    def elevation(d):
+        return float(azimuth_elevation(np.asarray(d) / np.linalg.norm(d))[1])
+
+    fit = light_subset(real_capture, tmp_path / "fit.lp", lambda _, d: elevation(d) >= 25)
+    held = light_subset(real_capture, tmp_path / "held.lp", lambda _, d: elevation(d) < 20)
+    c, t = load_capture(fit, scale=0.25, progress=False), load_capture(held, scale=0.25, progress=False)
+    assert t.n_lights == 10 and c.directions[:, 2].min() > np.sin(np.radians(24))
+    model = fit_capture(c, FitOptions(models=("ptm", "hsh", "rbf", "cbm"), progress=False))[0]
+    bare = Model(model.channels, {k: v for k, v in model.meta.items() if k != "lights"})
+    assert bare.lowest_light_z == 0.0
+    raised, extrapolated = evaluate_heldout(model, t).measures, evaluate_heldout(bare, t).measures
+    for m in model.models:
+        assert raised[m]["psnr_mean"] > extrapolated[m]["psnr_mean"] + 1.0, (m, raised[m], extrapolated[m])
+
+
 def test_each_basis_is_fitted_in_the_space_that_renders_lights_left_out_better(
     make_capture, hemisphere_lights, real_capture, tmp_path
 ):

@@ -99,6 +99,30 @@ def test_every_models_normals_view_is_the_normal_map_its_twin_writes(renderer, w
     assert np.abs(got.astype(int) - want).max() <= UINT8_TOL
 
 
+@pytest.mark.parametrize("which", ["ptm", "hsh", "rbf", "cbm", "hsh-lobe cbm"])
+def test_a_light_below_the_lowest_fitted_one_is_raised_to_it_and_dimmed_on_the_gpu_as_in_its_twin(renderer, which):
+    """No model is evaluated below the lowest light it was fitted to: a light there renders as the
+    light at that elevation and its own azimuth, dimmed by the ratio of their heights, on the GPU
+    (directional lights, the RBF's per-light table, and a far point light per fragment) as in numpy."""
+    from cbm.fitting.core.lights import direction_of
+    from cbm.fitting.models.reference import render
+
+    model = synthetic_model(24, 32, extra=("hsh", "rbf", "lobe") if which.startswith("hsh-lobe") else ("hsh", "rbf"))
+    name = which.split()[-1]
+    model.meta["lights"] = [list(direction_of(a, e)) for a, e in ((30, 45), (150, 60), (270, 80))]
+    assert model.lowest_light_z == pytest.approx(np.sin(np.radians(45)))
+    low, high = make_light(direction_of(200, 15)), make_light(direction_of(30, 60), 0.7)
+    want = render(model, name, [low, high])
+    dimmed = np.sin(np.radians(15)) / np.sin(np.radians(45))
+    raised = render(model, name, [make_light(direction_of(200, 45), dimmed)]) + render(model, name, [high])
+    _close(want, raised)
+    assert not np.allclose(render(model, name, [low]), 0.0)
+    _close(gpu(renderer, model, [low, high], name), want)
+    far = gpu(renderer, model, [PointLight(tuple(direction_of(200, 15) * 1e5))], name)
+    np.testing.assert_allclose(far, render(model, name, [low]), atol=2e-4)
+    assert np.allclose(render(model, name, [make_light(direction_of(200, 0))]), 0.0)  # black at the horizon
+
+
 def test_a_flat_surfaces_normals_read_128_128_255(renderer):
     """A flat, matte surface (its PTM's maximum straight overhead): the Normals view shows the
     (128, 128, 255) of a normal map, on the GPU and in numpy."""

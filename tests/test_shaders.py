@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from cbm.fitting.core import colour
+from cbm.fitting.core.lights import within_fit
 from cbm.fitting.models import registry
 from cbm.fitting.models.basis import LIGHT_BASES
 from cbm.fitting.models.model import textures
@@ -280,7 +281,9 @@ def twin(gl_ctx):
     renderer.set_mesh(mesh)
     camera = PlaneCamera(*mesh.extent())
 
-    def run(name: str, coef0, coef1=None, light=None, defines=None, softness=0.5, stereographic=False) -> np.ndarray:
+    def run(
+        name: str, coef0, coef1=None, light=None, defines=None, softness=0.5, stereographic=False, lowest=0.0
+    ) -> np.ndarray:
         zeros = np.zeros((h, w, 4), np.float32)
         arrays = {
             "coef0": coef0,
@@ -295,6 +298,8 @@ def twin(gl_ctx):
             uniforms = {"u_softness": softness} if name == "shadow_mask_value" else {}
             if name in ("shadow_mask_value", "specular_value", "global_value", "hsh_normals"):
                 uniforms["u_stereographic"] = stereographic
+            if name == "within_fit":
+                uniforms["u_lowest"] = lowest
             renderer.run(program, camera, (w, h), Output.FLOAT, textures=textures, uniforms=uniforms)
             return renderer.read()
         finally:
@@ -407,6 +412,17 @@ def test_global_value_twin(twin, inputs, global_model, light_basis):
     )
     want = global_value(np.concatenate([c0, c1], -1), d[..., 0], d[..., 1], global_model, light_basis)
     _close(out[..., 0], want)
+
+
+@pytest.mark.parametrize("lowest", [0.0, 0.5])
+def test_within_fit_twin(twin, inputs, lowest):
+    c0, _, d = inputs
+    d = d.copy()
+    d[::3, :, 2] *= -1  # some lights below the surface
+    out = twin("within_fit", c0, light=d, lowest=lowest)
+    directions, scales = within_fit(d, lowest)
+    _close(out[..., :3], directions)
+    _close(out[..., 3], scales)
 
 
 def test_normals_twins(twin, inputs):

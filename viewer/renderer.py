@@ -16,6 +16,7 @@ import moderngl
 import numpy as np
 
 from cbm.fitting.core import colour
+from cbm.fitting.core.lights import within_fit
 from cbm.fitting.models import registry
 from cbm.fitting.models.enhance import MAX_BLUR_RADIUS, Enhance, EnhanceParams, blur_weights
 from cbm.fitting.models.model import Model
@@ -204,6 +205,7 @@ class Renderer:
             "u_exposure": float(view.exposure),
             "u_display_srgb": self._model.color_space == "srgb",
             "u_encode": output is Output.UINT8,
+            "u_lowest_lz": self._model.lowest_light_z,
         }
         for m in view.models:
             uniforms.update(self._shading[m].uniforms)
@@ -413,6 +415,7 @@ class Renderer:
         row per light, RGB32F, read by texelFetch), computed from the lights' directions."""
         out = {}
         directions = np.array([light.direction for light in lights], np.float64).reshape(-1, 3)
+        directions = within_fit(directions, self._model.lowest_light_z)[0]  # rbf_lit.frag's
         for m in shown:
             table = self._shading[m].per_light
             if table is None:

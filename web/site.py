@@ -136,7 +136,11 @@ def manifest(model: Model, stored: dict[str, tuple[planes.Planes, list[str]]]) -
                 ],
                 "slots": p.slots(),
                 "wide": sorted(p.wide),
-                "uniforms": {k: _jsonable(v) for k, v in kind.shader.uniforms(model).items()},
+                # the file's lowest light (lights.glsl) with the model's own: the page sets a model's for its passes
+                "uniforms": {
+                    k: _jsonable(v)
+                    for k, v in {"u_lowest_lz": model.lowest_light_z, **kind.shader.uniforms(model)}.items()
+                },
                 "tables": tables,
                 "light_pass": light_pass,
             }

@@ -50,6 +50,32 @@ def direction_of(azimuth: float, elevation: float) -> np.ndarray:
     return np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
 
 
+def within_fit(direction: np.ndarray, lowest_z: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where a model is evaluated for light from ``direction`` (..., 3) unit vectors, and how much
+    of it arrives: a light below ``lowest_z`` (the z of the lowest light the model was fitted to,
+    :attr:`cbm.fitting.models.model.Model.lowest_light_z`; 0: no limit) is raised to that elevation
+    at its own azimuth and dimmed by z / ``lowest_z`` (its cosine on a level surface: zero at the
+    horizon), so that no fitted function is evaluated where no photo told it anything.  Lights at or
+    above it are returned as they are, scale 1; one below the surface gets scale 0.  Returns
+    (directions (..., 3), scales (...)).  The twin of ``within_fit`` in ``shaders/include/lights.glsl``."""
+    d = np.asarray(direction, np.float64)
+    z = d[..., 2]
+    low = z < lowest_z
+    scale = np.where(low, np.maximum(z, 0.0) / max(lowest_z, 1e-12), 1.0)
+    r = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-12)
+    across = d[..., :2] * (math.sqrt(max(1.0 - lowest_z * lowest_z, 0.0)) / r)[..., None]  # same azimuth
+    raised = np.concatenate([across, np.full_like(z, lowest_z)[..., None]], -1)
+    return np.where(low[..., None], raised, d), scale
+
+
+def light_within_fit(light: Light, lowest_z: float) -> Light:
+    """``light`` as :func:`within_fit` has a model see it: raised to ``lowest_z`` and dimmed below it."""
+    if light.direction[2] >= lowest_z:
+        return light
+    d, scale = within_fit(np.asarray(light.direction), lowest_z)
+    return Light(tuple(float(v) for v in d), light.intensity * float(scale), light.colour)
+
+
 def direction_length(d: np.ndarray) -> float:
     """The length of a finite (3,) float64 vector, computed so that it cannot overflow; 0.0 for a
     vector too short to normalise exactly: one whose largest component is zero or subnormal (below

@@ -86,6 +86,18 @@ class Model:
         return cls(planes, meta, Path(source) if source is not None else None)
 
     @property
+    def lowest_light_z(self) -> float:
+        """z of the lowest light the file's models were fitted to (``meta["lights"]``, unit vectors
+        toward the lights), where a renderer stops extrapolating (:func:`cbm.fitting.core.lights.within_fit`);
+        0 where the file does not say (another tool's file) or a light was at or below the surface."""
+        lights = self.meta.get("lights")
+        if not lights:
+            return 0.0
+        d = np.asarray(lights, np.float64).reshape(-1, 3)
+        z = d[:, 2] / np.maximum(np.linalg.norm(d, axis=1), 1e-12)
+        return max(float(z.min()), 0.0)
+
+    @property
     def models(self) -> list[str]:
         """The models this holds, in the registry's order: each kind's ``holds``."""
         return [name for name, kind in registry.kinds().items() if kind.holds(self)]

@@ -17,7 +17,7 @@ import numpy as np
 
 from cbm.fitting.core import colour
 from cbm.fitting.core.errors import CbmError
-from cbm.fitting.core.lights import Light
+from cbm.fitting.core.lights import Light, light_within_fit
 from cbm.fitting.models import basis, registry
 from cbm.fitting.models.model import CBM_LOBE_TERMS, PTM_CHANNELS, PTM_RGB_CHANNELS, Model
 from cbm.fitting.models.rbf_basis import RBFBasis, rbf_channels
@@ -509,6 +509,7 @@ def at_lights(model: Model, which: str, lights: list[Light], component: str | Co
         raise ValueError("normals do not depend on the light: use surface_normals")
     model.require(which)
     kind = registry.kind(which)
+    lights = seen_lights(model, lights)
     if component is None and kind.at_lights is not None:
         return kind.at_lights(model)(lights)
     shade = kind.light(model, component)
@@ -516,9 +517,9 @@ def at_lights(model: Model, which: str, lights: list[Light], component: str | Co
 
 
 def render(model: Model, which: str, lights: list[Light], component: str | Component | None = None) -> np.ndarray:
-    """Model ``which`` of ``model`` (any in the registry) under ``lights``: the sum over the lights of
-    its kind's one-light render, or one ``component`` of it (one its kind has; "normals": RGB =
-    (n + 1) / 2 of its normals).  (H, W, 3) float32 linear."""
+    """Model ``which`` of ``model`` (any in the registry) under ``lights``: the sum over the lights
+    (each as :func:`seen_lights` has it) of its kind's one-light render, or one ``component`` of it
+    (one its kind has; "normals": RGB = (n + 1) / 2 of its normals).  (H, W, 3) float32 linear."""
     component = None if component is None else Component(component)  # ValueError names an unknown one
     model.require(which)
     kind = registry.kind(which)
@@ -529,7 +530,15 @@ def render(model: Model, which: str, lights: list[Light], component: str | Compo
         )
     if component is Component.NORMALS:
         return normals_rgb(kind.normals(model))
-    return sum_lights(kind.light(model, component), lights, model.shape)
+    return sum_lights(kind.light(model, component), seen_lights(model, lights), model.shape)
+
+
+def seen_lights(model: Model, lights: list[Light]) -> list[Light]:
+    """``lights`` as every model of ``model`` is evaluated at them: each below the lowest light it
+    was fitted to raised to that elevation and dimmed (:func:`cbm.fitting.core.lights.within_fit`,
+    the shaders' SUM_LIGHTS)."""
+    lowest = model.lowest_light_z
+    return [light_within_fit(light, lowest) for light in lights]
 
 
 def render_ptm(model: Model, lights: list[Light], component: str | Component | None = None) -> np.ndarray:

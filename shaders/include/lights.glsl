@@ -21,7 +21,8 @@ layout(std140) uniform Lights {
 #define FOR_LIGHTS(i, first, last) \
     for (int i = (first), lights_left_ = (last) - (first); lights_left_ > 0; --lights_left_, i = (last) - lights_left_)
 
-// Every light added to sum by a model's per-light function, one loop per kind of light:
+// Every light added to sum by a model's per-light function, one loop per kind of light, each light
+// as the file's models are evaluated at it (within_fit: none below the lowest light fitted):
 //     void light_fn(T data, int i, vec3 l, vec3 rgb, inout S sum)
 // is called with the light's index i in the block, l = (lu, lv, lz), the unit vector toward it in
 // the orthonormal frame tbn
@@ -32,10 +33,25 @@ layout(std140) uniform Lights {
 // data and tbn appear in both loops: pass values or side-effect-free expressions.
 // A statement: SUM_LIGHTS(ptm_light, PtmTexel(a, b), sum, tbn);
 #define SUM_LIGHTS(light_fn, data, sum, tbn) \
-    FOR_LIGHTS(light_, 0, u_directional_count) \
-        light_fn(data, light_, directional_in_frame(light_, tbn), light_rgb(light_), sum); \
-    FOR_LIGHTS(light_, u_directional_count, u_light_count) \
-        light_fn(data, light_, point_in_frame(light_, v_world, tbn), light_rgb(light_), sum)
+    FOR_LIGHTS(light_, 0, u_directional_count) { \
+        vec4 seen_ = within_fit(directional_in_frame(light_, tbn), u_lowest_lz); \
+        light_fn(data, light_, seen_.xyz, seen_.w * light_rgb(light_), sum); \
+    } \
+    FOR_LIGHTS(light_, u_directional_count, u_light_count) { \
+        vec4 seen_ = within_fit(point_in_frame(light_, v_world, tbn), u_lowest_lz); \
+        light_fn(data, light_, seen_.xyz, seen_.w * light_rgb(light_), sum); \
+    }
+
+uniform float u_lowest_lz;  // lz of the lowest light the file was fitted to (Model.lowest_light_z); 0: none
+
+// Where a model is evaluated for light from the unit vector l, and how much of it arrives (xyz, w):
+// below `lowest` (lz of the lowest light fitted) it is raised to that elevation at its own azimuth
+// and dimmed by lz / lowest, zero at the horizon; at or above it, l itself and 1 (within_fit).
+vec4 within_fit(vec3 l, float lowest) {
+    if (l.z >= lowest) return vec4(l, 1.0);
+    float r = max(length(l.xy), 1e-12);
+    return vec4(l.xy * (sqrt(max(1.0 - lowest * lowest, 0.0)) / r), lowest, max(l.z, 0.0) / max(lowest, 1e-12));
+}
 
 // Light i (directional) in the orthonormal frame tbn: (lu, lv, lz) of the unit vector toward it.
 vec3 directional_in_frame(int i, mat3 tbn) {

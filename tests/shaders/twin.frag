@@ -1,9 +1,10 @@
 #version 330 core
-// Test harness: one function of models.glsl / colour.glsl per pixel, chosen by a TWIN_<NAME>
+// Test harness: one function of models.glsl / colour.glsl / lights.glsl per pixel, chosen by a TWIN_<NAME>
 // define, on coefficients and light vectors read from float textures; x (or xyz) of the output.
 
 #include "models.glsl"
 #include "colour.glsl"
+#include "lights.glsl"
 
 in vec2 v_uv;
 out vec4 frag_colour;
@@ -13,6 +14,7 @@ uniform sampler2D coef1;    // two more (xy), for the six-coefficient functions
 uniform sampler2D light;    // (lu, lv, lz) per pixel
 uniform float u_softness;   // shadow_mask_value
 uniform bool u_stereographic;  // shadow_mask_value, specular_value, global_value
+uniform float u_lowest;     // within_fit
 
 void main() {
     vec4 a = texture(coef0, v_uv);
@@ -52,6 +54,8 @@ void main() {
     // colours from the light texture; the flag is the sRGB decoding here
     r.xyz = hsh_normals(c, l, texture(coef1, v_uv).xyz, u_stereographic);
 #endif
+#elif defined(TWIN_WITHIN_FIT)
+    r = within_fit(l, u_lowest);
 #elif defined(TWIN_HEAT_VALUE)
     r.xyz = heat_value(a.x);
 #else
