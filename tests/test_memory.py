@@ -44,6 +44,25 @@ def test_the_plan_counts_the_stack_and_spills_it_past_the_memory_allowed(capture
     assert plan_fit(spec, 0.5, FitOptions(models=("ptm",))).stack_bytes == 14 * 24 * 24 * 3
 
 
+def test_nothing_goes_to_disk_while_the_whole_fit_fits_the_memory_allowed(tmp_path):
+    from PIL import Image
+
+    Image.new("RGB", (3000, 3000)).save(tmp_path / "big.png")  # 9 MP: the header is what the plan reads
+    (tmp_path / "dirs.lp").write_text("20\n" + "".join(f"big.png 0.{i:02d} 0.1 0.9\n" for i in range(20)))
+    spec = read_spec(tmp_path / "dirs.lp")
+    options = FitOptions(models=("ptm", "cbm"))
+    roomy = plan_fit(spec, 1.0, options, 64 << 30)
+    assert roomy.output_bytes > 1 << 30 and not roomy.spills and roomy.scratch_bytes == 0
+    assert "disk:" not in roomy.describe(tmp_path)
+    whole = roomy.work_bytes + roomy.stack_bytes + roomy.output_bytes
+    tight = plan_fit(spec, 1.0, options, whole - 1)  # the channels go, the stack stays
+    assert tight.spill_outputs and not tight.spill_stack and tight.scratch_bytes == tight.output_bytes
+    said = tight.describe(tmp_path)
+    assert "the fitted channels go to disk: the stack" in said and "would take" in said, said
+    tighter = plan_fit(spec, 1.0, options, roomy.work_bytes + roomy.stack_bytes - 1)
+    assert tighter.spill_outputs and tighter.spill_stack and "the stack and the fitted channels go" in tighter.why
+
+
 def test_a_disk_too_small_is_refused_before_any_work(capture, monkeypatch):
     import shutil
 

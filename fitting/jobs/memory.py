@@ -1,11 +1,12 @@
 """How much memory and disk a fit needs, and what it keeps on disk (``cbm fit`` says so up front).
 
 A fit holds the capture's stack (8 or 16 bits a sample), the fitted channels (float32 until
-written) and, for the CBM, a shadow mask per light and the separation's albedo and floors.  The
-channels and the CBM's arrays go to scratch files (:class:`~cbm.fitting.numerics.scratch.Scratch`)
-once they pass :data:`SPILL_OUTPUTS_BYTES`; the stack goes there too when it would not fit the
-memory allowed (``--memory``, default what the system has available) beside :data:`WORK_BYTES`.
-Measured on a generated 6000x6000 x 24 capture: docs/results.md, "Speed and memory".
+written) and, for the CBM, a shadow mask per light and the separation's albedo and floors.  All of
+it stays in memory when it fits the memory allowed (``--memory``, default what the system has
+available) beside :data:`WORK_BYTES`; where it does not, the channels and the CBM's arrays go to
+scratch files first (:class:`~cbm.fitting.numerics.scratch.Scratch`: written band by band, read
+once when the model is written), then the stack too if it still does not fit, and the plan says
+why.  Measured on a generated 6000x6000 x 24 capture: docs/results.md, "Speed and memory".
 """
 
 from __future__ import annotations
@@ -19,8 +20,6 @@ from cbm.fitting.capture.capture import CaptureSpec
 from cbm.fitting.core.errors import CbmError
 from cbm.fitting.core.images import EXR_SUFFIX, image_size
 
-#: outputs larger than this are kept in scratch files, whatever the memory
-SPILL_OUTPUTS_BYTES = 768 << 20
 #: what a fit needs beside its stack and (unspilled) outputs: the interpreter, its libraries and the
 #: bands in flight on every thread (a model's own more: its kind's ``work_bytes``).  Measured at
 #: 6000x6000 x 24 lights: docs/results.md
@@ -104,6 +103,18 @@ class MemoryPlan:
     def spills(self) -> bool:
         return self.spill_stack or self.spill_outputs
 
+    @property
+    def why(self) -> str:
+        """Why it spills, in words ("" where it does not)."""
+        if not self.spills:
+            return ""
+        whole = self.work_bytes + self.stack_bytes + self.output_bytes
+        what = "the stack and the fitted channels go" if self.spill_stack else "the fitted channels go"
+        return (
+            f"{what} to disk: the stack ({size_text(self.stack_bytes)}), the fitted channels "
+            f"({size_text(self.output_bytes)}) and the fit's work would take {size_text(whole)}"
+        )
+
     def describe(self, scratch_dir: Path) -> str:
         where = "in memory" if not self.spill_stack else "in a scratch file"
         line = f"memory: about {size_text(self.memory_bytes)} (the {size_text(self.stack_bytes)} stack {where}"
@@ -111,7 +122,7 @@ class MemoryPlan:
             line += f"; {size_text(self.budget_bytes)} allowed"
         line += ")"
         if self.spills:
-            line += f"; disk: {size_text(self.scratch_bytes)} of scratch under {scratch_dir}"
+            line += f"; disk: {size_text(self.scratch_bytes)} of scratch under {scratch_dir} ({self.why})"
         return line + f"; model file at most {size_text(self.model_bytes)}"
 
 
@@ -150,9 +161,9 @@ def plan_fit(spec: CaptureSpec, scale: float, options, budget_bytes: int | None 
     model = int(channels * 2 * h * w * 4 / 3)
     budget = budget_bytes if budget_bytes is not None else available_bytes()
     work = WORK_BYTES + sum(kind.work_bytes(options) for kind in _asked(options))
-    spill_outputs = outputs > SPILL_OUTPUTS_BYTES
-    resident = work + (0 if spill_outputs else outputs)
-    spill_stack = budget is not None and stack + resident > budget
+    # the channels go first where everything does not fit: written band by band, read back once
+    spill_outputs = budget is not None and work + stack + outputs > budget
+    spill_stack = spill_outputs and work + stack > budget
     return MemoryPlan(stack, outputs, budget, spill_stack, spill_outputs, model, work)
 
 

@@ -112,7 +112,7 @@ def parts_needed(setup: Setup, budget_bytes: int) -> int:
     from cbm.fitting.jobs import memory
 
     plan = memory.plan_fit(setup.spec, setup.scale, setup.options, budget_bytes)
-    if not plan.spill_stack:
+    if not plan.spills:
         return 1
     h, _ = image_shape(setup.spec, setup.scale)
     per_row = (plan.stack_bytes + plan.output_bytes) / h
