@@ -1,10 +1,12 @@
 """Train the default text binarizer's picker and write assets/text_picker.json.
 
-usage: python scripts/train_text_picker.py KAIST_FOLDER [--generated 20] [--l2 0.001] [--temperature 2] [--folds 5]
+usage: python scripts/train_text_picker.py KAIST_FOLDER [--generated 20] [--wide 40] [--l2 0.001]
+                                            [--temperature 2] [--folds 5]
 
 Training data: every word crop of the KAIST Scene Text Database's development categories
 (:data:`cbm.fitting.text.kaist.DEV_CATEGORIES`; the others are held out and never read here), and
-generated words (:mod:`cbm.fitting.text.benchmark`, seed 1000: not the benchmark's seed 0).  Each
+generated words (:mod:`cbm.fitting.text.benchmark`, :data:`~cbm.fitting.text.benchmark.TRAINING_SEED`:
+not the benchmark's seed 0), of Table 4.1's groups and of the wider benchmark's.  Each
 crop's candidate masks (:func:`cbm.fitting.text.picker.candidate_masks`) are described by their
 features and labelled with their F-score against the truth, and the picker
 (:class:`cbm.fitting.text.picker.Picker`) learns to rank each crop's candidates by it.  Before the
@@ -46,7 +48,8 @@ def cross_validate(real, generated, folds: int, **training) -> np.ndarray:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("kaist", type=Path, help="the KAIST database's English folder (or one above it)")
-    ap.add_argument("--generated", type=int, default=20, help="generated words per group (default 20; 0: none)")
+    ap.add_argument("--generated", type=int, default=20, help="generated words per Table 4.1 group (default 20)")
+    ap.add_argument("--wide", type=int, default=40, help="generated words per wider-benchmark group (default 40)")
     ap.add_argument("--l2", type=float, default=1e-3, help="weight decay (default 0.001)")
     ap.add_argument("--temperature", type=float, default=2.0, help="of the F-scores' softmax (default 2)")
     ap.add_argument("--folds", type=int, default=5)
@@ -54,7 +57,9 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     crops = read_kaist(a.kaist, DEV_CATEGORIES).crops
     real = [(f"{c.category}/{c.photo}", *labelled(c.image, c.truth)) for c in crops]
-    generated = [labelled(s.image, s.mask) for s in benchmark.generate(a.generated, 1000)] if a.generated else []
+    words = benchmark.generate(a.generated, benchmark.TRAINING_SEED, benchmark.GROUPS)
+    words += benchmark.generate(a.wide, benchmark.TRAINING_SEED, benchmark.WIDE_GROUPS)
+    generated = [labelled(s.image, s.mask) for s in words]
     training = {"l2": a.l2, "temperature": a.temperature}
     cv = cross_validate(real, generated, a.folds, **training)
     best = np.array([f.max() for _, _, f in real])
@@ -70,6 +75,7 @@ def main(argv=None) -> int:
                 "kaist_categories": list(DEV_CATEGORIES),
                 "kaist_crops": len(real),
                 "generated": len(generated),
+                "generated_per_group": {"table_4_1": a.generated, "wide": a.wide},
             },
             training=training,
             cross_validated={

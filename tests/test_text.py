@@ -171,6 +171,48 @@ def test_benchmark_deterministic_and_target_holds():
             assert all(res[proposed][g]["f"] > res[m][g]["f"] for m in binarize.BASELINES), (proposed, g)
 
 
+def test_the_wider_benchmark_has_both_polarities_many_sizes_and_loose_and_tight_framings():
+    samples = benchmark.generate(6, seed=0, groups=benchmark.WIDE_GROUPS)
+    again = benchmark.make_sample(0, "relief", 4)
+    np.testing.assert_array_equal(again.image, samples[2 * 6 + 4].image)
+    for g in benchmark.WIDE_GROUPS:
+        group = [s for s in samples if s.group == g]
+        assert {s.kind for s in group} == {"dark text", "light text"}, g
+    heights = [np.ptp(np.nonzero(s.mask)[0]) for s in samples]
+    framing = [s.mask.shape[0] / max(h, 1) for s, h in zip(samples, heights)]
+    assert min(heights) < 25 and max(heights) > 50  # letters of many sizes
+    assert min(framing) < 1.6 and max(framing) > 3.0  # word boxes and words photographed with room around
+    # the words the picker is trained on are other words than the held-out ones
+    trained = benchmark.make_sample(benchmark.TRAINING_SEED, "relief", 4)
+    assert trained.image.shape != again.image.shape or not np.array_equal(trained.image, again.image)
+
+
+def test_on_words_it_was_not_trained_on_the_default_leads_the_thesis_pipeline_and_the_baselines():
+    """The wider benchmark's held-out words (seed 0; the picker saw seed 1000's): the default
+    binarizer ahead of the thesis's pipeline and of Otsu, Sauvola and Kittler over the four groups."""
+    samples = benchmark.generate(4, seed=0, groups=benchmark.WIDE_GROUPS)
+    names = ("ica", "ica-thesis", "otsu", "sauvola", "kittler")
+    res = benchmark.evaluate(samples, {m: segment.method(m) for m in names}, benchmark.WIDE_GROUPS)
+    f = {m: res[m]["overall"]["f"] for m in names}
+    assert all(f["ica"] > f[m] for m in names[1:]), f
+
+
+def test_explain_ranks_the_candidates_and_splits_the_winners_lead_among_its_features(word):
+    from cbm.fitting.text import picker
+
+    img, _ = word
+    ranking = picker.rank(img)
+    assert np.all(np.diff(ranking.scores) <= 0) and np.array_equal(ranking.best.mask, picker.pick(img).mask)
+    parts = picker.contributions(ranking.picker, ranking.features[0], ranking.features[1])
+    assert sum(parts.values()) == pytest.approx(float(ranking.scores[0] - ranking.scores[1]), abs=1e-9)
+    text = picker.explain(ranking, top=5)
+    lines = text.splitlines()
+    assert lines[0].startswith("candidates ranked by the picker (5 best of 40)")
+    assert ranking.best.source in lines[2] and "it won by" in text
+    sheet = picker.sheet(img, ranking, top=3)
+    assert sheet.ndim == 3 and sheet.shape[0] > 4 * max(img.shape[0], picker.SHEET_HEIGHT)
+
+
 # ---------------------------------------------------------------------------------------------- CLI
 
 
@@ -193,7 +235,7 @@ def test_cli_binarize_writes_mask_and_components(tmp_path, capsys, word):
         == 0
     )
     printed = capsys.readouterr().out
-    assert printed.startswith(f"wrote {tmp_path / 'm.png'} (") and " candidate, " in printed
+    assert printed.startswith(f"wrote {tmp_path / 'm.png'} (") and " text; " in printed
     m = read_image(tmp_path / "m.png")
     assert m.shape[:2] == truth.shape and set(np.unique(m)) <= {0, 255}
     assert benchmark.scores(m[..., 0] == 0, truth)[2] > 90  # text 0, background 255: the word, as the library finds it
@@ -254,6 +296,22 @@ def test_cli_errors(tmp_path, capsys, word):
     err = capsys.readouterr().err
     assert err.startswith("usage: cbm binarize") and "argument --method: invalid choice: 'magic'" in err, err
     assert not (tmp_path / "m.png").exists() and not (tmp_path / "i.png").exists()
+
+
+def test_cli_binarize_explains_its_choice_and_draws_the_best_candidates(tmp_path, capsys, word):
+    from cbm.fitting.core.images import read_image, write_png
+
+    img, _ = word
+    write_png(tmp_path / "w.png", img)
+    args = ["binarize", str(tmp_path / "w.png"), "-o", str(tmp_path / "m.png")]
+    assert main([*args, "--explain", "--sheet", str(tmp_path / "top.png")]) == 0
+    printed = capsys.readouterr().out
+    ranked = printed.splitlines()[2]  # the winner's line: rank 1, its score, polarity, share, source
+    source = re.search(r"\(([^;]*), (dark|light) text;", printed.splitlines()[-1]).group(1)
+    assert ranked.split()[0] == "1" and ranked.endswith(source), printed
+    assert "it won by" in printed and read_image(tmp_path / "top.png").shape[0] > 6 * img.shape[0]
+    assert main([*args, "--method", "otsu", "--explain"]) == 2
+    assert "go with --method ica" in capsys.readouterr().err
 
 
 def test_cli_eval_text_json(capsys):

@@ -29,15 +29,25 @@ def run_binarize(a: argparse.Namespace) -> int:
     from cbm.fitting.core.images import read_image, write_png
     from cbm.fitting.text import binarize
 
+    if a.method != "ica" and (a.explain or a.sheet is not None):
+        raise UsageError("--explain and --sheet show the picker's choice: they go with --method ica (the default)")
+    if a.sheet is not None:
+        require_suffix(a.sheet, "--sheet", (".png",), "the candidates' sheet is a PNG")
     img = read_image(a.image)
     if a.method == "ica":
-        from cbm.fitting.text.picker import pick
+        from cbm.fitting.text import picker
 
-        chosen = pick(img)
+        ranking = picker.rank(img)
+        chosen = ranking.best
         mask = chosen.mask
         if a.components is not None:
             write_components(a.components, binarize.components(img))
-        note = f"{chosen.kind.replace('_', ' ')} candidate, {chosen.polarity.value} text"
+        if a.explain:
+            print(picker.explain(ranking))
+        if a.sheet is not None:
+            write_png(a.sheet, picker.sheet(img, ranking))
+            print(f"wrote {a.sheet} (the {min(6, len(ranking.candidates))} best candidates)")
+        note = f"{chosen.source}, {chosen.polarity.value} text"
     elif a.method in binarize.SEPARATING:
         comps = binarize.components(img, "fastica" if a.method == "ica-thesis" else "svd")
         choice = binarize.choose(comps)
@@ -72,8 +82,9 @@ def run_eval_text(a: argparse.Namespace) -> int:
         return _eval_kaist(a, methods)
     if a.sheet is not None or a.categories is not None:
         raise UsageError("--sheet and --categories go with --kaist FOLDER")
-    samples = benchmark.generate(a.n, a.seed)
-    result = benchmark.evaluate(samples, methods)
+    groups = benchmark.WIDE_GROUPS if a.wide else benchmark.GROUPS
+    samples = benchmark.generate(a.n, a.seed, groups)
+    result = benchmark.evaluate(samples, methods, benchmark.WIDE_GROUPS if a.wide else benchmark.MAIN_GROUPS)
     ocr = (
         None
         if shutil.which("tesseract")
@@ -82,12 +93,19 @@ def run_eval_text(a: argparse.Namespace) -> int:
     if a.json:
         print(
             json.dumps(
-                {"n_per_group": a.n, "seed": a.seed, "methods": result, "thesis": benchmark.THESIS_TABLE, "ocr": ocr},
+                {
+                    "benchmark": "wide" if a.wide else "table 4.1",
+                    "n_per_group": a.n,
+                    "seed": a.seed,
+                    "methods": result,
+                    "thesis": benchmark.THESIS_TABLE,
+                    "ocr": ocr,
+                },
                 indent=1,
             )
         )
     else:
-        print(benchmark.format_table(result, a.n, a.seed, ocr))
+        print(benchmark.format_table(result, a.n, a.seed, ocr, wide=a.wide))
     return 0
 
 
@@ -192,6 +210,7 @@ COMMANDS = (
             "cbm binarize word.jpg -o word_mask.png",
             "cbm binarize word.jpg -o word_mask.png --components out/ics",
             "cbm binarize word.jpg -o word_otsu.png --method otsu",
+            "cbm binarize word.jpg -o word_mask.png --explain --sheet candidates.png",
         ),
         (
             IMAGE,
@@ -205,6 +224,18 @@ COMMANDS = (
                 help="also write the independent components to DIR (ic_0..2.png from sRGB, ic_3..5.png from "
                 "linear values)",
             ),
+            arg(
+                "--explain",
+                action="store_true",
+                help="print the candidates the picker ranked and the features that made the winner win",
+            ),
+            arg(
+                "--sheet",
+                type=Path,
+                default=None,
+                metavar="PNG",
+                help="also draw the image above the picker's six best candidates, each with its rank, score and source",
+            ),
         ),
         run_binarize,
     ),
@@ -213,17 +244,31 @@ COMMANDS = (
         "Table 4.1 on generated word images",
         "Generate word images with known masks (shadow, reflection, specular, and the thesis's failure "
         "cases) and print pixel precision, recall and F-score of every method beside the thesis's numbers "
-        "on ICDAR 2003; or, with --kaist, score the word crops of real photos (the KAIST Scene Text "
-        "Database: each word box with 10% of its height around it) and show the worst.",
+        "on ICDAR 2003; with --wide, the wider benchmark of chapter 4's setting (no thesis numbers); or, "
+        "with --kaist, score the word crops of real photos (the KAIST Scene Text Database: each word box "
+        "with 10% of its height around it) and show the worst.",
         (
             "cbm eval-text",
             "cbm eval-text --n 50 --seed 3 --json",
+            "cbm eval-text --wide   # cast shadows, highlights, relief, rough grounds; both polarities",
             "cbm eval-text --kaist KAIST/English --sheet worst.png",
             "cbm eval-text --kaist KAIST/English --categories '(E.S)A-shadow' --methods ica,otsu",
         ),
         (
             arg("--n", type=int, default=25, help="images per group (default 25)"),
-            arg("--seed", type=int, default=0, help="benchmark seed (default 0; the classifier was trained on 1000)"),
+            arg(
+                "--seed",
+                type=int,
+                default=0,
+                help="benchmark seed (default 0; the picker and the classifier were trained on 1000)",
+            ),
+            arg(
+                "--wide",
+                action="store_true",
+                help="the wider benchmark instead of Table 4.1's groups: cast shadows across the letters, "
+                "highlights, engraved and embossed letters lit from the side, rough grounds; both polarities, "
+                "letters 18-80 px high, loosely or tightly framed",
+            ),
             arg(
                 "--kaist",
                 type=Path,

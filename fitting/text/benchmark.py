@@ -12,6 +12,21 @@ another colour, then lit. Groups (thesis Fig. 4.2 and Fig. 4.13):
                 darker, Fig. 4.13a) and words whose letters have different colours (Fig. 4.13b), under
                 a shadow or a highlight
 
+The wider benchmark (:data:`WIDE_GROUPS`) covers the rest of chapter 4's setting, each group in both
+polarities (dark letters on a lighter ground and light on a darker one, half each), letters 18-80 px
+high, framed loosely or tightly (a margin of 0.05-1.8 letter heights: a word photographed, not only a
+word box), grounds of blotches, grain and speckle:
+
+``cast-shadow``   one or two cast shadows across the letters, over a textured ground
+``highlight``     one or two clipping specular highlights over a textured ground
+``relief``        engraved or embossed letters of (nearly) the ground's colour, lit from the side
+                  (15-40 degrees up): the shading of their walls is the text
+``rough-ground``  a strongly textured, noisy ground (sensor noise up to 2%), sometimes a shadow or a
+                  highlight as well
+
+:data:`TRAINING_SEED` makes the words the picker is trained on; any other seed (the default 0)
+makes words it has not seen.
+
 Images are composed in linear radiance and written as sRGB uint8, like a photograph. The truth mask is
 the glyph coverage >= 50 %. Everything is drawn from ``numpy.random.default_rng`` seeded by
 ``(seed, group, index)``, so a sample does not change when ``n`` grows; the set is deterministic for a
@@ -36,6 +51,10 @@ from cbm.fitting.core.colour import srgb_to_linear
 GROUPS = ("shadow", "reflection", "specular", "failure")
 #: groups of complex backgrounds the method is meant for (the "overall" row averages these)
 MAIN_GROUPS = GROUPS[:3]
+#: the wider benchmark's groups (module docstring); its "overall" row averages all of them
+WIDE_GROUPS = ("cast-shadow", "highlight", "relief", "rough-ground")
+#: the seed of the generated words the text picker and classifier are trained on
+TRAINING_SEED = 1000
 
 WORDS = (
     "EXIT",
@@ -216,8 +235,86 @@ def _reflection(rng, shape) -> np.ndarray:
     return rng.uniform(0.08, 0.35) * field[:, :, None] * tint[None, None, :]
 
 
+def _polar_colours(rng: np.random.Generator, dark_text: bool, chromatic: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Ground and letter colours (linear RGB), the letters 2-5 times darker or lighter; near-grey
+    pairs (a tint of at most 15% per channel) unless ``chromatic``."""
+    lb = rng.uniform(0.25, 0.6) if dark_text else rng.uniform(0.04, 0.15)
+    ratio = rng.uniform(2.0, 5.0)
+    lt = lb / ratio if dark_text else min(lb * ratio, 0.85)
+    if chromatic:
+        return _colour(rng, lb), _colour(rng, lt)
+    return np.clip(lb * rng.uniform(0.85, 1.15, 3), 0, 1), np.clip(lt * rng.uniform(0.85, 1.15, 3), 0, 1)
+
+
+def _ground(rng: np.random.Generator, shape: tuple[int, int], strength: float) -> np.ndarray:
+    """(H, W) albedo factor of a textured ground: blotches, grain (wood, brushed metal) half the
+    time, and speckle, their amplitude ``strength``."""
+    t = 1.0 + strength * 0.6 * _smooth_noise(rng, shape, rng.uniform(3, 10))
+    if rng.random() < 0.5:
+        h, w = shape
+        yy, xx = np.mgrid[0:h, 0:w]
+        ang = rng.uniform(-0.4, 0.4)
+        u = (yy * np.cos(ang) + xx * np.sin(ang)) / rng.uniform(2, 6)
+        t = t + strength * 0.4 * np.sin(2 * np.pi * u + 2 * _smooth_noise(rng, shape, 8))
+    t = t + strength * 0.5 * _smooth_noise(rng, shape, rng.uniform(0.6, 1.2))
+    return np.clip(t, 0.2, None)
+
+
+def _side_lit(rng: np.random.Generator, cover: np.ndarray, size: int) -> np.ndarray:
+    """(H, W, 1) shading of engraved or embossed letters (heights from their blurred coverage, a
+    depth of 0.05-0.15 letter heights) under a light 15-40 degrees up: 1 on the level ground."""
+    depth = rng.uniform(0.5, 1.5) * size / 10 * (1 if rng.random() < 0.5 else -1)
+    gy, gx = np.gradient(depth * ndimage.gaussian_filter(cover, rng.uniform(0.8, 2.0)))
+    n = np.stack([-gx, gy, np.ones_like(cover)], -1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    az, el = rng.uniform(0, 2 * np.pi), np.radians(rng.uniform(15, 40))
+    light = np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
+    return (0.25 + 0.75 * np.clip(n @ light, 0, None) / np.sin(el))[:, :, None]
+
+
+def _photograph(rng: np.random.Generator, radiance: np.ndarray, noise: float) -> np.ndarray:
+    """Lens blur, sensor noise (``noise`` of full scale), clipping and sRGB: the 8-bit photo."""
+    from cbm.fitting.core.colour import linear_to_srgb
+
+    radiance = ndimage.gaussian_filter(radiance, (0.5, 0.5, 0))
+    radiance = radiance + rng.normal(0, noise, radiance.shape)
+    return np.round(np.clip(linear_to_srgb(np.clip(radiance, 0, 1).astype(np.float32)), 0, 1) * 255).astype(np.uint8)
+
+
+def _wide_sample(seed: int, group: str, index: int) -> Sample:
+    """One deterministic sample of a :data:`WIDE_GROUPS` group (the module docstring)."""
+    rng = np.random.default_rng([seed, 10 + WIDE_GROUPS.index(group), index])
+    word = WORDS[rng.integers(len(WORDS))]
+    fonts = font_files()
+    font = fonts[rng.integers(len(fonts))] if fonts else None
+    size = int(rng.integers(18, 81))
+    glyphs = _glyphs(word, font, size, margin=int(max(4, size * rng.uniform(0.05, 1.8))))
+    cover = np.clip(np.sum(glyphs, axis=0), 0, 1)
+    shape = cover.shape
+    dark = bool(rng.random() < 0.5)
+    bg, fg = _polar_colours(rng, dark, bool(rng.random() < 0.5))
+    rough = group == "rough-ground"
+    ground = _ground(rng, shape, rng.uniform(0.3, 0.7) if rough else rng.uniform(0.1, 0.4))
+    shading = 1.0
+    if group == "relief":  # the letters' own colour at most a little darker than the ground's
+        fg = bg * rng.uniform(0.6, 1.0) if rng.random() < 0.7 else bg
+        shading = _side_lit(rng, cover, size)
+    a = cover[:, :, None]
+    letters = fg[None, None, :] * (1 + 0.05 * _smooth_noise(rng, shape, 2.0))[:, :, None]
+    albedo = bg[None, None, :] * ground[:, :, None] * (1 - a) + letters * a
+    radiance = albedo * shading * (1.0 + 0.15 * _smooth_noise(rng, shape, 20.0)[:, :, None])
+    if group == "cast-shadow" or (rough and rng.random() < 0.5):
+        radiance = radiance * _shadow(rng, shape) * 1.6
+    if group == "highlight" or (rough and rng.random() < 0.5):
+        radiance = radiance + _highlight(rng, shape)
+    img = _photograph(rng, radiance, rng.uniform(0.003, 0.02 if rough else 0.008))
+    return Sample(img, cover >= 0.5, group, "dark text" if dark else "light text", word)
+
+
 def make_sample(seed: int, group: str, index: int) -> Sample:
-    """One deterministic sample of ``group``."""
+    """One deterministic sample of ``group`` (of :data:`GROUPS` or :data:`WIDE_GROUPS`)."""
+    if group in WIDE_GROUPS:
+        return _wide_sample(seed, group, index)
     if group not in GROUPS:
         raise ValueError(f"unknown group {group!r}")
     rng = np.random.default_rng([seed, GROUPS.index(group), index])
@@ -253,12 +350,7 @@ def make_sample(seed: int, group: str, index: int) -> Sample:
         radiance = radiance + _reflection(rng, shape)
     elif effect == "specular":
         radiance = radiance + _highlight(rng, shape)
-    radiance = ndimage.gaussian_filter(radiance, (0.5, 0.5, 0))  # lens blur
-    radiance = radiance + rng.normal(0, 0.004, radiance.shape)  # sensor noise
-    from cbm.fitting.core.colour import linear_to_srgb
-
-    img = np.round(np.clip(linear_to_srgb(np.clip(radiance, 0, 1).astype(np.float32)), 0, 1) * 255).astype(np.uint8)
-    return Sample(img, cover >= 0.5, group, kind, word)
+    return Sample(_photograph(rng, radiance, 0.004), cover >= 0.5, group, kind, word)
 
 
 def generate(n: int, seed: int = 0, groups: tuple[str, ...] = GROUPS) -> list[Sample]:
@@ -280,16 +372,17 @@ def scores(pred: np.ndarray, truth: np.ndarray) -> tuple[float, float, float]:
     return p, r, f
 
 
-def evaluate(samples: list[Sample], methods: dict[str, callable]) -> dict:
-    """``{method: {group: {"precision", "recall", "f", "n"}}}`` with an ``overall`` entry over
-    :data:`MAIN_GROUPS`. ``methods`` map names to ``f(image) -> text mask``."""
+def evaluate(samples: list[Sample], methods: dict[str, callable], overall: tuple[str, ...] = MAIN_GROUPS) -> dict:
+    """``{method: {group: {"precision", "recall", "f", "n"}}}`` with an ``overall`` entry over the
+    groups ``overall`` (Table 4.1's :data:`MAIN_GROUPS`; the wider benchmark's all of
+    :data:`WIDE_GROUPS`). ``methods`` map names to ``f(image) -> text mask``."""
     out: dict = {}
     for name, fn in methods.items():
         per: dict[str, list] = {}
         for s in samples:
             per.setdefault(s.group, []).append(scores(fn(s.image), s.mask))
         rows = {g: v for g, v in per.items()}
-        rows["overall"] = [x for g in MAIN_GROUPS for x in per.get(g, [])]
+        rows["overall"] = [x for g in overall for x in per.get(g, [])]
         out[name] = {
             g: {
                 "precision": float(np.mean([x[0] for x in v])),
@@ -324,31 +417,43 @@ LABELS = {
 }
 
 
-def format_table(result: dict, n: int, seed: int, ocr_note: str | None = None) -> str:
-    """Thesis Table 4.1 layout: P, R, F per method and group, with the thesis's ICDAR 2003 numbers."""
-    groups = [g for g in (*GROUPS, "overall") if any(g in r for r in result.values())]
-    head = f"{'method':20s}" + "".join(f"{g:>20s}" for g in groups) + f"{'thesis (ICDAR 2003)':>24s}"
-    sub = f"{'':20s}" + "".join(f"{'P    R     F':>20s}" for _ in groups) + f"{'P    R     F':>24s}"
-    lines = [
-        f"Table 4.1 on generated word images (pixel level; {n} per group, seed {seed}; overall = "
-        f"{', '.join(MAIN_GROUPS)})",
-        head,
-        sub,
-    ]
+def format_table(result: dict, n: int, seed: int, ocr_note: str | None = None, wide: bool = False) -> str:
+    """Thesis Table 4.1 layout: P, R, F per method and group, with the thesis's ICDAR 2003 numbers;
+    ``wide``: the wider benchmark's groups (:data:`WIDE_GROUPS`), which the thesis has no numbers for."""
+    order = WIDE_GROUPS if wide else GROUPS
+    groups = [g for g in (*order, "overall") if any(g in r for r in result.values())]
+    thesis = "" if wide else f"{'thesis (ICDAR 2003)':>24s}"
+    head = f"{'method':20s}" + "".join(f"{g:>20s}" for g in groups) + thesis
+    sub = f"{'':20s}" + "".join(f"{'P    R     F':>20s}" for _ in groups) + ("" if wide else f"{'P    R     F':>24s}")
+    part = "the words the picker was trained on" if seed == TRAINING_SEED else "words no method was trained on"
+    title = (
+        f"The wider benchmark (pixel level; {n} per group, seed {seed}: {part}; overall = every group)"
+        if wide
+        else (
+            f"Table 4.1 on generated word images (pixel level; {n} per group, seed {seed}; overall = "
+            f"{', '.join(MAIN_GROUPS)})"
+        )
+    )
+    lines = [title, head, sub]
     for m, rows in result.items():
         cells = "".join(
             f"{rows[g]['precision']:>9.2f}{rows[g]['recall']:>5.2f}{rows[g]['f']:>6.1f}" if g in rows else f"{'-':>20s}"
             for g in groups
         )
         t = THESIS_TABLE.get(m)
-        ref = f"{t[0]:>13.2f}{t[1]:>5.2f}{t[2]:>6.1f}" if t else f"{'-':>24s}"
+        ref = "" if wide else (f"{t[0]:>13.2f}{t[1]:>5.2f}{t[2]:>6.1f}" if t else f"{'-':>24s}")
         lines.append(f"{LABELS.get(m, m):20s}{cells}{ref}")
     lines.append(
         "P, R: mean per-image precision and recall of text pixels; F = 100 * 2PR / (P + R) per image, averaged "
-        "(thesis Fig. 4.9). The failure group (same-colour text, multi-coloured text; Fig. 4.13) is kept out "
-        "of overall."
+        "(thesis Fig. 4.9)."
+        + (
+            ""
+            if wide
+            else " The failure group (same-colour text, multi-coloured text; Fig. 4.13) is kept out of overall."
+        )
     )
-    lines.append("thesis also reports MRF [35]: P .79 R .86 F 80.4 (not implemented here).")
+    if not wide:
+        lines.append("thesis also reports MRF [35]: P .79 R .86 F 80.4 (not implemented here).")
     if ocr_note:
         lines.append(ocr_note)
     return "\n".join(lines)

@@ -79,7 +79,7 @@ def default_classifier() -> TextClassifier:
     return TextClassifier.load()
 
 
-def _boxes(mask: np.ndarray):
+def component_boxes(mask: np.ndarray):
     """Labels, per-component areas, heights, widths, centroid rows and columns (specks dropped)."""
     lab, n = ndimage.label(mask, structure=_EIGHT)
     if n == 0:
@@ -110,7 +110,7 @@ def cc_features(mask: np.ndarray) -> np.ndarray:
     A mask without components gets the features of one full-image blob.
     """
     mask = np.asarray(mask, bool)
-    _, area, hgt, wid, cy, cx = _boxes(mask)
+    _, area, hgt, wid, cy, cx = component_boxes(mask)
     border = np.concatenate([mask[0], mask[-1], mask[1:-1, 0], mask[1:-1, -1]])
     fg, bd = float(mask.mean()), float(border.mean())
     if area.size == 0:

@@ -44,8 +44,14 @@ CONTINUOUS = (
     "margin_share",
     "colour_contrast",
     "text_colour_spread",
+    "box_fill",
+    "box_lines",
+    "box_letters",
+    "off_line",
 )
 FEATURES = (*CONTINUOUS, *(f"kind_{k}" for k in KINDS), "dark_text")
+#: a candidates' sheet draws crops at least this high and its rows at least this wide (pixels)
+SHEET_HEIGHT, SHEET_WIDTH = 64, 420
 #: the crop's margin the picker was trained with (KAIST word boxes, 10% of their height)
 CROP_MARGIN = 0.10
 
@@ -63,6 +69,10 @@ def _lab(image: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(_u8(image), cv2.COLOR_RGB2LAB).astype(np.float64)
 
 
+#: the colour channels thresholded, in :func:`_channels`' order
+CHANNEL_NAMES = ("grey", "R", "G", "B", "Lab a", "Lab b", "HSV saturation")
+
+
 def _channels(image: np.ndarray, lab: np.ndarray) -> list[np.ndarray]:
     """Seven (H, W) 0-255 channels: grey, R, G, B, Lab a, Lab b (of ``lab``), HSV saturation."""
     import cv2
@@ -78,22 +88,28 @@ class Candidate:
     mask: np.ndarray  # cleaned
     kind: str
     polarity: Polarity
+    source: str = ""  # what was thresholded, in words: "Otsu on Lab a", "component 2 of the sRGB values"
 
 
 def candidate_masks(image: np.ndarray, lab: np.ndarray | None = None) -> list[Candidate]:
     """Every candidate text mask of an (H, W, 3) image (see the module docstring); ``lab``: its Lab
     colours if already converted (:class:`Context` has them)."""
     comps = binarize.components(image)
-    out = [Candidate(binarize.clean(m), "ica", pol) for m, _, pol in binarize.candidates(comps)]
+    reps = [{"srgb": "sRGB"}.get(r, r) for r in binarize.REPRESENTATIONS]
+    out = [
+        Candidate(binarize.clean(m), "ica", pol, f"Otsu on component {i % 3 + 1} of the {reps[i // 3]} values")
+        for m, i, pol in binarize.candidates(comps)
+    ]
     for j, ch in enumerate(_channels(image, _lab(image) if lab is None else lab)):
         ch = ndimage.gaussian_filter(ch, binarize.SMOOTH_SIGMA)
         t = threshold.global_threshold(ch, "otsu")
+        name = CHANNEL_NAMES[j]
         for pol in Polarity:
-            out.append(
-                Candidate(binarize.clean(threshold.apply(ch, t, pol)), "grey_otsu" if j == 0 else "channel_otsu", pol)
-            )
+            kind = "grey_otsu" if j == 0 else "channel_otsu"
+            out.append(Candidate(binarize.clean(threshold.apply(ch, t, pol)), kind, pol, f"Otsu on {name}"))
             flipped = threshold.flip_for_light_text(ch, pol)
-            out.append(Candidate(binarize.clean(flipped < threshold.sauvola_threshold(flipped)), "sauvola", pol))
+            sauvola = binarize.clean(flipped < threshold.sauvola_threshold(flipped))
+            out.append(Candidate(sauvola, "sauvola", pol, f"Sauvola on {name}"))
     return out
 
 
@@ -119,6 +135,13 @@ def candidate_features(c: Candidate, ctx: Context) -> np.ndarray:
     ``margin_share``        share of the mask in the crop's margin (outside the word box)
     ``colour_contrast``     Lab distance of the mean text and background colours / 100
     ``text_colour_spread``  mean Lab std of the text pixels / 50
+    and, whatever the crop's framing (a word photographed with a wide margin as well as a tight
+    word box; :func:`_framing_free`):
+    ``box_fill``            share of the mask's own 2-98 percentile box that it fills
+    ``box_lines``           that box's height over the median component height (a line: about 1)
+    ``box_letters``         its width over the median component width times the component count
+    ``off_line``            share of the mask farther than a median component height from the
+                            components' (area-weighted) mean row
     and the kind (one-hot) and polarity (1: dark text).
     """
     import cv2
@@ -147,8 +170,34 @@ def candidate_features(c: Candidate, ctx: Context) -> np.ndarray:
         edge, stroke, hspan, wspan, margin, contrast, spread = 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0
     kind = np.eye(len(KINDS))[KINDS.index(c.kind)]
     return np.concatenate(
-        [base, [edge, stroke, hspan, wspan, margin, contrast, spread], kind, [c.polarity == Polarity.DARK]]
+        [
+            base,
+            [edge, stroke, hspan, wspan, margin, contrast, spread],
+            _framing_free(m),
+            kind,
+            [c.polarity == Polarity.DARK],
+        ]
     )
+
+
+def _framing_free(m: np.ndarray) -> list[float]:
+    """``box_fill``, ``box_lines``, ``box_letters``, ``off_line`` of a mask (see
+    :func:`candidate_features`); an empty or full mask, or one of specks only, gets those of a blob."""
+    if not 0 < int(m.sum()) < m.size:
+        return [1.0, 5.0, 5.0, 1.0]
+    _, area, hgt, wid, cy, _ = binarize.component_boxes(m)
+    ys, xs = np.nonzero(m)
+    y0, y1 = np.percentile(ys, [2, 98])
+    x0, x1 = np.percentile(xs, [2, 98])
+    inside = (ys >= y0) & (ys <= y1) & (xs >= x0) & (xs <= x1)
+    fill = min(float(inside.sum() / max((y1 - y0 + 1) * (x1 - x0 + 1), 1)), 1.0)
+    if area.size == 0:
+        return [fill, 5.0, 5.0, 1.0]
+    med_h, med_w = float(np.median(hgt)), float(np.median(wid))
+    lines = min(float((y1 - y0 + 1) / med_h), 10.0)
+    letters = min(float((x1 - x0 + 1) / (med_w * area.size)), 10.0)
+    off = float(np.mean(np.abs(ys - float(np.average(cy, weights=area))) > med_h))
+    return [fill, lines, letters, off]
 
 
 def expand(x: np.ndarray) -> np.ndarray:
@@ -228,7 +277,85 @@ def described(image: np.ndarray) -> tuple[list[Candidate], np.ndarray]:
     return cands, np.stack([candidate_features(c, ctx) for c in cands])
 
 
+@dataclass(frozen=True)
+class Ranking:
+    """An image's candidates, their features and the picker's scores, best first."""
+
+    candidates: list[Candidate]
+    features: np.ndarray  # (N, len(FEATURES))
+    scores: np.ndarray  # (N,)
+    picker: Picker
+
+    @property
+    def best(self) -> Candidate:
+        return self.candidates[0]
+
+
+def rank(image: np.ndarray, picker: Picker | None = None) -> Ranking:
+    """Every candidate of ``image`` scored by the picker, the highest (the one it picks) first."""
+    model = picker or default_picker()
+    cands, feats = described(image)
+    scores = model.predict(feats)
+    order = np.argsort(-scores, kind="stable")
+    return Ranking([cands[i] for i in order], feats[order], scores[order], model)
+
+
 def pick(image: np.ndarray, picker: Picker | None = None) -> Candidate:
     """The candidate with the highest expected F-score."""
-    cands, feats = described(image)
-    return cands[int(np.argmax((picker or default_picker()).predict(feats)))]
+    return rank(image, picker).best
+
+
+def contributions(picker: Picker, a: np.ndarray, b: np.ndarray) -> dict[str, float]:
+    """How much each feature gives to candidate a's lead over candidate b (features (F,) each):
+    the picker's score is linear in the expanded features, so the lead is a sum of one term per
+    feature and per pairwise product; a product's term is shared equally by its two features.  The
+    values sum to score(a) - score(b)."""
+    terms = picker.weights * ((expand(a) - expand(b))[0] / picker.std)
+    out = dict.fromkeys(FEATURES, 0.0)
+    for k, name in enumerate(FEATURES):
+        out[name] += float(terms[k])
+    i, j = np.triu_indices(len(CONTINUOUS))
+    for t, (p, q) in zip(terms[len(FEATURES) :], zip(i, j)):
+        out[CONTINUOUS[p]] += float(t) / 2
+        out[CONTINUOUS[q]] += float(t) / 2
+    return out
+
+
+def explain(ranking: Ranking, top: int = 10, reasons: int = 4) -> str:
+    """The candidates the picker ranked (the best ``top``) and why the winner won: its lead over
+    the runner-up and the features that gave most of it, with both candidates' values."""
+    n = len(ranking.candidates)
+    lines = [f"candidates ranked by the picker ({min(top, n)} best of {n}):"]
+    lines.append(f"  {'rank':>4}  {'score':>6}  {'text':5}  {'pixels':>6}  candidate")
+    for k, (c, sc) in enumerate(zip(ranking.candidates[:top], ranking.scores[:top]), start=1):
+        lines.append(f"  {k:>4}  {sc:>6.2f}  {c.polarity.value:5}  {100 * c.mask.mean():>5.1f}%  {c.source}")
+    if len(ranking.candidates) > 1:
+        lead = float(ranking.scores[0] - ranking.scores[1])
+        parts = contributions(ranking.picker, ranking.features[0], ranking.features[1])
+        decided = sorted(parts, key=lambda n: -parts[n])[:reasons]
+        lines.append(f"it won by {lead:.2f} over the runner-up; the features that gave most of the lead:")
+        for n in decided:
+            i = FEATURES.index(n)
+            lines.append(
+                f"  {n:20s} {ranking.features[0, i]:8.3f} against {ranking.features[1, i]:8.3f}  "
+                f"({parts[n]:+.2f} of the score)"
+            )
+    return "\n".join(lines)
+
+
+def sheet(image: np.ndarray, ranking: Ranking, top: int = 6) -> np.ndarray:
+    """A picture of the image above its ``top`` best candidates (black text on white), each
+    labelled with its rank, score and source: (H, W, 3) uint8."""
+    from cbm.fitting.evaluation.pictures import labelled_row, stack_rows
+
+    zoom = max(1, -(-SHEET_HEIGHT // image.shape[0]))  # small crops drawn larger, pixels kept
+
+    def panel(a: np.ndarray) -> np.ndarray:
+        a = np.repeat(np.repeat(a, zoom, 0), zoom, 1)
+        return np.pad(a, ((0, 0), (0, max(0, SHEET_WIDTH - a.shape[1])), (0, 0)), constant_values=24)
+
+    rows = [labelled_row([panel(_u8(image))], ["the image"])]
+    for k, (c, sc) in enumerate(zip(ranking.candidates[:top], ranking.scores[:top]), start=1):
+        mask = np.repeat(np.where(c.mask, 0, 255).astype(np.uint8)[:, :, None], 3, axis=2)
+        rows.append(labelled_row([panel(mask)], [f"{k}. score {sc:.2f}: {c.source}, {c.polarity.value} text"]))
+    return stack_rows(rows)
