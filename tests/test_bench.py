@@ -4,7 +4,8 @@ import re
 
 import pytest
 
-from cbm.fitting.jobs.bench import export_benchmark, fit_benchmark, process_benchmark
+from cbm.fitting.core.errors import CbmError
+from cbm.fitting.jobs.bench import compare_command, export_benchmark, fit_benchmark, process_benchmark
 
 
 @pytest.mark.slow  # ~4 s: every step runs twice, then each fit again in a child process for its peak memory
@@ -25,12 +26,39 @@ def test_fit_benchmark_reports_every_step_the_ratio_and_peak_memory():
 
 def test_process_benchmark_runs_cbm_fit_on_jpegs_and_reports_its_costs(tmp_path):
     table = process_benchmark(40, 10, ["ptm"], repeat=1, folder=tmp_path / "cap", fit_args=("--precision", "half"))
-    row = re.search(r"^ptm\s+(\d+\.\d\d)\s+(\d+)\s+(\d+\.\d\d)\s+(\d+\.\d)$", table, re.M)
-    assert row and float(row.group(1)) > 0 and int(row.group(2)) > 0 and float(row.group(3)) > 0, table
+    row = re.search(r"^ptm\s+(\d+\.\d\d)\s+(\d+\.\d\d)\s+(\d+)\s+(\d+\.\d\d)\s+(\d+\.\d)$", table, re.M)
+    assert row and float(row.group(1)) > 0 and int(row.group(3)) > 0 and float(row.group(4)) > 0, table
     assert "--precision half" in table
     assert len(list((tmp_path / "cap").glob("*.jpg"))) == 10  # the photos stay where the user asked
     lp = (tmp_path / "cap" / "dirs.lp").read_text().splitlines()
     assert lp[0] == "10" and lp[1].startswith("photo000.jpg ")
+
+
+def test_process_benchmark_times_another_tools_command_interleaved_and_compares_outputs(tmp_path, capsys):
+    import sys
+
+    from cbm.cli import main
+
+    writer = "import sys, pathlib, time; time.sleep(0.2); pathlib.Path(sys.argv[1]).write_bytes(bytes(3_000_000))"
+    other = f"{sys.executable} -c '{writer}' {{out}}"
+    assert (
+        main(
+            ["bench", "--process", "--size", "32", "--lights", "8", "--models", "ptm", "--repeat", "2"]
+            + ["--keep", str(tmp_path / "cap"), "--compare", other]
+        )
+        == 0
+    )
+    table = capsys.readouterr().out
+    row = re.search(r"^python\S*\s+(\d+\.\d\d)\s+(\d+\.\d\d)\s+\d+\s+\S+\s+3\.0$", table, re.M)
+    assert row and float(row.group(1)) >= 0.2, table  # its own wall time and the 3 MB it wrote
+    assert re.search(
+        r"^cbm fit --models ptm / python\S*: \d+\.\d\dx the wall time \(medians\), 0\.\d\dx the output$", table, re.M
+    ), table
+    assert "compared: " in table and "2 interleaved runs" in table
+    assert main(["bench", "--fit", "--compare", other]) == 2
+    assert "goes with --process" in capsys.readouterr().err
+    with pytest.raises(CbmError, match=r"say where the command writes with \{out\}"):
+        compare_command("tool {dir}", tmp_path / "dirs.lp", tmp_path / "o")
 
 
 def test_export_benchmark_times_an_hsh_folder_to_rti_and_ptm_and_their_ratio():

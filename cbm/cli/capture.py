@@ -307,6 +307,8 @@ def run_info(a: argparse.Namespace) -> int:
 def run_bench(a: argparse.Namespace) -> int:
     if not (a.fit or a.render or a.process or a.export):
         raise UsageError("say what to benchmark: --fit, --process, --export, --render or more than one")
+    if a.compare and not a.process:
+        raise UsageError("--compare times another tool beside cbm fit: it goes with --process")
     if a.fit or a.process or a.export:
         from cbm.fitting.jobs import bench
     if a.fit:
@@ -316,7 +318,8 @@ def run_bench(a: argparse.Namespace) -> int:
 
         limit = parse_size(a.memory_limit, "--memory-limit") if a.memory_limit else None
         models = a.models or ["ptm", "ptm,cbm"]
-        print(bench.process_benchmark(a.size, a.lights, models, a.repeat, a.keep, a.fit_args, limit))
+        compare = tuple(a.compare or ())
+        print(bench.process_benchmark(a.size, a.lights, models, a.repeat, a.keep, a.fit_args, limit, compare))
     if a.export:
         width, height = a.export_size
         print(bench.export_benchmark(width, height, a.repeat))
@@ -673,6 +676,7 @@ COMMANDS = (
         (
             "cbm bench --fit --size 1024 --lights 30",
             "cbm bench --process --size 320 --lights 49 --models ptm --models ptm,cbm",
+            "cbm bench --process --size 1024 --lights 40 --models ptm --compare 'relight-cli -b lptm -p 9 {dir} {out}'",
             "cbm bench --export --export-size 1733x2158",
             "cbm bench --render",
         ),
@@ -686,6 +690,14 @@ COMMANDS = (
                 help="--process: models of one cbm fit run, e.g. ptm or ptm,cbm; repeat for more runs (default both)",
             ),
             arg("--keep", type=Path, default=None, help="--process: keep the generated photos here, reused next time"),
+            arg(
+                "--compare",
+                action="append",
+                default=None,
+                metavar="COMMAND",
+                help="--process: another tool's command, run interleaved with cbm's on the same photos and measured "
+                "alike; {dir} is the photos' folder, {lp} their dirs.lp, {out} where it writes (repeat for more)",
+            ),
             arg(
                 "--memory-limit",
                 default=None,

@@ -236,22 +236,47 @@ class MemoryCgroup:
             pass
 
 
+#: runs argv[2:] in a child of its own and writes the child's peak RSS (kB), user and system seconds
+#: to argv[1]: a command forked straight from the benchmark would count the benchmark's own pages,
+#: which the fork copies before the exec, as its peak (the kernel keeps the larger), so it is forked
+#: from this small process instead, whose pages are what that floor is then
+_MEASURE = (
+    "import os, sys\n"
+    "pid = os.fork()\n"
+    "if pid == 0:\n"
+    "    try:\n"
+    "        os.execvp(sys.argv[2], sys.argv[2:])\n"
+    "    except OSError as e:\n"
+    "        print(f'{sys.argv[2]}: {e.strerror}', file=sys.stderr)\n"
+    "        os._exit(127)\n"
+    "_, status, u = os.wait4(pid, 0)\n"
+    "open(sys.argv[1], 'w').write(f'{u.ru_maxrss} {u.ru_utime} {u.ru_stime}')\n"
+    "sys.exit(os.waitstatus_to_exitcode(status))\n"
+)
+
+
 def _timed_process(cmd: list[str], cgroup: MemoryCgroup | None = None) -> tuple[float, float, float, str]:
     """Run ``cmd`` (in ``cgroup`` if given); its wall seconds, peak resident memory (MB), CPU use (user
     + system over wall, 1.0 = one core busy) and its output's tail.  A failing command is a CbmError
     with that tail."""
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, preexec_fn=cgroup.enter if cgroup else None
-    )
-    out = proc.stdout.read().decode(errors="replace")
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - t0
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    tail = "\n".join(out.strip().splitlines()[-3:])
-    if proc.returncode != 0:
-        raise CbmError(f"{' '.join(cmd)} failed ({proc.returncode}): {tail}")
-    return wall, usage.ru_maxrss / 1024.0, (usage.ru_utime + usage.ru_stime) / wall, tail
+    import tempfile
+
+    with tempfile.NamedTemporaryFile(prefix="cbm-bench-usage-", suffix=".txt") as usage:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(
+            [sys.executable, "-S", "-c", _MEASURE, usage.name, *cmd],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            preexec_fn=cgroup.enter if cgroup else None,
+        )
+        out = proc.stdout.read().decode(errors="replace")
+        proc.wait()
+        wall = time.perf_counter() - t0
+        tail = "\n".join(out.strip().splitlines()[-3:])
+        if proc.returncode != 0:
+            raise CbmError(f"{' '.join(cmd)} failed ({proc.returncode}): {tail}")
+        maxrss, utime, stime = (float(v) for v in Path(usage.name).read_text().split())
+    return wall, maxrss / 1024.0, (utime + stime) / wall, tail
 
 
 def process_benchmark(
@@ -262,51 +287,97 @@ def process_benchmark(
     folder: Path | None = None,
     fit_args=(),
     memory_limit: int | None = None,
+    compare: tuple[str, ...] = (),
 ) -> str:
     """Whole ``cbm fit`` processes, as a user runs them (start-up, JPEG decode and the model file's
     writing included), on :func:`write_synthetic_capture` JPEGs: per model set (``"ptm"``,
-    ``"ptm,cbm"``) the best wall time of ``repeat`` interleaved runs, the most resident memory and
-    CPU use of any run, and the model file's size.  ``folder`` keeps the photos (reused next time);
-    ``fit_args`` go to every ``cbm fit``; ``memory_limit`` (bytes) runs each in a memory cgroup of
-    that size and tells the fit (``--memory``)."""
+    ``"ptm,cbm"``) the best and the median wall time of ``repeat`` interleaved runs, the most
+    resident memory and CPU use of any run, and the model file's size.  ``folder`` keeps the photos
+    (reused next time); ``fit_args`` go to every ``cbm fit``; ``memory_limit`` (bytes) runs each in a
+    memory cgroup of that size and tells the fit (``--memory``).  ``compare``: other tools' commands
+    (:func:`compare_command`) run interleaved with cbm's on the same photos, measured alike (their
+    output's size: the file or folder they write), each model set's median wall over theirs."""
     cgroup = MemoryCgroup(memory_limit) if memory_limit else None
     if memory_limit:
         fit_args = (*fit_args, "--memory", str(memory_limit))
     try:
-        return _process_runs(size, n_lights, model_sets, repeat, folder, fit_args, cgroup)
+        return _process_runs(size, n_lights, model_sets, repeat, folder, fit_args, cgroup, compare)
     finally:
         if cgroup is not None:
             cgroup.close()
 
 
-def _process_runs(size, n_lights, model_sets, repeat, folder, fit_args, cgroup) -> str:
+def compare_command(template: str, lp: Path, out: Path) -> list[str]:
+    """Another tool's command line from ``template``: ``{lp}`` the capture's ``dirs.lp``, ``{dir}``
+    its folder of photos, ``{out}`` where it writes (a file or a folder; gone before each run), e.g.
+    ``relight-cli -b lptm -p 9 {dir} {out}``.  A template naming no ``{out}`` is refused: its
+    output could not be measured."""
+    import shlex
+
+    if "{out}" not in template:
+        raise CbmError(
+            f"--compare {template!r}: say where the command writes with {{out}}, e.g. 'tool {{dir}} {{out}}'"
+        )
+    try:
+        words = shlex.split(template)
+    except ValueError as exc:
+        raise CbmError(f"--compare {template!r}: {exc}") from None
+    return [w.replace("{lp}", str(lp)).replace("{dir}", str(lp.parent)).replace("{out}", str(out)) for w in words]
+
+
+def _output_mb(path: Path) -> float:
+    if path.is_dir():
+        return sum(f.stat().st_size for f in path.rglob("*") if f.is_file()) / 1e6
+    return path.stat().st_size / 1e6 if path.exists() else 0.0
+
+
+def _process_runs(size, n_lights, model_sets, repeat, folder, fit_args, cgroup, compare=()) -> str:
+    import shutil
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="cbm-bench-") as tmp:
         lp = write_synthetic_capture(folder or Path(tmp) / "capture", size, n_lights)
         stack_mb = size * size * 3 * n_lights / 1e6
-        runs: dict[str, list[tuple[float, float, float]]] = {m: [] for m in model_sets}
+        commands: dict[str, tuple[list[str], Path]] = {}
+        for m in model_sets:
+            out = Path(tmp) / f"{m.replace(',', '+')}.exr"
+            commands[m] = ([sys.executable, "-m", "cbm", "fit", str(lp), "--models", m, "-o", str(out), *fit_args], out)
+        for k, template in enumerate(compare):
+            out = Path(tmp) / f"compared{k}"
+            cmd = compare_command(template, lp, out)
+            commands[f"{Path(cmd[0]).name} ({k + 1})" if len(compare) > 1 else Path(cmd[0]).name] = (cmd, out)
+        runs: dict[str, list[tuple[float, float, float]]] = {name: [] for name in commands}
         sizes = {}
         for _ in range(max(1, repeat)):
-            for m in model_sets:
-                out = Path(tmp) / f"{m.replace(',', '+')}.exr"
-                cmd = [sys.executable, "-m", "cbm", "fit", str(lp), "--models", m, "-o", str(out), *fit_args]
-                runs[m].append(_timed_process(cmd, cgroup)[:3])
-                sizes[m] = out.stat().st_size / 1e6
+            for name, (cmd, out) in commands.items():
+                if out.is_dir():
+                    shutil.rmtree(out)
+                elif out.exists():
+                    out.unlink()
+                runs[name].append(_timed_process(cmd, cgroup if name in model_sets else None)[:3])
+                sizes[name] = _output_mb(out)
     lines = [
         f"process benchmark: cbm fit of {size}x{size} x {n_lights} JPEG photos (8-bit stack {stack_mb:.0f} MB); "
         f"{machine()}",
-        f"{'models':<14} {'best s':>8} {'peak MB':>9} {'CPU cores':>10} {'file MB':>9}",
+        f"{'run':<14} {'best s':>8} {'median s':>9} {'peak MB':>9} {'CPU cores':>10} {'output MB':>10}",
     ]
-    for m, r in runs.items():
+    medians = {name: float(np.median([x[0] for x in r])) for name, r in runs.items()}
+    for name, r in runs.items():
         wall, peak, cpu = min(x[0] for x in r), max(x[1] for x in r), max(x[2] for x in r)
-        lines.append(f"{m:<14} {wall:8.2f} {peak:9.0f} {cpu:10.2f} {sizes[m]:9.1f}")
+        lines.append(f"{name:<14} {wall:8.2f} {medians[name]:9.2f} {peak:9.0f} {cpu:10.2f} {sizes[name]:10.1f}")
+    others = [name for name in runs if name not in model_sets]
+    for m in model_sets:
+        for o in others:
+            ratio, files = medians[m] / medians[o], sizes[m] / max(sizes[o], 1e-9)
+            lines.append(f"cbm fit --models {m} / {o}: {ratio:.2f}x the wall time (medians), {files:.2f}x the output")
     extra = f", fit options {' '.join(fit_args)}" if fit_args else ""
     if cgroup is not None:
-        extra += f", each in a memory cgroup of {cgroup.limit / 1e9:.1f} GB"
+        extra += f", each cbm fit in a memory cgroup of {cgroup.limit / 1e9:.1f} GB"
+    if others:
+        extra += "; compared: " + "; ".join(" ".join(commands[o][0]) for o in others)
     lines.append(
-        f"best wall of {max(1, repeat)} interleaved runs, whole processes{extra}; peak MB and CPU cores (user + "
-        "system time over wall) the most of any run"
+        f"{max(1, repeat)} interleaved runs, whole processes{extra}; peak MB and CPU cores (user + system time over "
+        "wall) the most of any run"
     )
     return "\n".join(lines)
 
