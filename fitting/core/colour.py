@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-import cv2
 import numpy as np
 
 FLOAT = np.float32
@@ -73,7 +72,10 @@ def decode(stored: np.ndarray, color_space: str = "srgb") -> np.ndarray:
     if stored.dtype.kind == "u":
         table = decode_table(stored.dtype.str, color_space)
         if stored.dtype == np.uint8 and stored.size:
-            # OpenCV's table lookup: the same values as table[stored], faster (docs/results.md, 'Choices in the code')
+            # OpenCV's table lookup: the same values as table[stored], faster (docs/results.md, 'Choices in the code');
+            # imported here: every command imports this module, most never decode a photo
+            import cv2
+
             flat = np.ascontiguousarray(stored).reshape(-1, 1)
             return cv2.LUT(flat, table).reshape(stored.shape)
         return np.take(table, stored)  # 16-bit: take is faster than fancy indexing (docs/results.md)
