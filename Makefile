@@ -48,9 +48,11 @@ demo: setup
 	  echo "no display: viewer screenshot in out/viewer_split.png, teapot in out/teapot_split.png"; \
 	fi
 
-# the package's tests; the research scripts' own (scripts/, marked research) run with test-research
+# the package's tests, a worker per core (pytest-xdist), each test file on one worker so that its
+# module fixtures (a fit, an export, a browser) are made once; the research scripts' own
+# (scripts/, marked research) run with test-research
 test: setup
-	$(PY) -m pytest -m "not research"
+	$(PY) -m pytest -m "not research" -n auto --dist loadfile
 
 test-research: setup
 	$(PY) -m pytest -m research
