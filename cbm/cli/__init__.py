@@ -26,7 +26,10 @@ COMMANDS: dict[str, Command] = {
 NUMERIC_LISTS = ("--light", "--camera")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or of command ``only`` alone (what ``main`` parses a known
+    command with: each command's parser is a few milliseconds of argparse, twenty of them a tenth
+    of a second of every run)."""
     p = argparse.ArgumentParser(
         prog="cbm",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -37,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for command in COMMANDS.values():
+    for command in [COMMANDS[only]] if only in COMMANDS else COMMANDS.values():
         command.add_to(sub)
     return p
 
@@ -59,7 +62,8 @@ def attach_negative_values(argv: list[str]) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(attach_negative_values(list(sys.argv[1:] if argv is None else argv)))
+    argv = attach_negative_values(list(sys.argv[1:] if argv is None else argv))
+    args = build_parser(argv[0] if argv else None).parse_args(argv)
     command = COMMANDS[args.command]
     try:
         command.check_outputs(args, input if sys.stdin is not None and sys.stdin.isatty() else None)

@@ -49,6 +49,18 @@ def sample_rows(height: int) -> list[tuple[int, int]]:
     return [(r, r + 1) for r in rows]
 
 
+def folds(n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The :data:`CV_FOLDS` folds of ``n`` lights: (the lights fitted, every fifth left out) each
+    (a mask, not ``np.setdiff1d``, which imports ``numpy.ma``: a tenth of a second of a small fit)."""
+    out = []
+    for f in range(CV_FOLDS):
+        left = np.arange(f, n, CV_FOLDS)
+        kept = np.ones(n, bool)
+        kept[left] = False
+        out.append((np.flatnonzero(kept), left))
+    return out
+
+
 def _part(capture: Capture, lights: np.ndarray, rows: np.ndarray, step: int) -> Capture:
     """The capture's ``lights`` on its ``rows``, every ``step``-th column, in memory."""
 
@@ -77,14 +89,13 @@ def choose(capture: Capture, name: str, options, sampled: bool = False) -> Space
     h, w = capture.shape
     rows = np.arange(h) if sampled else np.array([r for r, _ in sample_rows(h)])
     step = max(1, -(-len(rows) * w // CV_PIXELS))
-    folds = [np.arange(f, n, CV_FOLDS) for f in range(CV_FOLDS)]
     quiet = replace(options, progress=False, scratch=None)
     everything = _part(capture, np.arange(n), rows, step)
     truth = everything.tile(0, len(rows), "display")
     sse = dict.fromkeys(FIT_SPACES, 0.0)
     count = 0
-    for out in folds:
-        train = _part(everything, np.setdiff1d(np.arange(n), out), np.arange(len(rows)), 1)
+    for kept, out in folds(n):
+        train = _part(everything, kept, np.arange(len(rows)), 1)
         seen = truth.valid[out][..., None]
         count += int(seen.sum()) * 3
         for space in FIT_SPACES:

@@ -43,7 +43,7 @@ from cbm.fitting.core import colour
 from cbm.fitting.models import basis
 from cbm.fitting.models.cbm import kernels
 from cbm.fitting.models.cbm.fit import CBMFit
-from cbm.fitting.models.fit_space import CV_FOLDS, CV_PIXELS, sample_rows
+from cbm.fitting.models.fit_space import CV_FOLDS, CV_PIXELS, folds, sample_rows
 from cbm.fitting.models.model import CBM_LOBE_CHANNELS as CHANNELS
 from cbm.fitting.models.model import CBM_LOBE_TERMS as DIRECT_TERMS
 from cbm.fitting.models.settings import CBMOptions, CBMSettings
@@ -131,9 +131,7 @@ def choose_significance(capture: Capture, sampled: bool = False) -> float:
     uv = np.stack(basis.light_coords(lu, lv, LIGHT_BASIS), -1)
     errors = np.zeros(len(SIGNIFICANCES))
     terms = direct_terms(n)  # each fold judges the order the whole fit will have
-    for fold in range(CV_FOLDS):
-        out = np.arange(fold, n, CV_FOLDS)
-        keep = np.setdiff1d(np.arange(n), out)
+    for keep, out in folds(n):
         design = Design.of(basis.hsh(lu[keep], lv[keep], terms), uv[keep])
         seen = np.ones((len(keep), d.shape[1]), bool) if usable is None else usable[keep]
         smooth = smooth_fit(np.ascontiguousarray(d[keep]), seen, design)  # the same for every tau
