@@ -220,10 +220,35 @@ def use_model(path: Path) -> None:
 TEXT_KINDS = ("lp", "manifest", "relight")
 
 
+def _reset_peak() -> None:
+    """Start the process's peak resident memory afresh (Linux: VmHWM), so that the campaign's peak
+    is its own and not that of whatever the process did before (a test suite's other tests)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass  # elsewhere the peak counts from the process's start
+
+
+def _peak_mb() -> float:
+    """Peak resident memory since :func:`_reset_peak` (VmHWM), or of the whole process (ru_maxrss)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
 def run(cases: int, seed: int, root: Path, out=sys.stdout) -> dict:
     """Fuzz ``cases`` cases; returns {kind: Counter(cases, clean, failed)} and prints failures."""
     from cbm.fitting.core.errors import CbmError
 
+    _reset_peak()
     seeds = make_seeds(root / "seeds")
     rnd = random.Random(seed)
     table: dict[str, Counter] = defaultdict(Counter)
@@ -275,9 +300,7 @@ def run(cases: int, seed: int, root: Path, out=sys.stdout) -> dict:
         print(f"{kind:<10} {c['cases']:>7} {c['accepted']:>9} {c['clean']:>7} {c['failed']:>7}", file=out)
     total = sum(table.values(), Counter())
     print(f"{'all':<10} {total['cases']:>7} {total['accepted']:>9} {total['clean']:>7} {total['failed']:>7}", file=out)
-    import resource
-
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    peak = _peak_mb()
     print(f"peak resident memory {peak:.0f} MB (limit {MEMORY_LIMIT_MB})", file=out)
     if peak > MEMORY_LIMIT_MB:
         failures[("memory", "campaign")] = f"peak resident memory {peak:.0f} MB over {MEMORY_LIMIT_MB} MB"

@@ -365,3 +365,60 @@ def toy_model(monkeypatch, tmp_path_factory):
     registry.kinds()  # the built-in ones first
     monkeypatch.setitem(registry._KINDS, "toy", kind)
     return kind
+
+
+# --------------------------------------------------------------------------------------------------
+# the web page's tests (tests/test_web.py, tests/test_web_big.py): a server and a browser
+
+#: the browser the web page's tests drive (Debian's chromium package, which `make` installs)
+CHROMIUM = Path("/usr/bin/chromium")
+
+
+@pytest.fixture(scope="module")
+def serve():
+    """A function serving a folder on 127.0.0.1 (a free port); its URL returned."""
+    import threading
+
+    from cbm.web.serve import server, url_of
+
+    servers = []
+
+    def start(folder: Path) -> str:
+        httpd = server(folder)
+        threading.Thread(target=httpd.serve_forever, daemon=True).start()
+        servers.append(httpd)
+        return url_of(httpd)
+
+    yield start
+    for httpd in servers:
+        httpd.shutdown()
+        httpd.server_close()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Debian's chromium, headless, WebGL2 through SwiftShader (the web page's tests)."""
+    if not CHROMIUM.is_file():
+        pytest.fail(f"{CHROMIUM} missing: `make test` installs Debian's chromium package (apt-get install chromium)")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(
+            executable_path=str(CHROMIUM), args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+        )
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser):
+    """A 1280x800 page whose console errors fail the test (a test expecting some clears them)."""
+    context = browser.new_context(viewport={"width": 1280, "height": 800}, accept_downloads=True)
+    pg = context.new_page()
+    pg.errors = []
+    pg.on("console", lambda m: pg.errors.append(m.text) if m.type == "error" else None)
+    pg.on("pageerror", lambda e: pg.errors.append(str(e)))
+    yield pg
+    errors = pg.errors
+    context.close()
+    assert errors == [], f"console errors: {errors}"

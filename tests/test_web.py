@@ -10,7 +10,6 @@ from __future__ import annotations
 import io
 import json
 import shutil
-import threading
 import urllib.request
 from pathlib import Path
 
@@ -25,10 +24,8 @@ from cbm.fitting.formats.loader import load_any_model
 from cbm.fitting.models.model import Model
 from cbm.fitting.models.reference import exposure_to_uint8, render, surface_normals
 from cbm.web import planes
-from cbm.web.serve import server, url_of
 from cbm.web.site import folder_bytes, stored_model, write_site
 
-CHROMIUM = Path("/usr/bin/chromium")
 LIGHTS = ("0.3,0.3,0.9", "-0.6,0.2,0.77", "0.1,-0.8,0.59", "0,0,1", "0.9,0.1,0.42")
 
 pytestmark = pytest.mark.slow
@@ -57,51 +54,6 @@ def icon_site(icon, tmp_path_factory) -> Path:
     site = tmp_path_factory.mktemp("sites") / "icon"
     assert main(["export", str(icon), "--format", "web", "-o", str(site)]) == 0
     return site
-
-
-@pytest.fixture(scope="module")
-def serve():
-    """A function serving a folder on 127.0.0.1 (a free port); its URL returned."""
-    servers = []
-
-    def start(folder: Path) -> str:
-        httpd = server(folder)
-        threading.Thread(target=httpd.serve_forever, daemon=True).start()
-        servers.append(httpd)
-        return url_of(httpd)
-
-    yield start
-    for httpd in servers:
-        httpd.shutdown()
-        httpd.server_close()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    if not CHROMIUM.is_file():
-        pytest.fail(f"{CHROMIUM} missing: `make test` installs Debian's chromium package (apt-get install chromium)")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(
-            executable_path=str(CHROMIUM), args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
-        )
-        yield b
-        b.close()
-
-
-@pytest.fixture
-def page(browser):
-    """A 1280x800 page whose console errors fail the test (a test expecting some clears them)."""
-    context = browser.new_context(viewport={"width": 1280, "height": 800}, accept_downloads=True)
-    pg = context.new_page()
-    pg.errors = []
-    pg.on("console", lambda m: pg.errors.append(m.text) if m.type == "error" else None)
-    pg.on("pageerror", lambda e: pg.errors.append(str(e)))
-    yield pg
-    errors = pg.errors
-    context.close()
-    assert errors == [], f"console errors: {errors}"
 
 
 def ready(pg, timeout: float = 60_000) -> None:
@@ -383,35 +335,6 @@ def enlarged_ptm(icon: Path, side: int) -> Model:
     return Model(channels, meta)
 
 
-@pytest.fixture(scope="module")
-def big_site(icon, tmp_path_factory):
-    """A 2048x2048 PTM as a web folder."""
-    site = tmp_path_factory.mktemp("big") / "site"
-    write_site(site, enlarged_ptm(icon, 2048), progress=False)
-    return site
-
-
-def test_only_the_tiles_in_view_are_fetched(big_site, serve, page):
-    doc = json.loads((big_site / "manifest.json").read_text())
-    open_view(page, serve(big_site))
-    fetched = page.evaluate("cbm.cache.fetched")
-    positions = {u.split("_files/")[1].rsplit(".", 1)[0] for u in fetched}
-    assert len(positions) <= 40
-    # 1:1 at the top left corner: the full level's tiles that meet the view, and no others
-    before = len(fetched)
-    show(page, "#model=ptm&zoom=1&x=300&y=200&light=0,0,1")
-    rect = page.evaluate("cbm.viewRect(cbm.gl.canvas.width, cbm.gl.canvas.height).rect")
-    top = doc["levels"] - 1
-    new = page.evaluate("cbm.cache.fetched")[before:]
-    full = [u for u in new if f"_files/{top}/" in u]
-    assert full
-    for u in full:
-        c, r = (int(v) for v in u.rsplit("/", 1)[1].split(".")[0].split("_"))
-        assert c * 256 < rect[2] and (c + 1) * 256 > rect[0] and r * 256 < rect[3] and (r + 1) * 256 > rect[1], u
-    width, height = page.evaluate("[cbm.gl.canvas.width, cbm.gl.canvas.height]")
-    assert len({u.rsplit("/", 1)[1] for u in full}) <= (width // 256 + 2) * (height // 256 + 2)
-
-
 def test_a_missing_tile_a_bad_manifest_and_no_webgl2_are_said_in_words(icon_site, tmp_path, serve, browser):
     broken = tmp_path / "broken"
     shutil.copytree(icon_site, broken)
@@ -436,15 +359,3 @@ def test_a_missing_tile_a_bad_manifest_and_no_webgl2_are_said_in_words(icon_site
     pg.wait_for_selector("#message:not([hidden])")
     assert "WebGL2" in pg.inner_text("#message")
     pg.close()
-
-
-def test_a_4096_pixel_model_saves_at_full_resolution_as_cbm_relight_renders(icon, tmp_path, serve, page):
-    model = enlarged_ptm(icon, 4096)
-    write_site(tmp_path / "site", model, progress=False)
-    open_view(page, serve(tmp_path / "site"))
-    for light in LIGHTS:
-        show(page, f"#model=ptm&light={light}")
-        got = saved(page, timeout=300_000)
-        assert got.shape == (4096, 4096, 3)
-        rmse, worst = differences(got, relight(model, "ptm", [light]))
-        assert rmse <= 2.0 and worst <= 8, (light, rmse, worst)
