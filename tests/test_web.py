@@ -41,12 +41,17 @@ def differences(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return float(np.sqrt(np.mean(d * d))), float(np.abs(d).max())
 
 
+def fitted_icon(tmp_path_factory, capture: Path, models: str) -> Path:
+    """The bundled icon at half size fitted with ``models`` (cbm fit's --models), its model file."""
+    out = tmp_path_factory.mktemp("icon") / "icon.exr"
+    assert main(["fit", str(capture), "--scale", "0.5", "--models", models, "-o", str(out)]) == 0
+    return out
+
+
 @pytest.fixture(scope="module")
 def icon(tmp_path_factory, real_capture) -> Path:
     """The bundled icon at half size, fitted with every basis: PTM, HSH, RBF and the default CBM."""
-    out = tmp_path_factory.mktemp("icon") / "icon.exr"
-    assert main(["fit", str(real_capture), "--scale", "0.5", "--models", "ptm,hsh,rbf,cbm", "-o", str(out)]) == 0
-    return out
+    return fitted_icon(tmp_path_factory, real_capture, "ptm,hsh,rbf,cbm")
 
 
 @pytest.fixture(scope="module")

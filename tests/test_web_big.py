@@ -8,9 +8,8 @@ import json
 from pathlib import Path
 
 import pytest
-from test_web import LIGHTS, differences, enlarged_ptm, open_view, relight, saved, show
+from test_web import LIGHTS, differences, enlarged_ptm, fitted_icon, open_view, relight, saved, show
 
-from cbm.cli import main
 from cbm.web.site import write_site
 
 pytestmark = pytest.mark.slow
@@ -19,9 +18,7 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def icon(tmp_path_factory, real_capture) -> Path:
     """The bundled icon at half size, its PTM alone (what the big models are enlarged from)."""
-    out = tmp_path_factory.mktemp("icon") / "icon.exr"
-    assert main(["fit", str(real_capture), "--scale", "0.5", "--models", "ptm", "-o", str(out)]) == 0
-    return out
+    return fitted_icon(tmp_path_factory, real_capture, "ptm")
 
 
 @pytest.fixture(scope="module")

@@ -46,7 +46,7 @@ def run_binarize(a: argparse.Namespace) -> int:
             print(picker.explain(ranking))
         if a.sheet is not None:
             write_png(a.sheet, picker.sheet(img, ranking))
-            print(f"wrote {a.sheet} (the {min(6, len(ranking.candidates))} best candidates)")
+            print(f"wrote {a.sheet} (the {min(picker.SHEET_TOP, len(ranking.candidates))} best candidates)")
         note = f"{chosen.source}, {chosen.polarity.value} text"
     elif a.method in binarize.SEPARATING:
         comps = binarize.components(img, "fastica" if a.method == "ica-thesis" else "svd")

@@ -52,6 +52,8 @@ CONTINUOUS = (
 FEATURES = (*CONTINUOUS, *(f"kind_{k}" for k in KINDS), "dark_text")
 #: a candidates' sheet draws crops at least this high and its rows at least this wide (pixels)
 SHEET_HEIGHT, SHEET_WIDTH = 64, 420
+#: the candidates a sheet draws (the best ones)
+SHEET_TOP = 6
 #: the crop's margin the picker was trained with (KAIST word boxes, 10% of their height)
 CROP_MARGIN = 0.10
 
@@ -343,7 +345,7 @@ def explain(ranking: Ranking, top: int = 10, reasons: int = 4) -> str:
     return "\n".join(lines)
 
 
-def sheet(image: np.ndarray, ranking: Ranking, top: int = 6) -> np.ndarray:
+def sheet(image: np.ndarray, ranking: Ranking, top: int = SHEET_TOP) -> np.ndarray:
     """A picture of the image above its ``top`` best candidates (black text on white), each
     labelled with its rank, score and source: (H, W, 3) uint8."""
     from cbm.fitting.evaluation.pictures import labelled_row, stack_rows
