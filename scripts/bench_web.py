@@ -130,6 +130,13 @@ def enlarged(model_file: Path, side: int):
     return Model(channels, {k: v for k, v in small.meta.items() if k not in ("hsh", "rbf", "cbm")})
 
 
+# when data-state first reads "ready", by the page's clock (milliseconds from the navigation's start)
+READY_CLOCK = """new MutationObserver(() => {
+  const root = document.getElementById('cbm');
+  if (root && root.dataset.state === 'ready' && window.readyAt === undefined) window.readyAt = performance.now();
+}).observe(document, { attributes: true, subtree: true });"""
+
+
 def launch(pw):
     return pw.chromium.launch(executable_path=CHROMIUM, args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader"])
 
@@ -144,13 +151,18 @@ def big(pw, tmp: Path, model_file: Path, side: int) -> None:
     for run in range(3):  # each in a browser of its own, just started
         browser = launch(pw)
         pg = browser.new_page(viewport={"width": 1280, "height": 800})
+        pg.add_init_script(READY_CLOCK)
         t = time.perf_counter()
         pg.goto(url + "index.html")
         pg.wait_for_selector("#cbm[data-state=ready]", timeout=60_000)
         ready_s = time.perf_counter() - t
+        in_page = pg.evaluate("window.readyAt") / 1000
         fetched = pg.evaluate("cbm.cache.fetched")
         positions = {u.split("_files/")[1].rsplit(".", 1)[0] for u in fetched}
-        print(f"  run {run + 1}: ready {ready_s:.2f} s after navigation, {len(positions)} tiles ({len(fetched)} files)")
+        print(
+            f"  run {run + 1}: ready {ready_s:.2f} s after the call to navigate ({in_page:.2f} s after the "
+            f"navigation's start by the page's clock), {len(positions)} tiles ({len(fetched)} files)"
+        )
         if run == 2:
             before = len(fetched)
             pg.evaluate(f"location.hash = '#model=ptm&zoom=1&x={side / 2}&y={side / 2}&light=0,0,1'")

@@ -253,6 +253,15 @@ def test_the_page_renders_its_stored_planes_as_the_numpy_twin_does(icon, icon_si
             assert worst <= 1 and rmse < 0.1, (which, light, rmse, worst)
 
 
+def test_while_tiles_arrive_the_page_draws_the_whole_image_from_its_largest_single_tile(icon_site, serve, page):
+    """The coarse level under tiles not yet in is the finest that is one tile, not a pixel."""
+    doc = json.loads((icon_site / "manifest.json").read_text())
+    sizes = planes.level_sizes(doc["width"], doc["height"])
+    open_view(page, serve(icon_site))
+    first = page.evaluate("cbm.pyramid.first")
+    assert max(sizes[first]) <= 256 and (first == len(sizes) - 1 or max(sizes[first + 1]) > 256)
+
+
 def test_the_split_view_shows_one_model_left_of_the_divider_and_the_other_right(icon_site, serve, page):
     open_view(page, serve(icon_site), "#model=cbm&light=0.3,0.3,0.9")
     cbm = saved(page)
@@ -345,7 +354,7 @@ def test_a_missing_tile_a_bad_manifest_and_no_webgl2_are_said_in_words(icon_site
     shutil.copytree(icon_site, broken)
     doc = json.loads((broken / "manifest.json").read_text())
     image = doc["models"][0]["images"][0]
-    first = next(k for k, s in enumerate(planes.level_sizes(doc["width"], doc["height"])) if max(s) <= 256)
+    first = max(k for k, s in enumerate(planes.level_sizes(doc["width"], doc["height"])) if max(s) <= 256)
     (broken / "planes" / f"{image['name']}_files" / str(first) / f"0_0.{image['format']}").unlink()
     url = serve(broken)
     pg = browser.new_page()
@@ -357,6 +366,13 @@ def test_a_missing_tile_a_bad_manifest_and_no_webgl2_are_said_in_words(icon_site
     pg.goto(url + "index.html")
     pg.wait_for_selector("#message:not([hidden])")
     assert "not valid JSON" in pg.inner_text("#message")
+    bad_shader = tmp_path / "bad_shader"
+    shutil.copytree(icon_site, bad_shader)
+    doc["models"][0]["fragment"] += "\nthis is not GLSL;\n"
+    (bad_shader / "manifest.json").write_text(json.dumps(doc))
+    pg.goto(serve(bad_shader) + "index.html")
+    pg.wait_for_selector("#message:not([hidden])")
+    assert "shader does not compile on this browser" in pg.inner_text("#message")
     pg.close()
     pg = browser.new_page()
     pg.add_init_script("HTMLCanvasElement.prototype.getContext = function () { return null; };")

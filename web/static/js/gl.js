@@ -18,27 +18,38 @@ export function createContext(canvas) {
   return gl;
 }
 
-function compile(gl, type, source, label) {
-  const shader = gl.createShader(type);
-  gl.shaderSource(shader, source);
-  gl.compileShader(shader);
-  if (!gl.getShaderParameter(shader, gl.COMPILE_STATUS)) {
-    const log = gl.getShaderInfoLog(shader);
-    gl.deleteShader(shader);
-    throw new PageError(`The ${label} shader does not compile on this browser:\n${log}`);
-  }
-  return shader;
-}
-
-// A linked program of two compiled shaders, its active uniforms by name ({loc, type}; an array by
-// its name without [0]) and its samplers, its Lights block bound at 0 (its size checked against
-// what the page packs: the lights, then two ints; drivers differ on the padding after them).
-function link(gl, vertex, fragment, label, manifest) {
+// A program of a vertex and a fragment source handed to the driver to compile and link.  Nothing
+// here waits for the driver: a software rasteriser compiles while the page fetches and decodes the
+// first tiles, until `linked` asks for the result.
+function startProgram(gl, vertex, fragmentSource) {
+  const fragment = gl.createShader(gl.FRAGMENT_SHADER);
+  gl.shaderSource(fragment, fragmentSource);
+  gl.compileShader(fragment);
   const program = gl.createProgram();
   gl.attachShader(program, vertex);
   gl.attachShader(program, fragment);
   gl.linkProgram(program);
+  return program;
+}
+
+function startVertex(gl, source) {
+  const shader = gl.createShader(gl.VERTEX_SHADER);
+  gl.shaderSource(shader, source);
+  gl.compileShader(shader);
+  return shader;
+}
+
+// A started program once linked (this waits for the driver): its active uniforms by name ({loc,
+// type}; an array by its name without [0]) and its samplers, its Lights block bound at 0 (its size
+// checked against what the page packs: the lights, then two ints; drivers differ on the padding
+// after them).  A shader that did not compile is named: `label` for the fragment.
+function linked(gl, program, label, manifest) {
   if (!gl.getProgramParameter(program, gl.LINK_STATUS)) {
+    for (const shader of gl.getAttachedShaders(program)) {
+      if (gl.getShaderParameter(shader, gl.COMPILE_STATUS)) continue;
+      const which = gl.getShaderParameter(shader, gl.SHADER_TYPE) === gl.VERTEX_SHADER ? 'vertex' : label;
+      throw new PageError(`The ${which} shader does not compile on this browser:\n${gl.getShaderInfoLog(shader)}`);
+    }
     throw new PageError(`The ${label} program does not link: ${gl.getProgramInfoLog(program)}`);
   }
   const uniforms = new Map();
@@ -88,8 +99,9 @@ export class Renderer {
   constructor(gl, manifest) {
     this.gl = gl;
     this.manifest = manifest;
-    this.programs = new Map();
-    this.vertex = compile(gl, gl.VERTEX_SHADER, manifest.vertex, 'vertex');
+    this.programs = new Map(); // key -> linked program
+    this.started = new Map(); // key -> program handed to the driver, not yet linked
+    this.vertex = startVertex(gl, manifest.vertex);
     this.buffer = gl.createBuffer();
     this.vao = gl.createVertexArray();
     this.lights = gl.createBuffer();
@@ -117,9 +129,9 @@ export class Renderer {
     if (!gl.getExtension('EXT_color_buffer_float')) {
       throw new PageError('This browser cannot render to float textures (EXT_color_buffer_float), which the RBF needs.');
     }
-    const screen = compile(gl, gl.VERTEX_SHADER, this.manifest.screen_vertex, 'screen');
-    const fragment = compile(gl, gl.FRAGMENT_SHADER, p.fragment, `${model.label} per-light`);
-    const { program, uniforms, samplers } = link(gl, screen, fragment, `${model.label} per-light`, this.manifest);
+    const screen = startVertex(gl, this.manifest.screen_vertex);
+    const label = `${model.label} per-light`;
+    const { program, uniforms, samplers } = linked(gl, startProgram(gl, screen, p.fragment), label, this.manifest);
     const texture = gl.createTexture();
     gl.bindTexture(gl.TEXTURE_2D, texture);
     gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA32F, p.columns, this.manifest.max_lights, 0, gl.RGBA, gl.FLOAT, null);
@@ -157,17 +169,33 @@ export class Renderer {
     return this.manifest.models.find((m) => m.name === name);
   }
 
-  // The program of model `name` in view `viewId` (the view's #defines after the source's #version).
-  program(name, viewId) {
+  // Hand the program of model `name` in view `viewId` to the driver (the view's #defines after the
+  // source's #version) without waiting for it; `program` waits.
+  start(name, viewId) {
     const key = `${name}/${viewId}`;
+    if (!this.started.has(key) && !this.programs.has(key)) {
+      const model = this.model(name);
+      const view = model.views.find((v) => v.id === viewId) ?? model.views[0];
+      const lines = model.fragment.split('\n');
+      lines.splice(1, 0, ...view.defines.map((d) => `#define ${d}`));
+      this.started.set(key, { program: startProgram(this.gl, this.vertex, lines.join('\n')), model, view });
+    }
+    return key;
+  }
+
+  // Whether the program of model `name` in view `viewId` is linked (asking waits for the driver).
+  isLinked(name, viewId) {
+    return this.programs.has(`${name}/${viewId}`);
+  }
+
+  // The linked program of model `name` in view `viewId`.
+  program(name, viewId) {
+    const key = this.start(name, viewId);
     if (this.programs.has(key)) return this.programs.get(key);
     const gl = this.gl;
-    const model = this.model(name);
-    const view = model.views.find((v) => v.id === viewId) ?? model.views[0];
-    const lines = model.fragment.split('\n');
-    lines.splice(1, 0, ...view.defines.map((d) => `#define ${d}`));
-    const fragment = compile(gl, gl.FRAGMENT_SHADER, lines.join('\n'), `${model.label} ${view.label}`);
-    const { program, uniforms, samplers } = link(gl, this.vertex, fragment, `${model.label} ${view.label}`, this.manifest);
+    const { program: started, model, view } = this.started.get(key);
+    this.started.delete(key);
+    const { program, uniforms, samplers } = linked(gl, started, `${model.label} ${view.label}`, this.manifest);
     const attributes = {};
     for (const a of ['in_position', 'in_normal', 'in_tangent', 'in_bitangent', 'in_uv']) {
       attributes[a] = gl.getAttribLocation(program, a);

@@ -16,6 +16,18 @@ function canvasSize() {
   return [Math.max(1, Math.round(canvas.clientWidth * devicePixelRatio)), Math.max(1, Math.round(canvas.clientHeight * devicePixelRatio))];
 }
 
+// The canvas's drawing buffer made its size in device pixels.  A resize waits for the GPU to
+// finish what it was given (on a software rasteriser, a program's compile): the page sizes the
+// canvas before it starts any.
+function fitCanvas() {
+  const [width, height] = canvasSize();
+  if (canvas.width !== width || canvas.height !== height) {
+    canvas.width = width;
+    canvas.height = height;
+  }
+  return [width, height];
+}
+
 // The split's divider, two pixels white left and right of where the right side starts, over rows
 // y .. y + h of the bound target (scissor on).
 function drawDivider(gl, sides, y, h) {
@@ -59,6 +71,7 @@ async function readManifest() {
 class App {
   constructor(manifest) {
     this.manifest = manifest;
+    fitCanvas();
     this.gl = createContext(canvas);
     this.renderer = new Renderer(this.gl, manifest);
     this.pyramid = new Pyramid(manifest);
@@ -72,6 +85,7 @@ class App {
     this.scheduled = false;
     this.controls = new Controls(this);
     this.prefetch();
+    for (const [model, viewId] of this.sides(canvasSize()[0])) this.renderer.start(model, viewId);
     window.addEventListener('resize', () => this.request());
     window.addEventListener('hashchange', () => {
       if (location.hash === this.hash) return;
@@ -169,11 +183,7 @@ class App {
 
   frame(time) {
     if (this.failed) return;
-    const [width, height] = canvasSize();
-    if (canvas.width !== width || canvas.height !== height) {
-      canvas.width = width;
-      canvas.height = height;
-    }
+    const [width, height] = fitCanvas();
     const start = performance.now();
     let complete;
     try {
@@ -210,6 +220,11 @@ class App {
     for (const [model, viewId, x0, x1] of sides) {
       if (x1 <= x0) continue;
       gl.scissor(x0, 0, x1 - x0, height);
+      // until a tile is in there is nothing to draw, and no need to wait for the driver's compile
+      if (!this.renderer.isLinked(model, viewId) && !this.cache.holdsAny()) {
+        complete = false;
+        continue;
+      }
       const prog = this.renderer.program(model, viewId);
       complete = this.drawSide(prog, k, view.rect, this.settings()) && complete;
     }

@@ -16,8 +16,9 @@ export class Pyramid {
       const f = 2 ** (this.top - k);
       this.sizes.push([Math.ceil(this.width / f), Math.ceil(this.height / f)]);
     }
-    // the coarsest level drawn: the whole image in one tile
-    this.first = this.sizes.findIndex(([w, h]) => w <= this.tile && h <= this.tile);
+    // the coarsest level drawn: the finest that holds the whole image in one tile (the levels
+    // below it are smaller than a tile, down to a pixel: nothing to see while the others arrive)
+    this.first = this.sizes.findLastIndex(([w, h]) => w <= this.tile && h <= this.tile);
   }
 
   // The level whose pixels are about the screen's at `zoom` screen pixels per image pixel (the
@@ -153,6 +154,12 @@ export class TileCache {
       const users = Object.entries(model.slots).filter(([, sl]) => sl.some((x) => x !== null && (x[0] === i || x[2] === i)));
       if (users.every(([t]) => e.textures.has(t))) e.images.delete(image.name);
     });
+  }
+
+  // Whether any tile's image or texture has arrived.
+  holdsAny() {
+    for (const e of this.entries.values()) if (e.images.size || e.textures.size) return true;
+    return false;
   }
 
   // The built textures of t (null if some are missing), without asking for any.
