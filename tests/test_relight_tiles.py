@@ -197,3 +197,26 @@ def test_export_writes_a_deepzoom_folder_with_layout(tmp_path, capsys):
     assert "deepzoom layout" in capsys.readouterr().out and tiles.layout_of(out) == "deepzoom"
     assert main(["export", str(asset("sample.exr")), "--layout", "deepzoom", "-o", str(tmp_path / "x.ptm")]) == 2
     assert "--layout deepzoom is for a relight folder" in capsys.readouterr().err
+
+
+RELIGHT_MADE = Path(__file__).parent / "data" / "relight_tiled"
+
+
+@pytest.mark.parametrize("layout", ["tarzoom", "itarzoom"])
+def test_relights_own_tarzoom_and_itarzoom_folders_open_and_render_as_the_plain_one(layout, tmp_path):
+    """Folders that relight's own layout code wrote (tests/data/relight_tiled/README.md) from the
+    plain folder of ``_ptm()``: read as the planes it tiled (within its second JPEG encoding, at 95),
+    the two layouts alike, and rendered by ``cbm relight`` within a level of the plain folder."""
+    rf = read_relight(RELIGHT_MADE / layout)
+    assert rf.layout == layout and rf.type == "ptm"
+    d = np.abs(rf.planes.astype(np.float64) - _ptm().planes)
+    assert d.mean() < 1.0 and d.max() <= 12
+    assert np.array_equal(rf.planes, read_relight(RELIGHT_MADE / "tarzoom").planes)
+    plain = tmp_path / "plain"
+    write_relight(plain, _ptm(), layout="image")
+    renders = []
+    for folder in (RELIGHT_MADE / layout, plain):
+        out = tmp_path / f"{folder.name}.png"
+        assert main(["relight", str(folder), "--light", "0.4,0.3,0.866", "-o", str(out)]) == 0
+        renders.append(np.asarray(Image.open(out)).astype(np.float64))
+    assert np.abs(renders[0] - renders[1]).mean() < 1.0
