@@ -36,9 +36,9 @@ LIGHTS = ("0.3,0.3,0.9", "-0.6,0.2,0.77", "0.1,-0.8,0.59", "0,0,1", "0.9,0.1,0.4
 
 
 def folder_mb(path: Path) -> float:
-    from cbm.web.site import folder_bytes
+    from cbm.fitting.core.atomic import output_bytes
 
-    return folder_bytes(path) / 1e6
+    return output_bytes(path) / 1e6
 
 
 def heldout(tmp: Path) -> None:

@@ -18,13 +18,14 @@ import pytest
 from PIL import Image
 
 from cbm.cli import main
+from cbm.fitting.core.atomic import output_bytes
 from cbm.fitting.core.errors import CbmError
 from cbm.fitting.core.lights import parse_light
 from cbm.fitting.formats.loader import load_any_model
 from cbm.fitting.models.model import Model
 from cbm.fitting.models.reference import exposure_to_uint8, render, surface_normals
 from cbm.web import planes
-from cbm.web.site import folder_bytes, stored_model, write_site
+from cbm.web.site import stored_model, write_site
 
 LIGHTS = ("0.3,0.3,0.9", "-0.6,0.2,0.77", "0.1,-0.8,0.59", "0,0,1", "0.9,0.1,0.42")
 
@@ -128,10 +129,10 @@ def test_the_planes_of_ptm_hsh_and_rbf_take_at_most_half_again_relights_folders_
     ours = relights = 0
     for m in doc["models"]:
         if m["name"] in ("ptm", "hsh", "rbf"):
-            ours += sum(folder_bytes(icon_site / "planes" / f"{i['name']}_files") for i in m["images"])
+            ours += sum(output_bytes(icon_site / "planes" / f"{i['name']}_files") for i in m["images"])
             out = tmp_path / m["name"]
             assert main(["export", str(icon), "--format", "relight", "--model", m["name"], "-o", str(out)]) == 0
-            relights += folder_bytes(out)
+            relights += output_bytes(out)
     assert ours <= 1.5 * relights, (ours, relights)
 
 

@@ -238,7 +238,3 @@ def stored_model(folder: str | Path, model: Model) -> Model:
             images.append(full)
         model = planes.with_words(model, p, p.from_images(images))
     return model
-
-
-def folder_bytes(folder: Path) -> int:
-    return sum(p.stat().st_size for p in Path(folder).rglob("*") if p.is_file())

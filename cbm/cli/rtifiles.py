@@ -84,12 +84,13 @@ def run_export(a: argparse.Namespace) -> int:
     if a.rbf_planes is not None and which != "rbf":
         raise UsageError(f"--rbf-planes is for --model rbf, not {which}")
     if a.out is not None and relight:
+        from cbm.fitting.core.atomic import output_bytes
         from cbm.fitting.formats.relight.display_relight import export_relight
         from cbm.fitting.formats.relight.relight import write_relight
 
         folder, report = export_relight(source, which, a.rbf_planes)
         write_relight(a.out, folder, layout=a.layout)
-        size = sum(p.stat().st_size for p in a.out.rglob("*") if p.is_file())
+        size = output_bytes(a.out)
         print(
             f"wrote {a.out}/ (relight {folder.type}/{folder.colorspace}, {folder.nplanes} planes, "
             f"{folder.width}x{folder.height}, {a.layout} layout, {size / 1e6:.1f} MB)"

@@ -12,8 +12,9 @@ from cbm.cli.command import Command, UsageError, arg
 
 def export_web(source: Path, out: Path) -> int:
     """``cbm export MODEL --format web -o SITE``: every model the file holds, in one web folder."""
+    from cbm.fitting.core.atomic import output_bytes
     from cbm.fitting.formats.loader import load_any_model
-    from cbm.web.site import folder_bytes, write_site
+    from cbm.web.site import write_site
 
     model = load_any_model(source)
     doc = write_site(out, model)
@@ -21,7 +22,7 @@ def export_web(source: Path, out: Path) -> int:
     names = ", ".join(m["label"] for m in doc["models"])
     print(
         f"wrote {out}/ (web folder: {names}; {w}x{h}, {doc['levels']} Deep Zoom levels, "
-        f"{folder_bytes(out) / 1e6:.1f} MB); open it with: cbm serve {out}"
+        f"{output_bytes(out) / 1e6:.1f} MB); open it with: cbm serve {out}"
     )
     return 0
 

@@ -141,3 +141,12 @@ def atomic_folder(folder: str | os.PathLike) -> Iterator[Path]:
             shutil.rmtree(tmp, ignore_errors=True)
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
+
+
+def output_bytes(path: str | os.PathLike) -> int:
+    """The size of an output: a file's bytes, or those of every file under a folder (a relight or
+    web folder); 0 where there is nothing."""
+    path = Path(path)
+    if path.is_dir():
+        return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+    return path.stat().st_size if path.is_file() else 0

@@ -18,7 +18,7 @@ import numpy as np
 from cbm.fitting.capture.capture import Capture, CaptureSpec, LightSpec
 from cbm.fitting.capture.files import lp_text
 from cbm.fitting.core import colour
-from cbm.fitting.core.atomic import write_text
+from cbm.fitting.core.atomic import output_bytes, write_text
 from cbm.fitting.core.errors import CbmError
 from cbm.fitting.jobs.pipeline import FitOptions, fit_capture
 from cbm.fitting.models.settings import CBM_VARIANTS, CBMOptions
@@ -325,12 +325,6 @@ def compare_command(template: str, lp: Path, out: Path) -> list[str]:
     return [w.replace("{lp}", str(lp)).replace("{dir}", str(lp.parent)).replace("{out}", str(out)) for w in words]
 
 
-def _output_mb(path: Path) -> float:
-    if path.is_dir():
-        return sum(f.stat().st_size for f in path.rglob("*") if f.is_file()) / 1e6
-    return path.stat().st_size / 1e6 if path.exists() else 0.0
-
-
 def _process_runs(size, n_lights, model_sets, repeat, folder, fit_args, cgroup, compare=()) -> str:
     import shutil
     import tempfile
@@ -355,7 +349,7 @@ def _process_runs(size, n_lights, model_sets, repeat, folder, fit_args, cgroup, 
                 elif out.exists():
                     out.unlink()
                 runs[name].append(_timed_process(cmd, cgroup if name in model_sets else None)[:3])
-                sizes[name] = _output_mb(out)
+                sizes[name] = output_bytes(out) / 1e6
     lines = [
         f"process benchmark: cbm fit of {size}x{size} x {n_lights} JPEG photos (8-bit stack {stack_mb:.0f} MB); "
         f"{machine()}",

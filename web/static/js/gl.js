@@ -18,25 +18,22 @@ export function createContext(canvas) {
   return gl;
 }
 
-// A program of a vertex and a fragment source handed to the driver to compile and link.  Nothing
-// here waits for the driver: a software rasteriser compiles while the page fetches and decodes the
-// first tiles, until `linked` asks for the result.
-function startProgram(gl, vertex, fragmentSource) {
-  const fragment = gl.createShader(gl.FRAGMENT_SHADER);
-  gl.shaderSource(fragment, fragmentSource);
-  gl.compileShader(fragment);
-  const program = gl.createProgram();
-  gl.attachShader(program, vertex);
-  gl.attachShader(program, fragment);
-  gl.linkProgram(program);
-  return program;
-}
-
-function startVertex(gl, source) {
-  const shader = gl.createShader(gl.VERTEX_SHADER);
+// A shader, or a program of a compiled vertex shader and a fragment source, handed to the driver
+// to compile (and link).  Nothing here waits for the driver: a software rasteriser compiles while
+// the page fetches and decodes the first tiles, until `linked` asks for the result.
+function startShader(gl, type, source) {
+  const shader = gl.createShader(type);
   gl.shaderSource(shader, source);
   gl.compileShader(shader);
   return shader;
+}
+
+function startProgram(gl, vertex, fragmentSource) {
+  const program = gl.createProgram();
+  gl.attachShader(program, vertex);
+  gl.attachShader(program, startShader(gl, gl.FRAGMENT_SHADER, fragmentSource));
+  gl.linkProgram(program);
+  return program;
 }
 
 // A started program once linked (this waits for the driver): its active uniforms by name ({loc,
@@ -101,7 +98,7 @@ export class Renderer {
     this.manifest = manifest;
     this.programs = new Map(); // key -> linked program
     this.started = new Map(); // key -> program handed to the driver, not yet linked
-    this.vertex = startVertex(gl, manifest.vertex);
+    this.vertex = startShader(gl, gl.VERTEX_SHADER, manifest.vertex);
     this.buffer = gl.createBuffer();
     this.vao = gl.createVertexArray();
     this.lights = gl.createBuffer();
@@ -129,7 +126,7 @@ export class Renderer {
     if (!gl.getExtension('EXT_color_buffer_float')) {
       throw new PageError('This browser cannot render to float textures (EXT_color_buffer_float), which the RBF needs.');
     }
-    const screen = startVertex(gl, this.manifest.screen_vertex);
+    const screen = startShader(gl, gl.VERTEX_SHADER, this.manifest.screen_vertex);
     const label = `${model.label} per-light`;
     const { program, uniforms, samplers } = linked(gl, startProgram(gl, screen, p.fragment), label, this.manifest);
     const texture = gl.createTexture();
