@@ -72,10 +72,12 @@ def test_a_disk_too_small_is_refused_before_any_work(capture, monkeypatch):
         check_disk(plan, capture.parent, capture.parent / "m.exr")
 
 
-def test_a_fit_whose_photos_spill_to_scratch_writes_the_same_model(capture, tmp_path, capsys):
-    assert main(["fit", str(capture), "-o", str(tmp_path / "a.exr")]) == 0
+def test_a_fit_loaded_whole_whose_photos_spill_to_scratch_writes_the_same_model(capture, tmp_path, capsys):
+    whole = ["--models", "ptm,rbf"]  # an RBF's PCA is image-wide: its capture is loaded whole
+    assert main(["fit", str(capture), "-o", str(tmp_path / "a.exr"), *whole]) == 0
     assert not capsys.readouterr().out.startswith("memory:")  # a small fit is not worth a plan line
-    assert main(["fit", str(capture), "-o", str(tmp_path / "b.exr"), "--memory", "1M", "--scratch", str(tmp_path)]) == 0
+    tight = ["--memory", "1M", "--scratch", str(tmp_path)]
+    assert main(["fit", str(capture), "-o", str(tmp_path / "b.exr"), *whole, *tight]) == 0
     first = capsys.readouterr().out.splitlines()[0]
     assert first.startswith("memory: ") and "stack in a scratch file" in first and str(tmp_path) in first
     a, b = read_model(tmp_path / "a.exr"), read_model(tmp_path / "b.exr")

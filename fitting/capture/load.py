@@ -204,3 +204,103 @@ def load_spec(
     if images is not None and pmax is not None and images.array.shape != pmax.array.shape:
         raise CaptureError(f"{spec.source}: photos and pattern photos differ in size or bit depth; all must match")
     return cap
+
+
+#: photos a :class:`RowReader` reads row by row: those whose decoders go down the image in order
+#: (libjpeg, libpng) and give what :func:`~cbm.fitting.core.images.read_image` gives
+ROW_SUFFIXES = {".jpg", ".jpeg", ".png"}
+#: most photos a :class:`RowReader` holds open at once (each an open file and a decoder)
+ROW_PHOTOS = 400
+
+
+class RowReader:
+    """The photos of a capture (no pattern photos, at their stored size) read a band of rows at a
+    time, top to bottom, every photo's decoder left open between bands: a fit in row bands
+    (:mod:`cbm.fitting.jobs.stream`) holds one band of the stack, never the whole, and decodes each
+    photo once.  OpenImageIO's scanline reading, on every core; the pixels are those of
+    :func:`~cbm.fitting.core.images.read_image` (both are libjpeg's and libpng's, no colour
+    conversion).  :meth:`open` gives None for a capture it cannot read so (pattern photos, another
+    type, a photo its decoder does not open): :func:`load_spec` loads that one whole and says
+    what is wrong with it."""
+
+    def __init__(self, spec: CaptureSpec, inputs: list, format: str, height: int, width: int):
+        self.spec, self._inputs, self._format = spec, inputs, format
+        self.shape = (height, width)
+        self.dtype = np.dtype(_DTYPES[format])
+        self._next = 0
+
+    @classmethod
+    def open(cls, spec: CaptureSpec) -> RowReader | None:
+        import OpenImageIO as oiio
+
+        lights = spec.lights
+        if spec.has_patterns or not lights or len(lights) > ROW_PHOTOS:
+            return None
+        if any(l.image is None or l.image.suffix.lower() not in ROW_SUFFIXES for l in lights):
+            return None
+        sizes = _Sizes()
+        inputs: list = []
+        config = oiio.ImageSpec()
+        config.attribute("oiio:UnassociatedAlpha", 1)  # a PNG's colours as stored, not times its alpha
+        try:
+            for light in lights:
+                sizes.check(light.image, light.where)  # a photo of another size is refused unread
+                inp = oiio.ImageInput.open(str(light.image), config)
+                if inp is None:
+                    break
+                inputs.append(inp)
+                spec_i = inp.spec()
+                if spec_i.nchannels == 4 and light.image.suffix.lower() != ".png":  # a CMYK JPEG
+                    break
+                if spec_i.format not in (oiio.UINT8, oiio.UINT16) or spec_i.nchannels not in (1, 2, 3, 4):
+                    break
+            else:
+                first = inputs[0].spec()
+                if all(i.spec().format == first.format for i in inputs):
+                    return cls(spec, inputs, str(first.format), first.height, first.width)
+        except BaseException:
+            _close_all(inputs)
+            raise
+        _close_all(inputs)
+        return None
+
+    def _rows(self, k: int, r0: int, r1: int) -> np.ndarray:
+        inp, light = self._inputs[k], self.spec.lights[k]
+        n = inp.spec().nchannels
+        pixels = inp.read_scanlines(0, 0, r0, r1, 0, 0, 3 if n >= 3 else 1, self._format)
+        if pixels is None or inp.geterror():
+            suffix = light.image.suffix[1:].upper()
+            raise CaptureError(
+                f"{light.image}: cannot decode this image; is the file complete and a real {suffix}? "
+                f"(listed at {light.where})"
+            )
+        pixels = pixels.reshape(r1 - r0, self.shape[1], -1)
+        return np.repeat(pixels, 3, axis=2) if pixels.shape[2] == 1 else pixels
+
+    def read(self, rows: int) -> Capture:
+        """The next ``rows`` rows of every photo (fewer at the bottom), as a capture of their height."""
+        r0 = self._next
+        r1 = min(self.shape[0], r0 + rows)
+        stack = np.empty((len(self._inputs), r1 - r0, self.shape[1], 3), self.dtype)
+        for k, band in enumerate(ordered_map(lambda k: self._rows(k, r0, r1), range(len(self._inputs)))):
+            stack[k] = band
+        self._next = r1
+        return Capture(self.spec, stack)
+
+    def close(self) -> None:
+        _close_all(self._inputs)
+        self._inputs = []
+
+    def __enter__(self) -> RowReader:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+_DTYPES = {"uint8": np.uint8, "uint16": np.uint16}
+
+
+def _close_all(inputs: list) -> None:
+    for inp in inputs:
+        inp.close()

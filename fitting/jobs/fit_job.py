@@ -1,4 +1,5 @@
-"""One fit job: a capture fitted into a model file (the memory plan, scratch files, the fit, the
+"""One fit job: a capture fitted into a model file (the memory plan, the fit streamed band by band
+into the file where the models and photos allow, else loaded whole with its scratch files, the
 atomic write), run the same way by ``cbm fit``, by ``cbm batch``'s Dask workers and by the
 viewer's background fit.  Its options are typed (:class:`FitJob`, a frozen dataclass that
 travels to workers as it is); its failures are exceptions (:class:`~cbm.fitting.core.errors.CbmError`
@@ -15,11 +16,12 @@ from pathlib import Path
 
 from cbm.fitting.capture.capture import CaptureError, CaptureSpec
 from cbm.fitting.capture.files import capture_files, photo_files, read_spec
-from cbm.fitting.capture.load import load_spec
+from cbm.fitting.capture.load import RowReader, load_spec
 from cbm.fitting.core.errors import CbmError
 from cbm.fitting.core.progress import Progress
 from cbm.fitting.formats.exr.modelfile import DEFAULT_PRECISION, write_model
-from cbm.fitting.jobs import memory
+from cbm.fitting.jobs import memory, stream
+from cbm.fitting.jobs.parts import Setup
 from cbm.fitting.jobs.pipeline import FitOptions, FitReport, fit_capture, peak_rss_mb
 from cbm.fitting.numerics.scratch import Scratch
 
@@ -45,11 +47,13 @@ class FitJob:
         """The capture at ``capture`` as this job reads it (with its light-only .lp, if any)."""
         return read_spec(capture, self.lights)
 
-    def setup(self, capture: str | Path):
+    def setup(self, capture: str | Path) -> Setup:
         """This job's fit of ``capture`` as a :class:`cbm.fitting.jobs.parts.Setup` (to fit in row bands)."""
-        from cbm.fitting.jobs.parts import Setup
+        return self.setup_of(self.spec(capture))
 
-        return Setup(self.spec(capture), self.scale, self.options, self.precision)
+    def setup_of(self, spec: CaptureSpec) -> Setup:
+        """This job's fit of the parsed capture ``spec`` as a :class:`cbm.fitting.jobs.parts.Setup`."""
+        return Setup(spec, self.scale, self.options, self.precision)
 
     def within(self, limit: int | None, share: float) -> FitJob:
         """This job planned for ``share`` of ``limit`` bytes (a worker's memory) where it names no
@@ -92,12 +96,19 @@ def fit_to_file(
     lit: str = "",
 ) -> FitDone:
     """Fit the capture ``spec`` as ``job`` asks and write its model file ``out`` atomically (over
-    a file there only with ``replace_file``: else a CbmError says it is there and it stays).  The
-    memory plan decides what goes to scratch files and is said (``say``) where it is worth a
-    line, then the loaded capture (``lit``: where its lights came from, in words)."""
+    a file there only with ``replace_file``: else a CbmError says it is there and it stays):
+    band by band into the file (:mod:`cbm.fitting.jobs.stream`) where its models and photos
+    allow, else loaded whole.  The memory plan decides what goes to scratch files and is said
+    (``say``) where it is worth a line, then the capture (``lit``: where its lights came from, in
+    words)."""
     out = Path(out)
     say = say or (lambda text: None)
     t0 = time.perf_counter()
+    setup = job.setup_of(spec)
+    reader = RowReader.open(spec) if stream.streams(setup) else None
+    if reader is not None:
+        with reader:
+            return _fit_streamed(setup, reader, out, job, replace_file, say, lit)
     plan = memory.plan_fit(spec, job.scale, job.options, job.memory)
     scratch_dir = memory.scratch_folder(job.scratch)
     if plan.worth_saying:
@@ -120,6 +131,23 @@ def fit_to_file(
             write_model(out, model, job.precision, scratch, replace=replace_file)
         written = time.perf_counter() - t1
     return FitDone(out, report, model.meta, loaded, written, peak_rss_mb())
+
+
+def _fit_streamed(
+    setup: Setup, reader: RowReader, out: Path, job: FitJob, replace_file: bool, say, lit: str
+) -> FitDone:
+    """:func:`fit_to_file` of a capture read and fitted band by band into its file (:mod:`cbm.fitting.jobs.stream`)."""
+    plan = memory.plan_fit(setup.spec, setup.scale, setup.options, job.memory, streamed=True)
+    if plan.worth_saying:
+        say(plan.describe(memory.scratch_folder(job.scratch)))
+    memory.check_disk(plan, memory.scratch_folder(job.scratch), out)
+    h, w = reader.shape
+    say(
+        f"{setup.spec.source}{lit}: {len(setup.spec.lights)} lights, {w}x{h}, {reader.dtype.name}, no patterns "
+        f"(approximate separation); read and fitted {plan.band_rows} rows at a time"
+    )
+    done = stream.fit_streamed(setup, reader, out, plan.band_rows, replace_file, job.options.progress)
+    return FitDone(out, done.report, done.meta, done.read_seconds, done.write_seconds, peak_rss_mb())
 
 
 def read_capture_spec(path: str | Path, progress: bool | None = None) -> CaptureSpec:

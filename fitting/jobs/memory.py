@@ -1,12 +1,15 @@
 """How much memory and disk a fit needs, and what it keeps on disk (``cbm fit`` says so up front).
 
-A fit holds the capture's stack (8 or 16 bits a sample), the fitted channels (float32 until
-written) and, for the CBM, a shadow mask per light and the separation's albedo and floors.  All of
-it stays in memory when it fits the memory allowed (``--memory``, default what the system has
-available) beside :data:`WORK_BYTES`; where it does not, the channels and the CBM's arrays go to
-scratch files first (:class:`~cbm.fitting.numerics.scratch.Scratch`: written band by band, read
-once when the model is written), then the stack too if it still does not fit, and the plan says
-why.  Measured on a generated 6000x6000 x 24 capture: docs/results.md, "Speed and memory".
+A fit streamed into its model file (:mod:`cbm.fitting.jobs.stream`: PTM, HSH and the default CBM of
+JPEG or PNG photos) holds a band of :func:`band_rows` of the stack and of the fitted channels, and
+the writer's first MIP level; it never spills.  A fit of a capture loaded whole holds the stack (8
+or 16 bits a sample), the fitted channels (float32 until written) and, for the CBM, a shadow mask
+per light and the separation's albedo and floors.  All of it stays in memory when it fits the
+memory allowed (``--memory``, default what the system has available) beside :data:`WORK_BYTES`;
+where it does not, the channels and the CBM's arrays go to scratch files first
+(:class:`~cbm.fitting.numerics.scratch.Scratch`: written band by band, read once when the model is
+written), then the stack too if it still does not fit, and the plan says why.  Measured:
+docs/results.md, "Speed and memory".
 """
 
 from __future__ import annotations
@@ -27,6 +30,9 @@ WORK_BYTES = 640 << 20
 #: a fit whose memory plan is printed (below, it is not worth a line)
 SAY_BYTES = 1 << 30
 GB = 1e9
+#: the bytes of the stack a fit streamed band by band (:mod:`cbm.fitting.jobs.stream`) holds in a
+#: band at most (whole tiles of the model file, at least one)
+BAND_BYTES = 64 << 20
 
 
 def _asked(options) -> list:
@@ -85,9 +91,16 @@ class MemoryPlan:
     spill_outputs: bool
     model_bytes: int  # the model file at most (half floats, its MIP levels, before compression)
     work_bytes: int = WORK_BYTES
+    #: rows of a fit streamed into its file band by band (:mod:`cbm.fitting.jobs.stream`), of
+    #: ``height``; 0: the capture is loaded whole
+    band_rows: int = 0
+    height: int = 0
 
     @property
     def memory_bytes(self) -> int:
+        if self.band_rows:  # a band of the stack and of the channels, and the writer's MIP level 1
+            band = (self.stack_bytes + self.output_bytes) * self.band_rows // max(self.height, 1)
+            return self.work_bytes + band + self.model_bytes // 4
         held = (0 if self.spill_stack else self.stack_bytes) + (0 if self.spill_outputs else self.output_bytes)
         return self.work_bytes + held
 
@@ -117,6 +130,8 @@ class MemoryPlan:
 
     def describe(self, scratch_dir: Path) -> str:
         where = "in memory" if not self.spill_stack else "in a scratch file"
+        if self.band_rows:
+            where = f"read {self.band_rows} rows at a time"
         line = f"memory: about {size_text(self.memory_bytes)} (the {size_text(self.stack_bytes)} stack {where}"
         if self.budget_bytes is not None:
             line += f"; {size_text(self.budget_bytes)} allowed"
@@ -146,9 +161,22 @@ def photo_shape(spec: CaptureSpec, scale: float) -> tuple[int, int] | None:
     return h, w
 
 
-def plan_fit(spec: CaptureSpec, scale: float, options, budget_bytes: int | None = None) -> MemoryPlan:
+def band_rows(height: int, row_bytes: int, budget: int | None = None) -> int:
+    """Rows a band of a streamed fit holds: whole tiles of the model file within ``budget`` bytes
+    of the stack (default :data:`BAND_BYTES`; ``row_bytes`` a row of every photo), at least one
+    tile, at most the image."""
+    from cbm.fitting.formats.exr.tiled import TILE
+
+    budget = BAND_BYTES if budget is None else budget
+    return min(height, max(TILE, budget // max(row_bytes, 1) // TILE * TILE))
+
+
+def plan_fit(
+    spec: CaptureSpec, scale: float, options, budget_bytes: int | None = None, streamed: bool = False
+) -> MemoryPlan:
     """The plan for fitting the models a :class:`~cbm.fitting.jobs.pipeline.FitOptions` asks for to
-    ``spec``'s photos (their size from the first one's header)."""
+    ``spec``'s photos (their size from the first one's header); ``streamed``: band by band into the
+    model file (:mod:`cbm.fitting.jobs.stream`), which never spills."""
     shape = photo_shape(spec, scale)
     if shape is None:  # the loader will say what is wrong with the photo
         return MemoryPlan(0, 0, budget_bytes, False, False, 0)
@@ -161,6 +189,10 @@ def plan_fit(spec: CaptureSpec, scale: float, options, budget_bytes: int | None 
     model = int(channels * 2 * h * w * 4 / 3)
     budget = budget_bytes if budget_bytes is not None else available_bytes()
     work = WORK_BYTES + sum(kind.work_bytes(options) for kind in _asked(options))
+    if streamed:
+        room = None if budget is None else max(0, budget - work - model // 4) * stack // max(stack + outputs, 1)
+        rows = band_rows(h, stack // h, None if room is None or room >= BAND_BYTES else room)
+        return MemoryPlan(stack, outputs, budget, False, False, model, work, rows, h)
     # the channels go first where everything does not fit: written band by band, read back once
     spill_outputs = budget is not None and work + stack + outputs > budget
     spill_stack = spill_outputs and work + stack > budget

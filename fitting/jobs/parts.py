@@ -126,8 +126,11 @@ def whole_steps(setup: Setup) -> dict:
     """Each model's image-wide step, as a whole fit takes it, from the rows it samples alone (its
     kind's ``parts.whole``: the thesis CBM's per-light shadow thresholds, the default CBM's lobe
     significance), by model; the models without one are left out."""
+    from cbm.fitting.models.fit_space import sampled_capture
+
     shape = image_shape(setup.spec, setup.scale)
     steps = {m: k.parts.whole(setup.spec, setup.scale, setup.options, shape) for m, k in _kinds(setup).items()}
+    sampled_capture.cache_clear()  # the sampled rows are done with
     return {m: s for m, s in steps.items() if s is not None}
 
 

@@ -37,7 +37,7 @@ class FitReport:
     samples: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
 
-def _compile_notice(options: FitOptions):
+def compile_notice(options: FitOptions):
     """The first fit after an install compiles the kernels (the models whose kinds are ``compiled``;
     the others never load numba, a second of start-up): a notice says so, or the bar seems stuck."""
     known = kinds()
@@ -64,7 +64,7 @@ def fit_capture(
     report = FitReport()
     sections: dict = {}  # meta[model]: each model's own
     extra: dict = {}  # meta["fit"][model]
-    with _compile_notice(options):
+    with compile_notice(options):
         for name in options.models:
             kind = known[name]
             # the step running, as a window shows it, from the start: before the model's own bar

@@ -14,6 +14,7 @@ whole image (:func:`parts`), so its parts and a whole fit agree.  ``--space`` sk
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -47,6 +48,16 @@ def sample_rows(height: int) -> list[tuple[int, int]]:
     an image ``height`` rows high (all of a smaller one)."""
     rows = sorted({min(height - 1, int((k + 0.5) * height / CV_ROWS)) for k in range(CV_ROWS)})
     return [(r, r + 1) for r in rows]
+
+
+@functools.lru_cache(maxsize=1)
+def sampled_capture(spec: CaptureSpec, scale: float, height: int) -> Capture:
+    """The rows of :func:`sample_rows` of every photo of ``spec`` at ``scale``, one after another:
+    what the image-wide steps of a fit in row bands look at (:func:`parts`, the default CBM's lobe
+    significance), read once for all of them (:func:`cbm.fitting.jobs.parts.whole_steps` lets it go)."""
+    from cbm.fitting.capture.load import load_spec
+
+    return load_spec(spec, scale, rows=sample_rows(height))
 
 
 def folds(n: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -117,9 +128,7 @@ def _whole(name: str):
     def whole(spec: CaptureSpec, scale: float, options, shape: tuple[int, int]) -> SpaceChoice | None:
         if options.space is not None:
             return None
-        from cbm.fitting.capture.load import load_spec
-
-        return choose(load_spec(spec, scale, rows=sample_rows(shape[0])), name, options, sampled=True)
+        return choose(sampled_capture(spec, scale, shape[0]), name, options, sampled=True)
 
     return whole
 

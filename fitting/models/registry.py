@@ -133,7 +133,9 @@ class PartSteps:
     shape) : its image-wide step, from the rows it samples alone (None: none);  part(options, step,
     rows) : (options, band) of a part's fit given that step (``band`` reaches its fit);
     assemble(samples, directions, meta, options) : the parts put together from their subsamples
-    (each part's ``Fitted.samples``), an :class:`Assembled`, or None to pool the parts' errors."""
+    (each part's ``Fitted.samples``), an :class:`Assembled`, or None to pool the parts' errors;
+    pooled(options) : whether ``assemble`` gives None (then each part can be written as it is
+    fitted, :mod:`cbm.fitting.jobs.stream`)."""
 
     halo: Callable[[CaptureSpec, FitOptions], int] = lambda spec, options: 0
     whole: Callable[[CaptureSpec, float, FitOptions, tuple[int, int]], Any] = lambda spec, scale, options, shape: None
@@ -141,6 +143,7 @@ class PartSteps:
     assemble: Callable[[list, np.ndarray, dict, FitOptions], Assembled | None] = (
         lambda samples, directions, meta, options: None
     )
+    pooled: Callable[[FitOptions], bool] = lambda options: True
 
 
 #: one light's (H, W, 3) linear render of a model, its intensity and colour included (zero for a

@@ -129,7 +129,9 @@ class TiledWriter:
     """Write a tiled MIP-mapped EXR of ``names`` channels (``dtypes``: np.float16 or np.float32 each;
     every value of every level rounded to ``bits`` significant bits if given, :func:`round_significant`) and
     string ``attributes``, band by band: :meth:`write` rows in order, then :meth:`close`; over a file
-    at ``path`` only with ``replace`` (:func:`~cbm.fitting.core.atomic.atomic_output`)."""
+    at ``path`` only with ``replace`` (:func:`~cbm.fitting.core.atomic.atomic_output`).  ``room``:
+    bytes of spaces after each attribute's text, so that :meth:`close` can put in its final text
+    (what is known only once every band is written) where the header already is."""
 
     def __init__(
         self,
@@ -142,6 +144,7 @@ class TiledWriter:
         scratch: Scratch | None = None,
         bits: int | None = None,
         replace: bool = True,
+        room: int = 0,
     ):
         oiio = _oiio()
         self.bits = bits
@@ -150,7 +153,7 @@ class TiledWriter:
         self.formats = [_TYPES[np.dtype(d)] for d in dtypes]
         #: the pixels handed to OpenImageIO: half when every channel is (it converts the rest)
         self.dtype = np.float16 if "float" not in self.formats else np.float32
-        self.attributes = attributes or {}
+        self.attributes = {k: v + " " * room for k, v in (attributes or {}).items()}
         self.sizes = level_sizes(width, height)
         self._stack = contextlib.ExitStack()
         self._tmp = self._stack.enter_context(atomic_output(self.path, replace))
@@ -216,8 +219,9 @@ class TiledWriter:
         if whole:
             self.commit(*self.prepare([p[:whole] for p in planes]))
 
-    def close(self) -> None:
-        """Write the smaller levels and put the file in place."""
+    def close(self, attributes: dict[str, str] | None = None) -> None:
+        """Write the smaller levels and put the file in place, its string ``attributes`` replaced
+        by these texts (each within its written text and ``room``: :func:`amend_attribute`)."""
         if self._next != self.height:
             raise ValueError(f"{self._next} of {self.height} rows written")
         try:
@@ -245,6 +249,8 @@ class TiledWriter:
             # OpenEXR completes the file (its tile offsets) only when the output object goes: before
             # the rename, or the file under its name is cut short while the writer lives
             self._out = None
+            for name, text in (attributes or {}).items():
+                amend_attribute(self._tmp, name, text)
         except BaseException:
             self.abort()
             raise
@@ -257,6 +263,37 @@ class TiledWriter:
         self._out = None
         with contextlib.suppress(BaseException):  # the temporary file goes
             self._stack.__exit__(CbmError, CbmError("aborted"), None)
+
+
+def amend_attribute(path: str | Path, name: str, text: str) -> None:
+    """Put ``text`` in place of string attribute ``name`` in the header of the OpenEXR file at
+    ``path`` (one part, as :class:`TiledWriter` writes), padded with spaces to the length written:
+    nothing else in the file moves.  A ValueError where the header has no such attribute or the
+    text is longer than the one written."""
+    import struct
+
+    data = text.encode()
+    with open(path, "r+b") as f:
+        magic, _ = struct.unpack("<ii", f.read(8))
+        if magic != 20000630:
+            raise ValueError(f"{path}: not an OpenEXR file")
+
+        def word() -> bytes:
+            out = bytearray()
+            while (c := f.read(1)) not in (b"\0", b""):
+                out += c
+            return bytes(out)
+
+        while key := word():
+            kind = word()
+            (size,) = struct.unpack("<i", f.read(4))
+            if key.decode() == name and kind == b"string":
+                if len(data) > size:
+                    raise ValueError(f"{path}: attribute {name} has {size} bytes, {len(data)} to write")
+                f.write(data + b" " * (size - len(data)))
+                return
+            f.seek(size, 1)
+    raise ValueError(f"{path}: no string attribute {name}")
 
 
 def write_tiled(

@@ -95,7 +95,7 @@ register(
         work_bytes=lambda options: THESIS_WORK_BYTES if _thesis(options) else 0,
         compiled=True,
         default_space=None,
-        parts=PartSteps(parts.halo, parts.whole, parts.part, parts.assemble),
+        parts=PartSteps(parts.halo, parts.whole, parts.part, parts.assemble, parts.pooled),
         holds=lambda model: model.cbm_variant is not None,
         textures=TEXTURES,
         schema=SCHEMA,

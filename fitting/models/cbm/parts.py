@@ -50,11 +50,11 @@ def whole(spec: CaptureSpec, scale: float, options, shape: tuple[int, int]):
     h, w = shape
     if not _thesis(options):
         from cbm.fitting.models.cbm.lobe import choose_significance
-        from cbm.fitting.models.fit_space import sample_rows
+        from cbm.fitting.models.fit_space import sampled_capture
 
         if options.cbm.lobe_significance is not None:
             return options.cbm.lobe_significance
-        return choose_significance(load_spec(spec, scale, rows=sample_rows(h)), sampled=True)
+        return choose_significance(sampled_capture(spec, scale, h), sampled=True)
     from cbm.fitting.capture.separation import ApproximateSeparation
     from cbm.fitting.models.cbm.fit import sampled_bands, separation_of, shadow_thresholds
 
@@ -87,6 +87,11 @@ def part(options, step, rows: PartRows):
 
         return options, Band(rows.first, rows.height, rows.own, step)
     return replace(options, cbm=replace(options.cbm, lobe_significance=float(step))), None
+
+
+def pooled(options) -> bool:
+    """Whether the parts' errors pool (:func:`assemble` gives None): the default CBM's do."""
+    return not _thesis(options)
 
 
 def assemble(samples: list, directions: np.ndarray, meta: dict, options) -> Assembled | None:
