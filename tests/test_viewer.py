@@ -1194,24 +1194,24 @@ def test_a_folder_of_photos_without_light_directions_says_so_instead_of_offering
 def test_a_fits_progress_names_the_step_running(app, make_capture, hemisphere_lights, monkeypatch):
     """While the CBM's fit prepares (its lobes' significance chosen) the status bar says the CBM is
     fitting, not that the PTM is at 100%; while the file is written, that it is written."""
-    from cbm.fitting.jobs import fit_job
+    from cbm.fitting.formats.exr.tiled import TiledWriter
     from cbm.fitting.models.cbm import lobe
 
     rng = np.random.default_rng(5)
     lp = make_capture([rng.integers(20, 230, (16, 24, 3), dtype=np.uint8) for _ in range(8)], hemisphere_lights(8))
     shown = {}
-    choose, write = lobe.choose_significance, fit_job.write_model
+    choose, close = lobe.choose_significance, TiledWriter.close
 
     def choosing(*args, **kwargs):
         shown["choosing the CBM's significance"] = app.state.fitting.stage
         return choose(*args, **kwargs)
 
-    def writing(*args, **kwargs):
+    def writing(*args, **kwargs):  # the file's last MIP levels written and the file put in place
         shown["writing"] = app.state.fitting.stage
-        return write(*args, **kwargs)
+        return close(*args, **kwargs)
 
     monkeypatch.setattr(lobe, "choose_significance", choosing)
-    monkeypatch.setattr(fit_job, "write_model", writing)
+    monkeypatch.setattr(TiledWriter, "close", writing)
     app.state.requests.append(st.OpenModel(lp))
     settle(app)
     click(app, "fit_choice_0")  # fit it

@@ -147,12 +147,13 @@ def _fit(setup, reader, out, rows, replace_file, progress, floats) -> Streamed:
                     behind.result()
                 behind = writing.submit(write, [model.channels[c] for c in names])
                 bar.advance(n)
-            behind.result()
             done.report.rmse = {m: math.sqrt(s / h) for m, s in squares.items()}
             done.meta["errors"] = {m: {"train_rmse": r} for m, r in done.report.rmse.items()}
-            t1 = time.perf_counter()
-            writer.close(final_attributes(done.meta, dtypes, w, h, setup.precision))
-            done.write_seconds += time.perf_counter() - t1
+            with Progress(1, f"writing {out.name}", enabled=False):  # the step, as a window shows it
+                behind.result()
+                t1 = time.perf_counter()
+                writer.close(final_attributes(done.meta, dtypes, w, h, setup.precision))
+                done.write_seconds += time.perf_counter() - t1
     except BaseException:
         if writer is not None:
             writer.abort()
