@@ -115,3 +115,49 @@ def test_a_header_attribute_takes_a_new_text_in_its_place(tmp_path):
         amend_attribute(tmp_path / "t.exr", "note", "x" * 14)
     with pytest.raises(ValueError, match="no string attribute other"):
         amend_attribute(tmp_path / "t.exr", "other", "x")
+
+
+def test_a_row_reader_gives_the_pixels_a_whole_read_gives(tmp_path):
+    import cv2
+
+    from cbm.fitting.capture.capture import CaptureSpec, LightSpec
+    from cbm.fitting.capture.load import RowReader
+    from cbm.fitting.core.images import read_image
+
+    rng = np.random.default_rng(0)
+    photos = {  # as OpenCV writes them: BGR(A), grey
+        "alpha.png": rng.integers(0, 256, (37, 50, 4), dtype=np.uint8),
+        "deep.png": rng.integers(0, 65536, (37, 50, 3), dtype=np.uint16),
+        "grey.png": rng.integers(0, 256, (37, 50), dtype=np.uint8),
+        "colour.jpg": rng.integers(0, 256, (37, 50, 3), dtype=np.uint8),
+        "grey.jpg": rng.integers(0, 256, (37, 50), dtype=np.uint8),
+    }
+    for name, pixels in photos.items():
+        cv2.imwrite(str(tmp_path / name), pixels)
+        spec = CaptureSpec(tmp_path / "dirs.lp", (LightSpec((0.0, 0.0, 1.0), tmp_path / name),))
+        with RowReader.open(spec) as reader:
+            bands = [reader.read(16).images[0] for _ in range(3)]  # 16, 16 and the last 5 rows
+            reader.rewind()
+            again = reader.read(37).images[0]
+        whole = read_image(tmp_path / name)
+        assert [b.shape[0] for b in bands] == [16, 16, 5]
+        assert np.array_equal(np.concatenate(bands), whole) and np.array_equal(again, whole), name
+
+
+def test_photos_a_row_reader_cannot_read_as_a_whole_read_does_are_loaded_whole(tmp_path):
+    import cv2
+
+    from cbm.fitting.capture.capture import CaptureSpec, LightSpec
+    from cbm.fitting.capture.load import RowReader
+
+    pixels = np.zeros((8, 8, 3), np.uint8)
+    cv2.imwrite(str(tmp_path / "a.tif"), pixels)
+    cv2.imwrite(str(tmp_path / "a.png"), pixels)
+    cv2.imwrite(str(tmp_path / "b.png"), pixels.astype(np.uint16))
+
+    def spec(*names):
+        return CaptureSpec(tmp_path / "dirs.lp", tuple(LightSpec((0.0, 0.0, 1.0), tmp_path / n) for n in names))
+
+    assert RowReader.open(spec("a.tif")) is None  # TIFF: loaded whole
+    assert RowReader.open(spec("a.png", "b.png")) is None  # 8 and 16 bits: the loader says so
+    assert RowReader.open(spec("a.png", "missing.png")) is None  # the loader says it is not found

@@ -231,38 +231,28 @@ class RowReader:
 
     @classmethod
     def open(cls, spec: CaptureSpec) -> RowReader | None:
-        import OpenImageIO as oiio
-
         lights = spec.lights
         if spec.has_patterns or not lights or len(lights) > ROW_PHOTOS:
             return None
         if any(l.image is None or l.image.suffix.lower() not in ROW_SUFFIXES for l in lights):
             return None
         sizes = _Sizes()
-        inputs: list = []
-        config = oiio.ImageSpec()
-        config.attribute("oiio:UnassociatedAlpha", 1)  # a PNG's colours as stored, not times its alpha
-        try:
-            for light in lights:
-                sizes.check(light.image, light.where)  # a photo of another size is refused unread
-                inp = oiio.ImageInput.open(str(light.image), config)
-                if inp is None:
-                    break
-                inputs.append(inp)
-                spec_i = inp.spec()
-                if spec_i.nchannels == 4 and light.image.suffix.lower() != ".png":  # a CMYK JPEG
-                    break
-                if spec_i.format not in (oiio.UINT8, oiio.UINT16) or spec_i.nchannels not in (1, 2, 3, 4):
-                    break
-            else:
-                first = inputs[0].spec()
-                if all(i.spec().format == first.format for i in inputs):
-                    return cls(spec, inputs, str(first.format), first.height, first.width)
-        except BaseException:
-            _close_all(inputs)
-            raise
-        _close_all(inputs)
-        return None
+        for light in lights:
+            sizes.check(light.image, light.where)  # a photo of another size is refused unread
+        inputs = _open_rows(spec)
+        if inputs is None:
+            return None
+        first = inputs[0].spec()
+        return cls(spec, inputs, str(first.format), first.height, first.width)
+
+    def rewind(self) -> None:
+        """Start again from the top row (every photo opened anew)."""
+        self.close()
+        inputs = _open_rows(self.spec)
+        if inputs is None or inputs[0].spec().height != self.shape[0]:
+            _close_all(inputs or [])
+            raise CaptureError(f"{self.spec.source}: its photos changed while they were read; fit it again")
+        self._inputs, self._next = inputs, 0
 
     def _rows(self, k: int, r0: int, r1: int) -> np.ndarray:
         inp, light = self._inputs[k], self.spec.lights[k]
@@ -299,6 +289,38 @@ class RowReader:
 
 
 _DTYPES = {"uint8": np.uint8, "uint16": np.uint16}
+
+
+def _open_rows(spec: CaptureSpec) -> list | None:
+    """Every photo of ``spec`` open for :class:`RowReader`, or None (all closed again) where one is
+    not a photo it reads as :func:`~cbm.fitting.core.images.read_image` does: one its decoder does
+    not open, a CMYK JPEG, a type but 8 or 16 bits, photos of more than one type."""
+    import OpenImageIO as oiio
+
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)  # a PNG's colours as stored, not times its alpha
+    inputs: list = []
+    try:
+        for light in spec.lights:
+            inp = oiio.ImageInput.open(str(light.image), config)
+            if inp is None:
+                oiio.geterror()  # taken: the loader says what is wrong with the photo
+                break
+            inputs.append(inp)
+            found = inp.spec()
+            if found.nchannels == 4 and light.image.suffix.lower() != ".png":  # a CMYK JPEG
+                break
+            if found.format not in (oiio.UINT8, oiio.UINT16) or found.nchannels not in (1, 2, 3, 4):
+                break
+            if found.format != inputs[0].spec().format:
+                break
+        else:
+            return inputs
+    except BaseException:
+        _close_all(inputs)
+        raise
+    _close_all(inputs)
+    return None
 
 
 def _close_all(inputs: list) -> None:

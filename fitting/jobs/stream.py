@@ -74,17 +74,16 @@ class Streamed:
 def fit_streamed(
     setup: Setup, reader: RowReader, out: str | Path, rows: int, replace_file: bool = True, progress=None
 ) -> Streamed:
-    """Fit ``setup``'s capture, read by ``reader`` in bands of ``rows``, into the model file ``out``
-    (atomically; over a file there only with ``replace_file``).  The reader is the caller's to
-    close: a fit started again (:class:`HalfOverflow`) opens another."""
+    """Fit ``setup``'s capture, read by ``reader`` (from its top row) in bands of ``rows``, into the
+    model file ``out`` (atomically; over a file there only with ``replace_file``).  A fit started
+    again (:class:`HalfOverflow`) rewinds the reader."""
     floats: set = set()
     while True:
         try:
             return _fit(setup, reader, Path(out), rows, replace_file, progress, floats)
         except HalfOverflow as exc:
             floats.add(exc.channel)
-            reader.close()
-            reader = RowReader.open(setup.spec)
+            reader.rewind()
 
 
 def _fit(setup, reader, out, rows, replace_file, progress, floats) -> Streamed:
