@@ -9,6 +9,7 @@ size is checked against a pixel budget and against the first photo's before any 
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ from cbm.fitting.core import colour
 from cbm.fitting.core.errors import CaptureError, CbmError
 from cbm.fitting.core.images import image_size, read_image
 from cbm.fitting.core.progress import Progress
-from cbm.fitting.numerics.parallel import ordered_map
+from cbm.fitting.numerics.parallel import ordered_map, workers
 from cbm.fitting.numerics.scratch import Scratch, release
 
 
@@ -272,8 +273,14 @@ class RowReader:
         r0 = self._next
         r1 = min(self.shape[0], r0 + rows)
         stack = np.empty((len(self._inputs), r1 - r0, self.shape[1], 3), self.dtype)
-        for k, band in enumerate(ordered_map(lambda k: self._rows(k, r0, r1), range(len(self._inputs)))):
-            stack[k] = band
+
+        def put(k: int) -> None:
+            stack[k] = self._rows(k, r0, r1)
+
+        # the decoders on every core; no BLAS limit (decoding uses none), which a fit running beside
+        # this read on another thread would see lifted as the read ends
+        with ThreadPoolExecutor(workers()) as pool:
+            list(pool.map(put, range(len(self._inputs))))
         self._next = r1
         return Capture(self.spec, stack)
 

@@ -10,12 +10,13 @@ both than with either alone (measured: docs/results.md, 'Choices in the code').
 from __future__ import annotations
 
 import os
+import sys
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
 
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from cbm.fitting.core.errors import CbmError
 
@@ -36,6 +37,20 @@ def workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+_controller: tuple[int, ThreadpoolController] | None = None
+
+
+def _one_blas_thread():
+    """BLAS held to one thread while the pool runs: threadpoolctl's controller of the BLAS libraries
+    loaded, made again only where modules (and with them shared libraries) were loaded since its
+    last scan.  The scan takes 2 ms; the limit 0.1, and a small fit starts dozens of pools."""
+    global _controller
+    loaded = len(sys.modules)
+    if _controller is None or _controller[0] != loaded:
+        _controller = (loaded, ThreadpoolController())
+    return _controller[1].limit(limits=1, user_api="blas")
+
+
 def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int | None = None) -> Iterator[R]:
     """``map(fn, items)`` on ``threads`` threads (default :func:`workers`), in order, with at
     most two items per thread in flight (bounded memory)."""
@@ -43,7 +58,7 @@ def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int | None = 
     if threads <= 1:
         yield from map(fn, items)
         return
-    with threadpool_limits(limits=1, user_api="blas"), ThreadPoolExecutor(threads) as pool:
+    with _one_blas_thread(), ThreadPoolExecutor(threads) as pool:
         pending: deque = deque()
         for item in items:
             pending.append(pool.submit(fn, item))
