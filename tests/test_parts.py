@@ -99,3 +99,23 @@ def test_a_capture_beyond_a_worker_s_memory_needs_parts_that_each_fit(tmp_path):
     rbf = fit_job_from_args(("--models", "ptm,rbf")).setup(tmp_path / "cap" / "capture.json")
     assert not parts.splittable(rbf) and parts.splittable(setup)
     assert read_spec(tmp_path / "cap" / "capture.json").lights == setup.spec.lights
+
+
+def test_a_capture_whose_fit_streams_within_a_worker_s_memory_is_not_split(tmp_path, monkeypatch):
+    from cbm.cli.capture import fit_job_from_args
+    from cbm.fitting.jobs import batch, memory
+
+    simulate(tmp_path / "cap", SimOptions(surface="granite", size=256, n_lights=8, n_heldout=0, n_patterns=0))
+    fit = fit_job_from_args(("--models", "ptm,cbm"))
+    setup = fit.setup(tmp_path / "cap" / "capture.json")
+    monkeypatch.setattr(memory, "BAND_BYTES", 1)  # two bands of 128 rows
+    streamed = memory.plan_fit(setup.spec, 1.0, setup.options, streamed=True)
+    whole = memory.plan_fit(setup.spec, 1.0, setup.options, streamed.memory_bytes)
+    assert streamed.band_rows == 128 and whole.spills  # loaded whole, it would not fit
+    job = batch.Job("cap", str(tmp_path / "cap" / "capture.json"), str(tmp_path / "cap.exr"))
+    limit = -(-streamed.memory_bytes // batch.WORKER_MEMORY_SHARE)  # the share of it the fit may use
+    assert batch.parts_of(job, fit, None, int(limit) + 1) is None
+    per_row = (whole.stack_bytes + whole.output_bytes) / 256
+    tight = whole.work_bytes + per_row * 64  # parts of 64 rows fit; a band of 128 does not
+    split = batch.parts_of(job, fit, None, int(tight / batch.WORKER_MEMORY_SHARE))
+    assert split is not None and len(split[1]) == 4

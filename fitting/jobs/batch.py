@@ -17,7 +17,8 @@ dashboard shows the workers at work.
 - Each worker fits with one thread per Dask thread (``CBM_THREADS``), so workers x threads is the
   cores used.
 - A capture too big for a worker's memory (its stack and the fit's outputs beyond
-  :data:`WORKER_MEMORY_SHARE` of the smallest worker's limit), or every capture with ``parts``, is
+  :data:`WORKER_MEMORY_SHARE` of the smallest worker's limit, and its fit one that does not stream
+  into the file within it: :mod:`cbm.fitting.jobs.stream`), or every capture with ``parts``, is
   fitted in row bands spread over the workers (:mod:`cbm.fitting.jobs.parts`): one task for the CBM's
   image-wide step (the thesis's shadow thresholds, the default's lobe significance), one a part,
   one that writes the model; the parts wait in ``OUT/<name>.parts/`` until
@@ -156,8 +157,10 @@ def _setup(job: Job, fit: FitJob):
 def parts_of(job: Job, fit: FitJob, parts: int | None, worker_limit: int | None):
     """(Setup, parts) of a capture to fit in row bands, or None to fit it whole: ``parts`` of them
     if given, else as few as fit in :data:`WORKER_MEMORY_SHARE` of ``worker_limit`` when the whole
-    fit does not (:func:`cbm.fitting.jobs.parts.parts_needed`)."""
+    fit does not, streamed into its file or loaded whole (:func:`cbm.fitting.jobs.stream.fits_streamed`,
+    :func:`cbm.fitting.jobs.parts.parts_needed`)."""
     from cbm.fitting.jobs import parts as split
+    from cbm.fitting.jobs import stream
 
     if parts == 1 or (parts is None and worker_limit is None):
         return None
@@ -165,7 +168,10 @@ def parts_of(job: Job, fit: FitJob, parts: int | None, worker_limit: int | None)
     if setup is None or not split.splittable(setup):
         return None
     try:
-        count = parts or split.parts_needed(setup, int(worker_limit * WORKER_MEMORY_SHARE))
+        budget = int(worker_limit * WORKER_MEMORY_SHARE) if parts is None else 0
+        if parts is None and stream.fits_streamed(setup, budget):
+            return None
+        count = parts or split.parts_needed(setup, budget)
         height, _ = split.image_shape(setup.spec, setup.scale)
     except (CbmError, OSError):
         return None

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.capture.load import RowReader
+from cbm.fitting.capture.load import ROW_SUFFIXES, RowReader
 from cbm.fitting.core.progress import Progress
 from cbm.fitting.jobs.parts import Setup, whole_steps
 from cbm.fitting.jobs.pipeline import FitReport, compile_notice, fit_capture, peak_rss_mb
@@ -38,7 +38,8 @@ ROOM_PER_MODEL = 64
 
 def streams(setup: Setup) -> bool:
     """Whether ``setup``'s models can be fitted band by band straight into the file (see the module
-    docstring; the photos are :class:`RowReader`'s to judge)."""
+    docstring), its photos being of a type :class:`RowReader` reads (which judges them when it
+    opens them)."""
     from cbm.fitting.models.registry import kinds
 
     known = kinds()
@@ -46,9 +47,20 @@ def streams(setup: Setup) -> bool:
     return (
         setup.scale == 1.0
         and not setup.spec.has_patterns
+        and all(l.image is not None and l.image.suffix.lower() in ROW_SUFFIXES for l in setup.spec.lights)
         and all(k is not None and k.in_parts for k in asked)
         and all(k.parts.halo(setup.spec, setup.options) == 0 and k.parts.pooled(setup.options) for k in asked)
     )
+
+
+def fits_streamed(setup: Setup, budget_bytes: int) -> bool:
+    """Whether ``setup``'s fit streams into its file (:func:`streams`) in ``budget_bytes`` of memory."""
+    from cbm.fitting.jobs import memory
+
+    if not streams(setup):
+        return False
+    plan = memory.plan_fit(setup.spec, setup.scale, setup.options, budget_bytes, streamed=True)
+    return plan.memory_bytes <= budget_bytes
 
 
 class HalfOverflow(Exception):
