@@ -132,8 +132,7 @@ def _fit(setup, reader, out, rows, replace_file, progress, floats) -> Streamed:
             ahead, behind = reading.submit(read), None
             for r0 in range(0, h, rows):
                 capture = ahead.result()
-                if r0 + rows < h:
-                    ahead = reading.submit(read)
+                ahead = reading.submit(read) if r0 + rows < h else None  # (the future holds its band)
                 n = capture.shape[0]
                 options, bands, part = setup.options, {}, PartRows(r0, h, (0, n))
                 for m in setup.options.models if steps is not None else ():
