@@ -142,9 +142,13 @@ def _fit_streamed(
         say(plan.describe(memory.scratch_folder(job.scratch)))
     memory.check_disk(plan, memory.scratch_folder(job.scratch), out)
     h, w = reader.shape
+    stack = memory.size_text(plan.stack_bytes)
+    held = (
+        f"stack {stack}" if plan.band_rows >= h else f"stack {stack}, read and fitted {plan.band_rows} rows at a time"
+    )
     say(
         f"{setup.spec.source}{lit}: {len(setup.spec.lights)} lights, {w}x{h}, {reader.dtype.name}, no patterns "
-        f"(approximate separation); read and fitted {plan.band_rows} rows at a time"
+        f"(approximate separation); {held}"
     )
     done = stream.fit_streamed(setup, reader, out, plan.band_rows, replace_file, job.options.progress)
     return FitDone(out, done.report, done.meta, done.read_seconds, done.write_seconds, peak_rss_mb())
