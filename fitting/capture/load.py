@@ -18,7 +18,7 @@ from cbm.fitting.capture.capture import Capture, CaptureSpec, LightSpec
 from cbm.fitting.capture.files import read_spec
 from cbm.fitting.core import colour
 from cbm.fitting.core.errors import CaptureError, CbmError
-from cbm.fitting.core.images import image_size, read_image
+from cbm.fitting.core.images import image_size, read_image, undecodable
 from cbm.fitting.core.progress import Progress
 from cbm.fitting.numerics.parallel import ordered_map, workers
 from cbm.fitting.numerics.scratch import Scratch, release
@@ -230,15 +230,23 @@ class RowReader:
         self.dtype = np.dtype(_DTYPES[format])
         self._next = 0
 
+    @staticmethod
+    def takes(spec: CaptureSpec) -> bool:
+        """Whether ``spec``'s photos are of the kind a row reader reads, from their names alone (no
+        pattern photos, JPEG or PNG, at most :data:`ROW_PHOTOS`); :meth:`open` judges their files."""
+        lights = spec.lights
+        return (
+            not spec.has_patterns
+            and 0 < len(lights) <= ROW_PHOTOS
+            and all(l.image is not None and l.image.suffix.lower() in ROW_SUFFIXES for l in lights)
+        )
+
     @classmethod
     def open(cls, spec: CaptureSpec) -> RowReader | None:
-        lights = spec.lights
-        if spec.has_patterns or not lights or len(lights) > ROW_PHOTOS:
-            return None
-        if any(l.image is None or l.image.suffix.lower() not in ROW_SUFFIXES for l in lights):
+        if not cls.takes(spec):
             return None
         sizes = _Sizes()
-        for light in lights:
+        for light in spec.lights:
             sizes.check(light.image, light.where)  # a photo of another size is refused unread
         inputs = _open_rows(spec)
         if inputs is None:
@@ -260,11 +268,7 @@ class RowReader:
         n = inp.spec().nchannels
         pixels = inp.read_scanlines(0, 0, r0, r1, 0, 0, 3 if n >= 3 else 1, self._format)
         if pixels is None or inp.geterror():
-            suffix = light.image.suffix[1:].upper()
-            raise CaptureError(
-                f"{light.image}: cannot decode this image; is the file complete and a real {suffix}? "
-                f"(listed at {light.where})"
-            )
+            raise CaptureError(f"{undecodable(light.image)} (listed at {light.where})")
         pixels = pixels.reshape(r1 - r0, self.shape[1], -1)
         return np.repeat(pixels, 3, axis=2) if pixels.shape[2] == 1 else pixels
 

@@ -102,6 +102,11 @@ def _exr_size(path: Path) -> tuple[int, int]:
         raise CbmError(f"{path}: not a readable OpenEXR file ({exc})") from None
 
 
+def undecodable(path: Path) -> CbmError:
+    """The error of a photo whose pixels do not decode (cut short, not what its name says)."""
+    return CbmError(f"{path}: cannot decode this image; is the file complete and a real {path.suffix[1:].upper()}?")
+
+
 def read_image(path: str | os.PathLike) -> np.ndarray:
     """Read an image as (H, W, 3) in its stored type: uint8/uint16 rasters, float32 EXR.
 
@@ -130,7 +135,7 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
                 f"{suffix[1:].upper()}?"
             ) from None
         if img is None:
-            raise CbmError(f"{path}: cannot decode this image; is the file complete and a real {suffix[1:].upper()}?")
+            raise undecodable(path)
         if img.dtype not in (np.uint8, np.uint16):
             raise CbmError(f"{path}: unsupported sample type {img.dtype}; save it as 8 or 16-bit, or EXR")
         if img.ndim == 3:

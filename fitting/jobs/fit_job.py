@@ -106,14 +106,14 @@ def fit_to_file(
     t0 = time.perf_counter()
     setup = job.setup_of(spec)
     reader = RowReader.open(spec) if stream.streams(setup) else None
-    if reader is not None:
-        with reader:
-            return _fit_streamed(setup, reader, out, job, replace_file, say, lit)
-    plan = memory.plan_fit(spec, job.scale, job.options, job.memory)
+    plan = memory.plan_fit(spec, job.scale, job.options, job.memory, streamed=reader is not None)
     scratch_dir = memory.scratch_folder(job.scratch)
     if plan.worth_saying:
         say(plan.describe(scratch_dir))
     memory.check_disk(plan, scratch_dir, out)
+    if reader is not None:
+        with reader:
+            return _fit_streamed(setup, reader, plan, out, job, replace_file, say, lit)
     with Scratch(plan.spill_stack, scratch_dir) as stack_scratch, Scratch(plan.spill_outputs, scratch_dir) as scratch:
         cap = load_spec(spec, scale=job.scale, progress=job.options.progress, scratch=stack_scratch)
         loaded = time.perf_counter() - t0
@@ -134,13 +134,10 @@ def fit_to_file(
 
 
 def _fit_streamed(
-    setup: Setup, reader: RowReader, out: Path, job: FitJob, replace_file: bool, say, lit: str
+    setup: Setup, reader: RowReader, plan: memory.MemoryPlan, out: Path, job: FitJob, replace_file: bool, say, lit: str
 ) -> FitDone:
-    """:func:`fit_to_file` of a capture read and fitted band by band into its file (:mod:`cbm.fitting.jobs.stream`)."""
-    plan = memory.plan_fit(setup.spec, setup.scale, setup.options, job.memory, streamed=True)
-    if plan.worth_saying:
-        say(plan.describe(memory.scratch_folder(job.scratch)))
-    memory.check_disk(plan, memory.scratch_folder(job.scratch), out)
+    """:func:`fit_to_file` of a capture read and fitted band by band into its file (:mod:`cbm.fitting.jobs.stream`),
+    as ``plan`` says."""
     h, w = reader.shape
     stack = memory.size_text(plan.stack_bytes)
     held = (

@@ -138,6 +138,15 @@ def _done(folder: Path, part: Part) -> bool:
     return (folder / part.name / "part.json").is_file()
 
 
+def part_options(setup: Setup, steps: dict, rows) -> tuple[object, dict]:
+    """(options, bands) of the fit of a part of ``rows`` (a :class:`~cbm.fitting.models.registry.PartRows`):
+    each model's kind given its image-wide step of ``steps`` (:func:`whole_steps`) by its ``parts.part``."""
+    options, bands = setup.options, {}
+    for m, kind in _kinds(setup).items():
+        options, bands[m] = kind.parts.part(options, steps.get(m), rows)
+    return options, bands
+
+
 def fit_part(setup: Setup, part: Part, steps: dict, folder: str | Path) -> Path:
     """Fit ``part`` (its rows and halo read alone) into ``folder/<part name>/``, atomically, each
     model given its image-wide step of ``steps`` (:func:`whole_steps`); a part already there is
@@ -154,9 +163,7 @@ def fit_part(setup: Setup, part: Part, steps: dict, folder: str | Path) -> Path:
     capture = load_spec(setup.spec, setup.scale, rows=[part.read])
     a = part.rows[0] - part.read[0]
     own = (a, a + part.rows[1] - part.rows[0])
-    options, bands, rows = setup.options, {}, PartRows(part.read[0], h, own)
-    for m, kind in _kinds(setup).items():
-        options, bands[m] = kind.parts.part(options, steps.get(m), rows)
+    options, bands = part_options(setup, steps, PartRows(part.read[0], h, own))
     with Scratch() as scratch:
         model, report = fit_capture(capture, replace(options, scratch=scratch, progress=False), bands)
         del capture

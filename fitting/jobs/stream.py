@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cbm.fitting.capture.load import ROW_SUFFIXES, RowReader
+from cbm.fitting.capture.load import RowReader
 from cbm.fitting.core.progress import Progress
-from cbm.fitting.jobs.parts import Setup, whole_steps
+from cbm.fitting.jobs.parts import Setup, part_options, whole_steps
 from cbm.fitting.jobs.pipeline import FitReport, compile_notice, fit_capture, peak_rss_mb
 
 #: bytes of header room for each model's training error, whose digits are known only at the end
@@ -46,8 +46,7 @@ def streams(setup: Setup) -> bool:
     asked = [known.get(m) for m in setup.options.models]
     return (
         setup.scale == 1.0
-        and not setup.spec.has_patterns
-        and all(l.image is not None and l.image.suffix.lower() in ROW_SUFFIXES for l in setup.spec.lights)
+        and RowReader.takes(setup.spec)
         and all(k is not None and k.in_parts for k in asked)
         and all(k.parts.halo(setup.spec, setup.options) == 0 and k.parts.pooled(setup.options) for k in asked)
     )
@@ -99,7 +98,7 @@ def fit_streamed(
 
 
 def _fit(setup, reader, out, rows, replace_file, progress, floats) -> Streamed:
-    from cbm.fitting.formats.exr.modelfile import HALF_LIMIT, PRECISIONS, final_attributes, model_writer
+    from cbm.fitting.formats.exr.modelfile import PRECISIONS, model_writer, storage_dtype, writer_attributes
     from cbm.fitting.models.registry import PartRows, kinds
 
     h, w = reader.shape
@@ -134,9 +133,9 @@ def _fit(setup, reader, out, rows, replace_file, progress, floats) -> Streamed:
                 capture = ahead.result()
                 ahead = reading.submit(read) if r0 + rows < h else None  # (the future holds its band)
                 n = capture.shape[0]
-                options, bands, part = setup.options, {}, PartRows(r0, h, (0, n))
-                for m in setup.options.models if steps is not None else ():
-                    options, bands[m] = known[m].parts.part(options, steps.get(m), part)
+                options, bands = setup.options, {}
+                if steps is not None:
+                    options, bands = part_options(setup, steps, PartRows(r0, h, (0, n)))
                 model, report = fit_capture(capture, replace(options, scratch=None, progress=False), bands)
                 del capture
                 for m, sec in report.seconds.items():
@@ -151,7 +150,7 @@ def _fit(setup, reader, out, rows, replace_file, progress, floats) -> Streamed:
                     room = ROOM_PER_MODEL * len(report.rmse)
                     writer = model_writer(out, w, h, done.meta, dtypes, setup.precision, None, replace_file, room)
                 for c in names:
-                    if dtypes[c] == np.float16 and not np.abs(model.channels[c]).max() <= HALF_LIMIT:
+                    if dtypes[c] == np.float16 and storage_dtype(model.channels[c], setup.precision) != np.float16:
                         raise HalfOverflow(c)
                 if behind is not None:
                     behind.result()
@@ -162,7 +161,7 @@ def _fit(setup, reader, out, rows, replace_file, progress, floats) -> Streamed:
             with Progress(1, f"writing {out.name}", enabled=False):  # the step, as a window shows it
                 behind.result()
                 t1 = time.perf_counter()
-                writer.close(final_attributes(done.meta, dtypes, w, h, setup.precision))
+                writer.close(writer_attributes(done.meta, dtypes, w, h, setup.precision))
                 done.write_seconds += time.perf_counter() - t1
     except BaseException:
         if writer is not None:

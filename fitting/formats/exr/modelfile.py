@@ -189,18 +189,18 @@ def model_writer(
     every channel's rows in ``dtypes``' order, then ``close``), for channels that are never whole
     in one place (the parts of a capture fitted in row bands); ``dtypes`` by channel name, as
     :func:`storage_dtype` of each channel's values.  ``room``: bytes the metadata may grow by when
-    the writer's ``close`` is given its final form (:func:`final_attributes`)."""
-    models = Model({n: np.zeros((1, 1), np.float32) for n in dtypes}, meta).models
-    attributes = file_attributes(meta, models, width, height, precision)
+    the writer's ``close`` is given its final form (:func:`writer_attributes`)."""
+    attributes = writer_attributes(meta, dtypes, width, height, precision)
     bits = PRECISIONS[precision][1]
     return TiledWriter(
         path, width, height, list(dtypes), list(dtypes.values()), attributes, scratch, bits, replace, room
     )
 
 
-def final_attributes(meta: dict, dtypes: dict, width: int, height: int, precision: str) -> dict[str, str]:
-    """The header attributes of a :func:`model_writer`'s file whose metadata became ``meta`` while
-    its bands were written (its training errors), for the writer's ``close``."""
+def writer_attributes(meta: dict, dtypes: dict, width: int, height: int, precision: str) -> dict[str, str]:
+    """The header attributes of a :func:`model_writer`'s file of ``dtypes``' channels and metadata
+    ``meta``: as it starts, and as it became while its bands were written (its training errors),
+    for the writer's ``close``."""
     models = Model({n: np.zeros((1, 1), np.float32) for n in dtypes}, meta).models
     return file_attributes(meta, models, width, height, precision)
 
